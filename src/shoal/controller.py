@@ -1,0 +1,213 @@
+"""The onboard controller: what runs on one UAV each control step.
+
+Interface (the template every controller follows, in the style of rotorpy's
+``controller_template``)::
+
+    output = controller.step(odometry, perception, inbox)
+
+Inputs, all in the agent's own world-aligned frame:
+
+* ``odometry`` (:class:`Odometry`): own ``position`` (3,) m and ``velocity`` (3,) m/s.
+* ``perception`` (:class:`Perception`), what the onboard sensors report now:
+  ``time`` s; ``neighbor_ids`` (n,) ids of identified neighbours (UVDAR blink codes);
+  ``neighbor_positions`` (n, 3) relative positions ``p_ji = p_i - p_j`` in m;
+  ``neighbor_velocities`` (n, 3) absolute neighbour velocities in m/s, or ``None`` (the
+  default) to have the controller estimate them from the sequence of relative positions;
+  ``interferer_positions`` (m, 3) relative positions of detected interferers in m.
+* ``inbox``: the :class:`~shoal.protocol.Message` s delivered since the last step.
+
+Output (:class:`ControllerOutput`): ``desired_position`` (3,) m, the reference for the
+position tracker at the next control step; ``mode``; ``messages`` to broadcast; and the force
+terms, for logging.
+
+The controller never sees the world's ground truth: only these arguments. That boundary is
+what makes it deployable on a real vehicle.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
+
+from shoal import forces
+from shoal.estimation import EstimatorParams, NeighborVelocityEstimator
+from shoal.params import SeparationParams, SwarmParams
+from shoal.protocol import AlarmProtocol, Message, Mode, ProtocolEvent
+
+__all__ = [
+    "Controller",
+    "ControllerConfig",
+    "ControllerOutput",
+    "Odometry",
+    "Perception",
+    "SwarmController",
+    "mode_forces",
+]
+
+Vec = NDArray[np.float64]
+
+
+class ControllerConfig(BaseModel):
+    """How the onboard controller treats interferers, and its timing.
+
+    ``evasion: false`` with ``interferer_as_obstacle: true`` is the paper's baseline (the
+    interferer is "detected as only a static obstacle" in the Separation force), with
+    ``obstacle_separation`` the strengthened set of the enlarged-detection baseline.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    control_period: float = Field(
+        0.1, gt=0, description="t_{c+1} - t_c of the desired-position law [s]"
+    )
+    evasion: bool = Field(True, description="run the Normal/Active/Passive modes and protocol")
+    interferer_as_obstacle: bool = Field(
+        False, description="add detected interferers to the Separation force (baseline)"
+    )
+    obstacle_separation: SeparationParams | None = Field(
+        None, description="separation parameters for interferers; None: the agents' own"
+    )
+    estimator: EstimatorParams = EstimatorParams()
+
+
+@dataclass(frozen=True)
+class Odometry:
+    """Own state from onboard odometry: position (3,) m, velocity (3,) m/s."""
+
+    position: Vec
+    velocity: Vec
+
+
+@dataclass(frozen=True)
+class Perception:
+    """What the onboard sensors report at ``time`` (s); see the module docstring."""
+
+    time: float
+    neighbor_ids: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    neighbor_positions: Vec = field(default_factory=lambda: np.zeros((0, 3)))
+    interferer_positions: Vec = field(default_factory=lambda: np.zeros((0, 3)))
+    neighbor_velocities: Vec | None = None
+
+
+@dataclass(frozen=True)
+class ControllerOutput:
+    desired_position: Vec  #: reference for the tracker, m
+    mode: Mode
+    messages: tuple[Message, ...]
+    force: Vec  #: total force F_T (dimensionless = virtual acceleration in m/s^2 for m = 1)
+    terms: dict[str, Vec]  #: the individual forces that make up ``force``
+    events: tuple[ProtocolEvent, ...] = ()
+
+
+class Controller(ABC):
+    """The interface of an onboard controller (see the module docstring)."""
+
+    agent_id: int
+
+    @abstractmethod
+    def step(
+        self, odometry: Odometry, perception: Perception, inbox: list[Message]
+    ) -> ControllerOutput: ...
+
+
+def mode_forces(
+    mode: Mode,
+    params: SwarmParams,
+    neighbor_rel: Vec,
+    neighbor_vel: Vec,
+    interferer_rel: Vec,
+    obstacle_rel: Vec | None = None,
+    obstacle_separation: SeparationParams | None = None,
+) -> dict[str, Vec]:
+    """The force terms acting on one agent in ``mode`` (paper: F_T of each mode).
+
+    Normal: C + S + A. Active: C + S + A + E. Passive: C' + S' + A + F with the passive
+    cohesion/separation sets. ``obstacle_rel`` (the baseline) joins the separation sum, with
+    ``obstacle_separation`` for its rows, and counts in its ``n``.
+    """
+    passive = mode == Mode.PASSIVE
+    coh = params.passive_cohesion if passive else params.cohesion
+    sep = params.passive_separation if passive else params.separation
+    terms = {
+        "cohesion": forces.cohesion_force(neighbor_rel, params, coh),
+        "alignment": forces.alignment_force(neighbor_vel, params),
+    }
+    if obstacle_rel is not None and len(obstacle_rel):
+        rel = np.vstack([neighbor_rel, obstacle_rel])
+        mags = np.concatenate(
+            [
+                forces.separation_magnitude(np.linalg.norm(neighbor_rel, axis=1), params, sep),
+                forces.separation_magnitude(
+                    np.linalg.norm(obstacle_rel, axis=1), params, obstacle_separation or sep
+                ),
+            ]
+        )
+        terms["separation"] = -forces.radial_mean(rel, mags)
+    else:
+        terms["separation"] = forces.separation_force(neighbor_rel, params, sep)
+    if mode == Mode.ACTIVE:
+        terms["escape"] = forces.escape_force(interferer_rel, params)
+    if passive:
+        terms["following"] = forces.following_force(neighbor_vel, params)
+    return terms
+
+
+class SwarmController(Controller):
+    """The paper's controller: swarm model + fast collective evasion, for agent ``agent_id``."""
+
+    def __init__(
+        self,
+        agent_id: int,
+        params: SwarmParams | None = None,
+        config: ControllerConfig | None = None,
+    ) -> None:
+        self.agent_id = int(agent_id)
+        self.params = params or SwarmParams()
+        self.config = config or ControllerConfig()
+        self.estimator = NeighborVelocityEstimator(self.config.estimator)
+        self.protocol = AlarmProtocol(self.agent_id, self.params.protocol)
+
+    @property
+    def mode(self) -> Mode:
+        return self.protocol.mode if self.config.evasion else Mode.NORMAL
+
+    def step(
+        self, odometry: Odometry, perception: Perception, inbox: list[Message]
+    ) -> ControllerOutput:
+        p = self.params
+        own_pos = np.asarray(odometry.position, dtype=float)
+        own_vel = np.asarray(odometry.velocity, dtype=float)
+        ids = np.asarray(perception.neighbor_ids, dtype=np.int64)
+        rel = np.asarray(perception.neighbor_positions, dtype=float).reshape(-1, 3)
+        intr = np.asarray(perception.interferer_positions, dtype=float).reshape(-1, 3)
+
+        # Velocities are estimated from every tracked observation, then the swarm rules see
+        # only neighbours inside r_B.
+        if perception.neighbor_velocities is None:
+            vel = own_vel + self.estimator.update(perception.time, ids, rel)
+        else:
+            vel = np.asarray(perception.neighbor_velocities, dtype=float).reshape(-1, 3)
+        inside = np.linalg.norm(rel, axis=1) <= p.neighbor_radius
+        rel, vel = rel[inside], vel[inside]
+
+        messages: list[Message] = []
+        events: list[ProtocolEvent] = []
+        if self.config.evasion:
+            mode, messages, events = self.protocol.step(
+                perception.time,
+                list(np.linalg.norm(intr, axis=1)),
+                list(inbox),
+                p.escape.d_e1,
+                p.escape.d_e2,
+            )
+        else:
+            mode = Mode.NORMAL
+        obstacles = intr if self.config.interferer_as_obstacle else None
+        terms = mode_forces(mode, p, rel, vel, intr, obstacles, self.config.obstacle_separation)
+        total = np.sum(list(terms.values()), axis=0)
+        desired = forces.desired_position(own_pos, own_vel, total, self.config.control_period, p)
+        return ControllerOutput(desired, mode, tuple(messages), total, terms, tuple(events))

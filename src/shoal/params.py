@@ -1,0 +1,256 @@
+"""Parameters of the swarm model and of fast collective evasion (paper sections 3-4).
+
+Every field carries its unit and the paper's symbol. Values are validated when the object
+is built (from Python, a dict or a YAML file): anything that makes the model meaningless is
+rejected with a message naming the field, the value and the allowed range. Inner code trusts
+a built :class:`SwarmParams`.
+
+Defaults are the starting values of ``shared/paper/NOTES.md``; ``docs/parameters.md`` records
+them and their derivation.
+
+This module holds numbers only: no behaviour. The force functions live in
+:mod:`shoal.forces`, the mode logic in :mod:`shoal.protocol` and :mod:`shoal.controller`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Self
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+__all__ = [
+    "AlignmentParams",
+    "CohesionParams",
+    "EscapeParams",
+    "FollowingParams",
+    "ParamsError",
+    "PassiveParams",
+    "ProtocolParams",
+    "SeparationParams",
+    "SwarmParams",
+    "format_validation_error",
+]
+
+
+class ParamsError(ValueError):
+    """A parameter set or scenario that cannot be used; the message names field and value."""
+
+
+class _Model(BaseModel):
+    # Unknown keys are typos in a config file: reject them instead of ignoring them.
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+def _positive(description: str, default: float, unit: str, symbol: str) -> Any:
+    return Field(default, gt=0, description=f"{description} [{unit}] ({symbol})")
+
+
+def _nonneg(description: str, default: float, unit: str, symbol: str) -> Any:
+    return Field(default, ge=0, description=f"{description} [{unit}] ({symbol})")
+
+
+class CohesionParams(_Model):
+    """Magnitude function epsilon_i of the Cohesion force (paper eq. for F_C)."""
+
+    d_min: float = _nonneg("distance p_C at which cohesion starts", 2.0, "m", "d_min")
+    d_c: float = _positive("switch from quadratic to logarithmic branch", 3.0, "m", "d_C")
+    k1: float = _nonneg("quadratic gain", 0.05, "m^-2", "k_1C")
+    k2: float = _nonneg("logarithmic gain", 0.10, "-", "k_2C")
+    k3: float = _positive("scale of (p_C - d_C) inside the logarithm", 1.0, "m^-1", "k_3C")
+
+    @model_validator(mode="after")
+    def _order(self) -> Self:
+        if self.d_c <= self.d_min:
+            raise ValueError(
+                f"d_c = {self.d_c} must be greater than d_min = {self.d_min} "
+                "(the quadratic branch d_min < p_C < d_C would be empty)"
+            )
+        return self
+
+    @property
+    def delta(self) -> float:
+        """delta_C = k_1C (d_C - d_min)^2, the value at the branch switch (dimensionless)."""
+        return self.k1 * (self.d_c - self.d_min) ** 2
+
+
+class SeparationParams(_Model):
+    """Magnitude function kappa_i of the Separation force (paper eq. sepForceKappai)."""
+
+    d_max: float = _positive("distance p_S beyond which separation is zero", 2.0, "m", "d_max")
+    d_s: float = _positive("switch from the steep to the quadratic branch", 1.0, "m", "d_S")
+    k1: float = _nonneg("quadratic gain", 15.0, "m^-2", "k_1S")
+    k2: float = _nonneg("gain of the steep 1/sqrt branch", 60.0, "m^1/2", "k_2S")
+
+    @model_validator(mode="after")
+    def _order(self) -> Self:
+        if self.d_s >= self.d_max:
+            raise ValueError(
+                f"d_s = {self.d_s} must be smaller than d_max = {self.d_max} "
+                "(the quadratic branch d_S < p_S < d_max would be empty)"
+            )
+        return self
+
+    @property
+    def delta(self) -> float:
+        """delta_S, which makes kappa continuous at p_S = d_S (dimensionless)."""
+        return self.k1 * (self.d_s - self.d_max) ** 2 - self.k2 * (
+            self.d_s**-0.5 - self.d_max**-0.5
+        )
+
+
+class AlignmentParams(_Model):
+    """Gain of the Alignment force F_A = k_A mean(v_i)."""
+
+    k: float = _nonneg("alignment gain", 0.1, "s m^-1", "k_A")
+
+
+class EscapeParams(_Model):
+    """Mode thresholds and magnitude sigma_r of the Escape force."""
+
+    d_e1: float = _positive(
+        "raw distance ||p_jr|| below which a detected interferer makes the agent Active",
+        8.0,
+        "m",
+        "d_E1",
+    )
+    d_e2: float = _positive(
+        "raw distance above which the agent leaves Active; also the p_E where sigma_r = 0",
+        10.0,
+        "m",
+        "d_E2",
+    )
+    k: float = _nonneg("escape gain", 11.0, "m^1/2", "k_E")
+
+    @model_validator(mode="after")
+    def _order(self) -> Self:
+        if self.d_e1 >= self.d_e2:
+            raise ValueError(
+                f"d_e1 = {self.d_e1} must be smaller than d_e2 = {self.d_e2} "
+                "(Active is entered below d_E1 and left above d_E2)"
+            )
+        return self
+
+
+class FollowingParams(_Model):
+    """Magnitude zeta_i = k_F log(k_V ||v_i|| + d_F) of the Following force (Passive mode)."""
+
+    k: float = _nonneg("following gain", 0.9, "-", "k_F")
+    k_v: float = _nonneg("speed scale inside the logarithm", 1.0, "s m^-1", "k_V")
+    d: float = Field(
+        1.0, ge=1.0, description="offset inside the logarithm [-] (d_F); >= 1 keeps zeta >= 0"
+    )
+
+
+class PassiveParams(_Model):
+    """Cohesion and separation used in Passive mode (NOTES point 4).
+
+    The paper says both are "modified to decrease the reaction time" but gives no values, so
+    they are a separate set; ``None`` means "same as Normal mode".
+    """
+
+    cohesion: CohesionParams | None = None
+    separation: SeparationParams | None = None
+
+
+class ProtocolParams(_Model):
+    """Timing of the alarm protocol (the heartbeat is the problem statement's, expiry is shoal's).
+
+    ``origin_expiry`` is a shoal addition (NOTES point 7): an alarm origin neither refreshed
+    nor cleared for that long is forgotten, so a crashed detector cannot hold the swarm in
+    Passive mode forever.
+    """
+
+    heartbeat_period: float = _positive(
+        "longest time between two messages of one agent", 1.0, "s", "-"
+    )
+    origin_expiry: float = _positive(
+        "time after which a stored alarm origin, not refreshed nor cleared, is dropped",
+        3.0,
+        "s",
+        "shoal addition",
+    )
+
+    @model_validator(mode="after")
+    def _order(self) -> Self:
+        if self.origin_expiry <= self.heartbeat_period:
+            raise ValueError(
+                f"origin_expiry = {self.origin_expiry} must be greater than heartbeat_period = "
+                f"{self.heartbeat_period} (an alarm refreshed every heartbeat must not expire)"
+            )
+        return self
+
+
+class SwarmParams(_Model):
+    """All parameters of one agent's swarm model and evasion, grouped by force.
+
+    Example::
+
+        params = SwarmParams()                       # NOTES.md defaults
+        params.cohesion.d_min, params.escape.d_e1    # 2.0, 8.0
+        SwarmParams.from_yaml("my.yaml")             # any subset of fields
+    """
+
+    safety_distance: float = _nonneg("safety distance around the agent", 1.0, "m", "l")
+    min_gap: float = _positive("clamp of p_S and p_E when ||p|| <= l + l_min", 0.2, "m", "l_min")
+    neighbor_radius: float = _positive(
+        "neighbourhood (localisation) range; neighbours beyond it are ignored", 8.0, "m", "r_B"
+    )
+    k_pa: float = _positive(
+        "gain turning the virtual acceleration into the desired position", 1.0, "m s^-2", "k_pa"
+    )
+    cohesion: CohesionParams = CohesionParams()
+    separation: SeparationParams = SeparationParams()
+    alignment: AlignmentParams = AlignmentParams()
+    escape: EscapeParams = EscapeParams()
+    following: FollowingParams = FollowingParams()
+    passive: PassiveParams = PassiveParams()
+    protocol: ProtocolParams = ProtocolParams()
+
+    @property
+    def passive_cohesion(self) -> CohesionParams:
+        """Cohesion parameters in Passive mode."""
+        return self.passive.cohesion or self.cohesion
+
+    @property
+    def passive_separation(self) -> SeparationParams:
+        """Separation parameters in Passive mode."""
+        return self.passive.separation or self.separation
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str = "parameters") -> SwarmParams:
+        """Build from a mapping; raise :class:`ParamsError` naming each bad field."""
+        try:
+            return cls.model_validate(data)
+        except ValidationError as err:
+            raise ParamsError(format_validation_error(err, source)) from None
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> SwarmParams:
+        """Load from a YAML file holding any subset of the fields."""
+        path = Path(path)
+        try:
+            data = yaml.safe_load(path.read_text()) or {}
+        except (OSError, yaml.YAMLError) as err:
+            raise ParamsError(f"{path}: cannot read parameters: {err}") from None
+        if not isinstance(data, dict):
+            raise ParamsError(
+                f"{path}: expected a mapping of parameters, got {type(data).__name__}"
+            )
+        return cls.from_dict(data, source=str(path))
+
+
+def format_validation_error(err: ValidationError, source: str) -> str:
+    """One line per problem: ``source: field.path = value: what is allowed``."""
+    lines = [f"{source}: {err.error_count()} invalid field(s)"]
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden":
+            lines.append(f"  {loc}: unknown field (check the spelling)")
+        elif e["type"] == "missing":
+            lines.append(f"  {loc}: required field is missing")
+        else:
+            lines.append(f"  {loc} = {e.get('input')!r}: {msg}")
+    return "\n".join(lines)
