@@ -54,8 +54,8 @@ MASS = 1.0
 def clamped_gap(distance: ArrayLike, params: SwarmParams) -> Array:
     """``||p|| - l``, clamped to ``l_min`` when ``||p|| <= l + l_min`` (p_S, p_E), in m."""
     d = np.asarray(distance, dtype=float)
-    l, lmin = params.safety_distance, params.min_gap
-    return np.where(d > l + lmin, d - l, lmin)
+    safety, lmin = params.safety_distance, params.min_gap
+    return np.where(d > safety + lmin, d - safety, lmin)
 
 
 def cohesion_magnitude(
