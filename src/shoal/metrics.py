@@ -1,0 +1,495 @@
+"""Run metrics: what the paper's experimental section measures, computed from ground truth.
+
+A :class:`MetricsAccumulator` is fed the world state once per control step (the "record ->
+metrics" end of shoal's data flow) and keeps one scalar per step for each series below, plus
+the small state needed to count contact onsets. Memory is flat in the number of steps apart
+from those scalar series, and each update costs O(N log N + P) for N agents and P pairs closer
+than ``group_radius`` (cKDTree neighbour search, scipy.sparse.csgraph components), so it is
+usable at N = 100,000. Nothing here is seen by the onboard controller: the inputs are the
+world's true positions, velocities and modes, and the simulator's ``reacting`` flag.
+
+This module is not a logger (it keeps no per-agent history) and not a plotter.
+
+Conventions
+-----------
+"Closer than r" means a centre-to-centre distance strictly less than ``r``. Pair searches use a
+cKDTree query at ``r * (1 - 1e-12)``, so a pair whose distance is within a relative 1e-12 of
+``r`` (floating-point rounding) may be classed either way; a pair exactly at ``r`` is not
+closer than ``r``. "Nearest interferer" of an agent is the interferer at the smallest distance
+from it. Times are the ``time`` values passed to :meth:`MetricsAccumulator.update` (s), steps
+the ``step`` values passed with them.
+
+Per-step series (:meth:`MetricsAccumulator.timeseries`), one value per update
+-----------------------------------------------------------------------------
+time : float, s
+    Simulation time of the step.
+step : int
+    Control step index.
+min_agent_distance : float, m
+    Smallest centre-to-centre distance over all agent pairs; NaN when N < 2.
+mean_nn_distance, max_nn_distance : float, m
+    Mean and maximum over agents of each agent's distance to its nearest other agent (the
+    paper's "inter-agent distance" of the kinematic simulation); NaN when N < 2.
+min_interferer_distance, mean_interferer_distance : float, m
+    For each agent, the distance to its nearest interferer; the minimum and the mean of that
+    over agents (the paper's "minimal and mean distance between swarm UAVs and the
+    interferer"); NaN when there is no interferer (M = 0).
+n_normal, n_active, n_passive : int
+    Number of agents in each :class:`shoal.protocol.Mode`.
+groups : int
+    Number of connected components of the graph whose vertices are the agents and whose
+    edges link every pair closer than ``group_radius``; an isolated agent is a group of its
+    own (so N = 1 gives 1).
+order : float, dimensionless in [0, 1]
+    Polarisation ``|mean_i v_i / |v_i||`` over the agents with speed ``|v_i| > 1e-6`` m/s;
+    1 when all move the same way, 0 for two opposite velocities; NaN when no agent moves.
+contacts : int
+    Number of agent pairs closer than ``2 * body_radius`` at this step.
+contact_onsets : int
+    Number of those pairs that were not closer than ``2 * body_radius`` at the previous update
+    (at the first update every contact is an onset: the run starts from "apart").
+reacting : bool
+    The simulator's flag, as passed: some member's sensing reacts to the interferer now.
+
+Summary (:meth:`MetricsAccumulator.summary`), ``None`` where undefined
+-----------------------------------------------------------------------
+t_s : float or None, s
+    Time of the first update at which some agent's nearest interferer is closer than ``d_e1``
+    (ground truth; i.e. ``min_interferer_distance < d_e1``).
+t_d : float or None, s
+    Time of the first update with ``reacting`` true (first detection that makes a member react;
+    see NOTES.md "Figures the paper reports").
+t_e : float or None, s
+    Time of the first update at which every agent is Active or Passive (``n_normal == 0``).
+t_ed, t_ds : float or None, s
+    ``t_e - t_d`` and ``t_d - t_s``; None when either operand is None.
+min_agent_distance : float or None, m
+    Minimum of the ``min_agent_distance`` series (None when N < 2 or no update).
+mean_nn_distance : float or None, m
+    Mean over updates of the ``mean_nn_distance`` series.
+collisions : int
+    Number of contact onsets over the run (sum of ``contact_onsets``): a pair counts once each
+    time it goes from not closer to closer than ``2 * body_radius``; a pair that stays in
+    contact for many steps counts once.
+max_groups, final_groups : int or None
+    Maximum of the ``groups`` series, and its value at the last update.
+min_interferer_distance : float or None, m
+    Minimum over updates of ``min_interferer_distance`` (None when M = 0 throughout).
+mean_interferer_distance : float or None, m
+    Mean over the updates that have an interferer of ``mean_interferer_distance``.
+mean_order : float or None
+    Mean over the updates where it is defined of ``order``.
+alarm_start_step : int or None
+    Step of the first update with at least one Active agent.
+alarm_steps : int or None
+    ``step_full - alarm_start_step`` where ``step_full`` is the step of the first update at or
+    after ``alarm_start_step`` with every agent Active or Passive (0 when the whole swarm is
+    alarmed at once); None if that never happens.
+alarm_seconds : float or None, s
+    ``time(step_full) - time(alarm_start_step)``.
+clear_start_step : int or None
+    Step of the first update after ``alarm_start_step`` with no Active agent.
+clear_steps : int or None
+    ``step_normal - clear_start_step`` where ``step_normal`` is the step of the first update at
+    or after ``clear_start_step`` with every agent Normal; None if that never happens.
+clear_seconds : float or None, s
+    ``time(step_normal) - time(clear_start_step)``.
+n_agents : int
+    N.
+n_steps : int
+    Number of updates.
+duration : float, s
+    ``n_steps * control_period``, the simulated time the recorded control steps span.
+
+Alarm and all-clear figures describe the first alarm episode only; they are searched forward
+without an interruption rule (a re-alarm before everyone is Normal again still ends the
+all-clear at the first all-Normal update).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from shoal.params import ParamsError
+from shoal.protocol import Mode
+
+__all__ = ["SERIES", "MetricsAccumulator", "MetricsConfig"]
+
+#: Relative shrink of a search radius so that cKDTree's "distance <= r" reads "distance < r".
+_STRICT = 1.0 - 1e-12
+#: Speed below which an agent has no heading and is left out of the order parameter, m/s.
+_MIN_SPEED = 1e-6
+
+#: Name and dtype of each per-step series, in the order of :meth:`MetricsAccumulator.timeseries`.
+SERIES: dict[str, type] = {
+    "time": np.float64,
+    "step": np.int64,
+    "min_agent_distance": np.float64,
+    "mean_nn_distance": np.float64,
+    "max_nn_distance": np.float64,
+    "min_interferer_distance": np.float64,
+    "mean_interferer_distance": np.float64,
+    "n_normal": np.int64,
+    "n_active": np.int64,
+    "n_passive": np.int64,
+    "groups": np.int64,
+    "order": np.float64,
+    "contacts": np.int64,
+    "contact_onsets": np.int64,
+    "reacting": np.bool_,
+}
+
+
+@dataclass(frozen=True)
+class MetricsConfig:
+    """Thresholds of the run metrics.
+
+    Parameters
+    ----------
+    d_e1 : float
+        Escape threshold d_E1, m: ``t_s`` is the first time an interferer is closer than this
+        to some agent.
+    body_radius : float
+        Radius of one vehicle, m: two agents are in contact when their centres are closer than
+        ``2 * body_radius``.
+    group_radius : float
+        Link distance for fragmentation, m (use the neighbourhood range r_B): agents closer than
+        this are in the same group.
+    control_period : float
+        Duration of one control step, s.
+
+    Raises
+    ------
+    ParamsError
+        If a value is not finite and positive.
+    """
+
+    d_e1: float
+    body_radius: float
+    group_radius: float
+    control_period: float
+
+    def __post_init__(self) -> None:
+        for name in ("d_e1", "body_radius", "group_radius", "control_period"):
+            value = getattr(self, name)
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            if not ok or not math.isfinite(value) or value <= 0:
+                raise ParamsError(
+                    f"MetricsConfig.{name} = {value!r}: must be a finite number greater than 0"
+                )
+
+
+class _Buffer:
+    """A growable 1-D array (amortised O(1) append, one contiguous block)."""
+
+    __slots__ = ("_data", "_n")
+
+    def __init__(self, dtype: type) -> None:
+        self._data = np.empty(64, dtype=dtype)
+        self._n = 0
+
+    def append(self, value: Any) -> None:
+        if self._n == self._data.size:
+            self._data = np.concatenate([self._data, np.empty_like(self._data)])
+        self._data[self._n] = value
+        self._n += 1
+
+    def view(self) -> NDArray[Any]:
+        return self._data[: self._n]
+
+
+def _pairs_closer_than(tree: cKDTree, radius: float) -> NDArray[np.intp]:
+    """Index pairs ``(i, j)``, ``i < j``, of tree points closer than ``radius``, shape (P, 2)."""
+    return tree.query_pairs(radius * _STRICT, output_type="ndarray")
+
+
+def _first(mask: NDArray[np.bool_], start: int = 0) -> int | None:
+    """Index of the first true entry of ``mask`` at or after ``start``, or None."""
+    hits = np.flatnonzero(mask[start:])
+    return None if hits.size == 0 else start + int(hits[0])
+
+
+class MetricsAccumulator:
+    """Streaming accumulator of the run metrics defined in the module docstring.
+
+    Parameters
+    ----------
+    config : MetricsConfig
+        Thresholds.
+    n_agents : int
+        Number of swarm members N (at least 1); every update must give N agents.
+
+    Examples
+    --------
+    >>> acc = MetricsAccumulator(MetricsConfig(8.0, 0.3, 8.0, 0.1), n_agents=2)
+    >>> pos = np.array([[0.0, 0, 0], [3.0, 0, 0]])
+    >>> acc.update(0, 0.0, pos, np.zeros((2, 3)), np.zeros(2, int), np.empty((0, 3)), False)
+    >>> acc.summary()["min_agent_distance"]
+    3.0
+    """
+
+    def __init__(self, config: MetricsConfig, n_agents: int) -> None:
+        if not isinstance(config, MetricsConfig):
+            raise TypeError(f"config must be a MetricsConfig, got {type(config).__name__}")
+        if isinstance(n_agents, bool) or not isinstance(n_agents, int | np.integer):
+            raise ParamsError(f"n_agents = {n_agents!r}: must be an integer >= 1")
+        if n_agents < 1:
+            raise ParamsError(f"n_agents = {n_agents!r}: must be an integer >= 1")
+        self.config = config
+        self.n_agents = int(n_agents)
+        self._series = {name: _Buffer(dtype) for name, dtype in SERIES.items()}
+        # Contacts of the previous update as sorted keys i * N + j (i < j): the only state,
+        # besides the scalar series, that an update carries to the next.
+        self._prev_contacts = np.empty(0, dtype=np.int64)
+        self._last_step: int | None = None
+        self._last_time: float | None = None
+
+    # ------------------------------------------------------------------ input checks
+
+    def _agent_array(self, name: str, value: ArrayLike) -> NDArray[np.float64]:
+        arr = np.asarray(value, dtype=np.float64)
+        if arr.shape != (self.n_agents, 3):
+            raise ValueError(f"{name} has shape {arr.shape}: expected ({self.n_agents}, 3)")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} contains non-finite values: all entries must be finite")
+        return arr
+
+    def _check_order(self, step: int, time: float) -> None:
+        if isinstance(step, bool) or not isinstance(step, int | np.integer):
+            raise ValueError(f"step = {step!r}: must be an integer")
+        if not math.isfinite(time):
+            raise ValueError(f"time = {time!r}: must be finite")
+        if self._last_step is not None and step <= self._last_step:
+            raise ValueError(
+                f"step = {step}: must be greater than the previous step {self._last_step}"
+            )
+        if self._last_time is not None and time < self._last_time:
+            raise ValueError(
+                f"time = {time}: must not be less than the previous time {self._last_time}"
+            )
+
+    # ------------------------------------------------------------------ update
+
+    def update(
+        self,
+        step: int,
+        time: float,
+        positions: ArrayLike,
+        velocities: ArrayLike,
+        modes: ArrayLike,
+        interferer_positions: ArrayLike,
+        reacting: bool,
+    ) -> None:
+        """Record one control step; call once per step, in increasing ``step`` order.
+
+        Parameters
+        ----------
+        step : int
+            Control step index; strictly increasing between calls.
+        time : float
+            Simulation time, s; non-decreasing between calls.
+        positions : array_like, shape (N, 3)
+            True agent positions, m.
+        velocities : array_like, shape (N, 3)
+            True agent velocities, m/s.
+        modes : array_like of int, shape (N,)
+            Each agent's :class:`shoal.protocol.Mode` (0 Normal, 1 Active, 2 Passive).
+        interferer_positions : array_like, shape (M, 3)
+            True interferer positions, m; M may be 0 (any empty array is accepted).
+        reacting : bool
+            Whether some member's sensing reacts to an interferer at this step (with evasion: a
+            member perceives it inside d_E1; in the baselines: it is in a member's separation
+            force). Defines ``t_d``.
+
+        Raises
+        ------
+        ValueError
+            If a shape, a mode value or the step/time order is wrong, or a value is not finite.
+        """
+        time = float(time)
+        self._check_order(step, time)
+        pos = self._agent_array("positions", positions)
+        vel = self._agent_array("velocities", velocities)
+        mode_arr = np.asarray(modes)
+        if mode_arr.shape != (self.n_agents,):
+            raise ValueError(f"modes has shape {mode_arr.shape}: expected ({self.n_agents},)")
+        if mode_arr.size and not np.issubdtype(mode_arr.dtype, np.integer):
+            raise ValueError(f"modes has dtype {mode_arr.dtype}: expected integers (Mode)")
+        bad = (mode_arr < Mode.NORMAL) | (mode_arr > Mode.PASSIVE)
+        if np.any(bad):
+            raise ValueError(
+                f"modes contains {mode_arr[bad][0]}: allowed values are 0, 1, 2 (Mode)"
+            )
+        counts = np.bincount(mode_arr.astype(np.int64, copy=False), minlength=3)
+        intr = np.asarray(interferer_positions, dtype=np.float64)
+        if intr.size == 0:
+            intr = intr.reshape(0, 3)
+        if intr.ndim != 2 or intr.shape[1] != 3:
+            raise ValueError(f"interferer_positions has shape {intr.shape}: expected (M, 3)")
+        if not np.all(np.isfinite(intr)):
+            raise ValueError("interferer_positions contains non-finite values")
+
+        row = self._measure(pos, vel, intr)
+        row["time"] = time
+        row["step"] = int(step)
+        row["n_normal"] = int(counts[Mode.NORMAL])
+        row["n_active"] = int(counts[Mode.ACTIVE])
+        row["n_passive"] = int(counts[Mode.PASSIVE])
+        row["reacting"] = bool(reacting)
+        for name, buf in self._series.items():
+            buf.append(row[name])
+        self._last_step = int(step)
+        self._last_time = time
+
+    def _measure(
+        self, pos: NDArray[np.float64], vel: NDArray[np.float64], intr: NDArray[np.float64]
+    ) -> dict[str, Any]:
+        """Geometric quantities of one step (everything but modes, time and flags)."""
+        n = self.n_agents
+        cfg = self.config
+        row: dict[str, Any] = {}
+        tree = cKDTree(pos)
+
+        if n >= 2:
+            # k=2: the nearest hit is the agent itself (distance 0), the second its neighbour;
+            # with coincident agents both are at 0, which is the right answer.
+            nn, _ = tree.query(pos, k=2)
+            nn = nn[:, 1]
+            row["min_agent_distance"] = float(nn.min())
+            row["mean_nn_distance"] = float(nn.mean())
+            row["max_nn_distance"] = float(nn.max())
+        else:
+            row["min_agent_distance"] = row["mean_nn_distance"] = row["max_nn_distance"] = math.nan
+
+        if intr.shape[0] > 0:
+            d_int, _ = cKDTree(intr).query(pos, k=1)
+            row["min_interferer_distance"] = float(d_int.min())
+            row["mean_interferer_distance"] = float(d_int.mean())
+        else:
+            row["min_interferer_distance"] = row["mean_interferer_distance"] = math.nan
+
+        links = _pairs_closer_than(tree, cfg.group_radius)
+        if links.shape[0] == 0:
+            row["groups"] = n
+        else:
+            # Weak connectivity of the one-way graph i -> j equals undirected connectivity and
+            # skips building the symmetric matrix.
+            idx = links.astype(np.int32, copy=False)
+            graph = coo_matrix(
+                (np.ones(idx.shape[0], dtype=np.int8), (idx[:, 0], idx[:, 1])), shape=(n, n)
+            )
+            row["groups"] = int(
+                connected_components(graph, directed=True, connection="weak", return_labels=False)
+            )
+        del links
+
+        speed = np.linalg.norm(vel, axis=1)
+        moving = speed > _MIN_SPEED
+        if np.any(moving):
+            heading = vel[moving] / speed[moving, None]
+            row["order"] = float(np.linalg.norm(heading.mean(axis=0)))
+        else:
+            row["order"] = math.nan
+
+        touching = _pairs_closer_than(tree, 2.0 * cfg.body_radius).astype(np.int64)
+        keys = np.sort(touching[:, 0] * n + touching[:, 1])
+        onsets = np.setdiff1d(keys, self._prev_contacts, assume_unique=True).size
+        self._prev_contacts = keys
+        row["contacts"] = int(keys.size)
+        row["contact_onsets"] = int(onsets)
+        return row
+
+    # ------------------------------------------------------------------ results
+
+    @property
+    def n_steps(self) -> int:
+        """Number of updates so far."""
+        return self._series["time"].view().size
+
+    def timeseries(self) -> dict[str, NDArray[Any]]:
+        """Per-step series, one value per update (names, units: module docstring).
+
+        Returns
+        -------
+        dict of str to ndarray
+            Copies, keyed as :data:`SERIES`, each of length :attr:`n_steps`.
+        """
+        return {name: buf.view().copy() for name, buf in self._series.items()}
+
+    def summary(self) -> dict[str, float | int | None]:
+        """Run summary (definitions: module docstring); plain Python values, JSON-safe.
+
+        Returns
+        -------
+        dict of str to float, int or None
+            None where a quantity is undefined (an event that never happened, N < 2, M = 0,
+            no updates). Contains no NaN or infinity.
+        """
+        s = {name: buf.view() for name, buf in self._series.items()}
+        n = self.n_agents
+        time = s["time"]
+        step = s["step"]
+
+        def time_at(i: int | None) -> float | None:
+            return None if i is None else float(time[i])
+
+        def diff(a: float | None, b: float | None) -> float | None:
+            return None if a is None or b is None else a - b
+
+        def reduce(name: str, fn: Any) -> float | None:
+            values = s[name]
+            values = values[~np.isnan(values)]
+            return None if values.size == 0 else float(fn(values))
+
+        t_s = time_at(_first(s["min_interferer_distance"] < self.config.d_e1))
+        t_d = time_at(_first(s["reacting"]))
+        all_alarmed = s["n_normal"] == 0
+        t_e = time_at(_first(all_alarmed))
+
+        alarm_start = _first(s["n_active"] > 0)
+        alarm_full = clear_start = clear_end = None
+        if alarm_start is not None:
+            alarm_full = _first(all_alarmed, alarm_start)
+            clear_start = _first(s["n_active"] == 0, alarm_start + 1)
+            if clear_start is not None:
+                clear_end = _first(s["n_normal"] == n, clear_start)
+
+        def steps_between(a: int | None, b: int | None) -> int | None:
+            return None if a is None or b is None else int(step[b] - step[a])
+
+        def seconds_between(a: int | None, b: int | None) -> float | None:
+            return None if a is None or b is None else float(time[b] - time[a])
+
+        groups = s["groups"]
+        return {
+            "t_s": t_s,
+            "t_d": t_d,
+            "t_e": t_e,
+            "t_ed": diff(t_e, t_d),
+            "t_ds": diff(t_d, t_s),
+            "min_agent_distance": reduce("min_agent_distance", np.min),
+            "mean_nn_distance": reduce("mean_nn_distance", np.mean),
+            "collisions": int(s["contact_onsets"].sum()),
+            "max_groups": int(groups.max()) if groups.size else None,
+            "final_groups": int(groups[-1]) if groups.size else None,
+            "min_interferer_distance": reduce("min_interferer_distance", np.min),
+            "mean_interferer_distance": reduce("mean_interferer_distance", np.mean),
+            "mean_order": reduce("order", np.mean),
+            "alarm_start_step": None if alarm_start is None else int(step[alarm_start]),
+            "alarm_steps": steps_between(alarm_start, alarm_full),
+            "alarm_seconds": seconds_between(alarm_start, alarm_full),
+            "clear_start_step": None if clear_start is None else int(step[clear_start]),
+            "clear_steps": steps_between(clear_start, clear_end),
+            "clear_seconds": seconds_between(clear_start, clear_end),
+            "n_agents": n,
+            "n_steps": int(time.size),
+            "duration": float(time.size * self.config.control_period),
+        }

@@ -1,0 +1,27 @@
+name: evasion
+description: >
+  The paper's Gazebo experiment with fast collective evasion (section 5.4): three UAVs flock
+  at one altitude; one interferer flies at 90 % of their top speed straight through their
+  position, then stops. Every UAV runs the Normal/Active/Passive modes and the alarm protocol.
+seed: 0
+duration: 60.0
+dimensions: 2
+swarm:
+  positions:
+    - [0.0, 0.0, 3.0]
+    - [3.0, 0.0, 3.0]
+    - [1.5, 2.6, 3.0]
+  vehicle:
+    model: tracker
+    max_speed: 2.0
+    max_acceleration: 2.0
+controller:
+  evasion: true
+sensing:
+  interferers:
+    range: 12.0
+interferers:
+  - strategy: waypoints
+    start: [-40.0, 1.0, 3.0]
+    waypoints: [[12.0, 1.0, 3.0]]
+    speed: 1.8

@@ -1,0 +1,22 @@
+name: open-flock
+description: >
+  A flock of N agents (set it with --set swarm.n=...) in open space, chased by one interferer
+  that pursues the nearest agent at 90 % of the swarm's top speed. Evasion on.
+seed: 0
+duration: 60.0
+dimensions: 2
+swarm:
+  n: 100
+  generator:
+    kind: disc
+    min_spacing: 2.5
+    center: [0.0, 0.0, 3.0]
+  vehicle:
+    model: tracker
+    max_speed: 2.0
+    max_acceleration: 2.0
+interferers:
+  - strategy: pursue_nearest
+    frame: swarm
+    start: [-60.0, 0.0, 0.0]
+    speed_ratio: 0.9

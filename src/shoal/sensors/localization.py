@@ -1,0 +1,235 @@
+"""Relative localisation of neighbours and detection of interferers, for all agents at once.
+
+This is the boundary between the world and the onboard controllers: :meth:`Sensing.observe`
+reads the true state (positions, velocities) and returns :class:`Observations`, the only thing
+the controllers see. Each observation is a pair (observer ``j``, target ``i``) with the
+measured relative position ``p_ji = p_i - p_j`` (m).
+
+Error model (per observation, independent, from the seeded generator):
+
+* range: the sensor sees targets with ``||p_ji|| <= range`` (neighbours: ``r_B`` by default,
+  8 m; interferers: 12 m, the paper's detection distance);
+* ``dropout``: each observation is missing with this probability (UVDAR markers drop out);
+* noise (:class:`NoiseConfig`): isotropic Gaussian ``sigma`` (m), plus a range error of
+  standard deviation ``range_fraction * ||p_ji||`` along the line of sight and a lateral error
+  of ``lateral_fraction * ||p_ji||`` across it (UVDAR: about 0.1 and 0.012). In 2-D
+  scenarios the error stays in the horizontal plane;
+* ``latency`` (s, rounded to whole control steps): the controller at step k receives what was
+  measured at step k - L (nothing during the first L steps).
+
+Neighbour velocities are *not* sensed: the controllers estimate them from the sequence of
+relative positions (:mod:`shoal.estimation`). ``velocity: ground_truth`` is an explicit,
+documented escape hatch for experiments that want to rule the estimator out; it hands the true
+absolute neighbour velocities to the controller.
+
+Richer, UVDAR-specific models (bearing-only band, marker counts) plug in here by subclassing
+:class:`Sensing` or adding fields to :class:`NoiseConfig`.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
+
+from shoal.controller import Perception
+from shoal.neighbors import KDTreeSearch, NeighborSearch, cross_pairs
+
+__all__ = [
+    "DetectionConfig",
+    "LocalizationConfig",
+    "NoiseConfig",
+    "Observations",
+    "Sensing",
+    "SensingConfig",
+]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class NoiseConfig(_Model):
+    """Measurement error of one relative position."""
+
+    sigma: float = Field(0.0, ge=0, description="isotropic Gaussian std [m]")
+    range_fraction: float = Field(
+        0.0, ge=0, description="range error std as a fraction of the distance [-]"
+    )
+    lateral_fraction: float = Field(
+        0.0, ge=0, description="lateral error std as a fraction of the distance [-]"
+    )
+
+    @property
+    def enabled(self) -> bool:
+        return self.sigma > 0 or self.range_fraction > 0 or self.lateral_fraction > 0
+
+
+class LocalizationConfig(_Model):
+    """Relative localisation of neighbours (UVDAR-like)."""
+
+    range: float | None = Field(
+        None, gt=0, description="localisation range [m]; None: the neighbour radius r_B"
+    )
+    noise: NoiseConfig = NoiseConfig()
+    dropout: float = Field(0.0, ge=0, lt=1, description="probability an observation is missing")
+    latency: float = Field(0.0, ge=0, description="measurement age when delivered [s]")
+    velocity: str = Field(
+        "estimated",
+        pattern="^(estimated|ground_truth)$",
+        description="'estimated' (onboard filter) or 'ground_truth' (explicit option)",
+    )
+
+
+class DetectionConfig(_Model):
+    """Detection of interferers."""
+
+    range: float = Field(12.0, gt=0, description="detection range [m] (paper: 12 m)")
+    noise: NoiseConfig = NoiseConfig()
+    dropout: float = Field(0.0, ge=0, lt=1, description="probability a detection is missing")
+    latency: float = Field(0.0, ge=0, description="measurement age when delivered [s]")
+
+
+class SensingConfig(_Model):
+    neighbors: LocalizationConfig = LocalizationConfig()
+    interferers: DetectionConfig = DetectionConfig()
+
+
+def _empty_i() -> NDArray[np.intp]:
+    return np.zeros(0, dtype=np.intp)
+
+
+@dataclass(frozen=True)
+class Observations:
+    """What every agent senses at one control step, as flat arrays sorted by observer."""
+
+    time: float
+    n_agents: int
+    neighbor_owner: NDArray[np.intp]
+    neighbor_id: NDArray[np.intp]
+    neighbor_rel: NDArray[np.float64]
+    interferer_owner: NDArray[np.intp]
+    interferer_id: NDArray[np.intp]
+    interferer_rel: NDArray[np.float64]
+    neighbor_vel: NDArray[np.float64] | None = None
+
+    @classmethod
+    def empty(cls, time: float, n_agents: int) -> Observations:
+        z = np.zeros((0, 3))
+        return cls(time, n_agents, _empty_i(), _empty_i(), z, _empty_i(), _empty_i(), z)
+
+    def with_time(self, time: float) -> Observations:
+        return Observations(
+            time, self.n_agents, self.neighbor_owner, self.neighbor_id, self.neighbor_rel,
+            self.interferer_owner, self.interferer_id, self.interferer_rel, self.neighbor_vel,
+        )
+
+    def perceptions(self) -> list[Perception]:
+        """Split into one :class:`~shoal.controller.Perception` per agent."""
+        nb = np.searchsorted(self.neighbor_owner, np.arange(self.n_agents + 1))
+        it = np.searchsorted(self.interferer_owner, np.arange(self.n_agents + 1))
+        out = []
+        for j in range(self.n_agents):
+            a, b = nb[j], nb[j + 1]
+            c, d = it[j], it[j + 1]
+            out.append(
+                Perception(
+                    time=self.time,
+                    neighbor_ids=self.neighbor_id[a:b],
+                    neighbor_positions=self.neighbor_rel[a:b],
+                    interferer_positions=self.interferer_rel[c:d],
+                    neighbor_velocities=None
+                    if self.neighbor_vel is None
+                    else self.neighbor_vel[a:b],
+                )
+            )
+        return out
+
+
+def _add_noise(
+    rel: NDArray[np.float64], noise: NoiseConfig, rng: np.random.Generator, planar: bool
+) -> NDArray[np.float64]:
+    if not noise.enabled or len(rel) == 0:
+        return rel
+    dist = np.linalg.norm(rel, axis=1, keepdims=True)
+    los = np.divide(rel, dist, out=np.zeros_like(rel), where=dist > 0)
+    err = noise.sigma * rng.standard_normal(rel.shape)
+    err += los * (noise.range_fraction * dist * rng.standard_normal((len(rel), 1)))
+    lateral = rng.standard_normal(rel.shape)
+    if planar:
+        lateral[:, 2] = 0.0
+    lateral -= los * np.einsum("ij,ij->i", lateral, los)[:, None]
+    err += lateral * (noise.lateral_fraction * dist)
+    if planar:
+        err[:, 2] = 0.0
+    return rel + err
+
+
+class Sensing:
+    """The sensors of all agents; call :meth:`observe` once per control step."""
+
+    def __init__(
+        self,
+        config: SensingConfig,
+        neighbor_radius: float,
+        control_period: float,
+        rng: np.random.Generator,
+        planar: bool = True,
+        search: NeighborSearch | None = None,
+    ) -> None:
+        self.config = config
+        self.neighbor_range = config.neighbors.range or neighbor_radius
+        self.rng = rng
+        self.planar = planar
+        self.search = search or KDTreeSearch()
+        self._nb_delay = round(config.neighbors.latency / control_period)
+        self._it_delay = round(config.interferers.latency / control_period)
+        self._nb_queue: deque[tuple] = deque()
+        self._it_queue: deque[tuple] = deque()
+
+    def observe(
+        self,
+        time: float,
+        positions: NDArray[np.float64],
+        velocities: NDArray[np.float64],
+        interferer_positions: NDArray[np.float64],
+    ) -> Observations:
+        """Measure now; return what the controllers receive now (after latency)."""
+        cfg = self.config
+        n = len(positions)
+        # neighbours
+        i, j = self.search.pairs(positions, self.neighbor_range)
+        keep = self._survivors(len(i), cfg.neighbors.dropout)
+        i, j = i[keep], j[keep]
+        rel = _add_noise(positions[j] - positions[i], cfg.neighbors.noise, self.rng, self.planar)
+        vel = velocities[j] if cfg.neighbors.velocity == "ground_truth" else None
+        self._nb_queue.append((i, j, rel, vel))
+        # interferers
+        a, r = cross_pairs(positions, interferer_positions, cfg.interferers.range)
+        keep = self._survivors(len(a), cfg.interferers.dropout)
+        a, r = a[keep], r[keep]
+        irel = _add_noise(
+            interferer_positions[r] - positions[a], cfg.interferers.noise, self.rng, self.planar
+        )
+        self._it_queue.append((a, r, irel))
+
+        empty = Observations.empty(time, n)
+        nb = (
+            self._nb_queue.popleft()
+            if len(self._nb_queue) > self._nb_delay
+            else (empty.neighbor_owner, empty.neighbor_id, empty.neighbor_rel, None)
+        )
+        it = (
+            self._it_queue.popleft()
+            if len(self._it_queue) > self._it_delay
+            else (empty.interferer_owner, empty.interferer_id, empty.interferer_rel)
+        )
+        return Observations(time, n, nb[0], nb[1], nb[2], it[0], it[1], it[2], nb[3])
+
+    def _survivors(self, count: int, dropout: float) -> NDArray[np.bool_]:
+        if dropout <= 0 or count == 0:
+            return np.ones(count, dtype=bool)
+        return self.rng.random(count) >= dropout

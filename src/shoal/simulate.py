@@ -1,0 +1,454 @@
+"""The simulation loop: a validated scenario in, a run folder (or in-memory result) out.
+
+Each control step (period ``timing.control_dt``) runs, in this one direction::
+
+    sense        Sensing.observe(true state)        -> Observations (per-agent perceptions)
+    communicate  Radio.deliver(step)                -> each agent's inbox
+    decide       SwarmController.step(odometry, perception, inbox) for every agent
+                                                     -> desired positions, modes, messages
+                 Radio.send(step, messages)
+    act          Vehicle.set_reference + physics substeps (``timing.physics_dt``), interferers
+    record       state at the step's start (with the modes decided in it), events, metrics
+
+The controllers only ever receive their odometry, their perception and their inbox: the world's
+ground truth stays on this side of the boundary. The physics substeps are array operations over
+all agents; the decide phase calls one onboard controller per agent (the reference path; a
+batch engine can replace that loop without touching the rest).
+
+Randomness: one :class:`numpy.random.SeedSequence` from ``scenario.seed`` is split into
+independent streams for the initial positions, the sensors and the radio, so the same scenario
+and seed give the same run bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time as _time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal import __version__, forces
+from shoal.controller import Odometry, SwarmController
+from shoal.interferers import Interferers
+from shoal.metrics import MetricsAccumulator, MetricsConfig
+from shoal.neighbors import KDTreeSearch
+from shoal.protocol import Mode
+from shoal.radio import Radio
+from shoal.recording import AGENT_SCHEMA, EVENT_SCHEMA, INTERFERER_SCHEMA, TableWriter
+from shoal.scenario import GeneratorConfig, Scenario, SwarmConfig
+from shoal.sensors import Observations, Sensing
+from shoal.vehicles import VehicleState, make_vehicle
+
+__all__ = ["RunResult", "Simulation", "initial_positions", "run"]
+
+Array = NDArray[np.float64]
+
+
+def _dart_throw(
+    n: int, radius: float, spacing: float, dims: int, rng: np.random.Generator
+) -> Array:
+    """Uniform points in a disc/ball with pairwise distance >= spacing (batched dart throwing)."""
+    from scipy.spatial import cKDTree
+
+    pts = np.zeros((0, 3))
+    for _ in range(200):
+        need = n - len(pts)
+        if need <= 0:
+            break
+        m = max(4 * need, 64)
+        cand = rng.uniform(-radius, radius, size=(m, 3))
+        if dims == 2:
+            cand[:, 2] = 0.0
+        cand = cand[np.linalg.norm(cand, axis=1) <= radius]
+        if len(pts):
+            d, _ = cKDTree(pts).query(cand, k=1)
+            cand = cand[d >= spacing]
+        accepted: list[Array] = []
+        if len(cand):
+            tree = cKDTree(cand)
+            taken = np.zeros(len(cand), dtype=bool)
+            blocked = np.zeros(len(cand), dtype=bool)
+            for k in range(len(cand)):
+                if blocked[k]:
+                    continue
+                taken[k] = True
+                for q in tree.query_ball_point(cand[k], spacing - 1e-12):
+                    blocked[q] = True
+                if taken.sum() >= need:
+                    break
+            accepted = [cand[taken]]
+        if accepted:
+            pts = np.vstack([pts, *accepted])
+    if len(pts) < n:
+        raise ValueError(
+            f"swarm.generator: cannot place n = {n} agents with min_spacing = {spacing} m in "
+            f"radius = {radius} m; increase the radius or decrease the spacing"
+        )
+    return pts[:n]
+
+
+def _lattice(n: int, spacing: float, dims: int) -> Array:
+    side = math.ceil(n ** (1 / dims)) + 2
+    axes = [np.arange(side) - (side - 1) / 2] * dims
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dims) * spacing
+    order = np.lexsort((*grid.T[::-1], np.linalg.norm(grid, axis=1)))
+    pts = np.zeros((n, 3))
+    pts[:, :dims] = grid[order[:n]]
+    return pts
+
+
+def initial_positions(swarm: SwarmConfig, dims: int, rng: np.random.Generator) -> Array:
+    """Initial positions (N, 3) in m from the scenario's explicit list or generator."""
+    if swarm.positions is not None:
+        return np.asarray(swarm.positions, dtype=float).reshape(-1, 3)
+    gen: GeneratorConfig = swarm.generator  # type: ignore[assignment]
+    n = swarm.count
+    if gen.kind == "lattice":
+        pts = _lattice(n, gen.spacing, dims)
+    else:
+        gdims = 2 if gen.kind == "disc" else 3
+        if gdims != dims and gen.kind == "ball" and dims == 2:
+            raise ValueError("swarm.generator.kind = 'ball' needs dimensions: 3 (use 'disc')")
+        # default radius: twice the area/volume a min-spacing packing needs
+        radius = gen.radius or gen.min_spacing * (2.0 * n) ** (1 / gdims)
+        pts = _dart_throw(n, radius, gen.min_spacing, gdims, rng)
+    return pts + np.asarray(gen.center, dtype=float)
+
+
+@dataclass
+class RunResult:
+    """What a run produced (also written to the run folder when one is given)."""
+
+    scenario: Scenario
+    metrics: dict[str, Any]
+    timeseries: dict[str, np.ndarray]
+    out_dir: Path | None
+    status: str = "complete"
+    final_positions: Array = field(default_factory=lambda: np.zeros((0, 3)))
+    final_modes: NDArray[np.int8] = field(default_factory=lambda: np.zeros(0, np.int8))
+    wall_time: float = 0.0
+
+
+class Simulation:
+    """One scenario, stepped one control step at a time."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = sc = scenario
+        self.dt = sc.timing.control_dt
+        self.substeps = sc.timing.substeps
+        self.planar = sc.dimensions == 2
+        init_ss, sense_ss, radio_ss = np.random.SeedSequence(sc.seed).spawn(3)
+        positions = initial_positions(sc.swarm, sc.dimensions, np.random.default_rng(init_ss))
+        self.n = len(positions)
+        velocities = (
+            np.asarray(sc.swarm.velocities, dtype=float).reshape(-1, 3)
+            if sc.swarm.velocities is not None
+            else np.zeros_like(positions)
+        )
+        if self.planar:
+            velocities[:, 2] = 0.0
+        self.altitude = positions[:, 2].copy()
+        self.state = VehicleState(positions, velocities, np.zeros_like(positions))
+        self.vehicle = make_vehicle(sc.swarm.vehicle, self.n)
+        self.search = KDTreeSearch()
+        self._sense_rng = np.random.default_rng(sense_ss)
+        self._radio_rng = np.random.default_rng(radio_ss)
+        self.step_index = 0
+        self.time = 0.0
+        self.modes = np.zeros(self.n, dtype=np.int8)
+        self._reset_onboard()
+        if sc.swarm.settle > 0:
+            self._settle(sc.swarm.settle)
+        self.interferers = Interferers(
+            list(sc.interferers),
+            sc.swarm.vehicle.max_speed,
+            sc.swarm.vehicle.max_acceleration,
+            self.state.position.mean(axis=0),
+        )
+
+    # -- set-up -----------------------------------------------------------------------------
+    def _reset_onboard(self) -> None:
+        sc = self.scenario
+        self.controllers = [
+            SwarmController(k, sc.params, sc.controller) for k in range(self.n)
+        ]
+        self.sensing = Sensing(
+            sc.sensing, sc.params.neighbor_radius, self.dt, self._sense_rng,
+            planar=self.planar, search=self.search,
+        )
+        self.radio = Radio(
+            sc.radio, self.n, sc.params.neighbor_radius, self.dt, self._radio_rng, self.search
+        )
+
+    def _settle(self, duration: float) -> None:
+        """Flock without interferers for ``duration`` s, then restart the clock and onboard state."""
+        steps = round(duration / self.dt)
+        none = np.zeros((0, 3))
+        for _ in range(steps):
+            obs = self.sensing.observe(self.time, self.state.position, self.state.velocity, none)
+            refs, _, messages, _ = self._decide(obs, self.radio.deliver(self.step_index))
+            self.radio.send(self.step_index, self.state.position, messages)
+            self._act(refs, frozen=False)
+            self.step_index += 1
+            self.time = self.step_index * self.dt
+        self.step_index, self.time = 0, 0.0
+        if self.scenario.swarm.frozen:
+            self.state = VehicleState(
+                self.state.position, np.zeros((self.n, 3)), np.zeros((self.n, 3))
+            )
+        self._reset_onboard()
+
+    # -- one control step ---------------------------------------------------------------------
+    def _decide(self, obs: Observations, inbox: dict) -> tuple[Array, NDArray[np.int8], list, list]:
+        refs = np.empty((self.n, 3))
+        modes = np.empty(self.n, dtype=np.int8)
+        outgoing = []
+        events = []
+        pos, vel = self.state.position, self.state.velocity
+        for j, (ctrl, perception) in enumerate(
+            zip(self.controllers, obs.perceptions(), strict=True)
+        ):
+            out = ctrl.step(Odometry(pos[j], vel[j]), perception, inbox.get(j, []))
+            refs[j] = out.desired_position
+            modes[j] = out.mode
+            outgoing.extend(out.messages)
+            events.extend((j, e) for e in out.events)
+        return refs, modes, outgoing, events
+
+    def _act(self, refs: Array, frozen: bool) -> None:
+        if frozen:
+            return
+        if self.planar:
+            refs = refs.copy()
+            refs[:, 2] = self.altitude
+        self.vehicle.set_reference(self.state, refs, self.dt)
+        for _ in range(self.substeps):
+            self.state = self.vehicle.step(self.state, self.scenario.timing.physics_dt)
+            if self.planar:
+                self.state.position[:, 2] = self.altitude
+                self.state.velocity[:, 2] = 0.0
+                self.state.acceleration[:, 2] = 0.0
+
+    def _reacting(self, obs: Observations) -> bool:
+        """Does some member's sensing react to an interferer now (for t_d, NOTES.md)?"""
+        if len(obs.interferer_rel) == 0:
+            return False
+        p = self.scenario.params
+        dist = np.linalg.norm(obs.interferer_rel, axis=1)
+        ctrl = self.scenario.controller
+        if ctrl.evasion:
+            return bool(np.any(dist < p.escape.d_e1))
+        if ctrl.interferer_as_obstacle:
+            sep = ctrl.obstacle_separation or p.separation
+            return bool(np.any(forces.separation_magnitude(dist, p, sep) > 0))
+        return False
+
+    def step(self) -> dict[str, Any]:
+        """Advance one control step; return what the recorder needs about it."""
+        sc = self.scenario
+        t, k = self.time, self.step_index
+        ipos = self.interferers.state.position
+        obs = self.sensing.observe(t, self.state.position, self.state.velocity, ipos)
+        inbox = self.radio.deliver(k)
+        refs, modes, outgoing, proto_events = self._decide(obs, inbox)
+        self.radio.send(k, self.state.position, outgoing)
+        record = {
+            "time": t,
+            "step": k,
+            "positions": self.state.position.copy(),
+            "velocities": self.state.velocity.copy(),
+            "modes": modes,
+            "old_modes": self.modes,
+            "interferer_positions": ipos.copy(),
+            "interferer_velocities": self.interferers.state.velocity.copy(),
+            "reacting": self._reacting(obs),
+            "inbox": inbox,
+            "outgoing": outgoing,
+            "observations": obs,
+        }
+        self.modes = modes
+        self._act(refs, frozen=sc.swarm.frozen)
+        self.interferers.command(t, self.state.position)
+        for _ in range(self.substeps):
+            self.interferers.step(sc.timing.physics_dt)
+        self.step_index += 1
+        self.time = self.step_index * self.dt
+        return record
+
+
+# -- running and recording ----------------------------------------------------------------------
+class _Recorder:
+    def __init__(self, sim: Simulation, out_dir: Path | None) -> None:
+        sc = sim.scenario
+        self.sim = sim
+        self.out_dir = out_dir
+        self.every = sc.record.every
+        self.metrics = MetricsAccumulator(
+            MetricsConfig(
+                d_e1=sc.params.escape.d_e1,
+                body_radius=sc.swarm.body_radius,
+                group_radius=sc.params.neighbor_radius,
+                control_period=sim.dt,
+            ),
+            sim.n,
+        )
+        self.writers: dict[str, TableWriter] = {}
+        if out_dir is not None:
+            rows = sc.record.batch_rows
+            self.writers["agents"] = TableWriter(out_dir / "agents.parquet", AGENT_SCHEMA, rows)
+            self.writers["interferers"] = TableWriter(
+                out_dir / "interferers.parquet", INTERFERER_SCHEMA, rows
+            )
+            if sc.record.events:
+                self.writers["events"] = TableWriter(
+                    out_dir / "events.parquet", EVENT_SCHEMA, rows
+                )
+        self.detected = np.zeros((sim.n, len(sc.interferers)), dtype=bool)
+
+    def add(self, rec: dict[str, Any]) -> None:
+        t, k = rec["time"], rec["step"]
+        self.metrics.update(
+            k, t, rec["positions"], rec["velocities"], rec["modes"],
+            rec["interferer_positions"], rec["reacting"],
+        )
+        if not self.writers:
+            return
+        if k % self.every == 0:
+            self._states("agents", "agent", t, k, rec["positions"], rec["velocities"],
+                         mode=rec["modes"])
+            self._states("interferers", "interferer", t, k, rec["interferer_positions"],
+                         rec["interferer_velocities"])
+        if "events" in self.writers:
+            self._events(rec)
+
+    def _states(self, table: str, id_col: str, t: float, k: int, pos, vel, **extra) -> None:
+        n = len(pos)
+        self.writers[table].append(
+            time=np.full(n, t), step=np.full(n, k), **{id_col: np.arange(n)},
+            x=pos[:, 0], y=pos[:, 1], z=pos[:, 2], vx=vel[:, 0], vy=vel[:, 1], vz=vel[:, 2],
+            **extra,
+        )
+
+    def _events(self, rec: dict[str, Any]) -> None:
+        t, k = rec["time"], rec["step"]
+        rows: list[tuple[str, int, int, int, float, bool]] = []
+        changed = np.nonzero(rec["modes"] != rec["old_modes"])[0]
+        rows.extend(
+            ("mode", int(a), int(rec["modes"][a]), int(rec["old_modes"][a]), math.nan, False)
+            for a in changed
+        )
+        obs: Observations = rec["observations"]
+        d_e1 = self.sim.scenario.params.escape.d_e1
+        now = np.zeros_like(self.detected)
+        if len(obs.interferer_rel):
+            close = np.linalg.norm(obs.interferer_rel, axis=1) < d_e1
+            now[obs.interferer_owner[close], obs.interferer_id[close]] = True
+        for a, r in zip(*np.nonzero(now & ~self.detected), strict=True):
+            rows.append(("detect", int(a), int(r), -1, math.nan, True))
+        for a, r in zip(*np.nonzero(~now & self.detected), strict=True):
+            rows.append(("lose", int(a), int(r), -1, math.nan, False))
+        self.detected = now
+        rows.extend(
+            ("send", m.sender, -1, m.origin, m.timestamp, m.present) for m in rec["outgoing"]
+        )
+        for receiver, msgs in rec["inbox"].items():
+            rows.extend(
+                ("deliver", receiver, m.sender, m.origin, m.timestamp, m.present) for m in msgs
+            )
+        if not rows:
+            return
+        kind, agent, other, origin, ts, present = zip(*rows, strict=True)
+        n = len(rows)
+        self.writers["events"].append(
+            time=np.full(n, t), step=np.full(n, k), kind=np.array(kind, dtype=object),
+            agent=np.array(agent), other=np.array(other), origin=np.array(origin),
+            timestamp=np.array(ts, dtype=float), present=np.array(present, dtype=bool),
+        )
+
+    def close(self) -> None:
+        for w in self.writers.values():
+            w.close()
+
+
+def run(
+    scenario: Scenario,
+    out_dir: str | Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunResult:
+    """Run ``scenario`` for its duration; write the run folder if ``out_dir`` is given.
+
+    If interrupted (Ctrl-C), everything recorded so far is flushed and ``metrics.json`` says
+    ``"status": "interrupted"``; the exception is then re-raised.
+    """
+    start = _time.perf_counter()
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "scenario.yaml").write_text(
+            f"# resolved by shoal {__version__}\n" + scenario.to_yaml()
+        )
+    sim = Simulation(scenario)
+    recorder = _Recorder(sim, out)
+    steps = round(scenario.duration / sim.dt)
+    status = "complete"
+    try:
+        for k in range(steps):
+            recorder.add(sim.step())
+            if progress is not None:
+                progress(k + 1, steps)
+    except KeyboardInterrupt:
+        status = "interrupted"
+        raise
+    finally:
+        recorder.close()
+        summary = recorder.metrics.summary()
+        series = recorder.metrics.timeseries()
+        meta = {
+            "status": status,
+            "shoal_version": __version__,
+            "scenario": scenario.name,
+            "seed": scenario.seed,
+            "steps_run": sim.step_index,
+            "wall_time_s": _time.perf_counter() - start,
+            "messages_sent": sim.radio.sent,
+            "messages_delivered": sim.radio.delivered,
+            "messages_dropped": sim.radio.dropped,
+        }
+        if out is not None:
+            _write_outputs(out, summary, series, meta)
+    return RunResult(
+        scenario=scenario,
+        metrics={**summary, **meta},
+        timeseries=series,
+        out_dir=out,
+        status=status,
+        final_positions=sim.state.position.copy(),
+        final_modes=sim.modes.copy(),
+        wall_time=meta["wall_time_s"],
+    )
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, float | np.floating):
+        v = float(value)
+        return None if math.isnan(v) or math.isinf(v) else v
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def _write_outputs(out: Path, summary: dict, series: dict, meta: dict) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    if series and len(next(iter(series.values()))):
+        pq.write_table(pa.table({k: np.asarray(v) for k, v in series.items()}),
+                       out / "timeseries.parquet")
+    doc = {**meta, "metrics": {k: _json_safe(v) for k, v in summary.items()}}
+    (out / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")

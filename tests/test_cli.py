@@ -1,0 +1,65 @@
+import json
+
+from typer.testing import CliRunner
+
+from shoal.cli import app
+
+runner = CliRunner()
+
+
+def test_run_default_scenario_writes_folder(tmp_path):
+    out = tmp_path / "run"
+    res = runner.invoke(app, ["run", "--duration", "2", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "evasion" in res.output and "run folder" in res.output
+    assert json.loads((out / "metrics.json").read_text())["metrics"]["n_steps"] == 20
+
+
+def test_run_with_set_and_seed(tmp_path):
+    out = tmp_path / "r"
+    res = runner.invoke(
+        app, ["run", "open-flock", "--set", "swarm.n=15", "--set", "escape.k=12", "--seed", "4",
+              "--duration", "1", "--out", str(out)],
+    )
+    assert res.exit_code == 0, res.output
+    text = (out / "scenario.yaml").read_text()
+    assert "seed: 4" in text and "n: 15" in text
+
+
+def test_bad_field_exits_2_without_traceback():
+    res = runner.invoke(app, ["run", "--set", "escape.d_e1=50"])
+    assert res.exit_code == 2
+    assert "Traceback" not in res.output
+    assert "d_e1 = 50.0 must be smaller than d_e2" in res.output
+
+
+def test_bad_flag_values_exit_2():
+    assert runner.invoke(app, ["run", "--duration", "-1"]).exit_code == 2
+    assert runner.invoke(app, ["run", "--seed", "-3"]).exit_code == 2
+    assert runner.invoke(app, ["run", "--set", "novalue"]).exit_code == 2
+    assert runner.invoke(app, ["run", "--bogus"]).exit_code == 2
+    res = runner.invoke(app, ["run", "no-such-scenario"])
+    assert res.exit_code == 2 and "no such built-in scenario" in res.output
+
+
+def test_scenarios_lists_builtins():
+    res = runner.invoke(app, ["scenarios"])
+    assert res.exit_code == 0
+    for name in ("evasion", "no-evasion", "enlarged-detection", "shock50", "open-flock"):
+        assert name in res.output
+
+
+def test_validate(tmp_path):
+    good = tmp_path / "good.yaml"
+    good.write_text("swarm:\n  positions: [[0, 0, 0], [3, 0, 0]]\n")
+    res = runner.invoke(app, ["validate", str(good)])
+    assert res.exit_code == 0 and "valid" in res.output
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("swarm:\n  positions: [[0, 0, 0]]\nparams:\n  min_gap: -1\n")
+    res = runner.invoke(app, ["validate", str(bad)])
+    assert res.exit_code == 2
+    assert "params.min_gap = -1" in res.output and "greater than 0" in res.output
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("swarm: [\n")
+    res = runner.invoke(app, ["validate", str(broken)])
+    assert res.exit_code == 2 and "cannot read" in res.output

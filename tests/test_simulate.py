@@ -1,0 +1,150 @@
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from shoal.protocol import Mode
+from shoal.recording import AGENT_SCHEMA, EVENT_SCHEMA
+from shoal.scenario import Scenario, load_scenario
+from shoal.simulate import Simulation, initial_positions, run
+
+
+def _chain_scenario(n=6, spacing=4.0, **extra):
+    data = {
+        "name": "chain",
+        "duration": 3.0,
+        "dimensions": 2,
+        "swarm": {
+            "positions": [[k * spacing, 0.0, 2.0] for k in range(n)],
+            "frozen": True,
+        },
+        "radio": {"range": spacing + 0.5, "latency": 0.1},
+        "sensing": {"interferers": {"range": 7.0}},
+        "interferers": [
+            {"strategy": "waypoints", "start": [-5.0, 0.0, 2.0], "waypoints": [[-5.0, 0.0, 2.0]],
+             "speed": 1.0}
+        ],
+    }
+    data.update(extra)
+    return Scenario.from_dict(data)
+
+
+def test_same_seed_same_run_bit_for_bit(tmp_path):
+    over = [
+        "duration=4", "sensing.neighbors.noise.sigma=0.1", "sensing.neighbors.dropout=0.1",
+        "radio.drop_probability=0.2",
+    ]
+    sc = load_scenario("evasion", over)
+    a = run(sc, tmp_path / "a")
+    b = run(sc, tmp_path / "b")
+    for name in ("agents", "interferers", "events"):
+        assert pq.read_table(tmp_path / "a" / f"{name}.parquet").equals(
+            pq.read_table(tmp_path / "b" / f"{name}.parquet")
+        )
+    assert np.array_equal(a.final_positions, b.final_positions)
+    c = run(load_scenario("evasion", [*over, "seed=1"]))
+    assert not np.array_equal(a.final_positions, c.final_positions)
+
+
+def test_alarm_reaches_agent_k_after_k_deliveries_on_a_frozen_chain(tmp_path):
+    sc = _chain_scenario()
+    res = run(sc, tmp_path)
+    ev = pq.read_table(tmp_path / "events.parquet").to_pydict()
+    first = {}
+    for kind, agent, new, step in zip(ev["kind"], ev["agent"], ev["other"], ev["step"],
+                                      strict=True):
+        if kind == "mode" and new != Mode.NORMAL and agent not in first:
+            first[agent] = step
+    # agent 0 is 5 m from the interferer: Active at step 0; agent k follows k steps later
+    assert first[0] == 0
+    for k in range(1, 6):
+        assert first[k] == k
+    assert res.metrics["alarm_steps"] == 5
+
+
+def test_frozen_agents_hold_still_and_planar_keeps_altitude(tmp_path):
+    res = run(_chain_scenario(), tmp_path)
+    t = pq.read_table(tmp_path / "agents.parquet").to_pydict()
+    assert set(np.round(t["x"], 12)) == {0.0, 4.0, 8.0, 12.0, 16.0, 20.0}
+    assert set(t["vx"]) == {0.0}
+    sc = load_scenario("evasion", ["duration=25"])
+    res = run(sc)
+    assert np.allclose(res.final_positions[:, 2], 3.0)
+
+
+def test_run_folder_contents_and_schema(tmp_path):
+    sc = load_scenario("evasion", ["duration=3"])
+    run(sc, tmp_path)
+    for f in ("scenario.yaml", "agents.parquet", "interferers.parquet", "events.parquet",
+              "timeseries.parquet", "metrics.json"):
+        assert (tmp_path / f).exists(), f
+    agents = pq.read_table(tmp_path / "agents.parquet")
+    assert agents.schema.equals(AGENT_SCHEMA)
+    assert agents.num_rows == 3 * 30
+    assert pq.read_table(tmp_path / "events.parquet").schema.equals(EVENT_SCHEMA)
+    meta = json.loads((tmp_path / "metrics.json").read_text())
+    assert meta["status"] == "complete" and meta["seed"] == 0
+    assert "t_s" in meta["metrics"]
+    text = (tmp_path / "scenario.yaml").read_text()
+    assert text.startswith("# resolved by shoal") and "seed: 0" in text
+
+
+def test_record_every_decimates(tmp_path):
+    sc = load_scenario("evasion", ["duration=3", "record.every=5"])
+    run(sc, tmp_path)
+    assert pq.read_table(tmp_path / "agents.parquet").num_rows == 3 * 6
+
+
+def test_interrupted_run_flushes_partial_results(tmp_path):
+    sc = load_scenario("evasion", ["duration=10"])
+
+    def stop(k, n):
+        if k == 20:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(sc, tmp_path, progress=stop)
+    meta = json.loads((tmp_path / "metrics.json").read_text())
+    assert meta["status"] == "interrupted" and meta["steps_run"] == 20
+    assert pq.read_table(tmp_path / "agents.parquet").num_rows == 3 * 20
+
+
+@pytest.mark.parametrize("name", ["evasion", "no-evasion", "enlarged-detection", "open-flock"])
+def test_each_scenario_runs(name):
+    res = run(load_scenario(name, ["duration=2", "swarm.n=20"] if name == "open-flock"
+                             else ["duration=2"]))
+    assert res.metrics["n_steps"] == 20
+    assert np.all(np.isfinite(res.final_positions))
+
+
+def test_shock50_runs_settled_and_frozen():
+    res = run(load_scenario("shock50", ["duration=1", "swarm.settle=5"]))
+    assert res.metrics["n_agents"] == 50
+    assert res.metrics["min_agent_distance"] > 0.6
+
+
+def test_generators_respect_spacing():
+    sc = load_scenario("open-flock", ["swarm.n=200"])
+    pts = initial_positions(sc.swarm, 2, np.random.default_rng(0))
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=2) + np.eye(200) * 1e9
+    assert d.min() >= 2.5 and np.allclose(pts[:, 2], 3.0)
+    lat = load_scenario("open-flock", ["swarm.n=10", "swarm.generator.kind=lattice"])
+    pts = initial_positions(lat.swarm, 2, np.random.default_rng(0))
+    assert len(np.unique(pts, axis=0)) == 10
+
+
+def test_impossible_generator_is_a_clear_error():
+    sc = load_scenario("open-flock", ["swarm.n=50", "swarm.generator.radius=3"])
+    with pytest.raises(ValueError, match="cannot place n = 50 agents"):
+        Simulation(sc)
+
+
+def test_controllers_only_get_their_own_inputs():
+    """The decide phase hands each controller odometry, perception and inbox only."""
+    import inspect
+
+    from shoal.controller import SwarmController
+
+    sig = inspect.signature(SwarmController.step)
+    assert list(sig.parameters) == ["self", "odometry", "perception", "inbox"]
