@@ -208,6 +208,21 @@ class SwarmParams(_Model):
     passive: PassiveParams = PassiveParams()
     protocol: ProtocolParams = ProtocolParams()
 
+    @model_validator(mode="before")
+    @classmethod
+    def _inherit_passive(cls, data: Any) -> Any:
+        """A partial passive override starts from the Normal set, not from the defaults."""
+        if not isinstance(data, dict) or not isinstance(data.get("passive"), dict):
+            return data
+        passive = dict(data["passive"])
+        for key in ("cohesion", "separation"):
+            over, base = passive.get(key), data.get(key, {})
+            if isinstance(base, BaseModel):
+                base = base.model_dump()
+            if isinstance(over, dict) and isinstance(base, dict):
+                passive[key] = {**base, **over}
+        return {**data, "passive": passive}
+
     @property
     def passive_cohesion(self) -> CohesionParams:
         """Cohesion parameters in Passive mode."""

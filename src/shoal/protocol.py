@@ -129,6 +129,10 @@ class AlarmProtocol:
         closest = min(interferer_distances, default=float("inf"))
         if not self.active and closest < d_e1:
             self.active = True
+            # A clear resent this step (rule 6) would carry the same timestamp as the new alarm
+            # and make receivers discard the alarm as a duplicate: the alarm supersedes it.
+            out = [m for m in out if m.origin != self.agent_id]
+            events = [e for e in events if e.kind != "resent_clear"]
             self._send_alarm(time, out)
         elif self.active and closest > d_e2:
             self.active = False
