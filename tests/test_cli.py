@@ -18,8 +18,21 @@ def test_run_default_scenario_writes_folder(tmp_path):
 def test_run_with_set_and_seed(tmp_path):
     out = tmp_path / "r"
     res = runner.invoke(
-        app, ["run", "open-flock", "--set", "swarm.n=15", "--set", "escape.k=12", "--seed", "4",
-              "--duration", "1", "--out", str(out)],
+        app,
+        [
+            "run",
+            "open-flock",
+            "--set",
+            "swarm.n=15",
+            "--set",
+            "escape.k=12",
+            "--seed",
+            "4",
+            "--duration",
+            "1",
+            "--out",
+            str(out),
+        ],
     )
     assert res.exit_code == 0, res.output
     text = (out / "scenario.yaml").read_text()

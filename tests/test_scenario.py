@@ -53,7 +53,7 @@ def test_override_into_a_value_is_refused():
 
 
 def test_missing_scenario_lists_builtins():
-    with pytest.raises(ParamsError, match="no such built-in scenario or file.*evasion"):
+    with pytest.raises(ParamsError, match=r"no such built-in scenario or file.*evasion"):
         load_scenario("nonexistent-scenario")
 
 
@@ -66,9 +66,7 @@ def test_positions_and_n_must_agree(tmp_path):
 
 def test_control_dt_must_be_multiple_of_physics_dt(tmp_path):
     f = tmp_path / "s.yaml"
-    f.write_text(
-        "timing: {physics_dt: 0.03, control_dt: 0.1}\nswarm:\n  positions: [[0, 0, 0]]\n"
-    )
+    f.write_text("timing: {physics_dt: 0.03, control_dt: 0.1}\nswarm:\n  positions: [[0, 0, 0]]\n")
     with pytest.raises(ParamsError, match="whole multiple"):
         load_scenario(f)
 

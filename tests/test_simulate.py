@@ -22,8 +22,12 @@ def _chain_scenario(n=6, spacing=4.0, **extra):
         "radio": {"range": spacing + 0.5, "latency": 0.1},
         "sensing": {"interferers": {"range": 7.0}},
         "interferers": [
-            {"strategy": "waypoints", "start": [-5.0, 0.0, 2.0], "waypoints": [[-5.0, 0.0, 2.0]],
-             "speed": 1.0}
+            {
+                "strategy": "waypoints",
+                "start": [-5.0, 0.0, 2.0],
+                "waypoints": [[-5.0, 0.0, 2.0]],
+                "speed": 1.0,
+            }
         ],
     }
     data.update(extra)
@@ -32,7 +36,9 @@ def _chain_scenario(n=6, spacing=4.0, **extra):
 
 def test_same_seed_same_run_bit_for_bit(tmp_path):
     over = [
-        "duration=4", "sensing.neighbors.noise.sigma=0.1", "sensing.neighbors.dropout=0.1",
+        "duration=4",
+        "sensing.neighbors.noise.sigma=0.1",
+        "sensing.neighbors.dropout=0.1",
         "radio.drop_probability=0.2",
     ]
     sc = load_scenario("evasion", over)
@@ -52,8 +58,9 @@ def test_alarm_reaches_agent_k_after_k_deliveries_on_a_frozen_chain(tmp_path):
     res = run(sc, tmp_path)
     ev = pq.read_table(tmp_path / "events.parquet").to_pydict()
     first = {}
-    for kind, agent, new, step in zip(ev["kind"], ev["agent"], ev["other"], ev["step"],
-                                      strict=True):
+    for kind, agent, new, step in zip(
+        ev["kind"], ev["agent"], ev["other"], ev["step"], strict=True
+    ):
         if kind == "mode" and new != Mode.NORMAL and agent not in first:
             first[agent] = step
     # agent 0 is 5 m from the interferer: Active at step 0; agent k follows k steps later
@@ -76,8 +83,14 @@ def test_frozen_agents_hold_still_and_planar_keeps_altitude(tmp_path):
 def test_run_folder_contents_and_schema(tmp_path):
     sc = load_scenario("evasion", ["duration=3"])
     run(sc, tmp_path)
-    for f in ("scenario.yaml", "agents.parquet", "interferers.parquet", "events.parquet",
-              "timeseries.parquet", "metrics.json"):
+    for f in (
+        "scenario.yaml",
+        "agents.parquet",
+        "interferers.parquet",
+        "events.parquet",
+        "timeseries.parquet",
+        "metrics.json",
+    ):
         assert (tmp_path / f).exists(), f
     agents = pq.read_table(tmp_path / "agents.parquet")
     assert agents.schema.equals(AGENT_SCHEMA)
@@ -112,8 +125,11 @@ def test_interrupted_run_flushes_partial_results(tmp_path):
 
 @pytest.mark.parametrize("name", ["evasion", "no-evasion", "enlarged-detection", "open-flock"])
 def test_each_scenario_runs(name):
-    res = run(load_scenario(name, ["duration=2", "swarm.n=20"] if name == "open-flock"
-                             else ["duration=2"]))
+    res = run(
+        load_scenario(
+            name, ["duration=2", "swarm.n=20"] if name == "open-flock" else ["duration=2"]
+        )
+    )
     assert res.metrics["n_steps"] == 20
     assert np.all(np.isfinite(res.final_positions))
 

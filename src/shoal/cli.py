@@ -113,7 +113,7 @@ def run_cmd(
     console.print(f"run folder: [bold]{folder}[/]  (wall time {result.wall_time:.1f} s)")
 
 
-def _run_with_progress(run, sc, folder):  # noqa: ANN001, ANN202 - thin wrapper
+def _run_with_progress(run, sc, folder):
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     steps = round(sc.duration / sc.timing.control_dt)
@@ -121,8 +121,12 @@ def _run_with_progress(run, sc, folder):  # noqa: ANN001, ANN202 - thin wrapper
     if steps * sc.swarm.count < 20_000 or not console.is_terminal:
         return run(sc, folder)
     with Progress(
-        TextColumn("simulating"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
-        TimeRemainingColumn(), console=console, transient=True,
+        TextColumn("simulating"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} steps"),
+        TimeRemainingColumn(),
+        console=console,
+        transient=True,
     ) as bar:
         task = bar.add_task("run", total=steps)
         return run(sc, folder, progress=lambda k, n: bar.update(task, completed=k))

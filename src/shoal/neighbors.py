@@ -57,9 +57,7 @@ class BruteForceSearch(NeighborSearch):
         return i.astype(np.intp), j.astype(np.intp)
 
 
-def cross_pairs(
-    a: NDArray[np.float64], b: NDArray[np.float64], radius: float
-) -> Pairs:
+def cross_pairs(a: NDArray[np.float64], b: NDArray[np.float64], radius: float) -> Pairs:
     """Pairs (i, r) with ``||b_r - a_i|| <= radius`` between two sets, sorted by (i, r).
 
     Used for agent-interferer detection (M is small, so the tree is built over ``b``).

@@ -9,10 +9,11 @@ message per simulation step". Each copy is dropped independently with ``drop_pro
 UVDAR blink frequency, 0.5 bps): each sender transmits one message at a time, a message of
 ``B`` bits occupies its channel for ``B / bandwidth`` seconds, later messages queue behind it,
 and a message is delivered at the first control step at which its transmission has ended,
-and never before the latency. ``B`` is :meth:`RadioConfig.bits_per_message`: the origin id and, unless the channel
-identifies senders itself (``sender_implicit``, true of UVDAR, whose blink code is the id), the
-sender id, each ``ceil(log2 N)`` bits; the timestamp, ``timestamp_bits`` (default 16: a
-counter of control steps modulo 2^16); and one bit for *present*.
+and never before the latency. ``B`` is :meth:`RadioConfig.bits_per_message`: the origin id
+and, unless the channel identifies senders itself (``sender_implicit``, true of UVDAR,
+whose blink code is the id), the sender id, each ``ceil(log2 N)`` bits; the timestamp,
+``timestamp_bits`` (default 16: a counter of control steps modulo 2^16); and one bit for
+*present*.
 
 Delivery order within a step is deterministic: by sending step, sender, then send order.
 """

@@ -8,7 +8,8 @@ A run folder holds (schemas in ``docs/outputs.md``):
 * ``events.parquet``: ``time, step, kind, agent, other, origin, timestamp, present`` with
   ``kind`` one of ``mode`` (``other`` = new mode, ``origin`` = old mode), ``detect`` /
   ``lose`` (``other`` = interferer), ``send`` (``agent`` = sender), ``deliver`` (``agent`` =
-  receiver, ``other`` = sender);
+  receiver, ``other`` = sender), and the protocol's own ``stored``, ``refreshed``,
+  ``cleared``, ``discarded``, ``expired``, ``resent_clear`` (``agent`` = the deciding agent);
 * ``timeseries.parquet``: the per-step metric series of :mod:`shoal.metrics`;
 * ``metrics.json`` and ``scenario.yaml`` (written by :mod:`shoal.simulate`).
 

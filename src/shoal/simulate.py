@@ -38,7 +38,6 @@ from shoal.controller import Odometry, SwarmController
 from shoal.interferers import Interferers
 from shoal.metrics import MetricsAccumulator, MetricsConfig
 from shoal.neighbors import KDTreeSearch
-from shoal.protocol import Mode
 from shoal.radio import Radio
 from shoal.recording import AGENT_SCHEMA, EVENT_SCHEMA, INTERFERER_SCHEMA, TableWriter
 from shoal.scenario import GeneratorConfig, Scenario, SwarmConfig
@@ -175,19 +174,21 @@ class Simulation:
     # -- set-up -----------------------------------------------------------------------------
     def _reset_onboard(self) -> None:
         sc = self.scenario
-        self.controllers = [
-            SwarmController(k, sc.params, sc.controller) for k in range(self.n)
-        ]
+        self.controllers = [SwarmController(k, sc.params, sc.controller) for k in range(self.n)]
         self.sensing = Sensing(
-            sc.sensing, sc.params.neighbor_radius, self.dt, self._sense_rng,
-            planar=self.planar, search=self.search,
+            sc.sensing,
+            sc.params.neighbor_radius,
+            self.dt,
+            self._sense_rng,
+            planar=self.planar,
+            search=self.search,
         )
         self.radio = Radio(
             sc.radio, self.n, sc.params.neighbor_radius, self.dt, self._radio_rng, self.search
         )
 
     def _settle(self, duration: float) -> None:
-        """Flock without interferers for ``duration`` s, then restart the clock and onboard state."""
+        """Flock without interferers for ``duration`` s, then restart clock and onboard state."""
         steps = round(duration / self.dt)
         none = np.zeros((0, 3))
         for _ in range(steps):
@@ -270,6 +271,7 @@ class Simulation:
             "reacting": self._reacting(obs),
             "inbox": inbox,
             "outgoing": outgoing,
+            "protocol_events": proto_events,
             "observations": obs,
         }
         self.modes = modes
@@ -306,32 +308,49 @@ class _Recorder:
                 out_dir / "interferers.parquet", INTERFERER_SCHEMA, rows
             )
             if sc.record.events:
-                self.writers["events"] = TableWriter(
-                    out_dir / "events.parquet", EVENT_SCHEMA, rows
-                )
+                self.writers["events"] = TableWriter(out_dir / "events.parquet", EVENT_SCHEMA, rows)
         self.detected = np.zeros((sim.n, len(sc.interferers)), dtype=bool)
 
     def add(self, rec: dict[str, Any]) -> None:
         t, k = rec["time"], rec["step"]
         self.metrics.update(
-            k, t, rec["positions"], rec["velocities"], rec["modes"],
-            rec["interferer_positions"], rec["reacting"],
+            k,
+            t,
+            rec["positions"],
+            rec["velocities"],
+            rec["modes"],
+            rec["interferer_positions"],
+            rec["reacting"],
         )
         if not self.writers:
             return
         if k % self.every == 0:
-            self._states("agents", "agent", t, k, rec["positions"], rec["velocities"],
-                         mode=rec["modes"])
-            self._states("interferers", "interferer", t, k, rec["interferer_positions"],
-                         rec["interferer_velocities"])
+            self._states(
+                "agents", "agent", t, k, rec["positions"], rec["velocities"], mode=rec["modes"]
+            )
+            self._states(
+                "interferers",
+                "interferer",
+                t,
+                k,
+                rec["interferer_positions"],
+                rec["interferer_velocities"],
+            )
         if "events" in self.writers:
             self._events(rec)
 
     def _states(self, table: str, id_col: str, t: float, k: int, pos, vel, **extra) -> None:
         n = len(pos)
         self.writers[table].append(
-            time=np.full(n, t), step=np.full(n, k), **{id_col: np.arange(n)},
-            x=pos[:, 0], y=pos[:, 1], z=pos[:, 2], vx=vel[:, 0], vy=vel[:, 1], vz=vel[:, 2],
+            time=np.full(n, t),
+            step=np.full(n, k),
+            **{id_col: np.arange(n)},
+            x=pos[:, 0],
+            y=pos[:, 1],
+            z=pos[:, 2],
+            vx=vel[:, 0],
+            vy=vel[:, 1],
+            vz=vel[:, 2],
             **extra,
         )
 
@@ -357,6 +376,9 @@ class _Recorder:
         rows.extend(
             ("send", m.sender, -1, m.origin, m.timestamp, m.present) for m in rec["outgoing"]
         )
+        rows.extend(
+            (e.kind, a, -1, e.origin, e.timestamp, False) for a, e in rec["protocol_events"]
+        )
         for receiver, msgs in rec["inbox"].items():
             rows.extend(
                 ("deliver", receiver, m.sender, m.origin, m.timestamp, m.present) for m in msgs
@@ -366,9 +388,14 @@ class _Recorder:
         kind, agent, other, origin, ts, present = zip(*rows, strict=True)
         n = len(rows)
         self.writers["events"].append(
-            time=np.full(n, t), step=np.full(n, k), kind=np.array(kind, dtype=object),
-            agent=np.array(agent), other=np.array(other), origin=np.array(origin),
-            timestamp=np.array(ts, dtype=float), present=np.array(present, dtype=bool),
+            time=np.full(n, t),
+            step=np.full(n, k),
+            kind=np.array(kind, dtype=object),
+            agent=np.array(agent),
+            other=np.array(other),
+            origin=np.array(origin),
+            timestamp=np.array(ts, dtype=float),
+            present=np.array(present, dtype=bool),
         )
 
     def close(self) -> None:
@@ -448,7 +475,8 @@ def _write_outputs(out: Path, summary: dict, series: dict, meta: dict) -> None:
     import pyarrow.parquet as pq
 
     if series and len(next(iter(series.values()))):
-        pq.write_table(pa.table({k: np.asarray(v) for k, v in series.items()}),
-                       out / "timeseries.parquet")
+        pq.write_table(
+            pa.table({k: np.asarray(v) for k, v in series.items()}), out / "timeseries.parquet"
+        )
     doc = {**meta, "metrics": {k: _json_safe(v) for k, v in summary.items()}}
     (out / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")

@@ -123,8 +123,15 @@ class Observations:
 
     def with_time(self, time: float) -> Observations:
         return Observations(
-            time, self.n_agents, self.neighbor_owner, self.neighbor_id, self.neighbor_rel,
-            self.interferer_owner, self.interferer_id, self.interferer_rel, self.neighbor_vel,
+            time,
+            self.n_agents,
+            self.neighbor_owner,
+            self.neighbor_id,
+            self.neighbor_rel,
+            self.interferer_owner,
+            self.interferer_id,
+            self.interferer_rel,
+            self.neighbor_vel,
         )
 
     def perceptions(self) -> list[Perception]:

@@ -1,0 +1,281 @@
+"""Vehicle models: limits, exact reach of the ideal model, damping of the tracker, shapes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pydantic import ValidationError
+
+from shoal.vehicles import (
+    IdealVehicle,
+    TrackerVehicle,
+    VehicleConfig,
+    VehicleState,
+    clamp_norm,
+    make_vehicle,
+)
+
+T = 0.1  # control period, s
+DT = 0.01  # physics step, s
+SUB = round(T / DT)
+TOL = 1e-9
+
+
+def fly(vehicle, state, refs):
+    """Feed one reference (N, 3) per control step; return the states of every physics step."""
+    states = [state]
+    for ref in refs:
+        vehicle.set_reference(state, ref, T)
+        for _ in range(SUB):
+            state = vehicle.step(state, DT)
+            states.append(state)
+    return states
+
+
+def stacked(states, name):
+    return np.stack([getattr(s, name) for s in states])  # (steps, N, 3)
+
+
+# -- configuration --------------------------------------------------------------------------
+
+
+def test_config_defaults_are_stable_and_documented():
+    cfg = VehicleConfig()
+    assert cfg.model == "tracker"
+    assert cfg.velocity_gain * cfg.acceleration_gain > cfg.position_gain
+    for name, field in VehicleConfig.model_fields.items():
+        assert field.description and "[" in field.description, name
+
+
+def test_config_rejects_unstable_gains_naming_the_fields():
+    with pytest.raises(ValidationError) as err:
+        VehicleConfig(position_gain=10.0, velocity_gain=1.0, acceleration_gain=5.0)
+    msg = str(err.value)
+    assert "position_gain=10.0" in msg and "velocity_gain" in msg and "Routh" in msg
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), [("max_speed", 0.0), ("max_jerk", -1.0), ("model", "rigid")]
+)
+def test_config_rejects_bad_values_naming_the_field(field, value):
+    with pytest.raises(ValidationError) as err:
+        VehicleConfig(**{field: value})
+    assert field in str(err.value)
+
+
+def test_config_rejects_unknown_fields():
+    with pytest.raises(ValidationError, match="max_sped"):
+        VehicleConfig(max_sped=3.0)
+
+
+def test_make_vehicle_picks_the_model():
+    assert isinstance(make_vehicle(VehicleConfig(model="ideal"), 3), IdealVehicle)
+    assert isinstance(make_vehicle(VehicleConfig(), 3), TrackerVehicle)
+
+
+def test_clamp_norm_keeps_direction_and_bounds_norm():
+    x = np.array([[3.0, 4.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    y = clamp_norm(x, 2.0)
+    np.testing.assert_allclose(y[0], [1.2, 1.6, 0.0])
+    np.testing.assert_array_equal(y[1:], x[1:])
+
+
+# -- limits over random references -------------------------------------------------------------
+
+limits = st.tuples(
+    st.floats(0.5, 5.0),  # max_speed
+    st.floats(0.5, 4.0),  # max_acceleration
+    st.floats(5.0, 40.0),  # max_jerk
+)
+
+
+@settings(max_examples=25, deadline=None)
+@given(model=st.sampled_from(["ideal", "tracker"]), lim=limits, seed=st.integers(0, 2**32 - 1))
+def test_limits_hold_at_every_physics_step(model, lim, seed):
+    vmax, amax, jmax = lim
+    cfg = VehicleConfig(model=model, max_speed=vmax, max_acceleration=amax, max_jerk=jmax)
+    rng = np.random.default_rng(seed)
+    n = 6
+    state = VehicleState.at_rest(rng.uniform(-5, 5, (n, 3)))
+    # Jumps of up to 8 m, and some steady stretches, so that every limit binds at some point.
+    jumps = rng.uniform(-8, 8, (25, n, 3)) * (rng.random((25, 1, 1)) < 0.3)
+    refs = state.position + np.cumsum(jumps, axis=0)
+    states = fly(make_vehicle(cfg, n), state, refs)
+    v, a = stacked(states, "velocity"), stacked(states, "acceleration")
+    assert np.all(np.isfinite(v)) and np.all(np.isfinite(a))
+    assert np.linalg.norm(v, axis=-1).max() <= vmax * (1 + TOL)
+    assert np.linalg.norm(a, axis=-1).max() <= amax * (1 + TOL)
+    if model == "tracker":
+        jerk = np.diff(a, axis=0) / DT
+        assert np.abs(jerk).max() <= jmax * (1 + 1e-6)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_ideal_positions_integrate_the_velocity(seed):
+    # Also when the speed clamp binds: each step moves by the mean of its end velocities.
+    rng = np.random.default_rng(seed)
+    cfg = VehicleConfig(model="ideal", max_speed=1.0, max_acceleration=3.0)
+    state = VehicleState(
+        rng.normal(size=(4, 3)), clamp_norm(rng.normal(size=(4, 3)), 1.0), np.zeros((4, 3))
+    )
+    refs = state.position + rng.uniform(-3, 3, (5, 4, 3))
+    states = fly(IdealVehicle(cfg, 4), state, refs)
+    p, v = stacked(states, "position"), stacked(states, "velocity")
+    np.testing.assert_allclose(np.diff(p, axis=0), 0.5 * (v[1:] + v[:-1]) * DT, atol=1e-12)
+
+
+# -- ideal: the paper's kinematic simulation ----------------------------------------------------
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_ideal_reaches_an_unclamped_reference_in_one_control_period(seed):
+    rng = np.random.default_rng(seed)
+    n = 5
+    p = rng.uniform(-10, 10, (n, 3))
+    v = rng.uniform(-0.5, 0.5, (n, 3))
+    # Within the limits: |a| <= 2 * 0.0085 / 0.01 = 1.7 m/s^2 and the speed stays below 0.9*2.
+    ref = p + v * T + rng.uniform(-0.0049, 0.0049, (n, 3))
+    vehicle = IdealVehicle(VehicleConfig(model="ideal"), n)
+    state = fly(vehicle, VehicleState(p, v, np.zeros_like(p)), [ref])[-1]
+    np.testing.assert_allclose(state.position, ref, rtol=0, atol=1e-9)
+
+
+def test_ideal_follows_the_paper_desired_position_law_exactly():
+    # p_ref = p + v T + a T^2 / 2 with |a| below the limit: the vehicle realises exactly a.
+    p, v = np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]])
+    a = np.array([[0.0, 1.5, 0.0]])
+    vehicle = IdealVehicle(VehicleConfig(model="ideal"), 1)
+    state = VehicleState(p, v, np.zeros((1, 3)))
+    vehicle.set_reference(state, p + v * T + 0.5 * a * T**2, T)
+    for _ in range(SUB):
+        state = vehicle.step(state, DT)
+        np.testing.assert_allclose(state.acceleration, a, atol=1e-12)
+    np.testing.assert_allclose(state.velocity, v + a * T, atol=1e-12)
+
+
+def test_ideal_clamps_a_far_reference_and_then_coasts():
+    vehicle = IdealVehicle(VehicleConfig(model="ideal", max_acceleration=1.0), 1)
+    state = VehicleState.at_rest([[0.0, 0.0, 0.0]])
+    states = fly(vehicle, state, [np.array([[10.0, 0.0, 0.0]])])
+    np.testing.assert_allclose(states[-1].velocity, [[1.0 * T, 0.0, 0.0]], atol=1e-12)
+    # No new reference: constant velocity, zero acceleration.
+    after = vehicle.step(states[-1], DT)
+    np.testing.assert_allclose(after.velocity, states[-1].velocity, atol=0)
+    np.testing.assert_array_equal(after.acceleration, 0.0)
+
+
+# -- tracker: the MPC tracker's stand-in --------------------------------------------------------
+
+
+@pytest.mark.parametrize("step", [0.3, 2.0, 10.0])
+@pytest.mark.parametrize("direction", [(1.0, 0.0, 0.0), (0.6, -0.8, 0.0), (1.0, 1.0, 1.0)])
+def test_tracker_converges_to_a_constant_reference_without_overshoot(step, direction):
+    u = np.asarray(direction) / np.linalg.norm(direction)
+    target = (step * u)[None, :]
+    cfg = VehicleConfig()
+    states = fly(
+        TrackerVehicle(cfg, 1), VehicleState.at_rest(np.zeros((1, 3))), [target] * 150
+    )  # 15 s
+    p = stacked(states, "position")[:, 0]
+    v = stacked(states, "velocity")[:, 0]
+    progress = p @ u
+    assert progress.max() <= step + 0.01  # overshoot below 1 cm
+    # Well damped: the velocity never turns back along the step (no oscillation) ...
+    assert (v @ u).min() >= -1e-3
+    # ... and it settles: within 1 cm and at rest well before the end.
+    settled = np.linalg.norm(p - target[0], axis=1) < 0.01
+    assert settled[-300:].all()
+    assert np.linalg.norm(v[-1]) < 1e-2
+
+
+def test_tracker_small_step_settles_in_a_few_seconds():
+    # Triple pole at -3 1/s: within 2 % of a 0.5 m step after 2.6 s.
+    states = fly(
+        TrackerVehicle(VehicleConfig(), 1),
+        VehicleState.at_rest(np.zeros((1, 3))),
+        [np.array([[0.5, 0.0, 0.0]])] * 40,
+    )
+    p = stacked(states, "position")[:, 0, 0]
+    t = np.arange(len(p)) * DT
+    assert np.all(np.abs(p[t >= 2.6] - 0.5) < 0.01)
+
+
+@pytest.mark.parametrize("speed", [0.5, 1.5])
+def test_tracker_follows_a_constant_velocity_reference_with_bounded_lag(speed):
+    u = np.array([[0.8, 0.6, 0.0]])
+    refs = [u * speed * (k + 1) * T for k in range(100)]  # 10 s at `speed` m/s
+    vehicle = TrackerVehicle(VehicleConfig(), 1)
+    state = VehicleState.at_rest(np.zeros((1, 3)))
+    lag = []
+    for k, ref in enumerate(refs):
+        vehicle.set_reference(state, ref, T)
+        for _ in range(SUB):
+            state = vehicle.step(state, DT)
+        lag.append(np.linalg.norm(state.position - ref))
+        if k == 0:
+            assert lag[0] < speed * T + 1e-9  # started towards the reference
+    lag = np.asarray(lag)
+    assert lag.max() < speed * 1.0  # the start-up lag stays below one second of travel
+    assert lag[-20:].max() < 0.01  # and vanishes: velocity feed-forward, no steady lag
+    np.testing.assert_allclose(state.velocity, u * speed, atol=0.01)
+
+
+def test_tracker_velocity_feed_forward_is_the_reference_difference():
+    vehicle = TrackerVehicle(VehicleConfig(), 2)
+    state = VehicleState.at_rest(np.zeros((2, 3)))
+    vehicle.set_reference(state, np.ones((2, 3)), T)
+    np.testing.assert_array_equal(vehicle.target(state)[1], 0.0)  # first reference: v_t = 0
+    vehicle.set_reference(state, np.ones((2, 3)) * 1.2, T)
+    p_t, v_t = vehicle.target(state)
+    np.testing.assert_allclose(v_t, 0.2 / T)
+    np.testing.assert_allclose(p_t, 1.0)  # the line starts at the previous reference
+
+
+# -- purity and shapes --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("model", ["ideal", "tracker"])
+def test_step_does_not_mutate_its_input(model):
+    rng = np.random.default_rng(1)
+    state = VehicleState(
+        rng.normal(size=(3, 3)), rng.normal(size=(3, 3)) * 0.3, rng.normal(size=(3, 3)) * 0.3
+    )
+    before = state.copy()
+    vehicle = make_vehicle(VehicleConfig(model=model), 3)
+    ref = rng.normal(size=(3, 3))
+    vehicle.set_reference(state, ref, T)
+    new = vehicle.step(state, DT)
+    for name in ("position", "velocity", "acceleration"):
+        np.testing.assert_array_equal(getattr(state, name), getattr(before, name))
+        assert not np.shares_memory(getattr(new, name), getattr(state, name))
+    assert not np.shares_memory(new.position, ref)
+
+
+@pytest.mark.parametrize("model", ["ideal", "tracker"])
+@pytest.mark.parametrize("n", [0, 1, 1000])
+def test_vectorised_shapes(model, n):
+    rng = np.random.default_rng(n)
+    state = VehicleState.at_rest(rng.uniform(-20, 20, (n, 3)))
+    vehicle = make_vehicle(VehicleConfig(model=model), n)
+    refs = state.position + rng.uniform(-1, 1, (3, n, 3))
+    final = fly(vehicle, state, refs)[-1]
+    for name in ("position", "velocity", "acceleration"):
+        assert getattr(final, name).shape == (n, 3)
+    assert final.n == n
+
+
+@pytest.mark.parametrize("model", ["ideal", "tracker"])
+def test_agents_do_not_interact(model):
+    # Agent 7 of a swarm of 50 moves exactly as it would alone.
+    rng = np.random.default_rng(7)
+    state = VehicleState.at_rest(rng.uniform(-5, 5, (50, 3)))
+    refs = state.position + np.cumsum(rng.uniform(-1, 1, (10, 50, 3)), axis=0)
+    cfg = VehicleConfig(model=model)
+    many = fly(make_vehicle(cfg, 50), state, refs)[-1]
+    alone_state = VehicleState.at_rest(state.position[7:8])
+    alone = fly(make_vehicle(cfg, 1), alone_state, refs[:, 7:8])[-1]
+    np.testing.assert_allclose(many.position[7:8], alone.position, atol=1e-12)
