@@ -76,3 +76,17 @@ def test_validate(tmp_path):
     broken.write_text("swarm: [\n")
     res = runner.invoke(app, ["validate", str(broken)])
     assert res.exit_code == 2 and "cannot read" in res.output
+
+
+def test_plot_writes_figures(tmp_path):
+    out = tmp_path / "run"
+    assert runner.invoke(app, ["run", "--duration", "25", "--out", str(out)]).exit_code == 0
+    res = runner.invoke(app, ["plot", str(out)])
+    assert res.exit_code == 0, res.output
+    for name in ("positions", "interferer_distance", "agent_distance", "modes", "shock_alarm"):
+        assert (out / f"{name}.png").stat().st_size > 5000, name
+    res = runner.invoke(app, ["plot", str(tmp_path / "nothing")])
+    assert res.exit_code == 2 and "not a folder" in res.output
+    (tmp_path / "empty").mkdir()
+    res = runner.invoke(app, ["plot", str(tmp_path / "empty")])
+    assert res.exit_code == 2 and "no agents.parquet" in res.output

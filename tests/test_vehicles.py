@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -171,68 +173,60 @@ def test_ideal_clamps_a_far_reference_and_then_coasts():
 # -- tracker: the MPC tracker's stand-in --------------------------------------------------------
 
 
-@pytest.mark.parametrize("step", [0.3, 2.0, 10.0])
-@pytest.mark.parametrize("direction", [(1.0, 0.0, 0.0), (0.6, -0.8, 0.0), (1.0, 1.0, 1.0)])
-def test_tracker_converges_to_a_constant_reference_without_overshoot(step, direction):
-    u = np.asarray(direction) / np.linalg.norm(direction)
-    target = (step * u)[None, :]
-    cfg = VehicleConfig()
-    states = fly(
-        TrackerVehicle(cfg, 1), VehicleState.at_rest(np.zeros((1, 3))), [target] * 150
-    )  # 15 s
-    p = stacked(states, "position")[:, 0]
-    v = stacked(states, "velocity")[:, 0]
-    progress = p @ u
-    assert progress.max() <= step + 0.01  # overshoot below 1 cm
-    # Well damped: the velocity never turns back along the step (no oscillation) ...
-    assert (v @ u).min() >= -1e-3
-    # ... and it settles: within 1 cm and at rest well before the end.
-    settled = np.linalg.norm(p - target[0], axis=1) < 0.01
-    assert settled[-300:].all()
-    assert np.linalg.norm(v[-1]) < 1e-2
-
-
-def test_tracker_small_step_settles_in_a_few_seconds():
-    # Triple pole at -3 1/s: within 2 % of a 0.5 m step after 2.6 s.
-    states = fly(
-        TrackerVehicle(VehicleConfig(), 1),
-        VehicleState.at_rest(np.zeros((1, 3))),
-        [np.array([[0.5, 0.0, 0.0]])] * 40,
-    )
-    p = stacked(states, "position")[:, 0, 0]
-    t = np.arange(len(p)) * DT
-    assert np.all(np.abs(p[t >= 2.6] - 0.5) < 0.01)
-
-
-@pytest.mark.parametrize("speed", [0.5, 1.5])
-def test_tracker_follows_a_constant_velocity_reference_with_bounded_lag(speed):
-    u = np.array([[0.8, 0.6, 0.0]])
-    refs = [u * speed * (k + 1) * T for k in range(100)]  # 10 s at `speed` m/s
-    vehicle = TrackerVehicle(VehicleConfig(), 1)
-    state = VehicleState.at_rest(np.zeros((1, 3)))
-    lag = []
-    for k, ref in enumerate(refs):
+def _law_refs(vehicle, state, force, steps, k_pa=1.0):
+    """Drive ``vehicle`` with the paper's desired-position law under a constant force."""
+    states = [state]
+    for _ in range(steps):
+        ref = state.position + state.velocity * T + 0.5 * k_pa * force * T**2
         vehicle.set_reference(state, ref, T)
         for _ in range(SUB):
             state = vehicle.step(state, DT)
-        lag.append(np.linalg.norm(state.position - ref))
-        if k == 0:
-            assert lag[0] < speed * T + 1e-9  # started towards the reference
-    lag = np.asarray(lag)
-    assert lag.max() < speed * 1.0  # the start-up lag stays below one second of travel
-    assert lag[-20:].max() < 0.01  # and vanishes: velocity feed-forward, no steady lag
-    np.testing.assert_allclose(state.velocity, u * speed, atol=0.01)
+        states.append(state)
+    return states
 
 
-def test_tracker_velocity_feed_forward_is_the_reference_difference():
-    vehicle = TrackerVehicle(VehicleConfig(), 2)
-    state = VehicleState.at_rest(np.zeros((2, 3)))
-    vehicle.set_reference(state, np.ones((2, 3)), T)
-    np.testing.assert_array_equal(vehicle.target(state)[1], 0.0)  # first reference: v_t = 0
-    vehicle.set_reference(state, np.ones((2, 3)) * 1.2, T)
-    p_t, v_t = vehicle.target(state)
-    np.testing.assert_allclose(v_t, 0.2 / T)
-    np.testing.assert_allclose(p_t, 1.0)  # the line starts at the previous reference
+def test_undamped_tracker_follows_the_ideal_vehicle():
+    force = np.array([[0.3, -0.2, 0.0]])
+    start = VehicleState.at_rest(np.zeros((1, 3)))
+    ideal = _law_refs(IdealVehicle(VehicleConfig(model="ideal"), 1), start, force, 40)
+    track = _law_refs(TrackerVehicle(VehicleConfig(damping=0.0), 1), start, force, 40)
+    # The acceleration lags by about 1/K_a = 0.11 s while it ramps up; the law starts again
+    # from the vehicle's own state each period, so that velocity deficit (about |F| / K_a)
+    # stays but does not grow.
+    lag = [np.linalg.norm(a.velocity - b.velocity) for a, b in zip(ideal, track, strict=True)]
+    assert max(lag) < 1.2 * np.linalg.norm(force) / VehicleConfig().acceleration_gain
+    assert abs(lag[-1] - lag[20]) < 1e-3
+    np.testing.assert_allclose(track[-1].acceleration, force, atol=1e-3)
+    # 4 s at 0.36 m/s^2 from rest: the ideal vehicle is at v = a t
+    np.testing.assert_allclose(ideal[-1].velocity, force * 4.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("damping", [0.25, 0.5, 1.0])
+def test_damping_sets_the_terminal_speed(damping):
+    force = np.array([[0.4, 0.0, 0.0]])
+    veh = TrackerVehicle(VehicleConfig(damping=damping, max_speed=5.0), 1)
+    states = _law_refs(veh, VehicleState.at_rest(np.zeros((1, 3))), force, 300)
+    np.testing.assert_allclose(states[-1].velocity[0, 0], 0.4 / damping, rtol=0.02)
+
+
+def test_damping_bleeds_velocity_without_force():
+    state = VehicleState(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 3)))
+    veh = TrackerVehicle(VehicleConfig(damping=0.5), 1)
+    states = _law_refs(veh, state, np.zeros((1, 3)), 20)
+    assert states[-1].velocity[0, 0] == pytest.approx(np.exp(-0.5 * 2.0), rel=0.03)
+    speeds = [s.velocity[0, 0] for s in states]
+    assert all(b <= a + 1e-12 for a, b in itertools.pairwise(speeds))
+
+
+def test_tracker_target_is_the_arc_of_the_law():
+    veh = TrackerVehicle(VehicleConfig(damping=0.5), 2)
+    state = VehicleState(np.zeros((2, 3)), np.array([[1.0, 0, 0], [0, 2.0, 0]]), np.zeros((2, 3)))
+    ref = state.position + state.velocity * T + 0.5 * np.array([[0.0, 1.0, 0.0]]) * T**2
+    veh.set_reference(state, ref, T)
+    p_t, v_t, a_ff = veh.target(state)
+    np.testing.assert_allclose(p_t, state.position)
+    np.testing.assert_allclose(v_t, state.velocity)
+    np.testing.assert_allclose(a_ff, np.array([[0.0, 1.0, 0.0]]) - 0.5 * state.velocity, atol=1e-9)
 
 
 # -- purity and shapes --------------------------------------------------------------------------

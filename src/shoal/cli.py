@@ -27,7 +27,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 console = Console()
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, soft_wrap=True)
 
 EXIT_USAGE = 2
 
@@ -173,6 +173,27 @@ def validate_cmd(
         _fail(str(err))
         return
     console.print(f"[green]ok[/]: {file} is a valid scenario ({sc.name}, {sc.swarm.count} agents)")
+
+
+@app.command("plot")
+def plot_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="a run folder written by shoal run")],
+    out: Annotated[
+        Path | None, typer.Option(help="where to write (default: the run folder)")
+    ] = None,
+) -> None:
+    """Draw the paper-style figures of a run folder (PNG)."""
+    from shoal.plots import plot_run
+
+    if not run_dir.is_dir():
+        _fail(f"{run_dir}: not a folder")
+    try:
+        paths = plot_run(run_dir, out)
+    except FileNotFoundError as err:
+        _fail(str(err))
+        return
+    for p in paths:
+        console.print(f"wrote {p}")
 
 
 @app.command("metrics", hidden=True)

@@ -122,6 +122,12 @@ class VehicleConfig(BaseModel):
     max_jerk: float = Field(
         20.0, gt=0, description="bound on each axis of the jerk (tracker only) [m/s^3]"
     )
+    damping: float = Field(
+        0.5,
+        ge=0,
+        description="c, velocity damping of the tracker: what an MPC that plans to stop at "
+        "each reference point bleeds from the velocity (tracker) [1/s]",
+    )
     position_gain: float = Field(
         3.0, gt=0, description="K_p, position error to desired acceleration (tracker) [1/s^2]"
     )

@@ -10,17 +10,24 @@ flew with, and its damping (not the swarm model's) decides whether the swarm osc
 
 Equations, for each agent (vectors in R^3, ``T`` the control period)
 
-* Target trajectory of control step k, from the references ``p_ref_k`` (this step) and
-  ``p_ref_{k-1}`` (the previous one; at the first step ``v_t = 0``)::
+* Target trajectory of control step k. The controller's desired position
+  ``p_ref = p_k + v_k T + 1/2 a T^2`` (paper eq. desiredPosition) implies a constant
+  acceleration over the period; the tracker recovers it from its own state ``(p_k, v_k)`` at
+  the reference time and follows the arc it defines, less a linear damping ``c``::
 
-      v_t    = (p_ref_k - p_ref_{k-1}) / T
-      p_t(t) = p_ref_k - v_t (t_{k+1} - t),      t_k <= t <= t_{k+1}
+      a_k    = 2 (p_ref - p_k - v_k T) / T^2 - c v_k
+      p_t(t) = p_k + v_k tau + a_k tau^2 / 2,   v_t(t) = v_k + a_k tau,   tau = t - t_k
 
-  a straight line that reaches ``p_ref_k`` at the next control step. If no new reference has
-  come by ``t_{k+1}``, the target stops there (``p_t = p_ref_k``, ``v_t = 0``).
+  With ``c = 0`` and no limit binding this is the ideal vehicle's motion: the agent reaches
+  ``p_ref`` at ``t_{k+1}``. The damping ``c`` (1/s, ``VehicleConfig.damping``) stands for what
+  the MPC tracker does with a reference *point*: it plans to stop there, so on a stream of
+  references it bleeds velocity. It is the only damping of the whole loop (the swarm model
+  has none of its own besides alignment), which is why it is a documented, calibrated
+  parameter (``docs/calibration.md``). If no new reference has come by ``t_{k+1}``, the target
+  stops at the end of the arc (``v_t = 0``).
 * Control law, evaluated at the start of each physics step and held over it::
 
-      a_des = clamp_norm(K_p (p_t - p) + K_v (v_t - v), max_acceleration)
+      a_des = clamp_norm(a_k + K_p (p_t - p) + K_v (v_t - v), max_acceleration)
       j     = clip(K_a (a_des - a), -max_jerk, max_jerk)        (per axis)
 
   Unconstrained, the position error obeys ``e''' + K_a e'' + K_a K_v e' + K_a K_p e = 0``,
@@ -69,10 +76,12 @@ def _segment_in_ball(start: Array, delta: Array, radius: float) -> Array:
     a = np.einsum("ij,ij->i", delta, delta)
     b = np.einsum("ij,ij->i", start, delta)
     c = np.einsum("ij,ij->i", start, start) - radius**2  # <= 0 inside the ball
+    outside = c > 1e-9 * radius**2  # a start on the sphere up to rounding counts as inside
+    c = np.minimum(c, 0.0)
     disc = np.maximum(b * b - a * c, 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         s = np.where(a > 0.0, (-b + np.sqrt(disc)) / a, 1.0)
-    return np.where(c > 0.0, 1.0, np.clip(s, 0.0, 1.0))
+    return np.where(outside, 1.0, np.clip(s, 0.0, 1.0))
 
 
 class TrackerVehicle(Vehicle):
@@ -89,46 +98,54 @@ class TrackerVehicle(Vehicle):
 
     def __init__(self, config: VehicleConfig, n: int) -> None:
         super().__init__(config, n)
-        self._ref: Array | None = None  # p_ref_k, m
-        self._v_target = np.zeros((self.n, 3))  # v_t, m/s
-        self._remaining = 0.0  # t_{k+1} - t, s
+        self._p0: Array | None = None  # p_k, m
+        self._v0 = np.zeros((self.n, 3))  # v_k, m/s
+        self._a = np.zeros((self.n, 3))  # a_k, m/s^2
+        self._elapsed = 0.0  # t - t_k, s
+        self._period = 0.0  # T, s
 
     def set_reference(
         self, state: VehicleState, reference: ArrayLike, control_period: float
     ) -> None:
-        """Start the straight-line target from the previous reference to ``reference``.
+        """Start the arc that reaches ``reference`` at the next control step.
 
         See :meth:`Vehicle.set_reference`; ``reference`` (N, 3) m, ``control_period`` T s.
         """
         t = float(control_period)
         ref = np.array(reference, dtype=float).reshape(state.position.shape)
-        if self._ref is None or self._ref.shape != ref.shape:
-            self._v_target = np.zeros_like(ref)
-        else:
-            self._v_target = (ref - self._ref) / t
-        self._ref = ref
-        self._remaining = t
+        self._p0 = state.position.copy()
+        self._v0 = state.velocity.copy()
+        self._a = 2.0 * (ref - self._p0 - self._v0 * t) / t**2 - self.config.damping * self._v0
+        self._elapsed = 0.0
+        self._period = t
 
-    def target(self, state: VehicleState) -> tuple[Array, Array]:
-        """Target position (N, 3) m and velocity (N, 3) m/s at the current time.
+    def target(self, state: VehicleState) -> tuple[Array, Array, Array]:
+        """Target position (N, 3) m, velocity m/s and feed-forward acceleration m/s^2 now.
 
-        Before the first reference the target is the current state held still.
+        Before the first reference the target is the current state held still; after the end
+        of a period without a new reference, the end of the arc held still.
         """
-        if self._ref is None:
-            return state.position, np.zeros_like(state.position)
-        if self._remaining > _TIME_EPS:
-            return self._ref - self._v_target * self._remaining, self._v_target
-        return self._ref, np.zeros_like(self._ref)
+        if self._p0 is None:
+            zero = np.zeros_like(state.position)
+            return state.position, zero, zero
+        tau = min(self._elapsed, self._period)
+        p_t = self._p0 + self._v0 * tau + 0.5 * self._a * tau**2
+        if self._elapsed < self._period - _TIME_EPS:
+            return p_t, self._v0 + self._a * tau, self._a
+        zero = np.zeros_like(p_t)
+        return p_t, zero, zero
 
     def step(self, state: VehicleState, dt: float) -> VehicleState:
         """One physics step of ``dt`` s (see :meth:`Vehicle.step`)."""
         cfg = self.config
         amax, jmax = cfg.max_acceleration, cfg.max_jerk
         p, v, a = state.position, state.velocity, state.acceleration
-        p_t, v_t = self.target(state)
-        self._remaining = max(0.0, self._remaining - dt)
+        p_t, v_t, a_ff = self.target(state)
+        self._elapsed += dt
 
-        a_des = clamp_norm(cfg.position_gain * (p_t - p) + cfg.velocity_gain * (v_t - v), amax)
+        a_des = clamp_norm(
+            a_ff + cfg.position_gain * (p_t - p) + cfg.velocity_gain * (v_t - v), amax
+        )
         da = np.clip(cfg.acceleration_gain * (a_des - a), -jmax, jmax) * dt
         # Keep |a1| <= amax with the jerk still in its box: slide along the ball (projection),
         # re-clip the change per axis, and shorten it if that left the ball again.

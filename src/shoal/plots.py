@@ -1,0 +1,305 @@
+"""Figures of a run folder, in the style of the paper's section 5 (matplotlib, headless).
+
+:func:`plot_run` reads a run folder written by :func:`shoal.simulate.run` and draws:
+
+* ``positions.png``: x-y paths of the swarm (blue) and the interferer(s) (red), with markers
+  at regular times, as in the paper's position figures;
+* ``interferer_distance.png``: distance of every agent to its nearest interferer, with the
+  minimum and mean over agents, and the thresholds d_E1, d_E2;
+* ``agent_distance.png``: distance of every pair of agents (for up to 12 agents), with the
+  minimum and mean, and the collision distance;
+* ``modes.png``: number of agents in Normal, Active and Passive mode over time;
+* ``shock_alarm.png`` / ``shock_clear.png``: four snapshots of the agents coloured by mode as
+  the alarm (then the all-clear) spreads, as in the paper's shock-propagation figures (only
+  when the run has an alarm episode).
+
+Everything is computed from the recorded Parquet files; nothing is stored twice.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+__all__ = ["load_run", "plot_run"]
+
+SWARM = "tab:blue"
+INTERFERER = "tab:red"
+MODE_COLORS = {0: "tab:blue", 1: "tab:orange", 2: "black"}
+MODE_NAMES = {0: "Normal", 1: "Active", 2: "Passive"}
+MAX_PAIRS_AGENTS = 12
+
+
+def _mpl():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def load_run(run_dir: str | Path) -> dict:
+    """Arrays of a run folder: times (K,), positions (K, N, 3), velocities, modes (K, N),
+    interferer positions (K, M, 3), and the metrics document."""
+    run_dir = Path(run_dir)
+    if not (run_dir / "agents.parquet").exists():
+        raise FileNotFoundError(f"{run_dir}: no agents.parquet (is it a run folder?)")
+    a = pq.read_table(run_dir / "agents.parquet").to_pydict()
+    steps = np.unique(np.asarray(a["step"]))
+    n = int(np.max(a["agent"])) + 1 if a["agent"] else 0
+    k = len(steps)
+
+    def grid(cols, table, count):
+        out = np.column_stack([np.asarray(table[c], dtype=float) for c in cols])
+        return out.reshape(k, count, len(cols))
+
+    pos = grid(("x", "y", "z"), a, n)
+    vel = grid(("vx", "vy", "vz"), a, n)
+    modes = np.asarray(a["mode"]).reshape(k, n)
+    times = np.asarray(a["time"]).reshape(k, n)[:, 0]
+    it = pq.read_table(run_dir / "interferers.parquet").to_pydict()
+    m = int(np.max(it["interferer"])) + 1 if it["interferer"] else 0
+    ipos = grid(("x", "y", "z"), it, m) if m else np.zeros((k, 0, 3))
+    meta = json.loads((run_dir / "metrics.json").read_text())
+    scen = (run_dir / "scenario.yaml").read_text() if (run_dir / "scenario.yaml").exists() else ""
+    return {
+        "times": times,
+        "steps": steps,
+        "positions": pos,
+        "velocities": vel,
+        "modes": modes,
+        "interferers": ipos,
+        "meta": meta,
+        "scenario_text": scen,
+    }
+
+
+def _scenario_thresholds(run_dir: Path) -> dict:
+    import yaml
+
+    try:
+        doc = yaml.safe_load((run_dir / "scenario.yaml").read_text())
+        esc = doc["params"]["escape"]
+        return {
+            "d_e1": esc["d_e1"],
+            "d_e2": esc["d_e2"],
+            "body_radius": doc["swarm"]["body_radius"],
+            "name": doc.get("name", run_dir.name),
+        }
+    except (OSError, KeyError, TypeError):
+        return {"d_e1": None, "d_e2": None, "body_radius": None, "name": run_dir.name}
+
+
+def _positions(plt, run: dict, title: str, path: Path) -> None:
+    t, pos, ipos = run["times"], run["positions"], run["interferers"]
+    fig, ax = plt.subplots(figsize=(6.5, 5.5))
+    for j in range(pos.shape[1]):
+        ax.plot(
+            pos[:, j, 0],
+            pos[:, j, 1],
+            color=SWARM,
+            lw=1.0,
+            alpha=0.8,
+            label="swarm UAVs" if j == 0 else None,
+        )
+    for r in range(ipos.shape[1]):
+        ax.plot(
+            ipos[:, r, 0],
+            ipos[:, r, 1],
+            color=INTERFERER,
+            lw=1.5,
+            label="interferer" if r == 0 else None,
+        )
+    # markers every ~10 s, labelled with the time
+    every = max(1, round(10.0 / max(t[1] - t[0], 1e-9))) if len(t) > 1 else 1
+    for k in range(0, len(t), every):
+        ax.scatter(pos[k, :, 0], pos[k, :, 1], s=14, color=SWARM, zorder=3)
+        if ipos.shape[1]:
+            ax.scatter(ipos[k, :, 0], ipos[k, :, 1], s=18, color=INTERFERER, zorder=3)
+            ax.annotate(
+                f"t={t[k]:.0f} s",
+                ipos[k, 0, :2],
+                fontsize=7,
+                xytext=(3, 3),
+                textcoords="offset points",
+            )
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(
+        f"{title}: positions (markers every {every * (t[1] - t[0]) if len(t) > 1 else 0:.0f} s)"
+    )
+    ax.legend(loc="best")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _interferer_distance(plt, run: dict, th: dict, title: str, path: Path) -> None:
+    t, pos, ipos = run["times"], run["positions"], run["interferers"]
+    if ipos.shape[1] == 0:
+        return
+    d = np.linalg.norm(pos[:, :, None, :] - ipos[:, None, :, :], axis=3).min(axis=2)
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for j in range(min(d.shape[1], 50)):
+        top.plot(t, d[:, j], lw=0.8, label=f"UAV {j}" if d.shape[1] <= 6 else None)
+    bottom.plot(t, d.min(axis=1), color="tab:red", label="minimum")
+    bottom.plot(t, d.mean(axis=1), color="tab:green", label="mean")
+    for ax in (top, bottom):
+        if th["d_e1"] is not None:
+            ax.axhline(th["d_e1"], color="gray", ls="--", lw=0.8, label="d_E1")
+            ax.axhline(th["d_e2"], color="gray", ls=":", lw=0.8, label="d_E2")
+        ax.set_ylabel("distance [m]")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    top.set_title(f"{title}: distance of the swarm UAVs to the interferer")
+    bottom.set_xlabel("time [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _agent_distance(plt, run: dict, th: dict, title: str, path: Path) -> None:
+    t, pos = run["times"], run["positions"]
+    n = pos.shape[1]
+    if n < 2:
+        return
+    fig, ax = plt.subplots(figsize=(7, 4))
+    if n <= MAX_PAIRS_AGENTS:
+        iu, ju = np.triu_indices(n, 1)
+        d = np.linalg.norm(pos[:, iu] - pos[:, ju], axis=2)
+        for p in range(d.shape[1]):
+            ax.plot(t, d[:, p], lw=0.8, alpha=0.7, label=f"UAV {iu[p]}-{ju[p]}" if n <= 4 else None)
+        dmin, dmean = d.min(axis=1), d.mean(axis=1)
+        kind = "every pair"
+    else:
+        from scipy.spatial import cKDTree
+
+        nn = np.array([cKDTree(p).query(p, k=2)[0][:, 1] for p in pos])
+        dmin, dmean = nn.min(axis=1), nn.mean(axis=1)
+        kind = "nearest neighbour"
+    ax.plot(t, dmin, color="tab:red", lw=1.6, label="minimum")
+    ax.plot(t, dmean, color="tab:green", lw=1.6, label="mean")
+    if th["body_radius"] is not None:
+        ax.axhline(2 * th["body_radius"], color="black", ls="--", lw=0.8, label="collision")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("distance [m]")
+    ax.set_title(f"{title}: distances between swarm UAVs ({kind})")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _modes(plt, run: dict, title: str, path: Path) -> None:
+    t, modes = run["times"], run["modes"]
+    fig, ax = plt.subplots(figsize=(7, 3))
+    for m, name in MODE_NAMES.items():
+        ax.plot(t, (modes == m).sum(axis=1), color=MODE_COLORS[m], label=name)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("agents")
+    ax.set_title(f"{title}: evasive modes")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def shock_snapshots(run: dict) -> dict[str, list[int]]:
+    """Indices of the four snapshots of the alarm and the all-clear episodes.
+
+    Alarm: the first step with an Active agent, then evenly to the first step with every
+    agent alarmed. Clear: the first step after it with no Active agent, then evenly to the
+    first step with every agent Normal. Missing episodes give empty lists.
+    """
+    modes = run["modes"]
+    out: dict[str, list[int]] = {"alarm": [], "clear": []}
+    active = np.nonzero((modes == 1).any(axis=1))[0]
+    if not len(active):
+        return out
+    a0 = int(active[0])
+    alarmed = np.nonzero((modes != 0).all(axis=1) & (np.arange(len(modes)) >= a0))[0]
+    a1 = int(alarmed[0]) if len(alarmed) else min(a0 + 3, len(modes) - 1)
+    out["alarm"] = sorted({round(x) for x in np.linspace(a0, a1, 4)})
+    calm = np.nonzero(~(modes == 1).any(axis=1) & (np.arange(len(modes)) > a1))[0]
+    if len(calm):
+        c0 = int(calm[0])
+        normal = np.nonzero((modes == 0).all(axis=1) & (np.arange(len(modes)) >= c0))[0]
+        c1 = int(normal[0]) if len(normal) else min(c0 + 3, len(modes) - 1)
+        out["clear"] = sorted({round(x) for x in np.linspace(c0, c1, 4)})
+    return out
+
+
+def _shock(plt, run: dict, frames: list[int], what: str, title: str, path: Path) -> None:
+    if not frames:
+        return
+    pos, modes, t, ipos = run["positions"], run["modes"], run["times"], run["interferers"]
+    fig, axes = plt.subplots(1, len(frames), figsize=(3.2 * len(frames), 3.4), squeeze=False)
+    k0 = frames[0]
+    lo = pos[frames].reshape(-1, 3).min(axis=0) - 2
+    hi = pos[frames].reshape(-1, 3).max(axis=0) + 2
+    for ax, k in zip(axes[0], frames, strict=True):
+        for m, name in MODE_NAMES.items():
+            sel = modes[k] == m
+            ax.scatter(
+                pos[k, sel, 0],
+                pos[k, sel, 1],
+                s=18,
+                color=MODE_COLORS[m],
+                label=name if k == k0 else None,
+            )
+        if ipos.shape[1]:
+            ax.scatter(
+                ipos[k, :, 0],
+                ipos[k, :, 1],
+                s=40,
+                marker="x",
+                color=INTERFERER,
+                label="interferer" if k == k0 else None,
+            )
+        ax.set_xlim(min(lo[0], ipos[k, :, 0].min() - 2 if ipos.shape[1] else lo[0]), hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_title(f"step +{k - k0} (t = {t[k]:.1f} s)", fontsize=9)
+        ax.set_xlabel("x [m]")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("y [m]")
+    fig.legend(loc="lower center", ncol=4, fontsize=8)
+    fig.suptitle(f"{title}: shock propagation ({what})", fontsize=10)
+    fig.tight_layout(rect=(0, 0.08, 1, 0.95))
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_run(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path]:
+    """Draw every figure of ``run_dir`` into ``out_dir`` (default: the run folder itself)."""
+    run_dir = Path(run_dir)
+    out = Path(out_dir) if out_dir is not None else run_dir
+    out.mkdir(parents=True, exist_ok=True)
+    plt = _mpl()
+    run = load_run(run_dir)
+    th = _scenario_thresholds(run_dir)
+    title = th["name"]
+    _positions(plt, run, title, out / "positions.png")
+    _interferer_distance(plt, run, th, title, out / "interferer_distance.png")
+    _agent_distance(plt, run, th, title, out / "agent_distance.png")
+    _modes(plt, run, title, out / "modes.png")
+    frames = shock_snapshots(run)
+    _shock(plt, run, frames["alarm"], "alarm", title, out / "shock_alarm.png")
+    _shock(plt, run, frames["clear"], "all-clear", title, out / "shock_clear.png")
+    names = [
+        "positions",
+        "interferer_distance",
+        "agent_distance",
+        "modes",
+        "shock_alarm",
+        "shock_clear",
+    ]
+    return [out / f"{n}.png" for n in names if (out / f"{n}.png").exists()]
