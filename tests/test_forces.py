@@ -24,7 +24,13 @@ from shoal.params import (
     SwarmParams,
 )
 
-P = SwarmParams()
+# The starting values of shared/paper/NOTES.md: hand-computed values below use them.
+P = SwarmParams.from_dict(
+    {
+        "cohesion": {"d_min": 2.0, "d_c": 3.0, "k1": 0.05, "k2": 0.10, "k3": 1.0},
+        "separation": {"d_max": 2.0, "d_s": 1.0, "k1": 15.0, "k2": 60.0},
+    }
+)
 L = P.safety_distance  # 1.0
 LMIN = P.min_gap  # 0.2
 
@@ -169,7 +175,7 @@ def test_cohesion_defaults_join_smoothly_and_kink_otherwise():
     assert slope(forces.cohesion_magnitude, x, -1) == pytest.approx(0.1, rel=1e-4)
     assert slope(forces.cohesion_magnitude, x, +1) == pytest.approx(0.1, rel=1e-4)
     # with k2 off the smooth value the slopes differ: the check above can fail
-    kinked = SwarmParams(cohesion=CohesionParams(k2=0.3))
+    kinked = P.model_copy(update={"cohesion": P.cohesion.model_copy(update={"k2": 0.3})})
     left = slope(forces.cohesion_magnitude, x, -1, params=kinked)
     right = slope(forces.cohesion_magnitude, x, +1, params=kinked)
     assert right == pytest.approx(0.3, rel=1e-4)
@@ -274,7 +280,7 @@ def test_separation_defaults_join_smoothly_and_kink_otherwise():
     x = L + P.separation.d_s
     assert slope(forces.separation_magnitude, x, -1) == pytest.approx(-30.0, rel=1e-4)
     assert slope(forces.separation_magnitude, x, +1) == pytest.approx(-30.0, rel=1e-4)
-    kinked = SwarmParams(separation=SeparationParams(k2=20.0))
+    kinked = P.model_copy(update={"separation": P.separation.model_copy(update={"k2": 20.0})})
     left = slope(forces.separation_magnitude, x, -1, params=kinked)
     right = slope(forces.separation_magnitude, x, +1, params=kinked)
     assert left == pytest.approx(-10.0, rel=1e-4)

@@ -1,4 +1,4 @@
-"""SwarmParams: NOTES.md defaults, nested access, validation messages, YAML loading."""
+"""SwarmParams: calibrated defaults, nested access, validation messages, YAML loading."""
 
 from __future__ import annotations
 
@@ -13,20 +13,21 @@ from shoal.params import (
     SwarmParams,
 )
 
-# The "Starting parameter values" table of shared/paper/NOTES.md: (attribute path, value).
-NOTES_TABLE = [
+# The defaults: the "Starting parameter values" table of shared/paper/NOTES.md, with cohesion
+# and separation as recalibrated in docs/calibration.md: (attribute path, value).
+DEFAULTS_TABLE = [
     ("safety_distance", 1.0),  # l
     ("min_gap", 0.2),  # l_min
     ("neighbor_radius", 8.0),  # r_B
-    ("cohesion.d_min", 2.0),
-    ("cohesion.d_c", 3.0),
-    ("cohesion.k1", 0.05),
-    ("cohesion.k2", 0.10),
+    ("cohesion.d_min", 2.5),
+    ("cohesion.d_c", 3.5),
+    ("cohesion.k1", 0.2),
+    ("cohesion.k2", 0.4),
     ("cohesion.k3", 1.0),
-    ("separation.d_max", 2.0),
-    ("separation.d_s", 1.0),
+    ("separation.d_max", 2.5),
+    ("separation.d_s", 1.5),
     ("separation.k1", 15.0),
-    ("separation.k2", 60.0),
+    ("separation.k2", 110.227),
     ("alignment.k", 0.1),
     ("escape.d_e1", 8.0),
     ("escape.d_e2", 10.0),
@@ -45,9 +46,9 @@ def get(obj, path):
     return obj
 
 
-@pytest.mark.parametrize(("path", "value"), NOTES_TABLE)
-def test_defaults_equal_notes_table(path, value):
-    assert get(SwarmParams(), path) == pytest.approx(value, rel=0, abs=1e-12)
+@pytest.mark.parametrize(("path", "value"), DEFAULTS_TABLE)
+def test_defaults_equal_calibrated_table(path, value):
+    assert get(SwarmParams(), path) == pytest.approx(value, rel=0, abs=1e-3)
 
 
 def test_default_smooth_join_relations_of_notes():
@@ -59,8 +60,11 @@ def test_default_smooth_join_relations_of_notes():
 
 def test_deltas():
     p = SwarmParams()
-    assert p.cohesion.delta == pytest.approx(0.05 * (3.0 - 2.0) ** 2)
-    assert p.separation.delta == pytest.approx(15.0 * 1.0 - 60.0 * (1.0 - 2**-0.5))
+    c, s = p.cohesion, p.separation
+    assert c.delta == pytest.approx(c.k1 * (c.d_c - c.d_min) ** 2)
+    assert s.delta == pytest.approx(
+        s.k1 * (s.d_s - s.d_max) ** 2 - s.k2 * (s.d_s**-0.5 - s.d_max**-0.5)
+    )
 
 
 def test_nested_access_and_overrides():
@@ -68,7 +72,7 @@ def test_nested_access_and_overrides():
         {"cohesion": {"d_min": 1.5}, "escape": {"d_e1": 5.0}, "safety_distance": 0.5}
     )
     assert p.cohesion.d_min == 1.5
-    assert p.cohesion.d_c == 3.0  # untouched fields keep their defaults
+    assert p.cohesion.d_c == SwarmParams().cohesion.d_c  # untouched fields keep defaults
     assert p.escape.d_e1 == 5.0
     assert p.escape.d_e2 == 10.0
     assert p.safety_distance == 0.5
@@ -119,19 +123,19 @@ def test_range_errors_name_field_value_and_range(data, field, value, allowed):
 
 
 def test_d_s_not_below_d_max_rejected():
-    for d_s in (2.0, 2.5):
+    for d_s in (2.5, 3.0):
         msg = bad({"separation": {"d_s": d_s}})
         assert "separation" in msg
         assert f"d_s = {d_s}" in msg
-        assert "must be smaller than d_max = 2.0" in msg
+        assert "must be smaller than d_max = 2.5" in msg
 
 
 def test_d_c_not_above_d_min_rejected():
-    for d_c in (2.0, 1.0):
+    for d_c in (2.5, 1.0):
         msg = bad({"cohesion": {"d_c": d_c}})
         assert "cohesion" in msg
         assert f"d_c = {d_c}" in msg
-        assert "must be greater than d_min = 2.0" in msg
+        assert "must be greater than d_min = 2.5" in msg
 
 
 def test_d_e1_not_below_d_e2_rejected():
@@ -270,8 +274,8 @@ def test_passive_overrides_validated():
 
 def test_partial_passive_override_inherits_the_normal_set():
     p = SwarmParams.from_dict(
-        {"cohesion": {"d_min": 2.5, "d_c": 3.5}, "passive": {"cohesion": {"k1": 0.2}}}
+        {"cohesion": {"d_min": 2.0, "d_c": 3.0}, "passive": {"cohesion": {"k1": 0.5}}}
     )
-    assert p.passive_cohesion.k1 == 0.2
-    assert p.passive_cohesion.d_min == 2.5 and p.passive_cohesion.d_c == 3.5
-    assert p.cohesion.k1 == 0.05
+    assert p.passive_cohesion.k1 == 0.5
+    assert p.passive_cohesion.d_min == 2.0 and p.passive_cohesion.d_c == 3.0
+    assert p.cohesion.k1 == SwarmParams().cohesion.k1

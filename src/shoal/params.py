@@ -5,8 +5,9 @@ is built (from Python, a dict or a YAML file): anything that makes the model mea
 rejected with a message naming the field, the value and the allowed range. Inner code trusts
 a built :class:`SwarmParams`.
 
-Defaults are the starting values of ``shared/paper/NOTES.md``; ``docs/parameters.md`` records
-them and their derivation.
+Defaults are the calibrated values of ``docs/calibration.md`` (the starting values of
+``shared/paper/NOTES.md`` with cohesion and separation recalibrated against the paper's
+figures); ``docs/parameters.md`` lists every field.
 
 This module holds numbers only: no behaviour. The force functions live in
 :mod:`shoal.forces`, the mode logic in :mod:`shoal.protocol` and :mod:`shoal.controller`.
@@ -54,10 +55,10 @@ def _nonneg(description: str, default: float, unit: str, symbol: str) -> Any:
 class CohesionParams(_Model):
     """Magnitude function epsilon_i of the Cohesion force (paper eq. for F_C)."""
 
-    d_min: float = _nonneg("distance p_C at which cohesion starts", 2.0, "m", "d_min")
-    d_c: float = _positive("switch from quadratic to logarithmic branch", 3.0, "m", "d_C")
-    k1: float = _nonneg("quadratic gain", 0.05, "m^-2", "k_1C")
-    k2: float = _nonneg("logarithmic gain", 0.10, "-", "k_2C")
+    d_min: float = _nonneg("distance p_C at which cohesion starts", 2.5, "m", "d_min")
+    d_c: float = _positive("switch from quadratic to logarithmic branch", 3.5, "m", "d_C")
+    k1: float = _nonneg("quadratic gain", 0.2, "m^-2", "k_1C")
+    k2: float = _nonneg("logarithmic gain", 0.4, "-", "k_2C")
     k3: float = _positive("scale of (p_C - d_C) inside the logarithm", 1.0, "m^-1", "k_3C")
 
     @model_validator(mode="after")
@@ -78,10 +79,10 @@ class CohesionParams(_Model):
 class SeparationParams(_Model):
     """Magnitude function kappa_i of the Separation force (paper eq. sepForceKappai)."""
 
-    d_max: float = _positive("distance p_S beyond which separation is zero", 2.0, "m", "d_max")
-    d_s: float = _positive("switch from the steep to the quadratic branch", 1.0, "m", "d_S")
+    d_max: float = _positive("distance p_S beyond which separation is zero", 2.5, "m", "d_max")
+    d_s: float = _positive("switch from the steep to the quadratic branch", 1.5, "m", "d_S")
     k1: float = _nonneg("quadratic gain", 15.0, "m^-2", "k_1S")
-    k2: float = _nonneg("gain of the steep 1/sqrt branch", 60.0, "m^1/2", "k_2S")
+    k2: float = _nonneg("gain of the steep 1/sqrt branch", 110.227, "m^1/2", "k_2S")
 
     @model_validator(mode="after")
     def _order(self) -> Self:
