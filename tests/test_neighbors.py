@@ -2,7 +2,13 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shoal.neighbors import BruteForceSearch, KDTreeSearch, cross_pairs
+from shoal.neighbors import (
+    BruteForceSearch,
+    CellListSearch,
+    KDTreeSearch,
+    cross_pairs,
+    pair_distances,
+)
 
 
 @settings(max_examples=60, deadline=None)
@@ -34,3 +40,48 @@ def test_cross_pairs_match_brute_force():
     ei, er = np.nonzero(d <= 6.0)
     assert np.array_equal(i, ei) and np.array_equal(r, er)
     assert cross_pairs(a, np.zeros((0, 3)), 6.0)[0].size == 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(0, 80),
+    radius=st.floats(0.1, 12.0),
+    planar=st.booleans(),
+    seed=st.integers(0, 2**31),
+)
+def test_cell_list_pairs_equal_brute_force(n, radius, planar, seed):
+    pts = np.random.default_rng(seed).uniform(-10, 10, size=(n, 3))
+    if planar:
+        pts[:, 2] = 3.0
+    a = CellListSearch().pairs(pts, radius)
+    b = BruteForceSearch().pairs(pts, radius)
+    assert np.array_equal(a[0], b[0])
+    assert np.array_equal(a[1], b[1])
+
+
+def test_cell_list_cache_reuses_and_filters():
+    rng = np.random.default_rng(4)
+    pts = rng.uniform(-20, 20, size=(300, 3))
+    search = CellListSearch()
+    big = search.pairs(pts, 8.0)
+    again = search.pairs(pts.copy(), 8.0)
+    assert again[0] is big[0]  # same positions by value: the cached answer
+    small = search.pairs(pts, 5.0)  # a smaller radius: filtered from the cache
+    ref = BruteForceSearch().pairs(pts, 5.0)
+    assert np.array_equal(small[0], ref[0]) and np.array_equal(small[1], ref[1])
+    moved = pts.copy()
+    moved[0, 0] += 1.0
+    fresh = search.pairs(moved, 8.0)
+    ref = BruteForceSearch().pairs(moved, 8.0)
+    assert np.array_equal(fresh[0], ref[0]) and np.array_equal(fresh[1], ref[1])
+
+
+def test_cell_list_falls_back_for_a_scattered_swarm():
+    pts = np.array([[0.0, 0, 0], [1.0, 0, 0], [1e7, 0, 0], [1e7, 1e7, 0]])
+    i, j = CellListSearch().pairs(pts, 2.0)
+    assert set(zip(i.tolist(), j.tolist(), strict=True)) == {(0, 1), (1, 0)}
+
+
+def test_pair_distances():
+    pts = np.array([[0.0, 0, 0], [3.0, 4.0, 0]])
+    assert pair_distances(pts, np.array([0]), np.array([1]))[0] == 5.0

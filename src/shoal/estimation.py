@@ -16,8 +16,9 @@ than ``track_timeout`` (UVDAR: about 3 s) is dropped.
 Relative positions are taken in a world-aligned frame (the paper's UAVs fly at one altitude and
 share a heading reference), so the relative velocity is ``v_i - v_j``.
 
-The filter arithmetic (:func:`kf_predict_update`) is vectorised over tracks so a batch engine
-can run every agent's filters at once.
+The filter arithmetic is written once, for one track (``_kf_track``, compiled);
+:func:`kf_predict_update` maps it over K tracks, and the batch engine (:mod:`shoal.batch`)
+calls the same function from its own loop over every agent's tracks.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
+
+from shoal._jit import jit
 
 __all__ = ["EstimatorParams", "NeighborVelocityEstimator", "kf_predict_update"]
 
@@ -50,6 +53,50 @@ class EstimatorParams(BaseModel):
     )
 
 
+@jit
+def _kf_track(px, py, pz, vx, vy, vz, prr, prv, pvv, d, zx, zy, zz, q, r):
+    """Predict + update of one track over ``d`` s with measurement z; returns the new state.
+
+    Returns ``(px, py, pz, vx, vy, vz, prr, prv, pvv)``; see the module docstring.
+    """
+    # predict
+    ppx, ppy, ppz = px + vx * d, py + vy * d, pz + vz * d
+    prr_p = prr + 2 * d * prv + d * d * pvv + q * d**3 / 3
+    prv_p = prv + d * pvv + q * d**2 / 2
+    pvv_p = pvv + q * d
+    # update with H = [1, 0]
+    s = prr_p + r * r
+    k_r, k_v = prr_p / s, prv_p / s
+    ix, iy, iz = zx - ppx, zy - ppy, zz - ppz
+    return (
+        ppx + k_r * ix,
+        ppy + k_r * iy,
+        ppz + k_r * iz,
+        vx + k_v * ix,
+        vy + k_v * iy,
+        vz + k_v * iz,
+        (1 - k_r) * prr_p,
+        (1 - k_r) * prv_p,
+        pvv_p - k_v * prv_p,
+    )
+
+
+@jit
+def _kf_many(pos, vel, cov, dt, z, q, r):
+    k_n = pos.shape[0]
+    pos_n, vel_n, cov_n = np.empty((k_n, 3)), np.empty((k_n, 3)), np.empty((k_n, 3))
+    for k in range(k_n):
+        (
+            pos_n[k, 0], pos_n[k, 1], pos_n[k, 2],
+            vel_n[k, 0], vel_n[k, 1], vel_n[k, 2],
+            cov_n[k, 0], cov_n[k, 1], cov_n[k, 2],
+        ) = _kf_track(
+            pos[k, 0], pos[k, 1], pos[k, 2], vel[k, 0], vel[k, 1], vel[k, 2],
+            cov[k, 0], cov[k, 1], cov[k, 2], dt[k], z[k, 0], z[k, 1], z[k, 2], q, r,
+        )  # fmt: skip
+    return pos_n, vel_n, cov_n
+
+
 def kf_predict_update(
     pos: NDArray[np.float64],
     vel: NDArray[np.float64],
@@ -65,21 +112,15 @@ def kf_predict_update(
     (P_rr, P_rv, P_vv), shared by the three axes; ``dt``: (K,) s since each track's last update.
     Returns the new (pos, vel, cov).
     """
-    d = dt[:, None]
-    prr, prv, pvv = cov[:, 0:1], cov[:, 1:2], cov[:, 2:3]
-    # predict
-    pos_p = pos + vel * d
-    prr_p = prr + 2 * d * prv + d * d * pvv + q * d**3 / 3
-    prv_p = prv + d * pvv + q * d**2 / 2
-    pvv_p = pvv + q * d
-    # update with H = [1, 0]
-    s = prr_p + r * r
-    k_r, k_v = prr_p / s, prv_p / s
-    innov = z - pos_p
-    pos_n = pos_p + k_r * innov
-    vel_n = vel + k_v * innov
-    cov_n = np.hstack([(1 - k_r) * prr_p, (1 - k_r) * prv_p, pvv_p - k_v * prv_p])
-    return pos_n, vel_n, cov_n
+
+    def c(a: NDArray[np.float64], shape: tuple[int, ...]) -> NDArray[np.float64]:
+        return np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(shape))
+
+    k = len(pos)
+    return _kf_many(
+        c(pos, (k, 3)), c(vel, (k, 3)), c(cov, (k, 3)), c(dt, (k,)), c(z, (k, 3)),
+        float(q), float(r),
+    )  # fmt: skip
 
 
 @dataclass

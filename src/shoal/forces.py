@@ -18,6 +18,13 @@ return the forces of all agents at once, shape ``(n_agents, 3)``, averaging each
 over that agent's own count ``n``: the batch engine and the single-agent controller therefore
 share one implementation of every equation. An agent with no rows gets a zero force.
 
+Each magnitude function is written once, as a compiled scalar function of the raw distance
+(or speed) and its parameters (``_cohesion_eps``, ``_separation_kappa``, ``_escape_sigma``,
+``_following_zeta``, and ``_radial_term`` for one row of a radial mean). The public array
+functions below map them over their input, and the batch engine (:mod:`shoal.batch`) calls the
+same scalar functions from its own compiled loop over all agents: one implementation of every
+equation, the same arithmetic (bit for bit) on both paths.
+
 What this module is not: it knows nothing of modes, messages or sensing; see
 :mod:`shoal.controller` for which forces act in which mode.
 """
@@ -27,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from shoal._jit import jit
 from shoal.params import CohesionParams, SeparationParams, SwarmParams
 
 __all__ = [
@@ -51,11 +59,165 @@ Array = NDArray[np.float64]
 MASS = 1.0
 
 
+# -- the equations, once each (compiled scalar functions) ----------------------------------------
+
+
+@jit
+def _clamped_gap(d, safety, lmin):
+    """p_S / p_E of one raw distance d (m)."""
+    return d - safety if d > safety + lmin else lmin
+
+
+@jit
+def _cohesion_eps(d, safety, d_min, d_c, k1, k2, k3, delta):
+    """epsilon of one raw distance d (m)."""
+    p = d - safety
+    if p <= d_min:
+        return 0.0
+    if p < d_c:
+        return k1 * (p - d_min) ** 2
+    return k2 * np.log(k3 * max(p - d_c, 0.0) + 1.0) + delta
+
+
+@jit
+def _separation_kappa(d, safety, lmin, d_max, d_s, k1, k2, delta):
+    """kappa of one raw distance d (m)."""
+    p = _clamped_gap(d, safety, lmin)
+    if p >= d_max:
+        return 0.0
+    if p > d_s:
+        return k1 * (p - d_max) ** 2
+    return k2 * (p**-0.5 - d_max**-0.5) + delta
+
+
+@jit
+def _escape_sigma(d, safety, lmin, d_e2, k):
+    """sigma_r of one raw agent-interferer distance d (m)."""
+    p = _clamped_gap(d, safety, lmin)
+    if p < d_e2:
+        return k * (p**-0.5 - d_e2**-0.5)
+    return 0.0
+
+
+@jit
+def _following_zeta(speed, k, k_v, d):
+    """zeta of one neighbour speed (m/s)."""
+    return k * np.log(k_v * speed + d)
+
+
+@jit
+def _norm3(x, y, z):
+    """Euclidean norm, summed in the order np.linalg.norm sums a row."""
+    return np.sqrt(x * x + y * y + z * z)
+
+
+@jit
+def _radial_term(x, y, z, mag):
+    """One row of a radial mean: ``mag * r / ||r||``, zero for a zero-length row."""
+    n = _norm3(x, y, z)
+    s = mag / n if n > 0 else 0.0
+    return x * s, y * s, z * s
+
+
+# -- array kernels over those functions ---------------------------------------------------------
+
+
+@jit
+def _map_clamped_gap(d, safety, lmin):
+    out = np.empty_like(d)
+    for k in range(d.size):
+        out[k] = _clamped_gap(d[k], safety, lmin)
+    return out
+
+
+@jit
+def _map_cohesion(d, safety, d_min, d_c, k1, k2, k3, delta):
+    out = np.empty_like(d)
+    for k in range(d.size):
+        out[k] = _cohesion_eps(d[k], safety, d_min, d_c, k1, k2, k3, delta)
+    return out
+
+
+@jit
+def _map_separation(d, safety, lmin, d_max, d_s, k1, k2, delta):
+    out = np.empty_like(d)
+    for k in range(d.size):
+        out[k] = _separation_kappa(d[k], safety, lmin, d_max, d_s, k1, k2, delta)
+    return out
+
+
+@jit
+def _map_escape(d, safety, lmin, d_e2, k):
+    out = np.empty_like(d)
+    for k_ in range(d.size):
+        out[k_] = _escape_sigma(d[k_], safety, lmin, d_e2, k)
+    return out
+
+
+@jit
+def _map_following(v, k, k_v, d):
+    out = np.empty_like(v)
+    for k_ in range(v.size):
+        out[k_] = _following_zeta(v[k_], k, k_v, d)
+    return out
+
+
+@jit
+def _row_norms(rel):
+    out = np.empty(rel.shape[0])
+    for k in range(rel.shape[0]):
+        out[k] = _norm3(rel[k, 0], rel[k, 1], rel[k, 2])
+    return out
+
+
+@jit
+def _radial_rows(rel, mags):
+    out = np.empty_like(rel)
+    for k in range(rel.shape[0]):
+        out[k, 0], out[k, 1], out[k, 2] = _radial_term(rel[k, 0], rel[k, 1], rel[k, 2], mags[k])
+    return out
+
+
+@jit
+def _mean_rows(rows):
+    acc = np.zeros(3)
+    for k in range(rows.shape[0]):
+        for a in range(3):
+            acc[a] += rows[k, a]
+    if rows.shape[0] > 0:
+        for a in range(3):
+            acc[a] /= rows.shape[0]
+    return acc
+
+
+@jit
+def _segment_mean_rows(rows, owner, n_agents):
+    total = np.zeros((n_agents, 3))
+    count = np.zeros(n_agents)
+    for k in range(rows.shape[0]):
+        o = owner[k]
+        count[o] += 1.0
+        for a in range(3):
+            total[o, a] += rows[k, a]
+    for o in range(n_agents):
+        c = max(count[o], 1.0)
+        for a in range(3):
+            total[o, a] /= c
+    return total
+
+
+def _flat(distance: ArrayLike) -> tuple[Array, tuple[int, ...]]:
+    d = np.asarray(distance, dtype=float)
+    return np.ascontiguousarray(d).reshape(-1), d.shape
+
+
+# -- public functions -----------------------------------------------------------------------------
+
+
 def clamped_gap(distance: ArrayLike, params: SwarmParams) -> Array:
     """``||p|| - l``, clamped to ``l_min`` when ``||p|| <= l + l_min`` (p_S, p_E), in m."""
-    d = np.asarray(distance, dtype=float)
-    safety, lmin = params.safety_distance, params.min_gap
-    return np.where(d > safety + lmin, d - safety, lmin)
+    d, shape = _flat(distance)
+    return _map_clamped_gap(d, params.safety_distance, params.min_gap).reshape(shape)
 
 
 def cohesion_magnitude(
@@ -63,14 +225,14 @@ def cohesion_magnitude(
 ) -> Array:
     """epsilon_i of the raw distance ``||p_ji||`` (m); dimensionless, >= 0.
 
-    ``section`` overrides ``params.cohesion`` (Passive mode uses its own set).
+    ``section`` overrides ``params.cohesion`` (Passive mode uses its own set). With
+    ``p = ||p_ji|| - l``: 0 for ``p <= d_min``, ``k_1C (p - d_min)^2`` below ``d_C``, and
+    ``k_2C log(k_3C (p - d_C) + 1) + delta_C`` from ``d_C`` on.
     """
     c = section or params.cohesion
-    p = np.asarray(distance, dtype=float) - params.safety_distance
-    quad = c.k1 * (p - c.d_min) ** 2
-    # log branch only evaluated where valid; np.maximum keeps the argument >= 1 elsewhere.
-    log = c.k2 * np.log(c.k3 * np.maximum(p - c.d_c, 0.0) + 1.0) + c.delta
-    return np.where(p <= c.d_min, 0.0, np.where(p < c.d_c, quad, log))
+    d, shape = _flat(distance)
+    out = _map_cohesion(d, params.safety_distance, c.d_min, c.d_c, c.k1, c.k2, c.k3, c.delta)
+    return out.reshape(shape)
 
 
 def separation_magnitude(
@@ -81,10 +243,11 @@ def separation_magnitude(
     ``section`` overrides ``params.separation`` (Passive mode, or an obstacle set).
     """
     s = section or params.separation
-    p = clamped_gap(distance, params)
-    quad = s.k1 * (p - s.d_max) ** 2
-    steep = s.k2 * (p**-0.5 - s.d_max**-0.5) + s.delta
-    return np.where(p >= s.d_max, 0.0, np.where(p > s.d_s, quad, steep))
+    d, shape = _flat(distance)
+    out = _map_separation(
+        d, params.safety_distance, params.min_gap, s.d_max, s.d_s, s.k1, s.k2, s.delta
+    )
+    return out.reshape(shape)
 
 
 def escape_magnitude(distance: ArrayLike, params: SwarmParams) -> Array:
@@ -94,33 +257,29 @@ def escape_magnitude(distance: ArrayLike, params: SwarmParams) -> Array:
     distance) with ``d_E2``, so sigma vanishes at a raw distance of ``d_E2 + l``.
     """
     e = params.escape
-    p = clamped_gap(distance, params)
-    return np.where(p < e.d_e2, e.k * (p**-0.5 - e.d_e2**-0.5), 0.0)
+    d, shape = _flat(distance)
+    return _map_escape(d, params.safety_distance, params.min_gap, e.d_e2, e.k).reshape(shape)
 
 
 def following_magnitude(speed: ArrayLike, params: SwarmParams) -> Array:
     """zeta_i = k_F log(k_V ||v_i|| + d_F) of a neighbour's speed (m/s); >= 0 for d_F >= 1."""
     f = params.following
-    return f.k * np.log(f.k_v * np.asarray(speed, dtype=float) + f.d)
+    v, shape = _flat(speed)
+    return _map_following(v, f.k, f.k_v, f.d).reshape(shape)
 
 
 def _norms(rel: Array) -> Array:
-    return np.sqrt(np.einsum("ij,ij->i", rel, rel))
+    return _row_norms(np.ascontiguousarray(rel, dtype=float))
 
 
 def _segment_mean(rows: Array, owner: NDArray[np.intp] | None, n_agents: int | None) -> Array:
     """Mean of ``rows`` (P, 3), per owner if given; zero where there are no rows."""
+    rows = np.ascontiguousarray(rows, dtype=float)
     if owner is None:
-        if rows.shape[0] == 0:
-            return np.zeros(3)
-        return rows.mean(axis=0)
+        return _mean_rows(rows)
     if n_agents is None:
         raise ValueError("n_agents is required together with owner")
-    count = np.bincount(owner, minlength=n_agents).astype(float)
-    total = np.zeros((n_agents, 3))
-    for axis in range(3):
-        total[:, axis] = np.bincount(owner, weights=rows[:, axis], minlength=n_agents)
-    return total / np.maximum(count, 1.0)[:, None]
+    return _segment_mean_rows(rows, np.asarray(owner, dtype=np.intp), int(n_agents))
 
 
 def _as_rows(rel: ArrayLike) -> Array:
@@ -143,11 +302,9 @@ def radial_mean(
     A row of zero length contributes a zero vector (its direction is undefined) but still
     counts in ``n``.
     """
-    rel = _as_rows(rel)
-    norms = _norms(rel)
-    mags = np.asarray(magnitude, dtype=float)
-    scale = np.divide(mags, norms, out=np.zeros_like(norms), where=norms > 0)
-    return _segment_mean(rel * scale[:, None], owner, n_agents)
+    rel = np.ascontiguousarray(_as_rows(rel))
+    mags = np.ascontiguousarray(np.broadcast_to(np.asarray(magnitude, dtype=float), len(rel)))
+    return _segment_mean(_radial_rows(rel, mags), owner, n_agents)
 
 
 def cohesion_force(

@@ -1,12 +1,28 @@
 """Neighbour search: which agents are within a radius of which, without O(N^2) work.
 
 The simulator asks one question many times per control step (localisation range, radio range,
-detection range): *all ordered pairs (i, j), i != j, with ||p_j - p_i|| <= radius*. This module
-answers it, swappable like jax-md's ``partition``: :class:`KDTreeSearch` (scipy's cKDTree,
-O(N log N) build, output-sensitive query) is the default; :class:`BruteForceSearch` is the
-O(N^2) reference the tests compare it with.
+metrics): *all ordered pairs (i, j), i != j, with ||p_j - p_i|| <= radius*. This module
+answers it, swappable like jax-md's ``partition``:
 
-Pairs come back sorted by ``i`` then ``j`` so that everything built on them is deterministic.
+* :class:`CellListSearch` (the default): a uniform grid of cells one radius wide, agents
+  counting-sorted by cell, each agent compared with the agents of its 3 x 3 x 3 block of cells;
+  compiled (numba), both cores, output written straight in (i, j) order. O(N + P) for N agents
+  and P pairs. It keeps the last answer: asked again for the same positions (compared by
+  value) and the same or a smaller radius, it returns or filters that answer instead of
+  searching again, so sensing, radio and metrics share one search per control step.
+* :class:`KDTreeSearch`: scipy's cKDTree (O(N log N) build, output-sensitive query), also the
+  cell list's fallback when the agents are so spread out that the grid would have far more
+  cells than agents.
+* :class:`BruteForceSearch`: the O(N^2) reference the tests compare them with.
+
+Measured on the 2-core benchmark machine (``docs/performance.md``): at N = 100,000 with about
+25 neighbours each, the cell list takes a few ms where cKDTree takes about 70 ms plus the sort
+into (i, j) order.
+
+A pair is in when ``dx*dx + dy*dy + dz*dz <= radius*radius`` (cell list) or when cKDTree says
+``distance <= radius``: the two may disagree on a pair within rounding of the radius, nothing
+else. Pairs come back sorted by ``i`` then ``j`` so that everything built on them is
+deterministic.
 """
 
 from __future__ import annotations
@@ -17,9 +33,22 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-__all__ = ["BruteForceSearch", "KDTreeSearch", "NeighborSearch", "cross_pairs"]
+from shoal._jit import jit, prange
+
+__all__ = [
+    "BruteForceSearch",
+    "CellListSearch",
+    "KDTreeSearch",
+    "NeighborSearch",
+    "cross_pairs",
+    "pair_distances",
+]
 
 Pairs = tuple[NDArray[np.intp], NDArray[np.intp]]
+
+#: The cell list falls back to the k-d tree when its grid would need more cells than this
+#: many per agent (a swarm scattered over a large volume).
+_MAX_CELLS_PER_AGENT = 8
 
 
 class NeighborSearch(ABC):
@@ -27,6 +56,11 @@ class NeighborSearch(ABC):
 
     @abstractmethod
     def pairs(self, positions: NDArray[np.float64], radius: float) -> Pairs: ...
+
+
+def _empty() -> Pairs:
+    e = np.zeros(0, dtype=np.intp)
+    return e, e
 
 
 def _ordered(i: NDArray[np.intp], j: NDArray[np.intp]) -> Pairs:
@@ -37,12 +71,11 @@ def _ordered(i: NDArray[np.intp], j: NDArray[np.intp]) -> Pairs:
 
 
 class KDTreeSearch(NeighborSearch):
-    """cKDTree-based search (the default)."""
+    """cKDTree-based search."""
 
     def pairs(self, positions: NDArray[np.float64], radius: float) -> Pairs:
         if len(positions) < 2:
-            empty = np.zeros(0, dtype=np.intp)
-            return empty, empty
+            return _empty()
         tree = cKDTree(positions)
         found = tree.query_pairs(radius, output_type="ndarray")
         return _ordered(found[:, 0], found[:, 1])
@@ -57,14 +90,212 @@ class BruteForceSearch(NeighborSearch):
         return i.astype(np.intp), j.astype(np.intp)
 
 
+@jit
+def _grid(positions, cell):
+    """Cell of each agent, agents counting-sorted by cell, and the grid's shape."""
+    n = positions.shape[0]
+    lo = positions[0].copy()
+    hi = positions[0].copy()
+    for k in range(n):
+        for ax in range(3):
+            lo[ax] = min(lo[ax], positions[k, ax])
+            hi[ax] = max(hi[ax], positions[k, ax])
+    shape = np.empty(3, dtype=np.int64)
+    for ax in range(3):
+        shape[ax] = int((hi[ax] - lo[ax]) / cell) + 1
+    ix = np.empty((n, 3), dtype=np.int64)
+    cid = np.empty(n, dtype=np.int64)
+    for k in range(n):
+        for ax in range(3):
+            ix[k, ax] = min(int((positions[k, ax] - lo[ax]) / cell), shape[ax] - 1)
+        cid[k] = (ix[k, 0] * shape[1] + ix[k, 1]) * shape[2] + ix[k, 2]
+    ncell = shape[0] * shape[1] * shape[2]
+    start = np.zeros(ncell + 1, dtype=np.int64)
+    for k in range(n):
+        start[cid[k] + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for k in range(n):
+        order[fill[cid[k]]] = k
+        fill[cid[k]] += 1
+    sorted_pos = np.empty((n, 3))
+    for k in range(n):
+        sorted_pos[k] = positions[order[k]]
+    return ix, start, order, sorted_pos, shape
+
+
+@jit
+def _scan(i, positions, r2, ix, start, order, sorted_pos, shape, out, w):
+    """Neighbours of agent ``i``: count them, and write them to ``out[w:]`` if ``w >= 0``."""
+    px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
+    c = 0
+    z0 = max(ix[i, 2] - 1, 0)
+    z1 = min(ix[i, 2] + 2, shape[2])
+    for a in range(max(ix[i, 0] - 1, 0), min(ix[i, 0] + 2, shape[0])):
+        for b in range(max(ix[i, 1] - 1, 0), min(ix[i, 1] + 2, shape[1])):
+            base = (a * shape[1] + b) * shape[2]
+            for k in range(start[base + z0], start[base + z1]):
+                dx = sorted_pos[k, 0] - px
+                dy = sorted_pos[k, 1] - py
+                dz = sorted_pos[k, 2] - pz
+                if dx * dx + dy * dy + dz * dz <= r2:
+                    j = order[k]
+                    if j != i:
+                        if w >= 0:
+                            out[w + c] = j
+                        c += 1
+    return c
+
+
+@jit(parallel=True)
+def _cell_pairs(positions, radius, ix, start, order, sorted_pos, shape):
+    n = positions.shape[0]
+    r2 = radius * radius
+    counts = np.zeros(n + 1, dtype=np.int64)
+    dummy = np.empty(0, dtype=np.intp)
+    for i in prange(n):
+        counts[i + 1] = _scan(i, positions, r2, ix, start, order, sorted_pos, shape, dummy, -1)
+    for k in range(n):
+        counts[k + 1] += counts[k]
+    out = np.empty(counts[n], dtype=np.intp)
+    owner = np.empty(counts[n], dtype=np.intp)
+    for i in prange(n):
+        w = counts[i]
+        c = _scan(i, positions, r2, ix, start, order, sorted_pos, shape, out, w)
+        # insertion sort of the row: cells are visited in grid order, not index order
+        for p in range(w + 1, w + c):
+            v = out[p]
+            q = p - 1
+            while q >= w and out[q] > v:
+                out[q + 1] = out[q]
+                q -= 1
+            out[q + 1] = v
+        for p in range(w, w + c):
+            owner[p] = i
+    return owner, out
+
+
+@jit(parallel=True)
+def _filter_pairs(positions, i, j, radius):
+    r2 = radius * radius
+    p = i.shape[0]
+    keep = np.empty(p, dtype=np.bool_)
+    for k in prange(p):
+        a, b = i[k], j[k]
+        dx = positions[b, 0] - positions[a, 0]
+        dy = positions[b, 1] - positions[a, 1]
+        dz = positions[b, 2] - positions[a, 2]
+        keep[k] = dx * dx + dy * dy + dz * dz <= r2
+    return keep
+
+
+@jit(parallel=True)
+def _distances(positions, i, j):
+    p = i.shape[0]
+    out = np.empty(p)
+    for k in prange(p):
+        a, b = i[k], j[k]
+        dx = positions[b, 0] - positions[a, 0]
+        dy = positions[b, 1] - positions[a, 1]
+        dz = positions[b, 2] - positions[a, 2]
+        out[k] = np.sqrt(dx * dx + dy * dy + dz * dz)
+    return out
+
+
+def pair_distances(
+    positions: NDArray[np.float64], i: NDArray[np.intp], j: NDArray[np.intp]
+) -> NDArray[np.float64]:
+    """``||p_j - p_i||`` (m) for each pair, shape (P,)."""
+    return _distances(np.ascontiguousarray(positions, dtype=np.float64), i, j)
+
+
+class CellListSearch(NeighborSearch):
+    """Uniform-grid cell list (the default; see the module docstring), with a one-entry cache."""
+
+    def __init__(self) -> None:
+        self._fallback = KDTreeSearch()
+        self._cached_pos: NDArray[np.float64] | None = None
+        self._cached_radius = -1.0
+        self._cached: Pairs = _empty()
+
+    def pairs(self, positions: NDArray[np.float64], radius: float) -> Pairs:
+        pos = np.ascontiguousarray(positions, dtype=np.float64)
+        radius = float(radius)
+        cached = self._cached_pos
+        if (
+            cached is not None
+            and radius <= self._cached_radius
+            and cached.shape == pos.shape
+            and np.array_equal(cached, pos)
+        ):
+            i, j = self._cached
+            if radius == self._cached_radius:
+                return i, j
+            keep = _filter_pairs(pos, i, j, radius)
+            return i[keep], j[keep]
+        result = self._search(pos, radius)
+        self._cached_pos = pos.copy()
+        self._cached_radius = radius
+        self._cached = result
+        return result
+
+    def _search(self, pos: NDArray[np.float64], radius: float) -> Pairs:
+        n = len(pos)
+        if n < 2 or radius <= 0:
+            return _empty()
+        if not np.all(np.isfinite(pos)):
+            return self._fallback.pairs(pos, radius)
+        extent = pos.max(axis=0) - pos.min(axis=0)
+        cells = np.prod(np.floor(extent / radius) + 1)
+        if cells > _MAX_CELLS_PER_AGENT * n + 1024:
+            return self._fallback.pairs(pos, radius)
+        ix, start, order, sorted_pos, shape = _grid(pos, radius)
+        return _cell_pairs(pos, radius, ix, start, order, sorted_pos, shape)
+
+
+@jit
+def _cross_brute(a, b, radius):
+    r2 = radius * radius
+    n, m = a.shape[0], b.shape[0]
+    cnt = 0
+    for k in range(n):
+        for r in range(m):
+            dx = b[r, 0] - a[k, 0]
+            dy = b[r, 1] - a[k, 1]
+            dz = b[r, 2] - a[k, 2]
+            if dx * dx + dy * dy + dz * dz <= r2:
+                cnt += 1
+    oi = np.empty(cnt, dtype=np.intp)
+    orr = np.empty(cnt, dtype=np.intp)
+    w = 0
+    for k in range(n):
+        for r in range(m):
+            dx = b[r, 0] - a[k, 0]
+            dy = b[r, 1] - a[k, 1]
+            dz = b[r, 2] - a[k, 2]
+            if dx * dx + dy * dy + dz * dz <= r2:
+                oi[w] = k
+                orr[w] = r
+                w += 1
+    return oi, orr
+
+
 def cross_pairs(a: NDArray[np.float64], b: NDArray[np.float64], radius: float) -> Pairs:
     """Pairs (i, r) with ``||b_r - a_i|| <= radius`` between two sets, sorted by (i, r).
 
-    Used for agent-interferer detection (M is small, so the tree is built over ``b``).
+    Used for agent-interferer detection. M = len(b) is small, so each agent is compared with
+    every interferer (O(N M), compiled); for M > 64 a k-d tree over ``b`` is used instead.
     """
     if len(a) == 0 or len(b) == 0:
-        empty = np.zeros(0, dtype=np.intp)
-        return empty, empty
+        return _empty()
+    if len(b) <= 64:
+        return _cross_brute(
+            np.ascontiguousarray(a, dtype=np.float64),
+            np.ascontiguousarray(b, dtype=np.float64),
+            float(radius),
+        )
     tree = cKDTree(b)
     hits = tree.query_ball_point(a, radius)
     counts = np.fromiter((len(h) for h in hits), dtype=np.intp, count=len(a))

@@ -34,10 +34,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal import __version__, forces
+from shoal._jit import jit
 from shoal.controller import Odometry, SwarmController
 from shoal.interferers import Interferers
 from shoal.metrics import MetricsAccumulator, MetricsConfig
-from shoal.neighbors import KDTreeSearch
+from shoal.neighbors import CellListSearch
 from shoal.radio import Radio
 from shoal.recording import AGENT_SCHEMA, EVENT_SCHEMA, INTERFERER_SCHEMA, TableWriter
 from shoal.scenario import GeneratorConfig, Scenario, SwarmConfig
@@ -47,6 +48,38 @@ from shoal.vehicles import VehicleState, make_vehicle
 __all__ = ["RunResult", "Simulation", "initial_positions", "run"]
 
 Array = NDArray[np.float64]
+
+
+@jit
+def _greedy_take(m, a, b, need):
+    """Which of m candidates to take, in order, skipping those close to a taken one."""
+    deg = np.zeros(m + 1, dtype=np.int64)
+    for k in range(a.size):
+        deg[a[k] + 1] += 1
+        deg[b[k] + 1] += 1
+    for k in range(m):
+        deg[k + 1] += deg[k]
+    fill = deg[:-1].copy()
+    adj = np.empty(2 * a.size, dtype=np.int64)
+    for k in range(a.size):
+        adj[fill[a[k]]] = b[k]
+        fill[a[k]] += 1
+        adj[fill[b[k]]] = a[k]
+        fill[b[k]] += 1
+    taken = np.zeros(m, dtype=np.bool_)
+    blocked = np.zeros(m, dtype=np.bool_)
+    count = 0
+    for k in range(m):
+        if blocked[k]:
+            continue
+        taken[k] = True
+        blocked[k] = True
+        count += 1
+        for e in range(deg[k], deg[k + 1]):
+            blocked[adj[e]] = True
+        if count >= need:
+            break
+    return taken
 
 
 def _dart_throw(
@@ -68,22 +101,12 @@ def _dart_throw(
         if len(pts):
             d, _ = cKDTree(pts).query(cand, k=1)
             cand = cand[d >= spacing]
-        accepted: list[Array] = []
         if len(cand):
-            tree = cKDTree(cand)
-            taken = np.zeros(len(cand), dtype=bool)
-            blocked = np.zeros(len(cand), dtype=bool)
-            for k in range(len(cand)):
-                if blocked[k]:
-                    continue
-                taken[k] = True
-                for q in tree.query_ball_point(cand[k], spacing - 1e-12):
-                    blocked[q] = True
-                if taken.sum() >= need:
-                    break
-            accepted = [cand[taken]]
-        if accepted:
-            pts = np.vstack([pts, *accepted])
+            # Greedy in candidate order: a candidate is taken unless an earlier taken one lies
+            # within the spacing.
+            close = cKDTree(cand).query_pairs(spacing - 1e-12, output_type="ndarray")
+            taken = _greedy_take(len(cand), close[:, 0], close[:, 1], need)
+            pts = np.vstack([pts, cand[taken]])
     if len(pts) < n:
         raise ValueError(
             f"swarm.generator: cannot place n = {n} agents with min_spacing = {spacing} m in "
@@ -155,7 +178,7 @@ class Simulation:
         self.altitude = positions[:, 2].copy()
         self.state = VehicleState(positions, velocities, np.zeros_like(positions))
         self.vehicle = make_vehicle(sc.swarm.vehicle, self.n)
-        self.search = KDTreeSearch()
+        self.search = CellListSearch()
         self._sense_rng = np.random.default_rng(sense_ss)
         self._radio_rng = np.random.default_rng(radio_ss)
         self.step_index = 0
