@@ -196,6 +196,38 @@ def plot_cmd(
         console.print(f"wrote {p}")
 
 
+@app.command("reproduce")
+def reproduce_cmd(
+    out: Annotated[Path, typer.Option(help="report folder")] = Path("runs/reproduce"),
+    seeds: Annotated[int, typer.Option(help="seeds per experiment (mean and spread)")] = 3,
+    only: Annotated[
+        list[str] | None, typer.Option("--only", help="run only these experiments (by key)")
+    ] = None,
+    duration_scale: Annotated[
+        float, typer.Option(help="shorten every run by this factor (quick looks)")
+    ] = 1.0,
+) -> None:
+    """Run every experiment of the paper's section 5 and write report.md / report.html."""
+    if seeds < 1:
+        _fail(f"--seeds = {seeds}: must be >= 1")
+    if not 0 < duration_scale <= 1:
+        _fail(f"--duration-scale = {duration_scale}: must be in (0, 1]")
+    try:
+        from shoal.reproduce import reproduce
+    except ImportError as err:
+        _fail(f"shoal reproduce needs the plot extra: pip install 'shoal[plot]' ({err})")
+        return
+    try:
+        reproduce(
+            out, seeds=seeds, duration_scale=duration_scale, experiments=only, log=console.print
+        )
+    except ValueError as err:
+        _fail(str(err))
+    except KeyboardInterrupt:
+        err_console.print(f"interrupted: finished runs are kept in {out}; re-run to resume")
+        raise typer.Exit(130) from None
+
+
 @app.command("metrics", hidden=True)
 def metrics_cmd(run_dir: Path) -> None:
     """Print the metrics of a run folder."""

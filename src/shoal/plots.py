@@ -243,8 +243,8 @@ def _shock(plt, run: dict, frames: list[int], what: str, title: str, path: Path)
     pos, modes, t, ipos = run["positions"], run["modes"], run["times"], run["interferers"]
     fig, axes = plt.subplots(1, len(frames), figsize=(3.2 * len(frames), 3.4), squeeze=False)
     k0 = frames[0]
-    lo = pos[frames].reshape(-1, 3).min(axis=0) - 2
-    hi = pos[frames].reshape(-1, 3).max(axis=0) + 2
+    every = np.concatenate([pos[frames].reshape(-1, 3), ipos[frames].reshape(-1, 3)])
+    lo, hi = every.min(axis=0) - 2, every.max(axis=0) + 2
     for ax, k in zip(axes[0], frames, strict=True):
         for m, name in MODE_NAMES.items():
             sel = modes[k] == m
@@ -264,7 +264,7 @@ def _shock(plt, run: dict, frames: list[int], what: str, title: str, path: Path)
                 color=INTERFERER,
                 label="interferer" if k == k0 else None,
             )
-        ax.set_xlim(min(lo[0], ipos[k, :, 0].min() - 2 if ipos.shape[1] else lo[0]), hi[0])
+        ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
         ax.set_aspect("equal", adjustable="box")
         ax.set_title(f"step +{k - k0} (t = {t[k]:.1f} s)", fontsize=9)

@@ -1,0 +1,121 @@
+"""The paper's qualitative claims, on the shipped scenarios with fixed seeds.
+
+Every number is computed from a run here; the thresholds are the paper's claims (or, where
+shoal cannot match a published figure, the claim shoal does reproduce; docs/calibration.md
+says which and why).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.sparse.csgraph import shortest_path
+from scipy.spatial import distance_matrix
+
+from shoal.plots import load_run
+from shoal.reproduce import EXPERIMENTS, between_share, derived_quantities, reproduce
+from shoal.scenario import load_scenario
+from shoal.simulate import run
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("paper")
+    out = {}
+    for name in ("shock50", "no-evasion", "enlarged-detection", "evasion"):
+        sc = load_scenario(name)
+        res = run(sc, root / name)
+        out[name] = (
+            sc,
+            derived_quantities(
+                root / name, res.metrics, sc.params.escape.d_e1, sc.params.neighbor_radius
+            ),
+            load_run(root / name),
+        )
+    return out
+
+
+def test_shock50_settles_near_the_published_spacing(runs):
+    _, q, _ = runs["shock50"]
+    assert abs(q["nn_mean"] - 2.89) < 0.1
+    assert 2.2 < q["nn_min"] < 2.89 < q["nn_max"] < 3.8
+    assert q["max_groups"] == 1
+
+
+def test_shock50_one_hop_per_step_alarm_and_all_clear(runs):
+    sc, q, data = runs["shock50"]
+    modes, pos = data["modes"], data["positions"]
+    k0 = int(np.nonzero((modes == 1).any(axis=1))[0][0])
+    origins = np.nonzero(modes[k0] == 1)[0]
+    assert 1 <= len(origins) <= 2  # detected by the nearest agent(s) only
+    adj = distance_matrix(pos[k0], pos[k0]) <= sc.radio.range
+    np.fill_diagonal(adj, False)
+    hops = shortest_path(adj.astype(float), unweighted=True)[origins].min(axis=0)
+    # each agent is alarmed exactly as many steps after the detection as it is hops away
+    first = np.array([np.nonzero(modes[:, j] != 0)[0][0] for j in range(modes.shape[1])])
+    assert np.array_equal(first - k0, hops.astype(int))
+    assert q["alarm_steps"] == int(hops.max())
+    # and the all-clear spreads in the same number of steps (paper: 5 and 5)
+    assert q["clear_steps"] in (q["alarm_steps"], q["alarm_steps"] + 1)
+    assert (modes[-1] == 0).all()
+
+
+def test_no_evasion_flocks_around_the_interferer(runs):
+    _, q, _ = runs["no-evasion"]
+    _, e, _ = runs["evasion"]
+    assert q["t_e"] is None and q["escaped"] == "no"
+    assert 2.5 < q["settled_mean"] < 5.0  # paper: about 3 m
+    assert q["min_agent_distance"] < e["min_agent_distance"]  # closer than with evasion
+    assert q["t_ds"] > 1.0  # reacts late, as a static obstacle (paper 2.9 s)
+
+
+def test_enlarged_detection_keeps_farther_but_does_not_escape_and_splits(runs):
+    _, q, _ = runs["enlarged-detection"]
+    _, base, _ = runs["no-evasion"]
+    assert q["settled_mean"] > base["settled_mean"]
+    assert q["escaped"] == "no"
+    assert q["between_share"] > 0  # the interferer cuts between UAVs
+    assert q["max_agent_distance"] > base["max_agent_distance"]
+    assert 0 < q["t_ds"] < base["t_ds"]  # earlier reaction with twice the range
+
+
+def test_evasion_escapes_compactly(runs):
+    sc, q, data = runs["evasion"]
+    assert q["max_groups"] == 1
+    assert q["min_interferer_distance"] > 5.0
+    assert q["min_agent_distance"] > 2.0 and q["collisions"] == 0
+    assert q["t_ed"] <= 0.152 + 1e-9 and q["t_ds"] <= 0.9
+    # once the interferer stops, the swarm-interferer distance grows past d_E1
+    t = data["times"]
+    d = np.linalg.norm(data["positions"] - data["interferers"][:, :1], axis=2).min(axis=1)
+    assert d[t > t[-1] - 10].min() > sc.params.escape.d_e1
+
+
+def test_between_share_geometry():
+    pos = np.array([[[0.0, 0, 0], [4.0, 0, 0]]] * 2)
+    ipos = np.array([[[2.0, 0.5, 0]], [[2.0, 5.0, 0]]])
+    assert between_share(pos, ipos, reach=8.0) == 0.5
+    assert between_share(pos, ipos, reach=3.0) == 0.0  # the pair is not linked
+
+
+def test_reproduce_end_to_end_small(tmp_path):
+    path = reproduce(tmp_path, seeds=2, duration_scale=0.15, log=lambda s: None)
+    assert path == tmp_path / "report.md"
+    text = path.read_text()
+    assert (tmp_path / "report.html").read_text().startswith("<!doctype html>")
+    for exp in EXPERIMENTS:
+        assert exp.title in text
+        assert (tmp_path / exp.key / "positions.png").exists()
+        assert (tmp_path / exp.key / "seed-1" / "metrics.json").exists()
+    assert "Timing table" in text and "| evasion | paper | 20.7 |" in text
+    # a re-run resumes: the finished runs are reused, not recomputed
+    calls = []
+    reproduce(tmp_path, seeds=2, duration_scale=0.15, log=calls.append)
+    assert not [c for c in calls if c.startswith("running")]
+
+
+def test_reproduce_rejects_bad_arguments(tmp_path):
+    with pytest.raises(ValueError, match="seeds"):
+        reproduce(tmp_path, seeds=0)
+    with pytest.raises(ValueError, match="unknown experiment"):
+        reproduce(tmp_path, experiments=["nope"])
