@@ -29,6 +29,7 @@ P = SwarmParams.from_dict(
     {
         "cohesion": {"d_min": 2.0, "d_c": 3.0, "k1": 0.05, "k2": 0.10, "k3": 1.0},
         "separation": {"d_max": 2.0, "d_s": 1.0, "k1": 15.0, "k2": 60.0},
+        "escape": {"d_e1": 8.0, "d_e2": 10.0, "k": 11.0},
     }
 )
 L = P.safety_distance  # 1.0

@@ -31,7 +31,7 @@ DEFAULTS_TABLE = [
     ("alignment.k", 0.1),
     ("escape.d_e1", 8.0),
     ("escape.d_e2", 10.0),
-    ("escape.k", 11.0),
+    ("escape.k", 16.0),
     ("following.k", 0.9),
     ("following.k_v", 1.0),
     ("following.d", 1.0),

@@ -122,7 +122,7 @@ class EscapeParams(_Model):
         "m",
         "d_E2",
     )
-    k: float = _nonneg("escape gain", 11.0, "m^1/2", "k_E")
+    k: float = _nonneg("escape gain", 16.0, "m^1/2", "k_E")
 
     @model_validator(mode="after")
     def _order(self) -> Self:
