@@ -149,7 +149,7 @@ def _scan(i, positions, r2, ix, start, order, sorted_pos, shape, out, w):
     return c
 
 
-@jit(parallel=True)
+@jit(parallel=True, size_arg=0)
 def _cell_pairs(positions, radius, ix, start, order, sorted_pos, shape):
     n = positions.shape[0]
     r2 = radius * radius
@@ -177,7 +177,7 @@ def _cell_pairs(positions, radius, ix, start, order, sorted_pos, shape):
     return owner, out
 
 
-@jit(parallel=True)
+@jit(parallel=True, size_arg=1)
 def _filter_pairs(positions, i, j, radius):
     r2 = radius * radius
     p = i.shape[0]
@@ -191,7 +191,7 @@ def _filter_pairs(positions, i, j, radius):
     return keep
 
 
-@jit(parallel=True)
+@jit(parallel=True, size_arg=1)
 def _distances(positions, i, j):
     p = i.shape[0]
     out = np.empty(p)

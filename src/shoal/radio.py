@@ -16,6 +16,10 @@ whose blink code is the id), the sender id, each ``ceil(log2 N)`` bits; the time
 *present*.
 
 Delivery order within a step is deterministic: by sending step, sender, then send order.
+
+:class:`Radio` (the reference engine's) keeps one heap entry per copy in flight;
+:class:`ArrayRadio` (the batch engine's) implements the same channel over arrays
+(:class:`MessageBatch`, :class:`Inbox`) and gives the same deliveries, order and random draws.
 """
 
 from __future__ import annotations
@@ -23,14 +27,17 @@ from __future__ import annotations
 import heapq
 import math
 from collections import defaultdict
+from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
+from shoal._jit import jit
 from shoal.neighbors import KDTreeSearch, NeighborSearch
 from shoal.protocol import Message
 
-__all__ = ["Radio", "RadioConfig"]
+__all__ = ["ArrayRadio", "Inbox", "MessageBatch", "Radio", "RadioConfig"]
 
 
 class RadioConfig(BaseModel):
@@ -122,3 +129,222 @@ class Radio:
     @property
     def in_flight(self) -> int:
         return len(self._queue)
+
+
+# -- the batch engine's radio: the same channel, messages as arrays -------------------------------
+
+
+@dataclass(frozen=True)
+class MessageBatch:
+    """Messages as columns: the batch engine's form of a list of :class:`Message`.
+
+    ``sender``, ``origin`` (M,) agent ids; ``timestamp`` (M,) s; ``present`` (M,) bool. Row
+    order is the send order (the order a list of messages would have).
+    """
+
+    sender: NDArray[np.int64]
+    origin: NDArray[np.int64]
+    timestamp: NDArray[np.float64]
+    present: NDArray[np.bool_]
+
+    @classmethod
+    def empty(cls) -> MessageBatch:
+        i = np.zeros(0, dtype=np.int64)
+        return cls(i, i, np.zeros(0), np.zeros(0, dtype=bool))
+
+    @classmethod
+    def from_messages(cls, messages: list[Message]) -> MessageBatch:
+        if not messages:
+            return cls.empty()
+        return cls(
+            np.array([m.sender for m in messages], dtype=np.int64),
+            np.array([m.origin for m in messages], dtype=np.int64),
+            np.array([m.timestamp for m in messages], dtype=float),
+            np.array([m.present for m in messages], dtype=bool),
+        )
+
+    def __len__(self) -> int:
+        return len(self.sender)
+
+    def to_messages(self) -> list[Message]:
+        return [
+            Message(int(s), int(o), float(t), bool(p))
+            for s, o, t, p in zip(
+                self.sender, self.origin, self.timestamp, self.present, strict=True
+            )
+        ]
+
+
+@dataclass(frozen=True)
+class Inbox:
+    """Messages delivered at one step, grouped by receiver: receiver ``r`` got rows
+    ``start[r]:start[r + 1]`` of ``messages``, in delivery order."""
+
+    start: NDArray[np.int64]
+    messages: MessageBatch
+
+    @classmethod
+    def empty(cls, n_agents: int) -> Inbox:
+        return cls(np.zeros(n_agents + 1, dtype=np.int64), MessageBatch.empty())
+
+    def __len__(self) -> int:
+        return len(self.messages)
+
+    def receivers(self) -> NDArray[np.int64]:
+        """Receiver of each row, (M,)."""
+        return np.repeat(np.arange(len(self.start) - 1), np.diff(self.start))
+
+    def as_dict(self) -> dict[int, list[Message]]:
+        """The reference radio's form: receiver -> messages in delivery order."""
+        msgs = self.messages.to_messages()
+        out: dict[int, list[Message]] = {}
+        for r in np.flatnonzero(np.diff(self.start)):
+            out[int(r)] = msgs[self.start[r] : self.start[r + 1]]
+        return out
+
+
+@jit
+def _bandwidth_arrivals(busy, sender, now, duration, period, earliest):
+    out = np.empty(sender.size, dtype=np.int64)
+    for k in range(sender.size):
+        s = sender[k]
+        begin = max(now, busy[s])
+        end = begin + duration
+        busy[s] = end
+        out[k] = max(earliest, math.ceil(end / period - 1e-9))
+    return out
+
+
+@jit
+def _copies(sender, starts, j):
+    m = sender.size
+    offs = np.zeros(m + 1, dtype=np.int64)
+    for k in range(m):
+        s = sender[k]
+        offs[k + 1] = offs[k] + starts[s + 1] - starts[s]
+    recv = np.empty(offs[m], dtype=np.int64)
+    msg = np.empty(offs[m], dtype=np.int64)
+    for k in range(m):
+        s = sender[k]
+        w = offs[k]
+        for e in range(starts[s], starts[s + 1]):
+            recv[w] = j[e]
+            msg[w] = k
+            w += 1
+    return recv, msg
+
+
+@jit
+def _group_by_receiver(recv, n_agents):
+    """Stable counting sort of copies by receiver: (start (N+1), order)."""
+    start = np.zeros(n_agents + 1, dtype=np.int64)
+    for k in range(recv.size):
+        start[recv[k] + 1] += 1
+    for r in range(n_agents):
+        start[r + 1] += start[r]
+    fill = start[:-1].copy()
+    order = np.empty(recv.size, dtype=np.int64)
+    for k in range(recv.size):
+        order[fill[recv[k]]] = k
+        fill[recv[k]] += 1
+    return start, order
+
+
+class ArrayRadio:
+    """:class:`Radio`'s channel for the batch engine: same rules, same random draws, arrays.
+
+    Sending, dropping, bandwidth queueing, delivery step and delivery order are those of
+    :class:`Radio` (the module docstring); copies in flight are kept as integer arrays (one
+    receiver and one message index per copy) in one chunk per sending step, never as Python
+    objects per message. The drop draws are taken in one call per step over the copies in send
+    order, which is the stream :class:`Radio` draws message by message.
+    """
+
+    def __init__(
+        self,
+        config: RadioConfig,
+        n_agents: int,
+        neighbor_radius: float,
+        control_period: float,
+        rng: np.random.Generator,
+        search: NeighborSearch | None = None,
+    ) -> None:
+        self.config = config
+        self.n_agents = n_agents
+        self.range = config.range or neighbor_radius
+        self.control_period = control_period
+        self.delay = max(1, math.ceil(config.latency / control_period - 1e-9))
+        self.rng = rng
+        self.search = search or KDTreeSearch()
+        self.bits = config.bits_per_message(n_agents)
+        self._busy_until = np.zeros(n_agents)
+        # chunks in send order: (arrive per message, messages, receiver per copy, msg per copy)
+        self._chunks: list[tuple[NDArray[np.int64], MessageBatch, NDArray, NDArray]] = []
+        self.sent = 0
+        self.delivered = 0
+        self.dropped = 0
+
+    def send(self, step: int, positions: np.ndarray, messages: MessageBatch) -> None:
+        """Broadcast ``messages`` (each from its ``sender``) at control step ``step``."""
+        m = len(messages)
+        if m == 0:
+            return
+        i, j = self.search.pairs(positions, self.range)
+        starts = np.searchsorted(i, np.arange(self.n_agents + 1))
+        self.sent += m
+        sender = np.ascontiguousarray(messages.sender, dtype=np.int64)
+        if self.config.bandwidth_bps is not None:
+            arrive = _bandwidth_arrivals(
+                self._busy_until,
+                sender,
+                step * self.control_period,
+                self.bits / self.config.bandwidth_bps,
+                self.control_period,
+                step + self.delay,
+            )
+        else:
+            arrive = np.full(m, step + self.delay, dtype=np.int64)
+        recv, msg = _copies(sender, starts.astype(np.int64), j.astype(np.int64))
+        if self.config.drop_probability > 0 and len(recv):
+            lost = self.rng.random(len(recv)) < self.config.drop_probability
+            self.dropped += int(lost.sum())
+            recv, msg = recv[~lost], msg[~lost]
+        if len(recv):
+            self._chunks.append((arrive, messages, recv, msg))
+
+    def deliver(self, step: int) -> Inbox:
+        """Messages arriving at ``step``, grouped by receiver, in :class:`Radio`'s order."""
+        parts: list[tuple[NDArray, NDArray, MessageBatch, NDArray]] = []
+        kept = []
+        for arrive, msgs, recv, msg in self._chunks:
+            due_msg = arrive <= step
+            if not due_msg.any():
+                kept.append((arrive, msgs, recv, msg))
+                continue
+            due = due_msg[msg]
+            if due.all():
+                parts.append((arrive[msg], recv, msgs, msg))
+                continue
+            parts.append((arrive[msg[due]], recv[due], msgs, msg[due]))
+            kept.append((arrive, msgs, recv[~due], msg[~due]))
+        self._chunks = kept
+        if not parts:
+            return Inbox.empty(self.n_agents)
+        arrive = np.concatenate([p[0] for p in parts])
+        recv = np.concatenate([p[1] for p in parts])
+        fields = [
+            np.concatenate([getattr(p[2], name)[p[3]] for p in parts])
+            for name in ("sender", "origin", "timestamp", "present")
+        ]
+        if len(parts) > 1 or self.config.bandwidth_bps is not None:
+            # the heap's (arrive, seq) order: seq is the order of the concatenation
+            by_time = np.argsort(arrive, kind="stable")
+            recv = recv[by_time]
+            fields = [f[by_time] for f in fields]
+        start, order = _group_by_receiver(recv, self.n_agents)
+        self.delivered += len(recv)
+        return Inbox(start, MessageBatch(*(f[order] for f in fields)))
+
+    @property
+    def in_flight(self) -> int:
+        return sum(len(c[2]) for c in self._chunks)

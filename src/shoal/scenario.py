@@ -146,6 +146,11 @@ class Scenario(_Model):
     radio: RadioConfig = RadioConfig()
     interferers: list[InterfererConfig] = Field(default_factory=list)
     record: RecordConfig = RecordConfig()
+    engine: Literal["reference", "batch"] = Field(
+        "batch",
+        description="'batch': all onboard controllers in one compiled step (shoal.batch); "
+        "'reference': one SwarmController per agent (the specification, slow)",
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> Self:

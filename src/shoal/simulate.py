@@ -35,11 +35,12 @@ from numpy.typing import NDArray
 
 from shoal import __version__, forces
 from shoal._jit import jit
+from shoal.batch import EVENT_KINDS, BatchController, ProtocolEvents
 from shoal.controller import Odometry, SwarmController
 from shoal.interferers import Interferers
 from shoal.metrics import MetricsAccumulator, MetricsConfig
 from shoal.neighbors import CellListSearch
-from shoal.radio import Radio
+from shoal.radio import ArrayRadio, Inbox, MessageBatch, Radio
 from shoal.recording import AGENT_SCHEMA, EVENT_SCHEMA, INTERFERER_SCHEMA, TableWriter
 from shoal.scenario import GeneratorConfig, Scenario, SwarmConfig
 from shoal.sensors import Observations, Sensing
@@ -158,10 +159,20 @@ class RunResult:
 
 
 class Simulation:
-    """One scenario, stepped one control step at a time."""
+    """One scenario, stepped one control step at a time.
 
-    def __init__(self, scenario: Scenario) -> None:
+    ``scenario.engine`` picks who decides: ``"batch"`` (:class:`~shoal.batch.BatchController`
+    with :class:`~shoal.radio.ArrayRadio`) or ``"reference"`` (one
+    :class:`~shoal.controller.SwarmController` per agent with :class:`~shoal.radio.Radio`).
+    Everything else (sensing, physics, interferers, random draws) is the same code for both, so
+    the two give the same run. ``events``: whether the batch engine reports protocol events
+    (the reference path always does); without them it decides the same.
+    """
+
+    def __init__(self, scenario: Scenario, events: bool = True) -> None:
         self.scenario = sc = scenario
+        self.engine = sc.engine
+        self.events = events
         self.dt = sc.timing.control_dt
         self.substeps = sc.timing.substeps
         self.planar = sc.dimensions == 2
@@ -197,7 +208,13 @@ class Simulation:
     # -- set-up -----------------------------------------------------------------------------
     def _reset_onboard(self) -> None:
         sc = self.scenario
-        self.controllers = [SwarmController(k, sc.params, sc.controller) for k in range(self.n)]
+        if self.engine == "batch":
+            self.controllers = []
+            self.batch = BatchController(self.n, sc.params, sc.controller, events=self.events)
+            radio_cls: type[Radio] | type[ArrayRadio] = ArrayRadio
+        else:
+            self.controllers = [SwarmController(k, sc.params, sc.controller) for k in range(self.n)]
+            radio_cls = Radio
         self.sensing = Sensing(
             sc.sensing,
             sc.params.neighbor_radius,
@@ -206,7 +223,7 @@ class Simulation:
             planar=self.planar,
             search=self.search,
         )
-        self.radio = Radio(
+        self.radio = radio_cls(
             sc.radio, self.n, sc.params.neighbor_radius, self.dt, self._radio_rng, self.search
         )
 
@@ -229,12 +246,22 @@ class Simulation:
         self._reset_onboard()
 
     # -- one control step ---------------------------------------------------------------------
-    def _decide(self, obs: Observations, inbox: dict) -> tuple[Array, NDArray[np.int8], list, list]:
+    def _decide(self, obs: Observations, inbox: Any) -> tuple[Array, NDArray[np.int8], Any, Any]:
+        """Every agent's onboard controller: desired positions, modes, messages, events.
+
+        Batch engine: ``inbox`` an :class:`~shoal.radio.Inbox`, messages a
+        :class:`~shoal.radio.MessageBatch`, events :class:`~shoal.batch.ProtocolEvents`.
+        Reference: a dict of lists of :class:`~shoal.protocol.Message`, a list of messages,
+        a list of ``(agent, ProtocolEvent)``.
+        """
+        pos, vel = self.state.position, self.state.velocity
+        if self.engine == "batch":
+            out = self.batch.step(pos, vel, obs, inbox)
+            return out.desired_positions, out.modes, out.messages, out.events
         refs = np.empty((self.n, 3))
         modes = np.empty(self.n, dtype=np.int8)
         outgoing = []
         events = []
-        pos, vel = self.state.position, self.state.velocity
         for j, (ctrl, perception) in enumerate(
             zip(self.controllers, obs.perceptions(), strict=True)
         ):
@@ -379,46 +406,74 @@ class _Recorder:
 
     def _events(self, rec: dict[str, Any]) -> None:
         t, k = rec["time"], rec["step"]
-        rows: list[tuple[str, int, int, int, float, bool]] = []
-        changed = np.nonzero(rec["modes"] != rec["old_modes"])[0]
-        rows.extend(
-            ("mode", int(a), int(rec["modes"][a]), int(rec["old_modes"][a]), math.nan, False)
-            for a in changed
-        )
+        groups: list[tuple[str | NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]] = []
+
+        def add(kind, agent, other, origin, ts, present) -> None:
+            if len(agent):
+                groups.append((kind, agent, other, origin, ts, present))
+
+        def full(value: float | int | bool, like: NDArray, dtype: Any = None) -> NDArray:
+            return np.full(len(like), value, dtype=dtype)
+
+        modes, old = rec["modes"], rec["old_modes"]
+        changed = np.flatnonzero(modes != old)
+        add("mode", changed, modes[changed], old[changed], full(math.nan, changed),
+            full(False, changed))  # fmt: skip
         obs: Observations = rec["observations"]
         d_e1 = self.sim.scenario.params.escape.d_e1
         now = np.zeros_like(self.detected)
         if len(obs.interferer_rel):
             close = np.linalg.norm(obs.interferer_rel, axis=1) < d_e1
             now[obs.interferer_owner[close], obs.interferer_id[close]] = True
-        for a, r in zip(*np.nonzero(now & ~self.detected), strict=True):
-            rows.append(("detect", int(a), int(r), -1, math.nan, True))
-        for a, r in zip(*np.nonzero(~now & self.detected), strict=True):
-            rows.append(("lose", int(a), int(r), -1, math.nan, False))
+        a, r = np.nonzero(now & ~self.detected)
+        add("detect", a, r, full(-1, a), full(math.nan, a), full(True, a))
+        a, r = np.nonzero(~now & self.detected)
+        add("lose", a, r, full(-1, a), full(math.nan, a), full(False, a))
         self.detected = now
-        rows.extend(
-            ("send", m.sender, -1, m.origin, m.timestamp, m.present) for m in rec["outgoing"]
-        )
-        rows.extend(
-            (e.kind, a, -1, e.origin, e.timestamp, False) for a, e in rec["protocol_events"]
-        )
-        for receiver, msgs in rec["inbox"].items():
-            rows.extend(
-                ("deliver", receiver, m.sender, m.origin, m.timestamp, m.present) for m in msgs
+
+        out = rec["outgoing"]
+        sent = out if isinstance(out, MessageBatch) else MessageBatch.from_messages(out)
+        add("send", sent.sender, full(-1, sent.sender), sent.origin, sent.timestamp, sent.present)
+        pe = rec["protocol_events"]
+        if isinstance(pe, ProtocolEvents):
+            kinds = np.asarray(EVENT_KINDS, dtype=object)[pe.kind]
+            add(kinds, pe.agent, full(-1, pe.agent), pe.origin, pe.timestamp, full(False, pe.agent))
+        elif pe:
+            agent = np.array([x for x, _ in pe])
+            add(
+                np.array([e.kind for _, e in pe], dtype=object),
+                agent,
+                full(-1, agent),
+                np.array([e.origin for _, e in pe]),
+                np.array([e.timestamp for _, e in pe], dtype=float),
+                full(False, agent),
             )
-        if not rows:
+        inbox = rec["inbox"]
+        if isinstance(inbox, Inbox):
+            got = inbox.messages
+            receivers = inbox.receivers()
+        else:
+            got = MessageBatch.from_messages([m for msgs in inbox.values() for m in msgs])
+            receivers = np.repeat(
+                np.fromiter(inbox.keys(), dtype=np.int64, count=len(inbox)),
+                [len(v) for v in inbox.values()],
+            )
+        add("deliver", receivers, got.sender, got.origin, got.timestamp, got.present)
+        if not groups:
             return
-        kind, agent, other, origin, ts, present = zip(*rows, strict=True)
-        n = len(rows)
+        kind = np.concatenate(
+            [g[0] if isinstance(g[0], np.ndarray) else full(g[0], g[1], object) for g in groups]
+        )
+        n = len(kind)
         self.writers["events"].append(
             time=np.full(n, t),
             step=np.full(n, k),
-            kind=np.array(kind, dtype=object),
-            agent=np.array(agent),
-            other=np.array(other),
-            origin=np.array(origin),
-            timestamp=np.array(ts, dtype=float),
-            present=np.array(present, dtype=bool),
+            kind=kind,
+            agent=np.concatenate([g[1] for g in groups]),
+            other=np.concatenate([g[2] for g in groups]),
+            origin=np.concatenate([g[3] for g in groups]),
+            timestamp=np.concatenate([g[4] for g in groups]).astype(float),
+            present=np.concatenate([g[5] for g in groups]).astype(bool),
         )
 
     def close(self) -> None:
@@ -443,7 +498,7 @@ def run(
         (out / "scenario.yaml").write_text(
             f"# resolved by shoal {__version__}\n" + scenario.to_yaml()
         )
-    sim = Simulation(scenario)
+    sim = Simulation(scenario, events=out is not None and scenario.record.events)
     recorder = _Recorder(sim, out)
     steps = round(scenario.duration / sim.dt)
     status = "complete"

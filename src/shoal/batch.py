@@ -1,0 +1,754 @@
+"""The batch engine: every agent's onboard controller in one compiled step over arrays.
+
+:class:`BatchController` does for all N agents at once what N
+:class:`~shoal.controller.SwarmController` s do one by one (the reference path, which stays the
+specification): the same inputs (odometry, perceptions as flat arrays sorted by observer, the
+inbox as arrays) and the same outputs (desired positions, modes, messages, protocol events).
+Each agent still only uses its own rows of its own inputs: the boundary between the world and
+the onboard software is the same as on the reference path, only the loop is compiled.
+
+What is shared with the reference, not rewritten:
+
+* the force equations: the scalar magnitude functions of :mod:`shoal.forces`
+  (``_cohesion_eps``, ``_separation_kappa``, ``_escape_sigma``, ``_following_zeta``,
+  ``_radial_term``) and :func:`shoal.forces.desired_position`;
+* the neighbour velocity filter: ``shoal.estimation._kf_track``, the one-track form of
+  :func:`shoal.estimation.kf_predict_update`.
+
+What is re-expressed over arrays, and shown equal to the reference by ``tests/test_batch.py``:
+
+* the filter bank: tracks are one array sorted by (observer, neighbour id), merged with each
+  step's observations (match -> predict + update; new -> prior; unseen past ``track_timeout`` ->
+  dropped), as :class:`~shoal.estimation.NeighborVelocityEstimator` does per agent;
+* the alarm protocol, rule by rule as in :class:`~shoal.protocol.AlarmProtocol` (its docstring
+  has the rules). Each agent's origin records live in its own small open-addressing hash
+  table (one row of an (N, C) array; C, a power of two, grows when a row fills). A record of a
+  clear from an origin that has never sent an alarm is not kept: such a record only matters
+  against later messages of that origin, and every later alarm of it carries a newer
+  timestamp (an agent never sends an alarm and a clear with the same timestamp, and its clears
+  are only stored, never forwarded, by agents holding no alarm of it). So only origins that
+  have alarmed get records, and the tables stay as small as the alarm traffic.
+
+Messages are :class:`~shoal.radio.MessageBatch` columns, never Python objects per message.
+
+This module is not the simulator: sensing, radio and physics stay in
+:mod:`shoal.sensors`, :mod:`shoal.radio` and :mod:`shoal.vehicles`; see :mod:`shoal.simulate`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal import forces
+from shoal._jit import jit, prange
+from shoal.controller import ControllerConfig
+from shoal.estimation import _kf_track
+from shoal.forces import (
+    _cohesion_eps,
+    _escape_sigma,
+    _following_zeta,
+    _norm3,
+    _radial_term,
+    _separation_kappa,
+)
+from shoal.params import SwarmParams
+from shoal.protocol import Mode
+from shoal.radio import Inbox, MessageBatch
+from shoal.sensors import Observations
+
+__all__ = ["EVENT_KINDS", "BatchController", "BatchOutput", "ProtocolEvents"]
+
+#: Protocol event kinds by code, as in :class:`shoal.protocol.ProtocolEvent`.
+EVENT_KINDS = ("stored", "refreshed", "cleared", "discarded", "expired", "resent_clear")
+_STORED, _REFRESHED, _CLEARED, _DISCARDED, _EXPIRED, _RESENT = range(6)
+
+_EMPTY, _DELETED = -1, -2
+_NORMAL, _ACTIVE, _PASSIVE = int(Mode.NORMAL), int(Mode.ACTIVE), int(Mode.PASSIVE)
+_MAX_LOAD = 0.75  # a table row is rebuilt or the table grown beyond this fill
+
+# Layout of the packed parameter vector the force kernel reads.
+_L, _LMIN, _RB, _KA = 0, 1, 2, 3
+_COH, _COH_P = 4, 10  # d_min, d_c, k1, k2, k3, delta
+_SEP, _SEP_P, _SEP_O = 16, 21, 26  # d_max, d_s, k1, k2, delta
+_ESC = 31  # d_e2, k
+_FOL = 33  # k, k_v, d
+_N_PARAMS = 36
+
+
+def _pack_params(params: SwarmParams, config: ControllerConfig) -> NDArray[np.float64]:
+    v = np.zeros(_N_PARAMS)
+    v[_L], v[_LMIN], v[_RB] = params.safety_distance, params.min_gap, params.neighbor_radius
+    v[_KA] = params.alignment.k
+    for at, c in ((_COH, params.cohesion), (_COH_P, params.passive_cohesion)):
+        v[at : at + 6] = (c.d_min, c.d_c, c.k1, c.k2, c.k3, c.delta)
+    obstacle = config.obstacle_separation
+    for at, s in (
+        (_SEP, params.separation),
+        (_SEP_P, params.passive_separation),
+        (_SEP_O, obstacle or params.separation),
+    ):
+        v[at : at + 5] = (s.d_max, s.d_s, s.k1, s.k2, s.delta)
+    v[_ESC : _ESC + 2] = (params.escape.d_e2, params.escape.k)
+    f = params.following
+    v[_FOL : _FOL + 3] = (f.k, f.k_v, f.d)
+    return v
+
+
+# -- neighbour velocity filters ------------------------------------------------------------------
+
+
+@jit(parallel=True, size_arg=6)
+def _merge_tracks(
+    time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_pos, t_vel, t_cov, t_seen
+):
+    """One step of every agent's filter bank; see NeighborVelocityEstimator.update."""
+    n = o_start.size - 1
+    est = np.zeros((o_id.size, 3))
+    count = np.zeros(n + 1, dtype=np.int64)
+    for a in prange(n):
+        c = o_start[a + 1] - o_start[a]
+        for t in range(t_start[a], t_start[a + 1]):
+            if time - t_seen[t] <= timeout:
+                c += 1
+        count[a + 1] = c  # upper bound: observed tracks are counted twice
+    for a in range(n):
+        count[a + 1] += count[a]
+    cap = count[n]
+    n_id = np.empty(cap, dtype=np.int64)
+    n_pos = np.empty((cap, 3))
+    n_vel = np.empty((cap, 3))
+    n_cov = np.empty((cap, 3))
+    n_seen = np.empty(cap)
+    used = np.zeros(n, dtype=np.int64)
+    for a in prange(n):
+        w = count[a]
+        t, t_end = t_start[a], t_start[a + 1]
+        for k in range(o_start[a], o_start[a + 1]):
+            i = o_id[k]
+            while t < t_end and t_id[t] < i:  # tracked, not seen now: kept unless stale
+                if time - t_seen[t] <= timeout:
+                    n_id[w] = t_id[t]
+                    n_pos[w] = t_pos[t]
+                    n_vel[w] = t_vel[t]
+                    n_cov[w] = t_cov[t]
+                    n_seen[w] = t_seen[t]
+                    w += 1
+                t += 1
+            n_id[w] = i
+            n_seen[w] = time
+            if t < t_end and t_id[t] == i and time - t_seen[t] <= timeout:
+                (
+                    n_pos[w, 0], n_pos[w, 1], n_pos[w, 2],
+                    n_vel[w, 0], n_vel[w, 1], n_vel[w, 2],
+                    n_cov[w, 0], n_cov[w, 1], n_cov[w, 2],
+                ) = _kf_track(
+                    t_pos[t, 0], t_pos[t, 1], t_pos[t, 2],
+                    t_vel[t, 0], t_vel[t, 1], t_vel[t, 2],
+                    t_cov[t, 0], t_cov[t, 1], t_cov[t, 2],
+                    time - t_seen[t], z[k, 0], z[k, 1], z[k, 2], q, r,
+                )  # fmt: skip
+                est[k] = n_vel[w]
+            else:  # a new track (or a stale one, dropped and started again)
+                n_pos[w] = z[k]
+                n_vel[w] = 0.0
+                n_cov[w] = cov0
+            if t < t_end and t_id[t] == i:
+                t += 1
+            w += 1
+        while t < t_end:
+            if time - t_seen[t] <= timeout:
+                n_id[w] = t_id[t]
+                n_pos[w] = t_pos[t]
+                n_vel[w] = t_vel[t]
+                n_cov[w] = t_cov[t]
+                n_seen[w] = t_seen[t]
+                w += 1
+            t += 1
+        used[a] = w - count[a]
+    # compact the rows (each row used at most its upper bound)
+    start = np.zeros(n + 1, dtype=np.int64)
+    for a in range(n):
+        start[a + 1] = start[a] + used[a]
+    total = start[n]
+    c_id = np.empty(total, dtype=np.int64)
+    c_pos = np.empty((total, 3))
+    c_vel = np.empty((total, 3))
+    c_cov = np.empty((total, 3))
+    c_seen = np.empty(total)
+    for a in prange(n):
+        src, dst = count[a], start[a]
+        for k in range(used[a]):
+            c_id[dst + k] = n_id[src + k]
+            c_pos[dst + k] = n_pos[src + k]
+            c_vel[dst + k] = n_vel[src + k]
+            c_cov[dst + k] = n_cov[src + k]
+            c_seen[dst + k] = n_seen[src + k]
+    return est, start, c_id, c_pos, c_vel, c_cov, c_seen
+
+
+# -- alarm protocol ------------------------------------------------------------------------------
+
+
+@jit
+def _slot_hash(origin, mask):
+    return (origin * 2654435761) & mask
+
+
+@jit
+def _lookup(keys, a, origin, mask):
+    h = _slot_hash(origin, mask)
+    while True:
+        k = keys[a, h]
+        if k == origin:
+            return h
+        if k == _EMPTY:
+            return -1
+        h = (h + 1) & mask
+
+
+@jit
+def _free_slot(keys, a, origin, mask):
+    h = _slot_hash(origin, mask)
+    while keys[a, h] >= 0:
+        h = (h + 1) & mask
+    return h
+
+
+@jit(parallel=True, size_arg=0)
+def _rehash(keys, ts, pres, recv, new_cap):
+    """The tables re-laid out with capacity new_cap, without deletion markers."""
+    n = keys.shape[0]
+    mask = new_cap - 1
+    k2 = np.full((n, new_cap), _EMPTY, dtype=np.int32)
+    t2 = np.zeros((n, new_cap))
+    p2 = np.zeros((n, new_cap), dtype=np.bool_)
+    r2 = np.zeros((n, new_cap))
+    used = np.zeros(n, dtype=np.int64)
+    for a in prange(n):
+        for s in range(keys.shape[1]):
+            o = keys[a, s]
+            if o >= 0:
+                h = _free_slot(k2, a, o, mask)
+                k2[a, h] = o
+                t2[a, h] = ts[a, s]
+                p2[a, h] = pres[a, s]
+                r2[a, h] = recv[a, s]
+                used[a] += 1
+    return k2, t2, p2, r2, used
+
+
+@jit(parallel=True, size_arg=5)
+def _new_origins(keys, mask, has_alarmed, start, origin, rows):
+    """Exactly how many distinct alarmed origins not yet stored each listed agent receives."""
+    out = np.zeros(rows.size, dtype=np.int64)
+    for x in prange(rows.size):
+        a = rows[x]
+        c = 0
+        for k in range(start[a], start[a + 1]):
+            o = origin[k]
+            if o == a or not has_alarmed[o] or _lookup(keys, a, o, mask) >= 0:
+                continue
+            dup = False
+            for k2 in range(start[a], k):
+                if origin[k2] == o:
+                    dup = True
+                    break
+            if not dup:
+                c += 1
+        out[x] = c
+    return out
+
+
+@jit(parallel=True, size_arg=5)
+def _protocol_step(
+    time, d_e1, d_e2, heartbeat, expiry, closest,
+    in_start, in_origin, in_ts, in_present,
+    active, last_sent, last_alarm, answered, n_present, has_alarmed,
+    keys, ts, pres, recv, used, live, min_recv,
+    out_start, out_origin, out_ts, out_present, out_count,
+    want_events, ev_start, ev_kind, ev_origin, ev_ts, ev_count, modes,
+):  # fmt: skip
+    """One AlarmProtocol.step for every agent (rules: shoal.protocol's docstring)."""
+    n = closest.size
+    mask = keys.shape[1] - 1
+    limit = time - expiry
+    for a in prange(n):
+        w0 = out_start[a]
+        w = w0
+        e0 = ev_start[a]
+        e = e0
+        for k in range(in_start[a], in_start[a + 1]):
+            o, t, pr = in_origin[k], in_ts[k], in_present[k]
+            if o == a:  # rule 6: our own alarm still circulating
+                if pr and not active[a] and t > answered[a]:
+                    answered[a] = t
+                    out_origin[w], out_ts[w], out_present[w] = a, time, False
+                    w += 1
+                    if want_events:
+                        ev_kind[e], ev_origin[e], ev_ts[e] = _RESENT, a, time
+                        e += 1
+                continue
+            if not has_alarmed[o]:
+                continue  # a clear of an origin that never alarmed: no record needed
+            s = _lookup(keys, a, o, mask)
+            if s >= 0 and t <= ts[a, s]:
+                if want_events:
+                    ev_kind[e], ev_origin[e], ev_ts[e] = _DISCARDED, o, t
+                    e += 1
+                continue
+            if s < 0:
+                s = _free_slot(keys, a, o, mask)
+                if keys[a, s] == _EMPTY:
+                    used[a] += 1
+                keys[a, s] = o
+                live[a] += 1
+                was_present = False
+                known = False
+            else:
+                was_present = pres[a, s]
+                known = True
+            ts[a, s] = t
+            pres[a, s] = pr
+            recv[a, s] = time
+            min_recv[a] = min(min_recv[a], time)
+            if pr:
+                if not was_present:
+                    n_present[a] += 1
+                out_origin[w], out_ts[w], out_present[w] = o, t, True
+                w += 1
+                if want_events:
+                    ev_kind[e] = _REFRESHED if known and was_present else _STORED
+                    ev_origin[e], ev_ts[e] = o, t
+                    e += 1
+            elif was_present:
+                n_present[a] -= 1
+                out_origin[w], out_ts[w], out_present[w] = o, t, False
+                w += 1
+                if want_events:
+                    ev_kind[e], ev_origin[e], ev_ts[e] = _CLEARED, o, t
+                    e += 1
+
+        c = closest[a]
+        if not active[a] and c < d_e1:
+            active[a] = True
+            # the new alarm supersedes a clear resent this step (same timestamp)
+            w2 = w0
+            for x in range(w0, w):
+                if out_origin[x] != a:
+                    out_origin[w2], out_ts[w2], out_present[w2] = (
+                        out_origin[x],
+                        out_ts[x],
+                        out_present[x],
+                    )
+                    w2 += 1
+            w = w2
+            if want_events:
+                e2 = e0
+                for x in range(e0, e):
+                    if ev_kind[x] != _RESENT:
+                        ev_kind[e2], ev_origin[e2], ev_ts[e2] = ev_kind[x], ev_origin[x], ev_ts[x]
+                        e2 += 1
+                e = e2
+            out_origin[w], out_ts[w], out_present[w] = a, time, True
+            w += 1
+            last_alarm[a] = time
+        elif active[a] and c > d_e2:
+            active[a] = False
+            out_origin[w], out_ts[w], out_present[w] = a, time, False
+            w += 1
+
+        if min_recv[a] <= limit:  # expiry (some record may be old enough)
+            low = np.inf
+            for s in range(keys.shape[1]):
+                if keys[a, s] < 0:
+                    continue
+                if recv[a, s] > limit:
+                    low = min(low, recv[a, s])
+                    continue
+                if pres[a, s]:
+                    # keep a tombstone one more period so late copies are not re-accepted
+                    pres[a, s] = False
+                    recv[a, s] = time
+                    n_present[a] -= 1
+                    low = min(low, time)
+                    if want_events:
+                        ev_kind[e], ev_origin[e], ev_ts[e] = _EXPIRED, keys[a, s], ts[a, s]
+                        e += 1
+                else:
+                    keys[a, s] = _DELETED
+                    live[a] -= 1
+            min_recv[a] = low
+
+        if active[a] and time - last_alarm[a] >= heartbeat - 1e-9:
+            out_origin[w], out_ts[w], out_present[w] = a, time, True
+            w += 1
+            last_alarm[a] = time
+        elif w == w0 and time - last_sent[a] >= heartbeat - 1e-9:
+            out_origin[w], out_ts[w], out_present[w] = a, time, False
+            w += 1
+        if w > w0:
+            last_sent[a] = time
+        out_count[a] = w - w0
+        ev_count[a] = e - e0
+        if active[a]:
+            modes[a] = _ACTIVE
+        elif n_present[a] > 0:
+            modes[a] = _PASSIVE
+        else:
+            modes[a] = _NORMAL
+
+
+@jit
+def _closest(n, i_start, irel):
+    out = np.full(n, np.inf)
+    for a in range(n):
+        for k in range(i_start[a], i_start[a + 1]):
+            out[a] = min(out[a], _norm3(irel[k, 0], irel[k, 1], irel[k, 2]))
+    return out
+
+
+@jit
+def _compact(start, count):
+    """Rows ``start[a] : start[a] + count[a]`` of each column, concatenated, plus the owner."""
+    n = count.size
+    total = 0
+    for a in range(n):
+        total += count[a]
+    owner = np.empty(total, dtype=np.int64)
+    w = 0
+    for a in range(n):
+        for _ in range(count[a]):
+            owner[w] = a
+            w += 1
+    return owner
+
+
+@jit
+def _gather_rows(start, count, col, out):
+    w = 0
+    for a in range(count.size):
+        for k in range(start[a], start[a] + count[a]):
+            out[w] = col[k]
+            w += 1
+
+
+# -- forces ---------------------------------------------------------------------------------------
+
+
+@jit(parallel=True, size_arg=3)
+def _forces(vel, modes, o_start, rel, nvel, relative, i_start, irel, prm, obstacles):
+    """Total force F_T of every agent, as mode_forces + the sum in SwarmController.step."""
+    n = modes.size
+    total = np.zeros((n, 3))
+    safety, lmin, r_b, k_a = prm[_L], prm[_LMIN], prm[_RB], prm[_KA]
+    for a in prange(n):
+        passive = modes[a] == _PASSIVE
+        c = _COH_P if passive else _COH
+        s = _SEP_P if passive else _SEP
+        cx = cy = cz = 0.0
+        sx = sy = sz = 0.0
+        ax = ay = az = 0.0
+        fx = fy = fz = 0.0
+        nb = 0
+        for k in range(o_start[a], o_start[a + 1]):
+            rx, ry, rz = rel[k, 0], rel[k, 1], rel[k, 2]
+            d = _norm3(rx, ry, rz)
+            if not d <= r_b:
+                continue
+            nb += 1
+            if relative:  # estimated relative velocity + own odometry velocity
+                vx, vy, vz = vel[a, 0] + nvel[k, 0], vel[a, 1] + nvel[k, 1], vel[a, 2] + nvel[k, 2]
+            else:
+                vx, vy, vz = nvel[k, 0], nvel[k, 1], nvel[k, 2]
+            mag = _cohesion_eps(
+                d, safety, prm[c], prm[c + 1], prm[c + 2], prm[c + 3], prm[c + 4], prm[c + 5]
+            )
+            tx, ty, tz = _radial_term(rx, ry, rz, mag)
+            cx, cy, cz = cx + tx, cy + ty, cz + tz
+            mag = _separation_kappa(
+                d, safety, lmin, prm[s], prm[s + 1], prm[s + 2], prm[s + 3], prm[s + 4]
+            )
+            tx, ty, tz = _radial_term(rx, ry, rz, mag)
+            sx, sy, sz = sx + tx, sy + ty, sz + tz
+            ax, ay, az = ax + vx, ay + vy, az + vz
+            if passive:
+                mag = _following_zeta(_norm3(vx, vy, vz), prm[_FOL], prm[_FOL + 1], prm[_FOL + 2])
+                tx, ty, tz = _radial_term(vx, vy, vz, mag)
+                fx, fy, fz = fx + tx, fy + ty, fz + tz
+        ns = nb
+        m = i_start[a + 1] - i_start[a]
+        if obstacles and m > 0:
+            so = _SEP_O
+            for k in range(i_start[a], i_start[a + 1]):
+                rx, ry, rz = irel[k, 0], irel[k, 1], irel[k, 2]
+                mag = _separation_kappa(
+                    _norm3(rx, ry, rz), safety, lmin,
+                    prm[so], prm[so + 1], prm[so + 2], prm[so + 3], prm[so + 4],
+                )  # fmt: skip
+                tx, ty, tz = _radial_term(rx, ry, rz, mag)
+                sx, sy, sz = sx + tx, sy + ty, sz + tz
+            ns += m
+        if nb > 0:
+            cx, cy, cz = cx / nb, cy / nb, cz / nb
+            ax, ay, az = k_a * (ax / nb), k_a * (ay / nb), k_a * (az / nb)
+            fx, fy, fz = fx / nb, fy / nb, fz / nb
+        if ns > 0:
+            sx, sy, sz = sx / ns, sy / ns, sz / ns
+        tx, ty, tz = (cx + ax) + -sx, (cy + ay) + -sy, (cz + az) + -sz
+        if modes[a] == _ACTIVE:
+            ex = ey = ez = 0.0
+            for k in range(i_start[a], i_start[a + 1]):
+                rx, ry, rz = irel[k, 0], irel[k, 1], irel[k, 2]
+                mag = _escape_sigma(_norm3(rx, ry, rz), safety, lmin, prm[_ESC], prm[_ESC + 1])
+                ux, uy, uz = _radial_term(rx, ry, rz, mag)
+                ex, ey, ez = ex + ux, ey + uy, ez + uz
+            if m > 0:
+                ex, ey, ez = ex / m, ey / m, ez / m
+            tx, ty, tz = tx + -ex, ty + -ey, tz + -ez
+        elif passive:
+            tx, ty, tz = tx + fx, ty + fy, tz + fz
+        total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
+    return total
+
+
+# -- the controller -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ProtocolEvents:
+    """Protocol events of one step as columns: ``agent`` (the deciding agent), ``kind`` (code
+    into :data:`EVENT_KINDS`), ``origin``, ``timestamp`` (s); agent by agent, each agent's in
+    the order it decided them (expiries in table order)."""
+
+    agent: NDArray[np.int64]
+    kind: NDArray[np.int8]
+    origin: NDArray[np.int64]
+    timestamp: NDArray[np.float64]
+
+    @classmethod
+    def empty(cls) -> ProtocolEvents:
+        i = np.zeros(0, dtype=np.int64)
+        return cls(i, np.zeros(0, dtype=np.int8), i, np.zeros(0))
+
+    def __len__(self) -> int:
+        return len(self.agent)
+
+
+@dataclass(frozen=True)
+class BatchOutput:
+    """What every agent decided at one step (the batch form of ControllerOutput)."""
+
+    desired_positions: NDArray[np.float64]  #: (N, 3) m
+    modes: NDArray[np.int8]  #: (N,)
+    messages: MessageBatch  #: agent by agent, each agent's in its send order
+    events: ProtocolEvents
+    forces: NDArray[np.float64]  #: (N, 3) total force F_T
+
+
+class BatchController:
+    """The onboard controllers of N agents, stepped together (see the module docstring).
+
+    ``events``: whether :meth:`step` reports protocol events (for the event log); without
+    them the protocol does the same and reports nothing.
+    """
+
+    def __init__(
+        self,
+        n_agents: int,
+        params: SwarmParams | None = None,
+        config: ControllerConfig | None = None,
+        events: bool = True,
+    ) -> None:
+        self.n = n = int(n_agents)
+        self.params = params or SwarmParams()
+        self.config = config or ControllerConfig()
+        self.events = events
+        self._prm = _pack_params(self.params, self.config)
+        est = self.config.estimator
+        self._cov0 = np.array([est.measurement_noise**2, 0.0, est.initial_velocity_std**2])
+        # filter bank, sorted by (observer, neighbour id)
+        self._t_start = np.zeros(n + 1, dtype=np.int64)
+        self._t_id = np.zeros(0, dtype=np.int64)
+        self._t_pos = np.zeros((0, 3))
+        self._t_vel = np.zeros((0, 3))
+        self._t_cov = np.zeros((0, 3))
+        self._t_seen = np.zeros(0)
+        # protocol state
+        self.active = np.zeros(n, dtype=bool)
+        self.last_sent = np.full(n, -np.inf)
+        self.last_alarm = np.full(n, -np.inf)
+        self.answered = np.full(n, -np.inf)
+        self.n_present = np.zeros(n, dtype=np.int64)
+        self.has_alarmed = np.zeros(n, dtype=bool)
+        self._alloc_tables(8)
+
+    def _alloc_tables(self, cap: int) -> None:
+        n = self.n
+        self._keys = np.full((n, cap), _EMPTY, dtype=np.int32)
+        self._ts = np.zeros((n, cap))
+        self._pres = np.zeros((n, cap), dtype=bool)
+        self._recv = np.zeros((n, cap))
+        self._used = np.zeros(n, dtype=np.int64)
+        self._live = np.zeros(n, dtype=np.int64)
+        self._min_recv = np.full(n, np.inf)
+
+    @property
+    def table_capacity(self) -> int:
+        """Slots per agent in the origin tables (grows with the alarm traffic)."""
+        return self._keys.shape[1]
+
+    @property
+    def modes(self) -> NDArray[np.int8]:
+        if not self.config.evasion:
+            return np.zeros(self.n, dtype=np.int8)
+        m = np.where(self.n_present > 0, _PASSIVE, _NORMAL).astype(np.int8)
+        m[self.active] = _ACTIVE
+        return m
+
+    # -- one step ---------------------------------------------------------------------------------
+    def step(
+        self,
+        positions: NDArray[np.float64],
+        velocities: NDArray[np.float64],
+        obs: Observations,
+        inbox: Inbox,
+    ) -> BatchOutput:
+        """Every agent's ``SwarmController.step``: odometry (``positions``, ``velocities``,
+        (N, 3) m and m/s, one row per agent), perceptions ``obs``, ``inbox``."""
+        n = self.n
+        p = self.params
+        cfg = self.config
+        time = float(obs.time)
+        o_start = np.searchsorted(obs.neighbor_owner, np.arange(n + 1)).astype(np.int64)
+        i_start = np.searchsorted(obs.interferer_owner, np.arange(n + 1)).astype(np.int64)
+        rel = np.ascontiguousarray(obs.neighbor_rel, dtype=np.float64).reshape(-1, 3)
+        irel = np.ascontiguousarray(obs.interferer_rel, dtype=np.float64).reshape(-1, 3)
+        vel = np.ascontiguousarray(velocities, dtype=np.float64)
+
+        if obs.neighbor_vel is None:
+            nvel = self._estimate(time, o_start, obs.neighbor_id, rel)
+            relative = True
+        else:
+            nvel = np.ascontiguousarray(obs.neighbor_vel, dtype=np.float64).reshape(-1, 3)
+            relative = False
+
+        if cfg.evasion:
+            modes, messages, events = self._protocol(time, i_start, irel, inbox)
+        else:
+            modes = np.zeros(n, dtype=np.int8)
+            messages, events = MessageBatch.empty(), ProtocolEvents.empty()
+        total = _forces(
+            vel, modes, o_start, rel, nvel, relative, i_start, irel, self._prm,
+            cfg.interferer_as_obstacle,
+        )  # fmt: skip
+        desired = forces.desired_position(positions, vel, total, cfg.control_period, p)
+        return BatchOutput(desired, modes, messages, events, total)
+
+    def _estimate(self, time, o_start, ids, rel) -> NDArray[np.float64]:
+        est = self.config.estimator
+        result = _merge_tracks(
+            time,
+            est.track_timeout,
+            est.process_noise,
+            est.measurement_noise,
+            self._cov0,
+            o_start,
+            np.ascontiguousarray(ids, dtype=np.int64),
+            rel,
+            self._t_start,
+            self._t_id,
+            self._t_pos,
+            self._t_vel,
+            self._t_cov,
+            self._t_seen,
+        )
+        nvel, self._t_start, self._t_id, self._t_pos, self._t_vel, self._t_cov, self._t_seen = (
+            result
+        )
+        return nvel
+
+    def _ensure_capacity(self, inbox: Inbox) -> None:
+        """Grow or rebuild the origin tables so that this step's inserts fit every row."""
+        start = inbox.start
+        origin = inbox.messages.origin
+        counts = np.diff(start)
+        alarmed = self.has_alarmed[origin] if len(origin) else np.zeros(0, dtype=bool)
+        distinct = len(np.unique(origin[alarmed])) if alarmed.any() else 0
+        bound = np.minimum(counts, distinct)
+        while True:
+            cap = self.table_capacity
+            over = np.flatnonzero(self._used + bound > _MAX_LOAD * cap)
+            if over.size == 0:
+                return
+            exact = _new_origins(
+                self._keys, cap - 1, self.has_alarmed, start, origin, over.astype(np.int64)
+            )
+            bound[over] = exact
+            over = over[self._used[over] + exact > _MAX_LOAD * cap]
+            if over.size == 0:
+                return
+            # rows full of deletion markers are rebuilt; if live records fill a row, grow
+            grow = bool(np.any(self._live[over] + bound[over] > 0.5 * cap))
+            new_cap = cap * 2 if grow else cap
+            k, t, pr, r, used = _rehash(self._keys, self._ts, self._pres, self._recv, new_cap)
+            self._keys, self._ts, self._pres, self._recv, self._used = k, t, pr, r, used
+
+    def _protocol(self, time, i_start, irel, inbox: Inbox):
+        n = self.n
+        pp = self.params.protocol
+        esc = self.params.escape
+        self._ensure_capacity(inbox)
+        closest = _closest(n, i_start, irel)
+        counts = np.diff(inbox.start)
+        out_start = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(counts + 2, out=out_start[1:])
+        cap = int(out_start[-1])
+        out_origin = np.empty(cap, dtype=np.int64)
+        out_ts = np.empty(cap)
+        out_present = np.empty(cap, dtype=bool)
+        out_count = np.zeros(n, dtype=np.int64)
+        ev_start = np.zeros(n + 1, dtype=np.int64)
+        if self.events:
+            np.cumsum(counts + self._live + 2, out=ev_start[1:])
+        ecap = int(ev_start[-1])
+        ev_kind = np.empty(ecap, dtype=np.int8)
+        ev_origin = np.empty(ecap, dtype=np.int64)
+        ev_ts = np.empty(ecap)
+        ev_count = np.zeros(n, dtype=np.int64)
+        modes = np.empty(n, dtype=np.int8)
+        msgs = inbox.messages
+        _protocol_step(
+            time, esc.d_e1, esc.d_e2, pp.heartbeat_period, pp.origin_expiry, closest,
+            inbox.start, np.ascontiguousarray(msgs.origin, dtype=np.int64),
+            np.ascontiguousarray(msgs.timestamp, dtype=np.float64),
+            np.ascontiguousarray(msgs.present, dtype=np.bool_),
+            self.active, self.last_sent, self.last_alarm, self.answered, self.n_present,
+            self.has_alarmed,
+            self._keys, self._ts, self._pres, self._recv, self._used, self._live,
+            self._min_recv,
+            out_start, out_origin, out_ts, out_present, out_count,
+            self.events, ev_start, ev_kind, ev_origin, ev_ts, ev_count, modes,
+        )  # fmt: skip
+        sender = _compact(out_start, out_count)
+        m = len(sender)
+        origin, ts, present = np.empty(m, dtype=np.int64), np.empty(m), np.empty(m, dtype=bool)
+        _gather_rows(out_start, out_count, out_origin, origin)
+        _gather_rows(out_start, out_count, out_ts, ts)
+        _gather_rows(out_start, out_count, out_present, present)
+        messages = MessageBatch(sender, origin, ts, present)
+        alarms = sender[present & (origin == sender)]
+        self.has_alarmed[alarms] = True
+        if self.events:
+            agent = _compact(ev_start, ev_count)
+            e = len(agent)
+            kind, eo, ets = np.empty(e, dtype=np.int8), np.empty(e, dtype=np.int64), np.empty(e)
+            _gather_rows(ev_start, ev_count, ev_kind, kind)
+            _gather_rows(ev_start, ev_count, ev_origin, eo)
+            _gather_rows(ev_start, ev_count, ev_ts, ets)
+            events = ProtocolEvents(agent, kind, eo, ets)
+        else:
+            events = ProtocolEvents.empty()
+        return modes, messages, events

@@ -1,0 +1,207 @@
+"""The batch engine against the reference path (one SwarmController per agent).
+
+Side by side: one world (sensing, physics and interferers of a reference-engine Simulation)
+feeds the same perceptions to both deciders each step; each has its own radio (Radio with the
+heap, ArrayRadio with arrays) drawing from identical random streams. Every step the two must
+agree: inboxes, desired positions (to 1e-9 m; in practice bit for bit), modes, messages (the
+same list in the same order) and protocol events (the same multiset).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from shoal.batch import EVENT_KINDS, BatchController
+from shoal.radio import ArrayRadio, MessageBatch
+from shoal.scenario import Scenario, builtin_scenarios, load_scenario
+from shoal.simulate import Simulation, run
+
+
+def _clone(rng: np.random.Generator) -> np.random.Generator:
+    twin = np.random.Generator(type(rng.bit_generator)())
+    twin.bit_generator.state = rng.bit_generator.state
+    return twin
+
+
+def _scenario(seed: int, n: int, noise: bool, steps: int, **extra) -> Scenario:
+    rng = np.random.default_rng(seed)
+    interferers = [
+        {"strategy": "pursue_nearest", "frame": "swarm", "start": [-14.0, 3.0, 0.0]},
+        {
+            "strategy": "waypoints",
+            "frame": "swarm",
+            "start": [25.0, -5.0, 0.0],
+            "waypoints": [[0.0, 0.0, 0.0], [60.0, 10.0, 0.0]],
+            "pauses": [1.0, 0.0],
+            "speed": 1.8,
+        },
+    ]
+    dims = extra.pop("dims", 2)
+    if extra.pop("three", False):
+        interferers.append(
+            {"strategy": "pursue_centroid", "frame": "swarm", "start": [0.0, 30.0, 0.0]}
+        )
+    sensing = {
+        "neighbors": {"dropout": 0.1 if noise else 0.0},
+        "interferers": {"dropout": 0.2 if noise else 0.0},
+    }
+    if noise:
+        sensing["neighbors"]["noise"] = {"sigma": 0.05, "range_fraction": 0.1}
+        sensing["interferers"]["noise"] = {"sigma": 0.2}
+        sensing["neighbors"]["latency"] = 0.1
+    data = {
+        "name": "equivalence",
+        "seed": seed,
+        "duration": steps * 0.1,
+        "swarm": {
+            "n": n,
+            "generator": {
+                "kind": "disc" if dims == 2 else "ball",
+                "min_spacing": 2.0,
+                "center": [0.0, 0.0, 3.0],
+            },
+        },
+        "dimensions": dims,
+        "params": {"protocol": {"heartbeat_period": 0.5, "origin_expiry": 1.2}},
+        "sensing": sensing,
+        "radio": {
+            "latency": float(rng.choice([0.1, 0.2, 0.3])),
+            "drop_probability": 0.15 if noise else 0.0,
+            "range": float(rng.choice([5.0, 8.0])),
+        },
+        "interferers": interferers,
+        "engine": "reference",
+    }
+    for key, value in extra.items():
+        merged = {**data.get(key, {})}
+        for sub, v in value.items():
+            merged[sub] = {**merged.get(sub, {}), **v} if isinstance(v, dict) else v
+        data[key] = merged
+    return Scenario.from_dict(data)
+
+
+def _side_by_side(sc: Scenario, steps: int) -> dict[str, int]:
+    sim = Simulation(sc)
+    batch = BatchController(sim.n, sc.params, sc.controller, events=True)
+    aradio = ArrayRadio(
+        sc.radio, sim.n, sc.params.neighbor_radius, sim.dt, _clone(sim.radio.rng), sim.search
+    )
+    seen = Counter()
+    for _ in range(steps):
+        t, k = sim.time, sim.step_index
+        ipos = sim.interferers.state.position
+        obs = sim.sensing.observe(t, sim.state.position, sim.state.velocity, ipos)
+        inbox_ref = sim.radio.deliver(k)
+        inbox_b = aradio.deliver(k)
+        assert inbox_b.as_dict() == dict(inbox_ref)
+        refs, modes, outgoing, events = sim._decide(obs, inbox_ref)
+        out = batch.step(sim.state.position, sim.state.velocity, obs, inbox_b)
+        np.testing.assert_allclose(out.desired_positions, refs, rtol=0, atol=1e-9)
+        assert np.array_equal(out.modes, modes)
+        assert out.messages.to_messages() == outgoing
+        ref_events = Counter((a, e.kind, e.origin, e.timestamp) for a, e in events)
+        got_events = Counter(
+            (int(a), EVENT_KINDS[c], int(o), float(ts))
+            for a, c, o, ts in zip(
+                out.events.agent,
+                out.events.kind,
+                out.events.origin,
+                out.events.timestamp,
+                strict=True,
+            )
+        )
+        assert got_events == ref_events
+        sim.radio.send(k, sim.state.position, outgoing)
+        aradio.send(k, sim.state.position, out.messages)
+        sim._act(refs, frozen=sc.swarm.frozen)
+        sim.interferers.command(t, sim.state.position)
+        for _ in range(sim.substeps):
+            sim.interferers.step(sc.timing.physics_dt)
+        sim.step_index += 1
+        sim.time = sim.step_index * sim.dt
+        seen.update(int(m) for m in modes)
+        seen["messages"] += len(outgoing)
+        seen["in_flight"] = max(seen["in_flight"], aradio.in_flight)
+        for _, e in events:
+            seen[e.kind] += 1
+        assert sim.radio.sent == aradio.sent and sim.radio.dropped == aradio.dropped
+    return seen
+
+
+CASES = [
+    # (seed, n, noise, steps, extra)
+    (1, 12, False, 160, {}),
+    (2, 40, True, 160, {}),
+    (3, 90, False, 120, {"three": True}),
+    (4, 150, True, 100, {"three": True}),
+    (5, 60, True, 140, {"radio": {"bandwidth_bps": 40.0}}),
+    (6, 30, False, 140, {"controller": {"interferer_as_obstacle": True}}),
+    (7, 50, True, 120, {"sensing": {"neighbors": {"velocity": "ground_truth"}}}),
+    (8, 250, False, 60, {}),
+]
+
+
+@pytest.mark.parametrize(("seed", "n", "noise", "steps", "extra"), CASES)
+def test_batch_decides_as_the_reference(seed, n, noise, steps, extra):
+    seen = _side_by_side(_scenario(seed, n, noise, steps, **extra), steps)
+    # the cases exercise what they are meant to: modes change, messages fly
+    assert seen[1] > 0 and seen[2] > 0 and seen["messages"] > 0 and seen["in_flight"] > 0
+
+
+def test_the_protocol_cases_are_all_exercised():
+    total = Counter()
+    for seed, n, noise, steps, extra in CASES[:3]:
+        total += _side_by_side(_scenario(seed, n, noise, steps, **extra), steps)
+    for kind in ("stored", "refreshed", "cleared", "discarded", "expired", "resent_clear"):
+        assert total[kind] > 0, kind
+
+
+def test_evasion_off_and_a_frozen_3d_swarm():
+    sc = _scenario(9, 40, False, 80, controller={"evasion": False})
+    _side_by_side(sc, 80)
+    sc = _scenario(10, 40, True, 80, swarm={"frozen": True}, dims=3)
+    _side_by_side(sc, 80)
+
+
+@pytest.mark.parametrize("name", sorted(builtin_scenarios()))
+def test_shipped_scenarios_end_in_the_same_place(name):
+    results = {}
+    for engine in ("reference", "batch"):
+        results[engine] = run(load_scenario(name, [f"engine={engine}"]))
+    ref, bat = results["reference"], results["batch"]
+    np.testing.assert_allclose(bat.final_positions, ref.final_positions, rtol=0, atol=1e-9)
+    assert np.array_equal(bat.final_modes, ref.final_modes)
+    for key in ("messages_sent", "messages_delivered", "messages_dropped", "t_e", "collisions"):
+        assert bat.metrics[key] == ref.metrics[key], key
+
+
+def test_same_seed_same_batch_run_bit_for_bit():
+    sc = _scenario(11, 60, True, 50)
+    sc = Scenario.from_dict({**sc.model_dump(mode="json"), "engine": "batch"})
+    a, b = run(sc), run(sc)
+    assert np.array_equal(a.final_positions, b.final_positions)
+    assert a.metrics == {**b.metrics, "wall_time_s": a.metrics["wall_time_s"]}
+
+
+def test_event_logs_agree(tmp_path):
+    import pyarrow.parquet as pq
+
+    logs = {}
+    for engine in ("reference", "batch"):
+        sc = _scenario(12, 30, True, 60)
+        sc = Scenario.from_dict({**sc.model_dump(mode="json"), "engine": engine})
+        run(sc, out_dir=tmp_path / engine)
+        table = pq.read_table(tmp_path / engine / "events.parquet").to_pylist()
+        logs[engine] = Counter(
+            tuple(sorted((k, None if v != v else v) for k, v in r.items())) for r in table
+        )
+    assert logs["batch"] == logs["reference"]
+    assert sum(logs["batch"].values()) > 0
+
+
+def test_message_batch_round_trip():
+    batch = MessageBatch.from_messages([])
+    assert len(batch) == 0 and batch.to_messages() == []
