@@ -85,8 +85,8 @@ def test_passive_mode_adds_following_and_uses_passive_sets():
     assert out.messages == (Message(0, 4, 0.0, True),)  # forwarded
 
 
-def test_passive_without_overrides_uses_normal_sets():
-    ctl = SwarmController(0)
+def test_passive_with_gain_one_uses_normal_sets():
+    ctl = SwarmController(0, SwarmParams.from_dict({"passive": {"gain": 1.0}}))
     out = ctl.step(ODO, perception(), [Message(1, 4, 0.0, True)])
     assert out.mode == Mode.PASSIVE
     np.testing.assert_allclose(out.terms["cohesion"], forces.cohesion_force(REL, ctl.params))

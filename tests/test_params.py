@@ -247,11 +247,21 @@ def test_from_yaml_syntax_error_and_missing_file(tmp_path):
         SwarmParams.from_yaml(missing)
 
 
-def test_passive_overrides_fall_back_to_normal():
+def test_passive_default_scales_the_normal_gains():
     p = SwarmParams()
-    assert p.passive.cohesion is None
-    assert p.passive_cohesion is p.cohesion
-    assert p.passive_separation is p.separation
+    assert p.passive.cohesion is None and p.passive.gain == 2.0
+    c, s = p.passive_cohesion, p.passive_separation
+    assert (c.k1, c.k2) == (2 * p.cohesion.k1, 2 * p.cohesion.k2)
+    assert (s.k1, s.k2) == (2 * p.separation.k1, 2 * p.separation.k2)
+    assert (c.d_min, c.d_c, s.d_max, s.d_s) == (
+        p.cohesion.d_min, p.cohesion.d_c, p.separation.d_max, p.separation.d_s
+    )
+    # scaling both gains keeps the smooth joins of the Normal set
+    assert c.k2 == pytest.approx(2 * c.k1 * (c.d_c - c.d_min) / c.k3)
+    assert s.k2 == pytest.approx(4 * s.k1 * (s.d_max - s.d_s) * s.d_s**1.5)
+    same = SwarmParams.from_dict({"passive": {"gain": 1.0}})
+    assert same.passive_cohesion == same.cohesion
+    assert same.passive_separation == same.separation
 
 
 def test_passive_overrides_used_when_set():
@@ -259,11 +269,11 @@ def test_passive_overrides_used_when_set():
     p = SwarmParams(passive=PassiveParams(cohesion=coh))
     assert p.passive_cohesion == coh
     assert p.passive_cohesion != p.cohesion
-    assert p.passive_separation is p.separation  # only the cohesion set was given
+    assert p.passive_separation.k1 == 2 * p.separation.k1  # only cohesion was given
     p2 = SwarmParams.from_dict({"passive": {"separation": {"k1": 30.0}}})
     assert p2.passive_separation.k1 == 30.0
     assert p2.separation.k1 == 15.0
-    assert p2.passive_cohesion is p2.cohesion
+    assert p2.passive_cohesion.k1 == 2 * p2.cohesion.k1
 
 
 def test_passive_overrides_validated():

@@ -147,12 +147,22 @@ class FollowingParams(_Model):
 class PassiveParams(_Model):
     """Cohesion and separation used in Passive mode (NOTES point 4).
 
-    The paper says both are "modified to decrease the reaction time" but gives no values, so
-    they are a separate set; ``None`` means "same as Normal mode".
+    The paper says both are "modified to decrease the reaction time" but gives no values.
+    shoal's default stiffens both: their gains ``k1`` and ``k2`` are the Normal ones times
+    ``gain`` (which keeps the smooth joins, since each k2 is proportional to its k1).
+    ``cohesion`` / ``separation`` replace that with an explicit set; a partial one starts from
+    the Normal set. ``gain: 1`` with no explicit set means "same as Normal mode".
     """
 
-    cohesion: CohesionParams | None = None
-    separation: SeparationParams | None = None
+    gain: float = Field(
+        2.0, gt=0, description="factor on the cohesion and separation gains in Passive [-]"
+    )
+    cohesion: CohesionParams | None = Field(
+        None, description="explicit Passive cohesion set (fields as cohesion); None: scaled"
+    )
+    separation: SeparationParams | None = Field(
+        None, description="explicit Passive separation set (as separation); None: scaled"
+    )
 
 
 class ProtocolParams(_Model):
@@ -227,12 +237,20 @@ class SwarmParams(_Model):
     @property
     def passive_cohesion(self) -> CohesionParams:
         """Cohesion parameters in Passive mode."""
-        return self.passive.cohesion or self.cohesion
+        if self.passive.cohesion is not None:
+            return self.passive.cohesion
+        g = self.passive.gain
+        return self.cohesion.model_copy(
+            update={"k1": g * self.cohesion.k1, "k2": g * self.cohesion.k2}
+        )
 
     @property
     def passive_separation(self) -> SeparationParams:
         """Separation parameters in Passive mode."""
-        return self.passive.separation or self.separation
+        if self.passive.separation is not None:
+            return self.passive.separation
+        g, s = self.passive.gain, self.separation
+        return s.model_copy(update={"k1": g * s.k1, "k2": g * s.k2})
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "parameters") -> SwarmParams:
