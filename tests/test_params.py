@@ -289,3 +289,22 @@ def test_partial_passive_override_inherits_the_normal_set():
     assert p.passive_cohesion.k1 == 0.5
     assert p.passive_cohesion.d_min == 2.0 and p.passive_cohesion.d_c == 3.0
     assert p.cohesion.k1 == SwarmParams().cohesion.k1
+
+
+def test_docs_parameters_lists_every_field():
+    from pathlib import Path
+
+    from pydantic import BaseModel
+
+    doc = (Path(__file__).parents[1] / "docs" / "parameters.md").read_text()
+
+    def paths(model, prefix=""):
+        for name in type(model).model_fields:
+            value = getattr(model, name)
+            if isinstance(value, BaseModel):
+                yield from paths(value, f"{prefix}{name}.")
+            else:
+                yield f"{prefix}{name}"
+
+    missing = [p for p in paths(SwarmParams()) if f"`{p}`" not in doc]
+    assert not missing, f"docs/parameters.md lacks {missing}"
