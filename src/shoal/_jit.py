@@ -22,6 +22,7 @@ This module is not a place for kernels; it only holds the decorator.
 from __future__ import annotations
 
 import os
+import types
 from collections.abc import Callable
 from typing import Any
 
@@ -37,8 +38,8 @@ prange = numba.prange
 PARALLEL_MIN = 20_000
 
 
-def _njit(fn: Callable[..., Any], parallel: bool) -> Any:
-    return numba.njit(cache=True, nogil=True, error_model="numpy", parallel=parallel)(fn)
+def _njit(fn: Callable[..., Any], parallel: bool, **options: Any) -> Any:
+    return numba.njit(cache=True, nogil=True, error_model="numpy", parallel=parallel, **options)(fn)
 
 
 class _Dual:
@@ -47,7 +48,13 @@ class _Dual:
     def __init__(self, fn: Callable[..., Any], size_arg: int) -> None:
         self.py_func = fn
         self.serial = _njit(fn, parallel=False)
-        self.parallel = _njit(fn, parallel=True)
+        # A copy under another name: numba's on-disk cache is keyed by the function's name,
+        # not by its options, and would hand one variant's machine code to the other.
+        twin = types.FunctionType(
+            fn.__code__, fn.__globals__, fn.__name__ + "_parallel", fn.__defaults__, fn.__closure__
+        )
+        twin.__qualname__ = fn.__qualname__ + "_parallel"
+        self.parallel = _njit(twin, parallel=True)
         self.size_arg = size_arg
         self.__doc__ = fn.__doc__
         self.__name__ = fn.__name__
@@ -58,7 +65,13 @@ class _Dual:
         return self.serial(*args)
 
 
-def jit(fn: Callable[..., Any] | None = None, *, parallel: bool = False, size_arg: int = 0) -> Any:
+def jit(
+    fn: Callable[..., Any] | None = None,
+    *,
+    parallel: bool = False,
+    size_arg: int = 0,
+    inline: str = "never",
+) -> Any:
     """``numba.njit`` with shoal's settings (see the module docstring).
 
     With ``parallel=True`` the result is called from Python only (not from other kernels),
@@ -66,6 +79,6 @@ def jit(fn: Callable[..., Any] | None = None, *, parallel: bool = False, size_ar
     """
 
     def deco(f: Callable[..., Any]) -> Any:
-        return _Dual(f, size_arg) if parallel else _njit(f, parallel=False)
+        return _Dual(f, size_arg) if parallel else _njit(f, parallel=False, inline=inline)
 
     return deco if fn is None else deco(fn)

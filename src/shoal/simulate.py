@@ -7,13 +7,15 @@ Each control step (period ``timing.control_dt``) runs, in this one direction::
     decide       SwarmController.step(odometry, perception, inbox) for every agent
                                                      -> desired positions, modes, messages
                  Radio.send(step, messages)
-    act          Vehicle.set_reference + physics substeps (``timing.physics_dt``), interferers
+    act          Vehicle.set_reference + physics substeps (``timing.physics_dt``; compiled by
+                 :mod:`shoal.fastphysics` where that gives the model's own bits), interferers
     record       state at the step's start (with the modes decided in it), events, metrics
 
 The controllers only ever receive their odometry, their perception and their inbox: the world's
 ground truth stays on this side of the boundary. The physics substeps are array operations over
-all agents; the decide phase calls one onboard controller per agent (the reference path; a
-batch engine can replace that loop without touching the rest).
+all agents; the decide phase runs either the batch engine (:mod:`shoal.batch`, the default) or
+one onboard controller per agent (``engine: reference``, the specification); nothing else
+differs between the two.
 
 Randomness: one :class:`numpy.random.SeedSequence` from ``scenario.seed`` is split into
 independent streams for the initial positions, the sensors and the radio, so the same scenario
@@ -37,6 +39,7 @@ from shoal import __version__, forces
 from shoal._jit import jit
 from shoal.batch import EVENT_KINDS, BatchController, ProtocolEvents
 from shoal.controller import Odometry, SwarmController
+from shoal.fastphysics import physics_for
 from shoal.interferers import Interferers
 from shoal.metrics import MetricsAccumulator, MetricsConfig
 from shoal.neighbors import CellListSearch
@@ -189,6 +192,8 @@ class Simulation:
         self.altitude = positions[:, 2].copy()
         self.state = VehicleState(positions, velocities, np.zeros_like(positions))
         self.vehicle = make_vehicle(sc.swarm.vehicle, self.n)
+        # compiled substeps when they reproduce the model's own step (shoal.fastphysics)
+        self.physics = physics_for(self.vehicle)
         self.search = CellListSearch()
         self._sense_rng = np.random.default_rng(sense_ss)
         self._radio_rng = np.random.default_rng(radio_ss)
@@ -279,12 +284,12 @@ class Simulation:
             refs = refs.copy()
             refs[:, 2] = self.altitude
         self.vehicle.set_reference(self.state, refs, self.dt)
-        for _ in range(self.substeps):
-            self.state = self.vehicle.step(self.state, self.scenario.timing.physics_dt)
-            if self.planar:
-                self.state.position[:, 2] = self.altitude
-                self.state.velocity[:, 2] = 0.0
-                self.state.acceleration[:, 2] = 0.0
+        self.state = self.physics.advance(
+            self.state,
+            self.substeps,
+            self.scenario.timing.physics_dt,
+            self.altitude if self.planar else None,
+        )
 
     def _reacting(self, obs: Observations) -> bool:
         """Does some member's sensing react to an interferer now (for t_d, NOTES.md)?"""
