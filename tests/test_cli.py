@@ -90,3 +90,19 @@ def test_plot_writes_figures(tmp_path):
     (tmp_path / "empty").mkdir()
     res = runner.invoke(app, ["plot", str(tmp_path / "empty")])
     assert res.exit_code == 2 and "no agents.parquet" in res.output
+
+
+def test_rerun_skips_a_complete_run_and_protects_other_results(tmp_path):
+    out = tmp_path / "run"
+    assert runner.invoke(app, ["run", "--duration", "1", "--out", str(out)]).exit_code == 0
+    stamp = (out / "metrics.json").stat().st_mtime_ns
+    res = runner.invoke(app, ["run", "--duration", "1", "--out", str(out)])
+    assert res.exit_code == 0 and "already holds this complete run" in res.output
+    assert (out / "metrics.json").stat().st_mtime_ns == stamp
+    res = runner.invoke(app, ["run", "--duration", "1", "--seed", "3", "--out", str(out)])
+    assert res.exit_code == 2 and "another scenario or seed" in res.output
+    res = runner.invoke(
+        app, ["run", "--duration", "1", "--seed", "3", "--out", str(out), "--force"]
+    )
+    assert res.exit_code == 0
+    assert "seed: 3" in (out / "scenario.yaml").read_text()

@@ -26,7 +26,7 @@ app = typer.Typer(
     help="shoal: fast collective evasion in self-localized UAV swarms.",
     pretty_exceptions_enable=False,
 )
-console = Console()
+console = Console(soft_wrap=True)
 err_console = Console(stderr=True, soft_wrap=True)
 
 EXIT_USAGE = 2
@@ -75,8 +75,15 @@ def run_cmd(
     out: Annotated[
         Path | None, typer.Option(help="run folder (default: runs/<scenario>-<timestamp>)")
     ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="overwrite a run folder that holds other results")
+    ] = False,
 ) -> None:
-    """Run a scenario and write its run folder."""
+    """Run a scenario and write its run folder.
+
+    A folder that already holds the complete run of the same scenario is not run again
+    (its metrics are printed); one holding other results is refused unless --force.
+    """
     from shoal.scenario import load_scenario
     from shoal.simulate import run
 
@@ -97,6 +104,18 @@ def run_cmd(
     folder = out or Path("runs") / f"{sc.name}-{datetime.now():%Y%m%d-%H%M%S}"
     if folder.exists() and not folder.is_dir():
         _fail(f"--out {folder}: exists and is not a folder")
+    from shoal.runs import completed_run, folder_state
+
+    state = folder_state(folder, sc)
+    if state == "same" and not force:
+        console.print(f"{folder} already holds this complete run (use --force to run again)")
+        _print_summary(completed_run(folder, sc) or {})
+        return
+    if state == "other" and not force:
+        _fail(
+            f"--out {folder}: holds the results of another scenario or seed; choose another "
+            "folder or add --force to overwrite them"
+        )
     console.print(
         f"shoal: running [bold]{sc.name}[/] ({sc.swarm.count} agents, "
         f"{len(sc.interferers)} interferer(s), {sc.duration:g} s, seed {sc.seed})"

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from shoal.plots import load_run, plot_run, shock_snapshots
+from shoal.runs import completed_run
 from shoal.scenario import load_scenario
 from shoal.simulate import run
 
@@ -286,7 +287,7 @@ def reproduce(
                     over.append(f"swarm.settle={base.swarm.settle * duration_scale:g}")
             sc = load_scenario(exp.scenario, over)
             run_dir = out / exp.key / f"seed-{seed}"
-            metrics = _cached(run_dir, sc)
+            metrics = completed_run(run_dir, sc)
             if metrics is None:
                 log(f"running {exp.key} seed {seed} ...")
                 metrics = run(sc, run_dir).metrics
@@ -301,19 +302,6 @@ def reproduce(
     _html(path)
     log(f"report: {path}")
     return path
-
-
-def _cached(run_dir: Path, sc) -> dict[str, Any] | None:
-    import json
-
-    meta_path, scen_path = run_dir / "metrics.json", run_dir / "scenario.yaml"
-    if not (meta_path.exists() and scen_path.exists()):
-        return None
-    meta = json.loads(meta_path.read_text())
-    body = scen_path.read_text().split("\n", 1)[1] if "\n" in scen_path.read_text() else ""
-    if meta.get("status") != "complete" or body != sc.to_yaml():
-        return None
-    return {**meta["metrics"], **{k: v for k, v in meta.items() if k != "metrics"}}
 
 
 def _report(chosen, results, figures, out: Path, seeds: int) -> str:
