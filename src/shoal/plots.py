@@ -273,7 +273,7 @@ def _shock(plt, run: dict, frames: list[int], what: str, title: str, path: Path)
     axes[0][0].set_ylabel("y [m]")
     fig.legend(loc="lower center", ncol=4, fontsize=8)
     fig.suptitle(f"{title}: shock propagation ({what})", fontsize=10)
-    fig.tight_layout(rect=(0, 0.08, 1, 0.95))
+    fig.tight_layout(rect=(0, 0.12, 1, 0.95))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
