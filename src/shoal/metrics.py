@@ -3,19 +3,23 @@
 A :class:`MetricsAccumulator` is fed the world state once per control step (the "record ->
 metrics" end of shoal's data flow) and keeps one scalar per step for each series below, plus
 the small state needed to count contact onsets. Memory is flat in the number of steps apart
-from those scalar series, and each update costs O(N log N + P) for N agents and P pairs closer
-than ``group_radius`` (cKDTree neighbour search, scipy.sparse.csgraph components), so it is
-usable at N = 100,000. Nothing here is seen by the onboard controller: the inputs are the
+from those scalar series, and each update costs O(N + P) for N agents and P pairs closer
+than ``group_radius``: one neighbour search (a :class:`~shoal.neighbors.NeighborSearch`; the
+simulator passes its own, whose cache already holds the pairs of this step's sensing), then one
+compiled pass over the pairs for nearest neighbours, contacts and groups (union-find), so it is
+usable at N = 100,000 every step. Nothing here is seen by the onboard controller: the inputs are the
 world's true positions, velocities and modes, and the simulator's ``reacting`` flag.
 
 This module is not a logger (it keeps no per-agent history) and not a plotter.
 
 Conventions
 -----------
-"Closer than r" means a centre-to-centre distance strictly less than ``r``. Pair searches use a
-cKDTree query at ``r * (1 - 1e-12)``, so a pair whose distance is within a relative 1e-12 of
-``r`` (floating-point rounding) may be classed either way; a pair exactly at ``r`` is not
-closer than ``r``. "Nearest interferer" of an agent is the interferer at the smallest distance
+"Closer than r" means a centre-to-centre distance strictly less than ``r``: a pair counts when
+its distance is at most ``r * (1 - 1e-12)``, so a pair whose distance is within a relative
+1e-12 of ``r`` (floating-point rounding) may be classed either way; a pair exactly at ``r`` is
+not closer than ``r``. An agent with no other agent within ``max(group_radius,
+2 * body_radius)`` gets its nearest-neighbour distance from a k-d tree. "Nearest interferer"
+of an agent is the interferer at the smallest distance
 from it. Times are the ``time`` values passed to :meth:`MetricsAccumulator.update` (s), steps
 the ``step`` values passed with them.
 
@@ -114,10 +118,10 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from shoal._jit import jit
+from shoal.neighbors import CellListSearch, NeighborSearch, pair_distances
 from shoal.params import ParamsError
 from shoal.protocol import Mode
 
@@ -206,9 +210,57 @@ class _Buffer:
         return self._data[: self._n]
 
 
-def _pairs_closer_than(tree: cKDTree, radius: float) -> NDArray[np.intp]:
-    """Index pairs ``(i, j)``, ``i < j``, of tree points closer than ``radius``, shape (P, 2)."""
-    return tree.query_pairs(radius * _STRICT, output_type="ndarray")
+@jit
+def _find(parent, a):
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a
+
+
+@jit
+def _pair_pass(n, i, j, d, group_r, contact_r, prev):
+    """Nearest-neighbour distance per agent, groups, contacts and their onsets."""
+    nn = np.full(n, np.inf)
+    parent = np.arange(n)
+    groups = n
+    contacts = 0
+    onsets = 0
+    keys = np.empty(i.size // 2 + 1, dtype=np.int64)
+    q = 0  # cursor into prev (sorted): keys come out sorted too
+    for k in range(i.size):
+        a, b, x = i[k], j[k], d[k]
+        if x < nn[a]:
+            nn[a] = x
+        if a >= b:
+            continue
+        if x <= group_r:
+            ra, rb = _find(parent, a), _find(parent, b)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+                groups -= 1
+        if x <= contact_r:
+            key = a * n + b
+            keys[contacts] = key
+            contacts += 1
+            while q < prev.size and prev[q] < key:
+                q += 1
+            if q >= prev.size or prev[q] != key:
+                onsets += 1
+    return nn, groups, keys[:contacts].copy(), onsets
+
+
+@jit
+def _nearest_of(pos, other):
+    """Distance from each row of pos to the nearest row of other (small M), shape (N,)."""
+    out = np.full(pos.shape[0], np.inf)
+    for a in range(pos.shape[0]):
+        for r in range(other.shape[0]):
+            dx = other[r, 0] - pos[a, 0]
+            dy = other[r, 1] - pos[a, 1]
+            dz = other[r, 2] - pos[a, 2]
+            out[a] = min(out[a], np.sqrt(dx * dx + dy * dy + dz * dz))
+    return out
 
 
 def _first(mask: NDArray[np.bool_], start: int = 0) -> int | None:
@@ -226,6 +278,8 @@ class MetricsAccumulator:
         Thresholds.
     n_agents : int
         Number of swarm members N (at least 1); every update must give N agents.
+    search : NeighborSearch, optional
+        Pair search (default: a :class:`~shoal.neighbors.CellListSearch` of its own).
 
     Examples
     --------
@@ -236,7 +290,9 @@ class MetricsAccumulator:
     3.0
     """
 
-    def __init__(self, config: MetricsConfig, n_agents: int) -> None:
+    def __init__(
+        self, config: MetricsConfig, n_agents: int, search: NeighborSearch | None = None
+    ) -> None:
         if not isinstance(config, MetricsConfig):
             raise TypeError(f"config must be a MetricsConfig, got {type(config).__name__}")
         if isinstance(n_agents, bool) or not isinstance(n_agents, int | np.integer):
@@ -245,6 +301,7 @@ class MetricsAccumulator:
             raise ParamsError(f"n_agents = {n_agents!r}: must be an integer >= 1")
         self.config = config
         self.n_agents = int(n_agents)
+        self.search = search or CellListSearch()
         self._series = {name: _Buffer(dtype) for name, dtype in SERIES.items()}
         # Contacts of the previous update as sorted keys i * N + j (i < j): the only state,
         # besides the scalar series, that an update carries to the next.
@@ -356,13 +413,19 @@ class MetricsAccumulator:
         n = self.n_agents
         cfg = self.config
         row: dict[str, Any] = {}
-        tree = cKDTree(pos)
-
+        radius = max(cfg.group_radius, 2.0 * cfg.body_radius)
+        i, j = self.search.pairs(pos, radius)
+        d = pair_distances(pos, i, j)
+        nn, groups, keys, onsets = _pair_pass(
+            n, i, j, d, cfg.group_radius * _STRICT, 2.0 * cfg.body_radius * _STRICT,
+            self._prev_contacts,
+        )  # fmt: skip
         if n >= 2:
-            # k=2: the nearest hit is the agent itself (distance 0), the second its neighbour;
-            # with coincident agents both are at 0, which is the right answer.
-            nn, _ = tree.query(pos, k=2)
-            nn = nn[:, 1]
+            lonely = np.flatnonzero(np.isinf(nn))
+            if lonely.size:
+                # no neighbour within the search radius: ask a tree over everyone
+                far, _ = cKDTree(pos).query(pos[lonely], k=2)
+                nn[lonely] = far[:, 1]
             row["min_agent_distance"] = float(nn.min())
             row["mean_nn_distance"] = float(nn.mean())
             row["max_nn_distance"] = float(nn.max())
@@ -370,26 +433,15 @@ class MetricsAccumulator:
             row["min_agent_distance"] = row["mean_nn_distance"] = row["max_nn_distance"] = math.nan
 
         if intr.shape[0] > 0:
-            d_int, _ = cKDTree(intr).query(pos, k=1)
+            if intr.shape[0] <= 64:
+                d_int = _nearest_of(pos, np.ascontiguousarray(intr))
+            else:
+                d_int, _ = cKDTree(intr).query(pos, k=1)
             row["min_interferer_distance"] = float(d_int.min())
             row["mean_interferer_distance"] = float(d_int.mean())
         else:
             row["min_interferer_distance"] = row["mean_interferer_distance"] = math.nan
-
-        links = _pairs_closer_than(tree, cfg.group_radius)
-        if links.shape[0] == 0:
-            row["groups"] = n
-        else:
-            # Weak connectivity of the one-way graph i -> j equals undirected connectivity and
-            # skips building the symmetric matrix.
-            idx = links.astype(np.int32, copy=False)
-            graph = coo_matrix(
-                (np.ones(idx.shape[0], dtype=np.int8), (idx[:, 0], idx[:, 1])), shape=(n, n)
-            )
-            row["groups"] = int(
-                connected_components(graph, directed=True, connection="weak", return_labels=False)
-            )
-        del links
+        row["groups"] = int(groups)
 
         speed = np.linalg.norm(vel, axis=1)
         moving = speed > _MIN_SPEED
@@ -399,9 +451,6 @@ class MetricsAccumulator:
         else:
             row["order"] = math.nan
 
-        touching = _pairs_closer_than(tree, 2.0 * cfg.body_radius).astype(np.int64)
-        keys = np.sort(touching[:, 0] * n + touching[:, 1])
-        onsets = np.setdiff1d(keys, self._prev_contacts, assume_unique=True).size
         self._prev_contacts = keys
         row["contacts"] = int(keys.size)
         row["contact_onsets"] = int(onsets)

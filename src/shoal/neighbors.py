@@ -126,7 +126,7 @@ def _grid(positions, cell):
     return ix, start, order, sorted_pos, shape
 
 
-@jit
+@jit(inline="always")
 def _scan(i, positions, r2, ix, start, order, sorted_pos, shape, out, w):
     """Neighbours of agent ``i``: count them, and write them to ``out[w:]`` if ``w >= 0``."""
     px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]

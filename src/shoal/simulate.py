@@ -49,7 +49,10 @@ from shoal.scenario import GeneratorConfig, Scenario, SwarmConfig
 from shoal.sensors import Observations, Sensing
 from shoal.vehicles import VehicleState, make_vehicle
 
-__all__ = ["RunResult", "Simulation", "initial_positions", "run"]
+__all__ = ["PHASES", "RunResult", "Simulation", "initial_positions", "run"]
+
+#: The phases of a control step, as timed in :attr:`Simulation.phase_seconds`.
+PHASES = ("sense", "communicate", "decide", "act", "record")
 
 Array = NDArray[np.float64]
 
@@ -200,6 +203,7 @@ class Simulation:
         self.step_index = 0
         self.time = 0.0
         self.modes = np.zeros(self.n, dtype=np.int8)
+        self.phase_seconds = dict.fromkeys(PHASES, 0.0)
         self._reset_onboard()
         if sc.swarm.settle > 0:
             self._settle(sc.swarm.settle)
@@ -306,14 +310,26 @@ class Simulation:
         return False
 
     def step(self) -> dict[str, Any]:
-        """Advance one control step; return what the recorder needs about it."""
+        """Advance one control step; return what the recorder needs about it.
+
+        Wall time per phase accumulates in :attr:`phase_seconds` (``sense``,
+        ``communicate``, ``decide``, ``act``; the recorder adds ``record``).
+        """
         sc = self.scenario
+        clock = _time.perf_counter
+        spent = self.phase_seconds
         t, k = self.time, self.step_index
+        t0 = clock()
         ipos = self.interferers.state.position
         obs = self.sensing.observe(t, self.state.position, self.state.velocity, ipos)
+        reacting = self._reacting(obs)
+        t1 = clock()
         inbox = self.radio.deliver(k)
+        t2 = clock()
         refs, modes, outgoing, proto_events = self._decide(obs, inbox)
+        t3 = clock()
         self.radio.send(k, self.state.position, outgoing)
+        t4 = clock()
         record = {
             "time": t,
             "step": k,
@@ -323,19 +339,26 @@ class Simulation:
             "old_modes": self.modes,
             "interferer_positions": ipos.copy(),
             "interferer_velocities": self.interferers.state.velocity.copy(),
-            "reacting": self._reacting(obs),
+            "reacting": reacting,
             "inbox": inbox,
             "outgoing": outgoing,
             "protocol_events": proto_events,
             "observations": obs,
         }
         self.modes = modes
+        t5 = clock()
         self._act(refs, frozen=sc.swarm.frozen)
         self.interferers.command(t, self.state.position)
         for _ in range(self.substeps):
             self.interferers.step(sc.timing.physics_dt)
         self.step_index += 1
         self.time = self.step_index * self.dt
+        t6 = clock()
+        spent["sense"] += t1 - t0
+        spent["communicate"] += (t2 - t1) + (t4 - t3)
+        spent["decide"] += t3 - t2
+        spent["act"] += t6 - t5
+        spent["record"] += t5 - t4
         return record
 
 
@@ -354,6 +377,7 @@ class _Recorder:
                 control_period=sim.dt,
             ),
             sim.n,
+            search=sim.search,  # its cache holds this step's pairs already
         )
         self.writers: dict[str, TableWriter] = {}
         if out_dir is not None:
@@ -367,6 +391,13 @@ class _Recorder:
         self.detected = np.zeros((sim.n, len(sc.interferers)), dtype=bool)
 
     def add(self, rec: dict[str, Any]) -> None:
+        start = _time.perf_counter()
+        try:
+            self._add(rec)
+        finally:
+            self.sim.phase_seconds["record"] += _time.perf_counter() - start
+
+    def _add(self, rec: dict[str, Any]) -> None:
         t, k = rec["time"], rec["step"]
         self.metrics.update(
             k,
