@@ -85,3 +85,16 @@ def test_cell_list_falls_back_for_a_scattered_swarm():
 def test_pair_distances():
     pts = np.array([[0.0, 0, 0], [3.0, 4.0, 0]])
     assert pair_distances(pts, np.array([0]), np.array([1]))[0] == 5.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(2, 60), radius=st.floats(0.5, 5.0), seed=st.integers(0, 2**31))
+def test_nearest_distance_matches_a_kdtree(n, radius, seed):
+    from scipy.spatial import cKDTree
+
+    pts = np.random.default_rng(seed).uniform(-30, 30, size=(n, 3))
+    search = CellListSearch()
+    search.pairs(pts, radius)
+    rows = np.arange(n)
+    want = cKDTree(pts).query(pts, k=2)[0][:, 1]
+    np.testing.assert_allclose(search.nearest_distance(pts, rows), want, rtol=1e-12)

@@ -108,12 +108,23 @@ def _merge_tracks(
     n = o_start.size - 1
     est = np.zeros((o_id.size, 3))
     count = np.zeros(n + 1, dtype=np.int64)
-    for a in prange(n):
-        c = o_start[a + 1] - o_start[a]
-        for t in range(t_start[a], t_start[a + 1]):
+    for a in prange(n):  # exact size of each agent's new bank: observed + kept unobserved
+        c = 0
+        t, t_end = t_start[a], t_start[a + 1]
+        for k in range(o_start[a], o_start[a + 1]):
+            i = o_id[k]
+            while t < t_end and t_id[t] < i:
+                if time - t_seen[t] <= timeout:
+                    c += 1
+                t += 1
+            c += 1
+            if t < t_end and t_id[t] == i:
+                t += 1
+        while t < t_end:
             if time - t_seen[t] <= timeout:
                 c += 1
-        count[a + 1] = c  # upper bound: observed tracks are counted twice
+            t += 1
+        count[a + 1] = c
     for a in range(n):
         count[a + 1] += count[a]
     cap = count[n]
@@ -122,7 +133,6 @@ def _merge_tracks(
     n_vel = np.empty((cap, 3))
     n_cov = np.empty((cap, 3))
     n_seen = np.empty(cap)
-    used = np.zeros(n, dtype=np.int64)
     for a in prange(n):
         w = count[a]
         t, t_end = t_start[a], t_start[a + 1]
@@ -167,26 +177,7 @@ def _merge_tracks(
                 n_seen[w] = t_seen[t]
                 w += 1
             t += 1
-        used[a] = w - count[a]
-    # compact the rows (each row used at most its upper bound)
-    start = np.zeros(n + 1, dtype=np.int64)
-    for a in range(n):
-        start[a + 1] = start[a] + used[a]
-    total = start[n]
-    c_id = np.empty(total, dtype=np.int64)
-    c_pos = np.empty((total, 3))
-    c_vel = np.empty((total, 3))
-    c_cov = np.empty((total, 3))
-    c_seen = np.empty(total)
-    for a in prange(n):
-        src, dst = count[a], start[a]
-        for k in range(used[a]):
-            c_id[dst + k] = n_id[src + k]
-            c_pos[dst + k] = n_pos[src + k]
-            c_vel[dst + k] = n_vel[src + k]
-            c_cov[dst + k] = n_cov[src + k]
-            c_seen[dst + k] = n_seen[src + k]
-    return est, start, c_id, c_pos, c_vel, c_cov, c_seen
+    return est, count, n_id, n_pos, n_vel, n_cov, n_seen
 
 
 # -- alarm protocol ------------------------------------------------------------------------------
@@ -517,6 +508,14 @@ def _forces(vel, modes, o_start, rel, nvel, relative, i_start, irel, prm, obstac
 # -- the controller -------------------------------------------------------------------------------
 
 
+def _starts(owner: NDArray[np.intp], n: int) -> NDArray[np.int64]:
+    """Row offsets (n + 1,) of each owner's rows in ``owner`` (sorted)."""
+    out = np.zeros(n + 1, dtype=np.int64)
+    if len(owner):
+        np.cumsum(np.bincount(owner, minlength=n), out=out[1:])
+    return out
+
+
 @dataclass(frozen=True)
 class ProtocolEvents:
     """Protocol events of one step as columns: ``agent`` (the deciding agent), ``kind`` (code
@@ -622,8 +621,8 @@ class BatchController:
         p = self.params
         cfg = self.config
         time = float(obs.time)
-        o_start = np.searchsorted(obs.neighbor_owner, np.arange(n + 1)).astype(np.int64)
-        i_start = np.searchsorted(obs.interferer_owner, np.arange(n + 1)).astype(np.int64)
+        o_start = _starts(obs.neighbor_owner, n)
+        i_start = _starts(obs.interferer_owner, n)
         rel = np.ascontiguousarray(obs.neighbor_rel, dtype=np.float64).reshape(-1, 3)
         irel = np.ascontiguousarray(obs.interferer_rel, dtype=np.float64).reshape(-1, 3)
         vel = np.ascontiguousarray(velocities, dtype=np.float64)

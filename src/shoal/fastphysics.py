@@ -83,56 +83,60 @@ def _tracker_substeps(
         tau2s[k] = taus[k] ** 2
         movings[k] = elapsed < period - eps
         elapsed += dt
-    for i in prange(n):
+    # blocks of agents: the substeps of one agent form a long dependency chain, so a block's
+    # agents are interleaved to keep the core busy, and blocks go to the cores
+    for blk in prange((n + 63) // 64):
+        i0, i1 = blk * 64, min(n, blk * 64 + 64)
         for k in range(substeps):
             tau, tau2, moving = taus[k], tau2s[k], movings[k]
-            x0 = _target_axis(
-                p0[i, 0], v0[i, 0], ak[i, 0], p[i, 0], v[i, 0], tau, tau2, moving, kp, kv
-            )
-            x1 = _target_axis(
-                p0[i, 1], v0[i, 1], ak[i, 1], p[i, 1], v[i, 1], tau, tau2, moving, kp, kv
-            )
-            x2 = _target_axis(
-                p0[i, 2], v0[i, 2], ak[i, 2], p[i, 2], v[i, 2], tau, tau2, moving, kp, kv
-            )
-            d0, d1, d2 = _clamp3(x0, x1, x2, amax)
-            a0, a1, a2 = a[i, 0], a[i, 1], a[i, 2]
-            d0 = _clip(ka * (d0 - a0), -jmax, jmax) * dt
-            d1 = _clip(ka * (d1 - a1), -jmax, jmax) * dt
-            d2 = _clip(ka * (d2 - a2), -jmax, jmax) * dt
-            c0, c1, c2 = _clamp3(a0 + d0, a1 + d1, a2 + d2, amax)
-            d0, d1, d2 = _clip(c0 - a0, lo, hi), _clip(c1 - a1, lo, hi), _clip(c2 - a2, lo, hi)
-            # _segment_in_ball(a, da, amax)
-            qa = _dot3(d0, d1, d2, d0, d1, d2)
-            qb = _dot3(a0, a1, a2, d0, d1, d2)
-            qc = _dot3(a0, a1, a2, a0, a1, a2) - r2
-            outside = qc > tol
-            qc = min(qc, 0.0)
-            disc = max(qb * qb - qa * qc, 0.0)
-            s = (-qb + np.sqrt(disc)) / qa if qa > 0.0 else 1.0
-            s = 1.0 if outside else _clip(s, 0.0, 1.0)
-            d0, d1, d2 = d0 * s, d1 * s, d2 * s
-            j0, j1, j2 = d0 / dt, d1 / dt, d2 / dt
-            vf0 = v[i, 0] + a0 * dt + 0.5 * d0 * dt
-            vf1 = v[i, 1] + a1 * dt + 0.5 * d1 * dt
-            vf2 = v[i, 2] + a2 * dt + 0.5 * d2 * dt
-            w0, w1, w2 = _clamp3(vf0, vf1, vf2, vmax)
-            over = _norm3(vf0, vf1, vf2) > vmax
-            if over:
-                q0 = p[i, 0] + 0.5 * (v[i, 0] + w0) * dt
-                q1 = p[i, 1] + 0.5 * (v[i, 1] + w1) * dt
-                q2 = p[i, 2] + 0.5 * (v[i, 2] + w2) * dt
-            else:
-                q0 = p[i, 0] + v[i, 0] * dt + 0.5 * a0 * dt2 + j0 * dt3 / 6.0
-                q1 = p[i, 1] + v[i, 1] * dt + 0.5 * a1 * dt2 + j1 * dt3 / 6.0
-                q2 = p[i, 2] + v[i, 2] * dt + 0.5 * a2 * dt2 + j2 * dt3 / 6.0
-            p[i, 0], p[i, 1], p[i, 2] = q0, q1, q2
-            v[i, 0], v[i, 1], v[i, 2] = w0, w1, w2
-            a[i, 0], a[i, 1], a[i, 2] = a0 + d0, a1 + d1, a2 + d2
-            if planar:
-                p[i, 2] = altitude[i]
-                v[i, 2] = 0.0
-                a[i, 2] = 0.0
+            for i in range(i0, i1):
+                x0 = _target_axis(
+                    p0[i, 0], v0[i, 0], ak[i, 0], p[i, 0], v[i, 0], tau, tau2, moving, kp, kv
+                )
+                x1 = _target_axis(
+                    p0[i, 1], v0[i, 1], ak[i, 1], p[i, 1], v[i, 1], tau, tau2, moving, kp, kv
+                )
+                x2 = _target_axis(
+                    p0[i, 2], v0[i, 2], ak[i, 2], p[i, 2], v[i, 2], tau, tau2, moving, kp, kv
+                )
+                d0, d1, d2 = _clamp3(x0, x1, x2, amax)
+                a0, a1, a2 = a[i, 0], a[i, 1], a[i, 2]
+                d0 = _clip(ka * (d0 - a0), -jmax, jmax) * dt
+                d1 = _clip(ka * (d1 - a1), -jmax, jmax) * dt
+                d2 = _clip(ka * (d2 - a2), -jmax, jmax) * dt
+                c0, c1, c2 = _clamp3(a0 + d0, a1 + d1, a2 + d2, amax)
+                d0, d1, d2 = _clip(c0 - a0, lo, hi), _clip(c1 - a1, lo, hi), _clip(c2 - a2, lo, hi)
+                # _segment_in_ball(a, da, amax)
+                qa = _dot3(d0, d1, d2, d0, d1, d2)
+                qb = _dot3(a0, a1, a2, d0, d1, d2)
+                qc = _dot3(a0, a1, a2, a0, a1, a2) - r2
+                outside = qc > tol
+                qc = min(qc, 0.0)
+                disc = max(qb * qb - qa * qc, 0.0)
+                s = (-qb + np.sqrt(disc)) / qa if qa > 0.0 else 1.0
+                s = 1.0 if outside else _clip(s, 0.0, 1.0)
+                d0, d1, d2 = d0 * s, d1 * s, d2 * s
+                j0, j1, j2 = d0 / dt, d1 / dt, d2 / dt
+                vf0 = v[i, 0] + a0 * dt + 0.5 * d0 * dt
+                vf1 = v[i, 1] + a1 * dt + 0.5 * d1 * dt
+                vf2 = v[i, 2] + a2 * dt + 0.5 * d2 * dt
+                w0, w1, w2 = _clamp3(vf0, vf1, vf2, vmax)
+                over = _norm3(vf0, vf1, vf2) > vmax
+                if over:
+                    q0 = p[i, 0] + 0.5 * (v[i, 0] + w0) * dt
+                    q1 = p[i, 1] + 0.5 * (v[i, 1] + w1) * dt
+                    q2 = p[i, 2] + 0.5 * (v[i, 2] + w2) * dt
+                else:
+                    q0 = p[i, 0] + v[i, 0] * dt + 0.5 * a0 * dt2 + j0 * dt3 / 6.0
+                    q1 = p[i, 1] + v[i, 1] * dt + 0.5 * a1 * dt2 + j1 * dt3 / 6.0
+                    q2 = p[i, 2] + v[i, 2] * dt + 0.5 * a2 * dt2 + j2 * dt3 / 6.0
+                p[i, 0], p[i, 1], p[i, 2] = q0, q1, q2
+                v[i, 0], v[i, 1], v[i, 2] = w0, w1, w2
+                a[i, 0], a[i, 1], a[i, 2] = a0 + d0, a1 + d1, a2 + d2
+                if planar:
+                    p[i, 2] = altitude[i]
+                    v[i, 2] = 0.0
+                    a[i, 2] = 0.0
     return elapsed
 
 

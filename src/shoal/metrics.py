@@ -18,7 +18,7 @@ Conventions
 its distance is at most ``r * (1 - 1e-12)``, so a pair whose distance is within a relative
 1e-12 of ``r`` (floating-point rounding) may be classed either way; a pair exactly at ``r`` is
 not closer than ``r``. An agent with no other agent within ``max(group_radius,
-2 * body_radius)`` gets its nearest-neighbour distance from a k-d tree. "Nearest interferer"
+2 * body_radius)`` gets its nearest-neighbour distance from a wider search. "Nearest interferer"
 of an agent is the interferer at the smallest distance
 from it. Times are the ``time`` values passed to :meth:`MetricsAccumulator.update` (s), steps
 the ``step`` values passed with them.
@@ -423,9 +423,13 @@ class MetricsAccumulator:
         if n >= 2:
             lonely = np.flatnonzero(np.isinf(nn))
             if lonely.size:
-                # no neighbour within the search radius: ask a tree over everyone
-                far, _ = cKDTree(pos).query(pos[lonely], k=2)
-                nn[lonely] = far[:, 1]
+                # no neighbour within the search radius: search farther for those
+                finder = getattr(self.search, "nearest_distance", None)
+                if finder is not None:
+                    nn[lonely] = finder(pos, lonely)
+                else:
+                    far, _ = cKDTree(pos).query(pos[lonely], k=2)
+                    nn[lonely] = far[:, 1]
             row["min_agent_distance"] = float(nn.min())
             row["mean_nn_distance"] = float(nn.mean())
             row["max_nn_distance"] = float(nn.max())

@@ -133,10 +133,15 @@ def _scan(i, positions, r2, ix, start, order, sorted_pos, shape, out, w):
     c = 0
     z0 = max(ix[i, 2] - 1, 0)
     z1 = min(ix[i, 2] + 2, shape[2])
+    b0 = max(ix[i, 1] - 1, 0)
+    b1 = min(ix[i, 1] + 2, shape[1])
+    flat = shape[2] == 1  # one layer: the three cells along y are one run of the sort
     for a in range(max(ix[i, 0] - 1, 0), min(ix[i, 0] + 2, shape[0])):
-        for b in range(max(ix[i, 1] - 1, 0), min(ix[i, 1] + 2, shape[1])):
+        for b in range(b0, b0 + 1 if flat else b1):
             base = (a * shape[1] + b) * shape[2]
-            for k in range(start[base + z0], start[base + z1]):
+            k0 = start[base + z0]
+            k1 = start[a * shape[1] + b1] if flat else start[base + z1]
+            for k in range(k0, k1):
                 dx = sorted_pos[k, 0] - px
                 dy = sorted_pos[k, 1] - py
                 dz = sorted_pos[k, 2] - pz
@@ -204,6 +209,41 @@ def _distances(positions, i, j):
     return out
 
 
+@jit
+def _nearest_on_grid(positions, rows, cell, ix, start, order, sorted_pos, shape):
+    """Distance from each listed agent to its nearest other agent, searching outward."""
+    out = np.full(rows.size, np.inf)
+    for x in range(rows.size):
+        i = rows[x]
+        px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
+        best = np.inf
+        r = 1
+        while True:
+            for a in range(max(ix[i, 0] - r, 0), min(ix[i, 0] + r + 1, shape[0])):
+                for b in range(max(ix[i, 1] - r, 0), min(ix[i, 1] + r + 1, shape[1])):
+                    base = (a * shape[1] + b) * shape[2]
+                    z0 = max(ix[i, 2] - r, 0)
+                    z1 = min(ix[i, 2] + r + 1, shape[2])
+                    for k in range(start[base + z0], start[base + z1]):
+                        if order[k] == i:
+                            continue
+                        dx = sorted_pos[k, 0] - px
+                        dy = sorted_pos[k, 1] - py
+                        dz = sorted_pos[k, 2] - pz
+                        best = min(best, np.sqrt(dx * dx + dy * dy + dz * dz))
+            # anything outside the searched block is farther than r cells
+            covers = (
+                ix[i, 0] - r <= 0 and ix[i, 0] + r >= shape[0] - 1
+                and ix[i, 1] - r <= 0 and ix[i, 1] + r >= shape[1] - 1
+                and ix[i, 2] - r <= 0 and ix[i, 2] + r >= shape[2] - 1
+            )  # fmt: skip
+            if best <= r * cell or covers:
+                break
+            r += 1
+        out[x] = best
+    return out
+
+
 def pair_distances(
     positions: NDArray[np.float64], i: NDArray[np.intp], j: NDArray[np.intp]
 ) -> NDArray[np.float64]:
@@ -219,6 +259,7 @@ class CellListSearch(NeighborSearch):
         self._cached_pos: NDArray[np.float64] | None = None
         self._cached_radius = -1.0
         self._cached: Pairs = _empty()
+        self._grid: tuple | None = None  # the grid of the cached query, when it made one
 
     def pairs(self, positions: NDArray[np.float64], radius: float) -> Pairs:
         pos = np.ascontiguousarray(positions, dtype=np.float64)
@@ -235,11 +276,43 @@ class CellListSearch(NeighborSearch):
                 return i, j
             keep = _filter_pairs(pos, i, j, radius)
             return i[keep], j[keep]
+        self._grid = None
         result = self._search(pos, radius)
         self._cached_pos = pos.copy()
         self._cached_radius = radius
         self._cached = result
         return result
+
+    def nearest_distance(
+        self, positions: NDArray[np.float64], rows: NDArray[np.intp]
+    ) -> NDArray[np.float64]:
+        """Distance (m) from each agent in ``rows`` to its nearest other agent (inf if alone).
+
+        For agents with no neighbour within the searched radius (metrics' nearest-neighbour
+        distance): a search outward over the grid of the last query, no k-d tree of everyone.
+        """
+        pos = np.ascontiguousarray(positions, dtype=np.float64)
+        rows = np.asarray(rows, dtype=np.int64)
+        if len(pos) < 2 or rows.size == 0:
+            return np.full(rows.size, np.inf)
+        radius = self._cached_radius if self._cached_radius > 0 else 1.0
+        grid = self._grid if self._grid_of(pos, radius) else None
+        if grid is None:
+            extent = pos.max(axis=0) - pos.min(axis=0)
+            if np.prod(np.floor(extent / radius) + 1) > _MAX_CELLS_PER_AGENT * len(pos) + 1024:
+                far, _ = cKDTree(pos).query(pos[rows], k=2)
+                return far[:, 1]
+            grid = _grid(pos, radius)
+        return _nearest_on_grid(pos, rows, radius, *grid)
+
+    def _grid_of(self, pos: NDArray[np.float64], radius: float) -> bool:
+        return (
+            self._grid is not None
+            and self._cached_pos is not None
+            and radius == self._cached_radius
+            and self._cached_pos.shape == pos.shape
+            and np.array_equal(self._cached_pos, pos)
+        )
 
     def _search(self, pos: NDArray[np.float64], radius: float) -> Pairs:
         n = len(pos)
@@ -251,8 +324,8 @@ class CellListSearch(NeighborSearch):
         cells = np.prod(np.floor(extent / radius) + 1)
         if cells > _MAX_CELLS_PER_AGENT * n + 1024:
             return self._fallback.pairs(pos, radius)
-        ix, start, order, sorted_pos, shape = _grid(pos, radius)
-        return _cell_pairs(pos, radius, ix, start, order, sorted_pos, shape)
+        self._grid = _grid(pos, radius)
+        return _cell_pairs(pos, radius, *self._grid)
 
 
 @jit

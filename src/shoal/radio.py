@@ -290,7 +290,9 @@ class ArrayRadio:
         if m == 0:
             return
         i, j = self.search.pairs(positions, self.range)
-        starts = np.searchsorted(i, np.arange(self.n_agents + 1))
+        starts = np.zeros(self.n_agents + 1, dtype=np.int64)
+        if len(i):
+            np.cumsum(np.bincount(i, minlength=self.n_agents), out=starts[1:])
         self.sent += m
         sender = np.ascontiguousarray(messages.sender, dtype=np.int64)
         if self.config.bandwidth_bps is not None:
@@ -304,7 +306,7 @@ class ArrayRadio:
             )
         else:
             arrive = np.full(m, step + self.delay, dtype=np.int64)
-        recv, msg = _copies(sender, starts.astype(np.int64), j.astype(np.int64))
+        recv, msg = _copies(sender, starts, j.astype(np.int64, copy=False))
         if self.config.drop_probability > 0 and len(recv):
             lost = self.rng.random(len(recv)) < self.config.drop_probability
             self.dropped += int(lost.sum())

@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
+from shoal._jit import jit, prange
 from shoal.controller import Perception
 from shoal.neighbors import KDTreeSearch, NeighborSearch, cross_pairs
 
@@ -156,6 +157,16 @@ class Observations:
         return out
 
 
+@jit(parallel=True, size_arg=1)
+def _relative(pos_a, a, pos_b, b):
+    """``pos_b[b] - pos_a[a]`` row by row, (P, 3)."""
+    out = np.empty((a.size, 3))
+    for k in prange(a.size):
+        for c in range(3):
+            out[k, c] = pos_b[b[k], c] - pos_a[a[k], c]
+    return out
+
+
 def _add_noise(
     rel: NDArray[np.float64], noise: NoiseConfig, rng: np.random.Generator, planar: bool
 ) -> NDArray[np.float64]:
@@ -208,18 +219,24 @@ class Sensing:
         cfg = self.config
         n = len(positions)
         # neighbours
+        positions = np.ascontiguousarray(positions, dtype=np.float64)
         i, j = self.search.pairs(positions, self.neighbor_range)
-        keep = self._survivors(len(i), cfg.neighbors.dropout)
-        i, j = i[keep], j[keep]
-        rel = _add_noise(positions[j] - positions[i], cfg.neighbors.noise, self.rng, self.planar)
+        if cfg.neighbors.dropout > 0:
+            keep = self._survivors(len(i), cfg.neighbors.dropout)
+            i, j = i[keep], j[keep]
+        rel = _add_noise(
+            _relative(positions, i, positions, j), cfg.neighbors.noise, self.rng, self.planar
+        )
         vel = velocities[j] if cfg.neighbors.velocity == "ground_truth" else None
         self._nb_queue.append((i, j, rel, vel))
         # interferers
-        a, r = cross_pairs(positions, interferer_positions, cfg.interferers.range)
-        keep = self._survivors(len(a), cfg.interferers.dropout)
-        a, r = a[keep], r[keep]
+        ipos = np.ascontiguousarray(interferer_positions, dtype=np.float64).reshape(-1, 3)
+        a, r = cross_pairs(positions, ipos, cfg.interferers.range)
+        if cfg.interferers.dropout > 0:
+            keep = self._survivors(len(a), cfg.interferers.dropout)
+            a, r = a[keep], r[keep]
         irel = _add_noise(
-            interferer_positions[r] - positions[a], cfg.interferers.noise, self.rng, self.planar
+            _relative(positions, a, ipos, r), cfg.interferers.noise, self.rng, self.planar
         )
         self._it_queue.append((a, r, irel))
 
