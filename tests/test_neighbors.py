@@ -98,3 +98,17 @@ def test_nearest_distance_matches_a_kdtree(n, radius, seed):
     rows = np.arange(n)
     want = cKDTree(pts).query(pts, k=2)[0][:, 1]
     np.testing.assert_allclose(search.nearest_distance(pts, rows), want, rtol=1e-12)
+
+
+def test_verlet_reuse_gives_the_fresh_answer():
+    rng = np.random.default_rng(8)
+    pts = rng.uniform(-30, 30, size=(400, 3))
+    pts[:, 2] = 1.0
+    verlet, plain = CellListSearch(skin=1.0), CellListSearch(skin=0.0)
+    for step in range(30):
+        pts = pts + rng.normal(0, 0.12, pts.shape)  # some steps reuse, some rebuild
+        for r in (8.0, 5.0):
+            a, b = verlet.pairs(pts, r), plain.pairs(pts, r)
+            ref = BruteForceSearch().pairs(pts, r)
+            assert np.array_equal(a[0], ref[0]) and np.array_equal(a[1], ref[1]), step
+            assert np.array_equal(b[0], ref[0]) and np.array_equal(b[1], ref[1]), step

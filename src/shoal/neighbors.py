@@ -7,9 +7,12 @@ answers it, swappable like jax-md's ``partition``:
 * :class:`CellListSearch` (the default): a uniform grid of cells one radius wide, agents
   counting-sorted by cell, each agent compared with the agents of its 3 x 3 x 3 block of cells;
   compiled (numba), both cores, output written straight in (i, j) order. O(N + P) for N agents
-  and P pairs. It keeps the last answer: asked again for the same positions (compared by
-  value) and the same or a smaller radius, it returns or filters that answer instead of
-  searching again, so sensing, radio and metrics share one search per control step.
+  and P pairs. With a skin (default 1 m) it is a Verlet list: it searches that much wider
+  and, until some agent has moved half the skin, answers by filtering the wider list with the
+  same exact test (same pairs, same order). It also keeps the last answer: asked again for
+  the same positions (compared by value) and the same or a smaller radius, it returns or
+  filters that answer instead of searching again, so sensing, radio and metrics share one
+  search per control step.
 * :class:`KDTreeSearch`: scipy's cKDTree (O(N log N) build, output-sensitive query), also the
   cell list's fallback when the agents are so spread out that the grid would have far more
   cells than agents.
@@ -251,15 +254,36 @@ def pair_distances(
     return _distances(np.ascontiguousarray(positions, dtype=np.float64), i, j)
 
 
-class CellListSearch(NeighborSearch):
-    """Uniform-grid cell list (the default; see the module docstring), with a one-entry cache."""
+@jit
+def _max_shift(a, b):
+    """Largest distance (m) a row moved between two position arrays."""
+    worst = 0.0
+    for k in range(a.shape[0]):
+        dx, dy, dz = a[k, 0] - b[k, 0], a[k, 1] - b[k, 1], a[k, 2] - b[k, 2]
+        worst = max(worst, dx * dx + dy * dy + dz * dz)
+    return np.sqrt(worst)
 
-    def __init__(self) -> None:
+
+class CellListSearch(NeighborSearch):
+    """Uniform-grid cell list (the default; see the module docstring), with a one-entry cache.
+
+    ``skin`` (m) makes it a Verlet list: the grid search runs at ``radius + skin`` and its
+    pairs are kept; while no agent has moved ``skin / 2`` since, a query filters those pairs
+    with the same exact test instead of searching again (agents move at most a few tenths of
+    a metre per control step). The answer is the same pairs in the same order either way.
+    """
+
+    def __init__(self, skin: float = 1.0) -> None:
+        self.skin = float(skin)
         self._fallback = KDTreeSearch()
         self._cached_pos: NDArray[np.float64] | None = None
         self._cached_radius = -1.0
         self._cached: Pairs = _empty()
-        self._grid: tuple | None = None  # the grid of the cached query, when it made one
+        # the last grid search: positions, radius asked, pairs at radius + skin
+        self._verlet: tuple[NDArray[np.float64], float, NDArray, NDArray] | None = None
+        self._grid: tuple | None = None  # the grid of the last grid search...
+        self._grid_pos: NDArray[np.float64] | None = None  # ...its positions
+        self._grid_cell = 0.0  # ...and its cell size, m
 
     def pairs(self, positions: NDArray[np.float64], radius: float) -> Pairs:
         pos = np.ascontiguousarray(positions, dtype=np.float64)
@@ -276,8 +300,7 @@ class CellListSearch(NeighborSearch):
                 return i, j
             keep = _filter_pairs(pos, i, j, radius)
             return i[keep], j[keep]
-        self._grid = None
-        result = self._search(pos, radius)
+        result = self._fresh(pos, radius)
         self._cached_pos = pos.copy()
         self._cached_radius = radius
         self._cached = result
@@ -295,8 +318,8 @@ class CellListSearch(NeighborSearch):
         rows = np.asarray(rows, dtype=np.int64)
         if len(pos) < 2 or rows.size == 0:
             return np.full(rows.size, np.inf)
-        radius = self._cached_radius if self._cached_radius > 0 else 1.0
-        grid = self._grid if self._grid_of(pos, radius) else None
+        radius = self._grid_cell if self._grid_cell > 0 else max(self._cached_radius, 1.0)
+        grid = self._grid if self._grid_of(pos) else None
         if grid is None:
             extent = pos.max(axis=0) - pos.min(axis=0)
             if np.prod(np.floor(extent / radius) + 1) > _MAX_CELLS_PER_AGENT * len(pos) + 1024:
@@ -305,14 +328,32 @@ class CellListSearch(NeighborSearch):
             grid = _grid(pos, radius)
         return _nearest_on_grid(pos, rows, radius, *grid)
 
-    def _grid_of(self, pos: NDArray[np.float64], radius: float) -> bool:
+    def _grid_of(self, pos: NDArray[np.float64]) -> bool:
         return (
             self._grid is not None
-            and self._cached_pos is not None
-            and radius == self._cached_radius
-            and self._cached_pos.shape == pos.shape
-            and np.array_equal(self._cached_pos, pos)
+            and self._grid_pos is not None
+            and self._grid_pos.shape == pos.shape
+            and np.array_equal(self._grid_pos, pos)
         )
+
+    def _fresh(self, pos: NDArray[np.float64], radius: float) -> Pairs:
+        v = self._verlet
+        if (
+            self.skin > 0
+            and v is not None
+            and v[0].shape == pos.shape
+            and radius <= v[1]
+            and np.isfinite(shift := _max_shift(pos, v[0]))
+            and 2.0 * shift < 0.999 * self.skin
+        ):
+            keep = _filter_pairs(pos, v[2], v[3], radius)
+            return v[2][keep], v[3][keep]
+        if self.skin <= 0:
+            return self._search(pos, radius)
+        wide_i, wide_j = self._search(pos, radius + self.skin)
+        self._verlet = (pos.copy(), radius, wide_i, wide_j)
+        keep = _filter_pairs(pos, wide_i, wide_j, radius)
+        return wide_i[keep], wide_j[keep]
 
     def _search(self, pos: NDArray[np.float64], radius: float) -> Pairs:
         n = len(pos)
@@ -325,6 +366,7 @@ class CellListSearch(NeighborSearch):
         if cells > _MAX_CELLS_PER_AGENT * n + 1024:
             return self._fallback.pairs(pos, radius)
         self._grid = _grid(pos, radius)
+        self._grid_pos, self._grid_cell = pos.copy(), radius
         return _cell_pairs(pos, radius, *self._grid)
 
 
