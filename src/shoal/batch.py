@@ -231,6 +231,37 @@ def _rehash(keys, ts, pres, recv, new_cap):
     return k2, t2, p2, r2, used
 
 
+@jit
+def _capacity_bound(used, start, origin, has_alarmed, limit):
+    """A cheap bound on each agent's new records this step, and the agents it says may
+    overflow: min(alarmed messages received, distinct alarmed origins in all inboxes)."""
+    n = used.size
+    seen = np.zeros(has_alarmed.size, dtype=np.bool_)
+    distinct = 0
+    for k in range(origin.size):
+        o = origin[k]
+        if has_alarmed[o] and not seen[o]:
+            seen[o] = True
+            distinct += 1
+    bound = np.zeros(n, dtype=np.int64)
+    over = 0
+    for a in range(n):
+        c = 0
+        for k in range(start[a], start[a + 1]):
+            if has_alarmed[origin[k]]:
+                c += 1
+        bound[a] = min(c, distinct)
+        if used[a] + bound[a] > limit:
+            over += 1
+    rows = np.empty(over, dtype=np.int64)
+    w = 0
+    for a in range(n):
+        if used[a] + bound[a] > limit:
+            rows[w] = a
+            w += 1
+    return bound, rows
+
+
 @jit(parallel=True, size_arg=5)
 def _new_origins(keys, mask, has_alarmed, start, origin, rows):
     """Exactly how many distinct alarmed origins not yet stored each listed agent receives."""
@@ -673,13 +704,13 @@ class BatchController:
         """Grow or rebuild the origin tables so that this step's inserts fit every row."""
         start = inbox.start
         origin = inbox.messages.origin
-        counts = np.diff(start)
-        alarmed = self.has_alarmed[origin] if len(origin) else np.zeros(0, dtype=bool)
-        distinct = len(np.unique(origin[alarmed])) if alarmed.any() else 0
-        bound = np.minimum(counts, distinct)
+        if len(origin) == 0:
+            return
         while True:
             cap = self.table_capacity
-            over = np.flatnonzero(self._used + bound > _MAX_LOAD * cap)
+            bound, over = _capacity_bound(
+                self._used, start, origin, self.has_alarmed, _MAX_LOAD * cap
+            )
             if over.size == 0:
                 return
             exact = _new_origins(
