@@ -29,7 +29,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal._jit import jit, prange
-from shoal.forces import _norm3
 from shoal.vehicles import IdealVehicle, TrackerVehicle, Vehicle, VehicleConfig, VehicleState
 
 __all__ = ["Physics", "physics_for"]
@@ -45,9 +44,22 @@ def _dot3(x0, x1, x2, y0, y1, y2):
 
 @jit(inline="always")
 def _clamp3(x0, x1, x2, limit):
-    n = _norm3(x0, x1, x2)
-    s = min(1.0, limit / max(n, 1e-300))
+    """clamp_norm of one row. Well inside the ball the scale is exactly 1 (limit / |x| > 1),
+    so the square root and division are skipped there without changing a bit."""
+    q = x0 * x0 + x1 * x1 + x2 * x2
+    if q < 0.98 * (limit * limit):
+        return x0, x1, x2
+    s = min(1.0, limit / max(np.sqrt(q), 1e-300))
     return x0 * s, x1 * s, x2 * s
+
+
+@jit(inline="always")
+def _longer(x0, x1, x2, limit):
+    """``|x| > limit`` as np.linalg.norm(x) > limit decides it."""
+    q = x0 * x0 + x1 * x1 + x2 * x2
+    if q < 0.98 * (limit * limit):
+        return False
+    return np.sqrt(q) > limit
 
 
 @jit(inline="always")
@@ -121,7 +133,7 @@ def _tracker_substeps(
                 vf1 = v[i, 1] + a1 * dt + 0.5 * d1 * dt
                 vf2 = v[i, 2] + a2 * dt + 0.5 * d2 * dt
                 w0, w1, w2 = _clamp3(vf0, vf1, vf2, vmax)
-                over = _norm3(vf0, vf1, vf2) > vmax
+                over = _longer(vf0, vf1, vf2, vmax)
                 if over:
                     q0 = p[i, 0] + 0.5 * (v[i, 0] + w0) * dt
                     q1 = p[i, 1] + 0.5 * (v[i, 1] + w1) * dt
@@ -153,7 +165,7 @@ def _ideal_substeps(p, v, a, accel, remaining, dt, substeps, eps, vmax, planar, 
             vf1 = v[i, 1] + accel[i, 1] * t1
             vf2 = v[i, 2] + accel[i, 2] * t1
             w0, w1, w2 = _clamp3(vf0, vf1, vf2, vmax)
-            clamped = _norm3(vf0, vf1, vf2) > vmax
+            clamped = _longer(vf0, vf1, vf2, vmax)
             q0 = p[i, 0] + 0.5 * (v[i, 0] + w0) * t1 + w0 * (dt - t1)
             q1 = p[i, 1] + 0.5 * (v[i, 1] + w1) * t1 + w1 * (dt - t1)
             q2 = p[i, 2] + 0.5 * (v[i, 2] + w2) * t1 + w2 * (dt - t1)

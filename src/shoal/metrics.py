@@ -251,6 +251,25 @@ def _pair_pass(n, i, j, d, group_r, contact_r, prev):
 
 
 @jit
+def _order(vel, min_speed):
+    """|mean of v/|v| over agents faster than min_speed|, NaN when none is."""
+    hx = hy = hz = 0.0
+    m = 0
+    for a in range(vel.shape[0]):
+        vx, vy, vz = vel[a, 0], vel[a, 1], vel[a, 2]
+        speed = np.sqrt(vx * vx + vy * vy + vz * vz)
+        if speed > min_speed:
+            hx += vx / speed
+            hy += vy / speed
+            hz += vz / speed
+            m += 1
+    if m == 0:
+        return np.nan
+    hx, hy, hz = hx / m, hy / m, hz / m
+    return np.sqrt(hx * hx + hy * hy + hz * hz)
+
+
+@jit
 def _nearest_of(pos, other):
     """Distance from each row of pos to the nearest row of other (small M), shape (N,)."""
     out = np.full(pos.shape[0], np.inf)
@@ -447,13 +466,7 @@ class MetricsAccumulator:
             row["min_interferer_distance"] = row["mean_interferer_distance"] = math.nan
         row["groups"] = int(groups)
 
-        speed = np.linalg.norm(vel, axis=1)
-        moving = speed > _MIN_SPEED
-        if np.any(moving):
-            heading = vel[moving] / speed[moving, None]
-            row["order"] = float(np.linalg.norm(heading.mean(axis=0)))
-        else:
-            row["order"] = math.nan
+        row["order"] = float(_order(vel, _MIN_SPEED))
 
         self._prev_contacts = keys
         row["contacts"] = int(keys.size)
