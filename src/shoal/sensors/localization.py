@@ -122,19 +122,6 @@ class Observations:
         z = np.zeros((0, 3))
         return cls(time, n_agents, _empty_i(), _empty_i(), z, _empty_i(), _empty_i(), z)
 
-    def with_time(self, time: float) -> Observations:
-        return Observations(
-            time,
-            self.n_agents,
-            self.neighbor_owner,
-            self.neighbor_id,
-            self.neighbor_rel,
-            self.interferer_owner,
-            self.interferer_id,
-            self.interferer_rel,
-            self.neighbor_vel,
-        )
-
     def perceptions(self) -> list[Perception]:
         """Split into one :class:`~shoal.controller.Perception` per agent."""
         nb = np.searchsorted(self.neighbor_owner, np.arange(self.n_agents + 1))
