@@ -112,3 +112,18 @@ def test_verlet_reuse_gives_the_fresh_answer():
             ref = BruteForceSearch().pairs(pts, r)
             assert np.array_equal(a[0], ref[0]) and np.array_equal(a[1], ref[1]), step
             assert np.array_equal(b[0], ref[0]) and np.array_equal(b[1], ref[1]), step
+
+
+def test_nearest_distance_after_moving():
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(9)
+    pts = rng.uniform(-60, 60, size=(300, 3))
+    pts[:, 2] = 0.0
+    search = CellListSearch()
+    for _ in range(10):
+        pts = pts + rng.normal(0, 0.1, pts.shape)
+        search.pairs(pts, 4.0)
+        want = cKDTree(pts).query(pts, k=2)[0][:, 1]
+        got = search.nearest_distance(pts, np.arange(len(pts)))
+        np.testing.assert_allclose(got, want, rtol=1e-12)

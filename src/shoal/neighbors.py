@@ -186,17 +186,37 @@ def _cell_pairs(positions, radius, ix, start, order, sorted_pos, shape):
 
 
 @jit(parallel=True, size_arg=1)
-def _filter_pairs(positions, i, j, radius):
+def _filtered(positions, i, j, radius):
+    """The pairs of (i, j) within radius, in their order (a filter in chunks on all cores)."""
     r2 = radius * radius
     p = i.shape[0]
+    chunks = 64
+    size = (p + chunks - 1) // chunks
     keep = np.empty(p, dtype=np.bool_)
-    for k in prange(p):
-        a, b = i[k], j[k]
-        dx = positions[b, 0] - positions[a, 0]
-        dy = positions[b, 1] - positions[a, 1]
-        dz = positions[b, 2] - positions[a, 2]
-        keep[k] = dx * dx + dy * dy + dz * dz <= r2
-    return keep
+    count = np.zeros(chunks + 1, dtype=np.int64)
+    for c in prange(chunks):
+        m = 0
+        for k in range(c * size, min(p, (c + 1) * size)):
+            a, b = i[k], j[k]
+            dx = positions[b, 0] - positions[a, 0]
+            dy = positions[b, 1] - positions[a, 1]
+            dz = positions[b, 2] - positions[a, 2]
+            ok = dx * dx + dy * dy + dz * dz <= r2
+            keep[k] = ok
+            m += ok
+        count[c + 1] = m
+    for c in range(chunks):
+        count[c + 1] += count[c]
+    oi = np.empty(count[chunks], dtype=i.dtype)
+    oj = np.empty(count[chunks], dtype=j.dtype)
+    for c in prange(chunks):
+        w = count[c]
+        for k in range(c * size, min(p, (c + 1) * size)):
+            if keep[k]:
+                oi[w] = i[k]
+                oj[w] = j[k]
+                w += 1
+    return oi, oj
 
 
 @jit(parallel=True, size_arg=1)
@@ -213,8 +233,28 @@ def _distances(positions, i, j):
 
 
 @jit
-def _nearest_on_grid(positions, rows, cell, ix, start, order, sorted_pos, shape):
-    """Distance from each listed agent to its nearest other agent, searching outward."""
+def _nearest_listed(positions, rows, lo, hi, j):
+    """For each listed agent, the distance to the nearest of its listed pairs (inf if none)."""
+    out = np.full(rows.size, np.inf)
+    for x in range(rows.size):
+        i = rows[x]
+        for k in range(lo[x], hi[x]):
+            b = j[k]
+            dx = positions[b, 0] - positions[i, 0]
+            dy = positions[b, 1] - positions[i, 1]
+            dz = positions[b, 2] - positions[i, 2]
+            out[x] = min(out[x], np.sqrt(dx * dx + dy * dy + dz * dz))
+    return out
+
+
+@jit
+def _nearest_on_grid(positions, rows, cell, slack, ix, start, order, sorted_pos, shape):
+    """Distance from each listed agent to its nearest other agent, searching outward.
+
+    The grid may be from earlier positions that no agent has left by more than slack / 2:
+    cells come from the grid, distances from ``positions``, and the search stops once the
+    best distance cannot be beaten from outside the searched block (r cells, less slack).
+    """
     out = np.full(rows.size, np.inf)
     for x in range(rows.size):
         i = rows[x]
@@ -230,9 +270,10 @@ def _nearest_on_grid(positions, rows, cell, ix, start, order, sorted_pos, shape)
                     for k in range(start[base + z0], start[base + z1]):
                         if order[k] == i:
                             continue
-                        dx = sorted_pos[k, 0] - px
-                        dy = sorted_pos[k, 1] - py
-                        dz = sorted_pos[k, 2] - pz
+                        q = order[k]
+                        dx = positions[q, 0] - px
+                        dy = positions[q, 1] - py
+                        dz = positions[q, 2] - pz
                         best = min(best, np.sqrt(dx * dx + dy * dy + dz * dz))
             # anything outside the searched block is farther than r cells
             covers = (
@@ -240,7 +281,7 @@ def _nearest_on_grid(positions, rows, cell, ix, start, order, sorted_pos, shape)
                 and ix[i, 1] - r <= 0 and ix[i, 1] + r >= shape[1] - 1
                 and ix[i, 2] - r <= 0 and ix[i, 2] + r >= shape[2] - 1
             )  # fmt: skip
-            if best <= r * cell or covers:
+            if best <= r * cell - slack or covers:
                 break
             r += 1
         out[x] = best
@@ -298,8 +339,7 @@ class CellListSearch(NeighborSearch):
             i, j = self._cached
             if radius == self._cached_radius:
                 return i, j
-            keep = _filter_pairs(pos, i, j, radius)
-            return i[keep], j[keep]
+            return _filtered(pos, i, j, radius)
         result = self._fresh(pos, radius)
         self._cached_pos = pos.copy()
         self._cached_radius = radius
@@ -318,23 +358,39 @@ class CellListSearch(NeighborSearch):
         rows = np.asarray(rows, dtype=np.int64)
         if len(pos) < 2 or rows.size == 0:
             return np.full(rows.size, np.inf)
-        radius = self._grid_cell if self._grid_cell > 0 else max(self._cached_radius, 1.0)
-        grid = self._grid if self._grid_of(pos) else None
-        if grid is None:
-            extent = pos.max(axis=0) - pos.min(axis=0)
-            if np.prod(np.floor(extent / radius) + 1) > _MAX_CELLS_PER_AGENT * len(pos) + 1024:
-                far, _ = cKDTree(pos).query(pos[rows], k=2)
-                return far[:, 1]
-            grid = _grid(pos, radius)
-        return _nearest_on_grid(pos, rows, radius, *grid)
+        v = self._verlet
+        if (
+            v is not None
+            and v[0].shape == pos.shape
+            and np.isfinite(shift := _max_shift(pos, v[0]))
+        ):
+            # every agent now within reach of a listed one was within the wide radius then
+            reach = 0.999 * (v[1] + self.skin - 2.0 * shift)
+            lo = np.searchsorted(v[2], rows)
+            hi = np.searchsorted(v[2], rows, side="right")
+            best = _nearest_listed(pos, rows, lo, hi, v[3])
+            far = best > reach
+            if far.any():
+                best[far] = self._grid_nearest(pos, rows[far])
+            return best
+        return self._grid_nearest(pos, rows)
 
-    def _grid_of(self, pos: NDArray[np.float64]) -> bool:
-        return (
-            self._grid is not None
-            and self._grid_pos is not None
-            and self._grid_pos.shape == pos.shape
-            and np.array_equal(self._grid_pos, pos)
-        )
+    def _grid_nearest(
+        self, pos: NDArray[np.float64], rows: NDArray[np.int64]
+    ) -> NDArray[np.float64]:
+        radius = self._grid_cell if self._grid_cell > 0 else max(self._cached_radius, 1.0)
+        g = self._grid_pos
+        if self._grid is not None and g is not None and g.shape == pos.shape:
+            slack = 2.0 * _max_shift(pos, g)
+            if np.isfinite(slack) and slack < radius:
+                return _nearest_on_grid(pos, rows, radius, 1.001 * slack, *self._grid)
+        extent = pos.max(axis=0) - pos.min(axis=0)
+        if np.prod(np.floor(extent / radius) + 1) > _MAX_CELLS_PER_AGENT * len(pos) + 1024:
+            far, _ = cKDTree(pos).query(pos[rows], k=2)
+            return far[:, 1]
+        grid = _grid(pos, radius)
+        self._grid, self._grid_pos, self._grid_cell = grid, pos.copy(), radius
+        return _nearest_on_grid(pos, rows, radius, 0.0, *grid)
 
     def _fresh(self, pos: NDArray[np.float64], radius: float) -> Pairs:
         v = self._verlet
@@ -346,14 +402,12 @@ class CellListSearch(NeighborSearch):
             and np.isfinite(shift := _max_shift(pos, v[0]))
             and 2.0 * shift < 0.999 * self.skin
         ):
-            keep = _filter_pairs(pos, v[2], v[3], radius)
-            return v[2][keep], v[3][keep]
+            return _filtered(pos, v[2], v[3], radius)
         if self.skin <= 0:
             return self._search(pos, radius)
         wide_i, wide_j = self._search(pos, radius + self.skin)
         self._verlet = (pos.copy(), radius, wide_i, wide_j)
-        keep = _filter_pairs(pos, wide_i, wide_j, radius)
-        return wide_i[keep], wide_j[keep]
+        return _filtered(pos, wide_i, wide_j, radius)
 
     def _search(self, pos: NDArray[np.float64], radius: float) -> Pairs:
         n = len(pos)
