@@ -100,13 +100,10 @@ def _pack_params(params: SwarmParams, config: ControllerConfig) -> NDArray[np.fl
 # -- neighbour velocity filters ------------------------------------------------------------------
 
 
-@jit(parallel=True, size_arg=6)
-def _merge_tracks(
-    time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_pos, t_vel, t_cov, t_seen
-):
-    """One step of every agent's filter bank; see NeighborVelocityEstimator.update."""
+@jit(parallel=True, size_arg=3)
+def _bank_sizes(time, timeout, o_start, o_id, t_start, t_id, t_seen):
+    """Row offsets of every agent's filter bank after this step's observations."""
     n = o_start.size - 1
-    est = np.zeros((o_id.size, 3))
     count = np.zeros(n + 1, dtype=np.int64)
     for a in prange(n):  # exact size of each agent's new bank: observed + kept unobserved
         c = 0
@@ -127,12 +124,18 @@ def _merge_tracks(
         count[a + 1] = c
     for a in range(n):
         count[a + 1] += count[a]
-    cap = count[n]
-    n_id = np.empty(cap, dtype=np.int64)
-    n_pos = np.empty((cap, 3))
-    n_vel = np.empty((cap, 3))
-    n_cov = np.empty((cap, 3))
-    n_seen = np.empty(cap)
+    return count
+
+
+@jit(parallel=True, size_arg=6)
+def _merge_tracks(
+    time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_pos, t_vel, t_cov, t_seen,
+    count, n_id, n_pos, n_vel, n_cov, n_seen,
+):  # fmt: skip
+    """One step of every agent's filter bank (see NeighborVelocityEstimator.update), written
+    to the rows ``count[a]:count[a + 1]`` of the n_* arrays; returns the estimates."""
+    n = o_start.size - 1
+    est = np.zeros((o_id.size, 3))
     for a in prange(n):
         w = count[a]
         t, t_end = t_start[a], t_start[a + 1]
@@ -177,7 +180,7 @@ def _merge_tracks(
                 n_seen[w] = t_seen[t]
                 w += 1
             t += 1
-    return est, count, n_id, n_pos, n_vel, n_cov, n_seen
+    return est
 
 
 # -- alarm protocol ------------------------------------------------------------------------------
@@ -606,6 +609,8 @@ class BatchController:
         self._t_vel = np.zeros((0, 3))
         self._t_cov = np.zeros((0, 3))
         self._t_seen = np.zeros(0)
+        self._bank: tuple | None = None  # the buffers the bank's arrays are views of
+        self._spare: tuple | None = None  # the other set, written next step
         # protocol state
         self.active = np.zeros(n, dtype=bool)
         self.last_sent = np.full(n, -np.inf)
@@ -679,25 +684,30 @@ class BatchController:
 
     def _estimate(self, time, o_start, ids, rel) -> NDArray[np.float64]:
         est = self.config.estimator
-        result = _merge_tracks(
-            time,
-            est.track_timeout,
-            est.process_noise,
-            est.measurement_noise,
-            self._cov0,
-            o_start,
-            np.ascontiguousarray(ids, dtype=np.int64),
-            rel,
-            self._t_start,
-            self._t_id,
-            self._t_pos,
-            self._t_vel,
-            self._t_cov,
-            self._t_seen,
+        ids = np.ascontiguousarray(ids, dtype=np.int64)
+        old = (self._t_start, self._t_id, self._t_pos, self._t_vel, self._t_cov, self._t_seen)
+        count = _bank_sizes(
+            time, est.track_timeout, o_start, ids, self._t_start, self._t_id, self._t_seen
         )
-        nvel, self._t_start, self._t_id, self._t_pos, self._t_vel, self._t_cov, self._t_seen = (
-            result
-        )
+        # Two banks of buffers in turn: this step's is written while last step's is read, and
+        # neither is allocated (and page-faulted in) anew each step.
+        size = int(count[-1])
+        spare = self._spare
+        if spare is None or len(spare[0]) < size:
+            cap = max(size + size // 4, 16)
+            spare = (
+                np.empty(cap, dtype=np.int64), np.empty((cap, 3)), np.empty((cap, 3)),
+                np.empty((cap, 3)), np.empty(cap),
+            )  # fmt: skip
+        views = tuple(b[:size] for b in spare)
+        nvel = _merge_tracks(
+            time, est.track_timeout, est.process_noise, est.measurement_noise, self._cov0,
+            o_start, ids, rel, *old, count, *views,
+        )  # fmt: skip
+        self._spare = self._bank
+        self._bank = spare
+        self._t_start = count
+        self._t_id, self._t_pos, self._t_vel, self._t_cov, self._t_seen = views
         return nvel
 
     def _ensure_capacity(self, inbox: Inbox) -> None:
