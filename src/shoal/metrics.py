@@ -230,10 +230,10 @@ def _pair_pass(n, i, j, d, group_r, contact_r, prev):
     q = 0  # cursor into prev (sorted): keys come out sorted too
     for k in range(i.size):
         a, b, x = i[k], j[k], d[k]
-        if x < nn[a]:
-            nn[a] = x
         if a >= b:
             continue
+        nn[a] = min(nn[a], x)
+        nn[b] = min(nn[b], x)
         if x <= group_r:
             ra, rb = _find(parent, a), _find(parent, b)
             if ra != rb:
@@ -248,6 +248,14 @@ def _pair_pass(n, i, j, d, group_r, contact_r, prev):
             if q >= prev.size or prev[q] != key:
                 onsets += 1
     return nn, groups, keys[:contacts].copy(), onsets
+
+
+@jit
+def _all_finite(a):
+    for x in a.ravel():
+        if not np.isfinite(x):
+            return False
+    return True
 
 
 @jit
@@ -334,7 +342,7 @@ class MetricsAccumulator:
         arr = np.asarray(value, dtype=np.float64)
         if arr.shape != (self.n_agents, 3):
             raise ValueError(f"{name} has shape {arr.shape}: expected ({self.n_agents}, 3)")
-        if not np.all(np.isfinite(arr)):
+        if not _all_finite(arr):
             raise ValueError(f"{name} contains non-finite values: all entries must be finite")
         return arr
 

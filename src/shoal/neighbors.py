@@ -296,6 +296,16 @@ def pair_distances(
 
 
 @jit
+def _same(a, b):
+    """Whether two arrays of one shape hold the same values (stops at the first difference)."""
+    x, y = a.ravel(), b.ravel()
+    for k in range(x.size):
+        if x[k] != y[k]:
+            return False
+    return True
+
+
+@jit
 def _max_shift(a, b):
     """Largest distance (m) a row moved between two position arrays."""
     worst = 0.0
@@ -314,7 +324,7 @@ class CellListSearch(NeighborSearch):
     a metre per control step). The answer is the same pairs in the same order either way.
     """
 
-    def __init__(self, skin: float = 1.0) -> None:
+    def __init__(self, skin: float = 2.0) -> None:
         self.skin = float(skin)
         self._fallback = KDTreeSearch()
         self._cached_pos: NDArray[np.float64] | None = None
@@ -334,7 +344,7 @@ class CellListSearch(NeighborSearch):
             cached is not None
             and radius <= self._cached_radius
             and cached.shape == pos.shape
-            and np.array_equal(cached, pos)
+            and _same(cached, pos)
         ):
             i, j = self._cached
             if radius == self._cached_radius:

@@ -235,8 +235,8 @@ def _copies(sender, starts, j):
 
 
 @jit
-def _group_by_receiver(recv, n_agents):
-    """Stable counting sort of copies by receiver: (start (N+1), order)."""
+def _group_by_receiver(recv, n_agents, sender, origin, timestamp, present):
+    """Stable counting sort of copies by receiver: start (N+1) and the sorted fields."""
     start = np.zeros(n_agents + 1, dtype=np.int64)
     for k in range(recv.size):
         start[recv[k] + 1] += 1
@@ -247,7 +247,14 @@ def _group_by_receiver(recv, n_agents):
     for k in range(recv.size):
         order[fill[recv[k]]] = k
         fill[recv[k]] += 1
-    return start, order
+    s2 = np.empty(recv.size, dtype=np.int64)
+    o2 = np.empty(recv.size, dtype=np.int64)
+    t2 = np.empty(recv.size)
+    p2 = np.empty(recv.size, dtype=np.bool_)
+    for k in range(recv.size):
+        q = order[k]
+        s2[k], o2[k], t2[k], p2[k] = sender[q], origin[q], timestamp[q], present[q]
+    return start, (s2, o2, t2, p2)
 
 
 class ArrayRadio:
@@ -332,20 +339,22 @@ class ArrayRadio:
         self._chunks = kept
         if not parts:
             return Inbox.empty(self.n_agents)
-        arrive = np.concatenate([p[0] for p in parts])
-        recv = np.concatenate([p[1] for p in parts])
-        fields = [
-            np.concatenate([getattr(p[2], name)[p[3]] for p in parts])
-            for name in ("sender", "origin", "timestamp", "present")
-        ]
+        names = ("sender", "origin", "timestamp", "present")
+        if len(parts) == 1:
+            arrive, recv, msgs, idx = parts[0]
+            fields = [getattr(msgs, name)[idx] for name in names]
+        else:
+            arrive = np.concatenate([p[0] for p in parts])
+            recv = np.concatenate([p[1] for p in parts])
+            fields = [np.concatenate([getattr(p[2], name)[p[3]] for p in parts]) for name in names]
         if len(parts) > 1 or self.config.bandwidth_bps is not None:
             # the heap's (arrive, seq) order: seq is the order of the concatenation
             by_time = np.argsort(arrive, kind="stable")
             recv = recv[by_time]
             fields = [f[by_time] for f in fields]
-        start, order = _group_by_receiver(recv, self.n_agents)
+        start, fields = _group_by_receiver(recv, self.n_agents, *fields)
         self.delivered += len(recv)
-        return Inbox(start, MessageBatch(*(f[order] for f in fields)))
+        return Inbox(start, MessageBatch(*fields))
 
     @property
     def in_flight(self) -> int:
