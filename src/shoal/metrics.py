@@ -121,7 +121,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from shoal._jit import jit
-from shoal.neighbors import CellListSearch, NeighborSearch, pair_distances
+from shoal.neighbors import CellListSearch, NeighborSearch
 from shoal.params import ParamsError
 from shoal.protocol import Mode
 
@@ -219,8 +219,9 @@ def _find(parent, a):
 
 
 @jit
-def _pair_pass(n, i, j, d, group_r, contact_r, prev):
-    """Nearest-neighbour distance per agent, groups, contacts and their onsets."""
+def _pair_pass(n, i, j, pos, group_r, contact_r, prev):
+    """Nearest-neighbour distance per agent, groups, contacts and their onsets, from the
+    ordered pairs (i, j) (symmetric, sorted; each unordered pair is used once)."""
     nn = np.full(n, np.inf)
     parent = np.arange(n)
     groups = n
@@ -229,9 +230,13 @@ def _pair_pass(n, i, j, d, group_r, contact_r, prev):
     keys = np.empty(i.size // 2 + 1, dtype=np.int64)
     q = 0  # cursor into prev (sorted): keys come out sorted too
     for k in range(i.size):
-        a, b, x = i[k], j[k], d[k]
+        a, b = i[k], j[k]
         if a >= b:
             continue
+        dx = pos[b, 0] - pos[a, 0]
+        dy = pos[b, 1] - pos[a, 1]
+        dz = pos[b, 2] - pos[a, 2]
+        x = np.sqrt(dx * dx + dy * dy + dz * dz)
         nn[a] = min(nn[a], x)
         nn[b] = min(nn[b], x)
         if x <= group_r:
@@ -442,10 +447,9 @@ class MetricsAccumulator:
         row: dict[str, Any] = {}
         radius = max(cfg.group_radius, 2.0 * cfg.body_radius)
         i, j = self.search.pairs(pos, radius)
-        d = pair_distances(pos, i, j)
         nn, groups, keys, onsets = _pair_pass(
-            n, i, j, d, cfg.group_radius * _STRICT, 2.0 * cfg.body_radius * _STRICT,
-            self._prev_contacts,
+            n, i, j, np.ascontiguousarray(pos),
+            cfg.group_radius * _STRICT, 2.0 * cfg.body_radius * _STRICT, self._prev_contacts,
         )  # fmt: skip
         if n >= 2:
             lonely = np.flatnonzero(np.isinf(nn))

@@ -7,7 +7,7 @@ answers it, swappable like jax-md's ``partition``:
 * :class:`CellListSearch` (the default): a uniform grid of cells one radius wide, agents
   counting-sorted by cell, each agent compared with the agents of its 3 x 3 x 3 block of cells;
   compiled (numba), both cores, output written straight in (i, j) order. O(N + P) for N agents
-  and P pairs. With a skin (default 1 m) it is a Verlet list: it searches that much wider
+  and P pairs. With a skin (default 2 m) it is a Verlet list: it searches that much wider
   and, until some agent has moved half the skin, answers by filtering the wider list with the
   same exact test (same pairs, same order). It also keeps the last answer: asked again for
   the same positions (compared by value) and the same or a smaller radius, it returns or
