@@ -18,9 +18,9 @@ answers it, swappable like jax-md's ``partition``:
   cells than agents.
 * :class:`BruteForceSearch`: the O(N^2) reference the tests compare them with.
 
-Measured on the 2-core benchmark machine (``docs/performance.md``): at N = 100,000 with about
-25 neighbours each, the cell list takes a few ms where cKDTree takes about 70 ms plus the sort
-into (i, j) order.
+Measured on the 2-core benchmark machine (``docs/performance.md``, ``benchmarks/neighbors.py``):
+at N = 100,000 the cell list's search takes about 37 ms where cKDTree plus the sort into (i, j)
+order takes 136 ms (about 5 neighbours each) to 247 ms (about 20).
 
 A pair is in when ``dx*dx + dy*dy + dz*dz <= radius*radius`` (cell list) or when cKDTree says
 ``distance <= radius``: the two may disagree on a pair within rounding of the radius, nothing
