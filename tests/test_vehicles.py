@@ -273,3 +273,59 @@ def test_agents_do_not_interact(model):
     alone_state = VehicleState.at_rest(state.position[7:8])
     alone = fly(make_vehicle(cfg, 1), alone_state, refs[:, 7:8])[-1]
     np.testing.assert_allclose(many.position[7:8], alone.position, atol=1e-12)
+
+
+# -- one call for a control period ----------------------------------------------------------
+
+
+@pytest.mark.parametrize("model", ["ideal", "tracker"])
+@pytest.mark.parametrize("planar", [False, True])
+def test_advance_is_repeated_step_bit_for_bit(model, planar):
+    # advance (what the simulator calls once per control period) against single steps,
+    # with the end of a period overrun (13 steps of a 10-step period) and z pinned or not
+    rng = np.random.default_rng(3)
+    n, cfg = 64, VehicleConfig(model=model, max_speed=1.5, max_acceleration=1.2)
+    start = VehicleState(
+        rng.uniform(-5, 5, (n, 3)), rng.normal(0, 1.5, (n, 3)), rng.normal(0, 1.2, (n, 3))
+    )
+    alt = start.position[:, 2].copy() if planar else None
+    one, many = make_vehicle(cfg, n), make_vehicle(cfg, n)
+    a, b = start.copy(), start.copy()
+    for k in range(8):
+        if k:  # the first period runs before any reference
+            target = a.position + rng.normal(0, [0.01, 0.3, 3.0][k % 3], (n, 3))
+            one.set_reference(a, target, T)
+            many.set_reference(b, target, T)
+        steps = 13 if k == 4 else SUB
+        for _ in range(steps):
+            a = one.step(a, DT)
+            if planar:
+                a.position[:, 2], a.velocity[:, 2], a.acceleration[:, 2] = alt, 0.0, 0.0
+        b = many.advance(b, DT, steps, alt)
+        for name in ("position", "velocity", "acceleration"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+def test_tracker_steps_do_not_depend_on_the_thread_count():
+    # the kernel runs on all cores from PARALLEL_MIN rows; each row is its own chain
+    from shoal._jit import PARALLEL_MIN
+    from shoal.vehicles import _kernels
+
+    rng = np.random.default_rng(5)
+    n, cfg = PARALLEL_MIN, VehicleConfig()
+    state = VehicleState.at_rest(rng.uniform(-50, 50, (n, 3)))
+    veh = TrackerVehicle(cfg, n)
+    veh.set_reference(state, state.position + rng.normal(0, 2.0, (n, 3)), T)
+    out = []
+    for kernel in (_kernels.tracker_steps.serial, _kernels.tracker_steps.parallel):
+        p, v, a = (
+            _kernels.own_rows(x) for x in (state.position, state.velocity, state.acceleration)
+        )
+        kernel(
+            p, v, a, veh._p0, veh._v0, veh._a, True, 0.0, T, DT, SUB, 1e-12, cfg.position_gain,
+            cfg.velocity_gain, cfg.acceleration_gain, cfg.max_acceleration, cfg.max_jerk,
+            cfg.max_speed, False, _kernels.NO_ALTITUDE,
+        )  # fmt: skip
+        out.append((p, v, a))
+    for x, y in zip(*out, strict=True):
+        np.testing.assert_array_equal(x, y)

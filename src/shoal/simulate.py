@@ -7,8 +7,8 @@ Each control step (period ``timing.control_dt``) runs, in this one direction::
     decide       SwarmController.step(odometry, perception, inbox) for every agent
                                                      -> desired positions, modes, messages
                  Radio.send(step, messages)
-    act          Vehicle.set_reference + physics substeps (``timing.physics_dt``; compiled by
-                 :mod:`shoal.fastphysics` where that gives the model's own bits), interferers
+    act          Vehicle.set_reference + Vehicle.advance over the physics substeps
+                 (``timing.physics_dt``, one compiled call for the shipped models), interferers
     record       state at the step's start (with the modes decided in it), events, metrics
 
 The controllers only ever receive their odometry, their perception and their inbox: the world's
@@ -39,7 +39,6 @@ from shoal import __version__, forces
 from shoal._jit import jit
 from shoal.batch import EVENT_KINDS, BatchController, ProtocolEvents
 from shoal.controller import Odometry, SwarmController
-from shoal.fastphysics import physics_for
 from shoal.interferers import Interferers
 from shoal.metrics import MetricsAccumulator, MetricsConfig
 from shoal.neighbors import CellListSearch
@@ -195,8 +194,6 @@ class Simulation:
         self.altitude = positions[:, 2].copy()
         self.state = VehicleState(positions, velocities, np.zeros_like(positions))
         self.vehicle = make_vehicle(sc.swarm.vehicle, self.n)
-        # compiled substeps when they reproduce the model's own step (shoal.fastphysics)
-        self.physics = physics_for(self.vehicle)
         self.search = CellListSearch()
         self._sense_rng = np.random.default_rng(sense_ss)
         self._radio_rng = np.random.default_rng(radio_ss)
@@ -288,10 +285,10 @@ class Simulation:
             refs = refs.copy()
             refs[:, 2] = self.altitude
         self.vehicle.set_reference(self.state, refs, self.dt)
-        self.state = self.physics.advance(
+        self.state = self.vehicle.advance(
             self.state,
-            self.substeps,
             self.scenario.timing.physics_dt,
+            self.substeps,
             self.altitude if self.planar else None,
         )
 

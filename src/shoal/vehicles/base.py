@@ -6,6 +6,8 @@ Interface (the template every vehicle model follows)::
     vehicle.set_reference(state, reference, control_period)   # once per control step
     for _ in range(steps_per_control_period):
         state = vehicle.step(state, dt)                       # once per physics step
+    # or all of them in one call (what the simulator does; the same results):
+    state = vehicle.advance(state, dt, steps_per_control_period)
 
 * ``state`` (:class:`VehicleState`): ``position`` (N, 3) m, ``velocity`` (N, 3) m/s,
   ``acceleration`` (N, 3) m/s^2 of all N agents, in the world frame.
@@ -13,7 +15,9 @@ Interface (the template every vehicle model follows)::
   the next control step (paper eq. desiredPosition).
 * ``control_period`` s: time to the next control step, ``t_{c+1} - t_c``.
 * ``dt`` s: one physics step (e.g. 0.01 s). ``step`` returns a new state and never mutates
-  its argument.
+  its argument. ``advance(state, dt, steps, altitude=None)`` is ``steps`` calls of ``step``,
+  with z pinned to ``altitude`` (N,) m after each when given (2-D scenarios); the shipped
+  models run it as one compiled loop (:mod:`shoal.vehicles._kernels`).
 
 Every model keeps ``|v| <= max_speed`` and ``|a| <= max_acceleration`` (vector norms) at
 every physics step. Models are vectorised over the N agents: no Python loop over agents.
@@ -203,6 +207,22 @@ class Vehicle(ABC):
         VehicleState
             New state at time t + dt.
         """
+
+    def advance(
+        self, state: VehicleState, dt: float, steps: int, altitude: Array | None = None
+    ) -> VehicleState:
+        """Advance by ``steps`` physics steps of ``dt`` s (``steps`` calls of :meth:`step`).
+
+        ``altitude`` (N,) m, or None: pins z (position to it, velocity and acceleration to 0)
+        after every step, for 2-D scenarios. ``state`` is not modified.
+        """
+        for _ in range(steps):
+            state = self.step(state, dt)
+            if altitude is not None:
+                state.position[:, 2] = altitude
+                state.velocity[:, 2] = 0.0
+                state.acceleration[:, 2] = 0.0
+        return state
 
 
 def make_vehicle(config: VehicleConfig, n: int) -> Vehicle:

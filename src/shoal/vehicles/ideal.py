@@ -14,6 +14,10 @@ the integral of the velocity and ``|a| <= max_acceleration`` still holds (the pr
 ball does not lengthen the velocity change). If the control period ends and no new reference
 has come, the agent coasts at constant velocity.
 
+The physics step is implemented once, compiled, in :mod:`shoal.vehicles._kernels`
+(:func:`~shoal.vehicles._kernels.ideal_steps`); :meth:`IdealVehicle.step` and
+:meth:`IdealVehicle.advance` call it.
+
 This is the model of the large-swarm experiments; it has no attitude or tracker lag. The
 Gazebo-like scenarios use :class:`~shoal.vehicles.tracker.TrackerVehicle` instead.
 """
@@ -23,7 +27,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from shoal.vehicles.base import Vehicle, VehicleConfig, VehicleState, clamp_norm
+from shoal.vehicles import _kernels
+from shoal.vehicles.base import Array, Vehicle, VehicleConfig, VehicleState, clamp_norm
 
 __all__ = ["IdealVehicle"]
 
@@ -62,19 +67,18 @@ class IdealVehicle(Vehicle):
 
     def step(self, state: VehicleState, dt: float) -> VehicleState:
         """One physics step of ``dt`` s (see :meth:`Vehicle.step`)."""
-        vmax = self.config.max_speed
-        p, v = state.position, state.velocity
-        # Part of the step still inside the control period (constant a), the rest coasts.
-        t1 = min(dt, self._remaining) if self._remaining > _TIME_EPS else 0.0
-        self._remaining = max(0.0, self._remaining - dt)
+        return self.advance(state, dt, 1)
 
-        v_free = v + self._accel * t1
-        v1 = clamp_norm(v_free, vmax)
-        clamped = np.linalg.norm(v_free, axis=1) > vmax
-        # Trapezoid: exact for the constant (possibly reduced) acceleration of the segment.
-        p1 = p + 0.5 * (v + v1) * t1 + v1 * (dt - t1)
-        if t1 > 0.0:
-            a_seg = np.where(clamped[:, None], (v1 - v) / t1, self._accel)
-        else:
-            a_seg = np.zeros_like(v)
-        return VehicleState(position=p1, velocity=v1, acceleration=a_seg * (t1 / dt))
+    def advance(
+        self, state: VehicleState, dt: float, steps: int, altitude: Array | None = None
+    ) -> VehicleState:
+        """``steps`` physics steps in one compiled call (see :meth:`Vehicle.advance`)."""
+        own = _kernels.own_rows
+        p, v, a = own(state.position), own(state.velocity), own(state.acceleration)
+        planar = altitude is not None
+        alt = np.ascontiguousarray(altitude, dtype=float) if planar else _kernels.NO_ALTITUDE
+        self._remaining = _kernels.ideal_steps(
+            p, v, a, self._accel, float(self._remaining), float(dt), int(steps), _TIME_EPS,
+            self.config.max_speed, planar, alt,
+        )  # fmt: skip
+        return VehicleState(position=p, velocity=v, acceleration=a)

@@ -45,6 +45,11 @@ Equations, for each agent (vectors in R^3, ``T`` the control period)
   projects ``v1`` onto the speed ball, the position then integrating the straight-line
   velocity of the step.
 
+The physics step is implemented once, compiled, in :mod:`shoal.vehicles._kernels`
+(:func:`~shoal.vehicles._kernels.tracker_steps`, the target arc in
+:func:`~shoal.vehicles._kernels.tracker_target`); :meth:`TrackerVehicle.step` and
+:meth:`TrackerVehicle.advance` call it.
+
 The clamps make the loop nonlinear for large steps of the reference: the tracker then flies at
 the limits and brakes on the linear law, which with ``K_p / K_v = 1 1/s`` can hold the
 braking line ``v = (K_p / K_v) e`` up to ``max_acceleration / (K_p / K_v)`` = 2 m/s with the
@@ -59,29 +64,13 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from shoal.vehicles.base import Array, Vehicle, VehicleConfig, VehicleState, clamp_norm
+from shoal.vehicles import _kernels
+from shoal.vehicles.base import Array, Vehicle, VehicleConfig, VehicleState
 
 __all__ = ["TrackerVehicle"]
 
 # Below this (s), what is left of a control period is rounding from summing physics steps.
 _TIME_EPS = 1e-12
-
-
-def _segment_in_ball(start: Array, delta: Array, radius: float) -> Array:
-    """Largest ``s`` in [0, 1] per row with ``|start + s delta| <= radius``.
-
-    ``start`` (N, 3) m/s^2, ``delta`` (N, 3) m/s^2. A row whose start is already outside the
-    ball (a state handed in beyond the limit) keeps its full ``delta``.
-    """
-    a = np.einsum("ij,ij->i", delta, delta)
-    b = np.einsum("ij,ij->i", start, delta)
-    c = np.einsum("ij,ij->i", start, start) - radius**2  # <= 0 inside the ball
-    outside = c > 1e-9 * radius**2  # a start on the sphere up to rounding counts as inside
-    c = np.minimum(c, 0.0)
-    disc = np.maximum(b * b - a * c, 0.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.where(a > 0.0, (-b + np.sqrt(disc)) / a, 1.0)
-    return np.where(outside, 1.0, np.clip(s, 0.0, 1.0))
 
 
 class TrackerVehicle(Vehicle):
@@ -128,34 +117,28 @@ class TrackerVehicle(Vehicle):
         if self._p0 is None:
             zero = np.zeros_like(state.position)
             return state.position, zero, zero
-        tau = min(self._elapsed, self._period)
-        p_t = self._p0 + self._v0 * tau + 0.5 * self._a * tau**2
-        if self._elapsed < self._period - _TIME_EPS:
-            return p_t, self._v0 + self._a * tau, self._a
-        zero = np.zeros_like(p_t)
-        return p_t, zero, zero
+        return _kernels.tracker_target(
+            state.position, self._p0, self._v0, self._a, self._elapsed, self._period, _TIME_EPS
+        )
 
     def step(self, state: VehicleState, dt: float) -> VehicleState:
         """One physics step of ``dt`` s (see :meth:`Vehicle.step`)."""
-        cfg = self.config
-        amax, jmax = cfg.max_acceleration, cfg.max_jerk
-        p, v, a = state.position, state.velocity, state.acceleration
-        p_t, v_t, a_ff = self.target(state)
-        self._elapsed += dt
+        return self.advance(state, dt, 1)
 
-        a_des = clamp_norm(
-            a_ff + cfg.position_gain * (p_t - p) + cfg.velocity_gain * (v_t - v), amax
-        )
-        da = np.clip(cfg.acceleration_gain * (a_des - a), -jmax, jmax) * dt
-        # Keep |a1| <= amax with the jerk still in its box: slide along the ball (projection),
-        # re-clip the change per axis, and shorten it if that left the ball again.
-        da = np.clip(clamp_norm(a + da, amax) - a, -jmax * dt, jmax * dt)
-        da = da * _segment_in_ball(a, da, amax)[:, None]
-        j = da / dt
-        a1 = a + da
-        v_free = v + a * dt + 0.5 * da * dt
-        v1 = clamp_norm(v_free, cfg.max_speed)
-        p_free = p + v * dt + 0.5 * a * dt**2 + j * dt**3 / 6.0
-        over = np.linalg.norm(v_free, axis=1) > cfg.max_speed
-        p1 = np.where(over[:, None], p + 0.5 * (v + v1) * dt, p_free)
-        return VehicleState(position=p1, velocity=v1, acceleration=a1)
+    def advance(
+        self, state: VehicleState, dt: float, steps: int, altitude: Array | None = None
+    ) -> VehicleState:
+        """``steps`` physics steps in one compiled call (see :meth:`Vehicle.advance`)."""
+        cfg = self.config
+        own = _kernels.own_rows
+        p, v, a = own(state.position), own(state.velocity), own(state.acceleration)
+        has_ref = self._p0 is not None
+        p0 = self._p0 if self._p0 is not None else self._v0  # unused without a reference
+        planar = altitude is not None
+        alt = np.ascontiguousarray(altitude, dtype=float) if planar else _kernels.NO_ALTITUDE
+        self._elapsed = _kernels.tracker_steps(
+            p, v, a, p0, self._v0, self._a, has_ref, float(self._elapsed), float(self._period),
+            float(dt), int(steps), _TIME_EPS, cfg.position_gain, cfg.velocity_gain,
+            cfg.acceleration_gain, cfg.max_acceleration, cfg.max_jerk, cfg.max_speed, planar, alt,
+        )  # fmt: skip
+        return VehicleState(position=p, velocity=v, acceleration=a)
