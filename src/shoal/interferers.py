@@ -50,7 +50,9 @@ from pydantic import (
     model_validator,
 )
 
-from shoal.vehicles.base import VehicleState, clamp_norm
+from shoal._jit import jit
+from shoal.vehicles._kernels import _clamp3, own_rows
+from shoal.vehicles.base import VehicleState
 
 __all__ = [
     "ARRIVAL_TOLERANCE",
@@ -84,6 +86,40 @@ def _braking_speed(distance: Array, speed: Array, a_max: Array, dt: float) -> Ar
     """
     left = np.maximum(distance - 0.5 * np.maximum(speed, 0.0) * dt, 0.0)
     return a_max * (np.sqrt(dt**2 + 2.0 * left / a_max) - dt)
+
+
+@jit
+def _point_mass_steps(p, v, a, v_cmd, a_max, v_max, dt, steps):
+    """``steps`` physics steps of the point masses, in place (module docstring, "Physics").
+
+    ``p``, ``v``, ``a`` (M, 3) m, m/s, m/s^2; ``v_cmd`` (M, 3) m/s held over the steps;
+    ``a_max`` (M,) m/s^2, ``v_max`` (M,) m/s.
+    """
+    for _ in range(steps):
+        for i in range(p.shape[0]):
+            c0, c1, c2 = _clamp3(
+                (v_cmd[i, 0] - v[i, 0]) / dt,
+                (v_cmd[i, 1] - v[i, 1]) / dt,
+                (v_cmd[i, 2] - v[i, 2]) / dt,
+                a_max[i],
+            )
+            w0, w1, w2 = _clamp3(v[i, 0] + c0 * dt, v[i, 1] + c1 * dt, v[i, 2] + c2 * dt, v_max[i])
+            p[i, 0] += 0.5 * (v[i, 0] + w0) * dt
+            p[i, 1] += 0.5 * (v[i, 1] + w1) * dt
+            p[i, 2] += 0.5 * (v[i, 2] + w2) * dt
+            a[i, 0], a[i, 1], a[i, 2] = (
+                (w0 - v[i, 0]) / dt,
+                (w1 - v[i, 1]) / dt,
+                (w2 - v[i, 2]) / dt,
+            )
+            v[i, 0], v[i, 1], v[i, 2] = w0, w1, w2
+
+
+def _own_state(state: VehicleState) -> VehicleState:
+    """Fresh C-contiguous float64 arrays for :func:`_point_mass_steps` to write into."""
+    return VehicleState(
+        *(own_rows(x) for x in (state.position, state.velocity, state.acceleration))
+    )
 
 
 class _Config(BaseModel):
@@ -325,6 +361,24 @@ class Interferers:
             if np.linalg.norm(self.state.position[i] - wps[k]) <= ARRIVAL_TOLERANCE:
                 self._arrived_at[i] = self.time
 
+    def advance(self, dt: float, steps: int) -> None:
+        """``steps`` calls of :meth:`step` (updates :attr:`state`; the same results).
+
+        While every interferer flies a constant velocity command (pursuers after their start
+        time), the steps run in one compiled call; otherwise one :meth:`step` at a time.
+        """
+        if any(w is not None for w in self._waypoints) or self._use_goal.any():
+            for _ in range(steps):
+                self.step(dt)
+            return
+        self.state = _own_state(self.state)
+        _point_mass_steps(
+            self.state.position, self.state.velocity, self.state.acceleration, self._v_cmd,
+            self.max_acceleration, self.max_speed, float(dt), int(steps),
+        )  # fmt: skip
+        for _ in range(steps):
+            self.time += dt  # summed step by step, as step() does
+
     def step(self, dt: float) -> None:
         """Advance the interferers by one physics step of ``dt`` s (updates :attr:`state`)."""
         self._waypoint_goals()
@@ -341,9 +395,10 @@ class Interferers:
                 self.max_speed[g], _braking_speed(dist, towards, self.max_acceleration[g], dt)
             )
             v_cmd[g] = u * speed[:, None]
-        a = clamp_norm((v_cmd - v) / dt, self.max_acceleration)
-        v1 = clamp_norm(v + a * dt, self.max_speed)
-        p1 = p + 0.5 * (v + v1) * dt
-        self.state = VehicleState(p1, v1, (v1 - v) / dt)
+        self.state = _own_state(self.state)
+        _point_mass_steps(
+            self.state.position, self.state.velocity, self.state.acceleration, v_cmd,
+            self.max_acceleration, self.max_speed, float(dt), 1,
+        )  # fmt: skip
         self.time += dt
         self._mark_arrivals()

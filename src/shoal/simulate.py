@@ -346,8 +346,7 @@ class Simulation:
         t5 = clock()
         self._act(refs, frozen=sc.swarm.frozen)
         self.interferers.command(t, self.state.position)
-        for _ in range(self.substeps):
-            self.interferers.step(sc.timing.physics_dt)
+        self.interferers.advance(sc.timing.physics_dt, self.substeps)
         self.step_index += 1
         self.time = self.step_index * self.dt
         t6 = clock()
