@@ -110,7 +110,7 @@ def tracker_steps(
     n = p.shape[0]
     r2 = amax**2
     tol = 1e-9 * r2  # a start on the acceleration sphere up to rounding counts as inside
-    dt2, dt3 = dt**2, dt**3
+    hdt, hdt2, dt2_6 = 0.5 * dt, 0.5 * dt**2, dt**2 / 6.0  # j dt^3 / 6 = da dt^2 / 6
     lo, hi = -jmax * dt, jmax * dt
     taus = np.empty(steps)
     tau2s = np.empty(steps)
@@ -149,30 +149,33 @@ def tracker_steps(
                 # (projection), re-clip the change per axis, shorten it if that left the ball
                 c0, c1, c2 = _clamp3(a0 + d0, a1 + d1, a2 + d2, amax)
                 d0, d1, d2 = _clip(c0 - a0, lo, hi), _clip(c1 - a1, lo, hi), _clip(c2 - a2, lo, hi)
-                # largest s in [0, 1] with |a + s da| <= amax (a start outside keeps all of da)
-                qa = _dot3(d0, d1, d2, d0, d1, d2)
-                qb = _dot3(a0, a1, a2, d0, d1, d2)
+                # largest s in [0, 1] with |a + s da| <= amax (a start outside keeps all of
+                # da); 1 without the root when a + da is well inside the ball (convexity)
                 qc = _dot3(a0, a1, a2, a0, a1, a2) - r2
-                outside = qc > tol
-                qc = min(qc, 0.0)
-                disc = max(qb * qb - qa * qc, 0.0)
-                s = (-qb + np.sqrt(disc)) / qa if qa > 0.0 else 1.0
-                s = 1.0 if outside else _clip(s, 0.0, 1.0)
-                d0, d1, d2 = d0 * s, d1 * s, d2 * s
-                j0, j1, j2 = d0 / dt, d1 / dt, d2 / dt
-                # constant-jerk integration; past the speed ball, the straight-line velocity
-                vf0 = v[i, 0] + a0 * dt + 0.5 * d0 * dt
-                vf1 = v[i, 1] + a1 * dt + 0.5 * d1 * dt
-                vf2 = v[i, 2] + a2 * dt + 0.5 * d2 * dt
+                e0, e1, e2 = a0 + d0, a1 + d1, a2 + d2
+                if qc > tol or e0 * e0 + e1 * e1 + e2 * e2 < 0.98 * r2:
+                    s = 1.0
+                else:
+                    qa = _dot3(d0, d1, d2, d0, d1, d2)
+                    qb = _dot3(a0, a1, a2, d0, d1, d2)
+                    qc = min(qc, 0.0)
+                    disc = max(qb * qb - qa * qc, 0.0)
+                    s = _clip((-qb + np.sqrt(disc)) / qa, 0.0, 1.0) if qa > 0.0 else 1.0
+                    d0, d1, d2 = d0 * s, d1 * s, d2 * s
+                # constant-jerk integration (jerk da / dt); past the speed ball, the
+                # straight-line velocity
+                vf0 = v[i, 0] + a0 * dt + d0 * hdt
+                vf1 = v[i, 1] + a1 * dt + d1 * hdt
+                vf2 = v[i, 2] + a2 * dt + d2 * hdt
                 w0, w1, w2 = _clamp3(vf0, vf1, vf2, vmax)
                 if _longer(vf0, vf1, vf2, vmax):
                     q0 = p[i, 0] + 0.5 * (v[i, 0] + w0) * dt
                     q1 = p[i, 1] + 0.5 * (v[i, 1] + w1) * dt
                     q2 = p[i, 2] + 0.5 * (v[i, 2] + w2) * dt
                 else:
-                    q0 = p[i, 0] + v[i, 0] * dt + 0.5 * a0 * dt2 + j0 * dt3 / 6.0
-                    q1 = p[i, 1] + v[i, 1] * dt + 0.5 * a1 * dt2 + j1 * dt3 / 6.0
-                    q2 = p[i, 2] + v[i, 2] * dt + 0.5 * a2 * dt2 + j2 * dt3 / 6.0
+                    q0 = p[i, 0] + v[i, 0] * dt + a0 * hdt2 + d0 * dt2_6
+                    q1 = p[i, 1] + v[i, 1] * dt + a1 * hdt2 + d1 * dt2_6
+                    q2 = p[i, 2] + v[i, 2] * dt + a2 * hdt2 + d2 * dt2_6
                 p[i, 0], p[i, 1], p[i, 2] = q0, q1, q2
                 v[i, 0], v[i, 1], v[i, 2] = w0, w1, w2
                 a[i, 0], a[i, 1], a[i, 2] = a0 + d0, a1 + d1, a2 + d2
