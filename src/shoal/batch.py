@@ -127,6 +127,17 @@ def _bank_sizes(time, timeout, o_start, o_id, t_start, t_id, t_seen):
     return count
 
 
+@jit(inline="always")
+def _keep(w, t, t_id, t_pos, t_vel, t_cov, t_seen, n_id, n_pos, n_vel, n_cov, n_seen):
+    """Track ``t`` carried over unchanged to row ``w`` (element by element: no row views)."""
+    n_id[w] = t_id[t]
+    for c in range(3):
+        n_pos[w, c] = t_pos[t, c]
+        n_vel[w, c] = t_vel[t, c]
+        n_cov[w, c] = t_cov[t, c]
+    n_seen[w] = t_seen[t]
+
+
 @jit(parallel=True, size_arg=6)
 def _merge_tracks(
     time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_pos, t_vel, t_cov, t_seen,
@@ -143,11 +154,9 @@ def _merge_tracks(
             i = o_id[k]
             while t < t_end and t_id[t] < i:  # tracked, not seen now: kept unless stale
                 if time - t_seen[t] <= timeout:
-                    n_id[w] = t_id[t]
-                    n_pos[w] = t_pos[t]
-                    n_vel[w] = t_vel[t]
-                    n_cov[w] = t_cov[t]
-                    n_seen[w] = t_seen[t]
+                    _keep(
+                        w, t, t_id, t_pos, t_vel, t_cov, t_seen, n_id, n_pos, n_vel, n_cov, n_seen
+                    )
                     w += 1
                 t += 1
             n_id[w] = i
@@ -163,21 +172,18 @@ def _merge_tracks(
                     t_cov[t, 0], t_cov[t, 1], t_cov[t, 2],
                     time - t_seen[t], z[k, 0], z[k, 1], z[k, 2], q, r,
                 )  # fmt: skip
-                est[k] = n_vel[w]
+                est[k, 0], est[k, 1], est[k, 2] = n_vel[w, 0], n_vel[w, 1], n_vel[w, 2]
             else:  # a new track (or a stale one, dropped and started again)
-                n_pos[w] = z[k]
-                n_vel[w] = 0.0
-                n_cov[w] = cov0
+                for c in range(3):
+                    n_pos[w, c] = z[k, c]
+                    n_vel[w, c] = 0.0
+                    n_cov[w, c] = cov0[c]
             if t < t_end and t_id[t] == i:
                 t += 1
             w += 1
         while t < t_end:
             if time - t_seen[t] <= timeout:
-                n_id[w] = t_id[t]
-                n_pos[w] = t_pos[t]
-                n_vel[w] = t_vel[t]
-                n_cov[w] = t_cov[t]
-                n_seen[w] = t_seen[t]
+                _keep(w, t, t_id, t_pos, t_vel, t_cov, t_seen, n_id, n_pos, n_vel, n_cov, n_seen)
                 w += 1
             t += 1
     return est
