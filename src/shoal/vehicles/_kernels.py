@@ -22,7 +22,14 @@ import numpy as np
 
 from shoal._jit import jit, prange
 
-__all__ = ["NO_ALTITUDE", "ideal_steps", "own_rows", "tracker_steps", "tracker_target"]
+__all__ = [
+    "NO_ALTITUDE",
+    "ideal_steps",
+    "own_rows",
+    "tracker_arc",
+    "tracker_steps",
+    "tracker_target",
+]
 
 #: The ``altitude`` argument of a kernel when ``planar`` is False.
 NO_ALTITUDE = np.zeros(0)
@@ -85,6 +92,20 @@ def tracker_target(p, p0, v0, ak, elapsed, period, eps):
         for c in range(3):
             pt[i, c], vt[i, c], af[i, c] = _arc(p0[i, c], v0[i, c], ak[i, c], tau, tau2, moving)
     return pt, vt, af
+
+
+@jit
+def tracker_arc(p, v, ref, period, damping):
+    """The arc of a new reference: ``p_k``, ``v_k`` (copies) and
+    ``a_k = 2 (p_ref - p_k - v_k T) / T^2 - c v_k`` (N, 3) m/s^2."""
+    n = p.shape[0]
+    p0, v0, ak = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    t2 = period**2
+    for i in range(n):
+        for c in range(3):
+            p0[i, c], v0[i, c] = p[i, c], v[i, c]
+            ak[i, c] = 2.0 * (ref[i, c] - p[i, c] - v[i, c] * period) / t2 - damping * v[i, c]
+    return p0, v0, ak
 
 
 @jit(inline="always")

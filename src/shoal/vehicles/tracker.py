@@ -101,10 +101,10 @@ class TrackerVehicle(Vehicle):
         See :meth:`Vehicle.set_reference`; ``reference`` (N, 3) m, ``control_period`` T s.
         """
         t = float(control_period)
-        ref = np.array(reference, dtype=float).reshape(state.position.shape)
-        self._p0 = state.position.copy()
-        self._v0 = state.velocity.copy()
-        self._a = 2.0 * (ref - self._p0 - self._v0 * t) / t**2 - self.config.damping * self._v0
+        ref = np.asarray(reference, dtype=float).reshape(state.position.shape)
+        self._p0, self._v0, self._a = _kernels.tracker_arc(
+            state.position, state.velocity, ref, t, float(self.config.damping)
+        )
         self._elapsed = 0.0
         self._period = t
 
