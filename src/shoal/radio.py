@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import heapq
 import math
+from abc import ABC, abstractmethod
 from collections import defaultdict
 from dataclasses import dataclass
 
@@ -64,8 +65,8 @@ class RadioConfig(BaseModel):
         return id_bits * (1 if self.sender_implicit else 2) + self.timestamp_bits + 1
 
 
-class Radio:
-    """All agents' transceivers. ``send`` at a step, ``deliver`` at each later step."""
+class _Channel(ABC):
+    """What both radio implementations share: the channel's settings and counters."""
 
     def __init__(
         self,
@@ -85,12 +86,23 @@ class Radio:
         self.search = search or KDTreeSearch()
         self.bits = config.bits_per_message(n_agents)
         self._busy_until = np.zeros(n_agents)
-        # heap of (delivery_step, seq, receiver, message)
-        self._queue: list[tuple[int, int, int, Message]] = []
-        self._seq = 0
         self.sent = 0
         self.delivered = 0
         self.dropped = 0
+        self._init_queue()
+
+    @abstractmethod
+    def _init_queue(self) -> None:
+        """Create the structure that holds the copies in flight (each implementation its own)."""
+
+
+class Radio(_Channel):
+    """All agents' transceivers. ``send`` at a step, ``deliver`` at each later step."""
+
+    def _init_queue(self) -> None:
+        # heap of (delivery_step, seq, receiver, message)
+        self._queue: list[tuple[int, int, int, Message]] = []
+        self._seq = 0
 
     def send(self, step: int, positions: np.ndarray, messages: list[Message]) -> None:
         """Broadcast ``messages`` (each from its ``sender``) at control step ``step``."""
@@ -257,7 +269,7 @@ def _group_by_receiver(recv, n_agents, sender, origin, timestamp, present):
     return start, (s2, o2, t2, p2)
 
 
-class ArrayRadio:
+class ArrayRadio(_Channel):
     """:class:`Radio`'s channel for the batch engine: same rules, same random draws, arrays.
 
     Sending, dropping, bandwidth queueing, delivery step and delivery order are those of
@@ -267,29 +279,9 @@ class ArrayRadio:
     order, which is the stream :class:`Radio` draws message by message.
     """
 
-    def __init__(
-        self,
-        config: RadioConfig,
-        n_agents: int,
-        neighbor_radius: float,
-        control_period: float,
-        rng: np.random.Generator,
-        search: NeighborSearch | None = None,
-    ) -> None:
-        self.config = config
-        self.n_agents = n_agents
-        self.range = config.range or neighbor_radius
-        self.control_period = control_period
-        self.delay = max(1, math.ceil(config.latency / control_period - 1e-9))
-        self.rng = rng
-        self.search = search or KDTreeSearch()
-        self.bits = config.bits_per_message(n_agents)
-        self._busy_until = np.zeros(n_agents)
+    def _init_queue(self) -> None:
         # chunks in send order: (arrive per message, messages, receiver per copy, msg per copy)
         self._chunks: list[tuple[NDArray[np.int64], MessageBatch, NDArray, NDArray]] = []
-        self.sent = 0
-        self.delivered = 0
-        self.dropped = 0
 
     def send(self, step: int, positions: np.ndarray, messages: MessageBatch) -> None:
         """Broadcast ``messages`` (each from its ``sender``) at control step ``step``."""
