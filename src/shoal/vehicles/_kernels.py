@@ -35,9 +35,21 @@ __all__ = [
 NO_ALTITUDE = np.zeros(0)
 
 
+#: Below this (s), what is left of a control period is rounding from summing physics steps.
+TIME_EPS = 1e-12
+
+
 def own_rows(x: np.ndarray) -> np.ndarray:
     """A C-contiguous float64 copy of ``x`` (N, 3) for a kernel to write into."""
     return np.array(x, dtype=np.float64, order="C", copy=True).reshape(-1, 3)
+
+
+def kernel_inputs(state, altitude):
+    """Fresh (p, v, a) rows of ``state`` for a stepping kernel, and its altitude arguments."""
+    p, v, a = own_rows(state.position), own_rows(state.velocity), own_rows(state.acceleration)
+    planar = altitude is not None
+    alt = np.ascontiguousarray(altitude, dtype=float) if planar else NO_ALTITUDE
+    return p, v, a, planar, alt
 
 
 @jit(inline="always")

@@ -32,8 +32,7 @@ from shoal.vehicles.base import Array, Vehicle, VehicleConfig, VehicleState, cla
 
 __all__ = ["IdealVehicle"]
 
-# Below this (s), what is left of a control period is rounding from summing physics steps.
-_TIME_EPS = 1e-12
+_TIME_EPS = _kernels.TIME_EPS
 
 
 class IdealVehicle(Vehicle):
@@ -73,10 +72,7 @@ class IdealVehicle(Vehicle):
         self, state: VehicleState, dt: float, steps: int, altitude: Array | None = None
     ) -> VehicleState:
         """``steps`` physics steps in one compiled call (see :meth:`Vehicle.advance`)."""
-        own = _kernels.own_rows
-        p, v, a = own(state.position), own(state.velocity), own(state.acceleration)
-        planar = altitude is not None
-        alt = np.ascontiguousarray(altitude, dtype=float) if planar else _kernels.NO_ALTITUDE
+        p, v, a, planar, alt = _kernels.kernel_inputs(state, altitude)
         self._remaining = _kernels.ideal_steps(
             p, v, a, self._accel, float(self._remaining), float(dt), int(steps), _TIME_EPS,
             self.config.max_speed, planar, alt,

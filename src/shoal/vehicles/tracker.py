@@ -69,8 +69,7 @@ from shoal.vehicles.base import Array, Vehicle, VehicleConfig, VehicleState
 
 __all__ = ["TrackerVehicle"]
 
-# Below this (s), what is left of a control period is rounding from summing physics steps.
-_TIME_EPS = 1e-12
+_TIME_EPS = _kernels.TIME_EPS
 
 
 class TrackerVehicle(Vehicle):
@@ -130,12 +129,9 @@ class TrackerVehicle(Vehicle):
     ) -> VehicleState:
         """``steps`` physics steps in one compiled call (see :meth:`Vehicle.advance`)."""
         cfg = self.config
-        own = _kernels.own_rows
-        p, v, a = own(state.position), own(state.velocity), own(state.acceleration)
+        p, v, a, planar, alt = _kernels.kernel_inputs(state, altitude)
         has_ref = self._p0 is not None
         p0 = self._p0 if self._p0 is not None else self._v0  # unused without a reference
-        planar = altitude is not None
-        alt = np.ascontiguousarray(altitude, dtype=float) if planar else _kernels.NO_ALTITUDE
         self._elapsed = _kernels.tracker_steps(
             p, v, a, p0, self._v0, self._a, has_ref, float(self._elapsed), float(self._period),
             float(dt), int(steps), _TIME_EPS, cfg.position_gain, cfg.velocity_gain,
