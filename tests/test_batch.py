@@ -205,3 +205,19 @@ def test_event_logs_agree(tmp_path):
 def test_message_batch_round_trip():
     batch = MessageBatch.from_messages([])
     assert len(batch) == 0 and batch.to_messages() == []
+
+
+def test_the_parallel_kernels_give_the_serial_run(monkeypatch):
+    # From PARALLEL_MIN agents every kernel runs its multi-core variant (and the filter bank
+    # its two-pass merge): forced on for a small swarm, the run must be the same bit for bit.
+    import shoal._jit
+
+    sc = _scenario(13, 60, True, 50)
+    sc = Scenario.from_dict({**sc.model_dump(mode="json"), "engine": "batch"})
+    serial = run(sc)
+    monkeypatch.setattr(shoal._jit, "PARALLEL_MIN", 1)
+    parallel = run(sc)
+    assert np.array_equal(parallel.final_positions, serial.final_positions)
+    assert np.array_equal(parallel.final_modes, serial.final_modes)
+    assert parallel.metrics == {**serial.metrics, "wall_time_s": parallel.metrics["wall_time_s"]}
+    assert serial.metrics["messages_delivered"] > 0

@@ -42,15 +42,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal import forces
+from shoal import _jit, forces
 from shoal._jit import jit, prange
 from shoal.controller import ControllerConfig
 from shoal.estimation import _kf_track
 from shoal.forces import (
     _cohesion_eps,
+    _desired,
     _escape_sigma,
     _following_zeta,
     _norm3,
+    _radial_scaled,
     _radial_term,
     _separation_kappa,
 )
@@ -138,55 +140,88 @@ def _keep(w, t, t_id, t_pos, t_vel, t_cov, t_seen, n_id, n_pos, n_vel, n_cov, n_
     n_seen[w] = t_seen[t]
 
 
+@jit(inline="always")
+def _merge_row(
+    a, w, time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_pos, t_vel, t_cov,
+    t_seen, n_id, n_pos, n_vel, n_cov, n_seen, est,
+):  # fmt: skip
+    """Agent ``a``'s filter bank merged with its observations, written from row ``w`` of the
+    n_* arrays (the estimates into ``est``); returns the row after its last."""
+    t, t_end = t_start[a], t_start[a + 1]
+    for k in range(o_start[a], o_start[a + 1]):
+        i = o_id[k]
+        while t < t_end and t_id[t] < i:  # tracked, not seen now: kept unless stale
+            if time - t_seen[t] <= timeout:
+                _keep(w, t, t_id, t_pos, t_vel, t_cov, t_seen, n_id, n_pos, n_vel, n_cov, n_seen)
+                w += 1
+            t += 1
+        n_id[w] = i
+        n_seen[w] = time
+        if t < t_end and t_id[t] == i and time - t_seen[t] <= timeout:
+            (
+                n_pos[w, 0], n_pos[w, 1], n_pos[w, 2],
+                n_vel[w, 0], n_vel[w, 1], n_vel[w, 2],
+                n_cov[w, 0], n_cov[w, 1], n_cov[w, 2],
+            ) = _kf_track(
+                t_pos[t, 0], t_pos[t, 1], t_pos[t, 2],
+                t_vel[t, 0], t_vel[t, 1], t_vel[t, 2],
+                t_cov[t, 0], t_cov[t, 1], t_cov[t, 2],
+                time - t_seen[t], z[k, 0], z[k, 1], z[k, 2], q, r,
+            )  # fmt: skip
+            est[k, 0], est[k, 1], est[k, 2] = n_vel[w, 0], n_vel[w, 1], n_vel[w, 2]
+        else:  # a new track (or a stale one, dropped and started again)
+            for c in range(3):
+                n_pos[w, c] = z[k, c]
+                n_vel[w, c] = 0.0
+                n_cov[w, c] = cov0[c]
+        if t < t_end and t_id[t] == i:
+            t += 1
+        w += 1
+    while t < t_end:
+        if time - t_seen[t] <= timeout:
+            _keep(w, t, t_id, t_pos, t_vel, t_cov, t_seen, n_id, n_pos, n_vel, n_cov, n_seen)
+            w += 1
+        t += 1
+    return w
+
+
 @jit(parallel=True, size_arg=6)
 def _merge_tracks(
     time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_pos, t_vel, t_cov, t_seen,
     count, n_id, n_pos, n_vel, n_cov, n_seen,
 ):  # fmt: skip
     """One step of every agent's filter bank (see NeighborVelocityEstimator.update), written
-    to the rows ``count[a]:count[a + 1]`` of the n_* arrays; returns the estimates."""
+    to the rows ``count[a]:count[a + 1]`` of the n_* arrays (from :func:`_bank_sizes`);
+    returns the estimates."""
     n = o_start.size - 1
     est = np.zeros((o_id.size, 3))
     for a in prange(n):
-        w = count[a]
-        t, t_end = t_start[a], t_start[a + 1]
-        for k in range(o_start[a], o_start[a + 1]):
-            i = o_id[k]
-            while t < t_end and t_id[t] < i:  # tracked, not seen now: kept unless stale
-                if time - t_seen[t] <= timeout:
-                    _keep(
-                        w, t, t_id, t_pos, t_vel, t_cov, t_seen, n_id, n_pos, n_vel, n_cov, n_seen
-                    )
-                    w += 1
-                t += 1
-            n_id[w] = i
-            n_seen[w] = time
-            if t < t_end and t_id[t] == i and time - t_seen[t] <= timeout:
-                (
-                    n_pos[w, 0], n_pos[w, 1], n_pos[w, 2],
-                    n_vel[w, 0], n_vel[w, 1], n_vel[w, 2],
-                    n_cov[w, 0], n_cov[w, 1], n_cov[w, 2],
-                ) = _kf_track(
-                    t_pos[t, 0], t_pos[t, 1], t_pos[t, 2],
-                    t_vel[t, 0], t_vel[t, 1], t_vel[t, 2],
-                    t_cov[t, 0], t_cov[t, 1], t_cov[t, 2],
-                    time - t_seen[t], z[k, 0], z[k, 1], z[k, 2], q, r,
-                )  # fmt: skip
-                est[k, 0], est[k, 1], est[k, 2] = n_vel[w, 0], n_vel[w, 1], n_vel[w, 2]
-            else:  # a new track (or a stale one, dropped and started again)
-                for c in range(3):
-                    n_pos[w, c] = z[k, c]
-                    n_vel[w, c] = 0.0
-                    n_cov[w, c] = cov0[c]
-            if t < t_end and t_id[t] == i:
-                t += 1
-            w += 1
-        while t < t_end:
-            if time - t_seen[t] <= timeout:
-                _keep(w, t, t_id, t_pos, t_vel, t_cov, t_seen, n_id, n_pos, n_vel, n_cov, n_seen)
-                w += 1
-            t += 1
+        _merge_row(
+            a, count[a], time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_pos,
+            t_vel, t_cov, t_seen, n_id, n_pos, n_vel, n_cov, n_seen, est,
+        )  # fmt: skip
     return est
+
+
+@jit
+def _merge_tracks_serial(
+    time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_pos, t_vel, t_cov, t_seen,
+    n_id, n_pos, n_vel, n_cov, n_seen,
+):  # fmt: skip
+    """:func:`_merge_tracks` in one pass, agent after agent, into n_* arrays of at least
+    ``len(t_id) + len(o_id)`` rows; returns the estimates and the new row offsets."""
+    n = o_start.size - 1
+    est = np.zeros((o_id.size, 3))
+    count = np.empty(n + 1, dtype=np.int64)
+    w = 0
+    for a in range(n):
+        count[a] = w
+        w = _merge_row(
+            a, w, time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_pos, t_vel,
+            t_cov, t_seen, n_id, n_pos, n_vel, n_cov, n_seen, est,
+        )  # fmt: skip
+    count[n] = w
+    return est, count
 
 
 # -- alarm protocol ------------------------------------------------------------------------------
@@ -238,6 +273,27 @@ def _rehash(keys, ts, pres, recv, new_cap):
                 r2[a, h] = recv[a, s]
                 used[a] += 1
     return k2, t2, p2, r2, used
+
+
+@jit
+def _rehash_rows(keys, ts, pres, recv, used, rows):
+    """The listed agents' tables re-laid out in place (same capacity), without deletion
+    markers: what :func:`_rehash` does for every row, for a few rows."""
+    cap = keys.shape[1]
+    mask = cap - 1
+    k1 = np.empty(cap, dtype=keys.dtype)
+    t1, p1, r1 = np.empty(cap), np.empty(cap, dtype=np.bool_), np.empty(cap)
+    for a in rows:
+        m = 0
+        for s in range(cap):
+            if keys[a, s] >= 0:
+                k1[m], t1[m], p1[m], r1[m] = keys[a, s], ts[a, s], pres[a, s], recv[a, s]
+                m += 1
+            keys[a, s] = _EMPTY
+        for x in range(m):
+            h = _free_slot(keys, a, k1[x], mask)
+            keys[a, h], ts[a, h], pres[a, h], recv[a, h] = k1[x], t1[x], p1[x], r1[x]
+        used[a] = m
 
 
 @jit
@@ -295,17 +351,38 @@ def _new_origins(keys, mask, has_alarmed, start, origin, rows):
 
 @jit(parallel=True, size_arg=5)
 def _protocol_step(
-    time, d_e1, d_e2, heartbeat, expiry, closest,
+    time, d_e1, d_e2, heartbeat, expiry, i_start, irel,
     in_start, in_origin, in_ts, in_present,
     active, last_sent, last_alarm, answered, n_present, has_alarmed,
-    keys, ts, pres, recv, used, live, min_recv,
-    out_start, out_origin, out_ts, out_present, out_count,
-    want_events, ev_start, ev_kind, ev_origin, ev_ts, ev_count, modes,
+    keys, ts, pres, recv, used, live, min_recv, want_events,
 ):  # fmt: skip
-    """One AlarmProtocol.step for every agent (rules: shoal.protocol's docstring)."""
-    n = closest.size
+    """One AlarmProtocol.step for every agent (rules: shoal.protocol's docstring).
+
+    Returns the modes (N,), the messages sent (sender, origin, timestamp, present; agent by
+    agent, each agent's in its send order) and the events (agent, kind, origin, timestamp).
+    Each agent writes into its own slots (at most one message per inbox row plus two, at most
+    one event per inbox row and record plus two), compacted at the end; then the origins that
+    sent an alarm are marked in ``has_alarmed`` (after the loop: the step reads the old marks).
+    """
+    n = i_start.size - 1
     mask = keys.shape[1] - 1
     limit = time - expiry
+    out_start = np.empty(n + 1, dtype=np.int64)
+    ev_start = np.empty(n + 1, dtype=np.int64)
+    out_start[0] = ev_start[0] = 0
+    for a in range(n):
+        got = in_start[a + 1] - in_start[a]
+        out_start[a + 1] = out_start[a] + got + 2
+        ev_start[a + 1] = ev_start[a] + (got + live[a] + 2 if want_events else 0)
+    out_origin = np.empty(out_start[n], dtype=np.int64)
+    out_ts = np.empty(out_start[n])
+    out_present = np.empty(out_start[n], dtype=np.bool_)
+    out_count = np.zeros(n, dtype=np.int64)
+    ev_kind = np.empty(ev_start[n], dtype=np.int8)
+    ev_origin = np.empty(ev_start[n], dtype=np.int64)
+    ev_ts = np.empty(ev_start[n])
+    ev_count = np.zeros(n, dtype=np.int64)
+    modes = np.empty(n, dtype=np.int8)
     for a in prange(n):
         w0 = out_start[a]
         w = w0
@@ -362,7 +439,9 @@ def _protocol_step(
                     ev_kind[e], ev_origin[e], ev_ts[e] = _CLEARED, o, t
                     e += 1
 
-        c = closest[a]
+        c = np.inf  # the closest perceived interferer
+        for k in range(i_start[a], i_start[a + 1]):
+            c = min(c, _norm3(irel[k, 0], irel[k, 1], irel[k, 2]))
         if not active[a] and c < d_e1:
             active[a] = True
             # the new alarm supersedes a clear resent this step (same timestamp)
@@ -430,55 +509,60 @@ def _protocol_step(
             modes[a] = _PASSIVE
         else:
             modes[a] = _NORMAL
+    sender, origin, sent_ts, present = _compact(
+        out_start, out_count, out_origin, out_ts, out_present
+    )
+    for k in range(sender.size):
+        if present[k] and origin[k] == sender[k]:
+            has_alarmed[sender[k]] = True
+    ev_agent, kind, ev_o, ev_t = _compact(ev_start, ev_count, ev_kind, ev_origin, ev_ts)
+    return modes, (sender, origin, sent_ts, present), (ev_agent, kind, ev_o, ev_t)
 
 
 @jit
-def _closest(n, i_start, irel):
-    out = np.full(n, np.inf)
-    for a in range(n):
-        for k in range(i_start[a], i_start[a + 1]):
-            out[a] = min(out[a], _norm3(irel[k, 0], irel[k, 1], irel[k, 2]))
-    return out
-
-
-@jit
-def _compact(start, count):
-    """Rows ``start[a] : start[a] + count[a]`` of each column, concatenated, plus the owner."""
+def _compact(start, count, c1, c2, c3):
+    """Rows ``start[a] : start[a] + count[a]`` of three columns, concatenated, and the owner
+    ``a`` of each row."""
     n = count.size
     total = 0
     for a in range(n):
         total += count[a]
     owner = np.empty(total, dtype=np.int64)
+    o1 = np.empty(total, dtype=c1.dtype)
+    o2 = np.empty(total, dtype=c2.dtype)
+    o3 = np.empty(total, dtype=c3.dtype)
     w = 0
     for a in range(n):
-        for _ in range(count[a]):
-            owner[w] = a
-            w += 1
-    return owner
-
-
-@jit
-def _gather_rows(start, count, col, out):
-    w = 0
-    for a in range(count.size):
         for k in range(start[a], start[a] + count[a]):
-            out[w] = col[k]
+            owner[w], o1[w], o2[w], o3[w] = a, c1[k], c2[k], c3[k]
             w += 1
+    return owner, o1, o2, o3
 
 
 # -- forces ---------------------------------------------------------------------------------------
 
 
 @jit(parallel=True, size_arg=3)
-def _forces(vel, modes, o_start, rel, nvel, relative, i_start, irel, prm, obstacles):
-    """Total force F_T of every agent, as mode_forces + the sum in SwarmController.step."""
+def _forces(
+    pos, vel, modes, o_start, rel, nvel, relative, i_start, irel, prm, obstacles, dt, c, dt2
+):  # fmt: skip
+    """Total force F_T of every agent, as mode_forces + the sum in SwarmController.step, and
+    the desired position of eq. desiredPosition (forces._desired): ``(total, desired)``.
+
+    Each row's norm is computed once and reused for its radial terms (``_radial_scaled`` of
+    the same norm is ``_radial_term``); a term of zero magnitude is skipped, which leaves the
+    sums' bits unchanged (adding +-0 to a finite sum that started at +0 changes nothing).
+    """
     n = modes.size
     total = np.zeros((n, 3))
+    desired = np.empty((n, 3))
     safety, lmin, r_b, k_a = prm[_L], prm[_LMIN], prm[_RB], prm[_KA]
     for a in prange(n):
         passive = modes[a] == _PASSIVE
-        c = _COH_P if passive else _COH
+        c0 = _COH_P if passive else _COH
         s = _SEP_P if passive else _SEP
+        coh = (prm[c0], prm[c0 + 1], prm[c0 + 2], prm[c0 + 3], prm[c0 + 4], prm[c0 + 5])
+        sep = (prm[s], prm[s + 1], prm[s + 2], prm[s + 3], prm[s + 4])
         cx = cy = cz = 0.0
         sx = sy = sz = 0.0
         ax = ay = az = 0.0
@@ -494,16 +578,14 @@ def _forces(vel, modes, o_start, rel, nvel, relative, i_start, irel, prm, obstac
                 vx, vy, vz = vel[a, 0] + nvel[k, 0], vel[a, 1] + nvel[k, 1], vel[a, 2] + nvel[k, 2]
             else:
                 vx, vy, vz = nvel[k, 0], nvel[k, 1], nvel[k, 2]
-            mag = _cohesion_eps(
-                d, safety, prm[c], prm[c + 1], prm[c + 2], prm[c + 3], prm[c + 4], prm[c + 5]
-            )
-            tx, ty, tz = _radial_term(rx, ry, rz, mag)
-            cx, cy, cz = cx + tx, cy + ty, cz + tz
-            mag = _separation_kappa(
-                d, safety, lmin, prm[s], prm[s + 1], prm[s + 2], prm[s + 3], prm[s + 4]
-            )
-            tx, ty, tz = _radial_term(rx, ry, rz, mag)
-            sx, sy, sz = sx + tx, sy + ty, sz + tz
+            mag = _cohesion_eps(d, safety, coh[0], coh[1], coh[2], coh[3], coh[4], coh[5])
+            if mag != 0.0:
+                tx, ty, tz = _radial_scaled(rx, ry, rz, d, mag)
+                cx, cy, cz = cx + tx, cy + ty, cz + tz
+            mag = _separation_kappa(d, safety, lmin, sep[0], sep[1], sep[2], sep[3], sep[4])
+            if mag != 0.0:
+                tx, ty, tz = _radial_scaled(rx, ry, rz, d, mag)
+                sx, sy, sz = sx + tx, sy + ty, sz + tz
             ax, ay, az = ax + vx, ay + vy, az + vz
             if passive:
                 mag = _following_zeta(_norm3(vx, vy, vz), prm[_FOL], prm[_FOL + 1], prm[_FOL + 2])
@@ -542,7 +624,10 @@ def _forces(vel, modes, o_start, rel, nvel, relative, i_start, irel, prm, obstac
         elif passive:
             tx, ty, tz = tx + fx, ty + fy, tz + fz
         total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
-    return total
+        desired[a, 0] = _desired(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
+        desired[a, 1] = _desired(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
+        desired[a, 2] = _desired(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
+    return total, desired
 
 
 # -- the controller -------------------------------------------------------------------------------
@@ -606,6 +691,7 @@ class BatchController:
         self.config = config or ControllerConfig()
         self.events = events
         self._prm = _pack_params(self.params, self.config)
+        self._desired_k = forces.desired_coefficients(self.config.control_period, self.params)
         est = self.config.estimator
         self._cov0 = np.array([est.measurement_noise**2, 0.0, est.initial_velocity_std**2])
         # filter bank, sorted by (observer, neighbour id)
@@ -660,7 +746,6 @@ class BatchController:
         """Every agent's ``SwarmController.step``: odometry (``positions``, ``velocities``,
         (N, 3) m and m/s, one row per agent), perceptions ``obs``, ``inbox``."""
         n = self.n
-        p = self.params
         cfg = self.config
         time = float(obs.time)
         o_start = _starts(obs.neighbor_owner, n)
@@ -681,23 +766,26 @@ class BatchController:
         else:
             modes = np.zeros(n, dtype=np.int8)
             messages, events = MessageBatch.empty(), ProtocolEvents.empty()
-        total = _forces(
-            vel, modes, o_start, rel, nvel, relative, i_start, irel, self._prm,
-            cfg.interferer_as_obstacle,
+        total, desired = _forces(
+            np.ascontiguousarray(positions, dtype=np.float64), vel, modes, o_start, rel, nvel,
+            relative, i_start, irel, self._prm, cfg.interferer_as_obstacle, *self._desired_k,
         )  # fmt: skip
-        desired = forces.desired_position(positions, vel, total, cfg.control_period, p)
         return BatchOutput(desired, modes, messages, events, total)
 
     def _estimate(self, time, o_start, ids, rel) -> NDArray[np.float64]:
         est = self.config.estimator
         ids = np.ascontiguousarray(ids, dtype=np.int64)
         old = (self._t_start, self._t_id, self._t_pos, self._t_vel, self._t_cov, self._t_seen)
-        count = _bank_sizes(
-            time, est.track_timeout, o_start, ids, self._t_start, self._t_id, self._t_seen
-        )
+        parallel = self.n >= _jit.PARALLEL_MIN
+        if parallel:  # exact sizes first, so that each agent's rows are known to its thread
+            count = _bank_sizes(
+                time, est.track_timeout, o_start, ids, self._t_start, self._t_id, self._t_seen
+            )
+            size = int(count[-1])
+        else:  # one pass into rows enough for every track kept and every observation new
+            size = len(self._t_id) + len(ids)
         # Two banks of buffers in turn: this step's is written while last step's is read, and
         # neither is allocated (and page-faulted in) anew each step.
-        size = int(count[-1])
         spare = self._spare
         if spare is None or len(spare[0]) < size:
             cap = max(size + size // 4, 16)
@@ -705,11 +793,14 @@ class BatchController:
                 np.empty(cap, dtype=np.int64), np.empty((cap, 3)), np.empty((cap, 3)),
                 np.empty((cap, 3)), np.empty(cap),
             )  # fmt: skip
-        views = tuple(b[:size] for b in spare)
-        nvel = _merge_tracks(
-            time, est.track_timeout, est.process_noise, est.measurement_noise, self._cov0,
-            o_start, ids, rel, *old, count, *views,
-        )  # fmt: skip
+        filt = (est.track_timeout, est.process_noise, est.measurement_noise, self._cov0)
+        if parallel:
+            views = tuple(b[:size] for b in spare)
+            nvel = _merge_tracks(time, *filt, o_start, ids, rel, *old, count, *views)
+        else:
+            nvel, count = _merge_tracks_serial(time, *filt, o_start, ids, rel, *old, *spare)
+            size = int(count[-1])
+            views = tuple(b[:size] for b in spare)
         self._spare = self._bank
         self._bank = spare
         self._t_start = count
@@ -738,63 +829,25 @@ class BatchController:
                 return
             # rows full of deletion markers are rebuilt; if live records fill a row, grow
             grow = bool(np.any(self._live[over] + bound[over] > 0.5 * cap))
-            new_cap = cap * 2 if grow else cap
-            k, t, pr, r, used = _rehash(self._keys, self._ts, self._pres, self._recv, new_cap)
-            self._keys, self._ts, self._pres, self._recv, self._used = k, t, pr, r, used
+            if grow:
+                k, t, pr, r, used = _rehash(self._keys, self._ts, self._pres, self._recv, cap * 2)
+                self._keys, self._ts, self._pres, self._recv, self._used = k, t, pr, r, used
+            else:
+                _rehash_rows(self._keys, self._ts, self._pres, self._recv, self._used, over)
 
     def _protocol(self, time, i_start, irel, inbox: Inbox):
-        n = self.n
         pp = self.params.protocol
         esc = self.params.escape
         self._ensure_capacity(inbox)
-        closest = _closest(n, i_start, irel)
-        counts = np.diff(inbox.start)
-        out_start = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(counts + 2, out=out_start[1:])
-        cap = int(out_start[-1])
-        out_origin = np.empty(cap, dtype=np.int64)
-        out_ts = np.empty(cap)
-        out_present = np.empty(cap, dtype=bool)
-        out_count = np.zeros(n, dtype=np.int64)
-        ev_start = np.zeros(n + 1, dtype=np.int64)
-        if self.events:
-            np.cumsum(counts + self._live + 2, out=ev_start[1:])
-        ecap = int(ev_start[-1])
-        ev_kind = np.empty(ecap, dtype=np.int8)
-        ev_origin = np.empty(ecap, dtype=np.int64)
-        ev_ts = np.empty(ecap)
-        ev_count = np.zeros(n, dtype=np.int64)
-        modes = np.empty(n, dtype=np.int8)
         msgs = inbox.messages
-        _protocol_step(
-            time, esc.d_e1, esc.d_e2, pp.heartbeat_period, pp.origin_expiry, closest,
+        modes, sent, ev = _protocol_step(
+            time, esc.d_e1, esc.d_e2, pp.heartbeat_period, pp.origin_expiry, i_start, irel,
             inbox.start, np.ascontiguousarray(msgs.origin, dtype=np.int64),
             np.ascontiguousarray(msgs.timestamp, dtype=np.float64),
             np.ascontiguousarray(msgs.present, dtype=np.bool_),
             self.active, self.last_sent, self.last_alarm, self.answered, self.n_present,
             self.has_alarmed,
             self._keys, self._ts, self._pres, self._recv, self._used, self._live,
-            self._min_recv,
-            out_start, out_origin, out_ts, out_present, out_count,
-            self.events, ev_start, ev_kind, ev_origin, ev_ts, ev_count, modes,
+            self._min_recv, self.events,
         )  # fmt: skip
-        sender = _compact(out_start, out_count)
-        m = len(sender)
-        origin, ts, present = np.empty(m, dtype=np.int64), np.empty(m), np.empty(m, dtype=bool)
-        _gather_rows(out_start, out_count, out_origin, origin)
-        _gather_rows(out_start, out_count, out_ts, ts)
-        _gather_rows(out_start, out_count, out_present, present)
-        messages = MessageBatch(sender, origin, ts, present)
-        alarms = sender[present & (origin == sender)]
-        self.has_alarmed[alarms] = True
-        if self.events:
-            agent = _compact(ev_start, ev_count)
-            e = len(agent)
-            kind, eo, ets = np.empty(e, dtype=np.int8), np.empty(e, dtype=np.int64), np.empty(e)
-            _gather_rows(ev_start, ev_count, ev_kind, kind)
-            _gather_rows(ev_start, ev_count, ev_origin, eo)
-            _gather_rows(ev_start, ev_count, ev_ts, ets)
-            events = ProtocolEvents(agent, kind, eo, ets)
-        else:
-            events = ProtocolEvents.empty()
-        return modes, messages, events
+        return modes, MessageBatch(*sent), ProtocolEvents(*ev)

@@ -43,6 +43,7 @@ __all__ = [
     "clamped_gap",
     "cohesion_force",
     "cohesion_magnitude",
+    "desired_coefficients",
     "desired_position",
     "escape_force",
     "escape_magnitude",
@@ -112,11 +113,27 @@ def _norm3(x, y, z):
 
 
 @jit
-def _radial_term(x, y, z, mag):
-    """One row of a radial mean: ``mag * r / ||r||``, zero for a zero-length row."""
-    n = _norm3(x, y, z)
+def _radial_scaled(x, y, z, n, mag):
+    """``mag * r / n`` for a row r of norm ``n`` (from :func:`_norm3`), zero if n is 0."""
     s = mag / n if n > 0 else 0.0
     return x * s, y * s, z * s
+
+
+@jit
+def _radial_term(x, y, z, mag):
+    """One row of a radial mean: ``mag * r / ||r||``, zero for a zero-length row."""
+    return _radial_scaled(x, y, z, _norm3(x, y, z), mag)
+
+
+@jit
+def _desired(p, v, f, dt, c, dt2):
+    """One axis of eq. desiredPosition, ``p + v dt + c (f / m) dt^2`` with ``c = k_pa / 2``."""
+    return (p + v * dt) + (c * (f / MASS)) * dt2
+
+
+def desired_coefficients(dt: float, params: SwarmParams) -> tuple[float, float, float]:
+    """``(dt, k_pa / 2, dt^2)``: the constants of :func:`_desired` for a control period."""
+    return float(dt), 0.5 * params.k_pa, float(dt) ** 2
 
 
 # -- array kernels over those functions ---------------------------------------------------------
@@ -163,10 +180,27 @@ def _map_following(v, k, k_v, d):
 
 
 @jit
+def _map_desired(p, v, f, dt, c, dt2):
+    out = np.empty_like(p)
+    for k in range(p.size):
+        out[k] = _desired(p[k], v[k], f[k], dt, c, dt2)
+    return out
+
+
+@jit
 def _row_norms(rel):
     out = np.empty(rel.shape[0])
     for k in range(rel.shape[0]):
         out[k] = _norm3(rel[k, 0], rel[k, 1], rel[k, 2])
+    return out
+
+
+@jit
+def _min_row_norm(rel):
+    """Smallest row norm of ``rel`` (P, 3); inf when P is 0."""
+    out = np.inf
+    for k in range(rel.shape[0]):
+        out = min(out, _norm3(rel[k, 0], rel[k, 1], rel[k, 2]))
     return out
 
 
@@ -372,9 +406,17 @@ def desired_position(
 
     ``position`` in m, ``velocity`` in m/s (own odometry), ``force`` dimensionless, ``dt`` the
     control period ``t_{c+1} - t_c`` in s. ``k_pa`` (m s^-2) gives the force its unit of
-    acceleration. Works on ``(3,)`` or ``(N, 3)`` arrays alike.
+    acceleration. Works on ``(3,)`` or ``(N, 3)`` arrays alike (broadcast against each other).
     """
-    p = np.asarray(position, dtype=float)
-    v = np.asarray(velocity, dtype=float)
-    a = np.asarray(force, dtype=float) / MASS
-    return p + v * dt + 0.5 * params.k_pa * a * dt**2
+    p, v, f = np.broadcast_arrays(
+        np.asarray(position, dtype=float),
+        np.asarray(velocity, dtype=float),
+        np.asarray(force, dtype=float),
+    )
+    out = _map_desired(
+        np.ascontiguousarray(p).reshape(-1),
+        np.ascontiguousarray(v).reshape(-1),
+        np.ascontiguousarray(f).reshape(-1),
+        *desired_coefficients(dt, params),
+    )
+    return out.reshape(p.shape)

@@ -51,7 +51,7 @@ from pydantic import (
 )
 
 from shoal._jit import jit
-from shoal.vehicles._kernels import _clamp3, own_rows
+from shoal.vehicles._kernels import _clamp3, _dot3, own_rows
 from shoal.vehicles.base import VehicleState
 
 __all__ = [
@@ -113,6 +113,18 @@ def _point_mass_steps(p, v, a, v_cmd, a_max, v_max, dt, steps):
                 (w2 - v[i, 2]) / dt,
             )
             v[i, 0], v[i, 1], v[i, 2] = w0, w1, w2
+
+
+@jit
+def _nearest_row(points, x, y, z):
+    """Index of the row of ``points`` (N >= 1, 3) nearest to (x, y, z); the first on ties."""
+    best, at = np.inf, 0
+    for k in range(points.shape[0]):
+        dx, dy, dz = points[k, 0] - x, points[k, 1] - y, points[k, 2] - z
+        q = _dot3(dx, dy, dz, dx, dy, dz)
+        if q < best:
+            best, at = q, k
+    return at
 
 
 def _own_state(state: VehicleState) -> VehicleState:
@@ -311,7 +323,7 @@ class Interferers:
             True positions of the swarm agents, m (N may be 0: pursuers then hold).
         """
         self.time = float(time)
-        swarm = np.asarray(swarm_positions, dtype=float).reshape(-1, 3)
+        swarm = np.ascontiguousarray(swarm_positions, dtype=float).reshape(-1, 3)
         p = self.state.position
         for i, c in enumerate(self.configs):
             if isinstance(c, WaypointsInterferer):
@@ -324,8 +336,7 @@ class Interferers:
                 self._v_cmd[i] = 0.0  # brake; a zero velocity command then holds
                 continue
             if c.strategy == "pursue_nearest":
-                rel = swarm - p[i]  # O(N): one distance per agent
-                target = swarm[np.argmin(np.einsum("ij,ij->i", rel, rel))]
+                target = swarm[_nearest_row(swarm, p[i, 0], p[i, 1], p[i, 2])]  # O(N)
             else:
                 target = swarm.mean(axis=0)
             d = target - p[i]

@@ -256,11 +256,50 @@ def _pair_pass(n, i, j, pos, group_r, contact_r, prev):
 
 
 @jit
+def _stats(x):
+    """min, mean, max of x (sequential sum), and whether some entry is infinite."""
+    lo, hi, total = np.inf, -np.inf, 0.0
+    inf = False
+    for v in x:
+        lo, hi, total = min(lo, v), max(hi, v), total + v
+        inf = inf or np.isinf(v)
+    return lo, total / x.size, hi, inf
+
+
+@jit
+def _mode_counts(modes):
+    """Agents per Mode value (0, 1, 2)."""
+    out = np.zeros(3, dtype=np.int64)
+    for m in modes:
+        out[m] += 1
+    return out
+
+
+@jit
 def _all_finite(a):
     for x in a.ravel():
         if not np.isfinite(x):
             return False
     return True
+
+
+@jit
+def _agent_pass(pos, vel, intr, min_speed):
+    """Nearest-interferer distance min and mean over agents (NaN without interferers) and the
+    order parameter, in one pass over the agents."""
+    n, m = pos.shape[0], intr.shape[0]
+    lo, total = np.inf, 0.0
+    for a in range(n):
+        best = np.inf
+        for r in range(m):
+            dx = intr[r, 0] - pos[a, 0]
+            dy = intr[r, 1] - pos[a, 1]
+            dz = intr[r, 2] - pos[a, 2]
+            best = min(best, np.sqrt(dx * dx + dy * dy + dz * dz))
+        lo, total = min(lo, best), total + best
+    if m == 0 or n == 0:
+        lo = total = np.nan
+    return lo, total / max(n, 1), _order(vel, min_speed)
 
 
 @jit
@@ -280,19 +319,6 @@ def _order(vel, min_speed):
         return np.nan
     hx, hy, hz = hx / m, hy / m, hz / m
     return np.sqrt(hx * hx + hy * hy + hz * hz)
-
-
-@jit
-def _nearest_of(pos, other):
-    """Distance from each row of pos to the nearest row of other (small M), shape (N,)."""
-    out = np.full(pos.shape[0], np.inf)
-    for a in range(pos.shape[0]):
-        for r in range(other.shape[0]):
-            dx = other[r, 0] - pos[a, 0]
-            dy = other[r, 1] - pos[a, 1]
-            dz = other[r, 2] - pos[a, 2]
-            out[a] = min(out[a], np.sqrt(dx * dx + dy * dy + dz * dz))
-    return out
 
 
 def _first(mask: NDArray[np.bool_], start: int = 0) -> int | None:
@@ -376,6 +402,7 @@ class MetricsAccumulator:
         modes: ArrayLike,
         interferer_positions: ArrayLike,
         reacting: bool,
+        check: bool = True,
     ) -> None:
         """Record one control step; call once per step, in increasing ``step`` order.
 
@@ -397,6 +424,10 @@ class MetricsAccumulator:
             Whether some member's sensing reacts to an interferer at this step (with evasion: a
             member perceives it inside d_E1; in the baselines: it is in a member's separation
             force). Defines ``t_d``.
+        check : bool
+            Validate the inputs (default). The simulator passes ``False`` for the arrays it
+            built itself: float64 (N, 3) positions and velocities, int8 modes, finite values,
+            steps in order.
 
         Raises
         ------
@@ -404,6 +435,28 @@ class MetricsAccumulator:
             If a shape, a mode value or the step/time order is wrong, or a value is not finite.
         """
         time = float(time)
+        if check:
+            pos, vel, mode_arr, intr = self._checked(
+                step, time, positions, velocities, modes, interferer_positions
+            )
+        else:
+            pos, vel, mode_arr = positions, velocities, modes
+            intr = np.asarray(interferer_positions, dtype=np.float64).reshape(-1, 3)
+        counts = _mode_counts(mode_arr)
+        row = self._measure(pos, vel, intr)
+        row["time"] = time
+        row["step"] = int(step)
+        row["n_normal"] = int(counts[Mode.NORMAL])
+        row["n_active"] = int(counts[Mode.ACTIVE])
+        row["n_passive"] = int(counts[Mode.PASSIVE])
+        row["reacting"] = bool(reacting)
+        for name, buf in self._series.items():
+            buf.append(row[name])
+        self._last_step = int(step)
+        self._last_time = time
+
+    def _checked(self, step, time, positions, velocities, modes, interferer_positions):
+        """The inputs of :meth:`update`, converted and validated (errors: its docstring)."""
         self._check_order(step, time)
         pos = self._agent_array("positions", positions)
         vel = self._agent_array("velocities", velocities)
@@ -417,7 +470,6 @@ class MetricsAccumulator:
             raise ValueError(
                 f"modes contains {mode_arr[bad][0]}: allowed values are 0, 1, 2 (Mode)"
             )
-        counts = np.bincount(mode_arr.astype(np.int64, copy=False), minlength=3)
         intr = np.asarray(interferer_positions, dtype=np.float64)
         if intr.size == 0:
             intr = intr.reshape(0, 3)
@@ -425,18 +477,7 @@ class MetricsAccumulator:
             raise ValueError(f"interferer_positions has shape {intr.shape}: expected (M, 3)")
         if not np.all(np.isfinite(intr)):
             raise ValueError("interferer_positions contains non-finite values")
-
-        row = self._measure(pos, vel, intr)
-        row["time"] = time
-        row["step"] = int(step)
-        row["n_normal"] = int(counts[Mode.NORMAL])
-        row["n_active"] = int(counts[Mode.ACTIVE])
-        row["n_passive"] = int(counts[Mode.PASSIVE])
-        row["reacting"] = bool(reacting)
-        for name, buf in self._series.items():
-            buf.append(row[name])
-        self._last_step = int(step)
-        self._last_time = time
+        return pos, vel, mode_arr.astype(np.int64, copy=False), intr
 
     def _measure(
         self, pos: NDArray[np.float64], vel: NDArray[np.float64], intr: NDArray[np.float64]
@@ -452,33 +493,33 @@ class MetricsAccumulator:
             cfg.group_radius * _STRICT, 2.0 * cfg.body_radius * _STRICT, self._prev_contacts,
         )  # fmt: skip
         if n >= 2:
-            lonely = np.flatnonzero(np.isinf(nn))
-            if lonely.size:
+            lo, mean, hi, some_inf = _stats(nn)
+            if some_inf:
                 # no neighbour within the search radius: search farther for those
+                lonely = np.flatnonzero(np.isinf(nn))
                 finder = getattr(self.search, "nearest_distance", None)
                 if finder is not None:
                     nn[lonely] = finder(pos, lonely)
                 else:
                     far, _ = cKDTree(pos).query(pos[lonely], k=2)
                     nn[lonely] = far[:, 1]
-            row["min_agent_distance"] = float(nn.min())
-            row["mean_nn_distance"] = float(nn.mean())
-            row["max_nn_distance"] = float(nn.max())
+                lo, mean, hi, _ = _stats(nn)
+            row["min_agent_distance"] = float(lo)
+            row["mean_nn_distance"] = float(mean)
+            row["max_nn_distance"] = float(hi)
         else:
             row["min_agent_distance"] = row["mean_nn_distance"] = row["max_nn_distance"] = math.nan
 
-        if intr.shape[0] > 0:
-            if intr.shape[0] <= 64:
-                d_int = _nearest_of(pos, np.ascontiguousarray(intr))
-            else:
-                d_int, _ = cKDTree(intr).query(pos, k=1)
-            row["min_interferer_distance"] = float(d_int.min())
-            row["mean_interferer_distance"] = float(d_int.mean())
+        if intr.shape[0] > 64:
+            d_int, _ = cKDTree(intr).query(pos, k=1)
+            d_min, d_mean, _ = _stats(d_int)
+            order = _order(vel, _MIN_SPEED)
         else:
-            row["min_interferer_distance"] = row["mean_interferer_distance"] = math.nan
+            d_min, d_mean, order = _agent_pass(pos, vel, np.ascontiguousarray(intr), _MIN_SPEED)
+        row["min_interferer_distance"] = float(d_min)
+        row["mean_interferer_distance"] = float(d_mean)
         row["groups"] = int(groups)
-
-        row["order"] = float(_order(vel, _MIN_SPEED))
+        row["order"] = float(order)
 
         self._prev_contacts = keys
         row["contacts"] = int(keys.size)

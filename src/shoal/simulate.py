@@ -293,17 +293,21 @@ class Simulation:
         )
 
     def _reacting(self, obs: Observations) -> bool:
-        """Does some member's sensing react to an interferer now (for t_d, NOTES.md)?"""
+        """Does some member's sensing react to an interferer now (for t_d, NOTES.md)?
+
+        Both tests are monotone in the distance (kappa does not increase with it), so the
+        closest perceived interferer decides.
+        """
         if len(obs.interferer_rel) == 0:
             return False
         p = self.scenario.params
-        dist = np.linalg.norm(obs.interferer_rel, axis=1)
         ctrl = self.scenario.controller
+        closest = forces._min_row_norm(np.ascontiguousarray(obs.interferer_rel, dtype=float))
         if ctrl.evasion:
-            return bool(np.any(dist < p.escape.d_e1))
+            return bool(closest < p.escape.d_e1)
         if ctrl.interferer_as_obstacle:
             sep = ctrl.obstacle_separation or p.separation
-            return bool(np.any(forces.separation_magnitude(dist, p, sep) > 0))
+            return bool(forces.separation_magnitude(closest, p, sep) > 0)
         return False
 
     def step(self) -> dict[str, Any]:
@@ -403,6 +407,7 @@ class _Recorder:
             rec["modes"],
             rec["interferer_positions"],
             rec["reacting"],
+            check=False,  # the simulator's own arrays
         )
         if not self.writers:
             return
