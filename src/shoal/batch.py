@@ -58,7 +58,7 @@ from shoal.forces import (
 )
 from shoal.params import SwarmParams
 from shoal.protocol import Mode
-from shoal.radio import Inbox, MessageBatch
+from shoal.radio import Inbox, MessageBatch, row_starts
 from shoal.sensors import Observations
 
 __all__ = ["EVENT_KINDS", "BatchController", "BatchOutput", "ProtocolEvents"]
@@ -633,14 +633,6 @@ def _forces(
 # -- the controller -------------------------------------------------------------------------------
 
 
-def _starts(owner: NDArray[np.intp], n: int) -> NDArray[np.int64]:
-    """Row offsets (n + 1,) of each owner's rows in ``owner`` (sorted)."""
-    out = np.zeros(n + 1, dtype=np.int64)
-    if len(owner):
-        np.cumsum(np.bincount(owner, minlength=n), out=out[1:])
-    return out
-
-
 @dataclass(frozen=True)
 class ProtocolEvents:
     """Protocol events of one step as columns: ``agent`` (the deciding agent), ``kind`` (code
@@ -748,8 +740,8 @@ class BatchController:
         n = self.n
         cfg = self.config
         time = float(obs.time)
-        o_start = _starts(obs.neighbor_owner, n)
-        i_start = _starts(obs.interferer_owner, n)
+        o_start = row_starts(obs.neighbor_owner, n)
+        i_start = row_starts(obs.interferer_owner, n)
         rel = np.ascontiguousarray(obs.neighbor_rel, dtype=np.float64).reshape(-1, 3)
         irel = np.ascontiguousarray(obs.interferer_rel, dtype=np.float64).reshape(-1, 3)
         vel = np.ascontiguousarray(velocities, dtype=np.float64)

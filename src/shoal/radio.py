@@ -228,7 +228,21 @@ def _bandwidth_arrivals(busy, sender, now, duration, period, earliest):
 
 
 @jit
-def _copies(sender, starts, j):
+def row_starts(owner, n):
+    """Offsets (n + 1,) of each owner's rows in ``owner`` (values in [0, n), sorted)."""
+    starts = np.zeros(n + 1, dtype=np.int64)
+    for k in range(owner.size):
+        starts[owner[k] + 1] += 1
+    for a in range(n):
+        starts[a + 1] += starts[a]
+    return starts
+
+
+@jit
+def _copies(sender, i, j, n_agents):
+    """One copy per (message, neighbour of its sender): receiver and message index of each,
+    from the pairs (i, j) sorted by i."""
+    starts = row_starts(i, n_agents)
     m = sender.size
     offs = np.zeros(m + 1, dtype=np.int64)
     for k in range(m):
@@ -247,8 +261,9 @@ def _copies(sender, starts, j):
 
 
 @jit
-def _group_by_receiver(recv, n_agents, sender, origin, timestamp, present):
-    """Stable counting sort of copies by receiver: start (N+1) and the sorted fields."""
+def _group_by_receiver(recv, n_agents, idx, sender, origin, timestamp, present):
+    """Stable counting sort of copies by receiver: start (N+1) and the sorted fields of each
+    copy's message (copy k carries message ``idx[k]`` of the field arrays)."""
     start = np.zeros(n_agents + 1, dtype=np.int64)
     for k in range(recv.size):
         start[recv[k] + 1] += 1
@@ -264,7 +279,7 @@ def _group_by_receiver(recv, n_agents, sender, origin, timestamp, present):
     t2 = np.empty(recv.size)
     p2 = np.empty(recv.size, dtype=np.bool_)
     for k in range(recv.size):
-        q = order[k]
+        q = idx[order[k]]
         s2[k], o2[k], t2[k], p2[k] = sender[q], origin[q], timestamp[q], present[q]
     return start, (s2, o2, t2, p2)
 
@@ -289,9 +304,6 @@ class ArrayRadio(_Channel):
         if m == 0:
             return
         i, j = self.search.pairs(positions, self.range)
-        starts = np.zeros(self.n_agents + 1, dtype=np.int64)
-        if len(i):
-            np.cumsum(np.bincount(i, minlength=self.n_agents), out=starts[1:])
         self.sent += m
         sender = np.ascontiguousarray(messages.sender, dtype=np.int64)
         if self.config.bandwidth_bps is not None:
@@ -305,7 +317,7 @@ class ArrayRadio(_Channel):
             )
         else:
             arrive = np.full(m, step + self.delay, dtype=np.int64)
-        recv, msg = _copies(sender, starts, j.astype(np.int64, copy=False))
+        recv, msg = _copies(sender, i, j, self.n_agents)
         if self.config.drop_probability > 0 and len(recv):
             lost = self.rng.random(len(recv)) < self.config.drop_probability
             self.dropped += int(lost.sum())
@@ -317,34 +329,35 @@ class ArrayRadio(_Channel):
         """Messages arriving at ``step``, grouped by receiver, in :class:`Radio`'s order."""
         parts: list[tuple[NDArray, NDArray, MessageBatch, NDArray]] = []
         kept = []
-        for arrive, msgs, recv, msg in self._chunks:
-            due_msg = arrive <= step
-            if not due_msg.any():
-                kept.append((arrive, msgs, recv, msg))
-                continue
-            due = due_msg[msg]
-            if due.all():
-                parts.append((arrive[msg], recv, msgs, msg))
-                continue
-            parts.append((arrive[msg[due]], recv[due], msgs, msg[due]))
-            kept.append((arrive, msgs, recv[~due], msg[~due]))
+        for chunk in self._chunks:
+            arrive, msgs, recv, msg = chunk
+            if arrive.min() > step:  # nothing of this chunk yet
+                kept.append(chunk)
+            elif arrive.max() <= step:  # all of it
+                parts.append((arrive, recv, msgs, msg))
+            else:
+                due = (arrive <= step)[msg]
+                parts.append((arrive, recv[due], msgs, msg[due]))
+                kept.append((arrive, msgs, recv[~due], msg[~due]))
         self._chunks = kept
         if not parts:
             return Inbox.empty(self.n_agents)
         names = ("sender", "origin", "timestamp", "present")
-        if len(parts) == 1:
-            arrive, recv, msgs, idx = parts[0]
-            fields = [getattr(msgs, name)[idx] for name in names]
+        if len(parts) == 1 and self.config.bandwidth_bps is None:
+            # one sending step, one arrival time: the copies are already in the heap's order
+            _, recv, msgs, idx = parts[0]
+            fields = [getattr(msgs, name) for name in names]
         else:
-            arrive = np.concatenate([p[0] for p in parts])
-            recv = np.concatenate([p[1] for p in parts])
-            fields = [np.concatenate([getattr(p[2], name)[p[3]] for p in parts]) for name in names]
-        if len(parts) > 1 or self.config.bandwidth_bps is not None:
             # the heap's (arrive, seq) order: seq is the order of the concatenation
+            arrive = np.concatenate([p[0][p[3]] for p in parts])
             by_time = np.argsort(arrive, kind="stable")
-            recv = recv[by_time]
-            fields = [f[by_time] for f in fields]
-        start, fields = _group_by_receiver(recv, self.n_agents, *fields)
+            recv = np.concatenate([p[1] for p in parts])[by_time]
+            fields = [
+                np.concatenate([getattr(p[2], name)[p[3]] for p in parts])[by_time]
+                for name in names
+            ]
+            idx = np.arange(len(recv))
+        start, fields = _group_by_receiver(recv, self.n_agents, idx, *fields)
         self.delivered += len(recv)
         return Inbox(start, MessageBatch(*fields))
 
