@@ -329,3 +329,36 @@ def test_tracker_steps_do_not_depend_on_the_thread_count():
         out.append((p, v, a))
     for x, y in zip(*out, strict=True):
         np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("planar", [False, True])
+def test_tracker_steps_rows_do_not_depend_on_their_block(planar):
+    # the kernel runs agents in vectorized blocks and skips a limit's square roots in a block
+    # where no agent needs them: each row must come out as it does alone, to the bit
+    from shoal.vehicles import _kernels
+
+    rng = np.random.default_rng(11)
+    n, cfg = 200, VehicleConfig()
+    calm = np.arange(n) < 128  # two all-calm blocks, then calm and saturated rows mixed
+    calm[128:] = rng.random(n - 128) < 0.5
+    big = ~calm[:, None]
+    p = rng.uniform(-50, 50, (n, 3))
+    v = np.where(big, rng.normal(0, 3.0, (n, 3)), rng.normal(0, 0.05, (n, 3)))
+    a = np.where(big, rng.normal(0, 3.0, (n, 3)), rng.normal(0, 0.05, (n, 3)))
+    ref = p + T * v + np.where(big, rng.normal(0, 5.0, (n, 3)), rng.normal(0, 1e-3, (n, 3)))
+    p0, v0, ak = _kernels.tracker_arc(p, v, ref, T, cfg.damping)
+    alt = rng.uniform(-5, 5, n) if planar else _kernels.NO_ALTITUDE
+    rest = (
+        True, 0.0, T, DT, SUB, 1e-12, cfg.position_gain, cfg.velocity_gain,
+        cfg.acceleration_gain, cfg.max_acceleration, cfg.max_jerk, cfg.max_speed, planar,
+    )  # fmt: skip
+    together = [x.copy() for x in (p, v, a)]
+    _kernels.tracker_steps(*together, p0, v0, ak, *rest, alt)
+    for i in range(n):
+        alone = [x[i : i + 1].copy() for x in (p, v, a)]
+        row = slice(i, i + 1)
+        _kernels.tracker_steps(
+            *alone, p0[row], v0[row], ak[row], *rest, alt[row] if planar else alt
+        )
+        for x, y in zip(alone, together, strict=True):
+            np.testing.assert_array_equal(x[0], y[i])

@@ -5,12 +5,13 @@
 :meth:`advance`, which the simulator calls once per control period) run these kernels; the
 equations they implement are documented in :mod:`shoal.vehicles.tracker` and
 :mod:`shoal.vehicles.ideal`. One call runs any number of physics steps over all agents, row by
-row, so a control period of 100,000 agents is one compiled loop instead of ten steps of about
-45 numpy operations on (N, 3) arrays.
+row (the tracker: blocks of rows, vectorized), so a control period of 100,000 agents is one
+compiled loop instead of ten steps of about 45 numpy operations on (N, 3) arrays.
 
 The kernels update ``p``, ``v``, ``a`` (N, 3) in place (the callers hand in copies) and return
 the model's clock after the steps. ``planar`` pins z to ``altitude`` (N,) m after every step
-(2-D scenarios). Results do not depend on the number of threads: each row is its own chain.
+(2-D scenarios). Results do not depend on the number of threads or on the other rows: each
+row is its own chain.
 
 What this module is not: the vehicle interface (:mod:`shoal.vehicles.base`) or a place for
 models that have no compiled step; those implement :meth:`Vehicle.step` themselves.
@@ -120,14 +121,94 @@ def tracker_arc(p, v, ref, period, damping):
     return p0, v0, ak
 
 
+#: Agents per block of :func:`tracker_steps`: one block's state, axis by axis, stays in L1.
+_BLOCK = 64
+
+# rows of a block's scratch (structure of arrays, one agent a column): state, arc (``_HAK``:
+# ``0.5 * ak``, the first product of ``0.5 * ak * tau2``), altitude, and the step being
+# taken (``_D``: a_des, then a + da, then da; ``_VF``: the velocity before the speed limit)
+_P, _V, _A, _P0, _V0, _AK, _HAK, _ALT, _D, _VF = 0, 3, 6, 9, 12, 15, 18, 21, 22, 25
+_ROWS = 28
+
+
 @jit(inline="always")
-def _law_axis(p0, v0, ak, p, v, tau, tau2, moving, has_ref, kp, kv):
-    """One axis of ``a_ff + K_p (p_t - p) + K_v (v_t - v)``; no reference yet: hold ``p``."""
-    if has_ref:
-        pt, vt, af = _arc(p0, v0, ak, tau, tau2, moving)
-    else:
-        pt, vt, af = p, 0.0, 0.0
+def _scale(x0, x1, x2, limit, inside, full):
+    """The scale of :func:`_clamp3` (``inside``: ``0.98 * (limit * limit)``), its square root
+    and division computed for every agent (branch-free) when ``full``, else 1 (a block with
+    every agent well inside); ``x * 1.0`` is ``x``, so the bits are :func:`_clamp3`'s."""
+    if not full:
+        return 1.0
+    q = x0 * x0 + x1 * x1 + x2 * x2
+    s = min(1.0, limit / max(np.sqrt(q), 1e-300))
+    return 1.0 if q < inside else s
+
+
+@jit(inline="always")
+def _outside(x0, x1, x2, inside):
+    """1 unless ``|x|^2 < inside`` (nan: 1), as an integer to count."""
+    return 0 if x0 * x0 + x1 * x1 + x2 * x2 < inside else 1
+
+
+@jit(inline="always")
+def _law_axis(p0, v0, ak, hak, p, v, tau, tau2, has_ref, arc_moving, kp, kv):
+    """One axis of ``a_ff + K_p (p_t - p) + K_v (v_t - v)``; no reference yet: hold ``p``.
+    Branch-free: ``arc_moving`` is has_ref and the arc not over, ``hak`` is ``0.5 * ak`` (the
+    first product of ``0.5 * ak * tau2``)."""
+    pa = p0 + v0 * tau + hak * tau2
+    va = v0 + ak * tau
+    pt = pa if has_ref else p
+    vt = va if arc_moving else 0.0
+    af = ak if arc_moving else 0.0
     return af + kp * (pt - p) + kv * (vt - v)
+
+
+@jit(inline="always")
+def _jerk(a0, a1, a2, x0, x1, x2, amax, ain, ka, jmax, dt, full):
+    """a_des ``x`` on the acceleration ball, jerk in its per-axis box: ``a + da``."""
+    f = _scale(x0, x1, x2, amax, ain, full)
+    c0 = a0 + _clip(ka * (x0 * f - a0), -jmax, jmax) * dt
+    c1 = a1 + _clip(ka * (x1 * f - a1), -jmax, jmax) * dt
+    c2 = a2 + _clip(ka * (x2 * f - a2), -jmax, jmax) * dt
+    return c0, c1, c2
+
+
+@jit(inline="always")
+def _slide(a0, a1, a2, c0, c1, c2, amax, ain, lo, hi, full):
+    """``a + da`` projected on the ball, the change re-clipped per axis: ``da``."""
+    f = _scale(c0, c1, c2, amax, ain, full)
+    return _clip(c0 * f - a0, lo, hi), _clip(c1 * f - a1, lo, hi), _clip(c2 * f - a2, lo, hi)
+
+
+@jit(inline="always")
+def _keep(a0, a1, a2, d0, d1, d2, r2, tol, rin):
+    """Whether ``da`` is kept whole: a start outside the ball (up to rounding), or ``a + da``
+    well inside it (convexity); else :func:`_shorten` (``qc``: ``|a|^2 - amax^2``)."""
+    qc = _dot3(a0, a1, a2, a0, a1, a2) - r2
+    e0, e1, e2 = a0 + d0, a1 + d1, a2 + d2
+    return (qc > tol) | (e0 * e0 + e1 * e1 + e2 * e2 < rin), qc
+
+
+@jit(inline="always")
+def _shorten(a0, a1, a2, d0, d1, d2, r2, tol, rin):
+    """The largest s in [0, 1] with ``|a + s da| <= amax`` (1 where :func:`_keep`)."""
+    keep, qc = _keep(a0, a1, a2, d0, d1, d2, r2, tol, rin)
+    qa = _dot3(d0, d1, d2, d0, d1, d2)
+    qb = _dot3(a0, a1, a2, d0, d1, d2)
+    disc = max(qb * qb - qa * min(qc, 0.0), 0.0)
+    root = _clip((-qb + np.sqrt(disc)) / qa, 0.0, 1.0)
+    return 1.0 if keep or not qa > 0.0 else root
+
+
+@jit(inline="always")
+def _speed(vf0, vf1, vf2, vmax, vin, full):
+    """:func:`_clamp3` of the velocity and :func:`_longer` (branch-free when ``full``)."""
+    if not full:
+        return vf0, vf1, vf2, False
+    qv = vf0 * vf0 + vf1 * vf1 + vf2 * vf2
+    rv = np.sqrt(qv)
+    inside = qv < vin
+    f = 1.0 if inside else min(1.0, vmax / max(rv, 1e-300))
+    return vf0 * f, vf1 * f, vf2 * f, not inside and rv > vmax
 
 
 @jit(parallel=True, size_arg=0)
@@ -139,12 +220,24 @@ def tracker_steps(
 
     ``p0``, ``v0``, ``ak`` (N, 3): the arc of the current reference (ignored unless
     ``has_ref``); ``elapsed`` s since the reference, ``period`` T s. Returns the new elapsed.
+
+    Agents go in blocks of :data:`_BLOCK`, copied axis by axis into a scratch array (one row
+    an axis of a quantity, one column an agent; the last block padded with zeros) for all the
+    steps. A step is a few loops over the block's agents, each branch-free straight-line code
+    that the compiler vectorizes, with dependency chains short enough for the core to overlap
+    many agents. Each limit's square root and division are computed for every agent of the
+    block and selected (the shortcuts of :func:`_clamp3` and :func:`_longer` as selects),
+    or skipped when no agent of the block needs them (scale exactly 1). That gives the same
+    bits as the row-by-row form: packed IEEE operations round as the scalar ones do, and
+    nothing is reordered or fused.
     """
     n = p.shape[0]
     r2 = amax**2
     tol = 1e-9 * r2  # a start on the acceleration sphere up to rounding counts as inside
     hdt, hdt2, dt2_6 = 0.5 * dt, 0.5 * dt**2, dt**2 / 6.0  # j dt^3 / 6 = da dt^2 / 6
     lo, hi = -jmax * dt, jmax * dt
+    # well inside these (|x|^2 below) a clamp's scale is exactly 1 (limit / |x| > 1)
+    ain, vin, rin = 0.98 * (amax * amax), 0.98 * (vmax * vmax), 0.98 * r2
     taus = np.empty(steps)
     tau2s = np.empty(steps)
     movings = np.empty(steps, dtype=np.bool_)
@@ -154,68 +247,120 @@ def tracker_steps(
         movings[k] = elapsed < period - eps
         elapsed += dt
     # blocks of agents: the steps of one agent form a long dependency chain, so a block's
-    # agents are interleaved to keep the core busy, and blocks go to the cores
-    for blk in prange((n + 63) // 64):
-        i0, i1 = blk * 64, min(n, blk * 64 + 64)
+    # agents are interleaved (and vectorized) to keep the core busy; blocks go to the cores
+    for blk in prange((n + _BLOCK - 1) // _BLOCK):
+        i0 = blk * _BLOCK
+        m = min(n, i0 + _BLOCK) - i0
+        s = np.empty((_ROWS, _BLOCK))
+        for j in range(m):
+            r = i0 + j
+            s[_P, j], s[_P + 1, j], s[_P + 2, j] = p[r, 0], p[r, 1], p[r, 2]
+            s[_V, j], s[_V + 1, j], s[_V + 2, j] = v[r, 0], v[r, 1], v[r, 2]
+            s[_A, j], s[_A + 1, j], s[_A + 2, j] = a[r, 0], a[r, 1], a[r, 2]
+            s[_P0, j], s[_P0 + 1, j], s[_P0 + 2, j] = p0[r, 0], p0[r, 1], p0[r, 2]
+            s[_V0, j], s[_V0 + 1, j], s[_V0 + 2, j] = v0[r, 0], v0[r, 1], v0[r, 2]
+            s[_AK, j], s[_AK + 1, j], s[_AK + 2, j] = ak[r, 0], ak[r, 1], ak[r, 2]
+            s[_ALT, j] = altitude[r] if planar else 0.0
+        for c in range(_D):  # the last block's padding: zeros, harmless in every formula
+            for j in range(m, _BLOCK):
+                s[c, j] = 0.0
+        for c in range(3):
+            for j in range(_BLOCK):
+                s[_HAK + c, j] = 0.5 * s[_AK + c, j]
         for k in range(steps):
-            tau, tau2, moving = taus[k], tau2s[k], movings[k]
-            for i in range(i0, i1):
+            tau, tau2 = taus[k], tau2s[k]
+            arc_moving = has_ref and movings[k]
+            out = 0  # agents of the block outside the inner ball of the next limit
+            for j in range(_BLOCK):
                 x0 = _law_axis(
-                    p0[i, 0], v0[i, 0], ak[i, 0], p[i, 0], v[i, 0], tau, tau2, moving, has_ref,
-                    kp, kv,
+                    s[_P0, j], s[_V0, j], s[_AK, j], s[_HAK, j], s[_P, j], s[_V, j], tau, tau2,
+                    has_ref, arc_moving, kp, kv,
                 )  # fmt: skip
                 x1 = _law_axis(
-                    p0[i, 1], v0[i, 1], ak[i, 1], p[i, 1], v[i, 1], tau, tau2, moving, has_ref,
-                    kp, kv,
+                    s[_P0 + 1, j], s[_V0 + 1, j], s[_AK + 1, j], s[_HAK + 1, j], s[_P + 1, j],
+                    s[_V + 1, j], tau, tau2, has_ref, arc_moving, kp, kv,
                 )  # fmt: skip
                 x2 = _law_axis(
-                    p0[i, 2], v0[i, 2], ak[i, 2], p[i, 2], v[i, 2], tau, tau2, moving, has_ref,
-                    kp, kv,
+                    s[_P0 + 2, j], s[_V0 + 2, j], s[_AK + 2, j], s[_HAK + 2, j], s[_P + 2, j],
+                    s[_V + 2, j], tau, tau2, has_ref, arc_moving, kp, kv,
                 )  # fmt: skip
-                # a_des on the acceleration ball, jerk in its per-axis box
-                d0, d1, d2 = _clamp3(x0, x1, x2, amax)
-                a0, a1, a2 = a[i, 0], a[i, 1], a[i, 2]
-                d0 = _clip(ka * (d0 - a0), -jmax, jmax) * dt
-                d1 = _clip(ka * (d1 - a1), -jmax, jmax) * dt
-                d2 = _clip(ka * (d2 - a2), -jmax, jmax) * dt
-                # keep |a1| <= amax with the jerk still in its box: slide along the ball
-                # (projection), re-clip the change per axis, shorten it if that left the ball
-                c0, c1, c2 = _clamp3(a0 + d0, a1 + d1, a2 + d2, amax)
-                d0, d1, d2 = _clip(c0 - a0, lo, hi), _clip(c1 - a1, lo, hi), _clip(c2 - a2, lo, hi)
-                # largest s in [0, 1] with |a + s da| <= amax (a start outside keeps all of
-                # da); 1 without the root when a + da is well inside the ball (convexity)
-                qc = _dot3(a0, a1, a2, a0, a1, a2) - r2
-                e0, e1, e2 = a0 + d0, a1 + d1, a2 + d2
-                if qc > tol or e0 * e0 + e1 * e1 + e2 * e2 < 0.98 * r2:
-                    s = 1.0
+                s[_D, j], s[_D + 1, j], s[_D + 2, j] = x0, x1, x2
+                out += _outside(x0, x1, x2, ain)
+            # a_des on the acceleration ball, jerk in its per-axis box: a + da
+            full, out = out > 0, 0
+            for j in range(_BLOCK if full else 0):
+                a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
+                x0, x1, x2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
+                c0, c1, c2 = _jerk(a0, a1, a2, x0, x1, x2, amax, ain, ka, jmax, dt, True)
+                s[_D, j], s[_D + 1, j], s[_D + 2, j] = c0, c1, c2
+                out += _outside(c0, c1, c2, ain)
+            for j in range(0 if full else _BLOCK):
+                a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
+                x0, x1, x2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
+                c0, c1, c2 = _jerk(a0, a1, a2, x0, x1, x2, amax, ain, ka, jmax, dt, False)
+                s[_D, j], s[_D + 1, j], s[_D + 2, j] = c0, c1, c2
+                out += _outside(c0, c1, c2, ain)
+            # keep |a1| <= amax with the jerk still in its box: slide along the ball
+            # (projection), re-clip the change per axis, shorten it if that left the ball
+            full, out = out > 0, 0
+            for j in range(_BLOCK if full else 0):
+                a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
+                c0, c1, c2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
+                d0, d1, d2 = _slide(a0, a1, a2, c0, c1, c2, amax, ain, lo, hi, True)
+                s[_D, j], s[_D + 1, j], s[_D + 2, j] = d0, d1, d2
+                keep, _ = _keep(a0, a1, a2, d0, d1, d2, r2, tol, rin)
+                out += 0 if keep | (not _dot3(d0, d1, d2, d0, d1, d2) > 0.0) else 1
+            for j in range(0 if full else _BLOCK):
+                a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
+                c0, c1, c2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
+                d0, d1, d2 = _slide(a0, a1, a2, c0, c1, c2, amax, ain, lo, hi, False)
+                s[_D, j], s[_D + 1, j], s[_D + 2, j] = d0, d1, d2
+                keep, _ = _keep(a0, a1, a2, d0, d1, d2, r2, tol, rin)
+                out += 0 if keep | (not _dot3(d0, d1, d2, d0, d1, d2) > 0.0) else 1
+            for j in range(_BLOCK if out > 0 else 0):
+                a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
+                d0, d1, d2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
+                f = _shorten(a0, a1, a2, d0, d1, d2, r2, tol, rin)
+                s[_D, j], s[_D + 1, j], s[_D + 2, j] = d0 * f, d1 * f, d2 * f
+            # constant-jerk integration (jerk da / dt); past the speed ball, the
+            # straight-line velocity
+            out = 0
+            for j in range(_BLOCK):
+                vf0 = s[_V, j] + s[_A, j] * dt + s[_D, j] * hdt
+                vf1 = s[_V + 1, j] + s[_A + 1, j] * dt + s[_D + 1, j] * hdt
+                vf2 = s[_V + 2, j] + s[_A + 2, j] * dt + s[_D + 2, j] * hdt
+                s[_VF, j], s[_VF + 1, j], s[_VF + 2, j] = vf0, vf1, vf2
+                out += _outside(vf0, vf1, vf2, vin)
+            full = out > 0
+            for j in range(_BLOCK):
+                pa0, pa1, pa2 = s[_P, j], s[_P + 1, j], s[_P + 2, j]
+                va0, va1, va2 = s[_V, j], s[_V + 1, j], s[_V + 2, j]
+                a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
+                d0, d1, d2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
+                vf0, vf1, vf2 = s[_VF, j], s[_VF + 1, j], s[_VF + 2, j]
+                if full:
+                    w0, w1, w2, longer = _speed(vf0, vf1, vf2, vmax, vin, True)
                 else:
-                    qa = _dot3(d0, d1, d2, d0, d1, d2)
-                    qb = _dot3(a0, a1, a2, d0, d1, d2)
-                    qc = min(qc, 0.0)
-                    disc = max(qb * qb - qa * qc, 0.0)
-                    s = _clip((-qb + np.sqrt(disc)) / qa, 0.0, 1.0) if qa > 0.0 else 1.0
-                    d0, d1, d2 = d0 * s, d1 * s, d2 * s
-                # constant-jerk integration (jerk da / dt); past the speed ball, the
-                # straight-line velocity
-                vf0 = v[i, 0] + a0 * dt + d0 * hdt
-                vf1 = v[i, 1] + a1 * dt + d1 * hdt
-                vf2 = v[i, 2] + a2 * dt + d2 * hdt
-                w0, w1, w2 = _clamp3(vf0, vf1, vf2, vmax)
-                if _longer(vf0, vf1, vf2, vmax):
-                    q0 = p[i, 0] + 0.5 * (v[i, 0] + w0) * dt
-                    q1 = p[i, 1] + 0.5 * (v[i, 1] + w1) * dt
-                    q2 = p[i, 2] + 0.5 * (v[i, 2] + w2) * dt
+                    w0, w1, w2, longer = _speed(vf0, vf1, vf2, vmax, vin, False)
+                if longer:
+                    q0 = pa0 + 0.5 * (va0 + w0) * dt
+                    q1 = pa1 + 0.5 * (va1 + w1) * dt
+                    q2 = pa2 + 0.5 * (va2 + w2) * dt
                 else:
-                    q0 = p[i, 0] + v[i, 0] * dt + a0 * hdt2 + d0 * dt2_6
-                    q1 = p[i, 1] + v[i, 1] * dt + a1 * hdt2 + d1 * dt2_6
-                    q2 = p[i, 2] + v[i, 2] * dt + a2 * hdt2 + d2 * dt2_6
-                p[i, 0], p[i, 1], p[i, 2] = q0, q1, q2
-                v[i, 0], v[i, 1], v[i, 2] = w0, w1, w2
-                a[i, 0], a[i, 1], a[i, 2] = a0 + d0, a1 + d1, a2 + d2
-                if planar:
-                    p[i, 2] = altitude[i]
-                    v[i, 2] = 0.0
-                    a[i, 2] = 0.0
+                    q0 = pa0 + va0 * dt + a0 * hdt2 + d0 * dt2_6
+                    q1 = pa1 + va1 * dt + a1 * hdt2 + d1 * dt2_6
+                    q2 = pa2 + va2 * dt + a2 * hdt2 + d2 * dt2_6
+                s[_P, j], s[_P + 1, j] = q0, q1
+                s[_V, j], s[_V + 1, j] = w0, w1
+                s[_A, j], s[_A + 1, j] = a0 + d0, a1 + d1
+                s[_P + 2, j] = s[_ALT, j] if planar else q2
+                s[_V + 2, j] = 0.0 if planar else w2
+                s[_A + 2, j] = 0.0 if planar else a2 + d2
+        for j in range(m):
+            r = i0 + j
+            p[r, 0], p[r, 1], p[r, 2] = s[_P, j], s[_P + 1, j], s[_P + 2, j]
+            v[r, 0], v[r, 1], v[r, 2] = s[_V, j], s[_V + 1, j], s[_V + 2, j]
+            a[r, 0], a[r, 1], a[r, 2] = s[_A, j], s[_A + 1, j], s[_A + 2, j]
     return elapsed
 
 
