@@ -127,3 +127,51 @@ def test_nearest_distance_after_moving():
         want = cKDTree(pts).query(pts, k=2)[0][:, 1]
         got = search.nearest_distance(pts, np.arange(len(pts)))
         np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def _same_test_pairs(pts, radius):
+    """All-pairs reference with the cell list's own test, ``dx*dx + dy*dy + dz*dz <= r*r``."""
+    d = pts[None, :, :] - pts[:, None, :]
+    d2 = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
+    ok = d2 <= radius * radius
+    np.fill_diagonal(ok, False)
+    return np.nonzero(ok)
+
+
+def test_cell_list_keeps_pairs_exactly_at_the_radius_across_rebuilds():
+    # a lattice with spacing = radius, moved in steps of 0.25 m (exact in binary): many
+    # pairs sit exactly on the radius, some steps filter the Verlet list, some search again
+    rng = np.random.default_rng(11)
+    for planar in (True, False):
+        g = np.arange(12, dtype=float) * 4.0
+        axes = (g, g, [3.0]) if planar else (g[:6], g[:6], g[:6])
+        pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+        search = CellListSearch()
+        for step in range(16):
+            move = rng.integers(-1, 2, pts.shape) * 0.25 * (rng.random(pts.shape) < 0.3)
+            if planar:
+                move[:, 2] = 0.0
+            pts = pts + move
+            for r in (4.0, 4.0, 2.5):
+                a = search.pairs(pts, r)
+                want = _same_test_pairs(pts, r)
+                assert np.array_equal(a[0], want[0]) and np.array_equal(a[1], want[1]), step
+                assert a[0].dtype == np.intp and a[1].dtype == np.intp
+
+
+def test_cell_list_on_a_larger_clustered_swarm():
+    rng = np.random.default_rng(12)
+    for planar in (True, False):
+        centres = rng.uniform(-60, 60, (8, 3))
+        pts = centres[rng.integers(0, 8, 1500)] + rng.normal(0, 6.0, (1500, 3))
+        if planar:
+            pts[:, 2] = 2.0
+        vel = rng.normal(0, 0.15, pts.shape)
+        if planar:
+            vel[:, 2] = 0.0
+        search = CellListSearch()
+        for step in range(12):
+            a = search.pairs(pts, 8.0)
+            want = _same_test_pairs(pts, 8.0)
+            assert np.array_equal(a[0], want[0]) and np.array_equal(a[1], want[1]), step
+            pts = pts + vel

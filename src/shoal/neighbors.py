@@ -5,11 +5,14 @@ metrics): *all ordered pairs (i, j), i != j, with ||p_j - p_i|| <= radius*. This
 answers it, swappable like jax-md's ``partition``:
 
 * :class:`CellListSearch` (the default): a uniform grid of cells one radius wide, agents
-  counting-sorted by cell, each agent compared with the agents of its 3 x 3 x 3 block of cells;
-  compiled (numba), both cores, output written straight in (i, j) order. O(N + P) for N agents
-  and P pairs. With a skin (default 2 m) it is a Verlet list: it searches that much wider
+  counting-sorted by cell, each agent compared with the agents of the cells of its 3 x 3 x 3
+  block that its sphere reaches (per slab of cells, only the run of cells along y, or z,
+  within reach); compiled (numba), one pass over the candidates, then one transposing pass
+  that leaves every row sorted: output in (i, j) order with no sort. O(N + P) for N agents
+  and P pairs. With a skin (default 3 m) it is a Verlet list: it searches that much wider
   and, until some agent has moved half the skin, answers by filtering the wider list with the
-  same exact test (same pairs, same order). It also keeps the last answer: asked again for
+  same exact test (same pairs, same order; on all cores from
+  :data:`~shoal._jit.PARALLEL_MIN` agents). It also keeps the last answer: asked again for
   the same positions (compared by value) and the same or a smaller radius, it returns or
   filters that answer instead of searching again, so sensing, radio and metrics share one
   search per control step.
@@ -19,8 +22,10 @@ answers it, swappable like jax-md's ``partition``:
 * :class:`BruteForceSearch`: the O(N^2) reference the tests compare them with.
 
 Measured on the 2-core benchmark machine (``docs/performance.md``, ``benchmarks/neighbors.py``):
-at N = 100,000 the cell list's search takes about 37 ms where cKDTree plus the sort into (i, j)
-order takes 136 ms (about 5 neighbours each) to 247 ms (about 20).
+at N = 100,000 the cell list's search took about 37 ms (its earlier two-pass parallel form)
+where cKDTree plus the sort into (i, j) order takes 136 ms (about 5 neighbours each) to
+247 ms (about 20); the one-pass search on one core takes about half the time of the two-pass
+one on both (open-flock, about 7.5 pairs per agent at the wide radius).
 
 A pair is in when ``dx*dx + dy*dy + dz*dz <= radius*radius`` (cell list) or when cKDTree says
 ``distance <= radius``: the two may disagree on a pair within rounding of the radius, nothing
@@ -30,13 +35,14 @@ deterministic.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from shoal._jit import jit, prange
+from shoal._jit import PARALLEL_MIN, jit, prange
 
 __all__ = [
     "BruteForceSearch",
@@ -95,7 +101,7 @@ class BruteForceSearch(NeighborSearch):
 
 @jit
 def _grid(positions, cell):
-    """Cell of each agent, agents counting-sorted by cell, and the grid's shape."""
+    """Cell of each agent, agents counting-sorted by cell, the grid's shape and its corner."""
     n = positions.shape[0]
     lo = positions[0].copy()
     hi = positions[0].copy()
@@ -126,97 +132,303 @@ def _grid(positions, cell):
     sorted_pos = np.empty((n, 3))
     for k in range(n):
         sorted_pos[k] = positions[order[k]]
-    return ix, start, order, sorted_pos, shape
+    return ix, start, order, sorted_pos, shape, lo
+
+
+#: Agents whose runs of candidates are found together before they are compared with them.
+_BLOCK = 256
 
 
 @jit(inline="always")
-def _scan(i, positions, r2, ix, start, order, sorted_pos, shape, out, w):
-    """Neighbours of agent ``i``: count them, and write them to ``out[w:]`` if ``w >= 0``."""
+def _gap(p, a, own, lo, cell, margin):
+    """Distance (m) from coordinate ``p`` (in slab ``own``) to slab ``a``, less ``margin``."""
+    if a < own:
+        return max(p - (lo + (a + 1) * cell) - margin, 0.0)
+    if a > own:
+        return max(lo + a * cell - p - margin, 0.0)
+    return 0.0
+
+
+@jit(inline="always")
+def _runs(i, positions, reach, margin, lo, cell, ix, start, shape, runs, row):
+    """The runs of the cell sort that can hold agents within ``reach`` of agent ``i``.
+
+    For each slab of cells along x that the sphere of radius ``reach`` reaches, the cells
+    along y it reaches (and for each such column, along z): only those, not the whole
+    3 x 3 x 3 block. Cells along the last axis of the sort (z, or y when the grid has one
+    layer) are one run of ``sorted_pos``. Bounds are widened by ``margin`` against the
+    rounding of cell bounds, so no agent within ``reach - margin`` is left out. Writes the
+    runs' [start, end) to ``runs[row]``, returns how many.
+    """
     px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
-    c = 0
-    z0 = max(ix[i, 2] - 1, 0)
-    z1 = min(ix[i, 2] + 2, shape[2])
-    b0 = max(ix[i, 1] - 1, 0)
-    b1 = min(ix[i, 1] + 2, shape[1])
-    flat = shape[2] == 1  # one layer: the three cells along y are one run of the sort
-    for a in range(max(ix[i, 0] - 1, 0), min(ix[i, 0] + 2, shape[0])):
-        for b in range(b0, b0 + 1 if flat else b1):
-            base = (a * shape[1] + b) * shape[2]
-            k0 = start[base + z0]
-            k1 = start[a * shape[1] + b1] if flat else start[base + z1]
-            for k in range(k0, k1):
-                dx = sorted_pos[k, 0] - px
-                dy = sorted_pos[k, 1] - py
-                dz = sorted_pos[k, 2] - pz
-                if dx * dx + dy * dy + dz * dz <= r2:
+    reach2 = reach * reach
+    flat = shape[2] == 1
+    nr = 0
+    a0 = max(int((px - reach - lo[0]) / cell), 0)
+    a1 = min(int((px + reach - lo[0]) / cell), shape[0] - 1)
+    for a in range(a0, a1 + 1):
+        gx = _gap(px, a, ix[i, 0], lo[0], cell, margin)
+        rest = reach2 - gx * gx
+        if rest < 0.0:
+            continue
+        ry = np.sqrt(rest) + margin
+        b0 = max(int((py - ry - lo[1]) / cell), 0)
+        b1 = min(int((py + ry - lo[1]) / cell), shape[1] - 1)
+        if flat:
+            if b0 <= b1:
+                runs[row, nr, 0] = start[a * shape[1] + b0]
+                runs[row, nr, 1] = start[a * shape[1] + b1 + 1]
+                nr += 1
+            continue
+        for b in range(b0, b1 + 1):
+            gy = _gap(py, b, ix[i, 1], lo[1], cell, margin)
+            rest2 = rest - gy * gy
+            if rest2 < 0.0:
+                continue
+            rz = np.sqrt(rest2) + margin
+            z0 = max(int((pz - rz - lo[2]) / cell), 0)
+            z1 = min(int((pz + rz - lo[2]) / cell), shape[2] - 1)
+            if z0 <= z1:
+                base = (a * shape[1] + b) * shape[2]
+                runs[row, nr, 0] = start[base + z0]
+                runs[row, nr, 1] = start[base + z1 + 1]
+                nr += 1
+    return nr
+
+
+@jit(inline="always")
+def _run_buffers(radius, margin, cell, shape, block):
+    """Room for the runs of ``block`` agents (see :func:`_runs`), and their counts."""
+    m = int(2.0 * (radius + margin) / cell) + 3  # slabs a sphere can reach, with room
+    most = m if shape[2] == 1 else m * m
+    return np.empty((block, most, 2), dtype=np.int64), np.empty(block, dtype=np.int64)
+
+
+@jit
+def _cell_pairs(positions, radius, margin, lo, cell, ix, start, order, sorted_pos, shape):
+    """All pairs within radius as rows: ``offsets`` (N + 1) and ``j``, row i sorted.
+
+    One search, one transposition, on one core (at N = 100,000 on two cores it beats
+    counting, writing and sorting each row in parallel). Agents are taken a block at a time:
+    first the runs of candidates of each agent of the block (independent of one another, so
+    they overlap on the core), then the exact test on each candidate, branch-free, the
+    neighbours written in cell order. Then agent ``x`` is written into the row of each of its
+    neighbours, for x in increasing order, so every row comes out sorted (the test is
+    symmetric: ``fl(a - b) = -fl(b - a)``). Indices are cast to unsigned where the compiler
+    cannot see they are not negative: that drops numpy's wrap-around from the inner loops.
+    """
+    n = positions.shape[0]
+    r2 = radius * radius
+    runs, nruns = _run_buffers(radius, margin, cell, shape, _BLOCK)
+    cap = 16 * n + 1024
+    tmp = np.empty(cap, dtype=np.int32)  # agents' neighbours, in cell order (n < 2**31)
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    w = 0
+    for i0 in range(0, n, _BLOCK):
+        i1 = min(i0 + _BLOCK, n)
+        for i in range(i0, i1):
+            nruns[i - i0] = _runs(
+                i, positions, radius + margin, margin, lo, cell, ix, start, shape, runs, i - i0
+            )
+        for i in range(i0, i1):
+            row = i - i0
+            need = 0
+            for r in range(nruns[row]):
+                need += runs[row, r, 1] - runs[row, r, 0]
+            if w + need > cap:
+                cap = max(2 * cap, w + need)
+                grown = np.empty(cap, dtype=np.int32)
+                grown[:w] = tmp[:w]
+                tmp = grown
+            px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
+            c = w
+            for r in range(nruns[row]):
+                for k in range(np.uint64(runs[row, r, 0]), np.uint64(runs[row, r, 1])):
+                    dx = sorted_pos[k, 0] - px
+                    dy = sorted_pos[k, 1] - py
+                    dz = sorted_pos[k, 2] - pz
                     j = order[k]
-                    if j != i:
-                        if w >= 0:
-                            out[w + c] = j
-                        c += 1
-    return c
+                    tmp[np.uint64(c)] = j  # kept only if c moves on
+                    c += (dx * dx + dy * dy + dz * dz <= r2) & (j != i)
+            offsets[i + 1] = c
+            w = c
+    out = np.empty(w, dtype=np.intp)
+    fill = offsets[:n].copy()
+    end = offsets[1:]
+    bad = False
+    for x in range(n):
+        for q in range(np.uint64(offsets[x]), np.uint64(offsets[x + 1])):
+            y = np.uint64(tmp[q])
+            at = fill[y]
+            if at < end[y]:
+                out[np.uint64(at)] = x
+                fill[y] = at + 1
+            else:
+                bad = True
+    if bad:
+        raise RuntimeError("cell list: asymmetric neighbour rows")
+    return offsets, out
+
+
+@jit
+def _owners(offsets):
+    """The row of each entry of rows given by ``offsets``: the i of (i, j) pairs."""
+    n = offsets.shape[0] - 1
+    owner = np.empty(offsets[n], dtype=np.intp)
+    for i in range(n):
+        for q in range(np.uint64(offsets[i]), np.uint64(offsets[i + 1])):
+            owner[q] = i
+    return owner
+
+
+@jit
+def _rows(i, n):
+    """``offsets`` (n + 1) of the rows of pairs sorted by ``i``."""
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    for k in range(i.shape[0]):
+        offsets[i[k] + 1] += 1
+    for k in range(n):
+        offsets[k + 1] += offsets[k]
+    return offsets
+
+
+@jit
+def _flat(positions):
+    """Whether every agent has the same finite z: then dz = 0.0 exactly, and
+    ``dx*dx + dy*dy + dz*dz == dx*dx + dy*dy`` bit for bit."""
+    if positions.shape[0] == 0 or not np.isfinite(positions[0, 2]):
+        return False
+    z = positions[0, 2]
+    for k in range(positions.shape[0]):
+        if positions[k, 2] != z:
+            return False
+    return True
 
 
 @jit(parallel=True, size_arg=0)
-def _cell_pairs(positions, radius, ix, start, order, sorted_pos, shape):
-    n = positions.shape[0]
-    r2 = radius * radius
-    counts = np.zeros(n + 1, dtype=np.int64)
-    dummy = np.empty(0, dtype=np.intp)
-    for i in prange(n):
-        counts[i + 1] = _scan(i, positions, r2, ix, start, order, sorted_pos, shape, dummy, -1)
-    for k in range(n):
-        counts[k + 1] += counts[k]
-    out = np.empty(counts[n], dtype=np.intp)
-    owner = np.empty(counts[n], dtype=np.intp)
-    for i in prange(n):
-        w = counts[i]
-        c = _scan(i, positions, r2, ix, start, order, sorted_pos, shape, out, w)
-        # insertion sort of the row: cells are visited in grid order, not index order
-        for p in range(w + 1, w + c):
-            v = out[p]
-            q = p - 1
-            while q >= w and out[q] > v:
-                out[q + 1] = out[q]
-                q -= 1
-            out[q + 1] = v
-        for p in range(w, w + c):
-            owner[p] = i
-    return owner, out
-
-
-@jit(parallel=True, size_arg=1)
 def _filtered(positions, i, j, radius):
-    """The pairs of (i, j) within radius, in their order (a filter in chunks on all cores)."""
+    """The pairs of (i, j) within radius, in their order.
+
+    One branch-free pass: each pair is written at the next free place, which only moves on
+    when the pair is in; z is skipped when all agents share it (same sums, see ``_flat``).
+    From :data:`~shoal._jit.PARALLEL_MIN` agents (not pairs: tens of thousands of pairs
+    take tens of microseconds, less than waking the threads), in 64 chunks on all cores,
+    each compacted in place, then gathered.
+    """
     r2 = radius * radius
     p = i.shape[0]
+    flat = _flat(positions)
+    if positions.shape[0] < PARALLEL_MIN:  # one pass from 0: no index can be negative
+        oi = np.empty(p, dtype=i.dtype)
+        oj = np.empty(p, dtype=j.dtype)
+        w = 0
+        if flat:
+            for k in range(p):
+                a, b = i[k], j[k]
+                dx = positions[b, 0] - positions[a, 0]
+                dy = positions[b, 1] - positions[a, 1]
+                oi[w] = a
+                oj[w] = b
+                w += dx * dx + dy * dy <= r2
+        else:
+            for k in range(p):
+                a, b = i[k], j[k]
+                dx = positions[b, 0] - positions[a, 0]
+                dy = positions[b, 1] - positions[a, 1]
+                dz = positions[b, 2] - positions[a, 2]
+                oi[w] = a
+                oj[w] = b
+                w += dx * dx + dy * dy + dz * dz <= r2
+        return oi[:w], oj[:w]
     chunks = 64
     size = (p + chunks - 1) // chunks
-    keep = np.empty(p, dtype=np.bool_)
+    oi = np.empty(p, dtype=i.dtype)
+    oj = np.empty(p, dtype=j.dtype)
     count = np.zeros(chunks + 1, dtype=np.int64)
     for c in prange(chunks):
-        m = 0
-        for k in range(c * size, min(p, (c + 1) * size)):
-            a, b = i[k], j[k]
-            dx = positions[b, 0] - positions[a, 0]
-            dy = positions[b, 1] - positions[a, 1]
-            dz = positions[b, 2] - positions[a, 2]
-            ok = dx * dx + dy * dy + dz * dz <= r2
-            keep[k] = ok
-            m += ok
-        count[c + 1] = m
+        w = c * size
+        if flat:
+            for k in range(c * size, min(p, (c + 1) * size)):
+                a, b = i[k], j[k]
+                dx = positions[b, 0] - positions[a, 0]
+                dy = positions[b, 1] - positions[a, 1]
+                oi[w] = a
+                oj[w] = b
+                w += dx * dx + dy * dy <= r2
+        else:
+            for k in range(c * size, min(p, (c + 1) * size)):
+                a, b = i[k], j[k]
+                dx = positions[b, 0] - positions[a, 0]
+                dy = positions[b, 1] - positions[a, 1]
+                dz = positions[b, 2] - positions[a, 2]
+                oi[w] = a
+                oj[w] = b
+                w += dx * dx + dy * dy + dz * dz <= r2
+        count[c + 1] = w - c * size
     for c in range(chunks):
         count[c + 1] += count[c]
-    oi = np.empty(count[chunks], dtype=i.dtype)
-    oj = np.empty(count[chunks], dtype=j.dtype)
+    ri = np.empty(count[chunks], dtype=i.dtype)
+    rj = np.empty(count[chunks], dtype=j.dtype)
     for c in prange(chunks):
-        w = count[c]
-        for k in range(c * size, min(p, (c + 1) * size)):
-            if keep[k]:
-                oi[w] = i[k]
-                oj[w] = j[k]
-                w += 1
-    return oi, oj
+        m = count[c + 1] - count[c]
+        ri[count[c] : count[c + 1]] = oi[c * size : c * size + m]
+        rj[count[c] : count[c + 1]] = oj[c * size : c * size + m]
+    return ri, rj
+
+
+@jit(parallel=True, size_arg=0)
+def _filtered_rows(positions, offsets, j, radius):
+    """The pairs of rows (``offsets``, ``j``) within radius, as (i, j) in their order.
+
+    As :func:`_filtered`, row by row: agent i's position is read once per row. From
+    :data:`~shoal._jit.PARALLEL_MIN` agents, in 64 chunks of rows on all cores.
+    """
+    r2 = radius * radius
+    n = offsets.shape[0] - 1
+    p = j.shape[0]
+    flat = _flat(positions)
+    oi = np.empty(p, dtype=np.intp)
+    oj = np.empty(p, dtype=np.intp)
+    chunks = 1 if n < PARALLEL_MIN else 64
+    size = (n + chunks - 1) // chunks
+    count = np.zeros(chunks + 1, dtype=np.int64)
+    for c in prange(chunks):
+        a0 = min(n, c * size)
+        a1 = min(n, (c + 1) * size)
+        w0 = offsets[a0]
+        w = w0
+        for a in range(a0, a1):
+            px, py, pz = positions[a, 0], positions[a, 1], positions[a, 2]
+            if flat:
+                for k in range(np.uint64(offsets[a]), np.uint64(offsets[a + 1])):
+                    b = j[k]
+                    dx = positions[b, 0] - px
+                    dy = positions[b, 1] - py
+                    oi[np.uint64(w)] = a
+                    oj[np.uint64(w)] = b
+                    w += dx * dx + dy * dy <= r2
+            else:
+                for k in range(np.uint64(offsets[a]), np.uint64(offsets[a + 1])):
+                    b = j[k]
+                    dx = positions[b, 0] - px
+                    dy = positions[b, 1] - py
+                    dz = positions[b, 2] - pz
+                    oi[np.uint64(w)] = a
+                    oj[np.uint64(w)] = b
+                    w += dx * dx + dy * dy + dz * dz <= r2
+        count[c + 1] = w - w0
+    if chunks == 1:
+        return oi[: count[1]], oj[: count[1]]
+    for c in range(chunks):
+        count[c + 1] += count[c]
+    ri = np.empty(count[chunks], dtype=np.intp)
+    rj = np.empty(count[chunks], dtype=np.intp)
+    for c in prange(chunks):
+        w0 = offsets[min(n, c * size)]
+        m = count[c + 1] - count[c]
+        ri[count[c] : count[c + 1]] = oi[w0 : w0 + m]
+        rj[count[c] : count[c + 1]] = oj[w0 : w0 + m]
+    return ri, rj
 
 
 @jit(parallel=True, size_arg=1)
@@ -296,12 +508,39 @@ def pair_distances(
 
 
 @jit
+def _bounds(positions):
+    """Lowest and highest coordinates along each axis, and whether all are finite."""
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    finite = True
+    for k in range(positions.shape[0]):
+        for ax in range(3):
+            v = positions[k, ax]
+            finite &= np.isfinite(v)
+            lo[ax] = min(lo[ax], v)
+            hi[ax] = max(hi[ax], v)
+    return lo, hi, finite
+
+
+@jit
 def _same(a, b):
-    """Whether two arrays of one shape hold the same values (stops at the first difference)."""
+    """Whether two arrays of one shape hold the same values (``==``, so NaN never does).
+
+    Compared 512 values at a time without a branch, which the compiler vectorises; stops
+    after the first block with a difference.
+    """
     x, y = a.ravel(), b.ravel()
-    for k in range(x.size):
-        if x[k] != y[k]:
+    n = x.size
+    s = 0
+    while s < n:
+        m = min(512, n - s)
+        xs, ys = x[s : s + m], y[s : s + m]
+        differ = 0
+        for k in range(m):
+            differ |= np.int64(xs[k] != ys[k])
+        if differ != 0:
             return False
+        s += m
     return True
 
 
@@ -322,15 +561,18 @@ class CellListSearch(NeighborSearch):
     pairs are kept; while no agent has moved ``skin / 2`` since, a query filters those pairs
     with the same exact test instead of searching again (agents move at most a few tenths of
     a metre per control step). The answer is the same pairs in the same order either way.
+    The skin only trades searches against filter work: in open-flock at N = 1,000 (0.2 m per
+    step at most) 3 m beat 1, 1.5, 2 and 2.5 m; 4 m was within a few per cent of it.
     """
 
-    def __init__(self, skin: float = 2.0) -> None:
+    def __init__(self, skin: float = 3.0) -> None:
         self.skin = float(skin)
         self._fallback = KDTreeSearch()
         self._cached_pos: NDArray[np.float64] | None = None
         self._cached_radius = -1.0
         self._cached: Pairs = _empty()
-        # the last grid search: positions, radius asked, pairs at radius + skin
+        # the last grid search: positions, radius asked, and its pairs at radius + skin as
+        # rows: offsets (N + 1) into the sorted j
         self._verlet: tuple[NDArray[np.float64], float, NDArray, NDArray] | None = None
         self._grid: tuple | None = None  # the grid of the last grid search...
         self._grid_pos: NDArray[np.float64] | None = None  # ...its positions
@@ -376,29 +618,32 @@ class CellListSearch(NeighborSearch):
         ):
             # every agent now within reach of a listed one was within the wide radius then
             reach = 0.999 * (v[1] + self.skin - 2.0 * shift)
-            lo = np.searchsorted(v[2], rows)
-            hi = np.searchsorted(v[2], rows, side="right")
-            best = _nearest_listed(pos, rows, lo, hi, v[3])
+            best = _nearest_listed(pos, rows, v[2][rows], v[2][rows + 1], v[3])
             far = best > reach
             if far.any():
-                best[far] = self._grid_nearest(pos, rows[far])
+                best[far] = self._grid_nearest(pos, rows[far], (v[0], shift))
             return best
         return self._grid_nearest(pos, rows)
 
     def _grid_nearest(
-        self, pos: NDArray[np.float64], rows: NDArray[np.int64]
+        self,
+        pos: NDArray[np.float64],
+        rows: NDArray[np.int64],
+        known: tuple[NDArray[np.float64], float] | None = None,
     ) -> NDArray[np.float64]:
+        """``known``: positions and ``pos``'s shift from them, if already measured."""
         radius = self._grid_cell if self._grid_cell > 0 else max(self._cached_radius, 1.0)
         g = self._grid_pos
         if self._grid is not None and g is not None and g.shape == pos.shape:
-            slack = 2.0 * _max_shift(pos, g)
+            shift = known[1] if known is not None and known[0] is g else _max_shift(pos, g)
+            slack = 2.0 * shift
             if np.isfinite(slack) and slack < radius:
                 return _nearest_on_grid(pos, rows, radius, 1.001 * slack, *self._grid)
         extent = pos.max(axis=0) - pos.min(axis=0)
         if np.prod(np.floor(extent / radius) + 1) > _MAX_CELLS_PER_AGENT * len(pos) + 1024:
             far, _ = cKDTree(pos).query(pos[rows], k=2)
             return far[:, 1]
-        grid = _grid(pos, radius)
+        grid = _grid(pos, radius)[:5]
         self._grid, self._grid_pos, self._grid_cell = grid, pos.copy(), radius
         return _nearest_on_grid(pos, rows, radius, 0.0, *grid)
 
@@ -412,26 +657,36 @@ class CellListSearch(NeighborSearch):
             and np.isfinite(shift := _max_shift(pos, v[0]))
             and 2.0 * shift < 0.999 * self.skin
         ):
-            return _filtered(pos, v[2], v[3], radius)
+            return _filtered_rows(pos, v[2], v[3], radius)
         if self.skin <= 0:
-            return self._search(pos, radius)
-        wide_i, wide_j = self._search(pos, radius + self.skin)
-        self._verlet = (pos.copy(), radius, wide_i, wide_j)
-        return _filtered(pos, wide_i, wide_j, radius)
+            offsets, j = self._search(pos, radius)
+            return _owners(offsets), j
+        before = self._grid_pos
+        offsets, wide_j = self._search(pos, radius + self.skin)
+        # the grid's copy of the positions if this search made one (they are never written)
+        kept = self._grid_pos if self._grid_pos is not before else pos.copy()
+        self._verlet = (kept, radius, offsets, wide_j)
+        return _filtered_rows(pos, offsets, wide_j, radius)
 
-    def _search(self, pos: NDArray[np.float64], radius: float) -> Pairs:
+    def _search(self, pos: NDArray[np.float64], radius: float) -> tuple[NDArray, NDArray]:
+        """Pairs within ``radius`` as rows: ``offsets`` (N + 1) and the sorted ``j``."""
         n = len(pos)
         if n < 2 or radius <= 0:
-            return _empty()
-        if not np.all(np.isfinite(pos)):
-            return self._fallback.pairs(pos, radius)
-        extent = pos.max(axis=0) - pos.min(axis=0)
-        cells = np.prod(np.floor(extent / radius) + 1)
+            return np.zeros(n + 1, dtype=np.int64), np.zeros(0, dtype=np.intp)
+        low, high, finite = _bounds(pos)
+        cells = math.inf
+        if finite:
+            cells = 1.0
+            for ax in range(3):
+                cells *= math.floor((high[ax] - low[ax]) / radius) + 1
         if cells > _MAX_CELLS_PER_AGENT * n + 1024:
-            return self._fallback.pairs(pos, radius)
-        self._grid = _grid(pos, radius)
-        self._grid_pos, self._grid_cell = pos.copy(), radius
-        return _cell_pairs(pos, radius, *self._grid)
+            i, j = self._fallback.pairs(pos, radius)
+            return _rows(i, n), j
+        *grid, lo = _grid(pos, radius)
+        self._grid, self._grid_pos, self._grid_cell = tuple(grid), pos.copy(), radius
+        # bounds of cells and spheres are widened by this much against rounding
+        margin = 1e-9 * (radius + max(abs(float(v)) for v in (*low, *high)))
+        return _cell_pairs(pos, radius, margin, lo, radius, *grid)
 
 
 @jit
