@@ -127,6 +127,17 @@ def _nearest_row(points, x, y, z):
     return at
 
 
+@jit
+def _level_pursuit(dx, dy, speed):
+    """Velocity command (3,) towards a target ``(dx, dy)`` m away horizontally at ``speed``:
+    level pursuit keeps the interferer's altitude; zero on the target."""
+    dist = np.hypot(dx, dy)
+    out = np.zeros(3)
+    if dist > 0.0:
+        out[0], out[1] = dx / dist * speed, dy / dist * speed
+    return out
+
+
 def _own_state(state: VehicleState) -> VehicleState:
     """Fresh C-contiguous float64 arrays for :func:`_point_mass_steps` to write into."""
     return VehicleState(
@@ -339,10 +350,9 @@ class Interferers:
                 target = swarm[_nearest_row(swarm, p[i, 0], p[i, 1], p[i, 2])]  # O(N)
             else:
                 target = swarm.mean(axis=0)
-            d = target - p[i]
-            d[2] = 0.0  # level pursuit: keep the interferer's altitude
-            dist = float(np.hypot(d[0], d[1]))
-            self._v_cmd[i] = d / dist * self.max_speed[i] if dist > 0.0 else 0.0
+            self._v_cmd[i] = _level_pursuit(
+                target[0] - p[i, 0], target[1] - p[i, 1], float(self.max_speed[i])
+            )
 
     def _waypoint_goals(self) -> None:
         """Advance each waypoints interferer through arrival and pause; set its goal point."""

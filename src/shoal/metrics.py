@@ -191,23 +191,29 @@ class MetricsConfig:
                 )
 
 
-class _Buffer:
-    """A growable 1-D array (amortised O(1) append, one contiguous block)."""
+class _Rows:
+    """The per-step series as one growable (steps, series) float64 block: one row assignment
+    an update (amortised O(1)); integer counts and flags are exact in float64 (< 2^53)."""
 
     __slots__ = ("_data", "_n")
 
-    def __init__(self, dtype: type) -> None:
-        self._data = np.empty(64, dtype=dtype)
+    def __init__(self) -> None:
+        self._data = np.empty((64, len(SERIES)))
         self._n = 0
 
-    def append(self, value: Any) -> None:
-        if self._n == self._data.size:
+    def append(self, row: tuple[Any, ...]) -> None:
+        if self._n == len(self._data):
             self._data = np.concatenate([self._data, np.empty_like(self._data)])
-        self._data[self._n] = value
+        self._data[self._n] = row
         self._n += 1
 
-    def view(self) -> NDArray[Any]:
-        return self._data[: self._n]
+    def __len__(self) -> int:
+        return self._n
+
+    def columns(self) -> dict[str, NDArray[Any]]:
+        """Each series as its own array of its dtype (copies)."""
+        view = self._data[: self._n]
+        return {name: view[:, k].astype(dtype) for k, (name, dtype) in enumerate(SERIES.items())}
 
 
 @jit
@@ -360,7 +366,7 @@ class MetricsAccumulator:
         self.config = config
         self.n_agents = int(n_agents)
         self.search = search or CellListSearch()
-        self._series = {name: _Buffer(dtype) for name, dtype in SERIES.items()}
+        self._rows = _Rows()
         # Contacts of the previous update as sorted keys i * N + j (i < j): the only state,
         # besides the scalar series, that an update carries to the next.
         self._prev_contacts = np.empty(0, dtype=np.int64)
@@ -450,8 +456,7 @@ class MetricsAccumulator:
         row["n_active"] = int(counts[Mode.ACTIVE])
         row["n_passive"] = int(counts[Mode.PASSIVE])
         row["reacting"] = bool(reacting)
-        for name, buf in self._series.items():
-            buf.append(row[name])
+        self._rows.append(tuple(row[name] for name in SERIES))
         self._last_step = int(step)
         self._last_time = time
 
@@ -531,7 +536,7 @@ class MetricsAccumulator:
     @property
     def n_steps(self) -> int:
         """Number of updates so far."""
-        return self._series["time"].view().size
+        return len(self._rows)
 
     def timeseries(self) -> dict[str, NDArray[Any]]:
         """Per-step series, one value per update (names, units: module docstring).
@@ -541,7 +546,7 @@ class MetricsAccumulator:
         dict of str to ndarray
             Copies, keyed as :data:`SERIES`, each of length :attr:`n_steps`.
         """
-        return {name: buf.view().copy() for name, buf in self._series.items()}
+        return self._rows.columns()
 
     def summary(self) -> dict[str, float | int | None]:
         """Run summary (definitions: module docstring); plain Python values, JSON-safe.
@@ -552,7 +557,7 @@ class MetricsAccumulator:
             None where a quantity is undefined (an event that never happened, N < 2, M = 0,
             no updates). Contains no NaN or infinity.
         """
-        s = {name: buf.view() for name, buf in self._series.items()}
+        s = self._rows.columns()
         n = self.n_agents
         time = s["time"]
         step = s["step"]
