@@ -19,6 +19,7 @@ Usage::
 
     python benchmarks/scaling.py                                  # the full series
     python benchmarks/scaling.py --sizes 1000 --steps 300 --engine batch --json out.json
+    python benchmarks/scaling.py --sizes 1000 --repeat 5 --reference-max 0  # median of 5
 
 Numbers depend on the machine and on what else runs on it: see docs/performance.md.
 """
@@ -109,6 +110,16 @@ def _run(n: int, steps: int, engine: str, record_every: int, events: bool) -> di
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def _repeated(repeat: int, n: int, steps: int, engine: str, args: argparse.Namespace) -> dict:
+    """``repeat`` fresh runs of one (engine, N); the run of median wall time, with the
+    spread of all of them (``step_ms_all``): the machine is shared, so single runs vary."""
+    runs = [_run(n, steps, engine, args.record_every, args.events) for _ in range(repeat)]
+    runs.sort(key=lambda r: r["wall_s"])
+    mid = dict(runs[(len(runs) - 1) // 2])
+    mid["step_ms_all"] = [r["step_ms"] for r in runs]
+    return mid
+
+
 def _table(rows: list[dict]) -> str:
     head = (
         f"{'engine':9} {'N':>7} {'steps':>5} {'ms/step':>9} {'agent-steps/s':>13} "
@@ -140,6 +151,12 @@ def main() -> None:
         help="also run the reference engine for N up to this (0: never)",
     )
     ap.add_argument("--reference-steps", type=int, default=30)
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="runs per (engine, N); the median run is reported, with the min-max of all",
+    )
     ap.add_argument("--record-every", type=int, default=10)
     ap.add_argument("--events", action="store_true", help="also write the event log")
     ap.add_argument("--json", help="write the results to this file")
@@ -152,12 +169,20 @@ def main() -> None:
 
     rows: list[dict] = []
     for n in args.sizes:
-        rows.append(_run(n, args.steps, args.engine, args.record_every, args.events))
+        rows.append(_repeated(args.repeat, n, args.steps, args.engine, args))
         print(_table(rows[-1:]).splitlines()[-1], file=sys.stderr, flush=True)
         if args.engine == "batch" and n <= args.reference_max:
-            rows.append(_run(n, args.reference_steps, "reference", args.record_every, args.events))
+            rows.append(_repeated(args.repeat, n, args.reference_steps, "reference", args))
             print(_table(rows[-1:]).splitlines()[-1], file=sys.stderr, flush=True)
     print(_table(rows))
+    if args.repeat > 1:
+        print()
+        for r in rows:
+            all_ms = r["step_ms_all"]
+            print(
+                f"{r['engine']} N = {r['n']}: ms/step over {len(all_ms)} runs "
+                f"min {min(all_ms):.2f}, median {r['step_ms']:.2f}, max {max(all_ms):.2f}"
+            )
     ratios = []
     for r in rows:
         if r["engine"] != "reference":

@@ -227,12 +227,18 @@ def _find(parent, a):
 @jit
 def _pair_pass(n, i, j, pos, group_r, contact_r, prev):
     """Nearest-neighbour distance per agent, groups, contacts and their onsets, from the
-    ordered pairs (i, j) (symmetric, sorted; each unordered pair is used once)."""
+    ordered pairs (i, j) (symmetric, sorted; each unordered pair is used once).
+
+    Squared distances throughout (the square root once per agent at the end: the root is
+    monotone and correctly rounded, so the nearest distances are the same bits); the radii
+    are compared squared, which moves their boundary by far less than the 1e-12 tolerance.
+    """
     nn = np.full(n, np.inf)
     parent = np.arange(n)
     groups = n
     contacts = 0
     onsets = 0
+    g2, c2 = group_r * group_r, contact_r * contact_r
     keys = np.empty(i.size // 2 + 1, dtype=np.int64)
     q = 0  # cursor into prev (sorted): keys come out sorted too
     for k in range(i.size):
@@ -242,15 +248,15 @@ def _pair_pass(n, i, j, pos, group_r, contact_r, prev):
         dx = pos[b, 0] - pos[a, 0]
         dy = pos[b, 1] - pos[a, 1]
         dz = pos[b, 2] - pos[a, 2]
-        x = np.sqrt(dx * dx + dy * dy + dz * dz)
+        x = dx * dx + dy * dy + dz * dz
         nn[a] = min(nn[a], x)
         nn[b] = min(nn[b], x)
-        if x <= group_r:
+        if x <= g2:
             ra, rb = _find(parent, a), _find(parent, b)
             if ra != rb:
                 parent[max(ra, rb)] = min(ra, rb)
                 groups -= 1
-        if x <= contact_r:
+        if x <= c2:
             key = a * n + b
             keys[contacts] = key
             contacts += 1
@@ -258,6 +264,8 @@ def _pair_pass(n, i, j, pos, group_r, contact_r, prev):
                 q += 1
             if q >= prev.size or prev[q] != key:
                 onsets += 1
+    for a in range(n):
+        nn[a] = np.sqrt(nn[a])
     return nn, groups, keys[:contacts].copy(), onsets
 
 
