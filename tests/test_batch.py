@@ -221,3 +221,47 @@ def test_the_parallel_kernels_give_the_serial_run(monkeypatch):
     assert np.array_equal(parallel.final_modes, serial.final_modes)
     assert parallel.metrics == {**serial.metrics, "wall_time_s": parallel.metrics["wall_time_s"]}
     assert serial.metrics["messages_delivered"] > 0
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel):
+    # The merged filter bank against one NeighborVelocityEstimator per agent, on random
+    # observation streams: neighbours gained and lost, unseen past the track timeout and seen
+    # again, agents (or whole steps) without observations.
+    import shoal._jit
+    from shoal.estimation import NeighborVelocityEstimator
+
+    if parallel:
+        monkeypatch.setattr(shoal._jit, "PARALLEL_MIN", 1)
+    rng = np.random.default_rng(7)
+    n = 30
+    batch = BatchController(n, events=False)
+    refs = [NeighborVelocityEstimator(batch.config.estimator) for _ in range(n)]
+    pools = [set(rng.choice(n, 5, replace=False).tolist()) for _ in range(n)]
+    time = 0.0
+    for step in range(120):
+        time += 0.1 * (int(rng.integers(25, 40)) if rng.random() < 0.05 else 1)
+        owners, ids = [], []
+        quiet = rng.random() < 0.05
+        for a in range(n):
+            if rng.random() < 0.3:
+                pools[a].add(int(rng.integers(n)))
+            if rng.random() < 0.2 and pools[a]:
+                pools[a].discard(rng.choice(sorted(pools[a])))
+            if quiet or rng.random() < 0.05:
+                continue
+            seen = sorted(i for i in pools[a] if rng.random() < 0.8)
+            owners += [a] * len(seen)
+            ids += seen
+        owner = np.array(owners, dtype=np.int64)
+        o_start = np.searchsorted(owner, np.arange(n + 1)).astype(np.int64)
+        ids = np.array(ids, dtype=np.int64)
+        rel = rng.normal(size=(len(ids), 3)) * 4
+        est = batch._estimate(time, o_start, ids, rel)
+        assert est.shape == (len(ids), 3) and est.dtype == np.float64
+        for a in range(n):
+            lo, hi = o_start[a], o_start[a + 1]
+            want = refs[a].update(time, ids[lo:hi], rel[lo:hi])
+            assert np.array_equal(est[lo:hi], want), (step, a)
+            rows = slice(batch._t_start[a], batch._t_start[a + 1])
+            assert np.array_equal(batch._t_id[rows], np.sort(refs[a].tracked_ids)), (step, a)

@@ -613,3 +613,47 @@ def test_desired_position_batch(n, dt, k_pa, seed):
 def test_desired_position_zero_force_is_linear_motion():
     out = forces.desired_position([0, 0, 0], [2.0, 0, 0], [0, 0, 0], 0.5, P)
     np.testing.assert_allclose(out, [1.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("passive", [False, True])
+def test_batch_kernel_exact_at_break_points(passive):
+    """The batch force kernel (block form: its magnitudes from the pieces of
+    ``_cohesion_eps``/``_separation_kappa``, the log and ``p^-1/2`` branches apart) gives
+    bit for bit the scalar functions' forces, at and around every break point."""
+    from shoal import batch
+    from shoal.controller import ControllerConfig
+
+    params = P
+    coh = params.passive_cohesion if passive else params.cohesion
+    sep = params.passive_separation if passive else params.separation
+    breaks = [0.0, L, L + LMIN, L + coh.d_min, L + coh.d_c, L + sep.d_s, L + sep.d_max]
+    breaks.append(params.neighbor_radius)
+    d = np.array([x for b in breaks for x in (np.nextafter(b, -1.0), b, np.nextafter(b, 9.0))])
+    d = np.concatenate([d[d >= 0.0], np.linspace(0.0, params.neighbor_radius + 1.0, 301)])
+    rng = np.random.default_rng(5)
+    u = rng.normal(size=(d.size, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    rel = np.ascontiguousarray(u * d[:, None])
+    rel[: d.size // 4] = 0.0  # on an axis: the norm is the distance exactly
+    rel[: d.size // 4, 0] = d[: d.size // 4]
+    n = d.size  # one agent per row
+    o_start = np.arange(n + 1, dtype=np.int64)
+    modes = np.full(n, 2 if passive else 0, dtype=np.int8)
+    zeros = np.zeros((n, 3))
+    prm = batch._pack_params(params, ControllerConfig())
+    none = np.zeros((0, 3))
+    total, _ = batch._forces.serial(
+        zeros, zeros, modes, o_start, rel, np.zeros((n, 3)), False,
+        np.zeros(n + 1, dtype=np.int64), none, prm, False, 0.1, 0.5, 0.01,
+    )  # fmt: skip
+    norm = forces._norms(rel)
+    eps = forces.cohesion_magnitude(norm, params, coh)
+    kap = forces.separation_magnitude(norm, params, sep)
+    safe = np.where(norm > 0, norm, 1.0)
+    c = rel * np.where(norm > 0, eps / safe, 0.0)[:, None]  # _radial_scaled
+    s = rel * np.where(norm > 0, kap / safe, 0.0)[:, None]
+    k_a = params.alignment.k
+    expected = (c + k_a * (0.0 / 1.0)) + -s
+    expected[norm > params.neighbor_radius] = 0.0
+    assert np.array_equal(total, expected)
+    assert np.array_equal(np.signbit(total), np.signbit(expected))

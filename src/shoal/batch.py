@@ -9,9 +9,11 @@ the onboard software is the same as on the reference path, only the loop is comp
 
 What is shared with the reference, not rewritten:
 
-* the force equations: the scalar magnitude functions of :mod:`shoal.forces`
-  (``_cohesion_eps``, ``_separation_kappa``, ``_escape_sigma``, ``_following_zeta``,
-  ``_radial_term``) and :func:`shoal.forces.desired_position`;
+* the force equations: the pieces of the magnitude functions of :mod:`shoal.forces` (the
+  branches and parts before and after the ``log`` / ``pow`` of ``_cohesion_eps`` and
+  ``_separation_kappa``, which are built from the same pieces), ``_escape_sigma``,
+  ``_following_zeta``, ``_radial_scaled`` / ``_radial_term`` and ``forces._desired`` (eq.
+  desiredPosition, as :func:`shoal.forces.desired_position`);
 * the neighbour velocity filter: ``shoal.estimation._kf_track``, the one-track form of
   :func:`shoal.estimation.kf_predict_update`.
 
@@ -47,7 +49,6 @@ from shoal._jit import jit, prange
 from shoal.controller import ControllerConfig
 from shoal.estimation import _kf_track
 from shoal.forces import (
-    _cohesion_eps,
     _desired,
     _escape_sigma,
     _following_zeta,
@@ -102,8 +103,18 @@ def _pack_params(params: SwarmParams, config: ControllerConfig) -> NDArray[np.fl
 # -- neighbour velocity filters ------------------------------------------------------------------
 
 
+# Layout of a track's row in the filter bank, a flat float64 array of ``_TW`` values a row:
+# relative position, relative velocity, covariance (prr, prv, pvv), time last seen. Ids are a
+# separate int64 array. The merge loops index the flat arrays (the bank, the observations and
+# the estimates, 3 a row) with unsigned integers: numba then drops its negative-index handling
+# on every access (uint64 plus an int literal is float64 in numba: hence the uint64 constants).
+_TS, _TW = 9, 10  # the column of the time last seen; values a row
+_U0, _U1, _U2, _U3 = np.uint64(0), np.uint64(1), np.uint64(2), np.uint64(3)
+_UV, _UC, _US, _UW = np.uint64(3), np.uint64(6), np.uint64(_TS), np.uint64(_TW)
+
+
 @jit(parallel=True, size_arg=3)
-def _bank_sizes(time, timeout, o_start, o_id, t_start, t_id, t_seen):
+def _bank_sizes(time, timeout, o_start, o_id, t_start, t_id, t_s):
     """Row offsets of every agent's filter bank after this step's observations."""
     n = o_start.size - 1
     count = np.zeros(n + 1, dtype=np.int64)
@@ -113,14 +124,14 @@ def _bank_sizes(time, timeout, o_start, o_id, t_start, t_id, t_seen):
         for k in range(o_start[a], o_start[a + 1]):
             i = o_id[k]
             while t < t_end and t_id[t] < i:
-                if time - t_seen[t] <= timeout:
+                if time - t_s[t * _TW + _TS] <= timeout:
                     c += 1
                 t += 1
             c += 1
             if t < t_end and t_id[t] == i:
                 t += 1
         while t < t_end:
-            if time - t_seen[t] <= timeout:
+            if time - t_s[t * _TW + _TS] <= timeout:
                 c += 1
             t += 1
         count[a + 1] = c
@@ -130,98 +141,102 @@ def _bank_sizes(time, timeout, o_start, o_id, t_start, t_id, t_seen):
 
 
 @jit(inline="always")
-def _keep(w, t, t_id, t_pos, t_vel, t_cov, t_seen, n_id, n_pos, n_vel, n_cov, n_seen):
-    """Track ``t`` carried over unchanged to row ``w`` (element by element: no row views)."""
+def _keep(w, t, t_id, t_s, n_id, n_s):
+    """Track ``t`` carried over unchanged to row ``w``."""
     n_id[w] = t_id[t]
-    for c in range(3):
-        n_pos[w, c] = t_pos[t, c]
-        n_vel[w, c] = t_vel[t, c]
-        n_cov[w, c] = t_cov[t, c]
-    n_seen[w] = t_seen[t]
+    tb, wb = t * _UW, w * _UW
+    for c in range(_TW):
+        n_s[wb + np.uint64(c)] = t_s[tb + np.uint64(c)]
 
 
 @jit(inline="always")
 def _merge_row(
-    a, w, time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_pos, t_vel, t_cov,
-    t_seen, n_id, n_pos, n_vel, n_cov, n_seen, est,
-):  # fmt: skip
-    """Agent ``a``'s filter bank merged with its observations, written from row ``w`` of the
-    n_* arrays (the estimates into ``est``); returns the row after its last."""
-    t, t_end = t_start[a], t_start[a + 1]
-    for k in range(o_start[a], o_start[a + 1]):
+    a, w, time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, n_id, n_s, est
+):
+    """Agent ``a``'s filter bank merged with its observations, written from row ``w``
+    (uint64) of ``n_id``, ``n_s`` (every estimate into ``est``: zero for a new track);
+    returns the row after its last."""
+    t, t_end = np.uint64(t_start[a]), np.uint64(t_start[a + 1])
+    for k in range(np.uint64(o_start[a]), np.uint64(o_start[a + 1])):
         i = o_id[k]
         while t < t_end and t_id[t] < i:  # tracked, not seen now: kept unless stale
-            if time - t_seen[t] <= timeout:
-                _keep(w, t, t_id, t_pos, t_vel, t_cov, t_seen, n_id, n_pos, n_vel, n_cov, n_seen)
-                w += 1
-            t += 1
-        n_id[w] = i
-        n_seen[w] = time
-        if t < t_end and t_id[t] == i and time - t_seen[t] <= timeout:
-            (
-                n_pos[w, 0], n_pos[w, 1], n_pos[w, 2],
-                n_vel[w, 0], n_vel[w, 1], n_vel[w, 2],
-                n_cov[w, 0], n_cov[w, 1], n_cov[w, 2],
-            ) = _kf_track(
-                t_pos[t, 0], t_pos[t, 1], t_pos[t, 2],
-                t_vel[t, 0], t_vel[t, 1], t_vel[t, 2],
-                t_cov[t, 0], t_cov[t, 1], t_cov[t, 2],
-                time - t_seen[t], z[k, 0], z[k, 1], z[k, 2], q, r,
-            )  # fmt: skip
-            est[k, 0], est[k, 1], est[k, 2] = n_vel[w, 0], n_vel[w, 1], n_vel[w, 2]
-        else:  # a new track (or a stale one, dropped and started again)
-            for c in range(3):
-                n_pos[w, c] = z[k, c]
-                n_vel[w, c] = 0.0
-                n_cov[w, c] = cov0[c]
+            if time - t_s[t * _UW + _US] <= timeout:
+                _keep(w, t, t_id, t_s, n_id, n_s)
+                w += _U1
+            t += _U1
+        wb, kb = w * _UW, k * _U3
+        fresh = False
         if t < t_end and t_id[t] == i:
-            t += 1
-        w += 1
+            tb = t * _UW
+            fresh = time - t_s[tb + _US] <= timeout
+            if fresh:
+                p, v, c = tb, tb + _UV, tb + _UC
+                (
+                    n_s[wb], n_s[wb + _U1], n_s[wb + _U2],
+                    n_s[wb + _UV], n_s[wb + _UV + _U1], n_s[wb + _UV + _U2],
+                    n_s[wb + _UC], n_s[wb + _UC + _U1], n_s[wb + _UC + _U2],
+                ) = _kf_track(
+                    t_s[p], t_s[p + _U1], t_s[p + _U2],
+                    t_s[v], t_s[v + _U1], t_s[v + _U2],
+                    t_s[c], t_s[c + _U1], t_s[c + _U2],
+                    time - t_s[tb + _US], z[kb], z[kb + _U1], z[kb + _U2], q, r,
+                )  # fmt: skip
+                for d in range(3):
+                    est[kb + np.uint64(d)] = n_s[wb + _UV + np.uint64(d)]
+            t += _U1
+        if not fresh:  # a new track (or a stale one, dropped and started again)
+            for d in range(3):
+                u = np.uint64(d)
+                n_s[wb + u] = z[kb + u]
+                n_s[wb + _UV + u] = 0.0
+                n_s[wb + _UC + u] = cov0[d]
+                est[kb + u] = 0.0
+        n_s[wb + _US] = time
+        n_id[w] = i
+        w += _U1
     while t < t_end:
-        if time - t_seen[t] <= timeout:
-            _keep(w, t, t_id, t_pos, t_vel, t_cov, t_seen, n_id, n_pos, n_vel, n_cov, n_seen)
-            w += 1
-        t += 1
+        if time - t_s[t * _UW + _US] <= timeout:
+            _keep(w, t, t_id, t_s, n_id, n_s)
+            w += _U1
+        t += _U1
     return w
 
 
 @jit(parallel=True, size_arg=6)
 def _merge_tracks(
-    time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_pos, t_vel, t_cov, t_seen,
-    count, n_id, n_pos, n_vel, n_cov, n_seen,
-):  # fmt: skip
+    time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, count, n_id, n_s
+):
     """One step of every agent's filter bank (see NeighborVelocityEstimator.update), written
-    to the rows ``count[a]:count[a + 1]`` of the n_* arrays (from :func:`_bank_sizes`);
-    returns the estimates."""
+    to the rows ``count[a]:count[a + 1]`` of ``n_id``, ``n_s`` (from :func:`_bank_sizes`);
+    ``z`` the observations (3 values a row); returns the estimates, (len(o_id), 3)."""
     n = o_start.size - 1
-    est = np.zeros((o_id.size, 3))
+    est = np.empty(o_id.size * 3)
     for a in prange(n):
         _merge_row(
-            a, count[a], time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_pos,
-            t_vel, t_cov, t_seen, n_id, n_pos, n_vel, n_cov, n_seen, est,
+            a, np.uint64(count[a]), time, timeout, q, r, cov0, o_start, o_id, z, t_start,
+            t_id, t_s, n_id, n_s, est,
         )  # fmt: skip
-    return est
+    return est.reshape((o_id.size, 3))
 
 
 @jit
 def _merge_tracks_serial(
-    time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_pos, t_vel, t_cov, t_seen,
-    n_id, n_pos, n_vel, n_cov, n_seen,
+    time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, n_id, n_s
 ):  # fmt: skip
-    """:func:`_merge_tracks` in one pass, agent after agent, into n_* arrays of at least
-    ``len(t_id) + len(o_id)`` rows; returns the estimates and the new row offsets."""
+    """:func:`_merge_tracks` in one pass, agent after agent, into ``n_id``, ``n_s`` of at
+    least ``t_start[-1] + len(o_id)`` rows; returns the estimates and the new row offsets."""
     n = o_start.size - 1
-    est = np.zeros((o_id.size, 3))
+    est = np.empty(o_id.size * 3)
     count = np.empty(n + 1, dtype=np.int64)
-    w = 0
+    w = _U0
     for a in range(n):
         count[a] = w
         w = _merge_row(
-            a, w, time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_pos, t_vel,
-            t_cov, t_seen, n_id, n_pos, n_vel, n_cov, n_seen, est,
+            a, w, time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, n_id, n_s,
+            est,
         )  # fmt: skip
     count[n] = w
-    return est, count
+    return est.reshape((o_id.size, 3)), count
 
 
 # -- alarm protocol ------------------------------------------------------------------------------
@@ -542,6 +557,14 @@ def _compact(start, count, c1, c2, c3):
 # -- forces ---------------------------------------------------------------------------------------
 
 
+_FBLOCK = 64  # agents per block of the force kernel
+# scratch rows of the force kernel, one column a neighbour row: norm, cohesion magnitude, log
+# argument, clamped gap, cohesion term (3); then the separation terms (3) of the rows that have
+# one, compacted in row order
+_FD, _FCM, _FLA, _FQ, _FTC, _FTS = 0, 1, 2, 3, 4, 7
+_FROWS = 10
+
+
 @jit(parallel=True, size_arg=3)
 def _forces(
     pos, vel, modes, o_start, rel, nvel, relative, i_start, irel, prm, obstacles, dt, c, dt2
@@ -549,86 +572,169 @@ def _forces(
     """Total force F_T of every agent, as mode_forces + the sum in SwarmController.step, and
     the desired position of eq. desiredPosition (forces._desired): ``(total, desired)``.
 
-    Each row's norm is computed once and reused for its radial terms (``_radial_scaled`` of
-    the same norm is ``_radial_term``); a term of zero magnitude is skipped, which leaves the
-    sums' bits unchanged (adding +-0 to a finite sum that started at +0 changes nothing).
+    Agents go in blocks of :data:`_FBLOCK` (the blocks to the cores); a block's neighbour
+    rows are contiguous. Per block: one branch-free loop over its rows (vectorized: norm,
+    and the pieces of ``forces._cohesion_eps`` / ``_separation_kappa`` before their libm
+    calls, with each row's parameter set selected by its owner's mode); index lists of the
+    rows taking cohesion's log branch and of those with a separation term; a tight loop of
+    the log calls; a loop over the separation rows (its rare ``p^-1/2`` branch and radial
+    term); a vectorized loop of the cohesion terms ``_radial_scaled``; then each agent's
+    sums in row order. The pieces are the ones ``forces`` composes into the scalar
+    functions, and packed IEEE operations round as scalar ones do, with nothing reordered
+    or fused, so the bits are those of the row-by-row form. Each row's norm is computed once
+    and reused for its radial terms (``_radial_scaled`` of the same norm is
+    ``_radial_term``). A term of magnitude zero, or of an excluded row (beyond ``r_b``, set
+    to zero), adds nothing to the sums' bits (adding +-0 to a sum that started at +0
+    changes nothing), so such terms are added or skipped as is cheaper.
     """
     n = modes.size
     total = np.zeros((n, 3))
     desired = np.empty((n, 3))
     safety, lmin, r_b, k_a = prm[_L], prm[_LMIN], prm[_RB], prm[_KA]
-    for a in prange(n):
-        passive = modes[a] == _PASSIVE
-        c0 = _COH_P if passive else _COH
-        s = _SEP_P if passive else _SEP
-        coh = (prm[c0], prm[c0 + 1], prm[c0 + 2], prm[c0 + 3], prm[c0 + 4], prm[c0 + 5])
-        sep = (prm[s], prm[s + 1], prm[s + 2], prm[s + 3], prm[s + 4])
-        cx = cy = cz = 0.0
-        sx = sy = sz = 0.0
-        ax = ay = az = 0.0
-        fx = fy = fz = 0.0
-        nb = 0
-        for k in range(o_start[a], o_start[a + 1]):
-            rx, ry, rz = rel[k, 0], rel[k, 1], rel[k, 2]
+    # cohesion (d_min, d_c, k1, k2, k3, delta) and separation (d_max, d_s, k1, k2, delta)
+    # parameters of Normal/Active (0) and Passive (1) agents
+    cn0, cc0, ca0, cb0, ck0, cl0 = prm[_COH : _COH + 6]
+    cn1, cc1, ca1, cb1, ck1, cl1 = prm[_COH_P : _COH_P + 6]
+    sm0, sd0, sa0, sb0, sl0 = prm[_SEP : _SEP + 5]
+    sm1, sd1, sa1, sb1, sl1 = prm[_SEP_P : _SEP_P + 5]
+    sr0, sr1 = forces._rsqrt(sm0), forces._rsqrt(sm1)
+    nrow = rel.shape[0]
+    relf = rel.reshape(-1)
+    w = np.empty((_FROWS, nrow))
+    fl = np.empty((4, nrow), dtype=np.bool_)  # passive owner, included, log branch, separation
+    ix = np.empty((2, nrow), dtype=np.uint64)  # the log rows, the separation rows
+    # unsigned indices: no negative-index handling, so the row loops vectorize
+    one, two, three = np.uint64(1), np.uint64(2), np.uint64(3)
+    for blk in prange((n + _FBLOCK - 1) // _FBLOCK):
+        a0 = blk * _FBLOCK
+        a1 = min(n, a0 + _FBLOCK)
+        u0, u1 = np.uint64(o_start[a0]), np.uint64(o_start[a1])
+        wd, wcm, wla, wq = w[_FD], w[_FCM], w[_FLA], w[_FQ]
+        tc0, tc1, tc2 = w[_FTC], w[_FTC + 1], w[_FTC + 2]
+        ts0, ts1, ts2 = w[_FTS], w[_FTS + 1], w[_FTS + 2]
+        fpas, finc, flog, fsep = fl[0], fl[1], fl[2], fl[3]
+        ilog, isep = ix[0], ix[1]
+        for a in range(a0, a1):
+            ps = modes[a] == _PASSIVE
+            for k in range(np.uint64(o_start[a]), np.uint64(o_start[a + 1])):
+                fpas[k] = ps
+        for k in range(u0, u1):
+            rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
             d = _norm3(rx, ry, rz)
-            if not d <= r_b:
-                continue
-            nb += 1
-            if relative:  # estimated relative velocity + own odometry velocity
-                vx, vy, vz = vel[a, 0] + nvel[k, 0], vel[a, 1] + nvel[k, 1], vel[a, 2] + nvel[k, 2]
+            ps = fpas[k]
+            p = d - safety
+            dmin, dc = (cn1, cc1) if ps else (cn0, cc0)
+            q = forces._clamped_gap(d, safety, lmin)
+            inc = d <= r_b
+            wd[k] = d
+            wcm[k] = forces._cohesion_near(p, dmin, ca1 if ps else ca0)
+            wla[k] = forces._cohesion_log_arg(p, dc, ck1 if ps else ck0)
+            wq[k] = q
+            finc[k] = inc
+            flog[k] = inc & forces._cohesion_far(p, dmin, dc)
+            fsep[k] = inc & (not q >= (sm1 if ps else sm0))  # not kappa's zero branch
+        nl = ns = u0
+        for k in range(u0, u1):
+            ilog[nl] = k
+            nl += np.uint64(flog[k])
+            isep[ns] = k
+            ns += np.uint64(fsep[k])
+        for t in range(u0, nl):
+            k = ilog[t]
+            ps = fpas[k]
+            wcm[k] = forces._cohesion_log(wla[k], cb1 if ps else cb0, cl1 if ps else cl0)
+        for t in range(u0, ns):
+            k = isep[t]
+            q = wq[k]
+            if fpas[k]:
+                dm, ds, s1, s2, sl, sr = sm1, sd1, sa1, sb1, sl1, sr1
             else:
-                vx, vy, vz = nvel[k, 0], nvel[k, 1], nvel[k, 2]
-            mag = _cohesion_eps(d, safety, coh[0], coh[1], coh[2], coh[3], coh[4], coh[5])
-            if mag != 0.0:
-                tx, ty, tz = _radial_scaled(rx, ry, rz, d, mag)
-                cx, cy, cz = cx + tx, cy + ty, cz + tz
-            mag = _separation_kappa(d, safety, lmin, sep[0], sep[1], sep[2], sep[3], sep[4])
-            if mag != 0.0:
-                tx, ty, tz = _radial_scaled(rx, ry, rz, d, mag)
-                sx, sy, sz = sx + tx, sy + ty, sz + tz
-            ax, ay, az = ax + vx, ay + vy, az + vz
+                dm, ds, s1, s2, sl, sr = sm0, sd0, sa0, sb0, sl0, sr0
+            if forces._separation_inner(q, dm, ds):
+                mag = forces._separation_pow(q, sr, s2, sl)
+            else:
+                mag = forces._separation_outer(q, dm, s1)
+            rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
+            ts0[t], ts1[t], ts2[t] = _radial_scaled(rx, ry, rz, wd[k], mag)
+        for k in range(u0, u1):
+            rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
+            inc = finc[k]
+            tx, ty, tz = _radial_scaled(rx, ry, rz, wd[k], wcm[k])
+            tc0[k] = tx if inc else 0.0
+            tc1[k] = ty if inc else 0.0
+            tc2[k] = tz if inc else 0.0
+        sp = u0  # next separation row
+        for a in range(a0, a1):
+            passive = modes[a] == _PASSIVE
+            cx = cy = cz = 0.0
+            sx = sy = sz = 0.0
+            ax = ay = az = 0.0
+            fx = fy = fz = 0.0
+            nb = 0
+            bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
+            e0, e1 = np.uint64(o_start[a]), np.uint64(o_start[a + 1])
+            for k in range(e0, e1):
+                cx, cy, cz = cx + tc0[k], cy + tc1[k], cz + tc2[k]
+                inc = finc[k]
+                nb += inc
+                if relative:  # estimated relative velocity + own odometry velocity
+                    vx, vy, vz = bx + nvel[k, 0], by + nvel[k, 1], bz + nvel[k, 2]
+                else:
+                    vx, vy, vz = nvel[k, 0], nvel[k, 1], nvel[k, 2]
+                vx, vy, vz = (vx, vy, vz) if inc else (0.0, 0.0, 0.0)
+                ax, ay, az = ax + vx, ay + vy, az + vz
+            while sp < ns and isep[sp] < e1:
+                sx, sy, sz = sx + ts0[sp], sy + ts1[sp], sz + ts2[sp]
+                sp += one
             if passive:
-                mag = _following_zeta(_norm3(vx, vy, vz), prm[_FOL], prm[_FOL + 1], prm[_FOL + 2])
-                tx, ty, tz = _radial_term(vx, vy, vz, mag)
-                fx, fy, fz = fx + tx, fy + ty, fz + tz
-        ns = nb
-        m = i_start[a + 1] - i_start[a]
-        if obstacles and m > 0:
-            so = _SEP_O
-            for k in range(i_start[a], i_start[a + 1]):
-                rx, ry, rz = irel[k, 0], irel[k, 1], irel[k, 2]
-                mag = _separation_kappa(
-                    _norm3(rx, ry, rz), safety, lmin,
-                    prm[so], prm[so + 1], prm[so + 2], prm[so + 3], prm[so + 4],
-                )  # fmt: skip
-                tx, ty, tz = _radial_term(rx, ry, rz, mag)
-                sx, sy, sz = sx + tx, sy + ty, sz + tz
-            ns += m
-        if nb > 0:
-            cx, cy, cz = cx / nb, cy / nb, cz / nb
-            ax, ay, az = k_a * (ax / nb), k_a * (ay / nb), k_a * (az / nb)
-            fx, fy, fz = fx / nb, fy / nb, fz / nb
-        if ns > 0:
-            sx, sy, sz = sx / ns, sy / ns, sz / ns
-        tx, ty, tz = (cx + ax) + -sx, (cy + ay) + -sy, (cz + az) + -sz
-        if modes[a] == _ACTIVE:
-            ex = ey = ez = 0.0
-            for k in range(i_start[a], i_start[a + 1]):
-                rx, ry, rz = irel[k, 0], irel[k, 1], irel[k, 2]
-                mag = _escape_sigma(_norm3(rx, ry, rz), safety, lmin, prm[_ESC], prm[_ESC + 1])
-                ux, uy, uz = _radial_term(rx, ry, rz, mag)
-                ex, ey, ez = ex + ux, ey + uy, ez + uz
-            if m > 0:
-                ex, ey, ez = ex / m, ey / m, ez / m
-            tx, ty, tz = tx + -ex, ty + -ey, tz + -ez
-        elif passive:
-            tx, ty, tz = tx + fx, ty + fy, tz + fz
-        total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
-        desired[a, 0] = _desired(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
-        desired[a, 1] = _desired(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
-        desired[a, 2] = _desired(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
+                for k in range(e0, e1):
+                    if finc[k]:
+                        if relative:
+                            vx, vy, vz = bx + nvel[k, 0], by + nvel[k, 1], bz + nvel[k, 2]
+                        else:
+                            vx, vy, vz = nvel[k, 0], nvel[k, 1], nvel[k, 2]
+                        speed = _norm3(vx, vy, vz)
+                        mag = _following_zeta(speed, prm[_FOL], prm[_FOL + 1], prm[_FOL + 2])
+                        tx, ty, tz = _radial_scaled(vx, vy, vz, speed, mag)
+                        fx, fy, fz = fx + tx, fy + ty, fz + tz
+            ns_a = nb
+            m = i_start[a + 1] - i_start[a]
+            if obstacles and m > 0:
+                so = _SEP_O
+                for k in range(i_start[a], i_start[a + 1]):
+                    rx, ry, rz = irel[k, 0], irel[k, 1], irel[k, 2]
+                    mag = _separation_kappa(
+                        _norm3(rx, ry, rz), safety, lmin,
+                        prm[so], prm[so + 1], prm[so + 2], prm[so + 3], prm[so + 4],
+                    )  # fmt: skip
+                    tx, ty, tz = _radial_term(rx, ry, rz, mag)
+                    sx, sy, sz = sx + tx, sy + ty, sz + tz
+                ns_a += m
+            if nb > 0:
+                cx, cy, cz = cx / nb, cy / nb, cz / nb
+                ax, ay, az = k_a * (ax / nb), k_a * (ay / nb), k_a * (az / nb)
+                if passive:  # F_F is used only then
+                    fx, fy, fz = fx / nb, fy / nb, fz / nb
+            if ns_a > 0:
+                sx, sy, sz = sx / ns_a, sy / ns_a, sz / ns_a
+            tx, ty, tz = (cx + ax) + -sx, (cy + ay) + -sy, (cz + az) + -sz
+            if modes[a] == _ACTIVE:
+                ex = ey = ez = 0.0
+                for k in range(i_start[a], i_start[a + 1]):
+                    rx, ry, rz = irel[k, 0], irel[k, 1], irel[k, 2]
+                    mag = _escape_sigma(_norm3(rx, ry, rz), safety, lmin, prm[_ESC], prm[_ESC + 1])
+                    ux, uy, uz = _radial_term(rx, ry, rz, mag)
+                    ex, ey, ez = ex + ux, ey + uy, ez + uz
+                if m > 0:
+                    ex, ey, ez = ex / m, ey / m, ez / m
+                tx, ty, tz = tx + -ex, ty + -ey, tz + -ez
+            elif passive:
+                tx, ty, tz = tx + fx, ty + fy, tz + fz
+            total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
+            desired[a, 0] = _desired(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
+            desired[a, 1] = _desired(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
+            desired[a, 2] = _desired(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
     return total, desired
-
 
 # -- the controller -------------------------------------------------------------------------------
 
@@ -687,14 +793,11 @@ class BatchController:
         est = self.config.estimator
         self._cov0 = np.array([est.measurement_noise**2, 0.0, est.initial_velocity_std**2])
         # filter bank, sorted by (observer, neighbour id)
+        # (rows 0:_t_start[-1] of _t_id and _t_s; see _TW for a row's layout)
         self._t_start = np.zeros(n + 1, dtype=np.int64)
         self._t_id = np.zeros(0, dtype=np.int64)
-        self._t_pos = np.zeros((0, 3))
-        self._t_vel = np.zeros((0, 3))
-        self._t_cov = np.zeros((0, 3))
-        self._t_seen = np.zeros(0)
-        self._bank: tuple | None = None  # the buffers the bank's arrays are views of
-        self._spare: tuple | None = None  # the other set, written next step
+        self._t_s = np.zeros(0)
+        self._spare: tuple | None = None  # the other set of buffers, written next step
         # protocol state
         self.active = np.zeros(n, dtype=bool)
         self.last_sent = np.full(n, -np.inf)
@@ -767,36 +870,28 @@ class BatchController:
     def _estimate(self, time, o_start, ids, rel) -> NDArray[np.float64]:
         est = self.config.estimator
         ids = np.ascontiguousarray(ids, dtype=np.int64)
-        old = (self._t_start, self._t_id, self._t_pos, self._t_vel, self._t_cov, self._t_seen)
+        old = (self._t_start, self._t_id, self._t_s)
         parallel = self.n >= _jit.PARALLEL_MIN
         if parallel:  # exact sizes first, so that each agent's rows are known to its thread
-            count = _bank_sizes(
-                time, est.track_timeout, o_start, ids, self._t_start, self._t_id, self._t_seen
-            )
+            count = _bank_sizes(time, est.track_timeout, o_start, ids, *old)
             size = int(count[-1])
         else:  # one pass into rows enough for every track kept and every observation new
-            size = len(self._t_id) + len(ids)
-        # Two banks of buffers in turn: this step's is written while last step's is read, and
+            size = int(self._t_start[-1]) + len(ids)
+        # Two sets of buffers in turn: this step's is written while last step's is read, and
         # neither is allocated (and page-faulted in) anew each step.
         spare = self._spare
         if spare is None or len(spare[0]) < size:
             cap = max(size + size // 4, 16)
-            spare = (
-                np.empty(cap, dtype=np.int64), np.empty((cap, 3)), np.empty((cap, 3)),
-                np.empty((cap, 3)), np.empty(cap),
-            )  # fmt: skip
+            spare = (np.empty(cap, dtype=np.int64), np.empty(cap * _TW))
         filt = (est.track_timeout, est.process_noise, est.measurement_noise, self._cov0)
+        rel = rel.reshape(-1)  # flat, as the bank
         if parallel:
-            views = tuple(b[:size] for b in spare)
-            nvel = _merge_tracks(time, *filt, o_start, ids, rel, *old, count, *views)
+            nvel = _merge_tracks(time, *filt, o_start, ids, rel, *old, count, *spare)
         else:
             nvel, count = _merge_tracks_serial(time, *filt, o_start, ids, rel, *old, *spare)
-            size = int(count[-1])
-            views = tuple(b[:size] for b in spare)
-        self._spare = self._bank
-        self._bank = spare
+        self._spare = (self._t_id, self._t_s)
         self._t_start = count
-        self._t_id, self._t_pos, self._t_vel, self._t_cov, self._t_seen = views
+        self._t_id, self._t_s = spare
         return nvel
 
     def _ensure_capacity(self, inbox: Inbox) -> None:

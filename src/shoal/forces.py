@@ -23,7 +23,10 @@ Each magnitude function is written once, as a compiled scalar function of the ra
 ``_following_zeta``, and ``_radial_term`` for one row of a radial mean). The public array
 functions below map them over their input, and the batch engine (:mod:`shoal.batch`) calls the
 same scalar functions from its own compiled loop over all agents: one implementation of every
-equation, the same arithmetic (bit for bit) on both paths.
+equation, the same arithmetic (bit for bit) on both paths. ``_cohesion_eps`` and
+``_separation_kappa`` are composed of pieces (which branch; the branches without a libm call;
+the log / ``p^-1/2`` branch), which the batch kernel evaluates for many rows at once and
+calls the libm function only on the rows that take that branch.
 
 What this module is not: it knows nothing of modes, messages or sensing; see
 :mod:`shoal.controller` for which forces act in which mode.
@@ -63,32 +66,83 @@ MASS = 1.0
 # -- the equations, once each (compiled scalar functions) ----------------------------------------
 
 
-@jit
+@jit(inline="always")
 def _clamped_gap(d, safety, lmin):
     """p_S / p_E of one raw distance d (m)."""
     return d - safety if d > safety + lmin else lmin
+
+
+# Cohesion and separation are each written as branch-free pieces (which branch, and every
+# branch but the one with a transcendental call) and that branch, so that the batch kernel can
+# evaluate the cheap pieces of many rows at once and the call only on the rows that need it:
+# ``_cohesion_eps`` and ``_separation_kappa`` are nothing but these pieces put together.
+
+
+@jit(inline="always")
+def _cohesion_far(p, d_min, d_c):
+    """Whether epsilon of p = ||p_ji|| - l takes its log branch (p above d_min and >= d_C)."""
+    return not p <= d_min and not p < d_c
+
+
+@jit(inline="always")
+def _cohesion_near(p, d_min, k1):
+    """epsilon below d_C: 0 up to d_min, then ``k_1C (p - d_min)^2``."""
+    return 0.0 if p <= d_min else k1 * (p - d_min) ** 2
+
+
+@jit(inline="always")
+def _cohesion_log_arg(p, d_c, k3):
+    """The argument ``k_3C (p - d_C) + 1`` of epsilon's log branch."""
+    return k3 * max(p - d_c, 0.0) + 1.0
+
+
+@jit(inline="always")
+def _cohesion_log(x, k2, delta):
+    """epsilon's log branch, ``k_2C log(x) + delta_C``, of its argument x."""
+    return k2 * np.log(x) + delta
 
 
 @jit
 def _cohesion_eps(d, safety, d_min, d_c, k1, k2, k3, delta):
     """epsilon of one raw distance d (m)."""
     p = d - safety
-    if p <= d_min:
-        return 0.0
-    if p < d_c:
-        return k1 * (p - d_min) ** 2
-    return k2 * np.log(k3 * max(p - d_c, 0.0) + 1.0) + delta
+    if _cohesion_far(p, d_min, d_c):
+        return _cohesion_log(_cohesion_log_arg(p, d_c, k3), k2, delta)
+    return _cohesion_near(p, d_min, k1)
+
+
+@jit(inline="always")
+def _separation_inner(p, d_max, d_s):
+    """Whether kappa of the clamped gap p takes its ``p^-1/2`` branch (p below d_max, <= d_S)."""
+    return not p >= d_max and not p > d_s
+
+
+@jit(inline="always")
+def _separation_outer(p, d_max, k1):
+    """kappa above d_S: ``k_1S (p - d_max)^2`` below d_max, then 0."""
+    return 0.0 if p >= d_max else k1 * (p - d_max) ** 2
+
+
+@jit(inline="always")
+def _rsqrt(x):
+    """``x^-1/2``, as ``x**-0.5`` (one libm pow)."""
+    return x**-0.5
+
+
+@jit(inline="always")
+def _separation_pow(p, r_max, k2, delta):
+    """kappa's inner branch, ``k_2S (p^-1/2 - d_max^-1/2) + delta_S``, given ``r_max``, the
+    :func:`_rsqrt` of d_max (a constant of the parameter set)."""
+    return k2 * (_rsqrt(p) - r_max) + delta
 
 
 @jit
 def _separation_kappa(d, safety, lmin, d_max, d_s, k1, k2, delta):
     """kappa of one raw distance d (m)."""
     p = _clamped_gap(d, safety, lmin)
-    if p >= d_max:
-        return 0.0
-    if p > d_s:
-        return k1 * (p - d_max) ** 2
-    return k2 * (p**-0.5 - d_max**-0.5) + delta
+    if _separation_inner(p, d_max, d_s):
+        return _separation_pow(p, _rsqrt(d_max), k2, delta)
+    return _separation_outer(p, d_max, k1)
 
 
 @jit
@@ -106,13 +160,13 @@ def _following_zeta(speed, k, k_v, d):
     return k * np.log(k_v * speed + d)
 
 
-@jit
+@jit(inline="always")
 def _norm3(x, y, z):
     """Euclidean norm, summed in the order np.linalg.norm sums a row."""
     return np.sqrt(x * x + y * y + z * z)
 
 
-@jit
+@jit(inline="always")
 def _radial_scaled(x, y, z, n, mag):
     """``mag * r / n`` for a row r of norm ``n`` (from :func:`_norm3`), zero if n is 0."""
     s = mag / n if n > 0 else 0.0
