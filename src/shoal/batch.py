@@ -806,6 +806,25 @@ class BatchController:
         self.n_present = np.zeros(n, dtype=np.int64)
         self.has_alarmed = np.zeros(n, dtype=bool)
         self._alloc_tables(8)
+        if self.config.evasion:
+            self._load_kernels()
+
+    def _load_kernels(self) -> None:
+        """Load now the protocol kernels a run first needs mid-run (when the first alarms
+        arrive, when a table fills): a cached kernel takes a few milliseconds to load, a stall
+        a real-time loop should take at start-up, not at the first alarm. Zero-row calls on
+        the state's own arrays (the types the run will call them with) change nothing."""
+        none = np.zeros(0, dtype=np.int64)
+        start = np.zeros(self.n + 1, dtype=np.int64)
+        tables = (self._keys, self._ts, self._pres, self._recv)
+        variants = [lambda k: k.serial]
+        if self.n >= _jit.PARALLEL_MIN:
+            variants.append(lambda k: k.parallel)
+        _capacity_bound(self._used, start, none, self.has_alarmed, 1.0)
+        _rehash_rows(*tables, self._used, none)
+        for pick in variants:
+            pick(_new_origins)(self._keys, 7, self.has_alarmed, start, none, none)
+            pick(_rehash)(*(t[:0] for t in tables), 8)
 
     def _alloc_tables(self, cap: int) -> None:
         n = self.n

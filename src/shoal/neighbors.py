@@ -577,6 +577,7 @@ class CellListSearch(NeighborSearch):
         self._grid: tuple | None = None  # the grid of the last grid search...
         self._grid_pos: NDArray[np.float64] | None = None  # ...its positions
         self._grid_cell = 0.0  # ...and its cell size, m
+        self._loaded = False  # whether the outward search's kernel has been loaded
 
     def pairs(self, positions: NDArray[np.float64], radius: float) -> Pairs:
         pos = np.ascontiguousarray(positions, dtype=np.float64)
@@ -684,6 +685,9 @@ class CellListSearch(NeighborSearch):
             return _rows(i, n), j
         *grid, lo = _grid(pos, radius)
         self._grid, self._grid_pos, self._grid_cell = tuple(grid), pos.copy(), radius
+        if not self._loaded:  # load nearest_distance's kernel now, not at its first use
+            _nearest_on_grid(pos, np.zeros(0, dtype=np.int64), radius, 0.0, *self._grid)
+            self._loaded = True
         # bounds of cells and spheres are widened by this much against rounding
         margin = 1e-9 * (radius + max(abs(float(v)) for v in (*low, *high)))
         return _cell_pairs(pos, radius, margin, lo, radius, *grid)

@@ -297,6 +297,9 @@ class ArrayRadio(_Channel):
     def _init_queue(self) -> None:
         # chunks in send order: (arrive per message, messages, receiver per copy, msg per copy)
         self._chunks: list[tuple[NDArray[np.int64], MessageBatch, NDArray, NDArray]] = []
+        # load the delivery kernel now, not at the first delivery mid-run (zero copies)
+        none = np.zeros(0, dtype=np.int64)
+        _group_by_receiver(none, self.n_agents, none, none, none, np.zeros(0), np.zeros(0, bool))
 
     def send(self, step: int, positions: np.ndarray, messages: MessageBatch) -> None:
         """Broadcast ``messages`` (each from its ``sender``) at control step ``step``."""
