@@ -106,3 +106,27 @@ def test_rerun_skips_a_complete_run_and_protects_other_results(tmp_path):
     )
     assert res.exit_code == 0
     assert "seed: 3" in (out / "scenario.yaml").read_text()
+
+
+def test_bad_thread_count_exits_2_naming_the_range():
+    import numba
+
+    top = numba.config.NUMBA_NUM_THREADS
+    res = runner.invoke(app, ["run", "--threads", str(top + 1), "--duration", "1"])
+    assert res.exit_code == 2
+    assert f"--threads = {top + 1}" in res.output and f"from 1 to {top}" in res.output
+    assert "Traceback" not in res.output
+
+
+def test_one_thread_runs_every_kernel_serial(tmp_path):
+    from shoal import _jit
+
+    before = _jit.threads()
+    try:
+        res = runner.invoke(app, ["run", "--threads", "1", "--duration", "1", "--out",
+                                  str(tmp_path / "r")])  # fmt: skip
+        assert res.exit_code == 0, res.output
+        assert _jit.threads() == 1 and not _jit.parallel_for(10**6)
+    finally:
+        _jit.set_threads(before)
+    assert _jit.parallel_for(10**6) == (before > 1)

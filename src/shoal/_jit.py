@@ -11,31 +11,63 @@ Every kernel is compiled ahead of its first call with the same settings:
 
 ``parallel=True`` kernels split their outer ``prange`` loop over the cores; each iteration only
 writes its own outputs, so results do not depend on the number of threads. Such a kernel is
-compiled twice, parallel and serial, and a call runs the serial one when its ``size_arg``-th
-argument has fewer than :data:`PARALLEL_MIN` rows: starting threads costs more than it saves
-on small swarms. Idle OpenMP threads sleep (``OMP_WAIT_POLICY=passive`` unless set): spinning
-ones take the core from the main thread whenever the machine has other work.
+compiled twice, parallel and serial, and a call runs the parallel one when its ``size_arg``-th
+argument has at least :data:`PARALLEL_MIN` rows and shoal may use more than one thread
+(:func:`set_threads`; default: numba's, i.e. every core or ``NUMBA_NUM_THREADS``).
+
+Measured on the project's 2-core machine (open-flock, median of 5 runs each): at N = 300 the
+threads cost more than they save (0.48 vs 0.44 ms per step), at N = 500 they save 9 %, at
+N = 1,000 22 % (0.88 vs 1.13 ms). OpenMP's idle threads keep libgomp's default policy: they
+spin a bounded while after each parallel region, then sleep (forcing ``passive`` sleeping made
+N = 1,000 slower than serial: waking a thread takes longer than a kernel there). But a
+parallel kernel waits for its slowest thread: if another process holds the other core, a
+step is several times slower (3.2 vs 1.1 ms per step at N = 1,000 next to one busy process).
+So when several simulations run at once (a sweep, one process per core), give each one
+thread: ``shoal run --threads 1``, :func:`set_threads` or ``NUMBA_NUM_THREADS=1``.
 
 This module is not a place for kernels; it only holds the decorator.
 """
 
 from __future__ import annotations
 
-import os
 import types
 from collections.abc import Callable
 from typing import Any
 
-os.environ.setdefault("OMP_WAIT_POLICY", "passive")
-
 import numba
 
-__all__ = ["PARALLEL_MIN", "jit", "prange"]
+__all__ = ["PARALLEL_MIN", "jit", "parallel_for", "prange", "set_threads", "threads"]
 
 prange = numba.prange
 
 #: Rows of the sizing argument from which a parallel kernel runs on all cores.
-PARALLEL_MIN = 20_000
+PARALLEL_MIN = 500
+
+_THREADS = int(numba.config.NUMBA_NUM_THREADS)  # what set_threads last set
+
+
+def threads() -> int:
+    """How many threads shoal's parallel kernels use."""
+    return _THREADS
+
+
+def set_threads(n: int) -> None:
+    """Let shoal's parallel kernels use ``n`` threads (1: every kernel serial).
+
+    Raises ``ValueError`` naming the allowed range (1 to ``NUMBA_NUM_THREADS``, by default the
+    number of cores) for anything else.
+    """
+    global _THREADS
+    top = int(numba.config.NUMBA_NUM_THREADS)
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= top:
+        raise ValueError(f"threads = {n!r}: must be an integer from 1 to {top} (the cores)")
+    numba.set_num_threads(n)
+    _THREADS = n
+
+
+def parallel_for(rows: int) -> bool:
+    """Whether a problem of ``rows`` rows runs a kernel's parallel variant."""
+    return _THREADS > 1 and rows >= PARALLEL_MIN
 
 
 def _njit(fn: Callable[..., Any], parallel: bool, **options: Any) -> Any:
@@ -60,7 +92,7 @@ class _Dual:
         self.__name__ = fn.__name__
 
     def __call__(self, *args: Any) -> Any:
-        if len(args[self.size_arg]) >= PARALLEL_MIN:
+        if _THREADS > 1 and len(args[self.size_arg]) >= PARALLEL_MIN:
             return self.parallel(*args)
         return self.serial(*args)
 

@@ -736,6 +736,7 @@ def _forces(
             desired[a, 2] = _desired(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
     return total, desired
 
+
 # -- the controller -------------------------------------------------------------------------------
 
 
@@ -818,7 +819,7 @@ class BatchController:
         start = np.zeros(self.n + 1, dtype=np.int64)
         tables = (self._keys, self._ts, self._pres, self._recv)
         variants = [lambda k: k.serial]
-        if self.n >= _jit.PARALLEL_MIN:
+        if _jit.parallel_for(self.n):
             variants.append(lambda k: k.parallel)
         _capacity_bound(self._used, start, none, self.has_alarmed, 1.0)
         _rehash_rows(*tables, self._used, none)
@@ -890,7 +891,7 @@ class BatchController:
         est = self.config.estimator
         ids = np.ascontiguousarray(ids, dtype=np.int64)
         old = (self._t_start, self._t_id, self._t_s)
-        parallel = self.n >= _jit.PARALLEL_MIN
+        parallel = _jit.parallel_for(self.n)
         if parallel:  # exact sizes first, so that each agent's rows are known to its thread
             count = _bank_sizes(time, est.track_timeout, o_start, ids, *old)
             size = int(count[-1])

@@ -53,6 +53,17 @@ def _fail(message: str) -> None:
     raise typer.Exit(EXIT_USAGE)
 
 
+def _set_threads(threads: int | None) -> None:
+    if threads is None:
+        return
+    from shoal._jit import set_threads
+
+    try:
+        set_threads(threads)
+    except ValueError as err:
+        _fail(f"--{err}")
+
+
 def _fmt(value: object) -> str:
     if value is None:
         return "-"
@@ -78,6 +89,13 @@ def run_cmd(
     force: Annotated[
         bool, typer.Option("--force", help="overwrite a run folder that holds other results")
     ] = False,
+    threads: Annotated[
+        int | None,
+        typer.Option(
+            help="threads for the compiled kernels (default: all cores; 1 when several runs "
+            "share the machine)"
+        ),
+    ] = None,
 ) -> None:
     """Run a scenario and write its run folder.
 
@@ -87,6 +105,7 @@ def run_cmd(
     from shoal.scenario import load_scenario
     from shoal.simulate import run
 
+    _set_threads(threads)
     overrides = list(set_ or [])
     if seed is not None:
         if seed < 0:

@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from shoal._jit import PARALLEL_MIN, jit, prange
+from shoal._jit import jit, parallel_for, prange
 
 __all__ = [
     "BruteForceSearch",
@@ -306,19 +306,19 @@ def _flat(positions):
 
 
 @jit(parallel=True, size_arg=0)
-def _filtered(positions, i, j, radius):
+def _filtered(positions, i, j, radius, chunked):
     """The pairs of (i, j) within radius, in their order.
 
     One branch-free pass: each pair is written at the next free place, which only moves on
     when the pair is in; z is skipped when all agents share it (same sums, see ``_flat``).
-    From :data:`~shoal._jit.PARALLEL_MIN` agents (not pairs: tens of thousands of pairs
-    take tens of microseconds, less than waking the threads), in 64 chunks on all cores,
-    each compacted in place, then gathered.
+    With ``chunked`` (the caller's :func:`~shoal._jit.parallel_for` of the number of agents,
+    not pairs: tens of thousands of pairs take tens of microseconds, less than waking the
+    threads), in 64 chunks on all cores, each compacted in place, then gathered.
     """
     r2 = radius * radius
     p = i.shape[0]
     flat = _flat(positions)
-    if positions.shape[0] < PARALLEL_MIN:  # one pass from 0: no index can be negative
+    if not chunked:  # one pass from 0: no index can be negative
         oi = np.empty(p, dtype=i.dtype)
         oj = np.empty(p, dtype=j.dtype)
         w = 0
@@ -377,11 +377,11 @@ def _filtered(positions, i, j, radius):
 
 
 @jit(parallel=True, size_arg=0)
-def _filtered_rows(positions, offsets, j, radius):
+def _filtered_rows(positions, offsets, j, radius, chunked):
     """The pairs of rows (``offsets``, ``j``) within radius, as (i, j) in their order.
 
-    As :func:`_filtered`, row by row: agent i's position is read once per row. From
-    :data:`~shoal._jit.PARALLEL_MIN` agents, in 64 chunks of rows on all cores.
+    As :func:`_filtered`, row by row: agent i's position is read once per row. With
+    ``chunked``, in 64 chunks of rows on all cores.
     """
     r2 = radius * radius
     n = offsets.shape[0] - 1
@@ -389,7 +389,7 @@ def _filtered_rows(positions, offsets, j, radius):
     flat = _flat(positions)
     oi = np.empty(p, dtype=np.intp)
     oj = np.empty(p, dtype=np.intp)
-    chunks = 1 if n < PARALLEL_MIN else 64
+    chunks = 64 if chunked else 1
     size = (n + chunks - 1) // chunks
     count = np.zeros(chunks + 1, dtype=np.int64)
     for c in prange(chunks):
@@ -592,7 +592,7 @@ class CellListSearch(NeighborSearch):
             i, j = self._cached
             if radius == self._cached_radius:
                 return i, j
-            return _filtered(pos, i, j, radius)
+            return _filtered(pos, i, j, radius, parallel_for(len(pos)))
         result = self._fresh(pos, radius)
         self._cached_pos = pos.copy()
         self._cached_radius = radius
@@ -658,7 +658,7 @@ class CellListSearch(NeighborSearch):
             and np.isfinite(shift := _max_shift(pos, v[0]))
             and 2.0 * shift < 0.999 * self.skin
         ):
-            return _filtered_rows(pos, v[2], v[3], radius)
+            return _filtered_rows(pos, v[2], v[3], radius, parallel_for(len(pos)))
         if self.skin <= 0:
             offsets, j = self._search(pos, radius)
             return _owners(offsets), j
@@ -667,7 +667,7 @@ class CellListSearch(NeighborSearch):
         # the grid's copy of the positions if this search made one (they are never written)
         kept = self._grid_pos if self._grid_pos is not before else pos.copy()
         self._verlet = (kept, radius, offsets, wide_j)
-        return _filtered_rows(pos, offsets, wide_j, radius)
+        return _filtered_rows(pos, offsets, wide_j, radius, parallel_for(len(pos)))
 
     def _search(self, pos: NDArray[np.float64], radius: float) -> tuple[NDArray, NDArray]:
         """Pairs within ``radius`` as rows: ``offsets`` (N + 1) and the sorted ``j``."""
