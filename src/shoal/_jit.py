@@ -65,9 +65,11 @@ def set_threads(n: int) -> None:
     _THREADS = n
 
 
-def parallel_for(rows: int) -> bool:
-    """Whether a problem of ``rows`` rows runs a kernel's parallel variant."""
-    return _THREADS > 1 and rows >= PARALLEL_MIN
+def parallel_for(rows: int, scale: int = 1) -> bool:
+    """Whether a problem of ``rows`` rows runs a kernel's parallel variant: from
+    ``scale * PARALLEL_MIN`` rows (``scale`` > 1 for kernels whose work per row is too small to
+    share out at the default size), with more than one thread."""
+    return _THREADS > 1 and rows >= scale * PARALLEL_MIN
 
 
 def _njit(fn: Callable[..., Any], parallel: bool, **options: Any) -> Any:
@@ -77,7 +79,7 @@ def _njit(fn: Callable[..., Any], parallel: bool, **options: Any) -> Any:
 class _Dual:
     """A kernel compiled serial and parallel; the call picks by problem size."""
 
-    def __init__(self, fn: Callable[..., Any], size_arg: int) -> None:
+    def __init__(self, fn: Callable[..., Any], size_arg: int, scale: int) -> None:
         self.py_func = fn
         self.serial = _njit(fn, parallel=False)
         # A copy under another name: numba's on-disk cache is keyed by the function's name,
@@ -88,12 +90,13 @@ class _Dual:
         twin.__qualname__ = fn.__qualname__ + "_parallel"
         self.parallel = _njit(twin, parallel=True)
         self.size_arg = size_arg
+        self.scale = scale
         self.__doc__ = fn.__doc__
         self.__name__ = fn.__name__
 
     def __call__(self, *args: Any) -> Any:
-        if _THREADS > 1 and len(args[self.size_arg]) >= PARALLEL_MIN:
-            return self.parallel(*args)
+        if _THREADS > 1 and len(args[self.size_arg]) >= self.scale * PARALLEL_MIN:
+            return self.parallel(*args)  # parallel_for, inlined: this runs on every call
         return self.serial(*args)
 
 
@@ -102,15 +105,17 @@ def jit(
     *,
     parallel: bool = False,
     size_arg: int = 0,
+    scale: int = 1,
     inline: str = "never",
 ) -> Any:
     """``numba.njit`` with shoal's settings (see the module docstring).
 
     With ``parallel=True`` the result is called from Python only (not from other kernels),
-    and ``args[size_arg]`` sizes the problem.
+    ``args[size_arg]`` sizes the problem and the parallel variant runs from ``scale *``
+    :data:`PARALLEL_MIN` rows (:func:`parallel_for`).
     """
 
     def deco(f: Callable[..., Any]) -> Any:
-        return _Dual(f, size_arg) if parallel else _njit(f, parallel=False, inline=inline)
+        return _Dual(f, size_arg, scale) if parallel else _njit(f, parallel=False, inline=inline)
 
     return deco if fn is None else deco(fn)

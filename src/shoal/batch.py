@@ -113,7 +113,13 @@ _U0, _U1, _U2, _U3 = np.uint64(0), np.uint64(1), np.uint64(2), np.uint64(3)
 _UV, _UC, _US, _UW = np.uint64(3), np.uint64(6), np.uint64(_TS), np.uint64(_TW)
 
 
-@jit(parallel=True, size_arg=3)
+#: The filter bank takes its two-pass parallel merge from this many times PARALLEL_MIN agents
+#: (20,000 by default); below, the one-pass serial merge is as fast as the sizing pass plus the
+#: merge on 2 cores (N = 1,000: 0.135 vs 0.049 + 0.080 ms).
+_MERGE_SCALE = 40
+
+
+@jit(parallel=True, size_arg=3, scale=_MERGE_SCALE)
 def _bank_sizes(time, timeout, o_start, o_id, t_start, t_id, t_s):
     """Row offsets of every agent's filter bank after this step's observations."""
     n = o_start.size - 1
@@ -202,7 +208,7 @@ def _merge_row(
     return w
 
 
-@jit(parallel=True, size_arg=6)
+@jit(parallel=True, size_arg=6, scale=_MERGE_SCALE)
 def _merge_tracks(
     time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, count, n_id, n_s
 ):
@@ -819,7 +825,7 @@ class BatchController:
         start = np.zeros(self.n + 1, dtype=np.int64)
         tables = (self._keys, self._ts, self._pres, self._recv)
         variants = [lambda k: k.serial]
-        if _jit.parallel_for(self.n):
+        if _jit.parallel_for(self.n):  # as _Dual decides for these kernels
             variants.append(lambda k: k.parallel)
         _capacity_bound(self._used, start, none, self.has_alarmed, 1.0)
         _rehash_rows(*tables, self._used, none)
@@ -891,7 +897,7 @@ class BatchController:
         est = self.config.estimator
         ids = np.ascontiguousarray(ids, dtype=np.int64)
         old = (self._t_start, self._t_id, self._t_s)
-        parallel = _jit.parallel_for(self.n)
+        parallel = _jit.parallel_for(self.n, _MERGE_SCALE)
         if parallel:  # exact sizes first, so that each agent's rows are known to its thread
             count = _bank_sizes(time, est.track_timeout, o_start, ids, *old)
             size = int(count[-1])

@@ -59,6 +59,11 @@ Pairs = tuple[NDArray[np.intp], NDArray[np.intp]]
 #: many per agent (a swarm scattered over a large volume).
 _MAX_CELLS_PER_AGENT = 8
 
+#: The Verlet filter runs on all cores from this many times PARALLEL_MIN agents (20,000 by
+#: default): below, its few tens of microseconds are less than sharing them out costs
+#: (N = 1,000 on 2 cores: 64 us in chunks on both, 38 us on one).
+FILTER_SCALE = 40
+
 
 class NeighborSearch(ABC):
     """Interface: ordered pairs within ``radius`` (m) among ``positions`` (N, 3)."""
@@ -305,7 +310,7 @@ def _flat(positions):
     return True
 
 
-@jit(parallel=True, size_arg=0)
+@jit(parallel=True, size_arg=0, scale=FILTER_SCALE)
 def _filtered(positions, i, j, radius, chunked):
     """The pairs of (i, j) within radius, in their order.
 
@@ -376,7 +381,7 @@ def _filtered(positions, i, j, radius, chunked):
     return ri, rj
 
 
-@jit(parallel=True, size_arg=0)
+@jit(parallel=True, size_arg=0, scale=FILTER_SCALE)
 def _filtered_rows(positions, offsets, j, radius, chunked):
     """The pairs of rows (``offsets``, ``j``) within radius, as (i, j) in their order.
 
@@ -592,7 +597,7 @@ class CellListSearch(NeighborSearch):
             i, j = self._cached
             if radius == self._cached_radius:
                 return i, j
-            return _filtered(pos, i, j, radius, parallel_for(len(pos)))
+            return _filtered(pos, i, j, radius, parallel_for(len(pos), FILTER_SCALE))
         result = self._fresh(pos, radius)
         self._cached_pos = pos.copy()
         self._cached_radius = radius
@@ -658,7 +663,7 @@ class CellListSearch(NeighborSearch):
             and np.isfinite(shift := _max_shift(pos, v[0]))
             and 2.0 * shift < 0.999 * self.skin
         ):
-            return _filtered_rows(pos, v[2], v[3], radius, parallel_for(len(pos)))
+            return _filtered_rows(pos, v[2], v[3], radius, parallel_for(len(pos), FILTER_SCALE))
         if self.skin <= 0:
             offsets, j = self._search(pos, radius)
             return _owners(offsets), j
@@ -667,7 +672,7 @@ class CellListSearch(NeighborSearch):
         # the grid's copy of the positions if this search made one (they are never written)
         kept = self._grid_pos if self._grid_pos is not before else pos.copy()
         self._verlet = (kept, radius, offsets, wide_j)
-        return _filtered_rows(pos, offsets, wide_j, radius, parallel_for(len(pos)))
+        return _filtered_rows(pos, offsets, wide_j, radius, parallel_for(len(pos), FILTER_SCALE))
 
     def _search(self, pos: NDArray[np.float64], radius: float) -> tuple[NDArray, NDArray]:
         """Pairs within ``radius`` as rows: ``offsets`` (N + 1) and the sorted ``j``."""
