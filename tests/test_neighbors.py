@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -175,3 +176,27 @@ def test_cell_list_on_a_larger_clustered_swarm():
             want = _same_test_pairs(pts, 8.0)
             assert np.array_equal(a[0], want[0]) and np.array_equal(a[1], want[1]), step
             pts = pts + vel
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+def test_pairs_relative_are_the_subtraction_of_the_pairs(dims):
+    # the relative vectors a fresh Verlet filter hands out are pos[j] - pos[i] bit for bit,
+    # on every path: rebuilds, filter steps, repeated and smaller-radius queries
+    from shoal.neighbors import relative_vectors
+
+    rng = np.random.default_rng(7)
+    pos = rng.uniform(-20, 20, size=(400, 3))
+    if dims == 2:
+        pos[:, 2] = 1.5
+    search = CellListSearch()
+    for step in range(12):
+        pos = pos + rng.normal(scale=0.4 if step % 5 else 3.0, size=pos.shape)
+        if dims == 2:
+            pos[:, 2] = 1.5
+        for radius in (8.0, 8.0, 5.0):
+            i, j, rel = search.pairs_relative(pos, radius)
+            ei, ej = search.pairs(pos, radius)
+            assert np.array_equal(i, ei) and np.array_equal(j, ej)
+            assert rel.shape == (len(i), 3)
+            assert np.array_equal(rel, relative_vectors(pos, i, pos, j))
+            assert np.array_equal(np.signbit(rel), np.signbit(relative_vectors(pos, i, pos, j)))

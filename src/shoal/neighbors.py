@@ -71,6 +71,14 @@ class NeighborSearch(ABC):
     @abstractmethod
     def pairs(self, positions: NDArray[np.float64], radius: float) -> Pairs: ...
 
+    def pairs_relative(
+        self, positions: NDArray[np.float64], radius: float
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
+        """:meth:`pairs` and the relative vectors ``positions[j] - positions[i]`` (P, 3) m."""
+        pos = np.ascontiguousarray(positions, dtype=np.float64)
+        i, j = self.pairs(pos, radius)
+        return i, j, relative_vectors(pos, i, pos, j)
+
 
 def _empty() -> Pairs:
     e = np.zeros(0, dtype=np.intp)
@@ -383,7 +391,9 @@ def _filtered(positions, i, j, radius, chunked):
 
 @jit(parallel=True, size_arg=0, scale=FILTER_SCALE)
 def _filtered_rows(positions, offsets, j, radius, chunked):
-    """The pairs of rows (``offsets``, ``j``) within radius, as (i, j) in their order.
+    """The pairs of rows (``offsets``, ``j``) within radius, as (i, j) in their order, and
+    their relative vectors ``positions[j] - positions[i]`` (P, 3), the bits of
+    :func:`relative_vectors` (z: ``z_j - z_i`` is exactly +0.0 when all agents share it).
 
     As :func:`_filtered`, row by row: agent i's position is read once per row. With
     ``chunked``, in 64 chunks of rows on all cores.
@@ -394,6 +404,7 @@ def _filtered_rows(positions, offsets, j, radius, chunked):
     flat = _flat(positions)
     oi = np.empty(p, dtype=np.intp)
     oj = np.empty(p, dtype=np.intp)
+    orel = np.empty((p, 3))
     chunks = 64 if chunked else 1
     size = (n + chunks - 1) // chunks
     count = np.zeros(chunks + 1, dtype=np.int64)
@@ -409,8 +420,10 @@ def _filtered_rows(positions, offsets, j, radius, chunked):
                     b = j[k]
                     dx = positions[b, 0] - px
                     dy = positions[b, 1] - py
-                    oi[np.uint64(w)] = a
-                    oj[np.uint64(w)] = b
+                    u = np.uint64(w)
+                    oi[u] = a
+                    oj[u] = b
+                    orel[u, 0], orel[u, 1], orel[u, 2] = dx, dy, 0.0
                     w += dx * dx + dy * dy <= r2
             else:
                 for k in range(np.uint64(offsets[a]), np.uint64(offsets[a + 1])):
@@ -418,22 +431,36 @@ def _filtered_rows(positions, offsets, j, radius, chunked):
                     dx = positions[b, 0] - px
                     dy = positions[b, 1] - py
                     dz = positions[b, 2] - pz
-                    oi[np.uint64(w)] = a
-                    oj[np.uint64(w)] = b
+                    u = np.uint64(w)
+                    oi[u] = a
+                    oj[u] = b
+                    orel[u, 0], orel[u, 1], orel[u, 2] = dx, dy, dz
                     w += dx * dx + dy * dy + dz * dz <= r2
         count[c + 1] = w - w0
     if chunks == 1:
-        return oi[: count[1]], oj[: count[1]]
+        return oi[: count[1]], oj[: count[1]], orel[: count[1]]
     for c in range(chunks):
         count[c + 1] += count[c]
     ri = np.empty(count[chunks], dtype=np.intp)
     rj = np.empty(count[chunks], dtype=np.intp)
+    rrel = np.empty((count[chunks], 3))
     for c in prange(chunks):
         w0 = offsets[min(n, c * size)]
         m = count[c + 1] - count[c]
         ri[count[c] : count[c + 1]] = oi[w0 : w0 + m]
         rj[count[c] : count[c + 1]] = oj[w0 : w0 + m]
-    return ri, rj
+        rrel[count[c] : count[c + 1]] = orel[w0 : w0 + m]
+    return ri, rj, rrel
+
+
+@jit(parallel=True, size_arg=1)
+def relative_vectors(pos_a, a, pos_b, b):
+    """``pos_b[b] - pos_a[a]`` row by row, (P, 3) m: the relative position of each pair."""
+    out = np.empty((a.size, 3))
+    for k in prange(a.size):
+        for c in range(3):
+            out[k, c] = pos_b[b[k], c] - pos_a[a[k], c]
+    return out
 
 
 @jit(parallel=True, size_arg=1)
@@ -576,6 +603,7 @@ class CellListSearch(NeighborSearch):
         self._cached_pos: NDArray[np.float64] | None = None
         self._cached_radius = -1.0
         self._cached: Pairs = _empty()
+        self._cached_rel: NDArray[np.float64] | None = None  # its relative vectors, if known
         # the last grid search: positions, radius asked, and its pairs at radius + skin as
         # rows: offsets (N + 1) into the sorted j
         self._verlet: tuple[NDArray[np.float64], float, NDArray, NDArray] | None = None
@@ -598,11 +626,23 @@ class CellListSearch(NeighborSearch):
             if radius == self._cached_radius:
                 return i, j
             return _filtered(pos, i, j, radius, parallel_for(len(pos), FILTER_SCALE))
-        result = self._fresh(pos, radius)
+        *result, self._cached_rel = self._fresh(pos, radius)
         self._cached_pos = pos.copy()
         self._cached_radius = radius
-        self._cached = result
-        return result
+        self._cached = (result[0], result[1])
+        return self._cached
+
+    def pairs_relative(
+        self, positions: NDArray[np.float64], radius: float
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
+        """:meth:`pairs` and the relative vectors; those of a fresh filter come from it (the
+        same subtraction, done once)."""
+        pos = np.ascontiguousarray(positions, dtype=np.float64)
+        i, j = self.pairs(pos, radius)
+        rel = self._cached_rel
+        if rel is None or i is not self._cached[0]:
+            rel = relative_vectors(pos, i, pos, j)
+        return i, j, rel
 
     def nearest_distance(
         self, positions: NDArray[np.float64], rows: NDArray[np.intp]
@@ -653,7 +693,8 @@ class CellListSearch(NeighborSearch):
         self._grid, self._grid_pos, self._grid_cell = grid, pos.copy(), radius
         return _nearest_on_grid(pos, rows, radius, 0.0, *grid)
 
-    def _fresh(self, pos: NDArray[np.float64], radius: float) -> Pairs:
+    def _fresh(self, pos: NDArray[np.float64], radius: float) -> tuple:
+        """(i, j, relative vectors or None) of a query the cache cannot answer."""
         v = self._verlet
         if (
             self.skin > 0
@@ -666,7 +707,7 @@ class CellListSearch(NeighborSearch):
             return _filtered_rows(pos, v[2], v[3], radius, parallel_for(len(pos), FILTER_SCALE))
         if self.skin <= 0:
             offsets, j = self._search(pos, radius)
-            return _owners(offsets), j
+            return _owners(offsets), j, None
         before = self._grid_pos
         offsets, wide_j = self._search(pos, radius + self.skin)
         # the grid's copy of the positions if this search made one (they are never written)

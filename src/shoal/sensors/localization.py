@@ -35,9 +35,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from shoal._jit import jit, prange
 from shoal.controller import Perception
-from shoal.neighbors import KDTreeSearch, NeighborSearch, cross_pairs
+from shoal.neighbors import KDTreeSearch, NeighborSearch, cross_pairs, relative_vectors
 
 __all__ = [
     "DetectionConfig",
@@ -144,16 +143,6 @@ class Observations:
         return out
 
 
-@jit(parallel=True, size_arg=1)
-def _relative(pos_a, a, pos_b, b):
-    """``pos_b[b] - pos_a[a]`` row by row, (P, 3)."""
-    out = np.empty((a.size, 3))
-    for k in prange(a.size):
-        for c in range(3):
-            out[k, c] = pos_b[b[k], c] - pos_a[a[k], c]
-    return out
-
-
 def _add_noise(
     rel: NDArray[np.float64], noise: NoiseConfig, rng: np.random.Generator, planar: bool
 ) -> NDArray[np.float64]:
@@ -207,13 +196,11 @@ class Sensing:
         n = len(positions)
         # neighbours
         positions = np.ascontiguousarray(positions, dtype=np.float64)
-        i, j = self.search.pairs(positions, self.neighbor_range)
+        i, j, true_rel = self.search.pairs_relative(positions, self.neighbor_range)
         if cfg.neighbors.dropout > 0:
             keep = self._survivors(len(i), cfg.neighbors.dropout)
-            i, j = i[keep], j[keep]
-        rel = _add_noise(
-            _relative(positions, i, positions, j), cfg.neighbors.noise, self.rng, self.planar
-        )
+            i, j, true_rel = i[keep], j[keep], true_rel[keep]
+        rel = _add_noise(true_rel, cfg.neighbors.noise, self.rng, self.planar)
         vel = velocities[j] if cfg.neighbors.velocity == "ground_truth" else None
         self._nb_queue.append((i, j, rel, vel))
         # interferers
@@ -223,7 +210,7 @@ class Sensing:
             keep = self._survivors(len(a), cfg.interferers.dropout)
             a, r = a[keep], r[keep]
         irel = _add_noise(
-            _relative(positions, a, ipos, r), cfg.interferers.noise, self.rng, self.planar
+            relative_vectors(positions, a, ipos, r), cfg.interferers.noise, self.rng, self.planar
         )
         self._it_queue.append((a, r, irel))
 
