@@ -231,10 +231,13 @@ def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel):
     import shoal._jit
     from shoal.estimation import NeighborVelocityEstimator
 
-    if parallel:
-        monkeypatch.setattr(shoal._jit, "PARALLEL_MIN", 1)
-    rng = np.random.default_rng(7)
     n = 30
+    if parallel:  # the sizing pass and the parallel merge, from _MERGE_SCALE * PARALLEL_MIN
+        from shoal.batch import _MERGE_SCALE
+
+        monkeypatch.setattr(shoal._jit, "PARALLEL_MIN", 1)
+        n = _MERGE_SCALE + 10
+    rng = np.random.default_rng(7)
     batch = BatchController(n, events=False)
     refs = [NeighborVelocityEstimator(batch.config.estimator) for _ in range(n)]
     pools = [set(rng.choice(n, 5, replace=False).tolist()) for _ in range(n)]
