@@ -573,13 +573,17 @@ _FROWS = 10
 
 @jit(parallel=True, size_arg=3)
 def _forces(
-    pos, vel, modes, o_start, rel, nvel, relative, i_start, irel, prm, obstacles, dt, c, dt2
+    pos, vel, modes, o_start, rel, nvel, relative, i_start, irel, prm, obstacles, dt, c, dt2,
+    parts,
 ):  # fmt: skip
     """Total force F_T of every agent, as mode_forces + the sum in SwarmController.step, and
     the desired position of eq. desiredPosition (forces._desired): ``(total, desired)``.
 
-    Agents go in blocks of :data:`_FBLOCK` (the blocks to the cores); a block's neighbour
-    rows are contiguous. Per block: one branch-free loop over its rows (vectorized: norm,
+    Agents go in blocks of :data:`_FBLOCK`, the blocks in ``parts`` runs of consecutive
+    blocks (one run a thread: pass the thread count), each run with a scratch sized by the
+    largest block, so the scratch stays in cache at any N (a scratch over all rows made
+    N = 100,000 three times slower); a block's neighbour rows are contiguous. Per block: one
+    branch-free loop over its rows (vectorized: norm,
     and the pieces of ``forces._cohesion_eps`` / ``_separation_kappa`` before their libm
     calls, with each row's parameter set selected by its owner's mode); index lists of the
     rows taking cohesion's log branch and of those with a separation term; a tight loop of
@@ -604,142 +608,155 @@ def _forces(
     sm0, sd0, sa0, sb0, sl0 = prm[_SEP : _SEP + 5]
     sm1, sd1, sa1, sb1, sl1 = prm[_SEP_P : _SEP_P + 5]
     sr0, sr1 = forces._rsqrt(sm0), forces._rsqrt(sm1)
-    nrow = rel.shape[0]
     relf = rel.reshape(-1)
-    w = np.empty((_FROWS, nrow))
-    fl = np.empty((4, nrow), dtype=np.bool_)  # passive owner, included, log branch, separation
-    ix = np.empty((2, nrow), dtype=np.uint64)  # the log rows, the separation rows
+    # scratch for one block per thread, sized by the largest block: it stays in cache at any N
+    blocks = (n + _FBLOCK - 1) // _FBLOCK
+    most = 0
+    for blk in range(blocks):
+        most = max(most, o_start[min(n, blk * _FBLOCK + _FBLOCK)] - o_start[blk * _FBLOCK])
+    # ``parts`` runs of consecutive blocks (one a thread), each with its own scratch
+    parts = max(1, min(parts, blocks))
+    per = (blocks + parts - 1) // parts
+    scratch_w = np.empty((parts, _FROWS, most))
+    scratch_fl = np.empty((parts, 4, most), dtype=np.bool_)  # passive, included, log, sep.
+    scratch_ix = np.empty((parts, 2, most), dtype=np.uint64)  # the log rows, the sep. rows
     # unsigned indices: no negative-index handling, so the row loops vectorize
     one, two, three = np.uint64(1), np.uint64(2), np.uint64(3)
-    for blk in prange((n + _FBLOCK - 1) // _FBLOCK):
-        a0 = blk * _FBLOCK
-        a1 = min(n, a0 + _FBLOCK)
-        u0, u1 = np.uint64(o_start[a0]), np.uint64(o_start[a1])
-        wd, wcm, wla, wq = w[_FD], w[_FCM], w[_FLA], w[_FQ]
-        tc0, tc1, tc2 = w[_FTC], w[_FTC + 1], w[_FTC + 2]
-        ts0, ts1, ts2 = w[_FTS], w[_FTS + 1], w[_FTS + 2]
-        fpas, finc, flog, fsep = fl[0], fl[1], fl[2], fl[3]
-        ilog, isep = ix[0], ix[1]
-        for a in range(a0, a1):
-            ps = modes[a] == _PASSIVE
-            for k in range(np.uint64(o_start[a]), np.uint64(o_start[a + 1])):
-                fpas[k] = ps
-        for k in range(u0, u1):
-            rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
-            d = _norm3(rx, ry, rz)
-            ps = fpas[k]
-            p = d - safety
-            dmin, dc = (cn1, cc1) if ps else (cn0, cc0)
-            q = forces._clamped_gap(d, safety, lmin)
-            inc = d <= r_b
-            wd[k] = d
-            wcm[k] = forces._cohesion_near(p, dmin, ca1 if ps else ca0)
-            wla[k] = forces._cohesion_log_arg(p, dc, ck1 if ps else ck0)
-            wq[k] = q
-            finc[k] = inc
-            flog[k] = inc & forces._cohesion_far(p, dmin, dc)
-            fsep[k] = inc & (not q >= (sm1 if ps else sm0))  # not kappa's zero branch
-        nl = ns = u0
-        for k in range(u0, u1):
-            ilog[nl] = k
-            nl += np.uint64(flog[k])
-            isep[ns] = k
-            ns += np.uint64(fsep[k])
-        for t in range(u0, nl):
-            k = ilog[t]
-            ps = fpas[k]
-            wcm[k] = forces._cohesion_log(wla[k], cb1 if ps else cb0, cl1 if ps else cl0)
-        for t in range(u0, ns):
-            k = isep[t]
-            q = wq[k]
-            if fpas[k]:
-                dm, ds, s1, s2, sl, sr = sm1, sd1, sa1, sb1, sl1, sr1
-            else:
-                dm, ds, s1, s2, sl, sr = sm0, sd0, sa0, sb0, sl0, sr0
-            if forces._separation_inner(q, dm, ds):
-                mag = forces._separation_pow(q, sr, s2, sl)
-            else:
-                mag = forces._separation_outer(q, dm, s1)
-            rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
-            ts0[t], ts1[t], ts2[t] = _radial_scaled(rx, ry, rz, wd[k], mag)
-        for k in range(u0, u1):
-            rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
-            inc = finc[k]
-            tx, ty, tz = _radial_scaled(rx, ry, rz, wd[k], wcm[k])
-            tc0[k] = tx if inc else 0.0
-            tc1[k] = ty if inc else 0.0
-            tc2[k] = tz if inc else 0.0
-        sp = u0  # next separation row
-        for a in range(a0, a1):
-            passive = modes[a] == _PASSIVE
-            cx = cy = cz = 0.0
-            sx = sy = sz = 0.0
-            ax = ay = az = 0.0
-            fx = fy = fz = 0.0
-            nb = 0
-            bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
-            e0, e1 = np.uint64(o_start[a]), np.uint64(o_start[a + 1])
-            for k in range(e0, e1):
-                cx, cy, cz = cx + tc0[k], cy + tc1[k], cz + tc2[k]
-                inc = finc[k]
-                nb += inc
-                if relative:  # estimated relative velocity + own odometry velocity
-                    vx, vy, vz = bx + nvel[k, 0], by + nvel[k, 1], bz + nvel[k, 2]
+    for part in prange(parts):
+        w, fl, ix = scratch_w[part], scratch_fl[part], scratch_ix[part]
+        for blk in range(part * per, min(blocks, (part + 1) * per)):
+            a0 = blk * _FBLOCK
+            a1 = min(n, a0 + _FBLOCK)
+            u0, u1 = np.uint64(o_start[a0]), np.uint64(o_start[a1])
+            # the scratch: one column a row of the block (row k at column k - u0)
+            wd, wcm, wla, wq = w[_FD], w[_FCM], w[_FLA], w[_FQ]
+            tc0, tc1, tc2 = w[_FTC], w[_FTC + 1], w[_FTC + 2]
+            ts0, ts1, ts2 = w[_FTS], w[_FTS + 1], w[_FTS + 2]
+            fpas, finc, flog, fsep = fl[0], fl[1], fl[2], fl[3]
+            ilog, isep = ix[0], ix[1]
+            for a in range(a0, a1):
+                ps = modes[a] == _PASSIVE
+                for k in range(np.uint64(o_start[a]), np.uint64(o_start[a + 1])):
+                    fpas[k - u0] = ps
+            for k in range(u0, u1):
+                rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
+                d = _norm3(rx, ry, rz)
+                ps = fpas[k - u0]
+                p = d - safety
+                dmin, dc = (cn1, cc1) if ps else (cn0, cc0)
+                q = forces._clamped_gap(d, safety, lmin)
+                inc = d <= r_b
+                wd[k - u0] = d
+                wcm[k - u0] = forces._cohesion_near(p, dmin, ca1 if ps else ca0)
+                wla[k - u0] = forces._cohesion_log_arg(p, dc, ck1 if ps else ck0)
+                wq[k - u0] = q
+                finc[k - u0] = inc
+                flog[k - u0] = inc & forces._cohesion_far(p, dmin, dc)
+                fsep[k - u0] = inc & (not q >= (sm1 if ps else sm0))  # not kappa's zero branch
+            nl = ns = u0
+            for k in range(u0, u1):
+                ilog[nl - u0] = k
+                nl += np.uint64(flog[k - u0])
+                isep[ns - u0] = k
+                ns += np.uint64(fsep[k - u0])
+            for t in range(u0, nl):
+                k = ilog[t - u0]
+                ps = fpas[k - u0]
+                cb, cl = (cb1, cl1) if ps else (cb0, cl0)
+                wcm[k - u0] = forces._cohesion_log(wla[k - u0], cb, cl)
+            for t in range(u0, ns):
+                k = isep[t - u0]
+                q = wq[k - u0]
+                if fpas[k - u0]:
+                    dm, ds, s1, s2, sl, sr = sm1, sd1, sa1, sb1, sl1, sr1
                 else:
-                    vx, vy, vz = nvel[k, 0], nvel[k, 1], nvel[k, 2]
-                vx, vy, vz = (vx, vy, vz) if inc else (0.0, 0.0, 0.0)
-                ax, ay, az = ax + vx, ay + vy, az + vz
-            while sp < ns and isep[sp] < e1:
-                sx, sy, sz = sx + ts0[sp], sy + ts1[sp], sz + ts2[sp]
-                sp += one
-            if passive:
+                    dm, ds, s1, s2, sl, sr = sm0, sd0, sa0, sb0, sl0, sr0
+                if forces._separation_inner(q, dm, ds):
+                    mag = forces._separation_pow(q, sr, s2, sl)
+                else:
+                    mag = forces._separation_outer(q, dm, s1)
+                rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
+                ts0[t - u0], ts1[t - u0], ts2[t - u0] = _radial_scaled(rx, ry, rz, wd[k - u0], mag)
+            for k in range(u0, u1):
+                rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
+                inc = finc[k - u0]
+                tx, ty, tz = _radial_scaled(rx, ry, rz, wd[k - u0], wcm[k - u0])
+                tc0[k - u0] = tx if inc else 0.0
+                tc1[k - u0] = ty if inc else 0.0
+                tc2[k - u0] = tz if inc else 0.0
+            sp = u0  # next separation row
+            for a in range(a0, a1):
+                passive = modes[a] == _PASSIVE
+                cx = cy = cz = 0.0
+                sx = sy = sz = 0.0
+                ax = ay = az = 0.0
+                fx = fy = fz = 0.0
+                nb = 0
+                bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
+                e0, e1 = np.uint64(o_start[a]), np.uint64(o_start[a + 1])
                 for k in range(e0, e1):
-                    if finc[k]:
-                        if relative:
-                            vx, vy, vz = bx + nvel[k, 0], by + nvel[k, 1], bz + nvel[k, 2]
-                        else:
-                            vx, vy, vz = nvel[k, 0], nvel[k, 1], nvel[k, 2]
-                        speed = _norm3(vx, vy, vz)
-                        mag = _following_zeta(speed, prm[_FOL], prm[_FOL + 1], prm[_FOL + 2])
-                        tx, ty, tz = _radial_scaled(vx, vy, vz, speed, mag)
-                        fx, fy, fz = fx + tx, fy + ty, fz + tz
-            ns_a = nb
-            m = i_start[a + 1] - i_start[a]
-            if obstacles and m > 0:
-                so = _SEP_O
-                for k in range(i_start[a], i_start[a + 1]):
-                    rx, ry, rz = irel[k, 0], irel[k, 1], irel[k, 2]
-                    mag = _separation_kappa(
-                        _norm3(rx, ry, rz), safety, lmin,
-                        prm[so], prm[so + 1], prm[so + 2], prm[so + 3], prm[so + 4],
-                    )  # fmt: skip
-                    tx, ty, tz = _radial_term(rx, ry, rz, mag)
-                    sx, sy, sz = sx + tx, sy + ty, sz + tz
-                ns_a += m
-            if nb > 0:
-                cx, cy, cz = cx / nb, cy / nb, cz / nb
-                ax, ay, az = k_a * (ax / nb), k_a * (ay / nb), k_a * (az / nb)
-                if passive:  # F_F is used only then
-                    fx, fy, fz = fx / nb, fy / nb, fz / nb
-            if ns_a > 0:
-                sx, sy, sz = sx / ns_a, sy / ns_a, sz / ns_a
-            tx, ty, tz = (cx + ax) + -sx, (cy + ay) + -sy, (cz + az) + -sz
-            if modes[a] == _ACTIVE:
-                ex = ey = ez = 0.0
-                for k in range(i_start[a], i_start[a + 1]):
-                    rx, ry, rz = irel[k, 0], irel[k, 1], irel[k, 2]
-                    mag = _escape_sigma(_norm3(rx, ry, rz), safety, lmin, prm[_ESC], prm[_ESC + 1])
-                    ux, uy, uz = _radial_term(rx, ry, rz, mag)
-                    ex, ey, ez = ex + ux, ey + uy, ez + uz
-                if m > 0:
-                    ex, ey, ez = ex / m, ey / m, ez / m
-                tx, ty, tz = tx + -ex, ty + -ey, tz + -ez
-            elif passive:
-                tx, ty, tz = tx + fx, ty + fy, tz + fz
-            total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
-            desired[a, 0] = _desired(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
-            desired[a, 1] = _desired(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
-            desired[a, 2] = _desired(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
+                    cx, cy, cz = cx + tc0[k - u0], cy + tc1[k - u0], cz + tc2[k - u0]
+                    inc = finc[k - u0]
+                    nb += inc
+                    if relative:  # estimated relative velocity + own odometry velocity
+                        vx, vy, vz = bx + nvel[k, 0], by + nvel[k, 1], bz + nvel[k, 2]
+                    else:
+                        vx, vy, vz = nvel[k, 0], nvel[k, 1], nvel[k, 2]
+                    vx, vy, vz = (vx, vy, vz) if inc else (0.0, 0.0, 0.0)
+                    ax, ay, az = ax + vx, ay + vy, az + vz
+                while sp < ns and isep[sp - u0] < e1:
+                    sx, sy, sz = sx + ts0[sp - u0], sy + ts1[sp - u0], sz + ts2[sp - u0]
+                    sp += one
+                if passive:
+                    for k in range(e0, e1):
+                        if finc[k - u0]:
+                            if relative:
+                                vx, vy, vz = bx + nvel[k, 0], by + nvel[k, 1], bz + nvel[k, 2]
+                            else:
+                                vx, vy, vz = nvel[k, 0], nvel[k, 1], nvel[k, 2]
+                            speed = _norm3(vx, vy, vz)
+                            mag = _following_zeta(speed, prm[_FOL], prm[_FOL + 1], prm[_FOL + 2])
+                            tx, ty, tz = _radial_scaled(vx, vy, vz, speed, mag)
+                            fx, fy, fz = fx + tx, fy + ty, fz + tz
+                ns_a = nb
+                m = i_start[a + 1] - i_start[a]
+                if obstacles and m > 0:
+                    so = _SEP_O
+                    for k in range(i_start[a], i_start[a + 1]):
+                        rx, ry, rz = irel[k, 0], irel[k, 1], irel[k, 2]
+                        mag = _separation_kappa(
+                            _norm3(rx, ry, rz), safety, lmin,
+                            prm[so], prm[so + 1], prm[so + 2], prm[so + 3], prm[so + 4],
+                        )  # fmt: skip
+                        tx, ty, tz = _radial_term(rx, ry, rz, mag)
+                        sx, sy, sz = sx + tx, sy + ty, sz + tz
+                    ns_a += m
+                if nb > 0:
+                    cx, cy, cz = cx / nb, cy / nb, cz / nb
+                    ax, ay, az = k_a * (ax / nb), k_a * (ay / nb), k_a * (az / nb)
+                    if passive:  # F_F is used only then
+                        fx, fy, fz = fx / nb, fy / nb, fz / nb
+                if ns_a > 0:
+                    sx, sy, sz = sx / ns_a, sy / ns_a, sz / ns_a
+                tx, ty, tz = (cx + ax) + -sx, (cy + ay) + -sy, (cz + az) + -sz
+                if modes[a] == _ACTIVE:
+                    ex = ey = ez = 0.0
+                    for k in range(i_start[a], i_start[a + 1]):
+                        rx, ry, rz = irel[k, 0], irel[k, 1], irel[k, 2]
+                        mag = _escape_sigma(
+                            _norm3(rx, ry, rz), safety, lmin, prm[_ESC], prm[_ESC + 1]
+                        )
+                        ux, uy, uz = _radial_term(rx, ry, rz, mag)
+                        ex, ey, ez = ex + ux, ey + uy, ez + uz
+                    if m > 0:
+                        ex, ey, ez = ex / m, ey / m, ez / m
+                    tx, ty, tz = tx + -ex, ty + -ey, tz + -ez
+                elif passive:
+                    tx, ty, tz = tx + fx, ty + fy, tz + fz
+                total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
+                desired[a, 0] = _desired(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
+                desired[a, 1] = _desired(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
+                desired[a, 2] = _desired(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
     return total, desired
 
 
@@ -890,6 +907,7 @@ class BatchController:
         total, desired = _forces(
             np.ascontiguousarray(positions, dtype=np.float64), vel, modes, o_start, rel, nvel,
             relative, i_start, irel, self._prm, cfg.interferer_as_obstacle, *self._desired_k,
+            _jit.threads(),
         )  # fmt: skip
         return BatchOutput(desired, modes, messages, events, total)
 
