@@ -642,10 +642,13 @@ def test_batch_kernel_exact_at_break_points(passive):
     zeros = np.zeros((n, 3))
     prm = batch._pack_params(params, ControllerConfig())
     none = np.zeros((0, 3))
-    total, _ = batch._forces.serial(
+    args = (
         zeros, zeros, modes, o_start, rel, np.zeros((n, 3)), False,
         np.zeros(n + 1, dtype=np.int64), none, prm, False, 0.1, 0.5, 0.01,
     )  # fmt: skip
+    total, _ = batch._forces.serial(*args, 1)
+    for parts in (2, 3, 1000):  # runs of blocks (one a thread): the same bits however split
+        assert np.array_equal(batch._forces.serial(*args, parts)[0], total)
     norm = forces._norms(rel)
     eps = forces.cohesion_magnitude(norm, params, coh)
     kap = forces.separation_magnitude(norm, params, sep)
