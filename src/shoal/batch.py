@@ -57,9 +57,10 @@ from shoal.forces import (
     _radial_term,
     _separation_kappa,
 )
+from shoal.neighbors import row_starts
 from shoal.params import SwarmParams
 from shoal.protocol import Mode
-from shoal.radio import Inbox, MessageBatch, row_starts
+from shoal.radio import Inbox, MessageBatch
 from shoal.sensors import Observations
 
 __all__ = ["EVENT_KINDS", "BatchController", "BatchOutput", "ProtocolEvents"]

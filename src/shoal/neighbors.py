@@ -51,6 +51,8 @@ __all__ = [
     "NeighborSearch",
     "cross_pairs",
     "pair_distances",
+    "relative_vectors",
+    "row_starts",
 ]
 
 Pairs = tuple[NDArray[np.intp], NDArray[np.intp]]
@@ -295,14 +297,15 @@ def _owners(offsets):
 
 
 @jit
-def _rows(i, n):
-    """``offsets`` (n + 1) of the rows of pairs sorted by ``i``."""
-    offsets = np.zeros(n + 1, dtype=np.int64)
-    for k in range(i.shape[0]):
-        offsets[i[k] + 1] += 1
-    for k in range(n):
-        offsets[k + 1] += offsets[k]
-    return offsets
+def row_starts(owner, n):
+    """Offsets (n + 1,) of each owner's rows in ``owner`` (values in [0, n), sorted): the
+    rows of pairs sorted by i, of observations sorted by observer."""
+    starts = np.zeros(n + 1, dtype=np.int64)
+    for k in range(owner.shape[0]):
+        starts[owner[k] + 1] += 1
+    for a in range(n):
+        starts[a + 1] += starts[a]
+    return starts
 
 
 @jit
@@ -319,84 +322,17 @@ def _flat(positions):
 
 
 @jit(parallel=True, size_arg=0, scale=FILTER_SCALE)
-def _filtered(positions, i, j, radius, chunked):
-    """The pairs of (i, j) within radius, in their order.
-
-    One branch-free pass: each pair is written at the next free place, which only moves on
-    when the pair is in; z is skipped when all agents share it (same sums, see ``_flat``).
-    With ``chunked`` (the caller's :func:`~shoal._jit.parallel_for` of the number of agents,
-    not pairs: tens of thousands of pairs take tens of microseconds, less than waking the
-    threads), in 64 chunks on all cores, each compacted in place, then gathered.
-    """
-    r2 = radius * radius
-    p = i.shape[0]
-    flat = _flat(positions)
-    if not chunked:  # one pass from 0: no index can be negative
-        oi = np.empty(p, dtype=i.dtype)
-        oj = np.empty(p, dtype=j.dtype)
-        w = 0
-        if flat:
-            for k in range(p):
-                a, b = i[k], j[k]
-                dx = positions[b, 0] - positions[a, 0]
-                dy = positions[b, 1] - positions[a, 1]
-                oi[w] = a
-                oj[w] = b
-                w += dx * dx + dy * dy <= r2
-        else:
-            for k in range(p):
-                a, b = i[k], j[k]
-                dx = positions[b, 0] - positions[a, 0]
-                dy = positions[b, 1] - positions[a, 1]
-                dz = positions[b, 2] - positions[a, 2]
-                oi[w] = a
-                oj[w] = b
-                w += dx * dx + dy * dy + dz * dz <= r2
-        return oi[:w], oj[:w]
-    chunks = 64
-    size = (p + chunks - 1) // chunks
-    oi = np.empty(p, dtype=i.dtype)
-    oj = np.empty(p, dtype=j.dtype)
-    count = np.zeros(chunks + 1, dtype=np.int64)
-    for c in prange(chunks):
-        w = c * size
-        if flat:
-            for k in range(c * size, min(p, (c + 1) * size)):
-                a, b = i[k], j[k]
-                dx = positions[b, 0] - positions[a, 0]
-                dy = positions[b, 1] - positions[a, 1]
-                oi[w] = a
-                oj[w] = b
-                w += dx * dx + dy * dy <= r2
-        else:
-            for k in range(c * size, min(p, (c + 1) * size)):
-                a, b = i[k], j[k]
-                dx = positions[b, 0] - positions[a, 0]
-                dy = positions[b, 1] - positions[a, 1]
-                dz = positions[b, 2] - positions[a, 2]
-                oi[w] = a
-                oj[w] = b
-                w += dx * dx + dy * dy + dz * dz <= r2
-        count[c + 1] = w - c * size
-    for c in range(chunks):
-        count[c + 1] += count[c]
-    ri = np.empty(count[chunks], dtype=i.dtype)
-    rj = np.empty(count[chunks], dtype=j.dtype)
-    for c in prange(chunks):
-        m = count[c + 1] - count[c]
-        ri[count[c] : count[c + 1]] = oi[c * size : c * size + m]
-        rj[count[c] : count[c + 1]] = oj[c * size : c * size + m]
-    return ri, rj
-
-
-@jit(parallel=True, size_arg=0, scale=FILTER_SCALE)
 def _filtered_rows(positions, offsets, j, radius, chunked):
     """The pairs of rows (``offsets``, ``j``) within radius, as (i, j) in their order, and
     their relative vectors ``positions[j] - positions[i]`` (P, 3), the bits of
     :func:`relative_vectors` (z: ``z_j - z_i`` is exactly +0.0 when all agents share it).
 
-    As :func:`_filtered`, row by row: agent i's position is read once per row. With
-    ``chunked``, in 64 chunks of rows on all cores.
+    One branch-free pass, row by row (agent i's position read once per row): each pair is
+    written at the next free place, which only moves on when the pair is in; z is skipped
+    when all agents share it (same sums, see ``_flat``). With ``chunked`` (the caller's
+    :func:`~shoal._jit.parallel_for` of the number of agents, not pairs: tens of thousands of
+    pairs take tens of microseconds, less than waking the threads), in 64 chunks of rows on
+    all cores, each compacted in place, then gathered.
     """
     r2 = radius * radius
     n = offsets.shape[0] - 1
@@ -625,7 +561,9 @@ class CellListSearch(NeighborSearch):
             i, j = self._cached
             if radius == self._cached_radius:
                 return i, j
-            return _filtered(pos, i, j, radius, parallel_for(len(pos), FILTER_SCALE))
+            offsets = row_starts(i, len(pos))
+            chunked = parallel_for(len(pos), FILTER_SCALE)
+            return _filtered_rows(pos, offsets, j, radius, chunked)[:2]
         *result, self._cached_rel = self._fresh(pos, radius)
         self._cached_pos = pos.copy()
         self._cached_radius = radius
@@ -728,7 +666,7 @@ class CellListSearch(NeighborSearch):
                 cells *= math.floor((high[ax] - low[ax]) / radius) + 1
         if cells > _MAX_CELLS_PER_AGENT * n + 1024:
             i, j = self._fallback.pairs(pos, radius)
-            return _rows(i, n), j
+            return row_starts(i, n), j
         *grid, lo = _grid(pos, radius)
         self._grid, self._grid_pos, self._grid_cell = tuple(grid), pos.copy(), radius
         if not self._loaded:  # load nearest_distance's kernel now, not at its first use

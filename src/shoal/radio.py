@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 from shoal._jit import jit
-from shoal.neighbors import KDTreeSearch, NeighborSearch
+from shoal.neighbors import KDTreeSearch, NeighborSearch, row_starts
 from shoal.protocol import Message
 
 __all__ = ["ArrayRadio", "Inbox", "MessageBatch", "Radio", "RadioConfig"]
@@ -225,17 +225,6 @@ def _bandwidth_arrivals(busy, sender, now, duration, period, earliest):
         busy[s] = end
         out[k] = max(earliest, math.ceil(end / period - 1e-9))
     return out
-
-
-@jit
-def row_starts(owner, n):
-    """Offsets (n + 1,) of each owner's rows in ``owner`` (values in [0, n), sorted)."""
-    starts = np.zeros(n + 1, dtype=np.int64)
-    for k in range(owner.size):
-        starts[owner[k] + 1] += 1
-    for a in range(n):
-        starts[a + 1] += starts[a]
-    return starts
 
 
 @jit
