@@ -274,48 +274,47 @@ def _free_slot(keys, a, origin, mask):
     return h
 
 
+@jit(inline="always")
+def _relay(keys, ts, pres, recv, a, k2, t2, p2, r2, b):
+    """The records of row ``a`` inserted, in slot order, into the empty row ``b`` of the
+    ``*2`` tables (any capacity), without deletion markers; returns their number."""
+    mask = k2.shape[1] - 1
+    m = 0
+    for s in range(keys.shape[1]):
+        o = keys[a, s]
+        if o >= 0:
+            h = _free_slot(k2, b, o, mask)
+            k2[b, h], t2[b, h], p2[b, h], r2[b, h] = o, ts[a, s], pres[a, s], recv[a, s]
+            m += 1
+    return m
+
+
 @jit(parallel=True, size_arg=0)
 def _rehash(keys, ts, pres, recv, new_cap):
     """The tables re-laid out with capacity new_cap, without deletion markers."""
     n = keys.shape[0]
-    mask = new_cap - 1
     k2 = np.full((n, new_cap), _EMPTY, dtype=np.int32)
     t2 = np.zeros((n, new_cap))
     p2 = np.zeros((n, new_cap), dtype=np.bool_)
     r2 = np.zeros((n, new_cap))
     used = np.zeros(n, dtype=np.int64)
     for a in prange(n):
-        for s in range(keys.shape[1]):
-            o = keys[a, s]
-            if o >= 0:
-                h = _free_slot(k2, a, o, mask)
-                k2[a, h] = o
-                t2[a, h] = ts[a, s]
-                p2[a, h] = pres[a, s]
-                r2[a, h] = recv[a, s]
-                used[a] += 1
+        used[a] = _relay(keys, ts, pres, recv, a, k2, t2, p2, r2, a)
     return k2, t2, p2, r2, used
 
 
 @jit
 def _rehash_rows(keys, ts, pres, recv, used, rows):
     """The listed agents' tables re-laid out in place (same capacity), without deletion
-    markers: what :func:`_rehash` does for every row, for a few rows."""
+    markers: what :func:`_rehash` does for every row, for a few rows (each copied aside,
+    cleared, and its records relayed back)."""
     cap = keys.shape[1]
-    mask = cap - 1
-    k1 = np.empty(cap, dtype=keys.dtype)
-    t1, p1, r1 = np.empty(cap), np.empty(cap, dtype=np.bool_), np.empty(cap)
+    k1 = np.empty((1, cap), dtype=keys.dtype)
+    t1, p1, r1 = np.empty((1, cap)), np.empty((1, cap), dtype=np.bool_), np.empty((1, cap))
     for a in rows:
-        m = 0
-        for s in range(cap):
-            if keys[a, s] >= 0:
-                k1[m], t1[m], p1[m], r1[m] = keys[a, s], ts[a, s], pres[a, s], recv[a, s]
-                m += 1
-            keys[a, s] = _EMPTY
-        for x in range(m):
-            h = _free_slot(keys, a, k1[x], mask)
-            keys[a, h], ts[a, h], pres[a, h], recv[a, h] = k1[x], t1[x], p1[x], r1[x]
-        used[a] = m
+        k1[0], t1[0], p1[0], r1[0] = keys[a], ts[a], pres[a], recv[a]
+        keys[a] = _EMPTY
+        used[a] = _relay(k1, t1, p1, r1, 0, keys, ts, pres, recv, a)
 
 
 @jit
