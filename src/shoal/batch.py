@@ -583,10 +583,10 @@ def _forces(
     blocks (one run a thread: pass the thread count), each run with a scratch sized by the
     largest block, so the scratch stays in cache at any N (a scratch over all rows made
     N = 100,000 three times slower); a block's neighbour rows are contiguous. Per block: one
-    branch-free loop over its rows (vectorized: norm,
-    and the pieces of ``forces._cohesion_eps`` / ``_separation_kappa`` before their libm
-    calls, with each row's parameter set selected by its owner's mode); index lists of the
-    rows taking cohesion's log branch and of those with a separation term; a tight loop of
+    branch-free loop over its rows (vectorized: norm, and the pieces of
+    ``forces._cohesion_eps`` / ``_separation_kappa`` before their libm calls, with each
+    row's parameter set selected by its owner's mode); index lists of the rows taking
+    cohesion's log branch and of those with a separation term; a tight loop of
     the log calls; a loop over the separation rows (its rare ``p^-1/2`` branch and radial
     term); a vectorized loop of the cohesion terms ``_radial_scaled``; then each agent's
     sums in row order. The pieces are the ones ``forces`` composes into the scalar
@@ -841,14 +841,13 @@ class BatchController:
         none = np.zeros(0, dtype=np.int64)
         start = np.zeros(self.n + 1, dtype=np.int64)
         tables = (self._keys, self._ts, self._pres, self._recv)
-        variants = [lambda k: k.serial]
-        if _jit.parallel_for(self.n):  # as _Dual decides for these kernels
-            variants.append(lambda k: k.parallel)
+        # both variants where a run of this size may call either (as _Dual decides)
+        variants = ("serial", "parallel") if _jit.parallel_for(self.n) else ("serial",)
         _capacity_bound(self._used, start, none, self.has_alarmed, 1.0)
         _rehash_rows(*tables, self._used, none)
-        for pick in variants:
-            pick(_new_origins)(self._keys, 7, self.has_alarmed, start, none, none)
-            pick(_rehash)(*(t[:0] for t in tables), 8)
+        for v in variants:
+            getattr(_new_origins, v)(self._keys, 7, self.has_alarmed, start, none, none)
+            getattr(_rehash, v)(*(t[:0] for t in tables), 8)
 
     def _alloc_tables(self, cap: int) -> None:
         n = self.n
