@@ -15,7 +15,10 @@ import numpy as np
 import pytest
 
 from shoal.batch import EVENT_KINDS, BatchController
-from shoal.radio import ArrayRadio, MessageBatch
+from shoal.batch.estimation import MERGE_SCALE
+from shoal.boundary import MessageBatch
+from shoal.engines import BatchOnboard
+from shoal.radio import ArrayRadio
 from shoal.scenario import Scenario, builtin_scenarios, load_scenario
 from shoal.simulate import Simulation, run
 
@@ -84,51 +87,42 @@ def _scenario(seed: int, n: int, noise: bool, steps: int, **extra) -> Scenario:
 
 
 def _side_by_side(sc: Scenario, steps: int) -> dict[str, int]:
+    """The reference engine's Simulation runs the world; a batch engine with a radio of its
+    own (the same random stream) decides beside it, on the same perceptions, every step."""
     sim = Simulation(sc)
-    batch = BatchController(sim.n, sc.params, sc.controller, events=True)
+    batch = BatchOnboard(sim.n, sc.params, sc.controller, events=True)
     aradio = ArrayRadio(
         sc.radio, sim.n, sc.params.neighbor_radius, sim.dt, _clone(sim.radio.rng), sim.search
     )
     seen = Counter()
     for _ in range(steps):
-        t, k = sim.time, sim.step_index
-        ipos = sim.interferers.state.position
-        obs = sim.sensing.observe(t, sim.state.position, sim.state.velocity, ipos)
-        inbox_ref = sim.radio.deliver(k)
-        inbox_b = aradio.deliver(k)
-        assert inbox_b.as_dict() == dict(inbox_ref)
-        refs, modes, outgoing, events = sim._decide(obs, inbox_ref)
-        out = batch.step(sim.state.position, sim.state.velocity, obs, inbox_b)
-        np.testing.assert_allclose(out.desired_positions, refs, rtol=0, atol=1e-9)
-        assert np.array_equal(out.modes, modes)
-        assert out.messages.to_messages() == outgoing
-        ref_events = Counter((a, e.kind, e.origin, e.timestamp) for a, e in events)
-        got_events = Counter(
-            (int(a), EVENT_KINDS[c], int(o), float(ts))
-            for a, c, o, ts in zip(
-                out.events.agent,
-                out.events.kind,
-                out.events.origin,
-                out.events.timestamp,
-                strict=True,
-            )
-        )
-        assert got_events == ref_events
-        sim.radio.send(k, sim.state.position, outgoing)
-        aradio.send(k, sim.state.position, out.messages)
-        sim._act(refs, frozen=sc.swarm.frozen)
-        sim.interferers.command(t, sim.state.position)
-        for _ in range(sim.substeps):
-            sim.interferers.step(sc.timing.physics_dt)
-        sim.step_index += 1
-        sim.time = sim.step_index * sim.dt
-        seen.update(int(m) for m in modes)
-        seen["messages"] += len(outgoing)
+        obs, _ = sim.sense()
+        inbox_ref = sim.communicate()
+        inbox_b = aradio.deliver(sim.step_index)
+        assert np.array_equal(inbox_b.start, inbox_ref.start)
+        assert inbox_b.messages.to_messages() == inbox_ref.messages.to_messages()
+        ref = sim.decide(obs, inbox_ref)
+        out = batch.decide(sim.state.position, sim.state.velocity, obs, inbox_b)
+        np.testing.assert_allclose(out.desired_positions, ref.desired_positions, rtol=0, atol=1e-9)
+        assert np.array_equal(out.modes, ref.modes)
+        assert out.messages.to_messages() == ref.messages.to_messages()
+        assert _events(out.events) == _events(ref.events)
+        sim.transmit(ref)
+        aradio.send(sim.step_index, sim.state.position, out.messages)
+        sim.act(ref)
+        seen.update(int(m) for m in ref.modes)
+        seen["messages"] += len(ref.messages)
         seen["in_flight"] = max(seen["in_flight"], aradio.in_flight)
-        for _, e in events:
-            seen[e.kind] += 1
+        seen.update(ref.events.kinds().tolist())
         assert sim.radio.sent == aradio.sent and sim.radio.dropped == aradio.dropped
     return seen
+
+
+def _events(ev) -> Counter:
+    return Counter(
+        (int(a), EVENT_KINDS[c], int(o), float(ts))
+        for a, c, o, ts in zip(ev.agent, ev.kind, ev.origin, ev.timestamp, strict=True)
+    )
 
 
 CASES = [
@@ -210,12 +204,12 @@ def test_message_batch_round_trip():
 def test_the_parallel_kernels_give_the_serial_run(monkeypatch):
     # From PARALLEL_MIN agents every kernel runs its multi-core variant (and the filter bank
     # its two-pass merge): forced on for a small swarm, the run must be the same bit for bit.
-    import shoal._jit
+    import shoal.jit
 
     sc = _scenario(13, 60, True, 50)
     sc = Scenario.from_dict({**sc.model_dump(mode="json"), "engine": "batch"})
     serial = run(sc)
-    monkeypatch.setattr(shoal._jit, "PARALLEL_MIN", 1)
+    monkeypatch.setattr(shoal.jit, "PARALLEL_MIN", 1)
     parallel = run(sc)
     assert np.array_equal(parallel.final_positions, serial.final_positions)
     assert np.array_equal(parallel.final_modes, serial.final_modes)
@@ -228,15 +222,13 @@ def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel):
     # The merged filter bank against one NeighborVelocityEstimator per agent, on random
     # observation streams: neighbours gained and lost, unseen past the track timeout and seen
     # again, agents (or whole steps) without observations.
-    import shoal._jit
+    import shoal.jit
     from shoal.estimation import NeighborVelocityEstimator
 
     n = 30
-    if parallel:  # the sizing pass and the parallel merge, from _MERGE_SCALE * PARALLEL_MIN
-        from shoal.batch import _MERGE_SCALE
-
-        monkeypatch.setattr(shoal._jit, "PARALLEL_MIN", 1)
-        n = _MERGE_SCALE + 10
+    if parallel:  # the sizing pass and the parallel merge, from MERGE_SCALE * PARALLEL_MIN
+        monkeypatch.setattr(shoal.jit, "PARALLEL_MIN", 1)
+        n = MERGE_SCALE + 10
     rng = np.random.default_rng(7)
     batch = BatchController(n, events=False)
     refs = [NeighborVelocityEstimator(batch.config.estimator) for _ in range(n)]
@@ -260,11 +252,11 @@ def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel):
         o_start = np.searchsorted(owner, np.arange(n + 1)).astype(np.int64)
         ids = np.array(ids, dtype=np.int64)
         rel = rng.normal(size=(len(ids), 3)) * 4
-        est = batch._estimate(time, o_start, ids, rel)
+        est = batch.estimator.update(time, o_start, ids, rel)
         assert est.shape == (len(ids), 3) and est.dtype == np.float64
         for a in range(n):
             lo, hi = o_start[a], o_start[a + 1]
             want = refs[a].update(time, ids[lo:hi], rel[lo:hi])
             assert np.array_equal(est[lo:hi], want), (step, a)
-            rows = slice(batch._t_start[a], batch._t_start[a + 1])
-            assert np.array_equal(batch._t_id[rows], np.sort(refs[a].tracked_ids)), (step, a)
+            tracked = batch.estimator.tracked_ids(a)
+            assert np.array_equal(tracked, np.sort(refs[a].tracked_ids)), (step, a)

@@ -119,7 +119,7 @@ def test_bad_thread_count_exits_2_naming_the_range():
 
 
 def test_one_thread_runs_every_kernel_serial(tmp_path):
-    from shoal import _jit
+    import shoal.jit as _jit
 
     before = _jit.threads()
     try:

@@ -618,10 +618,11 @@ def test_desired_position_zero_force_is_linear_motion():
 @pytest.mark.parametrize("passive", [False, True])
 def test_batch_kernel_exact_at_break_points(passive):
     """The batch force kernel (block form: its magnitudes from the pieces of
-    ``_cohesion_eps``/``_separation_kappa``, the log and ``p^-1/2`` branches apart) gives
+    ``cohesion_eps``/``separation_kappa``, the log and ``p^-1/2`` branches apart) gives
     bit for bit the scalar functions' forces, at and around every break point."""
-    from shoal import batch
+    from shoal.batch.forces import force_params, mode_forces
     from shoal.controller import ControllerConfig
+    from shoal.equations import norm3
 
     params = P
     coh = params.passive_cohesion if passive else params.cohesion
@@ -640,16 +641,16 @@ def test_batch_kernel_exact_at_break_points(passive):
     o_start = np.arange(n + 1, dtype=np.int64)
     modes = np.full(n, 2 if passive else 0, dtype=np.int8)
     zeros = np.zeros((n, 3))
-    prm = batch._pack_params(params, ControllerConfig())
+    prm, sets = force_params(params, ControllerConfig())
     none = np.zeros((0, 3))
     args = (
         zeros, zeros, modes, o_start, rel, np.zeros((n, 3)), False,
-        np.zeros(n + 1, dtype=np.int64), none, prm, False, 0.1, 0.5, 0.01,
+        np.zeros(n + 1, dtype=np.int64), none, prm, *sets, False, 0.1, 0.5, 0.01,
     )  # fmt: skip
-    total, _ = batch._forces.serial(*args, 1)
+    total, _ = mode_forces.serial(*args, 1)
     for parts in (2, 3, 1000):  # runs of blocks (one a thread): the same bits however split
-        assert np.array_equal(batch._forces.serial(*args, parts)[0], total)
-    norm = forces._norms(rel)
+        assert np.array_equal(mode_forces.serial(*args, parts)[0], total)
+    norm = np.array([norm3(*r) for r in rel])
     eps = forces.cohesion_magnitude(norm, params, coh)
     kap = forces.separation_magnitude(norm, params, sep)
     safe = np.where(norm > 0, norm, 1.0)

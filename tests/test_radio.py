@@ -12,8 +12,8 @@ def test_delivery_after_latency_and_only_within_range():
     pos = _chain(3)
     radio = Radio(RadioConfig(range=4.0, latency=0.1), 3, 8.0, 0.1, np.random.default_rng(0))
     radio.send(0, pos, [Message(0, 0, 0.0, True)])
-    assert radio.deliver(0) == {}
-    inbox = radio.deliver(1)
+    assert radio.deliver(0).as_dict() == {}
+    inbox = radio.deliver(1).as_dict()
     assert list(inbox) == [1]  # agent 2 is 6 m away, out of range
     assert inbox[1] == [Message(0, 0, 0.0, True)]
 
@@ -22,8 +22,8 @@ def test_zero_latency_still_costs_one_step():
     radio = Radio(RadioConfig(range=4.0, latency=0.0), 2, 8.0, 0.1, np.random.default_rng(0))
     assert radio.delay == 1
     radio.send(5, _chain(2), [Message(0, 0, 0.5, True)])
-    assert radio.deliver(5) == {}
-    assert 1 in radio.deliver(6)
+    assert radio.deliver(5).as_dict() == {}
+    assert 1 in radio.deliver(6).as_dict()
 
 
 def test_latency_rounds_up_to_control_steps():
@@ -37,7 +37,7 @@ def test_drop_probability_drops_about_that_fraction():
     pos[:, 0] = np.linspace(0, 1, n)
     radio = Radio(RadioConfig(drop_probability=0.3), n, 8.0, 0.1, np.random.default_rng(1))
     radio.send(0, pos, [Message(0, 0, 0.0, True)])
-    got = sum(len(v) for v in radio.deliver(1).values())
+    got = sum(len(v) for v in radio.deliver(1).as_dict().values())
     assert radio.dropped + got == n - 1
     assert 0.2 < radio.dropped / (n - 1) < 0.4
 
@@ -50,7 +50,7 @@ def test_alarm_reaches_agent_k_after_k_deliveries_on_a_frozen_chain():
     first_alarmed = {}
     for step in range(n + 3):
         t = step * 0.1
-        inbox = radio.deliver(step)
+        inbox = radio.deliver(step).as_dict()
         out = []
         for k, a in enumerate(agents):
             dist = [2.0] if (k == 0 and step >= 1) else []
@@ -73,7 +73,7 @@ def test_bandwidth_serialises_messages_of_one_sender():
     radio.send(0, _chain(n), [Message(0, 0, 0.0, True), Message(0, 1, 0.0, True)])
     arrivals = []
     for step in range(800):
-        for m in radio.deliver(step).get(1, []):
+        for m in radio.deliver(step).as_dict().get(1, []):
             arrivals.append((step, m.origin))
     # first message takes 36 s at 0.5 bit/s, the second queues behind it
     assert arrivals == [(360, 0), (720, 1)]

@@ -308,7 +308,7 @@ def test_advance_is_repeated_step_bit_for_bit(model, planar):
 
 def test_tracker_steps_do_not_depend_on_the_thread_count():
     # the kernel runs on all cores from PARALLEL_MIN rows; each row is its own chain
-    from shoal._jit import PARALLEL_MIN
+    from shoal.jit import PARALLEL_MIN
     from shoal.vehicles import _kernels
 
     rng = np.random.default_rng(5)

@@ -56,7 +56,7 @@ def _fail(message: str) -> None:
 def _set_threads(threads: int | None) -> None:
     if threads is None:
         return
-    from shoal._jit import set_threads
+    from shoal.jit import set_threads
 
     try:
         set_threads(threads)

@@ -14,7 +14,7 @@ Inputs, all in the agent's own world-aligned frame:
   ``neighbor_velocities`` (n, 3) absolute neighbour velocities in m/s, or ``None`` (the
   default) to have the controller estimate them from the sequence of relative positions;
   ``interferer_positions`` (m, 3) relative positions of detected interferers in m.
-* ``inbox``: the :class:`~shoal.protocol.Message` s delivered since the last step.
+* ``inbox``: the :class:`~shoal.boundary.Message` s delivered since the last step.
 
 Output (:class:`ControllerOutput`): ``desired_position`` (3,) m, the reference for the
 position tracker at the next control step; ``mode``; ``messages`` to broadcast; and the force
@@ -27,16 +27,17 @@ what makes it deployable on a real vehicle.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 from shoal import forces
+from shoal.boundary import Message, Mode, Odometry, Perception, ProtocolEvent
 from shoal.estimation import EstimatorParams, NeighborVelocityEstimator
 from shoal.params import SeparationParams, SwarmParams
-from shoal.protocol import AlarmProtocol, Message, Mode, ProtocolEvent
+from shoal.protocol import AlarmProtocol
 
 __all__ = [
     "Controller",
@@ -72,25 +73,6 @@ class ControllerConfig(BaseModel):
         None, description="separation parameters for interferers; None: the agents' own"
     )
     estimator: EstimatorParams = EstimatorParams()
-
-
-@dataclass(frozen=True)
-class Odometry:
-    """Own state from onboard odometry: position (3,) m, velocity (3,) m/s."""
-
-    position: Vec
-    velocity: Vec
-
-
-@dataclass(frozen=True)
-class Perception:
-    """What the onboard sensors report at ``time`` (s); see the module docstring."""
-
-    time: float
-    neighbor_ids: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
-    neighbor_positions: Vec = field(default_factory=lambda: np.zeros((0, 3)))
-    interferer_positions: Vec = field(default_factory=lambda: np.zeros((0, 3)))
-    neighbor_velocities: Vec | None = None
 
 
 @dataclass(frozen=True)

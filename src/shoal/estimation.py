@@ -16,7 +16,7 @@ than ``track_timeout`` (UVDAR: about 3 s) is dropped.
 Relative positions are taken in a world-aligned frame (the paper's UAVs fly at one altitude and
 share a heading reference), so the relative velocity is ``v_i - v_j``.
 
-The filter arithmetic is written once, for one track (``_kf_track``, compiled);
+The filter arithmetic is written once, for one track (:func:`kf_track`, compiled);
 :func:`kf_predict_update` maps it over K tracks, and the batch engine (:mod:`shoal.batch`)
 calls the same function from its own loop over every agent's tracks.
 """
@@ -29,9 +29,9 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from shoal._jit import jit
+from shoal.jit import jit
 
-__all__ = ["EstimatorParams", "NeighborVelocityEstimator", "kf_predict_update"]
+__all__ = ["EstimatorParams", "NeighborVelocityEstimator", "kf_predict_update", "kf_track"]
 
 
 class EstimatorParams(BaseModel):
@@ -54,7 +54,7 @@ class EstimatorParams(BaseModel):
 
 
 @jit
-def _kf_track(px, py, pz, vx, vy, vz, prr, prv, pvv, d, zx, zy, zz, q, r):
+def kf_track(px, py, pz, vx, vy, vz, prr, prv, pvv, d, zx, zy, zz, q, r):
     """Predict + update of one track over ``d`` s with measurement z; returns the new state.
 
     Returns ``(px, py, pz, vx, vy, vz, prr, prv, pvv)``; see the module docstring.
@@ -90,7 +90,7 @@ def _kf_many(pos, vel, cov, dt, z, q, r):
             pos_n[k, 0], pos_n[k, 1], pos_n[k, 2],
             vel_n[k, 0], vel_n[k, 1], vel_n[k, 2],
             cov_n[k, 0], cov_n[k, 1], cov_n[k, 2],
-        ) = _kf_track(
+        ) = kf_track(
             pos[k, 0], pos[k, 1], pos[k, 2], vel[k, 0], vel[k, 1], vel[k, 2],
             cov[k, 0], cov[k, 1], cov[k, 2], dt[k], z[k, 0], z[k, 1], z[k, 2], q, r,
         )  # fmt: skip

@@ -2,11 +2,7 @@
 
 Everything here is a pure function of numpy arrays. Distances are raw centre-to-centre
 distances ``||p_ji||`` in metres; the ``p = ||p|| - l`` transformation and the ``l_min`` clamp
-are done inside, so callers never repeat them (NOTES point 1):
-
-* ``p_C = ||p_ji|| - l``                                  (cohesion)
-* ``p_S = ||p_ji|| - l`` if ``||p_ji|| > l + l_min`` else ``l_min``   (separation)
-* ``p_E = ||p_jr|| - l`` if ``||p_jr|| > l + l_min`` else ``l_min``   (escape)
+are done inside (:mod:`shoal.equations`), so callers never repeat them.
 
 Forces are dimensionless; with the paper's unit virtual mass ``m = 1`` they are the virtual
 acceleration that :func:`desired_position` turns into the next position reference.
@@ -18,15 +14,10 @@ return the forces of all agents at once, shape ``(n_agents, 3)``, averaging each
 over that agent's own count ``n``: the batch engine and the single-agent controller therefore
 share one implementation of every equation. An agent with no rows gets a zero force.
 
-Each magnitude function is written once, as a compiled scalar function of the raw distance
-(or speed) and its parameters (``_cohesion_eps``, ``_separation_kappa``, ``_escape_sigma``,
-``_following_zeta``, and ``_radial_term`` for one row of a radial mean). The public array
-functions below map them over their input, and the batch engine (:mod:`shoal.batch`) calls the
-same scalar functions from its own compiled loop over all agents: one implementation of every
-equation, the same arithmetic (bit for bit) on both paths. ``_cohesion_eps`` and
-``_separation_kappa`` are composed of pieces (which branch; the branches without a libm call;
-the log / ``p^-1/2`` branch), which the batch kernel evaluates for many rows at once and
-calls the libm function only on the rows that take that branch.
+Each magnitude function is written once, as a compiled scalar function in
+:mod:`shoal.equations`; the public array functions below map them over their input, and the
+batch engine (:mod:`shoal.batch`) calls the same scalar functions from its own compiled loops:
+one implementation of every equation, the same arithmetic (bit for bit) on both paths.
 
 What this module is not: it knows nothing of modes, messages or sensing; see
 :mod:`shoal.controller` for which forces act in which mode.
@@ -37,7 +28,18 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from shoal._jit import jit
+from shoal.equations import (
+    MASS,
+    clamped_gap_scalar,
+    cohesion_eps,
+    desired_axis,
+    escape_sigma,
+    following_zeta,
+    norm3,
+    radial_term,
+    separation_kappa,
+)
+from shoal.jit import jit
 from shoal.params import CohesionParams, SeparationParams, SwarmParams
 
 __all__ = [
@@ -59,134 +61,9 @@ __all__ = [
 
 Array = NDArray[np.float64]
 
-#: The paper's unit virtual mass, kg-free: a = F / m.
-MASS = 1.0
-
-
-# -- the equations, once each (compiled scalar functions) ----------------------------------------
-
-
-@jit(inline="always")
-def _clamped_gap(d, safety, lmin):
-    """p_S / p_E of one raw distance d (m)."""
-    return d - safety if d > safety + lmin else lmin
-
-
-# Cohesion and separation are each written as branch-free pieces (which branch, and every
-# branch but the one with a transcendental call) and that branch, so that the batch kernel can
-# evaluate the cheap pieces of many rows at once and the call only on the rows that need it:
-# ``_cohesion_eps`` and ``_separation_kappa`` are nothing but these pieces put together.
-
-
-@jit(inline="always")
-def _cohesion_far(p, d_min, d_c):
-    """Whether epsilon of p = ||p_ji|| - l takes its log branch (p above d_min and >= d_C)."""
-    return not p <= d_min and not p < d_c
-
-
-@jit(inline="always")
-def _cohesion_near(p, d_min, k1):
-    """epsilon below d_C: 0 up to d_min, then ``k_1C (p - d_min)^2``."""
-    return 0.0 if p <= d_min else k1 * (p - d_min) ** 2
-
-
-@jit(inline="always")
-def _cohesion_log_arg(p, d_c, k3):
-    """The argument ``k_3C (p - d_C) + 1`` of epsilon's log branch."""
-    return k3 * max(p - d_c, 0.0) + 1.0
-
-
-@jit(inline="always")
-def _cohesion_log(x, k2, delta):
-    """epsilon's log branch, ``k_2C log(x) + delta_C``, of its argument x."""
-    return k2 * np.log(x) + delta
-
-
-@jit
-def _cohesion_eps(d, safety, d_min, d_c, k1, k2, k3, delta):
-    """epsilon of one raw distance d (m)."""
-    p = d - safety
-    if _cohesion_far(p, d_min, d_c):
-        return _cohesion_log(_cohesion_log_arg(p, d_c, k3), k2, delta)
-    return _cohesion_near(p, d_min, k1)
-
-
-@jit(inline="always")
-def _separation_inner(p, d_max, d_s):
-    """Whether kappa of the clamped gap p takes its ``p^-1/2`` branch (p below d_max, <= d_S)."""
-    return not p >= d_max and not p > d_s
-
-
-@jit(inline="always")
-def _separation_outer(p, d_max, k1):
-    """kappa above d_S: ``k_1S (p - d_max)^2`` below d_max, then 0."""
-    return 0.0 if p >= d_max else k1 * (p - d_max) ** 2
-
-
-@jit(inline="always")
-def _rsqrt(x):
-    """``x^-1/2``, as ``x**-0.5`` (one libm pow)."""
-    return x**-0.5
-
-
-@jit(inline="always")
-def _separation_pow(p, r_max, k2, delta):
-    """kappa's inner branch, ``k_2S (p^-1/2 - d_max^-1/2) + delta_S``, given ``r_max``, the
-    :func:`_rsqrt` of d_max (a constant of the parameter set)."""
-    return k2 * (_rsqrt(p) - r_max) + delta
-
-
-@jit
-def _separation_kappa(d, safety, lmin, d_max, d_s, k1, k2, delta):
-    """kappa of one raw distance d (m)."""
-    p = _clamped_gap(d, safety, lmin)
-    if _separation_inner(p, d_max, d_s):
-        return _separation_pow(p, _rsqrt(d_max), k2, delta)
-    return _separation_outer(p, d_max, k1)
-
-
-@jit
-def _escape_sigma(d, safety, lmin, d_e2, k):
-    """sigma_r of one raw agent-interferer distance d (m)."""
-    p = _clamped_gap(d, safety, lmin)
-    if p < d_e2:
-        return k * (p**-0.5 - d_e2**-0.5)
-    return 0.0
-
-
-@jit
-def _following_zeta(speed, k, k_v, d):
-    """zeta of one neighbour speed (m/s)."""
-    return k * np.log(k_v * speed + d)
-
-
-@jit(inline="always")
-def _norm3(x, y, z):
-    """Euclidean norm, summed in the order np.linalg.norm sums a row."""
-    return np.sqrt(x * x + y * y + z * z)
-
-
-@jit(inline="always")
-def _radial_scaled(x, y, z, n, mag):
-    """``mag * r / n`` for a row r of norm ``n`` (from :func:`_norm3`), zero if n is 0."""
-    s = mag / n if n > 0 else 0.0
-    return x * s, y * s, z * s
-
-
-@jit
-def _radial_term(x, y, z, mag):
-    """One row of a radial mean: ``mag * r / ||r||``, zero for a zero-length row."""
-    return _radial_scaled(x, y, z, _norm3(x, y, z), mag)
-
-
-@jit
-def _desired(p, v, f, dt, c, dt2):
-    """One axis of eq. desiredPosition, ``p + v dt + c (f / m) dt^2`` with ``c = k_pa / 2``."""
-    return (p + v * dt) + (c * (f / MASS)) * dt2
-
 
 def desired_coefficients(dt: float, params: SwarmParams) -> tuple[float, float, float]:
-    """``(dt, k_pa / 2, dt^2)``: the constants of :func:`_desired` for a control period."""
+    """``(dt, k_pa / 2, dt^2)``: the constants of :func:`desired_axis` for a control period."""
     return float(dt), 0.5 * params.k_pa, float(dt) ** 2
 
 
@@ -197,7 +74,7 @@ def desired_coefficients(dt: float, params: SwarmParams) -> tuple[float, float, 
 def _map_clamped_gap(d, safety, lmin):
     out = np.empty_like(d)
     for k in range(d.size):
-        out[k] = _clamped_gap(d[k], safety, lmin)
+        out[k] = clamped_gap_scalar(d[k], safety, lmin)
     return out
 
 
@@ -205,7 +82,7 @@ def _map_clamped_gap(d, safety, lmin):
 def _map_cohesion(d, safety, d_min, d_c, k1, k2, k3, delta):
     out = np.empty_like(d)
     for k in range(d.size):
-        out[k] = _cohesion_eps(d[k], safety, d_min, d_c, k1, k2, k3, delta)
+        out[k] = cohesion_eps(d[k], safety, d_min, d_c, k1, k2, k3, delta)
     return out
 
 
@@ -213,7 +90,7 @@ def _map_cohesion(d, safety, d_min, d_c, k1, k2, k3, delta):
 def _map_separation(d, safety, lmin, d_max, d_s, k1, k2, delta):
     out = np.empty_like(d)
     for k in range(d.size):
-        out[k] = _separation_kappa(d[k], safety, lmin, d_max, d_s, k1, k2, delta)
+        out[k] = separation_kappa(d[k], safety, lmin, d_max, d_s, k1, k2, delta)
     return out
 
 
@@ -221,7 +98,7 @@ def _map_separation(d, safety, lmin, d_max, d_s, k1, k2, delta):
 def _map_escape(d, safety, lmin, d_e2, k):
     out = np.empty_like(d)
     for k_ in range(d.size):
-        out[k_] = _escape_sigma(d[k_], safety, lmin, d_e2, k)
+        out[k_] = escape_sigma(d[k_], safety, lmin, d_e2, k)
     return out
 
 
@@ -229,7 +106,7 @@ def _map_escape(d, safety, lmin, d_e2, k):
 def _map_following(v, k, k_v, d):
     out = np.empty_like(v)
     for k_ in range(v.size):
-        out[k_] = _following_zeta(v[k_], k, k_v, d)
+        out[k_] = following_zeta(v[k_], k, k_v, d)
     return out
 
 
@@ -237,7 +114,7 @@ def _map_following(v, k, k_v, d):
 def _map_desired(p, v, f, dt, c, dt2):
     out = np.empty_like(p)
     for k in range(p.size):
-        out[k] = _desired(p[k], v[k], f[k], dt, c, dt2)
+        out[k] = desired_axis(p[k], v[k], f[k], dt, c, dt2)
     return out
 
 
@@ -245,16 +122,7 @@ def _map_desired(p, v, f, dt, c, dt2):
 def _row_norms(rel):
     out = np.empty(rel.shape[0])
     for k in range(rel.shape[0]):
-        out[k] = _norm3(rel[k, 0], rel[k, 1], rel[k, 2])
-    return out
-
-
-@jit
-def _min_row_norm(rel):
-    """Smallest row norm of ``rel`` (P, 3); inf when P is 0."""
-    out = np.inf
-    for k in range(rel.shape[0]):
-        out = min(out, _norm3(rel[k, 0], rel[k, 1], rel[k, 2]))
+        out[k] = norm3(rel[k, 0], rel[k, 1], rel[k, 2])
     return out
 
 
@@ -262,7 +130,7 @@ def _min_row_norm(rel):
 def _radial_rows(rel, mags):
     out = np.empty_like(rel)
     for k in range(rel.shape[0]):
-        out[k, 0], out[k, 1], out[k, 2] = _radial_term(rel[k, 0], rel[k, 1], rel[k, 2], mags[k])
+        out[k, 0], out[k, 1], out[k, 2] = radial_term(rel[k, 0], rel[k, 1], rel[k, 2], mags[k])
     return out
 
 

@@ -50,7 +50,7 @@ from pydantic import (
     model_validator,
 )
 
-from shoal._jit import jit
+from shoal.jit import jit
 from shoal.vehicles._kernels import _clamp3, _dot3, own_rows
 from shoal.vehicles.base import VehicleState
 

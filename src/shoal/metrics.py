@@ -120,7 +120,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from shoal._jit import jit
+from shoal.jit import jit
 from shoal.neighbors import CellListSearch, NeighborSearch
 from shoal.params import ParamsError
 from shoal.protocol import Mode

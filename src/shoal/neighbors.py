@@ -12,7 +12,7 @@ answers it, swappable like jax-md's ``partition``:
   and P pairs. With a skin (default 3 m) it is a Verlet list: it searches that much wider
   and, until some agent has moved half the skin, answers by filtering the wider list with the
   same exact test (same pairs, same order; on all cores from
-  :data:`~shoal._jit.PARALLEL_MIN` agents). It also keeps the last answer: asked again for
+  :data:`~shoal.jit.PARALLEL_MIN` agents). It also keeps the last answer: asked again for
   the same positions (compared by value) and the same or a smaller radius, it returns or
   filters that answer instead of searching again, so sensing, radio and metrics share one
   search per control step.
@@ -42,7 +42,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from shoal._jit import jit, parallel_for, prange
+from shoal.boundary import row_starts
+from shoal.jit import jit, parallel_for, prange
 
 __all__ = [
     "BruteForceSearch",
@@ -52,7 +53,6 @@ __all__ = [
     "cross_pairs",
     "pair_distances",
     "relative_vectors",
-    "row_starts",
 ]
 
 Pairs = tuple[NDArray[np.intp], NDArray[np.intp]]
@@ -297,18 +297,6 @@ def _owners(offsets):
 
 
 @jit
-def row_starts(owner, n):
-    """Offsets (n + 1,) of each owner's rows in ``owner`` (values in [0, n), sorted): the
-    rows of pairs sorted by i, of observations sorted by observer."""
-    starts = np.zeros(n + 1, dtype=np.int64)
-    for k in range(owner.shape[0]):
-        starts[owner[k] + 1] += 1
-    for a in range(n):
-        starts[a + 1] += starts[a]
-    return starts
-
-
-@jit
 def _flat(positions):
     """Whether every agent has the same finite z: then dz = 0.0 exactly, and
     ``dx*dx + dy*dy + dz*dz == dx*dx + dy*dy`` bit for bit."""
@@ -330,7 +318,7 @@ def _filtered_rows(positions, offsets, j, radius, chunked):
     One branch-free pass, row by row (agent i's position read once per row): each pair is
     written at the next free place, which only moves on when the pair is in; z is skipped
     when all agents share it (same sums, see ``_flat``). With ``chunked`` (the caller's
-    :func:`~shoal._jit.parallel_for` of the number of agents, not pairs: tens of thousands of
+    :func:`~shoal.jit.parallel_for` of the number of agents, not pairs: tens of thousands of
     pairs take tens of microseconds, less than waking the threads), in 64 chunks of rows on
     all cores, each compacted in place, then gathered.
     """

@@ -34,34 +34,11 @@ This module is pure logic over small Python objects; it knows nothing of forces 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import IntEnum
 
+from shoal.boundary import Message, Mode, ProtocolEvent
 from shoal.params import ProtocolParams
 
 __all__ = ["AlarmProtocol", "Message", "Mode", "OriginRecord", "ProtocolEvent"]
-
-
-class Mode(IntEnum):
-    """Evasive mode of one agent."""
-
-    NORMAL = 0
-    ACTIVE = 1
-    PASSIVE = 2
-
-
-@dataclass(frozen=True, slots=True)
-class Message:
-    """What one agent broadcasts: the paper's name, timestamp and one bool, plus the origin.
-
-    ``sender`` is the agent that transmits this copy, ``origin`` the agent that detected (or
-    stopped detecting) the interferer, ``timestamp`` the origin's time in s when it issued the
-    message, ``present`` whether the interferer is there (alarm) or not (clear).
-    """
-
-    sender: int
-    origin: int
-    timestamp: float
-    present: bool
 
 
 @dataclass(slots=True)
@@ -71,16 +48,6 @@ class OriginRecord:
     timestamp: float  #: origin's timestamp of that message, s
     present: bool  #: alarm (True) or clear/expired (False)
     received_at: float  #: receiver's time when accepted, s (for expiry)
-
-
-@dataclass(frozen=True, slots=True)
-class ProtocolEvent:
-    """Something the protocol did, for the event log: kind is one of
-    ``stored``, ``refreshed``, ``cleared``, ``discarded``, ``expired``, ``resent_clear``."""
-
-    kind: str
-    origin: int
-    timestamp: float
 
 
 @dataclass
@@ -128,6 +95,7 @@ class AlarmProtocol:
 
         closest = min(interferer_distances, default=float("inf"))
         if not self.active and closest < d_e1:
+            # rule 1: Normal/Passive -> Active, with an alarm broadcast
             self.active = True
             # A clear resent this step (rule 6) would carry the same timestamp as the new alarm
             # and make receivers discard the alarm as a duplicate: the alarm supersedes it.
@@ -135,11 +103,13 @@ class AlarmProtocol:
             events = [e for e in events if e.kind != "resent_clear"]
             self._send_alarm(time, out)
         elif self.active and closest > d_e2:
+            # rule 3: Active ends with a clear broadcast
             self.active = False
             out.append(Message(self.agent_id, self.agent_id, time, False))
 
         self._expire(time, events)
 
+        # rule 7: heartbeat
         if self.active and time - self.last_alarm >= self.params.heartbeat_period - 1e-9:
             self._send_alarm(time, out)
         elif not out and time - self.last_sent >= self.params.heartbeat_period - 1e-9:
@@ -157,7 +127,7 @@ class AlarmProtocol:
     ) -> None:
         me = self.agent_id
         if msg.origin == me:
-            # Rule 6: our own alarm still circulating while we no longer alarm.
+            # rule 6: our own alarm still circulating while we no longer alarm.
             if msg.present and not self.active and msg.timestamp > self._answered_alarm:
                 self._answered_alarm = msg.timestamp
                 out.append(Message(me, me, time, False))
@@ -166,9 +136,11 @@ class AlarmProtocol:
         rec = self.records.get(msg.origin)
         forward = Message(me, msg.origin, msg.timestamp, msg.present)
         if rec is not None and msg.timestamp <= rec.timestamp:
+            # rule 5: per origin the greater timestamp wins; a duplicate or older one is discarded
             events.append(ProtocolEvent("discarded", msg.origin, msg.timestamp))
             return
         if msg.present:
+            # rule 2: a new or refreshed alarm is stored and forwarded once
             kind = "refreshed" if rec is not None and rec.present else "stored"
             self.records[msg.origin] = OriginRecord(msg.timestamp, True, time)
             out.append(forward)
@@ -176,16 +148,18 @@ class AlarmProtocol:
             return
         self.records[msg.origin] = OriginRecord(msg.timestamp, False, time)
         if rec is not None and rec.present:
+            # rule 4: a newer clear erases the stored alarm and is forwarded once
             out.append(forward)
             events.append(ProtocolEvent("cleared", msg.origin, msg.timestamp))
 
     def _expire(self, time: float, events: list[ProtocolEvent]) -> None:
+        # rule 8: expiry of records not refreshed for origin_expiry seconds
         limit = time - self.params.origin_expiry
         for origin, rec in list(self.records.items()):
             if rec.received_at > limit:
                 continue
             if rec.present:
-                # Keep a tombstone one more period so late copies of it are not re-accepted.
+                # keep a tombstone one more period so late copies of it are not re-accepted.
                 self.records[origin] = OriginRecord(rec.timestamp, False, time)
                 events.append(ProtocolEvent("expired", origin, rec.timestamp))
             else:

@@ -19,7 +19,8 @@ Delivery order within a step is deterministic: by sending step, sender, then sen
 
 :class:`Radio` (the reference engine's) keeps one heap entry per copy in flight;
 :class:`ArrayRadio` (the batch engine's) implements the same channel over arrays
-(:class:`MessageBatch`, :class:`Inbox`) and gives the same deliveries, order and random draws.
+and gives the same deliveries, order and random draws. Both take the messages to send as a
+:class:`~shoal.boundary.MessageBatch` and deliver an :class:`~shoal.boundary.Inbox`.
 """
 
 from __future__ import annotations
@@ -28,17 +29,17 @@ import heapq
 import math
 from abc import ABC, abstractmethod
 from collections import defaultdict
-from dataclasses import dataclass
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from shoal._jit import jit
-from shoal.neighbors import KDTreeSearch, NeighborSearch, row_starts
-from shoal.protocol import Message
+from shoal.boundary import Inbox, Message, MessageBatch, row_starts
+from shoal.jit import jit
+from shoal.neighbors import KDTreeSearch, NeighborSearch
 
-__all__ = ["ArrayRadio", "Inbox", "MessageBatch", "Radio", "RadioConfig"]
+__all__ = ["ArrayRadio", "Radio", "RadioConfig"]
 
 
 class RadioConfig(BaseModel):
@@ -104,10 +105,14 @@ class Radio(_Channel):
         self._queue: list[tuple[int, int, int, Message]] = []
         self._seq = 0
 
-    def send(self, step: int, positions: np.ndarray, messages: list[Message]) -> None:
+    def send(
+        self, step: int, positions: np.ndarray, messages: MessageBatch | Sequence[Message]
+    ) -> None:
         """Broadcast ``messages`` (each from its ``sender``) at control step ``step``."""
-        if not messages:
+        if not len(messages):
             return
+        if isinstance(messages, MessageBatch):
+            messages = messages.to_messages()
         i, j = self.search.pairs(positions, self.range)
         starts = np.searchsorted(i, np.arange(self.n_agents + 1))
         now = step * self.control_period
@@ -129,14 +134,14 @@ class Radio(_Channel):
                 heapq.heappush(self._queue, (arrive, self._seq, int(r), msg))
                 self._seq += 1
 
-    def deliver(self, step: int) -> dict[int, list[Message]]:
-        """Messages arriving at ``step``, per receiver, in deterministic order."""
+    def deliver(self, step: int) -> Inbox:
+        """Messages arriving at ``step``, grouped by receiver, in deterministic order."""
         inbox: dict[int, list[Message]] = defaultdict(list)
         while self._queue and self._queue[0][0] <= step:
             _, _, r, msg = heapq.heappop(self._queue)
             inbox[r].append(msg)
             self.delivered += 1
-        return inbox
+        return Inbox.from_dict(self.n_agents, inbox)
 
     @property
     def in_flight(self) -> int:
@@ -144,75 +149,6 @@ class Radio(_Channel):
 
 
 # -- the batch engine's radio: the same channel, messages as arrays -------------------------------
-
-
-@dataclass(frozen=True)
-class MessageBatch:
-    """Messages as columns: the batch engine's form of a list of :class:`Message`.
-
-    ``sender``, ``origin`` (M,) agent ids; ``timestamp`` (M,) s; ``present`` (M,) bool. Row
-    order is the send order (the order a list of messages would have).
-    """
-
-    sender: NDArray[np.int64]
-    origin: NDArray[np.int64]
-    timestamp: NDArray[np.float64]
-    present: NDArray[np.bool_]
-
-    @classmethod
-    def empty(cls) -> MessageBatch:
-        i = np.zeros(0, dtype=np.int64)
-        return cls(i, i, np.zeros(0), np.zeros(0, dtype=bool))
-
-    @classmethod
-    def from_messages(cls, messages: list[Message]) -> MessageBatch:
-        if not messages:
-            return cls.empty()
-        return cls(
-            np.array([m.sender for m in messages], dtype=np.int64),
-            np.array([m.origin for m in messages], dtype=np.int64),
-            np.array([m.timestamp for m in messages], dtype=float),
-            np.array([m.present for m in messages], dtype=bool),
-        )
-
-    def __len__(self) -> int:
-        return len(self.sender)
-
-    def to_messages(self) -> list[Message]:
-        return [
-            Message(int(s), int(o), float(t), bool(p))
-            for s, o, t, p in zip(
-                self.sender, self.origin, self.timestamp, self.present, strict=True
-            )
-        ]
-
-
-@dataclass(frozen=True)
-class Inbox:
-    """Messages delivered at one step, grouped by receiver: receiver ``r`` got rows
-    ``start[r]:start[r + 1]`` of ``messages``, in delivery order."""
-
-    start: NDArray[np.int64]
-    messages: MessageBatch
-
-    @classmethod
-    def empty(cls, n_agents: int) -> Inbox:
-        return cls(np.zeros(n_agents + 1, dtype=np.int64), MessageBatch.empty())
-
-    def __len__(self) -> int:
-        return len(self.messages)
-
-    def receivers(self) -> NDArray[np.int64]:
-        """Receiver of each row, (M,)."""
-        return np.repeat(np.arange(len(self.start) - 1), np.diff(self.start))
-
-    def as_dict(self) -> dict[int, list[Message]]:
-        """The reference radio's form: receiver -> messages in delivery order."""
-        msgs = self.messages.to_messages()
-        out: dict[int, list[Message]] = {}
-        for r in np.flatnonzero(np.diff(self.start)):
-            out[int(r)] = msgs[self.start[r] : self.start[r + 1]]
-        return out
 
 
 @jit
@@ -290,11 +226,15 @@ class ArrayRadio(_Channel):
         none = np.zeros(0, dtype=np.int64)
         _group_by_receiver(none, self.n_agents, none, none, none, np.zeros(0), np.zeros(0, bool))
 
-    def send(self, step: int, positions: np.ndarray, messages: MessageBatch) -> None:
+    def send(
+        self, step: int, positions: np.ndarray, messages: MessageBatch | Sequence[Message]
+    ) -> None:
         """Broadcast ``messages`` (each from its ``sender``) at control step ``step``."""
         m = len(messages)
         if m == 0:
             return
+        if not isinstance(messages, MessageBatch):
+            messages = MessageBatch.from_messages(messages)
         i, j = self.search.pairs(positions, self.range)
         self.sent += m
         sender = np.ascontiguousarray(messages.sender, dtype=np.int64)

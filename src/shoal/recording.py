@@ -13,19 +13,40 @@ A run folder holds (schemas in ``docs/outputs.md``):
 * ``timeseries.parquet``: the per-step metric series of :mod:`shoal.metrics`;
 * ``metrics.json`` and ``scenario.yaml`` (written by :mod:`shoal.simulate`).
 
+The simulator hands the :class:`Recorder` one :class:`StepRecord` per control step; the
+recorder feeds the metrics (:mod:`shoal.metrics`) and, with a run folder, appends the tables.
 Rows are buffered and written as row groups of ``batch_rows``; :meth:`TableWriter.close`
 flushes what is left, so an interrupted run keeps everything recorded up to the interruption.
+
+The recorder reads the world's ground truth (it is the world's record, not the onboard
+software's); nothing here feeds back into the simulation.
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+from numpy.typing import NDArray
 
-__all__ = ["AGENT_SCHEMA", "EVENT_SCHEMA", "INTERFERER_SCHEMA", "TableWriter"]
+from shoal.boundary import Decision, Inbox, Observations
+from shoal.metrics import MetricsAccumulator, MetricsConfig
+from shoal.neighbors import NeighborSearch
+from shoal.scenario import Scenario
+
+__all__ = [
+    "AGENT_SCHEMA",
+    "EVENT_SCHEMA",
+    "INTERFERER_SCHEMA",
+    "Recorder",
+    "StepRecord",
+    "TableWriter",
+]
 
 _STATE = [
     ("time", pa.float64()),
@@ -90,3 +111,159 @@ class TableWriter:
         if self._writer is not None:
             self._writer.close()
             self._writer = None
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """What happened at one control step: the world at the step's start, what the agents
+    sensed, received and decided. Arrays are the step's own (copies where the world moves on).
+
+    ``time`` s, ``step`` the control step; ``positions``, ``velocities`` (N, 3) m, m/s, true;
+    ``modes`` (N,) int8 decided at this step, ``old_modes`` those of the step before;
+    ``interferer_positions``, ``interferer_velocities`` (M, 3) m, m/s, true; ``reacting``
+    whether some member's sensing reacts to an interferer (for t_d); ``observations``,
+    ``inbox``, ``decision`` the onboard inputs and outputs of the step.
+    """
+
+    time: float
+    step: int
+    positions: NDArray[np.float64]
+    velocities: NDArray[np.float64]
+    modes: NDArray[np.int8]
+    old_modes: NDArray[np.int8]
+    interferer_positions: NDArray[np.float64]
+    interferer_velocities: NDArray[np.float64]
+    reacting: bool
+    observations: Observations
+    inbox: Inbox
+    decision: Decision
+
+
+class Recorder:
+    """The record phase: metrics every step and, with ``out_dir``, the run folder's tables.
+
+    ``search``: the simulator's neighbour search (its cache already holds this step's pairs).
+    ``events``: whether to write ``events.parquet`` (also needs ``scenario.record.events``).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        n_agents: int,
+        control_period: float,
+        search: NeighborSearch,
+        out_dir: Path | None,
+        events: bool = True,
+    ) -> None:
+        sc = self.scenario = scenario
+        self.every = sc.record.every
+        self.d_e1 = sc.params.escape.d_e1
+        self.metrics = MetricsAccumulator(
+            MetricsConfig(
+                d_e1=sc.params.escape.d_e1,
+                body_radius=sc.swarm.body_radius,
+                group_radius=sc.params.neighbor_radius,
+                control_period=control_period,
+            ),
+            n_agents,
+            search=search,
+        )
+        self.writers: dict[str, TableWriter] = {}
+        if out_dir is not None:
+            rows = sc.record.batch_rows
+            self.writers["agents"] = TableWriter(out_dir / "agents.parquet", AGENT_SCHEMA, rows)
+            self.writers["interferers"] = TableWriter(
+                out_dir / "interferers.parquet", INTERFERER_SCHEMA, rows
+            )
+            if sc.record.events and events:
+                self.writers["events"] = TableWriter(out_dir / "events.parquet", EVENT_SCHEMA, rows)
+        self.detected = np.zeros((n_agents, len(sc.interferers)), dtype=bool)
+
+    def add(self, rec: StepRecord) -> None:
+        """Record one step."""
+        self.metrics.update(
+            rec.step, rec.time, rec.positions, rec.velocities, rec.modes,
+            rec.interferer_positions, rec.reacting,
+            check=False,  # the simulator's own arrays
+        )  # fmt: skip
+        if not self.writers:
+            return
+        if rec.step % self.every == 0:
+            self._states(
+                "agents", "agent", rec.time, rec.step, rec.positions, rec.velocities,
+                mode=rec.modes,
+            )  # fmt: skip
+            self._states(
+                "interferers", "interferer", rec.time, rec.step, rec.interferer_positions,
+                rec.interferer_velocities,
+            )  # fmt: skip
+        if "events" in self.writers:
+            self._events(rec)
+
+    def _states(self, table: str, id_col: str, t: float, k: int, pos, vel, **extra) -> None:
+        n = len(pos)
+        self.writers[table].append(
+            time=np.full(n, t),
+            step=np.full(n, k),
+            **{id_col: np.arange(n)},
+            x=pos[:, 0],
+            y=pos[:, 1],
+            z=pos[:, 2],
+            vx=vel[:, 0],
+            vy=vel[:, 1],
+            vz=vel[:, 2],
+            **extra,
+        )
+
+    def _events(self, rec: StepRecord) -> None:
+        groups: list[tuple[str | NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]] = []
+
+        def add(kind, agent, other, origin, ts, present) -> None:
+            if len(agent):
+                groups.append((kind, agent, other, origin, ts, present))
+
+        def full(value: float | int | bool, like: NDArray, dtype: Any = None) -> NDArray:
+            return np.full(len(like), value, dtype=dtype)
+
+        modes, old = rec.modes, rec.old_modes
+        changed = np.flatnonzero(modes != old)
+        add("mode", changed, modes[changed], old[changed], full(math.nan, changed),
+            full(False, changed))  # fmt: skip
+        obs = rec.observations
+        now = np.zeros_like(self.detected)
+        if len(obs.interferer_rel):
+            close = np.linalg.norm(obs.interferer_rel, axis=1) < self.d_e1
+            now[obs.interferer_owner[close], obs.interferer_id[close]] = True
+        a, r = np.nonzero(now & ~self.detected)
+        add("detect", a, r, full(-1, a), full(math.nan, a), full(True, a))
+        a, r = np.nonzero(~now & self.detected)
+        add("lose", a, r, full(-1, a), full(math.nan, a), full(False, a))
+        self.detected = now
+
+        sent = rec.decision.messages
+        add("send", sent.sender, full(-1, sent.sender), sent.origin, sent.timestamp, sent.present)
+        pe = rec.decision.events
+        none = full(-1, pe.agent)
+        add(pe.kinds(), pe.agent, none, pe.origin, pe.timestamp, full(False, pe.agent))
+        got = rec.inbox.messages
+        add("deliver", rec.inbox.receivers(), got.sender, got.origin, got.timestamp, got.present)
+        if not groups:
+            return
+        kind = np.concatenate(
+            [g[0] if isinstance(g[0], np.ndarray) else full(g[0], g[1], object) for g in groups]
+        )
+        n = len(kind)
+        self.writers["events"].append(
+            time=np.full(n, rec.time),
+            step=np.full(n, rec.step),
+            kind=kind,
+            agent=np.concatenate([g[1] for g in groups]),
+            other=np.concatenate([g[2] for g in groups]),
+            origin=np.concatenate([g[3] for g in groups]),
+            timestamp=np.concatenate([g[4] for g in groups]).astype(float),
+            present=np.concatenate([g[5] for g in groups]).astype(bool),
+        )
+
+    def close(self) -> None:
+        for w in self.writers.values():
+            w.close()

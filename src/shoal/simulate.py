@@ -1,21 +1,22 @@
 """The simulation loop: a validated scenario in, a run folder (or in-memory result) out.
 
-Each control step (period ``timing.control_dt``) runs, in this one direction::
+Each control step (period ``timing.control_dt``) runs these phases, in this one direction
+(:meth:`Simulation.step`; the settle phase and the tests run the same phase methods)::
 
-    sense        Sensing.observe(true state)        -> Observations (per-agent perceptions)
-    communicate  Radio.deliver(step)                -> each agent's inbox
-    decide       SwarmController.step(odometry, perception, inbox) for every agent
-                                                     -> desired positions, modes, messages
-                 Radio.send(step, messages)
-    act          Vehicle.set_reference + Vehicle.advance over the physics substeps
-                 (``timing.physics_dt``, one compiled call for the shipped models), interferers
-    record       state at the step's start (with the modes decided in it), events, metrics
+    sense        Sensing.observe(true state)        -> Observations   (Simulation.sense)
+    communicate  Radio.deliver(step)                -> Inbox          (Simulation.communicate)
+    decide       every agent's onboard controller   -> Decision       (Simulation.decide)
+                 Radio.send(step, decision.messages)                  (Simulation.transmit)
+    record       the step's start state, the decision, events, metrics (Recorder.add)
+    act          vehicles track the references over the physics substeps, interferers move,
+                 the clock advances                                   (Simulation.act)
 
-The controllers only ever receive their odometry, their perception and their inbox: the world's
-ground truth stays on this side of the boundary. The physics substeps are array operations over
-all agents; the decide phase runs either the batch engine (:mod:`shoal.batch`, the default) or
-one onboard controller per agent (``engine: reference``, the specification); nothing else
-differs between the two.
+The onboard controllers only ever receive their odometry, their perception and their inbox
+(the types of :mod:`shoal.boundary`): the world's ground truth stays on this side. The decide
+phase runs one of the engines of :mod:`shoal.engines`: the batch engine (the default), or one
+controller per agent (``engine: reference``, the specification, or a user's controller);
+nothing else differs between them. The wall time of each phase accumulates in
+:attr:`Simulation.phase_seconds`, measured in one place (:meth:`Simulation.timed`).
 
 Randomness: one :class:`numpy.random.SeedSequence` from ``scenario.seed`` is split into
 independent streams for the initial positions, the sensors and the radio, so the same scenario
@@ -30,22 +31,22 @@ import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from shoal import __version__, forces
-from shoal._jit import jit
-from shoal.batch import EVENT_KINDS, BatchController, ProtocolEvents
-from shoal.controller import Odometry, SwarmController
+from shoal.boundary import Decision, Inbox, Observations
+from shoal.engines import BatchOnboard, ControllerFactory, Onboard, PerAgentOnboard
+from shoal.equations import min_row_norm
 from shoal.interferers import Interferers
-from shoal.metrics import MetricsAccumulator, MetricsConfig
+from shoal.jit import jit
 from shoal.neighbors import CellListSearch
-from shoal.radio import ArrayRadio, Inbox, MessageBatch, Radio
-from shoal.recording import AGENT_SCHEMA, EVENT_SCHEMA, INTERFERER_SCHEMA, TableWriter
+from shoal.radio import ArrayRadio, Radio
+from shoal.recording import Recorder, StepRecord
 from shoal.scenario import GeneratorConfig, Scenario, SwarmConfig
-from shoal.sensors import Observations, Sensing
+from shoal.sensors import Sensing
 from shoal.vehicles import VehicleState, make_vehicle
 
 __all__ = ["PHASES", "RunResult", "Simulation", "initial_positions", "run"]
@@ -54,6 +55,7 @@ __all__ = ["PHASES", "RunResult", "Simulation", "initial_positions", "run"]
 PHASES = ("sense", "communicate", "decide", "act", "record")
 
 Array = NDArray[np.float64]
+_T = TypeVar("_T")
 
 
 @jit
@@ -166,17 +168,29 @@ class RunResult:
 class Simulation:
     """One scenario, stepped one control step at a time.
 
-    ``scenario.engine`` picks who decides: ``"batch"`` (:class:`~shoal.batch.BatchController`
-    with :class:`~shoal.radio.ArrayRadio`) or ``"reference"`` (one
+    ``scenario.engine`` picks who decides (:mod:`shoal.engines`): ``"batch"`` (the batch
+    engine with :class:`~shoal.radio.ArrayRadio`) or ``"reference"`` (one
     :class:`~shoal.controller.SwarmController` per agent with :class:`~shoal.radio.Radio`).
-    Everything else (sensing, physics, interferers, random draws) is the same code for both, so
-    the two give the same run. ``events``: whether the batch engine reports protocol events
-    (the reference path always does); without them it decides the same.
+    ``controller``: a factory ``(agent_id, params, config) -> controller`` of a user's
+    onboard controller (any object with ``SwarmController.step``'s signature, see
+    :mod:`shoal.controller_template`), run per agent on the reference path. Everything else
+    (sensing, physics, interferers, random draws) is the same code for every engine.
+
+    ``out_dir``: where the recorder writes the run folder's tables (None: metrics only).
+    ``events``: whether the batch engine reports protocol events (the per-agent path always
+    does); without them it decides the same.
     """
 
-    def __init__(self, scenario: Scenario, events: bool = True) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        events: bool = True,
+        out_dir: Path | None = None,
+        controller: ControllerFactory | None = None,
+    ) -> None:
         self.scenario = sc = scenario
-        self.engine = sc.engine
+        self.controller_factory = controller
+        self.engine = "custom" if controller is not None else sc.engine
         self.events = events
         self.dt = sc.timing.control_dt
         self.substeps = sc.timing.substeps
@@ -201,6 +215,7 @@ class Simulation:
         self.time = 0.0
         self.modes = np.zeros(self.n, dtype=np.int8)
         self.phase_seconds = dict.fromkeys(PHASES, 0.0)
+        self.interferers: Interferers | None = None
         self._reset_onboard()
         if sc.swarm.settle > 0:
             self._settle(sc.swarm.settle)
@@ -210,16 +225,19 @@ class Simulation:
             sc.swarm.vehicle.max_acceleration,
             self.state.position.mean(axis=0),
         )
+        self.recorder = Recorder(sc, self.n, self.dt, self.search, out_dir, self.events)
 
     # -- set-up -----------------------------------------------------------------------------
     def _reset_onboard(self) -> None:
         sc = self.scenario
+        self.onboard: Onboard
         if self.engine == "batch":
-            self.controllers = []
-            self.batch = BatchController(self.n, sc.params, sc.controller, events=self.events)
+            self.onboard = BatchOnboard(self.n, sc.params, sc.controller, events=self.events)
             radio_cls: type[Radio] | type[ArrayRadio] = ArrayRadio
         else:
-            self.controllers = [SwarmController(k, sc.params, sc.controller) for k in range(self.n)]
+            self.onboard = PerAgentOnboard(
+                self.n, sc.params, sc.controller, self.controller_factory
+            )
             radio_cls = Radio
         self.sensing = Sensing(
             sc.sensing,
@@ -234,75 +252,78 @@ class Simulation:
         )
 
     def _settle(self, duration: float) -> None:
-        """Flock without interferers for ``duration`` s, then restart clock and onboard state."""
-        steps = round(duration / self.dt)
-        none = np.zeros((0, 3))
-        for _ in range(steps):
-            obs = self.sensing.observe(self.time, self.state.position, self.state.velocity, none)
-            refs, _, messages, _ = self._decide(obs, self.radio.deliver(self.step_index))
-            self.radio.send(self.step_index, self.state.position, messages)
-            self._act(refs, frozen=False)
-            self.step_index += 1
-            self.time = self.step_index * self.dt
+        """Flock without interferers for ``duration`` s (the same phases as :meth:`step`,
+        nothing recorded), then restart the clock and the onboard state."""
+        for _ in range(round(duration / self.dt)):
+            obs, _ = self.sense()
+            decision = self.decide(obs, self.communicate())
+            self.transmit(decision)
+            self.act(decision, frozen=False)
         self.step_index, self.time = 0, 0.0
         if self.scenario.swarm.frozen:
             self.state = VehicleState(
                 self.state.position, np.zeros((self.n, 3)), np.zeros((self.n, 3))
             )
+        self.phase_seconds = dict.fromkeys(PHASES, 0.0)
         self._reset_onboard()
 
-    # -- one control step ---------------------------------------------------------------------
-    def _decide(self, obs: Observations, inbox: Any) -> tuple[Array, NDArray[np.int8], Any, Any]:
-        """Every agent's onboard controller: desired positions, modes, messages, events.
+    # -- the phases -------------------------------------------------------------------------
+    def timed(self, phase: str, fn: Callable[..., _T], *args: Any) -> _T:
+        """``fn(*args)``, its wall time added to ``phase_seconds[phase]``."""
+        start = _time.perf_counter()
+        try:
+            return fn(*args)
+        finally:
+            self.phase_seconds[phase] += _time.perf_counter() - start
 
-        Batch engine: ``inbox`` an :class:`~shoal.radio.Inbox`, messages a
-        :class:`~shoal.radio.MessageBatch`, events :class:`~shoal.batch.ProtocolEvents`.
-        Reference: a dict of lists of :class:`~shoal.protocol.Message`, a list of messages,
-        a list of ``(agent, ProtocolEvent)``.
-        """
-        pos, vel = self.state.position, self.state.velocity
-        if self.engine == "batch":
-            out = self.batch.step(pos, vel, obs, inbox)
-            return out.desired_positions, out.modes, out.messages, out.events
-        refs = np.empty((self.n, 3))
-        modes = np.empty(self.n, dtype=np.int8)
-        outgoing = []
-        events = []
-        for j, (ctrl, perception) in enumerate(
-            zip(self.controllers, obs.perceptions(), strict=True)
-        ):
-            out = ctrl.step(Odometry(pos[j], vel[j]), perception, inbox.get(j, []))
-            refs[j] = out.desired_position
-            modes[j] = out.mode
-            outgoing.extend(out.messages)
-            events.extend((j, e) for e in out.events)
-        return refs, modes, outgoing, events
+    def sense(self) -> tuple[Observations, bool]:
+        """What every agent perceives now, and whether some member reacts to an interferer."""
+        ipos = self.interferers.state.position if self.interferers else np.zeros((0, 3))
+        obs = self.sensing.observe(self.time, self.state.position, self.state.velocity, ipos)
+        return obs, self._reacting(obs)
 
-    def _act(self, refs: Array, frozen: bool) -> None:
-        if frozen:
-            return
-        if self.planar:
-            refs = refs.copy()
-            refs[:, 2] = self.altitude
-        self.vehicle.set_reference(self.state, refs, self.dt)
-        self.state = self.vehicle.advance(
-            self.state,
-            self.scenario.timing.physics_dt,
-            self.substeps,
-            self.altitude if self.planar else None,
-        )
+    def communicate(self) -> Inbox:
+        """The messages delivered to every agent at this step."""
+        return self.radio.deliver(self.step_index)
+
+    def decide(self, obs: Observations, inbox: Inbox) -> Decision:
+        """Every agent's onboard controller, from its odometry, perception and inbox."""
+        return self.onboard.decide(self.state.position, self.state.velocity, obs, inbox)
+
+    def transmit(self, decision: Decision) -> None:
+        """Broadcast the decided messages (they reach their receivers at later steps)."""
+        self.radio.send(self.step_index, self.state.position, decision.messages)
+
+    def act(self, decision: Decision, frozen: bool | None = None) -> None:
+        """Vehicles track the decided references over the physics substeps (not when the
+        swarm is ``frozen``, default: the scenario's), the interferers move, the clock
+        advances one control step."""
+        sc = self.scenario
+        if not (sc.swarm.frozen if frozen is None else frozen):
+            refs = decision.desired_positions
+            if self.planar:
+                refs = refs.copy()
+                refs[:, 2] = self.altitude
+            self.vehicle.set_reference(self.state, refs, self.dt)
+            self.state = self.vehicle.advance(
+                self.state, sc.timing.physics_dt, self.substeps,
+                self.altitude if self.planar else None,
+            )  # fmt: skip
+        if self.interferers is not None:
+            self.interferers.command(self.time, self.state.position)
+            self.interferers.advance(sc.timing.physics_dt, self.substeps)
+        self.step_index += 1
+        self.time = self.step_index * self.dt
 
     def _reacting(self, obs: Observations) -> bool:
-        """Does some member's sensing react to an interferer now (for t_d, NOTES.md)?
-
-        Both tests are monotone in the distance (kappa does not increase with it), so the
-        closest perceived interferer decides.
-        """
+        """Does some member's sensing react to an interferer now (for t_d, see
+        docs/metrics.md)? Both tests are monotone in the distance (kappa does not increase
+        with it), so the closest perceived interferer decides."""
         if len(obs.interferer_rel) == 0:
             return False
         p = self.scenario.params
         ctrl = self.scenario.controller
-        closest = forces._min_row_norm(np.ascontiguousarray(obs.interferer_rel, dtype=float))
+        closest = min_row_norm(np.ascontiguousarray(obs.interferer_rel, dtype=float))
         if ctrl.evasion:
             return bool(closest < p.escape.d_e1)
         if ctrl.interferer_as_obstacle:
@@ -310,221 +331,48 @@ class Simulation:
             return bool(forces.separation_magnitude(closest, p, sep) > 0)
         return False
 
-    def step(self) -> dict[str, Any]:
-        """Advance one control step; return what the recorder needs about it.
-
-        Wall time per phase accumulates in :attr:`phase_seconds` (``sense``,
-        ``communicate``, ``decide``, ``act``; the recorder adds ``record``).
-        """
-        sc = self.scenario
-        clock = _time.perf_counter
-        spent = self.phase_seconds
-        t, k = self.time, self.step_index
-        t0 = clock()
-        ipos = self.interferers.state.position
-        obs = self.sensing.observe(t, self.state.position, self.state.velocity, ipos)
-        reacting = self._reacting(obs)
-        t1 = clock()
-        inbox = self.radio.deliver(k)
-        t2 = clock()
-        refs, modes, outgoing, proto_events = self._decide(obs, inbox)
-        t3 = clock()
-        self.radio.send(k, self.state.position, outgoing)
-        t4 = clock()
-        record = {
-            "time": t,
-            "step": k,
-            "positions": self.state.position.copy(),
-            "velocities": self.state.velocity.copy(),
-            "modes": modes,
-            "old_modes": self.modes,
-            "interferer_positions": ipos.copy(),
-            "interferer_velocities": self.interferers.state.velocity.copy(),
-            "reacting": reacting,
-            "inbox": inbox,
-            "outgoing": outgoing,
-            "protocol_events": proto_events,
-            "observations": obs,
-        }
-        self.modes = modes
-        t5 = clock()
-        self._act(refs, frozen=sc.swarm.frozen)
-        self.interferers.command(t, self.state.position)
-        self.interferers.advance(sc.timing.physics_dt, self.substeps)
-        self.step_index += 1
-        self.time = self.step_index * self.dt
-        t6 = clock()
-        spent["sense"] += t1 - t0
-        spent["communicate"] += (t2 - t1) + (t4 - t3)
-        spent["decide"] += t3 - t2
-        spent["act"] += t6 - t5
-        spent["record"] += t5 - t4
+    def step(self) -> StepRecord:
+        """Advance one control step through every phase; return the step's record."""
+        obs, reacting = self.timed("sense", self.sense)
+        inbox = self.timed("communicate", self.communicate)
+        decision = self.timed("decide", self.decide, obs, inbox)
+        self.timed("communicate", self.transmit, decision)
+        record = self.timed("record", self._record, obs, reacting, inbox, decision)
+        self.modes = decision.modes
+        self.timed("act", self.act, decision)
         return record
 
-
-# -- running and recording ----------------------------------------------------------------------
-class _Recorder:
-    def __init__(self, sim: Simulation, out_dir: Path | None) -> None:
-        sc = sim.scenario
-        self.sim = sim
-        self.out_dir = out_dir
-        self.every = sc.record.every
-        self.metrics = MetricsAccumulator(
-            MetricsConfig(
-                d_e1=sc.params.escape.d_e1,
-                body_radius=sc.swarm.body_radius,
-                group_radius=sc.params.neighbor_radius,
-                control_period=sim.dt,
-            ),
-            sim.n,
-            search=sim.search,  # its cache holds this step's pairs already
+    def _record(
+        self, obs: Observations, reacting: bool, inbox: Inbox, decision: Decision
+    ) -> StepRecord:
+        assert self.interferers is not None
+        record = StepRecord(
+            time=self.time,
+            step=self.step_index,
+            positions=self.state.position.copy(),
+            velocities=self.state.velocity.copy(),
+            modes=decision.modes,
+            old_modes=self.modes,
+            interferer_positions=self.interferers.state.position.copy(),
+            interferer_velocities=self.interferers.state.velocity.copy(),
+            reacting=reacting,
+            observations=obs,
+            inbox=inbox,
+            decision=decision,
         )
-        self.writers: dict[str, TableWriter] = {}
-        if out_dir is not None:
-            rows = sc.record.batch_rows
-            self.writers["agents"] = TableWriter(out_dir / "agents.parquet", AGENT_SCHEMA, rows)
-            self.writers["interferers"] = TableWriter(
-                out_dir / "interferers.parquet", INTERFERER_SCHEMA, rows
-            )
-            if sc.record.events:
-                self.writers["events"] = TableWriter(out_dir / "events.parquet", EVENT_SCHEMA, rows)
-        self.detected = np.zeros((sim.n, len(sc.interferers)), dtype=bool)
-
-    def add(self, rec: dict[str, Any]) -> None:
-        start = _time.perf_counter()
-        try:
-            self._add(rec)
-        finally:
-            self.sim.phase_seconds["record"] += _time.perf_counter() - start
-
-    def _add(self, rec: dict[str, Any]) -> None:
-        t, k = rec["time"], rec["step"]
-        self.metrics.update(
-            k,
-            t,
-            rec["positions"],
-            rec["velocities"],
-            rec["modes"],
-            rec["interferer_positions"],
-            rec["reacting"],
-            check=False,  # the simulator's own arrays
-        )
-        if not self.writers:
-            return
-        if k % self.every == 0:
-            self._states(
-                "agents", "agent", t, k, rec["positions"], rec["velocities"], mode=rec["modes"]
-            )
-            self._states(
-                "interferers",
-                "interferer",
-                t,
-                k,
-                rec["interferer_positions"],
-                rec["interferer_velocities"],
-            )
-        if "events" in self.writers:
-            self._events(rec)
-
-    def _states(self, table: str, id_col: str, t: float, k: int, pos, vel, **extra) -> None:
-        n = len(pos)
-        self.writers[table].append(
-            time=np.full(n, t),
-            step=np.full(n, k),
-            **{id_col: np.arange(n)},
-            x=pos[:, 0],
-            y=pos[:, 1],
-            z=pos[:, 2],
-            vx=vel[:, 0],
-            vy=vel[:, 1],
-            vz=vel[:, 2],
-            **extra,
-        )
-
-    def _events(self, rec: dict[str, Any]) -> None:
-        t, k = rec["time"], rec["step"]
-        groups: list[tuple[str | NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]] = []
-
-        def add(kind, agent, other, origin, ts, present) -> None:
-            if len(agent):
-                groups.append((kind, agent, other, origin, ts, present))
-
-        def full(value: float | int | bool, like: NDArray, dtype: Any = None) -> NDArray:
-            return np.full(len(like), value, dtype=dtype)
-
-        modes, old = rec["modes"], rec["old_modes"]
-        changed = np.flatnonzero(modes != old)
-        add("mode", changed, modes[changed], old[changed], full(math.nan, changed),
-            full(False, changed))  # fmt: skip
-        obs: Observations = rec["observations"]
-        d_e1 = self.sim.scenario.params.escape.d_e1
-        now = np.zeros_like(self.detected)
-        if len(obs.interferer_rel):
-            close = np.linalg.norm(obs.interferer_rel, axis=1) < d_e1
-            now[obs.interferer_owner[close], obs.interferer_id[close]] = True
-        a, r = np.nonzero(now & ~self.detected)
-        add("detect", a, r, full(-1, a), full(math.nan, a), full(True, a))
-        a, r = np.nonzero(~now & self.detected)
-        add("lose", a, r, full(-1, a), full(math.nan, a), full(False, a))
-        self.detected = now
-
-        out = rec["outgoing"]
-        sent = out if isinstance(out, MessageBatch) else MessageBatch.from_messages(out)
-        add("send", sent.sender, full(-1, sent.sender), sent.origin, sent.timestamp, sent.present)
-        pe = rec["protocol_events"]
-        if isinstance(pe, ProtocolEvents):
-            kinds = np.asarray(EVENT_KINDS, dtype=object)[pe.kind]
-            add(kinds, pe.agent, full(-1, pe.agent), pe.origin, pe.timestamp, full(False, pe.agent))
-        elif pe:
-            agent = np.array([x for x, _ in pe])
-            add(
-                np.array([e.kind for _, e in pe], dtype=object),
-                agent,
-                full(-1, agent),
-                np.array([e.origin for _, e in pe]),
-                np.array([e.timestamp for _, e in pe], dtype=float),
-                full(False, agent),
-            )
-        inbox = rec["inbox"]
-        if isinstance(inbox, Inbox):
-            got = inbox.messages
-            receivers = inbox.receivers()
-        else:
-            got = MessageBatch.from_messages([m for msgs in inbox.values() for m in msgs])
-            receivers = np.repeat(
-                np.fromiter(inbox.keys(), dtype=np.int64, count=len(inbox)),
-                [len(v) for v in inbox.values()],
-            )
-        add("deliver", receivers, got.sender, got.origin, got.timestamp, got.present)
-        if not groups:
-            return
-        kind = np.concatenate(
-            [g[0] if isinstance(g[0], np.ndarray) else full(g[0], g[1], object) for g in groups]
-        )
-        n = len(kind)
-        self.writers["events"].append(
-            time=np.full(n, t),
-            step=np.full(n, k),
-            kind=kind,
-            agent=np.concatenate([g[1] for g in groups]),
-            other=np.concatenate([g[2] for g in groups]),
-            origin=np.concatenate([g[3] for g in groups]),
-            timestamp=np.concatenate([g[4] for g in groups]).astype(float),
-            present=np.concatenate([g[5] for g in groups]).astype(bool),
-        )
-
-    def close(self) -> None:
-        for w in self.writers.values():
-            w.close()
+        self.recorder.add(record)
+        return record
 
 
 def run(
     scenario: Scenario,
     out_dir: str | Path | None = None,
     progress: Callable[[int, int], None] | None = None,
+    controller: ControllerFactory | None = None,
 ) -> RunResult:
     """Run ``scenario`` for its duration; write the run folder if ``out_dir`` is given.
 
+    ``controller``: a user's onboard controller factory (see :class:`Simulation`).
     If interrupted (Ctrl-C), everything recorded so far is flushed and ``metrics.json`` says
     ``"status": "interrupted"``; the exception is then re-raised.
     """
@@ -535,13 +383,14 @@ def run(
         (out / "scenario.yaml").write_text(
             f"# resolved by shoal {__version__}\n" + scenario.to_yaml()
         )
-    sim = Simulation(scenario, events=out is not None and scenario.record.events)
-    recorder = _Recorder(sim, out)
+    events = out is not None and scenario.record.events
+    sim = Simulation(scenario, events=events, out_dir=out, controller=controller)
+    recorder = sim.recorder
     steps = round(scenario.duration / sim.dt)
     status = "complete"
     try:
         for k in range(steps):
-            recorder.add(sim.step())
+            sim.step()
             if progress is not None:
                 progress(k + 1, steps)
     except KeyboardInterrupt:
@@ -562,6 +411,8 @@ def run(
             "messages_delivered": sim.radio.delivered,
             "messages_dropped": sim.radio.dropped,
         }
+        if controller is not None:
+            meta["controller"] = getattr(controller, "__qualname__", type(controller).__name__)
         if out is not None:
             _write_outputs(out, summary, series, meta)
     return RunResult(

@@ -29,13 +29,12 @@ Richer, UVDAR-specific models (bearing-only band, marker counts) plug in here by
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from shoal.controller import Perception
+from shoal.boundary import Observations
 from shoal.neighbors import KDTreeSearch, NeighborSearch, cross_pairs, relative_vectors
 
 __all__ = [
@@ -96,51 +95,6 @@ class DetectionConfig(_Model):
 class SensingConfig(_Model):
     neighbors: LocalizationConfig = LocalizationConfig()
     interferers: DetectionConfig = DetectionConfig()
-
-
-def _empty_i() -> NDArray[np.intp]:
-    return np.zeros(0, dtype=np.intp)
-
-
-@dataclass(frozen=True)
-class Observations:
-    """What every agent senses at one control step, as flat arrays sorted by observer."""
-
-    time: float
-    n_agents: int
-    neighbor_owner: NDArray[np.intp]
-    neighbor_id: NDArray[np.intp]
-    neighbor_rel: NDArray[np.float64]
-    interferer_owner: NDArray[np.intp]
-    interferer_id: NDArray[np.intp]
-    interferer_rel: NDArray[np.float64]
-    neighbor_vel: NDArray[np.float64] | None = None
-
-    @classmethod
-    def empty(cls, time: float, n_agents: int) -> Observations:
-        z = np.zeros((0, 3))
-        return cls(time, n_agents, _empty_i(), _empty_i(), z, _empty_i(), _empty_i(), z)
-
-    def perceptions(self) -> list[Perception]:
-        """Split into one :class:`~shoal.controller.Perception` per agent."""
-        nb = np.searchsorted(self.neighbor_owner, np.arange(self.n_agents + 1))
-        it = np.searchsorted(self.interferer_owner, np.arange(self.n_agents + 1))
-        out = []
-        for j in range(self.n_agents):
-            a, b = nb[j], nb[j + 1]
-            c, d = it[j], it[j + 1]
-            out.append(
-                Perception(
-                    time=self.time,
-                    neighbor_ids=self.neighbor_id[a:b],
-                    neighbor_positions=self.neighbor_rel[a:b],
-                    interferer_positions=self.interferer_rel[c:d],
-                    neighbor_velocities=None
-                    if self.neighbor_vel is None
-                    else self.neighbor_vel[a:b],
-                )
-            )
-        return out
 
 
 def _add_noise(

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shoal._jit import jit, prange
+from shoal.jit import jit, prange
 
 __all__ = [
     "NO_ALTITUDE",

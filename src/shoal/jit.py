@@ -15,15 +15,13 @@ compiled twice, parallel and serial, and a call runs the parallel one when its `
 argument has at least :data:`PARALLEL_MIN` rows and shoal may use more than one thread
 (:func:`set_threads`; default: numba's, i.e. every core or ``NUMBA_NUM_THREADS``).
 
-Measured on the project's 2-core machine (open-flock, median of 5 runs each): at N = 300 the
-threads cost more than they save (0.48 vs 0.44 ms per step), at N = 500 they save 9 %, at
-N = 1,000 22 % (0.88 vs 1.13 ms). OpenMP's idle threads keep libgomp's default policy: they
-spin a bounded while after each parallel region, then sleep (forcing ``passive`` sleeping made
-N = 1,000 slower than serial: waking a thread takes longer than a kernel there). But a
-parallel kernel waits for its slowest thread: if another process holds the other core, a
-step is several times slower (3.2 vs 1.1 ms per step at N = 1,000 next to one busy process).
+Threads cost more than they save on small problems (waking a thread takes longer than the
+kernel), hence the threshold; OpenMP's idle threads keep libgomp's default policy (a bounded
+spin after each parallel region, then sleep). A parallel kernel waits for its slowest thread:
+if another process holds one of the cores, a step is several times slower than on one thread.
 So when several simulations run at once (a sweep, one process per core), give each one
-thread: ``shoal run --threads 1``, :func:`set_threads` or ``NUMBA_NUM_THREADS=1``.
+thread: ``shoal run --threads 1``, :func:`set_threads` or ``NUMBA_NUM_THREADS=1``. The
+measurements behind these choices are in ``docs/performance.md``.
 
 This module is not a place for kernels; it only holds the decorator.
 """

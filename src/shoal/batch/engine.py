@@ -1,0 +1,105 @@
+"""The batch controller: every agent's onboard controller, stepped together.
+
+Mirrors :class:`shoal.controller.SwarmController` (one per agent on the reference path):
+:meth:`BatchController.step` takes the same inputs for all agents (odometry as (N, 3)
+arrays, :class:`~shoal.boundary.Observations`, an :class:`~shoal.boundary.Inbox`) and returns
+the same outputs (a :class:`~shoal.boundary.Decision`), in the same order of work:
+
+1. neighbour velocities from the filter bank (:mod:`shoal.batch.estimation`), unless the
+   perception carries them;
+2. the protocol (:mod:`shoal.batch.protocol`): modes, messages, events;
+3. the forces of each agent's mode and its desired position (:mod:`shoal.batch.forces`).
+
+Each agent still only uses its own rows of its own inputs: the boundary between the world and
+the onboard software is the same as on the reference path, only the loop is compiled.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal import forces
+from shoal.batch.estimation import FilterBank
+from shoal.batch.forces import force_params, mode_forces
+from shoal.batch.protocol import BatchProtocol
+from shoal.boundary import Decision, Inbox, MessageBatch, Observations, ProtocolEvents, row_starts
+from shoal.controller import ControllerConfig
+from shoal.jit import threads
+from shoal.params import SwarmParams
+
+__all__ = ["BatchController"]
+
+
+class BatchController:
+    """The onboard controllers of N agents, stepped together (see the module docstring).
+
+    ``events``: whether :meth:`step` reports protocol events (for the event log); without
+    them the protocol decides the same and reports nothing.
+    """
+
+    def __init__(
+        self,
+        n_agents: int,
+        params: SwarmParams | None = None,
+        config: ControllerConfig | None = None,
+        events: bool = True,
+    ) -> None:
+        self.n = n = int(n_agents)
+        self.params = params or SwarmParams()
+        self.config = config or ControllerConfig()
+        self.events = events
+        self._prm, self._sets = force_params(self.params, self.config)
+        self._desired_k = forces.desired_coefficients(self.config.control_period, self.params)
+        self.estimator = FilterBank(n, self.config.estimator)
+        self.protocol = BatchProtocol(n, self.params.protocol, events)
+        if self.config.evasion:
+            self.protocol.load_kernels()
+
+    @property
+    def modes(self) -> NDArray[np.int8]:
+        """Every agent's Mode, (N,) int8 (all Normal without evasion)."""
+        if not self.config.evasion:
+            return np.zeros(self.n, dtype=np.int8)
+        return self.protocol.modes
+
+    def step(
+        self,
+        positions: NDArray[np.float64],
+        velocities: NDArray[np.float64],
+        obs: Observations,
+        inbox: Inbox,
+    ) -> Decision:
+        """Every agent's ``SwarmController.step``: odometry (``positions``, ``velocities``,
+        (N, 3) m and m/s, one row per agent), perceptions ``obs``, ``inbox``."""
+        n = self.n
+        cfg = self.config
+        p = self.params
+        time = float(obs.time)
+        o_start = row_starts(obs.neighbor_owner, n)
+        i_start = row_starts(obs.interferer_owner, n)
+        rel = np.ascontiguousarray(obs.neighbor_rel, dtype=np.float64).reshape(-1, 3)
+        irel = np.ascontiguousarray(obs.interferer_rel, dtype=np.float64).reshape(-1, 3)
+        vel = np.ascontiguousarray(velocities, dtype=np.float64)
+
+        if obs.neighbor_vel is None:  # relative velocities from the filters
+            nvel = self.estimator.update(time, o_start, obs.neighbor_id, rel)
+            relative = True
+        else:
+            nvel = np.ascontiguousarray(obs.neighbor_vel, dtype=np.float64).reshape(-1, 3)
+            relative = False
+
+        if cfg.evasion:
+            modes, messages, events = self.protocol.step(
+                time, i_start, irel, inbox, p.escape.d_e1, p.escape.d_e2
+            )
+        else:
+            modes = np.zeros(n, dtype=np.int8)
+            messages, events = MessageBatch.empty(), ProtocolEvents.empty()
+        total, desired = mode_forces(
+            np.ascontiguousarray(positions, dtype=np.float64), vel, modes, o_start, rel, nvel,
+            relative, i_start, irel, self._prm, *self._sets, cfg.interferer_as_obstacle,
+            *self._desired_k,
+            threads(),
+        )  # fmt: skip
+        return Decision(desired, modes, messages, events, total)

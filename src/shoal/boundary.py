@@ -1,0 +1,332 @@
+"""The types that cross the boundary between the world and the onboard software.
+
+Everything an onboard controller receives or produces is one of these, and nothing else:
+
+=====================  ============================================================  =========
+type                   what                                                          direction
+=====================  ============================================================  =========
+:class:`Odometry`      own position (3,) m and velocity (3,) m/s                     in
+:class:`Perception`    one agent's sensing at one step (neighbours, interferers)     in
+:class:`Observations`  every agent's perception at one step, flat arrays by observer in
+:class:`Message`       one broadcast (sender, origin, timestamp, present)            in / out
+:class:`MessageBatch`  messages as columns (the array form of a list of Message)     in / out
+:class:`Inbox`         the messages delivered at one step, grouped by receiver       in
+:class:`Mode`          Normal / Active / Passive                                     out
+:class:`ProtocolEvent` something the protocol did (for the event log)                out
+:class:`ProtocolEvents` the events of one step as columns                            out
+:class:`Decision`      every agent's output at one step                              out
+=====================  ============================================================  =========
+
+The world side (:mod:`shoal.sensors`, :mod:`shoal.radio`, :mod:`shoal.vehicles`,
+:mod:`shoal.interferers`, :mod:`shoal.simulate`) builds the inputs from the true state and
+consumes the outputs; the onboard side (:mod:`shoal.controller`, :mod:`shoal.protocol`,
+:mod:`shoal.estimation`, :mod:`shoal.forces`, :mod:`shoal.batch`) imports only this module and
+its own, never a world module. Flat arrays "sorted by owner" (observations by observer,
+inbox rows by receiver) are read through offsets: :func:`row_starts`.
+
+This module holds data only: no physics, no protocol logic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.jit import jit
+
+__all__ = [
+    "EVENT_KINDS",
+    "Decision",
+    "Inbox",
+    "Message",
+    "MessageBatch",
+    "Mode",
+    "Observations",
+    "Odometry",
+    "Perception",
+    "ProtocolEvent",
+    "ProtocolEvents",
+    "row_starts",
+]
+
+Vec = NDArray[np.float64]
+
+
+class Mode(IntEnum):
+    """Evasive mode of one agent."""
+
+    NORMAL = 0
+    ACTIVE = 1
+    PASSIVE = 2
+
+
+#: Protocol event kinds; :class:`ProtocolEvents` stores the index into this tuple.
+EVENT_KINDS = ("stored", "refreshed", "cleared", "discarded", "expired", "resent_clear")
+
+
+@jit
+def row_starts(owner, n):
+    """Offsets ``(n + 1,)`` of each owner's rows in ``owner`` ((P,) ints in [0, n), sorted):
+    owner ``a`` has rows ``starts[a]:starts[a + 1]``."""
+    starts = np.zeros(n + 1, dtype=np.int64)
+    for k in range(owner.shape[0]):
+        starts[owner[k] + 1] += 1
+    for a in range(n):
+        starts[a + 1] += starts[a]
+    return starts
+
+
+# -- sensing -------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Odometry:
+    """Own state from onboard odometry: position (3,) m, velocity (3,) m/s."""
+
+    position: Vec
+    velocity: Vec
+
+
+@dataclass(frozen=True)
+class Perception:
+    """What one agent's sensors report at ``time`` (s).
+
+    ``neighbor_ids`` (n,) ids of identified neighbours (UVDAR blink codes);
+    ``neighbor_positions`` (n, 3) relative positions ``p_ji = p_i - p_j`` in m;
+    ``interferer_positions`` (m, 3) relative positions of detected interferers in m;
+    ``neighbor_velocities`` (n, 3) absolute neighbour velocities in m/s, or ``None`` (the
+    default) for the controller to estimate them from the sequence of relative positions.
+    """
+
+    time: float
+    neighbor_ids: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    neighbor_positions: Vec = field(default_factory=lambda: np.zeros((0, 3)))
+    interferer_positions: Vec = field(default_factory=lambda: np.zeros((0, 3)))
+    neighbor_velocities: Vec | None = None
+
+
+def _empty_i() -> NDArray[np.intp]:
+    return np.zeros(0, dtype=np.intp)
+
+
+@dataclass(frozen=True)
+class Observations:
+    """What every agent senses at one control step, as flat arrays sorted by observer.
+
+    Neighbour rows: ``neighbor_owner`` (P,) the observer, ``neighbor_id`` (P,) the observed
+    agent, ``neighbor_rel`` (P, 3) m the measured relative position, ``neighbor_vel`` (P, 3)
+    m/s absolute velocities or None (estimated onboard). Interferer rows:
+    ``interferer_owner`` (Q,), ``interferer_id`` (Q,), ``interferer_rel`` (Q, 3) m. Row ``k``
+    of observer ``j`` is :class:`Perception` row ``k - starts[j]`` of agent ``j``.
+    """
+
+    time: float
+    n_agents: int
+    neighbor_owner: NDArray[np.intp]
+    neighbor_id: NDArray[np.intp]
+    neighbor_rel: NDArray[np.float64]
+    interferer_owner: NDArray[np.intp]
+    interferer_id: NDArray[np.intp]
+    interferer_rel: NDArray[np.float64]
+    neighbor_vel: NDArray[np.float64] | None = None
+
+    @classmethod
+    def empty(cls, time: float, n_agents: int) -> Observations:
+        z = np.zeros((0, 3))
+        return cls(time, n_agents, _empty_i(), _empty_i(), z, _empty_i(), _empty_i(), z)
+
+    def perceptions(self) -> list[Perception]:
+        """Split into one :class:`Perception` per agent."""
+        nb = np.searchsorted(self.neighbor_owner, np.arange(self.n_agents + 1))
+        it = np.searchsorted(self.interferer_owner, np.arange(self.n_agents + 1))
+        out = []
+        for j in range(self.n_agents):
+            a, b = nb[j], nb[j + 1]
+            c, d = it[j], it[j + 1]
+            out.append(
+                Perception(
+                    time=self.time,
+                    neighbor_ids=self.neighbor_id[a:b],
+                    neighbor_positions=self.neighbor_rel[a:b],
+                    interferer_positions=self.interferer_rel[c:d],
+                    neighbor_velocities=None
+                    if self.neighbor_vel is None
+                    else self.neighbor_vel[a:b],
+                )
+            )
+        return out
+
+
+# -- messages ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Message:
+    """What one agent broadcasts: the paper's name, timestamp and one bool, plus the origin.
+
+    ``sender`` is the agent that transmits this copy, ``origin`` the agent that detected (or
+    stopped detecting) the interferer, ``timestamp`` the origin's time in s when it issued the
+    message, ``present`` whether the interferer is there (alarm) or not (clear).
+    """
+
+    sender: int
+    origin: int
+    timestamp: float
+    present: bool
+
+
+@dataclass(frozen=True)
+class MessageBatch:
+    """Messages as columns: the array form of a list of :class:`Message`.
+
+    ``sender``, ``origin`` (M,) agent ids; ``timestamp`` (M,) s; ``present`` (M,) bool. Row
+    order is the send order (the order a list of messages would have).
+    """
+
+    sender: NDArray[np.int64]
+    origin: NDArray[np.int64]
+    timestamp: NDArray[np.float64]
+    present: NDArray[np.bool_]
+
+    @classmethod
+    def empty(cls) -> MessageBatch:
+        i = np.zeros(0, dtype=np.int64)
+        return cls(i, i, np.zeros(0), np.zeros(0, dtype=bool))
+
+    @classmethod
+    def from_messages(cls, messages: list[Message] | tuple[Message, ...]) -> MessageBatch:
+        if not messages:
+            return cls.empty()
+        return cls(
+            np.array([m.sender for m in messages], dtype=np.int64),
+            np.array([m.origin for m in messages], dtype=np.int64),
+            np.array([m.timestamp for m in messages], dtype=float),
+            np.array([m.present for m in messages], dtype=bool),
+        )
+
+    def __len__(self) -> int:
+        return len(self.sender)
+
+    def to_messages(self) -> list[Message]:
+        return [
+            Message(int(s), int(o), float(t), bool(p))
+            for s, o, t, p in zip(
+                self.sender, self.origin, self.timestamp, self.present, strict=True
+            )
+        ]
+
+
+@dataclass(frozen=True)
+class Inbox:
+    """Messages delivered at one step, grouped by receiver: receiver ``r`` got rows
+    ``start[r]:start[r + 1]`` of ``messages``, in delivery order."""
+
+    start: NDArray[np.int64]
+    messages: MessageBatch
+
+    @classmethod
+    def empty(cls, n_agents: int) -> Inbox:
+        return cls(np.zeros(n_agents + 1, dtype=np.int64), MessageBatch.empty())
+
+    @classmethod
+    def from_dict(cls, n_agents: int, inbox: dict[int, list[Message]]) -> Inbox:
+        """From receiver -> messages in delivery order (receivers may come in any order)."""
+        counts = np.zeros(n_agents + 1, dtype=np.int64)
+        for r, msgs in inbox.items():
+            counts[r + 1] = len(msgs)
+        flat = [m for r in sorted(inbox) for m in inbox[r]]
+        return cls(np.cumsum(counts), MessageBatch.from_messages(flat))
+
+    def __len__(self) -> int:
+        return len(self.messages)
+
+    def receivers(self) -> NDArray[np.int64]:
+        """Receiver of each row, (M,)."""
+        return np.repeat(np.arange(len(self.start) - 1), np.diff(self.start))
+
+    def as_dict(self) -> dict[int, list[Message]]:
+        """Receiver -> messages in delivery order (receivers with none left out)."""
+        msgs = self.messages.to_messages()
+        out: dict[int, list[Message]] = {}
+        for r in np.flatnonzero(np.diff(self.start)):
+            out[int(r)] = msgs[self.start[r] : self.start[r + 1]]
+        return out
+
+    def of(self, receiver: int) -> list[Message]:
+        """The messages of one receiver, in delivery order."""
+        lo, hi = self.start[receiver], self.start[receiver + 1]
+        m = self.messages
+        return [
+            Message(int(m.sender[k]), int(m.origin[k]), float(m.timestamp[k]), bool(m.present[k]))
+            for k in range(lo, hi)
+        ]
+
+
+# -- decisions -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class ProtocolEvent:
+    """Something the protocol did, for the event log: ``kind`` is one of
+    :data:`EVENT_KINDS`, ``origin`` the origin it concerns, ``timestamp`` its time (s)."""
+
+    kind: str
+    origin: int
+    timestamp: float
+
+
+@dataclass(frozen=True)
+class ProtocolEvents:
+    """Protocol events of one step as columns: ``agent`` (the deciding agent), ``kind`` (index
+    into :data:`EVENT_KINDS`), ``origin``, ``timestamp`` (s); agent by agent, each agent's in
+    the order it decided them (expiries in table order)."""
+
+    agent: NDArray[np.int64]
+    kind: NDArray[np.int8]
+    origin: NDArray[np.int64]
+    timestamp: NDArray[np.float64]
+
+    @classmethod
+    def empty(cls) -> ProtocolEvents:
+        i = np.zeros(0, dtype=np.int64)
+        return cls(i, np.zeros(0, dtype=np.int8), i, np.zeros(0))
+
+    @classmethod
+    def from_events(cls, events: list[tuple[int, ProtocolEvent]]) -> ProtocolEvents:
+        """From ``(agent, event)`` pairs, in that order."""
+        if not events:
+            return cls.empty()
+        code = {k: c for c, k in enumerate(EVENT_KINDS)}
+        return cls(
+            np.array([a for a, _ in events], dtype=np.int64),
+            np.array([code[e.kind] for _, e in events], dtype=np.int8),
+            np.array([e.origin for _, e in events], dtype=np.int64),
+            np.array([e.timestamp for _, e in events], dtype=float),
+        )
+
+    def __len__(self) -> int:
+        return len(self.agent)
+
+    def kinds(self) -> NDArray[np.object_]:
+        """The kind names of the rows, (K,) str."""
+        return np.asarray(EVENT_KINDS, dtype=object)[self.kind]
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What every agent's onboard controller decided at one step.
+
+    ``desired_positions`` (N, 3) m, the references for the position trackers; ``modes`` (N,)
+    int8 :class:`Mode` values; ``messages`` to broadcast, agent by agent, each agent's in its
+    send order; ``events`` of the protocol; ``forces`` (N, 3) the total force F_T of each agent
+    (dimensionless, m s^-2 per unit of ``k_pa``).
+    """
+
+    desired_positions: NDArray[np.float64]
+    modes: NDArray[np.int8]
+    messages: MessageBatch
+    events: ProtocolEvents
+    forces: NDArray[np.float64]

@@ -1,0 +1,148 @@
+"""The decide phase: how the simulator runs the onboard software of all N agents.
+
+Two engines, one interface (:class:`Onboard`): ``decide(positions, velocities, observations,
+inbox) -> Decision``, the types of :mod:`shoal.boundary`:
+
+* :class:`BatchOnboard` (``engine: batch``, the default): :class:`shoal.batch.BatchController`,
+  every agent's controller in one compiled step;
+* :class:`PerAgentOnboard` (``engine: reference``): one controller object per agent, stepped
+  one after the other. By default these are :class:`shoal.controller.SwarmController` s (the
+  specification); any object with the same ``step`` is accepted (a user controller: see
+  :mod:`shoal.controller_template`).
+
+An engine only hands each controller its own odometry, perception and inbox: the world's
+ground truth stays on the simulator's side. This module is glue, not a controller.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.batch import BatchController
+from shoal.boundary import (
+    Decision,
+    Inbox,
+    Message,
+    MessageBatch,
+    Mode,
+    Observations,
+    Odometry,
+    Perception,
+    ProtocolEvents,
+)
+from shoal.controller import ControllerConfig, SwarmController
+from shoal.params import ParamsError, SwarmParams
+
+__all__ = ["AgentController", "BatchOnboard", "ControllerFactory", "Onboard", "PerAgentOnboard"]
+
+Array = NDArray[np.float64]
+
+
+class AgentController(Protocol):
+    """What :class:`PerAgentOnboard` needs of one agent's controller: the ``step`` of
+    :class:`shoal.controller.SwarmController`. Its output needs ``desired_position`` (3,) m,
+    ``mode`` (a :class:`~shoal.boundary.Mode`) and ``messages`` (a sequence of
+    :class:`~shoal.boundary.Message`); ``events`` (``(kind, origin, timestamp)``
+    :class:`~shoal.boundary.ProtocolEvent` s) and ``force`` (3,) are optional."""
+
+    def step(self, odometry: Odometry, perception: Perception, inbox: list[Message]) -> Any: ...
+
+
+#: Builds agent ``agent_id``'s controller: ``factory(agent_id, params, config)``.
+ControllerFactory = Callable[[int, SwarmParams, ControllerConfig], AgentController]
+
+
+class Onboard(ABC):
+    """The onboard software of N agents, as the simulator's decide phase calls it."""
+
+    n: int
+
+    @abstractmethod
+    def decide(
+        self, positions: Array, velocities: Array, obs: Observations, inbox: Inbox
+    ) -> Decision:
+        """Every agent's step: odometry (``positions`` m, ``velocities`` m/s, (N, 3), the
+        agents' own), what each senses (``obs``) and received (``inbox``)."""
+
+
+class BatchOnboard(Onboard):
+    """All agents in one :class:`~shoal.batch.BatchController`."""
+
+    def __init__(
+        self, n: int, params: SwarmParams, config: ControllerConfig, events: bool = True
+    ) -> None:
+        self.n = n
+        self.controller = BatchController(n, params, config, events=events)
+
+    def decide(
+        self, positions: Array, velocities: Array, obs: Observations, inbox: Inbox
+    ) -> Decision:
+        return self.controller.step(positions, velocities, obs, inbox)
+
+
+class PerAgentOnboard(Onboard):
+    """One controller per agent, stepped in agent order; ``factory`` builds them (default:
+    :class:`~shoal.controller.SwarmController`)."""
+
+    def __init__(
+        self,
+        n: int,
+        params: SwarmParams,
+        config: ControllerConfig,
+        factory: ControllerFactory | None = None,
+    ) -> None:
+        self.n = n
+        self.factory = factory
+        build = factory or SwarmController
+        self.controllers = [build(k, params, config) for k in range(n)]
+
+    def decide(
+        self, positions: Array, velocities: Array, obs: Observations, inbox: Inbox
+    ) -> Decision:
+        n = self.n
+        refs = np.empty((n, 3))
+        modes = np.empty(n, dtype=np.int8)
+        total = np.full((n, 3), np.nan)
+        outgoing: list[Message] = []
+        events: list = []
+        boxes = inbox.as_dict()
+        for j, (ctrl, perception) in enumerate(
+            zip(self.controllers, obs.perceptions(), strict=True)
+        ):
+            out = ctrl.step(Odometry(positions[j], velocities[j]), perception, boxes.get(j, []))
+            refs[j] = _desired(out, j)
+            modes[j] = _mode(out, j)
+            force = getattr(out, "force", None)
+            if force is not None:
+                total[j] = force
+            outgoing.extend(out.messages)
+            events.extend((j, e) for e in getattr(out, "events", ()))
+        return Decision(
+            refs, modes, MessageBatch.from_messages(outgoing), ProtocolEvents.from_events(events),
+            total,
+        )  # fmt: skip
+
+
+def _desired(out: Any, agent: int) -> Array:
+    ref = np.asarray(out.desired_position, dtype=float)
+    if ref.shape != (3,) or not np.all(np.isfinite(ref)):
+        raise ParamsError(
+            f"the controller of agent {agent} returned desired_position {ref!r}: expected 3 "
+            "finite numbers (m)"
+        )
+    return ref
+
+
+def _mode(out: Any, agent: int) -> int:
+    try:
+        return int(Mode(out.mode))
+    except (ValueError, TypeError):
+        raise ParamsError(
+            f"the controller of agent {agent} returned mode {out.mode!r}: expected a Mode "
+            "(0 Normal, 1 Active, 2 Passive)"
+        ) from None

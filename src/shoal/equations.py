@@ -1,0 +1,191 @@
+"""The paper's equations, each written once, as compiled scalar functions.
+
+Each magnitude function of the swarm model is a function of one raw distance ``||p_ji||`` (m)
+or one speed (m/s) and its parameters; the ``p = ||p|| - l`` transformation and the ``l_min``
+clamp are done inside, so callers never repeat them:
+
+* ``p_C = ||p_ji|| - l``                                  (cohesion)
+* ``p_S = ||p_ji|| - l`` if ``||p_ji|| > l + l_min`` else ``l_min``   (separation)
+* ``p_E = ||p_jr|| - l`` if ``||p_jr|| > l + l_min`` else ``l_min``   (escape)
+
+================================  ===========================================  ==============
+function                          paper                                        returns
+================================  ===========================================  ==============
+:func:`cohesion_eps`              epsilon_i, the cohesion magnitude            dimensionless
+:func:`separation_kappa`          kappa_i, the separation magnitude            dimensionless
+:func:`escape_sigma`              sigma_r, the escape magnitude                dimensionless
+:func:`following_zeta`            zeta_i, the following magnitude              dimensionless
+:func:`radial_term`               one row ``mag * r / ||r||`` of a radial mean   (3 floats)
+:func:`desired_axis`              eq. desiredPosition, one axis                m
+================================  ===========================================  ==============
+
+:func:`cohesion_eps` and :func:`separation_kappa` are composed of pieces (which branch, the
+branches without a transcendental call, and the ``log`` / ``p^-1/2`` branch), which a batch
+kernel can evaluate for many rows at once and call the libm function only on the rows that
+take that branch; the pieces are public for that reason and nothing else.
+
+Who uses them: :mod:`shoal.forces` maps them over arrays (the readable reference), the batch
+engine (:mod:`shoal.batch`) calls them from its compiled loops, and the tests' plain
+reference kernels call them row by row: one implementation of every equation, the same
+arithmetic (bit for bit) on every path. This module knows nothing of modes, messages or
+sensing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shoal.jit import jit
+
+__all__ = [
+    "MASS",
+    "clamped_gap_scalar",
+    "cohesion_eps",
+    "cohesion_far",
+    "cohesion_log",
+    "cohesion_log_arg",
+    "cohesion_near",
+    "desired_axis",
+    "escape_sigma",
+    "following_zeta",
+    "min_row_norm",
+    "norm3",
+    "radial_scaled",
+    "radial_term",
+    "rsqrt",
+    "separation_inner",
+    "separation_kappa",
+    "separation_outer",
+    "separation_pow",
+]
+
+#: The paper's unit virtual mass, kg-free: a = F / m.
+MASS = 1.0
+
+
+@jit(inline="always")
+def clamped_gap_scalar(d, safety, lmin):
+    """p_S / p_E of one raw distance d (m)."""
+    return d - safety if d > safety + lmin else lmin
+
+
+# Cohesion and separation are each written as branch-free pieces (which branch, and every
+# branch but the one with a transcendental call) and that branch, so that the batch kernel can
+# evaluate the cheap pieces of many rows at once and the call only on the rows that need it:
+# ``cohesion_eps`` and ``separation_kappa`` are nothing but these pieces put together.
+
+
+@jit(inline="always")
+def cohesion_far(p, d_min, d_c):
+    """Whether epsilon of p = ||p_ji|| - l takes its log branch (p above d_min and >= d_C)."""
+    return not p <= d_min and not p < d_c
+
+
+@jit(inline="always")
+def cohesion_near(p, d_min, k1):
+    """epsilon below d_C: 0 up to d_min, then ``k_1C (p - d_min)^2``."""
+    return 0.0 if p <= d_min else k1 * (p - d_min) ** 2
+
+
+@jit(inline="always")
+def cohesion_log_arg(p, d_c, k3):
+    """The argument ``k_3C (p - d_C) + 1`` of epsilon's log branch."""
+    return k3 * max(p - d_c, 0.0) + 1.0
+
+
+@jit(inline="always")
+def cohesion_log(x, k2, delta):
+    """epsilon's log branch, ``k_2C log(x) + delta_C``, of its argument x."""
+    return k2 * np.log(x) + delta
+
+
+@jit
+def cohesion_eps(d, safety, d_min, d_c, k1, k2, k3, delta):
+    """epsilon of one raw distance d (m)."""
+    p = d - safety
+    if cohesion_far(p, d_min, d_c):
+        return cohesion_log(cohesion_log_arg(p, d_c, k3), k2, delta)
+    return cohesion_near(p, d_min, k1)
+
+
+@jit(inline="always")
+def separation_inner(p, d_max, d_s):
+    """Whether kappa of the clamped gap p takes its ``p^-1/2`` branch (p below d_max, <= d_S)."""
+    return not p >= d_max and not p > d_s
+
+
+@jit(inline="always")
+def separation_outer(p, d_max, k1):
+    """kappa above d_S: ``k_1S (p - d_max)^2`` below d_max, then 0."""
+    return 0.0 if p >= d_max else k1 * (p - d_max) ** 2
+
+
+@jit(inline="always")
+def rsqrt(x):
+    """``x^-1/2``, as ``x**-0.5`` (one libm pow)."""
+    return x**-0.5
+
+
+@jit(inline="always")
+def separation_pow(p, r_max, k2, delta):
+    """kappa's inner branch, ``k_2S (p^-1/2 - d_max^-1/2) + delta_S``, given ``r_max``, the
+    :func:`rsqrt` of d_max (a constant of the parameter set)."""
+    return k2 * (rsqrt(p) - r_max) + delta
+
+
+@jit
+def separation_kappa(d, safety, lmin, d_max, d_s, k1, k2, delta):
+    """kappa of one raw distance d (m)."""
+    p = clamped_gap_scalar(d, safety, lmin)
+    if separation_inner(p, d_max, d_s):
+        return separation_pow(p, rsqrt(d_max), k2, delta)
+    return separation_outer(p, d_max, k1)
+
+
+@jit
+def escape_sigma(d, safety, lmin, d_e2, k):
+    """sigma_r of one raw agent-interferer distance d (m)."""
+    p = clamped_gap_scalar(d, safety, lmin)
+    if p < d_e2:
+        return k * (p**-0.5 - d_e2**-0.5)
+    return 0.0
+
+
+@jit
+def following_zeta(speed, k, k_v, d):
+    """zeta of one neighbour speed (m/s)."""
+    return k * np.log(k_v * speed + d)
+
+
+@jit(inline="always")
+def norm3(x, y, z):
+    """Euclidean norm, summed in the order np.linalg.norm sums a row."""
+    return np.sqrt(x * x + y * y + z * z)
+
+
+@jit(inline="always")
+def radial_scaled(x, y, z, n, mag):
+    """``mag * r / n`` for a row r of norm ``n`` (from :func:`norm3`), zero if n is 0."""
+    s = mag / n if n > 0 else 0.0
+    return x * s, y * s, z * s
+
+
+@jit
+def radial_term(x, y, z, mag):
+    """One row of a radial mean: ``mag * r / ||r||``, zero for a zero-length row."""
+    return radial_scaled(x, y, z, norm3(x, y, z), mag)
+
+
+@jit
+def desired_axis(p, v, f, dt, c, dt2):
+    """One axis of eq. desiredPosition, ``p + v dt + c (f / m) dt^2`` with ``c = k_pa / 2``."""
+    return (p + v * dt) + (c * (f / MASS)) * dt2
+
+
+@jit
+def min_row_norm(rel):
+    """Smallest row norm of ``rel`` (P, 3); inf when P is 0."""
+    out = np.inf
+    for k in range(rel.shape[0]):
+        out = min(out, norm3(rel[k, 0], rel[k, 1], rel[k, 2]))
+    return out
