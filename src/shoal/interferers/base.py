@@ -1,0 +1,525 @@
+"""What every interferer shares: point-mass physics, the strategy interface, the container.
+
+An interferer is part of the simulated world, not onboard software: its strategy may read the
+true positions and velocities of the swarm. This module holds
+
+* the physics: each interferer is an acceleration-limited point mass steered towards a
+  velocity command, ``a = clamp_norm((v_cmd - v) / dt, a_max)``,
+  ``v <- clamp_norm(v + a dt, v_max)``, the position integrating the straight-line velocity
+  of the step (:func:`_point_mass_steps`). A strategy steers either by a velocity command
+  (:class:`VelocityCommand`, held until the next control step) or by a goal point
+  (:class:`GoalCommand`), which the container flies with a braking profile evaluated at the
+  physics rate, ``v_cmd = direction * min(v_max, sqrt(2 a_max d))`` in its discrete-time form
+  that does not overshoot (:func:`_braking_speed`), so that the interferer stops on it;
+* the interface of a strategy (:class:`Strategy`, its config base :class:`StrategyConfig`,
+  what it reads, :class:`OwnState` and :class:`SwarmView`): one class per strategy, each
+  owning its config and its speed and acceleration bounds. ``strategy_template.py`` is the
+  documented starting point of a new one;
+* :class:`Interferers`, the M interferers of a run: it builds one strategy per config, asks
+  each for its steering once per control step (:meth:`Interferers.command`) and steps the
+  point masses at the physics rate (:meth:`Interferers.step`, :meth:`Interferers.advance`).
+  Whatever a strategy asks for, an interferer is never faster than the swarm's maximum speed
+  nor more agile than its maximum acceleration (the paper's assumption: at most as fast, with
+  the same or tighter dynamic constraints).
+
+Which strategies exist, and the validated union of their configs, is the registry's business
+(:mod:`shoal.interferers`), not this module's. Not modelled: evasion by the interferer,
+obstacles, detection of the interferer (that is the sensing module's job).
+"""
+
+from __future__ import annotations
+
+import functools
+import operator
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from typing import Annotated, Any, ClassVar, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, TypeAdapter
+
+from shoal._jit import jit
+from shoal.vehicles._kernels import _clamp3, own_rows
+from shoal.vehicles.base import VehicleState
+
+__all__ = [
+    "DEFAULT_SPEED_RATIO",
+    "GoalCommand",
+    "Interferers",
+    "OwnState",
+    "Steering",
+    "Strategy",
+    "StrategyConfig",
+    "SwarmView",
+    "Vec3",
+    "VelocityCommand",
+    "acceleration_bound",
+    "config_union",
+]
+
+Array = NDArray[np.float64]
+
+#: The paper's interferer: at most 90 % of the swarm's maximum speed.
+DEFAULT_SPEED_RATIO = 0.9
+
+#: A point or offset in a config, m.
+Vec3 = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
+
+
+# -- physics ------------------------------------------------------------------------------------
+
+
+def _braking_speed(distance: Array, speed: Array, a_max: Array, dt: float) -> Array:
+    """Speed (m/s) to command now so that braking at ``a_max`` still stops on the goal.
+
+    Continuous time this is ``sqrt(2 a d)``. Here the velocity changes once per step of ``dt``
+    s and the position integrates it by the trapezoid rule, so the stopping distance from
+    ``v`` is ``v^2 / (2 a) + v dt / 2``; the commanded ``v1`` is the largest whose stopping
+    distance fits in what is left after this step, ``d - (v + v1) dt / 2`` (``v`` the current
+    speed towards the goal). Without that look-ahead the mass overshoots by up to ``v dt / 2``.
+
+    ``distance`` (K,) m, ``speed`` (K,) m/s, ``a_max`` (K,) m/s^2.
+    """
+    left = np.maximum(distance - 0.5 * np.maximum(speed, 0.0) * dt, 0.0)
+    return a_max * (np.sqrt(dt**2 + 2.0 * left / a_max) - dt)
+
+
+@jit
+def _point_mass_steps(p, v, a, v_cmd, a_max, v_max, dt, steps):
+    """``steps`` physics steps of the point masses, in place (module docstring, physics).
+
+    ``p``, ``v``, ``a`` (M, 3) m, m/s, m/s^2; ``v_cmd`` (M, 3) m/s held over the steps;
+    ``a_max`` (M,) m/s^2, ``v_max`` (M,) m/s.
+    """
+    for _ in range(steps):
+        for i in range(p.shape[0]):
+            c0, c1, c2 = _clamp3(
+                (v_cmd[i, 0] - v[i, 0]) / dt,
+                (v_cmd[i, 1] - v[i, 1]) / dt,
+                (v_cmd[i, 2] - v[i, 2]) / dt,
+                a_max[i],
+            )
+            w0, w1, w2 = _clamp3(v[i, 0] + c0 * dt, v[i, 1] + c1 * dt, v[i, 2] + c2 * dt, v_max[i])
+            p[i, 0] += 0.5 * (v[i, 0] + w0) * dt
+            p[i, 1] += 0.5 * (v[i, 1] + w1) * dt
+            p[i, 2] += 0.5 * (v[i, 2] + w2) * dt
+            a[i, 0], a[i, 1], a[i, 2] = (
+                (w0 - v[i, 0]) / dt,
+                (w1 - v[i, 1]) / dt,
+                (w2 - v[i, 2]) / dt,
+            )
+            v[i, 0], v[i, 1], v[i, 2] = w0, w1, w2
+
+
+def _own_state(state: VehicleState) -> VehicleState:
+    """Fresh C-contiguous float64 arrays for :func:`_point_mass_steps` to write into."""
+    return VehicleState(
+        *(own_rows(x) for x in (state.position, state.velocity, state.acceleration))
+    )
+
+
+# -- what a strategy reads and returns ----------------------------------------------------------
+
+
+class OwnState(NamedTuple):
+    """One interferer's own state, world frame (a copy: writing to it changes nothing).
+
+    Attributes
+    ----------
+    position : ndarray, shape (3,)
+        Position, m.
+    velocity : ndarray, shape (3,)
+        Velocity, m/s.
+    """
+
+    position: Array
+    velocity: Array
+
+
+class SwarmView(NamedTuple):
+    """The swarm as the world knows it: true states, world frame (read only).
+
+    Attributes
+    ----------
+    positions : ndarray, shape (N, 3)
+        Positions of the N agents, m (N may be 0).
+    velocities : ndarray, shape (N, 3)
+        Velocities of the N agents, m/s (zeros when the caller gave none).
+    """
+
+    positions: Array
+    velocities: Array
+
+
+class VelocityCommand(NamedTuple):
+    """Steer by a velocity, held until the next control step.
+
+    Attributes
+    ----------
+    velocity : ndarray, shape (3,)
+        Commanded velocity, m/s, world frame. The point mass tracks it within its bounds
+        (zero: brake at the acceleration bound, then hold).
+    """
+
+    velocity: Array
+
+
+class GoalCommand(NamedTuple):
+    """Steer to a point, flown with the braking profile at the physics rate.
+
+    Attributes
+    ----------
+    goal : ndarray, shape (3,)
+        Point to fly to and stop on, m, world frame, at up to the interferer's speed bound.
+    """
+
+    goal: Array
+
+
+#: What :meth:`Strategy.command` returns.
+Steering = VelocityCommand | GoalCommand
+
+
+# -- the strategy interface ---------------------------------------------------------------------
+
+
+class StrategyConfig(BaseModel):
+    """Base of every strategy's config (a scenario's ``interferers`` entry).
+
+    A subclass declares ``strategy: Literal[...]`` (its tag or tags in scenario files) first,
+    then ``start: Vec3`` (initial position, m) and ``frame: Literal["world", "swarm"]``, which
+    :class:`Strategy` reads, then its own fields, each with its unit in its description.
+    """
+
+    # Unknown keys are typos in a scenario file: reject them instead of ignoring them.
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Strategy(ABC):
+    """How one interferer chooses where to go; subclass it once per strategy.
+
+    The container calls, for each interferer,
+
+    * :meth:`command` once per control step, with the time and the swarm's true state;
+    * :meth:`before_step` and :meth:`after_step` around every physics step (optional hooks,
+      for strategies that must react faster than the control rate, as the waypoint strategy
+      does to stop on its waypoints and time its pauses).
+
+    Parameters
+    ----------
+    config : StrategyConfig
+        This strategy's config, an instance of :attr:`config_type`.
+    swarm_centroid : ndarray, shape (3,)
+        Swarm centroid at t = 0, m: the origin of ``frame: swarm`` configs.
+    swarm_max_speed : float
+        The swarm agents' speed bound, m/s.
+    swarm_max_acceleration : float
+        The swarm agents' acceleration bound, m/s^2.
+
+    Attributes
+    ----------
+    config_type : type of StrategyConfig
+        Class attribute: the config this strategy is built from (the registry builds the
+        scenario's union of configs from it).
+    config : StrategyConfig
+    origin : ndarray, shape (3,)
+        Origin of the config's points, m: the swarm centroid at t = 0 for ``frame: swarm``,
+        else zero.
+    start : ndarray, shape (3,)
+        Initial position, m, world frame.
+    max_speed : float
+        Speed bound, m/s, from :meth:`limits`; the container caps it at ``swarm_max_speed``
+        and writes the capped value back.
+    max_acceleration : float
+        Acceleration bound, m/s^2, from :meth:`limits`; capped at ``swarm_max_acceleration``
+        the same way.
+    """
+
+    config_type: ClassVar[type[StrategyConfig]]
+
+    def __init__(
+        self,
+        config: Any,
+        swarm_centroid: Array,
+        swarm_max_speed: float,
+        swarm_max_acceleration: float,
+    ) -> None:
+        self.config = config
+        self.origin = swarm_centroid if config.frame == "swarm" else np.zeros(3)
+        self.start = np.asarray(config.start, dtype=float) + self.origin
+        self.max_speed, self.max_acceleration = self.limits(swarm_max_speed, swarm_max_acceleration)
+
+    @abstractmethod
+    def limits(self, swarm_max_speed: float, swarm_max_acceleration: float) -> tuple[float, float]:
+        """This interferer's (speed bound m/s, acceleration bound m/s^2), from its config.
+
+        Called once, from ``__init__``. Bounds above the swarm's are capped by the container.
+
+        Parameters
+        ----------
+        swarm_max_speed : float
+            The swarm agents' speed bound, m/s.
+        swarm_max_acceleration : float
+            The swarm agents' acceleration bound, m/s^2.
+        """
+
+    @abstractmethod
+    def command(self, time: float, own_state: OwnState, swarm_view: SwarmView) -> Steering:
+        """How to steer from this control step on.
+
+        Parameters
+        ----------
+        time : float
+            Time of the control step, s.
+        own_state : OwnState
+            This interferer's position (3,) m and velocity (3,) m/s.
+        swarm_view : SwarmView
+            The swarm's true positions (N, 3) m and velocities (N, 3) m/s; N may be 0.
+
+        Returns
+        -------
+        VelocityCommand or GoalCommand
+            A velocity (3,) m/s held until the next control step, or a goal point (3,) m flown
+            with the braking profile.
+        """
+
+    def before_step(self, time: float, own_state: OwnState) -> Array | None:
+        """Before each physics step: a new goal point (3,) m, or None to keep the steering.
+
+        ``time`` is the time at the start of the step, s; ``own_state`` the state then. A
+        point switches the interferer to goal steering for this step. The default keeps
+        the steering of the last :meth:`command`.
+        """
+        return None
+
+    def after_step(self, time: float, own_state: OwnState) -> None:  # noqa: B027
+        """After each physics step, ``time`` (s) and ``own_state`` already advanced by it.
+
+        The default does nothing; override it to record events of the flight (an arrival).
+        """
+
+
+def acceleration_bound(requested: float | None, swarm_max_acceleration: float) -> float:
+    """The acceleration bound (m/s^2) a config's ``max_acceleration`` asks for: None means the
+    swarm's, and never more than the swarm's."""
+    return min(requested or swarm_max_acceleration, swarm_max_acceleration)
+
+
+def _overrides(strategy: type[Strategy], name: str) -> bool:
+    return getattr(strategy, name) is not getattr(Strategy, name)
+
+
+def config_union(strategies: Sequence[type[Strategy]]) -> Any:
+    """The pydantic discriminated union (on ``strategy``) of the strategies' configs.
+
+    Validating with it (a field annotated with it, or a :class:`~pydantic.TypeAdapter`) picks
+    the config class by its ``strategy`` tag; an unknown tag is reported with the tags allowed.
+    """
+    configs = [s.config_type for s in strategies]
+    if not configs:
+        raise ValueError("config_union needs at least one strategy")
+    if len(configs) == 1:
+        return configs[0]
+    return Annotated[functools.reduce(operator.or_, configs), Field(discriminator="strategy")]
+
+
+@functools.cache
+def _validator(strategies: tuple[type[Strategy], ...]) -> TypeAdapter[Any]:
+    return TypeAdapter(config_union(strategies))
+
+
+# -- the container ------------------------------------------------------------------------------
+
+
+class Interferers:
+    """The M interferers of a run: their state and their strategies.
+
+    Parameters
+    ----------
+    configs : list of StrategyConfig or dict
+        One config per interferer (dicts are validated); may be empty (M = 0).
+    swarm_max_speed : float
+        The swarm agents' speed bound, m/s. No interferer exceeds it.
+    swarm_max_acceleration : float
+        The swarm agents' acceleration bound, m/s^2; the default and the upper bound of an
+        interferer's.
+    swarm_centroid : array_like, shape (3,)
+        Swarm centroid at t = 0, m: the origin of ``frame: swarm`` configs.
+    strategies : sequence of Strategy subclasses, optional
+        The strategies the configs may use; default: the registry
+        (:data:`shoal.interferers.STRATEGIES`). Pass more to fly a strategy that is not
+        registered.
+
+    Attributes
+    ----------
+    configs : tuple of StrategyConfig
+    strategies : tuple of Strategy
+        One per interferer, in the order of ``configs``.
+    state : VehicleState
+        Positions (M, 3) m, velocities (M, 3) m/s, accelerations (M, 3) m/s^2.
+    max_speed : ndarray, shape (M,)
+        Speed bound of each interferer, m/s (for waypoints, also its cruise speed).
+    max_acceleration : ndarray, shape (M,)
+        Acceleration bound of each interferer, m/s^2.
+    time : float
+        Time of the state, s (set by :meth:`command`, advanced by :meth:`step`).
+    """
+
+    def __init__(
+        self,
+        configs: list[Any],
+        swarm_max_speed: float,
+        swarm_max_acceleration: float,
+        swarm_centroid: ArrayLike,
+        strategies: Sequence[type[Strategy]] | None = None,
+    ) -> None:
+        for name, value in (
+            ("swarm_max_speed", swarm_max_speed),
+            ("swarm_max_acceleration", swarm_max_acceleration),
+        ):
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name}={value!r}: must be a finite number > 0")
+        if strategies is None:
+            # Imported here: the registry imports the strategy modules, which import this one.
+            from shoal.interferers import STRATEGIES
+
+            strategies = STRATEGIES
+        known = tuple(strategies)
+        by_config = {s.config_type: s for s in known}
+        self.configs: tuple[StrategyConfig, ...] = tuple(
+            c if isinstance(c, StrategyConfig) else _validator(known).validate_python(c)
+            for c in configs
+        )
+        for c in self.configs:
+            if type(c) not in by_config:
+                raise TypeError(
+                    f"{type(c).__name__} is the config of no strategy given: register its "
+                    "strategy in shoal.interferers.STRATEGIES or pass it in `strategies`"
+                )
+        centroid = np.asarray(swarm_centroid, dtype=float).reshape(3)
+        self.strategies: tuple[Strategy, ...] = tuple(
+            by_config[type(c)](c, centroid, swarm_max_speed, swarm_max_acceleration)
+            for c in self.configs
+        )
+        m = len(self.configs)
+        vmax, amax = np.empty(m), np.empty(m)
+        start = np.zeros((m, 3))
+        for i, s in enumerate(self.strategies):
+            start[i] = s.start
+            vmax[i] = min(s.max_speed, swarm_max_speed)
+            amax[i] = min(s.max_acceleration, swarm_max_acceleration)
+            # The strategy steers by the bounds it will actually fly with.
+            s.max_speed, s.max_acceleration = float(vmax[i]), float(amax[i])
+        self.max_speed = vmax
+        self.max_acceleration = amax
+        self.state = VehicleState.at_rest(start)
+        self.time = 0.0
+        # Steering of each interferer: towards a goal point (braking profile, physics rate) or
+        # a velocity command (set at the control rate). Until the first command: hold at start.
+        self._goal = start.copy()
+        self._use_goal = np.ones(m, dtype=bool)
+        self._v_cmd = np.zeros((m, 3))
+        self._hooked = [
+            i
+            for i, s in enumerate(self.strategies)
+            if _overrides(type(s), "before_step") or _overrides(type(s), "after_step")
+        ]
+
+    @property
+    def m(self) -> int:
+        """Number of interferers M."""
+        return len(self.configs)
+
+    def _own(self, i: int) -> OwnState:
+        return OwnState(self.state.position[i].copy(), self.state.velocity[i].copy())
+
+    def command(
+        self,
+        time: float,
+        swarm_positions: ArrayLike,
+        swarm_velocities: ArrayLike | None = None,
+    ) -> None:
+        """Ask every strategy for its steering at a control step.
+
+        Parameters
+        ----------
+        time : float
+            Current time, s.
+        swarm_positions : array_like, shape (N, 3)
+            True positions of the swarm agents, m (N may be 0: pursuers then hold).
+        swarm_velocities : array_like, shape (N, 3), optional
+            True velocities of the swarm agents, m/s; None: zeros.
+        """
+        self.time = float(time)
+        swarm = np.ascontiguousarray(swarm_positions, dtype=float).reshape(-1, 3)
+        if swarm_velocities is None:
+            vel = np.zeros_like(swarm)
+        else:
+            vel = np.ascontiguousarray(swarm_velocities, dtype=float).reshape(-1, 3)
+            if vel.shape != swarm.shape:
+                raise ValueError(
+                    f"swarm_velocities has shape {vel.shape}: it must match swarm_positions "
+                    f"{swarm.shape}"
+                )
+        view = SwarmView(swarm, vel)
+        for i, s in enumerate(self.strategies):
+            steer = s.command(self.time, self._own(i), view)
+            if isinstance(steer, GoalCommand):
+                self._use_goal[i] = True
+                self._goal[i] = steer.goal
+            elif isinstance(steer, VelocityCommand):
+                self._use_goal[i] = False
+                self._v_cmd[i] = steer.velocity
+            else:
+                raise TypeError(
+                    f"{type(s).__name__}.command returned {steer!r}: it must return a "
+                    "VelocityCommand or a GoalCommand"
+                )
+
+    def advance(self, dt: float, steps: int) -> None:
+        """``steps`` calls of :meth:`step` (updates :attr:`state`; the same results).
+
+        While every interferer flies a velocity command and none has physics-rate hooks, the
+        steps run in one compiled call; otherwise one :meth:`step` at a time.
+        """
+        if self._hooked or self._use_goal.any():
+            for _ in range(steps):
+                self.step(dt)
+            return
+        self.state = _own_state(self.state)
+        _point_mass_steps(
+            self.state.position, self.state.velocity, self.state.acceleration, self._v_cmd,
+            self.max_acceleration, self.max_speed, float(dt), int(steps),
+        )  # fmt: skip
+        for _ in range(steps):
+            self.time += dt  # summed step by step, as step() does
+
+    def step(self, dt: float) -> None:
+        """Advance the interferers by one physics step of ``dt`` s (updates :attr:`state`)."""
+        for i in self._hooked:
+            goal = self.strategies[i].before_step(self.time, self._own(i))
+            if goal is not None:
+                self._use_goal[i] = True
+                self._goal[i] = goal
+        p, v = self.state.position, self.state.velocity
+        v_cmd = self._v_cmd.copy()
+        if self._use_goal.any():
+            g = self._use_goal
+            d = self._goal[g] - p[g]
+            dist = np.linalg.norm(d, axis=1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                u = np.where(dist[:, None] > 0.0, d / dist[:, None], 0.0)
+            towards = np.einsum("ij,ij->i", v[g], u)
+            speed = np.minimum(
+                self.max_speed[g], _braking_speed(dist, towards, self.max_acceleration[g], dt)
+            )
+            v_cmd[g] = u * speed[:, None]
+        self.state = _own_state(self.state)
+        _point_mass_steps(
+            self.state.position, self.state.velocity, self.state.acceleration, v_cmd,
+            self.max_acceleration, self.max_speed, float(dt), 1,
+        )  # fmt: skip
+        self.time += dt
+        for i in self._hooked:
+            self.strategies[i].after_step(self.time, self._own(i))

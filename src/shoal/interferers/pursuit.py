@@ -1,0 +1,128 @@
+"""The ``pursue_nearest`` and ``pursue_centroid`` strategies: level pure pursuit.
+
+From ``start_time``, the interferer flies horizontally towards the nearest agent
+(``pursue_nearest``) or the swarm centroid (``pursue_centroid``) at
+``speed_ratio * swarm_max_speed`` (the paper: 0.9); from ``stop_time`` it brakes and holds.
+Before ``start_time`` it holds at ``start``. Pursuit keeps the interferer's altitude (the z of
+``start``): the swarms of the scenarios fly level and a change of height would only blur the
+horizontal chase. It aims at where the target is, not where it will be (no lead); the
+direction is set once per control step.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, Self
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from shoal._jit import jit
+from shoal.interferers.base import (
+    DEFAULT_SPEED_RATIO,
+    GoalCommand,
+    OwnState,
+    Steering,
+    Strategy,
+    StrategyConfig,
+    SwarmView,
+    Vec3,
+    VelocityCommand,
+    acceleration_bound,
+)
+from shoal.vehicles._kernels import _dot3
+
+__all__ = ["Pursuit", "PursuitInterferer", "level_pursuit", "nearest_row"]
+
+
+@jit
+def nearest_row(points, x, y, z):
+    """Index of the row of ``points`` (N >= 1, 3) m nearest to (x, y, z) m; the first on ties.
+
+    O(N), no neighbour search: one interferer against N agents once per control step.
+    """
+    best, at = np.inf, 0
+    for k in range(points.shape[0]):
+        dx, dy, dz = points[k, 0] - x, points[k, 1] - y, points[k, 2] - z
+        q = _dot3(dx, dy, dz, dx, dy, dz)
+        if q < best:
+            best, at = q, k
+    return at
+
+
+@jit
+def level_pursuit(dx, dy, speed):
+    """Velocity command (3,) m/s towards a target ``(dx, dy)`` m away horizontally at ``speed``
+    m/s: level flight keeps the interferer's altitude; zero on the target."""
+    dist = np.hypot(dx, dy)
+    out = np.zeros(3)
+    if dist > 0.0:
+        out[0], out[1] = dx / dist * speed, dy / dist * speed
+    return out
+
+
+class PursuitInterferer(StrategyConfig):
+    """An interferer chasing the nearest agent or the swarm centroid (horizontally)."""
+
+    strategy: Literal["pursue_nearest", "pursue_centroid"] = Field(
+        description="chase the nearest agent or the swarm centroid [-]"
+    )
+    start: Vec3 = Field(description="initial position (frame: see `frame`) [m]")
+    speed_ratio: float = Field(
+        DEFAULT_SPEED_RATIO,
+        gt=0,
+        le=1,
+        description="pursuit speed as a fraction of the swarm's max speed (paper: 0.9) [-]",
+    )
+    start_time: float = Field(0.0, ge=0, description="hold at `start` until this time [s]")
+    stop_time: float | None = Field(
+        None, ge=0, description="from this time brake and hold; None: never [s]"
+    )
+    frame: Literal["world", "swarm"] = Field(
+        "world",
+        description="'world': absolute start; 'swarm': offset from the swarm centroid at t = 0 [-]",
+    )
+    max_acceleration: float | None = Field(
+        None,
+        gt=0,
+        description="acceleration bound; None: the swarm's; never above the swarm's [m/s^2]",
+    )
+
+    @model_validator(mode="after")
+    def _stop_after_start(self) -> Self:
+        if self.stop_time is not None and self.stop_time < self.start_time:
+            raise ValueError(
+                f"stop_time={self.stop_time} is before start_time={self.start_time}: "
+                "stop_time must be >= start_time, or omitted"
+            )
+        return self
+
+
+class Pursuit(Strategy):
+    """Flies :class:`PursuitInterferer` (module docstring)."""
+
+    config_type = PursuitInterferer
+    config: PursuitInterferer
+
+    def limits(self, swarm_max_speed: float, swarm_max_acceleration: float) -> tuple[float, float]:
+        """Speed: ``speed_ratio`` x the swarm's, m/s; acceleration: ``max_acceleration``
+        capped at the swarm's, m/s^2."""
+        c = self.config
+        return (
+            c.speed_ratio * swarm_max_speed,
+            acceleration_bound(c.max_acceleration, swarm_max_acceleration),
+        )
+
+    def command(self, time: float, own_state: OwnState, swarm_view: SwarmView) -> Steering:
+        """Hold at ``start``, chase, or brake (a zero velocity), by the time (s)."""
+        c = self.config
+        if time < c.start_time:
+            return GoalCommand(self.start)
+        swarm = swarm_view.positions
+        if (c.stop_time is not None and time >= c.stop_time) or len(swarm) == 0:
+            return VelocityCommand(np.zeros(3))
+        p = own_state.position
+        if c.strategy == "pursue_nearest":
+            target = swarm[nearest_row(swarm, p[0], p[1], p[2])]
+        else:
+            target = swarm.mean(axis=0)
+        return VelocityCommand(level_pursuit(target[0] - p[0], target[1] - p[1], self.max_speed))

@@ -1,0 +1,131 @@
+"""The ``waypoints`` strategy: a scripted flight that stops on each waypoint in turn.
+
+The interferer holds at ``start`` until ``start_time``, then flies to each waypoint in turn at
+``speed``, slowing so that it stops on each (the container's braking profile for a goal
+point), waits the waypoint's pause once within :data:`ARRIVAL_TOLERANCE`, and goes on; after
+the last waypoint it holds there. This is the paper's Gazebo interferer, which approaches the
+swarm and then stops. It does not read the swarm: its path is fixed by the config.
+
+Arrival and the end of a pause are evaluated at the physics rate (the strategy's
+:meth:`~shoal.interferers.base.Strategy.before_step` and
+:meth:`~shoal.interferers.base.Strategy.after_step` hooks), not at the control rate, so that
+the interferer stops on its waypoints and its pauses last what they say to a physics step.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, Self
+
+import numpy as np
+from pydantic import Field, NonNegativeFloat, model_validator
+
+from shoal.interferers.base import (
+    DEFAULT_SPEED_RATIO,
+    Array,
+    GoalCommand,
+    OwnState,
+    Strategy,
+    StrategyConfig,
+    SwarmView,
+    Vec3,
+    acceleration_bound,
+)
+
+__all__ = ["ARRIVAL_TOLERANCE", "Waypoints", "WaypointsInterferer"]
+
+#: Distance to a waypoint (m) at which the interferer counts as arrived and its pause starts.
+ARRIVAL_TOLERANCE = 0.01
+
+
+class WaypointsInterferer(StrategyConfig):
+    """An interferer flying a list of waypoints, stopping on each, then holding at the last."""
+
+    strategy: Literal["waypoints"] = Field(description="strategy tag [-]")
+    start: Vec3 = Field(description="initial position (frame: see `frame`) [m]")
+    waypoints: list[Vec3] = Field(
+        min_length=1, description="positions visited in order (frame: see `frame`) [m]"
+    )
+    speed: float = Field(gt=0, description="cruise speed between waypoints [m/s]")
+    pauses: list[NonNegativeFloat] | None = Field(
+        None, description="wait at each waypoint, one per waypoint; None: no waits [s]"
+    )
+    start_time: float = Field(0.0, ge=0, description="hold at `start` until this time [s]")
+    frame: Literal["world", "swarm"] = Field(
+        "world",
+        description="'world': absolute positions; 'swarm': offsets from the swarm centroid "
+        "at t = 0 [-]",
+    )
+    max_speed: float | None = Field(
+        None,
+        gt=0,
+        description="speed bound; None: 0.9 x the swarm's max speed; never above the swarm's [m/s]",
+    )
+    max_acceleration: float | None = Field(
+        None,
+        gt=0,
+        description="acceleration bound; None: the swarm's; never above the swarm's [m/s^2]",
+    )
+
+    @model_validator(mode="after")
+    def _pauses_match(self) -> Self:
+        if self.pauses is not None and len(self.pauses) != len(self.waypoints):
+            raise ValueError(
+                f"pauses={list(self.pauses)!r} has {len(self.pauses)} entries: it must give "
+                f"one pause per waypoint ({len(self.waypoints)}), or be omitted"
+            )
+        return self
+
+
+class Waypoints(Strategy):
+    """Flies :class:`WaypointsInterferer` (module docstring)."""
+
+    config_type = WaypointsInterferer
+    config: WaypointsInterferer
+
+    def __init__(self, config, swarm_centroid, swarm_max_speed, swarm_max_acceleration) -> None:
+        super().__init__(config, swarm_centroid, swarm_max_speed, swarm_max_acceleration)
+        c = self.config
+        self.waypoints: Array = np.asarray(c.waypoints, dtype=float) + self.origin
+        self.pauses: Array = (
+            np.asarray(c.pauses, dtype=float)
+            if c.pauses is not None
+            else np.zeros(len(c.waypoints))
+        )
+        self.goal: Array = self.start  # until start_time
+        self.index = 0  # the waypoint flown to
+        self.arrived_at: float | None = None  # when it reached that waypoint, s
+
+    def limits(self, swarm_max_speed: float, swarm_max_acceleration: float) -> tuple[float, float]:
+        """Speed: the least of ``speed``, ``max_speed`` (default 0.9 x the swarm's) and the
+        swarm's, m/s; acceleration: ``max_acceleration`` capped at the swarm's, m/s^2."""
+        c = self.config
+        limit = c.max_speed if c.max_speed is not None else DEFAULT_SPEED_RATIO * swarm_max_speed
+        return (
+            min(c.speed, limit, swarm_max_speed),
+            acceleration_bound(c.max_acceleration, swarm_max_acceleration),
+        )
+
+    def command(self, time: float, own_state: OwnState, swarm_view: SwarmView) -> GoalCommand:
+        """The goal point of the moment (3,) m; the swarm is not read."""
+        return GoalCommand(self.goal)
+
+    def before_step(self, time: float, own_state: OwnState) -> Array:
+        """Move on to the next waypoint once the pause at the current one is over."""
+        if time >= self.config.start_time:
+            k, arrived = self.index, self.arrived_at
+            if (
+                arrived is not None
+                and k < len(self.waypoints) - 1
+                and time >= arrived + self.pauses[k]
+            ):
+                self.index += 1
+                self.arrived_at = None
+            self.goal = self.waypoints[self.index]
+        return self.goal
+
+    def after_step(self, time: float, own_state: OwnState) -> None:
+        """Note the arrival at the current waypoint (within :data:`ARRIVAL_TOLERANCE`)."""
+        if self.arrived_at is not None or time < self.config.start_time:
+            return
+        if np.linalg.norm(own_state.position - self.waypoints[self.index]) <= ARRIVAL_TOLERANCE:
+            self.arrived_at = time
