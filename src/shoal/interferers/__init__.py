@@ -38,6 +38,7 @@ from shoal.interferers.base import (
     VelocityCommand,
     config_union,
 )
+from shoal.interferers.intercept import Intercept
 from shoal.interferers.pursuit import Pursuit, PursuitInterferer
 from shoal.interferers.waypoints import ARRIVAL_TOLERANCE, Waypoints, WaypointsInterferer
 
@@ -63,6 +64,7 @@ __all__ = [
 STRATEGIES: tuple[type[Strategy], ...] = (
     Waypoints,
     Pursuit,
+    Intercept,
 )
 
 #: One interferer's configuration; ``strategy`` selects the class.
