@@ -309,7 +309,7 @@ def test_advance_is_repeated_step_bit_for_bit(model, planar):
 def test_tracker_steps_do_not_depend_on_the_thread_count():
     # the kernel runs on all cores from PARALLEL_MIN rows; each row is its own chain
     from shoal._jit import PARALLEL_MIN
-    from shoal.vehicles import _kernels
+    from shoal.vehicles import kernels
 
     rng = np.random.default_rng(5)
     n, cfg = PARALLEL_MIN, VehicleConfig()
@@ -317,14 +317,14 @@ def test_tracker_steps_do_not_depend_on_the_thread_count():
     veh = TrackerVehicle(cfg, n)
     veh.set_reference(state, state.position + rng.normal(0, 2.0, (n, 3)), T)
     out = []
-    for kernel in (_kernels.tracker_steps.serial, _kernels.tracker_steps.parallel):
+    for kernel in (kernels.tracker_steps.serial, kernels.tracker_steps.parallel):
         p, v, a = (
-            _kernels.own_rows(x) for x in (state.position, state.velocity, state.acceleration)
+            kernels.own_rows(x) for x in (state.position, state.velocity, state.acceleration)
         )
         kernel(
             p, v, a, veh._p0, veh._v0, veh._a, True, 0.0, T, DT, SUB, 1e-12, cfg.position_gain,
             cfg.velocity_gain, cfg.acceleration_gain, cfg.max_acceleration, cfg.max_jerk,
-            cfg.max_speed, False, _kernels.NO_ALTITUDE,
+            cfg.max_speed, False, kernels.NO_ALTITUDE,
         )  # fmt: skip
         out.append((p, v, a))
     for x, y in zip(*out, strict=True):
@@ -335,7 +335,7 @@ def test_tracker_steps_do_not_depend_on_the_thread_count():
 def test_tracker_steps_rows_do_not_depend_on_their_block(planar):
     # the kernel runs agents in vectorized blocks and skips a limit's square roots in a block
     # where no agent needs them: each row must come out as it does alone, to the bit
-    from shoal.vehicles import _kernels
+    from shoal.vehicles import kernels
 
     rng = np.random.default_rng(11)
     n, cfg = 200, VehicleConfig()
@@ -346,19 +346,17 @@ def test_tracker_steps_rows_do_not_depend_on_their_block(planar):
     v = np.where(big, rng.normal(0, 3.0, (n, 3)), rng.normal(0, 0.05, (n, 3)))
     a = np.where(big, rng.normal(0, 3.0, (n, 3)), rng.normal(0, 0.05, (n, 3)))
     ref = p + T * v + np.where(big, rng.normal(0, 5.0, (n, 3)), rng.normal(0, 1e-3, (n, 3)))
-    p0, v0, ak = _kernels.tracker_arc(p, v, ref, T, cfg.damping)
-    alt = rng.uniform(-5, 5, n) if planar else _kernels.NO_ALTITUDE
+    p0, v0, ak = kernels.tracker_arc(p, v, ref, T, cfg.damping)
+    alt = rng.uniform(-5, 5, n) if planar else kernels.NO_ALTITUDE
     rest = (
         True, 0.0, T, DT, SUB, 1e-12, cfg.position_gain, cfg.velocity_gain,
         cfg.acceleration_gain, cfg.max_acceleration, cfg.max_jerk, cfg.max_speed, planar,
     )  # fmt: skip
     together = [x.copy() for x in (p, v, a)]
-    _kernels.tracker_steps(*together, p0, v0, ak, *rest, alt)
+    kernels.tracker_steps(*together, p0, v0, ak, *rest, alt)
     for i in range(n):
         alone = [x[i : i + 1].copy() for x in (p, v, a)]
         row = slice(i, i + 1)
-        _kernels.tracker_steps(
-            *alone, p0[row], v0[row], ak[row], *rest, alt[row] if planar else alt
-        )
+        kernels.tracker_steps(*alone, p0[row], v0[row], ak[row], *rest, alt[row] if planar else alt)
         for x, y in zip(alone, together, strict=True):
             np.testing.assert_array_equal(x[0], y[i])

@@ -51,8 +51,10 @@ from pydantic import (
 )
 
 from shoal._jit import jit
-from shoal.vehicles._kernels import _clamp3, _dot3, own_rows
 from shoal.vehicles.base import VehicleState
+from shoal.vehicles.kernels import clamp3 as _clamp3
+from shoal.vehicles.kernels import dot3 as _dot3
+from shoal.vehicles.kernels import own_rows
 
 __all__ = [
     "ARRIVAL_TOLERANCE",

@@ -17,7 +17,7 @@ Interface (the template every vehicle model follows)::
 * ``dt`` s: one physics step (e.g. 0.01 s). ``step`` returns a new state and never mutates
   its argument. ``advance(state, dt, steps, altitude=None)`` is ``steps`` calls of ``step``,
   with z pinned to ``altitude`` (N,) m after each when given (2-D scenarios); the shipped
-  models run it as one compiled loop (:mod:`shoal.vehicles._kernels`).
+  models run it as one compiled loop (:mod:`shoal.vehicles.kernels`).
 
 Every model keeps ``|v| <= max_speed`` and ``|a| <= max_acceleration`` (vector norms) at
 every physics step. Models are vectorised over the N agents: no Python loop over agents.

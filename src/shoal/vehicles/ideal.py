@@ -14,8 +14,8 @@ the integral of the velocity and ``|a| <= max_acceleration`` still holds (the pr
 ball does not lengthen the velocity change). If the control period ends and no new reference
 has come, the agent coasts at constant velocity.
 
-The physics step is implemented once, compiled, in :mod:`shoal.vehicles._kernels`
-(:func:`~shoal.vehicles._kernels.ideal_steps`); :meth:`IdealVehicle.step` and
+The physics step is implemented once, compiled, in :mod:`shoal.vehicles.kernels`
+(:func:`~shoal.vehicles.kernels.ideal_steps`); :meth:`IdealVehicle.step` and
 :meth:`IdealVehicle.advance` call it.
 
 This is the model of the large-swarm experiments; it has no attitude or tracker lag. The
@@ -27,12 +27,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from shoal.vehicles import _kernels
+from shoal.vehicles import kernels
 from shoal.vehicles.base import Array, Vehicle, VehicleConfig, VehicleState, clamp_norm
 
 __all__ = ["IdealVehicle"]
 
-_TIME_EPS = _kernels.TIME_EPS
+_TIME_EPS = kernels.TIME_EPS
 
 
 class IdealVehicle(Vehicle):
@@ -72,8 +72,8 @@ class IdealVehicle(Vehicle):
         self, state: VehicleState, dt: float, steps: int, altitude: Array | None = None
     ) -> VehicleState:
         """``steps`` physics steps in one compiled call (see :meth:`Vehicle.advance`)."""
-        p, v, a, planar, alt = _kernels.kernel_inputs(state, altitude)
-        self._remaining = _kernels.ideal_steps(
+        p, v, a, planar, alt = kernels.kernel_inputs(state, altitude)
+        self._remaining = kernels.ideal_steps(
             p, v, a, self._accel, float(self._remaining), float(dt), int(steps), _TIME_EPS,
             self.config.max_speed, planar, alt,
         )  # fmt: skip

@@ -45,9 +45,9 @@ Equations, for each agent (vectors in R^3, ``T`` the control period)
   projects ``v1`` onto the speed ball, the position then integrating the straight-line
   velocity of the step.
 
-The physics step is implemented once, compiled, in :mod:`shoal.vehicles._kernels`
-(:func:`~shoal.vehicles._kernels.tracker_steps`, the target arc in
-:func:`~shoal.vehicles._kernels.tracker_target`); :meth:`TrackerVehicle.step` and
+The physics step is implemented once, compiled, in :mod:`shoal.vehicles.kernels`
+(:func:`~shoal.vehicles.kernels.tracker_steps`, the target arc in
+:func:`~shoal.vehicles.kernels.tracker_target`); :meth:`TrackerVehicle.step` and
 :meth:`TrackerVehicle.advance` call it.
 
 The clamps make the loop nonlinear for large steps of the reference: the tracker then flies at
@@ -64,12 +64,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from shoal.vehicles import _kernels
+from shoal.vehicles import kernels
 from shoal.vehicles.base import Array, Vehicle, VehicleConfig, VehicleState
 
 __all__ = ["TrackerVehicle"]
 
-_TIME_EPS = _kernels.TIME_EPS
+_TIME_EPS = kernels.TIME_EPS
 
 
 class TrackerVehicle(Vehicle):
@@ -101,7 +101,7 @@ class TrackerVehicle(Vehicle):
         """
         t = float(control_period)
         ref = np.asarray(reference, dtype=float).reshape(state.position.shape)
-        self._p0, self._v0, self._a = _kernels.tracker_arc(
+        self._p0, self._v0, self._a = kernels.tracker_arc(
             state.position, state.velocity, ref, t, float(self.config.damping)
         )
         self._elapsed = 0.0
@@ -116,7 +116,7 @@ class TrackerVehicle(Vehicle):
         if self._p0 is None:
             zero = np.zeros_like(state.position)
             return state.position, zero, zero
-        return _kernels.tracker_target(
+        return kernels.tracker_target(
             state.position, self._p0, self._v0, self._a, self._elapsed, self._period, _TIME_EPS
         )
 
@@ -129,10 +129,10 @@ class TrackerVehicle(Vehicle):
     ) -> VehicleState:
         """``steps`` physics steps in one compiled call (see :meth:`Vehicle.advance`)."""
         cfg = self.config
-        p, v, a, planar, alt = _kernels.kernel_inputs(state, altitude)
+        p, v, a, planar, alt = kernels.kernel_inputs(state, altitude)
         has_ref = self._p0 is not None
         p0 = self._p0 if self._p0 is not None else self._v0  # unused without a reference
-        self._elapsed = _kernels.tracker_steps(
+        self._elapsed = kernels.tracker_steps(
             p, v, a, p0, self._v0, self._a, has_ref, float(self._elapsed), float(self._period),
             float(dt), int(steps), _TIME_EPS, cfg.position_gain, cfg.velocity_gain,
             cfg.acceleration_gain, cfg.max_acceleration, cfg.max_jerk, cfg.max_speed, planar, alt,

@@ -1,4 +1,4 @@
-"""The physics steps of the shipped vehicle models, compiled: the one implementation.
+"""Compiled physics steps of the shipped vehicle models, and the row helpers they share.
 
 :meth:`TrackerVehicle.step <shoal.vehicles.tracker.TrackerVehicle.step>` and
 :meth:`IdealVehicle.step <shoal.vehicles.ideal.IdealVehicle.step>` (and their multi-step
@@ -13,6 +13,11 @@ the model's clock after the steps. ``planar`` pins z to ``altitude`` (N,) m afte
 (2-D scenarios). Results do not depend on the number of threads or on the other rows: each
 row is its own chain.
 
+Public for other compiled code (a new vehicle model, the interferers): the row helpers
+:func:`dot3` and :func:`clamp3` (inlined into the caller, same bits as the numpy forms they
+replace), :func:`own_rows` and :func:`kernel_inputs` (a kernel's writable inputs) and the
+constants :data:`NO_ALTITUDE` and :data:`TIME_EPS`.
+
 What this module is not: the vehicle interface (:mod:`shoal.vehicles.base`) or a place for
 models that have no compiled step; those implement :meth:`Vehicle.step` themselves.
 """
@@ -25,7 +30,11 @@ from shoal._jit import jit, prange
 
 __all__ = [
     "NO_ALTITUDE",
+    "TIME_EPS",
+    "clamp3",
+    "dot3",
     "ideal_steps",
+    "kernel_inputs",
     "own_rows",
     "tracker_arc",
     "tracker_steps",
@@ -41,12 +50,40 @@ TIME_EPS = 1e-12
 
 
 def own_rows(x: np.ndarray) -> np.ndarray:
-    """A C-contiguous float64 copy of ``x`` (N, 3) for a kernel to write into."""
+    """A C-contiguous float64 copy of ``x`` for a kernel to write into.
+
+    Parameters
+    ----------
+    x : array_like, shape (N, 3) or (3 N,)
+        Rows of any unit.
+
+    Returns
+    -------
+    ndarray, shape (N, 3)
+        A fresh copy (never a view of ``x``), same unit.
+    """
     return np.array(x, dtype=np.float64, order="C", copy=True).reshape(-1, 3)
 
 
 def kernel_inputs(state, altitude):
-    """Fresh (p, v, a) rows of ``state`` for a stepping kernel, and its altitude arguments."""
+    """Fresh rows of ``state`` for a stepping kernel, and its altitude arguments.
+
+    Parameters
+    ----------
+    state : VehicleState
+        Positions m, velocities m/s, accelerations m/s^2, each (N, 3); not modified.
+    altitude : array_like, shape (N,), or None
+        The z each agent is pinned to, m (2-D scenarios), or None.
+
+    Returns
+    -------
+    p, v, a : ndarray, shape (N, 3)
+        Copies of position m, velocity m/s and acceleration m/s^2 (see :func:`own_rows`).
+    planar : bool
+        Whether ``altitude`` was given.
+    alt : ndarray, shape (N,) or (0,)
+        The altitudes m, or :data:`NO_ALTITUDE`.
+    """
     p, v, a = own_rows(state.position), own_rows(state.velocity), own_rows(state.acceleration)
     planar = altitude is not None
     alt = np.ascontiguousarray(altitude, dtype=float) if planar else NO_ALTITUDE
@@ -54,15 +91,24 @@ def kernel_inputs(state, altitude):
 
 
 @jit(inline="always")
-def _dot3(x0, x1, x2, y0, y1, y2):
-    """Row dot product (summed in the order numpy's einsum used, kept for the same bits)."""
+def dot3(x0, x1, x2, y0, y1, y2):
+    """Dot product of two 3-vectors given by components, for compiled code.
+
+    Summed as ``(x0 y0 + x2 y2) + x1 y1``: the order numpy's ``einsum`` used, so callers
+    that replaced it keep the same bits. The unit is the product of the inputs' units.
+    """
     return (x0 * y0 + x2 * y2) + x1 * y1
 
 
 @jit(inline="always")
-def _clamp3(x0, x1, x2, limit):
-    """``clamp_norm`` of one row. Well inside the ball the scale is exactly 1 (limit / |x| > 1),
-    so the square root and division are skipped there without changing a bit."""
+def clamp3(x0, x1, x2, limit):
+    """:func:`~shoal.vehicles.base.clamp_norm` of one 3-vector, for compiled code.
+
+    ``x0, x1, x2`` are its components and ``limit`` the largest norm, same unit (>= 0);
+    returns the three components of ``x * min(1, limit / |x|)``. Well inside the ball the
+    scale is exactly 1 (limit / |x| > 1), so the square root and division are skipped there
+    without changing a bit.
+    """
     q = x0 * x0 + x1 * x1 + x2 * x2
     if q < 0.98 * (limit * limit):
         return x0, x1, x2
@@ -133,9 +179,9 @@ _ROWS = 28
 
 @jit(inline="always")
 def _scale(x0, x1, x2, limit, inside, full):
-    """The scale of :func:`_clamp3` (``inside``: ``0.98 * (limit * limit)``), its square root
+    """The scale of :func:`clamp3` (``inside``: ``0.98 * (limit * limit)``), its square root
     and division computed for every agent (branch-free) when ``full``, else 1 (a block with
-    every agent well inside); ``x * 1.0`` is ``x``, so the bits are :func:`_clamp3`'s."""
+    every agent well inside); ``x * 1.0`` is ``x``, so the bits are :func:`clamp3`'s."""
     if not full:
         return 1.0
     q = x0 * x0 + x1 * x1 + x2 * x2
@@ -183,7 +229,7 @@ def _slide(a0, a1, a2, c0, c1, c2, amax, ain, lo, hi, full):
 def _keep(a0, a1, a2, d0, d1, d2, r2, tol, rin):
     """Whether ``da`` is kept whole: a start outside the ball (up to rounding), or ``a + da``
     well inside it (convexity); else :func:`_shorten` (``qc``: ``|a|^2 - amax^2``)."""
-    qc = _dot3(a0, a1, a2, a0, a1, a2) - r2
+    qc = dot3(a0, a1, a2, a0, a1, a2) - r2
     e0, e1, e2 = a0 + d0, a1 + d1, a2 + d2
     return (qc > tol) | (e0 * e0 + e1 * e1 + e2 * e2 < rin), qc
 
@@ -192,8 +238,8 @@ def _keep(a0, a1, a2, d0, d1, d2, r2, tol, rin):
 def _shorten(a0, a1, a2, d0, d1, d2, r2, tol, rin):
     """The largest s in [0, 1] with ``|a + s da| <= amax`` (1 where :func:`_keep`)."""
     keep, qc = _keep(a0, a1, a2, d0, d1, d2, r2, tol, rin)
-    qa = _dot3(d0, d1, d2, d0, d1, d2)
-    qb = _dot3(a0, a1, a2, d0, d1, d2)
+    qa = dot3(d0, d1, d2, d0, d1, d2)
+    qb = dot3(a0, a1, a2, d0, d1, d2)
     disc = max(qb * qb - qa * min(qc, 0.0), 0.0)
     root = _clip((-qb + np.sqrt(disc)) / qa, 0.0, 1.0)
     return 1.0 if keep or not qa > 0.0 else root
@@ -201,7 +247,7 @@ def _shorten(a0, a1, a2, d0, d1, d2, r2, tol, rin):
 
 @jit(inline="always")
 def _speed(vf0, vf1, vf2, vmax, vin, full):
-    """:func:`_clamp3` of the velocity and :func:`_longer` (branch-free when ``full``)."""
+    """:func:`clamp3` of the velocity and :func:`_longer` (branch-free when ``full``)."""
     if not full:
         return vf0, vf1, vf2, False
     qv = vf0 * vf0 + vf1 * vf1 + vf2 * vf2
@@ -226,7 +272,7 @@ def tracker_steps(
     steps. A step is a few loops over the block's agents, each branch-free straight-line code
     that the compiler vectorizes, with dependency chains short enough for the core to overlap
     many agents. Each limit's square root and division are computed for every agent of the
-    block and selected (the shortcuts of :func:`_clamp3` and :func:`_longer` as selects),
+    block and selected (the shortcuts of :func:`clamp3` and :func:`_longer` as selects),
     or skipped when no agent of the block needs them (scale exactly 1). That gives the same
     bits as the row-by-row form: packed IEEE operations round as the scalar ones do, and
     nothing is reordered or fused.
@@ -309,14 +355,14 @@ def tracker_steps(
                 d0, d1, d2 = _slide(a0, a1, a2, c0, c1, c2, amax, ain, lo, hi, True)
                 s[_D, j], s[_D + 1, j], s[_D + 2, j] = d0, d1, d2
                 keep, _ = _keep(a0, a1, a2, d0, d1, d2, r2, tol, rin)
-                out += 0 if keep | (not _dot3(d0, d1, d2, d0, d1, d2) > 0.0) else 1
+                out += 0 if keep | (not dot3(d0, d1, d2, d0, d1, d2) > 0.0) else 1
             for j in range(0 if full else _BLOCK):
                 a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
                 c0, c1, c2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
                 d0, d1, d2 = _slide(a0, a1, a2, c0, c1, c2, amax, ain, lo, hi, False)
                 s[_D, j], s[_D + 1, j], s[_D + 2, j] = d0, d1, d2
                 keep, _ = _keep(a0, a1, a2, d0, d1, d2, r2, tol, rin)
-                out += 0 if keep | (not _dot3(d0, d1, d2, d0, d1, d2) > 0.0) else 1
+                out += 0 if keep | (not dot3(d0, d1, d2, d0, d1, d2) > 0.0) else 1
             for j in range(_BLOCK if out > 0 else 0):
                 a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
                 d0, d1, d2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
@@ -381,7 +427,7 @@ def ideal_steps(p, v, a, accel, remaining, dt, steps, eps, vmax, planar, altitud
             vf0 = v[i, 0] + accel[i, 0] * t1
             vf1 = v[i, 1] + accel[i, 1] * t1
             vf2 = v[i, 2] + accel[i, 2] * t1
-            w0, w1, w2 = _clamp3(vf0, vf1, vf2, vmax)
+            w0, w1, w2 = clamp3(vf0, vf1, vf2, vmax)
             clamped = _longer(vf0, vf1, vf2, vmax)
             # trapezoid: exact for the constant (possibly reduced) acceleration of the segment
             q0 = p[i, 0] + 0.5 * (v[i, 0] + w0) * t1 + w0 * (dt - t1)
