@@ -1,28 +1,54 @@
-"""Vehicle models: limits, exact reach of the ideal model, damping of the tracker, shapes."""
+"""Vehicle models: limits, exact reach of the ideal model, damping of the tracker, shapes,
+and the plug-in point (a model registered from a test, the tagged configuration)."""
 
 from __future__ import annotations
 
 import itertools
+from importlib.resources import files
+from typing import Literal, Self
 
 import numpy as np
 import pytest
+import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from pydantic import ValidationError
+from pydantic import Field, ValidationError, model_validator
 
+from shoal.params import ParamsError
+from shoal.scenario import Scenario, SwarmConfig, load_scenario
+from shoal.simulate import run
 from shoal.vehicles import (
+    VEHICLES,
+    IdealConfig,
     IdealVehicle,
+    TrackerConfig,
     TrackerVehicle,
-    VehicleConfig,
+    Vehicle,
+    VehicleLimits,
     VehicleState,
     clamp_norm,
     make_vehicle,
+    register_vehicle,
 )
+from shoal.vehicles.vehicle_template import TemplateConfig, TemplateVehicle
 
 T = 0.1  # control period, s
 DT = 0.01  # physics step, s
 SUB = round(T / DT)
 TOL = 1e-9
+
+
+def config(model, **settings):
+    """The validated configuration of ``model`` with ``settings`` (as from a scenario)."""
+    return VEHICLES.validate({"model": model, **settings})
+
+
+@pytest.fixture(scope="module", autouse=True)
+def template_registered():
+    # the template is not registered (scenarios cannot name it); its checks here need it
+    VEHICLES.register(TemplateVehicle)
+    yield
+    VEHICLES.unregister("template")
 
 
 def fly(vehicle, state, refs):
@@ -44,16 +70,17 @@ def stacked(states, name):
 
 
 def test_config_defaults_are_stable_and_documented():
-    cfg = VehicleConfig()
+    cfg = TrackerConfig()
     assert cfg.model == "tracker"
     assert cfg.velocity_gain * cfg.acceleration_gain > cfg.position_gain
-    for name, field in VehicleConfig.model_fields.items():
-        assert field.description and "[" in field.description, name
+    for kind in (TrackerConfig, IdealConfig, TemplateConfig):
+        for name, field in kind.model_fields.items():
+            assert field.description and "[" in field.description, (kind, name)
 
 
 def test_config_rejects_unstable_gains_naming_the_fields():
     with pytest.raises(ValidationError) as err:
-        VehicleConfig(position_gain=10.0, velocity_gain=1.0, acceleration_gain=5.0)
+        TrackerConfig(position_gain=10.0, velocity_gain=1.0, acceleration_gain=5.0)
     msg = str(err.value)
     assert "position_gain=10.0" in msg and "velocity_gain" in msg and "Routh" in msg
 
@@ -63,18 +90,18 @@ def test_config_rejects_unstable_gains_naming_the_fields():
 )
 def test_config_rejects_bad_values_naming_the_field(field, value):
     with pytest.raises(ValidationError) as err:
-        VehicleConfig(**{field: value})
+        VEHICLES.validate({field: value})
     assert field in str(err.value)
 
 
 def test_config_rejects_unknown_fields():
     with pytest.raises(ValidationError, match="max_sped"):
-        VehicleConfig(max_sped=3.0)
+        TrackerConfig(max_sped=3.0)
 
 
 def test_make_vehicle_picks_the_model():
-    assert isinstance(make_vehicle(VehicleConfig(model="ideal"), 3), IdealVehicle)
-    assert isinstance(make_vehicle(VehicleConfig(), 3), TrackerVehicle)
+    assert isinstance(make_vehicle(IdealConfig(), 3), IdealVehicle)
+    assert isinstance(make_vehicle(TrackerConfig(), 3), TrackerVehicle)
 
 
 def test_clamp_norm_keeps_direction_and_bounds_norm():
@@ -94,10 +121,15 @@ limits = st.tuples(
 
 
 @settings(max_examples=25, deadline=None)
-@given(model=st.sampled_from(["ideal", "tracker"]), lim=limits, seed=st.integers(0, 2**32 - 1))
+@given(
+    model=st.sampled_from(["ideal", "tracker", "template"]),
+    lim=limits,
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_limits_hold_at_every_physics_step(model, lim, seed):
     vmax, amax, jmax = lim
-    cfg = VehicleConfig(model=model, max_speed=vmax, max_acceleration=amax, max_jerk=jmax)
+    jerk = {"max_jerk": jmax} if model == "tracker" else {}  # the tracker's own setting
+    cfg = config(model, max_speed=vmax, max_acceleration=amax, **jerk)
     rng = np.random.default_rng(seed)
     n = 6
     state = VehicleState.at_rest(rng.uniform(-5, 5, (n, 3)))
@@ -119,7 +151,7 @@ def test_limits_hold_at_every_physics_step(model, lim, seed):
 def test_ideal_positions_integrate_the_velocity(seed):
     # Also when the speed clamp binds: each step moves by the mean of its end velocities.
     rng = np.random.default_rng(seed)
-    cfg = VehicleConfig(model="ideal", max_speed=1.0, max_acceleration=3.0)
+    cfg = IdealConfig(max_speed=1.0, max_acceleration=3.0)
     state = VehicleState(
         rng.normal(size=(4, 3)), clamp_norm(rng.normal(size=(4, 3)), 1.0), np.zeros((4, 3))
     )
@@ -141,7 +173,7 @@ def test_ideal_reaches_an_unclamped_reference_in_one_control_period(seed):
     v = rng.uniform(-0.5, 0.5, (n, 3))
     # Within the limits: |a| <= 2 * 0.0085 / 0.01 = 1.7 m/s^2 and the speed stays below 0.9*2.
     ref = p + v * T + rng.uniform(-0.0049, 0.0049, (n, 3))
-    vehicle = IdealVehicle(VehicleConfig(model="ideal"), n)
+    vehicle = IdealVehicle(IdealConfig(), n)
     state = fly(vehicle, VehicleState(p, v, np.zeros_like(p)), [ref])[-1]
     np.testing.assert_allclose(state.position, ref, rtol=0, atol=1e-9)
 
@@ -150,7 +182,7 @@ def test_ideal_follows_the_paper_desired_position_law_exactly():
     # p_ref = p + v T + a T^2 / 2 with |a| below the limit: the vehicle realises exactly a.
     p, v = np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]])
     a = np.array([[0.0, 1.5, 0.0]])
-    vehicle = IdealVehicle(VehicleConfig(model="ideal"), 1)
+    vehicle = IdealVehicle(IdealConfig(), 1)
     state = VehicleState(p, v, np.zeros((1, 3)))
     vehicle.set_reference(state, p + v * T + 0.5 * a * T**2, T)
     for _ in range(SUB):
@@ -160,7 +192,7 @@ def test_ideal_follows_the_paper_desired_position_law_exactly():
 
 
 def test_ideal_clamps_a_far_reference_and_then_coasts():
-    vehicle = IdealVehicle(VehicleConfig(model="ideal", max_acceleration=1.0), 1)
+    vehicle = IdealVehicle(IdealConfig(max_acceleration=1.0), 1)
     state = VehicleState.at_rest([[0.0, 0.0, 0.0]])
     states = fly(vehicle, state, [np.array([[10.0, 0.0, 0.0]])])
     np.testing.assert_allclose(states[-1].velocity, [[1.0 * T, 0.0, 0.0]], atol=1e-12)
@@ -188,13 +220,13 @@ def _law_refs(vehicle, state, force, steps, k_pa=1.0):
 def test_undamped_tracker_follows_the_ideal_vehicle():
     force = np.array([[0.3, -0.2, 0.0]])
     start = VehicleState.at_rest(np.zeros((1, 3)))
-    ideal = _law_refs(IdealVehicle(VehicleConfig(model="ideal"), 1), start, force, 40)
-    track = _law_refs(TrackerVehicle(VehicleConfig(damping=0.0), 1), start, force, 40)
+    ideal = _law_refs(IdealVehicle(IdealConfig(), 1), start, force, 40)
+    track = _law_refs(TrackerVehicle(TrackerConfig(damping=0.0), 1), start, force, 40)
     # The acceleration lags by about 1/K_a = 0.11 s while it ramps up; the law starts again
     # from the vehicle's own state each period, so that velocity deficit (about |F| / K_a)
     # stays but does not grow.
     lag = [np.linalg.norm(a.velocity - b.velocity) for a, b in zip(ideal, track, strict=True)]
-    assert max(lag) < 1.2 * np.linalg.norm(force) / VehicleConfig().acceleration_gain
+    assert max(lag) < 1.2 * np.linalg.norm(force) / TrackerConfig().acceleration_gain
     assert abs(lag[-1] - lag[20]) < 1e-3
     np.testing.assert_allclose(track[-1].acceleration, force, atol=1e-3)
     # 4 s at 0.36 m/s^2 from rest: the ideal vehicle is at v = a t
@@ -204,14 +236,14 @@ def test_undamped_tracker_follows_the_ideal_vehicle():
 @pytest.mark.parametrize("damping", [0.25, 0.5, 1.0])
 def test_damping_sets_the_terminal_speed(damping):
     force = np.array([[0.4, 0.0, 0.0]])
-    veh = TrackerVehicle(VehicleConfig(damping=damping, max_speed=5.0), 1)
+    veh = TrackerVehicle(TrackerConfig(damping=damping, max_speed=5.0), 1)
     states = _law_refs(veh, VehicleState.at_rest(np.zeros((1, 3))), force, 300)
     np.testing.assert_allclose(states[-1].velocity[0, 0], 0.4 / damping, rtol=0.02)
 
 
 def test_damping_bleeds_velocity_without_force():
     state = VehicleState(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 3)))
-    veh = TrackerVehicle(VehicleConfig(damping=0.5), 1)
+    veh = TrackerVehicle(TrackerConfig(damping=0.5), 1)
     states = _law_refs(veh, state, np.zeros((1, 3)), 20)
     assert states[-1].velocity[0, 0] == pytest.approx(np.exp(-0.5 * 2.0), rel=0.03)
     speeds = [s.velocity[0, 0] for s in states]
@@ -219,7 +251,7 @@ def test_damping_bleeds_velocity_without_force():
 
 
 def test_tracker_target_is_the_arc_of_the_law():
-    veh = TrackerVehicle(VehicleConfig(damping=0.5), 2)
+    veh = TrackerVehicle(TrackerConfig(damping=0.5), 2)
     state = VehicleState(np.zeros((2, 3)), np.array([[1.0, 0, 0], [0, 2.0, 0]]), np.zeros((2, 3)))
     ref = state.position + state.velocity * T + 0.5 * np.array([[0.0, 1.0, 0.0]]) * T**2
     veh.set_reference(state, ref, T)
@@ -232,14 +264,14 @@ def test_tracker_target_is_the_arc_of_the_law():
 # -- purity and shapes --------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("model", ["ideal", "tracker"])
+@pytest.mark.parametrize("model", ["ideal", "tracker", "template"])
 def test_step_does_not_mutate_its_input(model):
     rng = np.random.default_rng(1)
     state = VehicleState(
         rng.normal(size=(3, 3)), rng.normal(size=(3, 3)) * 0.3, rng.normal(size=(3, 3)) * 0.3
     )
     before = state.copy()
-    vehicle = make_vehicle(VehicleConfig(model=model), 3)
+    vehicle = make_vehicle(config(model), 3)
     ref = rng.normal(size=(3, 3))
     vehicle.set_reference(state, ref, T)
     new = vehicle.step(state, DT)
@@ -249,12 +281,12 @@ def test_step_does_not_mutate_its_input(model):
     assert not np.shares_memory(new.position, ref)
 
 
-@pytest.mark.parametrize("model", ["ideal", "tracker"])
+@pytest.mark.parametrize("model", ["ideal", "tracker", "template"])
 @pytest.mark.parametrize("n", [0, 1, 1000])
 def test_vectorised_shapes(model, n):
     rng = np.random.default_rng(n)
     state = VehicleState.at_rest(rng.uniform(-20, 20, (n, 3)))
-    vehicle = make_vehicle(VehicleConfig(model=model), n)
+    vehicle = make_vehicle(config(model), n)
     refs = state.position + rng.uniform(-1, 1, (3, n, 3))
     final = fly(vehicle, state, refs)[-1]
     for name in ("position", "velocity", "acceleration"):
@@ -262,13 +294,13 @@ def test_vectorised_shapes(model, n):
     assert final.n == n
 
 
-@pytest.mark.parametrize("model", ["ideal", "tracker"])
+@pytest.mark.parametrize("model", ["ideal", "tracker", "template"])
 def test_agents_do_not_interact(model):
     # Agent 7 of a swarm of 50 moves exactly as it would alone.
     rng = np.random.default_rng(7)
     state = VehicleState.at_rest(rng.uniform(-5, 5, (50, 3)))
     refs = state.position + np.cumsum(rng.uniform(-1, 1, (10, 50, 3)), axis=0)
-    cfg = VehicleConfig(model=model)
+    cfg = config(model)
     many = fly(make_vehicle(cfg, 50), state, refs)[-1]
     alone_state = VehicleState.at_rest(state.position[7:8])
     alone = fly(make_vehicle(cfg, 1), alone_state, refs[:, 7:8])[-1]
@@ -278,13 +310,13 @@ def test_agents_do_not_interact(model):
 # -- one call for a control period ----------------------------------------------------------
 
 
-@pytest.mark.parametrize("model", ["ideal", "tracker"])
+@pytest.mark.parametrize("model", ["ideal", "tracker", "template"])
 @pytest.mark.parametrize("planar", [False, True])
 def test_advance_is_repeated_step_bit_for_bit(model, planar):
     # advance (what the simulator calls once per control period) against single steps,
     # with the end of a period overrun (13 steps of a 10-step period) and z pinned or not
     rng = np.random.default_rng(3)
-    n, cfg = 64, VehicleConfig(model=model, max_speed=1.5, max_acceleration=1.2)
+    n, cfg = 64, config(model, max_speed=1.5, max_acceleration=1.2)
     start = VehicleState(
         rng.uniform(-5, 5, (n, 3)), rng.normal(0, 1.5, (n, 3)), rng.normal(0, 1.2, (n, 3))
     )
@@ -312,7 +344,7 @@ def test_tracker_steps_do_not_depend_on_the_thread_count():
     from shoal.vehicles import kernels
 
     rng = np.random.default_rng(5)
-    n, cfg = PARALLEL_MIN, VehicleConfig()
+    n, cfg = PARALLEL_MIN, TrackerConfig()
     state = VehicleState.at_rest(rng.uniform(-50, 50, (n, 3)))
     veh = TrackerVehicle(cfg, n)
     veh.set_reference(state, state.position + rng.normal(0, 2.0, (n, 3)), T)
@@ -338,7 +370,7 @@ def test_tracker_steps_rows_do_not_depend_on_their_block(planar):
     from shoal.vehicles import kernels
 
     rng = np.random.default_rng(11)
-    n, cfg = 200, VehicleConfig()
+    n, cfg = 200, TrackerConfig()
     calm = np.arange(n) < 128  # two all-calm blocks, then calm and saturated rows mixed
     calm[128:] = rng.random(n - 128) < 0.5
     big = ~calm[:, None]
@@ -360,3 +392,115 @@ def test_tracker_steps_rows_do_not_depend_on_their_block(planar):
         kernels.tracker_steps(*alone, p0[row], v0[row], ak[row], *rest, alt[row] if planar else alt)
         for x, y in zip(alone, together, strict=True):
             np.testing.assert_array_equal(x[0], y[i])
+
+
+# -- the plug-in point: a model registered from outside the package ---------------------------
+
+
+class DriftConfig(VehicleLimits):
+    """A test model's settings: the shared limits and a constant velocity."""
+
+    model: Literal["test-drift"] = Field("test-drift", description="test model [-]")
+    drift: tuple[float, float, float] = Field(
+        (0.5, 0.0, 0.0), description="velocity of every agent [m/s]"
+    )
+
+    @model_validator(mode="after")
+    def _within_limit(self) -> Self:
+        if np.linalg.norm(self.drift) > self.max_speed:
+            raise ValueError(f"drift {self.drift} is faster than max_speed {self.max_speed}")
+        return self
+
+
+class DriftVehicle(Vehicle):
+    """Ignores the reference: every agent flies at ``drift``, unaccelerated."""
+
+    config_class = DriftConfig
+
+    def set_reference(self, state, reference, control_period):
+        pass
+
+    def step(self, state, dt):
+        v = np.broadcast_to(np.asarray(self.config.drift, dtype=float), state.position.shape)
+        return VehicleState(state.position + v * dt, v.copy(), np.zeros_like(state.position))
+
+
+@pytest.fixture
+def drift_registered():
+    register_vehicle(DriftVehicle)
+    yield
+    VEHICLES.unregister("test-drift")
+
+
+def _drift_scenario(vehicle):
+    return Scenario.from_dict(
+        {
+            "name": "drift",
+            "duration": 3.0,
+            "swarm": {"positions": [[0.0, 0.0, 3.0], [4.0, 0.0, 3.0]], "vehicle": vehicle},
+        }
+    )
+
+
+def test_a_registered_model_is_validated_from_a_scenario_and_flown(drift_registered):
+    sc = _drift_scenario({"model": "test-drift", "drift": [0.3, -0.1, 0.0], "max_speed": 1.0})
+    assert isinstance(sc.swarm.vehicle, DriftConfig)
+    assert sc.swarm.vehicle.drift == (0.3, -0.1, 0.0)
+    assert Scenario.from_dict(yaml.safe_load(sc.to_yaml())) == sc  # its fields are written
+    result = run(sc)
+    start = np.array([[0.0, 0.0, 3.0], [4.0, 0.0, 3.0]])
+    moved = np.array([0.3, -0.1, 0.0]) * sc.duration
+    np.testing.assert_allclose(result.final_positions, start + moved)
+    with pytest.raises(ParamsError, match=r"swarm\.vehicle = .*faster than max_speed"):
+        _drift_scenario({"model": "test-drift", "drift": [3.0, 0.0, 0.0]})
+    with pytest.raises(ParamsError, match=r"swarm\.vehicle\.damping = .*a setting of: tracker"):
+        _drift_scenario({"model": "test-drift", "damping": 0.5})
+
+
+def test_an_unregistered_model_is_rejected_naming_the_registered_ones():
+    shipped = r"swarm\.vehicle\.model = 'test-drift': .*registered: ideal, tracker"
+    with pytest.raises(ParamsError, match=shipped):
+        _drift_scenario({"model": "test-drift"})
+
+
+def test_ideal_rejects_tracker_settings_naming_the_field():
+    with pytest.raises(ParamsError) as err:
+        load_scenario("evasion", ["swarm.vehicle.model=ideal", "swarm.vehicle.max_jerk=20"])
+    msg = str(err.value)
+    assert "swarm.vehicle.max_jerk" in msg and "'ideal'" in msg and "tracker" in msg
+    with pytest.raises(ValidationError, match="max_jerk"):
+        IdealConfig(max_jerk=20.0)
+
+
+def test_a_scenario_file_without_model_gives_the_tracker(tmp_path):
+    text = (files("shoal") / "scenarios" / "evasion.yaml").read_text()
+    assert "    model: tracker\n" in text
+    path = tmp_path / "no-model.yaml"
+    path.write_text(text.replace("    model: tracker\n", "    max_jerk: 12.0\n"))
+    vehicle = load_scenario(str(path)).swarm.vehicle
+    assert isinstance(vehicle, TrackerConfig) and vehicle.max_jerk == 12.0
+    assert isinstance(SwarmConfig(positions=[(0.0, 0.0, 0.0)]).vehicle, TrackerConfig)
+    assert isinstance(make_vehicle(vehicle, 2), TrackerVehicle)
+
+
+def test_the_registry_holds_the_shipped_models_and_checks_new_ones():
+    assert VEHICLES.tags[:2] == ("ideal", "tracker") and VEHICLES.default == "tracker"
+    register_vehicle(TrackerVehicle)  # the same class again: nothing changes
+
+    class Other(TrackerVehicle):
+        pass
+
+    with pytest.raises(ValueError, match="'tracker' is already registered"):
+        register_vehicle(Other)
+
+    class NoTag(VehicleLimits):
+        model: str = Field("x", description="[-]")
+
+    class Untagged(DriftVehicle):
+        config_class = NoTag
+
+    with pytest.raises(TypeError, match="Literal"):
+        register_vehicle(Untagged)
+    with pytest.raises(TypeError, match="subclasses Vehicle"):
+        register_vehicle(dict)
+    assert VEHICLES.tags[:2] == ("ideal", "tracker") and "x" not in VEHICLES.tags

@@ -30,7 +30,7 @@ from shoal.interferers import InterfererConfig
 from shoal.params import ParamsError, SwarmParams, format_validation_error
 from shoal.radio import RadioConfig
 from shoal.sensors import SensingConfig
-from shoal.vehicles import VehicleConfig
+from shoal.vehicles import TrackerConfig, VehicleConfig
 
 __all__ = [
     "GeneratorConfig",
@@ -96,7 +96,7 @@ class SwarmConfig(_Model):
         0.0, ge=0, description="flock this long without interferers before t = 0 [s]"
     )
     body_radius: float = Field(0.3, gt=0, description="UAV radius [m] (diameter < 0.6 m)")
-    vehicle: VehicleConfig = VehicleConfig()
+    vehicle: VehicleConfig = TrackerConfig()
 
     @model_validator(mode="after")
     def _positions(self) -> Self:

@@ -9,6 +9,8 @@ Interface (the template every vehicle model follows)::
     # or all of them in one call (what the simulator does; the same results):
     state = vehicle.advance(state, dt, steps_per_control_period)
 
+* ``config``: the model's configuration, a subclass of :class:`VehicleLimits` tagged by its
+  ``model`` field (:class:`Vehicle.config_class`).
 * ``state`` (:class:`VehicleState`): ``position`` (N, 3) m, ``velocity`` (N, 3) m/s,
   ``acceleration`` (N, 3) m/s^2 of all N agents, in the world frame.
 * ``reference`` (N, 3) m: the controller's desired positions, where each agent should be at
@@ -22,22 +24,25 @@ Interface (the template every vehicle model follows)::
 Every model keeps ``|v| <= max_speed`` and ``|a| <= max_acceleration`` (vector norms) at
 every physics step. Models are vectorised over the N agents: no Python loop over agents.
 
-This module holds the state, the configuration and the abstract interface; the models live in
-:mod:`shoal.vehicles.ideal` and :mod:`shoal.vehicles.tracker`. It is not a rigid-body
-simulator: attitude, thrust and motor dynamics are folded into the models' limits and gains.
+This module holds the state, the configuration base and the abstract interface. The models
+live in :mod:`shoal.vehicles.ideal` and :mod:`shoal.vehicles.tracker`, the registry that
+names them (and :func:`~shoal.vehicles.registry.make_vehicle`) in
+:mod:`shoal.vehicles.registry`; a new model starts from :mod:`shoal.vehicles.vehicle_template`.
+It is not a rigid-body simulator: attitude, thrust and motor dynamics are folded into the
+models' limits and gains.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Literal, Self
+from typing import ClassVar, Self
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field
 
-__all__ = ["Vehicle", "VehicleConfig", "VehicleState", "clamp_norm", "make_vehicle"]
+__all__ = ["Vehicle", "VehicleLimits", "VehicleState", "clamp_norm"]
 
 Array = NDArray[np.float64]
 
@@ -98,64 +103,24 @@ class VehicleState:
         return VehicleState(self.position.copy(), self.velocity.copy(), self.acceleration.copy())
 
 
-class VehicleConfig(BaseModel):
-    """Which vehicle model follows the position reference, its limits and its gains.
+class VehicleLimits(BaseModel):
+    """What every vehicle model's configuration has: the model's tag and the limits.
 
+    Each model subclasses this with ``model: Literal["<tag>"]`` (the tag as default) and its
+    own settings; :data:`shoal.vehicles.VehicleConfig` is the union of the registered ones.
     The limits are vector-norm bounds on the horizontal-and-vertical motion together (the
     real tracker's per-axis boxes are close to these for the mostly horizontal flight of the
     scenarios). Defaults are the MRS 2021 "slow" constraint preset (2 m/s, about 2 m/s^2).
-
-    The tracker gains set the closed loop ``s^3 + K_a s^2 + K_a K_v s + K_a K_p`` of the
-    position error (see :mod:`shoal.vehicles.tracker`); Routh-Hurwitz requires
-    ``K_v K_a > K_p``, which is checked here. The defaults put all three poles at
-    ``s = -3 1/s`` (critically damped: no overshoot for small steps, 2 % settling in about
-    2.5 s).
+    Unknown settings are rejected (``extra="forbid"``).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    model: Literal["ideal", "tracker"] = Field(
-        "tracker",
-        description="vehicle model: 'ideal' (paper's kinematic simulation) or 'tracker' "
-        "(constrained jerk-limited position tracker, stands for the MRS MPC tracker) [-]",
-    )
+    model: str = Field(description="vehicle model: the tag of a registered model [-]")
     max_speed: float = Field(2.0, gt=0, description="bound on the speed |v| [m/s]")
     max_acceleration: float = Field(
         2.0, gt=0, description="bound on the acceleration norm |a| [m/s^2]"
     )
-    max_jerk: float = Field(
-        20.0, gt=0, description="bound on each axis of the jerk (tracker only) [m/s^3]"
-    )
-    damping: float = Field(
-        0.5,
-        ge=0,
-        description="c, velocity damping of the tracker: what an MPC that plans to stop at "
-        "each reference point bleeds from the velocity (tracker) [1/s]",
-    )
-    position_gain: float = Field(
-        3.0, gt=0, description="K_p, position error to desired acceleration (tracker) [1/s^2]"
-    )
-    velocity_gain: float = Field(
-        3.0, gt=0, description="K_v, velocity error to desired acceleration (tracker) [1/s]"
-    )
-    acceleration_gain: float = Field(
-        9.0,
-        gt=0,
-        description="K_a, acceleration error to jerk, inverse time constant of the "
-        "acceleration response (tracker) [1/s]",
-    )
-
-    @model_validator(mode="after")
-    def _stable(self) -> Self:
-        kp, kv, ka = self.position_gain, self.velocity_gain, self.acceleration_gain
-        if kv * ka <= kp:
-            raise ValueError(
-                f"position_gain={kp}, velocity_gain={kv}, acceleration_gain={ka}: the "
-                "tracker is unstable; Routh-Hurwitz requires "
-                f"velocity_gain * acceleration_gain > position_gain (here {kv * ka:g} <= "
-                f"{kp:g})"
-            )
-        return self
 
 
 class Vehicle(ABC):
@@ -163,13 +128,16 @@ class Vehicle(ABC):
 
     Parameters
     ----------
-    config : VehicleConfig
-        Model, limits and gains.
+    config : VehicleLimits
+        The model's configuration, an instance of its :attr:`config_class`.
     n : int
         Number of vehicles N, >= 0.
     """
 
-    def __init__(self, config: VehicleConfig, n: int) -> None:
+    #: The model's configuration class (its ``model`` field names the model's tag).
+    config_class: ClassVar[type[VehicleLimits]]
+
+    def __init__(self, config: VehicleLimits, n: int) -> None:
         if n < 0:
             raise ValueError(f"n={n}: the number of vehicles must be >= 0")
         self.config = config
@@ -223,13 +191,3 @@ class Vehicle(ABC):
                 state.velocity[:, 2] = 0.0
                 state.acceleration[:, 2] = 0.0
         return state
-
-
-def make_vehicle(config: VehicleConfig, n: int) -> Vehicle:
-    """Build the vehicle model named by ``config.model`` for ``n`` agents."""
-    # Imported here: the models import this module.
-    from shoal.vehicles.ideal import IdealVehicle
-    from shoal.vehicles.tracker import TrackerVehicle
-
-    models: dict[str, type[Vehicle]] = {"ideal": IdealVehicle, "tracker": TrackerVehicle}
-    return models[config.model](config, n)

@@ -24,15 +24,26 @@ Gazebo-like scenarios use :class:`~shoal.vehicles.tracker.TrackerVehicle` instea
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 from numpy.typing import ArrayLike
+from pydantic import Field
 
 from shoal.vehicles import kernels
-from shoal.vehicles.base import Array, Vehicle, VehicleConfig, VehicleState, clamp_norm
+from shoal.vehicles.base import Array, Vehicle, VehicleLimits, VehicleState, clamp_norm
 
-__all__ = ["IdealVehicle"]
+__all__ = ["IdealConfig", "IdealVehicle"]
 
 _TIME_EPS = kernels.TIME_EPS
+
+
+class IdealConfig(VehicleLimits):
+    """Settings of the ideal vehicle (``model: ideal``): the limits only."""
+
+    model: Literal["ideal"] = Field(
+        "ideal", description="vehicle model 'ideal': the paper's kinematic simulation [-]"
+    )
 
 
 class IdealVehicle(Vehicle):
@@ -40,13 +51,16 @@ class IdealVehicle(Vehicle):
 
     Parameters
     ----------
-    config : VehicleConfig
-        Uses ``max_speed`` (m/s) and ``max_acceleration`` (m/s^2); gains and jerk unused.
+    config : IdealConfig
+        Limits ``max_speed`` m/s and ``max_acceleration`` m/s^2.
     n : int
         Number of agents N.
     """
 
-    def __init__(self, config: VehicleConfig, n: int) -> None:
+    config_class = IdealConfig
+    config: IdealConfig
+
+    def __init__(self, config: IdealConfig, n: int) -> None:
         super().__init__(config, n)
         self._accel = np.zeros((self.n, 3))  # commanded acceleration, m/s^2
         self._remaining = 0.0  # time left of the current control period, s

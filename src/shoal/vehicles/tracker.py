@@ -19,7 +19,7 @@ Equations, for each agent (vectors in R^3, ``T`` the control period)
       p_t(t) = p_k + v_k tau + a_k tau^2 / 2,   v_t(t) = v_k + a_k tau,   tau = t - t_k
 
   With ``c = 0`` and no limit binding this is the ideal vehicle's motion: the agent reaches
-  ``p_ref`` at ``t_{k+1}``. The damping ``c`` (1/s, ``VehicleConfig.damping``) stands for what
+  ``p_ref`` at ``t_{k+1}``. The damping ``c`` (1/s, ``TrackerConfig.damping``) stands for what
   the MPC tracker does with a reference *point*: it plans to stop there, so on a stream of
   references it bleeds velocity. It is the only damping of the whole loop (the swarm model
   has none of its own besides alignment), which is why it is a documented, calibrated
@@ -32,7 +32,7 @@ Equations, for each agent (vectors in R^3, ``T`` the control period)
 
   Unconstrained, the position error obeys ``e''' + K_a e'' + K_a K_v e' + K_a K_p e = 0``,
   stable when ``K_a K_v > K_p`` (Routh-Hurwitz, checked by
-  :class:`~shoal.vehicles.base.VehicleConfig`). The default gains ``K_p = 3 1/s^2``,
+  :class:`TrackerConfig`). The default gains ``K_p = 3 1/s^2``,
   ``K_v = 3 1/s``, ``K_a = 9 1/s`` place all three poles at ``s = -3 1/s``: critically
   damped, no overshoot for references within the limits.
 * Integration over the physics step ``dt`` with constant jerk (exact for the chain)::
@@ -61,15 +61,65 @@ attitude dynamics and the vertical axis's different limits.
 
 from __future__ import annotations
 
+from typing import Literal, Self
+
 import numpy as np
 from numpy.typing import ArrayLike
+from pydantic import Field, model_validator
 
 from shoal.vehicles import kernels
-from shoal.vehicles.base import Array, Vehicle, VehicleConfig, VehicleState
+from shoal.vehicles.base import Array, Vehicle, VehicleLimits, VehicleState
 
-__all__ = ["TrackerVehicle"]
+__all__ = ["TrackerConfig", "TrackerVehicle"]
 
 _TIME_EPS = kernels.TIME_EPS
+
+
+class TrackerConfig(VehicleLimits):
+    """Settings of the tracker (``model: tracker``, the default): limits, damping, gains.
+
+    The gains set the closed loop ``s^3 + K_a s^2 + K_a K_v s + K_a K_p`` of the position
+    error (see the module docstring); Routh-Hurwitz requires ``K_v K_a > K_p``, which is
+    checked here. The defaults put all three poles at ``s = -3 1/s`` (critically damped: no
+    overshoot for small steps, 2 % settling in about 2.5 s).
+    """
+
+    model: Literal["tracker"] = Field(
+        "tracker",
+        description="vehicle model 'tracker': constrained jerk-limited position tracker, "
+        "stands for the MRS MPC tracker [-]",
+    )
+    max_jerk: float = Field(20.0, gt=0, description="bound on each axis of the jerk [m/s^3]")
+    damping: float = Field(
+        0.5,
+        ge=0,
+        description="c, velocity damping of the tracker: what an MPC that plans to stop at "
+        "each reference point bleeds from the velocity [1/s]",
+    )
+    position_gain: float = Field(
+        3.0, gt=0, description="K_p, position error to desired acceleration [1/s^2]"
+    )
+    velocity_gain: float = Field(
+        3.0, gt=0, description="K_v, velocity error to desired acceleration [1/s]"
+    )
+    acceleration_gain: float = Field(
+        9.0,
+        gt=0,
+        description="K_a, acceleration error to jerk, inverse time constant of the "
+        "acceleration response [1/s]",
+    )
+
+    @model_validator(mode="after")
+    def _stable(self) -> Self:
+        kp, kv, ka = self.position_gain, self.velocity_gain, self.acceleration_gain
+        if kv * ka <= kp:
+            raise ValueError(
+                f"position_gain={kp}, velocity_gain={kv}, acceleration_gain={ka}: the "
+                "tracker is unstable; Routh-Hurwitz requires "
+                f"velocity_gain * acceleration_gain > position_gain (here {kv * ka:g} <= "
+                f"{kp:g})"
+            )
+        return self
 
 
 class TrackerVehicle(Vehicle):
@@ -77,14 +127,18 @@ class TrackerVehicle(Vehicle):
 
     Parameters
     ----------
-    config : VehicleConfig
-        Limits ``max_speed`` m/s, ``max_acceleration`` m/s^2, ``max_jerk`` m/s^3 and gains
-        ``position_gain`` 1/s^2, ``velocity_gain`` 1/s, ``acceleration_gain`` 1/s.
+    config : TrackerConfig
+        Limits ``max_speed`` m/s, ``max_acceleration`` m/s^2, ``max_jerk`` m/s^3, damping
+        ``damping`` 1/s and gains ``position_gain`` 1/s^2, ``velocity_gain`` 1/s,
+        ``acceleration_gain`` 1/s.
     n : int
         Number of agents N.
     """
 
-    def __init__(self, config: VehicleConfig, n: int) -> None:
+    config_class = TrackerConfig
+    config: TrackerConfig
+
+    def __init__(self, config: TrackerConfig, n: int) -> None:
         super().__init__(config, n)
         self._p0: Array | None = None  # p_k, m
         self._v0 = np.zeros((self.n, 3))  # v_k, m/s
