@@ -1,7 +1,30 @@
+"""Sensing: range, latency, dropout, the error models and their plug-in point."""
+
+from typing import Literal
+
 import numpy as np
 import pytest
+import yaml
+from pydantic import Field
 
-from shoal.sensors import DetectionConfig, LocalizationConfig, NoiseConfig, Sensing, SensingConfig
+from shoal.params import ParamsError
+from shoal.scenario import Scenario, load_scenario
+from shoal.sensors import (
+    ERROR_MODELS,
+    BaseErrorConfig,
+    DetectionConfig,
+    ErrorModel,
+    GaussianConfig,
+    GaussianError,
+    LocalizationConfig,
+    NoiseConfig,
+    Sensing,
+    SensingConfig,
+    make_error_model,
+    register_error_model,
+)
+from shoal.sensors.error_template import TemplateError, TemplateErrorConfig
+from shoal.simulate import Simulation, run
 
 
 def _sensing(cfg=None, seed=0, planar=True):
@@ -98,3 +121,155 @@ def test_same_seed_same_noise():
     b = _sensing(cfg, seed=11).observe(0.0, pos, np.zeros((3, 3)), np.zeros((0, 3)))
     assert np.array_equal(a.neighbor_rel, b.neighbor_rel)
     assert np.array_equal(a.neighbor_id, b.neighbor_id)
+
+
+# -- the gaussian error model ---------------------------------------------------------------
+
+
+def _many(model, rel, count, seed=3):
+    """``count`` measurements of the rows ``rel`` (P, 3): (count, P, 3)."""
+    rng = np.random.default_rng(seed)
+    return np.stack([model.apply(rel, rng) for _ in range(count)])
+
+
+def _basis(u):
+    """Two unit vectors completing the unit vector ``u`` to an orthonormal basis."""
+    a = np.cross(u, [0.0, 0.0, 1.0] if abs(u[2]) < 0.9 else [1.0, 0.0, 0.0])
+    a /= np.linalg.norm(a)
+    return a, np.cross(u, a)
+
+
+def test_gaussian_range_error_is_along_and_lateral_across_the_line_of_sight():
+    rel = np.array([[3.0, -4.0, 12.0]])  # 13 m, out of every axis
+    d, u = 13.0, rel[0] / 13.0
+    cfg = GaussianConfig(range_fraction=0.1, lateral_fraction=0.02)
+    err = _many(GaussianError(cfg, planar=False), rel, 6000)[:, 0] - rel[0]
+    a, b = _basis(u)
+    assert (err @ u).std() == pytest.approx(0.1 * d, rel=0.05)
+    assert (err @ a).std() == pytest.approx(0.02 * d, rel=0.05)
+    assert (err @ b).std() == pytest.approx(0.02 * d, rel=0.05)
+    assert abs((err @ u).mean()) < 0.05 and abs((err @ a).mean()) < 0.01
+    iso = _many(GaussianError(GaussianConfig(sigma=0.3), planar=False), rel, 6000)[:, 0] - rel
+    np.testing.assert_allclose(iso.std(axis=0), 0.3, rtol=0.05)
+
+
+def test_gaussian_error_stays_planar_in_2d():
+    rel = np.array([[3.0, 4.0, 0.0], [1.0, 0.0, -2.0]])
+    cfg = GaussianConfig(sigma=0.1, range_fraction=0.1, lateral_fraction=0.05)
+    got = _many(GaussianError(cfg, planar=True), rel, 4000)
+    np.testing.assert_array_equal(got[..., 2], np.broadcast_to(rel[:, 2], got.shape[:2]))
+    err = got[:, 0] - rel[0]
+    u, across = rel[0] / 5.0, np.array([-0.8, 0.6, 0.0])  # horizontal, across the sight
+    assert (err @ across).std() == pytest.approx(np.hypot(0.1, 0.05 * 5.0), rel=0.05)
+    assert (err @ u).std() == pytest.approx(np.hypot(0.1, 0.1 * 5.0), rel=0.05)
+
+
+def test_gaussian_draws_follow_the_documented_order():
+    # n1 (P, 3), n2 (P, 1), n3 (P, 3) per call; nothing drawn without error or observations
+    rel = np.random.default_rng(0).normal(size=(5, 3))
+    rng, twin = np.random.default_rng(9), np.random.default_rng(9)
+    out = GaussianError(GaussianConfig(sigma=0.5), planar=False).apply(rel, rng)
+    np.testing.assert_array_equal(out, rel + 0.5 * twin.standard_normal((5, 3)))
+    twin.standard_normal((5, 1)), twin.standard_normal((5, 3))
+    assert rng.random() == twin.random()
+    for cfg, rows in ((GaussianConfig(), rel), (GaussianConfig(sigma=1.0), rel[:0])):
+        assert GaussianError(cfg, planar=True).apply(rows, rng) is rows
+    assert rng.random() == twin.random()
+
+
+def test_noise_without_model_is_gaussian_and_is_written_as_before():
+    sc = load_scenario("evasion", ["sensing.neighbors.noise.sigma=0.05"])
+    noise = sc.sensing.neighbors.noise
+    assert isinstance(noise, NoiseConfig) and NoiseConfig is GaussianConfig
+    assert noise.sigma == 0.05 and isinstance(make_error_model(noise, True), GaussianError)
+    written = yaml.safe_load(sc.to_yaml())["sensing"]["neighbors"]["noise"]
+    assert written == {"sigma": 0.05, "range_fraction": 0.0, "lateral_fraction": 0.0}
+    explicit = load_scenario("evasion", ["sensing.neighbors.noise={model: gaussian, sigma: 0.05}"])
+    assert explicit == sc
+    with pytest.raises(ParamsError, match=r"noise\.model = 'nope': .*registered: gaussian"):
+        load_scenario("evasion", ["sensing.interferers.noise.model=nope"])
+    assert ERROR_MODELS.tags[0] == "gaussian" and ERROR_MODELS.default == "gaussian"
+
+
+# -- the template error model ---------------------------------------------------------------
+
+
+def test_template_error_grows_with_distance_and_stays_planar():
+    for name, field in TemplateErrorConfig.model_fields.items():
+        assert field.description and "[" in field.description, name
+    rel = np.array([[6.0, 8.0, 0.0], [0.0, 0.0, 0.0]])
+    cfg = TemplateErrorConfig(sigma=0.1, growth=0.02)
+    err = _many(TemplateError(cfg, planar=True), rel, 4000) - rel
+    np.testing.assert_allclose(err[:, 0, :2].std(axis=0), 0.1 + 0.02 * 10.0, rtol=0.05)
+    np.testing.assert_allclose(err[:, 1, :2].std(axis=0), 0.1, rtol=0.05)
+    assert np.all(err[..., 2] == 0.0)
+    rows = np.zeros((0, 3))
+    assert TemplateError(cfg, planar=False).apply(rows, np.random.default_rng(0)) is rows
+
+
+# -- the plug-in point: a model registered from a test ----------------------------------------
+
+
+class BiasConfig(BaseErrorConfig):
+    """A test model's settings: a constant offset of every measurement."""
+
+    model: Literal["test-bias"] = Field("test-bias", description="test model [-]")
+    bias: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="offset [m]")
+
+
+class BiasError(ErrorModel):
+    """Adds ``bias`` to every measured relative position; draws nothing."""
+
+    config_class = BiasConfig
+
+    def apply(self, relative, rng):
+        return relative + np.asarray(self.config.bias)
+
+
+@pytest.fixture
+def bias_registered():
+    register_error_model(BiasError)
+    yield
+    ERROR_MODELS.unregister("test-bias")
+
+
+def _pair(bias, engine):
+    # 4 m apart across y, beyond d_C: cohesion pulls each towards where it sees the other
+    return Scenario.from_dict(
+        {
+            "name": "bias",
+            "duration": 2.0,
+            "engine": engine,
+            "swarm": {"positions": [[0.0, 0.0, 3.0], [0.0, 4.0, 3.0]]},
+            "sensing": {"neighbors": {"noise": {"model": "test-bias", "bias": bias}}},
+        }
+    )
+
+
+def test_a_registered_error_model_is_what_the_controllers_perceive(bias_registered):
+    sc = _pair([0.5, 0.0, 0.0], "batch")
+    assert isinstance(sc.sensing.neighbors.noise, BiasConfig)
+    assert isinstance(sc.sensing.interferers.noise, GaussianConfig)
+    assert Scenario.from_dict(yaml.safe_load(sc.to_yaml())) == sc  # its fields are written
+    sim = Simulation(sc)
+    pos = sim.state.position
+    per = sim.sensing.observe(0.0, pos, sim.state.velocity, np.zeros((0, 3))).perceptions()
+    np.testing.assert_allclose(per[0].neighbor_positions, [pos[1] - pos[0] + [0.5, 0, 0]])
+    np.testing.assert_allclose(per[1].neighbor_positions, [pos[0] - pos[1] + [0.5, 0, 0]])
+    with pytest.raises(ParamsError, match=r"noise\.sigma = .*a setting of: gaussian"):
+        Scenario.from_dict(
+            {
+                "swarm": {"positions": [[0.0, 0.0, 3.0]]},
+                "sensing": {"neighbors": {"noise": {"model": "test-bias", "sigma": 1.0}}},
+            }
+        )
+
+
+@pytest.mark.parametrize("engine", ["batch", "reference"])
+def test_a_registered_error_model_steers_a_run(bias_registered, engine):
+    # both agents see the other 1 m further along +x than it is: the pair drifts to +x;
+    # without the bias the forces have no x component at all
+    biased = run(_pair([1.0, 0.0, 0.0], engine)).final_positions
+    unbiased = run(_pair([0.0, 0.0, 0.0], engine)).final_positions
+    assert np.all(biased[:, 0] > 0.005)
+    np.testing.assert_array_equal(unbiased[:, 0], 0.0)

@@ -10,10 +10,11 @@ Error model (per observation, independent, from the seeded generator):
 * range: the sensor sees targets with ``||p_ji|| <= range`` (neighbours: ``r_B`` by default,
   8 m; interferers: 12 m, the paper's detection distance);
 * ``dropout``: each observation is missing with this probability (UVDAR markers drop out);
-* noise (:class:`NoiseConfig`): isotropic Gaussian ``sigma`` (m), plus a range error of
-  standard deviation ``range_fraction * ||p_ji||`` along the line of sight and a lateral error
-  of ``lateral_fraction * ||p_ji||`` across it (UVDAR: about 0.1 and 0.012). In 2-D
-  scenarios the error stays in the horizontal plane;
+* ``noise``: the error model (:mod:`shoal.sensors.errors`, picked by ``noise.model``); the
+  default ``gaussian`` (:class:`NoiseConfig`) is an isotropic Gaussian ``sigma`` (m), plus a
+  range error of standard deviation ``range_fraction * ||p_ji||`` along the line of sight and
+  a lateral error of ``lateral_fraction * ||p_ji||`` across it (UVDAR: about 0.1 and 0.012).
+  In 2-D scenarios the error stays in the horizontal plane;
 * ``latency`` (s, rounded to whole control steps): the controller at step k receives what was
   measured at step k - L (nothing during the first L steps).
 
@@ -22,8 +23,8 @@ relative positions (:mod:`shoal.estimation`). ``velocity: ground_truth`` is an e
 documented escape hatch for experiments that want to rule the estimator out; it hands the true
 absolute neighbour velocities to the controller.
 
-Richer, UVDAR-specific models (bearing-only band, marker counts) plug in here by subclassing
-:class:`Sensing` or adding fields to :class:`NoiseConfig`.
+Richer, UVDAR-specific error models (bearing-only band, marker counts) plug in as error
+models (:mod:`shoal.sensors.error_template`); other sensing by subclassing :class:`Sensing`.
 """
 
 from __future__ import annotations
@@ -37,6 +38,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from shoal.controller import Perception
 from shoal.neighbors import KDTreeSearch, NeighborSearch, cross_pairs, relative_vectors
+from shoal.sensors.gaussian import NoiseConfig
+from shoal.sensors.registry import ErrorConfig, make_error_model
 
 __all__ = [
     "DetectionConfig",
@@ -52,29 +55,13 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class NoiseConfig(_Model):
-    """Measurement error of one relative position."""
-
-    sigma: float = Field(0.0, ge=0, description="isotropic Gaussian std [m]")
-    range_fraction: float = Field(
-        0.0, ge=0, description="range error std as a fraction of the distance [-]"
-    )
-    lateral_fraction: float = Field(
-        0.0, ge=0, description="lateral error std as a fraction of the distance [-]"
-    )
-
-    @property
-    def enabled(self) -> bool:
-        return self.sigma > 0 or self.range_fraction > 0 or self.lateral_fraction > 0
-
-
 class LocalizationConfig(_Model):
     """Relative localisation of neighbours (UVDAR-like)."""
 
     range: float | None = Field(
         None, gt=0, description="localisation range [m]; None: the neighbour radius r_B"
     )
-    noise: NoiseConfig = NoiseConfig()
+    noise: ErrorConfig = NoiseConfig()
     dropout: float = Field(0.0, ge=0, lt=1, description="probability an observation is missing")
     latency: float = Field(0.0, ge=0, description="measurement age when delivered [s]")
     velocity: str = Field(
@@ -88,7 +75,7 @@ class DetectionConfig(_Model):
     """Detection of interferers."""
 
     range: float = Field(12.0, gt=0, description="detection range [m] (paper: 12 m)")
-    noise: NoiseConfig = NoiseConfig()
+    noise: ErrorConfig = NoiseConfig()
     dropout: float = Field(0.0, ge=0, lt=1, description="probability a detection is missing")
     latency: float = Field(0.0, ge=0, description="measurement age when delivered [s]")
 
@@ -143,25 +130,6 @@ class Observations:
         return out
 
 
-def _add_noise(
-    rel: NDArray[np.float64], noise: NoiseConfig, rng: np.random.Generator, planar: bool
-) -> NDArray[np.float64]:
-    if not noise.enabled or len(rel) == 0:
-        return rel
-    dist = np.linalg.norm(rel, axis=1, keepdims=True)
-    los = np.divide(rel, dist, out=np.zeros_like(rel), where=dist > 0)
-    err = noise.sigma * rng.standard_normal(rel.shape)
-    err += los * (noise.range_fraction * dist * rng.standard_normal((len(rel), 1)))
-    lateral = rng.standard_normal(rel.shape)
-    if planar:
-        lateral[:, 2] = 0.0
-    lateral -= los * np.einsum("ij,ij->i", lateral, los)[:, None]
-    err += lateral * (noise.lateral_fraction * dist)
-    if planar:
-        err[:, 2] = 0.0
-    return rel + err
-
-
 class Sensing:
     """The sensors of all agents; call :meth:`observe` once per control step."""
 
@@ -179,6 +147,8 @@ class Sensing:
         self.rng = rng
         self.planar = planar
         self.search = search or KDTreeSearch()
+        self._nb_error = make_error_model(config.neighbors.noise, planar)
+        self._it_error = make_error_model(config.interferers.noise, planar)
         self._nb_delay = round(config.neighbors.latency / control_period)
         self._it_delay = round(config.interferers.latency / control_period)
         self._nb_queue: deque[tuple] = deque()
@@ -200,7 +170,7 @@ class Sensing:
         if cfg.neighbors.dropout > 0:
             keep = self._survivors(len(i), cfg.neighbors.dropout)
             i, j, true_rel = i[keep], j[keep], true_rel[keep]
-        rel = _add_noise(true_rel, cfg.neighbors.noise, self.rng, self.planar)
+        rel = self._nb_error.apply(true_rel, self.rng)
         vel = velocities[j] if cfg.neighbors.velocity == "ground_truth" else None
         self._nb_queue.append((i, j, rel, vel))
         # interferers
@@ -209,9 +179,7 @@ class Sensing:
         if cfg.interferers.dropout > 0:
             keep = self._survivors(len(a), cfg.interferers.dropout)
             a, r = a[keep], r[keep]
-        irel = _add_noise(
-            relative_vectors(positions, a, ipos, r), cfg.interferers.noise, self.rng, self.planar
-        )
+        irel = self._it_error.apply(relative_vectors(positions, a, ipos, r), self.rng)
         self._it_queue.append((a, r, irel))
 
         empty = Observations.empty(time, n)
