@@ -119,14 +119,14 @@ def test_bad_thread_count_exits_2_naming_the_range():
 
 
 def test_one_thread_runs_every_kernel_serial(tmp_path):
-    import shoal.jit as _jit
+    import shoal.jit as jit_config
 
-    before = _jit.threads()
+    before = jit_config.threads()
     try:
         res = runner.invoke(app, ["run", "--threads", "1", "--duration", "1", "--out",
                                   str(tmp_path / "r")])  # fmt: skip
         assert res.exit_code == 0, res.output
-        assert _jit.threads() == 1 and not _jit.parallel_for(10**6)
+        assert jit_config.threads() == 1 and not jit_config.parallel_for(10**6)
     finally:
-        _jit.set_threads(before)
-    assert _jit.parallel_for(10**6) == (before > 1)
+        jit_config.set_threads(before)
+    assert jit_config.parallel_for(10**6) == (before > 1)

@@ -310,7 +310,7 @@ class Simulation:
                 self.altitude if self.planar else None,
             )  # fmt: skip
         if self.interferers is not None:
-            self.interferers.command(self.time, self.state.position)
+            self.interferers.command(self.time, self.state.position, self.state.velocity)
             self.interferers.advance(sc.timing.physics_dt, self.substeps)
         self.step_index += 1
         self.time = self.step_index * self.dt

@@ -40,8 +40,8 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, TypeAdapter
 
 from shoal.jit import jit
-from shoal.vehicles._kernels import _clamp3, own_rows
 from shoal.vehicles.base import VehicleState
+from shoal.vehicles.kernels import clamp3, own_rows
 
 __all__ = [
     "DEFAULT_SPEED_RATIO",
@@ -94,13 +94,13 @@ def _point_mass_steps(p, v, a, v_cmd, a_max, v_max, dt, steps):
     """
     for _ in range(steps):
         for i in range(p.shape[0]):
-            c0, c1, c2 = _clamp3(
+            c0, c1, c2 = clamp3(
                 (v_cmd[i, 0] - v[i, 0]) / dt,
                 (v_cmd[i, 1] - v[i, 1]) / dt,
                 (v_cmd[i, 2] - v[i, 2]) / dt,
                 a_max[i],
             )
-            w0, w1, w2 = _clamp3(v[i, 0] + c0 * dt, v[i, 1] + c1 * dt, v[i, 2] + c2 * dt, v_max[i])
+            w0, w1, w2 = clamp3(v[i, 0] + c0 * dt, v[i, 1] + c1 * dt, v[i, 2] + c2 * dt, v_max[i])
             p[i, 0] += 0.5 * (v[i, 0] + w0) * dt
             p[i, 1] += 0.5 * (v[i, 1] + w1) * dt
             p[i, 2] += 0.5 * (v[i, 2] + w2) * dt

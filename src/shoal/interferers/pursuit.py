@@ -16,7 +16,6 @@ from typing import Literal, Self
 import numpy as np
 from pydantic import Field, model_validator
 
-from shoal.jit import jit
 from shoal.interferers.base import (
     DEFAULT_SPEED_RATIO,
     GoalCommand,
@@ -29,7 +28,8 @@ from shoal.interferers.base import (
     VelocityCommand,
     acceleration_bound,
 )
-from shoal.vehicles._kernels import _dot3
+from shoal.jit import jit
+from shoal.vehicles.kernels import dot3
 
 __all__ = ["Pursuit", "PursuitInterferer", "level_pursuit", "nearest_row"]
 
@@ -43,7 +43,7 @@ def nearest_row(points, x, y, z):
     best, at = np.inf, 0
     for k in range(points.shape[0]):
         dx, dy, dz = points[k, 0] - x, points[k, 1] - y, points[k, 2] - z
-        q = _dot3(dx, dy, dz, dx, dy, dz)
+        q = dot3(dx, dy, dz, dx, dy, dz)
         if q < best:
             best, at = q, k
     return at

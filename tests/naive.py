@@ -1,0 +1,116 @@
+"""Plain, slow twins of the batch engine's kernels, for the tests to compare with.
+
+Each twin computes what its kernel computes in the most direct way: a Python loop over the
+agents and their rows, the magnitudes from the scalar equations of :mod:`shoal.equations`,
+sums in row order, the forces of each mode as :func:`shoal.controller.mode_forces` lists them.
+No blocks, no scratch, no index lists. The tuned kernels must equal these bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shoal.batch.forces import ForceParams, ForceSets
+from shoal.equations import (
+    cohesion_eps,
+    desired_axis,
+    escape_sigma,
+    following_zeta,
+    norm3,
+    radial_term,
+    separation_kappa,
+)
+
+NORMAL, ACTIVE, PASSIVE = 0, 1, 2
+
+
+def mode_forces(
+    pos, vel, modes, o_start, rel, nvel, relative, i_start, irel,
+    prm: ForceParams, sets: ForceSets, obstacles: bool, dt: float, c: float, dt2: float,
+):  # fmt: skip
+    """The twin of :func:`shoal.batch.forces.mode_forces`: ``(total, desired)``, (N, 3) each."""
+    n = len(modes)
+    total = np.zeros((n, 3))
+    desired = np.empty((n, 3))
+    for a in range(n):
+        mode = int(modes[a])
+        passive = mode == PASSIVE
+        coh = sets.passive_cohesion if passive else sets.cohesion
+        sep = sets.passive_separation if passive else sets.separation
+        obst = sets.passive_obstacle if passive else sets.obstacle
+        rows = []  # the neighbours inside r_B: (relative position, absolute velocity)
+        for k in range(o_start[a], o_start[a + 1]):
+            r = rel[k]
+            if norm3(r[0], r[1], r[2]) <= prm.neighbor_radius:
+                v = vel[a] + nvel[k] if relative else nvel[k]
+                rows.append((r, v))
+        inter = [irel[k] for k in range(i_start[a], i_start[a + 1])]
+
+        def radial_sum(vectors, magnitude, acc=(0.0, 0.0, 0.0)):
+            acc = list(acc)
+            for x in vectors:
+                t = radial_term(x[0], x[1], x[2], magnitude(x))
+                acc = [acc[0] + t[0], acc[1] + t[1], acc[2] + t[2]]
+            return acc
+
+        def dist(x):
+            return norm3(x[0], x[1], x[2])
+
+        cohesion = radial_sum(
+            [r for r, _ in rows],
+            lambda x, s=coh: cohesion_eps(
+                dist(x), prm.safety, s.d_min, s.d_c, s.k1, s.k2, s.k3, s.delta
+            ),
+        )
+        separation = radial_sum(
+            [r for r, _ in rows],
+            lambda x, s=sep: separation_kappa(
+                dist(x), prm.safety, prm.min_gap, s.d_max, s.d_s, s.k1, s.k2, s.delta
+            ),
+        )
+        n_sep = len(rows)
+        if obstacles and inter:  # the interferer as an obstacle joins the separation sum
+            separation = radial_sum(
+                inter,
+                lambda x, s=obst: separation_kappa(
+                    dist(x), prm.safety, prm.min_gap, s.d_max, s.d_s, s.k1, s.k2, s.delta
+                ),
+                separation,
+            )
+            n_sep += len(inter)
+        alignment = [0.0, 0.0, 0.0]
+        for _, v in rows:
+            alignment = [alignment[d] + v[d] for d in range(3)]
+        following = [0.0, 0.0, 0.0]
+        if passive:
+            following = radial_sum(
+                [v for _, v in rows],
+                lambda x: following_zeta(
+                    dist(x), prm.following_k, prm.following_k_v, prm.following_d
+                ),
+            )
+        escape = [0.0, 0.0, 0.0]
+        if mode == ACTIVE and inter:
+            escape = radial_sum(
+                inter,
+                lambda x: escape_sigma(
+                    dist(x), prm.safety, prm.min_gap, prm.escape_d_e2, prm.escape_k
+                ),
+            )
+            escape = [x / len(inter) for x in escape]
+        nb = len(rows)
+        if nb:
+            cohesion = [x / nb for x in cohesion]
+            alignment = [prm.k_alignment * (x / nb) for x in alignment]
+            following = [x / nb for x in following]
+        if n_sep:
+            separation = [x / n_sep for x in separation]
+        for d in range(3):
+            t = (cohesion[d] + alignment[d]) + -separation[d]  # Normal: C + A + S
+            if mode == ACTIVE:
+                t = t + -escape[d]  # Active: + E
+            elif mode == PASSIVE:
+                t = t + following[d]  # Passive (C', S'): + F
+            total[a, d] = t
+            desired[a, d] = desired_axis(pos[a, d], vel[a, d], t, dt, c, dt2)
+    return total, desired

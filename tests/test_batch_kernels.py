@@ -1,0 +1,119 @@
+"""The batch force kernel against its plain twin (tests/naive.py) and the reference.
+
+The tuned kernel (blocks, scratch, index lists, threads) must give the plain twin's bits on
+every input; the twin must give the reference's ``mode_forces`` (one agent at a time).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import naive
+from shoal import controller, forces
+from shoal.batch.forces import force_params, mode_forces
+from shoal.boundary import Mode
+from shoal.controller import ControllerConfig
+from shoal.params import SeparationParams, SwarmParams
+
+
+def _world(seed: int, n: int, spread: float = 9.0):
+    """Random perceptions of n agents: neighbours within and beyond r_B (some at distance 0
+    and on the break points' scale), interferers near and far, random modes."""
+    rng = np.random.default_rng(seed)
+    counts = rng.integers(0, 12, size=n)
+    counts[rng.random(n) < 0.1] = 0
+    o_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    p = int(o_start[-1])
+    rel = rng.normal(size=(p, 3))
+    rel *= (rng.uniform(0.0, spread, size=p) / np.linalg.norm(rel, axis=1))[:, None]
+    rel[rng.random(p) < 0.03] = 0.0
+    rel[rng.random(p) < 0.2, 2] = 0.0
+    nvel = rng.normal(scale=1.5, size=(p, 3))
+    icounts = rng.integers(0, 3, size=n)
+    i_start = np.concatenate([[0], np.cumsum(icounts)]).astype(np.int64)
+    irel = rng.normal(scale=5.0, size=(int(i_start[-1]), 3))
+    modes = rng.integers(0, 3, size=n).astype(np.int8)
+    pos = rng.normal(scale=20.0, size=(n, 3))
+    vel = rng.normal(size=(n, 3))
+    return pos, vel, modes, o_start, np.ascontiguousarray(rel), nvel, i_start, irel
+
+
+PARAMS = [
+    (SwarmParams(), ControllerConfig()),
+    (SwarmParams(), ControllerConfig(interferer_as_obstacle=True)),
+    (
+        SwarmParams(),
+        ControllerConfig(
+            interferer_as_obstacle=True,
+            obstacle_separation=SeparationParams(d_max=6.0, d_s=2.0, k1=30.0, k2=200.0),
+        ),
+    ),
+]
+
+
+@pytest.mark.parametrize("case", range(len(PARAMS)))
+@pytest.mark.parametrize("relative", [True, False])
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_tuned_kernel_equals_its_plain_twin(case, relative, seed):
+    params, config = PARAMS[case]
+    prm, sets = force_params(params, config)
+    k = forces.desired_coefficients(0.1, params)
+    pos, vel, modes, o_start, rel, nvel, i_start, irel = _world(seed, 300)
+    args = (pos, vel, modes, o_start, rel, nvel, relative, i_start, irel)
+    want_total, want_desired = naive.mode_forces(
+        *args, prm, sets, config.interferer_as_obstacle, *k
+    )
+    for variant in (mode_forces.serial, mode_forces.parallel):
+        for parts in (1, 2, 3, 7):
+            total, desired = variant(*args, prm, *sets, config.interferer_as_obstacle, *k, parts)
+            assert np.array_equal(total, want_total), (variant, parts)
+            assert np.array_equal(desired, want_desired), (variant, parts)
+
+
+@pytest.mark.parametrize("case", range(len(PARAMS)))
+def test_plain_twin_equals_the_reference_mode_forces(case):
+    """Agent by agent: the twin's F_T is the sum of the reference's mode_forces terms."""
+    params, config = PARAMS[case]
+    prm, sets = force_params(params, config)
+    pos, vel, modes, o_start, rel, nvel, i_start, irel = _world(7, 120)
+    total, _ = naive.mode_forces(
+        pos, vel, modes, o_start, rel, nvel, False, i_start, irel, prm, sets,
+        config.interferer_as_obstacle, *forces.desired_coefficients(0.1, params),
+    )  # fmt: skip
+    for a in range(len(modes)):
+        r = rel[o_start[a] : o_start[a + 1]]
+        v = nvel[o_start[a] : o_start[a + 1]]
+        inside = np.linalg.norm(r, axis=1) <= params.neighbor_radius
+        intr = irel[i_start[a] : i_start[a + 1]]
+        terms = controller.mode_forces(
+            Mode(int(modes[a])), params, r[inside], v[inside], intr,
+            intr if config.interferer_as_obstacle else None, config.obstacle_separation,
+        )  # fmt: skip
+        np.testing.assert_allclose(total[a], np.sum(list(terms.values()), axis=0), atol=1e-12)
+
+
+def test_a_passive_agent_repels_the_interferer_with_its_passive_set():
+    """The interferer as an obstacle, sensed by a Passive agent: without an explicit obstacle
+    set it acts with the agent's own (Passive) separation set on both engines."""
+    params = SwarmParams()
+    config = ControllerConfig(interferer_as_obstacle=True)
+    prm, sets = force_params(params, config)
+    assert sets.passive_obstacle == sets.passive_separation != sets.separation
+    one = np.zeros((1, 3))
+    irel = np.array([[2.2, 0.4, 0.0]])  # inside l + d_max of both sets
+    starts = np.array([0, 0], dtype=np.int64), np.array([0, 1], dtype=np.int64)
+    for mode in (Mode.NORMAL, Mode.PASSIVE):
+        total, _ = mode_forces(
+            one, one, np.array([int(mode)], dtype=np.int8), starts[0], np.zeros((0, 3)),
+            np.zeros((0, 3)), False, starts[1], irel, prm, *sets, True,
+            *forces.desired_coefficients(0.1, params), 1,
+        )  # fmt: skip
+        terms = controller.mode_forces(
+            mode, params, np.zeros((0, 3)), np.zeros((0, 3)), irel, irel, None
+        )
+        np.testing.assert_array_equal(total[0], np.sum(list(terms.values()), axis=0))
+        if mode == Mode.PASSIVE:
+            sep = params.passive_separation
+            kappa = forces.separation_magnitude(np.linalg.norm(irel[0]), params, sep)
+            assert np.allclose(total[0], -kappa * irel[0] / np.linalg.norm(irel[0]))
