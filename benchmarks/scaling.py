@@ -1,6 +1,6 @@
 """Scaling benchmark: the open-flock scenario from N = 10 to N = 100,000 agents.
 
-The scenario is the issue's: ``open-flock`` (one interferer pursuing the nearest agent,
+The scenario is ``open-flock`` (one interferer pursuing the nearest agent,
 evasion on), 10 Hz control, 100 Hz physics, the default vehicle model, noise-free. Each
 (engine, N) runs in a fresh Python process, so that its peak memory is its own and the
 compiled kernels are loaded from the on-disk cache as at any start. A run records what a user
@@ -43,7 +43,7 @@ def _child(n: int, steps: int, engine: str, record_every: int, events: bool) -> 
     import numpy as np
 
     from shoal.scenario import load_scenario
-    from shoal.simulate import PHASES, Simulation, _Recorder
+    from shoal.simulate import PHASES, Simulation
 
     imported = time.perf_counter()
     sc = load_scenario(
@@ -58,19 +58,18 @@ def _child(n: int, steps: int, engine: str, record_every: int, events: bool) -> 
     )
     with tempfile.TemporaryDirectory() as out:
         built0 = time.perf_counter()
-        sim = Simulation(sc, events=events)
-        recorder = _Recorder(sim, __import__("pathlib").Path(out))
+        sim = Simulation(sc, events=events, out_dir=__import__("pathlib").Path(out))
         built = time.perf_counter() - built0
         first0 = time.perf_counter()
-        recorder.add(sim.step())  # loads (or compiles) the kernels
+        sim.step()  # loads (or compiles) the kernels
         first = time.perf_counter() - first0
         startup = time.perf_counter() - _START
         for key in sim.phase_seconds:
             sim.phase_seconds[key] = 0.0
         t0 = time.perf_counter()
         for _ in range(steps - 1):
-            recorder.add(sim.step())
-        recorder.close()
+            sim.step()
+        sim.recorder.close()
         wall = time.perf_counter() - t0
     timed = steps - 1
     phases = dict(sim.phase_seconds)

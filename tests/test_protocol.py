@@ -14,8 +14,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from kernel_protocol import KernelProtocol
 from shoal.params import ProtocolParams
 from shoal.protocol import AlarmProtocol, Message, Mode, OriginRecord
+
+
+@pytest.fixture(autouse=True, params=["reference", "batch"])
+def engine(request, monkeypatch):
+    """Every test of this module runs on both engines: the reference AlarmProtocol, and the
+    batch protocol kernel through its one-agent adapter (tests/kernel_protocol.py)."""
+    if request.param == "batch":
+        monkeypatch.setitem(globals(), "AlarmProtocol", KernelProtocol)
+    return request.param
 
 D_E1, D_E2 = 8.0, 10.0
 DT = 0.1

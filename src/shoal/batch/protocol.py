@@ -19,13 +19,6 @@ the heartbeat in ``step``              :func:`_heartbeat` (rule 7)
 The per-agent state is :class:`AgentState`, the records :class:`~shoal.batch.tables.OriginTables`.
 Each agent writes its messages and events into slots of its own (at most one message per inbox
 row plus two, at most one event per inbox row and record plus two), compacted at the end.
-
-One simulation shortcut: the engine knows which origins have ever sent an alarm
-(``has_alarmed``, marked from the messages its agents send) and keeps no record of a clear
-from an origin that never did. Such a record only matters against later messages of that
-origin, and every later alarm of it carries a newer timestamp (an agent never sends an alarm
-and a clear with the same timestamp), so the decisions are those of the reference, which
-stores every clear; the tables stay as small as the alarm traffic.
 """
 
 from __future__ import annotations
@@ -58,19 +51,18 @@ class AgentState(NamedTuple):
     last_alarm: NDArray[np.float64]  #: time of the last own alarm sent, s
     answered: NDArray[np.float64]  #: timestamp of the newest own alarm answered (rule 6), s
     n_present: NDArray[np.int64]  #: records holding an alarm
-    has_alarmed: NDArray[np.bool_]  #: the origin has sent an alarm (module docstring)
 
     @classmethod
     def zeros(cls, n: int) -> AgentState:
         return cls(
             np.zeros(n, dtype=bool), np.full(n, -np.inf), np.full(n, -np.inf),
-            np.full(n, -np.inf), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool),
+            np.full(n, -np.inf), np.zeros(n, dtype=np.int64),
         )  # fmt: skip
 
 
 # The kernels take every array as an argument of its own: numba's parallel loops lose writes
 # to arrays reached through a tuple, so no tuple of arrays enters a prange body. Names:
-# ``active .. has_alarmed`` are the AgentState fields, ``keys .. min_recv`` the
+# ``active .. n_present`` are the AgentState fields, ``keys .. min_recv`` the
 # OriginTables.arrays, ``oo, ot, op`` the message slots (origin, timestamp, present) and
 # ``ek, eo, et`` the event slots (kind, origin, timestamp).
 
@@ -93,7 +85,7 @@ def _log(ek, eo, et, e, want, kind, origin, timestamp):
 
 @jit(inline="always")
 def _receive(
-    a, time, o, t, pr, active, answered, n_present, has_alarmed,
+    a, time, o, t, pr, active, answered, n_present,
     keys, ts, pres, recv, used, live, min_recv, oo, ot, op, w, ek, eo, et, e, want,
 ):  # fmt: skip
     """Agent ``a`` receives message ``(origin o, timestamp t, present pr)`` at ``time``;
@@ -105,8 +97,6 @@ def _receive(
             w = _put(oo, ot, op, w, a, time, False)
             e = _log(ek, eo, et, e, want, _RESENT, a, time)
         return w, e
-    if not has_alarmed[o]:
-        return w, e  # a clear of an origin that never alarmed: no record needed
     mask = keys.shape[1] - 1
     s = lookup(keys, a, o, mask)
     if s >= 0 and t <= ts[a, s]:
@@ -240,7 +230,7 @@ def _compact(start, count, c1, c2, c3):
 @jit(parallel=True, size_arg=5)
 def protocol_step(
     time, d_e1, d_e2, heartbeat, expiry, i_start, irel, in_start, in_origin, in_ts, in_present,
-    active, last_sent, last_alarm, answered, n_present, has_alarmed,
+    active, last_sent, last_alarm, answered, n_present,
     keys, ts, pres, recv, used, live, min_recv, want_events,
 ):  # fmt: skip
     """One :meth:`AlarmProtocol.step <shoal.protocol.AlarmProtocol.step>` of every agent.
@@ -261,7 +251,7 @@ def protocol_step(
         Offsets of each agent's inbox rows.
     in_origin, in_ts, in_present : int64 (M,), float64 (M,) s, bool (M,)
         The inbox, in delivery order within each agent.
-    active, last_sent, last_alarm, answered, n_present, has_alarmed : (N,) arrays
+    active, last_sent, last_alarm, answered, n_present : (N,) arrays
         The :class:`AgentState` fields, updated in place.
     keys, ts, pres, recv, used, live, min_recv
         :attr:`OriginTables.arrays <shoal.batch.tables.OriginTables.arrays>`, updated in
@@ -277,11 +267,6 @@ def protocol_step(
         Agent by agent, each agent's in its send order.
     events : (agent, kind, origin, timestamp), (E,) each
         Agent by agent, each agent's in the order it decided them (expiries in slot order).
-
-    Notes
-    -----
-    The origins that sent an alarm are marked in ``has_alarmed`` after the loop: the step
-    reads the old marks, as a receiver cannot have heard this step's alarms.
     """
     n = i_start.size - 1
     out_start = np.empty(n + 1, dtype=np.int64)
@@ -306,8 +291,8 @@ def protocol_step(
         for k in range(in_start[a], in_start[a + 1]):
             w, e = _receive(
                 a, time, in_origin[k], in_ts[k], in_present[k], active, answered, n_present,
-                has_alarmed, keys, ts, pres, recv, used, live, min_recv, oo, ot, op, w,
-                ek, eo, et, e, want_events,
+                keys, ts, pres, recv, used, live, min_recv, oo, ot, op, w, ek, eo, et, e,
+                want_events,
             )  # fmt: skip
 
         closest = np.inf  # the closest perceived interferer, m
@@ -330,9 +315,6 @@ def protocol_step(
         ev_count[a] = e - e0
         modes[a] = _mode(a, active, n_present)
     sender, origin, sent_ts, present = _compact(out_start, out_count, oo, ot, op)
-    for k in range(sender.size):
-        if present[k] and origin[k] == sender[k]:
-            has_alarmed[sender[k]] = True
     ev_agent, kind, ev_o, ev_t = _compact(ev_start, ev_count, ek, eo, et)
     return modes, (sender, origin, sent_ts, present), (ev_agent, kind, ev_o, ev_t)
 
@@ -352,7 +334,7 @@ class BatchProtocol:
 
     def load_kernels(self) -> None:
         """Load the kernels a run first needs mid-run now (see OriginTables.load_kernels)."""
-        self.tables.load_kernels(self.state.has_alarmed)
+        self.tables.load_kernels()
 
     @property
     def modes(self) -> NDArray[np.int8]:
@@ -375,7 +357,7 @@ class BatchProtocol:
         perceived interferers by agent, ``inbox`` the messages delivered since the last step.
         Returns the modes (N,), the messages to broadcast and what happened."""
         pp = self.params
-        self.tables.ensure_capacity(inbox, self.state.has_alarmed)
+        self.tables.ensure_capacity(inbox)
         msgs = inbox.messages
         modes, sent, ev = protocol_step(
             time, d_e1, d_e2, pp.heartbeat_period, pp.origin_expiry, i_start, irel,

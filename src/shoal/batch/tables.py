@@ -106,29 +106,25 @@ def _rehash_rows(keys, ts, pres, recv, used, rows):
 
 
 @jit
-def _capacity_bound(used, start, origin, has_alarmed, limit):
-    """A cheap bound on each agent's new records this step, and the agents it says may
-    overflow: min(alarmed messages received, distinct alarmed origins in all inboxes).
+def _capacity_bound(used, start, origin, limit):
+    """A cheap bound on each agent's new records this step, and the rows it says may
+    overflow: min(messages received, distinct origins in all inboxes).
 
-    ``used`` (N,) slots in use; ``start`` (N + 1,), ``origin`` (M,) the inbox; ``has_alarmed``
-    (N,) bool; ``limit`` the most slots a row may use. Returns the bound (N,) and the rows.
+    ``used`` (N,) slots in use; ``start`` (N + 1,), ``origin`` (M,) the inbox; ``limit`` the
+    most slots a row may use. Returns the bound (N,) and the rows.
     """
     n = used.size
-    seen = np.zeros(has_alarmed.size, dtype=np.bool_)
+    seen = np.zeros(n, dtype=np.bool_)
     distinct = 0
     for k in range(origin.size):
         o = origin[k]
-        if has_alarmed[o] and not seen[o]:
+        if not seen[o]:
             seen[o] = True
             distinct += 1
     bound = np.zeros(n, dtype=np.int64)
     over = 0
     for a in range(n):
-        c = 0
-        for k in range(start[a], start[a + 1]):
-            if has_alarmed[origin[k]]:
-                c += 1
-        bound[a] = min(c, distinct)
+        bound[a] = min(start[a + 1] - start[a], distinct)
         if used[a] + bound[a] > limit:
             over += 1
     rows = np.empty(over, dtype=np.int64)
@@ -140,16 +136,17 @@ def _capacity_bound(used, start, origin, has_alarmed, limit):
     return bound, rows
 
 
-@jit(parallel=True, size_arg=5)
-def _new_origins(keys, mask, has_alarmed, start, origin, rows):
-    """Exactly how many distinct alarmed origins not yet stored each listed row receives."""
+@jit(parallel=True, size_arg=4)
+def _new_origins(keys, mask, start, origin, rows):
+    """Exactly how many distinct origins not yet stored each listed row receives (its own id
+    aside: an agent keeps no record of itself)."""
     out = np.zeros(rows.size, dtype=np.int64)
     for x in prange(rows.size):
         a = rows[x]
         c = 0
         for k in range(start[a], start[a + 1]):
             o = origin[k]
-            if o == a or not has_alarmed[o] or lookup(keys, a, o, mask) >= 0:
+            if o == a or lookup(keys, a, o, mask) >= 0:
                 continue
             dup = False
             for k2 in range(start[a], k):
@@ -194,7 +191,7 @@ class OriginTables:
             for s in np.flatnonzero(row >= 0)
         }  # fmt: skip
 
-    def load_kernels(self, has_alarmed: NDArray[np.bool_]) -> None:
+    def load_kernels(self) -> None:
         """Load now the kernels a run first needs mid-run (when the first alarms arrive, when
         a row fills): loading a cached kernel takes milliseconds, a stall a real-time loop
         should take at start-up. Zero-row calls on the tables' own arrays (the types the run
@@ -204,13 +201,13 @@ class OriginTables:
         tables = (self.keys, self.ts, self.pres, self.recv)
         # both variants where a run of this size may call either
         variants = ("serial", "parallel") if parallel_for(self.n) else ("serial",)
-        _capacity_bound(self.used, start, none, has_alarmed, 1.0)
+        _capacity_bound(self.used, start, none, 1.0)
         _rehash_rows(*tables, self.used, none)
         for v in variants:
-            getattr(_new_origins, v)(self.keys, 7, has_alarmed, start, none, none)
+            getattr(_new_origins, v)(self.keys, 7, start, none, none)
             getattr(_rehash, v)(*(t[:0] for t in tables), 8)
 
-    def ensure_capacity(self, inbox: Inbox, has_alarmed: NDArray[np.bool_]) -> None:
+    def ensure_capacity(self, inbox: Inbox) -> None:
         """Grow the tables, or rebuild rows, so that this step's inserts fit every row."""
         start = inbox.start
         origin = inbox.messages.origin
@@ -218,10 +215,10 @@ class OriginTables:
             return
         while True:
             cap = self.capacity
-            bound, over = _capacity_bound(self.used, start, origin, has_alarmed, MAX_LOAD * cap)
+            bound, over = _capacity_bound(self.used, start, origin, MAX_LOAD * cap)
             if over.size == 0:
                 return
-            exact = _new_origins(self.keys, cap - 1, has_alarmed, start, origin, over)
+            exact = _new_origins(self.keys, cap - 1, start, origin, over)
             bound[over] = exact
             over = over[self.used[over] + exact > MAX_LOAD * cap]
             if over.size == 0:
