@@ -9,7 +9,7 @@ one constant-velocity Kalman filter per neighbour id, the same on each axis,
     predict:  x <- F x,  F = [[1, dt], [0, 1]],  P <- F P F' + q [[dt^3/3, dt^2/2], [dt^2/2, dt]]
     update:   z = measured r,  K = P H' / (H P H' + sigma^2),  H = [1, 0]
 
-A neighbour's absolute velocity, which alignment and following use (NOTES point 3), is the
+A neighbour's absolute velocity, which alignment and following use (open point 3), is the
 agent's own odometry velocity plus the estimated relative velocity. A track unseen for longer
 than ``track_timeout`` (UVDAR: about 3 s) is dropped.
 

@@ -21,11 +21,8 @@ answers it, swappable like jax-md's ``partition``:
   cells than agents.
 * :class:`BruteForceSearch`: the O(N^2) reference the tests compare them with.
 
-Measured on the 2-core benchmark machine (``docs/performance.md``, ``benchmarks/neighbors.py``):
-at N = 100,000 the cell list's search took about 37 ms (its earlier two-pass parallel form)
-where cKDTree plus the sort into (i, j) order takes 136 ms (about 5 neighbours each) to
-247 ms (about 20); the one-pass search on one core takes about half the time of the two-pass
-one on both (open-flock, about 7.5 pairs per agent at the wide radius).
+Why the cell list is the default, with measurements: ``docs/performance.md``
+(``benchmarks/neighbors.py``).
 
 A pair is in when ``dx*dx + dy*dy + dz*dz <= radius*radius`` (cell list) or when cKDTree says
 ``distance <= radius``: the two may disagree on a pair within rounding of the radius, nothing
@@ -62,8 +59,7 @@ Pairs = tuple[NDArray[np.intp], NDArray[np.intp]]
 _MAX_CELLS_PER_AGENT = 8
 
 #: The Verlet filter runs on all cores from this many times PARALLEL_MIN agents (20,000 by
-#: default): below, its few tens of microseconds are less than sharing them out costs
-#: (N = 1,000 on 2 cores: 64 us in chunks on both, 38 us on one).
+#: default): below, its few tens of microseconds are less than sharing them out costs.
 FILTER_SCALE = 40
 
 

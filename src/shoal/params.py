@@ -5,8 +5,8 @@ is built (from Python, a dict or a YAML file): anything that makes the model mea
 rejected with a message naming the field, the value and the allowed range. Inner code trusts
 a built :class:`SwarmParams`.
 
-Defaults are the calibrated values of ``docs/calibration.md`` (the starting values of
-``shared/paper/NOTES.md`` with cohesion and separation recalibrated against the paper's
+Defaults are the calibrated values of ``docs/calibration.md`` (starting values derived
+from the paper's constraints, with cohesion and separation recalibrated against the paper's
 figures); ``docs/parameters.md`` lists every field.
 
 This module holds numbers only: no behaviour. The force functions live in
@@ -145,7 +145,7 @@ class FollowingParams(_Model):
 
 
 class PassiveParams(_Model):
-    """Cohesion and separation used in Passive mode (NOTES point 4).
+    """Cohesion and separation used in Passive mode (open point 4).
 
     The paper says both are "modified to decrease the reaction time" but gives no values.
     shoal's default stiffens both: their gains ``k1`` and ``k2`` are the Normal ones times
@@ -168,7 +168,7 @@ class PassiveParams(_Model):
 class ProtocolParams(_Model):
     """Timing of the alarm protocol (the heartbeat is the problem statement's, expiry is shoal's).
 
-    ``origin_expiry`` is a shoal addition (NOTES point 7): an alarm origin neither refreshed
+    ``origin_expiry`` is a shoal addition (open point 7): an alarm origin neither refreshed
     nor cleared for that long is forgotten, so a crashed detector cannot hold the swarm in
     Passive mode forever.
     """
@@ -198,7 +198,7 @@ class SwarmParams(_Model):
 
     Example::
 
-        params = SwarmParams()                       # NOTES.md defaults
+        params = SwarmParams()                       # the calibrated defaults
         params.cohesion.d_min, params.escape.d_e1    # 2.0, 8.0
         SwarmParams.from_yaml("my.yaml")             # any subset of fields
     """

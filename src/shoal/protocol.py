@@ -13,7 +13,7 @@ it sends. It is the whole of the paper's shock propagation:
    broadcasts a clear ``(origin=self, present=False)`` and becomes Passive if it still stores an
    origin, else Normal.
 4. A received clear newer than the stored alarm of its origin erases it and is forwarded once,
-   so clears spread like alarms (NOTES point 6); with no origin left the agent is Normal.
+   so clears spread like alarms (open point 6); with no origin left the agent is Normal.
 5. Per origin, the message with the greater timestamp wins; the other is discarded.
 6. A non-Active agent that receives an alarm naming itself as origin sends its clear once more
    (the paper states it for Normal mode; a Passive agent's own alarm is just as stale, so shoal
@@ -22,13 +22,14 @@ it sends. It is the whole of the paper's shock propagation:
    ``heartbeat_period``. An Active agent refreshes its alarm (a new timestamp, which spreads as
    in rule 2); any other agent that sent nothing for a period sends its own clear, which
    receivers store without forwarding when they hold no alarm of that origin.
-8. Expiry (a shoal addition, NOTES point 7): an alarm neither refreshed nor cleared for
+8. Expiry (a shoal addition, open point 7): an alarm neither refreshed nor cleared for
    ``origin_expiry`` seconds of the receiver's own clock is dropped.
 
 Timestamps are the origin's clock; they are only ever compared between messages of the same
 origin, so agents' clocks need not be synchronised. Expiry uses the receiver's clock.
 
 This module is pure logic over small Python objects; it knows nothing of forces or radio.
+The open points it settles (6, 7, 10) are described in ``docs/open-points.md``.
 """
 
 from __future__ import annotations

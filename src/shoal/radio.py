@@ -5,7 +5,7 @@ of ``s`` (true positions at sending time) at step ``k + L``, where ``L = ceil(la
 control_period)`` and at least 1: each hop costs at least one delivery, as in the paper's "one
 message per simulation step". Each copy is dropped independently with ``drop_probability``.
 
-``bandwidth_bps`` models the paper's implicit optical channel (NOTES point 8: changing the
+``bandwidth_bps`` models the paper's implicit optical channel (open point 8: changing the
 UVDAR blink frequency, 0.5 bps): each sender transmits one message at a time, a message of
 ``B`` bits occupies its channel for ``B / bandwidth`` seconds, later messages queue behind it,
 and a message is delivered at the first control step at which its transmission has ended,

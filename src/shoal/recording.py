@@ -35,7 +35,7 @@ import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from shoal.boundary import Decision, Inbox, Observations
-from shoal.metrics import MetricsAccumulator, MetricsConfig
+from shoal.metrics import METRICS, Metric, MetricsAccumulator, MetricsConfig
 from shoal.neighbors import NeighborSearch
 from shoal.scenario import Scenario
 
@@ -158,16 +158,15 @@ class Recorder:
         sc = self.scenario = scenario
         self.every = sc.record.every
         self.d_e1 = sc.params.escape.d_e1
-        self.metrics = MetricsAccumulator(
-            MetricsConfig(
-                d_e1=sc.params.escape.d_e1,
-                body_radius=sc.swarm.body_radius,
-                group_radius=sc.params.neighbor_radius,
-                control_period=control_period,
-            ),
-            n_agents,
-            search=search,
+        config = MetricsConfig(
+            d_e1=sc.params.escape.d_e1,
+            body_radius=sc.swarm.body_radius,
+            group_radius=sc.params.neighbor_radius,
+            control_period=control_period,
         )
+        self.metrics = MetricsAccumulator(config, n_agents, search=search)
+        self.plugins: list[Metric] = [METRICS[name](n_agents, config) for name in sc.record.metrics]
+        self._plugin_rows: list[list[tuple[Any, ...]]] = [[] for _ in self.plugins]
         self.writers: dict[str, TableWriter] = {}
         if out_dir is not None:
             rows = sc.record.batch_rows
@@ -186,6 +185,8 @@ class Recorder:
             rec.interferer_positions, rec.reacting,
             check=False,  # the simulator's own arrays
         )  # fmt: skip
+        for metric, rows in zip(self.plugins, self._plugin_rows, strict=True):
+            rows.append(metric.update(rec))
         if not self.writers:
             return
         if rec.step % self.every == 0:
@@ -263,6 +264,23 @@ class Recorder:
             timestamp=np.concatenate([g[4] for g in groups]).astype(float),
             present=np.concatenate([g[5] for g in groups]).astype(bool),
         )
+
+    def timeseries(self) -> dict[str, NDArray[Any]]:
+        """Every per-step series: the built-in ones, then each plug-in metric's."""
+        out = self.metrics.timeseries()
+        for metric, rows in zip(self.plugins, self._plugin_rows, strict=True):
+            for k, (name, dtype) in enumerate(metric.series.items()):
+                out[name] = np.array([r[k] for r in rows], dtype=dtype)
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        """The run summary: the built-in values, then each plug-in metric's."""
+        out = self.metrics.summary()
+        if self.plugins:
+            series = self.timeseries()
+            for metric in self.plugins:
+                out.update(metric.summary(series))
+        return out
 
     def close(self) -> None:
         for w in self.writers.values():

@@ -10,7 +10,7 @@ Every number in the report is computed from the runs made here; nothing is store
 
 The shipped Gazebo-like scenarios are noise-free and start from fixed positions, so their seeds
 give identical runs (spread 0); the extra experiment ``evasion-uvdar`` repeats ``evasion`` with
-UVDAR-like sensing errors (NOTES.md: range 10 %, lateral 1.2 %, 5 % dropout), where the seeds
+UVDAR-like sensing errors (range 10 %, lateral 1.2 %, 5 % dropout), where the seeds
 matter.
 """
 
@@ -148,7 +148,7 @@ EXPERIMENTS: list[Experiment] = [
         key="evasion-uvdar",
         scenario="evasion",
         title="Evasion with UVDAR-like sensing errors (shoal addition)",
-        section="5.4 conditions with the sensor errors of NOTES.md",
+        section="5.4 conditions with the UVDAR sensor errors of docs/open-points.md",
         paper_figure=(
             "Not in the paper as such: its Gazebo runs used the simulated UVDAR; this repeats "
             "the evasion case with range 10 %, lateral 1.2 % errors and 5 % dropout."

@@ -23,7 +23,14 @@ from pathlib import Path
 from typing import Any, Literal, Self
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from shoal.controller import ControllerConfig
 from shoal.interferers import InterfererConfig
@@ -128,6 +135,25 @@ class RecordConfig(_Model):
     batch_rows: int = Field(
         200_000, ge=1000, description="rows buffered before a Parquet row group is written"
     )
+    metrics: list[str] = Field(
+        default_factory=list,
+        description="plug-in metrics to compute, by name (shoal.metrics.METRICS)",
+    )
+
+    @field_validator("metrics")
+    @classmethod
+    def _known_metrics(cls, names: list[str]) -> list[str]:
+        from shoal.metrics import METRICS
+
+        unknown = [n for n in names if n not in METRICS]
+        if unknown:
+            raise ValueError(
+                f"unknown metric(s) {', '.join(map(repr, unknown))}: the plug-in metrics are "
+                f"{', '.join(METRICS) or 'none'}"
+            )
+        if len(set(names)) != len(names):
+            raise ValueError(f"metrics {names!r} names a metric twice")
+        return names
 
 
 class Scenario(_Model):

@@ -398,8 +398,8 @@ def run(
         raise
     finally:
         recorder.close()
-        summary = recorder.metrics.summary()
-        series = recorder.metrics.timeseries()
+        summary = recorder.summary()
+        series = recorder.timeseries()
         meta = {
             "status": status,
             "shoal_version": __version__,

@@ -62,7 +62,7 @@ t_s : float or None, s
     (ground truth; i.e. ``min_interferer_distance < d_e1``).
 t_d : float or None, s
     Time of the first update with ``reacting`` true (first detection that makes a member react;
-    see NOTES.md "Figures the paper reports").
+    see docs/open-points.md, "What the paper reports").
 t_e : float or None, s
     Time of the first update at which every agent is Active or Passive (``n_normal == 0``).
 t_ed, t_ds : float or None, s
