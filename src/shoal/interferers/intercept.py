@@ -17,26 +17,14 @@ by current distance, as ``pursue_nearest`` does, not by the earliest interceptio
 from __future__ import annotations
 
 import math
-from typing import Literal, Self
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
-from pydantic import Field, model_validator
+from pydantic import Field
 
-from shoal.interferers.base import (
-    DEFAULT_SPEED_RATIO,
-    Array,
-    GoalCommand,
-    OwnState,
-    Steering,
-    Strategy,
-    StrategyConfig,
-    SwarmView,
-    Vec3,
-    VelocityCommand,
-    acceleration_bound,
-)
-from shoal.interferers.pursuit import level_pursuit, nearest_row
+from shoal.interferers.base import Array, SwarmView
+from shoal.interferers.pursuit import Chase, ChaseConfig, nearest_row
 
 __all__ = ["Intercept", "InterceptInterferer", "intercept_point"]
 
@@ -95,67 +83,22 @@ def _smallest_positive_root(a: float, b: float, c: float, scale: float) -> float
     return min(roots) if roots else None
 
 
-class InterceptInterferer(StrategyConfig):
+class InterceptInterferer(ChaseConfig):
     """An interferer flying to where the nearest agent will be (horizontally)."""
 
     strategy: Literal["intercept"] = Field(
         description="aim at the nearest agent's predicted position [-]"
     )
-    start: Vec3 = Field(description="initial position (frame: see `frame`) [m]")
-    speed_ratio: float = Field(
-        DEFAULT_SPEED_RATIO,
-        gt=0,
-        le=1,
-        description="flight speed as a fraction of the swarm's max speed (paper: 0.9) [-]",
-    )
-    start_time: float = Field(0.0, ge=0, description="hold at `start` until this time [s]")
-    stop_time: float | None = Field(
-        None, ge=0, description="from this time brake and hold; None: never [s]"
-    )
-    frame: Literal["world", "swarm"] = Field(
-        "world",
-        description="'world': absolute start; 'swarm': offset from the swarm centroid at t = 0 [-]",
-    )
-    max_acceleration: float | None = Field(
-        None,
-        gt=0,
-        description="acceleration bound; None: the swarm's; never above the swarm's [m/s^2]",
-    )
-
-    @model_validator(mode="after")
-    def _stop_after_start(self) -> Self:
-        if self.stop_time is not None and self.stop_time < self.start_time:
-            raise ValueError(
-                f"stop_time={self.stop_time} is before start_time={self.start_time}: "
-                "stop_time must be >= start_time, or omitted"
-            )
-        return self
 
 
-class Intercept(Strategy):
+class Intercept(Chase):
     """Flies :class:`InterceptInterferer` (module docstring)."""
 
     config_type = InterceptInterferer
     config: InterceptInterferer
 
-    def limits(self, swarm_max_speed: float, swarm_max_acceleration: float) -> tuple[float, float]:
-        """Speed: ``speed_ratio`` x the swarm's, m/s; acceleration: ``max_acceleration``
-        capped at the swarm's, m/s^2."""
-        c = self.config
-        return (
-            c.speed_ratio * swarm_max_speed,
-            acceleration_bound(c.max_acceleration, swarm_max_acceleration),
-        )
-
-    def command(self, time: float, own_state: OwnState, swarm_view: SwarmView) -> Steering:
-        """Hold at ``start``, fly towards the interception point, or brake, by the time (s)."""
-        c = self.config
-        if time < c.start_time:
-            return GoalCommand(self.start)
+    def aim(self, position: Array, swarm_view: SwarmView) -> Array:
+        """Where the nearest agent will be if it keeps its velocity (m)."""
         swarm = swarm_view.positions
-        if (c.stop_time is not None and time >= c.stop_time) or len(swarm) == 0:
-            return VelocityCommand(np.zeros(3))
-        p = own_state.position
-        k = nearest_row(swarm, p[0], p[1], p[2])
-        aim = intercept_point(p, swarm[k], swarm_view.velocities[k], self.max_speed)
-        return VelocityCommand(level_pursuit(aim[0] - p[0], aim[1] - p[1], self.max_speed))
+        k = nearest_row(swarm, position[0], position[1], position[2])
+        return intercept_point(position, swarm[k], swarm_view.velocities[k], self.max_speed)

@@ -11,6 +11,7 @@ direction is set once per control step.
 
 from __future__ import annotations
 
+from abc import abstractmethod
 from typing import Literal, Self
 
 import numpy as np
@@ -18,6 +19,7 @@ from pydantic import Field, model_validator
 
 from shoal.interferers.base import (
     DEFAULT_SPEED_RATIO,
+    Array,
     GoalCommand,
     OwnState,
     Steering,
@@ -31,7 +33,14 @@ from shoal.interferers.base import (
 from shoal.jit import jit
 from shoal.vehicles.kernels import dot3
 
-__all__ = ["Pursuit", "PursuitInterferer", "level_pursuit", "nearest_row"]
+__all__ = [
+    "Chase",
+    "ChaseConfig",
+    "Pursuit",
+    "PursuitInterferer",
+    "level_pursuit",
+    "nearest_row",
+]
 
 
 @jit
@@ -60,18 +69,17 @@ def level_pursuit(dx, dy, speed):
     return out
 
 
-class PursuitInterferer(StrategyConfig):
-    """An interferer chasing the nearest agent or the swarm centroid (horizontally)."""
+class ChaseConfig(StrategyConfig):
+    """What every chasing strategy is configured by: where it waits, when it chases and
+    stops, how fast; a subclass adds its ``strategy`` tag (and any fields of its own)."""
 
-    strategy: Literal["pursue_nearest", "pursue_centroid"] = Field(
-        description="chase the nearest agent or the swarm centroid [-]"
-    )
+    strategy: str = Field(description="strategy tag [-]")
     start: Vec3 = Field(description="initial position (frame: see `frame`) [m]")
     speed_ratio: float = Field(
         DEFAULT_SPEED_RATIO,
         gt=0,
         le=1,
-        description="pursuit speed as a fraction of the swarm's max speed (paper: 0.9) [-]",
+        description="flight speed as a fraction of the swarm's max speed (paper: 0.9) [-]",
     )
     start_time: float = Field(0.0, ge=0, description="hold at `start` until this time [s]")
     stop_time: float | None = Field(
@@ -97,11 +105,12 @@ class PursuitInterferer(StrategyConfig):
         return self
 
 
-class Pursuit(Strategy):
-    """Flies :class:`PursuitInterferer` (module docstring)."""
+class Chase(Strategy):
+    """A level chase (a :class:`ChaseConfig`): hold at ``start`` until ``start_time``, then fly
+    horizontally at ``speed_ratio`` x the swarm's top speed towards :meth:`aim`, from
+    ``stop_time`` brake and hold. A subclass says where to aim."""
 
-    config_type = PursuitInterferer
-    config: PursuitInterferer
+    config: ChaseConfig
 
     def limits(self, swarm_max_speed: float, swarm_max_acceleration: float) -> tuple[float, float]:
         """Speed: ``speed_ratio`` x the swarm's, m/s; acceleration: ``max_acceleration``
@@ -112,17 +121,39 @@ class Pursuit(Strategy):
             acceleration_bound(c.max_acceleration, swarm_max_acceleration),
         )
 
+    @abstractmethod
+    def aim(self, position: Array, swarm_view: SwarmView) -> Array:
+        """The point (3,) m to fly towards from ``position`` (3,) m, given the swarm (N >= 1)."""
+
     def command(self, time: float, own_state: OwnState, swarm_view: SwarmView) -> Steering:
         """Hold at ``start``, chase, or brake (a zero velocity), by the time (s)."""
         c = self.config
         if time < c.start_time:
             return GoalCommand(self.start)
-        swarm = swarm_view.positions
-        if (c.stop_time is not None and time >= c.stop_time) or len(swarm) == 0:
+        if (c.stop_time is not None and time >= c.stop_time) or len(swarm_view.positions) == 0:
             return VelocityCommand(np.zeros(3))
         p = own_state.position
-        if c.strategy == "pursue_nearest":
-            target = swarm[nearest_row(swarm, p[0], p[1], p[2])]
-        else:
-            target = swarm.mean(axis=0)
+        target = self.aim(p, swarm_view)
         return VelocityCommand(level_pursuit(target[0] - p[0], target[1] - p[1], self.max_speed))
+
+
+class PursuitInterferer(ChaseConfig):
+    """An interferer chasing the nearest agent or the swarm centroid (horizontally)."""
+
+    strategy: Literal["pursue_nearest", "pursue_centroid"] = Field(
+        description="chase the nearest agent or the swarm centroid [-]"
+    )
+
+
+class Pursuit(Chase):
+    """Flies :class:`PursuitInterferer` (module docstring)."""
+
+    config_type = PursuitInterferer
+    config: PursuitInterferer
+
+    def aim(self, position: Array, swarm_view: SwarmView) -> Array:
+        """The nearest agent, or the swarm centroid, now (m)."""
+        swarm = swarm_view.positions
+        if self.config.strategy == "pursue_nearest":
+            return swarm[nearest_row(swarm, position[0], position[1], position[2])]
+        return swarm.mean(axis=0)
