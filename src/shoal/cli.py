@@ -87,7 +87,14 @@ def run_cmd(
         Path | None, typer.Option(help="run folder (default: runs/<scenario>-<timestamp>)")
     ] = None,
     force: Annotated[
-        bool, typer.Option("--force", help="overwrite a run folder that holds other results")
+        bool,
+        typer.Option("--force", help="empty the run folder first, whatever it holds"),
+    ] = False,
+    resume: Annotated[
+        bool,
+        typer.Option(
+            "--resume", help="go on with the interrupted or killed run in --out (its checkpoint)"
+        ),
     ] = False,
     threads: Annotated[
         int | None,
@@ -100,7 +107,9 @@ def run_cmd(
     """Run a scenario and write its run folder.
 
     A folder that already holds the complete run of the same scenario is not run again
-    (its metrics are printed); one holding other results is refused unless --force.
+    (its metrics are printed); one holding an interrupted, failed or killed run of it is
+    refused unless --resume (go on from its checkpoint) or --force (start over); one holding
+    other results is refused unless --force (which empties it first).
     """
     from shoal.scenario import load_scenario
     from shoal.simulate import run
@@ -123,41 +132,65 @@ def run_cmd(
     folder = out or Path("runs") / f"{sc.name}-{datetime.now():%Y%m%d-%H%M%S}"
     if folder.exists() and not folder.is_dir():
         _fail(f"--out {folder}: exists and is not a folder")
-    from shoal.runs import completed_run, folder_state
+    from shoal.runs import clear_folder, completed_run, folder_state, run_status
 
+    if force and resume:
+        _fail("--force and --resume exclude each other: start over, or go on")
     state = folder_state(folder, sc)
+    if state == "running":
+        _fail(f"--out {folder}: another shoal process is writing this run now")
+    if resume and state != "partial":
+        _fail(f"--out {folder}: nothing to resume there (it is {state})")
     if state == "same" and not force:
         console.print(f"{folder} already holds this complete run (use --force to run again)")
         _print_summary(completed_run(folder, sc) or {})
         return
+    if state == "partial" and not (force or resume):
+        doc = run_status(folder)
+        _fail(
+            f"--out {folder}: holds a {doc['status']} run of this scenario "
+            f"({doc.get('steps_run', '?')} of {doc.get('steps_total', '?')} steps); add "
+            "--resume to go on from its checkpoint, or --force to start over"
+        )
     if state == "other" and not force:
         _fail(
             f"--out {folder}: holds the results of another scenario or seed; choose another "
-            "folder or add --force to overwrite them"
+            "folder or add --force to empty it first"
         )
+    if force:
+        clear_folder(folder)
     console.print(
-        f"shoal: running [bold]{sc.name}[/] ({sc.swarm.count} agents, "
-        f"{len(sc.interferers)} interferer(s), {sc.duration:g} s, seed {sc.seed})"
+        f"shoal: {'resuming' if resume else 'running'} [bold]{sc.name}[/] ({sc.swarm.count} "
+        f"agents, {len(sc.interferers)} interferer(s), {sc.duration:g} s, seed {sc.seed})"
     )
     try:
-        result = _run_with_progress(run, sc, folder)
-    except ValueError as err:  # e.g. an impossible generator request
+        result = _run_with_progress(run, sc, folder, resume)
+    except KeyboardInterrupt:
+        err_console.print(
+            f"interrupted: what was recorded is in {folder}; --resume goes on from there",
+            highlight=False, markup=False,
+        )
+        raise typer.Exit(130) from None
+    except ParamsError as err:  # bad input found late (e.g. an impossible generator request)
         _fail(str(err))
         return
-    except KeyboardInterrupt:
-        err_console.print(f"interrupted: partial results flushed to {folder}")
-        raise typer.Exit(130) from None
+    except Exception as err:  # the simulation itself failed: the folder says so
+        err_console.print(
+            f"error: the run failed ({type(err).__name__}: {err}); see {folder}/metrics.json",
+            highlight=False, markup=False,
+        )
+        raise typer.Exit(1) from None
     _print_summary(result.metrics)
     console.print(f"run folder: [bold]{folder}[/]  (wall time {result.wall_time:.1f} s)")
 
 
-def _run_with_progress(run, sc, folder):
+def _run_with_progress(run, sc, folder, resume=False):
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     steps = round(sc.duration / sc.timing.control_dt)
     # A bar only for runs long enough to need one.
     if steps * sc.swarm.count < 20_000 or not console.is_terminal:
-        return run(sc, folder)
+        return run(sc, folder, resume=resume)
     with Progress(
         TextColumn("simulating"),
         BarColumn(),
@@ -167,7 +200,9 @@ def _run_with_progress(run, sc, folder):
         transient=True,
     ) as bar:
         task = bar.add_task("run", total=steps)
-        return run(sc, folder, progress=lambda k, n: bar.update(task, completed=k))
+        return run(
+            sc, folder, progress=lambda k, n: bar.update(task, completed=k), resume=resume
+        )
 
 
 def _print_summary(metrics: dict) -> None:

@@ -22,7 +22,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 
 __all__ = ["load_run", "plot_run"]
 
@@ -45,10 +44,10 @@ def _mpl():
 def load_run(run_dir: str | Path) -> dict:
     """Arrays of a run folder: times (K,), positions (K, N, 3), velocities, modes (K, N),
     interferer positions (K, M, 3), and the metrics document."""
+    from shoal.recording import read_table
+
     run_dir = Path(run_dir)
-    if not (run_dir / "agents.parquet").exists():
-        raise FileNotFoundError(f"{run_dir}: no agents.parquet (is it a run folder?)")
-    a = pq.read_table(run_dir / "agents.parquet").to_pydict()
+    a = read_table(run_dir, "agents").to_pydict()
     steps = np.unique(np.asarray(a["step"]))
     n = int(np.max(a["agent"])) + 1 if a["agent"] else 0
     k = len(steps)
@@ -61,7 +60,7 @@ def load_run(run_dir: str | Path) -> dict:
     vel = grid(("vx", "vy", "vz"), a, n)
     modes = np.asarray(a["mode"]).reshape(k, n)
     times = np.asarray(a["time"]).reshape(k, n)[:, 0]
-    it = pq.read_table(run_dir / "interferers.parquet").to_pydict()
+    it = read_table(run_dir, "interferers").to_pydict()
     m = int(np.max(it["interferer"])) + 1 if it["interferer"] else 0
     ipos = grid(("x", "y", "z"), it, m) if m else np.zeros((k, 0, 3))
     meta = json.loads((run_dir / "metrics.json").read_text())

@@ -1,22 +1,28 @@
-"""Streaming Parquet output of a run: memory stays flat however long the run is.
+"""The record of a run: the step record, and run-folder tables that survive any stop.
 
 A run folder holds (schemas in ``docs/outputs.md``):
 
-* ``agents.parquet``: one row per recorded control step and agent: ``time`` (s), ``step``,
+* ``agents.parquet/``: one row per recorded control step and agent: ``time`` (s), ``step``,
   ``agent``, ``x, y, z`` (m), ``vx, vy, vz`` (m/s), ``mode`` (0 Normal, 1 Active, 2 Passive);
-* ``interferers.parquet``: the same per interferer, without ``mode``;
-* ``events.parquet``: ``time, step, kind, agent, other, origin, timestamp, present`` with
+* ``interferers.parquet/``: the same per interferer, without ``mode``;
+* ``events.parquet/``: ``time, step, kind, agent, other, origin, timestamp, present`` with
   ``kind`` one of ``mode`` (``other`` = new mode, ``origin`` = old mode), ``detect`` /
   ``lose`` (``other`` = interferer), ``send`` (``agent`` = sender), ``deliver`` (``agent`` =
   receiver, ``other`` = sender), and the protocol's own ``stored``, ``refreshed``,
   ``cleared``, ``discarded``, ``expired``, ``resent_clear`` (``agent`` = the deciding agent);
-* ``timeseries.parquet``: the per-step metric series of :mod:`shoal.metrics`;
-* ``metrics.json`` and ``scenario.yaml`` (written by :mod:`shoal.simulate`).
+* ``timeseries.parquet/``: the per-step metric series of :mod:`shoal.metrics`;
+* ``progress.json``: how many control steps every table holds completely;
+* ``metrics.json``, ``scenario.yaml`` and ``checkpoint.pkl`` (written by
+  :mod:`shoal.simulate`).
 
-The simulator hands the :class:`Recorder` one :class:`StepRecord` per control step; the
-recorder feeds the metrics (:mod:`shoal.metrics`) and, with a run folder, appends the tables.
-Rows are buffered and written as row groups of ``batch_rows``; :meth:`TableWriter.close`
-flushes what is left, so an interrupted run keeps everything recorded up to the interruption.
+Each table is a folder of Parquet part files (``part-000000.parquet``, ...), which any
+Parquet reader opens as one dataset. The simulator hands the :class:`Recorder` one
+:class:`StepRecord` per control step; the recorder buffers rows and, every
+``record.chunk_steps`` steps or when a buffer reaches ``record.batch_rows`` rows, writes one
+part of *every* table, each under a temporary name renamed into place once whole, and then
+``progress.json`` (also renamed into place). So whatever stops the process (a signal, a kill,
+a full disk), every part on disk is whole, and the tables cut at ``progress.json``'s step are
+consistent with each other: :func:`read_table` reads them so.
 
 The recorder reads the world's ground truth (it is the world's record, not the onboard
 software's); nothing here feeds back into the simulation.
@@ -24,7 +30,9 @@ software's); nothing here feeds back into the simulation.
 
 from __future__ import annotations
 
+import json
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,7 +43,7 @@ import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from shoal.boundary import Decision, Inbox, Observations
-from shoal.metrics import METRICS, Metric, MetricsAccumulator, MetricsConfig
+from shoal.metrics import METRICS, SERIES, Metric, MetricsAccumulator, MetricsConfig
 from shoal.neighbors import NeighborSearch
 from shoal.scenario import Scenario
 
@@ -43,10 +51,17 @@ __all__ = [
     "AGENT_SCHEMA",
     "EVENT_SCHEMA",
     "INTERFERER_SCHEMA",
+    "TABLES",
+    "PartWriter",
     "Recorder",
     "StepRecord",
-    "TableWriter",
+    "read_table",
+    "write_atomic",
 ]
+
+#: The tables of a run folder, each a folder ``<name>.parquet/`` of part files.
+TABLES = ("agents", "interferers", "events", "timeseries")
+PROGRESS = "progress.json"
 
 _STATE = [
     ("time", pa.float64()),
@@ -72,45 +87,93 @@ EVENT_SCHEMA = pa.schema(
         ("present", pa.bool_()),
     ]
 )
+SCHEMAS = {"agents": AGENT_SCHEMA, "interferers": INTERFERER_SCHEMA, "events": EVENT_SCHEMA}
 
 
-class TableWriter:
-    """Append column batches to one Parquet file, writing a row group every ``batch_rows``."""
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` whole or not at all: into a temporary file beside it, flushed
+    to disk, then renamed over ``path`` (a rename within a folder is atomic)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
 
-    def __init__(self, path: Path, schema: pa.Schema, batch_rows: int = 200_000) -> None:
-        self.path = Path(path)
+
+class PartWriter:
+    """One table as a folder of Parquet part files: rows are buffered by :meth:`append` and
+    written as one whole part by :meth:`flush` (temporary name, then renamed into place)."""
+
+    def __init__(self, folder: Path, schema: pa.Schema) -> None:
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
         self.schema = schema
-        self.batch_rows = batch_rows
-        self._writer: pq.ParquetWriter | None = pq.ParquetWriter(self.path, schema)
-        self._chunks: list[dict[str, np.ndarray]] = []
-        self._rows = 0
+        self.parts = 0  #: parts written
         self.rows_written = 0
+        self._chunks: list[dict[str, np.ndarray]] = []
+        self.rows_buffered = 0
 
     def append(self, **columns: np.ndarray) -> None:
         n = len(next(iter(columns.values())))
         if n == 0:
             return
         self._chunks.append(columns)
-        self._rows += n
-        if self._rows >= self.batch_rows:
-            self.flush()
+        self.rows_buffered += n
 
     def flush(self) -> None:
-        if not self._chunks or self._writer is None:
+        """Write the buffered rows as the next part (nothing when none are buffered)."""
+        if not self._chunks:
             return
         arrays = []
         for field in self.schema:
             col = np.concatenate([np.asarray(c[field.name]) for c in self._chunks])
             arrays.append(pa.array(col, type=field.type))
-        self._writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema))
-        self.rows_written += self._rows
-        self._chunks, self._rows = [], 0
+        path = self.folder / f"part-{self.parts:06d}.parquet"
+        tmp = path.with_name(f".{path.name}.tmp")
+        pq.write_table(pa.Table.from_arrays(arrays, schema=self.schema), tmp)
+        os.replace(tmp, path)
+        self.parts += 1
+        self.rows_written += self.rows_buffered
+        self._chunks, self.rows_buffered = [], 0
 
-    def close(self) -> None:
-        self.flush()
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+    def drop_parts_from(self, index: int) -> None:
+        """Delete the parts numbered ``index`` and above, and any temporary file (a resumed
+        run rewrites them)."""
+        for f in self.folder.iterdir():
+            name = f.name
+            if name.startswith("."):
+                f.unlink()
+            elif name.startswith("part-") and int(name[5:11]) >= index:
+                f.unlink()
+        self.parts = index
+
+
+def read_table(run_dir: str | Path, name: str) -> pa.Table:
+    """Table ``name`` of a run folder (one of :data:`TABLES`), cut at the last step every
+    table holds completely (``progress.json``): what a stopped run left is read consistently.
+    A run folder of single Parquet files (older shoal versions) is read as it is."""
+    run_dir = Path(run_dir)
+    path = run_dir / f"{name}.parquet"
+    if path.is_file():
+        return pq.read_table(path)
+    if not path.is_dir():
+        raise FileNotFoundError(f"{run_dir}: no {name}.parquet (is it a run folder?)")
+    parts = sorted(p for p in path.glob("part-*.parquet"))
+    schema = SCHEMAS.get(name)
+    if not parts:
+        if schema is None:
+            raise FileNotFoundError(f"{path}: no part written yet")
+        return schema.empty_table()
+    table = pa.concat_tables([pq.read_table(p) for p in parts])
+    progress = run_dir / PROGRESS
+    if progress.exists():
+        done = int(json.loads(progress.read_text())["steps_complete"])
+        step = table.column("step").to_numpy()
+        if step.size and step.max() >= done:
+            table = table.filter(pa.array(step < done))
+    return table
 
 
 @dataclass(frozen=True)
@@ -167,16 +230,25 @@ class Recorder:
         self.metrics = MetricsAccumulator(config, n_agents, search=search)
         self.plugins: list[Metric] = [METRICS[name](n_agents, config) for name in sc.record.metrics]
         self._plugin_rows: list[list[tuple[Any, ...]]] = [[] for _ in self.plugins]
-        self.writers: dict[str, TableWriter] = {}
+        self.out_dir = out_dir
+        self.batch_rows = sc.record.batch_rows
+        self.chunk_steps = sc.record.chunk_steps
+        self.writers: dict[str, PartWriter] = {}
         if out_dir is not None:
-            rows = sc.record.batch_rows
-            self.writers["agents"] = TableWriter(out_dir / "agents.parquet", AGENT_SCHEMA, rows)
-            self.writers["interferers"] = TableWriter(
-                out_dir / "interferers.parquet", INTERFERER_SCHEMA, rows
-            )
+            tables = {"agents": AGENT_SCHEMA, "interferers": INTERFERER_SCHEMA}
             if sc.record.events and events:
-                self.writers["events"] = TableWriter(out_dir / "events.parquet", EVENT_SCHEMA, rows)
+                tables["events"] = EVENT_SCHEMA
+            series = {**SERIES}
+            for metric in self.plugins:
+                series.update(metric.series)
+            tables["timeseries"] = pa.schema(
+                [(name, pa.from_numpy_dtype(np.dtype(dt))) for name, dt in series.items()]
+            )
+            for name, schema in tables.items():
+                self.writers[name] = PartWriter(out_dir / f"{name}.parquet", schema)
         self.detected = np.zeros((n_agents, len(sc.interferers)), dtype=bool)
+        self.steps_complete = 0  #: control steps every table holds on disk
+        self._steps_seen = 0
 
     def add(self, rec: StepRecord) -> None:
         """Record one step."""
@@ -187,6 +259,7 @@ class Recorder:
         )  # fmt: skip
         for metric, rows in zip(self.plugins, self._plugin_rows, strict=True):
             rows.append(metric.update(rec))
+        self._steps_seen = rec.step + 1
         if not self.writers:
             return
         if rec.step % self.every == 0:
@@ -282,6 +355,48 @@ class Recorder:
                 out.update(metric.summary(series))
         return out
 
-    def close(self) -> None:
+    def due(self) -> bool:
+        """Whether a chunk is ready: ``record.chunk_steps`` steps since the last one, or a
+        buffer of ``record.batch_rows`` rows."""
+        if not self.writers:
+            return False
+        if self._steps_seen - self.steps_complete >= self.chunk_steps:
+            return True
+        return any(w.rows_buffered >= self.batch_rows for w in self.writers.values())
+
+    def flush(self) -> None:
+        """Write one part of every table with the steps recorded since the last one, then
+        ``progress.json`` (the tables now hold every step before ``steps_complete``)."""
+        if not self.writers or self._steps_seen == self.steps_complete:
+            return
+        ts = self.timeseries()
+        start = self.steps_complete
+        self.writers["timeseries"].append(**{k: v[start:] for k, v in ts.items()})
         for w in self.writers.values():
-            w.close()
+            w.flush()
+        self.steps_complete = self._steps_seen
+        parts = {name: w.parts for name, w in self.writers.items()}
+        doc = {"steps_complete": self.steps_complete, "parts": parts}
+        write_atomic(self.out_dir / PROGRESS, (json.dumps(doc) + "\n").encode())
+
+    def close(self) -> None:
+        """Write what is buffered; a table that got no row still gets one empty part (so
+        that every reader finds its schema)."""
+        self.flush()
+        for w in self.writers.values():
+            if w.parts == 0:
+                pq.write_table(w.schema.empty_table(), w.folder / "part-000000.parquet")
+                w.parts = 1
+
+    def relocate(self, out_dir: Path) -> None:
+        """Write into ``out_dir`` from now on (a restored recorder, its folder moved)."""
+        self.out_dir = Path(out_dir)
+        for name, w in self.writers.items():
+            w.folder = self.out_dir / f"{name}.parquet"
+            w.folder.mkdir(parents=True, exist_ok=True)
+
+    def truncate_to_disk(self) -> None:
+        """Forget the parts on disk past this recorder's own count (written after the
+        checkpoint it was restored from), so that a resumed run writes them anew."""
+        for w in self.writers.values():
+            w.drop_parts_from(w.parts)

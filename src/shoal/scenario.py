@@ -133,7 +133,18 @@ class RecordConfig(_Model):
     every: int = Field(1, ge=1, description="record agent states every k-th control step")
     events: bool = Field(True, description="write the event log (messages, mode changes)")
     batch_rows: int = Field(
-        200_000, ge=1000, description="rows buffered before a Parquet row group is written"
+        200_000, ge=1000, description="rows buffered before a part of the tables is written"
+    )
+    chunk_steps: int = Field(
+        100,
+        ge=1,
+        description="control steps between two parts of the tables: what a killed run can "
+        "lose at most",
+    )
+    checkpoint_seconds: float = Field(
+        60.0,
+        gt=0,
+        description="wall time between two checkpoints a stopped run resumes from [s]",
     )
     metrics: list[str] = Field(
         default_factory=list,

@@ -27,8 +27,14 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import pickle
+import signal
+import socket
+import threading
 import time as _time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -43,13 +49,22 @@ from shoal.equations import min_row_norm
 from shoal.interferers import Interferers
 from shoal.jit import jit
 from shoal.neighbors import CellListSearch
+from shoal.params import ParamsError
 from shoal.radio import ArrayRadio, Radio
-from shoal.recording import Recorder, StepRecord
+from shoal.recording import Recorder, StepRecord, write_atomic
 from shoal.scenario import GeneratorConfig, Scenario, SwarmConfig
 from shoal.sensors import Sensing
 from shoal.vehicles import VehicleState, make_vehicle
 
-__all__ = ["PHASES", "RunResult", "Simulation", "initial_positions", "run"]
+__all__ = [
+    "CHECKPOINT",
+    "PHASES",
+    "RunResult",
+    "Simulation",
+    "initial_positions",
+    "load_checkpoint",
+    "run",
+]
 
 #: The phases of a control step, as timed in :attr:`Simulation.phase_seconds`.
 PHASES = ("sense", "communicate", "decide", "act", "record")
@@ -116,7 +131,7 @@ def _dart_throw(
             taken = _greedy_take(len(cand), close[:, 0], close[:, 1], need)
             pts = np.vstack([pts, cand[taken]])
     if len(pts) < n:
-        raise ValueError(
+        raise ParamsError(
             f"swarm.generator: cannot place n = {n} agents with min_spacing = {spacing} m in "
             f"radius = {radius} m; increase the radius or decrease the spacing"
         )
@@ -144,7 +159,7 @@ def initial_positions(swarm: SwarmConfig, dims: int, rng: np.random.Generator) -
     else:
         gdims = 2 if gen.kind == "disc" else 3
         if gdims != dims and gen.kind == "ball" and dims == 2:
-            raise ValueError("swarm.generator.kind = 'ball' needs dimensions: 3 (use 'disc')")
+            raise ParamsError("swarm.generator.kind = 'ball' needs dimensions: 3 (use 'disc')")
         # default radius: twice the area/volume a min-spacing packing needs
         radius = gen.radius or gen.min_spacing * (2.0 * n) ** (1 / gdims)
         pts = _dart_throw(n, radius, gen.min_spacing, gdims, rng)
@@ -364,65 +379,228 @@ class Simulation:
         return record
 
 
+CHECKPOINT = "checkpoint.pkl"
+
+
+class _Stop:
+    """SIGINT and SIGTERM, while a run steps, ask it to stop at the end of the current step
+    (they set :attr:`requested`; the loop raises ``KeyboardInterrupt`` between steps), so a
+    step, a chunk of the tables or the final write is never cut in half, and a second signal
+    during the final write waits for it. A flag, not a blocked signal: a signal may land on
+    any thread of the process (numba's and pyarrow's workers), the handler always runs in the
+    main thread. Outside the main thread (a worker of a pool) nothing is installed."""
+
+    def __init__(self) -> None:
+        self.requested: str | None = None
+        self._old: dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.requested is None:
+            self.requested = signal.Signals(signum).name
+
+    def __enter__(self) -> _Stop:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+    def check(self) -> None:
+        """Raise ``KeyboardInterrupt`` if a stop was asked for."""
+        if self.requested is not None:
+            raise KeyboardInterrupt(self.requested)
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+@contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    """SIGTERM (schedulers, ``timeout``, container stops) stops a run as Ctrl-C does, also
+    while it is being built (a settle phase may take a while)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _write_json(path: Path, doc: dict[str, Any]) -> None:
+    write_atomic(path, (json.dumps(doc, indent=2) + "\n").encode())
+
+
+def _checkpoint(out: Path, sim: Simulation) -> str | None:
+    """Save ``sim`` (the whole simulation, recorder included) to resume from; the reason when
+    it cannot be saved (e.g. a user controller that pickle cannot store), else None."""
+    try:
+        data = pickle.dumps(
+            {"shoal_version": __version__, "scenario": sim.scenario.to_yaml(), "sim": sim},
+            protocol=pickle.HIGHEST_PROTOCOL,
+        )
+    except (pickle.PicklingError, TypeError, AttributeError) as err:
+        return f"{type(err).__name__}: {err}"
+    write_atomic(out / CHECKPOINT, data)
+    return None
+
+
+def load_checkpoint(out_dir: str | Path, scenario: Scenario) -> Simulation:
+    """The simulation saved in run folder ``out_dir``, ready to go on, its recorder writing
+    into ``out_dir`` again from the checkpoint's step (what was written after it is dropped).
+
+    Raises ``ParamsError`` when there is no checkpoint, or one of another scenario or version.
+    The checkpoint is a pickle: load only run folders you wrote yourself.
+    """
+    out = Path(out_dir)
+    path = out / CHECKPOINT
+    if not path.exists():
+        raise ParamsError(f"{out}: no checkpoint to resume from; run again with --force")
+    try:
+        doc = pickle.loads(path.read_bytes())
+    except Exception as err:  # a damaged file: say so, whatever pickle raised
+        raise ParamsError(f"{path}: cannot read the checkpoint ({type(err).__name__})") from None
+    if doc.get("shoal_version") != __version__:
+        raise ParamsError(
+            f"{path}: written by shoal {doc.get('shoal_version')}, this is {__version__}; "
+            "run again with --force"
+        )
+    if doc.get("scenario") != scenario.to_yaml():
+        raise ParamsError(f"{path}: the checkpoint is of another scenario; run again with --force")
+    sim: Simulation = doc["sim"]
+    sim.recorder.relocate(out)
+    sim.recorder.truncate_to_disk()
+    return sim
+
+
 def run(
     scenario: Scenario,
     out_dir: str | Path | None = None,
     progress: Callable[[int, int], None] | None = None,
     controller: ControllerFactory | None = None,
+    resume: bool = False,
 ) -> RunResult:
     """Run ``scenario`` for its duration; write the run folder if ``out_dir`` is given.
 
     ``controller``: a user's onboard controller factory (see :class:`Simulation`).
-    If interrupted (Ctrl-C), everything recorded so far is flushed and ``metrics.json`` says
-    ``"status": "interrupted"``; the exception is then re-raised.
+    ``resume``: go on from the checkpoint in ``out_dir`` (:func:`load_checkpoint`).
+
+    ``metrics.json`` says ``"status": "running"`` from the start, then ``complete``,
+    ``interrupted`` (Ctrl-C or SIGTERM: what was recorded is written, with a checkpoint to
+    resume from, and the ``KeyboardInterrupt`` is re-raised) or ``failed`` (any other error,
+    named in ``"error"``, re-raised). A killed run leaves ``running`` and whole tables up to
+    its last chunk (see :mod:`shoal.recording`).
     """
     start = _time.perf_counter()
     out = Path(out_dir) if out_dir is not None else None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "scenario.yaml").write_text(
-            f"# resolved by shoal {__version__}\n" + scenario.to_yaml()
-        )
-    events = out is not None and scenario.record.events
-    sim = Simulation(scenario, events=events, out_dir=out, controller=controller)
-    recorder = sim.recorder
-    steps = round(scenario.duration / sim.dt)
-    status = "complete"
-    try:
-        for k in range(steps):
-            sim.step()
-            if progress is not None:
-                progress(k + 1, steps)
-    except KeyboardInterrupt:
-        status = "interrupted"
-        raise
-    finally:
-        recorder.close()
-        summary = recorder.summary()
-        series = recorder.timeseries()
-        meta = {
-            "status": status,
-            "shoal_version": __version__,
-            "scenario": scenario.name,
-            "seed": scenario.seed,
-            "steps_run": sim.step_index,
-            "wall_time_s": _time.perf_counter() - start,
-            "messages_sent": sim.radio.sent,
-            "messages_delivered": sim.radio.delivered,
-            "messages_dropped": sim.radio.dropped,
-        }
-        if controller is not None:
-            meta["controller"] = getattr(controller, "__qualname__", type(controller).__name__)
-        if out is not None:
-            _write_outputs(out, summary, series, meta)
+    steps = round(scenario.duration / scenario.timing.control_dt)
+    sim: Simulation | None = None
+    status, error, resumed_at = "complete", None, None
+    checkpoint_error: str | None = None
+    stop = _Stop()
+    with _sigterm_interrupts():
+        try:
+            with stop:  # the folder is prepared whole or not at all
+                if out is not None and resume:
+                    sim = load_checkpoint(out, scenario)
+                    resumed_at = sim.step_index
+                elif out is not None:
+                    out.mkdir(parents=True, exist_ok=True)
+                    write_atomic(
+                        out / "scenario.yaml",
+                        (f"# resolved by shoal {__version__}\n" + scenario.to_yaml()).encode(),
+                    )
+                if out is not None:
+                    _write_json(out / "metrics.json", {
+                        "status": "running", "shoal_version": __version__,
+                        "scenario": scenario.name, "seed": scenario.seed, "steps_total": steps,
+                        "pid": os.getpid(), "host": socket.gethostname(),
+                        "resumed_at_step": resumed_at,
+                    })  # fmt: skip
+            stop.check()
+            if sim is None:  # signals act at once here: a settle phase may take a while
+                events = out is not None and scenario.record.events
+                sim = Simulation(scenario, events=events, out_dir=out, controller=controller)
+            recorder = sim.recorder
+            saved = _time.perf_counter()
+            with stop:
+                for k in range(sim.step_index, steps):
+                    sim.step()
+                    if recorder.due():
+                        recorder.flush()
+                        wall = _time.perf_counter()
+                        if out is not None and checkpoint_error is None and (
+                            wall - saved >= scenario.record.checkpoint_seconds
+                        ):
+                            checkpoint_error = _checkpoint(out, sim)
+                            saved = wall
+                    if progress is not None:
+                        progress(k + 1, steps)
+                    stop.check()
+        except KeyboardInterrupt:
+            status = "interrupted"
+            raise
+        except BaseException as err:
+            status, error = "failed", f"{type(err).__name__}: {err}"[:2000]
+            raise
+        finally:
+            with _Stop():  # a second signal waits for the final write
+                result = _finish(scenario, sim, out, status, error, start, controller)
+                if out is not None and sim is not None:
+                    if status == "interrupted" and checkpoint_error is None:
+                        _checkpoint(out, sim)  # between two steps: resume exactly here
+                    elif status == "complete":
+                        (out / CHECKPOINT).unlink(missing_ok=True)
+    return result
+
+
+def _finish(
+    scenario: Scenario,
+    sim: Simulation | None,
+    out: Path | None,
+    status: str,
+    error: str | None,
+    start: float,
+    controller: ControllerFactory | None,
+) -> RunResult:
+    """Write what the recorder holds and ``metrics.json`` with the final status."""
+    summary: dict[str, Any] = {}
+    series: dict[str, Any] = {}
+    if sim is not None:
+        sim.recorder.close()
+        summary, series = sim.recorder.summary(), sim.recorder.timeseries()
+    meta: dict[str, Any] = {
+        "status": status,
+        "shoal_version": __version__,
+        "scenario": scenario.name,
+        "seed": scenario.seed,
+        "steps_run": sim.step_index if sim is not None else 0,
+        "wall_time_s": _time.perf_counter() - start,
+        "messages_sent": sim.radio.sent if sim is not None else 0,
+        "messages_delivered": sim.radio.delivered if sim is not None else 0,
+        "messages_dropped": sim.radio.dropped if sim is not None else 0,
+    }
+    if error is not None:
+        meta["error"] = error
+    if controller is not None:
+        meta["controller"] = getattr(controller, "__qualname__", type(controller).__name__)
+    if out is not None and out.is_dir():
+        doc = {**meta, "metrics": {k: _json_safe(v) for k, v in summary.items()}}
+        _write_json(out / "metrics.json", doc)
     return RunResult(
         scenario=scenario,
         metrics={**summary, **meta},
         timeseries=series,
         out_dir=out,
         status=status,
-        final_positions=sim.state.position.copy(),
-        final_modes=sim.modes.copy(),
+        final_positions=sim.state.position.copy() if sim is not None else np.zeros((0, 3)),
+        final_modes=sim.modes.copy() if sim is not None else np.zeros(0, np.int8),
         wall_time=meta["wall_time_s"],
     )
 
@@ -434,15 +612,3 @@ def _json_safe(value: Any) -> Any:
     if isinstance(value, np.integer):
         return int(value)
     return value
-
-
-def _write_outputs(out: Path, summary: dict, series: dict, meta: dict) -> None:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    if series and len(next(iter(series.values()))):
-        pq.write_table(
-            pa.table({k: np.asarray(v) for k, v in series.items()}), out / "timeseries.parquet"
-        )
-    doc = {**meta, "metrics": {k: _json_safe(v) for k, v in summary.items()}}
-    (out / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")

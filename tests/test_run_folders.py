@@ -1,0 +1,204 @@
+"""Run folders that survive any stop: the status lifecycle, whole parts, consistent tables,
+checkpoints and resume; real signals sent to real processes."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from shoal.controller_template import TemplateController
+from shoal.recording import TABLES, read_table
+from shoal.runs import folder_state, run_status
+from shoal.scenario import load_scenario
+from shoal.simulate import CHECKPOINT, run
+
+SMALL = ["duration=6", "record.chunk_steps=7", "record.checkpoint_seconds=0.000001"]
+
+
+def _same(a, b) -> bool:
+    """Equal tables, NaN equal to NaN (pyarrow's equals says NaN != NaN)."""
+    if a.schema != b.schema or a.num_rows != b.num_rows:
+        return False
+    for name in a.column_names:
+        x, y = a.column(name).to_numpy(), b.column(name).to_numpy()
+        if not np.array_equal(x, y, equal_nan=x.dtype.kind == "f"):
+            return False
+    return True
+
+
+def _tables(folder: Path) -> dict:
+    return {name: read_table(folder, name) for name in TABLES}
+
+
+def _last_steps(folder: Path) -> dict[str, int]:
+    """The last step of each table (events: a step may have none, so its bound is checked)."""
+    out = {}
+    for name, table in _tables(folder).items():
+        step = table.column("step").to_numpy()
+        out[name] = int(step.max()) if step.size else -1
+    return out
+
+
+def test_a_complete_run_says_so_and_leaves_no_checkpoint(tmp_path):
+    sc = load_scenario("evasion", SMALL)
+    result = run(sc, tmp_path)
+    doc = run_status(tmp_path)
+    assert doc["status"] == "complete" and result.status == "complete"
+    assert json.loads((tmp_path / "progress.json").read_text())["steps_complete"] == 60
+    assert not (tmp_path / CHECKPOINT).exists()
+    assert _last_steps(tmp_path)["timeseries"] == _last_steps(tmp_path)["agents"] == 59
+    assert folder_state(tmp_path, sc) == "same"
+
+
+class _Crash(TemplateController):
+    def step(self, odometry, perception, inbox):
+        if perception.time >= 2.0:
+            raise RuntimeError("motor 3 on fire")
+        return super().step(odometry, perception, inbox)
+
+
+def test_a_failed_run_is_recorded_as_failed(tmp_path):
+    sc = load_scenario("evasion", SMALL)
+    with pytest.raises(RuntimeError, match="motor 3 on fire"):
+        run(sc, tmp_path, controller=_Crash)
+    doc = run_status(tmp_path)
+    assert doc["status"] == "failed"
+    assert "RuntimeError: motor 3 on fire" in doc["error"]
+    assert doc["steps_run"] == 20
+    assert folder_state(tmp_path, sc) == "partial"
+    last = _last_steps(tmp_path)
+    assert last["agents"] == last["timeseries"] == 19  # every step before the failure
+    for name in TABLES:  # every part whole
+        for part in (tmp_path / f"{name}.parquet").glob("part-*.parquet"):
+            pq.read_table(part)
+
+
+def test_the_cli_refuses_a_partial_folder_and_offers_resume_or_force(tmp_path):
+    from typer.testing import CliRunner
+
+    from shoal.cli import app
+
+    sc = load_scenario("evasion", SMALL)
+    with pytest.raises(RuntimeError):
+        run(sc, tmp_path, controller=_Crash)
+    (tmp_path / "stale.png").write_text("x")
+    args = ["run", "evasion", "--out", str(tmp_path)] + [f"--set={o}" for o in SMALL]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 2
+    assert "failed run" in res.output and "--resume" in res.output and "--force" in res.output
+    res = CliRunner().invoke(app, [*args, "--force"])
+    assert res.exit_code == 0, res.output
+    assert not (tmp_path / "stale.png").exists()  # --force empties the folder first
+    assert run_status(tmp_path)["status"] == "complete"
+
+
+def _interrupt_at(step: int):
+    def progress(k, n):
+        if k == step:
+            raise KeyboardInterrupt
+
+    return progress
+
+
+@pytest.mark.parametrize("engine", ["batch", "reference"])
+def test_an_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, engine):
+    sc = load_scenario("evasion", [*SMALL, f"engine={engine}"])
+    whole = run(sc, tmp_path / "whole")
+    with pytest.raises(KeyboardInterrupt):
+        run(sc, tmp_path / "cut", progress=_interrupt_at(33))
+    assert run_status(tmp_path / "cut")["status"] == "interrupted"
+    assert (tmp_path / "cut" / CHECKPOINT).exists()
+    assert _last_steps(tmp_path / "cut")["timeseries"] == 32
+    resumed = run(sc, tmp_path / "cut", resume=True)
+    assert resumed.status == "complete"
+    for name, table in _tables(tmp_path / "whole").items():
+        assert _same(table, read_table(tmp_path / "cut", name)), name
+    assert np.array_equal(resumed.final_positions, whole.final_positions)
+    keep = {k: v for k, v in whole.metrics.items() if k != "wall_time_s"}
+    assert {k: resumed.metrics[k] for k in keep} == keep
+
+
+def test_resume_refuses_another_scenario(tmp_path):
+    sc = load_scenario("evasion", SMALL)
+    with pytest.raises(KeyboardInterrupt):
+        run(sc, tmp_path, progress=_interrupt_at(10))
+    from shoal.params import ParamsError
+
+    with pytest.raises(ParamsError, match="another scenario"):
+        run(load_scenario("evasion", [*SMALL, "seed=4"]), tmp_path, resume=True)
+
+
+# -- real signals to real processes ----------------------------------------------------------
+
+SLOW = [
+    "open-flock", "--set", "swarm.n=40", "--set", "engine=reference", "--duration", "30",
+    "--set", "record.chunk_steps=5", "--set", "record.checkpoint_seconds=0.2",
+]  # fmt: skip
+
+
+def _shoal(*args: str, **kw) -> subprocess.Popen:
+    code = "from shoal.cli import main; main()"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(
+        [sys.executable, "-c", code, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        env=env, **kw,
+    )  # fmt: skip
+
+
+def _check_folder(folder: Path, reference: Path) -> str:
+    """Every file readable, every table cut at one step, status truthful; the status."""
+    if not (folder / "metrics.json").exists():
+        return "none"  # stopped before the run began
+    status = run_status(folder)["status"]
+    assert status in {"complete", "interrupted", "killed"}, status
+    if status == "complete":  # only when it is: every step, the reference's values
+        for name in TABLES:
+            assert _same(read_table(folder, name), read_table(reference, name)), name
+    for name in TABLES:
+        for part in (folder / f"{name}.parquet").glob("part-*.parquet"):
+            pq.read_table(part)  # whole
+    if (folder / "progress.json").exists():
+        done = json.loads((folder / "progress.json").read_text())["steps_complete"]
+        last = _last_steps(folder)
+        assert last["agents"] == last["timeseries"] == done - 1, (last, done)
+        assert last["events"] <= done - 1 and last["interferers"] == done - 1
+    return status
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("whole") / "run"
+    proc = _shoal("run", *SLOW, "--out", str(folder))
+    assert proc.wait(timeout=300) == 0, proc.stderr.read()
+    return folder
+
+
+@pytest.mark.parametrize("trial", range(20))
+def test_kill_at_a_random_moment(tmp_path, trial, reference_run):
+    rng = np.random.default_rng(trial)
+    sig = signal.SIGTERM if trial % 2 == 0 else signal.SIGKILL
+    folder = tmp_path / "run"
+    proc = _shoal("run", *SLOW, "--out", str(folder))
+    time.sleep(float(rng.uniform(0.5, 4.5)))
+    proc.send_signal(sig)
+    code = proc.wait(timeout=120)
+    status = _check_folder(folder, reference_run)
+    if sig == signal.SIGTERM and status == "interrupted":
+        assert code == 130
+    if sig == signal.SIGKILL and code != 0 and status != "none":
+        assert status in {"killed", "complete"}  # complete: killed after its last write
+    if status in {"interrupted", "killed"} and (folder / CHECKPOINT).exists():
+        proc = _shoal("run", *SLOW, "--out", str(folder), "--resume")
+        assert proc.wait(timeout=300) == 0, proc.stderr.read()
+        assert run_status(folder)["status"] == "complete"
+        for name in TABLES:
+            assert _same(read_table(folder, name), read_table(reference_run, name)), name
