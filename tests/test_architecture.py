@@ -40,6 +40,7 @@ WORLD = {
     "shoal.reproduce",
     "shoal.runs",
     "shoal.registry",
+    "shoal.hostile",
 }
 
 

@@ -33,6 +33,7 @@ from pydantic import (
 )
 
 from shoal.controller import ControllerConfig
+from shoal.hostile import HostileConfig
 from shoal.interferers import InterfererConfig
 from shoal.params import ParamsError, SwarmParams, format_validation_error
 from shoal.radio import RadioConfig
@@ -182,6 +183,9 @@ class Scenario(_Model):
     sensing: SensingConfig = SensingConfig()
     radio: RadioConfig = RadioConfig()
     interferers: list[InterfererConfig] = Field(default_factory=list)
+    hostile: list[HostileConfig] = Field(
+        default_factory=list, description="hostile transmitters attacking the protocol"
+    )
     record: RecordConfig = RecordConfig()
     engine: Literal["reference", "batch"] = Field(
         "batch",

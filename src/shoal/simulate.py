@@ -46,6 +46,7 @@ from shoal import __version__, forces
 from shoal.boundary import Decision, Inbox, Observations
 from shoal.engines import BatchOnboard, ControllerFactory, Onboard, PerAgentOnboard
 from shoal.equations import min_row_norm
+from shoal.hostile import Hostile
 from shoal.interferers import Interferers
 from shoal.jit import jit
 from shoal.neighbors import CellListSearch
@@ -210,7 +211,8 @@ class Simulation:
         self.dt = sc.timing.control_dt
         self.substeps = sc.timing.substeps
         self.planar = sc.dimensions == 2
-        init_ss, sense_ss, radio_ss = np.random.SeedSequence(sc.seed).spawn(3)
+        # spawn(4)[:3] are the streams spawn(3) gave: a fourth stream changes none of them
+        init_ss, sense_ss, radio_ss, hostile_ss = np.random.SeedSequence(sc.seed).spawn(4)
         positions = initial_positions(sc.swarm, sc.dimensions, np.random.default_rng(init_ss))
         self.n = len(positions)
         velocities = (
@@ -231,6 +233,7 @@ class Simulation:
         self.modes = np.zeros(self.n, dtype=np.int8)
         self.phase_seconds = dict.fromkeys(PHASES, 0.0)
         self.interferers: Interferers | None = None
+        self.hostile: Hostile | None = None
         self._reset_onboard()
         if sc.swarm.settle > 0:
             self._settle(sc.swarm.settle)
@@ -240,6 +243,10 @@ class Simulation:
             sc.swarm.vehicle.max_acceleration,
             self.state.position.mean(axis=0),
         )
+        self.hostile = Hostile(
+            list(sc.hostile), self.n, self.dt, self.state.position.mean(axis=0),
+            self.radio.range, np.random.default_rng(hostile_ss),
+        )  # fmt: skip
         self.recorder = Recorder(sc, self.n, self.dt, self.search, out_dir, self.events)
 
     # -- set-up -----------------------------------------------------------------------------
@@ -306,8 +313,11 @@ class Simulation:
         return self.onboard.decide(self.state.position, self.state.velocity, obs, inbox)
 
     def transmit(self, decision: Decision) -> None:
-        """Broadcast the decided messages (they reach their receivers at later steps)."""
+        """Broadcast the decided messages (they reach their receivers at later steps), then
+        what the hostile transmitters send (not during the settle phase)."""
         self.radio.send(self.step_index, self.state.position, decision.messages)
+        if self.hostile is not None and self.hostile.configs:
+            self.hostile.transmit(self.step_index, self.time, self.state.position, self.radio)
 
     def act(self, decision: Decision, frozen: bool | None = None) -> None:
         """Vehicles track the decided references over the physics substeps (not when the
@@ -585,6 +595,9 @@ def _finish(
         "messages_sent": sim.radio.sent if sim is not None else 0,
         "messages_delivered": sim.radio.delivered if sim is not None else 0,
         "messages_dropped": sim.radio.dropped if sim is not None else 0,
+        "messages_injected": sim.radio.injected if sim is not None else 0,
+        "messages_malformed": sim.radio.malformed if sim is not None else 0,
+        "messages_rejected": sim.radio.rejected if sim is not None else 0,
     }
     if error is not None:
         meta["error"] = error
