@@ -147,13 +147,13 @@ def test_leave_active_to_passive_when_an_origin_is_stored():
 def test_received_alarm_stored_passive_forwarded():
     a = AlarmProtocol(1)
     idle(a, 0.0)
-    mode, out, events = step(a, 0.3, inbox=[alarm(sender=2, origin=5, ts=17.25)])
+    mode, out, events = step(a, 0.3, inbox=[alarm(sender=2, origin=5, ts=-17.25)])
     assert mode == Mode.PASSIVE
     # forwarded copy: sender is this agent, origin and the origin's timestamp preserved
-    assert out == [Message(sender=1, origin=5, timestamp=17.25, present=True)]
+    assert out == [Message(sender=1, origin=5, timestamp=-17.25, present=True)]
     assert kinds(events) == ["stored"]
     assert a.alarmed_origins == [5]
-    assert a.records[5] == OriginRecord(timestamp=17.25, present=True, received_at=0.3)
+    assert a.records[5] == OriginRecord(timestamp=-17.25, present=True, received_at=0.3)
 
 
 def test_duplicate_alarm_not_forwarded():
@@ -451,23 +451,23 @@ def test_active_refresh_not_delayed_by_forwarding():
 def test_unrefreshed_origin_expires():
     a = AlarmProtocol(1)  # origin_expiry 3 s
     idle(a, 0.0)
-    step(a, 0.5, inbox=[alarm(2, 5, 100.0)])  # origin clock need not match ours
+    step(a, 0.5, inbox=[alarm(2, 5, -40.0)])  # origin clock need not match ours
     for t in times(29, start=0.6):  # .. 3.4 s
         mode, _, events = step(a, t)
         assert mode == Mode.PASSIVE
         assert "expired" not in kinds(events)
     mode, _, events = step(a, 3.5)
     assert mode == Mode.NORMAL
-    assert [(e.kind, e.origin, e.timestamp) for e in events] == [("expired", 5, 100.0)]
+    assert [(e.kind, e.origin, e.timestamp) for e in events] == [("expired", 5, -40.0)]
     assert a.alarmed_origins == []
 
 
 def test_expired_alarm_late_copy_not_reaccepted():
     a = AlarmProtocol(1)
     idle(a, 0.0)
-    step(a, 0.5, inbox=[alarm(2, 5, 100.0)])
+    step(a, 0.5, inbox=[alarm(2, 5, -40.0)])
     assert step(a, 3.5)[0] == Mode.NORMAL
-    mode, out, _ = step(a, 3.6, inbox=[alarm(3, 5, 100.0)])
+    mode, out, _ = step(a, 3.6, inbox=[alarm(3, 5, -40.0)])
     assert mode == Mode.NORMAL
     assert out == []
 
@@ -476,7 +476,7 @@ def test_refreshed_origin_does_not_expire():
     a = AlarmProtocol(1)
     idle(a, 0.0)
     for k, t in enumerate(times(100, start=0.1)):  # 10 s, refresh every 1 s
-        inbox = [alarm(2, 5, 50.0 + t)] if k % 10 == 0 else []
+        inbox = [alarm(2, 5, t - 50.0)] if k % 10 == 0 else []
         mode, _, events = step(a, t, inbox=inbox)
         assert mode == Mode.PASSIVE
         assert "expired" not in kinds(events)

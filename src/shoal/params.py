@@ -16,7 +16,7 @@ This module holds numbers only: no behaviour. The force functions live in
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Self
+from typing import Any, ClassVar, Self
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -166,12 +166,23 @@ class PassiveParams(_Model):
 
 
 class ProtocolParams(_Model):
-    """Timing of the alarm protocol (the heartbeat is the problem statement's, expiry is shoal's).
+    """Timing of the alarm protocol and its protections against slow or hostile traffic.
 
-    ``origin_expiry`` is a shoal addition (open point 7): an alarm origin neither refreshed
-    nor cleared for that long is forgotten, so a crashed detector cannot hold the swarm in
-    Passive mode forever.
+    ``heartbeat_period`` is the problem statement's; everything else is a shoal addition.
+    ``origin_expiry`` (open point 7): an alarm origin neither refreshed nor cleared for that
+    long is forgotten, so a crashed detector cannot hold the swarm in Passive mode forever.
+
+    The protections (``docs/protocol.md``, "Protections"): ``tombstone`` keeps the timestamp
+    of a forgotten origin so that late copies of its last message are not taken for new ones,
+    and drops messages older than that; ``timestamp_horizon`` drops messages stamped further
+    ahead of the receiver's clock; ``max_origins`` bounds the origins an agent remembers and
+    ``max_accepted`` the messages it accepts (and so forwards) in one control step. With
+    honest traffic and deliveries faster than ``tombstone`` none of them changes a decision.
+    ``tombstone: null, timestamp_horizon: null`` and large bounds give the unprotected rules.
     """
+
+    #: ``max_origins`` when it is None and the swarm size is not known (or smaller).
+    DEFAULT_MAX_ORIGINS: ClassVar[int] = 1024
 
     heartbeat_period: float = _positive(
         "longest time between two messages of one agent", 1.0, "s", "-"
@@ -182,6 +193,31 @@ class ProtocolParams(_Model):
         "s",
         "shoal addition",
     )
+    tombstone: float | None = Field(
+        60.0,
+        gt=0,
+        description="longest plausible delivery: a forgotten origin's timestamp is kept until "
+        "it is this old, and an older message is dropped as a stale copy [s] (shoal addition); "
+        "None: timestamps kept until evicted, messages of any age accepted",
+    )
+    timestamp_horizon: float | None = Field(
+        5.0,
+        ge=0,
+        description="how far ahead of the receiver's clock a timestamp may be; later ones are "
+        "dropped [s] (shoal addition); None: no bound (non-finite ones are always dropped)",
+    )
+    max_origins: int | None = Field(
+        None,
+        gt=0,
+        description="origins one agent remembers (records and tombstones); the stalest is "
+        "evicted beyond [-] (shoal addition); None: the swarm size, at least 1024",
+    )
+    max_accepted: int | None = Field(
+        None,
+        gt=0,
+        description="messages one agent accepts (and so forwards) in one control step; "
+        "further ones are dropped [-] (shoal addition); None: the max_origins bound",
+    )
 
     @model_validator(mode="after")
     def _order(self) -> Self:
@@ -191,6 +227,21 @@ class ProtocolParams(_Model):
                 f"{self.heartbeat_period} (an alarm refreshed every heartbeat must not expire)"
             )
         return self
+
+    def origin_bound(self, n_agents: int | None = None) -> int:
+        """The most origins one agent remembers: ``max_origins``, or when None the swarm size
+        ``n_agents`` (an honest agent hears at most the others), at least
+        :attr:`DEFAULT_MAX_ORIGINS`."""
+        if self.max_origins is not None:
+            return self.max_origins
+        return max(self.DEFAULT_MAX_ORIGINS, n_agents or 0)
+
+    def accept_bound(self, n_agents: int | None = None) -> int:
+        """The most messages one agent accepts in one control step: ``max_accepted``, or when
+        None :meth:`origin_bound`."""
+        if self.max_accepted is not None:
+            return self.max_accepted
+        return self.origin_bound(n_agents)
 
 
 class SwarmParams(_Model):

@@ -23,10 +23,33 @@ it sends. It is the whole of the paper's shock propagation:
    in rule 2); any other agent that sent nothing for a period sends its own clear, which
    receivers store without forwarding when they hold no alarm of that origin.
 8. Expiry (a shoal addition, open point 7): an alarm neither refreshed nor cleared for
-   ``origin_expiry`` seconds of the receiver's own clock is dropped.
+   ``origin_expiry`` seconds of the receiver's own clock is dropped. It stays a record without
+   alarm, and a record without alarm not written for ``origin_expiry`` seconds leaves the
+   records; its timestamp stays behind as a *tombstone* (see the protections) that rule 5
+   compares against as against a record.
 
-Timestamps are the origin's clock; they are only ever compared between messages of the same
-origin, so agents' clocks need not be synchronised. Expiry uses the receiver's clock.
+Timestamps are the origin's clock; rule 5 only ever compares them between messages of the same
+origin. Expiry uses the receiver's clock.
+
+Protections (shoal additions; ``docs/protocol.md``, "Protections"). Before the rules see a
+message, it is dropped and counted in :attr:`AlarmProtocol.rejected` when
+
+* its timestamp is not finite, or its origin is not an integer in ``[0, ORIGIN_ID_LIMIT)``;
+* another origin's timestamp is more than ``timestamp_horizon`` ahead of the receiver's clock,
+  or more than ``tombstone`` behind it (older than the longest plausible delivery: a stale
+  copy whose tombstone is gone, or an alarm too old to matter);
+* an own-id alarm carries a timestamp later than the agent's newest own alarm (rule 6 answers
+  only alarms the agent can have sent);
+* the agent already accepted ``max_accepted`` messages this control step (accepting: storing
+  a record, or answering under rule 6).
+
+Tombstones are dropped when their timestamp is older than ``tombstone``, so a late copy is
+stopped by its tombstone or by its age however late it comes. Records and tombstones together
+never exceed ``max_origins``: a new origin beyond it evicts the stalest entry (counted in
+:attr:`AlarmProtocol.evicted`): the tombstone with the oldest timestamp, else the record
+without alarm, else the alarm, received longest ago (ties: the smaller origin id). Honest
+traffic of a swarm of up to ``max_origins`` agents, with clocks that agree within the horizon
+and deliveries faster than ``tombstone``, meets none of these: the rules above decide alone.
 
 This module is pure logic over small Python objects; it knows nothing of forces or radio.
 The open points it settles (6, 7, 10) are described in ``docs/open-points.md``.
@@ -34,12 +57,17 @@ The open points it settles (6, 7, 10) are described in ``docs/open-points.md``.
 
 from __future__ import annotations
 
+import heapq
+import math
 from dataclasses import dataclass, field
 
 from shoal.boundary import Message, Mode, ProtocolEvent
 from shoal.params import ProtocolParams
 
-__all__ = ["AlarmProtocol", "Message", "Mode", "OriginRecord", "ProtocolEvent"]
+__all__ = ["ORIGIN_ID_LIMIT", "AlarmProtocol", "Message", "Mode", "OriginRecord", "ProtocolEvent"]
+
+#: Origin ids are integers in ``[0, ORIGIN_ID_LIMIT)``; a message naming another is dropped.
+ORIGIN_ID_LIMIT = 2**31
 
 
 @dataclass(slots=True)
@@ -48,20 +76,36 @@ class OriginRecord:
 
     timestamp: float  #: origin's timestamp of that message, s
     present: bool  #: alarm (True) or clear/expired (False)
-    received_at: float  #: receiver's time when accepted, s (for expiry)
+    received_at: float  #: receiver's time when accepted (or when expired), s
 
 
 @dataclass
 class AlarmProtocol:
-    """Protocol state of one agent; call :meth:`step` once per control step."""
+    """Protocol state of one agent; call :meth:`step` once per control step.
+
+    ``n_agents``: the swarm size when the caller knows it (it sets the ``max_origins`` bound
+    when that parameter is None, see :meth:`ProtocolParams.origin_bound`).
+    """
 
     agent_id: int
     params: ProtocolParams = field(default_factory=ProtocolParams)
+    n_agents: int | None = None
     active: bool = False
     records: dict[int, OriginRecord] = field(default_factory=dict)
+    #: origin -> timestamp (s) of a record that left ``records`` (rule 8)
+    tombstones: dict[int, float] = field(default_factory=dict)
     last_sent: float = float("-inf")
     last_alarm: float = float("-inf")
+    #: messages dropped by the protections (see the module docstring)
+    rejected: int = 0
+    #: records and tombstones evicted to stay within ``max_origins``
+    evicted: int = 0
     _answered_alarm: float = float("-inf")
+    _budget: int = 0  # messages this agent may still accept in this step
+    # eviction candidates, min-heaps: (present, received_at, origin) and (timestamp, origin);
+    # an entry counts only while it matches the record / tombstone (stale ones are skipped)
+    _record_heap: list[tuple[bool, float, int]] = field(default_factory=list, repr=False)
+    _tomb_heap: list[tuple[float, int]] = field(default_factory=list, repr=False)
 
     @property
     def alarmed_origins(self) -> list[int]:
@@ -84,13 +128,30 @@ class AlarmProtocol:
     ) -> tuple[Mode, list[Message], list[ProtocolEvent]]:
         """Advance one control step.
 
-        ``interferer_distances``: raw distances (m) of the interferers this agent's sensing
-        reports now (empty when none is detected); ``inbox``: messages delivered since the last
-        step, in delivery order. Returns the new mode, the messages to broadcast now and what
-        happened.
+        Parameters
+        ----------
+        time : float
+            Now, s (this agent's clock).
+        interferer_distances : sequence of float
+            Raw distances (m) of the interferers this agent's sensing reports now (empty when
+            none is detected).
+        inbox : sequence of Message
+            Messages delivered since the last step, in delivery order.
+        d_e1, d_e2 : float
+            Escape thresholds d_E1 < d_E2, m.
+
+        Returns
+        -------
+        mode : Mode
+            The new mode.
+        messages : list of Message
+            The messages to broadcast now, in send order.
+        events : list of ProtocolEvent
+            What happened, in the order it was decided.
         """
         out: list[Message] = []
         events: list[ProtocolEvent] = []
+        self._budget = self.params.accept_bound(self.n_agents)
         for msg in inbox:
             self._receive(time, msg, out, events)
 
@@ -123,13 +184,36 @@ class AlarmProtocol:
         out.append(Message(self.agent_id, self.agent_id, time, True))
         self.last_alarm = time
 
+    def _believable(self, time: float, msg: Message) -> bool:
+        """Whether ``msg`` passes the protections' checks on its origin and timestamp (an own
+        message: only its origin and that its timestamp is finite)."""
+        t, o = msg.timestamp, msg.origin
+        if not math.isfinite(t) or not 0 <= o < ORIGIN_ID_LIMIT:
+            return False
+        if o == self.agent_id:
+            return True
+        p = self.params
+        if p.timestamp_horizon is not None and t > time + p.timestamp_horizon:
+            return False  # further ahead of our clock than any clock we believe
+        return p.tombstone is None or not t < time - p.tombstone  # older than any delivery
+
     def _receive(
         self, time: float, msg: Message, out: list[Message], events: list[ProtocolEvent]
     ) -> None:
         me = self.agent_id
+        if not self._believable(time, msg):
+            self.rejected += 1
+            return
         if msg.origin == me:
+            if not msg.present:
+                return  # our own clear: nothing to do
+            if msg.timestamp > self.last_alarm:
+                self.rejected += 1  # we sent no alarm that late: not ours
+                return
             # rule 6: our own alarm still circulating while we no longer alarm.
-            if msg.present and not self.active and msg.timestamp > self._answered_alarm:
+            if not self.active and msg.timestamp > self._answered_alarm:
+                if not self._spend():
+                    return
                 self._answered_alarm = msg.timestamp
                 out.append(Message(me, me, time, False))
                 events.append(ProtocolEvent("resent_clear", me, time))
@@ -140,28 +224,102 @@ class AlarmProtocol:
             # rule 5: per origin the greater timestamp wins; a duplicate or older one is discarded
             events.append(ProtocolEvent("discarded", msg.origin, msg.timestamp))
             return
+        if rec is None:
+            buried = self.tombstones.get(msg.origin)
+            if buried is not None and msg.timestamp <= buried:
+                # rule 5, against the tombstone of a forgotten record
+                events.append(ProtocolEvent("discarded", msg.origin, msg.timestamp))
+                return
+        if not self._spend():
+            return
+        if rec is None:
+            if msg.origin in self.tombstones:
+                del self.tombstones[msg.origin]
+            elif len(self.records) + len(self.tombstones) >= self.params.origin_bound(
+                self.n_agents
+            ):
+                self._evict()
         if msg.present:
             # rule 2: a new or refreshed alarm is stored and forwarded once
             kind = "refreshed" if rec is not None and rec.present else "stored"
-            self.records[msg.origin] = OriginRecord(msg.timestamp, True, time)
+            self._write(msg.origin, OriginRecord(msg.timestamp, True, time))
             out.append(forward)
             events.append(ProtocolEvent(kind, msg.origin, msg.timestamp))
             return
-        self.records[msg.origin] = OriginRecord(msg.timestamp, False, time)
+        self._write(msg.origin, OriginRecord(msg.timestamp, False, time))
         if rec is not None and rec.present:
             # rule 4: a newer clear erases the stored alarm and is forwarded once
             out.append(forward)
             events.append(ProtocolEvent("cleared", msg.origin, msg.timestamp))
 
+    def _spend(self) -> bool:
+        """Take one of this step's ``max_accepted`` acceptances; False (and the message
+        counted as rejected) when none is left."""
+        if self._budget <= 0:
+            self.rejected += 1
+            return False
+        self._budget -= 1
+        return True
+
+    def _write(self, origin: int, rec: OriginRecord) -> None:
+        """Store ``rec`` as ``origin``'s record (in place when it has one) and list it as an
+        eviction candidate."""
+        self.records[origin] = rec
+        heap = self._record_heap
+        heapq.heappush(heap, (rec.present, rec.received_at, origin))
+        if len(heap) > 2 * len(self.records) + 64:  # drop the stale entries
+            heap[:] = [(r.present, r.received_at, o) for o, r in self.records.items()]
+            heapq.heapify(heap)
+
+    def _bury(self, origin: int, timestamp: float) -> None:
+        """Keep ``timestamp`` as ``origin``'s tombstone."""
+        self.tombstones[origin] = timestamp
+        heap = self._tomb_heap
+        heapq.heappush(heap, (timestamp, origin))
+        if len(heap) > 2 * len(self.tombstones) + 64:
+            heap[:] = [(t, o) for o, t in self.tombstones.items()]
+            heapq.heapify(heap)
+
+    def _evict(self) -> None:
+        """Make room for one origin: drop the tombstone with the oldest timestamp, else the
+        record least recently received, records without alarm first (ties: the smaller
+        origin id)."""
+        self.evicted += 1
+        if self.tombstones:
+            heap = self._tomb_heap
+            while True:
+                t, o = heapq.heappop(heap)
+                if self.tombstones.get(o) == t:
+                    del self.tombstones[o]
+                    return
+        heap = self._record_heap
+        while True:
+            present, received_at, o = heapq.heappop(heap)
+            rec = self.records.get(o)
+            if rec is not None and rec.present == present and rec.received_at == received_at:
+                del self.records[o]
+                return
+
     def _expire(self, time: float, events: list[ProtocolEvent]) -> None:
         # rule 8: expiry of records not refreshed for origin_expiry seconds
         limit = time - self.params.origin_expiry
+        keep = self.params.tombstone
+        old = -math.inf if keep is None else time - keep
         for origin, rec in list(self.records.items()):
             if rec.received_at > limit:
                 continue
             if rec.present:
-                # keep a tombstone one more period so late copies of it are not re-accepted.
-                self.records[origin] = OriginRecord(rec.timestamp, False, time)
+                # the alarm stays one more period as a record without alarm
+                self._write(origin, OriginRecord(rec.timestamp, False, time))
                 events.append(ProtocolEvent("expired", origin, rec.timestamp))
             else:
                 del self.records[origin]
+                # its timestamp stays as a tombstone, so late copies are not re-accepted
+                if not rec.timestamp < old:
+                    self._bury(origin, rec.timestamp)
+        # tombstones older than any delivery: messages that old are dropped anyway
+        heap = self._tomb_heap
+        while heap and heap[0][0] < old:
+            t, o = heapq.heappop(heap)
+            if self.tombstones.get(o) == t:
+                del self.tombstones[o]
