@@ -46,6 +46,22 @@ class KernelProtocol:
         }
 
     @property
+    def tombstones(self) -> dict[int, float]:
+        return self.batch.tombstones.timestamps(self.agent_id)
+
+    @property
+    def rejected(self) -> int:
+        return int(self.batch.state.rejected[self.agent_id])
+
+    @property
+    def evicted(self) -> int:
+        return int(self.batch.state.evicted[self.agent_id])
+
+    @property
+    def last_alarm(self) -> float:
+        return float(self.batch.state.last_alarm[self.agent_id])
+
+    @property
     def alarmed_origins(self) -> list[int]:
         return sorted(o for o, r in self.records.items() if r.present)
 

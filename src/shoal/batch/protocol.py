@@ -8,15 +8,22 @@ stands at the matching branch on both sides:
 reference (:mod:`shoal.protocol`)      here
 =====================================  =================================================
 ``AlarmProtocol.step``                 :meth:`BatchProtocol.step`, :func:`protocol_step`
-``AlarmProtocol._receive``             :func:`_receive` (rules 2, 4, 5, 6)
+``AlarmProtocol._receive``             :func:`_receive` (rules 2, 4, 5), :func:`_receive_own`
+                                       (rule 6)
+``AlarmProtocol._believable``          :func:`_believable`
+``AlarmProtocol._evict``               :func:`_evict`
 ``AlarmProtocol._send_alarm``          :func:`_send_alarm`
-``AlarmProtocol._expire``              :func:`_expire` (rule 8)
+``AlarmProtocol._expire``              :func:`_expire` (rule 8, tombstones)
 the heartbeat in ``step``              :func:`_heartbeat` (rule 7)
 ``AlarmProtocol.mode``                 :func:`_mode`
 ``AlarmProtocol.records``              :class:`~shoal.batch.tables.OriginTables`
+``AlarmProtocol.tombstones``           a second :class:`~shoal.batch.tables.OriginTables`
 =====================================  =================================================
 
-The per-agent state is :class:`AgentState`, the records :class:`~shoal.batch.tables.OriginTables`.
+The per-agent state is :class:`AgentState`, the records and the tombstones two
+:class:`~shoal.batch.tables.OriginTables`. Eviction takes the same entry as the reference's
+(the minimum of the same key, by a scan of the row), so both engines decide alike also when
+an agent's records and tombstones reach ``max_origins``.
 Each agent writes its messages and events into slots of its own (at most one message per inbox
 row plus two, at most one event per inbox row and record plus two), compacted at the end.
 """
@@ -33,6 +40,7 @@ from shoal.boundary import Inbox, MessageBatch, Mode, ProtocolEvents
 from shoal.equations import norm3
 from shoal.jit import jit, prange
 from shoal.params import ProtocolParams
+from shoal.protocol import ORIGIN_ID_LIMIT
 
 __all__ = ["AgentState", "BatchProtocol", "protocol_step"]
 
@@ -51,20 +59,24 @@ class AgentState(NamedTuple):
     last_alarm: NDArray[np.float64]  #: time of the last own alarm sent, s
     answered: NDArray[np.float64]  #: timestamp of the newest own alarm answered (rule 6), s
     n_present: NDArray[np.int64]  #: records holding an alarm
+    rejected: NDArray[np.int64]  #: messages dropped by the protections (AlarmProtocol.rejected)
+    evicted: NDArray[np.int64]  #: records and tombstones evicted (AlarmProtocol.evicted)
 
     @classmethod
     def zeros(cls, n: int) -> AgentState:
         return cls(
             np.zeros(n, dtype=bool), np.full(n, -np.inf), np.full(n, -np.inf),
-            np.full(n, -np.inf), np.zeros(n, dtype=np.int64),
+            np.full(n, -np.inf), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
+            np.zeros(n, dtype=np.int64),
         )  # fmt: skip
 
 
 # The kernels take every array as an argument of its own: numba's parallel loops lose writes
 # to arrays reached through a tuple, so no tuple of arrays enters a prange body. Names:
-# ``active .. n_present`` are the AgentState fields, ``keys .. min_recv`` the
-# OriginTables.arrays, ``oo, ot, op`` the message slots (origin, timestamp, present) and
-# ``ek, eo, et`` the event slots (kind, origin, timestamp).
+# ``active .. evicted`` are the AgentState fields, ``keys .. min_recv`` the
+# OriginTables.arrays of the records, ``tkeys, tts, tused, tlive, tmin`` those of the
+# tombstones (keys, ts, used, live, min_recv), ``oo, ot, op`` the message slots (origin,
+# timestamp, present) and ``ek, eo, et`` the event slots (kind, origin, timestamp).
 
 
 @jit(inline="always")
@@ -84,25 +96,71 @@ def _log(ek, eo, et, e, want, kind, origin, timestamp):
 
 
 @jit(inline="always")
-def _receive(
-    a, time, o, t, pr, active, answered, n_present,
-    keys, ts, pres, recv, used, live, min_recv, oo, ot, op, w, ek, eo, et, e, want,
-):  # fmt: skip
-    """Agent ``a`` receives message ``(origin o, timestamp t, present pr)`` at ``time``;
-    returns the next message and event slots (AlarmProtocol._receive)."""
+def _believable(a, time, o, t, horizon, oldest):
+    """Whether agent ``a`` may take message ``(origin o, timestamp t)`` at ``time``
+    (AlarmProtocol._believable): a finite timestamp, an origin id in range and, for another
+    origin, a timestamp at most ``horizon`` s ahead of ``time`` and not older than ``oldest``
+    s (now minus ``tombstone``)."""
+    if not np.isfinite(t) or o < 0 or o >= ORIGIN_ID_LIMIT:
+        return False
     if o == a:
-        # rule 6: our own alarm still circulating while we no longer alarm
-        if pr and not active[a] and t > answered[a]:
-            answered[a] = t
-            w = _put(oo, ot, op, w, a, time, False)
-            e = _log(ek, eo, et, e, want, _RESENT, a, time)
-        return w, e
+        return True
+    return not (t > time + horizon or t < oldest)
+
+
+@jit(inline="always")
+def _receive_own(a, time, t, pr, budget, active, last_alarm, answered, rejected,
+                 oo, ot, op, w, ek, eo, et, e, want):  # fmt: skip
+    """Agent ``a`` receives a message naming itself as origin (AlarmProtocol._receive, rule
+    6); returns the next message and event slots and the acceptances left this step."""
+    if not pr:
+        return w, e, budget  # our own clear: nothing to do
+    if t > last_alarm[a]:
+        rejected[a] += 1  # we sent no alarm that late: not ours
+        return w, e, budget
+    # rule 6: our own alarm still circulating while we no longer alarm
+    if not active[a] and t > answered[a]:
+        if budget <= 0:
+            rejected[a] += 1
+            return w, e, budget
+        answered[a] = t
+        w = _put(oo, ot, op, w, a, time, False)
+        e = _log(ek, eo, et, e, want, _RESENT, a, time)
+        budget -= 1
+    return w, e, budget
+
+
+@jit(inline="always")
+def _receive(
+    a, time, o, t, pr, most, budget, n_present, rejected, evicted,
+    keys, ts, pres, recv, used, live, min_recv, tkeys, tts, tlive,
+    oo, ot, op, w, ek, eo, et, e, want,
+):  # fmt: skip
+    """Agent ``a`` receives message ``(origin o, timestamp t, present pr)`` of another origin
+    at ``time`` (AlarmProtocol._receive); ``most`` is the ``max_origins`` bound, ``budget``
+    the acceptances left this step. Returns the next message and event slots and the budget.
+    (At most 30 arguments: a longer call compiles to a ``*args`` call numba cannot inline.)"""
     mask = keys.shape[1] - 1
     s = lookup(keys, a, o, mask)
     if s >= 0 and t <= ts[a, s]:
         # rule 5: per origin the greater timestamp wins; a duplicate or older one is discarded
-        return w, _log(ek, eo, et, e, want, _DISCARDED, o, t)
+        return w, _log(ek, eo, et, e, want, _DISCARDED, o, t), budget
+    g = -1  # the origin's tombstone slot
     if s < 0:
+        g = lookup(tkeys, a, o, tkeys.shape[1] - 1)
+        if g >= 0 and t <= tts[a, g]:
+            # rule 5, against the tombstone of a forgotten record
+            return w, _log(ek, eo, et, e, want, _DISCARDED, o, t), budget
+    if budget <= 0:
+        rejected[a] += 1
+        return w, e, budget
+    budget -= 1
+    if s < 0:
+        if g >= 0:
+            tkeys[a, g] = DELETED
+            tlive[a] -= 1
+        elif live[a] + tlive[a] >= most:
+            _evict(a, keys, ts, pres, recv, live, n_present, tkeys, tts, tlive, evicted)
         s = free_slot(keys, a, o, mask)
         if keys[a, s] == EMPTY:
             used[a] += 1
@@ -128,7 +186,45 @@ def _receive(
         n_present[a] -= 1
         w = _put(oo, ot, op, w, o, t, False)
         e = _log(ek, eo, et, e, want, _CLEARED, o, t)
-    return w, e
+    return w, e, budget
+
+
+@jit
+def _evict(a, keys, ts, pres, recv, live, n_present, tkeys, tts, tlive, evicted):
+    """Make room for one origin in agent ``a``'s rows (AlarmProtocol._evict): drop the
+    tombstone with the oldest timestamp, else the record least recently received, records
+    without alarm first (ties: the smaller origin id)."""
+    evicted[a] += 1
+    best = -1
+    if tlive[a] > 0:
+        for g in range(tkeys.shape[1]):
+            k = tkeys[a, g]
+            if k < 0:
+                continue
+            if best < 0 or tts[a, g] < tts[a, best] or (
+                tts[a, g] == tts[a, best] and k < tkeys[a, best]
+            ):
+                best = g
+        tkeys[a, best] = DELETED
+        tlive[a] -= 1
+        return
+    for s in range(keys.shape[1]):
+        k = keys[a, s]
+        if k < 0:
+            continue
+        if best < 0:
+            best = s
+            continue
+        pb, ps = pres[a, best], pres[a, s]
+        if ps != pb:
+            if pb:  # a record without alarm goes first
+                best = s
+        elif recv[a, s] < recv[a, best] or (recv[a, s] == recv[a, best] and k < keys[a, best]):
+            best = s
+    if pres[a, best]:
+        n_present[a] -= 1
+    keys[a, best] = DELETED
+    live[a] -= 1
 
 
 @jit(inline="always")
@@ -156,31 +252,54 @@ def _drop_resent_clear(a, w0, w, e0, e, oo, ot, op, ek, eo, et, want):
 
 
 @jit(inline="always")
-def _expire(a, time, expiry, n_present, keys, ts, pres, recv, live, min_recv, ek, eo, et, e,
-            want):  # fmt: skip
+def _expire(a, time, expiry, oldest, n_present, keys, ts, pres, recv, live, min_recv,
+            tkeys, tts, tused, tlive, tmin, ek, eo, et, e, want):  # fmt: skip
     """Rule 8: agent ``a``'s records not refreshed for ``expiry`` s (AlarmProtocol._expire);
-    returns the next event slot."""
+    a record that leaves becomes a tombstone unless its timestamp is older than ``oldest`` s,
+    and such tombstones are dropped. Returns the next event slot."""
     limit = time - expiry
-    if min_recv[a] > limit:  # no record is old enough
-        return e
-    low = np.inf
-    for s in range(keys.shape[1]):
-        if keys[a, s] < 0:
-            continue
-        if recv[a, s] > limit:
-            low = min(low, recv[a, s])
-            continue
-        if pres[a, s]:
-            # keep a tombstone one more period so that late copies are not re-accepted
-            pres[a, s] = False
-            recv[a, s] = time
-            n_present[a] -= 1
-            low = min(low, time)
-            e = _log(ek, eo, et, e, want, _EXPIRED, keys[a, s], ts[a, s])
-        else:
-            keys[a, s] = DELETED
-            live[a] -= 1
-    min_recv[a] = low
+    if min_recv[a] <= limit:  # some record may be old enough
+        low = np.inf
+        tmask = tkeys.shape[1] - 1
+        for s in range(keys.shape[1]):
+            if keys[a, s] < 0:
+                continue
+            if recv[a, s] > limit:
+                low = min(low, recv[a, s])
+                continue
+            if pres[a, s]:
+                # the alarm stays one more period as a record without alarm
+                pres[a, s] = False
+                recv[a, s] = time
+                n_present[a] -= 1
+                low = min(low, time)
+                e = _log(ek, eo, et, e, want, _EXPIRED, keys[a, s], ts[a, s])
+            else:
+                o = keys[a, s]
+                keys[a, s] = DELETED
+                live[a] -= 1
+                # its timestamp stays as a tombstone, so late copies are not re-accepted
+                if not ts[a, s] < oldest:
+                    g = free_slot(tkeys, a, o, tmask)
+                    if tkeys[a, g] == EMPTY:
+                        tused[a] += 1
+                    tkeys[a, g] = o
+                    tts[a, g] = ts[a, s]
+                    tlive[a] += 1
+                    tmin[a] = min(tmin[a], ts[a, s])
+        min_recv[a] = low
+    if tmin[a] < oldest:
+        # tombstones older than any delivery: messages that old are dropped anyway
+        low = np.inf
+        for g in range(tkeys.shape[1]):
+            if tkeys[a, g] < 0:
+                continue
+            if tts[a, g] < oldest:
+                tkeys[a, g] = DELETED
+                tlive[a] -= 1
+            else:
+                low = min(low, tts[a, g])
+        tmin[a] = low
     return e
 
 
@@ -227,11 +346,12 @@ def _compact(start, count, c1, c2, c3):
     return owner, o1, o2, o3
 
 
-@jit(parallel=True, size_arg=5)
+@jit(parallel=True, size_arg=9)
 def protocol_step(
-    time, d_e1, d_e2, heartbeat, expiry, i_start, irel, in_start, in_origin, in_ts, in_present,
-    active, last_sent, last_alarm, answered, n_present,
-    keys, ts, pres, recv, used, live, min_recv, want_events,
+    time, d_e1, d_e2, heartbeat, expiry, keep, horizon, most, most_accepted,
+    i_start, irel, in_start, in_origin, in_ts, in_present,
+    active, last_sent, last_alarm, answered, n_present, rejected, evicted,
+    keys, ts, pres, recv, used, live, min_recv, tkeys, tts, tused, tlive, tmin, want_events,
 ):  # fmt: skip
     """One :meth:`AlarmProtocol.step <shoal.protocol.AlarmProtocol.step>` of every agent.
 
@@ -243,6 +363,11 @@ def protocol_step(
         Escape thresholds d_E1 < d_E2, m (raw distances).
     heartbeat, expiry : float
         ``heartbeat_period`` and ``origin_expiry``, s.
+    keep, horizon : float
+        ``tombstone`` and ``timestamp_horizon``, s (inf where the parameter is None).
+    most, most_accepted : int
+        ``max_origins`` and ``max_accepted`` as bounds
+        (:meth:`~shoal.params.ProtocolParams.origin_bound`, ``accept_bound``).
     i_start : int64 (N + 1,)
         Offsets of each agent's interferer rows in ``irel``.
     irel : float64 (Q, 3)
@@ -251,12 +376,16 @@ def protocol_step(
         Offsets of each agent's inbox rows.
     in_origin, in_ts, in_present : int64 (M,), float64 (M,) s, bool (M,)
         The inbox, in delivery order within each agent.
-    active, last_sent, last_alarm, answered, n_present : (N,) arrays
+    active, last_sent, last_alarm, answered, n_present, rejected, evicted : (N,) arrays
         The :class:`AgentState` fields, updated in place.
     keys, ts, pres, recv, used, live, min_recv
-        :attr:`OriginTables.arrays <shoal.batch.tables.OriginTables.arrays>`, updated in
-        place; every row must have room for this step's inserts
+        :attr:`OriginTables.arrays <shoal.batch.tables.OriginTables.arrays>` of the records,
+        updated in place; every row must have room for this step's inserts
         (:meth:`~shoal.batch.tables.OriginTables.ensure_capacity`).
+    tkeys, tts, tused, tlive, tmin
+        ``keys, ts, used, live, min_recv`` of the tombstones' tables, updated in place; every
+        row must have room for one tombstone per record without alarm
+        (:meth:`~shoal.batch.tables.OriginTables.ensure_room`).
     want_events : bool
         Whether to report events (the decisions are the same without).
 
@@ -285,15 +414,26 @@ def protocol_step(
     out_count = np.zeros(n, dtype=np.int64)
     ev_count = np.zeros(n, dtype=np.int64)
     modes = np.empty(n, dtype=np.int8)
+    oldest = time - keep  # older timestamps are dropped (protections)
     for a in prange(n):
         w0 = w = out_start[a]
         e0 = e = ev_start[a]
+        budget = most_accepted
         for k in range(in_start[a], in_start[a + 1]):
-            w, e = _receive(
-                a, time, in_origin[k], in_ts[k], in_present[k], active, answered, n_present,
-                keys, ts, pres, recv, used, live, min_recv, oo, ot, op, w, ek, eo, et, e,
-                want_events,
-            )  # fmt: skip
+            o, t, pr = in_origin[k], in_ts[k], in_present[k]
+            if not _believable(a, time, o, t, horizon, oldest):
+                rejected[a] += 1  # the protections: a message no honest agent sends
+            elif o == a:
+                w, e, budget = _receive_own(
+                    a, time, t, pr, budget, active, last_alarm, answered, rejected,
+                    oo, ot, op, w, ek, eo, et, e, want_events,
+                )  # fmt: skip
+            else:
+                w, e, budget = _receive(
+                    a, time, o, t, pr, most, budget, n_present, rejected, evicted,
+                    keys, ts, pres, recv, used, live, min_recv, tkeys, tts, tlive,
+                    oo, ot, op, w, ek, eo, et, e, want_events,
+                )  # fmt: skip
 
         closest = np.inf  # the closest perceived interferer, m
         for k in range(i_start[a], i_start[a + 1]):
@@ -308,8 +448,8 @@ def protocol_step(
             active[a] = False
             w = _put(oo, ot, op, w, a, time, False)
 
-        e = _expire(a, time, expiry, n_present, keys, ts, pres, recv, live, min_recv,
-                    ek, eo, et, e, want_events)  # fmt: skip
+        e = _expire(a, time, expiry, oldest, n_present, keys, ts, pres, recv, live, min_recv,
+                    tkeys, tts, tused, tlive, tmin, ek, eo, et, e, want_events)  # fmt: skip
         w = _heartbeat(a, time, heartbeat, active, last_sent, last_alarm, oo, ot, op, w0, w)
         out_count[a] = w - w0
         ev_count[a] = e - e0
@@ -331,6 +471,7 @@ class BatchProtocol:
         self.events = events
         self.state = AgentState.zeros(n_agents)
         self.tables = OriginTables(n_agents)
+        self.tombstones = OriginTables(n_agents)
 
     def load_kernels(self) -> None:
         """Load the kernels a run first needs mid-run now (see OriginTables.load_kernels)."""
@@ -357,13 +498,21 @@ class BatchProtocol:
         perceived interferers by agent, ``inbox`` the messages delivered since the last step.
         Returns the modes (N,), the messages to broadcast and what happened."""
         pp = self.params
-        self.tables.ensure_capacity(inbox)
+        most_accepted = pp.accept_bound(self.n)
+        self.tables.ensure_capacity(inbox, most_accepted)
+        tb, st = self.tombstones, self.state
+        tb.ensure_room(self.tables.live - st.n_present)  # a tombstone per record without alarm
         msgs = inbox.messages
+        inf = float("inf")
         modes, sent, ev = protocol_step(
-            time, d_e1, d_e2, pp.heartbeat_period, pp.origin_expiry, i_start, irel,
+            time, d_e1, d_e2, pp.heartbeat_period, pp.origin_expiry,
+            inf if pp.tombstone is None else pp.tombstone,
+            inf if pp.timestamp_horizon is None else pp.timestamp_horizon,
+            pp.origin_bound(self.n), most_accepted, i_start, irel,
             inbox.start, np.ascontiguousarray(msgs.origin, dtype=np.int64),
             np.ascontiguousarray(msgs.timestamp, dtype=np.float64),
             np.ascontiguousarray(msgs.present, dtype=np.bool_),
-            *self.state, *self.tables.arrays, self.events,
+            *st, *self.tables.arrays, tb.keys, tb.ts, tb.used, tb.live, tb.min_recv,
+            self.events,
         )  # fmt: skip
         return modes, MessageBatch(*sent), ProtocolEvents(*ev)

@@ -14,7 +14,14 @@ with per row ``used`` (slots not EMPTY), ``live`` (records) and ``min_recv`` (th
 C is a power of two; :meth:`OriginTables.ensure_capacity` grows the tables (or rebuilds rows
 full of deletion markers) before a step whose inserts might not fit.
 
-This module is storage only: which record to write is the protocol kernel's business
+The same class holds the tombstones of
+:attr:`AlarmProtocol.tombstones <shoal.protocol.AlarmProtocol.tombstones>` (origin ->
+timestamp of a record that left the records): there only ``keys`` and ``ts`` are written
+(``pres`` stays False, ``recv`` 0) and ``min_recv`` holds the oldest tombstone timestamp of
+the row, s; :meth:`OriginTables.ensure_room` makes room for a known number of inserts.
+
+This module is storage only: which record to write, and which to evict when an agent's
+records and tombstones reach ``max_origins``, is the protocol kernel's business
 (:mod:`shoal.batch.protocol`).
 """
 
@@ -106,25 +113,29 @@ def _rehash_rows(keys, ts, pres, recv, used, rows):
 
 
 @jit
-def _capacity_bound(used, start, origin, limit):
+def _capacity_bound(used, start, origin, limit, most):
     """A cheap bound on each agent's new records this step, and the rows it says may
-    overflow: min(messages received, distinct origins in all inboxes).
+    overflow: min(messages received, distinct origins in all inboxes, ``most``).
 
-    ``used`` (N,) slots in use; ``start`` (N + 1,), ``origin`` (M,) the inbox; ``limit`` the
-    most slots a row may use. Returns the bound (N,) and the rows.
+    ``used`` (N,) slots in use; ``start`` (N + 1,), ``origin`` (M,) the inbox (any integers:
+    ids outside ``[0, N)`` count as distinct each); ``limit`` the most slots a row may use;
+    ``most`` the most messages an agent accepts in one step. Returns the bound (N,) and the
+    rows.
     """
     n = used.size
     seen = np.zeros(n, dtype=np.bool_)
     distinct = 0
     for k in range(origin.size):
         o = origin[k]
-        if not seen[o]:
+        if o < 0 or o >= n:
+            distinct += 1
+        elif not seen[o]:
             seen[o] = True
             distinct += 1
     bound = np.zeros(n, dtype=np.int64)
     over = 0
     for a in range(n):
-        bound[a] = min(start[a + 1] - start[a], distinct)
+        bound[a] = min(start[a + 1] - start[a], distinct, most)
         if used[a] + bound[a] > limit:
             over += 1
     rows = np.empty(over, dtype=np.int64)
@@ -160,7 +171,7 @@ def _new_origins(keys, mask, start, origin, rows):
 
 
 class OriginTables:
-    """The origin records of N agents (see the module docstring)."""
+    """The origin records (or the tombstones) of N agents (see the module docstring)."""
 
     def __init__(self, n_agents: int, capacity: int = 8) -> None:
         n = self.n = n_agents
@@ -191,6 +202,11 @@ class OriginTables:
             for s in np.flatnonzero(row >= 0)
         }  # fmt: skip
 
+    def timestamps(self, agent: int) -> dict[int, float]:
+        """Agent ``agent``'s entries as origin -> timestamp, s (the view of tombstones)."""
+        row = self.keys[agent]
+        return {int(row[s]): float(self.ts[agent, s]) for s in np.flatnonzero(row >= 0)}
+
     def load_kernels(self) -> None:
         """Load now the kernels a run first needs mid-run (when the first alarms arrive, when
         a row fills): loading a cached kernel takes milliseconds, a stall a real-time loop
@@ -201,21 +217,24 @@ class OriginTables:
         tables = (self.keys, self.ts, self.pres, self.recv)
         # both variants where a run of this size may call either
         variants = ("serial", "parallel") if parallel_for(self.n) else ("serial",)
-        _capacity_bound(self.used, start, none, 1.0)
+        _capacity_bound(self.used, start, none, 1.0, 1)
         _rehash_rows(*tables, self.used, none)
         for v in variants:
             getattr(_new_origins, v)(self.keys, 7, start, none, none)
             getattr(_rehash, v)(*(t[:0] for t in tables), 8)
 
-    def ensure_capacity(self, inbox: Inbox) -> None:
-        """Grow the tables, or rebuild rows, so that this step's inserts fit every row."""
+    def ensure_capacity(self, inbox: Inbox, most: int) -> None:
+        """Grow the tables, or rebuild rows, so that this step's inserts fit every row.
+
+        ``most``: the most messages one agent accepts in a step (a bound on its inserts).
+        """
         start = inbox.start
         origin = inbox.messages.origin
         if len(origin) == 0:
             return
         while True:
             cap = self.capacity
-            bound, over = _capacity_bound(self.used, start, origin, MAX_LOAD * cap)
+            bound, over = _capacity_bound(self.used, start, origin, MAX_LOAD * cap, most)
             if over.size == 0:
                 return
             exact = _new_origins(self.keys, cap - 1, start, origin, over)
@@ -223,10 +242,24 @@ class OriginTables:
             over = over[self.used[over] + exact > MAX_LOAD * cap]
             if over.size == 0:
                 return
-            # rows full of deletion markers are rebuilt; if live records fill a row, grow
-            if bool(np.any(self.live[over] + bound[over] > 0.5 * cap)):
-                self.keys, self.ts, self.pres, self.recv, self.used = _rehash(
-                    self.keys, self.ts, self.pres, self.recv, cap * 2
-                )
-            else:
-                _rehash_rows(self.keys, self.ts, self.pres, self.recv, self.used, over)
+            self._make_room(bound, over)
+
+    def ensure_room(self, bound: NDArray[np.int64]) -> None:
+        """Grow the tables, or rebuild rows, so that ``bound[a]`` (N,) more inserts fit every
+        row ``a``."""
+        while True:
+            over = np.flatnonzero(self.used + bound > MAX_LOAD * self.capacity)
+            if over.size == 0:
+                return
+            self._make_room(bound, over)
+
+    def _make_room(self, bound: NDArray[np.int64], over: NDArray[np.int64]) -> None:
+        """One growth or rebuild for the rows ``over`` that ``bound`` inserts would overfill."""
+        cap = self.capacity
+        # rows full of deletion markers are rebuilt; if live records fill a row, grow
+        if bool(np.any(self.live[over] + bound[over] > 0.5 * cap)):
+            self.keys, self.ts, self.pres, self.recv, self.used = _rehash(
+                self.keys, self.ts, self.pres, self.recv, cap * 2
+            )
+        else:
+            _rehash_rows(self.keys, self.ts, self.pres, self.recv, self.used, over)
