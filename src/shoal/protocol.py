@@ -102,6 +102,7 @@ class AlarmProtocol:
     evicted: int = 0
     _answered_alarm: float = float("-inf")
     _budget: int = 0  # messages this agent may still accept in this step
+    _room: int = 0  # the max_origins bound
     # eviction candidates, min-heaps: (present, received_at, origin) and (timestamp, origin);
     # an entry counts only while it matches the record / tombstone (stale ones are skipped)
     _record_heap: list[tuple[bool, float, int]] = field(default_factory=list, repr=False)
@@ -152,6 +153,7 @@ class AlarmProtocol:
         out: list[Message] = []
         events: list[ProtocolEvent] = []
         self._budget = self.params.accept_bound(self.n_agents)
+        self._room = self.params.origin_bound(self.n_agents)
         for msg in inbox:
             self._receive(time, msg, out, events)
 
@@ -235,9 +237,7 @@ class AlarmProtocol:
         if rec is None:
             if msg.origin in self.tombstones:
                 del self.tombstones[msg.origin]
-            elif len(self.records) + len(self.tombstones) >= self.params.origin_bound(
-                self.n_agents
-            ):
+            elif len(self.records) + len(self.tombstones) >= self._room:
                 self._evict()
         if msg.present:
             # rule 2: a new or refreshed alarm is stored and forwarded once

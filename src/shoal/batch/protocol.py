@@ -201,8 +201,10 @@ def _evict(a, keys, ts, pres, recv, live, n_present, tkeys, tts, tlive, evicted)
             k = tkeys[a, g]
             if k < 0:
                 continue
-            if best < 0 or tts[a, g] < tts[a, best] or (
-                tts[a, g] == tts[a, best] and k < tkeys[a, best]
+            if (
+                best < 0
+                or tts[a, g] < tts[a, best]
+                or (tts[a, g] == tts[a, best] and k < tkeys[a, best])
             ):
                 best = g
         tkeys[a, best] = DELETED

@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 from shoal.boundary import Inbox
 from shoal.jit import jit, parallel_for, prange
+from shoal.protocol import ORIGIN_ID_LIMIT
 
 __all__ = ["DELETED", "EMPTY", "MAX_LOAD", "OriginTables", "free_slot", "lookup"]
 
@@ -148,23 +149,31 @@ def _capacity_bound(used, start, origin, limit, most):
 
 
 @jit(parallel=True, size_arg=4)
-def _new_origins(keys, mask, start, origin, rows):
-    """Exactly how many distinct origins not yet stored each listed row receives (its own id
-    aside: an agent keeps no record of itself)."""
+def _new_origins(keys, mask, start, origin, rows, most):
+    """How many distinct origins not yet stored each listed row receives, counted up to
+    ``most`` (the most an agent accepts in a step): its own id aside (an agent keeps no record
+    of itself), and ids outside ``[0, ORIGIN_ID_LIMIT)`` (dropped unread). Linear in the
+    inbox: the origins counted so far are kept in a small hash set."""
     out = np.zeros(rows.size, dtype=np.int64)
     for x in prange(rows.size):
         a = rows[x]
+        room = min(start[a + 1] - start[a], most)
+        size = 4
+        while size < 2 * room + 2:
+            size *= 2
+        counted = np.full(size, -1, dtype=np.int64)
         c = 0
         for k in range(start[a], start[a + 1]):
+            if c >= room:
+                break
             o = origin[k]
-            if o == a or lookup(keys, a, o, mask) >= 0:
+            if o == a or o < 0 or o >= ORIGIN_ID_LIMIT or lookup(keys, a, o, mask) >= 0:
                 continue
-            dup = False
-            for k2 in range(start[a], k):
-                if origin[k2] == o:
-                    dup = True
-                    break
-            if not dup:
+            h = _slot_hash(o, size - 1)
+            while counted[h] != -1 and counted[h] != o:
+                h = (h + 1) & (size - 1)
+            if counted[h] == -1:
+                counted[h] = o
                 c += 1
         out[x] = c
     return out
@@ -220,7 +229,7 @@ class OriginTables:
         _capacity_bound(self.used, start, none, 1.0, 1)
         _rehash_rows(*tables, self.used, none)
         for v in variants:
-            getattr(_new_origins, v)(self.keys, 7, start, none, none)
+            getattr(_new_origins, v)(self.keys, 7, start, none, none, 1)
             getattr(_rehash, v)(*(t[:0] for t in tables), 8)
 
     def ensure_capacity(self, inbox: Inbox, most: int) -> None:
@@ -237,7 +246,7 @@ class OriginTables:
             bound, over = _capacity_bound(self.used, start, origin, MAX_LOAD * cap, most)
             if over.size == 0:
                 return
-            exact = _new_origins(self.keys, cap - 1, start, origin, over)
+            exact = _new_origins(self.keys, cap - 1, start, origin, over, most)
             bound[over] = exact
             over = over[self.used[over] + exact > MAX_LOAD * cap]
             if over.size == 0:

@@ -1,0 +1,398 @@
+"""The alarm protocol under slow delivery and hostile messages (the protections of
+:mod:`shoal.protocol`).
+
+Each attack is one test, run on both engines: the reference :class:`AlarmProtocol` and the
+batch kernel through its one-agent adapter (``tests/kernel_protocol.py``). A last test drives
+both engines side by side with random honest and hostile message streams and requires the same
+decisions step by step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from kernel_protocol import KernelProtocol
+from shoal.batch.protocol import BatchProtocol
+from shoal.boundary import Inbox, MessageBatch
+from shoal.params import ProtocolParams
+from shoal.protocol import AlarmProtocol, Message, Mode
+
+D_E1, D_E2 = 8.0, 10.0
+DT = 0.1
+EXPIRY = ProtocolParams().origin_expiry
+ENGINES = {"reference": AlarmProtocol, "batch": KernelProtocol}
+
+
+@pytest.fixture(params=list(ENGINES))
+def make(request):
+    """The protocol class of one engine: ``make(agent_id, params)``."""
+    return ENGINES[request.param]
+
+
+def step(agent, t, dist=(), inbox=()):
+    return agent.step(t, list(dist), list(inbox), D_E1, D_E2)
+
+
+def alarm(sender, origin, ts):
+    return Message(sender, origin, ts, True)
+
+
+def clear(sender, origin, ts):
+    return Message(sender, origin, ts, False)
+
+
+def kinds(events):
+    return [e.kind for e in events]
+
+
+def remembered(agent):
+    """Records and tombstones of an agent: what ``max_origins`` bounds."""
+    return len(agent.records) + len(agent.tombstones)
+
+
+# --------------------------------------------------------------------------------------------
+# a chain of agents with a slow radio
+
+
+class Chain:
+    """``k`` agents in a line; a message sent at step s reaches the neighbours at s + delay.
+
+    ``dead`` agents neither step nor receive (a crashed detector). ``accepted[i]`` lists
+    (time, origin, timestamp) of each alarm agent i stored or refreshed, ``passive[i]`` the
+    times it was Passive.
+    """
+
+    def __init__(self, make, k, delay_s, params=None):
+        self.agents = [make(i, params or ProtocolParams()) for i in range(k)]
+        self.k = k
+        self.delay = round(delay_s / DT)
+        self.pending = defaultdict(lambda: defaultdict(list))
+        self.steps = 0
+        self.dead: set[int] = set()
+        self.accepted = defaultdict(list)
+        self.passive = defaultdict(list)
+
+    def inject(self, agent, msg):
+        """Deliver ``msg`` to ``agent`` at the next step."""
+        self.pending[self.steps][agent].append(msg)
+
+    def step(self, detections=None):
+        t = round(self.steps * DT, 10)
+        inboxes = self.pending.pop(self.steps, {})
+        for i, agent in enumerate(self.agents):
+            if i in self.dead:
+                continue
+            inbox = inboxes.get(i, [])
+            mode, out, events = step(agent, t, (detections or {}).get(i, []), inbox)
+            self.accepted[i] += [
+                (t, e.origin, e.timestamp) for e in events if e.kind in ("stored", "refreshed")
+            ]
+            if mode == Mode.PASSIVE:
+                self.passive[i].append(t)
+            for m in out:
+                for j in (i - 1, i + 1):
+                    if 0 <= j < self.k and j not in self.dead:
+                        self.pending[self.steps + self.delay][j].append(m)
+        self.steps += 1
+
+    def run(self, seconds, detections=None):
+        for _ in range(round(seconds / DT)):
+            self.step(detections)
+
+    def modes(self):
+        return [a.mode for i, a in enumerate(self.agents) if i not in self.dead]
+
+    def assert_passive_only_after_an_alarm(self):
+        """No alarm is accepted twice (a late copy is not new), and every Passive step lies
+        within the expiry of an alarm the agent accepted: none is Passive longer than the
+        expiry after the last alarm it got."""
+        for i, got in self.accepted.items():
+            assert len({(o, ts) for _, o, ts in got}) == len(got), (i, got)
+        for i, times in self.passive.items():
+            for t in times:
+                assert any(0 <= t - s <= EXPIRY + 1e-9 for s, _, _ in self.accepted[i]), (i, t)
+
+
+# (tombstone, hop delay): slower than the old expiry + one-period tombstone (6 s), slower than
+# expiry + tombstone (messages that old are dropped), and slower than anything with tombstones
+# kept until evicted
+SLOW = [(60.0, 7.0), (5.0, 10.0), (None, 70.0)]
+
+
+@pytest.mark.parametrize(("tombstone", "delay"), SLOW)
+def test_forged_alarm_does_not_circulate_with_slow_delivery(make, tombstone, delay):
+    net = Chain(make, 4, delay, ProtocolParams(tombstone=tombstone))
+    net.inject(0, alarm(99, 99, 0.0))  # one forged alarm, never refreshed nor cleared
+    net.run(10 * delay + 20)
+    assert net.modes() == [Mode.NORMAL] * 4
+    net.assert_passive_only_after_an_alarm()
+
+
+@pytest.mark.parametrize(("tombstone", "delay"), SLOW)
+def test_alarm_of_crashed_detector_does_not_circulate(make, tombstone, delay):
+    net = Chain(make, 5, delay, ProtocolParams(tombstone=tombstone))
+    net.run(2.5, {0: [5.0]})  # alarm at 0 s, refreshed at 1 s and 2 s
+    net.dead.add(0)  # crashes without a clear
+    net.run(10 * delay + 20)
+    assert net.modes() == [Mode.NORMAL] * 4
+    net.assert_passive_only_after_an_alarm()
+
+
+@pytest.mark.parametrize(("tombstone", "delay"), SLOW)
+def test_chain_with_hop_delay_beyond_expiry_and_tombstone_returns_to_normal(make, tombstone, delay):
+    net = Chain(make, 5, delay, ProtocolParams(tombstone=tombstone))
+    net.run(0.5)
+    net.run(4.0, {0: [5.0]})  # detects, refreshes, then loses the interferer (a clear)
+    net.run(10 * delay + 20)
+    assert net.modes() == [Mode.NORMAL] * 5
+    net.assert_passive_only_after_an_alarm()
+    if tombstone is None or delay < tombstone:  # within the age limit the alarm did spread
+        assert all(net.passive[i] for i in range(1, 5))
+
+
+# --------------------------------------------------------------------------------------------
+# timestamps from the far future
+
+
+@pytest.mark.parametrize("ts", [1e9, math.inf, math.nan, -math.inf])
+def test_genuine_alarm_accepted_after_a_forged_far_future_one(make, ts):
+    a = make(1, ProtocolParams())
+    step(a, 0.0)
+    mode, out, _ = step(a, 0.1, inbox=[alarm(7, 5, ts)])
+    assert mode == Mode.NORMAL
+    assert out == []
+    assert a.rejected == 1
+    assert a.records == {}
+    mode, out, events = step(a, 0.3, inbox=[alarm(5, 5, 0.2)])
+    assert mode == Mode.PASSIVE
+    assert out == [alarm(1, 5, 0.2)]
+    assert kinds(events) == ["stored"]
+
+
+def test_timestamp_beyond_the_horizon_rejected_within_accepted(make):
+    a = make(1, ProtocolParams(timestamp_horizon=2.0))
+    step(a, 0.0)
+    assert step(a, 1.0, inbox=[alarm(7, 5, 3.5)])[0] == Mode.NORMAL  # 2.5 s ahead
+    assert a.rejected == 1
+    assert step(a, 1.1, inbox=[alarm(7, 5, 3.0)])[0] == Mode.PASSIVE  # 1.9 s ahead: a clock
+    assert a.rejected == 1
+
+
+def test_forged_far_future_clear_does_not_cancel_a_genuine_alarm(make):
+    a = make(1, ProtocolParams())
+    step(a, 0.0)
+    step(a, 0.2, inbox=[alarm(5, 5, 0.1)])
+    step(a, 1.2, inbox=[alarm(5, 5, 1.1)])  # refreshed
+    mode, out, _ = step(a, 1.3, inbox=[clear(9, 5, 1e9), clear(9, 5, math.inf)])
+    assert mode == Mode.PASSIVE
+    assert out == []  # not forwarded
+    assert a.rejected == 2
+    assert a.records[5].present and a.records[5].timestamp == 1.1
+    mode, out, _ = step(a, 2.2, inbox=[clear(5, 5, 2.1)])  # the genuine clear still works
+    assert mode == Mode.NORMAL
+    assert out == [clear(1, 5, 2.1)]
+
+
+def _was_active(make):
+    """Agent 0: alarmed at 0.1 s, cleared at 0.5 s."""
+    a = make(0, ProtocolParams())
+    step(a, 0.0)
+    step(a, 0.1, dist=[5.0])
+    assert step(a, 0.5)[1] == [clear(0, 0, 0.5)]
+    return a
+
+
+@pytest.mark.parametrize("ts", [1e9, math.inf, 0.55])
+def test_rule_6_still_answers_after_a_forged_own_alarm(make, ts):
+    a = _was_active(make)
+    mode, out, events = step(a, 0.6, inbox=[alarm(2, 0, ts)])  # later than any own alarm
+    assert (mode, out, events) == (Mode.NORMAL, [], [])
+    assert a.rejected == 1
+    mode, out, events = step(a, 0.7, inbox=[alarm(2, 0, 0.1)])  # the genuine stale alarm
+    assert out == [clear(0, 0, 0.7)]
+    assert kinds(events) == ["resent_clear"]
+
+
+def test_forged_rising_timestamps_do_not_hold_an_agent_passive(make):
+    a = make(1, ProtocolParams())
+    step(a, 0.0)
+    for k in range(1, 100):  # 10 s of forged alarms, each "newer" than the last
+        t = round(k * DT, 10)
+        mode, out, _ = step(a, t, inbox=[alarm(9, 5, 1e9 + k), alarm(9, 6, t * 1e3 + 10.0)])
+        assert mode == Mode.NORMAL
+        assert all(m.origin == 1 for m in out)  # only its own heartbeats
+    assert a.rejected == 2 * 99
+
+
+def test_forged_alarms_within_the_horizon_stop_holding_once_they_stop(make):
+    # A forger that stays within the horizon looks like a detector; once it stops, the agent
+    # is Normal after the expiry, and the origin's genuine messages win within the horizon.
+    horizon = ProtocolParams().timestamp_horizon
+    a = make(1, ProtocolParams())
+    step(a, 0.0)
+    for k in range(1, 50):
+        t = round(k * DT, 10)
+        inbox = [alarm(9, 5, t + horizon)]
+        if k % 10 == 0:
+            inbox.append(clear(5, 5, t))  # the origin's genuine heartbeat: older, discarded
+        assert step(a, t, inbox=inbox)[0] == Mode.PASSIVE
+    stop = 4.9
+    t = stop
+    while a.mode == Mode.PASSIVE:
+        t = round(t + DT, 10)
+        step(a, t)
+    assert t <= stop + EXPIRY + 1e-9
+    late = round(stop + horizon + DT, 10)
+    mode, out, _ = step(a, late, inbox=[alarm(5, 5, late)])  # newer than every forgery
+    assert mode == Mode.PASSIVE
+    assert out == [alarm(1, 5, late)]
+
+
+# --------------------------------------------------------------------------------------------
+# floods of fake origins
+
+
+def test_memory_bounded_under_a_flood_of_fake_origins(make):
+    a = make(1, ProtocolParams())
+    bound = ProtocolParams().origin_bound()
+    step(a, 0.0)
+    n = 10**5
+    for k, t in enumerate((0.1, 0.2)):
+        flood = [alarm(2, 1000 + k * n + i, t - 0.05) for i in range(n)]
+        mode, out, _ = step(a, t, inbox=flood)
+        assert mode == Mode.PASSIVE
+        assert remembered(a) <= bound
+        assert len(out) <= bound  # forwards bounded by max_accepted
+    assert a.evicted == bound  # the second flood's accepted origins evicted the first's
+    assert a.rejected == 2 * (n - bound)
+
+
+@pytest.mark.parametrize("present", [True, False])
+def test_per_step_work_of_a_flood_is_bounded(make, present):
+    params = ProtocolParams(max_origins=256, max_accepted=128)
+    a = make(1, params)
+    step(a, 0.0)
+    step(a, 0.1, inbox=[alarm(5, 5, 0.05)])  # a genuine alarm, refreshed every second
+    evicted = rejected = 0
+    for k in range(2, 60):
+        t = round(k * DT, 10)
+        flood = [Message(2, 100 + 1000 * k + i, t - 0.05, present) for i in range(1000)]
+        if k % 10 == 0:
+            flood.insert(0, alarm(5, 5, t - 0.05))
+        mode, out, _ = step(a, t, inbox=flood)
+        assert remembered(a) <= 256  # the records (and the scans over them) stay bounded
+        assert len(out) <= 128 + 1  # accepted messages and the agent's own
+        assert a.evicted - evicted <= 128  # evictions per step bounded by the acceptances
+        assert a.rejected - rejected >= 1000 - 128
+        evicted, rejected = a.evicted, a.rejected
+        assert mode == Mode.PASSIVE
+    assert a.evicted > 0
+    if not present:  # fake clears evict records without alarm first: the alarm stays
+        assert a.alarmed_origins == [5]
+
+
+def test_eviction_takes_tombstones_then_clears_then_the_oldest_alarm(make):
+    a = make(1, ProtocolParams(max_origins=3))
+    step(a, 0.0)
+    step(a, 0.1, inbox=[alarm(5, 5, 0.1), clear(6, 6, 0.1)])
+    step(a, 0.2, inbox=[alarm(7, 7, 0.2)])
+    step(a, 0.3, inbox=[alarm(8, 8, 0.3)])  # full: the clear of 6 goes
+    assert sorted(a.records) == [5, 7, 8] and a.evicted == 1
+    step(a, 0.4, inbox=[alarm(9, 9, 0.4)])  # only alarms: the one received first (5) goes
+    assert sorted(a.records) == [7, 8, 9] and a.evicted == 2
+    step(a, 0.5, inbox=[alarm(10, 10, 0.5), alarm(11, 11, 0.5)])  # ties on time: smaller id
+    assert sorted(a.records) == [9, 10, 11] and a.evicted == 4
+
+
+def test_negative_and_huge_origin_ids_rejected(make):
+    a = make(1, ProtocolParams())
+    step(a, 0.0)
+    mode, out, _ = step(a, 0.1, inbox=[alarm(2, -1, 0.05), alarm(2, -2, 0.05),
+                                       alarm(2, 2**31, 0.05), alarm(2, 2**40, 0.05)])  # fmt: skip
+    assert (mode, out, a.records, a.rejected) == (Mode.NORMAL, [], {}, 4)
+
+
+def test_batch_tables_bounded_under_a_flood_of_every_agent():
+    # The batch tables of a whole swarm, each agent flooded with its own fake origins: every
+    # row stays within the bound, and the table width with it.
+    n, per = 40, 3000
+    params = ProtocolParams(max_origins=64, max_accepted=32)
+    batch = BatchProtocol(n, params)
+    rng = np.random.default_rng(3)
+    none = np.zeros(n + 1, dtype=np.int64)
+    for k in range(30):
+        t = round(k * DT, 10)
+        origin = rng.integers(n, 10**6, size=n * per)
+        msgs = MessageBatch(
+            np.zeros(n * per, dtype=np.int64), origin, np.full(n * per, t - 0.05),
+            rng.random(n * per) < 0.5,
+        )  # fmt: skip
+        start = np.arange(n + 1, dtype=np.int64) * per
+        _, sent, _ = batch.step(t, none, np.zeros((0, 3)), Inbox(start, msgs), D_E1, D_E2)
+        live = batch.tables.live + batch.tombstones.live
+        assert live.max() <= 64
+        assert np.bincount(sent.sender, minlength=n).max() <= 32 + 1
+    assert batch.tables.capacity <= 256 and batch.tombstones.capacity <= 256
+    assert batch.state.evicted.min() > 0
+
+
+# --------------------------------------------------------------------------------------------
+# both engines decide alike on hostile streams
+
+AGENT = 3
+_TS = st.one_of(
+    st.sampled_from([math.inf, -math.inf, math.nan, 1e9, -1e9]),
+    st.floats(-8.0, 8.0, allow_nan=False),  # relative to now (see _stream)
+)
+_MSG = st.tuples(
+    st.sampled_from([AGENT, 1, 2, 4, 5, 6, -1, 2**31]),  # own id, others, out of range
+    _TS,
+    st.booleans(),
+    st.booleans(),  # timestamp absolute (True) or relative to now
+)
+_STEP = st.tuples(
+    st.sampled_from([1, 1, 1, 5, 30, 700]),  # control periods since the last step
+    st.sampled_from([(), (), (5.0,), (9.0,)]),  # interferer distances
+    st.lists(_MSG, max_size=8),
+)
+_PARAMS = st.builds(
+    dict,
+    tombstone=st.sampled_from([None, 0.5, 2.0, 60.0]),
+    timestamp_horizon=st.sampled_from([None, 0.0, 0.5, 5.0]),
+    max_origins=st.sampled_from([None, 1, 2, 4]),
+    max_accepted=st.sampled_from([None, 1, 3]),
+    origin_expiry=st.sampled_from([3.0, 1.2]),
+)
+
+
+def _expired_last(events):
+    """Events in decision order, with the expiries (an unordered set) sorted."""
+    rest = [e for e in events if e.kind != "expired"]
+    return rest, sorted((e.origin, e.timestamp) for e in events if e.kind == "expired")
+
+
+@settings(max_examples=150, deadline=None)
+@given(params=_PARAMS, steps=st.lists(_STEP, min_size=1, max_size=25))
+def test_both_engines_decide_alike_on_hostile_streams(params, steps):
+    p = ProtocolParams(heartbeat_period=1.0, **params)
+    ref, bat = AlarmProtocol(AGENT, p), KernelProtocol(AGENT, p)
+    k = 0
+    for periods, dist, raw in steps:
+        k += periods
+        t = round(k * DT, 10)
+        inbox = [
+            Message(2, o, ts if absolute else round(t + ts, 10), pr) for o, ts, pr, absolute in raw
+        ]
+        r, b = step(ref, t, dist, inbox), step(bat, t, dist, inbox)
+        assert r[0] == b[0]  # mode
+        assert r[1] == b[1]  # messages, in send order
+        assert _expired_last(r[2]) == _expired_last(b[2])
+        assert ref.records == bat.records
+        assert ref.tombstones == bat.tombstones
+        assert (ref.rejected, ref.evicted) == (bat.rejected, bat.evicted)
