@@ -318,28 +318,63 @@ def test_negative_and_huge_origin_ids_rejected(make):
     assert (mode, out, a.records, a.rejected) == (Mode.NORMAL, [], {}, 4)
 
 
-def test_batch_tables_bounded_under_a_flood_of_every_agent():
-    # The batch tables of a whole swarm, each agent flooded with its own fake origins: every
-    # row stays within the bound, and the table width with it.
-    n, per = 40, 3000
-    params = ProtocolParams(max_origins=64, max_accepted=32)
+def _flood_swarm(n, per, steps, params):
+    """A BatchProtocol of ``n`` agents, each flooded with ``per`` messages of random fake
+    origins a step; yields the protocol and each step's modes, messages and events."""
     batch = BatchProtocol(n, params)
     rng = np.random.default_rng(3)
     none = np.zeros(n + 1, dtype=np.int64)
-    for k in range(30):
+    start = np.arange(n + 1, dtype=np.int64) * per
+    for k in range(steps):
         t = round(k * DT, 10)
-        origin = rng.integers(n, 10**6, size=n * per)
+        m = n * per
         msgs = MessageBatch(
-            np.zeros(n * per, dtype=np.int64), origin, np.full(n * per, t - 0.05),
-            rng.random(n * per) < 0.5,
+            np.zeros(m, dtype=np.int64), rng.integers(n, 10**6, size=m),
+            t - rng.random(m), rng.random(m) < 0.5,
         )  # fmt: skip
-        start = np.arange(n + 1, dtype=np.int64) * per
-        _, sent, _ = batch.step(t, none, np.zeros((0, 3)), Inbox(start, msgs), D_E1, D_E2)
-        live = batch.tables.live + batch.tombstones.live
-        assert live.max() <= 64
-        assert np.bincount(sent.sender, minlength=n).max() <= 32 + 1
+        yield batch, batch.step(t, none, np.zeros((0, 3)), Inbox(start, msgs), D_E1, D_E2)
+
+
+def test_batch_tables_bounded_under_a_flood_of_every_agent():
+    # The batch tables of a whole swarm, each agent flooded with its own fake origins: every
+    # row stays within the bound, and the table width with it.
+    params = ProtocolParams(max_origins=64, max_accepted=32)
+    for batch, (_, sent, _) in _flood_swarm(40, 3000, 30, params):
+        assert (batch.tables.live + batch.tombstones.live).max() <= 64
+        assert np.bincount(sent.sender, minlength=40).max() <= 32 + 1
     assert batch.tables.capacity <= 256 and batch.tombstones.capacity <= 256
-    assert batch.state.evicted.min() > 0
+    assert batch.state.evicted.min() > 0 and batch.state.rejected.min() > 0
+
+
+def test_flooded_swarm_parallel_kernel_gives_the_serial_one(monkeypatch):
+    import shoal.jit
+
+    params = ProtocolParams(max_origins=16, max_accepted=8, origin_expiry=1.2)
+
+    def run():
+        out = []
+        for last, (modes, sent, ev) in _flood_swarm(24, 200, 40, params):
+            out.append((modes.tolist(), [c.tolist() for c in vars(sent).values()],
+                        [c.tolist() for c in vars(ev).values()]))  # fmt: skip
+            batch = last
+        tables = [batch.tables.records(a) for a in range(24)]
+        tombs = [batch.tombstones.timestamps(a) for a in range(24)]
+        return out, tables, tombs, [c.tolist() for c in batch.state]
+
+    serial = run()
+    monkeypatch.setattr(shoal.jit, "PARALLEL_MIN", 1)
+    assert run() == serial
+
+
+def test_protection_parameters_validated():
+    for bad in ({"tombstone": 0.0}, {"timestamp_horizon": -1.0}, {"max_origins": 0},
+                {"max_accepted": 0}):  # fmt: skip
+        with pytest.raises(ValueError):
+            ProtocolParams(**bad)
+    p = ProtocolParams(tombstone=None, timestamp_horizon=None, max_origins=10)
+    assert (p.origin_bound(5000), p.accept_bound(), ProtocolParams().origin_bound(5000)) == (
+        10, 10, 5000,
+    )  # fmt: skip
 
 
 # --------------------------------------------------------------------------------------------
