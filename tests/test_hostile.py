@@ -116,3 +116,16 @@ def test_hostile_configs_are_validated():
         load_scenario(
             "hostile-neighbour", ["hostile=[{attack: flood, position: [0, 0, 0], origins: 0}]"]
         )
+
+
+@pytest.mark.parametrize("engine", ["batch", "reference"])
+def test_without_signing_the_protocol_bounds_the_attacks(engine):
+    """Far-future forgeries are dropped by the timestamp horizon; what looks genuine (the
+    flood: real ids, current timestamps, until 52 s) holds the swarm no longer than the expiry
+    after it stops."""
+    r = run(load_scenario("hostile-neighbour", [f"engine={engine}"]))
+    ts, expiry = r.timeseries, r.scenario.params.protocol.origin_expiry
+    assert r.metrics["protocol_rejected"] > 0  # the far-future forgeries
+    alarmed = ts["time"][ts["n_normal"] < r.metrics["n_agents"]]
+    assert alarmed.max() <= 52.0 + expiry + 0.5
+    assert ts["n_normal"][-1] == r.metrics["n_agents"]

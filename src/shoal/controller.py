@@ -139,19 +139,23 @@ def mode_forces(
 
 
 class SwarmController(Controller):
-    """The paper's controller: swarm model + fast collective evasion, for agent ``agent_id``."""
+    """The paper's controller: swarm model + fast collective evasion, for agent ``agent_id``.
+
+    ``n_agents``: the swarm size, when known (it bounds the protocol's stored origins, see
+    :class:`~shoal.params.ProtocolParams`)."""
 
     def __init__(
         self,
         agent_id: int,
         params: SwarmParams | None = None,
         config: ControllerConfig | None = None,
+        n_agents: int | None = None,
     ) -> None:
         self.agent_id = int(agent_id)
         self.params = params or SwarmParams()
         self.config = config or ControllerConfig()
         self.estimator = NeighborVelocityEstimator(self.config.estimator)
-        self.protocol = AlarmProtocol(self.agent_id, self.params.protocol)
+        self.protocol = AlarmProtocol(self.agent_id, self.params.protocol, n_agents=n_agents)
 
     @property
     def mode(self) -> Mode:

@@ -62,6 +62,11 @@ class Onboard(ABC):
 
     n: int
 
+    def protocol_counts(self) -> dict[str, int]:
+        """Messages the agents' protocols dropped as implausible (``rejected``) and records
+        they evicted to stay bounded (``evicted``), summed over the agents."""
+        return {"rejected": 0, "evicted": 0}
+
     @abstractmethod
     def decide(
         self, positions: Array, velocities: Array, obs: Observations, inbox: Inbox
@@ -84,6 +89,10 @@ class BatchOnboard(Onboard):
     ) -> Decision:
         return self.controller.step(positions, velocities, obs, inbox)
 
+    def protocol_counts(self) -> dict[str, int]:
+        st = self.controller.protocol.state
+        return {"rejected": int(st.rejected.sum()), "evicted": int(st.evicted.sum())}
+
 
 class PerAgentOnboard(Onboard):
     """One controller per agent, stepped in agent order; ``factory`` builds them (default:
@@ -98,8 +107,19 @@ class PerAgentOnboard(Onboard):
     ) -> None:
         self.n = n
         self.factory = factory
-        build = factory or SwarmController
-        self.controllers = [build(k, params, config) for k in range(n)]
+        if factory is None:  # the specification, told the swarm size as the batch engine is
+            self.controllers: list[AgentController] = [
+                SwarmController(k, params, config, n_agents=n) for k in range(n)
+            ]
+        else:
+            self.controllers = [factory(k, params, config) for k in range(n)]
+
+    def protocol_counts(self) -> dict[str, int]:
+        protocols = [getattr(c, "protocol", None) for c in self.controllers]
+        return {
+            key: sum(int(getattr(p, key, 0)) for p in protocols if p is not None)
+            for key in ("rejected", "evicted")
+        }
 
     def decide(
         self, positions: Array, velocities: Array, obs: Observations, inbox: Inbox

@@ -599,6 +599,9 @@ def _finish(
         "messages_malformed": sim.radio.malformed if sim is not None else 0,
         "messages_rejected": sim.radio.rejected if sim is not None else 0,
     }
+    counts = sim.onboard.protocol_counts() if sim is not None else {}
+    meta["protocol_rejected"] = counts.get("rejected", 0)
+    meta["protocol_evicted"] = counts.get("evicted", 0)
     if error is not None:
         meta["error"] = error
     if controller is not None:
