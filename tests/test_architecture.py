@@ -19,6 +19,8 @@ ONBOARD = {
     "shoal.equations",
     "shoal.boundary",
     "shoal.params",
+    "shoal.config",
+    "shoal.inputs",
     "shoal.jit",
     "shoal.batch",
     "shoal.controller_template",

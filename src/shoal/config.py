@@ -1,0 +1,152 @@
+"""The base of every configuration model, the bounds they share, and the error they raise.
+
+Every configuration class of shoal (parameters, scenario sections, plug-in settings)
+subclasses :class:`ConfigModel`, which makes three rules hold for all of them:
+
+* unknown keys are rejected (``extra="forbid"``: a typo in a file is an error, not a default);
+* every number is finite: NaN and +-inf are rejected wherever a float goes
+  (``allow_inf_nan=False``), inside tuples and lists too;
+* a boolean is not a number: ``max_speed: true`` is rejected instead of read as 1 m/s,
+  wherever the field's type asks for an ``int`` or ``float`` (inside tuples and lists too),
+  unless the field also accepts ``bool``.
+
+The module also holds the physical bounds shared by several fields (each documented where it
+is defined) and :class:`ParamsError`, the error of every bad input.
+"""
+
+from __future__ import annotations
+
+import types
+import typing
+from collections.abc import Sequence
+from typing import Annotated, Any, Union
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic_core import PydanticCustomError
+
+__all__ = [
+    "BOOL_FOR_NUMBER",
+    "MAX_ACCELERATION",
+    "MAX_COORDINATE",
+    "MAX_DISTANCE",
+    "MAX_DURATION",
+    "MAX_GAIN",
+    "MAX_LATENCY",
+    "MAX_SPEED",
+    "ConfigModel",
+    "Coordinate",
+    "ParamsError",
+    "Position",
+    "Velocity",
+]
+
+
+class ParamsError(ValueError):
+    """A parameter set, scenario or input file that cannot be used; the message names the field
+    (or file) and the value."""
+
+
+#: The error type of a boolean given where a number goes (``ValidationError.errors()``).
+BOOL_FOR_NUMBER = "bool_for_number"
+
+#: Largest absolute coordinate of a position, m (1000 km from the origin): float64 keeps such a
+#: position to about 1e-10 m, and squared distances stay far from overflow.
+MAX_COORDINATE = 1e6
+#: Largest speed anywhere in a scenario, m/s: no multirotor flies near 100 m/s (racing drones
+#: reach about 50 m/s).
+MAX_SPEED = 100.0
+#: Largest acceleration bound, m/s^2 (about 10 g, beyond any multirotor's thrust).
+MAX_ACCELERATION = 100.0
+#: Largest distance parameter (ranges, thresholds, radii), m: sensing and radio of small UAVs
+#: reach tens of metres; 1 km is far beyond.
+MAX_DISTANCE = 1000.0
+#: Largest duration of a run (and of any time parameter that is not a delay), s: 24 h, longer
+#: than any UAV battery lasts.
+MAX_DURATION = 86_400.0
+#: Largest delay (sensor latency, radio latency), s: a message or measurement older than a
+#: minute is a lost one (model that with a drop probability).
+MAX_LATENCY = 60.0
+#: Largest force gain of the swarm model (any unit): a gain a million times the calibrated
+#: ones only saturates the vehicle's acceleration bound; the bound keeps the arithmetic finite.
+MAX_GAIN = 1e6
+
+#: One coordinate of a position, m, within +-:data:`MAX_COORDINATE`.
+Coordinate = Annotated[float, Field(ge=-MAX_COORDINATE, le=MAX_COORDINATE)]
+#: A position (x, y, z), m.
+Position = tuple[Coordinate, Coordinate, Coordinate]
+#: One component of a velocity, m/s, within +-:data:`MAX_SPEED`.
+VelocityComponent = Annotated[float, Field(ge=-MAX_SPEED, le=MAX_SPEED)]
+#: A velocity (vx, vy, vz), m/s.
+Velocity = tuple[VelocityComponent, VelocityComponent, VelocityComponent]
+
+
+def _strip(tp: Any) -> Any:
+    while typing.get_origin(tp) is Annotated:
+        tp = typing.get_args(tp)[0]
+    return tp
+
+
+def _is_number(tp: Any) -> bool:
+    tp = _strip(tp)
+    return isinstance(tp, type) and issubclass(tp, int | float) and not issubclass(tp, bool)
+
+
+def _bool_where(tp: Any, value: Any, path: str) -> str | None:
+    """Where in ``value`` a boolean stands for a number of type ``tp`` (a path such as
+    ``[2][0]``, ``""`` for the value itself), or None if nowhere."""
+    tp = _strip(tp)
+    origin = typing.get_origin(tp)
+    if origin in (Union, types.UnionType):
+        args = [_strip(a) for a in typing.get_args(tp) if a is not type(None)]
+        if any(a is bool for a in args):
+            return None
+        for a in args:
+            found = _bool_where(a, value, path)
+            if found is not None:
+                return found
+        return None
+    if isinstance(value, bool):
+        return path if _is_number(tp) else None
+    if origin in (list, tuple, set, frozenset, Sequence) and isinstance(value, list | tuple):
+        args = typing.get_args(tp)
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            pairs = zip(args, value, strict=False)
+        else:
+            pairs = ((args[0] if args else Any, v) for v in value)
+        for k, (a, v) in enumerate(pairs):
+            found = _bool_where(a, v, f"{path}[{k}]")
+            if found is not None:
+                return found
+    return None
+
+
+class ConfigModel(BaseModel):
+    """Base of every configuration model (see the module docstring): unknown keys, non-finite
+    numbers and booleans given for numbers are rejected; instances are frozen."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_bool_for_number(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        for name, field in cls.model_fields.items():
+            if name not in data:
+                continue
+            where = _bool_where(field.annotation, data[name], "")
+            if where is not None:
+                raise PydanticCustomError(
+                    BOOL_FOR_NUMBER,
+                    "{field}{where} = {value}: expected a number, got a boolean (true/false "
+                    "are not numbers)",
+                    {"field": name, "where": where, "value": _bool_at(data[name], where)},
+                )
+        return data
+
+
+def _bool_at(value: Any, where: str) -> str:
+    for index in where.strip("[]").split("]["):
+        if index:
+            value = value[int(index)]
+    return str(value).lower()
