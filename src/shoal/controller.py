@@ -31,10 +31,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from shoal import forces
 from shoal.boundary import Message, Mode, Odometry, Perception, ProtocolEvent
+from shoal.config import ConfigModel
 from shoal.estimation import EstimatorParams, NeighborVelocityEstimator
 from shoal.params import SeparationParams, SwarmParams
 from shoal.protocol import AlarmProtocol
@@ -52,7 +53,7 @@ __all__ = [
 Vec = NDArray[np.float64]
 
 
-class ControllerConfig(BaseModel):
+class ControllerConfig(ConfigModel):
     """How the onboard controller treats interferers, and its timing.
 
     ``evasion: false`` with ``interferer_as_obstacle: true`` is the paper's baseline (the
@@ -60,10 +61,12 @@ class ControllerConfig(BaseModel):
     ``obstacle_separation`` the strengthened set of the enlarged-detection baseline.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
     control_period: float = Field(
-        0.1, gt=0, description="t_{c+1} - t_c of the desired-position law [s]"
+        0.1,
+        gt=0,
+        le=10.0,
+        description="t_{c+1} - t_c of the desired-position law [s]; at most 10 s (the "
+        "bound of timing.control_dt, which it equals in a scenario)",
     )
     evasion: bool = Field(True, description="run the Normal/Active/Passive modes and protocol")
     interferer_as_obstacle: bool = Field(

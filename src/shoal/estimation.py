@@ -27,29 +27,44 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from shoal.config import MAX_DURATION, MAX_SPEED, ConfigModel
 from shoal.jit import jit
 
 __all__ = ["EstimatorParams", "NeighborVelocityEstimator", "kf_predict_update", "kf_track"]
 
 
-class EstimatorParams(BaseModel):
-    """Tuning of the neighbour velocity filter."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class EstimatorParams(ConfigModel):
+    """Tuning of the neighbour velocity filter (non-finite numbers and booleans for numbers
+    are rejected)."""
 
     process_noise: float = Field(
-        4.0, gt=0, description="white-acceleration spectral density q [m^2 s^-3]"
+        4.0,
+        gt=0,
+        le=1e6,
+        description="white-acceleration spectral density q [m^2 s^-3]; at most 1e6 (an "
+        "acceleration noise of 1000 m/s^2 over 1 s, beyond any UAV)",
     )
     measurement_noise: float = Field(
-        0.05, gt=0, description="standard deviation of one relative position measurement [m]"
+        0.05,
+        gt=0,
+        le=1000.0,
+        description="standard deviation of one relative position measurement [m]; at most "
+        "1000 m (the largest sensing range)",
     )
     initial_velocity_std: float = Field(
-        2.0, gt=0, description="prior standard deviation of a new track's relative velocity [m/s]"
+        2.0,
+        gt=0,
+        le=2 * MAX_SPEED,
+        description="prior standard deviation of a new track's relative velocity [m/s]; at "
+        "most 200 m/s (two UAVs at the speed bound, head on)",
     )
     track_timeout: float = Field(
-        3.0, gt=0, description="a track unseen this long is dropped [s] (UVDAR: about 3 s)"
+        3.0,
+        gt=0,
+        le=MAX_DURATION,
+        description="a track unseen this long is dropped [s] (UVDAR: about 3 s); at most 24 h",
     )
 
 

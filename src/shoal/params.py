@@ -18,8 +18,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Self
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from shoal.config import BOOL_FOR_NUMBER, MAX_DISTANCE, MAX_GAIN, ConfigModel, ParamsError
+from shoal.inputs import flat, load_yaml_file, short_repr
 
 __all__ = [
     "AlignmentParams",
@@ -35,31 +37,40 @@ __all__ = [
 ]
 
 
-class ParamsError(ValueError):
-    """A parameter set or scenario that cannot be used; the message names field and value."""
+class _Model(ConfigModel):
+    # Unknown keys, non-finite numbers and booleans for numbers are rejected (ConfigModel).
+    model_config = ConfigDict(validate_default=True)
 
 
-class _Model(BaseModel):
-    # Unknown keys are typos in a config file: reject them instead of ignoring them.
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+def _positive(
+    description: str, default: float, unit: str, symbol: str, le: float | None = None
+) -> Any:
+    bound = f"; at most {le:g}" if le is not None else ""
+    return Field(default, gt=0, le=le, description=f"{description} [{unit}] ({symbol}){bound}")
 
 
-def _positive(description: str, default: float, unit: str, symbol: str) -> Any:
-    return Field(default, gt=0, description=f"{description} [{unit}] ({symbol})")
+def _nonneg(
+    description: str, default: float, unit: str, symbol: str, le: float | None = None
+) -> Any:
+    bound = f"; at most {le:g}" if le is not None else ""
+    return Field(default, ge=0, le=le, description=f"{description} [{unit}] ({symbol}){bound}")
 
 
-def _nonneg(description: str, default: float, unit: str, symbol: str) -> Any:
-    return Field(default, ge=0, description=f"{description} [{unit}] ({symbol})")
+#: Bound of the distance parameters, m (:data:`shoal.config.MAX_DISTANCE`).
+_D = MAX_DISTANCE
+#: Bound of the force gains (:data:`shoal.config.MAX_GAIN`: beyond it a gain only saturates
+#: the vehicle's acceleration bound).
+_G = MAX_GAIN
 
 
 class CohesionParams(_Model):
     """Magnitude function epsilon_i of the Cohesion force (paper eq. for F_C)."""
 
-    d_min: float = _nonneg("distance p_C at which cohesion starts", 2.5, "m", "d_min")
-    d_c: float = _positive("switch from quadratic to logarithmic branch", 3.5, "m", "d_C")
-    k1: float = _nonneg("quadratic gain", 0.2, "m^-2", "k_1C")
-    k2: float = _nonneg("logarithmic gain", 0.4, "-", "k_2C")
-    k3: float = _positive("scale of (p_C - d_C) inside the logarithm", 1.0, "m^-1", "k_3C")
+    d_min: float = _nonneg("distance p_C at which cohesion starts", 2.5, "m", "d_min", _D)
+    d_c: float = _positive("switch from quadratic to logarithmic branch", 3.5, "m", "d_C", _D)
+    k1: float = _nonneg("quadratic gain", 0.2, "m^-2", "k_1C", _G)
+    k2: float = _nonneg("logarithmic gain", 0.4, "-", "k_2C", _G)
+    k3: float = _positive("scale of (p_C - d_C) inside the logarithm", 1.0, "m^-1", "k_3C", _G)
 
     @model_validator(mode="after")
     def _order(self) -> Self:
@@ -79,10 +90,10 @@ class CohesionParams(_Model):
 class SeparationParams(_Model):
     """Magnitude function kappa_i of the Separation force (paper eq. sepForceKappai)."""
 
-    d_max: float = _positive("distance p_S beyond which separation is zero", 2.5, "m", "d_max")
-    d_s: float = _positive("switch from the steep to the quadratic branch", 1.5, "m", "d_S")
-    k1: float = _nonneg("quadratic gain", 15.0, "m^-2", "k_1S")
-    k2: float = _nonneg("gain of the steep 1/sqrt branch", 110.227, "m^1/2", "k_2S")
+    d_max: float = _positive("distance p_S beyond which separation is zero", 2.5, "m", "d_max", _D)
+    d_s: float = _positive("switch from the steep to the quadratic branch", 1.5, "m", "d_S", _D)
+    k1: float = _nonneg("quadratic gain", 15.0, "m^-2", "k_1S", _G)
+    k2: float = _nonneg("gain of the steep 1/sqrt branch", 110.227, "m^1/2", "k_2S", _G)
 
     @model_validator(mode="after")
     def _order(self) -> Self:
@@ -104,7 +115,7 @@ class SeparationParams(_Model):
 class AlignmentParams(_Model):
     """Gain of the Alignment force F_A = k_A mean(v_i)."""
 
-    k: float = _nonneg("alignment gain", 0.1, "s m^-1", "k_A")
+    k: float = _nonneg("alignment gain", 0.1, "s m^-1", "k_A", _G)
 
 
 class EscapeParams(_Model):
@@ -115,14 +126,16 @@ class EscapeParams(_Model):
         8.0,
         "m",
         "d_E1",
+        _D,
     )
     d_e2: float = _positive(
         "raw distance above which the agent leaves Active; also the p_E where sigma_r = 0",
         10.0,
         "m",
         "d_E2",
+        _D,
     )
-    k: float = _nonneg("escape gain", 16.0, "m^1/2", "k_E")
+    k: float = _nonneg("escape gain", 16.0, "m^1/2", "k_E", _G)
 
     @model_validator(mode="after")
     def _order(self) -> Self:
@@ -137,10 +150,13 @@ class EscapeParams(_Model):
 class FollowingParams(_Model):
     """Magnitude zeta_i = k_F log(k_V ||v_i|| + d_F) of the Following force (Passive mode)."""
 
-    k: float = _nonneg("following gain", 0.9, "-", "k_F")
-    k_v: float = _nonneg("speed scale inside the logarithm", 1.0, "s m^-1", "k_V")
+    k: float = _nonneg("following gain", 0.9, "-", "k_F", _G)
+    k_v: float = _nonneg("speed scale inside the logarithm", 1.0, "s m^-1", "k_V", _G)
     d: float = Field(
-        1.0, ge=1.0, description="offset inside the logarithm [-] (d_F); >= 1 keeps zeta >= 0"
+        1.0,
+        ge=1.0,
+        le=_G,
+        description="offset inside the logarithm [-] (d_F); >= 1 keeps zeta >= 0; at most 1e6",
     )
 
 
@@ -155,7 +171,11 @@ class PassiveParams(_Model):
     """
 
     gain: float = Field(
-        2.0, gt=0, description="factor on the cohesion and separation gains in Passive [-]"
+        2.0,
+        gt=0,
+        le=1000.0,
+        description="factor on the cohesion and separation gains in Passive [-]; at most 1000 "
+        "(the gains it scales are bounded by 1e6)",
     )
     cohesion: CohesionParams | None = Field(
         None, description="explicit Passive cohesion set (fields as cohesion); None: scaled"
@@ -203,13 +223,23 @@ class SwarmParams(_Model):
         SwarmParams.from_yaml("my.yaml")             # any subset of fields
     """
 
-    safety_distance: float = _nonneg("safety distance around the agent", 1.0, "m", "l")
-    min_gap: float = _positive("clamp of p_S and p_E when ||p|| <= l + l_min", 0.2, "m", "l_min")
+    safety_distance: float = _nonneg("safety distance around the agent", 1.0, "m", "l", _D)
+    min_gap: float = _positive(
+        "clamp of p_S and p_E when ||p|| <= l + l_min", 0.2, "m", "l_min", _D
+    )
     neighbor_radius: float = _positive(
-        "neighbourhood (localisation) range; neighbours beyond it are ignored", 8.0, "m", "r_B"
+        "neighbourhood (localisation) range; neighbours beyond it are ignored",
+        8.0,
+        "m",
+        "r_B",
+        _D,
     )
     k_pa: float = _positive(
-        "gain turning the virtual acceleration into the desired position", 1.0, "m s^-2", "k_pa"
+        "gain turning the virtual acceleration into the desired position",
+        1.0,
+        "m s^-2",
+        "k_pa",
+        _G,
     )
     cohesion: CohesionParams = CohesionParams()
     separation: SeparationParams = SeparationParams()
@@ -262,29 +292,48 @@ class SwarmParams(_Model):
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> SwarmParams:
-        """Load from a YAML file holding any subset of the fields."""
-        path = Path(path)
-        try:
-            data = yaml.safe_load(path.read_text()) or {}
-        except (OSError, yaml.YAMLError) as err:
-            raise ParamsError(f"{path}: cannot read parameters: {err}") from None
+        """Load from a YAML file holding any subset of the fields.
+
+        The file is read with the limits of :mod:`shoal.inputs` (a regular UTF-8 file, no
+        duplicate keys, bounded nesting and alias expansion).
+        """
+        data = load_yaml_file(path, "parameters", "cannot read parameters") or {}
         if not isinstance(data, dict):
             raise ParamsError(
-                f"{path}: expected a mapping of parameters, got {type(data).__name__}"
+                f"{short_repr(str(path), 120)}: expected a mapping of parameters, got "
+                f"{type(data).__name__}"
             )
         return cls.from_dict(data, source=str(path))
 
 
+#: Most problems one message lists (the count says how many there were).
+_MAX_LISTED = 5
+
+
 def format_validation_error(err: ValidationError, source: str) -> str:
-    """One line per problem: ``source: field.path = value: what is allowed``."""
-    lines = [f"{source}: {err.error_count()} invalid field(s)"]
-    for e in err.errors():
+    """One line: ``source: field.path = value: what is allowed``, problems joined by ``; ``.
+
+    Values are echoed by :func:`shoal.inputs.short_repr` (at most 200 characters), at most
+    five problems are listed, and a message of several problems starts with their count.
+    """
+    problems = []
+    errors = err.errors(include_url=False)
+    for e in errors[:_MAX_LISTED]:
         loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
-        msg = e["msg"].removeprefix("Value error, ")
-        if e["type"] == "extra_forbidden":
-            lines.append(f"  {loc}: unknown field (check the spelling)")
+        loc = flat(loc, 120)
+        msg = flat(e["msg"].removeprefix("Value error, "), 400)
+        if not e["loc"] and e["type"] == "value_error":  # a check of the whole document
+            problems.append(msg)
+        elif e["type"] == BOOL_FOR_NUMBER:  # names the field itself
+            problems.append(f"{loc + '.' if e['loc'] else ''}{msg}")
+        elif e["type"] == "extra_forbidden":
+            problems.append(f"{loc}: unknown field (check the spelling)")
         elif e["type"] == "missing":
-            lines.append(f"  {loc}: required field is missing")
+            problems.append(f"{loc}: required field is missing")
         else:
-            lines.append(f"  {loc} = {e.get('input')!r}: {msg}")
-    return "\n".join(lines)
+            problems.append(f"{loc} = {flat(short_repr(e.get('input')))}: {msg}")
+    more = len(errors) - _MAX_LISTED
+    if more > 0:
+        problems.append(f"and {more} more")
+    head = f"{source}: " if len(errors) == 1 else f"{source}: {len(errors)} invalid field(s): "
+    return head + "; ".join(problems)

@@ -33,27 +33,40 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from shoal.boundary import Inbox, Message, MessageBatch, row_starts
+from shoal.config import MAX_DISTANCE, MAX_LATENCY, ConfigModel
 from shoal.jit import jit
 from shoal.neighbors import KDTreeSearch, NeighborSearch
 
 __all__ = ["ArrayRadio", "Radio", "RadioConfig"]
 
 
-class RadioConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class RadioConfig(ConfigModel):
+    """The channel's settings (module docstring); non-finite numbers and booleans for numbers
+    are rejected."""
 
     range: float | None = Field(
-        None, gt=0, description="communication range [m]; None: the neighbour radius r_B"
+        None,
+        gt=0,
+        le=MAX_DISTANCE,
+        description="communication range [m]; None: the neighbour radius r_B; at most 1000 m",
     )
     latency: float = Field(
-        0.1, ge=0, description="delivery delay [s], rounded up to >= 1 control step"
+        0.1,
+        ge=0,
+        le=MAX_LATENCY,
+        description="delivery delay [s], rounded up to >= 1 control step; at most 60 s (an "
+        "older message is a lost one: use drop_probability)",
     )
     drop_probability: float = Field(0.0, ge=0, lt=1, description="loss per delivered copy")
     bandwidth_bps: float | None = Field(
-        None, gt=0, description="per-sender channel bandwidth [bit/s]; None: unlimited"
+        None,
+        ge=1e-3,
+        le=1e12,
+        description="per-sender channel bandwidth [bit/s]; None: unlimited; 1e-3 (one bit "
+        "per 17 min) to 1e12 (beyond it the channel is unlimited)",
     )
     timestamp_bits: int = Field(16, ge=1, le=64, description="bits of the timestamp field")
     sender_implicit: bool = Field(

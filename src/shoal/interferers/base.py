@@ -37,8 +37,9 @@ from typing import Annotated, Any, ClassVar, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, TypeAdapter
+from pydantic import Field, TypeAdapter
 
+from shoal.config import ConfigModel, Coordinate
 from shoal.jit import jit
 from shoal.vehicles.base import VehicleState
 from shoal.vehicles.kernels import clamp3, own_rows
@@ -64,7 +65,7 @@ Array = NDArray[np.float64]
 DEFAULT_SPEED_RATIO = 0.9
 
 #: A point or offset in a config, m.
-Vec3 = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
+Vec3 = tuple[Coordinate, Coordinate, Coordinate]
 
 
 # -- physics ------------------------------------------------------------------------------------
@@ -184,7 +185,7 @@ Steering = VelocityCommand | GoalCommand
 # -- the strategy interface ---------------------------------------------------------------------
 
 
-class StrategyConfig(BaseModel):
+class StrategyConfig(ConfigModel):
     """Base of every strategy's config (a scenario's ``interferers`` entry).
 
     A subclass declares ``strategy: Literal[...]`` (its tag or tags in scenario files) first,
@@ -192,8 +193,8 @@ class StrategyConfig(BaseModel):
     :class:`Strategy` reads, then its own fields, each with its unit in its description.
     """
 
-    # Unknown keys are typos in a scenario file: reject them instead of ignoring them.
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # Unknown keys are typos in a scenario file, NaN and inf are no positions, and true is no
+    # number: ConfigModel rejects them.
 
 
 class Strategy(ABC):

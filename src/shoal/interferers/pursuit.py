@@ -17,6 +17,7 @@ from typing import Literal, Self
 import numpy as np
 from pydantic import Field, model_validator
 
+from shoal.config import MAX_ACCELERATION, MAX_DURATION
 from shoal.interferers.base import (
     DEFAULT_SPEED_RATIO,
     Array,
@@ -81,9 +82,14 @@ class ChaseConfig(StrategyConfig):
         le=1,
         description="flight speed as a fraction of the swarm's max speed (paper: 0.9) [-]",
     )
-    start_time: float = Field(0.0, ge=0, description="hold at `start` until this time [s]")
+    start_time: float = Field(
+        0.0, ge=0, le=MAX_DURATION, description="hold at `start` until this time, at most 24 h [s]"
+    )
     stop_time: float | None = Field(
-        None, ge=0, description="from this time brake and hold; None: never [s]"
+        None,
+        ge=0,
+        le=MAX_DURATION,
+        description="from this time brake and hold, at most 24 h; None: never [s]",
     )
     frame: Literal["world", "swarm"] = Field(
         "world",
@@ -92,7 +98,9 @@ class ChaseConfig(StrategyConfig):
     max_acceleration: float | None = Field(
         None,
         gt=0,
-        description="acceleration bound; None: the swarm's; never above the swarm's [m/s^2]",
+        le=MAX_ACCELERATION,
+        description="acceleration bound, at most 100; None: the swarm's; never above the "
+        "swarm's [m/s^2]",
     )
 
     @model_validator(mode="after")

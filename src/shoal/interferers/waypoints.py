@@ -14,11 +14,12 @@ the interferer stops on its waypoints and its pauses last what they say to a phy
 
 from __future__ import annotations
 
-from typing import Literal, Self
+from typing import Annotated, Literal, Self
 
 import numpy as np
-from pydantic import Field, NonNegativeFloat, model_validator
+from pydantic import Field, model_validator
 
+from shoal.config import MAX_ACCELERATION, MAX_DURATION, MAX_SPEED
 from shoal.interferers.base import (
     DEFAULT_SPEED_RATIO,
     Array,
@@ -36,6 +37,9 @@ __all__ = ["ARRIVAL_TOLERANCE", "Waypoints", "WaypointsInterferer"]
 #: Distance to a waypoint (m) at which the interferer counts as arrived and its pause starts.
 ARRIVAL_TOLERANCE = 0.01
 
+#: A pause, s: 0 to 24 h.
+_Pause = Annotated[float, Field(ge=0, le=MAX_DURATION)]
+
 
 class WaypointsInterferer(StrategyConfig):
     """An interferer flying a list of waypoints, stopping on each, then holding at the last."""
@@ -43,13 +47,20 @@ class WaypointsInterferer(StrategyConfig):
     strategy: Literal["waypoints"] = Field(description="strategy tag [-]")
     start: Vec3 = Field(description="initial position (frame: see `frame`) [m]")
     waypoints: list[Vec3] = Field(
-        min_length=1, description="positions visited in order (frame: see `frame`) [m]"
+        min_length=1,
+        max_length=100_000,
+        description="positions visited in order (frame: see `frame`), at most 100,000 [m]",
     )
-    speed: float = Field(gt=0, description="cruise speed between waypoints [m/s]")
-    pauses: list[NonNegativeFloat] | None = Field(
-        None, description="wait at each waypoint, one per waypoint; None: no waits [s]"
+    speed: float = Field(
+        gt=0, le=MAX_SPEED, description="cruise speed between waypoints, at most 100 [m/s]"
     )
-    start_time: float = Field(0.0, ge=0, description="hold at `start` until this time [s]")
+    pauses: list[_Pause] | None = Field(
+        None,
+        description="wait at each waypoint (at most 24 h), one per waypoint; None: no waits [s]",
+    )
+    start_time: float = Field(
+        0.0, ge=0, le=MAX_DURATION, description="hold at `start` until this time, at most 24 h [s]"
+    )
     frame: Literal["world", "swarm"] = Field(
         "world",
         description="'world': absolute positions; 'swarm': offsets from the swarm centroid "
@@ -58,12 +69,16 @@ class WaypointsInterferer(StrategyConfig):
     max_speed: float | None = Field(
         None,
         gt=0,
-        description="speed bound; None: 0.9 x the swarm's max speed; never above the swarm's [m/s]",
+        le=MAX_SPEED,
+        description="speed bound, at most 100; None: 0.9 x the swarm's max speed; never above "
+        "the swarm's [m/s]",
     )
     max_acceleration: float | None = Field(
         None,
         gt=0,
-        description="acceleration bound; None: the swarm's; never above the swarm's [m/s^2]",
+        le=MAX_ACCELERATION,
+        description="acceleration bound, at most 100; None: the swarm's; never above the "
+        "swarm's [m/s^2]",
     )
 
     @model_validator(mode="after")

@@ -34,20 +34,21 @@ from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
+
+from shoal.config import ConfigModel
 
 __all__ = ["BaseErrorConfig", "ErrorModel"]
 
 
-class BaseErrorConfig(BaseModel):
+class BaseErrorConfig(ConfigModel):
     """What every error model's configuration has: the model's tag.
 
     Each model subclasses this with ``model: Literal["<tag>"]`` (the tag as default) and its
     own settings; :data:`shoal.sensors.registry.ErrorConfig` is the union of the registered
-    ones. Unknown settings are rejected (``extra="forbid"``).
+    ones. Unknown settings, non-finite numbers and booleans for numbers are rejected
+    (:class:`~shoal.config.ConfigModel`).
     """
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     model: str = Field(description="error model: the tag of a registered model [-]")
 

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field
 
+from shoal.config import MAX_DISTANCE
 from shoal.sensors.errors import BaseErrorConfig, ErrorModel
 
 __all__ = ["GaussianConfig", "GaussianError", "NoiseConfig"]
@@ -41,12 +42,25 @@ class GaussianConfig(BaseErrorConfig):
         exclude=True,
         description="error model 'gaussian': isotropic, range and lateral Gaussian errors [-]",
     )
-    sigma: float = Field(0.0, ge=0, description="isotropic Gaussian std [m]")
+    sigma: float = Field(
+        0.0,
+        ge=0,
+        le=MAX_DISTANCE,
+        description="isotropic Gaussian std [m]; at most 1000 m (the largest sensing range)",
+    )
     range_fraction: float = Field(
-        0.0, ge=0, description="range error std as a fraction of the distance [-]"
+        0.0,
+        ge=0,
+        le=10.0,
+        description="range error std as a fraction of the distance [-]; at most 10 (UVDAR: "
+        "about 0.1)",
     )
     lateral_fraction: float = Field(
-        0.0, ge=0, description="lateral error std as a fraction of the distance [-]"
+        0.0,
+        ge=0,
+        le=10.0,
+        description="lateral error std as a fraction of the distance [-]; at most 10 (UVDAR: "
+        "about 0.012)",
     )
 
     @property

@@ -33,9 +33,10 @@ from collections import deque
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from shoal.boundary import Observations
+from shoal.config import MAX_DISTANCE, MAX_LATENCY, ConfigModel
 from shoal.neighbors import KDTreeSearch, NeighborSearch, cross_pairs, relative_vectors
 from shoal.sensors.gaussian import NoiseConfig
 from shoal.sensors.registry import ErrorConfig, make_error_model
@@ -50,19 +51,28 @@ __all__ = [
 ]
 
 
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class _Model(ConfigModel):
+    """Unknown keys, non-finite numbers and booleans for numbers are rejected (ConfigModel)."""
 
 
 class LocalizationConfig(_Model):
     """Relative localisation of neighbours (UVDAR-like)."""
 
     range: float | None = Field(
-        None, gt=0, description="localisation range [m]; None: the neighbour radius r_B"
+        None,
+        gt=0,
+        le=MAX_DISTANCE,
+        description="localisation range [m]; None: the neighbour radius r_B; at most 1000 m",
     )
     noise: ErrorConfig = NoiseConfig()
     dropout: float = Field(0.0, ge=0, lt=1, description="probability an observation is missing")
-    latency: float = Field(0.0, ge=0, description="measurement age when delivered [s]")
+    latency: float = Field(
+        0.0,
+        ge=0,
+        le=MAX_LATENCY,
+        description="measurement age when delivered [s]; at most 60 s (each step of latency "
+        "holds a step of observations in memory)",
+    )
     velocity: str = Field(
         "estimated",
         pattern="^(estimated|ground_truth)$",
@@ -73,17 +83,22 @@ class LocalizationConfig(_Model):
 class DetectionConfig(_Model):
     """Detection of interferers."""
 
-    range: float = Field(12.0, gt=0, description="detection range [m] (paper: 12 m)")
+    range: float = Field(
+        12.0,
+        gt=0,
+        le=MAX_DISTANCE,
+        description="detection range [m] (paper: 12 m); at most 1000 m",
+    )
     noise: ErrorConfig = NoiseConfig()
     dropout: float = Field(0.0, ge=0, lt=1, description="probability a detection is missing")
-    latency: float = Field(0.0, ge=0, description="measurement age when delivered [s]")
+    latency: float = Field(
+        0.0, ge=0, le=MAX_LATENCY, description="measurement age when delivered [s]; at most 60 s"
+    )
 
 
 class SensingConfig(_Model):
     neighbors: LocalizationConfig = LocalizationConfig()
     interferers: DetectionConfig = DetectionConfig()
-
-
 
 
 class Sensing:

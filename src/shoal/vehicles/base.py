@@ -40,7 +40,9 @@ from typing import ClassVar, Self
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
+
+from shoal.config import MAX_ACCELERATION, MAX_SPEED, ConfigModel
 
 __all__ = ["Vehicle", "VehicleLimits", "VehicleState", "clamp_norm"]
 
@@ -103,7 +105,7 @@ class VehicleState:
         return VehicleState(self.position.copy(), self.velocity.copy(), self.acceleration.copy())
 
 
-class VehicleLimits(BaseModel):
+class VehicleLimits(ConfigModel):
     """What every vehicle model's configuration has: the model's tag and the limits.
 
     Each model subclasses this with ``model: Literal["<tag>"]`` (the tag as default) and its
@@ -111,15 +113,22 @@ class VehicleLimits(BaseModel):
     The limits are vector-norm bounds on the horizontal-and-vertical motion together (the
     real tracker's per-axis boxes are close to these for the mostly horizontal flight of the
     scenarios). Defaults are the MRS 2021 "slow" constraint preset (2 m/s, about 2 m/s^2).
-    Unknown settings are rejected (``extra="forbid"``).
+    Unknown settings, non-finite numbers and booleans for numbers are rejected
+    (:class:`~shoal.config.ConfigModel`).
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
     model: str = Field(description="vehicle model: the tag of a registered model [-]")
-    max_speed: float = Field(2.0, gt=0, description="bound on the speed |v| [m/s]")
+    max_speed: float = Field(
+        2.0,
+        gt=0,
+        le=MAX_SPEED,
+        description="bound on the speed |v| [m/s]; at most 100 m/s (no multirotor flies near it)",
+    )
     max_acceleration: float = Field(
-        2.0, gt=0, description="bound on the acceleration norm |a| [m/s^2]"
+        2.0,
+        gt=0,
+        le=MAX_ACCELERATION,
+        description="bound on the acceleration norm |a| [m/s^2]; at most 100 m/s^2 (about 10 g)",
     )
 
 

@@ -89,24 +89,39 @@ class TrackerConfig(VehicleLimits):
         description="vehicle model 'tracker': constrained jerk-limited position tracker, "
         "stands for the MRS MPC tracker [-]",
     )
-    max_jerk: float = Field(20.0, gt=0, description="bound on each axis of the jerk [m/s^3]")
+    max_jerk: float = Field(
+        20.0,
+        gt=0,
+        le=10_000.0,
+        description="bound on each axis of the jerk [m/s^3]; at most 10,000 (the acceleration "
+        "bound reached in 10 ms)",
+    )
     damping: float = Field(
         0.5,
         ge=0,
+        le=100.0,
         description="c, velocity damping of the tracker: what an MPC that plans to stop at "
-        "each reference point bleeds from the velocity [1/s]",
+        "each reference point bleeds from the velocity [1/s]; at most 100 (stopped in 10 ms)",
     )
     position_gain: float = Field(
-        3.0, gt=0, description="K_p, position error to desired acceleration [1/s^2]"
+        3.0,
+        gt=0,
+        le=1000.0,
+        description="K_p, position error to desired acceleration [1/s^2]; at most 1000",
     )
     velocity_gain: float = Field(
-        3.0, gt=0, description="K_v, velocity error to desired acceleration [1/s]"
+        3.0,
+        gt=0,
+        le=1000.0,
+        description="K_v, velocity error to desired acceleration [1/s]; at most 1000",
     )
     acceleration_gain: float = Field(
         9.0,
         gt=0,
+        le=1000.0,
         description="K_a, acceleration error to jerk, inverse time constant of the "
-        "acceleration response [1/s]",
+        "acceleration response [1/s]; at most 1000 (a 1 ms response: no UAV's rotors are "
+        "faster, and no physics step resolves it)",
     )
 
     @model_validator(mode="after")
