@@ -12,27 +12,36 @@ validation, values parsed as YAML. Paths that start with a :class:`SwarmParams` 
 (``escape.k=12``, ``cohesion.d_min=2.5``) are shorthand for ``params.<...>``.
 
 Validation errors name the field, the value and what is allowed
-(:class:`~shoal.params.ParamsError`).
+(:class:`~shoal.params.ParamsError`). Beyond each field's range, a scenario is refused when
+it would not run or not fit: fewer than one or more than :data:`MAX_STEPS` control steps,
+agents given closer to each other (or to an interferer's start) than the body diameter, or
+a memory estimate (:meth:`Scenario.memory_estimate`) above the machine's memory. Files and
+``--set`` values are parsed with the limits of :mod:`shoal.inputs`.
 """
 
 from __future__ import annotations
 
 import copy
+import math
+import os
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal, Self
 
+import numpy as np
 import yaml
-from pydantic import (
-    BaseModel,
-    ConfigDict,
-    Field,
-    ValidationError,
-    field_validator,
-    model_validator,
-)
+from pydantic import Field, ValidationError, field_validator, model_validator
 
+from shoal.config import (
+    MAX_COORDINATE,
+    MAX_DISTANCE,
+    MAX_DURATION,
+    ConfigModel,
+    Position,
+    Velocity,
+)
 from shoal.controller import ControllerConfig
+from shoal.inputs import flat, load_yaml, load_yaml_file, short_repr
 from shoal.interferers import InterfererConfig
 from shoal.params import ParamsError, SwarmParams, format_validation_error
 from shoal.radio import RadioConfig
@@ -40,6 +49,9 @@ from shoal.sensors import SensingConfig
 from shoal.vehicles import TrackerConfig, VehicleConfig
 
 __all__ = [
+    "MAX_AGENTS",
+    "MAX_PHYSICS_STEPS",
+    "MAX_STEPS",
     "GeneratorConfig",
     "RecordConfig",
     "Scenario",
@@ -51,17 +63,36 @@ __all__ = [
     "parse_override",
 ]
 
-Vec3 = tuple[float, float, float]
+Vec3 = Position
+
+#: Most agents a scenario may have, whatever the memory (agent ids are int32 in the recording;
+#: the memory estimate, :meth:`Scenario.memory_estimate`, usually bounds N far lower).
+MAX_AGENTS = 2**31 - 1
+#: Most control steps of a run (settle included): 10 million, 11.6 days at 10 Hz.
+MAX_STEPS = 10_000_000
+#: Most physics steps of a run (control steps times substeps).
+MAX_PHYSICS_STEPS = 1_000_000_000
+#: Most physics substeps per control step.
+MAX_SUBSTEPS = 10_000
 
 
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class _Model(ConfigModel):
+    """Unknown keys, non-finite numbers and booleans for numbers are rejected (ConfigModel)."""
 
 
 class TimingConfig(_Model):
-    physics_dt: float = Field(0.01, gt=0, description="physics step [s] (100 Hz)")
+    physics_dt: float = Field(
+        0.01,
+        ge=1e-5,
+        le=1.0,
+        description="physics step [s] (100 Hz); 10 us to 1 s (the vehicle dynamics are "
+        "resolved at 1 s at worst; below 10 us the run is only slower)",
+    )
     control_dt: float = Field(
-        0.1, gt=0, description="control step [s] (10 Hz, the localisation rate)"
+        0.1,
+        ge=1e-4,
+        le=10.0,
+        description="control step [s] (10 Hz, the localisation rate); 0.1 ms to 10 s",
     )
 
     @model_validator(mode="after")
@@ -71,6 +102,11 @@ class TimingConfig(_Model):
             raise ValueError(
                 f"control_dt = {self.control_dt} must be a whole multiple (>= 1) of "
                 f"physics_dt = {self.physics_dt}"
+            )
+        if round(ratio) > MAX_SUBSTEPS:
+            raise ValueError(
+                f"control_dt / physics_dt = {round(ratio)} physics steps per control step: at "
+                f"most {MAX_SUBSTEPS:,}"
             )
         return self
 
@@ -86,23 +122,64 @@ class GeneratorConfig(_Model):
         "disc", description="'disc' (2-D), 'ball' (3-D) uniform with min spacing, or 'lattice'"
     )
     radius: float | None = Field(
-        None, gt=0, description="radius of the disc/ball [m]; None: sized to the spacing"
+        None,
+        gt=0,
+        le=MAX_COORDINATE,
+        description="radius of the disc/ball [m]; None: sized to the spacing; at most 1e6 m",
     )
-    min_spacing: float = Field(2.5, gt=0, description="minimum distance between agents [m]")
-    spacing: float = Field(3.0, gt=0, description="lattice constant [m] (lattice only)")
-    center: Vec3 = Field((0.0, 0.0, 0.0), description="centre [m]; z is the altitude in 2-D")
+    min_spacing: float = Field(
+        2.5,
+        gt=0,
+        le=MAX_DISTANCE,
+        description="minimum distance between agents [m]; at least the body diameter, at most "
+        "1000 m",
+    )
+    spacing: float = Field(
+        3.0,
+        gt=0,
+        le=MAX_DISTANCE,
+        description="lattice constant [m] (lattice only); at least the body diameter, at most "
+        "1000 m",
+    )
+    center: Vec3 = Field(
+        (0.0, 0.0, 0.0), description="centre [m]; z is the altitude in 2-D; within +-1e6 m"
+    )
 
 
 class SwarmConfig(_Model):
-    n: int | None = Field(None, ge=1, description="number of agents (default: len(positions))")
-    positions: list[Vec3] | None = Field(None, description="explicit initial positions [m]")
+    n: int | None = Field(
+        None,
+        ge=1,
+        le=MAX_AGENTS,
+        description="number of agents (default: len(positions)); at most 2^31 - 1 (agent ids "
+        "are 32-bit in the recording) and what the machine's memory holds "
+        "(Scenario.memory_estimate)",
+    )
+    positions: list[Vec3] | None = Field(
+        None,
+        min_length=1,
+        max_length=MAX_AGENTS,
+        description="explicit initial positions [m], within +-1e6 m, no two closer than the "
+        "body diameter",
+    )
     generator: GeneratorConfig | None = Field(None, description="or: how to draw them")
-    velocities: list[Vec3] | None = Field(None, description="initial velocities [m/s]")
+    velocities: list[Velocity] | None = Field(
+        None, description="initial velocities [m/s], each component within +-100 m/s"
+    )
     frozen: bool = Field(False, description="agents hold still; sensing and protocol still run")
     settle: float = Field(
-        0.0, ge=0, description="flock this long without interferers before t = 0 [s]"
+        0.0,
+        ge=0,
+        le=MAX_DURATION,
+        description="flock this long without interferers before t = 0 [s]; at most 24 h",
     )
-    body_radius: float = Field(0.3, gt=0, description="UAV radius [m] (diameter < 0.6 m)")
+    body_radius: float = Field(
+        0.3,
+        gt=0,
+        le=5.0,
+        description="UAV radius [m] (diameter < 0.6 m); at most 5 m (a 10 m wide UAV is no "
+        "multirotor of a swarm)",
+    )
     vehicle: VehicleConfig = TrackerConfig()
 
     @model_validator(mode="after")
@@ -122,6 +199,26 @@ class SwarmConfig(_Model):
                 f"velocities has {len(self.velocities)} entries, expected {self.count} (one "
                 "per agent)"
             )
+        diameter = 2 * self.body_radius
+        gen = self.generator
+        if gen is not None:
+            spacing, what = (
+                (gen.spacing, "spacing") if gen.kind == "lattice" else (gen.min_spacing, "min")
+            )
+            if spacing < diameter:
+                name = "spacing" if what == "spacing" else "min_spacing"
+                raise ValueError(
+                    f"generator.{name} = {spacing} m is less than the body diameter "
+                    f"2 * body_radius = {diameter:g} m: the agents would start inside each other"
+                )
+        if self.positions is not None and len(self.positions) > 1:
+            close = _closest_pair(np.asarray(self.positions, dtype=float), diameter)
+            if close is not None:
+                i, j, d = close
+                raise ValueError(
+                    f"agents {i} and {j} are {d:.3g} m apart, closer than the body diameter "
+                    f"2 * body_radius = {diameter:g} m: they would start inside each other"
+                )
         return self
 
     @property
@@ -130,13 +227,20 @@ class SwarmConfig(_Model):
 
 
 class RecordConfig(_Model):
-    every: int = Field(1, ge=1, description="record agent states every k-th control step")
+    every: int = Field(
+        1, ge=1, le=MAX_STEPS, description="record agent states every k-th control step"
+    )
     events: bool = Field(True, description="write the event log (messages, mode changes)")
     batch_rows: int = Field(
-        200_000, ge=1000, description="rows buffered before a Parquet row group is written"
+        200_000,
+        ge=1000,
+        le=10_000_000,
+        description="rows buffered before a Parquet row group is written; at most 10 million "
+        "(about 1 GB of buffer)",
     )
     metrics: list[str] = Field(
         default_factory=list,
+        max_length=100,
         description="plug-in metrics to compute, by name (shoal.metrics.METRICS)",
     )
 
@@ -156,11 +260,59 @@ class RecordConfig(_Model):
         return names
 
 
+def _closest_pair(points: np.ndarray, below: float) -> tuple[int, int, float] | None:
+    """The first pair (i < j, distance m) of ``points`` closer than ``below`` m, or None."""
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(points).query_pairs(below * (1 - 1e-12), output_type="ndarray")
+    if len(pairs) == 0:
+        return None
+    i, j = sorted(pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))][0])
+    return int(i), int(j), float(np.linalg.norm(points[i] - points[j]))
+
+
+def machine_memory() -> int:
+    """The memory this process may use, bytes: the machine's physical memory, or the control
+    group's limit where that is smaller (16 GiB where neither can be read)."""
+    limit = 16 * 2**30
+    try:
+        limit = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        pass
+    for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            text = Path(path).read_text().strip()
+        except OSError:
+            continue
+        if text.isdigit():
+            limit = min(limit, int(text))
+    return int(limit)
+
+
+def _size(nbytes: float) -> str:
+    for unit in ("B", "KB", "MB", "GB", "TB", "PB"):
+        if nbytes < 1000 or unit == "PB":
+            return f"{nbytes:.3g} {unit}"
+        nbytes /= 1000
+    return f"{nbytes:.3g} PB"  # pragma: no cover
+
+
 class Scenario(_Model):
-    name: str = Field("custom", description="short name")
-    description: str = ""
-    seed: int = Field(0, ge=0, description="seed of every random draw")
-    duration: float = Field(60.0, gt=0, description="simulated time [s]")
+    name: str = Field(
+        "custom",
+        min_length=1,
+        max_length=200,
+        description="short name, at most 200 printable characters (the default run folder "
+        "is named after it, made safe: shoal.inputs.folder_name)",
+    )
+    description: str = Field("", max_length=100_000, description="what the scenario is for")
+    seed: int = Field(0, ge=0, le=2**63 - 1, description="seed of every random draw")
+    duration: float = Field(
+        60.0,
+        gt=0,
+        le=MAX_DURATION,
+        description="simulated time [s]; at least one control step, at most 24 h",
+    )
     dimensions: Literal[2, 3] = Field(
         2, description="2: altitude fixed at the initial z (the paper's experiments); 3: free"
     )
@@ -178,6 +330,13 @@ class Scenario(_Model):
         "'reference': one SwarmController per agent (the specification, slow)",
     )
 
+    @field_validator("name")
+    @classmethod
+    def _printable(cls, name: str) -> str:
+        if not name.isprintable():
+            raise ValueError("must be printable: no control characters, tabs or line breaks")
+        return name
+
     @model_validator(mode="after")
     def _consistent(self) -> Self:
         if abs(self.controller.control_period - self.timing.control_dt) > 1e-12:
@@ -186,7 +345,110 @@ class Scenario(_Model):
                 f"timing.control_dt = {self.timing.control_dt} (leave it unset: it follows "
                 "timing.control_dt)"
             )
+        dt = self.timing.control_dt
+        steps = round(self.duration / dt)
+        if steps < 1:
+            raise ValueError(
+                f"duration = {self.duration} s is shorter than half a control step "
+                f"(timing.control_dt = {dt} s): the run would have 0 steps"
+            )
+        total = steps + round(self.swarm.settle / dt)
+        if total > MAX_STEPS:
+            raise ValueError(
+                f"duration = {self.duration} s (settle {self.swarm.settle} s) at "
+                f"timing.control_dt = {dt} s is {total:,} control steps: at most {MAX_STEPS:,}"
+            )
+        if total * self.timing.substeps > MAX_PHYSICS_STEPS:
+            raise ValueError(
+                f"{total:,} control steps of {self.timing.substeps:,} physics steps each: at "
+                f"most {MAX_PHYSICS_STEPS:,} physics steps in all (increase timing.physics_dt "
+                "or shorten the run)"
+            )
+        self._check_interferer_starts()
+        need, limit = self.memory_estimate(), machine_memory()
+        if need > limit:
+            raise ValueError(
+                f"this run would need about {_size(need)} of memory ({self.swarm.count:,} "
+                f"agents, about {self._neighbors():,.0f} neighbours each within "
+                f"{self._pair_range():g} m, {total:,} steps), more than this machine's "
+                f"{_size(limit)}: use fewer agents, shorter ranges or latencies, or a shorter run"
+            )
         return self
+
+    def _check_interferer_starts(self) -> None:
+        """An interferer may not start inside an agent (explicit positions, no settle)."""
+        if self.swarm.positions is None or self.swarm.settle > 0 or not self.interferers:
+            return
+        pos = np.asarray(self.swarm.positions, dtype=float)
+        diameter = 2 * self.swarm.body_radius
+        for k, cfg in enumerate(self.interferers):
+            start = getattr(cfg, "start", None)
+            if start is None:
+                continue
+            point = np.asarray(start, dtype=float)
+            if getattr(cfg, "frame", "world") == "swarm":
+                point = point + pos.mean(axis=0)
+            dist = np.linalg.norm(pos - point, axis=1)
+            j = int(np.argmin(dist))
+            if dist[j] < diameter:
+                raise ValueError(
+                    f"interferers[{k}].start is {dist[j]:.3g} m from agent {j}, closer than the "
+                    f"body diameter 2 * body_radius = {diameter:g} m: it would start inside it"
+                )
+
+    # -- size of a run ----------------------------------------------------------------------
+    def _pair_range(self) -> float:
+        """The widest range agents are paired over (localisation, radio, neighbourhood), m."""
+        p = self.params.neighbor_radius
+        return max(p, self.sensing.neighbors.range or p, self.radio.range or p)
+
+    def _neighbors(self) -> float:
+        """Expected neighbours of one agent within :meth:`_pair_range`: the larger of the
+        initial density's count and that of a swarm packed at the separation distance."""
+        n, r, dims = self.swarm.count, self._pair_range(), self.dimensions
+        ball = math.pi * r**2 if dims == 2 else 4 / 3 * math.pi * r**3
+        pack = max(self.params.separation.d_max, 2 * self.swarm.body_radius)
+        k = ball / pack**dims
+        gen = self.swarm.generator
+        if self.swarm.positions is not None:
+            pos = np.asarray(self.swarm.positions, dtype=float)
+            from scipy.spatial import cKDTree
+
+            rows = np.random.default_rng(0).choice(len(pos), min(len(pos), 256), replace=False)
+            counts = cKDTree(pos).query_ball_point(pos[rows], r, return_length=True)
+            k = max(k, float(np.mean(counts)) - 1)
+        elif gen is not None and gen.kind == "lattice":
+            k = max(k, ball / gen.spacing**dims)
+        elif gen is not None:
+            gdims = 2 if gen.kind == "disc" else 3
+            radius = gen.radius or gen.min_spacing * (2.0 * n) ** (1 / gdims)
+            k = max(k, n * min(1.0, (r / radius) ** gdims))
+        return min(float(n - 1), k)
+
+    def memory_estimate(self) -> int:
+        """A generous estimate of the memory a run of this scenario needs, bytes.
+
+        Per agent 2 KB of state; per pair of agents within :meth:`_pair_range` (expected
+        neighbours: :meth:`_neighbors`) 400 B of searches, observations, filter tracks and
+        messages, plus 64 B for each control step of sensor latency and 48 B for each step of
+        radio delay; the recording's row buffer (``record.batch_rows`` plus one step's
+        rows, 128 B each); 256 B of metric series per control step; 200 MB for the
+        interpreter and compiled kernels.
+        """
+        n, dt = self.swarm.count, self.timing.control_dt
+        pairs = n * self._neighbors()
+        sense = self.sensing.neighbors.latency
+        sense_steps = round(max(sense, self.sensing.interferers.latency) / dt)
+        radio_steps = max(1, math.ceil(self.radio.latency / dt - 1e-9))
+        steps = round(self.duration / dt) + round(self.swarm.settle / dt)
+        total = (
+            200e6
+            + 2048 * n
+            + pairs * (400 + 64 * sense_steps + 48 * radio_steps)
+            + 128 * (self.record.batch_rows + n * (2 + self._neighbors()))
+            + 256 * steps
+        )
+        return int(min(total, 2**62))
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "scenario") -> Scenario:
@@ -217,17 +479,19 @@ def builtin_scenarios() -> dict[str, Path]:
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
-    """``"a.b=1.5"`` -> (["a", "b"], 1.5), the value parsed as YAML."""
+    """``"a.b=1.5"`` -> (["a", "b"], 1.5), the value parsed as YAML (with the limits of
+    :func:`shoal.inputs.load_yaml`)."""
+    shown = short_repr(text)
     if "=" not in text:
-        raise ParamsError(f"--set {text!r}: expected KEY=VALUE, e.g. escape.k=12")
+        raise ParamsError(f"--set {shown}: expected KEY=VALUE, e.g. escape.k=12")
     key, raw = text.split("=", 1)
     parts = [p for p in key.strip().split(".") if p]
     if not parts:
-        raise ParamsError(f"--set {text!r}: empty key")
-    try:
-        value = yaml.safe_load(raw) if raw.strip() else None
-    except yaml.YAMLError as err:
-        raise ParamsError(f"--set {text!r}: cannot parse the value: {err}") from None
+        raise ParamsError(f"--set {shown}: empty key")
+    if len(parts) > 16 or any(len(p) > 100 for p in parts):
+        raise ParamsError(f"--set {shown}: not a field path (at most 16 names of 100 characters)")
+    source = f"--set {short_repr(key, 100)}"
+    value = load_yaml(raw, source, failure="cannot parse the value") if raw.strip() else None
     return parts, value
 
 
@@ -249,7 +513,8 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
                 node[k] = child
             if not isinstance(child, dict):
                 raise ParamsError(
-                    f"--set {text!r}: {k!r} is a value ({child!r}), not a section with fields"
+                    f"--set {short_repr(text)}: {short_repr(k)} is a value "
+                    f"({short_repr(child)}), not a section with fields"
                 )
             node = child
         node[parts[-1]] = value
@@ -257,20 +522,37 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
 
 
 def load_scenario(spec: str | Path | None = None, overrides: list[str] | None = None) -> Scenario:
-    """Load a built-in scenario by name, or a YAML file by path; default ``evasion``."""
+    """Load a built-in scenario by name, or a YAML file by path; default ``evasion``.
+
+    The file is read with the limits of :mod:`shoal.inputs` (a regular UTF-8 file of at most
+    16 MiB, no duplicate keys, bounded nesting and alias expansion).
+
+    Raises
+    ------
+    ParamsError
+        If the file cannot be read or parsed, or the scenario is invalid (one line).
+    """
     spec = "evasion" if spec is None else spec
     builtins = builtin_scenarios()
     path = builtins.get(str(spec), Path(spec))
-    if not path.exists():
-        raise ParamsError(
-            f"scenario {str(spec)!r}: no such built-in scenario or file "
-            f"(built-in: {', '.join(builtins)})"
-        )
     try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as err:
-        raise ParamsError(f"{path}: cannot read the scenario: {err}") from None
+        path.stat()
+    except (FileNotFoundError, NotADirectoryError):
+        raise ParamsError(
+            f"scenario {short_repr(str(spec), 120)}: no such built-in scenario or file "
+            f"(built-in: {', '.join(builtins)})"
+        ) from None
+    except (OSError, ValueError) as err:  # a name too long, a NUL byte, no permission
+        raise ParamsError(
+            f"scenario {short_repr(str(spec), 120)}: cannot read it: "
+            f"{flat(getattr(err, 'strerror', None) or str(err))}"
+        ) from None
+    data = load_yaml_file(path, "scenario") or {}
     if not isinstance(data, dict):
-        raise ParamsError(f"{path}: expected a mapping, got {type(data).__name__}")
+        raise ParamsError(
+            f"{short_repr(str(path), 120)}: expected a mapping of scenario fields, got "
+            f"{type(data).__name__}"
+        )
     data = apply_overrides(data, overrides or [])
-    return Scenario.from_dict(data, source=str(path.name if path in builtins.values() else path))
+    source = path.name if path in builtins.values() else short_repr(str(path), 120)
+    return Scenario.from_dict(data, source=str(source))
