@@ -2,25 +2,99 @@
 
 ``shoal run [SCENARIO|FILE] [--seed N] [--set key=value ...] [--duration S] [--out DIR]``
 runs a scenario and prints its metrics; ``shoal scenarios`` lists the built-in ones;
-``shoal validate FILE`` checks a scenario file. A bad scenario or flag prints one clear message
-naming the field and exits with code 2 (no traceback).
+``shoal validate FILE`` checks a scenario file.
+
+Every failure prints one line on stderr (two with a hint) and exits with a code saying what
+went wrong: 2 for bad input (an invalid scenario or parameter, a file that cannot be read, a
+bad flag, an output place that cannot be written), 1 for a run that failed, 130 on Ctrl-C. No
+traceback is shown unless ``--debug`` is given (``shoal --debug run ...``) or the environment
+sets ``SHOAL_DEBUG=1``. One handler (:class:`ShoalGroup`) does this for every command.
 """
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import sys
 from datetime import datetime
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
+from pydantic import ValidationError
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
+from rich.text import Text
+from typer.core import TyperGroup
+from typer.exceptions import TyperException
 
+from shoal.inputs import bound_message, flat, folder_name, short_repr
 from shoal.params import ParamsError
 
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+#: OSError codes that mean the run itself failed, not that the user named a bad place.
+_RUN_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.ENOMEM}
+_DEBUG_HINT = "run with --debug (or SHOAL_DEBUG=1) for the traceback"
+
+
+def _debug_env() -> bool:
+    return os.environ.get("SHOAL_DEBUG", "").strip().lower() in {"1", "true", "yes", "on"}
+
+
+def _classify(err: BaseException) -> tuple[int, str, str | None]:
+    """Exit code, one-line message and optional hint for an exception a command raised."""
+    if isinstance(err, ParamsError):
+        return EXIT_USAGE, str(err), None
+    if isinstance(err, ValidationError):
+        from shoal.params import format_validation_error
+
+        return EXIT_USAGE, format_validation_error(err, err.title), None
+    if isinstance(err, OSError):
+        where = f"{short_repr(str(err.filename), 160)}: " if err.filename else ""
+        reason = err.strerror or str(err)
+        if err.errno in _RUN_ERRNOS:
+            return EXIT_FAILED, f"the run failed writing its output: {where}{reason}", None
+        return EXIT_USAGE, f"cannot use {where}{reason}", None
+    if isinstance(err, json.JSONDecodeError):
+        return EXIT_USAGE, f"a JSON file cannot be read ({err.msg} at line {err.lineno})", None
+    if type(err).__module__.startswith("pyarrow"):
+        return EXIT_USAGE, f"a Parquet table cannot be read ({flat(str(err), 300)})", None
+    if isinstance(err, MemoryError):
+        return EXIT_FAILED, "out of memory: use fewer agents or a shorter run", None
+    text = flat(str(err), 300)
+    return EXIT_FAILED, f"failed: {type(err).__name__}{': ' + text if text else ''}", _DEBUG_HINT
+
+
+class ShoalGroup(TyperGroup):
+    """The command group with the one error handler of the module docstring."""
+
+    def invoke(self, ctx: Any) -> Any:
+        try:
+            return super().invoke(ctx)
+        except (TyperException, typer.Exit, typer.Abort):  # usage errors, exits: typer's own
+            raise
+        except KeyboardInterrupt:
+            if ctx.params.get("debug") or _debug_env():
+                raise
+            err_console.print("interrupted", markup=False, highlight=False)
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+        except Exception as err:
+            if ctx.params.get("debug") or _debug_env():
+                raise
+            if isinstance(err, BrokenPipeError):  # the reader went away (shoal ... | head)
+                raise typer.Exit(EXIT_FAILED) from None
+            code, message, hint = _classify(err)
+            _print_error(message, hint)
+            raise typer.Exit(code) from None
+
+
 app = typer.Typer(
+    cls=ShoalGroup,
     add_completion=False,
     no_args_is_help=True,
     help="shoal: fast collective evasion in self-localized UAV swarms.",
@@ -29,7 +103,19 @@ app = typer.Typer(
 console = Console(soft_wrap=True)
 err_console = Console(stderr=True, soft_wrap=True)
 
-EXIT_USAGE = 2
+
+@app.callback()
+def _options(
+    debug: Annotated[
+        bool,
+        typer.Option(
+            "--debug",
+            help="show the traceback of a failure (also: environment SHOAL_DEBUG=1)",
+        ),
+    ] = False,
+) -> None:
+    """shoal: fast collective evasion in self-localized UAV swarms."""
+
 
 _SUMMARY_ROWS = [
     ("t_s", "s", "interferer first within d_E1 of a member"),
@@ -48,8 +134,17 @@ _SUMMARY_ROWS = [
 ]
 
 
+def _print_error(message: str, hint: str | None = None) -> None:
+    """``error: message`` on one line (no markup read from it, length bounded), then the
+    hint, if any, on a second."""
+    text = " ".join(bound_message(message).split("\n"))
+    err_console.print(Text("error: ", style="bold red") + Text(text), highlight=False)
+    if hint:
+        err_console.print(Text(f"hint: {hint}"), highlight=False)
+
+
 def _fail(message: str) -> None:
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False)
+    _print_error(message)
     raise typer.Exit(EXIT_USAGE)
 
 
@@ -120,14 +215,16 @@ def run_cmd(
     except ParamsError as err:
         _fail(str(err))
         return
-    folder = out or Path("runs") / f"{sc.name}-{datetime.now():%Y%m%d-%H%M%S}"
+    folder = out or Path("runs") / f"{folder_name(sc.name)}-{datetime.now():%Y%m%d-%H%M%S}"
     if folder.exists() and not folder.is_dir():
         _fail(f"--out {folder}: exists and is not a folder")
     from shoal.runs import completed_run, folder_state
 
     state = folder_state(folder, sc)
     if state == "same" and not force:
-        console.print(f"{folder} already holds this complete run (use --force to run again)")
+        console.print(
+            f"{folder} already holds this complete run (use --force to run again)", markup=False
+        )
         _print_summary(completed_run(folder, sc) or {})
         return
     if state == "other" and not force:
@@ -136,7 +233,7 @@ def run_cmd(
             "folder or add --force to overwrite them"
         )
     console.print(
-        f"shoal: running [bold]{sc.name}[/] ({sc.swarm.count} agents, "
+        f"shoal: running [bold]{escape(sc.name)}[/] ({sc.swarm.count} agents, "
         f"{len(sc.interferers)} interferer(s), {sc.duration:g} s, seed {sc.seed})"
     )
     try:
@@ -148,7 +245,9 @@ def run_cmd(
         err_console.print(f"interrupted: partial results flushed to {folder}")
         raise typer.Exit(130) from None
     _print_summary(result.metrics)
-    console.print(f"run folder: [bold]{folder}[/]  (wall time {result.wall_time:.1f} s)")
+    console.print(
+        f"run folder: [bold]{escape(str(folder))}[/]  (wall time {result.wall_time:.1f} s)"
+    )
 
 
 def _run_with_progress(run, sc, folder):
@@ -202,7 +301,7 @@ def validate_cmd(
     file: Annotated[str, typer.Argument(help="scenario YAML file (or built-in name)")],
     set_: Annotated[list[str] | None, typer.Option("--set", help="overrides to check")] = None,
 ) -> None:
-    """Check a scenario file; print the resolved scenario on success."""
+    """Check a scenario file: every field, the run's size and its memory estimate."""
     from shoal.scenario import load_scenario
 
     try:
@@ -210,7 +309,15 @@ def validate_cmd(
     except ParamsError as err:
         _fail(str(err))
         return
-    console.print(f"[green]ok[/]: {file} is a valid scenario ({sc.name}, {sc.swarm.count} agents)")
+    console.print(
+        Text("ok", style="green")
+        + Text(
+            f": {flat(file, 200)} is a valid scenario ({sc.name}, {sc.swarm.count} agents, "
+            f"{round(sc.duration / sc.timing.control_dt):,} steps, about "
+            f"{sc.memory_estimate() / 1e6:,.0f} MB of memory)"
+        ),
+        highlight=False,
+    )
 
 
 @app.command("plot")
@@ -224,14 +331,20 @@ def plot_cmd(
     from shoal.plots import plot_run
 
     if not run_dir.is_dir():
-        _fail(f"{run_dir}: not a folder")
+        _fail(f"{short_repr(str(run_dir), 160)}: not a folder")
     try:
         paths = plot_run(run_dir, out)
     except FileNotFoundError as err:
         _fail(str(err))
         return
+    except (ValueError, KeyError, IndexError, TypeError) as err:  # a truncated or odd folder
+        _fail(
+            f"{short_repr(str(run_dir), 160)}: cannot plot this run folder "
+            f"({type(err).__name__}: {flat(str(err), 300)})"
+        )
+        return
     for p in paths:
-        console.print(f"wrote {p}")
+        console.print(f"wrote {p}", markup=False, highlight=False)
 
 
 @app.command("reproduce")
@@ -250,6 +363,8 @@ def reproduce_cmd(
         _fail(f"--seeds = {seeds}: must be >= 1")
     if not 0 < duration_scale <= 1:
         _fail(f"--duration-scale = {duration_scale}: must be in (0, 1]")
+    if out.exists() and not out.is_dir():
+        _fail(f"--out {short_repr(str(out), 160)}: exists and is not a folder")
     try:
         from shoal.reproduce import reproduce
     except ImportError as err:
@@ -262,26 +377,46 @@ def reproduce_cmd(
     except ValueError as err:
         _fail(str(err))
     except KeyboardInterrupt:
-        err_console.print(f"interrupted: finished runs are kept in {out}; re-run to resume")
-        raise typer.Exit(130) from None
+        err_console.print(
+            f"interrupted: finished runs are kept in {out}; re-run to resume", markup=False
+        )
+        raise typer.Exit(EXIT_INTERRUPTED) from None
 
 
 @app.command("metrics", hidden=True)
 def metrics_cmd(run_dir: Path) -> None:
     """Print the metrics of a run folder."""
+    from shoal.inputs import read_text_file
+
     path = run_dir / "metrics.json"
     if not path.exists():
-        _fail(f"{run_dir}: no metrics.json (is it a run folder?)")
-    _print_summary(json.loads(path.read_text())["metrics"])
+        _fail(f"{short_repr(str(run_dir), 160)}: no metrics.json (is it a run folder?)")
+    try:
+        doc = json.loads(read_text_file(path, "metrics"))
+        metrics = doc["metrics"]
+    except (ValueError, KeyError, TypeError) as err:
+        _fail(f"{short_repr(str(path), 160)}: not a complete metrics file ({flat(str(err))})")
+        return
+    if not isinstance(metrics, dict):
+        _fail(f"{short_repr(str(path), 160)}: not a complete metrics file (no metrics mapping)")
+    _print_summary(metrics)
 
 
 def main() -> None:
-    """Console entry point."""
+    """Console entry point: the commands, with the error handling of the module docstring."""
     try:
         app()
-    except ParamsError as err:  # pragma: no cover - commands catch their own
-        err_console.print(f"error: {err}")
-        sys.exit(EXIT_USAGE)
+    except KeyboardInterrupt:  # outside a command (while starting)
+        if _debug_env():
+            raise
+        err_console.print("interrupted", markup=False)
+        sys.exit(EXIT_INTERRUPTED)
+    except Exception as err:  # pragma: no cover - the group's handler catches a command's
+        if _debug_env() or "--debug" in sys.argv[1:2]:
+            raise
+        code, message, hint = _classify(err)
+        _print_error(message, hint)
+        sys.exit(code)
 
 
 if __name__ == "__main__":

@@ -49,6 +49,8 @@ def load_run(run_dir: str | Path) -> dict:
     if not (run_dir / "agents.parquet").exists():
         raise FileNotFoundError(f"{run_dir}: no agents.parquet (is it a run folder?)")
     a = pq.read_table(run_dir / "agents.parquet").to_pydict()
+    if not a.get("step"):
+        raise ValueError(f"{run_dir}: agents.parquet holds no recorded step (nothing to plot)")
     steps = np.unique(np.asarray(a["step"]))
     n = int(np.max(a["agent"])) + 1 if a["agent"] else 0
     k = len(steps)
@@ -79,19 +81,21 @@ def load_run(run_dir: str | Path) -> dict:
 
 
 def _scenario_thresholds(run_dir: Path) -> dict:
-    import yaml
+    from shoal.inputs import flat, load_yaml_file
 
     try:
-        doc = yaml.safe_load((run_dir / "scenario.yaml").read_text())
+        doc = load_yaml_file(run_dir / "scenario.yaml", "scenario")
         esc = doc["params"]["escape"]
         return {
-            "d_e1": esc["d_e1"],
-            "d_e2": esc["d_e2"],
-            "body_radius": doc["swarm"]["body_radius"],
-            "name": doc.get("name", run_dir.name),
+            "d_e1": float(esc["d_e1"]),
+            "d_e2": float(esc["d_e2"]),
+            "body_radius": float(doc["swarm"]["body_radius"]),
+            # a title: one short line, no mathtext
+            "name": flat(str(doc.get("name", run_dir.name)), 80).replace("$", r"\$"),
         }
-    except (OSError, KeyError, TypeError):
-        return {"d_e1": None, "d_e2": None, "body_radius": None, "name": run_dir.name}
+    except (ValueError, KeyError, TypeError, AttributeError):  # ParamsError is a ValueError
+        name = run_dir.name.replace("$", r"\$")
+        return {"d_e1": None, "d_e2": None, "body_radius": None, "name": name}
 
 
 def _positions(plt, run: dict, title: str, path: Path) -> None:
