@@ -30,7 +30,7 @@ from rich.text import Text
 from typer.core import TyperGroup
 from typer.exceptions import TyperException
 
-from shoal.inputs import bound_message, flat, folder_name, short_repr
+from shoal.inputs import bound_message, flat, folder_name
 from shoal.params import ParamsError
 
 EXIT_FAILED = 1
@@ -55,7 +55,7 @@ def _classify(err: BaseException) -> tuple[int, str, str | None]:
 
         return EXIT_USAGE, format_validation_error(err, err.title), None
     if isinstance(err, OSError):
-        where = f"{short_repr(str(err.filename), 160)}: " if err.filename else ""
+        where = f"{flat(str(err.filename), 160)}: " if err.filename else ""
         reason = err.strerror or str(err)
         if err.errno in _RUN_ERRNOS:
             return EXIT_FAILED, f"the run failed writing its output: {where}{reason}", None
@@ -71,7 +71,35 @@ def _classify(err: BaseException) -> tuple[int, str, str | None]:
 
 
 class ShoalGroup(TyperGroup):
-    """The command group with the one error handler of the module docstring."""
+    """The command group with the one error handler of the module docstring: :meth:`invoke`
+    turns what a command raises into one line and an exit code, :meth:`main` prints typer's
+    own usage errors (exit 2) on one line with a hint."""
+
+    def main(
+        self,
+        args: Any = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        **extra: Any,
+    ) -> Any:
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode, **extra)
+        try:
+            rv = super().main(args, prog_name, complete_var, False, **extra)
+        except TyperException as err:
+            code = getattr(err, "exit_code", 1)
+            ctx = getattr(err, "ctx", None)
+            if type(err).__name__ == "NoArgsIsHelpError" or not hasattr(err, "format_message"):
+                err.show()  # type: ignore[attr-defined]  # the help text
+                sys.exit(code)
+            hint = f"try '{ctx.command_path} --help'" if ctx is not None else None
+            _print_error(err.format_message(), hint)
+            sys.exit(code)
+        except typer.Abort:
+            err_console.print("aborted", markup=False)
+            sys.exit(EXIT_FAILED)
+        sys.exit(rv if isinstance(rv, int) else 0)
 
     def invoke(self, ctx: Any) -> Any:
         try:
@@ -331,7 +359,7 @@ def plot_cmd(
     from shoal.plots import plot_run
 
     if not run_dir.is_dir():
-        _fail(f"{short_repr(str(run_dir), 160)}: not a folder")
+        _fail(f"{flat(str(run_dir), 160)}: not a folder")
     try:
         paths = plot_run(run_dir, out)
     except FileNotFoundError as err:
@@ -339,7 +367,7 @@ def plot_cmd(
         return
     except (ValueError, KeyError, IndexError, TypeError) as err:  # a truncated or odd folder
         _fail(
-            f"{short_repr(str(run_dir), 160)}: cannot plot this run folder "
+            f"{flat(str(run_dir), 160)}: cannot plot this run folder "
             f"({type(err).__name__}: {flat(str(err), 300)})"
         )
         return
@@ -364,7 +392,7 @@ def reproduce_cmd(
     if not 0 < duration_scale <= 1:
         _fail(f"--duration-scale = {duration_scale}: must be in (0, 1]")
     if out.exists() and not out.is_dir():
-        _fail(f"--out {short_repr(str(out), 160)}: exists and is not a folder")
+        _fail(f"--out {flat(str(out), 160)}: exists and is not a folder")
     try:
         from shoal.reproduce import reproduce
     except ImportError as err:
@@ -390,15 +418,15 @@ def metrics_cmd(run_dir: Path) -> None:
 
     path = run_dir / "metrics.json"
     if not path.exists():
-        _fail(f"{short_repr(str(run_dir), 160)}: no metrics.json (is it a run folder?)")
+        _fail(f"{flat(str(run_dir), 160)}: no metrics.json (is it a run folder?)")
     try:
         doc = json.loads(read_text_file(path, "metrics"))
         metrics = doc["metrics"]
     except (ValueError, KeyError, TypeError) as err:
-        _fail(f"{short_repr(str(path), 160)}: not a complete metrics file ({flat(str(err))})")
+        _fail(f"{flat(str(path), 160)}: not a complete metrics file ({flat(str(err))})")
         return
     if not isinstance(metrics, dict):
-        _fail(f"{short_repr(str(path), 160)}: not a complete metrics file (no metrics mapping)")
+        _fail(f"{flat(str(path), 160)}: not a complete metrics file (no metrics mapping)")
     _print_summary(metrics)
 
 

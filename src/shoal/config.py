@@ -16,6 +16,7 @@ is defined) and :class:`ParamsError`, the error of every bad input.
 
 from __future__ import annotations
 
+import functools
 import types
 import typing
 from collections.abc import Sequence
@@ -91,9 +92,42 @@ def _is_number(tp: Any) -> bool:
     return isinstance(tp, type) and issubclass(tp, int | float) and not issubclass(tp, bool)
 
 
+@functools.lru_cache(maxsize=4096)
+def _numbers_only(tp: Any) -> bool:
+    """Whether ``tp`` is a number, or a list/tuple nesting only numbers (no union)."""
+    tp = _strip(tp)
+    if _is_number(tp):
+        return True
+    origin = typing.get_origin(tp)
+    if origin not in (list, tuple, Sequence):
+        return False
+    args = [a for a in typing.get_args(tp) if a is not Ellipsis]
+    return bool(args) and all(_numbers_only(a) for a in args)
+
+
+def _first_bool(value: Any, path: str) -> str | None:
+    """Path of the first boolean in nested lists/tuples ``value``, or None (fast: no types)."""
+    if value is True or value is False:
+        return path
+    if isinstance(value, list | tuple):
+        for k, v in enumerate(value):
+            if v is True or v is False:
+                return f"{path}[{k}]"
+            if isinstance(v, list | tuple):
+                found = _first_bool(v, f"{path}[{k}]")
+                if found is not None:
+                    return found
+    return None
+
+
 def _bool_where(tp: Any, value: Any, path: str) -> str | None:
     """Where in ``value`` a boolean stands for a number of type ``tp`` (a path such as
     ``[2][0]``, ``""`` for the value itself), or None if nowhere."""
+    try:
+        if _numbers_only(tp):
+            return _first_bool(value, path)
+    except TypeError:  # an unhashable annotation: take the general path
+        pass
     tp = _strip(tp)
     origin = typing.get_origin(tp)
     if origin in (Union, types.UnionType):

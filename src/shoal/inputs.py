@@ -104,17 +104,17 @@ class _Loader(_BASE):  # type: ignore[valid-type,misc]
 def _check_graph(root: Node) -> None:
     """Refuse a node graph that nests too deeply, expands past :data:`MAX_NODES` or holds a
     recursive alias (iterative: no Python recursion on deep documents)."""
-    sizes: dict[int, int] = {}
-    # (node, depth, children visited?)
-    stack: list[tuple[Node, int, bool]] = [(root, 1, False)]
-    open_: set[int] = set()
+    recursive = "an alias refers to a node that contains it (a recursive document): refused"
+    sizes: dict[int, int] = {}  # expanded size of each finished collection node
+    open_: set[int] = set()  # collection nodes whose children are being visited
+    # (node, depth, its collection children or None before they are visited, its scalars)
+    stack: list[tuple[Node, int, list[Node] | None, int]] = [(root, 1, None, 0)]
     while stack:
-        node, depth, done = stack.pop()
+        node, depth, kids, scalars = stack.pop()
         key = id(node)
-        children = _children(node)
-        if done:
+        if kids is not None:  # children done
             open_.discard(key)
-            size = 1 + sum(sizes[id(c)] for c in children)
+            size = 1 + scalars + sum(sizes[id(c)] for c in kids)
             if size > MAX_NODES:
                 raise _DocumentError(
                     f"the document expands to more than {MAX_NODES:,} nodes (aliases counted "
@@ -126,25 +126,21 @@ def _check_graph(root: Node) -> None:
         if key in sizes:
             continue
         if key in open_:
-            raise _DocumentError(
-                "an alias refers to a node that contains it (a recursive document): refused",
-                node.start_mark.line + 1,
-            )
+            raise _DocumentError(recursive, node.start_mark.line + 1)
         if depth > MAX_DEPTH:
             raise _DocumentError(
                 f"the document nests more than {MAX_DEPTH} levels deep: refused",
                 node.start_mark.line + 1,
             )
+        children = _children(node)
+        collections = [c for c in children if type(c) is not yaml.ScalarNode]
         open_.add(key)
-        stack.append((node, depth, True))
-        for child in children:
+        stack.append((node, depth, collections, len(children) - len(collections)))
+        for child in collections:
             if id(child) in open_:
-                raise _DocumentError(
-                    "an alias refers to a node that contains it (a recursive document): refused",
-                    child.start_mark.line + 1,
-                )
+                raise _DocumentError(recursive, child.start_mark.line + 1)
             if id(child) not in sizes:
-                stack.append((child, depth + 1, False))
+                stack.append((child, depth + 1, None, 0))
 
 
 def _children(node: Node) -> list[Node]:

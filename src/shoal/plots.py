@@ -50,7 +50,7 @@ def load_run(run_dir: str | Path) -> dict:
         raise FileNotFoundError(f"{run_dir}: no agents.parquet (is it a run folder?)")
     a = pq.read_table(run_dir / "agents.parquet").to_pydict()
     if not a.get("step"):
-        raise ValueError(f"{run_dir}: agents.parquet holds no recorded step (nothing to plot)")
+        raise ValueError("agents.parquet holds no recorded step (nothing to plot)")
     steps = np.unique(np.asarray(a["step"]))
     n = int(np.max(a["agent"])) + 1 if a["agent"] else 0
     k = len(steps)

@@ -554,5 +554,5 @@ def load_scenario(spec: str | Path | None = None, overrides: list[str] | None = 
             f"{type(data).__name__}"
         )
     data = apply_overrides(data, overrides or [])
-    source = path.name if path in builtins.values() else short_repr(str(path), 120)
+    source = path.name if path in builtins.values() else flat(str(path), 160)
     return Scenario.from_dict(data, source=str(source))
