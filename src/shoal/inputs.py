@@ -10,7 +10,9 @@ folder) is read through :func:`read_text_file` and parsed through :func:`load_ya
   document of nested aliases (a "billion laughs") is refused instead of expanding to
   gigabytes; an alias inside its own anchor (a recursive document) is refused too;
 * a mapping may not give one key twice (plain YAML keeps the last silently); merge keys
-  (``<<``) still work.
+  (``<<``) still work;
+* values are JSON's kinds only: strings, numbers, booleans, null, lists and mappings (a
+  ``!!binary``, ``!!set``, ``!!omap``, ``!!pairs`` or date value is refused; quote a date).
 
 Problems raise :class:`~shoal.config.ParamsError` with one line naming the file, the line
 and what is wrong. :func:`short_repr` and :func:`bound_message` keep what a message echoes
@@ -99,6 +101,21 @@ class _Loader(_BASE):  # type: ignore[valid-type,misc]
                 )
             seen[key] = line
         return super().construct_mapping(node, deep=deep)
+
+    def construct_not_json(self, node: Node) -> Any:
+        """Refuse a value that is not a string, number, boolean, null, list or mapping."""
+        kind = node.tag.rsplit(":", 1)[-1]
+        shown = f" ({short_repr(node.value, 60)})" if isinstance(node, yaml.ScalarNode) else ""
+        raise _DocumentError(
+            f"a {kind} value{shown}: a scenario holds "
+            "only strings, numbers, booleans, null, lists and mappings (quote a date or a "
+            "text)",
+            node.start_mark.line + 1,
+        )
+
+
+for _tag in ("binary", "timestamp", "set", "omap", "pairs"):
+    _Loader.add_constructor(f"tag:yaml.org,2002:{_tag}", _Loader.construct_not_json)
 
 
 def _check_graph(root: Node) -> None:
@@ -200,7 +217,10 @@ def load_yaml(text: str, source: str = "input", failure: str = "cannot parse the
             f"{source}: the document nests too deeply (at most {MAX_DEPTH} levels)"
         ) from None
     except (ValueError, TypeError, OverflowError) as err:  # a value no type can hold
-        raise ParamsError(f"{source}: {failure}: {flat(str(err))}") from None
+        why = flat(str(err))
+        if "integer string conversion" in why:
+            why = "an integer of more than 4300 digits"
+        raise ParamsError(f"{source}: {failure}: {why}") from None
     finally:
         loader.dispose()
 

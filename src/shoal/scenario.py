@@ -499,25 +499,44 @@ _PARAM_SECTIONS = set(SwarmParams.model_fields) - set(Scenario.model_fields)
 
 
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """Apply ``--set`` overrides to a raw scenario mapping (returns a new mapping)."""
+    """Apply ``--set`` overrides to a raw scenario mapping (returns a new mapping).
+
+    A path goes through sections by name and through lists by index
+    (``swarm.positions.1.0=2.5``, ``interferers.0.speed_ratio=0.8``); an index must name an
+    existing entry.
+    """
     data = copy.deepcopy(data)
     for text in overrides:
         parts, value = parse_override(text)
         if parts[0] in _PARAM_SECTIONS:
             parts = ["params", *parts]
-        node = data
-        for k in parts[:-1]:
-            child = node.get(k) if isinstance(node, dict) else None
-            if child is None:
-                child = {}
-                node[k] = child
-            if not isinstance(child, dict):
+        node: Any = data
+        for depth, k in enumerate(parts):
+            last = depth == len(parts) - 1
+            if isinstance(node, list):
+                if not (k.isdigit() and int(k) < len(node)):
+                    raise ParamsError(
+                        f"--set {short_repr(text)}: {short_repr(k)} is no index of "
+                        f"{'.'.join(parts[:depth])}, a list of {len(node)} entries (0 to "
+                        f"{len(node) - 1})"
+                    )
+                if last:
+                    node[int(k)] = value
+                    break
+                node = node[int(k)]
+                continue
+            if not isinstance(node, dict):
                 raise ParamsError(
-                    f"--set {short_repr(text)}: {short_repr(k)} is a value "
-                    f"({short_repr(child)}), not a section with fields"
+                    f"--set {short_repr(text)}: {'.'.join(parts[:depth])} is a value "
+                    f"({short_repr(node)}), not a section with fields"
                 )
+            if last:
+                node[k] = value
+                break
+            child = node.get(k)
+            if child is None:
+                child = node[k] = {}
             node = child
-        node[parts[-1]] = value
     return data
 
 
