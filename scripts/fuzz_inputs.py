@@ -179,7 +179,7 @@ SET_VALUES = [
     "{a: 1, a: 2}",
     "[" * 100 + "]" * 100,
     "!!python/object:os.system x",
-    "\x00",
+    "\x01\x7f",
     "'" + "y" * 3000 + "'",
 ]
 GARBAGE_KEYS = ["[/]", "a..b", ".", "swarm.positions.0", "x" * 300, "swarm.n.x", "[bold]k[/]"]

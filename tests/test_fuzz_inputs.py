@@ -1,0 +1,52 @@
+"""The bad-input campaign (scripts/fuzz_inputs.py) on a fixed sample, in this process."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "fuzz_inputs.py"
+
+
+@pytest.fixture(scope="module")
+def fuzz():
+    spec = importlib.util.spec_from_file_location("fuzz_inputs", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["fuzz_inputs"] = module
+    spec.loader.exec_module(module)
+    yield module
+    sys.modules.pop("fuzz_inputs", None)
+
+
+def test_generator_is_deterministic_and_mixed(fuzz):
+    a, b = fuzz.generate(40, seed=3), fuzz.generate(40, seed=3)
+    assert [c.argv for c in a] == [c.argv for c in b]
+    assert {c.kind for c in fuzz.generate(200, seed=0)} == {"file", "yaml", "set", "flag"}
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_forty_inputs_are_rejected_cleanly_or_run(fuzz, seed):
+    outcomes = [fuzz.run_case_in_process(c, i) for i, c in enumerate(fuzz.generate(40, seed))]
+    counts = Counter(o.verdict for o in outcomes)
+    assert set(counts) <= {"rejected", "accepted"}, fuzz.report(outcomes)
+    assert counts["rejected"] >= 20
+
+
+def test_classification(fuzz, tmp_path):
+    case = fuzz.Case("flag", "x", ["validate", "s.yaml"])
+    (tmp_path / "work").mkdir()
+    assert fuzz.classify(case, None, "", "", tmp_path).verdict == "hang"
+    tb = "Traceback (most recent call last):\n  File x\nValueError: y\n"
+    assert fuzz.classify(case, 1, tb, "", tmp_path).verdict == "traceback"
+    assert fuzz.classify(case, 2, "error: bad\n", "", tmp_path).verdict == "rejected"
+    assert fuzz.classify(case, 2, "a\nb\nc\n", "", tmp_path).verdict == "messy"
+    assert fuzz.classify(case, 1, "error: failed\n", "", tmp_path).verdict == "failed"
+    assert fuzz.classify(case, 0, "", "ok", tmp_path).verdict == "accepted"
+    must = fuzz.Case("file", "nan", ["validate", "s.yaml"], must_reject=True)
+    assert fuzz.classify(must, 0, "", "ok", tmp_path).verdict == "nonsense"
+    (tmp_path / "escaped").mkdir()  # written beside the work folder
+    assert fuzz.classify(case, 0, "", "ok", tmp_path).verdict == "nonsense"

@@ -1,0 +1,461 @@
+"""Bad input: every defect of the bad-input campaign, with its input, exit code and message.
+
+Exit codes: 2 for bad input, 1 for a run that failed, 130 on Ctrl-C; every failure is one
+line on stderr (two with a hint) and no traceback unless --debug or SHOAL_DEBUG=1.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import time
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from shoal.cli import app
+from shoal.config import ConfigModel
+from shoal.inputs import MAX_FILE_BYTES, folder_name, load_yaml
+from shoal.params import ParamsError, SwarmParams
+from shoal.scenario import Scenario, load_scenario
+
+runner = CliRunner()
+
+TWO = "swarm:\n  positions: [[0, 0, 0], [3, 0, 0]]\n"
+
+
+def cli(*args: str, env: dict[str, str] | None = None):
+    """Run the CLI in-process; return (exit code, stdout, stderr lines)."""
+    res = runner.invoke(app, list(args), env={"SHOAL_DEBUG": "", **(env or {})})
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    return res.exit_code, res.stdout, lines, res
+
+
+def rejected(*args: str, match: str, code: int = 2) -> str:
+    """Assert the CLI refuses in one line (or two, with a hint) containing ``match``."""
+    exit_code, _, lines, res = cli(*args)
+    assert exit_code == code, (exit_code, res.stdout, lines)
+    assert 1 <= len(lines) <= 2, lines
+    assert lines[0].startswith("error: ")
+    assert match in lines[0], lines[0]
+    assert "Traceback" not in res.stdout + res.stderr
+    return lines[0]
+
+
+def write(tmp_path: Path, text: str | bytes, name: str = "s.yaml") -> str:
+    path = tmp_path / name
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
+    return str(path)
+
+
+# -- 1. non-finite, absurd, boolean and degenerate values are refused -------------------------
+
+
+def test_nan_velocity_is_refused():
+    rejected(
+        "run",
+        "--set",
+        "swarm.velocities=[[.nan,0,0],[0,0,0],[0,0,0]]",
+        match="swarm.velocities.0.0 = nan: Input should be a finite number",
+    )
+
+
+def test_inf_gain_is_refused():
+    rejected("validate", "evasion", "--set", "escape.k=.inf", match="escape.k = inf: Input should")
+
+
+@pytest.mark.parametrize(
+    ("override", "bound"),
+    [
+        ("swarm.vehicle.max_speed=1e300", "swarm.vehicle.max_speed = '1e300': Input should be "
+         "less than or equal to 100"),
+        ("escape.k=1e300", "params.escape.k = '1e300': Input should be less than or equal to "
+         "1000000"),
+        ("swarm.vehicle.acceleration_gain=1e300", "less than or equal to 1000"),
+        ("radio.latency=1e9", "radio.latency = '1e9': Input should be less than or equal to 60"),
+        ("sensing.neighbors.latency=1e9", "less than or equal to 60"),
+        ("duration=1e12", "duration = '1e12': Input should be less than or equal to 86400"),
+        ("controller.estimator.track_timeout=1e300", "less than or equal to 86400"),
+    ],
+)  # fmt: skip
+def test_absurd_magnitudes_are_refused_with_their_bound(override, bound):
+    rejected("validate", "evasion", "--set", override, match=bound)
+
+
+def test_too_many_control_steps_are_refused():
+    rejected(
+        "validate",
+        "evasion",
+        "--set",
+        "timing={physics_dt: 0.0001, control_dt: 0.0001}",
+        "--set",
+        "duration=86400",
+        match="864,000,000 control steps: at most 10,000,000",
+    )
+
+
+def test_zero_step_run_is_refused():
+    rejected("run", "--duration", "0.01", match="the run would have 0 steps")
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("swarm.vehicle.max_speed=true", "swarm.vehicle.max_speed = true: expected a number, "
+         "got a boolean"),
+        ("swarm.positions=[[0,0,true],[3,0,0],[0,3,0]]", "swarm.positions[0][2] = true: "
+         "expected a number"),
+        ("seed=false", "seed = false: expected a number"),
+        ("interferers=[{strategy: pursue_nearest, start: [true, 0, 0]}]", "start[0] = true"),
+    ],
+)  # fmt: skip
+def test_booleans_are_not_numbers(override, message):
+    rejected("validate", "evasion", "--set", override, match=message)
+
+
+def test_a_boolean_where_a_boolean_goes_is_still_fine():
+    sc = load_scenario("evasion", ["swarm.frozen=true", "record.events=false"])
+    assert sc.swarm.frozen and not sc.record.events
+
+
+def test_duplicate_keys_are_refused_naming_key_and_lines(tmp_path):
+    path = write(tmp_path, TWO + "duration: 1\nseed: 2\nduration: 2\n")
+    rejected(
+        "validate",
+        path,
+        match="line 5: key 'duration' appears twice in one mapping (first on line 3)",
+    )
+    nested = write(tmp_path, "swarm:\n  positions: [[0, 0, 0]]\n  positions: [[1, 0, 0]]\n")
+    rejected("validate", nested, match="line 3: key 'positions' appears twice")
+
+
+def test_merge_keys_still_work(tmp_path):
+    doc = load_yaml("base: &b {x: 1, y: 2}\nc:\n  <<: *b\n  x: 3\n")
+    assert doc["c"] == {"x": 3, "y": 2}
+
+
+def test_parameter_files_use_the_same_loader(tmp_path):
+    path = tmp_path / "p.yaml"
+    path.write_text("escape:\n  k: 1\n  k: 2\n")
+    with pytest.raises(ParamsError, match="key 'k' appears twice"):
+        SwarmParams.from_yaml(path)
+
+
+def test_empty_position_list_is_refused(tmp_path):
+    path = write(tmp_path, "swarm:\n  positions: []\n")
+    rejected("validate", path, match="swarm.positions = []: List should have at least 1 item")
+
+
+def test_agents_closer_than_the_body_diameter_are_refused(tmp_path):
+    path = write(tmp_path, "swarm:\n  positions: [[0, 0, 0], [3, 0, 0], [3.2, 0, 0]]\n")
+    rejected(
+        "validate",
+        path,
+        match="agents 1 and 2 are 0.2 m apart, closer than the body diameter "
+        "2 * body_radius = 0.6 m",
+    )
+    stacked = write(tmp_path, "swarm:\n  positions: [[1, 1, 1], [1, 1, 1]]\n", "t.yaml")
+    rejected("validate", stacked, match="agents 0 and 1 are 0 m apart")
+
+
+def test_interferer_start_inside_an_agent_is_refused(tmp_path):
+    text = TWO + "interferers:\n  - {strategy: pursue_nearest, start: [3.1, 0, 0]}\n"
+    rejected(
+        "validate",
+        write(tmp_path, text),
+        match="interferers[0].start is 0.1 m from agent 1, closer than the body diameter",
+    )
+    # frame: swarm: the start is an offset from the centroid (1.5, 0, 0)
+    offset = "{strategy: pursue_nearest, frame: swarm, start: [1.4, 0, 0]}"
+    swarm_frame = TWO + f"interferers:\n  - {offset}\n"
+    rejected("validate", write(tmp_path, swarm_frame, "f.yaml"), match="0.1 m from agent 1")
+
+
+def test_generator_spacing_below_the_body_diameter_is_refused():
+    rejected(
+        "validate",
+        "open-flock",
+        "--set",
+        "swarm.generator.min_spacing=0.1",
+        match="generator.min_spacing = 0.1 m is less than the body diameter",
+    )
+
+
+def test_a_billion_agents_are_refused_with_the_memory_estimate():
+    line = rejected(
+        "validate", "open-flock", "--set", "swarm.n=1000000000", match="this run would need about"
+    )
+    assert "TB of memory (1,000,000,000 agents" in line and "more than this machine's" in line
+
+
+def test_a_hundred_thousand_agents_for_a_minute_still_validate():
+    code, out, lines, _ = cli("validate", "open-flock", "--set", "swarm.n=100000")
+    assert code == 0 and not lines, lines
+    assert "100000 agents, 600 steps" in out
+    sc = load_scenario("open-flock", ["swarm.n=100000", "duration=60"])
+    assert sc.memory_estimate() < 4e9
+
+
+def test_every_configuration_model_is_strict():
+    from shoal.interferers import STRATEGIES
+    from shoal.sensors.registry import ERROR_MODELS
+    from shoal.vehicles.registry import VEHICLES
+
+    seen, todo = set(), [Scenario]
+    todo += [s.config_type for s in STRATEGIES]
+    todo += [VEHICLES.model(t).config_class for t in VEHICLES.tags]
+    todo += [ERROR_MODELS.model(t).config_class for t in ERROR_MODELS.tags]
+    while todo:
+        cls = todo.pop()
+        if cls in seen:
+            continue
+        seen.add(cls)
+        assert issubclass(cls, ConfigModel), cls
+        assert cls.model_config["allow_inf_nan"] is False, cls
+        assert cls.model_config["extra"] == "forbid", cls
+        for field in cls.model_fields.values():
+            for sub in _models_in(field.annotation):
+                todo.append(sub)
+    assert len(seen) > 20
+
+
+def _models_in(annotation):
+    import typing
+
+    from pydantic import BaseModel
+
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        yield annotation
+    for arg in typing.get_args(annotation):
+        yield from _models_in(arg)
+
+
+# -- 2. one line instead of a traceback -------------------------------------------------------
+
+
+def test_non_utf8_file(tmp_path):
+    path = write(tmp_path, b"name: caf\xe9\n" + TWO.encode())
+    rejected("validate", path, match="not UTF-8 text (byte 0xe9 at offset 9, line 1)")
+
+
+def test_yaml_nested_500_levels(tmp_path):
+    path = write(tmp_path, TWO + "description: " + "[" * 500 + "]" * 500 + "\n")
+    rejected("validate", path, match="the document nests more than 32 levels deep")
+
+
+def test_rich_markup_in_names_and_keys_is_printed_as_is(tmp_path):
+    path = write(tmp_path, "name: '[/]x[bold]'\n" + TWO)
+    code, out, lines, _ = cli("validate", path)
+    assert code == 0 and "([/]x[bold], 2 agents" in out, (out, lines)
+    rejected("run", "--set", "a[/]b=1", match="a[/]b: unknown field")
+    rejected("run", "--set", "name=[/]", match="name = ['/']: Input should be a valid string")
+
+
+def test_infinite_duration_flag():
+    rejected("run", "--duration", "inf", match="duration = 'inf': Input should be a finite number")
+    rejected("run", "--duration", "nan", match="Input should be a finite number")
+
+
+def test_dev_zero_and_other_non_regular_files(tmp_path):
+    rejected("validate", "/dev/zero", match="/dev/zero: cannot read the scenario: not a regular")
+    rejected("validate", str(tmp_path), match="it is a folder, not a scenario file")
+    fifo = tmp_path / "pipe.yaml"
+    os.mkfifo(fifo)
+    rejected("validate", str(fifo), match="not a regular file")
+
+
+def test_file_size_limit(tmp_path):
+    path = tmp_path / "big.yaml"
+    with open(path, "wb") as f:
+        f.truncate(MAX_FILE_BYTES + 1)
+    rejected("validate", str(path), match="more than the limit of 16,777,216 bytes")
+
+
+def test_out_below_an_existing_file(tmp_path):
+    (tmp_path / "afile").write_text("x")
+    rejected(
+        "run", "--duration", "0.5", "--out", str(tmp_path / "afile" / "sub"),
+        match="afile/sub: Not a directory",
+    )  # fmt: skip
+
+
+def test_read_only_file_system(tmp_path, monkeypatch):
+    def read_only(self, *args, **kwargs):
+        raise OSError(errno.EROFS, "Read-only file system", str(self))
+
+    monkeypatch.setattr(Path, "mkdir", read_only)
+    rejected(
+        "run", "--duration", "0.5", "--out", str(tmp_path / "r"),
+        match="cannot use " + str(tmp_path / "r") + ": Read-only file system",
+    )  # fmt: skip
+
+
+def test_full_file_system_is_a_failed_run(tmp_path, monkeypatch):
+    import shoal.simulate
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "r"))
+
+    monkeypatch.setattr(shoal.simulate, "_write_outputs", full)
+    rejected(
+        "run", "--duration", "0.5", "--out", str(tmp_path / "r"),
+        match="the run failed writing its output", code=1,
+    )  # fmt: skip
+
+
+def test_reproduce_out_is_an_existing_file(tmp_path):
+    (tmp_path / "afile").write_text("x")
+    rejected("reproduce", "--out", str(tmp_path / "afile"), match="exists and is not a folder")
+
+
+def _run_folder(tmp_path: Path) -> Path:
+    folder = tmp_path / "run"
+    code, _, lines, _ = cli("run", "--duration", "0.5", "--out", str(folder))
+    assert code == 0, lines
+    return folder
+
+
+def test_truncated_metrics_json(tmp_path):
+    folder = _run_folder(tmp_path)
+    text = (folder / "metrics.json").read_text()
+    (folder / "metrics.json").write_text(text[:40])
+    rejected("metrics", str(folder), match="metrics.json: not a complete metrics file")
+    rejected("plot", str(folder), match="cannot plot this run folder (JSONDecodeError")
+    rejected("run", "--duration", "0.5", "--out", str(folder), match="a JSON file cannot be read")
+
+
+def test_plot_of_a_truncated_or_empty_run_folder(tmp_path):
+    import pyarrow.parquet as pq
+
+    folder = _run_folder(tmp_path)
+    agents = folder / "agents.parquet"
+    table = pq.read_table(agents)
+    agents.write_bytes(agents.read_bytes()[:200])
+    rejected("plot", str(folder), match="cannot plot this run folder (ArrowInvalid")
+    pq.write_table(table.slice(0, 0), agents)  # a run folder of 0 recorded steps
+    rejected("plot", str(folder), match="agents.parquet holds no recorded step")
+
+
+def test_a_failure_while_simulating_exits_1_with_a_hint(monkeypatch, tmp_path):
+    import shoal.simulate
+
+    def boom(self):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(shoal.simulate.Simulation, "step", boom)
+    code, _, lines, _ = cli("run", "--duration", "0.5", "--out", str(tmp_path / "r"))
+    assert code == 1 and lines == [
+        "error: failed: RuntimeError: boom",
+        "hint: run with --debug (or SHOAL_DEBUG=1) for the traceback",
+    ]
+    for k, (args, env) in enumerate(((("--debug", "run"), None), (("run",), {"SHOAL_DEBUG": "1"}))):
+        out = str(tmp_path / f"d{k}")
+        _, _, _, res = cli(*args, "--duration", "0.5", "--out", out, env=env)
+        assert isinstance(res.exception, RuntimeError)  # the traceback is shown
+
+
+def test_ctrl_c_exits_130(monkeypatch):
+    import shoal.scenario
+
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(shoal.scenario, "load_scenario", interrupt)
+    code, _, lines, _ = cli("validate", "evasion")
+    assert code == 130 and lines == ["interrupted"]
+
+
+def test_usage_errors_are_one_line_with_a_hint():
+    code, _, lines, _ = cli("run", "--bogus")
+    assert code == 2 and len(lines) == 2
+    assert lines[0].startswith("error: No such option: --bogus") and lines[1].startswith("hint:")
+
+
+# -- 3. small inputs stay cheap ---------------------------------------------------------------
+
+
+def _laughs() -> str:
+    text = 'a: &a ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]\n'
+    prev = "a"
+    for c in "bcdefghi":
+        text += f"{c}: &{c} [" + ",".join([f"*{prev}"] * 9) + "]\n"
+        prev = c
+    return text + "name: *i\n"
+
+
+def test_billion_laughs_is_refused_at_once(tmp_path):
+    path = write(tmp_path, _laughs())
+    assert len(_laughs()) < 1024
+    start = time.perf_counter()
+    rejected("validate", path, match="the document expands to more than 2,000,000 nodes")
+    assert time.perf_counter() - start < 5
+    rejected("validate", write(tmp_path, "a: &r [1, *r]\n", "r.yaml"), match="recursive")
+
+
+def test_long_name_is_refused_quickly_and_shortly(tmp_path):
+    path = write(tmp_path, "name: " + "n" * 100_000 + "\n" + TWO)
+    start = time.perf_counter()
+    line = rejected("validate", path, match="String should have at most 200 characters")
+    assert time.perf_counter() - start < 5 and len(line) < 600
+
+
+def test_error_messages_do_not_echo_the_input(tmp_path):
+    positions = ",".join(f"[{3 * i}, 0, 'x']" for i in range(20_000))
+    path = write(tmp_path, f"description: {'d' * 100_000}\nswarm:\n  positions: [{positions}]\n")
+    assert Path(path).stat().st_size > 300_000
+    code, _, lines, res = cli("validate", path)
+    assert code == 2 and len(lines) == 1
+    assert "20000 invalid field(s)" in lines[0] and "and 19995 more" in lines[0]
+    assert len(res.stderr) < 2100
+
+
+# -- 4. output placement ----------------------------------------------------------------------
+
+
+def test_name_cannot_place_the_run_folder_outside_runs(tmp_path, monkeypatch):
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    path = write(work, "name: ../../../x\nduration: 0.3\n" + TWO)
+    code, _, lines, _ = cli("run", path)
+    assert code == 0, lines
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["work"]
+    (folder,) = (work / "runs").iterdir()
+    assert folder.name.startswith("x-") and json.loads((folder / "metrics.json").read_text())
+
+
+@pytest.mark.parametrize(
+    ("name", "folder"),
+    [
+        ("../../../x", "x"),
+        ("..", "scenario"),
+        (".hidden", "hidden"),
+        ("a/b\\c", "a-b-c"),
+        ("evasion 2", "evasion-2"),
+        ("[/]", "scenario"),
+        ("é" * 200, "e-" * 39 + "e"),
+    ],
+)
+def test_folder_name(name, folder):
+    assert folder_name(name) == folder
+    assert len(folder_name(name)) <= 80
+
+
+# -- the loader refuses what is no scenario data ----------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("x: !!binary AAAA", "a binary value"),
+        ("x: 2024-01-01", "a timestamp value"),
+        ("x: !!python/object:os.system ls", "could not determine a constructor"),
+        ("x: " + "9" * 5000, "an integer of more than 4300 digits"),
+        ("x: [1, 2", "line 2, column 1"),
+    ],
+)
+def test_loader_refuses(text, message):
+    with pytest.raises(ParamsError, match=message.replace("[", r"\[")):
+        load_yaml(text, "doc")
