@@ -261,14 +261,28 @@ class RecordConfig(_Model):
 
 
 def _closest_pair(points: np.ndarray, below: float) -> tuple[int, int, float] | None:
-    """The first pair (i < j, distance m) of ``points`` closer than ``below`` m, or None."""
+    """A pair (i < j, distance m) of ``points`` closer than ``below`` m, or None.
+
+    O(N log N) time and O(N) memory, however many points coincide: coinciding points are
+    found by sorting (a k-d tree cannot split them), the others by each point's nearest
+    neighbour.
+    """
     from scipy.spatial import cKDTree
 
-    pairs = cKDTree(points).query_pairs(below * (1 - 1e-12), output_type="ndarray")
-    if len(pairs) == 0:
+    order = np.lexsort(points.T[::-1])
+    same = np.flatnonzero(np.all(points[order[1:]] == points[order[:-1]], axis=1))
+    if len(same):
+        a, b = sorted((int(order[same[0]]), int(order[same[0] + 1])))
+        return a, b, 0.0
+    dist, idx = cKDTree(points).query(points, k=2)
+    close = np.flatnonzero(dist[:, 1] < below)
+    if len(close) == 0:
         return None
-    i, j = sorted(pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))][0])
-    return int(i), int(j), float(np.linalg.norm(points[i] - points[j]))
+    a = int(close[0])
+    # the second neighbour of a is a itself when points coincide: take the other one
+    b = int(idx[a, 1]) if int(idx[a, 1]) != a else int(idx[a, 0])
+    i, j = min(a, b), max(a, b)
+    return i, j, float(np.linalg.norm(points[i] - points[j]))
 
 
 def machine_memory() -> int:
@@ -322,7 +336,9 @@ class Scenario(_Model):
     controller: ControllerConfig = ControllerConfig()
     sensing: SensingConfig = SensingConfig()
     radio: RadioConfig = RadioConfig()
-    interferers: list[InterfererConfig] = Field(default_factory=list)
+    interferers: list[InterfererConfig] = Field(
+        default_factory=list, max_length=1000, description="the interferers, at most 1000"
+    )
     record: RecordConfig = RecordConfig()
     engine: Literal["reference", "batch"] = Field(
         "batch",
