@@ -83,7 +83,8 @@ def compare(old: Path, new: Path) -> int:
         if _metrics(folder / "metrics.json") != _metrics(twin / "metrics.json"):
             problems.append("metrics.json differs")
         tables = len(list(folder.glob("*.parquet")))
-        print(f"{folder.name}: " + ("; ".join(problems) if problems else f"identical ({tables} tables + metrics.json)"))
+        same = f"identical ({tables} tables + metrics.json)"
+        print(f"{folder.name}: " + ("; ".join(problems) if problems else same))
         bad += bool(problems)
     return 1 if bad else 0
 
