@@ -94,7 +94,7 @@ def test_the_cli_refuses_a_partial_folder_and_offers_resume_or_force(tmp_path):
     args = ["run", "evasion", "--out", str(tmp_path)] + [f"--set={o}" for o in SMALL]
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 2
-    assert "failed run" in res.output and "--resume" in res.output and "--force" in res.output
+    assert "a failed run" in res.output and "--resume" in res.output and "--force" in res.output
     res = CliRunner().invoke(app, [*args, "--force"])
     assert res.exit_code == 0, res.output
     assert not (tmp_path / "stale.png").exists()  # --force empties the folder first

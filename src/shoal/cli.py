@@ -2,25 +2,127 @@
 
 ``shoal run [SCENARIO|FILE] [--seed N] [--set key=value ...] [--duration S] [--out DIR]``
 runs a scenario and prints its metrics; ``shoal scenarios`` lists the built-in ones;
-``shoal validate FILE`` checks a scenario file. A bad scenario or flag prints one clear message
-naming the field and exits with code 2 (no traceback).
+``shoal validate FILE`` checks a scenario file.
+
+Every failure prints one line on stderr (two with a hint) and exits with a code saying what
+went wrong: 2 for bad input (an invalid scenario or parameter, a file that cannot be read, a
+bad flag, an output place that cannot be written), 1 for a run that failed, 130 on Ctrl-C. No
+traceback is shown unless ``--debug`` is given (``shoal --debug run ...``) or the environment
+sets ``SHOAL_DEBUG=1``. One handler (:class:`ShoalGroup`) does this for every command.
 """
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import sys
 from datetime import datetime
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
+from pydantic import ValidationError
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
+from rich.text import Text
+from typer.core import TyperGroup
+from typer.exceptions import TyperException
 
+from shoal.inputs import bound_message, flat, folder_name
 from shoal.params import ParamsError
 
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+#: OSError codes that mean the run itself failed, not that the user named a bad place.
+_RUN_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.ENOMEM}
+_DEBUG_HINT = "run with --debug (or SHOAL_DEBUG=1) for the traceback"
+
+
+def _debug_env() -> bool:
+    return os.environ.get("SHOAL_DEBUG", "").strip().lower() in {"1", "true", "yes", "on"}
+
+
+def _classify(err: BaseException) -> tuple[int, str, str | None]:
+    """Exit code, one-line message and optional hint for an exception a command raised."""
+    if isinstance(err, ParamsError):
+        return EXIT_USAGE, str(err), None
+    if isinstance(err, ValidationError):
+        from shoal.params import format_validation_error
+
+        return EXIT_USAGE, format_validation_error(err, err.title), None
+    if isinstance(err, OSError):
+        where = f"{flat(str(err.filename), 160)}: " if err.filename else ""
+        reason = err.strerror or str(err)
+        if err.errno in _RUN_ERRNOS:
+            return EXIT_FAILED, f"the run failed writing its output: {where}{reason}", None
+        return EXIT_USAGE, f"cannot use {where}{reason}", None
+    if isinstance(err, json.JSONDecodeError):
+        return EXIT_USAGE, f"a JSON file cannot be read ({err.msg} at line {err.lineno})", None
+    if type(err).__module__.startswith("pyarrow"):
+        return EXIT_USAGE, f"a Parquet table cannot be read ({flat(str(err), 300)})", None
+    if isinstance(err, MemoryError):
+        return EXIT_FAILED, "out of memory: use fewer agents or a shorter run", None
+    text = flat(str(err), 300)
+    return EXIT_FAILED, f"failed: {type(err).__name__}{': ' + text if text else ''}", _DEBUG_HINT
+
+
+class ShoalGroup(TyperGroup):
+    """The command group with the one error handler of the module docstring: :meth:`invoke`
+    turns what a command raises into one line and an exit code, :meth:`main` prints typer's
+    own usage errors (exit 2) on one line with a hint."""
+
+    def main(
+        self,
+        args: Any = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        **extra: Any,
+    ) -> Any:
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode, **extra)
+        try:
+            rv = super().main(args, prog_name, complete_var, False, **extra)
+        except TyperException as err:
+            code = getattr(err, "exit_code", 1)
+            ctx = getattr(err, "ctx", None)
+            if type(err).__name__ == "NoArgsIsHelpError" or not hasattr(err, "format_message"):
+                err.show()  # type: ignore[attr-defined]  # the help text
+                sys.exit(code)
+            hint = f"try '{ctx.command_path} --help'" if ctx is not None else None
+            _print_error(err.format_message(), hint)
+            sys.exit(code)
+        except typer.Abort:
+            err_console.print("aborted", markup=False)
+            sys.exit(EXIT_FAILED)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+    def invoke(self, ctx: Any) -> Any:
+        try:
+            return super().invoke(ctx)
+        except (TyperException, typer.Exit, typer.Abort):  # usage errors, exits: typer's own
+            raise
+        except KeyboardInterrupt:
+            if ctx.params.get("debug") or _debug_env():
+                raise
+            err_console.print("interrupted", markup=False, highlight=False)
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+        except Exception as err:
+            if ctx.params.get("debug") or _debug_env():
+                raise
+            if isinstance(err, BrokenPipeError):  # the reader went away (shoal ... | head)
+                raise typer.Exit(EXIT_FAILED) from None
+            code, message, hint = _classify(err)
+            _print_error(message, hint)
+            raise typer.Exit(code) from None
+
+
 app = typer.Typer(
+    cls=ShoalGroup,
     add_completion=False,
     no_args_is_help=True,
     help="shoal: fast collective evasion in self-localized UAV swarms.",
@@ -29,7 +131,19 @@ app = typer.Typer(
 console = Console(soft_wrap=True)
 err_console = Console(stderr=True, soft_wrap=True)
 
-EXIT_USAGE = 2
+
+@app.callback()
+def _options(
+    debug: Annotated[
+        bool,
+        typer.Option(
+            "--debug",
+            help="show the traceback of a failure (also: environment SHOAL_DEBUG=1)",
+        ),
+    ] = False,
+) -> None:
+    """shoal: fast collective evasion in self-localized UAV swarms."""
+
 
 _SUMMARY_ROWS = [
     ("t_s", "s", "interferer first within d_E1 of a member"),
@@ -48,8 +162,17 @@ _SUMMARY_ROWS = [
 ]
 
 
+def _print_error(message: str, hint: str | None = None) -> None:
+    """``error: message`` on one line (no markup read from it, length bounded), then the
+    hint, if any, on a second."""
+    text = " ".join(bound_message(message).split("\n"))
+    err_console.print(Text("error: ", style="bold red") + Text(text), highlight=False)
+    if hint:
+        err_console.print(Text(f"hint: {hint}"), highlight=False)
+
+
 def _fail(message: str) -> None:
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False)
+    _print_error(message)
     raise typer.Exit(EXIT_USAGE)
 
 
@@ -129,7 +252,7 @@ def run_cmd(
     except ParamsError as err:
         _fail(str(err))
         return
-    folder = out or Path("runs") / f"{sc.name}-{datetime.now():%Y%m%d-%H%M%S}"
+    folder = out or Path("runs") / f"{folder_name(sc.name)}-{datetime.now():%Y%m%d-%H%M%S}"
     if folder.exists() and not folder.is_dir():
         _fail(f"--out {folder}: exists and is not a folder")
     from shoal.runs import clear_folder, completed_run, folder_state, run_status
@@ -142,15 +265,26 @@ def run_cmd(
     if resume and state != "partial":
         _fail(f"--out {folder}: nothing to resume there (it is {state})")
     if state == "same" and not force:
-        console.print(f"{folder} already holds this complete run (use --force to run again)")
+        console.print(
+            f"{folder} already holds this complete run (use --force to run again)", markup=False
+        )
         _print_summary(completed_run(folder, sc) or {})
         return
     if state == "partial" and not (force or resume):
         doc = run_status(folder)
+        what = {
+            "interrupted": "an interrupted run of this scenario",
+            "failed": "a failed run of this scenario",
+            "killed": "a killed run of this scenario",
+        }.get(doc["status"], "a run of this scenario whose metrics.json cannot be read")
+        done = (
+            f" ({doc['steps_run']} of {doc.get('steps_total', '?')} steps)"
+            if "steps_run" in doc
+            else ""
+        )
         _fail(
-            f"--out {folder}: holds a {doc['status']} run of this scenario "
-            f"({doc.get('steps_run', '?')} of {doc.get('steps_total', '?')} steps); add "
-            "--resume to go on from its checkpoint, or --force to start over"
+            f"--out {folder}: holds {what}{done}; add --resume to go on from its checkpoint, "
+            "or --force to start over"
         )
     if state == "other" and not force:
         _fail(
@@ -160,8 +294,9 @@ def run_cmd(
     if force:
         clear_folder(folder)
     console.print(
-        f"shoal: {'resuming' if resume else 'running'} [bold]{sc.name}[/] ({sc.swarm.count} "
-        f"agents, {len(sc.interferers)} interferer(s), {sc.duration:g} s, seed {sc.seed})"
+        f"shoal: {'resuming' if resume else 'running'} [bold]{escape(sc.name)}[/] "
+        f"({sc.swarm.count} agents, {len(sc.interferers)} interferer(s), {sc.duration:g} s, "
+        f"seed {sc.seed})"
     )
     try:
         result = _run_with_progress(run, sc, folder, resume)
@@ -171,17 +306,12 @@ def run_cmd(
             highlight=False, markup=False,
         )
         raise typer.Exit(130) from None
-    except ParamsError as err:  # bad input found late (e.g. an impossible generator request)
-        _fail(str(err))
-        return
-    except Exception as err:  # the simulation itself failed: the folder says so
-        err_console.print(
-            f"error: the run failed ({type(err).__name__}: {err}); see {folder}/metrics.json",
-            highlight=False, markup=False,
-        )
-        raise typer.Exit(1) from None
+    # any other error: the one handler (ShoalGroup) says it in one line; the run folder's
+    # metrics.json says "failed" with the error
     _print_summary(result.metrics)
-    console.print(f"run folder: [bold]{folder}[/]  (wall time {result.wall_time:.1f} s)")
+    console.print(
+        f"run folder: [bold]{escape(str(folder))}[/]  (wall time {result.wall_time:.1f} s)"
+    )
 
 
 def _run_with_progress(run, sc, folder, resume=False):
@@ -237,7 +367,7 @@ def validate_cmd(
     file: Annotated[str, typer.Argument(help="scenario YAML file (or built-in name)")],
     set_: Annotated[list[str] | None, typer.Option("--set", help="overrides to check")] = None,
 ) -> None:
-    """Check a scenario file; print the resolved scenario on success."""
+    """Check a scenario file: every field, the run's size and its memory estimate."""
     from shoal.scenario import load_scenario
 
     try:
@@ -245,7 +375,15 @@ def validate_cmd(
     except ParamsError as err:
         _fail(str(err))
         return
-    console.print(f"[green]ok[/]: {file} is a valid scenario ({sc.name}, {sc.swarm.count} agents)")
+    console.print(
+        Text("ok", style="green")
+        + Text(
+            f": {flat(file, 200)} is a valid scenario ({sc.name}, {sc.swarm.count} agents, "
+            f"{round(sc.duration / sc.timing.control_dt):,} steps, about "
+            f"{sc.memory_estimate() / 1e6:,.0f} MB of memory)"
+        ),
+        highlight=False,
+    )
 
 
 @app.command("plot")
@@ -259,14 +397,20 @@ def plot_cmd(
     from shoal.plots import plot_run
 
     if not run_dir.is_dir():
-        _fail(f"{run_dir}: not a folder")
+        _fail(f"{flat(str(run_dir), 160)}: not a folder")
     try:
         paths = plot_run(run_dir, out)
     except FileNotFoundError as err:
         _fail(str(err))
         return
+    except (ValueError, KeyError, IndexError, TypeError) as err:  # a truncated or odd folder
+        _fail(
+            f"{flat(str(run_dir), 160)}: cannot plot this run folder "
+            f"({type(err).__name__}: {flat(str(err), 300)})"
+        )
+        return
     for p in paths:
-        console.print(f"wrote {p}")
+        console.print(f"wrote {p}", markup=False, highlight=False)
 
 
 @app.command("reproduce")
@@ -285,6 +429,8 @@ def reproduce_cmd(
         _fail(f"--seeds = {seeds}: must be >= 1")
     if not 0 < duration_scale <= 1:
         _fail(f"--duration-scale = {duration_scale}: must be in (0, 1]")
+    if out.exists() and not out.is_dir():
+        _fail(f"--out {flat(str(out), 160)}: exists and is not a folder")
     try:
         from shoal.reproduce import reproduce
     except ImportError as err:
@@ -297,26 +443,46 @@ def reproduce_cmd(
     except ValueError as err:
         _fail(str(err))
     except KeyboardInterrupt:
-        err_console.print(f"interrupted: finished runs are kept in {out}; re-run to resume")
-        raise typer.Exit(130) from None
+        err_console.print(
+            f"interrupted: finished runs are kept in {out}; re-run to resume", markup=False
+        )
+        raise typer.Exit(EXIT_INTERRUPTED) from None
 
 
 @app.command("metrics", hidden=True)
 def metrics_cmd(run_dir: Path) -> None:
     """Print the metrics of a run folder."""
+    from shoal.inputs import read_text_file
+
     path = run_dir / "metrics.json"
     if not path.exists():
-        _fail(f"{run_dir}: no metrics.json (is it a run folder?)")
-    _print_summary(json.loads(path.read_text())["metrics"])
+        _fail(f"{flat(str(run_dir), 160)}: no metrics.json (is it a run folder?)")
+    try:
+        doc = json.loads(read_text_file(path, "metrics"))
+        metrics = doc["metrics"]
+    except (ValueError, KeyError, TypeError) as err:
+        _fail(f"{flat(str(path), 160)}: not a complete metrics file ({flat(str(err))})")
+        return
+    if not isinstance(metrics, dict):
+        _fail(f"{flat(str(path), 160)}: not a complete metrics file (no metrics mapping)")
+    _print_summary(metrics)
 
 
 def main() -> None:
-    """Console entry point."""
+    """Console entry point: the commands, with the error handling of the module docstring."""
     try:
         app()
-    except ParamsError as err:  # pragma: no cover - commands catch their own
-        err_console.print(f"error: {err}")
-        sys.exit(EXIT_USAGE)
+    except KeyboardInterrupt:  # outside a command (while starting)
+        if _debug_env():
+            raise
+        err_console.print("interrupted", markup=False)
+        sys.exit(EXIT_INTERRUPTED)
+    except Exception as err:  # pragma: no cover - the group's handler catches a command's
+        if _debug_env() or "--debug" in sys.argv[1:2]:
+            raise
+        code, message, hint = _classify(err)
+        _print_error(message, hint)
+        sys.exit(code)
 
 
 if __name__ == "__main__":

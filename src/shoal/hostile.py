@@ -30,19 +30,15 @@ from typing import Annotated, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, FiniteFloat
+from pydantic import Field
 
 from shoal.boundary import MessageBatch
+from shoal.config import ConfigModel, Position
 
 __all__ = ["FloodAttack", "ForgeAttack", "Hostile", "HostileConfig", "ReplayAttack"]
 
-Vec3 = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
-
-
-class _Attack(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    position: Vec3 = Field(description="where the transmitter is (frame: see `frame`) [m]")
+class _Attack(ConfigModel):
+    position: Position = Field(description="where the transmitter is (frame: see `frame`) [m]")
     frame: Literal["world", "swarm", "follow"] = Field(
         "world",
         description="'swarm': `position` is an offset from the swarm centroid at t = 0; "

@@ -582,8 +582,14 @@ def _finish(
     """Write what the recorder holds and ``metrics.json`` with the final status."""
     summary: dict[str, Any] = {}
     series: dict[str, Any] = {}
+    lost: OSError | None = None
     if sim is not None:
-        sim.recorder.close()
+        try:
+            sim.recorder.close()
+        except OSError as err:  # a full disk: the folder must not claim what it lacks
+            lost = err
+            if status == "complete":
+                status, error = "failed", f"{type(err).__name__}: {err}"[:2000]
         summary, series = sim.recorder.summary(), sim.recorder.timeseries()
     meta: dict[str, Any] = {
         "status": status,
@@ -591,6 +597,7 @@ def _finish(
         "scenario": scenario.name,
         "seed": scenario.seed,
         "steps_run": sim.step_index if sim is not None else 0,
+        "steps_total": round(scenario.duration / scenario.timing.control_dt),
         "wall_time_s": _time.perf_counter() - start,
         "messages_sent": sim.radio.sent if sim is not None else 0,
         "messages_delivered": sim.radio.delivered if sim is not None else 0,
@@ -609,6 +616,8 @@ def _finish(
     if out is not None and out.is_dir():
         doc = {**meta, "metrics": {k: _json_safe(v) for k, v in summary.items()}}
         _write_json(out / "metrics.json", doc)
+    if lost is not None:
+        raise lost
     return RunResult(
         scenario=scenario,
         metrics={**summary, **meta},
