@@ -181,7 +181,33 @@ class _Channel(ABC):
         #: the genuine frames of the last send: messages, link times, signatures (-1 unsigned)
         self.last_frames: tuple[MessageBatch, NDArray[np.int64], NDArray[np.int64]] | None = None
         self.last_frames_step = -1
+        self._forger_counter: dict[int, int] = {}
         self._init_queue()
+
+    def inject(
+        self,
+        step: int,
+        position: NDArray[np.float64],
+        positions: np.ndarray,
+        messages: MessageBatch,
+        key: bytes | None = None,
+        frames: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
+    ) -> None:
+        """Broadcast ``messages`` from the point ``position`` (3,) m, not an agent (agents at
+        ``positions`` (N, 3) m within range receive them): signed with ``key`` (None:
+        unsigned), or carrying captured ``frames`` (link times, signatures)."""
+        if not len(messages):
+            return
+        links, sigs = frames if frames is not None else (None, None)
+        stamps = _stamps(
+            self.key, key, self._forger_counter, messages, self._ticks(step), links, sigs
+        )
+        self.injected += len(messages)
+        self._enqueue_injected(step, messages, stamps, self._receivers_of(position, positions))
+
+    @abstractmethod
+    def _enqueue_injected(self, step: int, messages: MessageBatch, stamps, receivers) -> None:
+        """Queue injected messages for ``receivers`` (the same for all of them)."""
 
     def _ticks(self, step: int) -> int:
         return round(step * self.control_period * LINK_TICKS_PER_S)
@@ -245,7 +271,6 @@ class Radio(_Channel):
         # heap of (delivery_step, seq, receiver, message, link stamp)
         self._queue: list[tuple[int, int, int, Message, int]] = []
         self._seq = 0
-        self._forger_counter: dict[int, int] = {}
 
     def send(
         self, step: int, positions: np.ndarray, messages: MessageBatch | Sequence[Message]
@@ -263,25 +288,7 @@ class Radio(_Channel):
         self.sent += len(batch)
         self._enqueue(step, batch, stamps, lambda s: j[starts[s] : starts[s + 1]], True)
 
-    def inject(
-        self,
-        step: int,
-        position: NDArray[np.float64],
-        positions: np.ndarray,
-        messages: MessageBatch,
-        key: bytes | None = None,
-        frames: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
-    ) -> None:
-        """Broadcast ``messages`` from the point ``position`` (3,) m, not an agent: signed with
-        ``key`` (None: unsigned), or carrying captured ``frames`` (link times, signatures)."""
-        if not len(messages):
-            return
-        links, sigs = frames if frames is not None else (None, None)
-        stamps = _stamps(
-            self.key, key, self._forger_counter, messages, self._ticks(step), links, sigs
-        )
-        receivers = self._receivers_of(position, positions)
-        self.injected += len(messages)
+    def _enqueue_injected(self, step, messages, stamps, receivers) -> None:
         self._enqueue(step, messages, stamps, lambda s: receivers, False)
 
     def _enqueue(self, step, batch: MessageBatch, stamps, receivers_of, queued: bool) -> None:
@@ -401,7 +408,6 @@ class ArrayRadio(_Channel):
     def _init_queue(self) -> None:
         # chunks in send order: (arrive per message, messages, receiver per copy, msg per copy)
         self._chunks: list[tuple[NDArray[np.int64], MessageBatch, NDArray, NDArray, NDArray]] = []
-        self._forger_counter: dict[int, int] = {}
         # load the delivery kernel now, not at the first delivery mid-run (zero copies)
         none = np.zeros(0, dtype=np.int64)
         _group_by_receiver(none, self.n_agents, none, none, none, np.zeros(0), np.zeros(0, bool))
@@ -434,25 +440,8 @@ class ArrayRadio(_Channel):
         recv, msg = _copies(sender, i, j, self.n_agents)
         self._enqueue(arrive, messages, recv, msg, stamps)
 
-    def inject(
-        self,
-        step: int,
-        position: NDArray[np.float64],
-        positions: np.ndarray,
-        messages: MessageBatch,
-        key: bytes | None = None,
-        frames: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
-    ) -> None:
-        """:meth:`Radio.inject`: ``messages`` broadcast from the point ``position``."""
+    def _enqueue_injected(self, step, messages, stamps, receivers) -> None:
         m = len(messages)
-        if m == 0:
-            return
-        links, sigs = frames if frames is not None else (None, None)
-        stamps = _stamps(
-            self.key, key, self._forger_counter, messages, self._ticks(step), links, sigs
-        )
-        receivers = self._receivers_of(position, positions)
-        self.injected += m
         recv = np.tile(receivers, m)
         msg = np.repeat(np.arange(m, dtype=np.int64), len(receivers))
         self._enqueue(np.full(m, step + self.delay, dtype=np.int64), messages, recv, msg, stamps)
