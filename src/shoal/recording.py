@@ -273,6 +273,8 @@ class Recorder:
             )  # fmt: skip
         if "events" in self.writers:
             self._events(rec)
+        if self.due():  # here, not in the caller: whoever steps a simulation keeps memory flat
+            self.flush()
 
     def _states(self, table: str, id_col: str, t: float, k: int, pos, vel, **extra) -> None:
         n = len(pos)

@@ -541,9 +541,9 @@ def run(
             saved = _time.perf_counter()
             with stop:
                 for k in range(sim.step_index, steps):
-                    sim.step()
-                    if recorder.due():
-                        recorder.flush()
+                    chunks = recorder.steps_complete
+                    sim.step()  # the recorder writes a chunk of the tables when one is due
+                    if recorder.steps_complete != chunks:
                         wall = _time.perf_counter()
                         if out is not None and checkpoint_error is None and (
                             wall - saved >= scenario.record.checkpoint_seconds
