@@ -59,6 +59,8 @@ def test_verdict_gives_the_reason_only_when_not_matched():
     assert ok.matched is True and "softer" not in ok.text
     assert bad.matched is False and bad.text.endswith("softer separation")
     assert judge(Claim("x", None, "d"), [1.0]).matched is None
+    unjudged = judge(Claim("x", 1, "d", check=Exceeds("base", "d")), [1.0], {})
+    assert unjudged.matched is None and "base" in unjudged.text
     assert "no known cause" in judge(Claim("x", 1, "d", check=Above(5)), [1]).text
 
 

@@ -107,7 +107,11 @@ def test_reproduce_end_to_end_small(tmp_path):
         assert exp.title in text
         assert (tmp_path / exp.key / "positions.png").exists()
         assert (tmp_path / exp.key / "seed-1" / "metrics.json").exists()
-    assert "Timing table" in text and "| evasion | paper | 20.7 |" in text
+    assert "Timing table" in text and "| evasion | paper | 20.700 |" in text
+    # every judged claim has a verdict in the summary table, and the count adds up
+    judged = [line for line in text.splitlines() if "matched**" in line]
+    assert judged and all(line.startswith("| ") for line in judged)
+    assert "judged claims matched" in text
     # a re-run resumes: the finished runs are reused, not recomputed
     calls = []
     reproduce(tmp_path, seeds=2, duration_scale=0.15, log=calls.append)

@@ -220,7 +220,10 @@ def judge(
     quantities per seed (for the checks that compare experiments)."""
     if claim.check is None:
         return Verdict(None, "reported")
+    if isinstance(claim.check, Exceeds) and not (others or {}).get(claim.check.experiment):
+        return Verdict(None, f"not judged: needs the {claim.check.experiment} experiment")
     if claim.check.holds(values, others or {}):
         return Verdict(True, f"matched ({claim.check.describe()})")
-    reason = claim.why or "no known cause"
-    return Verdict(False, f"not matched ({claim.check.describe()}): {reason}")
+    return Verdict(
+        False, f"not matched ({claim.check.describe()}): {claim.why or 'no known cause'}"
+    )

@@ -24,6 +24,18 @@ from typing import Any
 
 import numpy as np
 
+from shoal.claims import (
+    Above,
+    Below,
+    Claim,
+    Equals,
+    Exceeds,
+    Near,
+    Undercuts,
+    Verdict,
+    judge,
+    summary,
+)
 from shoal.plots import load_run, plot_run, shock_snapshots
 from shoal.runs import completed_run
 from shoal.scenario import load_scenario
@@ -31,42 +43,43 @@ from shoal.simulate import run
 
 __all__ = ["EXPERIMENTS", "Experiment", "derived_quantities", "reproduce"]
 
-UVDAR_NOISE = [
-    "sensing.neighbors.noise.range_fraction=0.1",
-    "sensing.neighbors.noise.lateral_fraction=0.012",
-    "sensing.neighbors.dropout=0.05",
-    "sensing.interferers.noise.range_fraction=0.1",
-    "sensing.interferers.noise.lateral_fraction=0.012",
-    "sensing.interferers.dropout=0.05",
-    "controller.estimator.measurement_noise=0.3",
-    "controller.estimator.process_noise=0.5",
-]
-
 
 @dataclass(frozen=True)
 class Experiment:
+    """One experiment of the paper: the shipped ``scenario`` (with ``overrides``), where the
+    paper reports it, what its figure shows, and the claims shoal is judged against."""
+
     key: str
     scenario: str
     title: str
     section: str
     paper_figure: str
-    #: (label, paper value or None, key in derived_quantities, unit)
-    rows: list[tuple[str, float | str | None, str, str]]
+    claims: list[Claim]
     overrides: list[str] = field(default_factory=list)
 
 
-_TIMING = [
-    ("t_s", None, "t_s", "s"),
-    ("t_d", None, "t_d", "s"),
-    ("t_e", None, "t_e", "s"),
-    ("t_ed", None, "t_ed", "s"),
-    ("t_ds", None, "t_ds", "s"),
-]
+#: Timing quantities of the paper's table GazeboSimulationsTimes, in its order.
+TIMES = ("t_s", "t_d", "t_e", "t_ed", "t_ds")
+
+_ABSOLUTE = (
+    "absolute times depend on where the interferer starts and how fast it is, which the paper "
+    "does not give: reported, not judged"
+)
 
 
-def _timing(values: dict[str, float | None]) -> list[tuple[str, float | str | None, str, str]]:
-    return [(k, values.get(k, "X"), key, u) for k, _, key, u in _TIMING]
+def _timing(t_s: float | str, t_d: float | str, *judged: Claim) -> list[Claim]:
+    return [
+        Claim("t_s: interferer first within d_E1 of a member", t_s, "t_s", "s", why=_ABSOLUTE),
+        Claim("t_d: first reacting detection", t_d, "t_d", "s", why=_ABSOLUTE),
+        *judged,
+    ]
 
+
+_NO_EVASION_MIN = (
+    "each UAV averages its separation over its neighbours and the interferer, and the "
+    "calibrated separation keeps the UAVs apart; the paper's 1 m owes to dynamics and sensing "
+    "that shoal's models do not have (docs/calibration.md)"
+)
 
 EXPERIMENTS: list[Experiment] = [
     Experiment(
@@ -80,13 +93,13 @@ EXPERIMENTS: list[Experiment] = [
             "alarmed after 5 steps; once the interferer is at a safe distance, the all-clear "
             "spreads the same way and all are Normal after 5 steps."
         ),
-        rows=[
-            ("mean nearest-neighbour distance", 2.89, "nn_mean", "m"),
-            ("minimum nearest-neighbour distance", 2.45, "nn_min", "m"),
-            ("maximum nearest-neighbour distance", 3.46, "nn_max", "m"),
-            ("steps until all agents are alarmed", 5, "alarm_steps", "steps"),
-            ("steps until all agents are Normal again", 5, "clear_steps", "steps"),
-            ("radio-graph eccentricity of the first detector", None, "origin_hops", "hops"),
+        claims=[
+            Claim("mean nearest-neighbour distance", 2.89, "nn_mean", "m", Near(2.89, 0.15)),
+            Claim("minimum nearest-neighbour distance", 2.45, "nn_min", "m", Near(2.45, 0.25)),
+            Claim("maximum nearest-neighbour distance", 3.46, "nn_max", "m", Near(3.46, 0.3)),
+            Claim("steps until all agents are alarmed", 5, "alarm_steps", "steps", Near(5, 1)),
+            Claim("steps until all agents are Normal again", 5, "clear_steps", "steps", Near(5, 1)),
+            Claim("radio-graph eccentricity of the first detector", None, "origin_hops", "hops"),
         ],
     ),
     Experiment(
@@ -99,13 +112,32 @@ EXPERIMENTS: list[Experiment] = [
             "swarm-interferer distance first diminishes, then stabilises at about 3 m; the "
             "minimum distance between UAVs drops to about 1 m."
         ),
-        rows=[
-            *_timing({"t_s": 11.352, "t_d": 14.268, "t_ds": 2.916}),
-            ("settled swarm-interferer distance (mean, last 10 s)", 3.0, "settled_mean", "m"),
-            ("minimum inter-UAV distance", 1.0, "min_agent_distance", "m"),
-            ("swarm escapes (mean distance at end > d_E1)", "no", "escaped", ""),
-            ("interferer between two UAVs (share of time)", None, "between_share", ""),
-            ("largest inter-UAV distance", None, "max_agent_distance", "m"),
+        claims=[
+            *_timing(
+                11.352,
+                14.268,
+                Claim("t_ds = t_d - t_s", 2.916, "t_ds", "s", Near(2.916, 0.5)),
+            ),
+            Claim(
+                "settled swarm-interferer distance (mean, last 10 s)",
+                "about 3",
+                "settled_mean",
+                "m",
+                Near(3.0, 1.0),
+            ),
+            Claim(
+                "minimum inter-UAV distance",
+                "about 1",
+                "min_agent_distance",
+                "m",
+                Near(1.0, 0.5),
+                why=_NO_EVASION_MIN,
+            ),
+            Claim(
+                "swarm escapes (mean distance at the end > d_E1)", "no", "escaped", "", Equals("no")
+            ),
+            Claim("interferer between two UAVs (share of time)", None, "between_share"),
+            Claim("largest inter-UAV distance", None, "max_agent_distance", "m"),
         ],
     ),
     Experiment(
@@ -118,12 +150,43 @@ EXPERIMENTS: list[Experiment] = [
             "but no escape; the distances between UAVs grow because the interferer divides "
             "the swarm into two subgroups (figure at t = 30 s)."
         ),
-        rows=[
-            *_timing({"t_s": 11.768, "t_d": 13.640, "t_ds": 1.872}),
-            ("settled swarm-interferer distance (mean, last 10 s)", "> 3", "settled_mean", "m"),
-            ("swarm escapes (mean distance at end > d_E1)", "no", "escaped", ""),
-            ("interferer between two UAVs (share of time)", "> 0", "between_share", ""),
-            ("largest inter-UAV distance", "grows", "max_agent_distance", "m"),
+        claims=[
+            *_timing(
+                11.768,
+                13.640,
+                Claim("t_ds = t_d - t_s", 1.872, "t_ds", "s", Near(1.872, 0.5)),
+                Claim(
+                    "t_ds smaller than without the enlarged range",
+                    "about half",
+                    "t_ds",
+                    "s",
+                    Undercuts("no-evasion", "t_ds"),
+                ),
+            ),
+            Claim(
+                "settled swarm-interferer distance (mean, last 10 s)",
+                "larger than no-evasion",
+                "settled_mean",
+                "m",
+                Exceeds("no-evasion", "settled_mean"),
+            ),
+            Claim(
+                "swarm escapes (mean distance at the end > d_E1)", "no", "escaped", "", Equals("no")
+            ),
+            Claim(
+                "interferer between two UAVs (share of time)",
+                "> 0",
+                "between_share",
+                "",
+                Above(0.0),
+            ),
+            Claim(
+                "largest inter-UAV distance",
+                "grows",
+                "max_agent_distance",
+                "m",
+                Exceeds("no-evasion", "max_agent_distance"),
+            ),
         ],
     ),
     Experiment(
@@ -136,30 +199,88 @@ EXPERIMENTS: list[Experiment] = [
             "distance first slightly diminishes, then stays above 5 m, and once the interferer "
             "stops it grows again and stabilises above d_E1; inter-UAV distances stay safe."
         ),
-        rows=[
-            *_timing({"t_s": 20.700, "t_d": 21.600, "t_e": 21.752, "t_ed": 0.152, "t_ds": 0.900}),
-            ("minimum swarm-interferer distance", "> 5", "min_interferer_distance", "m"),
-            ("settled swarm-interferer distance (mean, last 10 s)", "> 8", "settled_mean", "m"),
-            ("minimum inter-UAV distance", "> 2", "min_agent_distance", "m"),
-            ("connected groups (most at any time)", 1, "max_groups", ""),
+        claims=[
+            *_timing(
+                20.700,
+                21.600,
+                Claim("t_e: all members Active or Passive", 21.752, "t_e", "s", why=_ABSOLUTE),
+                Claim("t_ed = t_e - t_d", 0.152, "t_ed", "s", Near(0.152, 0.1)),
+                Claim("t_ds = t_d - t_s", 0.900, "t_ds", "s", Near(0.9, 0.5)),
+            ),
+            Claim(
+                "minimum swarm-interferer distance",
+                "> 5",
+                "min_interferer_distance",
+                "m",
+                Above(5.0),
+            ),
+            Claim(
+                "settled swarm-interferer distance (mean, last 10 s)",
+                "> d_E1 = 8",
+                "settled_mean",
+                "m",
+                Above(8.0),
+            ),
+            Claim("minimum inter-UAV distance", "> 2", "min_agent_distance", "m", Above(2.0)),
+            Claim("connected groups (most at any time)", 1, "max_groups", "", Equals(1)),
         ],
     ),
     Experiment(
-        key="evasion-uvdar",
-        scenario="evasion",
-        title="Evasion with UVDAR-like sensing errors (shoal addition)",
-        section="5.4 conditions with the UVDAR sensor errors of docs/open-points.md",
+        key="real-flight",
+        scenario="real-flight",
+        title="Real-world experiment: three UAVs chased for 176 s",
+        section="5.5 (experiments with real UAV swarm), figures expDistPred and expDisUAVs",
         paper_figure=(
-            "Not in the paper as such: its Gazebo runs used the simulated UVDAR; this repeats "
-            "the evasion case with range 10 %, lateral 1.2 % errors and 5 % dropout."
+            "Three UAVs, stabilised by the swarm model, are chased by a fourth for 176 s after "
+            "detecting it; no collision, the minimum inter-UAV distance always above 2 m; the "
+            "swarm-interferer distances first decrease, then stabilise, and afterwards grow "
+            "above d_E1."
         ),
-        rows=[
-            *_timing({"t_s": 20.700, "t_d": 21.600, "t_e": 21.752, "t_ed": 0.152, "t_ds": 0.900}),
-            ("minimum swarm-interferer distance", "> 5", "min_interferer_distance", "m"),
-            ("minimum inter-UAV distance", "> 2", "min_agent_distance", "m"),
-            ("connected groups (most at any time)", 1, "max_groups", ""),
+        claims=[
+            Claim("chase duration", 176, "chase_seconds", "s", Near(176.0, 1.0)),
+            Claim(
+                "minimum inter-UAV distance during the chase",
+                "> 2",
+                "chase_min_agent_distance",
+                "m",
+                Above(2.0),
+            ),
+            Claim("collisions", 0, "collisions", "", Equals(0)),
+            Claim(
+                "share of the chase with the swarm evading (some UAV Active or Passive)",
+                "entire chase",
+                "chase_evading_share",
+                "",
+                Above(0.95),
+            ),
+            Claim(
+                "distance first decreases (drop of the closest approach after t_d)",
+                "yes",
+                "chase_drop",
+                "m",
+                Above(0.5),
+            ),
+            Claim(
+                "then stabilises (std of the closest approach, second half of the chase)",
+                "yes",
+                "chase_late_spread",
+                "m",
+                Below(1.0),
+            ),
+            Claim(
+                "afterwards grows above d_E1 (closest approach, last 10 s)",
+                "> d_E1 = 8",
+                "final_min_interferer_distance",
+                "m",
+                Above(8.0),
+            ),
+            Claim(
+                "minimum swarm-interferer distance during the chase",
+                None,
+                "chase_min_interferer_distance",
+                "m",
+            ),
         ],
-        overrides=UVDAR_NOISE,
     ),
 ]
 
@@ -208,6 +329,7 @@ def derived_quantities(
         out["settled_mean"] = float(d[last].mean())
         out["escaped"] = "yes" if out["settled_mean"] > d_e1 else "no"
         out["between_share"] = between_share(pos, ipos, reach)
+        out.update(chase_quantities(data, d, metrics.get("t_d")))
     frames = shock_snapshots(data)
     if frames["alarm"]:
         import yaml
@@ -228,26 +350,48 @@ def derived_quantities(
     return out
 
 
-def _stats(values: list[Any]) -> str:
-    nums = [v for v in values if isinstance(v, int | float) and not isinstance(v, bool)]
-    nums = [v for v in nums if v is not None and math.isfinite(v)]
-    if not values or all(v is None for v in values):
-        return "-"
-    if not nums:
-        uniq = sorted({str(v) for v in values})
-        return "/".join(uniq)
-    mean = float(np.mean(nums))
-    missing = len(values) - len(nums)
-    ints = all(isinstance(v, int) for v in nums)
-    fmt = (lambda x: f"{x:.1f}") if ints else (lambda x: f"{x:.3f}")
-    text = fmt(mean) if len(set(nums)) == 1 else f"{fmt(mean)} ± {fmt(float(np.std(nums)))}"
-    return text + (f" ({missing} undefined)" if missing else "")
+def chase_quantities(
+    data: dict[str, Any], distance: np.ndarray, t_d: float | None
+) -> dict[str, Any]:
+    """The real flight's quantities, for a run whose first interferer chases until its
+    ``stop_time``: the chase is ``[t_d, stop_time]`` (``t_d`` s, the first reacting
+    detection); ``distance`` (K, N) m is each agent's distance to its nearest interferer.
 
+    ``chase_seconds``; ``chase_min_agent_distance`` and ``chase_min_interferer_distance`` (m)
+    over the chase; ``chase_evading_share``, the share of its recorded steps at which some
+    agent is Active or Passive; ``chase_drop`` (m), how far the closest approach falls from its
+    value at ``t_d`` to its minimum in the first half of the chase ("the distances first
+    decrease"); ``chase_late_spread`` (m), the standard deviation of the closest approach over
+    the second half ("then stabilise"); ``final_min_interferer_distance`` (m), the closest
+    approach over the last 10 s of the run ("afterwards grow above d_E1"). Empty when the run
+    has no such chase or no detection.
+    """
+    import yaml
 
-def _paper(value: float | str | None) -> str:
-    if value is None:
-        return "-"
-    return str(value)
+    scen = yaml.safe_load(data["scenario_text"]) if data["scenario_text"] else {}
+    chasers = [c for c in (scen or {}).get("interferers") or [] if c.get("stop_time")]
+    if not chasers or t_d is None:
+        return {}
+    t, pos, modes = data["times"], data["positions"], data["modes"]
+    stop = float(chasers[0]["stop_time"])
+    chase = (t >= t_d) & (t <= stop)
+    if chase.sum() < 4:
+        return {}
+    closest = distance.min(axis=1)
+    n = pos.shape[1]
+    iu, ju = np.triu_indices(n, 1)
+    pair = np.linalg.norm(pos[chase][:, iu] - pos[chase][:, ju], axis=2) if n > 1 else None
+    idx = np.flatnonzero(chase)
+    first, second = idx[: len(idx) // 2], idx[len(idx) // 2 :]
+    return {
+        "chase_seconds": float(min(stop, t[-1]) - t_d),
+        "chase_min_agent_distance": None if pair is None else float(pair.min()),
+        "chase_min_interferer_distance": float(closest[chase].min()),
+        "chase_evading_share": float((modes[chase] != 0).any(axis=1).mean()),
+        "chase_drop": float(closest[idx[0]] - closest[first].min()),
+        "chase_late_spread": float(closest[second].std()),
+        "final_min_interferer_distance": float(closest[t >= t[-1] - 10.0].min()),
+    }
 
 
 def reproduce(
@@ -304,28 +448,88 @@ def reproduce(
     return path
 
 
+def _verdict_text(v: Verdict) -> str:
+    """The verdict with its first words in bold (matched / not matched)."""
+    for head in ("not matched", "matched"):
+        if v.text.startswith(head):
+            return f"**{head}**{v.text[len(head) :]}"
+    return v.text
+
+
+def verdicts(
+    chosen: list[Experiment], results: dict[str, list[dict[str, Any]]]
+) -> dict[str, list[tuple[Claim, str, Verdict]]]:
+    """Every claim of every experiment run: (claim, shoal's summary over the seeds, verdict)."""
+    out = {}
+    for exp in chosen:
+        rows = results[exp.key]
+        out[exp.key] = [
+            (
+                c,
+                summary([r.get(c.key) for r in rows]),
+                judge(c, [r.get(c.key) for r in rows], results),
+            )
+            for c in exp.claims
+        ]
+    return out
+
+
+def claims_table(chosen: list[Experiment], judged) -> list[str]:
+    """The one table of every judged claim (the report's summary, docs/calibration.md)."""
+    lines = ["| experiment | claim | paper | shoal | verdict |", "|---|---|---|---|---|"]
+    for exp in chosen:
+        for claim, value, verdict in judged[exp.key]:
+            if verdict.matched is None and claim.paper is None:
+                continue
+            unit = f" {claim.unit}" if claim.unit and value != "-" else ""
+            lines.append(
+                f"| {exp.key} | {claim.label} | {_paper(claim.paper)} | {value}{unit} | "
+                f"{_verdict_text(verdict)} |"
+            )
+    return lines
+
+
+def _paper(value: float | str | None) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.3f}"
+    return str(value)
+
+
 def _report(chosen, results, figures, out: Path, seeds: int) -> str:
     from shoal import __version__
 
+    judged = verdicts(chosen, results)
+    flat = [v for rows in judged.values() for _, _, v in rows if v.matched is not None]
+    matched = sum(v.matched for v in flat)
     lines = [
         "# shoal reproduction of Novák et al. (2021), section 5",
         "",
-        f"shoal {__version__}; {seeds} seed(s) per experiment; every shoal number below is "
-        "computed from the runs in this folder (mean ± standard deviation over the seeds).",
+        f"shoal {__version__}; {seeds} seed(s) per experiment. Every shoal number below is "
+        "computed from the runs in this folder: mean ± standard deviation over the seeds. A "
+        "claim is judged by the check in its verdict (bounds must hold in every seed); where "
+        "shoal does not match, the verdict gives the known reason.",
+        "",
+        f"**{matched} of {len(flat)} judged claims matched.**",
+        "",
+        "## Every claim",
+        "",
+        *claims_table(chosen, judged),
         "",
     ]
     for exp in chosen:
-        res = results[exp.key]
         lines += [f"## {exp.title}", "", f"Paper: section {exp.section}.", ""]
         lines += [f"**Paper's figure.** {exp.paper_figure}", ""]
         lines += ["**shoal's figures** (seed 0):", ""]
         for fig in figures[exp.key]:
             lines.append(f"![{fig.stem}]({fig.relative_to(out).as_posix()})")
             lines.append("")
-        lines += ["| quantity | paper | shoal | unit |", "|---|---|---|---|"]
-        for label, paper, key, unit in exp.rows:
+        lines += ["| quantity | paper | shoal | unit | verdict |", "|---|---|---|---|---|"]
+        for claim, value, verdict in judged[exp.key]:
             lines.append(
-                f"| {label} | {_paper(paper)} | {_stats([r.get(key) for r in res])} | {unit} |"
+                f"| {claim.label} | {_paper(claim.paper)} | {value} | {claim.unit} | "
+                f"{_verdict_text(verdict)} |"
             )
         lines.append("")
     gazebo = [e for e in chosen if e.key in ("no-evasion", "enlarged-detection", "evasion")]
@@ -334,18 +538,16 @@ def _report(chosen, results, figures, out: Path, seeds: int) -> str:
         lines += ["| case | | t_s [s] | t_d [s] | t_e [s] | t_ed [s] | t_ds [s] |"]
         lines += ["|---|---|---|---|---|---|---|"]
         for exp in gazebo:
-            paper = {k: p for k, p, _, _ in exp.rows if k in ("t_s", "t_d", "t_e", "t_ed", "t_ds")}
+            paper = {c.key: c.paper for c in exp.claims if c.key in TIMES}
             res = results[exp.key]
             lines.append(
                 f"| {exp.key} | paper | "
-                + " | ".join(_paper(paper[k]) for k in ("t_s", "t_d", "t_e", "t_ed", "t_ds"))
+                + " | ".join(_paper(paper.get(k, "X")) for k in TIMES)
                 + " |"
             )
             lines.append(
                 f"| {exp.key} | shoal | "
-                + " | ".join(
-                    _stats([r.get(k) for r in res]) for k in ("t_s", "t_d", "t_e", "t_ed", "t_ds")
-                )
+                + " | ".join(summary([r.get(k) for r in res]) for k in TIMES)
                 + " |"
             )
         lines += [

@@ -1,0 +1,30 @@
+name: real-flight
+description: >
+  The paper's real-world experiment (section 5.5): three UAVs flocking at one altitude are
+  approached and then chased for 176 s by a fourth UAV that pursues the nearest of them at
+  90 % of their top speed; then the chase stops.
+seed: 0
+duration: 220.0
+dimensions: 2
+swarm:
+  positions:
+    - [0.0, 0.0, 3.0]
+    - [3.0, 0.0, 3.0]
+    - [1.5, 2.6, 3.0]
+  settle: 20.0
+  vehicle:
+    model: tracker
+    max_speed: 2.0
+    max_acceleration: 2.0
+controller:
+  evasion: true
+sensing:
+  interferers:
+    range: 12.0
+interferers:
+  - strategy: pursue_nearest
+    frame: swarm
+    start: [-30.0, 0.0, 0.0]
+    speed_ratio: 0.9
+    start_time: 0.0
+    stop_time: 187.7
