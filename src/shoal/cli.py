@@ -303,7 +303,8 @@ def run_cmd(
     except KeyboardInterrupt:
         err_console.print(
             f"interrupted: what was recorded is in {folder}; --resume goes on from there",
-            highlight=False, markup=False,
+            highlight=False,
+            markup=False,
         )
         raise typer.Exit(130) from None
     # any other error: the one handler (ShoalGroup) says it in one line; the run folder's
@@ -330,9 +331,7 @@ def _run_with_progress(run, sc, folder, resume=False):
         transient=True,
     ) as bar:
         task = bar.add_task("run", total=steps)
-        return run(
-            sc, folder, progress=lambda k, n: bar.update(task, completed=k), resume=resume
-        )
+        return run(sc, folder, progress=lambda k, n: bar.update(task, completed=k), resume=resume)
 
 
 def _print_summary(metrics: dict) -> None:
@@ -466,6 +465,152 @@ def metrics_cmd(run_dir: Path) -> None:
     if not isinstance(metrics, dict):
         _fail(f"{flat(str(path), 160)}: not a complete metrics file (no metrics mapping)")
     _print_summary(metrics)
+
+
+def _sweep_progress(label: str):
+    """A progress callback ``(done, total, failed)``: a bar with ETA on a terminal, else a
+    plain line every 10 s (cluster logs); and a closer to call at the end."""
+    import time as _t
+
+    if console.is_terminal:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+        bar = Progress(
+            TextColumn(label),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total} runs"),
+            TextColumn("{task.fields[failed]} failed"),
+            TimeRemainingColumn(),
+            console=console,
+            transient=True,
+        )
+        bar.start()
+        task = bar.add_task(label, total=None, failed=0)
+
+        def update(done: int, total: int, failed: int) -> None:
+            bar.update(task, completed=done, total=total, failed=failed)
+
+        return update, bar.stop
+    state = {"last": 0.0, "start": _t.monotonic(), "first": None}
+
+    def update(done: int, total: int, failed: int) -> None:
+        now = _t.monotonic()
+        if state["first"] is None:
+            state["first"] = done
+        if now - state["last"] < 10.0 and done < total:
+            return
+        state["last"] = now
+        ran = done - state["first"]
+        rate = ran / max(now - state["start"], 1e-9)
+        eta = f", about {(total - done) / rate:.0f} s left" if ran and done < total else ""
+        print(f"{label}: {done}/{total} runs, {failed} failed{eta}", flush=True)
+
+    return update, lambda: None
+
+
+@app.command("sweep")
+def sweep_cmd(
+    spec_file: Annotated[Path, typer.Argument(help="sweep spec YAML (docs/sweeps.md)")],
+    out: Annotated[Path | None, typer.Option(help="sweep folder (default: sweeps/<name>)")] = None,
+    executor: Annotated[str, typer.Option(help="local (process pool) or dask")] = "local",
+    jobs: Annotated[
+        int | None, typer.Option(help="worker processes (default: the CPU count)")
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option(help="Dask scheduler address, e.g. tcp://host:8786")
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="empty the sweep folder first")] = False,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="print the run count and an estimate, run nothing")
+    ] = False,
+    report: Annotated[bool, typer.Option(help="write the report at the end")] = True,
+) -> None:
+    """Run a sweep: every varied point x seeds, resumable; then its report.
+
+    Re-running the same command in the same folder keeps every finished run and runs the
+    rest; a folder holding another spec is refused (with what changed) unless --force.
+    """
+    from shoal.sweeps import load_sweep_spec, sweep
+
+    spec = load_sweep_spec(spec_file)
+    folder = out or Path("sweeps") / folder_name(spec.name)
+    if dry_run:
+        _sweep_dry_run(spec, folder, jobs)
+        return
+    update, close = _sweep_progress(spec.name)
+    try:
+        store = sweep(
+            spec, folder, executor=executor, jobs=jobs, scheduler=scheduler, force=force,
+            progress=update,
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        close()
+        err_console.print(
+            f"interrupted: finished runs are kept in {folder}; the same command resumes",
+            markup=False,
+        )
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+    close()
+    doc = json.loads((store.folder / "status.json").read_text())
+    console.print(
+        f"sweep {spec.name}: {doc['runs_done']}/{doc['runs_total']} runs, "
+        f"{doc['runs_failed']} failed; folder {store.folder}",
+        markup=False,
+    )
+    if report:
+        _sweep_report(store.folder)
+
+
+def _sweep_dry_run(spec, folder: Path, jobs: int | None) -> None:
+    import time as _t
+
+    from shoal.sweeps.execute import base_scenario, scenario_of
+    from shoal.sweeps.store import SweepStore
+
+    runs = spec.runs()
+    base = base_scenario(spec)
+    sc = scenario_of(base, spec.set, runs[0])
+    done = 0
+    if (folder / "spec.yaml").exists():
+        SweepStore(folder, spec).open()  # refuses another spec, as a real run would
+        done = len(SweepStore(folder, spec).done())
+    from shoal.simulate import run as run_one
+
+    probe = min(sc.duration, 10.0)
+    short = sc.model_copy(update={"duration": probe})
+    run_one(short.model_copy(update={"duration": sc.timing.control_dt}))  # load the kernels
+    start = _t.perf_counter()
+    run_one(short)
+    per_run = (_t.perf_counter() - start) * sc.duration / probe
+    workers = jobs or os.cpu_count() or 1
+    left = len(runs) - done
+    console.print(
+        f"sweep {spec.name}: {spec.n_points} point(s) x {spec.seeds} seed(s) = {len(runs)} "
+        f"runs ({done} already done); about {per_run:.2g} s per run (measured on a "
+        f"{probe:g} s run of the first point), so about {left * per_run / workers:.3g} s on "
+        f"{workers} worker(s); folder {folder}",
+        markup=False,
+    )
+
+
+def _sweep_report(folder: Path) -> None:
+    try:
+        from shoal.sweeps.analysis import write_report
+    except ImportError as err:
+        _fail(f"the sweep report needs the plot extra: pip install 'shoal[plot]' ({err})")
+        return
+    path = write_report(folder)
+    console.print(f"report: {path}", markup=False)
+
+
+@app.command("sweep-report")
+def sweep_report_cmd(
+    folder: Annotated[Path, typer.Argument(help="a sweep folder written by shoal sweep")],
+) -> None:
+    """Write (again) the figures and report of a sweep folder."""
+    if not (folder / "spec.yaml").is_file():
+        _fail(f"{flat(str(folder), 160)}: not a sweep folder (no spec.yaml)")
+    _sweep_report(folder)
 
 
 def main() -> None:

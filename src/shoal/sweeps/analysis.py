@@ -1,0 +1,296 @@
+"""The report of a sweep folder: each metric against each varied field, rates, distributions.
+
+:func:`write_report` reads ``runs.parquet`` (:func:`shoal.sweeps.store.read_runs`) and writes,
+into ``SWEEP_DIR/report/``:
+
+* ``<metric>-vs-<field>.png``: the metric's mean over the seeds at each value of the field,
+  with its 95 % confidence interval (Student's t over the seeds), one line per combination of
+  the other varied fields when they take few values (else pooled over them); a field with
+  more than 20 distinct values (random draws) is cut into 10 quantile bins;
+* ``rates-vs-<field>.png``: the share of runs with a capture (``captures > 0``), a collision
+  (``collisions > 0``) and a split swarm (``max_groups > 1``), with 95 % Wilson intervals;
+* ``closest-approach.png``: the distribution (empirical CDF) of the closest swarm-interferer
+  approach, per line;
+* ``report.md`` and ``report.html`` (one self-contained file: the figures are embedded):
+  the spec, run counts, the tables behind the figures.
+
+Only finished runs count (``status: complete``); failed runs are counted and listed apart.
+Everything is computed from the rows; nothing is stored twice.
+"""
+
+from __future__ import annotations
+
+import base64
+import itertools
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from shoal.sweeps.store import SPEC, read_runs
+
+__all__ = ["METRICS", "RATES", "binomial_interval", "mean_interval", "write_report"]
+
+#: The metrics drawn against each field, when the rows have them (metric, unit).
+METRICS = [
+    ("min_interferer_distance", "m"),
+    ("mean_interferer_distance", "m"),
+    ("min_agent_distance", "m"),
+    ("captures", ""),
+    ("t_capture", "s"),
+    ("collisions", ""),
+    ("max_groups", ""),
+    ("t_ed", "s"),
+    ("t_ds", "s"),
+]
+#: The rates: (label, metric, threshold): the share of runs with metric > threshold.
+RATES = [
+    ("capture", "captures", 0),
+    ("collision", "collisions", 0),
+    ("fragmentation", "max_groups", 1),
+]
+_MAX_LEVELS = 20
+_MAX_LINES = 6
+
+
+def mean_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
+    """Mean and its two-sided ``level`` confidence interval (Student's t) of ``values``
+    (NaN dropped); the interval is the mean itself for one value, NaNs for none."""
+    from scipy.stats import t
+
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return math.nan, math.nan, math.nan
+    m = float(v.mean())
+    if v.size == 1:
+        return m, m, m
+    half = float(t.ppf(0.5 + level / 2, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
+    return m, m - half, m + half
+
+
+def binomial_interval(k: int, n: int, level: float = 0.95) -> tuple[float, float, float]:
+    """Rate ``k / n`` and its Wilson score interval at ``level`` (NaNs for n = 0)."""
+    if n == 0:
+        return math.nan, math.nan, math.nan
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=level, method="wilson")
+    return k / n, float(ci.low), float(ci.high)
+
+
+def _numeric(col: list[Any]) -> np.ndarray | None:
+    if not col or any(isinstance(v, bool) or not isinstance(v, int | float) for v in col):
+        return None
+    return np.asarray(col, dtype=float)
+
+
+def _levels(col: list[Any]) -> tuple[list[Any], list[Any]]:
+    """Per-row level and the sorted distinct levels; numeric fields with many values are cut
+    into quantile bins (level = the bin's centre)."""
+    num = _numeric(col)
+    distinct = sorted({json.dumps(v) for v in col})
+    if num is not None and len(distinct) > _MAX_LEVELS:
+        edges = np.unique(np.quantile(num, np.linspace(0, 1, 11)))
+        idx = np.clip(np.searchsorted(edges, num, side="right") - 1, 0, len(edges) - 2)
+        centres = (edges[:-1] + edges[1:]) / 2
+        rows = [float(centres[i]) for i in idx]
+        return rows, sorted(set(rows))
+    if num is not None:
+        return [float(v) for v in num], sorted({float(v) for v in num})
+    return [json.dumps(v) if not isinstance(v, str) else v for v in col], sorted(
+        {json.dumps(v) if not isinstance(v, str) else v for v in col}
+    )
+
+
+def _mpl():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _label(key: Any) -> str:
+    return ", ".join(f"{k}={v}" for k, v in key) if key else "all runs"
+
+
+def write_report(folder: str | Path) -> Path:
+    """Write the figures and the report of a sweep folder; return ``report.md``'s path."""
+    folder = Path(folder)
+    spec = (yaml.safe_load((folder / SPEC).read_text()) or {}).get("spec", {})
+    varied = [v["path"] for v in spec.get("vary", [])]
+    table = read_runs(folder)
+    rows = table.to_pylist()
+    ok = [r for r in rows if r.get("status") == "complete"]
+    failed = [r for r in rows if r.get("status") == "failed"]
+    out = folder / "report"
+    out.mkdir(exist_ok=True)
+    plt = _mpl()
+    levels = {f: _levels([r.get(f) for r in ok]) for f in varied if ok}
+    figures: list[tuple[str, Path]] = []
+    tables: list[str] = []
+    metrics = [(m, u) for m, u in METRICS if any(r.get(m) is not None for r in ok)]
+    for field in [f for f in varied if ok and len(levels[f][1]) > 1]:
+        per_row, xs = levels[field]
+        others = [g for g in varied if g != field and 1 < len(levels[g][1])]
+        combos = math.prod(len(levels[g][1]) for g in others) if others else 1
+        split = [g for g in others] if combos <= _MAX_LINES else []
+        groups: dict[tuple, list[int]] = {}
+        for i, _ in enumerate(ok):
+            key = tuple((g, levels[g][0][i]) for g in split)
+            groups.setdefault(key, []).append(i)
+        numeric_x = all(isinstance(x, float) for x in xs)
+        pos = {x: (x if numeric_x else k) for k, x in enumerate(xs)}
+        for metric, unit in metrics:
+            fig, ax = plt.subplots(figsize=(6.4, 4.0))
+            lines = [f"| {field} | line | n | mean | 95 % interval |", "|---|---|---|---|---|"]
+            for key, idx in sorted(groups.items(), key=lambda kv: str(kv[0])):
+                pts = []
+                for x in xs:
+                    vals = np.array(
+                        [ok[i].get(metric) for i in idx if per_row[i] == x], dtype=object
+                    )
+                    vals = np.array([v for v in vals if v is not None], dtype=float)
+                    m, lo, hi = mean_interval(vals)
+                    pts.append((pos[x], m, lo, hi))
+                    if vals.size:
+                        lines.append(
+                            f"| {x} | {_label(key)} | {vals.size} | {m:.4g} | "
+                            f"[{lo:.4g}, {hi:.4g}] |"
+                        )
+                p = np.array(pts, dtype=float)
+                ax.errorbar(
+                    p[:, 0], p[:, 1], yerr=[p[:, 1] - p[:, 2], p[:, 3] - p[:, 1]], marker="o",
+                    capsize=3, label=_label(key),
+                )  # fmt: skip
+            if not numeric_x:
+                ax.set_xticks(range(len(xs)), [str(x) for x in xs], rotation=20)
+            ax.set_xlabel(field)
+            ax.set_ylabel(f"{metric} [{unit}]" if unit else metric)
+            ax.set_title(f"{metric}: mean and 95 % interval over seeds", fontsize=10)
+            if len(groups) > 1:
+                ax.legend(fontsize=8)
+            ax.grid(alpha=0.3)
+            fig.tight_layout()
+            path = out / f"{metric}-vs-{field}.png"
+            fig.savefig(path, dpi=110)
+            plt.close(fig)
+            figures.append((f"{metric} against {field}", path))
+            tables.append(f"### {metric} against {field}\n\n" + "\n".join(lines) + "\n")
+        rates = [(lab, m, th) for lab, m, th in RATES if any(r.get(m) is not None for r in ok)]
+        if rates:
+            fig, ax = plt.subplots(figsize=(6.4, 4.0))
+            lines = [f"| {field} | rate | runs | share | 95 % Wilson |", "|---|---|---|---|---|"]
+            for lab, m, th in rates:
+                pts = []
+                for x in xs:
+                    vals = [ok[i].get(m) for i in range(len(ok)) if per_row[i] == x]
+                    vals = [v for v in vals if v is not None]
+                    k = sum(v > th for v in vals)
+                    share, lo, hi = binomial_interval(k, len(vals))
+                    pts.append((pos[x], share, lo, hi))
+                    lines.append(
+                        f"| {x} | {lab} | {len(vals)} | {share:.3f} | [{lo:.3f}, {hi:.3f}] |"
+                    )
+                p = np.array(pts, dtype=float)
+                ax.errorbar(
+                    p[:, 0], p[:, 1], yerr=[p[:, 1] - p[:, 2], p[:, 3] - p[:, 1]], marker="o",
+                    capsize=3, label=lab,
+                )  # fmt: skip
+            if not numeric_x:
+                ax.set_xticks(range(len(xs)), [str(x) for x in xs], rotation=20)
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_xlabel(field)
+            ax.set_ylabel("share of runs")
+            ax.set_title("rates with 95 % Wilson intervals (pooled over other fields)", fontsize=10)
+            ax.legend(fontsize=8)
+            ax.grid(alpha=0.3)
+            fig.tight_layout()
+            path = out / f"rates-vs-{field}.png"
+            fig.savefig(path, dpi=110)
+            plt.close(fig)
+            figures.append((f"rates against {field}", path))
+            tables.append(f"### Rates against {field}\n\n" + "\n".join(lines) + "\n")
+    closest = [r.get("min_interferer_distance") for r in ok]
+    if any(v is not None for v in closest):
+        fig, ax = plt.subplots(figsize=(6.4, 4.0))
+        split = [g for g in varied if ok and 1 < len(levels[g][1]) <= _MAX_LINES]
+        combos = list(itertools.product(*(levels[g][1] for g in split))) or [()]
+        if len(combos) > _MAX_LINES:
+            split, combos = [], [()]
+        for combo in combos:
+            vals = np.array(
+                [
+                    r.get("min_interferer_distance")
+                    for i, r in enumerate(ok)
+                    if all(levels[g][0][i] == c for g, c in zip(split, combo, strict=True))
+                    and r.get("min_interferer_distance") is not None
+                ],
+                dtype=float,
+            )
+            if vals.size:
+                v = np.sort(vals)
+                ax.step(
+                    v,
+                    np.arange(1, v.size + 1) / v.size,
+                    where="post",
+                    label=_label(tuple(zip(split, combo, strict=True))),
+                )
+        ax.set_xlabel("closest swarm-interferer approach [m]")
+        ax.set_ylabel("share of runs at or below")
+        ax.set_title("distribution of the closest approach", fontsize=10)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        path = out / "closest-approach.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        figures.append(("distribution of the closest approach", path))
+    md = [
+        f"# Sweep {spec.get('name', folder.name)}",
+        "",
+        f"Base scenario `{spec.get('scenario')}`; fixed overrides: "
+        f"{', '.join(f'`{s}`' for s in spec.get('set', [])) or 'none'}; varied: "
+        f"{', '.join(f'`{v}`' for v in varied) or 'nothing'}; {spec.get('seeds', 1)} seed(s) per "
+        "point.",
+        "",
+        f"{len(rows)} runs finished: {len(ok)} complete, {len(failed)} failed.",
+        "",
+    ]
+    if failed:
+        md += ["Failed runs (first 20):", ""]
+        md += [f"- run {r['run']} (seed {r['seed']}): {r.get('error')}" for r in failed[:20]]
+        md.append("")
+    for title, path in figures:
+        md += [f"![{title}]({path.relative_to(folder / 'report').as_posix()})", ""]
+    md += tables
+    report = out / "report.md"
+    report.write_text("\n".join(md))
+    _html(report, figures, "\n".join(md))
+    return report
+
+
+def _html(report: Path, figures: list[tuple[str, Path]], text: str) -> None:
+    try:
+        import markdown
+    except ImportError:  # pragma: no cover - the plot extra brings it
+        return
+    for _, path in figures:  # embed: one self-contained file
+        data = base64.b64encode(path.read_bytes()).decode()
+        rel = path.relative_to(report.parent).as_posix()
+        text = text.replace(f"]({rel})", f"](data:image/png;base64,{data})")
+    body = markdown.markdown(text, extensions=["tables"])
+    style = (
+        "body{font-family:sans-serif;max-width:60em;margin:2em auto;line-height:1.4}"
+        "table{border-collapse:collapse}td,th{border:1px solid #999;padding:.2em .5em}"
+        "img{max-width:100%}"
+    )
+    report.with_suffix(".html").write_text(
+        f"<!doctype html><html><head><meta charset='utf-8'><title>shoal sweep</title>"
+        f"<style>{style}</style></head><body>{body}</body></html>\n"
+    )
