@@ -42,7 +42,7 @@ from shoal.config import ConfigModel
 from shoal.inputs import load_yaml_file, short_repr
 from shoal.params import ParamsError, format_validation_error
 
-__all__ = ["MAX_RUNS", "RunSpec", "SweepSpec", "Varied", "load_sweep_spec"]
+__all__ = ["MAX_RUNS", "RunSpec", "SweepSpec", "Varied", "builtin_sweeps", "load_sweep_spec"]
 
 #: Most runs one sweep may expand to.
 MAX_RUNS = 10_000_000
@@ -249,9 +249,22 @@ class RunSpec:
         return [*fixed, *varied, f"seed={self.seed}"]
 
 
+def builtin_sweeps() -> dict[str, Path]:
+    """Names and files of the example sweep specs shipped with shoal."""
+    from importlib import resources
+
+    root = resources.files("shoal") / "sweeps" / "examples"
+    return {
+        Path(str(f)).stem: Path(str(f))
+        for f in sorted(root.iterdir(), key=lambda p: p.name)
+        if f.name.endswith(".yaml")
+    }
+
+
 def load_sweep_spec(path: str | Path) -> SweepSpec:
-    """Read and validate a sweep spec file; a relative ``scenario`` file is resolved against
-    the spec's folder (a built-in name stays a name).
+    """Read and validate a sweep spec file, or a shipped example by name
+    (:func:`builtin_sweeps`); a relative ``scenario`` file is resolved against the spec's
+    folder (a built-in scenario name stays a name).
 
     Raises
     ------
@@ -260,11 +273,14 @@ def load_sweep_spec(path: str | Path) -> SweepSpec:
     """
     from shoal.scenario import builtin_scenarios
 
-    p = Path(path)
+    p = builtin_sweeps().get(str(path), Path(path))
     try:
         p.stat()
     except OSError:
-        raise ParamsError(f"sweep spec {short_repr(str(path), 120)}: no such file") from None
+        raise ParamsError(
+            f"sweep spec {short_repr(str(path), 120)}: no such file or shipped example "
+            f"({', '.join(builtin_sweeps())})"
+        ) from None
     data = load_yaml_file(p, "sweep spec") or {}
     if not isinstance(data, dict):
         raise ParamsError(f"{short_repr(str(p), 120)}: expected a mapping of sweep fields")

@@ -1,0 +1,312 @@
+"""Sweeps: expansion of a spec, the resumable folder, the executors, the report."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import yaml
+
+from shoal.params import ParamsError
+from shoal.sweeps import SweepSpec, load_sweep_spec, read_runs, sweep
+from shoal.sweeps.analysis import binomial_interval, mean_interval, write_report
+
+TINY = ["duration=3"]
+
+
+def spec(**kw) -> SweepSpec:
+    base = {"name": "t", "scenario": "evasion", "set": TINY, "seeds": 2}
+    base.update(kw)
+    return SweepSpec.model_validate(base)
+
+
+# -- expansion -------------------------------------------------------------------------------
+
+
+def test_grid_and_values_expand_to_their_product_with_common_seeds():
+    s = spec(
+        vary=[
+            {"path": "escape.k", "values": [12, 16]},
+            {"path": "interferers.0.speed", "grid": {"low": 1.0, "high": 2.0, "num": 3}},
+        ],
+        seeds=4,
+        seed=10,
+    )
+    runs = s.runs()
+    assert s.n_points == 6 and s.n_runs == len(runs) == 24
+    assert [r.index for r in runs] == list(range(24))
+    assert [r.seed for r in runs[:4]] == [10, 11, 12, 13] == [r.seed for r in runs[-4:]]
+    assert runs[4].values == {"escape.k": 12, "interferers.0.speed": 1.5}  # last varies fastest
+    assert runs[-1].values == {"escape.k": 16, "interferers.0.speed": 2.0}
+    assert runs[5].overrides(["a=1"]) == [
+        "a=1",
+        "escape.k=12",
+        "interferers.0.speed=1.5",
+        "seed=11",
+    ]
+
+
+def test_latin_hypercube_hits_every_stratum_once():
+    s = spec(
+        vary=[{"path": "escape.k", "uniform": {"low": 10.0, "high": 20.0}}],
+        samples=20,
+        sampler="lhs",
+        seeds=1,
+    )
+    ks = np.array([r.values["escape.k"] for r in s.runs()])
+    assert ks.min() >= 10 and ks.max() <= 20
+    strata = np.floor((ks - 10) / 0.5).astype(int)  # 20 strata of 0.5
+    assert sorted(strata) == list(range(20))
+
+
+def test_random_draws_are_reproducible_and_per_run_draws_differ():
+    v = [{"path": "interferers.0.start", "direction": {"radius": 40, "center": [0, 0, 3]},
+          "per": "run"}]  # fmt: skip
+    a, b = spec(vary=v, seeds=5).runs(), spec(vary=v, seeds=5).runs()
+    assert [r.values for r in a] == [r.values for r in b]
+    starts = np.array([r.values["interferers.0.start"] for r in a])
+    assert np.allclose(np.hypot(starts[:, 0], starts[:, 1]), 40) and np.all(starts[:, 2] == 3)
+    assert len({tuple(s) for s in starts}) == 5
+    other = spec(vary=v, seeds=5, draw_seed=1).runs()
+    assert [r.values for r in other] != [r.values for r in a]
+
+
+@pytest.mark.parametrize(
+    ("vary", "match"),
+    [
+        ([{"path": "escape.k"}], "exactly one of"),
+        (
+            [{"path": "escape.k", "values": [1], "grid": {"low": 0, "high": 1, "num": 2}}],
+            "exactly one of",
+        ),
+        ([{"path": "escape.k", "values": [1], "per": "run"}], "per: run"),
+        ([{"path": "bad path!", "values": [1]}], "path"),
+        ([{"path": "a", "values": [1]}, {"path": "a", "values": [2]}], "twice"),
+        ([{"path": "a", "uniform": {"low": [0, 1], "high": 2}}], "same shape"),
+        ([{"path": "a", "values": [1], "colour": "red"}], "colour"),
+    ],
+)
+def test_bad_specs_are_refused(vary, match):
+    with pytest.raises(Exception, match=match):
+        spec(vary=vary)
+
+
+def test_spec_file_errors_are_one_line(tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text("scenario: evasion\nseeds: 0\n")
+    with pytest.raises(ParamsError) as err:
+        load_sweep_spec(f)
+    assert "seeds" in str(err.value) and "\n" not in str(err.value)
+    with pytest.raises(ParamsError, match="no such file"):
+        load_sweep_spec(tmp_path / "nope.yaml")
+
+
+def test_an_invalid_point_fails_before_anything_runs(tmp_path):
+    s = spec(vary=[{"path": "escape.k", "values": [12, -1]}])
+    with pytest.raises(ParamsError, match="sweep point 1"):
+        sweep(s, tmp_path / "sw", jobs=1)
+    assert not (tmp_path / "sw").exists()
+
+
+# -- the folder, resume ----------------------------------------------------------------------
+
+
+def test_a_local_sweep_writes_one_row_per_run_and_resumes_without_recomputing(
+    tmp_path, monkeypatch
+):
+    s = spec(vary=[{"path": "escape.k", "values": [12, 16]}], seeds=2, chunk=1)
+    store = sweep(s, tmp_path / "sw", jobs=1)
+    table = read_runs(store.folder)
+    assert table.num_rows == 4
+    assert table.column("run").to_pylist() == [0, 1, 2, 3]
+    assert table.column("escape.k").to_pylist() == [12, 12, 16, 16]
+    assert set(table.column("status").to_pylist()) == {"complete"}
+    assert {"min_interferer_distance", "t_s", "wall_time_s"} <= set(table.column_names)
+    status = json.loads((store.folder / "status.json").read_text())
+    assert status == {"state": "complete", "runs_total": 4, "runs_done": 4, "runs_failed": 0}
+    # the same run alone gives the same metrics
+    from shoal.scenario import load_scenario
+    from shoal.simulate import run
+
+    alone = run(load_scenario("evasion", [*TINY, "escape.k=16", "seed=1"])).metrics
+    assert (
+        table.slice(3, 1).column("min_interferer_distance")[0].as_py()
+        == (alone["min_interferer_distance"])
+    )
+    # lose one part: a re-run computes that run only
+    parts = sorted((store.folder / "runs.parquet").glob("part-*.parquet"))
+    lost = pq.read_table(parts[1]).column("run").to_pylist()
+    parts[1].unlink()
+    ran: list[int] = []
+    import shoal.sweeps.execute as ex
+
+    real = ex.run_chunk
+    monkeypatch.setattr(
+        ex, "run_chunk", lambda b, f, runs, r=None: (ran.extend(x.index for x in runs),
+                                                     real(b, f, runs, r))[1]
+    )  # fmt: skip
+    sweep(s, store.folder, jobs=1)
+    assert ran == lost
+    again = read_runs(store.folder)
+    assert again.drop_columns(["wall_time_s"]).equals(table.drop_columns(["wall_time_s"]))
+
+
+def test_a_folder_of_another_spec_is_refused_naming_the_change(tmp_path):
+    sweep(spec(seeds=1), tmp_path / "sw", jobs=1)
+    with pytest.raises(ParamsError, match=r"changed: seeds \(1 -> 3\)"):
+        sweep(spec(seeds=3), tmp_path / "sw", jobs=1)
+    sweep(spec(seeds=3), tmp_path / "sw", jobs=1, force=True)
+    assert read_runs(tmp_path / "sw").num_rows == 3
+
+
+def test_runs_folders_on_request(tmp_path):
+    store = sweep(spec(seeds=2, record=True), tmp_path / "sw", jobs=1)
+    runs = sorted((store.folder / "runs").iterdir())
+    assert [p.name for p in runs] == ["0000000", "0000001"]
+    assert json.loads((runs[1] / "metrics.json").read_text())["status"] == "complete"
+
+
+def test_kill_minus_nine_loses_no_finished_run_and_the_rerun_completes(tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text(
+        yaml.safe_dump(
+            {"name": "k", "scenario": "evasion", "set": ["duration=4"], "seeds": 24, "chunk": 1}
+        )
+    )
+    out = tmp_path / "sw"
+    cmd = [sys.executable, "-m", "shoal.cli", "sweep", str(f), "--out", str(out), "--jobs", "1",
+           "--no-report"]  # fmt: skip
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    parts = out / "runs.parquet"
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and len(list(parts.glob("part-*.parquet"))) < 3:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = {p.name: pq.read_table(p) for p in parts.glob("part-*.parquet")}
+    assert 3 <= len(before) < 24  # killed halfway
+    for table in before.values():  # every part written whole
+        assert table.num_rows == 1
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=env)
+    after = {p.name: pq.read_table(p) for p in parts.glob("part-*.parquet")}
+    for name, table in before.items():  # kept, not rewritten
+        assert after[name].equals(table)
+    raw = [r for t in after.values() for r in t.column("run").to_pylist()]
+    assert sorted(raw) == list(range(24))  # nothing recomputed, nothing missing
+    assert not list(parts.glob(".*.tmp"))
+
+
+# -- executors -------------------------------------------------------------------------------
+
+
+def test_process_pool_and_dask_give_the_same_rows(tmp_path):
+    pytest.importorskip("distributed")
+    s = spec(vary=[{"path": "escape.k", "values": [12, 16]}], seeds=3)
+    local = sweep(s, tmp_path / "local", jobs=2)
+    dask = sweep(s, tmp_path / "dask", executor="dask", jobs=2)
+    a = read_runs(local.folder).drop_columns(["wall_time_s"])
+    b = read_runs(dask.folder).drop_columns(["wall_time_s"])
+    assert a.num_rows == 6 and a.equals(b)
+
+
+def test_a_dask_worker_killed_mid_sweep_loses_nothing(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    s = spec(seeds=12, chunk=1, set=["duration=6"])
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        pids = [w.process.process.pid for w in cluster.workers.values()]
+        killed: list[int] = []
+
+        def progress(done, total, failed):
+            if done >= 1 and not killed:
+                os.kill(pids[0], signal.SIGKILL)
+                killed.append(pids[0])
+
+        store = sweep(s, tmp_path / "sw", executor="dask", scheduler=cluster.scheduler_address,
+                      progress=progress)  # fmt: skip
+    assert killed
+    got = read_runs(store.folder)
+    assert got.column("run").to_pylist() == list(range(12))
+    ref = sweep(s, tmp_path / "ref", jobs=1)
+    assert got.drop_columns(["wall_time_s"]).equals(
+        read_runs(ref.folder).drop_columns(["wall_time_s"])
+    )
+
+
+def test_bad_executor_arguments(tmp_path):
+    with pytest.raises(ParamsError, match="--executor"):
+        sweep(spec(), tmp_path / "a", executor="slurm")
+    with pytest.raises(ParamsError, match="--scheduler needs"):
+        sweep(spec(), tmp_path / "a", scheduler="tcp://x:1")
+
+
+# -- analysis --------------------------------------------------------------------------------
+
+
+def test_intervals():
+    m, lo, hi = mean_interval(np.array([1.0, 2.0, 3.0]))
+    assert m == 2.0 and math.isclose(hi - m, 4.302652729911275 / math.sqrt(3), rel_tol=1e-9)
+    assert mean_interval(np.array([5.0])) == (5.0, 5.0, 5.0)
+    share, lo, hi = binomial_interval(0, 10)
+    assert share == 0 and lo == 0 and math.isclose(hi, 0.27753279986288, rel_tol=1e-6)
+    assert all(math.isnan(x) for x in binomial_interval(0, 0))
+
+
+def test_the_report_has_every_figure_and_is_self_contained(tmp_path):
+    s = spec(vary=[{"path": "escape.k", "values": [12, 16]},
+                   {"path": "controller.evasion", "values": [True, False]}], seeds=2)  # fmt: skip
+    store = sweep(s, tmp_path / "sw", jobs=1)
+    report = write_report(store.folder)
+    text = report.read_text()
+    assert "8 runs finished: 8 complete, 0 failed." in text
+    pngs = {p.name for p in (store.folder / "report").glob("*.png")}
+    assert {"min_interferer_distance-vs-escape.k.png", "rates-vs-controller.evasion.png",
+            "closest-approach.png"} <= pngs  # fmt: skip
+    html = report.with_suffix(".html").read_text()
+    assert html.count("data:image/png;base64,") == len(pngs) and ".png)" not in html
+    assert "| 12.0 | controller.evasion=false | 2 |" in text
+
+
+def test_cli_dry_run_and_sweep_report(tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text(yaml.safe_dump({"name": "c", "scenario": "evasion", "set": TINY, "seeds": 3}))
+    env = {**os.environ}
+    dry = subprocess.run(
+        [sys.executable, "-m", "shoal.cli", "sweep", str(f), "--dry-run", "--out",
+         str(tmp_path / "sw")], capture_output=True, text=True, env=env,
+    )  # fmt: skip
+    assert dry.returncode == 0 and "= 3 runs" in dry.stdout and "s per run" in dry.stdout
+    assert not (tmp_path / "sw").exists()
+    bad = subprocess.run(
+        [sys.executable, "-m", "shoal.cli", "sweep-report", str(tmp_path)],
+        capture_output=True, text=True, env=env,
+    )  # fmt: skip
+    assert bad.returncode == 2 and "not a sweep folder" in bad.stderr
+    assert "Traceback" not in bad.stderr
+
+
+def test_shipped_example_specs_expand(tmp_path):
+    from shoal.sweeps.spec import builtin_sweeps
+
+    assert set(builtin_sweeps()) >= {"speed-ratio", "swarm-size"}
+    for name in builtin_sweeps():
+        s = load_sweep_spec(name)
+        assert s.n_runs >= 1
+        from shoal.sweeps.execute import base_scenario, scenario_of
+
+        base = base_scenario(s)
+        seen = set()
+        for r in s.runs():
+            if r.point not in seen:
+                seen.add(r.point)
+                scenario_of(base, s.set, r)
