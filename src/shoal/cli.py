@@ -613,6 +613,54 @@ def sweep_report_cmd(
     _sweep_report(folder)
 
 
+@app.command("optimize")
+def optimize_cmd(
+    spec_file: Annotated[str, typer.Argument(help="optimize spec YAML or shipped example name")],
+    out: Annotated[
+        Path | None, typer.Option(help="optimisation folder (default: optimize/<name>)")
+    ] = None,
+    jobs: Annotated[int, typer.Option(help="worker processes per evaluation")] = 1,
+    force: Annotated[bool, typer.Option("--force", help="empty the folder first")] = False,
+) -> None:
+    """Tune scenario parameters with CMA-ES; every evaluation runs all the spec's seeds.
+
+    Resumable: the same command in the same folder replays the stored evaluations and goes
+    on. Writes best.yaml (a params: mapping) and result.json.
+    """
+    try:
+        from shoal.sweeps.optimize import load_optimize_spec, optimize
+    except ImportError as err:  # pragma: no cover - cma missing
+        _fail(f"shoal optimize needs the optimize extra: pip install 'shoal[optimize]' ({err})")
+        return
+    try:
+        import cma  # noqa: F401
+    except ImportError:
+        _fail("shoal optimize needs the optimize extra: pip install 'shoal[optimize]'")
+    spec = load_optimize_spec(spec_file)
+    folder = out or Path("optimize") / folder_name(spec.name)
+    try:
+        result = optimize(spec, folder, force=force, jobs=jobs,
+                          log=lambda s: console.print(s, markup=False))  # fmt: skip
+    except KeyboardInterrupt:
+        err_console.print(
+            f"interrupted: the evaluations made are kept in {folder}; the same command resumes",
+            markup=False,
+        )
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+    base, best = result["baseline"], result["best"]
+    verdict = (
+        "better than the baseline by more than the seed-to-seed spread"
+        if result["significant"]
+        else "NOT better than the baseline by more than the seed-to-seed spread"
+    )
+    console.print(
+        f"baseline objective {base['objective']:.4g}; best {best['objective']:.4g} at "
+        f"{best['values']}; improvement {result['improvement']:.4g} (spread "
+        f"{result['seed_spread']:.3g}): {verdict}; best parameters in {folder / 'best.yaml'}",
+        markup=False,
+    )
+
+
 def main() -> None:
     """Console entry point: the commands, with the error handling of the module docstring."""
     try:

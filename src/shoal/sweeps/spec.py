@@ -249,11 +249,14 @@ class RunSpec:
         return [*fixed, *varied, f"seed={self.seed}"]
 
 
-def builtin_sweeps() -> dict[str, Path]:
-    """Names and files of the example sweep specs shipped with shoal."""
+def builtin_sweeps(kind: str = "") -> dict[str, Path]:
+    """Names and files of the example specs shipped with shoal: sweeps (``kind=""``) or
+    optimisations (``kind="optimize"``)."""
     from importlib import resources
 
     root = resources.files("shoal") / "sweeps" / "examples"
+    if kind:
+        root = root / kind
     return {
         Path(str(f)).stem: Path(str(f))
         for f in sorted(root.iterdir(), key=lambda p: p.name)

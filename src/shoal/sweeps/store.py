@@ -38,7 +38,7 @@ from shoal.recording import write_atomic
 from shoal.runs import clear_folder
 from shoal.sweeps.spec import SweepSpec
 
-__all__ = ["SweepStore", "read_runs"]
+__all__ = ["SweepStore", "read_runs", "write_part"]
 
 SPEC = "spec.yaml"
 RUNS = "runs.parquet"
@@ -50,6 +50,23 @@ def _json(value: Any) -> Any:
     if isinstance(value, list | tuple | dict):
         return json.dumps(value)
     return value
+
+
+def write_part(path: Path, rows: list[dict[str, Any]]) -> None:
+    """Write ``rows`` (dicts; a key missing from a row is null there) as one Parquet file at
+    ``path``, whole or not at all: to a temporary name, flushed, then renamed."""
+    cols: dict[str, list[Any]] = {}
+    for k, row in enumerate(rows):
+        for key, value in row.items():
+            cols.setdefault(key, [None] * k).append(_json(value))
+        for col in cols.values():
+            if len(col) < k + 1:
+                col.append(None)
+    tmp = path.with_name(f".{path.name}.tmp")
+    pq.write_table(pa.table(cols), tmp)
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
 
 
 def read_runs(folder: str | Path) -> pa.Table:
@@ -123,23 +140,9 @@ class SweepStore:
 
     def write(self, rows: list[dict[str, Any]]) -> None:
         """Write one part with ``rows`` (whole or not at all)."""
-        if not rows:
-            return
-        cols: dict[str, list[Any]] = {}
-        for k, row in enumerate(rows):
-            for key, value in row.items():
-                cols.setdefault(key, [None] * k).append(_json(value))
-            for col in cols.values():
-                if len(col) < k + 1:
-                    col.append(None)
-        table = pa.table(cols)
-        path = self.folder / RUNS / f"part-{self._next:06d}.parquet"
-        tmp = path.with_name(f".{path.name}.tmp")
-        pq.write_table(table, tmp)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-        self._next += 1
+        if rows:
+            write_part(self.folder / RUNS / f"part-{self._next:06d}.parquet", rows)
+            self._next += 1
 
     def status(self, state: str, total: int) -> dict[str, Any]:
         """Write ``status.json`` (``state``: running, complete or interrupted); return it."""

@@ -1,0 +1,94 @@
+"""shoal optimize: the objective, CMA-ES over an ensemble of seeds, resume, best.yaml."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from shoal.params import ParamsError
+from shoal.scenario import load_scenario
+from shoal.sweeps.optimize import Objective, OptimizeSpec, load_optimize_spec, objective, optimize
+
+PURSUIT = (
+    'interferers.0={"strategy": "pursue_nearest", "frame": "swarm", "start": [-40.0, 1.0, 0.0],'
+    ' "speed_ratio": 0.95, "stop_time": 45.0}'
+)
+
+
+def spec(**kw) -> OptimizeSpec:
+    doc = {
+        "name": "t",
+        "scenario": "evasion",
+        "set": ["duration=12", PURSUIT, "sensing.interferers.noise.range_fraction=0.1"],
+        "parameters": [{"path": "escape.k", "low": 4.0, "high": 40.0}],
+        "objective": {"metric": "min_interferer_distance", "statistic": "p5"},
+        "seeds": 3,
+        "budget": 4,
+        "popsize": 3,
+    }
+    doc.update(kw)
+    return OptimizeSpec.model_validate(doc)
+
+
+def test_objective_statistics_and_penalties():
+    rows = [{"d": v, "c": c, "g": g} for v, c, g in [(1.0, 0, 1), (3.0, 2, 2), (None, 0, 1)]]
+    base = {"metric": "d"}
+    assert objective(Objective(**base), rows) == pytest.approx(np.mean([1, 3, 1]))  # worst
+    assert objective(Objective(**base, missing="drop"), rows) == 2.0
+    assert objective(Objective(**base, statistic="max"), rows) == 3.0
+    assert objective(Objective(**base, statistic="p50", missing="drop"), rows) == 2.0
+    pen = Objective(metric="d", penalties=[{"metric": "c", "weight": 1.5},
+                                           {"metric": "g", "above": 1, "weight": 3.0}])  # fmt: skip
+    assert objective(pen, rows) == pytest.approx(5 / 3 - 1.5 * 2 / 3 - 3.0 / 3)
+    mini = Objective(metric="d", goal="minimize", penalties=[{"metric": "c", "weight": 1.0}])
+    assert objective(mini, rows) == pytest.approx(-(7 / 3 + 2 / 3))  # a cost, negated
+    assert np.isnan(objective(Objective(metric="zz"), rows))
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"parameters": [{"path": "escape.k", "low": 5, "high": 5}]}, "below high"),
+        ({"parameters": []}, "parameters"),
+        ({"seeds": 1}, "seeds"),
+        ({"objective": {"metric": "d", "statistic": "p200"}}, "statistic"),
+    ],
+)
+def test_bad_specs(change, match):
+    with pytest.raises(Exception, match=match):
+        spec(**change)
+
+
+def test_optimize_improves_resumes_and_writes_usable_params(tmp_path):
+    s = spec()
+    out = tmp_path / "opt"
+    logs: list[str] = []
+    result = optimize(s, out, log=logs.append)
+    assert result["evaluations"] == 4 and len(logs) == 4
+    assert result["baseline"]["values"] == {"escape.k": 16.0}
+    parts = sorted((out / "evaluations.parquet").glob("part-*.parquet"))
+    assert len(parts) == 4
+    best = yaml.safe_load((out / "best.yaml").read_text())
+    k = best["params"]["escape"]["k"]
+    assert 4.0 <= k <= 40.0
+    if result["best"]["values"] is not None:
+        assert k == result["best"]["values"]["escape.k"]
+    # the best params are a scenario's params: section
+    sc = load_scenario("evasion", [f"params={json.dumps(best['params'])}"])
+    assert sc.params.escape.k == k
+    # stop after three evaluations: the re-run computes the fourth only, same result
+    parts[-1].unlink()
+    again: list[str] = []
+    assert optimize(s, out, log=again.append) == result
+    assert len(again) == 1 and again[0].startswith("evaluation 3")
+    with pytest.raises(ParamsError, match="holds another optimisation; changed: seeds"):
+        optimize(spec(seeds=4), out, log=lambda s: None)
+
+
+def test_shipped_example_loads():
+    s = load_optimize_spec("evasion-gains")
+    assert [p.path for p in s.parameters] == ["escape.k", "passive.gain"]
+    assert s.objective.statistic == "p5"
