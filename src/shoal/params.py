@@ -16,7 +16,7 @@ This module holds numbers only: no behaviour. The force functions live in
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, ClassVar, Self
+from typing import Any, ClassVar, Literal, Self
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -199,11 +199,24 @@ class ProtocolParams(_Model):
     ``max_accepted`` the messages it accepts (and so forwards) in one control step. With
     honest traffic and deliveries faster than ``tombstone`` none of them changes a decision.
     ``tombstone: null, timestamp_horizon: null`` and large bounds give the unprotected rules.
+
+    ``rules`` picks the rule set (``docs/protocol.md``, "Rule sets"): ``robust``, the default,
+    is the paper's rules with shoal's additions (refreshes forwarded, heartbeat, expiry);
+    ``paper`` is the paper's rules exactly (a stored origin's newer alarm is not forwarded, no
+    heartbeat, no expiry): ``heartbeat_period``, ``origin_expiry`` and ``tombstone`` then play
+    no role, ``timestamp_horizon``, ``max_origins`` and ``max_accepted`` still bound hostile
+    traffic.
     """
 
     #: ``max_origins`` when it is None and the swarm size is not known (or smaller).
     DEFAULT_MAX_ORIGINS: ClassVar[int] = 1024
 
+    rules: Literal["paper", "robust"] = Field(
+        "robust",
+        description="rule set: 'paper', the paper's rules exactly (a newer alarm of a stored "
+        "origin is not forwarded, no heartbeat, no expiry), or 'robust', with shoal's "
+        "additions (refreshes forwarded, heartbeat, expiry) [-]",
+    )
     heartbeat_period: float = _positive(
         "longest time between two messages of one agent", 1.0, "s", "-"
     )

@@ -7,8 +7,8 @@ it sends. It is the whole of the paper's shock propagation:
 1. Normal -> Active when a detected interferer is closer than ``d_E1`` (raw distance); the agent
    broadcasts an alarm ``(sender=self, origin=self, timestamp=now, present=True)``.
 2. A received alarm whose origin is not stored (or stored with an older timestamp, i.e. a
-   refresh) is stored and forwarded once; a duplicate or older one is discarded. Storing an
-   origin makes a non-Active agent Passive.
+   refresh) is stored and forwarded once (under ``paper`` a refresh is stored, not forwarded);
+   a duplicate or older one is discarded. Storing an origin makes a non-Active agent Passive.
 3. Active ends when no interferer is detected or all are farther than ``d_E2``: the agent
    broadcasts a clear ``(origin=self, present=False)`` and becomes Passive if it still stores an
    origin, else Normal.
@@ -18,18 +18,26 @@ it sends. It is the whole of the paper's shock propagation:
 6. A non-Active agent that receives an alarm naming itself as origin sends its clear once more
    (the paper states it for Normal mode; a Passive agent's own alarm is just as stale, so shoal
    answers there too).
-7. Heartbeat (problem statement): every agent sends at least one message per
+7. Heartbeat (problem statement; ``robust`` only): every agent sends at least one message per
    ``heartbeat_period``. An Active agent refreshes its alarm (a new timestamp, which spreads as
    in rule 2); any other agent that sent nothing for a period sends its own clear, which
    receivers store without forwarding when they hold no alarm of that origin.
-8. Expiry (a shoal addition, open point 7): an alarm neither refreshed nor cleared for
-   ``origin_expiry`` seconds of the receiver's own clock is dropped. It stays a record without
-   alarm, and a record without alarm not written for ``origin_expiry`` seconds leaves the
-   records; its timestamp stays behind as a *tombstone* (see the protections) that rule 5
-   compares against as against a record.
+8. Expiry (a shoal addition, open point 7; ``robust`` only): an alarm neither refreshed nor
+   cleared for ``origin_expiry`` seconds of the receiver's own clock is dropped. It stays a
+   record without alarm, and a record without alarm not written for ``origin_expiry`` seconds
+   leaves the records; its timestamp stays behind as a *tombstone* (see the protections) that
+   rule 5 compares against as against a record.
 
 Timestamps are the origin's clock; rule 5 only ever compares them between messages of the same
 origin. Expiry uses the receiver's clock.
+
+Rule sets (``ProtocolParams.rules``; ``docs/protocol.md``, "Rule sets"). The rules above are
+``robust``, the default. ``paper`` is the paper's rules exactly: in rule 2 a newer alarm of an
+origin whose alarm is stored updates the stored timestamp but is not forwarded (only an alarm
+of an origin not stored, or stored without alarm, is forwarded); rule 7 (heartbeat) and rule 8
+(expiry) do not exist, so records never leave for age and there are no tombstones, and the age
+limit of the protections (``tombstone``) is off with them. Rules 1, 3, 4, 5 and 6, the horizon
+and the bounds are the same under both.
 
 Protections (shoal additions; ``docs/protocol.md``, "Protections"). Before the rules see a
 message, it is dropped and counted in :attr:`AlarmProtocol.rejected` when
@@ -171,16 +179,21 @@ class AlarmProtocol:
             self.active = False
             out.append(Message(self.agent_id, self.agent_id, time, False))
 
-        self._expire(time, events)
-
-        # rule 7: heartbeat
-        if self.active and time - self.last_alarm >= self.params.heartbeat_period - 1e-9:
-            self._send_alarm(time, out)
-        elif not out and time - self.last_sent >= self.params.heartbeat_period - 1e-9:
-            out.append(Message(self.agent_id, self.agent_id, time, False))
+        if self.params.rules == "robust":
+            # rule 8: expiry, then rule 7: heartbeat (robust only; paper has neither)
+            self._expire(time, events)
+            self._heartbeat(time, out)
         if out:
             self.last_sent = time
         return self.mode, out, events
+
+    def _heartbeat(self, time: float, out: list[Message]) -> None:
+        # rule 7: heartbeat (robust only)
+        period = self.params.heartbeat_period
+        if self.active and time - self.last_alarm >= period - 1e-9:
+            self._send_alarm(time, out)
+        elif not out and time - self.last_sent >= period - 1e-9:
+            out.append(Message(self.agent_id, self.agent_id, time, False))
 
     def _send_alarm(self, time: float, out: list[Message]) -> None:
         out.append(Message(self.agent_id, self.agent_id, time, True))
@@ -197,7 +210,9 @@ class AlarmProtocol:
         p = self.params
         if p.timestamp_horizon is not None and t > time + p.timestamp_horizon:
             return False  # further ahead of our clock than any clock we believe
-        return p.tombstone is None or not t < time - p.tombstone  # older than any delivery
+        if p.rules == "paper" or p.tombstone is None:
+            return True  # no age limit: without expiry a stale copy meets its record (rule 5)
+        return not t < time - p.tombstone  # older than any delivery
 
     def _receive(
         self, time: float, msg: Message, out: list[Message], events: list[ProtocolEvent]
@@ -240,11 +255,16 @@ class AlarmProtocol:
             elif len(self.records) + len(self.tombstones) >= self._room:
                 self._evict()
         if msg.present:
-            # rule 2: a new or refreshed alarm is stored and forwarded once
-            kind = "refreshed" if rec is not None and rec.present else "stored"
+            refresh = rec is not None and rec.present
             self._write(msg.origin, OriginRecord(msg.timestamp, True, time))
+            if refresh and self.params.rules == "paper":
+                # rule 2 (paper): the stored name is known: newer timestamp kept, not forwarded
+                events.append(ProtocolEvent("refreshed", msg.origin, msg.timestamp))
+                return
+            # rule 2: a new or refreshed alarm is stored and forwarded once
             out.append(forward)
-            events.append(ProtocolEvent(kind, msg.origin, msg.timestamp))
+            events.append(ProtocolEvent("refreshed" if refresh else "stored", msg.origin,
+                                        msg.timestamp))  # fmt: skip
             return
         self._write(msg.origin, OriginRecord(msg.timestamp, False, time))
         if rec is not None and rec.present:
@@ -301,7 +321,7 @@ class AlarmProtocol:
                 return
 
     def _expire(self, time: float, events: list[ProtocolEvent]) -> None:
-        # rule 8: expiry of records not refreshed for origin_expiry seconds
+        # rule 8: expiry of records not refreshed for origin_expiry seconds (robust only)
         limit = time - self.params.origin_expiry
         keep = self.params.tombstone
         old = -math.inf if keep is None else time - keep

@@ -134,11 +134,12 @@ def _receive_own(a, time, t, pr, budget, active, last_alarm, answered, rejected,
 def _receive(
     a, time, o, t, pr, most, budget, n_present, rejected, evicted,
     keys, ts, pres, recv, used, live, min_recv, tkeys, tts, tlive,
-    oo, ot, op, w, ek, eo, et, e, want,
+    oo, ot, op, w, ek, eo, et, e, want, robust,
 ):  # fmt: skip
     """Agent ``a`` receives message ``(origin o, timestamp t, present pr)`` of another origin
     at ``time`` (AlarmProtocol._receive); ``most`` is the ``max_origins`` bound, ``budget``
-    the acceptances left this step. Returns the next message and event slots and the budget.
+    the acceptances left this step, ``robust`` the rule set (False: ``paper``). Returns the
+    next message and event slots and the budget.
     (At most 30 arguments: a longer call compiles to a ``*args`` call numba cannot inline.)"""
     mask = keys.shape[1] - 1
     s = lookup(keys, a, o, mask)
@@ -176,11 +177,15 @@ def _receive(
     recv[a, s] = time
     min_recv[a] = min(min_recv[a], time)
     if pr:
+        refresh = known and was_present
+        if refresh and not robust:
+            # rule 2 (paper): the stored name is known: newer timestamp kept, not forwarded
+            return w, _log(ek, eo, et, e, want, _REFRESHED, o, t), budget
         # rule 2: a new or refreshed alarm is stored and forwarded once
         if not was_present:
             n_present[a] += 1
         w = _put(oo, ot, op, w, o, t, True)
-        e = _log(ek, eo, et, e, want, _REFRESHED if known and was_present else _STORED, o, t)
+        e = _log(ek, eo, et, e, want, _REFRESHED if refresh else _STORED, o, t)
     elif was_present:
         # rule 4: a newer clear erases the stored alarm and is forwarded once
         n_present[a] -= 1
@@ -256,7 +261,8 @@ def _drop_resent_clear(a, w0, w, e0, e, oo, ot, op, ek, eo, et, want):
 @jit(inline="always")
 def _expire(a, time, expiry, oldest, n_present, keys, ts, pres, recv, live, min_recv,
             tkeys, tts, tused, tlive, tmin, ek, eo, et, e, want):  # fmt: skip
-    """Rule 8: agent ``a``'s records not refreshed for ``expiry`` s (AlarmProtocol._expire);
+    """Rule 8 (robust only): agent ``a``'s records not refreshed for ``expiry`` s
+    (AlarmProtocol._expire);
     a record that leaves becomes a tombstone unless its timestamp is older than ``oldest`` s,
     and such tombstones are dropped. Returns the next event slot."""
     limit = time - expiry
@@ -306,10 +312,14 @@ def _expire(a, time, expiry, oldest, n_present, keys, ts, pres, recv, live, min_
 
 
 @jit(inline="always")
-def _heartbeat(a, time, period, active, last_sent, last_alarm, oo, ot, op, w0, w):
-    """Rule 7: at least one message per ``period``: an Active agent refreshes its alarm, an
-    agent that sent nothing for a period sends its own clear. Returns the next slot."""
-    if active[a] and time - last_alarm[a] >= period - _HEARTBEAT_EPS:
+def _heartbeat(a, time, period, robust, active, last_sent, last_alarm, oo, ot, op, w0, w):
+    """Rule 7 (robust only, ``robust`` False: ``paper``): at least one message per
+    ``period``: an Active agent refreshes its alarm, an agent that sent nothing for a period
+    sends its own clear. Notes the time of the agent's last message; returns the next slot."""
+    # rule 7: heartbeat (robust only)
+    if not robust:
+        pass
+    elif active[a] and time - last_alarm[a] >= period - _HEARTBEAT_EPS:
         w = _send_alarm(a, time, last_alarm, oo, ot, op, w)
     elif w == w0 and time - last_sent[a] >= period - _HEARTBEAT_EPS:
         w = _put(oo, ot, op, w, a, time, False)
@@ -348,9 +358,9 @@ def _compact(start, count, c1, c2, c3):
     return owner, o1, o2, o3
 
 
-@jit(parallel=True, size_arg=9)
+@jit(parallel=True, size_arg=10)
 def protocol_step(
-    time, d_e1, d_e2, heartbeat, expiry, keep, horizon, most, most_accepted,
+    time, d_e1, d_e2, heartbeat, expiry, keep, horizon, most, most_accepted, robust,
     i_start, irel, in_start, in_origin, in_ts, in_present,
     active, last_sent, last_alarm, answered, n_present, rejected, evicted,
     keys, ts, pres, recv, used, live, min_recv, tkeys, tts, tused, tlive, tmin, want_events,
@@ -370,6 +380,10 @@ def protocol_step(
     most, most_accepted : int
         ``max_origins`` and ``max_accepted`` as bounds
         (:meth:`~shoal.params.ProtocolParams.origin_bound`, ``accept_bound``).
+    robust : bool
+        The rule set: True ``robust``, False ``paper`` (``ProtocolParams.rules``): no
+        forwarded refresh, no heartbeat (``heartbeat`` unused), no expiry (``expiry`` unused)
+        and no age limit (``keep`` unused).
     i_start : int64 (N + 1,)
         Offsets of each agent's interferer rows in ``irel``.
     irel : float64 (Q, 3)
@@ -416,7 +430,8 @@ def protocol_step(
     out_count = np.zeros(n, dtype=np.int64)
     ev_count = np.zeros(n, dtype=np.int64)
     modes = np.empty(n, dtype=np.int8)
-    oldest = time - keep  # older timestamps are dropped (protections)
+    # older timestamps are dropped (protections); under paper no age limit, as no expiry
+    oldest = time - keep if robust else -np.inf
     for a in prange(n):
         w0 = w = out_start[a]
         e0 = e = ev_start[a]
@@ -434,7 +449,7 @@ def protocol_step(
                 w, e, budget = _receive(
                     a, time, o, t, pr, most, budget, n_present, rejected, evicted,
                     keys, ts, pres, recv, used, live, min_recv, tkeys, tts, tlive,
-                    oo, ot, op, w, ek, eo, et, e, want_events,
+                    oo, ot, op, w, ek, eo, et, e, want_events, robust,
                 )  # fmt: skip
 
         closest = np.inf  # the closest perceived interferer, m
@@ -450,9 +465,13 @@ def protocol_step(
             active[a] = False
             w = _put(oo, ot, op, w, a, time, False)
 
-        e = _expire(a, time, expiry, oldest, n_present, keys, ts, pres, recv, live, min_recv,
-                    tkeys, tts, tused, tlive, tmin, ek, eo, et, e, want_events)  # fmt: skip
-        w = _heartbeat(a, time, heartbeat, active, last_sent, last_alarm, oo, ot, op, w0, w)
+        # rule 8: expiry, then rule 7: heartbeat (robust only; paper has neither)
+        if robust:
+            e = _expire(a, time, expiry, oldest, n_present, keys, ts, pres, recv, live,
+                        min_recv, tkeys, tts, tused, tlive, tmin, ek, eo, et, e,
+                        want_events)  # fmt: skip
+        w = _heartbeat(a, time, heartbeat, robust, active, last_sent, last_alarm, oo, ot, op,
+                       w0, w)  # fmt: skip
         out_count[a] = w - w0
         ev_count[a] = e - e0
         modes[a] = _mode(a, active, n_present)
@@ -503,14 +522,16 @@ class BatchProtocol:
         most_accepted = pp.accept_bound(self.n)
         self.tables.ensure_capacity(inbox, most_accepted)
         tb, st = self.tombstones, self.state
-        tb.ensure_room(self.tables.live - st.n_present)  # a tombstone per record without alarm
+        robust = pp.rules == "robust"
+        if robust:  # a tombstone per record without alarm (paper: no expiry, no tombstones)
+            tb.ensure_room(self.tables.live - st.n_present)
         msgs = inbox.messages
         inf = float("inf")
         modes, sent, ev = protocol_step(
             time, d_e1, d_e2, pp.heartbeat_period, pp.origin_expiry,
             inf if pp.tombstone is None else pp.tombstone,
             inf if pp.timestamp_horizon is None else pp.timestamp_horizon,
-            pp.origin_bound(self.n), most_accepted, i_start, irel,
+            pp.origin_bound(self.n), most_accepted, robust, i_start, irel,
             inbox.start, np.ascontiguousarray(msgs.origin, dtype=np.int64),
             np.ascontiguousarray(msgs.timestamp, dtype=np.float64),
             np.ascontiguousarray(msgs.present, dtype=np.bool_),
