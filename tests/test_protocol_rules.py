@@ -283,6 +283,19 @@ def test_both_engines_bit_identical_under_paper(tmp_path):
     assert "expired" not in events
 
 
+def test_shock50_propagates_alike_under_both_rule_sets():
+    # one alarm flood and one clear flood: forwarded refreshes and heartbeats add messages,
+    # not speed
+    keys = ("alarm_start_step", "alarm_steps", "clear_start_step", "clear_steps")
+    got = {}
+    for rules in ("paper", "robust"):
+        m = run(load_scenario("shock50", [f"protocol.rules={rules}"])).metrics
+        got[rules] = m
+        assert m["alarm_steps"] is not None and m["clear_steps"] is not None
+    assert [got["paper"][k] for k in keys] == [got["robust"][k] for k in keys]
+    assert got["paper"]["messages_sent"] < got["robust"]["messages_sent"] / 5
+
+
 # --------------------------------------------------------------------------------------------
 # validation
 

@@ -20,6 +20,10 @@ the heartbeat in ``step``              :func:`_heartbeat` (rule 7)
 ``AlarmProtocol.tombstones``           a second :class:`~shoal.batch.tables.OriginTables`
 =====================================  =================================================
 
+The rule set (``ProtocolParams.rules``) enters :func:`protocol_step` as its argument
+``robust`` (False: ``paper``), read where the reference reads ``params.rules``: in rule 2
+(:func:`_receive`), around rules 7 and 8, and for the age limit.
+
 The per-agent state is :class:`AgentState`, the records and the tombstones two
 :class:`~shoal.batch.tables.OriginTables`. Eviction takes the same entry as the reference's
 (the minimum of the same key, by a scan of the row), so both engines decide alike also when
