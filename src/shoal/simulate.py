@@ -242,6 +242,7 @@ class Simulation:
             sc.swarm.vehicle.max_speed,
             sc.swarm.vehicle.max_acceleration,
             self.state.position.mean(axis=0),
+            swarm_positions=self.state.position,
         )
         self.hostile = Hostile(
             list(sc.hostile), self.n, self.dt, self.state.position.mean(axis=0),

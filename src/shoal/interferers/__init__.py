@@ -20,12 +20,15 @@ The package is laid out as a plug-in point:
   scenario files are validated against, is built.
 
 ``frame: swarm`` makes ``start`` (and a strategy's other points) offsets from the swarm
-centroid at t = 0. Not modelled: evasion by the interferer, obstacles, detection of the
-interferer (that is the sensing module's job).
+centroid at t = 0; ``outside`` (the pursuit strategies and ``approach``) places the start
+beyond the farthest agent instead, so that it lies outside the swarm for any size. Not
+modelled: evasion by the interferer, obstacles, detection of the interferer (that is the
+sensing module's job).
 """
 
 from __future__ import annotations
 
+from shoal.interferers.approach import Approach, ApproachInterferer
 from shoal.interferers.base import (
     DEFAULT_SPEED_RATIO,
     GoalCommand,
@@ -46,6 +49,7 @@ __all__ = [
     "ARRIVAL_TOLERANCE",
     "DEFAULT_SPEED_RATIO",
     "STRATEGIES",
+    "ApproachInterferer",
     "GoalCommand",
     "InterfererConfig",
     "Interferers",
@@ -65,6 +69,7 @@ STRATEGIES: tuple[type[Strategy], ...] = (
     Waypoints,
     Pursuit,
     Intercept,
+    Approach,
 )
 
 #: One interferer's configuration; ``strategy`` selects the class.

@@ -57,6 +57,7 @@ __all__ = [
     "VelocityCommand",
     "acceleration_bound",
     "config_union",
+    "start_outside",
 ]
 
 Array = NDArray[np.float64]
@@ -190,7 +191,10 @@ class StrategyConfig(ConfigModel):
 
     A subclass declares ``strategy: Literal[...]`` (its tag or tags in scenario files) first,
     then ``start: Vec3`` (initial position, m) and ``frame: Literal["world", "swarm"]``, which
-    :class:`Strategy` reads, then its own fields, each with its unit in its description.
+    :class:`Strategy` reads, then its own fields, each with its unit in its description. A
+    config that declares ``outside: float | None`` (m) gets a start relative to the swarm's
+    extent from :meth:`Strategy.place`: ``outside`` metres beyond the farthest agent along
+    the direction from the swarm centroid to ``start`` (:func:`start_outside`).
     """
 
     # Unknown keys are typos in a scenario file, NaN and inf are no positions, and true is no
@@ -285,6 +289,38 @@ class Strategy(ABC):
             with the braking profile.
         """
 
+    def place(self, swarm_positions: Array | None, swarm_centroid: Array) -> None:
+        """Resolve a start relative to the swarm's extent, once, before the first step.
+
+        The container calls it right after ``__init__`` with the swarm's true positions at
+        t = 0. If the config has ``outside`` set (m), :attr:`start` moves to ``outside``
+        metres beyond the farthest agent along the direction from the centroid to the
+        configured start (:func:`start_outside`); otherwise nothing changes. Override it to
+        place an interferer another way.
+
+        Parameters
+        ----------
+        swarm_positions : ndarray, shape (N, 3), or None
+            The agents' true positions at t = 0, m; None when the caller gave none.
+        swarm_centroid : ndarray, shape (3,)
+            Swarm centroid at t = 0, m.
+
+        Raises
+        ------
+        ValueError
+            If ``outside`` is set and no swarm positions were given, or the configured start
+            is the centroid itself (no direction).
+        """
+        outside = getattr(self.config, "outside", None)
+        if outside is None:
+            return
+        if swarm_positions is None:
+            raise ValueError(
+                f"{type(self.config).__name__}.outside={outside}: needs the swarm's positions "
+                "(pass swarm_positions to Interferers)"
+            )
+        self.start = start_outside(self.start - swarm_centroid, swarm_positions, outside)
+
     def before_step(self, time: float, own_state: OwnState) -> Array | None:
         """Before each physics step: a new goal point (3,) m, or None to keep the steering.
 
@@ -305,6 +341,47 @@ def acceleration_bound(requested: float | None, swarm_max_acceleration: float) -
     """The acceleration bound (m/s^2) a config's ``max_acceleration`` asks for: None means the
     swarm's, and never more than the swarm's."""
     return min(requested or swarm_max_acceleration, swarm_max_acceleration)
+
+
+def start_outside(direction: ArrayLike, swarm_positions: ArrayLike, outside: float) -> Array:
+    """A point ``outside`` m beyond the farthest agent along ``direction`` from the centroid.
+
+    With ``c`` the centroid of ``swarm_positions`` and ``u`` the unit vector of
+    ``direction``, the point is ``c + u (max_k (p_k - c) . u + outside)``: its distance to
+    every agent is at least ``outside``, whatever the swarm's size and shape.
+
+    Parameters
+    ----------
+    direction : array_like, shape (3,)
+        Direction from the centroid, any length > 0 (m or unitless).
+    swarm_positions : array_like, shape (N, 3)
+        The agents' positions, m; N >= 1.
+    outside : float
+        Distance beyond the farthest agent's projection, m, >= 0.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        The point, m, world frame.
+
+    Raises
+    ------
+    ValueError
+        If ``direction`` has zero length or there are no agents.
+    """
+    u = np.asarray(direction, dtype=float).reshape(3)
+    length = float(np.linalg.norm(u))
+    if not length > 0.0:
+        raise ValueError(
+            "outside: the start must differ from the swarm centroid, its direction from the "
+            "centroid gives the side the interferer starts on"
+        )
+    u = u / length
+    pos = np.asarray(swarm_positions, dtype=float).reshape(-1, 3)
+    if len(pos) == 0:
+        raise ValueError("outside: there are no agents to start outside of")
+    c = pos.mean(axis=0)
+    return c + u * (float(((pos - c) @ u).max()) + float(outside))
 
 
 def _overrides(strategy: type[Strategy], name: str) -> bool:
@@ -351,6 +428,9 @@ class Interferers:
         The strategies the configs may use; default: the registry
         (:data:`shoal.interferers.STRATEGIES`). Pass more to fly a strategy that is not
         registered.
+    swarm_positions : array_like, shape (N, 3), optional
+        The agents' true positions at t = 0, m, for starts relative to the swarm's extent
+        (:meth:`Strategy.place`, the configs' ``outside``).
 
     Attributes
     ----------
@@ -374,6 +454,7 @@ class Interferers:
         swarm_max_acceleration: float,
         swarm_centroid: ArrayLike,
         strategies: Sequence[type[Strategy]] | None = None,
+        swarm_positions: ArrayLike | None = None,
     ) -> None:
         for name, value in (
             ("swarm_max_speed", swarm_max_speed),
@@ -403,6 +484,13 @@ class Interferers:
             by_config[type(c)](c, centroid, swarm_max_speed, swarm_max_acceleration)
             for c in self.configs
         )
+        swarm = (
+            None
+            if swarm_positions is None
+            else np.ascontiguousarray(swarm_positions, dtype=float).reshape(-1, 3)
+        )
+        for s in self.strategies:
+            s.place(swarm, centroid)
         m = len(self.configs)
         vmax, amax = np.empty(m), np.empty(m)
         start = np.zeros((m, 3))

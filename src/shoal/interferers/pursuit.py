@@ -3,10 +3,12 @@
 From ``start_time``, the interferer flies horizontally towards the nearest agent
 (``pursue_nearest``) or the swarm centroid (``pursue_centroid``) at
 ``speed_ratio * swarm_max_speed`` (the paper: 0.9); from ``stop_time`` it brakes and holds.
-Before ``start_time`` it holds at ``start``. Pursuit keeps the interferer's altitude (the z of
-``start``): the swarms of the scenarios fly level and a change of height would only blur the
-horizontal chase. It aims at where the target is, not where it will be (no lead); the
-direction is set once per control step.
+Before ``start_time`` it holds at ``start``; with ``outside`` set, ``start`` only gives the side
+(its direction from the swarm centroid) and the interferer starts ``outside`` metres beyond the
+farthest agent on that side, so that it starts outside the swarm whatever its size. Pursuit
+keeps the interferer's altitude (the z of ``start``): the swarms of the scenarios fly level and
+a change of height would only blur the horizontal chase. It aims at where the target is, not
+where it will be (no lead); the direction is set once per control step.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from typing import Literal, Self
 import numpy as np
 from pydantic import Field, model_validator
 
-from shoal.config import MAX_ACCELERATION, MAX_DURATION
+from shoal.config import MAX_ACCELERATION, MAX_DISTANCE, MAX_DURATION
 from shoal.interferers.base import (
     DEFAULT_SPEED_RATIO,
     Array,
@@ -94,6 +96,14 @@ class ChaseConfig(StrategyConfig):
     frame: Literal["world", "swarm"] = Field(
         "world",
         description="'world': absolute start; 'swarm': offset from the swarm centroid at t = 0 [-]",
+    )
+    outside: float | None = Field(
+        None,
+        ge=0,
+        le=MAX_DISTANCE,
+        description="start this far beyond the farthest agent at t = 0, along the direction "
+        "from the swarm centroid to `start` (so at least this far from every agent, for any "
+        "N), at most 1000; None: start at `start` [m]",
     )
     max_acceleration: float | None = Field(
         None,

@@ -89,6 +89,11 @@ alarm_steps : int or None
     ``step_full - alarm_start_step`` where ``step_full`` is the step of the first update at or
     after ``alarm_start_step`` with every agent Active or Passive (0 when the whole swarm is
     alarmed at once); None if that never happens.
+alarm_steps_inclusive : int or None
+    ``alarm_steps + 1``: the same span counted in control steps with the detection step
+    included (the steps with at least one Active agent until the whole swarm is alarmed, the
+    first and the last counted; 1 when the whole swarm is alarmed at once). ``alarm_steps``
+    counts the hops after the detection step. None if the full alarm never happens.
 alarm_seconds : float or None, s
     ``time(step_full) - time(alarm_start_step)``.
 clear_start_step : int or None
@@ -96,6 +101,9 @@ clear_start_step : int or None
 clear_steps : int or None
     ``step_normal - clear_start_step`` where ``step_normal`` is the step of the first update at
     or after ``clear_start_step`` with every agent Normal; None if that never happens.
+clear_steps_inclusive : int or None
+    ``clear_steps + 1``: counted with the step of the first all-clear included (as
+    ``alarm_steps_inclusive``).
 clear_seconds : float or None, s
     ``time(step_normal) - time(clear_start_step)``.
 n_agents : int
@@ -597,6 +605,9 @@ class MetricsAccumulator:
         def steps_between(a: int | None, b: int | None) -> int | None:
             return None if a is None or b is None else int(step[b] - step[a])
 
+        def plus_one(k: int | None) -> int | None:
+            return None if k is None else k + 1
+
         def seconds_between(a: int | None, b: int | None) -> float | None:
             return None if a is None or b is None else float(time[b] - time[a])
 
@@ -617,9 +628,11 @@ class MetricsAccumulator:
             "mean_order": reduce("order", np.mean),
             "alarm_start_step": None if alarm_start is None else int(step[alarm_start]),
             "alarm_steps": steps_between(alarm_start, alarm_full),
+            "alarm_steps_inclusive": plus_one(steps_between(alarm_start, alarm_full)),
             "alarm_seconds": seconds_between(alarm_start, alarm_full),
             "clear_start_step": None if clear_start is None else int(step[clear_start]),
             "clear_steps": steps_between(clear_start, clear_end),
+            "clear_steps_inclusive": plus_one(steps_between(clear_start, clear_end)),
             "clear_seconds": seconds_between(clear_start, clear_end),
             "n_agents": n,
             "n_steps": int(time.size),

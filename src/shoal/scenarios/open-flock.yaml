@@ -1,7 +1,8 @@
 name: open-flock
 description: >
   A flock of N agents (set it with --set swarm.n=...) in open space, chased by one interferer
-  that pursues the nearest agent at 90 % of the swarm's top speed. Evasion on.
+  that pursues the nearest agent at 90 % of the swarm's top speed. Evasion on. The interferer
+  starts 60 m beyond the farthest agent on the swarm's -x side, so outside the swarm for any N.
 seed: 0
 duration: 60.0
 dimensions: 2
@@ -18,5 +19,6 @@ swarm:
 interferers:
   - strategy: pursue_nearest
     frame: swarm
-    start: [-60.0, 0.0, 0.0]
+    start: [-1.0, 0.0, 0.0]
+    outside: 60.0
     speed_ratio: 0.9

@@ -1,19 +1,23 @@
 name: shock50
 description: >
   The paper's kinematic simulation of shock propagation (section 5.1): 50 agents settle into a
-  compact group in the plane, then are frozen; a message hop reaches neighbours within 5 m
-  and takes one control step. An interferer approaches until the nearest agent detects it,
-  waits, and leaves: the alarm spreads, then the all-clear.
+  compact ball in 3-D ("a shape similar to a sphere"), then are frozen; a message hop reaches
+  neighbours within 5 m and takes one control step. An interferer approaches until the nearest
+  agent is 6 m away (inside d_E1 = 8 m, so it is detected), hovers 3 s, and retreats until
+  every agent is 15 m away (beyond d_E2 = 10 m): the alarm spreads, then the all-clear. The
+  approach is set by distances to the swarm, so it works for any seed and any N.
 seed: 0
 duration: 30.0
-dimensions: 2
+dimensions: 3
 swarm:
   n: 50
   generator:
-    kind: disc
-    radius: 12.0
+    kind: ball
     min_spacing: 2.5
-    center: [0.0, 0.0, 3.0]
+    # No radius: the ball is sized to the spacing for any n. The centre is high enough that
+    # the settled ball stays above the ground for every seed (its lowest agent ends up to
+    # about 7 m below the centre: docs/calibration.md).
+    center: [0.0, 0.0, 10.0]
   settle: 60.0
   frozen: true
   vehicle:
@@ -26,9 +30,11 @@ radio:
   range: 5.0
   latency: 0.1
 interferers:
-  - strategy: waypoints
+  - strategy: approach
     frame: swarm
-    start: [30.0, 0.0, 0.0]
-    waypoints: [[17.0, 0.0, 0.0], [45.0, 0.0, 0.0]]
-    pauses: [3.0, 0.0]
+    start: [1.0, 0.0, 0.0]
+    outside: 12.0
     speed: 1.8
+    stop_distance: 6.0
+    hold: 3.0
+    leave_distance: 15.0
