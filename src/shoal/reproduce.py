@@ -64,6 +64,34 @@ _TIMING = [
 ]
 
 
+_SHOCK_ROWS: list[tuple[str, float | str | None, str, str]] = [
+    ("mean nearest-neighbour distance", 2.89, "nn_mean", "m"),
+    ("minimum nearest-neighbour distance", 2.45, "nn_min", "m"),
+    ("maximum nearest-neighbour distance", 3.46, "nn_max", "m"),
+    (
+        "steps until all agents are alarmed: hops after the detection step",
+        5,
+        "alarm_steps",
+        "steps",
+    ),
+    (
+        "steps until all agents are alarmed: detection step counted",
+        5,
+        "alarm_steps_inclusive",
+        "steps",
+    ),
+    ("steps until all are Normal again: hops after the first all-clear", 5, "clear_steps", "steps"),
+    (
+        "steps until all are Normal again: first all-clear step counted",
+        5,
+        "clear_steps_inclusive",
+        "steps",
+    ),
+    ("radio-graph eccentricity of the first detector", None, "origin_hops", "hops"),
+    ("lowest agent altitude (settled, frozen)", None, "min_altitude", "m"),
+]
+
+
 def _timing(values: dict[str, float | None]) -> list[tuple[str, float | str | None, str, str]]:
     return [(k, values.get(k, "X"), key, u) for k, _, key, u in _TIMING]
 
@@ -75,19 +103,24 @@ EXPERIMENTS: list[Experiment] = [
         title="Kinematic simulation: shock propagation in 50 agents",
         section="5.1 (Matlab simulations), figures shockProp and shockBackProp",
         paper_figure=(
-            "Four snapshots of 50 frozen agents: the alarm spreads from the agent that detects "
-            "the interferer, one hop (neighbours within 5 m) per simulation step, and all are "
-            "alarmed after 5 steps; once the interferer is at a safe distance, the all-clear "
-            "spreads the same way and all are Normal after 5 steps."
+            "Four snapshots of 50 frozen agents that settled into a shape similar to a sphere: "
+            "the alarm spreads from the agent that detects the interferer, one hop (neighbours "
+            "within 5 m) per simulation step, and all are alarmed after 5 steps; once the "
+            "interferer is at a safe distance, the all-clear spreads the same way and all are "
+            "Normal after 5 steps."
         ),
-        rows=[
-            ("mean nearest-neighbour distance", 2.89, "nn_mean", "m"),
-            ("minimum nearest-neighbour distance", 2.45, "nn_min", "m"),
-            ("maximum nearest-neighbour distance", 3.46, "nn_max", "m"),
-            ("steps until all agents are alarmed", 5, "alarm_steps", "steps"),
-            ("steps until all agents are Normal again", 5, "clear_steps", "steps"),
-            ("radio-graph eccentricity of the first detector", None, "origin_hops", "hops"),
-        ],
+        rows=_SHOCK_ROWS,
+    ),
+    Experiment(
+        key="shock50-planar",
+        scenario="shock50-planar",
+        title="Kinematic simulation: shock propagation in 50 agents in the plane (variant)",
+        section="5.1, the same experiment with the group settled in a plane",
+        paper_figure=(
+            "Not in the paper as such: its group is a ball (experiment shock50); here the "
+            "same 50 agents settle into a disc, so the far side is more hops away."
+        ),
+        rows=_SHOCK_ROWS,
     ),
     Experiment(
         key="no-evasion",
@@ -123,6 +156,8 @@ EXPERIMENTS: list[Experiment] = [
             ("settled swarm-interferer distance (mean, last 10 s)", "> 3", "settled_mean", "m"),
             ("swarm escapes (mean distance at end > d_E1)", "no", "escaped", ""),
             ("interferer between two UAVs (share of time)", "> 0", "between_share", ""),
+            ("subgroups (most at any time, interferer's cuts removed)", 2, "max_subgroups", ""),
+            ("first time the swarm is split", "30 (figure)", "split_start", "s"),
             ("largest inter-UAV distance", "grows", "max_agent_distance", "m"),
         ],
     ),
@@ -182,6 +217,36 @@ def between_share(pos: np.ndarray, ipos: np.ndarray, reach: float) -> float:
     return float(cut.any(axis=1).mean())
 
 
+def subgroups(pos: np.ndarray, ipos: np.ndarray, reach: float) -> np.ndarray:
+    """Number of subgroups of the swarm at each recorded step, the interferers' cuts removed.
+
+    The agents are linked when closer than ``reach`` (m, the neighbour radius) and no
+    interferer stands between them (the Gabriel test of :func:`between_share`: it lies inside
+    the x-y circle whose diameter is the pair's segment); a subgroup is a connected component
+    of that graph, an isolated agent one of its own. Without interferers this is the
+    ``groups`` series of the run metrics. ``pos`` (K, N, 3) m, ``ipos`` (K, M, 3) m; returns
+    (K,) int.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    k, n = pos.shape[:2]
+    out = np.ones(k, dtype=np.int64) if n else np.zeros(k, dtype=np.int64)
+    if n < 2:
+        return out
+    iu, ju = np.triu_indices(n, 1)
+    for step in range(k):
+        a, b = pos[step, iu], pos[step, ju]
+        link = np.linalg.norm(a - b, axis=1) < reach
+        if ipos.shape[1]:
+            mid, half = (a[:, :2] + b[:, :2]) / 2, np.linalg.norm(a[:, :2] - b[:, :2], axis=1) / 2
+            d = np.linalg.norm(mid[:, None, :] - ipos[step, None, :, :2], axis=2).min(axis=1)
+            link &= ~(d < half)
+        graph = coo_matrix((np.ones(int(link.sum())), (iu[link], ju[link])), shape=(n, n))
+        out[step] = connected_components(graph, directed=False)[0]
+    return out
+
+
 def derived_quantities(
     run_dir: Path, metrics: dict[str, Any], d_e1: float, reach: float = 8.0
 ) -> dict[str, Any]:
@@ -199,6 +264,7 @@ def derived_quantities(
 
         nn = cKDTree(pos[0]).query(pos[0], k=2)[0][:, 1]
         out.update(nn_mean=float(nn.mean()), nn_min=float(nn.min()), nn_max=float(nn.max()))
+        out["min_altitude"] = float(pos[0, :, 2].min())
         iu, ju = np.triu_indices(n, 1)
         if n <= 60:
             out["max_agent_distance"] = float(np.linalg.norm(pos[:, iu] - pos[:, ju], axis=2).max())
@@ -208,6 +274,12 @@ def derived_quantities(
         out["settled_mean"] = float(d[last].mean())
         out["escaped"] = "yes" if out["settled_mean"] > d_e1 else "no"
         out["between_share"] = between_share(pos, ipos, reach)
+        if n <= 60:
+            groups = subgroups(pos, ipos, reach)
+            out["max_subgroups"] = int(groups.max())
+            split = np.nonzero(groups >= 2)[0]
+            out["split_start"] = float(t[split[0]]) if len(split) else None
+            out["split_seconds"] = float(len(split) * (t[1] - t[0])) if len(t) > 1 else 0.0
     frames = shock_snapshots(data)
     if frames["alarm"]:
         import yaml

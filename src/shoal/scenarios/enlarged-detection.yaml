@@ -1,8 +1,11 @@
 name: enlarged-detection
 description: >
   Baseline of the paper's section 5.3: evasion off, the interferer detected at twice the
-  range (24 m) and repelled by a strengthened separation set, as for a static obstacle in
-  Petracek et al. (separation acts up to 5.5 m instead of 3.5 m, steep branch below 4 m).
+  range (24 m) and repelled by its own, strengthened separation set, as a static obstacle in
+  Petracek et al. (2020): the repulsion starts where the interferer is detected (d_max + l =
+  24 m) with a weak quadratic tail, and its steep branch, four times the agents' at the same
+  gap, acts up to 4 m (instead of the agents' 3.5 m quadratic reach). Calibration:
+  docs/calibration.md.
 seed: 0
 duration: 60.0
 dimensions: 2
@@ -19,10 +22,10 @@ controller:
   evasion: false
   interferer_as_obstacle: true
   obstacle_separation:
-    d_max: 4.5
-    d_s: 3.0
-    k1: 15.0
-    k2: 467.654
+    d_max: 23.0   # p_S where the repulsion ends: l + d_max = 24 m, the detection range
+    d_s: 3.0      # the steep branch below p_S = 3 m (4 m centre to centre)
+    k1: 0.0005    # the tail: 0.2 at 4 m, 0.06 at 12 m, 0 at 24 m
+    k2: 60.0      # the steep branch: 60 (p^-1/2 - d_s^-1/2) + 0.2
 sensing:
   interferers:
     range: 24.0
