@@ -241,42 +241,55 @@ def shock_snapshots(run: dict) -> dict[str, list[int]]:
 
 
 def _shock(plt, run: dict, frames: list[int], what: str, title: str, path: Path) -> None:
+    """The snapshots coloured by mode: a top view (x-y); for a 3-D group (more than 1 m of
+    altitude spread) also a side view (x-z) below it. Within a view the agents are drawn
+    from the far side to the near one (depth order), with a dark rim, so a ball stays
+    readable; the interferer is drawn on top."""
     if not frames:
         return
     pos, modes, t, ipos = run["positions"], run["modes"], run["times"], run["interferers"]
-    fig, axes = plt.subplots(1, len(frames), figsize=(3.2 * len(frames), 3.4), squeeze=False)
+    solid = np.ptp(pos[frames[0], :, 2]) > 1.0 if pos.shape[1] else False
+    views = [(0, 1, 2, "y [m]"), (0, 2, 1, "z [m]")] if solid else [(0, 1, 2, "y [m]")]
+    fig, axes = plt.subplots(
+        len(views), len(frames), figsize=(3.2 * len(frames), 3.2 * len(views) + 0.4),
+        squeeze=False,
+    )  # fmt: skip
     k0 = frames[0]
     every = np.concatenate([pos[frames].reshape(-1, 3), ipos[frames].reshape(-1, 3)])
     lo, hi = every.min(axis=0) - 2, every.max(axis=0) + 2
-    for ax, k in zip(axes[0], frames, strict=True):
-        for m, name in MODE_NAMES.items():
-            sel = modes[k] == m
+    for row, (a, b, depth, ylabel) in enumerate(views):
+        for ax, k in zip(axes[row], frames, strict=True):
+            # far side first: lowest z under a top view, largest y behind a side view
+            order = np.argsort(pos[k, :, depth] * (1 if depth == 2 else -1))
+            colors = np.array([MODE_COLORS[int(m)] for m in modes[k]], dtype=object)
             ax.scatter(
-                pos[k, sel, 0],
-                pos[k, sel, 1],
-                s=18,
-                color=MODE_COLORS[m],
-                label=name if k == k0 else None,
-            )
-        if ipos.shape[1]:
-            ax.scatter(
-                ipos[k, :, 0],
-                ipos[k, :, 1],
-                s=40,
-                marker="x",
-                color=INTERFERER,
-                label="interferer" if k == k0 else None,
-            )
-        ax.set_xlim(lo[0], hi[0])
-        ax.set_ylim(lo[1], hi[1])
-        ax.set_aspect("equal", adjustable="box")
-        ax.set_title(f"step +{k - k0} (t = {t[k]:.1f} s)", fontsize=9)
-        ax.set_xlabel("x [m]")
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("y [m]")
+                pos[k, order, a], pos[k, order, b], s=22, c=list(colors[order]),
+                edgecolors="black", linewidths=0.4,
+            )  # fmt: skip
+            if row == 0 and k == k0:
+                for m, name in MODE_NAMES.items():
+                    ax.scatter([], [], s=22, color=MODE_COLORS[m], label=name)
+            if ipos.shape[1]:
+                ax.scatter(
+                    ipos[k, :, a],
+                    ipos[k, :, b],
+                    s=50,
+                    marker="x",
+                    color=INTERFERER,
+                    label="interferer" if (k == k0 and row == 0) else None,
+                )
+            ax.set_xlim(lo[a], hi[a])
+            ax.set_ylim(lo[b], hi[b])
+            ax.set_aspect("equal", adjustable="box")
+            if row == 0:
+                ax.set_title(f"step +{k - k0} (t = {t[k]:.1f} s)", fontsize=9)
+            ax.set_xlabel("x [m]")
+            ax.grid(alpha=0.3)
+        view = "top view" if row == 0 else "side view"
+        axes[row][0].set_ylabel(f"{view}: {ylabel}" if solid else ylabel)
     fig.legend(loc="lower center", ncol=4, fontsize=8)
     fig.suptitle(f"{title}: shock propagation ({what})", fontsize=10)
-    fig.tight_layout(rect=(0, 0.12, 1, 0.95))
+    fig.tight_layout(rect=(0, 0.1 if solid else 0.12, 1, 0.95))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
