@@ -156,7 +156,7 @@ EXPERIMENTS: list[Experiment] = [
             ("settled swarm-interferer distance (mean, last 10 s)", "> 3", "settled_mean", "m"),
             ("swarm escapes (mean distance at end > d_E1)", "no", "escaped", ""),
             ("interferer between two UAVs (share of time)", "> 0", "between_share", ""),
-            ("subgroups (most at any time, interferer's cuts removed)", ">= 2", "max_subgroups", ""),
+            ("subgroups (most at any time, cuts removed)", ">= 2", "max_subgroups", ""),
             ("first time the swarm is split", "30 (figure)", "split_start", "s"),
             ("largest inter-UAV distance", "grows", "max_agent_distance", "m"),
         ],

@@ -3,8 +3,8 @@ description: >
   Baseline of the paper's section 5.3: evasion off, the interferer detected at twice the
   range (24 m) and repelled by its own, strengthened separation set, as a static obstacle in
   Petracek et al. (2020): the repulsion starts where the interferer is detected (d_max + l =
-  24 m) with a weak quadratic tail, and its steep branch, four times the agents' at the same
-  gap, acts up to 4 m (instead of the agents' 3.5 m quadratic reach). Calibration:
+  24 m) with a weak quadratic tail, and its steep branch acts up to 4 m, stronger than the
+  agents' own set from 2.55 m out (whose reach ends at 3.5 m). Calibration:
   docs/calibration.md.
 seed: 0
 duration: 60.0
@@ -24,7 +24,7 @@ controller:
   obstacle_separation:
     d_max: 23.0   # p_S where the repulsion ends: l + d_max = 24 m, the detection range
     d_s: 3.0      # the steep branch below p_S = 3 m (4 m centre to centre)
-    k1: 0.0005    # the tail: 0.2 at 4 m, 0.06 at 12 m, 0 at 24 m
+    k1: 0.0005    # the tail: 0.2 at 4 m, 0.07 at 12 m, 0 at 24 m
     k2: 60.0      # the steep branch: 60 (p^-1/2 - d_s^-1/2) + 0.2
 sensing:
   interferers:
