@@ -513,3 +513,39 @@ def test_order_is_in_unit_interval_and_rotation_invariant(vel):
     else:
         assert -1e-12 <= order[0] <= 1.0 + 1e-12
         assert order[1] == pytest.approx(order[0], abs=1e-9)
+
+
+def test_captures_count_each_entry_into_the_capture_radius_once():
+    from shoal.metrics.core import MetricsAccumulator, MetricsConfig
+
+    acc = MetricsAccumulator(MetricsConfig(8.0, 0.3, 8.0, 0.1, capture_radius=1.0), n_agents=2)
+    pos = np.array([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    # the interferer comes to agent 0, stays two steps, leaves, comes back; then sits exactly
+    # at the radius of agent 1 (not closer than it: no capture)
+    path = [3.0, 0.5, 0.2, 0.9, 2.0, 0.1, 4.0]
+    for k, x in enumerate(path):
+        ipos = np.array([[x, 0.0, 0.0]]) if x != 4.0 else np.array([[6.0, 0.0, 0.0]])
+        acc.update(k, 0.1 * k, pos, np.zeros((2, 3)), np.zeros(2, int), ipos, False)
+    ts = acc.timeseries()
+    assert ts["captures"].tolist() == [0, 1, 1, 1, 0, 1, 0]
+    assert ts["capture_onsets"].tolist() == [0, 1, 0, 0, 0, 1, 0]
+    s = acc.summary()
+    assert s["captures"] == 2 and s["t_capture"] == pytest.approx(0.1)
+    none = MetricsAccumulator(MetricsConfig(8.0, 0.3, 8.0, 0.1, capture_radius=0.0), n_agents=2)
+    none.update(0, 0.0, pos, np.zeros((2, 3)), np.zeros(2, int), np.zeros((1, 3)), False)
+    assert none.summary()["captures"] == 0 and none.summary()["t_capture"] is None
+    with pytest.raises(ParamsError, match="capture_radius"):
+        MetricsConfig(8.0, 0.3, 8.0, 0.1, capture_radius=-1.0)
+
+
+def test_the_capture_radius_defaults_to_the_safety_distance():
+    from shoal.scenario import load_scenario
+    from shoal.simulate import run
+
+    close = ['interferers.0={"strategy": "pursue_nearest", "frame": "swarm", '
+             '"start": [-20.0, 0.0, 0.0], "speed_ratio": 1.0}', "duration=30",
+             "controller.evasion=false"]  # fmt: skip
+    caught = run(load_scenario("evasion", close)).metrics
+    assert caught["captures"] >= 1 and caught["t_capture"] is not None
+    wide = run(load_scenario("evasion", [*close, "record.capture_radius=0.01"])).metrics
+    assert wide["captures"] <= caught["captures"]

@@ -153,6 +153,8 @@ _SUMMARY_ROWS = [
     ("t_ds", "s", "t_d - t_s"),
     ("min_agent_distance", "m", "closest two agents ever"),
     ("collisions", "", "contact onsets (< 2 body radii)"),
+    ("captures", "", "interferer within the capture radius of an agent (onsets)"),
+    ("t_capture", "s", "first capture"),
     ("min_interferer_distance", "m", "closest agent-interferer approach"),
     ("mean_interferer_distance", "m", "mean over agents and time"),
     ("max_groups", "", "most connected groups (fragmentation)"),

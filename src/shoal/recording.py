@@ -226,6 +226,11 @@ class Recorder:
             body_radius=sc.swarm.body_radius,
             group_radius=sc.params.neighbor_radius,
             control_period=control_period,
+            capture_radius=(
+                sc.params.safety_distance
+                if sc.record.capture_radius is None
+                else sc.record.capture_radius
+            ),
         )
         self.metrics = MetricsAccumulator(config, n_agents, search=search)
         self.plugins: list[Metric] = [METRICS[name](n_agents, config) for name in sc.record.metrics]

@@ -252,6 +252,13 @@ class RecordConfig(_Model):
         le=86_400,
         description="wall time between two checkpoints a stopped run resumes from [s]",
     )
+    capture_radius: float | None = Field(
+        None,
+        ge=0,
+        le=MAX_DISTANCE,
+        description="an interferer closer than this to an agent's centre has caught it (the "
+        "captures metric) [m]; None: the safety distance l",
+    )
     metrics: list[str] = Field(
         default_factory=list,
         max_length=100,

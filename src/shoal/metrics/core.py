@@ -49,6 +49,10 @@ order : float, dimensionless in [0, 1]
     1 when all move the same way, 0 for two opposite velocities; NaN when no agent moves.
 contacts : int
     Number of agent pairs closer than ``2 * body_radius`` at this step.
+captures, capture_onsets : int
+    Number of (agent, interferer) pairs whose centres are closer than ``capture_radius`` at this
+    step, and of those that were not at the previous update (a capture: the interferer reached
+    the agent).
 contact_onsets : int
     Number of those pairs that were not closer than ``2 * body_radius`` at the previous update
     (at the first update every contact is an onset: the run starts from "apart").
@@ -75,6 +79,11 @@ collisions : int
     Number of contact onsets over the run (sum of ``contact_onsets``): a pair counts once each
     time it goes from not closer to closer than ``2 * body_radius``; a pair that stays in
     contact for many steps counts once.
+captures : int
+    Number of capture onsets over the run (sum of ``capture_onsets``): an (agent, interferer)
+    pair counts once each time it comes closer than ``capture_radius``.
+t_capture : float or None, s
+    Time of the first update with a capture (None: never captured).
 max_groups, final_groups : int or None
     Maximum of the ``groups`` series, and its value at the last update.
 min_interferer_distance : float or None, m
@@ -156,6 +165,8 @@ SERIES: dict[str, type] = {
     "order": np.float64,
     "contacts": np.int64,
     "contact_onsets": np.int64,
+    "captures": np.int64,
+    "capture_onsets": np.int64,
     "reacting": np.bool_,
 }
 
@@ -177,6 +188,9 @@ class MetricsConfig:
         this are in the same group.
     control_period : float
         Duration of one control step, s.
+    capture_radius : float
+        An interferer closer than this to an agent's centre has caught it, m (default 1, the
+        safety distance l); 0: nothing counts as a capture.
 
     Raises
     ------
@@ -188,8 +202,12 @@ class MetricsConfig:
     body_radius: float
     group_radius: float
     control_period: float
+    capture_radius: float = 1.0
 
     def __post_init__(self) -> None:
+        r = self.capture_radius
+        if isinstance(r, bool) or not isinstance(r, int | float) or not math.isfinite(r) or r < 0:
+            raise ParamsError(f"MetricsConfig.capture_radius = {r!r}: must be a finite number >= 0")
         for name in ("d_e1", "body_radius", "group_radius", "control_period"):
             value = getattr(self, name)
             ok = isinstance(value, int | float) and not isinstance(value, bool)
@@ -306,6 +324,30 @@ def _all_finite(a):
 
 
 @jit
+def _capture_pass(pos, intr, reach, prev):
+    """The (agent, interferer) pairs closer than ``reach`` m as sorted keys ``a * M + r``, and
+    how many of them are not in ``prev`` (the previous update's keys, sorted)."""
+    n, m = pos.shape[0], intr.shape[0]
+    keys = np.empty(n * m, dtype=np.int64)
+    count, onsets, q = 0, 0, 0
+    r2 = reach * reach
+    for a in range(n):
+        for r in range(m):
+            dx = intr[r, 0] - pos[a, 0]
+            dy = intr[r, 1] - pos[a, 1]
+            dz = intr[r, 2] - pos[a, 2]
+            if dx * dx + dy * dy + dz * dz <= r2:
+                key = a * m + r
+                keys[count] = key
+                count += 1
+                while q < prev.size and prev[q] < key:
+                    q += 1
+                if q >= prev.size or prev[q] != key:
+                    onsets += 1
+    return keys[:count].copy(), onsets
+
+
+@jit
 def _agent_pass(pos, vel, intr, min_speed):
     """Nearest-interferer distance min and mean over agents (NaN without interferers) and the
     order parameter, in one pass over the agents."""
@@ -386,6 +428,7 @@ class MetricsAccumulator:
         # Contacts of the previous update as sorted keys i * N + j (i < j): the only state,
         # besides the scalar series, that an update carries to the next.
         self._prev_contacts = np.empty(0, dtype=np.int64)
+        self._prev_captures = np.empty(0, dtype=np.int64)
         self._last_step: int | None = None
         self._last_time: float | None = None
 
@@ -539,6 +582,15 @@ class MetricsAccumulator:
             d_min, d_mean, order = _agent_pass(pos, vel, np.ascontiguousarray(intr), _MIN_SPEED)
         row["min_interferer_distance"] = float(d_min)
         row["mean_interferer_distance"] = float(d_mean)
+        reach = cfg.capture_radius * _STRICT
+        if reach > 0 and intr.shape[0] and d_min <= reach:  # only then is there a pair
+            caught, onsets_c = _capture_pass(pos, np.ascontiguousarray(intr), reach,
+                                             self._prev_captures)  # fmt: skip
+        else:
+            caught, onsets_c = np.empty(0, dtype=np.int64), 0
+        self._prev_captures = caught
+        row["captures"] = int(caught.size)
+        row["capture_onsets"] = int(onsets_c)
         row["groups"] = int(groups)
         row["order"] = float(order)
 
@@ -621,6 +673,8 @@ class MetricsAccumulator:
             "min_agent_distance": reduce("min_agent_distance", np.min),
             "mean_nn_distance": reduce("mean_nn_distance", np.mean),
             "collisions": int(s["contact_onsets"].sum()),
+            "captures": int(s["capture_onsets"].sum()),
+            "t_capture": time_at(_first(s["captures"] > 0)),
             "max_groups": int(groups.max()) if groups.size else None,
             "final_groups": int(groups[-1]) if groups.size else None,
             "min_interferer_distance": reduce("min_interferer_distance", np.min),
