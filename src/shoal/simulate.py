@@ -268,6 +268,7 @@ class Simulation:
             self._sense_rng,
             planar=self.planar,
             search=self.search,
+            body_radius=sc.swarm.body_radius,
         )
         self.radio = radio_cls(
             sc.radio, self.n, sc.params.neighbor_radius, self.dt, self._radio_rng, self.search

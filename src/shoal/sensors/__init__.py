@@ -1,7 +1,8 @@
 """Onboard sensing: what each agent perceives of its neighbours and of interferers.
 
 See :mod:`shoal.sensors.localization` for the interface, :mod:`shoal.sensors.errors` for the
-error-model interface (the models by name: :mod:`shoal.sensors.registry`).
+error-model interface (the models by name: :mod:`shoal.sensors.registry`), and
+:mod:`shoal.sensors.uvdar` for the UVDAR sensor model.
 """
 
 from shoal.sensors.errors import BaseErrorConfig, ErrorModel
@@ -20,10 +21,19 @@ from shoal.sensors.registry import (
     make_error_model,
     register_error_model,
 )
+from shoal.sensors.uvdar import (
+    CameraConfig,
+    UvdarConfig,
+    UvdarError,
+    UvdarErrorConfig,
+    UvdarSensor,
+    detection_probability,
+)
 
 __all__ = [
     "ERROR_MODELS",
     "BaseErrorConfig",
+    "CameraConfig",
     "DetectionConfig",
     "ErrorConfig",
     "ErrorModel",
@@ -34,6 +44,11 @@ __all__ = [
     "Observations",
     "Sensing",
     "SensingConfig",
+    "UvdarConfig",
+    "UvdarError",
+    "UvdarErrorConfig",
+    "UvdarSensor",
+    "detection_probability",
     "make_error_model",
     "register_error_model",
 ]

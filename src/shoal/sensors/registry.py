@@ -29,6 +29,7 @@ ERROR_MODELS: Registry[ErrorModel] = Registry(
 
 # The shipped models, one line each ("module:class"; the tag comes from its config_class).
 ERROR_MODELS.register("shoal.sensors.gaussian:GaussianError")
+ERROR_MODELS.register("shoal.sensors.uvdar:UvdarError")
 
 #: A sensor error model's configuration: the union over :data:`ERROR_MODELS`, by ``model``.
 ErrorConfig: TypeAlias = Annotated[BaseErrorConfig, ERROR_MODELS.field]

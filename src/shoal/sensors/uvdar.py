@@ -1,0 +1,475 @@
+"""A UVDAR-like sensor: which (observer, target) pairs are reported, and their measurement error.
+
+UVDAR (UltraViolet Direction And Ranging) is the relative localisation of the paper's Gazebo
+experiments and real flights: UV-sensitive fisheye cameras on each UAV observe the blinking UV
+LED markers on the arms of the others, and each UAV is identified by the blink code of its
+markers. ``docs/uvdar.md`` gives every default below with its source and says which choices are
+shoal's own.
+
+This module is world-side (it reads true positions and velocities). It has two parts:
+
+* :class:`UvdarError` (tag ``uvdar``, registered in :mod:`shoal.sensors.registry`): the error
+  model, usable alone as ``noise: {model: uvdar}``: a precise bearing (angular std
+  ``bearing_std`` rad, a few camera pixels) and a distance error of std ``range_fraction * d``
+  (three markers seen) or ``range_fraction_two * d`` (two markers seen) along the line of
+  sight. Alone, it takes every observation as a three-marker one.
+* :class:`UvdarSensor`, built by :class:`~shoal.sensors.localization.Sensing` when a sensor's
+  configuration has a ``uvdar`` section (:class:`UvdarConfig`): per control step and per pair
+  in range, the detection probability ``p(d)``, the cameras' fields of view, optional
+  occlusion by other agents' body spheres, the per-marker dropout, the identification delay
+  (blink-code decoding, per-pair tracks) and the error above.
+
+Draws, per sensor per call with P pairs in range (P only decides their number), from the
+sensing generator in this order: detection ``u_d`` (P,), markers ``u_m`` (P, 3), distance
+error ``n_r`` (P, 1) and bearing error ``n_b`` (P, 3) (both skipped when every error setting is
+0), the plain per-observation ``dropout`` ``u_o`` (P,) (skipped when it is 0).
+
+Not modelled: the bearing-only sightings past the full-estimate range (not reported: shoal's
+controller needs positions), ghost detections, reflections, the markers' own view angle,
+identity mix-ups, interferer bodies as occluders.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import Field, model_validator
+
+from shoal.config import MAX_DISTANCE, MAX_SPEED, ConfigModel
+from shoal.sensors.errors import BaseErrorConfig, ErrorModel
+
+__all__ = [
+    "REFERENCE_RANGE",
+    "CameraConfig",
+    "UvdarConfig",
+    "UvdarError",
+    "UvdarErrorConfig",
+    "UvdarSensor",
+    "detection_probability",
+]
+
+#: Full estimates (two markers or more) up to this distance, m (uvdar_multirobot_simulator).
+FULL_RANGE = 12.0
+#: Nothing is seen past this distance, m (uvdar_core: image width / 50 = 752 / 50 = 15.04 m).
+MAX_RANGE = 15.0
+#: The detection distance the defaults belong to, m (the paper's 12 m): an interferer sensor of
+#: range ``r`` gets ``FULL_RANGE * r / REFERENCE_RANGE`` and ``MAX_RANGE * r / REFERENCE_RANGE``.
+REFERENCE_RANGE = 12.0
+#: Band of the angle between the target's heading and the line of sight (modulo 90 degrees) in
+#: which three of the four arm markers are in view, else two, rad (20 to 70 degrees).
+THREE_MARKER_BAND = (0.349, 1.222)
+_EPS = 1e-9
+
+
+class UvdarErrorConfig(BaseErrorConfig):
+    """Settings of the ``uvdar`` error model: bearing and distance standard deviations."""
+
+    model: Literal["uvdar"] = Field(
+        "uvdar", description="error model 'uvdar': precise bearing, distance error ~ d [-]"
+    )
+    range_fraction: float = Field(
+        0.1,
+        ge=0,
+        le=10.0,
+        description="distance error std as a fraction of the distance, three markers seen [-]",
+    )
+    range_fraction_two: float = Field(
+        0.2,
+        ge=0,
+        le=10.0,
+        description="distance error std as a fraction of the distance, two markers seen [-]",
+    )
+    bearing_std: float = Field(
+        0.012,
+        ge=0,
+        le=math.pi,
+        description="bearing error std (across the line of sight) [rad]; 3 pixels of 4 mrad",
+    )
+
+    @property
+    def enabled(self) -> bool:
+        """Whether any error is added."""
+        return self.range_fraction > 0 or self.range_fraction_two > 0 or self.bearing_std > 0
+
+
+class UvdarError(ErrorModel):
+    """Precise bearing, distance error growing with the distance (see the module docstring).
+
+    Parameters
+    ----------
+    config : UvdarErrorConfig
+        ``range_fraction``, ``range_fraction_two`` [-] and ``bearing_std`` rad.
+    planar : bool
+        Whether the scenario is 2-D (the error then stays horizontal).
+    """
+
+    config_class = UvdarErrorConfig
+    config: UvdarErrorConfig
+
+    def apply(self, relative: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:
+        """``relative`` (P, 3) m plus the three-marker error; draws ``n_r`` (P, 1), ``n_b``
+        (P, 3), none when every setting is 0 or P = 0."""
+        return self.apply_markers(relative, None, rng)
+
+    def apply_markers(
+        self,
+        relative: NDArray[np.float64],
+        three: NDArray[np.bool_] | None,
+        rng: np.random.Generator,
+    ) -> NDArray[np.float64]:
+        """Measure ``relative`` with the error of the markers seen.
+
+        Parameters
+        ----------
+        relative : ndarray, shape (P, 3)
+            True relative positions, m (not modified).
+        three : ndarray of bool, shape (P,), or None
+            Whether three markers (else two) are seen; None: three for every row.
+        rng : numpy.random.Generator
+            Source of ``n_r`` (P, 1) then ``n_b`` (P, 3), standard normal.
+
+        Returns
+        -------
+        ndarray, shape (P, 3)
+            ``relative + n_r * f * d * u + bearing_std * d * (n_b - (n_b . u) u)``, ``u`` the
+            line of sight, ``d`` the distance, ``f`` the fraction of the markers seen; z of
+            the error and of ``n_b`` zero in 2-D. ``relative`` itself without error.
+        """
+        cfg, rel = self.config, relative
+        if not cfg.enabled or len(rel) == 0:
+            return rel
+        dist = np.linalg.norm(rel, axis=1, keepdims=True)
+        los = np.divide(rel, dist, out=np.zeros_like(rel), where=dist > 0)
+        frac = (
+            np.full((len(rel), 1), cfg.range_fraction)
+            if three is None
+            else np.where(three, cfg.range_fraction, cfg.range_fraction_two)[:, None]
+        )
+        err = los * (frac * dist * rng.standard_normal((len(rel), 1)))
+        lateral = rng.standard_normal(rel.shape)
+        if self.planar:
+            lateral[:, 2] = 0.0
+        lateral -= los * np.einsum("ij,ij->i", lateral, los)[:, None]
+        err += lateral * (cfg.bearing_std * dist)
+        if self.planar:
+            err[:, 2] = 0.0
+        return rel + err
+
+
+class CameraConfig(ConfigModel):
+    """One UV camera: its optical axis in the body frame and the half-angle of its cone."""
+
+    azimuth: float = Field(
+        ge=-2 * math.pi,
+        le=2 * math.pi,
+        description="axis azimuth in the body frame, from the heading, counter-clockwise [rad]",
+    )
+    elevation: float = Field(
+        0.0,
+        ge=-math.pi / 2,
+        le=math.pi / 2,
+        description="axis elevation over the body plane [rad]",
+    )
+    half_angle: float = Field(
+        math.pi / 2, gt=0, le=math.pi, description="half-angle of the field-of-view cone [rad]"
+    )
+
+
+#: uvdar_core launch/sim_three_sided.launch: left and right cameras 70 degrees off the nose,
+#: one looking back; fisheye lenses of about 180 degrees (uvdar_core README).
+DEFAULT_CAMERAS = (
+    CameraConfig(azimuth=math.radians(70.0)),
+    CameraConfig(azimuth=math.radians(-70.0)),
+    CameraConfig(azimuth=math.pi),
+)
+
+
+class UvdarConfig(ConfigModel):
+    """The UVDAR model of one sensor (``sensing.neighbors.uvdar`` or ``.interferers.uvdar``)."""
+
+    full_range: float | None = Field(
+        None,
+        gt=0,
+        le=MAX_DISTANCE,
+        description="detection probability 1 up to here [m]; None: 12 m (interferers: 12 m "
+        "times range / 12 m)",
+    )
+    max_range: float | None = Field(
+        None,
+        gt=0,
+        le=MAX_DISTANCE,
+        description="detection probability 0 from here [m]; None: 15 m (interferers: 15 m "
+        "times range / 12 m)",
+    )
+    marker_dropout: float = Field(
+        0.05, ge=0, lt=1, description="probability one marker is missed in a frame [-]"
+    )
+    cameras: tuple[CameraConfig, ...] = Field(
+        DEFAULT_CAMERAS, min_length=1, max_length=16, description="the cameras [-]"
+    )
+    heading_speed: float = Field(
+        0.1,
+        ge=0,
+        le=MAX_SPEED,
+        description="body heading follows the horizontal velocity above this speed [m/s]",
+    )
+    occlusion: bool = Field(
+        False, description="other agents' body spheres hide what is behind them [-]"
+    )
+    decode_time: float = Field(
+        0.3,
+        ge=0,
+        le=60.0,
+        description="time a new target must be seen before it is identified [s]",
+    )
+    track_timeout: float = Field(
+        3.0,
+        ge=0,
+        le=600.0,
+        description="a target unseen longer than this must be identified again [s]",
+    )
+    errors: UvdarErrorConfig = UvdarErrorConfig()
+
+    @model_validator(mode="after")
+    def _ranges_ordered(self) -> UvdarConfig:
+        if self.full_range is not None and self.max_range is not None:
+            if self.max_range <= self.full_range:
+                raise ValueError(
+                    f"max_range ({self.max_range:g} m) must exceed full_range "
+                    f"({self.full_range:g} m)"
+                )
+        return self
+
+    def ranges(self, scale: float = 1.0) -> tuple[float, float]:
+        """``(full_range, max_range)`` m; an unset one is the default times ``scale``."""
+        full = self.full_range if self.full_range is not None else FULL_RANGE * scale
+        far = self.max_range if self.max_range is not None else MAX_RANGE * scale
+        if far <= full:
+            raise ValueError(f"uvdar: max_range ({far:g} m) must exceed full_range ({full:g} m)")
+        return full, far
+
+
+def detection_probability(
+    distance: NDArray[np.float64], full_range: float, max_range: float
+) -> NDArray[np.float64]:
+    """Probability of a full estimate at ``distance`` (any shape) m.
+
+    1 up to ``full_range``, 0 from ``max_range``, between them the half cosine
+    ``(1 + cos(pi (d - full_range) / (max_range - full_range))) / 2`` (continuous, with a
+    continuous slope, monotone).
+    """
+    d = np.asarray(distance, dtype=np.float64)
+    x = np.clip((d - full_range) / (max_range - full_range), 0.0, 1.0)
+    return 0.5 * (1.0 + np.cos(np.pi * x))
+
+
+class _Headings:
+    """Body headings (rad) of a set of bodies: the horizontal velocity's direction above a
+    speed, else the last one (0, the +x axis, at first)."""
+
+    def __init__(self, speed: float) -> None:
+        self.speed = speed
+        self.value = np.zeros(0)
+
+    def update(self, velocities: NDArray[np.float64]) -> NDArray[np.float64]:
+        n = len(velocities)
+        if len(self.value) != n:
+            self.value = np.zeros(n)
+        vx, vy = velocities[:, 0], velocities[:, 1]
+        moving = np.hypot(vx, vy) > self.speed
+        self.value[moving] = np.arctan2(vy[moving], vx[moving])
+        return self.value
+
+
+class UvdarSensor:
+    """The UVDAR model of one sensor: which pairs in range are reported, measured how.
+
+    Parameters
+    ----------
+    config : UvdarConfig
+        The model's settings.
+    full_range, max_range : float
+        Resolved ranges of the detection probability, m.
+    control_period : float
+        Time between calls, s (decode time and track timeout are counted in these steps).
+    planar : bool
+        Whether the scenario is 2-D.
+    body_radius : float
+        Radius of an agent's body sphere, m (occlusion).
+    dropout : float
+        The sensor's plain per-observation dropout probability [-].
+    """
+
+    def __init__(
+        self,
+        config: UvdarConfig,
+        full_range: float,
+        max_range: float,
+        control_period: float,
+        planar: bool,
+        body_radius: float = 0.0,
+        dropout: float = 0.0,
+    ) -> None:
+        self.config = config
+        self.full_range, self.max_range = full_range, max_range
+        self.planar = planar
+        self.body_radius = body_radius
+        self.dropout = dropout
+        self.error = UvdarError(config.errors, planar)
+        self.decode_steps = math.ceil(config.decode_time / control_period - _EPS)
+        self.max_gap = math.floor(config.track_timeout / control_period + _EPS)
+        self.observer_heading = _Headings(config.heading_speed)
+        self.target_heading = _Headings(config.heading_speed)
+        axes = []
+        for cam in config.cameras:
+            axes.append((cam.azimuth, cam.elevation, math.cos(cam.half_angle)))
+        self._cams = np.array(axes, dtype=np.float64).reshape(-1, 3)
+        self._step = -1
+        self._keys = np.zeros(0, dtype=np.int64)
+        self._start = np.zeros(0, dtype=np.int64)
+        self._last = np.zeros(0, dtype=np.int64)
+        self._targets = -1
+
+    def sense(
+        self,
+        owner: NDArray[np.intp],
+        target: NDArray[np.intp],
+        relative: NDArray[np.float64],
+        observer_heading: NDArray[np.float64],
+        target_heading: NDArray[np.float64],
+        n_targets: int,
+        rng: np.random.Generator,
+        occluders: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]] | None = None,
+        same_kind: bool = True,
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+        """One control step of the sensor, for the P pairs in range.
+
+        Parameters
+        ----------
+        owner, target : ndarray of int, shape (P,)
+            Observer and target of each pair, sorted by observer.
+        relative : ndarray, shape (P, 3)
+            True relative positions (target - observer), m.
+        observer_heading : ndarray, shape (N,)
+            Body heading of every agent, rad.
+        target_heading : ndarray, shape (T,)
+            Body heading of every target, rad.
+        n_targets : int
+            T, the number of targets (pairs are tracked as ``owner * T + target``).
+        rng : numpy.random.Generator
+            The sensing generator (draws: module docstring).
+        occluders : (owner (K,), agent (K,), relative (K, 3) m) or None
+            Every agent near each observer, sorted by observer (those closer than a target
+            must be among them), when occlusion is on.
+        same_kind : bool
+            Whether targets are agents (an agent does not occlude itself).
+
+        Returns
+        -------
+        keep : ndarray of bool, shape (P,)
+            The pairs reported this step.
+        measured : ndarray, shape (P, 3)
+            Measured relative positions, m (meaningful where ``keep``).
+        """
+        cfg = self.config
+        self._step += 1
+        p = len(owner)
+        u_det = rng.random(p)
+        u_mark = rng.random((p, 3))
+        dist = np.linalg.norm(relative, axis=1)
+        seen = u_det < detection_probability(dist, self.full_range, self.max_range)
+        seen &= self._in_view(owner, relative, dist, observer_heading)
+        if cfg.occlusion and occluders is not None and p:
+            seen &= ~self._occluded(owner, target, relative, dist, occluders, same_kind)
+        alive = u_mark >= cfg.marker_dropout
+        three = self._three_in_view(target, relative, dist, target_heading)
+        alive[:, 2] &= three
+        count = alive.sum(axis=1)
+        seen &= count >= 2
+        measured = self.error.apply_markers(relative, count == 3, rng)
+        keep = self._identified(owner, target, seen, n_targets)
+        if self.dropout > 0:
+            keep &= rng.random(p) >= self.dropout
+        return keep, measured
+
+    def _in_view(self, owner, relative, dist, heading) -> NDArray[np.bool_]:
+        if len(owner) == 0:
+            return np.zeros(0, dtype=bool)
+        az = heading[owner][:, None] + self._cams[None, :, 0]
+        el = self._cams[None, :, 1]
+        cos_el = np.cos(el)
+        dot = (
+            relative[:, 0:1] * cos_el * np.cos(az)
+            + relative[:, 1:2] * cos_el * np.sin(az)
+            + relative[:, 2:3] * np.sin(el)
+        )
+        inside = dot >= self._cams[None, :, 2] * dist[:, None] - _EPS
+        return inside.any(axis=1) | (dist == 0)
+
+    def _three_in_view(self, target, relative, dist, heading) -> NDArray[np.bool_]:
+        h = heading[target]
+        cosang = np.divide(
+            relative[:, 0] * np.cos(h) + relative[:, 1] * np.sin(h),
+            dist,
+            out=np.ones_like(dist),
+            where=dist > 0,
+        )
+        rem = np.fmod(np.arccos(np.clip(cosang, -1.0, 1.0)), np.pi / 2)
+        return (rem > THREE_MARKER_BAND[0]) & (rem < THREE_MARKER_BAND[1])
+
+    def _occluded(self, owner, target, relative, dist, occluders, same_kind):
+        c_owner, c_agent, c_rel = occluders
+        p = len(owner)
+        n = int(max(owner.max(), c_owner.max() if len(c_owner) else 0)) + 1
+        starts = np.searchsorted(c_owner, np.arange(n + 1))
+        first = starts[owner]
+        cnt = starts[owner + 1] - first
+        total = int(cnt.sum())
+        if total == 0:
+            return np.zeros(p, dtype=bool)
+        rep = np.repeat(np.arange(p), cnt)
+        offs = np.arange(total) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        q = first[rep] + offs
+        rk = c_rel[q]
+        d = dist[rep]
+        u = np.divide(relative[rep], d[:, None], out=np.zeros_like(rk), where=d[:, None] > 0)
+        t = np.einsum("ij,ij->i", rk, u)
+        perp2 = np.einsum("ij,ij->i", rk, rk) - t * t
+        hit = (t > 0) & (t < d) & (perp2 < self.body_radius**2)
+        if same_kind:
+            hit &= c_agent[q] != target[rep]
+        return np.bincount(rep[hit], minlength=p) > 0
+
+    def _identified(self, owner, target, seen, n_targets) -> NDArray[np.bool_]:
+        """Per-pair tracks: a pair is reported once seen for ``decode_steps`` steps since its
+        track began; a track ends after more than ``max_gap`` steps unseen."""
+        k = self._step
+        if self._targets != n_targets:  # a new set of targets: no track carries over
+            self._keys = np.zeros(0, dtype=np.int64)
+            self._start = self._last = self._keys
+            self._targets = n_targets
+        keys = owner[seen].astype(np.int64) * max(n_targets, 1) + target[seen]
+        if len(self._keys):
+            idx = np.searchsorted(self._keys, keys)
+            idx_c = np.minimum(idx, len(self._keys) - 1)
+            found = (idx < len(self._keys)) & (self._keys[idx_c] == keys)
+            live = found & (k - self._last[idx_c] <= self.max_gap)
+            start = np.where(live, self._start[idx_c], k)
+        else:
+            idx = np.zeros(len(keys), dtype=np.int64)
+            found = np.zeros(len(keys), dtype=bool)
+            start = np.full(len(keys), k, dtype=np.int64)
+        keep = np.zeros(len(seen), dtype=bool)
+        keep[seen] = k - start >= self.decode_steps
+        old = np.ones(len(self._keys), dtype=bool)
+        old[idx[found]] = False
+        old &= k - self._last <= self.max_gap
+        all_keys = np.concatenate([self._keys[old], keys])
+        order = np.argsort(all_keys, kind="stable")
+        self._keys = all_keys[order]
+        self._start = np.concatenate([self._start[old], start])[order]
+        self._last = np.concatenate([self._last[old], np.full(len(keys), k)])[order]
+        return keep
