@@ -1,0 +1,333 @@
+"""The UVDAR sensor model: detection probability, field of view, occlusion, identification delay,
+errors, determinism, configuration and both engines."""
+
+import math
+from collections import Counter
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from shoal.params import ParamsError
+from shoal.scenario import load_scenario
+from shoal.sensors import (
+    CameraConfig,
+    DetectionConfig,
+    LocalizationConfig,
+    Sensing,
+    SensingConfig,
+    UvdarConfig,
+    UvdarError,
+    UvdarErrorConfig,
+    UvdarSensor,
+    detection_probability,
+    make_error_model,
+)
+from shoal.simulate import run
+
+DT = 0.1
+NO_ERR = UvdarErrorConfig(range_fraction=0.0, range_fraction_two=0.0, bearing_std=0.0)
+
+
+def _uv(**kw):
+    base = {"marker_dropout": 0.0, "decode_time": 0.0, "errors": NO_ERR}
+    base.update(kw)
+    return UvdarConfig(**base)
+
+
+def _sensing(uv, seed=0, body_radius=0.3, nb_range=20.0, planar=True, **kw):
+    cfg = SensingConfig(
+        neighbors=LocalizationConfig(range=nb_range, uvdar=uv, **kw),
+        interferers=DetectionConfig(),
+    )
+    return Sensing(cfg, 8.0, DT, np.random.default_rng(seed), planar, body_radius=body_radius)
+
+
+def _pairs(obs):
+    return set(zip(obs.neighbor_owner.tolist(), obs.neighbor_id.tolist(), strict=True))
+
+
+def _observe(s, pos, vel=None, step=0):
+    vel = np.zeros_like(pos) if vel is None else vel
+    return s.observe(step * DT, pos, vel, np.zeros((0, 3)))
+
+
+# -- detection probability --------------------------------------------------------------------
+
+
+def test_detection_probability_is_one_inside_zero_past_the_max_and_monotone():
+    d = np.linspace(0.0, 20.0, 2001)
+    p = detection_probability(d, 12.0, 15.0)
+    assert np.all(p[d <= 12.0] == 1.0) and np.all(p[d >= 15.0] == 0.0)
+    assert np.all(np.diff(p) <= 0.0)
+    assert np.all((p > 0) & (p < 1) == ((d > 12.0) & (d < 15.0)))
+    assert detection_probability(np.array(13.5), 12.0, 15.0) == pytest.approx(0.5)
+    # continuous: no step larger than the steepest slope, pi / (2 * 3 m), times the spacing
+    assert np.max(np.abs(np.diff(p))) <= math.pi / 6 * 0.01 + 1e-12
+
+
+@pytest.mark.parametrize("distance", [11.0, 12.75, 13.5, 14.25, 15.5])
+def test_measured_detection_rate_matches_p(distance):
+    p_pairs = 20000
+    sensor = UvdarSensor(_uv(), 12.0, 15.0, DT, planar=True)
+    owner = np.arange(p_pairs)
+    rel = np.tile([distance, 0.0, 0.0], (p_pairs, 1))
+    heading = np.zeros(p_pairs)
+    keep, _ = sensor.sense(owner, owner, rel, heading, heading, p_pairs, np.random.default_rng(3))
+    expected = float(detection_probability(np.array(distance), 12.0, 15.0))
+    assert keep.mean() == pytest.approx(expected, abs=0.015)
+
+
+def test_interferer_ranges_scale_with_the_detection_range():
+    cfg = SensingConfig(interferers=DetectionConfig(range=24.0, uvdar=UvdarConfig()))
+    s = Sensing(cfg, 8.0, DT, np.random.default_rng(0))
+    assert (s._it_uvdar.full_range, s._it_uvdar.max_range) == (24.0, 30.0)
+    cfg = SensingConfig(interferers=DetectionConfig(uvdar=UvdarConfig(max_range=13.0)))
+    s = Sensing(cfg, 8.0, DT, np.random.default_rng(0))
+    assert (s._it_uvdar.full_range, s._it_uvdar.max_range) == (12.0, 13.0)
+
+
+def test_marker_dropout_gives_the_derived_loss_rate():
+    # 2 markers in view (target heading along the line of sight): lost when either is missed
+    q, p_pairs = 0.2, 40000
+    sensor = UvdarSensor(_uv(marker_dropout=q), 12.0, 15.0, DT, planar=True)
+    owner = np.arange(p_pairs)
+    rel = np.tile([5.0, 0.0, 0.0], (p_pairs, 1))
+    zero = np.zeros(p_pairs)
+    keep, _ = sensor.sense(owner, owner, rel, zero, zero, p_pairs, np.random.default_rng(1))
+    assert keep.mean() == pytest.approx((1 - q) ** 2, abs=0.01)
+    # 3 markers in view (target heading 45 degrees off): lost when two or three are missed
+    sensor = UvdarSensor(_uv(marker_dropout=q), 12.0, 15.0, DT, planar=True)
+    keep, _ = sensor.sense(
+        owner, owner, rel, zero, np.full(p_pairs, math.pi / 4), p_pairs, np.random.default_rng(1)
+    )
+    assert keep.mean() == pytest.approx(1 - 3 * q**2 * (1 - q) - q**3, abs=0.01)
+
+
+# -- field of view ----------------------------------------------------------------------------
+
+
+def test_a_target_in_a_blind_sector_is_never_seen_and_the_heading_follows_the_velocity():
+    front = (CameraConfig(azimuth=0.0, half_angle=math.radians(60)),)
+    s = _sensing(_uv(cameras=front))
+    pos = np.array([[0.0, 0.0, 3.0], [-4.0, 0.0, 3.0], [4.0, 0.5, 3.0]])
+    vel = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    for k in range(50):
+        seen = _pairs(_observe(s, pos, vel, k))
+        assert (0, 1) not in seen and (0, 2) in seen  # behind agent 0, in front of it
+    # agent 0 turns round: now agent 1 is ahead, agent 2 behind
+    vel[0] = [-1.0, 0.0, 0.0]
+    seen = _pairs(_observe(s, pos, vel, 50))
+    assert (0, 1) in seen and (0, 2) not in seen
+    # below the heading speed the last heading stays
+    vel[0] = [0.05, 0.0, 0.0]
+    assert (0, 1) in _pairs(_observe(s, pos, vel, 51))
+
+
+def test_the_default_cameras_see_all_round_in_the_plane():
+    s = _sensing(_uv())
+    angles = np.linspace(0, 2 * np.pi, 36, endpoint=False)
+    pos = np.vstack([[0.0, 0.0, 3.0], np.column_stack([5 * np.cos(angles), 5 * np.sin(angles),
+                                                       np.full(36, 3.0)])])  # fmt: skip
+    pos[1:, :2] *= 1 + np.arange(36)[:, None] * 0.02  # no two targets on one line of sight
+    seen = _pairs(_observe(s, pos))
+    assert all((0, t) in seen for t in range(1, 37))
+
+
+# -- occlusion --------------------------------------------------------------------------------
+
+
+def test_a_target_exactly_behind_another_is_hidden_one_beside_is_not():
+    pos = np.array([[0.0, 0.0, 3.0], [2.0, 0.0, 3.0], [4.0, 0.0, 3.0], [4.0, 1.0, 3.0]])
+    s = _sensing(_uv(occlusion=True), body_radius=0.3)
+    seen = _pairs(_observe(s, pos))
+    assert (0, 1) in seen and (0, 2) not in seen and (0, 3) in seen
+    assert (2, 0) not in seen and (1, 0) in seen  # symmetric, and nothing between 1 and 0
+    s = _sensing(_uv(occlusion=False), body_radius=0.3)
+    assert (0, 2) in _pairs(_observe(s, pos))
+
+
+def test_an_agent_hides_the_interferer_behind_it():
+    uv = _uv(occlusion=True)
+    cfg = SensingConfig(interferers=DetectionConfig(uvdar=uv))
+    s = Sensing(cfg, 8.0, DT, np.random.default_rng(0), True, body_radius=0.3)
+    pos = np.array([[0.0, 0.0, 3.0], [2.0, 0.0, 3.0], [0.0, 3.0, 3.0]])
+    obs = s.observe(0.0, pos, np.zeros((3, 3)), np.array([[6.0, 0.0, 3.0]]))
+    assert obs.interferer_owner.tolist() == [1, 2]
+
+
+# -- identification delay ---------------------------------------------------------------------
+
+
+def _presence(s, schedule):
+    """Observe two agents 5 m apart, the target out of range where ``schedule`` is False."""
+    out = []
+    for k, present in enumerate(schedule):
+        pos = np.array([[0.0, 0.0, 3.0], [5.0 if present else 50.0, 0.0, 3.0]])
+        out.append((0, 1) in _pairs(_observe(s, pos, step=k)))
+    return out
+
+
+def test_a_new_target_is_reported_exactly_after_the_decode_time():
+    s = _sensing(_uv(decode_time=0.3), nb_range=20.0)
+    got = _presence(s, [False, False] + [True] * 6)
+    assert got == [False, False, False, False, False, True, True, True]
+
+
+def test_a_short_gap_keeps_the_track_a_long_one_needs_decoding_again():
+    s = _sensing(_uv(decode_time=0.3, track_timeout=1.0))
+    # seen 5 steps, lost 1.0 s (10 steps: within the timeout), back
+    got = _presence(s, [True] * 5 + [False] * 9 + [True] * 2)
+    assert got[:5] == [False, False, False, True, True] and got[14:] == [True, True]
+    s = _sensing(_uv(decode_time=0.3, track_timeout=1.0))
+    # lost 1.1 s (11 steps unseen before the return): the code must be decoded again
+    got = _presence(s, [True] * 5 + [False] * 11 + [True] * 4)
+    assert got[16:] == [False, False, False, True]
+
+
+# -- errors -----------------------------------------------------------------------------------
+
+
+def _stats(model, distance, n=40000, seed=0):
+    rel = np.tile([distance, 0.0, 0.0], (n, 1))
+    out = model.apply(rel, np.random.default_rng(seed))
+    return out - rel
+
+
+def test_uvdar_error_bearing_precise_distance_std_proportional_planar_stays_planar():
+    model = UvdarError(UvdarErrorConfig(), planar=True)
+    for d in (2.0, 8.0):
+        err = _stats(model, d)
+        assert np.std(err[:, 0]) == pytest.approx(0.1 * d, rel=0.03)  # along the line of sight
+        assert np.std(err[:, 1] / d) == pytest.approx(0.012, rel=0.03)  # bearing, rad
+        assert np.all(err[:, 2] == 0.0)
+    err3 = _stats(UvdarError(UvdarErrorConfig(), planar=False), 8.0)
+    assert np.std(err3[:, 2] / 8.0) == pytest.approx(0.012, rel=0.03)
+    two = UvdarError(UvdarErrorConfig(), True).apply_markers(
+        np.tile([8.0, 0.0, 0.0], (40000, 1)), np.zeros(40000, bool), np.random.default_rng(0)
+    )
+    assert np.std(two[:, 0] - 8.0) == pytest.approx(0.2 * 8.0, rel=0.03)
+    assert model.apply(np.zeros((0, 3)), np.random.default_rng(0)).shape == (0, 3)
+
+
+def test_uvdar_error_is_registered_and_usable_alone():
+    model = make_error_model(UvdarErrorConfig(), planar=True)
+    assert isinstance(model, UvdarError)
+    sc = load_scenario("evasion", ["sensing.neighbors.noise.model=uvdar", "duration=1"])
+    assert isinstance(sc.sensing.neighbors.noise, UvdarErrorConfig)
+    assert run(sc).metrics["steps_run"] == 10
+
+
+def test_uvdar_sensor_measurements_carry_the_error():
+    uv = UvdarConfig(marker_dropout=0.0, decode_time=0.0)
+    s = _sensing(uv, nb_range=20.0)
+    pos = np.array([[0.0, 0.0, 3.0], [10.0, 0.0, 3.0]])
+    errs = []
+    for k in range(400):
+        obs = _observe(s, pos, step=k)
+        errs.append(obs.neighbor_rel[obs.neighbor_owner == 0][0] - (pos[1] - pos[0]))
+    errs = np.array(errs)
+    assert 0.7 < np.std(errs[:, 0]) < 2.3  # 0.1 d or 0.2 d, d = 10 m
+    assert np.std(errs[:, 1]) < 0.2 and np.all(errs[:, 2] == 0)
+
+
+# -- determinism, configuration, engines ------------------------------------------------------
+
+
+def test_same_seed_same_observations():
+    uv = UvdarConfig(occlusion=True)
+    rng = np.random.default_rng(7)
+    pos = rng.uniform(-6, 6, (30, 3))
+    vel = rng.normal(size=(30, 3))
+
+    def go(seed):
+        s = _sensing(uv, seed=seed, planar=False)
+        return [_observe(s, pos + k * DT * vel, vel, k) for k in range(8)]
+
+    a, b, c = go(1), go(1), go(2)
+    for x, y in zip(a, b, strict=True):
+        assert np.array_equal(x.neighbor_owner, y.neighbor_owner)
+        assert np.array_equal(x.neighbor_id, y.neighbor_id)
+        assert np.array_equal(x.neighbor_rel, y.neighbor_rel)
+    assert any(
+        len(x.neighbor_rel) != len(z.neighbor_rel)
+        or not np.array_equal(x.neighbor_rel, z.neighbor_rel)
+        for x, z in zip(a, c, strict=True)
+    )
+
+
+@pytest.mark.parametrize(
+    ("override", "field"),
+    [
+        ("sensing.neighbors.uvdar.marker_dropout=1.5", "marker_dropout"),
+        ("sensing.interferers.uvdar.decode_time=-1", "decode_time"),
+        ("sensing.neighbors.uvdar.max_range=-3", "max_range"),
+        ("sensing.neighbors.uvdar.errors.bearing_std=-0.1", "bearing_std"),
+        ("sensing.neighbors.uvdar.cameras=[{azimuth: 0, half_angle: 0}]", "half_angle"),
+        ("sensing.neighbors.uvdar.cameras=[]", "cameras"),
+        ("sensing.neighbors.uvdar.occlusion=3", "occlusion"),
+        ("sensing.neighbors.uvdar.colour=1", "colour"),
+    ],
+)
+def test_bad_values_give_one_line_errors_naming_the_field(override, field):
+    with pytest.raises(ParamsError) as err:
+        load_scenario("evasion", [override])
+    assert field in str(err.value) and "\n" not in str(err.value)
+
+
+def test_ranges_out_of_order_and_noise_with_uvdar_are_rejected():
+    with pytest.raises(ParamsError, match=r"max_range .* must exceed full_range") as err:
+        load_scenario(
+            "evasion",
+            ["sensing.neighbors.uvdar.full_range=10", "sensing.neighbors.uvdar.max_range=9"],
+        )
+    assert "\n" not in str(err.value)
+    with pytest.raises(ParamsError, match="remove noise"):
+        load_scenario(
+            "evasion", ["sensing.neighbors.uvdar={}", "sensing.neighbors.noise.sigma=0.1"]
+        )
+    # an explicit max_range below the interferer sensor's scaled full range
+    with pytest.raises(ValueError, match="max_range"):
+        cfg = SensingConfig(
+            interferers=DetectionConfig(range=24.0, uvdar=UvdarConfig(max_range=20))
+        )
+        Sensing(cfg, 8.0, DT, np.random.default_rng(0))
+
+
+def test_a_sensor_without_uvdar_dumps_as_before():
+    sc = load_scenario("evasion")
+    assert "uvdar" not in sc.to_yaml()
+    dumped = sc.model_dump(mode="json")["sensing"]
+    assert "uvdar" not in dumped["neighbors"] and "uvdar" not in dumped["interferers"]
+    on = load_scenario("evasion", ["sensing.neighbors.uvdar={}"]).model_dump(mode="json")
+    assert on["sensing"]["neighbors"]["uvdar"]["decode_time"] == 0.3
+
+
+def test_both_engines_give_identical_runs_with_uvdar(tmp_path):
+    sets = [
+        "sensing.neighbors.uvdar={occlusion: true}",
+        "sensing.interferers.uvdar={}",
+        "duration=25",
+        "seed=3",
+    ]
+    tables = {}
+    for engine in ("reference", "batch"):
+        out = tmp_path / engine
+        run(load_scenario("evasion", [*sets, f"engine={engine}"]), out_dir=out)
+        tables[engine] = {p.name: pq.read_table(p) for p in sorted(out.glob("*.parquet"))}
+    assert tables["reference"].keys() == tables["batch"].keys() and tables["batch"]
+    for name, table in tables["reference"].items():
+        if name == "events.parquet":  # the same events, in an engine's own order
+            assert _multiset(table) == _multiset(tables["batch"][name]) and table.num_rows
+        else:  # bit for bit, NaN equal to NaN
+            assert _values(table) == _values(tables["batch"][name]), name
+
+
+def _values(table):
+    return {k: [None if v != v else v for v in col] for k, col in table.to_pydict().items()}
+
+
+def _multiset(table):
+    return Counter(
+        tuple(sorted((k, None if v != v else v) for k, v in r.items())) for r in table.to_pylist()
+    )
