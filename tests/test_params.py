@@ -254,7 +254,10 @@ def test_passive_default_scales_the_normal_gains():
     assert (c.k1, c.k2) == (2 * p.cohesion.k1, 2 * p.cohesion.k2)
     assert (s.k1, s.k2) == (2 * p.separation.k1, 2 * p.separation.k2)
     assert (c.d_min, c.d_c, s.d_max, s.d_s) == (
-        p.cohesion.d_min, p.cohesion.d_c, p.separation.d_max, p.separation.d_s
+        p.cohesion.d_min,
+        p.cohesion.d_c,
+        p.separation.d_max,
+        p.separation.d_s,
     )
     # scaling both gains keeps the smooth joins of the Normal set
     assert c.k2 == pytest.approx(2 * c.k1 * (c.d_c - c.d_min) / c.k3)

@@ -27,6 +27,7 @@ def engine(request, monkeypatch):
         monkeypatch.setitem(globals(), "AlarmProtocol", KernelProtocol)
     return request.param
 
+
 D_E1, D_E2 = 8.0, 10.0
 DT = 0.1
 

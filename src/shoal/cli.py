@@ -303,7 +303,8 @@ def run_cmd(
     except KeyboardInterrupt:
         err_console.print(
             f"interrupted: what was recorded is in {folder}; --resume goes on from there",
-            highlight=False, markup=False,
+            highlight=False,
+            markup=False,
         )
         raise typer.Exit(130) from None
     # any other error: the one handler (ShoalGroup) says it in one line; the run folder's
@@ -330,9 +331,7 @@ def _run_with_progress(run, sc, folder, resume=False):
         transient=True,
     ) as bar:
         task = bar.add_task("run", total=steps)
-        return run(
-            sc, folder, progress=lambda k, n: bar.update(task, completed=k), resume=resume
-        )
+        return run(sc, folder, progress=lambda k, n: bar.update(task, completed=k), resume=resume)
 
 
 def _print_summary(metrics: dict) -> None:

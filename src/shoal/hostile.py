@@ -37,6 +37,7 @@ from shoal.config import ConfigModel, Position
 
 __all__ = ["FloodAttack", "ForgeAttack", "Hostile", "HostileConfig", "ReplayAttack"]
 
+
 class _Attack(ConfigModel):
     position: Position = Field(description="where the transmitter is (frame: see `frame`) [m]")
     frame: Literal["world", "swarm", "follow"] = Field(
@@ -68,9 +69,7 @@ class ForgeAttack(_Attack):
     timestamp: Literal["now", "future", "rising"] = Field(
         "now", description="its clock, now + offset, or now + offset x burst number [-]"
     )
-    offset: float = Field(
-        1e9, ge=0, le=1e12, description="how far ahead a future timestamp is [s]"
-    )
+    offset: float = Field(1e9, ge=0, le=1e12, description="how far ahead a future timestamp is [s]")
     period: float = Field(1.0, gt=0, le=1e6, description="time between two forgeries [s]")
 
 
@@ -95,9 +94,7 @@ class ReplayAttack(_Attack):
 
 
 #: One hostile transmitter's configuration; ``attack`` selects the class.
-HostileConfig = Annotated[
-    ForgeAttack | FloodAttack | ReplayAttack, Field(discriminator="attack")
-]
+HostileConfig = Annotated[ForgeAttack | FloodAttack | ReplayAttack, Field(discriminator="attack")]
 
 
 class Hostile:

@@ -234,9 +234,7 @@ class _Channel(ABC):
         )  # fmt: skip
         return agents.astype(np.int64)
 
-    def _accept(
-        self, step: int, receiver: NDArray, msgs: MessageBatch, stamps: NDArray
-    ) -> NDArray:
+    def _accept(self, step: int, receiver: NDArray, msgs: MessageBatch, stamps: NDArray) -> NDArray:
         """Which delivered copies (in delivery order) the receivers keep: well-formed, and,
         with signing, authentic, not older than ``signing_window`` and newer than the last
         from their sender; counts the rest."""
@@ -278,8 +276,10 @@ class Radio(_Channel):
         """Broadcast ``messages`` (each from its ``sender``) at control step ``step``."""
         if not len(messages):
             return
-        batch = messages if isinstance(messages, MessageBatch) else MessageBatch.from_messages(
-            list(messages)
+        batch = (
+            messages
+            if isinstance(messages, MessageBatch)
+            else MessageBatch.from_messages(list(messages))
         )
         stamps = self._sign(step, batch)
         self.last_frames_step = step
@@ -496,8 +496,9 @@ class ArrayRadio(_Channel):
         keep = self._accept(step, receivers, batch, copy_stamps)
         if not keep.all():
             batch = MessageBatch(*(getattr(batch, name)[keep] for name in names))
-            start = np.concatenate([[0], np.cumsum(np.bincount(receivers[keep],
-                                                               minlength=self.n_agents))])
+            start = np.concatenate(
+                [[0], np.cumsum(np.bincount(receivers[keep], minlength=self.n_agents))]
+            )
         self.delivered += len(batch)
         return Inbox(start.astype(np.int64), batch)
 

@@ -546,8 +546,10 @@ def run(
                     sim.step()  # the recorder writes a chunk of the tables when one is due
                     if recorder.steps_complete != chunks:
                         wall = _time.perf_counter()
-                        if out is not None and checkpoint_error is None and (
-                            wall - saved >= scenario.record.checkpoint_seconds
+                        if (
+                            out is not None
+                            and checkpoint_error is None
+                            and (wall - saved >= scenario.record.checkpoint_seconds)
                         ):
                             checkpoint_error = _checkpoint(out, sim)
                             saved = wall

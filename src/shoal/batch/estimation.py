@@ -151,9 +151,7 @@ def _merge_row(
 
 
 @jit(parallel=True, size_arg=6, scale=MERGE_SCALE)
-def merge_tracks(
-    time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, count, n_id, n_s
-):
+def merge_tracks(time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, count, n_id, n_s):
     """One step of every agent's filters, written to rows ``count[a]:count[a + 1]``.
 
     Parameters

@@ -261,9 +261,14 @@ def detection_probability(
     ``(1 + cos(pi (d - full_range) / (max_range - full_range))) / 2`` (continuous, with a
     continuous slope, monotone).
     """
-    d = np.asarray(distance, dtype=np.float64)
-    x = np.clip((d - full_range) / (max_range - full_range), 0.0, 1.0)
-    return 0.5 * (1.0 + np.cos(np.pi * x))
+    shape = np.shape(distance)
+    d = np.asarray(distance, dtype=np.float64).reshape(-1)
+    p = (d < max_range).astype(np.float64)
+    band = (d > full_range) & (d < max_range)
+    if band.any():  # the cosine only where it is needed (most pairs are well inside)
+        x = (d[band] - full_range) / (max_range - full_range)
+        p[band] = 0.5 * (1.0 + np.cos(np.pi * x))
+    return p.reshape(shape)
 
 
 class _Headings:
@@ -326,7 +331,11 @@ class UvdarSensor:
         axes = []
         for cam in config.cameras:
             axes.append((cam.azimuth, cam.elevation, math.cos(cam.half_angle)))
-        self._cams = np.array(axes, dtype=np.float64).reshape(-1, 3)
+        cams = np.array(axes, dtype=np.float64).reshape(-1, 3)
+        az, el = cams[:, 0], cams[:, 1]
+        #: camera axes in the body frame (3, C) and the cosines of their half-angles (C,)
+        self._axes = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        self._cos_half = cams[:, 2]
         self._step = -1
         self._keys = np.zeros(0, dtype=np.int64)
         self._start = np.zeros(0, dtype=np.int64)
@@ -385,11 +394,10 @@ class UvdarSensor:
         if cfg.occlusion and occluders is not None and p:
             seen &= ~self._occluded(owner, target, relative, dist, occluders, same_kind)
         alive = u_mark >= cfg.marker_dropout
-        three = self._three_in_view(target, relative, dist, target_heading)
-        alive[:, 2] &= three
-        count = alive.sum(axis=1)
-        seen &= count >= 2
-        measured = self.error.apply_markers(relative, count == 3, rng)
+        third = alive[:, 2] & self._three_in_view(target, relative, dist, target_heading)
+        pair = alive[:, 0] & alive[:, 1]
+        seen &= pair | ((alive[:, 0] | alive[:, 1]) & third)  # two markers or more
+        measured = self.error.apply_markers(relative, pair & third, rng)
         keep = self._identified(owner, target, seen, n_targets)
         if self.dropout > 0:
             keep &= rng.random(p) >= self.dropout
@@ -398,15 +406,14 @@ class UvdarSensor:
     def _in_view(self, owner, relative, dist, heading) -> NDArray[np.bool_]:
         if len(owner) == 0:
             return np.zeros(0, dtype=bool)
-        az = heading[owner][:, None] + self._cams[None, :, 0]
-        el = self._cams[None, :, 1]
-        cos_el = np.cos(el)
-        dot = (
-            relative[:, 0:1] * cos_el * np.cos(az)
-            + relative[:, 1:2] * cos_el * np.sin(az)
-            + relative[:, 2:3] * np.sin(el)
-        )
-        inside = dot >= self._cams[None, :, 2] * dist[:, None] - _EPS
+        # the line of sight in the body frame (yaw only), against every camera axis at once
+        h = heading[owner]
+        ch, sh = np.cos(h), np.sin(h)
+        body = np.empty_like(relative)
+        body[:, 0] = relative[:, 0] * ch + relative[:, 1] * sh
+        body[:, 1] = relative[:, 1] * ch - relative[:, 0] * sh
+        body[:, 2] = relative[:, 2]
+        inside = body @ self._axes >= self._cos_half * dist[:, None] - _EPS
         return inside.any(axis=1) | (dist == 0)
 
     def _three_in_view(self, target, relative, dist, heading) -> NDArray[np.bool_]:
