@@ -269,6 +269,7 @@ class Simulation:
             self._sense_rng,
             planar=self.planar,
             search=self.search,
+            body_radius=sc.swarm.body_radius,
         )
         self.radio = radio_cls(
             sc.radio, self.n, sc.params.neighbor_radius, self.dt, self._radio_rng, self.search
@@ -546,8 +547,10 @@ def run(
                     sim.step()  # the recorder writes a chunk of the tables when one is due
                     if recorder.steps_complete != chunks:
                         wall = _time.perf_counter()
-                        if out is not None and checkpoint_error is None and (
-                            wall - saved >= scenario.record.checkpoint_seconds
+                        if (
+                            out is not None
+                            and checkpoint_error is None
+                            and (wall - saved >= scenario.record.checkpoint_seconds)
                         ):
                             checkpoint_error = _checkpoint(out, sim)
                             saved = wall
