@@ -9,6 +9,11 @@ description: >
 seed: 0
 duration: 60.0
 dimensions: 2
+params:
+  # the paper's own protocol rules: a stored name is not forwarded, no heartbeat, no
+  # expiry (docs/protocol.md, "Rule sets")
+  protocol:
+    rules: paper
 swarm:
   positions:
     - [0.0, 0.0, 3.0]
@@ -27,8 +32,14 @@ controller:
     k1: 0.0005    # the tail: 0.2 at 4 m, 0.07 at 12 m, 0 at 24 m
     k2: 60.0      # the steep branch: 60 (p^-1/2 - d_s^-1/2) + 0.2
 sensing:
+  # The paper's Gazebo runs and real flight localise neighbours and interferer with UVDAR
+  # (docs/uvdar.md); the ideal sensor: --set 'sensing.neighbors.uvdar=null' --set
+  # 'sensing.interferers.uvdar=null'.
+  neighbors:
+    uvdar: {}
   interferers:
     range: 24.0
+    uvdar: {}
 interferers:
   - strategy: waypoints
     start: [-40.0, 1.0, 3.0]

@@ -6,6 +6,11 @@ description: >
 seed: 0
 duration: 60.0
 dimensions: 2
+params:
+  # the paper's own protocol rules: a stored name is not forwarded, no heartbeat, no
+  # expiry (docs/protocol.md, "Rule sets")
+  protocol:
+    rules: paper
 swarm:
   positions:
     - [0.0, 0.0, 3.0]
@@ -19,8 +24,14 @@ controller:
   evasion: false
   interferer_as_obstacle: true
 sensing:
+  # The paper's Gazebo runs and real flight localise neighbours and interferer with UVDAR
+  # (docs/uvdar.md); the ideal sensor: --set 'sensing.neighbors.uvdar=null' --set
+  # 'sensing.interferers.uvdar=null'.
+  neighbors:
+    uvdar: {}
   interferers:
     range: 12.0
+    uvdar: {}
 interferers:
   - strategy: waypoints
     start: [-40.0, 1.0, 3.0]

@@ -9,6 +9,11 @@ description: >
 seed: 0
 duration: 30.0
 dimensions: 2
+params:
+  # the paper's own protocol rules: a stored name is not forwarded, no heartbeat, no
+  # expiry (docs/protocol.md, "Rule sets")
+  protocol:
+    rules: paper
 swarm:
   n: 50
   generator:
