@@ -14,6 +14,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "shoal"
 ONBOARD = {
     "shoal.controller",
     "shoal.protocol",
+    "shoal.implicit",
     "shoal.estimation",
     "shoal.forces",
     "shoal.equations",

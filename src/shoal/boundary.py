@@ -12,6 +12,7 @@ type                   what                                                     
 :class:`MessageBatch`  messages as columns (the array form of a list of Message)     in / out
 :class:`Inbox`         the messages delivered at one step, grouped by receiver       in
 :class:`Mode`          Normal / Active / Passive                                     out
+:class:`Signal`        what an agent displays on the implicit channel (normal, alarm) in / out
 :class:`ProtocolEvent` something the protocol did (for the event log)                out
 :class:`ProtocolEvents` the events of one step as columns                            out
 :class:`Decision`      every agent's output at one step                              out
@@ -49,6 +50,7 @@ __all__ = [
     "Perception",
     "ProtocolEvent",
     "ProtocolEvents",
+    "Signal",
     "row_starts",
 ]
 
@@ -61,6 +63,14 @@ class Mode(IntEnum):
     NORMAL = 0
     ACTIVE = 1
     PASSIVE = 2
+
+
+class Signal(IntEnum):
+    """What an agent displays on the implicit channel (the UVDAR markers' blink frequency):
+    ``ALARM`` while Active or Passive, ``NORMAL`` otherwise (for the paper's controller)."""
+
+    NORMAL = 0
+    ALARM = 1
 
 
 #: Protocol event kinds; :class:`ProtocolEvents` stores the index into this tuple.
@@ -98,7 +108,9 @@ class Perception:
     ``neighbor_positions`` (n, 3) relative positions ``p_ji = p_i - p_j`` in m;
     ``interferer_positions`` (m, 3) relative positions of detected interferers in m;
     ``neighbor_velocities`` (n, 3) absolute neighbour velocities in m/s, or ``None`` (the
-    default) for the controller to estimate them from the sequence of relative positions.
+    default) for the controller to estimate them from the sequence of relative positions;
+    ``neighbor_signals`` (n,) int8 the :class:`Signal` each neighbour is recognised to
+    display (the implicit channel), or ``None`` (all normal).
     """
 
     time: float
@@ -106,6 +118,7 @@ class Perception:
     neighbor_positions: Vec = field(default_factory=lambda: np.zeros((0, 3)))
     interferer_positions: Vec = field(default_factory=lambda: np.zeros((0, 3)))
     neighbor_velocities: Vec | None = None
+    neighbor_signals: NDArray[np.int8] | None = None
 
 
 def _empty_i() -> NDArray[np.intp]:
@@ -118,7 +131,9 @@ class Observations:
 
     Neighbour rows: ``neighbor_owner`` (P,) the observer, ``neighbor_id`` (P,) the observed
     agent, ``neighbor_rel`` (P, 3) m the measured relative position, ``neighbor_vel`` (P, 3)
-    m/s absolute velocities or None (estimated onboard). Interferer rows:
+    m/s absolute velocities or None (estimated onboard), ``neighbor_signal`` (P,) int8 the
+    :class:`Signal` the observer recognises the observed agent to display, or None (all
+    normal). Interferer rows:
     ``interferer_owner`` (Q,), ``interferer_id`` (Q,), ``interferer_rel`` (Q, 3) m. Row ``k``
     of observer ``j`` is :class:`Perception` row ``k - starts[j]`` of agent ``j``.
     """
@@ -132,6 +147,7 @@ class Observations:
     interferer_id: NDArray[np.intp]
     interferer_rel: NDArray[np.float64]
     neighbor_vel: NDArray[np.float64] | None = None
+    neighbor_signal: NDArray[np.int8] | None = None
 
     @classmethod
     def empty(cls, time: float, n_agents: int) -> Observations:
@@ -155,6 +171,9 @@ class Observations:
                     neighbor_velocities=None
                     if self.neighbor_vel is None
                     else self.neighbor_vel[a:b],
+                    neighbor_signals=None
+                    if self.neighbor_signal is None
+                    else self.neighbor_signal[a:b],
                 )
             )
         return out
@@ -322,7 +341,10 @@ class Decision:
     ``desired_positions`` (N, 3) m, the references for the position trackers; ``modes`` (N,)
     int8 :class:`Mode` values; ``messages`` to broadcast, agent by agent, each agent's in its
     send order; ``events`` of the protocol; ``forces`` (N, 3) the total force F_T of each agent
-    (dimensionless, m s^-2 per unit of ``k_pa``).
+    (dimensionless, m s^-2 per unit of ``k_pa``); ``signals`` (N,) int8 the :class:`Signal`
+    each agent displays from now on, or None: alarm where the mode is Active or Passive (the
+    paper's controller; a user's controller may signal otherwise, see
+    :meth:`displayed_signals`).
     """
 
     desired_positions: NDArray[np.float64]
@@ -330,3 +352,11 @@ class Decision:
     messages: MessageBatch
     events: ProtocolEvents
     forces: NDArray[np.float64]
+    signals: NDArray[np.int8] | None = None
+
+    def displayed_signals(self) -> NDArray[np.int8]:
+        """The :class:`Signal` each agent displays, (N,) int8: ``signals``, or derived from
+        the modes when None."""
+        if self.signals is not None:
+            return self.signals
+        return (np.asarray(self.modes) != Mode.NORMAL).astype(np.int8)

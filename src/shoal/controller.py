@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,6 +38,7 @@ from shoal import forces
 from shoal.boundary import Message, Mode, Odometry, Perception, ProtocolEvent
 from shoal.config import ConfigModel
 from shoal.estimation import EstimatorParams, NeighborVelocityEstimator
+from shoal.implicit import ImplicitConfig, ImplicitRules
 from shoal.params import SeparationParams, SwarmParams
 from shoal.protocol import AlarmProtocol
 
@@ -59,6 +61,11 @@ class ControllerConfig(ConfigModel):
     ``evasion: false`` with ``interferer_as_obstacle: true`` is the paper's baseline (the
     interferer is "detected as only a static obstacle" in the Separation force), with
     ``obstacle_separation`` the strengthened set of the enlarged-detection baseline.
+
+    ``channel`` picks what decides the evasive modes: ``radio``, the message protocol
+    (:mod:`shoal.protocol`); ``implicit``, the implicit rules (:mod:`shoal.implicit`: the
+    modes signalled through the UVDAR markers, no radio message sent); ``both``, the two
+    side by side, Passive when either says so.
     """
 
     control_period: float = Field(
@@ -76,6 +83,13 @@ class ControllerConfig(ConfigModel):
         None, description="separation parameters for interferers; None: the agents' own"
     )
     estimator: EstimatorParams = EstimatorParams()
+    channel: Literal["radio", "implicit", "both"] = Field(
+        "radio",
+        description="what decides the modes: 'radio' (the message protocol), 'implicit' (the "
+        "implicit rules over the signalled modes, no messages) or 'both' (Passive if either "
+        "says so)",
+    )
+    implicit: ImplicitConfig = ImplicitConfig()
 
 
 @dataclass(frozen=True)
@@ -159,10 +173,15 @@ class SwarmController(Controller):
         self.config = config or ControllerConfig()
         self.estimator = NeighborVelocityEstimator(self.config.estimator)
         self.protocol = AlarmProtocol(self.agent_id, self.params.protocol, n_agents=n_agents)
+        self.implicit = ImplicitRules(
+            self.agent_id, self.config.implicit, self.config.control_period
+        )
 
     @property
     def mode(self) -> Mode:
-        return self.protocol.mode if self.config.evasion else Mode.NORMAL
+        if not self.config.evasion:
+            return Mode.NORMAL
+        return self.protocol.mode if self.config.channel == "radio" else self.implicit.mode
 
     def step(
         self, odometry: Odometry, perception: Perception, inbox: list[Message]
@@ -185,16 +204,21 @@ class SwarmController(Controller):
 
         messages: list[Message] = []
         events: list[ProtocolEvent] = []
+        mode = Mode.NORMAL
+        channel = self.config.channel
         if self.config.evasion:
-            mode, messages, events = self.protocol.step(
-                perception.time,
-                list(np.linalg.norm(intr, axis=1)),
-                list(inbox),
-                p.escape.d_e1,
-                p.escape.d_e2,
-            )
-        else:
-            mode = Mode.NORMAL
+            distances = list(np.linalg.norm(intr, axis=1))
+            if channel != "implicit":
+                mode, messages, events = self.protocol.step(
+                    perception.time, distances, list(inbox), p.escape.d_e1, p.escape.d_e2
+                )
+            if channel != "radio":
+                # the implicit rules see every localised neighbour, not only those inside r_B
+                mode, signalled = self.implicit.step(
+                    perception.time, distances, ids, perception.neighbor_signals,
+                    p.escape.d_e1, p.escape.d_e2, passive_elsewhere=mode == Mode.PASSIVE,
+                )  # fmt: skip
+                events = events + signalled
         obstacles = intr if self.config.interferer_as_obstacle else None
         terms = mode_forces(mode, p, rel, vel, intr, obstacles, self.config.obstacle_separation)
         total = np.sum(list(terms.values()), axis=0)

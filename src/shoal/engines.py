@@ -34,6 +34,7 @@ from shoal.boundary import (
     Odometry,
     Perception,
     ProtocolEvents,
+    Signal,
 )
 from shoal.controller import ControllerConfig, SwarmController
 from shoal.params import ParamsError, SwarmParams
@@ -48,7 +49,9 @@ class AgentController(Protocol):
     :class:`shoal.controller.SwarmController`. Its output needs ``desired_position`` (3,) m,
     ``mode`` (a :class:`~shoal.boundary.Mode`) and ``messages`` (a sequence of
     :class:`~shoal.boundary.Message`); ``events`` (``(kind, origin, timestamp)``
-    :class:`~shoal.boundary.ProtocolEvent` s) and ``force`` (3,) are optional."""
+    :class:`~shoal.boundary.ProtocolEvent` s), ``force`` (3,) and ``signal`` (the
+    :class:`~shoal.boundary.Signal` it displays on the implicit channel; default: alarm
+    when its mode is Active or Passive) are optional."""
 
     def step(self, odometry: Odometry, perception: Perception, inbox: list[Message]) -> Any: ...
 
@@ -130,6 +133,7 @@ class PerAgentOnboard(Onboard):
         total = np.full((n, 3), np.nan)
         outgoing: list[Message] = []
         events: list = []
+        signals: list[Any] = []
         boxes = inbox.as_dict()
         for j, (ctrl, perception) in enumerate(
             zip(self.controllers, obs.perceptions(), strict=True)
@@ -142,9 +146,16 @@ class PerAgentOnboard(Onboard):
                 total[j] = force
             outgoing.extend(out.messages)
             events.extend((j, e) for e in getattr(out, "events", ()))
+            signals.append(getattr(out, "signal", None))
+        shown = None
+        if any(s is not None for s in signals):  # a controller that signals its own way
+            shown = (modes != Mode.NORMAL).astype(np.int8)
+            for j, s in enumerate(signals):
+                if s is not None:
+                    shown[j] = _signal(s, j)
         return Decision(
             refs, modes, MessageBatch.from_messages(outgoing), ProtocolEvents.from_events(events),
-            total,
+            total, shown,
         )  # fmt: skip
 
 
@@ -156,6 +167,16 @@ def _desired(out: Any, agent: int) -> Array:
             "finite numbers (m)"
         )
     return ref
+
+
+def _signal(value: Any, agent: int) -> int:
+    try:
+        return int(Signal(int(value)))
+    except (ValueError, TypeError):
+        raise ParamsError(
+            f"the controller of agent {agent} returned signal {value!r}: expected a Signal "
+            "(0 normal, 1 alarm)"
+        ) from None
 
 
 def _mode(out: Any, agent: int) -> int:

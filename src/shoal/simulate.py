@@ -4,8 +4,10 @@ Each control step (period ``timing.control_dt``) runs these phases, in this one 
 (:meth:`Simulation.step`; the settle phase and the tests run the same phase methods)::
 
     sense        Sensing.observe(true state)        -> Observations   (Simulation.sense)
+                 + each observed neighbour's recognised signal (SignalRecognition)
     communicate  Radio.deliver(step)                -> Inbox          (Simulation.communicate)
     decide       every agent's onboard controller   -> Decision       (Simulation.decide)
+                 the agents display their signals (SignalRecognition.show)
                  Radio.send(step, decision.messages)                  (Simulation.transmit)
     record       the step's start state, the decision, events, metrics (Recorder.add)
     act          vehicles track the references over the physics substeps, interferers move,
@@ -25,6 +27,7 @@ and seed give the same run bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -61,6 +64,7 @@ __all__ = [
     "CHECKPOINT",
     "PHASES",
     "RunResult",
+    "SignalRecognition",
     "Simulation",
     "initial_positions",
     "load_checkpoint",
@@ -181,6 +185,41 @@ class RunResult:
     wall_time: float = 0.0
 
 
+class SignalRecognition:
+    """The implicit channel, world side: what the agents' neighbours recognise of the signal
+    each agent displays (its UVDAR markers' blink frequency, :class:`~shoal.boundary.Signal`).
+
+    A change of an agent's displayed signal is recognised once the new state has held for
+    ``symbol_steps`` control steps (the symbol time ``1 / bandwidth`` rounded up to whole
+    steps); a change that reverts sooner is never recognised. Per agent: the *stable* state
+    is the displayed one once it has held that long, else the previous stable state. The
+    state is O(N); observers see it only in the rows where they localise the agent.
+    """
+
+    def __init__(self, n: int, symbol_steps: int) -> None:
+        self.symbol_steps = int(symbol_steps)
+        self.displayed = np.zeros(n, dtype=np.int8)  # the signal shown now
+        self.since = np.zeros(n, dtype=np.int64)  # the step it was first shown
+        self.stable = np.zeros(n, dtype=np.int8)  # the recognised signal
+
+    def show(self, step: int, signals: NDArray[np.int8]) -> None:
+        """The signals ``(N,)`` the agents display from control step ``step`` on."""
+        changed = signals != self.displayed
+        self.displayed[changed] = signals[changed]
+        self.since[changed] = step
+
+    def recognise(self, step: int) -> NDArray[np.int8]:
+        """The stable signal of every agent at control step ``step``, (N,) int8."""
+        ready = (self.displayed != self.stable) & (step - self.since >= self.symbol_steps)
+        self.stable[ready] = self.displayed[ready]
+        return self.stable
+
+    def attach(self, step: int, obs: Observations) -> Observations:
+        """``obs`` with ``neighbor_signal``: the stable signal of each observed agent."""
+        stable = self.recognise(step)
+        return dataclasses.replace(obs, neighbor_signal=stable[obs.neighbor_id])
+
+
 class Simulation:
     """One scenario, stepped one control step at a time.
 
@@ -261,6 +300,9 @@ class Simulation:
                 self.n, sc.params, sc.controller, self.controller_factory
             )
             radio_cls = Radio
+        self.signals = SignalRecognition(
+            self.n, sc.controller.implicit.symbol_steps(sc.timing.control_dt)
+        )
         self.sensing = Sensing(
             sc.sensing,
             sc.params.neighbor_radius,
@@ -299,9 +341,11 @@ class Simulation:
             self.phase_seconds[phase] += _time.perf_counter() - start
 
     def sense(self) -> tuple[Observations, bool]:
-        """What every agent perceives now, and whether some member reacts to an interferer."""
+        """What every agent perceives now (with the recognised signals of the neighbours it
+        localises), and whether some member reacts to an interferer."""
         ipos = self.interferers.state.position if self.interferers else np.zeros((0, 3))
         obs = self.sensing.observe(self.time, self.state.position, self.state.velocity, ipos)
+        obs = self.signals.attach(self.step_index, obs)
         return obs, self._reacting(obs)
 
     def communicate(self) -> Inbox:
@@ -309,8 +353,11 @@ class Simulation:
         return self.radio.deliver(self.step_index)
 
     def decide(self, obs: Observations, inbox: Inbox) -> Decision:
-        """Every agent's onboard controller, from its odometry, perception and inbox."""
-        return self.onboard.decide(self.state.position, self.state.velocity, obs, inbox)
+        """Every agent's onboard controller, from its odometry, perception and inbox; the
+        agents display the signals it decided."""
+        decision = self.onboard.decide(self.state.position, self.state.velocity, obs, inbox)
+        self.signals.show(self.step_index, decision.displayed_signals())
+        return decision
 
     def transmit(self, decision: Decision) -> None:
         """Broadcast the decided messages (they reach their receivers at later steps), then

@@ -7,7 +7,8 @@ the same outputs (a :class:`~shoal.boundary.Decision`), in the same order of wor
 
 1. neighbour velocities from the filter bank (:mod:`shoal.batch.estimation`), unless the
    perception carries them;
-2. the protocol (:mod:`shoal.batch.protocol`): modes, messages, events;
+2. the protocol (:mod:`shoal.batch.protocol`): modes, messages, events; and/or the implicit
+   rules (:mod:`shoal.batch.implicit`), as ``controller.channel`` says;
 3. the forces of each agent's mode and its desired position (:mod:`shoal.batch.forces`).
 
 Each agent still only uses its own rows of its own inputs: the boundary between the world and
@@ -22,8 +23,17 @@ from numpy.typing import NDArray
 from shoal import forces
 from shoal.batch.estimation import FilterBank
 from shoal.batch.forces import force_params, mode_forces
+from shoal.batch.implicit import BatchImplicit
 from shoal.batch.protocol import BatchProtocol
-from shoal.boundary import Decision, Inbox, MessageBatch, Observations, ProtocolEvents, row_starts
+from shoal.boundary import (
+    Decision,
+    Inbox,
+    MessageBatch,
+    Mode,
+    Observations,
+    ProtocolEvents,
+    row_starts,
+)
 from shoal.controller import ControllerConfig
 from shoal.jit import threads
 from shoal.params import SwarmParams
@@ -53,7 +63,8 @@ class BatchController:
         self._desired_k = forces.desired_coefficients(self.config.control_period, self.params)
         self.estimator = FilterBank(n, self.config.estimator)
         self.protocol = BatchProtocol(n, self.params.protocol, events)
-        if self.config.evasion:
+        self.implicit = BatchImplicit(n, self.config.implicit, self.config.control_period, events)
+        if self.config.evasion and self.config.channel != "implicit":
             self.protocol.load_kernels()
 
     @property
@@ -61,7 +72,9 @@ class BatchController:
         """Every agent's Mode, (N,) int8 (all Normal without evasion)."""
         if not self.config.evasion:
             return np.zeros(self.n, dtype=np.int8)
-        return self.protocol.modes
+        if self.config.channel == "radio":
+            return self.protocol.modes
+        return self.implicit.state.mode.copy()
 
     def step(
         self,
@@ -89,13 +102,18 @@ class BatchController:
             nvel = np.ascontiguousarray(obs.neighbor_vel, dtype=np.float64).reshape(-1, 3)
             relative = False
 
-        if cfg.evasion:
+        modes = np.zeros(n, dtype=np.int8)
+        messages, events = MessageBatch.empty(), ProtocolEvents.empty()
+        if cfg.evasion and cfg.channel != "implicit":
             modes, messages, events = self.protocol.step(
                 time, i_start, irel, inbox, p.escape.d_e1, p.escape.d_e2
             )
-        else:
-            modes = np.zeros(n, dtype=np.int8)
-            messages, events = MessageBatch.empty(), ProtocolEvents.empty()
+        if cfg.evasion and cfg.channel != "radio":
+            modes, signalled = self.implicit.step(
+                time, o_start, obs.neighbor_id, obs.neighbor_signal, i_start, irel,
+                p.escape.d_e1, p.escape.d_e2, modes == Mode.PASSIVE,
+            )  # fmt: skip
+            events = _merge_events(events, signalled)
         total, desired = mode_forces(
             np.ascontiguousarray(positions, dtype=np.float64), vel, modes, o_start, rel, nvel,
             relative, i_start, irel, self._prm, *self._sets, cfg.interferer_as_obstacle,
@@ -103,3 +121,20 @@ class BatchController:
             threads(),
         )  # fmt: skip
         return Decision(desired, modes, messages, events, total)
+
+
+def _merge_events(first: ProtocolEvents, then: ProtocolEvents) -> ProtocolEvents:
+    """Both sets agent by agent, each agent's ``first`` before its ``then`` (the order of
+    ``SwarmController.step``: the protocol's events, then the implicit rules')."""
+    if len(first) == 0:
+        return then
+    if len(then) == 0:
+        return first
+    agent = np.concatenate([first.agent, then.agent])
+    order = np.argsort(agent, kind="stable")
+    return ProtocolEvents(
+        agent[order],
+        np.concatenate([first.kind, then.kind])[order],
+        np.concatenate([first.origin, then.origin])[order],
+        np.concatenate([first.timestamp, then.timestamp])[order],
+    )
