@@ -3,6 +3,9 @@ rules I1-I4 (onboard, both engines); ``docs/implicit.md``."""
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+from typing import ClassVar
+
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
@@ -400,3 +403,39 @@ def test_bad_values_are_named(override, message):
     with pytest.raises(ParamsError, match=message.replace(".", r"\.")) as err:
         load_scenario("evasion", [override])
     assert "\n" not in str(err.value)
+
+
+class _Beacon:
+    """A user's controller that holds still and signals alarm (agent 0 only), whatever its
+    mode; it records the signals it perceives."""
+
+    seen: ClassVar[list] = []
+
+    def __init__(self, agent_id, params, config):
+        self.agent_id = agent_id
+
+    def step(self, odometry, perception, inbox):
+        _Beacon.seen.append((self.agent_id, perception.neighbor_ids, perception.neighbor_signals))
+        signal = Signal.ALARM if self.agent_id == 0 else Signal.NORMAL
+        return SimpleNamespace(
+            desired_position=odometry.position, mode=Mode.NORMAL, messages=(), signal=signal
+        )
+
+
+def test_a_user_controller_may_signal_its_own_way():
+    _Beacon.seen = []
+    run(load_scenario("evasion", ["duration=3"]), controller=_Beacon)
+    steps = [s for s in _Beacon.seen if s[0] == 1]
+    for k, (_, ids, signals) in enumerate(steps):
+        # agent 0 shows alarm from step 0 on (its mode stays Normal): seen from step S
+        assert dict(zip(ids.tolist(), signals.tolist(), strict=True)) == {0: int(k >= S), 2: 0}
+
+
+def test_a_bad_signal_is_named():
+    class Bad(_Beacon):
+        def step(self, odometry, perception, inbox):
+            out = super().step(odometry, perception, inbox)
+            return SimpleNamespace(**{**vars(out), "signal": 7 if self.agent_id == 2 else 0})
+
+    with pytest.raises(ParamsError, match="controller of agent 2 returned signal 7"):
+        run(load_scenario("evasion", ["duration=1"]), controller=Bad)

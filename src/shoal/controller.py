@@ -13,7 +13,9 @@ Inputs, all in the agent's own world-aligned frame:
   ``neighbor_positions`` (n, 3) relative positions ``p_ji = p_i - p_j`` in m;
   ``neighbor_velocities`` (n, 3) absolute neighbour velocities in m/s, or ``None`` (the
   default) to have the controller estimate them from the sequence of relative positions;
-  ``interferer_positions`` (m, 3) relative positions of detected interferers in m.
+  ``interferer_positions`` (m, 3) relative positions of detected interferers in m;
+  ``neighbor_signals`` (n,) the :class:`~shoal.boundary.Signal` each localised neighbour is
+  recognised to display (the implicit channel, read by the implicit rules).
 * ``inbox``: the :class:`~shoal.boundary.Message` s delivered since the last step.
 
 Output (:class:`ControllerOutput`): ``desired_position`` (3,) m, the reference for the
