@@ -15,6 +15,7 @@ ONBOARD = {
     "shoal.controller",
     "shoal.protocol",
     "shoal.implicit",
+    "shoal.sharing",
     "shoal.estimation",
     "shoal.forces",
     "shoal.equations",
@@ -44,6 +45,8 @@ WORLD = {
     "shoal.runs",
     "shoal.registry",
     "shoal.hostile",
+    "shoal.claims",
+    "shoal.sweeps",
 }
 
 

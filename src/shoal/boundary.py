@@ -110,7 +110,8 @@ class Perception:
     ``neighbor_velocities`` (n, 3) absolute neighbour velocities in m/s, or ``None`` (the
     default) for the controller to estimate them from the sequence of relative positions;
     ``neighbor_signals`` (n,) int8 the :class:`Signal` each neighbour is recognised to
-    display (the implicit channel), or ``None`` (all normal).
+    display (the implicit channel), or ``None`` (all normal); ``gnss_position`` (3,) m the
+    agent's own GNSS-like fix in the common frame, or ``None`` (no fix: nothing is shared).
     """
 
     time: float
@@ -119,6 +120,7 @@ class Perception:
     interferer_positions: Vec = field(default_factory=lambda: np.zeros((0, 3)))
     neighbor_velocities: Vec | None = None
     neighbor_signals: NDArray[np.int8] | None = None
+    gnss_position: Vec | None = None
 
 
 def _empty_i() -> NDArray[np.intp]:
@@ -136,6 +138,7 @@ class Observations:
     normal). Interferer rows:
     ``interferer_owner`` (Q,), ``interferer_id`` (Q,), ``interferer_rel`` (Q, 3) m. Row ``k``
     of observer ``j`` is :class:`Perception` row ``k - starts[j]`` of agent ``j``.
+    ``gnss`` (N, 3) m: each agent's GNSS-like fix, or None (no fix).
     """
 
     time: float
@@ -148,6 +151,7 @@ class Observations:
     interferer_rel: NDArray[np.float64]
     neighbor_vel: NDArray[np.float64] | None = None
     neighbor_signal: NDArray[np.int8] | None = None
+    gnss: NDArray[np.float64] | None = None
 
     @classmethod
     def empty(cls, time: float, n_agents: int) -> Observations:
@@ -174,6 +178,7 @@ class Observations:
                     neighbor_signals=None
                     if self.neighbor_signal is None
                     else self.neighbor_signal[a:b],
+                    gnss_position=None if self.gnss is None else self.gnss[j],
                 )
             )
         return out
@@ -188,27 +193,32 @@ class Message:
 
     ``sender`` is the agent that transmits this copy, ``origin`` the agent that detected (or
     stopped detecting) the interferer, ``timestamp`` the origin's time in s when it issued the
-    message, ``present`` whether the interferer is there (alarm) or not (clear).
+    message, ``present`` whether the interferer is there (alarm) or not (clear). ``info``:
+    the detected interferer's position (x, y, z) m in the common (GNSS) frame, as the origin
+    measured it when it raised the alarm, or None (not shared; a clear never carries one).
     """
 
     sender: int
     origin: int
     timestamp: float
     present: bool
+    info: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
 class MessageBatch:
     """Messages as columns: the array form of a list of :class:`Message`.
 
-    ``sender``, ``origin`` (M,) agent ids; ``timestamp`` (M,) s; ``present`` (M,) bool. Row
-    order is the send order (the order a list of messages would have).
+    ``sender``, ``origin`` (M,) agent ids; ``timestamp`` (M,) s; ``present`` (M,) bool;
+    ``info`` (M, 3) m the shared interferer positions (NaN rows: none), or None when no row
+    carries one. Row order is the send order (the order a list of messages would have).
     """
 
     sender: NDArray[np.int64]
     origin: NDArray[np.int64]
     timestamp: NDArray[np.float64]
     present: NDArray[np.bool_]
+    info: NDArray[np.float64] | None = None
 
     @classmethod
     def empty(cls) -> MessageBatch:
@@ -219,21 +229,40 @@ class MessageBatch:
     def from_messages(cls, messages: list[Message] | tuple[Message, ...]) -> MessageBatch:
         if not messages:
             return cls.empty()
+        info = None
+        if any(m.info is not None for m in messages):
+            info = np.array(
+                [m.info if m.info is not None else (np.nan,) * 3 for m in messages], dtype=float
+            )
         return cls(
             np.array([m.sender for m in messages], dtype=np.int64),
             np.array([m.origin for m in messages], dtype=np.int64),
             np.array([m.timestamp for m in messages], dtype=float),
             np.array([m.present for m in messages], dtype=bool),
+            info,
         )
+
+    def take(self, rows: NDArray) -> MessageBatch:
+        """The rows ``rows`` (indices or a mask), in that order."""
+        return MessageBatch(
+            self.sender[rows], self.origin[rows], self.timestamp[rows], self.present[rows],
+            None if self.info is None else self.info[rows],
+        )  # fmt: skip
+
+    def info_of(self, k: int) -> tuple[float, float, float] | None:
+        """Row ``k``'s shared position, or None."""
+        if self.info is None or np.isnan(self.info[k, 0]):
+            return None
+        return (float(self.info[k, 0]), float(self.info[k, 1]), float(self.info[k, 2]))
 
     def __len__(self) -> int:
         return len(self.sender)
 
     def to_messages(self) -> list[Message]:
         return [
-            Message(int(s), int(o), float(t), bool(p))
-            for s, o, t, p in zip(
-                self.sender, self.origin, self.timestamp, self.present, strict=True
+            Message(int(s), int(o), float(t), bool(p), self.info_of(k))
+            for k, (s, o, t, p) in enumerate(
+                zip(self.sender, self.origin, self.timestamp, self.present, strict=True)
             )
         ]
 
@@ -279,9 +308,12 @@ class Inbox:
         lo, hi = self.start[receiver], self.start[receiver + 1]
         m = self.messages
         return [
-            Message(int(m.sender[k]), int(m.origin[k]), float(m.timestamp[k]), bool(m.present[k]))
+            Message(
+                int(m.sender[k]), int(m.origin[k]), float(m.timestamp[k]), bool(m.present[k]),
+                m.info_of(k),
+            )
             for k in range(lo, hi)
-        ]
+        ]  # fmt: skip
 
 
 # -- decisions -----------------------------------------------------------------------------------

@@ -43,6 +43,7 @@ from shoal.estimation import EstimatorParams, NeighborVelocityEstimator
 from shoal.implicit import ImplicitConfig, ImplicitRules
 from shoal.params import SeparationParams, SwarmParams
 from shoal.protocol import AlarmProtocol
+from shoal.sharing import share
 
 __all__ = [
     "Controller",
@@ -214,6 +215,9 @@ class SwarmController(Controller):
                 mode, messages, events = self.protocol.step(
                     perception.time, distances, list(inbox), p.escape.d_e1, p.escape.d_e2
                 )
+                if perception.gnss_position is not None and messages:
+                    messages = share(self.agent_id, messages, perception.gnss_position, intr,
+                                     list(inbox))  # fmt: skip
             if channel != "radio":
                 # the implicit rules see every localised neighbour, not only those inside r_B
                 mode, signalled = self.implicit.step(

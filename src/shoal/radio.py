@@ -5,15 +5,19 @@ of ``s`` (true positions at sending time) at step ``k + L``, where ``L = ceil(la
 control_period)`` and at least 1: each hop costs at least one delivery, as in the paper's "one
 message per simulation step". Each copy is dropped independently with ``drop_probability``.
 
-``bandwidth_bps`` models the paper's implicit optical channel (open point 8: changing the
-UVDAR blink frequency, 0.5 bps): each sender transmits one message at a time, a message of
+``bandwidth_bps`` makes the channel a serial data link of that rate (the paper's implicit
+optical channel is not this: it signals modes, :mod:`shoal.implicit`; a serial link at 0.5
+bps is what the same bandwidth gives when messages are serialised): each sender transmits one
+message at a time, a message of
 ``B`` bits occupies its channel for ``B / bandwidth`` seconds, later messages queue behind it,
 and a message is delivered at the first control step at which its transmission has ended,
 and never before the latency. ``B`` is :meth:`RadioConfig.bits_per_message`: the origin id
 and, unless the channel identifies senders itself (``sender_implicit``, true of UVDAR,
 whose blink code is the id), the sender id, each ``ceil(log2 N)`` bits; the timestamp,
-``timestamp_bits`` (default 16: a counter of control steps modulo 2^16); and one bit for
-*present*.
+``timestamp_bits`` (default 16: a counter of control steps modulo 2^16); one bit for
+*present*; and ``position_bits`` (48) when the message shares an interferer position
+(:mod:`shoal.sharing`). Copies carry that position (``Message.info``) unchanged; link
+signatures do not cover it.
 
 Delivery order within a step is deterministic: by sending step, sender, then send order.
 
@@ -95,6 +99,13 @@ class RadioConfig(ConfigModel):
         description="shared secret that authenticates every link (MAVLink 2 style signing); "
         "None: messages are not signed [-]",
     )
+    position_bits: int = Field(
+        48,
+        ge=1,
+        le=1024,
+        description="bits a shared interferer position adds to a message (3 x 16 bits: cm "
+        "over +-327 m) on a bandwidth-limited channel [-]",
+    )
     signing_window: float = Field(
         2.0,
         gt=0,
@@ -103,10 +114,12 @@ class RadioConfig(ConfigModel):
         "channel's longest delivery delay [s]",
     )
 
-    def bits_per_message(self, n_agents: int) -> int:
-        """Encoded size of one message in bits (see the module docstring)."""
+    def bits_per_message(self, n_agents: int, with_position: bool = False) -> int:
+        """Encoded size of one message in bits (see the module docstring); a message that
+        shares an interferer position carries ``position_bits`` more."""
         id_bits = max(1, math.ceil(math.log2(max(n_agents, 2))))
         bits = id_bits * (1 if self.sender_implicit else 2) + self.timestamp_bits + 1
+        bits += self.position_bits if with_position else 0
         return bits + (SIGNATURE_BITS + LINK_TIME_BITS if self.signing_key else 0)
 
 
@@ -168,6 +181,7 @@ class _Channel(ABC):
         self.rng = rng
         self.search = search or KDTreeSearch()
         self.bits = config.bits_per_message(n_agents)
+        self.bits_with_position = config.bits_per_message(n_agents, with_position=True)
         self._busy_until = np.zeros(n_agents)
         self.key = config.signing_key.encode() if config.signing_key else None
         self._link_counter: dict[int, int] = {}  # each sender's last link time
@@ -298,7 +312,8 @@ class Radio(_Channel):
             if queued and self.config.bandwidth_bps is not None:
                 s = msg.sender
                 begin = max(now, self._busy_until[s])
-                end = begin + self.bits / self.config.bandwidth_bps
+                bits = self.bits if msg.info is None else self.bits_with_position
+                end = begin + bits / self.config.bandwidth_bps
                 self._busy_until[s] = end
                 arrive = max(arrive, math.ceil(end / self.control_period - 1e-9))
             receivers = receivers_of(msg.sender)
@@ -339,11 +354,12 @@ class Radio(_Channel):
 
 @jit
 def _bandwidth_arrivals(busy, sender, now, duration, period, earliest):
+    """Arrival step of each message (``duration`` (M,) s on its sender's channel)."""
     out = np.empty(sender.size, dtype=np.int64)
     for k in range(sender.size):
         s = sender[k]
         begin = max(now, busy[s])
-        end = begin + duration
+        end = begin + duration[k]
         busy[s] = end
         out[k] = max(earliest, math.ceil(end / period - 1e-9))
     return out
@@ -427,11 +443,14 @@ class ArrayRadio(_Channel):
         self.sent += m
         sender = np.ascontiguousarray(messages.sender, dtype=np.int64)
         if self.config.bandwidth_bps is not None:
+            bits = np.full(m, float(self.bits))
+            if messages.info is not None:
+                bits[~np.isnan(messages.info[:, 0])] = self.bits_with_position
             arrive = _bandwidth_arrivals(
                 self._busy_until,
                 sender,
                 step * self.control_period,
-                self.bits / self.config.bandwidth_bps,
+                bits / self.config.bandwidth_bps,
                 self.control_period,
                 step + self.delay,
             )
@@ -472,11 +491,13 @@ class ArrayRadio(_Channel):
         if not parts:
             return Inbox.empty(self.n_agents)
         names = ("sender", "origin", "timestamp", "present")
+        shared = any(p[2].info is not None for p in parts)
         if len(parts) == 1 and self.config.bandwidth_bps is None:
             # one sending step, one arrival time: the copies are already in the heap's order
             _, recv, msgs, idx, stamps = parts[0]
             fields = [getattr(msgs, name) for name in names]
             copy_stamps = stamps[idx]
+            info = msgs.info[idx] if shared else None
         else:
             # the heap's (arrive, seq) order: seq is the order of the concatenation
             arrive = np.concatenate([p[0][p[3]] for p in parts])
@@ -487,15 +508,23 @@ class ArrayRadio(_Channel):
                 for name in names
             ]
             copy_stamps = np.concatenate([p[4][p[3]] for p in parts])[by_time]
+            info = None
+            if shared:
+                info = np.concatenate([
+                    p[2].info[p[3]] if p[2].info is not None else np.full((len(p[3]), 3), np.nan)
+                    for p in parts
+                ])[by_time]  # fmt: skip
             idx = np.arange(len(recv))
         start, fields = _group_by_receiver(recv, self.n_agents, idx, *fields)
-        batch = MessageBatch(*fields)
+        if info is not None:  # the grouping is a stable sort by receiver
+            info = info[np.argsort(recv, kind="stable")]
+        batch = MessageBatch(*fields, info)
         receivers = np.repeat(np.arange(self.n_agents), np.diff(start))
         if self.key is not None:  # the grouping is a stable sort by receiver
             copy_stamps = copy_stamps[np.argsort(recv, kind="stable")]
         keep = self._accept(step, receivers, batch, copy_stamps)
         if not keep.all():
-            batch = MessageBatch(*(getattr(batch, name)[keep] for name in names))
+            batch = batch.take(keep)
             start = np.concatenate(
                 [[0], np.cumsum(np.bincount(receivers[keep], minlength=self.n_agents))]
             )

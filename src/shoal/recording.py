@@ -87,7 +87,26 @@ EVENT_SCHEMA = pa.schema(
         ("present", pa.bool_()),
     ]
 )
-SCHEMAS = {"agents": AGENT_SCHEMA, "interferers": INTERFERER_SCHEMA, "events": EVENT_SCHEMA}
+#: One row per sent message that shares an interferer position (scenarios with sensing.gnss):
+#: the sender, the alarm's origin and timestamp, and the shared position (m, common frame).
+SHARED_SCHEMA = pa.schema(
+    [
+        ("time", pa.float64()),
+        ("step", pa.int64()),
+        ("agent", pa.int32()),
+        ("origin", pa.int32()),
+        ("timestamp", pa.float64()),
+        ("x", pa.float64()),
+        ("y", pa.float64()),
+        ("z", pa.float64()),
+    ]
+)
+SCHEMAS = {
+    "agents": AGENT_SCHEMA,
+    "interferers": INTERFERER_SCHEMA,
+    "events": EVENT_SCHEMA,
+    "shared": SHARED_SCHEMA,
+}
 
 
 def write_atomic(path: Path, data: bytes) -> None:
@@ -151,14 +170,17 @@ class PartWriter:
 
 
 def read_table(run_dir: str | Path, name: str) -> pa.Table:
-    """Table ``name`` of a run folder (one of :data:`TABLES`), cut at the last step every
-    table holds completely (``progress.json``): what a stopped run left is read consistently.
+    """Table ``name`` of a run folder (one of :data:`TABLES`, or ``shared``: empty for a run
+    without sensing.gnss), cut at the last step every table holds completely
+    (``progress.json``): what a stopped run left is read consistently.
     A run folder of single Parquet files (older shoal versions) is read as it is."""
     run_dir = Path(run_dir)
     path = run_dir / f"{name}.parquet"
     if path.is_file():
         return pq.read_table(path)
     if not path.is_dir():
+        if name == "shared" and (run_dir / "scenario.yaml").is_file():
+            return SHARED_SCHEMA.empty_table()  # a run that shares no positions
         raise FileNotFoundError(f"{run_dir}: no {name}.parquet (is it a run folder?)")
     parts = sorted(p for p in path.glob("part-*.parquet"))
     schema = SCHEMAS.get(name)
@@ -243,6 +265,8 @@ class Recorder:
             tables = {"agents": AGENT_SCHEMA, "interferers": INTERFERER_SCHEMA}
             if sc.record.events and events:
                 tables["events"] = EVENT_SCHEMA
+            if sc.sensing.gnss is not None:
+                tables["shared"] = SHARED_SCHEMA
             series = {**SERIES}
             for metric in self.plugins:
                 series.update(metric.series)
@@ -278,6 +302,8 @@ class Recorder:
             )  # fmt: skip
         if "events" in self.writers:
             self._events(rec)
+        if "shared" in self.writers:
+            self._shared(rec)
         if self.due():  # here, not in the caller: whoever steps a simulation keeps memory flat
             self.flush()
 
@@ -295,6 +321,19 @@ class Recorder:
             vz=vel[:, 2],
             **extra,
         )
+
+    def _shared(self, rec: StepRecord) -> None:
+        sent = rec.decision.messages
+        if sent.info is None:
+            return
+        rows = np.flatnonzero(~np.isnan(sent.info[:, 0]))
+        if len(rows):
+            n = len(rows)
+            self.writers["shared"].append(
+                time=np.full(n, rec.time), step=np.full(n, rec.step), agent=sent.sender[rows],
+                origin=sent.origin[rows], timestamp=sent.timestamp[rows],
+                x=sent.info[rows, 0], y=sent.info[rows, 1], z=sent.info[rows, 2],
+            )  # fmt: skip
 
     def _events(self, rec: StepRecord) -> None:
         groups: list[tuple[str | NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]] = []

@@ -342,6 +342,12 @@ EXPERIMENTS: list[Experiment] = [
                 "chase_min_interferer_distance",
                 "m",
             ),
+            Claim(
+                "error of the interferer position shared in the GNSS frame (mean)",
+                None,
+                "shared_error",
+                "m",
+            ),
         ],
     ),
 ]
@@ -429,6 +435,7 @@ def derived_quantities(
             out["split_start"] = float(t[split[0]]) if len(split) else None
             out["split_seconds"] = float(len(split) * (t[1] - t[0])) if len(t) > 1 else 0.0
         out.update(chase_quantities(data, d, metrics.get("t_d")))
+        out.update(shared_error(run_dir, data))
     frames = shock_snapshots(data)
     if frames["alarm"]:
         import yaml
@@ -447,6 +454,31 @@ def derived_quantities(
         ecc = hops[origins].min(axis=0).max()
         out["origin_hops"] = None if math.isinf(ecc) else int(ecc)
     return out
+
+
+def shared_error(run_dir: Path, data: dict[str, Any]) -> dict[str, Any]:
+    """``shared_error`` (m): the mean distance between the interferer position an origin's
+    alarm shares (``shared.parquet``: its GNSS-like fix plus its measurement) and the true
+    position of the nearest interferer at that step; empty when nothing was shared."""
+    from shoal.recording import read_table
+
+    table = read_table(run_dir, "shared")
+    if table.num_rows == 0:
+        return {}
+    own = np.array(table.column("agent")) == np.array(table.column("origin"))
+    if not own.any():
+        return {}
+    steps = np.array(table.column("step"))[own]
+    at = np.searchsorted(data["steps"], steps)
+    ok = (at < len(data["steps"])) & (
+        data["steps"][np.minimum(at, len(data["steps"]) - 1)] == steps
+    )
+    if not ok.any():
+        return {}
+    shared = np.column_stack([np.array(table.column(c))[own] for c in "xyz"])[ok]
+    truth = data["interferers"][at[ok]]  # (S, M, 3)
+    err = np.linalg.norm(truth - shared[:, None, :], axis=2).min(axis=1)
+    return {"shared_error": float(err.mean())}
 
 
 def chase_quantities(

@@ -58,6 +58,7 @@ from shoal.radio import ArrayRadio, Radio
 from shoal.recording import Recorder, StepRecord, write_atomic
 from shoal.scenario import GeneratorConfig, Scenario, SwarmConfig
 from shoal.sensors import Sensing
+from shoal.sensors.gnss import Gnss
 from shoal.vehicles import VehicleState, make_vehicle
 
 __all__ = [
@@ -250,8 +251,8 @@ class Simulation:
         self.dt = sc.timing.control_dt
         self.substeps = sc.timing.substeps
         self.planar = sc.dimensions == 2
-        # spawn(4)[:3] are the streams spawn(3) gave: a fourth stream changes none of them
-        init_ss, sense_ss, radio_ss, hostile_ss = np.random.SeedSequence(sc.seed).spawn(4)
+        # spawn(5)[:3] are the streams spawn(3) gave: later streams change none of them
+        init_ss, sense_ss, radio_ss, hostile_ss, gnss_ss = np.random.SeedSequence(sc.seed).spawn(5)
         positions = initial_positions(sc.swarm, sc.dimensions, np.random.default_rng(init_ss))
         self.n = len(positions)
         velocities = (
@@ -267,6 +268,11 @@ class Simulation:
         self.search = CellListSearch()
         self._sense_rng = np.random.default_rng(sense_ss)
         self._radio_rng = np.random.default_rng(radio_ss)
+        self.gnss = (
+            Gnss(sc.sensing.gnss, self.n, self.dt, np.random.default_rng(gnss_ss), self.planar)
+            if sc.sensing.gnss is not None
+            else None
+        )
         self.step_index = 0
         self.time = 0.0
         self.modes = np.zeros(self.n, dtype=np.int8)
@@ -348,6 +354,8 @@ class Simulation:
         ipos = self.interferers.state.position if self.interferers else np.zeros((0, 3))
         obs = self.sensing.observe(self.time, self.state.position, self.state.velocity, ipos)
         obs = self.signals.attach(self.step_index, obs)
+        if self.gnss is not None:
+            obs = dataclasses.replace(obs, gnss=self.gnss.fix(self.state.position))
         return obs, self._reacting(obs)
 
     def communicate(self) -> Inbox:

@@ -37,6 +37,7 @@ from shoal.boundary import (
 from shoal.controller import ControllerConfig
 from shoal.jit import threads
 from shoal.params import SwarmParams
+from shoal.sharing import share_batch
 
 __all__ = ["BatchController"]
 
@@ -108,6 +109,8 @@ class BatchController:
             modes, messages, events = self.protocol.step(
                 time, i_start, irel, inbox, p.escape.d_e1, p.escape.d_e2
             )
+            if obs.gnss is not None:
+                messages = share_batch(messages, obs.gnss, i_start, irel, inbox)
         if cfg.evasion and cfg.channel != "radio":
             modes, signalled = self.implicit.step(
                 time, o_start, obs.neighbor_id, obs.neighbor_signal, i_start, irel,

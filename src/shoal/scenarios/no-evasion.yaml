@@ -21,6 +21,11 @@ swarm:
     max_speed: 2.0
     max_acceleration: 2.0
 controller:
+  # neighbour velocity filter tuned for UVDAR's range errors: a smaller process noise than
+  # the default (4 m^2 s^-3) keeps the 10 % range noise out of the velocity estimates
+  # (docs/calibration.md)
+  estimator:
+    process_noise: 0.5
   evasion: false
   interferer_as_obstacle: true
 sensing:

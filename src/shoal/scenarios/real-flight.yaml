@@ -22,6 +22,11 @@ swarm:
     max_speed: 2.0
     max_acceleration: 2.0
 controller:
+  # neighbour velocity filter tuned for UVDAR's range errors: a smaller process noise than
+  # the default (4 m^2 s^-3) keeps the 10 % range noise out of the velocity estimates
+  # (docs/calibration.md)
+  estimator:
+    process_noise: 0.5
   evasion: true
 sensing:
   # The paper's Gazebo runs and real flight localise neighbours and interferer with UVDAR
@@ -32,10 +37,13 @@ sensing:
   interferers:
     range: 12.0
     uvdar: {}
+  # the alarms share the detected interferer's position in a common GNSS frame, as in the
+  # paper's flight (recorded in shared.parquet; the swarm rules do not use it)
+  gnss: {}
 interferers:
   - strategy: pursue_nearest
     frame: swarm
     start: [-30.0, 0.0, 0.0]
     speed_ratio: 0.9
     start_time: 0.0
-    stop_time: 187.7
+    stop_time: 186.7  # about 176 s after the first detection (t_d 10.7 s over seeds 0-7)

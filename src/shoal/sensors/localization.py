@@ -44,6 +44,7 @@ from shoal.boundary import Observations
 from shoal.config import MAX_DISTANCE, MAX_LATENCY, ConfigModel
 from shoal.neighbors import KDTreeSearch, NeighborSearch, cross_pairs, relative_vectors
 from shoal.sensors.gaussian import NoiseConfig
+from shoal.sensors.gnss import GnssConfig
 from shoal.sensors.registry import ErrorConfig, make_error_model
 from shoal.sensors.uvdar import REFERENCE_RANGE, UvdarConfig, UvdarSensor
 
@@ -133,6 +134,11 @@ class DetectionConfig(_SensorModel):
 class SensingConfig(_Model):
     neighbors: LocalizationConfig = LocalizationConfig()
     interferers: DetectionConfig = DetectionConfig()
+    gnss: GnssConfig | None = Field(
+        None,
+        description="a GNSS-like fix per agent, the common frame in which alarms share the "
+        "detected interferer's position (shoal.sensors.gnss); None: no fix, nothing shared",
+    )
 
 
 class Sensing:

@@ -200,15 +200,15 @@ def optimize(
     if jobs < 1:
         raise ParamsError(f"--jobs {jobs}: must be at least 1")
     if jobs == 1:
-        return _optimize(spec, folder, force, log, None)
+        return _optimize(spec, folder, force, log, None, 1)
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
 
     with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-        return _optimize(spec, folder, force, log, pool)
+        return _optimize(spec, folder, force, log, pool, jobs)
 
 
-def _optimize(spec, folder, force, log, pool) -> dict[str, Any]:
+def _optimize(spec, folder, force, log, pool, jobs: int) -> dict[str, Any]:
     import cma
 
     folder = Path(folder)
@@ -227,7 +227,7 @@ def _optimize(spec, folder, force, log, pool) -> dict[str, Any]:
     def run(runs: list[RunSpec]) -> list[dict[str, Any]]:
         if pool is None:
             return run_chunk(base, spec.set, runs)
-        size = -(-len(runs) // pool._max_workers)
+        size = -(-len(runs) // jobs)
         parts = [runs[k : k + size] for k in range(0, len(runs), size)]
         futures = [pool.submit(run_chunk, base, spec.set, part) for part in parts]
         return [row for fut in futures for row in fut.result()]
