@@ -57,7 +57,9 @@ def test_a_controller_returning_nonsense_is_named():
 
 
 def test_plug_in_metric_message_load(tmp_path):
-    sc = load_scenario("evasion", ["duration=20", "record.metrics=[message_load]"])
+    sc = load_scenario(
+        "evasion", ["duration=20", "record.metrics=[message_load]", "protocol.rules=robust"]
+    )
     result = run(sc, out_dir=tmp_path)
     ts = result.timeseries
     assert ts["messages_sent"].dtype == np.int64 and len(ts["messages_sent"]) == 200

@@ -2,16 +2,15 @@
 
 For each experiment it runs the shipped scenario over K seeds (``--seeds``), draws the
 paper-style figures of the first seed (:mod:`shoal.plots`), and writes ``report.md`` and
-``report.html``: for each experiment, a description of the paper's figure beside shoal's, and a
-table of every published number beside shoal's mean and spread over the seeds; then the timing
-table t_s, t_d, t_e, t_ed, t_ds of the three Gazebo-like cases.
+``report.html``: one table of every published claim with the paper's value, shoal's mean and
+spread over the seeds and a verdict (:mod:`shoal.claims`: matched, or not matched with the
+known reason); then, per experiment, the paper's figure described beside shoal's and its
+claims; then the timing table t_s, t_d, t_e, t_ed, t_ds of the three Gazebo-like cases.
 
-Every number in the report is computed from the runs made here; nothing is stored.
-
-The shipped Gazebo-like scenarios are noise-free and start from fixed positions, so their seeds
-give identical runs (spread 0); the extra experiment ``evasion-uvdar`` repeats ``evasion`` with
-UVDAR-like sensing errors (range 10 %, lateral 1.2 %, 5 % dropout), where the seeds
-matter.
+The Gazebo-like scenarios and the real flight localise with the UVDAR sensor model
+(:mod:`shoal.sensors.uvdar`), so their seeds matter; the paper's scenarios run the paper's
+protocol rules (``protocol.rules: paper``). Every number in the report is computed from the
+runs made here; nothing is stored.
 """
 
 from __future__ import annotations
@@ -75,10 +74,51 @@ def _timing(t_s: float | str, t_d: float | str, *judged: Claim) -> list[Claim]:
     ]
 
 
+_UVDAR_EARLY = (
+    "UVDAR's range error (10 % of the distance, 0.8 m at d_E1) makes the first reading inside "
+    "d_E1 come before the true crossing; the paper's positive t_ds implies a detection delay "
+    "(UVDAR's processing and filtering) that its sources do not quantify, and shoal models none "
+    "(explore it with --set sensing.interferers.latency=...); with the ideal sensor t_ds is 0"
+)
+_T_ED_FLICKER = (
+    "a missed detection right after the first one (UVDAR marker dropout) ends Active by the "
+    "paper's rule ('stops detecting'), the alarm is cleared and raised again; shoal's UVDAR model "
+    "reports raw detections and does not bridge single missed frames as UVDAR's tracker does; "
+    "with the ideal sensor t_ed is 0.100 s (one hop of the radio)"
+)
+_NO_EVASION_SPLIT = (
+    "with UVDAR's errors the three UAVs packed around the interferer get noisy separation "
+    "kicks, split into two groups around it (connected groups 2 in every seed) and drift off; "
+    "with the ideal sensor the closest UAV settles at 3.5 m (mean 4.3 m over the UAVs) and the "
+    "swarm stays one group"
+)
+_ENLARGED_ESCAPE = (
+    "with UVDAR's errors the plain baseline already settles about 7.6 m away, so 'farther than "
+    "no-evasion but below d_E1 = 8 m' has no room: the enlarged set pushes the swarm to about "
+    "12 m; with the ideal sensor the shipped set keeps it at 6.0 m (no escape) against 4.3 m"
+)
+_ENLARGED_EARLY = (
+    "the reaction starts where the enlarged detection does (24 m), long before the interferer "
+    "is within d_E1 of a member, so t_d precedes t_s; the paper's positive 1.872 s cannot follow "
+    "from a reaction at twice the range in this geometry unless its far detections were "
+    "intermittent"
+)
+_NO_EVASION_TDS = (
+    "UVDAR's range error lets the interferer enter the separation range in some readings "
+    "before it truly does (ideal sensor: 2.6 s); the published value lies within the spread of "
+    "single runs only for a few seeds"
+)
+_FLICKER_CHASE = (
+    "the paper's own hysteresis: when the noisy chase distance passes d_E2 = 10 m the Active UAV "
+    "ends its escape and the swarm is Normal until the interferer closes to d_E1 = 8 m again "
+    "(about 6 % of the chase); the swarm never stops fleeing for long"
+)
+
 _NO_EVASION_MIN = (
-    "each UAV averages its separation over its neighbours and the interferer, and the "
-    "calibrated separation keeps the UAVs apart; the paper's 1 m owes to dynamics and sensing "
-    "that shoal's models do not have (docs/calibration.md)"
+    "each UAV averages its separation over its neighbours and the interferer, and the steep "
+    "branch of the calibrated separation (below 2.5 m) keeps the UAVs apart, with UVDAR's "
+    "errors as without them (ideal: 2.57 m); the paper's 1 m needs dynamics that let a UAV "
+    "overshoot its reference, which shoal's tracker does not (docs/calibration.md)"
 )
 
 _SHOCK_STEPS = {
@@ -170,7 +210,9 @@ EXPERIMENTS: list[Experiment] = [
             *_timing(
                 11.352,
                 14.268,
-                Claim("t_ds = t_d - t_s", 2.916, "t_ds", "s", Near(2.916, 0.5)),
+                Claim(
+                    "t_ds = t_d - t_s", 2.916, "t_ds", "s", Near(2.916, 0.5), why=_NO_EVASION_TDS
+                ),
             ),
             Claim(
                 "settled swarm-interferer distance (mean, last 10 s)",
@@ -178,6 +220,7 @@ EXPERIMENTS: list[Experiment] = [
                 "settled_mean",
                 "m",
                 Near(3.0, 1.0),
+                why=_NO_EVASION_SPLIT,
             ),
             Claim(
                 "minimum inter-UAV distance",
@@ -208,7 +251,9 @@ EXPERIMENTS: list[Experiment] = [
             *_timing(
                 11.768,
                 13.640,
-                Claim("t_ds = t_d - t_s", 1.872, "t_ds", "s", Near(1.872, 0.5)),
+                Claim(
+                    "t_ds = t_d - t_s", 1.872, "t_ds", "s", Near(1.872, 0.5), why=_ENLARGED_EARLY
+                ),
                 Claim(
                     "t_ds smaller than without the enlarged range",
                     "about half",
@@ -266,8 +311,8 @@ EXPERIMENTS: list[Experiment] = [
                 20.700,
                 21.600,
                 Claim("t_e: all members Active or Passive", 21.752, "t_e", "s", why=_ABSOLUTE),
-                Claim("t_ed = t_e - t_d", 0.152, "t_ed", "s", Near(0.152, 0.1)),
-                Claim("t_ds = t_d - t_s", 0.900, "t_ds", "s", Near(0.9, 0.5)),
+                Claim("t_ed = t_e - t_d", 0.152, "t_ed", "s", Near(0.152, 0.1), why=_T_ED_FLICKER),
+                Claim("t_ds = t_d - t_s", 0.900, "t_ds", "s", Near(0.9, 0.5), why=_UVDAR_EARLY),
             ),
             Claim(
                 "minimum swarm-interferer distance",
@@ -314,6 +359,7 @@ EXPERIMENTS: list[Experiment] = [
                 "chase_evading_share",
                 "",
                 Above(0.95),
+                why=_FLICKER_CHASE,
             ),
             Claim(
                 "distance first decreases (drop of the closest approach after t_d)",
@@ -669,7 +715,10 @@ def _report(chosen, results, figures, out: Path, seeds: int) -> str:
         lines += ["| case | | t_s [s] | t_d [s] | t_e [s] | t_ed [s] | t_ds [s] |"]
         lines += ["|---|---|---|---|---|---|---|"]
         for exp in gazebo:
-            paper = {c.key: c.paper for c in exp.claims if c.key in TIMES}
+            paper: dict[str, Any] = {}
+            for c in exp.claims:
+                if c.key in TIMES:
+                    paper.setdefault(c.key, c.paper)
             res = results[exp.key]
             lines.append(
                 f"| {exp.key} | paper | "
