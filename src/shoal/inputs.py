@@ -43,6 +43,7 @@ __all__ = [
     "folder_name",
     "load_yaml",
     "load_yaml_file",
+    "packaged_files",
     "read_text_file",
     "short_repr",
 ]
@@ -330,3 +331,16 @@ def folder_name(name: str, limit: int = 80) -> str:
     name = unicodedata.normalize("NFKD", str(name)[: 4 * limit])
     safe = _UNSAFE.sub("-", name.replace(os.sep, "-")).strip("-.")[:limit].strip("-.")
     return safe or "scenario"
+
+
+def packaged_files(*folder: str) -> dict[str, Path]:
+    """The YAML files shipped in the package folder ``shoal/<folder...>``: name (the file's
+    stem) -> path, sorted by name."""
+    from importlib import resources
+
+    root = resources.files("shoal").joinpath(*folder)
+    return {
+        Path(str(f)).stem: Path(str(f))
+        for f in sorted(root.iterdir(), key=lambda p: p.name)
+        if f.name.endswith(".yaml")
+    }

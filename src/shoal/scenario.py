@@ -24,7 +24,6 @@ from __future__ import annotations
 import copy
 import math
 import os
-from importlib import resources
 from pathlib import Path
 from typing import Any, Literal, Self
 
@@ -42,7 +41,7 @@ from shoal.config import (
 )
 from shoal.controller import ControllerConfig
 from shoal.hostile import HostileConfig
-from shoal.inputs import flat, load_yaml, load_yaml_file, short_repr
+from shoal.inputs import flat, load_yaml, load_yaml_file, packaged_files, short_repr
 from shoal.interferers import InterfererConfig
 from shoal.params import ParamsError, SwarmParams, format_validation_error
 from shoal.radio import RadioConfig
@@ -512,12 +511,7 @@ class Scenario(_Model):
 
 def builtin_scenarios() -> dict[str, Path]:
     """Names and files of the scenarios shipped with shoal."""
-    root = resources.files("shoal") / "scenarios"
-    return {
-        Path(str(f)).stem: Path(str(f))
-        for f in sorted(root.iterdir(), key=lambda p: p.name)
-        if f.name.endswith(".yaml")
-    }
+    return packaged_files("scenarios")
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:

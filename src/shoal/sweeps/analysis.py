@@ -119,6 +119,26 @@ def _label(key: Any) -> str:
     return ", ".join(f"{k}={v}" for k, v in key) if key else "all runs"
 
 
+def _errorbars(ax, pts: list[tuple[float, float, float, float]], label: str) -> None:
+    """One line of means (x, mean, low, high) with its interval bars."""
+    p = np.array(pts, dtype=float)
+    ax.errorbar(
+        p[:, 0], p[:, 1], yerr=[p[:, 1] - p[:, 2], p[:, 3] - p[:, 1]], marker="o", capsize=3,
+        label=label,
+    )  # fmt: skip
+
+
+def _finish(plt, fig, ax, xs, numeric_x, field, path: Path) -> None:
+    """Axis ticks and label, grid, write the figure."""
+    if not numeric_x:
+        ax.set_xticks(range(len(xs)), [str(x) for x in xs], rotation=20)
+    ax.set_xlabel(field)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def write_report(folder: str | Path) -> Path:
     """Write the figures and the report of a sweep folder; return ``report.md``'s path."""
     folder = Path(folder)
@@ -163,23 +183,13 @@ def write_report(folder: str | Path) -> Path:
                             f"| {x} | {_label(key)} | {vals.size} | {m:.4g} | "
                             f"[{lo:.4g}, {hi:.4g}] |"
                         )
-                p = np.array(pts, dtype=float)
-                ax.errorbar(
-                    p[:, 0], p[:, 1], yerr=[p[:, 1] - p[:, 2], p[:, 3] - p[:, 1]], marker="o",
-                    capsize=3, label=_label(key),
-                )  # fmt: skip
-            if not numeric_x:
-                ax.set_xticks(range(len(xs)), [str(x) for x in xs], rotation=20)
-            ax.set_xlabel(field)
+                _errorbars(ax, pts, _label(key))
             ax.set_ylabel(f"{metric} [{unit}]" if unit else metric)
             ax.set_title(f"{metric}: mean and 95 % interval over seeds", fontsize=10)
             if len(groups) > 1:
                 ax.legend(fontsize=8)
-            ax.grid(alpha=0.3)
-            fig.tight_layout()
             path = out / f"{metric}-vs-{field}.png"
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
+            _finish(plt, fig, ax, xs, numeric_x, field, path)
             figures.append((f"{metric} against {field}", path))
             tables.append(f"### {metric} against {field}\n\n" + "\n".join(lines) + "\n")
         rates = [(lab, m, th) for lab, m, th in RATES if any(r.get(m) is not None for r in ok)]
@@ -197,23 +207,13 @@ def write_report(folder: str | Path) -> Path:
                     lines.append(
                         f"| {x} | {lab} | {len(vals)} | {share:.3f} | [{lo:.3f}, {hi:.3f}] |"
                     )
-                p = np.array(pts, dtype=float)
-                ax.errorbar(
-                    p[:, 0], p[:, 1], yerr=[p[:, 1] - p[:, 2], p[:, 3] - p[:, 1]], marker="o",
-                    capsize=3, label=lab,
-                )  # fmt: skip
-            if not numeric_x:
-                ax.set_xticks(range(len(xs)), [str(x) for x in xs], rotation=20)
+                _errorbars(ax, pts, lab)
             ax.set_ylim(-0.02, 1.02)
-            ax.set_xlabel(field)
             ax.set_ylabel("share of runs")
             ax.set_title("rates with 95 % Wilson intervals (pooled over other fields)", fontsize=10)
             ax.legend(fontsize=8)
-            ax.grid(alpha=0.3)
-            fig.tight_layout()
             path = out / f"rates-vs-{field}.png"
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
+            _finish(plt, fig, ax, xs, numeric_x, field, path)
             figures.append((f"rates against {field}", path))
             tables.append(f"### Rates against {field}\n\n" + "\n".join(lines) + "\n")
     closest = [r.get("min_interferer_distance") for r in ok]

@@ -39,7 +39,7 @@ import numpy as np
 from pydantic import Field, ValidationError, model_validator
 
 from shoal.config import ConfigModel
-from shoal.inputs import load_yaml_file, short_repr
+from shoal.inputs import load_yaml_file, packaged_files, short_repr
 from shoal.params import ParamsError, format_validation_error
 
 __all__ = ["MAX_RUNS", "RunSpec", "SweepSpec", "Varied", "builtin_sweeps", "load_sweep_spec"]
@@ -252,16 +252,7 @@ class RunSpec:
 def builtin_sweeps(kind: str = "") -> dict[str, Path]:
     """Names and files of the example specs shipped with shoal: sweeps (``kind=""``) or
     optimisations (``kind="optimize"``)."""
-    from importlib import resources
-
-    root = resources.files("shoal") / "sweeps" / "examples"
-    if kind:
-        root = root / kind
-    return {
-        Path(str(f)).stem: Path(str(f))
-        for f in sorted(root.iterdir(), key=lambda p: p.name)
-        if f.name.endswith(".yaml")
-    }
+    return packaged_files("sweeps", "examples", *([kind] if kind else []))
 
 
 def load_sweep_spec(path: str | Path) -> SweepSpec:
