@@ -424,7 +424,8 @@ class _Beacon:
 
 def test_a_user_controller_may_signal_its_own_way():
     _Beacon.seen = []
-    run(load_scenario("evasion", ["duration=3"]), controller=_Beacon)
+    ideal = ["sensing.neighbors.uvdar=null", "sensing.interferers.uvdar=null"]  # seen at once
+    run(load_scenario("evasion", ["duration=3", *ideal]), controller=_Beacon)
     steps = [s for s in _Beacon.seen if s[0] == 1]
     for k, (_, ids, signals) in enumerate(steps):
         # agent 0 shows alarm from step 0 on (its mode stays Normal): seen from step S

@@ -22,7 +22,7 @@ def spec(**kw) -> OptimizeSpec:
     doc = {
         "name": "t",
         "scenario": "evasion",
-        "set": ["duration=12", PURSUIT, "sensing.interferers.noise.range_fraction=0.1"],
+        "set": ["duration=12", PURSUIT],
         "parameters": [{"path": "escape.k", "low": 4.0, "high": 40.0}],
         "objective": {"metric": "min_interferer_distance", "statistic": "p5"},
         "seeds": 3,

@@ -354,7 +354,7 @@ def test_flooded_swarm_parallel_kernel_gives_the_serial_one(monkeypatch):
     def run():
         out = []
         for last, (modes, sent, ev) in _flood_swarm(24, 200, 40, params):
-            out.append((modes.tolist(), [c.tolist() for c in vars(sent).values()],
+            out.append((modes.tolist(), [c.tolist() for c in vars(sent).values() if c is not None],
                         [c.tolist() for c in vars(ev).values()]))  # fmt: skip
             batch = last
         tables = [batch.tables.records(a) for a in range(24)]

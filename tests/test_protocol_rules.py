@@ -311,6 +311,7 @@ def test_an_unknown_rule_set_is_one_line_naming_the_field():
 
 
 def test_the_rule_set_is_read_from_a_scenario():
-    sc = load_scenario("shock50", ["protocol.rules=paper"])
+    sc = load_scenario("open-flock", ["protocol.rules=paper"])
     assert sc.params.protocol.rules == "paper"
-    assert load_scenario("shock50").params.protocol.rules == "robust"
+    assert load_scenario("open-flock").params.protocol.rules == "robust"
+    assert load_scenario("shock50", ["protocol.rules=robust"]).params.protocol.rules == "robust"

@@ -21,6 +21,9 @@ from shoal.simulate import Simulation, run
 
 SHORT = ["duration=20"]  # the approach, the hold and the retreat take about 16 s
 
+#: the ideal sensor instead of the scenarios' UVDAR model
+IDEAL = ["sensing.neighbors.uvdar=null", "sensing.interferers.uvdar=null"]
+
 
 # -- shock50: a ball above the ground ----------------------------------------------------------
 
@@ -141,7 +144,9 @@ def enlarged(tmp_path_factory):
         ("enlarged", "enlarged-detection", []),
         ("enlarged-12", "enlarged-detection", ["sensing.interferers.range=12"]),
     ):
-        sc = load_scenario(name, over)
+        # the baselines' shapes are those of the ideal sensor: with UVDAR's errors the plain
+        # baseline splits around the interferer (docs/calibration.md, reported as not matched)
+        sc = load_scenario(name, [*IDEAL, *over])
         res = run(sc, root / key)
         q = derived_quantities(root / key, res.metrics, sc.params.escape.d_e1)
         out[key] = (sc, res, q, load_run(root / key))

@@ -26,6 +26,9 @@ from shoal.sensors import (
 from shoal.sensors.error_template import TemplateError, TemplateErrorConfig
 from shoal.simulate import Simulation, run
 
+#: the shipped evasion scenario with the ideal sensor instead of its UVDAR model
+IDEAL = ["sensing.neighbors.uvdar=null", "sensing.interferers.uvdar=null"]
+
 
 def _sensing(cfg=None, seed=0, planar=True):
     return Sensing(cfg or SensingConfig(), 8.0, 0.1, np.random.default_rng(seed), planar=planar)
@@ -178,16 +181,18 @@ def test_gaussian_draws_follow_the_documented_order():
 
 
 def test_noise_without_model_is_gaussian_and_is_written_as_before():
-    sc = load_scenario("evasion", ["sensing.neighbors.noise.sigma=0.05"])
+    sc = load_scenario("evasion", [*IDEAL, "sensing.neighbors.noise.sigma=0.05"])
     noise = sc.sensing.neighbors.noise
     assert isinstance(noise, NoiseConfig) and NoiseConfig is GaussianConfig
     assert noise.sigma == 0.05 and isinstance(make_error_model(noise, True), GaussianError)
     written = yaml.safe_load(sc.to_yaml())["sensing"]["neighbors"]["noise"]
     assert written == {"sigma": 0.05, "range_fraction": 0.0, "lateral_fraction": 0.0}
-    explicit = load_scenario("evasion", ["sensing.neighbors.noise={model: gaussian, sigma: 0.05}"])
+    explicit = load_scenario(
+        "evasion", [*IDEAL, "sensing.neighbors.noise={model: gaussian, sigma: 0.05}"]
+    )
     assert explicit == sc
     with pytest.raises(ParamsError, match=r"noise\.model = 'nope': .*registered: gaussian"):
-        load_scenario("evasion", ["sensing.interferers.noise.model=nope"])
+        load_scenario("evasion", [*IDEAL, "sensing.interferers.noise.model=nope"])
     assert ERROR_MODELS.tags[0] == "gaussian" and ERROR_MODELS.default == "gaussian"
 
 

@@ -37,6 +37,7 @@ def _chain_scenario(n=6, spacing=4.0, **extra):
 def test_same_seed_same_run_bit_for_bit(tmp_path):
     over = [
         "duration=4",
+        "sensing.neighbors.uvdar=null",
         "sensing.neighbors.noise.sigma=0.1",
         "sensing.neighbors.dropout=0.1",
         "radio.drop_probability=0.2",

@@ -28,6 +28,9 @@ from shoal.simulate import run
 DT = 0.1
 NO_ERR = UvdarErrorConfig(range_fraction=0.0, range_fraction_two=0.0, bearing_std=0.0)
 
+#: the shipped evasion scenario with the ideal sensor instead of its UVDAR model
+IDEAL = ["sensing.neighbors.uvdar=null", "sensing.interferers.uvdar=null"]
+
 
 def _uv(**kw):
     base = {"marker_dropout": 0.0, "decode_time": 0.0, "errors": NO_ERR}
@@ -213,7 +216,7 @@ def test_uvdar_error_bearing_precise_distance_std_proportional_planar_stays_plan
 def test_uvdar_error_is_registered_and_usable_alone():
     model = make_error_model(UvdarErrorConfig(), planar=True)
     assert isinstance(model, UvdarError)
-    sc = load_scenario("evasion", ["sensing.neighbors.noise.model=uvdar", "duration=1"])
+    sc = load_scenario("evasion", [*IDEAL, "sensing.neighbors.noise.model=uvdar", "duration=1"])
     assert isinstance(sc.sensing.neighbors.noise, UvdarErrorConfig)
     assert run(sc).metrics["steps_run"] == 10
 
@@ -295,11 +298,11 @@ def test_ranges_out_of_order_and_noise_with_uvdar_are_rejected():
 
 
 def test_a_sensor_without_uvdar_dumps_as_before():
-    sc = load_scenario("evasion")
+    sc = load_scenario("evasion", IDEAL)
     assert "uvdar" not in sc.to_yaml()
     dumped = sc.model_dump(mode="json")["sensing"]
     assert "uvdar" not in dumped["neighbors"] and "uvdar" not in dumped["interferers"]
-    on = load_scenario("evasion", ["sensing.neighbors.uvdar={}"]).model_dump(mode="json")
+    on = load_scenario("evasion", [*IDEAL, "sensing.neighbors.uvdar={}"]).model_dump(mode="json")
     assert on["sensing"]["neighbors"]["uvdar"]["decode_time"] == 0.3
 
 
