@@ -57,6 +57,7 @@ __all__ = [
     "VelocityCommand",
     "acceleration_bound",
     "config_union",
+    "goal_step",
     "start_outside",
 ]
 
@@ -112,6 +113,45 @@ def _point_mass_steps(p, v, a, v_cmd, a_max, v_max, dt, steps):
                 (w2 - v[i, 2]) / dt,
             )
             v[i, 0], v[i, 1], v[i, 2] = w0, w1, w2
+
+
+def goal_step(
+    state: VehicleState, goal: Array, max_speed: Array, max_acceleration: Array, dt: float
+) -> VehicleState:
+    """One physics step of K point masses that all steer to goal points: the goal branch of
+    :meth:`Interferers.step` (braking profile, then :func:`_point_mass_steps`), the same
+    arithmetic row by row, for any K (the ensemble engine steps the interferers of many
+    replicas with it).
+
+    Parameters
+    ----------
+    state : VehicleState
+        Positions (K, 3) m, velocities (K, 3) m/s, accelerations (K, 3) m/s^2 (not modified).
+    goal : ndarray, shape (K, 3)
+        Goal point of each mass, m.
+    max_speed, max_acceleration : ndarray, shape (K,)
+        Bounds, m/s and m/s^2.
+    dt : float
+        Physics step, s.
+
+    Returns
+    -------
+    VehicleState
+        The state after the step (new arrays).
+    """
+    p, v = state.position, state.velocity
+    d = goal - p
+    dist = np.linalg.norm(d, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(dist[:, None] > 0.0, d / dist[:, None], 0.0)
+    towards = np.einsum("ij,ij->i", v, u)
+    speed = np.minimum(max_speed, _braking_speed(dist, towards, max_acceleration, dt))
+    out = _own_state(state)
+    _point_mass_steps(
+        out.position, out.velocity, out.acceleration, u * speed[:, None],
+        max_acceleration, max_speed, float(dt), 1,
+    )  # fmt: skip
+    return out
 
 
 def _own_state(state: VehicleState) -> VehicleState:

@@ -30,9 +30,11 @@ from shoal.interferers.base import (
     SwarmView,
     Vec3,
     acceleration_bound,
+    goal_step,
 )
+from shoal.vehicles.base import VehicleState
 
-__all__ = ["ARRIVAL_TOLERANCE", "Waypoints", "WaypointsInterferer"]
+__all__ = ["ARRIVAL_TOLERANCE", "Waypoints", "WaypointsFleet", "WaypointsInterferer"]
 
 #: Distance to a waypoint (m) at which the interferer counts as arrived and its pause starts.
 ARRIVAL_TOLERANCE = 0.01
@@ -144,3 +146,84 @@ class Waypoints(Strategy):
             return
         if np.linalg.norm(own_state.position - self.waypoints[self.index]) <= ARRIVAL_TOLERANCE:
             self.arrived_at = time
+
+
+class WaypointsFleet:
+    """K waypoint interferers (those of many replicas) flown together: the hooks of
+    :class:`Waypoints` and :meth:`~shoal.interferers.base.Interferers.step` as array
+    operations over the K, the same arithmetic as K separate containers.
+
+    Parameters
+    ----------
+    strategies : list of Waypoints
+        The K strategies, as built (and capped) by their :class:`Interferers` containers.
+    start : ndarray, shape (K, 3)
+        Initial positions, m.
+
+    Attributes
+    ----------
+    state : VehicleState
+        Positions, velocities and accelerations (K, 3) m, m/s, m/s^2.
+    """
+
+    def __init__(self, strategies: list[Waypoints], start: Array) -> None:
+        k = len(strategies)
+        width = max((len(s.waypoints) for s in strategies), default=1)
+        self.waypoints = np.zeros((k, width, 3))
+        self.pauses = np.zeros((k, width))
+        self.count = np.zeros(k, dtype=np.int64)
+        for q, s in enumerate(strategies):
+            w = len(s.waypoints)
+            self.waypoints[q, :w] = s.waypoints
+            self.pauses[q, :w] = s.pauses
+            self.count[q] = w
+        self.start_time = np.array([s.config.start_time for s in strategies], dtype=float)
+        self.max_speed = np.array([s.max_speed for s in strategies], dtype=float)
+        self.max_acceleration = np.array([s.max_acceleration for s in strategies], dtype=float)
+        self.index = np.zeros(k, dtype=np.int64)
+        self.arrived = np.full(k, np.nan)  # NaN: not arrived (Waypoints.arrived_at None)
+        self.goal = np.array(start, dtype=float).reshape(k, 3)
+        self.state = VehicleState.at_rest(start)
+        self._rows = np.arange(k)
+
+    def advance(self, time: float, dt: float, steps: int) -> None:
+        """``steps`` physics steps of ``dt`` s from the control step at ``time`` s (the
+        container's clock: reset to ``time``, then summed step by step)."""
+        t = float(time)
+        for _ in range(steps):
+            self._before(t)
+            self.state = goal_step(self.state, self.goal, self.max_speed,
+                                   self.max_acceleration, dt)  # fmt: skip
+            t += dt
+            self._after(t)
+
+    def _before(self, t: float) -> None:
+        """:meth:`Waypoints.before_step` of every interferer."""
+        started = t >= self.start_time
+        if not started.any():
+            return
+        k = self.index
+        waiting = ~np.isnan(self.arrived)
+        with np.errstate(invalid="ignore"):
+            move = started & waiting & (k < self.count - 1)
+            move &= t >= self.arrived + self.pauses[self._rows, k]
+        self.index[move] += 1
+        self.arrived[move] = np.nan
+        self.goal[started] = self.waypoints[self._rows[started], self.index[started]]
+
+    def _after(self, t: float) -> None:
+        """:meth:`Waypoints.after_step` of every interferer (arrivals)."""
+        look = np.isnan(self.arrived) & (t >= self.start_time)
+        if not look.any():
+            return
+        rows = self._rows[look]
+        pos = self.state.position[rows]
+        off = pos - self.waypoints[rows, self.index[rows]]
+        dist = np.sqrt(np.einsum("ij,ij->i", off, off))
+        hit = dist <= ARRIVAL_TOLERANCE
+        # near the tolerance, the norm exactly as Waypoints computes it
+        for q in np.flatnonzero(np.abs(dist - ARRIVAL_TOLERANCE) <= 1e-9):
+            row = rows[q]
+            wp = self.waypoints[row, self.index[row]]
+            hit[q] = np.linalg.norm(self.state.position[row].copy() - wp) <= ARRIVAL_TOLERANCE
+        self.arrived[rows[hit]] = t

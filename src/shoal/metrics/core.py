@@ -142,7 +142,7 @@ from shoal.neighbors import CellListSearch, NeighborSearch
 from shoal.params import ParamsError
 from shoal.protocol import Mode
 
-__all__ = ["SERIES", "MetricsAccumulator", "MetricsConfig"]
+__all__ = ["SERIES", "MetricsAccumulator", "MetricsConfig", "replica_measure"]
 
 #: Relative shrink of a search radius so that cKDTree's "distance <= r" reads "distance < r".
 _STRICT = 1.0 - 1e-12
@@ -232,6 +232,16 @@ class _Rows:
             self._data = np.concatenate([self._data, np.empty_like(self._data)])
         self._data[self._n] = row
         self._n += 1
+
+    def extend(self, rows: NDArray[np.float64]) -> None:
+        """Append many rows (S, len(SERIES)) at once."""
+        end = self._n + len(rows)
+        if end > len(self._data):
+            grown = np.empty((max(end, 2 * len(self._data)), len(SERIES)))
+            grown[: self._n] = self._data[: self._n]
+            self._data = grown
+        self._data[self._n : end] = rows
+        self._n = end
 
     def __len__(self) -> int:
         return self._n
@@ -599,6 +609,23 @@ class MetricsAccumulator:
         row["contact_onsets"] = int(onsets)
         return row
 
+    def extend(self, rows: NDArray[np.float64]) -> None:
+        """Append updates measured elsewhere (the ensemble engine's :func:`replica_measure`).
+
+        Parameters
+        ----------
+        rows : ndarray, shape (S, len(SERIES))
+            One row per update, the series in the order of :data:`SERIES` (float64; counts
+            and flags as exact floats), steps increasing.
+        """
+        rows = np.asarray(rows, dtype=np.float64)
+        if rows.ndim != 2 or rows.shape[1] != len(SERIES):
+            raise ValueError(f"rows has shape {rows.shape}: expected (S, {len(SERIES)})")
+        self._rows.extend(rows)
+        if len(rows):
+            self._last_step = int(rows[-1, 1])
+            self._last_time = float(rows[-1, 0])
+
     # ------------------------------------------------------------------ results
 
     @property
@@ -692,3 +719,119 @@ class MetricsAccumulator:
             "n_steps": int(time.size),
             "duration": float(time.size * self.config.control_period),
         }
+
+
+# -- the ensemble's twin: the same measurements for R replicas at once -------------------------
+
+#: Column of each series in a row (the order of :data:`SERIES`).
+_COL = {name: k for k, name in enumerate(SERIES)}
+_C_MIN, _C_MEAN, _C_MAX = _COL["min_agent_distance"], _COL["mean_nn_distance"], _COL["max_nn_distance"]
+_C_IMIN, _C_IMEAN = _COL["min_interferer_distance"], _COL["mean_interferer_distance"]
+_C_GROUPS, _C_ORDER = _COL["groups"], _COL["order"]
+_C_CONTACTS, _C_ONSETS = _COL["contacts"], _COL["contact_onsets"]
+_C_CAPTURES, _C_CAPTURE_ONSETS = _COL["captures"], _COL["capture_onsets"]
+_C_MODES = (_COL["n_normal"], _COL["n_active"], _COL["n_passive"])
+
+
+@jit
+def _replica_rows(pos, radius):
+    """The ordered pairs (i, j), i != j, of ``pos`` (N, 3) within ``radius`` m, sorted by
+    (i, j): :class:`~shoal.neighbors.CellListSearch`'s pairs, same test bit for bit
+    (``dx*dx + dy*dy + dz*dz <= radius*radius``, ``d = pos[j] - pos[i]``)."""
+    n = pos.shape[0]
+    r2 = radius * radius
+    i = np.empty(n * (n - 1), dtype=np.intp)
+    j = np.empty(n * (n - 1), dtype=np.intp)
+    w = 0
+    for a in range(n):
+        for b in range(n):
+            if b == a:
+                continue
+            dx = pos[b, 0] - pos[a, 0]
+            dy = pos[b, 1] - pos[a, 1]
+            dz = pos[b, 2] - pos[a, 2]
+            if dx * dx + dy * dy + dz * dz <= r2:
+                i[w] = a
+                j[w] = b
+                w += 1
+    return i[:w], j[:w]
+
+
+@jit
+def replica_measure(
+    n, pos, vel, intr, modes, radius, group_r, contact_r, reach, min_speed,
+    prev_c, prev_c_count, prev_k, prev_k_count, out,
+):  # fmt: skip
+    """One update of :meth:`MetricsAccumulator._measure` (and the mode counts) for each of R
+    replicas, bit for bit what R accumulators compute (N <= 64 agents, M <= 64 interferers
+    per replica).
+
+    Parameters
+    ----------
+    n : int
+        N, agents per replica; replica r owns rows ``r * N`` to ``r * N + N - 1``.
+    pos, vel : ndarray, shape (R * N, 3)
+        True positions m and velocities m/s.
+    intr : ndarray, shape (R * M, 3)
+        True interferer positions m, replica r's at rows ``r * M`` to ``r * M + M - 1``.
+    modes : ndarray of int8, shape (R * N,)
+        Every agent's Mode.
+    radius : float
+        The pair search radius ``max(group_radius, 2 * body_radius)``, m.
+    group_r, contact_r, reach : float
+        Group, contact and capture radii already shrunk by the strictness factor, m.
+    min_speed : float
+        Speed below which an agent has no heading, m/s.
+    prev_c : ndarray of int64, shape (R, N (N - 1) / 2 + 1)
+        Each replica's contact keys of the previous update (sorted, the first
+        ``prev_c_count[r]`` valid); updated in place.
+    prev_c_count : ndarray of int64, shape (R,)
+    prev_k : ndarray of int64, shape (R, N M + 1)
+        The same for the captures (``prev_k_count`` (R,)).
+    prev_k_count : ndarray of int64, shape (R,)
+    out : ndarray, shape (R, len(SERIES))
+        Written: every geometric series and the mode counts (not time, step, reacting).
+    """
+    reps = prev_c.shape[0]
+    m = intr.shape[0] // reps if reps > 0 else 0
+    for r in range(reps):
+        p = pos[r * n : (r + 1) * n]
+        v = vel[r * n : (r + 1) * n]
+        q = intr[r * m : (r + 1) * m]
+        i, j = _replica_rows(p, radius)
+        nn, groups, keys, onsets = _pair_pass(
+            n, i, j, p, group_r, contact_r, prev_c[r, : prev_c_count[r]]
+        )
+        if n >= 2:
+            lo, mean, hi, some_inf = _stats(nn)
+            if some_inf:  # the nearest other agent, however far (the search's nearest_distance)
+                for a in range(n):
+                    if np.isinf(nn[a]):
+                        best = np.inf
+                        for b in range(n):
+                            if b != a:
+                                dx = p[b, 0] - p[a, 0]
+                                dy = p[b, 1] - p[a, 1]
+                                dz = p[b, 2] - p[a, 2]
+                                best = min(best, np.sqrt(dx * dx + dy * dy + dz * dz))
+                        nn[a] = best
+                lo, mean, hi, _ = _stats(nn)
+            out[r, _C_MIN], out[r, _C_MEAN], out[r, _C_MAX] = lo, mean, hi
+        else:
+            out[r, _C_MIN] = out[r, _C_MEAN] = out[r, _C_MAX] = np.nan
+        d_min, d_mean, order = _agent_pass(p, v, q, min_speed)
+        out[r, _C_IMIN], out[r, _C_IMEAN] = d_min, d_mean
+        if reach > 0 and m and d_min <= reach:
+            caught, onsets_c = _capture_pass(p, q, reach, prev_k[r, : prev_k_count[r]])
+        else:
+            caught, onsets_c = np.empty(0, dtype=np.int64), 0
+        prev_k[r, : caught.size] = caught
+        prev_k_count[r] = caught.size
+        out[r, _C_CAPTURES], out[r, _C_CAPTURE_ONSETS] = caught.size, onsets_c
+        out[r, _C_GROUPS], out[r, _C_ORDER] = groups, order
+        prev_c[r, : keys.size] = keys
+        prev_c_count[r] = keys.size
+        out[r, _C_CONTACTS], out[r, _C_ONSETS] = keys.size, onsets
+        counts = _mode_counts(modes[r * n : (r + 1) * n])
+        for k in range(3):
+            out[r, _C_MODES[k]] = counts[k]
