@@ -36,11 +36,11 @@ How each phase keeps the bits of the single run and keeps replicas apart:
 
 Supported: the batch engine, the radio channel (``controller.channel: radio``) or no evasion,
 ideal or UVDAR sensing with any dropout, latency and the ``gaussian`` or ``uvdar`` error
-model, radio latency and drop probability, frozen swarms, every interferer strategy (the
+model, radio latency and drop probability, frozen swarms, settle phases, every interferer strategy (the
 waypoint strategy vectorised), N <= 64 agents and M <= 64 interferers per replica.
 Everything else falls back to one :func:`shoal.simulate.run` per replica (correct, slower),
 and :attr:`Ensemble.fallback_reason` names the feature: the reference engine or a user
-controller, a settle phase, hostile transmitters, the implicit channel, a bandwidth-limited
+controller, hostile transmitters, the implicit channel, a bandwidth-limited
 or signed radio, plug-in metrics, other sensor error models, larger swarms.
 
 Not produced: run folders (tables, events, figures); those stay the single run's job.
@@ -150,7 +150,6 @@ def unsupported(scenario: Scenario) -> str | None:
     n = sc.swarm.count
     checks = [
         (sc.engine != "batch", f"engine: {sc.engine} (the fast path runs the batch engine)"),
-        (sc.swarm.settle > 0, "swarm.settle > 0 (a settle phase)"),
         (len(sc.hostile) > 0, "hostile transmitters"),
         (ctrl.evasion and ctrl.channel != "radio", f"controller.channel: {ctrl.channel}"),
         (sc.radio.bandwidth_bps is not None, "radio.bandwidth_bps (a bandwidth-limited radio)"),
@@ -307,10 +306,11 @@ class ReplicaSensing(Sensing):
         vel = velocities[j] if cfg.neighbors.velocity == "ground_truth" else None
         self._nb_queue.append((i, j, rel, vel))
         ipos = np.ascontiguousarray(interferer_positions, dtype=np.float64).reshape(-1, 3)
-        if self.m_per:
+        if len(ipos):  # none during a settle phase
             a, r = replica_cross_pairs(
-                positions, self.n_per, ipos, self.m_per, float(cfg.interferers.range)
-            )
+                positions, self.n_per, ipos, len(ipos) // self.replicas,
+                float(cfg.interferers.range),
+            )  # fmt: skip
         else:
             a = r = np.zeros(0, dtype=np.intp)
         self._split(a)
@@ -554,6 +554,30 @@ class _FastEnsemble:
         self.state = VehicleState(positions, velocities, np.zeros_like(positions))
         self.vehicle = make_vehicle(sc.swarm.vehicle, n * reps)
         self.search = ReplicaSearch(n)
+        self.m = m = len(sc.interferers)
+        self._sense_draws, self._radio_draws = ReplicaDraws(senses), ReplicaDraws(radios)
+        self.step_index = 0
+        self.time = 0.0
+        self._reset_onboard()
+        if sc.swarm.settle > 0:
+            self._settle(sc.swarm.settle)
+        inits = [self.state.position[r * n : (r + 1) * n] for r in range(reps)]
+        containers = [
+            Interferers(
+                list(s.interferers), s.swarm.vehicle.max_speed, s.swarm.vehicle.max_acceleration,
+                p.mean(axis=0), swarm_positions=p,
+            )
+            for s, p in zip(scenarios, inits, strict=True)
+        ]  # fmt: skip
+        self.interferers = _Interferers(containers, m)
+        self.steps = round(sc.duration / self.dt)
+        self.metrics = _ReplicaMetrics(sc, n, m, reps, self.steps)
+        self.modes = np.zeros(n * reps, dtype=np.int8)
+
+    def _reset_onboard(self) -> None:
+        """Simulation._reset_onboard: fresh controllers, signals, sensors and radio (the
+        sensing and radio generators go on)."""
+        sc, n, reps = self.sc, self.n, self.replicas
         proto = sc.params.protocol
         # the protocol's bounds of one replica's swarm, not of the R * N agents
         fixed = proto.model_copy(
@@ -565,28 +589,48 @@ class _FastEnsemble:
         self.signals = SignalRecognition(
             n * reps, sc.controller.implicit.symbol_steps(sc.timing.control_dt)
         )
-        self.m = m = len(sc.interferers)
         self.sensing = ReplicaSensing(
-            n, m, sc.sensing, sc.params.neighbor_radius, self.dt, ReplicaDraws(senses),
+            n, self.m, sc.sensing, sc.params.neighbor_radius, self.dt, self._sense_draws,
             planar=self.planar, search=self.search, body_radius=sc.swarm.body_radius,
         )  # fmt: skip
         self.radio = ReplicaRadio(
-            n, reps, sc.radio, sc.params.neighbor_radius, self.dt, ReplicaDraws(radios),
+            n, reps, sc.radio, sc.params.neighbor_radius, self.dt, self._radio_draws,
             self.search,
         )  # fmt: skip
-        containers = [
-            Interferers(
-                list(s.interferers), s.swarm.vehicle.max_speed, s.swarm.vehicle.max_acceleration,
-                p.mean(axis=0), swarm_positions=p,
-            )
-            for s, p in zip(scenarios, inits, strict=True)
-        ]  # fmt: skip
-        self.interferers = _Interferers(containers, m)
-        self.steps = round(sc.duration / self.dt)
-        self.metrics = _ReplicaMetrics(sc, n, m, reps, self.steps)
-        self.step_index = 0
-        self.time = 0.0
-        self.modes = np.zeros(n * reps, dtype=np.int8)
+
+    def _settle(self, duration: float) -> None:
+        """Simulation._settle: flock without interferers for ``duration`` s, then restart
+        the clock and the onboard state."""
+        none = np.zeros((0, 3))
+        for _ in range(round(duration / self.dt)):
+            obs = self.sensing.observe(self.time, self.state.position, self.state.velocity, none)
+            obs = self.signals.attach(self.step_index, obs)
+            inbox = self.radio.deliver(self.step_index)
+            decision = self.controller.step(self.state.position, self.state.velocity, obs, inbox)
+            self.signals.show(self.step_index, decision.displayed_signals())
+            self.radio.send(self.step_index, self.state.position, decision.messages)
+            self._move(decision.desired_positions, frozen=False)
+            self.step_index += 1
+            self.time = self.step_index * self.dt
+        self.step_index, self.time = 0, 0.0
+        if self.sc.swarm.frozen:
+            zero = np.zeros_like(self.state.position)
+            self.state = VehicleState(self.state.position, zero, zero.copy())
+        self._reset_onboard()
+
+    def _move(self, refs: Array, frozen: bool) -> None:
+        """The vehicles track the references over the physics substeps (not when frozen)."""
+        sc = self.sc
+        if frozen:
+            return
+        if self.planar:
+            refs = refs.copy()
+            refs[:, 2] = self.altitude
+        self.vehicle.set_reference(self.state, refs, self.dt)
+        self.state = self.vehicle.advance(
+            self.state, sc.timing.physics_dt, sc.timing.substeps,
+            self.altitude if self.planar else None,
+        )  # fmt: skip
 
     def _reacting(self, obs: Observations) -> NDArray[np.bool_]:
         """Simulation._reacting of every replica, (R,) bool."""
@@ -629,16 +673,7 @@ class _FastEnsemble:
         self.modes = decision.modes
         t5 = clock()
         sc = self.sc
-        if not sc.swarm.frozen:
-            refs = decision.desired_positions
-            if self.planar:
-                refs = refs.copy()
-                refs[:, 2] = self.altitude
-            self.vehicle.set_reference(self.state, refs, self.dt)
-            self.state = self.vehicle.advance(
-                self.state, sc.timing.physics_dt, sc.timing.substeps,
-                self.altitude if self.planar else None,
-            )  # fmt: skip
+        self._move(decision.desired_positions, sc.swarm.frozen)
         self.interferers.act(
             self.time, self.state.position, self.state.velocity, self.n,
             sc.timing.physics_dt, sc.timing.substeps,
