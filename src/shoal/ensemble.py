@@ -60,6 +60,7 @@ from numpy.typing import NDArray
 from shoal import __version__, forces
 from shoal.batch import BatchController
 from shoal.boundary import Inbox, MessageBatch, Observations
+from shoal.engines import ControllerFactory
 from shoal.ensemble_kernels import (
     replica_counts,
     replica_cross_pairs,
@@ -480,6 +481,9 @@ class Ensemble:
     scenarios : sequence of Scenario
         The replicas, in order; all of one shape (:func:`shape_key`: they may differ only in
         ``seed``, ``name`` and ``description``; :func:`group_shapes` splits a mixed list).
+    controller : callable, optional
+        A user's onboard controller factory (:class:`shoal.simulate.Simulation`); it runs
+        per agent, so the replicas then run one by one.
 
     Attributes
     ----------
@@ -494,8 +498,11 @@ class Ensemble:
         first field that differs).
     """
 
-    def __init__(self, scenarios: Sequence[Scenario]) -> None:
+    def __init__(
+        self, scenarios: Sequence[Scenario], controller: ControllerFactory | None = None
+    ) -> None:
         self.scenarios = list(scenarios)
+        self.controller = controller
         if not self.scenarios:
             raise ParamsError("Ensemble: no scenarios given (expected at least one)")
         first = self.scenarios[0]
@@ -507,7 +514,11 @@ class Ensemble:
                     f"Ensemble: scenario {k} differs from scenario 0 in {field}: the replicas "
                     "of one ensemble may differ only in seed (group them with group_shapes)"
                 )
-        self.fallback_reason = unsupported(first)
+        self.fallback_reason = (
+            "a user controller (run per agent on the reference path)"
+            if controller is not None
+            else unsupported(first)
+        )
         #: wall time of each phase summed over the steps, s (fast path)
         self.phase_seconds: dict[str, float] = {}
 
@@ -522,7 +533,7 @@ class Ensemble:
             wall time per replica).
         """
         if self.fallback_reason is not None:
-            return [run(sc).metrics for sc in self.scenarios]
+            return [run(sc, controller=self.controller).metrics for sc in self.scenarios]
         return _FastEnsemble(self.scenarios).run(self.phase_seconds)
 
 

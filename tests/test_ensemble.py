@@ -1,0 +1,331 @@
+"""The ensemble engine: each replica's metrics are its single run's, bit for bit, and no
+replica reads another; the kernels against their single-run twins; fallbacks and shapes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from shoal.controller_template import TemplateController
+from shoal.ensemble import (
+    Ensemble,
+    ReplicaDraws,
+    ReplicaSearch,
+    group_shapes,
+    run_ensemble,
+    unsupported,
+)
+from shoal.ensemble_kernels import replica_counts, replica_cross_pairs, replica_min_norm
+from shoal.equations import min_row_norm
+from shoal.interferers import Interferers
+from shoal.interferers.waypoints import WaypointsFleet
+from shoal.metrics import SERIES, MetricsAccumulator, MetricsConfig
+from shoal.metrics.core import replica_measure
+from shoal.neighbors import CellListSearch, cross_pairs
+from shoal.params import ParamsError
+from shoal.scenario import builtin_scenarios, load_scenario
+from shoal.simulate import run
+
+VOLATILE = {"wall_time_s"}
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return type(a) is type(b) and a == b
+
+
+def _differences(single: dict, ensemble: dict) -> dict:
+    keys = (set(single) | set(ensemble)) - VOLATILE
+    missing = object()
+    return {
+        k: (single.get(k, missing), ensemble.get(k, missing))
+        for k in sorted(keys)
+        if not _same(single.get(k, missing), ensemble.get(k, missing))
+    }
+
+
+def _check_against_single_runs(scenarios) -> Ensemble:
+    ens = Ensemble(scenarios)
+    got = ens.run()
+    assert len(got) == len(scenarios)
+    for sc, metrics in zip(scenarios, got, strict=True):
+        diff = _differences(run(sc).metrics, metrics)
+        assert not diff, f"seed {sc.seed} ({ens.fallback_reason or 'fast path'}): {diff}"
+    return ens
+
+
+# -- bit-identity with single runs ---------------------------------------------------------
+
+#: Shipped scenarios the fast path does not take, and the feature named.
+FALLBACK = {"hostile-neighbour": "hostile", "open-flock": "agents"}
+
+
+@pytest.mark.parametrize("name", sorted(builtin_scenarios()))
+def test_every_shipped_scenario_matches_its_single_runs(name):
+    scenarios = [load_scenario(name, ["duration=8", f"seed={s}"]) for s in (0, 1, 2)]
+    ens = _check_against_single_runs(scenarios)
+    if name in FALLBACK:
+        assert FALLBACK[name] in ens.fallback_reason
+    else:
+        assert ens.fallback_reason is None
+
+
+NOISY = {
+    "ideal sensors, gaussian noise, dropout": [
+        "sensing.neighbors.uvdar=null", "sensing.interferers.uvdar=null",
+        "sensing.neighbors.noise.sigma=0.1", "sensing.neighbors.noise.range_fraction=0.05",
+        "sensing.neighbors.noise.lateral_fraction=0.02", "sensing.neighbors.dropout=0.2",
+        "sensing.interferers.dropout=0.1", "sensing.interferers.noise.sigma=0.2",
+    ],
+    "uvdar with dropout, lossy radio": [
+        "sensing.neighbors.dropout=0.2", "sensing.interferers.dropout=0.1",
+        "radio.drop_probability=0.3",
+    ],
+    "latencies, occlusion": [
+        "sensing.neighbors.latency=0.2", "sensing.interferers.latency=0.1",
+        "sensing.neighbors.uvdar.occlusion=true", "radio.latency=0.3",
+        "radio.drop_probability=0.1",
+    ],
+    "uvdar error model alone, true velocities": [
+        "sensing.neighbors.uvdar=null", "sensing.neighbors.noise={model: uvdar}",
+        "sensing.neighbors.velocity=ground_truth",
+    ],
+    "robust rules, lossy radio": ["params.protocol.rules=robust", "radio.drop_probability=0.2"],
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("variant", sorted(NOISY))
+def test_noisy_variants_match_their_single_runs(variant):
+    scenarios = [
+        load_scenario("evasion", ["duration=20", *NOISY[variant], f"seed={s}"]) for s in (3, 4, 5)
+    ]
+    ens = _check_against_single_runs(scenarios)
+    assert ens.fallback_reason is None
+
+
+def test_a_lossy_radio_on_a_settled_50_agent_swarm_matches():
+    scenarios = [
+        load_scenario("shock50-planar", ["duration=6", "radio.drop_probability=0.3", f"seed={s}"])
+        for s in (1, 2)
+    ]
+    assert _check_against_single_runs(scenarios).fallback_reason is None
+
+
+def test_a_frozen_swarm_matches():
+    scenarios = [
+        load_scenario("evasion", ["duration=25", "swarm.frozen=true", f"seed={s}"])
+        for s in (0, 1)
+    ]
+    assert _check_against_single_runs(scenarios).fallback_reason is None
+
+
+# -- no crossing between replicas ----------------------------------------------------------
+
+
+def test_a_replica_does_not_depend_on_the_others():
+    noisy = ["duration=20", "radio.drop_probability=0.3", "sensing.neighbors.dropout=0.1"]
+
+    def scenario(seed):
+        return load_scenario("evasion", [*noisy, f"seed={seed}"])
+
+    alone = Ensemble([scenario(7)]).run()[0]
+    first = Ensemble([scenario(7), scenario(1), scenario(2)]).run()
+    other = Ensemble([scenario(11), scenario(12), scenario(7), scenario(13)]).run()
+    assert not _differences(alone, first[0])
+    assert not _differences(alone, other[2])
+    # the replicas do differ: the test would see a leak
+    assert _differences(first[0], first[1])
+
+
+# -- fallbacks -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("overrides", "reason"),
+    [
+        (["engine=reference"], "engine: reference"),
+        (["controller.channel=implicit"], "controller.channel: implicit"),
+        (["radio.bandwidth_bps=0.5"], "bandwidth"),
+        (["radio.signing_key=secretsecret"], "signing_key"),
+        (["record.metrics=[message_load]"], "record.metrics"),
+    ],
+)
+def test_unsupported_features_fall_back_to_single_runs(overrides, reason):
+    scenarios = [load_scenario("evasion", ["duration=3", *overrides, f"seed={s}"]) for s in (0, 1)]
+    assert reason in unsupported(scenarios[0])
+    ens = _check_against_single_runs(scenarios)
+    assert reason in ens.fallback_reason
+
+
+def test_a_user_controller_falls_back():
+    scenarios = [load_scenario("evasion", ["duration=3", f"seed={s}"]) for s in (0, 1)]
+    ens = Ensemble(scenarios, controller=TemplateController)
+    assert "user controller" in ens.fallback_reason
+    got = ens.run()
+    for sc, metrics in zip(scenarios, got, strict=True):
+        assert not _differences(run(sc, controller=TemplateController).metrics, metrics)
+
+
+# -- shapes --------------------------------------------------------------------------------
+
+
+def test_shapes_are_grouped_in_order():
+    scenarios = [
+        load_scenario("evasion", ["seed=0"]),
+        load_scenario("no-evasion", ["seed=0"]),
+        load_scenario("evasion", ["seed=5", "name=other"]),
+        load_scenario("evasion", ["swarm.vehicle.max_speed=3.0"]),
+        load_scenario("no-evasion", ["seed=2"]),
+    ]
+    assert group_shapes(scenarios) == [[0, 2], [1, 4], [3]]
+
+
+def test_incompatible_shapes_are_rejected_with_the_field():
+    a = load_scenario("evasion", ["seed=0"])
+    b = load_scenario("evasion", ["seed=1", "swarm.vehicle.max_speed=3.0"])
+    with pytest.raises(ParamsError, match=r"scenario 1 differs .* swarm\.vehicle\.max_speed"):
+        Ensemble([a, b])
+    with pytest.raises(ParamsError, match="no scenarios"):
+        Ensemble([])
+
+
+def test_run_ensemble_splits_shapes_and_jobs():
+    scenarios = [load_scenario("evasion", ["duration=2", f"seed={s}"]) for s in range(3)]
+    scenarios.insert(1, load_scenario("no-evasion", ["duration=2"]))
+    one = run_ensemble(scenarios, jobs=1)
+    two = run_ensemble(scenarios, jobs=2)
+    assert [m["scenario"] for m in one] == ["evasion", "no-evasion", "evasion", "evasion"]
+    for sc, a, b in zip(scenarios, one, two, strict=True):
+        assert not _differences(run(sc).metrics, a)
+        assert not _differences(a, b)
+    with pytest.raises(ParamsError, match="jobs"):
+        run_ensemble(scenarios, jobs=0)
+
+
+# -- the pieces against their single-run twins ---------------------------------------------
+
+
+def _replicas(rng, reps, n, planar):
+    pos = rng.uniform(-12, 12, size=(reps * n, 3))
+    pos[: n // 2] = pos[0]  # coincident agents in replica 0
+    if planar:
+        pos[:, 2] = 3.0
+    return pos
+
+
+@pytest.mark.parametrize("planar", [True, False])
+def test_replica_search_gives_each_replicas_cell_list_pairs(planar):
+    rng = np.random.default_rng(3)
+    reps, n = 7, 9
+    pos = _replicas(rng, reps, n, planar)
+    i, j, rel = ReplicaSearch(n).pairs_relative(pos, 8.0)
+    for r in range(reps):
+        mine = (i >= r * n) & (i < (r + 1) * n)
+        assert np.all((j[mine] >= r * n) & (j[mine] < (r + 1) * n))
+        ci, cj, crel = CellListSearch().pairs_relative(pos[r * n : (r + 1) * n], 8.0)
+        np.testing.assert_array_equal(i[mine] - r * n, ci)
+        np.testing.assert_array_equal(j[mine] - r * n, cj)
+        assert rel[mine].tobytes() == np.ascontiguousarray(crel).tobytes()
+
+
+def test_replica_cross_pairs_and_minimum_norms_are_per_replica():
+    rng = np.random.default_rng(4)
+    reps, n, m = 5, 4, 3
+    agents = rng.uniform(-10, 10, size=(reps * n, 3))
+    targets = rng.uniform(-10, 10, size=(reps * m, 3))
+    a, q = replica_cross_pairs(agents, n, targets, m, 9.0)
+    rel = targets[q] - agents[a]
+    closest = replica_min_norm(rel, a, n, reps)
+    for r in range(reps):
+        mine = (a >= r * n) & (a < (r + 1) * n)
+        ca, cq = cross_pairs(agents[r * n : (r + 1) * n], targets[r * m : (r + 1) * m], 9.0)
+        np.testing.assert_array_equal(a[mine] - r * n, ca)
+        np.testing.assert_array_equal(q[mine] - r * m, cq)
+        assert closest[r] == min_row_norm(np.ascontiguousarray(rel[mine]))
+    np.testing.assert_array_equal(replica_counts(a, n, reps), np.bincount(a // n, minlength=reps))
+    with pytest.raises(ValueError, match="sorted"):
+        replica_counts(a[::-1].copy(), n, reps)
+
+
+def test_replica_draws_are_each_generators_own_stream():
+    seeds = [5, 6, 7]
+    draws = ReplicaDraws([np.random.default_rng(s) for s in seeds])
+    own = [np.random.default_rng(s) for s in seeds]
+    counts = np.array([2, 0, 3])
+    draws.split(counts)
+    u = draws.random((5, 3))
+    g = draws.standard_normal(5)
+    want_u = np.concatenate([own[0].random((2, 3)), own[2].random((3, 3))])
+    want_g = np.concatenate([own[0].standard_normal(2), own[2].standard_normal(3)])
+    assert u.tobytes() == want_u.tobytes() and g.tobytes() == want_g.tobytes()
+    assert own[1].random() == draws.generators[1].random()  # replica 1 drew nothing
+    with pytest.raises(RuntimeError, match="rows per replica"):
+        draws.random(4)
+
+
+def test_replica_measure_is_each_replicas_accumulator():
+    rng = np.random.default_rng(8)
+    reps, n, m = 6, 5, 2
+    cfg = MetricsConfig(8.0, body_radius=0.5, group_radius=6.0, control_period=0.1,
+                        capture_radius=2.5)  # fmt: skip
+    accs = [MetricsAccumulator(cfg, n) for _ in range(reps)]
+    prev_c = np.zeros((reps, n * (n - 1) // 2 + 1), dtype=np.int64)
+    prev_k = np.zeros((reps, n * m + 1), dtype=np.int64)
+    counts_c, counts_k = np.zeros(reps, dtype=np.int64), np.zeros(reps, dtype=np.int64)
+    rows = np.zeros((4, reps, len(SERIES)))
+    strict = 1.0 - 1e-12
+    for step in range(4):
+        pos = rng.uniform(-4, 4, size=(reps * n, 3)) * (1 + 10 * (step == 2))  # lonely agents
+        vel = rng.normal(size=(reps * n, 3))
+        intr = rng.uniform(-4, 4, size=(reps * m, 3))
+        modes = rng.integers(0, 3, size=reps * n).astype(np.int8)
+        replica_measure(
+            n, pos, vel, intr, modes, 6.0, 6.0 * strict, 1.0 * strict, 2.5 * strict, 1e-6,
+            prev_c, counts_c, prev_k, counts_k, rows[step],
+        )  # fmt: skip
+        rows[step, :, 0], rows[step, :, 1] = step * 0.1, step
+        for r, acc in enumerate(accs):
+            sl = slice(r * n, (r + 1) * n)
+            acc.update(step, step * 0.1, pos[sl], vel[sl], modes[sl], intr[r * m : (r + 1) * m],
+                       False)  # fmt: skip
+    for r, acc in enumerate(accs):
+        twin = MetricsAccumulator(cfg, n)
+        twin.extend(rows[:, r])
+        want, got = acc.timeseries(), twin.timeseries()
+        for name in SERIES:
+            assert want[name].tobytes() == got[name].tobytes(), name
+        assert acc.summary() == twin.summary()
+    assert rows[:, :, list(SERIES).index("contacts")].sum() > 0  # contacts were exercised
+    assert rows[:, :, list(SERIES).index("captures")].sum() > 0
+
+
+def test_waypoints_fleet_flies_as_separate_containers():
+    configs = [
+        [{"strategy": "waypoints", "start": [0.0, 0.0, 2.0], "speed": 1.5, "start_time": 0.35,
+          "waypoints": [[3.0, 0.0, 2.0], [3.0, 2.0, 2.5], [0.0, 0.0, 2.0]],
+          "pauses": [0.5, 0.0, 1.0]},
+         {"strategy": "waypoints", "start": [1.0, 1.0, 1.0], "speed": 1.8, "frame": "swarm",
+          "waypoints": [[-2.0, 0.0, 0.0]]}],
+        [{"strategy": "waypoints", "start": [5.0, 0.0, 2.0], "speed": 1.0,
+          "waypoints": [[5.0, 0.3, 2.0], [4.0, 0.0, 2.0]], "pauses": [0.25, 0.0]},
+         {"strategy": "waypoints", "start": [0.0, 0.0, 0.0], "speed": 2.0,
+          "waypoints": [[1.0, 1.0, 1.0]]}],
+    ]  # fmt: skip
+    centroids = [np.array([0.5, 0.5, 2.0]), np.array([-1.0, 2.0, 3.0])]
+    singles = [Interferers(c, 2.0, 2.0, ctr) for c, ctr in zip(configs, centroids, strict=True)]
+    fleet = WaypointsFleet(
+        [s for c in singles for s in c.strategies],
+        np.concatenate([c.state.position for c in singles]),
+    )
+    for step in range(80):
+        time = step * 0.1
+        for c in singles:
+            c.command(time, np.zeros((0, 3)))
+            c.advance(0.01, 10)
+        fleet.advance(time, 0.01, 10)
+        want = np.concatenate([c.state.position for c in singles])
+        assert fleet.state.position.tobytes() == want.tobytes(), step
+    assert singles[0].strategies[0].index == 2  # the pauses and the later legs were flown
