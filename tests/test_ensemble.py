@@ -116,8 +116,7 @@ def test_a_lossy_radio_on_a_settled_50_agent_swarm_matches():
 
 def test_a_frozen_swarm_matches():
     scenarios = [
-        load_scenario("evasion", ["duration=25", "swarm.frozen=true", f"seed={s}"])
-        for s in (0, 1)
+        load_scenario("evasion", ["duration=25", "swarm.frozen=true", f"seed={s}"]) for s in (0, 1)
     ]
     assert _check_against_single_runs(scenarios).fallback_reason is None
 

@@ -36,8 +36,9 @@ How each phase keeps the bits of the single run and keeps replicas apart:
 
 Supported: the batch engine, the radio channel (``controller.channel: radio``) or no evasion,
 ideal or UVDAR sensing with any dropout, latency and the ``gaussian`` or ``uvdar`` error
-model, radio latency and drop probability, frozen swarms, settle phases, every interferer strategy (the
-waypoint strategy vectorised), N <= 64 agents and M <= 64 interferers per replica.
+model, radio latency and drop probability, frozen swarms, settle phases, every interferer
+strategy (the waypoint strategy vectorised), N <= 64 agents and M <= 64 interferers per
+replica.
 Everything else falls back to one :func:`shoal.simulate.run` per replica (correct, slower),
 and :attr:`Ensemble.fallback_reason` names the feature: the reference engine or a user
 controller, hostile transmitters, the implicit channel, a bandwidth-limited

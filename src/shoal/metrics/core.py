@@ -725,7 +725,11 @@ class MetricsAccumulator:
 
 #: Column of each series in a row (the order of :data:`SERIES`).
 _COL = {name: k for k, name in enumerate(SERIES)}
-_C_MIN, _C_MEAN, _C_MAX = _COL["min_agent_distance"], _COL["mean_nn_distance"], _COL["max_nn_distance"]
+_C_MIN, _C_MEAN, _C_MAX = (
+    _COL["min_agent_distance"],
+    _COL["mean_nn_distance"],
+    _COL["max_nn_distance"],
+)
 _C_IMIN, _C_IMEAN = _COL["min_interferer_distance"], _COL["mean_interferer_distance"]
 _C_GROUPS, _C_ORDER = _COL["groups"], _COL["order"]
 _C_CONTACTS, _C_ONSETS = _COL["contacts"], _COL["contact_onsets"]
