@@ -44,6 +44,8 @@ WORLD = {
     "shoal.runs",
     "shoal.registry",
     "shoal.hostile",
+    "shoal.ensemble",
+    "shoal.ensemble_kernels",
 }
 
 
