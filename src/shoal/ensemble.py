@@ -198,6 +198,10 @@ class ReplicaDraws:
     def __init__(self, generators: list[np.random.Generator]) -> None:
         self.generators = list(generators)
         self.counts: NDArray[np.int64] | None = None
+        self._methods = {
+            "random": [g.random for g in self.generators],
+            "standard_normal": [g.standard_normal for g in self.generators],
+        }
 
     def split(self, counts: NDArray[np.int64]) -> None:
         """Rows per replica of the next draws, (R,)."""
@@ -209,10 +213,8 @@ class ReplicaDraws:
         if counts is None or int(counts.sum()) != dims[0]:
             raise RuntimeError(f"ReplicaDraws.{method}{dims}: rows per replica not set to match")
         rest = dims[1:]
-        parts = [
-            getattr(self.generators[r], method)((int(counts[r]), *rest))
-            for r in np.flatnonzero(counts)
-        ]
+        draw = self._methods[method]
+        parts = [draw[r]((c, *rest)) for r, c in enumerate(counts.tolist()) if c]
         if not parts:
             return np.empty((0, *rest))
         return parts[0] if len(parts) == 1 else np.concatenate(parts)
