@@ -47,6 +47,8 @@ WORLD = {
     "shoal.hostile",
     "shoal.claims",
     "shoal.sweeps",
+    "shoal.ensemble",
+    "shoal.ensemble_kernels",
 }
 
 
