@@ -60,7 +60,7 @@ def _check_against_single_runs(scenarios) -> Ensemble:
 # -- bit-identity with single runs ---------------------------------------------------------
 
 #: Shipped scenarios the fast path does not take, and the feature named.
-FALLBACK = {"hostile-neighbour": "hostile", "open-flock": "agents"}
+FALLBACK = {"hostile-neighbour": "hostile", "open-flock": "agents", "real-flight": "gnss"}
 
 
 @pytest.mark.parametrize("name", sorted(builtin_scenarios()))
@@ -328,3 +328,32 @@ def test_waypoints_fleet_flies_as_separate_containers():
         want = np.concatenate([c.state.position for c in singles])
         assert fleet.state.position.tobytes() == want.tobytes(), step
     assert singles[0].strategies[0].index == 2  # the pauses and the later legs were flown
+
+
+PURSUE = (
+    'interferers.0={{"strategy": "pursue_nearest", "frame": "swarm", "start": [{x}, {y}, 0.0], '
+    '"speed_ratio": {ratio}, "stop_time": 15.0}}'
+)
+
+
+def test_replicas_may_differ_in_their_interferers_settings():
+    """A sweep's random approach directions and speed grid run as one ensemble."""
+    pursuit = [
+        load_scenario("evasion", ["duration=20", f"seed={k}", PURSUE.format(x=x, y=y, ratio=ratio)])
+        for k, (x, y, ratio) in enumerate([(-30.0, 5.0, 0.9), (10.0, -28.0, 0.6), (0.0, 30.0, 1.0)])
+    ]
+    assert len(group_shapes(pursuit)) == 1
+    ens = _check_against_single_runs(pursuit)
+    assert ens.fallback_reason is None
+    waypoints = [
+        load_scenario("evasion", ["duration=20", f"seed={k}", f"interferers.0.speed={v}"])
+        for k, v in enumerate([1.2, 1.8])
+    ]
+    assert _check_against_single_runs(waypoints).fallback_reason is None
+    two = load_scenario("evasion", ["duration=20", "seed=1"])
+    data = two.model_dump(mode="json")
+    data["interferers"] = data["interferers"] * 2
+    from shoal.scenario import Scenario
+
+    with pytest.raises(ParamsError, match="the number of interferers"):
+        Ensemble([waypoints[0], Scenario.from_dict(data)])

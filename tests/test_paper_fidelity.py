@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from shoal.reproduce import EXPERIMENTS, derived_quantities
-from shoal.scenario import load_scenario
+from shoal.scenario import builtin_scenarios, load_scenario
 from shoal.simulate import run
 
 PAPER = ["shock50", "shock50-planar", "no-evasion", "enlarged-detection", "evasion",
@@ -51,3 +51,14 @@ def test_the_real_flight_is_a_176_s_chase_that_the_swarm_survives(tmp_path):
     assert q["final_min_interferer_distance"] > sc.params.escape.d_e1  # then grows past d_E1
     assert q["chase_evading_share"] > 0.8
     assert 0 < q["shared_error"] < 10.0  # the alarms shared where the interferer was
+
+
+@pytest.mark.parametrize("name", sorted(builtin_scenarios()))
+def test_every_resolved_scenario_reads_back_as_itself(name):
+    """The scenario.yaml of a run folder loads again (a UVDAR sensor dumps without noise)."""
+    import yaml
+
+    from shoal.scenario import Scenario
+
+    sc = load_scenario(name)
+    assert Scenario.from_dict(yaml.safe_load(sc.to_yaml())) == sc

@@ -100,8 +100,9 @@ Array = NDArray[np.float64]
 MAX_AGENTS = 64
 #: Largest number of interferers per replica of the fast path.
 MAX_INTERFERERS = 64
-#: Scenario fields that may differ between the replicas of one ensemble.
-FREE_FIELDS = ("seed", "name", "description")
+#: Scenario fields that may differ between the replicas of one ensemble (the interferers'
+#: configurations too, as long as every replica has as many: each replica builds its own).
+FREE_FIELDS = ("seed", "name", "description", "interferers")
 #: Metrics keys that are not results (they differ between any two runs).
 VOLATILE = ("wall_time_s",)
 _ERROR_MODELS = ("gaussian", "uvdar")
@@ -118,6 +119,7 @@ def shape_key(scenario: Scenario) -> str:
     doc = scenario.model_dump(mode="json")
     for name in FREE_FIELDS:
         doc.pop(name, None)
+    doc["interferer_count"] = len(scenario.interferers)
     return json.dumps(doc, sort_keys=True)
 
 
@@ -156,6 +158,7 @@ def unsupported(scenario: Scenario) -> str | None:
         (ctrl.evasion and ctrl.channel != "radio", f"controller.channel: {ctrl.channel}"),
         (sc.radio.bandwidth_bps is not None, "radio.bandwidth_bps (a bandwidth-limited radio)"),
         (sc.radio.signing_key is not None, "radio.signing_key (signed links)"),
+        (sc.sensing.gnss is not None, "sensing.gnss (alarms that share positions)"),
         (len(sc.record.metrics) > 0, f"record.metrics: {list(sc.record.metrics)}"),
         (n > MAX_AGENTS, f"swarm of {n} agents (the fast path takes at most {MAX_AGENTS})"),
         (
@@ -512,10 +515,17 @@ class Ensemble:
         key = shape_key(first)
         for k, sc in enumerate(self.scenarios[1:], start=1):
             if shape_key(sc) != key:
-                field = _first_difference(first.model_dump(mode="json"), sc.model_dump(mode="json"))
+                field = (
+                    "the number of interferers"
+                    if len(sc.interferers) != len(first.interferers)
+                    else _first_difference(
+                        first.model_dump(mode="json"), sc.model_dump(mode="json")
+                    )
+                )
                 raise ParamsError(
                     f"Ensemble: scenario {k} differs from scenario 0 in {field}: the replicas "
-                    "of one ensemble may differ only in seed (group them with group_shapes)"
+                    "of one ensemble may differ only in seed and in their interferers' settings "
+                    "(group them with group_shapes)"
                 )
         self.fallback_reason = (
             "a user controller (run per agent on the reference path)"

@@ -79,12 +79,16 @@ class _SensorModel(_Model):
             )
         return self
 
-    # A sensor without uvdar dumps as before, so resolved scenarios read back unchanged.
+    # A sensor without uvdar dumps as before, and one with it without the (unused) noise, so
+    # resolved scenarios read back unchanged.
     @model_serializer(mode="wrap")
     def _drop_absent_uvdar(self, handler):  # type: ignore[no-untyped-def]
         out = handler(self)
-        if isinstance(out, dict) and out.get("uvdar", ...) is None:
-            del out["uvdar"]
+        if isinstance(out, dict):
+            if out.get("uvdar", ...) is None:
+                del out["uvdar"]
+            elif "uvdar" in out:
+                out.pop("noise", None)
         return out
 
 
