@@ -150,8 +150,8 @@ def test_a_local_sweep_writes_one_row_per_run_and_resumes_without_recomputing(
 
     real = ex.run_chunk
     monkeypatch.setattr(
-        ex, "run_chunk", lambda b, f, runs, r=None: (ran.extend(x.index for x in runs),
-                                                     real(b, f, runs, r))[1]
+        ex, "run_chunk", lambda b, f, runs, *rest: (ran.extend(x.index for x in runs),
+                                                    real(b, f, runs, *rest))[1]
     )  # fmt: skip
     sweep(s, store.folder, jobs=1)
     assert ran == lost
@@ -310,3 +310,14 @@ def test_shipped_example_specs_expand(tmp_path):
             if r.point not in seen:
                 seen.add(r.point)
                 scenario_of(base, s.set, r)
+
+
+def test_the_ensemble_path_gives_the_rows_of_single_runs(tmp_path):
+    v = [{"path": "interferers.0.start", "direction": {"radius": 40, "center": [0, 0, 3]},
+          "per": "run"}, {"path": "escape.k", "values": [12, 16]}]  # fmt: skip
+    fast = sweep(spec(vary=v, seeds=3, set=["duration=6"]), tmp_path / "fast", jobs=1)
+    slow = sweep(spec(vary=v, seeds=3, set=["duration=6"], ensemble=False), tmp_path / "slow",
+                 jobs=1)  # fmt: skip
+    a = read_runs(fast.folder).drop_columns(["wall_time_s"])
+    b = read_runs(slow.folder).drop_columns(["wall_time_s"])
+    assert a.num_rows == 6 and a.equals(b)

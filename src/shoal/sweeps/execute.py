@@ -65,37 +65,79 @@ def scenario_of(base: dict[str, Any], fixed: list[str], run: RunSpec):
     return Scenario.from_dict(apply_overrides(base, run.overrides(fixed)), source="sweep run")
 
 
+def _row(r: RunSpec, status: str, error: str | None, wall: float, metrics: dict) -> dict:
+    row: dict[str, Any] = {"run": r.index, "point": r.point, "seed": r.seed, **r.values}
+    row.update(status=status, error=error, wall_time_s=wall)
+    for key, value in metrics.items():
+        if key in _NOT_METRICS or key in row:
+            continue
+        if value is None or isinstance(value, bool | int | float):
+            row[key] = value
+    return row
+
+
 def run_chunk(
-    base: dict[str, Any], fixed: list[str], runs: list[RunSpec], record: str | None = None
+    base: dict[str, Any],
+    fixed: list[str],
+    runs: list[RunSpec],
+    record: str | None = None,
+    ensemble: bool = True,
 ) -> list[dict[str, Any]]:
     """Run ``runs`` of the ``base`` scenario with the ``fixed`` overrides; their rows.
 
     ``record``: a folder under which each run writes its run folder ``<index>`` (None: in
-    memory only). One compute thread: the parallelism of a sweep is across runs.
+    memory only). ``ensemble``: step the runs that share a shape together
+    (:class:`shoal.ensemble.Ensemble`: each run's metrics are those of its single run, bit for
+    bit; its ``wall_time_s`` is its share of the ensemble's); not with ``record``. One compute
+    thread: the parallelism of a sweep is across runs.
     """
     from shoal.jit import set_threads
-    from shoal.simulate import run
 
     set_threads(1)
+    if ensemble and record is None and len(runs) > 1:
+        return _run_ensembles(base, fixed, runs)
+    return _run_singly(base, fixed, runs, record)
+
+
+def _run_ensembles(base, fixed, runs: list[RunSpec]) -> list[dict[str, Any]]:
+    from shoal.ensemble import Ensemble, group_shapes
+
+    scenarios, ok, rows = [], [], {}
+    for r in runs:
+        try:
+            scenarios.append(scenario_of(base, fixed, r))
+            ok.append(r)
+        except Exception as err:  # an invalid run is a failed row
+            rows[r.index] = _row(r, "failed", f"{type(err).__name__}: {err}"[:2000], 0.0, {})
+    for group in group_shapes(scenarios):
+        members = [ok[k] for k in group]
+        start = time.perf_counter()
+        try:
+            results = Ensemble([scenarios[k] for k in group]).run()
+        except Exception:  # find which run fails, one by one
+            for row in _run_singly(base, fixed, members, None):
+                rows[row["run"]] = row
+            continue
+        share = (time.perf_counter() - start) / len(group)
+        for r, metrics in zip(members, results, strict=True):
+            rows[r.index] = _row(r, "complete", None, share, metrics)
+    return [rows[r.index] for r in runs]
+
+
+def _run_singly(base, fixed, runs: list[RunSpec], record: str | None) -> list[dict[str, Any]]:
+    from shoal.simulate import run
+
     rows = []
     for r in runs:
-        row: dict[str, Any] = {"run": r.index, "point": r.point, "seed": r.seed, **r.values}
         start = time.perf_counter()
         try:
             sc = scenario_of(base, fixed, r)
             out = None if record is None else Path(record) / f"{r.index:07d}"
             metrics = run(sc, out).metrics
-            row.update(status="complete", error=None)
+            status, error = "complete", None
         except Exception as err:  # a run that fails is a row, not the end of the sweep
-            metrics = {}
-            row.update(status="failed", error=f"{type(err).__name__}: {err}"[:2000])
-        row["wall_time_s"] = time.perf_counter() - start
-        for key, value in metrics.items():
-            if key in _NOT_METRICS or key in row:
-                continue
-            if value is None or isinstance(value, bool | int | float):
-                row[key] = value
-        rows.append(row)
+            metrics, status, error = {}, "failed", f"{type(err).__name__}: {err}"[:2000]
+        rows.append(_row(r, status, error, time.perf_counter() - start, metrics))
     return rows
 
 
@@ -106,18 +148,21 @@ def chunks(runs: list[RunSpec], size: int) -> list[list[RunSpec]]:
 def _chunk_size(spec: SweepSpec, todo: int, workers: int) -> int:
     if spec.chunk is not None:
         return spec.chunk
+    if spec.ensemble and not spec.record:
+        # about 4 tasks per worker, up to 500 runs each: one ensemble call per task
+        return max(1, min(500, math.ceil(todo / max(1, 4 * workers))))
     # about 8 tasks per worker: the load balances, and a lost task costs little
     return max(1, min(200, math.ceil(todo / max(1, 8 * workers))))
 
 
-def _local(base, fixed, tasks, jobs, record) -> Iterator[list[dict[str, Any]]]:
+def _local(base, fixed, tasks, jobs, record, ensemble) -> Iterator[list[dict[str, Any]]]:
     if jobs == 1:
         for task in tasks:
-            yield run_chunk(base, fixed, task, record)
+            yield run_chunk(base, fixed, task, record, ensemble)
         return
     ctx = get_context("spawn")
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        pending = {pool.submit(run_chunk, base, fixed, task, record) for task in tasks}
+        pending = {pool.submit(run_chunk, base, fixed, task, record, ensemble) for task in tasks}
         try:
             while pending:
                 finished, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -128,7 +173,7 @@ def _local(base, fixed, tasks, jobs, record) -> Iterator[list[dict[str, Any]]]:
                 fut.cancel()
 
 
-def _dask(base, fixed, tasks, jobs, record, scheduler) -> Iterator[list[dict[str, Any]]]:
+def _dask(base, fixed, tasks, jobs, record, ensemble, scheduler) -> Iterator[list[dict[str, Any]]]:
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError:
@@ -145,7 +190,7 @@ def _dask(base, fixed, tasks, jobs, record, scheduler) -> Iterator[list[dict[str
         client = Client(scheduler, timeout="30s")
     try:
         futures = [
-            client.submit(run_chunk, base, fixed, task, record, pure=False, retries=3)
+            client.submit(run_chunk, base, fixed, task, record, ensemble, pure=False, retries=3)
             for task in tasks
         ]
         for fut in as_completed(futures):
@@ -206,9 +251,9 @@ def sweep(
     state = "interrupted"
     try:
         source = (
-            _local(base, spec.set, tasks, jobs, record)
+            _local(base, spec.set, tasks, jobs, record, spec.ensemble)
             if executor == "local"
-            else _dask(base, spec.set, tasks, jobs, record, scheduler)
+            else _dask(base, spec.set, tasks, jobs, record, spec.ensemble, scheduler)
         )
         for rows in source:
             store.write(rows)

@@ -160,6 +160,11 @@ class SweepSpec(_Model):
     sampler: Literal["random", "lhs"] = Field("random", description="how points are drawn")
     draw_seed: int = Field(0, ge=0, le=2**62, description="seed of the random entries' draws")
     record: bool = Field(False, description="write a run folder per run (runs/<index>)")
+    ensemble: bool = Field(
+        True,
+        description="step the runs of a task that share a shape together (shoal.ensemble; "
+        "the same metrics, bit for bit); false: one run after the other",
+    )
     chunk: int | None = Field(
         None, ge=1, le=100_000, description="runs per task; None: chosen from the run count"
     )
@@ -186,8 +191,8 @@ class SweepSpec(_Model):
 
     def fingerprint(self) -> str:
         """SHA-256 of the canonical form: two specs with the same fingerprint expand to the
-        same runs (``record`` and ``chunk`` excluded: they change no result)."""
-        doc = self.model_dump(mode="json", exclude={"record", "chunk", "description"})
+        same runs (``record``, ``chunk`` and ``ensemble`` excluded: they change no result)."""
+        doc = self.model_dump(mode="json", exclude={"record", "chunk", "description", "ensemble"})
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
     def points(self) -> list[dict[str, Any]]:

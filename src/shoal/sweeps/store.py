@@ -113,7 +113,8 @@ class SweepStore:
                 changed = [
                     k
                     for k in sorted(set(prev) | set(mine))
-                    if k not in ("record", "chunk", "description") and prev.get(k) != mine.get(k)
+                    if k not in ("record", "chunk", "description", "ensemble")
+                    and prev.get(k) != mine.get(k)
                 ]
                 detail = ", ".join(
                     f"{k} ({short_repr(prev.get(k), 60)} -> {short_repr(mine.get(k), 60)})"
