@@ -121,6 +121,22 @@ def main() -> None:
     ensemble = run_ensemble([_scenario(s, dur) for s in range(n)], jobs=jobs)
     wall_c = time.perf_counter() - start
 
+    # (d) the whole study as one `shoal sweep` (spec, folder, process pool, ensembles, rows)
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = Path(tmp) / "spec.yaml"
+        spec.write_text(
+            f"name: bench\nscenario: {SCENARIO}\nset: ['duration={dur:g}']\nseeds: {n}\n"
+        )
+        start = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "shoal.cli", "sweep", str(spec), "--out", f"{tmp}/sweep",
+             "--jobs", str(jobs), "--no-report"],
+            check=True, stdout=subprocess.DEVNULL,
+        )  # fmt: skip
+        wall_d = time.perf_counter() - start
+
     mismatched = [
         s for s, m in singles.items() if s < n
         and any(not _same(m[k], ensemble[s].get(k)) for k in m if k != "wall_time_s")
@@ -130,6 +146,7 @@ def main() -> None:
         (f"(a) process per run ({len(sample_a)} run, extrapolated)", wall_a),
         (f"(b) single runs in-process ({len(sample_b)} run, extrapolated)", wall_b),
         (f"(c) ensemble ({n} run)", wall_c),
+        (f"(d) shoal sweep, the whole study ({n} run)", wall_d),
     ]
     print(f"\n{'method':<52} {'wall s':>9} {'runs/s':>8} {'vs (c)':>7} {'CPU us/replica-step':>20}")
     for name, wall in rows:

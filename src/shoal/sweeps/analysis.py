@@ -115,8 +115,32 @@ def _mpl():
     return plt
 
 
+_SHORT: dict[tuple[str, str], str] = {}  # (field, level) -> a short label, per report
+
+
+def _shorten(field: str, levels: list[Any]) -> None:
+    """Short labels for a field whose levels are mappings (JSON text): only the keys whose
+    values differ between the levels, ``k=v``."""
+    docs = []
+    for level in levels:
+        try:
+            doc = json.loads(level) if isinstance(level, str) else None
+        except ValueError:
+            doc = None
+        if not isinstance(doc, dict):
+            return
+        docs.append(doc)
+    keys = sorted({k for d in docs for k in d})
+    differ = [k for k in keys if len({json.dumps(d.get(k), sort_keys=True) for d in docs}) > 1]
+    for level, doc in zip(levels, docs, strict=True):
+        text = ", ".join(f"{k}={json.dumps(doc.get(k))}" for k in differ)
+        _SHORT[(field, level)] = f"{field}: {text}" if text else field
+
+
 def _label(key: Any) -> str:
-    return ", ".join(f"{k}={v}" for k, v in key) if key else "all runs"
+    if not key:
+        return "all runs"
+    return ", ".join(_SHORT.get((k, v), f"{k}={v}") for k, v in key)
 
 
 def _errorbars(ax, pts: list[tuple[float, float, float, float]], label: str) -> None:
@@ -152,14 +176,25 @@ def write_report(folder: str | Path) -> Path:
     out.mkdir(exist_ok=True)
     plt = _mpl()
     levels = {f: _levels([r.get(f) for r in ok]) for f in varied if ok}
+    _SHORT.clear()
+    for f, (_, distinct) in levels.items():
+        if len(distinct) <= _MAX_LEVELS:
+            _shorten(f, distinct)
     figures: list[tuple[str, Path]] = []
     tables: list[str] = []
     metrics = [(m, u) for m, u in METRICS if any(r.get(m) is not None for r in ok)]
-    for field in [f for f in varied if ok and len(levels[f][1]) > 1]:
+    # a field drawn at random as a vector (e.g. an approach direction) has a level per run: it
+    # is neither an axis nor a line; every other varied field is
+    plotted = [
+        f for f in varied
+        if ok and 1 < len(levels[f][1]) and (_numeric(levels[f][0]) is not None
+                                           or len(levels[f][1]) <= _MAX_LEVELS)
+    ]  # fmt: skip
+    for field in plotted:
         per_row, xs = levels[field]
-        others = [g for g in varied if g != field and 1 < len(levels[g][1])]
+        others = [g for g in plotted if g != field and len(levels[g][1]) <= _MAX_LINES]
         combos = math.prod(len(levels[g][1]) for g in others) if others else 1
-        split = [g for g in others] if combos <= _MAX_LINES else []
+        split = list(others) if combos <= _MAX_LINES else []
         groups: dict[tuple, list[int]] = {}
         for i, _ in enumerate(ok):
             key = tuple((g, levels[g][0][i]) for g in split)
@@ -219,10 +254,14 @@ def write_report(folder: str | Path) -> Path:
     closest = [r.get("min_interferer_distance") for r in ok]
     if any(v is not None for v in closest):
         fig, ax = plt.subplots(figsize=(6.4, 4.0))
-        split = [g for g in varied if ok and 1 < len(levels[g][1]) <= _MAX_LINES]
+        # lines for the fields with the fewest values, as many as fit in _MAX_LINES lines
+        split, count = [], 1
+        for g in sorted((g for g in varied if ok and 1 < len(levels[g][1])),
+                        key=lambda g: len(levels[g][1])):  # fmt: skip
+            if count * len(levels[g][1]) <= _MAX_LINES:
+                split.append(g)
+                count *= len(levels[g][1])
         combos = list(itertools.product(*(levels[g][1] for g in split))) or [()]
-        if len(combos) > _MAX_LINES:
-            split, combos = [], [()]
         for combo in combos:
             vals = np.array(
                 [
