@@ -81,10 +81,11 @@ _UVDAR_EARLY = (
     "(explore it with --set sensing.interferers.latency=...); with the ideal sensor t_ds is 0"
 )
 _T_ED_FLICKER = (
-    "a missed detection right after the first one (UVDAR marker dropout) ends Active by the "
-    "paper's rule ('stops detecting'), the alarm is cleared and raised again; shoal's UVDAR model "
-    "reports raw detections and does not bridge single missed frames as UVDAR's tracker does; "
-    "with the ideal sensor t_ed is 0.100 s (one hop of the radio)"
+    "the first reading inside d_E1 is an early, low one (UVDAR's 10 % range error at about 9 m); "
+    "the next readings often exceed d_E2 = 10 m, which ends Active by the paper's rule, so the "
+    "alarm is cleared and raised again before the whole swarm is alarmed; UVDAR's own Kalman "
+    "filter smooths the distance, shoal's model reports raw measurements (bridging missed "
+    "frames alone does not change it: measured); with the ideal sensor t_ed is 0.100 s"
 )
 _NO_EVASION_SPLIT = (
     "with UVDAR's errors the three UAVs packed around the interferer get noisy separation "
