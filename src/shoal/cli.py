@@ -532,8 +532,12 @@ def sweep_cmd(
     Re-running the same command in the same folder keeps every finished run and runs the
     rest; a folder holding another spec is refused (with what changed) unless --force.
     """
-    from shoal.sweeps import load_sweep_spec, sweep
+    from shoal.sweeps import EXECUTORS, load_sweep_spec, sweep
 
+    if executor not in EXECUTORS:
+        _fail(f"--executor {executor!r}: one of {', '.join(EXECUTORS)}")
+    if jobs is not None and jobs < 1:
+        _fail(f"--jobs {jobs}: must be at least 1")
     spec = load_sweep_spec(spec_file)
     folder = out or Path("sweeps") / folder_name(spec.name)
     if dry_run:
@@ -576,20 +580,28 @@ def _sweep_dry_run(spec, folder: Path, jobs: int | None) -> None:
     if (folder / "spec.yaml").exists():
         SweepStore(folder, spec).open()  # refuses another spec, as a real run would
         done = len(SweepStore(folder, spec).done())
-    from shoal.simulate import run as run_one
-
     probe = min(sc.duration, 10.0)
-    short = sc.model_copy(update={"duration": probe})
-    run_one(short.model_copy(update={"duration": sc.timing.control_dt}))  # load the kernels
+    first = [r for r in runs if r.point == 0][: 20 if spec.ensemble and not spec.record else 1]
+    probes = [scenario_of(base, spec.set, r).model_copy(update={"duration": probe}) for r in first]
+    from shoal.ensemble import Ensemble
+
+    warm = [p.model_copy(update={"duration": sc.timing.control_dt}) for p in probes[:2]]
+    Ensemble(warm).run()  # load the kernels: a first compile is not the sweep's cost
     start = _t.perf_counter()
-    run_one(short)
-    per_run = (_t.perf_counter() - start) * sc.duration / probe
+    ensemble = Ensemble(probes)
+    ensemble.run()
+    per_run = (_t.perf_counter() - start) / len(probes) * sc.duration / probe
+    how = (
+        f"an ensemble of {len(probes)} runs"
+        if len(probes) > 1 and ensemble.fallback_reason is None
+        else f"{len(probes)} run(s) one by one"
+    )
     workers = jobs or os.cpu_count() or 1
     left = len(runs) - done
     console.print(
         f"sweep {spec.name}: {spec.n_points} point(s) x {spec.seeds} seed(s) = {len(runs)} "
-        f"runs ({done} already done); about {per_run:.2g} s per run (measured on a "
-        f"{probe:g} s run of the first point), so about {left * per_run / workers:.3g} s on "
+        f"runs ({done} already done); about {per_run:.2g} s per run (measured on {how} of "
+        f"{probe:g} s of the first point), so about {left * per_run / workers:.3g} s on "
         f"{workers} worker(s); folder {folder}",
         markup=False,
     )
