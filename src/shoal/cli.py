@@ -564,7 +564,7 @@ def sweep_cmd(
         markup=False,
     )
     if report:
-        _sweep_report(store.folder)
+        _sweep_report(store.folder, required=False)
 
 
 def _sweep_dry_run(spec, folder: Path, jobs: int | None) -> None:
@@ -607,12 +607,22 @@ def _sweep_dry_run(spec, folder: Path, jobs: int | None) -> None:
     )
 
 
-def _sweep_report(folder: Path) -> None:
-    try:
-        from shoal.sweeps.analysis import write_report
-    except ImportError as err:
-        _fail(f"the sweep report needs the plot extra: pip install 'shoal[plot]' ({err})")
+def _sweep_report(folder: Path, required: bool = True) -> None:
+    """Write the sweep report; without the plot extra: fail (``required``) or say how to
+    write it later."""
+    import importlib.util
+
+    if importlib.util.find_spec("matplotlib") is None:
+        hint = "pip install 'shoal[plot]'"
+        if required:
+            _fail(f"the sweep report needs the plot extra: {hint}")
+        err_console.print(
+            f"no report: it needs the plot extra ({hint}); then: shoal sweep-report {folder}",
+            markup=False,
+        )
         return
+    from shoal.sweeps.analysis import write_report
+
     path = write_report(folder)
     console.print(f"report: {path}", markup=False)
 
