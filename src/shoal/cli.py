@@ -387,6 +387,35 @@ def validate_cmd(
     )
 
 
+#: The modules each extra brings, by the import name a command needs.
+EXTRAS = {
+    "plot": ("matplotlib", "markdown"),
+    "viz": ("PIL", "imageio_ffmpeg", "foxglove", "mcap"),
+}
+_DISTRIBUTIONS = {"PIL": "pillow", "imageio_ffmpeg": "imageio-ffmpeg", "foxglove": "foxglove-sdk"}
+
+
+def _need(command: str, extra: str, modules: tuple[str, ...] | None = None) -> None:
+    """Stop with one line naming the extra to install when a module ``command`` needs is
+    missing: before the command does any work."""
+    import importlib.util
+
+    missing = []
+    for mod in modules if modules is not None else EXTRAS[extra]:
+        try:
+            found = importlib.util.find_spec(mod) is not None
+        except (ImportError, ValueError):
+            found = False
+        if not found:
+            missing.append(_DISTRIBUTIONS.get(mod, mod))
+    if missing:
+        _print_error(
+            f"shoal {command} needs the {extra} extra ({', '.join(missing)} not installed)",
+            f"pip install 'shoal[{extra}]'",
+        )
+        raise typer.Exit(EXIT_USAGE)
+
+
 @app.command("plot")
 def plot_cmd(
     run_dir: Annotated[Path, typer.Argument(help="a run folder written by shoal run")],
@@ -395,12 +424,13 @@ def plot_cmd(
     ] = None,
 ) -> None:
     """Draw the paper-style figures of a run folder (PNG)."""
+    _need("plot", "plot", ("matplotlib",))
     from shoal.plots import plot_run
 
     if not run_dir.is_dir():
         _fail(f"{flat(str(run_dir), 160)}: not a folder")
     try:
-        paths = plot_run(run_dir, out)
+        paths = plot_run(run_dir, out, log=_say)
     except FileNotFoundError as err:
         _fail(str(err))
         return
@@ -412,6 +442,69 @@ def plot_cmd(
         return
     for p in paths:
         console.print(f"wrote {p}", markup=False, highlight=False)
+
+
+def _say(line: str) -> None:
+    console.print(line, markup=False, highlight=False)
+
+
+@app.command("animate")
+def animate_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="a run folder written by shoal run")],
+    out: Annotated[
+        Path | None,
+        typer.Option(help="the video: FILE.mp4 or FILE.gif (default: RUN_DIR/animation.mp4)"),
+    ] = None,
+    fps: Annotated[
+        float | None, typer.Option(help="frames per second (default: 20 for MP4, 10 for GIF)")
+    ] = None,
+    speed: Annotated[float, typer.Option(help="simulated seconds per second of video")] = 1.0,
+    from_: Annotated[
+        float | None, typer.Option("--from", help="first simulated time shown [s]")
+    ] = None,
+    to: Annotated[float | None, typer.Option("--to", help="last simulated time shown [s]")] = None,
+    width: Annotated[
+        int | None, typer.Option(help="frame width [px] (default: 800 MP4, 560 GIF)")
+    ] = None,
+    style: Annotated[
+        str,
+        typer.Option(
+            help="the swarm as points (a disc per agent), density (agents per cell, Active "
+            "agents on top) or auto (density from 2000 agents)"
+        ),
+    ] = "auto",
+    trail: Annotated[float, typer.Option(help="length of the agents' trails [s]")] = 2.0,
+) -> None:
+    """Write an MP4 or GIF of a run: top view (and a side view for a 3-D group), agents
+    coloured by mode, interferers, trails, the time and the mode counts. Headless."""
+    target = out if out is not None else run_dir / "animation.mp4"
+    fmt = target.suffix.lower()
+    if fmt not in (".mp4", ".gif"):
+        _fail(f"--out {flat(str(target), 160)}: the file must end in .mp4 or .gif")
+    _need("animate", "viz", ("PIL", "imageio_ffmpeg") if fmt == ".mp4" else ("PIL",))
+    if not run_dir.is_dir():
+        _fail(f"{flat(str(run_dir), 160)}: not a folder")
+    if width is not None and not 160 <= width <= 4096:
+        _fail(f"--width = {width}: must be from 160 to 4096 px")
+    if trail < 0:
+        _fail(f"--trail = {trail:g}: must be >= 0 s")
+    from shoal.animate import animate_run
+
+    try:
+        info = animate_run(
+            run_dir, target, fps=fps, speed=speed, t_from=from_, t_to=to, width=width,
+            style=style, trail=trail, log=_say,
+        )  # fmt: skip
+    except FileNotFoundError as err:
+        _fail(str(err))
+        return
+    except ValueError as err:
+        _fail(str(err))
+        return
+    _say(
+        f"wrote {info.path} ({info.frames} frames, {info.width}x{info.height} px, "
+        f"{info.t_from:.1f}-{info.t_to:.1f} s of the run at {info.fps:g} fps)"
+    )
 
 
 @app.command("reproduce")
@@ -426,6 +519,7 @@ def reproduce_cmd(
     ] = 1.0,
 ) -> None:
     """Run every experiment of the paper's section 5 and write report.md / report.html."""
+    _need("reproduce", "plot")
     if seeds < 1:
         _fail(f"--seeds = {seeds}: must be >= 1")
     if not 0 < duration_scale <= 1:

@@ -19,6 +19,7 @@ Everything is computed from the recorded Parquet files; nothing is stored twice.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -41,30 +42,44 @@ def _mpl():
     return plt
 
 
-def load_run(run_dir: str | Path) -> dict:
-    """Arrays of a run folder: times (K,), positions (K, N, 3), velocities, modes (K, N),
-    interferer positions (K, M, 3), and the metrics document."""
+def _grid(table, cols: tuple[str, ...], k: int, count: int) -> np.ndarray:
+    """Columns ``cols`` of a table of ``k * count`` rows (step-major) as (k, count, len(cols))."""
+    out = np.empty((k * count, len(cols)))
+    for i, c in enumerate(cols):
+        out[:, i] = table.column(c).to_numpy()
+    return out.reshape(k, count, len(cols))
+
+
+def load_run(run_dir: str | Path, log: Callable[[str], None] | None = None) -> dict:
+    """Arrays of a run folder.
+
+    Returns a dict with ``times`` (K,) s, ``steps`` (K,), ``positions`` (K, N, 3) m,
+    ``velocities`` (K, N, 3) m/s, ``modes`` (K, N) int8, ``interferers`` (K, M, 3) m,
+    ``meta`` (the metrics document) and ``scenario_text``. Columns are read as numpy arrays
+    (no Python objects per row); ``log``, when given, gets a line saying what is read, for
+    runs large enough to take a while.
+    """
     from shoal.recording import read_table
 
     run_dir = Path(run_dir)
-    a = read_table(run_dir, "agents").to_pydict()
-    if not a.get("step"):
+    a = read_table(run_dir, "agents")
+    if log is not None and a.num_rows >= 1_000_000:
+        log(f"reading {a.num_rows:,} agent rows of {run_dir}")
+    if a.num_rows == 0:
         raise ValueError("agents.parquet holds no recorded step (nothing to plot)")
-    steps = np.unique(np.asarray(a["step"]))
-    n = int(np.max(a["agent"])) + 1 if a["agent"] else 0
+    step_col = a.column("step").to_numpy()
+    steps = np.unique(step_col)
     k = len(steps)
-
-    def grid(cols, table, count):
-        out = np.column_stack([np.asarray(table[c], dtype=float) for c in cols])
-        return out.reshape(k, count, len(cols))
-
-    pos = grid(("x", "y", "z"), a, n)
-    vel = grid(("vx", "vy", "vz"), a, n)
-    modes = np.asarray(a["mode"]).reshape(k, n)
-    times = np.asarray(a["time"]).reshape(k, n)[:, 0]
-    it = read_table(run_dir, "interferers").to_pydict()
-    m = int(np.max(it["interferer"])) + 1 if it["interferer"] else 0
-    ipos = grid(("x", "y", "z"), it, m) if m else np.zeros((k, 0, 3))
+    n = a.num_rows // k
+    if n * k != a.num_rows:
+        raise ValueError(f"agents.parquet: {a.num_rows} rows are not {k} steps of equal size")
+    pos = _grid(a, ("x", "y", "z"), k, n)
+    vel = _grid(a, ("vx", "vy", "vz"), k, n)
+    modes = a.column("mode").to_numpy().astype(np.int8).reshape(k, n)
+    times = a.column("time").to_numpy()[::n].astype(float)
+    it = read_table(run_dir, "interferers")
+    m = it.num_rows // k if it.num_rows else 0
+    ipos = _grid(it, ("x", "y", "z"), k, m) if m else np.zeros((k, 0, 3))
     meta = json.loads((run_dir / "metrics.json").read_text())
     scen = (run_dir / "scenario.yaml").read_text() if (run_dir / "scenario.yaml").exists() else ""
     return {
@@ -294,13 +309,18 @@ def _shock(plt, run: dict, frames: list[int], what: str, title: str, path: Path)
     plt.close(fig)
 
 
-def plot_run(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path]:
-    """Draw every figure of ``run_dir`` into ``out_dir`` (default: the run folder itself)."""
+def plot_run(
+    run_dir: str | Path,
+    out_dir: str | Path | None = None,
+    log: Callable[[str], None] | None = None,
+) -> list[Path]:
+    """Draw every figure of ``run_dir`` into ``out_dir`` (default: the run folder itself);
+    ``log`` gets a line when a large run is read."""
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir
     out.mkdir(parents=True, exist_ok=True)
     plt = _mpl()
-    run = load_run(run_dir)
+    run = load_run(run_dir, log=log)
     th = _scenario_thresholds(run_dir)
     title = th["name"]
     _positions(plt, run, title, out / "positions.png")
