@@ -507,6 +507,48 @@ def animate_cmd(
     )
 
 
+@app.command("export")
+def export_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="a run folder written by shoal run")],
+    to: Annotated[str, typer.Option("--to", help="the format: mcap (Foxglove, Lichtblick)")] = (
+        "mcap"
+    ),
+    out: Annotated[Path | None, typer.Option(help="the file (default: RUN_DIR/run.mcap)")] = None,
+    events: Annotated[
+        str | None,
+        typer.Option(help="event kinds to export, comma-separated (default: every one)"),
+    ] = None,
+) -> None:
+    """Export a run for a log viewer: an MCAP file with a scene entity per agent (coloured
+    by mode) and interferer (foxglove.SceneUpdate), the events as foxglove.Log messages and
+    the metric series as a plottable JSON topic (docs/visualisation.md)."""
+    if to != "mcap":
+        _fail(f"--to = {flat(to, 40)}: the formats are: mcap")
+    _need("export", "viz", ("foxglove", "mcap"))
+    if not run_dir.is_dir():
+        _fail(f"{flat(str(run_dir), 160)}: not a folder")
+    kinds = None
+    if events is not None:
+        from shoal.scenario import EVENT_KINDS
+
+        kinds = [k.strip() for k in events.split(",") if k.strip()]
+        bad = [k for k in kinds if k not in EVENT_KINDS]
+        if bad:
+            _fail(
+                f"--events: {flat(', '.join(bad), 80)} not an event kind; the kinds: "
+                f"{', '.join(EVENT_KINDS)}"
+            )
+    from shoal.export import export_mcap
+
+    try:
+        info = export_mcap(run_dir, out, events=kinds, log=_say)
+    except (FileNotFoundError, ValueError) as err:
+        _fail(str(err))
+        return
+    counts = ", ".join(f"{n:,} on {topic}" for topic, n in info.messages.items())
+    _say(f"wrote {info.path} ({counts})")
+
+
 @app.command("reproduce")
 def reproduce_cmd(
     out: Annotated[Path, typer.Option(help="report folder")] = Path("runs/reproduce"),

@@ -276,6 +276,8 @@ class Recorder:
             for name, schema in tables.items():
                 self.writers[name] = PartWriter(out_dir / f"{name}.parquet", schema)
         self.detected = np.zeros((n_agents, len(sc.interferers)), dtype=bool)
+        #: the event kinds written (None: every kind; ``record.events: [...]``)
+        self.kinds = None if isinstance(sc.record.events, bool) else frozenset(sc.record.events)
         self.steps_complete = 0  #: control steps every table holds on disk
         self._steps_seen = 0
 
@@ -338,7 +340,17 @@ class Recorder:
     def _events(self, rec: StepRecord) -> None:
         groups: list[tuple[str | NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]] = []
 
+        kinds = self.kinds
+
         def add(kind, agent, other, origin, ts, present) -> None:
+            if kinds is not None:
+                if isinstance(kind, str):
+                    if kind not in kinds:
+                        return
+                else:  # the protocol's events: one kind per row
+                    keep = np.isin(kind, list(kinds))
+                    kind, agent, other = kind[keep], agent[keep], other[keep]
+                    origin, ts, present = origin[keep], ts[keep], present[keep]
             if len(agent):
                 groups.append((kind, agent, other, origin, ts, present))
 
@@ -365,8 +377,10 @@ class Recorder:
         pe = rec.decision.events
         none = full(-1, pe.agent)
         add(pe.kinds(), pe.agent, none, pe.origin, pe.timestamp, full(False, pe.agent))
-        got = rec.inbox.messages
-        add("deliver", rec.inbox.receivers(), got.sender, got.origin, got.timestamp, got.present)
+        if kinds is None or "deliver" in kinds:  # the largest group at large N
+            got = rec.inbox.messages
+            add("deliver", rec.inbox.receivers(), got.sender, got.origin, got.timestamp,
+                got.present)  # fmt: skip
         if not groups:
             return
         kind = np.concatenate(

@@ -25,7 +25,7 @@ import copy
 import math
 import os
 from pathlib import Path
-from typing import Any, Literal, Self
+from typing import Any, Literal, Self, get_args
 
 import numpy as np
 import yaml
@@ -226,11 +226,37 @@ class SwarmConfig(_Model):
         return self.n if self.n is not None else len(self.positions or [])
 
 
+EventKind = Literal[
+    "mode", "detect", "lose", "send", "deliver", "stored", "refreshed", "cleared",
+    "discarded", "expired", "resent_clear",
+]  # fmt: skip
+#: The kinds of rows of the event log (docs/outputs.md), for ``record.events: [...]``.
+EVENT_KINDS: tuple[str, ...] = get_args(EventKind)
+
+
 class RecordConfig(_Model):
     every: int = Field(
         1, ge=1, le=MAX_STEPS, description="record agent states every k-th control step"
     )
-    events: bool = Field(True, description="write the event log (messages, mode changes)")
+    events: bool | list[EventKind] = Field(
+        True,
+        description="write the event log (messages, mode changes): true (every kind), false "
+        "(none), or the kinds to keep, e.g. [mode, detect, send] (at large N most rows are "
+        "deliver and discarded)",
+    )
+
+    @field_validator("events", mode="before")
+    @classmethod
+    def _kinds(cls, value: Any) -> Any:
+        if isinstance(value, list | tuple):
+            bad = [v for v in value if v not in EVENT_KINDS]
+            if bad:
+                raise ValueError(
+                    f"{short_repr(bad[0])} is not an event kind; the kinds: "
+                    f"{', '.join(EVENT_KINDS)} (or true / false for all / none)"
+                )
+        return value
+
     batch_rows: int = Field(
         200_000,
         ge=1000,

@@ -592,7 +592,7 @@ def run(
                     })  # fmt: skip
             stop.check()
             if sim is None:  # signals act at once here: a settle phase may take a while
-                events = out is not None and scenario.record.events
+                events = out is not None and bool(scenario.record.events)
                 sim = Simulation(scenario, events=events, out_dir=out, controller=controller)
             recorder = sim.recorder
             saved = _time.perf_counter()

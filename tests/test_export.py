@@ -1,0 +1,157 @@
+"""``shoal export --to mcap``: the file the ``mcap`` reader opens holds, in Foxglove's
+documented schemas, what the Parquet tables hold."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+pytest.importorskip("foxglove")
+pytest.importorskip("mcap")
+pytest.importorskip("mcap_protobuf")
+
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from shoal.cli import app
+from shoal.export import MODE_NAMES, MODE_RGBA, export_mcap
+from shoal.recording import read_table
+from shoal.scenario import load_scenario
+from shoal.simulate import run
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    root = tmp_path_factory.mktemp("export")
+    folder = root / "evasion"
+    run(load_scenario("evasion", ["duration=22"]), folder)
+    info = export_mcap(folder, root / "evasion.mcap")
+    return folder, info
+
+
+def _table(folder, name):
+    t = read_table(folder, name)
+    return {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
+
+
+def _read(path, topic):
+    """(schema, channel, message, decoded) of every message on ``topic``; JSON topics are
+    decoded with json, protobuf ones with their embedded schema."""
+    with open(path, "rb") as fh:
+        if topic == "/metrics":
+            return [
+                (schema, channel, message, json.loads(message.data))
+                for schema, channel, message in make_reader(fh).iter_messages(topics=[topic])
+            ]
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        return [
+            (schema, channel, message, decoded)
+            for schema, channel, message, decoded in reader.iter_decoded_messages(topics=[topic])
+        ]
+
+
+def test_topics_use_the_schemas_foxglove_documents(exported):
+    _, info = exported
+    with open(info.path, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    by_topic = {
+        ch.topic: (
+            summary.schemas[ch.schema_id],
+            ch,
+            summary.statistics.channel_message_counts[cid],
+        )
+        for cid, ch in summary.channels.items()
+    }
+    assert by_topic["/swarm"][0].name == "foxglove.SceneUpdate"
+    assert by_topic["/events"][0].name == "foxglove.Log"
+    assert by_topic["/swarm"][0].encoding == "protobuf" == by_topic["/swarm"][1].message_encoding
+    assert by_topic["/metrics"][1].message_encoding == "json"
+    assert by_topic["/metrics"][0].encoding == "jsonschema"
+    assert {t: c for t, (_, _, c) in by_topic.items()} == info.messages
+
+
+def test_scene_has_an_entity_per_agent_and_interferer_at_the_recorded_positions(exported):
+    folder, info = exported
+    agents, inter = _table(folder, "agents"), _table(folder, "interferers")
+    steps = np.unique(agents["step"])
+    msgs = _read(info.path, "/swarm")
+    assert len(msgs) == len(steps) == info.messages["/swarm"]
+    n, m = len(np.unique(agents["agent"])), len(np.unique(inter["interferer"]))
+    # a step when some agent is not Normal, to check colours of more than one mode
+    k = int(agents["step"][agents["mode"] != 0][0])
+    _, _, message, scene = msgs[int(np.searchsorted(steps, k))]
+    rows = np.flatnonzero(agents["step"] == k)
+    t = float(agents["time"][rows[0]])
+    assert message.log_time == round(t * 1e9)
+    assert len(scene.entities) == n + m
+    assert len({int(agents["mode"][r]) for r in rows}) > 1
+    for ent, r in zip(scene.entities[:n], rows, strict=True):
+        assert ent.id == f"agent/{int(agents['agent'][r])}"
+        assert ent.frame_id == "world"
+        p = ent.spheres[0].pose.position
+        assert (p.x, p.y, p.z) == (agents["x"][r], agents["y"][r], agents["z"][r])
+        mode = int(agents["mode"][r])
+        c = ent.spheres[0].color
+        assert (c.r, c.g, c.b, c.a) == pytest.approx(MODE_RGBA[mode])
+        assert {kv.key: kv.value for kv in ent.metadata}["mode"] == MODE_NAMES[mode]
+        assert ent.timestamp.seconds + ent.timestamp.nanos * 1e-9 == pytest.approx(t)
+    q = int(np.flatnonzero(inter["step"] == k)[0])
+    ip = scene.entities[n].spheres[0].pose.position
+    assert scene.entities[n].id == "interferer/0"
+    assert (ip.x, ip.y, ip.z) == (inter["x"][q], inter["y"][q], inter["z"][q])
+
+
+def test_events_are_log_messages_in_order(exported):
+    folder, info = exported
+    events = _table(folder, "events")
+    msgs = _read(info.path, "/events")
+    assert len(msgs) == len(events["kind"]) == info.messages["/events"]
+    assert [d.name for *_, d in msgs] == list(events["kind"])
+    assert [mm.log_time for _, _, mm, _ in msgs] == [round(t * 1e9) for t in events["time"]]
+    assert [d.line for *_, d in msgs] == list(events["step"])
+    first = int(np.flatnonzero(events["kind"] == "mode")[0])
+    text = next(d.message for *_, d in msgs if d.name == "mode")
+    old, new = MODE_NAMES[int(events["origin"][first])], MODE_NAMES[int(events["other"][first])]
+    assert text == f"agent {int(events['agent'][first])}: {old} -> {new}"
+
+
+def test_metric_series_are_one_json_message_per_step(exported):
+    folder, info = exported
+    series = _table(folder, "timeseries")
+    msgs = _read(info.path, "/metrics")
+    assert len(msgs) == len(series["step"]) == info.messages["/metrics"]
+    docs = [d for *_, d in msgs]
+    assert [d["n_active"] for d in docs] == list(series["n_active"])
+    assert [d["step"] for d in docs] == list(series["step"])
+    np.testing.assert_allclose(
+        [d["min_interferer_distance"] for d in docs], series["min_interferer_distance"]
+    )
+    assert max(d["n_active"] for d in docs) > 0  # the alarm at 17 s is in the series
+
+
+def test_cli_export_selects_event_kinds_and_refuses_other_formats(exported, tmp_path):
+    folder, _ = exported
+    out = tmp_path / "modes.mcap"
+    res = runner.invoke(app, ["export", str(folder), "--out", str(out), "--events", "mode,detect"])
+    assert res.exit_code == 0, res.output
+    kinds = _table(folder, "events")["kind"]
+    names = [d.name for *_, d in _read(out, "/events")]
+    assert len(names) == int(np.isin(kinds, ["mode", "detect"]).sum()) > 0
+    assert set(names) == {"mode", "detect"}
+    res = runner.invoke(app, ["export", str(folder), "--to", "rosbag"])
+    assert res.exit_code == 2 and "the formats are: mcap" in res.output
+    res = runner.invoke(app, ["export", str(folder), "--events", "mode,nope"])
+    assert res.exit_code == 2 and "nope not an event kind" in res.output
+
+
+def test_a_run_without_event_log_exports_no_events(tmp_path):
+    folder = tmp_path / "quiet"
+    run(load_scenario("evasion", ["duration=3", "record.events=false"]), folder)
+    info = export_mcap(folder)
+    assert info.path == folder / "run.mcap"
+    assert info.messages["/events"] == 0 and info.messages["/swarm"] == 30
