@@ -31,6 +31,9 @@ INTERFERER = "tab:red"
 MODE_COLORS = {0: "tab:blue", 1: "tab:orange", 2: "black"}
 MODE_NAMES = {0: "Normal", 1: "Active", 2: "Passive"}
 MAX_PAIRS_AGENTS = 12
+#: From this many agents positions.png shows a density and sampled tracks.
+MANY_AGENTS = 50
+SAMPLED_TRACKS = 30
 
 
 def _mpl():
@@ -112,18 +115,43 @@ def _scenario_thresholds(run_dir: Path) -> dict:
         return {"d_e1": None, "d_e2": None, "body_radius": None, "name": name}
 
 
+def _time_labels(points: np.ndarray, times: np.ndarray, min_gap: float) -> list[tuple]:
+    """Labels ``t=... s`` for markers at ``points`` (P, 2) m and ``times`` (P,) s; markers
+    closer than ``min_gap`` m to the previous label's point share it (``t=30-60 s``), so
+    that labels of a stopped interferer do not print over each other."""
+    out: list[list] = []
+    for p, t in zip(points, times, strict=True):
+        if out and np.hypot(*(p - out[-1][0])) < min_gap:
+            out[-1][2] = t
+        else:
+            out.append([p, t, t])
+    return [(p, f"t={t0:.0f} s" if t1 == t0 else f"t={t0:.0f}-{t1:.0f} s") for p, t0, t1 in out]
+
+
 def _positions(plt, run: dict, title: str, path: Path) -> None:
+    """x-y paths: every agent's up to :data:`MANY_AGENTS` agents; beyond, where the swarm
+    was (a log-scaled density of every recorded position) with :data:`SAMPLED_TRACKS`
+    evenly chosen agents' paths on top. Markers every ~10 s."""
+    from matplotlib.colors import LogNorm
+
     t, pos, ipos = run["times"], run["positions"], run["interferers"]
-    fig, ax = plt.subplots(figsize=(6.5, 5.5))
-    for j in range(pos.shape[1]):
-        ax.plot(
-            pos[:, j, 0],
-            pos[:, j, 1],
-            color=SWARM,
-            lw=1.0,
-            alpha=0.8,
-            label="swarm UAVs" if j == 0 else None,
+    n = pos.shape[1]
+    many = n > MANY_AGENTS
+    fig, ax = plt.subplots(figsize=(6.5, 5.5), layout="constrained")
+    tracks = np.linspace(0, n - 1, SAMPLED_TRACKS).round().astype(int) if many else range(n)
+    if many:
+        flat = pos[:, :, :2].reshape(-1, 2)
+        _, _, _, image = ax.hist2d(
+            flat[:, 0], flat[:, 1], bins=160, cmap="Blues", norm=LogNorm(), cmin=1
         )
+        fig.colorbar(image, ax=ax, label="agent-steps per cell", shrink=0.8)
+    for i, j in enumerate(tracks):
+        ax.plot(
+            pos[:, j, 0], pos[:, j, 1], color="navy" if many else SWARM,
+            lw=0.7 if many else 1.0, alpha=0.8,
+            label=(f"{SAMPLED_TRACKS} of the {n} UAVs" if many else "swarm UAVs") if i == 0
+            else None,
+        )  # fmt: skip
     for r in range(ipos.shape[1]):
         ax.plot(
             ipos[:, r, 0],
@@ -132,40 +160,56 @@ def _positions(plt, run: dict, title: str, path: Path) -> None:
             lw=1.5,
             label="interferer" if r == 0 else None,
         )
-    # markers every ~10 s, labelled with the time
+    # markers every ~10 s
     every = max(1, round(10.0 / max(t[1] - t[0], 1e-9))) if len(t) > 1 else 1
-    for k in range(0, len(t), every):
-        ax.scatter(pos[k, :, 0], pos[k, :, 1], s=14, color=SWARM, zorder=3)
-        if ipos.shape[1]:
-            ax.scatter(ipos[k, :, 0], ipos[k, :, 1], s=18, color=INTERFERER, zorder=3)
-            ax.annotate(
-                f"t={t[k]:.0f} s",
-                ipos[k, 0, :2],
-                fontsize=7,
-                xytext=(3, 3),
-                textcoords="offset points",
-            )
+    marks = np.arange(0, len(t), every)
+    for k in marks:
+        ax.scatter(pos[k, tracks, 0], pos[k, tracks, 1], s=8 if many else 14,
+                   color="navy" if many else SWARM, zorder=3)  # fmt: skip
+    if ipos.shape[1]:
+        span = max(np.ptp(pos[..., :2].reshape(-1, 2), axis=0).max(), 1.0)
+        for r in range(ipos.shape[1]):
+            ax.scatter(ipos[marks, r, 0], ipos[marks, r, 1], s=18, color=INTERFERER, zorder=3)
+            for p, text in _time_labels(ipos[marks, r, :2], t[marks], 0.03 * span):
+                ax.annotate(text, p, fontsize=7, xytext=(3, 3), textcoords="offset points")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_title(
         f"{title}: positions (markers every {every * (t[1] - t[0]) if len(t) > 1 else 0:.0f} s)"
     )
-    ax.legend(loc="best")
+    ax.legend(loc="best", fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def _bands(ax, t: np.ndarray, values: np.ndarray, color: str, what: str) -> None:
+    """The spread of ``values`` (K, N) over its second axis at each time: min-max, 10-90 %
+    and 25-75 % bands and the median (one line per agent is unreadable beyond a few)."""
+    q = np.nanpercentile(values, [0, 10, 25, 50, 75, 90, 100], axis=1)
+    ax.fill_between(t, q[0], q[6], color=color, alpha=0.12, lw=0, label=f"{what}: min-max")
+    ax.fill_between(t, q[1], q[5], color=color, alpha=0.22, lw=0, label="10-90 %")
+    ax.fill_between(t, q[2], q[4], color=color, alpha=0.4, lw=0, label="25-75 %")
+    ax.plot(t, q[3], color=color, lw=1.2, label="median")
 
 
 def _interferer_distance(plt, run: dict, th: dict, title: str, path: Path) -> None:
     t, pos, ipos = run["times"], run["positions"], run["interferers"]
     if ipos.shape[1] == 0:
         return
-    d = np.linalg.norm(pos[:, :, None, :] - ipos[:, None, :, :], axis=3).min(axis=2)
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    for j in range(min(d.shape[1], 50)):
-        top.plot(t, d[:, j], lw=0.8, label=f"UAV {j}" if d.shape[1] <= 6 else None)
+    d = np.full(pos.shape[:2], np.inf)
+    for r in range(ipos.shape[1]):  # one interferer at a time: memory (K, N), not (K, N, M, 3)
+        d = np.minimum(d, np.linalg.norm(pos - ipos[:, None, r, :], axis=2))
+    n = d.shape[1]
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6), sharex=True, layout="constrained")
+    if n <= MAX_PAIRS_AGENTS:
+        for j in range(n):
+            top.plot(t, d[:, j], lw=0.8, label=f"UAV {j}" if n <= 6 else None)
+        top.set_title(f"{title}: distance of each swarm UAV to the nearest interferer")
+    else:
+        _bands(top, t, d, "tab:blue", f"{n} UAVs")
+        top.set_title(f"{title}: distance of the {n} swarm UAVs to the nearest interferer")
     bottom.plot(t, d.min(axis=1), color="tab:red", label="minimum")
     bottom.plot(t, d.mean(axis=1), color="tab:green", label="mean")
     for ax in (top, bottom):
@@ -174,10 +218,8 @@ def _interferer_distance(plt, run: dict, th: dict, title: str, path: Path) -> No
             ax.axhline(th["d_e2"], color="gray", ls=":", lw=0.8, label="d_E2")
         ax.set_ylabel("distance [m]")
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
-    top.set_title(f"{title}: distance of the swarm UAVs to the interferer")
+        ax.legend(loc="upper right", fontsize=8, ncol=2 if n > MAX_PAIRS_AGENTS else 1)
     bottom.set_xlabel("time [s]")
-    fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -187,7 +229,7 @@ def _agent_distance(plt, run: dict, th: dict, title: str, path: Path) -> None:
     n = pos.shape[1]
     if n < 2:
         return
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(7, 4), layout="constrained")
     if n <= MAX_PAIRS_AGENTS:
         iu, ju = np.triu_indices(n, 1)
         d = np.linalg.norm(pos[:, iu] - pos[:, ju], axis=2)
@@ -199,8 +241,9 @@ def _agent_distance(plt, run: dict, th: dict, title: str, path: Path) -> None:
         from scipy.spatial import cKDTree
 
         nn = np.array([cKDTree(p).query(p, k=2)[0][:, 1] for p in pos])
+        _bands(ax, t, nn, "tab:blue", f"{n} UAVs")
         dmin, dmean = nn.min(axis=1), nn.mean(axis=1)
-        kind = "nearest neighbour"
+        kind = "each UAV's nearest neighbour"
     ax.plot(t, dmin, color="tab:red", lw=1.6, label="minimum")
     ax.plot(t, dmean, color="tab:green", lw=1.6, label="mean")
     if th["body_radius"] is not None:
@@ -209,23 +252,25 @@ def _agent_distance(plt, run: dict, th: dict, title: str, path: Path) -> None:
     ax.set_ylabel("distance [m]")
     ax.set_title(f"{title}: distances between swarm UAVs ({kind})")
     ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
+    ax.legend(loc="best", fontsize=8, ncol=2 if n > MAX_PAIRS_AGENTS else 1)
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
 def _modes(plt, run: dict, title: str, path: Path) -> None:
     t, modes = run["times"], run["modes"]
-    fig, ax = plt.subplots(figsize=(7, 3))
+    from matplotlib.ticker import MaxNLocator
+
+    fig, ax = plt.subplots(figsize=(7, 3), layout="constrained")
     for m, name in MODE_NAMES.items():
         ax.plot(t, (modes == m).sum(axis=1), color=MODE_COLORS[m], label=name)
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))  # agents are counted whole
+    ax.set_ylim(bottom=0)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("agents")
     ax.set_title(f"{title}: evasive modes")
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -266,9 +311,12 @@ def _shock(plt, run: dict, frames: list[int], what: str, title: str, path: Path)
     solid = np.ptp(pos[frames[0], :, 2]) > 1.0 if pos.shape[1] else False
     views = [(0, 1, 2, "y [m]"), (0, 2, 1, "z [m]")] if solid else [(0, 1, 2, "y [m]")]
     fig, axes = plt.subplots(
-        len(views), len(frames), figsize=(3.2 * len(frames), 3.2 * len(views) + 0.4),
-        squeeze=False,
+        len(views), len(frames), figsize=(3.2 * len(frames), 3.2 * len(views) + 0.6),
+        squeeze=False, layout="constrained",
     )  # fmt: skip
+    n = pos.shape[1]
+    size = 22.0 if n <= 100 else max(1.5, 22.0 * (100 / n) ** 0.5)  # dots, not a blob
+    rim = 0.4 if n <= 100 else 0.0
     k0 = frames[0]
     every = np.concatenate([pos[frames].reshape(-1, 3), ipos[frames].reshape(-1, 3)])
     lo, hi = every.min(axis=0) - 2, every.max(axis=0) + 2
@@ -278,8 +326,8 @@ def _shock(plt, run: dict, frames: list[int], what: str, title: str, path: Path)
             order = np.argsort(pos[k, :, depth] * (1 if depth == 2 else -1))
             colors = np.array([MODE_COLORS[int(m)] for m in modes[k]], dtype=object)
             ax.scatter(
-                pos[k, order, a], pos[k, order, b], s=22, c=list(colors[order]),
-                edgecolors="black", linewidths=0.4,
+                pos[k, order, a], pos[k, order, b], s=size, c=list(colors[order]),
+                edgecolors="black", linewidths=rim,
             )  # fmt: skip
             if row == 0 and k == k0:
                 for m, name in MODE_NAMES.items():
@@ -302,9 +350,9 @@ def _shock(plt, run: dict, frames: list[int], what: str, title: str, path: Path)
             ax.grid(alpha=0.3)
         view = "top view" if row == 0 else "side view"
         axes[row][0].set_ylabel(f"{view}: {ylabel}" if solid else ylabel)
-    fig.legend(loc="lower center", ncol=4, fontsize=8)
+    # outside the axes: a legend never covers an axis label (constrained layout makes room)
+    fig.legend(loc="outside lower center", ncol=4, fontsize=8)
     fig.suptitle(f"{title}: shock propagation ({what})", fontsize=10)
-    fig.tight_layout(rect=(0, 0.1 if solid else 0.12, 1, 0.95))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
