@@ -321,9 +321,12 @@ def _run_with_progress(run, sc, folder, resume=False):
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     steps = round(sc.duration / sc.timing.control_dt)
-    # A bar only for runs long enough to need one.
-    if steps * sc.swarm.count < 20_000 or not console.is_terminal:
+    # Progress only for runs long enough to need it: a bar on a terminal, else a plain line
+    # every PROGRESS_SECONDS (a log file, a cluster job).
+    if steps * sc.swarm.count < 20_000:
         return run(sc, folder, resume=resume)
+    if not console.is_terminal:
+        return run(sc, folder, progress=_progress_lines(steps), resume=resume)
     with Progress(
         TextColumn("simulating"),
         BarColumn(),
@@ -334,6 +337,33 @@ def _run_with_progress(run, sc, folder, resume=False):
     ) as bar:
         task = bar.add_task("run", total=steps)
         return run(sc, folder, progress=lambda k, n: bar.update(task, completed=k), resume=resume)
+
+
+#: Wall time between two progress lines when stdout is not a terminal [s].
+PROGRESS_SECONDS = 10.0
+
+
+def _progress_lines(total: int, every: float = PROGRESS_SECONDS, clock=None):
+    """A progress callback ``(step, total)`` printing ``simulating: 1200/6000 steps (20 %),
+    about 40 s left`` at most every ``every`` seconds of wall time, and at the last step."""
+    import time as _t
+
+    clock = clock or _t.monotonic
+    state = {"start": clock(), "last": clock(), "first": None}
+
+    def update(k: int, n: int = total) -> None:
+        now = clock()
+        if state["first"] is None:
+            state["first"] = k
+        if now - state["last"] < every and k < n:
+            return
+        state["last"] = now
+        ran = k - state["first"]
+        left = (n - k) * (now - state["start"]) / ran if ran > 0 and k < n else None
+        eta = f", about {left:.0f} s left" if left is not None else ""
+        print(f"simulating: {k}/{n} steps ({100 * k / max(n, 1):.0f} %){eta}", flush=True)
+
+    return update
 
 
 def _print_summary(metrics: dict) -> None:
@@ -349,9 +379,26 @@ def _print_summary(metrics: dict) -> None:
 
 
 @app.command("scenarios")
-def scenarios_cmd() -> None:
-    """List the built-in scenarios."""
+def scenarios_cmd(
+    show: Annotated[
+        str | None,
+        typer.Option(
+            "--show",
+            help="print this built-in scenario's file (a starting point: shoal scenarios "
+            "--show evasion > my-scenario.yaml)",
+        ),
+    ] = None,
+) -> None:
+    """List the built-in scenarios, or print one as a starting file."""
     from shoal.scenario import builtin_scenarios, load_scenario
+
+    if show is not None:
+        files = builtin_scenarios()
+        if show not in files:
+            _fail(f"--show {flat(show, 80)}: no such built-in scenario; the built-in ones: "
+                  f"{', '.join(files)}")  # fmt: skip
+        sys.stdout.write(files[show].read_text())
+        return
 
     table = Table(title="built-in scenarios")
     table.add_column("name")
@@ -367,8 +414,12 @@ def scenarios_cmd() -> None:
 def validate_cmd(
     file: Annotated[str, typer.Argument(help="scenario YAML file (or built-in name)")],
     set_: Annotated[list[str] | None, typer.Option("--set", help="overrides to check")] = None,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="only say ok (not the resolved scenario)")
+    ] = False,
 ) -> None:
-    """Check a scenario file: every field, the run's size and its memory estimate."""
+    """Check a scenario file: every field, the run's size and its memory estimate; print the
+    resolved scenario (every field, defaults filled in, as YAML) unless --quiet."""
     from shoal.scenario import load_scenario
 
     try:
@@ -376,15 +427,16 @@ def validate_cmd(
     except ParamsError as err:
         _fail(str(err))
         return
-    console.print(
-        Text("ok", style="green")
-        + Text(
-            f": {flat(file, 200)} is a valid scenario ({sc.name}, {sc.swarm.count} agents, "
-            f"{round(sc.duration / sc.timing.control_dt):,} steps, about "
-            f"{sc.memory_estimate() / 1e6:,.0f} MB of memory)"
-        ),
-        highlight=False,
+    summary = (
+        f"{flat(file, 200)} is a valid scenario ({sc.name}, {sc.swarm.count} agents, "
+        f"{round(sc.duration / sc.timing.control_dt):,} steps, about "
+        f"{sc.memory_estimate() / 1e6:,.0f} MB of memory)"
     )
+    if quiet:
+        console.print(Text("ok", style="green") + Text(f": {summary}"), highlight=False)
+        return
+    # YAML on stdout, the verdict a comment above it
+    sys.stdout.write(f"# ok: {summary}\n# the resolved scenario, every field:\n{sc.to_yaml()}")
 
 
 #: The modules each extra brings, by the import name a command needs.

@@ -23,16 +23,25 @@ So when several simulations run at once (a sweep, one process per core), give ea
 thread: ``shoal run --threads 1``, :func:`set_threads` or ``NUMBA_NUM_THREADS=1``. The
 measurements behind these choices are in ``docs/performance.md``.
 
+The first run on a machine (or after an upgrade) compiles every kernel, which takes a while:
+the first compilation of a shoal kernel in a process prints one notice on stderr
+(``compiling kernels (first run only, about 40 s)``). Where numba cannot write its cache
+(a read-only installation and no writable user cache folder), the kernels are compiled
+without it on every start, and one message says so with the fix: set ``NUMBA_CACHE_DIR``
+to a writable folder.
+
 This module is not a place for kernels; it only holds the decorator.
 """
 
 from __future__ import annotations
 
+import sys
 import types
 from collections.abc import Callable
 from typing import Any
 
 import numba
+from numba.core import event as _event
 
 __all__ = ["PARALLEL_MIN", "jit", "parallel_for", "prange", "set_threads", "threads"]
 
@@ -70,8 +79,50 @@ def parallel_for(rows: int, scale: int = 1) -> bool:
     return _THREADS > 1 and rows >= scale * PARALLEL_MIN
 
 
+#: The notice printed before the first kernel compiles (cache misses only).
+COMPILE_NOTICE = "shoal: compiling kernels (first run only, about 40 s)"
+#: The message printed when numba's cache cannot be written.
+NO_CACHE_NOTICE = (
+    "shoal: numba cannot write its kernel cache here (the installation is read-only and "
+    "there is no writable user cache folder): kernels compile on every start (about 40 s). "
+    "Fix: set NUMBA_CACHE_DIR to a writable folder, e.g. export NUMBA_CACHE_DIR=$HOME/.cache/"
+    "numba (or /tmp/numba-cache)"
+)
+_said: set[str] = set()
+
+
+def _say_once(text: str) -> None:
+    if text not in _said:
+        _said.add(text)
+        print(text, file=sys.stderr, flush=True)
+
+
+class _CompileNotice(_event.Listener):
+    """Says :data:`COMPILE_NOTICE` once per process when a shoal kernel is compiled (numba
+    sends ``numba:compile`` only on a cache miss, never for a kernel loaded from the cache)."""
+
+    def on_start(self, event: Any) -> None:
+        dispatcher = (event.data or {}).get("dispatcher")
+        module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
+        if module.startswith("shoal"):
+            _say_once(COMPILE_NOTICE)
+
+    def on_end(self, event: Any) -> None:
+        pass
+
+
+_event.register("numba:compile", _CompileNotice())
+
+
 def _njit(fn: Callable[..., Any], parallel: bool, **options: Any) -> Any:
-    return numba.njit(cache=True, nogil=True, error_model="numpy", parallel=parallel, **options)(fn)
+    settings = dict(nogil=True, error_model="numpy", parallel=parallel, **options)
+    try:
+        return numba.njit(cache=True, **settings)(fn)
+    except RuntimeError as err:  # numba found no place to write the cache
+        if "no locator available" not in str(err):
+            raise
+        _say_once(NO_CACHE_NOTICE)
+        return numba.njit(cache=False, **settings)(fn)
 
 
 class _Dual:

@@ -109,6 +109,26 @@ SCHEMAS = {
 }
 
 
+#: The unit of each column that has one (Parquet field metadata ``unit``).
+UNITS = {
+    "time": "s", "timestamp": "s", "x": "m", "y": "m", "z": "m",
+    "vx": "m/s", "vy": "m/s", "vz": "m/s",
+    "min_agent_distance": "m", "mean_nn_distance": "m", "max_nn_distance": "m",
+    "min_interferer_distance": "m", "mean_interferer_distance": "m",
+    "n_normal": "agents", "n_active": "agents", "n_passive": "agents", "order": "1",
+}  # fmt: skip
+
+
+def described(schema: pa.Schema) -> pa.Schema:
+    """``schema`` with each column's unit (field metadata ``unit``, from :data:`UNITS`) and
+    the writing shoal version (schema metadata ``shoal_version``). Readers that ignore
+    metadata see the same table."""
+    from shoal import __version__
+
+    fields = [f.with_metadata({"unit": UNITS[f.name]}) if f.name in UNITS else f for f in schema]
+    return pa.schema(fields, metadata={"shoal_version": __version__})
+
+
 def write_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` whole or not at all: into a temporary file beside it, flushed
     to disk, then renamed over ``path`` (a rename within a folder is atomic)."""
@@ -128,7 +148,7 @@ class PartWriter:
     def __init__(self, folder: Path, schema: pa.Schema) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
-        self.schema = schema
+        self.schema = described(schema)
         self.parts = 0  #: parts written
         self.rows_written = 0
         self._chunks: list[dict[str, np.ndarray]] = []
