@@ -208,3 +208,24 @@ def test_time_labels_of_a_stopped_interferer_do_not_overlap():
     pts = np.array([[-40.0, 1], [-22, 1], [-4, 1], [12, 1], [12, 1], [12.1, 1]])
     labels = _time_labels(pts, np.array([0.0, 10, 20, 30, 40, 50]), min_gap=1.0)
     assert [text for _, text in labels] == ["t=0 s", "t=10 s", "t=20 s", "t=30-50 s"]
+
+
+def test_report_html_is_one_self_contained_file(tmp_path):
+    pytest.importorskip("markdown")
+    from shoal.reproduce import _html
+
+    (tmp_path / "ev").mkdir()
+    png = b"\x89PNG\r\n\x1a\n" + bytes(range(64))
+    (tmp_path / "ev" / "modes.png").write_bytes(png)
+    (tmp_path / "report.md").write_text(
+        "# report\n\n![modes](ev/modes.png)\n\n![gone](ev/gone.png)\n\n| a | b |\n|---|---|\n"
+        "| 1 | 2 |\n"
+    )
+    _html(tmp_path / "report.md")
+    html = (tmp_path / "report.html").read_text()
+    import base64
+
+    assert f'src="data:image/png;base64,{base64.b64encode(png).decode()}"' in html
+    assert 'src="ev/modes.png"' not in html
+    assert 'src="ev/gone.png"' in html  # a missing file stays a link, visibly broken
+    assert "<table>" in html

@@ -743,9 +743,31 @@ def _report(chosen, results, figures, out: Path, seeds: int) -> str:
 
 
 def _html(md_path: Path) -> None:
+    """``report.html`` beside ``report.md``: one self-contained file, every image that the
+    report links (PNG, GIF) embedded as a data URI, so that it can be mailed or moved alone."""
+    import base64
+    import re
+
     import markdown
 
     body = markdown.markdown(md_path.read_text(), extensions=["tables"])
+    kinds = {
+        ".png": "image/png",
+        ".gif": "image/gif",
+        ".jpg": "image/jpeg",
+        ".svg": "image/svg+xml",
+    }
+
+    def embed(match: re.Match) -> str:
+        src = match.group(2)
+        path = md_path.parent / src
+        kind = kinds.get(path.suffix.lower())
+        if kind is None or "://" in src or not path.is_file():
+            return match.group(0)
+        data = base64.b64encode(path.read_bytes()).decode("ascii")
+        return f"{match.group(1)}data:{kind};base64,{data}{match.group(3)}"
+
+    body = re.sub(r'(<img[^>]*\bsrc=")([^"]+)(")', embed, body)
     style = (
         "body{font-family:sans-serif;max-width:60em;margin:2em auto;line-height:1.4}"
         "table{border-collapse:collapse}td,th{border:1px solid #999;padding:.2em .5em}"
