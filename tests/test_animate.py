@@ -97,6 +97,11 @@ def test_density_style_keeps_the_active_agents_on_top():
     normal = _colour_at(frame, top, (0, 0, 3))
     assert normal != tuple(MODE_RGB[0])  # the Normal agent is a density cell, not a dot
     assert normal != (250, 250, 250)  # ... but drawn
+    assert normal[2] > normal[0]  # blue: a Normal cell
+    run_["modes"][:, 0] = 2  # agent 0 Passive: its cell turns grey
+    renderer, times, steps = render_frames(run_, fps=10, width=400, style="density")
+    passive = _colour_at(renderer.frame(int(steps[8]), float(times[8])), top, (0, 0, 3))
+    assert passive[0] == passive[1] == passive[2] < 250
 
 
 def test_frame_times_follow_fps_speed_and_span():

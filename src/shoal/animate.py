@@ -6,9 +6,10 @@ and writes a video in which every frame shows:
 * a top view (x-y), and for a 3-D group (more than 1 m of altitude spread) a side view (x-z)
   below it, both at the same scale, with a grid and a scale bar;
 * the agents coloured by mode (Normal blue, Active orange, Passive black), each with a short
-  fading trail; at large N (``style="density"``, the default above :data:`DENSITY_FROM`
-  agents) the swarm as a density map (agents per cell, log scale) with the Active agents
-  drawn on top, since a thousand overlapping dots are a blob;
+  fading trail; at large N (``style="density"``, the default from :data:`DENSITY_FROM`
+  agents) the swarm as a density map (agents per cell, log scale; blue where most of a
+  cell's agents are Normal, grey where most are Passive) with the Active agents drawn on
+  top, since thousands of overlapping dots are a blob;
 * the interferers (red, with a longer trail); an interferer outside the view is a red
   marker at the view's edge labelled with its distance to the nearest agent;
 * the simulated time and the number of agents in each mode.
@@ -44,9 +45,12 @@ INTERFERER_RGB = np.array((214, 39, 40), dtype=np.uint8)
 RIM_RGB = np.array((40, 40, 40), dtype=np.uint8)
 GRID_RGB = np.array((232, 232, 232), dtype=np.uint8)
 TEXT_RGB = (30, 30, 30)
-#: density colours: white (no agent) to dark blue (the densest cell of the run)
-DENSITY_LOW = np.array((235, 242, 250), dtype=float)
+#: density colours: pale to dark blue (the densest cell of the run) where most agents of a
+#: cell are Normal or Active, pale to dark grey where most are Passive
+DENSITY_LOW = np.array((210, 225, 243), dtype=float)
 DENSITY_HIGH = np.array((8, 48, 107), dtype=float)
+PASSIVE_LOW = np.array((215, 215, 215), dtype=float)
+PASSIVE_HIGH = np.array((20, 20, 20), dtype=float)
 
 HEADER = 34  #: pixels above the views (title, time, mode counts)
 FOOTER = 26  #: pixels below them (scale bar, legend)
@@ -226,7 +230,11 @@ class _Renderer:
         x = MARGIN + px + 70
         entries = [(tuple(int(c) for c in MODE_RGB[m]), MODE_NAMES[m]) for m in range(3)]
         if self.style == "density":
-            entries = [((8, 48, 107), "agents per cell (log)"), entries[1]]
+            entries = [
+                ((8, 48, 107), "agents per cell (log), most Normal"),
+                ((20, 20, 20), "most Passive"),
+                entries[1],
+            ]
         entries.append((tuple(int(c) for c in INTERFERER_RGB), "interferer"))
         for rgb, label in entries:
             draw.ellipse((x, y + 1, x + 10, y + 11), fill=rgb)
@@ -249,9 +257,10 @@ class _Renderer:
         col, row = col[ok], row[ok]
         img[row, col] = (img[row, col] * (1 - alpha) + rgb * alpha).astype(np.uint8)
 
-    def _density(self, k: int, view: _View | None = None) -> NDArray[np.float64]:
+    def _density(self, k: int, view: _View | None = None, mask=None) -> NDArray[np.float64]:
+        """Agents (of ``mask``, default all) per cell of ``self.cell`` pixels at step ``k``."""
         v = view or self.views[0]
-        col, row = v.pixels(self.pos[k])
+        col, row = v.pixels(self.pos[k] if mask is None else self.pos[k][mask])
         ok = v.inside(col, row)
         cy = (row[ok] - v.top) // self.cell
         cx = (col[ok] - v.left) // self.cell
@@ -277,9 +286,14 @@ class _Renderer:
         for v in self.views:
             if self.style == "density":
                 grid = self._density(k, v)
+                passive = 2 * self._density(k, v, modes == 2) >= grid
                 level = np.log1p(grid) / math.log1p(self.density_top)
                 level = np.clip(level, 0, 1)[..., None]
-                rgb = (DENSITY_LOW + (DENSITY_HIGH - DENSITY_LOW) * level).astype(np.uint8)
+                rgb = np.where(
+                    passive[..., None],
+                    PASSIVE_LOW + (PASSIVE_HIGH - PASSIVE_LOW) * level,
+                    DENSITY_LOW + (DENSITY_HIGH - DENSITY_LOW) * level,
+                ).astype(np.uint8)
                 rgb = np.repeat(np.repeat(rgb, self.cell, axis=0), self.cell, axis=1)
                 rgb = rgb[: v.h, : v.w]
                 region = img[v.top : v.top + v.h, v.left : v.left + v.w]
@@ -564,6 +578,7 @@ def _gif_palette(first: NDArray[np.uint8]):
     keys = [MODE_RGB, INTERFERER_RGB[None], RIM_RGB[None]]
     f = np.linspace(0, 1, 24)[:, None]
     keys.append((DENSITY_LOW + (DENSITY_HIGH - DENSITY_LOW) * f).astype(np.uint8))
+    keys.append((PASSIVE_LOW + (PASSIVE_HIGH - PASSIVE_LOW) * f).astype(np.uint8))
     for rgb in (*MODE_RGB, INTERFERER_RGB):
         keys.append((250 + (rgb.astype(float) - 250) * f[::3]).astype(np.uint8))
     strip = np.concatenate(keys)
