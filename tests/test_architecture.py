@@ -41,6 +41,8 @@ WORLD = {
     "shoal.scenario",
     "shoal.cli",
     "shoal.plots",
+    "shoal.animate",
+    "shoal.export",
     "shoal.reproduce",
     "shoal.runs",
     "shoal.registry",

@@ -2,7 +2,9 @@
 
 ``shoal run [SCENARIO|FILE] [--seed N] [--set key=value ...] [--duration S] [--out DIR]``
 runs a scenario and prints its metrics; ``shoal scenarios`` lists the built-in ones;
-``shoal validate FILE`` checks a scenario file.
+``shoal validate FILE`` checks a scenario file (and prints it resolved); ``shoal plot``,
+``shoal animate`` and ``shoal export`` draw, animate or export a run folder
+(docs/visualisation.md), each checking its extra first.
 
 Every failure prints one line on stderr (two with a hint) and exits with a code saying what
 went wrong: 2 for bad input (an invalid scenario or parameter, a file that cannot be read, a
@@ -576,7 +578,7 @@ def export_cmd(
     the metric series as a plottable JSON topic (docs/visualisation.md)."""
     if to != "mcap":
         _fail(f"--to = {flat(to, 40)}: the formats are: mcap")
-    _need("export", "viz", ("foxglove", "mcap"))
+    _need("export", "viz", ("foxglove",))
     if not run_dir.is_dir():
         _fail(f"{flat(str(run_dir), 160)}: not a folder")
     kinds = None
