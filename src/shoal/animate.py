@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["DENSITY_FROM", "AnimationInfo", "animate_run", "render_frames"]
+__all__ = ["DENSITY_FROM", "AnimationInfo", "animate_run", "render_frames", "scenario_facts"]
 
 #: Agents from which ``style="auto"`` draws the swarm as a density map.
 DENSITY_FROM = 2000
@@ -379,7 +379,7 @@ def _densify(path: NDArray[np.float64], step: float) -> NDArray[np.float64]:
     return np.concatenate(out)
 
 
-def _scenario_facts(run_dir: Path) -> tuple[str, float, float]:
+def scenario_facts(run_dir: Path) -> tuple[str, float, float]:
     """Name, body radius (m) and d_E1 (m) of the run's scenario (defaults if unreadable)."""
     from shoal.inputs import flat, load_yaml_file
 
@@ -518,7 +518,7 @@ def animate_run(
     width = int(width if width is not None else (800 if fmt == "mp4" else 560))
     width = int(math.ceil(width / 16) * 16)
     run = load_run(run_dir, log=log)
-    name, body, d_e1 = _scenario_facts(run_dir)
+    name, body, d_e1 = scenario_facts(run_dir)
     renderer, frame_times, steps = render_frames(
         run, fps=fps, speed=speed, t_from=t_from, t_to=t_to, width=width, style=style,
         trail=trail, title=name, body_radius=body, focus=2 * d_e1,

@@ -107,7 +107,7 @@ def export_mcap(
         Vector3,
     )
 
-    from shoal.animate import _scenario_facts
+    from shoal.animate import scenario_facts
     from shoal.recording import read_table
 
     run_dir = Path(run_dir)
@@ -115,7 +115,7 @@ def export_mcap(
     if path.suffix.lower() != ".mcap":
         raise ValueError(f"--out {path}: the file must end in .mcap")
     say = log or (lambda _s: None)
-    name, body_radius, _ = _scenario_facts(run_dir)
+    name, body_radius, _ = scenario_facts(run_dir)
     agents = read_table(run_dir, "agents")
     inter = read_table(run_dir, "interferers")
     series = read_table(run_dir, "timeseries")
