@@ -2,7 +2,9 @@
 
 ``shoal run [SCENARIO|FILE] [--seed N] [--set key=value ...] [--duration S] [--out DIR]``
 runs a scenario and prints its metrics; ``shoal scenarios`` lists the built-in ones;
-``shoal validate FILE`` checks a scenario file.
+``shoal validate FILE`` checks a scenario file (and prints it resolved); ``shoal plot``,
+``shoal animate`` and ``shoal export`` draw, animate or export a run folder
+(docs/visualisation.md), each checking its extra first.
 
 Every failure prints one line on stderr (two with a hint) and exits with a code saying what
 went wrong: 2 for bad input (an invalid scenario or parameter, a file that cannot be read, a
@@ -321,9 +323,12 @@ def _run_with_progress(run, sc, folder, resume=False):
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     steps = round(sc.duration / sc.timing.control_dt)
-    # A bar only for runs long enough to need one.
-    if steps * sc.swarm.count < 20_000 or not console.is_terminal:
+    # Progress only for runs long enough to need it: a bar on a terminal, else a plain line
+    # every PROGRESS_SECONDS (a log file, a cluster job).
+    if steps * sc.swarm.count < 20_000:
         return run(sc, folder, resume=resume)
+    if not console.is_terminal:
+        return run(sc, folder, progress=_progress_lines(steps), resume=resume)
     with Progress(
         TextColumn("simulating"),
         BarColumn(),
@@ -334,6 +339,33 @@ def _run_with_progress(run, sc, folder, resume=False):
     ) as bar:
         task = bar.add_task("run", total=steps)
         return run(sc, folder, progress=lambda k, n: bar.update(task, completed=k), resume=resume)
+
+
+#: Wall time between two progress lines when stdout is not a terminal [s].
+PROGRESS_SECONDS = 10.0
+
+
+def _progress_lines(total: int, every: float = PROGRESS_SECONDS, clock=None):
+    """A progress callback ``(step, total)`` printing ``simulating: 1200/6000 steps (20 %),
+    about 40 s left`` at most every ``every`` seconds of wall time, and at the last step."""
+    import time as _t
+
+    clock = clock or _t.monotonic
+    state = {"start": clock(), "last": clock(), "first": None}
+
+    def update(k: int, n: int = total) -> None:
+        now = clock()
+        if state["first"] is None:
+            state["first"] = k
+        if now - state["last"] < every and k < n:
+            return
+        state["last"] = now
+        ran = k - state["first"]
+        left = (n - k) * (now - state["start"]) / ran if ran > 0 and k < n else None
+        eta = f", about {left:.0f} s left" if left is not None else ""
+        print(f"simulating: {k}/{n} steps ({100 * k / max(n, 1):.0f} %){eta}", flush=True)
+
+    return update
 
 
 def _print_summary(metrics: dict) -> None:
@@ -349,9 +381,26 @@ def _print_summary(metrics: dict) -> None:
 
 
 @app.command("scenarios")
-def scenarios_cmd() -> None:
-    """List the built-in scenarios."""
+def scenarios_cmd(
+    show: Annotated[
+        str | None,
+        typer.Option(
+            "--show",
+            help="print this built-in scenario's file (a starting point: shoal scenarios "
+            "--show evasion > my-scenario.yaml)",
+        ),
+    ] = None,
+) -> None:
+    """List the built-in scenarios, or print one as a starting file."""
     from shoal.scenario import builtin_scenarios, load_scenario
+
+    if show is not None:
+        files = builtin_scenarios()
+        if show not in files:
+            _fail(f"--show {flat(show, 80)}: no such built-in scenario; the built-in ones: "
+                  f"{', '.join(files)}")  # fmt: skip
+        sys.stdout.write(files[show].read_text())
+        return
 
     table = Table(title="built-in scenarios")
     table.add_column("name")
@@ -367,8 +416,12 @@ def scenarios_cmd() -> None:
 def validate_cmd(
     file: Annotated[str, typer.Argument(help="scenario YAML file (or built-in name)")],
     set_: Annotated[list[str] | None, typer.Option("--set", help="overrides to check")] = None,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="only say ok (not the resolved scenario)")
+    ] = False,
 ) -> None:
-    """Check a scenario file: every field, the run's size and its memory estimate."""
+    """Check a scenario file: every field, the run's size and its memory estimate; print the
+    resolved scenario (every field, defaults filled in, as YAML) unless --quiet."""
     from shoal.scenario import load_scenario
 
     try:
@@ -376,15 +429,45 @@ def validate_cmd(
     except ParamsError as err:
         _fail(str(err))
         return
-    console.print(
-        Text("ok", style="green")
-        + Text(
-            f": {flat(file, 200)} is a valid scenario ({sc.name}, {sc.swarm.count} agents, "
-            f"{round(sc.duration / sc.timing.control_dt):,} steps, about "
-            f"{sc.memory_estimate() / 1e6:,.0f} MB of memory)"
-        ),
-        highlight=False,
+    summary = (
+        f"{flat(file, 200)} is a valid scenario ({sc.name}, {sc.swarm.count} agents, "
+        f"{round(sc.duration / sc.timing.control_dt):,} steps, about "
+        f"{sc.memory_estimate() / 1e6:,.0f} MB of memory)"
     )
+    if quiet:
+        console.print(Text("ok", style="green") + Text(f": {summary}"), highlight=False)
+        return
+    # YAML on stdout, the verdict a comment above it
+    sys.stdout.write(f"# ok: {summary}\n# the resolved scenario, every field:\n{sc.to_yaml()}")
+
+
+#: The modules each extra brings, by the import name a command needs.
+EXTRAS = {
+    "plot": ("matplotlib", "markdown"),
+    "viz": ("PIL", "imageio_ffmpeg", "foxglove", "mcap"),
+}
+_DISTRIBUTIONS = {"PIL": "pillow", "imageio_ffmpeg": "imageio-ffmpeg", "foxglove": "foxglove-sdk"}
+
+
+def _need(command: str, extra: str, modules: tuple[str, ...] | None = None) -> None:
+    """Stop with one line naming the extra to install when a module ``command`` needs is
+    missing: before the command does any work."""
+    import importlib.util
+
+    missing = []
+    for mod in modules if modules is not None else EXTRAS[extra]:
+        try:
+            found = importlib.util.find_spec(mod) is not None
+        except (ImportError, ValueError):
+            found = False
+        if not found:
+            missing.append(_DISTRIBUTIONS.get(mod, mod))
+    if missing:
+        _print_error(
+            f"shoal {command} needs the {extra} extra ({', '.join(missing)} not installed)",
+            f"pip install 'shoal[{extra}]'",
+        )
+        raise typer.Exit(EXIT_USAGE)
 
 
 @app.command("plot")
@@ -395,12 +478,13 @@ def plot_cmd(
     ] = None,
 ) -> None:
     """Draw the paper-style figures of a run folder (PNG)."""
+    _need("plot", "plot", ("matplotlib",))
     from shoal.plots import plot_run
 
     if not run_dir.is_dir():
         _fail(f"{flat(str(run_dir), 160)}: not a folder")
     try:
-        paths = plot_run(run_dir, out)
+        paths = plot_run(run_dir, out, log=_say)
     except FileNotFoundError as err:
         _fail(str(err))
         return
@@ -412,6 +496,111 @@ def plot_cmd(
         return
     for p in paths:
         console.print(f"wrote {p}", markup=False, highlight=False)
+
+
+def _say(line: str) -> None:
+    console.print(line, markup=False, highlight=False)
+
+
+@app.command("animate")
+def animate_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="a run folder written by shoal run")],
+    out: Annotated[
+        Path | None,
+        typer.Option(help="the video: FILE.mp4 or FILE.gif (default: RUN_DIR/animation.mp4)"),
+    ] = None,
+    fps: Annotated[
+        float | None, typer.Option(help="frames per second (default: 20 for MP4, 10 for GIF)")
+    ] = None,
+    speed: Annotated[float, typer.Option(help="simulated seconds per second of video")] = 1.0,
+    from_: Annotated[
+        float | None, typer.Option("--from", help="first simulated time shown [s]")
+    ] = None,
+    to: Annotated[float | None, typer.Option("--to", help="last simulated time shown [s]")] = None,
+    width: Annotated[
+        int | None, typer.Option(help="frame width [px] (default: 800 MP4, 560 GIF)")
+    ] = None,
+    style: Annotated[
+        str,
+        typer.Option(
+            help="the swarm as points (a disc per agent), density (agents per cell, Active "
+            "agents on top) or auto (density from 2000 agents)"
+        ),
+    ] = "auto",
+    trail: Annotated[float, typer.Option(help="length of the agents' trails [s]")] = 2.0,
+) -> None:
+    """Write an MP4 or GIF of a run: top view (and a side view for a 3-D group), agents
+    coloured by mode, interferers, trails, the time and the mode counts. Headless."""
+    target = out if out is not None else run_dir / "animation.mp4"
+    fmt = target.suffix.lower()
+    if fmt not in (".mp4", ".gif"):
+        _fail(f"--out {flat(str(target), 160)}: the file must end in .mp4 or .gif")
+    _need("animate", "viz", ("PIL", "imageio_ffmpeg") if fmt == ".mp4" else ("PIL",))
+    if not run_dir.is_dir():
+        _fail(f"{flat(str(run_dir), 160)}: not a folder")
+    if width is not None and not 160 <= width <= 4096:
+        _fail(f"--width = {width}: must be from 160 to 4096 px")
+    if trail < 0:
+        _fail(f"--trail = {trail:g}: must be >= 0 s")
+    from shoal.animate import animate_run
+
+    try:
+        info = animate_run(
+            run_dir, target, fps=fps, speed=speed, t_from=from_, t_to=to, width=width,
+            style=style, trail=trail, log=_say,
+        )  # fmt: skip
+    except FileNotFoundError as err:
+        _fail(str(err))
+        return
+    except ValueError as err:
+        _fail(str(err))
+        return
+    _say(
+        f"wrote {info.path} ({info.frames} frames, {info.width}x{info.height} px, "
+        f"{info.t_from:.1f}-{info.t_to:.1f} s of the run at {info.fps:g} fps)"
+    )
+
+
+@app.command("export")
+def export_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="a run folder written by shoal run")],
+    to: Annotated[str, typer.Option("--to", help="the format: mcap (Foxglove, Lichtblick)")] = (
+        "mcap"
+    ),
+    out: Annotated[Path | None, typer.Option(help="the file (default: RUN_DIR/run.mcap)")] = None,
+    events: Annotated[
+        str | None,
+        typer.Option(help="event kinds to export, comma-separated (default: every one)"),
+    ] = None,
+) -> None:
+    """Export a run for a log viewer: an MCAP file with a scene entity per agent (coloured
+    by mode) and interferer (foxglove.SceneUpdate), the events as foxglove.Log messages and
+    the metric series as a plottable JSON topic (docs/visualisation.md)."""
+    if to != "mcap":
+        _fail(f"--to = {flat(to, 40)}: the formats are: mcap")
+    _need("export", "viz", ("foxglove",))
+    if not run_dir.is_dir():
+        _fail(f"{flat(str(run_dir), 160)}: not a folder")
+    kinds = None
+    if events is not None:
+        from shoal.scenario import EVENT_KINDS
+
+        kinds = [k.strip() for k in events.split(",") if k.strip()]
+        bad = [k for k in kinds if k not in EVENT_KINDS]
+        if bad:
+            _fail(
+                f"--events: {flat(', '.join(bad), 80)} not an event kind; the kinds: "
+                f"{', '.join(EVENT_KINDS)}"
+            )
+    from shoal.export import export_mcap
+
+    try:
+        info = export_mcap(run_dir, out, events=kinds, log=_say)
+    except (FileNotFoundError, ValueError) as err:
+        _fail(str(err))
+        return
+    counts = ", ".join(f"{n:,} on {topic}" for topic, n in info.messages.items())
+    _say(f"wrote {info.path} ({counts})")
 
 
 @app.command("reproduce")
@@ -426,6 +615,7 @@ def reproduce_cmd(
     ] = 1.0,
 ) -> None:
     """Run every experiment of the paper's section 5 and write report.md / report.html."""
+    _need("reproduce", "plot")
     if seeds < 1:
         _fail(f"--seeds = {seeds}: must be >= 1")
     if not 0 < duration_scale <= 1:

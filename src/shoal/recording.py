@@ -109,6 +109,26 @@ SCHEMAS = {
 }
 
 
+#: The unit of each column that has one (Parquet field metadata ``unit``).
+UNITS = {
+    "time": "s", "timestamp": "s", "x": "m", "y": "m", "z": "m",
+    "vx": "m/s", "vy": "m/s", "vz": "m/s",
+    "min_agent_distance": "m", "mean_nn_distance": "m", "max_nn_distance": "m",
+    "min_interferer_distance": "m", "mean_interferer_distance": "m",
+    "n_normal": "agents", "n_active": "agents", "n_passive": "agents", "order": "1",
+}  # fmt: skip
+
+
+def described(schema: pa.Schema) -> pa.Schema:
+    """``schema`` with each column's unit (field metadata ``unit``, from :data:`UNITS`) and
+    the writing shoal version (schema metadata ``shoal_version``). Readers that ignore
+    metadata see the same table."""
+    from shoal import __version__
+
+    fields = [f.with_metadata({"unit": UNITS[f.name]}) if f.name in UNITS else f for f in schema]
+    return pa.schema(fields, metadata={"shoal_version": __version__})
+
+
 def write_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` whole or not at all: into a temporary file beside it, flushed
     to disk, then renamed over ``path`` (a rename within a folder is atomic)."""
@@ -128,7 +148,7 @@ class PartWriter:
     def __init__(self, folder: Path, schema: pa.Schema) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
-        self.schema = schema
+        self.schema = described(schema)
         self.parts = 0  #: parts written
         self.rows_written = 0
         self._chunks: list[dict[str, np.ndarray]] = []
@@ -276,6 +296,8 @@ class Recorder:
             for name, schema in tables.items():
                 self.writers[name] = PartWriter(out_dir / f"{name}.parquet", schema)
         self.detected = np.zeros((n_agents, len(sc.interferers)), dtype=bool)
+        #: the event kinds written (None: every kind; ``record.events: [...]``)
+        self.kinds = None if isinstance(sc.record.events, bool) else frozenset(sc.record.events)
         self.steps_complete = 0  #: control steps every table holds on disk
         self._steps_seen = 0
 
@@ -338,7 +360,17 @@ class Recorder:
     def _events(self, rec: StepRecord) -> None:
         groups: list[tuple[str | NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]] = []
 
+        kinds = self.kinds
+
         def add(kind, agent, other, origin, ts, present) -> None:
+            if kinds is not None:
+                if isinstance(kind, str):
+                    if kind not in kinds:
+                        return
+                else:  # the protocol's events: one kind per row
+                    keep = np.isin(kind, list(kinds))
+                    kind, agent, other = kind[keep], agent[keep], other[keep]
+                    origin, ts, present = origin[keep], ts[keep], present[keep]
             if len(agent):
                 groups.append((kind, agent, other, origin, ts, present))
 
@@ -365,8 +397,10 @@ class Recorder:
         pe = rec.decision.events
         none = full(-1, pe.agent)
         add(pe.kinds(), pe.agent, none, pe.origin, pe.timestamp, full(False, pe.agent))
-        got = rec.inbox.messages
-        add("deliver", rec.inbox.receivers(), got.sender, got.origin, got.timestamp, got.present)
+        if kinds is None or "deliver" in kinds:  # the largest group at large N
+            got = rec.inbox.messages
+            add("deliver", rec.inbox.receivers(), got.sender, got.origin, got.timestamp,
+                got.present)  # fmt: skip
         if not groups:
             return
         kind = np.concatenate(
