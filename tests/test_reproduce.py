@@ -128,6 +128,8 @@ def test_reproduce_end_to_end_small(tmp_path):
         assert exp.title in text
         assert (tmp_path / exp.key / "positions.png").exists()
         assert (tmp_path / exp.key / "seed-1" / "metrics.json").exists()
+        assert (tmp_path / exp.key / "animation.gif").stat().st_size > 0
+    assert "data:image/gif;base64," in (tmp_path / "report.html").read_text()
     assert "Timing table" in text and "| evasion | paper | 20.700 |" in text
     # every judged claim has a verdict in the summary table, and the count adds up
     judged = [line for line in text.splitlines() if "matched**" in line]

@@ -4,8 +4,10 @@ For each experiment it runs the shipped scenario over K seeds (``--seeds``), dra
 paper-style figures of the first seed (:mod:`shoal.plots`), and writes ``report.md`` and
 ``report.html``: one table of every published claim with the paper's value, shoal's mean and
 spread over the seeds and a verdict (:mod:`shoal.claims`: matched, or not matched with the
-known reason); then, per experiment, the paper's figure described beside shoal's and its
+known reason); then, per experiment, the paper's figure described beside shoal's, shoal's
+figures and an animation of its first seed (with Pillow, the viz or plot extra), and its
 claims; then the timing table t_s, t_d, t_e, t_ed, t_ds of the three Gazebo-like cases.
+``report.html`` is one self-contained file (every image embedded).
 
 The Gazebo-like scenarios and the real flight localise with the UVDAR sensor model
 (:mod:`shoal.sensors.uvdar`), so their seeds matter; the paper's scenarios run the paper's
@@ -528,6 +530,21 @@ def shared_error(run_dir: Path, data: dict[str, Any]) -> dict[str, Any]:
     return {"shared_error": float(err.mean())}
 
 
+def _animation(run_dir: Path, path: Path, log: Callable[[str], None]) -> Path | None:
+    """A GIF of the run (4x real time, 10 frames/s, 480 px) for the report; None without
+    Pillow (the report then has the still figures only)."""
+    try:
+        from shoal.animate import animate_run, check_available
+
+        check_available("gif")
+    except ImportError:
+        log("no animation in the report: it needs Pillow (pip install 'shoal[viz]')")
+        return None
+    if not path.exists() or path.stat().st_mtime < (run_dir / "metrics.json").stat().st_mtime:
+        animate_run(run_dir, path, speed=4.0, fps=10, width=480)
+    return path
+
+
 def chase_quantities(
     data: dict[str, Any], distance: np.ndarray, t_d: float | None
 ) -> dict[str, Any]:
@@ -619,6 +636,9 @@ def reproduce(
                 )
             )
         figures[exp.key] = plot_run(out / exp.key / "seed-0", out / exp.key)
+        movie = _animation(out / exp.key / "seed-0", out / exp.key / "animation.gif", log)
+        if movie is not None:
+            figures[exp.key].append(movie)
     path = out / "report.md"
     path.write_text(_report(chosen, results, figures, out, seeds))
     _html(path)
