@@ -24,6 +24,7 @@ itself missing (no claim to judge).
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -91,14 +92,16 @@ class Verdict:
     text: str
 
 
-class Check:
+class Check(ABC):
     """When shoal's values over the seeds match a claim (subclasses below)."""
 
+    @abstractmethod
     def holds(self, values: Sequence[Any], others: Mapping[str, Sequence[Mapping]]) -> bool:
-        raise NotImplementedError
+        """Whether the values of every seed (``others``: every experiment's) match."""
 
+    @abstractmethod
     def describe(self) -> str:
-        raise NotImplementedError
+        """The check in a few words, for the verdict."""
 
 
 def _complete(values: Sequence[Any]) -> list[float] | None:
