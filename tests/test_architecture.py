@@ -47,6 +47,7 @@ WORLD = {
     "shoal.runs",
     "shoal.registry",
     "shoal.hostile",
+    "shoal.faults",
     "shoal.claims",
     "shoal.sweeps",
     "shoal.ensemble",

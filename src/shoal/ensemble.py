@@ -155,6 +155,7 @@ def unsupported(scenario: Scenario) -> str | None:
     checks = [
         (sc.engine != "batch", f"engine: {sc.engine} (the fast path runs the batch engine)"),
         (len(sc.hostile) > 0, "hostile transmitters"),
+        (len(sc.faults) > 0, "faults"),
         (ctrl.evasion and ctrl.channel != "radio", f"controller.channel: {ctrl.channel}"),
         (sc.radio.bandwidth_bps is not None, "radio.bandwidth_bps (a bandwidth-limited radio)"),
         (sc.radio.signing_key is not None, "radio.signing_key (signed links)"),

@@ -40,6 +40,7 @@ from shoal.config import (
     Velocity,
 )
 from shoal.controller import ControllerConfig
+from shoal.faults import FaultConfig
 from shoal.hostile import HostileConfig
 from shoal.inputs import flat, load_yaml, load_yaml_file, packaged_files, short_repr
 from shoal.interferers import InterfererConfig
@@ -390,6 +391,12 @@ class Scenario(_Model):
         max_length=1000,
         description="hostile transmitters attacking the protocol, at most 1000",
     )
+    faults: list[FaultConfig] = Field(
+        default_factory=list,
+        max_length=1000,
+        description="faults during the run (lost agents, blackouts, blind sensors, "
+        "duplicated or reordered messages, wrong clocks; shoal.faults), at most 1000",
+    )
     record: RecordConfig = RecordConfig()
     engine: Literal["reference", "batch"] = Field(
         "batch",
@@ -432,6 +439,7 @@ class Scenario(_Model):
                 "or shorten the run)"
             )
         self._check_interferer_starts()
+        self._check_fault_agents()
         need, limit = self.memory_estimate(), machine_memory()
         if need > limit:
             raise ValueError(
@@ -441,6 +449,20 @@ class Scenario(_Model):
                 f"{_size(limit)}: use fewer agents, shorter ranges or latencies, or a shorter run"
             )
         return self
+
+    def _check_fault_agents(self) -> None:
+        """A fault's ``agents`` ids and ``count`` must name agents of the swarm."""
+        n = self.swarm.count
+        for k, fault in enumerate(self.faults):
+            if fault.agents is not None and max(fault.agents, default=-1) >= n:
+                raise ValueError(
+                    f"faults[{k}].agents: id {max(fault.agents)} is not an agent of the swarm "
+                    f"of {n} (ids 0..{n - 1})"
+                )
+            if fault.count is not None and fault.count > n:
+                raise ValueError(
+                    f"faults[{k}].count = {fault.count}: more than the swarm's {n} agents"
+                )
 
     def _check_interferer_starts(self) -> None:
         """An interferer may not start inside an agent (explicit positions, no settle)."""

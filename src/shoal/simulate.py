@@ -20,9 +20,14 @@ controller per agent (``engine: reference``, the specification, or a user's cont
 nothing else differs between them. The wall time of each phase accumulates in
 :attr:`Simulation.phase_seconds`, measured in one place (:meth:`Simulation.timed`).
 
+Faults (``scenario.faults``, :mod:`shoal.faults`) act in the phases, on the arrays they
+produce: the sense phase's observations, the communicate phase's inbox, the decide phase's
+decision (before the signals are shown and the messages sent); not during the settle phase.
+
 Randomness: one :class:`numpy.random.SeedSequence` from ``scenario.seed`` is split into
-independent streams for the initial positions, the sensors and the radio, so the same scenario
-and seed give the same run bit for bit.
+independent streams for the initial positions, the sensors, the radio, the hostile
+transmitters, the GNSS-like fixes and the faults, so the same scenario and seed give the same
+run bit for bit.
 """
 
 from __future__ import annotations
@@ -49,6 +54,7 @@ from shoal import __version__, forces
 from shoal.boundary import Decision, Inbox, Observations
 from shoal.engines import BatchOnboard, ControllerFactory, Onboard, PerAgentOnboard
 from shoal.equations import min_row_norm
+from shoal.faults import Faults
 from shoal.hostile import Hostile
 from shoal.interferers import Interferers
 from shoal.jit import jit
@@ -251,8 +257,9 @@ class Simulation:
         self.dt = sc.timing.control_dt
         self.substeps = sc.timing.substeps
         self.planar = sc.dimensions == 2
-        # spawn(5)[:3] are the streams spawn(3) gave: later streams change none of them
-        init_ss, sense_ss, radio_ss, hostile_ss, gnss_ss = np.random.SeedSequence(sc.seed).spawn(5)
+        # spawn(6)[:3] are the streams spawn(3) gave: later streams change none of them
+        streams = np.random.SeedSequence(sc.seed).spawn(6)
+        init_ss, sense_ss, radio_ss, hostile_ss, gnss_ss, faults_ss = streams
         positions = initial_positions(sc.swarm, sc.dimensions, np.random.default_rng(init_ss))
         self.n = len(positions)
         velocities = (
@@ -279,6 +286,7 @@ class Simulation:
         self.phase_seconds = dict.fromkeys(PHASES, 0.0)
         self.interferers: Interferers | None = None
         self.hostile: Hostile | None = None
+        self.faults: Faults | None = None  # none during the settle phase
         self._reset_onboard()
         if sc.swarm.settle > 0:
             self._settle(sc.swarm.settle)
@@ -293,6 +301,8 @@ class Simulation:
             list(sc.hostile), self.n, self.dt, self.state.position.mean(axis=0),
             self.radio.range, np.random.default_rng(hostile_ss),
         )  # fmt: skip
+        if sc.faults:
+            self.faults = Faults(list(sc.faults), self.n, np.random.default_rng(faults_ss))
         self.recorder = Recorder(sc, self.n, self.dt, self.search, out_dir, self.events)
 
     # -- set-up -----------------------------------------------------------------------------
@@ -356,16 +366,24 @@ class Simulation:
         obs = self.signals.attach(self.step_index, obs)
         if self.gnss is not None:
             obs = dataclasses.replace(obs, gnss=self.gnss.fix(self.state.position))
+        if self.faults is not None:
+            self.faults.update(self.time, self.state.position)
+            obs = self.faults.observe(obs)
         return obs, self._reacting(obs)
 
     def communicate(self) -> Inbox:
         """The messages delivered to every agent at this step."""
-        return self.radio.deliver(self.step_index)
+        inbox = self.radio.deliver(self.step_index)
+        if self.faults is not None:
+            inbox = self.faults.deliver(self.time, self.state.position, inbox)
+        return inbox
 
     def decide(self, obs: Observations, inbox: Inbox) -> Decision:
         """Every agent's onboard controller, from its odometry, perception and inbox; the
         agents display the signals it decided."""
         decision = self.onboard.decide(self.state.position, self.state.velocity, obs, inbox)
+        if self.faults is not None:
+            decision = self.faults.decide(self.time, self.state.position, decision)
         self.signals.show(self.step_index, decision.displayed_signals())
         return decision
 
@@ -421,6 +439,8 @@ class Simulation:
         self.timed("communicate", self.transmit, decision)
         record = self.timed("record", self._record, obs, reacting, inbox, decision)
         self.modes = decision.modes
+        if self.faults is not None:
+            self.faults.record(decision.modes, self.dt)
         self.timed("act", self.act, decision)
         return record
 
@@ -650,6 +670,8 @@ def _finish(
             if status == "complete":
                 status, error = "failed", f"{type(err).__name__}: {err}"[:2000]
         summary, series = sim.recorder.summary(), sim.recorder.timeseries()
+        if sim.faults is not None:
+            summary.update(sim.faults.summary())
     meta: dict[str, Any] = {
         "status": status,
         "shoal_version": __version__,
