@@ -60,7 +60,12 @@ def _check_against_single_runs(scenarios) -> Ensemble:
 # -- bit-identity with single runs ---------------------------------------------------------
 
 #: Shipped scenarios the fast path does not take, and the feature named.
-FALLBACK = {"hostile-neighbour": "hostile", "open-flock": "agents", "real-flight": "gnss"}
+FALLBACK = {
+    "faults": "faults",
+    "hostile-neighbour": "hostile",
+    "open-flock": "agents",
+    "real-flight": "gnss",
+}
 
 
 @pytest.mark.parametrize("name", sorted(builtin_scenarios()))
