@@ -145,7 +145,7 @@ def test_reordering_moves_rows_within_their_receiver_only():
 
 
 def test_message_faults_run_identically_on_both_engines():
-    sim, recs = _both([{"kind": "message_faults", "duplicate": 0.5, "reorder": 0.5}])
+    _, recs = _both([{"kind": "message_faults", "duplicate": 0.5, "reorder": 0.5}])
     assert sum(len(r.inbox) for r in recs) > 0
     dup = 0
     for r in recs:
@@ -200,7 +200,7 @@ def test_stuck_alarm_robust_rules_release_the_lost_detector():
         (
             {"kind": "radio_blackout", "agents": [1], "region": {"center": [0, 0, 0], "radius": 1}},
             "either a region or agents",
-        ),  # fmt: skip
+        ),
         ({"kind": "sensor_failure", "what": "eyes"}, "what"),
         ({"kind": "meteor"}, "kind"),
     ],
