@@ -64,6 +64,7 @@ FALLBACK = {
     "faults": "faults",
     "hostile-neighbour": "hostile",
     "open-flock": "agents",
+    "open-flock-3d": "world.ground",
     "real-flight": "gnss",
 }
 

@@ -41,8 +41,9 @@ strategy (the waypoint strategy vectorised), N <= 64 agents and M <= 64 interfer
 replica.
 Everything else falls back to one :func:`shoal.simulate.run` per replica (correct, slower),
 and :attr:`Ensemble.fallback_reason` names the feature: the reference engine or a user
-controller, hostile transmitters, the implicit channel, a bandwidth-limited
-or signed radio, plug-in metrics, other sensor error models, larger swarms.
+controller, hostile transmitters, faults, altitude limits (``world``), the implicit
+channel, a bandwidth-limited or signed radio, plug-in metrics, other sensor error models,
+larger swarms.
 
 Not produced: run folders (tables, events, figures); those stay the single run's job.
 """
@@ -156,6 +157,7 @@ def unsupported(scenario: Scenario) -> str | None:
         (sc.engine != "batch", f"engine: {sc.engine} (the fast path runs the batch engine)"),
         (len(sc.hostile) > 0, "hostile transmitters"),
         (len(sc.faults) > 0, "faults"),
+        (sc.world.limited, "world.ground / world.ceiling (altitude limits)"),
         (ctrl.evasion and ctrl.channel != "radio", f"controller.channel: {ctrl.channel}"),
         (sc.radio.bandwidth_bps is not None, "radio.bandwidth_bps (a bandwidth-limited radio)"),
         (sc.radio.signing_key is not None, "radio.signing_key (signed links)"),

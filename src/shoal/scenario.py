@@ -38,6 +38,7 @@ from shoal.config import (
     ConfigModel,
     Position,
     Velocity,
+    Coordinate,
 )
 from shoal.controller import ControllerConfig
 from shoal.faults import FaultConfig
@@ -58,6 +59,7 @@ __all__ = [
     "Scenario",
     "SwarmConfig",
     "TimingConfig",
+    "WorldConfig",
     "apply_overrides",
     "builtin_scenarios",
     "load_scenario",
@@ -358,6 +360,28 @@ def _size(nbytes: float) -> str:
     return f"{nbytes:.3g} PB"  # pragma: no cover
 
 
+class WorldConfig(_Model):
+    """The world's altitude limits: a ground plane and a ceiling, both optional.
+
+    Applied by the world after every control step's physics (:mod:`shoal.simulate`, act
+    phase) to the agents and the interferers alike: a body's centre stays at least
+    ``swarm.body_radius`` above ``ground`` and below ``ceiling``, and its vertical velocity
+    (and acceleration) into the limit is zeroed. Default: neither, open space.
+    """
+
+    ground: Coordinate | None = Field(
+        None, description="height of the ground plane, within +-1e6; None: no ground [m]"
+    )
+    ceiling: Coordinate | None = Field(
+        None, description="highest allowed altitude, within +-1e6; None: no ceiling [m]"
+    )
+
+    @property
+    def limited(self) -> bool:
+        """Whether the world has a ground or a ceiling."""
+        return self.ground is not None or self.ceiling is not None
+
+
 class Scenario(_Model):
     name: str = Field(
         "custom",
@@ -396,6 +420,9 @@ class Scenario(_Model):
         max_length=1000,
         description="faults during the run (lost agents, blackouts, blind sensors, "
         "duplicated or reordered messages, wrong clocks; shoal.faults), at most 1000",
+    )
+    world: WorldConfig = Field(
+        WorldConfig(), description="the ground and the ceiling (WorldConfig); default: neither"
     )
     record: RecordConfig = RecordConfig()
     engine: Literal["reference", "batch"] = Field(
@@ -440,6 +467,7 @@ class Scenario(_Model):
             )
         self._check_interferer_starts()
         self._check_fault_agents()
+        self._check_world()
         need, limit = self.memory_estimate(), machine_memory()
         if need > limit:
             raise ValueError(
@@ -449,6 +477,15 @@ class Scenario(_Model):
                 f"{_size(limit)}: use fewer agents, shorter ranges or latencies, or a shorter run"
             )
         return self
+
+    def _check_world(self) -> None:
+        """The ground must lie a body diameter below the ceiling, so that a body fits."""
+        w, r = self.world, self.swarm.body_radius
+        if w.ground is not None and w.ceiling is not None and w.ceiling - w.ground < 2 * r:
+            raise ValueError(
+                f"world.ceiling = {w.ceiling:g} m is less than 2 * swarm.body_radius = "
+                f"{2 * r:g} m above world.ground = {w.ground:g} m: no body fits between them"
+            )
 
     def _check_fault_agents(self) -> None:
         """A fault's ``agents`` ids and ``count`` must name agents of the swarm."""

@@ -73,6 +73,7 @@ __all__ = [
     "RunResult",
     "SignalRecognition",
     "Simulation",
+    "hold_in_world",
     "initial_positions",
     "load_checkpoint",
     "run",
@@ -176,6 +177,46 @@ def initial_positions(swarm: SwarmConfig, dims: int, rng: np.random.Generator) -
         radius = gen.radius or gen.min_spacing * (2.0 * n) ** (1 / gdims)
         pts = _dart_throw(n, radius, gen.min_spacing, gdims, rng)
     return pts + np.asarray(gen.center, dtype=float)
+
+
+def hold_in_world(
+    state: VehicleState, ground: float | None, ceiling: float | None, radius: float
+) -> VehicleState:
+    """The state held between the ground and the ceiling (``scenario.world``).
+
+    A body whose centre is below ``ground + radius`` is put on it, one above
+    ``ceiling - radius`` under it; where a body is put on a limit, its vertical velocity and
+    acceleration into it (downwards at the ground, upwards at the ceiling) are zeroed.
+
+    Parameters
+    ----------
+    state : VehicleState
+        Positions (N, 3) m, velocities (N, 3) m/s, accelerations (N, 3) m/s^2 (not modified).
+    ground, ceiling : float or None
+        Height of the ground and of the ceiling, m; None: no such limit.
+    radius : float
+        Body radius, m.
+
+    Returns
+    -------
+    VehicleState
+        The held state (new arrays).
+    """
+    p, v, a = state.position.copy(), state.velocity.copy(), state.acceleration.copy()
+    z = p[:, 2]
+    if ground is not None:
+        low = z < ground + radius
+        z[low] = ground + radius
+        down = low & (v[:, 2] < 0.0)
+        v[down, 2] = 0.0
+        a[low & (a[:, 2] < 0.0), 2] = 0.0
+    if ceiling is not None:
+        high = z > ceiling - radius
+        z[high] = ceiling - radius
+        up = high & (v[:, 2] > 0.0)
+        v[up, 2] = 0.0
+        a[high & (a[:, 2] > 0.0), 2] = 0.0
+    return VehicleState(p, v, a)
 
 
 @dataclass
@@ -412,6 +453,13 @@ class Simulation:
         if self.interferers is not None:
             self.interferers.command(self.time, self.state.position, self.state.velocity)
             self.interferers.advance(sc.timing.physics_dt, self.substeps)
+        if sc.world.limited:
+            w, r = sc.world, sc.swarm.body_radius
+            self.state = hold_in_world(self.state, w.ground, w.ceiling, r)
+            if self.interferers is not None:
+                self.interferers.state = hold_in_world(
+                    self.interferers.state, w.ground, w.ceiling, r
+                )
         self.step_index += 1
         self.time = self.step_index * self.dt
 

@@ -21,8 +21,10 @@ The package is laid out as a plug-in point:
 
 ``frame: swarm`` makes ``start`` (and a strategy's other points) offsets from the swarm
 centroid at t = 0; ``outside`` (the pursuit strategies and ``approach``) places the start
-beyond the farthest agent instead, so that it lies outside the swarm for any size. Not
-modelled: evasion by the interferer, obstacles, detection of the interferer (that is the
+beyond the farthest agent instead, so that it lies outside the swarm for any size. Several
+interferers coordinate through the ``pincer`` strategy: K entries with the same ``count``
+close on the swarm from evenly spread sides, each computing its side from the swarm's state
+(no messages between them). Not modelled: evasion by the interferer, obstacles, detection of the interferer (that is the
 sensing module's job).
 """
 
@@ -42,6 +44,7 @@ from shoal.interferers.base import (
     config_union,
 )
 from shoal.interferers.intercept import Intercept
+from shoal.interferers.pincer import Pincer, PincerInterferer
 from shoal.interferers.pursuit import Pursuit, PursuitInterferer
 from shoal.interferers.waypoints import ARRIVAL_TOLERANCE, Waypoints, WaypointsInterferer
 
@@ -54,6 +57,7 @@ __all__ = [
     "InterfererConfig",
     "Interferers",
     "OwnState",
+    "PincerInterferer",
     "PursuitInterferer",
     "Steering",
     "Strategy",
@@ -70,6 +74,7 @@ STRATEGIES: tuple[type[Strategy], ...] = (
     Pursuit,
     Intercept,
     Approach,
+    Pincer,
 )
 
 #: One interferer's configuration; ``strategy`` selects the class.

@@ -1,13 +1,16 @@
-"""The ``pursue_nearest`` and ``pursue_centroid`` strategies: level pure pursuit.
+"""The ``pursue_nearest`` and ``pursue_centroid`` strategies: pure pursuit, level or in 3-D.
 
 From ``start_time``, the interferer flies horizontally towards the nearest agent
 (``pursue_nearest``) or the swarm centroid (``pursue_centroid``) at
 ``speed_ratio * swarm_max_speed`` (the paper: 0.9); from ``stop_time`` it brakes and holds.
 Before ``start_time`` it holds at ``start``; with ``outside`` set, ``start`` only gives the side
 (its direction from the swarm centroid) and the interferer starts ``outside`` metres beyond the
-farthest agent on that side, so that it starts outside the swarm whatever its size. Pursuit
-keeps the interferer's altitude (the z of ``start``): the swarms of the scenarios fly level and
-a change of height would only blur the horizontal chase. It aims at where the target is, not
+farthest agent on that side, so that it starts outside the swarm whatever its size. By default
+(``level: true``) pursuit keeps the interferer's altitude (the z of ``start``): the swarms of
+the paper's scenarios fly level and a change of height would only blur the horizontal chase.
+With ``level: false`` it flies straight at the target in 3-D (:func:`direct_pursuit`), so it
+climbs or descends with a 3-D swarm; the container's speed and acceleration bounds hold
+either way. It aims at where the target is, not
 where it will be (no lead); the direction is set once per control step.
 """
 
@@ -41,6 +44,7 @@ __all__ = [
     "ChaseConfig",
     "Pursuit",
     "PursuitInterferer",
+    "direct_pursuit",
     "level_pursuit",
     "nearest_row",
 ]
@@ -69,6 +73,17 @@ def level_pursuit(dx, dy, speed):
     out = np.zeros(3)
     if dist > 0.0:
         out[0], out[1] = dx / dist * speed, dy / dist * speed
+    return out
+
+
+@jit
+def direct_pursuit(dx, dy, dz, speed):
+    """Velocity command (3,) m/s towards a target ``(dx, dy, dz)`` m away at ``speed`` m/s, in
+    3-D (the interferer climbs or descends towards it); zero on the target."""
+    dist = np.sqrt(dot3(dx, dy, dz, dx, dy, dz))
+    out = np.zeros(3)
+    if dist > 0.0:
+        out[0], out[1], out[2] = dx / dist * speed, dy / dist * speed, dz / dist * speed
     return out
 
 
@@ -124,8 +139,8 @@ class ChaseConfig(StrategyConfig):
 
 
 class Chase(Strategy):
-    """A level chase (a :class:`ChaseConfig`): hold at ``start`` until ``start_time``, then fly
-    horizontally at ``speed_ratio`` x the swarm's top speed towards :meth:`aim`, from
+    """A chase (a :class:`ChaseConfig`): hold at ``start`` until ``start_time``, then fly
+    horizontally (or, for a config with ``level: false``, in 3-D) at ``speed_ratio`` x the swarm's top speed towards :meth:`aim`, from
     ``stop_time`` brake and hold. A subclass says where to aim."""
 
     config: ChaseConfig
@@ -151,15 +166,22 @@ class Chase(Strategy):
         if (c.stop_time is not None and time >= c.stop_time) or len(swarm_view.positions) == 0:
             return VelocityCommand(np.zeros(3))
         p = own_state.position
-        target = self.aim(p, swarm_view)
-        return VelocityCommand(level_pursuit(target[0] - p[0], target[1] - p[1], self.max_speed))
+        d = self.aim(p, swarm_view) - p
+        if getattr(c, "level", True):
+            return VelocityCommand(level_pursuit(d[0], d[1], self.max_speed))
+        return VelocityCommand(direct_pursuit(d[0], d[1], d[2], self.max_speed))
 
 
 class PursuitInterferer(ChaseConfig):
-    """An interferer chasing the nearest agent or the swarm centroid (horizontally)."""
+    """An interferer chasing the nearest agent or the swarm centroid (level or in 3-D)."""
 
     strategy: Literal["pursue_nearest", "pursue_centroid"] = Field(
         description="chase the nearest agent or the swarm centroid [-]"
+    )
+    level: bool = Field(
+        True,
+        description="true: fly horizontally, keeping the start's altitude; false: fly "
+        "straight at the target in 3-D [-]",
     )
 
 

@@ -1,0 +1,31 @@
+name: open-flock-3d
+description: >
+  A 3-D flock of 20 agents in a ball above the ground (ground plane at z = 0, world.ground),
+  chased by one interferer that pursues the nearest agent in 3-D (level: false) at 90 % of the
+  swarm's top speed. It starts 30 m beyond the farthest agent, above the swarm on its -x side,
+  so it dives at the swarm and the agents escape downwards and sideways; the ground holds them
+  (no agent below z = body_radius). Evasion on.
+seed: 0
+duration: 40.0
+dimensions: 3
+world:
+  ground: 0.0
+swarm:
+  n: 20
+  generator:
+    kind: ball
+    min_spacing: 2.5
+    # No radius: sized to the spacing (about 8.5 m for 20 agents); the centre is high enough
+    # that the ball starts above the ground.
+    center: [0.0, 0.0, 11.0]
+  vehicle:
+    model: tracker
+    max_speed: 2.0
+    max_acceleration: 2.0
+interferers:
+  - strategy: pursue_nearest
+    frame: swarm
+    start: [-1.0, 0.0, 1.0]
+    outside: 30.0
+    speed_ratio: 0.9
+    level: false
