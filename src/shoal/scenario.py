@@ -36,9 +36,9 @@ from shoal.config import (
     MAX_DISTANCE,
     MAX_DURATION,
     ConfigModel,
+    Coordinate,
     Position,
     Velocity,
-    Coordinate,
 )
 from shoal.controller import ControllerConfig
 from shoal.faults import FaultConfig

@@ -24,8 +24,8 @@ centroid at t = 0; ``outside`` (the pursuit strategies and ``approach``) places 
 beyond the farthest agent instead, so that it lies outside the swarm for any size. Several
 interferers coordinate through the ``pincer`` strategy: K entries with the same ``count``
 close on the swarm from evenly spread sides, each computing its side from the swarm's state
-(no messages between them). Not modelled: evasion by the interferer, obstacles, detection of the interferer (that is the
-sensing module's job).
+(no messages between them). Not modelled: evasion by the interferer, obstacles, detection
+of the interferer (that is the sensing module's job).
 """
 
 from __future__ import annotations

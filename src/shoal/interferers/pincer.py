@@ -11,11 +11,18 @@ farthest agent, so the stations lie ``standoff`` metres outside the swarm's edge
 spread sides (K = 2: opposite sides). Each interferer
 
 1. holds at ``start`` until ``start_time``;
-2. **station**: flies to its (moving) station with the container's braking profile, until it
-   is within :data:`STATION_TOLERANCE` of it or ``close_time`` has come;
+2. **station**: flies to its (moving) station with the container's braking profile and holds
+   there until ``close_time`` (without one: until it is within :data:`STATION_TOLERANCE` of
+   it);
 3. **close**: flies straight at the swarm centroid at its speed bound (level, at its
    altitude, unless ``level: false``), from its side, until ``stop_time``, then brakes and
    holds.
+
+Each decides alone when to close in: give the entries of one pincer a common ``close_time``
+for a simultaneous close (without it, each closes as soon as it is on its station, so one
+that arrives early reaches the centroid before the others have closed). The flight to a
+station is a straight line: an interferer whose station is on the far side of the swarm
+crosses it on the way (start it on its own side to avoid that).
 
 One entry per interferer (rather than one entry spawning K) keeps the container's design: one
 config, one strategy, one row of state per interferer, and each can be placed, timed or
@@ -83,8 +90,8 @@ class PincerInterferer(ChaseConfig):
         None,
         ge=0,
         le=MAX_DURATION,
-        description="close in from this time even if not on station, at most 24 h; None: "
-        "only once on station [s]",
+        description="hold the station until this time, then close in (on station or not), "
+        "at most 24 h; None: close in once on station [s]",
     )
     level: bool = Field(
         True,
@@ -138,8 +145,11 @@ class Pincer(Chase):
         if self.phase != "close":
             self.phase = "station"
             goal = station(swarm, c.index, c.count, c.bearing, c.standoff)
-            due = c.close_time is not None and time >= c.close_time
-            if not due and float(np.linalg.norm(goal - p)) > STATION_TOLERANCE:
+            if c.close_time is not None:
+                due = time >= c.close_time
+            else:
+                due = float(np.linalg.norm(goal - p)) <= STATION_TOLERANCE
+            if not due:
                 return GoalCommand(goal)
             self.phase, self.closed_at = "close", time
         d = self.aim(p, swarm_view) - p

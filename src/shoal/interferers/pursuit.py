@@ -140,8 +140,9 @@ class ChaseConfig(StrategyConfig):
 
 class Chase(Strategy):
     """A chase (a :class:`ChaseConfig`): hold at ``start`` until ``start_time``, then fly
-    horizontally (or, for a config with ``level: false``, in 3-D) at ``speed_ratio`` x the swarm's top speed towards :meth:`aim`, from
-    ``stop_time`` brake and hold. A subclass says where to aim."""
+    horizontally (or, for a config with ``level: false``, in 3-D) at ``speed_ratio`` x the
+    swarm's top speed towards :meth:`aim`, from ``stop_time`` brake and hold. A
+    subclass says where to aim."""
 
     config: ChaseConfig
 
