@@ -157,6 +157,8 @@ _SUMMARY_ROWS = [
     ("collisions", "", "contact onsets (< 2 body radii)"),
     ("captures", "", "interferer within the capture radius of an agent (onsets)"),
     ("t_capture", "s", "first capture"),
+    ("agents_lost", "", "agents lost to faults"),
+    ("stuck_alarm_s", "s", "longest Passive after the last genuine Active"),
     ("min_interferer_distance", "m", "closest agent-interferer approach"),
     ("mean_interferer_distance", "m", "mean over agents and time"),
     ("max_groups", "", "most connected groups (fragmentation)"),
