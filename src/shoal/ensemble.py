@@ -334,18 +334,7 @@ class ReplicaSensing(Sensing):
             irel = self._it_error.apply(relative_vectors(positions, a, ipos, r), self.rng)
         self._it_queue.append((a, r, irel))
 
-        empty = Observations.empty(time, n)
-        nb = (
-            self._nb_queue.popleft()
-            if len(self._nb_queue) > self._nb_delay
-            else (empty.neighbor_owner, empty.neighbor_id, empty.neighbor_rel, None)
-        )
-        it = (
-            self._it_queue.popleft()
-            if len(self._it_queue) > self._it_delay
-            else (empty.interferer_owner, empty.interferer_id, empty.interferer_rel)
-        )
-        return Observations(time, n, nb[0], nb[1], nb[2], it[0], it[1], it[2], nb[3])
+        return self._deliver(time, n)
 
 
 class ReplicaRadio(ArrayRadio):

@@ -246,6 +246,11 @@ class Sensing:
             irel = self._it_error.apply(relative_vectors(positions, a, ipos, r), self.rng)
         self._it_queue.append((a, r, irel))
 
+        return self._deliver(time, n)
+
+    def _deliver(self, time: float, n: int) -> Observations:
+        """What the controllers receive now: the measurements queued ``latency`` steps ago
+        (nothing during the first steps of a latency)."""
         empty = Observations.empty(time, n)
         nb = (
             self._nb_queue.popleft()
