@@ -447,6 +447,7 @@ def validate_cmd(
 EXTRAS = {
     "plot": ("matplotlib", "markdown"),
     "viz": ("PIL", "imageio_ffmpeg", "foxglove", "mcap"),
+    "ros": ("rosbags",),
 }
 _DISTRIBUTIONS = {"PIL": "pillow", "imageio_ffmpeg": "imageio-ffmpeg", "foxglove": "foxglove-sdk"}
 
@@ -566,10 +567,18 @@ def animate_cmd(
 @app.command("export")
 def export_cmd(
     run_dir: Annotated[Path, typer.Argument(help="a run folder written by shoal run")],
-    to: Annotated[str, typer.Option("--to", help="the format: mcap (Foxglove, Lichtblick)")] = (
-        "mcap"
-    ),
-    out: Annotated[Path | None, typer.Option(help="the file (default: RUN_DIR/run.mcap)")] = None,
+    to: Annotated[
+        str,
+        typer.Option(
+            "--to",
+            help="the format: mcap (Foxglove, Lichtblick), rosbag1 (a .bag) or rosbag2 (a "
+            "folder) for RViz, rosbag play and ros2 bag play",
+        ),
+    ] = "mcap",
+    out: Annotated[
+        Path | None,
+        typer.Option(help="the file (default: RUN_DIR/run.mcap, run.bag or run_rosbag2)"),
+    ] = None,
     events: Annotated[
         str | None,
         typer.Option(help="event kinds to export, comma-separated (default: every one)"),
@@ -577,10 +586,15 @@ def export_cmd(
 ) -> None:
     """Export a run for a log viewer: an MCAP file with a scene entity per agent (coloured
     by mode) and interferer (foxglove.SceneUpdate), the events as foxglove.Log messages and
-    the metric series as a plottable JSON topic (docs/visualisation.md)."""
-    if to != "mcap":
-        _fail(f"--to = {flat(to, 40)}: the formats are: mcap")
-    _need("export", "viz", ("foxglove",))
+    the metric series as a plottable JSON topic (docs/visualisation.md); or a ROS 1 / ROS 2
+    bag of standard messages: odometry per agent and interferer, the modes, the events as
+    log messages (docs/ros.md)."""
+    if to not in ("mcap", "rosbag1", "rosbag2"):
+        _fail(f"--to = {flat(to, 40)}: the formats are: mcap, rosbag1, rosbag2")
+    if to == "mcap":
+        _need("export", "viz", ("foxglove",))
+    else:
+        _need("export", "ros")
     if not run_dir.is_dir():
         _fail(f"{flat(str(run_dir), 160)}: not a folder")
     kinds = None
@@ -594,10 +608,13 @@ def export_cmd(
                 f"--events: {flat(', '.join(bad), 80)} not an event kind; the kinds: "
                 f"{', '.join(EVENT_KINDS)}"
             )
-    from shoal.export import export_mcap
+    from shoal.export import export_mcap, export_rosbag
 
     try:
-        info = export_mcap(run_dir, out, events=kinds, log=_say)
+        if to == "mcap":
+            info = export_mcap(run_dir, out, events=kinds, log=_say)
+        else:
+            info = export_rosbag(run_dir, to, out, events=kinds, log=_say)
     except (FileNotFoundError, ValueError) as err:
         _fail(str(err))
         return

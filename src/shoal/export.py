@@ -1,4 +1,5 @@
-"""Export a run folder for robotics log viewers: MCAP for Foxglove and Lichtblick.
+"""Export a run folder for robotics log viewers: MCAP for Foxglove and Lichtblick, rosbags
+for RViz, ``rosbag play`` and ``ros2 bag play``.
 
 :func:`export_mcap` writes one ``.mcap`` file (through ``foxglove-sdk``, headless) with
 the conventions Foxglove documents for its panels:
@@ -22,6 +23,34 @@ Every message's log time and timestamp is the simulated time (ns from 0), so a v
 the run from 1970-01-01T00:00:00 on. The scene's frame is ``world`` (x, y, z in m, z up).
 Only what was recorded is exported (a run with ``record.events: false`` has no ``/events``);
 nothing is simulated. Needs the ``viz`` extra (``pip install 'shoal[viz]'``).
+
+:func:`export_rosbag` writes a ROS 1 bag (``.bag``) or a ROS 2 bag (a folder, SQLite 3
+storage) with standard message types only (through ``rosbags``, pure Python: no ROS
+installation is needed to write or read one), one message per recorded step and topic unless
+said otherwise:
+
+=========================  =========================  ========================================
+topic                      type                       content
+=========================  =========================  ========================================
+``/uav<j>/odometry``       ``nav_msgs/Odometry``      agent ``j``'s position (m) and velocity
+                                                      (m/s) in ``world`` (x, y, z, z up);
+                                                      ``child_frame_id`` ``uav<j>/base_link``,
+                                                      orientation identity (the simulated
+                                                      bodies have no attitude, so the twist
+                                                      is the same in both frames)
+``/interferer<r>/odometry``  ``nav_msgs/Odometry``    interferer ``r``'s, the same way
+``/uav<j>/mode``           ``std_msgs/UInt8``         the mode (0 Normal, 1 Active, 2
+                                                      Passive): the first step's, then one
+                                                      message per change (latched in ROS 1)
+``/events``                ``rosgraph_msgs/Log``      one log message per row of
+                           (ROS 1),                   ``events.parquet``, as on the MCAP
+                           ``rcl_interfaces/Log``     ``/events`` topic (``name`` = the kind,
+                           (ROS 2)                    ``msg`` says who and what, ``line`` =
+                                                      the control step)
+=========================  =========================  ========================================
+
+Every stamp and log time is the run's simulated time (ns from 0). Needs the ``ros`` extra
+(``pip install 'shoal[ros]'``).
 """
 
 from __future__ import annotations
@@ -33,7 +62,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["EVENT_LEVELS", "ExportInfo", "export_mcap"]
+__all__ = ["EVENT_LEVELS", "ROSBAG_FORMATS", "ExportInfo", "export_mcap", "export_rosbag"]
 
 FRAME = "world"
 MODE_NAMES = ("Normal", "Active", "Passive")
@@ -248,4 +277,179 @@ def export_mcap(
     finally:
         writer.close()
     tmp.replace(path)
+    return ExportInfo(path, counts)
+
+
+#: the rosbag formats of :func:`export_rosbag`
+ROSBAG_FORMATS = ("rosbag1", "rosbag2")
+#: rosgraph_msgs/Log (ROS 1) and rcl_interfaces/Log (ROS 2) levels of the event kinds
+_ROS_LEVELS = {
+    "rosbag1": {"Debug": 1, "Info": 2, "Warning": 4},
+    "rosbag2": {"Debug": 10, "Info": 20, "Warning": 30},
+}
+
+
+def _columns(table, names: Sequence[str]) -> dict[str, np.ndarray]:
+    return {c: table.column(c).to_numpy(zero_copy_only=False) for c in names}
+
+
+def export_rosbag(
+    run_dir: str | Path,
+    fmt: str = "rosbag1",
+    out: str | Path | None = None,
+    *,
+    events: Sequence[str] | None = None,
+    log: Callable[[str], None] | None = None,
+) -> ExportInfo:
+    """Write ``run_dir`` as a rosbag; see the module docstring for the topics.
+
+    ``fmt``: ``rosbag1`` (one ``.bag`` file, default ``RUN_DIR/run.bag``) or ``rosbag2`` (a
+    folder, default ``RUN_DIR/run_rosbag2``). ``events``: the event kinds to export (default
+    every recorded one). An existing bag is replaced (the new one is written beside it, then
+    renamed). Returns the path and the message count per topic.
+    """
+    import shutil
+
+    from rosbags.typesys import Stores, get_typestore
+
+    from shoal.recording import read_table
+
+    if fmt not in ROSBAG_FORMATS:
+        raise ValueError(f"--to {fmt}: the rosbag formats are {', '.join(ROSBAG_FORMATS)}")
+    ros1 = fmt == "rosbag1"
+    run_dir = Path(run_dir)
+    if out is not None:
+        path = Path(out)
+    else:
+        path = run_dir / ("run.bag" if ros1 else "run_rosbag2")
+    if ros1 and path.suffix.lower() != ".bag":
+        raise ValueError(f"--out {path}: a ROS 1 bag must end in .bag")
+    say = log or (lambda _s: None)
+    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    T = store.types
+    agents = read_table(run_dir, "agents")
+    inter = read_table(run_dir, "interferers")
+    ev = read_table(run_dir, "events") if (run_dir / "events.parquet").exists() else None
+    a = _columns(agents, ("time", "step", "agent", "x", "y", "z", "vx", "vy", "vz", "mode"))
+    i = _columns(inter, ("time", "interferer", "x", "y", "z", "vx", "vy", "vz"))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # a ROS 2 bag names its database after its folder: stage it under its final name
+    stage = path.with_name(f".{path.name}.tmp")
+    if stage.is_dir():
+        shutil.rmtree(stage)
+    elif stage.exists():
+        stage.unlink()
+    if ros1:
+        tmp = stage
+    else:
+        stage.mkdir()
+        tmp = stage / path.name
+
+    Time = T["builtin_interfaces/msg/Time"]
+    Header = T["std_msgs/msg/Header"]
+    Point, Quat, Vec3 = (T[f"geometry_msgs/msg/{k}"] for k in ("Point", "Quaternion", "Vector3"))
+    Pose, Twist = T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/Twist"]
+    PoseCov, TwistCov = (T[f"geometry_msgs/msg/{k}WithCovariance"] for k in ("Pose", "Twist"))
+    Odometry, UInt8 = T["nav_msgs/msg/Odometry"], T["std_msgs/msg/UInt8"]
+    log_type = "rosgraph_msgs/msg/Log" if ros1 else "rcl_interfaces/msg/Log"
+    Log = T[log_type]
+    zero_cov = np.zeros(36)
+    upright = Quat(x=0.0, y=0.0, z=0.0, w=1.0)
+    serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
+
+    def stamp(t: float):
+        ns = _ns(t)
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def header(t: float, frame: str):
+        if ros1:
+            return Header(seq=0, stamp=stamp(t), frame_id=frame)
+        return Header(stamp=stamp(t), frame_id=frame)
+
+    def odometry(t: float, child: str, cols: dict, r: int):
+        where = Point(x=float(cols["x"][r]), y=float(cols["y"][r]), z=float(cols["z"][r]))
+        vel = Vec3(x=float(cols["vx"][r]), y=float(cols["vy"][r]), z=float(cols["vz"][r]))
+        return Odometry(
+            header=header(t, FRAME),
+            child_frame_id=child,
+            pose=PoseCov(pose=Pose(position=where, orientation=upright), covariance=zero_cov),
+            twist=TwistCov(
+                twist=Twist(linear=vel, angular=Vec3(x=0.0, y=0.0, z=0.0)),
+                covariance=zero_cov,
+            ),
+        )
+
+    counts: dict[str, int] = {}
+    if ros1:
+        from rosbags.rosbag1 import Writer as Writer1
+
+        writer = Writer1(tmp)
+    else:
+        from rosbags.rosbag2 import Writer as Writer2
+
+        writer = Writer2(tmp, version=8)
+    conns: dict[str, object] = {}
+
+    def conn(topic: str, msgtype: str, latched: bool = False):
+        if topic not in conns:
+            extra = {"latching": 1} if (ros1 and latched) else {}
+            conns[topic] = writer.add_connection(topic, msgtype, typestore=store, **extra)
+            counts[topic] = 0
+        return conns[topic]
+
+    def write(topic: str, msgtype: str, t: float, msg, latched: bool = False) -> None:
+        writer.write(conn(topic, msgtype, latched), _ns(t), serialize(msg, msgtype))
+        counts[topic] += 1
+
+    writer.open()
+    try:
+        n_steps = len(np.unique(a["step"]))
+        say(f"exporting {n_steps} steps of {agents.num_rows // max(n_steps, 1)} agents to {path}")
+        last_mode: dict[int, int] = {}
+        for r in range(agents.num_rows):
+            t, j = float(a["time"][r]), int(a["agent"][r])
+            write(f"/uav{j}/odometry", "nav_msgs/msg/Odometry", t,
+                  odometry(t, f"uav{j}/base_link", a, r))  # fmt: skip
+            mode = int(a["mode"][r])
+            if last_mode.get(j) != mode:
+                write(f"/uav{j}/mode", "std_msgs/msg/UInt8", t, UInt8(data=mode), latched=True)
+                last_mode[j] = mode
+        for r in range(inter.num_rows):
+            t, k = float(i["time"][r]), int(i["interferer"][r])
+            write(f"/interferer{k}/odometry", "nav_msgs/msg/Odometry", t,
+                  odometry(t, f"interferer{k}/base_link", i, r))  # fmt: skip
+        if ev is not None and ev.num_rows:
+            e = _columns(ev, ("time", "step", "kind", "agent", "other", "origin", "timestamp",
+                              "present"))  # fmt: skip
+            levels = _ROS_LEVELS[fmt]
+            kept = 0
+            for r in range(ev.num_rows):
+                kind = str(e["kind"][r])
+                if events is not None and kind not in events:
+                    continue
+                t = float(e["time"][r])
+                text = _event_text(
+                    kind, int(e["agent"][r]), int(e["other"][r]), int(e["origin"][r]),
+                    float(e["timestamp"][r]), bool(e["present"][r]),
+                )  # fmt: skip
+                fields = {
+                    "level": levels[EVENT_LEVELS.get(kind, "Info")], "name": kind,
+                    "msg": text, "file": "", "function": "", "line": int(e["step"][r]),
+                }  # fmt: skip
+                if ros1:
+                    msg = Log(header=header(t, FRAME), topics=[], **fields)
+                else:
+                    msg = Log(stamp=stamp(t), **fields)
+                write("/events", log_type, t, msg)
+                kept += 1
+            say(f"exported {kept:,} events")
+    finally:
+        writer.close()
+    if path.is_dir():
+        shutil.rmtree(path)
+    elif path.exists():
+        path.unlink()
+    tmp.replace(path)
+    if not ros1:
+        stage.rmdir()
     return ExportInfo(path, counts)
