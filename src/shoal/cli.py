@@ -622,6 +622,129 @@ def export_cmd(
     _say(f"wrote {info.path} ({counts})")
 
 
+ros_app = typer.Typer(
+    cls=ShoalGroup, no_args_is_help=True, add_completion=False,
+    help="shoal over ROS 1: the onboard controller as a node, the simulator as a world "
+    "(software in the loop), docs/ros.md.",
+)  # fmt: skip
+app.add_typer(ros_app, name="ros")
+
+
+def _ros_scenario(scenario, set_, duration):
+    from shoal.scenario import load_scenario
+
+    overrides = list(set_ or [])
+    if duration is not None:
+        if duration <= 0:
+            _fail(f"--duration = {duration}: must be > 0 seconds")
+        overrides.append(f"duration={duration}")
+    try:
+        return load_scenario(scenario, overrides)
+    except ParamsError as err:
+        _fail(str(err))
+
+
+def _ros_imports() -> None:
+    from shoal.ros.wire import RosUnavailable, import_ros
+
+    try:
+        import_ros()
+    except RosUnavailable as err:
+        _fail(str(err))
+
+
+@ros_app.command(
+    "node", context_settings={"allow_extra_args": True, "ignore_unknown_options": True}
+)
+def ros_node_cmd(
+    ctx: typer.Context,
+    id_: Annotated[int, typer.Option("--id", min=0, help="the UAV's agent id")],
+    params: Annotated[
+        Path | None, typer.Option(help="YAML file: params:, controller:, n_agents:, topics:, ...")
+    ] = None,
+) -> None:
+    """Run UAV ID's onboard controller as a ROS node until ROS shuts down. Parameters: the
+    file, then the node's private namespace on the parameter server; ROS remapping
+    arguments (name:=value, __ns:=...) pass through."""
+    from shoal.ros.node import load_node_config, run_node
+
+    load_node_config(str(params) if params is not None else None)  # bad input: one line
+    _ros_imports()
+    run_node(id_, str(params) if params is not None else None, argv=["shoal", *ctx.args])
+
+
+_SCENARIO_ARG = typer.Argument(help="built-in scenario name or YAML file (default: evasion)")
+_SET_OPT = typer.Option("--set", help="override a field, e.g. --set escape.k=12")
+_TIMEOUT_HELP = "wall seconds the world waits for a node's answer to a step (then counted)"
+
+
+def _ros_folder(sc, out: Path | None) -> Path:
+    folder = out or Path("runs") / f"{folder_name(sc.name)}-ros-{datetime.now():%Y%m%d-%H%M%S}"
+    if folder.exists() and any(folder.iterdir()):
+        _fail(f"--out {folder}: not empty; choose another folder")
+    return folder
+
+
+def _ros_report(result, counters, folder: Path) -> None:
+    _print_summary(result.metrics)
+    console.print(
+        f"run folder: [bold]{escape(str(folder))}[/]  (wall time {result.wall_time:.1f} s; "
+        f"{counters['reference_timeouts']} reference timeout(s), {counters['dropped']} "
+        "dropped)"
+    )
+
+
+@ros_app.command("world")
+def ros_world_cmd(
+    scenario: Annotated[str | None, _SCENARIO_ARG] = None,
+    set_: Annotated[list[str] | None, _SET_OPT] = None,
+    duration: Annotated[float | None, typer.Option(help="simulated time [s]")] = None,
+    out: Annotated[Path | None, typer.Option(help="run folder")] = None,
+    reference_timeout: Annotated[float, typer.Option(min=0.01, help=_TIMEOUT_HELP)] = 5.0,
+    startup_timeout: Annotated[
+        float, typer.Option(min=0.1, help="wall seconds to wait for every node to connect")
+    ] = 120.0,
+) -> None:
+    """Run a scenario as the ROS world against nodes started elsewhere (shoal ros node, one
+    per UAV, in /uav<j>, lock-step parameters: docs/ros.md); write its run folder."""
+    sc = _ros_scenario(scenario, set_, duration)
+    _ros_imports()
+    folder = _ros_folder(sc, out)
+    from shoal.ros.world import run_world
+
+    result, counters = run_world(
+        sc, folder, reference_timeout=reference_timeout, startup_timeout=startup_timeout,
+        log=_say,
+    )  # fmt: skip
+    _ros_report(result, counters, folder)
+
+
+@ros_app.command("launch")
+def ros_launch_cmd(
+    scenario: Annotated[str | None, _SCENARIO_ARG] = None,
+    set_: Annotated[list[str] | None, _SET_OPT] = None,
+    duration: Annotated[float | None, typer.Option(help="simulated time [s]")] = None,
+    out: Annotated[Path | None, typer.Option(help="run folder")] = None,
+    reference_timeout: Annotated[float, typer.Option(min=0.01, help=_TIMEOUT_HELP)] = 5.0,
+    startup_timeout: Annotated[
+        float, typer.Option(min=0.1, help="wall seconds to wait for every node to connect")
+    ] = 120.0,
+) -> None:
+    """Software in the loop: start roscore (unless one answers at ROS_MASTER_URI), the world
+    and one node process per UAV; write the run folder (the files of shoal run, and
+    ros.json); stop everything started, also on Ctrl-C or an error."""
+    sc = _ros_scenario(scenario, set_, duration)
+    _ros_imports()
+    folder = _ros_folder(sc, out)
+    from shoal.ros.world import launch
+
+    result, counters = launch(
+        sc, folder, reference_timeout=reference_timeout, startup_timeout=startup_timeout,
+        log=_say,
+    )  # fmt: skip
+    _ros_report(result, counters, folder)
+
+
 @app.command("reproduce")
 def reproduce_cmd(
     out: Annotated[Path, typer.Option(help="report folder")] = Path("runs/reproduce"),
