@@ -32,6 +32,18 @@ def _cols(folder: Path, name: str) -> dict[str, np.ndarray]:
     return {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
 
 
+def same_table(a, b) -> bool:
+    """Equal schemas and values, NaN equal to NaN (``pyarrow.Table.equals`` says NaN != NaN)."""
+    if not a.schema.equals(b.schema) or a.num_rows != b.num_rows:
+        return False
+    for c in a.column_names:
+        x, y = (t.column(c).to_numpy(zero_copy_only=False) for t in (a, b))
+        nan = x.dtype.kind == "f"
+        if not np.array_equal(x, y, equal_nan=nan):
+            return False
+    return True
+
+
 def facts(folder: Path) -> dict:
     """What the table compares, from one run folder."""
     m = json.loads((folder / "metrics.json").read_text())["metrics"]
@@ -96,7 +108,7 @@ def main() -> None:
     same = [
         name for name in ("agents", "interferers", "events", "timeseries")
         if (inproc / f"{name}.parquet").exists()
-        and read_table(inproc, name).equals(read_table(sitl, name))
+        and same_table(read_table(inproc, name), read_table(sitl, name))
     ]  # fmt: skip
     print(f"tables equal bit for bit: {', '.join(same) or 'none'}")
     diff = float(np.abs(a["pos"] - b["pos"]).max()) if a["pos"].shape == b["pos"].shape else None

@@ -26,6 +26,9 @@ ONBOARD = {
     "shoal.jit",
     "shoal.batch",
     "shoal.controller_template",
+    "shoal.ros",  # the package's docstring only
+    "shoal.ros.wire",
+    "shoal.ros.node",
 }
 #: The world and the tools around it: never imported by the onboard side.
 WORLD = {
@@ -52,6 +55,7 @@ WORLD = {
     "shoal.sweeps",
     "shoal.ensemble",
     "shoal.ensemble_kernels",
+    "shoal.ros.world",
 }
 
 
@@ -61,7 +65,10 @@ def _module(path: Path) -> str:
 
 
 def _top(name: str) -> str:
-    """``shoal.batch.forces`` -> ``shoal.batch``; ``shoal.forces`` -> ``shoal.forces``."""
+    """``shoal.batch.forces`` -> ``shoal.batch``; ``shoal.forces`` -> ``shoal.forces``; a
+    module classed by its own name (``shoal.ros.node``) stays itself."""
+    if name in ONBOARD or name in WORLD:
+        return name
     return ".".join(name.split(".")[:2])
 
 

@@ -1,0 +1,245 @@
+"""shoal over ROS 1: the wire encodings, a node fed malformed messages, the node's parameter
+errors, and software in the loop (``shoal ros launch``) against the in-process run.
+
+The tests that need ROS start their own roscore on a free localhost port and stop it; they
+are skipped, saying why, only where rospy cannot be imported. The parameter-error test needs
+no ROS."""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from shoal.boundary import Message, ProtocolEvent
+from shoal.recording import read_table
+from shoal.ros import wire
+from shoal.scenario import load_scenario
+from shoal.simulate import run
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _ros():
+    try:
+        return wire.import_ros()
+    except wire.RosUnavailable as err:
+        pytest.skip(f"ROS 1 is not importable here: {err}")
+
+
+def _env(**extra: str) -> dict[str, str]:
+    """The environment of a child process: this tree's shoal first on the path."""
+    env = {**os.environ, **extra}
+    env["PYTHONPATH"] = os.pathsep.join(
+        p for p in (str(ROOT / "src"), env.get("PYTHONPATH", "")) if p
+    )
+    return env
+
+
+@pytest.fixture(scope="module")
+def master():
+    """A roscore of this module on a free localhost port: its URI."""
+    _ros()
+    from shoal.ros.world import roscore
+
+    old = os.environ.pop("ROS_MASTER_URI", None)
+    try:
+        with roscore(lambda _s: None) as uri:
+            os.environ["ROS_MASTER_URI"] = uri
+            yield uri
+    finally:
+        os.environ.pop("ROS_MASTER_URI", None)
+        if old is not None:
+            os.environ["ROS_MASTER_URI"] = old
+
+
+# -- the wire: what a node and the world exchange --------------------------------------------
+
+
+def test_alarms_cross_the_wire_bit_for_bit_and_bad_ones_are_refused():
+    ros = _ros()
+    msgs = [
+        Message(2, 1, 17.100000000000001, True, (0.1, -2.5, 3.0000000000000004)),
+        Message(0, 0, 3.3, False),
+    ]
+    label, back = wire.read_alarms(wire.alarms_msg(ros, msgs, "alarms@17100000000"), 3)
+    assert label == "alarms@17100000000" and back == msgs
+    assert wire.read_alarms(wire.alarms_msg(ros, []), 3) == ("alarms", [])
+
+    def bad(rows, n=3, k=None):
+        m = wire.alarms_msg(ros, [Message(0, 0, 1.0, True)])
+        m.data = list(rows)
+        if k is not None:
+            m.layout.dim[0].size = k
+        with pytest.raises(wire.Malformed):
+            wire.read_alarms(m, n)
+
+    bad([0, 0, 1.0, 1, math.nan, math.nan])  # six values for one row of seven
+    bad([0, 5, 1.0, 1, math.nan, math.nan, math.nan])  # origin 5 of 3 agents
+    bad([0.5, 0, 1.0, 1, math.nan, math.nan, math.nan])  # not an id
+    bad([0, 0, math.inf, 1, math.nan, math.nan, math.nan])  # timestamp
+    bad([0, 0, 1.0, 0.5, math.nan, math.nan, math.nan])  # present neither 0 nor 1
+    bad([0, 0, 1.0, 1, 1.0, math.nan, math.nan])  # half a position
+    bad([0, 0, 1.0, 1, math.nan, math.nan, math.nan] * 2, k=3)  # three rows announced
+
+
+def test_clouds_cross_the_wire_bit_for_bit_and_bad_ones_are_refused():
+    ros = _ros()
+    rng = np.random.default_rng(4)
+    rel = rng.normal(size=(4, 3)) * 7
+    cols = {"x": rel[:, 0], "y": rel[:, 1], "z": rel[:, 2], "id": np.array([3.0, 0, 7, 1])}
+    got = wire.read_cloud(wire.cloud_msg(ros, 1_500_000_000, "uav0/base_link", cols),
+                          ("x", "y", "z", "id"), 50.0)  # fmt: skip
+    assert got.ns == 1_500_000_000
+    for k, v in cols.items():
+        np.testing.assert_array_equal(got.value[k], v)
+    empty = wire.read_cloud(wire.cloud_msg(ros, 0, "f", {k: v[:0] for k, v in cols.items()}),
+                            ("x", "y", "z", "id"), 50.0)  # fmt: skip
+    assert len(empty.value["x"]) == 0
+    with pytest.raises(wire.Malformed, match="max_range"):
+        wire.read_cloud(wire.cloud_msg(ros, 0, "f", cols), ("x", "y", "z", "id"), 5.0)
+    with pytest.raises(wire.Malformed, match="without the field"):
+        wire.read_cloud(wire.cloud_msg(ros, 0, "f", {"x": rel[:, 0]}), ("x", "y", "z", "id"), 50)
+    m = wire.cloud_msg(ros, 0, "f", cols)
+    m.data = m.data[:-8]
+    with pytest.raises(wire.Malformed, match="layout"):
+        wire.read_cloud(m, ("x", "y", "z", "id"), 50.0)
+    nan = dict(cols, y=np.array([0.0, math.nan, 0, 0]))
+    with pytest.raises(wire.Malformed, match="non-finite"):
+        wire.read_cloud(wire.cloud_msg(ros, 0, "f", nan), ("x", "y", "z", "id"), 50.0)
+    events = [ProtocolEvent("stored", 2, 17.100000000000001)]
+    st = wire.read_status(wire.status_msg(ros, 5, "uav1", 2, {"dropped": 4}, events))
+    assert st.ns == 5 and st.value == (2, {"dropped": 4}, events)
+
+
+# -- a node fed malformed and out-of-range messages -------------------------------------------
+
+
+def test_a_node_drops_malformed_messages_counts_them_and_keeps_running(master, tmp_path):
+    ros = _ros()
+    rospy = ros.rospy
+    params = tmp_path / "node.yaml"
+    params.write_text(yaml.safe_dump({"n_agents": 3, "max_range": 100.0}))
+    node = subprocess.Popen(
+        [sys.executable, "-m", "shoal.cli", "ros", "node", "--id", "1", "--params", str(params)],
+        env=_env(ROS_MASTER_URI=master, ROS_NAMESPACE="/uav1", ROS_IP="127.0.0.1"),
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
+    )  # fmt: skip
+    try:
+        rospy.init_node("shoal_test", anonymous=True, disable_signals=True)
+        statuses: list = []
+        refs: list = []
+        rospy.Subscriber("/uav1/shoal/status", ros.DiagnosticArray,
+                         lambda m: statuses.append(wire.read_status(m)))  # fmt: skip
+        rospy.Subscriber("/uav1/reference", ros.PoseStamped, refs.append)
+        odo = rospy.Publisher("/uav1/odometry", ros.Odometry, queue_size=10)
+        nb = rospy.Publisher("/uav1/uvdar/neighbors", ros.PointCloud2, queue_size=10)
+        alarm = rospy.Publisher("/swarm/alarm", ros.Float64MultiArray, queue_size=10)
+
+        def wait(what, cond, timeout=60.0):
+            end = time.monotonic() + timeout
+            while not cond():
+                assert node.poll() is None, node.stdout.read().decode()
+                assert time.monotonic() < end, f"timed out waiting for {what}"
+                time.sleep(0.05)
+
+        wait("the node", lambda: odo.get_num_connections() and nb.get_num_connections()
+             and alarm.get_num_connections())  # fmt: skip
+        now = wire.ns_of(rospy.get_rostime())
+        odo.publish(wire.odometry_msg(ros, now, "world", "uav1", [1.0, 2.0, 3.0], [0, 0, 0]))
+        wait("a first reference", lambda: len(refs) > 0)
+        p = refs[-1].pose.position
+        assert (p.x, p.y, p.z) == pytest.approx((1.0, 2.0, 3.0), abs=0.5)
+        far = {"x": [500.0], "y": [0.0], "z": [0.0], "id": [0.0]}
+        nb.publish(wire.cloud_msg(ros, now, "uav1", far))  # out of range (max_range 100 m)
+        broken = wire.cloud_msg(ros, now, "uav1", {"x": [1.0], "y": [0.0], "z": [0.0],
+                                                    "id": [0.0]})  # fmt: skip
+        broken.data = broken.data[:5]
+        nb.publish(broken)  # malformed layout
+        bad = wire.alarms_msg(ros, [Message(0, 0, 1.0, True)])
+        bad.data = bad.data[:3]
+        alarm.publish(bad)  # malformed
+        alarm.publish(wire.alarms_msg(ros, [Message(0, 9, 1.0, True)]))  # origin 9 of 3
+        nan = wire.odometry_msg(ros, now, "world", "uav1", [math.nan, 0, 0], [0, 0, 0])
+        odo.publish(nan)  # non-finite
+        wait("five drops", lambda: statuses and statuses[-1].value[1]["dropped"] == 5)
+        ticks = statuses[-1].value[1]["ticks"]
+        # ... and it keeps running, on the last good inputs, and takes a good alarm
+        alarm.publish(wire.alarms_msg(ros, [Message(0, 0, now / 1e9, True)]))
+        wait("more ticks", lambda: statuses[-1].value[1]["ticks"] >= ticks + 5)
+        assert statuses[-1].value[1]["dropped"] == 5
+        assert node.poll() is None
+        kinds = {e.kind for s in statuses for e in s.value[2]}
+        assert "stored" in kinds  # the good alarm reached the protocol: an origin stored
+        assert all(np.isfinite([r.pose.position.x for r in refs]))
+    finally:
+        node.terminate()
+        out = node.communicate(timeout=30)[0].decode()
+    assert out.count("dropped a malformed") == 5, out
+
+
+def test_node_parameter_errors_are_one_line(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({"params": {"neighbor_radius": -1.0}}))
+    res = subprocess.run(
+        [sys.executable, "-m", "shoal.cli", "ros", "node", "--id", "0", "--params", str(bad)],
+        env=_env(), capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "neighbor_radius" in lines[0], res.stderr
+    bad.write_text(yaml.safe_dump({"lockstep": True, "input_timeout": 0}))
+    res = subprocess.run(
+        [sys.executable, "-m", "shoal.cli", "ros", "node", "--id", "0", "--params", str(bad)],
+        env=_env(), capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 2 and "input_timeout" in res.stderr, res.stderr
+
+
+# -- software in the loop -----------------------------------------------------------------------
+
+
+def test_sitl_launch_decides_as_the_in_process_run(tmp_path):
+    """3 nodes + the world over a roscore of the launcher's own: the run folder's tables
+    equal the in-process run's; the roscore it started is gone afterwards."""
+    _ros()
+    from shoal.ros.world import master_running
+
+    overrides = ["duration=14", "interferers.0.start=[-22.0, 1.0, 3.0]"]
+    inproc = run(load_scenario("evasion", overrides), tmp_path / "in-process")
+    env = _env()
+    env.pop("ROS_MASTER_URI", None)
+    res = subprocess.run(
+        [sys.executable, "-m", "shoal.cli", "ros", "launch", "evasion", "--duration", "14",
+         "--set", "interferers.0.start=[-22.0, 1.0, 3.0]", "--out", str(tmp_path / "sitl")],
+        env=env, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stdout + res.stderr
+    uri = re.search(r"started roscore at (\S+)", res.stdout + res.stderr)
+    assert uri is not None, res.stdout
+    assert not master_running(uri.group(1))  # stopped on the way out
+    sitl = tmp_path / "sitl"
+    assert {p.name for p in (tmp_path / "in-process").iterdir()} <= {p.name for p in sitl.iterdir()}
+    for name in ("agents", "interferers", "events", "timeseries"):
+        a, b = read_table(sitl, name), read_table(tmp_path / "in-process", name)
+        assert a.schema.equals(b.schema) and a.num_rows == b.num_rows > 0, name
+        for c in a.column_names:
+            x, y = (t.column(c).to_numpy(zero_copy_only=False) for t in (a, b))
+            assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), (name, c)
+    import json
+
+    doc = json.loads((sitl / "ros.json").read_text())
+    assert doc["steps"] == 140 and doc["reference_timeouts"] == 0 and doc["dropped"] == 0
+    metrics = json.loads((sitl / "metrics.json").read_text())
+    assert metrics["status"] == "complete"
+    assert metrics["metrics"]["t_ed"] == inproc.metrics["t_ed"]
+    assert inproc.metrics["t_d"] is not None and not math.isnan(inproc.metrics["t_d"])
+    assert (read_table(sitl, "agents").column("mode").to_numpy() > 0).any()
