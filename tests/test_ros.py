@@ -243,3 +243,43 @@ def test_sitl_launch_decides_as_the_in_process_run(tmp_path):
     assert metrics["metrics"]["t_ed"] == inproc.metrics["t_ed"]
     assert inproc.metrics["t_d"] is not None and not math.isnan(inproc.metrics["t_d"])
     assert (read_table(sitl, "agents").column("mode").to_numpy() > 0).any()
+
+
+def test_launch_stops_what_it_started_on_ctrl_c(tmp_path):
+    """SIGINT mid-run: exit 130, the run folder says interrupted, and the roscore and the
+    node processes the launcher started are gone."""
+    _ros()
+    import json
+    import signal
+
+    from shoal.ros.world import master_running
+
+    env = _env()
+    env.pop("ROS_MASTER_URI", None)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "shoal.cli", "ros", "launch", "evasion", "--duration", "600",
+         "--out", str(tmp_path / "sitl")],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    lines: list[str] = []
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            if "running" in line:
+                break
+        time.sleep(1.0)  # some steps into the run
+        proc.send_signal(signal.SIGINT)
+        rest = proc.communicate(timeout=60)[0]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    out = "".join(lines) + rest
+    assert proc.returncode == 130, out
+    uri = re.search(r"started roscore at (\S+)", out).group(1)
+    pids = [int(p) for p in re.search(r"pids ([\d, ]+)\)", out).group(1).split(", ")]
+    assert not master_running(uri)
+    for pid in pids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    doc = json.loads((tmp_path / "sitl" / "metrics.json").read_text())
+    assert doc["status"] == "interrupted" and 0 < doc["steps_run"] < 6000

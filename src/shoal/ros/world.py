@@ -145,6 +145,8 @@ class RosWorld:
             ]  # fmt: skip
         self._clock_ns: int | None = None
         self.factory_calls = 0
+        #: called when a node is late; may raise (a node process that exited)
+        self.alive: Callable[[], None] | None = None
         #: the last counters each node reported (ticks, dropped, input_timeouts)
         self.node_counters: list[dict[str, int]] = [{} for _ in range(n)]
 
@@ -268,6 +270,8 @@ class RosWorld:
             while not answers.complete(ns):
                 left = deadline - _wall.monotonic()
                 if left <= 0:
+                    if self.alive is not None:
+                        self.alive()
                     self.counters["reference_timeouts"] += 1
                     self.log(f"world: uav{j} did not answer step t = {perception.time:.3f} s")
                     return None
@@ -331,6 +335,7 @@ def run_world(
     if world is None:
         world = RosWorld(n, reference_timeout=reference_timeout, log=say)
     say(f"world: waiting for the nodes of {n} UAVs")
+    world.alive = alive
     world.wait_for_nodes(startup_timeout, alive)
     say("world: every node is connected; running")
     try:
@@ -471,7 +476,7 @@ def launch(
                     node_command(j, params_file), env=env, start_new_session=True,
                     stdout=fh, stderr=subprocess.STDOUT,
                 ))  # fmt: skip
-            say(f"started {n} node processes")
+            say(f"started {n} node processes (pids {', '.join(str(p.pid) for p in nodes)})")
 
             def alive() -> None:
                 for j, p in enumerate(nodes):
