@@ -126,15 +126,19 @@ def test_clouds_cross_the_wire_bit_for_bit_and_bad_ones_are_refused():
 def test_a_node_drops_malformed_messages_counts_them_and_keeps_running(master, tmp_path):
     ros = _ros()
     rospy = ros.rospy
+    # the file and the parameter server together: max_range and n_agents come from the
+    # server (the out-of-range cloud and the alarm naming origin 9 are dropped only so)
     params = tmp_path / "node.yaml"
-    params.write_text(yaml.safe_dump({"n_agents": 3, "max_range": 100.0}))
+    params.write_text(yaml.safe_dump({"controller": {"control_period": 0.1}}))
+    rospy.init_node("shoal_test", anonymous=True, disable_signals=True)
+    rospy.set_param("/uav1/shoal_controller/max_range", 100.0)
+    rospy.set_param("/uav1/shoal_controller/n_agents", 3)
     node = subprocess.Popen(
         [sys.executable, "-m", "shoal.cli", "ros", "node", "--id", "1", "--params", str(params)],
         env=_env(ROS_MASTER_URI=master, ROS_NAMESPACE="/uav1", ROS_IP="127.0.0.1"),
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
     )  # fmt: skip
     try:
-        rospy.init_node("shoal_test", anonymous=True, disable_signals=True)
         statuses: list = []
         refs: list = []
         rospy.Subscriber("/uav1/shoal/status", ros.DiagnosticArray,
@@ -170,7 +174,8 @@ def test_a_node_drops_malformed_messages_counts_them_and_keeps_running(master, t
         alarm.publish(wire.alarms_msg(ros, [Message(0, 9, 1.0, True)]))  # origin 9 of 3
         nan = wire.odometry_msg(ros, now, "world", "uav1", [math.nan, 0, 0], [0, 0, 0])
         odo.publish(nan)  # non-finite
-        wait("five drops", lambda: statuses and statuses[-1].value[1]["dropped"] == 5)
+        wait(f"five drops ({statuses[-1].value[1] if statuses else None})",
+             lambda: statuses and statuses[-1].value[1]["dropped"] == 5)  # fmt: skip
         ticks = statuses[-1].value[1]["ticks"]
         # ... and it keeps running, on the last good inputs, and takes a good alarm
         alarm.publish(wire.alarms_msg(ros, [Message(0, 0, now / 1e9, True)]))
@@ -183,6 +188,7 @@ def test_a_node_drops_malformed_messages_counts_them_and_keeps_running(master, t
     finally:
         node.terminate()
         out = node.communicate(timeout=30)[0].decode()
+        rospy.delete_param("/uav1/shoal_controller")
     assert out.count("dropped a malformed") == 5, out
 
 
@@ -202,6 +208,88 @@ def test_node_parameter_errors_are_one_line(tmp_path):
         env=_env(), capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert res.returncode == 2 and "input_timeout" in res.stderr, res.stderr
+
+
+def test_node_parameter_errors_from_the_parameter_server_are_one_line(master, tmp_path):
+    ros = _ros()
+    ros.rospy.init_node("shoal_test", anonymous=True, disable_signals=True)
+    ros.rospy.set_param("/uav2/shoal_controller/input_timeout", -1.0)
+    try:
+        res = subprocess.run(
+            [sys.executable, "-m", "shoal.cli", "ros", "node", "--id", "2"],
+            env=_env(ROS_MASTER_URI=master, ROS_NAMESPACE="/uav2", ROS_IP="127.0.0.1"),
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+    finally:
+        ros.rospy.delete_param("/uav2/shoal_controller")
+    assert res.returncode == 2, res.stdout + res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "input_timeout" in lines[0], res.stderr
+
+
+def test_scenarios_ros_cannot_carry_are_refused_in_one_line(tmp_path):
+    _ros()
+    res = subprocess.run(
+        [sys.executable, "-m", "shoal.cli", "ros", "launch", "evasion", "--set",
+         "sensing.gnss={}", "--out", str(tmp_path / "x")],
+        env=_env(), capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert "sensing.gnss" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_world_runs_against_nodes_started_by_hand(master, tmp_path):
+    """``shoal ros world`` with three ``shoal ros node`` processes started as docs/ros.md
+    says (namespace /uav<j>, the lock-step parameters): the in-process run's tables."""
+    _ros()
+    from shoal.ros.world import node_config_for
+
+    sc = load_scenario("evasion", ["duration=3"])
+    params = tmp_path / "node.yaml"
+    params.write_text(yaml.safe_dump(node_config_for(sc, 3)))
+    doc = yaml.safe_load(params.read_text())
+    assert doc["lockstep"] is True and doc["n_agents"] == 3
+    assert doc["topics"] == {"alarm_in": "radio/inbox", "alarm_out": "radio/outbox"}
+    world = subprocess.Popen(
+        [sys.executable, "-m", "shoal.cli", "ros", "world", "evasion", "--duration", "3",
+         "--out", str(tmp_path / "sitl")],
+        env=_env(ROS_MASTER_URI=master), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True,
+    )  # fmt: skip
+    time.sleep(2.0)  # the world sets /use_sim_time before the nodes start
+    nodes = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "shoal.cli",
+                "ros",
+                "node",
+                "--id",
+                str(j),
+                "--params",
+                str(params),
+            ],
+            env=_env(ROS_MASTER_URI=master, ROS_NAMESPACE=f"/uav{j}"),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+        for j in range(3)
+    ]
+    try:
+        out = world.communicate(timeout=240)[0]
+    finally:
+        for p in nodes:
+            p.terminate()
+            p.wait(30)
+        if world.poll() is None:
+            world.kill()
+    assert world.returncode == 0, out
+    inproc = run(sc, tmp_path / "in-process")
+    a, b = read_table(tmp_path / "sitl", "agents"), read_table(tmp_path / "in-process", "agents")
+    assert a.equals(b)  # no NaN in the agents table
+    assert inproc.metrics["steps_run"] == 30
 
 
 # -- software in the loop -----------------------------------------------------------------------

@@ -288,14 +288,15 @@ def _sleep_until(rospy, ns: int) -> None:
 
 
 def run_node(agent_id: int, params_file: str | None = None, argv: list[str] | None = None) -> None:
-    """Start node ``uav<agent_id>`` (``rospy.init_node``; the namespace and remappings from
-    ``argv``, ROS's ``__ns:=`` etc.) and run its control loop until ROS shuts down.
+    """Start UAV ``agent_id``'s node ``shoal_controller`` (``rospy.init_node``; the namespace
+    from ``ROS_NAMESPACE`` or ``__ns:=`` in ``argv``, with any remappings) and run its
+    control loop until ROS shuts down.
 
     The configuration is validated before anything starts: a bad one raises (one line)."""
     ros = wire.import_ros()
     rospy = ros.rospy
     file_config = load_node_config(params_file)  # fail before contacting the master
-    rospy.init_node(f"uav{agent_id}", argv=argv, anonymous=False, disable_signals=False)
+    rospy.init_node("shoal_controller", argv=argv, anonymous=False, disable_signals=False)
     private = rospy.get_param("~", {})
     private = {k: v for k, v in private.items() if k in NodeConfig.model_fields}
     try:
