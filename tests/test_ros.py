@@ -256,7 +256,11 @@ def test_world_runs_against_nodes_started_by_hand(master, tmp_path):
         env=_env(ROS_MASTER_URI=master), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True,
     )  # fmt: skip
-    time.sleep(2.0)  # the world sets /use_sim_time before the nodes start
+    head = []
+    for line in world.stdout:  # the world has set /use_sim_time: the nodes may start
+        head.append(line)
+        if "waiting for the nodes" in line:
+            break
     nodes = [
         subprocess.Popen(
             [
@@ -278,7 +282,7 @@ def test_world_runs_against_nodes_started_by_hand(master, tmp_path):
         for j in range(3)
     ]
     try:
-        out = world.communicate(timeout=240)[0]
+        out = "".join(head) + world.communicate(timeout=240)[0]
     finally:
         for p in nodes:
             p.terminate()
