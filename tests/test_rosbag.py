@@ -113,3 +113,13 @@ def test_cli_writes_both_formats_and_filters_events(folder, tmp_path):
     assert res.exit_code == 2 and "must end in .bag" in res.output
     res = runner.invoke(app, ["export", str(folder), "--to", "rosbag3"])
     assert res.exit_code == 2 and "mcap, rosbag1, rosbag2" in res.output
+
+
+def test_a_run_without_event_log_exports_no_events_topic(tmp_path):
+    folder = tmp_path / "quiet"
+    run(load_scenario("evasion", ["duration=2", "record.events=false"]), folder)
+    assert not (folder / "events.parquet").exists()
+    info = export_rosbag(folder, "rosbag2")
+    got = _messages(info.path, "rosbag2")
+    assert "/events" not in got and len(got["/uav0/odometry"]) == 20
+    assert [d.data for *_, d in got["/uav0/mode"]] == [0]  # Normal throughout: one message
