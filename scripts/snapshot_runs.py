@@ -48,7 +48,11 @@ def _table_difference(a, b) -> str:
         return f"{a.num_rows} vs {b.num_rows} rows"
     for name in a.column_names:
         x, y = a.column(name).to_numpy(), b.column(name).to_numpy()
-        same = np.array_equal(x, y, equal_nan=True) if x.dtype.kind == "f" else bool(np.all(x == y))
+        same = (
+            np.array_equal(x, y, equal_nan=True)
+            if x.dtype.kind == "f"
+            else bool(np.all(x == y))
+        )
         if not same:
             if _sorted_rows(a) == _sorted_rows(b):
                 return "the same rows, in another order within steps"
