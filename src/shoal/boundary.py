@@ -112,6 +112,8 @@ class Perception:
     ``neighbor_signals`` (n,) int8 the :class:`Signal` each neighbour is recognised to
     display (the implicit channel), or ``None`` (all normal); ``gnss_position`` (3,) m the
     agent's own GNSS-like fix in the common frame, or ``None`` (no fix: nothing is shared).
+    ``obstacle_positions`` (k, 3) m the measured closest points of the static obstacles in
+    range, relative to the agent (``point - own position``), or ``None`` (no obstacle sensor).
     """
 
     time: float
@@ -121,6 +123,7 @@ class Perception:
     neighbor_velocities: Vec | None = None
     neighbor_signals: NDArray[np.int8] | None = None
     gnss_position: Vec | None = None
+    obstacle_positions: Vec | None = None
 
 
 def _empty_i() -> NDArray[np.intp]:
@@ -138,7 +141,10 @@ class Observations:
     normal). Interferer rows:
     ``interferer_owner`` (Q,), ``interferer_id`` (Q,), ``interferer_rel`` (Q, 3) m. Row ``k``
     of observer ``j`` is :class:`Perception` row ``k - starts[j]`` of agent ``j``.
-    ``gnss`` (N, 3) m: each agent's GNSS-like fix, or None (no fix).
+    ``gnss`` (N, 3) m: each agent's GNSS-like fix, or None (no fix). Obstacle rows:
+    ``obstacle_owner`` (K,) the observer, ``obstacle_rel`` (K, 3) m the measured closest
+    point of a static obstacle relative to the observer, both None without an obstacle
+    sensor.
     """
 
     time: float
@@ -152,6 +158,8 @@ class Observations:
     neighbor_vel: NDArray[np.float64] | None = None
     neighbor_signal: NDArray[np.int8] | None = None
     gnss: NDArray[np.float64] | None = None
+    obstacle_owner: NDArray[np.intp] | None = None
+    obstacle_rel: NDArray[np.float64] | None = None
 
     @classmethod
     def empty(cls, time: float, n_agents: int) -> Observations:
@@ -162,6 +170,11 @@ class Observations:
         """Split into one :class:`Perception` per agent."""
         nb = np.searchsorted(self.neighbor_owner, np.arange(self.n_agents + 1))
         it = np.searchsorted(self.interferer_owner, np.arange(self.n_agents + 1))
+        ob = (
+            None
+            if self.obstacle_owner is None
+            else np.searchsorted(self.obstacle_owner, np.arange(self.n_agents + 1))
+        )
         out = []
         for j in range(self.n_agents):
             a, b = nb[j], nb[j + 1]
@@ -179,6 +192,9 @@ class Observations:
                     if self.neighbor_signal is None
                     else self.neighbor_signal[a:b],
                     gnss_position=None if self.gnss is None else self.gnss[j],
+                    obstacle_positions=None
+                    if ob is None or self.obstacle_rel is None
+                    else self.obstacle_rel[ob[j] : ob[j + 1]],
                 )
             )
         return out

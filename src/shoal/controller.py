@@ -58,6 +58,12 @@ __all__ = [
 Vec = NDArray[np.float64]
 
 
+#: The default separation set of static obstacles (``ControllerConfig.static_obstacles``),
+#: tuned on the ``forest`` scenario (docs/world.md): it acts from l + d_max of the closest
+#: surface point, steeply below l + d_s.
+STATIC_OBSTACLE_SEPARATION = SeparationParams(d_max=2.5, d_s=1.5, k1=15.0, k2=110.227)
+
+
 class ControllerConfig(ConfigModel):
     """How the onboard controller treats interferers, and its timing.
 
@@ -84,6 +90,12 @@ class ControllerConfig(ConfigModel):
     )
     obstacle_separation: SeparationParams | None = Field(
         None, description="separation parameters for interferers; None: the agents' own"
+    )
+    static_obstacles: SeparationParams | None = Field(
+        default_factory=lambda: STATIC_OBSTACLE_SEPARATION,
+        description="separation set of the perceived static obstacles (poles, boxes, walls, "
+        "the ground: Perception.obstacle_positions), in every mode, their own mean added to "
+        "F_T; None: obstacles are ignored (the paper's controller has no obstacle term)",
     )
     estimator: EstimatorParams = EstimatorParams()
     channel: Literal["radio", "implicit", "both"] = Field(
@@ -124,12 +136,17 @@ def mode_forces(
     interferer_rel: Vec,
     obstacle_rel: Vec | None = None,
     obstacle_separation: SeparationParams | None = None,
+    static_rel: Vec | None = None,
+    static_separation: SeparationParams | None = None,
 ) -> dict[str, Vec]:
     """The force terms acting on one agent in ``mode`` (paper: F_T of each mode).
 
     Normal: C + S + A. Active: C + S + A + E. Passive: C' + S' + A + F with the passive
     cohesion/separation sets. ``obstacle_rel`` (the baseline) joins the separation sum, with
-    ``obstacle_separation`` for its rows, and counts in its ``n``.
+    ``obstacle_separation`` for its rows, and counts in its ``n``. ``static_rel`` (k, 3) m, the
+    perceived closest points of static obstacles, add their own separation mean
+    ``static_obstacles = -1/k sum kappa_o p_o / ||p_o||`` with ``static_separation`` (the
+    mode's own set when None), in every mode, last in the sum.
     """
     passive = mode == Mode.PASSIVE
     coh = params.passive_cohesion if passive else params.cohesion
@@ -155,6 +172,11 @@ def mode_forces(
         terms["escape"] = forces.escape_force(interferer_rel, params)
     if passive:
         terms["following"] = forces.following_force(neighbor_vel, params)
+    if static_rel is not None and len(static_rel):
+        mags = forces.separation_magnitude(
+            np.linalg.norm(static_rel, axis=1), params, static_separation or sep
+        )
+        terms["static_obstacles"] = -forces.radial_mean(static_rel, mags)
     return terms
 
 
@@ -226,7 +248,14 @@ class SwarmController(Controller):
                 )  # fmt: skip
                 events = events + signalled
         obstacles = intr if self.config.interferer_as_obstacle else None
-        terms = mode_forces(mode, p, rel, vel, intr, obstacles, self.config.obstacle_separation)
+        static_set = self.config.static_obstacles
+        static = None
+        if static_set is not None and perception.obstacle_positions is not None:
+            static = np.asarray(perception.obstacle_positions, dtype=float).reshape(-1, 3)
+        terms = mode_forces(
+            mode, p, rel, vel, intr, obstacles, self.config.obstacle_separation, static,
+            static_set,
+        )  # fmt: skip
         total = np.sum(list(terms.values()), axis=0)
         desired = forces.desired_position(own_pos, own_vel, total, self.config.control_period, p)
         return ControllerOutput(desired, mode, tuple(messages), total, terms, tuple(events))

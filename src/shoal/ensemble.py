@@ -158,6 +158,10 @@ def unsupported(scenario: Scenario) -> str | None:
         (len(sc.hostile) > 0, "hostile transmitters"),
         (len(sc.faults) > 0, "faults"),
         (sc.world.limited, "world.ground / world.ceiling (altitude limits)"),
+        (
+            sc.world.has_obstacles or sc.sensing.obstacles is not None,
+            "world.obstacles / world.forest / sensing.obstacles (static obstacles)",
+        ),
         (ctrl.evasion and ctrl.channel != "radio", f"controller.channel: {ctrl.channel}"),
         (sc.radio.bandwidth_bps is not None, "radio.bandwidth_bps (a bandwidth-limited radio)"),
         (sc.radio.signing_key is not None, "radio.signing_key (signed links)"),

@@ -208,6 +208,10 @@ class Faults:
         #: per agent, the time it has been Passive since the last step some agent that is
         #: not lost was Active (s): the stuck alarm
         self.passive_since_active = np.zeros(n_agents)
+        #: copies the blackouts kept from their receivers, plus messages of dark senders
+        #: never sent; copies the message faults duplicated
+        self.blacked_out = 0
+        self.duplicated = 0
 
     def _of(self, kind: type, time: float) -> list[tuple[_Fault, Mask]]:
         return [
@@ -271,6 +275,7 @@ class Faults:
         dark = self._dark(time, positions)
         rows = np.flatnonzero(~dark[inbox.receivers()]) if len(inbox) else np.zeros(0, np.int64)
         changed = len(rows) != len(inbox)
+        self.blacked_out += len(inbox) - len(rows)
         for cfg, mask in self._of(MessageFaults, time):
             if len(rows) == 0:
                 break
@@ -278,6 +283,7 @@ class Faults:
             hit = mask[recv]
             if cfg.duplicate > 0:  # type: ignore[attr-defined]
                 dup = hit & (self.rng.random(len(rows)) < cfg.duplicate)  # type: ignore[attr-defined]
+                self.duplicated += int(np.count_nonzero(dup))
                 rows = np.repeat(rows, 1 + dup.astype(np.int64))
                 recv = inbox.receivers()[rows]
                 hit = mask[recv]
@@ -297,6 +303,7 @@ class Faults:
         msgs = decision.messages
         if len(msgs) and dark.any():
             msgs = msgs.take(np.flatnonzero(~dark[msgs.sender]))
+            self.blacked_out += len(decision.messages) - len(msgs)
         clocks = self._of(ClockFault, time)
         if clocks and len(msgs):
             ts = msgs.timestamp.copy()
@@ -326,9 +333,14 @@ class Faults:
             self.passive_since_active += np.where(modes == Mode.PASSIVE, dt, 0.0)
 
     def summary(self) -> dict[str, float | int]:
-        """``agents_lost`` and ``stuck_alarm_s``: the longest time an agent stayed Passive
-        after the last agent that was not lost left Active (s), at the run's end."""
+        """``agents_lost``; ``stuck_alarm_s``: the longest time an agent stayed Passive
+        after the last agent that was not lost left Active (s), at the run's end;
+        ``messages_blacked_out``: copies a blackout (or a loss) kept from their receivers plus
+        messages of dark senders never sent; ``messages_duplicated``: the extra copies the
+        message faults delivered."""
         return {
             "agents_lost": int(self.lost.sum()),
             "stuck_alarm_s": float(self.passive_since_active.max(initial=0.0)),
+            "messages_blacked_out": self.blacked_out,
+            "messages_duplicated": self.duplicated,
         }

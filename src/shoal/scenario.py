@@ -45,6 +45,7 @@ from shoal.faults import FaultConfig
 from shoal.hostile import HostileConfig
 from shoal.inputs import flat, load_yaml, load_yaml_file, packaged_files, short_repr
 from shoal.interferers import InterfererConfig
+from shoal.obstacles import ForestConfig, ObstacleConfig
 from shoal.params import ParamsError, SwarmParams, format_validation_error
 from shoal.radio import RadioConfig
 from shoal.sensors import SensingConfig
@@ -375,11 +376,25 @@ class WorldConfig(_Model):
     ceiling: Coordinate | None = Field(
         None, description="highest allowed altitude, within +-1e6; None: no ceiling [m]"
     )
+    obstacles: list[ObstacleConfig] = Field(
+        default_factory=list,
+        max_length=100_000,
+        description="static obstacles, each tagged by kind: cylinder, box, wall "
+        "(shoal.obstacles); at most 100,000",
+    )
+    forest: ForestConfig | None = Field(
+        None, description="a generated field of poles (shoal.obstacles.ForestConfig); None: none"
+    )
 
     @property
     def limited(self) -> bool:
         """Whether the world has a ground or a ceiling."""
         return self.ground is not None or self.ceiling is not None
+
+    @property
+    def has_obstacles(self) -> bool:
+        """Whether the world has static obstacles (listed or a forest)."""
+        return bool(self.obstacles) or self.forest is not None
 
 
 class Scenario(_Model):

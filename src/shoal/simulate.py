@@ -26,8 +26,13 @@ decision (before the signals are shown and the messages sent); not during the se
 
 Randomness: one :class:`numpy.random.SeedSequence` from ``scenario.seed`` is split into
 independent streams for the initial positions, the sensors, the radio, the hostile
-transmitters, the GNSS-like fixes and the faults, so the same scenario and seed give the same
-run bit for bit.
+transmitters, the GNSS-like fixes, the faults, the forest and the obstacle sensors, so the
+same scenario and seed give the same run bit for bit.
+
+Static obstacles (``world.obstacles``, ``world.forest``, :mod:`shoal.obstacles`) are sensed in
+the sense phase (:mod:`shoal.sensors.obstacles`, after the faults), steered around by the
+interferers that ``avoid_obstacles``, and their contacts are counted after the record phase
+(:class:`~shoal.metrics.core.ObstacleContacts`).
 """
 
 from __future__ import annotations
@@ -58,13 +63,16 @@ from shoal.faults import Faults
 from shoal.hostile import Hostile
 from shoal.interferers import Interferers
 from shoal.jit import jit
+from shoal.metrics.core import ObstacleContacts
 from shoal.neighbors import CellListSearch
+from shoal.obstacles import ObstacleWorld
 from shoal.params import ParamsError
 from shoal.radio import ArrayRadio, Radio
 from shoal.recording import Recorder, StepRecord, write_atomic
 from shoal.scenario import GeneratorConfig, Scenario, SwarmConfig
 from shoal.sensors import Sensing
 from shoal.sensors.gnss import Gnss
+from shoal.sensors.obstacles import ObstacleSensing, ObstacleSensingConfig
 from shoal.vehicles import VehicleState, make_vehicle
 
 __all__ = [
@@ -298,11 +306,13 @@ class Simulation:
         self.dt = sc.timing.control_dt
         self.substeps = sc.timing.substeps
         self.planar = sc.dimensions == 2
-        # spawn(6)[:3] are the streams spawn(3) gave: later streams change none of them
-        streams = np.random.SeedSequence(sc.seed).spawn(6)
-        init_ss, sense_ss, radio_ss, hostile_ss, gnss_ss, faults_ss = streams
+        # spawn(8)[:6] are the streams spawn(6) gave: later streams change none of them
+        streams = np.random.SeedSequence(sc.seed).spawn(8)
+        init_ss, sense_ss, radio_ss, hostile_ss, gnss_ss, faults_ss = streams[:6]
+        forest_ss, obstacle_ss = streams[6:]
         positions = initial_positions(sc.swarm, sc.dimensions, np.random.default_rng(init_ss))
         self.n = len(positions)
+        self._build_obstacles(forest_ss, obstacle_ss)
         velocities = (
             np.asarray(sc.swarm.velocities, dtype=float).reshape(-1, 3)
             if sc.swarm.velocities is not None
@@ -338,6 +348,8 @@ class Simulation:
             self.state.position.mean(axis=0),
             swarm_positions=self.state.position,
         )
+        if self.obstacle_world is not None:
+            self.interferers.obstacles = self.obstacle_world
         self.hostile = Hostile(
             list(sc.hostile), self.n, self.dt, self.state.position.mean(axis=0),
             self.radio.range, np.random.default_rng(hostile_ss),
@@ -347,6 +359,30 @@ class Simulation:
         self.recorder = Recorder(sc, self.n, self.dt, self.search, out_dir, self.events)
 
     # -- set-up -----------------------------------------------------------------------------
+    def _build_obstacles(self, forest_ss: Any, obstacle_ss: Any) -> None:
+        """The static obstacles, their sensor and their contact count, where the world has
+        obstacles or ``sensing.obstacles`` is given (the ground joins the sensed obstacles in
+        3-D); otherwise none of them."""
+        sc = self.scenario
+        w = sc.world
+        self.obstacle_world: ObstacleWorld | None = None
+        self.obstacle_sensing: ObstacleSensing | None = None
+        self.obstacle_contacts: ObstacleContacts | None = None
+        if not w.has_obstacles and sc.sensing.obstacles is None:
+            return
+        world = ObstacleWorld.build(
+            list(w.obstacles), w.forest, None, np.random.default_rng(forest_ss)
+        )
+        self.obstacle_world = world
+        sensed = world
+        if w.ground is not None and not self.planar:
+            sensed = ObstacleWorld(world.cylinders, world.boxes, w.ground)
+        self.obstacle_sensing = ObstacleSensing(
+            sc.sensing.obstacles or ObstacleSensingConfig(), sensed,
+            np.random.default_rng(obstacle_ss), self.planar,
+        )  # fmt: skip
+        self.obstacle_contacts = ObstacleContacts(self.n, sc.swarm.body_radius, world)
+
     def _reset_onboard(self) -> None:
         sc = self.scenario
         self.onboard: Onboard
@@ -410,6 +446,9 @@ class Simulation:
         if self.faults is not None:
             self.faults.update(self.time, self.state.position)
             obs = self.faults.observe(obs)
+        if self.obstacle_sensing is not None:
+            owner, rel = self.obstacle_sensing.observe(self.state.position)
+            obs = dataclasses.replace(obs, obstacle_owner=owner, obstacle_rel=rel)
         return obs, self._reacting(obs)
 
     def communicate(self) -> Inbox:
@@ -489,6 +528,8 @@ class Simulation:
         self.modes = decision.modes
         if self.faults is not None:
             self.faults.record(decision.modes, self.dt)
+        if self.obstacle_contacts is not None:
+            self.timed("record", self.obstacle_contacts.update, record.positions)
         self.timed("act", self.act, decision)
         return record
 
@@ -720,6 +761,10 @@ def _finish(
         summary, series = sim.recorder.summary(), sim.recorder.timeseries()
         if sim.faults is not None:
             summary.update(sim.faults.summary())
+            # lost: dropped by the radio's link model, or kept back by the faults
+            summary["messages_lost"] = sim.radio.dropped + sim.faults.blacked_out
+        if sim.obstacle_contacts is not None:
+            summary.update(sim.obstacle_contacts.summary())
     meta: dict[str, Any] = {
         "status": status,
         "shoal_version": __version__,

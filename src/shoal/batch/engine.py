@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from shoal import forces
 from shoal.batch.estimation import FilterBank
-from shoal.batch.forces import force_params, mode_forces
+from shoal.batch.forces import SeparationSet, force_params, mode_forces, static_obstacle_forces
 from shoal.batch.implicit import BatchImplicit
 from shoal.batch.protocol import BatchProtocol
 from shoal.boundary import (
@@ -62,6 +62,8 @@ class BatchController:
         self.events = events
         self._prm, self._sets = force_params(self.params, self.config)
         self._desired_k = forces.desired_coefficients(self.config.control_period, self.params)
+        static = self.config.static_obstacles
+        self._static_set = None if static is None else SeparationSet.of(static)
         self.estimator = FilterBank(n, self.config.estimator)
         self.protocol = BatchProtocol(n, self.params.protocol, events)
         self.implicit = BatchImplicit(n, self.config.implicit, self.config.control_period, events)
@@ -123,6 +125,14 @@ class BatchController:
             *self._desired_k,
             threads(),
         )  # fmt: skip
+        if self._static_set is not None and obs.obstacle_rel is not None and len(obs.obstacle_rel):
+            assert obs.obstacle_owner is not None
+            srel = np.ascontiguousarray(obs.obstacle_rel, dtype=np.float64).reshape(-1, 3)
+            static_obstacle_forces(
+                np.ascontiguousarray(positions, dtype=np.float64), vel, total, desired,
+                row_starts(obs.obstacle_owner, n), srel, self._prm, self._static_set,
+                *self._desired_k,
+            )  # fmt: skip
         return Decision(desired, modes, messages, events, total)
 
 

@@ -53,6 +53,7 @@ __all__ = [
     "SeparationSet",
     "force_params",
     "mode_forces",
+    "static_obstacle_forces",
 ]
 
 _ACTIVE, _PASSIVE = int(Mode.ACTIVE), int(Mode.PASSIVE)
@@ -362,3 +363,51 @@ def mode_forces(
                 desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
                 desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
     return total, desired
+
+
+@jit(parallel=True, size_arg=2)
+def static_obstacle_forces(pos, vel, total, desired, s_start, srel, prm, sobst, dt, c, dt2):
+    """Add the static obstacles' separation mean to F_T and redo the desired positions.
+
+    The batch form of ``mode_forces``' ``static_obstacles`` term: for each agent with
+    obstacle rows, ``F_T += -(1/k sum kappa_o p_o / ||p_o||)`` (the term comes last in the
+    reference's sum), and its desired position from the new F_T; agents without rows keep
+    theirs. In place.
+
+    Parameters
+    ----------
+    pos, vel : float64 (N, 3)
+        Own odometry: position m, velocity m/s.
+    total, desired : float64 (N, 3)
+        F_T (dimensionless) and the desired positions m of :func:`mode_forces`, updated.
+    s_start : int64 (N + 1,)
+        Offsets of each agent's obstacle rows.
+    srel : float64 (K, 3)
+        Perceived closest points of static obstacles relative to the agent, m.
+    prm : ForceParams
+    sobst : SeparationSet
+        The static obstacles' separation set (every mode).
+    dt, c, dt2 : float
+        :func:`shoal.forces.desired_coefficients` (s, m s^-2, s^2).
+    """
+    n = total.shape[0]
+    safety, lmin = prm.safety, prm.min_gap
+    for a in prange(n):
+        m = s_start[a + 1] - s_start[a]
+        if m == 0:
+            continue
+        sx = sy = sz = 0.0
+        for k in range(s_start[a], s_start[a + 1]):
+            rx, ry, rz = srel[k, 0], srel[k, 1], srel[k, 2]
+            mag = separation_kappa(
+                norm3(rx, ry, rz), safety, lmin,
+                sobst.d_max, sobst.d_s, sobst.k1, sobst.k2, sobst.delta,
+            )  # fmt: skip
+            tx, ty, tz = radial_term(rx, ry, rz, mag)
+            sx, sy, sz = sx + tx, sy + ty, sz + tz
+        sx, sy, sz = sx / m, sy / m, sz / m
+        tx, ty, tz = total[a, 0] + -sx, total[a, 1] + -sy, total[a, 2] + -sz
+        total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
+        desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
+        desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
+        desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], tz, dt, c, dt2)

@@ -37,7 +37,7 @@ from typing import Annotated, Any, ClassVar, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pydantic import Field, TypeAdapter
+from pydantic import Field, TypeAdapter, model_serializer
 
 from shoal.config import ConfigModel, Coordinate
 from shoal.jit import jit
@@ -65,6 +65,9 @@ Array = NDArray[np.float64]
 
 #: The paper's interferer: at most 90 % of the swarm's maximum speed.
 DEFAULT_SPEED_RATIO = 0.9
+#: Distance from an obstacle's closest point within which an interferer with
+#: ``avoid_obstacles`` deflects its command, m (:meth:`Interferers.avoid`).
+AVOID_DISTANCE = 3.0
 
 #: A point or offset in a config, m.
 Vec3 = tuple[Coordinate, Coordinate, Coordinate]
@@ -239,6 +242,21 @@ class StrategyConfig(ConfigModel):
 
     # Unknown keys are typos in a scenario file, NaN and inf are no positions, and true is no
     # number: ConfigModel rejects them.
+
+    avoid_obstacles: bool = Field(
+        False,
+        description="steer around the world's static obstacles (Interferers, AVOID_DISTANCE); "
+        "false: fly through them (over them, for a pole) [-]",
+    )
+
+    # Left out of dumps when false (the default), so resolved scenarios without obstacles
+    # read as before.
+    @model_serializer(mode="wrap")
+    def _drop_default_avoid(self, handler):  # type: ignore[no-untyped-def]
+        out = handler(self)
+        if isinstance(out, dict) and out.get("avoid_obstacles") is False:
+            del out["avoid_obstacles"]
+        return out
 
 
 class Strategy(ABC):
@@ -554,6 +572,10 @@ class Interferers:
             for i, s in enumerate(self.strategies)
             if _overrides(type(s), "before_step") or _overrides(type(s), "after_step")
         ]
+        #: the static obstacles the ``avoid_obstacles`` interferers steer around (an
+        #: :class:`shoal.obstacles.ObstacleWorld`, set by the world), or None
+        self.obstacles: Any = None
+        self._avoiding = np.array([bool(c.avoid_obstacles) for c in self.configs], dtype=bool)
 
     @property
     def m(self) -> int:
@@ -605,6 +627,42 @@ class Interferers:
                     f"{type(s).__name__}.command returned {steer!r}: it must return a "
                     "VelocityCommand or a GoalCommand"
                 )
+        if self.obstacles is not None and self._avoiding.any():
+            self.avoid()
+
+    def avoid(self) -> None:
+        """Deflect the commands of the ``avoid_obstacles`` interferers around obstacles.
+
+        For an interferer with obstacle points within :data:`AVOID_DISTANCE` (``d`` m away, in
+        the unit direction ``u``), its commanded velocity ``v`` (a goal is first turned into
+        ``max_speed`` towards it) loses its component towards each point (``v -= max(v.u, 0)
+        u``) and gains a push away, ``- (1 - d / AVOID_DISTANCE) max_speed u``; the result is
+        capped at ``max_speed`` and flown as a velocity command for this control step.
+        """
+        idx = np.flatnonzero(self._avoiding)
+        p = self.state.position[idx]
+        owner, _, rel = self.obstacles.closest(p, AVOID_DISTANCE)
+        for k in np.unique(owner):
+            i = int(idx[k])
+            vmax = float(self.max_speed[i])
+            if self._use_goal[i]:
+                d = self._goal[i] - p[k]
+                dist = float(np.linalg.norm(d))
+                v = d * (vmax / dist) if dist > 0 else np.zeros(3)
+            else:
+                v = self._v_cmd[i].copy()
+            for r in rel[owner == k]:
+                dist = float(np.linalg.norm(r))
+                if dist == 0.0:
+                    continue
+                u = r / dist
+                v -= max(float(v @ u), 0.0) * u
+                v -= (1.0 - dist / AVOID_DISTANCE) * vmax * u
+            speed = float(np.linalg.norm(v))
+            if speed > vmax:
+                v *= vmax / speed
+            self._use_goal[i] = False
+            self._v_cmd[i] = v
 
     def advance(self, dt: float, steps: int) -> None:
         """``steps`` calls of :meth:`step` (updates :attr:`state`; the same results).

@@ -142,7 +142,7 @@ from shoal.neighbors import CellListSearch, NeighborSearch
 from shoal.params import ParamsError
 from shoal.protocol import Mode
 
-__all__ = ["SERIES", "MetricsAccumulator", "MetricsConfig", "replica_measure"]
+__all__ = ["SERIES", "MetricsAccumulator", "MetricsConfig", "ObstacleContacts", "replica_measure"]
 
 #: Relative shrink of a search radius so that cKDTree's "distance <= r" reads "distance < r".
 _STRICT = 1.0 - 1e-12
@@ -839,3 +839,64 @@ def replica_measure(
         counts = _mode_counts(modes[r * n : (r + 1) * n])
         for k in range(3):
             out[r, _C_MODES[k]] = counts[k]
+
+
+class ObstacleContacts:
+    """Collisions with static obstacles and the clearance kept from them, from ground truth.
+
+    An agent touches an obstacle when the distance from its centre to the obstacle's closest
+    point is strictly less than ``body_radius`` (its body sphere reaches into the obstacle;
+    the ground plane is not counted: the world holds bodies on it). Summary
+    (:meth:`summary`):
+
+    * ``obstacle_collisions``: contact onsets, one each time an (agent, obstacle) pair goes
+      from not touching to touching (a pair touching at the first update counts once);
+    * ``obstacle_contact_agents``: agents that touched some obstacle during the run;
+    * ``obstacle_clearance_min``: the smallest clearance over the run and the agents, m:
+      distance from the body's surface to the closest obstacle point (negative: inside);
+      None when no agent came within ``reach`` of an obstacle;
+    * ``obstacle_clearance_per_agent``: each agent's smallest clearance over the run, m
+      (None for an agent never within ``reach``).
+
+    Parameters
+    ----------
+    n_agents : int
+    body_radius : float
+        Radius of an agent's body sphere, m.
+    world : shoal.obstacles.ObstacleWorld
+        The obstacles (without the ground).
+    reach : float
+        Search range of the closest points, m: clearances beyond it are not tracked.
+    """
+
+    def __init__(self, n_agents: int, body_radius: float, world: Any, reach: float = 10.0):
+        self.n = int(n_agents)
+        self.body_radius = float(body_radius)
+        self.world = world
+        self.reach = float(reach)
+        self.collisions = 0
+        self._m = max(1, world.count)
+        self._touching = np.zeros(0, dtype=np.int64)  # agent * M + obstacle, sorted
+        self.touched = np.zeros(self.n, dtype=bool)
+        self.clearance = np.full(self.n, np.inf)
+
+    def update(self, positions: NDArray[np.float64]) -> None:
+        """Count the contacts of the true ``positions`` (N, 3) m of one control step."""
+        near, owner, obstacle, dist = self.world.clearance(positions, self.reach)
+        np.minimum(self.clearance, near - self.body_radius, out=self.clearance)
+        hit = dist < self.body_radius
+        keys = np.unique(owner[hit].astype(np.int64) * self._m + obstacle[hit])
+        self.collisions += int(np.count_nonzero(~np.isin(keys, self._touching)))
+        self.touched[owner[hit]] = True
+        self._touching = keys
+
+    def summary(self) -> dict[str, Any]:
+        finite = np.isfinite(self.clearance)
+        return {
+            "obstacle_collisions": self.collisions,
+            "obstacle_contact_agents": int(self.touched.sum()),
+            "obstacle_clearance_min": float(self.clearance[finite].min()) if finite.any() else None,
+            "obstacle_clearance_per_agent": [
+                float(c) if np.isfinite(c) else None for c in self.clearance
+            ],
+        }

@@ -45,6 +45,7 @@ from shoal.config import MAX_DISTANCE, MAX_LATENCY, ConfigModel
 from shoal.neighbors import KDTreeSearch, NeighborSearch, cross_pairs, relative_vectors
 from shoal.sensors.gaussian import NoiseConfig
 from shoal.sensors.gnss import GnssConfig
+from shoal.sensors.obstacles import ObstacleSensingConfig
 from shoal.sensors.registry import ErrorConfig, make_error_model
 from shoal.sensors.uvdar import REFERENCE_RANGE, UvdarConfig, UvdarSensor
 
@@ -142,6 +143,11 @@ class SensingConfig(_Model):
         None,
         description="a GNSS-like fix per agent, the common frame in which alarms share the "
         "detected interferer's position (shoal.sensors.gnss); None: no fix, nothing shared",
+    )
+    obstacles: ObstacleSensingConfig | None = Field(
+        None,
+        description="the obstacle sensor (shoal.sensors.obstacles); None: its defaults "
+        "where the world has obstacles (world.obstacles, world.forest), else none [-]",
     )
 
 

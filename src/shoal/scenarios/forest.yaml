@@ -1,0 +1,53 @@
+name: forest
+description: >
+  A swarm escaping an interferer through a field of poles. Ten UAVs flock at one altitude in a
+  clearing of a 60 m x 40 m forest (150 poles of 0.15 to 0.3 m radius, at least 2.5 m
+  apart); one interferer pursues the nearest agent from 30 m beyond the swarm's -x side at
+  90 % of the swarm's top speed, steering around the poles. Evasion on, neighbours and
+  interferer localised with UVDAR as in `evasion`; each agent senses the closest point of
+  every pole within 6 m and keeps away from it with the static-obstacle separation set
+  (docs/world.md).
+seed: 0
+duration: 60.0
+dimensions: 2
+params:
+  protocol:
+    rules: paper
+swarm:
+  n: 10
+  generator:
+    kind: disc
+    min_spacing: 2.5
+    center: [0.0, 0.0, 3.0]
+  vehicle:
+    model: tracker
+    max_speed: 2.0
+    max_acceleration: 2.0
+controller:
+  estimator:
+    process_noise: 0.5
+  evasion: true
+sensing:
+  neighbors:
+    uvdar: {}
+  interferers:
+    range: 12.0
+    uvdar: {}
+  obstacles:
+    range: 6.0
+world:
+  forest:
+    region: [-20.0, -20.0, 40.0, 20.0]
+    count: 150
+    radius: [0.15, 0.3]
+    min_gap: 2.5
+    clear:
+      - center: [0.0, 0.0]
+        radius: 7.0
+interferers:
+  - strategy: pursue_nearest
+    frame: swarm
+    start: [-1.0, 0.0, 0.0]
+    outside: 30.0
+    speed_ratio: 0.9
+    avoid_obstacles: true
