@@ -635,9 +635,11 @@ class Interferers:
 
         For an interferer with obstacle points within :data:`AVOID_DISTANCE` (``d`` m away, in
         the unit direction ``u``), its commanded velocity ``v`` (a goal is first turned into
-        ``max_speed`` towards it) loses its component towards each point (``v -= max(v.u, 0)
-        u``) and gains a push away, ``- (1 - d / AVOID_DISTANCE) max_speed u``; the result is
-        capped at ``max_speed`` and flown as a velocity command for this control step.
+        ``max_speed`` towards it) turns its component towards each point, ``max(v.u, 0)``,
+        sideways (along the rest of ``v`` across ``u``; to the left for a head-on approach),
+        so that it slides around the obstacle, and gains a push away, ``- (1 - d /
+        AVOID_DISTANCE) max_speed u``; the result is capped at ``max_speed`` and flown as a
+        velocity command for this control step.
         """
         idx = np.flatnonzero(self._avoiding)
         p = self.state.position[idx]
@@ -656,7 +658,14 @@ class Interferers:
                 if dist == 0.0:
                     continue
                 u = r / dist
-                v -= max(float(v @ u), 0.0) * u
+                toward = max(float(v @ u), 0.0)
+                v -= toward * u
+                side = v - float(v @ u) * u
+                if float(side @ side) < 1e-18:  # head-on: turn left (about z)
+                    side = np.array([-u[1], u[0], 0.0])
+                norm = float(np.linalg.norm(side))
+                if norm > 0.0:
+                    v += toward * side / norm  # the blocked speed slides along the obstacle
                 v -= (1.0 - dist / AVOID_DISTANCE) * vmax * u
             speed = float(np.linalg.norm(v))
             if speed > vmax:

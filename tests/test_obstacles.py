@@ -1,0 +1,354 @@
+"""Static obstacles (shoal.obstacles, shoal.sensors.obstacles): the closest points of each kind
+and of the ground, the forest generator, the static-obstacle separation term on both engines,
+the contact metric, the interferers' avoidance and the validation of the scenario fields."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+import yaml
+
+from shoal import controller
+from shoal.boundary import Mode, Observations
+from shoal.interferers import Interferers
+from shoal.obstacles import ForestConfig, ObstacleWorld, forest_poles
+from shoal.params import ParamsError, SwarmParams
+from shoal.scenario import Scenario, load_scenario
+from shoal.simulate import Simulation, run
+
+# -- the closest points ------------------------------------------------------------------------
+
+
+def _world(obstacles, ground=None, forest=None, seed=0):
+    doc = {"obstacles": obstacles}
+    if forest is not None:
+        doc["forest"] = forest
+    sc = Scenario.model_validate(
+        {"swarm": {"positions": [[0.0, 0.0, 3.0]]}, "world": doc, "dimensions": 3}
+    )
+    w = sc.world
+    return ObstacleWorld.build(list(w.obstacles), w.forest, ground, np.random.default_rng(seed))
+
+
+def _closest(world, points, radius=50.0):
+    owner, obstacle, rel = world.closest(np.asarray(points, dtype=float), radius)
+    return owner, obstacle, rel
+
+
+def test_cylinder_closest_points():
+    w = _world([{"kind": "cylinder", "center": [0.0, 0.0], "radius": 1.0, "height": 2.0}])
+    pts = [[3.0, 0.0, 1.0], [0.0, 0.0, 5.0], [2.0, 0.0, -1.0], [0.0, 4.0, 1.5], [0.5, 0, 1]]
+    owner, obstacle, rel = _closest(w, pts)
+    assert list(owner) == [0, 1, 2, 3, 4] and list(obstacle) == [0] * 5
+    want = [[-2.0, 0, 0], [0, 0, -3.0], [-1.0, 0, 1.0], [0, -3.0, 0], [0, 0, 0]]  # last: inside
+    np.testing.assert_allclose(rel, want, atol=1e-12)
+
+
+def test_box_closest_points_follow_its_yaw():
+    # 2 m along its own x, 4 m along its own y, turned a quarter: 4 m along world x
+    box = {"kind": "box", "center": [0.0, 0.0, 1.0], "size": [2.0, 4.0, 2.0], "yaw": math.pi / 2}
+    w = _world([box])
+    pts = [[5.0, 0.0, 1.0], [0.0, 3.0, 1.0], [3.0, 2.0, 4.0], [1.0, 0.5, 1.0]]
+    _, _, rel = _closest(w, pts)
+    want = [[-3.0, 0, 0], [0, -2.0, 0], [-1.0, -1.0, -2.0], [0, 0, 0]]
+    np.testing.assert_allclose(rel, want, atol=1e-12)
+
+
+def test_wall_closest_points():
+    wall = {"kind": "wall", "start": [0.0, 0.0], "end": [4.0, 0.0], "thickness": 0.2,
+            "height": 3.0}  # fmt: skip
+    w = _world([wall])
+    pts = [[2.0, 2.0, 1.0], [6.0, 0.0, 1.0], [2.0, 0.0, 5.0], [-1.0, -1.0, 1.0]]
+    _, _, rel = _closest(w, pts)
+    want = [[0, -1.9, 0], [-2.0, 0, 0], [0, 0, -2.0], [1.0, 0.9, 0]]
+    np.testing.assert_allclose(rel, want, atol=1e-12)
+
+
+def test_ground_is_the_point_straight_below_within_range():
+    w = ObstacleWorld(np.zeros((0, 5)), np.zeros((0, 7)), ground=0.5)
+    owner, obstacle, rel = _closest(w, [[1.0, 2.0, 3.0], [0.0, 0.0, 10.0]], radius=4.0)
+    assert list(owner) == [0] and list(obstacle) == [0]  # the ground's id: after the others
+    np.testing.assert_array_equal(rel, [[0.0, 0.0, -2.5]])
+
+
+def test_closest_points_match_a_brute_force_search():
+    rng = np.random.default_rng(3)
+    cyl = [{"kind": "cylinder", "center": list(rng.uniform(-20, 20, 2)),
+            "radius": float(rng.uniform(0.1, 2.0))} for _ in range(60)]  # fmt: skip
+    boxes = [{"kind": "box", "center": [*rng.uniform(-20, 20, 2), 2.0],
+              "size": list(rng.uniform(0.5, 6.0, 3)), "yaw": float(rng.uniform(-3, 3))}
+             for _ in range(20)]  # fmt: skip
+    w = _world(cyl + boxes, ground=0.0)
+    pts = np.column_stack([rng.uniform(-25, 25, (300, 2)), rng.uniform(0, 5, 300)])
+    radius = 4.0
+    owner, obstacle, rel = w.closest(pts, radius)
+    want = []
+    for a, p in enumerate(pts):
+        for j in range(w.count):
+            q = w._cylinder_points(p[None], np.array([j]))[0] if j < 60 else None
+            if j >= 60 and j < 80:
+                q = w._box_points(p[None], np.array([j - 60]))[0]
+            if j == 80:
+                q = np.array([p[0], p[1], 0.0])
+            if np.linalg.norm(q - p) <= radius:
+                want.append((a, j, *(q - p)))
+    got = [(a, j, *r) for a, j, r in zip(owner, obstacle, rel, strict=True)]
+    assert len(got) == len(want) > 100
+    np.testing.assert_allclose(np.array(got), np.array(want), atol=1e-12)
+
+
+# -- the forest --------------------------------------------------------------------------------
+
+FOREST = {"region": [-10.0, -10.0, 10.0, 10.0], "count": 30, "radius": [0.2, 0.4],
+          "min_gap": 1.5, "clear": [{"center": [0.0, 0.0], "radius": 3.0}]}  # fmt: skip
+
+
+def test_forest_is_deterministic_per_seed_and_keeps_its_gaps():
+    cfg = ForestConfig.model_validate(FOREST)
+    a = forest_poles(cfg, np.random.default_rng(5))
+    b = forest_poles(cfg, np.random.default_rng(5))
+    c = forest_poles(cfg, np.random.default_rng(6))
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    for poles in (a, c):
+        assert len(poles) == 30
+        x, y, r = poles.T
+        assert np.all((x >= -10) & (x <= 10) & (y >= -10) & (y <= 10))
+        assert np.all((r >= 0.2) & (r <= 0.4))
+        assert np.all(np.hypot(x, y) >= 3.0 + r)  # out of the clear disc
+        gap = np.hypot(x[:, None] - x, y[:, None] - y) - r[:, None] - r
+        np.fill_diagonal(gap, np.inf)
+        assert gap.min() >= 1.5
+
+
+def test_forest_that_does_not_fit_is_named():
+    cfg = ForestConfig.model_validate({**FOREST, "count": 500})
+    with pytest.raises(ValueError, match=r"world\.forest: only \d+ of 500 poles"):
+        forest_poles(cfg, np.random.default_rng(0))
+
+
+def _scenario(engine="batch", **world):
+    sc = load_scenario("forest", [f"engine={engine}", "duration=6"])
+    doc = sc.model_dump(mode="json")
+    doc["world"] = {**doc["world"], **world}
+    return Scenario.model_validate(doc)
+
+
+def test_the_forest_draws_from_its_own_stream():
+    """A forest out of every sensor's range changes no draw of the run: the same tables."""
+    far = {"forest": {**FOREST, "region": [500.0, 500.0, 520.0, 520.0], "clear": []}}
+    near = Simulation(_scenario(**far))
+    none = Simulation(_scenario(forest=None))
+    assert len(near.obstacle_world.cylinders) == 30 and none.obstacle_world.count == 0
+    for _ in range(40):
+        a, b = near.step(), none.step()
+        assert np.array_equal(a.positions, b.positions) and np.array_equal(a.modes, b.modes)
+        assert len(a.observations.obstacle_rel) == len(b.observations.obstacle_rel) == 0
+    # the same seed draws the same forest; another seed another
+    again = Simulation(_scenario(**far))
+    np.testing.assert_array_equal(again.obstacle_world.cylinders, near.obstacle_world.cylinders)
+    other = Simulation(Scenario.model_validate({**_scenario(**far).model_dump(), "seed": 1}))
+    assert not np.array_equal(other.obstacle_world.cylinders, near.obstacle_world.cylinders)
+
+
+# -- sensing -----------------------------------------------------------------------------------
+
+
+def test_the_perception_carries_the_closest_points_in_range_with_their_errors():
+    sc = load_scenario("forest", ["duration=1", "sensing.obstacles.noise.sigma=0.05"])
+    sim = Simulation(sc)
+    obs, _ = sim.sense()
+    owner, _, true_rel = sim.obstacle_world.closest(sim.state.position, 6.0)
+    np.testing.assert_array_equal(obs.obstacle_owner, owner)
+    err = obs.obstacle_rel - true_rel
+    assert len(err) > 5 and 0 < np.abs(err[:, :2]).max() < 0.5
+    assert np.all(err[:, 2] == 0.0)  # a 2-D run: the errors stay horizontal
+    per = obs.perceptions()
+    for j, p in enumerate(per):
+        np.testing.assert_array_equal(p.obstacle_positions, obs.obstacle_rel[owner == j])
+
+
+def test_the_ground_is_sensed_in_3d():
+    sc = Scenario.model_validate({
+        "dimensions": 3, "duration": 1.0, "swarm": {"positions": [[0, 0, 1.0], [3, 0, 9.0]]},
+        "world": {"ground": 0.0}, "sensing": {"obstacles": {"range": 5.0}},
+    })  # fmt: skip
+    obs, _ = Simulation(sc).sense()
+    np.testing.assert_array_equal(obs.obstacle_owner, [0])
+    np.testing.assert_array_equal(obs.obstacle_rel, [[0.0, 0.0, -1.0]])
+
+
+def test_no_obstacles_no_obstacle_rows():
+    sim = Simulation(load_scenario("evasion", ["duration=1"]))
+    assert sim.obstacle_world is None and sim.obstacle_sensing is None
+    obs, _ = sim.sense()
+    assert obs.obstacle_rel is None and obs.obstacle_owner is None
+
+
+# -- the force ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("mode", list(Mode))
+def test_the_static_obstacle_term_pushes_away_in_every_mode(mode):
+    params = SwarmParams()
+    sep = controller.STATIC_OBSTACLE_SEPARATION
+    empty = np.zeros((0, 3))
+    point = np.array([[1.5, 0.5, 0.0]])
+    terms = controller.mode_forces(mode, params, empty, empty, empty, None, None, point, sep)
+    push = terms["static_obstacles"]
+    assert push @ point[0] < 0 and np.allclose(np.cross(push, point[0]), 0)
+    without = controller.mode_forces(mode, params, empty, empty, empty)
+    assert "static_obstacles" not in without
+
+
+def test_both_engines_decide_identically_with_obstacles():
+    """A small swarm among poles, a box, a wall, and the ground in 3-D: the step records and
+    the run tables are bit-identical on both engines, and the obstacle term acts."""
+    obstacles = [
+        {"kind": "cylinder", "center": [4.0, 1.0], "radius": 0.3},
+        {"kind": "box", "center": [-3.0, 4.0, 3.0], "size": [1.0, 2.0, 2.0], "yaw": 0.4},
+        {"kind": "wall", "start": [-6.0, -4.0], "end": [6.0, -4.0], "height": 10.0},
+    ]
+    recs = {}
+    for engine in ("batch", "reference"):
+        over = [
+            "duration=8",
+            "dimensions=3",
+            "world.ground=0.0",
+            "sensing.obstacles.noise.sigma=0.02",
+        ]
+        sc = load_scenario("forest", [f"engine={engine}", *over])
+        doc = sc.model_dump(mode="json")
+        doc["world"]["obstacles"] = obstacles
+        sim = Simulation(Scenario.model_validate(doc))
+        recs[engine] = (sim, [sim.step() for _ in range(80)])
+    (bs, br), (rs, rr) = recs["batch"], recs["reference"]
+    rows = 0
+    for b, r in zip(br, rr, strict=True):
+        rows += len(b.observations.obstacle_rel)
+        assert np.array_equal(b.decision.forces, r.decision.forces), b.time
+        assert np.array_equal(b.decision.desired_positions, r.decision.desired_positions)
+        assert np.array_equal(b.positions, r.positions) and np.array_equal(b.modes, r.modes)
+    assert rows > 100
+    assert bs.obstacle_contacts.summary() == rs.obstacle_contacts.summary()
+    # the term acts: without it the same run differs
+    sc = load_scenario("forest", ["duration=8", "controller.static_obstacles=null"])
+    off = Simulation(sc)
+    on = Simulation(load_scenario("forest", ["duration=8"]))
+    diff = False
+    for _ in range(80):
+        diff |= not np.array_equal(off.step().positions, on.step().positions)
+    assert diff
+
+
+# -- collisions --------------------------------------------------------------------------------
+
+
+def _lone_agent(static=True, start=(0.0, 0.0, 3.0)):
+    """One agent flying at 2 m/s towards a pole 6 m ahead (the ideal vehicle keeps its
+    velocity while no force acts)."""
+    doc = {
+        "duration": 8.0,
+        "swarm": {"positions": [list(start)], "velocities": [[2.0, 0.0, 0.0]],
+                  "vehicle": {"model": "ideal"}},
+        "world": {"obstacles": [{"kind": "cylinder", "center": [6.0, 0.1], "radius": 0.3}]},
+    }  # fmt: skip
+    if not static:
+        doc["controller"] = {"static_obstacles": None}
+    return run(Scenario.model_validate(doc)).metrics
+
+
+def test_a_collision_is_counted_without_the_separation_set_and_avoided_with_it():
+    off = _lone_agent(static=False)
+    assert off["obstacle_collisions"] == 1 and off["obstacle_contact_agents"] == 1
+    assert off["obstacle_clearance_min"] < -0.25  # right through the pole
+    on = _lone_agent()
+    assert on["obstacle_collisions"] == 0 and on["obstacle_clearance_min"] > 0.0
+    assert len(on["obstacle_clearance_per_agent"]) == 1
+
+
+def test_an_agent_starting_inside_a_pole_is_one_collision():
+    m = _lone_agent(static=False, start=(6.0, 0.0, 3.0))
+    assert m["obstacle_collisions"] == 1  # touching from the first step: one onset
+
+
+# -- interferers -------------------------------------------------------------------------------
+
+
+def _interferer_path(avoid):
+    world = ObstacleWorld(np.array([[0.0, 0.0, 0.5, 0.0, np.inf]]), np.zeros((0, 7)))
+    cfg = {"strategy": "pursue_nearest", "start": [-10.0, 0.05, 3.0], "speed_ratio": 1.0,
+           "avoid_obstacles": avoid}  # fmt: skip
+    intr = Interferers([cfg], 2.0, 2.0, np.zeros(3))
+    intr.obstacles = world
+    target = np.array([[10.0, 0.0, 3.0]])
+    closest = np.inf
+    for _ in range(150):
+        intr.command(0.0, target)
+        intr.advance(0.01, 10)
+        p = intr.state.position[0]
+        closest = min(closest, float(np.hypot(p[0], p[1])))
+    return closest, intr.state.position[0]
+
+
+def test_an_avoiding_interferer_goes_around_a_pole_and_another_flies_through():
+    through, end_through = _interferer_path(False)
+    around, end_around = _interferer_path(True)
+    assert through < 0.5  # inside the pole
+    assert around > 0.5 + 0.3  # clear of it
+    assert end_around[0] > 5.0 and end_through[0] > 5.0  # both got past
+
+
+def test_avoid_obstacles_is_left_out_of_dumps_by_default():
+    sc = load_scenario("evasion")
+    assert "avoid_obstacles" not in sc.model_dump()["interferers"][0]
+    sc = load_scenario("forest")
+    assert sc.model_dump()["interferers"][0]["avoid_obstacles"] is True
+
+
+# -- validation --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("world", "message"),
+    [
+        (
+            {"obstacles": [{"kind": "cylinder", "center": [0, 0], "radius": -1}]},
+            "world.obstacles.0.cylinder.radius",
+        ),
+        (
+            {"obstacles": [{"kind": "wall", "start": [1, 1], "end": [1, 1]}]},
+            "the wall's end must differ from its start",
+        ),
+        (
+            {"obstacles": [{"kind": "box", "center": [0, 0, 0], "size": [1, 0, 1]}]},
+            "world.obstacles.0.box.size.1",
+        ),
+        ({"obstacles": [{"kind": "tree", "center": [0, 0]}]}, "world.obstacles.0"),
+        ({"forest": {**FOREST, "region": [5, 0, 1, 1]}}, "world.forest"),
+        ({"forest": {**FOREST, "density": 0.1}}, "exactly one of count, density"),
+        ({"forest": {**FOREST, "radius": [0.5, 0.2]}}, "min <= max"),
+    ],
+)
+def test_bad_obstacles_are_named_in_one_line(world, message, tmp_path):
+    doc = load_scenario("forest").model_dump(mode="json")
+    doc["world"] = world
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    with pytest.raises(ParamsError, match=re.escape(message)) as err:
+        load_scenario(path)
+    assert "\n" not in str(err.value)
+
+
+def test_a_bad_obstacle_sensor_is_named():
+    with pytest.raises(ParamsError, match=r"sensing\.obstacles\.range") as err:
+        load_scenario("forest", ["sensing.obstacles.range=-1"])
+    assert "\n" not in str(err.value)
+
+
+def test_observations_without_obstacles_split_as_before():
+    obs = Observations.empty(0.0, 2)
+    assert all(p.obstacle_positions is None for p in obs.perceptions())
