@@ -144,9 +144,9 @@ def mode_forces(
     Normal: C + S + A. Active: C + S + A + E. Passive: C' + S' + A + F with the passive
     cohesion/separation sets. ``obstacle_rel`` (the baseline) joins the separation sum, with
     ``obstacle_separation`` for its rows, and counts in its ``n``. ``static_rel`` (k, 3) m, the
-    perceived closest points of static obstacles, add their own separation mean
-    ``static_obstacles = -1/k sum kappa_o p_o / ||p_o||`` with ``static_separation`` (the
-    mode's own set when None), in every mode, last in the sum.
+    perceived closest points of static obstacles, add their own separation term, a sum
+    ``static_obstacles = -sum_o kappa_o p_o / ||p_o||`` with ``static_separation`` (the
+    mode's own set when None), in every mode, last in F_T.
     """
     passive = mode == Mode.PASSIVE
     coh = params.passive_cohesion if passive else params.cohesion
@@ -176,7 +176,13 @@ def mode_forces(
         mags = forces.separation_magnitude(
             np.linalg.norm(static_rel, axis=1), params, static_separation or sep
         )
-        terms["static_obstacles"] = -forces.radial_mean(static_rel, mags)
+        # a sum, not a mean: one row per obstacle, each row's push whatever else is in view
+        k = len(static_rel)
+        rows = forces.radial_mean(static_rel, mags, np.arange(k), k)  # each row alone
+        push = np.zeros(3)
+        for row in rows:
+            push = push + row
+        terms["static_obstacles"] = -push
     return terms
 
 

@@ -370,9 +370,9 @@ def static_obstacle_forces(pos, vel, total, desired, s_start, srel, prm, sobst, 
     """Add the static obstacles' separation mean to F_T and redo the desired positions.
 
     The batch form of ``mode_forces``' ``static_obstacles`` term: for each agent with
-    obstacle rows, ``F_T += -(1/k sum kappa_o p_o / ||p_o||)`` (the term comes last in the
-    reference's sum), and its desired position from the new F_T; agents without rows keep
-    theirs. In place.
+    obstacle rows, ``F_T += -(sum_o kappa_o p_o / ||p_o||)`` (a sum, not a mean; the term
+    comes last in the reference's sum), and its desired position from the new F_T; agents
+    without rows keep theirs. In place.
 
     Parameters
     ----------
@@ -405,7 +405,6 @@ def static_obstacle_forces(pos, vel, total, desired, s_start, srel, prm, sobst, 
             )  # fmt: skip
             tx, ty, tz = radial_term(rx, ry, rz, mag)
             sx, sy, sz = sx + tx, sy + ty, sz + tz
-        sx, sy, sz = sx / m, sy / m, sz / m
         tx, ty, tz = total[a, 0] + -sx, total[a, 1] + -sy, total[a, 2] + -sz
         total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
         desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)

@@ -1,8 +1,8 @@
 name: forest
 description: >
   A swarm escaping an interferer through a field of poles. Ten UAVs flock at one altitude in a
-  clearing of a 60 m x 40 m forest (150 poles of 0.15 to 0.3 m radius, at least 2.5 m
-  apart); one interferer pursues the nearest agent from 30 m beyond the swarm's -x side at
+  clearing of a 60 m x 40 m forest (80 poles of 0.15 to 0.3 m radius, at least 4 m apart);
+  one interferer pursues the nearest agent from 30 m beyond the swarm's -x side at
   90 % of the swarm's top speed, steering around the poles. Evasion on, neighbours and
   interferer localised with UVDAR as in `evasion`; each agent senses the closest point of
   every pole within 6 m and keeps away from it with the static-obstacle separation set
@@ -17,6 +17,7 @@ swarm:
   n: 10
   generator:
     kind: disc
+    radius: 5.0
     min_spacing: 2.5
     center: [0.0, 0.0, 3.0]
   vehicle:
@@ -38,12 +39,12 @@ sensing:
 world:
   forest:
     region: [-20.0, -20.0, 40.0, 20.0]
-    count: 150
+    count: 80
     radius: [0.15, 0.3]
-    min_gap: 2.5
+    min_gap: 4.0
     clear:
       - center: [0.0, 0.0]
-        radius: 7.0
+        radius: 6.0
 interferers:
   - strategy: pursue_nearest
     frame: swarm
