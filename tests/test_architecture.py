@@ -48,6 +48,7 @@ WORLD = {
     "shoal.registry",
     "shoal.hostile",
     "shoal.faults",
+    "shoal.obstacles",
     "shoal.claims",
     "shoal.sweeps",
     "shoal.ensemble",

@@ -62,6 +62,7 @@ def _check_against_single_runs(scenarios) -> Ensemble:
 #: Shipped scenarios the fast path does not take, and the feature named.
 FALLBACK = {
     "faults": "faults",
+    "forest": "world.obstacles",
     "hostile-neighbour": "hostile",
     "open-flock": "agents",
     "open-flock-3d": "world.ground",

@@ -58,10 +58,12 @@ __all__ = [
 Vec = NDArray[np.float64]
 
 
-#: The default separation set of static obstacles (``ControllerConfig.static_obstacles``),
-#: tuned on the ``forest`` scenario (docs/world.md): it acts from l + d_max of the closest
-#: surface point, steeply below l + d_s.
-STATIC_OBSTACLE_SEPARATION = SeparationParams(d_max=2.5, d_s=1.5, k1=15.0, k2=110.227)
+#: The default separation set of static obstacles (``ControllerConfig.static_obstacles``):
+#: the agents' own distances (acting from l + d_max = 3.5 m of an obstacle's closest point,
+#: steeply below l + d_s = 2.5 m) with a steeper inner gain k2 = 200 (the agents': 110.227),
+#: summed over the obstacles: zero pole collisions in the ``forest`` scenario over 20 seeds,
+#: where the agents' own set left one (docs/world.md).
+STATIC_OBSTACLE_SEPARATION = SeparationParams(d_max=2.5, d_s=1.5, k1=15.0, k2=200.0)
 
 
 class ControllerConfig(ConfigModel):
