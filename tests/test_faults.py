@@ -237,3 +237,45 @@ def test_no_faults_is_the_run_without_the_section():
     rz = [z.step() for _ in range(200)]
     for x, y in zip(ra, rz, strict=True):
         assert np.array_equal(x.positions, y.positions) and np.array_equal(x.modes, y.modes)
+
+
+def test_noisy_sensor_failure_adds_its_error_on_both_engines():
+    fault = {"kind": "sensor_failure", "agents": [DETECTOR], "what": "neighbors",
+             "effect": "noisy", "sigma": 0.5, "start": 10.0, "stop": 12.0}  # fmt: skip
+    _, recs = _both([fault])
+    _, clean = _records([])
+    diffs, others = [], []
+    for r, c in zip(recs, clean, strict=True):
+        if r.time < 10.0 - 1e-9:  # identical before the window: the noise draws nothing yet
+            assert np.array_equal(r.observations.neighbor_rel, c.observations.neighbor_rel)
+            continue
+        if r.time >= 10.0 + 1e-9 or len(r.observations.neighbor_rel) == 0:
+            break
+        mine = r.observations.neighbor_owner == DETECTOR
+        same = np.array_equal(r.observations.neighbor_owner, c.observations.neighbor_owner)
+        assert same and mine.any()
+        d = r.observations.neighbor_rel - c.observations.neighbor_rel
+        diffs.append(d[mine])
+        others.append(d[~mine])
+    assert diffs and 0.05 < np.abs(np.concatenate(diffs)[:, :2]).mean() < 2.0
+    assert np.all(np.concatenate(diffs)[:, 2] == 0.0)  # a 2-D run: horizontal error
+    assert np.all(np.concatenate(others) == 0.0)  # no one else's rows
+
+
+def test_noisy_sensor_failure_needs_sigma():
+    with pytest.raises(ValueError, match="effect: noisy needs sigma > 0"):
+        Scenario.model_validate({**_scenario([]).model_dump(mode="json"), "faults": [
+            {"kind": "sensor_failure", "effect": "noisy"}]})  # fmt: skip
+
+
+def test_a_lost_agent_is_no_longer_pursued():
+    """With every agent lost the pursuer has no target and holds; with none lost it chases."""
+    chase = [{"strategy": "pursue_nearest", "start": [-30.0, 0.0, 3.0], "speed_ratio": 0.9}]
+    moved = {}
+    for name, faults in (("kept", []), ("lost", [{"kind": "agent_loss", "start": 0.0}])):
+        sim = Simulation(_scenario(faults, duration=12.0, interferers=chase))
+        start = sim.interferers.state.position[0].copy()
+        for _ in range(50):
+            sim.step()
+        moved[name] = float(np.linalg.norm(sim.interferers.state.position[0] - start))
+    assert moved["kept"] > 5.0 and moved["lost"] == 0.0

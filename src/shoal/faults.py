@@ -14,24 +14,29 @@ drawn from the run's fault stream; none: every agent) and its window ``start`` <
   nothing and decide nothing: they hold the position they had at ``start`` (their reference
   is that position), are recorded Normal and display no alarm signal. ``mode: remove``: no
   one senses them any more; ``mode: obstacle``: they stay in the others' perception as static
-  bodies.
+  bodies. Either way the interferers no longer pursue them (:attr:`Faults.lost`; the
+  simulator leaves them out of the interferers' view of the swarm).
 * ``radio_blackout``: no message is delivered to or sent by the chosen agents (or the agents
   inside ``region``, by their true position at that step) during the window.
 * ``sensor_failure``: the chosen agents' neighbour localisation (``what: neighbors``), their
-  interferer detection (``interferers``) or both are blind (no rows) during the window.
+  interferer detection (``interferers``) or both are blind (no rows) during the window, or,
+  with ``effect: noisy``, measure with an extra isotropic Gaussian error of std ``sigma`` m
+  (horizontal in 2-D runs) beyond the sensor's own model.
 * ``message_faults``: every copy delivered to a chosen agent during the window is duplicated
   with probability ``duplicate`` (the copy follows it), then each row of a receiver's inbox is
   moved to the end of that inbox with probability ``reorder``.
 * ``clock``: the chosen agents' clocks read ``t + offset + drift * t`` during the window: the
   timestamps of the messages they issue as origin carry that reading.
 
-Every random draw (the drawn agents, duplication and reordering) comes from the generator
+Every random draw (the drawn agents, the noisy sensors' errors, duplication and reordering,
+in that order within a step) comes from the generator
 passed in (the simulator's sixth stream of the scenario seed). Faults are part of the world:
 they read its ground truth (positions for regions); nothing here runs onboard.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Annotated, Literal, Self
 
 import numpy as np
@@ -125,12 +130,28 @@ class RadioBlackout(_Fault):
 
 
 class SensorFailure(_Fault):
-    """Blind neighbour localisation and / or interferer detection."""
+    """Blind (or noisy) neighbour localisation and / or interferer detection."""
 
     kind: Literal["sensor_failure"] = Field(description="fault kind [-]")
     what: Literal["neighbors", "interferers", "both"] = Field(
-        "both", description="which sensing is blind [-]"
+        "both", description="which sensing fails [-]"
     )
+    effect: Literal["blind", "noisy"] = Field(
+        "blind",
+        description="'blind': no rows; 'noisy': every row gets an extra isotropic Gaussian "
+        "error of std `sigma`, beyond the sensor's own model [-]",
+    )
+    sigma: float = Field(
+        0.0, ge=0, le=1000.0, description="std of the extra error of effect 'noisy' [m]"
+    )
+
+    @model_validator(mode="after")
+    def _noise(self) -> Self:
+        if self.effect == "noisy" and self.sigma <= 0:
+            raise ValueError("effect: noisy needs sigma > 0 (the extra error's std, m)")
+        if self.effect == "blind" and self.sigma > 0:
+            raise ValueError("sigma: only with effect: noisy (a blind sensor has no rows)")
+        return self
 
 
 class MessageFaults(_Fault):
@@ -191,8 +212,11 @@ class Faults:
     agents drawn for ``count`` / ``fraction`` are drawn here, entry by entry).
     """
 
-    def __init__(self, configs: list, n_agents: int, rng: np.random.Generator) -> None:
+    def __init__(
+        self, configs: list, n_agents: int, rng: np.random.Generator, planar: bool = False
+    ) -> None:
         self.configs = list(configs)
+        self.planar = planar
         self.n = n_agents
         self.rng = rng
         for k, cfg in enumerate(self.configs):
@@ -234,15 +258,46 @@ class Faults:
         t = obs.time
         blind_nb = self.lost.copy()
         blind_int = self.lost.copy()
+        noisy = []
         for cfg, mask in self._of(SensorFailure, t):
+            if cfg.effect == "noisy":  # type: ignore[attr-defined]
+                noisy.append((cfg, mask))
+                continue
             if cfg.what in ("neighbors", "both"):  # type: ignore[attr-defined]
                 blind_nb |= mask
             if cfg.what in ("interferers", "both"):  # type: ignore[attr-defined]
                 blind_int |= mask
         keep_nb = ~blind_nb[obs.neighbor_owner] & ~self.removed[obs.neighbor_id]
         keep_int = ~blind_int[obs.interferer_owner]
-        if keep_nb.all() and keep_int.all():
-            return obs
+        if not (keep_nb.all() and keep_int.all()):
+            obs = self._kept(obs, keep_nb, keep_int)
+        for cfg, mask in noisy:
+            obs = self._noisy(obs, cfg, mask)
+        return obs
+
+    def _noisy(self, obs: Observations, cfg: SensorFailure, mask: Mask) -> Observations:
+        """``obs`` with the extra error of a noisy sensor failure on the rows of the agents in
+        ``mask`` (neighbour rows first, then interferer rows, in row order)."""
+        nb, it = obs.neighbor_rel, obs.interferer_rel
+        if cfg.what in ("neighbors", "both"):
+            nb = self._jitter(nb, mask[obs.neighbor_owner], cfg.sigma)
+        if cfg.what in ("interferers", "both"):
+            it = self._jitter(it, mask[obs.interferer_owner], cfg.sigma)
+        return dataclasses.replace(obs, neighbor_rel=nb, interferer_rel=it)
+
+    def _jitter(self, rel: NDArray[np.float64], rows: Mask, sigma: float) -> NDArray[np.float64]:
+        k = int(np.count_nonzero(rows))
+        if k == 0:
+            return rel
+        err = sigma * self.rng.standard_normal((k, 3))
+        if self.planar:
+            err[:, 2] = 0.0
+        out = np.array(rel, dtype=float, copy=True)
+        out[rows] += err
+        return out
+
+    @staticmethod
+    def _kept(obs: Observations, keep_nb: Mask, keep_int: Mask) -> Observations:
         return Observations(
             time=obs.time,
             n_agents=obs.n_agents,
@@ -255,6 +310,8 @@ class Faults:
             neighbor_vel=None if obs.neighbor_vel is None else obs.neighbor_vel[keep_nb],
             neighbor_signal=None if obs.neighbor_signal is None else obs.neighbor_signal[keep_nb],
             gnss=obs.gnss,
+            obstacle_owner=obs.obstacle_owner,
+            obstacle_rel=obs.obstacle_rel,
         )
 
     def _dark(self, time: float, positions: NDArray[np.float64]) -> Mask:

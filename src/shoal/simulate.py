@@ -355,7 +355,9 @@ class Simulation:
             self.radio.range, np.random.default_rng(hostile_ss),
         )  # fmt: skip
         if sc.faults:
-            self.faults = Faults(list(sc.faults), self.n, np.random.default_rng(faults_ss))
+            self.faults = Faults(
+                list(sc.faults), self.n, np.random.default_rng(faults_ss), self.planar
+            )
         self.recorder = Recorder(sc, self.n, self.dt, self.search, out_dir, self.events)
 
     # -- set-up -----------------------------------------------------------------------------
@@ -490,7 +492,11 @@ class Simulation:
                 self.altitude if self.planar else None,
             )  # fmt: skip
         if self.interferers is not None:
-            self.interferers.command(self.time, self.state.position, self.state.velocity)
+            pos, vel = self.state.position, self.state.velocity
+            if self.faults is not None and self.faults.lost.any():  # no lost agent is a target
+                alive = ~self.faults.lost
+                pos, vel = pos[alive], vel[alive]
+            self.interferers.command(self.time, pos, vel)
             self.interferers.advance(sc.timing.physics_dt, self.substeps)
         if sc.world.limited:
             w, r = sc.world, sc.swarm.body_radius
