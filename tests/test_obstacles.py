@@ -280,9 +280,8 @@ def test_an_agent_starting_inside_a_pole_is_one_collision():
 
 def _interferer_path(avoid):
     world = ObstacleWorld(np.array([[0.0, 0.0, 0.5, 0.0, np.inf]]), np.zeros((0, 7)))
-    cfg = {"strategy": "pursue_nearest", "start": [-10.0, 0.05, 3.0], "speed_ratio": 1.0,
-           "avoid_obstacles": avoid}  # fmt: skip
-    intr = Interferers([cfg], 2.0, 2.0, np.zeros(3))
+    cfg = {"strategy": "pursue_nearest", "start": [-10.0, 0.05, 3.0], "speed_ratio": 1.0}
+    intr = Interferers([cfg], 2.0, 2.0, np.zeros(3), avoid_obstacles=avoid)
     intr.obstacles = world
     target = np.array([[10.0, 0.0, 3.0]])
     closest = np.inf
@@ -302,11 +301,9 @@ def test_an_avoiding_interferer_goes_around_a_pole_and_another_flies_through():
     assert end_around[0] > 5.0 and end_through[0] > 5.0  # both got past
 
 
-def test_avoid_obstacles_is_left_out_of_dumps_by_default():
-    sc = load_scenario("evasion")
-    assert "avoid_obstacles" not in sc.model_dump()["interferers"][0]
-    sc = load_scenario("forest")
-    assert sc.model_dump()["interferers"][0]["avoid_obstacles"] is True
+def test_the_forest_interferer_avoids_the_poles():
+    assert Simulation(load_scenario("forest", ["duration=1"])).interferers.avoid_obstacles
+    assert not Simulation(load_scenario("evasion", ["duration=1"])).interferers.avoid_obstacles
 
 
 # -- validation --------------------------------------------------------------------------------

@@ -385,6 +385,11 @@ class WorldConfig(_Model):
     forest: ForestConfig | None = Field(
         None, description="a generated field of poles (shoal.obstacles.ForestConfig); None: none"
     )
+    interferers_avoid: bool = Field(
+        False,
+        description="the interferers steer around the static obstacles (shoal.interferers."
+        "Interferers.avoid); false: they fly through them (over them, say) [-]",
+    )
 
     @property
     def limited(self) -> bool:

@@ -31,7 +31,7 @@ same scenario and seed give the same run bit for bit.
 
 Static obstacles (``world.obstacles``, ``world.forest``, :mod:`shoal.obstacles`) are sensed in
 the sense phase (:mod:`shoal.sensors.obstacles`, after the faults), steered around by the
-interferers that ``avoid_obstacles``, and their contacts are counted after the record phase
+interferers with ``world.interferers_avoid``, and their contacts are counted after the record phase
 (:class:`~shoal.metrics.core.ObstacleContacts`).
 """
 
@@ -347,6 +347,7 @@ class Simulation:
             sc.swarm.vehicle.max_acceleration,
             self.state.position.mean(axis=0),
             swarm_positions=self.state.position,
+            avoid_obstacles=sc.world.interferers_avoid,
         )
         if self.obstacle_world is not None:
             self.interferers.obstacles = self.obstacle_world

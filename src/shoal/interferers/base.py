@@ -37,7 +37,7 @@ from typing import Annotated, Any, ClassVar, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pydantic import Field, TypeAdapter, model_serializer
+from pydantic import Field, TypeAdapter
 
 from shoal.config import ConfigModel, Coordinate
 from shoal.jit import jit
@@ -242,21 +242,6 @@ class StrategyConfig(ConfigModel):
 
     # Unknown keys are typos in a scenario file, NaN and inf are no positions, and true is no
     # number: ConfigModel rejects them.
-
-    avoid_obstacles: bool = Field(
-        False,
-        description="steer around the world's static obstacles (Interferers, AVOID_DISTANCE); "
-        "false: fly through them (over them, for a pole) [-]",
-    )
-
-    # Left out of dumps when false (the default), so resolved scenarios without obstacles
-    # read as before.
-    @model_serializer(mode="wrap")
-    def _drop_default_avoid(self, handler):  # type: ignore[no-untyped-def]
-        out = handler(self)
-        if isinstance(out, dict) and out.get("avoid_obstacles") is False:
-            del out["avoid_obstacles"]
-        return out
 
 
 class Strategy(ABC):
@@ -489,6 +474,9 @@ class Interferers:
     swarm_positions : array_like, shape (N, 3), optional
         The agents' true positions at t = 0, m, for starts relative to the swarm's extent
         (:meth:`Strategy.place`, the configs' ``outside``).
+    avoid_obstacles : bool
+        Steer around the static obstacles of :attr:`obstacles` (:meth:`avoid`); False (the
+        default): fly through them (over them, say).
 
     Attributes
     ----------
@@ -513,6 +501,7 @@ class Interferers:
         swarm_centroid: ArrayLike,
         strategies: Sequence[type[Strategy]] | None = None,
         swarm_positions: ArrayLike | None = None,
+        avoid_obstacles: bool = False,
     ) -> None:
         for name, value in (
             ("swarm_max_speed", swarm_max_speed),
@@ -572,10 +561,10 @@ class Interferers:
             for i, s in enumerate(self.strategies)
             if _overrides(type(s), "before_step") or _overrides(type(s), "after_step")
         ]
-        #: the static obstacles the ``avoid_obstacles`` interferers steer around (an
+        #: the static obstacles the interferers steer around when :attr:`avoid_obstacles` (an
         #: :class:`shoal.obstacles.ObstacleWorld`, set by the world), or None
         self.obstacles: Any = None
-        self._avoiding = np.array([bool(c.avoid_obstacles) for c in self.configs], dtype=bool)
+        self.avoid_obstacles = bool(avoid_obstacles)
 
     @property
     def m(self) -> int:
@@ -627,11 +616,11 @@ class Interferers:
                     f"{type(s).__name__}.command returned {steer!r}: it must return a "
                     "VelocityCommand or a GoalCommand"
                 )
-        if self.obstacles is not None and self._avoiding.any():
+        if self.obstacles is not None and self.avoid_obstacles and self.m:
             self.avoid()
 
     def avoid(self) -> None:
-        """Deflect the commands of the ``avoid_obstacles`` interferers around obstacles.
+        """Deflect every interferer's command around the obstacles (:attr:`obstacles`).
 
         For an interferer with obstacle points within :data:`AVOID_DISTANCE` (``d`` m away, in
         the unit direction ``u``), its commanded velocity ``v`` (a goal is first turned into
@@ -641,11 +630,10 @@ class Interferers:
         AVOID_DISTANCE) max_speed u``; the result is capped at ``max_speed`` and flown as a
         velocity command for this control step.
         """
-        idx = np.flatnonzero(self._avoiding)
-        p = self.state.position[idx]
+        p = self.state.position
         owner, _, rel = self.obstacles.closest(p, AVOID_DISTANCE)
         for k in np.unique(owner):
-            i = int(idx[k])
+            i = int(k)
             vmax = float(self.max_speed[i])
             if self._use_goal[i]:
                 d = self._goal[i] - p[k]

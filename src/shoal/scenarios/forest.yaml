@@ -37,6 +37,7 @@ sensing:
   obstacles:
     range: 6.0
 world:
+  interferers_avoid: true
   forest:
     region: [-20.0, -20.0, 40.0, 20.0]
     count: 80
@@ -51,4 +52,3 @@ interferers:
     start: [-1.0, 0.0, 0.0]
     outside: 30.0
     speed_ratio: 0.9
-    avoid_obstacles: true
