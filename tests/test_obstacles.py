@@ -205,8 +205,9 @@ def test_the_static_obstacle_term_pushes_away_in_every_mode(mode):
 
 
 def test_both_engines_decide_identically_with_obstacles():
-    """A small swarm among poles, a box, a wall, and the ground in 3-D: the step records and
-    the run tables are bit-identical on both engines, and the obstacle term acts."""
+    """A small swarm among poles, a box, a wall, and the ground in 3-D, chased so that every
+    mode meets obstacles: the step records and the run's tables are bit-identical on both
+    engines."""
     obstacles = [
         {"kind": "cylinder", "center": [4.0, 1.0], "radius": 0.3},
         {"kind": "box", "center": [-3.0, 4.0, 3.0], "size": [1.0, 2.0, 2.0], "yaw": 0.4},
@@ -215,24 +216,31 @@ def test_both_engines_decide_identically_with_obstacles():
     recs = {}
     for engine in ("batch", "reference"):
         over = [
-            "duration=8",
+            "duration=14",
             "dimensions=3",
             "world.ground=0.0",
             "sensing.obstacles.noise.sigma=0.02",
+            "interferers.0.outside=6.0",
         ]
         sc = load_scenario("forest", [f"engine={engine}", *over])
         doc = sc.model_dump(mode="json")
         doc["world"]["obstacles"] = obstacles
         sim = Simulation(Scenario.model_validate(doc))
-        recs[engine] = (sim, [sim.step() for _ in range(80)])
+        recs[engine] = (sim, [sim.step() for _ in range(140)])
     (bs, br), (rs, rr) = recs["batch"], recs["reference"]
-    rows = 0
+    rows, modes = 0, set()
     for b, r in zip(br, rr, strict=True):
-        rows += len(b.observations.obstacle_rel)
+        o = b.observations
+        rows += len(o.obstacle_rel)
+        modes |= set(b.modes[o.obstacle_owner].tolist())
         assert np.array_equal(b.decision.forces, r.decision.forces), b.time
         assert np.array_equal(b.decision.desired_positions, r.decision.desired_positions)
         assert np.array_equal(b.positions, r.positions) and np.array_equal(b.modes, r.modes)
-    assert rows > 100
+    assert rows > 100 and modes == {Mode.NORMAL, Mode.ACTIVE, Mode.PASSIVE}
+    bt, rt = bs.recorder.timeseries(), rs.recorder.timeseries()
+    assert bt.keys() == rt.keys()
+    for name in bt:
+        assert np.array_equal(bt[name], rt[name], equal_nan=True), name
     assert bs.obstacle_contacts.summary() == rs.obstacle_contacts.summary()
     # the term acts: without it the same run differs
     sc = load_scenario("forest", ["duration=8", "controller.static_obstacles=null"])

@@ -96,8 +96,9 @@ class ControllerConfig(ConfigModel):
     static_obstacles: SeparationParams | None = Field(
         default_factory=lambda: STATIC_OBSTACLE_SEPARATION,
         description="separation set of the perceived static obstacles (poles, boxes, walls, "
-        "the ground: Perception.obstacle_positions), in every mode, their own mean added to "
-        "F_T; None: obstacles are ignored (the paper's controller has no obstacle term)",
+        "the ground: Perception.obstacle_positions), in every mode; their terms are summed "
+        "(not counted in the neighbours' 1/n) and added to F_T; None: obstacles are ignored "
+        "(the paper's controller has no obstacle term) [-]",
     )
     estimator: EstimatorParams = EstimatorParams()
     channel: Literal["radio", "implicit", "both"] = Field(
