@@ -35,6 +35,7 @@ from pydantic import Field, model_validator
 from scipy.spatial import cKDTree
 
 from shoal.config import MAX_DISTANCE, ConfigModel, Coordinate
+from shoal.params import ParamsError
 
 __all__ = [
     "BoxConfig",
@@ -164,7 +165,8 @@ def forest_poles(cfg: ForestConfig, rng: np.random.Generator) -> Array:
     """The poles of a forest, (K, 3): centre x, y m and radius m, in placement order.
 
     Every draw comes from ``rng`` (three uniforms per candidate: x, y, radius), so the same
-    seed gives the same forest. Raises ValueError naming ``world.forest`` when fewer than
+    seed gives the same forest. Raises ParamsError (a ValueError) naming ``world.forest``
+    when fewer than
     ``cfg.pole_count`` poles fit in ``cfg.max_tries`` candidates.
     """
     want = cfg.pole_count
@@ -186,7 +188,7 @@ def forest_poles(cfg: ForestConfig, rng: np.random.Generator) -> Array:
         poles[k] = x, y, r
         k += 1
     if k < want:
-        raise ValueError(
+        raise ParamsError(
             f"world.forest: only {k} of {want} poles fit in {cfg.max_tries} tries with "
             f"min_gap = {cfg.min_gap:g} m: lower count / density or min_gap, or widen region"
         )
