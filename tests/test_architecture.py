@@ -51,6 +51,7 @@ WORLD = {
     "shoal.registry",
     "shoal.hostile",
     "shoal.faults",
+    "shoal.obstacles",
     "shoal.claims",
     "shoal.sweeps",
     "shoal.ensemble",

@@ -65,6 +65,9 @@ Array = NDArray[np.float64]
 
 #: The paper's interferer: at most 90 % of the swarm's maximum speed.
 DEFAULT_SPEED_RATIO = 0.9
+#: Distance from an obstacle's closest point within which an interferer with
+#: ``avoid_obstacles`` deflects its command, m (:meth:`Interferers.avoid`).
+AVOID_DISTANCE = 3.0
 
 #: A point or offset in a config, m.
 Vec3 = tuple[Coordinate, Coordinate, Coordinate]
@@ -471,6 +474,9 @@ class Interferers:
     swarm_positions : array_like, shape (N, 3), optional
         The agents' true positions at t = 0, m, for starts relative to the swarm's extent
         (:meth:`Strategy.place`, the configs' ``outside``).
+    avoid_obstacles : bool
+        Steer around the static obstacles of :attr:`obstacles` (:meth:`avoid`); False (the
+        default): fly through them (over them, say).
 
     Attributes
     ----------
@@ -495,6 +501,7 @@ class Interferers:
         swarm_centroid: ArrayLike,
         strategies: Sequence[type[Strategy]] | None = None,
         swarm_positions: ArrayLike | None = None,
+        avoid_obstacles: bool = False,
     ) -> None:
         for name, value in (
             ("swarm_max_speed", swarm_max_speed),
@@ -554,6 +561,10 @@ class Interferers:
             for i, s in enumerate(self.strategies)
             if _overrides(type(s), "before_step") or _overrides(type(s), "after_step")
         ]
+        #: the static obstacles the interferers steer around when :attr:`avoid_obstacles` (an
+        #: :class:`shoal.obstacles.ObstacleWorld`, set by the world), or None
+        self.obstacles: Any = None
+        self.avoid_obstacles = bool(avoid_obstacles)
 
     @property
     def m(self) -> int:
@@ -605,6 +616,50 @@ class Interferers:
                     f"{type(s).__name__}.command returned {steer!r}: it must return a "
                     "VelocityCommand or a GoalCommand"
                 )
+        if self.obstacles is not None and self.avoid_obstacles and self.m:
+            self.avoid()
+
+    def avoid(self) -> None:
+        """Deflect every interferer's command around the obstacles (:attr:`obstacles`).
+
+        For an interferer with obstacle points within :data:`AVOID_DISTANCE` (``d`` m away, in
+        the unit direction ``u``), its commanded velocity ``v`` (a goal is first turned into
+        ``max_speed`` towards it) turns its component towards each point, ``max(v.u, 0)``,
+        sideways (along the rest of ``v`` across ``u``; to the left for a head-on approach),
+        so that it slides around the obstacle, and gains a push away, ``- (1 - d /
+        AVOID_DISTANCE) max_speed u``; the result is capped at ``max_speed`` and flown as a
+        velocity command for this control step.
+        """
+        p = self.state.position
+        owner, _, rel = self.obstacles.closest(p, AVOID_DISTANCE)
+        for k in np.unique(owner):
+            i = int(k)
+            vmax = float(self.max_speed[i])
+            if self._use_goal[i]:
+                d = self._goal[i] - p[k]
+                dist = float(np.linalg.norm(d))
+                v = d * (vmax / dist) if dist > 0 else np.zeros(3)
+            else:
+                v = self._v_cmd[i].copy()
+            for r in rel[owner == k]:
+                dist = float(np.linalg.norm(r))
+                if dist == 0.0:
+                    continue
+                u = r / dist
+                toward = max(float(v @ u), 0.0)
+                v -= toward * u
+                side = v - float(v @ u) * u
+                if float(side @ side) < 1e-18:  # head-on: turn left (about z)
+                    side = np.array([-u[1], u[0], 0.0])
+                norm = float(np.linalg.norm(side))
+                if norm > 0.0:
+                    v += toward * side / norm  # the blocked speed slides along the obstacle
+                v -= (1.0 - dist / AVOID_DISTANCE) * vmax * u
+            speed = float(np.linalg.norm(v))
+            if speed > vmax:
+                v *= vmax / speed
+            self._use_goal[i] = False
+            self._v_cmd[i] = v
 
     def advance(self, dt: float, steps: int) -> None:
         """``steps`` calls of :meth:`step` (updates :attr:`state`; the same results).
