@@ -152,7 +152,9 @@ def test_generators_respect_spacing():
 
 
 def test_impossible_generator_is_a_clear_error():
-    sc = load_scenario("open-flock", ["swarm.n=50", "swarm.generator.radius=3"])
+    sc = load_scenario(
+        "open-flock", ["swarm.n=50", "swarm.generator.kind=disc", "swarm.generator.radius=3"]
+    )
     with pytest.raises(ValueError, match="cannot place n = 50 agents"):
         Simulation(sc)
 

@@ -174,9 +174,19 @@ def test_interferer_start_inside_an_agent_is_refused(tmp_path):
 
 
 def test_generator_spacing_below_the_body_diameter_is_refused():
+    # open-flock starts on a lattice (its spacing); the random disc has its min_spacing
     rejected(
         "validate",
         "open-flock",
+        "--set",
+        "swarm.generator.spacing=0.1",
+        match="generator.spacing = 0.1 m is less than the body diameter",
+    )
+    rejected(
+        "validate",
+        "open-flock",
+        "--set",
+        "swarm.generator.kind=disc",
         "--set",
         "swarm.generator.min_spacing=0.1",
         match="generator.min_spacing = 0.1 m is less than the body diameter",

@@ -3,14 +3,17 @@ description: >
   A flock of N agents (set it with --set swarm.n=...) in open space, chased by one interferer
   that pursues the nearest agent at 90 % of the swarm's top speed. Evasion on. The interferer
   starts 60 m beyond the farthest agent on the swarm's -x side, so outside the swarm for any N.
+  The flock starts settled: hovering on a square lattice at 3.4 m, next to the pair equilibrium
+  l + d_min = 3.5 m, so without an interferer it stays one group at N = 1,000 to 10,000
+  (docs/evasion-at-scale.md; the random disc start of earlier versions: generator.kind=disc).
 seed: 0
 duration: 60.0
 dimensions: 2
 swarm:
   n: 100
   generator:
-    kind: disc
-    min_spacing: 2.5
+    kind: lattice
+    spacing: 3.4
     center: [0.0, 0.0, 3.0]
   vehicle:
     model: tracker
