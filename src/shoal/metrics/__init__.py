@@ -12,10 +12,12 @@ test.
 from shoal.metrics.base import Metric
 from shoal.metrics.core import SERIES, MetricsAccumulator, MetricsConfig
 from shoal.metrics.message_load import MessageLoad
+from shoal.metrics.scale import Scale
 
 #: The plug-in metrics a scenario can turn on, by name (one line per metric).
 METRICS: dict[str, type[Metric]] = {
     MessageLoad.name: MessageLoad,
+    Scale.name: Scale,
 }
 
 __all__ = ["METRICS", "SERIES", "Metric", "MetricsAccumulator", "MetricsConfig"]
