@@ -93,6 +93,20 @@ class ControllerConfig(ConfigModel):
         "says so)",
     )
     implicit: ImplicitConfig = ImplicitConfig()
+    separation_aggregation: Literal["mean", "sum"] = Field(
+        "mean",
+        description="how the separation terms of the neighbours combine: 'mean' (the paper: "
+        "1/n of the sum over the n neighbours in r_B) or 'sum' (each close neighbour's full "
+        "push; kappa is 0 beyond l + d_max) [-]",
+    )
+    separation_priority: float | None = Field(
+        None,
+        gt=0,
+        le=1000.0,
+        description="acceleration budget a_B [m/s^2] shared with separation first: a total "
+        "force above a_B / k_pa is cut to that norm by shortening the other forces before "
+        "separation (forces.separation_first); None: the paper's plain sum, no budget",
+    )
 
 
 @dataclass(frozen=True)
@@ -124,13 +138,17 @@ def mode_forces(
     interferer_rel: Vec,
     obstacle_rel: Vec | None = None,
     obstacle_separation: SeparationParams | None = None,
+    separation_aggregation: str = "mean",
 ) -> dict[str, Vec]:
     """The force terms acting on one agent in ``mode`` (paper: F_T of each mode).
 
     Normal: C + S + A. Active: C + S + A + E. Passive: C' + S' + A + F with the passive
     cohesion/separation sets. ``obstacle_rel`` (the baseline) joins the separation sum, with
-    ``obstacle_separation`` for its rows, and counts in its ``n``.
+    ``obstacle_separation`` for its rows, and counts in its ``n``. ``separation_aggregation``
+    ``"sum"`` (:attr:`ControllerConfig.separation_aggregation`) sums the separation terms
+    instead of averaging them.
     """
+    summed = separation_aggregation == "sum"
     passive = mode == Mode.PASSIVE
     coh = params.passive_cohesion if passive else params.cohesion
     sep = params.passive_separation if passive else params.separation
@@ -148,7 +166,9 @@ def mode_forces(
                 ),
             ]
         )
-        terms["separation"] = -forces.radial_mean(rel, mags)
+        terms["separation"] = -(forces.radial_sum if summed else forces.radial_mean)(rel, mags)
+    elif summed:
+        terms["separation"] = forces.separation_sum_force(neighbor_rel, params, sep)
     else:
         terms["separation"] = forces.separation_force(neighbor_rel, params, sep)
     if mode == Mode.ACTIVE:
@@ -226,7 +246,14 @@ class SwarmController(Controller):
                 )  # fmt: skip
                 events = events + signalled
         obstacles = intr if self.config.interferer_as_obstacle else None
-        terms = mode_forces(mode, p, rel, vel, intr, obstacles, self.config.obstacle_separation)
+        terms = mode_forces(
+            mode, p, rel, vel, intr, obstacles, self.config.obstacle_separation,
+            self.config.separation_aggregation,
+        )  # fmt: skip
         total = np.sum(list(terms.values()), axis=0)
+        if self.config.separation_priority is not None:
+            s = terms["separation"]
+            budget = self.config.separation_priority / p.k_pa
+            total = np.array(forces.separation_first(*total, *s, budget))
         desired = forces.desired_position(own_pos, own_vel, total, self.config.control_period, p)
         return ControllerOutput(desired, mode, tuple(messages), total, terms, tuple(events))

@@ -55,8 +55,11 @@ __all__ = [
     "following_force",
     "following_magnitude",
     "radial_mean",
+    "radial_sum",
+    "separation_first",
     "separation_force",
     "separation_magnitude",
+    "separation_sum_force",
 ]
 
 Array = NDArray[np.float64]
@@ -143,6 +146,15 @@ def _mean_rows(rows):
     if rows.shape[0] > 0:
         for a in range(3):
             acc[a] /= rows.shape[0]
+    return acc
+
+
+@jit
+def _sum_rows(rows):
+    acc = np.zeros(3)
+    for k in range(rows.shape[0]):
+        for a in range(3):
+            acc[a] += rows[k, a]
     return acc
 
 
@@ -261,6 +273,58 @@ def radial_mean(
     rel = np.ascontiguousarray(_as_rows(rel))
     mags = np.ascontiguousarray(np.broadcast_to(np.asarray(magnitude, dtype=float), len(rel)))
     return _segment_mean(_radial_rows(rel, mags), owner, n_agents)
+
+
+def radial_sum(rel: ArrayLike, magnitude: ArrayLike) -> Array:
+    """``sum_i magnitude_i p_i / ||p_i||`` over the rows of one agent, (3,): the sum that
+    :func:`radial_mean` divides by ``n`` (the ``separation_aggregation: sum`` option)."""
+    rel = np.ascontiguousarray(_as_rows(rel))
+    mags = np.ascontiguousarray(np.broadcast_to(np.asarray(magnitude, dtype=float), len(rel)))
+    return _sum_rows(_radial_rows(rel, mags))
+
+
+def separation_sum_force(
+    rel: ArrayLike, params: SwarmParams, section: SeparationParams | None = None
+) -> Array:
+    """F_S summed, not averaged: ``-sum kappa_i p_ji/||p_ji||`` of one agent, (3,).
+
+    The model option ``controller.separation_aggregation: sum``: each close neighbour pushes
+    with its full kappa however many neighbours the agent has (the paper's mean divides it by
+    n, so a crowded neighbourhood dilutes the push of the one neighbour that is too close).
+    kappa is zero beyond ``l + d_max``, so only the close neighbours add to the sum.
+    """
+    rel = _as_rows(rel)
+    return -radial_sum(rel, separation_magnitude(_norms(rel), params, section))
+
+
+@jit
+def separation_first(tx, ty, tz, sx, sy, sz, budget):
+    """The total force ``t`` limited to ``budget``, separation ``s`` kept first.
+
+    The model option ``controller.separation_priority`` (an acceleration budget a_B in
+    m/s^2; ``budget = a_B / k_pa`` in force units). With ``r = t - s`` the rest (cohesion,
+    alignment, escape, following):
+
+    * ``|t| <= budget``: ``t`` unchanged;
+    * ``|s| >= budget``: ``s`` scaled to the budget, the rest dropped;
+    * otherwise ``s + lambda r`` with ``lambda`` in (0, 1) such that the norm is ``budget``:
+      the rest shortened, separation whole.
+
+    Scalars in, a tuple of three scalars out (dimensionless force); the reference and the
+    batch kernel call this one function.
+    """
+    tn = norm3(tx, ty, tz)
+    if tn <= budget:
+        return tx, ty, tz
+    sn = norm3(sx, sy, sz)
+    if sn >= budget:
+        g = budget / sn
+        return sx * g, sy * g, sz * g
+    rx, ry, rz = tx - sx, ty - sy, tz - sz
+    rr = rx * rx + ry * ry + rz * rz
+    sr = sx * rx + sy * ry + sz * rz
+    lam = (-sr + np.sqrt(sr * sr - rr * (sn * sn - budget * budget))) / rr
+    return sx + lam * rx, sy + lam * ry, sz + lam * rz
 
 
 def cohesion_force(

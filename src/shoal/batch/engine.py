@@ -121,7 +121,8 @@ class BatchController:
             np.ascontiguousarray(positions, dtype=np.float64), vel, modes, o_start, rel, nvel,
             relative, i_start, irel, self._prm, *self._sets, cfg.interferer_as_obstacle,
             *self._desired_k,
-            threads(),
+            threads(), cfg.separation_aggregation == "sum",
+            0.0 if cfg.separation_priority is None else cfg.separation_priority / p.k_pa,
         )  # fmt: skip
         return Decision(desired, modes, messages, events, total)
 

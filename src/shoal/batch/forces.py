@@ -43,6 +43,7 @@ from shoal.equations import (
     separation_outer,
     separation_pow,
 )
+from shoal.forces import separation_first
 from shoal.jit import jit, prange
 from shoal.params import CohesionParams, SeparationParams, SwarmParams
 
@@ -155,6 +156,7 @@ _FROWS = 10
 def mode_forces(
     pos, vel, modes, o_start, rel, nvel, relative, i_start, irel, prm,
     coh, pcoh, sep, psep, obst, pobst, obstacles, dt, c, dt2, parts,
+    sep_sum=False, budget=0.0,
 ):  # fmt: skip
     """Total force F_T of every agent and its desired position (eq. desiredPosition).
 
@@ -187,6 +189,11 @@ def mode_forces(
         :func:`shoal.forces.desired_coefficients` (s, m s^-2, s^2).
     parts : int
         Runs of blocks to share out (one a thread: pass the thread count).
+    sep_sum : bool
+        ``controller.separation_aggregation: sum``: the separation terms summed, not averaged.
+    budget : float
+        ``controller.separation_priority / k_pa`` (force units), 0: no budget; otherwise
+        :func:`shoal.forces.separation_first` limits F_T, separation first.
 
     Returns
     -------
@@ -351,12 +358,14 @@ def mode_forces(
                     ax, ay, az = k_a * (ax / nb), k_a * (ay / nb), k_a * (az / nb)
                     if passive:
                         fx, fy, fz = fx / nb, fy / nb, fz / nb
-                if ns_a > 0:
+                if ns_a > 0 and not sep_sum:
                     sx, sy, sz = sx / ns_a, sy / ns_a, sz / ns_a
                 md = modes[a]
                 tx = _total(md, cx, ax, sx, ex, fx)
                 ty = _total(md, cy, ay, sy, ey, fy)
                 tz = _total(md, cz, az, sz, ez, fz)
+                if budget > 0.0:  # the separation_priority option
+                    tx, ty, tz = separation_first(tx, ty, tz, -sx, -sy, -sz, budget)
                 total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
                 desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
                 desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
