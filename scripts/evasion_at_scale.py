@@ -23,9 +23,14 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
+from shoal import forces
+from shoal.boundary import Mode, row_starts
+from shoal.metrics import METRICS, Metric
+from shoal.metrics.scale import near_pairs
 from shoal.scenario import load_scenario
 from shoal.simulate import run
 
@@ -42,20 +47,37 @@ VARIANTS: dict[str, list[str]] = {
     # no interferer: the reference for "agents away from the main group"
     "baseline": ["interferers=[]"],
     # the paper's model, pinned
-    "paper": ["controller.separation_aggregation=mean", "controller.separation_priority=null"],
+    "paper": [
+        "controller.separation_aggregation=mean",
+        "controller.separation_priority=null",
+        "controller.separation_braking=null",
+    ],
     # the named options, one at a time and together
     "sum": ["controller.separation_aggregation=sum"],
     "priority": ["controller.separation_priority=2.0"],
-    "best": ["controller.separation_aggregation=sum", "controller.separation_priority=2.0"],
+    "braking": ["controller.separation_braking=2.0", "controller.separation_braking_deadband=1.0"],
+    "priority3": ["controller.separation_priority=3.0"],
+    "braking-priority": [
+        "controller.separation_braking=2.0",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_priority=2.0",
+    ],
+    "escape-first": ["controller.separation_priority=2.0", "controller.priority_first=escape"],
+    "braking-escape-first": [
+        "controller.separation_braking=2.0",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=escape",
+    ],
+    "best": ["controller.separation_priority=2.0"],
     # the crowding study: one switch at a time on the paper's model
     "no-following": ["params.following.k=0.0"],
     "agile": ["swarm.vehicle.max_acceleration=4.0", "interferers.0.max_acceleration=2.0"],
     "no-escape": ["params.escape.k=0.0"],
-    "instant-alarm": ["params.escape.d_e1=1000.0", "sensing.interferers.range=1000.0"],
     "ideal-sensing": ["sensing.neighbors.uvdar=null", "sensing.interferers.uvdar=null"],
 }
 
-STUDY = ["paper", "sum", "priority", "no-following", "agile", "instant-alarm", "ideal-sensing"]
+STUDY = ["paper", "sum", "priority", "braking", "no-following", "agile", "ideal-sensing"]
 
 COLUMNS = [
     ("min_agent_distance", "closest pair m", "min"),
@@ -69,6 +91,100 @@ COLUMNS = [
     ("max_groups", "groups max", "max"),
     ("alarm_seconds", "alarm s", "mean"),
 ]
+
+
+class Crowding(Metric):
+    """The per-step decomposition at the close pairs (the crowding study).
+
+    For each agent i of a pair (i, j) closer than :attr:`radius` (1.5 m: pairs about to
+    break the safety distance l = 1 m, and those inside it) at a step, with ``u`` the unit vector
+    from i to j (true positions): the closing components ``F . u`` (positive: pushes i into
+    j) of its total force F_T (the decision), of its escape force E and its separation force
+    S (recomputed from i's own observation rows with :mod:`shoal.forces`, the paper's mean),
+    and of the rest ``F_T - E - S`` (cohesion, alignment, following); the pair's modes; and
+    whether ``k_pa |F_T|`` is above the vehicle's acceleration limit (the budget that escape
+    and separation share). Needs the run's :class:`~shoal.params.SwarmParams`:
+    :func:`crowding_metric` binds them. Summary keys start with ``crowd_``.
+    """
+
+    name = "crowding"
+    series: ClassVar[dict] = {"crowd_samples": np.int64}
+    params = None
+    max_acceleration = 2.0
+    radius = 1.5
+
+    def __init__(self, n_agents, config):
+        super().__init__(n_agents, config)
+        self.rows = []  # (E.u, S.u, rest.u, F.u, saturated, mode_i, mode_j)
+        self.first_near = None
+        self.first_active = None
+
+    def update(self, record):
+        pos = record.positions
+        modes = record.modes
+        if self.first_active is None and np.any(modes == int(Mode.ACTIVE)):
+            self.first_active = float(record.time)
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(pos)
+        if self.first_near is None and len(near_pairs(tree, 1.0)):
+            self.first_near = float(record.time)
+        keys = near_pairs(tree, self.radius)
+        if len(keys) == 0:
+            return (0,)
+        n = len(pos)
+        obs = record.observations
+        o_start = row_starts(obs.neighbor_owner, n)
+        i_start = row_starts(obs.interferer_owner, n)
+        p = self.params
+        ftot = record.decision.forces
+        for key in keys:
+            for i, j in ((key // n, key % n), (key % n, key // n)):
+                u = pos[j] - pos[i]
+                u = u / np.linalg.norm(u)
+                rel = obs.neighbor_rel[o_start[i] : o_start[i + 1]]
+                rel = rel[np.linalg.norm(rel, axis=1) <= p.neighbor_radius]
+                passive = modes[i] == int(Mode.PASSIVE)
+                sep = forces.separation_force(
+                    rel, p, p.passive_separation if passive else p.separation
+                )
+                esc = np.zeros(3)
+                if modes[i] == int(Mode.ACTIVE):
+                    esc = forces.escape_force(obs.interferer_rel[i_start[i] : i_start[i + 1]], p)
+                f = ftot[i]
+                sat = p.k_pa * np.linalg.norm(f) > self.max_acceleration
+                self.rows.append(
+                    (esc @ u, sep @ u, (f - esc - sep) @ u, f @ u, sat, modes[i], modes[j])
+                )
+        return (2 * len(keys),)
+
+    def summary(self, series):
+        out = {"crowd_first_near": self.first_near, "crowd_first_active": self.first_active}
+        if not self.rows:
+            return {**out, "crowd_samples": 0}
+        a = np.array(self.rows, dtype=float)
+        act, pas = float(Mode.ACTIVE), float(Mode.PASSIVE)
+        out.update(
+            crowd_samples=len(a),
+            crowd_escape_in=float(a[:, 0].mean()),
+            crowd_escape_in_share=float(np.mean(a[:, 0] > 0)),
+            crowd_separation_out=float(-a[:, 1].mean()),
+            crowd_rest_in=float(a[:, 2].mean()),
+            crowd_total_in=float(a[:, 3].mean()),
+            crowd_saturated=float(a[:, 4].mean()),
+            crowd_active=float(np.mean(a[:, 5] == act)),
+            crowd_passive=float(np.mean(a[:, 5] == pas)),
+            crowd_rest_in_passive=float(a[a[:, 5] == pas, 2].mean()) if np.any(a[:, 5] == pas)
+            else None,
+        )  # fmt: skip
+        return out
+
+
+def crowding_metric(params, max_acceleration):
+    """Register :class:`Crowding` bound to a run's parameters (shoal.metrics.METRICS)."""
+    Crowding.params = params
+    Crowding.max_acceleration = max_acceleration
+    METRICS[Crowding.name] = Crowding
 
 
 def scenario_for(n: int, seed: int, duration: float, outside: float, extra: list[str]):
@@ -114,6 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], help="extra override, every run")
     ap.add_argument("--json", type=Path, default=None, help="write every run's summary here")
     ap.add_argument("--figure", type=Path, default=None, help="bar chart of the table")
+    ap.add_argument("--crowding", action="store_true", help="the per-step decomposition")
     args = ap.parse_args(argv)
     variants = STUDY if args.study else args.variants
     rows: list[dict] = []
@@ -122,7 +239,12 @@ def main(argv: list[str] | None = None) -> int:
     for n in args.n:
         for name in variants:
             for seed in range(args.seed0, args.seed0 + args.seeds):
-                sc = scenario_for(n, seed, args.duration, args.outside, VARIANTS[name] + args.set)
+                extra = VARIANTS[name] + args.set
+                if args.crowding:
+                    base = scenario_for(n, seed, args.duration, args.outside, extra)
+                    crowding_metric(base.params, base.swarm.vehicle.max_acceleration)
+                    extra = [*extra, "record.metrics=[scale,crowding]"]
+                sc = scenario_for(n, seed, args.duration, args.outside, extra)
                 t0 = time.time()
                 m = run(sc).metrics
                 row = {"n": n, "variant": name, "seed": seed, "duration": args.duration,
@@ -131,6 +253,7 @@ def main(argv: list[str] | None = None) -> int:
                 for k in ("closest_p05", "closest_p50", "interferer_p01", "regroup_time",
                           "near_contacts", "final_groups", "t_e", "t_d"):  # fmt: skip
                     row[k] = m.get(k)
+                row.update({k: v for k, v in m.items() if k.startswith("crowd_")})
                 rows.append(row)
                 print(json.dumps(row), file=sys.stderr, flush=True)
                 if args.json:

@@ -103,9 +103,30 @@ class ControllerConfig(ConfigModel):
         None,
         gt=0,
         le=1000.0,
-        description="acceleration budget a_B [m/s^2] shared with separation first: a total "
-        "force above a_B / k_pa is cut to that norm by shortening the other forces before "
-        "separation (forces.separation_first); None: the paper's plain sum, no budget",
+        description="acceleration budget a_B [m/s^2] shared in order of priority: a total "
+        "force above a_B / k_pa is cut to that norm by shortening the other forces first, "
+        "then escape, separation last (forces.separation_first); None: the paper's plain "
+        "sum, no budget",
+    )
+    priority_first: Literal["separation", "escape"] = Field(
+        "separation",
+        description="which force separation_priority keeps whole first: 'separation' "
+        "(then escape) or 'escape' (then separation); the rest is always cut first [-]",
+    )
+    separation_braking: float | None = Field(
+        None,
+        gt=0,
+        le=1000.0,
+        description="braking deceleration b [m/s^2] of speed-dependent spacing: separation "
+        "sees each approaching neighbour nearer by v_c^2 / (2 b), v_c the closing speed "
+        "(forces.braking_distance); None: the paper's plain distances",
+    )
+    separation_braking_deadband: float = Field(
+        0.0,
+        ge=0,
+        le=100.0,
+        description="closing speed that separation_braking ignores [m/s] (the noise of the "
+        "neighbour velocity estimates); v_c above it counts",
     )
 
 
@@ -139,6 +160,9 @@ def mode_forces(
     obstacle_rel: Vec | None = None,
     obstacle_separation: SeparationParams | None = None,
     separation_aggregation: str = "mean",
+    own_velocity: Vec | None = None,
+    separation_braking: float | None = None,
+    braking_deadband: float = 0.0,
 ) -> dict[str, Vec]:
     """The force terms acting on one agent in ``mode`` (paper: F_T of each mode).
 
@@ -146,12 +170,21 @@ def mode_forces(
     cohesion/separation sets. ``obstacle_rel`` (the baseline) joins the separation sum, with
     ``obstacle_separation`` for its rows, and counts in its ``n``. ``separation_aggregation``
     ``"sum"`` (:attr:`ControllerConfig.separation_aggregation`) sums the separation terms
-    instead of averaging them.
+    instead of averaging them. ``separation_braking`` (m/s^2, with ``own_velocity`` m/s)
+    shortens each neighbour's distance in separation by its braking distance (closing
+    speeds above ``braking_deadband`` m/s)
+    (:func:`shoal.forces.braked_separation_magnitude`; obstacle rows as they are).
     """
     summed = separation_aggregation == "sum"
     passive = mode == Mode.PASSIVE
     coh = params.passive_cohesion if passive else params.cohesion
     sep = params.passive_separation if passive else params.separation
+    braked = None
+    if separation_braking is not None and len(neighbor_rel):
+        braked = forces.braked_separation_magnitude(
+            neighbor_rel, neighbor_vel - own_velocity, separation_braking, params, sep,
+            braking_deadband,
+        )  # fmt: skip
     terms = {
         "cohesion": forces.cohesion_force(neighbor_rel, params, coh),
         "alignment": forces.alignment_force(neighbor_vel, params),
@@ -160,13 +193,19 @@ def mode_forces(
         rel = np.vstack([neighbor_rel, obstacle_rel])
         mags = np.concatenate(
             [
-                forces.separation_magnitude(np.linalg.norm(neighbor_rel, axis=1), params, sep),
+                forces.separation_magnitude(np.linalg.norm(neighbor_rel, axis=1), params, sep)
+                if braked is None
+                else braked,
                 forces.separation_magnitude(
                     np.linalg.norm(obstacle_rel, axis=1), params, obstacle_separation or sep
                 ),
             ]
         )
         terms["separation"] = -(forces.radial_sum if summed else forces.radial_mean)(rel, mags)
+    elif braked is not None:
+        terms["separation"] = -(forces.radial_sum if summed else forces.radial_mean)(
+            neighbor_rel, braked
+        )
     elif summed:
         terms["separation"] = forces.separation_sum_force(neighbor_rel, params, sep)
     else:
@@ -248,12 +287,15 @@ class SwarmController(Controller):
         obstacles = intr if self.config.interferer_as_obstacle else None
         terms = mode_forces(
             mode, p, rel, vel, intr, obstacles, self.config.obstacle_separation,
-            self.config.separation_aggregation,
+            self.config.separation_aggregation, own_vel, self.config.separation_braking,
+            self.config.separation_braking_deadband,
         )  # fmt: skip
         total = np.sum(list(terms.values()), axis=0)
         if self.config.separation_priority is not None:
-            s = terms["separation"]
+            s, e = terms["separation"], terms.get("escape", np.zeros(3))
             budget = self.config.separation_priority / p.k_pa
-            total = np.array(forces.separation_first(*total, *s, budget))
+            if self.config.priority_first == "escape":
+                s, e = e, s
+            total = np.array(forces.separation_first(*total, *s, *e, budget))
         desired = forces.desired_position(own_pos, own_vel, total, self.config.control_period, p)
         return ControllerOutput(desired, mode, tuple(messages), total, terms, tuple(events))

@@ -45,6 +45,8 @@ from shoal.params import CohesionParams, SeparationParams, SwarmParams
 __all__ = [
     "MASS",
     "alignment_force",
+    "braked_separation_magnitude",
+    "braking_distance",
     "clamped_gap",
     "cohesion_force",
     "cohesion_magnitude",
@@ -298,20 +300,77 @@ def separation_sum_force(
 
 
 @jit
-def separation_first(tx, ty, tz, sx, sy, sz, budget):
-    """The total force ``t`` limited to ``budget``, separation ``s`` kept first.
+def braking_distance(rx, ry, rz, d, wx, wy, wz, decel, deadband):
+    """How far a neighbour closes in before a braking at ``decel`` stops the approach, m.
+
+    ``(rx, ry, rz)`` the neighbour's position relative to the agent (m) of norm ``d``,
+    ``(wx, wy, wz)`` the neighbour's velocity relative to the agent (m/s), ``decel`` the
+    braking deceleration (m/s^2, > 0), ``deadband`` (m/s, >= 0) the closing speed ignored
+    (estimation noise). With the closing speed ``v_c = -r . w / d - deadband``:
+    ``v_c^2 / (2 decel)`` when positive, else 0. The ``separation_braking`` option subtracts
+    it from the distance that separation sees (speed-dependent spacing).
+    """
+    if d <= 0.0:
+        return 0.0
+    vc = -((rx * wx + ry * wy) + rz * wz) / d - deadband
+    if vc <= 0.0:
+        return 0.0
+    return vc * vc / (2.0 * decel)
+
+
+@jit
+def _map_braked(rel, w, decel, deadband):
+    out = np.empty(rel.shape[0])
+    for k in range(rel.shape[0]):
+        r0, r1, r2 = rel[k, 0], rel[k, 1], rel[k, 2]
+        d = norm3(r0, r1, r2)
+        b = braking_distance(r0, r1, r2, d, w[k, 0], w[k, 1], w[k, 2], decel, deadband)
+        out[k] = d - b
+    return out
+
+
+def braked_separation_magnitude(
+    rel: ArrayLike, relative_velocity: ArrayLike, decel: float, params: SwarmParams,
+    section: SeparationParams | None = None, deadband: float = 0.0,
+) -> Array:  # fmt: skip
+    """kappa of each row's distance shortened by its :func:`braking_distance`, (P,).
+
+    ``rel`` (P, 3) m the relative positions p_ji, ``relative_velocity`` (P, 3) m/s the
+    neighbours' velocities minus the agent's own, ``decel`` m/s^2, ``deadband`` m/s. The option
+    ``controller.separation_braking``: an approaching neighbour is repelled as if it were
+    nearer by the distance the pair needs to stop, so the push starts in time at speed.
+    """
+    rel = np.ascontiguousarray(_as_rows(rel))
+    w = np.ascontiguousarray(_as_rows(relative_velocity))
+    d = _map_braked(rel, w, float(decel), float(deadband))
+    return separation_magnitude(d, params, section)
+
+
+@jit
+def _reach(ax, ay, az, rx, ry, rz, budget):
+    """lambda > 0 with ``|a + lambda r| = budget``, for ``|a| < budget < |a + r|``."""
+    rr = rx * rx + ry * ry + rz * rz
+    ar = ax * rx + ay * ry + az * rz
+    aa = ax * ax + ay * ay + az * az
+    return (-ar + np.sqrt(ar * ar - rr * (aa - budget * budget))) / rr
+
+
+@jit
+def separation_first(tx, ty, tz, sx, sy, sz, ex, ey, ez, budget):
+    """The total force ``t`` limited to ``budget``: separation ``s`` first, escape ``e`` next.
 
     The model option ``controller.separation_priority`` (an acceleration budget a_B in
-    m/s^2; ``budget = a_B / k_pa`` in force units). With ``r = t - s`` the rest (cohesion,
-    alignment, escape, following):
+    m/s^2; ``budget = a_B / k_pa`` in force units). With ``r = t - s - e`` the rest
+    (cohesion, alignment, following):
 
     * ``|t| <= budget``: ``t`` unchanged;
-    * ``|s| >= budget``: ``s`` scaled to the budget, the rest dropped;
-    * otherwise ``s + lambda r`` with ``lambda`` in (0, 1) such that the norm is ``budget``:
-      the rest shortened, separation whole.
+    * ``|s| >= budget``: ``s`` scaled to the budget, the rest and escape dropped;
+    * ``|s + e| >= budget``: ``s + lambda e``, lambda in [0, 1) such that the norm is
+      ``budget`` (the rest dropped);
+    * otherwise ``s + e + mu r`` with mu in (0, 1) such that the norm is ``budget``.
 
-    Scalars in, a tuple of three scalars out (dimensionless force); the reference and the
-    batch kernel call this one function.
+    Scalars in (``e`` zero where the agent is not Active), a tuple of three scalars out
+    (dimensionless force); the reference and the batch kernel call this one function.
     """
     tn = norm3(tx, ty, tz)
     if tn <= budget:
@@ -320,11 +379,13 @@ def separation_first(tx, ty, tz, sx, sy, sz, budget):
     if sn >= budget:
         g = budget / sn
         return sx * g, sy * g, sz * g
-    rx, ry, rz = tx - sx, ty - sy, tz - sz
-    rr = rx * rx + ry * ry + rz * rz
-    sr = sx * rx + sy * ry + sz * rz
-    lam = (-sr + np.sqrt(sr * sr - rr * (sn * sn - budget * budget))) / rr
-    return sx + lam * rx, sy + lam * ry, sz + lam * rz
+    ux, uy, uz = sx + ex, sy + ey, sz + ez
+    if norm3(ux, uy, uz) >= budget:
+        lam = _reach(sx, sy, sz, ex, ey, ez, budget)
+        return sx + lam * ex, sy + lam * ey, sz + lam * ez
+    rx, ry, rz = tx - ux, ty - uy, tz - uz
+    mu = _reach(ux, uy, uz, rx, ry, rz, budget)
+    return ux + mu * rx, uy + mu * ry, uz + mu * rz
 
 
 def cohesion_force(

@@ -123,6 +123,8 @@ class BatchController:
             *self._desired_k,
             threads(), cfg.separation_aggregation == "sum",
             0.0 if cfg.separation_priority is None else cfg.separation_priority / p.k_pa,
+            cfg.separation_braking or 0.0, cfg.separation_braking_deadband,
+            cfg.priority_first == "escape",
         )  # fmt: skip
         return Decision(desired, modes, messages, events, total)
 

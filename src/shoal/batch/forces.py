@@ -43,7 +43,7 @@ from shoal.equations import (
     separation_outer,
     separation_pow,
 )
-from shoal.forces import separation_first
+from shoal.forces import braking_distance, separation_first
 from shoal.jit import jit, prange
 from shoal.params import CohesionParams, SeparationParams, SwarmParams
 
@@ -149,14 +149,15 @@ BLOCK = 64
 # argument, clamped gap, cohesion term (3); then the separation terms (3) of the rows that have
 # one, compacted in row order
 _FD, _FCM, _FLA, _FQ, _FTC, _FTS = 0, 1, 2, 3, 4, 7
-_FROWS = 10
+_FB = 10  # the braking distance of the separation_braking option
+_FROWS = 11
 
 
 @jit(parallel=True, size_arg=3)
 def mode_forces(
     pos, vel, modes, o_start, rel, nvel, relative, i_start, irel, prm,
     coh, pcoh, sep, psep, obst, pobst, obstacles, dt, c, dt2, parts,
-    sep_sum=False, budget=0.0,
+    sep_sum=False, budget=0.0, brake=0.0, deadband=0.0, escape_first=False,
 ):  # fmt: skip
     """Total force F_T of every agent and its desired position (eq. desiredPosition).
 
@@ -194,6 +195,14 @@ def mode_forces(
     budget : float
         ``controller.separation_priority / k_pa`` (force units), 0: no budget; otherwise
         :func:`shoal.forces.separation_first` limits F_T, separation first.
+    brake : float
+        ``controller.separation_braking`` (m/s^2), 0: off; otherwise each neighbour row's
+        distance in separation is shortened by :func:`shoal.forces.braking_distance`.
+    deadband : float
+        ``controller.separation_braking_deadband``, m/s.
+    escape_first : bool
+        ``controller.priority_first: escape``: the budget keeps escape whole before
+        separation.
 
     Returns
     -------
@@ -234,6 +243,7 @@ def mode_forces(
     scratch_ix = np.empty((parts, 2, most), dtype=np.uint64)  # the log rows, the sep. rows
     # unsigned indices: no negative-index handling, so the row loops vectorize
     one, two, three = np.uint64(1), np.uint64(2), np.uint64(3)
+    brk = brake > 0.0
     for part in prange(parts):
         w, fl, ix = scratch_w[part], scratch_fl[part], scratch_ix[part]
         for blk in range(part * per, min(blocks, (part + 1) * per)):
@@ -246,17 +256,33 @@ def mode_forces(
             ts0, ts1, ts2 = w[_FTS], w[_FTS + 1], w[_FTS + 2]
             fpas, finc, flog, fsep = fl[0], fl[1], fl[2], fl[3]
             ilog, isep = ix[0], ix[1]
+            wb = w[_FB]
             for a in range(a0, a1):
                 ps = modes[a] == _PASSIVE
                 for k in range(np.uint64(o_start[a]), np.uint64(o_start[a + 1])):
                     fpas[k - u0] = ps
+            if brk:  # the closing speeds need each row's owner's velocity
+                for a in range(a0, a1):
+                    bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
+                    for k in range(np.uint64(o_start[a]), np.uint64(o_start[a + 1])):
+                        rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
+                        if relative:  # absolute velocity, then relative to the owner's
+                            wx = (bx + nvel[k, 0]) - bx
+                            wy = (by + nvel[k, 1]) - by
+                            wz = (bz + nvel[k, 2]) - bz
+                        else:
+                            wx, wy, wz = nvel[k, 0] - bx, nvel[k, 1] - by, nvel[k, 2] - bz
+                        d = norm3(rx, ry, rz)
+                        wb[k - u0] = d - braking_distance(
+                            rx, ry, rz, d, wx, wy, wz, brake, deadband
+                        )
             for k in range(u0, u1):  # the branch-free pieces of every row
                 rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
                 d = norm3(rx, ry, rz)
                 ps = fpas[k - u0]
                 p = d - safety
                 dmin, dc = (pcoh.d_min, pcoh.d_c) if ps else (coh.d_min, coh.d_c)
-                q = clamped_gap_scalar(d, safety, lmin)
+                q = clamped_gap_scalar(wb[k - u0] if brk else d, safety, lmin)
                 inc = d <= r_b
                 wd[k - u0] = d
                 wcm[k - u0] = cohesion_near(p, dmin, pcoh.k1 if ps else coh.k1)
@@ -365,7 +391,12 @@ def mode_forces(
                 ty = _total(md, cy, ay, sy, ey, fy)
                 tz = _total(md, cz, az, sz, ez, fz)
                 if budget > 0.0:  # the separation_priority option
-                    tx, ty, tz = separation_first(tx, ty, tz, -sx, -sy, -sz, budget)
+                    act = md == _ACTIVE  # the escape term, zero (+0) where not Active
+                    ux, uy, uz = (-ex, -ey, -ez) if act else (0.0, 0.0, 0.0)
+                    if escape_first:
+                        tx, ty, tz = separation_first(tx, ty, tz, ux, uy, uz, -sx, -sy, -sz, budget)
+                    else:
+                        tx, ty, tz = separation_first(tx, ty, tz, -sx, -sy, -sz, ux, uy, uz, budget)
                 total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
                 desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
                 desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)

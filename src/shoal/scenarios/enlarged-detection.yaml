@@ -24,6 +24,10 @@ swarm:
     max_speed: 2.0
     max_acceleration: 2.0
 controller:
+  # the paper's separation: the mean over the neighbours, no acceleration budget
+  # (docs/evasion-at-scale.md: the options beside it)
+  separation_aggregation: mean
+  separation_priority: null
   # neighbour velocity filter tuned for UVDAR's range errors: a smaller process noise than
   # the default (4 m^2 s^-3) keeps the 10 % range noise out of the velocity estimates
   # (docs/calibration.md)

@@ -29,6 +29,11 @@ swarm:
     model: tracker
     max_speed: 2.0
     max_acceleration: 2.0
+controller:
+  # the paper's separation: the mean over the neighbours, no acceleration budget
+  # (docs/evasion-at-scale.md: the options beside it)
+  separation_aggregation: mean
+  separation_priority: null
 radio:
   range: 5.0
   latency: 0.1
