@@ -54,7 +54,7 @@ VARIANTS: dict[str, list[str]] = {
     ],
     # the named options, one at a time and together
     "sum": ["controller.separation_aggregation=sum"],
-    "priority": ["controller.separation_priority=2.0"],
+    "priority": ["controller.separation_priority=2.0"],  # separation first
     "braking": ["controller.separation_braking=2.0", "controller.separation_braking_deadband=1.0"],
     "priority3": ["controller.separation_priority=3.0"],
     "braking-priority": [
@@ -69,7 +69,13 @@ VARIANTS: dict[str, list[str]] = {
         "controller.separation_priority=2.0",
         "controller.priority_first=escape",
     ],
-    "best": ["controller.separation_priority=2.0"],
+    # the best combination found (docs/evasion-at-scale.md)
+    "best": [
+        "controller.separation_braking=2.0",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=escape",
+    ],
     # the crowding study: one switch at a time on the paper's model
     "no-following": ["params.following.k=0.0"],
     "agile": ["swarm.vehicle.max_acceleration=4.0", "interferers.0.max_acceleration=2.0"],
@@ -77,7 +83,10 @@ VARIANTS: dict[str, list[str]] = {
     "ideal-sensing": ["sensing.neighbors.uvdar=null", "sensing.interferers.uvdar=null"],
 }
 
-STUDY = ["paper", "sum", "priority", "braking", "no-following", "agile", "ideal-sensing"]
+STUDY = [
+    "paper", "sum", "priority", "escape-first", "braking", "best", "no-following", "agile",
+    "ideal-sensing",
+]  # fmt: skip
 
 COLUMNS = [
     ("min_agent_distance", "closest pair m", "min"),
@@ -103,8 +112,9 @@ class Crowding(Metric):
     S (recomputed from i's own observation rows with :mod:`shoal.forces`, the paper's mean),
     and of the rest ``F_T - E - S`` (cohesion, alignment, following); the pair's modes; and
     whether ``k_pa |F_T|`` is above the vehicle's acceleration limit (the budget that escape
-    and separation share). Needs the run's :class:`~shoal.params.SwarmParams`:
-    :func:`crowding_metric` binds them. Summary keys start with ``crowd_``.
+    and separation share); and the closing speed ``(v_i - v_j) . u`` (true velocities, m/s;
+    the pair's own closing speed, counted once from each side). Needs the run's
+    :class:`~shoal.params.SwarmParams`: :func:`crowding_metric` binds them. Summary keys start with ``crowd_``.
     """
 
     name = "crowding"
@@ -115,7 +125,7 @@ class Crowding(Metric):
 
     def __init__(self, n_agents, config):
         super().__init__(n_agents, config)
-        self.rows = []  # (E.u, S.u, rest.u, F.u, saturated, mode_i, mode_j)
+        self.rows = []  # (E.u, S.u, rest.u, F.u, saturated, mode_i, mode_j, closing speed)
         self.first_near = None
         self.first_active = None
 
@@ -153,9 +163,11 @@ class Crowding(Metric):
                     esc = forces.escape_force(obs.interferer_rel[i_start[i] : i_start[i + 1]], p)
                 f = ftot[i]
                 sat = p.k_pa * np.linalg.norm(f) > self.max_acceleration
+                closing = (record.velocities[i] - record.velocities[j]) @ u
                 self.rows.append(
-                    (esc @ u, sep @ u, (f - esc - sep) @ u, f @ u, sat, modes[i], modes[j])
-                )
+                    (esc @ u, sep @ u, (f - esc - sep) @ u, f @ u, sat, modes[i], modes[j],
+                     closing)
+                )  # fmt: skip
         return (2 * len(keys),)
 
     def summary(self, series):
@@ -172,6 +184,8 @@ class Crowding(Metric):
             crowd_rest_in=float(a[:, 2].mean()),
             crowd_total_in=float(a[:, 3].mean()),
             crowd_saturated=float(a[:, 4].mean()),
+            crowd_closing_mean=float(a[:, 7].mean()),
+            crowd_closing_p90=float(np.percentile(a[:, 7], 90)),
             crowd_active=float(np.mean(a[:, 5] == act)),
             crowd_passive=float(np.mean(a[:, 5] == pas)),
             crowd_rest_in_passive=float(a[a[:, 5] == pas, 2].mean()) if np.any(a[:, 5] == pas)
