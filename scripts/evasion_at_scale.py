@@ -114,7 +114,8 @@ class Crowding(Metric):
     whether ``k_pa |F_T|`` is above the vehicle's acceleration limit (the budget that escape
     and separation share); and the closing speed ``(v_i - v_j) . u`` (true velocities, m/s;
     the pair's own closing speed, counted once from each side). Needs the run's
-    :class:`~shoal.params.SwarmParams`: :func:`crowding_metric` binds them. Summary keys start with ``crowd_``.
+    :class:`~shoal.params.SwarmParams`: :func:`crowding_metric` binds them. Summary keys
+    start with ``crowd_``.
     """
 
     name = "crowding"
