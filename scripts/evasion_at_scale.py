@@ -69,7 +69,13 @@ VARIANTS: dict[str, list[str]] = {
         "controller.separation_priority=2.0",
         "controller.priority_first=escape",
     ],
-    # the best combination found (docs/evasion-at-scale.md)
+    # the best combinations found (docs/evasion-at-scale.md): b = 2 and b = 3 m/s^2
+    "best3": [
+        "controller.separation_braking=3.0",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=escape",
+    ],
     "best": [
         "controller.separation_braking=2.0",
         "controller.separation_braking_deadband=1.0",
