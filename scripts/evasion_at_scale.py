@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from shoal import forces
 from shoal.boundary import Mode, row_starts
@@ -141,8 +142,6 @@ class Crowding(Metric):
         modes = record.modes
         if self.first_active is None and np.any(modes == int(Mode.ACTIVE)):
             self.first_active = float(record.time)
-        from scipy.spatial import cKDTree
-
         tree = cKDTree(pos)
         if self.first_near is None and len(near_pairs(tree, 1.0)):
             self.first_near = float(record.time)
