@@ -152,6 +152,38 @@ def test_separation_first_keeps_separation_then_escape_and_cuts_the_rest():
     assert forces.separation_first(0.3, 0.4, 0.0, 0.1, 0.0, 0.0, *z, 1.0) == (0.3, 0.4, 0.0)
 
 
+def test_braking_counts_only_approach_above_the_deadband():
+    r = (2.0, 0.0, 0.0)  # the neighbour 2 m ahead on +x
+    # it comes towards the agent at 2 m/s: closing speed 2, braking distance 2^2 / (2 * 2)
+    assert forces.braking_distance(*r, 2.0, -2.0, 0.0, 0.0, 2.0, 0.0) == 1.0
+    assert forces.braking_distance(*r, 2.0, -2.0, 0.0, 0.0, 2.0, 1.0) == 0.25  # (2 - 1)^2 / 4
+    assert forces.braking_distance(*r, 2.0, 2.0, 0.0, 0.0, 2.0, 0.0) == 0.0  # receding
+    assert forces.braking_distance(*r, 2.0, 0.0, 3.0, 0.0, 2.0, 0.0) == 0.0  # passing by
+    # in the forces: an approaching neighbour pushes harder, a receding one as at rest
+    rel = np.array([[3.0, 0.0, 0.0], [0.0, 9.0, 0.0]])
+    vel = {"rest": np.zeros((2, 3)), "in": np.array([[-2.0, 0, 0], [0, 0, 0]]),
+           "out": np.array([[2.0, 0, 0], [0, 0, 0]])}  # fmt: skip
+    sep = {
+        k: mode_forces(Mode.NORMAL, P, rel, v, np.zeros((0, 3)), own_velocity=np.zeros(3),
+                       separation_braking=2.0)["separation"]
+        for k, v in vel.items()
+    }  # fmt: skip
+    plain = mode_forces(Mode.NORMAL, P, rel, vel["in"], np.zeros((0, 3)))["separation"]
+    assert sep["in"][0] < sep["rest"][0] < 0  # pushed away (-x), harder when approached
+    np.testing.assert_array_equal(sep["out"], sep["rest"])
+    np.testing.assert_array_equal(sep["rest"], plain)
+
+
+def test_escape_first_keeps_escape_whole_within_the_budget():
+    s, e = np.array([1.2, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    t = s + e
+    sep_first = np.array(forces.separation_first(*t, *s, *e, 1.5))
+    esc_first = np.array(forces.separation_first(*t, *e, *s, 1.5))
+    assert sep_first[0] == 1.2 and 0 < sep_first[1] < 1.0
+    assert esc_first[1] == 1.0 and 0 < esc_first[0] < 1.2
+    assert np.linalg.norm(esc_first) == pytest.approx(1.5)
+
+
 def test_separation_priority_limits_the_controllers_total_force():
     budget = 1.5
     rel = np.array([[-1.3, 0.0, 0.0], [0.0, 9.0, 0.0]])
@@ -178,11 +210,17 @@ OPTIONS = [
     [],
     ["controller.separation_aggregation=sum"],
     ["controller.separation_priority=1.5"],
-    ["controller.separation_aggregation=sum", "controller.separation_priority=2.0"],
-]
+    ["controller.separation_braking=2.0", "controller.separation_braking_deadband=0.2"],
+    ["controller.separation_aggregation=sum", "controller.separation_priority=2.0",
+     "controller.separation_braking=1.0"],
+    ["controller.separation_braking=3.0", "controller.separation_braking_deadband=1.0",
+     "controller.separation_priority=2.0", "controller.priority_first=escape"],
+]  # fmt: skip
 
 
-@pytest.mark.parametrize("options", OPTIONS, ids=["paper", "sum", "priority", "both"])
+@pytest.mark.parametrize(
+    "options", OPTIONS, ids=["paper", "sum", "priority", "braking", "all", "best3"]
+)
 def test_every_option_is_bit_identical_between_engines(options):
     out = {}
     for engine in ("reference", "batch"):
@@ -269,6 +307,9 @@ def test_the_settled_start_stays_one_group():
         ("controller.separation_aggregation=max", "separation_aggregation"),
         ("controller.separation_priority=-1", "separation_priority"),
         ("controller.separation_priority=abc", "separation_priority"),
+        ("controller.separation_braking=0", "separation_braking"),
+        ("controller.separation_braking_deadband=-0.5", "separation_braking_deadband"),
+        ("controller.priority_first=cohesion", "priority_first"),
     ],
 )
 def test_bad_option_values_are_one_line_naming_the_field(override, field):
