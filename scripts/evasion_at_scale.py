@@ -77,6 +77,12 @@ VARIANTS: dict[str, list[str]] = {
         "controller.separation_priority=2.0",
         "controller.priority_first=escape",
     ],
+    "best3-d075": [
+        "controller.separation_braking=3.0",
+        "controller.separation_braking_deadband=0.75",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=escape",
+    ],
     "best": [
         "controller.separation_braking=2.0",
         "controller.separation_braking_deadband=1.0",
