@@ -45,6 +45,8 @@ from shoal.params import CohesionParams, SeparationParams, SwarmParams
 __all__ = [
     "MASS",
     "alignment_force",
+    "braked_separation_magnitude",
+    "braking_distance",
     "clamped_gap",
     "cohesion_force",
     "cohesion_magnitude",
@@ -55,8 +57,11 @@ __all__ = [
     "following_force",
     "following_magnitude",
     "radial_mean",
+    "radial_sum",
+    "separation_first",
     "separation_force",
     "separation_magnitude",
+    "separation_sum_force",
 ]
 
 Array = NDArray[np.float64]
@@ -143,6 +148,15 @@ def _mean_rows(rows):
     if rows.shape[0] > 0:
         for a in range(3):
             acc[a] /= rows.shape[0]
+    return acc
+
+
+@jit
+def _sum_rows(rows):
+    acc = np.zeros(3)
+    for k in range(rows.shape[0]):
+        for a in range(3):
+            acc[a] += rows[k, a]
     return acc
 
 
@@ -261,6 +275,117 @@ def radial_mean(
     rel = np.ascontiguousarray(_as_rows(rel))
     mags = np.ascontiguousarray(np.broadcast_to(np.asarray(magnitude, dtype=float), len(rel)))
     return _segment_mean(_radial_rows(rel, mags), owner, n_agents)
+
+
+def radial_sum(rel: ArrayLike, magnitude: ArrayLike) -> Array:
+    """``sum_i magnitude_i p_i / ||p_i||`` over the rows of one agent, (3,): the sum that
+    :func:`radial_mean` divides by ``n`` (the ``separation_aggregation: sum`` option)."""
+    rel = np.ascontiguousarray(_as_rows(rel))
+    mags = np.ascontiguousarray(np.broadcast_to(np.asarray(magnitude, dtype=float), len(rel)))
+    return _sum_rows(_radial_rows(rel, mags))
+
+
+def separation_sum_force(
+    rel: ArrayLike, params: SwarmParams, section: SeparationParams | None = None
+) -> Array:
+    """F_S summed, not averaged: ``-sum kappa_i p_ji/||p_ji||`` of one agent, (3,).
+
+    The model option ``controller.separation_aggregation: sum``: each close neighbour pushes
+    with its full kappa however many neighbours the agent has (the paper's mean divides it by
+    n, so a crowded neighbourhood dilutes the push of the one neighbour that is too close).
+    kappa is zero beyond ``l + d_max``, so only the close neighbours add to the sum.
+    """
+    rel = _as_rows(rel)
+    return -radial_sum(rel, separation_magnitude(_norms(rel), params, section))
+
+
+@jit
+def braking_distance(rx, ry, rz, d, wx, wy, wz, decel, deadband):
+    """How far a neighbour closes in before a braking at ``decel`` stops the approach, m.
+
+    ``(rx, ry, rz)`` the neighbour's position relative to the agent (m) of norm ``d``,
+    ``(wx, wy, wz)`` the neighbour's velocity relative to the agent (m/s), ``decel`` the
+    braking deceleration (m/s^2, > 0), ``deadband`` (m/s, >= 0) the closing speed ignored
+    (estimation noise). With the closing speed ``v_c = -r . w / d - deadband``:
+    ``v_c^2 / (2 decel)`` when positive, else 0. The ``separation_braking`` option subtracts
+    it from the distance that separation sees (speed-dependent spacing).
+    """
+    if d <= 0.0:
+        return 0.0
+    vc = -((rx * wx + ry * wy) + rz * wz) / d - deadband
+    if vc <= 0.0:
+        return 0.0
+    return vc * vc / (2.0 * decel)
+
+
+@jit
+def _map_braked(rel, w, decel, deadband):
+    out = np.empty(rel.shape[0])
+    for k in range(rel.shape[0]):
+        r0, r1, r2 = rel[k, 0], rel[k, 1], rel[k, 2]
+        d = norm3(r0, r1, r2)
+        b = braking_distance(r0, r1, r2, d, w[k, 0], w[k, 1], w[k, 2], decel, deadband)
+        out[k] = d - b
+    return out
+
+
+def braked_separation_magnitude(
+    rel: ArrayLike, relative_velocity: ArrayLike, decel: float, params: SwarmParams,
+    section: SeparationParams | None = None, deadband: float = 0.0,
+) -> Array:  # fmt: skip
+    """kappa of each row's distance shortened by its :func:`braking_distance`, (P,).
+
+    ``rel`` (P, 3) m the relative positions p_ji, ``relative_velocity`` (P, 3) m/s the
+    neighbours' velocities minus the agent's own, ``decel`` m/s^2, ``deadband`` m/s. The option
+    ``controller.separation_braking``: an approaching neighbour is repelled as if it were
+    nearer by the distance the pair needs to stop, so the push starts in time at speed.
+    """
+    rel = np.ascontiguousarray(_as_rows(rel))
+    w = np.ascontiguousarray(_as_rows(relative_velocity))
+    d = _map_braked(rel, w, float(decel), float(deadband))
+    return separation_magnitude(d, params, section)
+
+
+@jit
+def _reach(ax, ay, az, rx, ry, rz, budget):
+    """lambda > 0 with ``|a + lambda r| = budget``, for ``|a| < budget < |a + r|``."""
+    rr = rx * rx + ry * ry + rz * rz
+    ar = ax * rx + ay * ry + az * rz
+    aa = ax * ax + ay * ay + az * az
+    return (-ar + np.sqrt(ar * ar - rr * (aa - budget * budget))) / rr
+
+
+@jit
+def separation_first(tx, ty, tz, sx, sy, sz, ex, ey, ez, budget):
+    """The total force ``t`` limited to ``budget``: separation ``s`` first, escape ``e`` next.
+
+    The model option ``controller.separation_priority`` (an acceleration budget a_B in
+    m/s^2; ``budget = a_B / k_pa`` in force units). With ``r = t - s - e`` the rest
+    (cohesion, alignment, following):
+
+    * ``|t| <= budget``: ``t`` unchanged;
+    * ``|s| >= budget``: ``s`` scaled to the budget, the rest and escape dropped;
+    * ``|s + e| >= budget``: ``s + lambda e``, lambda in [0, 1) such that the norm is
+      ``budget`` (the rest dropped);
+    * otherwise ``s + e + mu r`` with mu in (0, 1) such that the norm is ``budget``.
+
+    Scalars in (``e`` zero where the agent is not Active), a tuple of three scalars out
+    (dimensionless force); the reference and the batch kernel call this one function.
+    """
+    tn = norm3(tx, ty, tz)
+    if tn <= budget:
+        return tx, ty, tz
+    sn = norm3(sx, sy, sz)
+    if sn >= budget:
+        g = budget / sn
+        return sx * g, sy * g, sz * g
+    ux, uy, uz = sx + ex, sy + ey, sz + ez
+    if norm3(ux, uy, uz) >= budget:
+        lam = _reach(sx, sy, sz, ex, ey, ez, budget)
+        return sx + lam * ex, sy + lam * ey, sz + lam * ez
+    rx, ry, rz = tx - ux, ty - uy, tz - uz
+    mu = _reach(ux, uy, uz, rx, ry, rz, budget)
+    return ux + mu * rx, uy + mu * ry, uz + mu * rz
 
 
 def cohesion_force(

@@ -123,7 +123,10 @@ class BatchController:
             np.ascontiguousarray(positions, dtype=np.float64), vel, modes, o_start, rel, nvel,
             relative, i_start, irel, self._prm, *self._sets, cfg.interferer_as_obstacle,
             *self._desired_k,
-            threads(),
+            threads(), cfg.separation_aggregation == "sum",
+            0.0 if cfg.separation_priority is None else cfg.separation_priority / p.k_pa,
+            cfg.separation_braking or 0.0, cfg.separation_braking_deadband,
+            cfg.priority_first == "escape",
         )  # fmt: skip
         if self._static_set is not None and obs.obstacle_rel is not None and len(obs.obstacle_rel):
             assert obs.obstacle_owner is not None

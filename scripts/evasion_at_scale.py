@@ -1,0 +1,340 @@
+"""Evasion at scale: the settled open flock chased from outside, the paper's model and options.
+
+Each case is ``open-flock`` (a settled lattice start) with UVDAR-like errors on (the
+``sensing:`` block of ``evasion.yaml``: UVDAR on neighbours and interferer, interferer range
+12 m, the neighbour filter's process noise 0.5 m^2 s^-3), the interferer pursuing the nearest
+agent at 0.9 v_max from ``--outside`` m beyond the swarm, with the ``scale`` metric on. A
+"variant" is a list of ``--set`` overrides on top (the named model options, or one switch of
+the crowding study). Prints one table row per (N, variant) over the seeds, and writes every
+run's summary to ``--json``; ``--figure`` draws the table's columns per variant.
+
+Examples::
+
+    python scripts/evasion_at_scale.py --n 1000 --seeds 10 --variants baseline paper best
+    python scripts/evasion_at_scale.py --n 1000 --seeds 1 --study      # the crowding study
+
+Runs are plain ``shoal.simulate.run`` (batch engine), one after the other.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from shoal import forces
+from shoal.boundary import Mode, row_starts
+from shoal.metrics import METRICS, Metric
+from shoal.metrics.scale import near_pairs
+from shoal.scenario import load_scenario
+from shoal.simulate import run
+
+#: UVDAR-like errors on, as evasion.yaml's ``sensing:`` block and filter setting.
+UVDAR = [
+    "sensing.neighbors.uvdar={}",
+    "sensing.interferers.uvdar={}",
+    "sensing.interferers.range=12.0",
+    "controller.estimator.process_noise=0.5",
+]
+
+#: Named variants: overrides on top of the common case.
+VARIANTS: dict[str, list[str]] = {
+    # no interferer: the reference for "agents away from the main group"
+    "baseline": ["interferers=[]"],
+    # the paper's model, pinned
+    "paper": [
+        "controller.separation_aggregation=mean",
+        "controller.separation_priority=null",
+        "controller.separation_braking=null",
+    ],
+    # the named options, one at a time and together
+    "sum": ["controller.separation_aggregation=sum"],
+    "priority": ["controller.separation_priority=2.0"],  # separation first
+    "braking": ["controller.separation_braking=2.0", "controller.separation_braking_deadband=1.0"],
+    "priority3": ["controller.separation_priority=3.0"],
+    "braking-priority": [
+        "controller.separation_braking=2.0",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_priority=2.0",
+    ],
+    "escape-first": ["controller.separation_priority=2.0", "controller.priority_first=escape"],
+    "braking-escape-first": [
+        "controller.separation_braking=2.0",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=escape",
+    ],
+    # the best combinations found (docs/evasion-at-scale.md): b = 2 and b = 3 m/s^2
+    "best3": [
+        "controller.separation_braking=3.0",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=escape",
+    ],
+    "best3-d075": [
+        "controller.separation_braking=3.0",
+        "controller.separation_braking_deadband=0.75",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=escape",
+    ],
+    "best": [
+        "controller.separation_braking=2.0",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=escape",
+    ],
+    # the crowding study: one switch at a time on the paper's model
+    "no-following": ["params.following.k=0.0"],
+    "agile": ["swarm.vehicle.max_acceleration=4.0", "interferers.0.max_acceleration=2.0"],
+    "no-escape": ["params.escape.k=0.0"],
+    "ideal-sensing": ["sensing.neighbors.uvdar=null", "sensing.interferers.uvdar=null"],
+}
+
+STUDY = [
+    "paper", "sum", "priority", "escape-first", "braking", "best", "no-following", "agile",
+    "ideal-sensing",
+]  # fmt: skip
+
+COLUMNS = [
+    ("min_agent_distance", "closest pair m", "min"),
+    ("collisions", "collisions", "sum"),
+    ("near_contacts", "contacts<l", "sum"),
+    ("closest_p01", "closest p01 m", "mean"),
+    ("min_interferer_distance", "interferer m", "min"),
+    ("captures", "captures", "sum"),
+    ("separated_final", "separated end", "max"),
+    ("separated_max", "separated max", "max"),
+    ("max_groups", "groups max", "max"),
+    ("alarm_seconds", "alarm s", "mean"),
+]
+
+
+class Crowding(Metric):
+    """The per-step decomposition at the close pairs (the crowding study).
+
+    For each agent i of a pair (i, j) closer than :attr:`radius` (1.5 m: pairs about to
+    break the safety distance l = 1 m, and those inside it) at a step, with ``u`` the unit vector
+    from i to j (true positions): the closing components ``F . u`` (positive: pushes i into
+    j) of its total force F_T (the decision), of its escape force E and its separation force
+    S (recomputed from i's own observation rows with :mod:`shoal.forces`, the paper's mean),
+    and of the rest ``F_T - E - S`` (cohesion, alignment, following); the pair's modes; and
+    whether ``k_pa |F_T|`` is above the vehicle's acceleration limit (the budget that escape
+    and separation share); and the closing speed ``(v_i - v_j) . u`` (true velocities, m/s;
+    the pair's own closing speed, counted once from each side). Needs the run's
+    :class:`~shoal.params.SwarmParams`: :func:`crowding_metric` binds them. Summary keys
+    start with ``crowd_``.
+    """
+
+    name = "crowding"
+    series: ClassVar[dict] = {"crowd_samples": np.int64}
+    params = None
+    max_acceleration = 2.0
+    radius = 1.5
+
+    def __init__(self, n_agents, config):
+        super().__init__(n_agents, config)
+        self.rows = []  # (E.u, S.u, rest.u, F.u, saturated, mode_i, mode_j, closing speed)
+        self.first_near = None
+        self.first_active = None
+
+    def update(self, record):
+        pos = record.positions
+        modes = record.modes
+        if self.first_active is None and np.any(modes == int(Mode.ACTIVE)):
+            self.first_active = float(record.time)
+        tree = cKDTree(pos)
+        if self.first_near is None and len(near_pairs(tree, 1.0)):
+            self.first_near = float(record.time)
+        keys = near_pairs(tree, self.radius)
+        if len(keys) == 0:
+            return (0,)
+        n = len(pos)
+        obs = record.observations
+        o_start = row_starts(obs.neighbor_owner, n)
+        i_start = row_starts(obs.interferer_owner, n)
+        p = self.params
+        ftot = record.decision.forces
+        for key in keys:
+            for i, j in ((key // n, key % n), (key % n, key // n)):
+                u = pos[j] - pos[i]
+                u = u / np.linalg.norm(u)
+                rel = obs.neighbor_rel[o_start[i] : o_start[i + 1]]
+                rel = rel[np.linalg.norm(rel, axis=1) <= p.neighbor_radius]
+                passive = modes[i] == int(Mode.PASSIVE)
+                sep = forces.separation_force(
+                    rel, p, p.passive_separation if passive else p.separation
+                )
+                esc = np.zeros(3)
+                if modes[i] == int(Mode.ACTIVE):
+                    esc = forces.escape_force(obs.interferer_rel[i_start[i] : i_start[i + 1]], p)
+                f = ftot[i]
+                sat = p.k_pa * np.linalg.norm(f) > self.max_acceleration
+                closing = (record.velocities[i] - record.velocities[j]) @ u
+                self.rows.append(
+                    (esc @ u, sep @ u, (f - esc - sep) @ u, f @ u, sat, modes[i], modes[j],
+                     closing)
+                )  # fmt: skip
+        return (2 * len(keys),)
+
+    def summary(self, series):
+        out = {"crowd_first_near": self.first_near, "crowd_first_active": self.first_active}
+        if not self.rows:
+            return {**out, "crowd_samples": 0}
+        a = np.array(self.rows, dtype=float)
+        act, pas = float(Mode.ACTIVE), float(Mode.PASSIVE)
+        out.update(
+            crowd_samples=len(a),
+            crowd_escape_in=float(a[:, 0].mean()),
+            crowd_escape_in_share=float(np.mean(a[:, 0] > 0)),
+            crowd_separation_out=float(-a[:, 1].mean()),
+            crowd_rest_in=float(a[:, 2].mean()),
+            crowd_total_in=float(a[:, 3].mean()),
+            crowd_saturated=float(a[:, 4].mean()),
+            crowd_closing_mean=float(a[:, 7].mean()),
+            crowd_closing_p90=float(np.percentile(a[:, 7], 90)),
+            crowd_active=float(np.mean(a[:, 5] == act)),
+            crowd_passive=float(np.mean(a[:, 5] == pas)),
+            crowd_rest_in_passive=float(a[a[:, 5] == pas, 2].mean()) if np.any(a[:, 5] == pas)
+            else None,
+        )  # fmt: skip
+        return out
+
+
+def crowding_metric(params, max_acceleration):
+    """Register :class:`Crowding` bound to a run's parameters (shoal.metrics.METRICS)."""
+    Crowding.params = params
+    Crowding.max_acceleration = max_acceleration
+    METRICS[Crowding.name] = Crowding
+
+
+def scenario_for(n: int, seed: int, duration: float, outside: float, extra: list[str]):
+    """The open-flock case for one run (see the module docstring)."""
+    over = [
+        f"swarm.n={n}",
+        f"seed={seed}",
+        f"duration={duration}",
+        f"interferers.0.outside={outside}",
+        "record.metrics=[scale]",
+        *UVDAR,
+        *extra,
+    ]
+    if "interferers=[]" in extra:
+        over = [o for o in over if not o.startswith("interferers.0")]
+    return load_scenario("open-flock", over)
+
+
+def _agg(values: list, how: str):
+    vals = [v for v in values if v is not None]
+    if not vals:
+        return None
+    return {"min": min, "max": max, "sum": sum, "mean": lambda v: float(np.mean(v))}[how](vals)
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.2f}"
+    return str(v)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, nargs="+", default=[1000], help="swarm sizes")
+    ap.add_argument("--seeds", type=int, default=1, help="seeds 0..S-1 per (N, variant)")
+    ap.add_argument("--seed0", type=int, default=0, help="first seed")
+    ap.add_argument("--duration", type=float, default=120.0, help="simulated time, s")
+    ap.add_argument("--outside", type=float, default=150.0, help="interferer start beyond, m")
+    ap.add_argument("--variants", nargs="+", default=["baseline", "paper", "best"])
+    ap.add_argument("--study", action="store_true", help="the crowding study's variants")
+    ap.add_argument("--set", action="append", default=[], help="extra override, every run")
+    ap.add_argument("--json", type=Path, default=None, help="write every run's summary here")
+    ap.add_argument("--figure", type=Path, default=None, help="bar chart of the table")
+    ap.add_argument("--crowding", action="store_true", help="the per-step decomposition")
+    args = ap.parse_args(argv)
+    variants = STUDY if args.study else args.variants
+    rows: list[dict] = []
+    if args.json and args.json.exists():
+        rows = json.loads(args.json.read_text())
+    for n in args.n:
+        for name in variants:
+            for seed in range(args.seed0, args.seed0 + args.seeds):
+                extra = VARIANTS[name] + args.set
+                if args.crowding:
+                    base = scenario_for(n, seed, args.duration, args.outside, extra)
+                    crowding_metric(base.params, base.swarm.vehicle.max_acceleration)
+                    extra = [*extra, "record.metrics=[scale,crowding]"]
+                sc = scenario_for(n, seed, args.duration, args.outside, extra)
+                t0 = time.time()
+                m = run(sc).metrics
+                row = {"n": n, "variant": name, "seed": seed, "duration": args.duration,
+                       "wall_s": round(time.time() - t0, 1), "overrides": args.set}  # fmt: skip
+                row.update({k: m.get(k) for k, _, _ in COLUMNS})
+                for k in ("closest_p05", "closest_p50", "interferer_p01", "regroup_time",
+                          "near_contacts", "final_groups", "t_e", "t_d"):  # fmt: skip
+                    row[k] = m.get(k)
+                row.update({k: v for k, v in m.items() if k.startswith("crowd_")})
+                rows.append(row)
+                print(json.dumps(row), file=sys.stderr, flush=True)
+                if args.json:
+                    args.json.write_text(json.dumps(rows, indent=1))
+    print_table(rows)
+    if args.figure:
+        figure(rows, args.figure)
+    return 0
+
+
+def table(rows: list[dict]) -> list[list[str]]:
+    """One line per (N, variant, duration, overrides) over its seeds."""
+    keys: dict[tuple, list[dict]] = {}
+    for r in rows:
+        keys.setdefault((r["n"], r["variant"], r["duration"], tuple(r["overrides"])), []).append(r)
+    out = []
+    for (n, name, dur, over), rs in keys.items():
+        cells = [str(n), name + (f" {' '.join(over)}" if over else ""), f"{len(rs)}", f"{dur:g}"]
+        cells += [_fmt(_agg([r.get(k) for r in rs], how)) for k, _, how in COLUMNS]
+        out.append(cells)
+    return out
+
+
+def print_table(rows: list[dict]) -> None:
+    head = ["N", "variant", "seeds", "T s"] + [h for _, h, _ in COLUMNS]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    for cells in table(rows):
+        print("| " + " | ".join(cells) + " |")
+
+
+def figure(rows: list[dict], path: Path) -> None:
+    """Closest pair, closest interferer approach and agents separated at the end, per
+    variant and N (one bar per seed-aggregate)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lines = table(rows)
+    labels = [f"{c[1]}\nN={c[0]}" for c in lines]
+    picks = [(4, "closest pair [m] (min over seeds)", 1.0), (8, "interferer [m] (min)", 3.0),
+             (10, "separated at end (max)", None)]  # fmt: skip
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    for ax, (col, title, line) in zip(axes, picks, strict=True):
+        vals = [float(c[col]) if c[col] != "-" else np.nan for c in lines]
+        ax.bar(range(len(vals)), vals, color="tab:blue")
+        ax.set_xticks(range(len(vals)), labels, rotation=60, fontsize=7)
+        ax.set_title(title)
+        if line is not None:
+            ax.axhline(line, color="tab:red", ls="--", lw=1)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
