@@ -204,10 +204,12 @@ def test_the_static_obstacle_term_pushes_away_in_every_mode(mode):
     assert "static_obstacles" not in without
 
 
-def test_both_engines_decide_identically_with_obstacles():
+@pytest.mark.parametrize("term", ["repel", "slide"])
+def test_both_engines_decide_identically_with_obstacles(term):
     """A small swarm among poles, a box, a wall, and the ground in 3-D, chased so that every
     mode meets obstacles: the step records and the run's tables are bit-identical on both
-    engines."""
+    engines, with either mode of the term (and the sensor reporting the way out of an
+    obstacle)."""
     obstacles = [
         {"kind": "cylinder", "center": [4.0, 1.0], "radius": 0.3},
         {"kind": "box", "center": [-3.0, 4.0, 3.0], "size": [1.0, 2.0, 2.0], "yaw": 0.4},
@@ -221,6 +223,8 @@ def test_both_engines_decide_identically_with_obstacles():
             "world.ground=0.0",
             "sensing.obstacles.noise.sigma=0.02",
             "interferers.0.outside=6.0",
+            f"controller.static_obstacles_mode={term}",
+            "sensing.obstacles.inside=out",
         ]
         sc = load_scenario("forest", [f"engine={engine}", *over])
         doc = sc.model_dump(mode="json")

@@ -28,6 +28,7 @@ what makes it deployable on a real vehicle.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Literal
@@ -39,6 +40,7 @@ from pydantic import Field
 from shoal import forces
 from shoal.boundary import Message, Mode, Odometry, Perception, ProtocolEvent
 from shoal.config import ConfigModel
+from shoal.equations import separation_kappa
 from shoal.estimation import EstimatorParams, NeighborVelocityEstimator
 from shoal.implicit import ImplicitConfig, ImplicitRules
 from shoal.params import SeparationParams, SwarmParams
@@ -53,6 +55,7 @@ __all__ = [
     "Perception",
     "SwarmController",
     "mode_forces",
+    "static_slide_term",
 ]
 
 Vec = NDArray[np.float64]
@@ -100,6 +103,15 @@ class ControllerConfig(ConfigModel):
         "(not counted in the neighbours' 1/n) and added to F_T; None: obstacles are ignored "
         "(the paper's controller has no obstacle term) [-]",
     )
+    static_obstacles_mode: Literal["repel", "slide"] = Field(
+        "repel",
+        description="how the static-obstacle term acts: 'repel', each obstacle pushes the "
+        "agent straight away with kappa_o (the neighbours' separation); 'slide', the part of "
+        "the agent's intended motion (the sum of the other forces) that points into an "
+        "obstacle in range is turned sideways around it, and each obstacle's push is scaled "
+        "by the cosine of the agent's approach (velocity towards it), so that the agent "
+        "flows around and between obstacles instead of stalling at them (docs/world.md) [-]",
+    )
     estimator: EstimatorParams = EstimatorParams()
     channel: Literal["radio", "implicit", "both"] = Field(
         "radio",
@@ -141,6 +153,8 @@ def mode_forces(
     obstacle_separation: SeparationParams | None = None,
     static_rel: Vec | None = None,
     static_separation: SeparationParams | None = None,
+    static_mode: str = "repel",
+    own_velocity: Vec | None = None,
 ) -> dict[str, Vec]:
     """The force terms acting on one agent in ``mode`` (paper: F_T of each mode).
 
@@ -175,7 +189,13 @@ def mode_forces(
         terms["escape"] = forces.escape_force(interferer_rel, params)
     if passive:
         terms["following"] = forces.following_force(neighbor_vel, params)
-    if static_rel is not None and len(static_rel):
+    if static_rel is not None and len(static_rel) and static_mode == "slide":
+        intended = np.sum(list(terms.values()), axis=0)  # F_T without the term, in its order
+        vel = np.zeros(3) if own_velocity is None else own_velocity
+        terms["static_obstacles"] = static_slide_term(
+            static_rel, intended, vel, params, static_separation or sep
+        )
+    elif static_rel is not None and len(static_rel):
         mags = forces.separation_magnitude(
             np.linalg.norm(static_rel, axis=1), params, static_separation or sep
         )
@@ -187,6 +207,68 @@ def mode_forces(
             push = push + row
         terms["static_obstacles"] = -push
     return terms
+
+
+#: Below this squared length (m^2 s^-4) the intended motion's part across an obstacle's
+#: direction counts as none: a head-on approach, turned to the left (about z).
+HEAD_ON = 1e-18
+
+
+def static_slide_term(
+    static_rel: Vec, intended: Vec, velocity: Vec, params: SwarmParams, sep: SeparationParams
+) -> Vec:
+    """The ``slide`` static-obstacle term of one agent (``static_obstacles_mode: slide``).
+
+    For each perceived closest point ``p_o`` (row of ``static_rel`` (k, 3), m) at distance
+    ``d = ||p_o||`` in the unit direction ``u = p_o / d`` with the set's ``kappa_o =
+    kappa(d)`` (zero beyond l + d_max):
+
+    * the push ``- kappa_o c_o u``, where ``c_o = max(v . u, 0) / ||v||`` is the cosine of the
+      approach of the agent's ``velocity`` v (3,) m/s (1 when v is zero): full when the agent
+      flies straight at the obstacle, none when it passes it or leaves it;
+    * when ``kappa_o > 0`` and the ``intended`` motion F (3,) (F_T without this term) points
+      into the obstacle, ``t = F . u > 0``: its part ``t u`` is turned sideways, ``+ t (s -
+      u)``, where ``s`` is the unit vector along the rest of F across u (``F - t u``; for a
+      head-on approach, the left of u about z), so the agent slides around the obstacle at
+      the intended strength instead of stalling against it.
+
+    Every row is computed from the same F (a sum over the rows, not one after the other),
+    in row order, with scalar IEEE operations (the batch engine's
+    :func:`shoal.batch.forces.static_obstacle_forces` repeats them). A zero row (inside an
+    obstacle, when the sensor reports no direction) adds nothing. Returns (3,), dimensionless.
+    """
+    fx, fy, fz = float(intended[0]), float(intended[1]), float(intended[2])
+    vx, vy, vz = float(velocity[0]), float(velocity[1]), float(velocity[2])
+    speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+    ox = oy = oz = 0.0
+    for row in np.asarray(static_rel, dtype=float).reshape(-1, 3):
+        rx, ry, rz = float(row[0]), float(row[1]), float(row[2])
+        d = math.sqrt(rx * rx + ry * ry + rz * rz)
+        if d == 0.0:
+            continue
+        kappa = float(
+            separation_kappa(
+                d, params.safety_distance, params.min_gap, sep.d_max, sep.d_s, sep.k1, sep.k2,
+                sep.delta,
+            )
+        )  # fmt: skip
+        if kappa == 0.0:
+            continue
+        ux, uy, uz = rx / d, ry / d, rz / d
+        c = max(vx * ux + vy * uy + vz * uz, 0.0) / speed if speed > 0.0 else 1.0
+        push = kappa * c
+        ox, oy, oz = ox - push * ux, oy - push * uy, oz - push * uz
+        t = fx * ux + fy * uy + fz * uz
+        if t > 0.0:
+            sx, sy, sz = fx - t * ux, fy - t * uy, fz - t * uz
+            if sx * sx + sy * sy + sz * sz < HEAD_ON:
+                sx, sy, sz = -uy, ux, 0.0
+            sn = math.sqrt(sx * sx + sy * sy + sz * sz)
+            if sn > 0.0:
+                ox = ox + t * (sx / sn - ux)
+                oy = oy + t * (sy / sn - uy)
+                oz = oz + t * (sz / sn - uz)
+    return np.array([ox, oy, oz])
 
 
 class SwarmController(Controller):
@@ -263,7 +345,7 @@ class SwarmController(Controller):
             static = np.asarray(perception.obstacle_positions, dtype=float).reshape(-1, 3)
         terms = mode_forces(
             mode, p, rel, vel, intr, obstacles, self.config.obstacle_separation, static,
-            static_set,
+            static_set, self.config.static_obstacles_mode, own_vel,
         )  # fmt: skip
         total = np.sum(list(terms.values()), axis=0)
         desired = forces.desired_position(own_pos, own_vel, total, self.config.control_period, p)

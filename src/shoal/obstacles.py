@@ -260,7 +260,7 @@ class ObstacleWorld:
         return self.count
 
     def closest(
-        self, positions: Array, radius: float
+        self, positions: Array, radius: float, inside: str = "zero"
     ) -> tuple[NDArray[np.intp], NDArray[np.intp], Array]:
         """The closest point of every obstacle within ``radius`` of each point.
 
@@ -270,6 +270,13 @@ class ObstacleWorld:
             The points, m (the agents' true positions).
         radius : float
             Range, m: pairs whose closest point is farther are left out.
+        inside : {"zero", "out"}
+            What a point inside an obstacle gets: ``"zero"``, a zero vector (the closest
+            point of a solid is the point itself); ``"out"``, the way out: minus the vector
+            to the nearest point of the obstacle's surface (``-depth * n``, ``n`` the outward
+            normal there, ``depth`` m how deep the point is), so that a term pushing away from
+            the reported point pushes the point out (the ground: the point pushed up). A point
+            on the axis of a cylinder goes out along +x.
 
         Returns
         -------
@@ -278,8 +285,12 @@ class ObstacleWorld:
         obstacle : ndarray of intp, shape (P,)
             The obstacle id of each pair.
         rel : ndarray, shape (P, 3)
-            Closest point of the obstacle minus the point, m (zero for a point inside it).
+            Closest point of the obstacle minus the point, m (for a point inside it, as
+            ``inside`` says).
         """
+        if inside not in ("zero", "out"):
+            raise ValueError(f"inside = {inside!r}: give 'zero' or 'out'")
+        out = inside == "out"
         pos = np.ascontiguousarray(positions, dtype=float).reshape(-1, 3)
         owners, ids, rels = [], [], []
         c = len(self.cylinders)
@@ -292,6 +303,10 @@ class ObstacleWorld:
             i, j = _candidates(pos, tree, radius + reach)
             rel = fn(pos[i], j) - pos[i]
             keep = np.einsum("ij,ij->i", rel, rel) <= radius * radius
+            if out:  # kept however deep the point is
+                ways = self._cylinder_ways if offset == 0 else self._box_ways
+                deep = ~np.any(rel, axis=1)  # inside (or on the surface)
+                rel[deep] = ways(pos[i[deep]], j[deep])
             owners.append(i[keep])
             ids.append(j[keep] + offset)
             rels.append(rel[keep])
@@ -300,6 +315,8 @@ class ObstacleWorld:
             i = np.flatnonzero(np.abs(below) <= radius)
             rel = np.zeros((len(i), 3))
             rel[:, 2] = below[i]
+            if out:  # under the ground: the way out is up
+                rel[:, 2] = np.where(below[i] > 0.0, -below[i], below[i])
             owners.append(i)
             ids.append(np.full(len(i), c + len(self.boxes), dtype=np.intp))
             rels.append(rel)
@@ -333,6 +350,42 @@ class ObstacleWorld:
         out[:, 1] = cy[:, 1] + dy * scale
         out[:, 2] = np.clip(p[:, 2], cy[:, 3], cy[:, 4])
         return out
+
+    def _cylinder_ways(self, p: Array, j: NDArray[np.intp]) -> Array:
+        """Points inside cylinders ``j``: minus the vector to the nearest surface point
+        (through the side, the top or the bottom), m."""
+        cy = self.cylinders[j]
+        dx, dy = p[:, 0] - cy[:, 0], p[:, 1] - cy[:, 1]
+        h = np.hypot(dx, dy)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            nx = np.where(h > 0, dx / h, 1.0)
+            ny = np.where(h > 0, dy / h, 0.0)
+        depths = np.stack([cy[:, 2] - h, cy[:, 4] - p[:, 2], p[:, 2] - cy[:, 3]], axis=1)
+        face = np.argmin(depths, axis=1)
+        depth = depths[np.arange(len(p)), face]
+        normal = np.zeros_like(p)
+        side = face == 0
+        normal[side, 0], normal[side, 1] = nx[side], ny[side]
+        normal[face == 1, 2] = 1.0
+        normal[face == 2, 2] = -1.0
+        return -depth[:, None] * normal
+
+    def _box_ways(self, p: Array, j: NDArray[np.intp]) -> Array:
+        """Points inside boxes ``j``: minus the vector to the nearest surface point (its
+        nearest face), m."""
+        bx = self.boxes[j]
+        cos, sin = np.cos(bx[:, 2]), np.sin(bx[:, 2])
+        tx, ty = p[:, 0] - bx[:, 0], p[:, 1] - bx[:, 1]
+        lx, ly = cos * tx + sin * ty, -sin * tx + cos * ty
+        depths = np.stack([bx[:, 3] - lx, bx[:, 3] + lx, bx[:, 4] - ly, bx[:, 4] + ly,
+                           bx[:, 6] - p[:, 2], p[:, 2] - bx[:, 5]], axis=1)  # fmt: skip
+        face = np.argmin(depths, axis=1)
+        depth = depths[np.arange(len(p)), face]
+        local = np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0], [0, 0, 1.0],
+                          [0, 0, -1.0]])[face]  # fmt: skip
+        normal = np.stack([cos * local[:, 0] - sin * local[:, 1],
+                           sin * local[:, 0] + cos * local[:, 1], local[:, 2]], axis=1)  # fmt: skip
+        return -depth[:, None] * normal
 
     def _box_points(self, p: Array, j: NDArray[np.intp]) -> Array:
         bx = self.boxes[j]

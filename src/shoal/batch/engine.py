@@ -131,7 +131,7 @@ class BatchController:
             static_obstacle_forces(
                 np.ascontiguousarray(positions, dtype=np.float64), vel, total, desired,
                 row_starts(obs.obstacle_owner, n), srel, self._prm, self._static_set,
-                *self._desired_k,
+                *self._desired_k, cfg.static_obstacles_mode == "slide",
             )  # fmt: skip
         return Decision(desired, modes, messages, events, total)
 

@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from shoal.boundary import Mode
-from shoal.controller import ControllerConfig
+from shoal.controller import HEAD_ON, ControllerConfig
 from shoal.equations import (
     clamped_gap_scalar,
     cohesion_far,
@@ -366,7 +366,9 @@ def mode_forces(
 
 
 @jit(parallel=True, size_arg=2)
-def static_obstacle_forces(pos, vel, total, desired, s_start, srel, prm, sobst, dt, c, dt2):
+def static_obstacle_forces(
+    pos, vel, total, desired, s_start, srel, prm, sobst, dt, c, dt2, slide=False
+):  # fmt: skip
     """Add the static obstacles' separation mean to F_T and redo the desired positions.
 
     The batch form of ``mode_forces``' ``static_obstacles`` term: for each agent with
@@ -389,12 +391,26 @@ def static_obstacle_forces(pos, vel, total, desired, s_start, srel, prm, sobst, 
         The static obstacles' separation set (every mode).
     dt, c, dt2 : float
         :func:`shoal.forces.desired_coefficients` (s, m s^-2, s^2).
+    slide : bool
+        The ``slide`` mode of the term (default: ``repel``).
     """
     n = total.shape[0]
     safety, lmin = prm.safety, prm.min_gap
     for a in prange(n):
         m = s_start[a + 1] - s_start[a]
         if m == 0:
+            continue
+        if slide:
+            ox, oy, oz = _slide_sum(
+                srel, s_start[a], s_start[a + 1], total[a, 0], total[a, 1], total[a, 2],
+                vel[a, 0], vel[a, 1], vel[a, 2], safety, lmin, sobst.d_max, sobst.d_s,
+                sobst.k1, sobst.k2, sobst.delta,
+            )  # fmt: skip
+            tx, ty, tz = total[a, 0] + ox, total[a, 1] + oy, total[a, 2] + oz
+            total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
+            desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
+            desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
+            desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
             continue
         sx = sy = sz = 0.0
         for k in range(s_start[a], s_start[a + 1]):
@@ -410,3 +426,35 @@ def static_obstacle_forces(pos, vel, total, desired, s_start, srel, prm, sobst, 
         desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
         desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
         desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
+
+
+@jit(inline="always")
+def _slide_sum(srel, k0, k1, fx, fy, fz, vx, vy, vz, safety, lmin, d_max, d_s, g1, g2, delta):
+    """The ``slide`` term of one agent's obstacle rows ``k0 .. k1 - 1`` of ``srel`` (K, 3) m,
+    from its intended motion F (``fx, fy, fz``, F_T without the term) and velocity (m/s):
+    :func:`shoal.controller.static_slide_term`, operation for operation."""
+    speed = np.sqrt(vx * vx + vy * vy + vz * vz)
+    ox = oy = oz = 0.0
+    for k in range(k0, k1):
+        rx, ry, rz = srel[k, 0], srel[k, 1], srel[k, 2]
+        d = np.sqrt(rx * rx + ry * ry + rz * rz)
+        if d == 0.0:
+            continue
+        kappa = separation_kappa(d, safety, lmin, d_max, d_s, g1, g2, delta)
+        if kappa == 0.0:
+            continue
+        ux, uy, uz = rx / d, ry / d, rz / d
+        c = max(vx * ux + vy * uy + vz * uz, 0.0) / speed if speed > 0.0 else 1.0
+        push = kappa * c
+        ox, oy, oz = ox - push * ux, oy - push * uy, oz - push * uz
+        t = fx * ux + fy * uy + fz * uz
+        if t > 0.0:
+            sx, sy, sz = fx - t * ux, fy - t * uy, fz - t * uz
+            if sx * sx + sy * sy + sz * sz < HEAD_ON:
+                sx, sy, sz = -uy, ux, 0.0
+            sn = np.sqrt(sx * sx + sy * sy + sz * sz)
+            if sn > 0.0:
+                ox = ox + t * (sx / sn - ux)
+                oy = oy + t * (sy / sn - uy)
+                oz = oz + t * (sz / sn - uz)
+    return ox, oy, oz

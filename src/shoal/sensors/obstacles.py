@@ -14,6 +14,8 @@ so turning obstacles on changes none of the neighbour, interferer or radio draws
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field
@@ -35,6 +37,12 @@ class ObstacleSensingConfig(ConfigModel):
         le=MAX_DISTANCE,
         description="range of the obstacle sensor: obstacles whose closest point is farther "
         "are not perceived [m]; at most 1000 m",
+    )
+    inside: Literal["zero", "out"] = Field(
+        "zero",
+        description="what an agent inside an obstacle senses of it: 'zero', a zero vector "
+        "(no direction); 'out', minus the vector to the nearest surface point (the way out, "
+        "so that the static-obstacle term pushes the agent out; ObstacleWorld.closest) [-]",
     )
     noise: ErrorConfig = Field(
         default_factory=NoiseConfig,
@@ -71,6 +79,7 @@ class ObstacleSensing:
 
     def observe(self, positions: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray]:
         """Measure now from the true ``positions`` (N, 3) m: the observer of each row (P,),
-        sorted, and the measured closest points relative to the observer (P, 3) m."""
-        owner, _, rel = self.world.closest(positions, self.config.range)
+        sorted, and the measured closest points relative to the observer (P, 3) m (for an
+        agent inside an obstacle, as ``inside`` says)."""
+        owner, _, rel = self.world.closest(positions, self.config.range, self.config.inside)
         return owner, self._error.apply(rel, self.rng)
