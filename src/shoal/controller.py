@@ -112,6 +112,15 @@ class ControllerConfig(ConfigModel):
         "by the cosine of the agent's approach (velocity towards it), so that the agent "
         "flows around and between obstacles instead of stalling at them (docs/world.md) [-]",
     )
+    static_obstacles_braking: float | None = Field(
+        None,
+        gt=0,
+        le=1000.0,
+        description="the 'slide' mode's braking deceleration: each obstacle's kappa is taken "
+        "at its distance less the braking distance of the agent's approach speed u_o, "
+        "u_o^2 / (2 braking), so that the term acts earlier the faster the agent flies at "
+        "it; None: at the distance itself [m s^-2]; at most 1000 m/s^2",
+    )
     estimator: EstimatorParams = EstimatorParams()
     channel: Literal["radio", "implicit", "both"] = Field(
         "radio",
@@ -155,6 +164,7 @@ def mode_forces(
     static_separation: SeparationParams | None = None,
     static_mode: str = "repel",
     own_velocity: Vec | None = None,
+    static_braking: float | None = None,
 ) -> dict[str, Vec]:
     """The force terms acting on one agent in ``mode`` (paper: F_T of each mode).
 
@@ -193,7 +203,7 @@ def mode_forces(
         intended = np.sum(list(terms.values()), axis=0)  # F_T without the term, in its order
         vel = np.zeros(3) if own_velocity is None else own_velocity
         terms["static_obstacles"] = static_slide_term(
-            static_rel, intended, vel, params, static_separation or sep
+            static_rel, intended, vel, params, static_separation or sep, static_braking
         )
     elif static_rel is not None and len(static_rel):
         mags = forces.separation_magnitude(
@@ -215,16 +225,23 @@ HEAD_ON = 1e-18
 
 
 def static_slide_term(
-    static_rel: Vec, intended: Vec, velocity: Vec, params: SwarmParams, sep: SeparationParams
+    static_rel: Vec,
+    intended: Vec,
+    velocity: Vec,
+    params: SwarmParams,
+    sep: SeparationParams,
+    braking: float | None = None,
 ) -> Vec:
     """The ``slide`` static-obstacle term of one agent (``static_obstacles_mode: slide``).
 
     For each perceived closest point ``p_o`` (row of ``static_rel`` (k, 3), m) at distance
-    ``d = ||p_o||`` in the unit direction ``u = p_o / d`` with the set's ``kappa_o =
-    kappa(d)`` (zero beyond l + d_max):
+    ``d = ||p_o||`` in the unit direction ``u = p_o / d``, approached at ``w = max(v . u, 0)``
+    m/s by the agent's ``velocity`` v (3,) m/s, with the set's ``kappa_o = kappa(d - w^2 /
+    (2 braking))`` (the distance less the braking distance at the deceleration ``braking``
+    m/s^2; ``kappa(d)`` when ``braking`` is None; zero beyond l + d_max):
 
-    * the push ``- kappa_o c_o u``, where ``c_o = max(v . u, 0) / ||v||`` is the cosine of the
-      approach of the agent's ``velocity`` v (3,) m/s (1 when v is zero): full when the agent
+    * the push ``- kappa_o c_o u``, where ``c_o = w / ||v||`` is the cosine of the
+      approach (1 when v is zero): full when the agent
       flies straight at the obstacle, none when it passes it or leaves it;
     * when ``kappa_o > 0`` and the ``intended`` motion F (3,) (F_T without this term) points
       into the obstacle, ``t = F . u > 0``: its part ``t u`` is turned sideways, ``+ t (s -
@@ -246,16 +263,18 @@ def static_slide_term(
         d = math.sqrt(rx * rx + ry * ry + rz * rz)
         if d == 0.0:
             continue
+        ux, uy, uz = rx / d, ry / d, rz / d
+        w = max(vx * ux + vy * uy + vz * uz, 0.0)
+        gap = d if braking is None else d - w * w / (2.0 * braking)
         kappa = float(
             separation_kappa(
-                d, params.safety_distance, params.min_gap, sep.d_max, sep.d_s, sep.k1, sep.k2,
-                sep.delta,
+                gap, params.safety_distance, params.min_gap, sep.d_max, sep.d_s, sep.k1,
+                sep.k2, sep.delta,
             )
         )  # fmt: skip
         if kappa == 0.0:
             continue
-        ux, uy, uz = rx / d, ry / d, rz / d
-        c = max(vx * ux + vy * uy + vz * uz, 0.0) / speed if speed > 0.0 else 1.0
+        c = w / speed if speed > 0.0 else 1.0
         push = kappa * c
         ox, oy, oz = ox - push * ux, oy - push * uy, oz - push * uz
         t = fx * ux + fy * uy + fz * uz
@@ -346,6 +365,7 @@ class SwarmController(Controller):
         terms = mode_forces(
             mode, p, rel, vel, intr, obstacles, self.config.obstacle_separation, static,
             static_set, self.config.static_obstacles_mode, own_vel,
+            self.config.static_obstacles_braking,
         )  # fmt: skip
         total = np.sum(list(terms.values()), axis=0)
         desired = forces.desired_position(own_pos, own_vel, total, self.config.control_period, p)

@@ -132,6 +132,7 @@ class BatchController:
                 np.ascontiguousarray(positions, dtype=np.float64), vel, total, desired,
                 row_starts(obs.obstacle_owner, n), srel, self._prm, self._static_set,
                 *self._desired_k, cfg.static_obstacles_mode == "slide",
+                cfg.static_obstacles_braking or 0.0,
             )  # fmt: skip
         return Decision(desired, modes, messages, events, total)
 

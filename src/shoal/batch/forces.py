@@ -367,7 +367,7 @@ def mode_forces(
 
 @jit(parallel=True, size_arg=2)
 def static_obstacle_forces(
-    pos, vel, total, desired, s_start, srel, prm, sobst, dt, c, dt2, slide=False
+    pos, vel, total, desired, s_start, srel, prm, sobst, dt, c, dt2, slide=False, braking=0.0
 ):  # fmt: skip
     """Add the static obstacles' separation mean to F_T and redo the desired positions.
 
@@ -393,6 +393,9 @@ def static_obstacle_forces(
         :func:`shoal.forces.desired_coefficients` (s, m s^-2, s^2).
     slide : bool
         The ``slide`` mode of the term (default: ``repel``).
+    braking : float
+        ``static_obstacles_braking``, m s^-2, for the slide mode; 0: None (no braking
+        distance).
     """
     n = total.shape[0]
     safety, lmin = prm.safety, prm.min_gap
@@ -404,7 +407,7 @@ def static_obstacle_forces(
             ox, oy, oz = _slide_sum(
                 srel, s_start[a], s_start[a + 1], total[a, 0], total[a, 1], total[a, 2],
                 vel[a, 0], vel[a, 1], vel[a, 2], safety, lmin, sobst.d_max, sobst.d_s,
-                sobst.k1, sobst.k2, sobst.delta,
+                sobst.k1, sobst.k2, sobst.delta, braking,
             )  # fmt: skip
             tx, ty, tz = total[a, 0] + ox, total[a, 1] + oy, total[a, 2] + oz
             total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
@@ -429,9 +432,12 @@ def static_obstacle_forces(
 
 
 @jit(inline="always")
-def _slide_sum(srel, k0, k1, fx, fy, fz, vx, vy, vz, safety, lmin, d_max, d_s, g1, g2, delta):
+def _slide_sum(
+    srel, k0, k1, fx, fy, fz, vx, vy, vz, safety, lmin, d_max, d_s, g1, g2, delta, braking
+):  # fmt: skip
     """The ``slide`` term of one agent's obstacle rows ``k0 .. k1 - 1`` of ``srel`` (K, 3) m,
-    from its intended motion F (``fx, fy, fz``, F_T without the term) and velocity (m/s):
+    from its intended motion F (``fx, fy, fz``, F_T without the term), velocity (m/s) and
+    braking deceleration (m s^-2; 0: none):
     :func:`shoal.controller.static_slide_term`, operation for operation."""
     speed = np.sqrt(vx * vx + vy * vy + vz * vz)
     ox = oy = oz = 0.0
@@ -440,11 +446,13 @@ def _slide_sum(srel, k0, k1, fx, fy, fz, vx, vy, vz, safety, lmin, d_max, d_s, g
         d = np.sqrt(rx * rx + ry * ry + rz * rz)
         if d == 0.0:
             continue
-        kappa = separation_kappa(d, safety, lmin, d_max, d_s, g1, g2, delta)
+        ux, uy, uz = rx / d, ry / d, rz / d
+        w = max(vx * ux + vy * uy + vz * uz, 0.0)
+        gap = d if braking == 0.0 else d - w * w / (2.0 * braking)
+        kappa = separation_kappa(gap, safety, lmin, d_max, d_s, g1, g2, delta)
         if kappa == 0.0:
             continue
-        ux, uy, uz = rx / d, ry / d, rz / d
-        c = max(vx * ux + vy * uy + vz * uz, 0.0) / speed if speed > 0.0 else 1.0
+        c = w / speed if speed > 0.0 else 1.0
         push = kappa * c
         ox, oy, oz = ox - push * ux, oy - push * uy, oz - push * uz
         t = fx * ux + fy * uy + fz * uz
