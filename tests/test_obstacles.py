@@ -361,3 +361,108 @@ def test_a_bad_obstacle_sensor_is_named():
 def test_observations_without_obstacles_split_as_before():
     obs = Observations.empty(0.0, 2)
     assert all(p.obstacle_positions is None for p in obs.perceptions())
+
+
+# -- the slide mode and the way out ------------------------------------------------------------
+
+
+def _head_on(mode, velocity, braking=None, point=(1.5, 0.0, 0.0)):
+    """An Active agent escaping along +x (an interferer 4 m behind it) towards a pole whose
+    closest point is ``point`` ahead: the terms of mode_forces with the term's ``mode``."""
+    params = SwarmParams()
+    empty = np.zeros((0, 3))
+    return controller.mode_forces(
+        Mode.ACTIVE, params, empty, empty, np.array([[-4.0, 0.0, 0.0]]), None, None,
+        np.array([point]), controller.STATIC_OBSTACLE_SEPARATION, mode,
+        np.asarray(velocity, dtype=float), braking,
+    )  # fmt: skip
+
+
+def test_slide_turns_a_head_on_escape_around_the_pole_and_repel_does_not():
+    repel = _head_on("repel", [1.0, 0.0, 0.0])
+    slide = _head_on("slide", [1.0, 0.0, 0.0])
+    escape = repel["escape"]
+    assert escape[0] > 1.0 and escape[1] == 0.0  # the intended motion: straight at the pole
+    assert repel["static_obstacles"][0] < 0 and repel["static_obstacles"][1] == 0.0  # no way
+    np.testing.assert_array_equal(slide["escape"], escape)
+    push = slide["static_obstacles"]
+    kappa = -repel["static_obstacles"][0]  # flying straight at it: the full push
+    # the escape's part into the pole is turned to the left, at its strength, plus the push
+    np.testing.assert_allclose(push, [-escape[0] - kappa, escape[0], 0.0], rtol=1e-12)
+    total = sum(slide.values())
+    assert total[1] > 1.0 and total[0] < 0  # the agent goes round the pole, braking
+
+
+def test_slide_pushes_only_against_the_approach_and_earlier_when_faster():
+    passing = _head_on("slide", [0.0, 1.0, 0.0])["static_obstacles"]  # tangential: no push
+    escape = _head_on("slide", [0.0, 1.0, 0.0])["escape"][0]
+    np.testing.assert_allclose(passing, [-escape, escape, 0.0], rtol=1e-12)
+    # 3 m from the closest point: the default set's outer branch; at 2 m/s with 1 m/s^2 of
+    # braking the pole counts as 1 m nearer (the steep branch), at 0.5 m/s hardly
+    far = (3.0, 0.0, 0.0)
+    slow = _head_on("slide", [0.5, 0.0, 0.0], 1.0, far)["static_obstacles"][0]
+    fast = _head_on("slide", [2.0, 0.0, 0.0], 1.0, far)["static_obstacles"][0]
+    plain = _head_on("slide", [2.0, 0.0, 0.0], None, far)["static_obstacles"][0]
+    assert fast < slow < plain < 0 and fast < 5 * plain
+
+
+def test_the_sensor_reports_the_way_out_of_an_obstacle():
+    w = _world([
+        {"kind": "cylinder", "center": [0.0, 0.0], "radius": 1.0, "height": 2.0},
+        {"kind": "box", "center": [10.0, 0.0, 1.0], "size": [2.0, 4.0, 2.0], "yaw": math.pi / 2},
+    ], ground=0.0)  # fmt: skip
+    pts = [[0.6, 0.0, 1.0], [0.0, 0.1, 1.9], [0.0, 0.0, 1.0], [10.0, 0.5, 1.0], [20, 0, -0.5]]
+    owner, obstacle, zero = w.closest(np.array(pts), 3.0)
+    _, _, out = w.closest(np.array(pts), 3.0, inside="out")
+    inside = [(0, 0), (1, 0), (2, 0), (3, 1)]  # (point, obstacle) pairs inside a solid
+    keys = list(zip(owner.tolist(), obstacle.tolist(), strict=True))
+    for pair in inside:
+        np.testing.assert_array_equal(zero[keys.index(pair)], 0.0)
+    want = {
+        (0, 0): [-0.4, 0, 0],  # 0.4 m in from the side: minus the way out (+x)
+        (1, 0): [0, 0, -0.1],  # 0.1 m under the top
+        (2, 0): [-1.0, 0, 0],  # on the axis: out along +x
+        (3, 1): [0, -0.5, 0],  # the box turned a quarter: 0.5 m in from its +y face
+        (4, 2): [0, 0, -0.5],  # under the ground: out is up
+    }
+    for pair, rel in want.items():
+        np.testing.assert_allclose(out[keys.index(pair)], rel, atol=1e-12)
+    outside = [k for k, pair in enumerate(keys) if pair not in want]
+    np.testing.assert_array_equal(out[outside], zero[outside])  # the others as they were
+    assert zero[keys.index((4, 2))][2] == 0.5  # (the ground, the "zero" way: the plane above)
+
+
+@pytest.mark.parametrize("term", ["repel", "slide"])
+def test_an_agent_inside_a_pole_is_pushed_out_when_the_sensor_reports_the_way(term):
+    def final_gap(inside):
+        doc = {
+            "duration": 3.0,
+            "swarm": {"positions": [[6.0, 0.0, 3.0]], "vehicle": {"model": "ideal"}},
+            "world": {"obstacles": [{"kind": "cylinder", "center": [6.0, 0.1], "radius": 0.3}]},
+            "sensing": {"obstacles": {"inside": inside}},
+            "controller": {"static_obstacles_mode": term},
+        }  # fmt: skip
+        sim = Simulation(Scenario.model_validate(doc))
+        for _ in range(30):
+            sim.step()
+        p = sim.state.position[0]
+        return float(np.hypot(p[0] - 6.0, p[1] - 0.1)) - 0.3
+
+    assert final_gap("zero") < 0  # senses nothing it can use: stays inside
+    assert final_gap("out") > 0.3  # pushed out, clear of the pole by more than its body
+
+
+@pytest.mark.parametrize(
+    ("override", "field"),
+    [
+        ("controller.static_obstacles_mode=push", "controller.static_obstacles_mode"),
+        ("controller.static_obstacles_braking=-1", "controller.static_obstacles_braking"),
+        ("sensing.obstacles.inside=maybe", "sensing.obstacles.inside"),
+    ],
+)
+def test_bad_slide_and_inside_options_are_named(override, field):
+    with pytest.raises(ParamsError, match=re.escape(field)) as err:
+        load_scenario("forest", [override])
+    assert "\n" not in str(err.value)
+    with pytest.raises(ValueError, match="inside = 'deep'"):
+        ObstacleWorld(np.zeros((0, 5)), np.zeros((0, 7))).closest(np.zeros((1, 3)), 1.0, "deep")

@@ -5,8 +5,8 @@ description: >
   one interferer pursues the nearest agent from 30 m beyond the swarm's -x side at
   90 % of the swarm's top speed, steering around the poles. Evasion on, neighbours and
   interferer localised with UVDAR as in `evasion`; each agent senses the closest point of
-  every pole within 6 m and keeps away from it with the static-obstacle separation set
-  (docs/world.md).
+  every pole within 6 m and slides around it (the static-obstacle term's slide mode,
+  docs/world.md).
 seed: 0
 duration: 60.0
 dimensions: 2
@@ -28,6 +28,11 @@ controller:
   estimator:
     process_noise: 0.5
   evasion: true
+  # slide around the poles with a short set, acting earlier the faster an agent approaches
+  # (docs/world.md: the repel set of the default stalls the escape at the gaps)
+  static_obstacles_mode: slide
+  static_obstacles_braking: 1.0
+  static_obstacles: {d_max: 0.5, d_s: 0.25, k1: 15.0, k2: 110.227}
 sensing:
   neighbors:
     uvdar: {}
@@ -36,6 +41,7 @@ sensing:
     uvdar: {}
   obstacles:
     range: 6.0
+    inside: out
 world:
   interferers_avoid: true
   forest:
