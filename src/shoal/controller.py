@@ -64,8 +64,9 @@ Vec = NDArray[np.float64]
 #: The default separation set of static obstacles (``ControllerConfig.static_obstacles``):
 #: the agents' own distances (acting from l + d_max = 3.5 m of an obstacle's closest point,
 #: steeply below l + d_s = 2.5 m) with a steeper inner gain k2 = 200 (the agents': 110.227),
-#: summed over the obstacles: zero pole collisions in the ``forest`` scenario over 20 seeds,
-#: where the agents' own set left one (docs/world.md).
+#: summed over the obstacles: with the ``repel`` mode, zero pole collisions in the ``forest``
+#: over 20 seeds, where the agents' own set left one, but the swarm stalls at the gaps
+#: (docs/world.md; the ``forest`` scenario slides with a short set).
 STATIC_OBSTACLE_SEPARATION = SeparationParams(d_max=2.5, d_s=1.5, k1=15.0, k2=200.0)
 
 
