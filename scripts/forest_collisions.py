@@ -4,6 +4,7 @@
     python scripts/forest_collisions.py --seeds 5        # seeds 0..4
     python scripts/forest_collisions.py --set controller.static_obstacles=null
     python scripts/forest_collisions.py --mode repel     # controller.static_obstacles_mode
+    python scripts/forest_collisions.py --seeds 1 --terms --mode repel   # the force terms
 
 Each seed draws its own forest, swarm and sensing errors. Columns: the seed, the obstacle
 contact onsets (``obstacle_collisions``), the agents that touched a pole, the smallest
@@ -11,14 +12,56 @@ clearance from a body's surface to a pole over the run (m), the agent-agent coll
 smallest agent-interferer distance (m), the captures and the swarm centroid's final x (m; it
 starts at 0 and escapes towards +x). The last lines sum the collisions and give the rate per
 agent and run, the captures and the range of the closest interferer approach.
+
+``--terms`` records the force terms of every agent at every step (one
+:class:`~shoal.controller.SwarmController` per agent, as the reference engine runs them) and
+prints, per seed, how the static-obstacle term meets the escape: the Active agent-steps, those
+with a pole in the term's range, those whose obstacle term points against the escape force
+``E`` (its component along E negative) and those where that component outweighs ``|E|`` (the
+agent is held back), with the medians of ``|E|`` and of the component.
 """
 
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
+import numpy as np
+
+from shoal.boundary import Mode
+from shoal.controller import SwarmController
 from shoal.scenario import load_scenario
 from shoal.simulate import run
+
+
+class _Recording(SwarmController):
+    """The reference controller, keeping (mode, escape, obstacle term) of every step."""
+
+    def __init__(self, *args: Any, log: list, **kw: Any) -> None:
+        super().__init__(*args, **kw)
+        self.log = log
+
+    def step(self, odometry, perception, inbox):  # type: ignore[no-untyped-def]
+        out = super().step(odometry, perception, inbox)
+        zero = np.zeros(3)
+        self.log.append(
+            (out.mode, out.terms.get("escape", zero), out.terms.get("static_obstacles", zero))
+        )
+        return out
+
+
+def _terms_line(log: list) -> str:
+    """How the obstacle term met the escape over a run's recorded steps."""
+    active = [(e, o) for mode, e, o in log if mode == Mode.ACTIVE]
+    near = [(e, o) for e, o in active if np.any(o != 0.0)]
+    size = np.array([np.linalg.norm(e) for e, _ in near])
+    along = np.array([o @ e / max(np.linalg.norm(e), 1e-12) for e, o in near])
+    against, held = int(np.sum(along < 0)), int(np.sum(along < -size))
+    med = f"median |E| {np.median(size):.2f}, along {np.median(along):.2f}" if near else ""
+    return (
+        f"  Active agent-steps {len(active)}, a pole in range {len(near)}, the term against "
+        f"the escape {against}, outweighing it {held}; {med}"
+    )
 
 
 def main() -> None:
@@ -36,6 +79,9 @@ def main() -> None:
     )
     ap.add_argument(
         "--engine", choices=("batch", "reference"), help="engine (default: the scenario's)"
+    )
+    ap.add_argument(
+        "--terms", action="store_true", help="record the force terms (per-agent controllers)"
     )
     args = ap.parse_args()
     over = list(args.set)
@@ -59,7 +105,15 @@ def main() -> None:
     n = None
     for seed in range(args.first, args.first + args.seeds):
         sc = load_scenario(args.scenario, [*over, f"seed={seed}"])
-        result = run(sc)
+        log: list = []
+        factory = None
+        if args.terms:
+            size = sc.swarm.n if sc.swarm.n is not None else len(sc.swarm.positions or [])
+
+            def factory(k, params, config, log=log, size=size):  # type: ignore[no-untyped-def]
+                return _Recording(k, params, config, n_agents=size, log=log)
+
+        result = run(sc, controller=factory)
         m = result.metrics
         n = len(result.final_positions)
         hits += m["obstacle_collisions"]
@@ -79,6 +133,8 @@ def main() -> None:
             f"{result.final_positions[:, 0].mean():>11.1f}",
         )
         print(" ".join(row))
+        if args.terms:
+            print(_terms_line(log))
     runs = args.seeds
     print(
         f"total: {hits} pole collisions, {agents} agents hit, in {runs} runs of {n} agents "
