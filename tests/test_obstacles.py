@@ -204,7 +204,7 @@ def test_the_static_obstacle_term_pushes_away_in_every_mode(mode):
     assert "static_obstacles" not in without
 
 
-@pytest.mark.parametrize("term", ["repel", "slide"])
+@pytest.mark.parametrize("term", ["repel", "slide", "slide-unbraked"])
 def test_both_engines_decide_identically_with_obstacles(term):
     """A small swarm among poles, a box, a wall, and the ground in 3-D, chased so that every
     mode meets obstacles: the step records and the run's tables are bit-identical on both
@@ -223,9 +223,11 @@ def test_both_engines_decide_identically_with_obstacles(term):
             "world.ground=0.0",
             "sensing.obstacles.noise.sigma=0.02",
             "interferers.0.outside=6.0",
-            f"controller.static_obstacles_mode={term}",
+            f"controller.static_obstacles_mode={term.split('-')[0]}",
             "sensing.obstacles.inside=out",
         ]
+        if term == "slide-unbraked":
+            over.append("controller.static_obstacles_braking=null")
         sc = load_scenario("forest", [f"engine={engine}", *over])
         doc = sc.model_dump(mode="json")
         doc["world"]["obstacles"] = obstacles
@@ -432,10 +434,12 @@ def test_the_sensor_reports_the_way_out_of_an_obstacle():
     assert zero[keys.index((4, 2))][2] == 0.5  # (the ground, the "zero" way: the plane above)
 
 
+@pytest.mark.parametrize("engine", ["batch", "reference"])
 @pytest.mark.parametrize("term", ["repel", "slide"])
-def test_an_agent_inside_a_pole_is_pushed_out_when_the_sensor_reports_the_way(term):
+def test_an_agent_inside_a_pole_is_pushed_out_when_the_sensor_reports_the_way(term, engine):
     def final_gap(inside):
         doc = {
+            "engine": engine,
             "duration": 3.0,
             "swarm": {"positions": [[6.0, 0.0, 3.0]], "vehicle": {"model": "ideal"}},
             "world": {"obstacles": [{"kind": "cylinder", "center": [6.0, 0.1], "radius": 0.3}]},
