@@ -332,6 +332,11 @@ def test_options_with_static_obstacles_decide_identically_on_both_engines():
         "controller.separation_priority=2.0",
         "controller.priority_first=escape",
     ]
+    for mode in ("repel", "slide"):
+        _options_among_obstacles([*over, f"controller.static_obstacles_mode={mode}"])
+
+
+def _options_among_obstacles(over):
     steps = {}
     for engine in ("batch", "reference"):
         sim = Simulation(load_scenario("forest", [f"engine={engine}", *over]))

@@ -28,6 +28,7 @@ what makes it deployable on a real vehicle.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Literal
@@ -39,6 +40,7 @@ from pydantic import Field
 from shoal import forces
 from shoal.boundary import Message, Mode, Odometry, Perception, ProtocolEvent
 from shoal.config import ConfigModel
+from shoal.equations import separation_kappa
 from shoal.estimation import EstimatorParams, NeighborVelocityEstimator
 from shoal.implicit import ImplicitConfig, ImplicitRules
 from shoal.params import SeparationParams, SwarmParams
@@ -53,6 +55,7 @@ __all__ = [
     "Perception",
     "SwarmController",
     "mode_forces",
+    "static_slide_term",
 ]
 
 Vec = NDArray[np.float64]
@@ -61,8 +64,9 @@ Vec = NDArray[np.float64]
 #: The default separation set of static obstacles (``ControllerConfig.static_obstacles``):
 #: the agents' own distances (acting from l + d_max = 3.5 m of an obstacle's closest point,
 #: steeply below l + d_s = 2.5 m) with a steeper inner gain k2 = 200 (the agents': 110.227),
-#: summed over the obstacles: zero pole collisions in the ``forest`` scenario over 20 seeds,
-#: where the agents' own set left one (docs/world.md).
+#: summed over the obstacles: with the ``repel`` mode, zero pole collisions in the ``forest``
+#: over 20 seeds, where the agents' own set left one, but the swarm stalls at the gaps
+#: (docs/world.md; the ``forest`` scenario slides with a short set).
 STATIC_OBSTACLE_SEPARATION = SeparationParams(d_max=2.5, d_s=1.5, k1=15.0, k2=200.0)
 
 
@@ -99,6 +103,24 @@ class ControllerConfig(ConfigModel):
         "the ground: Perception.obstacle_positions), in every mode; their terms are summed "
         "(not counted in the neighbours' 1/n) and added to F_T; None: obstacles are ignored "
         "(the paper's controller has no obstacle term) [-]",
+    )
+    static_obstacles_mode: Literal["repel", "slide"] = Field(
+        "repel",
+        description="how the static-obstacle term acts: 'repel', each obstacle pushes the "
+        "agent straight away with kappa_o (the neighbours' separation); 'slide', the part of "
+        "the agent's intended motion (the sum of the other forces) that points into an "
+        "obstacle in range is turned sideways around it, and each obstacle's push is scaled "
+        "by the cosine of the agent's approach (velocity towards it), so that the agent "
+        "flows around and between obstacles instead of stalling at them (docs/world.md) [-]",
+    )
+    static_obstacles_braking: float | None = Field(
+        None,
+        gt=0,
+        le=1000.0,
+        description="the 'slide' mode's braking deceleration: each obstacle's kappa is taken "
+        "at its distance less the braking distance of the agent's approach speed u_o, "
+        "u_o^2 / (2 braking), so that the term acts earlier the faster the agent flies at "
+        "it; None: at the distance itself [m s^-2]; at most 1000 m/s^2",
     )
     estimator: EstimatorParams = EstimatorParams()
     channel: Literal["radio", "implicit", "both"] = Field(
@@ -180,6 +202,8 @@ def mode_forces(
     own_velocity: Vec | None = None,
     separation_braking: float | None = None,
     braking_deadband: float = 0.0,
+    static_mode: str = "repel",
+    static_braking: float | None = None,
 ) -> dict[str, Vec]:
     """The force terms acting on one agent in ``mode`` (paper: F_T of each mode).
 
@@ -236,17 +260,116 @@ def mode_forces(
     if passive:
         terms["following"] = forces.following_force(neighbor_vel, params)
     if static_rel is not None and len(static_rel):
-        mags = forces.separation_magnitude(
-            np.linalg.norm(static_rel, axis=1), params, static_separation or sep
+        # F_T without the term, in its order: what ``slide`` turns around the obstacles
+        intended = np.sum(list(terms.values()), axis=0)
+        terms["static_obstacles"] = static_obstacle_term(
+            static_rel,
+            intended,
+            own_velocity,
+            params,
+            static_separation or sep,
+            static_mode,
+            static_braking,
         )
-        # a sum, not a mean: one row per obstacle, each row's push whatever else is in view
-        k = len(static_rel)
-        rows = forces.radial_mean(static_rel, mags, np.arange(k), k)  # each row alone
-        push = np.zeros(3)
-        for row in rows:
-            push = push + row
-        terms["static_obstacles"] = -push
     return terms
+
+
+def static_obstacle_term(
+    static_rel: Vec,
+    intended: Vec,
+    velocity: Vec | None,
+    params: SwarmParams,
+    sep: SeparationParams,
+    static_mode: str = "repel",
+    braking: float | None = None,
+) -> Vec:
+    """The static-obstacle term of one agent (3,), dimensionless: ``repel``, the sum
+    ``-sum_o kappa_o p_o / ||p_o||`` over the perceived closest points ``static_rel`` (k, 3) m
+    with the set ``sep``; ``slide``, :func:`static_slide_term` of the ``intended`` F_T (3,)
+    (the other terms, after the acceleration budget when there is one) and the own
+    ``velocity`` (3,) m/s (zero when None)."""
+    if static_mode == "slide":
+        vel = np.zeros(3) if velocity is None else velocity
+        return static_slide_term(static_rel, intended, vel, params, sep, braking)
+    mags = forces.separation_magnitude(np.linalg.norm(static_rel, axis=1), params, sep)
+    # a sum, not a mean: one row per obstacle, each row's push whatever else is in view
+    k = len(static_rel)
+    rows = forces.radial_mean(static_rel, mags, np.arange(k), k)  # each row alone
+    push = np.zeros(3)
+    for row in rows:
+        push = push + row
+    return -push
+
+
+#: Below this squared length (m^2 s^-4) the intended motion's part across an obstacle's
+#: direction counts as none: a head-on approach, turned to the left (about z).
+HEAD_ON = 1e-18
+
+
+def static_slide_term(
+    static_rel: Vec,
+    intended: Vec,
+    velocity: Vec,
+    params: SwarmParams,
+    sep: SeparationParams,
+    braking: float | None = None,
+) -> Vec:
+    """The ``slide`` static-obstacle term of one agent (``static_obstacles_mode: slide``).
+
+    For each perceived closest point ``p_o`` (row of ``static_rel`` (k, 3), m) at distance
+    ``d = ||p_o||`` in the unit direction ``u = p_o / d``, approached at ``w = max(v . u, 0)``
+    m/s by the agent's ``velocity`` v (3,) m/s, with the set's ``kappa_o = kappa(d - w^2 /
+    (2 braking))`` (the distance less the braking distance at the deceleration ``braking``
+    m/s^2; ``kappa(d)`` when ``braking`` is None; zero beyond l + d_max):
+
+    * the push ``- kappa_o c_o u``, where ``c_o = w / ||v||`` is the cosine of the
+      approach (1 when v is zero): full when the agent
+      flies straight at the obstacle, none when it passes it or leaves it;
+    * when ``kappa_o > 0`` and the ``intended`` motion F (3,) (F_T without this term) points
+      into the obstacle, ``t = F . u > 0``: its part ``t u`` is turned sideways, ``+ t (s -
+      u)``, where ``s`` is the unit vector along the rest of F across u (``F - t u``; for a
+      head-on approach, the left of u about z), so the agent slides around the obstacle at
+      the intended strength instead of stalling against it.
+
+    Every row is computed from the same F (a sum over the rows, not one after the other),
+    in row order, with scalar IEEE operations (the batch engine's
+    :func:`shoal.batch.forces.static_obstacle_forces` repeats them). A zero row (inside an
+    obstacle, when the sensor reports no direction) adds nothing. Returns (3,), dimensionless.
+    """
+    fx, fy, fz = float(intended[0]), float(intended[1]), float(intended[2])
+    vx, vy, vz = float(velocity[0]), float(velocity[1]), float(velocity[2])
+    speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+    ox = oy = oz = 0.0
+    for row in np.asarray(static_rel, dtype=float).reshape(-1, 3):
+        rx, ry, rz = float(row[0]), float(row[1]), float(row[2])
+        d = math.sqrt(rx * rx + ry * ry + rz * rz)
+        if d == 0.0:
+            continue
+        ux, uy, uz = rx / d, ry / d, rz / d
+        w = max(vx * ux + vy * uy + vz * uz, 0.0)
+        gap = d if braking is None else d - w * w / (2.0 * braking)
+        kappa = float(
+            separation_kappa(
+                gap, params.safety_distance, params.min_gap, sep.d_max, sep.d_s, sep.k1,
+                sep.k2, sep.delta,
+            )
+        )  # fmt: skip
+        if kappa == 0.0:
+            continue
+        c = w / speed if speed > 0.0 else 1.0
+        push = kappa * c
+        ox, oy, oz = ox - push * ux, oy - push * uy, oz - push * uz
+        t = fx * ux + fy * uy + fz * uz
+        if t > 0.0:
+            sx, sy, sz = fx - t * ux, fy - t * uy, fz - t * uz
+            if sx * sx + sy * sy + sz * sz < HEAD_ON:
+                sx, sy, sz = -uy, ux, 0.0
+            sn = math.sqrt(sx * sx + sy * sy + sz * sz)
+            if sn > 0.0:
+                ox = ox + t * (sx / sn - ux)
+                oy = oy + t * (sy / sn - uy)
+                oz = oz + t * (sz / sn - uz)
+    return np.array([ox, oy, oz])
 
 
 class SwarmController(Controller):
@@ -323,21 +446,25 @@ class SwarmController(Controller):
             static = np.asarray(perception.obstacle_positions, dtype=float).reshape(-1, 3)
         cfg = self.config
         terms = mode_forces(
-            mode, p, rel, vel, intr, obstacles, cfg.obstacle_separation, static, static_set,
+            mode, p, rel, vel, intr, obstacles, cfg.obstacle_separation, None, None,
             cfg.separation_aggregation, own_vel, cfg.separation_braking,
             cfg.separation_braking_deadband,
         )  # fmt: skip
-        # the static-obstacle term comes last, outside the acceleration budget (as the batch
-        # engine adds it after the mode's forces)
-        swarm = [v for k, v in terms.items() if k != "static_obstacles"]
-        total = np.sum(swarm, axis=0)
+        total = np.sum(list(terms.values()), axis=0)
         if cfg.separation_priority is not None:
             s, e = terms["separation"], terms.get("escape", np.zeros(3))
             budget = cfg.separation_priority / p.k_pa
             if cfg.priority_first == "escape":
                 s, e = e, s
             total = np.array(forces.separation_first(*total, *s, *e, budget))
-        if "static_obstacles" in terms:
+        if static is not None and len(static):
+            # the static-obstacle term comes last, after the acceleration budget (as the batch
+            # engine adds it after the mode's forces); ``slide`` turns that F_T
+            sep = p.passive_separation if mode == Mode.PASSIVE else p.separation
+            terms["static_obstacles"] = static_obstacle_term(
+                static, total, own_vel, p, static_set or sep, cfg.static_obstacles_mode,
+                cfg.static_obstacles_braking,
+            )  # fmt: skip
             total = total + terms["static_obstacles"]
         desired = forces.desired_position(own_pos, own_vel, total, self.config.control_period, p)
         return ControllerOutput(desired, mode, tuple(messages), total, terms, tuple(events))
