@@ -40,7 +40,7 @@ from pydantic import Field
 from shoal import forces
 from shoal.boundary import Message, Mode, Odometry, Perception, ProtocolEvent
 from shoal.config import ConfigModel
-from shoal.equations import separation_kappa
+from shoal.equations import slide_row
 from shoal.estimation import EstimatorParams, NeighborVelocityEstimator
 from shoal.implicit import ImplicitConfig, ImplicitRules
 from shoal.params import SeparationParams, SwarmParams
@@ -301,11 +301,6 @@ def static_obstacle_term(
     return -push
 
 
-#: Below this squared length (m^2 s^-4) the intended motion's part across an obstacle's
-#: direction counts as none: a head-on approach, turned to the left (about z).
-HEAD_ON = 1e-18
-
-
 def static_slide_term(
     static_rel: Vec,
     intended: Vec,
@@ -339,36 +334,14 @@ def static_slide_term(
     fx, fy, fz = float(intended[0]), float(intended[1]), float(intended[2])
     vx, vy, vz = float(velocity[0]), float(velocity[1]), float(velocity[2])
     speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+    b = 0.0 if braking is None else float(braking)
     ox = oy = oz = 0.0
     for row in np.asarray(static_rel, dtype=float).reshape(-1, 3):
-        rx, ry, rz = float(row[0]), float(row[1]), float(row[2])
-        d = math.sqrt(rx * rx + ry * ry + rz * rz)
-        if d == 0.0:
-            continue
-        ux, uy, uz = rx / d, ry / d, rz / d
-        w = max(vx * ux + vy * uy + vz * uz, 0.0)
-        gap = d if braking is None else d - w * w / (2.0 * braking)
-        kappa = float(
-            separation_kappa(
-                gap, params.safety_distance, params.min_gap, sep.d_max, sep.d_s, sep.k1,
-                sep.k2, sep.delta,
-            )
+        ox, oy, oz = slide_row(
+            ox, oy, oz, float(row[0]), float(row[1]), float(row[2]), fx, fy, fz, vx, vy, vz,
+            speed, params.safety_distance, params.min_gap, sep.d_max, sep.d_s, sep.k1, sep.k2,
+            sep.delta, b,
         )  # fmt: skip
-        if kappa == 0.0:
-            continue
-        c = w / speed if speed > 0.0 else 1.0
-        push = kappa * c
-        ox, oy, oz = ox - push * ux, oy - push * uy, oz - push * uz
-        t = fx * ux + fy * uy + fz * uz
-        if t > 0.0:
-            sx, sy, sz = fx - t * ux, fy - t * uy, fz - t * uz
-            if sx * sx + sy * sy + sz * sz < HEAD_ON:
-                sx, sy, sz = -uy, ux, 0.0
-            sn = math.sqrt(sx * sx + sy * sy + sz * sz)
-            if sn > 0.0:
-                ox = ox + t * (sx / sn - ux)
-                oy = oy + t * (sy / sn - uy)
-                oz = oz + t * (sz / sn - uz)
     return np.array([ox, oy, oz])
 
 

@@ -16,6 +16,7 @@ function                          paper                                        r
 :func:`escape_sigma`              sigma_r, the escape magnitude                dimensionless
 :func:`following_zeta`            zeta_i, the following magnitude              dimensionless
 :func:`radial_term`               one row ``mag * r / ||r||`` of a radial mean   (3 floats)
+:func:`slide_row`                 one obstacle row of the ``slide`` obstacle term (3 floats)
 :func:`desired_axis`              eq. desiredPosition, one axis                m
 ================================  ===========================================  ==============
 
@@ -38,6 +39,7 @@ import numpy as np
 from shoal.jit import jit
 
 __all__ = [
+    "HEAD_ON",
     "MASS",
     "clamped_gap_scalar",
     "cohesion_eps",
@@ -57,6 +59,7 @@ __all__ = [
     "separation_kappa",
     "separation_outer",
     "separation_pow",
+    "slide_row",
 ]
 
 #: The paper's unit virtual mass, kg-free: a = F / m.
@@ -189,3 +192,48 @@ def min_row_norm(rel):
     for k in range(rel.shape[0]):
         out = min(out, norm3(rel[k, 0], rel[k, 1], rel[k, 2]))
     return out
+
+
+#: Below this squared length (m^2 s^-4) the intended motion's part across an obstacle's
+#: direction counts as none: a head-on approach, turned to the left (about z).
+HEAD_ON = 1e-18
+
+
+@jit(inline="always")
+def slide_row(
+    ox, oy, oz, rx, ry, rz, fx, fy, fz, vx, vy, vz, speed,
+    safety, lmin, d_max, d_s, k1, k2, delta, braking,
+):  # fmt: skip
+    """Add one obstacle row's ``slide`` term to the running sum ``(ox, oy, oz)`` and return it.
+
+    The row: the perceived closest point ``r = (rx, ry, rz)`` m at ``d = ||r||``, unit
+    direction ``u = r / d``; the agent's velocity ``v`` (m/s, of norm ``speed``) approaches it
+    at ``w = max(v . u, 0)``; ``kappa = separation_kappa(d - w^2 / (2 braking))`` with the
+    set's distances and gains (``braking`` m s^-2, 0: ``kappa(d)``). The push ``- kappa c u``
+    with ``c = w / speed`` (1 at rest); when ``kappa > 0`` and the intended motion
+    ``F = (fx, fy, fz)`` points into the obstacle (``t = F . u > 0``), its part ``t u`` is
+    turned along the unit vector ``s`` of the rest of F across u (the left of u about z for a
+    head-on approach): ``+ t (s - u)``. A zero row adds nothing."""
+    d = np.sqrt(rx * rx + ry * ry + rz * rz)
+    if d == 0.0:
+        return ox, oy, oz
+    ux, uy, uz = rx / d, ry / d, rz / d
+    w = max(vx * ux + vy * uy + vz * uz, 0.0)
+    gap = d if braking == 0.0 else d - w * w / (2.0 * braking)
+    kappa = separation_kappa(gap, safety, lmin, d_max, d_s, k1, k2, delta)
+    if kappa == 0.0:
+        return ox, oy, oz
+    c = w / speed if speed > 0.0 else 1.0
+    push = kappa * c
+    ox, oy, oz = ox - push * ux, oy - push * uy, oz - push * uz
+    t = fx * ux + fy * uy + fz * uz
+    if t > 0.0:
+        sx, sy, sz = fx - t * ux, fy - t * uy, fz - t * uz
+        if sx * sx + sy * sy + sz * sz < HEAD_ON:
+            sx, sy, sz = -uy, ux, 0.0
+        sn = np.sqrt(sx * sx + sy * sy + sz * sz)
+        if sn > 0.0:
+            ox = ox + t * (sx / sn - ux)
+            oy = oy + t * (sy / sn - uy)
+            oz = oz + t * (sz / sn - uz)
+    return ox, oy, oz

@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from shoal.boundary import Mode
-from shoal.controller import HEAD_ON, ControllerConfig
+from shoal.controller import ControllerConfig
 from shoal.equations import (
     clamped_gap_scalar,
     cohesion_far,
@@ -42,6 +42,7 @@ from shoal.equations import (
     separation_kappa,
     separation_outer,
     separation_pow,
+    slide_row,
 )
 from shoal.forces import braking_distance, separation_first
 from shoal.jit import jit, prange
@@ -482,27 +483,8 @@ def _slide_sum(
     speed = np.sqrt(vx * vx + vy * vy + vz * vz)
     ox = oy = oz = 0.0
     for k in range(k0, k1):
-        rx, ry, rz = srel[k, 0], srel[k, 1], srel[k, 2]
-        d = np.sqrt(rx * rx + ry * ry + rz * rz)
-        if d == 0.0:
-            continue
-        ux, uy, uz = rx / d, ry / d, rz / d
-        w = max(vx * ux + vy * uy + vz * uz, 0.0)
-        gap = d if braking == 0.0 else d - w * w / (2.0 * braking)
-        kappa = separation_kappa(gap, safety, lmin, d_max, d_s, g1, g2, delta)
-        if kappa == 0.0:
-            continue
-        c = w / speed if speed > 0.0 else 1.0
-        push = kappa * c
-        ox, oy, oz = ox - push * ux, oy - push * uy, oz - push * uz
-        t = fx * ux + fy * uy + fz * uz
-        if t > 0.0:
-            sx, sy, sz = fx - t * ux, fy - t * uy, fz - t * uz
-            if sx * sx + sy * sy + sz * sz < HEAD_ON:
-                sx, sy, sz = -uy, ux, 0.0
-            sn = np.sqrt(sx * sx + sy * sy + sz * sz)
-            if sn > 0.0:
-                ox = ox + t * (sx / sn - ux)
-                oy = oy + t * (sy / sn - uy)
-                oz = oz + t * (sz / sn - uz)
+        ox, oy, oz = slide_row(
+            ox, oy, oz, srel[k, 0], srel[k, 1], srel[k, 2], fx, fy, fz, vx, vy, vz, speed,
+            safety, lmin, d_max, d_s, g1, g2, delta, braking,
+        )  # fmt: skip
     return ox, oy, oz
