@@ -1,10 +1,12 @@
 name: open-flock-3d
 description: >
-  A 3-D flock of 20 agents in a ball above the ground (ground plane at z = 0, world.ground),
-  chased by one interferer that pursues the nearest agent in 3-D (level: false) at 90 % of the
-  swarm's top speed. It starts 30 m beyond the farthest agent, above the swarm on its -x side,
-  so it dives at the swarm and the agents escape downwards and sideways; the ground holds them
-  (no agent below z = body_radius). Evasion on.
+  A 3-D flock of 20 agents above the ground (ground plane at z = 0, world.ground), starting
+  settled: hovering on a cubic lattice at 3.4 m, next to the pair equilibrium l + d_min =
+  3.5 m (the random ball start of earlier versions: generator.kind=ball). One interferer
+  pursues the nearest agent in 3-D (level: false) at 90 % of the swarm's top speed. It starts
+  30 m beyond the farthest agent, above the swarm on its -x side, so it dives at the swarm and
+  the agents escape downwards and sideways; the ground holds them (no agent below z =
+  body_radius). Evasion on.
 seed: 0
 duration: 40.0
 dimensions: 3
@@ -13,10 +15,10 @@ world:
 swarm:
   n: 20
   generator:
-    kind: ball
-    min_spacing: 2.5
-    # No radius: sized to the spacing (about 8.5 m for 20 agents); the centre is high enough
-    # that the ball starts above the ground.
+    kind: lattice
+    spacing: 3.4
+    # The 20 lattice points nearest the centre reach about 4.8 m from it; the centre is high
+    # enough that the lattice starts above the ground.
     center: [0.0, 0.0, 11.0]
   vehicle:
     model: tracker
