@@ -83,6 +83,48 @@ VARIANTS: dict[str, list[str]] = {
         "controller.separation_priority=2.0",
         "controller.priority_first=escape",
     ],
+    # b between 3 and 4 m/s^2 with a deadband of 0.9 m/s (the N = 3,000 search)
+    "best3-d09": [
+        "controller.separation_braking=3.0",
+        "controller.separation_braking_deadband=0.9",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=escape",
+    ],
+    "best35-d09": [
+        "controller.separation_braking=3.5",
+        "controller.separation_braking_deadband=0.9",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=escape",
+    ],
+    # best3 with a reaction time in the braking distance (controller.separation_braking_reaction)
+    "best3-r02": [
+        "controller.separation_braking=3.0",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_braking_reaction=0.2",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=escape",
+    ],
+    "best3-r04": [
+        "controller.separation_braking=3.0",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_braking_reaction=0.4",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=escape",
+    ],
+    # best3 with the budget keeping the larger of escape and separation first
+    "best3-larger": [
+        "controller.separation_braking=3.0",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=larger",
+    ],
+    "best3-r04-larger": [
+        "controller.separation_braking=3.0",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_braking_reaction=0.4",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=larger",
+    ],
     "best": [
         "controller.separation_braking=2.0",
         "controller.separation_braking_deadband=1.0",
@@ -94,6 +136,19 @@ VARIANTS: dict[str, list[str]] = {
     "agile": ["swarm.vehicle.max_acceleration=4.0", "interferers.0.max_acceleration=2.0"],
     "no-escape": ["params.escape.k=0.0"],
     "ideal-sensing": ["sensing.neighbors.uvdar=null", "sensing.interferers.uvdar=null"],
+    # the ideal-sensing puzzle: one sensor ideal at a time, and the filter's default q
+    "ideal-neighbors": ["sensing.neighbors.uvdar=null"],
+    "ideal-interferers": ["sensing.interferers.uvdar=null"],
+    "ideal-sensing-q4": [
+        "sensing.neighbors.uvdar=null",
+        "sensing.interferers.uvdar=null",
+        "controller.estimator.process_noise=4.0",
+    ],
+    "ideal-sensing-gt": [
+        "sensing.neighbors.uvdar=null",
+        "sensing.interferers.uvdar=null",
+        "sensing.neighbors.velocity=ground_truth",
+    ],
 }
 
 STUDY = [

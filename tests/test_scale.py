@@ -155,10 +155,14 @@ def test_separation_first_keeps_separation_then_escape_and_cuts_the_rest():
 def test_braking_counts_only_approach_above_the_deadband():
     r = (2.0, 0.0, 0.0)  # the neighbour 2 m ahead on +x
     # it comes towards the agent at 2 m/s: closing speed 2, braking distance 2^2 / (2 * 2)
-    assert forces.braking_distance(*r, 2.0, -2.0, 0.0, 0.0, 2.0, 0.0) == 1.0
-    assert forces.braking_distance(*r, 2.0, -2.0, 0.0, 0.0, 2.0, 1.0) == 0.25  # (2 - 1)^2 / 4
-    assert forces.braking_distance(*r, 2.0, 2.0, 0.0, 0.0, 2.0, 0.0) == 0.0  # receding
-    assert forces.braking_distance(*r, 2.0, 0.0, 3.0, 0.0, 2.0, 0.0) == 0.0  # passing by
+    assert forces.braking_distance(*r, 2.0, -2.0, 0.0, 0.0, 2.0, 0.0, 0.0) == 1.0
+    assert forces.braking_distance(*r, 2.0, -2.0, 0.0, 0.0, 2.0, 1.0, 0.0) == 0.25  # (2-1)^2/4
+    assert forces.braking_distance(*r, 2.0, 2.0, 0.0, 0.0, 2.0, 0.0, 0.0) == 0.0  # receding
+    assert forces.braking_distance(*r, 2.0, 0.0, 3.0, 0.0, 2.0, 0.0, 0.0) == 0.0  # passing by
+    # a reaction time adds the approach before the braking: 0.25 + (2 - 1) * 0.5
+    assert forces.braking_distance(*r, 2.0, -2.0, 0.0, 0.0, 2.0, 1.0, 0.5) == 0.75
+    assert forces.braking_distance(*r, 2.0, 2.0, 0.0, 0.0, 2.0, 0.0, 0.5) == 0.0  # receding
+    assert forces.braking_distance(*r, 2.0, -0.5, 0.0, 0.0, 2.0, 1.0, 0.5) == 0.0  # in deadband
     # in the forces: an approaching neighbour pushes harder, a receding one as at rest
     rel = np.array([[3.0, 0.0, 0.0], [0.0, 9.0, 0.0]])
     vel = {"rest": np.zeros((2, 3)), "in": np.array([[-2.0, 0, 0], [0, 0, 0]]),
@@ -182,6 +186,41 @@ def test_escape_first_keeps_escape_whole_within_the_budget():
     assert sep_first[0] == 1.2 and 0 < sep_first[1] < 1.0
     assert esc_first[1] == 1.0 and 0 < esc_first[0] < 1.2
     assert np.linalg.norm(esc_first) == pytest.approx(1.5)
+
+
+def test_larger_first_keeps_the_longer_of_escape_and_separation_whole():
+    s, e = np.array([1.2, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    assert not forces.escape_is_larger(*s, *e)  # separation longer: separation first
+    assert forces.escape_is_larger(*e, *s)
+    assert not forces.escape_is_larger(*s, *s)  # a tie: separation first
+    # in the controller: one neighbour 1.3 m behind, an interferer ahead; the budget keeps
+    # the longer force (separation here, escape with the interferer near) along its axis
+    cases = (([-1.3, 0.0, 0.0], [0.0, 4.0, 0.0], "separation"),
+             ([-3.0, 0.0, 0.0], [0.0, 1.6, 0.0], "escape"))  # fmt: skip
+    for neighbour, interferer, longer in cases:
+        rel = np.array([neighbour])
+        terms = mode_forces(Mode.ACTIVE, P, rel, np.zeros((1, 3)), np.array([interferer]))
+        sep, esc = terms["separation"], terms["escape"]
+        assert np.linalg.norm(sep) > 0 and np.linalg.norm(esc) > 0
+        assert (np.linalg.norm(esc) > np.linalg.norm(sep)) == (longer == "escape")
+        total = sum(terms.values())
+        first = sep if longer == "separation" else esc
+        other = esc if longer == "separation" else sep
+        cut = np.array(forces.separation_first(*total, *first, *other, 1.0))
+        c = SwarmController(
+            0, P, ControllerConfig(separation_priority=1.0, priority_first="larger")
+        )
+        assert np.array_equal(cut, _controller_total(c, rel, np.array([interferer])))
+
+
+def _controller_total(c, rel, interferer):
+    from shoal.boundary import Odometry, Perception
+
+    perc = Perception(
+        time=0.0, neighbor_ids=np.arange(1, len(rel) + 1), neighbor_positions=rel,
+        neighbor_velocities=np.zeros((len(rel), 3)), interferer_positions=interferer,
+    )  # fmt: skip
+    return c.step(Odometry(np.zeros(3), np.zeros(3)), perc, []).force
 
 
 def test_separation_priority_limits_the_controllers_total_force():
@@ -215,11 +254,14 @@ OPTIONS = [
      "controller.separation_braking=1.0"],
     ["controller.separation_braking=3.0", "controller.separation_braking_deadband=1.0",
      "controller.separation_priority=2.0", "controller.priority_first=escape"],
+    ["controller.separation_braking=3.0", "controller.separation_braking_deadband=0.2",
+     "controller.separation_braking_reaction=0.4", "controller.separation_priority=2.0",
+     "controller.priority_first=larger"],
 ]  # fmt: skip
 
 
 @pytest.mark.parametrize(
-    "options", OPTIONS, ids=["paper", "sum", "priority", "braking", "all", "best3"]
+    "options", OPTIONS, ids=["paper", "sum", "priority", "braking", "all", "best3", "larger"]
 )
 def test_every_option_is_bit_identical_between_engines(options):
     out = {}
@@ -310,6 +352,7 @@ def test_the_settled_start_stays_one_group():
         ("controller.separation_braking=0", "separation_braking"),
         ("controller.separation_braking_deadband=-0.5", "separation_braking_deadband"),
         ("controller.priority_first=cohesion", "priority_first"),
+        ("controller.separation_braking_reaction=-0.1", "separation_braking_reaction"),
     ],
 )
 def test_bad_option_values_are_one_line_naming_the_field(override, field):

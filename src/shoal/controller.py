@@ -123,10 +123,11 @@ class ControllerConfig(ConfigModel):
         "then escape, separation last (forces.separation_first); None: the paper's plain "
         "sum, no budget",
     )
-    priority_first: Literal["separation", "escape"] = Field(
+    priority_first: Literal["separation", "escape", "larger"] = Field(
         "separation",
         description="which force separation_priority keeps whole first: 'separation' "
-        "(then escape) or 'escape' (then separation); the rest is always cut first [-]",
+        "(then escape), 'escape' (then separation) or 'larger' (the longer of the two, at "
+        "each step and agent: forces.escape_is_larger); the rest is always cut first [-]",
     )
     separation_braking: float | None = Field(
         None,
@@ -142,6 +143,14 @@ class ControllerConfig(ConfigModel):
         le=100.0,
         description="closing speed that separation_braking ignores [m/s] (the noise of the "
         "neighbour velocity estimates); v_c above it counts",
+    )
+    separation_braking_reaction: float = Field(
+        0.0,
+        ge=0,
+        le=10.0,
+        description="reaction time t_r of separation_braking [s]: the braking distance adds "
+        "v_c t_r, the approach before the braking takes hold (control period, vehicle lag); "
+        "0: none (forces.braking_distance)",
     )
 
 
@@ -180,6 +189,7 @@ def mode_forces(
     own_velocity: Vec | None = None,
     separation_braking: float | None = None,
     braking_deadband: float = 0.0,
+    braking_reaction: float = 0.0,
 ) -> dict[str, Vec]:
     """The force terms acting on one agent in ``mode`` (paper: F_T of each mode).
 
@@ -193,7 +203,7 @@ def mode_forces(
     ``"sum"`` (:attr:`ControllerConfig.separation_aggregation`) sums the separation terms
     instead of averaging them. ``separation_braking`` (m/s^2, with ``own_velocity`` m/s)
     shortens each neighbour's distance in separation by its braking distance (closing
-    speeds above ``braking_deadband`` m/s)
+    speeds above ``braking_deadband`` m/s, plus ``braking_reaction`` s of approach)
     (:func:`shoal.forces.braked_separation_magnitude`; obstacle rows as they are).
     """
     summed = separation_aggregation == "sum"
@@ -204,7 +214,7 @@ def mode_forces(
     if separation_braking is not None and len(neighbor_rel):
         braked = forces.braked_separation_magnitude(
             neighbor_rel, neighbor_vel - own_velocity, separation_braking, params, sep,
-            braking_deadband,
+            braking_deadband, braking_reaction,
         )  # fmt: skip
     terms = {
         "cohesion": forces.cohesion_force(neighbor_rel, params, coh),
@@ -325,7 +335,7 @@ class SwarmController(Controller):
         terms = mode_forces(
             mode, p, rel, vel, intr, obstacles, cfg.obstacle_separation, static, static_set,
             cfg.separation_aggregation, own_vel, cfg.separation_braking,
-            cfg.separation_braking_deadband,
+            cfg.separation_braking_deadband, cfg.separation_braking_reaction,
         )  # fmt: skip
         # the static-obstacle term comes last, outside the acceleration budget (as the batch
         # engine adds it after the mode's forces)
@@ -334,7 +344,9 @@ class SwarmController(Controller):
         if cfg.separation_priority is not None:
             s, e = terms["separation"], terms.get("escape", np.zeros(3))
             budget = cfg.separation_priority / p.k_pa
-            if cfg.priority_first == "escape":
+            if cfg.priority_first == "escape" or (
+                cfg.priority_first == "larger" and forces.escape_is_larger(*s, *e)
+            ):
                 s, e = e, s
             total = np.array(forces.separation_first(*total, *s, *e, budget))
         if "static_obstacles" in terms:

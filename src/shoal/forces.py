@@ -300,49 +300,54 @@ def separation_sum_force(
 
 
 @jit
-def braking_distance(rx, ry, rz, d, wx, wy, wz, decel, deadband):
+def braking_distance(rx, ry, rz, d, wx, wy, wz, decel, deadband, reaction):
     """How far a neighbour closes in before a braking at ``decel`` stops the approach, m.
 
     ``(rx, ry, rz)`` the neighbour's position relative to the agent (m) of norm ``d``,
     ``(wx, wy, wz)`` the neighbour's velocity relative to the agent (m/s), ``decel`` the
     braking deceleration (m/s^2, > 0), ``deadband`` (m/s, >= 0) the closing speed ignored
     (estimation noise). With the closing speed ``v_c = -r . w / d - deadband``:
-    ``v_c^2 / (2 decel)`` when positive, else 0. The ``separation_braking`` option subtracts
-    it from the distance that separation sees (speed-dependent spacing).
+    ``v_c^2 / (2 decel)`` when positive, else 0. ``reaction`` (s, >= 0) adds the distance
+    closed before the braking starts, ``v_c * reaction`` (the option
+    ``controller.separation_braking_reaction``; 0: none). The ``separation_braking`` option
+    subtracts the result from the distance that separation sees (speed-dependent spacing).
     """
     if d <= 0.0:
         return 0.0
     vc = -((rx * wx + ry * wy) + rz * wz) / d - deadband
     if vc <= 0.0:
         return 0.0
+    if reaction > 0.0:
+        return vc * vc / (2.0 * decel) + vc * reaction
     return vc * vc / (2.0 * decel)
 
 
 @jit
-def _map_braked(rel, w, decel, deadband):
+def _map_braked(rel, w, decel, deadband, reaction):
     out = np.empty(rel.shape[0])
     for k in range(rel.shape[0]):
         r0, r1, r2 = rel[k, 0], rel[k, 1], rel[k, 2]
         d = norm3(r0, r1, r2)
-        b = braking_distance(r0, r1, r2, d, w[k, 0], w[k, 1], w[k, 2], decel, deadband)
+        b = braking_distance(r0, r1, r2, d, w[k, 0], w[k, 1], w[k, 2], decel, deadband, reaction)
         out[k] = d - b
     return out
 
 
 def braked_separation_magnitude(
     rel: ArrayLike, relative_velocity: ArrayLike, decel: float, params: SwarmParams,
-    section: SeparationParams | None = None, deadband: float = 0.0,
+    section: SeparationParams | None = None, deadband: float = 0.0, reaction: float = 0.0,
 ) -> Array:  # fmt: skip
     """kappa of each row's distance shortened by its :func:`braking_distance`, (P,).
 
     ``rel`` (P, 3) m the relative positions p_ji, ``relative_velocity`` (P, 3) m/s the
-    neighbours' velocities minus the agent's own, ``decel`` m/s^2, ``deadband`` m/s. The option
+    neighbours' velocities minus the agent's own, ``decel`` m/s^2, ``deadband`` m/s,
+    ``reaction`` s (:func:`braking_distance`). The option
     ``controller.separation_braking``: an approaching neighbour is repelled as if it were
     nearer by the distance the pair needs to stop, so the push starts in time at speed.
     """
     rel = np.ascontiguousarray(_as_rows(rel))
     w = np.ascontiguousarray(_as_rows(relative_velocity))
-    d = _map_braked(rel, w, float(decel), float(deadband))
+    d = _map_braked(rel, w, float(decel), float(deadband), float(reaction))
     return separation_magnitude(d, params, section)
 
 
@@ -353,6 +358,16 @@ def _reach(ax, ay, az, rx, ry, rz, budget):
     ar = ax * rx + ay * ry + az * rz
     aa = ax * ax + ay * ay + az * az
     return (-ar + np.sqrt(ar * ar - rr * (aa - budget * budget))) / rr
+
+
+@jit
+def escape_is_larger(sx, sy, sz, ex, ey, ez):
+    """Whether the escape force ``e`` is longer than the separation force ``s`` (strictly).
+
+    The order of ``controller.priority_first: larger``: the budget of
+    :func:`separation_first` keeps the larger of the two whole first (a tie: separation).
+    """
+    return (ex * ex + ey * ey) + ez * ez > (sx * sx + sy * sy) + sz * sz
 
 
 @jit

@@ -126,7 +126,8 @@ class BatchController:
             threads(), cfg.separation_aggregation == "sum",
             0.0 if cfg.separation_priority is None else cfg.separation_priority / p.k_pa,
             cfg.separation_braking or 0.0, cfg.separation_braking_deadband,
-            cfg.priority_first == "escape",
+            cfg.priority_first == "escape", cfg.separation_braking_reaction,
+            cfg.priority_first == "larger",
         )  # fmt: skip
         if self._static_set is not None and obs.obstacle_rel is not None and len(obs.obstacle_rel):
             assert obs.obstacle_owner is not None

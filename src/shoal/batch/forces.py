@@ -43,7 +43,7 @@ from shoal.equations import (
     separation_outer,
     separation_pow,
 )
-from shoal.forces import braking_distance, separation_first
+from shoal.forces import braking_distance, escape_is_larger, separation_first
 from shoal.jit import jit, prange
 from shoal.params import CohesionParams, SeparationParams, SwarmParams
 
@@ -158,7 +158,8 @@ _FROWS = 11
 def mode_forces(
     pos, vel, modes, o_start, rel, nvel, relative, i_start, irel, prm,
     coh, pcoh, sep, psep, obst, pobst, obstacles, dt, c, dt2, parts,
-    sep_sum=False, budget=0.0, brake=0.0, deadband=0.0, escape_first=False,
+    sep_sum=False, budget=0.0, brake=0.0, deadband=0.0, escape_first=False, reaction=0.0,
+    larger_first=False,
 ):  # fmt: skip
     """Total force F_T of every agent and its desired position (eq. desiredPosition).
 
@@ -204,6 +205,11 @@ def mode_forces(
     escape_first : bool
         ``controller.priority_first: escape``: the budget keeps escape whole before
         separation.
+    reaction : float
+        ``controller.separation_braking_reaction``, s.
+    larger_first : bool
+        ``controller.priority_first: larger``: the budget keeps the longer of escape and
+        separation whole first (:func:`shoal.forces.escape_is_larger`).
 
     Returns
     -------
@@ -275,7 +281,7 @@ def mode_forces(
                             wx, wy, wz = nvel[k, 0] - bx, nvel[k, 1] - by, nvel[k, 2] - bz
                         d = norm3(rx, ry, rz)
                         wb[k - u0] = d - braking_distance(
-                            rx, ry, rz, d, wx, wy, wz, brake, deadband
+                            rx, ry, rz, d, wx, wy, wz, brake, deadband, reaction
                         )
             for k in range(u0, u1):  # the branch-free pieces of every row
                 rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
@@ -394,7 +400,9 @@ def mode_forces(
                 if budget > 0.0:  # the separation_priority option
                     act = md == _ACTIVE  # the escape term, zero (+0) where not Active
                     ux, uy, uz = (-ex, -ey, -ez) if act else (0.0, 0.0, 0.0)
-                    if escape_first:
+                    if escape_first or (
+                        larger_first and escape_is_larger(-sx, -sy, -sz, ux, uy, uz)
+                    ):
                         tx, ty, tz = separation_first(tx, ty, tz, ux, uy, uz, -sx, -sy, -sz, budget)
                     else:
                         tx, ty, tz = separation_first(tx, ty, tz, -sx, -sy, -sz, ux, uy, uz, budget)
