@@ -139,6 +139,12 @@ VARIANTS: dict[str, list[str]] = {
     # the ideal-sensing puzzle: one sensor ideal at a time, and the filter's default q
     "ideal-neighbors": ["sensing.neighbors.uvdar=null"],
     "ideal-interferers": ["sensing.interferers.uvdar=null"],
+    "ideal-noisy": [  # every neighbour in r_B localised, with UVDAR's error sizes
+        "sensing.neighbors.uvdar=null",
+        "sensing.interferers.uvdar=null",
+        "sensing.neighbors.noise.range_fraction=0.1",
+        "sensing.neighbors.noise.lateral_fraction=0.012",
+    ],
     "ideal-sensing-q4": [
         "sensing.neighbors.uvdar=null",
         "sensing.interferers.uvdar=null",
@@ -181,7 +187,8 @@ class Crowding(Metric):
     and of the rest ``F_T - E - S`` (cohesion, alignment, following); the pair's modes; and
     whether ``k_pa |F_T|`` is above the vehicle's acceleration limit (the budget that escape
     and separation share); and the closing speed ``(v_i - v_j) . u`` (true velocities, m/s;
-    the pair's own closing speed, counted once from each side). Needs the run's
+    the pair's own closing speed, counted once from each side); and ``n``, the neighbours i
+    localises within r_B (the 1/n of the mean, ``crowd_neighbors``). Needs the run's
     :class:`~shoal.params.SwarmParams`: :func:`crowding_metric` binds them. Summary keys
     start with ``crowd_``.
     """
@@ -194,7 +201,8 @@ class Crowding(Metric):
 
     def __init__(self, n_agents, config):
         super().__init__(n_agents, config)
-        self.rows = []  # (E.u, S.u, rest.u, F.u, saturated, mode_i, mode_j, closing speed)
+        # (E.u, S.u, rest.u, F.u, saturated, mode_i, mode_j, closing speed, n in r_B)
+        self.rows = []
         self.first_near = None
         self.first_active = None
 
@@ -233,7 +241,7 @@ class Crowding(Metric):
                 closing = (record.velocities[i] - record.velocities[j]) @ u
                 self.rows.append(
                     (esc @ u, sep @ u, (f - esc - sep) @ u, f @ u, sat, modes[i], modes[j],
-                     closing)
+                     closing, len(rel))
                 )  # fmt: skip
         return (2 * len(keys),)
 
@@ -253,6 +261,7 @@ class Crowding(Metric):
             crowd_saturated=float(a[:, 4].mean()),
             crowd_closing_mean=float(a[:, 7].mean()),
             crowd_closing_p90=float(np.percentile(a[:, 7], 90)),
+            crowd_neighbors=float(a[:, 8].mean()),
             crowd_active=float(np.mean(a[:, 5] == act)),
             crowd_passive=float(np.mean(a[:, 5] == pas)),
             crowd_rest_in_passive=float(a[a[:, 5] == pas, 2].mean()) if np.any(a[:, 5] == pas)

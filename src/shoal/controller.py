@@ -149,8 +149,8 @@ class ControllerConfig(ConfigModel):
         ge=0,
         le=10.0,
         description="reaction time t_r of separation_braking [s]: the braking distance adds "
-        "v_c t_r, the approach before the braking takes hold (control period, vehicle lag); "
-        "0: none (forces.braking_distance)",
+        "(v_c - deadband) t_r, the approach before the braking takes hold (control period, "
+        "vehicle lag); 0: none (forces.braking_distance)",
     )
 
 
