@@ -125,6 +125,25 @@ VARIANTS: dict[str, list[str]] = {
         "controller.separation_priority=2.0",
         "controller.priority_first=larger",
     ],
+    "best15": [  # b = 1.5 m/s^2: a pair closing at 2 m/s sees its neighbour 0.33 m nearer
+        "controller.separation_braking=1.5",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=escape",
+    ],
+    # best3 with another acceleration budget a_B (m/s^2; the vehicle's a_max is 2)
+    "best3-p25": [
+        "controller.separation_braking=3.0",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_priority=2.5",
+        "controller.priority_first=escape",
+    ],
+    "best3-p3": [
+        "controller.separation_braking=3.0",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_priority=3.0",
+        "controller.priority_first=escape",
+    ],
     "best": [
         "controller.separation_braking=2.0",
         "controller.separation_braking_deadband=1.0",
@@ -144,6 +163,28 @@ VARIANTS: dict[str, list[str]] = {
         "sensing.interferers.uvdar=null",
         "sensing.neighbors.noise.range_fraction=0.1",
         "sensing.neighbors.noise.lateral_fraction=0.012",
+    ],
+    "ideal-sum": [  # ideal sensing without the 1/n: separation summed
+        "sensing.neighbors.uvdar=null",
+        "sensing.interferers.uvdar=null",
+        "controller.separation_aggregation=sum",
+    ],
+    "ideal-range5": [  # ideal sensing of the neighbours within 5 m only (a smaller n)
+        "sensing.neighbors.uvdar=null",
+        "sensing.interferers.uvdar=null",
+        "sensing.neighbors.range=5.0",
+    ],
+    "ideal-noisy-gt": [  # as ideal-noisy, the true neighbour velocities (no filter)
+        "sensing.neighbors.uvdar=null",
+        "sensing.interferers.uvdar=null",
+        "sensing.neighbors.noise.range_fraction=0.1",
+        "sensing.neighbors.noise.lateral_fraction=0.012",
+        "sensing.neighbors.velocity=ground_truth",
+    ],
+    "ideal-no-following": [
+        "sensing.neighbors.uvdar=null",
+        "sensing.interferers.uvdar=null",
+        "params.following.k=0.0",
     ],
     "ideal-sensing-q4": [
         "sensing.neighbors.uvdar=null",
