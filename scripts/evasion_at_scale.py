@@ -317,6 +317,91 @@ class Crowding(Metric):
         return out
 
 
+class PairTrace(Metric):
+    """Every step of every pair closer than :attr:`radius` (m): the per-pair trace.
+
+    One row per (step, pair i < j): time s, ``i``, ``j``, true distance ``d`` m, the modes,
+    the closing speed ``vc`` (true velocities, m/s, positive: approaching), both speeds,
+    each agent's decided force along the pair towards the partner (``Fi_u``, ``Fj_u``, the
+    sign as in :class:`Crowding`) and its norm, the distance at which each agent localised
+    the other this step (None: not localised), the neighbours each localises within l +
+    d_max, the true distance from i to the nearest interferer, and each agent's escape force
+    (norm and component towards the partner) recomputed from its own interferer rows
+    (zero where not Active). With :attr:`pair` ``(i, j)``, i < j, that pair only. Summary key
+    ``trace_rows``; :func:`trace_metric` binds it.
+    """
+
+    name = "pairtrace"
+    series: ClassVar[dict] = {"trace_pairs": np.int64}
+    params = None
+    radius = 1.0
+    pair = None
+
+    def __init__(self, n_agents, config):
+        super().__init__(n_agents, config)
+        self.rows = []
+
+    def update(self, record):
+        pos, modes, obs = record.positions, record.modes, record.observations
+        n, p, f = len(pos), self.params, record.decision.forces
+        if self.pair is not None:
+            i, j = self.pair
+            near = np.linalg.norm(pos[j] - pos[i]) < self.radius
+            keys = np.array([i * n + j] if near else [], dtype=np.int64)
+        else:
+            keys = near_pairs(cKDTree(pos), self.radius)
+        if len(keys) == 0:
+            return (0,)
+        o_start = row_starts(obs.neighbor_owner, n)
+        i_start = row_starts(obs.interferer_owner, n)
+        reach = p.safety_distance + p.separation.d_max
+        ip = record.interferer_positions
+
+        def seen(a, b):
+            rel = obs.neighbor_rel[o_start[a] : o_start[a + 1]]
+            k = np.nonzero(obs.neighbor_id[o_start[a] : o_start[a + 1]] == b)[0]
+            near = int(np.sum(np.linalg.norm(rel, axis=1) <= reach))
+            return (float(np.linalg.norm(rel[k[0]])) if len(k) else None), near
+
+        def escape(a, u):
+            if modes[a] != int(Mode.ACTIVE):
+                return 0.0, 0.0
+            e = forces.escape_force(obs.interferer_rel[i_start[a] : i_start[a + 1]], p)
+            return float(np.linalg.norm(e)), float(e @ u)
+
+        for key in keys:
+            i, j = int(key // n), int(key % n)
+            u = pos[j] - pos[i]
+            d = float(np.linalg.norm(u))
+            u = u / d
+            (sij, ni), (sji, nj) = seen(i, j), seen(j, i)
+            (ei, eiu), (ej, eju) = escape(i, u), escape(j, -u)
+            self.rows.append(dict(
+                t=float(record.time), i=i, j=j, d=d, mi=int(modes[i]), mj=int(modes[j]),
+                vc=float((record.velocities[i] - record.velocities[j]) @ u),
+                vi=float(np.linalg.norm(record.velocities[i])),
+                vj=float(np.linalg.norm(record.velocities[j])),
+                Fi_u=float(f[i] @ u), Fj_u=float(-f[j] @ u),
+                Fi=float(np.linalg.norm(f[i])), Fj=float(np.linalg.norm(f[j])),
+                seen_ij=sij, seen_ji=sji, near_i=ni, near_j=nj,
+                interferer=float(np.min(np.linalg.norm(ip - pos[i], axis=1))) if len(ip)
+                else None,
+                E_i=ei, Ei_u=eiu, E_j=ej, Ej_u=eju,
+            ))  # fmt: skip
+        return (len(keys),)
+
+    def summary(self, series):
+        return {"trace_rows": self.rows}
+
+
+def trace_metric(params, radius, pair=None):
+    """Register :class:`PairTrace` bound to a run's parameters, a radius (m), a pair or None."""
+    PairTrace.params = params
+    PairTrace.radius = radius
+    PairTrace.pair = None if pair is None else (min(pair), max(pair))
+    METRICS[PairTrace.name] = PairTrace
+
+
 def crowding_metric(params, max_acceleration):
     """Register :class:`Crowding` bound to a run's parameters (shoal.metrics.METRICS)."""
     Crowding.params = params
@@ -368,6 +453,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write every run's summary here")
     ap.add_argument("--figure", type=Path, default=None, help="bar chart of the table")
     ap.add_argument("--crowding", action="store_true", help="the per-step decomposition")
+    ap.add_argument(
+        "--trace", type=float, default=None, metavar="R",
+        help="trace every pair closer than R m at each step (PairTrace) into --trace-json",
+    )  # fmt: skip
+    ap.add_argument("--trace-json", type=Path, default=Path("pair-trace.json"))
+    ap.add_argument("--trace-pair", type=int, nargs=2, default=None, metavar=("I", "J"))
     args = ap.parse_args(argv)
     variants = STUDY if args.study else args.variants
     rows: list[dict] = []
@@ -377,10 +468,17 @@ def main(argv: list[str] | None = None) -> int:
         for name in variants:
             for seed in range(args.seed0, args.seed0 + args.seeds):
                 extra = VARIANTS[name] + args.set
-                if args.crowding:
+                plugins = ["scale"]
+                if args.crowding or args.trace is not None:
                     base = scenario_for(n, seed, args.duration, args.outside, extra)
+                if args.crowding:
                     crowding_metric(base.params, base.swarm.vehicle.max_acceleration)
-                    extra = [*extra, "record.metrics=[scale,crowding]"]
+                    plugins.append("crowding")
+                if args.trace is not None:
+                    trace_metric(base.params, args.trace, args.trace_pair)
+                    plugins.append("pairtrace")
+                if len(plugins) > 1:
+                    extra = [*extra, f"record.metrics=[{','.join(plugins)}]"]
                 sc = scenario_for(n, seed, args.duration, args.outside, extra)
                 t0 = time.time()
                 m = run(sc).metrics
@@ -391,6 +489,11 @@ def main(argv: list[str] | None = None) -> int:
                           "near_contacts", "final_groups", "t_e", "t_d"):  # fmt: skip
                     row[k] = m.get(k)
                 row.update({k: v for k, v in m.items() if k.startswith("crowd_")})
+                if args.trace is not None:
+                    traced = {"n": n, "variant": name, "seed": seed, "rows": m["trace_rows"]}
+                    tj = args.trace_json
+                    old = json.loads(tj.read_text()) if tj.exists() else []
+                    tj.write_text(json.dumps([*old, traced]))
                 rows.append(row)
                 print(json.dumps(row), file=sys.stderr, flush=True)
                 if args.json:
