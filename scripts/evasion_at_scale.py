@@ -144,6 +144,12 @@ VARIANTS: dict[str, list[str]] = {
         "controller.separation_priority=2.25",
         "controller.priority_first=escape",
     ],
+    "best3-p25-d11": [
+        "controller.separation_braking=3.0",
+        "controller.separation_braking_deadband=1.1",
+        "controller.separation_priority=2.5",
+        "controller.priority_first=escape",
+    ],
     "best3-p3": [
         "controller.separation_braking=3.0",
         "controller.separation_braking_deadband=1.0",
