@@ -12,7 +12,7 @@ from shoal.interferers import Interferers
 from shoal.interferers.pincer import STATION_TOLERANCE, station
 from shoal.params import ParamsError
 from shoal.scenario import load_scenario
-from shoal.simulate import Simulation, hold_in_world
+from shoal.simulate import Simulation, hold_in_world, run
 from shoal.vehicles.base import VehicleState
 
 VMAX, AMAX, DT = 2.0, 2.0, 0.01
@@ -76,6 +76,20 @@ def test_3d_pursuit_dives_at_the_swarm_and_the_ground_holds_on_both_engines():
     assert np.isclose(agents[..., 2].min(), radius)  # the ground was reached: it held them
     assert interferer[0, 2] - interferer[:, 2].min() > 10.0  # the interferer dived
     assert np.ptp(agents[..., 2], axis=0).max() > 3.0  # agents changed altitude
+
+
+def test_the_3d_flock_starts_settled_and_stays_one_group_without_a_pursuer():
+    sc = load_scenario("open-flock-3d", ["interferers=[]", "record.metrics=[scale]"])
+    sim = Simulation(sc)
+    start = sim.state.position.copy()
+    d = np.linalg.norm(start[:, None] - start[None], axis=-1)[np.triu_indices(len(start), 1)]
+    assert d.min() == pytest.approx(3.4)  # a cubic lattice at the spacing
+    assert np.ptp(start[:, 2]) > 3.0  # in 3-D, not a layer
+    assert np.all(sim.state.velocity == 0.0)  # hovering
+    assert start[:, 2].min() > sc.swarm.body_radius + 3.0  # well above the ground
+    m = run(sc).metrics
+    assert m["max_groups"] == 1 and m["separated_max"] == 0 and m["collisions"] == 0
+    assert m["min_agent_distance"] > 2.0
 
 
 def test_without_the_ground_the_same_run_goes_below_it():
