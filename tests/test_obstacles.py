@@ -470,3 +470,49 @@ def test_bad_slide_and_inside_options_are_named(override, field):
     assert "\n" not in str(err.value)
     with pytest.raises(ValueError, match="inside = 'deep'"):
         ObstacleWorld(np.zeros((0, 5)), np.zeros((0, 7))).closest(np.zeros((1, 3)), 1.0, "deep")
+
+
+# -- the run folder's obstacles, drawn ----------------------------------------------------------
+
+
+def test_the_run_folder_keeps_the_obstacles_and_the_figures_draw_them(tmp_path):
+    """``obstacles.json`` holds the world's obstacles as the run had them (the forest's poles
+    drawn from the seed, a box with yaw, a wall): read back, they equal the simulation's; the
+    animation paints a pole's centre in the obstacle colour."""
+    from shoal.animate import OBSTACLE_RGB, render_frames
+    from shoal.plots import load_run
+
+    sc = load_scenario("forest", ["duration=1", "seed=4"])
+    doc = sc.model_dump(mode="json")
+    doc["world"]["obstacles"] = [
+        {"kind": "box", "center": [-3.0, 4.0, 3.0], "size": [1.0, 2.0, 2.0], "yaw": 0.4},
+        {"kind": "wall", "start": [-6.0, -4.0], "end": [6.0, -4.0], "height": 10.0},
+    ]
+    sc = Scenario.model_validate(doc)
+    run(sc, out_dir=tmp_path / "r")
+    world = Simulation(sc).obstacle_world
+    loaded = load_run(tmp_path / "r")["obstacles"]
+    assert len(loaded.cylinders) == 80 and len(loaded.boxes) == 2
+    np.testing.assert_array_equal(loaded.cylinders, world.cylinders)
+    np.testing.assert_array_equal(loaded.boxes, world.boxes)
+    corners = loaded.box_corners()[1]  # the wall: 12 m along x, 0.2 m thick
+    assert np.allclose(sorted(corners[:, 0]), [-6, -6, 6, 6])
+    assert np.allclose(sorted(corners[:, 1]), [-4.1, -4.1, -3.9, -3.9])
+    renderer, _, _ = render_frames(
+        load_run(tmp_path / "r"), fps=10, speed=1, t_from=None, t_to=None, width=800,
+        style="points", trail=0.0, title="forest", body_radius=0.3, focus=20.0,
+    )  # fmt: skip
+    view = renderer.views[0]
+    poles = loaded.cylinders[:, :2]
+    col, row = view.pixels(np.column_stack([poles, np.zeros(len(poles))]))
+    seen = view.inside(col, row)
+    assert seen.sum() >= 1  # the view follows the swarm in its clearing
+    assert np.all(renderer.background[row[seen], col[seen]] == OBSTACLE_RGB)
+    (c,), (r,) = view.pixels(np.array([[0.0, -4.0, 0.0]]))  # the wall's middle
+    assert view.inside(np.array([c]), np.array([r]))[0]
+    assert np.all(renderer.background[r, c] == OBSTACLE_RGB)
+    (c,), (r,) = view.pixels(np.array([[0.0, 0.0, 0.0]]))  # the clearing: no obstacle
+    assert not np.all(renderer.background[r, c] == OBSTACLE_RGB)
+    without = tmp_path / "plain"
+    run(load_scenario("evasion", ["duration=1"]), out_dir=without)
+    assert not (without / "obstacles.json").exists() and load_run(without)["obstacles"] is None

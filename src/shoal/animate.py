@@ -44,6 +44,7 @@ MODE_NAMES = ("Normal", "Active", "Passive")
 INTERFERER_RGB = np.array((214, 39, 40), dtype=np.uint8)
 RIM_RGB = np.array((40, 40, 40), dtype=np.uint8)
 GRID_RGB = np.array((232, 232, 232), dtype=np.uint8)
+OBSTACLE_RGB = (170, 170, 170)  # static obstacles (poles, boxes, walls)
 TEXT_RGB = (30, 30, 30)
 #: density colours: pale to dark blue (the densest cell of the run) where most agents of a
 #: cell are Normal or Active, pale to dark grey where most are Passive
@@ -140,8 +141,10 @@ class _Renderer:
         trail: float,
         body_radius: float,
         focus: float,
+        obstacles=None,
     ) -> None:
         self.times, self.pos, self.modes, self.ipos = times, pos, modes, ipos
+        self.obstacles = obstacles  # a shoal.obstacles.ObstacleWorld, or None
         self.title, self.trail = title, trail
         k0, k1 = span
         n = pos.shape[1]
@@ -217,6 +220,7 @@ class _Renderer:
                         img[row[0], v.left : v.left + v.w] = GRID_RGB
         pil = Image.fromarray(img)
         draw = ImageDraw.Draw(pil)
+        self._draw_obstacles(draw)
         for v, name in zip(self.views, ("top view (x-y)", "side view (x-z)"), strict=False):
             draw.rectangle(
                 (v.left - 1, v.top - 1, v.left + v.w, v.top + v.h), outline=(150, 150, 150)
@@ -236,11 +240,59 @@ class _Renderer:
                 entries[1],
             ]
         entries.append((tuple(int(c) for c in INTERFERER_RGB), "interferer"))
+        if self.obstacles is not None and (
+            len(self.obstacles.cylinders) or len(self.obstacles.boxes)
+        ):
+            entries.append((OBSTACLE_RGB, "obstacle"))
         for rgb, label in entries:
             draw.ellipse((x, y + 1, x + 10, y + 11), fill=rgb)
             draw.text((x + 14, y - 1), label, fill=TEXT_RGB, font=self.small)
             x += 22 + int(draw.textlength(label, font=self.small))
         return np.asarray(pil).copy()
+
+    def _draw_obstacles(self, draw) -> None:
+        """The static obstacles in the top view (discs, polygons) and, in the side view,
+        their extents (x-z rectangles, clipped to the view), inside the views only."""
+        w = self.obstacles
+        if w is None:
+            return
+        top = self.views[0]
+        box = (top.left, top.top, top.left + top.w - 1, top.top + top.h - 1)
+
+        def clip(xy):
+            return [(min(max(c, box[0]), box[2]), min(max(r, box[1]), box[3])) for c, r in xy]
+
+        for x, y, r, _b, _t in w.cylinders:
+            col, row = top.pixels(np.array([[x - r, y + r, 0.0], [x + r, y - r, 0.0]]))
+            if col[1] < box[0] or col[0] > box[2] or row[1] < box[1] or row[0] > box[3]:
+                continue
+            (c0, r0), (c1, r1) = clip(zip(col, row, strict=True))
+            draw.ellipse((c0, r0, max(c1, c0 + 1), max(r1, r0 + 1)), fill=OBSTACLE_RGB)
+        for corners in w.box_corners():
+            pts = np.column_stack([corners, np.zeros(4)])
+            col, row = top.pixels(pts)
+            if col.max() < box[0] or col.min() > box[2] or row.max() < box[1] or row.min() > box[3]:
+                continue
+            draw.polygon(clip(zip(col.tolist(), row.tolist(), strict=True)), fill=OBSTACLE_RGB)
+        if len(self.views) < 2:
+            return
+        side = self.views[1]
+        sbox = (side.left, side.top, side.left + side.w - 1, side.top + side.h - 1)
+        extents = [(x - r, x + r, b, t) for x, _y, r, b, t in w.cylinders]
+        extents += [
+            (c[:, 0].min(), c[:, 0].max(), b, t)
+            for c, b, t in zip(w.box_corners(), w.boxes[:, 5], w.boxes[:, 6], strict=True)
+        ]
+        for x0, x1, b, t in extents:
+            lo_z, hi_z = max(b, side.hi_b - side.h / side.scale), min(t, side.hi_b)
+            if hi_z <= lo_z:
+                continue
+            col, row = side.pixels(np.array([[x0, 0.0, hi_z], [x1, 0.0, lo_z]]))
+            c0, c1 = max(col[0], sbox[0]), min(col[1], sbox[2])
+            if c1 < c0:
+                continue
+            draw.rectangle((c0, max(row[0], sbox[1]), max(c1, c0 + 1), min(row[1], sbox[3])),
+                           fill=OBSTACLE_RGB)  # fmt: skip
 
     # --- drawing helpers ----------------------------------------------------------------
     def _stamp(self, img, view: _View, pts, colors, disc) -> None:
@@ -460,7 +512,7 @@ def render_frames(
     span = (int(steps[0]), int(steps[-1]))
     renderer = _Renderer(
         times, run["positions"], run["modes"], run["interferers"], span, title, width, style,
-        trail, body_radius, focus,
+        trail, body_radius, focus, run.get("obstacles"),
     )  # fmt: skip
     return renderer, frame_times, steps
 

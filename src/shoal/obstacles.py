@@ -251,6 +251,45 @@ class ObstacleWorld:
                 cyl.append((x, y, r, forest.base, top))
         return cls(np.array(cyl).reshape(-1, 5), np.array(box).reshape(-1, 7), ground)
 
+    def to_doc(self) -> dict:
+        """The obstacles as a JSON document (``obstacles.json`` of a run folder): cylinders
+        ``[x, y, radius, bottom, top]`` and boxes ``[x, y, yaw, half_x, half_y, bottom, top]``
+        (m, rad; an infinite height as None), and the ground height (m or None)."""
+
+        def rows(a: Array) -> list[list[float | None]]:
+            return [[None if math.isinf(v) else float(v) for v in row] for row in a]
+
+        return {"cylinders": rows(self.cylinders), "boxes": rows(self.boxes),
+                "ground": self.ground}  # fmt: skip
+
+    @classmethod
+    def from_doc(cls, doc: dict) -> ObstacleWorld:
+        """Back from :meth:`to_doc` (None heights as infinite: a bottom as -inf, a top as
+        +inf)."""
+
+        def arr(rows: list, width: int) -> Array:
+            out = np.array(
+                [[np.nan if v is None else v for v in row] for row in rows], dtype=float
+            ).reshape(-1, width)
+            bottom, top = out[:, -2], out[:, -1]
+            bottom[np.isnan(bottom)], top[np.isnan(top)] = -math.inf, math.inf
+            return out
+
+        return cls(arr(doc["cylinders"], 5), arr(doc["boxes"], 7), doc.get("ground"))
+
+    def box_corners(self) -> Array:
+        """The boxes' (and walls') corners in the horizontal plane, (B, 4, 2) m."""
+        x, y, yaw, hx, hy = (self.boxes[:, k] for k in range(5))
+        c, s = np.cos(yaw), np.sin(yaw)
+        local = np.array([(-1, -1), (1, -1), (1, 1), (-1, 1)], dtype=float)
+        lx = local[None, :, 0] * hx[:, None]
+        ly = local[None, :, 1] * hy[:, None]
+        return np.stack(
+            [x[:, None] + c[:, None] * lx - s[:, None] * ly,
+             y[:, None] + s[:, None] * lx + c[:, None] * ly],
+            axis=-1,
+        )  # fmt: skip
+
     @property
     def count(self) -> int:
         """Number of obstacles, the ground included."""

@@ -28,6 +28,7 @@ __all__ = ["load_run", "plot_run"]
 
 SWARM = "tab:blue"
 INTERFERER = "tab:red"
+OBSTACLE = "darkgray"
 MODE_COLORS = {0: "tab:blue", 1: "tab:orange", 2: "black"}
 MODE_NAMES = {0: "Normal", 1: "Active", 2: "Passive"}
 MAX_PAIRS_AGENTS = 12
@@ -58,9 +59,10 @@ def load_run(run_dir: str | Path, log: Callable[[str], None] | None = None) -> d
 
     Returns a dict with ``times`` (K,) s, ``steps`` (K,), ``positions`` (K, N, 3) m,
     ``velocities`` (K, N, 3) m/s, ``modes`` (K, N) int8, ``interferers`` (K, M, 3) m,
-    ``meta`` (the metrics document) and ``scenario_text``. Columns are read as numpy arrays
-    (no Python objects per row); ``log``, when given, gets a line saying what is read, for
-    runs large enough to take a while.
+    ``meta`` (the metrics document), ``scenario_text`` and ``obstacles`` (the static
+    obstacles of ``obstacles.json`` as a :class:`shoal.obstacles.ObstacleWorld`, or None).
+    Columns are read as numpy arrays (no Python objects per row); ``log``, when given, gets
+    a line saying what is read, for runs large enough to take a while.
     """
     from shoal.recording import read_table
 
@@ -85,6 +87,16 @@ def load_run(run_dir: str | Path, log: Callable[[str], None] | None = None) -> d
     ipos = _grid(it, ("x", "y", "z"), k, m) if m else np.zeros((k, 0, 3))
     meta = json.loads((run_dir / "metrics.json").read_text())
     scen = (run_dir / "scenario.yaml").read_text() if (run_dir / "scenario.yaml").exists() else ""
+    obstacles = None
+    if (run_dir / "obstacles.json").is_file():
+        from shoal.obstacles import ObstacleWorld
+
+        try:
+            obstacles = ObstacleWorld.from_doc(json.loads((run_dir / "obstacles.json").read_text()))
+        except (ValueError, KeyError, TypeError) as exc:
+            raise ValueError(
+                f"{run_dir / 'obstacles.json'}: not an obstacle document ({exc})"
+            ) from None
     return {
         "times": times,
         "steps": steps,
@@ -94,6 +106,7 @@ def load_run(run_dir: str | Path, log: Callable[[str], None] | None = None) -> d
         "interferers": ipos,
         "meta": meta,
         "scenario_text": scen,
+        "obstacles": obstacles,
     }
 
 
@@ -128,6 +141,21 @@ def _time_labels(points: np.ndarray, times: np.ndarray, min_gap: float) -> list[
     return [(p, f"t={t0:.0f} s" if t1 == t0 else f"t={t0:.0f}-{t1:.0f} s") for p, t0, t1 in out]
 
 
+def _draw_obstacles(ax, world) -> None:
+    """The static obstacles seen from above: poles as discs, boxes and walls as polygons."""
+    if world is None or not (len(world.cylinders) or len(world.boxes)):
+        return
+    from matplotlib.collections import PatchCollection
+    from matplotlib.patches import Circle, Polygon
+
+    patches = [Circle((x, y), r) for x, y, r in world.cylinders[:, :3]]
+    patches += [Polygon(c, closed=True) for c in world.box_corners()]
+    ax.add_collection(
+        PatchCollection(patches, facecolor=OBSTACLE, edgecolor="dimgray", lw=0.5, zorder=1)
+    )
+    ax.plot([], [], "s", color=OBSTACLE, label="obstacles")
+
+
 def _positions(plt, run: dict, title: str, path: Path) -> None:
     """x-y paths: every agent's up to :data:`MANY_AGENTS` agents; beyond, where the swarm
     was (a log-scaled density of every recorded position) with :data:`SAMPLED_TRACKS`
@@ -145,6 +173,7 @@ def _positions(plt, run: dict, title: str, path: Path) -> None:
             flat[:, 0], flat[:, 1], bins=160, cmap="Blues", norm=LogNorm(), cmin=1
         )
         fig.colorbar(image, ax=ax, label="agent-steps per cell", shrink=0.8)
+    _draw_obstacles(ax, run.get("obstacles"))
     for i, j in enumerate(tracks):
         ax.plot(
             pos[:, j, 0], pos[:, j, 1], color="navy" if many else SWARM,

@@ -563,6 +563,8 @@ class Simulation:
 
 
 CHECKPOINT = "checkpoint.pkl"
+#: The run folder's static obstacles (:meth:`shoal.obstacles.ObstacleWorld.to_doc`).
+OBSTACLES = "obstacles.json"
 
 
 class _Stop:
@@ -710,6 +712,9 @@ def run(
             if sim is None:  # signals act at once here: a settle phase may take a while
                 events = out is not None and bool(scenario.record.events)
                 sim = Simulation(scenario, events=events, out_dir=out, controller=controller)
+                if out is not None and sim.obstacle_world is not None:
+                    # the world's obstacles as drawn (the forest's poles), for the figures
+                    _write_json(out / OBSTACLES, sim.obstacle_world.to_doc())
             recorder = sim.recorder
             saved = _time.perf_counter()
             with stop:
