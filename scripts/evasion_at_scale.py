@@ -156,6 +156,21 @@ VARIANTS: dict[str, list[str]] = {
         "controller.separation_priority=3.0",
         "controller.priority_first=escape",
     ],
+    # best3 with the soft deadband (u^2 - u_0^2) / (2 b): 0.5 m at a 2 m/s closing, not 0.18
+    "best3q": [
+        "controller.separation_braking=3.0",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_braking_deadband_kind=quadrature",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=escape",
+    ],
+    "best3q-b4": [
+        "controller.separation_braking=4.0",
+        "controller.separation_braking_deadband=1.0",
+        "controller.separation_braking_deadband_kind=quadrature",
+        "controller.separation_priority=2.0",
+        "controller.priority_first=escape",
+    ],
     "best": [
         "controller.separation_braking=2.0",
         "controller.separation_braking_deadband=1.0",

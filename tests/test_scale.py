@@ -163,6 +163,16 @@ def test_braking_counts_only_approach_above_the_deadband():
     assert forces.braking_distance(*r, 2.0, -2.0, 0.0, 0.0, 2.0, 1.0, 0.5) == 0.75
     assert forces.braking_distance(*r, 2.0, 2.0, 0.0, 0.0, 2.0, 0.0, 0.5) == 0.0  # receding
     assert forces.braking_distance(*r, 2.0, -0.5, 0.0, 0.0, 2.0, 1.0, 0.5) == 0.0  # in deadband
+    # the soft (quadrature) deadband: (u^2 - u_0^2) / (2 b), 0 at and below u_0
+    assert forces.braking_distance(*r, 2.0, -2.0, 0.0, 0.0, 3.0, 1.0, 0.0, True) == 0.5
+    assert forces.braking_distance(*r, 2.0, -2.0, 0.0, 0.0, 3.0, 1.0, 0.0, False) == pytest.approx(
+        1.0 / 6.0
+    )  # the subtractive one: (2 - 1)^2 / 6
+    assert forces.braking_distance(*r, 2.0, -0.9, 0.0, 0.0, 3.0, 1.0, 0.0, True) == 0.0
+    assert forces.braking_distance(*r, 2.0, -1.0, 0.0, 0.0, 3.0, 1.0, 0.0, True) == 0.0
+    assert forces.braking_distance(*r, 2.0, 2.0, 0.0, 0.0, 3.0, 1.0, 0.0, True) == 0.0  # receding
+    # its reaction term keeps v_c = u - u_0: 0.5 + (2 - 1) * 0.5
+    assert forces.braking_distance(*r, 2.0, -2.0, 0.0, 0.0, 3.0, 1.0, 0.5, True) == 1.0
     # in the forces: an approaching neighbour pushes harder, a receding one as at rest
     rel = np.array([[3.0, 0.0, 0.0], [0.0, 9.0, 0.0]])
     vel = {"rest": np.zeros((2, 3)), "in": np.array([[-2.0, 0, 0], [0, 0, 0]]),
@@ -257,11 +267,16 @@ OPTIONS = [
     ["controller.separation_braking=3.0", "controller.separation_braking_deadband=0.2",
      "controller.separation_braking_reaction=0.4", "controller.separation_priority=2.0",
      "controller.priority_first=larger"],
+    ["controller.separation_braking=3.0", "controller.separation_braking_deadband=1.0",
+     "controller.separation_braking_deadband_kind=quadrature",
+     "controller.separation_priority=2.0", "controller.priority_first=escape"],
 ]  # fmt: skip
 
 
 @pytest.mark.parametrize(
-    "options", OPTIONS, ids=["paper", "sum", "priority", "braking", "all", "best3", "larger"]
+    "options",
+    OPTIONS,
+    ids=["paper", "sum", "priority", "braking", "all", "best3", "larger", "best3q"],
 )
 def test_every_option_is_bit_identical_between_engines(options):
     out = {}
@@ -353,6 +368,7 @@ def test_the_settled_start_stays_one_group():
         ("controller.separation_braking_deadband=-0.5", "separation_braking_deadband"),
         ("controller.priority_first=cohesion", "priority_first"),
         ("controller.separation_braking_reaction=-0.1", "separation_braking_reaction"),
+        ("controller.separation_braking_deadband_kind=soft", "separation_braking_deadband_kind"),
     ],
 )
 def test_bad_option_values_are_one_line_naming_the_field(override, field):
@@ -360,6 +376,15 @@ def test_bad_option_values_are_one_line_naming_the_field(override, field):
         load_scenario("open-flock", [override])
     assert field in str(err.value)
     assert "\n" not in str(err.value).strip()
+
+
+def test_the_quadrature_deadband_moves_a_braked_run():
+    base = ["swarm.n=40", "duration=25", "interferers.0.outside=5", "engine=reference",
+            *OPTIONS[5]]  # fmt: skip
+    subtract = run(load_scenario("open-flock", base)).final_positions
+    quad = ["controller.separation_braking_deadband_kind=quadrature"]
+    soft = run(load_scenario("open-flock", [*base, *quad])).final_positions
+    assert not np.array_equal(subtract, soft)  # the option reaches the controller
 
 
 def test_options_with_static_obstacles_decide_identically_on_both_engines():

@@ -174,6 +174,12 @@ class ControllerConfig(ConfigModel):
         "(v_c - deadband) t_r, the approach before the braking takes hold (control period, "
         "vehicle lag); 0: none (forces.braking_distance)",
     )
+    separation_braking_deadband_kind: Literal["subtract", "quadrature"] = Field(
+        "subtract",
+        description="how separation_braking ignores closing speeds u up to the deadband "
+        "u_0 [-]: 'subtract' (v_c = u - u_0, distance v_c^2 / (2 b)) or 'quadrature' (the "
+        "soft deadband, (u^2 - u_0^2) / (2 b); forces.braking_distance)",
+    )
 
 
 @dataclass(frozen=True)
@@ -214,6 +220,7 @@ def mode_forces(
     static_mode: str = "repel",
     static_braking: float | None = None,
     braking_reaction: float = 0.0,
+    braking_quadrature: bool = False,
 ) -> dict[str, Vec]:
     """The force terms acting on one agent in ``mode`` (paper: F_T of each mode).
 
@@ -227,7 +234,8 @@ def mode_forces(
     ``"sum"`` (:attr:`ControllerConfig.separation_aggregation`) sums the separation terms
     instead of averaging them. ``separation_braking`` (m/s^2, with ``own_velocity`` m/s)
     shortens each neighbour's distance in separation by its braking distance (closing
-    speeds above ``braking_deadband`` m/s, plus ``braking_reaction`` s of approach)
+    speeds above ``braking_deadband`` m/s, plus ``braking_reaction`` s of approach;
+    ``braking_quadrature``: the soft deadband)
     (:func:`shoal.forces.braked_separation_magnitude`; obstacle rows as they are).
     """
     summed = separation_aggregation == "sum"
@@ -238,7 +246,7 @@ def mode_forces(
     if separation_braking is not None and len(neighbor_rel):
         braked = forces.braked_separation_magnitude(
             neighbor_rel, neighbor_vel - own_velocity, separation_braking, params, sep,
-            braking_deadband, braking_reaction,
+            braking_deadband, braking_reaction, quadrature=braking_quadrature,
         )  # fmt: skip
     terms = {
         "cohesion": forces.cohesion_force(neighbor_rel, params, coh),
@@ -432,6 +440,7 @@ class SwarmController(Controller):
             mode, p, rel, vel, intr, obstacles, cfg.obstacle_separation, None, None,
             cfg.separation_aggregation, own_vel, cfg.separation_braking,
             cfg.separation_braking_deadband, braking_reaction=cfg.separation_braking_reaction,
+            braking_quadrature=cfg.separation_braking_deadband_kind == "quadrature",
         )  # fmt: skip
         total = np.sum(list(terms.values()), axis=0)
         if cfg.separation_priority is not None:

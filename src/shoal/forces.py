@@ -300,7 +300,7 @@ def separation_sum_force(
 
 
 @jit
-def braking_distance(rx, ry, rz, d, wx, wy, wz, decel, deadband, reaction):
+def braking_distance(rx, ry, rz, d, wx, wy, wz, decel, deadband, reaction, quadrature=False):
     """How far a neighbour closes in before a braking at ``decel`` stops the approach, m.
 
     ``(rx, ry, rz)`` the neighbour's position relative to the agent (m) of norm ``d``,
@@ -309,26 +309,40 @@ def braking_distance(rx, ry, rz, d, wx, wy, wz, decel, deadband, reaction):
     (estimation noise). With the closing speed ``v_c = -r . w / d - deadband``:
     ``v_c^2 / (2 decel)`` when positive, else 0. ``reaction`` (s, >= 0) adds the distance
     closed before the braking starts, ``v_c * reaction`` (the option
-    ``controller.separation_braking_reaction``; 0: none). The ``separation_braking`` option
-    subtracts the result from the distance that separation sees (speed-dependent spacing).
+    ``controller.separation_braking_reaction``; 0: none). ``quadrature`` (the option
+    ``controller.separation_braking_deadband_kind: quadrature``) takes the soft deadband
+    instead: ``(u^2 - deadband^2) / (2 decel)`` with the raw closing speed ``u = -r . w / d``
+    when ``u > deadband``, else 0 (the reaction term keeps ``v_c``). The
+    ``separation_braking`` option subtracts the result from the distance that separation
+    sees (speed-dependent spacing).
     """
     if d <= 0.0:
         return 0.0
     vc = -((rx * wx + ry * wy) + rz * wz) / d - deadband
     if vc <= 0.0:
         return 0.0
+    if quadrature:
+        u = vc + deadband
+        soft = (u * u - deadband * deadband) / (2.0 * decel)
+        if soft < 0.0:
+            soft = 0.0
+        if reaction > 0.0:
+            return soft + vc * reaction
+        return soft
     if reaction > 0.0:
         return vc * vc / (2.0 * decel) + vc * reaction
     return vc * vc / (2.0 * decel)
 
 
 @jit
-def _map_braked(rel, w, decel, deadband, reaction):
+def _map_braked(rel, w, decel, deadband, reaction, quadrature):
     out = np.empty(rel.shape[0])
     for k in range(rel.shape[0]):
         r0, r1, r2 = rel[k, 0], rel[k, 1], rel[k, 2]
         d = norm3(r0, r1, r2)
-        b = braking_distance(r0, r1, r2, d, w[k, 0], w[k, 1], w[k, 2], decel, deadband, reaction)
+        b = braking_distance(
+            r0, r1, r2, d, w[k, 0], w[k, 1], w[k, 2], decel, deadband, reaction, quadrature
+        )
         out[k] = d - b
     return out
 
@@ -336,18 +350,19 @@ def _map_braked(rel, w, decel, deadband, reaction):
 def braked_separation_magnitude(
     rel: ArrayLike, relative_velocity: ArrayLike, decel: float, params: SwarmParams,
     section: SeparationParams | None = None, deadband: float = 0.0, reaction: float = 0.0,
+    quadrature: bool = False,
 ) -> Array:  # fmt: skip
     """kappa of each row's distance shortened by its :func:`braking_distance`, (P,).
 
     ``rel`` (P, 3) m the relative positions p_ji, ``relative_velocity`` (P, 3) m/s the
     neighbours' velocities minus the agent's own, ``decel`` m/s^2, ``deadband`` m/s,
-    ``reaction`` s (:func:`braking_distance`). The option
+    ``reaction`` s, ``quadrature`` the soft deadband (:func:`braking_distance`). The option
     ``controller.separation_braking``: an approaching neighbour is repelled as if it were
     nearer by the distance the pair needs to stop, so the push starts in time at speed.
     """
     rel = np.ascontiguousarray(_as_rows(rel))
     w = np.ascontiguousarray(_as_rows(relative_velocity))
-    d = _map_braked(rel, w, float(decel), float(deadband), float(reaction))
+    d = _map_braked(rel, w, float(decel), float(deadband), float(reaction), bool(quadrature))
     return separation_magnitude(d, params, section)
 
 

@@ -128,6 +128,7 @@ class BatchController:
             cfg.separation_braking or 0.0, cfg.separation_braking_deadband,
             cfg.priority_first == "escape", cfg.separation_braking_reaction,
             cfg.priority_first == "larger",
+            cfg.separation_braking_deadband_kind == "quadrature",
         )  # fmt: skip
         if self._static_set is not None and obs.obstacle_rel is not None and len(obs.obstacle_rel):
             assert obs.obstacle_owner is not None

@@ -160,7 +160,7 @@ def mode_forces(
     pos, vel, modes, o_start, rel, nvel, relative, i_start, irel, prm,
     coh, pcoh, sep, psep, obst, pobst, obstacles, dt, c, dt2, parts,
     sep_sum=False, budget=0.0, brake=0.0, deadband=0.0, escape_first=False, reaction=0.0,
-    larger_first=False,
+    larger_first=False, quadrature=False,
 ):  # fmt: skip
     """Total force F_T of every agent and its desired position (eq. desiredPosition).
 
@@ -211,6 +211,9 @@ def mode_forces(
     larger_first : bool
         ``controller.priority_first: larger``: the budget keeps the longer of escape and
         separation whole first (:func:`shoal.forces.escape_is_larger`).
+    quadrature : bool
+        ``controller.separation_braking_deadband_kind: quadrature``: the soft deadband of
+        :func:`shoal.forces.braking_distance`.
 
     Returns
     -------
@@ -282,7 +285,7 @@ def mode_forces(
                             wx, wy, wz = nvel[k, 0] - bx, nvel[k, 1] - by, nvel[k, 2] - bz
                         d = norm3(rx, ry, rz)
                         wb[k - u0] = d - braking_distance(
-                            rx, ry, rz, d, wx, wy, wz, brake, deadband, reaction
+                            rx, ry, rz, d, wx, wy, wz, brake, deadband, reaction, quadrature
                         )
             for k in range(u0, u1):  # the branch-free pieces of every row
                 rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
