@@ -164,8 +164,8 @@ VARIANTS: dict[str, list[str]] = {
         "controller.separation_priority=2.0",
         "controller.priority_first=escape",
     ],
-    "best3q-b4": [
-        "controller.separation_braking=4.0",
+    "bestq": [  # b = 2: 0.75 m at a 2 m/s closing
+        "controller.separation_braking=2.0",
         "controller.separation_braking_deadband=1.0",
         "controller.separation_braking_deadband_kind=quadrature",
         "controller.separation_priority=2.0",
