@@ -676,6 +676,8 @@ def ros_node_cmd(
 _SCENARIO_ARG = typer.Argument(help="built-in scenario name or YAML file (default: evasion)")
 _SET_OPT = typer.Option("--set", help="override a field, e.g. --set escape.k=12")
 _TIMEOUT_HELP = "wall seconds the world waits for a node's answer to a step (then counted)"
+_REFERENCE_TIMEOUT_OPT = typer.Option(min=0.01, help=_TIMEOUT_HELP)
+_STARTUP_TIMEOUT_OPT = typer.Option(min=0.1, help="wall seconds to wait for every node to connect")
 
 
 def _ros_folder(sc, out: Path | None) -> Path:
@@ -700,19 +702,31 @@ def ros_world_cmd(
     set_: Annotated[list[str] | None, _SET_OPT] = None,
     duration: Annotated[float | None, typer.Option(help="simulated time [s]")] = None,
     out: Annotated[Path | None, typer.Option(help="run folder")] = None,
-    reference_timeout: Annotated[float, typer.Option(min=0.01, help=_TIMEOUT_HELP)] = 5.0,
-    startup_timeout: Annotated[
-        float, typer.Option(min=0.1, help="wall seconds to wait for every node to connect")
-    ] = 120.0,
+    reference_timeout: Annotated[float, _REFERENCE_TIMEOUT_OPT] = 5.0,
+    startup_timeout: Annotated[float, _STARTUP_TIMEOUT_OPT] = 120.0,
 ) -> None:
     """Run a scenario as the ROS world against nodes started elsewhere (shoal ros node, one
     per UAV, in /uav<j>, lock-step parameters: docs/ros.md); write its run folder."""
+    _ros_run("run_world", scenario, set_, duration, out, reference_timeout, startup_timeout)
+
+
+def _ros_run(
+    what: str,
+    scenario: str | None,
+    set_: list[str] | None,
+    duration: float | None,
+    out: Path | None,
+    reference_timeout: float,
+    startup_timeout: float,
+) -> None:
+    """``shoal ros world`` / ``launch``: the scenario, the run folder, ``shoal.ros.world``'s
+    ``what`` (``run_world`` or ``launch``), the report."""
     sc = _ros_scenario(scenario, set_, duration)
     _ros_imports()
     folder = _ros_folder(sc, out)
-    from shoal.ros.world import run_world
+    from shoal.ros import world
 
-    result, counters = run_world(
+    result, counters = getattr(world, what)(
         sc, folder, reference_timeout=reference_timeout, startup_timeout=startup_timeout,
         log=_say,
     )  # fmt: skip
@@ -725,24 +739,13 @@ def ros_launch_cmd(
     set_: Annotated[list[str] | None, _SET_OPT] = None,
     duration: Annotated[float | None, typer.Option(help="simulated time [s]")] = None,
     out: Annotated[Path | None, typer.Option(help="run folder")] = None,
-    reference_timeout: Annotated[float, typer.Option(min=0.01, help=_TIMEOUT_HELP)] = 5.0,
-    startup_timeout: Annotated[
-        float, typer.Option(min=0.1, help="wall seconds to wait for every node to connect")
-    ] = 120.0,
+    reference_timeout: Annotated[float, _REFERENCE_TIMEOUT_OPT] = 5.0,
+    startup_timeout: Annotated[float, _STARTUP_TIMEOUT_OPT] = 120.0,
 ) -> None:
     """Software in the loop: start roscore (unless one answers at ROS_MASTER_URI), the world
     and one node process per UAV; write the run folder (the files of shoal run, and
     ros.json); stop everything started, also on Ctrl-C or an error."""
-    sc = _ros_scenario(scenario, set_, duration)
-    _ros_imports()
-    folder = _ros_folder(sc, out)
-    from shoal.ros.world import launch
-
-    result, counters = launch(
-        sc, folder, reference_timeout=reference_timeout, startup_timeout=startup_timeout,
-        log=_say,
-    )  # fmt: skip
-    _ros_report(result, counters, folder)
+    _ros_run("launch", scenario, set_, duration, out, reference_timeout, startup_timeout)
 
 
 @app.command("reproduce")
