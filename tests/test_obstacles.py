@@ -516,3 +516,19 @@ def test_the_run_folder_keeps_the_obstacles_and_the_figures_draw_them(tmp_path):
     without = tmp_path / "plain"
     run(load_scenario("evasion", ["duration=1"]), out_dir=without)
     assert not (without / "obstacles.json").exists() and load_run(without)["obstacles"] is None
+
+
+def test_validate_refuses_a_forest_whose_poles_do_not_fit():
+    """``shoal validate`` draws the forest as a run would: too many poles for the region is
+    one line naming world.forest and exit 2; the shipped forest is ok."""
+    from typer.testing import CliRunner
+
+    from shoal.cli import app
+
+    runner = CliRunner()
+    res = runner.invoke(app, ["validate", "forest", "--set", "world.forest.count=2000", "-q"])
+    assert res.exit_code == 2
+    assert "world.forest: only" in res.output and "of 2000 poles fit" in res.output
+    assert "Traceback" not in res.output
+    ok = runner.invoke(app, ["validate", "forest", "-q"])
+    assert ok.exit_code == 0 and "ok" in ok.output

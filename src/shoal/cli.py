@@ -425,9 +425,11 @@ def validate_cmd(
     """Check a scenario file: every field, the run's size and its memory estimate; print the
     resolved scenario (every field, defaults filled in, as YAML) unless --quiet."""
     from shoal.scenario import load_scenario
+    from shoal.simulate import check_world
 
     try:
         sc = load_scenario(file, list(set_ or []))
+        check_world(sc)  # a forest whose poles do not fit
     except ParamsError as err:
         _fail(str(err))
         return

@@ -276,6 +276,24 @@ class SignalRecognition:
         return dataclasses.replace(obs, neighbor_signal=stable[obs.neighbor_id])
 
 
+def seed_streams(seed: int) -> list[np.random.SeedSequence]:
+    """The run's independent random streams, from its ``seed``, in this order: the initial
+    positions, the sensors, the radio, the hostile neighbours, the GNSS-like fixes, the
+    faults, the forest, the obstacle sensor. (``spawn(8)[:6]`` are the streams ``spawn(6)``
+    gave: the later streams change none of the earlier ones.)"""
+    return np.random.SeedSequence(seed).spawn(8)
+
+
+def check_world(scenario: Scenario) -> None:
+    """Build the scenario's static obstacles as a run would (the forest drawn from its
+    stream): raises :class:`~shoal.params.ParamsError` naming ``world.forest`` when its poles
+    do not fit. Cheap: no agent, no sensor, no compilation (``shoal validate`` calls it)."""
+    w = scenario.world
+    if w.forest is not None:
+        forest_rng = np.random.default_rng(seed_streams(scenario.seed)[6])
+        ObstacleWorld.build(list(w.obstacles), w.forest, None, forest_rng)
+
+
 class Simulation:
     """One scenario, stepped one control step at a time.
 
@@ -306,8 +324,7 @@ class Simulation:
         self.dt = sc.timing.control_dt
         self.substeps = sc.timing.substeps
         self.planar = sc.dimensions == 2
-        # spawn(8)[:6] are the streams spawn(6) gave: later streams change none of them
-        streams = np.random.SeedSequence(sc.seed).spawn(8)
+        streams = seed_streams(sc.seed)
         init_ss, sense_ss, radio_ss, hostile_ss, gnss_ss, faults_ss = streams[:6]
         forest_ss, obstacle_ss = streams[6:]
         positions = initial_positions(sc.swarm, sc.dimensions, np.random.default_rng(init_ss))
