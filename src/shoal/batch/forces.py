@@ -371,14 +371,9 @@ def mode_forces(
                 m = i_start[a + 1] - i_start[a]
                 if obstacles and m > 0:  # the interferer as an obstacle (baseline)
                     so = pobst if passive else obst
-                    for k in range(i_start[a], i_start[a + 1]):
-                        rx, ry, rz = irel[k, 0], irel[k, 1], irel[k, 2]
-                        mag = separation_kappa(
-                            norm3(rx, ry, rz), safety, lmin,
-                            so.d_max, so.d_s, so.k1, so.k2, so.delta,
-                        )  # fmt: skip
-                        tx, ty, tz = radial_term(rx, ry, rz, mag)
-                        sx, sy, sz = sx + tx, sy + ty, sz + tz
+                    sx, sy, sz = _kappa_sum(
+                        irel, i_start[a], i_start[a + 1], sx, sy, sz, safety, lmin, so
+                    )
                     ns_a += m
                 if modes[a] == _ACTIVE:  # E acts only then
                     for k in range(i_start[a], i_start[a + 1]):
@@ -467,20 +462,30 @@ def static_obstacle_forces(
             desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
             desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
             continue
-        sx = sy = sz = 0.0
-        for k in range(s_start[a], s_start[a + 1]):
-            rx, ry, rz = srel[k, 0], srel[k, 1], srel[k, 2]
-            mag = separation_kappa(
-                norm3(rx, ry, rz), safety, lmin,
-                sobst.d_max, sobst.d_s, sobst.k1, sobst.k2, sobst.delta,
-            )  # fmt: skip
-            tx, ty, tz = radial_term(rx, ry, rz, mag)
-            sx, sy, sz = sx + tx, sy + ty, sz + tz
+        sx, sy, sz = _kappa_sum(
+            srel, s_start[a], s_start[a + 1], 0.0, 0.0, 0.0, safety, lmin, sobst
+        )
         tx, ty, tz = total[a, 0] + -sx, total[a, 1] + -sy, total[a, 2] + -sz
         total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
         desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
         desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
         desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
+
+
+@jit(inline="always")
+def _kappa_sum(rel, k0, k1, sx, sy, sz, safety, lmin, so):
+    """Add the separation rows ``k0 .. k1 - 1`` of ``rel`` (K, 3) m, each ``kappa(||r||) r /
+    ||r||`` with the set ``so`` (a :class:`SeparationSet`), to the running sum ``(sx, sy, sz)``
+    in row order; returns the sum (the interferer-as-obstacle rows of the mode's separation,
+    the static obstacles' repel term)."""
+    for k in range(k0, k1):
+        rx, ry, rz = rel[k, 0], rel[k, 1], rel[k, 2]
+        mag = separation_kappa(
+            norm3(rx, ry, rz), safety, lmin, so.d_max, so.d_s, so.k1, so.k2, so.delta
+        )
+        tx, ty, tz = radial_term(rx, ry, rz, mag)
+        sx, sy, sz = sx + tx, sy + ty, sz + tz
+    return sx, sy, sz
 
 
 @jit(inline="always")
