@@ -33,7 +33,6 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -42,8 +41,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
-from shoal.boundary import Decision, Inbox, Observations
 from shoal.metrics import METRICS, SERIES, Metric, MetricsAccumulator, MetricsConfig
+from shoal.metrics.base import StepRecord
 from shoal.neighbors import NeighborSearch
 from shoal.scenario import Scenario
 
@@ -216,32 +215,6 @@ def read_table(run_dir: str | Path, name: str) -> pa.Table:
         if step.size and step.max() >= done:
             table = table.filter(pa.array(step < done))
     return table
-
-
-@dataclass(frozen=True)
-class StepRecord:
-    """What happened at one control step: the world at the step's start, what the agents
-    sensed, received and decided. Arrays are the step's own (copies where the world moves on).
-
-    ``time`` s, ``step`` the control step; ``positions``, ``velocities`` (N, 3) m, m/s, true;
-    ``modes`` (N,) int8 decided at this step, ``old_modes`` those of the step before;
-    ``interferer_positions``, ``interferer_velocities`` (M, 3) m, m/s, true; ``reacting``
-    whether some member's sensing reacts to an interferer (for t_d); ``observations``,
-    ``inbox``, ``decision`` the onboard inputs and outputs of the step.
-    """
-
-    time: float
-    step: int
-    positions: NDArray[np.float64]
-    velocities: NDArray[np.float64]
-    modes: NDArray[np.int8]
-    old_modes: NDArray[np.int8]
-    interferer_positions: NDArray[np.float64]
-    interferer_velocities: NDArray[np.float64]
-    reacting: bool
-    observations: Observations
-    inbox: Inbox
-    decision: Decision
 
 
 class Recorder:

@@ -1,6 +1,6 @@
 """The metric plug-in interface: a function over the step record, registered by name.
 
-A plug-in metric sees every control step's :class:`~shoal.recording.StepRecord` (the world's
+A plug-in metric sees every control step's :class:`StepRecord` (the world's
 true state at the step's start, what the agents sensed, received and decided) and keeps its
 own per-step series and summary, which join the built-in ones of
 :class:`~shoal.metrics.core.MetricsAccumulator` in ``timeseries.parquet`` and
@@ -12,16 +12,44 @@ A metric reads the record only: nothing it computes feeds back into the simulati
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.boundary import Decision, Inbox, Observations
+
 if TYPE_CHECKING:
     from shoal.metrics.core import MetricsConfig
-    from shoal.recording import StepRecord
 
-__all__ = ["Metric"]
+__all__ = ["Metric", "StepRecord"]
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """What happened at one control step: the world at the step's start, what the agents
+    sensed, received and decided. Arrays are the step's own (copies where the world moves on).
+
+    ``time`` s, ``step`` the control step; ``positions``, ``velocities`` (N, 3) m, m/s, true;
+    ``modes`` (N,) int8 decided at this step, ``old_modes`` those of the step before;
+    ``interferer_positions``, ``interferer_velocities`` (M, 3) m, m/s, true; ``reacting``
+    whether some member's sensing reacts to an interferer (for t_d); ``observations``,
+    ``inbox``, ``decision`` the onboard inputs and outputs of the step.
+    """
+
+    time: float
+    step: int
+    positions: NDArray[np.float64]
+    velocities: NDArray[np.float64]
+    modes: NDArray[np.int8]
+    old_modes: NDArray[np.int8]
+    interferer_positions: NDArray[np.float64]
+    interferer_velocities: NDArray[np.float64]
+    reacting: bool
+    observations: Observations
+    inbox: Inbox
+    decision: Decision
 
 
 class Metric(ABC):

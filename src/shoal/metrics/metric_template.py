@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 from shoal.metrics.base import Metric
 
 if TYPE_CHECKING:
-    from shoal.recording import StepRecord
+    from shoal.metrics.base import StepRecord
 
 __all__ = ["TemplateMetric"]
 

@@ -64,8 +64,8 @@ from scipy.spatial import cKDTree
 from shoal.metrics.base import Metric
 
 if TYPE_CHECKING:
+    from shoal.metrics.base import StepRecord
     from shoal.metrics.core import MetricsConfig
-    from shoal.recording import StepRecord
 
 __all__ = ["Scale", "largest_group", "near_pairs"]
 
