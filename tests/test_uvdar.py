@@ -334,3 +334,57 @@ def _multiset(table):
     return Counter(
         tuple(sorted((k, None if v != v else v) for k, v in r.items())) for r in table.to_pylist()
     )
+
+
+# -- the compiled sensor against its numpy code ------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "planar, kw",
+    [
+        (True, {}),
+        (False, {}),
+        (True, {"occlusion": True, "marker_dropout": 0.2, "decode_time": 0.2}),
+        (
+            False,
+            {
+                "cameras": (
+                    CameraConfig(azimuth=0.3, half_angle=0.8),
+                    CameraConfig(azimuth=2.0, elevation=0.4, half_angle=1.1),
+                ),
+                "track_timeout": 0.2,
+            },
+        ),
+    ],
+)
+def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw):
+    from uvdar_numpy import NumpyUvdarSensor
+
+    cfg = UvdarConfig(**kw)
+    new = UvdarSensor(cfg, 12.0, 15.0, DT, planar, 0.3, 0.05)
+    ref = NumpyUvdarSensor(cfg, 12.0, 15.0, DT, planar, 0.3, 0.05)
+    draws = np.random.default_rng(7)
+    n = 30
+    reported = 0
+    for step in range(20):
+        pos = draws.uniform(-8.0, 8.0, (n, 3))
+        if planar:
+            pos[:, 2] = 3.0
+        pos[3] = pos[4]  # a pair at distance 0
+        i, j = np.nonzero(~np.eye(n, dtype=bool))
+        sel = draws.random(len(i)) < 0.7  # pairs come and go: tracks start, continue, expire
+        if step % 2:  # targets out of order within an observer: the full sort
+            sel[: 2 * n] = False
+            i, j = np.concatenate([i[sel], [0, 0]]), np.concatenate([j[sel], [9, 5]])
+        else:
+            i, j = i[sel], j[sel]
+        rel = pos[j] - pos[i]
+        heading = draws.uniform(-4.0, 4.0, n)
+        seed = int(draws.integers(1 << 30))
+        args = (i, j, rel, heading, heading, n)
+        k_new, m_new = new.sense(*args, np.random.default_rng(seed), occluders=(i, j, rel))
+        k_ref, m_ref = ref.sense(*args, np.random.default_rng(seed), occluders=(i, j, rel))
+        np.testing.assert_array_equal(k_new, k_ref)
+        assert m_new.tobytes() == m_ref.tobytes()
+        reported += int(k_new.sum())
+    assert reported > 100  # the comparison saw reported pairs, not only empty steps

@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from pydantic import Field, model_validator
 
 from shoal.config import MAX_DISTANCE, MAX_SPEED, ConfigModel
+from shoal.sensors import uvdar_kernels as kernels
 from shoal.sensors.errors import BaseErrorConfig, ErrorModel
 
 __all__ = [
@@ -141,22 +142,14 @@ class UvdarError(ErrorModel):
         cfg, rel = self.config, relative
         if not cfg.enabled or len(rel) == 0:
             return rel
-        dist = np.linalg.norm(rel, axis=1, keepdims=True)
-        los = np.divide(rel, dist, out=np.zeros_like(rel), where=dist > 0)
-        frac = (
-            np.full((len(rel), 1), cfg.range_fraction)
-            if three is None
-            else np.where(three, cfg.range_fraction, cfg.range_fraction_two)[:, None]
-        )
-        err = los * (frac * dist * rng.standard_normal((len(rel), 1)))
+        n_r = rng.standard_normal((len(rel), 1))
         lateral = rng.standard_normal(rel.shape)
-        if self.planar:
-            lateral[:, 2] = 0.0
-        lateral -= los * np.einsum("ij,ij->i", lateral, los)[:, None]
-        err += lateral * (cfg.bearing_std * dist)
-        if self.planar:
-            err[:, 2] = 0.0
-        return rel + err
+        return kernels.marker_error(
+            np.ascontiguousarray(rel, dtype=np.float64),
+            np.ones(len(rel), dtype=bool) if three is None else three,
+            n_r, lateral, cfg.range_fraction, cfg.range_fraction_two, cfg.bearing_std,
+            self.planar,
+        )  # fmt: skip
 
 
 class CameraConfig(ConfigModel):
@@ -388,44 +381,23 @@ class UvdarSensor:
         p = len(owner)
         u_det = rng.random(p)
         u_mark = rng.random((p, 3))
-        dist = np.linalg.norm(relative, axis=1)
-        seen = u_det < detection_probability(dist, self.full_range, self.max_range)
-        seen &= self._in_view(owner, relative, dist, observer_heading)
+        dist, in_view, cosang = kernels.geometry(
+            owner, target, np.ascontiguousarray(relative, dtype=np.float64),
+            np.cos(observer_heading), np.sin(observer_heading),
+            np.cos(target_heading), np.sin(target_heading),
+            self._axes, self._cos_half, _EPS,
+        )  # fmt: skip
+        seen, three = kernels.visibility(
+            detection_probability(dist, self.full_range, self.max_range), in_view, u_det,
+            u_mark, np.arccos(cosang), cfg.marker_dropout, *THREE_MARKER_BAND,
+        )  # fmt: skip
         if cfg.occlusion and occluders is not None and p:
             seen &= ~self._occluded(owner, target, relative, dist, occluders, same_kind)
-        alive = u_mark >= cfg.marker_dropout
-        third = alive[:, 2] & self._three_in_view(target, relative, dist, target_heading)
-        pair = alive[:, 0] & alive[:, 1]
-        seen &= pair | ((alive[:, 0] | alive[:, 1]) & third)  # two markers or more
-        measured = self.error.apply_markers(relative, pair & third, rng)
+        measured = self.error.apply_markers(relative, three, rng)
         keep = self._identified(owner, target, seen, n_targets)
         if self.dropout > 0:
             keep &= rng.random(p) >= self.dropout
         return keep, measured
-
-    def _in_view(self, owner, relative, dist, heading) -> NDArray[np.bool_]:
-        if len(owner) == 0:
-            return np.zeros(0, dtype=bool)
-        # the line of sight in the body frame (yaw only), against every camera axis at once
-        h = heading[owner]
-        ch, sh = np.cos(h), np.sin(h)
-        body = np.empty_like(relative)
-        body[:, 0] = relative[:, 0] * ch + relative[:, 1] * sh
-        body[:, 1] = relative[:, 1] * ch - relative[:, 0] * sh
-        body[:, 2] = relative[:, 2]
-        inside = body @ self._axes >= self._cos_half * dist[:, None] - _EPS
-        return inside.any(axis=1) | (dist == 0)
-
-    def _three_in_view(self, target, relative, dist, heading) -> NDArray[np.bool_]:
-        h = heading[target]
-        cosang = np.divide(
-            relative[:, 0] * np.cos(h) + relative[:, 1] * np.sin(h),
-            dist,
-            out=np.ones_like(dist),
-            where=dist > 0,
-        )
-        rem = np.fmod(np.arccos(np.clip(cosang, -1.0, 1.0)), np.pi / 2)
-        return (rem > THREE_MARKER_BAND[0]) & (rem < THREE_MARKER_BAND[1])
 
     def _occluded(self, owner, target, relative, dist, occluders, same_kind):
         c_owner, c_agent, c_rel = occluders
@@ -453,30 +425,12 @@ class UvdarSensor:
     def _identified(self, owner, target, seen, n_targets) -> NDArray[np.bool_]:
         """Per-pair tracks: a pair is reported once seen for ``decode_steps`` steps since its
         track began; a track ends after more than ``max_gap`` steps unseen."""
-        k = self._step
         if self._targets != n_targets:  # a new set of targets: no track carries over
             self._keys = np.zeros(0, dtype=np.int64)
             self._start = self._last = self._keys
             self._targets = n_targets
-        keys = owner[seen].astype(np.int64) * max(n_targets, 1) + target[seen]
-        if len(self._keys):
-            idx = np.searchsorted(self._keys, keys)
-            idx_c = np.minimum(idx, len(self._keys) - 1)
-            found = (idx < len(self._keys)) & (self._keys[idx_c] == keys)
-            live = found & (k - self._last[idx_c] <= self.max_gap)
-            start = np.where(live, self._start[idx_c], k)
-        else:
-            idx = np.zeros(len(keys), dtype=np.int64)
-            found = np.zeros(len(keys), dtype=bool)
-            start = np.full(len(keys), k, dtype=np.int64)
-        keep = np.zeros(len(seen), dtype=bool)
-        keep[seen] = k - start >= self.decode_steps
-        old = np.ones(len(self._keys), dtype=bool)
-        old[idx[found]] = False
-        old &= k - self._last <= self.max_gap
-        all_keys = np.concatenate([self._keys[old], keys])
-        order = np.argsort(all_keys, kind="stable")
-        self._keys = all_keys[order]
-        self._start = np.concatenate([self._start[old], start])[order]
-        self._last = np.concatenate([self._last[old], np.full(len(keys), k)])[order]
+        keep, self._keys, self._start, self._last = kernels.identify(
+            owner, target, seen, n_targets, self._step, self.decode_steps, self.max_gap,
+            self._keys, self._start, self._last,
+        )  # fmt: skip
         return keep
