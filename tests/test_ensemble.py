@@ -100,6 +100,10 @@ NOISY = {
         "sensing.neighbors.uvdar=null", "sensing.neighbors.noise={model: uvdar}",
         "sensing.neighbors.velocity=ground_truth",
     ],
+    "uvdar's filtered estimates, dropout": [
+        "sensing.neighbors.uvdar.filter={}", "sensing.interferers.uvdar.filter={}",
+        "sensing.neighbors.dropout=0.2",
+    ],
     "robust rules, lossy radio": ["params.protocol.rules=robust", "radio.drop_probability=0.2"],
 }  # fmt: skip
 

@@ -388,3 +388,104 @@ def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw):
         assert m_new.tobytes() == m_ref.tobytes()
         reported += int(k_new.sum())
     assert reported > 100  # the comparison saw reported pairs, not only empty steps
+
+
+# -- UVDAR's filtered estimates ------------------------------------------------------------------
+
+
+def _tracks(**kw):
+    from shoal.sensors import UvdarFilterConfig, UvdarTracks
+
+    return UvdarTracks(UvdarFilterConfig(**kw), UvdarErrorConfig(), DT)
+
+
+def _feed(tracks, seen, rel, observer):
+    """One step: the rows of ``rel`` (M, 3) where ``seen`` are readings of pairs (0, row)."""
+    rows = np.nonzero(seen)[0]
+    return tracks.step(
+        np.zeros(len(rows), dtype=np.intp), rows.astype(np.intp), rel[rows],
+        np.ones(len(rows), dtype=bool), observer, len(rel),
+    )  # fmt: skip
+
+
+def test_a_track_is_published_after_the_validation_updates_and_smooths_the_readings():
+    tracks = _tracks(validation_updates=10)
+    truth = np.array([[8.0, 0.0, 0.0]])
+    noise = np.random.default_rng(1)
+    raw, est = [], []
+    for step in range(300):
+        reading = truth + UvdarError(UvdarErrorConfig(), planar=True).apply(truth, noise)
+        owner, target, rel = _feed(tracks, [True], reading, np.zeros((1, 3)))
+        if step < 10:  # the first reading starts the track; 10 corrections validate it
+            assert len(owner) == 0
+        else:
+            assert owner.tolist() == [0] and target.tolist() == [0]
+            raw.append(reading[0, 0])
+            est.append(rel[0, 0])
+    raw_err, est_err = np.std(np.array(raw) - 8.0), np.std(np.array(est) - 8.0)
+    assert 0.6 < raw_err < 1.0  # 10 % of 8 m
+    assert est_err < 0.75 * raw_err  # the filter averages
+
+
+def test_an_unseen_track_is_predicted_until_its_timeout_then_identified_anew():
+    tracks = _tracks(validation_updates=2, timeout=0.5, tentative_timeout=0.2)
+    rel = np.array([[5.0, 1.0, 0.0]])
+    observer = np.zeros((1, 3))
+    for _ in range(4):
+        _feed(tracks, [True], rel, observer)
+    published = [len(_feed(tracks, [False], rel, observer)[0]) for _ in range(8)]
+    assert published == [1, 1, 1, 1, 1, 0, 0, 0]  # 5 steps = 0.5 s, then gone
+    # seen again: a new track, published after 2 corrections again
+    assert [len(_feed(tracks, [True], rel, observer)[0]) for _ in range(4)] == [0, 0, 1, 1]
+
+
+def test_the_estimate_lives_in_the_observers_odometry_frame():
+    """The observer's own motion does not look like target motion: a static target seen by a
+    moving observer keeps its world position in the filter, so the relative estimate follows
+    the observer at once."""
+    tracks = _tracks(validation_updates=0)
+    target = np.array([6.0, 2.0, 0.0])
+    for step in range(30):
+        observer = np.array([[0.2 * step, 0.0, 0.0]])
+        rel = (target - observer).reshape(1, 3)
+        _, _, est = _feed(tracks, [True], rel, observer)
+    np.testing.assert_allclose(est[0], rel[0], atol=1e-9)
+
+
+def test_constant_velocity_tracks_an_approaching_target_without_lag():
+    lags = {}
+    for model in ("constant_position", "constant_velocity"):
+        tracks = _tracks(model=model, validation_updates=0)
+        for step in range(100):
+            rel = np.array([[20.0 - 0.18 * step, 1.0, 0.0]])  # 1.8 m/s closer each second
+            _, _, est = _feed(tracks, [True], rel, np.zeros((1, 3)))
+        lags[model] = est[0, 0] - rel[0, 0]
+    assert lags["constant_position"] > 0.02  # the constant-position filter trails behind
+    assert abs(lags["constant_velocity"]) < 0.1 * lags["constant_position"]
+
+
+def test_the_filter_option_off_dumps_as_before_and_bad_values_are_refused():
+    assert "filter" not in load_scenario("evasion").to_yaml()
+    with pytest.raises(ParamsError, match="validation_updates"):
+        load_scenario("evasion", ["sensing.neighbors.uvdar.filter={validation_updates: -1}"])
+    with pytest.raises(ParamsError, match="model"):
+        load_scenario("evasion", ["sensing.interferers.uvdar.filter={model: magic}"])
+
+
+def test_both_engines_see_the_same_filtered_estimates(tmp_path):
+    sets = [
+        "sensing.neighbors.uvdar.filter={}",
+        "sensing.interferers.uvdar.filter={model: constant_velocity}",
+        "duration=25",
+        "seed=2",
+    ]
+    tables = {}
+    for engine in ("reference", "batch"):
+        out = tmp_path / engine
+        run(load_scenario("evasion", [*sets, f"engine={engine}"]), out_dir=out)
+        tables[engine] = {p.name: pq.read_table(p) for p in sorted(out.glob("*.parquet"))}
+    for name, table in tables["reference"].items():
+        if name == "events.parquet":
+            assert _multiset(table) == _multiset(tables["batch"][name]) and table.num_rows
+        else:
+            assert _values(table) == _values(tables["batch"][name]), name

@@ -310,7 +310,7 @@ class ReplicaSensing(Sensing):
             keep, rel = uv.sense(
                 i, j, true_rel, heading, heading, n, self.rng, occluders=(i, j, true_rel)
             )
-            i, j, rel = i[keep], j[keep], rel[keep]
+            i, j, rel = uv.publish(i, j, rel, keep, positions, n)
         else:
             if cfg.neighbors.dropout > 0:
                 keep = self._survivors(len(i), cfg.neighbors.dropout)

@@ -26,7 +26,9 @@ from shoal.sensors.uvdar import (
     UvdarConfig,
     UvdarError,
     UvdarErrorConfig,
+    UvdarFilterConfig,
     UvdarSensor,
+    UvdarTracks,
     detection_probability,
 )
 
@@ -47,7 +49,9 @@ __all__ = [
     "UvdarConfig",
     "UvdarError",
     "UvdarErrorConfig",
+    "UvdarFilterConfig",
     "UvdarSensor",
+    "UvdarTracks",
     "detection_probability",
     "make_error_model",
     "register_error_model",

@@ -232,7 +232,7 @@ class Sensing:
             keep, rel = uv.sense(
                 i, j, true_rel, heading, heading, n, self.rng, occluders=(i, j, true_rel)
             )
-            i, j, rel = i[keep], j[keep], rel[keep]
+            i, j, rel = uv.publish(i, j, rel, keep, positions, n)
         else:
             if cfg.neighbors.dropout > 0:
                 keep = self._survivors(len(i), cfg.neighbors.dropout)
@@ -292,7 +292,7 @@ class Sensing:
             a, r, true_rel, heading, target_heading, len(ipos), self.rng,
             occluders=occluders, same_kind=False,
         )  # fmt: skip
-        return a[keep], r[keep], irel[keep]
+        return uv.publish(a, r, irel, keep, positions, len(ipos))
 
     def _survivors(self, count: int, dropout: float) -> NDArray[np.bool_]:
         if dropout <= 0 or count == 0:

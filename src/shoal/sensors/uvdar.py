@@ -36,7 +36,7 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field, model_validator
+from pydantic import Field, model_serializer, model_validator
 
 from shoal.config import MAX_DISTANCE, MAX_SPEED, ConfigModel
 from shoal.sensors import uvdar_kernels as kernels
@@ -48,7 +48,9 @@ __all__ = [
     "UvdarConfig",
     "UvdarError",
     "UvdarErrorConfig",
+    "UvdarFilterConfig",
     "UvdarSensor",
+    "UvdarTracks",
     "detection_probability",
 ]
 
@@ -180,6 +182,55 @@ DEFAULT_CAMERAS = (
 )
 
 
+class UvdarFilterConfig(ConfigModel):
+    """UVDAR's filter stage (uvdar_core ``filter.cpp``): a Kalman filter per identity over the
+    target's position (and velocity) in the observer's odometry frame (docs/uvdar.md)."""
+
+    model: Literal["constant_position", "constant_velocity"] = Field(
+        "constant_position",
+        description="'constant_position' (UVDAR's default, use_velocity false) or "
+        "'constant_velocity' (a velocity state, white acceleration noise) [-]",
+    )
+    position_noise: float = Field(
+        2.0,
+        ge=0,
+        le=100.0,
+        description="constant position: UVDAR's sn (2 with odometry); process noise rate "
+        "0.5 sn^2 + v^2 dt^2 / 6 per axis [m/s^0.5]",
+    )
+    lateral_speed: float = Field(
+        2.0, ge=0, le=MAX_SPEED, description="UVDAR's vl (outdoor 2 m/s) [m/s]"
+    )
+    vertical_speed: float = Field(
+        1.0, ge=0, le=MAX_SPEED, description="UVDAR's vv (outdoor 1 m/s) [m/s]"
+    )
+    acceleration_noise: float = Field(
+        1.0,
+        ge=0,
+        le=1e4,
+        description="constant velocity: density of the white acceleration noise [m^2/s^3]",
+    )
+    initial_speed: float = Field(
+        2.0,
+        ge=0,
+        le=MAX_SPEED,
+        description="constant velocity: std of a new track's velocity (the UAVs' top speed) [m/s]",
+    )
+    validation_updates: int = Field(
+        10,
+        ge=0,
+        le=10_000,
+        description="a track is published once it has this many corrections (UVDAR: 10; "
+        "before that it is 'tentative', not given to the controller) [-]",
+    )
+    timeout: float = Field(
+        3.0, ge=0, le=600.0, description="a validated track unseen longer ends [s] (UVDAR: 3)"
+    )
+    tentative_timeout: float = Field(
+        1.0, ge=0, le=600.0, description="a tentative track unseen longer ends [s] (UVDAR: 1)"
+    )
+
+
 class UvdarConfig(ConfigModel):
     """The UVDAR model of one sensor (``sensing.neighbors.uvdar`` or ``.interferers.uvdar``)."""
 
@@ -225,6 +276,19 @@ class UvdarConfig(ConfigModel):
         description="a target unseen longer than this must be identified again [s]",
     )
     errors: UvdarErrorConfig = UvdarErrorConfig()
+    filter: UvdarFilterConfig | None = Field(
+        None,
+        description="UVDAR's per-identity Kalman filter (published estimates, not raw "
+        "readings; UvdarFilterConfig, {} for its defaults); None: raw readings [-]",
+    )
+
+    # without a filter the section dumps as before (resolved scenarios read back unchanged)
+    @model_serializer(mode="wrap")
+    def _drop_absent_filter(self, handler):  # type: ignore[no-untyped-def]
+        out = handler(self)
+        if isinstance(out, dict) and out.get("filter", ...) is None:
+            del out["filter"]
+        return out
 
     @model_validator(mode="after")
     def _ranges_ordered(self) -> UvdarConfig:
@@ -334,6 +398,30 @@ class UvdarSensor:
         self._start = np.zeros(0, dtype=np.int64)
         self._last = np.zeros(0, dtype=np.int64)
         self._targets = -1
+        self.three = np.zeros(0, dtype=bool)
+        self.tracks = (
+            None
+            if config.filter is None
+            else UvdarTracks(config.filter, config.errors, control_period)
+        )
+
+    def publish(
+        self,
+        owner: NDArray[np.intp],
+        target: NDArray[np.intp],
+        measured: NDArray[np.float64],
+        keep: NDArray[np.bool_],
+        observer: NDArray[np.float64],
+        n_targets: int,
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
+        """What the sensor hands on after :meth:`sense`: the kept raw readings (no filter), or
+        the filter's published estimates (``observer`` (N, 3): the observers' odometry
+        positions, m)."""
+        if self.tracks is None:
+            return owner[keep], target[keep], measured[keep]
+        return self.tracks.step(
+            owner[keep], target[keep], measured[keep], self.three[keep], observer, n_targets
+        )
 
     def sense(
         self,
@@ -394,6 +482,7 @@ class UvdarSensor:
         if cfg.occlusion and occluders is not None and p:
             seen &= ~self._occluded(owner, target, relative, dist, occluders, same_kind)
         measured = self.error.apply_markers(relative, three, rng)
+        self.three = three
         keep = self._identified(owner, target, seen, n_targets)
         if self.dropout > 0:
             keep &= rng.random(p) >= self.dropout
@@ -434,3 +523,85 @@ class UvdarSensor:
             self._keys, self._start, self._last,
         )  # fmt: skip
         return keep
+
+
+class UvdarTracks:
+    """UVDAR's filter stage: one Kalman filter per (observer, identity), fed by the identified
+    readings; what it publishes replaces the raw readings (docs/uvdar.md, "Filtered estimates").
+
+    Self-contained, arrays in and out: tracks are keyed ``owner * T + target``, so the R * N
+    rows of R replicas (targets of other replicas never appear) need nothing else. It draws
+    nothing.
+
+    Parameters
+    ----------
+    config : UvdarFilterConfig
+        The filter's settings.
+    errors : UvdarErrorConfig
+        The readings' error model: the measurement covariance of a reading at distance ``d``
+        is ``(f d)^2`` along the line of sight and ``(bearing_std d)^2`` across it, as UVDAR's
+        pose calculator reports it.
+    control_period : float
+        Time between steps, s.
+    """
+
+    #: smallest measurement variance, m^2 (keeps the innovation invertible at zero error)
+    MIN_VARIANCE = 1e-6
+
+    def __init__(
+        self, config: UvdarFilterConfig, errors: UvdarErrorConfig, control_period: float
+    ) -> None:
+        self.config, self.errors, self.dt = config, errors, control_period
+        dt = control_period
+        sn2 = 0.5 * config.position_noise**2
+        self.q_pos = np.array(
+            [
+                sn2 + config.lateral_speed**2 * dt * dt / 6.0,
+                sn2 + config.lateral_speed**2 * dt * dt / 6.0,
+                sn2 + config.vertical_speed**2 * dt * dt / 6.0,
+            ]
+        )
+        self.gap = math.floor(config.timeout / dt + _EPS)
+        self.gap_new = math.floor(config.tentative_timeout / dt + _EPS)
+        self.step_index = -1
+        self._targets = -1
+        self._reset()
+
+    def _reset(self) -> None:
+        self.keys = np.zeros(0, dtype=np.int64)
+        self.state = np.zeros((0, 6))
+        self.covariance = np.zeros((0, 6, 6))
+        self.count = np.zeros(0, dtype=np.int64)
+        self.last = np.zeros(0, dtype=np.int64)
+
+    def step(
+        self,
+        owner: NDArray[np.intp],
+        target: NDArray[np.intp],
+        measured: NDArray[np.float64],
+        three: NDArray[np.bool_],
+        observer: NDArray[np.float64],
+        n_targets: int,
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
+        """Predict every track one step, correct those with a reading now, start new ones,
+        end the stale ones; return the published (owner, target, relative position m),
+        sorted by owner then target."""
+        self.step_index += 1
+        if self._targets != n_targets:  # a new set of targets: no track carries over
+            self._reset()
+            self._targets = n_targets
+        cfg, err = self.config, self.errors
+        (
+            self.keys, self.state, self.covariance, self.count, self.last,
+            p_owner, p_target, p_rel,
+        ) = kernels.track_step(
+            self.keys, self.state, self.covariance, self.count, self.last,
+            np.ascontiguousarray(owner, dtype=np.int64),
+            np.ascontiguousarray(target, dtype=np.int64),
+            np.ascontiguousarray(measured, dtype=np.float64), np.ascontiguousarray(three),
+            np.ascontiguousarray(observer, dtype=np.float64), n_targets, self.step_index,
+            self.dt, cfg.model == "constant_velocity", self.q_pos, cfg.acceleration_noise,
+            cfg.initial_speed**2, err.range_fraction, err.range_fraction_two, err.bearing_std,
+            self.MIN_VARIANCE, self.gap, self.gap_new, cfg.validation_updates,
+        )  # fmt: skip
+        return p_owner.astype(np.intp), p_target.astype(np.intp), p_rel

@@ -22,7 +22,7 @@ import numpy as np
 
 from shoal.jit import jit
 
-__all__ = ["geometry", "identify", "marker_error", "visibility"]
+__all__ = ["geometry", "identify", "marker_error", "track_step", "visibility"]
 
 
 @jit
@@ -205,3 +205,174 @@ def identify(owner, target, seen, n_targets, step, decode_steps, max_gap, keys, 
             w += 1
         i += 1
     return keep, out_keys[:w].copy(), out_start[:w].copy(), out_last[:w].copy()
+
+
+@jit
+def _predict(x, P, cv, dt, q_pos, q_acc):
+    """One prediction of a track over ``dt``: constant position (``P += dt Q``, UVDAR's filter)
+    or constant velocity (white acceleration of density ``q_acc``)."""
+    if not cv:
+        for a in range(3):
+            P[a, a] += dt * q_pos[a]
+        return
+    for a in range(3):
+        x[a] += dt * x[3 + a]
+    # P <- F P F^T with F = [[I, dt I], [0, I]]
+    for r in range(6):
+        for c in range(3):
+            P[r, c] += dt * P[r, 3 + c]
+    for r in range(3):
+        for c in range(6):
+            P[r, c] += dt * P[3 + r, c]
+    t2 = dt * dt
+    for a in range(3):
+        P[a, a] += q_acc * t2 * dt / 3.0
+        P[a, 3 + a] += q_acc * t2 / 2.0
+        P[3 + a, a] += q_acc * t2 / 2.0
+        P[3 + a, 3 + a] += q_acc * dt
+
+
+@jit
+def _correct(x, P, z, R, cv):
+    """The Kalman correction with a position measurement ``z`` (3,) of covariance ``R``."""
+    n = 6 if cv else 3
+    S = np.empty((3, 3))
+    for r in range(3):
+        for c in range(3):
+            S[r, c] = P[r, c] + R[r, c]
+    Si = np.linalg.inv(S)
+    K = np.zeros((6, 3))
+    for r in range(n):
+        for c in range(3):
+            acc = 0.0
+            for m in range(3):
+                acc += P[r, m] * Si[m, c]
+            K[r, c] = acc
+    innov = np.empty(3)
+    for a in range(3):
+        innov[a] = z[a] - x[a]
+    for r in range(n):
+        for c in range(3):
+            x[r] += K[r, c] * innov[c]
+    # P <- (I - K H) P, symmetrised
+    top = np.empty((n, n))
+    for r in range(n):
+        for c in range(n):
+            acc = 0.0
+            for m in range(3):
+                acc += K[r, m] * P[m, c]
+            top[r, c] = P[r, c] - acc
+    for r in range(n):
+        for c in range(n):
+            P[r, c] = 0.5 * (top[r, c] + top[c, r])
+
+
+@jit
+def track_step(
+    keys, x, P, count, last, owner, target, rel, three, observer, n_targets, step, dt,
+    cv, q_pos, q_acc, speed_var, frac3, frac2, bearing_std, min_var, gap, gap_new, validate,
+):  # fmt: skip
+    """One step of the per-identity filters (:class:`~shoal.sensors.uvdar.UvdarTracks`).
+
+    Tracks (sorted, unique ``keys = owner * T + target``; states ``x`` (K, 6), target position
+    and velocity in the observer's odometry frame; covariances ``P`` (K, 6, 6); ``count``
+    updates; ``last`` step of the last update) are predicted over ``dt``, corrected with this
+    step's identified measurements (``rel`` (M, 3) of the pairs ``owner``, ``target``, with
+    ``three`` markers or two; ``observer`` (N, 3) the observers' odometry positions), started
+    for new identities and dropped when unseen for more than ``gap`` steps (``gap_new`` while
+    they have at most ``validate`` updates). Returns the new tracks and the published rows
+    (``count >= validate``): owner, target, relative position now (target estimate minus the
+    observer's position).
+    """
+    width = max(n_targets, 1)
+    m = owner.size
+    new_keys = np.empty(m, dtype=np.int64)
+    rows = np.arange(m)
+    for q in range(m):
+        new_keys[q] = np.int64(owner[q]) * width + target[q]
+    order = _sorted_order(new_keys, owner, rows)
+    k_old = keys.size
+    cap = k_old + m
+    o_keys = np.empty(cap, dtype=np.int64)
+    o_x = np.empty((cap, 6))
+    o_P = np.empty((cap, 6, 6))
+    o_count = np.empty(cap, dtype=np.int64)
+    o_last = np.empty(cap, dtype=np.int64)
+    R = np.empty((3, 3))
+    z = np.empty(3)
+    i = 0
+    w = 0
+    q = 0
+    while i < k_old or q < m:
+        kk_old = keys[i] if i < k_old else np.iinfo(np.int64).max
+        kk_new = new_keys[order[q]] if q < m else np.iinfo(np.int64).max
+        if kk_old < kk_new:  # a track without a measurement now: predicted, kept while alive
+            limit = gap if count[i] > validate else gap_new
+            if step - last[i] <= limit:
+                o_keys[w], o_count[w], o_last[w] = keys[i], count[i], last[i]
+                o_x[w] = x[i]
+                o_P[w] = P[i]
+                _predict(o_x[w], o_P[w], cv, dt, q_pos, q_acc)
+                w += 1
+            i += 1
+            continue
+        row = order[q]
+        ob = owner[row]
+        rx, ry, rz = rel[row, 0], rel[row, 1], rel[row, 2]
+        d = math.sqrt(rx * rx + ry * ry + rz * rz)
+        s_r = (frac3 if three[row] else frac2) * d
+        s_b = bearing_std * d
+        v_r = max(s_r * s_r, min_var)
+        v_b = max(s_b * s_b, min_var)
+        u0, u1, u2 = (rx / d, ry / d, rz / d) if d > 0 else (0.0, 0.0, 0.0)
+        u = (u0, u1, u2)
+        for r in range(3):
+            for c in range(3):
+                R[r, c] = (v_r - v_b) * u[r] * u[c] + (v_b if r == c else 0.0)
+        z[0] = rx + observer[ob, 0]
+        z[1] = ry + observer[ob, 1]
+        z[2] = rz + observer[ob, 2]
+        alive = False
+        if kk_old == kk_new:
+            limit = gap if count[i] > validate else gap_new
+            alive = step - last[i] <= limit
+        o_keys[w], o_last[w] = kk_new, step
+        if alive:
+            o_x[w] = x[i]
+            o_P[w] = P[i]
+            _predict(o_x[w], o_P[w], cv, dt, q_pos, q_acc)
+            _correct(o_x[w], o_P[w], z, R, cv)
+            o_count[w] = count[i] + 1
+        else:  # a new identity (or one whose track ended): initialised from the measurement
+            o_x[w] = 0.0
+            o_P[w] = 0.0
+            for a in range(3):
+                o_x[w, a] = z[a]
+                o_P[w, 3 + a, 3 + a] = speed_var
+                for c in range(3):
+                    o_P[w, a, c] = R[a, c]
+            o_count[w] = 0
+        if kk_old == kk_new:
+            i += 1
+        w += 1
+        q += 1
+    n_pub = 0
+    for r in range(w):
+        if o_count[r] >= validate:
+            n_pub += 1
+    p_owner = np.empty(n_pub, dtype=np.int64)
+    p_target = np.empty(n_pub, dtype=np.int64)
+    p_rel = np.empty((n_pub, 3))
+    p = 0
+    for r in range(w):
+        if o_count[r] >= validate:
+            ob = o_keys[r] // width
+            p_owner[p] = ob
+            p_target[p] = o_keys[r] - ob * width
+            for a in range(3):
+                p_rel[p, a] = o_x[r, a] - observer[ob, a]
+            p += 1
+    return (
+        o_keys[:w].copy(), o_x[:w].copy(), o_P[:w].copy(), o_count[:w].copy(),
+        o_last[:w].copy(), p_owner, p_target, p_rel,
+    )  # fmt: skip
