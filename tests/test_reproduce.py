@@ -146,3 +146,22 @@ def test_reproduce_rejects_bad_arguments(tmp_path):
         reproduce(tmp_path, seeds=0)
     with pytest.raises(ValueError, match="unknown experiment"):
         reproduce(tmp_path, experiments=["nope"])
+    with pytest.raises(ValueError, match="unknown sensing 'raw'"):
+        reproduce(tmp_path, sensing="raw")
+
+
+def test_a_sensing_variant_adds_its_overrides_to_the_uvdar_experiments_only():
+    from shoal.reproduce import SENSING, UVDAR_EXPERIMENTS, with_sensing
+
+    for exp in EXPERIMENTS:
+        got = with_sensing(exp, "filtered")
+        if exp.key in UVDAR_EXPERIMENTS:
+            assert got.overrides == [*exp.overrides, *SENSING["filtered"].overrides]
+            sc = load_scenario(got.scenario, got.overrides)
+            assert sc.sensing.interferers.uvdar.filter is not None
+            assert sc.sensing.neighbors.uvdar.filter is not None
+        else:
+            assert got == exp
+        # the checks (tolerances, bounds) are the shipped ones whatever the variant
+        assert [c.check for c in got.claims] == [c.check for c in exp.claims]
+    assert with_sensing(EXPERIMENTS[0], "uvdar") == EXPERIMENTS[0]

@@ -760,6 +760,13 @@ def reproduce_cmd(
     duration_scale: Annotated[
         float, typer.Option(help="shorten every run by this factor (quick looks)")
     ] = 1.0,
+    sensing: Annotated[
+        str,
+        typer.Option(
+            help="sensing of the UVDAR experiments: uvdar (raw readings, as shipped), "
+            "filtered (UVDAR's filtered estimates) or ideal"
+        ),
+    ] = "uvdar",
 ) -> None:
     """Run every experiment of the paper's section 5 and write report.md / report.html."""
     _need("reproduce", "plot")
@@ -776,8 +783,9 @@ def reproduce_cmd(
         return
     try:
         reproduce(
-            out, seeds=seeds, duration_scale=duration_scale, experiments=only, log=console.print
-        )
+            out, seeds=seeds, duration_scale=duration_scale, experiments=only,
+            log=console.print, sensing=sensing,
+        )  # fmt: skip
     except ValueError as err:
         _fail(str(err))
     except KeyboardInterrupt:

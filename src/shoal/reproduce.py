@@ -17,6 +17,7 @@ runs made here; nothing is stored.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -42,7 +43,7 @@ from shoal.runs import completed_run
 from shoal.scenario import load_scenario
 from shoal.simulate import run
 
-__all__ = ["EXPERIMENTS", "Experiment", "derived_quantities", "reproduce"]
+__all__ = ["EXPERIMENTS", "SENSING", "Experiment", "Sensing", "derived_quantities", "reproduce"]
 
 
 @dataclass(frozen=True)
@@ -402,6 +403,51 @@ EXPERIMENTS: list[Experiment] = [
 ]
 
 
+@dataclass(frozen=True)
+class Sensing:
+    """A sensing variant of the experiments that localise with UVDAR (``shoal reproduce
+    --sensing``): the ``overrides`` added to each of them, and the measured reasons (``why``,
+    keyed by experiment and claim key) that replace the shipped variant's where they differ."""
+
+    description: str
+    overrides: list[str] = field(default_factory=list)
+    why: dict[tuple[str, str], str] = field(default_factory=dict)
+
+
+#: The experiments whose shipped scenarios localise with UVDAR.
+UVDAR_EXPERIMENTS = ("no-evasion", "enlarged-detection", "evasion", "real-flight")
+
+#: The sensing variants: ``uvdar`` (the shipped scenarios: UVDAR's raw readings), ``filtered``
+#: (UVDAR's filter stage on both sensors with UVDAR's own constants, docs/uvdar.md) and
+#: ``ideal`` (the ideal sensor).
+SENSING: dict[str, Sensing] = {
+    "uvdar": Sensing("UVDAR model, raw readings (the shipped scenarios)"),
+    "filtered": Sensing(
+        "UVDAR model with UVDAR's filtered estimates on both sensors (uvdar.filter: UVDAR's "
+        "constant-position Kalman filter per identity, its constants)",
+        ["sensing.neighbors.uvdar.filter={}", "sensing.interferers.uvdar.filter={}"],
+    ),
+    "ideal": Sensing(
+        "the ideal sensor (no UVDAR model)",
+        ["sensing.neighbors.uvdar=null", "sensing.interferers.uvdar=null"],
+    ),
+}
+
+
+def with_sensing(exp: Experiment, variant: str) -> Experiment:
+    """``exp`` under the sensing ``variant`` (a key of :data:`SENSING`)."""
+    if exp.key not in UVDAR_EXPERIMENTS:
+        return exp
+    sensing = SENSING[variant]
+    claims = [
+        dataclasses.replace(c, why=sensing.why[(exp.key, c.key)])
+        if (exp.key, c.key) in sensing.why
+        else c
+        for c in exp.claims
+    ]
+    return dataclasses.replace(exp, claims=claims, overrides=[*exp.overrides, *sensing.overrides])
+
+
 def between_share(pos: np.ndarray, ipos: np.ndarray, reach: float) -> float:
     """Share of recorded steps at which an interferer stands between two agents.
 
@@ -595,19 +641,25 @@ def reproduce(
     duration_scale: float = 1.0,
     experiments: list[str] | None = None,
     log: Callable[[str], None] = print,
+    sensing: str = "uvdar",
 ) -> Path:
     """Run the experiments and write the report folder; returns the path of report.md.
 
     ``duration_scale`` < 1 shortens every run (for smoke tests); ``experiments`` picks a
     subset by key. A re-run reuses the run folders that finished (``metrics.json`` with
     ``status: complete`` for the same resolved scenario), so an interrupted reproduction
-    resumes where it stopped.
+    resumes where it stopped. ``sensing`` picks the sensing variant of the experiments that
+    localise with UVDAR (:data:`SENSING`).
     """
+    if sensing not in SENSING:
+        raise ValueError(f"unknown sensing {sensing!r}; known: {sorted(SENSING)}")
     if seeds < 1:
         raise ValueError(f"--seeds = {seeds}: must be >= 1")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    chosen = [e for e in EXPERIMENTS if experiments is None or e.key in experiments]
+    chosen = [
+        with_sensing(e, sensing) for e in EXPERIMENTS if experiments is None or e.key in experiments
+    ]
     unknown = set(experiments or []) - {e.key for e in EXPERIMENTS}
     if unknown:
         raise ValueError(
@@ -640,7 +692,7 @@ def reproduce(
         if movie is not None:
             figures[exp.key].append(movie)
     path = out / "report.md"
-    path.write_text(_report(chosen, results, figures, out, seeds))
+    path.write_text(_report(chosen, results, figures, out, seeds, sensing))
     _html(path)
     log(f"report: {path}")
     return path
@@ -695,7 +747,7 @@ def _paper(value: float | str | None) -> str:
     return str(value)
 
 
-def _report(chosen, results, figures, out: Path, seeds: int) -> str:
+def _report(chosen, results, figures, out: Path, seeds: int, sensing: str = "uvdar") -> str:
     from shoal import __version__
 
     judged = verdicts(chosen, results)
@@ -708,6 +760,9 @@ def _report(chosen, results, figures, out: Path, seeds: int) -> str:
         "computed from the runs in this folder: mean ± standard deviation over the seeds. A "
         "claim is judged by the check in its verdict (bounds must hold in every seed); where "
         "shoal does not match, the verdict gives the known reason.",
+        "",
+        f"Sensing of the Gazebo-like cases and the real flight: {SENSING[sensing].description} "
+        f"(`--sensing {sensing}`).",
         "",
         f"**{matched} of {len(flat)} judged claims matched.**",
         "",
