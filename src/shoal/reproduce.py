@@ -101,6 +101,11 @@ _ENLARGED_ESCAPE = (
     "no-evasion but below d_E1 = 8 m' has no room: the enlarged set pushes the swarm to about "
     "12 m; with the ideal sensor the shipped set keeps it at 6.0 m (no escape) against 4.3 m"
 )
+_NO_EVASION_ESCAPE = (
+    "with UVDAR's raw errors the swarm splits around the interferer (connected groups 2 in every "
+    "seed) and drifts off, settling 7.6 +- 0.7 m away (5 seeds), so in some seeds the mean "
+    "distance at the end exceeds d_E1 = 8 m; with the ideal sensor it settles at 4.3 m"
+)
 _ENLARGED_EARLY = (
     "the reaction starts where the enlarged detection does (24 m), long before the interferer "
     "is within d_E1 of a member, so t_d precedes t_s; the paper's positive 1.872 s cannot follow "
@@ -235,7 +240,12 @@ EXPERIMENTS: list[Experiment] = [
                 why=_NO_EVASION_MIN,
             ),
             Claim(
-                "swarm escapes (mean distance at the end > d_E1)", "no", "escaped", "", Equals("no")
+                "swarm escapes (mean distance at the end > d_E1)",
+                "no",
+                "escaped",
+                "",
+                Equals("no"),
+                why=_NO_EVASION_ESCAPE,
             ),
             Claim("interferer between two UAVs (share of time)", None, "between_share"),
             Claim("largest inter-UAV distance", None, "max_agent_distance", "m"),
@@ -274,7 +284,12 @@ EXPERIMENTS: list[Experiment] = [
                 Exceeds("no-evasion", "settled_mean"),
             ),
             Claim(
-                "swarm escapes (mean distance at the end > d_E1)", "no", "escaped", "", Equals("no")
+                "swarm escapes (mean distance at the end > d_E1)",
+                "no",
+                "escaped",
+                "",
+                Equals("no"),
+                why=_ENLARGED_ESCAPE,
             ),
             Claim(
                 "interferer between two UAVs (share of time)",
@@ -426,6 +441,42 @@ SENSING: dict[str, Sensing] = {
         "UVDAR model with UVDAR's filtered estimates on both sensors (uvdar.filter: UVDAR's "
         "constant-position Kalman filter per identity, its constants)",
         ["sensing.neighbors.uvdar.filter={}", "sensing.interferers.uvdar.filter={}"],
+        {
+            ("evasion", "t_ds"): (
+                "measured (docs/uvdar.md, 'Detection latency'): UVDAR's constant-position "
+                "filter lags a target closing at 1.8 m/s by 0.14 s (three markers) to 0.32 s "
+                "(two), while its estimate at 8 m keeps a standard deviation of 0.43-0.76 m, so "
+                "the first estimate inside d_E1 among three observers comes about as early as "
+                "the lag is late; the rest of the paper's 0.9 s (image processing, transport, "
+                "the MPC tracker) is given by no source"
+            ),
+            ("evasion", "min_interferer_distance"): (
+                "the reaction now comes at the true crossing (t_ds about 0, raw readings -1.4 s), "
+                "1.5-2.5 m later than with the raw readings, and the three UAVs flee with the "
+                "filtered (lagging) interferer position: closest approach 4.4-6.6 m over seeds "
+                "0-5 (ideal sensor: 5.7 m); the escape gain was calibrated on raw readings"
+            ),
+            ("evasion", "max_groups"): (
+                "measured on seed 0: with a steady (filtered) interferer estimate the three "
+                "UAVs stay Active for about 10 s, hovering 6-9 m from the stopped interferer "
+                "where the escape force fades, and diverge (pair distances 4.7 -> 19.8 m) past "
+                "the 8 m group reach; the raw readings end Active early (noise above d_E2) and "
+                "keep them together. Escape gains 11 and 24, a constant-velocity neighbour "
+                "filter and an unlimited radio range did not keep every seed one group"
+            ),
+            ("no-evasion", "settled_mean"): (
+                "with the filtered estimates the three UAVs still split around the interferer "
+                "(connected groups 2 in every seed measured) and settle 5.4-7.6 m from it; the "
+                "ideal sensor keeps one group at 4.3 m: the split comes from the estimates' "
+                "residual noise in the separation kicks, not from the swarm parameters"
+            ),
+            ("enlarged-detection", "escaped"): (
+                "the plain baseline settles 5.4-7.6 m away under the filtered estimates, split "
+                "in two groups; in the seeds where the enlarged set pushes the larger group "
+                "off first, its mean distance at the end exceeds d_E1 (settled 10.2 +- 2.1 m "
+                "over seeds 0-2); with the ideal sensor it stays at 6.0 m"
+            ),
+        },
     ),
     "ideal": Sensing(
         "the ideal sensor (no UVDAR model)",
