@@ -165,3 +165,7 @@ def test_a_sensing_variant_adds_its_overrides_to_the_uvdar_experiments_only():
         # the checks (tolerances, bounds) are the shipped ones whatever the variant
         assert [c.check for c in got.claims] == [c.check for c in exp.claims]
     assert with_sensing(EXPERIMENTS[0], "uvdar") == EXPERIMENTS[0]
+    evasion = with_sensing(next(e for e in EXPERIMENTS if e.key == "evasion"), "calibrated")
+    errors = load_scenario(evasion.scenario, evasion.overrides).sensing.interferers.uvdar.errors
+    assert errors.range_fraction == pytest.approx(0.1 / 5**0.5, abs=1e-4)
+    assert errors.bearing_std == pytest.approx(0.012 / 5**0.5, abs=1e-4)

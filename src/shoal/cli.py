@@ -764,7 +764,8 @@ def reproduce_cmd(
         str,
         typer.Option(
             help="sensing of the UVDAR experiments: uvdar (raw readings, as shipped), "
-            "filtered (UVDAR's filtered estimates) or ideal"
+            "filtered (UVDAR's filtered estimates), calibrated (filtered, the simulator's "
+            "error spread) or ideal"
         ),
     ] = "uvdar",
 ) -> None:

@@ -429,12 +429,19 @@ class Sensing:
     why: dict[tuple[str, str], str] = field(default_factory=dict)
 
 
+#: The UVDAR errors at the standard deviation of the public simulator's draws: it draws
+#: uniformly inside an ellipsoid of semi-axes 0.1 d (0.2 d with two markers) along the line of
+#: sight and 0.012 d across it, whose standard deviation per axis is the semi-axis / sqrt(5)
+#: (docs/uvdar.md).
+_SIMULATOR_ERRORS = "{range_fraction: 0.0447, range_fraction_two: 0.0894, bearing_std: 0.0054}"
+
 #: The experiments whose shipped scenarios localise with UVDAR.
 UVDAR_EXPERIMENTS = ("no-evasion", "enlarged-detection", "evasion", "real-flight")
 
 #: The sensing variants: ``uvdar`` (the shipped scenarios: UVDAR's raw readings), ``filtered``
-#: (UVDAR's filter stage on both sensors with UVDAR's own constants, docs/uvdar.md) and
-#: ``ideal`` (the ideal sensor).
+#: (UVDAR's filter stage on both sensors with UVDAR's own constants, docs/uvdar.md),
+#: ``calibrated`` (the filter, and the readings' errors at the public simulator's standard
+#: deviation: docs/calibration.md) and ``ideal`` (the ideal sensor).
 SENSING: dict[str, Sensing] = {
     "uvdar": Sensing("UVDAR model, raw readings (the shipped scenarios)"),
     "filtered": Sensing(
@@ -470,6 +477,17 @@ SENSING: dict[str, Sensing] = {
                 "ideal sensor keeps one group at 4.3 m: the split comes from the estimates' "
                 "residual noise in the separation kicks, not from the swarm parameters"
             ),
+            ("no-evasion", "t_ds"): (
+                "the filtered interferer estimate still enters the separation range before the "
+                "interferer in some seeds (2.40 +- 0.51 s over seeds 0-9, ideal sensor 2.6 s): "
+                "the paper's 2.916 s lies within the spread of single runs"
+            ),
+            ("no-evasion", "escaped"): (
+                "the swarm splits around the interferer under the filtered estimates as under "
+                "the raw ones (settled 6.9 +- 1.5 m over seeds 0-9), and in the seeds where one "
+                "group drifts off the mean distance at the end exceeds d_E1 = 8 m; the ideal "
+                "sensor keeps one group at 4.3 m"
+            ),
             ("enlarged-detection", "escaped"): (
                 "the plain baseline settles 5.4-7.6 m away under the filtered estimates, split "
                 "in two groups; in the seeds where the enlarged set pushes the larger group "
@@ -477,6 +495,17 @@ SENSING: dict[str, Sensing] = {
                 "over seeds 0-2); with the ideal sensor it stays at 6.0 m"
             ),
         },
+    ),
+    "calibrated": Sensing(
+        "UVDAR model with UVDAR's filtered estimates on both sensors, the readings' errors at "
+        "the standard deviation of the public UVDAR simulator's draws (semi-axes / sqrt(5): "
+        "range 4.47 % / 8.94 % of the distance with three / two markers, bearing 5.4 mrad)",
+        [
+            "sensing.neighbors.uvdar.filter={}",
+            "sensing.interferers.uvdar.filter={}",
+            f"sensing.neighbors.uvdar.errors={_SIMULATOR_ERRORS}",
+            f"sensing.interferers.uvdar.errors={_SIMULATOR_ERRORS}",
+        ],
     ),
     "ideal": Sensing(
         "the ideal sensor (no UVDAR model)",
