@@ -506,6 +506,34 @@ SENSING: dict[str, Sensing] = {
             f"sensing.neighbors.uvdar.errors={_SIMULATOR_ERRORS}",
             f"sensing.interferers.uvdar.errors={_SIMULATOR_ERRORS}",
         ],
+        {
+            ("evasion", "t_ds"): (
+                "measured (docs/uvdar.md, 'Detection latency'): the filter's lag explains "
+                "0.14-0.32 s of the paper's 0.9 s; t_ds is 0.1-0.4 s in 8 of seeds 0-9, and "
+                "-0.3 and -0.8 s in the two where an early low estimate falls inside d_E1 first; "
+                "the rest of the paper's delay (image processing, transport, the MPC tracker) "
+                "is given by no source and not added"
+            ),
+            ("evasion", "min_interferer_distance"): (
+                "the reaction now comes at the true crossing (t_ds 0.07 s; raw readings "
+                "-1.4 s), so the interferer comes closer than with the raw readings: 5.61 +- "
+                "0.47 m over seeds 0-9, 4.97 m in seed 5, the only one below 5 m (ideal sensor, "
+                "t_ds 0: 5.71 m); the escape gain was calibrated with the raw readings"
+            ),
+            ("no-evasion", "settled_mean"): (
+                "the swarm stays one group around the interferer and settles 4.90 +- 0.43 m "
+                "from it (mean over the three UAVs), as with the ideal sensor (4.3 m, its "
+                "closest UAV 3.5 m): the calibrated pair equilibrium (l + d_min = 3.5 m) holds "
+                "the interferer, a neighbour in the separation sum, about 3.5 m or more away; "
+                "3 m would need a softer separation that breaks the 50-agent spacing"
+            ),
+            ("enlarged-detection", "escaped"): (
+                "the enlarged set pushes the swarm beyond d_E1 = 8 m in 5 of seeds 0-9 "
+                "(settled 8.35 +- 1.64 m: 6.5-7.2 m in the others), against 4.90 m for "
+                "no-evasion: the interferer divides the swarm (2.5 +- 0.5 subgroups) and the "
+                "steep branch pushes the subgroups off; with the ideal sensor it settles at 6.0 m"
+            ),
+        },
     ),
     "ideal": Sensing(
         "the ideal sensor (no UVDAR model)",
