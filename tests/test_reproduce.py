@@ -169,3 +169,14 @@ def test_a_sensing_variant_adds_its_overrides_to_the_uvdar_experiments_only():
     errors = load_scenario(evasion.scenario, evasion.overrides).sensing.interferers.uvdar.errors
     assert errors.range_fraction == pytest.approx(0.1 / 5**0.5, abs=1e-4)
     assert errors.bearing_std == pytest.approx(0.012 / 5**0.5, abs=1e-4)
+
+
+def test_the_cli_refuses_an_unknown_sensing_in_one_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from shoal.cli import app
+
+    result = CliRunner().invoke(app, ["reproduce", "--out", str(tmp_path), "--sensing", "raw"])
+    assert result.exit_code == 2
+    assert "unknown sensing 'raw'" in result.output and "Traceback" not in result.output
+    assert not list(tmp_path.glob("*/seed-*"))  # nothing was run
