@@ -17,7 +17,12 @@ This module is world-side (it reads true positions and velocities). It has two p
   configuration has a ``uvdar`` section (:class:`UvdarConfig`): per control step and per pair
   in range, the detection probability ``p(d)``, the cameras' fields of view, optional
   occlusion by other agents' body spheres, the per-marker dropout, the identification delay
-  (blink-code decoding, per-pair tracks) and the error above.
+  (blink-code decoding, per-pair tracks) and the error above; optionally (``filter``,
+  :class:`UvdarFilterConfig`) UVDAR's filter stage, :class:`UvdarTracks`: a Kalman filter per
+  identity whose published estimates replace the raw readings.
+
+The per-pair work runs in compiled kernels (:mod:`shoal.sensors.uvdar_kernels`) that give the
+bits of the numpy code they replaced.
 
 Draws, per sensor per call with P pairs in range (P only decides their number), from the
 sensing generator in this order: detection ``u_d`` (P,), markers ``u_m`` (P, 3), distance
