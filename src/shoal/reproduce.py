@@ -17,6 +17,7 @@ runs made here; nothing is stored.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -42,7 +43,7 @@ from shoal.runs import completed_run
 from shoal.scenario import load_scenario
 from shoal.simulate import run
 
-__all__ = ["EXPERIMENTS", "Experiment", "derived_quantities", "reproduce"]
+__all__ = ["EXPERIMENTS", "SENSING", "Experiment", "Sensing", "derived_quantities", "reproduce"]
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,11 @@ _ENLARGED_ESCAPE = (
     "with UVDAR's errors the plain baseline already settles about 7.6 m away, so 'farther than "
     "no-evasion but below d_E1 = 8 m' has no room: the enlarged set pushes the swarm to about "
     "12 m; with the ideal sensor the shipped set keeps it at 6.0 m (no escape) against 4.3 m"
+)
+_NO_EVASION_ESCAPE = (
+    "with UVDAR's raw errors the swarm splits around the interferer (connected groups 2 in every "
+    "seed) and drifts off, settling 7.6 +- 0.7 m away (5 seeds), so in some seeds the mean "
+    "distance at the end exceeds d_E1 = 8 m; with the ideal sensor it settles at 4.3 m"
 )
 _ENLARGED_EARLY = (
     "the reaction starts where the enlarged detection does (24 m), long before the interferer "
@@ -234,7 +240,12 @@ EXPERIMENTS: list[Experiment] = [
                 why=_NO_EVASION_MIN,
             ),
             Claim(
-                "swarm escapes (mean distance at the end > d_E1)", "no", "escaped", "", Equals("no")
+                "swarm escapes (mean distance at the end > d_E1)",
+                "no",
+                "escaped",
+                "",
+                Equals("no"),
+                why=_NO_EVASION_ESCAPE,
             ),
             Claim("interferer between two UAVs (share of time)", None, "between_share"),
             Claim("largest inter-UAV distance", None, "max_agent_distance", "m"),
@@ -273,7 +284,12 @@ EXPERIMENTS: list[Experiment] = [
                 Exceeds("no-evasion", "settled_mean"),
             ),
             Claim(
-                "swarm escapes (mean distance at the end > d_E1)", "no", "escaped", "", Equals("no")
+                "swarm escapes (mean distance at the end > d_E1)",
+                "no",
+                "escaped",
+                "",
+                Equals("no"),
+                why=_ENLARGED_ESCAPE,
             ),
             Claim(
                 "interferer between two UAVs (share of time)",
@@ -400,6 +416,144 @@ EXPERIMENTS: list[Experiment] = [
         ],
     ),
 ]
+
+
+@dataclass(frozen=True)
+class Sensing:
+    """A sensing variant of the experiments that localise with UVDAR (``shoal reproduce
+    --sensing``): the ``overrides`` added to each of them, and the measured reasons (``why``,
+    keyed by experiment and claim key) that replace the shipped variant's where they differ."""
+
+    description: str
+    overrides: list[str] = field(default_factory=list)
+    why: dict[tuple[str, str], str] = field(default_factory=dict)
+
+
+#: The UVDAR errors at the standard deviation of the public simulator's draws: it draws
+#: uniformly inside an ellipsoid of semi-axes 0.1 d (0.2 d with two markers) along the line of
+#: sight and 0.012 d across it, whose standard deviation per axis is the semi-axis / sqrt(5)
+#: (docs/uvdar.md).
+_SIMULATOR_ERRORS = "{range_fraction: 0.0447, range_fraction_two: 0.0894, bearing_std: 0.0054}"
+
+#: The experiments whose shipped scenarios localise with UVDAR.
+UVDAR_EXPERIMENTS = ("no-evasion", "enlarged-detection", "evasion", "real-flight")
+
+#: The sensing variants: ``uvdar`` (the shipped scenarios: UVDAR's raw readings), ``filtered``
+#: (UVDAR's filter stage on both sensors with UVDAR's own constants, docs/uvdar.md),
+#: ``calibrated`` (the filter, and the readings' errors at the public simulator's standard
+#: deviation: docs/calibration.md) and ``ideal`` (the ideal sensor).
+SENSING: dict[str, Sensing] = {
+    "uvdar": Sensing("UVDAR model, raw readings (the shipped scenarios)"),
+    "filtered": Sensing(
+        "UVDAR model with UVDAR's filtered estimates on both sensors (uvdar.filter: UVDAR's "
+        "constant-position Kalman filter per identity, its constants)",
+        ["sensing.neighbors.uvdar.filter={}", "sensing.interferers.uvdar.filter={}"],
+        {
+            ("evasion", "t_ds"): (
+                "measured (docs/uvdar.md, 'Detection latency'): UVDAR's constant-position "
+                "filter lags a target closing at 1.8 m/s by 0.14 s (three markers) to 0.32 s "
+                "(two), while its estimate at 8 m keeps a standard deviation of 0.43-0.76 m, so "
+                "the first estimate inside d_E1 among three observers comes about as early as "
+                "the lag is late; the rest of the paper's 0.9 s (image processing, transport, "
+                "the MPC tracker) is given by no source"
+            ),
+            ("evasion", "min_interferer_distance"): (
+                "the reaction now comes at the true crossing (t_ds about 0, raw readings -1.4 s), "
+                "1.5-2.5 m later than with the raw readings, and the three UAVs flee with the "
+                "filtered (lagging) interferer position: closest approach 4.4-6.6 m over seeds "
+                "0-5 (ideal sensor: 5.7 m); the escape gain was calibrated on raw readings"
+            ),
+            ("evasion", "max_groups"): (
+                "measured on seed 0: with a steady (filtered) interferer estimate the three "
+                "UAVs stay Active for about 10 s, hovering 6-9 m from the stopped interferer "
+                "where the escape force fades, and diverge (pair distances 4.7 -> 19.8 m) past "
+                "the 8 m group reach; the raw readings end Active early (noise above d_E2) and "
+                "keep them together. Escape gains 11 and 24, a constant-velocity neighbour "
+                "filter and an unlimited radio range did not keep every seed one group"
+            ),
+            ("no-evasion", "settled_mean"): (
+                "with the filtered estimates the three UAVs still split around the interferer "
+                "(connected groups 2 in every seed measured) and settle 5.4-7.6 m from it; the "
+                "ideal sensor keeps one group at 4.3 m: the split comes from the estimates' "
+                "residual noise in the separation kicks, not from the swarm parameters"
+            ),
+            ("no-evasion", "t_ds"): (
+                "the filtered interferer estimate still enters the separation range before the "
+                "interferer in some seeds (2.40 +- 0.51 s over seeds 0-9, ideal sensor 2.6 s): "
+                "the paper's 2.916 s lies within the spread of single runs"
+            ),
+            ("no-evasion", "escaped"): (
+                "the swarm splits around the interferer under the filtered estimates as under "
+                "the raw ones (settled 6.9 +- 1.5 m over seeds 0-9), and in the seeds where one "
+                "group drifts off the mean distance at the end exceeds d_E1 = 8 m; the ideal "
+                "sensor keeps one group at 4.3 m"
+            ),
+            ("enlarged-detection", "escaped"): (
+                "the plain baseline settles 5.4-7.6 m away under the filtered estimates, split "
+                "in two groups; in the seeds where the enlarged set pushes the larger group "
+                "off first, its mean distance at the end exceeds d_E1 (settled 10.2 +- 2.1 m "
+                "over seeds 0-2); with the ideal sensor it stays at 6.0 m"
+            ),
+        },
+    ),
+    "calibrated": Sensing(
+        "UVDAR model with UVDAR's filtered estimates on both sensors, the readings' errors at "
+        "the standard deviation of the public UVDAR simulator's draws (semi-axes / sqrt(5): "
+        "range 4.47 % / 8.94 % of the distance with three / two markers, bearing 5.4 mrad)",
+        [
+            "sensing.neighbors.uvdar.filter={}",
+            "sensing.interferers.uvdar.filter={}",
+            f"sensing.neighbors.uvdar.errors={_SIMULATOR_ERRORS}",
+            f"sensing.interferers.uvdar.errors={_SIMULATOR_ERRORS}",
+        ],
+        {
+            ("evasion", "t_ds"): (
+                "measured (docs/uvdar.md, 'Detection latency'): the filter's lag explains "
+                "0.14-0.32 s of the paper's 0.9 s; t_ds is 0.1-0.4 s in 8 of seeds 0-9, and "
+                "-0.3 and -0.8 s in the two where an early low estimate falls inside d_E1 first; "
+                "the rest of the paper's delay (image processing, transport, the MPC tracker) "
+                "is given by no source and not added"
+            ),
+            ("evasion", "min_interferer_distance"): (
+                "the reaction now comes at the true crossing (t_ds 0.07 s; raw readings "
+                "-1.4 s), so the interferer comes closer than with the raw readings: 5.61 +- "
+                "0.47 m over seeds 0-9, 4.97 m in seed 5, the only one below 5 m (ideal sensor, "
+                "t_ds 0: 5.71 m); the escape gain was calibrated with the raw readings"
+            ),
+            ("no-evasion", "settled_mean"): (
+                "the swarm stays one group around the interferer and settles 4.90 +- 0.43 m "
+                "from it (mean over the three UAVs), as with the ideal sensor (4.3 m, its "
+                "closest UAV 3.5 m): the calibrated pair equilibrium (l + d_min = 3.5 m) holds "
+                "the interferer, a neighbour in the separation sum, about 3.5 m or more away; "
+                "3 m would need a softer separation that breaks the 50-agent spacing"
+            ),
+            ("enlarged-detection", "escaped"): (
+                "the enlarged set pushes the swarm beyond d_E1 = 8 m in 5 of seeds 0-9 "
+                "(settled 8.35 +- 1.64 m: 6.5-7.2 m in the others), against 4.90 m for "
+                "no-evasion: the interferer divides the swarm (2.5 +- 0.5 subgroups) and the "
+                "steep branch pushes the subgroups off; with the ideal sensor it settles at 6.0 m"
+            ),
+        },
+    ),
+    "ideal": Sensing(
+        "the ideal sensor (no UVDAR model)",
+        ["sensing.neighbors.uvdar=null", "sensing.interferers.uvdar=null"],
+    ),
+}
+
+
+def with_sensing(exp: Experiment, variant: str) -> Experiment:
+    """``exp`` under the sensing ``variant`` (a key of :data:`SENSING`)."""
+    if exp.key not in UVDAR_EXPERIMENTS:
+        return exp
+    sensing = SENSING[variant]
+    claims = [
+        dataclasses.replace(c, why=sensing.why[(exp.key, c.key)])
+        if (exp.key, c.key) in sensing.why
+        else c
+        for c in exp.claims
+    ]
+    return dataclasses.replace(exp, claims=claims, overrides=[*exp.overrides, *sensing.overrides])
 
 
 def between_share(pos: np.ndarray, ipos: np.ndarray, reach: float) -> float:
@@ -595,19 +749,25 @@ def reproduce(
     duration_scale: float = 1.0,
     experiments: list[str] | None = None,
     log: Callable[[str], None] = print,
+    sensing: str = "uvdar",
 ) -> Path:
     """Run the experiments and write the report folder; returns the path of report.md.
 
     ``duration_scale`` < 1 shortens every run (for smoke tests); ``experiments`` picks a
     subset by key. A re-run reuses the run folders that finished (``metrics.json`` with
     ``status: complete`` for the same resolved scenario), so an interrupted reproduction
-    resumes where it stopped.
+    resumes where it stopped. ``sensing`` picks the sensing variant of the experiments that
+    localise with UVDAR (:data:`SENSING`).
     """
+    if sensing not in SENSING:
+        raise ValueError(f"unknown sensing {sensing!r}; known: {sorted(SENSING)}")
     if seeds < 1:
         raise ValueError(f"--seeds = {seeds}: must be >= 1")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    chosen = [e for e in EXPERIMENTS if experiments is None or e.key in experiments]
+    chosen = [
+        with_sensing(e, sensing) for e in EXPERIMENTS if experiments is None or e.key in experiments
+    ]
     unknown = set(experiments or []) - {e.key for e in EXPERIMENTS}
     if unknown:
         raise ValueError(
@@ -640,7 +800,7 @@ def reproduce(
         if movie is not None:
             figures[exp.key].append(movie)
     path = out / "report.md"
-    path.write_text(_report(chosen, results, figures, out, seeds))
+    path.write_text(_report(chosen, results, figures, out, seeds, sensing))
     _html(path)
     log(f"report: {path}")
     return path
@@ -695,7 +855,7 @@ def _paper(value: float | str | None) -> str:
     return str(value)
 
 
-def _report(chosen, results, figures, out: Path, seeds: int) -> str:
+def _report(chosen, results, figures, out: Path, seeds: int, sensing: str = "uvdar") -> str:
     from shoal import __version__
 
     judged = verdicts(chosen, results)
@@ -708,6 +868,9 @@ def _report(chosen, results, figures, out: Path, seeds: int) -> str:
         "computed from the runs in this folder: mean ± standard deviation over the seeds. A "
         "claim is judged by the check in its verdict (bounds must hold in every seed); where "
         "shoal does not match, the verdict gives the known reason.",
+        "",
+        f"Sensing of the Gazebo-like cases and the real flight: {SENSING[sensing].description} "
+        f"(`--sensing {sensing}`).",
         "",
         f"**{matched} of {len(flat)} judged claims matched.**",
         "",

@@ -17,7 +17,12 @@ This module is world-side (it reads true positions and velocities). It has two p
   configuration has a ``uvdar`` section (:class:`UvdarConfig`): per control step and per pair
   in range, the detection probability ``p(d)``, the cameras' fields of view, optional
   occlusion by other agents' body spheres, the per-marker dropout, the identification delay
-  (blink-code decoding, per-pair tracks) and the error above.
+  (blink-code decoding, per-pair tracks) and the error above; optionally (``filter``,
+  :class:`UvdarFilterConfig`) UVDAR's filter stage, :class:`UvdarTracks`: a Kalman filter per
+  identity whose published estimates replace the raw readings.
+
+The per-pair work runs in compiled kernels (:mod:`shoal.sensors.uvdar_kernels`) that give the
+bits of the numpy code they replaced.
 
 Draws, per sensor per call with P pairs in range (P only decides their number), from the
 sensing generator in this order: detection ``u_d`` (P,), markers ``u_m`` (P, 3), distance
@@ -36,9 +41,10 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field, model_validator
+from pydantic import Field, model_serializer, model_validator
 
 from shoal.config import MAX_DISTANCE, MAX_SPEED, ConfigModel
+from shoal.sensors import uvdar_kernels as kernels
 from shoal.sensors.errors import BaseErrorConfig, ErrorModel
 
 __all__ = [
@@ -47,7 +53,9 @@ __all__ = [
     "UvdarConfig",
     "UvdarError",
     "UvdarErrorConfig",
+    "UvdarFilterConfig",
     "UvdarSensor",
+    "UvdarTracks",
     "detection_probability",
 ]
 
@@ -141,22 +149,14 @@ class UvdarError(ErrorModel):
         cfg, rel = self.config, relative
         if not cfg.enabled or len(rel) == 0:
             return rel
-        dist = np.linalg.norm(rel, axis=1, keepdims=True)
-        los = np.divide(rel, dist, out=np.zeros_like(rel), where=dist > 0)
-        frac = (
-            np.full((len(rel), 1), cfg.range_fraction)
-            if three is None
-            else np.where(three, cfg.range_fraction, cfg.range_fraction_two)[:, None]
-        )
-        err = los * (frac * dist * rng.standard_normal((len(rel), 1)))
+        n_r = rng.standard_normal((len(rel), 1))
         lateral = rng.standard_normal(rel.shape)
-        if self.planar:
-            lateral[:, 2] = 0.0
-        lateral -= los * np.einsum("ij,ij->i", lateral, los)[:, None]
-        err += lateral * (cfg.bearing_std * dist)
-        if self.planar:
-            err[:, 2] = 0.0
-        return rel + err
+        return kernels.marker_error(
+            np.ascontiguousarray(rel, dtype=np.float64),
+            np.ones(len(rel), dtype=bool) if three is None else three,
+            n_r, lateral, cfg.range_fraction, cfg.range_fraction_two, cfg.bearing_std,
+            self.planar,
+        )  # fmt: skip
 
 
 class CameraConfig(ConfigModel):
@@ -185,6 +185,55 @@ DEFAULT_CAMERAS = (
     CameraConfig(azimuth=math.radians(-70.0)),
     CameraConfig(azimuth=math.pi),
 )
+
+
+class UvdarFilterConfig(ConfigModel):
+    """UVDAR's filter stage (uvdar_core ``filter.cpp``): a Kalman filter per identity over the
+    target's position (and velocity) in the observer's odometry frame (docs/uvdar.md)."""
+
+    model: Literal["constant_position", "constant_velocity"] = Field(
+        "constant_position",
+        description="'constant_position' (UVDAR's default, use_velocity false) or "
+        "'constant_velocity' (a velocity state, white acceleration noise) [-]",
+    )
+    position_noise: float = Field(
+        2.0,
+        ge=0,
+        le=100.0,
+        description="constant position: UVDAR's sn (2 with odometry); process noise rate "
+        "0.5 sn^2 + v^2 dt^2 / 6 per axis [m/s^0.5]",
+    )
+    lateral_speed: float = Field(
+        2.0, ge=0, le=MAX_SPEED, description="UVDAR's vl (outdoor 2 m/s) [m/s]"
+    )
+    vertical_speed: float = Field(
+        1.0, ge=0, le=MAX_SPEED, description="UVDAR's vv (outdoor 1 m/s) [m/s]"
+    )
+    acceleration_noise: float = Field(
+        1.0,
+        ge=0,
+        le=1e4,
+        description="constant velocity: density of the white acceleration noise [m^2/s^3]",
+    )
+    initial_speed: float = Field(
+        2.0,
+        ge=0,
+        le=MAX_SPEED,
+        description="constant velocity: std of a new track's velocity (the UAVs' top speed) [m/s]",
+    )
+    validation_updates: int = Field(
+        10,
+        ge=0,
+        le=10_000,
+        description="a track is published once it has this many corrections (UVDAR: 10; "
+        "before that it is 'tentative', not given to the controller) [-]",
+    )
+    timeout: float = Field(
+        3.0, ge=0, le=600.0, description="a validated track unseen longer ends [s] (UVDAR: 3)"
+    )
+    tentative_timeout: float = Field(
+        1.0, ge=0, le=600.0, description="a tentative track unseen longer ends [s] (UVDAR: 1)"
+    )
 
 
 class UvdarConfig(ConfigModel):
@@ -232,6 +281,19 @@ class UvdarConfig(ConfigModel):
         description="a target unseen longer than this must be identified again [s]",
     )
     errors: UvdarErrorConfig = UvdarErrorConfig()
+    filter: UvdarFilterConfig | None = Field(
+        None,
+        description="UVDAR's per-identity Kalman filter (published estimates, not raw "
+        "readings; UvdarFilterConfig, {} for its defaults); None: raw readings [-]",
+    )
+
+    # without a filter the section dumps as before (resolved scenarios read back unchanged)
+    @model_serializer(mode="wrap")
+    def _drop_absent_filter(self, handler):  # type: ignore[no-untyped-def]
+        out = handler(self)
+        if isinstance(out, dict) and out.get("filter", ...) is None:
+            del out["filter"]
+        return out
 
     @model_validator(mode="after")
     def _ranges_ordered(self) -> UvdarConfig:
@@ -341,6 +403,30 @@ class UvdarSensor:
         self._start = np.zeros(0, dtype=np.int64)
         self._last = np.zeros(0, dtype=np.int64)
         self._targets = -1
+        self.three = np.zeros(0, dtype=bool)
+        self.tracks = (
+            None
+            if config.filter is None
+            else UvdarTracks(config.filter, config.errors, control_period)
+        )
+
+    def publish(
+        self,
+        owner: NDArray[np.intp],
+        target: NDArray[np.intp],
+        measured: NDArray[np.float64],
+        keep: NDArray[np.bool_],
+        observer: NDArray[np.float64],
+        n_targets: int,
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
+        """What the sensor hands on after :meth:`sense`: the kept raw readings (no filter), or
+        the filter's published estimates (``observer`` (N, 3): the observers' odometry
+        positions, m)."""
+        if self.tracks is None:
+            return owner[keep], target[keep], measured[keep]
+        return self.tracks.step(
+            owner[keep], target[keep], measured[keep], self.three[keep], observer, n_targets
+        )
 
     def sense(
         self,
@@ -388,44 +474,24 @@ class UvdarSensor:
         p = len(owner)
         u_det = rng.random(p)
         u_mark = rng.random((p, 3))
-        dist = np.linalg.norm(relative, axis=1)
-        seen = u_det < detection_probability(dist, self.full_range, self.max_range)
-        seen &= self._in_view(owner, relative, dist, observer_heading)
+        dist, in_view, cosang = kernels.geometry(
+            owner, target, np.ascontiguousarray(relative, dtype=np.float64),
+            np.cos(observer_heading), np.sin(observer_heading),
+            np.cos(target_heading), np.sin(target_heading),
+            self._axes, self._cos_half, _EPS,
+        )  # fmt: skip
+        seen, three = kernels.visibility(
+            detection_probability(dist, self.full_range, self.max_range), in_view, u_det,
+            u_mark, np.arccos(cosang), cfg.marker_dropout, *THREE_MARKER_BAND,
+        )  # fmt: skip
         if cfg.occlusion and occluders is not None and p:
             seen &= ~self._occluded(owner, target, relative, dist, occluders, same_kind)
-        alive = u_mark >= cfg.marker_dropout
-        third = alive[:, 2] & self._three_in_view(target, relative, dist, target_heading)
-        pair = alive[:, 0] & alive[:, 1]
-        seen &= pair | ((alive[:, 0] | alive[:, 1]) & third)  # two markers or more
-        measured = self.error.apply_markers(relative, pair & third, rng)
+        measured = self.error.apply_markers(relative, three, rng)
+        self.three = three
         keep = self._identified(owner, target, seen, n_targets)
         if self.dropout > 0:
             keep &= rng.random(p) >= self.dropout
         return keep, measured
-
-    def _in_view(self, owner, relative, dist, heading) -> NDArray[np.bool_]:
-        if len(owner) == 0:
-            return np.zeros(0, dtype=bool)
-        # the line of sight in the body frame (yaw only), against every camera axis at once
-        h = heading[owner]
-        ch, sh = np.cos(h), np.sin(h)
-        body = np.empty_like(relative)
-        body[:, 0] = relative[:, 0] * ch + relative[:, 1] * sh
-        body[:, 1] = relative[:, 1] * ch - relative[:, 0] * sh
-        body[:, 2] = relative[:, 2]
-        inside = body @ self._axes >= self._cos_half * dist[:, None] - _EPS
-        return inside.any(axis=1) | (dist == 0)
-
-    def _three_in_view(self, target, relative, dist, heading) -> NDArray[np.bool_]:
-        h = heading[target]
-        cosang = np.divide(
-            relative[:, 0] * np.cos(h) + relative[:, 1] * np.sin(h),
-            dist,
-            out=np.ones_like(dist),
-            where=dist > 0,
-        )
-        rem = np.fmod(np.arccos(np.clip(cosang, -1.0, 1.0)), np.pi / 2)
-        return (rem > THREE_MARKER_BAND[0]) & (rem < THREE_MARKER_BAND[1])
 
     def _occluded(self, owner, target, relative, dist, occluders, same_kind):
         c_owner, c_agent, c_rel = occluders
@@ -453,30 +519,94 @@ class UvdarSensor:
     def _identified(self, owner, target, seen, n_targets) -> NDArray[np.bool_]:
         """Per-pair tracks: a pair is reported once seen for ``decode_steps`` steps since its
         track began; a track ends after more than ``max_gap`` steps unseen."""
-        k = self._step
         if self._targets != n_targets:  # a new set of targets: no track carries over
             self._keys = np.zeros(0, dtype=np.int64)
             self._start = self._last = self._keys
             self._targets = n_targets
-        keys = owner[seen].astype(np.int64) * max(n_targets, 1) + target[seen]
-        if len(self._keys):
-            idx = np.searchsorted(self._keys, keys)
-            idx_c = np.minimum(idx, len(self._keys) - 1)
-            found = (idx < len(self._keys)) & (self._keys[idx_c] == keys)
-            live = found & (k - self._last[idx_c] <= self.max_gap)
-            start = np.where(live, self._start[idx_c], k)
-        else:
-            idx = np.zeros(len(keys), dtype=np.int64)
-            found = np.zeros(len(keys), dtype=bool)
-            start = np.full(len(keys), k, dtype=np.int64)
-        keep = np.zeros(len(seen), dtype=bool)
-        keep[seen] = k - start >= self.decode_steps
-        old = np.ones(len(self._keys), dtype=bool)
-        old[idx[found]] = False
-        old &= k - self._last <= self.max_gap
-        all_keys = np.concatenate([self._keys[old], keys])
-        order = np.argsort(all_keys, kind="stable")
-        self._keys = all_keys[order]
-        self._start = np.concatenate([self._start[old], start])[order]
-        self._last = np.concatenate([self._last[old], np.full(len(keys), k)])[order]
+        keep, self._keys, self._start, self._last = kernels.identify(
+            owner, target, seen, n_targets, self._step, self.decode_steps, self.max_gap,
+            self._keys, self._start, self._last,
+        )  # fmt: skip
         return keep
+
+
+class UvdarTracks:
+    """UVDAR's filter stage: one Kalman filter per (observer, identity), fed by the identified
+    readings; what it publishes replaces the raw readings (docs/uvdar.md, "Filtered estimates").
+
+    Self-contained, arrays in and out: tracks are keyed ``owner * T + target``, so the R * N
+    rows of R replicas (targets of other replicas never appear) need nothing else. It draws
+    nothing.
+
+    Parameters
+    ----------
+    config : UvdarFilterConfig
+        The filter's settings.
+    errors : UvdarErrorConfig
+        The readings' error model: the measurement covariance of a reading at distance ``d``
+        is ``(f d)^2`` along the line of sight and ``(bearing_std d)^2`` across it, as UVDAR's
+        pose calculator reports it.
+    control_period : float
+        Time between steps, s.
+    """
+
+    #: smallest measurement variance, m^2 (keeps the innovation invertible at zero error)
+    MIN_VARIANCE = 1e-6
+
+    def __init__(
+        self, config: UvdarFilterConfig, errors: UvdarErrorConfig, control_period: float
+    ) -> None:
+        self.config, self.errors, self.dt = config, errors, control_period
+        dt = control_period
+        sn2 = 0.5 * config.position_noise**2
+        self.q_pos = np.array(
+            [
+                sn2 + config.lateral_speed**2 * dt * dt / 6.0,
+                sn2 + config.lateral_speed**2 * dt * dt / 6.0,
+                sn2 + config.vertical_speed**2 * dt * dt / 6.0,
+            ]
+        )
+        self.gap = math.floor(config.timeout / dt + _EPS)
+        self.gap_new = math.floor(config.tentative_timeout / dt + _EPS)
+        self.step_index = -1
+        self._targets = -1
+        self._reset()
+
+    def _reset(self) -> None:
+        self.keys = np.zeros(0, dtype=np.int64)
+        self.state = np.zeros((0, 6))
+        self.covariance = np.zeros((0, 6, 6))
+        self.count = np.zeros(0, dtype=np.int64)
+        self.last = np.zeros(0, dtype=np.int64)
+
+    def step(
+        self,
+        owner: NDArray[np.intp],
+        target: NDArray[np.intp],
+        measured: NDArray[np.float64],
+        three: NDArray[np.bool_],
+        observer: NDArray[np.float64],
+        n_targets: int,
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
+        """Predict every track one step, correct those with a reading now, start new ones,
+        end the stale ones; return the published (owner, target, relative position m),
+        sorted by owner then target."""
+        self.step_index += 1
+        if self._targets != n_targets:  # a new set of targets: no track carries over
+            self._reset()
+            self._targets = n_targets
+        cfg, err = self.config, self.errors
+        (
+            self.keys, self.state, self.covariance, self.count, self.last,
+            p_owner, p_target, p_rel,
+        ) = kernels.track_step(
+            self.keys, self.state, self.covariance, self.count, self.last,
+            np.ascontiguousarray(owner, dtype=np.int64),
+            np.ascontiguousarray(target, dtype=np.int64),
+            np.ascontiguousarray(measured, dtype=np.float64), np.ascontiguousarray(three),
+            np.ascontiguousarray(observer, dtype=np.float64), n_targets, self.step_index,
+            self.dt, cfg.model == "constant_velocity", self.q_pos, cfg.acceleration_noise,
+            cfg.initial_speed**2, err.range_fraction, err.range_fraction_two, err.bearing_std,
+            self.MIN_VARIANCE, self.gap, self.gap_new, cfg.validation_updates,
+        )  # fmt: skip
+        return p_owner.astype(np.intp), p_target.astype(np.intp), p_rel
