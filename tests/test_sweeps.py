@@ -160,11 +160,97 @@ def test_a_local_sweep_writes_one_row_per_run_and_resumes_without_recomputing(
 
 
 def test_a_folder_of_another_spec_is_refused_naming_the_change(tmp_path):
-    sweep(spec(seeds=1), tmp_path / "sw", jobs=1)
-    with pytest.raises(ParamsError, match=r"changed: seeds \(1 -> 3\)"):
-        sweep(spec(seeds=3), tmp_path / "sw", jobs=1)
-    sweep(spec(seeds=3), tmp_path / "sw", jobs=1, force=True)
-    assert read_runs(tmp_path / "sw").num_rows == 3
+    sweep(spec(seeds=3), tmp_path / "sw", jobs=1)
+    with pytest.raises(ParamsError, match=r"changed: seeds \(3 -> 1\) \(only a spec that adds"):
+        sweep(spec(seeds=1), tmp_path / "sw", jobs=1)
+    with pytest.raises(ParamsError, match=r"changed: seeds \(3 -> 4\), set"):
+        sweep(spec(seeds=4, set=["duration=2"]), tmp_path / "sw", jobs=1)
+    sweep(spec(seeds=1), tmp_path / "sw", jobs=1, force=True)
+    assert read_runs(tmp_path / "sw").num_rows == 1
+
+
+def _counting_writes(monkeypatch) -> list[int]:
+    """The run indices each sweep writes from now on (what it computed)."""
+    from shoal.sweeps.store import SweepStore
+
+    written: list[int] = []
+    real = SweepStore.write
+
+    def write(self, rows):
+        written.extend(r["run"] for r in rows)
+        real(self, rows)
+
+    monkeypatch.setattr(SweepStore, "write", write)
+    return written
+
+
+def test_a_sweep_grown_from_50_to_60_seeds_runs_only_the_10_new_seeds_per_point(
+    tmp_path, monkeypatch
+):
+    v = [{"path": "escape.k", "values": [12, 16]}]
+    fast = ["duration=0.5"]
+    sweep(spec(vary=v, seeds=50, set=fast), tmp_path / "sw", jobs=1)
+    before = read_runs(tmp_path / "sw")
+    written = _counting_writes(monkeypatch)
+    grown = sweep(spec(vary=v, seeds=60, set=fast), tmp_path / "sw", jobs=1)
+    points = 2
+    assert len(written) == 10 * points
+    assert sorted(written) == [p * 60 + k for p in range(points) for k in range(50, 60)]
+    table = read_runs(grown.folder)
+    assert table.column("run").to_pylist() == list(range(120))
+    status = json.loads((grown.folder / "status.json").read_text())
+    assert status == {"state": "complete", "runs_total": 120, "runs_done": 120, "runs_failed": 0}
+    # the kept rows are the old ones, renumbered; the whole equals a fresh 60-seed sweep
+    old = before.drop_columns(["run", "point", "wall_time_s"]).to_pylist()
+    kept = table.drop_columns(["run", "point", "wall_time_s"]).to_pylist()
+    assert [kept[p * 60 + k] for p in range(2) for k in range(50)] == old
+    fresh = sweep(spec(vary=v, seeds=60, set=fast), tmp_path / "fresh", jobs=1)
+    assert (
+        read_runs(fresh.folder)
+        .drop_columns(["wall_time_s"])
+        .equals(table.drop_columns(["wall_time_s"]))
+    )
+    # the same spec again computes nothing
+    written.clear()
+    sweep(spec(vary=v, seeds=60, set=fast), tmp_path / "sw", jobs=1)
+    assert written == []
+
+
+def test_a_value_added_to_a_values_list_runs_only_its_point(tmp_path, monkeypatch):
+    fast = ["duration=0.5"]
+    sweep(spec(vary=[{"path": "escape.k", "values": [12, 16]}], seeds=3, set=fast),
+          tmp_path / "sw", jobs=1)  # fmt: skip
+    written = _counting_writes(monkeypatch)
+    grown = spec(vary=[{"path": "escape.k", "values": [12, 14, 16]}], seeds=3, set=fast)
+    store = sweep(grown, tmp_path / "sw", jobs=1)
+    assert sorted(written) == [3, 4, 5]  # point 1 (k = 14) is the new one
+    table = read_runs(store.folder)
+    assert table.column("escape.k").to_pylist() == [12] * 3 + [14] * 3 + [16] * 3
+    assert table.column("point").to_pylist() == [0] * 3 + [1] * 3 + [2] * 3
+    # the old numbering's parts are gone; spec.yaml names where the new one starts
+    doc = yaml.safe_load((store.folder / "spec.yaml").read_text())
+    parts = sorted(p.name for p in (store.folder / "runs.parquet").iterdir())
+    assert parts[0] == f"part-{doc['first_part']:06d}.parquet"
+
+
+def test_a_growth_stopped_before_its_part_is_renamed_is_finished_by_the_next_open(tmp_path):
+    from shoal.sweeps.store import SweepStore
+
+    fast = ["duration=0.5"]
+    sweep(spec(seeds=2, set=fast), tmp_path / "sw", jobs=1)
+    store = SweepStore(tmp_path / "sw", spec(seeds=3, set=fast))
+    store._finish_growth = lambda: None  # stop after the commit (spec.yaml replaced)
+    store.open()
+    assert read_runs(tmp_path / "sw").num_rows == 0  # the renumbered part is not in place yet
+    again = SweepStore(tmp_path / "sw", spec(seeds=3, set=fast))
+    again.open()
+    assert again.done() == {0, 1}
+
+
+def test_a_recorded_sweep_does_not_grow(tmp_path):
+    sweep(spec(seeds=1, record=True, set=["duration=0.5"]), tmp_path / "sw", jobs=1)
+    with pytest.raises(ParamsError, match="record: true does not grow"):
+        sweep(spec(seeds=2, record=True, set=["duration=0.5"]), tmp_path / "sw", jobs=1)
 
 
 def test_runs_folders_on_request(tmp_path):

@@ -915,8 +915,8 @@ def _sweep_dry_run(spec, folder: Path, jobs: int | None) -> None:
     sc = scenario_of(base, spec.set, runs[0])
     done = 0
     if (folder / "spec.yaml").exists():
-        SweepStore(folder, spec).open()  # refuses another spec, as a real run would
-        done = len(SweepStore(folder, spec).done())
+        # refuses another spec, as a real run would; a grown one keeps every finished run
+        done = SweepStore(folder, spec).reusable()
     probe = min(sc.duration, 10.0)
     first = [r for r in runs if r.point == 0][: 20 if spec.ensemble and not spec.record else 1]
     probes = [scenario_of(base, spec.set, r).model_copy(update={"duration": probe}) for r in first]

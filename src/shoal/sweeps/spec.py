@@ -23,6 +23,11 @@ the last varies fastest) with ``samples`` draws of the random entries whose ``pe
 over their components). A random entry with ``per: run`` is drawn anew for every run.
 Every draw comes from generators seeded by ``draw_seed`` and the point / run index, so the
 same spec always expands to the same runs.
+
+A study grows: a spec that only adds seeds, points or values to another one
+(:meth:`SweepSpec.reuse_from`) keeps every run they share, since a run is the same run
+whatever its index (its varied values and its seed make it), and only the new ones run
+(:mod:`shoal.sweeps.store` renumbers the finished rows).
 """
 
 from __future__ import annotations
@@ -43,6 +48,11 @@ from shoal.inputs import load_yaml_file, packaged_files, short_repr
 from shoal.params import ParamsError, format_validation_error
 
 __all__ = ["MAX_RUNS", "RunSpec", "SweepSpec", "Varied", "builtin_sweeps", "load_sweep_spec"]
+
+#: Fields a grown spec may change (with every finished run still among its runs).
+GROWABLE = ("seeds", "seed", "samples", "vary")
+#: Fields that change no result (left out of the fingerprint).
+NO_RESULT = ("record", "chunk", "description", "ensemble")
 
 #: Most runs one sweep may expand to.
 MAX_RUNS = 10_000_000
@@ -192,7 +202,7 @@ class SweepSpec(_Model):
     def fingerprint(self) -> str:
         """SHA-256 of the canonical form: two specs with the same fingerprint expand to the
         same runs (``record``, ``chunk`` and ``ensemble`` excluded: they change no result)."""
-        doc = self.model_dump(mode="json", exclude={"record", "chunk", "description", "ensemble"})
+        doc = self.model_dump(mode="json", exclude=set(NO_RESULT))
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
     def points(self) -> list[dict[str, Any]]:
@@ -238,6 +248,36 @@ class SweepSpec(_Model):
                 out.append(RunSpec(index, p, self.seed + k, vals))
         return out
 
+    def changed_fields(self, old: dict[str, Any]) -> list[str]:
+        """The result-changing fields in which this spec differs from ``old`` (a dumped spec)."""
+        mine = self.model_dump(mode="json")
+        return [
+            k
+            for k in sorted(set(old) | set(mine))
+            if k not in NO_RESULT and old.get(k) != mine.get(k)
+        ]
+
+    def reuse_from(self, old: SweepSpec) -> dict[int, RunSpec] | None:
+        """The runs of ``old`` that this spec holds too, by ``old`` 's run index: the same
+        base, fixed overrides and varied paths, only more seeds, points or values, so that
+        every run of ``old`` is one of this spec's (its varied values and seed equal).
+
+        Returns None when this spec is no growth of ``old`` (another field changed, or a run
+        of ``old`` is not among this spec's runs).
+        """
+        if any(k not in GROWABLE for k in self.changed_fields(old.model_dump(mode="json"))):
+            return None
+        if sorted(v.path for v in self.vary) != sorted(v.path for v in old.vary):
+            return None
+        mine = {r.key(): r for r in self.runs()}
+        out = {}
+        for r in old.runs():
+            new = mine.get(r.key())
+            if new is None:
+                return None
+            out[r.index] = new
+        return out
+
 
 @dataclass(frozen=True)
 class RunSpec:
@@ -247,6 +287,10 @@ class RunSpec:
     point: int
     seed: int
     values: dict[str, Any]
+
+    def key(self) -> tuple[str, int]:
+        """What makes the run: its varied values and its seed (not its index)."""
+        return json.dumps(self.values, sort_keys=True), self.seed
 
     def overrides(self, fixed: list[str]) -> list[str]:
         """The --set overrides of this run: the fixed ones, the varied values, the seed."""

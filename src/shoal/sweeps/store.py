@@ -14,6 +14,14 @@ a sweep killed at any moment keeps every run whose part was written, and a re-ru
 spec skips those runs (:meth:`SweepStore.done`). A folder holding another spec is refused with
 the fields that differ; ``force`` empties it first.
 
+A grown spec (more seeds, points or values: :meth:`SweepSpec.reuse_from`) is taken: the
+finished rows are renumbered to the grown spec's run and point indices and written as one
+part, ``part-F``, and ``spec.yaml`` names ``first_part: F`` (the parts before it are the old
+numbering, ignored and removed). The renumbered part is written as ``grow-F.parquet`` first,
+then ``spec.yaml`` is replaced (the commit), then the part is renamed into place; a stop in
+between is finished by the next :meth:`SweepStore.open`. A sweep with ``record: true`` does
+not grow (its run folders are named by index).
+
 A row of ``runs.parquet``: ``run`` (index), ``point``, ``seed``, one column per varied path
 (its value: a number, a boolean, or JSON text for a list), ``status`` (``complete`` or
 ``failed``), ``error`` (the failure, else null), ``wall_time_s`` (s, the run's own wall time:
@@ -62,17 +70,44 @@ def write_part(path: Path, rows: list[dict[str, Any]]) -> None:
         for col in cols.values():
             if len(col) < k + 1:
                 col.append(None)
+    _write_table(path, pa.table(cols))
+
+
+def _write_table(path: Path, table: pa.Table) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
-    pq.write_table(pa.table(cols), tmp)
+    pq.write_table(table, tmp)
     with open(tmp, "rb+") as fh:
         os.fsync(fh.fileno())
     os.replace(tmp, path)
 
 
+def _first_part(folder: Path) -> int:
+    """The first part of the current numbering (``first_part`` of ``spec.yaml``; 0)."""
+    try:
+        doc = yaml.safe_load((folder / SPEC).read_text()) or {}
+    except OSError:
+        return 0
+    first = doc.get("first_part", 0) if isinstance(doc, dict) else 0
+    return first if isinstance(first, int) and not isinstance(first, bool) else 0
+
+
+def _part_number(path: Path) -> int:
+    return int(path.stem.split("-")[1])
+
+
+def _parts(folder: Path, every: bool = False) -> list[Path]:
+    """The parts of the current numbering (``every``: also the older ones), in order."""
+    parts = sorted((folder / RUNS).glob("part-*.parquet"))
+    if every:
+        return parts
+    first = _first_part(folder)
+    return [p for p in parts if _part_number(p) >= first]
+
+
 def read_runs(folder: str | Path) -> pa.Table:
     """Every finished run of a sweep folder, one row per run, sorted by ``run`` (a run that
     appears in two parts, e.g. redone by a retried task, counts once)."""
-    parts = sorted((Path(folder) / RUNS).glob("part-*.parquet"))
+    parts = _parts(Path(folder))
     if not parts:
         return pa.table({"run": pa.array([], pa.int64())})
     table = pa.concat_tables([pq.read_table(p) for p in parts], promote_options="permissive")
@@ -104,36 +139,107 @@ class SweepStore:
         if force:
             clear_folder(f)
         f.mkdir(parents=True, exist_ok=True)
-        spec_file = f / SPEC
-        mine = self.spec.model_dump(mode="json")
-        if spec_file.exists():
-            old = yaml.safe_load(spec_file.read_text()) or {}
-            if old.get("fingerprint") != self.spec.fingerprint():
-                prev = old.get("spec") or {}
-                changed = [
-                    k
-                    for k in sorted(set(prev) | set(mine))
-                    if k not in ("record", "chunk", "description", "ensemble")
-                    and prev.get(k) != mine.get(k)
-                ]
-                detail = ", ".join(
-                    f"{k} ({short_repr(prev.get(k), 60)} -> {short_repr(mine.get(k), 60)})"
-                    for k in changed
-                )
-                raise ParamsError(
-                    f"sweep folder {short_repr(str(f), 160)} holds another sweep; changed: "
-                    f"{detail or 'the spec'}; use another folder, or --force to start over"
-                )
-        else:
-            doc = {"fingerprint": self.spec.fingerprint(), "spec": mine}
-            write_atomic(spec_file, yaml.safe_dump(doc, sort_keys=False).encode())
-        parts = sorted((f / RUNS).glob("part-*.parquet"))
-        self._next = 1 + max((int(p.stem.split("-")[1]) for p in parts), default=-1)
         (f / RUNS).mkdir(exist_ok=True)
+        self._finish_growth()
+        spec_file = f / SPEC
+        if spec_file.exists():
+            mapping = self._reuse()
+            if mapping is not None:
+                self._grow(mapping)
+        else:
+            doc = {
+                "fingerprint": self.spec.fingerprint(),
+                "spec": self.spec.model_dump(mode="json"),
+            }
+            write_atomic(spec_file, yaml.safe_dump(doc, sort_keys=False).encode())
+        self._next = 1 + max((_part_number(p) for p in _parts(f, every=True)), default=-1)
+
+    def reusable(self) -> int:
+        """How many finished runs of the folder this spec keeps (all of them for the same spec
+        or a grown one; nothing is written). Raises as :meth:`open` for another spec."""
+        if not (self.folder / SPEC).exists():
+            return 0
+        self._reuse()  # every finished run is one of this spec's, or it raises
+        return len(self.done())
+
+    def _reuse(self) -> dict | None:
+        """None for the same spec; the old run index -> new run for a grown one.
+
+        Raises
+        ------
+        ParamsError
+            The folder holds another spec (not this one grown): the fields that differ.
+        """
+        f = self.folder
+        old = yaml.safe_load((f / SPEC).read_text()) or {}
+        if not isinstance(old, dict):
+            old = {}
+        if old.get("fingerprint") == self.spec.fingerprint():
+            return None
+        prev = old.get("spec") if isinstance(old.get("spec"), dict) else {}
+        mapping = None
+        try:
+            mapping = self.spec.reuse_from(SweepSpec.model_validate(prev))
+        except (ValueError, TypeError):  # not a spec this version reads
+            mapping = None
+        if mapping is not None and not self.spec.record and not prev.get("record"):
+            return mapping
+        mine = self.spec.model_dump(mode="json")
+        detail = ", ".join(
+            f"{k} ({short_repr(prev.get(k), 60)} -> {short_repr(mine.get(k), 60)})"
+            for k in self.spec.changed_fields(prev)
+        )
+        why = (
+            "a sweep with record: true does not grow (its run folders are named by index)"
+            if mapping is not None
+            else "only a spec that adds seeds, points or values keeps the finished runs"
+        )
+        raise ParamsError(
+            f"sweep folder {short_repr(str(f), 160)} holds another sweep; changed: "
+            f"{detail or 'the spec'} ({why}); use another folder, or --force to start over"
+        )
+
+    def _grow(self, mapping: dict) -> None:
+        """Renumber the finished rows to this (grown) spec's runs (module docstring)."""
+        f = self.folder
+        table = read_runs(f)
+        first = 1 + max((_part_number(p) for p in _parts(f, every=True)), default=-1)
+        if table.num_rows:
+            new = [mapping[int(i)] for i in table.column("run").to_pylist()]
+            for name, values in (
+                ("run", [r.index for r in new]),
+                ("point", [r.point for r in new]),
+            ):
+                at = table.column_names.index(name)
+                table = table.set_column(at, name, pa.array(values, pa.int64()))
+            _write_table(f / RUNS / f"grow-{first:06d}.parquet", table)
+        doc = {
+            "fingerprint": self.spec.fingerprint(),
+            "spec": self.spec.model_dump(mode="json"),
+            "first_part": first,
+        }
+        write_atomic(f / SPEC, yaml.safe_dump(doc, sort_keys=False).encode())
+        self._finish_growth()
+
+    def _finish_growth(self) -> None:
+        """Put a committed growth's renumbered part in place; remove the older parts."""
+        f = self.folder
+        if not (f / SPEC).exists():
+            return
+        first = _first_part(f)
+        grown = f / RUNS / f"grow-{first:06d}.parquet"
+        if grown.exists():
+            os.replace(grown, f / RUNS / f"part-{first:06d}.parquet")
+        for p in _parts(f, every=True):
+            if _part_number(p) < first:
+                p.unlink(missing_ok=True)
+        for p in (f / RUNS).glob("grow-*.parquet"):  # an uncommitted growth's part
+            if p.name != grown.name:
+                p.unlink(missing_ok=True)
 
     def done(self) -> set[int]:
         """Indices of the runs already written."""
-        parts = sorted((self.folder / RUNS).glob("part-*.parquet"))
+        parts = _parts(self.folder)
         out: set[int] = set()
         for p in parts:
             out.update(int(x) for x in pq.read_table(p, columns=["run"]).column("run").to_pylist())
