@@ -129,6 +129,9 @@ app = typer.Typer(
     no_args_is_help=True,
     help="shoal: fast collective evasion in self-localized UAV swarms.",
     pretty_exceptions_enable=False,
+    # plain help (click's): paragraphs rewrapped to the terminal, flags without a metavar,
+    # brackets such as "[s]" kept as text
+    rich_markup_mode=None,
 )
 console = Console(soft_wrap=True)
 err_console = Console(stderr=True, soft_wrap=True)
@@ -145,6 +148,7 @@ def _options(
     ] = False,
 ) -> None:
     """shoal: fast collective evasion in self-localized UAV swarms."""
+    _OPTIONS["debug"] = debug
 
 
 _SUMMARY_ROWS = [
@@ -177,9 +181,30 @@ def _print_error(message: str, hint: str | None = None) -> None:
         err_console.print(Text(f"hint: {hint}"), highlight=False)
 
 
+#: ``--debug`` of this invocation (set by the group's callback).
+_OPTIONS = {"debug": False}
+
+
+def _debug_on() -> bool:
+    """``shoal --debug`` or ``SHOAL_DEBUG=1``."""
+    return _debug_env() or _OPTIONS["debug"]
+
+
 def _fail(message: str) -> None:
+    """Exit 2 with ``message`` on one line; with --debug, the traceback of the exception
+    being handled first (a command that turns an error into a message still shows it)."""
+    if _debug_on() and sys.exc_info()[1] is not None:
+        import traceback
+
+        traceback.print_exc()
     _print_error(message)
     raise typer.Exit(EXIT_USAGE)
+
+
+def _extra_line(command: str, extra: str, missing: list[str] | None = None) -> str:
+    """The one line of a missing extra: what needs it, what is missing, the install."""
+    what = f" ({', '.join(missing)} not installed)" if missing else ""
+    return f"{command} needs the {extra} extra{what}: pip install 'shoal[{extra}]'"
 
 
 def _set_threads(threads: int | None) -> None:
@@ -209,7 +234,11 @@ def run_cmd(
     seed: Annotated[int | None, typer.Option(help="override the scenario's seed")] = None,
     set_: Annotated[
         list[str] | None,
-        typer.Option("--set", help="override a field, e.g. --set escape.k=12 --set swarm.n=100"),
+        typer.Option(
+            "--set",
+            metavar="KEY=VALUE",
+            help="override a field, e.g. --set escape.k=12 --set swarm.n=100",
+        ),
     ] = None,
     duration: Annotated[float | None, typer.Option(help="simulated time [s]")] = None,
     out: Annotated[
@@ -268,9 +297,14 @@ def run_cmd(
     state = folder_state(folder, sc)
     if state == "running":
         _fail(f"--out {folder}: another shoal process is writing this run now")
-    if resume and state != "partial":
-        _fail(f"--out {folder}: nothing to resume there (it is {state})")
-    if state == "same" and not force:
+    if resume and state in ("empty", "other"):
+        what = (
+            "it holds no run"
+            if state == "empty"
+            else "it holds the results of another scenario or seed"
+        )
+        _fail(f"--out {folder}: nothing to resume there ({what})")
+    if state == "same" and not force:  # also with --resume: the run is complete
         console.print(
             f"{folder} already holds this complete run (use --force to run again)", markup=False
         )
@@ -392,8 +426,12 @@ def scenarios_cmd(
             "--show evasion > my-scenario.yaml)",
         ),
     ] = None,
+    long: Annotated[
+        bool, typer.Option("--long", help="every scenario's full description, in a table")
+    ] = False,
 ) -> None:
-    """List the built-in scenarios, or print one as a starting file."""
+    """List the built-in scenarios (one line each: name, agents, what it is), or print one
+    as a starting file."""
     from shoal.scenario import builtin_scenarios, load_scenario
 
     if show is not None:
@@ -404,20 +442,42 @@ def scenarios_cmd(
         sys.stdout.write(files[show].read_text())
         return
 
-    table = Table(title="built-in scenarios")
-    table.add_column("name")
-    table.add_column("agents", justify="right")
-    table.add_column("description")
+    rows = []
     for name in builtin_scenarios():
         sc = load_scenario(name)
-        table.add_row(name, str(sc.swarm.count), " ".join(sc.description.split()))
-    console.print(table)
+        rows.append((name, sc.swarm.count, " ".join(sc.description.split())))
+    if long:
+        table = Table(title="built-in scenarios")
+        table.add_column("name")
+        table.add_column("agents", justify="right")
+        table.add_column("description")
+        for name, count, text in rows:
+            table.add_row(name, str(count), text)
+        console.print(table)
+        return
+    width = max(len(r[0]) for r in rows)
+    for name, count, text in rows:
+        sys.stdout.write(
+            f"{name:<{width}}  {count:>5} agents  {_first_sentence(text, 82 - width)}\n"
+        )
+    sys.stdout.write("(shoal scenarios --long: the full descriptions; --show NAME: the file)\n")
+
+
+def _first_sentence(text: str, most: int) -> str:
+    """The first sentence of ``text``, cut to ``most`` characters at a word (with "...")."""
+    end = text.find(". ")
+    first = text if end < 0 else text[: end + 1]
+    if len(first) <= most:
+        return first
+    return first[: most - 3].rsplit(" ", 1)[0].rstrip(",;:") + "..."
 
 
 @app.command("validate")
 def validate_cmd(
     file: Annotated[str, typer.Argument(help="scenario YAML file (or built-in name)")],
-    set_: Annotated[list[str] | None, typer.Option("--set", help="overrides to check")] = None,
+    set_: Annotated[
+        list[str] | None, typer.Option("--set", metavar="KEY=VALUE", help="overrides to check")
+    ] = None,
     quiet: Annotated[
         bool, typer.Option("--quiet", "-q", help="only say ok (not the resolved scenario)")
     ] = False,
@@ -468,10 +528,7 @@ def _need(command: str, extra: str, modules: tuple[str, ...] | None = None) -> N
         if not found:
             missing.append(_DISTRIBUTIONS.get(mod, mod))
     if missing:
-        _print_error(
-            f"shoal {command} needs the {extra} extra ({', '.join(missing)} not installed)",
-            f"pip install 'shoal[{extra}]'",
-        )
+        _print_error(_extra_line(f"shoal {command}", extra, missing))
         raise typer.Exit(EXIT_USAGE)
 
 
@@ -481,15 +538,39 @@ def plot_cmd(
     out: Annotated[
         Path | None, typer.Option(help="where to write (default: the run folder)")
     ] = None,
+    format_: Annotated[
+        str, typer.Option("--format", help="png, pdf or svg (vector, for a paper)")
+    ] = "png",
+    dpi: Annotated[int, typer.Option(help="dots per inch of a PNG")] = 120,
+    width: Annotated[
+        float | None,
+        typer.Option(help="figure width [in] (default: each figure's own; paper: 3.5 or 7.16)"),
+    ] = None,
+    style: Annotated[
+        str,
+        typer.Option(
+            help="screen, or paper: a two-column paper's 3.5 in column (7.16 in for the "
+            "shock figures), 8 pt serif fonts, thin lines, no titles, tight margins"
+        ),
+    ] = "screen",
 ) -> None:
-    """Draw the paper-style figures of a run folder (PNG)."""
+    """Draw the paper-style figures of a run folder (PNG, PDF or SVG)."""
     _need("plot", "plot", ("matplotlib",))
-    from shoal.plots import plot_run
+    from shoal.plots import FORMATS, FigureStyle, plot_run
 
+    if format_ not in FORMATS:
+        _fail(f"--format {flat(format_, 40)}: one of {', '.join(FORMATS)}")
+    if style not in ("screen", "paper"):
+        _fail(f"--style {flat(style, 40)}: screen or paper")
+    try:
+        look = FigureStyle(fmt=format_, dpi=dpi, width=width, paper=style == "paper")
+    except ValueError as err:
+        _fail(f"--{err}")
+        return
     if not run_dir.is_dir():
         _fail(f"{flat(str(run_dir), 160)}: not a folder")
     try:
-        paths = plot_run(run_dir, out, log=_say)
+        paths = plot_run(run_dir, out, log=_say, style=look)
     except FileNotFoundError as err:
         _fail(str(err))
         return
@@ -676,7 +757,9 @@ def ros_node_cmd(
 
 
 _SCENARIO_ARG = typer.Argument(help="built-in scenario name or YAML file (default: evasion)")
-_SET_OPT = typer.Option("--set", help="override a field, e.g. --set escape.k=12")
+_SET_OPT = typer.Option(
+    "--set", metavar="KEY=VALUE", help="override a field, e.g. --set escape.k=12"
+)
 _TIMEOUT_HELP = "wall seconds the world waits for a node's answer to a step (then counted)"
 _REFERENCE_TIMEOUT_OPT = typer.Option(min=0.01, help=_TIMEOUT_HELP)
 _STARTUP_TIMEOUT_OPT = typer.Option(min=0.1, help="wall seconds to wait for every node to connect")
@@ -750,12 +833,18 @@ def ros_launch_cmd(
     _ros_run("launch", scenario, set_, duration, out, reference_timeout, startup_timeout)
 
 
+#: The experiments of shoal.reproduce.EXPERIMENTS by key (its import is slow; a test checks
+#: that the two agree).
+REPRODUCE_KEYS = "shock50, shock50-planar, no-evasion, enlarged-detection, evasion, real-flight"
+
+
 @app.command("reproduce")
 def reproduce_cmd(
     out: Annotated[Path, typer.Option(help="report folder")] = Path("runs/reproduce"),
     seeds: Annotated[int, typer.Option(help="seeds per experiment (mean and spread)")] = 3,
     only: Annotated[
-        list[str] | None, typer.Option("--only", help="run only these experiments (by key)")
+        list[str] | None,
+        typer.Option("--only", help=f"run only these experiments: {REPRODUCE_KEYS}, repeatable"),
     ] = None,
     duration_scale: Annotated[
         float, typer.Option(help="shorten every run by this factor (quick looks)")
@@ -772,7 +861,7 @@ def reproduce_cmd(
     try:
         from shoal.reproduce import reproduce
     except ImportError as err:
-        _fail(f"shoal reproduce needs the plot extra: pip install 'shoal[plot]' ({err})")
+        _fail(_extra_line("shoal reproduce", "plot", [getattr(err, "name", None) or str(err)]))
         return
     try:
         reproduce(
@@ -847,9 +936,19 @@ def _sweep_progress(label: str):
     return update, lambda: None
 
 
+#: The sweep specs shipped with shoal (shoal.sweeps.builtin_sweeps; a test checks the two agree).
+SWEEP_EXAMPLES = "speed-ratio, swarm-size"
+OPTIMIZE_EXAMPLES = "evasion-gains"
+
+
 @app.command("sweep")
 def sweep_cmd(
-    spec_file: Annotated[Path, typer.Argument(help="sweep spec YAML (docs/sweeps.md)")],
+    spec_file: Annotated[
+        Path,
+        typer.Argument(
+            help="sweep spec YAML (docs/sweeps.md) or a shipped example: " + SWEEP_EXAMPLES
+        ),
+    ],
     out: Annotated[Path | None, typer.Option(help="sweep folder (default: sweeps/<name>)")] = None,
     executor: Annotated[str, typer.Option(help="local (process pool) or dask")] = "local",
     jobs: Annotated[
@@ -873,6 +972,8 @@ def sweep_cmd(
 
     if executor not in EXECUTORS:
         _fail(f"--executor {executor!r}: one of {', '.join(EXECUTORS)}")
+    if executor == "dask":  # before anything is read, run or marked
+        _need("sweep --executor dask", "cluster", ("distributed",))
     if jobs is not None and jobs < 1:
         _fail(f"--jobs {jobs}: must be at least 1")
     spec = load_sweep_spec(spec_file)
@@ -950,12 +1051,11 @@ def _sweep_report(folder: Path, required: bool = True) -> None:
     import importlib.util
 
     if importlib.util.find_spec("matplotlib") is None:
-        hint = "pip install 'shoal[plot]'"
+        line = _extra_line("the sweep report", "plot", ["matplotlib"])
         if required:
-            _fail(f"the sweep report needs the plot extra: {hint}")
+            _fail(line)
         err_console.print(
-            f"no report: it needs the plot extra ({hint}); then: shoal sweep-report {folder}",
-            markup=False,
+            f"no report: {line}; then: shoal sweep-report {folder}", markup=False, highlight=False
         )
         return
     from shoal.sweeps.analysis import write_report
@@ -976,7 +1076,9 @@ def sweep_report_cmd(
 
 @app.command("optimize")
 def optimize_cmd(
-    spec_file: Annotated[str, typer.Argument(help="optimize spec YAML or shipped example name")],
+    spec_file: Annotated[
+        str, typer.Argument(help="optimize spec YAML or a shipped example: " + OPTIMIZE_EXAMPLES)
+    ],
     out: Annotated[
         Path | None, typer.Option(help="optimisation folder (default: optimize/<name>)")
     ] = None,
@@ -988,15 +1090,16 @@ def optimize_cmd(
     Resumable: the same command in the same folder replays the stored evaluations and goes
     on. Writes best.yaml (a params: mapping) and result.json.
     """
-    try:
-        from shoal.sweeps.optimize import load_optimize_spec, optimize
-    except ImportError as err:  # pragma: no cover - cma missing
-        _fail(f"shoal optimize needs the optimize extra: pip install 'shoal[optimize]' ({err})")
-        return
-    try:
-        import cma  # noqa: F401
-    except ImportError:
-        _fail("shoal optimize needs the optimize extra: pip install 'shoal[optimize]'")
+    _need("optimize", "optimize", ("cma",))
+    from shoal.sweeps.optimize import load_optimize_spec, optimize
+    from shoal.sweeps.spec import builtin_sweeps
+
+    examples = builtin_sweeps("optimize")
+    if spec_file not in examples and not Path(spec_file).is_file():
+        _fail(
+            f"optimize spec {flat(spec_file, 120)}: no such file or shipped example (shipped: "
+            f"{', '.join(examples)})"
+        )
     spec = load_optimize_spec(spec_file)
     folder = out or Path("optimize") / folder_name(spec.name)
     try:

@@ -184,3 +184,37 @@ def _bool_at(value: Any, where: str) -> str:
         if index:
             value = value[int(index)]
     return str(value).lower()
+
+
+def _models_in(tp: Any) -> list[type[BaseModel]]:
+    """The models a field's annotation can hold (through Optional, unions, lists, dicts)."""
+    tp = _strip(tp)
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        return [tp]
+    out: list[type[BaseModel]] = []
+    for arg in typing.get_args(tp):
+        out.extend(_models_in(arg))
+    return out
+
+
+def close_field(model: type[BaseModel], loc: Sequence[Any], extra: Sequence[str] = ()) -> str:
+    """The known field of ``model`` closest in spelling to an unknown one at ``loc`` (its
+    path of names and list indices), or "" when none is close (difflib); ``extra``: more
+    names valid at the top level (the parameter sections a ``--set`` path may start with)."""
+    import difflib
+
+    models: list[type[BaseModel]] = [model]
+    for part in loc[:-1]:
+        if isinstance(part, int) or str(part).isdigit():
+            continue  # a list entry: the same models
+        nxt: list[type[BaseModel]] = []
+        for m in models:
+            f = m.model_fields.get(str(part))
+            if f is not None:
+                nxt.extend(_models_in(f.annotation))
+        models = nxt
+    names = {n for m in models for n in m.model_fields}
+    if len(loc) == 1:
+        names |= set(extra)
+    found = difflib.get_close_matches(str(loc[-1]), sorted(names), n=1, cutoff=0.6)
+    return found[0] if found else ""

@@ -20,7 +20,14 @@ from typing import Any, ClassVar, Literal, Self
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from shoal.config import BOOL_FOR_NUMBER, MAX_DISTANCE, MAX_GAIN, ConfigModel, ParamsError
+from shoal.config import (
+    BOOL_FOR_NUMBER,
+    MAX_DISTANCE,
+    MAX_GAIN,
+    ConfigModel,
+    ParamsError,
+    close_field,
+)
 from shoal.inputs import flat, load_yaml_file, short_repr
 
 __all__ = [
@@ -352,7 +359,7 @@ class SwarmParams(_Model):
         try:
             return cls.model_validate(data)
         except ValidationError as err:
-            raise ParamsError(format_validation_error(err, source)) from None
+            raise ParamsError(format_validation_error(err, source, cls)) from None
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> SwarmParams:
@@ -374,11 +381,15 @@ class SwarmParams(_Model):
 _MAX_LISTED = 5
 
 
-def format_validation_error(err: ValidationError, source: str) -> str:
+def format_validation_error(
+    err: ValidationError, source: str, model: type | None = None, extra: tuple[str, ...] = ()
+) -> str:
     """One line: ``source: field.path = value: what is allowed``, problems joined by ``; ``.
 
     Values are echoed by :func:`shoal.inputs.short_repr` (at most 200 characters), at most
     five problems are listed, and a message of several problems starts with their count.
+    With the ``model`` validated, an unknown field names the closest known one ("did you
+    mean"; ``extra``: more names valid at the top level).
     """
     problems = []
     errors = err.errors(include_url=False)
@@ -391,7 +402,9 @@ def format_validation_error(err: ValidationError, source: str) -> str:
         elif e["type"] == BOOL_FOR_NUMBER:  # names the field itself
             problems.append(f"{loc + '.' if e['loc'] else ''}{msg}")
         elif e["type"] == "extra_forbidden":
-            problems.append(f"{loc}: unknown field (check the spelling)")
+            close = close_field(model, e["loc"], extra) if model is not None else ""
+            hint = f"did you mean {close!r}?" if close else "check the spelling"
+            problems.append(f"{loc}: unknown field ({hint})")
         elif e["type"] == "missing":
             problems.append(f"{loc}: required field is missing")
         else:

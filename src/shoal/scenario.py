@@ -597,7 +597,17 @@ class Scenario(_Model):
         return int(min(total, 2**62))
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], source: str = "scenario") -> Scenario:
+    def from_dict(
+        cls, data: dict[str, Any], source: str = "scenario", overrides: list[str] | None = None
+    ) -> Scenario:
+        """The validated scenario of a raw mapping; ``source`` names it in an error, or the
+        ``--set`` flags among ``overrides`` (applied to it already) that the error is about.
+
+        Raises
+        ------
+        ParamsError
+            One line naming the source and the bad fields.
+        """
         data = copy.deepcopy(data)
         # the controller's period is the control step unless the user says otherwise
         timing = data.get("timing") or {}
@@ -608,7 +618,12 @@ class Scenario(_Model):
         try:
             return cls.model_validate(data)
         except ValidationError as err:
-            raise ParamsError(format_validation_error(err, source)) from None
+            flags, every = _flags_of(err, overrides or [])
+            if flags:
+                named = ", ".join(f"--set {short_repr(f, 120)}" for f in flags)
+                source = named if every else f"{source} with {named}"
+            extra = tuple(sorted(_PARAM_SECTIONS)) if flags else ()
+            raise ParamsError(format_validation_error(err, source, cls, extra)) from None
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
@@ -637,6 +652,26 @@ def parse_override(text: str) -> tuple[list[str], Any]:
 
 
 _PARAM_SECTIONS = set(SwarmParams.model_fields) - set(Scenario.model_fields)
+
+
+def _flags_of(err: ValidationError, overrides: list[str]) -> tuple[list[str], bool]:
+    """The ``--set`` overrides whose path is at, above or below a field ``err`` names, and
+    whether they account for every problem of ``err``."""
+    locs = [tuple(str(p) for p in e["loc"]) for e in err.errors(include_url=False)]
+    paths = {}
+    for text in overrides:
+        try:
+            parts, _ = parse_override(text)
+        except ParamsError:
+            continue
+        paths[text] = tuple(["params", *parts] if parts[0] in _PARAM_SECTIONS else parts)
+
+    def hit(path: tuple[str, ...], loc: tuple[str, ...]) -> bool:
+        return bool(loc) and (loc[: len(path)] == path or path[: len(loc)] == loc)
+
+    flags = [t for t, path in paths.items() if any(hit(path, loc) for loc in locs)]
+    every = all(any(hit(path, loc) for path in paths.values()) for loc in locs)
+    return flags, every
 
 
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
@@ -715,4 +750,4 @@ def load_scenario(spec: str | Path | None = None, overrides: list[str] | None = 
         )
     data = apply_overrides(data, overrides or [])
     source = path.name if path in builtins.values() else flat(str(path), 160)
-    return Scenario.from_dict(data, source=str(source))
+    return Scenario.from_dict(data, source=str(source), overrides=overrides)

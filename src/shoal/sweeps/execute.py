@@ -173,13 +173,20 @@ def _local(base, fixed, tasks, jobs, record, ensemble) -> Iterator[list[dict[str
                 fut.cancel()
 
 
-def _dask(base, fixed, tasks, jobs, record, ensemble, scheduler) -> Iterator[list[dict[str, Any]]]:
-    try:
-        from distributed import Client, LocalCluster, as_completed
-    except ImportError:
+def _need_distributed() -> None:
+    import importlib.util
+
+    if importlib.util.find_spec("distributed") is None:
         raise ParamsError(
-            "--executor dask needs dask.distributed: pip install 'shoal[cluster]'"
-        ) from None
+            "--executor dask needs the cluster extra (distributed not installed): "
+            "pip install 'shoal[cluster]'"
+        )
+
+
+def _dask(base, fixed, tasks, jobs, record, ensemble, scheduler) -> Iterator[list[dict[str, Any]]]:
+    _need_distributed()
+    from distributed import Client, LocalCluster, as_completed
+
     cluster = None
     if scheduler is None:
         cluster = LocalCluster(
@@ -228,6 +235,8 @@ def sweep(
     jobs = jobs or os.cpu_count() or 1
     if jobs < 1:
         raise ParamsError(f"--jobs {jobs}: must be at least 1")
+    if executor == "dask":
+        _need_distributed()  # before anything runs or the folder is marked
     store = SweepStore(folder, spec)
     base = base_scenario(spec)
     runs = spec.runs()

@@ -335,4 +335,4 @@ def load_sweep_spec(path: str | Path) -> SweepSpec:
     try:
         return SweepSpec.model_validate(data)
     except ValidationError as err:
-        raise ParamsError(format_validation_error(err, p.name)) from None
+        raise ParamsError(format_validation_error(err, p.name, SweepSpec)) from None
