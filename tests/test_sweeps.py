@@ -360,7 +360,7 @@ def test_the_report_has_every_figure_and_is_self_contained(tmp_path):
             "closest-approach.png"} <= pngs  # fmt: skip
     html = report.with_suffix(".html").read_text()
     assert html.count("data:image/png;base64,") == len(pngs) and ".png)" not in html
-    assert "| 12.0 | controller.evasion=false | 2 |" in text
+    assert "| 12 | controller.evasion=false | 2 |" in text
 
 
 def test_cli_dry_run_and_sweep_report(tmp_path):

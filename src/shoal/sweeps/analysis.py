@@ -8,11 +8,14 @@ into ``SWEEP_DIR/report/``:
   the other varied fields when they take few values (else pooled over them); a field with
   more than 20 distinct values (random draws) is cut into 10 quantile bins;
 * ``rates-vs-<field>.png``: the share of runs with a capture (``captures > 0``), a collision
-  (``collisions > 0``) and a split swarm (``max_groups > 1``), with 95 % Wilson intervals;
+  (``collisions > 0``) and a split swarm (``max_groups > 1``), with 95 % Wilson intervals,
+  each rate with its own marker and dash, set a little apart along x (equal rates do not
+  hide each other);
 * ``closest-approach.png``: the distribution (empirical CDF) of the closest swarm-interferer
   approach, per line;
 * ``report.md`` and ``report.html`` (one self-contained file: the figures are embedded):
-  the spec, run counts, the tables behind the figures.
+  the spec, run counts, the tables behind the figures (each column with its unit; the
+  numbers of a table rounded alike, to :func:`decimals`).
 
 Only finished runs count (``status: complete``); failed runs are counted and listed apart.
 Everything is computed from the rows; nothing is stored twice.
@@ -32,7 +35,7 @@ import yaml
 
 from shoal.sweeps.store import SPEC, read_runs
 
-__all__ = ["METRICS", "RATES", "binomial_interval", "mean_interval", "write_report"]
+__all__ = ["METRICS", "RATES", "binomial_interval", "decimals", "mean_interval", "write_report"]
 
 #: The metrics drawn against each field, when the rows have them (metric, unit).
 METRICS = [
@@ -143,11 +146,53 @@ def _label(key: Any) -> str:
     return ", ".join(_SHORT.get((k, v), f"{k}={v}") for k, v in key)
 
 
-def _errorbars(ax, pts: list[tuple[float, float, float, float]], label: str) -> None:
-    """One line of means (x, mean, low, high) with its interval bars."""
+def decimals(values: list[float], significant: int = 3) -> int:
+    """Decimals that give the largest finite ``abs(value)`` of ``values`` ``significant``
+    digits (0 to 6): every number of one table is written with these."""
+    v = np.abs(np.asarray([x for x in values if x is not None], dtype=float))
+    v = v[np.isfinite(v) & (v > 0)]
+    if not v.size:
+        return 0
+    return int(np.clip(significant - 1 - math.floor(math.log10(v.max())), 0, 6))
+
+
+def _fmt(value: float, digits: int) -> str:
+    return "-" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _level(x: Any) -> str:
+    """A field's value in a table: a number in at most 6 significant digits."""
+    return f"{x:.6g}" if isinstance(x, float) else str(x)
+
+
+def _unit(unit: str) -> str:
+    return f" [{unit}]" if unit else ""
+
+
+#: The look of the k-th line of a figure: marker and dash (so that lines that coincide stay
+#: told apart, in grey print too).
+LINE_STYLES = [("o", "-"), ("s", "--"), ("^", ":"), ("D", "-."), ("v", (0, (5, 1))),
+               ("P", (0, (1, 1)))]  # fmt: skip
+
+
+def dodge(xs: list[float], lines: int, line: int) -> float:
+    """How far line ``line`` of ``lines`` is set along x from the shared positions ``xs``:
+    a fraction of their smallest gap, so coinciding points sit side by side."""
+    gaps = np.diff(np.unique(np.asarray(xs, dtype=float)))
+    step = float(gaps.min()) if gaps.size else 1.0
+    return 0.0 if lines <= 1 else (line - (lines - 1) / 2) * 0.06 * step
+
+
+def _errorbars(
+    ax, pts: list[tuple[float, float, float, float]], label: str, line: int = 0, lines: int = 1
+) -> None:
+    """One line of means (x, mean, low, high) with its interval bars; ``line`` of ``lines``
+    picks its marker and dash and its small shift along x (:func:`dodge`)."""
     p = np.array(pts, dtype=float)
+    marker, dash = LINE_STYLES[line % len(LINE_STYLES)]
     ax.errorbar(
-        p[:, 0], p[:, 1], yerr=[p[:, 1] - p[:, 2], p[:, 3] - p[:, 1]], marker="o", capsize=3,
+        p[:, 0] + dodge(list(p[:, 0]), lines, line), p[:, 1],
+        yerr=[p[:, 1] - p[:, 2], p[:, 3] - p[:, 1]], marker=marker, ls=dash, capsize=3,
         label=label,
     )  # fmt: skip
 
@@ -203,8 +248,14 @@ def write_report(folder: str | Path) -> Path:
         pos = {x: (x if numeric_x else k) for k, x in enumerate(xs)}
         for metric, unit in metrics:
             fig, ax = plt.subplots(figsize=(6.4, 4.0))
-            lines = [f"| {field} | line | n | mean | 95 % interval |", "|---|---|---|---|---|"]
-            for key, idx in sorted(groups.items(), key=lambda kv: str(kv[0])):
+            u = _unit(unit)
+            lines = [
+                f"| {field} | line | runs | mean{u} | 95 % interval{u} |",
+                "|---|---|---|---|---|",
+            ]
+            cells = []
+            ordered = sorted(groups.items(), key=lambda kv: str(kv[0]))
+            for j, (key, idx) in enumerate(ordered):
                 pts = []
                 for x in xs:
                     vals = np.array(
@@ -214,11 +265,13 @@ def write_report(folder: str | Path) -> Path:
                     m, lo, hi = mean_interval(vals)
                     pts.append((pos[x], m, lo, hi))
                     if vals.size:
-                        lines.append(
-                            f"| {x} | {_label(key)} | {vals.size} | {m:.4g} | "
-                            f"[{lo:.4g}, {hi:.4g}] |"
-                        )
-                _errorbars(ax, pts, _label(key))
+                        cells.append((x, _label(key), vals.size, m, lo, hi))
+                _errorbars(ax, pts, _label(key), j, len(ordered))
+            d = decimals([c[3] for c in cells] + [c[5] for c in cells])
+            lines += [
+                f"| {_level(x)} | {lab} | {size} | {_fmt(m, d)} | [{_fmt(lo, d)}, {_fmt(hi, d)}] |"
+                for x, lab, size, m, lo, hi in cells
+            ]
             ax.set_ylabel(f"{metric} [{unit}]" if unit else metric)
             ax.set_title(f"{metric}: mean and 95 % interval over seeds", fontsize=10)
             if len(groups) > 1:
@@ -230,8 +283,11 @@ def write_report(folder: str | Path) -> Path:
         rates = [(lab, m, th) for lab, m, th in RATES if any(r.get(m) is not None for r in ok)]
         if rates:
             fig, ax = plt.subplots(figsize=(6.4, 4.0))
-            lines = [f"| {field} | rate | runs | share | 95 % Wilson |", "|---|---|---|---|---|"]
-            for lab, m, th in rates:
+            lines = [
+                f"| {field} | rate | runs | share [-] | 95 % Wilson interval [-] |",
+                "|---|---|---|---|---|",
+            ]
+            for j, (lab, m, th) in enumerate(rates):
                 pts = []
                 for x in xs:
                     vals = [ok[i].get(m) for i in range(len(ok)) if per_row[i] == x]
@@ -240,10 +296,11 @@ def write_report(folder: str | Path) -> Path:
                     share, lo, hi = binomial_interval(k, len(vals))
                     pts.append((pos[x], share, lo, hi))
                     lines.append(
-                        f"| {x} | {lab} | {len(vals)} | {share:.3f} | [{lo:.3f}, {hi:.3f}] |"
+                        f"| {_level(x)} | {lab} | {len(vals)} | {share:.3f} | "
+                        f"[{lo:.3f}, {hi:.3f}] |"
                     )
-                _errorbars(ax, pts, lab)
-            ax.set_ylim(-0.02, 1.02)
+                _errorbars(ax, pts, lab, j, len(rates))
+            ax.set_ylim(-0.04, 1.04)
             ax.set_ylabel("share of runs")
             ax.set_title("rates with 95 % Wilson intervals (pooled over other fields)", fontsize=10)
             ax.legend(fontsize=8)
