@@ -155,3 +155,86 @@ def test_a_run_without_event_log_exports_no_events(tmp_path):
     info = export_mcap(folder)
     assert info.path == folder / "run.mcap"
     assert info.messages["/events"] == 0 and info.messages["/swarm"] == 30
+
+
+# -- every topic, the world's obstacles (issue 26) -------------------------------------------
+
+
+def _docs_recipe() -> str:
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / "docs" / "visualisation.md").read_text()
+    blocks = [b.split("```", 1)[0] for b in text.split("```python\n")[1:]]
+    (recipe,) = [b for b in blocks if "iter_decoded_messages" in b]
+    return recipe
+
+
+def test_the_docs_mcap_recipe_reads_every_topic(exported, capsys):
+    _, info = exported
+    recipe = _docs_recipe()
+    assert 'path = "runs/flock/run.mcap"' in recipe
+    space: dict = {}
+    exec(recipe.replace("runs/flock/run.mcap", str(info.path)), space)
+    seen = space["seen"]
+    assert dict(seen) == {t: c for t, c in info.messages.items() if c}
+    assert set(seen) >= {"/swarm", "/events", "/metrics"}
+
+
+@pytest.fixture(scope="module")
+def forest(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("forest") / "forest"
+    run(load_scenario("forest", ["duration=0.5"]), folder)
+    return folder, json.loads((folder / "obstacles.json").read_text())
+
+
+def test_the_forest_poles_are_a_static_scene_entity(forest, tmp_path):
+    from shoal.export import read_mcap
+
+    folder, doc = forest
+    info = export_mcap(folder, tmp_path / "f.mcap")
+    assert info.messages["/world"] == 1
+    world = [(t, m) for topic, t, m in read_mcap(info.path) if topic == "/world"]
+    assert len(world) == 1 and world[0][0] == 0
+    (entity,) = world[0][1].entities
+    assert entity.id == "obstacles" and entity.frame_id == "world"
+    assert entity.lifetime.seconds == 0 and entity.lifetime.nanos == 0  # stays
+    poles = doc["cylinders"]
+    assert len(entity.cylinders) == len(poles) > 0 and not entity.cubes
+    z_top = float(read_table(folder, "agents").column("z").to_numpy().max()) + 5.0
+    for c, (x, y, r, bottom, top) in zip(entity.cylinders, poles, strict=True):
+        assert (c.pose.position.x, c.pose.position.y) == pytest.approx((x, y))
+        assert c.size.x == pytest.approx(2 * r) and c.size.y == pytest.approx(2 * r)
+        hi = z_top if top is None else top
+        assert c.pose.position.z - c.size.z / 2 == pytest.approx(bottom)
+        assert c.pose.position.z + c.size.z / 2 == pytest.approx(hi)
+
+
+def test_a_run_without_obstacles_has_no_world_topic(exported):
+    from shoal.export import read_mcap
+
+    _, info = exported
+    assert "/world" not in info.messages
+    assert "/world" not in {topic for topic, _, _ in read_mcap(info.path)}
+
+
+@pytest.mark.parametrize("fmt", ["rosbag1", "rosbag2"])
+def test_the_forest_poles_are_a_marker_array_in_the_rosbags(forest, tmp_path, fmt):
+    pytest.importorskip("rosbags")
+    from rosbags.highlevel import AnyReader
+
+    from shoal.export import export_rosbag
+
+    folder, doc = forest
+    out = tmp_path / ("f.bag" if fmt == "rosbag1" else "f_rosbag2")
+    info = export_rosbag(folder, fmt, out)
+    assert info.messages["/world/obstacles"] == 1
+    with AnyReader([info.path]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/world/obstacles"]
+        assert [c.msgtype for c in conns] == ["visualization_msgs/msg/MarkerArray"]
+        ((_, stamp, raw),) = list(reader.messages(connections=conns))
+        markers = reader.deserialize(raw, conns[0].msgtype).markers
+    assert stamp == 0 and len(markers) == len(doc["cylinders"])
+    m = markers[0]
+    assert m.type == 3 and m.ns == "obstacles" and m.header.frame_id == "world"  # CYLINDER
+    x, y, r = doc["cylinders"][0][:3]
+    assert (m.pose.position.x, m.pose.position.y, m.scale.x) == pytest.approx((x, y, 2 * r))

@@ -17,7 +17,15 @@ topic              schema (encoding)           content
 ``/metrics``       ``shoal.Metrics`` (JSON)    per control step, every series of
                                                ``timeseries.parquet`` (plottable, e.g.
                                                ``/metrics.n_active``)
+``/world``         ``foxglove.SceneUpdate``    once, at time 0, when the run has static
+                   (protobuf)                  obstacles (``obstacles.json``): one entity
+                                               ``obstacles`` of lifetime 0 (it stays) with a
+                                               grey cylinder per pole and a cube per box or
+                                               wall (:func:`obstacle_solids`)
 =================  ==========================  ==============================================
+
+:func:`read_mcap` reads every topic back (protobuf and JSON), as the recipe of
+docs/visualisation.md does.
 
 Every message's log time and timestamp is the simulated time (ns from 0), so a viewer plays
 the run from 1970-01-01T00:00:00 on. The scene's frame is ``world`` (x, y, z in m, z up).
@@ -42,6 +50,10 @@ topic                      type                       content
 ``/uav<j>/mode``           ``std_msgs/UInt8``         the mode (0 Normal, 1 Active, 2
                                                       Passive): the first step's, then one
                                                       message per change (latched in ROS 1)
+``/world/obstacles``       ``visualization_msgs/``    once, at time 0 (latched in ROS 1), when
+                           ``MarkerArray``            the run has static obstacles: a CYLINDER
+                                                      marker per pole, a CUBE per box or wall
+                                                      (namespace ``obstacles``, lifetime 0)
 ``/events``                ``rosgraph_msgs/Log``      one log message per row of
                            (ROS 1),                   ``events.parquet``, as on the MCAP
                            ``rcl_interfaces/Log``     ``/events`` topic (``name`` = the kind,
@@ -62,13 +74,25 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["EVENT_LEVELS", "ROSBAG_FORMATS", "ExportInfo", "export_mcap", "export_rosbag"]
+__all__ = [
+    "EVENT_LEVELS",
+    "ROSBAG_FORMATS",
+    "ExportInfo",
+    "export_mcap",
+    "export_rosbag",
+    "json_decoder_factory",
+    "obstacle_solids",
+    "read_mcap",
+]
 
 FRAME = "world"
 MODE_NAMES = ("Normal", "Active", "Passive")
 #: RGBA in [0, 1], the colours of the animations and figures
 MODE_RGBA = ((0.122, 0.467, 0.706, 1.0), (1.0, 0.498, 0.055, 1.0), (0.08, 0.08, 0.08, 1.0))
 INTERFERER_RGBA = (0.839, 0.153, 0.157, 1.0)
+OBSTACLE_RGBA = (0.55, 0.55, 0.55, 0.9)
+#: How far above the highest recorded agent an obstacle without a top is drawn [m].
+OPEN_TOP_MARGIN = 5.0
 #: foxglove.Log level of each event kind (the rest are Info)
 EVENT_LEVELS = {"detect": "Warning", "discarded": "Debug", "deliver": "Debug"}
 
@@ -90,6 +114,71 @@ def _stamp(timestamp_type, t: float):
     """A foxglove Timestamp of simulated time ``t`` [s]."""
     ns = _ns(t)
     return timestamp_type(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
+
+
+def obstacle_solids(run_dir: Path, z_top: float) -> list[tuple]:
+    """The static obstacles of a run folder (``obstacles.json``) as solids to draw:
+    ``("cylinder", x, y, zc, dx, dy, h, yaw)`` for a pole and ``("cube", ...)`` for a box or
+    wall, centre (x, y, zc) m, size (dx, dy, h) m, yaw rad. An obstacle without a top is
+    drawn up to ``z_top`` m, one without a bottom from ``min(0, z_top - 1)``; none for a run
+    without obstacles. The ground plane is not drawn (the viewers' grid is it)."""
+    from shoal.obstacles import ObstacleWorld
+
+    f = run_dir / "obstacles.json"
+    if not f.is_file():
+        return []
+    import json
+
+    world = ObstacleWorld.from_doc(json.loads(f.read_text()))
+    floor = min(0.0, z_top - 1.0)
+
+    def span(bottom: float, top: float) -> tuple[float, float]:
+        lo = bottom if math.isfinite(bottom) else floor
+        hi = top if math.isfinite(top) else max(z_top, lo + 1.0)
+        return (lo + hi) / 2, max(hi - lo, 0.01)
+
+    out = []
+    for x, y, r, bottom, top in world.cylinders:
+        zc, h = span(bottom, top)
+        out.append(("cylinder", float(x), float(y), zc, 2 * float(r), 2 * float(r), h, 0.0))
+    for x, y, yaw, hx, hy, bottom, top in world.boxes:
+        zc, h = span(bottom, top)
+        out.append(("cube", float(x), float(y), zc, 2 * float(hx), 2 * float(hy), h, float(yaw)))
+    return out
+
+
+def _yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation by ``yaw`` rad about z."""
+    return 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)
+
+
+def json_decoder_factory():
+    """A decoder factory for ``mcap.reader.make_reader`` that decodes JSON channels (the
+    ``/metrics`` topic) to dicts; with ``mcap_protobuf.decoder.DecoderFactory`` for the
+    protobuf ones, every topic of an exported file decodes."""
+    import json
+
+    from mcap.decoder import DecoderFactory
+
+    class JsonDecoderFactory(DecoderFactory):
+        def decoder_for(self, message_encoding, schema):
+            return json.loads if message_encoding == "json" else None
+
+    return JsonDecoderFactory()
+
+
+def read_mcap(path: str | Path, topics: Sequence[str] | None = None):
+    """Every message of an MCAP file, decoded: yields ``(topic, log_time_ns, message)``
+    (a protobuf message, or a dict for a JSON topic), in log-time order; ``topics``: only
+    these."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+
+    with open(path, "rb") as f:
+        factories = [ProtobufDecoderFactory(), json_decoder_factory()]
+        reader = make_reader(f, decoder_factories=factories)
+        for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=topics):
+            yield channel.topic, message.log_time, decoded
 
 
 def _event_text(kind: str, agent: int, other: int, origin: int, ts: float, present: bool) -> str:
@@ -124,6 +213,9 @@ def export_mcap(
     from foxglove.channels import LogChannel, SceneUpdateChannel
     from foxglove.messages import (
         Color,
+        CubePrimitive,
+        CylinderPrimitive,
+        Duration,
         KeyValuePair,
         Log,
         LogLevel,
@@ -155,6 +247,8 @@ def export_mcap(
     if tmp.exists():
         tmp.unlink()
     counts = {"/swarm": 0, "/events": 0, "/metrics": 0}
+    z_agents = agents.column("z").to_numpy()
+    solids = obstacle_solids(run_dir, float(z_agents.max(initial=0.0)) + OPEN_TOP_MARGIN)
     ctx = foxglove.Context()
     writer = foxglove.open_mcap(tmp, context=ctx)
     try:
@@ -193,6 +287,30 @@ def export_mcap(
             where = Pose(position=Vector3(x=x, y=y, z=z), orientation=upright)
             return SpherePrimitive(pose=where, size=scale, color=color)
 
+        if solids:  # --- the static world: one entity that stays ----------------------
+            grey = Color(r=OBSTACLE_RGBA[0], g=OBSTACLE_RGBA[1], b=OBSTACLE_RGBA[2],
+                         a=OBSTACLE_RGBA[3])  # fmt: skip
+            cylinders, cubes = [], []
+            for kind, x, y, zc, dx, dy, h, yaw in solids:
+                qx, qy, qz, qw = _yaw_quaternion(yaw)
+                where = Pose(position=Vector3(x=x, y=y, z=zc),
+                             orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))  # fmt: skip
+                prim = {"pose": where, "size": Vector3(x=dx, y=dy, z=h), "color": grey}
+                if kind == "cylinder":
+                    cylinders.append(CylinderPrimitive(bottom_scale=1.0, top_scale=1.0, **prim))
+                else:
+                    cubes.append(CubePrimitive(**prim))
+            world_ch = SceneUpdateChannel("/world", context=ctx)
+            world_ch.log(
+                SceneUpdate(entities=[SceneEntity(
+                    timestamp=_stamp(Timestamp, 0.0), frame_id=FRAME, id="obstacles",
+                    lifetime=Duration(sec=0, nsec=0), frame_locked=True,
+                    cylinders=cylinders, cubes=cubes,
+                    metadata=[KeyValuePair(key="obstacles", value=str(len(solids)))],
+                )]),
+                log_time=0,
+            )  # fmt: skip
+            counts["/world"] = 1
         say(f"exporting {len(steps)} steps of {n} agents and {m} interferer(s) to {path}")
         for s, row0 in enumerate(starts):
             t = float(a["time"][row0])
@@ -278,6 +396,36 @@ def export_mcap(
         writer.close()
     tmp.replace(path)
     return ExportInfo(path, counts)
+
+
+def _marker_array(T, solids: list[tuple], head, ros1: bool):
+    """A visualization_msgs/MarkerArray of the obstacle ``solids`` (:func:`obstacle_solids`)."""
+    Marker = T["visualization_msgs/msg/Marker"]
+    Point, Quat, Vec3 = (T[f"geometry_msgs/msg/{k}"] for k in ("Point", "Quaternion", "Vector3"))
+    Pose, Color = T["geometry_msgs/msg/Pose"], T["std_msgs/msg/ColorRGBA"]
+    Duration = T["builtin_interfaces/msg/Duration"]
+    r, g, b, alpha = OBSTACLE_RGBA
+    markers = []
+    for k, (kind, x, y, zc, dx, dy, h, yaw) in enumerate(solids):
+        qx, qy, qz, qw = _yaw_quaternion(yaw)
+        fields = {
+            "header": head, "ns": "obstacles", "id": k,
+            "type": Marker.CYLINDER if kind == "cylinder" else Marker.CUBE, "action": Marker.ADD,
+            "pose": Pose(position=Point(x=x, y=y, z=zc), orientation=Quat(x=qx, y=qy, z=qz, w=qw)),
+            "scale": Vec3(x=dx, y=dy, z=h), "color": Color(r=r, g=g, b=b, a=alpha),
+            "lifetime": Duration(sec=0, nanosec=0), "frame_locked": True, "points": [],
+            "colors": [], "text": "", "mesh_resource": "", "mesh_use_embedded_materials": False,
+        }  # fmt: skip
+        if not ros1:  # ROS 2's Marker has texture and mesh file fields too
+            Image = T["sensor_msgs/msg/CompressedImage"]
+            Mesh = T["visualization_msgs/msg/MeshFile"]
+            fields.update(
+                texture_resource="", uv_coordinates=[],
+                texture=Image(header=head, format="", data=np.zeros(0, np.uint8)),
+                mesh_file=Mesh(filename="", data=np.zeros(0, np.uint8)),
+            )  # fmt: skip
+        markers.append(Marker(**fields))
+    return T["visualization_msgs/msg/MarkerArray"](markers=markers)
 
 
 #: the rosbag formats of :func:`export_rosbag`
@@ -403,6 +551,10 @@ def export_rosbag(
 
     writer.open()
     try:
+        solids = obstacle_solids(run_dir, float(a["z"].max(initial=0.0)) + OPEN_TOP_MARGIN)
+        if solids:
+            write("/world/obstacles", "visualization_msgs/msg/MarkerArray", 0.0,
+                  _marker_array(T, solids, header(0.0, FRAME), ros1), latched=True)  # fmt: skip
         n_steps = len(np.unique(a["step"]))
         say(f"exporting {n_steps} steps of {agents.num_rows // max(n_steps, 1)} agents to {path}")
         last_mode: dict[int, int] = {}
