@@ -4,6 +4,7 @@ extras in one line, shipped examples named, help text that reads as written."""
 from __future__ import annotations
 
 import importlib.util
+import re
 from pathlib import Path
 
 import pytest
@@ -182,3 +183,13 @@ def test_scenarios_is_one_line_each_and_long_gives_the_full_text():
     full = runner.invoke(app, ["scenarios", "--long"]).output
     assert "built-in scenarios" in full and len(full.splitlines()) > 3 * len(lines)
     assert "Gazebo" in full and "forest" in full
+
+
+def test_validate_says_what_the_run_needs_apart_from_the_runtime():
+    res = runner.invoke(app, ["validate", "evasion", "-q"])
+    assert res.exit_code == 0
+    pattern = r"memory: about ([\d.,]+) MB for the run, ([\d.,]+) MB with Python"
+    found = re.search(pattern, res.output)
+    assert found, res.output
+    run_mb, total_mb = (float(x.replace(",", "")) for x in found.groups())
+    assert run_mb < 100 < total_mb  # 3 agents: not "about 226 MB" for the run itself

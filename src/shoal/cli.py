@@ -493,16 +493,26 @@ def validate_cmd(
     except ParamsError as err:
         _fail(str(err))
         return
+    from shoal.scenario import RUNTIME_BYTES
+
+    total = sc.memory_estimate()
     summary = (
         f"{flat(file, 200)} is a valid scenario ({sc.name}, {sc.swarm.count} agents, "
-        f"{round(sc.duration / sc.timing.control_dt):,} steps, about "
-        f"{sc.memory_estimate() / 1e6:,.0f} MB of memory)"
+        f"{round(sc.duration / sc.timing.control_dt):,} steps; memory: about "
+        f"{_megabytes(total - RUNTIME_BYTES)} for the run, {_megabytes(total)} with "
+        "Python and the compiled kernels)"
     )
     if quiet:
         console.print(Text("ok", style="green") + Text(f": {summary}"), highlight=False)
         return
     # YAML on stdout, the verdict a comment above it
     sys.stdout.write(f"# ok: {summary}\n# the resolved scenario, every field:\n{sc.to_yaml()}")
+
+
+def _megabytes(size: float) -> str:
+    """``size`` bytes as ``12 MB`` (``0.4 MB`` below 1 MB)."""
+    mb = max(size, 0.0) / 1e6
+    return f"{mb:,.0f} MB" if mb >= 1 else f"{mb:.1f} MB"
 
 
 #: The modules each extra brings, by the import name a command needs.

@@ -588,7 +588,7 @@ class Scenario(_Model):
         radio_steps = max(1, math.ceil(self.radio.latency / dt - 1e-9))
         steps = round(self.duration / dt) + round(self.swarm.settle / dt)
         total = (
-            200e6
+            RUNTIME_BYTES
             + 2048 * n
             + pairs * (400 + 64 * sense_steps + 48 * radio_steps)
             + 128 * (self.record.batch_rows + n * (2 + self._neighbors()))
@@ -627,6 +627,10 @@ class Scenario(_Model):
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
+
+
+#: The memory of the interpreter and the compiled kernels, part of every run's estimate [B].
+RUNTIME_BYTES = 200e6
 
 
 def builtin_scenarios() -> dict[str, Path]:
