@@ -237,3 +237,17 @@ def test_the_report_tables_have_units_and_round_alike(tmp_path):
     assert numbers and len({len(x.split(".")[1]) for x in numbers}) == 1, numbers
     rates = text.split("### Rates against escape.k")[1]
     assert "share [-]" in rates
+
+
+def test_the_gallery_shows_every_figure_kind_at_3_50_and_1000_agents():
+    from pathlib import Path
+
+    docs = Path(__file__).parents[1] / "docs"
+    text = (docs / "visualisation.md").read_text()
+    shown = re.findall(r"\]\((figures/gallery/n(\d+)/(\w+)\.png)\)", text)
+    pairs = {(int(n), name) for _, n, name in shown}
+    assert pairs == {(n, name) for n in (3, 50, 1000) for name in plots.FIGURES}
+    files = [docs / path for path, _, _ in shown]
+    assert all(f.is_file() for f in files)
+    assert sum(f.stat().st_size for f in files) < 3e6  # small enough for the repository
+    assert "scripts/gallery.py" in text
