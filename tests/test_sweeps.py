@@ -191,6 +191,11 @@ def test_a_sweep_grown_from_50_to_60_seeds_runs_only_the_10_new_seeds_per_point(
     fast = ["duration=0.5"]
     sweep(spec(vary=v, seeds=50, set=fast), tmp_path / "sw", jobs=1)
     before = read_runs(tmp_path / "sw")
+    from shoal.sweeps.store import SweepStore
+
+    # what --dry-run says: every finished run is kept (and nothing is written)
+    assert SweepStore(tmp_path / "sw", spec(vary=v, seeds=60, set=fast)).reusable() == 100
+    assert read_runs(tmp_path / "sw").equals(before)
     written = _counting_writes(monkeypatch)
     grown = sweep(spec(vary=v, seeds=60, set=fast), tmp_path / "sw", jobs=1)
     points = 2
