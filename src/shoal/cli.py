@@ -976,7 +976,8 @@ def sweep_cmd(
     """Run a sweep: every varied point x seeds, resumable; then its report.
 
     Re-running the same command in the same folder keeps every finished run and runs the
-    rest; a folder holding another spec is refused (with what changed) unless --force.
+    rest; so does a spec that only adds seeds, points or values (a study that grows). A
+    folder holding another spec is refused (with what changed) unless --force.
     """
     from shoal.sweeps import EXECUTORS, load_sweep_spec, sweep
 
