@@ -1,5 +1,5 @@
-"""The ensemble engine: each replica's metrics are its single run's, bit for bit, and no
-replica reads another; the kernels against their single-run twins; fallbacks and shapes."""
+"""Ensembles: each replica's metrics are its single run's, bit for bit, for every feature,
+and no replica reads another; the kernels against their single-run twins; shapes."""
 
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ from shoal.ensemble import (
     ReplicaSearch,
     group_shapes,
     run_ensemble,
-    unsupported,
 )
 from shoal.ensemble_kernels import replica_counts, replica_cross_pairs, replica_min_norm
 from shoal.equations import min_row_norm
@@ -53,31 +52,16 @@ def _check_against_single_runs(scenarios) -> Ensemble:
     assert len(got) == len(scenarios)
     for sc, metrics in zip(scenarios, got, strict=True):
         diff = _differences(run(sc).metrics, metrics)
-        assert not diff, f"seed {sc.seed} ({ens.fallback_reason or 'fast path'}): {diff}"
+        assert not diff, f"seed {sc.seed}: {diff}"
     return ens
 
 
 # -- bit-identity with single runs ---------------------------------------------------------
 
-#: Shipped scenarios the fast path does not take, and the feature named.
-FALLBACK = {
-    "faults": "faults",
-    "forest": "world.obstacles",
-    "hostile-neighbour": "hostile",
-    "open-flock": "agents",
-    "open-flock-3d": "world.ground",
-    "real-flight": "gnss",
-}
-
-
 @pytest.mark.parametrize("name", sorted(builtin_scenarios()))
 def test_every_shipped_scenario_matches_its_single_runs(name):
     scenarios = [load_scenario(name, ["duration=8", f"seed={s}"]) for s in (0, 1, 2)]
-    ens = _check_against_single_runs(scenarios)
-    if name in FALLBACK:
-        assert FALLBACK[name] in ens.fallback_reason
-    else:
-        assert ens.fallback_reason is None
+    _check_against_single_runs(scenarios)
 
 
 NOISY = {
@@ -109,8 +93,7 @@ def test_noisy_variants_match_their_single_runs(variant):
     scenarios = [
         load_scenario("evasion", ["duration=20", *NOISY[variant], f"seed={s}"]) for s in (3, 4, 5)
     ]
-    ens = _check_against_single_runs(scenarios)
-    assert ens.fallback_reason is None
+    _check_against_single_runs(scenarios)
 
 
 def test_a_lossy_radio_on_a_settled_50_agent_swarm_matches():
@@ -118,14 +101,14 @@ def test_a_lossy_radio_on_a_settled_50_agent_swarm_matches():
         load_scenario("shock50-planar", ["duration=6", "radio.drop_probability=0.3", f"seed={s}"])
         for s in (1, 2)
     ]
-    assert _check_against_single_runs(scenarios).fallback_reason is None
+    _check_against_single_runs(scenarios)
 
 
 def test_a_frozen_swarm_matches():
     scenarios = [
         load_scenario("evasion", ["duration=25", "swarm.frozen=true", f"seed={s}"]) for s in (0, 1)
     ]
-    assert _check_against_single_runs(scenarios).fallback_reason is None
+    _check_against_single_runs(scenarios)
 
 
 # -- no crossing between replicas ----------------------------------------------------------
@@ -146,31 +129,28 @@ def test_a_replica_does_not_depend_on_the_others():
     assert _differences(first[0], first[1])
 
 
-# -- fallbacks -----------------------------------------------------------------------------
+# -- features that single runs have ---------------------------------------------------------
 
 
 @pytest.mark.parametrize(
-    ("overrides", "reason"),
+    "overrides",
     [
-        (["engine=reference"], "engine: reference"),
-        (["controller.channel=implicit"], "controller.channel: implicit"),
-        (["radio.bandwidth_bps=0.5"], "bandwidth"),
-        (["radio.signing_key=secretsecret"], "signing_key"),
-        (["record.metrics=[message_load]"], "record.metrics"),
+        ["engine=reference"],
+        ["controller.channel=implicit"],
+        ["radio.bandwidth_bps=0.5"],
+        ["radio.signing_key=secretsecret"],
+        ["record.metrics=[message_load]"],
+        ["world.ground=0.0", "world.ceiling=5.0"],
     ],
 )
-def test_unsupported_features_fall_back_to_single_runs(overrides, reason):
+def test_every_feature_runs_in_the_ensemble(overrides):
     scenarios = [load_scenario("evasion", ["duration=3", *overrides, f"seed={s}"]) for s in (0, 1)]
-    assert reason in unsupported(scenarios[0])
-    ens = _check_against_single_runs(scenarios)
-    assert reason in ens.fallback_reason
+    _check_against_single_runs(scenarios)
 
 
-def test_a_user_controller_falls_back():
+def test_a_user_controller_runs_per_agent_in_every_replica():
     scenarios = [load_scenario("evasion", ["duration=3", f"seed={s}"]) for s in (0, 1)]
-    ens = Ensemble(scenarios, controller=TemplateController)
-    assert "user controller" in ens.fallback_reason
-    got = ens.run()
+    got = Ensemble(scenarios, controller=TemplateController).run()
     for sc, metrics in zip(scenarios, got, strict=True):
         assert not _differences(run(sc, controller=TemplateController).metrics, metrics)
 
@@ -350,13 +330,12 @@ def test_replicas_may_differ_in_their_interferers_settings():
         for k, (x, y, ratio) in enumerate([(-30.0, 5.0, 0.9), (10.0, -28.0, 0.6), (0.0, 30.0, 1.0)])
     ]
     assert len(group_shapes(pursuit)) == 1
-    ens = _check_against_single_runs(pursuit)
-    assert ens.fallback_reason is None
+    _check_against_single_runs(pursuit)
     waypoints = [
         load_scenario("evasion", ["duration=20", f"seed={k}", f"interferers.0.speed={v}"])
         for k, v in enumerate([1.2, 1.8])
     ]
-    assert _check_against_single_runs(waypoints).fallback_reason is None
+    _check_against_single_runs(waypoints)
     two = load_scenario("evasion", ["duration=20", "seed=1"])
     data = two.model_dump(mode="json")
     data["interferers"] = data["interferers"] * 2

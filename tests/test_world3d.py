@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from shoal.ensemble import unsupported
 from shoal.interferers import Interferers
 from shoal.interferers.pincer import STATION_TOLERANCE, station
 from shoal.params import ParamsError
@@ -135,11 +134,6 @@ def test_a_ceiling_holds_a_climbing_swarm_and_interferer():
         sim.step()
         high = max(high, sim.state.position[:, 2].max(), sim.interferers.state.position[0, 2])
     assert high <= 12.0 - sim.scenario.swarm.body_radius
-
-
-def test_the_ensemble_falls_back_for_altitude_limits_only():
-    assert "world.ground" in unsupported(load_scenario("open-flock-3d"))
-    assert unsupported(load_scenario("open-flock-3d", ["world.ground=null"])) is None
 
 
 # -- the pincer --------------------------------------------------------------------------------

@@ -918,7 +918,7 @@ def _sweep_dry_run(spec, folder: Path, jobs: int | None) -> None:
         SweepStore(folder, spec).open()  # refuses another spec, as a real run would
         done = len(SweepStore(folder, spec).done())
     probe = min(sc.duration, 10.0)
-    first = [r for r in runs if r.point == 0][: 20 if spec.ensemble and not spec.record else 1]
+    first = [r for r in runs if r.point == 0][: 20 if spec.ensemble else 1]
     probes = [scenario_of(base, spec.set, r).model_copy(update={"duration": probe}) for r in first]
     from shoal.ensemble import Ensemble
 
@@ -928,11 +928,7 @@ def _sweep_dry_run(spec, folder: Path, jobs: int | None) -> None:
     ensemble = Ensemble(probes)
     ensemble.run()
     per_run = (_t.perf_counter() - start) / len(probes) * sc.duration / probe
-    how = (
-        f"an ensemble of {len(probes)} runs"
-        if len(probes) > 1 and ensemble.fallback_reason is None
-        else f"{len(probes)} run(s) one by one"
-    )
+    how = f"an ensemble of {len(probes)} runs" if len(probes) > 1 else "1 run"
     workers = jobs or os.cpu_count() or 1
     left = len(runs) - done
     console.print(

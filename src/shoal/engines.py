@@ -65,9 +65,9 @@ class Onboard(ABC):
 
     n: int
 
-    def protocol_counts(self) -> dict[str, int]:
+    def protocol_counts(self, rows: slice | None = None) -> dict[str, int]:
         """Messages the agents' protocols dropped as implausible (``rejected``) and records
-        they evicted to stay bounded (``evicted``), summed over the agents."""
+        they evicted to stay bounded (``evicted``), summed over the agents (of ``rows``)."""
         return {"rejected": 0, "evicted": 0}
 
     @abstractmethod
@@ -92,9 +92,10 @@ class BatchOnboard(Onboard):
     ) -> Decision:
         return self.controller.step(positions, velocities, obs, inbox)
 
-    def protocol_counts(self) -> dict[str, int]:
+    def protocol_counts(self, rows: slice | None = None) -> dict[str, int]:
         st = self.controller.protocol.state
-        return {"rejected": int(st.rejected.sum()), "evicted": int(st.evicted.sum())}
+        rows = slice(None) if rows is None else rows
+        return {"rejected": int(st.rejected[rows].sum()), "evicted": int(st.evicted[rows].sum())}
 
 
 class PerAgentOnboard(Onboard):
@@ -117,8 +118,8 @@ class PerAgentOnboard(Onboard):
         else:
             self.controllers = [factory(k, params, config) for k in range(n)]
 
-    def protocol_counts(self) -> dict[str, int]:
-        protocols = [getattr(c, "protocol", None) for c in self.controllers]
+    def protocol_counts(self, rows: slice | None = None) -> dict[str, int]:
+        protocols = [getattr(c, "protocol", None) for c in self.controllers[rows or slice(None)]]
         return {
             key: sum(int(getattr(p, key, 0)) for p in protocols if p is not None)
             for key in ("rejected", "evicted")

@@ -1,57 +1,45 @@
-"""The ensemble engine: R replicas of one scenario shape stepped together, metrics only.
+"""Replicas: R runs of one scenario shape stepped as one :class:`~shoal.simulate.Simulation`.
 
-A sweep runs many runs of one scenario that differ only in their seed. One run pays a fixed
-Python cost per control step (tens of numpy and numba calls per phase) whatever its size;
-for a 3-UAV swarm that cost is nearly all of it. :class:`Ensemble` steps R such runs as one:
-the agents of all replicas are one array of R * N rows (replica r owns rows ``r * N`` to
-``r * N + N - 1``), so each phase's calls are paid once per step for all replicas, and each
-replica's summary metrics (:attr:`shoal.simulate.RunResult.metrics`, apart from the wall
-time) are bit for bit those of its own single run (``shoal.simulate.run``).
+A study runs many runs of one scenario that differ in their seed, their interferers' settings
+or their parameter values. One run pays a fixed Python cost per control step whatever its
+size; for a 3-UAV swarm that cost is nearly all of it. :class:`shoal.simulate.Simulation`
+therefore steps R replicas at once: the agents of all replicas are one array of R * N rows
+(replica r owns rows ``r * N`` to ``r * N + N - 1``; its interferers rows ``r * M`` to
+``r * M + M - 1``), each phase is called once per step for all replicas, and each replica's
+results (metrics, and with a run folder every table) are bit for bit those of its single
+run. A single run is R = 1. This module holds the replica-aware parts the simulation uses:
 
-How each phase keeps the bits of the single run and keeps replicas apart:
-
-* random draws: each replica keeps the generators of its single run
-  (``SeedSequence(seed).spawn(4)``: initial positions, sensing, radio); a draw the single run
-  takes over its P pairs is taken, per replica, over that replica's rows, in the same order
+* random draws: each replica keeps the generators of its single run; a draw the single run
+  takes over its P rows is taken, per replica, over that replica's rows, in the same order
   (:class:`ReplicaDraws`), and the results are concatenated;
 * geometry: :class:`ReplicaSearch` returns the pairs within a radius of every replica at
-  once, the inclusion test and the order of :class:`~shoal.neighbors.CellListSearch`, the
-  relative vectors from the true coordinates (:mod:`shoal.ensemble_kernels`); no pair ever
-  links two replicas;
-* sensing: :class:`ReplicaSensing` is :class:`~shoal.sensors.Sensing` with that search,
-  replica-aware interferer detection and split draws (the UVDAR model, dropout, the error
-  models and latency run on the concatenated rows: their arithmetic is row by row);
-* radio: :class:`ReplicaRadio` is :class:`~shoal.radio.ArrayRadio` over the R * N agents
-  (a message only reaches agents of its sender's replica), with the drop draws split by
-  replica and counters per replica;
-* decide: one :class:`~shoal.batch.BatchController` over the R * N agents (the controller is
-  per agent; agent ids in messages are global, ``r * N + k``, which the protocol only compares
-  within a replica; the protocol's bounds that depend on the swarm size are those of N);
-* act: one vehicle model over the R * N agents; waypoint interferers of every replica in one
-  :class:`~shoal.interferers.waypoints.WaypointsFleet`, other strategies one container per
-  replica;
-* record: :func:`~shoal.metrics.core.replica_measure` measures every replica's step in one
-  compiled call; each replica's summary is the single run's
-  :meth:`~shoal.metrics.MetricsAccumulator.summary` of its series.
+  once, with the inclusion test and the order of :class:`~shoal.neighbors.CellListSearch`
+  (brute force within a replica, for N <= :data:`VECTOR_AGENTS`); no pair links two
+  replicas;
+* sensing and radio: :class:`ReplicaSensing` and :class:`ReplicaRadio` are
+  :class:`~shoal.sensors.Sensing` and :class:`~shoal.radio.ArrayRadio` over the R * N rows
+  with that search and split draws;
+* the parts a replica keeps to itself (:class:`Parts`): where a world part is not
+  vectorised (larger swarms, other error models, a bandwidth-limited or signed radio,
+  hostile transmitters, GNSS-like fixes, faults, static obstacles, the per-agent engine,
+  the recorder of a run folder), each replica has its own object and the part splits the
+  step's arrays by replica (:class:`Layout`) and joins the answers;
+* decide: one :class:`~shoal.batch.BatchController` over the R * N agents, every agent
+  with its replica's parameter values; agent ids in messages are global
+  (:meth:`Layout.to_global`), which the protocol only compares within a replica; the
+  protocol's bounds that depend on the swarm size are those of N;
+* record: :class:`ReplicaMetrics` measures every replica's step in one compiled call when no
+  replica writes a run folder or a plug-in metric; otherwise one
+  :class:`~shoal.recording.Recorder` per replica.
 
-Supported: the batch engine, the radio channel (``controller.channel: radio``) or no evasion,
-ideal or UVDAR sensing with any dropout, latency and the ``gaussian`` or ``uvdar`` error
-model, radio latency and drop probability, frozen swarms, settle phases, every interferer
-strategy (the waypoint strategy vectorised), N <= 64 agents and M <= 64 interferers per
-replica.
-Everything else falls back to one :func:`shoal.simulate.run` per replica (correct, slower),
-and :attr:`Ensemble.fallback_reason` names the feature: the reference engine or a user
-controller, hostile transmitters, faults, altitude limits (``world``), the implicit
-channel, a bandwidth-limited or signed radio, plug-in metrics, other sensor error models,
-larger swarms.
-
-Not produced: run folders (tables, events, figures); those stay the single run's job.
+:class:`Ensemble` and :func:`run_ensemble` run lists of scenarios this way (grouped by shape,
+:func:`group_shapes`).
 """
 
 from __future__ import annotations
 
+import json
 import math
-import time as _time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
@@ -59,16 +47,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal import __version__, forces
-from shoal.batch import BatchController
-from shoal.boundary import Inbox, MessageBatch, Observations
-from shoal.engines import ControllerFactory
-from shoal.ensemble_kernels import (
-    replica_counts,
-    replica_cross_pairs,
-    replica_min_norm,
-    replica_pairs,
+from shoal.boundary import (
+    Decision,
+    Inbox,
+    MessageBatch,
+    Observations,
+    ProtocolEvents,
 )
+from shoal.ensemble_kernels import replica_counts, replica_cross_pairs, replica_pairs
 from shoal.interferers import Interferers
 from shoal.interferers.waypoints import Waypoints, WaypointsFleet
 from shoal.metrics import SERIES, MetricsAccumulator, MetricsConfig
@@ -78,32 +64,36 @@ from shoal.params import ParamsError
 from shoal.radio import ArrayRadio
 from shoal.scenario import Scenario
 from shoal.sensors import Sensing
-from shoal.simulate import SignalRecognition, initial_positions, run
-from shoal.vehicles import VehicleState, make_vehicle
+from shoal.vehicles import VehicleState
 
 __all__ = [
-    "MAX_AGENTS",
-    "MAX_INTERFERERS",
+    "VECTOR_AGENTS",
     "Ensemble",
+    "Layout",
+    "Parts",
     "ReplicaDraws",
+    "ReplicaInterferers",
+    "ReplicaMetrics",
     "ReplicaRadio",
     "ReplicaSearch",
     "ReplicaSensing",
+    "Subset",
+    "check_shapes",
     "group_shapes",
     "run_ensemble",
     "shape_key",
-    "unsupported",
 ]
 
 Array = NDArray[np.float64]
 
-#: Largest swarm per replica of the fast path (its pair search is brute force per replica).
-MAX_AGENTS = 64
-#: Largest number of interferers per replica of the fast path.
-MAX_INTERFERERS = 64
-#: Scenario fields that may differ between the replicas of one ensemble (the interferers'
-#: configurations too, as long as every replica has as many: each replica builds its own).
-FREE_FIELDS = ("seed", "name", "description", "interferers")
+#: Largest swarm per replica whose sensing, radio and metrics run vectorised over the
+#: replicas (their pair search is brute force within a replica); larger swarms keep one
+#: sensor, radio and recorder per replica (each with its cell list).
+VECTOR_AGENTS = 64
+#: Scenario fields that may differ between the replicas of one ensemble: the seed, the
+#: interferers' settings (as long as every replica has as many: each builds its own) and the
+#: onboard values of ``params`` (those the world reads, :func:`world_params`, are shared).
+FREE_FIELDS = ("seed", "name", "description", "interferers", "params")
 #: Metrics keys that are not results (they differ between any two runs).
 VOLATILE = ("wall_time_s",)
 _ERROR_MODELS = ("gaussian", "uvdar")
@@ -112,24 +102,47 @@ _ERROR_MODELS = ("gaussian", "uvdar")
 # -- shapes ---------------------------------------------------------------------------------
 
 
-def shape_key(scenario: Scenario) -> str:
-    """What replicas of one ensemble share: the scenario without its seed, name and
-    description, as canonical JSON."""
-    import json
+def world_params(scenario: Scenario) -> dict[str, Any]:
+    """The values of ``params`` that the world reads (sensing and radio ranges, the metrics'
+    radii, the reaction test): replicas of one shape share them; the others are onboard only
+    and may differ between replicas."""
+    p = scenario.params
+    return {
+        "neighbor_radius": p.neighbor_radius,
+        "d_e1": p.escape.d_e1,
+        "safety_distance": p.safety_distance,
+        "separation": p.separation.model_dump(mode="json"),
+    }
 
+
+def _shape(scenario: Scenario) -> dict[str, Any]:
     doc = scenario.model_dump(mode="json")
     for name in FREE_FIELDS:
         doc.pop(name, None)
     doc["interferer_count"] = len(scenario.interferers)
-    return json.dumps(doc, sort_keys=True)
+    doc["params"] = world_params(scenario)
+    return doc
+
+
+def shape_key(scenario: Scenario) -> str:
+    """What replicas of one ensemble share: the scenario without the :data:`FREE_FIELDS`
+    (the number of interferers and the :func:`world_params` kept), as canonical JSON."""
+    return json.dumps(_shape(scenario), sort_keys=True)
+
+
+def params_groups(scenarios: Sequence[Scenario]) -> list[list[int]]:
+    """Replicas grouped by their ``params`` values (in order of first appearance): each
+    group decides in one :class:`~shoal.batch.BatchController`."""
+    groups: dict[str, list[int]] = {}
+    for k, sc in enumerate(scenarios):
+        groups.setdefault(sc.params.model_dump_json(), []).append(k)
+    return list(groups.values())
 
 
 def _first_difference(a: Any, b: Any, path: str = "") -> str:
     """The dotted path of the first field where two dumped scenarios differ."""
     if isinstance(a, dict) and isinstance(b, dict):
         for key in sorted(set(a) | set(b)):
-            if key in FREE_FIELDS and not path:
-                continue
             if a.get(key, ...) != b.get(key, ...):
                 return _first_difference(a.get(key), b.get(key), f"{path}{key}.")
     if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
@@ -141,52 +154,57 @@ def _first_difference(a: Any, b: Any, path: str = "") -> str:
 
 def group_shapes(scenarios: Sequence[Scenario]) -> list[list[int]]:
     """Indices of ``scenarios`` grouped by shape (:func:`shape_key`): each group can run as
-    one :class:`Ensemble`. Groups are in order of their first member, members in order."""
+    one simulation. Groups are in order of their first member, members in order."""
     groups: dict[str, list[int]] = {}
     for k, sc in enumerate(scenarios):
         groups.setdefault(shape_key(sc), []).append(k)
     return list(groups.values())
 
 
-def unsupported(scenario: Scenario) -> str | None:
-    """Why ``scenario`` cannot take the fast path (a feature it uses), or None."""
-    sc = scenario
-    ctrl = sc.controller
-    n = sc.swarm.count
-    checks = [
-        (sc.engine != "batch", f"engine: {sc.engine} (the fast path runs the batch engine)"),
-        (len(sc.hostile) > 0, "hostile transmitters"),
-        (len(sc.faults) > 0, "faults"),
-        (sc.world.limited, "world.ground / world.ceiling (altitude limits)"),
-        (
-            sc.world.has_obstacles or sc.sensing.obstacles is not None,
-            "world.obstacles / world.forest / sensing.obstacles (static obstacles)",
-        ),
-        (ctrl.evasion and ctrl.channel != "radio", f"controller.channel: {ctrl.channel}"),
-        (sc.radio.bandwidth_bps is not None, "radio.bandwidth_bps (a bandwidth-limited radio)"),
-        (sc.radio.signing_key is not None, "radio.signing_key (signed links)"),
-        (sc.sensing.gnss is not None, "sensing.gnss (alarms that share positions)"),
-        (len(sc.record.metrics) > 0, f"record.metrics: {list(sc.record.metrics)}"),
-        (n > MAX_AGENTS, f"swarm of {n} agents (the fast path takes at most {MAX_AGENTS})"),
-        (
-            len(sc.interferers) > MAX_INTERFERERS,
-            f"{len(sc.interferers)} interferers (at most {MAX_INTERFERERS})",
-        ),
-    ]
+def check_shapes(scenarios: Sequence[Scenario]) -> None:
+    """Raise :class:`~shoal.params.ParamsError` when ``scenarios`` is empty or two differ in
+    shape (the message names the first field that differs)."""
+    if not scenarios:
+        raise ParamsError("replicas: no scenarios given (expected at least one)")
+    first = scenarios[0]
+    key = shape_key(first)
+    for k, sc in enumerate(scenarios[1:], start=1):
+        if shape_key(sc) != key:
+            field = (
+                "the number of interferers"
+                if len(sc.interferers) != len(first.interferers)
+                else _first_difference(_shape(first), _shape(sc))
+            )
+            raise ParamsError(
+                f"replicas: scenario {k} differs from scenario 0 in {field}: the replicas of "
+                "one simulation may differ only in seed, their interferers' settings and "
+                "onboard params (group them with group_shapes)"
+            )
+
+
+def vector_sensing(sc: Scenario) -> bool:
+    """Whether the replicas of ``sc``'s shape sense in one :class:`ReplicaSensing`."""
+    if sc.swarm.count > VECTOR_AGENTS or len(sc.interferers) > VECTOR_AGENTS:
+        return False
     for name in ("neighbors", "interferers"):
         sensor = getattr(sc.sensing, name)
-        model = getattr(sensor.noise, "model", "gaussian")
-        checks.append((
-            sensor.uvdar is None and model not in _ERROR_MODELS,
-            f"sensing.{name}.noise.model: {model}",
-        ))  # fmt: skip
-    for bad, reason in checks:
-        if bad:
-            return reason
-    return None
+        if sensor.uvdar is None and getattr(sensor.noise, "model", "gaussian") not in _ERROR_MODELS:
+            return False
+    return True
 
 
-# -- the pieces -----------------------------------------------------------------------------
+def vector_radio(sc: Scenario, engine: str) -> bool:
+    """Whether the replicas of ``sc``'s shape share one :class:`ReplicaRadio`."""
+    return (
+        engine == "batch"
+        and sc.swarm.count <= VECTOR_AGENTS
+        and sc.radio.bandwidth_bps is None
+        and sc.radio.signing_key is None
+        and not sc.hostile
+    )
+
+
+# -- the vectorised parts -------------------------------------------------------------------
 
 
 class ReplicaDraws:
@@ -389,9 +407,17 @@ class ReplicaRadio(ArrayRadio):
         self.delivered_r += got
         return inbox
 
+    def counts(self, r: int) -> dict[str, int]:
+        """Replica ``r``'s message counts (no injection, signing or bandwidth here)."""
+        return {
+            "sent": int(self.sent_r[r]), "delivered": int(self.delivered_r[r]),
+            "dropped": int(self.dropped_r[r]), "injected": 0, "malformed": 0, "rejected": 0,
+        }  # fmt: skip
 
-class _ReplicaMetrics:
-    """Every replica's :class:`~shoal.metrics.MetricsAccumulator`, measured together."""
+
+class ReplicaMetrics:
+    """Every replica's :class:`~shoal.metrics.MetricsAccumulator`, measured together
+    (:func:`~shoal.metrics.core.replica_measure`, N <= :data:`VECTOR_AGENTS`)."""
 
     def __init__(self, scenario: Scenario, n: int, m: int, replicas: int, steps: int) -> None:
         sc = scenario
@@ -440,95 +466,559 @@ class _ReplicaMetrics:
         return acc.summary()
 
 
-class _Interferers:
-    """The interferers of every replica: one :class:`WaypointsFleet` when all strategies
-    are waypoints, else one :class:`~shoal.interferers.Interferers` per replica."""
+# -- rows of R replicas ---------------------------------------------------------------------
 
-    def __init__(self, containers: list[Interferers], m: int) -> None:
+
+def _replace(obj: Any, **fields: Any) -> Any:
+    import dataclasses
+
+    return dataclasses.replace(obj, **fields)
+
+
+class Layout:
+    """The rows of R replicas of N agents and M interferers, and the translation of the
+    step's arrays between one replica (local agent ids ``0..N-1``) and all of them (global
+    ids, replica r's agent k is ``r * N + k``).
+
+    Ids that name no agent (a forged origin) keep naming none: a negative id stays, an id
+    ``>= N`` of a replica becomes ``id + (R - 1) * N`` (``>= R * N``), so that within a
+    replica the translation keeps every id's order and distinctness.
+    """
+
+    def __init__(self, n: int, m: int, replicas: int) -> None:
+        self.n, self.m, self.replicas = int(n), int(m), int(replicas)
+
+    def agents(self, r: int) -> slice:
+        return slice(r * self.n, (r + 1) * self.n)
+
+    def interferers(self, r: int) -> slice:
+        return slice(r * self.m, (r + 1) * self.m)
+
+    def to_global(self, ids: NDArray, r: int) -> NDArray:
+        ids = np.asarray(ids, dtype=np.int64)
+        if r == 0 or self.replicas == 1:
+            return np.where(ids >= self.n, ids + (self.replicas - 1) * self.n, ids)
+        out = ids + r * self.n
+        out[ids < 0] = ids[ids < 0]
+        far = ids >= self.n
+        out[far] = ids[far] + (self.replicas - 1) * self.n
+        return out
+
+    def to_local(self, ids: NDArray, r: int) -> NDArray:
+        ids = np.asarray(ids, dtype=np.int64)
+        total = self.replicas * self.n
+        out = ids - r * self.n
+        out[ids < 0] = ids[ids < 0]
+        far = ids >= total
+        out[far] = ids[far] - (self.replicas - 1) * self.n
+        return out
+
+    def groups(self, agent: NDArray) -> list[NDArray[np.intp]]:
+        """Rows of ``agent`` (global agent ids of honest agents) of each replica, in order."""
+        rep = np.asarray(agent, dtype=np.int64) // self.n
+        order = np.argsort(rep, kind="stable")
+        cuts = np.searchsorted(rep[order], np.arange(1, self.replicas))
+        return np.split(order, cuts)
+
+    # -- messages
+    def join_messages(self, parts: Sequence[MessageBatch]) -> MessageBatch:
+        if not any(len(p) for p in parts):
+            return MessageBatch.empty()
+        info = None
+        if any(p.info is not None and len(p) for p in parts):
+            info = np.concatenate([
+                p.info if p.info is not None else np.full((len(p), 3), np.nan) for p in parts
+            ])  # fmt: skip
+        return MessageBatch(
+            np.concatenate([self.to_global(p.sender, r) for r, p in enumerate(parts)]),
+            np.concatenate([self.to_global(p.origin, r) for r, p in enumerate(parts)]),
+            np.concatenate([p.timestamp for p in parts]).astype(float),
+            np.concatenate([p.present for p in parts]).astype(bool),
+            info,
+        )
+
+    def local_messages(self, batch: MessageBatch, rows: NDArray, r: int) -> MessageBatch:
+        part = batch.take(rows)
+        if part.info is not None and not len(part):
+            part = _replace(part, info=None)
+        return _replace(
+            part, sender=self.to_local(part.sender, r), origin=self.to_local(part.origin, r)
+        )
+
+    def split_messages(self, batch: MessageBatch) -> list[MessageBatch]:
+        """Messages sent by honest agents, by the sender's replica (each in send order)."""
+        return [
+            self.local_messages(batch, rows, r)
+            for r, rows in enumerate(self.groups(batch.sender))
+        ]
+
+    # -- inboxes
+    def join_inboxes(self, parts: Sequence[Inbox]) -> Inbox:
+        starts = [np.zeros(1, dtype=np.int64)]
+        total = 0
+        for p in parts:
+            starts.append(p.start[1:] + total)
+            total += int(p.start[-1])
+        return Inbox(np.concatenate(starts), self.join_messages([p.messages for p in parts]))
+
+    def split_inbox(self, inbox: Inbox) -> list[Inbox]:
+        out = []
+        for r in range(self.replicas):
+            start = inbox.start[r * self.n : (r + 1) * self.n + 1]
+            rows = np.arange(start[0], start[-1])
+            out.append(Inbox(start - start[0], self.local_messages(inbox.messages, rows, r)))
+        return out
+
+    # -- observations
+    def join_observations(self, parts: Sequence[Observations]) -> Observations:
+        n, m = self.n, self.m
+
+        def cat(name: str, offset: int = 0) -> Any:
+            values = [getattr(p, name) for p in parts]
+            if all(v is None for v in values):
+                return None
+            if offset:
+                return np.concatenate([v + r * offset for r, v in enumerate(values)])
+            return np.concatenate(values)
+
+        first = parts[0]
+        return Observations(
+            time=first.time,
+            n_agents=n * self.replicas,
+            neighbor_owner=cat("neighbor_owner", n),
+            neighbor_id=cat("neighbor_id", n),
+            neighbor_rel=cat("neighbor_rel"),
+            interferer_owner=cat("interferer_owner", n),
+            interferer_id=cat("interferer_id", m),
+            interferer_rel=cat("interferer_rel"),
+            neighbor_vel=cat("neighbor_vel"),
+            neighbor_signal=cat("neighbor_signal"),
+            gnss=cat("gnss"),
+            obstacle_owner=cat("obstacle_owner", n),
+            obstacle_rel=cat("obstacle_rel"),
+        )
+
+    def split_observations(self, obs: Observations) -> list[Observations]:
+        n, m = self.n, self.m
+        nb = self.groups(obs.neighbor_owner)
+        it = self.groups(obs.interferer_owner)
+        ob = None if obs.obstacle_owner is None else self.groups(obs.obstacle_owner)
+        out = []
+        for r in range(self.replicas):
+
+            def take(value: Any, rows: Any, offset: int = 0) -> Any:
+                if value is None:
+                    return None
+                return value[rows] - offset if offset else value[rows]
+
+            a, b = nb[r], it[r]
+            c = ob[r] if ob is not None else None
+            out.append(Observations(
+                time=obs.time, n_agents=n,
+                neighbor_owner=take(obs.neighbor_owner, a, r * n),
+                neighbor_id=take(obs.neighbor_id, a, r * n),
+                neighbor_rel=obs.neighbor_rel[a],
+                interferer_owner=take(obs.interferer_owner, b, r * n),
+                interferer_id=take(obs.interferer_id, b, r * m),
+                interferer_rel=obs.interferer_rel[b],
+                neighbor_vel=take(obs.neighbor_vel, a),
+                neighbor_signal=take(obs.neighbor_signal, a),
+                gnss=take(obs.gnss, self.agents(r)),
+                obstacle_owner=take(obs.obstacle_owner, c, r * n),
+                obstacle_rel=take(obs.obstacle_rel, c),
+            ))  # fmt: skip
+        return out
+
+    # -- decisions
+    def join_decisions(self, parts: Sequence[Decision]) -> Decision:
+        events = [p.events for p in parts]
+        signals = None
+        if any(p.signals is not None for p in parts):
+            signals = np.concatenate([p.displayed_signals() for p in parts])
+        return Decision(
+            np.concatenate([p.desired_positions for p in parts]),
+            np.concatenate([p.modes for p in parts]),
+            self.join_messages([p.messages for p in parts]),
+            ProtocolEvents(
+                np.concatenate([self.to_global(e.agent, r) for r, e in enumerate(events)]),
+                np.concatenate([e.kind for e in events]).astype(np.int8),
+                np.concatenate([self.to_global(e.origin, r) for r, e in enumerate(events)]),
+                np.concatenate([e.timestamp for e in events]).astype(float),
+            ),
+            np.concatenate([p.forces for p in parts]),
+            signals,
+        )
+
+    def split_decision(self, decision: Decision) -> list[Decision]:
+        messages = self.split_messages(decision.messages)
+        ev = decision.events
+        out = []
+        for r, rows in enumerate(self.groups(ev.agent)):
+            s = self.agents(r)
+            out.append(Decision(
+                decision.desired_positions[s], decision.modes[s], messages[r],
+                ProtocolEvents(
+                    self.to_local(ev.agent[rows], r), ev.kind[rows],
+                    self.to_local(ev.origin[rows], r), ev.timestamp[rows],
+                ),
+                decision.forces[s],
+                None if decision.signals is None else decision.signals[s],
+            ))  # fmt: skip
+        return out
+
+
+class Subset:
+    """Some replicas of a :class:`Layout` (``replicas``, sorted) as a layout of their own: the
+    step's arrays of those replicas, renumbered (:meth:`take`), and back (:meth:`put`)."""
+
+    def __init__(self, layout: Layout, replicas: Sequence[int]) -> None:
+        self.whole = layout
+        self.replicas = np.asarray(replicas, dtype=np.int64)
+        self.layout = Layout(layout.n, layout.m, len(self.replicas))
+        self.rank = np.full(layout.replicas, -1, dtype=np.int64)
+        self.rank[self.replicas] = np.arange(len(self.replicas))
+        n = layout.n
+        self.rows = (self.replicas[:, None] * n + np.arange(n)).ravel()
+
+    def _ids(self, ids: NDArray, n: int, inside: int, outside: int) -> NDArray:
+        """Ids among ``inside`` replicas of ``n`` rows to ids among ``outside``'s (``rank``
+        maps the replica); ids that name no agent keep naming none."""
+        ids = np.asarray(ids, dtype=np.int64)
+        out = ids.copy()
+        mine = (ids >= 0) & (ids < inside * n)
+        rep = ids[mine] // n
+        out[mine] = self._map(rep) * n + ids[mine] % n
+        far = ids >= inside * n
+        out[far] = ids[far] - (inside - 1) * n + (outside - 1) * n
+        return out
+
+    def _map(self, rep: NDArray) -> NDArray:
+        return self.rank[rep] if self._down else self.replicas[rep]
+
+    def _down_ids(self, ids: NDArray, n: int | None = None) -> NDArray:
+        self._down = True
+        n = self.whole.n if n is None else n
+        return self._ids(ids, n, self.whole.replicas, len(self.replicas))
+
+    def _up_ids(self, ids: NDArray, n: int | None = None) -> NDArray:
+        self._down = False
+        n = self.whole.n if n is None else n
+        return self._ids(ids, n, len(self.replicas), self.whole.replicas)
+
+    def _msgs(self, batch: MessageBatch, rows: NDArray, up: bool) -> MessageBatch:
+        part = batch.take(rows)
+        f = self._up_ids if up else self._down_ids
+        return _replace(part, sender=f(part.sender), origin=f(part.origin))
+
+    def take(self, obs: Observations, inbox: Inbox) -> tuple[Observations, Inbox]:
+        """The observations and the inbox of the subset's agents, renumbered."""
+        n, m = self.whole.n, self.whole.m
+        keep = {}
+        for name in ("neighbor_owner", "interferer_owner", "obstacle_owner"):
+            owner = getattr(obs, name)
+            keep[name] = None if owner is None else np.flatnonzero(self.rank[owner // n] >= 0)
+        nb, it, ob = keep["neighbor_owner"], keep["interferer_owner"], keep["obstacle_owner"]
+
+        def rows(value: Any, k: Any) -> Any:
+            return None if value is None else value[k]
+
+        sub = Observations(
+            time=obs.time, n_agents=len(self.rows),
+            neighbor_owner=self._down_ids(obs.neighbor_owner[nb]),
+            neighbor_id=self._down_ids(obs.neighbor_id[nb]),
+            neighbor_rel=obs.neighbor_rel[nb],
+            interferer_owner=self._down_ids(obs.interferer_owner[it]),
+            interferer_id=self._down_ids(obs.interferer_id[it], m) if m else obs.interferer_id[it],
+            interferer_rel=obs.interferer_rel[it],
+            neighbor_vel=rows(obs.neighbor_vel, nb), neighbor_signal=rows(obs.neighbor_signal, nb),
+            gnss=rows(obs.gnss, self.rows),
+            obstacle_owner=None if ob is None else self._down_ids(obs.obstacle_owner[ob]),
+            obstacle_rel=rows(obs.obstacle_rel, ob),
+        )  # fmt: skip
+        counts = np.diff(inbox.start)[self.rows]
+        first = inbox.start[self.rows]
+        msg = np.repeat(first - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+        msg = msg + np.arange(int(counts.sum()))
+        start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        return sub, Inbox(start, self._msgs(inbox.messages, msg, up=False))
+
+    def put(self, parts: Sequence[Subset], decisions: Sequence[Decision], total: int) -> Decision:
+        """One decision of every agent from the decisions of ``parts`` (disjoint subsets that
+        cover the layout); messages and events in replica order, each replica's in its own."""
+        first = decisions[0]
+        refs = np.empty((total, 3))
+        modes = np.empty(total, dtype=first.modes.dtype)
+        forces = np.empty((total, 3))
+        signals = np.empty(total, dtype=np.int8)
+        msgs, evs = [], []
+        for sub, d in zip(parts, decisions, strict=True):
+            refs[sub.rows], modes[sub.rows], forces[sub.rows] = (
+                d.desired_positions, d.modes, d.forces,
+            )  # fmt: skip
+            signals[sub.rows] = d.displayed_signals()
+            msgs.append(sub._msgs(d.messages, np.arange(len(d.messages)), up=True))
+            e = d.events
+            evs.append(
+                ProtocolEvents(sub._up_ids(e.agent), e.kind, sub._up_ids(e.origin), e.timestamp)
+            )
+        n = self.whole.n
+        sender = np.concatenate([b.sender for b in msgs])
+        order = np.argsort(sender // n, kind="stable")
+        info = None
+        if any(b.info is not None and len(b) for b in msgs):
+            info = np.concatenate(
+                [b.info if b.info is not None else np.full((len(b), 3), np.nan) for b in msgs]
+            )[order]
+        messages = MessageBatch(
+            sender[order], np.concatenate([b.origin for b in msgs])[order],
+            np.concatenate([b.timestamp for b in msgs]).astype(float)[order],
+            np.concatenate([b.present for b in msgs]).astype(bool)[order], info,
+        )  # fmt: skip
+        agent = np.concatenate([e.agent for e in evs])
+        eo = np.argsort(agent // n, kind="stable")
+        events = ProtocolEvents(
+            agent[eo], np.concatenate([e.kind for e in evs]).astype(np.int8)[eo],
+            np.concatenate([e.origin for e in evs])[eo],
+            np.concatenate([e.timestamp for e in evs]).astype(float)[eo],
+        )  # fmt: skip
+        shown = None if all(d.signals is None for d in decisions) else signals
+        return Decision(refs, modes, messages, events, forces, shown)
+
+
+class GroupedOnboard:
+    """The batch engine of replicas whose ``params`` differ: one onboard (an
+    :class:`~shoal.engines.BatchOnboard`) per group of replicas with equal values
+    (:func:`params_groups`), each deciding for its replicas' agents."""
+
+    def __init__(self, onboards: list[Any], groups: list[list[int]], layout: Layout) -> None:
+        self.onboards = onboards
+        self.subsets = [Subset(layout, g) for g in groups]
+        self.layout = layout
+
+    def decide(self, positions: Array, velocities: Array, obs: Observations, inbox: Inbox):
+        decisions = []
+        for onboard, sub in zip(self.onboards, self.subsets, strict=True):
+            o, box = sub.take(obs, inbox)
+            decisions.append(onboard.decide(positions[sub.rows], velocities[sub.rows], o, box))
+        return self.subsets[0].put(self.subsets, decisions, len(positions))
+
+    def protocol_counts(self, rows: slice) -> dict[str, int]:
+        r = rows.start // self.layout.n
+        for onboard, sub in zip(self.onboards, self.subsets, strict=True):
+            if sub.rank[r] >= 0:
+                return onboard.protocol_counts(sub.layout.agents(int(sub.rank[r])))
+        raise IndexError(r)
+
+
+class Parts:
+    """A world part that each replica keeps to itself: one object per replica, behind the
+    interface of one object over all rows (each method splits the step's arrays by replica,
+    calls every replica's object, and joins the answers).
+
+    Parameters
+    ----------
+    parts : list
+        One object per replica, in replica order.
+    layout : Layout
+    """
+
+    def __init__(self, parts: list[Any], layout: Layout) -> None:
+        self.parts = parts
+        self.layout = layout
+
+    def __getitem__(self, r: int) -> Any:
+        return self.parts[r]
+
+    def __len__(self) -> int:
+        return len(self.parts)
+
+    def _rows(self, arr: Array, r: int) -> Array:
+        return arr[self.layout.agents(r)]
+
+    # Sensing, ObstacleSensing, Gnss
+    def observe(self, *args: Any) -> Any:
+        if len(args) == 1 and isinstance(args[0], Observations):  # Faults.observe(obs)
+            obs = self.layout.split_observations(args[0])
+            return self.layout.join_observations(
+                [p.observe(o) for p, o in zip(self.parts, obs, strict=True)]
+            )
+        if len(args) == 1:  # ObstacleSensing.observe(positions) -> (owner, rel)
+            got = [p.observe(self._rows(args[0], r)) for r, p in enumerate(self.parts)]
+            n = self.layout.n
+            return (
+                np.concatenate([o + r * n for r, (o, _) in enumerate(got)]).astype(np.intp),
+                np.concatenate([rel for _, rel in got]),
+            )
+        time, pos, vel, ipos = args  # Sensing.observe(time, positions, velocities, intr)
+        ipos = np.asarray(ipos).reshape(-1, 3)
+        return self.layout.join_observations([
+            p.observe(
+                time, self._rows(pos, r), self._rows(vel, r),
+                ipos[self.layout.interferers(r)] if len(ipos) else ipos,
+            )
+            for r, p in enumerate(self.parts)
+        ])  # fmt: skip
+
+    def fix(self, positions: Array) -> Array:
+        return np.concatenate([p.fix(self._rows(positions, r)) for r, p in enumerate(self.parts)])
+
+    # Radio
+    def send(self, step: int, positions: Array, messages: MessageBatch) -> None:
+        if not len(messages):
+            return
+        split = self.layout.split_messages(messages)
+        for r, (p, msgs) in enumerate(zip(self.parts, split, strict=True)):
+            if len(msgs):
+                p.send(step, self._rows(positions, r), msgs)
+
+    def deliver(self, *args: Any) -> Inbox:
+        if len(args) == 1:  # Radio.deliver(step)
+            return self.layout.join_inboxes([p.deliver(args[0]) for p in self.parts])
+        time, positions, inbox = args  # Faults.deliver(time, positions, inbox)
+        return self.layout.join_inboxes([
+            p.deliver(time, self._rows(positions, r), box)
+            for r, (p, box) in enumerate(
+                zip(self.parts, self.layout.split_inbox(inbox), strict=True)
+            )
+        ])  # fmt: skip
+
+    # Hostile
+    @property
+    def configs(self) -> Any:
+        return self.parts[0].configs
+
+    def transmit(self, step: int, time: float, positions: Array, radio: Parts) -> None:
+        for r, p in enumerate(self.parts):
+            p.transmit(step, time, self._rows(positions, r), radio[r])
+
+    # Faults
+    def update(self, *args: Any) -> None:
+        if len(args) == 1:  # ObstacleContacts.update(positions)
+            for r, p in enumerate(self.parts):
+                p.update(self._rows(args[0], r))
+            return
+        time, positions = args
+        for r, p in enumerate(self.parts):
+            p.update(time, self._rows(positions, r))
+
+    def decide(self, *args: Any) -> Decision:
+        if len(args) == 4:  # Onboard.decide(positions, velocities, obs, inbox)
+            pos, vel, obs, inbox = args
+            lay = self.layout
+            return lay.join_decisions([
+                p.decide(self._rows(pos, r), self._rows(vel, r), o, box)
+                for r, (p, o, box) in enumerate(
+                    zip(
+                        self.parts, lay.split_observations(obs), lay.split_inbox(inbox),
+                        strict=True,
+                    )
+                )
+            ])  # fmt: skip
+        time, positions, decision = args  # Faults.decide
+        return self.layout.join_decisions([
+            p.decide(time, self._rows(positions, r), d)
+            for r, (p, d) in enumerate(
+                zip(self.parts, self.layout.split_decision(decision), strict=True)
+            )
+        ])  # fmt: skip
+
+    def record(self, modes: NDArray, dt: float) -> None:
+        for r, p in enumerate(self.parts):
+            p.record(self._rows(modes, r), dt)
+
+    @property
+    def lost(self) -> NDArray[np.bool_]:
+        return np.concatenate([p.lost for p in self.parts])
+
+    def protocol_counts(self, r: int) -> dict[str, int]:
+        return self.parts[r].protocol_counts()
+
+
+
+class ReplicaInterferers:
+    """The interferers of every replica (rows ``r * M`` to ``r * M + M - 1``): one
+    :class:`WaypointsFleet` when every strategy is ``waypoints``, else each replica's own
+    :class:`~shoal.interferers.Interferers`, commanded with its replica's swarm."""
+
+    def __init__(self, containers: list[Interferers], layout: Layout) -> None:
         self.containers = containers
-        self.m = m
+        self.layout = layout
         strategies = [s for c in containers for s in c.strategies]
         self.fleet: WaypointsFleet | None = None
-        if m and all(type(s) is Waypoints for s in strategies):
+        if layout.m and all(type(s) is Waypoints for s in strategies):
             start = np.concatenate([c.state.position for c in containers])
             self.fleet = WaypointsFleet(strategies, start)  # type: ignore[arg-type]
 
     @property
-    def position(self) -> Array:
-        if self.m == 0:
-            return np.zeros((0, 3))
+    def state(self) -> VehicleState:
         if self.fleet is not None:
-            return self.fleet.state.position
-        return np.concatenate([c.state.position for c in self.containers])
+            return self.fleet.state
+        states = [c.state for c in self.containers]
+        return VehicleState(
+            np.concatenate([s.position for s in states]),
+            np.concatenate([s.velocity for s in states]),
+            np.concatenate([s.acceleration for s in states]),
+        )
 
-    def act(self, time: float, pos: Array, vel: Array, n: int, dt: float, steps: int) -> None:
-        if self.m == 0:
+    @state.setter
+    def state(self, value: VehicleState) -> None:
+        if self.fleet is not None:
+            self.fleet.state = value
+            return
+        for r, c in enumerate(self.containers):
+            s = self.layout.interferers(r)
+            c.state = VehicleState(value.position[s], value.velocity[s], value.acceleration[s])
+
+    def command(
+        self, time: float, pos: Array, vel: Array, alive: NDArray[np.bool_] | None = None
+    ) -> None:
+        """Every replica's :meth:`Interferers.command` with its swarm's rows (only the agents
+        ``alive``, where given)."""
+        if self.fleet is not None or not self.layout.m:
+            return
+        for r, c in enumerate(self.containers):
+            s = self.layout.agents(r)
+            p, v = pos[s], vel[s]
+            if alive is not None and not alive[s].all():
+                p, v = p[alive[s]], v[alive[s]]
+            c.command(time, p, v)
+
+    def advance(self, time: float, dt: float, steps: int) -> None:
+        if not self.layout.m:
             return
         if self.fleet is not None:
             self.fleet.advance(time, dt, steps)
             return
-        for r, c in enumerate(self.containers):
-            c.command(time, pos[r * n : (r + 1) * n], vel[r * n : (r + 1) * n])
+        for c in self.containers:
             c.advance(dt, steps)
 
 
-# -- the engine -----------------------------------------------------------------------------
+# -- lists of runs --------------------------------------------------------------------------
 
 
 class Ensemble:
-    """R replicas of one scenario shape, run together (see the module docstring).
+    """R runs of one scenario shape as one simulation (:func:`shoal.simulate.run_replicas`).
 
     Parameters
     ----------
     scenarios : sequence of Scenario
-        The replicas, in order; all of one shape (:func:`shape_key`: they may differ only in
-        ``seed``, ``name`` and ``description``; :func:`group_shapes` splits a mixed list).
+        The replicas, in order; all of one shape (:func:`shape_key`; :func:`group_shapes`
+        splits a mixed list).
     controller : callable, optional
-        A user's onboard controller factory (:class:`shoal.simulate.Simulation`); it runs
-        per agent, so the replicas then run one by one.
-
-    Attributes
-    ----------
-    fallback_reason : str or None
-        The feature that makes :meth:`run` run the replicas one by one with
-        :func:`shoal.simulate.run`, or None (the fast path).
+        A user's onboard controller factory (:class:`shoal.simulate.Simulation`), run per
+        agent in every replica.
 
     Raises
     ------
     ParamsError
-        If ``scenarios`` is empty or two of them differ in shape (the message names the
-        first field that differs).
+        If ``scenarios`` is empty or two of them differ in shape (:func:`check_shapes`).
     """
 
-    def __init__(
-        self, scenarios: Sequence[Scenario], controller: ControllerFactory | None = None
-    ) -> None:
+    def __init__(self, scenarios: Sequence[Scenario], controller: Any = None) -> None:
         self.scenarios = list(scenarios)
         self.controller = controller
-        if not self.scenarios:
-            raise ParamsError("Ensemble: no scenarios given (expected at least one)")
-        first = self.scenarios[0]
-        key = shape_key(first)
-        for k, sc in enumerate(self.scenarios[1:], start=1):
-            if shape_key(sc) != key:
-                field = (
-                    "the number of interferers"
-                    if len(sc.interferers) != len(first.interferers)
-                    else _first_difference(
-                        first.model_dump(mode="json"), sc.model_dump(mode="json")
-                    )
-                )
-                raise ParamsError(
-                    f"Ensemble: scenario {k} differs from scenario 0 in {field}: the replicas "
-                    "of one ensemble may differ only in seed and in their interferers' settings "
-                    "(group them with group_shapes)"
-                )
-        self.fallback_reason = (
-            "a user controller (run per agent on the reference path)"
-            if controller is not None
-            else unsupported(first)
-        )
-        #: wall time of each phase summed over the steps, s (fast path)
+        check_shapes(self.scenarios)
+        #: wall time of each phase summed over the steps, s
         self.phase_seconds: dict[str, float] = {}
 
     def run(self) -> list[dict[str, Any]]:
@@ -541,206 +1031,12 @@ class Ensemble:
             ``shoal.simulate.run(scenario).metrics`` (``wall_time_s`` is this ensemble's
             wall time per replica).
         """
-        if self.fallback_reason is not None:
-            return [run(sc, controller=self.controller).metrics for sc in self.scenarios]
-        return _FastEnsemble(self.scenarios).run(self.phase_seconds)
+        from shoal.simulate import run_replicas
 
-
-class _FastEnsemble:
-    """The fast path: one step of every phase for all replicas (module docstring)."""
-
-    def __init__(self, scenarios: list[Scenario]) -> None:
-        self.scenarios = scenarios
-        sc = self.sc = scenarios[0]
-        self.replicas = reps = len(scenarios)
-        self.dt = sc.timing.control_dt
-        self.planar = sc.dimensions == 2
-        inits, senses, radios = [], [], []
-        for s in scenarios:
-            init_ss, sense_ss, radio_ss, _ = np.random.SeedSequence(s.seed).spawn(4)
-            inits.append(initial_positions(s.swarm, s.dimensions, np.random.default_rng(init_ss)))
-            senses.append(np.random.default_rng(sense_ss))
-            radios.append(np.random.default_rng(radio_ss))
-        self.n = n = len(inits[0])
-        positions = np.concatenate(inits)
-        velocities = (
-            np.tile(np.asarray(sc.swarm.velocities, dtype=float).reshape(-1, 3), (reps, 1))
-            if sc.swarm.velocities is not None
-            else np.zeros_like(positions)
+        results = run_replicas(
+            self.scenarios, controller=self.controller, phase_seconds=self.phase_seconds
         )
-        if self.planar:
-            velocities[:, 2] = 0.0
-        self.altitude = positions[:, 2].copy()
-        self.state = VehicleState(positions, velocities, np.zeros_like(positions))
-        self.vehicle = make_vehicle(sc.swarm.vehicle, n * reps)
-        self.search = ReplicaSearch(n)
-        self.m = m = len(sc.interferers)
-        self._sense_draws, self._radio_draws = ReplicaDraws(senses), ReplicaDraws(radios)
-        self.step_index = 0
-        self.time = 0.0
-        self._reset_onboard()
-        if sc.swarm.settle > 0:
-            self._settle(sc.swarm.settle)
-        inits = [self.state.position[r * n : (r + 1) * n] for r in range(reps)]
-        containers = [
-            Interferers(
-                list(s.interferers), s.swarm.vehicle.max_speed, s.swarm.vehicle.max_acceleration,
-                p.mean(axis=0), swarm_positions=p,
-            )
-            for s, p in zip(scenarios, inits, strict=True)
-        ]  # fmt: skip
-        self.interferers = _Interferers(containers, m)
-        self.steps = round(sc.duration / self.dt)
-        self.metrics = _ReplicaMetrics(sc, n, m, reps, self.steps)
-        self.modes = np.zeros(n * reps, dtype=np.int8)
-
-    def _reset_onboard(self) -> None:
-        """Simulation._reset_onboard: fresh controllers, signals, sensors and radio (the
-        sensing and radio generators go on)."""
-        sc, n, reps = self.sc, self.n, self.replicas
-        proto = sc.params.protocol
-        # the protocol's bounds of one replica's swarm, not of the R * N agents
-        fixed = proto.model_copy(
-            update={"max_origins": proto.origin_bound(n), "max_accepted": proto.accept_bound(n)}
-        )
-        self.controller = BatchController(
-            n * reps, sc.params.model_copy(update={"protocol": fixed}), sc.controller, events=False
-        )
-        self.signals = SignalRecognition(
-            n * reps, sc.controller.implicit.symbol_steps(sc.timing.control_dt)
-        )
-        self.sensing = ReplicaSensing(
-            n, self.m, sc.sensing, sc.params.neighbor_radius, self.dt, self._sense_draws,
-            planar=self.planar, search=self.search, body_radius=sc.swarm.body_radius,
-        )  # fmt: skip
-        self.radio = ReplicaRadio(
-            n, reps, sc.radio, sc.params.neighbor_radius, self.dt, self._radio_draws,
-            self.search,
-        )  # fmt: skip
-
-    def _settle(self, duration: float) -> None:
-        """Simulation._settle: flock without interferers for ``duration`` s, then restart
-        the clock and the onboard state."""
-        none = np.zeros((0, 3))
-        for _ in range(round(duration / self.dt)):
-            obs = self.sensing.observe(self.time, self.state.position, self.state.velocity, none)
-            obs = self.signals.attach(self.step_index, obs)
-            inbox = self.radio.deliver(self.step_index)
-            decision = self.controller.step(self.state.position, self.state.velocity, obs, inbox)
-            self.signals.show(self.step_index, decision.displayed_signals())
-            self.radio.send(self.step_index, self.state.position, decision.messages)
-            self._move(decision.desired_positions, frozen=False)
-            self.step_index += 1
-            self.time = self.step_index * self.dt
-        self.step_index, self.time = 0, 0.0
-        if self.sc.swarm.frozen:
-            zero = np.zeros_like(self.state.position)
-            self.state = VehicleState(self.state.position, zero, zero.copy())
-        self._reset_onboard()
-
-    def _move(self, refs: Array, frozen: bool) -> None:
-        """The vehicles track the references over the physics substeps (not when frozen)."""
-        sc = self.sc
-        if frozen:
-            return
-        if self.planar:
-            refs = refs.copy()
-            refs[:, 2] = self.altitude
-        self.vehicle.set_reference(self.state, refs, self.dt)
-        self.state = self.vehicle.advance(
-            self.state, sc.timing.physics_dt, sc.timing.substeps,
-            self.altitude if self.planar else None,
-        )  # fmt: skip
-
-    def _reacting(self, obs: Observations) -> NDArray[np.bool_]:
-        """Simulation._reacting of every replica, (R,) bool."""
-        out = np.zeros(self.replicas, dtype=bool)
-        if len(obs.interferer_rel) == 0:
-            return out
-        p = self.sc.params
-        ctrl = self.sc.controller
-        closest = replica_min_norm(
-            np.ascontiguousarray(obs.interferer_rel, dtype=float),
-            np.asarray(obs.interferer_owner, dtype=np.int64), self.n, self.replicas,
-        )  # fmt: skip
-        if ctrl.evasion:
-            return closest < p.escape.d_e1
-        if ctrl.interferer_as_obstacle:
-            sep = ctrl.obstacle_separation or p.separation
-            for r in np.flatnonzero(np.isfinite(closest)):
-                out[r] = forces.separation_magnitude(float(closest[r]), p, sep) > 0
-        return out
-
-    def _step(self, timed: dict[str, float]) -> None:
-        clock = _time.perf_counter
-        t0 = clock()
-        ipos = self.interferers.position
-        obs = self.sensing.observe(self.time, self.state.position, self.state.velocity, ipos)
-        obs = self.signals.attach(self.step_index, obs)
-        reacting = self._reacting(obs)
-        t1 = clock()
-        inbox = self.radio.deliver(self.step_index)
-        t2 = clock()
-        decision = self.controller.step(self.state.position, self.state.velocity, obs, inbox)
-        self.signals.show(self.step_index, decision.displayed_signals())
-        t3 = clock()
-        self.radio.send(self.step_index, self.state.position, decision.messages)
-        t4 = clock()
-        self.metrics.update(
-            self.step_index, self.time, self.state.position, self.state.velocity,
-            decision.modes, ipos, reacting,
-        )  # fmt: skip
-        self.modes = decision.modes
-        t5 = clock()
-        sc = self.sc
-        self._move(decision.desired_positions, sc.swarm.frozen)
-        self.interferers.act(
-            self.time, self.state.position, self.state.velocity, self.n,
-            sc.timing.physics_dt, sc.timing.substeps,
-        )  # fmt: skip
-        self.step_index += 1
-        self.time = self.step_index * self.dt
-        t6 = clock()
-        for phase, dt in (
-            ("sense", t1 - t0), ("communicate", t2 - t1 + t4 - t3), ("decide", t3 - t2),
-            ("record", t5 - t4), ("act", t6 - t5),
-        ):  # fmt: skip
-            timed[phase] = timed.get(phase, 0.0) + dt
-
-    def run(self, timed: dict[str, float]) -> list[dict[str, Any]]:
-        start = _time.perf_counter()
-        for _ in range(self.steps):
-            self._step(timed)
-        if self.radio.malformed or self.radio.rejected:
-            raise RuntimeError("ensemble radio: genuine copies were dropped at reception")
-        wall = (_time.perf_counter() - start) / self.replicas
-        st = self.controller.protocol.state
-        rejected = st.rejected.reshape(self.replicas, self.n).sum(axis=1)
-        evicted = st.evicted.reshape(self.replicas, self.n).sum(axis=1)
-        out = []
-        for r, sc in enumerate(self.scenarios):
-            meta = {
-                "status": "complete",
-                "shoal_version": __version__,
-                "scenario": sc.name,
-                "seed": sc.seed,
-                "steps_run": self.step_index,
-                "steps_total": self.steps,
-                "wall_time_s": wall,
-                "messages_sent": int(self.radio.sent_r[r]),
-                "messages_delivered": int(self.radio.delivered_r[r]),
-                "messages_dropped": int(self.radio.dropped_r[r]),
-                "messages_injected": 0,
-                "messages_malformed": 0,
-                "messages_rejected": 0,
-                "protocol_rejected": int(rejected[r]),
-                "protocol_evicted": int(evicted[r]),
-            }
-            out.append({**self.metrics.summary(r), **meta})
-        return out
-
-
-# -- parallel -------------------------------------------------------------------------------
+        return [r.metrics for r in results]
 
 
 def _run_chunk(scenarios: list[Scenario]) -> list[dict[str, Any]]:

@@ -46,7 +46,7 @@ import signal
 import socket
 import threading
 import time as _time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,16 +57,32 @@ from numpy.typing import NDArray
 
 from shoal import __version__, forces
 from shoal.boundary import Decision, Inbox, Observations
-from shoal.engines import BatchOnboard, ControllerFactory, Onboard, PerAgentOnboard
-from shoal.equations import min_row_norm
+from shoal.engines import BatchOnboard, ControllerFactory, PerAgentOnboard
+from shoal.ensemble import (
+    VECTOR_AGENTS,
+    GroupedOnboard,
+    Layout,
+    Parts,
+    ReplicaDraws,
+    ReplicaInterferers,
+    ReplicaMetrics,
+    ReplicaRadio,
+    ReplicaSearch,
+    ReplicaSensing,
+    check_shapes,
+    params_groups,
+    vector_radio,
+    vector_sensing,
+)
+from shoal.ensemble_kernels import replica_min_norm
 from shoal.faults import Faults
 from shoal.hostile import Hostile
 from shoal.interferers import Interferers
 from shoal.jit import jit
 from shoal.metrics.core import ObstacleContacts
-from shoal.neighbors import CellListSearch
+from shoal.neighbors import CellListSearch, NeighborSearch
 from shoal.obstacles import ObstacleWorld
-from shoal.params import ParamsError
+from shoal.params import ParamsError, SwarmParams
 from shoal.radio import ArrayRadio, Radio
 from shoal.recording import Recorder, StepRecord, write_atomic
 from shoal.scenario import GeneratorConfig, Scenario, SwarmConfig
@@ -85,6 +101,7 @@ __all__ = [
     "initial_positions",
     "load_checkpoint",
     "run",
+    "run_replicas",
 ]
 
 #: The phases of a control step, as timed in :attr:`Simulation.phase_seconds`.
@@ -295,7 +312,14 @@ def check_world(scenario: Scenario) -> None:
 
 
 class Simulation:
-    """One scenario, stepped one control step at a time.
+    """R >= 1 replicas of one scenario shape, stepped one control step at a time (a single
+    run is R = 1; :mod:`shoal.ensemble` says how the replicas are stepped as one).
+
+    ``scenario``: one :class:`~shoal.scenario.Scenario`, or a sequence of R of one shape
+    (:func:`~shoal.ensemble.check_shapes`: they may differ in their seed and their
+    interferers' settings). Replica r's agents are rows ``r * N`` to ``r * N + N - 1`` of
+    every array of the world state; each replica's results are bit for bit those of its
+    single run.
 
     ``scenario.engine`` picks who decides (:mod:`shoal.engines`): ``"batch"`` (the batch
     engine with :class:`~shoal.radio.ArrayRadio`) or ``"reference"`` (one
@@ -305,33 +329,49 @@ class Simulation:
     :mod:`shoal.controller_template`), run per agent on the reference path. Everything else
     (sensing, physics, interferers, random draws) is the same code for every engine.
 
-    ``out_dir``: where the recorder writes the run folder's tables (None: metrics only).
-    ``events``: whether the batch engine reports protocol events (the per-agent path always
-    does); without them it decides the same.
+    ``out_dir``: where the recorder writes the run folder's tables (None: metrics only); for
+    R replicas a sequence of R such folders (or None). ``events``: whether the batch engine
+    reports protocol events (the per-agent path always does); without them it decides the
+    same.
     """
 
     def __init__(
         self,
-        scenario: Scenario,
+        scenario: Scenario | Sequence[Scenario],
         events: bool = True,
-        out_dir: Path | None = None,
+        out_dir: Path | Sequence[Path | None] | None = None,
         controller: ControllerFactory | None = None,
     ) -> None:
-        self.scenario = sc = scenario
+        scenarios = [scenario] if isinstance(scenario, Scenario) else list(scenario)
+        check_shapes(scenarios)
+        self.scenarios = scenarios
+        self.scenario = sc = scenarios[0]
+        self.replicas = reps = len(scenarios)
+        if out_dir is None or isinstance(out_dir, str | Path):
+            out_dirs = [None if out_dir is None else Path(out_dir)] * reps
+        else:
+            out_dirs = [None if d is None else Path(d) for d in out_dir]
+        if len(out_dirs) != reps or (reps > 1 and isinstance(out_dir, str | Path)):
+            raise ParamsError(f"Simulation: {reps} replicas need {reps} run folders (or None)")
         self.controller_factory = controller
         self.engine = "custom" if controller is not None else sc.engine
         self.events = events
         self.dt = sc.timing.control_dt
         self.substeps = sc.timing.substeps
         self.planar = sc.dimensions == 2
-        streams = seed_streams(sc.seed)
-        init_ss, sense_ss, radio_ss, hostile_ss, gnss_ss, faults_ss = streams[:6]
-        forest_ss, obstacle_ss = streams[6:]
-        positions = initial_positions(sc.swarm, sc.dimensions, np.random.default_rng(init_ss))
-        self.n = len(positions)
-        self._build_obstacles(forest_ss, obstacle_ss)
+        streams = [seed_streams(s.seed) for s in scenarios]
+        gens = [[np.random.default_rng(ss) for ss in st] for st in streams]
+        positions = np.concatenate(
+            [
+                initial_positions(s.swarm, s.dimensions, g[0])
+                for s, g in zip(scenarios, gens, strict=True)
+            ]
+        )
+        self.n = len(positions) // reps
+        self.layout = Layout(self.n, len(sc.interferers), reps)
+        self._build_obstacles(gens)
         velocities = (
-            np.asarray(sc.swarm.velocities, dtype=float).reshape(-1, 3)
+            np.tile(np.asarray(sc.swarm.velocities, dtype=float).reshape(-1, 3), (reps, 1))
             if sc.swarm.velocities is not None
             else np.zeros_like(positions)
         )
@@ -339,96 +379,162 @@ class Simulation:
             velocities[:, 2] = 0.0
         self.altitude = positions[:, 2].copy()
         self.state = VehicleState(positions, velocities, np.zeros_like(positions))
-        self.vehicle = make_vehicle(sc.swarm.vehicle, self.n)
-        self.search = CellListSearch()
-        self._sense_rng = np.random.default_rng(sense_ss)
-        self._radio_rng = np.random.default_rng(radio_ss)
+        self.vehicle = make_vehicle(sc.swarm.vehicle, self.n * reps)
+        self.search: NeighborSearch = CellListSearch() if reps == 1 else ReplicaSearch(self.n)
+        self._searches = [self.search] if reps == 1 else [CellListSearch() for _ in scenarios]
+        self._sense_rngs = [g[1] for g in gens]
+        self._radio_rngs = [g[2] for g in gens]
+        self._sense_draws = ReplicaDraws(self._sense_rngs)
+        self._radio_draws = ReplicaDraws(self._radio_rngs)
         self.gnss = (
-            Gnss(sc.sensing.gnss, self.n, self.dt, np.random.default_rng(gnss_ss), self.planar)
+            self._each([Gnss(sc.sensing.gnss, self.n, self.dt, g[4], self.planar) for g in gens])
             if sc.sensing.gnss is not None
             else None
         )
         self.step_index = 0
         self.time = 0.0
-        self.modes = np.zeros(self.n, dtype=np.int8)
+        self.modes = np.zeros(self.n * reps, dtype=np.int8)
         self.phase_seconds = dict.fromkeys(PHASES, 0.0)
-        self.interferers: Interferers | None = None
-        self.hostile: Hostile | None = None
-        self.faults: Faults | None = None  # none during the settle phase
+        self.interferers: Any = None
+        self.hostile: Any = None
+        self.faults: Any = None  # none during the settle phase
         self._reset_onboard()
         if sc.swarm.settle > 0:
             self._settle(sc.swarm.settle)
-        self.interferers = Interferers(
-            list(sc.interferers),
-            sc.swarm.vehicle.max_speed,
-            sc.swarm.vehicle.max_acceleration,
-            self.state.position.mean(axis=0),
-            swarm_positions=self.state.position,
-            avoid_obstacles=sc.world.interferers_avoid,
-        )
-        if self.obstacle_world is not None:
-            self.interferers.obstacles = self.obstacle_world
-        self.hostile = Hostile(
-            list(sc.hostile), self.n, self.dt, self.state.position.mean(axis=0),
-            self.radio.range, np.random.default_rng(hostile_ss),
-        )  # fmt: skip
-        if sc.faults:
-            self.faults = Faults(
-                list(sc.faults), self.n, np.random.default_rng(faults_ss), self.planar
+        lay = self.layout
+        containers = []
+        for r, (s, world) in enumerate(zip(scenarios, self.obstacle_worlds, strict=True)):
+            p = self.state.position[lay.agents(r)]
+            c = Interferers(
+                list(s.interferers), s.swarm.vehicle.max_speed, s.swarm.vehicle.max_acceleration,
+                p.mean(axis=0), swarm_positions=p, avoid_obstacles=s.world.interferers_avoid,
+            )  # fmt: skip
+            if world is not None:
+                c.obstacles = world
+            containers.append(c)
+        self.interferers = containers[0] if reps == 1 else ReplicaInterferers(containers, lay)
+        self.hostile = self._each([
+            Hostile(
+                list(s.hostile), self.n, self.dt, self.state.position[lay.agents(r)].mean(axis=0),
+                self._radio_of(r).range, g[3],
             )
-        self.recorder = Recorder(sc, self.n, self.dt, self.search, out_dir, self.events)
+            for r, (s, g) in enumerate(zip(scenarios, gens, strict=True))
+        ])  # fmt: skip
+        if sc.faults:
+            self.faults = self._each(
+                [
+                    Faults(list(s.faults), self.n, g[5], self.planar)
+                    for s, g in zip(scenarios, gens, strict=True)
+                ]
+            )
+        self.replica_metrics: ReplicaMetrics | None = None
+        self.recorders: list[Recorder] = []
+        if reps > 1 and all(d is None for d in out_dirs) and not sc.record.metrics and (
+            self.n <= VECTOR_AGENTS and lay.m <= VECTOR_AGENTS
+        ):
+            steps = round(sc.duration / self.dt)
+            self.replica_metrics = ReplicaMetrics(sc, self.n, lay.m, reps, steps)
+        else:
+            self.recorders = [
+                Recorder(s, self.n, self.dt, search, d, self.events)
+                for s, search, d in zip(scenarios, self._searches, out_dirs, strict=True)
+            ]
+
+    @property
+    def recorder(self) -> Recorder:
+        """The first replica's recorder (a single run's)."""
+        return self.recorders[0]
+
+    @property
+    def obstacle_world(self) -> ObstacleWorld | None:
+        """The first replica's static obstacles (a single run's), or None."""
+        return self.obstacle_worlds[0]
 
     # -- set-up -----------------------------------------------------------------------------
-    def _build_obstacles(self, forest_ss: Any, obstacle_ss: Any) -> None:
+    def _each(self, parts: list[_T]) -> Any:
+        """A world part from one object per replica: the object itself for one replica,
+        else :class:`~shoal.ensemble.Parts` over them."""
+        return parts[0] if self.replicas == 1 else Parts(parts, self.layout)
+
+    def _part(self, part: Any, r: int) -> Any:
+        """Replica ``r``'s object of a world part built with :meth:`_each` (or None)."""
+        return part[r] if isinstance(part, Parts) else part
+
+    def _radio_of(self, r: int) -> Any:
+        return self._part(self.radio, r)
+
+    def _build_obstacles(self, gens: list[list[np.random.Generator]]) -> None:
         """The static obstacles, their sensor and their contact count, where the world has
         obstacles or ``sensing.obstacles`` is given (the ground joins the sensed obstacles in
-        3-D); otherwise none of them."""
+        3-D); otherwise none of them. Each replica draws its own forest."""
         sc = self.scenario
         w = sc.world
-        self.obstacle_world: ObstacleWorld | None = None
-        self.obstacle_sensing: ObstacleSensing | None = None
-        self.obstacle_contacts: ObstacleContacts | None = None
+        self.obstacle_worlds: list[ObstacleWorld | None] = [None] * self.replicas
+        self.obstacle_sensing: Any = None
+        self.obstacle_contacts: Any = None
         if not w.has_obstacles and sc.sensing.obstacles is None:
             return
-        world = ObstacleWorld.build(
-            list(w.obstacles), w.forest, None, np.random.default_rng(forest_ss)
-        )
-        self.obstacle_world = world
-        sensed = world
-        if w.ground is not None and not self.planar:
-            sensed = ObstacleWorld(world.cylinders, world.boxes, w.ground)
-        self.obstacle_sensing = ObstacleSensing(
-            sc.sensing.obstacles or ObstacleSensingConfig(), sensed,
-            np.random.default_rng(obstacle_ss), self.planar,
-        )  # fmt: skip
-        self.obstacle_contacts = ObstacleContacts(self.n, sc.swarm.body_radius, world)
+        sensors, contacts = [], []
+        for r, g in enumerate(gens):
+            world = ObstacleWorld.build(list(w.obstacles), w.forest, None, g[6])
+            self.obstacle_worlds[r] = world
+            sensed = world
+            if w.ground is not None and not self.planar:
+                sensed = ObstacleWorld(world.cylinders, world.boxes, w.ground)
+            sensors.append(ObstacleSensing(
+                sc.sensing.obstacles or ObstacleSensingConfig(), sensed, g[7], self.planar,
+            ))  # fmt: skip
+            contacts.append(ObstacleContacts(self.n, sc.swarm.body_radius, world))
+        self.obstacle_sensing = self._each(sensors)
+        self.obstacle_contacts = self._each(contacts)
 
     def _reset_onboard(self) -> None:
-        sc = self.scenario
-        self.onboard: Onboard
+        sc, n, reps = self.scenario, self.n, self.replicas
+        self.onboard: Any
+        vector = reps > 1 and vector_sensing(sc)
         if self.engine == "batch":
-            self.onboard = BatchOnboard(self.n, sc.params, sc.controller, events=self.events)
+            groups = params_groups(self.scenarios)
+            onboards = [self._batch(self.scenarios[g[0]].params, len(g)) for g in groups]
+            self.onboard = (
+                onboards[0] if len(groups) == 1 else GroupedOnboard(onboards, groups, self.layout)
+            )
             radio_cls: type[Radio] | type[ArrayRadio] = ArrayRadio
         else:
-            self.onboard = PerAgentOnboard(
-                self.n, sc.params, sc.controller, self.controller_factory
-            )
+            self.onboard = self._each([
+                PerAgentOnboard(n, s.params, sc.controller, self.controller_factory)
+                for s in self.scenarios
+            ])  # fmt: skip
             radio_cls = Radio
         self.signals = SignalRecognition(
-            self.n, sc.controller.implicit.symbol_steps(sc.timing.control_dt)
+            n * reps, sc.controller.implicit.symbol_steps(sc.timing.control_dt)
         )
-        self.sensing = Sensing(
-            sc.sensing,
-            sc.params.neighbor_radius,
-            self.dt,
-            self._sense_rng,
-            planar=self.planar,
-            search=self.search,
-            body_radius=sc.swarm.body_radius,
-        )
-        self.radio = radio_cls(
-            sc.radio, self.n, sc.params.neighbor_radius, self.dt, self._radio_rng, self.search
-        )
+        args = (sc.params.neighbor_radius, self.dt)
+        opts = {"planar": self.planar, "body_radius": sc.swarm.body_radius}
+        if vector:
+            self.sensing = ReplicaSensing(
+                n, self.layout.m, sc.sensing, *args, self._sense_draws, search=self.search, **opts
+            )
+        else:
+            self.sensing = self._each([
+                Sensing(sc.sensing, *args, g, search=s, **opts)
+                for g, s in zip(self._sense_rngs, self._searches, strict=True)
+            ])  # fmt: skip
+        if reps > 1 and vector_radio(sc, self.engine):
+            self.radio = ReplicaRadio(n, reps, sc.radio, *args, self._radio_draws, self.search)
+        else:
+            self.radio = self._each([
+                radio_cls(sc.radio, n, *args, g, s)
+                for g, s in zip(self._radio_rngs, self._searches, strict=True)
+            ])  # fmt: skip
+
+    def _batch(self, params: SwarmParams, replicas: int) -> BatchOnboard:
+        """The batch engine of ``replicas`` replicas with these ``params``."""
+        n = self.n
+        if self.replicas > 1:  # the protocol's bounds of one replica's swarm, not of R * N
+            proto = params.protocol
+            fixed = {"max_origins": proto.origin_bound(n), "max_accepted": proto.accept_bound(n)}
+            params = params.model_copy(update={"protocol": proto.model_copy(update=fixed)})
+        return BatchOnboard(n * replicas, params, self.scenario.controller, events=self.events)
 
     def _settle(self, duration: float) -> None:
         """Flock without interferers for ``duration`` s (the same phases as :meth:`step`,
@@ -440,9 +546,8 @@ class Simulation:
             self.act(decision, frozen=False)
         self.step_index, self.time = 0, 0.0
         if self.scenario.swarm.frozen:
-            self.state = VehicleState(
-                self.state.position, np.zeros((self.n, 3)), np.zeros((self.n, 3))
-            )
+            zero = np.zeros_like(self.state.position)
+            self.state = VehicleState(self.state.position, zero, zero.copy())
         self.phase_seconds = dict.fromkeys(PHASES, 0.0)
         self._reset_onboard()
 
@@ -455,9 +560,9 @@ class Simulation:
         finally:
             self.phase_seconds[phase] += _time.perf_counter() - start
 
-    def sense(self) -> tuple[Observations, bool]:
+    def sense(self) -> tuple[Observations, NDArray[np.bool_]]:
         """What every agent perceives now (with the recognised signals of the neighbours it
-        localises), and whether some member reacts to an interferer."""
+        localises), and whether some member of each replica reacts to an interferer, (R,)."""
         ipos = self.interferers.state.position if self.interferers else np.zeros((0, 3))
         obs = self.sensing.observe(self.time, self.state.position, self.state.velocity, ipos)
         obs = self.signals.attach(self.step_index, obs)
@@ -511,11 +616,16 @@ class Simulation:
             )  # fmt: skip
         if self.interferers is not None:
             pos, vel = self.state.position, self.state.velocity
-            if self.faults is not None and self.faults.lost.any():  # no lost agent is a target
-                alive = ~self.faults.lost
-                pos, vel = pos[alive], vel[alive]
-            self.interferers.command(self.time, pos, vel)
-            self.interferers.advance(sc.timing.physics_dt, self.substeps)
+            lost = self.faults.lost if self.faults is not None else None
+            alive = None if lost is None or not lost.any() else ~lost  # no lost agent a target
+            if self.replicas > 1:
+                self.interferers.command(self.time, pos, vel, alive)
+                self.interferers.advance(self.time, sc.timing.physics_dt, self.substeps)
+            else:
+                if alive is not None:
+                    pos, vel = pos[alive], vel[alive]
+                self.interferers.command(self.time, pos, vel)
+                self.interferers.advance(sc.timing.physics_dt, self.substeps)
         if sc.world.limited:
             w, r = sc.world, sc.swarm.body_radius
             self.state = hold_in_world(self.state, w.ground, w.ceiling, r)
@@ -526,24 +636,30 @@ class Simulation:
         self.step_index += 1
         self.time = self.step_index * self.dt
 
-    def _reacting(self, obs: Observations) -> bool:
+    def _reacting(self, obs: Observations) -> NDArray[np.bool_]:
         """Does some member's sensing react to an interferer now (for t_d, see
-        docs/metrics.md)? Both tests are monotone in the distance (kappa does not increase
-        with it), so the closest perceived interferer decides."""
+        docs/metrics.md), per replica (R,)? Both tests are monotone in the distance (kappa
+        does not increase with it), so the closest perceived interferer decides."""
+        out = np.zeros(self.replicas, dtype=bool)
         if len(obs.interferer_rel) == 0:
-            return False
+            return out
         p = self.scenario.params
         ctrl = self.scenario.controller
-        closest = min_row_norm(np.ascontiguousarray(obs.interferer_rel, dtype=float))
+        closest = replica_min_norm(
+            np.ascontiguousarray(obs.interferer_rel, dtype=float),
+            np.asarray(obs.interferer_owner, dtype=np.int64), self.n, self.replicas,
+        )  # fmt: skip
         if ctrl.evasion:
-            return bool(closest < p.escape.d_e1)
+            return closest < p.escape.d_e1
         if ctrl.interferer_as_obstacle:
             sep = ctrl.obstacle_separation or p.separation
-            return bool(forces.separation_magnitude(closest, p, sep) > 0)
-        return False
+            for r in np.flatnonzero(np.isfinite(closest)):
+                out[r] = forces.separation_magnitude(float(closest[r]), p, sep) > 0
+        return out
 
-    def step(self) -> StepRecord:
-        """Advance one control step through every phase; return the step's record."""
+    def step(self) -> StepRecord | list[StepRecord]:
+        """Advance one control step through every phase; return the step's record (R = 1),
+        or each replica's (none when the replicas are measured together)."""
         obs, reacting = self.timed("sense", self.sense)
         inbox = self.timed("communicate", self.communicate)
         decision = self.timed("decide", self.decide, obs, inbox)
@@ -553,30 +669,75 @@ class Simulation:
         if self.faults is not None:
             self.faults.record(decision.modes, self.dt)
         if self.obstacle_contacts is not None:
-            self.timed("record", self.obstacle_contacts.update, record.positions)
+            self.timed("record", self.obstacle_contacts.update, self.state.position)
         self.timed("act", self.act, decision)
         return record
 
     def _record(
-        self, obs: Observations, reacting: bool, inbox: Inbox, decision: Decision
-    ) -> StepRecord:
+        self, obs: Observations, reacting: NDArray[np.bool_], inbox: Inbox, decision: Decision
+    ) -> StepRecord | list[StepRecord]:
         assert self.interferers is not None
-        record = StepRecord(
-            time=self.time,
-            step=self.step_index,
-            positions=self.state.position.copy(),
-            velocities=self.state.velocity.copy(),
-            modes=decision.modes,
-            old_modes=self.modes,
-            interferer_positions=self.interferers.state.position.copy(),
-            interferer_velocities=self.interferers.state.velocity.copy(),
-            reacting=reacting,
-            observations=obs,
-            inbox=inbox,
-            decision=decision,
-        )
-        self.recorder.add(record)
-        return record
+        pos, vel = self.state.position.copy(), self.state.velocity.copy()
+        istate = self.interferers.state
+        ipos, ivel = istate.position.copy(), istate.velocity.copy()
+        if self.replica_metrics is not None:
+            self.replica_metrics.update(
+                self.step_index, self.time, pos, vel, decision.modes, ipos, reacting
+            )
+            return []
+        lay = self.layout
+        if self.replicas == 1:
+            parts = [(obs, inbox, decision)]
+        else:
+            parts = list(zip(
+                lay.split_observations(obs), lay.split_inbox(inbox),
+                lay.split_decision(decision), strict=True,
+            ))  # fmt: skip
+        records = []
+        for r, (recorder, (o, box, d)) in enumerate(zip(self.recorders, parts, strict=True)):
+            a, q = lay.agents(r), lay.interferers(r)
+            record = StepRecord(
+                time=self.time, step=self.step_index, positions=pos[a], velocities=vel[a],
+                modes=d.modes, old_modes=self.modes[a], interferer_positions=ipos[q],
+                interferer_velocities=ivel[q], reacting=bool(reacting[r]), observations=o,
+                inbox=box, decision=d,
+            )  # fmt: skip
+            recorder.add(record)
+            records.append(record)
+        return records[0] if self.replicas == 1 else records
+
+    # -- results ----------------------------------------------------------------------------
+    def results(self, r: int) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+        """Replica ``r``'s summary metrics, its series, and its message and protocol counts
+        (the ``messages_*`` and ``protocol_*`` keys of ``metrics.json``)."""
+        if self.replica_metrics is not None:
+            summary, series = self.replica_metrics.summary(r), {}
+        else:
+            summary = self.recorders[r].summary()
+            series = self.recorders[r].timeseries()
+        radio = self._radio_of(r)
+        if isinstance(radio, ReplicaRadio):
+            c = radio.counts(r)
+        else:
+            c = {k: getattr(radio, k) for k in _RADIO_COUNTS}
+        faults = self._part(self.faults, r)
+        if faults is not None:
+            summary.update(faults.summary())
+            # lost: dropped by the radio's link model, or kept back by the faults
+            summary["messages_lost"] = c["dropped"] + faults.blacked_out
+        if self.obstacle_contacts is not None:
+            summary.update(self._part(self.obstacle_contacts, r).summary())
+        counts = {f"messages_{k}": int(v) for k, v in c.items()}
+        if isinstance(self.onboard, Parts):
+            proto = self.onboard.protocol_counts(r)
+        else:
+            proto = self.onboard.protocol_counts(self.layout.agents(r))
+        counts["protocol_rejected"] = proto.get("rejected", 0)
+        counts["protocol_evicted"] = proto.get("evicted", 0)
+        return summary, series, counts
+
+
+_RADIO_COUNTS = ("sent", "delivered", "dropped", "injected", "malformed", "rejected")
 
 
 CHECKPOINT = "checkpoint.pkl"
@@ -767,6 +928,50 @@ def run(
     return result
 
 
+def run_replicas(
+    scenarios: Sequence[Scenario],
+    out_dirs: Sequence[str | Path | None] | None = None,
+    controller: ControllerFactory | None = None,
+    phase_seconds: dict[str, float] | None = None,
+) -> list[RunResult]:
+    """Run R replicas of one scenario shape as one :class:`Simulation`; each replica's
+    result (and run folder, where ``out_dirs`` names one) is its single run's, bit for bit
+    (``wall_time_s``: the simulation's wall time per replica).
+
+    ``out_dirs``: one run folder (or None) per replica; None: metrics only.
+    ``phase_seconds``: updated with the simulation's wall time per phase.
+    """
+    start = _time.perf_counter()
+    scenarios = list(scenarios)
+    outs = [None if d is None else Path(d) for d in (out_dirs or [None] * len(scenarios))]
+    if len(outs) != len(scenarios):
+        raise ParamsError(f"run_replicas: {len(scenarios)} scenarios, {len(outs)} run folders")
+    for sc, out in zip(scenarios, outs, strict=True):
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            write_atomic(
+                out / "scenario.yaml",
+                (f"# resolved by shoal {__version__}\n" + sc.to_yaml()).encode(),
+            )
+    events = any(
+        o is not None and bool(s.record.events) for s, o in zip(scenarios, outs, strict=True)
+    )
+    sim = Simulation(scenarios, events=events, out_dir=outs, controller=controller)
+    for out, world in zip(outs, sim.obstacle_worlds, strict=True):
+        if out is not None and world is not None:
+            _write_json(out / OBSTACLES, world.to_doc())
+    for _ in range(round(sim.scenario.duration / sim.dt)):
+        sim.step()
+    wall = (_time.perf_counter() - start) / len(scenarios)
+    if phase_seconds is not None:
+        for k, v in sim.phase_seconds.items():
+            phase_seconds[k] = phase_seconds.get(k, 0.0) + v
+    return [
+        _finish(sc, sim, out, "complete", None, start, controller, r, wall)
+        for r, (sc, out) in enumerate(zip(scenarios, outs, strict=True))
+    ]
+
+
 def _finish(
     scenario: Scenario,
     sim: Simulation | None,
@@ -775,25 +980,24 @@ def _finish(
     error: str | None,
     start: float,
     controller: ControllerFactory | None,
+    r: int = 0,
+    wall: float | None = None,
 ) -> RunResult:
-    """Write what the recorder holds and ``metrics.json`` with the final status."""
+    """Write what replica ``r``'s recorder holds and ``metrics.json`` with the final status."""
     summary: dict[str, Any] = {}
     series: dict[str, Any] = {}
+    counts: dict[str, Any] = {f"messages_{k}": 0 for k in _RADIO_COUNTS}
+    counts.update(protocol_rejected=0, protocol_evicted=0)
     lost: OSError | None = None
     if sim is not None:
-        try:
-            sim.recorder.close()
-        except OSError as err:  # a full disk: the folder must not claim what it lacks
-            lost = err
-            if status == "complete":
-                status, error = "failed", f"{type(err).__name__}: {err}"[:2000]
-        summary, series = sim.recorder.summary(), sim.recorder.timeseries()
-        if sim.faults is not None:
-            summary.update(sim.faults.summary())
-            # lost: dropped by the radio's link model, or kept back by the faults
-            summary["messages_lost"] = sim.radio.dropped + sim.faults.blacked_out
-        if sim.obstacle_contacts is not None:
-            summary.update(sim.obstacle_contacts.summary())
+        if sim.recorders:
+            try:
+                sim.recorders[r].close()
+            except OSError as err:  # a full disk: the folder must not claim what it lacks
+                lost = err
+                if status == "complete":
+                    status, error = "failed", f"{type(err).__name__}: {err}"[:2000]
+        summary, series, counts = sim.results(r)
     meta: dict[str, Any] = {
         "status": status,
         "shoal_version": __version__,
@@ -801,17 +1005,9 @@ def _finish(
         "seed": scenario.seed,
         "steps_run": sim.step_index if sim is not None else 0,
         "steps_total": round(scenario.duration / scenario.timing.control_dt),
-        "wall_time_s": _time.perf_counter() - start,
-        "messages_sent": sim.radio.sent if sim is not None else 0,
-        "messages_delivered": sim.radio.delivered if sim is not None else 0,
-        "messages_dropped": sim.radio.dropped if sim is not None else 0,
-        "messages_injected": sim.radio.injected if sim is not None else 0,
-        "messages_malformed": sim.radio.malformed if sim is not None else 0,
-        "messages_rejected": sim.radio.rejected if sim is not None else 0,
+        "wall_time_s": _time.perf_counter() - start if wall is None else wall,
+        **counts,
     }
-    counts = sim.onboard.protocol_counts() if sim is not None else {}
-    meta["protocol_rejected"] = counts.get("rejected", 0)
-    meta["protocol_evicted"] = counts.get("evicted", 0)
     if error is not None:
         meta["error"] = error
     if controller is not None:
@@ -821,14 +1017,15 @@ def _finish(
         _write_json(out / "metrics.json", doc)
     if lost is not None:
         raise lost
+    rows = sim.layout.agents(r) if sim is not None else slice(0, 0)
     return RunResult(
         scenario=scenario,
         metrics={**summary, **meta},
         timeseries=series,
         out_dir=out,
         status=status,
-        final_positions=sim.state.position.copy() if sim is not None else np.zeros((0, 3)),
-        final_modes=sim.modes.copy() if sim is not None else np.zeros(0, np.int8),
+        final_positions=sim.state.position[rows].copy() if sim is not None else np.zeros((0, 3)),
+        final_modes=sim.modes[rows].copy() if sim is not None else np.zeros(0, np.int8),
         wall_time=meta["wall_time_s"],
     )
 

@@ -1,8 +1,9 @@
 """Running a sweep: chunks of runs as tasks, on a local process pool or a Dask cluster.
 
 :func:`run_chunk` is the task: it runs a list of :class:`~shoal.sweeps.spec.RunSpec` s of one
-base scenario, one after the other in one process with one compute thread, and returns their
-rows (:mod:`shoal.sweeps.store`). A run that fails gives a row with ``status: failed`` and the
+base scenario in one process with one compute thread (the runs of one shape as the replicas of
+one simulation, :func:`shoal.simulate.run_replicas`) and returns their rows
+(:mod:`shoal.sweeps.store`). A run that fails gives a row with ``status: failed`` and the
 error; the others go on. :func:`sweep` expands the spec, skips the runs the folder already
 holds, sends the remaining chunks to the executor and writes each chunk's rows as they come
 back, so a stop at any moment loses at most the chunks in flight:
@@ -86,21 +87,26 @@ def run_chunk(
     """Run ``runs`` of the ``base`` scenario with the ``fixed`` overrides; their rows.
 
     ``record``: a folder under which each run writes its run folder ``<index>`` (None: in
-    memory only). ``ensemble``: step the runs that share a shape together
-    (:class:`shoal.ensemble.Ensemble`: each run's metrics are those of its single run, bit for
-    bit; its ``wall_time_s`` is its share of the ensemble's); not with ``record``. One compute
-    thread: the parallelism of a sweep is across runs.
+    memory only). ``ensemble``: step the runs that share a shape as one simulation
+    (:func:`shoal.simulate.run_replicas`: each run's metrics and run folder are those of its
+    single run, bit for bit; its ``wall_time_s`` is its share of the simulation's). One
+    compute thread: the parallelism of a sweep is across runs.
     """
     from shoal.jit import set_threads
 
     set_threads(1)
-    if ensemble and record is None and len(runs) > 1:
-        return _run_ensembles(base, fixed, runs)
+    if ensemble and len(runs) > 1:
+        return _run_ensembles(base, fixed, runs, record)
     return _run_singly(base, fixed, runs, record)
 
 
-def _run_ensembles(base, fixed, runs: list[RunSpec]) -> list[dict[str, Any]]:
-    from shoal.ensemble import Ensemble, group_shapes
+def _folder(record: str | None, r: RunSpec) -> Path | None:
+    return None if record is None else Path(record) / f"{r.index:07d}"
+
+
+def _run_ensembles(base, fixed, runs: list[RunSpec], record: str | None) -> list[dict[str, Any]]:
+    from shoal.ensemble import group_shapes
+    from shoal.simulate import run_replicas
 
     scenarios, ok, rows = [], [], {}
     for r in runs:
@@ -111,16 +117,16 @@ def _run_ensembles(base, fixed, runs: list[RunSpec]) -> list[dict[str, Any]]:
             rows[r.index] = _row(r, "failed", f"{type(err).__name__}: {err}"[:2000], 0.0, {})
     for group in group_shapes(scenarios):
         members = [ok[k] for k in group]
-        start = time.perf_counter()
         try:
-            results = Ensemble([scenarios[k] for k in group]).run()
+            results = run_replicas(
+                [scenarios[k] for k in group], [_folder(record, r) for r in members]
+            )
         except Exception:  # find which run fails, one by one
-            for row in _run_singly(base, fixed, members, None):
+            for row in _run_singly(base, fixed, members, record):
                 rows[row["run"]] = row
             continue
-        share = (time.perf_counter() - start) / len(group)
-        for r, metrics in zip(members, results, strict=True):
-            rows[r.index] = _row(r, "complete", None, share, metrics)
+        for r, res in zip(members, results, strict=True):
+            rows[r.index] = _row(r, "complete", None, res.wall_time, res.metrics)
     return [rows[r.index] for r in runs]
 
 
@@ -132,8 +138,7 @@ def _run_singly(base, fixed, runs: list[RunSpec], record: str | None) -> list[di
         start = time.perf_counter()
         try:
             sc = scenario_of(base, fixed, r)
-            out = None if record is None else Path(record) / f"{r.index:07d}"
-            metrics = run(sc, out).metrics
+            metrics = run(sc, _folder(record, r)).metrics
             status, error = "complete", None
         except Exception as err:  # a run that fails is a row, not the end of the sweep
             metrics, status, error = {}, "failed", f"{type(err).__name__}: {err}"[:2000]
@@ -148,8 +153,8 @@ def chunks(runs: list[RunSpec], size: int) -> list[list[RunSpec]]:
 def _chunk_size(spec: SweepSpec, todo: int, workers: int) -> int:
     if spec.chunk is not None:
         return spec.chunk
-    if spec.ensemble and not spec.record:
-        # about 4 tasks per worker, up to 500 runs each: one ensemble call per task
+    if spec.ensemble:
+        # about 4 tasks per worker, up to 500 runs each: one simulation per shape and task
         return max(1, min(500, math.ceil(todo / max(1, 4 * workers))))
     # about 8 tasks per worker: the load balances, and a lost task costs little
     return max(1, min(200, math.ceil(todo / max(1, 8 * workers))))

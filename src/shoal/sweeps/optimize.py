@@ -20,7 +20,10 @@ Folder ``OUT``: ``spec.yaml`` (the spec and its fingerprint; another spec is ref
 parameter values), ``best.yaml`` (the best parameters, as a ``params:`` mapping for a
 scenario, plus any non-params paths as ``set`` overrides) and ``result.json``. A re-run replays
 the optimiser's generations from the stored evaluations (the same draws, the same tells) and
-computes only what is missing, so a stop loses at most the evaluation in progress.
+computes only what is missing, so a stop loses at most the generation in progress. The runs of
+a generation (population x seeds) go out together: every run of one scenario shape steps in
+one simulation (:func:`shoal.simulate.run_replicas`), the candidates' parameter values per
+replica.
 
 The baseline is evaluated first on the same seeds: the scenario's own values (evaluation 0).
 The result says whether the best beats it by more than the seed-to-seed spread (twice the
@@ -234,35 +237,51 @@ def _optimize(spec, folder, force, log, pool, jobs: int) -> dict[str, Any]:
 
     counter = {"next": 0}
 
-    def evaluate_at(values: dict[str, float] | None) -> tuple[float, list[dict[str, Any]]]:
-        index = counter["next"]
-        counter["next"] += 1
-        if index in done:
-            rows = done[index]
-            stored = {n: rows[0].get(n) for n in (values or {})}
-            if any(
-                not np.isclose(stored[n], v, rtol=1e-12, atol=0) for n, v in (values or {}).items()
-            ):
-                raise ParamsError(
-                    f"{short_repr(str(folder), 160)}: stored evaluation {index} was made at "
-                    f"{_describe(stored)}, the optimiser now asks {_describe(values)} (another "
-                    "cma version?); use --force to start over"
-                )
-        else:
+    def evaluate(candidates: list[dict[str, float] | None]) -> list[tuple[float, list]]:
+        """Every candidate's objective and rows; the runs of those not stored yet (a
+        generation's population x seeds) go out as one batch, one simulation per shape."""
+        plans: list[tuple[int, dict[str, float] | None, list | None]] = []
+        todo: list[RunSpec] = []
+        for values in candidates:
+            index = counter["next"]
+            counter["next"] += 1
+            if index in done:
+                rows = done[index]
+                stored = {n: rows[0].get(n) for n in (values or {})}
+                if any(
+                    not np.isclose(stored[n], v, rtol=1e-12, atol=0)
+                    for n, v in (values or {}).items()
+                ):
+                    raise ParamsError(
+                        f"{short_repr(str(folder), 160)}: stored evaluation {index} was made at "
+                        f"{_describe(stored)}, the optimiser now asks {_describe(values)} "
+                        "(another cma version?); use --force to start over"
+                    )
+                plans.append((index, values, rows))
+                continue
             runs = [
                 RunSpec(index * spec.seeds + k, index, k, dict(values or {}))
                 for k in range(spec.seeds)
             ]
-            for r in runs[:1]:
-                scenario_of(base, spec.set, r)  # a bad path fails here, one line
-            rows = run(runs)
-            for row in rows:
-                row["evaluation"] = index
-            _write(folder, index, rows)
-            log(f"evaluation {index}: {_describe(values)} -> {objective(spec.objective, rows):.4g}")
-        return objective(spec.objective, rows), rows
+            scenario_of(base, spec.set, runs[0])  # a bad path fails here, one line
+            plans.append((index, values, None))
+            todo.extend(runs)
+        fresh: dict[int, list[dict[str, Any]]] = {}
+        for row in run(todo) if todo else []:
+            fresh.setdefault(row["point"], []).append(row)
+        out = []
+        for index, values, rows in plans:
+            if rows is None:
+                rows = fresh[index]
+                for row in rows:
+                    row["evaluation"] = index
+                _write(folder, index, rows)
+                log(f"evaluation {index}: {_describe(values)} -> "
+                    f"{objective(spec.objective, rows):.4g}")  # fmt: skip
+            out.append((objective(spec.objective, rows), rows))
+        return out
 
-    base_value, base_rows = evaluate_at(None)
+    ((base_value, base_rows),) = evaluate([None])
     rng = np.random.default_rng(spec.seed)
     opts = {
         "bounds": [0.0, 1.0],
@@ -279,10 +298,11 @@ def _optimize(spec, folder, force, log, pool, jobs: int) -> dict[str, Any]:
         xs = es.ask()
         xs = xs[: spec.budget - counter["next"]]
         losses = []
-        for x in xs:
-            values = {n: float(a + (b - a) * u) for n, a, b, u in zip(names, lo, hi, x,
-                                                                    strict=True)}  # fmt: skip
-            value, rows = evaluate_at(values)
+        population = [
+            {n: float(a + (b - a) * u) for n, a, b, u in zip(names, lo, hi, x, strict=True)}
+            for x in xs
+        ]
+        for values, (value, rows) in zip(population, evaluate(population), strict=True):
             losses.append(-value if np.isfinite(value) else 1e300)
             if np.isfinite(value) and (not np.isfinite(best[0]) or value > best[0]):
                 best = (value, values, rows)
