@@ -150,3 +150,35 @@ def test_replicas_may_differ_in_their_onboard_parameters(engine, tmp_path):
     )
     with pytest.raises(ParamsError, match=r"params\.neighbor_radius"):
         check_shapes([scenarios[0], other])
+
+
+CHASERS = {
+    "intercept": [{"strategy": "intercept", "frame": "swarm", "start": [-30.0, 2.0, 0.0],
+                   "speed_ratio": 0.95, "start_time": 1.0, "stop_time": 9.0}],
+    "pursue_nearest": [{"strategy": "pursue_nearest", "frame": "swarm", "start": [-25, -5, 0],
+                        "level": False, "speed_ratio": 0.9}],
+    "pursue_centroid": [{"strategy": "pursue_centroid", "frame": "swarm", "start": [-25, 5, 0],
+                         "speed_ratio": 0.9}],
+    "approach": [{"strategy": "approach", "frame": "swarm", "start": [-1.0, 0.0, 0.0],
+                  "outside": 20.0, "speed": 2.0}],
+    "pincer": [{"strategy": "pincer", "start": [-30.0, 0.0, 3.0], "index": k} for k in (0, 1)],
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("strategy", sorted(CHASERS))
+def test_every_strategy_flies_over_replicas_as_in_its_single_runs(strategy):
+    """Replicas with other starts (and speeds), an agent lost (no lost agent is a target)."""
+    scenarios = []
+    for k in range(5):
+        configs = [dict(c) for c in CHASERS[strategy]]
+        for c in configs:
+            c["start"] = [c["start"][0] - 2 * k, c["start"][1] + k, c["start"][2]]
+            if "speed_ratio" in c:
+                c["speed_ratio"] = 0.8 + 0.04 * k
+        over = [
+            f"seed={k}", "duration=10", f"interferers={json.dumps(configs)}",
+            'faults=[{"kind": "agent_loss", "count": 1, "start": 4.0}]',
+        ]  # fmt: skip
+        scenarios.append(load_scenario("evasion", over))
+    for sc, res in zip(scenarios, run_replicas(scenarios), strict=True):
+        _assert_same_metrics(run(sc).metrics, res.metrics)

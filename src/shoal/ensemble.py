@@ -937,33 +937,39 @@ class Parts:
 
 class ReplicaInterferers:
     """The interferers of every replica (rows ``r * M`` to ``r * M + M - 1``): one
-    :class:`WaypointsFleet` when every strategy is ``waypoints``, else each replica's own
-    :class:`~shoal.interferers.Interferers`, commanded with its replica's swarm."""
+    :class:`WaypointsFleet` when every strategy is ``waypoints``, else one pooled
+    :class:`~shoal.interferers.Interferers` (:meth:`~shoal.interferers.Interferers.pooled`:
+    each strategy class commanded at once where it can be, every replica's interferers
+    seeing their own swarm) or, where they steer around each replica's own obstacles, each
+    replica's own container."""
 
     def __init__(self, containers: list[Interferers], layout: Layout) -> None:
-        self.containers = containers
         self.layout = layout
         strategies = [s for c in containers for s in c.strategies]
         self.fleet: WaypointsFleet | None = None
+        self.pool: Interferers | None = None
+        self.containers = containers
         if layout.m and all(type(s) is Waypoints for s in strategies):
             start = np.concatenate([c.state.position for c in containers])
             self.fleet = WaypointsFleet(strategies, start)  # type: ignore[arg-type]
+        elif not any(c.avoid_obstacles and c.obstacles is not None for c in containers):
+            self.pool = Interferers.pooled(containers)
+        self.owner = np.repeat(np.arange(layout.replicas), layout.m)
 
     @property
     def state(self) -> VehicleState:
-        if self.fleet is not None:
-            return self.fleet.state
+        if self.fleet is not None or self.pool is not None:
+            return (self.fleet or self.pool).state  # type: ignore[union-attr]
         states = [c.state for c in self.containers]
-        return VehicleState(
-            np.concatenate([s.position for s in states]),
-            np.concatenate([s.velocity for s in states]),
-            np.concatenate([s.acceleration for s in states]),
-        )
+        return VehicleState(*(
+            np.concatenate([getattr(s, f) for s in states])
+            for f in ("position", "velocity", "acceleration")
+        ))  # fmt: skip
 
     @state.setter
     def state(self, value: VehicleState) -> None:
-        if self.fleet is not None:
-            self.fleet.state = value
+        if self.fleet is not None or self.pool is not None:
+            (self.fleet or self.pool).state = value  # type: ignore[union-attr]
             return
         for r, c in enumerate(self.containers):
             s = self.layout.interferers(r)
@@ -974,10 +980,20 @@ class ReplicaInterferers:
     ) -> None:
         """Every replica's :meth:`Interferers.command` with its swarm's rows (only the agents
         ``alive``, where given)."""
-        if self.fleet is not None or not self.layout.m:
+        lay = self.layout
+        if self.fleet is not None or not lay.m:
+            return
+        if self.pool is not None:
+            bounds = np.arange(lay.replicas + 1) * lay.n
+            if alive is not None:
+                rows = np.flatnonzero(alive)
+                pos, vel, bounds = pos[rows], vel[rows], np.searchsorted(rows, bounds)
+            swarm = np.ascontiguousarray(pos, dtype=float)
+            v = np.ascontiguousarray(vel, dtype=float)
+            self.pool.command_views(time, swarm, v, bounds[self.owner], bounds[self.owner + 1])
             return
         for r, c in enumerate(self.containers):
-            s = self.layout.agents(r)
+            s = lay.agents(r)
             p, v = pos[s], vel[s]
             if alive is not None and not alive[s].all():
                 p, v = p[alive[s]], v[alive[s]]
@@ -988,9 +1004,11 @@ class ReplicaInterferers:
             return
         if self.fleet is not None:
             self.fleet.advance(time, dt, steps)
-            return
-        for c in self.containers:
-            c.advance(dt, steps)
+        elif self.pool is not None:
+            self.pool.advance(dt, steps)
+        else:
+            for c in self.containers:
+                c.advance(dt, steps)
 
 
 # -- lists of runs --------------------------------------------------------------------------

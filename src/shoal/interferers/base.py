@@ -604,20 +604,74 @@ class Interferers:
                 )
         view = SwarmView(swarm, vel)
         for i, s in enumerate(self.strategies):
-            steer = s.command(self.time, self._own(i), view)
-            if isinstance(steer, GoalCommand):
-                self._use_goal[i] = True
-                self._goal[i] = steer.goal
-            elif isinstance(steer, VelocityCommand):
-                self._use_goal[i] = False
-                self._v_cmd[i] = steer.velocity
-            else:
-                raise TypeError(
-                    f"{type(s).__name__}.command returned {steer!r}: it must return a "
-                    "VelocityCommand or a GoalCommand"
-                )
+            self._steer(i, s.command(self.time, self._own(i), view))
         if self.obstacles is not None and self.avoid_obstacles and self.m:
             self.avoid()
+
+    def _steer(self, i: int, steer: Steering) -> None:
+        if isinstance(steer, GoalCommand):
+            self._use_goal[i] = True
+            self._goal[i] = steer.goal
+        elif isinstance(steer, VelocityCommand):
+            self._use_goal[i] = False
+            self._v_cmd[i] = steer.velocity
+        else:
+            raise TypeError(
+                f"{type(self.strategies[i]).__name__}.command returned {steer!r}: it must "
+                "return a VelocityCommand or a GoalCommand"
+            )
+
+    @classmethod
+    def pooled(cls, containers: Sequence[Interferers]) -> Interferers:
+        """One container of the interferers of several (the replicas of a simulation, rows
+        in order) that flies each one as its own container would, row by row the same
+        arithmetic; command it with :meth:`command_views`. None of them may steer around
+        obstacles (each replica has its own)."""
+        if any(c.avoid_obstacles and c.obstacles is not None for c in containers):
+            raise ValueError("Interferers.pooled: containers that avoid obstacles fly apart")
+        pool = cls.__new__(cls)
+        pool.configs = tuple(c for x in containers for c in x.configs)
+        pool.strategies = tuple(s for x in containers for s in x.strategies)
+        for name in ("max_speed", "max_acceleration", "_goal", "_use_goal", "_v_cmd"):
+            setattr(pool, name, np.concatenate([getattr(x, name) for x in containers]))
+        pool.state = VehicleState(*(
+            np.concatenate([getattr(x.state, f) for x in containers])
+            for f in ("position", "velocity", "acceleration")
+        ))  # fmt: skip
+        offsets = np.cumsum([0] + [x.m for x in containers])
+        pool._hooked = [int(i + o) for x, o in zip(containers, offsets, strict=False)
+                        for i in x._hooked]  # fmt: skip
+        pool.time = containers[0].time
+        pool.obstacles, pool.avoid_obstacles = None, False
+        return pool
+
+    def command_views(
+        self, time: float, swarm: Array, velocities: Array, lo: NDArray, hi: NDArray
+    ) -> None:
+        """:meth:`command`, interferer k seeing the swarm rows ``lo[k]`` to ``hi[k] - 1`` of
+        ``swarm`` / ``velocities`` (m, m/s); the interferers of a strategy class with a
+        ``fleet_command`` are commanded together (the same steering)."""
+        self.time = float(time)
+        classes: dict[type, list[int]] = {}
+        for i, s in enumerate(self.strategies):
+            classes.setdefault(type(s), []).append(i)
+        for kind, idx in classes.items():
+            rows = np.asarray(idx, dtype=np.int64)
+            fleet = getattr(kind, "fleet_command", None)
+            steers = None if fleet is None else fleet(
+                [self.strategies[i] for i in idx], self.time, self.state.position[rows],
+                swarm, velocities, lo[rows], hi[rows],
+            )  # fmt: skip
+            if steers is None:
+                steers = [
+                    self.strategies[i].command(
+                        self.time, self._own(i),
+                        SwarmView(swarm[lo[i] : hi[i]], velocities[lo[i] : hi[i]]),
+                    )
+                    for i in idx
+                ]  # fmt: skip
+            for i, steer in zip(idx, steers, strict=True):
+                self._steer(i, steer)
 
     def avoid(self) -> None:
         """Deflect every interferer's command around the obstacles (:attr:`obstacles`).

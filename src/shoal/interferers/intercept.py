@@ -24,9 +24,10 @@ from numpy.typing import ArrayLike
 from pydantic import Field
 
 from shoal.interferers.base import Array, SwarmView
-from shoal.interferers.pursuit import Chase, ChaseConfig, nearest_row
+from shoal.interferers.pursuit import Chase, ChaseConfig, nearest_row, nearest_rows
+from shoal.jit import jit
 
-__all__ = ["Intercept", "InterceptInterferer", "intercept_point"]
+__all__ = ["Intercept", "InterceptInterferer", "intercept_point", "intercept_points"]
 
 
 def intercept_point(
@@ -83,6 +84,42 @@ def _smallest_positive_root(a: float, b: float, c: float, scale: float) -> float
     return min(roots) if roots else None
 
 
+@jit
+def intercept_points(positions, swarm, velocities, targets, speed):
+    """:func:`intercept_point` of K flyers at once: flyer k at ``positions[k]`` (m) at
+    ``speed[k]`` m/s towards agent row ``targets[k]`` of ``swarm`` / ``velocities`` (m,
+    m/s); the same arithmetic, (K, 3) m."""
+    out = np.empty((positions.shape[0], 3))
+    for k in range(positions.shape[0]):
+        q, v = swarm[targets[k]], velocities[targets[k]]
+        dx, dy = q[0] - positions[k, 0], q[1] - positions[k, 1]
+        a = v[0] * v[0] + v[1] * v[1] - speed[k] * speed[k]
+        b = 2.0 * (dx * v[0] + dy * v[1])
+        c = dx * dx + dy * dy
+        t = _root(a, b, c, speed[k] * speed[k])
+        for e in range(3):
+            out[k, e] = q[e] if t < 0.0 else q[e] + v[e] * t
+    return out
+
+
+@jit
+def _root(a, b, c, scale):
+    """:func:`_smallest_positive_root`, compiled; -1.0 for None."""
+    if c == 0.0:
+        return -1.0
+    if abs(a) <= 1e-12 * scale:
+        return -c / b if b < 0.0 else -1.0
+    disc = b * b - 4.0 * a * c
+    if disc < 0.0:
+        return -1.0
+    h = -0.5 * (b + math.copysign(math.sqrt(disc), b))
+    best = np.inf
+    for r in (h / a, c / h):
+        if r > 0.0 and r < best:
+            best = r
+    return best if best < np.inf else -1.0
+
+
 class InterceptInterferer(ChaseConfig):
     """An interferer flying to where the nearest agent will be (horizontally)."""
 
@@ -96,6 +133,13 @@ class Intercept(Chase):
 
     config_type = InterceptInterferer
     config: InterceptInterferer
+
+    @classmethod
+    def aims(cls, strategies, positions, swarm, velocities, lo, hi):  # type: ignore[no-untyped-def]
+        """Where each one's nearest agent will be."""
+        speed = np.array([s.max_speed for s in strategies], dtype=float)
+        targets = nearest_rows(positions, swarm, lo, hi)
+        return intercept_points(positions, swarm, velocities, targets, speed)
 
     def aim(self, position: Array, swarm_view: SwarmView) -> Array:
         """Where the nearest agent will be if it keeps its velocity (m)."""

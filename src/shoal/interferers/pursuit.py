@@ -16,10 +16,12 @@ where it will be (no lead); the direction is set once per control step.
 
 from __future__ import annotations
 
+import functools
 from abc import abstractmethod
 from typing import Literal, Self
 
 import numpy as np
+from numpy.typing import NDArray
 from pydantic import Field, model_validator
 
 from shoal.config import MAX_ACCELERATION, MAX_DISTANCE, MAX_DURATION
@@ -44,9 +46,11 @@ __all__ = [
     "ChaseConfig",
     "Pursuit",
     "PursuitInterferer",
+    "chase_velocities",
     "direct_pursuit",
     "level_pursuit",
     "nearest_row",
+    "nearest_rows",
 ]
 
 
@@ -85,6 +89,44 @@ def direct_pursuit(dx, dy, dz, speed):
     if dist > 0.0:
         out[0], out[1], out[2] = dx / dist * speed, dy / dist * speed, dz / dist * speed
     return out
+
+
+@jit
+def chase_velocities(rel, level, speed):
+    """Velocity commands (K, 3) m/s of K chasers, each towards its target ``rel[k]`` (m,
+    from the chaser): :func:`level_pursuit` where ``level[k]``, else :func:`direct_pursuit`,
+    at ``speed[k]`` m/s."""
+    out = np.zeros((rel.shape[0], 3))
+    for k in range(rel.shape[0]):
+        if level[k]:
+            out[k] = level_pursuit(rel[k, 0], rel[k, 1], speed[k])
+        else:
+            out[k] = direct_pursuit(rel[k, 0], rel[k, 1], rel[k, 2], speed[k])
+    return out
+
+
+@jit
+def nearest_rows(positions, swarm, lo, hi):
+    """For each of K points ``positions`` (K, 3) m, the row of ``swarm`` nearest to it among
+    rows ``lo[k]`` to ``hi[k] - 1`` (:func:`nearest_row` of those rows), (K,)."""
+    out = np.empty(positions.shape[0], dtype=np.int64)
+    for k in range(positions.shape[0]):
+        p = positions[k]
+        out[k] = lo[k] + nearest_row(swarm[lo[k] : hi[k]], p[0], p[1], p[2])
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _fleet_table(strategies: tuple[Chase, ...]) -> tuple[Array, Array, NDArray, Array]:
+    """Start and stop times (s; no stop: inf), level flags and speeds (m/s) of chasers."""
+    return (
+        np.array([s.config.start_time for s in strategies], dtype=float),
+        np.array(
+            [np.inf if s.config.stop_time is None else s.config.stop_time for s in strategies]
+        ),
+        np.array([getattr(s.config, "level", True) for s in strategies], dtype=np.bool_),
+        np.array([s.max_speed for s in strategies], dtype=float),
+    )
 
 
 class ChaseConfig(StrategyConfig):
@@ -159,6 +201,37 @@ class Chase(Strategy):
     def aim(self, position: Array, swarm_view: SwarmView) -> Array:
         """The point (3,) m to fly towards from ``position`` (3,) m, given the swarm (N >= 1)."""
 
+    @classmethod
+    def aims(cls, strategies: list, positions: Array, swarm: Array, velocities: Array,
+             lo: NDArray[np.int64], hi: NDArray[np.int64]) -> Array | None:  # fmt: skip
+        """:meth:`aim` of K chasers of this class at once, each at its swarm's rows ``lo[k]``
+        to ``hi[k] - 1`` of ``swarm`` / ``velocities`` (m, m/s), the same values; None: this
+        class aims one at a time."""
+        return None
+
+    @classmethod
+    def fleet_command(cls, strategies: list, time: float, positions: Array, swarm: Array,
+                      velocities: Array, lo: NDArray[np.int64],
+                      hi: NDArray[np.int64]) -> list[Steering] | None:  # fmt: skip
+        """:meth:`command` of K chasers of this class at once (positions (K, 3) m; each
+        one's swarm is rows ``lo[k]`` to ``hi[k] - 1``), the same steering; None when the
+        class has no :meth:`aims`."""
+        k = len(strategies)
+        start, stop, level, speed = _fleet_table(tuple(strategies))
+        holding = time < start
+        chase = np.flatnonzero(~(holding | (time >= stop) | (lo == hi)))
+        vel = np.zeros((k, 3))
+        if len(chase):
+            sub = [strategies[i] for i in chase]
+            aims = cls.aims(sub, positions[chase], swarm, velocities, lo[chase], hi[chase])
+            if aims is None:
+                return None
+            vel[chase] = chase_velocities(aims - positions[chase], level[chase], speed[chase])
+        return [
+            GoalCommand(s.start) if holding[i] else VelocityCommand(vel[i])
+            for i, s in enumerate(strategies)
+        ]
+
     def command(self, time: float, own_state: OwnState, swarm_view: SwarmView) -> Steering:
         """Hold at ``start``, chase, or brake (a zero velocity), by the time (s)."""
         c = self.config
@@ -191,6 +264,13 @@ class Pursuit(Chase):
 
     config_type = PursuitInterferer
     config: PursuitInterferer
+
+    @classmethod
+    def aims(cls, strategies, positions, swarm, velocities, lo, hi):  # type: ignore[no-untyped-def]
+        """The nearest agents (the centroid one at a time)."""
+        if any(s.config.strategy != "pursue_nearest" for s in strategies):
+            return None
+        return swarm[nearest_rows(positions, swarm, lo, hi)]
 
     def aim(self, position: Array, swarm_view: SwarmView) -> Array:
         """The nearest agent, or the swarm centroid, now (m)."""
