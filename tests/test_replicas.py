@@ -182,3 +182,25 @@ def test_every_strategy_flies_over_replicas_as_in_its_single_runs(strategy):
         scenarios.append(load_scenario("evasion", over))
     for sc, res in zip(scenarios, run_replicas(scenarios), strict=True):
         _assert_same_metrics(run(sc).metrics, res.metrics)
+
+
+def test_a_recorded_sweep_writes_each_run_folder_from_its_ensemble(tmp_path, monkeypatch):
+    from shoal.sweeps import SweepSpec, sweep
+    from shoal.sweeps.execute import base_scenario, scenario_of
+
+    calls = []
+    import shoal.simulate as simulate
+
+    real = simulate.run_replicas
+    monkeypatch.setattr(simulate, "run_replicas", lambda *a, **k: calls.append(1) or real(*a, **k))
+    spec = SweepSpec.model_validate({
+        "name": "t", "scenario": "evasion", "set": ["duration=3"], "seeds": 3, "record": True,
+        "chunk": 6, "vary": [{"path": "escape.k", "values": [12, 20]}],
+    })  # fmt: skip
+    store = sweep(spec, tmp_path / "sw", jobs=1)
+    assert calls == [1]  # six runs of two gains: one simulation
+    base = base_scenario(spec)
+    for r in spec.runs():
+        folder = store.folder / "runs" / f"{r.index:07d}"
+        run(scenario_of(base, spec.set, r), out_dir=tmp_path / f"single-{r.index}")
+        _assert_same_folders(tmp_path / f"single-{r.index}", folder)

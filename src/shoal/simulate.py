@@ -1,4 +1,6 @@
-"""The simulation loop: a validated scenario in, a run folder (or in-memory result) out.
+"""The simulation loop: a validated scenario in, a run folder (or in-memory result) out; or
+R replicas of one scenario shape stepped as one (:func:`run_replicas`, :mod:`shoal.ensemble`),
+each replica's result its single run's, bit for bit.
 
 Each control step (period ``timing.control_dt``) runs these phases, in this one direction
 (:meth:`Simulation.step`; the settle phase and the tests run the same phase methods)::
