@@ -38,6 +38,7 @@ run. A single run is R = 1. This module holds the replica-aware parts the simula
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from collections.abc import Sequence
@@ -513,9 +514,14 @@ class Layout:
         out[far] = ids[far] - (self.replicas - 1) * self.n
         return out
 
-    def groups(self, agent: NDArray) -> list[NDArray[np.intp]]:
-        """Rows of ``agent`` (global agent ids of honest agents) of each replica, in order."""
+    def groups(self, agent: NDArray) -> list[Any]:
+        """Rows of ``agent`` (global agent ids of honest agents) of each replica, in order:
+        slices where ``agent`` is sorted by replica (observations, inboxes, messages are),
+        else index arrays."""
         rep = np.asarray(agent, dtype=np.int64) // self.n
+        if not rep.size or bool(np.all(rep[1:] >= rep[:-1])):
+            cuts = [0, *np.searchsorted(rep, np.arange(1, self.replicas)).tolist(), rep.size]
+            return [slice(a, b) for a, b in itertools.pairwise(cuts)]
         order = np.argsort(rep, kind="stable")
         cuts = np.searchsorted(rep[order], np.arange(1, self.replicas))
         return np.split(order, cuts)
