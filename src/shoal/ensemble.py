@@ -684,16 +684,31 @@ class Subset:
         self.rank = np.full(layout.replicas, -1, dtype=np.int64)
         self.rank[self.replicas] = np.arange(len(self.replicas))
         n = layout.n
-        self.rows = (self.replicas[:, None] * n + np.arange(n)).ravel()
+        r = self.replicas
+        #: the first replica when the subset is a run of consecutive replicas (then its rows
+        #: are one slice of every sorted array), else None
+        run = len(r) > 0 and np.array_equal(r, np.arange(r[0], r[0] + len(r)))
+        self.first = int(r[0]) if run else None
+        self.rows: Any = (
+            slice(self.first * n, (self.first + len(r)) * n)
+            if self.first is not None
+            else (r[:, None] * n + np.arange(n)).ravel()
+        )
 
     def _ids(self, ids: NDArray, n: int, inside: int, outside: int) -> NDArray:
         """Ids among ``inside`` replicas of ``n`` rows to ids among ``outside``'s (``rank``
         maps the replica); ids that name no agent keep naming none."""
         ids = np.asarray(ids, dtype=np.int64)
-        out = ids.copy()
-        mine = (ids >= 0) & (ids < inside * n)
-        rep = ids[mine] // n
-        out[mine] = self._map(rep) * n + ids[mine] % n
+        if self.first is not None:
+            out = ids + (-self.first * n if self._down else self.first * n)
+            if not ids.size or (ids.min() >= 0 and ids.max() < inside * n):
+                return out  # every id names an agent (the common case)
+            out[ids < 0] = ids[ids < 0]
+        else:
+            out = ids.copy()
+            mine = (ids >= 0) & (ids < inside * n)
+            rep = ids[mine] // n
+            out[mine] = self._map(rep) * n + ids[mine] % n
         far = ids >= inside * n
         out[far] = ids[far] - (inside - 1) * n + (outside - 1) * n
         return out
@@ -718,18 +733,17 @@ class Subset:
 
     def take(self, obs: Observations, inbox: Inbox) -> tuple[Observations, Inbox]:
         """The observations and the inbox of the subset's agents, renumbered."""
-        n, m = self.whole.n, self.whole.m
-        keep = {}
-        for name in ("neighbor_owner", "interferer_owner", "obstacle_owner"):
-            owner = getattr(obs, name)
-            keep[name] = None if owner is None else np.flatnonzero(self.rank[owner // n] >= 0)
-        nb, it, ob = keep["neighbor_owner"], keep["interferer_owner"], keep["obstacle_owner"]
+        m = self.whole.m
+        nb, it, ob = (
+            self._rows_of(getattr(obs, name))
+            for name in ("neighbor_owner", "interferer_owner", "obstacle_owner")
+        )
 
         def rows(value: Any, k: Any) -> Any:
             return None if value is None else value[k]
 
         sub = Observations(
-            time=obs.time, n_agents=len(self.rows),
+            time=obs.time, n_agents=len(self.replicas) * self.whole.n,
             neighbor_owner=self._down_ids(obs.neighbor_owner[nb]),
             neighbor_id=self._down_ids(obs.neighbor_id[nb]),
             neighbor_rel=obs.neighbor_rel[nb],
@@ -741,12 +755,27 @@ class Subset:
             obstacle_owner=None if ob is None else self._down_ids(obs.obstacle_owner[ob]),
             obstacle_rel=rows(obs.obstacle_rel, ob),
         )  # fmt: skip
+        if self.first is not None:
+            a, b = self.rows.start, self.rows.stop
+            start = inbox.start[a : b + 1] - inbox.start[a]
+            rows = slice(int(inbox.start[a]), int(inbox.start[b]))
+            return sub, Inbox(start, self._msgs(inbox.messages, rows, up=False))
         counts = np.diff(inbox.start)[self.rows]
         first = inbox.start[self.rows]
         msg = np.repeat(first - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
         msg = msg + np.arange(int(counts.sum()))
         start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         return sub, Inbox(start, self._msgs(inbox.messages, msg, up=False))
+
+    def _rows_of(self, owner: NDArray | None) -> Any:
+        """The rows of ``owner`` (global agent rows) that belong to the subset."""
+        if owner is None:
+            return None
+        n = self.whole.n
+        if self.first is not None and bool(np.all(owner[1:] >= owner[:-1])):
+            a, b = np.searchsorted(owner, [self.rows.start, self.rows.stop]).tolist()
+            return slice(a, b)
+        return np.flatnonzero(self.rank[owner // n] >= 0)
 
     def put(self, parts: Sequence[Subset], decisions: Sequence[Decision], total: int) -> Decision:
         """One decision of every agent from the decisions of ``parts`` (disjoint subsets that

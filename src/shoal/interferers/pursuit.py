@@ -129,6 +129,11 @@ def _fleet_table(strategies: tuple[Chase, ...]) -> tuple[Array, Array, NDArray, 
     )
 
 
+@functools.lru_cache(maxsize=64)
+def _all_nearest(strategies: tuple[Pursuit, ...]) -> bool:
+    return all(s.config.strategy == "pursue_nearest" for s in strategies)
+
+
 class ChaseConfig(StrategyConfig):
     """What every chasing strategy is configured by: where it waits, when it chases and
     stops, how fast; a subclass adds its ``strategy`` tag (and any fields of its own)."""
@@ -268,7 +273,7 @@ class Pursuit(Chase):
     @classmethod
     def aims(cls, strategies, positions, swarm, velocities, lo, hi):  # type: ignore[no-untyped-def]
         """The nearest agents (the centroid one at a time)."""
-        if any(s.config.strategy != "pursue_nearest" for s in strategies):
+        if not _all_nearest(tuple(strategies)):
             return None
         return swarm[nearest_rows(positions, swarm, lo, hi)]
 
