@@ -16,7 +16,12 @@ from shoal.ensemble import (
     group_shapes,
     run_ensemble,
 )
-from shoal.ensemble_kernels import replica_counts, replica_cross_pairs, replica_min_norm
+from shoal.ensemble_kernels import (
+    replica_counts,
+    replica_cross_pairs,
+    replica_min_norm,
+    replica_pairs,
+)
 from shoal.equations import min_row_norm
 from shoal.interferers import Interferers
 from shoal.interferers.waypoints import WaypointsFleet
@@ -215,6 +220,20 @@ def test_replica_search_gives_each_replicas_cell_list_pairs(planar):
         np.testing.assert_array_equal(i[mine] - r * n, ci)
         np.testing.assert_array_equal(j[mine] - r * n, cj)
         assert rel[mine].tobytes() == np.ascontiguousarray(crel).tobytes()
+
+
+def test_the_replica_verlet_list_answers_as_a_fresh_search():
+    rng = np.random.default_rng(11)
+    reps, n = 5, 12
+    pos = _replicas(rng, reps, n, planar=False)
+    search = ReplicaSearch(n, skin=1.0)
+    for step in range(40):
+        pos = pos + rng.uniform(-0.2, 0.2, size=pos.shape) * (1 + 20 * (step == 25))
+        for radius in (6.0, 8.0):
+            got = search.pairs_relative(pos, radius)
+            want = replica_pairs(pos, n, radius)
+            for a, b in zip(got, want, strict=True):
+                assert a.tobytes() == b.tobytes(), (step, radius)
 
 
 def test_replica_cross_pairs_and_minimum_norms_are_per_replica():

@@ -55,7 +55,12 @@ from shoal.boundary import (
     Observations,
     ProtocolEvents,
 )
-from shoal.ensemble_kernels import replica_counts, replica_cross_pairs, replica_pairs
+from shoal.ensemble_kernels import (
+    replica_counts,
+    replica_cross_pairs,
+    replica_filter,
+    replica_pairs,
+)
 from shoal.interferers import Interferers
 from shoal.interferers.waypoints import Waypoints, WaypointsFleet
 from shoal.metrics import SERIES, MetricsAccumulator, MetricsConfig
@@ -263,27 +268,50 @@ class ReplicaSearch(NeighborSearch):
     positions and radius, as the single run's search does, so sensing, radio and metrics
     share one search per step.
 
+    ``skin`` (m) makes it a Verlet list, as :class:`~shoal.neighbors.CellListSearch` is: the
+    search runs at ``radius + skin`` and its pairs are kept per radius; while no agent has
+    moved ``skin / 2`` since, a query filters them with the same exact test
+    (:func:`~shoal.ensemble_kernels.replica_filter`). The same pairs in the same order either
+    way.
+
     Parameters
     ----------
     n : int
         N, agents per replica.
+    skin : float
+        Verlet skin, m (0: search at every query).
     """
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, skin: float = 3.0) -> None:
         self.n = int(n)
+        self.skin = float(skin)
         self._key: tuple[Array, float] | None = None
         self._value: tuple[NDArray[np.intp], NDArray[np.intp], Array] | None = None
+        self._wide: dict[float, tuple[Array, NDArray[np.intp], NDArray[np.intp]]] = {}
 
     def pairs_relative(
         self, positions: Array, radius: float
     ) -> tuple[NDArray[np.intp], NDArray[np.intp], Array]:
         pos = np.ascontiguousarray(positions, dtype=np.float64)
+        radius = float(radius)
         key = self._key
         if key is not None and key[1] == radius and np.array_equal(key[0], pos):
             assert self._value is not None
             return self._value
-        self._value = replica_pairs(pos, self.n, float(radius))
-        self._key = (pos.copy(), float(radius))
+        if self.skin <= 0:
+            self._value = replica_pairs(pos, self.n, radius)
+        else:
+            wide = self._wide.get(radius)
+            fresh = wide is None or wide[0].shape != pos.shape
+            if not fresh:
+                d = pos - wide[0]  # type: ignore[index]
+                moved = float(np.sqrt(np.max(np.einsum("ij,ij->i", d, d)))) if len(d) else 0.0
+                fresh = not 2.0 * moved < 0.999 * self.skin  # NaN: search again
+            if fresh:
+                wi, wj, _ = replica_pairs(pos, self.n, radius + self.skin)
+                wide = self._wide[radius] = (pos.copy(), wi, wj)
+            self._value = replica_filter(pos, wide[1], wide[2], radius)  # type: ignore[index]
+        self._key = (pos.copy(), radius)
         return self._value
 
     def pairs(self, positions: Array, radius: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:

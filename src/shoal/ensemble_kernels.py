@@ -16,7 +16,13 @@ import numpy as np
 from shoal.equations import norm3
 from shoal.jit import jit
 
-__all__ = ["replica_counts", "replica_cross_pairs", "replica_min_norm", "replica_pairs"]
+__all__ = [
+    "replica_counts",
+    "replica_cross_pairs",
+    "replica_filter",
+    "replica_min_norm",
+    "replica_pairs",
+]
 
 
 @jit
@@ -75,6 +81,51 @@ def replica_pairs(positions, n, radius):
                     oj[w] = b
                     rel[w, 0], rel[w, 1], rel[w, 2] = dx, dy, dz
                     w += 1
+    return oi, oj, rel
+
+
+@jit
+def replica_filter(positions, wi, wj, radius):
+    """The pairs ``(wi, wj)`` (sorted by ``wi`` then ``wj``) still within ``radius``, with
+    :func:`replica_pairs`' test, order and relative vectors (a Verlet list's query).
+
+    Parameters
+    ----------
+    positions : ndarray, shape (R * N, 3)
+        True positions, m.
+    wi, wj : ndarray of intp, shape (W,)
+        The pairs of a search at a larger radius.
+    radius : float
+        Search radius, m.
+
+    Returns
+    -------
+    i, j : ndarray of intp, shape (P,)
+    rel : ndarray, shape (P, 3)
+        ``positions[j] - positions[i]``, m.
+    """
+    r2 = radius * radius
+    count = 0
+    for k in range(wi.shape[0]):
+        a, b = wi[k], wj[k]
+        dx = positions[b, 0] - positions[a, 0]
+        dy = positions[b, 1] - positions[a, 1]
+        dz = positions[b, 2] - positions[a, 2]
+        count += dx * dx + dy * dy + dz * dz <= r2
+    oi = np.empty(count, dtype=np.intp)
+    oj = np.empty(count, dtype=np.intp)
+    rel = np.empty((count, 3))
+    w = 0
+    for k in range(wi.shape[0]):
+        a, b = wi[k], wj[k]
+        dx = positions[b, 0] - positions[a, 0]
+        dy = positions[b, 1] - positions[a, 1]
+        dz = positions[b, 2] - positions[a, 2]
+        if dx * dx + dy * dy + dz * dz <= r2:
+            oi[w] = a
+            oj[w] = b
+            rel[w, 0], rel[w, 1], rel[w, 2] = dx, dy, dz
+            w += 1
     return oi, oj, rel
 
 
