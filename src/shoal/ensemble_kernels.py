@@ -59,9 +59,7 @@ def replica_pairs(positions, n, radius):
             for b in range(base, base + n):
                 if b == a:
                     continue
-                dx = positions[b, 0] - positions[a, 0]
-                dy = positions[b, 1] - positions[a, 1]
-                dz = positions[b, 2] - positions[a, 2]
+                dx, dy, dz = _delta(positions, a, b)
                 count += dx * dx + dy * dy + dz * dz <= r2
     oi = np.empty(count, dtype=np.intp)
     oj = np.empty(count, dtype=np.intp)
@@ -73,9 +71,7 @@ def replica_pairs(positions, n, radius):
             for b in range(base, base + n):
                 if b == a:
                     continue
-                dx = positions[b, 0] - positions[a, 0]
-                dy = positions[b, 1] - positions[a, 1]
-                dz = positions[b, 2] - positions[a, 2]
+                dx, dy, dz = _delta(positions, a, b)
                 if dx * dx + dy * dy + dz * dz <= r2:
                     oi[w] = a
                     oj[w] = b
@@ -105,28 +101,28 @@ def replica_filter(positions, wi, wj, radius):
         ``positions[j] - positions[i]``, m.
     """
     r2 = radius * radius
-    count = 0
-    for k in range(wi.shape[0]):
-        a, b = wi[k], wj[k]
-        dx = positions[b, 0] - positions[a, 0]
-        dy = positions[b, 1] - positions[a, 1]
-        dz = positions[b, 2] - positions[a, 2]
-        count += dx * dx + dy * dy + dz * dz <= r2
-    oi = np.empty(count, dtype=np.intp)
-    oj = np.empty(count, dtype=np.intp)
-    rel = np.empty((count, 3))
+    oi = np.empty(wi.shape[0], dtype=np.intp)
+    oj = np.empty(wi.shape[0], dtype=np.intp)
+    rel = np.empty((wi.shape[0], 3))
     w = 0
     for k in range(wi.shape[0]):
         a, b = wi[k], wj[k]
-        dx = positions[b, 0] - positions[a, 0]
-        dy = positions[b, 1] - positions[a, 1]
-        dz = positions[b, 2] - positions[a, 2]
+        dx, dy, dz = _delta(positions, a, b)
         if dx * dx + dy * dy + dz * dz <= r2:
-            oi[w] = a
-            oj[w] = b
+            oi[w], oj[w] = a, b
             rel[w, 0], rel[w, 1], rel[w, 2] = dx, dy, dz
             w += 1
-    return oi, oj, rel
+    return oi[:w].copy(), oj[:w].copy(), rel[:w].copy()
+
+
+@jit(inline="always")
+def _delta(positions, a, b):
+    """``positions[b] - positions[a]`` as three scalars, m."""
+    return (
+        positions[b, 0] - positions[a, 0],
+        positions[b, 1] - positions[a, 1],
+        positions[b, 2] - positions[a, 2],
+    )
 
 
 @jit
