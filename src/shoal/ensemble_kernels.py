@@ -16,7 +16,13 @@ import numpy as np
 from shoal.equations import norm3
 from shoal.jit import jit
 
-__all__ = ["replica_counts", "replica_cross_pairs", "replica_min_norm", "replica_pairs"]
+__all__ = [
+    "replica_counts",
+    "replica_cross_pairs",
+    "replica_filter",
+    "replica_min_norm",
+    "replica_pairs",
+]
 
 
 @jit
@@ -53,9 +59,7 @@ def replica_pairs(positions, n, radius):
             for b in range(base, base + n):
                 if b == a:
                     continue
-                dx = positions[b, 0] - positions[a, 0]
-                dy = positions[b, 1] - positions[a, 1]
-                dz = positions[b, 2] - positions[a, 2]
+                dx, dy, dz = _delta(positions, a, b)
                 count += dx * dx + dy * dy + dz * dz <= r2
     oi = np.empty(count, dtype=np.intp)
     oj = np.empty(count, dtype=np.intp)
@@ -67,15 +71,58 @@ def replica_pairs(positions, n, radius):
             for b in range(base, base + n):
                 if b == a:
                     continue
-                dx = positions[b, 0] - positions[a, 0]
-                dy = positions[b, 1] - positions[a, 1]
-                dz = positions[b, 2] - positions[a, 2]
+                dx, dy, dz = _delta(positions, a, b)
                 if dx * dx + dy * dy + dz * dz <= r2:
                     oi[w] = a
                     oj[w] = b
                     rel[w, 0], rel[w, 1], rel[w, 2] = dx, dy, dz
                     w += 1
     return oi, oj, rel
+
+
+@jit
+def replica_filter(positions, wi, wj, radius):
+    """The pairs ``(wi, wj)`` (sorted by ``wi`` then ``wj``) still within ``radius``, with
+    :func:`replica_pairs`' test, order and relative vectors (a Verlet list's query).
+
+    Parameters
+    ----------
+    positions : ndarray, shape (R * N, 3)
+        True positions, m.
+    wi, wj : ndarray of intp, shape (W,)
+        The pairs of a search at a larger radius.
+    radius : float
+        Search radius, m.
+
+    Returns
+    -------
+    i, j : ndarray of intp, shape (P,)
+    rel : ndarray, shape (P, 3)
+        ``positions[j] - positions[i]``, m.
+    """
+    r2 = radius * radius
+    oi = np.empty(wi.shape[0], dtype=np.intp)
+    oj = np.empty(wi.shape[0], dtype=np.intp)
+    rel = np.empty((wi.shape[0], 3))
+    w = 0
+    for k in range(wi.shape[0]):
+        a, b = wi[k], wj[k]
+        dx, dy, dz = _delta(positions, a, b)
+        if dx * dx + dy * dy + dz * dz <= r2:
+            oi[w], oj[w] = a, b
+            rel[w, 0], rel[w, 1], rel[w, 2] = dx, dy, dz
+            w += 1
+    return oi[:w].copy(), oj[:w].copy(), rel[:w].copy()
+
+
+@jit(inline="always")
+def _delta(positions, a, b):
+    """``positions[b] - positions[a]`` as three scalars, m."""
+    return (
+        positions[b, 0] - positions[a, 0],
+        positions[b, 1] - positions[a, 1],
+        positions[b, 2] - positions[a, 2],
+    )
 
 
 @jit
