@@ -203,6 +203,7 @@ def _fmt(value: object) -> str:
 
 @app.command("run")
 def run_cmd(
+    ctx: typer.Context,
     scenario: Annotated[
         str | None, typer.Argument(help="built-in scenario name or YAML file (default: evasion)")
     ] = None,
@@ -261,13 +262,27 @@ def run_cmd(
     folder = out or Path("runs") / f"{folder_name(sc.name)}-{datetime.now():%Y%m%d-%H%M%S}"
     if folder.exists() and not folder.is_dir():
         _fail(f"--out {folder}: exists and is not a folder")
-    from shoal.runs import clear_folder, completed_run, folder_state, run_status
+    from shoal.runs import (
+        clear_folder,
+        completed_run,
+        folder_problem,
+        folder_state,
+        hold_folder,
+        run_status,
+    )
 
     if force and resume:
         _fail("--force and --resume exclude each other: start over, or go on")
+    # one writer: the folder's lock, held until the command ends (a second process is refused)
+    ctx.with_resource(hold_folder(folder))
     state = folder_state(folder, sc)
     if state == "running":
         _fail(f"--out {folder}: another shoal process is writing this run now")
+    if state == "damaged" and not force:
+        _fail(
+            f"--out {folder}: says it holds this complete run, but "
+            f"{folder_problem(folder)}; add --force to run it again"
+        )
     if resume and state != "partial":
         _fail(f"--out {folder}: nothing to resume there (it is {state})")
     if state == "same" and not force:

@@ -21,6 +21,7 @@ of an input short; :func:`folder_name` turns a scenario name into a safe folder 
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import reprlib
@@ -41,9 +42,11 @@ __all__ = [
     "bound_message",
     "flat",
     "folder_name",
+    "load_json_file",
     "load_yaml",
     "load_yaml_file",
     "packaged_files",
+    "read_bytes_file",
     "read_text_file",
     "short_repr",
 ]
@@ -226,6 +229,47 @@ def load_yaml(text: str, source: str = "input", failure: str = "cannot parse the
         loader.dispose()
 
 
+def read_bytes_file(
+    path: str | Path,
+    what: str = "file",
+    failure: str | None = None,
+    limit: int = MAX_FILE_BYTES,
+) -> bytes:
+    """The bytes of a file shoal reads (a user's file, a file of a run or sweep folder): a
+    regular file (not a folder, a device such as ``/dev/zero``, a pipe; a symbolic link counts
+    as what it points to) of at most ``limit`` bytes, read with that bound.
+
+    Raises
+    ------
+    ParamsError
+        If it is missing, not a regular file, too large or unreadable; one line naming it.
+    """
+    path = Path(path)
+    head = f"{flat(str(path), 160)}: {failure or f'cannot read the {what}'}"
+    try:
+        info = path.stat()
+    except (OSError, ValueError) as err:
+        raise ParamsError(f"{head}: {getattr(err, 'strerror', None) or err}") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise ParamsError(f"{head}: it is a folder, not a {what} file")
+    if not stat.S_ISREG(info.st_mode):
+        raise ParamsError(f"{head}: not a regular file (a device, pipe or socket); give a file")
+    if info.st_size > limit:
+        raise ParamsError(f"{head}: {info.st_size:,} bytes, more than the limit of {limit:,} bytes")
+    try:
+        # O_NONBLOCK: a file swapped for a pipe after the check does not block the open
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        with os.fdopen(fd, "rb") as f:
+            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+                raise ParamsError(f"{head}: not a regular file (a device, pipe or socket)")
+            data = f.read(limit + 1)
+    except OSError as err:
+        raise ParamsError(f"{head}: {err.strerror or err}") from None
+    if len(data) > limit:
+        raise ParamsError(f"{head}: more than the limit of {limit:,} bytes")
+    return data
+
+
 def read_text_file(path: str | Path, what: str = "file", failure: str | None = None) -> str:
     """The text of a user's file: a regular file of at most :data:`MAX_FILE_BYTES`, UTF-8.
 
@@ -243,35 +287,36 @@ def read_text_file(path: str | Path, what: str = "file", failure: str | None = N
     ParamsError
         If it is missing, not a regular file, too large, unreadable or not UTF-8.
     """
-    path = Path(path)
-    head = f"{flat(str(path), 160)}: {failure or f'cannot read the {what}'}"
-    try:
-        info = path.stat()
-    except (OSError, ValueError) as err:
-        raise ParamsError(f"{head}: {getattr(err, 'strerror', None) or err}") from None
-    if stat.S_ISDIR(info.st_mode):
-        raise ParamsError(f"{head}: it is a folder, not a {what} file")
-    if not stat.S_ISREG(info.st_mode):
-        raise ParamsError(f"{head}: not a regular file (a device, pipe or socket); give a file")
-    if info.st_size > MAX_FILE_BYTES:
-        raise ParamsError(
-            f"{head}: {info.st_size:,} bytes, more than the limit of {MAX_FILE_BYTES:,} bytes"
-        )
-    try:
-        with open(path, "rb") as f:
-            data = f.read(MAX_FILE_BYTES + 1)
-    except OSError as err:
-        raise ParamsError(f"{head}: {err.strerror or err}") from None
-    if len(data) > MAX_FILE_BYTES:
-        raise ParamsError(f"{head}: more than the limit of {MAX_FILE_BYTES:,} bytes")
+    data = read_bytes_file(path, what, failure)
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as err:
+        head = f"{flat(str(path), 160)}: {failure or f'cannot read the {what}'}"
         line = data.count(b"\n", 0, err.start) + 1
         raise ParamsError(
             f"{head}: not UTF-8 text (byte 0x{data[err.start]:02x} at offset {err.start}, "
             f"line {line}); save it as UTF-8"
         ) from None
+
+
+def load_json_file(path: str | Path, what: str = "file", limit: int = MAX_FILE_BYTES) -> Any:
+    """The JSON document of a file shoal wrote (``metrics.json``, ``progress.json``, ...),
+    read with :func:`read_text_file`'s checks and ``limit``; it must be a mapping.
+
+    Raises
+    ------
+    ParamsError
+        If the file cannot be read, is not JSON or not a mapping; one line naming it.
+    """
+    data = read_bytes_file(path, what, limit=limit)
+    head = f"{flat(str(path), 160)}: cannot read the {what}"
+    try:
+        doc = json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError) as err:
+        raise ParamsError(f"{head}: not JSON ({flat(str(err), 120)})") from None
+    if not isinstance(doc, dict):
+        raise ParamsError(f"{head}: a {type(doc).__name__}, not a mapping")
+    return doc
 
 
 def load_yaml_file(path: str | Path, what: str = "file", failure: str | None = None) -> Any:

@@ -33,6 +33,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -56,12 +57,15 @@ __all__ = [
     "Recorder",
     "StepRecord",
     "read_table",
+    "verify_tables",
     "write_atomic",
 ]
 
 #: The tables of a run folder, each a folder ``<name>.parquet/`` of part files.
 TABLES = ("agents", "interferers", "events", "timeseries")
 PROGRESS = "progress.json"
+#: The name of a part file shoal writes.
+PART = re.compile(r"part-(\d{6})\.parquet")
 
 _STATE = [
     ("time", pa.float64()),
@@ -134,11 +138,15 @@ def write_atomic(path: Path, data: bytes) -> None:
     to disk, then renamed over ``path`` (a rename within a folder is atomic)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:  # a full disk, a signal: no half-written file stays behind
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 class PartWriter:
@@ -150,6 +158,7 @@ class PartWriter:
         self.folder.mkdir(parents=True, exist_ok=True)
         self.schema = described(schema)
         self.parts = 0  #: parts written
+        self.part_rows: list[int] = []  #: rows of each part written
         self.rows_written = 0
         self._chunks: list[dict[str, np.ndarray]] = []
         self.rows_buffered = 0
@@ -174,6 +183,7 @@ class PartWriter:
         pq.write_table(pa.Table.from_arrays(arrays, schema=self.schema), tmp)
         os.replace(tmp, path)
         self.parts += 1
+        self.part_rows.append(self.rows_buffered)
         self.rows_written += self.rows_buffered
         self._chunks, self.rows_buffered = [], 0
 
@@ -182,11 +192,15 @@ class PartWriter:
         run rewrites them)."""
         for f in self.folder.iterdir():
             name = f.name
-            if name.startswith("."):
+            match = PART.fullmatch(name)
+            if name.startswith(".") and name.endswith(".tmp"):
                 f.unlink()
-            elif name.startswith("part-") and int(name[5:11]) >= index:
+            elif match is not None and int(match.group(1)) >= index:
                 f.unlink()
         self.parts = index
+        rows = getattr(self, "part_rows", None)  # None: a checkpoint of an older shoal
+        if rows is not None:
+            del rows[index:]
 
 
 def read_table(run_dir: str | Path, name: str) -> pa.Table:
@@ -202,20 +216,113 @@ def read_table(run_dir: str | Path, name: str) -> pa.Table:
         if name == "shared" and (run_dir / "scenario.yaml").is_file():
             return SHARED_SCHEMA.empty_table()  # a run that shares no positions
         raise FileNotFoundError(f"{run_dir}: no {name}.parquet (is it a run folder?)")
-    parts = sorted(p for p in path.glob("part-*.parquet"))
+    parts = sorted(p for p in path.iterdir() if PART.fullmatch(p.name))
     schema = SCHEMAS.get(name)
     if not parts:
+        if schema is None and name == "timeseries":  # a run stopped before its first part
+            schema = pa.schema(
+                [(k, pa.from_numpy_dtype(np.dtype(dt))) for k, dt in SERIES.items()]
+            )
         if schema is None:
             raise FileNotFoundError(f"{path}: no part written yet")
         return schema.empty_table()
     table = pa.concat_tables([pq.read_table(p) for p in parts])
     progress = run_dir / PROGRESS
-    if progress.exists():
-        done = int(json.loads(progress.read_text())["steps_complete"])
+    if progress.exists() or progress.is_symlink():
+        done = _steps_complete(progress)
         step = table.column("step").to_numpy()
         if step.size and step.max() >= done:
             table = table.filter(pa.array(step < done))
     return table
+
+
+#: Largest ``progress.json`` read, bytes.
+MAX_PROGRESS_BYTES = 16 * 1024 * 1024
+
+
+def read_progress(path: Path) -> dict[str, Any]:
+    """A run folder's ``progress.json`` (bounded read, a mapping with an integer
+    ``steps_complete`` >= 0); raises :class:`~shoal.params.ParamsError` naming it."""
+    from shoal.inputs import flat, load_json_file
+    from shoal.params import ParamsError
+
+    doc = load_json_file(path, "run's progress", limit=MAX_PROGRESS_BYTES)
+    done = doc.get("steps_complete")
+    if type(done) is not int or done < 0:
+        raise ParamsError(
+            f"{flat(str(path), 160)}: steps_complete {done!r} is not a step count"
+        )
+    return doc
+
+
+def _steps_complete(path: Path) -> int:
+    return int(read_progress(path)["steps_complete"])
+
+
+def verify_tables(
+    run_dir: str | Path, parts: dict[str, list[int] | int] | None = None, steps: int | None = None
+) -> str | None:
+    """Why the tables of a run folder do not hold what they claim (one line), or None.
+
+    ``parts``: table -> the row count of each part that must be there (or just the number
+    of parts), as a resumed recorder knows them; default: what ``progress.json`` says. Each
+    such part must exist, be a whole Parquet file (its footer readable) with that row count
+    and its table's columns; a file in a table folder that is not a part shoal writes is a
+    problem too. ``steps``: the step count the tables must hold completely (a complete run).
+    """
+    from shoal.params import ParamsError
+
+    run_dir = Path(run_dir)
+    if parts is None:
+        progress = run_dir / PROGRESS
+        if not (progress.exists() or progress.is_symlink()):
+            return f"{run_dir}/{PROGRESS}: missing"
+        try:
+            doc = read_progress(progress)
+        except ParamsError as err:
+            return str(err)
+        if steps is not None and doc["steps_complete"] != steps:
+            return (
+                f"{progress}: the tables hold {doc['steps_complete']} of the run's {steps} "
+                "steps"
+            )
+        rows = doc.get("rows") if isinstance(doc.get("rows"), dict) else {}
+        counts = doc.get("parts")
+        if not isinstance(counts, dict):
+            return f"{progress}: no parts mapping"
+        parts = {name: rows.get(name, counts[name]) for name in counts}
+    for name, expected in parts.items():
+        folder = run_dir / f"{name}.parquet"
+        if not folder.is_dir() or folder.is_symlink():
+            return f"{folder}: the table is missing"
+        n = expected if isinstance(expected, int) else len(expected)
+        if type(n) is not int or n < 0:
+            return f"{run_dir}/{PROGRESS}: the part count of {name} is not a count"
+        found = sorted(f.name for f in folder.iterdir() if not f.name.startswith("."))
+        for other in found:
+            match = PART.fullmatch(other)
+            if match is None:
+                return f"{folder / other}: not a part shoal writes (part-NNNNNN.parquet)"
+        names = None
+        for k in range(n):
+            path = folder / f"part-{k:06d}.parquet"
+            if path.is_symlink() or not path.is_file():
+                return f"{path}: the part is missing"
+            try:
+                meta = pq.read_metadata(path)
+                columns = meta.schema.to_arrow_schema().names
+            except (OSError, ValueError, pa.ArrowException) as err:
+                why = " ".join(str(err).split())[:120]
+                return f"{path}: the part is damaged ({why})"
+            if not isinstance(expected, int) and meta.num_rows != expected[k]:
+                return f"{path}: {meta.num_rows} rows, progress.json says {expected[k]}"
+            if names is None:
+                names = columns
+            elif columns != names:
+                return f"{path}: other columns than the table's first part"
+            if name in SCHEMAS and columns != SCHEMAS[name].names:
+                return f"{path}: the columns {columns} are not those of {name}"
+    return None
 
 
 @dataclass(frozen=True)
@@ -455,18 +562,26 @@ class Recorder:
         for w in self.writers.values():
             w.flush()
         self.steps_complete = self._steps_seen
+        self._write_progress()
+
+    def _write_progress(self) -> None:
         parts = {name: w.parts for name, w in self.writers.items()}
-        doc = {"steps_complete": self.steps_complete, "parts": parts}
+        rows = {name: list(getattr(w, "part_rows", [])) for name, w in self.writers.items()}
+        doc = {"steps_complete": self.steps_complete, "parts": parts, "rows": rows}
         write_atomic(self.out_dir / PROGRESS, (json.dumps(doc) + "\n").encode())
 
     def close(self) -> None:
         """Write what is buffered; a table that got no row still gets one empty part (so
         that every reader finds its schema)."""
         self.flush()
-        for w in self.writers.values():
-            if w.parts == 0:
-                pq.write_table(w.schema.empty_table(), w.folder / "part-000000.parquet")
-                w.parts = 1
+        empty = [w for w in self.writers.values() if w.parts == 0]
+        for w in empty:
+            pq.write_table(w.schema.empty_table(), w.folder / "part-000000.parquet")
+            w.parts = 1
+            if hasattr(w, "part_rows"):
+                w.part_rows.append(0)
+        if empty and self.out_dir is not None:
+            self._write_progress()
 
     def relocate(self, out_dir: Path) -> None:
         """Write into ``out_dir`` from now on (a restored recorder, its folder moved)."""
@@ -477,6 +592,20 @@ class Recorder:
 
     def truncate_to_disk(self) -> None:
         """Forget the parts on disk past this recorder's own count (written after the
-        checkpoint it was restored from), so that a resumed run writes them anew."""
+        checkpoint it was restored from), so that a resumed run writes them anew; then check
+        that the parts before it are whole (:func:`verify_tables`): raises
+        :class:`~shoal.params.ParamsError` naming a damaged part."""
+        from shoal.params import ParamsError
+
         for w in self.writers.values():
+            if not w.folder.is_dir():
+                raise ParamsError(f"{w.folder}: the table is missing; run again with --force")
             w.drop_parts_from(w.parts)
+        known = {
+            name: getattr(w, "part_rows", None) or w.parts for name, w in self.writers.items()
+        }
+        problem = verify_tables(self.out_dir, known)
+        if problem is not None:
+            raise ParamsError(
+                f"{problem}: the checkpoint cannot restore it; run again with --force"
+            )

@@ -276,10 +276,13 @@ class RecordConfig(_Model):
         "lose at most",
     )
     checkpoint_seconds: float = Field(
-        60.0,
+        10.0,
         gt=0,
         le=86_400,
-        description="wall time between two checkpoints a stopped run resumes from [s]",
+        description="wall time between two checkpoints a stopped run resumes from [s]: the "
+        "first is written with the first chunk of the tables, the next at the first chunk "
+        "after this much time, so a killed run loses at most the larger of chunk_steps steps "
+        "and this time",
     )
     capture_radius: float | None = Field(
         None,

@@ -47,7 +47,7 @@ import socket
 import threading
 import time as _time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -653,21 +653,32 @@ def _checkpoint(out: Path, sim: Simulation) -> str | None:
     return None
 
 
+#: Largest checkpoint read, bytes.
+MAX_CHECKPOINT_BYTES = 8 * 2**30
+
+
 def load_checkpoint(out_dir: str | Path, scenario: Scenario) -> Simulation:
     """The simulation saved in run folder ``out_dir``, ready to go on, its recorder writing
-    into ``out_dir`` again from the checkpoint's step (what was written after it is dropped).
+    into ``out_dir`` again from the checkpoint's step (what was written after it is dropped,
+    and the parts before it are checked whole: :meth:`~shoal.recording.Recorder.truncate_to_disk`).
 
-    Raises ``ParamsError`` when there is no checkpoint, or one of another scenario or version.
+    Raises ``ParamsError`` when there is no checkpoint, one that is not a regular file, too
+    large, damaged, of another scenario or version, or when a part it needs is damaged.
     The checkpoint is a pickle: load only run folders you wrote yourself.
     """
+    from shoal.inputs import read_bytes_file
+
     out = Path(out_dir)
     path = out / CHECKPOINT
-    if not path.exists():
+    if not path.exists() and not path.is_symlink():
         raise ParamsError(f"{out}: no checkpoint to resume from; run again with --force")
+    data = read_bytes_file(path, "checkpoint", limit=MAX_CHECKPOINT_BYTES)
     try:
-        doc = pickle.loads(path.read_bytes())
+        doc = pickle.loads(data)
     except Exception as err:  # a damaged file: say so, whatever pickle raised
         raise ParamsError(f"{path}: cannot read the checkpoint ({type(err).__name__})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("sim"), Simulation):
+        raise ParamsError(f"{path}: not a shoal checkpoint; run again with --force")
     if doc.get("shoal_version") != __version__:
         raise ParamsError(
             f"{path}: written by shoal {doc.get('shoal_version')}, this is {__version__}; "
@@ -691,7 +702,16 @@ def run(
     """Run ``scenario`` for its duration; write the run folder if ``out_dir`` is given.
 
     ``controller``: a user's onboard controller factory (see :class:`Simulation`).
-    ``resume``: go on from the checkpoint in ``out_dir`` (:func:`load_checkpoint`).
+    ``resume``: go on from the checkpoint in ``out_dir`` (:func:`load_checkpoint`); a folder
+    of this scenario without a checkpoint (stopped before its first one) starts over from
+    step 0 (``resumed_at_step`` 0), which gives the same folder. A refused resume leaves the
+    folder as it was.
+
+    The folder's writer lock (:func:`shoal.runs.hold_folder`) is held for the whole run: a
+    second process writing the same folder is refused. A checkpoint is written at the first
+    chunk of the tables and then at the first chunk after each ``record.checkpoint_seconds``
+    of wall time, so a killed run loses at most the larger of ``record.chunk_steps`` steps
+    and that time (plus one chunk).
 
     ``metrics.json`` says ``"status": "running"`` from the start, then ``complete``,
     ``interrupted`` (Ctrl-C or SIGTERM: what was recorded is written, with a checkpoint to
@@ -706,13 +726,16 @@ def run(
     status, error, resumed_at = "complete", None, None
     checkpoint_error: str | None = None
     stop = _Stop()
-    with _sigterm_interrupts():
+    prepared = False  # metrics.json says running: the end must say how it ended
+    lock = nullcontext() if out is None else _hold_folder(out)
+    with lock, _sigterm_interrupts():
         try:
             with stop:  # the folder is prepared whole or not at all
-                if out is not None and resume:
+                if out is not None and resume and not _restart(out, scenario):
                     sim = load_checkpoint(out, scenario)
                     resumed_at = sim.step_index
                 elif out is not None:
+                    resumed_at = 0 if resume else None
                     out.mkdir(parents=True, exist_ok=True)
                     write_atomic(
                         out / "scenario.yaml",
@@ -725,6 +748,7 @@ def run(
                         "pid": os.getpid(), "host": socket.gethostname(),
                         "resumed_at_step": resumed_at,
                     })  # fmt: skip
+                    prepared = True
             stop.check()
             if sim is None:  # signals act at once here: a settle phase may take a while
                 events = out is not None and bool(scenario.record.events)
@@ -733,7 +757,7 @@ def run(
                     # the world's obstacles as drawn (the forest's poles), for the figures
                     _write_json(out / OBSTACLES, sim.obstacle_world.to_doc())
             recorder = sim.recorder
-            saved = _time.perf_counter()
+            saved = -math.inf  # the first chunk's checkpoint: a kill after it can resume
             with stop:
                 for k in range(sim.step_index, steps):
                     chunks = recorder.steps_complete
@@ -758,13 +782,33 @@ def run(
             raise
         finally:
             with _Stop():  # a second signal waits for the final write
-                result = _finish(scenario, sim, out, status, error, start, controller)
-                if out is not None and sim is not None:
+                done = out if prepared else None  # a refused start leaves the folder alone
+                result = _finish(scenario, sim, done, status, error, start, controller)
+                if done is not None and sim is not None:
                     if status == "interrupted" and checkpoint_error is None:
                         _checkpoint(out, sim)  # between two steps: resume exactly here
                     elif status == "complete":
                         (out / CHECKPOINT).unlink(missing_ok=True)
     return result
+
+
+def _hold_folder(out: Path):
+    from shoal.runs import hold_folder
+
+    return hold_folder(out)
+
+
+def _restart(out: Path, scenario: Scenario) -> bool:
+    """Whether a resume of ``out`` starts over: no checkpoint there (the run stopped before
+    its first one). The folder must hold this scenario; its tables are emptied."""
+    from shoal.runs import _scenario_body, clear_folder
+
+    if (out / CHECKPOINT).exists() or (out / CHECKPOINT).is_symlink():
+        return False
+    if _scenario_body(out) != scenario.to_yaml():
+        raise ParamsError(f"{out}: holds no run of this scenario to resume")
+    clear_folder(out)
+    return True
 
 
 def _finish(

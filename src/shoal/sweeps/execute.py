@@ -239,6 +239,14 @@ def sweep(
                 scenario_of(base, spec.set, r)
             except ParamsError as err:
                 raise ParamsError(f"sweep point {r.point} ({r.values}): {err}") from None
+    from shoal.runs import hold_folder
+
+    with hold_folder(folder, "sweep"):  # one writer per sweep folder, for the whole sweep
+        return _execute(store, spec, base, runs, executor, jobs, scheduler, force, progress)
+
+
+def _execute(store, spec, base, runs, executor, jobs, scheduler, force, progress) -> SweepStore:
+    """The part of :func:`sweep` that writes the folder (its lock held)."""
     store.open(force=force)
     done = store.done()
     todo = [r for r in runs if r.index not in done]

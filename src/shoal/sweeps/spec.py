@@ -103,6 +103,11 @@ class Varied(_Model):
 
     @model_validator(mode="after")
     def _one_way(self) -> Self:
+        if self.path in ("seed", "run", "point"):
+            raise ValueError(
+                f"vary {self.path!r}: the runs' {self.path}s are the sweep's own (seed: its "
+                "first seed, seeds: how many per point); it cannot be varied"
+            )
         given = [k for k in ("values", "grid", "uniform", "direction") if getattr(self, k)]
         if len(given) != 1:
             raise ValueError(

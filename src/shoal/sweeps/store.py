@@ -32,7 +32,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import yaml
 
-from shoal.inputs import short_repr
+from shoal.inputs import load_yaml_file, short_repr
 from shoal.params import ParamsError
 from shoal.recording import write_atomic
 from shoal.runs import clear_folder
@@ -101,13 +101,26 @@ class SweepStore:
         f = self.folder
         if f.exists() and not f.is_dir():
             raise ParamsError(f"sweep folder {short_repr(str(f), 160)}: exists and is no folder")
+        name = short_repr(str(f), 160)
+        if f.is_dir() and not (f / SPEC).exists() and (
+            (f / "metrics.json").exists() or (f / "scenario.yaml").exists()
+        ):
+            raise ParamsError(
+                f"sweep folder {name}: holds a run folder (metrics.json, scenario.yaml), not a "
+                "sweep; choose another folder"
+            )
         if force:
             clear_folder(f)
         f.mkdir(parents=True, exist_ok=True)
         spec_file = f / SPEC
         mine = self.spec.model_dump(mode="json")
-        if spec_file.exists():
-            old = yaml.safe_load(spec_file.read_text()) or {}
+        if spec_file.exists() or spec_file.is_symlink():
+            old = load_yaml_file(spec_file, "sweep folder's spec") or {}
+            if not isinstance(old, dict) or not isinstance(old.get("spec", {}), dict):
+                raise ParamsError(
+                    f"{spec_file}: not a sweep folder's spec (a mapping with fingerprint and "
+                    "spec); choose another folder, or --force to start over"
+                )
             if old.get("fingerprint") != self.spec.fingerprint():
                 prev = old.get("spec") or {}
                 changed = [

@@ -1,0 +1,288 @@
+"""Run and sweep folders under attack: hostile files, two writers, damaged parts, refused
+resumes that leave the folder alone."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from shoal.cli import app
+from shoal.params import ParamsError
+from shoal.recording import TABLES, read_table
+from shoal.runs import FolderBusy, folder_state, hold_folder, run_status
+from shoal.scenario import load_scenario
+from shoal.simulate import CHECKPOINT, load_checkpoint, run
+
+SMALL = ["duration=3", "record.chunk_steps=7"]
+ARGS = [f"--set={o}" for o in SMALL]
+
+
+def _cli(*args: str):
+    res = CliRunner().invoke(app, list(args))
+    return res.exit_code, res.output
+
+
+def _one_line_refusal(code: int, out: str, *needles: str) -> None:
+    assert code == 2, out
+    lines = [line for line in out.strip().splitlines() if line.strip()]
+    assert len(lines) == 1, out
+    assert "Traceback" not in out
+    for n in needles:
+        assert n in out, out
+
+
+@pytest.fixture(scope="module")
+def complete(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("complete") / "run"
+    run(load_scenario("evasion", SMALL), folder)
+    return folder
+
+
+def _interrupt(sc, folder: Path, at: int) -> None:
+    """Run ``sc`` into ``folder`` and stop it as Ctrl-C would after step ``at``."""
+
+    def stop(k, n):
+        if k == at:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(sc, folder, progress=stop)
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+# -- 1: every folder file read bounded, regular files only ------------------------------------
+
+
+@pytest.mark.parametrize("name", ["metrics.json", "scenario.yaml"])
+def test_a_folder_file_that_is_dev_zero_is_refused_at_once(complete, tmp_path, name):
+    folder = _copy(complete, tmp_path / "r")
+    (folder / name).unlink()
+    (folder / name).symlink_to("/dev/zero")
+    start = time.monotonic()
+    code, out = _cli("run", "evasion", "--out", str(folder), *ARGS)
+    assert time.monotonic() - start < 20  # not reading gigabytes
+    _one_line_refusal(code, out, name, "not a regular file")
+
+
+def test_a_fifo_as_progress_or_checkpoint_is_refused(complete, tmp_path):
+    folder = _copy(complete, tmp_path / "r")
+    (folder / "progress.json").unlink()
+    os.mkfifo(folder / "progress.json")
+    with pytest.raises(ParamsError, match=r"progress.json.*not a regular file"):
+        read_table(folder, "agents")
+    os.mkfifo(folder / CHECKPOINT)
+    with pytest.raises(ParamsError, match=r"checkpoint.pkl.*not a regular file"):
+        load_checkpoint(folder, load_scenario("evasion", SMALL))
+
+
+@pytest.mark.parametrize(
+    ("content", "match"),
+    [
+        (b"\xff\xfe garbage", "not UTF-8"),
+        (b"[1, 2]", "not a sweep folder's spec"),
+    ],
+)
+def test_a_damaged_sweep_spec_is_refused_in_one_line(tmp_path, content, match):
+    from shoal.sweeps import SweepSpec, sweep
+
+    s = SweepSpec.model_validate({"name": "t", "scenario": "evasion", "set": ["duration=1"]})
+    (tmp_path / "sw").mkdir()
+    (tmp_path / "sw" / "spec.yaml").write_bytes(content)
+    with pytest.raises(ParamsError, match=match):
+        sweep(s, tmp_path / "sw", jobs=1)
+
+
+def test_a_checkpoint_of_the_wrong_type_is_refused(complete, tmp_path):
+    import pickle
+
+    folder = _copy(complete, tmp_path / "r")
+    (folder / CHECKPOINT).write_bytes(pickle.dumps([1, 2, 3]))
+    with pytest.raises(ParamsError, match="not a shoal checkpoint"):
+        load_checkpoint(folder, load_scenario("evasion", SMALL))
+
+
+# -- 2: one writer per folder -------------------------------------------------------------------
+
+
+def test_a_second_writer_is_refused_naming_the_holders_pid(tmp_path):
+    folder = tmp_path / "r"
+    code = (
+        "import sys, time; from shoal.runs import hold_folder\n"
+        f"with hold_folder({str(folder)!r}):\n"
+        "    print('held', flush=True); time.sleep(60)\n"
+    )
+    holder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(FolderBusy, match=f"pid {holder.pid}"):
+            with hold_folder(folder):
+                pass
+        code, out = _cli("run", "evasion", "--out", str(folder), *ARGS)
+        _one_line_refusal(code, out, f"pid {holder.pid}", "another shoal process")
+    finally:
+        holder.kill()
+        holder.wait()
+    with hold_folder(folder), hold_folder(folder):  # the holder gone: free, and re-entrant
+        pass
+
+
+def test_the_lock_file_survives_force_and_does_not_count_as_content(tmp_path):
+    folder = tmp_path / "r"
+    with hold_folder(folder):
+        pass
+    sc = load_scenario("evasion", SMALL)
+    assert folder_state(folder, sc) == "empty"
+    code, out = _cli("run", "evasion", "--out", str(folder), *ARGS, "--force")
+    assert code == 0, out
+    assert (folder / ".lock").read_text().strip().isdigit()
+
+
+# -- 3: status is evidence ----------------------------------------------------------------------
+
+
+def _truncate(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+@pytest.mark.parametrize("damage", ["truncate", "empty", "delete", "table", "foreign"])
+def test_a_complete_folder_with_a_damaged_part_is_not_reused(complete, tmp_path, damage):
+    folder = _copy(complete, tmp_path / "r")
+    part = folder / "agents.parquet" / "part-000001.parquet"
+    if damage == "truncate":
+        _truncate(part)
+    elif damage == "empty":
+        part.write_bytes(b"")
+    elif damage == "delete":
+        part.unlink()
+    elif damage == "table":
+        import shutil
+
+        shutil.rmtree(folder / "events.parquet")
+    else:
+        (folder / "agents.parquet" / "part-xyz.parquet").write_bytes(b"x")
+    assert folder_state(folder, load_scenario("evasion", SMALL)) == "damaged"
+    code, out = _cli("run", "evasion", "--out", str(folder), *ARGS)
+    _one_line_refusal(code, out, "--force")
+    code, out = _cli("run", "evasion", "--out", str(folder), *ARGS, "--force")
+    assert code == 0, out
+    assert folder_state(folder, load_scenario("evasion", SMALL)) == "same"
+
+
+def test_metrics_edited_to_complete_is_not_believed(tmp_path):
+    folder = tmp_path / "r"
+    sc = load_scenario("evasion", SMALL)
+
+    _interrupt(sc, folder, at=12)
+    doc = json.loads((folder / "metrics.json").read_text())
+    doc["status"] = "complete"
+    (folder / "metrics.json").write_text(json.dumps(doc))
+    assert folder_state(folder, sc) == "damaged"
+    del doc["metrics"]
+    (folder / "metrics.json").write_text(json.dumps(doc))
+    code, out = _cli("run", "evasion", "--out", str(folder), *ARGS)
+    _one_line_refusal(code, out, "metrics.json")
+
+
+def test_a_resume_over_a_damaged_part_is_refused_and_leaves_metrics_alone(tmp_path):
+    folder = tmp_path / "r"
+    sc = load_scenario("evasion", [*SMALL, "record.checkpoint_seconds=0.000001"])
+
+    _interrupt(sc, folder, at=20)
+    _truncate(folder / "agents.parquet" / "part-000000.parquet")
+    before = (folder / "metrics.json").read_bytes()
+    with pytest.raises(ParamsError, match=r"part-000000.parquet.*damaged.*--force"):
+        run(sc, folder, resume=True)
+    assert (folder / "metrics.json").read_bytes() == before  # a refused resume writes nothing
+    assert run_status(folder)["status"] == "interrupted"
+    assert run_status(folder)["steps_run"] == 20
+
+
+def test_a_resume_without_a_checkpoint_starts_over_and_equals_the_whole_run(
+    complete, tmp_path
+):
+    folder = tmp_path / "r"
+    sc = load_scenario("evasion", SMALL)
+
+    _interrupt(sc, folder, at=10)
+    (folder / CHECKPOINT).unlink()  # as a kill before the first checkpoint leaves it
+    result = run(sc, folder, resume=True)
+    assert result.metrics["steps_run"] == 30
+    for name in TABLES:
+        a, b = read_table(folder, name), read_table(complete, name)
+        assert a.schema == b.schema and a.num_rows == b.num_rows
+        for col in a.column_names:
+            x, y = a.column(col).to_numpy(), b.column(col).to_numpy()
+            assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), (name, col)
+
+
+def test_the_first_chunk_writes_a_checkpoint_at_default_settings(tmp_path):
+    folder = tmp_path / "r"
+    sc = load_scenario("evasion", SMALL)
+    seen = []
+
+    def watch(k, n):
+        seen.append((folder / CHECKPOINT).exists())
+
+    run(sc, folder, progress=watch)
+    assert seen[6] and not seen[5]  # written with the first chunk (7 steps), not later
+    assert not (folder / CHECKPOINT).exists()  # and gone once complete
+
+
+def test_progress_lists_each_parts_rows(complete):
+    doc = json.loads((complete / "progress.json").read_text())
+    for name, rows in doc["rows"].items():
+        parts = sorted((complete / f"{name}.parquet").glob("part-*.parquet"))
+        assert [pq.read_metadata(p).num_rows for p in parts] == rows
+
+
+def test_read_table_of_a_run_stopped_before_its_first_part(tmp_path):
+    folder = tmp_path / "r"
+    sc = load_scenario("evasion", SMALL)
+
+    _interrupt(sc, folder, at=1)
+    # a run stopped with no part on disk yet: every table reads, empty, with its columns
+    import shutil
+
+    for name in TABLES:
+        shutil.rmtree(folder / f"{name}.parquet")
+        (folder / f"{name}.parquet").mkdir()
+    assert read_table(folder, "timeseries").num_rows == 0
+    assert "min_agent_distance" in read_table(folder, "timeseries").column_names
+
+
+# -- 8: semantic checks of sweeps ---------------------------------------------------------------
+
+
+def test_seed_in_vary_is_refused():
+    from shoal.sweeps import SweepSpec
+
+    with pytest.raises(Exception, match=r"vary 'seed'.*cannot be varied"):
+        SweepSpec.model_validate(
+            {"name": "t", "scenario": "evasion", "vary": [{"path": "seed", "values": [1, 2]}]}
+        )
+
+
+def test_a_sweep_into_a_run_folder_is_refused(complete, tmp_path):
+    from shoal.sweeps import SweepSpec, sweep
+
+    folder = _copy(complete, tmp_path / "r")
+    s = SweepSpec.model_validate({"name": "t", "scenario": "evasion", "set": ["duration=1"]})
+    with pytest.raises(ParamsError, match="holds a run folder"):
+        sweep(s, folder, jobs=1)
+    assert not (folder / "spec.yaml").exists()
