@@ -48,6 +48,7 @@ WORLD = {
     "shoal.export",
     "shoal.reproduce",
     "shoal.runs",
+    "shoal.stopping",
     "shoal.registry",
     "shoal.hostile",
     "shoal.faults",

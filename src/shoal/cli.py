@@ -15,6 +15,11 @@ sets ``SHOAL_DEBUG=1``. One handler (:class:`ShoalGroup`) does this for every co
 
 from __future__ import annotations
 
+from shoal import stopping
+
+if __name__ in ("__main__", "__mp_main__") or stopping.is_command():
+    stopping.take_signals()  # before the heavy imports below (a sweep's worker: dies with it)
+
 import errno
 import json
 import os
@@ -98,7 +103,10 @@ class ShoalGroup(TyperGroup):
             hint = f"try '{ctx.command_path} --help'" if ctx is not None else None
             _print_error(err.format_message(), hint)
             sys.exit(code)
-        except typer.Abort:
+        except typer.Abort as err:
+            if isinstance(err.__cause__ or err.__context__, KeyboardInterrupt):
+                err_console.print("interrupted", markup=False)  # Ctrl-C while parsing
+                sys.exit(EXIT_INTERRUPTED)
             err_console.print("aborted", markup=False)
             sys.exit(EXIT_FAILED)
         sys.exit(rv if isinstance(rv, int) else 0)
@@ -1038,12 +1046,15 @@ def optimize_cmd(
 
 
 def main() -> None:
-    """Console entry point: the commands, with the error handling of the module docstring."""
+    """Console entry point: the commands, with the error handling of the module docstring;
+    Ctrl-C and SIGTERM stop a command at any moment (:mod:`shoal.stopping`)."""
+    stopping.install(stopping.interrupt_once)
     try:
         app()
     except KeyboardInterrupt:  # outside a command (while starting)
         if _debug_env():
             raise
+        stopping.install(stopping.quit_now)
         err_console.print("interrupted", markup=False)
         sys.exit(EXIT_INTERRUPTED)
     except Exception as err:  # pragma: no cover - the group's handler catches a command's
@@ -1052,6 +1063,8 @@ def main() -> None:
         code, message, hint = _classify(err)
         _print_error(message, hint)
         sys.exit(code)
+    finally:  # ending: a signal now has nothing left to stop
+        stopping.install(stopping.quit_now)
 
 
 if __name__ == "__main__":

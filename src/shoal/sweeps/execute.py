@@ -161,7 +161,10 @@ def _local(base, fixed, tasks, jobs, record, ensemble) -> Iterator[list[dict[str
             yield run_chunk(base, fixed, task, record, ensemble)
         return
     ctx = get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+    pool = ProcessPoolExecutor(
+        max_workers=jobs, mp_context=ctx, initializer=_worker_start, initargs=(os.getpid(),)
+    )
+    with pool:
         pending = {pool.submit(run_chunk, base, fixed, task, record, ensemble) for task in tasks}
         try:
             while pending:
@@ -171,6 +174,17 @@ def _local(base, fixed, tasks, jobs, record, ensemble) -> Iterator[list[dict[str
         finally:
             for fut in pending:
                 fut.cancel()
+
+
+def _worker_start(parent: int) -> None:
+    """A pool worker: it dies with the sweep's process (also a ``kill -9`` of it, so no
+    orphan keeps computing or holds its output open) and leaves Ctrl-C to it."""
+    import signal
+
+    from shoal.stopping import die_with_parent
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent)
 
 
 def _dask(base, fixed, tasks, jobs, record, ensemble, scheduler) -> Iterator[list[dict[str, Any]]]:

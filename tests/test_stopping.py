@@ -1,0 +1,124 @@
+"""Signals from the first instruction: Ctrl-C and SIGTERM at any moment of the ``shoal``
+command exit 130 without a traceback and leave a truthful folder; a sweep's workers die
+with it."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "SHOAL_DEBUG": ""}
+
+
+def _start(*args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "shoal.cli", *args],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+    )  # fmt: skip
+
+
+def handlers_installed(pid: int) -> bool:
+    """Whether the process catches SIGTERM (Python alone does not: shoal's first lines do)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
+    except OSError:
+        pass
+    return False
+
+
+def _wait_for_handlers(proc: subprocess.Popen) -> None:
+    """Until shoal's first instruction ran (before it, the interpreter itself is starting:
+    a signal then acts as on any program, before shoal exists)."""
+    deadline = time.monotonic() + 60
+    while not handlers_installed(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.001)
+
+
+def _truthful(folder: Path) -> None:
+    """What a stopped run's folder must say: nothing, or its state with evidence."""
+    from shoal.recording import verify_tables
+
+    if not (folder / "metrics.json").exists():
+        assert {p.name for p in folder.iterdir()} <= {".lock", "scenario.yaml"} if (
+            folder.exists()
+        ) else True
+        return
+    doc = json.loads((folder / "metrics.json").read_text())
+    assert doc["status"] in ("interrupted", "complete"), doc
+    if doc["status"] == "interrupted" and doc["steps_run"] > 0:
+        assert (folder / "checkpoint.pkl").exists()
+    if (folder / "progress.json").exists():
+        assert verify_tables(folder) is None
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("delay", [0.0, 0.25, 1.0, 2.5])
+def test_a_signal_at_any_moment_exits_130_without_a_traceback(tmp_path, sig, delay):
+    folder = tmp_path / "r"
+    proc = _start("run", "evasion", "--duration", "200", "--out", str(folder))
+    _wait_for_handlers(proc)
+    time.sleep(delay)
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, (out, err)
+    assert "Traceback" not in err and "Traceback" not in out
+    assert len(err.strip().splitlines()) <= 2, err
+    _truthful(folder)
+
+
+def _descendants(pid: int) -> set[int]:
+    parents = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                stat = Path(f"/proc/{d}/stat").read_text()
+            except OSError:
+                continue
+            parents[int(d)] = int(stat.rsplit(")", 1)[1].split()[1])
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        for child, parent in parents.items():
+            if parent == p and child not in out:
+                out.add(child)
+                todo.append(child)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_kill_minus_nine_of_a_sweep_leaves_no_process(tmp_path):
+    spec = tmp_path / "s.yaml"
+    spec.write_text(
+        yaml.safe_dump(
+            {"name": "k", "scenario": "evasion", "set": ["duration=4"], "seeds": 40, "chunk": 1}
+        )
+    )
+    proc = _start("sweep", str(spec), "--out", str(tmp_path / "sw"), "--jobs", "2", "--no-report")
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(_descendants(proc.pid)) < 3:
+        time.sleep(0.02)  # two workers and the resource tracker, still starting
+    kids = _descendants(proc.pid)
+    assert len(kids) >= 3
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    time.sleep(5)
+    assert [k for k in kids if _alive(k)] == []
