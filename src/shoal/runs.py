@@ -40,6 +40,7 @@ __all__ = [
     "folder_state",
     "hold_folder",
     "run_status",
+    "scenario_body",
 ]
 
 #: The lock file of a run or sweep folder (its content: the writer's process id).
@@ -122,7 +123,9 @@ def _lock_fd(folder: Path, name: str, what: str, fcntl: Any) -> int:
     return fd
 
 
-def _scenario_body(run_dir: Path) -> str | None:
+def scenario_body(run_dir: Path) -> str | None:
+    """The resolved scenario a run folder holds (``scenario.yaml`` without its header line),
+    read bounded; None when there is none."""
     path = run_dir / "scenario.yaml"
     if not path.exists() and not path.is_symlink():
         return None
@@ -179,7 +182,7 @@ def folder_state(run_dir: str | Path, scenario: Scenario) -> str:
     run_dir = Path(run_dir)
     if not run_dir.exists() or not _entries(run_dir):
         return "empty"
-    body = _scenario_body(run_dir)
+    body = scenario_body(run_dir)
     if body is None:
         return "other"
     if body != scenario.to_yaml():

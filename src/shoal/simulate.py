@@ -801,11 +801,11 @@ def _hold_folder(out: Path):
 def _restart(out: Path, scenario: Scenario) -> bool:
     """Whether a resume of ``out`` starts over: no checkpoint there (the run stopped before
     its first one). The folder must hold this scenario; its tables are emptied."""
-    from shoal.runs import _scenario_body, clear_folder
+    from shoal.runs import clear_folder, scenario_body
 
     if (out / CHECKPOINT).exists() or (out / CHECKPOINT).is_symlink():
         return False
-    if _scenario_body(out) != scenario.to_yaml():
+    if scenario_body(out) != scenario.to_yaml():
         raise ParamsError(f"{out}: holds no run of this scenario to resume")
     clear_folder(out)
     return True
