@@ -13,6 +13,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "shoal"
 #: The onboard software (what would fly on a UAV) and what it may build on.
 ONBOARD = {
     "shoal.controller",
+    "shoal.contract",
     "shoal.protocol",
     "shoal.implicit",
     "shoal.sharing",

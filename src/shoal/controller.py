@@ -28,6 +28,7 @@ what makes it deployable on a real vehicle.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -40,6 +41,7 @@ from pydantic import Field
 from shoal import forces
 from shoal.boundary import Message, Mode, Odometry, Perception, ProtocolEvent
 from shoal.config import ConfigModel
+from shoal.contract import check_step_arguments, clean_inbox, clean_perception, own_state_fault
 from shoal.equations import slide_row
 from shoal.estimation import EstimatorParams, NeighborVelocityEstimator
 from shoal.implicit import ImplicitConfig, ImplicitRules
@@ -190,6 +192,10 @@ class ControllerOutput:
     force: Vec  #: total force F_T (dimensionless = virtual acceleration in m/s^2 for m = 1)
     terms: dict[str, Vec]  #: the individual forces that make up ``force``
     events: tuple[ProtocolEvent, ...] = ()
+    #: why the own state could not be used this step (the step was skipped and the last
+    #: safe reference held, :mod:`shoal.contract`), or None
+    fault: str | None = None
+    dropped: int = 0  #: readings and messages dropped this step (:mod:`shoal.contract`)
 
 
 class Controller(ABC):
@@ -384,6 +390,11 @@ class SwarmController(Controller):
         self.implicit = ImplicitRules(
             self.agent_id, self.config.implicit, self.config.control_period
         )
+        self.n_agents = n_agents
+        self.dropped = 0  #: readings and messages dropped so far (shoal.contract)
+        self.faults = 0  #: steps skipped for a bad own state so far
+        self._safe: Vec | None = None  # the last reference computed from a good state
+        self._last_time: float | None = None
 
     @property
     def mode(self) -> Mode:
@@ -392,6 +403,40 @@ class SwarmController(Controller):
         return self.protocol.mode if self.config.channel == "radio" else self.implicit.mode
 
     def step(
+        self, odometry: Odometry, perception: Perception, inbox: list[Message]
+    ) -> ControllerOutput:
+        """One control step (the module docstring), under the input contract of
+        :mod:`shoal.contract`: a wrong argument raises one ``ValueError`` naming it; bad
+        readings and messages are dropped and counted (``dropped``); a bad own state skips
+        the step, holding the last safe reference (``fault``)."""
+        check_step_arguments(odometry, perception, inbox)
+        perception, dropped = clean_perception(self.agent_id, self.n_agents, perception)
+        inbox, bad = clean_inbox(inbox, self.n_agents)
+        dropped += bad
+        self.dropped += dropped
+        fault = own_state_fault(odometry, float(perception.time), self._last_time)
+        if fault is not None:
+            return self._hold(odometry, fault, dropped)
+        out = self._step(odometry, perception, inbox)
+        self._safe, self._last_time = out.desired_position, float(perception.time)
+        return dataclasses.replace(out, dropped=dropped) if dropped else out
+
+    def _hold(self, odometry: Odometry, fault: str, dropped: int) -> ControllerOutput:
+        """The output of a step skipped for a bad own state: the last safe reference (before
+        any, the own position if it is finite), the mode as it was, nothing sent."""
+        self.faults += 1
+        held = self._safe
+        if held is None:
+            pos = np.asarray(odometry.position, dtype=float)
+            if not np.isfinite(pos).all():
+                raise ValueError(
+                    f"odometry.position: {fault}, and no safe reference to hold yet"
+                )
+            held = pos.copy()
+        zero = np.zeros(3)
+        return ControllerOutput(held.copy(), self.mode, (), zero, {}, (), fault, dropped)
+
+    def _step(
         self, odometry: Odometry, perception: Perception, inbox: list[Message]
     ) -> ControllerOutput:
         p = self.params

@@ -34,6 +34,7 @@ from shoal.boundary import (
     ProtocolEvents,
     row_starts,
 )
+from shoal.contract import check_observations, clean_observations
 from shoal.controller import ControllerConfig
 from shoal.jit import threads
 from shoal.params import SwarmParams
@@ -87,7 +88,12 @@ class BatchController:
         inbox: Inbox,
     ) -> Decision:
         """Every agent's ``SwarmController.step``: odometry (``positions``, ``velocities``,
-        (N, 3) m and m/s, one row per agent), perceptions ``obs``, ``inbox``."""
+        (N, 3) m and m/s, one row per agent), perceptions ``obs``, ``inbox``; under the input
+        contract of :mod:`shoal.contract` (a wrong argument raises one ``ValueError``
+        naming it, bad readings are dropped and counted in :attr:`dropped`)."""
+        check_observations(positions, velocities, obs)
+        obs, dropped = clean_observations(obs)
+        self.dropped = getattr(self, "dropped", 0) + dropped
         n = self.n
         cfg = self.config
         p = self.params

@@ -257,6 +257,9 @@ class OnboardNode:
         mode = int(Mode(out.mode))
         with self.cv:
             counters = dict(self.counters)
+        # what the controller's input contract dropped, and the steps it held (shoal.contract)
+        counters["readings_dropped"] = self.controller.dropped
+        counters["faults"] = self.controller.faults
         pubs["status"].publish(
             wire.status_msg(ros, ns, f"uav{self.id}", mode, counters, out.events)
         )

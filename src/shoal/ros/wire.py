@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from shoal.boundary import Message, ProtocolEvent
+from shoal.contract import ID_LIMIT
 
 __all__ = [
     "ALARM_COLUMNS",
@@ -197,6 +198,9 @@ def read_cloud(msg, required: tuple[str, ...], max_range: float) -> Stamped:
     every value is finite, ``id`` a non-negative integer and ``|(x, y, z)| <= max_range``
     m. Raises :class:`Malformed`."""
     names = [f.name for f in msg.fields]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise Malformed(f"point cloud gives the field(s) {', '.join(map(repr, twice))} twice")
     missing = [r for r in required if r not in names]
     if missing:
         raise Malformed(f"point cloud without the field(s) {', '.join(missing)}")
@@ -219,8 +223,10 @@ def read_cloud(msg, required: tuple[str, ...], max_range: float) -> Stamped:
         if not np.all(np.isfinite(col)):
             raise Malformed(f"point cloud field {name!r} holds a non-finite value")
     ids = out["id"]
-    if np.any(ids < 0) or np.any(ids != np.round(ids)):
-        raise Malformed(f"point cloud ids must be non-negative integers, got {ids.tolist()}")
+    if np.any(ids < 0) or np.any(ids >= ID_LIMIT) or np.any(ids != np.round(ids)):
+        raise Malformed(
+            f"point cloud ids must be integers in [0, 2**31), got {ids.tolist()[:10]}"
+        )
     dist = np.sqrt(out["x"] ** 2 + out["y"] ** 2 + out["z"] ** 2)
     if np.any(dist > max_range):
         raise Malformed(f"a relative position {dist.max():.6g} m away (max_range {max_range} m)")
@@ -260,12 +266,16 @@ def read_alarms(msg, n_agents: int | None) -> tuple[str, list[Message]]:
             f"alarm array: expected k rows of {w} ({','.join(ALARM_COLUMNS)}), got "
             f"{[d.size for d in dims]} and {len(data)} values"
         )
+    label = dims[0].label
+    if not (label == "alarms" or (label.startswith("alarms@") and label[7:].isdigit()
+                                  and label[7:].isascii())):
+        raise Malformed(f"alarm array label {label[:40]!r} is neither alarms nor alarms@<ns>")
     rows = data.reshape(-1, w)
     out = []
     for r in rows:
         sender, origin, ts, present = r[:4]
         for name, v in (("sender", sender), ("origin", origin)):
-            if not (math.isfinite(v) and v >= 0 and v == round(v)) or (
+            if not (math.isfinite(v) and 0 <= v < ID_LIMIT and v == round(v)) or (
                 n_agents is not None and v >= n_agents
             ):
                 raise Malformed(f"alarm {name} {v!r} is not an agent id")
@@ -283,7 +293,7 @@ def read_alarms(msg, n_agents: int | None) -> tuple[str, list[Message]]:
                 None if nan.all() else (float(info[0]), float(info[1]), float(info[2])),
             )
         )  # fmt: skip
-    return dims[0].label, out
+    return label, out
 
 
 # -- the node's status and protocol events ------------------------------------------------------

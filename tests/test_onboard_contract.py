@@ -1,0 +1,314 @@
+"""The onboard input contract (shoal.contract): misuse is one ValueError naming the argument,
+a bad reading is dropped and counted, a bad own state holds the last safe reference; the same
+in the batch engine; the ROS wire drops what it cannot use. With a Hypothesis property."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from shoal import forces
+from shoal.boundary import Inbox, Message, Mode, Observations, Odometry, Perception
+from shoal.controller import ControllerConfig, SwarmController
+from shoal.engines import BatchOnboard, PerAgentOnboard
+from shoal.params import SwarmParams
+
+P = SwarmParams()
+
+
+def _perception(t=0.0, ids=(1, 2), rel=((3.0, 0, 0), (0, 3.0, 0)), **kw) -> Perception:
+    return Perception(
+        time=t,
+        neighbor_ids=np.array(ids, dtype=np.int64),
+        neighbor_positions=np.array(rel, dtype=float).reshape(-1, 3),
+        interferer_positions=np.array(kw.pop("intr", np.zeros((0, 3))), dtype=float),
+        **kw,
+    )
+
+
+def _odo(pos=(0.0, 0.0, 0.0), vel=(0.0, 0.0, 0.0)) -> Odometry:
+    return Odometry(np.array(pos, dtype=float), np.array(vel, dtype=float))
+
+
+# -- API misuse ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("odometry", "perception", "inbox", "name"),
+    [
+        (_odo(), _perception(ids=(1, 2, 3)), [], "perception.neighbor_positions"),
+        (_odo(), _perception(neighbor_velocities=np.zeros((3, 3))), [],
+         "perception.neighbor_velocities"),
+        (Odometry(np.zeros(2), np.zeros(3)), _perception(), [], "odometry.position"),
+        (Odometry(np.zeros(3), np.zeros(3) + 0j), _perception(), [], "odometry.velocity"),
+        (_odo(), _perception(), ["alarm"], "inbox[0]"),
+        (_odo(), _perception(), "nope", "inbox"),
+        (_odo(), "perception", [], "perception"),
+        (_odo(), _perception(t=True), [], "perception.time"),
+    ],
+)  # fmt: skip
+def test_misuse_is_one_value_error_naming_the_argument(odometry, perception, inbox, name):
+    with pytest.raises(ValueError, match=f"^{name.replace('[', '.').replace(']', '.')}:"):
+        SwarmController(0).step(odometry, perception, inbox)
+
+
+@pytest.mark.parametrize("ids", [np.array([1.0, 2.0]), np.array([True, False]),
+                                 np.array([1 + 0j, 2 + 0j])])  # fmt: skip
+def test_ids_of_another_type_are_misuse(ids):
+    p = Perception(time=0.0, neighbor_ids=ids, neighbor_positions=np.ones((2, 3)) * 3)
+    with pytest.raises(ValueError, match=r"^perception\.neighbor_ids:"):
+        SwarmController(0).step(_odo(), p, [])
+
+
+# -- bad readings: dropped and counted ---------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"rel": ((math.nan, 0, 0), (0, 3.0, 0))},
+        {"rel": ((math.inf, 0, 0), (0, 3.0, 0))},
+        {"neighbor_velocities": np.array([[math.nan, 0, 0], [0, 0, 0]])},
+        {"ids": (0, 2)},  # the agent's own id
+        {"ids": (7, 2)},  # outside the swarm of 5
+        {"ids": (-1, 2)},
+    ],
+)
+def test_a_bad_neighbour_row_is_dropped_counted_and_not_propagated(bad):
+    ctrl = SwarmController(0, n_agents=5)
+    out = ctrl.step(_odo(), _perception(**bad), [])
+    ref = SwarmController(0, n_agents=5).step(_odo(), _perception(ids=(2,), rel=((0, 3.0, 0),)),
+                                              [])  # fmt: skip
+    assert np.isfinite(out.desired_position).all()
+    assert out.dropped == 1 and ctrl.dropped == 1 and out.fault is None
+    np.testing.assert_array_equal(out.desired_position, ref.desired_position)
+
+
+def test_duplicate_ids_drop_every_row_of_that_id():
+    out = SwarmController(0).step(_odo(), _perception(ids=(1, 1)), [])
+    assert out.dropped == 2
+    np.testing.assert_array_equal(out.desired_position, np.zeros(3))
+
+
+def test_non_finite_interferers_obstacles_and_gnss_are_dropped():
+    p = _perception(
+        intr=[[math.nan, 0, 0], [6.0, 0, 0]],
+        obstacle_positions=np.array([[math.inf, 0, 0]]),
+        gnss_position=np.array([math.nan, 0, 0]),
+    )
+    out = SwarmController(0).step(_odo(), p, [])
+    assert out.dropped == 3 and out.mode == Mode.ACTIVE  # the finite interferer still counts
+    assert np.isfinite(out.desired_position).all()
+    assert all(m.info is None for m in out.messages)
+
+
+@pytest.mark.parametrize(
+    "msg",
+    [
+        Message(3, 1.5, 0.0, True),
+        Message(3, 1, 0.0, 2),
+        Message(3, 1, 0.0, "no"),
+        Message(3, 1, 0.0, True, (1.0, 2.0)),
+        Message(3, 1, math.nan, True),
+        Message(3, 1, 0.0, True, (1.0, math.nan, 2.0)),
+        Message(True, 1, 0.0, True),
+        Message(3, 10**12, 0.0, True),
+        Message(3, 9, 0.0, True),  # outside the swarm of 5
+    ],
+)
+def test_a_malformed_message_is_dropped_never_forwarded(msg):
+    ctrl = SwarmController(0, n_agents=5)
+    out = ctrl.step(_odo(), _perception(), [msg])
+    assert out.dropped == 1 and out.mode == Mode.NORMAL
+    assert all(m.origin == 0 for m in out.messages)  # its own heartbeat only: nothing forwarded
+
+
+# -- bad own state: hold the last safe reference ----------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("odo", "t", "why"),
+    [
+        (_odo(pos=(math.nan, 0, 0)), 0.2, "own position"),
+        (_odo(vel=(0, math.inf, 0)), 0.2, "own velocity"),
+        (_odo(), math.nan, "clock not finite"),
+        (_odo(), math.inf, "clock not finite"),
+        (_odo(), 0.05, "backwards"),
+    ],
+)
+def test_a_bad_own_state_holds_the_last_safe_reference(odo, t, why):
+    ctrl = SwarmController(0)
+    first = ctrl.step(_odo(), _perception(t=0.1, intr=[[6.0, 0, 0]]), [])
+    assert first.mode == Mode.ACTIVE
+    out = ctrl.step(odo, _perception(t=t), [])
+    assert why in out.fault and ctrl.faults == 1
+    np.testing.assert_array_equal(out.desired_position, first.desired_position)
+    assert out.mode == Mode.ACTIVE and out.messages == ()
+    again = ctrl.step(_odo(), _perception(t=0.2), [])  # a good state again: on it goes
+    assert again.fault is None
+
+
+def test_before_any_safe_reference_a_finite_position_is_held():
+    out = SwarmController(0).step(_odo(pos=(1, 2, 3), vel=(math.nan, 0, 0)), _perception(), [])
+    np.testing.assert_array_equal(out.desired_position, [1, 2, 3])
+    with pytest.raises(ValueError, match=r"^odometry\.position:"):
+        SwarmController(0).step(_odo(pos=(math.nan, 0, 0)), _perception(), [])
+
+
+# -- the batch engine: the same rules, bit for bit ---------------------------------------------
+
+
+def _observations() -> Observations:
+    nan, inf = math.nan, math.inf
+    owner = np.array([0, 0, 0, 1, 1, 2, 2, 2], dtype=np.intp)
+    ident = np.array([1, 2, 0, 0, 2, 0, 1, 1], dtype=np.intp)  # 0 sees itself; 2 sees 1 twice
+    rel = np.array(
+        [[3, 0, 0], [nan, 1, 0], [0, 0, 0], [-3, 0, 0], [0, 3, 0], [2, 2, 0], [0, 4, 0],
+         [0, 5, 0]], dtype=float,
+    )  # fmt: skip
+    return Observations(
+        time=0.0, n_agents=3, neighbor_owner=owner, neighbor_id=ident, neighbor_rel=rel,
+        interferer_owner=np.array([0, 1], dtype=np.intp), interferer_id=np.zeros(2, np.intp),
+        interferer_rel=np.array([[6.0, 0, 0], [inf, 0, 0]]),
+    )  # fmt: skip
+
+
+def test_the_batch_engine_drops_the_same_rows_bit_for_bit():
+    obs = _observations()
+    pos = np.array([[0.0, 0, 0], [3, 0, 0], [0, 3, 0]])
+    vel = np.zeros((3, 3))
+    cfg = ControllerConfig()
+    batch = BatchOnboard(3, P, cfg)
+    ref = PerAgentOnboard(3, P, cfg)
+    a = batch.decide(pos, vel, obs, Inbox.empty(3))
+    b = ref.decide(pos, vel, obs, Inbox.empty(3))
+    np.testing.assert_array_equal(a.desired_positions, b.desired_positions)
+    np.testing.assert_array_equal(a.modes, b.modes)
+    assert np.isfinite(a.desired_positions).all()
+    assert batch.controller.dropped == sum(c.dropped for c in ref.controllers) == 5
+
+
+def test_the_batch_engine_refuses_misuse_naming_the_argument():
+    batch = BatchOnboard(3, P, ControllerConfig())
+    with pytest.raises(ValueError, match=r"^positions:"):
+        batch.decide(np.zeros((2, 3)), np.zeros((3, 3)), _observations(), Inbox.empty(3))
+    with pytest.raises(ValueError, match=r"^velocities: agent 1"):
+        vel = np.zeros((3, 3))
+        vel[1, 0] = math.nan
+        batch.decide(np.zeros((3, 3)), vel, _observations(), Inbox.empty(3))
+
+
+# -- the ROS wire -------------------------------------------------------------------------------
+
+
+def _alarm_msg(rows, label="alarms"):
+    dims = [SimpleNamespace(label=label, size=len(rows)), SimpleNamespace(label="c", size=7)]
+    return SimpleNamespace(layout=SimpleNamespace(dim=dims), data=[v for r in rows for v in r])
+
+
+def _cloud(names, rows):
+    data = np.array(rows, dtype="<f8").reshape(len(rows), len(names))
+    return SimpleNamespace(
+        fields=[SimpleNamespace(name=n, offset=8 * k, datatype=8, count=1)
+                for k, n in enumerate(names)],
+        width=len(rows), height=1, point_step=8 * len(names), is_bigendian=False,
+        data=data.tobytes(), header=SimpleNamespace(stamp=SimpleNamespace(secs=0, nsecs=0)),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("msg", "n_agents", "match"),
+    [
+        (_alarm_msg([[1, 1, 0.0, 1, math.nan, math.nan, math.nan]], "alarms@xyz"), None, "label"),
+        (_alarm_msg([[1e300, 1, 0.0, 1, math.nan, math.nan, math.nan]]), None, "sender"),
+        (_alarm_msg([[1, 2**31, 0.0, 1, math.nan, math.nan, math.nan]]), None, "origin"),
+    ],
+)
+def test_the_wire_refuses_alarms_it_cannot_use(msg, n_agents, match):
+    from shoal.ros import wire
+
+    with pytest.raises(wire.Malformed, match=match):
+        wire.read_alarms(msg, n_agents)
+    assert wire.read_alarms(_alarm_msg([[1, 1, 0.0, 1, math.nan, math.nan, math.nan]],
+                                       "alarms@100"), None)[0] == "alarms@100"  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("names", "rows", "match"),
+    [
+        (["x", "y", "z", "id"], [[1, 0, 0, 1e300]], "ids"),
+        (["x", "y", "z", "id", "x"], [[1, 0, 0, 1, 5]], "twice"),
+    ],
+)
+def test_the_wire_refuses_clouds_it_cannot_use(names, rows, match):
+    from shoal.ros import wire
+
+    with pytest.raises(wire.Malformed, match=match):
+        wire.read_cloud(_cloud(names, rows), ("x", "y", "z", "id"), 1000.0)
+
+
+# -- the property -------------------------------------------------------------------------------
+
+_coord = st.floats(-30, 30, allow_nan=False, allow_infinity=False)
+_vec = st.tuples(_coord, _coord, _coord)
+_bad = st.sampled_from([math.nan, math.inf, -math.inf])
+
+
+def _reach(speed: float, n_intr: int, n_nb: int) -> float:
+    """The farthest the reference can be from the own position: ``|v| dt`` plus the largest
+    force any inputs of these sizes give (each term at its largest magnitude), times
+    ``k_pa dt^2 / 2``."""
+    dt = ControllerConfig().control_period
+    gap = np.array([0.0])
+    sep = float(forces.separation_magnitude(gap, P, P.separation)[0])
+    psep = float(forces.separation_magnitude(gap, P, P.passive_separation)[0])
+    coh = float(forces.cohesion_magnitude(np.array([P.neighbor_radius]), P, P.cohesion)[0])
+    pcoh = float(
+        forces.cohesion_magnitude(np.array([P.neighbor_radius]), P, P.passive_cohesion)[0]
+    )
+    esc = float(forces.escape_magnitude(gap, P)[0])
+    vmax = 30.0 * math.sqrt(3)
+    fol = float(forces.following_magnitude(np.array([vmax]), P)[0])
+    force = max(sep, psep) + max(coh, pcoh) + vmax + esc * max(n_intr, 1) + abs(fol) + 1.0
+    return speed * dt + 0.5 * P.k_pa * force * dt * dt * max(n_nb, 1) + 1e-6
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    own=_vec, own_v=_vec,
+    nbs=st.lists(st.tuples(_vec, _vec), max_size=6),
+    intr=st.lists(_vec, max_size=2),
+    bad_rows=st.lists(st.tuples(st.integers(0, 5), st.integers(0, 2), _bad), max_size=3),
+)  # fmt: skip
+def test_finite_inputs_give_a_finite_reference_in_reach_and_bad_readings_are_dropped(
+    own, own_v, nbs, intr, bad_rows
+):
+    ids = np.arange(1, len(nbs) + 1, dtype=np.int64)
+    rel = np.array([r for r, _ in nbs], dtype=float).reshape(-1, 3)
+    vel = np.array([v for _, v in nbs], dtype=float).reshape(-1, 3)
+    irel = np.array(intr, dtype=float).reshape(-1, 3)
+    ctrl = SwarmController(0, n_agents=len(nbs) + 1)
+    p = Perception(time=0.0, neighbor_ids=ids, neighbor_positions=rel,
+                   neighbor_velocities=vel, interferer_positions=irel)  # fmt: skip
+    out = ctrl.step(_odo(own, own_v), p, [])
+    assert np.isfinite(out.desired_position).all() and out.dropped == 0
+    away = np.linalg.norm(out.desired_position - np.array(own))
+    assert away <= _reach(float(np.linalg.norm(own_v)), len(intr), len(nbs))
+    # the same inputs with non-finite entries: those rows are dropped and counted
+    broken = {k % len(nbs) for k, _, _ in bad_rows} if len(nbs) else set()
+    if not broken:
+        return
+    rel2 = rel.copy()
+    for k, c, v in bad_rows:
+        rel2[k % len(nbs), c] = v
+    ctrl2 = SwarmController(0, n_agents=len(nbs) + 1)
+    p2 = Perception(time=0.0, neighbor_ids=ids, neighbor_positions=rel2,
+                    neighbor_velocities=vel, interferer_positions=irel)  # fmt: skip
+    out2 = ctrl2.step(_odo(own, own_v), p2, [])
+    assert out2.dropped == len(broken) == ctrl2.dropped
+    assert np.isfinite(out2.desired_position).all()
