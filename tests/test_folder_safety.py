@@ -286,3 +286,44 @@ def test_a_sweep_into_a_run_folder_is_refused(complete, tmp_path):
     with pytest.raises(ParamsError, match="holds a run folder"):
         sweep(s, folder, jobs=1)
     assert not (folder / "spec.yaml").exists()
+
+
+def test_agents_outside_the_altitude_limits_are_refused():
+    with pytest.raises(ParamsError, match=r"swarm\.positions\[0\] starts at z = 3 m, outside"):
+        load_scenario("evasion", ["world.ground=10"])
+    with pytest.raises(ParamsError, match=r"swarm\.positions\[2\].*outside"):
+        load_scenario("evasion", ["world.ceiling=10", "swarm.positions.2.2=9.9"])
+    load_scenario("evasion", ["world.ground=2"])  # 3 m is above 2 m + the body radius
+
+
+def _bad_schema_folder(complete: Path, tmp_path: Path) -> Path:
+    import pyarrow as pa
+
+    folder = _copy(complete, tmp_path / "bad")
+    pq.write_table(pa.table({"q": [1, 2]}), folder / "agents.parquet" / "part-000000.parquet")
+    return folder
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["run", "evasion", "--set", "interferers.²=1"], "interferers.²=1"),
+        (["sweep", "S", "--executor", "dask", "--scheduler", "not a url"], "--scheduler"),
+        (["export", "R", "--to", "mcap", "--out", "/nonexistent-i25/x.mcap"], "does not exist"),
+        (["export", "BAD", "--to", "mcap"], "part-000000.parquet"),
+        (["plot", "BAD"], "part-000000.parquet"),
+        (["animate", "R", "--speed", "inf"], "--speed"),
+        (["animate", "R", "--speed", "nan"], "--speed"),
+        (["animate", "R", "--trail", "nan"], "--trail"),
+    ],
+)
+def test_bad_input_exits_2_in_one_line_naming_it(complete, tmp_path, args, needle):
+    spec = tmp_path / "s.yaml"
+    spec.write_text("name: s\nscenario: evasion\nset: [duration=1]\n")
+    folders = {"R": str(complete), "S": str(spec)}
+    if "BAD" in args:
+        folders["BAD"] = str(_bad_schema_folder(complete, tmp_path))
+    argv = [folders.get(a, a) for a in args]
+    code, out = _cli(*argv)
+    _one_line_refusal(code, out, needle)
+    assert not Path("/nonexistent-i25").exists()

@@ -22,7 +22,9 @@ if __name__ in ("__main__", "__mp_main__") or stopping.is_command():
 
 import errno
 import json
+import math
 import os
+import re
 import sys
 from datetime import datetime
 from pathlib import Path
@@ -511,6 +513,7 @@ def plot_cmd(
 
     if not run_dir.is_dir():
         _fail(f"{flat(str(run_dir), 160)}: not a folder")
+    _check_run_folder(run_dir)
     try:
         paths = plot_run(run_dir, out, log=_say)
     except FileNotFoundError as err:
@@ -524,6 +527,17 @@ def plot_cmd(
         return
     for p in paths:
         console.print(f"wrote {p}", markup=False, highlight=False)
+
+
+def _check_run_folder(run_dir: Path) -> None:
+    """Refuse (one line) a run folder whose tables do not hold what its progress.json says
+    (a missing, damaged or foreign part, a part of another schema)."""
+    from shoal.recording import PROGRESS, verify_tables
+
+    if run_dir.is_dir() and (run_dir / PROGRESS).exists():
+        problem = verify_tables(run_dir)
+        if problem is not None:
+            _fail(f"{flat(str(run_dir), 160)}: cannot be read: {problem}")
 
 
 def _say(line: str) -> None:
@@ -568,8 +582,12 @@ def animate_cmd(
         _fail(f"{flat(str(run_dir), 160)}: not a folder")
     if width is not None and not 160 <= width <= 4096:
         _fail(f"--width = {width}: must be from 160 to 4096 px")
-    if trail < 0:
-        _fail(f"--trail = {trail:g}: must be >= 0 s")
+    if not math.isfinite(trail) or trail < 0:
+        _fail(f"--trail = {trail:g}: must be a finite number >= 0 s")
+    if not math.isfinite(speed) or not 0 < speed <= 1e6:
+        _fail(f"--speed = {speed:g}: must be a number > 0 and at most 1e6 (simulated seconds "
+              "per second of video)")  # fmt: skip
+    _check_run_folder(run_dir)
     from shoal.animate import animate_run
 
     try:
@@ -622,6 +640,10 @@ def export_cmd(
         _need("export", "ros")
     if not run_dir.is_dir():
         _fail(f"{flat(str(run_dir), 160)}: not a folder")
+    _check_run_folder(run_dir)
+    if out is not None and not out.parent.is_dir():
+        _fail(f"--out {flat(str(out), 160)}: the folder {flat(str(out.parent), 160)} does not "
+              "exist")  # fmt: skip
     kinds = None
     if events is not None:
         from shoal.scenario import EVENT_KINDS
@@ -870,6 +892,10 @@ def _sweep_progress(label: str):
     return update, lambda: None
 
 
+#: A Dask scheduler address: ``[protocol://]host:port``.
+_ADDRESS = r"([a-z][a-z0-9+.-]*://)?[^\s/:]+:\d{1,5}"
+
+
 @app.command("sweep")
 def sweep_cmd(
     spec_file: Annotated[Path, typer.Argument(help="sweep spec YAML (docs/sweeps.md)")],
@@ -898,6 +924,8 @@ def sweep_cmd(
         _fail(f"--executor {executor!r}: one of {', '.join(EXECUTORS)}")
     if jobs is not None and jobs < 1:
         _fail(f"--jobs {jobs}: must be at least 1")
+    if scheduler is not None and not re.fullmatch(_ADDRESS, scheduler):
+        _fail(f"--scheduler {flat(scheduler, 80)!r}: not a scheduler address (tcp://host:8786)")
     spec = load_sweep_spec(spec_file)
     folder = out or Path("sweeps") / folder_name(spec.name)
     if dry_run:

@@ -509,6 +509,27 @@ class Scenario(_Model):
                 f"world.ceiling = {w.ceiling:g} m is less than 2 * swarm.body_radius = "
                 f"{2 * r:g} m above world.ground = {w.ground:g} m: no body fits between them"
             )
+        if not w.limited:
+            return
+        low = -math.inf if w.ground is None else w.ground + r
+        high = math.inf if w.ceiling is None else w.ceiling - r
+        where = "between world.ground + body_radius and world.ceiling - body_radius"
+        if self.swarm.positions is not None:
+            z = np.asarray(self.swarm.positions, dtype=float).reshape(-1, 3)[:, 2]
+            out = np.flatnonzero((z < low) | (z > high))
+            if len(out):
+                k = int(out[0])
+                raise ValueError(
+                    f"swarm.positions[{k}] starts at z = {z[k]:g} m, outside the world's "
+                    f"altitude limits [{low:g}, {high:g}] m ({where}; {len(out)} agent(s))"
+                )
+        elif self.swarm.generator is not None:
+            z = float(self.swarm.generator.center[2])
+            if not low <= z <= high:
+                raise ValueError(
+                    f"swarm.generator.center starts the swarm at z = {z:g} m, outside the "
+                    f"world's altitude limits [{low:g}, {high:g}] m ({where})"
+                )
 
     def _check_fault_agents(self) -> None:
         """A fault's ``agents`` ids and ``count`` must name agents of the swarm."""
@@ -658,7 +679,7 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
         for depth, k in enumerate(parts):
             last = depth == len(parts) - 1
             if isinstance(node, list):
-                if not (k.isdigit() and int(k) < len(node)):
+                if not (k.isascii() and k.isdigit() and int(k) < len(node)):
                     raise ParamsError(
                         f"--set {short_repr(text)}: {short_repr(k)} is no index of "
                         f"{'.'.join(parts[:depth])}, a list of {len(node)} entries (0 to "

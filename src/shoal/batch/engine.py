@@ -61,6 +61,7 @@ class BatchController:
         self.params = params or SwarmParams()
         self.config = config or ControllerConfig()
         self.events = events
+        self.dropped = 0  #: readings the input contract dropped so far (shoal.contract)
         self._prm, self._sets = force_params(self.params, self.config)
         self._desired_k = forces.desired_coefficients(self.config.control_period, self.params)
         static = self.config.static_obstacles
@@ -93,7 +94,7 @@ class BatchController:
         naming it, bad readings are dropped and counted in :attr:`dropped`)."""
         check_observations(positions, velocities, obs)
         obs, dropped = clean_observations(obs)
-        self.dropped = getattr(self, "dropped", 0) + dropped
+        self.dropped += dropped
         n = self.n
         cfg = self.config
         p = self.params
