@@ -16,6 +16,18 @@ folders), runs the CLI on each in a subprocess with a timeout and classifies the
 * ``failed``: exit 1 (a run that failed instead of a rejection of its input);
 * ``messy``: any other exit code, or a rejection of more than two lines.
 
+The families: ``file``, ``yaml``, ``set``, ``flag`` (the command line's inputs); ``folder``
+(damaged and hostile run and sweep folders: a file swapped for a link to ``/dev/zero`` or a
+pipe, truncated, emptied, deleted or foreign parts, checkpoints and metrics of the wrong
+type, under ``run``, ``run --resume``, ``export``, ``plot`` and ``sweep``); ``concurrent``
+(a folder whose lock another process holds); ``signal`` (SIGINT or SIGTERM at a random
+moment from shoal's first line: exit 130 without a traceback, or a finished command);
+``viewer`` (the flags of ``animate``, ``plot`` and ``export``); ``onboard`` (hostile
+arguments to ``SwarmController.step``, in this process: one ValueError naming the argument,
+or a finite reference with every bad reading counted) and ``wire`` (hostile ROS messages to
+the node's callbacks and its control step, in this process: dropped and counted, or a finite
+reference).
+
 Prints the counts and every failing input; exits 1 if any input is in a failing class
 (everything but ``rejected`` and ``accepted``). Accepted runs are kept short: generated
 scenarios have at most a few agents and last a second or two.
@@ -37,9 +49,11 @@ import itertools
 import os
 import random
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
+import time
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -52,7 +66,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
 
 #: The outcome classes, the failing ones last.
-GOOD = ("rejected", "accepted")
+GOOD = ("rejected", "accepted", "interrupted")
 BAD = ("traceback", "hang", "nonsense", "failed", "messy")
 
 
@@ -84,6 +98,10 @@ class Case:
     files: dict[str, bytes] = field(default_factory=dict)
     special: list[str] = field(default_factory=list)
     must_reject: bool = False
+    #: ``signal`` cases: (signal name, seconds after shoal's first line)
+    signal_at: tuple[str, float] | None = None
+    #: ``onboard`` and ``wire`` cases: the seed of the in-process input
+    seed: int = 0
 
 
 @dataclass
@@ -426,18 +444,165 @@ def _short(value: Any, limit: int = 60) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def generate(count: int, seed: int) -> list[Case]:
-    """``count`` cases drawn with ``seed``: about 40 % mutated files, 20 % hostile YAML,
-    25 % ``--set`` overrides and 15 % flags."""
-    rng = random.Random(seed)
-    leaves = {
-        "explicit": _leaf_paths(_resolved(BASE_EXPLICIT)),
-        "generator": _leaf_paths(_resolved(BASE_GENERATOR)),
-    }
-    sys.path.insert(0, str(SRC))
-    from shoal.scenario import load_scenario
+# -- the families where the users are --------------------------------------------------------
 
-    leaves["builtin"] = _leaf_paths(load_scenario("evasion").model_dump(mode="json"))
+#: A run's ``--set`` overrides of the folder families (the prepared folders' scenario).
+RUN_SET = ["--duration", "1", "--set", "record.chunk_steps=3"]
+#: How a prepared run folder is damaged: (label, special, must the command refuse).
+DAMAGES = [
+    ("metrics.json -> /dev/zero", "zero:R/metrics.json", True),
+    ("scenario.yaml -> /dev/zero", "zero:R/scenario.yaml", True),
+    ("progress.json -> /dev/zero", "zero:R/progress.json", True),
+    ("checkpoint.pkl -> /dev/zero", "zero:R/checkpoint.pkl", True),
+    ("metrics.json a fifo", "fifo:R/metrics.json", True),
+    ("progress.json a fifo", "fifo:R/progress.json", True),
+    ("truncated part", "truncate:R/agents.parquet/part-000001.parquet", True),
+    ("emptied part", "empty:R/agents.parquet/part-000000.parquet", True),
+    ("deleted part", "delete:R/events.parquet/part-000001.parquet", True),
+    ("deleted table", "rmtree:R/timeseries.parquet", True),
+    ("foreign part", "write:R/agents.parquet/part-xyz.parquet:x", True),
+    ("garbage scenario.yaml", "write:R/scenario.yaml:\xff\xfe\x00garbage", True),
+    ("metrics.json a list", "write:R/metrics.json:[1, 2]", False),
+    ("metrics.json without metrics", 'write:R/metrics.json:{"status": "complete"}', True),
+    ("checkpoint a pickled list", "pickle:R/checkpoint.pkl", True),
+    ("progress.json a list", "write:R/progress.json:[1]", True),
+    ("progress.json steps -1", 'write:R/progress.json:{"steps_complete": -1, "parts": {}}', True),
+    ("whole", "", False),
+]
+FOLDER_COMMANDS = [
+    ["run", "evasion", *RUN_SET, "--out", "R"],
+    ["run", "evasion", *RUN_SET, "--out", "R", "--resume"],
+    ["export", "R", "--to", "mcap"],
+    ["plot", "R"],
+    ["sweep", "spec.yaml", "--out", "R", "--no-report", "--jobs", "1"],
+]
+SPEC = b"name: s\nscenario: evasion\nset: [duration=1]\n"
+
+
+def _folder_case(rng: random.Random) -> Case:
+    kind = rng.choice(["complete", "interrupted"])
+    label, damage, must = rng.choice(DAMAGES)
+    argv = list(rng.choice(FOLDER_COMMANDS))
+    must = _must_refuse(argv, kind, label, damage, must)
+    special = [f"runfolder:R:{kind}"] + ([damage] if damage else [])
+    files = {"spec.yaml": SPEC} if argv[0] == "sweep" else {}
+    return Case("folder", f"{kind} folder, {label}: {' '.join(argv[:2])}", argv, files,
+                special, must)  # fmt: skip
+
+
+def _must_refuse(argv: list[str], kind: str, label: str, damage: str, damaging: bool) -> bool:
+    """Whether the command must refuse the prepared folder: it reads the damaged file, or
+    the folder is no place for it whole."""
+    resume = "--resume" in argv
+    if argv[0] == "sweep" or (argv[0] == "run" and (kind == "interrupted") != resume):
+        return True  # a run folder is no sweep folder; nothing to resume / a partial run
+    if "checkpoint" in damage:
+        return damaging and resume
+    if "progress.json" in damage and resume:
+        return False  # the checkpoint knows its parts; progress.json is written anew
+    if label == "metrics.json without metrics" and argv[0] != "run":
+        return False  # the viewers need no summary
+    if label == "metrics.json a list":
+        return argv[0] != "run"  # a run: an unreadable status; the viewers refuse it
+    return damaging
+
+
+def _concurrent_case(rng: random.Random) -> Case:
+    argv = rng.choice(
+        [["run", "evasion", *RUN_SET, "--out", "R"],
+         ["sweep", "spec.yaml", "--out", "R", "--no-report", "--jobs", "1"]]
+    )  # fmt: skip
+    return Case("concurrent", f"{argv[0]} while another process holds the lock", argv,
+                {"spec.yaml": SPEC}, ["lock:R"], True)  # fmt: skip
+
+
+def _signal_case(rng: random.Random) -> Case:
+    argv = rng.choice(
+        [["run", "evasion", "--duration", "30", "--out", "R"],
+         ["validate", "evasion", "--quiet"], ["scenarios"],
+         ["sweep", "spec.yaml", "--out", "S", "--no-report", "--jobs", "1"]]
+    )  # fmt: skip
+    sig, at = rng.choice(["SIGINT", "SIGTERM"]), round(rng.uniform(0, 4), 3)
+    return Case("signal", f"{sig} at {at} s: {argv[0]}", argv, {"spec.yaml": SPEC}, [],
+                False, (sig, at))  # fmt: skip
+
+
+VIEWER_VALUES = ["nan", "inf", "-inf", "-1", "0", "1e300", "abc", "", "2", "0.5", "1e-300"]
+
+
+def _viewer_case(rng: random.Random) -> Case:
+    cmd = rng.choice(["animate", "plot", "export"])
+    argv = [cmd, "R"]
+    must = False
+    if cmd == "animate":
+        argv += ["--out", rng.choice(["a.gif", "a.mp4", "a.txt", "nodir/a.gif"])]
+        must |= argv[-1] in ("a.txt", "nodir/a.gif")
+        for flag in rng.sample(["--speed", "--trail", "--fps", "--width", "--from", "--to"],
+                               rng.randint(1, 2)):  # fmt: skip
+            value = rng.choice(VIEWER_VALUES)
+            argv += [flag, value]
+            must |= value in ("nan", "inf", "-inf", "abc", "")
+            must |= value == "1e300" and flag in ("--speed", "--fps", "--width")
+            must |= flag in ("--speed", "--fps", "--width") and value in ("-1", "0", "1e-300")
+            must |= flag == "--trail" and value == "-1"
+            must |= flag == "--width" and value in ("2", "0.5")
+        # without a real rendering flag choice these stay cheap: 10 frames
+    elif cmd == "plot":
+        argv += rng.choice([[], ["--out", "figs"], ["--out", "nodir/x/y"]])
+    else:
+        to = rng.choice(["mcap", "rosbag1", "rosbag2", "csv", "", "mcap;rm"])
+        argv += ["--to", to]
+        must |= to not in ("mcap", "rosbag1", "rosbag2")
+        if rng.random() < 0.5:
+            events = rng.choice(["mode,send", "nope", "", "mode,,", "[bold]x"])
+            argv += ["--events", events]
+            must |= events in ("nope", "[bold]x")
+        if rng.random() < 0.3:
+            argv += ["--out", rng.choice(["x.mcap", "nodir/x.mcap"])]
+            must |= argv[-1] == "nodir/x.mcap"
+    return Case("viewer", " ".join(argv), argv, {}, ["runfolder:R:complete"], must)
+
+
+def generate(count: int, seed: int, families: str = "all") -> list[Case]:
+    """``count`` cases drawn with ``seed``. ``families`` ``"cli"``: the command line's inputs
+    only (about 40 % mutated files, 20 % hostile YAML, 25 % ``--set`` overrides and 15 %
+    flags); ``"all"`` (default): those for 35 % of the cases, the other families (module
+    docstring) for the rest: folders 12 %, concurrent 3 %, signals 5 %, viewers 10 %, the
+    onboard API 20 % and the ROS wire 15 %."""
+    rng = random.Random(seed)
+    if families == "all":
+        return [_any_case(rng, k) for k in range(count)]
+    return _cli_cases(rng, count)
+
+
+def _any_case(rng: random.Random, index: int) -> Case:
+    r = rng.random()
+    if r < 0.35:
+        return _cli_cases(random.Random(rng.random()), 1)[0]
+    for share, make in ((0.47, _folder_case), (0.50, _concurrent_case), (0.55, _signal_case),
+                        (0.65, _viewer_case)):  # fmt: skip
+        if r < share:
+            return make(rng)
+    kind = "onboard" if r < 0.85 else "wire"
+    return Case(kind, f"{kind} input {index}", [], seed=rng.randrange(2**31))
+
+
+_LEAVES: dict[str, list] = {}
+
+
+def _leaves() -> dict[str, list]:
+    if not _LEAVES:
+        _LEAVES["explicit"] = _leaf_paths(_resolved(BASE_EXPLICIT))
+        _LEAVES["generator"] = _leaf_paths(_resolved(BASE_GENERATOR))
+        sys.path.insert(0, str(SRC))
+        from shoal.scenario import load_scenario
+
+        _LEAVES["builtin"] = _leaf_paths(load_scenario("evasion").model_dump(mode="json"))
+    return _LEAVES
+
+
+def _cli_cases(rng: random.Random, count: int) -> list[Case]:
+    leaves = _leaves()
     cases = []
     for _ in range(count):
         r = rng.random()
@@ -465,6 +630,7 @@ def prepare(case: Case, root: Path) -> Path:
         kind, name, *rest = spec.split(":")
         path = work / name
         if kind == "fifo":
+            path.unlink(missing_ok=True)
             os.mkfifo(path)
         elif kind == "sparse":
             with open(path, "wb") as f:
@@ -473,9 +639,58 @@ def prepare(case: Case, root: Path) -> Path:
             path.mkdir()
         elif kind == "file":
             path.write_text("not a folder\n")
+        elif kind == "runfolder" and rest[0] in ("complete", "interrupted"):
+            shutil.copytree(_templates()[rest[0]], path)
         elif kind == "runfolder":
             _broken_run_folder(path, rest[0])
+        elif kind == "zero":
+            path.unlink(missing_ok=True)
+            path.symlink_to("/dev/zero")
+        elif kind == "truncate":
+            data = path.read_bytes()
+            path.write_bytes(data[: len(data) // 2])
+        elif kind == "empty":
+            path.write_bytes(b"")
+        elif kind == "delete":
+            path.unlink()
+        elif kind == "rmtree":
+            shutil.rmtree(path)
+        elif kind == "write":
+            path.unlink(missing_ok=True)
+            path.write_bytes(":".join(rest).encode("latin-1").decode("unicode_escape")
+                             .encode("latin-1"))  # fmt: skip
+        elif kind == "pickle":
+            import pickle
+
+            path.write_bytes(pickle.dumps([1, 2, 3]))
     return work
+
+
+_TEMPLATES: dict[str, Path] = {}
+
+
+def _templates() -> dict[str, Path]:
+    """A complete and an interrupted run folder of ``evasion`` with :data:`RUN_SET` (built
+    once per process), which the folder families copy and damage."""
+    if not _TEMPLATES:
+        sys.path.insert(0, str(SRC))
+        from shoal.scenario import load_scenario
+        from shoal.simulate import run
+
+        root = Path(tempfile.mkdtemp(prefix="shoal-fuzz-templates-"))
+        sc = load_scenario("evasion", ["duration=1", "record.chunk_steps=3"])
+        run(sc, root / "complete")
+
+        def stop(k: int, n: int) -> None:
+            if k == 5:
+                raise KeyboardInterrupt
+
+        with contextlib.suppress(KeyboardInterrupt):
+            run(sc, root / "interrupted", progress=stop)
+        for name in ("complete", "interrupted"):
+            (root / name / ".lock").unlink(missing_ok=True)
+            _TEMPLATES[name] = root / name
+    return _TEMPLATES
 
 
 def _broken_run_folder(path: Path, what: str) -> None:
@@ -546,6 +761,10 @@ def classify(case: Case, code: int | None, stderr: str, stdout: str, root: Path)
     if "Traceback (most recent call last)" in stderr + stdout:
         tail = [ln for ln in stderr.splitlines() if ln.strip()][-1:] or [""]
         return Outcome(case, "traceback", code, tail[0][:300])
+    if case.signal_at is not None and code == 130:
+        if 1 <= len(lines) <= 2:
+            return Outcome(case, "interrupted", code, head)
+        return Outcome(case, "messy", code, f"{len(lines)} lines: {head}")
     if code == 0:
         if case.must_reject:
             return Outcome(case, "nonsense", code, "accepted an input that must be refused")
@@ -560,27 +779,72 @@ def classify(case: Case, code: int | None, stderr: str, stdout: str, root: Path)
     return Outcome(case, "messy", code, f"{len(lines)} lines: {head}")
 
 
+def _catches_sigterm(pid: int) -> bool:
+    """Whether the process has a SIGTERM handler (shoal's first lines install one)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
+    except OSError:
+        pass
+    return False
+
+
+def _holder(folder: Path, env: dict) -> subprocess.Popen:
+    """A process holding ``folder``'s writer lock until it is killed."""
+    code = (
+        "import sys, time; from shoal.runs import hold_folder\n"
+        f"with hold_folder({str(folder)!r}):\n    print('held', flush=True); time.sleep(600)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, env=env)
+    proc.stdout.readline()
+    return proc
+
+
+def _run_cli(case: Case, work: Path, env: dict, timeout: float):
+    """(exit code or None on a hang, stdout, stderr) of the case's command; a ``signal``
+    case gets its signal at its moment after shoal's first line."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "shoal.cli", *case.argv], cwd=work, env=env,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        if case.signal_at is not None:
+            name, at = case.signal_at
+            deadline = time.monotonic() + timeout
+            while proc.poll() is None and not _catches_sigterm(proc.pid):
+                if time.monotonic() > deadline:
+                    break
+                time.sleep(0.001)
+            time.sleep(at)
+            if proc.poll() is None:
+                proc.send_signal(getattr(signal, name))
+        out, err = proc.communicate(timeout=timeout)
+        return proc.returncode, out, err
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        return None, out, err
+
+
 def run_case(case: Case, timeout: float, keep: Path | None, index: int) -> Outcome:
     """Run one case in a subprocess (a fresh folder, this checkout's ``src`` first on the
-    path) and classify it."""
+    path; ``onboard`` and ``wire`` cases in this process) and classify it."""
+    if case.kind in ("onboard", "wire"):
+        return run_in_process(case)
     base = Path(tempfile.mkdtemp(prefix=f"shoal-fuzz-{index:04d}-"))
     root = base / "case"
+    holders = []
     try:
         work = prepare(case, root)
         path = os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)
         env = {**os.environ, "PYTHONPATH": path, "SHOAL_DEBUG": "", "COLUMNS": "200"}
-        try:
-            proc = subprocess.run(
-                [sys.executable, "-m", "shoal.cli", *case.argv],
-                cwd=work,
-                env=env,
-                capture_output=True,
-                timeout=timeout,
-                stdin=subprocess.DEVNULL,
-            )
-            code, out, err = proc.returncode, proc.stdout, proc.stderr
-        except subprocess.TimeoutExpired as exc:
-            code, out, err = None, exc.stdout or b"", exc.stderr or b""
+        for spec in case.special:
+            if spec.startswith("lock:"):
+                holders.append(_holder(work / spec.split(":", 1)[1], env))
+        code, out, err = _run_cli(case, work, env, timeout)
+        if holders and code == 2 and f"pid {holders[0].pid}" not in err.decode("utf-8", "replace"):
+            err += b"\n(the refusal does not name the holder's pid)"
         outcome = classify(
             case, code, err.decode("utf-8", "replace"), out.decode("utf-8", "replace"), root
         )
@@ -588,6 +852,9 @@ def run_case(case: Case, timeout: float, keep: Path | None, index: int) -> Outco
             shutil.copytree(root, keep / f"{index:04d}-{outcome.verdict}", symlinks=True)
         return outcome
     finally:
+        for h in holders:
+            h.kill()
+            h.wait()
         shutil.rmtree(base, ignore_errors=True)
 
 
@@ -621,6 +888,278 @@ def run_case_in_process(case: Case, index: int = 0) -> Outcome:
         shutil.rmtree(base, ignore_errors=True)
 
 
+# -- the onboard API and the ROS wire, in this process ---------------------------------------
+
+_ARGUMENT = r"^(odometry|perception|inbox)[\w.\[\]]*: "
+BAD_FLOATS = [NAN, INF, -INF]
+BAD_MESSAGES = [
+    ("origin 1.5", dict(origin=1.5)), ("present 2", dict(present=2)),
+    ("present 'no'", dict(present="no")), ("info of 2", dict(info=(1.0, 2.0))),
+    ("timestamp nan", dict(timestamp=NAN)), ("sender True", dict(sender=True)),
+    ("origin 1e12", dict(origin=10**12)), ("info nan", dict(info=(1.0, NAN, 0.0))),
+    ("sender -3", dict(sender=-3)), ("timestamp inf", dict(timestamp=INF)),
+]  # fmt: skip
+
+
+def _onboard_input(rng: random.Random):
+    """(what, expect, build): expect one of ``misuse``, ``reading``, ``fault``, ``valid``;
+    ``build()`` gives (controller, odometry, perception, inbox, previous output or None)."""
+    import numpy as np
+
+    from shoal.boundary import Message, Odometry, Perception
+    from shoal.controller import SwarmController
+
+    n = rng.randint(0, 6)
+    n_agents = rng.choice([None, n + 1, n + 4])
+    ids = np.arange(1, n + 1, dtype=np.int64)
+    rel = np.array([[rng.uniform(-12, 12) for _ in range(3)] for _ in range(n)]).reshape(-1, 3)
+    vel = np.array([[rng.uniform(-3, 3) for _ in range(3)] for _ in range(n)]).reshape(-1, 3)
+    intr = np.array([[rng.uniform(-15, 15) for _ in range(3)]
+                     for _ in range(rng.randint(0, 2))]).reshape(-1, 3)  # fmt: skip
+    fields: dict[str, Any] = dict(
+        time=1.0, neighbor_ids=ids, neighbor_positions=rel,
+        neighbor_velocities=vel if rng.random() < 0.5 else None, interferer_positions=intr,
+        obstacle_positions=np.array([[2.0, 0.0, 0.0]]) if rng.random() < 0.3 else None,
+        gnss_position=np.zeros(3) if rng.random() < 0.3 else None,
+    )  # fmt: skip
+    pos, v = np.zeros(3), np.zeros(3)
+    inbox: list[Any] = [Message(1, 1, 0.5, True)] if n_agents is None or n_agents > 1 else []
+    r = rng.random()
+    what, expect = "valid", "valid"
+    if r < 0.3:
+        expect = "misuse"
+        what, change = rng.choice([
+            ("float ids", dict(neighbor_ids=ids.astype(float) + 0.0 if n else np.array([1.0]))),
+            ("complex ids", dict(neighbor_ids=np.array([1 + 0j] * max(n, 1)))),
+            ("bool ids", dict(neighbor_ids=np.array([True] * max(n, 1)))),
+            ("positions (k, 2)", dict(neighbor_positions=np.zeros((max(n, 1), 2)))),
+            ("a position too many", dict(neighbor_positions=np.zeros((n + 1, 3)))),
+            ("velocities too few", dict(neighbor_velocities=np.zeros((n + 1, 3)))),
+            ("time a string", dict(time="1.0")), ("time True", dict(time=True)),
+            ("signals too many", dict(neighbor_signals=np.zeros(n + 2, np.int8))),
+            ("gnss (2,)", dict(gnss_position=np.zeros(2))),
+            ("interferers (k, 4)", dict(interferer_positions=np.zeros((1, 4)))),
+            ("inbox a string", "inbox"), ("inbox holds a dict", "inbox-item"),
+            ("odometry (2,)", "odometry"), ("odometry of objects", "odometry-obj"),
+        ])  # fmt: skip
+        if change == "inbox":
+            inbox = "alarm"  # type: ignore[assignment]
+        elif change == "inbox-item":
+            inbox = [{"sender": 1}]
+        elif change == "odometry":
+            pos = np.zeros(2)
+        elif change == "odometry-obj":
+            pos = np.array([None, 1, 2], dtype=object)
+        else:
+            fields.update(change)
+    elif r < 0.75:
+        expect = "reading"
+        for _ in range(rng.randint(1, 3)):
+            kind = rng.choice(["rel", "vel", "own id", "outside", "negative", "twice", "intr",
+                               "obstacle", "gnss", "message"])  # fmt: skip
+            if kind in ("rel", "vel", "own id", "outside", "negative", "twice") and n == 0:
+                kind = "message"
+            k = rng.randrange(max(n, 1))
+            if kind == "rel":
+                fields["neighbor_positions"] = fields["neighbor_positions"].copy()
+                fields["neighbor_positions"][k, rng.randrange(3)] = rng.choice(BAD_FLOATS)
+            elif kind == "vel":
+                nv = fields["neighbor_velocities"]
+                nv = vel.copy() if nv is None else nv.copy()
+                nv[k, rng.randrange(3)] = rng.choice(BAD_FLOATS)
+                fields["neighbor_velocities"] = nv
+            elif kind in ("own id", "outside", "negative", "twice"):
+                new = fields["neighbor_ids"].copy()
+                other = int(new[(k + 1) % n]) if n > 1 else 0
+                new[k] = {"own id": 0, "outside": (n_agents or 2**31) + 3, "negative": -2,
+                          "twice": other}[kind]  # fmt: skip
+                fields["neighbor_ids"] = new
+            elif kind == "intr":
+                fields["interferer_positions"] = np.vstack(
+                    [fields["interferer_positions"], [[rng.choice(BAD_FLOATS), 0.0, 0.0]]]
+                )
+            elif kind == "obstacle":
+                fields["obstacle_positions"] = np.array([[0.0, rng.choice(BAD_FLOATS), 0.0]])
+            elif kind == "gnss":
+                fields["gnss_position"] = np.array([rng.choice(BAD_FLOATS), 0.0, 0.0])
+            else:
+                _, change = rng.choice(BAD_MESSAGES)
+                inbox = [*inbox, Message(**{**dict(sender=1, origin=1, timestamp=0.6,
+                                                   present=True, info=None), **change})]
+            what = kind if what == "valid" else f"{what}, {kind}"
+    elif r < 0.9:
+        expect = "fault"
+        what, change = rng.choice([
+            ("own position nan", "pos"), ("own velocity inf", "vel"), ("time nan", "tnan"),
+            ("time inf", "tinf"), ("time backwards", "tback"),
+        ])  # fmt: skip
+        if change == "pos":
+            pos = np.array([NAN, 0.0, 0.0])
+        elif change == "vel":
+            v = np.array([0.0, INF, 0.0])
+        elif change == "tnan":
+            fields["time"] = NAN
+        elif change == "tinf":
+            fields["time"] = INF
+        else:
+            fields["time"] = 0.5
+
+    def build():
+        ctrl = SwarmController(0, n_agents=n_agents)
+        before = ctrl.step(Odometry(np.zeros(3), np.zeros(3)),
+                           Perception(time=0.9, interferer_positions=np.zeros((0, 3))), [])
+        return ctrl, Odometry(pos, v), Perception(**fields), inbox, before  # fmt: skip
+
+    return what, expect, build
+
+
+def _onboard_outcome(case: Case) -> Outcome:
+    import re
+
+    import numpy as np
+
+    rng = random.Random(case.seed)
+    what, expect, build = _onboard_input(rng)
+    case.label = f"onboard {expect}: {what}"
+    ctrl, odo, perception, inbox, before = build()
+    try:
+        out = ctrl.step(odo, perception, inbox)
+    except ValueError as err:
+        if expect == "misuse" and re.match(_ARGUMENT, str(err)) and "\n" not in str(err):
+            return Outcome(case, "rejected", 2, str(err)[:200])
+        return Outcome(case, "traceback", 1, f"ValueError: {str(err)[:200]}")
+    except Exception as err:  # anything else escaping the controller is a bug
+        return Outcome(case, "traceback", 1, f"{type(err).__name__}: {str(err)[:200]}")
+    if expect == "misuse":
+        return Outcome(case, "nonsense", 0, "misuse accepted")
+    if not np.isfinite(out.desired_position).all():
+        return Outcome(case, "nonsense", 0, f"reference {out.desired_position}")
+    if expect == "reading" and out.dropped < 1:
+        return Outcome(case, "nonsense", 0, "a bad reading was not dropped")
+    if expect == "fault" and (
+        out.fault is None or not np.array_equal(out.desired_position, before.desired_position)
+    ):
+        return Outcome(case, "nonsense", 0, f"fault {out.fault!r}, reference not held")
+    if expect == "valid" and (out.fault is not None or out.dropped):
+        return Outcome(case, "nonsense", 0, f"a valid input: fault {out.fault}, {out.dropped}")
+    verdict = "rejected" if expect in ("reading", "fault") else "accepted"
+    return Outcome(case, verdict, 0, f"dropped {out.dropped}, fault {out.fault}")
+
+
+def _wire_messages(rng: random.Random):
+    """(odometry, neighbours cloud, interferer cloud, alarm arrays, how many of them are
+    malformed) as the duck-typed messages the node's callbacks read."""
+    from types import SimpleNamespace as NS
+
+    import numpy as np
+
+    def stamp(ns=0):
+        return NS(secs=ns // 10**9, nsecs=ns % 10**9)
+
+    def odometry(p, v):
+        vec = lambda a: NS(x=a[0], y=a[1], z=a[2])  # noqa: E731
+        return NS(header=NS(stamp=stamp(), frame_id="world"), pose=NS(pose=NS(position=vec(p))),
+                  twist=NS(twist=NS(linear=vec(v))))  # fmt: skip
+
+    def cloud(names, rows, datatype=8, bigendian=False, cut=0):
+        data = np.array(rows, dtype="<f8").reshape(len(rows), len(names))
+        return NS(
+            fields=[NS(name=nm, offset=8 * k, datatype=datatype, count=1)
+                    for k, nm in enumerate(names)],
+            width=len(rows), height=1, point_step=8 * len(names), is_bigendian=bigendian,
+            data=data.tobytes()[: len(data.tobytes()) - cut], header=NS(stamp=stamp()),
+        )  # fmt: skip
+
+    def alarms(rows, label="alarms", width=7):
+        dims = [NS(label=label, size=len(rows)), NS(label="c", size=width)]
+        return NS(layout=NS(dim=dims), data=[x for r in rows for x in r])
+
+    bad = 0
+    p, v = [0.0, 0.0, 3.0], [0.0, 0.0, 0.0]
+    if rng.random() < 0.15:
+        p[rng.randrange(3)] = rng.choice(BAD_FLOATS)
+        bad += 1
+    names, rows = ["x", "y", "z", "id"], [[3.0, 0.0, 0.0, 1.0], [0.0, 3.0, 0.0, 2.0]]
+    kw: dict[str, Any] = {}
+    if rng.random() < 0.4:
+        bad += 1
+        kind = rng.choice(["nan", "huge id", "frac id", "neg id", "twice", "int8", "bigendian",
+                           "cut", "missing", "far"])  # fmt: skip
+        if kind == "nan":
+            rows[0][rng.randrange(4)] = rng.choice(BAD_FLOATS)
+        elif kind in ("huge id", "frac id", "neg id"):
+            rows[1][3] = {"huge id": 1e300, "frac id": 1.5, "neg id": -1.0}[kind]
+        elif kind == "twice":
+            names, rows = [*names, "x"], [[*r, 9.0] for r in rows]
+        elif kind == "int8":
+            kw["datatype"] = 1
+        elif kind == "bigendian":
+            kw["bigendian"] = True
+        elif kind == "cut":
+            kw["cut"] = rng.randint(1, 15)
+        elif kind == "missing":
+            names, rows = names[:3], [r[:3] for r in rows]
+        else:
+            rows[0][0] = 5e6
+    nan3 = [NAN, NAN, NAN]
+    alarm_rows = [[1.0, 1.0, 0.5, 1.0, *nan3]]
+    label, width = "alarms", 7
+    if rng.random() < 0.5:
+        bad += 1
+        kind = rng.choice(["label", "sender", "origin", "ts", "present", "info", "width"])
+        if kind == "label":
+            label = rng.choice(["alarms@xyz", "alarms@", "alarms@-5", "x", "alarms@1e3"])
+        elif kind == "sender":
+            alarm_rows[0][0] = rng.choice([1e300, -1.0, 1.5, NAN, 2.0**31])
+        elif kind == "origin":
+            alarm_rows[0][1] = rng.choice([1e300, -1.0, 1.5, INF])
+        elif kind == "ts":
+            alarm_rows[0][2] = rng.choice([NAN, INF, -1.0])
+        elif kind == "present":
+            alarm_rows[0][3] = rng.choice([2.0, 0.5, NAN])
+        elif kind == "info":
+            alarm_rows[0][4:] = [1.0, NAN, 2.0]
+        else:
+            width = 6
+    return (odometry(p, v), cloud(names, rows, **kw), cloud(["x", "y", "z", "id"],
+            [[6.0, 0.0, 0.0, 0.0]]), alarms(alarm_rows, label, width), bad)  # fmt: skip
+
+
+def _wire_outcome(case: Case) -> Outcome:
+    from types import SimpleNamespace as NS
+
+    import numpy as np
+
+    from shoal.ros.node import NodeConfig, OnboardNode
+
+    rng = random.Random(case.seed)
+    odo, nb, it, al, bad = _wire_messages(rng)
+    n_agents = rng.choice([None, 3, 10])
+    case.label = f"wire: {bad} malformed, n_agents {n_agents}"
+    node = OnboardNode(0, NodeConfig(n_agents=n_agents), NS(rospy=NS(is_shutdown=lambda: False)))
+    try:
+        for callback, msg in ((node.on_odometry, odo), (node.on_neighbors, nb),
+                              (node.on_interferers, it), (node.on_alarms, al)):  # fmt: skip
+            callback(msg)
+        out = node.step(0, 0.0)
+        out2 = node.step(100_000_000, 0.1)
+    except Exception as err:  # the node must never raise on what it receives
+        return Outcome(case, "traceback", 1, f"{type(err).__name__}: {str(err)[:200]}")
+    dropped = node.counters["dropped"]
+    for o in (out, out2):
+        if o is not None and not np.isfinite(o.desired_position).all():
+            return Outcome(case, "nonsense", 0, "a non-finite reference")
+    if dropped < bad:
+        return Outcome(case, "nonsense", 0, f"{bad} malformed, {dropped} dropped")
+    return Outcome(case, "rejected" if dropped else "accepted", 0, f"{dropped} dropped")
+
+
+def run_in_process(case: Case) -> Outcome:
+    """Run an ``onboard`` or ``wire`` case in this process and classify it."""
+    sys.path.insert(0, str(SRC))
+    return _onboard_outcome(case) if case.kind == "onboard" else _wire_outcome(case)
+
+
 def warm_up(timeout: float = 900) -> None:
     """One short run, so that the compiled kernels are cached before the campaign."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -639,7 +1178,8 @@ def report(outcomes: list[Outcome]) -> str:
     """The counts, by class and by kind, and every failing input."""
     counts = Counter(o.verdict for o in outcomes)
     lines = [f"{len(outcomes)} inputs: " + ", ".join(f"{k} {counts[k]}" for k in GOOD + BAD)]
-    for kind in ("file", "yaml", "set", "flag"):
+    for kind in ("file", "yaml", "set", "flag", "folder", "concurrent", "signal", "viewer",
+                 "onboard", "wire"):  # fmt: skip
         mine = Counter(o.verdict for o in outcomes if o.case.kind == kind)
         if mine:
             lines.append(f"  {kind:5s} " + ", ".join(f"{k} {v}" for k, v in sorted(mine.items())))
@@ -661,8 +1201,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--timeout", type=float, default=30.0, help="per input, seconds")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="in parallel")
     parser.add_argument("--keep", type=Path, default=None, help="copy failing cases here")
+    parser.add_argument("--families", choices=["all", "cli"], default="all",
+                        help="every family, or the command line's inputs only")  # fmt: skip
     args = parser.parse_args(argv)
-    cases = generate(args.count, args.seed)
+    cases = generate(args.count, args.seed, args.families)
     warm_up()
     if args.keep is not None:
         args.keep.mkdir(parents=True, exist_ok=True)

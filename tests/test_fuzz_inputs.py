@@ -24,13 +24,20 @@ def fuzz():
 
 def test_generator_is_deterministic_and_mixed(fuzz):
     a, b = fuzz.generate(40, seed=3), fuzz.generate(40, seed=3)
-    assert [c.argv for c in a] == [c.argv for c in b]
-    assert {c.kind for c in fuzz.generate(200, seed=0)} == {"file", "yaml", "set", "flag"}
+    assert [(c.argv, c.special, c.seed) for c in a] == [(c.argv, c.special, c.seed) for c in b]
+    assert {c.kind for c in fuzz.generate(200, seed=0, families="cli")} == {
+        "file", "yaml", "set", "flag"
+    }
+    assert {c.kind for c in fuzz.generate(300, seed=0)} == {
+        "file", "yaml", "set", "flag", "folder", "concurrent", "signal", "viewer", "onboard",
+        "wire",
+    }
 
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_forty_inputs_are_rejected_cleanly_or_run(fuzz, seed):
-    outcomes = [fuzz.run_case_in_process(c, i) for i, c in enumerate(fuzz.generate(40, seed))]
+    cases = fuzz.generate(40, seed, families="cli")
+    outcomes = [fuzz.run_case_in_process(c, i) for i, c in enumerate(cases)]
     counts = Counter(o.verdict for o in outcomes)
     assert set(counts) <= {"rejected", "accepted"}, fuzz.report(outcomes)
     assert counts["rejected"] >= 20
@@ -50,3 +57,18 @@ def test_classification(fuzz, tmp_path):
     assert fuzz.classify(must, 0, "", "ok", tmp_path).verdict == "nonsense"
     (tmp_path / "escaped").mkdir()  # written beside the work folder
     assert fuzz.classify(case, 0, "", "ok", tmp_path).verdict == "nonsense"
+
+
+def test_the_onboard_api_and_the_ros_wire_hold(fuzz):
+    cases = [c for c in fuzz.generate(400, seed=5) if c.kind in ("onboard", "wire")]
+    outcomes = [fuzz.run_in_process(c) for c in cases]
+    counts = Counter(o.verdict for o in outcomes)
+    assert set(counts) <= {"rejected", "accepted"}, fuzz.report(outcomes)
+    assert len(cases) >= 100 and counts["rejected"] >= 50
+
+
+def test_damaged_folders_and_viewer_flags_are_refused_cleanly(fuzz):
+    cases = [c for c in fuzz.generate(120, seed=2) if c.kind in ("folder", "viewer")][:10]
+    outcomes = [fuzz.run_case_in_process(c, i) for i, c in enumerate(cases)]
+    counts = Counter(o.verdict for o in outcomes)
+    assert set(counts) <= {"rejected", "accepted"}, fuzz.report(outcomes)

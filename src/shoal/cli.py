@@ -532,9 +532,17 @@ def plot_cmd(
 def _check_run_folder(run_dir: Path) -> None:
     """Refuse (one line) a run folder whose tables do not hold what its progress.json says
     (a missing, damaged or foreign part, a part of another schema)."""
+    from shoal.inputs import load_json_file, read_text_file
     from shoal.recording import PROGRESS, verify_tables
 
-    if run_dir.is_dir() and (run_dir / PROGRESS).exists():
+    if not run_dir.is_dir():
+        return
+    for name, read in (("metrics.json", load_json_file), ("scenario.yaml", read_text_file),
+                       ("obstacles.json", load_json_file)):  # fmt: skip
+        path = run_dir / name
+        if path.exists() or path.is_symlink():
+            read(path, f"run's {name}")  # a regular, bounded file of its kind, or exit 2
+    if (run_dir / PROGRESS).exists() or (run_dir / PROGRESS).is_symlink():
         problem = verify_tables(run_dir)
         if problem is not None:
             _fail(f"{flat(str(run_dir), 160)}: cannot be read: {problem}")
