@@ -568,10 +568,15 @@ def generate(count: int, seed: int, families: str = "all") -> list[Case]:
     only (about 40 % mutated files, 20 % hostile YAML, 25 % ``--set`` overrides and 15 %
     flags); ``"all"`` (default): those for 35 % of the cases, the other families (module
     docstring) for the rest: folders 12 %, concurrent 3 %, signals 5 %, viewers 10 %, the
-    onboard API 20 % and the ROS wire 15 %."""
+    onboard API 20 % and the ROS wire 15 %; ``"inproc"``: the onboard API and the ROS wire
+    only, half each."""
     rng = random.Random(seed)
     if families == "all":
         return [_any_case(rng, k) for k in range(count)]
+    if families == "inproc":  # the onboard API and the ROS wire only (in this process)
+        kinds = ("onboard", "wire")
+        return [Case(kinds[k % 2], f"{kinds[k % 2]} input {k}", [], seed=rng.randrange(2**31))
+                for k in range(count)]  # fmt: skip
     return _cli_cases(rng, count)
 
 
@@ -779,17 +784,6 @@ def classify(case: Case, code: int | None, stderr: str, stdout: str, root: Path)
     return Outcome(case, "messy", code, f"{len(lines)} lines: {head}")
 
 
-def _catches_sigterm(pid: int) -> bool:
-    """Whether the process has a SIGTERM handler (shoal's first lines install one)."""
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("SigCgt:"):
-                return bool(int(line.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
-    except OSError:
-        pass
-    return False
-
-
 def _holder(folder: Path, env: dict) -> subprocess.Popen:
     """A process holding ``folder``'s writer lock until it is killed."""
     code = (
@@ -812,7 +806,9 @@ def _run_cli(case: Case, work: Path, env: dict, timeout: float):
         if case.signal_at is not None:
             name, at = case.signal_at
             deadline = time.monotonic() + timeout
-            while proc.poll() is None and not _catches_sigterm(proc.pid):
+            from shoal.stopping import catches
+
+            while proc.poll() is None and not catches(proc.pid):
                 if time.monotonic() > deadline:
                     break
                 time.sleep(0.001)
@@ -1201,8 +1197,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--timeout", type=float, default=30.0, help="per input, seconds")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="in parallel")
     parser.add_argument("--keep", type=Path, default=None, help="copy failing cases here")
-    parser.add_argument("--families", choices=["all", "cli"], default="all",
-                        help="every family, or the command line's inputs only")  # fmt: skip
+    parser.add_argument("--families", choices=["all", "cli", "inproc"], default="all",
+                        help="every family, the command line's inputs only, or the onboard "
+                        "API and the ROS wire only")  # fmt: skip
     args = parser.parse_args(argv)
     cases = generate(args.count, args.seed, args.families)
     warm_up()

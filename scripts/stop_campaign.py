@@ -48,24 +48,14 @@ SRC = ROOT / "src"
 ENV = {**os.environ, "PYTHONPATH": str(SRC), "SHOAL_DEBUG": "", "PYTHONUNBUFFERED": "1"}
 sys.path.insert(0, str(SRC))
 
+from shoal.stopping import alive, catches, descendants  # noqa: E402
+
 
 def shoal(*args: str, **kw) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "shoal.cli", *args],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, **kw,
     )  # fmt: skip
-
-
-def catches_sigterm(pid: int) -> bool:
-    """Whether the process has a SIGTERM handler (shoal's first lines install it; a Python
-    interpreter alone has none)."""
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("SigCgt:"):
-                return bool(int(line.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
-    except OSError:
-        pass
-    return False
 
 
 def truthful(folder: Path) -> str | None:
@@ -123,7 +113,7 @@ def signals(args) -> Counter:
         if proc.poll() is not None:
             verdict = "ended before the signal"
         else:
-            early = not catches_sigterm(proc.pid)
+            early = not catches(proc.pid)
             proc.send_signal(sig)
             out, err = proc.communicate(timeout=300)
             problem = None
@@ -248,32 +238,6 @@ def double(args) -> Counter:
 # -- sweep kills --------------------------------------------------------------------------------
 
 
-def _descendants(pid: int) -> set[int]:
-    parents = {}
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                stat = Path(f"/proc/{d}/stat").read_text()
-            except OSError:
-                continue
-            parents[int(d)] = int(stat.rsplit(")", 1)[1].split()[1])
-    out, todo = set(), [pid]
-    while todo:
-        p = todo.pop()
-        for child, parent in parents.items():
-            if parent == p and child not in out:
-                out.add(child)
-                todo.append(child)
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 def sweepkill(args) -> Counter:
     rng = random.Random(args.seed)
     spec = _sweep_spec(args.work)
@@ -282,14 +246,14 @@ def sweepkill(args) -> Counter:
         folder = args.work / f"sweep-{k}"
         proc = shoal("sweep", str(spec), "--out", str(folder), "--jobs", "2", "--no-report")
         deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and len(_descendants(proc.pid)) < 3:
+        while time.monotonic() < deadline and len(descendants(proc.pid)) < 3:
             time.sleep(0.01)
         time.sleep(rng.uniform(0, 3))
-        kids = _descendants(proc.pid)
+        kids = descendants(proc.pid)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         time.sleep(5)
-        left = [p for p in kids if _alive(p)]
+        left = [p for p in kids if alive(p)]
         verdict = f"{len(kids)} children, none left after 5 s" if not left else f"FAIL {left}"
         counts["none left" if not left else "FAIL"] += 1
         print(f"sweep kill {k}: {verdict}", flush=True)

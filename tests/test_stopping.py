@@ -15,6 +15,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from shoal.stopping import alive, catches, descendants
+
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "SHOAL_DEBUG": ""}
 
@@ -26,22 +28,11 @@ def _start(*args: str) -> subprocess.Popen:
     )  # fmt: skip
 
 
-def handlers_installed(pid: int) -> bool:
-    """Whether the process catches SIGTERM (Python alone does not: shoal's first lines do)."""
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("SigCgt:"):
-                return bool(int(line.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
-    except OSError:
-        pass
-    return False
-
-
 def _wait_for_handlers(proc: subprocess.Popen) -> None:
     """Until shoal's first instruction ran (before it, the interpreter itself is starting:
     a signal then acts as on any program, before shoal exists)."""
     deadline = time.monotonic() + 60
-    while not handlers_installed(proc.pid) and time.monotonic() < deadline:
+    while not catches(proc.pid) and time.monotonic() < deadline:
         time.sleep(0.001)
 
 
@@ -77,33 +68,6 @@ def test_a_signal_at_any_moment_exits_130_without_a_traceback(tmp_path, sig, del
     _truthful(folder)
 
 
-def _descendants(pid: int) -> set[int]:
-    parents = {}
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                stat = Path(f"/proc/{d}/stat").read_text()
-            except OSError:
-                continue
-            parents[int(d)] = int(stat.rsplit(")", 1)[1].split()[1])
-    out, todo = set(), [pid]
-    while todo:
-        p = todo.pop()
-        for child, parent in parents.items():
-            if parent == p and child not in out:
-                out.add(child)
-                todo.append(child)
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
 def test_kill_minus_nine_of_a_sweep_leaves_no_process(tmp_path):
     spec = tmp_path / "s.yaml"
@@ -114,11 +78,11 @@ def test_kill_minus_nine_of_a_sweep_leaves_no_process(tmp_path):
     )
     proc = _start("sweep", str(spec), "--out", str(tmp_path / "sw"), "--jobs", "2", "--no-report")
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(_descendants(proc.pid)) < 3:
+    while time.monotonic() < deadline and len(descendants(proc.pid)) < 3:
         time.sleep(0.02)  # two workers and the resource tracker, still starting
-    kids = _descendants(proc.pid)
+    kids = descendants(proc.pid)
     assert len(kids) >= 3
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     time.sleep(5)
-    assert [k for k in kids if _alive(k)] == []
+    assert [k for k in kids if alive(k)] == []

@@ -26,6 +26,9 @@ from typing import Any
 
 __all__ = [
     "EXIT_INTERRUPTED",
+    "alive",
+    "catches",
+    "descendants",
     "die_with_parent",
     "guard_worker",
     "install",
@@ -113,3 +116,48 @@ def take_signals() -> None:
     spawned, also :func:`guard_worker`."""
     install(quit_now)
     guard_worker()
+
+
+# -- what the campaigns and tests look at (Linux /proc) ----------------------------------------
+
+
+def catches(pid: int, sig: int = signal.SIGTERM) -> bool:
+    """Whether process ``pid`` has a handler for ``sig`` (``SigCgt`` of ``/proc/<pid>/status``):
+    for SIGTERM, whether ``shoal``'s first lines ran (the interpreter alone has none)."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("SigCgt:"):
+                    return bool(int(line.split()[1], 16) >> (int(sig) - 1) & 1)
+    except OSError:
+        pass
+    return False
+
+
+def descendants(pid: int) -> set[int]:
+    """Every process whose parent chain leads to ``pid`` (``/proc``)."""
+    parents = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    parents[int(d)] = int(f.read().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                continue
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        for child, parent in parents.items():
+            if parent == p and child not in out:
+                out.add(child)
+                todo.append(child)
+    return out
+
+
+def alive(pid: int) -> bool:
+    """Whether process ``pid`` exists and is no zombie."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
