@@ -72,3 +72,12 @@ def test_damaged_folders_and_viewer_flags_are_refused_cleanly(fuzz):
     outcomes = [fuzz.run_case_in_process(c, i) for i, c in enumerate(cases)]
     counts = Counter(o.verdict for o in outcomes)
     assert set(counts) <= {"rejected", "accepted"}, fuzz.report(outcomes)
+
+
+@pytest.mark.slow
+def test_a_long_campaign_over_every_family(fuzz):
+    """1,000 in-process inputs of the onboard API and the ROS wire, and 100 of every family
+    through the command line (scripts/fuzz_inputs.py --families all)."""
+    inproc = ["--families", "inproc", "--count", "1000", "--seed", "21", "--jobs", "1"]
+    assert fuzz.main(inproc) == 0
+    assert fuzz.main(["--count", "100", "--seed", "22", "--timeout", "300", "--jobs", "2"]) == 0

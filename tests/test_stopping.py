@@ -86,3 +86,16 @@ def test_kill_minus_nine_of_a_sweep_leaves_no_process(tmp_path):
     proc.wait()
     time.sleep(5)
     assert [k for k in kids if alive(k)] == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("campaign", "trials"), [("signals", 10), ("sigkill", 10),
+                                                  ("double", 10), ("sweepkill", 5)])  # fmt: skip
+def test_the_stop_campaigns(tmp_path, campaign, trials):
+    """The campaigns of scripts/stop_campaign.py, shortened (the full ones: its docstring)."""
+    script = ROOT / "scripts" / "stop_campaign.py"
+    res = subprocess.run(
+        [sys.executable, str(script), campaign, "--trials", str(trials), "--work", str(tmp_path)],
+        capture_output=True, text=True, env=ENV, timeout=3600,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-2000:]
