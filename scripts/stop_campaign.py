@@ -119,6 +119,10 @@ def signals(args) -> Counter:
             problem = None
             if early:
                 verdict = "before shoal's first line"
+            elif proc.returncode == 0 and "Traceback" not in err:
+                # the command had finished its work: the interpreter was ending, past the
+                # point where Python runs signal handlers
+                verdict = "ended before the signal"
             else:
                 if proc.returncode != 130:
                     problem = f"rc {proc.returncode}"
