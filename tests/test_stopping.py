@@ -99,3 +99,17 @@ def test_the_stop_campaigns(tmp_path, campaign, trials):
         capture_output=True, text=True, env=ENV, timeout=3600,
     )  # fmt: skip
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-2000:]
+
+
+def test_a_signal_whose_interrupt_a_library_swallowed_still_stops_the_run(tmp_path, monkeypatch):
+    from shoal import stopping
+    from shoal.runs import run_status
+    from shoal.scenario import load_scenario
+    from shoal.simulate import run
+
+    monkeypatch.setattr(stopping, "requested", "SIGINT")  # the handler ran; its error was lost
+    with pytest.raises(KeyboardInterrupt):
+        run(load_scenario("evasion", ["duration=3"]), tmp_path / "r")
+    doc = run_status(tmp_path / "r")
+    assert doc["status"] == "interrupted" and doc["steps_run"] == 1
+    assert (tmp_path / "r" / "checkpoint.pkl").exists()

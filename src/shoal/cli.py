@@ -1084,6 +1084,7 @@ def optimize_cmd(
 def main() -> None:
     """Console entry point: the commands, with the error handling of the module docstring;
     Ctrl-C and SIGTERM stop a command at any moment (:mod:`shoal.stopping`)."""
+    stopping.requested = None
     stopping.install(stopping.interrupt_once)
     try:
         app()

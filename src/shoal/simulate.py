@@ -612,7 +612,13 @@ class _Stop:
         self._old.clear()
 
     def check(self) -> None:
-        """Raise ``KeyboardInterrupt`` if a stop was asked for."""
+        """Raise ``KeyboardInterrupt`` if a stop was asked for (also one the command's own
+        handler got earlier, whose exception a library may have swallowed:
+        :data:`shoal.stopping.requested`)."""
+        if self.requested is None:
+            from shoal import stopping
+
+            self.requested = stopping.requested
         if self.requested is not None:
             raise KeyboardInterrupt(self.requested)
 

@@ -53,10 +53,19 @@ def quit_now(signum: int, frame: Any) -> None:
     os._exit(EXIT_INTERRUPTED)
 
 
+#: The first signal a running command got (``SIGINT``, ``SIGTERM``), or None: a run checks
+#: it between its steps too, so that a ``KeyboardInterrupt`` that some library swallowed
+#: (a C extension clearing the error it got from a signal check) still stops the run.
+requested: str | None = None
+
+
 def interrupt_once(signum: int, frame: Any) -> None:
-    """Raise ``KeyboardInterrupt`` (naming the signal); later signals exit at once."""
+    """Raise ``KeyboardInterrupt`` (naming the signal) and remember it in :data:`requested`;
+    later signals exit at once."""
+    global requested
+    requested = signal.Signals(signum).name
     install(quit_now)
-    raise KeyboardInterrupt(signal.Signals(signum).name)
+    raise KeyboardInterrupt(requested)
 
 
 def install(handler: Any) -> None:
