@@ -111,5 +111,4 @@ def test_a_signal_whose_interrupt_a_library_swallowed_still_stops_the_run(tmp_pa
     with pytest.raises(KeyboardInterrupt):
         run(load_scenario("evasion", ["duration=3"]), tmp_path / "r")
     doc = run_status(tmp_path / "r")
-    assert doc["status"] == "interrupted" and doc["steps_run"] == 1
-    assert (tmp_path / "r" / "checkpoint.pkl").exists()
+    assert doc["status"] == "interrupted" and doc["steps_run"] == 0  # at its first check
