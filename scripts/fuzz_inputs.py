@@ -458,7 +458,7 @@ DAMAGES = [
     ("progress.json a fifo", "fifo:R/progress.json", True),
     ("truncated part", "truncate:R/agents.parquet/part-000001.parquet", True),
     ("emptied part", "empty:R/agents.parquet/part-000000.parquet", True),
-    ("deleted part", "delete:R/events.parquet/part-000001.parquet", True),
+    ("deleted part", "delete:R/agents.parquet/part-000001.parquet", True),
     ("deleted table", "rmtree:R/timeseries.parquet", True),
     ("foreign part", "write:R/agents.parquet/part-xyz.parquet:x", True),
     ("garbage scenario.yaml", "write:R/scenario.yaml:\xff\xfe\x00garbage", True),
