@@ -327,3 +327,11 @@ def test_bad_input_exits_2_in_one_line_naming_it(complete, tmp_path, args, needl
     code, out = _cli(*argv)
     _one_line_refusal(code, out, needle)
     assert not Path("/nonexistent-i25").exists()
+
+
+@pytest.mark.parametrize("content", [b"[1, 2]", b"spec: [1]"])
+def test_sweep_report_refuses_a_spec_of_the_wrong_type(tmp_path, content):
+    (tmp_path / "sw").mkdir()
+    (tmp_path / "sw" / "spec.yaml").write_bytes(content)
+    code, out = _cli("sweep-report", str(tmp_path / "sw"))
+    _one_line_refusal(code, out, "spec.yaml")

@@ -166,7 +166,13 @@ def _finish(plt, fig, ax, xs, numeric_x, field, path: Path) -> None:
 def write_report(folder: str | Path) -> Path:
     """Write the figures and the report of a sweep folder; return ``report.md``'s path."""
     folder = Path(folder)
-    spec = (yaml.safe_load((folder / SPEC).read_text()) or {}).get("spec", {})
+    from shoal.inputs import load_yaml_file
+    from shoal.params import ParamsError
+
+    doc = load_yaml_file(folder / SPEC, "sweep folder's spec") or {}  # bounded, regular
+    spec = doc.get("spec", {}) if isinstance(doc, dict) else None
+    if not isinstance(spec, dict):
+        raise ParamsError(f"{folder / SPEC}: not a sweep folder's spec")
     varied = [v["path"] for v in spec.get("vary", [])]
     table = read_runs(folder)
     rows = table.to_pylist()

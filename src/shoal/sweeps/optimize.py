@@ -347,8 +347,12 @@ def _check_folder(folder: Path, spec: OptimizeSpec, force: bool) -> None:
         clear_folder(folder)
     folder.mkdir(parents=True, exist_ok=True)
     spec_file = folder / "spec.yaml"
-    if spec_file.exists():
-        old = yaml.safe_load(spec_file.read_text()) or {}
+    if spec_file.exists() or spec_file.is_symlink():
+        from shoal.inputs import load_yaml_file
+
+        old = load_yaml_file(spec_file, "optimisation folder's spec") or {}  # bounded, regular
+        if not isinstance(old, dict) or not isinstance(old.get("spec") or {}, dict):
+            raise ParamsError(f"{short_repr(str(spec_file), 160)}: not an optimisation's spec")
         if old.get("fingerprint") != spec.fingerprint():
             prev, mine = old.get("spec") or {}, spec.model_dump(mode="json")
             changed = [k for k in sorted(set(prev) | set(mine)) if prev.get(k) != mine.get(k)]
