@@ -277,8 +277,12 @@ def _execute(store, spec, base, runs, executor, jobs, scheduler, force, progress
             if executor == "local"
             else _dask(base, spec.set, tasks, jobs, record, spec.ensemble, scheduler)
         )
+        from shoal import stopping
+
         for rows in source:
             store.write(rows)
+            if stopping.requested is not None:  # a signal whose interrupt a library swallowed
+                raise KeyboardInterrupt(stopping.requested)
             finished += len(rows)
             failed += sum(r["status"] == "failed" for r in rows)
             if progress is not None:
