@@ -801,6 +801,9 @@ def _run_cli(case: Case, work: Path, env: dict, timeout: float):
     proc = subprocess.Popen(
         [sys.executable, "-m", "shoal.cli", *case.argv], cwd=work, env=env,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+        # Ctrl-C's default disposition, whatever this campaign inherited (a background job
+        # starts with SIGINT ignored, and the command rightly keeps an ignored signal so)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     try:
         if case.signal_at is not None:

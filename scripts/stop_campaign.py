@@ -51,9 +51,16 @@ sys.path.insert(0, str(SRC))
 from shoal.stopping import alive, catches, descendants  # noqa: E402
 
 
+def _default_signals() -> None:
+    """In the child before it runs: Ctrl-C's default disposition, whatever this campaign
+    inherited (a background job of a shell starts with SIGINT ignored, and an ignored signal
+    stays ignored across exec: the command would rightly leave it so)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def shoal(*args: str, **kw) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "shoal.cli", *args],
+        [sys.executable, "-m", "shoal.cli", *args], preexec_fn=_default_signals,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, **kw,
     )  # fmt: skip
 
