@@ -201,6 +201,11 @@ def sigkill(args) -> Counter:
         proc.communicate()
         doc = json.loads((folder / "metrics.json").read_text())
         had = (folder / "checkpoint.pkl").exists()
+        if doc.get("status") == "complete":  # killed while the process was exiting
+            counts["ended before the kill"] += 1
+            print(f"kill {k}: the run had completed at {delay:.2f} s", flush=True)
+            shutil.rmtree(folder, ignore_errors=True)
+            continue
         res = shoal(*RUN, "--out", str(folder), "--resume")
         _, err = res.communicate()
         if res.returncode != 0:
