@@ -494,6 +494,8 @@ def _must_refuse(argv: list[str], kind: str, label: str, damage: str, damaging: 
     """Whether the command must refuse the prepared folder: it reads the damaged file, or
     the folder is no place for it whole."""
     resume = "--resume" in argv
+    if label == "metrics.json a list" and argv[0] == "run":
+        return False  # an unreadable status: refused, or a resume that starts over, whole
     if argv[0] == "sweep" or (argv[0] == "run" and (kind == "interrupted") != resume):
         return True  # a run folder is no sweep folder; nothing to resume / a partial run
     if "checkpoint" in damage:
@@ -503,7 +505,9 @@ def _must_refuse(argv: list[str], kind: str, label: str, damage: str, damaging: 
     if label == "metrics.json without metrics" and argv[0] != "run":
         return False  # the viewers need no summary
     if label == "metrics.json a list":
-        return argv[0] != "run"  # a run: an unreadable status; the viewers refuse it
+        # a run: an unreadable status (a resume without a checkpoint starts over, whole);
+        # the viewers refuse it
+        return argv[0] != "run"
     return damaging
 
 

@@ -315,6 +315,8 @@ def _bad_schema_folder(complete: Path, tmp_path: Path) -> Path:
         (["animate", "R", "--speed", "inf"], "--speed"),
         (["animate", "R", "--speed", "nan"], "--speed"),
         (["animate", "R", "--trail", "nan"], "--trail"),
+        (["animate", "R", "--fps", "1e-300"], "--fps"),
+        (["animate", "R", "--from", "nan"], "--from"),
     ],
 )
 def test_bad_input_exits_2_in_one_line_naming_it(complete, tmp_path, args, needle):

@@ -592,6 +592,11 @@ def animate_cmd(
         _fail(f"--width = {width}: must be from 160 to 4096 px")
     if not math.isfinite(trail) or trail < 0:
         _fail(f"--trail = {trail:g}: must be a finite number >= 0 s")
+    if fps is not None and (not math.isfinite(fps) or not 0.1 <= fps <= 240):
+        _fail(f"--fps = {fps:g}: must be from 0.1 to 240 frames per second")
+    for name, value in (("--from", from_), ("--to", to)):
+        if value is not None and not math.isfinite(value):
+            _fail(f"{name} = {value:g}: must be a finite time [s]")
     if not math.isfinite(speed) or not 0 < speed <= 1e6:
         _fail(f"--speed = {speed:g}: must be a number > 0 and at most 1e6 (simulated seconds "
               "per second of video)")  # fmt: skip
