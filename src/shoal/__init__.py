@@ -4,28 +4,31 @@ An implementation of Novak et al., "Fast Collective Evasion in Self-Localized Sw
 Unmanned Aerial Vehicles" (Bioinspiration & Biomimetics, 2021): the Boids-like swarm model,
 the Normal/Active/Passive evasion modes with their alarm protocol, and a simulator around them.
 
-The public names are importable from here. The onboard ones (what flies on a UAV) are
-imported at once; the simulator's, the studies' and the viewers' are imported on first use,
-so that ``import shoal`` on a vehicle loads the onboard software only. Where each name lives:
-docs/architecture.md.
+The public names are importable from here and imported on first use (``from shoal import
+SwarmController`` loads the onboard software only, ``from shoal import run`` the simulator
+too), so that ``import shoal.<module>`` costs only that module and the ``shoal`` command takes
+its signal handlers before anything heavy is imported (:mod:`shoal.stopping`). Where each name
+lives: docs/architecture.md.
 """
 
-from importlib import import_module
-from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
-from shoal.boundary import Message, Mode, Observations, Odometry, Perception
-from shoal.controller import Controller, ControllerConfig, ControllerOutput, SwarmController
-from shoal.params import ParamsError, SwarmParams
-from shoal.protocol import AlarmProtocol
-
-try:
-    __version__ = version("shoal")
-except PackageNotFoundError:  # running from a source tree without installing
-    __version__ = "0.0.0+unknown"
-
-#: Public names of the simulator, the studies and the viewers, and the module of each.
-_LAZY = {
+#: Public name -> the module it comes from.
+_EXPORTS = {
+    # onboard
+    "AlarmProtocol": "shoal.protocol",
+    "Controller": "shoal.controller",
+    "ControllerConfig": "shoal.controller",
+    "ControllerOutput": "shoal.controller",
+    "Message": "shoal.boundary",
+    "Mode": "shoal.boundary",
+    "Observations": "shoal.boundary",
+    "Odometry": "shoal.boundary",
+    "Perception": "shoal.boundary",
+    "ParamsError": "shoal.params",
+    "SwarmController": "shoal.controller",
+    "SwarmParams": "shoal.params",
+    # simulation
     "Scenario": "shoal.scenario",
     "load_scenario": "shoal.scenario",
     "builtin_scenarios": "shoal.scenario",
@@ -34,10 +37,12 @@ _LAZY = {
     "run": "shoal.simulate",
     "read_table": "shoal.recording",
     "Metric": "shoal.metrics",
+    # world plug-in points
     "Strategy": "shoal.interferers",
     "StrategyConfig": "shoal.interferers",
     "ErrorModel": "shoal.sensors",
     "Vehicle": "shoal.vehicles",
+    # studies and views
     "SweepSpec": "shoal.sweeps",
     "load_sweep_spec": "shoal.sweeps",
     "sweep": "shoal.sweeps",
@@ -45,33 +50,30 @@ _LAZY = {
     "plot_run": "shoal.plots",
 }
 
+__all__ = [*_EXPORTS, "__version__"]
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("shoal")
+    except PackageNotFoundError:  # running from a source tree without installing
+        return "0.0.0+unknown"
+
 
 def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
+    if name == "__version__":
+        value: Any = _version()
+    elif name in _EXPORTS:
+        import importlib
+
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    else:
         raise AttributeError(f"module 'shoal' has no attribute {name!r}")
-    value = getattr(import_module(module), name)
     globals()[name] = value
     return value
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
-
-
-__all__ = [
-    "AlarmProtocol",
-    "Controller",
-    "ControllerConfig",
-    "ControllerOutput",
-    "Message",
-    "Mode",
-    "Observations",
-    "Odometry",
-    "ParamsError",
-    "Perception",
-    "SwarmController",
-    "SwarmParams",
-    "__version__",
-    *_LAZY,
-]
+    return sorted([*globals(), *__all__])

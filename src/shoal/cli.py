@@ -15,9 +15,16 @@ sets ``SHOAL_DEBUG=1``. One handler (:class:`ShoalGroup`) does this for every co
 
 from __future__ import annotations
 
+from shoal import stopping
+
+if __name__ in ("__main__", "__mp_main__") or stopping.is_command():
+    stopping.take_signals()  # before the heavy imports below (a sweep's worker: dies with it)
+
 import errno
 import json
+import math
 import os
+import re
 import sys
 from datetime import datetime
 from pathlib import Path
@@ -98,7 +105,10 @@ class ShoalGroup(TyperGroup):
             hint = f"try '{ctx.command_path} --help'" if ctx is not None else None
             _print_error(err.format_message(), hint)
             sys.exit(code)
-        except typer.Abort:
+        except typer.Abort as err:
+            if isinstance(err.__cause__ or err.__context__, KeyboardInterrupt):
+                err_console.print("interrupted", markup=False)  # Ctrl-C while parsing
+                sys.exit(EXIT_INTERRUPTED)
             err_console.print("aborted", markup=False)
             sys.exit(EXIT_FAILED)
         sys.exit(rv if isinstance(rv, int) else 0)
@@ -228,6 +238,7 @@ def _fmt(value: object) -> str:
 
 @app.command("run")
 def run_cmd(
+    ctx: typer.Context,
     scenario: Annotated[
         str | None, typer.Argument(help="built-in scenario name or YAML file (default: evasion)")
     ] = None,
@@ -290,13 +301,27 @@ def run_cmd(
     folder = out or Path("runs") / f"{folder_name(sc.name)}-{datetime.now():%Y%m%d-%H%M%S}"
     if folder.exists() and not folder.is_dir():
         _fail(f"--out {folder}: exists and is not a folder")
-    from shoal.runs import clear_folder, completed_run, folder_state, run_status
+    from shoal.runs import (
+        clear_folder,
+        completed_run,
+        folder_problem,
+        folder_state,
+        hold_folder,
+        run_status,
+    )
 
     if force and resume:
         _fail("--force and --resume exclude each other: start over, or go on")
+    # one writer: the folder's lock, held until the command ends (a second process is refused)
+    ctx.with_resource(hold_folder(folder))
     state = folder_state(folder, sc)
     if state == "running":
         _fail(f"--out {folder}: another shoal process is writing this run now")
+    if state == "damaged" and not force:
+        _fail(
+            f"--out {folder}: says it holds this complete run, but "
+            f"{folder_problem(folder)}; add --force to run it again"
+        )
     if resume and state in ("empty", "other"):
         what = (
             "it holds no run"
@@ -579,6 +604,7 @@ def plot_cmd(
         return
     if not run_dir.is_dir():
         _fail(f"{flat(str(run_dir), 160)}: not a folder")
+    _check_run_folder(run_dir)
     try:
         paths = plot_run(run_dir, out, log=_say, style=look)
     except FileNotFoundError as err:
@@ -592,6 +618,25 @@ def plot_cmd(
         return
     for p in paths:
         console.print(f"wrote {p}", markup=False, highlight=False)
+
+
+def _check_run_folder(run_dir: Path) -> None:
+    """Refuse (one line) a run folder whose tables do not hold what its progress.json says
+    (a missing, damaged or foreign part, a part of another schema)."""
+    from shoal.inputs import load_json_file, read_text_file
+    from shoal.recording import PROGRESS, verify_tables
+
+    if not run_dir.is_dir():
+        return
+    for name, read in (("metrics.json", load_json_file), ("scenario.yaml", read_text_file),
+                       ("obstacles.json", load_json_file)):  # fmt: skip
+        path = run_dir / name
+        if path.exists() or path.is_symlink():
+            read(path, f"run's {name}")  # a regular, bounded file of its kind, or exit 2
+    if (run_dir / PROGRESS).exists() or (run_dir / PROGRESS).is_symlink():
+        problem = verify_tables(run_dir)
+        if problem is not None:
+            _fail(f"{flat(str(run_dir), 160)}: cannot be read: {problem}")
 
 
 def _say(line: str) -> None:
@@ -636,8 +681,17 @@ def animate_cmd(
         _fail(f"{flat(str(run_dir), 160)}: not a folder")
     if width is not None and not 160 <= width <= 4096:
         _fail(f"--width = {width}: must be from 160 to 4096 px")
-    if trail < 0:
-        _fail(f"--trail = {trail:g}: must be >= 0 s")
+    if not math.isfinite(trail) or trail < 0:
+        _fail(f"--trail = {trail:g}: must be a finite number >= 0 s")
+    if fps is not None and (not math.isfinite(fps) or not 0.1 <= fps <= 240):
+        _fail(f"--fps = {fps:g}: must be from 0.1 to 240 frames per second")
+    for name, value in (("--from", from_), ("--to", to)):
+        if value is not None and not math.isfinite(value):
+            _fail(f"{name} = {value:g}: must be a finite time [s]")
+    if not math.isfinite(speed) or not 0 < speed <= 1e6:
+        _fail(f"--speed = {speed:g}: must be a number > 0 and at most 1e6 (simulated seconds "
+              "per second of video)")  # fmt: skip
+    _check_run_folder(run_dir)
     from shoal.animate import animate_run
 
     try:
@@ -690,6 +744,10 @@ def export_cmd(
         _need("export", "ros")
     if not run_dir.is_dir():
         _fail(f"{flat(str(run_dir), 160)}: not a folder")
+    _check_run_folder(run_dir)
+    if out is not None and not out.parent.is_dir():
+        _fail(f"--out {flat(str(out), 160)}: the folder {flat(str(out.parent), 160)} does not "
+              "exist")  # fmt: skip
     kinds = None
     if events is not None:
         from shoal.scenario import EVENT_KINDS
@@ -958,6 +1016,8 @@ def _sweep_progress(label: str):
 #: The sweep specs shipped with shoal (shoal.sweeps.builtin_sweeps; a test checks the two agree).
 SWEEP_EXAMPLES = "speed-ratio, swarm-size"
 OPTIMIZE_EXAMPLES = "evasion-gains"
+#: A Dask scheduler address: ``[protocol://]host:port``.
+_ADDRESS = r"([a-z][a-z0-9+.-]*://)?[^\s/:]+:\d{1,5}"
 
 
 @app.command("sweep")
@@ -996,6 +1056,8 @@ def sweep_cmd(
         _need("sweep --executor dask", "cluster", ("distributed",))
     if jobs is not None and jobs < 1:
         _fail(f"--jobs {jobs}: must be at least 1")
+    if scheduler is not None and not re.fullmatch(_ADDRESS, scheduler):
+        _fail(f"--scheduler {flat(scheduler, 80)!r}: not a scheduler address (tcp://host:8786)")
     spec = load_sweep_spec(spec_file)
     folder = out or Path("sweeps") / folder_name(spec.name)
     if dry_run:
@@ -1142,12 +1204,16 @@ def optimize_cmd(
 
 
 def main() -> None:
-    """Console entry point: the commands, with the error handling of the module docstring."""
+    """Console entry point: the commands, with the error handling of the module docstring;
+    Ctrl-C and SIGTERM stop a command at any moment (:mod:`shoal.stopping`)."""
+    stopping.requested = None
+    stopping.install(stopping.interrupt_once)
     try:
         app()
     except KeyboardInterrupt:  # outside a command (while starting)
         if _debug_env():
             raise
+        stopping.install(stopping.quit_now)
         err_console.print("interrupted", markup=False)
         sys.exit(EXIT_INTERRUPTED)
     except Exception as err:  # pragma: no cover - the group's handler catches a command's
@@ -1156,6 +1222,8 @@ def main() -> None:
         code, message, hint = _classify(err)
         _print_error(message, hint)
         sys.exit(code)
+    finally:  # ending: a signal now has nothing left to stop
+        stopping.install(stopping.quit_now)
 
 
 if __name__ == "__main__":

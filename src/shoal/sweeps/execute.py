@@ -166,7 +166,10 @@ def _local(base, fixed, tasks, jobs, record, ensemble) -> Iterator[list[dict[str
             yield run_chunk(base, fixed, task, record, ensemble)
         return
     ctx = get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+    pool = ProcessPoolExecutor(
+        max_workers=jobs, mp_context=ctx, initializer=_worker_start, initargs=(os.getpid(),)
+    )
+    with pool:
         pending = {pool.submit(run_chunk, base, fixed, task, record, ensemble) for task in tasks}
         try:
             while pending:
@@ -176,6 +179,17 @@ def _local(base, fixed, tasks, jobs, record, ensemble) -> Iterator[list[dict[str
         finally:
             for fut in pending:
                 fut.cancel()
+
+
+def _worker_start(parent: int) -> None:
+    """A pool worker: it dies with the sweep's process (also a ``kill -9`` of it, so no
+    orphan keeps computing or holds its output open) and leaves Ctrl-C to it."""
+    import signal
+
+    from shoal.stopping import die_with_parent
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent)
 
 
 def _need_distributed() -> None:
@@ -253,6 +267,14 @@ def sweep(
                 scenario_of(base, spec.set, r)
             except ParamsError as err:
                 raise ParamsError(f"sweep point {r.point} ({r.values}): {err}") from None
+    from shoal.runs import hold_folder
+
+    with hold_folder(folder, "sweep"):  # one writer per sweep folder, for the whole sweep
+        return _execute(store, spec, base, runs, executor, jobs, scheduler, force, progress)
+
+
+def _execute(store, spec, base, runs, executor, jobs, scheduler, force, progress) -> SweepStore:
+    """The part of :func:`sweep` that writes the folder (its lock held)."""
     store.open(force=force)
     done = store.done()
     todo = [r for r in runs if r.index not in done]
@@ -269,8 +291,12 @@ def sweep(
             if executor == "local"
             else _dask(base, spec.set, tasks, jobs, record, spec.ensemble, scheduler)
         )
+        from shoal import stopping
+
         for rows in source:
             store.write(rows)
+            if stopping.requested is not None:  # a signal whose interrupt a library swallowed
+                raise KeyboardInterrupt(stopping.requested)
             finished += len(rows)
             failed += sum(r["status"] == "failed" for r in rows)
             if progress is not None:

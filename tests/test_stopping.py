@@ -1,0 +1,114 @@
+"""Signals from the first instruction: Ctrl-C and SIGTERM at any moment of the ``shoal``
+command exit 130 without a traceback and leave a truthful folder; a sweep's workers die
+with it."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from shoal.stopping import alive, catches, descendants
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "SHOAL_DEBUG": ""}
+
+
+def _start(*args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "shoal.cli", *args],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+    )  # fmt: skip
+
+
+def _wait_for_handlers(proc: subprocess.Popen) -> None:
+    """Until shoal's first instruction ran (before it, the interpreter itself is starting:
+    a signal then acts as on any program, before shoal exists)."""
+    deadline = time.monotonic() + 60
+    while not catches(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.001)
+
+
+def _truthful(folder: Path) -> None:
+    """What a stopped run's folder must say: nothing, or its state with evidence."""
+    from shoal.recording import verify_tables
+
+    if not (folder / "metrics.json").exists():
+        assert {p.name for p in folder.iterdir()} <= {".lock", "scenario.yaml"} if (
+            folder.exists()
+        ) else True
+        return
+    doc = json.loads((folder / "metrics.json").read_text())
+    assert doc["status"] in ("interrupted", "complete"), doc
+    if doc["status"] == "interrupted" and doc["steps_run"] > 0:
+        assert (folder / "checkpoint.pkl").exists()
+    if (folder / "progress.json").exists():
+        assert verify_tables(folder) is None
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("delay", [0.0, 0.25, 1.0, 2.5])
+def test_a_signal_at_any_moment_exits_130_without_a_traceback(tmp_path, sig, delay):
+    folder = tmp_path / "r"
+    proc = _start("run", "evasion", "--duration", "200", "--out", str(folder))
+    _wait_for_handlers(proc)
+    time.sleep(delay)
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, (out, err)
+    assert "Traceback" not in err and "Traceback" not in out
+    assert len(err.strip().splitlines()) <= 2, err
+    _truthful(folder)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_kill_minus_nine_of_a_sweep_leaves_no_process(tmp_path):
+    spec = tmp_path / "s.yaml"
+    spec.write_text(
+        yaml.safe_dump(
+            {"name": "k", "scenario": "evasion", "set": ["duration=4"], "seeds": 40, "chunk": 1}
+        )
+    )
+    proc = _start("sweep", str(spec), "--out", str(tmp_path / "sw"), "--jobs", "2", "--no-report")
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(descendants(proc.pid)) < 3:
+        time.sleep(0.02)  # two workers and the resource tracker, still starting
+    kids = descendants(proc.pid)
+    assert len(kids) >= 3
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    time.sleep(5)
+    assert [k for k in kids if alive(k)] == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("campaign", "trials"), [("signals", 10), ("sigkill", 10),
+                                                  ("double", 10), ("sweepkill", 5)])  # fmt: skip
+def test_the_stop_campaigns(tmp_path, campaign, trials):
+    """The campaigns of scripts/stop_campaign.py, shortened (the full ones: its docstring)."""
+    script = ROOT / "scripts" / "stop_campaign.py"
+    res = subprocess.run(
+        [sys.executable, str(script), campaign, "--trials", str(trials), "--work", str(tmp_path)],
+        capture_output=True, text=True, env=ENV, timeout=3600,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-2000:]
+
+
+def test_a_signal_whose_interrupt_a_library_swallowed_still_stops_the_run(tmp_path, monkeypatch):
+    from shoal import stopping
+    from shoal.runs import run_status
+    from shoal.scenario import load_scenario
+    from shoal.simulate import run
+
+    monkeypatch.setattr(stopping, "requested", "SIGINT")  # the handler ran; its error was lost
+    with pytest.raises(KeyboardInterrupt):
+        run(load_scenario("evasion", ["duration=3"]), tmp_path / "r")
+    doc = run_status(tmp_path / "r")
+    assert doc["status"] == "interrupted" and doc["steps_run"] == 0  # at its first check
