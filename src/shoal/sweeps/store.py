@@ -81,13 +81,24 @@ def _write_table(path: Path, table: pa.Table) -> None:
     os.replace(tmp, path)
 
 
+def read_spec_file(folder: Path) -> dict[str, Any]:
+    """A sweep folder's ``spec.yaml`` (bounded read: a regular file, a mapping whose ``spec``
+    is a mapping); raises :class:`~shoal.params.ParamsError` naming the file."""
+    spec_file = folder / SPEC
+    doc = load_yaml_file(spec_file, "sweep folder's spec") or {}
+    if not isinstance(doc, dict) or not isinstance(doc.get("spec", {}), dict):
+        raise ParamsError(
+            f"{spec_file}: not a sweep folder's spec (a mapping with fingerprint and "
+            "spec); choose another folder, or --force to start over"
+        )
+    return doc
+
+
 def _first_part(folder: Path) -> int:
     """The first part of the current numbering (``first_part`` of ``spec.yaml``; 0)."""
-    try:
-        doc = yaml.safe_load((folder / SPEC).read_text()) or {}
-    except OSError:
+    if not (folder / SPEC).exists():
         return 0
-    first = doc.get("first_part", 0) if isinstance(doc, dict) else 0
+    first = read_spec_file(folder).get("first_part", 0)
     return first if isinstance(first, int) and not isinstance(first, bool) else 0
 
 
@@ -179,13 +190,7 @@ class SweepStore:
             The folder holds another spec (not this one grown): the fields that differ.
         """
         f = self.folder
-        spec_file = f / SPEC
-        old = load_yaml_file(spec_file, "sweep folder's spec") or {}
-        if not isinstance(old, dict) or not isinstance(old.get("spec", {}), dict):
-            raise ParamsError(
-                f"{spec_file}: not a sweep folder's spec (a mapping with fingerprint and "
-                "spec); choose another folder, or --force to start over"
-            )
+        old = read_spec_file(f)
         if old.get("fingerprint") == self.spec.fingerprint():
             return None
         prev = old.get("spec") if isinstance(old.get("spec"), dict) else {}
