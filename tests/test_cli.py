@@ -116,6 +116,8 @@ def test_bad_thread_count_exits_2_naming_the_range():
     assert res.exit_code == 2
     assert f"--threads = {top + 1}" in res.output and f"from 1 to {top}" in res.output
     assert "Traceback" not in res.output
+    res = runner.invoke(app, ["run", "--threads", "several", "--duration", "1"])
+    assert res.exit_code == 2 and "--threads = 'several': must be auto or an integer" in res.output
 
 
 def test_one_thread_runs_every_kernel_serial(tmp_path):

@@ -182,13 +182,19 @@ def _fail(message: str) -> None:
     raise typer.Exit(EXIT_USAGE)
 
 
-def _set_threads(threads: int | None) -> None:
+def _set_threads(threads: str | None) -> None:
     if threads is None:
         return
     from shoal.jit import set_threads
 
+    value: int | str = threads.strip().lower()
+    if value != "auto":
+        try:
+            value = int(value)
+        except ValueError:
+            value = threads
     try:
-        set_threads(threads)
+        set_threads(value)
     except ValueError as err:
         _fail(f"--{err}")
 
@@ -226,12 +232,13 @@ def run_cmd(
         ),
     ] = False,
     threads: Annotated[
-        int | None,
+        str,
         typer.Option(
-            help="threads for the compiled kernels (default: all cores; 1 when several runs "
-            "share the machine)"
+            help="threads for the compiled kernels: auto (every core, idle threads sleeping "
+            "so a busy machine costs no more than one thread) or a number (1 when several "
+            "runs share the machine)"
         ),
-    ] = None,
+    ] = "auto",
 ) -> None:
     """Run a scenario and write its run folder.
 

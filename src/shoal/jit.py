@@ -16,12 +16,20 @@ argument has at least :data:`PARALLEL_MIN` rows and shoal may use more than one 
 (:func:`set_threads`; default: numba's, i.e. every core or ``NUMBA_NUM_THREADS``).
 
 Threads cost more than they save on small problems (waking a thread takes longer than the
-kernel), hence the threshold; OpenMP's idle threads keep libgomp's default policy (a bounded
-spin after each parallel region, then sleep). A parallel kernel waits for its slowest thread:
-if another process holds one of the cores, a step is several times slower than on one thread.
-So when several simulations run at once (a sweep, one process per core), give each one
-thread: ``shoal run --threads 1``, :func:`set_threads` or ``NUMBA_NUM_THREADS=1``. The
-measurements behind these choices are in ``docs/performance.md``.
+kernel), hence the threshold. A parallel kernel waits for its slowest thread, and threads that
+spin while they wait take the cores from everything else: next to one busy process, OpenMP's
+default policy (spin after each parallel region) made a step several times slower than on one
+thread. So before numba starts, this module sets the threading configuration
+(:func:`configure_threading`): idle OpenMP threads sleep at once (``OMP_WAIT_POLICY=PASSIVE``);
+numba picks its layer as usual (``tbb`` where the ``tbb`` package is installed and loadable,
+else ``omp``); and ``threads = "auto"`` (the default, ``shoal run --threads auto``) is every
+core (or ``NUMBA_NUM_THREADS``) on a layer whose idle threads sleep, one thread on numba's
+``workqueue`` layer (its threads spin-wait; measured several times slower under load). A
+user's own ``NUMBA_THREADING_LAYER``, ``OMP_WAIT_POLICY``, ``GOMP_SPINCOUNT`` or
+``NUMBA_NUM_THREADS`` is kept as it is. When several simulations run at once (a sweep, one
+process per core), give each one thread: ``shoal run --threads 1``, :func:`set_threads` or
+``NUMBA_NUM_THREADS=1`` (the sweep and ensemble workers do). The measurements behind these
+choices are in ``docs/performance.md``.
 
 The first run on a machine (or after an upgrade) compiles every kernel, which takes a while:
 the first compilation of a shoal kernel in a process prints one notice on stderr
@@ -35,22 +43,80 @@ This module is not a place for kernels; it only holds the decorator.
 
 from __future__ import annotations
 
+import importlib
+import os
 import sys
 import types
-from collections.abc import Callable
+from collections.abc import Callable, MutableMapping
 from typing import Any
 
-import numba
-from numba.core import event as _event
+#: The OpenMP wait policy shoal sets when the user set none: idle threads sleep at once.
+WAIT_POLICY = "PASSIVE"
 
-__all__ = ["PARALLEL_MIN", "jit", "parallel_for", "prange", "set_threads", "threads"]
+
+def configure_threading(environ: MutableMapping[str, str] = os.environ) -> dict[str, str]:
+    """Set the threading configuration before numba's first parallel launch; return what it
+    set. ``OMP_WAIT_POLICY=PASSIVE`` unless the user chose a policy (``OMP_WAIT_POLICY`` or
+    libgomp's ``GOMP_SPINCOUNT``); nothing else is touched (``NUMBA_THREADING_LAYER`` and
+    ``NUMBA_NUM_THREADS`` stay the user's). The variable is inherited by child processes (the
+    sweep workers), and libgomp reads it when numba first loads it, at the first parallel call.
+    """
+    chosen: dict[str, str] = {}
+    if "OMP_WAIT_POLICY" not in environ and "GOMP_SPINCOUNT" not in environ:
+        environ["OMP_WAIT_POLICY"] = chosen["OMP_WAIT_POLICY"] = WAIT_POLICY
+    return chosen
+
+
+configure_threading()
+
+import numba  # noqa: E402  (after the configuration above)
+from numba.core import event as _event  # noqa: E402
+
+__all__ = [
+    "PARALLEL_MIN",
+    "auto_threads",
+    "configure_threading",
+    "jit",
+    "parallel_for",
+    "prange",
+    "set_threads",
+    "threads",
+]
 
 prange = numba.prange
 
 #: Rows of the sizing argument from which a parallel kernel runs on all cores.
 PARALLEL_MIN = 500
 
-_THREADS = int(numba.config.NUMBA_NUM_THREADS)  # what set_threads last set
+#: numba's threading layers whose idle threads sleep (given the wait policy above).
+_SLEEPING_LAYERS = {"tbb": "numba.np.ufunc.tbbpool", "omp": "numba.np.ufunc.omppool"}
+
+
+def _layer_loads(layer: str) -> bool:
+    try:
+        importlib.import_module(_SLEEPING_LAYERS[layer])
+    except (ImportError, OSError):  # the layer's library (libtbb, libgomp) is missing
+        return False
+    return True
+
+
+def auto_threads() -> int:
+    """The ``"auto"`` thread count: every thread numba has (the cores, or
+    ``NUMBA_NUM_THREADS``) when the layer numba will use lets idle threads sleep (``tbb``,
+    ``omp``; or any layer the user named in ``NUMBA_THREADING_LAYER``), else 1 (only the
+    spinning ``workqueue`` layer is available)."""
+    top = int(numba.config.NUMBA_NUM_THREADS)
+    layer = str(numba.config.THREADING_LAYER)
+    if layer in _SLEEPING_LAYERS or os.environ.get("NUMBA_THREADING_LAYER"):
+        return top
+    if layer in ("default", "safe", "threadsafe"):
+        candidates = ["tbb"] if layer == "safe" else ["tbb", "omp"]
+        if any(_layer_loads(name) for name in candidates):
+            return top
+    return 1
+
+
+_THREADS = auto_threads()  # what set_threads last set
 
 
 def threads() -> int:
@@ -58,16 +124,19 @@ def threads() -> int:
     return _THREADS
 
 
-def set_threads(n: int) -> None:
-    """Let shoal's parallel kernels use ``n`` threads (1: every kernel serial).
+def set_threads(n: int | str) -> None:
+    """Let shoal's parallel kernels use ``n`` threads (1: every kernel serial; ``"auto"``: the
+    default, :func:`auto_threads`).
 
-    Raises ``ValueError`` naming the allowed range (1 to ``NUMBA_NUM_THREADS``, by default the
-    number of cores) for anything else.
+    Raises ``ValueError`` naming the allowed values (``auto`` or 1 to ``NUMBA_NUM_THREADS``,
+    by default the number of cores) for anything else.
     """
     global _THREADS
     top = int(numba.config.NUMBA_NUM_THREADS)
+    if n == "auto":
+        n = auto_threads()
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= top:
-        raise ValueError(f"threads = {n!r}: must be an integer from 1 to {top} (the cores)")
+        raise ValueError(f"threads = {n!r}: must be auto or an integer from 1 to {top} (the cores)")
     numba.set_num_threads(n)
     _THREADS = n
 

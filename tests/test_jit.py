@@ -1,0 +1,69 @@
+"""The threading configuration shoal sets before numba starts (shoal.jit)."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numba
+import pytest
+
+import shoal.jit as jit_config
+
+_PROBE = (
+    "import json, os, numba, shoal.jit as j; "
+    "print(json.dumps({'policy': os.environ.get('OMP_WAIT_POLICY'), 'auto': j.auto_threads(), "
+    "'threads': j.threads(), 'layer': str(numba.config.THREADING_LAYER)}))"
+)
+
+
+def _probe(**env: str) -> dict:
+    base = {
+        k: v
+        for k, v in os.environ.items()
+        if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "NUMBA_THREADING_LAYER")
+    }
+    out = subprocess.run([sys.executable, "-c", _PROBE], env={**base, **env}, check=True,
+                         capture_output=True, text=True).stdout  # fmt: skip
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def test_idle_openmp_threads_sleep_unless_the_user_chose_a_policy():
+    assert jit_config.configure_threading({}) == {"OMP_WAIT_POLICY": "PASSIVE"}
+    env = {"OMP_WAIT_POLICY": "active"}
+    assert jit_config.configure_threading(env) == {} and env == {"OMP_WAIT_POLICY": "active"}
+    env = {"GOMP_SPINCOUNT": "1000"}
+    assert jit_config.configure_threading(env) == {} and "OMP_WAIT_POLICY" not in env
+    assert _probe()["policy"] == "PASSIVE"
+    assert _probe(OMP_WAIT_POLICY="ACTIVE")["policy"] == "ACTIVE"
+
+
+def test_auto_is_every_core_on_a_sleeping_layer_and_keeps_the_users_settings():
+    top = int(numba.config.NUMBA_NUM_THREADS)
+    assert jit_config.auto_threads() == top  # tbb or omp loads here
+    one = _probe(NUMBA_NUM_THREADS="1")
+    assert one["auto"] == one["threads"] == 1
+    named = _probe(NUMBA_THREADING_LAYER="workqueue")
+    assert named["layer"] == "workqueue" and named["auto"] == top  # the user's choice stands
+
+
+def test_only_workqueue_available_means_one_thread(monkeypatch):
+    monkeypatch.delenv("NUMBA_THREADING_LAYER", raising=False)
+    monkeypatch.setattr(numba.config, "THREADING_LAYER", "default")
+    monkeypatch.setattr(jit_config, "_layer_loads", lambda layer: False)
+    assert jit_config.auto_threads() == 1
+
+
+def test_set_threads_auto_and_its_errors():
+    before = jit_config.threads()
+    try:
+        jit_config.set_threads(1)
+        assert jit_config.threads() == 1 and not jit_config.parallel_for(10**6)
+        jit_config.set_threads("auto")
+        assert jit_config.threads() == jit_config.auto_threads()
+    finally:
+        jit_config.set_threads(before)
+    top = int(numba.config.NUMBA_NUM_THREADS)
+    for bad in ("many", 0, top + 1, True, 1.5):
+        with pytest.raises(ValueError, match=f"must be auto or an integer from 1 to {top}"):
+            jit_config.set_threads(bad)
