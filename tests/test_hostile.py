@@ -26,6 +26,7 @@ def _stuck_seconds(result) -> float:
     return float(ts["time"][last + 1 + alarmed[-1]] - ts["time"][last])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signed", [False, True])
 def test_the_engines_agree_under_attack(signed):
     over = ["duration=60", f"radio.signing_key={KEY if signed else 'null'}"]
@@ -118,7 +119,7 @@ def test_hostile_configs_are_validated():
         )
 
 
-@pytest.mark.parametrize("engine", ["batch", "reference"])
+@pytest.mark.parametrize("engine", ["batch", pytest.param("reference", marks=pytest.mark.slow)])
 def test_without_signing_the_protocol_bounds_the_attacks(engine):
     """Far-future forgeries are dropped by the timestamp horizon; what looks genuine (the
     flood: real ids, current timestamps, until 52 s) holds the swarm no longer than the expiry

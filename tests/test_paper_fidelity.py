@@ -40,6 +40,7 @@ def test_every_paper_experiment_is_in_the_reproduction():
             "final_min_interferer_distance"} <= judged  # fmt: skip
 
 
+@pytest.mark.slow
 def test_the_real_flight_is_a_176_s_chase_that_the_swarm_survives(tmp_path):
     sc = load_scenario("real-flight", ["seed=1"])
     result = run(sc, tmp_path / "r")

@@ -119,6 +119,7 @@ def test_between_share_geometry():
     assert between_share(pos, ipos, reach=3.0) == 0.0  # the pair is not linked
 
 
+@pytest.mark.slow
 def test_reproduce_end_to_end_small(tmp_path):
     path = reproduce(tmp_path, seeds=2, duration_scale=0.15, log=lambda s: None)
     assert path == tmp_path / "report.md"

@@ -38,7 +38,7 @@ def test_shock50_settles_into_a_ball_above_the_ground(seed):
     assert np.ptp(z) > 5.0  # a ball, not a disc
 
 
-@pytest.mark.parametrize("n", [20, 50, 200])
+@pytest.mark.parametrize("n", [20, 50, pytest.param(200, marks=pytest.mark.slow)])
 def test_shock50_alarm_and_all_clear_for_any_n_and_seed(n):
     for seed in range(5):
         res = run(load_scenario("shock50", [f"swarm.n={n}", f"seed={seed}", *SHORT]))
@@ -153,6 +153,7 @@ def enlarged(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_enlarged_detection_range_matters(enlarged):
     _, a, qa, _ = enlarged["enlarged"]
     _, b, qb, _ = enlarged["enlarged-12"]
@@ -160,6 +161,7 @@ def test_enlarged_detection_range_matters(enlarged):
     assert qa["t_d"] < qb["t_d"]  # the reaction starts at the detection range
 
 
+@pytest.mark.slow
 def test_enlarged_detection_reacts_at_24_m(enlarged):
     _, _, q, data = enlarged["enlarged"]
     d = np.linalg.norm(data["positions"] - data["interferers"][:, :1], axis=2).min(axis=1)
@@ -167,6 +169,7 @@ def test_enlarged_detection_reacts_at_24_m(enlarged):
     assert 22.0 < d[k] <= 24.0
 
 
+@pytest.mark.slow
 def test_enlarged_detection_keeps_farther_does_not_escape_and_splits_near_30_s(enlarged):
     sc, _, q, data = enlarged["enlarged"]
     _, _, base, _ = enlarged["plain"]
