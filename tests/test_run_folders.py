@@ -182,7 +182,10 @@ def reference_run(tmp_path_factory):
     return folder
 
 
-@pytest.mark.parametrize("trial", range(20))
+# four trials (both signals) by default, the other sixteen with the slow tests
+@pytest.mark.parametrize(
+    "trial", [t if t < 4 else pytest.param(t, marks=pytest.mark.slow) for t in range(20)]
+)
 def test_kill_at_a_random_moment(tmp_path, trial, reference_run):
     rng = np.random.default_rng(trial)
     sig = signal.SIGTERM if trial % 2 == 0 else signal.SIGKILL

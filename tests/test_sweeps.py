@@ -174,6 +174,7 @@ def test_runs_folders_on_request(tmp_path):
     assert json.loads((runs[1] / "metrics.json").read_text())["status"] == "complete"
 
 
+@pytest.mark.slow
 def test_kill_minus_nine_loses_no_finished_run_and_the_rerun_completes(tmp_path):
     f = tmp_path / "s.yaml"
     f.write_text(
@@ -208,6 +209,7 @@ def test_kill_minus_nine_loses_no_finished_run_and_the_rerun_completes(tmp_path)
 # -- executors -------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_process_pool_and_dask_give_the_same_rows(tmp_path):
     pytest.importorskip("distributed")
     s = spec(vary=[{"path": "escape.k", "values": [12, 16]}], seeds=3)
@@ -218,6 +220,7 @@ def test_process_pool_and_dask_give_the_same_rows(tmp_path):
     assert a.num_rows == 6 and a.equals(b)
 
 
+@pytest.mark.slow
 def test_a_dask_worker_killed_mid_sweep_loses_nothing(tmp_path):
     distributed = pytest.importorskip("distributed")
     s = spec(seeds=12, chunk=1, set=["duration=6"])
@@ -262,6 +265,7 @@ def test_intervals():
     assert all(math.isnan(x) for x in binomial_interval(0, 0))
 
 
+@pytest.mark.slow
 def test_the_report_has_every_figure_and_is_self_contained(tmp_path):
     s = spec(vary=[{"path": "escape.k", "values": [12, 16]},
                    {"path": "controller.evasion", "values": [True, False]}], seeds=2)  # fmt: skip
