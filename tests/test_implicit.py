@@ -355,7 +355,7 @@ def _tables_equal(tmp_path, make):
     ).to_pydict()
 
 
-@pytest.mark.parametrize("channel", ["implicit", "both"])
+@pytest.mark.parametrize("channel", [pytest.param("implicit", marks=pytest.mark.slow), "both"])
 def test_the_engines_agree_bit_for_bit_on_a_noisy_swarm(channel, tmp_path):
     agents, events = _tables_equal(tmp_path, lambda e: _noisy12(channel, e))
     modes = np.array(agents["mode"]).reshape(-1, 12)
@@ -365,6 +365,7 @@ def test_the_engines_agree_bit_for_bit_on_a_noisy_swarm(channel, tmp_path):
     assert (modes[-1] == Mode.NORMAL).all()  # and the swarm came back to Normal
 
 
+@pytest.mark.slow
 def test_the_engines_agree_bit_for_bit_on_shock50(tmp_path):
     agents, _ = _tables_equal(
         tmp_path, lambda e: load_scenario("shock50", ["controller.channel=implicit", f"engine={e}"])

@@ -204,7 +204,10 @@ def test_the_static_obstacle_term_pushes_away_in_every_mode(mode):
     assert "static_obstacles" not in without
 
 
-@pytest.mark.parametrize("term", ["repel", "slide", "slide-unbraked"])
+@pytest.mark.parametrize(
+    "term",
+    ["repel", *(pytest.param(t, marks=pytest.mark.slow) for t in ("slide", "slide-unbraked"))],
+)
 def test_both_engines_decide_identically_with_obstacles(term):
     """A small swarm among poles, a box, a wall, and the ground in 3-D, chased so that every
     mode meets obstacles: the step records and the run's tables are bit-identical on both

@@ -208,6 +208,7 @@ def lost_clear(rules: str, seed: int, engine: str = "batch") -> Scenario:
     })  # fmt: skip
 
 
+@pytest.mark.slow
 def test_a_lost_clear_holds_passive_under_paper_and_expires_under_robust():
     expiry_steps = round(ROBUST.origin_expiry / DT)
     stuck = []

@@ -273,9 +273,10 @@ OPTIONS = [
 ]  # fmt: skip
 
 
+# the combination of every option by default, each option on its own with the slow tests
 @pytest.mark.parametrize(
     "options",
-    OPTIONS,
+    [o if k == 4 else pytest.param(o, marks=pytest.mark.slow) for k, o in enumerate(OPTIONS)],
     ids=["paper", "sum", "priority", "braking", "all", "best3", "larger", "best3q"],
 )
 def test_every_option_is_bit_identical_between_engines(options):
@@ -378,6 +379,7 @@ def test_bad_option_values_are_one_line_naming_the_field(override, field):
     assert "\n" not in str(err.value).strip()
 
 
+@pytest.mark.slow
 def test_the_quadrature_deadband_moves_a_braked_run():
     base = ["swarm.n=40", "duration=25", "interferers.0.outside=5", "engine=reference",
             *OPTIONS[5]]  # fmt: skip
@@ -387,6 +389,7 @@ def test_the_quadrature_deadband_moves_a_braked_run():
     assert not np.array_equal(subtract, soft)  # the option reaches the controller
 
 
+@pytest.mark.slow
 def test_options_with_static_obstacles_decide_identically_on_both_engines():
     """The scale options (summed separation, braking, the acceleration budget) together with
     the static-obstacle term, which comes after the budget on both engines: the forest run's
