@@ -33,7 +33,7 @@ choices are in ``docs/performance.md``.
 
 The first run on a machine (or after an upgrade) compiles every kernel, which takes a while:
 the first compilation of a shoal kernel in a process prints one notice on stderr
-(``compiling kernels (first run only, about 40 s)``). Where numba cannot write its cache
+(``compiling kernels (first run only, about a minute)``). Where numba cannot write its cache
 (a read-only installation and no writable user cache folder), the kernels are compiled
 without it on every start, and one message says so with the fix: set ``NUMBA_CACHE_DIR``
 to a writable folder.
@@ -149,11 +149,11 @@ def parallel_for(rows: int, scale: int = 1) -> bool:
 
 
 #: The notice printed before the first kernel compiles (cache misses only).
-COMPILE_NOTICE = "shoal: compiling kernels (first run only, about 40 s)"
+COMPILE_NOTICE = "shoal: compiling kernels (first run only, about a minute)"
 #: The message printed when numba's cache cannot be written.
 NO_CACHE_NOTICE = (
     "shoal: numba cannot write its kernel cache here (the installation is read-only and "
-    "there is no writable user cache folder): kernels compile on every start (about 40 s). "
+    "there is no writable user cache folder): kernels compile on every start (about a minute). "
     "Fix: set NUMBA_CACHE_DIR to a writable folder, e.g. export NUMBA_CACHE_DIR=$HOME/.cache/"
     "numba (or /tmp/numba-cache)"
 )
