@@ -39,8 +39,10 @@ def test_idle_openmp_threads_sleep_unless_the_user_chose_a_policy():
 
 
 def test_auto_is_every_core_on_a_sleeping_layer_and_keeps_the_users_settings():
+    if not any(jit_config._layer_loads(layer) for layer in ("tbb", "omp")):
+        pytest.skip("neither libtbb nor libgomp loads here: auto is one thread")
     top = int(numba.config.NUMBA_NUM_THREADS)
-    assert jit_config.auto_threads() == top  # tbb or omp loads here
+    assert jit_config.auto_threads() == top
     one = _probe(NUMBA_NUM_THREADS="1")
     assert one["auto"] == one["threads"] == 1
     named = _probe(NUMBA_THREADING_LAYER="workqueue")
