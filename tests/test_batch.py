@@ -138,13 +138,18 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize(("seed", "n", "noise", "steps", "extra"), CASES)
+# the two largest swarms (90 and 150 agents, three interferers) with the slow tests
+@pytest.mark.parametrize(
+    ("seed", "n", "noise", "steps", "extra"),
+    [pytest.param(*c, marks=pytest.mark.slow) if c[1] in (90, 150) else c for c in CASES],
+)
 def test_batch_decides_as_the_reference(seed, n, noise, steps, extra):
     seen = _side_by_side(_scenario(seed, n, noise, steps, **extra), steps)
     # the cases exercise what they are meant to: modes change, messages fly
     assert seen[1] > 0 and seen[2] > 0 and seen["messages"] > 0 and seen["in_flight"] > 0
 
 
+@pytest.mark.slow
 def test_the_protocol_cases_are_all_exercised():
     total = Counter()
     for seed, n, noise, steps, extra in CASES[:3]:
@@ -160,7 +165,16 @@ def test_evasion_off_and_a_frozen_3d_swarm():
     _side_by_side(sc, 80)
 
 
-@pytest.mark.parametrize("name", sorted(builtin_scenarios()))
+# the three longest (shock50 in 3-D and planar, open-flock's 100 agents) with the slow tests
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(s, marks=pytest.mark.slow)
+        if s in ("shock50", "shock50-planar", "open-flock")
+        else s
+        for s in sorted(builtin_scenarios())
+    ],
+)
 def test_shipped_scenarios_end_in_the_same_place(name):
     results = {}
     for engine in ("reference", "batch"):
