@@ -13,7 +13,7 @@ Every kernel is compiled ahead of its first call with the same settings:
 writes its own outputs, so results do not depend on the number of threads. Such a kernel is
 compiled twice, parallel and serial, and a call runs the parallel one when its ``size_arg``-th
 argument has at least :data:`PARALLEL_MIN` rows and shoal may use more than one thread
-(:func:`set_threads`; default: numba's, i.e. every core or ``NUMBA_NUM_THREADS``).
+(:func:`set_threads`; default ``"auto"``, below).
 
 Threads cost more than they save on small problems (waking a thread takes longer than the
 kernel), hence the threshold. A parallel kernel waits for its slowest thread, and threads that
@@ -24,14 +24,15 @@ thread. So before numba starts, this module sets the threading configuration
 numba picks its layer as usual (``tbb`` where the ``tbb`` package is installed and loadable,
 else ``omp``); and ``threads = "auto"`` (the default, ``shoal run --threads auto``) is every
 core (or ``NUMBA_NUM_THREADS``) on a layer whose idle threads sleep, one thread on numba's
-``workqueue`` layer (its threads spin-wait; measured several times slower under load). A
+``workqueue`` layer (its threads spin-wait; measured slower than one thread under load). A
 user's own ``NUMBA_THREADING_LAYER``, ``OMP_WAIT_POLICY``, ``GOMP_SPINCOUNT`` or
 ``NUMBA_NUM_THREADS`` is kept as it is. When several simulations run at once (a sweep, one
 process per core), give each one thread: ``shoal run --threads 1``, :func:`set_threads` or
 ``NUMBA_NUM_THREADS=1`` (the sweep and ensemble workers do). The measurements behind these
 choices are in ``docs/performance.md``.
 
-The first run on a machine (or after an upgrade) compiles every kernel, which takes a while:
+The first run on a machine (or after an upgrade) compiles the kernels it calls, which takes a
+while:
 the first compilation of a shoal kernel in a process prints one notice on stderr
 (``compiling kernels (first run only, about a minute)``). Where numba cannot write its cache
 (a read-only installation and no writable user cache folder), the kernels are compiled
