@@ -578,20 +578,29 @@ class Scenario(_Model):
         neighbours: :meth:`_neighbors`) 400 B of searches, observations, filter tracks and
         messages, plus 64 B for each control step of sensor latency and 48 B for each step of
         radio delay; the recording's row buffer (``record.batch_rows`` plus one step's
-        rows, 128 B each); 256 B of metric series per control step; 200 MB for the
-        interpreter and compiled kernels.
+        rows, 128 B each); with the event log, its buffer: a row per message copy (every
+        agent to its neighbours, each step of a part of ``record.chunk_steps`` steps), at most
+        ``record.batch_rows`` rows, 400 B each with their conversion to Arrow; 256 B of metric
+        series per control step; 280 MB for the interpreter, its libraries and the compiled
+        kernels (measured peaks: 261 MB for ``evasion``'s 3 agents, 319 MB for ``open-flock``
+        at N = 100, 444 MB at N = 1,000 with the event log, 329 MB without it and with states
+        every 10th step).
         """
         n, dt = self.swarm.count, self.timing.control_dt
-        pairs = n * self._neighbors()
+        k = self._neighbors()
+        pairs = n * k
+        log = self.record
+        event_rows = min(log.batch_rows, n * k * log.chunk_steps) if log.events else 0
         sense = self.sensing.neighbors.latency
         sense_steps = round(max(sense, self.sensing.interferers.latency) / dt)
         radio_steps = max(1, math.ceil(self.radio.latency / dt - 1e-9))
         steps = round(self.duration / dt) + round(self.swarm.settle / dt)
         total = (
-            200e6
+            280e6
             + 2048 * n
             + pairs * (400 + 64 * sense_steps + 48 * radio_steps)
-            + 128 * (self.record.batch_rows + n * (2 + self._neighbors()))
+            + 128 * (log.batch_rows + n * (2 + k))
+            + 400 * event_rows
             + 256 * steps
         )
         return int(min(total, 2**62))
