@@ -572,7 +572,7 @@ class Scenario(_Model):
         return min(float(n - 1), k)
 
     def memory_estimate(self) -> int:
-        """A generous estimate of the memory a run of this scenario needs, bytes.
+        """An estimate of the peak memory a run of this scenario needs, bytes.
 
         Per agent 2 KB of state; per pair of agents within :meth:`_pair_range` (expected
         neighbours: :meth:`_neighbors`) 400 B of searches, observations, filter tracks and
@@ -584,7 +584,7 @@ class Scenario(_Model):
         series per control step; 280 MB for the interpreter, its libraries and the compiled
         kernels (measured peaks: 261 MB for ``evasion``'s 3 agents, 319 MB for ``open-flock``
         at N = 100, 444 MB at N = 1,000 with the event log, 329 MB without it and with states
-        every 10th step).
+        every 10th step, 469 MB at N = 10,000 and 2.47 GB at N = 100,000 without it).
         """
         n, dt = self.swarm.count, self.timing.control_dt
         k = self._neighbors()
