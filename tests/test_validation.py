@@ -335,7 +335,7 @@ def test_truncated_metrics_json(tmp_path):
     text = (folder / "metrics.json").read_text()
     (folder / "metrics.json").write_text(text[:40])
     rejected("metrics", str(folder), match="metrics.json: not a complete metrics file")
-    rejected("plot", str(folder), match="cannot plot this run folder (JSONDecodeError")
+    rejected("plot", str(folder), match="metrics.json: cannot read the run's metrics.json: not JSON")
     rejected("run", "--duration", "0.5", "--out", str(folder), match="metrics.json cannot be read")
 
 
@@ -346,11 +346,11 @@ def test_plot_of_a_truncated_or_empty_run_folder(tmp_path):
     parts = sorted((folder / "agents.parquet").glob("part-*.parquet"))
     table = pq.read_table(parts[0])
     parts[0].write_bytes(parts[0].read_bytes()[:200])  # a damaged part (not shoal's doing)
-    rejected("plot", str(folder), match="cannot plot this run folder (ArrowInvalid")
+    rejected("plot", str(folder), match="part-000000.parquet: the part is damaged")
     for part in parts:
         part.unlink()
-    pq.write_table(table.slice(0, 0), parts[0])  # a run folder of 0 recorded steps
-    rejected("plot", str(folder), match="agents.parquet holds no recorded step")
+    pq.write_table(table.slice(0, 0), parts[0])  # rows missing against progress.json
+    rejected("plot", str(folder), match="part-000000.parquet: 0 rows, progress.json says")
 
 
 def test_a_failure_while_simulating_exits_1_with_a_hint(monkeypatch, tmp_path):
