@@ -45,6 +45,10 @@ UVDAR = [
 
 #: Named variants: overrides on top of the common case.
 VARIANTS: dict[str, list[str]] = {
+    # --as-shipped: the scenario as it is shipped (its default model preset and sensing) ...
+    "shipped": [],
+    # ... and the paper's model on the same runs (the only change: the preset)
+    "paper-preset": ["controller.preset=paper"],
     # no interferer: the reference for "agents away from the main group"
     "baseline": ["interferers=[]"],
     # the paper's model, pinned
@@ -224,6 +228,34 @@ VARIANTS: dict[str, list[str]] = {
         "sensing.neighbors.velocity=ground_truth",
     ],
 }
+
+#: The must-show campaign (docs/evasion-at-scale.md): (scenario, N, seeds), in the order run,
+#: the small sizes first, each seed's variants one after the other (so that a campaign cut
+#: short still compares the models on the seeds it reached). The seeds were fixed before
+#: any tuning of the ``scale`` preset and are used for nothing else (tuning: seeds 0-9).
+MUST_SHOW = [
+    ("open-flock", 1000, range(1000, 1005)),
+    ("forest", 200, range(1200, 1210)),
+    ("open-flock-3d", 1000, range(1100, 1103)),
+    ("open-flock", 1000, range(1005, 1010)),
+    ("open-flock", 3000, range(3000, 3005)),
+    ("open-flock", 10000, range(10000, 10002)),
+]
+#: What a size needs beyond the scenario as shipped: the forest's 10 agents start in a 6 m
+#: clearing; 200 start settled (open-flock's 3.4 m lattice, radius about 27 m) in a 30 m
+#: clearing of a forest of about the same pole density (80 poles in 60 m x 40 m; 500 poles,
+#: about as many as fit 4 m apart, in 160 m x 120 m). The 3-D lattice of 1,000 (radius about
+#: 21 m) starts centred 30 m up.
+SIZE_OVERRIDES = {
+    ("forest", 200): [
+        "swarm.generator={kind: lattice, spacing: 3.4, center: [0.0, 0.0, 3.0]}",
+        "world.forest.region=[-70.0, -60.0, 90.0, 60.0]",
+        "world.forest.count=500",
+        "world.forest.clear=[{center: [0.0, 0.0], radius: 30.0}]",
+    ],
+    ("open-flock-3d", 1000): ["swarm.generator.center=[0,0,30]"],
+}
+MUST_SHOW_VARIANTS = ["shipped", "baseline", "paper-preset"]
 
 STUDY = [
     "paper", "sum", "priority", "escape-first", "braking", "best", "no-following", "agile",
@@ -430,8 +462,17 @@ def crowding_metric(params, max_acceleration):
     METRICS[Crowding.name] = Crowding
 
 
-def scenario_for(n: int, seed: int, duration: float, outside: float, extra: list[str]):
-    """The open-flock case for one run (see the module docstring)."""
+def scenario_for(
+    n: int, seed: int, duration: float, outside: float, extra: list[str],
+    scenario: str = "open-flock", as_shipped: bool = False,
+):  # fmt: skip
+    """The open-flock case for one run (see the module docstring); ``as_shipped``: the
+    ``scenario`` as shipped, only its size, seed and duration set (and the scale metric)."""
+    if as_shipped:
+        over = [f"swarm.n={n}", f"seed={seed}", f"duration={duration}",
+                *SIZE_OVERRIDES.get((scenario, n), []), "record.metrics=[scale]",
+                *extra]  # fmt: skip
+        return load_scenario(scenario, over)
     over = [
         f"swarm.n={n}",
         f"seed={seed}",
@@ -480,46 +521,88 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     ap.add_argument("--trace-json", type=Path, default=Path("pair-trace.json"))
     ap.add_argument("--trace-pair", type=int, nargs=2, default=None, metavar=("I", "J"))
+    ap.add_argument(
+        "--as-shipped", action="store_true",
+        help="run --scenario as shipped (its own preset, sensing and interferer start; only N, "
+        "seed, duration and the scale metric set); the variants add their overrides",
+    )  # fmt: skip
+    ap.add_argument("--scenario", default="open-flock", help="with --as-shipped")
+    ap.add_argument(
+        "--must-show", action="store_true",
+        help="the must-show campaign (MUST_SHOW: each scenario as shipped, its seeds, the "
+        "variants shipped, baseline and paper-preset), 120 s; resumes from --json",
+    )  # fmt: skip
+    ap.add_argument("--threads", type=int, default=None, help="kernel threads (1: one core)")
+    ap.add_argument(
+        "--seed-list",
+        type=int,
+        nargs="+",
+        default=None,
+        help="these seeds instead of --seed0 .. --seed0 + --seeds - 1",
+    )
     args = ap.parse_args(argv)
     variants = STUDY if args.study else args.variants
+    if args.threads is not None:
+        from shoal.jit import set_threads
+
+        set_threads(args.threads)
     rows: list[dict] = []
     if args.json and args.json.exists():
         rows = json.loads(args.json.read_text())
-    for n in args.n:
-        for name in variants:
-            for seed in range(args.seed0, args.seed0 + args.seeds):
-                extra = VARIANTS[name] + args.set
-                plugins = ["scale"]
-                if args.crowding or args.trace is not None:
-                    base = scenario_for(n, seed, args.duration, args.outside, extra)
-                if args.crowding:
-                    crowding_metric(base.params, base.swarm.vehicle.max_acceleration)
-                    plugins.append("crowding")
-                if args.trace is not None:
-                    trace_metric(base.params, args.trace, args.trace_pair)
-                    plugins.append("pairtrace")
-                if len(plugins) > 1:
-                    extra = [*extra, f"record.metrics=[{','.join(plugins)}]"]
-                sc = scenario_for(n, seed, args.duration, args.outside, extra)
-                t0 = time.time()
-                m = run(sc).metrics
-                row = {"n": n, "variant": name, "seed": seed, "duration": args.duration,
-                       "wall_s": round(time.time() - t0, 1), "overrides": args.set}  # fmt: skip
-                row.update({k: m.get(k) for k, _, _ in COLUMNS})
-                for k in ("closest_p05", "closest_p50", "interferer_p01", "regroup_time",
-                          "near_contacts", "final_groups", "t_e", "t_d"):  # fmt: skip
-                    row[k] = m.get(k)
-                row.update({k: v for k, v in m.items() if k.startswith("crowd_")})
-                if args.trace is not None:
-                    traced = {"n": n, "variant": name, "seed": seed, "rows": m["trace_rows"]}
-                    tj = args.trace_json
-                    old = json.loads(tj.read_text()) if tj.exists() else []
-                    tj.write_text(json.dumps([*old, traced]))
-                rows.append(row)
-                print(json.dumps(row), file=sys.stderr, flush=True)
-                if args.json:
-                    args.json.write_text(json.dumps(rows, indent=1))
+    jobs = [
+        (args.scenario, args.as_shipped, n, name, seed)
+        for n in args.n
+        for name in variants
+        for seed in (args.seed_list or range(args.seed0, args.seed0 + args.seeds))
+    ]
+    if args.must_show:
+        jobs = [
+            (scenario, True, n, name, seed)
+            for scenario, n, seeds in MUST_SHOW
+            for seed in seeds
+            for name in MUST_SHOW_VARIANTS
+        ]
+    done = {(r.get("scenario"), r["n"], r["variant"], r["seed"]) for r in rows}
+    for scenario, as_shipped, n, name, seed in jobs:
+        label = f"{scenario}:{name}" if as_shipped else name
+        if args.must_show and (scenario, n, label, seed) in done:
+            continue  # resumed: this run is in --json already
+        extra = VARIANTS[name] + args.set
+        where = {"scenario": scenario, "as_shipped": as_shipped}
+        plugins = ["scale"]
+        if args.crowding or args.trace is not None:
+            base = scenario_for(n, seed, args.duration, args.outside, extra, **where)
+        if args.crowding:
+            crowding_metric(base.params, base.swarm.vehicle.max_acceleration)
+            plugins.append("crowding")
+        if args.trace is not None:
+            trace_metric(base.params, args.trace, args.trace_pair)
+            plugins.append("pairtrace")
+        if len(plugins) > 1:
+            extra = [*extra, f"record.metrics=[{','.join(plugins)}]"]
+        sc = scenario_for(n, seed, args.duration, args.outside, extra, **where)
+        t0 = time.time()
+        m = run(sc).metrics
+        row = {"n": n, "variant": label, "seed": seed, "duration": args.duration,
+               "wall_s": round(time.time() - t0, 1), "overrides": args.set,
+               "scenario": scenario}  # fmt: skip
+        row.update({k: m.get(k) for k, _, _ in COLUMNS})
+        for k in ("closest_p05", "closest_p50", "interferer_p01", "regroup_time",
+                  "near_contacts", "final_groups", "t_e", "t_d"):  # fmt: skip
+            row[k] = m.get(k)
+        row.update({k: v for k, v in m.items() if k.startswith("crowd_")})
+        if args.trace is not None:
+            traced = {"n": n, "variant": name, "seed": seed, "rows": m["trace_rows"]}
+            tj = args.trace_json
+            old = json.loads(tj.read_text()) if tj.exists() else []
+            tj.write_text(json.dumps([*old, traced]))
+        rows.append(row)
+        print(json.dumps(row), file=sys.stderr, flush=True)
+        if args.json:
+            args.json.write_text(json.dumps(rows, indent=1))
     print_table(rows)
+    if args.must_show:
+        print("\n".join(must_table(rows)))
     if args.figure:
         figure(rows, args.figure)
     return 0
@@ -535,6 +618,51 @@ def table(rows: list[dict]) -> list[list[str]]:
         cells = [str(n), name + (f" {' '.join(over)}" if over else ""), f"{len(rs)}", f"{dur:g}"]
         cells += [_fmt(_agg([r.get(k) for r in rs], how)) for k, _, how in COLUMNS]
         out.append(cells)
+    return out
+
+
+def must_table(rows: list[dict], safety: float = 1.0, interferer: float = 3.0) -> list[str]:
+    """The must-show table of a campaign's rows (``--must-show``): per scenario and N, the
+    shipped model and the paper's beside it, against the targets (no collision, closest pair
+    >= l, closest interferer >= 3 m, separated at the end <= the no-interferer baseline's), on
+    the seeds run (the targets are judged per seed: the worst seed is shown)."""
+    out = [
+        "| scenario | N | model | seeds run | collisions | closest pair m | closest interferer m "
+        "| separated at end (baseline) | targets met |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    groups: dict[tuple, dict[str, dict[int, dict]]] = {}
+    for r in rows:
+        scenario, _, name = r["variant"].partition(":")
+        groups.setdefault((scenario, r["n"]), {}).setdefault(name, {})[r["seed"]] = r
+    for (scenario, n), by in groups.items():
+        base = by.get("baseline", {})
+        for name, label in (("shipped", "as shipped (scale)"), ("paper-preset", "paper")):
+            runs = by.get(name, {})
+            if not runs:
+                continue
+            seeds = sorted(runs)
+            ok = []
+            for s in seeds:
+                r, b = runs[s], base.get(s)
+                sep_ok = b is not None and (r["separated_final"] or 0) <= (
+                    b["separated_final"] or 0
+                )
+                ok.append(
+                    r["collisions"] == 0
+                    and r["min_agent_distance"] >= safety
+                    and (r["min_interferer_distance"] or np.inf) >= interferer
+                    and sep_ok
+                )
+            sep = max(runs[s]["separated_final"] or 0 for s in seeds)
+            bsep = [base[s]["separated_final"] or 0 for s in seeds if s in base]
+            out.append(
+                f"| {scenario} | {n:,} | {label} | {len(seeds)} ({seeds[0]}-{seeds[-1]}) | "
+                f"{sum(runs[s]['collisions'] for s in seeds):,} | "
+                f"{min(runs[s]['min_agent_distance'] for s in seeds):.2f} | "
+                f"{_fmt(_agg([runs[s]['min_interferer_distance'] for s in seeds], 'min'))} | "
+                f"{sep} ({max(bsep) if bsep else '-'}) | {sum(ok)} of {len(seeds)} seeds |"
+            )
     return out
 
 

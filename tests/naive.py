@@ -19,6 +19,7 @@ from shoal.equations import (
     norm3,
     radial_term,
     separation_kappa,
+    ttc_row,
 )
 
 NORMAL, ACTIVE, PASSIVE = 0, 1, 2
@@ -27,8 +28,12 @@ NORMAL, ACTIVE, PASSIVE = 0, 1, 2
 def mode_forces(
     pos, vel, modes, o_start, rel, nvel, relative, i_start, irel,
     prm: ForceParams, sets: ForceSets, obstacles: bool, dt: float, c: float, dt2: float,
+    ttc=None,
 ):  # fmt: skip
-    """The twin of :func:`shoal.batch.forces.mode_forces`: ``(total, desired)``, (N, 3) each."""
+    """The twin of :func:`shoal.batch.forces.mode_forces`: ``(total, desired)``, (N, 3) each.
+
+    ``ttc``: the anticipation option's ``(gain, horizon, radius, min_time, deadband)`` (its
+    term subtracted from F_T last), or None."""
     n = len(modes)
     total = np.zeros((n, 3))
     desired = np.empty((n, 3))
@@ -105,12 +110,20 @@ def mode_forces(
             following = [x / nb for x in following]
         if n_sep:
             separation = [x / n_sep for x in separation]
+        g = (0.0, 0.0, 0.0)  # anticipation: the rows' sum, subtracted from F_T last
+        if ttc is not None:
+            for r, v in rows:
+                w = [v[d] - vel[a, d] for d in range(3)]
+                g = ttc_row(*g, r[0], r[1], r[2], w[0], w[1], w[2], ttc[2], ttc[0], ttc[1],
+                            ttc[3], ttc[4])  # fmt: skip
         for d in range(3):
             t = (cohesion[d] + alignment[d]) + -separation[d]  # Normal: C + A + S
             if mode == ACTIVE:
                 t = t + -escape[d]  # Active: + E
             elif mode == PASSIVE:
                 t = t + following[d]  # Passive (C', S'): + F
+            if ttc is not None and rows:
+                t = t + -g[d]
             total[a, d] = t
             desired[a, d] = desired_axis(pos[a, d], vel[a, d], t, dt, c, dt2)
     return total, desired

@@ -15,11 +15,19 @@ from shoal.params import ParamsError
 from shoal.scenario import Scenario, load_scenario
 from shoal.simulate import Simulation
 
-DETECTOR = 9  # the first agent of the faults scenario to detect the interferer (t = 15.1 s)
+DETECTOR = 9  # the first agent of the faults scenario to detect the interferer (t = 15.1 s;
+# 11.1 s as shipped, with UVDAR-like sensing)
+
+#: The scenario as these tests were written for: the paper's model and ideal sensing (it ships
+#: the ``scale`` preset and UVDAR-like sensing; the mechanics tested here do not depend on them).
+IDEAL_PAPER = [
+    "controller.preset=paper", "sensing.neighbors.uvdar=null", "sensing.interferers.uvdar=null",
+    "controller.estimator.process_noise=4.0",
+]  # fmt: skip
 
 
 def _scenario(faults, engine="batch", duration=20.0, **extra) -> Scenario:
-    doc = load_scenario("faults").model_dump(mode="json")
+    doc = load_scenario("faults", IDEAL_PAPER).model_dump(mode="json")
     doc.update(faults=faults, engine=engine, duration=duration, **extra)
     return Scenario.model_validate(doc)
 
@@ -176,9 +184,9 @@ def test_clock_offset_and_drift_shift_the_timestamps_the_agent_issues():
 
 
 def test_stuck_alarm_robust_rules_release_the_lost_detector():
-    sc = load_scenario("faults")
+    sc = load_scenario("faults", IDEAL_PAPER)
     robust = Simulation(sc)
-    paper = Simulation(load_scenario("faults", ["params.protocol.rules=paper"]))
+    paper = Simulation(load_scenario("faults", [*IDEAL_PAPER, "params.protocol.rules=paper"]))
     for sim in (robust, paper):
         for _ in range(round(sc.duration / sc.timing.control_dt)):
             sim.step()
@@ -206,7 +214,7 @@ def test_stuck_alarm_robust_rules_release_the_lost_detector():
     ],
 )
 def test_bad_faults_are_named(fault, message, tmp_path):
-    doc = load_scenario("faults").model_dump(mode="json")
+    doc = load_scenario("faults", IDEAL_PAPER).model_dump(mode="json")
     path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump({**doc, "faults": [fault]}))
     with pytest.raises(ParamsError, match=re.escape(message)) as err:
@@ -224,7 +232,7 @@ def test_count_and_fraction_draw_from_the_fault_stream():
 
 
 def test_no_faults_is_the_run_without_the_section():
-    sc = load_scenario("faults", ["duration=20"])
+    sc = load_scenario("faults", [*IDEAL_PAPER, "duration=20"])
     plain = Scenario.model_validate({**sc.model_dump(mode="json"), "faults": []})
     a, b = Simulation(plain), Simulation(load_scenario("evasion", ["duration=1"]))
     assert a.faults is None and b.faults is None

@@ -13,6 +13,18 @@ from shoal.simulate import run
 
 KEY = "swarm-secret-key"
 
+#: The scenario as these tests were written for: the paper's model and ideal sensing (it ships
+#: the ``scale`` preset and UVDAR-like sensing; the mechanics tested here do not depend on them).
+IDEAL_PAPER = [
+    "controller.preset=paper", "sensing.neighbors.uvdar=null", "sensing.interferers.uvdar=null",
+    "controller.estimator.process_noise=4.0",
+]  # fmt: skip
+
+
+def _scenario(overrides: list[str]):
+    """``hostile-neighbour`` with :data:`IDEAL_PAPER`, then ``overrides``."""
+    return load_scenario("hostile-neighbour", [*IDEAL_PAPER, *overrides])
+
 
 def _stuck_seconds(result) -> float:
     """How long some agent stays alarmed (not Normal) after the last genuine Active agent
@@ -29,8 +41,8 @@ def _stuck_seconds(result) -> float:
 @pytest.mark.parametrize("signed", [False, True])
 def test_the_engines_agree_under_attack(signed):
     over = ["duration=60", f"radio.signing_key={KEY if signed else 'null'}"]
-    ref = run(load_scenario("hostile-neighbour", [*over, "engine=reference"]))
-    bat = run(load_scenario("hostile-neighbour", [*over, "engine=batch"]))
+    ref = run(_scenario([*over, "engine=reference"]))
+    bat = run(_scenario([*over, "engine=batch"]))
     np.testing.assert_allclose(bat.final_positions, ref.final_positions, rtol=0, atol=1e-9)
     for key in ("n_active", "n_passive", "n_normal"):
         assert np.array_equal(bat.timeseries[key], ref.timeseries[key]), key
@@ -39,8 +51,8 @@ def test_the_engines_agree_under_attack(signed):
 
 
 def test_signed_links_drop_forgeries_and_replays():
-    honest = run(load_scenario("hostile-neighbour", ["hostile=[]", f"radio.signing_key={KEY}"]))
-    attacked = run(load_scenario("hostile-neighbour", [f"radio.signing_key={KEY}"]))
+    honest = run(_scenario(["hostile=[]", f"radio.signing_key={KEY}"]))
+    attacked = run(_scenario([f"radio.signing_key={KEY}"]))
     assert attacked.metrics["messages_injected"] > 0
     assert attacked.metrics["messages_rejected"] > 0
     assert honest.metrics["messages_rejected"] == 0  # genuine frames always pass
@@ -54,8 +66,8 @@ def test_a_stolen_key_signs_forgeries_that_pass():
         f"hostile=[{{attack: forge, frame: follow, position: [0, 0, 0], origin: 0, "
         f"start_time: 50, period: 1, key: {KEY}}}]"
     )
-    honest = run(load_scenario("hostile-neighbour", [f"radio.signing_key={KEY}", "hostile=[]"]))
-    r = run(load_scenario("hostile-neighbour", [f"radio.signing_key={KEY}", hostile]))
+    honest = run(_scenario([f"radio.signing_key={KEY}", "hostile=[]"]))
+    r = run(_scenario([f"radio.signing_key={KEY}", hostile]))
     assert r.metrics["messages_injected"] > 0 and r.metrics["messages_rejected"] == 0
     assert r.metrics["messages_delivered"] > honest.metrics["messages_delivered"]
 
@@ -65,11 +77,11 @@ def test_unsigned_forgery_is_received():
         "hostile=[{attack: forge, frame: follow, position: [0, 0, 0], origin: 3, "
         "start_time: 50, period: 1}]"
     )
-    honest = run(load_scenario("hostile-neighbour", ["hostile=[]"]))
-    r = run(load_scenario("hostile-neighbour", [hostile]))
+    honest = run(_scenario(["hostile=[]"]))
+    r = run(_scenario([hostile]))
     assert r.metrics["messages_rejected"] == 0
     assert r.metrics["messages_delivered"] > honest.metrics["messages_delivered"]
-    wrong = run(load_scenario("hostile-neighbour", [hostile, f"radio.signing_key={KEY}"]))
+    wrong = run(_scenario([hostile, f"radio.signing_key={KEY}"]))
     assert wrong.metrics["messages_rejected"] > 0
 
 
@@ -111,10 +123,13 @@ def test_replayed_frames_are_rejected_by_age_and_order(radio_cls):
 
 def test_hostile_configs_are_validated():
     with pytest.raises(ParamsError, match="hostile"):
-        load_scenario("hostile-neighbour", ["hostile=[{attack: forge, position: [0, 0]}]"])
+        load_scenario(
+            "hostile-neighbour", [*IDEAL_PAPER, "hostile=[{attack: forge, position: [0, 0]}]"]
+        )
     with pytest.raises(ParamsError, match="origins"):
         load_scenario(
-            "hostile-neighbour", ["hostile=[{attack: flood, position: [0, 0, 0], origins: 0}]"]
+            "hostile-neighbour",
+            [*IDEAL_PAPER, "hostile=[{attack: flood, position: [0, 0, 0], origins: 0}]"],
         )
 
 
@@ -123,7 +138,7 @@ def test_without_signing_the_protocol_bounds_the_attacks(engine):
     """Far-future forgeries are dropped by the timestamp horizon; what looks genuine (the
     flood: real ids, current timestamps, until 52 s) holds the swarm no longer than the expiry
     after it stops."""
-    r = run(load_scenario("hostile-neighbour", [f"engine={engine}"]))
+    r = run(_scenario([f"engine={engine}"]))
     ts, expiry = r.timeseries, r.scenario.params.protocol.origin_expiry
     assert r.metrics["protocol_rejected"] > 0  # the far-future forgeries
     alarmed = ts["time"][ts["n_normal"] < r.metrics["n_agents"]]

@@ -23,6 +23,19 @@ from shoal.scenario import load_scenario
 from shoal.simulate import Simulation, run
 
 P = SwarmParams()
+
+#: open-flock as these tests were written for: the paper's model (the preset) and ideal
+#: sensing; open-flock ships the ``scale`` preset and UVDAR-like sensing.
+PAPER_IDEAL = [
+    "controller.preset=paper", "sensing.neighbors.uvdar=null", "sensing.interferers.uvdar=null",
+]  # fmt: skip
+
+
+def open_flock(overrides: list[str]):
+    """``open-flock`` with :data:`PAPER_IDEAL` and then ``overrides``."""
+    return load_scenario("open-flock", [*PAPER_IDEAL, *overrides])
+
+
 CFG = MetricsConfig(d_e1=8.0, body_radius=0.25, group_radius=8.0, control_period=0.1)
 
 
@@ -104,7 +117,7 @@ def test_captures_count_each_time_the_interferer_reaches_an_agent():
 
 def test_the_scale_metric_is_registered_and_runs():
     assert METRICS["scale"] is Scale
-    sc = load_scenario("open-flock", ["swarm.n=30", "duration=3", "record.metrics=[scale]"])
+    sc = open_flock(["swarm.n=30", "duration=3", "record.metrics=[scale]"])
     m = run(sc).metrics
     assert m["separated_final"] == 0 and m["near_contacts"] == 0
     assert m["closest_min"] == pytest.approx(m["min_agent_distance"])
@@ -281,8 +294,7 @@ OPTIONS = [
 def test_every_option_is_bit_identical_between_engines(options):
     out = {}
     for engine in ("reference", "batch"):
-        sc = load_scenario(
-            "open-flock",
+        sc = open_flock(
             ["swarm.n=40", "duration=25", "interferers.0.outside=5", f"engine={engine}",
              *options],
         )  # fmt: skip
@@ -296,10 +308,9 @@ def test_every_option_is_bit_identical_between_engines(options):
 
 def test_each_option_moves_the_run_and_the_defaults_are_the_paper_model():
     base = ["swarm.n=40", "duration=25", "interferers.0.outside=5"]
-    paper = run(load_scenario("open-flock", base)).final_positions
+    paper = run(open_flock(base)).final_positions
     pinned = run(
-        load_scenario(
-            "open-flock",
+        open_flock(
             [
                 *base,
                 "controller.separation_aggregation=mean",
@@ -309,7 +320,7 @@ def test_each_option_moves_the_run_and_the_defaults_are_the_paper_model():
     ).final_positions
     np.testing.assert_array_equal(pinned, paper)
     for options in OPTIONS[1:]:
-        moved = run(load_scenario("open-flock", [*base, *options])).final_positions
+        moved = run(open_flock([*base, *options])).final_positions
         assert not np.array_equal(moved, paper), options
 
 
@@ -350,9 +361,7 @@ def test_paper_scenario_results_do_not_move_with_the_pins():
 
 
 def test_the_settled_start_stays_one_group():
-    sc = load_scenario(
-        "open-flock", ["swarm.n=150", "duration=20", "interferers=[]", "record.metrics=[scale]"]
-    )
+    sc = open_flock(["swarm.n=150", "duration=20", "interferers=[]", "record.metrics=[scale]"])
     m = run(sc).metrics
     assert m["max_groups"] == 1 and m["separated_max"] == 0
     assert m["min_agent_distance"] > 2.0  # hovering at the pair equilibrium, nobody squeezed
@@ -373,7 +382,7 @@ def test_the_settled_start_stays_one_group():
 )
 def test_bad_option_values_are_one_line_naming_the_field(override, field):
     with pytest.raises(ParamsError) as err:
-        load_scenario("open-flock", [override])
+        open_flock([override])
     assert field in str(err.value)
     assert "\n" not in str(err.value).strip()
 
@@ -381,9 +390,9 @@ def test_bad_option_values_are_one_line_naming_the_field(override, field):
 def test_the_quadrature_deadband_moves_a_braked_run():
     base = ["swarm.n=40", "duration=25", "interferers.0.outside=5", "engine=reference",
             *OPTIONS[5]]  # fmt: skip
-    subtract = run(load_scenario("open-flock", base)).final_positions
+    subtract = run(open_flock(base)).final_positions
     quad = ["controller.separation_braking_deadband_kind=quadrature"]
-    soft = run(load_scenario("open-flock", [*base, *quad])).final_positions
+    soft = run(open_flock([*base, *quad])).final_positions
     assert not np.array_equal(subtract, soft)  # the option reaches the controller
 
 
@@ -416,3 +425,76 @@ def _options_among_obstacles(over):
         assert np.array_equal(b.decision.desired_positions, r.decision.desired_positions)
         assert np.array_equal(b.positions, r.positions) and np.array_equal(b.modes, r.modes)
     assert rows > 0
+
+
+# -- the named presets ------------------------------------------------------------------------
+
+SAFE_SCENARIOS = ["open-flock", "open-flock-3d", "forest", "faults", "hostile-neighbour"]
+
+
+def test_the_paper_preset_is_the_default_model_and_scale_is_best3():
+    from shoal.controller import PRESETS
+
+    paper = ControllerConfig(preset="paper").model_dump()
+    default = ControllerConfig().model_dump()
+    assert paper == default  # the paper's model is the default, preset and all
+    scale = ControllerConfig(preset="scale")
+    assert (scale.separation_braking, scale.separation_braking_deadband) == (3.0, 1.0)
+    assert (scale.separation_priority, scale.priority_first) == (2.0, "escape")
+    assert set(PRESETS["paper"]) == set(PRESETS["scale"])  # each preset sets the same fields
+    for key, value in PRESETS["scale"].items():
+        assert getattr(scale, key) == value, key
+
+
+def test_a_field_given_beside_a_preset_wins():
+    cfg = ControllerConfig(preset="scale", separation_braking=2.0)
+    assert cfg.separation_braking == 2.0 and cfg.separation_priority == 2.0
+    sc = load_scenario("open-flock", ["controller.preset=paper"])
+    assert sc.controller.separation_braking is None and sc.controller.separation_priority is None
+    sc = load_scenario("evasion", ["controller.preset=scale"])
+    assert sc.controller.separation_braking == 3.0
+
+
+def test_a_bad_preset_is_one_line_naming_the_field_and_the_presets():
+    with pytest.raises(ParamsError) as err:
+        load_scenario("open-flock", ["controller.preset=fast"])
+    text = str(err.value)
+    assert "controller.preset" in text and "'paper' or 'scale'" in text
+    assert "\n" not in text.strip()
+
+
+@pytest.mark.parametrize("name", PAPER_SCENARIOS)
+def test_paper_scenarios_pin_the_paper_preset(name):
+    from shoal.scenario import builtin_scenarios
+
+    assert load_scenario(name).controller.preset == "paper"
+    assert "preset: paper" in builtin_scenarios()[name].read_text()
+
+
+@pytest.mark.parametrize("name", SAFE_SCENARIOS)
+def test_the_other_scenarios_ship_the_scale_preset_and_uvdar(name):
+    sc = load_scenario(name)
+    assert sc.controller.preset == "scale"
+    assert sc.controller.separation_braking == 3.0
+    assert sc.sensing.neighbors.uvdar is not None and sc.sensing.interferers.uvdar is not None
+
+
+def test_the_paper_preset_on_open_flock_is_the_paper_model_bit_for_bit():
+    base = [*PAPER_IDEAL[1:], "swarm.n=30", "duration=12", "interferers.0.outside=5"]
+    preset = run(load_scenario("open-flock", ["controller.preset=paper", *base]))
+    pinned = run(
+        load_scenario(
+            "open-flock",
+            [*base, "controller.preset=scale", *(f"controller.{k}={'null' if v is None else v}"
+                                                 for k, v in _paper_fields().items())],
+        )
+    )  # fmt: skip
+    shipped = run(load_scenario("open-flock", base))  # the scale preset
+    np.testing.assert_array_equal(preset.final_positions, pinned.final_positions)
+    assert not np.array_equal(preset.final_positions, shipped.final_positions)
+
+
+def _paper_fields():
+    from shoal.controller import PRESETS
+
+    return PRESETS["paper"]

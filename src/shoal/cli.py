@@ -274,7 +274,9 @@ def run_cmd(
         console.print(
             f"{folder} already holds this complete run (use --force to run again)", markup=False
         )
-        _print_summary(completed_run(folder, sc) or {})
+        done = completed_run(folder, sc) or {}
+        _print_summary(done)
+        _print_unsafe(done, sc.params.safety_distance, folder)
         return
     if state == "partial" and not (force or resume):
         doc = run_status(folder)
@@ -319,6 +321,7 @@ def run_cmd(
     console.print(
         f"run folder: [bold]{escape(str(folder))}[/]  (wall time {result.wall_time:.1f} s)"
     )
+    _print_unsafe(result.metrics, sc.params.safety_distance, folder, result.timeseries)
 
 
 def _run_with_progress(run, sc, folder, resume=False):
@@ -380,6 +383,15 @@ def _print_summary(metrics: dict) -> None:
         if key in metrics:
             table.add_row(key, _fmt(metrics[key]), unit, meaning)
     console.print(table)
+
+
+def _print_unsafe(metrics: dict, safety: float, folder: Path, timeseries=None) -> None:
+    """The last line of a run's output when it was unsafe (shoal.metrics.safety)."""
+    from shoal.metrics.safety import run_warning
+
+    line = run_warning(metrics, safety, folder, timeseries)
+    if line is not None:
+        console.print(Text(line, style="bold red"), highlight=False, soft_wrap=True)
 
 
 @app.command("scenarios")
@@ -962,6 +974,11 @@ def _sweep_report(folder: Path, required: bool = True) -> None:
 
     path = write_report(folder)
     console.print(f"report: {path}", markup=False)
+    from shoal.sweeps.analysis import unsafe_line
+
+    line = unsafe_line(folder)
+    if line is not None:
+        console.print(Text(line, style="bold red"), highlight=False, soft_wrap=True)
 
 
 @app.command("sweep-report")

@@ -31,11 +31,11 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from shoal import forces
 from shoal.boundary import Message, Mode, Odometry, Perception, ProtocolEvent
@@ -48,6 +48,7 @@ from shoal.protocol import AlarmProtocol
 from shoal.sharing import share
 
 __all__ = [
+    "PRESETS",
     "Controller",
     "ControllerConfig",
     "ControllerOutput",
@@ -70,6 +71,34 @@ Vec = NDArray[np.float64]
 STATIC_OBSTACLE_SEPARATION = SeparationParams(d_max=2.5, d_s=1.5, k1=15.0, k2=200.0)
 
 
+#: The named model presets of ``ControllerConfig.preset``: the model-option fields each one
+#: sets (a field given explicitly beside the preset wins). ``paper`` is the paper's model (the
+#: defaults, bit for bit); ``scale`` the option set measured to keep large swarms out of
+#: contact under UVDAR-like errors (docs/evasion-at-scale.md: ``best3``).
+PRESETS: dict[str, dict[str, object]] = {
+    "paper": {
+        "separation_aggregation": "mean",
+        "separation_priority": None,
+        "priority_first": "separation",
+        "separation_braking": None,
+        "separation_braking_deadband": 0.0,
+        "separation_braking_reaction": 0.0,
+        "separation_braking_deadband_kind": "subtract",
+        "anticipation": None,
+    },
+    "scale": {
+        "separation_aggregation": "mean",
+        "separation_priority": 2.0,
+        "priority_first": "escape",
+        "separation_braking": 3.0,
+        "separation_braking_deadband": 1.0,
+        "separation_braking_reaction": 0.0,
+        "separation_braking_deadband_kind": "subtract",
+        "anticipation": None,
+    },
+}
+
+
 class ControllerConfig(ConfigModel):
     """How the onboard controller treats interferers, and its timing.
 
@@ -83,6 +112,14 @@ class ControllerConfig(ConfigModel):
     side by side, Passive when either says so.
     """
 
+    preset: Literal["paper", "scale"] = Field(
+        "paper",
+        description="named model preset: 'paper', the paper's model (the defaults); 'scale', "
+        "the option set that keeps large swarms out of contact (speed-dependent spacing b = 3 "
+        "m/s^2 with a 1 m/s deadband, an acceleration budget of 2 m/s^2 with escape kept whole "
+        "first; docs/evasion-at-scale.md). It sets the model-option fields it lists "
+        "(shoal.controller.PRESETS); a field given beside it wins [-]",
+    )
     control_period: float = Field(
         0.1,
         gt=0,
@@ -180,6 +217,48 @@ class ControllerConfig(ConfigModel):
         "u_0 [-]: 'subtract' (v_c = u - u_0, distance v_c^2 / (2 b)) or 'quadrature' (the "
         "soft deadband, (u^2 - u_0^2) / (2 b); forces.braking_distance)",
     )
+    anticipation: float | None = Field(
+        None,
+        gt=0,
+        le=1000.0,
+        description="anticipatory separation: the gain k_T [m] of a time-to-collision term, "
+        "-k_T tau^-2 exp(-tau / tau_0) along the predicted contact normal for each approaching "
+        "neighbour, tau its predicted time to contact from the relative position and the "
+        "estimated relative velocity (shoal.equations.ttc_row), summed over the neighbours and "
+        "added to F_T after the acceleration budget of separation_priority (which never cuts "
+        "it); None: off",
+    )
+    anticipation_horizon: float = Field(
+        2.0, gt=0, le=100.0,
+        description="tau_0 of anticipation [s]: the time to contact beyond which the term "
+        "fades (exp(-tau / tau_0))",
+    )  # fmt: skip
+    anticipation_radius: float = Field(
+        1.5, gt=0, le=100.0,
+        description="the contact distance of anticipation [m] (centre to centre): tau is the "
+        "time until the pair would be this close",
+    )  # fmt: skip
+    anticipation_min_time: float = Field(
+        0.2, gt=0, le=100.0,
+        description="the clamp of tau in anticipation's magnitude [s]: at most "
+        "k_T / min_time^2 per neighbour",
+    )  # fmt: skip
+    anticipation_deadband: float = Field(
+        0.0, ge=0, le=100.0,
+        description="closing speed that anticipation ignores [m/s] (the noise of the "
+        "neighbour velocity estimates): subtracted from the approach along the pair",
+    )  # fmt: skip
+
+    @model_validator(mode="before")
+    @classmethod
+    def _apply_preset(cls, data: Any) -> Any:
+        """Fill the preset's model-option fields that are not given explicitly."""
+        if not isinstance(data, dict) or "preset" not in data:
+            return data
+        preset = PRESETS.get(data["preset"]) if isinstance(data["preset"], str) else None
+        if preset is None:
+            return data  # the field's own check names the allowed presets
+        return {**preset, **data}
 
 
 @dataclass(frozen=True)
@@ -290,6 +369,15 @@ def mode_forces(
             static_braking,
         )
     return terms
+
+
+def anticipation_args(cfg: ControllerConfig) -> tuple[float, ...] | None:
+    """``(gain, horizon, radius, min_time, deadband)`` of the anticipation option, None when
+    it is off (the engines' argument)."""
+    if cfg.anticipation is None:
+        return None
+    return (cfg.anticipation, cfg.anticipation_horizon, cfg.anticipation_radius,
+            cfg.anticipation_min_time, cfg.anticipation_deadband)  # fmt: skip
 
 
 def static_obstacle_term(
@@ -451,6 +539,12 @@ class SwarmController(Controller):
             ):
                 s, e = e, s
             total = np.array(forces.separation_first(*total, *s, *e, budget))
+        ttc = anticipation_args(cfg)
+        if ttc is not None and len(rel):
+            # the anticipatory term comes after the acceleration budget (as the batch engine
+            # adds it): the budget never cuts it
+            terms["anticipation"] = -forces.anticipation_sum(rel, vel - own_vel, *ttc)
+            total = total + terms["anticipation"]
         if static is not None and len(static):
             # the static-obstacle term comes last, after the acceleration budget (as the batch
             # engine adds it after the mode's forces); ``slide`` turns that F_T

@@ -17,6 +17,7 @@ function                          paper                                        r
 :func:`following_zeta`            zeta_i, the following magnitude              dimensionless
 :func:`radial_term`               one row ``mag * r / ||r||`` of a radial mean   (3 floats)
 :func:`slide_row`                 one obstacle row of the ``slide`` obstacle term (3 floats)
+:func:`ttc_row`                   one neighbour row of the anticipatory term     (3 floats)
 :func:`desired_axis`              eq. desiredPosition, one axis                m
 ================================  ===========================================  ==============
 
@@ -60,6 +61,7 @@ __all__ = [
     "separation_outer",
     "separation_pow",
     "slide_row",
+    "ttc_row",
 ]
 
 #: The paper's unit virtual mass, kg-free: a = F / m.
@@ -237,3 +239,51 @@ def slide_row(
             oy = oy + t * (sy / sn - uy)
             oz = oz + t * (sz / sn - uz)
     return ox, oy, oz
+
+
+@jit(inline="always")
+def ttc_row(ax, ay, az, rx, ry, rz, wx, wy, wz, radius, gain, horizon, min_time, deadband):
+    """Add one neighbour row's anticipatory (time-to-collision) term to the running sum
+    ``(ax, ay, az)`` and return it: the option ``controller.anticipation``.
+
+    The row: the neighbour's position relative to the agent ``r`` (m, p_ji) and its
+    velocity relative to the agent ``w`` (m/s, from the onboard velocity filter), less the
+    closing speed ``deadband`` (m/s) along r (the estimates' noise; ``w + deadband r / ||r||``).
+    The predicted time to contact ``tau`` (s) is the first ``t >= 0`` with ``||r + w t|| =
+    radius`` (m): ``tau = (-r.w - sqrt((r.w)^2 - ||w||^2 (||r||^2 - radius^2))) / ||w||^2``,
+    0 when the pair is already inside ``radius``; there is none (the row adds nothing) when
+    the pair does not approach (``r.w >= 0``) or passes wide. The magnitude is the power law
+    of Karamouzas, Skinner and Guy (PRL 113, 238701, 2014), ``gain tau^-2 exp(-tau /
+    horizon)`` with tau clamped below at ``min_time`` (s), so it grows without bound as the
+    contact nears, bounded by ``gain / min_time^2``; its direction is that of the predicted
+    contact, ``c = r + w tau`` (the contact normal, as in ORCA, van den Berg et al. 2011), so a
+    head-on pair brakes and an oblique one also turns aside. The term is the push into the
+    neighbour, ``mag c / ||c||`` (the separation force subtracts it). Scalar IEEE operations
+    in a fixed order: the reference (:func:`shoal.forces.anticipation_sum`) and the batch
+    kernel call this one function."""
+    rr = rx * rx + ry * ry + rz * rz
+    d = np.sqrt(rr)
+    if d == 0.0:
+        return ax, ay, az
+    if deadband > 0.0:
+        s = deadband / d
+        wx, wy, wz = wx + s * rx, wy + s * ry, wz + s * rz
+    b = rx * wx + ry * wy + rz * wz
+    if b >= 0.0:
+        return ax, ay, az
+    a = wx * wx + wy * wy + wz * wz
+    c = rr - radius * radius
+    if c <= 0.0:
+        tau = 0.0
+    else:
+        disc = b * b - a * c
+        if disc <= 0.0:
+            return ax, ay, az
+        tau = (-b - np.sqrt(disc)) / a
+    cx, cy, cz = rx + wx * tau, ry + wy * tau, rz + wz * tau
+    cn = np.sqrt(cx * cx + cy * cy + cz * cz)
+    if cn == 0.0:
+        return ax, ay, az
+    t = tau if tau > min_time else min_time
+    g = (gain / (t * t)) * np.exp(-t / horizon) / cn
+    return ax + g * cx, ay + g * cy, az + g * cz

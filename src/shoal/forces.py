@@ -38,6 +38,7 @@ from shoal.equations import (
     norm3,
     radial_term,
     separation_kappa,
+    ttc_row,
 )
 from shoal.jit import jit
 from shoal.params import CohesionParams, SeparationParams, SwarmParams
@@ -45,6 +46,7 @@ from shoal.params import CohesionParams, SeparationParams, SwarmParams
 __all__ = [
     "MASS",
     "alignment_force",
+    "anticipation_sum",
     "braked_separation_magnitude",
     "braking_distance",
     "clamped_gap",
@@ -364,6 +366,38 @@ def braked_separation_magnitude(
     w = np.ascontiguousarray(_as_rows(relative_velocity))
     d = _map_braked(rel, w, float(decel), float(deadband), float(reaction), bool(quadrature))
     return separation_magnitude(d, params, section)
+
+
+@jit
+def _ttc_rows(rel, w, radius, gain, horizon, min_time, deadband):
+    ax = ay = az = 0.0
+    for k in range(rel.shape[0]):
+        ax, ay, az = ttc_row(
+            ax, ay, az, rel[k, 0], rel[k, 1], rel[k, 2], w[k, 0], w[k, 1], w[k, 2], radius,
+            gain, horizon, min_time, deadband,
+        )  # fmt: skip
+    return np.array([ax, ay, az])
+
+
+def anticipation_sum(
+    rel: ArrayLike, relative_velocity: ArrayLike, gain: float, horizon: float, radius: float,
+    min_time: float, deadband: float = 0.0,
+) -> Array:  # fmt: skip
+    """The anticipatory (time-to-collision) term of one agent, (3,): the sum over its
+    neighbour rows of :func:`shoal.equations.ttc_row`, in row order, pointing into the
+    neighbours (the separation force subtracts it).
+
+    ``rel`` (P, 3) m the relative positions p_ji, ``relative_velocity`` (P, 3) m/s the
+    neighbours' estimated velocities minus the agent's own, ``gain`` (m/s^2 s^2), ``horizon``
+    tau_0 (s), ``radius`` the contact distance (m), ``min_time`` the clamp of tau (s),
+    ``deadband`` the closing speed ignored (m/s): the option ``controller.anticipation``. A
+    sum, not a mean: each approaching neighbour counts whatever else is in view.
+    """
+    rel = np.ascontiguousarray(_as_rows(rel))
+    w = np.ascontiguousarray(_as_rows(relative_velocity))
+    return _ttc_rows(
+        rel, w, float(radius), float(gain), float(horizon), float(min_time), float(deadband)
+    )
 
 
 @jit

@@ -34,7 +34,7 @@ from shoal.boundary import (
     ProtocolEvents,
     row_starts,
 )
-from shoal.controller import ControllerConfig
+from shoal.controller import ControllerConfig, anticipation_args
 from shoal.jit import threads
 from shoal.params import SwarmParams
 from shoal.sharing import share_batch
@@ -129,6 +129,7 @@ class BatchController:
             cfg.priority_first == "escape", cfg.separation_braking_reaction,
             cfg.priority_first == "larger",
             cfg.separation_braking_deadband_kind == "quadrature",
+            *(anticipation_args(cfg) or (0.0, 1.0, 1.0, 0.1, 0.0)),
         )  # fmt: skip
         if self._static_set is not None and obs.obstacle_rel is not None and len(obs.obstacle_rel):
             assert obs.obstacle_owner is not None

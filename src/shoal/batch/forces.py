@@ -43,6 +43,7 @@ from shoal.equations import (
     separation_outer,
     separation_pow,
     slide_row,
+    ttc_row,
 )
 from shoal.forces import braking_distance, escape_is_larger, separation_first
 from shoal.jit import jit, prange
@@ -160,7 +161,8 @@ def mode_forces(
     pos, vel, modes, o_start, rel, nvel, relative, i_start, irel, prm,
     coh, pcoh, sep, psep, obst, pobst, obstacles, dt, c, dt2, parts,
     sep_sum=False, budget=0.0, brake=0.0, deadband=0.0, escape_first=False, reaction=0.0,
-    larger_first=False, quadrature=False,
+    larger_first=False, quadrature=False, ttc_gain=0.0, ttc_horizon=1.0, ttc_radius=1.0,
+    ttc_min=0.1, ttc_deadband=0.0,
 ):  # fmt: skip
     """Total force F_T of every agent and its desired position (eq. desiredPosition).
 
@@ -214,6 +216,10 @@ def mode_forces(
     quadrature : bool
         ``controller.separation_braking_deadband_kind: quadrature``: the soft deadband of
         :func:`shoal.forces.braking_distance`.
+    ttc_gain, ttc_horizon, ttc_radius, ttc_min, ttc_deadband : float
+        ``controller.anticipation`` (0: off) and its horizon s, contact radius m, tau clamp
+        s and deadband m/s: :func:`_ttc_sum`, each agent's time-to-collision term, is
+        subtracted from F_T after the budget.
 
     Returns
     -------
@@ -405,6 +411,12 @@ def mode_forces(
                         tx, ty, tz = separation_first(tx, ty, tz, ux, uy, uz, -sx, -sy, -sz, budget)
                     else:
                         tx, ty, tz = separation_first(tx, ty, tz, -sx, -sy, -sz, ux, uy, uz, budget)
+                if ttc_gain > 0.0 and nb > 0:  # the anticipation option, after the budget
+                    gx, gy, gz = _ttc_sum(
+                        relf, nvel, relative, finc, u0, e0, e1, bx, by, bz, ttc_radius,
+                        ttc_gain, ttc_horizon, ttc_min, ttc_deadband,
+                    )  # fmt: skip
+                    tx, ty, tz = tx + -gx, ty + -gy, tz + -gz
                 total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
                 desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
                 desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
@@ -470,6 +482,33 @@ def static_obstacle_forces(
         desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
         desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
         desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
+
+
+@jit(inline="always")
+def _ttc_sum(
+    relf, nvel, relative, finc, u0, e0, e1, bx, by, bz, radius, gain, horizon, min_time,
+    deadband,
+):  # fmt: skip
+    """The anticipation term of one agent's neighbour rows ``e0 .. e1 - 1`` inside r_B
+    (``finc``; the block's scratch starts at row ``u0``): the sum of
+    :func:`shoal.equations.ttc_row` in row order, with each row's velocity relative to the
+    agent's own ``(bx, by, bz)`` formed as the reference forms it (absolute, then less the
+    own velocity): :func:`shoal.forces.anticipation_sum`, operation for operation."""
+    three, one, two = np.uint64(3), np.uint64(1), np.uint64(2)
+    gx = gy = gz = 0.0
+    for k in range(e0, e1):
+        if finc[k - u0]:
+            if relative:
+                wx = (bx + nvel[k, 0]) - bx
+                wy = (by + nvel[k, 1]) - by
+                wz = (bz + nvel[k, 2]) - bz
+            else:
+                wx, wy, wz = nvel[k, 0] - bx, nvel[k, 1] - by, nvel[k, 2] - bz
+            gx, gy, gz = ttc_row(
+                gx, gy, gz, relf[three * k], relf[three * k + one], relf[three * k + two],
+                wx, wy, wz, radius, gain, horizon, min_time, deadband,
+            )  # fmt: skip
+    return gx, gy, gz
 
 
 @jit(inline="always")

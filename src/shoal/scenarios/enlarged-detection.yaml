@@ -24,8 +24,9 @@ swarm:
     max_speed: 2.0
     max_acceleration: 2.0
 controller:
-  # the paper's separation: the mean over the neighbours, no acceleration budget
-  # (docs/evasion-at-scale.md: the options beside it)
+  # the paper's model (controller.preset: paper), pinned: the mean over the neighbours, no
+  # acceleration budget, no braking (docs/evasion-at-scale.md: the options beside it)
+  preset: paper
   separation_aggregation: mean
   separation_priority: null
   # neighbour velocity filter tuned for UVDAR's range errors: a smaller process noise than

@@ -6,7 +6,7 @@ description: >
   90 % of the swarm's top speed, steering around the poles. Evasion on, neighbours and
   interferer localised with UVDAR as in `evasion`; each agent senses the closest point of
   every pole within 6 m and slides around it (the static-obstacle term's slide mode,
-  docs/world.md).
+  docs/world.md). The `scale` model preset (the paper's model: --set controller.preset=paper).
 seed: 0
 duration: 60.0
 dimensions: 2
@@ -25,6 +25,9 @@ swarm:
     max_speed: 2.0
     max_acceleration: 2.0
 controller:
+  # the model that keeps large swarms out of contact (docs/evasion-at-scale.md); the
+  # paper's model: preset: paper
+  preset: scale
   estimator:
     process_noise: 0.5
   evasion: true

@@ -15,6 +15,21 @@ swarm:
     kind: disc
     min_spacing: 2.5
     center: [0.0, 0.0, 3.0]
+controller:
+  # the model that keeps large swarms out of contact (docs/evasion-at-scale.md); the
+  # paper's model: preset: paper
+  preset: scale
+  # neighbour velocity filter tuned for UVDAR's range errors (docs/calibration.md)
+  estimator:
+    process_noise: 0.5
+sensing:
+  # UVDAR-like relative localisation of neighbours and interferer (docs/uvdar.md); the ideal
+  # sensor: --set 'sensing.neighbors.uvdar=null' --set 'sensing.interferers.uvdar=null'
+  neighbors:
+    uvdar: {}
+  interferers:
+    range: 12.0
+    uvdar: {}
 radio:
   latency: 0.2
 interferers:

@@ -6,7 +6,8 @@ description: >
   pursues the nearest agent in 3-D (level: false) at 90 % of the swarm's top speed. It starts
   30 m beyond the farthest agent, above the swarm on its -x side, so it dives at the swarm and
   the agents escape downwards and sideways; the ground holds them (no agent below z =
-  body_radius). Evasion on.
+  body_radius). Evasion on, with the `scale` model preset and UVDAR-like sensing (the
+  paper's model: --set controller.preset=paper).
 seed: 0
 duration: 40.0
 dimensions: 3
@@ -24,6 +25,21 @@ swarm:
     model: tracker
     max_speed: 2.0
     max_acceleration: 2.0
+controller:
+  # the model that keeps large swarms out of contact (docs/evasion-at-scale.md); the
+  # paper's model: preset: paper
+  preset: scale
+  # neighbour velocity filter tuned for UVDAR's range errors (docs/calibration.md)
+  estimator:
+    process_noise: 0.5
+sensing:
+  # UVDAR-like relative localisation of neighbours and interferer (docs/uvdar.md); the ideal
+  # sensor: --set 'sensing.neighbors.uvdar=null' --set 'sensing.interferers.uvdar=null'
+  neighbors:
+    uvdar: {}
+  interferers:
+    range: 12.0
+    uvdar: {}
 interferers:
   - strategy: pursue_nearest
     frame: swarm

@@ -6,6 +6,9 @@ description: >
   The flock starts settled: hovering on a square lattice at 3.4 m, next to the pair equilibrium
   l + d_min = 3.5 m, so without an interferer it stays one group at N = 1,000 to 10,000
   (docs/evasion-at-scale.md; the random disc start of earlier versions: generator.kind=disc).
+  Safe at scale by default: the `scale` model preset (speed-dependent spacing and an
+  acceleration budget that keeps escape first) and UVDAR-like sensing; the paper's model:
+  --set controller.preset=paper.
 seed: 0
 duration: 60.0
 dimensions: 2
@@ -19,6 +22,21 @@ swarm:
     model: tracker
     max_speed: 2.0
     max_acceleration: 2.0
+controller:
+  # the model that keeps large swarms out of contact (docs/evasion-at-scale.md); the
+  # paper's model: preset: paper
+  preset: scale
+  # neighbour velocity filter tuned for UVDAR's range errors (docs/calibration.md)
+  estimator:
+    process_noise: 0.5
+sensing:
+  # UVDAR-like relative localisation of neighbours and interferer (docs/uvdar.md); the ideal
+  # sensor: --set 'sensing.neighbors.uvdar=null' --set 'sensing.interferers.uvdar=null'
+  neighbors:
+    uvdar: {}
+  interferers:
+    range: 12.0
+    uvdar: {}
 interferers:
   - strategy: pursue_nearest
     frame: swarm

@@ -301,6 +301,9 @@ def write_report(folder: str | Path) -> Path:
         f"{len(rows)} runs finished: {len(ok)} complete, {len(failed)} failed.",
         "",
     ]
+    warning = _unsafe(ok, spec)
+    if warning is not None:  # collisions, pairs inside l, captures (shoal.metrics.safety)
+        md += [f"**{warning}**", ""]
     if failed:
         md += ["Failed runs (first 20):", ""]
         md += [f"- run {r['run']} (seed {r['seed']}): {r.get('error')}" for r in failed[:20]]
@@ -312,6 +315,28 @@ def write_report(folder: str | Path) -> Path:
     report.write_text("\n".join(md))
     _html(report, figures, "\n".join(md))
     return report
+
+
+def _unsafe(ok: list[dict], spec: dict) -> str | None:
+    """The sweep's unsafe line (:func:`shoal.metrics.safety.sweep_warning`) at the base
+    scenario's safety distance l."""
+    from shoal.metrics.safety import sweep_warning
+    from shoal.params import ParamsError, SwarmParams
+    from shoal.scenario import load_scenario
+
+    try:
+        safety = load_scenario(spec["scenario"], list(spec.get("set", []))).params.safety_distance
+    except (ParamsError, KeyError, OSError):  # a base scenario that no longer loads
+        safety = SwarmParams().safety_distance
+    return sweep_warning(ok, safety)
+
+
+def unsafe_line(folder: str | Path) -> str | None:
+    """The unsafe line of a sweep folder's complete runs, or None when every run was safe."""
+    folder = Path(folder)
+    spec = (yaml.safe_load((folder / SPEC).read_text()) or {}).get("spec", {})
+    rows = [r for r in read_runs(folder).to_pylist() if r.get("status") == "complete"]
+    return _unsafe(rows, spec)
 
 
 def _html(report: Path, figures: list[tuple[str, Path]], text: str) -> None:

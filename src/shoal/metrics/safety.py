@@ -1,0 +1,143 @@
+"""Whether a run, or a sweep, was unsafe: the one line that says so.
+
+A run is unsafe when two agents touched (``collisions`` > 0, contact onsets at two body
+radii) or came closer than the safety distance l (``min_agent_distance`` < l), or when the
+interferer caught an agent (``captures`` > 0). :func:`run_warning` turns a run's summary into
+one line (how many, the closest pair and when, where to read more) or None when the run was
+safe; :func:`sweep_warning` does the same over the runs of a sweep. ``shoal run`` prints the
+line after its metrics table and a sweep's report carries it (docs/metrics.md).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["closest_pair", "run_warning", "sweep_warning", "unsafe"]
+
+#: The metrics documentation, where every quantity of the line is defined.
+DOC = "docs/metrics.md"
+
+
+def unsafe(metrics: dict[str, Any], safety_distance: float) -> bool:
+    """Whether the run summary ``metrics`` shows a collision, a pair closer than
+    ``safety_distance`` (l, m) or a capture."""
+    closest = metrics.get("min_agent_distance")
+    return bool(
+        (metrics.get("collisions") or 0) > 0
+        or (metrics.get("captures") or 0) > 0
+        or (closest is not None and closest < safety_distance)
+    )
+
+
+def closest_pair(folder: str | Path | None, timeseries: dict | None = None) -> dict[str, Any]:
+    """When (and, where the run folder has the step's states, between which agents) the
+    closest pair of a run occurred.
+
+    ``timeseries``: the run's per-step series (``time``, ``step``, ``min_agent_distance``),
+    or None to read ``folder/timeseries.parquet``. Returns ``{"time": s, "step": k}`` and,
+    when ``folder/agents.parquet`` holds that step, ``"agents": (i, j)``; ``{}`` when
+    neither is available.
+    """
+    import pyarrow.parquet as pq
+
+    series = timeseries
+    if series is None and folder is not None and (Path(folder) / "timeseries.parquet").exists():
+        table = pq.read_table(
+            Path(folder) / "timeseries.parquet", columns=["time", "step", "min_agent_distance"]
+        )
+        series = {name: table.column(name).to_numpy() for name in table.column_names}
+    if series is None or "min_agent_distance" not in series:
+        return {}
+    d = np.asarray(series["min_agent_distance"], dtype=float)
+    if d.size == 0 or np.all(np.isnan(d)):
+        return {}
+    k = int(np.nanargmin(d))
+    out: dict[str, Any] = {"time": float(series["time"][k]), "step": int(series["step"][k])}
+    agents = None if folder is None else Path(folder) / "agents.parquet"
+    if agents is not None and agents.exists():
+        import pyarrow.dataset as ds
+
+        rows = ds.dataset(agents, format="parquet").to_table(
+            columns=["agent", "x", "y", "z"], filter=ds.field("step") == out["step"]
+        )
+        if rows.num_rows >= 2:
+            from scipy.spatial import cKDTree
+
+            pos = np.column_stack([rows.column(c).to_numpy() for c in ("x", "y", "z")])
+            dist, idx = cKDTree(pos).query(pos, k=2)
+            a = int(np.argmin(dist[:, 1]))
+            ids = rows.column("agent").to_numpy()
+            out["agents"] = tuple(sorted((int(ids[a]), int(ids[idx[a, 1]]))))
+    return out
+
+
+def _count(n: int, what: str) -> str:
+    return f"{n:,} {what}{'' if n == 1 else 's'}"
+
+
+def run_warning(
+    metrics: dict[str, Any],
+    safety_distance: float,
+    folder: str | Path | None = None,
+    timeseries: dict | None = None,
+) -> str | None:
+    """One line saying that the run was unsafe, or None when it was not (:func:`unsafe`).
+
+    ``metrics``: the run summary; ``safety_distance``: l, m; ``folder``: the run folder
+    (named in the line, and read for the closest pair's time and agents); ``timeseries``:
+    the per-step series when the run is still in memory. Example::
+
+        UNSAFE: 2,208 collisions, 5,120 pairs inside l = 1 m; closest pair 0.00 m (agents 17
+        and 18) at 93.4 s; the per-step series: runs/x/timeseries.parquet (docs/metrics.md)
+    """
+    if not unsafe(metrics, safety_distance):
+        return None
+    parts = []
+    collisions = int(metrics.get("collisions") or 0)
+    parts.append(_count(collisions, "collision") if collisions else "no collision")
+    near = metrics.get("near_contacts")
+    if near:
+        parts.append(f"{_count(int(near), 'pair')} inside l = {safety_distance:g} m")
+    captures = int(metrics.get("captures") or 0)
+    if captures:
+        parts.append(f"{_count(captures, 'capture')} by the interferer")
+    head = "UNSAFE: " + ", ".join(parts)
+    closest = metrics.get("min_agent_distance")
+    if closest is not None:
+        where = closest_pair(folder, timeseries)
+        ids = where.get("agents")
+        pair = f" (agents {ids[0]} and {ids[1]})" if ids else ""
+        when = f" at {where['time']:.1f} s" if "time" in where else ""
+        inside = f", inside l = {safety_distance:g} m" if closest < safety_distance else ""
+        head += f"; closest pair {closest:.2f} m{pair}{when}{inside}"
+    more = (
+        f"the per-step series: {Path(folder) / 'timeseries.parquet'} ({DOC})"
+        if folder is not None
+        else f"see {DOC}"
+    )
+    return f"{head}; {more}"
+
+
+def sweep_warning(rows: list[dict[str, Any]], safety_distance: float) -> str | None:
+    """One line over the complete runs ``rows`` of a sweep (each with ``run``, ``seed`` and
+    the run summary's metrics): how many were unsafe (:func:`unsafe`), their collisions, the
+    closest pair over all runs and in which run; None when every run was safe."""
+    bad = [r for r in rows if unsafe(r, safety_distance)]
+    if not bad:
+        return None
+    collisions = sum(int(r.get("collisions") or 0) for r in bad)
+    captures = sum(int(r.get("captures") or 0) for r in bad)
+    known = [r for r in bad if r.get("min_agent_distance") is not None]
+    line = f"UNSAFE: {len(bad)} of {len(rows)} runs; {_count(collisions, 'collision')} in all" + (
+        f", {_count(captures, 'capture')}" if captures else ""
+    )
+    if known:
+        worst = min(known, key=lambda r: r["min_agent_distance"])
+        line += (
+            f"; closest pair {worst['min_agent_distance']:.2f} m in run {worst.get('run')} "
+            f"(seed {worst.get('seed')})"
+        )
+    return f"{line}; l = {safety_distance:g} m; each run's metrics: runs.parquet ({DOC})"

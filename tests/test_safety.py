@@ -1,0 +1,95 @@
+"""The unsafe line: a run (and a sweep) that had collisions, pairs inside l or captures says so
+in one line at the end of its output, naming how many, the closest pair and when, and where
+to read more; a safe run prints no such line."""
+
+from __future__ import annotations
+
+from typer.testing import CliRunner
+
+from shoal.cli import app
+from shoal.metrics.safety import run_warning, sweep_warning, unsafe
+from shoal.sweeps.analysis import write_report
+from shoal.sweeps.execute import sweep
+from shoal.sweeps.spec import SweepSpec
+
+runner = CliRunner()
+
+#: Two of the three evasion agents start 0.7 m apart (inside l = 1 m, outside the body
+#: diameter of 0.6 m), no interferer: separation pushes them apart.
+CRUSHED = [
+    "swarm.positions=[[0.0, 0.0, 3.0], [0.7, 0.0, 3.0], [1.5, 2.6, 3.0]]",
+    "interferers=[]",
+    "duration=3",
+]
+
+
+def test_safe_runs_have_no_line():
+    safe = {"collisions": 0, "captures": 0, "min_agent_distance": 2.4}
+    assert not unsafe(safe, 1.0) and run_warning(safe, 1.0) is None
+    assert sweep_warning([safe, safe], 1.0) is None
+
+
+def test_the_line_counts_and_names_the_closest_pair_and_when():
+    series = {"time": [0.1, 0.2, 0.3], "step": [1, 2, 3], "min_agent_distance": [2.0, 0.7, 0.9]}
+    m = {"collisions": 0, "captures": 0, "min_agent_distance": 0.7, "near_contacts": 3}
+    line = run_warning(m, 1.0, None, series)
+    assert line.startswith("UNSAFE: no collision, 3 pairs inside l = 1 m")
+    assert "closest pair 0.70 m at 0.2 s, inside l = 1 m" in line
+    assert "docs/metrics.md" in line and "\n" not in line
+    crushed = {"collisions": 2208, "captures": 1, "min_agent_distance": 0.0}
+    line = run_warning(crushed, 1.0, None, series)
+    assert line.startswith("UNSAFE: 2,208 collisions, 1 capture by the interferer")
+
+
+def test_a_crushed_run_ends_with_the_line(tmp_path):
+    out = tmp_path / "r"
+    res = runner.invoke(app, ["run", "evasion", "--out", str(out), *_sets(CRUSHED)])
+    assert res.exit_code == 0, res.output
+    last = res.output.strip().splitlines()[-1]
+    assert last.startswith("UNSAFE: no collision; closest pair 0.70 m (agents 0 and 1) at 0.")
+    assert last.count(" s, inside l = 1 m; ") == 1
+    assert f"{out / 'timeseries.parquet'}" in last
+    # the same line when the complete run is shown again, read back from the folder
+    again = runner.invoke(app, ["run", "evasion", "--out", str(out), *_sets(CRUSHED)])
+    assert again.output.strip().splitlines()[-1] == last
+
+
+def test_a_safe_run_prints_no_line(tmp_path):
+    res = runner.invoke(app, ["run", "evasion", "--duration", "3", "--out", str(tmp_path / "r")])
+    assert res.exit_code == 0 and "UNSAFE" not in res.output
+
+
+def test_the_sweep_report_says_which_runs_were_unsafe(tmp_path):
+    apart = [[0.0, 0.0, 3.0], [3.0, 0.0, 3.0], [1.5, 2.6, 3.0]]
+    crushed = [[0.0, 0.0, 3.0], [0.7, 0.0, 3.0], [1.5, 2.6, 3.0]]
+    spec = SweepSpec.model_validate(
+        {"name": "u", "scenario": "evasion", "set": CRUSHED[1:], "seeds": 2,
+         "vary": [{"path": "swarm.positions", "values": [crushed, apart]}]}
+    )  # fmt: skip
+    store = sweep(spec, tmp_path / "sw", jobs=1)
+    text = write_report(store.folder).read_text()
+    lines = [x for x in text.splitlines() if "UNSAFE" in x]
+    assert len(lines) == 1
+    assert "UNSAFE: 2 of 4 runs; 0 collisions in all; closest pair 0.70 m in run" in lines[0]
+
+
+def _sets(over: list[str]) -> list[str]:
+    return [a for o in over for a in ("--set", o)]
+
+
+#: A chased flock a test can afford: 300 agents, the interferer 5 m outside, 40 s (the
+#: README's 1,000-agent, 120 s tour lines show the same at their size).
+CHASE = ["swarm.n=300", "interferers.0.outside=5", "duration=40"]
+
+
+def test_the_scale_preset_keeps_a_chased_flock_out_of_contact(tmp_path):
+    res = {}
+    for preset in ("scale", "paper"):
+        res[preset] = runner.invoke(
+            app, ["run", "open-flock", "--out", str(tmp_path / preset),
+                  *_sets([*CHASE, f"controller.preset={preset}"])],
+        )  # fmt: skip
+        assert res[preset].exit_code == 0, res[preset].output
+    assert "UNSAFE" not in res["scale"].output  # as shipped: no contact, nobody inside l
+    last = res["paper"].output.strip().splitlines()[-1]
+    assert last.startswith("UNSAFE: ") and "collision" in last and "inside l = 1 m" in last
