@@ -1,6 +1,7 @@
 """Evasion at scale: the settled open flock chased from outside, the paper's model and options.
 
-Each case is ``open-flock`` (a settled lattice start) with UVDAR-like errors on (the
+Each case is ``open-flock`` (a settled lattice start) with the paper's model
+(``controller.preset=paper``; the variants add the options) and UVDAR-like errors on (the
 ``sensing:`` block of ``evasion.yaml``: UVDAR on neighbours and interferer, interferer range
 12 m, the neighbour filter's process noise 0.5 m^2 s^-3), the interferer pursuing the nearest
 agent at 0.9 v_max from ``--outside`` m beyond the swarm, with the ``scale`` metric on. A
@@ -479,6 +480,8 @@ def scenario_for(
         f"duration={duration}",
         f"interferers.0.outside={outside}",
         "record.metrics=[scale]",
+        # the study's base is the paper's model (open-flock ships the scale preset)
+        "controller.preset=paper",
         *UVDAR,
         *extra,
     ]

@@ -57,7 +57,9 @@ def shoal(tmp: Path, line: str, *extra: str):
 
 
 def metrics(folder: Path) -> dict:
-    return json.loads((folder / "metrics.json").read_text())
+    """A run folder's metrics.json: its counters and, merged in, its run metrics."""
+    doc = json.loads((folder / "metrics.json").read_text())
+    return {**doc, **doc.get("metrics", {})}
 
 
 def last_line(res) -> str:
