@@ -29,6 +29,10 @@ controller:
   # the model that keeps large swarms out of contact (docs/evasion-at-scale.md); the
   # paper's model: preset: paper
   preset: scale
+  # in 3-D the UVDAR-like velocity estimates are noisier: with the preset's 1 m/s deadband
+  # the braking term pushes the settled lattice apart (3 groups within 40 s without an
+  # interferer); 1.5 m/s keeps it one group (docs/evasion-at-scale.md)
+  separation_braking_deadband: 1.5
   # neighbour velocity filter tuned for UVDAR's range errors (docs/calibration.md)
   estimator:
     process_noise: 0.5
