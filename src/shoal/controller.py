@@ -115,10 +115,10 @@ class ControllerConfig(ConfigModel):
     preset: Literal["paper", "scale"] = Field(
         "paper",
         description="named model preset: 'paper', the paper's model (the defaults); 'scale', "
-        "the option set that keeps large swarms out of contact (speed-dependent spacing b = 3 "
-        "m/s^2 with a 1 m/s deadband, an acceleration budget of 2 m/s^2 with escape kept whole "
-        "first; docs/evasion-at-scale.md). It sets the model-option fields it lists "
-        "(shoal.controller.PRESETS); a field given beside it wins [-]",
+        "the option set measured best at keeping large swarms out of contact (speed-dependent "
+        "spacing b = 3 m/s^2 with a 1 m/s deadband, an acceleration budget of 2 m/s^2 with "
+        "escape kept whole first; docs/evasion-at-scale.md). It sets the model-option fields "
+        "it lists (shoal.controller.PRESETS); a field given beside it wins [-]",
     )
     control_period: float = Field(
         0.1,

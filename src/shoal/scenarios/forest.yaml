@@ -25,7 +25,7 @@ swarm:
     max_speed: 2.0
     max_acceleration: 2.0
 controller:
-  # the model that keeps large swarms out of contact (docs/evasion-at-scale.md); the
+  # the model measured best at keeping large swarms out of contact (docs/evasion-at-scale.md); the
   # paper's model: preset: paper
   preset: scale
   estimator:

@@ -16,7 +16,7 @@ swarm:
     min_spacing: 2.5
     center: [0.0, 0.0, 3.0]
 controller:
-  # the model that keeps large swarms out of contact (docs/evasion-at-scale.md); the
+  # the model measured best at keeping large swarms out of contact (docs/evasion-at-scale.md); the
   # paper's model: preset: paper
   preset: scale
   # neighbour velocity filter tuned for UVDAR's range errors (docs/calibration.md)

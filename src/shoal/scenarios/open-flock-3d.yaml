@@ -26,7 +26,7 @@ swarm:
     max_speed: 2.0
     max_acceleration: 2.0
 controller:
-  # the model that keeps large swarms out of contact (docs/evasion-at-scale.md); the
+  # the model measured best at keeping large swarms out of contact (docs/evasion-at-scale.md); the
   # paper's model: preset: paper
   preset: scale
   # in 3-D the UVDAR-like velocity estimates are noisier: with the preset's 1 m/s deadband
