@@ -335,7 +335,7 @@ def test_truncated_metrics_json(tmp_path):
     text = (folder / "metrics.json").read_text()
     (folder / "metrics.json").write_text(text[:40])
     rejected("metrics", str(folder), match="metrics.json: not a complete metrics file")
-    rejected("plot", str(folder), match="metrics.json: cannot read the run's metrics.json: not JSON")
+    rejected("plot", str(folder), match="cannot read the run's metrics.json: not JSON")
     rejected("run", "--duration", "0.5", "--out", str(folder), match="metrics.json cannot be read")
 
 
