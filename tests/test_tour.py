@@ -185,6 +185,19 @@ def plot(tmp, line):
     assert res.exit_code == 0 and list((tmp / "runs" / "base").rglob("*.png"))
 
 
+def paper_figures(tmp, line):
+    import re
+
+    runs_base(tmp)
+    res = shoal(tmp, line)
+    pdfs = sorted((tmp / "runs" / "base").rglob("*.pdf"))
+    assert res.exit_code == 0 and pdfs
+    for pdf in pdfs:  # a two-column paper's column (3.5 in) or its full width (7.16 in)
+        box = re.search(rb"/MediaBox\s*\[\s*0 0 ([0-9.]+) ([0-9.]+)", pdf.read_bytes())
+        width_in = float(box.group(1)) / 72
+        assert min(abs(width_in - 3.5) / 3.5, abs(width_in - 7.16) / 7.16) < 0.1, (pdf, width_in)
+
+
 def animate(tmp, line):
     runs_base(tmp)
     res = shoal(tmp, line)
@@ -253,6 +266,7 @@ CHECKS: dict[str, Callable] = {
     "shoal run open-flock --set swarm.n=1000 --duration 120 --set controller.preset=paper":
         covered_by("test_safety.py::test_the_scale_preset_keeps_a_chased_flock_out_of_contact"),
     "shoal plot runs/base": plot,
+    "shoal plot runs/base --format pdf --style paper": paper_figures,
     "shoal animate runs/base --out runs/base.gif": animate,
     "shoal export runs/base --to mcap": export,
     "shoal export runs/base --to rosbag1": export,
@@ -260,6 +274,9 @@ CHECKS: dict[str, Callable] = {
         small_events,
     "shoal reproduce --out runs/reproduce --seeds 5": covered_by(
         "test_reproduce.py::test_reproduce_end_to_end_small"
+    ),
+    "shoal reproduce --out runs/filtered --sensing filtered": covered_by(
+        "test_reproduce.py::test_a_sensing_variant_adds_its_overrides_to_the_uvdar_experiments_only"
     ),
     "shoal sweep speed-ratio --dry-run": dry_run,
     "shoal sweep speed-ratio --jobs 2": covered_by(
