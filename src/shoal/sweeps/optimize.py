@@ -31,6 +31,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, Self
 
@@ -45,7 +48,17 @@ from shoal.sweeps.execute import base_scenario, run_chunk, scenario_of
 from shoal.sweeps.spec import RunSpec, SweepSpec
 from shoal.sweeps.store import write_part
 
-__all__ = ["OptimizeSpec", "load_optimize_spec", "objective", "optimize"]
+__all__ = [
+    "SEARCHERS",
+    "Evaluation",
+    "OptimizeSpec",
+    "Problem",
+    "load_optimize_spec",
+    "objective",
+    "optimize",
+    "pareto",
+    "search",
+]
 
 
 class _Model(ConfigModel):
@@ -87,15 +100,38 @@ class OptimizeSpec(_Model):
     scenario: str = Field(min_length=1, max_length=4096)
     set: list[str] = Field(default_factory=list, max_length=1000)
     parameters: list[Parameter] = Field(min_length=1, max_length=64)
-    objective: Objective
+    objective: Objective | None = None
+    objectives: list[Objective] | None = Field(
+        None, min_length=2, max_length=8, description="several: a Pareto front (tpe, nsga2)"
+    )
+    searcher: Literal["cma", "tpe", "nsga2"] = Field(
+        "cma", description="CMA-ES, or Optuna's TPE or NSGA-II (the optimize extra)"
+    )
     seeds: int = Field(8, ge=2, le=100_000, description="runs per evaluation")
     seed: int = Field(0, ge=0, le=2**62, description="seed of the optimiser's draws")
     budget: int = Field(60, ge=1, le=100_000, description="evaluations, the baseline included")
     popsize: int | None = Field(None, ge=2, le=1000)
     sigma0: float = Field(0.25, gt=0, le=1, description="initial step, in units of the bounds")
 
+    @model_validator(mode="after")
+    def _one_objective_field(self) -> Self:
+        if (self.objective is None) == (self.objectives is None):
+            raise ValueError("give exactly one of objective (one) and objectives (several)")
+        if self.objectives is not None and self.searcher == "cma":
+            raise ValueError(
+                "several objectives need a multi-objective searcher: searcher: tpe or nsga2"
+            )
+        return self
+
+    def goals(self) -> list[Objective]:
+        """The objectives: one (``objective``) or several (``objectives``)."""
+        return [self.objective] if self.objective is not None else list(self.objectives or [])
+
     def fingerprint(self) -> str:
         doc = self.model_dump(mode="json", exclude={"description"})
+        for key, default in (("objectives", None), ("searcher", "cma")):
+            if doc.get(key) == default:  # the fields of one objective and CMA-ES: as before
+                doc.pop(key)
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
     def as_sweep(self) -> SweepSpec:
@@ -195,103 +231,42 @@ def optimize(
     """Run (or resume) the optimisation; return the result document (also ``result.json``).
 
     ``jobs``: worker processes over which each evaluation's seeds are split (1: this
-    process).
+    process). With several ``objectives`` the result is the Pareto front (:func:`pareto`),
+    written as ``pareto.csv``, ``pareto.md``, ``pareto.png`` (the plot extra) and one
+    scenario file per front point (``front/point-NN.yaml``).
     """
-    if jobs < 1:
-        raise ParamsError(f"--jobs {jobs}: must be at least 1")
-    if jobs == 1:
-        return _optimize(spec, folder, force, log, None, 1)
-    from concurrent.futures import ProcessPoolExecutor
-    from multiprocessing import get_context
-
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-        return _optimize(spec, folder, force, log, pool, jobs)
-
-
-def _optimize(spec, folder, force, log, pool, jobs: int) -> dict[str, Any]:
-    import cma
-
     folder = Path(folder)
     base = base_scenario(spec.as_sweep())
     _check_folder(folder, spec, force)
-    (folder / "evaluations.parquet").mkdir(parents=True, exist_ok=True)
-    done = _stored(folder)
     names = [p.path for p in spec.parameters]
-    lo = np.array([p.low for p in spec.parameters])
-    hi = np.array([p.high for p in spec.parameters])
     defaults = _defaults(base, spec)
-    start = np.array([defaults.get(n, np.nan) for n in names])
-    start = np.where(np.isfinite(start), start, (lo + hi) / 2)
-    x0 = np.clip((start - lo) / (hi - lo), 0.0, 1.0)
-
-    def run(runs: list[RunSpec]) -> list[dict[str, Any]]:
-        if pool is None:
-            return run_chunk(base, spec.set, runs)
-        size = -(-len(runs) // jobs)
-        parts = [runs[k : k + size] for k in range(0, len(runs), size)]
-        futures = [pool.submit(run_chunk, base, spec.set, part) for part in parts]
-        return [row for fut in futures for row in fut.result()]
-
-    counter = {"next": 0}
-
-    def evaluate_at(values: dict[str, float] | None) -> tuple[float, list[dict[str, Any]]]:
-        index = counter["next"]
-        counter["next"] += 1
-        if index in done:
-            rows = done[index]
-            stored = {n: rows[0].get(n) for n in (values or {})}
-            if any(
-                not np.isclose(stored[n], v, rtol=1e-12, atol=0) for n, v in (values or {}).items()
-            ):
-                raise ParamsError(
-                    f"{short_repr(str(folder), 160)}: stored evaluation {index} was made at "
-                    f"{_describe(stored)}, the optimiser now asks {_describe(values)} (another "
-                    "cma version?); use --force to start over"
-                )
-        else:
-            runs = [
-                RunSpec(index * spec.seeds + k, index, k, dict(values or {}))
-                for k in range(spec.seeds)
-            ]
-            for r in runs[:1]:
-                scenario_of(base, spec.set, r)  # a bad path fails here, one line
-            rows = run(runs)
-            for row in rows:
-                row["evaluation"] = index
-            _write(folder, index, rows)
-            log(f"evaluation {index}: {_describe(values)} -> {objective(spec.objective, rows):.4g}")
-        return objective(spec.objective, rows), rows
-
-    base_value, base_rows = evaluate_at(None)
-    rng = np.random.default_rng(spec.seed)
-    opts = {
-        "bounds": [0.0, 1.0],
-        "seed": float("nan"),
-        "randn": lambda lam, n: rng.standard_normal((lam, n)),
-        "verbose": -9,
-        "maxfevals": max(1, spec.budget - 1),
-    }
-    if spec.popsize:
-        opts["popsize"] = spec.popsize
-    es = cma.CMAEvolutionStrategy(list(x0), spec.sigma0, opts)
-    best = (base_value, None, base_rows)
-    while counter["next"] < spec.budget and not es.stop():
-        xs = es.ask()
-        xs = xs[: spec.budget - counter["next"]]
-        losses = []
-        for x in xs:
-            values = {n: float(a + (b - a) * u) for n, a, b, u in zip(names, lo, hi, x,
-                                                                    strict=True)}  # fmt: skip
-            value, rows = evaluate_at(values)
-            losses.append(-value if np.isfinite(value) else 1e300)
-            if np.isfinite(value) and (not np.isfinite(best[0]) or value > best[0]):
-                best = (value, values, rows)
-        if len(losses) < es.popsize:
-            break  # the budget ends inside a generation
-        es.tell(xs, losses)
-    value, values, rows = best
-    sd = max(_bootstrap_sd(spec.objective, base_rows, spec.seed),
-             _bootstrap_sd(spec.objective, rows, spec.seed))  # fmt: skip
+    objectives = spec.goals()
+    problem = Problem(
+        base=base,
+        fixed=spec.set,
+        seeds=spec.seeds,
+        names=names,
+        low=np.array([p.low for p in spec.parameters]),
+        high=np.array([p.high for p in spec.parameters]),
+        start={n: defaults[n] for n in names if n in defaults},
+        overrides=lambda values: dict(values or {}),
+        scores=lambda rows: tuple(objective(o, rows) for o in objectives),
+    )
+    with worker_pool(jobs) as pool:
+        evals = search(problem, folder, spec.searcher, spec.budget, spec.seed, log, pool, jobs,
+                       popsize=spec.popsize, sigma0=spec.sigma0)  # fmt: skip
+    if len(objectives) > 1:
+        return _pareto_result(spec, folder, base, evals, defaults)
+    base_eval = evals[0]
+    best = max(
+        (e for e in evals if np.isfinite(e.scores[0])), key=lambda e: e.scores[0], default=None
+    )
+    if best is None or (np.isfinite(base_eval.scores[0]) and best.scores[0] <= base_eval.scores[0]):
+        best = base_eval
+    base_value, value = base_eval.scores[0], best.scores[0]
+    values = best.values
+    sd = max(_bootstrap_sd(spec.objective, base_eval.rows, spec.seed),
+             _bootstrap_sd(spec.objective, best.rows, spec.seed))  # fmt: skip
     sign = 1 if spec.objective.goal == "maximize" else -1
     gain = value - base_value
     result = {
@@ -300,7 +275,7 @@ def _optimize(spec, folder, force, log, pool, jobs: int) -> dict[str, Any]:
         "improvement": gain,  # in score units: positive is better, whatever the goal
         "seed_spread": sd,
         "significant": bool(values is not None and gain > 2 * sd),
-        "evaluations": counter["next"],
+        "evaluations": len(evals),
     }
     (folder / "result.json").write_text(json.dumps(result, indent=2) + "\n")
     doc = _params_doc(spec, values or {n: defaults.get(n) for n in names})
@@ -309,6 +284,314 @@ def _optimize(spec, folder, force, log, pool, jobs: int) -> dict[str, Any]:
         f"(baseline {sign * base_value:.6g})\n" + yaml.safe_dump(doc, sort_keys=False)
     )
     return result
+
+
+# -- the shared search loop ---------------------------------------------------------------------
+
+
+@dataclass
+class Problem:
+    """What :func:`search` searches: named parameters in bounds, how a point becomes the
+    overrides of its runs, and how its runs' rows become scores.
+
+    ``base`` / ``fixed``: the base scenario (a raw mapping) and its fixed ``--set`` overrides;
+    every evaluation runs ``seeds`` runs, seeds ``first_seed`` to ``first_seed + seeds - 1``.
+    ``names``, ``low``, ``high``: the parameters and their bounds (the searchers work in the
+    unit cube of the bounds). ``start``: the baseline's values (evaluation 0, the scenario's
+    own values: ``values`` None), the missing ones the middle of the bounds; the search starts
+    there. ``overrides(values)``: the run values (``--set`` path -> value) of a point (None:
+    the baseline). ``scores(rows)``: one score per objective, larger is better (NaN: no
+    value).
+    """
+
+    base: dict[str, Any]
+    fixed: list[str]
+    seeds: int
+    names: list[str]
+    low: np.ndarray
+    high: np.ndarray
+    start: dict[str, float]
+    overrides: Callable[[dict[str, float] | None], dict[str, Any]]
+    scores: Callable[[list[dict[str, Any]]], tuple[float, ...]]
+    first_seed: int = 0
+
+    def unit(self, values: dict[str, float]) -> np.ndarray:
+        x = np.array([values.get(n, np.nan) for n in self.names], dtype=float)
+        x = np.where(np.isfinite(x), x, (self.low + self.high) / 2)
+        return np.clip((x - self.low) / (self.high - self.low), 0.0, 1.0)
+
+    def values(self, u: Any) -> dict[str, float]:
+        return {n: float(a + (b - a) * x) for n, a, b, x in zip(self.names, self.low, self.high,
+                                                               u, strict=True)}  # fmt: skip
+
+
+@dataclass
+class Evaluation:
+    """One evaluated point: its index, parameter values (None: the baseline), its runs'
+    rows and its scores (larger is better)."""
+
+    index: int
+    values: dict[str, float] | None
+    rows: list[dict[str, Any]]
+    scores: tuple[float, ...]
+
+
+#: The searchers of :func:`search`: CMA-ES (one objective), Optuna's TPE (one or more) and
+#: NSGA-II (several).
+SEARCHERS = ("cma", "tpe", "nsga2")
+
+
+@contextmanager
+def worker_pool(jobs: int) -> Iterator[Any]:
+    """A spawned process pool of ``jobs`` workers (None for ``jobs = 1``: this process)."""
+    if jobs < 1:
+        raise ParamsError(f"--jobs {jobs}: must be at least 1")
+    if jobs == 1:
+        yield None
+        return
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+        yield pool
+
+
+def search(
+    problem: Problem,
+    folder: Path,
+    searcher: str,
+    budget: int,
+    seed: int,
+    log: Callable[[str], None],
+    pool: Any = None,
+    jobs: int = 1,
+    popsize: int | None = None,
+    sigma0: float = 0.25,
+) -> list[Evaluation]:
+    """Evaluate the baseline, then ``budget - 1`` points the ``searcher`` asks for; every
+    evaluation's rows go to ``folder/evaluations.parquet/`` as it finishes, and a re-run
+    replays the searcher from the stored ones (the same draws, the same tells), computing
+    only what is missing. The searcher's randomness comes from ``seed``.
+
+    ``cma``: CMA-ES (the ``cma`` package) from the baseline with step ``sigma0`` and
+    ``popsize`` (default: cma's), one objective. ``tpe`` / ``nsga2``: Optuna's samplers, one
+    or more objectives (``popsize``: NSGA-II's population). A point whose score is NaN is told
+    as the worst (CMA-ES) or a failed trial (Optuna).
+    """
+    (folder / "evaluations.parquet").mkdir(parents=True, exist_ok=True)
+    done = _stored(folder)
+    evals: list[Evaluation] = []
+
+    def run(runs: list[RunSpec]) -> list[dict[str, Any]]:
+        if pool is None:
+            return run_chunk(problem.base, problem.fixed, runs)
+        size = -(-len(runs) // jobs)
+        parts = [runs[k : k + size] for k in range(0, len(runs), size)]
+        futures = [pool.submit(run_chunk, problem.base, problem.fixed, part) for part in parts]
+        return [row for fut in futures for row in fut.result()]
+
+    def evaluate(values: dict[str, float] | None) -> Evaluation:
+        index = len(evals)
+        if index in done:
+            rows = done[index]
+            stored = {n: rows[0].get(n) for n in (values or {})}
+            if any(
+                not np.isclose(stored[n], v, rtol=1e-12, atol=0) for n, v in (values or {}).items()
+            ):
+                raise ParamsError(
+                    f"{short_repr(str(folder), 160)}: stored evaluation {index} was made at "
+                    f"{_describe(stored)}, the searcher now asks {_describe(values)} (another "
+                    "cma or optuna version?); use --force to start over"
+                )
+        else:
+            ov = problem.overrides(values)
+            runs = [
+                RunSpec(index * problem.seeds + k, index, problem.first_seed + k, ov)
+                for k in range(problem.seeds)
+            ]
+            scenario_of(problem.base, problem.fixed, runs[0])  # a bad path fails here, one line
+            rows = run(runs)
+            for row in rows:
+                for key in ov:
+                    if key not in (values or {}):
+                        row.pop(key, None)
+                row.update(values or {})
+                row["evaluation"] = index
+            _write(folder, index, rows)
+        ev = Evaluation(index, values, rows, tuple(float(v) for v in problem.scores(rows)))
+        if index not in done:
+            log(f"evaluation {index}: {_describe(values)} -> "
+                + ", ".join(f"{v:.4g}" for v in ev.scores))  # fmt: skip
+        evals.append(ev)
+        return ev
+
+    evaluate(None)
+    if searcher == "cma":
+        _cma_loop(problem, evaluate, evals, budget, seed, popsize, sigma0)
+    elif searcher in ("tpe", "nsga2"):
+        _optuna_loop(problem, evaluate, evals, budget, seed, popsize, searcher)
+    else:
+        raise ParamsError(f"searcher {searcher!r}: expected one of {', '.join(SEARCHERS)}")
+    return evals
+
+
+def _cma_loop(problem, evaluate, evals, budget, seed, popsize, sigma0) -> None:
+    import cma
+
+    rng = np.random.default_rng(seed)
+    opts = {
+        "bounds": [0.0, 1.0],
+        "seed": float("nan"),
+        "randn": lambda lam, n: rng.standard_normal((lam, n)),
+        "verbose": -9,
+        "maxfevals": max(1, budget - 1),
+    }
+    if popsize:
+        opts["popsize"] = popsize
+    es = cma.CMAEvolutionStrategy(list(problem.unit(problem.start)), sigma0, opts)
+    while len(evals) < budget and not es.stop():
+        xs = es.ask()
+        xs = xs[: budget - len(evals)]
+        losses = []
+        for x in xs:
+            value = evaluate(problem.values(x)).scores[0]
+            losses.append(-value if np.isfinite(value) else 1e300)
+        if len(losses) < es.popsize:
+            break  # the budget ends inside a generation
+        es.tell(xs, losses)
+
+
+def _optuna_loop(problem, evaluate, evals, budget, seed, popsize, searcher) -> None:
+    import optuna
+    from optuna.distributions import FloatDistribution
+    from optuna.trial import TrialState, create_trial
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    k = len(evals[0].scores)
+    if searcher == "nsga2":
+        sampler: Any = optuna.samplers.NSGAIISampler(seed=seed, population_size=popsize or 8)
+    else:
+        sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True,
+                                             n_startup_trials=min(10, max(2, budget // 4)))
+    study = optuna.create_study(directions=["maximize"] * k, sampler=sampler)
+    dists = {f"x{i}": FloatDistribution(0.0, 1.0) for i in range(len(problem.names))}
+
+    def told(ev: Evaluation) -> tuple[Any, Any]:
+        if all(np.isfinite(ev.scores)):
+            return TrialState.COMPLETE, list(ev.scores)
+        return TrialState.FAIL, None
+
+    state, vals = told(evals[0])  # the baseline, at its point in the unit cube
+    params = {f"x{i}": float(u) for i, u in enumerate(problem.unit(problem.start))}
+    study.add_trial(create_trial(params=params, distributions=dists, state=state, values=vals))
+    while len(evals) < budget:
+        trial = study.ask(dists)
+        u = [trial.params[f"x{i}"] for i in range(len(problem.names))]
+        state, vals = told(evaluate(problem.values(u)))
+        study.tell(trial, vals, state=state)
+
+
+def pareto(scores: np.ndarray) -> np.ndarray:
+    """The non-dominated rows of ``scores`` (E, K), every column larger-is-better: a row is
+    on the front when no other row is at least as good in every column and better in one.
+    Rows with a NaN are never on it. Returns a bool mask (E,)."""
+    s = np.asarray(scores, dtype=float)
+    ok = np.all(np.isfinite(s), axis=1)
+    front = ok.copy()
+    for i in np.flatnonzero(ok):
+        others = s[ok]
+        dominated = np.any(np.all(others >= s[i], axis=1) & np.any(others > s[i], axis=1))
+        front[i] = not dominated
+    return front
+
+
+def _pareto_result(spec, folder: Path, base, evals: list[Evaluation], defaults) -> dict[str, Any]:
+    objectives = spec.goals()
+    signs = [1 if o.goal == "maximize" else -1 for o in objectives]
+    labels = [f"{o.statistic}({o.metric})" for o in objectives]
+    scores = np.array([e.scores for e in evals])
+    front = pareto(scores)
+    names = [p.path for p in spec.parameters]
+    values = [e.values or {n: defaults.get(n) for n in names} for e in evals]
+    shown = scores * np.array(signs)  # the objectives' own values (not negated)
+    order = [int(i) for i in np.flatnonzero(front)]
+    order.sort(key=lambda i: shown[i, 0])
+    (folder / "front").mkdir(exist_ok=True)
+    for old in (folder / "front").glob("point-*.yaml"):
+        old.unlink()
+    points = []
+    for rank, i in enumerate(order):
+        sc = scenario_of(base, spec.set, RunSpec(0, 0, 0, dict(values[i])))
+        (folder / "front" / f"point-{rank:02d}.yaml").write_text(
+            f"# shoal optimize {spec.name}: Pareto point {rank} (evaluation {i}): "
+            + ", ".join(f"{lab} = {shown[i, k]:.6g}" for k, lab in enumerate(labels))
+            + "\n" + sc.to_yaml()
+        )
+        objs = dict(zip(labels, shown[i].tolist(), strict=True))
+        points.append({"evaluation": i, "values": values[i], "baseline": i == 0,
+                       "objectives": objs})  # fmt: skip
+    header = ["evaluation", *names, *labels, "front"]
+    lines = [",".join(header)]
+    table = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for i in range(len(evals)):
+        cells = [str(i), *(f"{values[i].get(n, float('nan')):.6g}" for n in names),
+                 *(f"{v:.6g}" for v in shown[i]), "yes" if front[i] else ""]  # fmt: skip
+        lines.append(",".join(cells))
+        if front[i]:
+            table.append("| " + " | ".join(cells) + " |")
+    (folder / "pareto.csv").write_text("\n".join(lines) + "\n")
+    (folder / "pareto.md").write_text(
+        f"# Pareto front of {spec.name}\n\n{len(order)} of {len(evals)} evaluations are on the "
+        f"front (evaluation 0 is the scenario's own values: {_describe(evals[0].values)}; "
+        f"{', '.join(f'{n} = {defaults.get(n)}' for n in names)}).\n\n" + "\n".join(table) + "\n"
+    )
+    figure = _pareto_figure(folder / "pareto.png", shown, front, labels, spec.name)
+    result = {
+        "objectives": labels,
+        "front": points,
+        "baseline": {
+            "values": {n: defaults.get(n) for n in names},
+            "objectives": dict(zip(labels, shown[0].tolist(), strict=True)),
+            "on_front": bool(front[0]),
+        },
+        "evaluations": len(evals),
+        "figure": figure,
+    }
+    (folder / "result.json").write_text(json.dumps(result, indent=2, default=_none) + "\n")
+    return result
+
+
+def _none(value: Any) -> Any:
+    return None
+
+
+def _pareto_figure(path: Path, shown, front, labels, title) -> str | None:
+    """The first two objectives of every evaluation, the front joined, the baseline (the
+    scenario's own values, e.g. the paper's defaults) marked; None without matplotlib."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    ax.scatter(shown[:, 0], shown[:, 1], s=14, c="0.6", label="evaluations")
+    idx = np.flatnonzero(front)
+    idx = idx[np.argsort(shown[idx, 0])]
+    ax.plot(shown[idx, 0], shown[idx, 1], "o-", c="C0", ms=5, drawstyle="steps-post",
+            label="Pareto front")  # fmt: skip
+    ax.scatter(shown[:1, 0], shown[:1, 1], marker="*", s=220, c="C3", zorder=5,
+               label="scenario's own values (paper defaults)")  # fmt: skip
+    ax.set_xlabel(labels[0])
+    ax.set_ylabel(labels[1])
+    ax.set_title(f"{title}: Pareto front")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return str(path.name)
 
 
 def _describe(values: dict[str, float] | None) -> str:
