@@ -998,6 +998,8 @@ def optimize_cmd(
     except ImportError:
         _fail("shoal optimize needs the optimize extra: pip install 'shoal[optimize]'")
     spec = load_optimize_spec(spec_file)
+    if spec.searcher != "cma":
+        _need("optimize", "optimize", ("optuna",))
     folder = out or Path("optimize") / folder_name(spec.name)
     try:
         result = optimize(spec, folder, force=force, jobs=jobs,
@@ -1008,6 +1010,15 @@ def optimize_cmd(
             markup=False,
         )
         raise typer.Exit(EXIT_INTERRUPTED) from None
+    if "front" in result:  # several objectives
+        console.print(
+            f"Pareto front: {len(result['front'])} of {result['evaluations']} evaluations "
+            f"({', '.join(result['objectives'])}); the scenario's own values "
+            f"{'on' if result['baseline']['on_front'] else 'not on'} it; table, figure and "
+            f"one scenario per point in {folder}",
+            markup=False,
+        )
+        return
     base, best = result["baseline"], result["best"]
     verdict = (
         "better than the baseline by more than the seed-to-seed spread"
@@ -1021,6 +1032,46 @@ def optimize_cmd(
         markup=False,
     )
 
+
+@app.command("adversary")
+def adversary_cmd(
+    spec_file: Annotated[str, typer.Argument(help="adversary spec YAML or shipped example name")],
+    out: Annotated[
+        Path | None, typer.Option(help="study folder (default: adversary/<name>)")
+    ] = None,
+    jobs: Annotated[int, typer.Option(help="worker processes per evaluation")] = 1,
+    force: Annotated[bool, typer.Option("--force", help="empty the folder first")] = False,
+) -> None:
+    """Search for the interferer that breaks the evasion (falsification): CMA-ES or TPE over
+    the interferers' parameters, driving down the requirement's robustness over the spec's
+    seeds; then the worst found on held-out seeds against the shipped strategies.
+
+    Resumable like shoal optimize. Writes worst.yaml (a scenario), result.json and
+    report/report.md (figures, an animation of the worst run).
+    """
+    from shoal.sweeps.adversary import load_adversary_spec
+
+    spec = load_adversary_spec(spec_file)
+    _need("adversary", "optimize", ("cma",) if spec.searcher == "cma" else ("optuna",))
+    from shoal.sweeps.adversary import adversary
+
+    folder = out or Path("adversary") / folder_name(spec.name)
+    try:
+        result = adversary(spec, folder, force=force, jobs=jobs,
+                           log=lambda s: console.print(s, markup=False))  # fmt: skip
+    except KeyboardInterrupt:
+        err_console.print(
+            f"interrupted: the evaluations made are kept in {folder}; the same command resumes",
+            markup=False,
+        )
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+    entries = result["held_out"]["entries"]
+    console.print(
+        "held-out robustness (mean, min): "
+        + "; ".join(f"{k} {v['mean']:.3g}, {v['min']:.3g}" for k, v in entries.items())
+        + f"; worst case in {folder / 'worst.yaml'}, report in {folder / 'report'}",
+        markup=False,
+    )
 
 def main() -> None:
     """Console entry point: the commands, with the error handling of the module docstring."""
