@@ -92,3 +92,63 @@ def test_shipped_example_loads():
     s = load_optimize_spec("evasion-gains")
     assert [p.path for p in s.parameters] == ["escape.k", "passive.gain"]
     assert s.objective.statistic == "p5"
+
+
+def test_pareto_mask():
+    from shoal.sweeps.optimize import pareto
+
+    s = np.array([[1, 5], [2, 4], [2, 2], [0, 6], [1, 5], [np.nan, 9], [3, 1]], dtype=float)
+    assert pareto(s).tolist() == [True, True, False, True, True, False, True]
+
+
+def test_several_objectives_need_an_optuna_searcher():
+    two = [{"metric": "min_interferer_distance"}, {"metric": "max_groups", "goal": "minimize"}]
+    with pytest.raises(Exception, match="multi-objective searcher"):
+        spec(objective=None, objectives=two)
+    with pytest.raises(Exception, match="exactly one of objective"):
+        spec(objectives=two, searcher="tpe")
+    # the fields of one objective and CMA-ES keep the folders of earlier versions valid
+    assert "searcher" not in json.dumps(spec().model_dump(exclude={"searcher"}))
+    assert spec().fingerprint() != spec(searcher="tpe").fingerprint()
+
+
+def test_multi_objective_front_files_and_resume(tmp_path):
+    pytest.importorskip("optuna")
+    two = [
+        {"metric": "min_interferer_distance", "statistic": "mean"},
+        {"metric": "max_groups", "statistic": "mean", "goal": "minimize"},
+    ]
+    s = spec(objective=None, objectives=two, searcher="tpe", seeds=2, budget=5,
+             parameters=[{"path": "escape.k", "low": 4.0, "high": 40.0},
+                         {"path": "passive.gain", "low": 1.0, "high": 5.0}])  # fmt: skip
+    out = tmp_path / "mo"
+    result = optimize(s, out, log=lambda m: None)
+    assert result["evaluations"] == 5
+    assert result["baseline"]["values"] == {"escape.k": 16.0, "passive.gain": 2.0}
+    labels = result["objectives"]
+    pts = [[p["objectives"][lab] for lab in labels] for p in result["front"]]
+    # no front point is dominated by another (closest approach up, groups down)
+    for a in pts:
+        assert not any(b[0] >= a[0] and b[1] <= a[1] and b != a for b in pts)
+    files = sorted((out / "front").glob("point-*.yaml"))
+    assert len(files) == len(result["front"]) >= 1
+    for f, p in zip(files, result["front"], strict=True):
+        from shoal.inputs import load_yaml_file
+        from shoal.scenario import Scenario
+
+        sc = Scenario.from_dict(load_yaml_file(f, "scenario"), source=str(f))
+        assert sc.params.escape.k == pytest.approx(p["values"]["escape.k"])
+        assert sc.params.passive.gain == pytest.approx(p["values"]["passive.gain"])
+    table = (out / "pareto.csv").read_text().splitlines()
+    assert table[0].split(",") == ["evaluation", "escape.k", "passive.gain", *labels, "front"]
+    assert len(table) == 6 and sum(line.endswith(",yes") for line in table) == len(pts)
+    # resumable: the TPE replay asks the same points, only the missing one is run
+    sorted((out / "evaluations.parquet").glob("part-*.parquet"))[-1].unlink()
+    logs: list[str] = []
+    assert optimize(s, out, log=logs.append) == result
+    assert len(logs) == 1 and logs[0].startswith("evaluation 4")
+
+
+def test_shipped_pareto_example_loads():
+    s = load_optimize_spec("evasion-pareto")
+    assert s.searcher in ("tpe", "nsga2") and len(s.goals()) == 2
