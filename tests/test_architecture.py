@@ -57,6 +57,7 @@ WORLD = {
     "shoal.ensemble",
     "shoal.ensemble_kernels",
     "shoal.ros.world",
+    "shoal.envs",
 }
 
 

@@ -16,6 +16,7 @@ sets ``SHOAL_DEBUG=1``. One handler (:class:`ShoalGroup`) does this for every co
 from __future__ import annotations
 
 import errno
+import functools
 import json
 import os
 import sys
@@ -232,6 +233,13 @@ def run_cmd(
             "share the machine)"
         ),
     ] = None,
+    controller: Annotated[
+        str | None,
+        typer.Option(
+            help="a user's onboard controller factory, MODULE:NAME or FILE.py:NAME (e.g. a "
+            "learned policy: shoal.envs.policy_controller), run per agent"
+        ),
+    ] = None,
 ) -> None:
     """Run a scenario and write its run folder.
 
@@ -244,6 +252,7 @@ def run_cmd(
     from shoal.simulate import run
 
     _set_threads(threads)
+    factory = _load_controller(controller) if controller is not None else None
     overrides = list(set_ or [])
     if seed is not None:
         if seed < 0:
@@ -305,6 +314,8 @@ def run_cmd(
         f"seed {sc.seed})"
     )
     try:
+        if factory is not None:
+            run = functools.partial(run, controller=factory)
         result = _run_with_progress(run, sc, folder, resume)
     except KeyboardInterrupt:
         err_console.print(
@@ -319,6 +330,32 @@ def run_cmd(
     console.print(
         f"run folder: [bold]{escape(str(folder))}[/]  (wall time {result.wall_time:.1f} s)"
     )
+
+
+def _load_controller(spec: str):
+    """The controller factory ``MODULE:NAME`` or ``FILE.py:NAME`` names (one line if not)."""
+    import importlib
+    import importlib.util
+
+    where, _, name = spec.rpartition(":")
+    if not where or not name.isidentifier():
+        _fail(f"--controller {flat(spec, 120)}: expected MODULE:NAME or FILE.py:NAME")
+    try:
+        if where.endswith(".py"):
+            path = Path(where)
+            if not path.is_file():
+                _fail(f"--controller {flat(spec, 120)}: no such file {flat(where, 120)}")
+            mod_spec = importlib.util.spec_from_file_location(path.stem, path)
+            module = importlib.util.module_from_spec(mod_spec)  # type: ignore[arg-type]
+            mod_spec.loader.exec_module(module)  # type: ignore[union-attr]
+        else:
+            module = importlib.import_module(where)
+    except (ImportError, SyntaxError) as err:
+        _fail(f"--controller {flat(spec, 120)}: cannot import it ({type(err).__name__}: {err})")
+    factory = getattr(module, name, None)
+    if not callable(factory):
+        _fail(f"--controller {flat(spec, 120)}: {name} is not a controller factory in it")
+    return factory
 
 
 def _run_with_progress(run, sc, folder, resume=False):

@@ -545,6 +545,16 @@ class Ensemble:
             return [run(sc, controller=self.controller).metrics for sc in self.scenarios]
         return _FastEnsemble(self.scenarios).run(self.phase_seconds)
 
+    def stepper(self) -> _FastEnsemble:
+        """The fast path's engine, to step by hand (``step()``; ``state``, ``interferers``,
+        ``time``): for environments that act between steps (:mod:`shoal.envs`).
+
+        Raises ``ParamsError`` where the replicas need the fallback (``fallback_reason``).
+        """
+        if self.fallback_reason is not None:
+            raise ParamsError(f"Ensemble.stepper: no fast path for {self.fallback_reason}")
+        return _FastEnsemble(self.scenarios)
+
 
 class _FastEnsemble:
     """The fast path: one step of every phase for all replicas (module docstring)."""
@@ -706,6 +716,10 @@ class _FastEnsemble:
             ("record", t5 - t4), ("act", t6 - t5),
         ):  # fmt: skip
             timed[phase] = timed.get(phase, 0.0) + dt
+
+    def step(self) -> None:
+        """One control step of every replica (the phases' wall time is not kept)."""
+        self._step({})
 
     def run(self, timed: dict[str, float]) -> list[dict[str, Any]]:
         start = _time.perf_counter()

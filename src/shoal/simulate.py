@@ -544,8 +544,18 @@ class Simulation:
 
     def step(self) -> StepRecord:
         """Advance one control step through every phase; return the step's record."""
+        return self.finish_step(*self.begin_step())
+
+    def begin_step(self) -> tuple[Observations, bool, Inbox]:
+        """The sense and communicate phases of a step: what every agent perceives, whether a
+        member reacts, what every agent receives; :meth:`finish_step` does the rest (a
+        learning environment acts in between)."""
         obs, reacting = self.timed("sense", self.sense)
-        inbox = self.timed("communicate", self.communicate)
+        return obs, reacting, self.timed("communicate", self.communicate)
+
+    def finish_step(self, obs: Observations, reacting: bool, inbox: Inbox) -> StepRecord:
+        """The decide, transmit, record and act phases of the step :meth:`begin_step`
+        began; return the step's record."""
         decision = self.timed("decide", self.decide, obs, inbox)
         self.timed("communicate", self.transmit, decision)
         record = self.timed("record", self._record, obs, reacting, inbox, decision)

@@ -161,7 +161,8 @@ def load_optimize_spec(path: str | Path) -> OptimizeSpec:
         raise ParamsError(format_validation_error(err, p.name)) from None
 
 
-def _statistic(values: np.ndarray, name: str) -> float:
+def statistic(values: np.ndarray, name: str) -> float:
+    """``name`` (mean, median, min, max or pNN, a percentile) of ``values``."""
     if name == "mean":
         return float(np.mean(values))
     if name == "median":
@@ -184,7 +185,7 @@ def objective(spec: Objective, rows: list[dict[str, Any]]) -> float:
     if spec.missing == "worst" and vals.size < len(raw):
         worst = vals.min() if spec.goal == "maximize" else vals.max()
         vals = np.concatenate([vals, np.full(len(raw) - vals.size, worst)])
-    value = _statistic(vals, spec.statistic)
+    value = statistic(vals, spec.statistic)
     cost = 0.0
     for pen in spec.penalties:
         m = np.array([r.get(pen.metric) or 0 for r in rows], dtype=float)
@@ -237,7 +238,7 @@ def optimize(
     """
     folder = Path(folder)
     base = base_scenario(spec.as_sweep())
-    _check_folder(folder, spec, force)
+    check_folder(folder, spec, force)
     names = [p.path for p in spec.parameters]
     defaults = _defaults(base, spec)
     objectives = spec.goals()
@@ -621,7 +622,9 @@ def _defaults(base: dict[str, Any], spec: OptimizeSpec) -> dict[str, float]:
     return out
 
 
-def _check_folder(folder: Path, spec: OptimizeSpec, force: bool) -> None:
+def check_folder(folder: Path, spec: Any, force: bool) -> None:
+    """Prepare a study folder for ``spec`` (any spec with ``fingerprint``): emptied with
+    ``force``; one that holds another spec is refused, naming the fields that changed."""
     from shoal.runs import clear_folder
 
     if folder.exists() and not folder.is_dir():

@@ -1,0 +1,172 @@
+"""shoal.envs: the Gymnasium and PettingZoo APIs, seeding, the seam, policies as controllers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("gymnasium")
+pytest.importorskip("pettingzoo")
+
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import parallel_api_test
+
+from shoal.envs import (
+    InterfererEnv,
+    InterfererVectorEnv,
+    LinearPolicy,
+    SwarmParallelEnv,
+    nearest_view,
+    policy_controller,
+)
+from shoal.params import ParamsError
+from shoal.scenario import load_scenario
+
+SHORT = ["duration=4", "radio.drop_probability=0.2"]
+NEAR = ('interferers.0={"strategy": "pursue_nearest", "frame": "swarm", "start": [-6.0, 1.0, '
+        '0.0], "speed_ratio": 0.9}')  # fmt: skip
+
+
+@pytest.mark.filterwarnings("ignore:.*infinity")
+def test_interferer_env_passes_the_gymnasium_checker():
+    check_env(InterfererEnv("evasion", SHORT), skip_render_check=True)
+
+
+def _episode(env, seed, actions):
+    obs, info = env.reset(seed=seed)
+    out = [obs]
+    for a in actions:
+        obs, _, term, trunc, info = env.step(a)
+        out.append(obs)
+        if term or trunc:
+            break
+    return np.array(out), info
+
+
+def test_seeding_and_the_return_is_the_closest_approach_drop():
+    env = InterfererEnv("evasion", SHORT)
+    acts = [np.array([1.0, 0.2], np.float32)] * 50
+    a, _ = _episode(env, 7, acts)
+    b, _ = _episode(env, 7, acts)
+    assert np.array_equal(a, b)  # same seed, same episode
+    c, _ = _episode(env, 8, acts)
+    assert not np.array_equal(a, c)  # another seed, other sensor draws
+    obs, info = env.reset(seed=3)
+    start = info["closest"]
+    total, speeds = 0.0, []
+    while True:  # fly at the nearest agent
+        rel = obs[0:2]
+        obs, r, term, trunc, info = env.step((rel / np.linalg.norm(rel)).astype(np.float32))
+        total += r
+        speeds.append(np.linalg.norm(obs[-3:]))
+        if term or trunc:
+            break
+    assert trunc and not term and info["time"] == pytest.approx(4.0)
+    assert total == pytest.approx(start - info["min_closest"])
+    assert max(speeds) <= 0.9 * 2.0 + 1e-6  # the learner's speed bound (0.9 x the swarm's)
+    assert info["min_closest"] < start - 5.0  # it did close in
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(np.zeros(2, np.float32))
+
+
+def test_a_capture_ends_the_episode():
+    env = InterfererEnv("evasion", ["duration=20", "controller.evasion=false", NEAR])
+    obs, _ = env.reset(seed=0)
+    for _ in range(200):
+        rel = obs[0:2]
+        obs, _, term, trunc, info = env.step((rel / np.linalg.norm(rel)).astype(np.float32))
+        if term or trunc:
+            break
+    assert term and not trunc and info["closest"] < 1.0
+
+
+def test_nearest_view_sorts_pads_and_truncates():
+    pos = np.array([[[5.0, 0, 0], [1.0, 0, 0], [3.0, 0, 0]]])
+    vel = np.array([[[0.0, 1, 0], [0.0, 2, 0], [0.0, 3, 0]]])
+    own_p, own_v = np.zeros((1, 3)), np.array([[0.0, 1.0, 0.0]])
+    v = nearest_view(pos, vel, own_p, own_v, 4).reshape(-1)
+    rows = v[:28].reshape(4, 7)
+    assert rows[:, 0].tolist() == [1.0, 3.0, 5.0, 0.0] and rows[:, 6].tolist() == [1, 1, 1, 0]
+    assert rows[:3, 4].tolist() == [1.0, 2.0, 0.0]  # velocities relative to the learner's
+    assert v[28:].tolist() == [0.0, 1.0, 0.0]
+    assert nearest_view(pos, vel, own_p, own_v, 2).shape == (1, 17)
+
+
+def test_vector_env_replicas_equal_single_simulations():
+    acts = np.tile(np.array([[1.0, 0.0], [0.0, -1.0], [-0.5, 0.5]], np.float32), (1, 1))
+    fast = InterfererVectorEnv(3, "evasion", SHORT, backend="ensemble")
+    loop = InterfererVectorEnv(3, "evasion", SHORT, backend="loop")
+    of, inf_f = fast.reset(seed=11)
+    ol, inf_l = loop.reset(seed=11)
+    assert np.array_equal(inf_f["seed"], inf_l["seed"]) and np.array_equal(of, ol)
+    for _ in range(25):
+        of, rf, tf, _, _ = fast.step(acts)
+        ol, rl, tl, _, _ = loop.step(acts)
+        assert np.array_equal(of, ol) and np.array_equal(rf, rl) and np.array_equal(tf, tl)
+    # and each replica is the single environment with its episode's seed
+    single = InterfererEnv("evasion", SHORT)
+    obs, info = single.reset(options={"scenario_seed": int(inf_f["seed"][1])})
+    assert info["seed"] == inf_f["seed"][1]
+    for _ in range(25):
+        obs, *_ = single.step(acts[1])
+    assert np.array_equal(obs, of[1])
+    with pytest.raises(ParamsError, match="reset together"):
+        fast.reset(options={"reset_mask": np.array([True, False, False])})
+    ol2, _ = loop.reset(options={"reset_mask": np.array([False, True, False])})
+    assert np.array_equal(ol2[0], ol[0]) and not np.array_equal(ol2[1], ol[1])
+
+
+def test_vector_env_refuses_what_the_ensemble_lacks():
+    with pytest.raises(ParamsError, match="LoopReplicas"):
+        InterfererVectorEnv(2, "evasion", [*SHORT, "engine=reference"])
+    with pytest.raises(ParamsError, match="interferer"):
+        InterfererEnv("evasion", [*SHORT, "interferers=[]"])
+
+
+def test_swarm_env_passes_the_pettingzoo_api_test():
+    parallel_api_test(SwarmParallelEnv("evasion", ["duration=3"]), num_cycles=40)
+
+
+def test_swarm_env_observes_the_controller_inputs_and_zero_actions_are_the_paper():
+    env = SwarmParallelEnv("evasion", SHORT)
+    obs, info = env.reset(seed=4)
+    seed = info["uav_0"]["seed"]
+    from shoal.simulate import Simulation
+
+    ref = Simulation(load_scenario("evasion", [*SHORT, "engine=reference", f"seed={seed}"]))
+    for _ in range(30):
+        pending = ref.begin_step()
+        sensed, _, inbox = pending
+        mine = sensed.perceptions()[1]
+        k = len(mine.neighbor_ids)
+        assert obs["uav_1"]["neighbor_mask"].sum() == k
+        assert np.allclose(obs["uav_1"]["neighbor_positions"][:k], mine.neighbor_positions,
+                           atol=1e-6)  # fmt: skip
+        assert obs["uav_1"]["inbox_mask"].sum() == len(inbox.as_dict().get(1, []))
+        ref.finish_step(*pending)
+        obs, *_ = env.step({a: np.zeros(2) for a in env.agents})
+        assert np.array_equal(env.sim.state.position, ref.state.position)
+    # a correction moves the swarm
+    env.step({a: np.array([1.5, 0.0]) for a in env.agents})
+    ref.step()
+    assert not np.allclose(env.sim.state.position, ref.state.position)
+
+
+def test_a_policy_runs_as_an_onboard_controller(tmp_path):
+    from shoal.simulate import run
+
+    sc = load_scenario("evasion", [*SHORT, "duration=3"])
+    ref = run(load_scenario("evasion", [*SHORT, "duration=3", "engine=reference"])).metrics
+    keys = ("interferer_positions", "odometry")
+    zero = LinearPolicy(np.zeros((2, 9)), np.zeros(2), keys, 2.0)
+    same = run(sc, controller=policy_controller(zero)).metrics
+    assert same["min_agent_distance"] == ref["min_agent_distance"]
+    push = LinearPolicy(np.zeros((2, 9)), [1.0, 0.0], keys, 2.0)
+    push.save(tmp_path / "p.npz")
+    loaded = LinearPolicy.load(tmp_path / "p.npz")
+    assert loaded.keys == keys and np.array_equal(loaded.bias, [1.0, 0.0])
+    moved = run(sc, controller=policy_controller(loaded)).metrics
+    assert moved["min_agent_distance"] != ref["min_agent_distance"]
+    with pytest.raises(ParamsError, match="features"):
+        LinearPolicy(np.zeros((2, 4)), np.zeros(2), keys, 1.0)({"interferer_positions":
+                     np.zeros((1, 3)), "odometry": np.zeros(6)})  # fmt: skip
