@@ -170,3 +170,28 @@ def test_a_policy_runs_as_an_onboard_controller(tmp_path):
     with pytest.raises(ParamsError, match="features"):
         LinearPolicy(np.zeros((2, 4)), np.zeros(2), keys, 1.0)({"interferer_positions":
                      np.zeros((1, 3)), "odometry": np.zeros(6)})  # fmt: skip
+
+
+def test_shoal_run_takes_a_policy_controller(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from shoal.cli import app
+
+    (tmp_path / "pol.py").write_text(
+        "import numpy as np\n"
+        "from shoal.envs import LinearPolicy, policy_controller\n"
+        "factory = policy_controller(LinearPolicy(np.zeros((2, 4)), [0.3, 0.0],\n"
+        "    ['interferer_positions', 'interferer_mask'], 0.5))\n"
+    )
+    out = tmp_path / "run"
+    res = CliRunner().invoke(app, ["run", "--duration", "1", "--out", str(out), "--controller",
+                                   f"{tmp_path / 'pol.py'}:factory"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["controller"] == "policy_controller(LinearPolicy)" and doc["status"] == "complete"
+    for bad, match in [("nope.py:factory", "no such file"), ("pol", "MODULE:NAME"),
+                       (f"{tmp_path / 'pol.py'}:missing", "not a controller factory")]:  # fmt: skip
+        res = CliRunner().invoke(app, ["run", "--duration", "1", "--controller", bad])
+        assert res.exit_code == 2 and match in res.output
