@@ -1,12 +1,16 @@
-"""Parameter optimisation: CMA-ES over named scenario fields, each evaluation an ensemble of
-seeds, resumable.
+"""Parameter optimisation: CMA-ES or Optuna over named scenario fields, each evaluation an
+ensemble of seeds, resumable; one objective or several (a Pareto front).
 
 An optimize spec (:class:`OptimizeSpec`, YAML) names a base scenario and fixed ``set``
 overrides like a sweep, the ``parameters`` to tune (a scenario path with ``low`` / ``high``
-bounds; SwarmParams sections may be written short, ``escape.k``), the ``objective`` and the
-``seeds`` every evaluation runs. The optimiser is CMA-ES (the ``cma`` package) in the unit
-cube of the bounds, its normal draws taken from a ``numpy.random.Generator`` seeded by
-``seed``.
+bounds; SwarmParams sections may be written short, ``escape.k``), the ``objective`` (or two
+or more ``objectives``) and the ``seeds`` every evaluation runs. The ``searcher`` is CMA-ES
+(the ``cma`` package; one objective), or Optuna's TPE or NSGA-II (one or more), in the unit
+cube of the bounds, seeded by ``seed``.
+
+The loop is :func:`search`, over a :class:`Problem` (the parameters, how a point becomes its
+runs' overrides, how its runs' rows become scores): ``shoal optimize`` is one problem on it,
+the adversary search (:mod:`shoal.sweeps.adversary`) another.
 
 Objective of one evaluation (its K runs): the ``statistic`` (``mean``, ``median``, ``min``,
 ``max`` or ``pNN``, the NN-th percentile) over the seeds of ``objective.metric``, then for each
@@ -23,8 +27,11 @@ the optimiser's generations from the stored evaluations (the same draws, the sam
 computes only what is missing, so a stop loses at most the evaluation in progress.
 
 The baseline is evaluated first on the same seeds: the scenario's own values (evaluation 0).
-The result says whether the best beats it by more than the seed-to-seed spread (twice the
-larger bootstrap standard deviation of the two objectives over the seeds).
+With one objective the result says whether the best beats it by more than the seed-to-seed
+spread (twice the larger bootstrap standard deviation of the two objectives over the seeds).
+With several, the result is the Pareto front of the evaluations (:func:`pareto`):
+``pareto.csv``, ``pareto.md``, ``pareto.png`` (the baseline marked) and one scenario file per
+front point, ``front/point-NN.yaml``.
 """
 
 from __future__ import annotations
