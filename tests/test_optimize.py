@@ -105,6 +105,9 @@ def test_several_objectives_need_an_optuna_searcher():
     two = [{"metric": "min_interferer_distance"}, {"metric": "max_groups", "goal": "minimize"}]
     with pytest.raises(Exception, match="multi-objective searcher"):
         spec(objective=None, objectives=two)
+    with pytest.raises(Exception, match="are no parameters"):
+        spec(objective=None, objectives=two, searcher="tpe",
+             marks=[{"label": "x", "values": {"passive.gain": 1.0}}])  # fmt: skip
     with pytest.raises(Exception, match="exactly one of objective"):
         spec(objectives=two, searcher="tpe")
     # the fields of one objective and CMA-ES keep the folders of earlier versions valid
@@ -120,7 +123,8 @@ def test_multi_objective_front_files_and_resume(tmp_path):
     ]
     s = spec(objective=None, objectives=two, searcher="tpe", seeds=2, budget=5,
              parameters=[{"path": "escape.k", "low": 4.0, "high": 40.0},
-                         {"path": "passive.gain", "low": 1.0, "high": 5.0}])  # fmt: skip
+                         {"path": "passive.gain", "low": 1.0, "high": 5.0}],
+             marks=[{"label": "k11", "values": {"escape.k": 11.0}}])  # fmt: skip
     out = tmp_path / "mo"
     result = optimize(s, out, log=lambda m: None)
     assert result["evaluations"] == 5
@@ -139,6 +143,16 @@ def test_multi_objective_front_files_and_resume(tmp_path):
         sc = Scenario.from_dict(load_yaml_file(f, "scenario"), source=str(f))
         assert sc.params.escape.k == pytest.approx(p["values"]["escape.k"])
         assert sc.params.passive.gain == pytest.approx(p["values"]["passive.gain"])
+    # the mark: evaluated on the same seeds, the other parameter at the scenario's value
+    (mark,) = result["marks"]
+    assert mark["values"] == {"escape.k": 11.0, "passive.gain": 2.0}
+    import pyarrow.parquet as pq
+
+    rows = pq.read_table(out / "marks.parquet" / "part-000000.parquet").to_pylist()
+    assert sorted(r["seed"] for r in rows) == [0, 1]
+    got = np.mean([r["min_interferer_distance"] for r in rows])
+    assert mark["objectives"][labels[0]] == pytest.approx(got)
+    assert "| k11 (mark) | 11 | 2 |" in (out / "pareto.md").read_text()
     table = (out / "pareto.csv").read_text().splitlines()
     assert table[0].split(",") == ["evaluation", "escape.k", "passive.gain", *labels, "front"]
     assert len(table) == 6 and sum(line.endswith(",yes") for line in table) == len(pts)

@@ -101,6 +101,13 @@ class Objective(_Model):
     )
 
 
+class Mark(_Model):
+    """A labelled point of the parameters (the missing ones at the scenario's values)."""
+
+    label: str = Field(min_length=1, max_length=200)
+    values: dict[str, float] = Field(min_length=1, max_length=64)
+
+
 class OptimizeSpec(_Model):
     name: str = Field("optimize", min_length=1, max_length=200)
     description: str = Field("", max_length=100_000)
@@ -119,6 +126,11 @@ class OptimizeSpec(_Model):
     budget: int = Field(60, ge=1, le=100_000, description="evaluations, the baseline included")
     popsize: int | None = Field(None, ge=2, le=1000)
     sigma0: float = Field(0.25, gt=0, le=1, description="initial step, in units of the bounds")
+    marks: list[Mark] = Field(
+        default_factory=list, max_length=16,
+        description="several objectives: points evaluated on the same seeds and marked on "
+        "the front's figure (e.g. the paper's published values)",
+    )
 
     @model_validator(mode="after")
     def _one_objective_field(self) -> Self:
@@ -130,12 +142,21 @@ class OptimizeSpec(_Model):
             )
         return self
 
+    @model_validator(mode="after")
+    def _marks_name_parameters(self) -> Self:
+        names = {p.path for p in self.parameters}
+        for m in self.marks:
+            if unknown := set(m.values) - names:
+                raise ValueError(f"mark {m.label!r}: {sorted(unknown)} are no parameters")
+        return self
+
     def goals(self) -> list[Objective]:
         """The objectives: one (``objective``) or several (``objectives``)."""
         return [self.objective] if self.objective is not None else list(self.objectives or [])
 
     def fingerprint(self) -> str:
-        doc = self.model_dump(mode="json", exclude={"description"})
+        # the marks are evaluated after the search, each stored with its own key
+        doc = self.model_dump(mode="json", exclude={"description", "marks"})
         for key, default in (("objectives", None), ("searcher", "cma")):
             if doc.get(key) == default:  # the fields of one objective and CMA-ES: as before
                 doc.pop(key)
@@ -263,8 +284,9 @@ def optimize(
     with worker_pool(jobs) as pool:
         evals = search(problem, folder, spec.searcher, spec.budget, spec.seed, log, pool, jobs,
                        popsize=spec.popsize, sigma0=spec.sigma0)  # fmt: skip
+        marks = _marks(spec, problem, folder, pool, jobs, log) if len(objectives) > 1 else []
     if len(objectives) > 1:
-        return _pareto_result(spec, folder, base, evals, defaults)
+        return _pareto_result(spec, folder, base, evals, defaults, marks)
     base_eval = evals[0]
     best = max(
         (e for e in evals if np.isfinite(e.scores[0])), key=lambda e: e.scores[0], default=None
@@ -364,6 +386,19 @@ def worker_pool(jobs: int) -> Iterator[Any]:
         yield pool
 
 
+def run_rows(
+    base: dict[str, Any], fixed: list[str], runs: list[RunSpec], pool: Any = None, jobs: int = 1
+) -> list[dict[str, Any]]:
+    """The rows of ``runs`` (:func:`shoal.sweeps.execute.run_chunk`), split over ``jobs``
+    workers of ``pool`` (None: in this process)."""
+    if pool is None:
+        return run_chunk(base, fixed, runs)
+    size = -(-len(runs) // jobs)
+    parts = [runs[k : k + size] for k in range(0, len(runs), size)]
+    futures = [pool.submit(run_chunk, base, fixed, part) for part in parts]
+    return [row for fut in futures for row in fut.result()]
+
+
 def search(
     problem: Problem,
     folder: Path,
@@ -391,12 +426,7 @@ def search(
     evals: list[Evaluation] = []
 
     def run(runs: list[RunSpec]) -> list[dict[str, Any]]:
-        if pool is None:
-            return run_chunk(problem.base, problem.fixed, runs)
-        size = -(-len(runs) // jobs)
-        parts = [runs[k : k + size] for k in range(0, len(runs), size)]
-        futures = [pool.submit(run_chunk, problem.base, problem.fixed, part) for part in parts]
-        return [row for fut in futures for row in fut.result()]
+        return run_rows(problem.base, problem.fixed, runs, pool, jobs)
 
     def evaluate(values: dict[str, float] | None) -> Evaluation:
         index = len(evals)
@@ -513,7 +543,30 @@ def pareto(scores: np.ndarray) -> np.ndarray:
     return front
 
 
-def _pareto_result(spec, folder: Path, base, evals: list[Evaluation], defaults) -> dict[str, Any]:
+def _marks(spec, problem: Problem, folder: Path, pool, jobs: int, log) -> list[Evaluation]:
+    """Each mark evaluated on the search's seeds (``marks.parquet/``, reused on a re-run)."""
+    import pyarrow.parquet as pq
+
+    where = folder / "marks.parquet"
+    where.mkdir(exist_ok=True)
+    out = []
+    for k, mark in enumerate(spec.marks):
+        part = where / f"part-{k:06d}.parquet"
+        key = json.dumps(mark.model_dump(mode="json"), sort_keys=True)
+        rows = pq.read_table(part).to_pylist() if part.exists() else []
+        if not rows or rows[0].get("mark") != key:
+            values = {**problem.start, **mark.values}
+            runs = [RunSpec(j, k, problem.first_seed + j, values) for j in range(problem.seeds)]
+            rows = run_rows(problem.base, problem.fixed, runs, pool, jobs)
+            for row in rows:
+                row["mark"] = key
+            write_part(part, rows)
+            log(f"mark {mark.label}: {_describe(mark.values)}")
+        out.append(Evaluation(k, {**problem.start, **mark.values}, rows, problem.scores(rows)))
+    return out
+
+
+def _pareto_result(spec, folder: Path, base, evals, defaults, marks) -> dict[str, Any]:
     objectives = spec.goals()
     signs = [1 if o.goal == "maximize" else -1 for o in objectives]
     labels = [f"{o.statistic}({o.metric})" for o in objectives]
@@ -548,12 +601,18 @@ def _pareto_result(spec, folder: Path, base, evals: list[Evaluation], defaults) 
         if front[i]:
             table.append("| " + " | ".join(cells) + " |")
     (folder / "pareto.csv").write_text("\n".join(lines) + "\n")
+    marked = [(m.label, np.array(e.scores) * np.array(signs))
+              for m, e in zip(spec.marks, marks, strict=True)]  # fmt: skip
+    for (label, v), e in zip(marked, marks, strict=True):
+        cells = [f"{label} (mark)", *(f"{(e.values or {}).get(n, float('nan')):.6g}"
+                                       for n in names), *(f"{x:.6g}" for x in v), ""]  # fmt: skip
+        table.append("| " + " | ".join(cells) + " |")
     (folder / "pareto.md").write_text(
         f"# Pareto front of {spec.name}\n\n{len(order)} of {len(evals)} evaluations are on the "
         f"front (evaluation 0 is the scenario's own values: {_describe(evals[0].values)}; "
         f"{', '.join(f'{n} = {defaults.get(n)}' for n in names)}).\n\n" + "\n".join(table) + "\n"
     )
-    figure = _pareto_figure(folder / "pareto.png", shown, front, labels, spec.name)
+    figure = _pareto_figure(folder / "pareto.png", shown, front, labels, spec.name, marked)
     result = {
         "objectives": labels,
         "front": points,
@@ -564,6 +623,11 @@ def _pareto_result(spec, folder: Path, base, evals: list[Evaluation], defaults) 
         },
         "evaluations": len(evals),
         "figure": figure,
+        "marks": [
+            {"label": m.label, "values": e.values,
+             "objectives": dict(zip(labels, v.tolist(), strict=True))}
+            for m, e, (_, v) in zip(spec.marks, marks, marked, strict=True)
+        ],  # fmt: skip
     }
     (folder / "result.json").write_text(json.dumps(result, indent=2, default=_none) + "\n")
     return result
@@ -573,7 +637,7 @@ def _none(value: Any) -> Any:
     return None
 
 
-def _pareto_figure(path: Path, shown, front, labels, title) -> str | None:
+def _pareto_figure(path: Path, shown, front, labels, title, marked=()) -> str | None:
     """The first two objectives of every evaluation, the front joined, the baseline (the
     scenario's own values, e.g. the paper's defaults) marked; None without matplotlib."""
     try:
@@ -590,7 +654,9 @@ def _pareto_figure(path: Path, shown, front, labels, title) -> str | None:
     ax.plot(shown[idx, 0], shown[idx, 1], "o-", c="C0", ms=5, drawstyle="steps-post",
             label="Pareto front")  # fmt: skip
     ax.scatter(shown[:1, 0], shown[:1, 1], marker="*", s=220, c="C3", zorder=5,
-               label="scenario's own values (paper defaults)")  # fmt: skip
+               label="scenario's own values (evaluation 0)")  # fmt: skip
+    for k, (label, v) in enumerate(marked):
+        ax.scatter([v[0]], [v[1]], marker="D", s=70, c=f"C{k + 4}", zorder=5, label=label)
     ax.set_xlabel(labels[0])
     ax.set_ylabel(labels[1])
     ax.set_title(f"{title}: Pareto front")
