@@ -85,6 +85,7 @@ def main() -> None:
         + "".join(f"{g},{m:.6g},{b:.6g},{c:.6g}\n" for g, m, b, c in rows)
     )
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -94,6 +95,7 @@ def main() -> None:
     ax.plot(g, m, "o-", label="population mean")
     ax.plot(g, b, "s-", label="best candidate")
     ax.plot(g, c, "k--", label="fly at the nearest UAV (reference)")
+    ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
     ax.set_xlabel("generation")
     ax.set_ylabel("return: drop of the closest approach [m]")
     ax.set_title(f"CMA-ES on InterfererVectorEnv ({pop} x {eps} replicas, evasion)")

@@ -609,7 +609,7 @@ def _pareto_result(spec, folder: Path, base, evals, defaults, marks) -> dict[str
         table.append("| " + " | ".join(cells) + " |")
     (folder / "pareto.md").write_text(
         f"# Pareto front of {spec.name}\n\n{len(order)} of {len(evals)} evaluations are on the "
-        f"front (evaluation 0 is the scenario's own values: {_describe(evals[0].values)}; "
+        f"front (evaluation 0 is the scenario's own values: "
         f"{', '.join(f'{n} = {defaults.get(n)}' for n in names)}).\n\n" + "\n".join(table) + "\n"
     )
     figure = _pareto_figure(folder / "pareto.png", shown, front, labels, spec.name, marked)
@@ -651,8 +651,7 @@ def _pareto_figure(path: Path, shown, front, labels, title, marked=()) -> str | 
     ax.scatter(shown[:, 0], shown[:, 1], s=14, c="0.6", label="evaluations")
     idx = np.flatnonzero(front)
     idx = idx[np.argsort(shown[idx, 0])]
-    ax.plot(shown[idx, 0], shown[idx, 1], "o-", c="C0", ms=5, drawstyle="steps-post",
-            label="Pareto front")  # fmt: skip
+    ax.plot(shown[idx, 0], shown[idx, 1], "o-", c="C0", ms=6, label="Pareto front")
     ax.scatter(shown[:1, 0], shown[:1, 1], marker="*", s=220, c="C3", zorder=5,
                label="scenario's own values (evaluation 0)")  # fmt: skip
     for k, (label, v) in enumerate(marked):
