@@ -144,3 +144,15 @@ def test_shipped_examples_load():
     with pytest.raises(ParamsError, match="no such file or shipped example"):
         load_adversary_spec("nope")
     assert json.loads(json.dumps(ev.model_dump(mode="json")))["requirement"] == "approach"
+
+
+def test_cli_refuses_a_bad_spec_in_one_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from shoal.cli import app
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("scenario: evasion\nspace: {speed_ratio: {low: 0.5, high: 1.5}}\n")
+    res = CliRunner().invoke(app, ["adversary", str(bad), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "never faster" in res.output
+    assert "Traceback" not in res.output and not (tmp_path / "o").exists()
