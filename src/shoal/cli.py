@@ -1020,10 +1020,12 @@ def optimize_cmd(
     jobs: Annotated[int, typer.Option(help="worker processes per evaluation")] = 1,
     force: Annotated[bool, typer.Option("--force", help="empty the folder first")] = False,
 ) -> None:
-    """Tune scenario parameters with CMA-ES; every evaluation runs all the spec's seeds.
+    """Tune scenario parameters with CMA-ES or Optuna (TPE, NSGA-II); every evaluation runs
+    all the spec's seeds.
 
     Resumable: the same command in the same folder replays the stored evaluations and goes
-    on. Writes best.yaml (a params: mapping) and result.json.
+    on. Writes best.yaml (a params: mapping) and result.json; with several objectives the
+    Pareto front: pareto.csv, pareto.md, pareto.png and front/point-NN.yaml.
     """
     try:
         from shoal.sweeps.optimize import load_optimize_spec, optimize
