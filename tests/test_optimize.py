@@ -115,13 +115,14 @@ def test_several_objectives_need_an_optuna_searcher():
     assert spec().fingerprint() != spec(searcher="tpe").fingerprint()
 
 
-def test_multi_objective_front_files_and_resume(tmp_path):
+@pytest.mark.parametrize("searcher", ["tpe", "nsga2"])
+def test_multi_objective_front_files_and_resume(tmp_path, searcher):
     pytest.importorskip("optuna")
     two = [
         {"metric": "min_interferer_distance", "statistic": "mean"},
         {"metric": "max_groups", "statistic": "mean", "goal": "minimize"},
     ]
-    s = spec(objective=None, objectives=two, searcher="tpe", seeds=2, budget=5,
+    s = spec(objective=None, objectives=two, searcher=searcher, seeds=2, budget=5, popsize=2,
              parameters=[{"path": "escape.k", "low": 4.0, "high": 40.0},
                          {"path": "passive.gain", "low": 1.0, "high": 5.0}],
              marks=[{"label": "k11", "values": {"escape.k": 11.0}}])  # fmt: skip
