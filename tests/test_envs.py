@@ -116,9 +116,32 @@ def test_vector_env_replicas_equal_single_simulations():
     assert np.array_equal(ol2[0], ol[0]) and not np.array_equal(ol2[1], ol[1])
 
 
-def test_vector_env_refuses_what_the_ensemble_lacks():
-    with pytest.raises(ParamsError, match="LoopReplicas"):
-        InterfererVectorEnv(2, "evasion", [*SHORT, "engine=reference"])
+TWO = ('interferers=[{"strategy": "pursue_nearest", "frame": "swarm", "start": [-9.0, 1.0, '
+       '0.0], "speed_ratio": 0.9}, {"strategy": "intercept", "frame": "swarm", "start": [8.0, '
+       '-6.0, 0.0], "speed_ratio": 0.8}]')  # fmt: skip
+
+
+@pytest.mark.parametrize("engine", ["batch", "reference"])
+def test_vector_env_steps_any_scenario_as_replicas(engine):
+    """The per-agent engine too, and a second interferer flown by its strategy beside the
+    learner (the replicas' interferers in one pooled container): the loop's observations."""
+    over = [*SHORT, "duration=2", f"engine={engine}", TWO]
+    fast = InterfererVectorEnv(3, "evasion", over, backend="ensemble")
+    loop = InterfererVectorEnv(3, "evasion", over, backend="loop")
+    of, _ = fast.reset(seed=5)
+    ol, _ = loop.reset(seed=5)
+    assert fast._episodes.rep.sim.interferers.pool is not None  # the pooled container
+    assert np.array_equal(of, ol)
+    acts = np.array([[1.0, 0.0], [0.0, -1.0], [-0.5, 0.5]], np.float32)
+    for _ in range(10):
+        of, rf, *_ = fast.step(acts)
+        ol, rl, *_ = loop.step(acts)
+        assert np.array_equal(of, ol) and np.array_equal(rf, rl)
+    ipos = fast._episodes.rep.interferer_positions
+    assert ipos.shape == (3, 2, 3) and np.array_equal(ipos, loop._episodes.rep.interferer_positions)
+
+
+def test_interferer_env_needs_an_interferer():
     with pytest.raises(ParamsError, match="interferer"):
         InterfererEnv("evasion", [*SHORT, "interferers=[]"])
 

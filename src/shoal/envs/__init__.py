@@ -6,9 +6,9 @@
   decrease of its closest approach to any agent (the episode's return is the adversary
   objective of :mod:`shoal.sweeps.adversary`, the closest approach's drop from the start).
 * :class:`InterfererVectorEnv` (Gymnasium ``VectorEnv``): R such environments as replicas of
-  one simulation (:class:`EnsembleReplicas`, on :class:`shoal.ensemble.Ensemble`), or as R
-  single simulations (:class:`LoopReplicas`); :class:`Replicas` is the seam between the
-  environment and the engine that steps the replicas.
+  one simulation (:class:`EnsembleReplicas`, one :class:`shoal.simulate.Simulation` of R
+  replicas), or as R single simulations (:class:`LoopReplicas`); :class:`Replicas` is the
+  seam between the environment and the engine that steps the replicas.
 * :class:`SwarmParallelEnv` (PettingZoo ``ParallelEnv``): every UAV is an agent; it observes
   exactly what its onboard controller receives (odometry, ``Perception`` and inbox, as
   padded arrays) and acts with an additive correction to the paper controller's desired

@@ -19,9 +19,8 @@ robustness of ``requirement: approach``.
 :class:`Replicas` is the seam between the environments and the engine that steps the
 simulations: :class:`LoopReplicas` (R :class:`shoal.simulate.Simulation` s, any scenario,
 each replica reset on its own) and :class:`EnsembleReplicas` (one
-:class:`shoal.ensemble.Ensemble` of R replicas stepped as one array, the supported scenarios
-of the ensemble engine; all replicas reset together). An engine that steps R replicas of
-:class:`~shoal.simulate.Simulation` at once is another :class:`Replicas`.
+:class:`~shoal.simulate.Simulation` of R replicas stepped as one array, any scenario; all
+replicas reset together).
 """
 
 from __future__ import annotations
@@ -199,31 +198,27 @@ class LoopReplicas(Replicas):
 
 
 class EnsembleReplicas(Replicas):
-    """R replicas as one :class:`shoal.ensemble.Ensemble` (one array of R x N agents, one
-    batch controller): every replica's run is that of its single simulation, bit for bit,
-    at a fraction of the cost per replica. All replicas reset together."""
+    """R replicas as one :class:`shoal.simulate.Simulation` of R replicas (one array of
+    R x N agents, one batch controller, the replicas' interferers in one pooled container),
+    stepped by hand, each replica's learner commanded between steps: every replica's run is
+    that of its single simulation, bit for bit, at a fraction of the cost per replica. All
+    replicas reset together."""
 
     def __init__(self, scenario: Scenario, replicas: int, learner: int = 0) -> None:
-        from shoal.ensemble import unsupported
-
         self.scenario = learner_scenario(scenario, learner)
         self.replicas, self.learner = int(replicas), int(learner)
-        reason = unsupported(self.scenario)
-        if reason is not None:
-            raise ParamsError(f"EnsembleReplicas: the ensemble engine lacks {reason}; use "
-                              "LoopReplicas (backend='loop')")  # fmt: skip
 
     def reset(self, seeds: Sequence[int], which: NDArray[np.bool_] | None = None) -> None:
-        from shoal.ensemble import Ensemble
+        from shoal.simulate import Simulation
 
         if which is not None and not np.all(which):
             raise ParamsError("EnsembleReplicas: the replicas reset together (reset_mask all "
                               "true); LoopReplicas resets each on its own")  # fmt: skip
         scenarios = [self.scenario.model_copy(update={"seed": int(s)}) for s in seeds]
-        self.engine = Ensemble(scenarios).stepper()
-        self.containers = self.engine.interferers.containers
-        self.steer = [_steer(c, self.learner) for c in self.containers]
-        self.max_speed = np.array([c.max_speed[self.learner] for c in self.containers])
+        self.sim = sim = Simulation(scenarios, events=False)
+        m = len(self.scenario.interferers)
+        self.steer, containers = _steer_replicas(sim.interferers, self.learner, m)
+        self.max_speed = np.array([c.max_speed[self.learner] for c in containers])
         self._gather()
 
     def command(self, velocities: Array) -> None:
@@ -231,16 +226,36 @@ class EnsembleReplicas(Replicas):
             cmd.velocity = np.asarray(velocities[r], dtype=float).copy()
 
     def step(self) -> None:
-        self.engine.step()
+        self.sim.step()
         self._gather()
 
     def _gather(self) -> None:
-        e, r = self.engine, self.replicas
-        self.positions = e.state.position.reshape(r, -1, 3)
-        self.velocities = e.state.velocity.reshape(r, -1, 3)
-        self.interferer_positions = np.stack([c.state.position for c in self.containers])
-        self.interferer_velocities = np.stack([c.state.velocity for c in self.containers])
-        self.time = np.full(self.replicas, float(e.time))
+        sim, r = self.sim, self.replicas
+        self.positions = sim.state.position.reshape(r, -1, 3)
+        self.velocities = sim.state.velocity.reshape(r, -1, 3)
+        istate = sim.interferers.state
+        self.interferer_positions = istate.position.reshape(r, -1, 3)
+        self.interferer_velocities = istate.velocity.reshape(r, -1, 3)
+        self.time = np.full(r, float(sim.time))
+
+
+def _steer_replicas(
+    interferers: Any, learner: int, m: int
+) -> tuple[list[Commanded], list[Interferers]]:
+    """Each replica's interferer ``learner`` made :class:`Commanded`, in a simulation's
+    interferers: one container (R = 1), or a :class:`~shoal.ensemble.ReplicaInterferers`
+    (its replicas' containers, and its pooled container where it flies them as one, rows
+    ``r * m + learner``). Returns the commanded strategies and the replicas' containers."""
+    if isinstance(interferers, Interferers):
+        return [_steer(interferers, learner)], [interferers]
+    containers = list(interferers.containers)
+    cmds = [_steer(c, learner) for c in containers]
+    if interferers.pool is not None:
+        strategies = list(interferers.pool.strategies)
+        for r, cmd in enumerate(cmds):
+            strategies[r * m + learner] = cmd
+        interferers.pool.strategies = tuple(strategies)
+    return cmds, containers
 
 
 class _Episodes:

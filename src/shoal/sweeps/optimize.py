@@ -24,7 +24,10 @@ Folder ``OUT``: ``spec.yaml`` (the spec and its fingerprint; another spec is ref
 parameter values), ``best.yaml`` (the best parameters, as a ``params:`` mapping for a
 scenario, plus any non-params paths as ``set`` overrides) and ``result.json``. A re-run replays
 the optimiser's generations from the stored evaluations (the same draws, the same tells) and
-computes only what is missing, so a stop loses at most the evaluation in progress.
+computes only what is missing, so a stop loses at most the generation in progress. The runs of
+a generation (population x seeds) go out together: every run of one scenario shape steps in
+one simulation (:func:`shoal.simulate.run_replicas`), the candidates' parameter values per
+replica.
 
 The baseline is evaluated first on the same seeds: the scenario's own values (evaluation 0).
 With one objective the result says whether the best beats it by more than the seed-to-seed
@@ -428,42 +431,61 @@ def search(
     def run(runs: list[RunSpec]) -> list[dict[str, Any]]:
         return run_rows(problem.base, problem.fixed, runs, pool, jobs)
 
-    def evaluate(values: dict[str, float] | None) -> Evaluation:
-        index = len(evals)
-        if index in done:
-            rows = done[index]
-            stored = {n: rows[0].get(n) for n in (values or {})}
-            if any(
-                not np.isclose(stored[n], v, rtol=1e-12, atol=0) for n, v in (values or {}).items()
-            ):
-                raise ParamsError(
-                    f"{short_repr(str(folder), 160)}: stored evaluation {index} was made at "
-                    f"{_describe(stored)}, the searcher now asks {_describe(values)} (another "
-                    "cma or optuna version?); use --force to start over"
-                )
-        else:
+    def evaluate(candidates: list[dict[str, float] | None]) -> list[Evaluation]:
+        """Every candidate's evaluation (None: the baseline), in order; the runs of those not
+        stored yet (a generation's population x seeds) go out as one batch: one simulation
+        per scenario shape (:func:`shoal.sweeps.execute.run_chunk`)."""
+        plans: list[tuple[int, dict[str, float] | None, dict[str, Any] | None]] = []
+        todo: list[RunSpec] = []
+        for values in candidates:
+            index = len(evals) + len(plans)
+            if index in done:
+                rows = done[index]
+                stored = {n: rows[0].get(n) for n in (values or {})}
+                if any(
+                    not np.isclose(stored[n], v, rtol=1e-12, atol=0)
+                    for n, v in (values or {}).items()
+                ):
+                    raise ParamsError(
+                        f"{short_repr(str(folder), 160)}: stored evaluation {index} was made at "
+                        f"{_describe(stored)}, the searcher now asks {_describe(values)} "
+                        "(another cma or optuna version?); use --force to start over"
+                    )
+                plans.append((index, values, None))
+                continue
             ov = problem.overrides(values)
             runs = [
                 RunSpec(index * problem.seeds + k, index, problem.first_seed + k, ov)
                 for k in range(problem.seeds)
             ]
             scenario_of(problem.base, problem.fixed, runs[0])  # a bad path fails here, one line
-            rows = run(runs)
-            for row in rows:
-                for key in ov:
-                    if key not in (values or {}):
-                        row.pop(key, None)
-                row.update(values or {})
-                row["evaluation"] = index
-            _write(folder, index, rows)
-        ev = Evaluation(index, values, rows, tuple(float(v) for v in problem.scores(rows)))
-        if index not in done:
-            log(f"evaluation {index}: {_describe(values)} -> "
-                + ", ".join(f"{v:.4g}" for v in ev.scores))  # fmt: skip
-        evals.append(ev)
-        return ev
+            plans.append((index, values, ov))
+            todo.extend(runs)
+        fresh: dict[int, list[dict[str, Any]]] = {}
+        for row in run(todo) if todo else []:
+            fresh.setdefault(row["point"], []).append(row)
+        out = []
+        for index, values, ov in plans:
+            if ov is None:
+                rows = done[index]
+            else:
+                rows = fresh[index]
+                for row in rows:
+                    for key in ov:
+                        if key not in (values or {}):
+                            row.pop(key, None)
+                    row.update(values or {})
+                    row["evaluation"] = index
+                _write(folder, index, rows)
+            ev = Evaluation(index, values, rows, tuple(float(v) for v in problem.scores(rows)))
+            if ov is not None:
+                log(f"evaluation {index}: {_describe(values)} -> "
+                    + ", ".join(f"{v:.4g}" for v in ev.scores))  # fmt: skip
+            evals.append(ev)
+            out.append(ev)
+        return out
 
-    evaluate(None)
+    evaluate([None])
     if searcher == "cma":
         _cma_loop(problem, evaluate, evals, budget, seed, popsize, sigma0)
     elif searcher in ("tpe", "nsga2"):
@@ -491,8 +513,8 @@ def _cma_loop(problem, evaluate, evals, budget, seed, popsize, sigma0) -> None:
         xs = es.ask()
         xs = xs[: budget - len(evals)]
         losses = []
-        for x in xs:
-            value = evaluate(problem.values(x)).scores[0]
+        for ev in evaluate([problem.values(x) for x in xs]):  # one generation, one batch
+            value = ev.scores[0]
             losses.append(-value if np.isfinite(value) else 1e300)
         if len(losses) < es.popsize:
             break  # the budget ends inside a generation
@@ -525,7 +547,8 @@ def _optuna_loop(problem, evaluate, evals, budget, seed, popsize, searcher) -> N
     while len(evals) < budget:
         trial = study.ask(dists)
         u = [trial.params[f"x{i}"] for i in range(len(problem.names))]
-        state, vals = told(evaluate(problem.values(u)))
+        (ev,) = evaluate([problem.values(u)])
+        state, vals = told(ev)
         study.tell(trial, vals, state=state)
 
 
@@ -624,10 +647,13 @@ def _pareto_result(spec, folder: Path, base, evals, defaults, marks) -> dict[str
         "evaluations": len(evals),
         "figure": figure,
         "marks": [
-            {"label": m.label, "values": e.values,
-             "objectives": dict(zip(labels, v.tolist(), strict=True))}
+            {
+                "label": m.label,
+                "values": e.values,
+                "objectives": dict(zip(labels, v.tolist(), strict=True)),
+            }
             for m, e, (_, v) in zip(spec.marks, marks, marked, strict=True)
-        ],  # fmt: skip
+        ],
     }
     (folder / "result.json").write_text(json.dumps(result, indent=2, default=_none) + "\n")
     return result
