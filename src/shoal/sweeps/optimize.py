@@ -567,25 +567,37 @@ def pareto(scores: np.ndarray) -> np.ndarray:
 
 
 def _marks(spec, problem: Problem, folder: Path, pool, jobs: int, log) -> list[Evaluation]:
-    """Each mark evaluated on the search's seeds (``marks.parquet/``, reused on a re-run)."""
+    """Each mark evaluated on the search's seeds (``marks.parquet/``, reused on a re-run);
+    the runs of the marks not stored go out as one batch, like a generation."""
     import pyarrow.parquet as pq
 
     where = folder / "marks.parquet"
     where.mkdir(exist_ok=True)
-    out = []
+    keys = [json.dumps(m.model_dump(mode="json"), sort_keys=True) for m in spec.marks]
+    found: dict[int, list[dict[str, Any]]] = {}
+    todo: list[RunSpec] = []
     for k, mark in enumerate(spec.marks):
         part = where / f"part-{k:06d}.parquet"
-        key = json.dumps(mark.model_dump(mode="json"), sort_keys=True)
         rows = pq.read_table(part).to_pylist() if part.exists() else []
-        if not rows or rows[0].get("mark") != key:
-            values = {**problem.start, **mark.values}
-            runs = [RunSpec(j, k, problem.first_seed + j, values) for j in range(problem.seeds)]
-            rows = run_rows(problem.base, problem.fixed, runs, pool, jobs)
-            for row in rows:
-                row["mark"] = key
-            write_part(part, rows)
+        if rows and rows[0].get("mark") == keys[k]:
+            found[k] = rows
+            continue
+        values = {**problem.start, **mark.values}
+        todo.extend(RunSpec(k * problem.seeds + j, k, problem.first_seed + j, values)
+                    for j in range(problem.seeds))  # fmt: skip
+    fresh: dict[int, list[dict[str, Any]]] = {}
+    for row in run_rows(problem.base, problem.fixed, todo, pool, jobs) if todo else []:
+        fresh.setdefault(row["point"], []).append(row)
+    out = []
+    for k, mark in enumerate(spec.marks):
+        if k not in found:
+            found[k] = fresh[k]
+            for row in found[k]:
+                row["mark"] = keys[k]
+            write_part(where / f"part-{k:06d}.parquet", found[k])
             log(f"mark {mark.label}: {_describe(mark.values)}")
-        out.append(Evaluation(k, {**problem.start, **mark.values}, rows, problem.scores(rows)))
+        values = {**problem.start, **mark.values}
+        out.append(Evaluation(k, values, found[k], problem.scores(found[k])))
     return out
 
 
