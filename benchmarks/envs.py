@@ -1,5 +1,5 @@
 """Steps per second of the learning environments: the vectorised interferer environment
-(R replicas of one simulation, shoal.ensemble) against a loop of R single environments.
+(R replicas of one shoal.simulate.Simulation) against a loop of R single environments.
 
 Both step the same R episodes (``evasion``, 3 UAVs with the UVDAR sensor model, 20 % message
 loss; the same episode seeds; the learner flies a fixed random action per replica), one
