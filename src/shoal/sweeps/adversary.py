@@ -470,12 +470,17 @@ def _shipped(strategy: str, spec: AdversarySpec, start: list[float] | None, like
 
 
 def _held_out(spec, folder: Path, base, entries, pool, jobs, log) -> dict[str, list[dict]]:
-    """Each entry's rows on the held-out seeds, stored as one part each (reused on re-run)."""
+    """Each entry's rows on the held-out seeds, stored as one part each (reused on re-run);
+    the runs of the entries not stored go out as one batch (one simulation per shape: the
+    entries differ only in their interferers)."""
     import pyarrow.parquet as pq
 
     where = folder / "heldout.parquet"
     where.mkdir(exist_ok=True)
-    out = {}
+    count = spec.held_out.count
+    found: dict[str, list[dict]] = {}
+    todo: list[tuple[int, str, str]] = []
+    runs: list[RunSpec] = []
     for k, (label, ifs) in enumerate(entries.items()):
         if ifs is not None and not ifs:
             continue
@@ -485,17 +490,23 @@ def _held_out(spec, folder: Path, base, entries, pool, jobs, log) -> dict[str, l
         if part.exists():
             rows = pq.read_table(part).to_pylist()
             if rows and rows[0].get("entry_key") == key:
-                out[label] = rows
+                found[label] = rows
                 continue
-        runs = [RunSpec(j, k, spec.held_out.first + j, values) for j in range(spec.held_out.count)]
-        rows = run_rows(base, spec.set, runs, pool, jobs)
+        todo.append((k, label, key))
+        runs += [RunSpec(k * count + j, k, spec.held_out.first + j, values) for j in range(count)]
+    fresh: dict[int, list[dict]] = {}
+    for row in run_rows(base, spec.set, runs, pool, jobs) if runs else []:
+        fresh.setdefault(row["point"], []).append(row)
+    for k, label, key in todo:
+        rows = fresh[k]
         for row in rows:
             row.pop("interferers", None)
             row.update(entry=label, entry_key=key)
-        write_part(part, rows)
+        write_part(where / f"part-{k:06d}.parquet", rows)
         log(f"held out: {label}: {len(rows)} runs")
-        out[label] = rows
-    return out
+        found[label] = rows
+    # in the entries' order
+    return {label: found[label] for label in entries if label in found}
 
 
 def _report(spec, folder: Path, worst_sc, evals, held, rho, result, log) -> None:
