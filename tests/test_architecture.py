@@ -59,6 +59,7 @@ WORLD = {
     "shoal.ensemble",
     "shoal.ensemble_kernels",
     "shoal.ros.world",
+    "shoal.envs",
 }
 
 

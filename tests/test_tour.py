@@ -285,6 +285,15 @@ CHECKS: dict[str, Callable] = {
     "shoal optimize evasion-gains --jobs 2": covered_by(
         "test_optimize.py::test_optimize_improves_resumes_and_writes_usable_params"
     ),
+    "shoal optimize evasion-pareto --jobs 2": covered_by(
+        "test_optimize.py::test_multi_objective_front_files_and_resume"
+    ),
+    "shoal adversary evasion-worst --jobs 2": covered_by(
+        "test_adversary.py::test_study_writes_the_worst_case_and_resumes"
+    ),
+    "shoal run evasion --controller my_policy.py:factory": covered_by(
+        "test_envs.py::test_shoal_run_takes_a_policy_controller"
+    ),
 }  # fmt: skip
 
 

@@ -21,6 +21,7 @@ if __name__ in ("__main__", "__mp_main__") or stopping.is_command():
     stopping.take_signals()  # before the heavy imports below (a sweep's worker: dies with it)
 
 import errno
+import functools
 import json
 import math
 import os
@@ -279,6 +280,13 @@ def run_cmd(
             "runs share the machine)"
         ),
     ] = "auto",
+    controller: Annotated[
+        str | None,
+        typer.Option(
+            help="a user's onboard controller factory, MODULE:NAME or FILE.py:NAME (e.g. a "
+            "learned policy: shoal.envs.policy_controller), run per agent"
+        ),
+    ] = None,
 ) -> None:
     """Run a scenario and write its run folder.
 
@@ -291,6 +299,7 @@ def run_cmd(
     from shoal.simulate import run
 
     _set_threads(threads)
+    factory = _load_controller(controller) if controller is not None else None
     overrides = list(set_ or [])
     if seed is not None:
         if seed < 0:
@@ -373,6 +382,8 @@ def run_cmd(
         f"seed {sc.seed})"
     )
     try:
+        if factory is not None:
+            run = functools.partial(run, controller=factory)
         result = _run_with_progress(run, sc, folder, resume)
     except KeyboardInterrupt:
         err_console.print(
@@ -388,6 +399,32 @@ def run_cmd(
         f"run folder: [bold]{escape(str(folder))}[/]  (wall time {result.wall_time:.1f} s)"
     )
     _print_unsafe(result.metrics, sc.params.safety_distance, folder, result.timeseries)
+
+
+def _load_controller(spec: str):
+    """The controller factory ``MODULE:NAME`` or ``FILE.py:NAME`` names (one line if not)."""
+    import importlib
+    import importlib.util
+
+    where, _, name = spec.rpartition(":")
+    if not where or not name.isidentifier():
+        _fail(f"--controller {flat(spec, 120)}: expected MODULE:NAME or FILE.py:NAME")
+    try:
+        if where.endswith(".py"):
+            path = Path(where)
+            if not path.is_file():
+                _fail(f"--controller {flat(spec, 120)}: no such file {flat(where, 120)}")
+            mod_spec = importlib.util.spec_from_file_location(path.stem, path)
+            module = importlib.util.module_from_spec(mod_spec)  # type: ignore[arg-type]
+            mod_spec.loader.exec_module(module)  # type: ignore[union-attr]
+        else:
+            module = importlib.import_module(where)
+    except (ImportError, SyntaxError) as err:
+        _fail(f"--controller {flat(spec, 120)}: cannot import it ({type(err).__name__}: {err})")
+    factory = getattr(module, name, None)
+    if not callable(factory):
+        _fail(f"--controller {flat(spec, 120)}: {name} is not a controller factory in it")
+    return factory
 
 
 def _run_with_progress(run, sc, folder, resume=False):
@@ -1187,10 +1224,12 @@ def optimize_cmd(
     jobs: Annotated[int, typer.Option(help="worker processes per evaluation")] = 1,
     force: Annotated[bool, typer.Option("--force", help="empty the folder first")] = False,
 ) -> None:
-    """Tune scenario parameters with CMA-ES; every evaluation runs all the spec's seeds.
+    """Tune scenario parameters with CMA-ES or Optuna (TPE, NSGA-II); every evaluation runs
+    all the spec's seeds.
 
     Resumable: the same command in the same folder replays the stored evaluations and goes
-    on. Writes best.yaml (a params: mapping) and result.json.
+    on. Writes best.yaml (a params: mapping) and result.json; with several objectives the
+    Pareto front: pareto.csv, pareto.md, pareto.png and front/point-NN.yaml.
     """
     _need("optimize", "optimize", ("cma",))
     from shoal.sweeps.optimize import load_optimize_spec, optimize
@@ -1203,6 +1242,8 @@ def optimize_cmd(
             f"{', '.join(examples)})"
         )
     spec = load_optimize_spec(spec_file)
+    if spec.searcher != "cma":
+        _need("optimize", "optimize", ("optuna",))
     folder = out or Path("optimize") / folder_name(spec.name)
     try:
         result = optimize(spec, folder, force=force, jobs=jobs,
@@ -1213,6 +1254,15 @@ def optimize_cmd(
             markup=False,
         )
         raise typer.Exit(EXIT_INTERRUPTED) from None
+    if "front" in result:  # several objectives
+        console.print(
+            f"Pareto front: {len(result['front'])} of {result['evaluations']} evaluations "
+            f"({', '.join(result['objectives'])}); the scenario's own values "
+            f"{'on' if result['baseline']['on_front'] else 'not on'} it; table, figure and "
+            f"one scenario per point in {folder}",
+            markup=False,
+        )
+        return
     base, best = result["baseline"], result["best"]
     verdict = (
         "better than the baseline by more than the seed-to-seed spread"
@@ -1226,6 +1276,46 @@ def optimize_cmd(
         markup=False,
     )
 
+
+@app.command("adversary")
+def adversary_cmd(
+    spec_file: Annotated[str, typer.Argument(help="adversary spec YAML or shipped example name")],
+    out: Annotated[
+        Path | None, typer.Option(help="study folder (default: adversary/<name>)")
+    ] = None,
+    jobs: Annotated[int, typer.Option(help="worker processes per evaluation")] = 1,
+    force: Annotated[bool, typer.Option("--force", help="empty the folder first")] = False,
+) -> None:
+    """Search for the interferer that breaks the evasion (falsification): CMA-ES or TPE over
+    the interferers' parameters, driving down the requirement's robustness over the spec's
+    seeds; then the worst found on held-out seeds against the shipped strategies.
+
+    Resumable like shoal optimize. Writes worst.yaml (a scenario), result.json and
+    report/report.md (figures, an animation of the worst run).
+    """
+    from shoal.sweeps.adversary import load_adversary_spec
+
+    spec = load_adversary_spec(spec_file)
+    _need("adversary", "optimize", ("cma",) if spec.searcher == "cma" else ("optuna",))
+    from shoal.sweeps.adversary import adversary
+
+    folder = out or Path("adversary") / folder_name(spec.name)
+    try:
+        result = adversary(spec, folder, force=force, jobs=jobs,
+                           log=lambda s: console.print(s, markup=False))  # fmt: skip
+    except KeyboardInterrupt:
+        err_console.print(
+            f"interrupted: the evaluations made are kept in {folder}; the same command resumes",
+            markup=False,
+        )
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+    entries = result["held_out"]["entries"]
+    console.print(
+        "held-out robustness (mean, min): "
+        + "; ".join(f"{k} {v['mean']:.3g}, {v['min']:.3g}" for k, v in entries.items())
+        + f"; worst case in {folder / 'worst.yaml'}, report in {folder / 'report'}",
+        markup=False,
+    )
 
 def main() -> None:
     """Console entry point: the commands, with the error handling of the module docstring;

@@ -662,8 +662,20 @@ class Simulation:
     def step(self) -> StepRecord | list[StepRecord]:
         """Advance one control step through every phase; return the step's record (R = 1),
         or each replica's (none when the replicas are measured together)."""
+        return self.finish_step(*self.begin_step())
+
+    def begin_step(self) -> tuple[Observations, NDArray[np.bool_], Inbox]:
+        """The sense and communicate phases of a step: what every agent perceives, whether a
+        member of each replica reacts, what every agent receives; :meth:`finish_step` does
+        the rest (a learning environment acts in between)."""
         obs, reacting = self.timed("sense", self.sense)
-        inbox = self.timed("communicate", self.communicate)
+        return obs, reacting, self.timed("communicate", self.communicate)
+
+    def finish_step(
+        self, obs: Observations, reacting: NDArray[np.bool_], inbox: Inbox
+    ) -> StepRecord | list[StepRecord]:
+        """The decide, transmit, record and act phases of the step :meth:`begin_step`
+        began; return the step's record (or records, as :meth:`step`)."""
         decision = self.timed("decide", self.decide, obs, inbox)
         self.timed("communicate", self.transmit, decision)
         record = self.timed("record", self._record, obs, reacting, inbox, decision)

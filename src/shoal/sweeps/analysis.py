@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from shoal.sweeps.store import SPEC, read_runs
+from shoal.sweeps.store import SPEC, read_runs, read_spec_file
 
 __all__ = ["METRICS", "RATES", "binomial_interval", "decimals", "mean_interval", "write_report"]
 
@@ -396,7 +396,7 @@ def _unsafe(ok: list[dict], spec: dict) -> str | None:
 def unsafe_line(folder: str | Path) -> str | None:
     """The unsafe line of a sweep folder's complete runs, or None when every run was safe."""
     folder = Path(folder)
-    spec = (yaml.safe_load((folder / SPEC).read_text()) or {}).get("spec", {})
+    spec = read_spec_file(folder).get("spec", {})
     rows = [r for r in read_runs(folder).to_pylist() if r.get("status") == "complete"]
     return _unsafe(rows, spec)
 
