@@ -9,13 +9,7 @@ import numpy as np
 import pytest
 
 from shoal.controller_template import TemplateController
-from shoal.ensemble import (
-    Ensemble,
-    ReplicaDraws,
-    ReplicaSearch,
-    group_shapes,
-    run_ensemble,
-)
+from shoal.ensemble import Ensemble, group_shapes, run_ensemble
 from shoal.ensemble_kernels import (
     replica_counts,
     replica_cross_pairs,
@@ -29,6 +23,7 @@ from shoal.metrics import SERIES, MetricsAccumulator, MetricsConfig
 from shoal.metrics.core import replica_measure
 from shoal.neighbors import CellListSearch, cross_pairs
 from shoal.params import ParamsError
+from shoal.replicas import ReplicaDraws, ReplicaSearch
 from shoal.scenario import builtin_scenarios, load_scenario
 from shoal.simulate import run
 

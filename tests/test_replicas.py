@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from shoal.ensemble import Layout, check_shapes
 from shoal.params import ParamsError
 from shoal.recording import read_table
+from shoal.replicas import Layout, check_shapes
 from shoal.scenario import builtin_scenarios, load_scenario
 from shoal.simulate import Simulation, run, run_replicas
 

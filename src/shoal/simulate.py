@@ -60,7 +60,18 @@ from numpy.typing import NDArray
 from shoal import __version__, forces
 from shoal.boundary import Decision, Inbox, Observations
 from shoal.engines import BatchOnboard, ControllerFactory, PerAgentOnboard
-from shoal.ensemble import (
+from shoal.ensemble_kernels import replica_min_norm
+from shoal.faults import Faults
+from shoal.hostile import Hostile
+from shoal.interferers import Interferers
+from shoal.jit import jit
+from shoal.metrics.core import ObstacleContacts
+from shoal.neighbors import CellListSearch, NeighborSearch
+from shoal.obstacles import ObstacleWorld
+from shoal.params import ParamsError, SwarmParams
+from shoal.radio import ArrayRadio, Radio
+from shoal.recording import Recorder, StepRecord, write_atomic
+from shoal.replicas import (
     VECTOR_AGENTS,
     GroupedOnboard,
     Layout,
@@ -76,17 +87,6 @@ from shoal.ensemble import (
     vector_radio,
     vector_sensing,
 )
-from shoal.ensemble_kernels import replica_min_norm
-from shoal.faults import Faults
-from shoal.hostile import Hostile
-from shoal.interferers import Interferers
-from shoal.jit import jit
-from shoal.metrics.core import ObstacleContacts
-from shoal.neighbors import CellListSearch, NeighborSearch
-from shoal.obstacles import ObstacleWorld
-from shoal.params import ParamsError, SwarmParams
-from shoal.radio import ArrayRadio, Radio
-from shoal.recording import Recorder, StepRecord, write_atomic
 from shoal.scenario import GeneratorConfig, Scenario, SwarmConfig
 from shoal.sensors import Sensing
 from shoal.sensors.gnss import Gnss
@@ -318,7 +318,7 @@ class Simulation:
     run is R = 1; :mod:`shoal.ensemble` says how the replicas are stepped as one).
 
     ``scenario``: one :class:`~shoal.scenario.Scenario`, or a sequence of R of one shape
-    (:func:`~shoal.ensemble.check_shapes`: they may differ in their seed and their
+    (:func:`~shoal.replicas.check_shapes`: they may differ in their seed and their
     interferers' settings). Replica r's agents are rows ``r * N`` to ``r * N + N - 1`` of
     every array of the world state; each replica's results are bit for bit those of its
     single run.
@@ -455,7 +455,7 @@ class Simulation:
     # -- set-up -----------------------------------------------------------------------------
     def _each(self, parts: list[_T]) -> Any:
         """A world part from one object per replica: the object itself for one replica,
-        else :class:`~shoal.ensemble.Parts` over them."""
+        else :class:`~shoal.replicas.Parts` over them."""
         return parts[0] if self.replicas == 1 else Parts(parts, self.layout)
 
     def _part(self, part: Any, r: int) -> Any:

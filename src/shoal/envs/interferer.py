@@ -243,7 +243,7 @@ def _steer_replicas(
     interferers: Any, learner: int, m: int
 ) -> tuple[list[Commanded], list[Interferers]]:
     """Each replica's interferer ``learner`` made :class:`Commanded`, in a simulation's
-    interferers: one container (R = 1), or a :class:`~shoal.ensemble.ReplicaInterferers`
+    interferers: one container (R = 1), or a :class:`~shoal.replicas.ReplicaInterferers`
     (its replicas' containers, and its pooled container where it flies them as one, rows
     ``r * m + learner``). Returns the commanded strategies and the replicas' containers."""
     if isinstance(interferers, Interferers):
