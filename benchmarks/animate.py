@@ -31,10 +31,10 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = ap.parse_args()
 
-    from shoal.animate import animate_run
-    from shoal.runs import completed_run
-    from shoal.scenario import load_scenario
-    from shoal.simulate import run
+    from shoal.sim.runs import completed_run
+    from shoal.sim.scenario import load_scenario
+    from shoal.sim.simulate import run
+    from shoal.view.animate import animate_run
 
     sc = load_scenario("open-flock", [f"swarm.n={args.n}", f"duration={args.duration}"])
     if completed_run(args.run, sc) is None:

@@ -1,5 +1,5 @@
 """Steps per second of the learning environments: the vectorised interferer environment
-(R replicas of one shoal.simulate.Simulation) against a loop of R single environments.
+(R replicas of one shoal.sim.simulate.Simulation) against a loop of R single environments.
 
 Both step the same R episodes (``evasion``, 3 UAVs with the UVDAR sensor model, 20 % message
 loss; the same episode seeds; the learner flies a fixed random action per replica), one
@@ -24,8 +24,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--loop-steps", type=int, default=10)
     args = ap.parse_args()
-    from shoal.envs import InterfererEnv, InterfererVectorEnv
     from shoal.jit import set_threads
+    from shoal.studies.envs import InterfererEnv, InterfererVectorEnv
 
     set_threads(1)
     over = ["radio.drop_probability=0.2"]

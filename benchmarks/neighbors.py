@@ -14,9 +14,9 @@ import time
 
 import numpy as np
 
-from shoal.neighbors import CellListSearch, KDTreeSearch
-from shoal.scenario import load_scenario
-from shoal.simulate import initial_positions
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import initial_positions
+from shoal.world.neighbors import CellListSearch, KDTreeSearch
 
 
 def _layouts(n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:

@@ -1,8 +1,8 @@
 """Ensembles of replicas against a loop of single in-process runs, in one sitting.
 
-Each study runs its scenarios as ensembles (``shoal.simulate.run_replicas`` in this process,
-or ``shoal.ensemble.run_ensemble`` over ``--jobs`` processes), then the first ``--sample``
-of them one after the other with ``shoal.simulate.run`` (each checked equal to its replica,
+Each study runs its scenarios as ensembles (``shoal.sim.simulate.run_replicas`` in this process,
+or ``shoal.sim.ensemble.run_ensemble`` over ``--jobs`` processes), then the first ``--sample``
+of them one after the other with ``shoal.sim.simulate.run`` (each checked equal to its replica,
 key by key, wall time aside); the loop's time is extrapolated to every run. One compute
 thread per process. Prints one JSON line per study.
 
@@ -28,7 +28,7 @@ import numpy as np
 
 
 def _study(name: str) -> list:
-    from shoal.scenario import load_scenario
+    from shoal.sim.scenario import load_scenario
 
     if name == "evasion":
         return [load_scenario("evasion", [f"seed={k}"]) for k in range(1000)]
@@ -64,8 +64,8 @@ def _same(a: dict, b: dict) -> bool:
 
 
 def measure(name: str, jobs: int, sample: int) -> dict:
-    from shoal.ensemble import run_ensemble
-    from shoal.simulate import run, run_replicas
+    from shoal.sim.ensemble import run_ensemble
+    from shoal.sim.simulate import run, run_replicas
 
     scenarios = _study(name)
     warm = scenarios[0].model_copy(update={"duration": 0.3})

@@ -53,8 +53,8 @@ def _child(job: dict) -> dict:
     import numpy as np
 
     from shoal.jit import set_threads, threads
-    from shoal.scenario import load_scenario
-    from shoal.simulate import PHASES, Simulation
+    from shoal.sim.scenario import load_scenario
+    from shoal.sim.simulate import PHASES, Simulation
 
     n, steps, engine, events = job["n"], job["steps"], job["engine"], job["events"]
     set_threads(job["threads"])

@@ -6,8 +6,8 @@ processes:
 
 (a) ``python -m shoal.cli run evasion --seed k --duration D --out DIR``, one process per run
     (what a shell loop over seeds does), ``--jobs`` at a time, for a sample of seeds;
-(b) ``shoal.simulate.run`` in a loop, one worker process per job, for a sample of seeds;
-(c) ``shoal.ensemble.run_ensemble``: all seeds, split into ``--jobs`` halves, one ensemble
+(b) ``shoal.sim.simulate.run`` in a loop, one worker process per job, for a sample of seeds;
+(c) ``shoal.sim.ensemble.run_ensemble``: all seeds, split into ``--jobs`` halves, one ensemble
     per process (every seed measured, nothing extrapolated).
 
 (a) and (b) are extrapolated from their samples to all seeds (their cost per run does not
@@ -30,8 +30,8 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from shoal.ensemble import run_ensemble
-from shoal.scenario import load_scenario
+from shoal.sim.ensemble import run_ensemble
+from shoal.sim.scenario import load_scenario
 
 SCENARIO = "evasion"
 
@@ -42,7 +42,7 @@ def _scenario(seed: int, duration: float):
 
 def _singles(seeds: list[int], duration: float) -> list[dict]:
     from shoal.jit import set_threads
-    from shoal.simulate import run
+    from shoal.sim.simulate import run
 
     set_threads(1)
     return [run(_scenario(s, duration)).metrics for s in seeds]

@@ -14,8 +14,8 @@ import sys
 
 from scipy.spatial import cKDTree
 
-from shoal.scenario import load_scenario
-from shoal.simulate import run
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
 
 
 def overrides(d: float, k1c: float, k1s: float) -> list[str]:

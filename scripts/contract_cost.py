@@ -1,7 +1,7 @@
 """The cost of the onboard input contract in the batch engine's step.
 
 Runs ``open-flock`` with ``--n`` agents (random disc start) for ``--steps`` control steps
-and measures the time spent in the contract's checks (``shoal.contract.check_observations``
+and measures the time spent in the contract's checks (``shoal.onboard.contract.check_observations``
 and ``clean_observations``, called at the start of every ``BatchController.step``) against
 the whole decide phase (``Simulation.phase_seconds["decide"]``), in the same run::
 
@@ -22,9 +22,9 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=200)
     args = ap.parse_args()
 
-    import shoal.batch.engine as engine
-    from shoal.scenario import load_scenario
-    from shoal.simulate import Simulation
+    import shoal.onboard.batch.engine as engine
+    from shoal.sim.scenario import load_scenario
+    from shoal.sim.simulate import Simulation
 
     spent = [0.0]
     check, clean = engine.check_observations, engine.clean_observations

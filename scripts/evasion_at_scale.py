@@ -14,7 +14,7 @@ Examples::
     python scripts/evasion_at_scale.py --n 1000 --seeds 10 --variants baseline paper best
     python scripts/evasion_at_scale.py --n 1000 --seeds 1 --study      # the crowding study
 
-Runs are plain ``shoal.simulate.run`` (batch engine), one after the other.
+Runs are plain ``shoal.sim.simulate.run`` (batch engine), one after the other.
 """
 
 from __future__ import annotations
@@ -29,12 +29,12 @@ from typing import ClassVar
 import numpy as np
 from scipy.spatial import cKDTree
 
-from shoal import forces
 from shoal.boundary import Mode, row_starts
-from shoal.metrics import METRICS, Metric
-from shoal.metrics.scale import near_pairs
-from shoal.scenario import load_scenario
-from shoal.simulate import run
+from shoal.onboard import forces
+from shoal.sim.metrics import METRICS, Metric
+from shoal.sim.metrics.scale import near_pairs
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
 
 #: UVDAR-like errors on, as evasion.yaml's ``sensing:`` block and filter setting.
 UVDAR = [
@@ -284,13 +284,13 @@ class Crowding(Metric):
     break the safety distance l = 1 m, and those inside it) at a step, with ``u`` the unit vector
     from i to j (true positions): the closing components ``F . u`` (positive: pushes i into
     j) of its total force F_T (the decision), of its escape force E and its separation force
-    S (recomputed from i's own observation rows with :mod:`shoal.forces`, the paper's mean),
+    S (recomputed from i's own observation rows with :mod:`shoal.onboard.forces`, the paper's mean),
     and of the rest ``F_T - E - S`` (cohesion, alignment, following); the pair's modes; and
     whether ``k_pa |F_T|`` is above the vehicle's acceleration limit (the budget that escape
     and separation share); and the closing speed ``(v_i - v_j) . u`` (true velocities, m/s;
     the pair's own closing speed, counted once from each side); and ``n``, the neighbours i
     localises within r_B (the 1/n of the mean, ``crowd_neighbors``). Needs the run's
-    :class:`~shoal.params.SwarmParams`: :func:`crowding_metric` binds them. Summary keys
+    :class:`~shoal.onboard.params.SwarmParams`: :func:`crowding_metric` binds them. Summary keys
     start with ``crowd_``.
     """
 
@@ -457,7 +457,7 @@ def trace_metric(params, radius, pair=None):
 
 
 def crowding_metric(params, max_acceleration):
-    """Register :class:`Crowding` bound to a run's parameters (shoal.metrics.METRICS)."""
+    """Register :class:`Crowding` bound to a run's parameters (shoal.sim.metrics.METRICS)."""
     Crowding.params = params
     Crowding.max_acceleration = max_acceleration
     METRICS[Crowding.name] = Crowding

@@ -14,7 +14,7 @@ starts at 0 and escapes towards +x). The last lines sum the collisions and give 
 agent and run, the captures and the range of the closest interferer approach.
 
 ``--terms`` records the force terms of every agent at every step (one
-:class:`~shoal.controller.SwarmController` per agent, as the reference engine runs them) and
+:class:`~shoal.onboard.controller.SwarmController` per agent, as the reference engine runs them) and
 prints, per seed, how the static-obstacle term meets the escape: the Active agent-steps, those
 with a pole in the term's range, those whose obstacle term points against the escape force
 ``E`` (its component along E negative) and those where that component outweighs ``|E|`` (the
@@ -29,9 +29,9 @@ from typing import Any
 import numpy as np
 
 from shoal.boundary import Mode
-from shoal.controller import SwarmController
-from shoal.scenario import load_scenario
-from shoal.simulate import run
+from shoal.onboard.controller import SwarmController
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
 
 
 class _Recording(SwarmController):

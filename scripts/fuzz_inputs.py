@@ -238,7 +238,7 @@ def _set_path(doc: Any, path: tuple, value: Any) -> None:
 
 def _resolved(base: dict[str, Any]) -> dict[str, Any]:
     sys.path.insert(0, str(SRC))
-    from shoal.scenario import Scenario
+    from shoal.sim.scenario import Scenario
 
     return Scenario.from_dict(base).model_dump(mode="json")
 
@@ -604,7 +604,7 @@ def _leaves() -> dict[str, list]:
         _LEAVES["explicit"] = _leaf_paths(_resolved(BASE_EXPLICIT))
         _LEAVES["generator"] = _leaf_paths(_resolved(BASE_GENERATOR))
         sys.path.insert(0, str(SRC))
-        from shoal.scenario import load_scenario
+        from shoal.sim.scenario import load_scenario
 
         _LEAVES["builtin"] = _leaf_paths(load_scenario("evasion").model_dump(mode="json"))
     return _LEAVES
@@ -683,8 +683,8 @@ def _templates() -> dict[str, Path]:
     once per process), which the folder families copy and damage."""
     if not _TEMPLATES:
         sys.path.insert(0, str(SRC))
-        from shoal.scenario import load_scenario
-        from shoal.simulate import run
+        from shoal.sim.scenario import load_scenario
+        from shoal.sim.simulate import run
 
         root = Path(tempfile.mkdtemp(prefix="shoal-fuzz-templates-"))
         sc = load_scenario("evasion", ["duration=1", "record.chunk_steps=3"])
@@ -791,7 +791,7 @@ def classify(case: Case, code: int | None, stderr: str, stdout: str, root: Path)
 def _holder(folder: Path, env: dict) -> subprocess.Popen:
     """A process holding ``folder``'s writer lock until it is killed."""
     code = (
-        "import sys, time; from shoal.runs import hold_folder\n"
+        "import sys, time; from shoal.sim.runs import hold_folder\n"
         f"with hold_folder({str(folder)!r}):\n    print('held', flush=True); time.sleep(600)\n"
     )
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, env=env)
@@ -813,7 +813,7 @@ def _run_cli(case: Case, work: Path, env: dict, timeout: float):
         if case.signal_at is not None:
             name, at = case.signal_at
             deadline = time.monotonic() + timeout
-            from shoal.stopping import catches
+            from shoal.sim.stopping import catches
 
             while proc.poll() is None and not catches(proc.pid):
                 if time.monotonic() > deadline:
@@ -910,7 +910,7 @@ def _onboard_input(rng: random.Random):
     import numpy as np
 
     from shoal.boundary import Message, Odometry, Perception
-    from shoal.controller import SwarmController
+    from shoal.onboard.controller import SwarmController
 
     n = rng.randint(0, 6)
     n_agents = rng.choice([None, n + 1, n + 4])

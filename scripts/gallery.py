@@ -8,7 +8,7 @@ Each size is one run of ``open-flock`` (a flock of N agents in open space, evasi
 ``swarm.n`` set, seed 0, 60 s, its pursuer replaced by an interferer that flies straight
 through the swarm and on (:data:`FLY_THROUGH`), so that the alarm spreads and then clears
 and every figure kind is drawn; a run folder already complete in ``--work`` is not run
-again. The figures are written by :func:`shoal.plots.plot_run` at ``--dpi`` (default
+again. The figures are written by :func:`shoal.view.plots.plot_run` at ``--dpi`` (default
 60: small files, a few hundred kB for the whole gallery) into ``--out/n<N>/``, and the
 Markdown table that docs/visualisation.md holds is printed.
 """
@@ -18,10 +18,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from shoal.plots import FIGURES, FigureStyle, plot_run
-from shoal.runs import completed_run
-from shoal.scenario import load_scenario
-from shoal.simulate import run
+from shoal.sim.runs import completed_run
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
+from shoal.view.plots import FIGURES, FigureStyle, plot_run
 
 SIZES = (3, 50, 1000)
 #: The interferer of the gallery: from 60 m to the side of the swarm's centroid straight

@@ -1,7 +1,7 @@
 """Learn an interferer policy with CMA-ES on the vectorised environment (no RL framework).
 
 The policy is linear: ``action = tanh(W f + b)`` with ``f`` the observation of
-:class:`shoal.envs.InterfererVectorEnv` scaled (positions / 10 m, velocities / 2 m/s). Each
+:class:`shoal.studies.envs.InterfererVectorEnv` scaled (positions / 10 m, velocities / 2 m/s). Each
 generation, every one of the ``popsize`` candidates flies ``episodes`` episodes, all of them
 replicas of one simulation (``popsize x episodes`` replicas stepped together); a candidate's
 fitness is its mean return (the drop of its closest approach to any UAV, m). The learning
@@ -49,8 +49,8 @@ def main() -> None:
     args = ap.parse_args()
     import cma
 
-    from shoal.envs import InterfererVectorEnv
     from shoal.jit import set_threads
+    from shoal.studies.envs import InterfererVectorEnv
 
     set_threads(1)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -2,7 +2,7 @@
 
     python scripts/ros_sitl_compare.py [SCENARIO] [--duration S] [--out DIR]
 
-Runs SCENARIO (default ``evasion``) with :func:`shoal.simulate.run` (in-process) and with
+Runs SCENARIO (default ``evasion``) with :func:`shoal.sim.simulate.run` (in-process) and with
 ``shoal ros launch`` (roscore, the world and one ``shoal ros node`` process per UAV), then
 prints t_d, t_e, t_ed, the closest approaches (of the swarm, and per UAV to the interferer
 and to its nearest neighbour), each UAV's mode sequence (mode@start time), the SITL run's
@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from shoal.recording import read_table
-from shoal.scenario import load_scenario
-from shoal.simulate import run
+from shoal.sim.recording import read_table
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
 
 MODES = "NAP"  # Normal, Active, Passive
 

@@ -25,8 +25,8 @@ VOLATILE = {"wall_time_s"}
 
 
 def write(out: Path) -> None:
-    from shoal.scenario import builtin_scenarios, load_scenario
-    from shoal.simulate import run
+    from shoal.sim.scenario import builtin_scenarios, load_scenario
+    from shoal.sim.simulate import run
 
     for name in sorted(builtin_scenarios()):
         for engine in ENGINES:

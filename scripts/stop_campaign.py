@@ -48,7 +48,7 @@ SRC = ROOT / "src"
 ENV = {**os.environ, "PYTHONPATH": str(SRC), "SHOAL_DEBUG": "", "PYTHONUNBUFFERED": "1"}
 sys.path.insert(0, str(SRC))
 
-from shoal.stopping import alive, catches, descendants  # noqa: E402
+from shoal.sim.stopping import alive, catches, descendants  # noqa: E402
 
 
 def _default_signals() -> None:
@@ -67,7 +67,7 @@ def shoal(*args: str, **kw) -> subprocess.Popen:
 
 def truthful(folder: Path) -> str | None:
     """Why a stopped run's folder is not truthful, or None."""
-    from shoal.recording import PROGRESS, verify_tables
+    from shoal.sim.recording import PROGRESS, verify_tables
 
     if not folder.exists():
         return None
@@ -158,7 +158,7 @@ def same_folders(a: Path, b: Path) -> str | None:
     """'' ... None when the run folders hold equal tables and metrics (but the wall time)."""
     import numpy as np
 
-    from shoal.recording import TABLES, read_table
+    from shoal.sim.recording import TABLES, read_table
 
     for name in TABLES:
         x, y = read_table(a, name), read_table(b, name)
@@ -226,7 +226,7 @@ def sigkill(args) -> Counter:
 
 
 def double(args) -> Counter:
-    from shoal.runs import folder_problem, run_status
+    from shoal.sim.runs import folder_problem, run_status
 
     counts: Counter = Counter()
     for k in range(args.trials):
@@ -286,8 +286,8 @@ def sweepkill(args) -> Counter:
 def cost(args) -> Counter:
     """Time one checkpoint of ``open-flock`` at ``--n`` agents and 100 steps of it, in one
     process: the share of the run's time a checkpoint every max(100 steps, 10 s) costs."""
-    from shoal.scenario import load_scenario
-    from shoal.simulate import Simulation, _checkpoint
+    from shoal.sim.scenario import load_scenario
+    from shoal.sim.simulate import Simulation, _checkpoint
 
     for n in args.n:
         sc = load_scenario("open-flock", [f"swarm.n={n}", "swarm.generator.kind=disc"])

@@ -1,8 +1,8 @@
 """One agent's view of the batch protocol kernel, with AlarmProtocol's interface.
 
-:class:`KernelProtocol` drives :class:`shoal.batch.protocol.BatchProtocol` (the compiled
+:class:`KernelProtocol` drives :class:`shoal.onboard.batch.protocol.BatchProtocol` (the compiled
 protocol of N agents) for one agent, so that the rule tests written against
-:class:`shoal.protocol.AlarmProtocol` run unchanged against the kernel. The agent is row
+:class:`shoal.onboard.protocol.AlarmProtocol` run unchanged against the kernel. The agent is row
 ``agent_id`` of a small swarm whose other rows receive nothing and sense nothing; only the
 agent's own messages and events are returned.
 """
@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from shoal.batch.protocol import BatchProtocol
 from shoal.boundary import EVENT_KINDS, Inbox, Message, MessageBatch, Mode, ProtocolEvent
-from shoal.params import ProtocolParams
-from shoal.protocol import OriginRecord
+from shoal.onboard.batch.protocol import BatchProtocol
+from shoal.onboard.params import ProtocolParams
+from shoal.onboard.protocol import OriginRecord
 
 #: Rows of the swarm behind the adapter: agent and origin ids must be below this.
 ROWS = 64

@@ -1,17 +1,17 @@
 """Plain, slow twins of the batch engine's kernels, for the tests to compare with.
 
 Each twin computes what its kernel computes in the most direct way: a Python loop over the
-agents and their rows, the magnitudes from the scalar equations of :mod:`shoal.equations`,
-sums in row order, the forces of each mode as :func:`shoal.controller.mode_forces` lists them.
-No blocks, no scratch, no index lists. The tuned kernels must equal these bit for bit.
+agents and their rows, the magnitudes from the scalar equations of :mod:`shoal.onboard.equations`,
+sums in row order, the forces of each mode as :func:`shoal.onboard.controller.mode_forces` lists
+them. No blocks, no scratch, no index lists. The tuned kernels must equal these bit for bit.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from shoal.batch.forces import ForceParams, ForceSets
-from shoal.equations import (
+from shoal.onboard.batch.forces import ForceParams, ForceSets
+from shoal.onboard.equations import (
     cohesion_eps,
     desired_axis,
     escape_sigma,
@@ -30,7 +30,8 @@ def mode_forces(
     prm: ForceParams, sets: ForceSets, obstacles: bool, dt: float, c: float, dt2: float,
     ttc=None,
 ):  # fmt: skip
-    """The twin of :func:`shoal.batch.forces.mode_forces`: ``(total, desired)``, (N, 3) each.
+    """The twin of :func:`shoal.onboard.batch.forces.mode_forces`: ``(total, desired)``, (N, 3)
+    each.
 
     ``ttc``: the anticipation option's ``(gain, horizon, radius, min_time, deadband)`` (its
     term subtracted from F_T last), or None."""

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from shoal.inputs import load_yaml_file
-from shoal.params import ParamsError
-from shoal.scenario import Scenario
-from shoal.sweeps.adversary import (
+from shoal.onboard.params import ParamsError
+from shoal.sim.scenario import Scenario
+from shoal.studies.sweeps.adversary import (
     AdversarySpec,
     adversary,
     interferers_of,
@@ -60,7 +60,7 @@ def test_points_become_interferers():
 
 
 def _evasion() -> dict:
-    from shoal.scenario import builtin_scenarios
+    from shoal.sim.scenario import builtin_scenarios
 
     return load_yaml_file(builtin_scenarios()["evasion"], "scenario")
 

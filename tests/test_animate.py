@@ -7,16 +7,16 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from shoal.animate import (
+from shoal.cli import app
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
+from shoal.view.animate import (
     INTERFERER_RGB,
     MODE_RGB,
     animate_run,
     render_frames,
 )
-from shoal.cli import app
-from shoal.plots import load_run
-from shoal.scenario import load_scenario
-from shoal.simulate import run
+from shoal.view.plots import load_run
 
 pytest.importorskip("imageio_ffmpeg")
 pytest.importorskip("PIL")

@@ -1,6 +1,6 @@
 """The anticipatory separation option (``controller.anticipation``): a time-to-collision term.
 
-The scalar term (:func:`shoal.equations.ttc_row`) predicts the right time to contact and
+The scalar term (:func:`shoal.onboard.equations.ttc_row`) predicts the right time to contact and
 pushes along the predicted contact normal, harder as that time shrinks; nothing for a pair
 that parts or passes wide. Both engines compute it bit for bit alike: the tuned batch kernel
 against its plain twin on random swarms, the twin against the reference, whole runs of both
@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 
 import naive
-from shoal import controller, forces
-from shoal.batch.forces import force_params, mode_forces
-from shoal.controller import ControllerConfig, anticipation_args
-from shoal.equations import ttc_row
-from shoal.params import ParamsError, SwarmParams
-from shoal.scenario import load_scenario
-from shoal.simulate import run
+from shoal.onboard import controller, forces
+from shoal.onboard.batch.forces import force_params, mode_forces
+from shoal.onboard.controller import ControllerConfig, anticipation_args
+from shoal.onboard.equations import ttc_row
+from shoal.onboard.params import ParamsError, SwarmParams
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
 from test_batch_kernels import _world
 
 GAIN, HORIZON, RADIUS, TMIN = 1.5, 2.0, 1.5, 0.2
@@ -109,7 +109,7 @@ def test_tuned_kernel_equals_its_plain_twin_with_anticipation(case, relative, se
 
 def test_plain_twin_subtracts_the_reference_anticipation_sum():
     """Agent by agent: the twin's F_T with the option is its F_T without it less the
-    reference's :func:`shoal.forces.anticipation_sum` of the agent's rows inside r_B."""
+    reference's :func:`shoal.onboard.forces.anticipation_sum` of the agent's rows inside r_B."""
     config, params = CONFIG, SwarmParams()
     prm, sets = force_params(params, config)
     pos, vel, modes, o_start, rel, nvel, i_start, irel = _world(7, 120, spread=5.0)

@@ -14,13 +14,13 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from shoal.batch import EVENT_KINDS, BatchController
-from shoal.batch.estimation import MERGE_SCALE
 from shoal.boundary import MessageBatch
-from shoal.engines import BatchOnboard
-from shoal.radio import ArrayRadio
-from shoal.scenario import Scenario, builtin_scenarios, load_scenario
-from shoal.simulate import Simulation, run
+from shoal.onboard.batch import EVENT_KINDS, BatchController
+from shoal.onboard.batch.estimation import MERGE_SCALE
+from shoal.sim.engines import BatchOnboard
+from shoal.sim.scenario import Scenario, builtin_scenarios, load_scenario
+from shoal.sim.simulate import Simulation, run
+from shoal.world.radio import ArrayRadio
 
 
 def _clone(rng: np.random.Generator) -> np.random.Generator:
@@ -237,7 +237,7 @@ def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel):
     # observation streams: neighbours gained and lost, unseen past the track timeout and seen
     # again, agents (or whole steps) without observations.
     import shoal.jit
-    from shoal.estimation import NeighborVelocityEstimator
+    from shoal.onboard.estimation import NeighborVelocityEstimator
 
     n = 30
     if parallel:  # the sizing pass and the parallel merge, from MERGE_SCALE * PARALLEL_MIN

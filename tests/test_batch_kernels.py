@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 import naive
-from shoal import controller, forces
-from shoal.batch.forces import force_params, mode_forces
 from shoal.boundary import Mode
-from shoal.controller import ControllerConfig
-from shoal.params import SeparationParams, SwarmParams
+from shoal.onboard import controller, forces
+from shoal.onboard.batch.forces import force_params, mode_forces
+from shoal.onboard.controller import ControllerConfig
+from shoal.onboard.params import SeparationParams, SwarmParams
 
 
 def _world(seed: int, n: int, spread: float = 9.0):

@@ -1,10 +1,10 @@
-"""How a reproduction judges a published claim over the seeds (shoal.claims)."""
+"""How a reproduction judges a published claim over the seeds (shoal.studies.claims)."""
 
 from __future__ import annotations
 
 import pytest
 
-from shoal.claims import (
+from shoal.studies.claims import (
     Above,
     Below,
     Between,

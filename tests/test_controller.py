@@ -8,17 +8,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from shoal import forces
-from shoal.controller import (
+from shoal.onboard import forces
+from shoal.onboard.controller import (
     ControllerConfig,
     Odometry,
     Perception,
     SwarmController,
     mode_forces,
 )
-from shoal.estimation import EstimatorParams
-from shoal.params import CohesionParams, PassiveParams, SeparationParams, SwarmParams
-from shoal.protocol import Message, Mode
+from shoal.onboard.estimation import EstimatorParams
+from shoal.onboard.params import CohesionParams, PassiveParams, SeparationParams, SwarmParams
+from shoal.onboard.protocol import Message, Mode
 
 # Two neighbours at distances that make cohesion (6 m) and separation (1.5 m) both non-zero.
 IDS = np.array([1, 2])

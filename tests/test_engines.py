@@ -7,14 +7,14 @@ import json
 import numpy as np
 import pytest
 
-import shoal.metrics
+import shoal.sim.metrics
 from shoal.boundary import Mode
-from shoal.controller import ControllerOutput
-from shoal.controller_template import TemplateController
-from shoal.metrics.metric_template import TemplateMetric
-from shoal.params import ParamsError
-from shoal.scenario import load_scenario
-from shoal.simulate import Simulation, run
+from shoal.onboard.controller import ControllerOutput
+from shoal.onboard.controller_template import TemplateController
+from shoal.onboard.params import ParamsError
+from shoal.sim.metrics.metric_template import TemplateMetric
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import Simulation, run
 
 
 def test_a_user_controller_flies_every_agent():
@@ -87,7 +87,7 @@ def test_plug_in_metrics_are_off_by_default_and_names_are_checked():
 
 
 def test_a_metric_registered_from_the_template(monkeypatch):
-    monkeypatch.setitem(shoal.metrics.METRICS, TemplateMetric.name, TemplateMetric)
+    monkeypatch.setitem(shoal.sim.metrics.METRICS, TemplateMetric.name, TemplateMetric)
     result = run(load_scenario("evasion", ["duration=10", "record.metrics=[template]"]))
     speed = result.timeseries["mean_speed"]
     assert len(speed) == 100 and speed[0] == 0.0  # the swarm starts at rest

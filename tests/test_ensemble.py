@@ -8,24 +8,24 @@ import math
 import numpy as np
 import pytest
 
-from shoal.controller_template import TemplateController
-from shoal.ensemble import Ensemble, group_shapes, run_ensemble
-from shoal.ensemble_kernels import (
+from shoal.onboard.controller_template import TemplateController
+from shoal.onboard.equations import min_row_norm
+from shoal.onboard.params import ParamsError
+from shoal.sim.ensemble import Ensemble, group_shapes, run_ensemble
+from shoal.sim.ensemble_kernels import (
     replica_counts,
     replica_cross_pairs,
     replica_min_norm,
     replica_pairs,
 )
-from shoal.equations import min_row_norm
-from shoal.interferers import Interferers
-from shoal.interferers.waypoints import WaypointsFleet
-from shoal.metrics import SERIES, MetricsAccumulator, MetricsConfig
-from shoal.metrics.core import replica_measure
-from shoal.neighbors import CellListSearch, cross_pairs
-from shoal.params import ParamsError
-from shoal.replicas import ReplicaDraws, ReplicaSearch
-from shoal.scenario import builtin_scenarios, load_scenario
-from shoal.simulate import run
+from shoal.sim.metrics import SERIES, MetricsAccumulator, MetricsConfig
+from shoal.sim.metrics.core import replica_measure
+from shoal.sim.replicas import ReplicaDraws, ReplicaSearch
+from shoal.sim.scenario import builtin_scenarios, load_scenario
+from shoal.sim.simulate import run
+from shoal.world.interferers import Interferers
+from shoal.world.interferers.waypoints import WaypointsFleet
+from shoal.world.neighbors import CellListSearch, cross_pairs
 
 VOLATILE = {"wall_time_s"}
 
@@ -357,7 +357,7 @@ def test_replicas_may_differ_in_their_interferers_settings():
     two = load_scenario("evasion", ["duration=20", "seed=1"])
     data = two.model_dump(mode="json")
     data["interferers"] = data["interferers"] * 2
-    from shoal.scenario import Scenario
+    from shoal.sim.scenario import Scenario
 
     with pytest.raises(ParamsError, match="the number of interferers"):
         Ensemble([waypoints[0], Scenario.from_dict(data)])

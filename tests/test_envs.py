@@ -1,4 +1,5 @@
-"""shoal.envs: the Gymnasium and PettingZoo APIs, seeding, the seam, policies as controllers."""
+"""shoal.studies.envs: the Gymnasium and PettingZoo APIs, seeding, the seam, policies as
+controllers."""
 
 from __future__ import annotations
 
@@ -11,7 +12,9 @@ pytest.importorskip("pettingzoo")
 from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import parallel_api_test
 
-from shoal.envs import (
+from shoal.onboard.params import ParamsError
+from shoal.sim.scenario import load_scenario
+from shoal.studies.envs import (
     InterfererEnv,
     InterfererVectorEnv,
     LinearPolicy,
@@ -19,8 +22,6 @@ from shoal.envs import (
     nearest_view,
     policy_controller,
 )
-from shoal.params import ParamsError
-from shoal.scenario import load_scenario
 
 SHORT = ["duration=4", "radio.drop_probability=0.2"]
 NEAR = ('interferers.0={"strategy": "pursue_nearest", "frame": "swarm", "start": [-6.0, 1.0, '
@@ -154,7 +155,7 @@ def test_swarm_env_observes_the_controller_inputs_and_zero_actions_are_the_paper
     env = SwarmParallelEnv("evasion", SHORT)
     obs, info = env.reset(seed=4)
     seed = info["uav_0"]["seed"]
-    from shoal.simulate import Simulation
+    from shoal.sim.simulate import Simulation
 
     ref = Simulation(load_scenario("evasion", [*SHORT, "engine=reference", f"seed={seed}"]))
     for _ in range(30):
@@ -176,7 +177,7 @@ def test_swarm_env_observes_the_controller_inputs_and_zero_actions_are_the_paper
 
 
 def test_a_policy_runs_as_an_onboard_controller(tmp_path):
-    from shoal.simulate import run
+    from shoal.sim.simulate import run
 
     sc = load_scenario("evasion", [*SHORT, "duration=3"])
     ref = run(load_scenario("evasion", [*SHORT, "duration=3", "engine=reference"])).metrics
@@ -204,7 +205,7 @@ def test_shoal_run_takes_a_policy_controller(tmp_path):
 
     (tmp_path / "pol.py").write_text(
         "import numpy as np\n"
-        "from shoal.envs import LinearPolicy, policy_controller\n"
+        "from shoal.studies.envs import LinearPolicy, policy_controller\n"
         "factory = policy_controller(LinearPolicy(np.zeros((2, 4)), [0.3, 0.0],\n"
         "    ['interferer_positions', 'interferer_mask'], 0.5))\n"
     )

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from shoal.estimation import EstimatorParams, NeighborVelocityEstimator, kf_predict_update
+from shoal.onboard.estimation import EstimatorParams, NeighborVelocityEstimator, kf_predict_update
 
 DT = 0.1
 

@@ -17,10 +17,10 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from shoal.cli import app
-from shoal.export import MODE_NAMES, MODE_RGBA, export_mcap
-from shoal.recording import read_table
-from shoal.scenario import load_scenario
-from shoal.simulate import run
+from shoal.sim.recording import read_table
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
+from shoal.view.export import MODE_NAMES, MODE_RGBA, export_mcap
 
 runner = CliRunner()
 
@@ -188,7 +188,7 @@ def forest(tmp_path_factory):
 
 
 def test_the_forest_poles_are_a_static_scene_entity(forest, tmp_path):
-    from shoal.export import read_mcap
+    from shoal.view.export import read_mcap
 
     folder, doc = forest
     info = export_mcap(folder, tmp_path / "f.mcap")
@@ -210,7 +210,7 @@ def test_the_forest_poles_are_a_static_scene_entity(forest, tmp_path):
 
 
 def test_a_run_without_obstacles_has_no_world_topic(exported):
-    from shoal.export import read_mcap
+    from shoal.view.export import read_mcap
 
     _, info = exported
     assert "/world" not in info.messages
@@ -222,7 +222,7 @@ def test_the_forest_poles_are_a_marker_array_in_the_rosbags(forest, tmp_path, fm
     pytest.importorskip("rosbags")
     from rosbags.highlevel import AnyReader
 
-    from shoal.export import export_rosbag
+    from shoal.view.export import export_rosbag
 
     folder, doc = forest
     out = tmp_path / ("f.bag" if fmt == "rosbag1" else "f_rosbag2")

@@ -1,4 +1,4 @@
-"""Faults in the world (shoal.faults): each kind's behaviour on both engines, validation, and
+"""Faults in the world (shoal.world.faults): each kind's behaviour on both engines, validation, and
 runs without faults unchanged."""
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ import pytest
 import yaml
 
 from shoal.boundary import Inbox, MessageBatch, Mode
-from shoal.faults import Faults, MessageFaults
-from shoal.params import ParamsError
-from shoal.scenario import Scenario, load_scenario
-from shoal.simulate import Simulation
+from shoal.onboard.params import ParamsError
+from shoal.sim.scenario import Scenario, load_scenario
+from shoal.sim.simulate import Simulation
+from shoal.world.faults import Faults, MessageFaults
 
 DETECTOR = 9  # the first agent of the faults scenario to detect the interferer (t = 15.1 s;
 # 11.1 s as shipped, with UVDAR-like sensing)

@@ -12,11 +12,11 @@ from typer.testing import CliRunner
 
 pytest.importorskip("matplotlib")
 
-import shoal.plots as plots
+import shoal.view.plots as plots
 from shoal.cli import app
-from shoal.plots import FigureStyle, mode_bands, shock_snapshots
-from shoal.scenario import load_scenario
-from shoal.simulate import run
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
+from shoal.view.plots import FigureStyle, mode_bands, shock_snapshots
 
 runner = CliRunner()
 
@@ -210,7 +210,7 @@ def test_shock_figures_have_no_blank_margins(tmp_path, paper):
 
 
 def test_rate_lines_are_set_apart_and_styled_apart():
-    from shoal.sweeps.analysis import LINE_STYLES, dodge
+    from shoal.studies.sweeps.analysis import LINE_STYLES, dodge
 
     xs = [0.5, 0.7, 0.9]
     shifts = [dodge(xs, 3, j) for j in range(3)]
@@ -220,8 +220,8 @@ def test_rate_lines_are_set_apart_and_styled_apart():
 
 
 def test_the_report_tables_have_units_and_round_alike(tmp_path):
-    from shoal.sweeps import SweepSpec, sweep
-    from shoal.sweeps.analysis import decimals, write_report
+    from shoal.studies.sweeps import SweepSpec, sweep
+    from shoal.studies.sweeps.analysis import decimals, write_report
 
     assert decimals([2.897, 2.97, 0.3127]) == 2
     assert decimals([123.4, 0.01]) == 0 and decimals([0.004]) == 5

@@ -17,9 +17,9 @@ from typer.testing import CliRunner
 import shoal.jit as jit
 from shoal import __version__
 from shoal.cli import _progress_lines, app
-from shoal.recording import read_table
-from shoal.scenario import builtin_scenarios, load_scenario
-from shoal.simulate import run
+from shoal.sim.recording import read_table
+from shoal.sim.scenario import builtin_scenarios, load_scenario
+from shoal.sim.simulate import run
 
 runner = CliRunner()
 
@@ -60,12 +60,12 @@ def _hide(monkeypatch, *modules):
 def test_a_missing_extra_is_named_before_any_work(
     monkeypatch, small_run, tmp_path, argv, hidden, extra, named
 ):
-    import shoal.reproduce
+    import shoal.studies.reproduce
 
     def no_work(*_a, **_k):
         raise AssertionError("the command started its work without its extra")
 
-    monkeypatch.setattr(shoal.reproduce, "reproduce", no_work)
+    monkeypatch.setattr(shoal.studies.reproduce, "reproduce", no_work)
     _hide(monkeypatch, *hidden)
     argv = [a.format(run=small_run, tmp=tmp_path) for a in argv]
     res = runner.invoke(app, argv)
@@ -203,7 +203,7 @@ def test_parquet_files_carry_units_and_the_version(small_run):
 
 
 def test_time_labels_of_a_stopped_interferer_do_not_overlap():
-    from shoal.plots import _time_labels
+    from shoal.view.plots import _time_labels
 
     pts = np.array([[-40.0, 1], [-22, 1], [-4, 1], [12, 1], [12, 1], [12.1, 1]])
     labels = _time_labels(pts, np.array([0.0, 10, 20, 30, 40, 50]), min_gap=1.0)
@@ -212,7 +212,7 @@ def test_time_labels_of_a_stopped_interferer_do_not_overlap():
 
 def test_report_html_is_one_self_contained_file(tmp_path):
     pytest.importorskip("markdown")
-    from shoal.reproduce import _html
+    from shoal.studies.reproduce import _html
 
     (tmp_path / "ev").mkdir()
     png = b"\x89PNG\r\n\x1a\n" + bytes(range(64))

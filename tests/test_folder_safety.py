@@ -16,11 +16,11 @@ import pytest
 from typer.testing import CliRunner
 
 from shoal.cli import app
-from shoal.params import ParamsError
-from shoal.recording import TABLES, read_table
-from shoal.runs import FolderBusy, folder_state, hold_folder, run_status
-from shoal.scenario import load_scenario
-from shoal.simulate import CHECKPOINT, load_checkpoint, run
+from shoal.onboard.params import ParamsError
+from shoal.sim.recording import TABLES, read_table
+from shoal.sim.runs import FolderBusy, folder_state, hold_folder, run_status
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import CHECKPOINT, load_checkpoint, run
 
 SMALL = ["duration=3", "record.chunk_steps=7"]
 ARGS = [f"--set={o}" for o in SMALL]
@@ -98,7 +98,7 @@ def test_a_fifo_as_progress_or_checkpoint_is_refused(complete, tmp_path):
     ],
 )
 def test_a_damaged_sweep_spec_is_refused_in_one_line(tmp_path, content, match):
-    from shoal.sweeps import SweepSpec, sweep
+    from shoal.studies.sweeps import SweepSpec, sweep
 
     s = SweepSpec.model_validate({"name": "t", "scenario": "evasion", "set": ["duration=1"]})
     (tmp_path / "sw").mkdir()
@@ -122,7 +122,7 @@ def test_a_checkpoint_of_the_wrong_type_is_refused(complete, tmp_path):
 def test_a_second_writer_is_refused_naming_the_holders_pid(tmp_path):
     folder = tmp_path / "r"
     code = (
-        "import sys, time; from shoal.runs import hold_folder\n"
+        "import sys, time; from shoal.sim.runs import hold_folder\n"
         f"with hold_folder({str(folder)!r}):\n"
         "    print('held', flush=True); time.sleep(60)\n"
     )
@@ -270,7 +270,7 @@ def test_read_table_of_a_run_stopped_before_its_first_part(tmp_path):
 
 
 def test_seed_in_vary_is_refused():
-    from shoal.sweeps import SweepSpec
+    from shoal.studies.sweeps import SweepSpec
 
     with pytest.raises(Exception, match=r"vary 'seed'.*cannot be varied"):
         SweepSpec.model_validate(
@@ -279,7 +279,7 @@ def test_seed_in_vary_is_refused():
 
 
 def test_a_sweep_into_a_run_folder_is_refused(complete, tmp_path):
-    from shoal.sweeps import SweepSpec, sweep
+    from shoal.studies.sweeps import SweepSpec, sweep
 
     folder = _copy(complete, tmp_path / "r")
     s = SweepSpec.model_validate({"name": "t", "scenario": "evasion", "set": ["duration=1"]})

@@ -1,4 +1,4 @@
-"""Magnitude functions and force vectors of shoal.forces against the paper's equations.
+"""Magnitude functions and force vectors of shoal.onboard.forces against the paper's equations.
 
 Distances given to the magnitude functions are raw centre-to-centre distances ``||p_ji||``;
 the break points of the paper's piecewise functions, stated on ``p = ||p|| - l``, therefore sit
@@ -15,8 +15,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from shoal import forces
-from shoal.params import (
+from shoal.onboard import forces
+from shoal.onboard.params import (
     CohesionParams,
     EscapeParams,
     FollowingParams,
@@ -620,9 +620,9 @@ def test_batch_kernel_exact_at_break_points(passive):
     """The batch force kernel (block form: its magnitudes from the pieces of
     ``cohesion_eps``/``separation_kappa``, the log and ``p^-1/2`` branches apart) gives
     bit for bit the scalar functions' forces, at and around every break point."""
-    from shoal.batch.forces import force_params, mode_forces
-    from shoal.controller import ControllerConfig
-    from shoal.equations import norm3
+    from shoal.onboard.batch.forces import force_params, mode_forces
+    from shoal.onboard.controller import ControllerConfig
+    from shoal.onboard.equations import norm3
 
     params = P
     coh = params.passive_cohesion if passive else params.cohesion

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from shoal.boundary import MessageBatch
-from shoal.params import ParamsError
-from shoal.radio import ArrayRadio, Radio, RadioConfig, signature
-from shoal.scenario import load_scenario
-from shoal.simulate import run
+from shoal.onboard.params import ParamsError
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
+from shoal.world.radio import ArrayRadio, Radio, RadioConfig, signature
 
 KEY = "swarm-secret-key"
 

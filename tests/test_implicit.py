@@ -10,12 +10,12 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from shoal.batch.implicit import BatchImplicit
 from shoal.boundary import Mode, Signal, row_starts
-from shoal.implicit import ImplicitConfig, ImplicitRules
-from shoal.params import ParamsError
-from shoal.scenario import Scenario, load_scenario
-from shoal.simulate import SignalRecognition, Simulation, run
+from shoal.onboard.batch.implicit import BatchImplicit
+from shoal.onboard.implicit import ImplicitConfig, ImplicitRules
+from shoal.onboard.params import ParamsError
+from shoal.sim.scenario import Scenario, load_scenario
+from shoal.sim.simulate import SignalRecognition, Simulation, run
 
 D_E1, D_E2 = 8.0, 10.0
 DT = 0.1

@@ -7,8 +7,8 @@ import pyarrow.parquet as pq
 import pytest
 from pydantic import TypeAdapter, ValidationError
 
-from shoal.interferers import InterfererConfig, Interferers
-from shoal.interferers.intercept import InterceptInterferer, intercept_point
+from shoal.world.interferers import InterfererConfig, Interferers
+from shoal.world.interferers.intercept import InterceptInterferer, intercept_point
 
 T, DT = 0.1, 0.01  # control period, physics step, s
 SWARM_VMAX, SWARM_AMAX = 2.0, 2.0
@@ -150,8 +150,8 @@ def test_config_defaults():
 
 
 def test_a_scenario_with_intercept_runs(tmp_path):
-    from shoal.scenario import Scenario
-    from shoal.simulate import run
+    from shoal.sim.scenario import Scenario
+    from shoal.sim.simulate import run
 
     sc = Scenario.from_dict(
         {

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from pydantic import Field, TypeAdapter, ValidationError
 
-import shoal.interferers.strategy_template as template
-from shoal.interferers import (
+import shoal.world.interferers.strategy_template as template
+from shoal.world.interferers import (
     STRATEGIES,
     GoalCommand,
     InterfererConfig,
@@ -22,8 +22,8 @@ from shoal.interferers import (
     VelocityCommand,
     config_union,
 )
-from shoal.interferers.base import Vec3, acceleration_bound
-from shoal.interferers.strategy_template import TemplateInterferer, TemplateStrategy
+from shoal.world.interferers.base import Vec3, acceleration_bound
+from shoal.world.interferers.strategy_template import TemplateInterferer, TemplateStrategy
 
 T, DT = 0.1, 0.01  # control period, physics step, s
 SWARM_VMAX, SWARM_AMAX = 2.0, 2.0
@@ -224,8 +224,8 @@ def _error(data):
 
 
 def test_scenarios_validate_against_the_registry():
-    from shoal.params import ParamsError
-    from shoal.scenario import Scenario
+    from shoal.onboard.params import ParamsError
+    from shoal.sim.scenario import Scenario
 
     with pytest.raises(ParamsError) as err:
         Scenario.from_dict(

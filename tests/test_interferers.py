@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import TypeAdapter, ValidationError
 
-from shoal.interferers import (
+from shoal.world.interferers import (
     ARRIVAL_TOLERANCE,
     InterfererConfig,
     Interferers,

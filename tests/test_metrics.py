@@ -1,4 +1,4 @@
-"""Tests of shoal.metrics on small constructed runs with known answers."""
+"""Tests of shoal.sim.metrics on small constructed runs with known answers."""
 
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from shoal.metrics import SERIES, MetricsAccumulator, MetricsConfig
-from shoal.params import ParamsError
-from shoal.protocol import Mode
+from shoal.onboard.params import ParamsError
+from shoal.onboard.protocol import Mode
+from shoal.sim.metrics import SERIES, MetricsAccumulator, MetricsConfig
 
 N, A, P = Mode.NORMAL, Mode.ACTIVE, Mode.PASSIVE
 DT = 0.1
@@ -516,7 +516,7 @@ def test_order_is_in_unit_interval_and_rotation_invariant(vel):
 
 
 def test_captures_count_each_entry_into_the_capture_radius_once():
-    from shoal.metrics.core import MetricsAccumulator, MetricsConfig
+    from shoal.sim.metrics.core import MetricsAccumulator, MetricsConfig
 
     acc = MetricsAccumulator(MetricsConfig(8.0, 0.3, 8.0, 0.1, capture_radius=1.0), n_agents=2)
     pos = np.array([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
@@ -539,8 +539,8 @@ def test_captures_count_each_entry_into_the_capture_radius_once():
 
 
 def test_the_capture_radius_defaults_to_the_safety_distance():
-    from shoal.scenario import load_scenario
-    from shoal.simulate import run
+    from shoal.sim.scenario import load_scenario
+    from shoal.sim.simulate import run
 
     close = ['interferers.0={"strategy": "pursue_nearest", "frame": "swarm", '
              '"start": [-20.0, 0.0, 0.0], "speed_ratio": 1.0}', "duration=30",

@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shoal.neighbors import (
+from shoal.world.neighbors import (
     BruteForceSearch,
     CellListSearch,
     KDTreeSearch,
@@ -182,7 +182,7 @@ def test_cell_list_on_a_larger_clustered_swarm():
 def test_pairs_relative_are_the_subtraction_of_the_pairs(dims):
     # the relative vectors a fresh Verlet filter hands out are pos[j] - pos[i] bit for bit,
     # on every path: rebuilds, filter steps, repeated and smaller-radius queries
-    from shoal.neighbors import relative_vectors
+    from shoal.world.neighbors import relative_vectors
 
     rng = np.random.default_rng(7)
     pos = rng.uniform(-20, 20, size=(400, 3))

@@ -1,6 +1,7 @@
-"""Static obstacles (shoal.obstacles, shoal.sensors.obstacles): the closest points of each kind
-and of the ground, the forest generator, the static-obstacle separation term on both engines,
-the contact metric, the interferers' avoidance and the validation of the scenario fields."""
+"""Static obstacles (shoal.world.obstacles, shoal.world.sensors.obstacles): the closest points of
+each kind and of the ground, the forest generator, the static-obstacle separation term on both
+engines, the contact metric, the interferers' avoidance and the validation of the scenario
+fields."""
 
 from __future__ import annotations
 
@@ -11,13 +12,13 @@ import numpy as np
 import pytest
 import yaml
 
-from shoal import controller
 from shoal.boundary import Mode, Observations
-from shoal.interferers import Interferers
-from shoal.obstacles import ForestConfig, ObstacleWorld, forest_poles
-from shoal.params import ParamsError, SwarmParams
-from shoal.scenario import Scenario, load_scenario
-from shoal.simulate import Simulation, run
+from shoal.onboard import controller
+from shoal.onboard.params import ParamsError, SwarmParams
+from shoal.sim.scenario import Scenario, load_scenario
+from shoal.sim.simulate import Simulation, run
+from shoal.world.interferers import Interferers
+from shoal.world.obstacles import ForestConfig, ObstacleWorld, forest_poles
 
 # -- the closest points ------------------------------------------------------------------------
 
@@ -482,8 +483,8 @@ def test_the_run_folder_keeps_the_obstacles_and_the_figures_draw_them(tmp_path):
     """``obstacles.json`` holds the world's obstacles as the run had them (the forest's poles
     drawn from the seed, a box with yaw, a wall): read back, they equal the simulation's; the
     animation paints a pole's centre in the obstacle colour."""
-    from shoal.animate import OBSTACLE_RGB, render_frames
-    from shoal.plots import load_run
+    from shoal.view.animate import OBSTACLE_RGB, render_frames
+    from shoal.view.plots import load_run
 
     sc = load_scenario("forest", ["duration=1", "seed=4"])
     doc = sc.model_dump(mode="json")

@@ -1,6 +1,6 @@
-"""The onboard input contract (shoal.contract): misuse is one ValueError naming the argument,
-a bad reading is dropped and counted, a bad own state holds the last safe reference; the same
-in the batch engine; the ROS wire drops what it cannot use. With a Hypothesis property."""
+"""The onboard input contract (shoal.onboard.contract): misuse is one ValueError naming the
+argument, a bad reading is dropped and counted, a bad own state holds the last safe reference; the
+same in the batch engine; the ROS wire drops what it cannot use. With a Hypothesis property."""
 
 from __future__ import annotations
 
@@ -12,11 +12,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from shoal import forces
 from shoal.boundary import Inbox, Message, Mode, Observations, Odometry, Perception
-from shoal.controller import ControllerConfig, SwarmController
-from shoal.engines import BatchOnboard, PerAgentOnboard
-from shoal.params import SwarmParams
+from shoal.onboard import forces
+from shoal.onboard.controller import ControllerConfig, SwarmController
+from shoal.onboard.params import SwarmParams
+from shoal.sim.engines import BatchOnboard, PerAgentOnboard
 
 P = SwarmParams()
 

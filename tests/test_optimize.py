@@ -8,9 +8,15 @@ import numpy as np
 import pytest
 import yaml
 
-from shoal.params import ParamsError
-from shoal.scenario import load_scenario
-from shoal.sweeps.optimize import Objective, OptimizeSpec, load_optimize_spec, objective, optimize
+from shoal.onboard.params import ParamsError
+from shoal.sim.scenario import load_scenario
+from shoal.studies.sweeps.optimize import (
+    Objective,
+    OptimizeSpec,
+    load_optimize_spec,
+    objective,
+    optimize,
+)
 
 PURSUIT = (
     'interferers.0={"strategy": "pursue_nearest", "frame": "swarm", "start": [-40.0, 1.0, 0.0],'
@@ -95,7 +101,7 @@ def test_shipped_example_loads():
 
 
 def test_pareto_mask():
-    from shoal.sweeps.optimize import pareto
+    from shoal.studies.sweeps.optimize import pareto
 
     s = np.array([[1, 5], [2, 4], [2, 2], [0, 6], [1, 5], [np.nan, 9], [3, 1]], dtype=float)
     assert pareto(s).tolist() == [True, True, False, True, True, False, True]
@@ -139,7 +145,7 @@ def test_multi_objective_front_files_and_resume(tmp_path, searcher):
     assert len(files) == len(result["front"]) >= 1
     for f, p in zip(files, result["front"], strict=True):
         from shoal.inputs import load_yaml_file
-        from shoal.scenario import Scenario
+        from shoal.sim.scenario import Scenario
 
         sc = Scenario.from_dict(load_yaml_file(f, "scenario"), source=str(f))
         assert sc.params.escape.k == pytest.approx(p["values"]["escape.k"])

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from shoal.reproduce import EXPERIMENTS, derived_quantities
-from shoal.scenario import builtin_scenarios, load_scenario
-from shoal.simulate import run
+from shoal.sim.scenario import builtin_scenarios, load_scenario
+from shoal.sim.simulate import run
+from shoal.studies.reproduce import EXPERIMENTS, derived_quantities
 
 PAPER = ["shock50", "shock50-planar", "no-evasion", "enlarged-detection", "evasion",
          "real-flight"]  # fmt: skip
@@ -59,7 +59,7 @@ def test_every_resolved_scenario_reads_back_as_itself(name):
     """The scenario.yaml of a run folder loads again (a UVDAR sensor dumps without noise)."""
     import yaml
 
-    from shoal.scenario import Scenario
+    from shoal.sim.scenario import Scenario
 
     sc = load_scenario(name)
     assert Scenario.from_dict(yaml.safe_load(sc.to_yaml())) == sc

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 import shoal
-from shoal.params import (
+from shoal.onboard.params import (
     CohesionParams,
     ParamsError,
     PassiveParams,

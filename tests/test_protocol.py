@@ -1,6 +1,6 @@
 """The alarm protocol (paper "Transition between modes", NOTES points 6-7).
 
-One test per rule of the module docstring of :mod:`shoal.protocol`, on hand-built message
+One test per rule of the module docstring of :mod:`shoal.onboard.protocol`, on hand-built message
 sequences fed to :class:`AlarmProtocol` directly, then a small network simulator (frozen chain
 or ring of agents, one hop per step) for shock propagation.
 """
@@ -15,8 +15,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from kernel_protocol import KernelProtocol
-from shoal.params import ProtocolParams
-from shoal.protocol import AlarmProtocol, Message, Mode, OriginRecord
+from shoal.onboard.params import ProtocolParams
+from shoal.onboard.protocol import AlarmProtocol, Message, Mode, OriginRecord
 
 
 @pytest.fixture(autouse=True, params=["reference", "batch"])

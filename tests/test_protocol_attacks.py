@@ -1,5 +1,5 @@
 """The alarm protocol under slow delivery and hostile messages (the protections of
-:mod:`shoal.protocol`).
+:mod:`shoal.onboard.protocol`).
 
 Each attack is one test, run on both engines: the reference :class:`AlarmProtocol` and the
 batch kernel through its one-agent adapter (``tests/kernel_protocol.py``). A last test drives
@@ -18,10 +18,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from kernel_protocol import KernelProtocol
-from shoal.batch.protocol import BatchProtocol
 from shoal.boundary import Inbox, MessageBatch
-from shoal.params import ProtocolParams
-from shoal.protocol import AlarmProtocol, Message, Mode
+from shoal.onboard.batch.protocol import BatchProtocol
+from shoal.onboard.params import ProtocolParams
+from shoal.onboard.protocol import AlarmProtocol, Message, Mode
 
 D_E1, D_E2 = 8.0, 10.0
 DT = 0.1

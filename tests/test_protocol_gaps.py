@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 
 from kernel_protocol import KernelProtocol
-from shoal.protocol import AlarmProtocol, Message, Mode
+from shoal.onboard.protocol import AlarmProtocol, Message, Mode
 
 D_E1, D_E2 = 8.0, 10.0
 

@@ -15,10 +15,10 @@ import pyarrow.parquet as pq
 import pytest
 
 from kernel_protocol import KernelProtocol
-from shoal.params import ParamsError, ProtocolParams, SwarmParams
-from shoal.protocol import AlarmProtocol, Message, Mode, OriginRecord
-from shoal.scenario import Scenario, load_scenario
-from shoal.simulate import run
+from shoal.onboard.params import ParamsError, ProtocolParams, SwarmParams
+from shoal.onboard.protocol import AlarmProtocol, Message, Mode, OriginRecord
+from shoal.sim.scenario import Scenario, load_scenario
+from shoal.sim.simulate import run
 
 D_E1, D_E2 = 8.0, 10.0
 DT = 0.1

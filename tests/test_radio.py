@@ -1,7 +1,7 @@
 import numpy as np
 
-from shoal.protocol import AlarmProtocol, Message
-from shoal.radio import Radio, RadioConfig
+from shoal.onboard.protocol import AlarmProtocol, Message
+from shoal.world.radio import Radio, RadioConfig
 
 
 def _chain(n, spacing=3.0):

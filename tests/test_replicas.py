@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from shoal.params import ParamsError
-from shoal.recording import read_table
-from shoal.replicas import Layout, check_shapes
-from shoal.scenario import builtin_scenarios, load_scenario
-from shoal.simulate import Simulation, run, run_replicas
+from shoal.onboard.params import ParamsError
+from shoal.sim.recording import read_table
+from shoal.sim.replicas import Layout, check_shapes
+from shoal.sim.scenario import builtin_scenarios, load_scenario
+from shoal.sim.simulate import Simulation, run, run_replicas
 
 TABLES = ("agents", "interferers", "events", "timeseries", "shared")
 #: Short runs (and settle phases) keep the test quick; every feature still acts in them.
@@ -185,11 +185,11 @@ def test_every_strategy_flies_over_replicas_as_in_its_single_runs(strategy):
 
 
 def test_a_recorded_sweep_writes_each_run_folder_from_its_ensemble(tmp_path, monkeypatch):
-    from shoal.sweeps import SweepSpec, sweep
-    from shoal.sweeps.execute import base_scenario, scenario_of
+    from shoal.studies.sweeps import SweepSpec, sweep
+    from shoal.studies.sweeps.execute import base_scenario, scenario_of
 
     calls = []
-    import shoal.simulate as simulate
+    import shoal.sim.simulate as simulate
 
     real = simulate.run_replicas
     monkeypatch.setattr(simulate, "run_replicas", lambda *a, **k: calls.append(1) or real(*a, **k))

@@ -12,10 +12,10 @@ import pytest
 from scipy.sparse.csgraph import shortest_path
 from scipy.spatial import distance_matrix
 
-from shoal.plots import load_run
-from shoal.reproduce import EXPERIMENTS, between_share, derived_quantities, reproduce
-from shoal.scenario import load_scenario
-from shoal.simulate import run
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
+from shoal.studies.reproduce import EXPERIMENTS, between_share, derived_quantities, reproduce
+from shoal.view.plots import load_run
 
 #: the ideal sensor instead of the scenarios' UVDAR model
 IDEAL = ["sensing.neighbors.uvdar=null", "sensing.interferers.uvdar=null"]
@@ -152,7 +152,7 @@ def test_reproduce_rejects_bad_arguments(tmp_path):
 
 
 def test_a_sensing_variant_adds_its_overrides_to_the_uvdar_experiments_only():
-    from shoal.reproduce import SENSING, UVDAR_EXPERIMENTS, with_sensing
+    from shoal.studies.reproduce import SENSING, UVDAR_EXPERIMENTS, with_sensing
 
     for exp in EXPERIMENTS:
         got = with_sensing(exp, "filtered")

@@ -20,10 +20,10 @@ import pytest
 import yaml
 
 from shoal.boundary import Message, ProtocolEvent
-from shoal.recording import read_table
 from shoal.ros import wire
-from shoal.scenario import load_scenario
-from shoal.simulate import run
+from shoal.sim.recording import read_table
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -14,10 +14,10 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from shoal.cli import app
-from shoal.export import export_rosbag
-from shoal.recording import read_table
-from shoal.scenario import load_scenario
-from shoal.simulate import run
+from shoal.sim.recording import read_table
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
+from shoal.view.export import export_rosbag
 
 runner = CliRunner()
 

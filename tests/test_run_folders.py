@@ -15,11 +15,11 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from shoal.controller_template import TemplateController
-from shoal.recording import TABLES, read_table
-from shoal.runs import folder_state, run_status
-from shoal.scenario import load_scenario
-from shoal.simulate import CHECKPOINT, run
+from shoal.onboard.controller_template import TemplateController
+from shoal.sim.recording import TABLES, read_table
+from shoal.sim.runs import folder_state, run_status
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import CHECKPOINT, run
 
 SMALL = ["duration=6", "record.chunk_steps=7", "record.checkpoint_seconds=0.000001"]
 
@@ -131,7 +131,7 @@ def test_resume_refuses_another_scenario(tmp_path):
     sc = load_scenario("evasion", SMALL)
     with pytest.raises(KeyboardInterrupt):
         run(sc, tmp_path, progress=_interrupt_at(10))
-    from shoal.params import ParamsError
+    from shoal.onboard.params import ParamsError
 
     with pytest.raises(ParamsError, match="another scenario"):
         run(load_scenario("evasion", [*SMALL, "seed=4"]), tmp_path, resume=True)

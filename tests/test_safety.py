@@ -7,10 +7,10 @@ from __future__ import annotations
 from typer.testing import CliRunner
 
 from shoal.cli import app
-from shoal.metrics.safety import run_warning, sweep_warning, unsafe
-from shoal.sweeps.analysis import write_report
-from shoal.sweeps.execute import sweep
-from shoal.sweeps.spec import SweepSpec
+from shoal.sim.metrics.safety import run_warning, sweep_warning, unsafe
+from shoal.studies.sweeps.analysis import write_report
+from shoal.studies.sweeps.execute import sweep
+from shoal.studies.sweeps.spec import SweepSpec
 
 runner = CliRunner()
 

@@ -13,14 +13,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from shoal import forces
 from shoal.boundary import Mode
-from shoal.controller import ControllerConfig, SwarmController, mode_forces
-from shoal.metrics import METRICS, MetricsConfig
-from shoal.metrics.scale import Scale
-from shoal.params import ParamsError, SwarmParams
-from shoal.scenario import load_scenario
-from shoal.simulate import Simulation, run
+from shoal.onboard import forces
+from shoal.onboard.controller import ControllerConfig, SwarmController, mode_forces
+from shoal.onboard.params import ParamsError, SwarmParams
+from shoal.sim.metrics import METRICS, MetricsConfig
+from shoal.sim.metrics.scale import Scale
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import Simulation, run
 
 P = SwarmParams()
 
@@ -338,7 +338,7 @@ def test_paper_scenarios_pin_the_paper_model(name):
 
 
 def _pinned_in_file(name: str) -> bool:
-    from shoal.scenario import builtin_scenarios
+    from shoal.sim.scenario import builtin_scenarios
 
     text = builtin_scenarios()[name].read_text()
     return "separation_aggregation: mean" in text and "separation_priority: null" in text
@@ -347,7 +347,7 @@ def _pinned_in_file(name: str) -> bool:
 def test_paper_scenario_results_do_not_move_with_the_pins():
     # the evasion scenario as shipped (pinned) against the same with the pins dropped
     # (the defaults): the same run bit for bit
-    from shoal.scenario import Scenario
+    from shoal.sim.scenario import Scenario
 
     sc = load_scenario("evasion", ["duration=20"])
     data = sc.model_dump(mode="json", exclude_unset=False)
@@ -436,7 +436,7 @@ SAFE_SCENARIOS = ["open-flock", "open-flock-3d", "forest", "faults", "hostile-ne
 
 
 def test_the_paper_preset_is_the_default_model_and_scale_is_best3():
-    from shoal.controller import PRESETS
+    from shoal.onboard.controller import PRESETS
 
     paper = ControllerConfig(preset="paper").model_dump()
     default = ControllerConfig().model_dump()
@@ -468,7 +468,7 @@ def test_a_bad_preset_is_one_line_naming_the_field_and_the_presets():
 
 @pytest.mark.parametrize("name", PAPER_SCENARIOS)
 def test_paper_scenarios_pin_the_paper_preset(name):
-    from shoal.scenario import builtin_scenarios
+    from shoal.sim.scenario import builtin_scenarios
 
     assert load_scenario(name).controller.preset == "paper"
     assert "preset: paper" in builtin_scenarios()[name].read_text()
@@ -498,6 +498,6 @@ def test_the_paper_preset_on_open_flock_is_the_paper_model_bit_for_bit():
 
 
 def _paper_fields():
-    from shoal.controller import PRESETS
+    from shoal.onboard.controller import PRESETS
 
     return PRESETS["paper"]

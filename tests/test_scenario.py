@@ -1,7 +1,7 @@
 import pytest
 
-from shoal.params import ParamsError
-from shoal.scenario import apply_overrides, builtin_scenarios, load_scenario, parse_override
+from shoal.onboard.params import ParamsError
+from shoal.sim.scenario import apply_overrides, builtin_scenarios, load_scenario, parse_override
 
 
 def test_builtin_scenarios_are_all_valid():

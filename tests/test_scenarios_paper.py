@@ -11,13 +11,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shoal.interferers import Interferers
-from shoal.interferers.approach import STOP_TOLERANCE, ApproachInterferer
-from shoal.interferers.base import start_outside
-from shoal.plots import load_run
-from shoal.reproduce import derived_quantities, subgroups
-from shoal.scenario import load_scenario
-from shoal.simulate import Simulation, run
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import Simulation, run
+from shoal.studies.reproduce import derived_quantities, subgroups
+from shoal.view.plots import load_run
+from shoal.world.interferers import Interferers
+from shoal.world.interferers.approach import STOP_TOLERANCE, ApproachInterferer
+from shoal.world.interferers.base import start_outside
 
 SHORT = ["duration=20"]  # the approach, the hold and the retreat take about 16 s
 

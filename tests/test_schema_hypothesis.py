@@ -12,8 +12,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shoal.inputs import load_yaml
-from shoal.params import ParamsError
-from shoal.scenario import Scenario
+from shoal.onboard.params import ParamsError
+from shoal.sim.scenario import Scenario
 
 SETTINGS = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -7,9 +7,10 @@ import pytest
 import yaml
 from pydantic import Field
 
-from shoal.params import ParamsError
-from shoal.scenario import Scenario, load_scenario
-from shoal.sensors import (
+from shoal.onboard.params import ParamsError
+from shoal.sim.scenario import Scenario, load_scenario
+from shoal.sim.simulate import Simulation, run
+from shoal.world.sensors import (
     ERROR_MODELS,
     BaseErrorConfig,
     DetectionConfig,
@@ -23,8 +24,7 @@ from shoal.sensors import (
     make_error_model,
     register_error_model,
 )
-from shoal.sensors.error_template import TemplateError, TemplateErrorConfig
-from shoal.simulate import Simulation, run
+from shoal.world.sensors.error_template import TemplateError, TemplateErrorConfig
 
 #: the shipped evasion scenario with the ideal sensor instead of its UVDAR model
 IDEAL = ["sensing.neighbors.uvdar=null", "sensing.interferers.uvdar=null"]

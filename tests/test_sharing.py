@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from shoal.boundary import Inbox, Message, MessageBatch
-from shoal.recording import read_table
-from shoal.scenario import load_scenario
-from shoal.sensors.gnss import Gnss, GnssConfig
-from shoal.sharing import alarm_position, share, share_batch
-from shoal.simulate import run
+from shoal.onboard.sharing import alarm_position, share, share_batch
+from shoal.sim.recording import read_table
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
+from shoal.world.sensors.gnss import Gnss, GnssConfig
 
 
 def test_gnss_bias_is_stationary_correlated_and_planar_when_asked():
@@ -118,7 +118,7 @@ def test_no_gnss_no_shared_positions(tmp_path):
 
 
 def test_a_shared_position_costs_bandwidth_on_both_radios():
-    from shoal.radio import ArrayRadio, Radio, RadioConfig
+    from shoal.world.radio import ArrayRadio, Radio, RadioConfig
 
     cfg = RadioConfig(range=10.0, latency=0.0, bandwidth_bps=100.0)
     pos = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])

@@ -4,10 +4,10 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from shoal.protocol import Mode
-from shoal.recording import AGENT_SCHEMA, EVENT_SCHEMA
-from shoal.scenario import Scenario, load_scenario
-from shoal.simulate import Simulation, initial_positions, run
+from shoal.onboard.protocol import Mode
+from shoal.sim.recording import AGENT_SCHEMA, EVENT_SCHEMA
+from shoal.sim.scenario import Scenario, load_scenario
+from shoal.sim.simulate import Simulation, initial_positions, run
 
 
 def _chain_scenario(n=6, spacing=4.0, **extra):
@@ -163,7 +163,7 @@ def test_controllers_only_get_their_own_inputs():
     """The decide phase hands each controller odometry, perception and inbox only."""
     import inspect
 
-    from shoal.controller import SwarmController
+    from shoal.onboard.controller import SwarmController
 
     sig = inspect.signature(SwarmController.step)
     assert list(sig.parameters) == ["self", "odometry", "perception", "inbox"]

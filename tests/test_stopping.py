@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from shoal.stopping import alive, catches, descendants
+from shoal.sim.stopping import alive, catches, descendants
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "SHOAL_DEBUG": ""}
@@ -38,7 +38,7 @@ def _wait_for_handlers(proc: subprocess.Popen) -> None:
 
 def _truthful(folder: Path) -> None:
     """What a stopped run's folder must say: nothing, or its state with evidence."""
-    from shoal.recording import verify_tables
+    from shoal.sim.recording import verify_tables
 
     if not (folder / "metrics.json").exists():
         assert {p.name for p in folder.iterdir()} <= {".lock", "scenario.yaml"} if (
@@ -102,10 +102,10 @@ def test_the_stop_campaigns(tmp_path, campaign, trials):
 
 
 def test_a_signal_whose_interrupt_a_library_swallowed_still_stops_the_run(tmp_path, monkeypatch):
-    from shoal import stopping
-    from shoal.runs import run_status
-    from shoal.scenario import load_scenario
-    from shoal.simulate import run
+    from shoal.sim import stopping
+    from shoal.sim.runs import run_status
+    from shoal.sim.scenario import load_scenario
+    from shoal.sim.simulate import run
 
     monkeypatch.setattr(stopping, "requested", "SIGINT")  # the handler ran; its error was lost
     with pytest.raises(KeyboardInterrupt):

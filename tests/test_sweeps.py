@@ -15,9 +15,9 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
-from shoal.params import ParamsError
-from shoal.sweeps import SweepSpec, load_sweep_spec, read_runs, sweep
-from shoal.sweeps.analysis import binomial_interval, mean_interval, write_report
+from shoal.onboard.params import ParamsError
+from shoal.studies.sweeps import SweepSpec, load_sweep_spec, read_runs, sweep
+from shoal.studies.sweeps.analysis import binomial_interval, mean_interval, write_report
 
 TINY = ["duration=3"]
 
@@ -133,8 +133,8 @@ def test_a_local_sweep_writes_one_row_per_run_and_resumes_without_recomputing(
     status = json.loads((store.folder / "status.json").read_text())
     assert status == {"state": "complete", "runs_total": 4, "runs_done": 4, "runs_failed": 0}
     # the same run alone gives the same metrics
-    from shoal.scenario import load_scenario
-    from shoal.simulate import run
+    from shoal.sim.scenario import load_scenario
+    from shoal.sim.simulate import run
 
     alone = run(load_scenario("evasion", [*TINY, "escape.k=16", "seed=1"])).metrics
     assert (
@@ -146,7 +146,7 @@ def test_a_local_sweep_writes_one_row_per_run_and_resumes_without_recomputing(
     lost = pq.read_table(parts[1]).column("run").to_pylist()
     parts[1].unlink()
     ran: list[int] = []
-    import shoal.sweeps.execute as ex
+    import shoal.studies.sweeps.execute as ex
 
     real = ex.run_chunk
     monkeypatch.setattr(
@@ -171,7 +171,7 @@ def test_a_folder_of_another_spec_is_refused_naming_the_change(tmp_path):
 
 def _counting_writes(monkeypatch) -> list[int]:
     """The run indices each sweep writes from now on (what it computed)."""
-    from shoal.sweeps.store import SweepStore
+    from shoal.studies.sweeps.store import SweepStore
 
     written: list[int] = []
     real = SweepStore.write
@@ -191,7 +191,7 @@ def test_a_sweep_grown_from_50_to_60_seeds_runs_only_the_10_new_seeds_per_point(
     fast = ["duration=0.5"]
     sweep(spec(vary=v, seeds=50, set=fast), tmp_path / "sw", jobs=1)
     before = read_runs(tmp_path / "sw")
-    from shoal.sweeps.store import SweepStore
+    from shoal.studies.sweeps.store import SweepStore
 
     # what --dry-run says: every finished run is kept (and nothing is written)
     assert SweepStore(tmp_path / "sw", spec(vary=v, seeds=60, set=fast)).reusable() == 100
@@ -239,7 +239,7 @@ def test_a_value_added_to_a_values_list_runs_only_its_point(tmp_path, monkeypatc
 
 
 def test_a_growth_stopped_before_its_part_is_renamed_is_finished_by_the_next_open(tmp_path):
-    from shoal.sweeps.store import SweepStore
+    from shoal.studies.sweeps.store import SweepStore
 
     fast = ["duration=0.5"]
     sweep(spec(seeds=2, set=fast), tmp_path / "sw", jobs=1)
@@ -391,13 +391,13 @@ def test_cli_dry_run_and_sweep_report(tmp_path):
 
 
 def test_shipped_example_specs_expand(tmp_path):
-    from shoal.sweeps.spec import builtin_sweeps
+    from shoal.studies.sweeps.spec import builtin_sweeps
 
     assert set(builtin_sweeps()) >= {"speed-ratio", "swarm-size"}
     for name in builtin_sweeps():
         s = load_sweep_spec(name)
         assert s.n_runs >= 1
-        from shoal.sweeps.execute import base_scenario, scenario_of
+        from shoal.studies.sweeps.execute import base_scenario, scenario_of
 
         base = base_scenario(s)
         seen = set()

@@ -122,7 +122,7 @@ def show_and_validate(tmp, line):
 
 
 def debug(tmp, line):
-    from shoal import simulate
+    from shoal.sim import simulate
 
     def boom(self):
         raise RuntimeError("boom")  # a failure while simulating, to be shown

@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from shoal.cli import OPTIMIZE_EXAMPLES, REPRODUCE_KEYS, SWEEP_EXAMPLES, app
-from shoal.scenario import builtin_scenarios
+from shoal.sim.scenario import builtin_scenarios
 
 runner = CliRunner()
 SMALL = ["--duration", "1"]
@@ -125,8 +125,8 @@ def test_a_missing_extra_is_one_line_everywhere(monkeypatch, tmp_path, argv, hid
 
 
 def test_dask_without_the_cluster_extra_fails_before_the_folder_is_made(monkeypatch, tmp_path):
-    from shoal.params import ParamsError
-    from shoal.sweeps import SweepSpec, sweep
+    from shoal.onboard.params import ParamsError
+    from shoal.studies.sweeps import SweepSpec, sweep
 
     _hide(monkeypatch, "distributed")
     spec = SweepSpec.model_validate({"scenario": "evasion", "set": ["duration=1"], "seeds": 2})
@@ -139,8 +139,8 @@ def test_dask_without_the_cluster_extra_fails_before_the_folder_is_made(monkeypa
 
 
 def test_the_shipped_examples_are_named_in_help_and_errors():
-    from shoal.reproduce import EXPERIMENTS
-    from shoal.sweeps.spec import builtin_sweeps
+    from shoal.studies.reproduce import EXPERIMENTS
+    from shoal.studies.sweeps.spec import builtin_sweeps
 
     assert SWEEP_EXAMPLES.split(", ") == list(builtin_sweeps())
     assert OPTIMIZE_EXAMPLES.split(", ") == list(builtin_sweeps("optimize"))
@@ -150,7 +150,8 @@ def test_the_shipped_examples_are_named_in_help_and_errors():
     assert REPRODUCE_KEYS in runner.invoke(app, ["reproduce", "--help"], **wide).output
     res = runner.invoke(app, ["optimize", "nosuch"])
     assert res.exit_code == 2
-    assert "no such file or shipped example (shipped: evasion-gains)" in _one_line(res.output)
+    shipped = f"no such file or shipped example (shipped: {OPTIMIZE_EXAMPLES})"
+    assert shipped in _one_line(res.output)
 
 
 def test_calibration_doc_names_the_option_reproduce_has():

@@ -8,9 +8,10 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from shoal.params import ParamsError
-from shoal.scenario import load_scenario
-from shoal.sensors import (
+from shoal.onboard.params import ParamsError
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
+from shoal.world.sensors import (
     CameraConfig,
     DetectionConfig,
     LocalizationConfig,
@@ -23,7 +24,6 @@ from shoal.sensors import (
     detection_probability,
     make_error_model,
 )
-from shoal.simulate import run
 
 DT = 0.1
 NO_ERR = UvdarErrorConfig(range_fraction=0.0, range_fraction_two=0.0, bearing_std=0.0)
@@ -394,7 +394,7 @@ def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw):
 
 
 def _tracks(**kw):
-    from shoal.sensors import UvdarFilterConfig, UvdarTracks
+    from shoal.world.sensors import UvdarFilterConfig, UvdarTracks
 
     return UvdarTracks(UvdarFilterConfig(**kw), UvdarErrorConfig(), DT)
 

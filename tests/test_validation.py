@@ -18,8 +18,8 @@ from typer.testing import CliRunner
 from shoal.cli import app
 from shoal.config import ConfigModel
 from shoal.inputs import MAX_FILE_BYTES, folder_name, load_yaml
-from shoal.params import ParamsError, SwarmParams
-from shoal.scenario import Scenario, load_scenario
+from shoal.onboard.params import ParamsError, SwarmParams
+from shoal.sim.scenario import Scenario, load_scenario
 
 runner = CliRunner()
 
@@ -209,9 +209,9 @@ def test_a_hundred_thousand_agents_for_a_minute_still_validate():
 
 
 def test_every_configuration_model_is_strict():
-    from shoal.interferers import STRATEGIES
-    from shoal.sensors.registry import ERROR_MODELS
-    from shoal.vehicles.registry import VEHICLES
+    from shoal.world.interferers import STRATEGIES
+    from shoal.world.sensors.registry import ERROR_MODELS
+    from shoal.world.vehicles.registry import VEHICLES
 
     seen, todo = set(), [Scenario]
     todo += [s.config_type for s in STRATEGIES]
@@ -303,13 +303,13 @@ def test_read_only_file_system(tmp_path, monkeypatch):
 
 
 def test_full_file_system_is_a_failed_run(tmp_path, monkeypatch):
-    import shoal.recording
-    from shoal.runs import run_status
+    import shoal.sim.recording
+    from shoal.sim.runs import run_status
 
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "r"))
 
-    monkeypatch.setattr(shoal.recording.PartWriter, "flush", full)
+    monkeypatch.setattr(shoal.sim.recording.PartWriter, "flush", full)
     rejected(
         "run", "--duration", "0.5", "--out", str(tmp_path / "r"),
         match="the run failed writing its output", code=1,
@@ -354,12 +354,12 @@ def test_plot_of_a_truncated_or_empty_run_folder(tmp_path):
 
 
 def test_a_failure_while_simulating_exits_1_with_a_hint(monkeypatch, tmp_path):
-    import shoal.simulate
+    import shoal.sim.simulate
 
     def boom(self):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(shoal.simulate.Simulation, "step", boom)
+    monkeypatch.setattr(shoal.sim.simulate.Simulation, "step", boom)
     code, _, lines, _ = cli("run", "--duration", "0.5", "--out", str(tmp_path / "r"))
     assert code == 1 and lines == [
         "error: failed: RuntimeError: boom",
@@ -372,12 +372,12 @@ def test_a_failure_while_simulating_exits_1_with_a_hint(monkeypatch, tmp_path):
 
 
 def test_ctrl_c_exits_130(monkeypatch):
-    import shoal.scenario
+    import shoal.sim.scenario
 
     def interrupt(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(shoal.scenario, "load_scenario", interrupt)
+    monkeypatch.setattr(shoal.sim.scenario, "load_scenario", interrupt)
     code, _, lines, _ = cli("validate", "evasion")
     assert code == 130 and lines == ["interrupted"]
 

@@ -14,10 +14,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import Field, ValidationError, model_validator
 
-from shoal.params import ParamsError
-from shoal.scenario import Scenario, SwarmConfig, load_scenario
-from shoal.simulate import run
-from shoal.vehicles import (
+from shoal.onboard.params import ParamsError
+from shoal.sim.scenario import Scenario, SwarmConfig, load_scenario
+from shoal.sim.simulate import run
+from shoal.world.vehicles import (
     VEHICLES,
     IdealConfig,
     IdealVehicle,
@@ -30,7 +30,7 @@ from shoal.vehicles import (
     make_vehicle,
     register_vehicle,
 )
-from shoal.vehicles.vehicle_template import TemplateConfig, TemplateVehicle
+from shoal.world.vehicles.vehicle_template import TemplateConfig, TemplateVehicle
 
 T = 0.1  # control period, s
 DT = 0.01  # physics step, s
@@ -341,7 +341,7 @@ def test_advance_is_repeated_step_bit_for_bit(model, planar):
 def test_tracker_steps_do_not_depend_on_the_thread_count():
     # the kernel runs on all cores from PARALLEL_MIN rows; each row is its own chain
     from shoal.jit import PARALLEL_MIN
-    from shoal.vehicles import kernels
+    from shoal.world.vehicles import kernels
 
     rng = np.random.default_rng(5)
     n, cfg = PARALLEL_MIN, TrackerConfig()
@@ -367,7 +367,7 @@ def test_tracker_steps_do_not_depend_on_the_thread_count():
 def test_tracker_steps_rows_do_not_depend_on_their_block(planar):
     # the kernel runs agents in vectorized blocks and skips a limit's square roots in a block
     # where no agent needs them: each row must come out as it does alone, to the bit
-    from shoal.vehicles import kernels
+    from shoal.world.vehicles import kernels
 
     rng = np.random.default_rng(11)
     n, cfg = 200, TrackerConfig()
@@ -473,7 +473,7 @@ def test_ideal_rejects_tracker_settings_naming_the_field():
 
 
 def test_a_scenario_file_without_model_gives_the_tracker(tmp_path):
-    text = (files("shoal") / "scenarios" / "evasion.yaml").read_text()
+    text = (files("shoal") / "sim" / "scenarios" / "evasion.yaml").read_text()
     assert "    model: tracker\n" in text
     path = tmp_path / "no-model.yaml"
     path.write_text(text.replace("    model: tracker\n", "    max_jerk: 12.0\n"))

@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from shoal.interferers import Interferers
-from shoal.interferers.pincer import STATION_TOLERANCE, station
-from shoal.params import ParamsError
-from shoal.scenario import load_scenario
-from shoal.simulate import Simulation, hold_in_world, run
-from shoal.vehicles.base import VehicleState
+from shoal.onboard.params import ParamsError
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import Simulation, hold_in_world, run
+from shoal.world.interferers import Interferers
+from shoal.world.interferers.pincer import STATION_TOLERANCE, station
+from shoal.world.vehicles.base import VehicleState
 
 VMAX, AMAX, DT = 2.0, 2.0, 0.01
 

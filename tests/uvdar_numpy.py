@@ -1,4 +1,4 @@
-"""The UVDAR sensor as numpy code, before its kernels (shoal.sensors.uvdar_kernels): the
+"""The UVDAR sensor as numpy code, before its kernels (shoal.world.sensors.uvdar_kernels): the
 compiled sensor must give these bits."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.sensors.uvdar import _EPS, THREE_MARKER_BAND, UvdarSensor, detection_probability
+from shoal.world.sensors.uvdar import _EPS, THREE_MARKER_BAND, UvdarSensor, detection_probability
 
 
 class _NumpyError:

@@ -7,7 +7,7 @@ the Normal/Active/Passive evasion modes with their alarm protocol, and a simulat
 The public names are importable from here and imported on first use (``from shoal import
 SwarmController`` loads the onboard software only, ``from shoal import run`` the simulator
 too), so that ``import shoal.<module>`` costs only that module and the ``shoal`` command takes
-its signal handlers before anything heavy is imported (:mod:`shoal.stopping`). Where each name
+its signal handlers before anything heavy is imported (:mod:`shoal.sim.stopping`). Where each name
 lives: docs/architecture.md.
 """
 
@@ -16,38 +16,38 @@ from typing import Any
 #: Public name -> the module it comes from.
 _EXPORTS = {
     # onboard
-    "AlarmProtocol": "shoal.protocol",
-    "Controller": "shoal.controller",
-    "ControllerConfig": "shoal.controller",
-    "ControllerOutput": "shoal.controller",
+    "AlarmProtocol": "shoal.onboard.protocol",
+    "Controller": "shoal.onboard.controller",
+    "ControllerConfig": "shoal.onboard.controller",
+    "ControllerOutput": "shoal.onboard.controller",
     "Message": "shoal.boundary",
     "Mode": "shoal.boundary",
     "Observations": "shoal.boundary",
     "Odometry": "shoal.boundary",
     "Perception": "shoal.boundary",
-    "ParamsError": "shoal.params",
-    "SwarmController": "shoal.controller",
-    "SwarmParams": "shoal.params",
+    "ParamsError": "shoal.onboard.params",
+    "SwarmController": "shoal.onboard.controller",
+    "SwarmParams": "shoal.onboard.params",
     # simulation
-    "Scenario": "shoal.scenario",
-    "load_scenario": "shoal.scenario",
-    "builtin_scenarios": "shoal.scenario",
-    "Simulation": "shoal.simulate",
-    "RunResult": "shoal.simulate",
-    "run": "shoal.simulate",
-    "read_table": "shoal.recording",
-    "Metric": "shoal.metrics",
+    "Scenario": "shoal.sim.scenario",
+    "load_scenario": "shoal.sim.scenario",
+    "builtin_scenarios": "shoal.sim.scenario",
+    "Simulation": "shoal.sim.simulate",
+    "RunResult": "shoal.sim.simulate",
+    "run": "shoal.sim.simulate",
+    "read_table": "shoal.sim.recording",
+    "Metric": "shoal.sim.metrics",
     # world plug-in points
-    "Strategy": "shoal.interferers",
-    "StrategyConfig": "shoal.interferers",
-    "ErrorModel": "shoal.sensors",
-    "Vehicle": "shoal.vehicles",
+    "Strategy": "shoal.world.interferers",
+    "StrategyConfig": "shoal.world.interferers",
+    "ErrorModel": "shoal.world.sensors",
+    "Vehicle": "shoal.world.vehicles",
     # studies and views
-    "SweepSpec": "shoal.sweeps",
-    "load_sweep_spec": "shoal.sweeps",
-    "sweep": "shoal.sweeps",
-    "reproduce": "shoal.reproduce",
-    "plot_run": "shoal.plots",
+    "SweepSpec": "shoal.studies.sweeps",
+    "load_sweep_spec": "shoal.studies.sweeps",
+    "sweep": "shoal.studies.sweeps",
+    "reproduce": "shoal.studies.reproduce",
+    "plot_run": "shoal.view.plots",
 }
 
 __all__ = [*_EXPORTS, "__version__"]

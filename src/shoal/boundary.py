@@ -18,12 +18,13 @@ type                   what                                                     
 :class:`Decision`      every agent's output at one step                              out
 =====================  ============================================================  =========
 
-The world side (:mod:`shoal.sensors`, :mod:`shoal.radio`, :mod:`shoal.vehicles`,
-:mod:`shoal.interferers`, :mod:`shoal.simulate`) builds the inputs from the true state and
-consumes the outputs; the onboard side (:mod:`shoal.controller`, :mod:`shoal.protocol`,
-:mod:`shoal.estimation`, :mod:`shoal.forces`, :mod:`shoal.batch`) imports only this module and
-its own, never a world module. Flat arrays "sorted by owner" (observations by observer,
-inbox rows by receiver) are read through offsets: :func:`row_starts`.
+The world side (:mod:`shoal.world.sensors`, :mod:`shoal.world.radio`, :mod:`shoal.world.vehicles`,
+:mod:`shoal.world.interferers`, :mod:`shoal.sim.simulate`) builds the inputs from the true state and
+consumes the outputs; the onboard side (:mod:`shoal.onboard.controller`,
+:mod:`shoal.onboard.protocol`,
+:mod:`shoal.onboard.estimation`, :mod:`shoal.onboard.forces`, :mod:`shoal.onboard.batch`) imports
+only this module and its own, never a world module. Flat arrays "sorted by owner" (observations by
+observer, inbox rows by receiver) are read through offsets: :func:`row_starts`.
 
 This module holds data only: no physics, no protocol logic.
 """

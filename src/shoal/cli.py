@@ -15,7 +15,7 @@ sets ``SHOAL_DEBUG=1``. One handler (:class:`ShoalGroup`) does this for every co
 
 from __future__ import annotations
 
-from shoal import stopping
+from shoal.sim import stopping
 
 if __name__ in ("__main__", "__mp_main__") or stopping.is_command():
     stopping.take_signals()  # before the heavy imports below (a sweep's worker: dies with it)
@@ -41,7 +41,7 @@ from typer.core import TyperGroup
 from typer.exceptions import TyperException
 
 from shoal.inputs import bound_message, flat, folder_name
-from shoal.params import ParamsError
+from shoal.onboard.params import ParamsError
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2
@@ -61,7 +61,7 @@ def _classify(err: BaseException) -> tuple[int, str, str | None]:
     if isinstance(err, ParamsError):
         return EXIT_USAGE, str(err), None
     if isinstance(err, ValidationError):
-        from shoal.params import format_validation_error
+        from shoal.onboard.params import format_validation_error
 
         return EXIT_USAGE, format_validation_error(err, err.title), None
     if isinstance(err, OSError):
@@ -284,7 +284,7 @@ def run_cmd(
         str | None,
         typer.Option(
             help="a user's onboard controller factory, MODULE:NAME or FILE.py:NAME (e.g. a "
-            "learned policy: shoal.envs.policy_controller), run per agent"
+            "learned policy: shoal.studies.envs.policy_controller), run per agent"
         ),
     ] = None,
 ) -> None:
@@ -295,8 +295,8 @@ def run_cmd(
     refused unless --resume (go on from its checkpoint) or --force (start over); one holding
     other results is refused unless --force (which empties it first).
     """
-    from shoal.scenario import load_scenario
-    from shoal.simulate import run
+    from shoal.sim.scenario import load_scenario
+    from shoal.sim.simulate import run
 
     _set_threads(threads)
     factory = _load_controller(controller) if controller is not None else None
@@ -317,7 +317,7 @@ def run_cmd(
     folder = out or Path("runs") / f"{folder_name(sc.name)}-{datetime.now():%Y%m%d-%H%M%S}"
     if folder.exists() and not folder.is_dir():
         _fail(f"--out {folder}: exists and is not a folder")
-    from shoal.runs import (
+    from shoal.sim.runs import (
         clear_folder,
         completed_run,
         folder_problem,
@@ -489,8 +489,8 @@ def _print_summary(metrics: dict) -> None:
 
 
 def _print_unsafe(metrics: dict, safety: float, folder: Path, timeseries=None) -> None:
-    """The last line of a run's output when it was unsafe (shoal.metrics.safety)."""
-    from shoal.metrics.safety import run_warning
+    """The last line of a run's output when it was unsafe (shoal.sim.metrics.safety)."""
+    from shoal.sim.metrics.safety import run_warning
 
     line = run_warning(metrics, safety, folder, timeseries)
     if line is not None:
@@ -513,7 +513,7 @@ def scenarios_cmd(
 ) -> None:
     """List the built-in scenarios (one line each: name, agents, what it is), or print one
     as a starting file."""
-    from shoal.scenario import builtin_scenarios, load_scenario
+    from shoal.sim.scenario import builtin_scenarios, load_scenario
 
     if show is not None:
         files = builtin_scenarios()
@@ -565,8 +565,8 @@ def validate_cmd(
 ) -> None:
     """Check a scenario file: every field, the run's size and its memory estimate; print the
     resolved scenario (every field, defaults filled in, as YAML) unless --quiet."""
-    from shoal.scenario import load_scenario
-    from shoal.simulate import check_world
+    from shoal.sim.scenario import load_scenario
+    from shoal.sim.simulate import check_world
 
     try:
         sc = load_scenario(file, list(set_ or []))
@@ -574,7 +574,7 @@ def validate_cmd(
     except ParamsError as err:
         _fail(str(err))
         return
-    from shoal.scenario import RUNTIME_BYTES
+    from shoal.sim.scenario import RUNTIME_BYTES
 
     total = sc.memory_estimate()
     summary = (
@@ -647,7 +647,7 @@ def plot_cmd(
 ) -> None:
     """Draw the paper-style figures of a run folder (PNG, PDF or SVG)."""
     _need("plot", "plot", ("matplotlib",))
-    from shoal.plots import FORMATS, FigureStyle, plot_run
+    from shoal.view.plots import FORMATS, FigureStyle, plot_run
 
     if format_ not in FORMATS:
         _fail(f"--format {flat(format_, 40)}: one of {', '.join(FORMATS)}")
@@ -680,7 +680,7 @@ def _check_run_folder(run_dir: Path) -> None:
     """Refuse (one line) a run folder whose tables do not hold what its progress.json says
     (a missing, damaged or foreign part, a part of another schema)."""
     from shoal.inputs import load_json_file, read_text_file
-    from shoal.recording import PROGRESS, verify_tables
+    from shoal.sim.recording import PROGRESS, verify_tables
 
     if not run_dir.is_dir():
         return
@@ -748,7 +748,7 @@ def animate_cmd(
         _fail(f"--speed = {speed:g}: must be a number > 0 and at most 1e6 (simulated seconds "
               "per second of video)")  # fmt: skip
     _check_run_folder(run_dir)
-    from shoal.animate import animate_run
+    from shoal.view.animate import animate_run
 
     try:
         info = animate_run(
@@ -806,7 +806,7 @@ def export_cmd(
               "exist")  # fmt: skip
     kinds = None
     if events is not None:
-        from shoal.scenario import EVENT_KINDS
+        from shoal.sim.scenario import EVENT_KINDS
 
         kinds = [k.strip() for k in events.split(",") if k.strip()]
         bad = [k for k in kinds if k not in EVENT_KINDS]
@@ -815,7 +815,7 @@ def export_cmd(
                 f"--events: {flat(', '.join(bad), 80)} not an event kind; the kinds: "
                 f"{', '.join(EVENT_KINDS)}"
             )
-    from shoal.export import export_mcap, export_rosbag
+    from shoal.view.export import export_mcap, export_rosbag
 
     try:
         if to == "mcap":
@@ -838,7 +838,7 @@ app.add_typer(ros_app, name="ros")
 
 
 def _ros_scenario(scenario, set_, duration):
-    from shoal.scenario import load_scenario
+    from shoal.sim.scenario import load_scenario
 
     overrides = list(set_ or [])
     if duration is not None:
@@ -957,7 +957,7 @@ def ros_launch_cmd(
     _ros_run("launch", scenario, set_, duration, out, reference_timeout, startup_timeout)
 
 
-#: The experiments of shoal.reproduce.EXPERIMENTS by key (its import is slow; a test checks
+#: The experiments of shoal.studies.reproduce.EXPERIMENTS by key (its import is slow; a test checks
 #: that the two agree).
 REPRODUCE_KEYS = "shock50, shock50-planar, no-evasion, enlarged-detection, evasion, real-flight"
 
@@ -991,7 +991,7 @@ def reproduce_cmd(
     if out.exists() and not out.is_dir():
         _fail(f"--out {flat(str(out), 160)}: exists and is not a folder")
     try:
-        from shoal.reproduce import reproduce
+        from shoal.studies.reproduce import reproduce
     except ImportError as err:
         _fail(_extra_line("shoal reproduce", "plot", [getattr(err, "name", None) or str(err)]))
         return
@@ -1069,9 +1069,10 @@ def _sweep_progress(label: str):
     return update, lambda: None
 
 
-#: The sweep specs shipped with shoal (shoal.sweeps.builtin_sweeps; a test checks the two agree).
+#: The sweep specs shipped with shoal (shoal.studies.sweeps.builtin_sweeps; a test checks the two
+# agree).
 SWEEP_EXAMPLES = "speed-ratio, swarm-size"
-OPTIMIZE_EXAMPLES = "evasion-gains"
+OPTIMIZE_EXAMPLES = "evasion-gains, evasion-pareto"
 #: A Dask scheduler address: ``[protocol://]host:port``.
 _ADDRESS = r"([a-z][a-z0-9+.-]*://)?[^\s/:]+:\d{1,5}"
 
@@ -1104,7 +1105,7 @@ def sweep_cmd(
     rest; so does a spec that only adds seeds, points or values (a study that grows). A
     folder holding another spec is refused (with what changed) unless --force.
     """
-    from shoal.sweeps import EXECUTORS, load_sweep_spec, sweep
+    from shoal.studies.sweeps import EXECUTORS, load_sweep_spec, sweep
 
     if executor not in EXECUTORS:
         _fail(f"--executor {executor!r}: one of {', '.join(EXECUTORS)}")
@@ -1146,8 +1147,8 @@ def sweep_cmd(
 def _sweep_dry_run(spec, folder: Path, jobs: int | None) -> None:
     import time as _t
 
-    from shoal.sweeps.execute import base_scenario, scenario_of
-    from shoal.sweeps.store import SweepStore
+    from shoal.studies.sweeps.execute import base_scenario, scenario_of
+    from shoal.studies.sweeps.store import SweepStore
 
     runs = spec.runs()
     base = base_scenario(spec)
@@ -1159,7 +1160,7 @@ def _sweep_dry_run(spec, folder: Path, jobs: int | None) -> None:
     probe = min(sc.duration, 10.0)
     first = [r for r in runs if r.point == 0][: 20 if spec.ensemble else 1]
     probes = [scenario_of(base, spec.set, r).model_copy(update={"duration": probe}) for r in first]
-    from shoal.ensemble import Ensemble
+    from shoal.sim.ensemble import Ensemble
 
     warm = [p.model_copy(update={"duration": sc.timing.control_dt}) for p in probes[:2]]
     Ensemble(warm).run()  # load the kernels: a first compile is not the sweep's cost
@@ -1192,11 +1193,11 @@ def _sweep_report(folder: Path, required: bool = True) -> None:
             f"no report: {line}; then: shoal sweep-report {folder}", markup=False, highlight=False
         )
         return
-    from shoal.sweeps.analysis import write_report
+    from shoal.studies.sweeps.analysis import write_report
 
     path = write_report(folder)
     console.print(f"report: {path}", markup=False)
-    from shoal.sweeps.analysis import unsafe_line
+    from shoal.studies.sweeps.analysis import unsafe_line
 
     line = unsafe_line(folder)
     if line is not None:
@@ -1232,8 +1233,8 @@ def optimize_cmd(
     Pareto front: pareto.csv, pareto.md, pareto.png and front/point-NN.yaml.
     """
     _need("optimize", "optimize", ("cma",))
-    from shoal.sweeps.optimize import load_optimize_spec, optimize
-    from shoal.sweeps.spec import builtin_sweeps
+    from shoal.studies.sweeps.optimize import load_optimize_spec, optimize
+    from shoal.studies.sweeps.spec import builtin_sweeps
 
     examples = builtin_sweeps("optimize")
     if spec_file not in examples and not Path(spec_file).is_file():
@@ -1293,11 +1294,11 @@ def adversary_cmd(
     Resumable like shoal optimize. Writes worst.yaml (a scenario), result.json and
     report/report.md (figures, an animation of the worst run).
     """
-    from shoal.sweeps.adversary import load_adversary_spec
+    from shoal.studies.sweeps.adversary import load_adversary_spec
 
     spec = load_adversary_spec(spec_file)
     _need("adversary", "optimize", ("cma",) if spec.searcher == "cma" else ("optuna",))
-    from shoal.sweeps.adversary import adversary
+    from shoal.studies.sweeps.adversary import adversary
 
     folder = out or Path("adversary") / folder_name(spec.name)
     try:
@@ -1319,7 +1320,7 @@ def adversary_cmd(
 
 def main() -> None:
     """Console entry point: the commands, with the error handling of the module docstring;
-    Ctrl-C and SIGTERM stop a command at any moment (:mod:`shoal.stopping`)."""
+    Ctrl-C and SIGTERM stop a command at any moment (:mod:`shoal.sim.stopping`)."""
     stopping.requested = None
     stopping.install(stopping.interrupt_once)
     try:

@@ -15,11 +15,11 @@ models by tag. A model is a subclass of the interface with a class attribute
 
 The union is resolved when a configuration is validated, not when the class that holds the
 field is defined, so a model registered at run time (a test, a user's script) is accepted by
-:class:`~shoal.scenario.Scenario` without rebuilding it. Serialising writes the fields of the
+:class:`~shoal.sim.scenario.Scenario` without rebuilding it. Serialising writes the fields of the
 configuration's own class.
 
-This module holds no model and knows no plug-in point: see :mod:`shoal.vehicles.registry` and
-:mod:`shoal.sensors.errors`.
+This module holds no model and knows no plug-in point: see :mod:`shoal.world.vehicles.registry` and
+:mod:`shoal.world.sensors.errors`.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """One UAV's onboard controller as a ROS 1 node (``shoal ros node --id K``).
 
-The node runs :class:`~shoal.controller.SwarmController` for agent ``K`` at the configured
+The node runs :class:`~shoal.onboard.controller.SwarmController` for agent ``K`` at the configured
 rate (``controller.control_period``) on ROS time, so ``/use_sim_time`` works. Each tick it
 takes its latest odometry, neighbour and interferer measurements and the alarms received
 since the last tick, steps the controller, and publishes (relative names resolve in the
@@ -27,8 +27,8 @@ tick; a tick that waits in vain uses the latest inputs and is counted (``input_t
 
 The parameters come from ``--params FILE`` (YAML) and the node's private namespace on the
 parameter server (``~params``, ``~controller``, ..., which override the file), validated by
-:class:`NodeConfig` (the same :class:`~shoal.params.SwarmParams` and
-:class:`~shoal.controller.ControllerConfig` as a scenario's). Onboard-side glue: this
+:class:`NodeConfig` (the same :class:`~shoal.onboard.params.SwarmParams` and
+:class:`~shoal.onboard.controller.ControllerConfig` as a scenario's). Onboard-side glue: this
 module imports nothing of the world.
 """
 
@@ -44,9 +44,9 @@ from pydantic import Field
 
 from shoal.boundary import Message, Mode, Odometry, Perception
 from shoal.config import ConfigModel
-from shoal.controller import ControllerConfig, SwarmController
 from shoal.inputs import load_yaml_file
-from shoal.params import SwarmParams
+from shoal.onboard.controller import ControllerConfig, SwarmController
+from shoal.onboard.params import SwarmParams
 from shoal.ros import wire
 
 __all__ = ["NodeConfig", "OnboardNode", "TopicsConfig", "load_node_config", "run_node"]
@@ -91,14 +91,14 @@ class NodeConfig(ConfigModel):
 def load_node_config(path: str | None, overrides: dict[str, Any] | None = None) -> NodeConfig:
     """The node's configuration: the YAML file at ``path`` (or nothing), with ``overrides``
     (the parameter server's private namespace) merged over it, key by key. Raises a pydantic
-    ``ValidationError`` or :class:`~shoal.params.ParamsError` (one clear line each)."""
+    ``ValidationError`` or :class:`~shoal.onboard.params.ParamsError` (one clear line each)."""
     doc: dict[str, Any] = {}
     if path is not None:
         loaded = load_yaml_file(path, "node parameter file")
         if loaded is None:
             loaded = {}
         if not isinstance(loaded, dict):
-            from shoal.params import ParamsError
+            from shoal.onboard.params import ParamsError
 
             raise ParamsError(f"{path}: a node parameter file is a mapping (params:, ...)")
         doc = loaded
@@ -257,7 +257,8 @@ class OnboardNode:
         mode = int(Mode(out.mode))
         with self.cv:
             counters = dict(self.counters)
-        # what the controller's input contract dropped, and the steps it held (shoal.contract)
+        # what the controller's input contract dropped, and the steps it held
+        # (shoal.onboard.contract)
         counters["readings_dropped"] = self.controller.dropped
         counters["faults"] = self.controller.faults
         pubs["status"].publish(

@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from shoal.boundary import Message, ProtocolEvent
-from shoal.contract import ID_LIMIT
+from shoal.onboard.contract import ID_LIMIT
 
 __all__ = [
     "ALARM_COLUMNS",

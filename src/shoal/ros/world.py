@@ -1,10 +1,10 @@
 """shoal's simulator as a ROS 1 world, software in the loop (``shoal ros world``), and the
 launcher of a whole SITL run (``shoal ros launch``).
 
-The world is :func:`shoal.simulate.run` with one remote controller per UAV
+The world is :func:`shoal.sim.simulate.run` with one remote controller per UAV
 (:class:`RemoteController`): the decide phase of each control step, for UAV ``j`` at time
 ``t``, publishes ``/clock`` (``t``, once per step), the UAV's odometry, its perception (with
-the scenario's sensor errors: the world's :class:`~shoal.sensors.Sensing` made it) and the
+the scenario's sensor errors: the world's :class:`~shoal.world.sensors.Sensing` made it) and the
 batch of radio messages the scenario's radio model delivers to it now, then waits for the
 node's outputs stamped ``t``: its alarm batch, its status (mode and protocol events) and its
 reference. The sense, radio, act and record phases are the in-process simulator's own, so
@@ -52,8 +52,8 @@ import numpy as np
 import yaml
 
 from shoal.boundary import Message, Mode, ProtocolEvent
-from shoal.controller import ControllerConfig, SwarmController
-from shoal.params import ParamsError, SwarmParams
+from shoal.onboard.controller import ControllerConfig, SwarmController
+from shoal.onboard.params import ParamsError, SwarmParams
 from shoal.ros import wire
 
 __all__ = [
@@ -71,7 +71,7 @@ WORLD_FRAME = "world"
 
 @dataclass(frozen=True)
 class RemoteOutput:
-    """What a node answered for one step (the fields :class:`~shoal.engines.PerAgentOnboard`
+    """What a node answered for one step (the fields :class:`~shoal.sim.engines.PerAgentOnboard`
     reads)."""
 
     desired_position: np.ndarray
@@ -215,7 +215,7 @@ class RosWorld:
 
     # -- the decide phase, one UAV --------------------------------------------------------
     def factory(self, scenario) -> Callable[[int, SwarmParams, ControllerConfig], Any]:
-        """The controller factory for :func:`shoal.simulate.run`: in-process controllers for
+        """The controller factory for :func:`shoal.sim.simulate.run`: in-process controllers for
         a settle phase (the simulator restarts the onboard state after it), remote ones
         afterwards."""
         settling = scenario.swarm.settle > 0
@@ -326,8 +326,8 @@ def run_world(
 ):
     """Run ``scenario`` as the ROS world (the nodes run elsewhere: ``shoal ros node`` or
     :func:`launch`); write the run folder to ``out_dir`` and ``ros.json`` there. Returns the
-    :class:`~shoal.simulate.RunResult`."""
-    from shoal.simulate import run
+    :class:`~shoal.sim.simulate.RunResult`."""
+    from shoal.sim.simulate import run
 
     _refuse_unsupported(scenario)
     n = _swarm_size(scenario)

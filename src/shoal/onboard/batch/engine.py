@@ -1,0 +1,172 @@
+"""The batch controller: every agent's onboard controller, stepped together.
+
+Mirrors :class:`shoal.onboard.controller.SwarmController` (one per agent on the reference path):
+:meth:`BatchController.step` takes the same inputs for all agents (odometry as (N, 3)
+arrays, :class:`~shoal.boundary.Observations`, an :class:`~shoal.boundary.Inbox`) and returns
+the same outputs (a :class:`~shoal.boundary.Decision`), in the same order of work:
+
+1. neighbour velocities from the filter bank (:mod:`shoal.onboard.batch.estimation`), unless the
+   perception carries them;
+2. the protocol (:mod:`shoal.onboard.batch.protocol`): modes, messages, events; and/or the implicit
+   rules (:mod:`shoal.onboard.batch.implicit`), as ``controller.channel`` says;
+3. the forces of each agent's mode and its desired position (:mod:`shoal.onboard.batch.forces`).
+
+Each agent still only uses its own rows of its own inputs: the boundary between the world and
+the onboard software is the same as on the reference path, only the loop is compiled.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.boundary import (
+    Decision,
+    Inbox,
+    MessageBatch,
+    Mode,
+    Observations,
+    ProtocolEvents,
+    row_starts,
+)
+from shoal.jit import threads
+from shoal.onboard import forces
+from shoal.onboard.batch.estimation import FilterBank
+from shoal.onboard.batch.forces import (
+    SeparationSet,
+    force_params,
+    mode_forces,
+    static_obstacle_forces,
+)
+from shoal.onboard.batch.implicit import BatchImplicit
+from shoal.onboard.batch.protocol import BatchProtocol
+from shoal.onboard.contract import check_observations, clean_observations
+from shoal.onboard.controller import ControllerConfig, anticipation_args
+from shoal.onboard.params import SwarmParams
+from shoal.onboard.sharing import share_batch
+
+__all__ = ["BatchController"]
+
+
+class BatchController:
+    """The onboard controllers of N agents, stepped together (see the module docstring).
+
+    ``events``: whether :meth:`step` reports protocol events (for the event log); without
+    them the protocol decides the same and reports nothing.
+    """
+
+    def __init__(
+        self,
+        n_agents: int,
+        params: SwarmParams | None = None,
+        config: ControllerConfig | None = None,
+        events: bool = True,
+    ) -> None:
+        self.n = n = int(n_agents)
+        self.params = params or SwarmParams()
+        self.config = config or ControllerConfig()
+        self.events = events
+        self.dropped = 0  #: readings the input contract dropped so far (shoal.onboard.contract)
+        self._prm, self._sets = force_params(self.params, self.config)
+        self._desired_k = forces.desired_coefficients(self.config.control_period, self.params)
+        static = self.config.static_obstacles
+        self._static_set = None if static is None else SeparationSet.of(static)
+        self.estimator = FilterBank(n, self.config.estimator)
+        self.protocol = BatchProtocol(n, self.params.protocol, events)
+        self.implicit = BatchImplicit(n, self.config.implicit, self.config.control_period, events)
+        if self.config.evasion and self.config.channel != "implicit":
+            self.protocol.load_kernels()
+
+    @property
+    def modes(self) -> NDArray[np.int8]:
+        """Every agent's Mode, (N,) int8 (all Normal without evasion)."""
+        if not self.config.evasion:
+            return np.zeros(self.n, dtype=np.int8)
+        if self.config.channel == "radio":
+            return self.protocol.modes
+        return self.implicit.state.mode.copy()
+
+    def step(
+        self,
+        positions: NDArray[np.float64],
+        velocities: NDArray[np.float64],
+        obs: Observations,
+        inbox: Inbox,
+    ) -> Decision:
+        """Every agent's ``SwarmController.step``: odometry (``positions``, ``velocities``,
+        (N, 3) m and m/s, one row per agent), perceptions ``obs``, ``inbox``; under the input
+        contract of :mod:`shoal.onboard.contract` (a wrong argument raises one ``ValueError``
+        naming it, bad readings are dropped and counted in :attr:`dropped`)."""
+        check_observations(positions, velocities, obs)
+        obs, dropped = clean_observations(obs)
+        self.dropped += dropped
+        n = self.n
+        cfg = self.config
+        p = self.params
+        time = float(obs.time)
+        o_start = row_starts(obs.neighbor_owner, n)
+        i_start = row_starts(obs.interferer_owner, n)
+        rel = np.ascontiguousarray(obs.neighbor_rel, dtype=np.float64).reshape(-1, 3)
+        irel = np.ascontiguousarray(obs.interferer_rel, dtype=np.float64).reshape(-1, 3)
+        vel = np.ascontiguousarray(velocities, dtype=np.float64)
+
+        if obs.neighbor_vel is None:  # relative velocities from the filters
+            nvel = self.estimator.update(time, o_start, obs.neighbor_id, rel)
+            relative = True
+        else:
+            nvel = np.ascontiguousarray(obs.neighbor_vel, dtype=np.float64).reshape(-1, 3)
+            relative = False
+
+        modes = np.zeros(n, dtype=np.int8)
+        messages, events = MessageBatch.empty(), ProtocolEvents.empty()
+        if cfg.evasion and cfg.channel != "implicit":
+            modes, messages, events = self.protocol.step(
+                time, i_start, irel, inbox, p.escape.d_e1, p.escape.d_e2
+            )
+            if obs.gnss is not None:
+                messages = share_batch(messages, obs.gnss, i_start, irel, inbox)
+        if cfg.evasion and cfg.channel != "radio":
+            modes, signalled = self.implicit.step(
+                time, o_start, obs.neighbor_id, obs.neighbor_signal, i_start, irel,
+                p.escape.d_e1, p.escape.d_e2, modes == Mode.PASSIVE,
+            )  # fmt: skip
+            events = _merge_events(events, signalled)
+        total, desired = mode_forces(
+            np.ascontiguousarray(positions, dtype=np.float64), vel, modes, o_start, rel, nvel,
+            relative, i_start, irel, self._prm, *self._sets, cfg.interferer_as_obstacle,
+            *self._desired_k,
+            threads(), cfg.separation_aggregation == "sum",
+            0.0 if cfg.separation_priority is None else cfg.separation_priority / p.k_pa,
+            cfg.separation_braking or 0.0, cfg.separation_braking_deadband,
+            cfg.priority_first == "escape", cfg.separation_braking_reaction,
+            cfg.priority_first == "larger",
+            cfg.separation_braking_deadband_kind == "quadrature",
+            *(anticipation_args(cfg) or (0.0, 1.0, 1.0, 0.1, 0.0)),
+        )  # fmt: skip
+        if self._static_set is not None and obs.obstacle_rel is not None and len(obs.obstacle_rel):
+            assert obs.obstacle_owner is not None
+            srel = np.ascontiguousarray(obs.obstacle_rel, dtype=np.float64).reshape(-1, 3)
+            static_obstacle_forces(
+                np.ascontiguousarray(positions, dtype=np.float64), vel, total, desired,
+                row_starts(obs.obstacle_owner, n), srel, self._prm, self._static_set,
+                *self._desired_k, cfg.static_obstacles_mode == "slide",
+                cfg.static_obstacles_braking or 0.0,
+            )  # fmt: skip
+        return Decision(desired, modes, messages, events, total)
+
+
+def _merge_events(first: ProtocolEvents, then: ProtocolEvents) -> ProtocolEvents:
+    """Both sets agent by agent, each agent's ``first`` before its ``then`` (the order of
+    ``SwarmController.step``: the protocol's events, then the implicit rules')."""
+    if len(first) == 0:
+        return then
+    if len(then) == 0:
+        return first
+    agent = np.concatenate([first.agent, then.agent])
+    order = np.argsort(agent, kind="stable")
+    return ProtocolEvents(
+        agent[order],
+        np.concatenate([first.kind, then.kind])[order],
+        np.concatenate([first.origin, then.origin])[order],
+        np.concatenate([first.timestamp, then.timestamp])[order],
+    )

@@ -1,0 +1,267 @@
+"""The filter bank: every agent's neighbour velocity filters, merged with each step's sightings.
+
+Mirrors :class:`shoal.onboard.estimation.NeighborVelocityEstimator` (one per agent on the reference
+path): :meth:`FilterBank.update` is its ``update`` for all agents at once. The tracks of all
+agents are one array sorted by (observer, neighbour id); each step's observations (sorted the
+same way) are merged into it:
+
+* seen and tracked, not stale -> predict + update (:func:`shoal.onboard.estimation.kf_track`, the
+one
+  implementation of the filter), the estimate is the new relative velocity;
+* seen and not tracked (or stale) -> a new track at the prior (relative velocity 0);
+* tracked, not seen -> kept unchanged unless unseen for more than ``track_timeout``.
+
+This module knows nothing of forces or of the protocol.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.jit import jit, parallel_for, prange
+from shoal.onboard.estimation import EstimatorParams, kf_track
+
+__all__ = ["MERGE_SCALE", "FilterBank"]
+
+# A track's row in the bank, a flat float64 array of WIDTH values a row: relative position
+# (3, m), relative velocity (3, m/s), covariance (P_rr, P_rv, P_vv, shared by the axes), time
+# last seen (s). Ids are a separate int64 array. The merge loops index the flat arrays (the
+# bank, the observations and the estimates, 3 a row) with unsigned integers, so numba drops
+# its negative-index handling on every access (uint64 plus an int literal is float64 in
+# numba: hence the uint64 constants).
+_COLS, _SEEN_COL = 10, 9  # int: for int64 row numbers
+_POS, _VEL, _COV, _SEEN, _WIDTH = (np.uint64(c) for c in (0, 3, 6, _SEEN_COL, _COLS))
+_U0, _U1, _U2, _U3 = np.uint64(0), np.uint64(1), np.uint64(2), np.uint64(3)
+
+#: The bank takes its two-pass parallel merge from this many times PARALLEL_MIN agents; below,
+#: the one-pass serial merge is as fast as the sizing pass plus the merge on two cores.
+MERGE_SCALE = 40
+
+
+@jit(parallel=True, size_arg=3, scale=MERGE_SCALE)
+def _bank_sizes(time, timeout, o_start, o_id, t_start, t_id, t_s):
+    """Row offsets of every agent's bank after this step's observations.
+
+    Parameters
+    ----------
+    time : float
+        Now, s.
+    timeout : float
+        ``track_timeout``, s.
+    o_start : int64 (N + 1,)
+        Offsets of each agent's observations in ``o_id``.
+    o_id : int64 (P,)
+        Observed neighbour ids, sorted within each agent.
+    t_start : int64 (N + 1,)
+        Offsets of each agent's tracks in ``t_id``.
+    t_id : int64 (T,)
+        Tracked neighbour ids, sorted within each agent.
+    t_s : float64 (T * WIDTH,)
+        The tracks' rows.
+
+    Returns
+    -------
+    int64 (N + 1,)
+        Offsets of each agent's rows in the new bank.
+    """
+    n = o_start.size - 1
+    count = np.zeros(n + 1, dtype=np.int64)
+    for a in prange(n):  # exact size of each agent's new bank: observed + kept unobserved
+        c = 0
+        t, t_end = t_start[a], t_start[a + 1]
+        for k in range(o_start[a], o_start[a + 1]):
+            i = o_id[k]
+            while t < t_end and t_id[t] < i:
+                if time - t_s[t * _COLS + _SEEN_COL] <= timeout:
+                    c += 1
+                t += 1
+            c += 1
+            if t < t_end and t_id[t] == i:
+                t += 1
+        while t < t_end:
+            if time - t_s[t * _COLS + _SEEN_COL] <= timeout:
+                c += 1
+            t += 1
+        count[a + 1] = c
+    for a in range(n):
+        count[a + 1] += count[a]
+    return count
+
+
+@jit(inline="always")
+def _keep(w, t, t_id, t_s, n_id, n_s):
+    """Track ``t`` carried over unchanged to row ``w``."""
+    n_id[w] = t_id[t]
+    tb, wb = t * _WIDTH, w * _WIDTH
+    for c in range(_COLS):
+        n_s[wb + np.uint64(c)] = t_s[tb + np.uint64(c)]
+
+
+@jit(inline="always")
+def _merge_row(
+    a, w, time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, n_id, n_s, est
+):
+    """Agent ``a``'s tracks merged with its observations, written from row ``w`` (uint64) of
+    ``n_id``, ``n_s``, each estimate into ``est`` (zero for a new track); returns the row
+    after its last. Arguments as :func:`merge_tracks`."""
+    t, t_end = np.uint64(t_start[a]), np.uint64(t_start[a + 1])
+    for k in range(np.uint64(o_start[a]), np.uint64(o_start[a + 1])):
+        i = o_id[k]
+        while t < t_end and t_id[t] < i:  # tracked, not seen now: kept unless stale
+            if time - t_s[t * _WIDTH + _SEEN] <= timeout:
+                _keep(w, t, t_id, t_s, n_id, n_s)
+                w += _U1
+            t += _U1
+        wb, kb = w * _WIDTH, k * _U3
+        fresh = False
+        if t < t_end and t_id[t] == i:
+            tb = t * _WIDTH
+            fresh = time - t_s[tb + _SEEN] <= timeout
+            if fresh:  # predict + update
+                p, v, c = tb + _POS, tb + _VEL, tb + _COV
+                (
+                    n_s[wb], n_s[wb + _U1], n_s[wb + _U2],
+                    n_s[wb + _VEL], n_s[wb + _VEL + _U1], n_s[wb + _VEL + _U2],
+                    n_s[wb + _COV], n_s[wb + _COV + _U1], n_s[wb + _COV + _U2],
+                ) = kf_track(
+                    t_s[p], t_s[p + _U1], t_s[p + _U2],
+                    t_s[v], t_s[v + _U1], t_s[v + _U2],
+                    t_s[c], t_s[c + _U1], t_s[c + _U2],
+                    time - t_s[tb + _SEEN], z[kb], z[kb + _U1], z[kb + _U2], q, r,
+                )  # fmt: skip
+                for d in range(3):
+                    est[kb + np.uint64(d)] = n_s[wb + _VEL + np.uint64(d)]
+            t += _U1
+        if not fresh:  # a new track (or a stale one, dropped and started again)
+            for d in range(3):
+                u = np.uint64(d)
+                n_s[wb + _POS + u] = z[kb + u]
+                n_s[wb + _VEL + u] = 0.0
+                n_s[wb + _COV + u] = cov0[d]
+                est[kb + u] = 0.0
+        n_s[wb + _SEEN] = time
+        n_id[w] = i
+        w += _U1
+    while t < t_end:
+        if time - t_s[t * _WIDTH + _SEEN] <= timeout:
+            _keep(w, t, t_id, t_s, n_id, n_s)
+            w += _U1
+        t += _U1
+    return w
+
+
+@jit(parallel=True, size_arg=6, scale=MERGE_SCALE)
+def merge_tracks(time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, count, n_id, n_s):
+    """One step of every agent's filters, written to rows ``count[a]:count[a + 1]``.
+
+    Parameters
+    ----------
+    time : float
+        Now, s.
+    timeout : float
+        ``track_timeout``, s.
+    q : float
+        Process noise (white-acceleration spectral density), m^2 s^-3.
+    r : float
+        Measurement noise standard deviation, m.
+    cov0 : float64 (3,)
+        A new track's covariance (P_rr m^2, P_rv m^2/s, P_vv m^2/s^2).
+    o_start, o_id : int64 (N + 1,), (P,)
+        This step's observations by observer (ids sorted within each).
+    z : float64 (P * 3,)
+        The observed relative positions, m, flat.
+    t_start, t_id, t_s : int64 (N + 1,), (T,), float64 (T * WIDTH,)
+        Last step's bank.
+    count : int64 (N + 1,)
+        The new bank's row offsets (:func:`_bank_sizes`).
+    n_id, n_s : int64 (>= count[-1],), float64 (>= count[-1] * WIDTH,)
+        Written: the new bank.
+
+    Returns
+    -------
+    float64 (P, 3)
+        The estimated relative velocity of each observation, m/s.
+    """
+    n = o_start.size - 1
+    est = np.empty(o_id.size * 3)
+    for a in prange(n):
+        _merge_row(
+            a, np.uint64(count[a]), time, timeout, q, r, cov0, o_start, o_id, z, t_start,
+            t_id, t_s, n_id, n_s, est,
+        )  # fmt: skip
+    return est.reshape((o_id.size, 3))
+
+
+@jit
+def merge_tracks_serial(
+    time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, n_id, n_s
+):  # fmt: skip
+    """:func:`merge_tracks` in one pass, agent after agent, into ``n_id``, ``n_s`` of at
+    least ``t_start[-1] + len(o_id)`` rows; returns the estimates (P, 3) m/s and the new row
+    offsets (N + 1,)."""
+    n = o_start.size - 1
+    est = np.empty(o_id.size * 3)
+    count = np.empty(n + 1, dtype=np.int64)
+    w = _U0
+    for a in range(n):
+        count[a] = w
+        w = _merge_row(
+            a, w, time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, n_id, n_s,
+            est,
+        )  # fmt: skip
+    count[n] = w
+    return est.reshape((o_id.size, 3)), count
+
+
+class FilterBank:
+    """The neighbour velocity filters of N agents (see the module docstring).
+
+    Two sets of buffers are used in turn: this step's bank is written while last step's is
+    read, and neither is allocated (and page-faulted in) anew each step.
+    """
+
+    def __init__(self, n_agents: int, params: EstimatorParams) -> None:
+        self.n = n_agents
+        self.params = params
+        self._cov0 = np.array([params.measurement_noise**2, 0.0, params.initial_velocity_std**2])
+        self.start = np.zeros(n_agents + 1, dtype=np.int64)  # rows of each agent's tracks
+        self.ids = np.zeros(0, dtype=np.int64)
+        self.rows = np.zeros(0)  # WIDTH values a track
+        self._spare: tuple[NDArray[np.int64], NDArray[np.float64]] | None = None
+
+    def tracked_ids(self, agent: int) -> NDArray[np.int64]:
+        """The neighbour ids agent ``agent`` tracks, sorted."""
+        return self.ids[self.start[agent] : self.start[agent + 1]].copy()
+
+    def update(
+        self, time: float, o_start: NDArray[np.int64], ids: NDArray, rel: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """Feed one step's observations; return relative velocities (P, 3) m/s.
+
+        ``o_start`` (N + 1,) offsets of each agent's rows; ``ids`` (P,) observed neighbour
+        ids, sorted within each agent; ``rel`` (P, 3) measured relative positions, m.
+        """
+        p = self.params
+        ids = np.ascontiguousarray(ids, dtype=np.int64)
+        old = (self.start, self.ids, self.rows)
+        parallel = parallel_for(self.n, MERGE_SCALE)
+        if parallel:  # exact sizes first, so that each agent's rows are known to its thread
+            count = _bank_sizes(time, p.track_timeout, o_start, ids, *old)
+            size = int(count[-1])
+        else:  # one pass into rows enough for every track kept and every observation new
+            size = int(self.start[-1]) + len(ids)
+        spare = self._spare
+        if spare is None or len(spare[0]) < size:
+            cap = max(size + size // 4, 16)
+            spare = (np.empty(cap, dtype=np.int64), np.empty(cap * _COLS))
+        filt = (p.track_timeout, p.process_noise, p.measurement_noise, self._cov0)
+        z = np.ascontiguousarray(rel, dtype=np.float64).reshape(-1)  # flat, as the bank
+        if parallel:
+            nvel = merge_tracks(time, *filt, o_start, ids, z, *old, count, *spare)
+        else:
+            nvel, count = merge_tracks_serial(time, *filt, o_start, ids, z, *old, *spare)
+        self._spare = (self.ids, self.rows)
+        self.start = count
+        self.ids, self.rows = spare
+        return nvel

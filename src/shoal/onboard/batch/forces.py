@@ -1,0 +1,545 @@
+"""The forces of every agent in one compiled step: the batch form of ``mode_forces``.
+
+Mirrors :func:`shoal.onboard.controller.mode_forces` plus the sum and the desired position of
+:meth:`shoal.onboard.controller.SwarmController.step`. Which forces act in which mode is written
+once, in :func:`_total`:
+
+* Normal: ``F_T = C + A + S``
+* Active: ``F_T = C + A + S + E``
+* Passive: ``F_T = C' + A + S' + F`` (the Passive cohesion and separation sets)
+
+where ``S`` and ``E`` are the (negative) means of the separation and escape terms. With the
+interferer-as-obstacle baseline the perceived interferers join the separation mean with the
+obstacle set (the mode's own set unless ``obstacle_separation`` is given), counting in its n.
+
+Every magnitude is computed by the scalar functions of :mod:`shoal.onboard.equations` (or their
+pieces), in the same order of operations as the reference, so the result is the reference's
+bit for bit (``tests/naive.py`` holds a plain, unblocked twin that the tests compare with).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from shoal.boundary import Mode
+from shoal.jit import jit, prange
+from shoal.onboard.controller import ControllerConfig
+from shoal.onboard.equations import (
+    clamped_gap_scalar,
+    cohesion_far,
+    cohesion_log,
+    cohesion_log_arg,
+    cohesion_near,
+    desired_axis,
+    escape_sigma,
+    following_zeta,
+    norm3,
+    radial_scaled,
+    radial_term,
+    rsqrt,
+    separation_inner,
+    separation_kappa,
+    separation_outer,
+    separation_pow,
+    slide_row,
+    ttc_row,
+)
+from shoal.onboard.forces import braking_distance, escape_is_larger, separation_first
+from shoal.onboard.params import CohesionParams, SeparationParams, SwarmParams
+
+__all__ = [
+    "CohesionSet",
+    "ForceParams",
+    "ForceSets",
+    "SeparationSet",
+    "force_params",
+    "mode_forces",
+    "static_obstacle_forces",
+]
+
+_ACTIVE, _PASSIVE = int(Mode.ACTIVE), int(Mode.PASSIVE)
+
+
+class CohesionSet(NamedTuple):
+    """One cohesion parameter set (paper symbols): distances m, gains dimensionless."""
+
+    d_min: float
+    d_c: float
+    k1: float
+    k2: float
+    k3: float
+    delta: float
+
+    @classmethod
+    def of(cls, c: CohesionParams) -> CohesionSet:
+        return cls(c.d_min, c.d_c, c.k1, c.k2, c.k3, c.delta)
+
+
+class SeparationSet(NamedTuple):
+    """One separation parameter set (paper symbols): distances m, gains dimensionless."""
+
+    d_max: float
+    d_s: float
+    k1: float
+    k2: float
+    delta: float
+
+    @classmethod
+    def of(cls, s: SeparationParams) -> SeparationSet:
+        return cls(s.d_max, s.d_s, s.k1, s.k2, s.delta)
+
+
+class ForceParams(NamedTuple):
+    """The scalars the force kernel reads of :class:`~shoal.onboard.params.SwarmParams`, by name."""
+
+    safety: float  #: l, safety distance, m
+    min_gap: float  #: l_min, m
+    neighbor_radius: float  #: r_B, m
+    k_alignment: float  #: k_A
+    escape_d_e2: float  #: d_E2, m
+    escape_k: float  #: k_E
+    following_k: float  #: k_F
+    following_k_v: float  #: k_V, s/m
+    following_d: float  #: d_F
+
+
+class ForceSets(NamedTuple):
+    """The parameter sets of the force kernel, in the order it takes them."""
+
+    cohesion: CohesionSet  #: Normal and Active agents
+    passive_cohesion: CohesionSet
+    separation: SeparationSet  #: Normal and Active agents
+    passive_separation: SeparationSet
+    obstacle: SeparationSet  #: the interferer as an obstacle, Normal and Active agents
+    passive_obstacle: SeparationSet  #: ... Passive agents
+
+
+def force_params(params: SwarmParams, config: ControllerConfig) -> tuple[ForceParams, ForceSets]:
+    """The kernel's parameters. The obstacle sets are ``config.obstacle_separation`` or, as
+    in :func:`~shoal.onboard.controller.mode_forces`, the mode's own separation set."""
+    sep, psep = SeparationSet.of(params.separation), SeparationSet.of(params.passive_separation)
+    obstacle = config.obstacle_separation
+    f = params.following
+    scalars = ForceParams(
+        params.safety_distance, params.min_gap, params.neighbor_radius, params.alignment.k,
+        params.escape.d_e2, params.escape.k, f.k, f.k_v, f.d,
+    )  # fmt: skip
+    sets = ForceSets(
+        CohesionSet.of(params.cohesion), CohesionSet.of(params.passive_cohesion), sep, psep,
+        SeparationSet.of(obstacle) if obstacle else sep,
+        SeparationSet.of(obstacle) if obstacle else psep,
+    )  # fmt: skip
+    return scalars, sets
+
+
+@jit(inline="always")
+def _total(mode, c, a, s, e, f):
+    """F_T on one axis from the means of the terms (``s`` and ``e`` unsigned), in the order
+    the reference sums mode_forces' terms: which forces act in which mode."""
+    t = (c + a) + -s  # C + A + S: every mode (Passive with its own C' and S')
+    if mode == _ACTIVE:
+        return t + -e  # + E
+    if mode == _PASSIVE:
+        return t + f  # + F
+    return t
+
+
+#: Agents per block of the force kernel.
+BLOCK = 64
+# scratch rows of the force kernel, one column a neighbour row: norm, cohesion magnitude, log
+# argument, clamped gap, cohesion term (3); then the separation terms (3) of the rows that have
+# one, compacted in row order
+_FD, _FCM, _FLA, _FQ, _FTC, _FTS = 0, 1, 2, 3, 4, 7
+_FB = 10  # the braking distance of the separation_braking option
+_FROWS = 11
+
+
+@jit(parallel=True, size_arg=3)
+def mode_forces(
+    pos, vel, modes, o_start, rel, nvel, relative, i_start, irel, prm,
+    coh, pcoh, sep, psep, obst, pobst, obstacles, dt, c, dt2, parts,
+    sep_sum=False, budget=0.0, brake=0.0, deadband=0.0, escape_first=False, reaction=0.0,
+    larger_first=False, quadrature=False, ttc_gain=0.0, ttc_horizon=1.0, ttc_radius=1.0,
+    ttc_min=0.1, ttc_deadband=0.0,
+):  # fmt: skip
+    """Total force F_T of every agent and its desired position (eq. desiredPosition).
+
+    Parameters
+    ----------
+    pos, vel : float64 (N, 3)
+        Own odometry: position m, velocity m/s.
+    modes : int8 (N,)
+        Each agent's Mode this step.
+    o_start : int64 (N + 1,)
+        Offsets of each agent's neighbour rows.
+    rel : float64 (P, 3)
+        Perceived relative positions of neighbours p_ji, m (any range: rows beyond r_B are
+        left out, as the reference's ``inside`` mask does).
+    nvel : float64 (P, 3)
+        Neighbour velocities, m/s: relative (estimated) if ``relative``, else absolute.
+    relative : bool
+        ``nvel`` is relative: the absolute velocity is ``vel + nvel``.
+    i_start : int64 (N + 1,)
+        Offsets of each agent's interferer rows.
+    irel : float64 (Q, 3)
+        Perceived relative positions of interferers, m.
+    prm : ForceParams
+    coh, pcoh, sep, psep, obst, pobst : CohesionSet or SeparationSet
+        The :class:`ForceSets`, each an argument of its own (numba's parallel loops read
+        tuples only when they are arguments).
+    obstacles : bool
+        The interferer-as-obstacle baseline: interferers join the separation mean.
+    dt, c, dt2 : float
+        :func:`shoal.onboard.forces.desired_coefficients` (s, m s^-2, s^2).
+    parts : int
+        Runs of blocks to share out (one a thread: pass the thread count).
+    sep_sum : bool
+        ``controller.separation_aggregation: sum``: the separation terms summed, not averaged.
+    budget : float
+        ``controller.separation_priority / k_pa`` (force units), 0: no budget; otherwise
+        :func:`shoal.onboard.forces.separation_first` limits F_T, separation first.
+    brake : float
+        ``controller.separation_braking`` (m/s^2), 0: off; otherwise each neighbour row's
+        distance in separation is shortened by :func:`shoal.onboard.forces.braking_distance`.
+    deadband : float
+        ``controller.separation_braking_deadband``, m/s.
+    escape_first : bool
+        ``controller.priority_first: escape``: the budget keeps escape whole before
+        separation.
+    reaction : float
+        ``controller.separation_braking_reaction``, s.
+    larger_first : bool
+        ``controller.priority_first: larger``: the budget keeps the longer of escape and
+        separation whole first (:func:`shoal.onboard.forces.escape_is_larger`).
+    quadrature : bool
+        ``controller.separation_braking_deadband_kind: quadrature``: the soft deadband of
+        :func:`shoal.onboard.forces.braking_distance`.
+    ttc_gain, ttc_horizon, ttc_radius, ttc_min, ttc_deadband : float
+        ``controller.anticipation`` (0: off) and its horizon s, contact radius m, tau clamp
+        s and deadband m/s: :func:`_ttc_sum`, each agent's time-to-collision term, is
+        subtracted from F_T after the budget.
+
+    Returns
+    -------
+    total : float64 (N, 3)
+        F_T, dimensionless.
+    desired : float64 (N, 3)
+        The desired positions, m.
+
+    Notes
+    -----
+    Agents go in blocks of :data:`BLOCK`, the blocks in ``parts`` runs of consecutive blocks,
+    each run with a scratch sized by the largest block, so that the scratch stays in cache at
+    any N; a block's neighbour rows are contiguous. Per block: one branch-free loop over its
+    rows (vectorized: the norm, and the pieces of ``cohesion_eps`` / ``separation_kappa``
+    before their libm calls, each row's parameter set selected by its owner's mode); index
+    lists of the rows taking cohesion's log branch and of those with a separation term; a
+    tight loop of the log calls; a loop over the separation rows; a vectorized loop of the
+    cohesion terms; then each agent's sums in row order and :func:`_total`. Packed IEEE
+    operations round as scalar ones do, with nothing reordered or fused, so the bits are those
+    of the row-by-row form. A term of magnitude zero, or of an excluded row (beyond r_B, set
+    to zero), adds nothing to the sums' bits (adding +-0 to a sum that started at +0 changes
+    nothing), so such terms are added or skipped as is cheaper.
+    """
+    n = modes.size
+    total = np.zeros((n, 3))
+    desired = np.empty((n, 3))
+    safety, lmin, r_b, k_a = prm.safety, prm.min_gap, prm.neighbor_radius, prm.k_alignment
+    sep_r, psep_r = rsqrt(sep.d_max), rsqrt(psep.d_max)
+    relf = rel.reshape(-1)
+    blocks = (n + BLOCK - 1) // BLOCK
+    most = 0
+    for blk in range(blocks):
+        most = max(most, o_start[min(n, blk * BLOCK + BLOCK)] - o_start[blk * BLOCK])
+    parts = max(1, min(parts, blocks))
+    per = (blocks + parts - 1) // parts
+    scratch_w = np.empty((parts, _FROWS, most))
+    scratch_fl = np.empty((parts, 4, most), dtype=np.bool_)  # passive, included, log, sep.
+    scratch_ix = np.empty((parts, 2, most), dtype=np.uint64)  # the log rows, the sep. rows
+    # unsigned indices: no negative-index handling, so the row loops vectorize
+    one, two, three = np.uint64(1), np.uint64(2), np.uint64(3)
+    brk = brake > 0.0
+    for part in prange(parts):
+        w, fl, ix = scratch_w[part], scratch_fl[part], scratch_ix[part]
+        for blk in range(part * per, min(blocks, (part + 1) * per)):
+            a0 = blk * BLOCK
+            a1 = min(n, a0 + BLOCK)
+            u0, u1 = np.uint64(o_start[a0]), np.uint64(o_start[a1])
+            # the scratch: one column a row of the block (row k at column k - u0)
+            wd, wcm, wla, wq = w[_FD], w[_FCM], w[_FLA], w[_FQ]
+            tc0, tc1, tc2 = w[_FTC], w[_FTC + 1], w[_FTC + 2]
+            ts0, ts1, ts2 = w[_FTS], w[_FTS + 1], w[_FTS + 2]
+            fpas, finc, flog, fsep = fl[0], fl[1], fl[2], fl[3]
+            ilog, isep = ix[0], ix[1]
+            wb = w[_FB]
+            for a in range(a0, a1):
+                ps = modes[a] == _PASSIVE
+                for k in range(np.uint64(o_start[a]), np.uint64(o_start[a + 1])):
+                    fpas[k - u0] = ps
+            if brk:  # the closing speeds need each row's owner's velocity
+                for a in range(a0, a1):
+                    bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
+                    for k in range(np.uint64(o_start[a]), np.uint64(o_start[a + 1])):
+                        rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
+                        if relative:  # absolute velocity, then relative to the owner's
+                            wx = (bx + nvel[k, 0]) - bx
+                            wy = (by + nvel[k, 1]) - by
+                            wz = (bz + nvel[k, 2]) - bz
+                        else:
+                            wx, wy, wz = nvel[k, 0] - bx, nvel[k, 1] - by, nvel[k, 2] - bz
+                        d = norm3(rx, ry, rz)
+                        wb[k - u0] = d - braking_distance(
+                            rx, ry, rz, d, wx, wy, wz, brake, deadband, reaction, quadrature
+                        )
+            for k in range(u0, u1):  # the branch-free pieces of every row
+                rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
+                d = norm3(rx, ry, rz)
+                ps = fpas[k - u0]
+                p = d - safety
+                dmin, dc = (pcoh.d_min, pcoh.d_c) if ps else (coh.d_min, coh.d_c)
+                q = clamped_gap_scalar(wb[k - u0] if brk else d, safety, lmin)
+                inc = d <= r_b
+                wd[k - u0] = d
+                wcm[k - u0] = cohesion_near(p, dmin, pcoh.k1 if ps else coh.k1)
+                wla[k - u0] = cohesion_log_arg(p, dc, pcoh.k3 if ps else coh.k3)
+                wq[k - u0] = q
+                finc[k - u0] = inc
+                flog[k - u0] = inc & cohesion_far(p, dmin, dc)
+                # not kappa's zero branch
+                fsep[k - u0] = inc & (not q >= (psep.d_max if ps else sep.d_max))
+            nl = ns = u0
+            for k in range(u0, u1):
+                ilog[nl - u0] = k
+                nl += np.uint64(flog[k - u0])
+                isep[ns - u0] = k
+                ns += np.uint64(fsep[k - u0])
+            for t in range(u0, nl):  # cohesion's log branch
+                k = ilog[t - u0]
+                cs = pcoh if fpas[k - u0] else coh
+                wcm[k - u0] = cohesion_log(wla[k - u0], cs.k2, cs.delta)
+            for t in range(u0, ns):  # the separation terms
+                k = isep[t - u0]
+                q = wq[k - u0]
+                ss, sr = (psep, psep_r) if fpas[k - u0] else (sep, sep_r)
+                if separation_inner(q, ss.d_max, ss.d_s):
+                    mag = separation_pow(q, sr, ss.k2, ss.delta)
+                else:
+                    mag = separation_outer(q, ss.d_max, ss.k1)
+                rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
+                ts0[t - u0], ts1[t - u0], ts2[t - u0] = radial_scaled(rx, ry, rz, wd[k - u0], mag)
+            for k in range(u0, u1):  # the cohesion terms
+                rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
+                inc = finc[k - u0]
+                tx, ty, tz = radial_scaled(rx, ry, rz, wd[k - u0], wcm[k - u0])
+                tc0[k - u0] = tx if inc else 0.0
+                tc1[k - u0] = ty if inc else 0.0
+                tc2[k - u0] = tz if inc else 0.0
+            sp = u0  # next separation row
+            for a in range(a0, a1):  # each agent's sums
+                passive = modes[a] == _PASSIVE
+                cx = cy = cz = 0.0  # cohesion
+                sx = sy = sz = 0.0  # separation
+                ax = ay = az = 0.0  # alignment
+                ex = ey = ez = 0.0  # escape
+                fx = fy = fz = 0.0  # following
+                nb = 0
+                bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
+                e0, e1 = np.uint64(o_start[a]), np.uint64(o_start[a + 1])
+                for k in range(e0, e1):
+                    cx, cy, cz = cx + tc0[k - u0], cy + tc1[k - u0], cz + tc2[k - u0]
+                    inc = finc[k - u0]
+                    nb += inc
+                    if relative:  # estimated relative velocity + own odometry velocity
+                        vx, vy, vz = bx + nvel[k, 0], by + nvel[k, 1], bz + nvel[k, 2]
+                    else:
+                        vx, vy, vz = nvel[k, 0], nvel[k, 1], nvel[k, 2]
+                    vx, vy, vz = (vx, vy, vz) if inc else (0.0, 0.0, 0.0)
+                    ax, ay, az = ax + vx, ay + vy, az + vz
+                while sp < ns and isep[sp - u0] < e1:
+                    sx, sy, sz = sx + ts0[sp - u0], sy + ts1[sp - u0], sz + ts2[sp - u0]
+                    sp += one
+                if passive:  # F_F acts only then
+                    for k in range(e0, e1):
+                        if finc[k - u0]:
+                            if relative:
+                                vx, vy, vz = bx + nvel[k, 0], by + nvel[k, 1], bz + nvel[k, 2]
+                            else:
+                                vx, vy, vz = nvel[k, 0], nvel[k, 1], nvel[k, 2]
+                            speed = norm3(vx, vy, vz)
+                            mag = following_zeta(
+                                speed, prm.following_k, prm.following_k_v, prm.following_d
+                            )
+                            tx, ty, tz = radial_scaled(vx, vy, vz, speed, mag)
+                            fx, fy, fz = fx + tx, fy + ty, fz + tz
+                ns_a = nb
+                m = i_start[a + 1] - i_start[a]
+                if obstacles and m > 0:  # the interferer as an obstacle (baseline)
+                    so = pobst if passive else obst
+                    sx, sy, sz = _kappa_sum(
+                        irel, i_start[a], i_start[a + 1], sx, sy, sz, safety, lmin, so
+                    )
+                    ns_a += m
+                if modes[a] == _ACTIVE:  # E acts only then
+                    for k in range(i_start[a], i_start[a + 1]):
+                        rx, ry, rz = irel[k, 0], irel[k, 1], irel[k, 2]
+                        mag = escape_sigma(
+                            norm3(rx, ry, rz), safety, lmin, prm.escape_d_e2, prm.escape_k
+                        )
+                        ux, uy, uz = radial_term(rx, ry, rz, mag)
+                        ex, ey, ez = ex + ux, ey + uy, ez + uz
+                    if m > 0:
+                        ex, ey, ez = ex / m, ey / m, ez / m
+                if nb > 0:
+                    cx, cy, cz = cx / nb, cy / nb, cz / nb
+                    ax, ay, az = k_a * (ax / nb), k_a * (ay / nb), k_a * (az / nb)
+                    if passive:
+                        fx, fy, fz = fx / nb, fy / nb, fz / nb
+                if ns_a > 0 and not sep_sum:
+                    sx, sy, sz = sx / ns_a, sy / ns_a, sz / ns_a
+                md = modes[a]
+                tx = _total(md, cx, ax, sx, ex, fx)
+                ty = _total(md, cy, ay, sy, ey, fy)
+                tz = _total(md, cz, az, sz, ez, fz)
+                if budget > 0.0:  # the separation_priority option
+                    act = md == _ACTIVE  # the escape term, zero (+0) where not Active
+                    ux, uy, uz = (-ex, -ey, -ez) if act else (0.0, 0.0, 0.0)
+                    if escape_first or (
+                        larger_first and escape_is_larger(-sx, -sy, -sz, ux, uy, uz)
+                    ):
+                        tx, ty, tz = separation_first(tx, ty, tz, ux, uy, uz, -sx, -sy, -sz, budget)
+                    else:
+                        tx, ty, tz = separation_first(tx, ty, tz, -sx, -sy, -sz, ux, uy, uz, budget)
+                if ttc_gain > 0.0 and nb > 0:  # the anticipation option, after the budget
+                    gx, gy, gz = _ttc_sum(
+                        relf, nvel, relative, finc, u0, e0, e1, bx, by, bz, ttc_radius,
+                        ttc_gain, ttc_horizon, ttc_min, ttc_deadband,
+                    )  # fmt: skip
+                    tx, ty, tz = tx + -gx, ty + -gy, tz + -gz
+                total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
+                desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
+                desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
+                desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
+    return total, desired
+
+
+@jit(parallel=True, size_arg=2)
+def static_obstacle_forces(
+    pos, vel, total, desired, s_start, srel, prm, sobst, dt, c, dt2, slide=False, braking=0.0
+):  # fmt: skip
+    """Add the static obstacles' separation mean to F_T and redo the desired positions.
+
+    The batch form of ``mode_forces``' ``static_obstacles`` term: for each agent with
+    obstacle rows, ``F_T += -(sum_o kappa_o p_o / ||p_o||)`` (a sum, not a mean; the term
+    comes last in the reference's sum), and its desired position from the new F_T; agents
+    without rows keep theirs. In place.
+
+    Parameters
+    ----------
+    pos, vel : float64 (N, 3)
+        Own odometry: position m, velocity m/s.
+    total, desired : float64 (N, 3)
+        F_T (dimensionless) and the desired positions m of :func:`mode_forces`, updated.
+    s_start : int64 (N + 1,)
+        Offsets of each agent's obstacle rows.
+    srel : float64 (K, 3)
+        Perceived closest points of static obstacles relative to the agent, m.
+    prm : ForceParams
+    sobst : SeparationSet
+        The static obstacles' separation set (every mode).
+    dt, c, dt2 : float
+        :func:`shoal.onboard.forces.desired_coefficients` (s, m s^-2, s^2).
+    slide : bool
+        The ``slide`` mode of the term (default: ``repel``).
+    braking : float
+        ``static_obstacles_braking``, m s^-2, for the slide mode; 0: None (no braking
+        distance).
+    """
+    n = total.shape[0]
+    safety, lmin = prm.safety, prm.min_gap
+    for a in prange(n):
+        m = s_start[a + 1] - s_start[a]
+        if m == 0:
+            continue
+        if slide:
+            ox, oy, oz = _slide_sum(
+                srel, s_start[a], s_start[a + 1], total[a, 0], total[a, 1], total[a, 2],
+                vel[a, 0], vel[a, 1], vel[a, 2], safety, lmin, sobst.d_max, sobst.d_s,
+                sobst.k1, sobst.k2, sobst.delta, braking,
+            )  # fmt: skip
+            tx, ty, tz = total[a, 0] + ox, total[a, 1] + oy, total[a, 2] + oz
+            total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
+            desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
+            desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
+            desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
+            continue
+        sx, sy, sz = _kappa_sum(
+            srel, s_start[a], s_start[a + 1], 0.0, 0.0, 0.0, safety, lmin, sobst
+        )
+        tx, ty, tz = total[a, 0] + -sx, total[a, 1] + -sy, total[a, 2] + -sz
+        total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
+        desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
+        desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
+        desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
+
+
+@jit(inline="always")
+def _ttc_sum(
+    relf, nvel, relative, finc, u0, e0, e1, bx, by, bz, radius, gain, horizon, min_time,
+    deadband,
+):  # fmt: skip
+    """The anticipation term of one agent's neighbour rows ``e0 .. e1 - 1`` inside r_B
+    (``finc``; the block's scratch starts at row ``u0``): the sum of
+    :func:`shoal.onboard.equations.ttc_row` in row order, with each row's velocity relative to the
+    agent's own ``(bx, by, bz)`` formed as the reference forms it (absolute, then less the
+    own velocity): :func:`shoal.onboard.forces.anticipation_sum`, operation for operation."""
+    three, one, two = np.uint64(3), np.uint64(1), np.uint64(2)
+    gx = gy = gz = 0.0
+    for k in range(e0, e1):
+        if finc[k - u0]:
+            if relative:
+                wx = (bx + nvel[k, 0]) - bx
+                wy = (by + nvel[k, 1]) - by
+                wz = (bz + nvel[k, 2]) - bz
+            else:
+                wx, wy, wz = nvel[k, 0] - bx, nvel[k, 1] - by, nvel[k, 2] - bz
+            gx, gy, gz = ttc_row(
+                gx, gy, gz, relf[three * k], relf[three * k + one], relf[three * k + two],
+                wx, wy, wz, radius, gain, horizon, min_time, deadband,
+            )  # fmt: skip
+    return gx, gy, gz
+
+
+@jit(inline="always")
+def _kappa_sum(rel, k0, k1, sx, sy, sz, safety, lmin, so):
+    """Add the separation rows ``k0 .. k1 - 1`` of ``rel`` (K, 3) m, each ``kappa(||r||) r /
+    ||r||`` with the set ``so`` (a :class:`SeparationSet`), to the running sum ``(sx, sy, sz)``
+    in row order; returns the sum (the interferer-as-obstacle rows of the mode's separation,
+    the static obstacles' repel term)."""
+    for k in range(k0, k1):
+        rx, ry, rz = rel[k, 0], rel[k, 1], rel[k, 2]
+        mag = separation_kappa(
+            norm3(rx, ry, rz), safety, lmin, so.d_max, so.d_s, so.k1, so.k2, so.delta
+        )
+        tx, ty, tz = radial_term(rx, ry, rz, mag)
+        sx, sy, sz = sx + tx, sy + ty, sz + tz
+    return sx, sy, sz
+
+
+@jit(inline="always")
+def _slide_sum(
+    srel, k0, k1, fx, fy, fz, vx, vy, vz, safety, lmin, d_max, d_s, g1, g2, delta, braking
+):  # fmt: skip
+    """The ``slide`` term of one agent's obstacle rows ``k0 .. k1 - 1`` of ``srel`` (K, 3) m,
+    from its intended motion F (``fx, fy, fz``, F_T without the term), velocity (m/s) and
+    braking deceleration (m s^-2; 0: none):
+    :func:`shoal.onboard.controller.static_slide_term`, operation for operation."""
+    speed = np.sqrt(vx * vx + vy * vy + vz * vz)
+    ox = oy = oz = 0.0
+    for k in range(k0, k1):
+        ox, oy, oz = slide_row(
+            ox, oy, oz, srel[k, 0], srel[k, 1], srel[k, 2], fx, fy, fz, vx, vy, vz, speed,
+            safety, lmin, d_max, d_s, g1, g2, delta, braking,
+        )  # fmt: skip
+    return ox, oy, oz

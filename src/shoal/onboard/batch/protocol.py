@@ -1,0 +1,545 @@
+"""The alarm protocol of every agent in one compiled step.
+
+Mirrors :class:`shoal.onboard.protocol.AlarmProtocol` (one per agent on the reference path), rule by
+rule; the rules are numbered as in that module's docstring, and the same ``rule N`` comment
+stands at the matching branch on both sides:
+
+=====================================  =================================================
+reference (:mod:`shoal.onboard.protocol`)      here
+=====================================  =================================================
+``AlarmProtocol.step``                 :meth:`BatchProtocol.step`, :func:`protocol_step`
+``AlarmProtocol._receive``             :func:`_receive` (rules 2, 4, 5), :func:`_receive_own`
+                                       (rule 6)
+``AlarmProtocol._believable``          :func:`_believable`
+``AlarmProtocol._evict``               :func:`_evict`
+``AlarmProtocol._send_alarm``          :func:`_send_alarm`
+``AlarmProtocol._expire``              :func:`_expire` (rule 8, tombstones)
+the heartbeat in ``step``              :func:`_heartbeat` (rule 7)
+``AlarmProtocol.mode``                 :func:`_mode`
+``AlarmProtocol.records``              :class:`~shoal.onboard.batch.tables.OriginTables`
+``AlarmProtocol.tombstones``           a second :class:`~shoal.onboard.batch.tables.OriginTables`
+=====================================  =================================================
+
+The rule set (``ProtocolParams.rules``) enters :func:`protocol_step` as its argument
+``robust`` (False: ``paper``), read where the reference reads ``params.rules``: in rule 2
+(:func:`_receive`), around rules 7 and 8, and for the age limit.
+
+The per-agent state is :class:`AgentState`, the records and the tombstones two
+:class:`~shoal.onboard.batch.tables.OriginTables`. Eviction takes the same entry as the reference's
+(the minimum of the same key, by a scan of the row), so both engines decide alike also when
+an agent's records and tombstones reach ``max_origins``.
+Each agent writes its messages and events into slots of its own (at most one message per inbox
+row plus two, at most one event per inbox row and record plus two), compacted at the end.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.boundary import Inbox, MessageBatch, Mode, ProtocolEvents
+from shoal.jit import jit, prange
+from shoal.onboard.batch.tables import DELETED, EMPTY, OriginTables, free_slot, lookup
+from shoal.onboard.equations import norm3
+from shoal.onboard.params import ProtocolParams
+from shoal.onboard.protocol import ORIGIN_ID_LIMIT
+
+__all__ = ["AgentState", "BatchProtocol", "protocol_step"]
+
+_NORMAL, _ACTIVE, _PASSIVE = int(Mode.NORMAL), int(Mode.ACTIVE), int(Mode.PASSIVE)
+# event codes: indices into shoal.boundary.EVENT_KINDS
+_STORED, _REFRESHED, _CLEARED, _DISCARDED, _EXPIRED, _RESENT = range(6)
+#: Tolerance of the heartbeat comparison, s (the reference uses the same).
+_HEARTBEAT_EPS = 1e-9
+
+
+class AgentState(NamedTuple):
+    """The protocol state of N agents (the scalar fields of AlarmProtocol), arrays (N,)."""
+
+    active: NDArray[np.bool_]  #: in Active mode
+    last_sent: NDArray[np.float64]  #: time of the last message sent, s
+    last_alarm: NDArray[np.float64]  #: time of the last own alarm sent, s
+    answered: NDArray[np.float64]  #: timestamp of the newest own alarm answered (rule 6), s
+    n_present: NDArray[np.int64]  #: records holding an alarm
+    rejected: NDArray[np.int64]  #: messages dropped by the protections (AlarmProtocol.rejected)
+    evicted: NDArray[np.int64]  #: records and tombstones evicted (AlarmProtocol.evicted)
+
+    @classmethod
+    def zeros(cls, n: int) -> AgentState:
+        return cls(
+            np.zeros(n, dtype=bool), np.full(n, -np.inf), np.full(n, -np.inf),
+            np.full(n, -np.inf), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
+            np.zeros(n, dtype=np.int64),
+        )  # fmt: skip
+
+
+# The kernels take every array as an argument of its own: numba's parallel loops lose writes
+# to arrays reached through a tuple, so no tuple of arrays enters a prange body. Names:
+# ``active .. evicted`` are the AgentState fields, ``keys .. min_recv`` the
+# OriginTables.arrays of the records, ``tkeys, tts, tused, tlive, tmin`` those of the
+# tombstones (keys, ts, used, live, min_recv), ``oo, ot, op`` the message slots (origin,
+# timestamp, present) and ``ek, eo, et`` the event slots (kind, origin, timestamp).
+
+
+@jit(inline="always")
+def _put(oo, ot, op, w, origin, timestamp, present):
+    """Message ``(origin, timestamp, present)`` into slot ``w``; returns the next slot."""
+    oo[w], ot[w], op[w] = origin, timestamp, present
+    return w + 1
+
+
+@jit(inline="always")
+def _log(ek, eo, et, e, want, kind, origin, timestamp):
+    """Event into slot ``e`` when events are wanted; returns the next slot."""
+    if want:
+        ek[e], eo[e], et[e] = kind, origin, timestamp
+        return e + 1
+    return e
+
+
+@jit(inline="always")
+def _believable(a, time, o, t, horizon, oldest):
+    """Whether agent ``a`` may take message ``(origin o, timestamp t)`` at ``time``
+    (AlarmProtocol._believable): a finite timestamp, an origin id in range and, for another
+    origin, a timestamp at most ``horizon`` s ahead of ``time`` and not older than ``oldest``
+    s (now minus ``tombstone``)."""
+    if not np.isfinite(t) or o < 0 or o >= ORIGIN_ID_LIMIT:
+        return False
+    if o == a:
+        return True
+    return not (t > time + horizon or t < oldest)
+
+
+@jit(inline="always")
+def _receive_own(a, time, t, pr, budget, active, last_alarm, answered, rejected,
+                 oo, ot, op, w, ek, eo, et, e, want):  # fmt: skip
+    """Agent ``a`` receives a message naming itself as origin (AlarmProtocol._receive, rule
+    6); returns the next message and event slots and the acceptances left this step."""
+    if not pr:
+        return w, e, budget  # our own clear: nothing to do
+    if t > last_alarm[a]:
+        rejected[a] += 1  # we sent no alarm that late: not ours
+        return w, e, budget
+    # rule 6: our own alarm still circulating while we no longer alarm
+    if not active[a] and t > answered[a]:
+        if budget <= 0:
+            rejected[a] += 1
+            return w, e, budget
+        answered[a] = t
+        w = _put(oo, ot, op, w, a, time, False)
+        e = _log(ek, eo, et, e, want, _RESENT, a, time)
+        budget -= 1
+    return w, e, budget
+
+
+@jit(inline="always")
+def _receive(
+    a, time, o, t, pr, most, budget, n_present, rejected, evicted,
+    keys, ts, pres, recv, used, live, min_recv, tkeys, tts, tlive,
+    oo, ot, op, w, ek, eo, et, e, want, robust,
+):  # fmt: skip
+    """Agent ``a`` receives message ``(origin o, timestamp t, present pr)`` of another origin
+    at ``time`` (AlarmProtocol._receive); ``most`` is the ``max_origins`` bound, ``budget``
+    the acceptances left this step, ``robust`` the rule set (False: ``paper``). Returns the
+    next message and event slots and the budget.
+    (At most 30 arguments: a longer call compiles to a ``*args`` call numba cannot inline.)"""
+    mask = keys.shape[1] - 1
+    s = lookup(keys, a, o, mask)
+    if s >= 0 and t <= ts[a, s]:
+        # rule 5: per origin the greater timestamp wins; a duplicate or older one is discarded
+        return w, _log(ek, eo, et, e, want, _DISCARDED, o, t), budget
+    g = -1  # the origin's tombstone slot
+    if s < 0:
+        g = lookup(tkeys, a, o, tkeys.shape[1] - 1)
+        if g >= 0 and t <= tts[a, g]:
+            # rule 5, against the tombstone of a forgotten record
+            return w, _log(ek, eo, et, e, want, _DISCARDED, o, t), budget
+    if budget <= 0:
+        rejected[a] += 1
+        return w, e, budget
+    budget -= 1
+    if s < 0:
+        if g >= 0:
+            tkeys[a, g] = DELETED
+            tlive[a] -= 1
+        elif live[a] + tlive[a] >= most:
+            _evict(a, keys, ts, pres, recv, live, n_present, tkeys, tts, tlive, evicted)
+        s = free_slot(keys, a, o, mask)
+        if keys[a, s] == EMPTY:
+            used[a] += 1
+        keys[a, s] = o
+        live[a] += 1
+        was_present = False
+        known = False
+    else:
+        was_present = pres[a, s]
+        known = True
+    ts[a, s] = t
+    pres[a, s] = pr
+    recv[a, s] = time
+    min_recv[a] = min(min_recv[a], time)
+    if pr:
+        refresh = known and was_present
+        if refresh and not robust:
+            # rule 2 (paper): the stored name is known: newer timestamp kept, not forwarded
+            return w, _log(ek, eo, et, e, want, _REFRESHED, o, t), budget
+        # rule 2: a new or refreshed alarm is stored and forwarded once
+        if not was_present:
+            n_present[a] += 1
+        w = _put(oo, ot, op, w, o, t, True)
+        e = _log(ek, eo, et, e, want, _REFRESHED if refresh else _STORED, o, t)
+    elif was_present:
+        # rule 4: a newer clear erases the stored alarm and is forwarded once
+        n_present[a] -= 1
+        w = _put(oo, ot, op, w, o, t, False)
+        e = _log(ek, eo, et, e, want, _CLEARED, o, t)
+    return w, e, budget
+
+
+@jit
+def _evict(a, keys, ts, pres, recv, live, n_present, tkeys, tts, tlive, evicted):
+    """Make room for one origin in agent ``a``'s rows (AlarmProtocol._evict): drop the
+    tombstone with the oldest timestamp, else the record least recently received, records
+    without alarm first (ties: the smaller origin id)."""
+    evicted[a] += 1
+    best = -1
+    if tlive[a] > 0:
+        for g in range(tkeys.shape[1]):
+            k = tkeys[a, g]
+            if k < 0:
+                continue
+            if (
+                best < 0
+                or tts[a, g] < tts[a, best]
+                or (tts[a, g] == tts[a, best] and k < tkeys[a, best])
+            ):
+                best = g
+        tkeys[a, best] = DELETED
+        tlive[a] -= 1
+        return
+    for s in range(keys.shape[1]):
+        k = keys[a, s]
+        if k < 0:
+            continue
+        if best < 0:
+            best = s
+            continue
+        pb, ps = pres[a, best], pres[a, s]
+        if ps != pb:
+            if pb:  # a record without alarm goes first
+                best = s
+        elif recv[a, s] < recv[a, best] or (recv[a, s] == recv[a, best] and k < keys[a, best]):
+            best = s
+    if pres[a, best]:
+        n_present[a] -= 1
+    keys[a, best] = DELETED
+    live[a] -= 1
+
+
+@jit(inline="always")
+def _send_alarm(a, time, last_alarm, oo, ot, op, w):
+    """Own alarm into slot ``w`` (AlarmProtocol._send_alarm); returns the next slot."""
+    last_alarm[a] = time
+    return _put(oo, ot, op, w, a, time, True)
+
+
+@jit(inline="always")
+def _drop_resent_clear(a, w0, w, e0, e, oo, ot, op, ek, eo, et, want):
+    """Remove this step's resent own clear (rule 6) from the agent's slots: a new alarm
+    supersedes it (it would carry the alarm's timestamp and make receivers discard the alarm
+    as a duplicate). Returns the next message and event slots."""
+    w2 = w0
+    for x in range(w0, w):
+        if oo[x] != a:
+            w2 = _put(oo, ot, op, w2, oo[x], ot[x], op[x])
+    e2 = e0
+    if want:
+        for x in range(e0, e):
+            if ek[x] != _RESENT:
+                e2 = _log(ek, eo, et, e2, want, ek[x], eo[x], et[x])
+    return w2, e2
+
+
+@jit(inline="always")
+def _expire(a, time, expiry, oldest, n_present, keys, ts, pres, recv, live, min_recv,
+            tkeys, tts, tused, tlive, tmin, ek, eo, et, e, want):  # fmt: skip
+    """Rule 8 (robust only): agent ``a``'s records not refreshed for ``expiry`` s
+    (AlarmProtocol._expire);
+    a record that leaves becomes a tombstone unless its timestamp is older than ``oldest`` s,
+    and such tombstones are dropped. Returns the next event slot."""
+    limit = time - expiry
+    if min_recv[a] <= limit:  # some record may be old enough
+        low = np.inf
+        tmask = tkeys.shape[1] - 1
+        for s in range(keys.shape[1]):
+            if keys[a, s] < 0:
+                continue
+            if recv[a, s] > limit:
+                low = min(low, recv[a, s])
+                continue
+            if pres[a, s]:
+                # the alarm stays one more period as a record without alarm
+                pres[a, s] = False
+                recv[a, s] = time
+                n_present[a] -= 1
+                low = min(low, time)
+                e = _log(ek, eo, et, e, want, _EXPIRED, keys[a, s], ts[a, s])
+            else:
+                o = keys[a, s]
+                keys[a, s] = DELETED
+                live[a] -= 1
+                # its timestamp stays as a tombstone, so late copies are not re-accepted
+                if not ts[a, s] < oldest:
+                    g = free_slot(tkeys, a, o, tmask)
+                    if tkeys[a, g] == EMPTY:
+                        tused[a] += 1
+                    tkeys[a, g] = o
+                    tts[a, g] = ts[a, s]
+                    tlive[a] += 1
+                    tmin[a] = min(tmin[a], ts[a, s])
+        min_recv[a] = low
+    if tmin[a] < oldest:
+        # tombstones older than any delivery: messages that old are dropped anyway
+        low = np.inf
+        for g in range(tkeys.shape[1]):
+            if tkeys[a, g] < 0:
+                continue
+            if tts[a, g] < oldest:
+                tkeys[a, g] = DELETED
+                tlive[a] -= 1
+            else:
+                low = min(low, tts[a, g])
+        tmin[a] = low
+    return e
+
+
+@jit(inline="always")
+def _heartbeat(a, time, period, robust, active, last_sent, last_alarm, oo, ot, op, w0, w):
+    """Rule 7 (robust only, ``robust`` False: ``paper``): at least one message per
+    ``period``: an Active agent refreshes its alarm, an agent that sent nothing for a period
+    sends its own clear. Notes the time of the agent's last message; returns the next slot."""
+    # rule 7: heartbeat (robust only)
+    if not robust:
+        pass
+    elif active[a] and time - last_alarm[a] >= period - _HEARTBEAT_EPS:
+        w = _send_alarm(a, time, last_alarm, oo, ot, op, w)
+    elif w == w0 and time - last_sent[a] >= period - _HEARTBEAT_EPS:
+        w = _put(oo, ot, op, w, a, time, False)
+    if w > w0:
+        last_sent[a] = time
+    return w
+
+
+@jit(inline="always")
+def _mode(a, active, n_present):
+    """AlarmProtocol.mode of agent ``a``."""
+    if active[a]:
+        return _ACTIVE
+    if n_present[a] > 0:
+        return _PASSIVE
+    return _NORMAL
+
+
+@jit
+def _compact(start, count, c1, c2, c3):
+    """Rows ``start[a] : start[a] + count[a]`` of three columns, concatenated, and the owner
+    ``a`` of each row."""
+    n = count.size
+    total = 0
+    for a in range(n):
+        total += count[a]
+    owner = np.empty(total, dtype=np.int64)
+    o1 = np.empty(total, dtype=c1.dtype)
+    o2 = np.empty(total, dtype=c2.dtype)
+    o3 = np.empty(total, dtype=c3.dtype)
+    w = 0
+    for a in range(n):
+        for k in range(start[a], start[a] + count[a]):
+            owner[w], o1[w], o2[w], o3[w] = a, c1[k], c2[k], c3[k]
+            w += 1
+    return owner, o1, o2, o3
+
+
+@jit(parallel=True, size_arg=10)
+def protocol_step(
+    time, d_e1, d_e2, heartbeat, expiry, keep, horizon, most, most_accepted, robust,
+    i_start, irel, in_start, in_origin, in_ts, in_present,
+    active, last_sent, last_alarm, answered, n_present, rejected, evicted,
+    keys, ts, pres, recv, used, live, min_recv, tkeys, tts, tused, tlive, tmin, want_events,
+):  # fmt: skip
+    """One :meth:`AlarmProtocol.step <shoal.onboard.protocol.AlarmProtocol.step>` of every agent.
+
+    Parameters
+    ----------
+    time : float
+        Now, s (every agent's clock).
+    d_e1, d_e2 : float
+        Escape thresholds d_E1 < d_E2, m (raw distances).
+    heartbeat, expiry : float
+        ``heartbeat_period`` and ``origin_expiry``, s.
+    keep, horizon : float
+        ``tombstone`` and ``timestamp_horizon``, s (inf where the parameter is None).
+    most, most_accepted : int
+        ``max_origins`` and ``max_accepted`` as bounds
+        (:meth:`~shoal.onboard.params.ProtocolParams.origin_bound`, ``accept_bound``).
+    robust : bool
+        The rule set: True ``robust``, False ``paper`` (``ProtocolParams.rules``): no
+        forwarded refresh, no heartbeat (``heartbeat`` unused), no expiry (``expiry`` unused)
+        and no age limit (``keep`` unused).
+    i_start : int64 (N + 1,)
+        Offsets of each agent's interferer rows in ``irel``.
+    irel : float64 (Q, 3)
+        Perceived relative positions of interferers, m.
+    in_start : int64 (N + 1,)
+        Offsets of each agent's inbox rows.
+    in_origin, in_ts, in_present : int64 (M,), float64 (M,) s, bool (M,)
+        The inbox, in delivery order within each agent.
+    active, last_sent, last_alarm, answered, n_present, rejected, evicted : (N,) arrays
+        The :class:`AgentState` fields, updated in place.
+    keys, ts, pres, recv, used, live, min_recv
+        :attr:`OriginTables.arrays <shoal.onboard.batch.tables.OriginTables.arrays>` of the records,
+        updated in place; every row must have room for this step's inserts
+        (:meth:`~shoal.onboard.batch.tables.OriginTables.ensure_capacity`).
+    tkeys, tts, tused, tlive, tmin
+        ``keys, ts, used, live, min_recv`` of the tombstones' tables, updated in place; every
+        row must have room for one tombstone per record without alarm
+        (:meth:`~shoal.onboard.batch.tables.OriginTables.ensure_room`).
+    want_events : bool
+        Whether to report events (the decisions are the same without).
+
+    Returns
+    -------
+    modes : int8 (N,)
+    messages : (sender, origin, timestamp, present), (S,) each
+        Agent by agent, each agent's in its send order.
+    events : (agent, kind, origin, timestamp), (E,) each
+        Agent by agent, each agent's in the order it decided them (expiries in slot order).
+    """
+    n = i_start.size - 1
+    out_start = np.empty(n + 1, dtype=np.int64)
+    ev_start = np.empty(n + 1, dtype=np.int64)
+    out_start[0] = ev_start[0] = 0
+    for a in range(n):
+        got = in_start[a + 1] - in_start[a]
+        out_start[a + 1] = out_start[a] + got + 2
+        ev_start[a + 1] = ev_start[a] + (got + live[a] + 2 if want_events else 0)
+    oo = np.empty(out_start[n], dtype=np.int64)
+    ot = np.empty(out_start[n])
+    op = np.empty(out_start[n], dtype=np.bool_)
+    ek = np.empty(ev_start[n], dtype=np.int8)
+    eo = np.empty(ev_start[n], dtype=np.int64)
+    et = np.empty(ev_start[n])
+    out_count = np.zeros(n, dtype=np.int64)
+    ev_count = np.zeros(n, dtype=np.int64)
+    modes = np.empty(n, dtype=np.int8)
+    # older timestamps are dropped (protections); under paper no age limit, as no expiry
+    oldest = time - keep if robust else -np.inf
+    for a in prange(n):
+        w0 = w = out_start[a]
+        e0 = e = ev_start[a]
+        budget = most_accepted
+        for k in range(in_start[a], in_start[a + 1]):
+            o, t, pr = in_origin[k], in_ts[k], in_present[k]
+            if not _believable(a, time, o, t, horizon, oldest):
+                rejected[a] += 1  # the protections: a message no honest agent sends
+            elif o == a:
+                w, e, budget = _receive_own(
+                    a, time, t, pr, budget, active, last_alarm, answered, rejected,
+                    oo, ot, op, w, ek, eo, et, e, want_events,
+                )  # fmt: skip
+            else:
+                w, e, budget = _receive(
+                    a, time, o, t, pr, most, budget, n_present, rejected, evicted,
+                    keys, ts, pres, recv, used, live, min_recv, tkeys, tts, tlive,
+                    oo, ot, op, w, ek, eo, et, e, want_events, robust,
+                )  # fmt: skip
+
+        closest = np.inf  # the closest perceived interferer, m
+        for k in range(i_start[a], i_start[a + 1]):
+            closest = min(closest, norm3(irel[k, 0], irel[k, 1], irel[k, 2]))
+        if not active[a] and closest < d_e1:
+            # rule 1: Normal/Passive -> Active, with an alarm broadcast
+            active[a] = True
+            w, e = _drop_resent_clear(a, w0, w, e0, e, oo, ot, op, ek, eo, et, want_events)
+            w = _send_alarm(a, time, last_alarm, oo, ot, op, w)
+        elif active[a] and closest > d_e2:
+            # rule 3: Active ends with a clear broadcast
+            active[a] = False
+            w = _put(oo, ot, op, w, a, time, False)
+
+        # rule 8: expiry, then rule 7: heartbeat (robust only; paper has neither)
+        if robust:
+            e = _expire(a, time, expiry, oldest, n_present, keys, ts, pres, recv, live,
+                        min_recv, tkeys, tts, tused, tlive, tmin, ek, eo, et, e,
+                        want_events)  # fmt: skip
+        w = _heartbeat(a, time, heartbeat, robust, active, last_sent, last_alarm, oo, ot, op,
+                       w0, w)  # fmt: skip
+        out_count[a] = w - w0
+        ev_count[a] = e - e0
+        modes[a] = _mode(a, active, n_present)
+    sender, origin, sent_ts, present = _compact(out_start, out_count, oo, ot, op)
+    ev_agent, kind, ev_o, ev_t = _compact(ev_start, ev_count, ek, eo, et)
+    return modes, (sender, origin, sent_ts, present), (ev_agent, kind, ev_o, ev_t)
+
+
+class BatchProtocol:
+    """The alarm protocol of N agents (the batch form of N AlarmProtocol s).
+
+    ``events``: whether :meth:`step` reports protocol events; without them it decides the same.
+    """
+
+    def __init__(self, n_agents: int, params: ProtocolParams, events: bool = True) -> None:
+        self.n = n_agents
+        self.params = params
+        self.events = events
+        self.state = AgentState.zeros(n_agents)
+        self.tables = OriginTables(n_agents)
+        self.tombstones = OriginTables(n_agents)
+
+    def load_kernels(self) -> None:
+        """Load the kernels a run first needs mid-run now (see OriginTables.load_kernels)."""
+        self.tables.load_kernels()
+
+    @property
+    def modes(self) -> NDArray[np.int8]:
+        """Every agent's Mode, (N,) int8."""
+        st = self.state
+        m = np.where(st.n_present > 0, _PASSIVE, _NORMAL).astype(np.int8)
+        m[st.active] = _ACTIVE
+        return m
+
+    def step(
+        self,
+        time: float,
+        i_start: NDArray[np.int64],
+        irel: NDArray[np.float64],
+        inbox: Inbox,
+        d_e1: float,
+        d_e2: float,
+    ) -> tuple[NDArray[np.int8], MessageBatch, ProtocolEvents]:
+        """Every agent's AlarmProtocol.step: ``i_start`` (N + 1,) and ``irel`` (Q, 3) m the
+        perceived interferers by agent, ``inbox`` the messages delivered since the last step.
+        Returns the modes (N,), the messages to broadcast and what happened."""
+        pp = self.params
+        most_accepted = pp.accept_bound(self.n)
+        self.tables.ensure_capacity(inbox, most_accepted)
+        tb, st = self.tombstones, self.state
+        robust = pp.rules == "robust"
+        if robust:  # a tombstone per record without alarm (paper: no expiry, no tombstones)
+            tb.ensure_room(self.tables.live - st.n_present)
+        msgs = inbox.messages
+        inf = float("inf")
+        modes, sent, ev = protocol_step(
+            time, d_e1, d_e2, pp.heartbeat_period, pp.origin_expiry,
+            inf if pp.tombstone is None else pp.tombstone,
+            inf if pp.timestamp_horizon is None else pp.timestamp_horizon,
+            pp.origin_bound(self.n), most_accepted, robust, i_start, irel,
+            inbox.start, np.ascontiguousarray(msgs.origin, dtype=np.int64),
+            np.ascontiguousarray(msgs.timestamp, dtype=np.float64),
+            np.ascontiguousarray(msgs.present, dtype=np.bool_),
+            *st, *self.tables.arrays, tb.keys, tb.ts, tb.used, tb.live, tb.min_recv,
+            self.events,
+        )  # fmt: skip
+        return modes, MessageBatch(*sent), ProtocolEvents(*ev)

@@ -1,0 +1,320 @@
+"""The onboard input contract: what the controller accepts, drops or refuses each step.
+
+The same rules hold in the reference controller
+(:meth:`shoal.onboard.controller.SwarmController.step`), the batch engine's entry point
+(:meth:`shoal.onboard.batch.BatchController.step`) and the ROS node (which steps the reference
+controller); docs/onboard.md states them:
+
+* **API misuse** (a wrong shape, length or type of an argument): one ``ValueError`` naming the
+  argument (:func:`check_step_arguments`, :func:`check_observations`). Arrays hold real
+  numbers (no booleans, complex numbers or objects); ids are integers (an array of float ids
+  is misuse, not a reading); the arrays of one perception agree in length; the inbox holds
+  :class:`~shoal.boundary.Message` s.
+* **A bad reading** (a measurement or a neighbour's message that cannot be true): dropped and
+  counted, never propagated (:func:`clean_perception`, :func:`clean_inbox`,
+  :func:`clean_observations`). A neighbour row goes when its relative position or velocity
+  is not finite, its id is negative, not inside the swarm (``n_agents``, when known), the
+  agent's own, or given twice (every row of that id goes: which one is true is unknown), or
+  its signal is not a :class:`~shoal.boundary.Signal`; an interferer or obstacle row when it
+  is not finite; a GNSS fix when it is not finite; a message when its sender or origin is not
+  an integer agent id, its timestamp not a finite number, ``present`` not a boolean, or its
+  shared position not three finite numbers.
+* **A bad own state** (odometry not finite, the clock not finite or running backwards): the
+  reference controller skips the step, holds its last safe reference and reports the fault
+  (:func:`own_state_fault`).
+
+The checks are vectorised; on valid input they return their input objects unchanged, so a
+valid run is bit for bit what it was without them. Onboard side: this module imports only
+numpy and the boundary types.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from numbers import Integral, Real
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.boundary import Message, Observations, Perception, Signal
+from shoal.jit import jit
+
+__all__ = [
+    "ID_LIMIT",
+    "check_observations",
+    "check_step_arguments",
+    "clean_inbox",
+    "clean_observations",
+    "clean_perception",
+    "own_state_fault",
+]
+
+#: Agent ids are integers in ``[0, ID_LIMIT)`` (the protocol's origin bound).
+ID_LIMIT = 2**31
+_SIGNALS = np.array([int(s) for s in Signal])
+
+
+def _real_array(value: Any, name: str) -> NDArray[Any]:
+    try:
+        arr = np.asarray(value)
+    except Exception:  # a ragged list, an object numpy cannot hold
+        raise ValueError(f"{name}: not an array of numbers") from None
+    if arr.dtype.kind not in "fiu" and not (arr.size == 0 and arr.dtype.kind in "fiub"):
+        raise ValueError(f"{name}: an array of {arr.dtype}, not of real numbers")
+    return arr
+
+
+def _rows(value: Any, name: str, n: int | None = None) -> NDArray[Any]:
+    arr = _real_array(value, name)
+    if arr.size == 0:
+        if n:
+            raise ValueError(f"{name}: empty, but {n} rows were expected")
+        return arr
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name}: shape {arr.shape}, not (k, 3)")
+    if n is not None and arr.shape[0] != n:
+        raise ValueError(f"{name}: {arr.shape[0]} rows, but neighbor_ids has {n}")
+    return arr
+
+
+def _ids(value: Any, name: str) -> NDArray[Any]:
+    arr = _real_array(value, name)
+    if arr.size == 0:
+        return arr
+    if arr.dtype.kind not in "iu" or arr.ndim != 1:
+        raise ValueError(f"{name}: {arr.dtype} of shape {arr.shape}, not a 1-D array of integers")
+    return arr
+
+
+def check_step_arguments(odometry: Any, perception: Any, inbox: Any) -> None:
+    """Raise one ``ValueError`` naming the argument when the arguments of
+    ``SwarmController.step`` have a wrong shape, length or type (the module docstring)."""
+    for field in ("position", "velocity"):
+        if not hasattr(odometry, field):
+            raise ValueError(f"odometry: a {type(odometry).__name__}, not an Odometry")
+        arr = _real_array(getattr(odometry, field), f"odometry.{field}")
+        if arr.shape != (3,):
+            raise ValueError(f"odometry.{field}: shape {arr.shape}, not (3,)")
+    if not isinstance(perception, Perception):
+        raise ValueError(f"perception: a {type(perception).__name__}, not a Perception")
+    t = perception.time
+    if isinstance(t, bool) or not isinstance(t, Real):
+        raise ValueError(f"perception.time: {type(t).__name__}, not a number of seconds")
+    ids = _ids(perception.neighbor_ids, "perception.neighbor_ids")
+    n = len(ids)
+    _rows(perception.neighbor_positions, "perception.neighbor_positions", n)
+    if perception.neighbor_velocities is not None:
+        _rows(perception.neighbor_velocities, "perception.neighbor_velocities", n)
+    if perception.neighbor_signals is not None:
+        sig = _ids(perception.neighbor_signals, "perception.neighbor_signals")
+        if len(sig) != n:
+            raise ValueError(f"perception.neighbor_signals: {len(sig)} values, not {n}")
+    _rows(perception.interferer_positions, "perception.interferer_positions")
+    if perception.obstacle_positions is not None:
+        _rows(perception.obstacle_positions, "perception.obstacle_positions")
+    if perception.gnss_position is not None:
+        g = _real_array(perception.gnss_position, "perception.gnss_position")
+        if g.shape != (3,):
+            raise ValueError(f"perception.gnss_position: shape {g.shape}, not (3,)")
+    if not isinstance(inbox, list | tuple):
+        raise ValueError(f"inbox: a {type(inbox).__name__}, not a list of Message")
+    for k, m in enumerate(inbox):
+        if not isinstance(m, Message):
+            raise ValueError(f"inbox[{k}]: a {type(m).__name__}, not a Message")
+
+
+def _finite_rows(arr: NDArray[Any]) -> NDArray[np.bool_]:
+    return np.isfinite(arr).all(axis=1) if arr.size else np.ones(len(arr), bool)
+
+
+def clean_perception(
+    agent_id: int, n_agents: int | None, perception: Perception
+) -> tuple[Perception, int]:
+    """``perception`` without its bad readings (the module docstring), and how many rows were
+    dropped; the same object when none was."""
+    p = perception
+    ids = np.asarray(p.neighbor_ids)
+    rel = np.asarray(p.neighbor_positions, dtype=float).reshape(-1, 3)
+    keep = _finite_rows(rel)
+    vel = None
+    if p.neighbor_velocities is not None:
+        vel = np.asarray(p.neighbor_velocities, dtype=float).reshape(-1, 3)
+        keep &= _finite_rows(vel)
+    if len(ids):
+        limit = ID_LIMIT if n_agents is None else n_agents
+        keep &= (ids >= 0) & (ids < limit) & (ids != agent_id)
+        if len(ids) > 1:
+            values, counts = np.unique(ids, return_counts=True)
+            if (counts > 1).any():
+                keep &= ~np.isin(ids, values[counts > 1])
+    if p.neighbor_signals is not None and len(ids):
+        keep &= np.isin(np.asarray(p.neighbor_signals), _SIGNALS)
+    dropped = int(len(keep) - keep.sum())
+    changes: dict[str, Any] = {}
+    if dropped:
+        changes.update(
+            neighbor_ids=ids[keep],
+            neighbor_positions=rel[keep],
+            neighbor_velocities=None if vel is None else vel[keep],
+            neighbor_signals=None
+            if p.neighbor_signals is None
+            else np.asarray(p.neighbor_signals)[keep],
+        )
+    for name in ("interferer_positions", "obstacle_positions"):
+        value = getattr(p, name)
+        if value is None:
+            continue
+        arr = np.asarray(value, dtype=float).reshape(-1, 3)
+        ok = _finite_rows(arr)
+        if not ok.all():
+            dropped += int(len(ok) - ok.sum())
+            changes[name] = arr[ok]
+    if p.gnss_position is not None and not np.isfinite(np.asarray(p.gnss_position)).all():
+        dropped += 1
+        changes["gnss_position"] = None
+    return (replace(p, **changes) if changes else p), dropped
+
+
+def _agent_id(value: Any, n_agents: int | None) -> bool:
+    if isinstance(value, bool | np.bool_) or not isinstance(value, Integral):
+        return False
+    return 0 <= value < (ID_LIMIT if n_agents is None else n_agents)
+
+
+def _message_ok(m: Message, n_agents: int | None) -> bool:
+    t, present, info = m.timestamp, m.present, m.info
+    if isinstance(t, bool) or not isinstance(t, Real) or not math.isfinite(t):
+        return False
+    if not isinstance(present, bool | np.bool_):
+        return False
+    if info is not None:
+        if not isinstance(info, tuple | list | np.ndarray) or len(info) != 3:
+            return False
+        for x in info:
+            if isinstance(x, bool) or not isinstance(x, Real) or not math.isfinite(x):
+                return False
+    return _agent_id(m.sender, n_agents) and _agent_id(m.origin, n_agents)
+
+
+def clean_inbox(inbox: list[Message] | tuple[Message, ...], n_agents: int | None):
+    """``inbox`` without its malformed messages (the module docstring), as a list, and how
+    many were dropped; the same list when none was."""
+    bad = [k for k, m in enumerate(inbox) if not _message_ok(m, n_agents)]
+    if not bad:
+        return inbox, 0
+    drop = set(bad)
+    return [m for k, m in enumerate(inbox) if k not in drop], len(bad)
+
+
+def own_state_fault(odometry: Any, time: float, last_time: float | None) -> str | None:
+    """Why the agent's own state cannot be used this step, or None: a position or velocity
+    that is not finite, a clock that is not finite or runs backwards."""
+    if not np.isfinite(np.asarray(odometry.position, dtype=float)).all():
+        return "own position not finite"
+    if not np.isfinite(np.asarray(odometry.velocity, dtype=float)).all():
+        return "own velocity not finite"
+    if not math.isfinite(time):
+        return "clock not finite"
+    if last_time is not None and time < last_time:
+        return f"clock ran backwards ({time!r} s after {last_time!r} s)"
+    return None
+
+
+# -- the batch engine's entry -------------------------------------------------------------------
+
+
+def check_observations(positions: Any, velocities: Any, obs: Any) -> None:
+    """Raise one ``ValueError`` naming the argument when the batch engine's arguments have a
+    wrong shape or type; also when an own state is not finite (the batch engine's own states
+    are the simulator's: one that is not finite is a bug, not a reading)."""
+    if not isinstance(obs, Observations):
+        raise ValueError(f"obs: a {type(obs).__name__}, not an Observations")
+    n = obs.n_agents
+    for name, value in (("positions", positions), ("velocities", velocities)):
+        arr = _real_array(value, name)
+        if arr.shape != (n, 3):
+            raise ValueError(f"{name}: shape {arr.shape}, not ({n}, 3)")
+        if not np.isfinite(arr).all():
+            bad = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
+            raise ValueError(f"{name}: agent {bad}'s row is not finite")
+    if isinstance(obs.time, bool) or not isinstance(obs.time, Real) or not math.isfinite(obs.time):
+        raise ValueError(f"obs.time: {obs.time!r} is not a finite time")
+    p = len(_ids(obs.neighbor_owner, "obs.neighbor_owner"))
+    if len(_ids(obs.neighbor_id, "obs.neighbor_id")) != p:
+        raise ValueError("obs.neighbor_id: not as long as obs.neighbor_owner")
+    _rows(obs.neighbor_rel, "obs.neighbor_rel", p or None)
+    if obs.neighbor_vel is not None:
+        _rows(obs.neighbor_vel, "obs.neighbor_vel", p or None)
+    q = len(_ids(obs.interferer_owner, "obs.interferer_owner"))
+    _rows(obs.interferer_rel, "obs.interferer_rel", q or None)
+
+
+@jit
+def _repeated(owner, ids, keep, n):  # pragma: no cover - compiled
+    """Rows (sorted by owner) whose (owner, id) another kept row repeats: all of them."""
+    seen = np.full(n, -1, np.int64)
+    first = np.zeros(n, np.int64)
+    out = np.zeros(owner.size, np.bool_)
+    for r in range(owner.size):
+        if not keep[r]:
+            continue
+        i = ids[r]
+        if seen[i] == owner[r]:
+            out[r] = True
+            out[first[i]] = True
+        else:
+            seen[i] = owner[r]
+            first[i] = r
+    return out
+
+
+def clean_observations(obs: Observations) -> tuple[Observations, int]:
+    """``obs`` without its bad readings (the rules of :func:`clean_perception`, row by row for
+    every observer), and how many rows were dropped; the same object when none was."""
+    n = obs.n_agents
+    owner, ids = obs.neighbor_owner, obs.neighbor_id
+    keep = None
+    if len(ids):
+        ok = np.isfinite(obs.neighbor_rel).all(axis=1)
+        if obs.neighbor_vel is not None:
+            ok &= np.isfinite(obs.neighbor_vel).all(axis=1)
+        ok &= (ids >= 0) & (ids < n) & (ids != owner)
+        if obs.neighbor_signal is not None:
+            sig = obs.neighbor_signal
+            ok &= (sig >= _SIGNALS.min()) & (sig <= _SIGNALS.max())
+        ok &= ~_repeated(np.asarray(owner, np.int64), np.asarray(ids, np.int64), ok, n)
+        keep = None if ok.all() else ok
+    changes: dict[str, Any] = {}
+    dropped = 0
+    if keep is not None:
+        dropped += int(len(keep) - keep.sum())
+        changes.update(
+            neighbor_owner=owner[keep], neighbor_id=ids[keep],
+            neighbor_rel=obs.neighbor_rel[keep],
+            neighbor_vel=None if obs.neighbor_vel is None else obs.neighbor_vel[keep],
+            neighbor_signal=None if obs.neighbor_signal is None else obs.neighbor_signal[keep],
+        )  # fmt: skip
+    if len(obs.interferer_rel):
+        ok = np.isfinite(obs.interferer_rel).all(axis=1)
+        if not ok.all():
+            dropped += int(len(ok) - ok.sum())
+            changes.update(
+                interferer_owner=obs.interferer_owner[ok], interferer_id=obs.interferer_id[ok],
+                interferer_rel=obs.interferer_rel[ok],
+            )  # fmt: skip
+    if obs.obstacle_rel is not None and len(obs.obstacle_rel):
+        ok = np.isfinite(obs.obstacle_rel).all(axis=1)
+        if not ok.all():
+            dropped += int(len(ok) - ok.sum())
+            changes.update(obstacle_owner=obs.obstacle_owner[ok], obstacle_rel=obs.obstacle_rel[ok])
+    if obs.gnss is not None:
+        ok = np.isfinite(obs.gnss).all(axis=1)
+        if not ok.all():
+            # an agent without a finite fix shares no position (as with no fix)
+            dropped += int(len(ok) - ok.sum())
+            gnss = obs.gnss.copy()
+            gnss[~ok] = np.nan
+            changes["gnss"] = gnss
+    return (replace(obs, **changes) if changes else obs), dropped

@@ -1,0 +1,609 @@
+"""The onboard controller: what runs on one UAV each control step.
+
+Interface (the template every controller follows, in the style of rotorpy's
+``controller_template``)::
+
+    output = controller.step(odometry, perception, inbox)
+
+Inputs, all in the agent's own world-aligned frame:
+
+* ``odometry`` (:class:`Odometry`): own ``position`` (3,) m and ``velocity`` (3,) m/s.
+* ``perception`` (:class:`Perception`), what the onboard sensors report now:
+  ``time`` s; ``neighbor_ids`` (n,) ids of identified neighbours (UVDAR blink codes);
+  ``neighbor_positions`` (n, 3) relative positions ``p_ji = p_i - p_j`` in m;
+  ``neighbor_velocities`` (n, 3) absolute neighbour velocities in m/s, or ``None`` (the
+  default) to have the controller estimate them from the sequence of relative positions;
+  ``interferer_positions`` (m, 3) relative positions of detected interferers in m;
+  ``neighbor_signals`` (n,) the :class:`~shoal.boundary.Signal` each localised neighbour is
+  recognised to display (the implicit channel, read by the implicit rules).
+* ``inbox``: the :class:`~shoal.boundary.Message` s delivered since the last step.
+
+Output (:class:`ControllerOutput`): ``desired_position`` (3,) m, the reference for the
+position tracker at the next control step; ``mode``; ``messages`` to broadcast; and the force
+terms, for logging.
+
+The controller never sees the world's ground truth: only these arguments. That boundary is
+what makes it deployable on a real vehicle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import Field, model_validator
+
+from shoal.boundary import Message, Mode, Odometry, Perception, ProtocolEvent
+from shoal.config import ConfigModel
+from shoal.onboard import forces
+from shoal.onboard.contract import (
+    check_step_arguments,
+    clean_inbox,
+    clean_perception,
+    own_state_fault,
+)
+from shoal.onboard.equations import slide_row
+from shoal.onboard.estimation import EstimatorParams, NeighborVelocityEstimator
+from shoal.onboard.implicit import ImplicitConfig, ImplicitRules
+from shoal.onboard.params import SeparationParams, SwarmParams
+from shoal.onboard.protocol import AlarmProtocol
+from shoal.onboard.sharing import share
+
+__all__ = [
+    "PRESETS",
+    "Controller",
+    "ControllerConfig",
+    "ControllerOutput",
+    "Odometry",
+    "Perception",
+    "SwarmController",
+    "mode_forces",
+    "static_slide_term",
+]
+
+Vec = NDArray[np.float64]
+
+
+#: The default separation set of static obstacles (``ControllerConfig.static_obstacles``):
+#: the agents' own distances (acting from l + d_max = 3.5 m of an obstacle's closest point,
+#: steeply below l + d_s = 2.5 m) with a steeper inner gain k2 = 200 (the agents': 110.227),
+#: summed over the obstacles: with the ``repel`` mode, zero pole collisions in the ``forest``
+#: over 20 seeds, where the agents' own set left one, but the swarm stalls at the gaps
+#: (docs/world.md; the ``forest`` scenario slides with a short set).
+STATIC_OBSTACLE_SEPARATION = SeparationParams(d_max=2.5, d_s=1.5, k1=15.0, k2=200.0)
+
+
+#: The named model presets of ``ControllerConfig.preset``: the model-option fields each one
+#: sets (a field given explicitly beside the preset wins). ``paper`` is the paper's model (the
+#: defaults, bit for bit); ``scale`` the option set measured to keep large swarms out of
+#: contact under UVDAR-like errors (docs/evasion-at-scale.md: ``best3``).
+PRESETS: dict[str, dict[str, object]] = {
+    "paper": {
+        "separation_aggregation": "mean",
+        "separation_priority": None,
+        "priority_first": "separation",
+        "separation_braking": None,
+        "separation_braking_deadband": 0.0,
+        "separation_braking_reaction": 0.0,
+        "separation_braking_deadband_kind": "subtract",
+        "anticipation": None,
+    },
+    "scale": {
+        "separation_aggregation": "mean",
+        "separation_priority": 2.0,
+        "priority_first": "escape",
+        "separation_braking": 3.0,
+        "separation_braking_deadband": 1.0,
+        "separation_braking_reaction": 0.0,
+        "separation_braking_deadband_kind": "subtract",
+        "anticipation": None,
+    },
+}
+
+
+class ControllerConfig(ConfigModel):
+    """How the onboard controller treats interferers, and its timing.
+
+    ``evasion: false`` with ``interferer_as_obstacle: true`` is the paper's baseline (the
+    interferer is "detected as only a static obstacle" in the Separation force), with
+    ``obstacle_separation`` the strengthened set of the enlarged-detection baseline.
+
+    ``channel`` picks what decides the evasive modes: ``radio``, the message protocol
+    (:mod:`shoal.onboard.protocol`); ``implicit``, the implicit rules
+    (:mod:`shoal.onboard.implicit`: the modes signalled through the UVDAR markers, no radio message
+    sent); ``both``, the two side by side, Passive when either says so.
+    """
+
+    preset: Literal["paper", "scale"] = Field(
+        "paper",
+        description="named model preset: 'paper', the paper's model (the defaults); 'scale', "
+        "the option set measured best at keeping large swarms out of contact (speed-dependent "
+        "spacing b = 3 m/s^2 with a 1 m/s deadband, an acceleration budget of 2 m/s^2 with "
+        "escape kept whole first; docs/evasion-at-scale.md). It sets the model-option fields "
+        "it lists (shoal.onboard.controller.PRESETS); a field given beside it wins [-]",
+    )
+    control_period: float = Field(
+        0.1,
+        gt=0,
+        le=10.0,
+        description="t_{c+1} - t_c of the desired-position law [s]; at most 10 s (the "
+        "bound of timing.control_dt, which it equals in a scenario)",
+    )
+    evasion: bool = Field(True, description="run the Normal/Active/Passive modes and protocol")
+    interferer_as_obstacle: bool = Field(
+        False, description="add detected interferers to the Separation force (baseline)"
+    )
+    obstacle_separation: SeparationParams | None = Field(
+        None, description="separation parameters for interferers; None: the agents' own"
+    )
+    static_obstacles: SeparationParams | None = Field(
+        default_factory=lambda: STATIC_OBSTACLE_SEPARATION,
+        description="separation set of the perceived static obstacles (poles, boxes, walls, "
+        "the ground: Perception.obstacle_positions), in every mode; their terms are summed "
+        "(not counted in the neighbours' 1/n) and added to F_T; None: obstacles are ignored "
+        "(the paper's controller has no obstacle term) [-]",
+    )
+    static_obstacles_mode: Literal["repel", "slide"] = Field(
+        "repel",
+        description="how the static-obstacle term acts: 'repel', each obstacle pushes the "
+        "agent straight away with kappa_o (the neighbours' separation); 'slide', the part of "
+        "the agent's intended motion (the sum of the other forces) that points into an "
+        "obstacle in range is turned sideways around it, and each obstacle's push is scaled "
+        "by the cosine of the agent's approach (velocity towards it), so that the agent "
+        "flows around and between obstacles instead of stalling at them (docs/world.md) [-]",
+    )
+    static_obstacles_braking: float | None = Field(
+        None,
+        gt=0,
+        le=1000.0,
+        description="the 'slide' mode's braking deceleration: each obstacle's kappa is taken "
+        "at its distance less the braking distance of the agent's approach speed u_o, "
+        "u_o^2 / (2 braking), so that the term acts earlier the faster the agent flies at "
+        "it; None: at the distance itself [m s^-2]; at most 1000 m/s^2",
+    )
+    estimator: EstimatorParams = EstimatorParams()
+    channel: Literal["radio", "implicit", "both"] = Field(
+        "radio",
+        description="what decides the modes: 'radio' (the message protocol), 'implicit' (the "
+        "implicit rules over the signalled modes, no messages) or 'both' (Passive if either "
+        "says so)",
+    )
+    implicit: ImplicitConfig = ImplicitConfig()
+    separation_aggregation: Literal["mean", "sum"] = Field(
+        "mean",
+        description="how the separation terms of the neighbours combine: 'mean' (the paper: "
+        "1/n of the sum over the n neighbours in r_B) or 'sum' (each close neighbour's full "
+        "push; kappa is 0 beyond l + d_max) [-]",
+    )
+    separation_priority: float | None = Field(
+        None,
+        gt=0,
+        le=1000.0,
+        description="acceleration budget a_B [m/s^2] shared in order of priority: a total "
+        "force above a_B / k_pa is cut to that norm by shortening the other forces first, "
+        "then escape, separation last (forces.separation_first); None: the paper's plain "
+        "sum, no budget",
+    )
+    priority_first: Literal["separation", "escape", "larger"] = Field(
+        "separation",
+        description="which force separation_priority keeps whole first: 'separation' "
+        "(then escape), 'escape' (then separation) or 'larger' (the longer of the two, at "
+        "each step and agent: forces.escape_is_larger); the rest is always cut first [-]",
+    )
+    separation_braking: float | None = Field(
+        None,
+        gt=0,
+        le=1000.0,
+        description="braking deceleration b [m/s^2] of speed-dependent spacing: separation "
+        "sees each approaching neighbour nearer by v_c^2 / (2 b), v_c the closing speed "
+        "(forces.braking_distance); None: the paper's plain distances",
+    )
+    separation_braking_deadband: float = Field(
+        0.0,
+        ge=0,
+        le=100.0,
+        description="closing speed that separation_braking ignores [m/s] (the noise of the "
+        "neighbour velocity estimates); v_c above it counts",
+    )
+    separation_braking_reaction: float = Field(
+        0.0,
+        ge=0,
+        le=10.0,
+        description="reaction time t_r of separation_braking [s]: the braking distance adds "
+        "(v_c - deadband) t_r, the approach before the braking takes hold (control period, "
+        "vehicle lag); 0: none (forces.braking_distance)",
+    )
+    separation_braking_deadband_kind: Literal["subtract", "quadrature"] = Field(
+        "subtract",
+        description="how separation_braking ignores closing speeds u up to the deadband "
+        "u_0 [-]: 'subtract' (v_c = u - u_0, distance v_c^2 / (2 b)) or 'quadrature' (the "
+        "soft deadband, (u^2 - u_0^2) / (2 b); forces.braking_distance)",
+    )
+    anticipation: float | None = Field(
+        None,
+        gt=0,
+        le=1000.0,
+        description="anticipatory separation: the gain k_T [m] of a time-to-collision term, "
+        "-k_T tau^-2 exp(-tau / tau_0) along the predicted contact normal for each approaching "
+        "neighbour, tau its predicted time to contact from the relative position and the "
+        "estimated relative velocity (shoal.onboard.equations.ttc_row), summed over the "
+        "neighbours and "
+        "added to F_T after the acceleration budget of separation_priority (which never cuts "
+        "it); None: off",
+    )
+    anticipation_horizon: float = Field(
+        2.0, gt=0, le=100.0,
+        description="tau_0 of anticipation [s]: the time to contact beyond which the term "
+        "fades (exp(-tau / tau_0))",
+    )  # fmt: skip
+    anticipation_radius: float = Field(
+        1.5, gt=0, le=100.0,
+        description="the contact distance of anticipation [m] (centre to centre): tau is the "
+        "time until the pair would be this close",
+    )  # fmt: skip
+    anticipation_min_time: float = Field(
+        0.2, gt=0, le=100.0,
+        description="the clamp of tau in anticipation's magnitude [s]: at most "
+        "k_T / min_time^2 per neighbour",
+    )  # fmt: skip
+    anticipation_deadband: float = Field(
+        0.0, ge=0, le=100.0,
+        description="closing speed that anticipation ignores [m/s] (the noise of the "
+        "neighbour velocity estimates): subtracted from the approach along the pair",
+    )  # fmt: skip
+
+    @model_validator(mode="before")
+    @classmethod
+    def _apply_preset(cls, data: Any) -> Any:
+        """Fill the preset's model-option fields that are not given explicitly."""
+        if not isinstance(data, dict) or "preset" not in data:
+            return data
+        preset = PRESETS.get(data["preset"]) if isinstance(data["preset"], str) else None
+        if preset is None:
+            return data  # the field's own check names the allowed presets
+        return {**preset, **data}
+
+
+@dataclass(frozen=True)
+class ControllerOutput:
+    desired_position: Vec  #: reference for the tracker, m
+    mode: Mode
+    messages: tuple[Message, ...]
+    force: Vec  #: total force F_T (dimensionless = virtual acceleration in m/s^2 for m = 1)
+    terms: dict[str, Vec]  #: the individual forces that make up ``force``
+    events: tuple[ProtocolEvent, ...] = ()
+    #: why the own state could not be used this step (the step was skipped and the last
+    #: safe reference held, :mod:`shoal.onboard.contract`), or None
+    fault: str | None = None
+    dropped: int = 0  #: readings and messages dropped this step (:mod:`shoal.onboard.contract`)
+
+
+class Controller(ABC):
+    """The interface of an onboard controller (see the module docstring)."""
+
+    agent_id: int
+
+    @abstractmethod
+    def step(
+        self, odometry: Odometry, perception: Perception, inbox: list[Message]
+    ) -> ControllerOutput: ...
+
+
+def mode_forces(
+    mode: Mode,
+    params: SwarmParams,
+    neighbor_rel: Vec,
+    neighbor_vel: Vec,
+    interferer_rel: Vec,
+    obstacle_rel: Vec | None = None,
+    obstacle_separation: SeparationParams | None = None,
+    static_rel: Vec | None = None,
+    static_separation: SeparationParams | None = None,
+    separation_aggregation: str = "mean",
+    own_velocity: Vec | None = None,
+    separation_braking: float | None = None,
+    braking_deadband: float = 0.0,
+    static_mode: str = "repel",
+    static_braking: float | None = None,
+    braking_reaction: float = 0.0,
+    braking_quadrature: bool = False,
+) -> dict[str, Vec]:
+    """The force terms acting on one agent in ``mode`` (paper: F_T of each mode).
+
+    Normal: C + S + A. Active: C + S + A + E. Passive: C' + S' + A + F with the passive
+    cohesion/separation sets. ``obstacle_rel`` (the baseline) joins the separation sum, with
+    ``obstacle_separation`` for its rows, and counts in its ``n``. ``static_rel`` (k, 3) m, the
+    perceived closest points of static obstacles, add their own separation term, a sum
+    ``static_obstacles = -sum_o kappa_o p_o / ||p_o||`` with ``static_separation`` (the
+    mode's own set when None), in every mode, last in F_T (after the acceleration budget of
+    ``separation_priority``, which limits the other terms). ``separation_aggregation``
+    ``"sum"`` (:attr:`ControllerConfig.separation_aggregation`) sums the separation terms
+    instead of averaging them. ``separation_braking`` (m/s^2, with ``own_velocity`` m/s)
+    shortens each neighbour's distance in separation by its braking distance (closing
+    speeds above ``braking_deadband`` m/s, plus ``braking_reaction`` s of approach;
+    ``braking_quadrature``: the soft deadband)
+    (:func:`shoal.onboard.forces.braked_separation_magnitude`; obstacle rows as they are).
+    """
+    summed = separation_aggregation == "sum"
+    passive = mode == Mode.PASSIVE
+    coh = params.passive_cohesion if passive else params.cohesion
+    sep = params.passive_separation if passive else params.separation
+    braked = None
+    if separation_braking is not None and len(neighbor_rel):
+        braked = forces.braked_separation_magnitude(
+            neighbor_rel, neighbor_vel - own_velocity, separation_braking, params, sep,
+            braking_deadband, braking_reaction, quadrature=braking_quadrature,
+        )  # fmt: skip
+    terms = {
+        "cohesion": forces.cohesion_force(neighbor_rel, params, coh),
+        "alignment": forces.alignment_force(neighbor_vel, params),
+    }
+    if obstacle_rel is not None and len(obstacle_rel):
+        rel = np.vstack([neighbor_rel, obstacle_rel])
+        mags = np.concatenate(
+            [
+                forces.separation_magnitude(np.linalg.norm(neighbor_rel, axis=1), params, sep)
+                if braked is None
+                else braked,
+                forces.separation_magnitude(
+                    np.linalg.norm(obstacle_rel, axis=1), params, obstacle_separation or sep
+                ),
+            ]
+        )
+        terms["separation"] = -(forces.radial_sum if summed else forces.radial_mean)(rel, mags)
+    elif braked is not None:
+        terms["separation"] = -(forces.radial_sum if summed else forces.radial_mean)(
+            neighbor_rel, braked
+        )
+    elif summed:
+        terms["separation"] = forces.separation_sum_force(neighbor_rel, params, sep)
+    else:
+        terms["separation"] = forces.separation_force(neighbor_rel, params, sep)
+    if mode == Mode.ACTIVE:
+        terms["escape"] = forces.escape_force(interferer_rel, params)
+    if passive:
+        terms["following"] = forces.following_force(neighbor_vel, params)
+    if static_rel is not None and len(static_rel):
+        # F_T without the term, in its order: what ``slide`` turns around the obstacles
+        intended = np.sum(list(terms.values()), axis=0)
+        terms["static_obstacles"] = static_obstacle_term(
+            static_rel,
+            intended,
+            own_velocity,
+            params,
+            static_separation or sep,
+            static_mode,
+            static_braking,
+        )
+    return terms
+
+
+def anticipation_args(cfg: ControllerConfig) -> tuple[float, ...] | None:
+    """``(gain, horizon, radius, min_time, deadband)`` of the anticipation option, None when
+    it is off (the engines' argument)."""
+    if cfg.anticipation is None:
+        return None
+    return (cfg.anticipation, cfg.anticipation_horizon, cfg.anticipation_radius,
+            cfg.anticipation_min_time, cfg.anticipation_deadband)  # fmt: skip
+
+
+def static_obstacle_term(
+    static_rel: Vec,
+    intended: Vec,
+    velocity: Vec | None,
+    params: SwarmParams,
+    sep: SeparationParams,
+    static_mode: str = "repel",
+    braking: float | None = None,
+) -> Vec:
+    """The static-obstacle term of one agent (3,), dimensionless: ``repel``, the sum
+    ``-sum_o kappa_o p_o / ||p_o||`` over the perceived closest points ``static_rel`` (k, 3) m
+    with the set ``sep``; ``slide``, :func:`static_slide_term` of the ``intended`` F_T (3,)
+    (the other terms, after the acceleration budget when there is one) and the own
+    ``velocity`` (3,) m/s (zero when None)."""
+    if static_mode == "slide":
+        vel = np.zeros(3) if velocity is None else velocity
+        return static_slide_term(static_rel, intended, vel, params, sep, braking)
+    mags = forces.separation_magnitude(np.linalg.norm(static_rel, axis=1), params, sep)
+    # a sum, not a mean: one row per obstacle, each row's push whatever else is in view
+    k = len(static_rel)
+    rows = forces.radial_mean(static_rel, mags, np.arange(k), k)  # each row alone
+    push = np.zeros(3)
+    for row in rows:
+        push = push + row
+    return -push
+
+
+def static_slide_term(
+    static_rel: Vec,
+    intended: Vec,
+    velocity: Vec,
+    params: SwarmParams,
+    sep: SeparationParams,
+    braking: float | None = None,
+) -> Vec:
+    """The ``slide`` static-obstacle term of one agent (``static_obstacles_mode: slide``).
+
+    For each perceived closest point ``p_o`` (row of ``static_rel`` (k, 3), m) at distance
+    ``d = ||p_o||`` in the unit direction ``u = p_o / d``, approached at ``w = max(v . u, 0)``
+    m/s by the agent's ``velocity`` v (3,) m/s, with the set's ``kappa_o = kappa(d - w^2 /
+    (2 braking))`` (the distance less the braking distance at the deceleration ``braking``
+    m/s^2; ``kappa(d)`` when ``braking`` is None; zero beyond l + d_max):
+
+    * the push ``- kappa_o c_o u``, where ``c_o = w / ||v||`` is the cosine of the
+      approach (1 when v is zero): full when the agent
+      flies straight at the obstacle, none when it passes it or leaves it;
+    * when ``kappa_o > 0`` and the ``intended`` motion F (3,) (F_T without this term) points
+      into the obstacle, ``t = F . u > 0``: its part ``t u`` is turned sideways, ``+ t (s -
+      u)``, where ``s`` is the unit vector along the rest of F across u (``F - t u``; for a
+      head-on approach, the left of u about z), so the agent slides around the obstacle at
+      the intended strength instead of stalling against it.
+
+    Every row is computed from the same F (a sum over the rows, not one after the other),
+    in row order, with scalar IEEE operations (the batch engine's
+    :func:`shoal.onboard.batch.forces.static_obstacle_forces` repeats them). A zero row (inside an
+    obstacle, when the sensor reports no direction) adds nothing. Returns (3,), dimensionless.
+    """
+    fx, fy, fz = float(intended[0]), float(intended[1]), float(intended[2])
+    vx, vy, vz = float(velocity[0]), float(velocity[1]), float(velocity[2])
+    speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+    b = 0.0 if braking is None else float(braking)
+    ox = oy = oz = 0.0
+    for row in np.asarray(static_rel, dtype=float).reshape(-1, 3):
+        ox, oy, oz = slide_row(
+            ox, oy, oz, float(row[0]), float(row[1]), float(row[2]), fx, fy, fz, vx, vy, vz,
+            speed, params.safety_distance, params.min_gap, sep.d_max, sep.d_s, sep.k1, sep.k2,
+            sep.delta, b,
+        )  # fmt: skip
+    return np.array([ox, oy, oz])
+
+
+class SwarmController(Controller):
+    """The paper's controller: swarm model + fast collective evasion, for agent ``agent_id``.
+
+    ``n_agents``: the swarm size, when known (it bounds the protocol's stored origins, see
+    :class:`~shoal.onboard.params.ProtocolParams`)."""
+
+    def __init__(
+        self,
+        agent_id: int,
+        params: SwarmParams | None = None,
+        config: ControllerConfig | None = None,
+        n_agents: int | None = None,
+    ) -> None:
+        self.agent_id = int(agent_id)
+        self.params = params or SwarmParams()
+        self.config = config or ControllerConfig()
+        self.estimator = NeighborVelocityEstimator(self.config.estimator)
+        self.protocol = AlarmProtocol(self.agent_id, self.params.protocol, n_agents=n_agents)
+        self.implicit = ImplicitRules(
+            self.agent_id, self.config.implicit, self.config.control_period
+        )
+        self.n_agents = n_agents
+        self.dropped = 0  #: readings and messages dropped so far (shoal.onboard.contract)
+        self.faults = 0  #: steps skipped for a bad own state so far
+        self._safe: Vec | None = None  # the last reference computed from a good state
+        self._last_time: float | None = None
+
+    @property
+    def mode(self) -> Mode:
+        if not self.config.evasion:
+            return Mode.NORMAL
+        return self.protocol.mode if self.config.channel == "radio" else self.implicit.mode
+
+    def step(
+        self, odometry: Odometry, perception: Perception, inbox: list[Message]
+    ) -> ControllerOutput:
+        """One control step (the module docstring), under the input contract of
+        :mod:`shoal.onboard.contract`: a wrong argument raises one ``ValueError`` naming it; bad
+        readings and messages are dropped and counted (``dropped``); a bad own state skips
+        the step, holding the last safe reference (``fault``)."""
+        check_step_arguments(odometry, perception, inbox)
+        perception, dropped = clean_perception(self.agent_id, self.n_agents, perception)
+        inbox, bad = clean_inbox(inbox, self.n_agents)
+        dropped += bad
+        self.dropped += dropped
+        fault = own_state_fault(odometry, float(perception.time), self._last_time)
+        if fault is not None:
+            return self._hold(odometry, fault, dropped)
+        out = self._step(odometry, perception, inbox)
+        self._safe, self._last_time = out.desired_position, float(perception.time)
+        return dataclasses.replace(out, dropped=dropped) if dropped else out
+
+    def _hold(self, odometry: Odometry, fault: str, dropped: int) -> ControllerOutput:
+        """The output of a step skipped for a bad own state: the last safe reference (before
+        any, the own position if it is finite), the mode as it was, nothing sent."""
+        self.faults += 1
+        held = self._safe
+        if held is None:
+            pos = np.asarray(odometry.position, dtype=float)
+            if not np.isfinite(pos).all():
+                raise ValueError(
+                    f"odometry.position: {fault}, and no safe reference to hold yet"
+                )
+            held = pos.copy()
+        zero = np.zeros(3)
+        return ControllerOutput(held.copy(), self.mode, (), zero, {}, (), fault, dropped)
+
+    def _step(
+        self, odometry: Odometry, perception: Perception, inbox: list[Message]
+    ) -> ControllerOutput:
+        p = self.params
+        own_pos = np.asarray(odometry.position, dtype=float)
+        own_vel = np.asarray(odometry.velocity, dtype=float)
+        ids = np.asarray(perception.neighbor_ids, dtype=np.int64)
+        rel = np.asarray(perception.neighbor_positions, dtype=float).reshape(-1, 3)
+        intr = np.asarray(perception.interferer_positions, dtype=float).reshape(-1, 3)
+
+        # Velocities are estimated from every tracked observation, then the swarm rules see
+        # only neighbours inside r_B.
+        if perception.neighbor_velocities is None:
+            vel = own_vel + self.estimator.update(perception.time, ids, rel)
+        else:
+            vel = np.asarray(perception.neighbor_velocities, dtype=float).reshape(-1, 3)
+        inside = np.linalg.norm(rel, axis=1) <= p.neighbor_radius
+        rel, vel = rel[inside], vel[inside]
+
+        messages: list[Message] = []
+        events: list[ProtocolEvent] = []
+        mode = Mode.NORMAL
+        channel = self.config.channel
+        if self.config.evasion:
+            distances = list(np.linalg.norm(intr, axis=1))
+            if channel != "implicit":
+                mode, messages, events = self.protocol.step(
+                    perception.time, distances, list(inbox), p.escape.d_e1, p.escape.d_e2
+                )
+                if perception.gnss_position is not None and messages:
+                    messages = share(self.agent_id, messages, perception.gnss_position, intr,
+                                     list(inbox))  # fmt: skip
+            if channel != "radio":
+                # the implicit rules see every localised neighbour, not only those inside r_B
+                mode, signalled = self.implicit.step(
+                    perception.time, distances, ids, perception.neighbor_signals,
+                    p.escape.d_e1, p.escape.d_e2, passive_elsewhere=mode == Mode.PASSIVE,
+                )  # fmt: skip
+                events = events + signalled
+        obstacles = intr if self.config.interferer_as_obstacle else None
+        static_set = self.config.static_obstacles
+        static = None
+        if static_set is not None and perception.obstacle_positions is not None:
+            static = np.asarray(perception.obstacle_positions, dtype=float).reshape(-1, 3)
+        cfg = self.config
+        terms = mode_forces(
+            mode, p, rel, vel, intr, obstacles, cfg.obstacle_separation, None, None,
+            cfg.separation_aggregation, own_vel, cfg.separation_braking,
+            cfg.separation_braking_deadband, braking_reaction=cfg.separation_braking_reaction,
+            braking_quadrature=cfg.separation_braking_deadband_kind == "quadrature",
+        )  # fmt: skip
+        total = np.sum(list(terms.values()), axis=0)
+        if cfg.separation_priority is not None:
+            s, e = terms["separation"], terms.get("escape", np.zeros(3))
+            budget = cfg.separation_priority / p.k_pa
+            if cfg.priority_first == "escape" or (
+                cfg.priority_first == "larger" and forces.escape_is_larger(*s, *e)
+            ):
+                s, e = e, s
+            total = np.array(forces.separation_first(*total, *s, *e, budget))
+        ttc = anticipation_args(cfg)
+        if ttc is not None and len(rel):
+            # the anticipatory term comes after the acceleration budget (as the batch engine
+            # adds it): the budget never cuts it
+            terms["anticipation"] = -forces.anticipation_sum(rel, vel - own_vel, *ttc)
+            total = total + terms["anticipation"]
+        if static is not None and len(static):
+            # the static-obstacle term comes last, after the acceleration budget (as the batch
+            # engine adds it after the mode's forces); ``slide`` turns that F_T
+            sep = p.passive_separation if mode == Mode.PASSIVE else p.separation
+            terms["static_obstacles"] = static_obstacle_term(
+                static, total, own_vel, p, static_set or sep, cfg.static_obstacles_mode,
+                cfg.static_obstacles_braking,
+            )  # fmt: skip
+            total = total + terms["static_obstacles"]
+        desired = forces.desired_position(own_pos, own_vel, total, self.config.control_period, p)
+        return ControllerOutput(desired, mode, tuple(messages), total, terms, tuple(events))

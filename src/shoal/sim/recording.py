@@ -1,0 +1,584 @@
+"""The record of a run: the step record, and run-folder tables that survive any stop.
+
+A run folder holds (schemas in ``docs/outputs.md``):
+
+* ``agents.parquet/``: one row per recorded control step and agent: ``time`` (s), ``step``,
+  ``agent``, ``x, y, z`` (m), ``vx, vy, vz`` (m/s), ``mode`` (0 Normal, 1 Active, 2 Passive);
+* ``interferers.parquet/``: the same per interferer, without ``mode``;
+* ``events.parquet/``: ``time, step, kind, agent, other, origin, timestamp, present`` with
+  ``kind`` one of ``mode`` (``other`` = new mode, ``origin`` = old mode), ``detect`` /
+  ``lose`` (``other`` = interferer), ``send`` (``agent`` = sender), ``deliver`` (``agent`` =
+  receiver, ``other`` = sender), and the protocol's own ``stored``, ``refreshed``,
+  ``cleared``, ``discarded``, ``expired``, ``resent_clear`` (``agent`` = the deciding agent);
+* ``timeseries.parquet/``: the per-step metric series of :mod:`shoal.sim.metrics`;
+* ``progress.json``: how many control steps every table holds completely;
+* ``metrics.json``, ``scenario.yaml`` and ``checkpoint.pkl`` (written by
+  :mod:`shoal.sim.simulate`).
+
+Each table is a folder of Parquet part files (``part-000000.parquet``, ...), which any
+Parquet reader opens as one dataset. The simulator hands the :class:`Recorder` one
+:class:`StepRecord` per control step; the recorder buffers rows and, every
+``record.chunk_steps`` steps or when a buffer reaches ``record.batch_rows`` rows, writes one
+part of *every* table, each under a temporary name renamed into place once whole, and then
+``progress.json`` (also renamed into place). So whatever stops the process (a signal, a kill,
+a full disk), every part on disk is whole, and the tables cut at ``progress.json``'s step are
+consistent with each other: :func:`read_table` reads them so.
+
+The recorder reads the world's ground truth (it is the world's record, not the onboard
+software's); nothing here feeds back into the simulation.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from numpy.typing import NDArray
+
+from shoal.sim.metrics import METRICS, SERIES, Metric, MetricsAccumulator, MetricsConfig
+from shoal.sim.metrics.base import StepRecord
+from shoal.sim.scenario import Scenario
+from shoal.world.neighbors import NeighborSearch
+
+__all__ = [
+    "AGENT_SCHEMA",
+    "EVENT_SCHEMA",
+    "INTERFERER_SCHEMA",
+    "TABLES",
+    "PartWriter",
+    "Recorder",
+    "StepRecord",
+    "read_table",
+    "verify_tables",
+    "write_atomic",
+]
+
+#: The tables of a run folder, each a folder ``<name>.parquet/`` of part files.
+TABLES = ("agents", "interferers", "events", "timeseries")
+PROGRESS = "progress.json"
+#: The name of a part file shoal writes.
+PART = re.compile(r"part-(\d{6})\.parquet")
+
+_STATE = [
+    ("time", pa.float64()),
+    ("step", pa.int64()),
+    ("x", pa.float64()),
+    ("y", pa.float64()),
+    ("z", pa.float64()),
+    ("vx", pa.float64()),
+    ("vy", pa.float64()),
+    ("vz", pa.float64()),
+]
+AGENT_SCHEMA = pa.schema([*_STATE[:2], ("agent", pa.int32()), *_STATE[2:], ("mode", pa.int8())])
+INTERFERER_SCHEMA = pa.schema([*_STATE[:2], ("interferer", pa.int32()), *_STATE[2:]])
+EVENT_SCHEMA = pa.schema(
+    [
+        ("time", pa.float64()),
+        ("step", pa.int64()),
+        ("kind", pa.string()),
+        ("agent", pa.int32()),
+        ("other", pa.int32()),
+        ("origin", pa.int32()),
+        ("timestamp", pa.float64()),
+        ("present", pa.bool_()),
+    ]
+)
+#: One row per sent message that shares an interferer position (scenarios with sensing.gnss):
+#: the sender, the alarm's origin and timestamp, and the shared position (m, common frame).
+SHARED_SCHEMA = pa.schema(
+    [
+        ("time", pa.float64()),
+        ("step", pa.int64()),
+        ("agent", pa.int32()),
+        ("origin", pa.int32()),
+        ("timestamp", pa.float64()),
+        ("x", pa.float64()),
+        ("y", pa.float64()),
+        ("z", pa.float64()),
+    ]
+)
+SCHEMAS = {
+    "agents": AGENT_SCHEMA,
+    "interferers": INTERFERER_SCHEMA,
+    "events": EVENT_SCHEMA,
+    "shared": SHARED_SCHEMA,
+}
+
+
+#: The unit of each column that has one (Parquet field metadata ``unit``).
+UNITS = {
+    "time": "s", "timestamp": "s", "x": "m", "y": "m", "z": "m",
+    "vx": "m/s", "vy": "m/s", "vz": "m/s",
+    "min_agent_distance": "m", "mean_nn_distance": "m", "max_nn_distance": "m",
+    "min_interferer_distance": "m", "mean_interferer_distance": "m",
+    "n_normal": "agents", "n_active": "agents", "n_passive": "agents", "order": "1",
+}  # fmt: skip
+
+
+def described(schema: pa.Schema) -> pa.Schema:
+    """``schema`` with each column's unit (field metadata ``unit``, from :data:`UNITS`) and
+    the writing shoal version (schema metadata ``shoal_version``). Readers that ignore
+    metadata see the same table."""
+    from shoal import __version__
+
+    fields = [f.with_metadata({"unit": UNITS[f.name]}) if f.name in UNITS else f for f in schema]
+    return pa.schema(fields, metadata={"shoal_version": __version__})
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` whole or not at all: into a temporary file beside it, flushed
+    to disk, then renamed over ``path`` (a rename within a folder is atomic)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:  # a full disk, a signal: no half-written file stays behind
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+class PartWriter:
+    """One table as a folder of Parquet part files: rows are buffered by :meth:`append` and
+    written as one whole part by :meth:`flush` (temporary name, then renamed into place)."""
+
+    def __init__(self, folder: Path, schema: pa.Schema) -> None:
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.schema = described(schema)
+        self.parts = 0  #: parts written
+        self.part_rows: list[int] = []  #: rows of each part written
+        self.rows_written = 0
+        self._chunks: list[dict[str, np.ndarray]] = []
+        self.rows_buffered = 0
+
+    def append(self, **columns: np.ndarray) -> None:
+        n = len(next(iter(columns.values())))
+        if n == 0:
+            return
+        self._chunks.append(columns)
+        self.rows_buffered += n
+
+    def flush(self) -> None:
+        """Write the buffered rows as the next part (nothing when none are buffered)."""
+        if not self._chunks:
+            return
+        arrays = []
+        for field in self.schema:
+            col = np.concatenate([np.asarray(c[field.name]) for c in self._chunks])
+            arrays.append(pa.array(col, type=field.type))
+        path = self.folder / f"part-{self.parts:06d}.parquet"
+        tmp = path.with_name(f".{path.name}.tmp")
+        pq.write_table(pa.Table.from_arrays(arrays, schema=self.schema), tmp)
+        os.replace(tmp, path)
+        self.parts += 1
+        self.part_rows.append(self.rows_buffered)
+        self.rows_written += self.rows_buffered
+        self._chunks, self.rows_buffered = [], 0
+
+    def drop_parts_from(self, index: int) -> None:
+        """Delete the parts numbered ``index`` and above, and any temporary file (a resumed
+        run rewrites them)."""
+        for f in self.folder.iterdir():
+            name = f.name
+            match = PART.fullmatch(name)
+            if name.startswith(".") and name.endswith(".tmp"):
+                f.unlink()
+            elif match is not None and int(match.group(1)) >= index:
+                f.unlink()
+        self.parts = index
+        rows = getattr(self, "part_rows", None)  # None: a checkpoint of an older shoal
+        if rows is not None:
+            del rows[index:]
+
+
+def read_table(run_dir: str | Path, name: str) -> pa.Table:
+    """Table ``name`` of a run folder (one of :data:`TABLES`, or ``shared``: empty for a run
+    without sensing.gnss), cut at the last step every table holds completely
+    (``progress.json``): what a stopped run left is read consistently.
+    A run folder of single Parquet files (older shoal versions) is read as it is."""
+    run_dir = Path(run_dir)
+    path = run_dir / f"{name}.parquet"
+    if path.is_file():
+        return pq.read_table(path)
+    if not path.is_dir():
+        if name == "shared" and (run_dir / "scenario.yaml").is_file():
+            return SHARED_SCHEMA.empty_table()  # a run that shares no positions
+        raise FileNotFoundError(f"{run_dir}: no {name}.parquet (is it a run folder?)")
+    parts = sorted(p for p in path.iterdir() if PART.fullmatch(p.name))
+    schema = SCHEMAS.get(name)
+    if not parts:
+        if schema is None and name == "timeseries":  # a run stopped before its first part
+            schema = pa.schema(
+                [(k, pa.from_numpy_dtype(np.dtype(dt))) for k, dt in SERIES.items()]
+            )
+        if schema is None:
+            raise FileNotFoundError(f"{path}: no part written yet")
+        return schema.empty_table()
+    table = pa.concat_tables([pq.read_table(p) for p in parts])
+    progress = run_dir / PROGRESS
+    if progress.exists() or progress.is_symlink():
+        done = _steps_complete(progress)
+        step = table.column("step").to_numpy()
+        if step.size and step.max() >= done:
+            table = table.filter(pa.array(step < done))
+    return table
+
+
+#: Largest ``progress.json`` read, bytes.
+MAX_PROGRESS_BYTES = 16 * 1024 * 1024
+
+
+def read_progress(path: Path) -> dict[str, Any]:
+    """A run folder's ``progress.json`` (bounded read, a mapping with an integer
+    ``steps_complete`` >= 0); raises :class:`~shoal.onboard.params.ParamsError` naming it."""
+    from shoal.inputs import flat, load_json_file
+    from shoal.onboard.params import ParamsError
+
+    doc = load_json_file(path, "run's progress", limit=MAX_PROGRESS_BYTES)
+    done = doc.get("steps_complete")
+    if type(done) is not int or done < 0:
+        raise ParamsError(
+            f"{flat(str(path), 160)}: steps_complete {done!r} is not a step count"
+        )
+    return doc
+
+
+def _steps_complete(path: Path) -> int:
+    return int(read_progress(path)["steps_complete"])
+
+
+def verify_tables(
+    run_dir: str | Path, parts: dict[str, list[int] | int] | None = None, steps: int | None = None
+) -> str | None:
+    """Why the tables of a run folder do not hold what they claim (one line), or None.
+
+    ``parts``: table -> the row count of each part that must be there (or just the number
+    of parts), as a resumed recorder knows them; default: what ``progress.json`` says. Each
+    such part must exist, be a whole Parquet file (its footer readable) with that row count
+    and its table's columns; a file in a table folder that is not a part shoal writes is a
+    problem too. ``steps``: the step count the tables must hold completely (a complete run).
+    """
+    from shoal.onboard.params import ParamsError
+
+    run_dir = Path(run_dir)
+    if parts is None:
+        progress = run_dir / PROGRESS
+        if not (progress.exists() or progress.is_symlink()):
+            return f"{run_dir}/{PROGRESS}: missing"
+        try:
+            doc = read_progress(progress)
+        except ParamsError as err:
+            return str(err)
+        if steps is not None and doc["steps_complete"] != steps:
+            return (
+                f"{progress}: the tables hold {doc['steps_complete']} of the run's {steps} "
+                "steps"
+            )
+        rows = doc.get("rows") if isinstance(doc.get("rows"), dict) else {}
+        counts = doc.get("parts")
+        if not isinstance(counts, dict):
+            return f"{progress}: no parts mapping"
+        parts = {name: rows.get(name, counts[name]) for name in counts}
+    for name, expected in parts.items():
+        folder = run_dir / f"{name}.parquet"
+        if not folder.is_dir() or folder.is_symlink():
+            return f"{folder}: the table is missing"
+        n = expected if isinstance(expected, int) else len(expected)
+        if type(n) is not int or n < 0:
+            return f"{run_dir}/{PROGRESS}: the part count of {name} is not a count"
+        found = sorted(f.name for f in folder.iterdir() if not f.name.startswith("."))
+        for other in found:
+            match = PART.fullmatch(other)
+            if match is None:
+                return f"{folder / other}: not a part shoal writes (part-NNNNNN.parquet)"
+        names = None
+        for k in range(n):
+            path = folder / f"part-{k:06d}.parquet"
+            if path.is_symlink() or not path.is_file():
+                return f"{path}: the part is missing"
+            try:
+                meta = pq.read_metadata(path)
+                columns = meta.schema.to_arrow_schema().names
+            except (OSError, ValueError, pa.ArrowException) as err:
+                why = " ".join(str(err).split())[:120]
+                return f"{path}: the part is damaged ({why})"
+            if not isinstance(expected, int) and meta.num_rows != expected[k]:
+                return f"{path}: {meta.num_rows} rows, progress.json says {expected[k]}"
+            if names is None:
+                names = columns
+            elif columns != names:
+                return f"{path}: other columns than the table's first part"
+            if name in SCHEMAS and columns != SCHEMAS[name].names:
+                return f"{path}: the columns {columns} are not those of {name}"
+    return None
+
+
+class Recorder:
+    """The record phase: metrics every step and, with ``out_dir``, the run folder's tables.
+
+    ``search``: the simulator's neighbour search (its cache already holds this step's pairs).
+    ``events``: whether to write ``events.parquet`` (also needs ``scenario.record.events``).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        n_agents: int,
+        control_period: float,
+        search: NeighborSearch,
+        out_dir: Path | None,
+        events: bool = True,
+    ) -> None:
+        sc = self.scenario = scenario
+        self.every = sc.record.every
+        self.d_e1 = sc.params.escape.d_e1
+        config = MetricsConfig(
+            d_e1=sc.params.escape.d_e1,
+            body_radius=sc.swarm.body_radius,
+            group_radius=sc.params.neighbor_radius,
+            control_period=control_period,
+            capture_radius=(
+                sc.params.safety_distance
+                if sc.record.capture_radius is None
+                else sc.record.capture_radius
+            ),
+        )
+        self.metrics = MetricsAccumulator(config, n_agents, search=search)
+        self.plugins: list[Metric] = [METRICS[name](n_agents, config) for name in sc.record.metrics]
+        self._plugin_rows: list[list[tuple[Any, ...]]] = [[] for _ in self.plugins]
+        self.out_dir = out_dir
+        self.batch_rows = sc.record.batch_rows
+        self.chunk_steps = sc.record.chunk_steps
+        self.writers: dict[str, PartWriter] = {}
+        if out_dir is not None:
+            tables = {"agents": AGENT_SCHEMA, "interferers": INTERFERER_SCHEMA}
+            if sc.record.events and events:
+                tables["events"] = EVENT_SCHEMA
+            if sc.sensing.gnss is not None:
+                tables["shared"] = SHARED_SCHEMA
+            series = {**SERIES}
+            for metric in self.plugins:
+                series.update(metric.series)
+            tables["timeseries"] = pa.schema(
+                [(name, pa.from_numpy_dtype(np.dtype(dt))) for name, dt in series.items()]
+            )
+            for name, schema in tables.items():
+                self.writers[name] = PartWriter(out_dir / f"{name}.parquet", schema)
+        self.detected = np.zeros((n_agents, len(sc.interferers)), dtype=bool)
+        #: the event kinds written (None: every kind; ``record.events: [...]``)
+        self.kinds = None if isinstance(sc.record.events, bool) else frozenset(sc.record.events)
+        self.steps_complete = 0  #: control steps every table holds on disk
+        self._steps_seen = 0
+
+    def add(self, rec: StepRecord) -> None:
+        """Record one step."""
+        self.metrics.update(
+            rec.step, rec.time, rec.positions, rec.velocities, rec.modes,
+            rec.interferer_positions, rec.reacting,
+            check=False,  # the simulator's own arrays
+        )  # fmt: skip
+        for metric, rows in zip(self.plugins, self._plugin_rows, strict=True):
+            rows.append(metric.update(rec))
+        self._steps_seen = rec.step + 1
+        if not self.writers:
+            return
+        if rec.step % self.every == 0:
+            self._states(
+                "agents", "agent", rec.time, rec.step, rec.positions, rec.velocities,
+                mode=rec.modes,
+            )  # fmt: skip
+            self._states(
+                "interferers", "interferer", rec.time, rec.step, rec.interferer_positions,
+                rec.interferer_velocities,
+            )  # fmt: skip
+        if "events" in self.writers:
+            self._events(rec)
+        if "shared" in self.writers:
+            self._shared(rec)
+        if self.due():  # here, not in the caller: whoever steps a simulation keeps memory flat
+            self.flush()
+
+    def _states(self, table: str, id_col: str, t: float, k: int, pos, vel, **extra) -> None:
+        n = len(pos)
+        self.writers[table].append(
+            time=np.full(n, t),
+            step=np.full(n, k),
+            **{id_col: np.arange(n)},
+            x=pos[:, 0],
+            y=pos[:, 1],
+            z=pos[:, 2],
+            vx=vel[:, 0],
+            vy=vel[:, 1],
+            vz=vel[:, 2],
+            **extra,
+        )
+
+    def _shared(self, rec: StepRecord) -> None:
+        sent = rec.decision.messages
+        if sent.info is None:
+            return
+        rows = np.flatnonzero(~np.isnan(sent.info[:, 0]))
+        if len(rows):
+            n = len(rows)
+            self.writers["shared"].append(
+                time=np.full(n, rec.time), step=np.full(n, rec.step), agent=sent.sender[rows],
+                origin=sent.origin[rows], timestamp=sent.timestamp[rows],
+                x=sent.info[rows, 0], y=sent.info[rows, 1], z=sent.info[rows, 2],
+            )  # fmt: skip
+
+    def _events(self, rec: StepRecord) -> None:
+        groups: list[tuple[str | NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]] = []
+
+        kinds = self.kinds
+
+        def add(kind, agent, other, origin, ts, present) -> None:
+            if kinds is not None:
+                if isinstance(kind, str):
+                    if kind not in kinds:
+                        return
+                else:  # the protocol's events: one kind per row
+                    keep = np.isin(kind, list(kinds))
+                    kind, agent, other = kind[keep], agent[keep], other[keep]
+                    origin, ts, present = origin[keep], ts[keep], present[keep]
+            if len(agent):
+                groups.append((kind, agent, other, origin, ts, present))
+
+        def full(value: float | int | bool, like: NDArray, dtype: Any = None) -> NDArray:
+            return np.full(len(like), value, dtype=dtype)
+
+        modes, old = rec.modes, rec.old_modes
+        changed = np.flatnonzero(modes != old)
+        add("mode", changed, modes[changed], old[changed], full(math.nan, changed),
+            full(False, changed))  # fmt: skip
+        obs = rec.observations
+        now = np.zeros_like(self.detected)
+        if len(obs.interferer_rel):
+            close = np.linalg.norm(obs.interferer_rel, axis=1) < self.d_e1
+            now[obs.interferer_owner[close], obs.interferer_id[close]] = True
+        a, r = np.nonzero(now & ~self.detected)
+        add("detect", a, r, full(-1, a), full(math.nan, a), full(True, a))
+        a, r = np.nonzero(~now & self.detected)
+        add("lose", a, r, full(-1, a), full(math.nan, a), full(False, a))
+        self.detected = now
+
+        sent = rec.decision.messages
+        add("send", sent.sender, full(-1, sent.sender), sent.origin, sent.timestamp, sent.present)
+        pe = rec.decision.events
+        none = full(-1, pe.agent)
+        add(pe.kinds(), pe.agent, none, pe.origin, pe.timestamp, full(False, pe.agent))
+        if kinds is None or "deliver" in kinds:  # the largest group at large N
+            got = rec.inbox.messages
+            add("deliver", rec.inbox.receivers(), got.sender, got.origin, got.timestamp,
+                got.present)  # fmt: skip
+        if not groups:
+            return
+        kind = np.concatenate(
+            [g[0] if isinstance(g[0], np.ndarray) else full(g[0], g[1], object) for g in groups]
+        )
+        n = len(kind)
+        self.writers["events"].append(
+            time=np.full(n, rec.time),
+            step=np.full(n, rec.step),
+            kind=kind,
+            agent=np.concatenate([g[1] for g in groups]),
+            other=np.concatenate([g[2] for g in groups]),
+            origin=np.concatenate([g[3] for g in groups]),
+            timestamp=np.concatenate([g[4] for g in groups]).astype(float),
+            present=np.concatenate([g[5] for g in groups]).astype(bool),
+        )
+
+    def timeseries(self) -> dict[str, NDArray[Any]]:
+        """Every per-step series: the built-in ones, then each plug-in metric's."""
+        out = self.metrics.timeseries()
+        for metric, rows in zip(self.plugins, self._plugin_rows, strict=True):
+            for k, (name, dtype) in enumerate(metric.series.items()):
+                out[name] = np.array([r[k] for r in rows], dtype=dtype)
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        """The run summary: the built-in values, then each plug-in metric's."""
+        out = self.metrics.summary()
+        if self.plugins:
+            series = self.timeseries()
+            for metric in self.plugins:
+                out.update(metric.summary(series))
+        return out
+
+    def due(self) -> bool:
+        """Whether a chunk is ready: ``record.chunk_steps`` steps since the last one, or a
+        buffer of ``record.batch_rows`` rows."""
+        if not self.writers:
+            return False
+        if self._steps_seen - self.steps_complete >= self.chunk_steps:
+            return True
+        return any(w.rows_buffered >= self.batch_rows for w in self.writers.values())
+
+    def flush(self) -> None:
+        """Write one part of every table with the steps recorded since the last one, then
+        ``progress.json`` (the tables now hold every step before ``steps_complete``)."""
+        if not self.writers or self._steps_seen == self.steps_complete:
+            return
+        ts = self.timeseries()
+        start = self.steps_complete
+        self.writers["timeseries"].append(**{k: v[start:] for k, v in ts.items()})
+        for w in self.writers.values():
+            w.flush()
+        self.steps_complete = self._steps_seen
+        self._write_progress()
+
+    def _write_progress(self) -> None:
+        parts = {name: w.parts for name, w in self.writers.items()}
+        rows = {name: list(getattr(w, "part_rows", [])) for name, w in self.writers.items()}
+        doc = {"steps_complete": self.steps_complete, "parts": parts, "rows": rows}
+        write_atomic(self.out_dir / PROGRESS, (json.dumps(doc) + "\n").encode())
+
+    def close(self) -> None:
+        """Write what is buffered; a table that got no row still gets one empty part (so
+        that every reader finds its schema)."""
+        self.flush()
+        empty = [w for w in self.writers.values() if w.parts == 0]
+        for w in empty:
+            pq.write_table(w.schema.empty_table(), w.folder / "part-000000.parquet")
+            w.parts = 1
+            if hasattr(w, "part_rows"):
+                w.part_rows.append(0)
+        if empty and self.out_dir is not None:
+            self._write_progress()
+
+    def relocate(self, out_dir: Path) -> None:
+        """Write into ``out_dir`` from now on (a restored recorder, its folder moved)."""
+        self.out_dir = Path(out_dir)
+        for name, w in self.writers.items():
+            w.folder = self.out_dir / f"{name}.parquet"
+            w.folder.mkdir(parents=True, exist_ok=True)
+
+    def truncate_to_disk(self) -> None:
+        """Forget the parts on disk past this recorder's own count (written after the
+        checkpoint it was restored from), so that a resumed run writes them anew; then check
+        that the parts before it are whole (:func:`verify_tables`): raises
+        :class:`~shoal.onboard.params.ParamsError` naming a damaged part."""
+        from shoal.onboard.params import ParamsError
+
+        for w in self.writers.values():
+            if not w.folder.is_dir():
+                raise ParamsError(f"{w.folder}: the table is missing; run again with --force")
+            w.drop_parts_from(w.parts)
+        known = {
+            name: getattr(w, "part_rows", None) or w.parts for name, w in self.writers.items()
+        }
+        problem = verify_tables(self.out_dir, known)
+        if problem is not None:
+            raise ParamsError(
+                f"{problem}: the checkpoint cannot restore it; run again with --force"
+            )

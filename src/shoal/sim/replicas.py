@@ -1,0 +1,1070 @@
+"""Replicas: R runs of one scenario shape stepped as one :class:`~shoal.sim.simulate.Simulation`.
+
+A study runs many runs of one scenario that differ in their seed, their interferers' settings
+or their parameter values. One run pays a fixed Python cost per control step whatever its
+size; for a 3-UAV swarm that cost is nearly all of it. :class:`shoal.sim.simulate.Simulation`
+therefore steps R replicas at once: the agents of all replicas are one array of R * N rows
+(replica r owns rows ``r * N`` to ``r * N + N - 1``; its interferers rows ``r * M`` to
+``r * M + M - 1``), each phase is called once per step for all replicas, and each replica's
+results (metrics, and with a run folder every table) are bit for bit those of its single
+run. A single run is R = 1. This module holds the replica-aware parts the simulation uses:
+
+* random draws: each replica keeps the generators of its single run; a draw the single run
+  takes over its P rows is taken, per replica, over that replica's rows, in the same order
+  (:class:`ReplicaDraws`), and the results are concatenated;
+* geometry: :class:`ReplicaSearch` returns the pairs within a radius of every replica at
+  once, with the inclusion test and the order of :class:`~shoal.world.neighbors.CellListSearch`
+  (brute force within a replica, for N <= :data:`VECTOR_AGENTS`); no pair links two
+  replicas;
+* sensing and radio: :class:`ReplicaSensing` and :class:`ReplicaRadio` are
+  :class:`~shoal.world.sensors.Sensing` and :class:`~shoal.world.radio.ArrayRadio` over the R * N
+  rows with that search and split draws;
+* the parts a replica keeps to itself (:class:`Parts`): where a world part is not
+  vectorised (larger swarms, other error models, a bandwidth-limited or signed radio,
+  hostile transmitters, GNSS-like fixes, faults, static obstacles, the per-agent engine,
+  the recorder of a run folder), each replica has its own object and the part splits the
+  step's arrays by replica (:class:`Layout`) and joins the answers;
+* decide: one :class:`~shoal.onboard.batch.BatchController` over the R * N agents, every agent
+  with its replica's parameter values; agent ids in messages are global
+  (:meth:`Layout.to_global`), which the protocol only compares within a replica; the
+  protocol's bounds that depend on the swarm size are those of N;
+* record: :class:`ReplicaMetrics` measures every replica's step in one compiled call when no
+  replica writes a run folder or a plug-in metric; otherwise one
+  :class:`~shoal.sim.recording.Recorder` per replica.
+
+:class:`shoal.sim.ensemble.Ensemble` and :func:`shoal.sim.ensemble.run_ensemble` run lists of
+scenarios this way (grouped by shape, :func:`group_shapes`).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.boundary import (
+    Decision,
+    Inbox,
+    MessageBatch,
+    Observations,
+    ProtocolEvents,
+)
+from shoal.onboard.params import ParamsError
+from shoal.sim.ensemble_kernels import (
+    replica_counts,
+    replica_cross_pairs,
+    replica_filter,
+    replica_pairs,
+)
+from shoal.sim.metrics import SERIES, MetricsAccumulator, MetricsConfig
+from shoal.sim.metrics.core import replica_measure
+from shoal.sim.scenario import Scenario
+from shoal.world.interferers import Interferers
+from shoal.world.interferers.waypoints import Waypoints, WaypointsFleet
+from shoal.world.neighbors import NeighborSearch, relative_vectors
+from shoal.world.radio import ArrayRadio
+from shoal.world.sensors import Sensing
+from shoal.world.vehicles import VehicleState
+
+__all__ = [
+    "VECTOR_AGENTS",
+    "Layout",
+    "Parts",
+    "ReplicaDraws",
+    "ReplicaInterferers",
+    "ReplicaMetrics",
+    "ReplicaRadio",
+    "ReplicaSearch",
+    "ReplicaSensing",
+    "Subset",
+    "check_shapes",
+    "group_shapes",
+    "shape_key",
+]
+
+Array = NDArray[np.float64]
+
+#: Largest swarm per replica whose sensing, radio and metrics run vectorised over the
+#: replicas (their pair search is brute force within a replica); larger swarms keep one
+#: sensor, radio and recorder per replica (each with its cell list).
+VECTOR_AGENTS = 64
+#: Scenario fields that may differ between the replicas of one ensemble: the seed, the
+#: interferers' settings (as long as every replica has as many: each builds its own) and the
+#: onboard values of ``params`` (those the world reads, :func:`world_params`, are shared).
+FREE_FIELDS = ("seed", "name", "description", "interferers", "params")
+#: Metrics keys that are not results (they differ between any two runs).
+VOLATILE = ("wall_time_s",)
+_ERROR_MODELS = ("gaussian", "uvdar")
+
+
+# -- shapes ---------------------------------------------------------------------------------
+
+
+def world_params(scenario: Scenario) -> dict[str, Any]:
+    """The values of ``params`` that the world reads (sensing and radio ranges, the metrics'
+    radii, the reaction test): replicas of one shape share them; the others are onboard only
+    and may differ between replicas."""
+    p = scenario.params
+    return {
+        "neighbor_radius": p.neighbor_radius,
+        "d_e1": p.escape.d_e1,
+        "safety_distance": p.safety_distance,
+        "separation": p.separation.model_dump(mode="json"),
+    }
+
+
+def _shape(scenario: Scenario) -> dict[str, Any]:
+    doc = scenario.model_dump(mode="json")
+    for name in FREE_FIELDS:
+        doc.pop(name, None)
+    doc["interferer_count"] = len(scenario.interferers)
+    doc["params"] = world_params(scenario)
+    return doc
+
+
+def shape_key(scenario: Scenario) -> str:
+    """What replicas of one ensemble share: the scenario without the :data:`FREE_FIELDS`
+    (the number of interferers and the :func:`world_params` kept), as canonical JSON."""
+    return json.dumps(_shape(scenario), sort_keys=True)
+
+
+def params_groups(scenarios: Sequence[Scenario]) -> list[list[int]]:
+    """Replicas grouped by their ``params`` values (in order of first appearance): each
+    group decides in one :class:`~shoal.onboard.batch.BatchController`."""
+    groups: dict[str, list[int]] = {}
+    for k, sc in enumerate(scenarios):
+        groups.setdefault(sc.params.model_dump_json(), []).append(k)
+    return list(groups.values())
+
+
+def _first_difference(a: Any, b: Any, path: str = "") -> str:
+    """The dotted path of the first field where two dumped scenarios differ."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b)):
+            if a.get(key, ...) != b.get(key, ...):
+                return _first_difference(a.get(key), b.get(key), f"{path}{key}.")
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        for k, (x, y) in enumerate(zip(a, b, strict=True)):
+            if x != y:
+                return _first_difference(x, y, f"{path}{k}.")
+    return path.rstrip(".") or "<root>"
+
+
+def group_shapes(scenarios: Sequence[Scenario]) -> list[list[int]]:
+    """Indices of ``scenarios`` grouped by shape (:func:`shape_key`): each group can run as
+    one simulation. Groups are in order of their first member, members in order."""
+    groups: dict[str, list[int]] = {}
+    for k, sc in enumerate(scenarios):
+        groups.setdefault(shape_key(sc), []).append(k)
+    return list(groups.values())
+
+
+def check_shapes(scenarios: Sequence[Scenario]) -> None:
+    """Raise :class:`~shoal.onboard.params.ParamsError` when ``scenarios`` is empty or two differ in
+    shape (the message names the first field that differs)."""
+    if not scenarios:
+        raise ParamsError("replicas: no scenarios given (expected at least one)")
+    first = scenarios[0]
+    key = shape_key(first)
+    for k, sc in enumerate(scenarios[1:], start=1):
+        if shape_key(sc) != key:
+            field = (
+                "the number of interferers"
+                if len(sc.interferers) != len(first.interferers)
+                else _first_difference(_shape(first), _shape(sc))
+            )
+            raise ParamsError(
+                f"replicas: scenario {k} differs from scenario 0 in {field}: the replicas of "
+                "one simulation may differ only in seed, their interferers' settings and "
+                "onboard params (group them with group_shapes)"
+            )
+
+
+def vector_sensing(sc: Scenario) -> bool:
+    """Whether the replicas of ``sc``'s shape sense in one :class:`ReplicaSensing`."""
+    if sc.swarm.count > VECTOR_AGENTS or len(sc.interferers) > VECTOR_AGENTS:
+        return False
+    for name in ("neighbors", "interferers"):
+        sensor = getattr(sc.sensing, name)
+        if sensor.uvdar is None and getattr(sensor.noise, "model", "gaussian") not in _ERROR_MODELS:
+            return False
+    return True
+
+
+def vector_radio(sc: Scenario, engine: str) -> bool:
+    """Whether the replicas of ``sc``'s shape share one :class:`ReplicaRadio`."""
+    return (
+        engine == "batch"
+        and sc.swarm.count <= VECTOR_AGENTS
+        and sc.radio.bandwidth_bps is None
+        and sc.radio.signing_key is None
+        and not sc.hostile
+    )
+
+
+# -- the vectorised parts -------------------------------------------------------------------
+
+
+class ReplicaDraws:
+    """The random draws of R replicas, each from its own generator, as one generator.
+
+    Before a draw over rows of several replicas (pairs sorted by replica), :meth:`split`
+    sets how many rows each replica has; ``random(shape)`` and ``standard_normal(shape)``
+    (shape ``P`` or ``(P, k)``) then take replica r's ``(P_r, k)`` draw from its own
+    generator, replica after replica, and return them concatenated: each replica's stream
+    sees exactly the calls of its single run (a replica with no rows draws nothing, as a
+    draw of size 0 takes nothing from a generator).
+
+    Parameters
+    ----------
+    generators : list of numpy.random.Generator
+        One per replica, in replica order.
+    """
+
+    def __init__(self, generators: list[np.random.Generator]) -> None:
+        self.generators = list(generators)
+        self.counts: NDArray[np.int64] | None = None
+        self._methods = {
+            "random": [g.random for g in self.generators],
+            "standard_normal": [g.standard_normal for g in self.generators],
+        }
+
+    def split(self, counts: NDArray[np.int64]) -> None:
+        """Rows per replica of the next draws, (R,)."""
+        self.counts = counts
+
+    def _draw(self, method: str, shape: int | tuple[int, ...]) -> Array:
+        dims = (shape,) if isinstance(shape, int | np.integer) else tuple(shape)
+        counts = self.counts
+        if counts is None or int(counts.sum()) != dims[0]:
+            raise RuntimeError(f"ReplicaDraws.{method}{dims}: rows per replica not set to match")
+        rest = dims[1:]
+        draw = self._methods[method]
+        parts = [draw[r]((c, *rest)) for r, c in enumerate(counts.tolist()) if c]
+        if not parts:
+            return np.empty((0, *rest))
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def random(self, shape: int | tuple[int, ...]) -> Array:
+        """Uniform [0, 1) draws, replica by replica (see the class docstring)."""
+        return self._draw("random", shape)
+
+    def standard_normal(self, shape: int | tuple[int, ...]) -> Array:
+        """Standard normal draws, replica by replica (see the class docstring)."""
+        return self._draw("standard_normal", shape)
+
+
+class ReplicaSearch(NeighborSearch):
+    """Pairs within a radius among the R * N agents, never across replicas
+    (:func:`~shoal.sim.ensemble_kernels.replica_pairs`); keeps its last answer for the same
+    positions and radius, as the single run's search does, so sensing, radio and metrics
+    share one search per step.
+
+    ``skin`` (m) makes it a Verlet list, as :class:`~shoal.world.neighbors.CellListSearch` is: the
+    search runs at ``radius + skin`` and its pairs are kept per radius; while no agent has
+    moved ``skin / 2`` since, a query filters them with the same exact test
+    (:func:`~shoal.sim.ensemble_kernels.replica_filter`). The same pairs in the same order either
+    way.
+
+    Parameters
+    ----------
+    n : int
+        N, agents per replica.
+    skin : float
+        Verlet skin, m (0: search at every query).
+    """
+
+    def __init__(self, n: int, skin: float = 3.0) -> None:
+        self.n = int(n)
+        self.skin = float(skin)
+        self._key: tuple[Array, float] | None = None
+        self._value: tuple[NDArray[np.intp], NDArray[np.intp], Array] | None = None
+        self._wide: dict[float, tuple[Array, NDArray[np.intp], NDArray[np.intp]]] = {}
+
+    def pairs_relative(
+        self, positions: Array, radius: float
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp], Array]:
+        pos = np.ascontiguousarray(positions, dtype=np.float64)
+        radius = float(radius)
+        key = self._key
+        if key is not None and key[1] == radius and np.array_equal(key[0], pos):
+            assert self._value is not None
+            return self._value
+        if self.skin <= 0:
+            self._value = replica_pairs(pos, self.n, radius)
+        else:
+            wide = self._wide.get(radius)
+            fresh = wide is None or wide[0].shape != pos.shape
+            if not fresh:
+                d = pos - wide[0]  # type: ignore[index]
+                moved = float(np.sqrt(np.max(np.einsum("ij,ij->i", d, d)))) if len(d) else 0.0
+                fresh = not 2.0 * moved < 0.999 * self.skin  # NaN: search again
+            if fresh:
+                wi, wj, _ = replica_pairs(pos, self.n, radius + self.skin)
+                wide = self._wide[radius] = (pos.copy(), wi, wj)
+            self._value = replica_filter(pos, wide[1], wide[2], radius)  # type: ignore[index]
+        self._key = (pos.copy(), radius)
+        return self._value
+
+    def pairs(self, positions: Array, radius: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        i, j, _ = self.pairs_relative(positions, radius)
+        return i, j
+
+
+class ReplicaSensing(Sensing):
+    """:class:`~shoal.world.sensors.Sensing` of R replicas: the pair search is a
+    :class:`ReplicaSearch`, interferers are detected replica by replica, ``rng`` is a
+    :class:`ReplicaDraws` that is split before every draw (the draw order of
+    :meth:`Sensing.observe` is kept).
+
+    Parameters
+    ----------
+    n, m : int
+        Agents and interferers per replica.
+    *args
+        Those of :class:`~shoal.world.sensors.Sensing`.
+    """
+
+    def __init__(self, n: int, m: int, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.n_per, self.m_per = n, m
+        self.draws: ReplicaDraws = self.rng  # type: ignore[assignment]
+        self.replicas = len(self.draws.generators)
+
+    def _split(self, rows: NDArray[np.intp]) -> None:
+        self.draws.split(replica_counts(rows, self.n_per, self.replicas))
+
+    def observe(
+        self, time: float, positions: Array, velocities: Array, interferer_positions: Array
+    ) -> Observations:
+        """:meth:`Sensing.observe` for every replica at once (same draws, same rows)."""
+        cfg = self.config
+        n = len(positions)
+        positions = np.ascontiguousarray(positions, dtype=np.float64)
+        i, j, true_rel = self.search.pairs_relative(positions, self.neighbor_range)
+        self._split(i)
+        if self._nb_uvdar is not None:
+            uv = self._nb_uvdar
+            heading = uv.observer_heading.update(velocities)
+            keep, rel = uv.sense(
+                i, j, true_rel, heading, heading, n, self.rng, occluders=(i, j, true_rel)
+            )
+            i, j, rel = uv.publish(i, j, rel, keep, positions, n)
+        else:
+            if cfg.neighbors.dropout > 0:
+                keep = self._survivors(len(i), cfg.neighbors.dropout)
+                i, j, true_rel = i[keep], j[keep], true_rel[keep]
+                self._split(i)
+            rel = self._nb_error.apply(true_rel, self.rng)
+        vel = velocities[j] if cfg.neighbors.velocity == "ground_truth" else None
+        self._nb_queue.append((i, j, rel, vel))
+        ipos = np.ascontiguousarray(interferer_positions, dtype=np.float64).reshape(-1, 3)
+        if len(ipos):  # none during a settle phase
+            a, r = replica_cross_pairs(
+                positions, self.n_per, ipos, len(ipos) // self.replicas,
+                float(cfg.interferers.range),
+            )  # fmt: skip
+        else:
+            a = r = np.zeros(0, dtype=np.intp)
+        self._split(a)
+        if self._it_uvdar is not None:
+            a, r, irel = self._uvdar_interferers(a, r, positions, velocities, ipos)
+        else:
+            if cfg.interferers.dropout > 0:
+                keep = self._survivors(len(a), cfg.interferers.dropout)
+                a, r = a[keep], r[keep]
+                self._split(a)
+            irel = self._it_error.apply(relative_vectors(positions, a, ipos, r), self.rng)
+        self._it_queue.append((a, r, irel))
+
+        return self._deliver(time, n)
+
+
+class ReplicaRadio(ArrayRadio):
+    """:class:`~shoal.world.radio.ArrayRadio` over the R * N agents of R replicas: copies reach
+    only agents of the sender's replica (the pairs of a :class:`ReplicaSearch`), the drop
+    draws are split by replica (``rng`` a :class:`ReplicaDraws`) and ``sent_r``,
+    ``delivered_r``, ``dropped_r`` (R,) count per replica.
+
+    Parameters
+    ----------
+    n : int
+        N, agents per replica.
+    replicas : int
+        R.
+    *args
+        Those of :class:`~shoal.world.radio.ArrayRadio` after ``n_agents``.
+    """
+
+    def __init__(self, n: int, replicas: int, *args: Any) -> None:
+        self.n_per, self.replicas = n, replicas
+        self.sent_r = np.zeros(replicas, dtype=np.int64)
+        self.delivered_r = np.zeros(replicas, dtype=np.int64)
+        self.dropped_r = np.zeros(replicas, dtype=np.int64)
+        super().__init__(args[0], n * replicas, *args[1:])
+
+    def send(self, step: int, positions: np.ndarray, messages: Any) -> None:
+        if len(messages):
+            sender = np.asarray(messages.sender, dtype=np.int64)
+            self.sent_r += np.bincount(sender // self.n_per, minlength=self.replicas)
+        super().send(step, positions, messages)
+
+    def _enqueue(self, arrive, messages: MessageBatch, recv, msg, stamps) -> None:  # type: ignore[no-untyped-def]
+        p = self.config.drop_probability
+        if p > 0 and len(recv):
+            owner = np.asarray(messages.sender, dtype=np.int64)[msg]
+            draws: ReplicaDraws = self.rng  # type: ignore[assignment]
+            draws.split(replica_counts(owner, self.n_per, self.replicas))
+            lost = draws.random(len(recv)) < p
+            self.dropped += int(lost.sum())
+            self.dropped_r += np.bincount(owner[lost] // self.n_per, minlength=self.replicas)
+            recv, msg = recv[~lost], msg[~lost]
+        if len(recv):
+            self._chunks.append((arrive, messages, recv, msg, stamps))
+
+    def deliver(self, step: int) -> Inbox:
+        inbox = super().deliver(step)
+        got = np.diff(inbox.start).reshape(self.replicas, self.n_per).sum(axis=1)
+        self.delivered_r += got
+        return inbox
+
+    def counts(self, r: int) -> dict[str, int]:
+        """Replica ``r``'s message counts (no injection, signing or bandwidth here)."""
+        return {
+            "sent": int(self.sent_r[r]), "delivered": int(self.delivered_r[r]),
+            "dropped": int(self.dropped_r[r]), "injected": 0, "malformed": 0, "rejected": 0,
+        }  # fmt: skip
+
+
+class ReplicaMetrics:
+    """Every replica's :class:`~shoal.sim.metrics.MetricsAccumulator`, measured together
+    (:func:`~shoal.sim.metrics.core.replica_measure`, N <= :data:`VECTOR_AGENTS`)."""
+
+    def __init__(self, scenario: Scenario, n: int, m: int, replicas: int, steps: int) -> None:
+        sc = scenario
+        self.config = MetricsConfig(
+            d_e1=sc.params.escape.d_e1,
+            body_radius=sc.swarm.body_radius,
+            group_radius=sc.params.neighbor_radius,
+            control_period=sc.timing.control_dt,
+            capture_radius=(
+                sc.params.safety_distance
+                if sc.record.capture_radius is None
+                else sc.record.capture_radius
+            ),
+        )
+        cfg = self.config
+        self.n, self.replicas = n, replicas
+        self.radius = max(cfg.group_radius, 2.0 * cfg.body_radius)
+        strict = 1.0 - 1e-12  # shoal.sim.metrics.core's strictness factor
+        self.group_r = cfg.group_radius * strict
+        self.contact_r = 2.0 * cfg.body_radius * strict
+        self.reach = cfg.capture_radius * strict
+        self.prev_c = np.zeros((replicas, n * (n - 1) // 2 + 1), dtype=np.int64)
+        self.prev_c_count = np.zeros(replicas, dtype=np.int64)
+        self.prev_k = np.zeros((replicas, n * m + 1), dtype=np.int64)
+        self.prev_k_count = np.zeros(replicas, dtype=np.int64)
+        self.rows = np.zeros((steps, replicas, len(SERIES)))
+        self.count = 0
+        self._time, self._step = list(SERIES).index("time"), list(SERIES).index("step")
+        self._react = list(SERIES).index("reacting")
+
+    def update(self, step: int, time: float, pos, vel, modes, intr, reacting) -> None:  # type: ignore[no-untyped-def]
+        out = self.rows[self.count]
+        replica_measure(
+            self.n, pos, vel, intr, modes, self.radius, self.group_r, self.contact_r,
+            self.reach, 1e-6, self.prev_c, self.prev_c_count, self.prev_k, self.prev_k_count,
+            out,
+        )  # fmt: skip
+        out[:, self._time] = float(time)
+        out[:, self._step] = step
+        out[:, self._react] = reacting
+        self.count += 1
+
+    def summary(self, r: int) -> dict[str, Any]:
+        acc = MetricsAccumulator(self.config, self.n)
+        acc.extend(self.rows[: self.count, r])
+        return acc.summary()
+
+
+# -- rows of R replicas ---------------------------------------------------------------------
+
+
+def _replace(obj: Any, **fields: Any) -> Any:
+    import dataclasses
+
+    return dataclasses.replace(obj, **fields)
+
+
+class Layout:
+    """The rows of R replicas of N agents and M interferers, and the translation of the
+    step's arrays between one replica (local agent ids ``0..N-1``) and all of them (global
+    ids, replica r's agent k is ``r * N + k``).
+
+    Ids that name no agent (a forged origin) keep naming none: a negative id stays, an id
+    ``>= N`` of a replica becomes ``id + (R - 1) * N`` (``>= R * N``), so that within a
+    replica the translation keeps every id's order and distinctness.
+    """
+
+    def __init__(self, n: int, m: int, replicas: int) -> None:
+        self.n, self.m, self.replicas = int(n), int(m), int(replicas)
+
+    def agents(self, r: int) -> slice:
+        return slice(r * self.n, (r + 1) * self.n)
+
+    def interferers(self, r: int) -> slice:
+        return slice(r * self.m, (r + 1) * self.m)
+
+    def to_global(self, ids: NDArray, r: int) -> NDArray:
+        ids = np.asarray(ids, dtype=np.int64)
+        if r == 0 or self.replicas == 1:
+            return np.where(ids >= self.n, ids + (self.replicas - 1) * self.n, ids)
+        out = ids + r * self.n
+        out[ids < 0] = ids[ids < 0]
+        far = ids >= self.n
+        out[far] = ids[far] + (self.replicas - 1) * self.n
+        return out
+
+    def to_local(self, ids: NDArray, r: int) -> NDArray:
+        ids = np.asarray(ids, dtype=np.int64)
+        total = self.replicas * self.n
+        out = ids - r * self.n
+        out[ids < 0] = ids[ids < 0]
+        far = ids >= total
+        out[far] = ids[far] - (self.replicas - 1) * self.n
+        return out
+
+    def groups(self, agent: NDArray) -> list[Any]:
+        """Rows of ``agent`` (global agent ids of honest agents) of each replica, in order:
+        slices where ``agent`` is sorted by replica (observations, inboxes, messages are),
+        else index arrays."""
+        rep = np.asarray(agent, dtype=np.int64) // self.n
+        if not rep.size or bool(np.all(rep[1:] >= rep[:-1])):
+            cuts = [0, *np.searchsorted(rep, np.arange(1, self.replicas)).tolist(), rep.size]
+            return [slice(a, b) for a, b in itertools.pairwise(cuts)]
+        order = np.argsort(rep, kind="stable")
+        cuts = np.searchsorted(rep[order], np.arange(1, self.replicas))
+        return np.split(order, cuts)
+
+    # -- messages
+    def join_messages(self, parts: Sequence[MessageBatch]) -> MessageBatch:
+        if not any(len(p) for p in parts):
+            return MessageBatch.empty()
+        info = None
+        if any(p.info is not None and len(p) for p in parts):
+            info = np.concatenate([
+                p.info if p.info is not None else np.full((len(p), 3), np.nan) for p in parts
+            ])  # fmt: skip
+        return MessageBatch(
+            np.concatenate([self.to_global(p.sender, r) for r, p in enumerate(parts)]),
+            np.concatenate([self.to_global(p.origin, r) for r, p in enumerate(parts)]),
+            np.concatenate([p.timestamp for p in parts]).astype(float),
+            np.concatenate([p.present for p in parts]).astype(bool),
+            info,
+        )
+
+    def local_messages(self, batch: MessageBatch, rows: NDArray, r: int) -> MessageBatch:
+        part = batch.take(rows)
+        if part.info is not None and not len(part):
+            part = _replace(part, info=None)
+        return _replace(
+            part, sender=self.to_local(part.sender, r), origin=self.to_local(part.origin, r)
+        )
+
+    def split_messages(self, batch: MessageBatch) -> list[MessageBatch]:
+        """Messages sent by honest agents, by the sender's replica (each in send order)."""
+        return [
+            self.local_messages(batch, rows, r)
+            for r, rows in enumerate(self.groups(batch.sender))
+        ]
+
+    # -- inboxes
+    def join_inboxes(self, parts: Sequence[Inbox]) -> Inbox:
+        starts = [np.zeros(1, dtype=np.int64)]
+        total = 0
+        for p in parts:
+            starts.append(p.start[1:] + total)
+            total += int(p.start[-1])
+        return Inbox(np.concatenate(starts), self.join_messages([p.messages for p in parts]))
+
+    def split_inbox(self, inbox: Inbox) -> list[Inbox]:
+        out = []
+        for r in range(self.replicas):
+            start = inbox.start[r * self.n : (r + 1) * self.n + 1]
+            rows = np.arange(start[0], start[-1])
+            out.append(Inbox(start - start[0], self.local_messages(inbox.messages, rows, r)))
+        return out
+
+    # -- observations
+    def join_observations(self, parts: Sequence[Observations]) -> Observations:
+        n, m = self.n, self.m
+
+        def cat(name: str, offset: int = 0) -> Any:
+            values = [getattr(p, name) for p in parts]
+            if all(v is None for v in values):
+                return None
+            if offset:
+                return np.concatenate([v + r * offset for r, v in enumerate(values)])
+            return np.concatenate(values)
+
+        first = parts[0]
+        return Observations(
+            time=first.time,
+            n_agents=n * self.replicas,
+            neighbor_owner=cat("neighbor_owner", n),
+            neighbor_id=cat("neighbor_id", n),
+            neighbor_rel=cat("neighbor_rel"),
+            interferer_owner=cat("interferer_owner", n),
+            interferer_id=cat("interferer_id", m),
+            interferer_rel=cat("interferer_rel"),
+            neighbor_vel=cat("neighbor_vel"),
+            neighbor_signal=cat("neighbor_signal"),
+            gnss=cat("gnss"),
+            obstacle_owner=cat("obstacle_owner", n),
+            obstacle_rel=cat("obstacle_rel"),
+        )
+
+    def split_observations(self, obs: Observations) -> list[Observations]:
+        n, m = self.n, self.m
+        nb = self.groups(obs.neighbor_owner)
+        it = self.groups(obs.interferer_owner)
+        ob = None if obs.obstacle_owner is None else self.groups(obs.obstacle_owner)
+        out = []
+        for r in range(self.replicas):
+
+            def take(value: Any, rows: Any, offset: int = 0) -> Any:
+                if value is None:
+                    return None
+                return value[rows] - offset if offset else value[rows]
+
+            a, b = nb[r], it[r]
+            c = ob[r] if ob is not None else None
+            out.append(Observations(
+                time=obs.time, n_agents=n,
+                neighbor_owner=take(obs.neighbor_owner, a, r * n),
+                neighbor_id=take(obs.neighbor_id, a, r * n),
+                neighbor_rel=obs.neighbor_rel[a],
+                interferer_owner=take(obs.interferer_owner, b, r * n),
+                interferer_id=take(obs.interferer_id, b, r * m),
+                interferer_rel=obs.interferer_rel[b],
+                neighbor_vel=take(obs.neighbor_vel, a),
+                neighbor_signal=take(obs.neighbor_signal, a),
+                gnss=take(obs.gnss, self.agents(r)),
+                obstacle_owner=take(obs.obstacle_owner, c, r * n),
+                obstacle_rel=take(obs.obstacle_rel, c),
+            ))  # fmt: skip
+        return out
+
+    # -- decisions
+    def join_decisions(self, parts: Sequence[Decision]) -> Decision:
+        events = [p.events for p in parts]
+        signals = None
+        if any(p.signals is not None for p in parts):
+            signals = np.concatenate([p.displayed_signals() for p in parts])
+        return Decision(
+            np.concatenate([p.desired_positions for p in parts]),
+            np.concatenate([p.modes for p in parts]),
+            self.join_messages([p.messages for p in parts]),
+            ProtocolEvents(
+                np.concatenate([self.to_global(e.agent, r) for r, e in enumerate(events)]),
+                np.concatenate([e.kind for e in events]).astype(np.int8),
+                np.concatenate([self.to_global(e.origin, r) for r, e in enumerate(events)]),
+                np.concatenate([e.timestamp for e in events]).astype(float),
+            ),
+            np.concatenate([p.forces for p in parts]),
+            signals,
+        )
+
+    def split_decision(self, decision: Decision) -> list[Decision]:
+        messages = self.split_messages(decision.messages)
+        ev = decision.events
+        out = []
+        for r, rows in enumerate(self.groups(ev.agent)):
+            s = self.agents(r)
+            out.append(Decision(
+                decision.desired_positions[s], decision.modes[s], messages[r],
+                ProtocolEvents(
+                    self.to_local(ev.agent[rows], r), ev.kind[rows],
+                    self.to_local(ev.origin[rows], r), ev.timestamp[rows],
+                ),
+                decision.forces[s],
+                None if decision.signals is None else decision.signals[s],
+            ))  # fmt: skip
+        return out
+
+
+class Subset:
+    """Some replicas of a :class:`Layout` (``replicas``, sorted) as a layout of their own: the
+    step's arrays of those replicas, renumbered (:meth:`take`), and back (:meth:`put`)."""
+
+    def __init__(self, layout: Layout, replicas: Sequence[int]) -> None:
+        self.whole = layout
+        self.replicas = np.asarray(replicas, dtype=np.int64)
+        self.layout = Layout(layout.n, layout.m, len(self.replicas))
+        self.rank = np.full(layout.replicas, -1, dtype=np.int64)
+        self.rank[self.replicas] = np.arange(len(self.replicas))
+        n = layout.n
+        r = self.replicas
+        #: the first replica when the subset is a run of consecutive replicas (then its rows
+        #: are one slice of every sorted array), else None
+        run = len(r) > 0 and np.array_equal(r, np.arange(r[0], r[0] + len(r)))
+        self.first = int(r[0]) if run else None
+        self.rows: Any = (
+            slice(self.first * n, (self.first + len(r)) * n)
+            if self.first is not None
+            else (r[:, None] * n + np.arange(n)).ravel()
+        )
+
+    def _ids(self, ids: NDArray, n: int, inside: int, outside: int) -> NDArray:
+        """Ids among ``inside`` replicas of ``n`` rows to ids among ``outside``'s (``rank``
+        maps the replica); ids that name no agent keep naming none."""
+        ids = np.asarray(ids, dtype=np.int64)
+        if self.first is not None:
+            out = ids + (-self.first * n if self._down else self.first * n)
+            if not ids.size or (ids.min() >= 0 and ids.max() < inside * n):
+                return out  # every id names an agent (the common case)
+            out[ids < 0] = ids[ids < 0]
+        else:
+            out = ids.copy()
+            mine = (ids >= 0) & (ids < inside * n)
+            rep = ids[mine] // n
+            out[mine] = self._map(rep) * n + ids[mine] % n
+        far = ids >= inside * n
+        out[far] = ids[far] - (inside - 1) * n + (outside - 1) * n
+        return out
+
+    def _map(self, rep: NDArray) -> NDArray:
+        return self.rank[rep] if self._down else self.replicas[rep]
+
+    def _down_ids(self, ids: NDArray, n: int | None = None) -> NDArray:
+        self._down = True
+        n = self.whole.n if n is None else n
+        return self._ids(ids, n, self.whole.replicas, len(self.replicas))
+
+    def _up_ids(self, ids: NDArray, n: int | None = None) -> NDArray:
+        self._down = False
+        n = self.whole.n if n is None else n
+        return self._ids(ids, n, len(self.replicas), self.whole.replicas)
+
+    def _msgs(self, batch: MessageBatch, rows: NDArray, up: bool) -> MessageBatch:
+        part = batch.take(rows)
+        f = self._up_ids if up else self._down_ids
+        return _replace(part, sender=f(part.sender), origin=f(part.origin))
+
+    def take(self, obs: Observations, inbox: Inbox) -> tuple[Observations, Inbox]:
+        """The observations and the inbox of the subset's agents, renumbered."""
+        m = self.whole.m
+        nb, it, ob = (
+            self._rows_of(getattr(obs, name))
+            for name in ("neighbor_owner", "interferer_owner", "obstacle_owner")
+        )
+
+        def rows(value: Any, k: Any) -> Any:
+            return None if value is None else value[k]
+
+        sub = Observations(
+            time=obs.time, n_agents=len(self.replicas) * self.whole.n,
+            neighbor_owner=self._down_ids(obs.neighbor_owner[nb]),
+            neighbor_id=self._down_ids(obs.neighbor_id[nb]),
+            neighbor_rel=obs.neighbor_rel[nb],
+            interferer_owner=self._down_ids(obs.interferer_owner[it]),
+            interferer_id=self._down_ids(obs.interferer_id[it], m) if m else obs.interferer_id[it],
+            interferer_rel=obs.interferer_rel[it],
+            neighbor_vel=rows(obs.neighbor_vel, nb), neighbor_signal=rows(obs.neighbor_signal, nb),
+            gnss=rows(obs.gnss, self.rows),
+            obstacle_owner=None if ob is None else self._down_ids(obs.obstacle_owner[ob]),
+            obstacle_rel=rows(obs.obstacle_rel, ob),
+        )  # fmt: skip
+        if self.first is not None:
+            a, b = self.rows.start, self.rows.stop
+            start = inbox.start[a : b + 1] - inbox.start[a]
+            rows = slice(int(inbox.start[a]), int(inbox.start[b]))
+            return sub, Inbox(start, self._msgs(inbox.messages, rows, up=False))
+        counts = np.diff(inbox.start)[self.rows]
+        first = inbox.start[self.rows]
+        msg = np.repeat(first - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+        msg = msg + np.arange(int(counts.sum()))
+        start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        return sub, Inbox(start, self._msgs(inbox.messages, msg, up=False))
+
+    def _rows_of(self, owner: NDArray | None) -> Any:
+        """The rows of ``owner`` (global agent rows) that belong to the subset."""
+        if owner is None:
+            return None
+        n = self.whole.n
+        if self.first is not None and bool(np.all(owner[1:] >= owner[:-1])):
+            a, b = np.searchsorted(owner, [self.rows.start, self.rows.stop]).tolist()
+            return slice(a, b)
+        return np.flatnonzero(self.rank[owner // n] >= 0)
+
+    def put(self, parts: Sequence[Subset], decisions: Sequence[Decision], total: int) -> Decision:
+        """One decision of every agent from the decisions of ``parts`` (disjoint subsets that
+        cover the layout); messages and events in replica order, each replica's in its own."""
+        first = decisions[0]
+        refs = np.empty((total, 3))
+        modes = np.empty(total, dtype=first.modes.dtype)
+        forces = np.empty((total, 3))
+        signals = np.empty(total, dtype=np.int8)
+        msgs, evs = [], []
+        for sub, d in zip(parts, decisions, strict=True):
+            refs[sub.rows], modes[sub.rows], forces[sub.rows] = (
+                d.desired_positions, d.modes, d.forces,
+            )  # fmt: skip
+            signals[sub.rows] = d.displayed_signals()
+            msgs.append(sub._msgs(d.messages, np.arange(len(d.messages)), up=True))
+            e = d.events
+            evs.append(
+                ProtocolEvents(sub._up_ids(e.agent), e.kind, sub._up_ids(e.origin), e.timestamp)
+            )
+        n = self.whole.n
+        sender = np.concatenate([b.sender for b in msgs])
+        order = np.argsort(sender // n, kind="stable")
+        info = None
+        if any(b.info is not None and len(b) for b in msgs):
+            info = np.concatenate(
+                [b.info if b.info is not None else np.full((len(b), 3), np.nan) for b in msgs]
+            )[order]
+        messages = MessageBatch(
+            sender[order], np.concatenate([b.origin for b in msgs])[order],
+            np.concatenate([b.timestamp for b in msgs]).astype(float)[order],
+            np.concatenate([b.present for b in msgs]).astype(bool)[order], info,
+        )  # fmt: skip
+        agent = np.concatenate([e.agent for e in evs])
+        eo = np.argsort(agent // n, kind="stable")
+        events = ProtocolEvents(
+            agent[eo], np.concatenate([e.kind for e in evs]).astype(np.int8)[eo],
+            np.concatenate([e.origin for e in evs])[eo],
+            np.concatenate([e.timestamp for e in evs]).astype(float)[eo],
+        )  # fmt: skip
+        shown = None if all(d.signals is None for d in decisions) else signals
+        return Decision(refs, modes, messages, events, forces, shown)
+
+
+class GroupedOnboard:
+    """The batch engine of replicas whose ``params`` differ: one onboard (an
+    :class:`~shoal.sim.engines.BatchOnboard`) per group of replicas with equal values
+    (:func:`params_groups`), each deciding for its replicas' agents."""
+
+    def __init__(self, onboards: list[Any], groups: list[list[int]], layout: Layout) -> None:
+        self.onboards = onboards
+        self.subsets = [Subset(layout, g) for g in groups]
+        self.layout = layout
+
+    def decide(self, positions: Array, velocities: Array, obs: Observations, inbox: Inbox):
+        decisions = []
+        for onboard, sub in zip(self.onboards, self.subsets, strict=True):
+            o, box = sub.take(obs, inbox)
+            decisions.append(onboard.decide(positions[sub.rows], velocities[sub.rows], o, box))
+        return self.subsets[0].put(self.subsets, decisions, len(positions))
+
+    def protocol_counts(self, rows: slice) -> dict[str, int]:
+        r = rows.start // self.layout.n
+        for onboard, sub in zip(self.onboards, self.subsets, strict=True):
+            if sub.rank[r] >= 0:
+                return onboard.protocol_counts(sub.layout.agents(int(sub.rank[r])))
+        raise IndexError(r)
+
+
+class Parts:
+    """A world part that each replica keeps to itself: one object per replica, behind the
+    interface of one object over all rows (each method splits the step's arrays by replica,
+    calls every replica's object, and joins the answers).
+
+    Parameters
+    ----------
+    parts : list
+        One object per replica, in replica order.
+    layout : Layout
+    """
+
+    def __init__(self, parts: list[Any], layout: Layout) -> None:
+        self.parts = parts
+        self.layout = layout
+
+    def __getitem__(self, r: int) -> Any:
+        return self.parts[r]
+
+    def __len__(self) -> int:
+        return len(self.parts)
+
+    def _rows(self, arr: Array, r: int) -> Array:
+        return arr[self.layout.agents(r)]
+
+    # Sensing, ObstacleSensing, Gnss
+    def observe(self, *args: Any) -> Any:
+        if len(args) == 1 and isinstance(args[0], Observations):  # Faults.observe(obs)
+            obs = self.layout.split_observations(args[0])
+            return self.layout.join_observations(
+                [p.observe(o) for p, o in zip(self.parts, obs, strict=True)]
+            )
+        if len(args) == 1:  # ObstacleSensing.observe(positions) -> (owner, rel)
+            got = [p.observe(self._rows(args[0], r)) for r, p in enumerate(self.parts)]
+            n = self.layout.n
+            return (
+                np.concatenate([o + r * n for r, (o, _) in enumerate(got)]).astype(np.intp),
+                np.concatenate([rel for _, rel in got]),
+            )
+        time, pos, vel, ipos = args  # Sensing.observe(time, positions, velocities, intr)
+        ipos = np.asarray(ipos).reshape(-1, 3)
+        return self.layout.join_observations([
+            p.observe(
+                time, self._rows(pos, r), self._rows(vel, r),
+                ipos[self.layout.interferers(r)] if len(ipos) else ipos,
+            )
+            for r, p in enumerate(self.parts)
+        ])  # fmt: skip
+
+    def fix(self, positions: Array) -> Array:
+        return np.concatenate([p.fix(self._rows(positions, r)) for r, p in enumerate(self.parts)])
+
+    # Radio
+    def send(self, step: int, positions: Array, messages: MessageBatch) -> None:
+        if not len(messages):
+            return
+        split = self.layout.split_messages(messages)
+        for r, (p, msgs) in enumerate(zip(self.parts, split, strict=True)):
+            if len(msgs):
+                p.send(step, self._rows(positions, r), msgs)
+
+    def deliver(self, *args: Any) -> Inbox:
+        if len(args) == 1:  # Radio.deliver(step)
+            return self.layout.join_inboxes([p.deliver(args[0]) for p in self.parts])
+        time, positions, inbox = args  # Faults.deliver(time, positions, inbox)
+        return self.layout.join_inboxes([
+            p.deliver(time, self._rows(positions, r), box)
+            for r, (p, box) in enumerate(
+                zip(self.parts, self.layout.split_inbox(inbox), strict=True)
+            )
+        ])  # fmt: skip
+
+    # Hostile
+    @property
+    def configs(self) -> Any:
+        return self.parts[0].configs
+
+    def transmit(self, step: int, time: float, positions: Array, radio: Parts) -> None:
+        for r, p in enumerate(self.parts):
+            p.transmit(step, time, self._rows(positions, r), radio[r])
+
+    # Faults
+    def update(self, *args: Any) -> None:
+        if len(args) == 1:  # ObstacleContacts.update(positions)
+            for r, p in enumerate(self.parts):
+                p.update(self._rows(args[0], r))
+            return
+        time, positions = args
+        for r, p in enumerate(self.parts):
+            p.update(time, self._rows(positions, r))
+
+    def decide(self, *args: Any) -> Decision:
+        if len(args) == 4:  # Onboard.decide(positions, velocities, obs, inbox)
+            pos, vel, obs, inbox = args
+            lay = self.layout
+            return lay.join_decisions([
+                p.decide(self._rows(pos, r), self._rows(vel, r), o, box)
+                for r, (p, o, box) in enumerate(
+                    zip(
+                        self.parts, lay.split_observations(obs), lay.split_inbox(inbox),
+                        strict=True,
+                    )
+                )
+            ])  # fmt: skip
+        time, positions, decision = args  # Faults.decide
+        return self.layout.join_decisions([
+            p.decide(time, self._rows(positions, r), d)
+            for r, (p, d) in enumerate(
+                zip(self.parts, self.layout.split_decision(decision), strict=True)
+            )
+        ])  # fmt: skip
+
+    def record(self, modes: NDArray, dt: float) -> None:
+        for r, p in enumerate(self.parts):
+            p.record(self._rows(modes, r), dt)
+
+    @property
+    def lost(self) -> NDArray[np.bool_]:
+        return np.concatenate([p.lost for p in self.parts])
+
+    def protocol_counts(self, r: int) -> dict[str, int]:
+        return self.parts[r].protocol_counts()
+
+
+
+class ReplicaInterferers:
+    """The interferers of every replica (rows ``r * M`` to ``r * M + M - 1``): one
+    :class:`WaypointsFleet` when every strategy is ``waypoints``, else one pooled
+    :class:`~shoal.world.interferers.Interferers`
+    (:meth:`~shoal.world.interferers.Interferers.pooled`: each strategy class commanded at once
+    where it can be, every replica's interferers seeing their own swarm) or, where they steer around
+    each replica's own obstacles, each replica's own container."""
+
+    def __init__(self, containers: list[Interferers], layout: Layout) -> None:
+        self.layout = layout
+        strategies = [s for c in containers for s in c.strategies]
+        self.fleet: WaypointsFleet | None = None
+        self.pool: Interferers | None = None
+        self.containers = containers
+        if layout.m and all(type(s) is Waypoints for s in strategies):
+            start = np.concatenate([c.state.position for c in containers])
+            self.fleet = WaypointsFleet(strategies, start)  # type: ignore[arg-type]
+        elif not any(c.avoid_obstacles and c.obstacles is not None for c in containers):
+            self.pool = Interferers.pooled(containers)
+        self.owner = np.repeat(np.arange(layout.replicas), layout.m)
+
+    @property
+    def state(self) -> VehicleState:
+        if self.fleet is not None or self.pool is not None:
+            return (self.fleet or self.pool).state  # type: ignore[union-attr]
+        states = [c.state for c in self.containers]
+        return VehicleState(*(
+            np.concatenate([getattr(s, f) for s in states])
+            for f in ("position", "velocity", "acceleration")
+        ))  # fmt: skip
+
+    @state.setter
+    def state(self, value: VehicleState) -> None:
+        if self.fleet is not None or self.pool is not None:
+            (self.fleet or self.pool).state = value  # type: ignore[union-attr]
+            return
+        for r, c in enumerate(self.containers):
+            s = self.layout.interferers(r)
+            c.state = VehicleState(value.position[s], value.velocity[s], value.acceleration[s])
+
+    def command(
+        self, time: float, pos: Array, vel: Array, alive: NDArray[np.bool_] | None = None
+    ) -> None:
+        """Every replica's :meth:`Interferers.command` with its swarm's rows (only the agents
+        ``alive``, where given)."""
+        lay = self.layout
+        if self.fleet is not None or not lay.m:
+            return
+        if self.pool is not None:
+            bounds = np.arange(lay.replicas + 1) * lay.n
+            if alive is not None:
+                rows = np.flatnonzero(alive)
+                pos, vel, bounds = pos[rows], vel[rows], np.searchsorted(rows, bounds)
+            swarm = np.ascontiguousarray(pos, dtype=float)
+            v = np.ascontiguousarray(vel, dtype=float)
+            self.pool.command_views(time, swarm, v, bounds[self.owner], bounds[self.owner + 1])
+            return
+        for r, c in enumerate(self.containers):
+            s = lay.agents(r)
+            p, v = pos[s], vel[s]
+            if alive is not None and not alive[s].all():
+                p, v = p[alive[s]], v[alive[s]]
+            c.command(time, p, v)
+
+    def advance(self, time: float, dt: float, steps: int) -> None:
+        if not self.layout.m:
+            return
+        if self.fleet is not None:
+            self.fleet.advance(time, dt, steps)
+        elif self.pool is not None:
+            self.pool.advance(dt, steps)
+        else:
+            for c in self.containers:
+                c.advance(dt, steps)

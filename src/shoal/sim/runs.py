@@ -1,0 +1,232 @@
+"""Run folders on disk: is there already a finished run of this scenario here, and who writes it?
+
+Used by ``shoal run`` and ``shoal reproduce`` so that a re-run skips what already finished
+(and resumes a reproduction where it stopped), and so that a finished run of a *different*
+scenario is never overwritten silently.
+
+Every file of a folder is read through :mod:`shoal.inputs` (a regular file, with a size
+limit, of the expected type), and a folder's status is evidence, not a claim: a folder counts
+as holding a complete run only when ``metrics.json`` says so *and* every table's parts agree
+with ``progress.json`` (:func:`shoal.sim.recording.verify_tables`).
+
+One writer per folder: :func:`hold_folder` takes an OS lock (``fcntl.flock`` on the folder's
+``.lock`` file, which holds the writer's process id) for the whole run or sweep; a second
+process is refused in one line naming the holder's pid. The lock goes with the process: a
+killed writer holds nothing.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import shutil
+import socket
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from shoal.inputs import flat, load_json_file, read_text_file
+from shoal.onboard.params import ParamsError
+from shoal.sim.scenario import Scenario
+
+__all__ = [
+    "LOCK",
+    "FolderBusy",
+    "clear_folder",
+    "completed_run",
+    "folder_problem",
+    "folder_state",
+    "hold_folder",
+    "run_status",
+    "scenario_body",
+]
+
+#: The lock file of a run or sweep folder (its content: the writer's process id).
+LOCK = ".lock"
+#: Largest ``metrics.json`` read, bytes.
+MAX_METRICS_BYTES = 64 * 1024 * 1024
+
+
+class FolderBusy(ParamsError):
+    """Another process holds the folder's lock."""
+
+
+_held: dict[str, list[int]] = {}  # real path -> [fd, count] of the locks this process holds
+_held_lock = threading.Lock()
+
+
+@contextmanager
+def hold_folder(folder: str | Path, what: str = "run") -> Iterator[Path]:
+    """Hold ``folder``'s writer lock (creating the folder) while the block runs.
+
+    Re-entrant within a process (the CLI holds it, then :func:`shoal.sim.simulate.run` again).
+    Raises :class:`FolderBusy` (one line, the holder's pid) when another process holds it, and
+    :class:`~shoal.onboard.params.ParamsError` when ``folder`` is not a folder or its lock file is
+    not a regular file.
+    """
+    import fcntl
+
+    folder = Path(folder)
+    name = flat(str(folder), 160)
+    if folder.exists() and not folder.is_dir():
+        raise ParamsError(f"{name}: exists and is not a folder")
+    folder.mkdir(parents=True, exist_ok=True)
+    key = os.path.realpath(folder)
+    with _held_lock:
+        if key in _held:
+            _held[key][1] += 1
+            fd = None
+        else:
+            fd = _lock_fd(folder, name, what, fcntl)
+            _held[key] = [fd, 1]
+    try:
+        yield folder
+    finally:
+        with _held_lock:
+            entry = _held[key]
+            entry[1] -= 1
+            if entry[1] == 0:
+                del _held[key]
+                os.close(entry[0])  # releases the lock
+
+
+def _lock_fd(folder: Path, name: str, what: str, fcntl: Any) -> int:
+    path = folder / LOCK
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK, 0o644)
+    except OSError as err:
+        if err.errno == errno.ELOOP:
+            raise ParamsError(f"{name}/{LOCK}: a symbolic link, not shoal's lock file") from None
+        raise ParamsError(f"{name}: cannot lock the folder: {err.strerror or err}") from None
+    import stat
+
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise ParamsError(f"{name}/{LOCK}: not a regular file, not shoal's lock file")
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as err:
+        if err.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            os.close(fd)
+            raise ParamsError(f"{name}: cannot lock the folder: {err.strerror or err}") from None
+        pid = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+        os.close(fd)
+        holder = f"pid {pid}" if pid.isdigit() else "a process starting now"
+        raise FolderBusy(
+            f"{name}: another shoal process ({holder}) is writing this {what} now; wait for "
+            "it to finish or stop it"
+        ) from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    return fd
+
+
+def scenario_body(run_dir: Path) -> str | None:
+    """The resolved scenario a run folder holds (``scenario.yaml`` without its header line),
+    read bounded; None when there is none."""
+    path = run_dir / "scenario.yaml"
+    if not path.exists() and not path.is_symlink():
+        return None
+    text = read_text_file(path, "run folder's scenario")
+    # the first line is the "# resolved by shoal <version>" header
+    return text.split("\n", 1)[1] if text.startswith("#") and "\n" in text else text
+
+
+def run_status(run_dir: str | Path) -> dict[str, Any]:
+    """``metrics.json`` of a run folder, with ``status`` one of ``complete``, ``interrupted``,
+    ``failed``, ``running`` (a live process on this machine writes it), ``killed`` (it says
+    running, but its process is gone) or ``unknown`` (no ``metrics.json``, or not a JSON
+    mapping with a status). Raises :class:`~shoal.onboard.params.ParamsError` when ``metrics.json``
+    is not a regular file or larger than :data:`MAX_METRICS_BYTES`."""
+    path = Path(run_dir) / "metrics.json"
+    if not path.exists() and not path.is_symlink():
+        return {"status": "unknown"}
+    try:
+        doc = load_json_file(path, "run's metrics", limit=MAX_METRICS_BYTES)
+    except ParamsError as err:
+        if "not JSON" in str(err) or "not a mapping" in str(err):
+            return {"status": "unknown"}
+        raise
+    if not isinstance(doc.get("status"), str):
+        return {"status": "unknown"}
+    if doc.get("status") == "running" and not _alive(doc):
+        doc = {**doc, "status": "killed"}
+    return doc
+
+
+def _alive(doc: dict[str, Any]) -> bool:
+    pid = doc.get("pid")
+    if doc.get("host") != socket.gethostname() or not isinstance(pid, int) or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except (ProcessLookupError, OverflowError):
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _entries(run_dir: Path) -> list[Path]:
+    return [e for e in run_dir.iterdir() if e.name != LOCK]
+
+
+def folder_state(run_dir: str | Path, scenario: Scenario) -> str:
+    """``"empty"``, ``"same"`` (a complete run of exactly this scenario, its tables checked),
+    ``"running"`` (a live process is writing it), ``"partial"`` (an interrupted, failed or
+    killed run of it), ``"damaged"`` (it claims to be complete, but its tables or metrics say
+    otherwise: :func:`folder_problem` says what) or ``"other"`` (results of something
+    else)."""
+    run_dir = Path(run_dir)
+    if not run_dir.exists() or not _entries(run_dir):
+        return "empty"
+    body = scenario_body(run_dir)
+    if body is None:
+        return "other"
+    if body != scenario.to_yaml():
+        return "other"
+    status = run_status(run_dir)["status"]
+    if status == "complete":
+        return "damaged" if folder_problem(run_dir) else "same"
+    if status == "running":
+        return "running"
+    return "partial"
+
+
+def folder_problem(run_dir: str | Path) -> str | None:
+    """Why the folder's claim of a complete run does not hold (one line), or None: its
+    ``metrics.json`` has no summary, its tables do not hold every step, or a part is missing,
+    unreadable or of another row count than ``progress.json`` says."""
+    from shoal.sim.recording import verify_tables
+
+    run_dir = Path(run_dir)
+    doc = run_status(run_dir)
+    name = flat(str(run_dir), 160)
+    if not isinstance(doc.get("metrics"), dict):
+        return f"{name}/metrics.json: says complete but holds no metrics mapping"
+    total = doc.get("steps_total")
+    problem = verify_tables(run_dir, steps=total if isinstance(total, int) else None)
+    return problem
+
+
+def clear_folder(run_dir: str | Path) -> None:
+    """Empty a run folder (``--force``): nothing of a previous run stays beside a new one (the
+    writer's lock file stays: the process emptying the folder holds it)."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        return
+    for entry in _entries(run_dir):
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()
+
+
+def completed_run(run_dir: str | Path, scenario: Scenario) -> dict[str, Any] | None:
+    """The metrics of a complete run of exactly ``scenario`` in ``run_dir``, else None."""
+    if folder_state(run_dir, scenario) != "same":
+        return None
+    meta = run_status(run_dir)
+    return {**meta["metrics"], **{k: v for k, v in meta.items() if k != "metrics"}}

@@ -1,0 +1,1107 @@
+"""The simulation loop: a validated scenario in, a run folder (or in-memory result) out; or
+R replicas of one scenario shape stepped as one (:func:`run_replicas`, :mod:`shoal.sim.ensemble`),
+each replica's result its single run's, bit for bit.
+
+Each control step (period ``timing.control_dt``) runs these phases, in this one direction
+(:meth:`Simulation.step`; the settle phase and the tests run the same phase methods)::
+
+    sense        Sensing.observe(true state)        -> Observations   (Simulation.sense)
+                 + each observed neighbour's recognised signal (SignalRecognition)
+    communicate  Radio.deliver(step)                -> Inbox          (Simulation.communicate)
+    decide       every agent's onboard controller   -> Decision       (Simulation.decide)
+                 the agents display their signals (SignalRecognition.show)
+                 Radio.send(step, decision.messages)                  (Simulation.transmit)
+    record       the step's start state, the decision, events, metrics (Recorder.add)
+    act          vehicles track the references over the physics substeps, interferers move,
+                 the clock advances                                   (Simulation.act)
+
+The onboard controllers only ever receive their odometry, their perception and their inbox
+(the types of :mod:`shoal.boundary`): the world's ground truth stays on this side. The decide
+phase runs one of the engines of :mod:`shoal.sim.engines`: the batch engine (the default), or one
+controller per agent (``engine: reference``, the specification, or a user's controller);
+nothing else differs between them. The wall time of each phase accumulates in
+:attr:`Simulation.phase_seconds`, measured in one place (:meth:`Simulation.timed`).
+
+Faults (``scenario.faults``, :mod:`shoal.world.faults`) act in the phases, on the arrays they
+produce: the sense phase's observations, the communicate phase's inbox, the decide phase's
+decision (before the signals are shown and the messages sent); not during the settle phase.
+
+Randomness: one :class:`numpy.random.SeedSequence` from ``scenario.seed`` is split into
+independent streams for the initial positions, the sensors, the radio, the hostile
+transmitters, the GNSS-like fixes, the faults, the forest and the obstacle sensors, so the
+same scenario and seed give the same run bit for bit.
+
+Static obstacles (``world.obstacles``, ``world.forest``, :mod:`shoal.world.obstacles`) are sensed in
+the sense phase (:mod:`shoal.world.sensors.obstacles`, after the faults), steered around by the
+interferers with ``world.interferers_avoid``, and their contacts are counted after the record phase
+(:class:`~shoal.sim.metrics.core.ObstacleContacts`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import pickle
+import signal
+import socket
+import threading
+import time as _time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager, nullcontext
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal import __version__
+from shoal.boundary import Decision, Inbox, Observations
+from shoal.jit import jit
+from shoal.onboard import forces
+from shoal.onboard.params import ParamsError, SwarmParams
+from shoal.sim.engines import BatchOnboard, ControllerFactory, PerAgentOnboard
+from shoal.sim.ensemble_kernels import replica_min_norm
+from shoal.sim.metrics.core import ObstacleContacts
+from shoal.sim.recording import Recorder, StepRecord, write_atomic
+from shoal.sim.replicas import (
+    VECTOR_AGENTS,
+    GroupedOnboard,
+    Layout,
+    Parts,
+    ReplicaDraws,
+    ReplicaInterferers,
+    ReplicaMetrics,
+    ReplicaRadio,
+    ReplicaSearch,
+    ReplicaSensing,
+    check_shapes,
+    params_groups,
+    vector_radio,
+    vector_sensing,
+)
+from shoal.sim.scenario import GeneratorConfig, Scenario, SwarmConfig
+from shoal.world.faults import Faults
+from shoal.world.hostile import Hostile
+from shoal.world.interferers import Interferers
+from shoal.world.neighbors import CellListSearch, NeighborSearch
+from shoal.world.obstacles import ObstacleWorld
+from shoal.world.radio import ArrayRadio, Radio
+from shoal.world.sensors import Sensing
+from shoal.world.sensors.gnss import Gnss
+from shoal.world.sensors.obstacles import ObstacleSensing, ObstacleSensingConfig
+from shoal.world.vehicles import VehicleState, make_vehicle
+
+__all__ = [
+    "CHECKPOINT",
+    "PHASES",
+    "RunResult",
+    "SignalRecognition",
+    "Simulation",
+    "hold_in_world",
+    "initial_positions",
+    "load_checkpoint",
+    "run",
+    "run_replicas",
+]
+
+#: The phases of a control step, as timed in :attr:`Simulation.phase_seconds`.
+PHASES = ("sense", "communicate", "decide", "act", "record")
+
+Array = NDArray[np.float64]
+_T = TypeVar("_T")
+
+
+@jit
+def _greedy_take(m, a, b, need):
+    """Which of m candidates to take, in order, skipping those close to a taken one."""
+    deg = np.zeros(m + 1, dtype=np.int64)
+    for k in range(a.size):
+        deg[a[k] + 1] += 1
+        deg[b[k] + 1] += 1
+    for k in range(m):
+        deg[k + 1] += deg[k]
+    fill = deg[:-1].copy()
+    adj = np.empty(2 * a.size, dtype=np.int64)
+    for k in range(a.size):
+        adj[fill[a[k]]] = b[k]
+        fill[a[k]] += 1
+        adj[fill[b[k]]] = a[k]
+        fill[b[k]] += 1
+    taken = np.zeros(m, dtype=np.bool_)
+    blocked = np.zeros(m, dtype=np.bool_)
+    count = 0
+    for k in range(m):
+        if blocked[k]:
+            continue
+        taken[k] = True
+        blocked[k] = True
+        count += 1
+        for e in range(deg[k], deg[k + 1]):
+            blocked[adj[e]] = True
+        if count >= need:
+            break
+    return taken
+
+
+def _dart_throw(
+    n: int, radius: float, spacing: float, dims: int, rng: np.random.Generator
+) -> Array:
+    """Uniform points in a disc/ball with pairwise distance >= spacing (batched dart throwing)."""
+    from scipy.spatial import cKDTree
+
+    pts = np.zeros((0, 3))
+    for _ in range(200):
+        need = n - len(pts)
+        if need <= 0:
+            break
+        m = max(4 * need, 64)
+        cand = rng.uniform(-radius, radius, size=(m, 3))
+        if dims == 2:
+            cand[:, 2] = 0.0
+        cand = cand[np.linalg.norm(cand, axis=1) <= radius]
+        if len(pts):
+            d, _ = cKDTree(pts).query(cand, k=1)
+            cand = cand[d >= spacing]
+        if len(cand):
+            # Greedy in candidate order: a candidate is taken unless an earlier taken one lies
+            # within the spacing.
+            close = cKDTree(cand).query_pairs(spacing - 1e-12, output_type="ndarray")
+            taken = _greedy_take(len(cand), close[:, 0], close[:, 1], need)
+            pts = np.vstack([pts, cand[taken]])
+    if len(pts) < n:
+        raise ParamsError(
+            f"swarm.generator: cannot place n = {n} agents with min_spacing = {spacing} m in "
+            f"radius = {radius} m; increase the radius or decrease the spacing"
+        )
+    return pts[:n]
+
+
+def _lattice(n: int, spacing: float, dims: int) -> Array:
+    side = math.ceil(n ** (1 / dims)) + 2
+    axes = [np.arange(side) - (side - 1) / 2] * dims
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dims) * spacing
+    order = np.lexsort((*grid.T[::-1], np.linalg.norm(grid, axis=1)))
+    pts = np.zeros((n, 3))
+    pts[:, :dims] = grid[order[:n]]
+    return pts
+
+
+def initial_positions(swarm: SwarmConfig, dims: int, rng: np.random.Generator) -> Array:
+    """Initial positions (N, 3) in m from the scenario's explicit list or generator."""
+    if swarm.positions is not None:
+        return np.asarray(swarm.positions, dtype=float).reshape(-1, 3)
+    gen: GeneratorConfig = swarm.generator  # type: ignore[assignment]
+    n = swarm.count
+    if gen.kind == "lattice":
+        pts = _lattice(n, gen.spacing, dims)
+    else:
+        gdims = 2 if gen.kind == "disc" else 3
+        if gdims != dims and gen.kind == "ball" and dims == 2:
+            raise ParamsError("swarm.generator.kind = 'ball' needs dimensions: 3 (use 'disc')")
+        # default radius: twice the area/volume a min-spacing packing needs
+        radius = gen.radius or gen.min_spacing * (2.0 * n) ** (1 / gdims)
+        pts = _dart_throw(n, radius, gen.min_spacing, gdims, rng)
+    return pts + np.asarray(gen.center, dtype=float)
+
+
+def hold_in_world(
+    state: VehicleState, ground: float | None, ceiling: float | None, radius: float
+) -> VehicleState:
+    """The state held between the ground and the ceiling (``scenario.world``).
+
+    A body whose centre is below ``ground + radius`` is put on it, one above
+    ``ceiling - radius`` under it; where a body is put on a limit, its vertical velocity and
+    acceleration into it (downwards at the ground, upwards at the ceiling) are zeroed.
+
+    Parameters
+    ----------
+    state : VehicleState
+        Positions (N, 3) m, velocities (N, 3) m/s, accelerations (N, 3) m/s^2 (not modified).
+    ground, ceiling : float or None
+        Height of the ground and of the ceiling, m; None: no such limit.
+    radius : float
+        Body radius, m.
+
+    Returns
+    -------
+    VehicleState
+        The held state (new arrays).
+    """
+    p, v, a = state.position.copy(), state.velocity.copy(), state.acceleration.copy()
+    z = p[:, 2]
+    if ground is not None:
+        low = z < ground + radius
+        z[low] = ground + radius
+        down = low & (v[:, 2] < 0.0)
+        v[down, 2] = 0.0
+        a[low & (a[:, 2] < 0.0), 2] = 0.0
+    if ceiling is not None:
+        high = z > ceiling - radius
+        z[high] = ceiling - radius
+        up = high & (v[:, 2] > 0.0)
+        v[up, 2] = 0.0
+        a[high & (a[:, 2] > 0.0), 2] = 0.0
+    return VehicleState(p, v, a)
+
+
+@dataclass
+class RunResult:
+    """What a run produced (also written to the run folder when one is given)."""
+
+    scenario: Scenario
+    metrics: dict[str, Any]
+    timeseries: dict[str, np.ndarray]
+    out_dir: Path | None
+    status: str = "complete"
+    final_positions: Array = field(default_factory=lambda: np.zeros((0, 3)))
+    final_modes: NDArray[np.int8] = field(default_factory=lambda: np.zeros(0, np.int8))
+    wall_time: float = 0.0
+
+
+class SignalRecognition:
+    """The implicit channel, world side: what the agents' neighbours recognise of the signal
+    each agent displays (its UVDAR markers' blink frequency, :class:`~shoal.boundary.Signal`).
+
+    A change of an agent's displayed signal is recognised once the new state has held for
+    ``symbol_steps`` control steps (the symbol time ``1 / bandwidth`` rounded up to whole
+    steps); a change that reverts sooner is never recognised. Per agent: the *stable* state
+    is the displayed one once it has held that long, else the previous stable state. The
+    state is O(N); observers see it only in the rows where they localise the agent.
+    """
+
+    def __init__(self, n: int, symbol_steps: int) -> None:
+        self.symbol_steps = int(symbol_steps)
+        self.displayed = np.zeros(n, dtype=np.int8)  # the signal shown now
+        self.since = np.zeros(n, dtype=np.int64)  # the step it was first shown
+        self.stable = np.zeros(n, dtype=np.int8)  # the recognised signal
+
+    def show(self, step: int, signals: NDArray[np.int8]) -> None:
+        """The signals ``(N,)`` the agents display from control step ``step`` on."""
+        changed = signals != self.displayed
+        self.displayed[changed] = signals[changed]
+        self.since[changed] = step
+
+    def recognise(self, step: int) -> NDArray[np.int8]:
+        """The stable signal of every agent at control step ``step``, (N,) int8."""
+        ready = (self.displayed != self.stable) & (step - self.since >= self.symbol_steps)
+        self.stable[ready] = self.displayed[ready]
+        return self.stable
+
+    def attach(self, step: int, obs: Observations) -> Observations:
+        """``obs`` with ``neighbor_signal``: the stable signal of each observed agent."""
+        stable = self.recognise(step)
+        return dataclasses.replace(obs, neighbor_signal=stable[obs.neighbor_id])
+
+
+def seed_streams(seed: int) -> list[np.random.SeedSequence]:
+    """The run's independent random streams, from its ``seed``, in this order: the initial
+    positions, the sensors, the radio, the hostile neighbours, the GNSS-like fixes, the
+    faults, the forest, the obstacle sensor. (``spawn(8)[:6]`` are the streams ``spawn(6)``
+    gave: the later streams change none of the earlier ones.)"""
+    return np.random.SeedSequence(seed).spawn(8)
+
+
+def check_world(scenario: Scenario) -> None:
+    """Build the scenario's static obstacles as a run would (the forest drawn from its
+    stream): raises :class:`~shoal.onboard.params.ParamsError` naming ``world.forest`` when its
+    poles do not fit. Cheap: no agent, no sensor, no compilation (``shoal validate`` calls it)."""
+    w = scenario.world
+    if w.forest is not None:
+        forest_rng = np.random.default_rng(seed_streams(scenario.seed)[6])
+        ObstacleWorld.build(list(w.obstacles), w.forest, None, forest_rng)
+
+
+class Simulation:
+    """R >= 1 replicas of one scenario shape, stepped one control step at a time (a single
+    run is R = 1; :mod:`shoal.sim.ensemble` says how the replicas are stepped as one).
+
+    ``scenario``: one :class:`~shoal.sim.scenario.Scenario`, or a sequence of R of one shape
+    (:func:`~shoal.sim.replicas.check_shapes`: they may differ in their seed and their
+    interferers' settings). Replica r's agents are rows ``r * N`` to ``r * N + N - 1`` of
+    every array of the world state; each replica's results are bit for bit those of its
+    single run.
+
+    ``scenario.engine`` picks who decides (:mod:`shoal.sim.engines`): ``"batch"`` (the batch
+    engine with :class:`~shoal.world.radio.ArrayRadio`) or ``"reference"`` (one
+    :class:`~shoal.onboard.controller.SwarmController` per agent with
+    :class:`~shoal.world.radio.Radio`). ``controller``: a factory ``(agent_id, params, config) ->
+    controller`` of a user's onboard controller (any object with ``SwarmController.step``'s
+    signature, see
+    :mod:`shoal.onboard.controller_template`), run per agent on the reference path. Everything else
+    (sensing, physics, interferers, random draws) is the same code for every engine.
+
+    ``out_dir``: where the recorder writes the run folder's tables (None: metrics only); for
+    R replicas a sequence of R such folders (or None). ``events``: whether the batch engine
+    reports protocol events (the per-agent path always does); without them it decides the
+    same.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario | Sequence[Scenario],
+        events: bool = True,
+        out_dir: Path | Sequence[Path | None] | None = None,
+        controller: ControllerFactory | None = None,
+    ) -> None:
+        scenarios = [scenario] if isinstance(scenario, Scenario) else list(scenario)
+        check_shapes(scenarios)
+        self.scenarios = scenarios
+        self.scenario = sc = scenarios[0]
+        self.replicas = reps = len(scenarios)
+        if out_dir is None or isinstance(out_dir, str | Path):
+            out_dirs = [None if out_dir is None else Path(out_dir)] * reps
+        else:
+            out_dirs = [None if d is None else Path(d) for d in out_dir]
+        if len(out_dirs) != reps or (reps > 1 and isinstance(out_dir, str | Path)):
+            raise ParamsError(f"Simulation: {reps} replicas need {reps} run folders (or None)")
+        self.controller_factory = controller
+        self.engine = "custom" if controller is not None else sc.engine
+        self.events = events
+        self.dt = sc.timing.control_dt
+        self.substeps = sc.timing.substeps
+        self.planar = sc.dimensions == 2
+        streams = [seed_streams(s.seed) for s in scenarios]
+        gens = [[np.random.default_rng(ss) for ss in st] for st in streams]
+        positions = np.concatenate(
+            [
+                initial_positions(s.swarm, s.dimensions, g[0])
+                for s, g in zip(scenarios, gens, strict=True)
+            ]
+        )
+        self.n = len(positions) // reps
+        self.layout = Layout(self.n, len(sc.interferers), reps)
+        self._build_obstacles(gens)
+        velocities = (
+            np.tile(np.asarray(sc.swarm.velocities, dtype=float).reshape(-1, 3), (reps, 1))
+            if sc.swarm.velocities is not None
+            else np.zeros_like(positions)
+        )
+        if self.planar:
+            velocities[:, 2] = 0.0
+        self.altitude = positions[:, 2].copy()
+        self.state = VehicleState(positions, velocities, np.zeros_like(positions))
+        self.vehicle = make_vehicle(sc.swarm.vehicle, self.n * reps)
+        self.search: NeighborSearch = CellListSearch() if reps == 1 else ReplicaSearch(self.n)
+        self._searches = [self.search] if reps == 1 else [CellListSearch() for _ in scenarios]
+        self._sense_rngs = [g[1] for g in gens]
+        self._radio_rngs = [g[2] for g in gens]
+        self._sense_draws = ReplicaDraws(self._sense_rngs)
+        self._radio_draws = ReplicaDraws(self._radio_rngs)
+        self.gnss = (
+            self._each([Gnss(sc.sensing.gnss, self.n, self.dt, g[4], self.planar) for g in gens])
+            if sc.sensing.gnss is not None
+            else None
+        )
+        self.step_index = 0
+        self.time = 0.0
+        self.modes = np.zeros(self.n * reps, dtype=np.int8)
+        self.phase_seconds = dict.fromkeys(PHASES, 0.0)
+        self.interferers: Any = None
+        self.hostile: Any = None
+        self.faults: Any = None  # none during the settle phase
+        self._reset_onboard()
+        if sc.swarm.settle > 0:
+            self._settle(sc.swarm.settle)
+        lay = self.layout
+        containers = []
+        for r, (s, world) in enumerate(zip(scenarios, self.obstacle_worlds, strict=True)):
+            p = self.state.position[lay.agents(r)]
+            c = Interferers(
+                list(s.interferers), s.swarm.vehicle.max_speed, s.swarm.vehicle.max_acceleration,
+                p.mean(axis=0), swarm_positions=p, avoid_obstacles=s.world.interferers_avoid,
+            )  # fmt: skip
+            if world is not None:
+                c.obstacles = world
+            containers.append(c)
+        self.interferers = containers[0] if reps == 1 else ReplicaInterferers(containers, lay)
+        self.hostile = self._each([
+            Hostile(
+                list(s.hostile), self.n, self.dt, self.state.position[lay.agents(r)].mean(axis=0),
+                self._radio_of(r).range, g[3],
+            )
+            for r, (s, g) in enumerate(zip(scenarios, gens, strict=True))
+        ])  # fmt: skip
+        if sc.faults:
+            self.faults = self._each(
+                [
+                    Faults(list(s.faults), self.n, g[5], self.planar)
+                    for s, g in zip(scenarios, gens, strict=True)
+                ]
+            )
+        self.replica_metrics: ReplicaMetrics | None = None
+        self.recorders: list[Recorder] = []
+        if reps > 1 and all(d is None for d in out_dirs) and not sc.record.metrics and (
+            self.n <= VECTOR_AGENTS and lay.m <= VECTOR_AGENTS
+        ):
+            steps = round(sc.duration / self.dt)
+            self.replica_metrics = ReplicaMetrics(sc, self.n, lay.m, reps, steps)
+        else:
+            self.recorders = [
+                Recorder(s, self.n, self.dt, search, d, self.events)
+                for s, search, d in zip(scenarios, self._searches, out_dirs, strict=True)
+            ]
+
+    @property
+    def recorder(self) -> Recorder:
+        """The first replica's recorder (a single run's)."""
+        return self.recorders[0]
+
+    @property
+    def obstacle_world(self) -> ObstacleWorld | None:
+        """The first replica's static obstacles (a single run's), or None."""
+        return self.obstacle_worlds[0]
+
+    # -- set-up -----------------------------------------------------------------------------
+    def _each(self, parts: list[_T]) -> Any:
+        """A world part from one object per replica: the object itself for one replica,
+        else :class:`~shoal.sim.replicas.Parts` over them."""
+        return parts[0] if self.replicas == 1 else Parts(parts, self.layout)
+
+    def _part(self, part: Any, r: int) -> Any:
+        """Replica ``r``'s object of a world part built with :meth:`_each` (or None)."""
+        return part[r] if isinstance(part, Parts) else part
+
+    def _radio_of(self, r: int) -> Any:
+        return self._part(self.radio, r)
+
+    def _build_obstacles(self, gens: list[list[np.random.Generator]]) -> None:
+        """The static obstacles, their sensor and their contact count, where the world has
+        obstacles or ``sensing.obstacles`` is given (the ground joins the sensed obstacles in
+        3-D); otherwise none of them. Each replica draws its own forest."""
+        sc = self.scenario
+        w = sc.world
+        self.obstacle_worlds: list[ObstacleWorld | None] = [None] * self.replicas
+        self.obstacle_sensing: Any = None
+        self.obstacle_contacts: Any = None
+        if not w.has_obstacles and sc.sensing.obstacles is None:
+            return
+        sensors, contacts = [], []
+        for r, g in enumerate(gens):
+            world = ObstacleWorld.build(list(w.obstacles), w.forest, None, g[6])
+            self.obstacle_worlds[r] = world
+            sensed = world
+            if w.ground is not None and not self.planar:
+                sensed = ObstacleWorld(world.cylinders, world.boxes, w.ground)
+            sensors.append(ObstacleSensing(
+                sc.sensing.obstacles or ObstacleSensingConfig(), sensed, g[7], self.planar,
+            ))  # fmt: skip
+            contacts.append(ObstacleContacts(self.n, sc.swarm.body_radius, world))
+        self.obstacle_sensing = self._each(sensors)
+        self.obstacle_contacts = self._each(contacts)
+
+    def _reset_onboard(self) -> None:
+        sc, n, reps = self.scenario, self.n, self.replicas
+        self.onboard: Any
+        vector = reps > 1 and vector_sensing(sc)
+        if self.engine == "batch":
+            groups = params_groups(self.scenarios)
+            onboards = [self._batch(self.scenarios[g[0]].params, len(g)) for g in groups]
+            self.onboard = (
+                onboards[0] if len(groups) == 1 else GroupedOnboard(onboards, groups, self.layout)
+            )
+            radio_cls: type[Radio] | type[ArrayRadio] = ArrayRadio
+        else:
+            self.onboard = self._each([
+                PerAgentOnboard(n, s.params, sc.controller, self.controller_factory)
+                for s in self.scenarios
+            ])  # fmt: skip
+            radio_cls = Radio
+        self.signals = SignalRecognition(
+            n * reps, sc.controller.implicit.symbol_steps(sc.timing.control_dt)
+        )
+        args = (sc.params.neighbor_radius, self.dt)
+        opts = {"planar": self.planar, "body_radius": sc.swarm.body_radius}
+        if vector:
+            self.sensing = ReplicaSensing(
+                n, self.layout.m, sc.sensing, *args, self._sense_draws, search=self.search, **opts
+            )
+        else:
+            self.sensing = self._each([
+                Sensing(sc.sensing, *args, g, search=s, **opts)
+                for g, s in zip(self._sense_rngs, self._searches, strict=True)
+            ])  # fmt: skip
+        if reps > 1 and vector_radio(sc, self.engine):
+            self.radio = ReplicaRadio(n, reps, sc.radio, *args, self._radio_draws, self.search)
+        else:
+            self.radio = self._each([
+                radio_cls(sc.radio, n, *args, g, s)
+                for g, s in zip(self._radio_rngs, self._searches, strict=True)
+            ])  # fmt: skip
+
+    def _batch(self, params: SwarmParams, replicas: int) -> BatchOnboard:
+        """The batch engine of ``replicas`` replicas with these ``params``."""
+        n = self.n
+        if self.replicas > 1:  # the protocol's bounds of one replica's swarm, not of R * N
+            proto = params.protocol
+            fixed = {"max_origins": proto.origin_bound(n), "max_accepted": proto.accept_bound(n)}
+            params = params.model_copy(update={"protocol": proto.model_copy(update=fixed)})
+        return BatchOnboard(n * replicas, params, self.scenario.controller, events=self.events)
+
+    def _settle(self, duration: float) -> None:
+        """Flock without interferers for ``duration`` s (the same phases as :meth:`step`,
+        nothing recorded), then restart the clock and the onboard state."""
+        for _ in range(round(duration / self.dt)):
+            obs, _ = self.sense()
+            decision = self.decide(obs, self.communicate())
+            self.transmit(decision)
+            self.act(decision, frozen=False)
+        self.step_index, self.time = 0, 0.0
+        if self.scenario.swarm.frozen:
+            zero = np.zeros_like(self.state.position)
+            self.state = VehicleState(self.state.position, zero, zero.copy())
+        self.phase_seconds = dict.fromkeys(PHASES, 0.0)
+        self._reset_onboard()
+
+    # -- the phases -------------------------------------------------------------------------
+    def timed(self, phase: str, fn: Callable[..., _T], *args: Any) -> _T:
+        """``fn(*args)``, its wall time added to ``phase_seconds[phase]``."""
+        start = _time.perf_counter()
+        try:
+            return fn(*args)
+        finally:
+            self.phase_seconds[phase] += _time.perf_counter() - start
+
+    def sense(self) -> tuple[Observations, NDArray[np.bool_]]:
+        """What every agent perceives now (with the recognised signals of the neighbours it
+        localises), and whether some member of each replica reacts to an interferer, (R,)."""
+        ipos = self.interferers.state.position if self.interferers else np.zeros((0, 3))
+        obs = self.sensing.observe(self.time, self.state.position, self.state.velocity, ipos)
+        obs = self.signals.attach(self.step_index, obs)
+        if self.gnss is not None:
+            obs = dataclasses.replace(obs, gnss=self.gnss.fix(self.state.position))
+        if self.faults is not None:
+            self.faults.update(self.time, self.state.position)
+            obs = self.faults.observe(obs)
+        if self.obstacle_sensing is not None:
+            owner, rel = self.obstacle_sensing.observe(self.state.position)
+            obs = dataclasses.replace(obs, obstacle_owner=owner, obstacle_rel=rel)
+        return obs, self._reacting(obs)
+
+    def communicate(self) -> Inbox:
+        """The messages delivered to every agent at this step."""
+        inbox = self.radio.deliver(self.step_index)
+        if self.faults is not None:
+            inbox = self.faults.deliver(self.time, self.state.position, inbox)
+        return inbox
+
+    def decide(self, obs: Observations, inbox: Inbox) -> Decision:
+        """Every agent's onboard controller, from its odometry, perception and inbox; the
+        agents display the signals it decided."""
+        decision = self.onboard.decide(self.state.position, self.state.velocity, obs, inbox)
+        if self.faults is not None:
+            decision = self.faults.decide(self.time, self.state.position, decision)
+        self.signals.show(self.step_index, decision.displayed_signals())
+        return decision
+
+    def transmit(self, decision: Decision) -> None:
+        """Broadcast the decided messages (they reach their receivers at later steps), then
+        what the hostile transmitters send (not during the settle phase)."""
+        self.radio.send(self.step_index, self.state.position, decision.messages)
+        if self.hostile is not None and self.hostile.configs:
+            self.hostile.transmit(self.step_index, self.time, self.state.position, self.radio)
+
+    def act(self, decision: Decision, frozen: bool | None = None) -> None:
+        """Vehicles track the decided references over the physics substeps (not when the
+        swarm is ``frozen``, default: the scenario's), the interferers move, the clock
+        advances one control step."""
+        sc = self.scenario
+        if not (sc.swarm.frozen if frozen is None else frozen):
+            refs = decision.desired_positions
+            if self.planar:
+                refs = refs.copy()
+                refs[:, 2] = self.altitude
+            self.vehicle.set_reference(self.state, refs, self.dt)
+            self.state = self.vehicle.advance(
+                self.state, sc.timing.physics_dt, self.substeps,
+                self.altitude if self.planar else None,
+            )  # fmt: skip
+        if self.interferers is not None:
+            pos, vel = self.state.position, self.state.velocity
+            lost = self.faults.lost if self.faults is not None else None
+            alive = None if lost is None or not lost.any() else ~lost  # no lost agent a target
+            if self.replicas > 1:
+                self.interferers.command(self.time, pos, vel, alive)
+                self.interferers.advance(self.time, sc.timing.physics_dt, self.substeps)
+            else:
+                if alive is not None:
+                    pos, vel = pos[alive], vel[alive]
+                self.interferers.command(self.time, pos, vel)
+                self.interferers.advance(sc.timing.physics_dt, self.substeps)
+        if sc.world.limited:
+            w, r = sc.world, sc.swarm.body_radius
+            self.state = hold_in_world(self.state, w.ground, w.ceiling, r)
+            if self.interferers is not None:
+                self.interferers.state = hold_in_world(
+                    self.interferers.state, w.ground, w.ceiling, r
+                )
+        self.step_index += 1
+        self.time = self.step_index * self.dt
+
+    def _reacting(self, obs: Observations) -> NDArray[np.bool_]:
+        """Does some member's sensing react to an interferer now (for t_d, see
+        docs/metrics.md), per replica (R,)? Both tests are monotone in the distance (kappa
+        does not increase with it), so the closest perceived interferer decides."""
+        out = np.zeros(self.replicas, dtype=bool)
+        if len(obs.interferer_rel) == 0:
+            return out
+        p = self.scenario.params
+        ctrl = self.scenario.controller
+        closest = replica_min_norm(
+            np.ascontiguousarray(obs.interferer_rel, dtype=float),
+            np.asarray(obs.interferer_owner, dtype=np.int64), self.n, self.replicas,
+        )  # fmt: skip
+        if ctrl.evasion:
+            return closest < p.escape.d_e1
+        if ctrl.interferer_as_obstacle:
+            sep = ctrl.obstacle_separation or p.separation
+            for r in np.flatnonzero(np.isfinite(closest)):
+                out[r] = forces.separation_magnitude(float(closest[r]), p, sep) > 0
+        return out
+
+    def step(self) -> StepRecord | list[StepRecord]:
+        """Advance one control step through every phase; return the step's record (R = 1),
+        or each replica's (none when the replicas are measured together)."""
+        return self.finish_step(*self.begin_step())
+
+    def begin_step(self) -> tuple[Observations, NDArray[np.bool_], Inbox]:
+        """The sense and communicate phases of a step: what every agent perceives, whether a
+        member of each replica reacts, what every agent receives; :meth:`finish_step` does
+        the rest (a learning environment acts in between)."""
+        obs, reacting = self.timed("sense", self.sense)
+        return obs, reacting, self.timed("communicate", self.communicate)
+
+    def finish_step(
+        self, obs: Observations, reacting: NDArray[np.bool_], inbox: Inbox
+    ) -> StepRecord | list[StepRecord]:
+        """The decide, transmit, record and act phases of the step :meth:`begin_step`
+        began; return the step's record (or records, as :meth:`step`)."""
+        decision = self.timed("decide", self.decide, obs, inbox)
+        self.timed("communicate", self.transmit, decision)
+        record = self.timed("record", self._record, obs, reacting, inbox, decision)
+        self.modes = decision.modes
+        if self.faults is not None:
+            self.faults.record(decision.modes, self.dt)
+        if self.obstacle_contacts is not None:
+            self.timed("record", self.obstacle_contacts.update, self.state.position)
+        self.timed("act", self.act, decision)
+        return record
+
+    def _record(
+        self, obs: Observations, reacting: NDArray[np.bool_], inbox: Inbox, decision: Decision
+    ) -> StepRecord | list[StepRecord]:
+        assert self.interferers is not None
+        pos, vel = self.state.position.copy(), self.state.velocity.copy()
+        istate = self.interferers.state
+        ipos, ivel = istate.position.copy(), istate.velocity.copy()
+        if self.replica_metrics is not None:
+            self.replica_metrics.update(
+                self.step_index, self.time, pos, vel, decision.modes, ipos, reacting
+            )
+            return []
+        lay = self.layout
+        if self.replicas == 1:
+            parts = [(obs, inbox, decision)]
+        else:
+            parts = list(zip(
+                lay.split_observations(obs), lay.split_inbox(inbox),
+                lay.split_decision(decision), strict=True,
+            ))  # fmt: skip
+        records = []
+        for r, (recorder, (o, box, d)) in enumerate(zip(self.recorders, parts, strict=True)):
+            a, q = lay.agents(r), lay.interferers(r)
+            record = StepRecord(
+                time=self.time, step=self.step_index, positions=pos[a], velocities=vel[a],
+                modes=d.modes, old_modes=self.modes[a], interferer_positions=ipos[q],
+                interferer_velocities=ivel[q], reacting=bool(reacting[r]), observations=o,
+                inbox=box, decision=d,
+            )  # fmt: skip
+            recorder.add(record)
+            records.append(record)
+        return records[0] if self.replicas == 1 else records
+
+    # -- results ----------------------------------------------------------------------------
+    def results(self, r: int) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+        """Replica ``r``'s summary metrics, its series, and its message and protocol counts
+        (the ``messages_*`` and ``protocol_*`` keys of ``metrics.json``)."""
+        if self.replica_metrics is not None:
+            summary, series = self.replica_metrics.summary(r), {}
+        else:
+            summary = self.recorders[r].summary()
+            series = self.recorders[r].timeseries()
+        radio = self._radio_of(r)
+        if isinstance(radio, ReplicaRadio):
+            c = radio.counts(r)
+        else:
+            c = {k: getattr(radio, k) for k in _RADIO_COUNTS}
+        faults = self._part(self.faults, r)
+        if faults is not None:
+            summary.update(faults.summary())
+            # lost: dropped by the radio's link model, or kept back by the faults
+            summary["messages_lost"] = c["dropped"] + faults.blacked_out
+        if self.obstacle_contacts is not None:
+            summary.update(self._part(self.obstacle_contacts, r).summary())
+        counts = {f"messages_{k}": int(v) for k, v in c.items()}
+        if isinstance(self.onboard, Parts):
+            proto = self.onboard.protocol_counts(r)
+        else:
+            proto = self.onboard.protocol_counts(self.layout.agents(r))
+        counts["protocol_rejected"] = proto.get("rejected", 0)
+        counts["protocol_evicted"] = proto.get("evicted", 0)
+        return summary, series, counts
+
+
+_RADIO_COUNTS = ("sent", "delivered", "dropped", "injected", "malformed", "rejected")
+
+
+CHECKPOINT = "checkpoint.pkl"
+#: The run folder's static obstacles (:meth:`shoal.world.obstacles.ObstacleWorld.to_doc`).
+OBSTACLES = "obstacles.json"
+
+
+class _Stop:
+    """SIGINT and SIGTERM, while a run steps, ask it to stop at the end of the current step
+    (they set :attr:`requested`; the loop raises ``KeyboardInterrupt`` between steps), so a
+    step, a chunk of the tables or the final write is never cut in half, and a second signal
+    during the final write waits for it. A flag, not a blocked signal: a signal may land on
+    any thread of the process (numba's and pyarrow's workers), the handler always runs in the
+    main thread. Outside the main thread (a worker of a pool) nothing is installed."""
+
+    def __init__(self) -> None:
+        self.requested: str | None = None
+        self._old: dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.requested is None:
+            self.requested = signal.Signals(signum).name
+
+    def __enter__(self) -> _Stop:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                if signal.getsignal(sig) is not signal.SIG_IGN:  # ignored (nohup) stays so
+                    self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+    def check(self) -> None:
+        """Raise ``KeyboardInterrupt`` if a stop was asked for (also one the command's own
+        handler got earlier, whose exception a library may have swallowed:
+        :data:`shoal.sim.stopping.requested`)."""
+        if self.requested is None:
+            from shoal.sim import stopping
+
+            self.requested = stopping.requested
+        if self.requested is not None:
+            raise KeyboardInterrupt(self.requested)
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+@contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    """SIGTERM (schedulers, ``timeout``, container stops) stops a run as Ctrl-C does, also
+    while it is being built (a settle phase may take a while)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _write_json(path: Path, doc: dict[str, Any]) -> None:
+    write_atomic(path, (json.dumps(doc, indent=2) + "\n").encode())
+
+
+def _checkpoint(out: Path, sim: Simulation) -> str | None:
+    """Save ``sim`` (the whole simulation, recorder included) to resume from; the reason when
+    it cannot be saved (e.g. a user controller that pickle cannot store), else None."""
+    try:
+        data = pickle.dumps(
+            {"shoal_version": __version__, "scenario": sim.scenario.to_yaml(), "sim": sim},
+            protocol=pickle.HIGHEST_PROTOCOL,
+        )
+    except (pickle.PicklingError, TypeError, AttributeError) as err:
+        return f"{type(err).__name__}: {err}"
+    write_atomic(out / CHECKPOINT, data)
+    return None
+
+
+#: Largest checkpoint read, bytes.
+MAX_CHECKPOINT_BYTES = 8 * 2**30
+
+
+def load_checkpoint(out_dir: str | Path, scenario: Scenario) -> Simulation:
+    """The simulation saved in run folder ``out_dir``, ready to go on, its recorder writing
+    into ``out_dir`` again from the checkpoint's step (what was written after it is dropped,
+    and the parts before it are checked whole:
+    :meth:`~shoal.sim.recording.Recorder.truncate_to_disk`).
+
+    Raises ``ParamsError`` when there is no checkpoint, one that is not a regular file, too
+    large, damaged, of another scenario or version, or when a part it needs is damaged.
+    The checkpoint is a pickle: load only run folders you wrote yourself.
+    """
+    from shoal.inputs import read_bytes_file
+
+    out = Path(out_dir)
+    path = out / CHECKPOINT
+    if not path.exists() and not path.is_symlink():
+        raise ParamsError(f"{out}: no checkpoint to resume from; run again with --force")
+    data = read_bytes_file(path, "checkpoint", limit=MAX_CHECKPOINT_BYTES)
+    try:
+        doc = pickle.loads(data)
+    except Exception as err:  # a damaged file: say so, whatever pickle raised
+        raise ParamsError(f"{path}: cannot read the checkpoint ({type(err).__name__})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("sim"), Simulation):
+        raise ParamsError(f"{path}: not a shoal checkpoint; run again with --force")
+    if doc.get("shoal_version") != __version__:
+        raise ParamsError(
+            f"{path}: written by shoal {doc.get('shoal_version')}, this is {__version__}; "
+            "run again with --force"
+        )
+    if doc.get("scenario") != scenario.to_yaml():
+        raise ParamsError(f"{path}: the checkpoint is of another scenario; run again with --force")
+    sim: Simulation = doc["sim"]
+    sim.recorder.relocate(out)
+    sim.recorder.truncate_to_disk()
+    return sim
+
+
+def run(
+    scenario: Scenario,
+    out_dir: str | Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    controller: ControllerFactory | None = None,
+    resume: bool = False,
+) -> RunResult:
+    """Run ``scenario`` for its duration; write the run folder if ``out_dir`` is given.
+
+    ``controller``: a user's onboard controller factory (see :class:`Simulation`).
+    ``resume``: go on from the checkpoint in ``out_dir`` (:func:`load_checkpoint`); a folder
+    of this scenario without a checkpoint (stopped before its first one) starts over from
+    step 0 (``resumed_at_step`` 0), which gives the same folder. A refused resume leaves the
+    folder as it was.
+
+    The folder's writer lock (:func:`shoal.sim.runs.hold_folder`) is held for the whole run: a
+    second process writing the same folder is refused. A checkpoint is written at the first
+    chunk of the tables and then at the first chunk after each ``record.checkpoint_seconds``
+    of wall time, so a killed run loses at most the larger of ``record.chunk_steps`` steps
+    and that time (plus one chunk).
+
+    ``metrics.json`` says ``"status": "running"`` from the start, then ``complete``,
+    ``interrupted`` (Ctrl-C or SIGTERM: what was recorded is written, with a checkpoint to
+    resume from, and the ``KeyboardInterrupt`` is re-raised) or ``failed`` (any other error,
+    named in ``"error"``, re-raised). A killed run leaves ``running`` and whole tables up to
+    its last chunk (see :mod:`shoal.sim.recording`).
+    """
+    start = _time.perf_counter()
+    out = Path(out_dir) if out_dir is not None else None
+    steps = round(scenario.duration / scenario.timing.control_dt)
+    sim: Simulation | None = None
+    status, error, resumed_at = "complete", None, None
+    checkpoint_error: str | None = None
+    stop = _Stop()
+    prepared = False  # metrics.json says running: the end must say how it ended
+    lock = nullcontext() if out is None else _hold_folder(out)
+    with lock, _sigterm_interrupts():
+        try:
+            with stop:  # the folder is prepared whole or not at all
+                if out is not None and resume and not _restart(out, scenario):
+                    sim = load_checkpoint(out, scenario)
+                    resumed_at = sim.step_index
+                elif out is not None:
+                    resumed_at = 0 if resume else None
+                    out.mkdir(parents=True, exist_ok=True)
+                    write_atomic(
+                        out / "scenario.yaml",
+                        (f"# resolved by shoal {__version__}\n" + scenario.to_yaml()).encode(),
+                    )
+                if out is not None:
+                    _write_json(out / "metrics.json", {
+                        "status": "running", "shoal_version": __version__,
+                        "scenario": scenario.name, "seed": scenario.seed, "steps_total": steps,
+                        "pid": os.getpid(), "host": socket.gethostname(),
+                        "resumed_at_step": resumed_at,
+                    })  # fmt: skip
+                    prepared = True
+            stop.check()
+            if sim is None:  # signals act at once here: a settle phase may take a while
+                events = out is not None and bool(scenario.record.events)
+                sim = Simulation(scenario, events=events, out_dir=out, controller=controller)
+                if out is not None and sim.obstacle_world is not None:
+                    # the world's obstacles as drawn (the forest's poles), for the figures
+                    _write_json(out / OBSTACLES, sim.obstacle_world.to_doc())
+            recorder = sim.recorder
+            saved = -math.inf  # the first chunk's checkpoint: a kill after it can resume
+            with stop:
+                for k in range(sim.step_index, steps):
+                    chunks = recorder.steps_complete
+                    sim.step()  # the recorder writes a chunk of the tables when one is due
+                    if recorder.steps_complete != chunks:
+                        wall = _time.perf_counter()
+                        if (
+                            out is not None
+                            and checkpoint_error is None
+                            and (wall - saved >= scenario.record.checkpoint_seconds)
+                        ):
+                            checkpoint_error = _checkpoint(out, sim)
+                            saved = wall
+                    if progress is not None:
+                        progress(k + 1, steps)
+                    stop.check()
+        except KeyboardInterrupt:
+            status = "interrupted"
+            raise
+        except BaseException as err:
+            status, error = "failed", f"{type(err).__name__}: {err}"[:2000]
+            raise
+        finally:
+            with _Stop():  # a second signal waits for the final write
+                done = out if prepared else None  # a refused start leaves the folder alone
+                result = _finish(scenario, sim, done, status, error, start, controller)
+                if done is not None and sim is not None:
+                    if status == "interrupted" and checkpoint_error is None:
+                        _checkpoint(out, sim)  # between two steps: resume exactly here
+                    elif status == "complete":
+                        (out / CHECKPOINT).unlink(missing_ok=True)
+    return result
+
+
+def run_replicas(
+    scenarios: Sequence[Scenario],
+    out_dirs: Sequence[str | Path | None] | None = None,
+    controller: ControllerFactory | None = None,
+    phase_seconds: dict[str, float] | None = None,
+) -> list[RunResult]:
+    """Run R replicas of one scenario shape as one :class:`Simulation`; each replica's
+    result (and run folder, where ``out_dirs`` names one) is its single run's, bit for bit
+    (``wall_time_s``: the simulation's wall time per replica).
+
+    ``out_dirs``: one run folder (or None) per replica; None: metrics only.
+    ``phase_seconds``: updated with the simulation's wall time per phase.
+    """
+    start = _time.perf_counter()
+    scenarios = list(scenarios)
+    outs = [None if d is None else Path(d) for d in (out_dirs or [None] * len(scenarios))]
+    if len(outs) != len(scenarios):
+        raise ParamsError(f"run_replicas: {len(scenarios)} scenarios, {len(outs)} run folders")
+    for sc, out in zip(scenarios, outs, strict=True):
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            write_atomic(
+                out / "scenario.yaml",
+                (f"# resolved by shoal {__version__}\n" + sc.to_yaml()).encode(),
+            )
+    events = any(
+        o is not None and bool(s.record.events) for s, o in zip(scenarios, outs, strict=True)
+    )
+    sim = Simulation(scenarios, events=events, out_dir=outs, controller=controller)
+    for out, world in zip(outs, sim.obstacle_worlds, strict=True):
+        if out is not None and world is not None:
+            _write_json(out / OBSTACLES, world.to_doc())
+    for _ in range(round(sim.scenario.duration / sim.dt)):
+        sim.step()
+    wall = (_time.perf_counter() - start) / len(scenarios)
+    if phase_seconds is not None:
+        for k, v in sim.phase_seconds.items():
+            phase_seconds[k] = phase_seconds.get(k, 0.0) + v
+    return [
+        _finish(sc, sim, out, "complete", None, start, controller, r, wall)
+        for r, (sc, out) in enumerate(zip(scenarios, outs, strict=True))
+    ]
+
+
+def _hold_folder(out: Path):
+    from shoal.sim.runs import hold_folder
+
+    return hold_folder(out)
+
+
+def _restart(out: Path, scenario: Scenario) -> bool:
+    """Whether a resume of ``out`` starts over: no checkpoint there (the run stopped before
+    its first one). The folder must hold this scenario; its tables are emptied."""
+    from shoal.sim.runs import clear_folder, scenario_body
+
+    if (out / CHECKPOINT).exists() or (out / CHECKPOINT).is_symlink():
+        return False
+    if scenario_body(out) != scenario.to_yaml():
+        raise ParamsError(f"{out}: holds no run of this scenario to resume")
+    clear_folder(out)
+    return True
+
+
+def _finish(
+    scenario: Scenario,
+    sim: Simulation | None,
+    out: Path | None,
+    status: str,
+    error: str | None,
+    start: float,
+    controller: ControllerFactory | None,
+    r: int = 0,
+    wall: float | None = None,
+) -> RunResult:
+    """Write what replica ``r``'s recorder holds and ``metrics.json`` with the final status."""
+    summary: dict[str, Any] = {}
+    series: dict[str, Any] = {}
+    counts: dict[str, Any] = {f"messages_{k}": 0 for k in _RADIO_COUNTS}
+    counts.update(protocol_rejected=0, protocol_evicted=0)
+    lost: OSError | None = None
+    if sim is not None:
+        if sim.recorders:
+            try:
+                sim.recorders[r].close()
+            except OSError as err:  # a full disk: the folder must not claim what it lacks
+                lost = err
+                if status == "complete":
+                    status, error = "failed", f"{type(err).__name__}: {err}"[:2000]
+        summary, series, counts = sim.results(r)
+    meta: dict[str, Any] = {
+        "status": status,
+        "shoal_version": __version__,
+        "scenario": scenario.name,
+        "seed": scenario.seed,
+        "steps_run": sim.step_index if sim is not None else 0,
+        "steps_total": round(scenario.duration / scenario.timing.control_dt),
+        "wall_time_s": _time.perf_counter() - start if wall is None else wall,
+        **counts,
+    }
+    if error is not None:
+        meta["error"] = error
+    if controller is not None:
+        meta["controller"] = getattr(controller, "__qualname__", type(controller).__name__)
+    if out is not None and out.is_dir():
+        doc = {**meta, "metrics": {k: _json_safe(v) for k, v in summary.items()}}
+        _write_json(out / "metrics.json", doc)
+    if lost is not None:
+        raise lost
+    rows = sim.layout.agents(r) if sim is not None else slice(0, 0)
+    return RunResult(
+        scenario=scenario,
+        metrics={**summary, **meta},
+        timeseries=series,
+        out_dir=out,
+        status=status,
+        final_positions=sim.state.position[rows].copy() if sim is not None else np.zeros((0, 3)),
+        final_modes=sim.modes[rows].copy() if sim is not None else np.zeros(0, np.int8),
+        wall_time=meta["wall_time_s"],
+    )
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, float | np.floating):
+        v = float(value)
+        return None if math.isnan(v) or math.isinf(v) else v
+    if isinstance(value, np.integer):
+        return int(value)
+    return value

@@ -1,0 +1,172 @@
+"""Ctrl-C and SIGTERM from the first instruction of the ``shoal`` command to its last.
+
+The command line takes its signal handlers before it imports anything heavy (typer,
+pydantic, numpy, numba: a second or two), in three phases:
+
+* **starting** (imports, before a command runs) and **ending** (after it returned): nothing
+  has been written or everything has; a signal prints ``interrupted`` and exits 130 at once
+  (:func:`quit_now`);
+* **running** (a command): SIGINT and SIGTERM raise ``KeyboardInterrupt`` where the program
+  is, once (:func:`interrupt_once`; a second signal exits at once). The command's one
+  handler turns it into ``interrupted`` and exit 130; a run turns it into its
+  ``interrupted`` folder (:func:`shoal.sim.simulate.run` defers the signal to the end of the
+  step under way and writes a checkpoint).
+
+Only the process that runs the ``shoal`` command installs them (not a library user's
+program). This module imports nothing but the standard library's ``os``, ``signal`` and
+``sys``.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from typing import Any
+
+__all__ = [
+    "EXIT_INTERRUPTED",
+    "alive",
+    "catches",
+    "descendants",
+    "die_with_parent",
+    "guard_worker",
+    "install",
+    "interrupt_once",
+    "is_command",
+    "quit_now",
+    "take_signals",
+]
+
+EXIT_INTERRUPTED = 130
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: signals this process was started ignoring (``nohup``, a background job): they stay ignored
+_IGNORED = {s for s in _SIGNALS if signal.getsignal(s) is signal.SIG_IGN}
+
+
+def quit_now(signum: int, frame: Any) -> None:
+    """Say ``interrupted`` and exit 130 at once (nothing to save in this phase)."""
+    try:
+        os.write(2, b"interrupted\n")
+    except OSError:
+        pass
+    os._exit(EXIT_INTERRUPTED)
+
+
+#: The first signal a running command got (``SIGINT``, ``SIGTERM``), or None: a run checks
+#: it between its steps too, so that a ``KeyboardInterrupt`` that some library swallowed
+#: (a C extension clearing the error it got from a signal check) still stops the run.
+requested: str | None = None
+
+
+def interrupt_once(signum: int, frame: Any) -> None:
+    """Raise ``KeyboardInterrupt`` (naming the signal) and remember it in :data:`requested`;
+    later signals exit at once."""
+    global requested
+    requested = signal.Signals(signum).name
+    install(quit_now)
+    raise KeyboardInterrupt(requested)
+
+
+def install(handler: Any) -> None:
+    """``handler`` for SIGINT and SIGTERM (in the main thread; elsewhere nothing)."""
+    try:
+        for sig in _SIGNALS:
+            if sig not in _IGNORED:
+                signal.signal(sig, handler)
+    except ValueError:  # not the main thread
+        pass
+
+
+def guard_worker() -> None:
+    """In a process that multiprocessing spawned from the ``shoal`` command (it imports the
+    command's module as its ``__mp_main__`` first thing): :func:`die_with_parent`, before
+    the heavy imports, so that a worker killed with its parent during its start does not
+    finish starting as an orphan."""
+    if "__mp_main__" not in sys.modules:
+        return
+    parent = os.getppid()  # spawned: the parent forked and exec'd this process itself
+    if parent == 1:  # already an orphan
+        os._exit(1)
+    die_with_parent(parent)
+
+
+def die_with_parent(parent: int) -> None:
+    """Let this process (a sweep's worker) be killed when its parent ``parent`` dies, however
+    it dies (``kill -9`` included): Linux's ``PR_SET_PDEATHSIG`` with SIGKILL; exits at once
+    when the parent is already gone. Elsewhere a no-op."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+        except (OSError, AttributeError):
+            return
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(1)
+
+
+def is_command() -> bool:
+    """Whether this process runs the ``shoal`` command (the console script, or ``python -m
+    shoal.cli``), or is a worker multiprocessing spawned from it (it imports the command's
+    module as its ``__mp_main__``)."""
+    main = sys.modules.get("__main__")
+    spec = getattr(main, "__spec__", None)
+    return (
+        os.path.basename(sys.argv[0] if sys.argv else "") == "shoal"
+        or (spec is not None and spec.name == "shoal.cli")
+        or "__mp_main__" in sys.modules
+    )
+
+
+def take_signals() -> None:
+    """The starting phase of the ``shoal`` command (:func:`quit_now`); in a worker it
+    spawned, also :func:`guard_worker`."""
+    install(quit_now)
+    guard_worker()
+
+
+# -- what the campaigns and tests look at (Linux /proc) ----------------------------------------
+
+
+def catches(pid: int, sig: int = signal.SIGTERM) -> bool:
+    """Whether process ``pid`` has a handler for ``sig`` (``SigCgt`` of ``/proc/<pid>/status``):
+    for SIGTERM, whether ``shoal``'s first lines ran (the interpreter alone has none)."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("SigCgt:"):
+                    return bool(int(line.split()[1], 16) >> (int(sig) - 1) & 1)
+    except OSError:
+        pass
+    return False
+
+
+def descendants(pid: int) -> set[int]:
+    """Every process whose parent chain leads to ``pid`` (``/proc``)."""
+    parents = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    parents[int(d)] = int(f.read().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                continue
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        for child, parent in parents.items():
+            if parent == p and child not in out:
+                out.add(child)
+                todo.append(child)
+    return out
+
+
+def alive(pid: int) -> bool:
+    """Whether process ``pid`` exists and is no zombie."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False

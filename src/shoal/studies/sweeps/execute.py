@@ -1,0 +1,310 @@
+"""Running a sweep: chunks of runs as tasks, on a local process pool or a Dask cluster.
+
+:func:`run_chunk` is the task: it runs a list of :class:`~shoal.studies.sweeps.spec.RunSpec` s of
+one base scenario in one process with one compute thread (the runs of one shape as the replicas of
+one simulation, :func:`shoal.sim.simulate.run_replicas`) and returns their rows
+(:mod:`shoal.studies.sweeps.store`). A run that fails gives a row with ``status: failed`` and the
+error; the others go on. :func:`sweep` expands the spec, skips the runs the folder already
+holds, sends the remaining chunks to the executor and writes each chunk's rows as they come
+back, so a stop at any moment loses at most the chunks in flight:
+
+* ``local`` (default): a pool of ``jobs`` worker processes (spawned, one compute thread each;
+  ``jobs = 1`` runs in this process);
+* ``dask``: a ``dask.distributed`` cluster, at ``scheduler`` (``tcp://host:8786``) or, with
+  no address, a ``LocalCluster`` of ``jobs`` worker processes started here. Each chunk is one
+  task; a worker that dies mid-task has its chunk run again elsewhere (the scheduler's
+  retries), and since every run is deterministic the redone rows equal the lost ones.
+
+Both executors give the same rows (every column but ``wall_time_s``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from shoal.onboard.params import ParamsError
+from shoal.studies.sweeps.spec import RunSpec, SweepSpec
+from shoal.studies.sweeps.store import SweepStore
+
+__all__ = ["EXECUTORS", "base_scenario", "chunks", "run_chunk", "sweep"]
+
+EXECUTORS = ("local", "dask")
+
+#: Metric values that are not numbers and stay out of the rows (they name, not measure).
+_NOT_METRICS = {"scenario", "shoal_version", "status", "seed", "error", "controller"}
+
+
+def base_scenario(spec: SweepSpec) -> dict[str, Any]:
+    """The base scenario of ``spec`` as a raw mapping (the --set overrides apply to it)."""
+    from shoal.inputs import load_yaml_file
+    from shoal.sim.scenario import builtin_scenarios
+
+    path = builtin_scenarios().get(spec.scenario, Path(spec.scenario))
+    if not path.exists():
+        raise ParamsError(
+            f"sweep scenario {spec.scenario!r}: no such built-in scenario or file (built-in: "
+            f"{', '.join(builtin_scenarios())})"
+        )
+    data = load_yaml_file(path, "scenario") or {}
+    if not isinstance(data, dict):
+        raise ParamsError(f"sweep scenario {spec.scenario!r}: not a mapping of scenario fields")
+    return data
+
+
+def scenario_of(base: dict[str, Any], fixed: list[str], run: RunSpec):
+    """The validated scenario of one run."""
+    from shoal.sim.scenario import Scenario, apply_overrides
+
+    return Scenario.from_dict(apply_overrides(base, run.overrides(fixed)), source="sweep run")
+
+
+def _row(r: RunSpec, status: str, error: str | None, wall: float, metrics: dict) -> dict:
+    row: dict[str, Any] = {"run": r.index, "point": r.point, "seed": r.seed, **r.values}
+    row.update(status=status, error=error, wall_time_s=wall)
+    for key, value in metrics.items():
+        if key in _NOT_METRICS or key in row:
+            continue
+        if value is None or isinstance(value, bool | int | float):
+            row[key] = value
+    return row
+
+
+def run_chunk(
+    base: dict[str, Any],
+    fixed: list[str],
+    runs: list[RunSpec],
+    record: str | None = None,
+    ensemble: bool = True,
+) -> list[dict[str, Any]]:
+    """Run ``runs`` of the ``base`` scenario with the ``fixed`` overrides; their rows.
+
+    ``record``: a folder under which each run writes its run folder ``<index>`` (None: in
+    memory only). ``ensemble``: step the runs that share a shape as one simulation
+    (:func:`shoal.sim.simulate.run_replicas`: each run's metrics and run folder are those of its
+    single run, bit for bit; its ``wall_time_s`` is its share of the simulation's). One
+    compute thread: the parallelism of a sweep is across runs.
+    """
+    from shoal.jit import set_threads
+
+    set_threads(1)
+    if ensemble and len(runs) > 1:
+        return _run_ensembles(base, fixed, runs, record)
+    return _run_singly(base, fixed, runs, record)
+
+
+def _folder(record: str | None, r: RunSpec) -> Path | None:
+    return None if record is None else Path(record) / f"{r.index:07d}"
+
+
+def _run_ensembles(base, fixed, runs: list[RunSpec], record: str | None) -> list[dict[str, Any]]:
+    from shoal.sim.ensemble import group_shapes
+    from shoal.sim.simulate import run_replicas
+
+    scenarios, ok, rows = [], [], {}
+    for r in runs:
+        try:
+            scenarios.append(scenario_of(base, fixed, r))
+            ok.append(r)
+        except Exception as err:  # an invalid run is a failed row
+            rows[r.index] = _row(r, "failed", f"{type(err).__name__}: {err}"[:2000], 0.0, {})
+    for group in group_shapes(scenarios):
+        members = [ok[k] for k in group]
+        try:
+            results = run_replicas(
+                [scenarios[k] for k in group], [_folder(record, r) for r in members]
+            )
+        except Exception:  # find which run fails, one by one
+            for row in _run_singly(base, fixed, members, record):
+                rows[row["run"]] = row
+            continue
+        for r, res in zip(members, results, strict=True):
+            rows[r.index] = _row(r, "complete", None, res.wall_time, res.metrics)
+    return [rows[r.index] for r in runs]
+
+
+def _run_singly(base, fixed, runs: list[RunSpec], record: str | None) -> list[dict[str, Any]]:
+    from shoal.sim.simulate import run
+
+    rows = []
+    for r in runs:
+        start = time.perf_counter()
+        try:
+            sc = scenario_of(base, fixed, r)
+            metrics = run(sc, _folder(record, r)).metrics
+            status, error = "complete", None
+        except Exception as err:  # a run that fails is a row, not the end of the sweep
+            metrics, status, error = {}, "failed", f"{type(err).__name__}: {err}"[:2000]
+        rows.append(_row(r, status, error, time.perf_counter() - start, metrics))
+    return rows
+
+
+def chunks(runs: list[RunSpec], size: int) -> list[list[RunSpec]]:
+    return [runs[k : k + size] for k in range(0, len(runs), size)]
+
+
+def _chunk_size(spec: SweepSpec, todo: int, workers: int) -> int:
+    if spec.chunk is not None:
+        return spec.chunk
+    if spec.ensemble:
+        # about 4 tasks per worker, up to 500 runs each: one simulation per shape and task
+        return max(1, min(500, math.ceil(todo / max(1, 4 * workers))))
+    # about 8 tasks per worker: the load balances, and a lost task costs little
+    return max(1, min(200, math.ceil(todo / max(1, 8 * workers))))
+
+
+def _local(base, fixed, tasks, jobs, record, ensemble) -> Iterator[list[dict[str, Any]]]:
+    if jobs == 1:
+        for task in tasks:
+            yield run_chunk(base, fixed, task, record, ensemble)
+        return
+    ctx = get_context("spawn")
+    pool = ProcessPoolExecutor(
+        max_workers=jobs, mp_context=ctx, initializer=_worker_start, initargs=(os.getpid(),)
+    )
+    with pool:
+        pending = {pool.submit(run_chunk, base, fixed, task, record, ensemble) for task in tasks}
+        try:
+            while pending:
+                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    yield fut.result()
+        finally:
+            for fut in pending:
+                fut.cancel()
+
+
+def _worker_start(parent: int) -> None:
+    """A pool worker: it dies with the sweep's process (also a ``kill -9`` of it, so no
+    orphan keeps computing or holds its output open) and leaves Ctrl-C to it."""
+    import signal
+
+    from shoal.sim.stopping import die_with_parent
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent)
+
+
+def _need_distributed() -> None:
+    import importlib.util
+
+    if importlib.util.find_spec("distributed") is None:
+        raise ParamsError(
+            "--executor dask needs the cluster extra (distributed not installed): "
+            "pip install 'shoal[cluster]'"
+        )
+
+
+def _dask(base, fixed, tasks, jobs, record, ensemble, scheduler) -> Iterator[list[dict[str, Any]]]:
+    _need_distributed()
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(
+            n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None
+        )
+        client = Client(cluster)
+    else:
+        client = Client(scheduler, timeout="30s")
+    try:
+        futures = [
+            client.submit(run_chunk, base, fixed, task, record, ensemble, pure=False, retries=3)
+            for task in tasks
+        ]
+        for fut in as_completed(futures):
+            yield fut.result()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def sweep(
+    spec: SweepSpec,
+    folder: str | Path,
+    executor: str = "local",
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    force: bool = False,
+    progress: Callable[[int, int, int], None] | None = None,
+) -> SweepStore:
+    """Run every run of ``spec`` not yet in ``folder``; return the store.
+
+    ``jobs``: worker processes (default: the CPU count; with a ``scheduler`` the cluster's
+    own workers are used). ``progress(done, total, failed)`` is called after each chunk.
+
+    Raises
+    ------
+    ParamsError
+        Bad arguments, a folder holding another spec, or a base scenario / varied path that
+        does not validate (checked on the first run of each point before anything runs).
+    """
+    if executor not in EXECUTORS:
+        raise ParamsError(f"--executor {executor!r}: one of {', '.join(EXECUTORS)}")
+    if scheduler is not None and executor != "dask":
+        raise ParamsError("--scheduler needs --executor dask")
+    jobs = jobs or os.cpu_count() or 1
+    if jobs < 1:
+        raise ParamsError(f"--jobs {jobs}: must be at least 1")
+    if executor == "dask":
+        _need_distributed()  # before anything runs or the folder is marked
+    store = SweepStore(folder, spec)
+    base = base_scenario(spec)
+    runs = spec.runs()
+    checked: set[int] = set()
+    for r in runs:  # fail before running anything if a point's scenario is invalid
+        if r.point not in checked and len(checked) < 10_000:
+            checked.add(r.point)
+            try:
+                scenario_of(base, spec.set, r)
+            except ParamsError as err:
+                raise ParamsError(f"sweep point {r.point} ({r.values}): {err}") from None
+    from shoal.sim.runs import hold_folder
+
+    with hold_folder(folder, "sweep"):  # one writer per sweep folder, for the whole sweep
+        return _execute(store, spec, base, runs, executor, jobs, scheduler, force, progress)
+
+
+def _execute(store, spec, base, runs, executor, jobs, scheduler, force, progress) -> SweepStore:
+    """The part of :func:`sweep` that writes the folder (its lock held)."""
+    store.open(force=force)
+    done = store.done()
+    todo = [r for r in runs if r.index not in done]
+    record = str(store.folder / "runs") if spec.record else None
+    tasks = chunks(todo, _chunk_size(spec, len(todo), jobs))
+    total, finished = len(runs), len(done)
+    failed = store.status("running", total)["runs_failed"]
+    if progress is not None:
+        progress(finished, total, failed)
+    state = "interrupted"
+    try:
+        source = (
+            _local(base, spec.set, tasks, jobs, record, spec.ensemble)
+            if executor == "local"
+            else _dask(base, spec.set, tasks, jobs, record, spec.ensemble, scheduler)
+        )
+        from shoal.sim import stopping
+
+        for rows in source:
+            store.write(rows)
+            if stopping.requested is not None:  # a signal whose interrupt a library swallowed
+                raise KeyboardInterrupt(stopping.requested)
+            finished += len(rows)
+            failed += sum(r["status"] == "failed" for r in rows)
+            if progress is not None:
+                progress(finished, total, failed)
+        state = "complete"
+    finally:
+        try:
+            store.status(state, total)
+        except OSError:  # pragma: no cover - the runs are written; the status is a summary
+            print("shoal: could not write status.json", file=sys.stderr)
+    return store

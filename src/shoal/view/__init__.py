@@ -1,0 +1,2 @@
+"""Looking at runs: figures, animations and exports (MCAP, rosbags).
+"""

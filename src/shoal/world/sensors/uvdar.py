@@ -1,0 +1,612 @@
+"""A UVDAR-like sensor: which (observer, target) pairs are reported, and their measurement error.
+
+UVDAR (UltraViolet Direction And Ranging) is the relative localisation of the paper's Gazebo
+experiments and real flights: UV-sensitive fisheye cameras on each UAV observe the blinking UV
+LED markers on the arms of the others, and each UAV is identified by the blink code of its
+markers. ``docs/uvdar.md`` gives every default below with its source and says which choices are
+shoal's own.
+
+This module is world-side (it reads true positions and velocities). It has two parts:
+
+* :class:`UvdarError` (tag ``uvdar``, registered in :mod:`shoal.world.sensors.registry`): the error
+  model, usable alone as ``noise: {model: uvdar}``: a precise bearing (angular std
+  ``bearing_std`` rad, a few camera pixels) and a distance error of std ``range_fraction * d``
+  (three markers seen) or ``range_fraction_two * d`` (two markers seen) along the line of
+  sight. Alone, it takes every observation as a three-marker one.
+* :class:`UvdarSensor`, built by :class:`~shoal.world.sensors.localization.Sensing` when a sensor's
+  configuration has a ``uvdar`` section (:class:`UvdarConfig`): per control step and per pair
+  in range, the detection probability ``p(d)``, the cameras' fields of view, optional
+  occlusion by other agents' body spheres, the per-marker dropout, the identification delay
+  (blink-code decoding, per-pair tracks) and the error above; optionally (``filter``,
+  :class:`UvdarFilterConfig`) UVDAR's filter stage, :class:`UvdarTracks`: a Kalman filter per
+  identity whose published estimates replace the raw readings.
+
+The per-pair work runs in compiled kernels (:mod:`shoal.world.sensors.uvdar_kernels`) that give the
+bits of the numpy code they replaced.
+
+Draws, per sensor per call with P pairs in range (P only decides their number), from the
+sensing generator in this order: detection ``u_d`` (P,), markers ``u_m`` (P, 3), distance
+error ``n_r`` (P, 1) and bearing error ``n_b`` (P, 3) (both skipped when every error setting is
+0), the plain per-observation ``dropout`` ``u_o`` (P,) (skipped when it is 0).
+
+Not modelled: the bearing-only sightings past the full-estimate range (not reported: shoal's
+controller needs positions), ghost detections, reflections, the markers' own view angle,
+identity mix-ups, interferer bodies as occluders.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import Field, model_serializer, model_validator
+
+from shoal.config import MAX_DISTANCE, MAX_SPEED, ConfigModel
+from shoal.world.sensors import uvdar_kernels as kernels
+from shoal.world.sensors.errors import BaseErrorConfig, ErrorModel
+
+__all__ = [
+    "REFERENCE_RANGE",
+    "CameraConfig",
+    "UvdarConfig",
+    "UvdarError",
+    "UvdarErrorConfig",
+    "UvdarFilterConfig",
+    "UvdarSensor",
+    "UvdarTracks",
+    "detection_probability",
+]
+
+#: Full estimates (two markers or more) up to this distance, m (uvdar_multirobot_simulator).
+FULL_RANGE = 12.0
+#: Nothing is seen past this distance, m (uvdar_core: image width / 50 = 752 / 50 = 15.04 m).
+MAX_RANGE = 15.0
+#: The detection distance the defaults belong to, m (the paper's 12 m): an interferer sensor of
+#: range ``r`` gets ``FULL_RANGE * r / REFERENCE_RANGE`` and ``MAX_RANGE * r / REFERENCE_RANGE``.
+REFERENCE_RANGE = 12.0
+#: Band of the angle between the target's heading and the line of sight (modulo 90 degrees) in
+#: which three of the four arm markers are in view, else two, rad (20 to 70 degrees).
+THREE_MARKER_BAND = (0.349, 1.222)
+_EPS = 1e-9
+
+
+class UvdarErrorConfig(BaseErrorConfig):
+    """Settings of the ``uvdar`` error model: bearing and distance standard deviations."""
+
+    model: Literal["uvdar"] = Field(
+        "uvdar", description="error model 'uvdar': precise bearing, distance error ~ d [-]"
+    )
+    range_fraction: float = Field(
+        0.1,
+        ge=0,
+        le=10.0,
+        description="distance error std as a fraction of the distance, three markers seen [-]",
+    )
+    range_fraction_two: float = Field(
+        0.2,
+        ge=0,
+        le=10.0,
+        description="distance error std as a fraction of the distance, two markers seen [-]",
+    )
+    bearing_std: float = Field(
+        0.012,
+        ge=0,
+        le=math.pi,
+        description="bearing error std (across the line of sight) [rad]; 3 pixels of 4 mrad",
+    )
+
+    @property
+    def enabled(self) -> bool:
+        """Whether any error is added."""
+        return self.range_fraction > 0 or self.range_fraction_two > 0 or self.bearing_std > 0
+
+
+class UvdarError(ErrorModel):
+    """Precise bearing, distance error growing with the distance (see the module docstring).
+
+    Parameters
+    ----------
+    config : UvdarErrorConfig
+        ``range_fraction``, ``range_fraction_two`` [-] and ``bearing_std`` rad.
+    planar : bool
+        Whether the scenario is 2-D (the error then stays horizontal).
+    """
+
+    config_class = UvdarErrorConfig
+    config: UvdarErrorConfig
+
+    def apply(self, relative: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:
+        """``relative`` (P, 3) m plus the three-marker error; draws ``n_r`` (P, 1), ``n_b``
+        (P, 3), none when every setting is 0 or P = 0."""
+        return self.apply_markers(relative, None, rng)
+
+    def apply_markers(
+        self,
+        relative: NDArray[np.float64],
+        three: NDArray[np.bool_] | None,
+        rng: np.random.Generator,
+    ) -> NDArray[np.float64]:
+        """Measure ``relative`` with the error of the markers seen.
+
+        Parameters
+        ----------
+        relative : ndarray, shape (P, 3)
+            True relative positions, m (not modified).
+        three : ndarray of bool, shape (P,), or None
+            Whether three markers (else two) are seen; None: three for every row.
+        rng : numpy.random.Generator
+            Source of ``n_r`` (P, 1) then ``n_b`` (P, 3), standard normal.
+
+        Returns
+        -------
+        ndarray, shape (P, 3)
+            ``relative + n_r * f * d * u + bearing_std * d * (n_b - (n_b . u) u)``, ``u`` the
+            line of sight, ``d`` the distance, ``f`` the fraction of the markers seen; z of
+            the error and of ``n_b`` zero in 2-D. ``relative`` itself without error.
+        """
+        cfg, rel = self.config, relative
+        if not cfg.enabled or len(rel) == 0:
+            return rel
+        n_r = rng.standard_normal((len(rel), 1))
+        lateral = rng.standard_normal(rel.shape)
+        return kernels.marker_error(
+            np.ascontiguousarray(rel, dtype=np.float64),
+            np.ones(len(rel), dtype=bool) if three is None else three,
+            n_r, lateral, cfg.range_fraction, cfg.range_fraction_two, cfg.bearing_std,
+            self.planar,
+        )  # fmt: skip
+
+
+class CameraConfig(ConfigModel):
+    """One UV camera: its optical axis in the body frame and the half-angle of its cone."""
+
+    azimuth: float = Field(
+        ge=-2 * math.pi,
+        le=2 * math.pi,
+        description="axis azimuth in the body frame, from the heading, counter-clockwise [rad]",
+    )
+    elevation: float = Field(
+        0.0,
+        ge=-math.pi / 2,
+        le=math.pi / 2,
+        description="axis elevation over the body plane [rad]",
+    )
+    half_angle: float = Field(
+        math.pi / 2, gt=0, le=math.pi, description="half-angle of the field-of-view cone [rad]"
+    )
+
+
+#: uvdar_core launch/sim_three_sided.launch: left and right cameras 70 degrees off the nose,
+#: one looking back; fisheye lenses of about 180 degrees (uvdar_core README).
+DEFAULT_CAMERAS = (
+    CameraConfig(azimuth=math.radians(70.0)),
+    CameraConfig(azimuth=math.radians(-70.0)),
+    CameraConfig(azimuth=math.pi),
+)
+
+
+class UvdarFilterConfig(ConfigModel):
+    """UVDAR's filter stage (uvdar_core ``filter.cpp``): a Kalman filter per identity over the
+    target's position (and velocity) in the observer's odometry frame (docs/uvdar.md)."""
+
+    model: Literal["constant_position", "constant_velocity"] = Field(
+        "constant_position",
+        description="'constant_position' (UVDAR's default, use_velocity false) or "
+        "'constant_velocity' (a velocity state, white acceleration noise) [-]",
+    )
+    position_noise: float = Field(
+        2.0,
+        ge=0,
+        le=100.0,
+        description="constant position: UVDAR's sn (2 with odometry); process noise rate "
+        "0.5 sn^2 + v^2 dt^2 / 6 per axis [m/s^0.5]",
+    )
+    lateral_speed: float = Field(
+        2.0, ge=0, le=MAX_SPEED, description="UVDAR's vl (outdoor 2 m/s) [m/s]"
+    )
+    vertical_speed: float = Field(
+        1.0, ge=0, le=MAX_SPEED, description="UVDAR's vv (outdoor 1 m/s) [m/s]"
+    )
+    acceleration_noise: float = Field(
+        1.0,
+        ge=0,
+        le=1e4,
+        description="constant velocity: density of the white acceleration noise [m^2/s^3]",
+    )
+    initial_speed: float = Field(
+        2.0,
+        ge=0,
+        le=MAX_SPEED,
+        description="constant velocity: std of a new track's velocity (the UAVs' top speed) [m/s]",
+    )
+    validation_updates: int = Field(
+        10,
+        ge=0,
+        le=10_000,
+        description="a track is published once it has this many corrections (UVDAR: 10; "
+        "before that it is 'tentative', not given to the controller) [-]",
+    )
+    timeout: float = Field(
+        3.0, ge=0, le=600.0, description="a validated track unseen longer ends [s] (UVDAR: 3)"
+    )
+    tentative_timeout: float = Field(
+        1.0, ge=0, le=600.0, description="a tentative track unseen longer ends [s] (UVDAR: 1)"
+    )
+
+
+class UvdarConfig(ConfigModel):
+    """The UVDAR model of one sensor (``sensing.neighbors.uvdar`` or ``.interferers.uvdar``)."""
+
+    full_range: float | None = Field(
+        None,
+        gt=0,
+        le=MAX_DISTANCE,
+        description="detection probability 1 up to here [m]; None: 12 m (interferers: 12 m "
+        "times range / 12 m)",
+    )
+    max_range: float | None = Field(
+        None,
+        gt=0,
+        le=MAX_DISTANCE,
+        description="detection probability 0 from here [m]; None: 15 m (interferers: 15 m "
+        "times range / 12 m)",
+    )
+    marker_dropout: float = Field(
+        0.05, ge=0, lt=1, description="probability one marker is missed in a frame [-]"
+    )
+    cameras: tuple[CameraConfig, ...] = Field(
+        DEFAULT_CAMERAS, min_length=1, max_length=16, description="the cameras [-]"
+    )
+    heading_speed: float = Field(
+        0.1,
+        ge=0,
+        le=MAX_SPEED,
+        description="body heading follows the horizontal velocity above this speed [m/s]",
+    )
+    occlusion: bool = Field(
+        False, description="other agents' body spheres hide what is behind them [-]"
+    )
+    decode_time: float = Field(
+        0.3,
+        ge=0,
+        le=60.0,
+        description="time a new target must be seen before it is identified [s]",
+    )
+    track_timeout: float = Field(
+        3.0,
+        ge=0,
+        le=600.0,
+        description="a target unseen longer than this must be identified again [s]",
+    )
+    errors: UvdarErrorConfig = UvdarErrorConfig()
+    filter: UvdarFilterConfig | None = Field(
+        None,
+        description="UVDAR's per-identity Kalman filter (published estimates, not raw "
+        "readings; UvdarFilterConfig, {} for its defaults); None: raw readings [-]",
+    )
+
+    # without a filter the section dumps as before (resolved scenarios read back unchanged)
+    @model_serializer(mode="wrap")
+    def _drop_absent_filter(self, handler):  # type: ignore[no-untyped-def]
+        out = handler(self)
+        if isinstance(out, dict) and out.get("filter", ...) is None:
+            del out["filter"]
+        return out
+
+    @model_validator(mode="after")
+    def _ranges_ordered(self) -> UvdarConfig:
+        if self.full_range is not None and self.max_range is not None:
+            if self.max_range <= self.full_range:
+                raise ValueError(
+                    f"max_range ({self.max_range:g} m) must exceed full_range "
+                    f"({self.full_range:g} m)"
+                )
+        return self
+
+    def ranges(self, scale: float = 1.0) -> tuple[float, float]:
+        """``(full_range, max_range)`` m; an unset one is the default times ``scale``."""
+        full = self.full_range if self.full_range is not None else FULL_RANGE * scale
+        far = self.max_range if self.max_range is not None else MAX_RANGE * scale
+        if far <= full:
+            raise ValueError(f"uvdar: max_range ({far:g} m) must exceed full_range ({full:g} m)")
+        return full, far
+
+
+def detection_probability(
+    distance: NDArray[np.float64], full_range: float, max_range: float
+) -> NDArray[np.float64]:
+    """Probability of a full estimate at ``distance`` (any shape) m.
+
+    1 up to ``full_range``, 0 from ``max_range``, between them the half cosine
+    ``(1 + cos(pi (d - full_range) / (max_range - full_range))) / 2`` (continuous, with a
+    continuous slope, monotone).
+    """
+    shape = np.shape(distance)
+    d = np.asarray(distance, dtype=np.float64).reshape(-1)
+    p = (d < max_range).astype(np.float64)
+    band = (d > full_range) & (d < max_range)
+    if band.any():  # the cosine only where it is needed (most pairs are well inside)
+        x = (d[band] - full_range) / (max_range - full_range)
+        p[band] = 0.5 * (1.0 + np.cos(np.pi * x))
+    return p.reshape(shape)
+
+
+class _Headings:
+    """Body headings (rad) of a set of bodies: the horizontal velocity's direction above a
+    speed, else the last one (0, the +x axis, at first)."""
+
+    def __init__(self, speed: float) -> None:
+        self.speed = speed
+        self.value = np.zeros(0)
+
+    def update(self, velocities: NDArray[np.float64]) -> NDArray[np.float64]:
+        n = len(velocities)
+        if len(self.value) != n:
+            self.value = np.zeros(n)
+        vx, vy = velocities[:, 0], velocities[:, 1]
+        moving = np.hypot(vx, vy) > self.speed
+        self.value[moving] = np.arctan2(vy[moving], vx[moving])
+        return self.value
+
+
+class UvdarSensor:
+    """The UVDAR model of one sensor: which pairs in range are reported, measured how.
+
+    Parameters
+    ----------
+    config : UvdarConfig
+        The model's settings.
+    full_range, max_range : float
+        Resolved ranges of the detection probability, m.
+    control_period : float
+        Time between calls, s (decode time and track timeout are counted in these steps).
+    planar : bool
+        Whether the scenario is 2-D.
+    body_radius : float
+        Radius of an agent's body sphere, m (occlusion).
+    dropout : float
+        The sensor's plain per-observation dropout probability [-].
+    """
+
+    def __init__(
+        self,
+        config: UvdarConfig,
+        full_range: float,
+        max_range: float,
+        control_period: float,
+        planar: bool,
+        body_radius: float = 0.0,
+        dropout: float = 0.0,
+    ) -> None:
+        self.config = config
+        self.full_range, self.max_range = full_range, max_range
+        self.planar = planar
+        self.body_radius = body_radius
+        self.dropout = dropout
+        self.error = UvdarError(config.errors, planar)
+        self.decode_steps = math.ceil(config.decode_time / control_period - _EPS)
+        self.max_gap = math.floor(config.track_timeout / control_period + _EPS)
+        self.observer_heading = _Headings(config.heading_speed)
+        self.target_heading = _Headings(config.heading_speed)
+        axes = []
+        for cam in config.cameras:
+            axes.append((cam.azimuth, cam.elevation, math.cos(cam.half_angle)))
+        cams = np.array(axes, dtype=np.float64).reshape(-1, 3)
+        az, el = cams[:, 0], cams[:, 1]
+        #: camera axes in the body frame (3, C) and the cosines of their half-angles (C,)
+        self._axes = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        self._cos_half = cams[:, 2]
+        self._step = -1
+        self._keys = np.zeros(0, dtype=np.int64)
+        self._start = np.zeros(0, dtype=np.int64)
+        self._last = np.zeros(0, dtype=np.int64)
+        self._targets = -1
+        self.three = np.zeros(0, dtype=bool)
+        self.tracks = (
+            None
+            if config.filter is None
+            else UvdarTracks(config.filter, config.errors, control_period)
+        )
+
+    def publish(
+        self,
+        owner: NDArray[np.intp],
+        target: NDArray[np.intp],
+        measured: NDArray[np.float64],
+        keep: NDArray[np.bool_],
+        observer: NDArray[np.float64],
+        n_targets: int,
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
+        """What the sensor hands on after :meth:`sense`: the kept raw readings (no filter), or
+        the filter's published estimates (``observer`` (N, 3): the observers' odometry
+        positions, m)."""
+        if self.tracks is None:
+            return owner[keep], target[keep], measured[keep]
+        return self.tracks.step(
+            owner[keep], target[keep], measured[keep], self.three[keep], observer, n_targets
+        )
+
+    def sense(
+        self,
+        owner: NDArray[np.intp],
+        target: NDArray[np.intp],
+        relative: NDArray[np.float64],
+        observer_heading: NDArray[np.float64],
+        target_heading: NDArray[np.float64],
+        n_targets: int,
+        rng: np.random.Generator,
+        occluders: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]] | None = None,
+        same_kind: bool = True,
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+        """One control step of the sensor, for the P pairs in range.
+
+        Parameters
+        ----------
+        owner, target : ndarray of int, shape (P,)
+            Observer and target of each pair, sorted by observer.
+        relative : ndarray, shape (P, 3)
+            True relative positions (target - observer), m.
+        observer_heading : ndarray, shape (N,)
+            Body heading of every agent, rad.
+        target_heading : ndarray, shape (T,)
+            Body heading of every target, rad.
+        n_targets : int
+            T, the number of targets (pairs are tracked as ``owner * T + target``).
+        rng : numpy.random.Generator
+            The sensing generator (draws: module docstring).
+        occluders : (owner (K,), agent (K,), relative (K, 3) m) or None
+            Every agent near each observer, sorted by observer (those closer than a target
+            must be among them), when occlusion is on.
+        same_kind : bool
+            Whether targets are agents (an agent does not occlude itself).
+
+        Returns
+        -------
+        keep : ndarray of bool, shape (P,)
+            The pairs reported this step.
+        measured : ndarray, shape (P, 3)
+            Measured relative positions, m (meaningful where ``keep``).
+        """
+        cfg = self.config
+        self._step += 1
+        p = len(owner)
+        u_det = rng.random(p)
+        u_mark = rng.random((p, 3))
+        dist, in_view, cosang = kernels.geometry(
+            owner, target, np.ascontiguousarray(relative, dtype=np.float64),
+            np.cos(observer_heading), np.sin(observer_heading),
+            np.cos(target_heading), np.sin(target_heading),
+            self._axes, self._cos_half, _EPS,
+        )  # fmt: skip
+        seen, three = kernels.visibility(
+            detection_probability(dist, self.full_range, self.max_range), in_view, u_det,
+            u_mark, np.arccos(cosang), cfg.marker_dropout, *THREE_MARKER_BAND,
+        )  # fmt: skip
+        if cfg.occlusion and occluders is not None and p:
+            seen &= ~self._occluded(owner, target, relative, dist, occluders, same_kind)
+        measured = self.error.apply_markers(relative, three, rng)
+        self.three = three
+        keep = self._identified(owner, target, seen, n_targets)
+        if self.dropout > 0:
+            keep &= rng.random(p) >= self.dropout
+        return keep, measured
+
+    def _occluded(self, owner, target, relative, dist, occluders, same_kind):
+        c_owner, c_agent, c_rel = occluders
+        p = len(owner)
+        n = int(max(owner.max(), c_owner.max() if len(c_owner) else 0)) + 1
+        starts = np.searchsorted(c_owner, np.arange(n + 1))
+        first = starts[owner]
+        cnt = starts[owner + 1] - first
+        total = int(cnt.sum())
+        if total == 0:
+            return np.zeros(p, dtype=bool)
+        rep = np.repeat(np.arange(p), cnt)
+        offs = np.arange(total) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        q = first[rep] + offs
+        rk = c_rel[q]
+        d = dist[rep]
+        u = np.divide(relative[rep], d[:, None], out=np.zeros_like(rk), where=d[:, None] > 0)
+        t = np.einsum("ij,ij->i", rk, u)
+        perp2 = np.einsum("ij,ij->i", rk, rk) - t * t
+        hit = (t > 0) & (t < d) & (perp2 < self.body_radius**2)
+        if same_kind:
+            hit &= c_agent[q] != target[rep]
+        return np.bincount(rep[hit], minlength=p) > 0
+
+    def _identified(self, owner, target, seen, n_targets) -> NDArray[np.bool_]:
+        """Per-pair tracks: a pair is reported once seen for ``decode_steps`` steps since its
+        track began; a track ends after more than ``max_gap`` steps unseen."""
+        if self._targets != n_targets:  # a new set of targets: no track carries over
+            self._keys = np.zeros(0, dtype=np.int64)
+            self._start = self._last = self._keys
+            self._targets = n_targets
+        keep, self._keys, self._start, self._last = kernels.identify(
+            owner, target, seen, n_targets, self._step, self.decode_steps, self.max_gap,
+            self._keys, self._start, self._last,
+        )  # fmt: skip
+        return keep
+
+
+class UvdarTracks:
+    """UVDAR's filter stage: one Kalman filter per (observer, identity), fed by the identified
+    readings; what it publishes replaces the raw readings (docs/uvdar.md, "Filtered estimates").
+
+    Self-contained, arrays in and out: tracks are keyed ``owner * T + target``, so the R * N
+    rows of R replicas (targets of other replicas never appear) need nothing else. It draws
+    nothing.
+
+    Parameters
+    ----------
+    config : UvdarFilterConfig
+        The filter's settings.
+    errors : UvdarErrorConfig
+        The readings' error model: the measurement covariance of a reading at distance ``d``
+        is ``(f d)^2`` along the line of sight and ``(bearing_std d)^2`` across it, as UVDAR's
+        pose calculator reports it.
+    control_period : float
+        Time between steps, s.
+    """
+
+    #: smallest measurement variance, m^2 (keeps the innovation invertible at zero error)
+    MIN_VARIANCE = 1e-6
+
+    def __init__(
+        self, config: UvdarFilterConfig, errors: UvdarErrorConfig, control_period: float
+    ) -> None:
+        self.config, self.errors, self.dt = config, errors, control_period
+        dt = control_period
+        sn2 = 0.5 * config.position_noise**2
+        self.q_pos = np.array(
+            [
+                sn2 + config.lateral_speed**2 * dt * dt / 6.0,
+                sn2 + config.lateral_speed**2 * dt * dt / 6.0,
+                sn2 + config.vertical_speed**2 * dt * dt / 6.0,
+            ]
+        )
+        self.gap = math.floor(config.timeout / dt + _EPS)
+        self.gap_new = math.floor(config.tentative_timeout / dt + _EPS)
+        self.step_index = -1
+        self._targets = -1
+        self._reset()
+
+    def _reset(self) -> None:
+        self.keys = np.zeros(0, dtype=np.int64)
+        self.state = np.zeros((0, 6))
+        self.covariance = np.zeros((0, 6, 6))
+        self.count = np.zeros(0, dtype=np.int64)
+        self.last = np.zeros(0, dtype=np.int64)
+
+    def step(
+        self,
+        owner: NDArray[np.intp],
+        target: NDArray[np.intp],
+        measured: NDArray[np.float64],
+        three: NDArray[np.bool_],
+        observer: NDArray[np.float64],
+        n_targets: int,
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
+        """Predict every track one step, correct those with a reading now, start new ones,
+        end the stale ones; return the published (owner, target, relative position m),
+        sorted by owner then target."""
+        self.step_index += 1
+        if self._targets != n_targets:  # a new set of targets: no track carries over
+            self._reset()
+            self._targets = n_targets
+        cfg, err = self.config, self.errors
+        (
+            self.keys, self.state, self.covariance, self.count, self.last,
+            p_owner, p_target, p_rel,
+        ) = kernels.track_step(
+            self.keys, self.state, self.covariance, self.count, self.last,
+            np.ascontiguousarray(owner, dtype=np.int64),
+            np.ascontiguousarray(target, dtype=np.int64),
+            np.ascontiguousarray(measured, dtype=np.float64), np.ascontiguousarray(three),
+            np.ascontiguousarray(observer, dtype=np.float64), n_targets, self.step_index,
+            self.dt, cfg.model == "constant_velocity", self.q_pos, cfg.acceleration_noise,
+            cfg.initial_speed**2, err.range_fraction, err.range_fraction_two, err.bearing_std,
+            self.MIN_VARIANCE, self.gap, self.gap_new, cfg.validation_updates,
+        )  # fmt: skip
+        return p_owner.astype(np.intp), p_target.astype(np.intp), p_rel
