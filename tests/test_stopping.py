@@ -112,3 +112,27 @@ def test_a_signal_whose_interrupt_a_library_swallowed_still_stops_the_run(tmp_pa
         run(load_scenario("evasion", ["duration=3"]), tmp_path / "r")
     doc = run_status(tmp_path / "r")
     assert doc["status"] == "interrupted" and doc["steps_run"] == 0  # at its first check
+
+
+
+def test_an_interrupt_inside_a_libraries_exec_still_exits_130(tmp_path):
+    """A signal landing while a library runs ``exec`` of a string (dataclasses, pydantic:
+    code built during the heavy imports) is handled like any other: ``interrupted`` and exit
+    130 from ``python -m shoal.cli``, not a death by SIGINT (CPython's mark of an unhandled
+    KeyboardInterrupt, which a string's ``exec`` leaves even when it is caught)."""
+    (tmp_path / "sitecustomize.py").write_text(
+        "import sys\n"
+        "import shoal.scenario\n"
+        "def builtin_scenarios():\n"
+        "    sys.modules['__main__'].err_console.print('', end='')  # its imports first\n"
+        "    exec('import os, signal, time\\nos.kill(os.getpid(), signal.SIGINT)\\n"
+        "time.sleep(30)')\n"
+        "shoal.scenario.builtin_scenarios = builtin_scenarios\n"
+    )
+    env = {**ENV, "PYTHONPATH": os.pathsep.join([str(tmp_path), ENV["PYTHONPATH"]])}
+    res = subprocess.run(
+        [sys.executable, "-m", "shoal.cli", "scenarios", "--show", "evasion"],
+        capture_output=True, text=True, env=env, timeout=300,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
+    assert (res.returncode, res.stderr.strip()) == (130, "interrupted"), res

@@ -1248,6 +1248,7 @@ def main() -> None:
         sys.exit(code)
     finally:  # ending: a signal now has nothing left to stop
         stopping.install(stopping.quit_now)
+        stopping.forget_handled_interrupt()  # exit 130, not a SIGINT death (its docstring)
 
 
 if __name__ == "__main__":

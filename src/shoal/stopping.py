@@ -30,6 +30,7 @@ __all__ = [
     "catches",
     "descendants",
     "die_with_parent",
+    "forget_handled_interrupt",
     "guard_worker",
     "install",
     "interrupt_once",
@@ -66,6 +67,16 @@ def interrupt_once(signum: int, frame: Any) -> None:
     requested = signal.Signals(signum).name
     install(quit_now)
     raise KeyboardInterrupt(requested)
+
+
+def forget_handled_interrupt() -> None:
+    """Keep the exit code the command chose (130 after ``interrupted``) once it handled a
+    ``KeyboardInterrupt``: CPython marks its "unhandled KeyboardInterrupt" whenever one leaves
+    an ``exec``/``eval`` of a string (a library building code while it is imported:
+    dataclasses, pydantic), even one caught further up, and then ends the process by killing
+    it with SIGINT instead of exiting with the code asked for. Running a string clears the
+    mark (an interrupt that really leaves the command sets it again after this)."""
+    exec("None")  # a constant string: the interpreter clears the mark first
 
 
 def install(handler: Any) -> None:
