@@ -136,3 +136,26 @@ def test_an_interrupt_inside_a_libraries_exec_still_exits_130(tmp_path):
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     assert (res.returncode, res.stderr.strip()) == (130, "interrupted"), res
+
+
+def test_an_interrupt_a_library_turned_into_its_own_error_still_exits_130(tmp_path):
+    """SIGTERM while a library catches the ``KeyboardInterrupt`` and raises its own error
+    (pydantic-core building a schema: a ``SchemaError``): ``interrupted`` and exit 130, not
+    a failed command."""
+    (tmp_path / "sitecustomize.py").write_text(
+        "import os, signal, time\n"
+        "import shoal.scenario\n"
+        "def builtin_scenarios():\n"
+        "    try:\n"
+        "        os.kill(os.getpid(), signal.SIGTERM)\n"
+        "        time.sleep(30)\n"
+        "    except KeyboardInterrupt:\n"
+        "        raise RuntimeError('a schema that could not be built') from None\n"
+        "shoal.scenario.builtin_scenarios = builtin_scenarios\n"
+    )
+    env = {**ENV, "PYTHONPATH": os.pathsep.join([str(tmp_path), ENV["PYTHONPATH"]])}
+    res = subprocess.run(
+        [sys.executable, "-m", "shoal.cli", "scenarios", "--show", "evasion"],
+        capture_output=True, text=True, env=env, timeout=300,
+    )  # fmt: skip
+    assert (res.returncode, res.stderr.strip()) == (130, "interrupted"), res

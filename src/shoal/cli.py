@@ -128,6 +128,9 @@ class ShoalGroup(TyperGroup):
                 raise
             if isinstance(err, BrokenPipeError):  # the reader went away (shoal ... | head)
                 raise typer.Exit(EXIT_FAILED) from None
+            if stopping.requested is not None:  # a library made its own error of the interrupt
+                err_console.print("interrupted", markup=False, highlight=False)
+                raise typer.Exit(EXIT_INTERRUPTED) from None
             code, message, hint = _classify(err)
             _print_error(message, hint)
             raise typer.Exit(code) from None
