@@ -115,26 +115,34 @@ def test_a_signal_whose_interrupt_a_library_swallowed_still_stops_the_run(tmp_pa
 
 
 
+def _scenarios_show(tmp_path: Path, body: str) -> subprocess.CompletedProcess:
+    """``python -m shoal.cli scenarios --show evasion`` with ``builtin_scenarios`` replaced
+    by a function of ``body`` (a ``sitecustomize`` on the path: before shoal's first line)."""
+    (tmp_path / "sitecustomize.py").write_text(
+        "import os, signal, sys, time\n"
+        "import shoal.scenario\n"
+        f"def builtin_scenarios():\n{body}"
+        "shoal.scenario.builtin_scenarios = builtin_scenarios\n"
+    )
+    env = {**ENV, "PYTHONPATH": os.pathsep.join([str(tmp_path), ENV["PYTHONPATH"]])}
+    return subprocess.run(
+        [sys.executable, "-m", "shoal.cli", "scenarios", "--show", "evasion"],
+        capture_output=True, text=True, env=env, timeout=300,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
+
+
 def test_an_interrupt_inside_a_libraries_exec_still_exits_130(tmp_path):
     """A signal landing while a library runs ``exec`` of a string (dataclasses, pydantic:
     code built during the heavy imports) is handled like any other: ``interrupted`` and exit
     130 from ``python -m shoal.cli``, not a death by SIGINT (CPython's mark of an unhandled
     KeyboardInterrupt, which a string's ``exec`` leaves even when it is caught)."""
-    (tmp_path / "sitecustomize.py").write_text(
-        "import sys\n"
-        "import shoal.scenario\n"
-        "def builtin_scenarios():\n"
+    res = _scenarios_show(
+        tmp_path,
         "    sys.modules['__main__'].err_console.print('', end='')  # its imports first\n"
         "    exec('import os, signal, time\\nos.kill(os.getpid(), signal.SIGINT)\\n"
-        "time.sleep(30)')\n"
-        "shoal.scenario.builtin_scenarios = builtin_scenarios\n"
+        "time.sleep(30)')\n",
     )
-    env = {**ENV, "PYTHONPATH": os.pathsep.join([str(tmp_path), ENV["PYTHONPATH"]])}
-    res = subprocess.run(
-        [sys.executable, "-m", "shoal.cli", "scenarios", "--show", "evasion"],
-        capture_output=True, text=True, env=env, timeout=300,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )  # fmt: skip
     assert (res.returncode, res.stderr.strip()) == (130, "interrupted"), res
 
 
@@ -142,20 +150,12 @@ def test_an_interrupt_a_library_turned_into_its_own_error_still_exits_130(tmp_pa
     """SIGTERM while a library catches the ``KeyboardInterrupt`` and raises its own error
     (pydantic-core building a schema: a ``SchemaError``): ``interrupted`` and exit 130, not
     a failed command."""
-    (tmp_path / "sitecustomize.py").write_text(
-        "import os, signal, time\n"
-        "import shoal.scenario\n"
-        "def builtin_scenarios():\n"
+    res = _scenarios_show(
+        tmp_path,
         "    try:\n"
         "        os.kill(os.getpid(), signal.SIGTERM)\n"
         "        time.sleep(30)\n"
         "    except KeyboardInterrupt:\n"
-        "        raise RuntimeError('a schema that could not be built') from None\n"
-        "shoal.scenario.builtin_scenarios = builtin_scenarios\n"
+        "        raise RuntimeError('a schema that could not be built') from None\n",
     )
-    env = {**ENV, "PYTHONPATH": os.pathsep.join([str(tmp_path), ENV["PYTHONPATH"]])}
-    res = subprocess.run(
-        [sys.executable, "-m", "shoal.cli", "scenarios", "--show", "evasion"],
-        capture_output=True, text=True, env=env, timeout=300,
-    )  # fmt: skip
     assert (res.returncode, res.stderr.strip()) == (130, "interrupted"), res
