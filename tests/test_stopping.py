@@ -159,3 +159,24 @@ def test_an_interrupt_a_library_turned_into_its_own_error_still_exits_130(tmp_pa
         "        raise RuntimeError('a schema that could not be built') from None\n",
     )
     assert (res.returncode, res.stderr.strip()) == (130, "interrupted"), res
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_the_interpreter_tears_down_keeps_the_exit_code(tmp_path, sig):
+    """A signal after the command finished, while the interpreter frees its modules (their
+    signals' default actions back): the finished command's exit code, not a death by it."""
+    (tmp_path / "sitecustomize.py").write_text(
+        "import os, time\n"
+        "class _Late:  # freed with the modules, after the signal module's own teardown\n"
+        f"    def __del__(self, kill=os.kill, pid=os.getpid(), sleep=time.sleep):\n"
+        f"        kill(pid, {int(sig)})\n"
+        "        sleep(0.5)\n"
+        "_late = _Late()\n"
+    )
+    env = {**ENV, "PYTHONPATH": os.pathsep.join([str(tmp_path), ENV["PYTHONPATH"]])}
+    res = subprocess.run(
+        [sys.executable, "-m", "shoal.cli", "scenarios"], capture_output=True, text=True,
+        env=env, timeout=300, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
+    assert (res.returncode, res.stderr) == (0, ""), res
+    assert "evasion" in res.stdout

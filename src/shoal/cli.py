@@ -1234,6 +1234,7 @@ def main() -> None:
     """Console entry point: the commands, with the error handling of the module docstring;
     Ctrl-C and SIGTERM stop a command at any moment (:mod:`shoal.stopping`)."""
     stopping.requested = None
+    stopping.hold_at_exit()
     stopping.install(stopping.interrupt_once)
     try:
         app()

@@ -32,6 +32,7 @@ __all__ = [
     "die_with_parent",
     "forget_handled_interrupt",
     "guard_worker",
+    "hold_at_exit",
     "install",
     "interrupt_once",
     "is_command",
@@ -77,6 +78,18 @@ def forget_handled_interrupt() -> None:
     it with SIGINT instead of exiting with the code asked for. Running a string clears the
     mark (an interrupt that really leaves the command sets it again after this)."""
     exec("None")  # a constant string: the interpreter clears the mark first
+
+
+def hold_at_exit() -> None:
+    """From the interpreter's last ``atexit`` callback on, ignore SIGINT and SIGTERM, so
+    that the command's exit code stands: the interpreter puts back the default action of a
+    signal that has a Python handler while it tears its modules down (a second or more with
+    numba and pyarrow loaded), and a signal then would kill the finished command (exit -2
+    or -15, not a word said); an ignored one it leaves ignored. Call it first: ``atexit``
+    runs its callbacks last-registered first."""
+    import atexit
+
+    atexit.register(install, signal.SIG_IGN)
 
 
 def install(handler: Any) -> None:
