@@ -112,3 +112,71 @@ def test_a_signal_whose_interrupt_a_library_swallowed_still_stops_the_run(tmp_pa
         run(load_scenario("evasion", ["duration=3"]), tmp_path / "r")
     doc = run_status(tmp_path / "r")
     assert doc["status"] == "interrupted" and doc["steps_run"] == 0  # at its first check
+
+
+
+def _scenarios_show(tmp_path: Path, body: str) -> subprocess.CompletedProcess:
+    """``python -m shoal.cli scenarios --show evasion`` with ``builtin_scenarios`` replaced
+    by a function of ``body`` (a ``sitecustomize`` on the path: before shoal's first line)."""
+    (tmp_path / "sitecustomize.py").write_text(
+        "import os, signal, sys, time\n"
+        "import shoal.scenario\n"
+        f"def builtin_scenarios():\n{body}"
+        "shoal.scenario.builtin_scenarios = builtin_scenarios\n"
+    )
+    env = {**ENV, "PYTHONPATH": os.pathsep.join([str(tmp_path), ENV["PYTHONPATH"]])}
+    return subprocess.run(
+        [sys.executable, "-m", "shoal.cli", "scenarios", "--show", "evasion"],
+        capture_output=True, text=True, env=env, timeout=300,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
+
+
+def test_an_interrupt_inside_a_libraries_exec_still_exits_130(tmp_path):
+    """A signal landing while a library runs ``exec`` of a string (dataclasses, pydantic:
+    code built during the heavy imports) is handled like any other: ``interrupted`` and exit
+    130 from ``python -m shoal.cli``, not a death by SIGINT (CPython's mark of an unhandled
+    KeyboardInterrupt, which a string's ``exec`` leaves even when it is caught)."""
+    res = _scenarios_show(
+        tmp_path,
+        "    sys.modules['__main__'].err_console.print('', end='')  # its imports first\n"
+        "    exec('import os, signal, time\\nos.kill(os.getpid(), signal.SIGINT)\\n"
+        "time.sleep(30)')\n",
+    )
+    assert (res.returncode, res.stderr.strip()) == (130, "interrupted"), res
+
+
+def test_an_interrupt_a_library_turned_into_its_own_error_still_exits_130(tmp_path):
+    """SIGTERM while a library catches the ``KeyboardInterrupt`` and raises its own error
+    (pydantic-core building a schema: a ``SchemaError``): ``interrupted`` and exit 130, not
+    a failed command."""
+    res = _scenarios_show(
+        tmp_path,
+        "    try:\n"
+        "        os.kill(os.getpid(), signal.SIGTERM)\n"
+        "        time.sleep(30)\n"
+        "    except KeyboardInterrupt:\n"
+        "        raise RuntimeError('a schema that could not be built') from None\n",
+    )
+    assert (res.returncode, res.stderr.strip()) == (130, "interrupted"), res
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_the_interpreter_tears_down_keeps_the_exit_code(tmp_path, sig):
+    """A signal after the command finished, while the interpreter frees its modules (their
+    signals' default actions back): the finished command's exit code, not a death by it."""
+    (tmp_path / "sitecustomize.py").write_text(
+        "import os, time\n"
+        "class _Late:  # freed with the modules, after the signal module's own teardown\n"
+        f"    def __del__(self, kill=os.kill, pid=os.getpid(), sleep=time.sleep):\n"
+        f"        kill(pid, {int(sig)})\n"
+        "        sleep(0.5)\n"
+        "_late = _Late()\n"
+    )
+    env = {**ENV, "PYTHONPATH": os.pathsep.join([str(tmp_path), ENV["PYTHONPATH"]])}
+    res = subprocess.run(
+        [sys.executable, "-m", "shoal.cli", "scenarios"], capture_output=True, text=True,
+        env=env, timeout=300, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
+    assert (res.returncode, res.stderr) == (0, ""), res
+    assert "evasion" in res.stdout

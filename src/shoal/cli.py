@@ -129,6 +129,9 @@ class ShoalGroup(TyperGroup):
                 raise
             if isinstance(err, BrokenPipeError):  # the reader went away (shoal ... | head)
                 raise typer.Exit(EXIT_FAILED) from None
+            if stopping.requested is not None:  # a library made its own error of the interrupt
+                err_console.print("interrupted", markup=False, highlight=False)
+                raise typer.Exit(EXIT_INTERRUPTED) from None
             code, message, hint = _classify(err)
             _print_error(message, hint)
             raise typer.Exit(code) from None
@@ -1322,6 +1325,7 @@ def main() -> None:
     """Console entry point: the commands, with the error handling of the module docstring;
     Ctrl-C and SIGTERM stop a command at any moment (:mod:`shoal.sim.stopping`)."""
     stopping.requested = None
+    stopping.hold_at_exit()
     stopping.install(stopping.interrupt_once)
     try:
         app()
@@ -1339,6 +1343,7 @@ def main() -> None:
         sys.exit(code)
     finally:  # ending: a signal now has nothing left to stop
         stopping.install(stopping.quit_now)
+        stopping.forget_handled_interrupt()  # exit 130, not a SIGINT death (its docstring)
 
 
 if __name__ == "__main__":
