@@ -120,9 +120,9 @@ def _scenarios_show(tmp_path: Path, body: str) -> subprocess.CompletedProcess:
     by a function of ``body`` (a ``sitecustomize`` on the path: before shoal's first line)."""
     (tmp_path / "sitecustomize.py").write_text(
         "import os, signal, sys, time\n"
-        "import shoal.scenario\n"
+        "import shoal.sim.scenario\n"
         f"def builtin_scenarios():\n{body}"
-        "shoal.scenario.builtin_scenarios = builtin_scenarios\n"
+        "shoal.sim.scenario.builtin_scenarios = builtin_scenarios\n"
     )
     env = {**ENV, "PYTHONPATH": os.pathsep.join([str(tmp_path), ENV["PYTHONPATH"]])}
     return subprocess.run(
