@@ -1217,6 +1217,19 @@ def sweep_report_cmd(
     _sweep_report(folder)
 
 
+def _search(run: Any, spec: Any, folder: Path, force: bool, jobs: int | None) -> dict:
+    """Run a resumable search (``optimize`` or ``adversary``); Ctrl-C says what is kept."""
+    try:
+        return run(spec, folder, force=force, jobs=jobs,
+                   log=lambda s: console.print(s, markup=False))  # fmt: skip
+    except KeyboardInterrupt:
+        err_console.print(
+            f"interrupted: the evaluations made are kept in {folder}; the same command resumes",
+            markup=False,
+        )
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+
+
 @app.command("optimize")
 def optimize_cmd(
     spec_file: Annotated[
@@ -1249,15 +1262,7 @@ def optimize_cmd(
     if spec.searcher != "cma":
         _need("optimize", "optimize", ("optuna",))
     folder = out or Path("optimize") / folder_name(spec.name)
-    try:
-        result = optimize(spec, folder, force=force, jobs=jobs,
-                          log=lambda s: console.print(s, markup=False))  # fmt: skip
-    except KeyboardInterrupt:
-        err_console.print(
-            f"interrupted: the evaluations made are kept in {folder}; the same command resumes",
-            markup=False,
-        )
-        raise typer.Exit(EXIT_INTERRUPTED) from None
+    result = _search(optimize, spec, folder, force, jobs)
     if "front" in result:  # several objectives
         console.print(
             f"Pareto front: {len(result['front'])} of {result['evaluations']} evaluations "
@@ -1304,15 +1309,7 @@ def adversary_cmd(
     from shoal.studies.sweeps.adversary import adversary
 
     folder = out or Path("adversary") / folder_name(spec.name)
-    try:
-        result = adversary(spec, folder, force=force, jobs=jobs,
-                           log=lambda s: console.print(s, markup=False))  # fmt: skip
-    except KeyboardInterrupt:
-        err_console.print(
-            f"interrupted: the evaluations made are kept in {folder}; the same command resumes",
-            markup=False,
-        )
-        raise typer.Exit(EXIT_INTERRUPTED) from None
+    result = _search(adversary, spec, folder, force, jobs)
     entries = result["held_out"]["entries"]
     console.print(
         "held-out robustness (mean, min): "
