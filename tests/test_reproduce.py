@@ -181,3 +181,21 @@ def test_the_cli_refuses_an_unknown_sensing_in_one_line(tmp_path):
     assert result.exit_code == 2
     assert "unknown sensing 'raw'" in result.output and "Traceback" not in result.output
     assert not list(tmp_path.glob("*/seed-*"))  # nothing was run
+
+
+def test_the_calibrated_variant_recalibrates_only_the_enlarged_baselines_own_set():
+    from shoal.studies.reproduce import SENSING, with_sensing
+
+    k1 = {}
+    for exp in EXPERIMENTS:
+        got = with_sensing(exp, "calibrated")
+        sc = load_scenario(got.scenario, got.overrides)
+        obstacle = sc.controller.obstacle_separation
+        k1[exp.key] = None if obstacle is None else obstacle.k1
+        if sc.sensing.neighbors.uvdar is not None:
+            assert sc.sensing.neighbors.uvdar.bearing_only
+            assert sc.sensing.interferers.uvdar.bearing_only
+    shipped = load_scenario("enlarged-detection").controller.obstacle_separation.k1
+    assert shipped == 0.0005 and k1["enlarged-detection"] == 0.0002
+    assert all(v is None for k, v in k1.items() if k != "enlarged-detection")
+    assert set(SENSING["calibrated"].experiment_overrides) == {"enlarged-detection"}

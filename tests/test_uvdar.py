@@ -479,6 +479,11 @@ def test_both_engines_see_the_same_filtered_estimates(tmp_path):
         "duration=25",
         "seed=2",
     ]
+    _engines_agree(tmp_path, sets)
+
+
+def _engines_agree(tmp_path, sets):
+    """Both engines write the same tables for ``evasion`` with the overrides ``sets``."""
     tables = {}
     for engine in ("reference", "batch"):
         out = tmp_path / engine
@@ -489,3 +494,82 @@ def test_both_engines_see_the_same_filtered_estimates(tmp_path):
             assert _multiset(table) == _multiset(tables["batch"][name]) and table.num_rows
         else:
             assert _values(table) == _values(tables["batch"][name]), name
+
+
+# -- the reported covariance and bearing-only sightings ----------------------------------------
+
+
+def test_a_larger_reported_covariance_makes_the_filter_trail_further():
+    """UVDAR's filter weights each reading with the covariance the pose calculator reports;
+    reported larger than the readings' spread (the public simulator reports its ellipsoid's
+    semi-axes), it trusts them less and lags an approaching target more."""
+    from shoal.world.sensors import UvdarFilterConfig, UvdarTracks
+
+    lags = []
+    for cov in (None, UvdarErrorConfig(range_fraction=0.3, range_fraction_two=0.6)):
+        cfg = UvdarFilterConfig(validation_updates=0, covariance=cov)
+        tracks = UvdarTracks(cfg, cfg.covariance or UvdarErrorConfig(), DT)
+        for step in range(100):
+            rel = np.array([[20.0 - 0.18 * step, 1.0, 0.0]])
+            _, _, est = _feed(tracks, [True], rel, np.zeros((1, 3)))
+        lags.append(est[0, 0] - rel[0, 0])
+    assert lags[0] > 0.02 and lags[1] > 1.5 * lags[0]
+    scen = load_scenario("evasion", ["sensing.interferers.uvdar.filter={}"])
+    assert "covariance" not in scen.to_yaml()
+
+
+def test_bearing_sightings_are_the_seen_pairs_without_a_full_estimate():
+    from shoal.world.sensors.uvdar import bearing_sightings
+
+    dist = np.array([5.0, 5.0, 5.0, 13.0, 16.0, 5.0])
+    in_view = np.array([True, True, True, True, True, False])
+    # marker draws: all left / one left (two-marker aspect) / none left / all left ...
+    u_mark = np.array([[0.9] * 3, [0.9, 0.0, 0.0], [0.0] * 3, [0.9] * 3, [0.9] * 3, [0.9] * 3])
+    angle = np.zeros(6)  # head-on: two markers visible, the third is not in view
+    seen = np.array([True, False, False, False, False, False])  # the full estimates
+    got = bearing_sightings(dist, in_view, u_mark, angle, seen, 0.05, 15.0)
+    assert got.tolist() == [False, True, False, True, False, False]
+
+
+def test_a_bearing_only_sighting_turns_the_estimate_but_not_its_distance_and_keeps_it():
+    from shoal.world.sensors import UvdarFilterConfig, UvdarTracks
+
+    cfg = UvdarFilterConfig(validation_updates=0, timeout=0.3)
+    tracks = UvdarTracks(cfg, UvdarErrorConfig(), DT)
+    observer = np.zeros((1, 3))
+    for _ in range(5):
+        _feed(tracks, [True], np.array([[8.0, 0.0, 0.0]]), observer)
+    # the target is seen 20 degrees off with a wrong (meaningless) distance, ten times
+    bearing = 3.0 * np.array([[math.cos(0.35), math.sin(0.35), 0.0]])
+    one = np.zeros(1, dtype=np.intp)
+    for _ in range(10):  # longer than the 0.3 s timeout: the sightings keep the track
+        out = tracks.step(one[:0], one[:0], np.zeros((0, 3)), np.zeros(0, bool), observer, 1)
+        owner, _, rel = tracks.bearing_update(one, one, bearing, observer, *out)
+        assert owner.tolist() == [0]
+    angle = math.atan2(rel[0, 1], rel[0, 0])
+    assert 0.3 < angle < 0.36  # turned onto the bearing
+    assert np.linalg.norm(rel[0]) == pytest.approx(8.0, rel=0.05)  # the distance kept
+    # a sighting of an identity without a track is dropped
+    owner, _, _ = tracks.bearing_update(one + 0, one + 1, bearing, observer, *out)
+    assert owner.tolist() == [0]
+
+
+def test_bearing_only_needs_the_filter_and_is_off_by_default():
+    assert "bearing_only" not in load_scenario("evasion").to_yaml()
+    with pytest.raises(ParamsError, match=r"bearing_only needs uvdar\.filter"):
+        load_scenario("evasion", ["sensing.interferers.uvdar.bearing_only=true"])
+    scen = load_scenario(
+        "evasion",
+        ["sensing.interferers.uvdar.filter={}", "sensing.interferers.uvdar.bearing_only=true"],
+    )
+    assert scen.sensing.interferers.uvdar.bearing_only
+
+
+def test_both_engines_see_the_same_bearing_only_corrections(tmp_path):
+    sets = [
+        "sensing.neighbors.uvdar={filter: {}, bearing_only: true, marker_dropout: 0.3}",
+        "sensing.interferers.uvdar={filter: {}, bearing_only: true, marker_dropout: 0.3}",
+        "duration=25",
+        "seed=1",
+    ]
+    _engines_agree(tmp_path, sets)

@@ -29,7 +29,7 @@ from typing import Any, Literal, Self, get_args
 
 import numpy as np
 import yaml
-from pydantic import Field, ValidationError, field_validator, model_validator
+from pydantic import Field, ValidationError, field_validator, model_serializer, model_validator
 
 from shoal.config import (
     MAX_COORDINATE,
@@ -364,6 +364,35 @@ def _size(nbytes: float) -> str:
     return f"{nbytes:.3g} PB"  # pragma: no cover
 
 
+class SafetyAreaConfig(_Model):
+    """A horizontal box the agents' references are kept in: the geofence of the MRS UAV
+    system's safety area (its control manager does not let a reference leave the area), e.g.
+    the paper's 100 m x 200 m meadow of the real flight (docs/uvdar.md, "The meadow").
+
+    Each decided reference is clipped into ``[min, max]`` per horizontal axis before the
+    vehicle tracks it; the swarm rules do not know the area (the paper's do not). Interferers
+    are not held by it.
+    """
+
+    min: tuple[Coordinate, Coordinate] = Field(description="lowest x and y of the area [m]")
+    max: tuple[Coordinate, Coordinate] = Field(description="highest x and y of the area [m]")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> SafetyAreaConfig:
+        if not all(lo < hi for lo, hi in zip(self.min, self.max, strict=True)):
+            raise ValueError(
+                f"safety_area: min {list(self.min)} must be below max {list(self.max)}"
+            )
+        return self
+
+    def clip(self, refs: np.ndarray) -> np.ndarray:
+        """``refs`` (N, 3) m with x and y clipped into the area (a copy)."""
+        out = np.array(refs, dtype=np.float64, copy=True)
+        out[:, 0] = np.clip(out[:, 0], self.min[0], self.max[0])
+        out[:, 1] = np.clip(out[:, 1], self.min[1], self.max[1])
+        return out
+
+
 class WorldConfig(_Model):
     """The world's altitude limits: a ground plane and a ceiling, both optional.
 
@@ -390,11 +419,24 @@ class WorldConfig(_Model):
         description="a generated field of poles (shoal.world.obstacles.ForestConfig); "
         "None: none",
     )
+    safety_area: SafetyAreaConfig | None = Field(
+        None,
+        description="horizontal box the agents' references are clipped into "
+        "(shoal.sim.scenario.SafetyAreaConfig); None: open space",
+    )
     interferers_avoid: bool = Field(
         False,
         description="the interferers steer around the static obstacles (shoal.world.interferers."
         "Interferers.avoid); false: they fly through them (over them, say) [-]",
     )
+
+    # without a safety area the section dumps as before (resolved scenarios read back unchanged)
+    @model_serializer(mode="wrap")
+    def _drop_absent_area(self, handler):  # type: ignore[no-untyped-def]
+        out = handler(self)
+        if isinstance(out, dict) and out.get("safety_area", ...) is None:
+            del out["safety_area"]
+        return out
 
     @property
     def limited(self) -> bool:

@@ -613,6 +613,8 @@ class Simulation:
             if self.planar:
                 refs = refs.copy()
                 refs[:, 2] = self.altitude
+            if sc.world.safety_area is not None:  # the geofence (SafetyAreaConfig)
+                refs = sc.world.safety_area.clip(refs)
             self.vehicle.set_reference(self.state, refs, self.dt)
             self.state = self.vehicle.advance(
                 self.state, sc.timing.physics_dt, self.substeps,

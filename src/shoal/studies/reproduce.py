@@ -134,7 +134,10 @@ _SHOCK_STEPS = {
     3: (
         "the count is the radio-graph eccentricity of the detector: a settled ball of 50 at "
         "2.8 m spacing is 3 hops of 5 m across; the paper's group shape and size are not given "
-        "beyond 'similar to a sphere', and its 5 would need a group about 20 m across"
+        "beyond 'similar to a sphere', and its 5 would need a group about 20 m across. Settled "
+        "under UVDAR's errors instead of ideal sensing (seeds 0-1, measured): 3 hops with the "
+        "filter and the simulator's spread (mean NN 2.82-2.84 m), 4 hops only with the raw "
+        "errors, whose ball is too loose (mean NN 3.37-3.41 m against 2.89)"
     ),
     2: (
         "in a disc of 50 at 3 m spacing the far side is 7 hops of 5 m away: the planar "
@@ -144,7 +147,10 @@ _SHOCK_STEPS = {
 _SPACING_3D = (
     "a ball packs tighter than a disc (more neighbours inside the cohesion range); the swarm "
     "parameters are calibrated on the 3-UAV experiments and not bent to this figure "
-    "(docs/calibration.md)"
+    "(docs/calibration.md). Settled under UVDAR's errors (seeds 0-1, measured) the ball "
+    "loosens: largest NN 3.06-3.10 m with the filter and the simulator's spread, 3.15-3.28 m "
+    "without the filter, 3.9-4.1 m with the raw errors (whose mean, 3.4 m, then misses): the "
+    "paper's kinematic simulation is not said to use UVDAR, so shoal settles it ideally"
 )
 
 
@@ -427,6 +433,9 @@ class Sensing:
     description: str
     overrides: list[str] = field(default_factory=list)
     why: dict[tuple[str, str], str] = field(default_factory=dict)
+    #: overrides of single experiments (by key), after ``overrides``: a baseline's own
+    #: parameters recalibrated under this sensing, the real flight's world
+    experiment_overrides: dict[str, list[str]] = field(default_factory=dict)
 
 
 #: The UVDAR errors at the standard deviation of the public simulator's draws: it draws
@@ -434,6 +443,12 @@ class Sensing:
 #: sight and 0.012 d across it, whose standard deviation per axis is the semi-axis / sqrt(5)
 #: (docs/uvdar.md).
 _SIMULATOR_ERRORS = "{range_fraction: 0.0447, range_fraction_two: 0.0894, bearing_std: 0.0054}"
+
+#: The tail gain k_1S of the enlarged-detection baseline's obstacle set under UVDAR's filtered
+#: estimates (shipped: 0.0005, calibrated with raw readings): with 0.0005 the swarm escapes in
+#: 5 of seeds 0-9, with 0.0003 in none (largest settled distance 7.96 m), with 0.0002 in none
+#: (7.81 m) (docs/calibration.md).
+_UVDAR_OBSTACLE_K1 = 0.0002
 
 #: The experiments whose shipped scenarios localise with UVDAR.
 UVDAR_EXPERIMENTS = ("no-evasion", "enlarged-detection", "evasion", "real-flight")
@@ -505,6 +520,8 @@ SENSING: dict[str, Sensing] = {
             "sensing.interferers.uvdar.filter={}",
             f"sensing.neighbors.uvdar.errors={_SIMULATOR_ERRORS}",
             f"sensing.interferers.uvdar.errors={_SIMULATOR_ERRORS}",
+            "sensing.neighbors.uvdar.bearing_only=true",
+            "sensing.interferers.uvdar.bearing_only=true",
         ],
         {
             ("evasion", "t_ds"): (
@@ -534,6 +551,11 @@ SENSING: dict[str, Sensing] = {
                 "steep branch pushes the subgroups off; with the ideal sensor it settles at 6.0 m"
             ),
         },
+        {
+            # the baseline's strengthened obstacle set recalibrated under UVDAR: a weaker tail
+            # (docs/calibration.md, "Under UVDAR's filtered estimates")
+            "enlarged-detection": [f"controller.obstacle_separation.k1={_UVDAR_OBSTACLE_K1}"],
+        },
     ),
     "ideal": Sensing(
         "the ideal sensor (no UVDAR model)",
@@ -553,7 +575,10 @@ def with_sensing(exp: Experiment, variant: str) -> Experiment:
         else c
         for c in exp.claims
     ]
-    return dataclasses.replace(exp, claims=claims, overrides=[*exp.overrides, *sensing.overrides])
+    extra = sensing.experiment_overrides.get(exp.key, [])
+    return dataclasses.replace(
+        exp, claims=claims, overrides=[*exp.overrides, *sensing.overrides, *extra]
+    )
 
 
 def between_share(pos: np.ndarray, ipos: np.ndarray, reach: float) -> float:

@@ -234,6 +234,20 @@ class UvdarFilterConfig(ConfigModel):
     tentative_timeout: float = Field(
         1.0, ge=0, le=600.0, description="a tentative track unseen longer ends [s] (UVDAR: 1)"
     )
+    covariance: UvdarErrorConfig | None = Field(
+        None,
+        description="the covariance the pose calculator reports with each reading, as "
+        "standard deviations (range_fraction, range_fraction_two, bearing_std); None: the "
+        "readings' own error model (the sensor's errors) [-]",
+    )
+
+    # without a reported covariance the section dumps as before
+    @model_serializer(mode="wrap")
+    def _drop_absent_covariance(self, handler):  # type: ignore[no-untyped-def]
+        out = handler(self)
+        if isinstance(out, dict) and out.get("covariance", ...) is None:
+            del out["covariance"]
+        return out
 
 
 class UvdarConfig(ConfigModel):
@@ -281,19 +295,36 @@ class UvdarConfig(ConfigModel):
         description="a target unseen longer than this must be identified again [s]",
     )
     errors: UvdarErrorConfig = UvdarErrorConfig()
+    bearing_only: bool = Field(
+        False,
+        description="sightings without a full estimate (one marker left, or beyond "
+        "full_range) correct the bearing of the identity's filter track; needs filter [-]",
+    )
     filter: UvdarFilterConfig | None = Field(
         None,
         description="UVDAR's per-identity Kalman filter (published estimates, not raw "
         "readings; UvdarFilterConfig, {} for its defaults); None: raw readings [-]",
     )
 
-    # without a filter the section dumps as before (resolved scenarios read back unchanged)
+    # without bearing-only sightings the section dumps as before
     @model_serializer(mode="wrap")
-    def _drop_absent_filter(self, handler):  # type: ignore[no-untyped-def]
+    def _drop_defaults(self, handler):  # type: ignore[no-untyped-def]
         out = handler(self)
-        if isinstance(out, dict) and out.get("filter", ...) is None:
-            del out["filter"]
+        if isinstance(out, dict):
+            if out.get("filter", ...) is None:
+                del out["filter"]
+            if out.get("bearing_only", ...) is False:
+                del out["bearing_only"]
         return out
+
+    @model_validator(mode="after")
+    def _bearing_needs_filter(self) -> UvdarConfig:
+        if self.bearing_only and self.filter is None:
+            raise ValueError(
+                "uvdar.bearing_only needs uvdar.filter: a bearing without a distance only "
+                "corrects a filter track"
+            )
+        return self
 
     @model_validator(mode="after")
     def _ranges_ordered(self) -> UvdarConfig:
@@ -331,6 +362,28 @@ def detection_probability(
         x = (d[band] - full_range) / (max_range - full_range)
         p[band] = 0.5 * (1.0 + np.cos(np.pi * x))
     return p.reshape(shape)
+
+
+def bearing_sightings(
+    dist: NDArray[np.float64],
+    in_view: NDArray[np.bool_],
+    u_mark: NDArray[np.float64],
+    angle: NDArray[np.float64],
+    seen: NDArray[np.bool_],
+    dropout: float,
+    max_range: float,
+) -> NDArray[np.bool_]:
+    """The pairs seen as a bearing only: in view and closer than ``max_range``, with at least
+    one marker left after the dropout (the same draws ``u_mark`` (P, 3) and aspect ``angle``
+    (P,) rad as the full estimate), but no full estimate (``seen`` false: one marker left, or
+    the detection draw failed between full and maximum range, where the real system sees a
+    single marker). Draws nothing."""
+    left = u_mark >= dropout
+    lo, hi = THREE_MARKER_BAND
+    rem = angle % (np.pi / 2)
+    third = (rem > lo) & (rem < hi)
+    any_left = left[:, 0] | left[:, 1] | (left[:, 2] & third)
+    return in_view & (dist < max_range) & any_left & ~seen
 
 
 class _Headings:
@@ -404,10 +457,14 @@ class UvdarSensor:
         self._last = np.zeros(0, dtype=np.int64)
         self._targets = -1
         self.three = np.zeros(0, dtype=bool)
+        #: the pairs of the last step seen as a bearing only (``bearing_only``)
+        self.bearing = np.zeros(0, dtype=bool)
         self.tracks = (
             None
             if config.filter is None
-            else UvdarTracks(config.filter, config.errors, control_period)
+            else UvdarTracks(
+                config.filter, config.filter.covariance or config.errors, control_period
+            )
         )
 
     def publish(
@@ -424,9 +481,13 @@ class UvdarSensor:
         positions, m)."""
         if self.tracks is None:
             return owner[keep], target[keep], measured[keep]
-        return self.tracks.step(
+        out = self.tracks.step(
             owner[keep], target[keep], measured[keep], self.three[keep], observer, n_targets
         )
+        if self.config.bearing_only:
+            b = self.bearing
+            out = self.tracks.bearing_update(owner[b], target[b], measured[b], observer, *out)
+        return out
 
     def sense(
         self,
@@ -488,6 +549,11 @@ class UvdarSensor:
             seen &= ~self._occluded(owner, target, relative, dist, occluders, same_kind)
         measured = self.error.apply_markers(relative, three, rng)
         self.three = three
+        if cfg.bearing_only:
+            self.bearing = bearing_sightings(
+                dist, in_view, u_mark, np.arccos(cosang), seen, cfg.marker_dropout,
+                self.max_range,
+            )  # fmt: skip
         keep = self._identified(owner, target, seen, n_targets)
         if self.dropout > 0:
             keep &= rng.random(p) >= self.dropout
@@ -610,3 +676,61 @@ class UvdarTracks:
             self.MIN_VARIANCE, self.gap, self.gap_new, cfg.validation_updates,
         )  # fmt: skip
         return p_owner.astype(np.intp), p_target.astype(np.intp), p_rel
+
+    def bearing_update(
+        self,
+        owner: NDArray[np.intp],
+        target: NDArray[np.intp],
+        measured: NDArray[np.float64],
+        observer: NDArray[np.float64],
+        p_owner: NDArray[np.intp],
+        p_target: NDArray[np.intp],
+        p_rel: NDArray[np.float64],
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
+        """Correct the tracks of this step's bearing-only sightings (``measured`` (B, 3): only
+        its direction is used) and return the published rows ``p_*`` of :meth:`step` with
+        those tracks' new estimates.
+
+        A sighting of an identity without a track is dropped, as is one more than 90 degrees
+        off the track's estimate. The measurement is the point along the measured bearing at
+        the track's own estimated distance ``d``, with variance
+        ``(bearing_std d)^2`` across the estimate's line of sight and ``max(d, 1 m)^2 * 1e6``
+        along it (no distance information; the linearisation of a bearing measurement at the
+        estimate, as an extended Kalman filter makes it), so the estimate turns towards the
+        bearing and keeps its distance to first order; the track is kept
+        alive (seen now) but its correction count, which validates it, does not grow.
+        """
+        width = max(self._targets, 1)
+        keys = np.asarray(owner, dtype=np.int64) * width + np.asarray(target, dtype=np.int64)
+        at = np.searchsorted(self.keys, keys)
+        known = at < len(self.keys)
+        known[known] = self.keys[at[known]] == keys[known]
+        cv = self.config.model == "constant_velocity"
+        dims = 6 if cv else 3
+        h = np.eye(3, dims)
+        b_std = self.errors.bearing_std
+        for q in np.flatnonzero(known):
+            k, ob = at[q], owner[q]
+            norm = float(np.linalg.norm(measured[q]))
+            if norm == 0.0:
+                continue
+            u = measured[q] / norm
+            rel = self.state[k, :3] - observer[ob]
+            d = float(np.linalg.norm(rel))
+            if float(u @ rel) <= 0.0:  # the estimate lies behind the bearing: not usable
+                continue
+            v_b = max((b_std * d) ** 2, self.MIN_VARIANCE)
+            v_r = max(d, 1.0) ** 2 * 1e6
+            los = rel / d  # linearised at the estimate, as an extended Kalman filter does
+            r_cov = (v_r - v_b) * np.outer(los, los) + v_b * np.eye(3)
+            z = observer[ob] + u * d
+            p = self.covariance[k, :dims, :dims]
+            s_inv = np.linalg.inv(h @ p @ h.T + r_cov)
+            gain = p @ h.T @ s_inv
+            self.state[k, :dims] = self.state[k, :dims] + gain @ (z - self.state[k, :3])
+            self.covariance[k, :dims, :dims] = (np.eye(dims) - gain @ h) @ p
+            self.last[k] = self.step_index
+        pub = np.asarray(p_owner, dtype=np.int64) * width + np.asarray(p_target, dtype=np.int64)
+        rows = np.searchsorted(self.keys, pub)
+        p_rel = self.state[rows, :3] - observer[p_owner]
+        return p_owner, p_target, p_rel
