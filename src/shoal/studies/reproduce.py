@@ -528,27 +528,43 @@ SENSING: dict[str, Sensing] = {
                 "measured (docs/uvdar.md, 'Detection latency'): the filter's lag explains "
                 "0.14-0.32 s of the paper's 0.9 s; t_ds is 0.1-0.4 s in 8 of seeds 0-9, and "
                 "-0.3 and -0.8 s in the two where an early low estimate falls inside d_E1 first; "
-                "the rest of the paper's delay (image processing, transport, the MPC tracker) "
-                "is given by no source and not added"
+                "weighing the readings with the covariance the public simulator reports (its "
+                "semi-axes) makes the filter trail further, 0.29 s and positive in every seed, "
+                "but then the interferer comes within 4.1 m (docs/calibration.md); the rest of "
+                "the paper's delay (image processing, transport) is given by no source and not "
+                "added, and the tracker's lag (0.09 s) does not enter t_d"
             ),
             ("evasion", "min_interferer_distance"): (
-                "the reaction now comes at the true crossing (t_ds 0.07 s; raw readings "
-                "-1.4 s), so the interferer comes closer than with the raw readings: 5.61 +- "
-                "0.47 m over seeds 0-9, 4.97 m in seed 5, the only one below 5 m (ideal sensor, "
-                "t_ds 0: 5.71 m); the escape gain was calibrated with the raw readings"
+                "the reaction comes at the true crossing (t_ds 0.07 s; raw readings -1.4 s), so "
+                "the interferer comes closer than with the raw readings: 5.61 +- 0.48 m over "
+                "seeds 0-9, 4.96 m in seed 5, the only one below 5 m (ideal sensor: 5.71 m). A "
+                "stronger escape keeps every seed above 5 m from k_E = 17 (worst 5.06 m) but "
+                "takes the chased real-flight swarm past d_E2, whose evasive share then falls "
+                "below 0.95 in some seed (0.939 at 17, 0.900 at 20): no single escape gain "
+                "serves both, shoal keeps 16 (docs/calibration.md)"
+            ),
+            ("no-evasion", "min_agent_distance"): (
+                "2.74 +- 0.14 m (2.48-2.94 m per seed): each UAV averages its separation over its "
+                "neighbours and the interferer, and the steep branch of the calibrated "
+                "separation (below 2.5 m) keeps the UAVs apart with UVDAR's errors as without "
+                "them (ideal: 2.57 m); shoal's tracker lags a commanded acceleration by 0.09 s "
+                "and does not overshoot (scripts/tracker_lag.py), and the MPC tracker's 'slow' "
+                "limit a_max = 1 m/s^2 leaves it at 2.77 m (seeds 0-2): the paper's 1 m needs a "
+                "UAV to overshoot its reference, which neither does"
             ),
             ("no-evasion", "settled_mean"): (
-                "the swarm stays one group around the interferer and settles 4.90 +- 0.43 m "
+                "the swarm stays one group around the interferer and settles 4.92 +- 0.48 m "
                 "from it (mean over the three UAVs), as with the ideal sensor (4.3 m, its "
                 "closest UAV 3.5 m): the calibrated pair equilibrium (l + d_min = 3.5 m) holds "
-                "the interferer, a neighbour in the separation sum, about 3.5 m or more away; "
-                "3 m would need a softer separation that breaks the 50-agent spacing"
+                "the interferer, a neighbour in the separation sum, about 3.5 m or more away "
+                "(with the simulator's reported covariance in the filters 4.48 m, with "
+                "a_max = 1 m/s^2 5.6 m); 3 m would need a softer separation that breaks the "
+                "50-agent spacing"
             ),
             ("enlarged-detection", "escaped"): (
-                "the enlarged set pushes the swarm beyond d_E1 = 8 m in 5 of seeds 0-9 "
-                "(settled 8.35 +- 1.64 m: 6.5-7.2 m in the others), against 4.90 m for "
-                "no-evasion: the interferer divides the swarm (2.5 +- 0.5 subgroups) and the "
-                "steep branch pushes the subgroups off; with the ideal sensor it settles at 6.0 m"
+                "with the obstacle tail recalibrated under UVDAR (k_1S 0.0002) the divided swarm "
+                "settles 6.23 +- 0.61 m away over seeds 0-9; with the shipped 0.0005 "
+                "(calibrated with raw readings) it is pushed beyond d_E1 = 8 m in 5 of them"
             ),
         },
         {
