@@ -265,7 +265,16 @@ def test_replica_draws_are_each_generators_own_stream():
     want_u = np.concatenate([own[0].random((2, 3)), own[2].random((3, 3))])
     want_g = np.concatenate([own[0].standard_normal(2), own[2].standard_normal(3)])
     assert u.tobytes() == want_u.tobytes() and g.tobytes() == want_g.tobytes()
-    assert own[1].random() == draws.generators[1].random()  # replica 1 drew nothing
+    draws.split(np.array([0, 2, 0]))  # replica 1 drew nothing so far: its stream's start
+    assert draws.standard_normal(2).tobytes() == own[1].standard_normal(2).tobytes()
+    draws.split(np.array([4000, 1, 1000]))  # more than the words drawn ahead
+    got = draws.random((5001, 2))
+    want = np.concatenate([g.random((c, 2)) for g, c in zip(own, [4000, 1, 1000], strict=True)])
+    assert got.tobytes() == want.tobytes()
+    draws.split(np.array([3000, 0, 20000]))
+    got = draws.standard_normal(23000)
+    want = np.concatenate([own[0].standard_normal(3000), own[2].standard_normal(20000)])
+    assert got.tobytes() == want.tobytes()  # 23,000 normals reach the ziggurat's tail too
     with pytest.raises(RuntimeError, match="rows per replica"):
         draws.random(4)
 

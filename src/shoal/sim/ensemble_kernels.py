@@ -11,6 +11,8 @@ N <= 64 agents per replica.
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 
 from shoal.jit import jit
@@ -19,6 +21,7 @@ from shoal.onboard.equations import norm3
 __all__ = [
     "replica_counts",
     "replica_cross_pairs",
+    "replica_draw",
     "replica_filter",
     "replica_min_norm",
     "replica_pairs",
@@ -201,3 +204,87 @@ def replica_counts(rows, n, reps):
         last = r
         out[r] += 1
     return out
+
+
+# -- random draws of R replicas from their own streams ---------------------------------------
+
+#: numpy's ziggurat tables of ``Generator.standard_normal`` (numba carries numpy's copy; imported
+#: after :mod:`shoal.jit` has configured numba)
+_zig = importlib.import_module("numba.np.random._constants")
+_WI, _KI, _FI = (np.asarray(t) for t in (_zig.wi_double, _zig.ki_double, _zig.fi_double))
+_NOR_R, _NOR_INV_R = float(_zig.ziggurat_nor_r), float(_zig.ziggurat_nor_inv_r)
+_TO_DOUBLE = 1.0 / 9007199254740992.0  # 2^-53: numpy's next_double from 64 raw bits
+
+
+@jit(inline="always")
+def _double(x):
+    return np.float64(x >> np.uint64(11)) * _TO_DOUBLE
+
+
+@jit
+def _normal(raw, h, t):
+    """numpy's ``random_standard_normal`` on the raw words ``raw[h:t]``: (value, next h), or
+    (0, -1) when they run out before the value is drawn."""
+    while True:
+        if h >= t:
+            return 0.0, -1
+        r = raw[h]
+        h += 1
+        idx = np.intp(r & np.uint64(0xFF))
+        r = r >> np.uint64(8)
+        sign = r & np.uint64(1)
+        rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
+        x = np.float64(rabs) * _WI[idx]
+        if sign == np.uint64(1):
+            x = -x
+        if rabs < _KI[idx]:
+            return x, h
+        if idx == 0:
+            while True:
+                if h + 2 > t:
+                    return 0.0, -1
+                xx = -_NOR_INV_R * np.log1p(-_double(raw[h]))
+                yy = -np.log1p(-_double(raw[h + 1]))
+                h += 2
+                if yy + yy > xx * xx:
+                    if (rabs >> np.uint64(8)) & np.uint64(1):
+                        return -(_NOR_R + xx), h
+                    return _NOR_R + xx, h
+        else:
+            if h >= t:
+                return 0.0, -1
+            u = _double(raw[h])
+            h += 1
+            if (_FI[idx - 1] - _FI[idx]) * u + _FI[idx] < np.exp(-0.5 * x * x):
+                return x, h
+
+
+@jit
+def replica_draw(raw, head, tail, counts, normal, out, first, at):
+    """Replica after replica from ``first``, ``counts[r]`` draws of replica r from its raw
+    64-bit words ``raw[r, head[r]:tail[r]]`` into ``out[at:]``: uniforms as
+    ``Generator.random`` makes them (``normal`` False) or normals as
+    ``Generator.standard_normal`` does, bit for bit; ``head`` advances past what was used.
+
+    Returns ``(r, at)``: ``r = -1`` when every replica drew, else the first replica whose
+    words ran out (its ``head`` untouched; refill it and call again from ``r`` and ``at``).
+    """
+    for r in range(first, counts.size):
+        c = counts[r]
+        h, t = head[r], tail[r]
+        row = raw[r]
+        if not normal:
+            if t - h < c:
+                return r, at
+            for k in range(c):
+                out[at + k] = _double(row[h + k])
+            h += c
+        else:
+            for k in range(c):
+                x, h = _normal(row, h, t)
+                if h < 0:
+                    return r, at
+                out[at + k] = x
+        head[r] = h
+        at += c
+    return -1, at

@@ -57,6 +57,7 @@ from shoal.onboard.params import ParamsError
 from shoal.sim.ensemble_kernels import (
     replica_counts,
     replica_cross_pairs,
+    replica_draw,
     replica_filter,
     replica_pairs,
 )
@@ -219,35 +220,76 @@ class ReplicaDraws:
     sees exactly the calls of its single run (a replica with no rows draws nothing, as a
     draw of size 0 takes nothing from a generator).
 
+    The draws are made in one compiled call for all replicas
+    (:func:`~shoal.sim.ensemble_kernels.replica_draw`, numpy's own arithmetic on the raw words
+    of each replica's PCG64 stream, drawn :data:`WORDS` ahead), so the generators themselves run
+    ahead of the draws: nothing else may draw from them.
+
     Parameters
     ----------
     generators : list of numpy.random.Generator
-        One per replica, in replica order.
+        One per replica (PCG64, as ``numpy.random.default_rng`` makes), in replica order.
     """
+
+    #: raw 64-bit words each replica keeps drawn ahead (more where one draw needs more)
+    WORDS = 1024
 
     def __init__(self, generators: list[np.random.Generator]) -> None:
         self.generators = list(generators)
+        for g in self.generators:
+            if type(g.bit_generator) is not np.random.PCG64:
+                raise TypeError("ReplicaDraws: the replicas' generators must be PCG64")
         self.counts: NDArray[np.int64] | None = None
-        self._methods = {
-            "random": [g.random for g in self.generators],
-            "standard_normal": [g.standard_normal for g in self.generators],
-        }
+        reps = len(self.generators)
+        # each replica's stream, drawn ahead: raw[r, head[r]:tail[r]] are its next words
+        self.raw = np.zeros((reps, self.WORDS), dtype=np.uint64)
+        self.head = np.zeros(reps, dtype=np.int64)
+        self.tail = np.zeros(reps, dtype=np.int64)
 
     def split(self, counts: NDArray[np.int64]) -> None:
         """Rows per replica of the next draws, (R,)."""
         self.counts = counts
 
+    def _refill(self, r: int, need: int) -> None:
+        """Replica ``r``'s unused words moved to the front, the rest of its row (at least
+        ``need`` words in all) drawn from its generator."""
+        h, t = int(self.head[r]), int(self.tail[r])
+        width = self.raw.shape[1]
+        if need > width:
+            width = max(need, 2 * width)
+            self.raw = np.concatenate(
+                [self.raw, np.zeros((len(self.raw), width - self.raw.shape[1]), np.uint64)],
+                axis=1,
+            )
+        row = self.raw[r]
+        row[: t - h] = row[h:t].copy()
+        row[t - h :] = self.generators[r].bit_generator.random_raw(width - (t - h))
+        self.head[r], self.tail[r] = 0, width
+
     def _draw(self, method: str, shape: int | tuple[int, ...]) -> Array:
+        """The draws of every replica, each as its own ``Generator.<method>`` makes them
+        (from words drawn ahead of its stream: :func:`~shoal.sim.ensemble_kernels.replica_draw`)."""
         dims = (shape,) if isinstance(shape, int | np.integer) else tuple(shape)
         counts = self.counts
         if counts is None or int(counts.sum()) != dims[0]:
             raise RuntimeError(f"ReplicaDraws.{method}{dims}: rows per replica not set to match")
         rest = dims[1:]
-        draw = self._methods[method]
-        parts = [draw[r]((c, *rest)) for r, c in enumerate(counts.tolist()) if c]
-        if not parts:
-            return np.empty((0, *rest))
-        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+        width = int(np.prod(rest)) if rest else 1
+        values = np.ascontiguousarray(counts, dtype=np.int64) * width
+        out = np.empty(int(values.sum()))
+        normal = method == "standard_normal"
+        # words a draw needs: one per uniform, about 1.01 per normal
+        need = values + (np.where(values > 0, values // 16 + 4, 0) if normal else 0)
+        for r in np.flatnonzero(self.tail - self.head < need).tolist():
+            self._refill(r, int(need[r]))
+        first, at = 0, 0
+        while True:
+            first, at = replica_draw(
+                self.raw, self.head, self.tail, values, normal, out, first, at
+            )
+            if first < 0:
+                return out.reshape(dims)
+            self._refill(first, 2 * int(self.tail[first] - self.head[first]) + 64)
 
     def random(self, shape: int | tuple[int, ...]) -> Array:
         """Uniform [0, 1) draws, replica by replica (see the class docstring)."""

@@ -20,6 +20,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from shoal.config import MAX_ACCELERATION, MAX_DURATION, MAX_SPEED
+from shoal.jit import jit
 from shoal.world.interferers.base import (
     DEFAULT_SPEED_RATIO,
     Array,
@@ -29,8 +30,9 @@ from shoal.world.interferers.base import (
     StrategyConfig,
     SwarmView,
     Vec3,
+    _own_state,
+    _point_mass_steps,
     acceleration_bound,
-    goal_step,
 )
 from shoal.world.vehicles.base import VehicleState
 
@@ -188,42 +190,82 @@ class WaypointsFleet:
 
     def advance(self, time: float, dt: float, steps: int) -> None:
         """``steps`` physics steps of ``dt`` s from the control step at ``time`` s (the
-        container's clock: reset to ``time``, then summed step by step)."""
-        t = float(time)
-        for _ in range(steps):
-            self._before(t)
-            self.state = goal_step(self.state, self.goal, self.max_speed,
-                                   self.max_acceleration, dt)  # fmt: skip
-            t += dt
-            self._after(t)
+        container's clock: reset to ``time``, then summed step by step), in one compiled call
+        (:func:`_fleet_steps`) but where an arrival test lies within 1e-9 m of the tolerance:
+        that one is decided by ``numpy.linalg.norm`` as :meth:`Waypoints.after_step` decides it.
+        """
+        t, done = float(time), 0
+        self.state = _own_state(self.state)
+        s = self.state
+        unsure = np.zeros(len(self.goal), dtype=np.bool_)
+        while done < steps:
+            n, t = _fleet_steps(
+                s.position, s.velocity, s.acceleration, self.goal, self.index, self.arrived,
+                self.waypoints, self.pauses, self.count, self.start_time, self.max_speed,
+                self.max_acceleration, t, float(dt), steps - done, ARRIVAL_TOLERANCE, unsure,
+            )  # fmt: skip
+            done += n
+            for row in np.flatnonzero(unsure).tolist():
+                wp = self.waypoints[row, self.index[row]]
+                if np.linalg.norm(s.position[row].copy() - wp) <= ARRIVAL_TOLERANCE:
+                    self.arrived[row] = t
+            unsure[:] = False
 
-    def _before(self, t: float) -> None:
-        """:meth:`Waypoints.before_step` of every interferer."""
-        started = t >= self.start_time
-        if not started.any():
-            return
-        k = self.index
-        waiting = ~np.isnan(self.arrived)
-        with np.errstate(invalid="ignore"):
-            move = started & waiting & (k < self.count - 1)
-            move &= t >= self.arrived + self.pauses[self._rows, k]
-        self.index[move] += 1
-        self.arrived[move] = np.nan
-        self.goal[started] = self.waypoints[self._rows[started], self.index[started]]
 
-    def _after(self, t: float) -> None:
-        """:meth:`Waypoints.after_step` of every interferer (arrivals)."""
-        look = np.isnan(self.arrived) & (t >= self.start_time)
-        if not look.any():
-            return
-        rows = self._rows[look]
-        pos = self.state.position[rows]
-        off = pos - self.waypoints[rows, self.index[rows]]
-        dist = np.sqrt(np.einsum("ij,ij->i", off, off))
-        hit = dist <= ARRIVAL_TOLERANCE
-        # near the tolerance, the norm exactly as Waypoints computes it
-        for q in np.flatnonzero(np.abs(dist - ARRIVAL_TOLERANCE) <= 1e-9):
-            row = rows[q]
-            wp = self.waypoints[row, self.index[row]]
-            hit[q] = np.linalg.norm(self.state.position[row].copy() - wp) <= ARRIVAL_TOLERANCE
-        self.arrived[rows[hit]] = t
+@jit(inline="always")
+def _max(a, b):
+    """``numpy.maximum`` of two floats (NaN wins)."""
+    return a if a >= b or a != a else b
+
+
+@jit
+def _fleet_steps(p, v, a, goal, index, arrived, waypoints, pauses, count, start_time, v_max,
+                 a_max, t, dt, steps, tol, unsure):  # fmt: skip
+    """Up to ``steps`` physics steps of the fleet in place, from the container's clock ``t``:
+    each :meth:`Waypoints.before_step`, the goal branch of
+    :meth:`~shoal.world.interferers.base.Interferers.step` (the same arithmetic as
+    :func:`~shoal.world.interferers.base.goal_step`), :meth:`Waypoints.after_step`. Returns
+    (steps done, clock); stops after a step where an arrival test lies within 1e-9 m of
+    ``tol``, those rows flagged in ``unsure`` (their arrival not yet noted)."""
+    k = p.shape[0]
+    v_cmd = np.empty((k, 3))
+    for step in range(steps):
+        for q in range(k):  # before_step
+            if t >= start_time[q]:
+                i = index[q]
+                w = arrived[q]
+                if w == w and i < count[q] - 1 and t >= w + pauses[q, i]:
+                    index[q] = i + 1
+                    arrived[q] = np.nan
+                goal[q] = waypoints[q, index[q]]
+        for q in range(k):  # the goal's braking profile
+            d0, d1, d2 = goal[q, 0] - p[q, 0], goal[q, 1] - p[q, 1], goal[q, 2] - p[q, 2]
+            dist = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            if dist > 0.0:
+                d0, d1, d2 = d0 / dist, d1 / dist, d2 / dist
+            else:
+                d0 = d1 = d2 = 0.0
+            towards = v[q, 0] * d0 + v[q, 1] * d1 + v[q, 2] * d2
+            left = _max(dist - 0.5 * _max(towards, 0.0) * dt, 0.0)
+            brake = a_max[q] * (np.sqrt(dt * dt + 2.0 * left / a_max[q]) - dt)
+            speed = v_max[q] if v_max[q] <= brake or v_max[q] != v_max[q] else brake
+            v_cmd[q, 0], v_cmd[q, 1], v_cmd[q, 2] = d0 * speed, d1 * speed, d2 * speed
+        _point_mass_steps(p, v, a, v_cmd, a_max, v_max, dt, 1)
+        t += dt
+        stop = False
+        for q in range(k):  # after_step
+            if arrived[q] == arrived[q] or t < start_time[q]:
+                continue
+            i = index[q]
+            o0, o1, o2 = p[q, 0] - waypoints[q, i, 0], p[q, 1] - waypoints[q, i, 1], (
+                p[q, 2] - waypoints[q, i, 2]
+            )
+            dist = np.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+            if abs(dist - tol) <= 1e-9:
+                unsure[q] = True
+                stop = True
+            elif dist <= tol:
+                arrived[q] = t
+        if stop:
+            return step + 1, t
+    return steps, t
