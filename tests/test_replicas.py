@@ -131,14 +131,19 @@ def test_the_layout_keeps_ids_apart_and_in_order():
 @pytest.mark.parametrize("engine", ["batch", "reference"])
 def test_replicas_may_differ_in_their_onboard_parameters(engine, tmp_path):
     """A gain sweep or an optimiser's population: one simulation, each replica its gains."""
-    gains = [(12.0, 2.0), (30.0, 2.0), (12.0, 2.0), (6.0, 4.0)]
+    gains = [(12.0, 2.0), (30.0, 2.0), (12.0, 2.0), (12.0, 2.0), (6.0, 4.0), (6.0, 4.0)]
     scenarios = [
         load_scenario("evasion", [
             "duration=6", f"seed={k}", f"engine={engine}", f"params.escape.k={k_e}",
             f"params.passive.gain={g}", "radio.drop_probability=0.3",
+            f"params.following.d={1.0 + k % 2}", f"params.escape.d_e2={12.0 if k == 5 else 10.0}",
         ])
         for k, (k_e, g) in enumerate(gains)
     ]  # fmt: skip
+    if engine == "batch":  # one controller for the first five (their own parameter rows), one
+        # for the last (its escape distance d_E2 is the protocol's: shared within a controller)
+        sim = Simulation(scenarios)
+        assert [len(o.controller._rows) for o in sim.onboard.onboards] == [5, 1]
     folders = [tmp_path / f"replica-{k}" for k in range(len(scenarios))]
     for k, (sc, res) in enumerate(zip(scenarios, run_replicas(scenarios, folders), strict=True)):
         _assert_same_metrics(run(sc, out_dir=tmp_path / f"single-{k}").metrics, res.metrics)

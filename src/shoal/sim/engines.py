@@ -18,7 +18,7 @@ ground truth stays on the simulator's side. This module is glue, not a controlle
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -83,10 +83,15 @@ class BatchOnboard(Onboard):
     """All agents in one :class:`~shoal.onboard.batch.BatchController`."""
 
     def __init__(
-        self, n: int, params: SwarmParams, config: ControllerConfig, events: bool = True
+        self,
+        n: int,
+        params: SwarmParams,
+        config: ControllerConfig,
+        events: bool = True,
+        rows: Sequence[tuple[int, int, SwarmParams]] | None = None,
     ) -> None:
         self.n = n
-        self.controller = BatchController(n, params, config, events=events)
+        self.controller = BatchController(n, params, config, events=events, rows=rows)
 
     def decide(
         self, positions: Array, velocities: Array, obs: Observations, inbox: Inbox

@@ -53,6 +53,7 @@ from shoal.boundary import (
     Observations,
     ProtocolEvents,
 )
+from shoal.onboard.batch.engine import shared_params
 from shoal.onboard.params import ParamsError
 from shoal.sim.ensemble_kernels import (
     replica_counts,
@@ -134,11 +135,13 @@ def shape_key(scenario: Scenario) -> str:
 
 
 def params_groups(scenarios: Sequence[Scenario]) -> list[list[int]]:
-    """Replicas grouped by their ``params`` values (in order of first appearance): each
-    group decides in one :class:`~shoal.onboard.batch.BatchController`."""
+    """Replicas grouped by the ``params`` values one batch controller shares
+    (:func:`~shoal.onboard.batch.engine.shared_params`; in order of first appearance): each
+    group decides in one :class:`~shoal.onboard.batch.BatchController`, whose force
+    computation gives each replica its own values (gains, distances)."""
     groups: dict[str, list[int]] = {}
     for k, sc in enumerate(scenarios):
-        groups.setdefault(sc.params.model_dump_json(), []).append(k)
+        groups.setdefault(shared_params(sc.params), []).append(k)
     return list(groups.values())
 
 

@@ -498,7 +498,7 @@ class Simulation:
         vector = reps > 1 and vector_sensing(sc)
         if self.engine == "batch":
             groups = params_groups(self.scenarios)
-            onboards = [self._batch(self.scenarios[g[0]].params, len(g)) for g in groups]
+            onboards = [self._batch([self.scenarios[r].params for r in g]) for g in groups]
             self.onboard = (
                 onboards[0] if len(groups) == 1 else GroupedOnboard(onboards, groups, self.layout)
             )
@@ -531,14 +531,29 @@ class Simulation:
                 for g, s in zip(self._radio_rngs, self._searches, strict=True)
             ])  # fmt: skip
 
-    def _batch(self, params: SwarmParams, replicas: int) -> BatchOnboard:
-        """The batch engine of ``replicas`` replicas with these ``params``."""
+    def _batch(self, params: list[SwarmParams]) -> BatchOnboard:
+        """The batch engine of replicas with these ``params`` (one each, equal in
+        :func:`~shoal.onboard.batch.engine.shared_params`): one controller whose force
+        computation reads each run of replicas with equal values from its own parameter row."""
         n = self.n
-        if self.replicas > 1:  # the protocol's bounds of one replica's swarm, not of R * N
-            proto = params.protocol
-            fixed = {"max_origins": proto.origin_bound(n), "max_accepted": proto.accept_bound(n)}
-            params = params.model_copy(update={"protocol": proto.model_copy(update=fixed)})
-        return BatchOnboard(n * replicas, params, self.scenario.controller, events=self.events)
+
+        def fixed(p: SwarmParams) -> SwarmParams:
+            if self.replicas == 1:
+                return p
+            # the protocol's bounds of one replica's swarm, not of R * N
+            proto = p.protocol
+            bounds = {"max_origins": proto.origin_bound(n), "max_accepted": proto.accept_bound(n)}
+            return p.model_copy(update={"protocol": proto.model_copy(update=bounds)})
+
+        rows, first = [], 0
+        for k in range(1, len(params) + 1):
+            if k == len(params) or params[k] != params[first]:
+                rows.append((first * n, k * n, fixed(params[first])))
+                first = k
+        return BatchOnboard(
+            n * len(params), rows[0][2], self.scenario.controller, events=self.events,
+            rows=rows if len(rows) > 1 else None,
+        )  # fmt: skip
 
     def _settle(self, duration: float) -> None:
         """Flock without interferers for ``duration`` s (the same phases as :meth:`step`,

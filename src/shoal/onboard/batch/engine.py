@@ -17,6 +17,9 @@ the onboard software is the same as on the reference path, only the loop is comp
 
 from __future__ import annotations
 
+import json
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -33,6 +36,8 @@ from shoal.jit import threads
 from shoal.onboard import forces
 from shoal.onboard.batch.estimation import FilterBank
 from shoal.onboard.batch.forces import (
+    ForceParams,
+    ForceSets,
     SeparationSet,
     force_params,
     mode_forces,
@@ -45,7 +50,7 @@ from shoal.onboard.controller import ControllerConfig, anticipation_args
 from shoal.onboard.params import SwarmParams
 from shoal.onboard.sharing import share_batch
 
-__all__ = ["BatchController"]
+__all__ = ["BatchController", "force_rows", "shared_params"]
 
 
 class BatchController:
@@ -53,6 +58,12 @@ class BatchController:
 
     ``events``: whether :meth:`step` reports protocol events (for the event log); without
     them the protocol decides the same and reports nothing.
+
+    ``rows``: per-agent parameter rows of the force computation, as runs of agents
+    ``(start, stop, params)`` that cover ``0..N-1`` in order (replicas of a gain sweep or an
+    optimiser's population in one controller); each run's force constants are built from its
+    ``params`` (:func:`force_rows`: whatever :func:`force_params` reads), everything else
+    from ``params``, which they must match in :func:`shared_params`. None: ``params`` for all.
     """
 
     def __init__(
@@ -61,14 +72,14 @@ class BatchController:
         params: SwarmParams | None = None,
         config: ControllerConfig | None = None,
         events: bool = True,
+        rows: Sequence[tuple[int, int, SwarmParams]] | None = None,
     ) -> None:
         self.n = n = int(n_agents)
         self.params = params or SwarmParams()
         self.config = config or ControllerConfig()
         self.events = events
         self.dropped = 0  #: readings the input contract dropped so far (shoal.onboard.contract)
-        self._prm, self._sets = force_params(self.params, self.config)
-        self._desired_k = forces.desired_coefficients(self.config.control_period, self.params)
+        self._rows = force_rows(n, self.params, self.config, rows)
         static = self.config.static_obstacles
         self._static_set = None if static is None else SeparationSet.of(static)
         self.estimator = FilterBank(n, self.config.estimator)
@@ -131,28 +142,81 @@ class BatchController:
                 p.escape.d_e1, p.escape.d_e2, modes == Mode.PASSIVE,
             )  # fmt: skip
             events = _merge_events(events, signalled)
-        total, desired = mode_forces(
-            np.ascontiguousarray(positions, dtype=np.float64), vel, modes, o_start, rel, nvel,
-            relative, i_start, irel, self._prm, *self._sets, cfg.interferer_as_obstacle,
-            *self._desired_k,
-            threads(), cfg.separation_aggregation == "sum",
-            0.0 if cfg.separation_priority is None else cfg.separation_priority / p.k_pa,
-            cfg.separation_braking or 0.0, cfg.separation_braking_deadband,
-            cfg.priority_first == "escape", cfg.separation_braking_reaction,
-            cfg.priority_first == "larger",
-            cfg.separation_braking_deadband_kind == "quadrature",
-            *(anticipation_args(cfg) or (0.0, 1.0, 1.0, 0.1, 0.0)),
-        )  # fmt: skip
-        if self._static_set is not None and obs.obstacle_rel is not None and len(obs.obstacle_rel):
+        pos = np.ascontiguousarray(positions, dtype=np.float64)
+        static = self._static_set is not None and obs.obstacle_rel is not None
+        if static and len(obs.obstacle_rel):  # type: ignore[arg-type]
             assert obs.obstacle_owner is not None
+            s_start = row_starts(obs.obstacle_owner, n)
             srel = np.ascontiguousarray(obs.obstacle_rel, dtype=np.float64).reshape(-1, 3)
-            static_obstacle_forces(
-                np.ascontiguousarray(positions, dtype=np.float64), vel, total, desired,
-                row_starts(obs.obstacle_owner, n), srel, self._prm, self._static_set,
-                *self._desired_k, cfg.static_obstacles_mode == "slide",
-                cfg.static_obstacles_braking or 0.0,
+        else:
+            static = False
+        parts = []
+        for a, b, prm, sets, desired_k, k_pa in self._rows:
+            whole = a == 0 and b == n
+            o, i = (o_start, i_start) if whole else (o_start[a : b + 1], i_start[a : b + 1])
+            ro, ri = slice(int(o[0]), int(o[-1])), slice(int(i[0]), int(i[-1]))
+            total, desired = mode_forces(
+                pos[a:b], vel[a:b], modes[a:b], o - o[0], rel[ro], nvel[ro], relative,
+                i - i[0], irel[ri], prm, *sets, cfg.interferer_as_obstacle, *desired_k,
+                threads(), cfg.separation_aggregation == "sum",
+                0.0 if cfg.separation_priority is None else cfg.separation_priority / k_pa,
+                cfg.separation_braking or 0.0, cfg.separation_braking_deadband,
+                cfg.priority_first == "escape", cfg.separation_braking_reaction,
+                cfg.priority_first == "larger",
+                cfg.separation_braking_deadband_kind == "quadrature",
+                *(anticipation_args(cfg) or (0.0, 1.0, 1.0, 0.1, 0.0)),
             )  # fmt: skip
+            if static:
+                s = s_start if whole else s_start[a : b + 1]
+                static_obstacle_forces(
+                    pos[a:b], vel[a:b], total, desired, s - s[0],
+                    srel[int(s[0]) : int(s[-1])], prm, self._static_set, *desired_k,
+                    cfg.static_obstacles_mode == "slide", cfg.static_obstacles_braking or 0.0,
+                )  # fmt: skip
+            parts.append((total, desired))
+        if len(parts) > 1:
+            total = np.concatenate([t for t, _ in parts])
+            desired = np.concatenate([d for _, d in parts])
         return Decision(desired, modes, messages, events, total)
+
+
+def shared_params(params: SwarmParams) -> str:
+    """What the replicas deciding in one :class:`BatchController` share, as JSON: every value
+    but those of the force computation's per-agent rows (:func:`force_rows`). The alarm
+    protocol's rules and the escape distances (read by the protocol and the implicit rules)
+    are shared."""
+    return json.dumps({
+        "protocol": params.protocol.model_dump(mode="json"),
+        "d_e1": params.escape.d_e1, "d_e2": params.escape.d_e2,
+    }, sort_keys=True)  # fmt: skip
+
+
+def force_rows(
+    n: int,
+    params: SwarmParams,
+    config: ControllerConfig,
+    rows: Sequence[tuple[int, int, SwarmParams]] | None = None,
+) -> list[tuple[int, int, ForceParams, ForceSets, tuple[float, float, float], float]]:
+    """The force computation's parameter rows: ``(start, stop, ForceParams, ForceSets,
+    desired_coefficients, k_pa)`` per run of agents (one run of all N without ``rows``)."""
+    runs = [(0, n, params)] if rows is None else list(rows)
+    stops = [0, *(b for _, b, _ in runs)]
+    if [a for a, _, _ in runs] != stops[:-1] or stops[-1] != n or any(
+        b <= a for a, b, _ in runs if n
+    ):
+        raise ValueError(f"rows: runs of agents that cover 0..{n - 1} in order, got {runs!r}")
+    key = shared_params(params)
+    out = []
+    for a, b, p in runs:
+        if shared_params(p) != key:
+            raise ValueError(
+                f"rows: agents {a}..{b - 1} differ from params in the protocol or the escape "
+                "distances (those are shared: shared_params)"
+            )
+        prm, sets = force_params(p, config)
+        out.append((a, b, prm, sets, forces.desired_coefficients(config.control_period, p),
+                    p.k_pa))  # fmt: skip
+    return out
 
 
 def _merge_events(first: ProtocolEvents, then: ProtocolEvents) -> ProtocolEvents:
