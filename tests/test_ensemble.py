@@ -370,3 +370,24 @@ def test_replicas_may_differ_in_their_interferers_settings():
 
     with pytest.raises(ParamsError, match="the number of interferers"):
         Ensemble([waypoints[0], Scenario.from_dict(data)])
+
+
+def test_replica_search_of_large_swarms_is_each_replicas_cell_list():
+    """Above VECTOR_AGENTS one cell list over the shifted replicas: each replica's pairs,
+    order and relative vectors are its own cell list's, none across replicas."""
+    rng = np.random.default_rng(3)
+    n, reps = 90, 4
+    pos = rng.uniform(-12.0, 12.0, size=(n * reps, 3))  # the replicas overlap in space
+    pos[n : 2 * n, 2] = 0.0  # one flat swarm
+    search = ReplicaSearch(n)
+    for step in range(3):
+        pos += rng.normal(0.0, 0.4 * step, size=pos.shape)  # a Verlet list, then a new search
+        for radius in (5.0, 3.0):
+            i, j, rel = search.pairs_relative(pos, radius)
+            assert np.all(i // n == j // n)
+            for r in range(reps):
+                mine = i // n == r
+                ci, cj, crel = CellListSearch().pairs_relative(pos[r * n : (r + 1) * n], radius)
+                np.testing.assert_array_equal(i[mine] - r * n, ci)
+                np.testing.assert_array_equal(j[mine] - r * n, cj)
+                assert rel[mine].tobytes() == crel.tobytes()

@@ -14,20 +14,20 @@ run. A single run is R = 1. This module holds the replica-aware parts the simula
   (:class:`ReplicaDraws`), and the results are concatenated;
 * geometry: :class:`ReplicaSearch` returns the pairs within a radius of every replica at
   once, with the inclusion test and the order of :class:`~shoal.world.neighbors.CellListSearch`
-  (brute force within a replica, for N <= :data:`VECTOR_AGENTS`); no pair links two
-  replicas;
+  (brute force within a replica for N <= :data:`VECTOR_AGENTS`, else one cell list over
+  the replicas each shifted apart); no pair links two replicas;
 * sensing and radio: :class:`ReplicaSensing` and :class:`ReplicaRadio` are
   :class:`~shoal.world.sensors.Sensing` and :class:`~shoal.world.radio.ArrayRadio` over the R * N
   rows with that search and split draws;
 * the parts a replica keeps to itself (:class:`Parts`): where a world part is not
-  vectorised (larger swarms, other error models, a bandwidth-limited or signed radio,
+  vectorised (other error models, a bandwidth-limited or signed radio,
   hostile transmitters, GNSS-like fixes, faults, static obstacles, the per-agent engine,
   the recorder of a run folder), each replica has its own object and the part splits the
   step's arrays by replica (:class:`Layout`) and joins the answers;
 * decide: one :class:`~shoal.onboard.batch.BatchController` over the R * N agents, every agent
-  with its replica's parameter values; agent ids in messages are global
-  (:meth:`Layout.to_global`), which the protocol only compares within a replica; the
-  protocol's bounds that depend on the swarm size are those of N;
+  with its replica's parameter values (per-agent parameter rows of the force computation);
+  agent ids in messages are global (:meth:`Layout.to_global`), which the protocol only
+  compares within a replica; the protocol's bounds that depend on the swarm size are N's;
 * record: :class:`ReplicaMetrics` measures every replica's step in one compiled call when no
   replica writes a run folder or a plug-in metric; otherwise one
   :class:`~shoal.sim.recording.Recorder` per replica.
@@ -67,7 +67,7 @@ from shoal.sim.metrics.core import replica_measure
 from shoal.sim.scenario import Scenario
 from shoal.world.interferers import Interferers
 from shoal.world.interferers.waypoints import Waypoints, WaypointsFleet
-from shoal.world.neighbors import NeighborSearch, relative_vectors
+from shoal.world.neighbors import CellListSearch, NeighborSearch, relative_vectors
 from shoal.world.radio import ArrayRadio
 from shoal.world.sensors import Sensing
 from shoal.world.vehicles import VehicleState
@@ -90,9 +90,10 @@ __all__ = [
 
 Array = NDArray[np.float64]
 
-#: Largest swarm per replica whose sensing, radio and metrics run vectorised over the
-#: replicas (their pair search is brute force within a replica); larger swarms keep one
-#: sensor, radio and recorder per replica (each with its cell list).
+#: Largest swarm per replica whose pair search is brute force within a replica and whose
+#: metrics are measured together (:class:`ReplicaMetrics`); larger swarms search in one cell
+#: list keyed by replica (:class:`ReplicaSearch`) and keep one recorder per replica. Also
+#: the most interferers per replica that are sensed together.
 VECTOR_AGENTS = 64
 #: Scenario fields that may differ between the replicas of one ensemble: the seed, the
 #: interferers' settings (as long as every replica has as many: each builds its own) and the
@@ -189,8 +190,9 @@ def check_shapes(scenarios: Sequence[Scenario]) -> None:
 
 
 def vector_sensing(sc: Scenario) -> bool:
-    """Whether the replicas of ``sc``'s shape sense in one :class:`ReplicaSensing`."""
-    if sc.swarm.count > VECTOR_AGENTS or len(sc.interferers) > VECTOR_AGENTS:
+    """Whether the replicas of ``sc``'s shape sense in one :class:`ReplicaSensing` (any swarm
+    size: :class:`ReplicaSearch`; at most :data:`VECTOR_AGENTS` interferers per replica)."""
+    if len(sc.interferers) > VECTOR_AGENTS:
         return False
     for name in ("neighbors", "interferers"):
         sensor = getattr(sc.sensing, name)
@@ -203,7 +205,6 @@ def vector_radio(sc: Scenario, engine: str) -> bool:
     """Whether the replicas of ``sc``'s shape share one :class:`ReplicaRadio`."""
     return (
         engine == "batch"
-        and sc.swarm.count <= VECTOR_AGENTS
         and sc.radio.bandwidth_bps is None
         and sc.radio.signing_key is None
         and not sc.hostile
@@ -315,6 +316,14 @@ class ReplicaSearch(NeighborSearch):
     (:func:`~shoal.sim.ensemble_kernels.replica_filter`). The same pairs in the same order either
     way.
 
+    Above :data:`VECTOR_AGENTS` agents per replica the search is one
+    :class:`~shoal.world.neighbors.CellListSearch` (its own Verlet list) over every replica's
+    agents, each replica moved along x by its own offset (``r`` times a span wider than the
+    whole swarm's extent plus twice the radius, so no cell and no pair joins two replicas);
+    its pairs at the radius plus :data:`SHIFT_MARGIN` are then filtered with the exact test on
+    the true positions (:func:`~shoal.sim.ensemble_kernels.replica_filter`): the same pairs in
+    the same order.
+
     Parameters
     ----------
     n : int
@@ -323,12 +332,31 @@ class ReplicaSearch(NeighborSearch):
         Verlet skin, m (0: search at every query).
     """
 
+    #: what the shifted coordinates' rounding may add to a distance, m (coordinates below 1e6 m)
+    SHIFT_MARGIN = 1e-6
+
     def __init__(self, n: int, skin: float = 3.0) -> None:
         self.n = int(n)
         self.skin = float(skin)
         self._key: tuple[Array, float] | None = None
         self._value: tuple[NDArray[np.intp], NDArray[np.intp], Array] | None = None
         self._wide: dict[float, tuple[Array, NDArray[np.intp], NDArray[np.intp]]] = {}
+        self._cells = CellListSearch(self.skin) if self.n > VECTOR_AGENTS else None
+        self._span = 0.0  # the offset between two replicas' shifted positions, m
+
+    def _cell_pairs(self, pos: Array, radius: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """The pairs of the replicas' shifted positions within ``radius + SHIFT_MARGIN``."""
+        assert self._cells is not None
+        x = pos[:, 0]
+        extent = float(x.max() - x.min()) if len(x) else 0.0
+        need = extent + 2.0 * (radius + self.skin) + 1.0
+        if not need <= self._span:  # grows only (a fixed shift keeps the cell list's Verlet list)
+            if not np.isfinite(need):
+                raise ValueError("ReplicaSearch: agent positions are not finite")
+            self._span = 2.0 * need
+        shifted = pos.copy()
+        shifted[:, 0] += np.repeat(np.arange(len(pos) // self.n) * self._span, self.n)
+        return self._cells.pairs(shifted, radius + self.SHIFT_MARGIN)
 
     def pairs_relative(
         self, positions: Array, radius: float
@@ -339,7 +367,10 @@ class ReplicaSearch(NeighborSearch):
         if key is not None and key[1] == radius and np.array_equal(key[0], pos):
             assert self._value is not None
             return self._value
-        if self.skin <= 0:
+        if self._cells is not None:
+            wi, wj = self._cell_pairs(pos, radius)
+            self._value = replica_filter(pos, wi, wj, radius)
+        elif self.skin <= 0:
             self._value = replica_pairs(pos, self.n, radius)
         else:
             wide = self._wide.get(radius)
