@@ -201,8 +201,10 @@ def force_rows(
     desired_coefficients, k_pa)`` per run of agents (one run of all N without ``rows``)."""
     runs = [(0, n, params)] if rows is None else list(rows)
     stops = [0, *(b for _, b, _ in runs)]
-    if [a for a, _, _ in runs] != stops[:-1] or stops[-1] != n or any(
-        b <= a for a, b, _ in runs if n
+    if (
+        [a for a, _, _ in runs] != stops[:-1]
+        or stops[-1] != n
+        or any(b <= a for a, b, _ in runs if n)
     ):
         raise ValueError(f"rows: runs of agents that cover 0..{n - 1} in order, got {runs!r}")
     key = shared_params(params)

@@ -46,6 +46,7 @@ from shoal.world.vehicles.kernels import clamp3, own_rows
 
 __all__ = [
     "DEFAULT_SPEED_RATIO",
+    "FleetSteering",
     "GoalCommand",
     "Interferers",
     "OwnState",
@@ -224,6 +225,26 @@ class GoalCommand(NamedTuple):
 
 #: What :meth:`Strategy.command` returns.
 Steering = VelocityCommand | GoalCommand
+
+
+class FleetSteering(NamedTuple):
+    """The steering of K interferers at once (what a strategy's ``fleet_command`` may return
+    instead of K :data:`Steering` objects): interferer k steers to ``goal[k]`` where
+    ``use_goal[k]`` (a :class:`GoalCommand`), else by ``velocity[k]`` (a
+    :class:`VelocityCommand`).
+
+    Attributes
+    ----------
+    use_goal : ndarray of bool, shape (K,)
+    goal : ndarray, shape (K, 3)
+        Goal points, m (read where ``use_goal``).
+    velocity : ndarray, shape (K, 3)
+        Velocities, m/s (read elsewhere).
+    """
+
+    use_goal: NDArray[np.bool_]
+    goal: Array
+    velocity: Array
 
 
 # -- the strategy interface ---------------------------------------------------------------------
@@ -652,16 +673,27 @@ class Interferers:
         ``swarm`` / ``velocities`` (m, m/s); the interferers of a strategy class with a
         ``fleet_command`` are commanded together (the same steering)."""
         self.time = float(time)
-        classes: dict[type, list[int]] = {}
-        for i, s in enumerate(self.strategies):
-            classes.setdefault(type(s), []).append(i)
-        for kind, idx in classes.items():
-            rows = np.asarray(idx, dtype=np.int64)
+        fleets = getattr(self, "_fleets", None)
+        if fleets is None:  # the strategies by class, once
+            classes: dict[type, list[int]] = {}
+            for i, s in enumerate(self.strategies):
+                classes.setdefault(type(s), []).append(i)
+            fleets = self._fleets = [
+                (kind, idx, np.asarray(idx, dtype=np.int64), [self.strategies[i] for i in idx])
+                for kind, idx in classes.items()
+            ]
+        for kind, idx, rows, strategies in fleets:
             fleet = getattr(kind, "fleet_command", None)
             steers = None if fleet is None else fleet(
-                [self.strategies[i] for i in idx], self.time, self.state.position[rows],
-                swarm, velocities, lo[rows], hi[rows],
+                strategies, self.time, self.state.position[rows], swarm, velocities, lo[rows],
+                hi[rows],
             )  # fmt: skip
+            if isinstance(steers, FleetSteering):
+                g = steers.use_goal
+                self._use_goal[rows] = g
+                self._goal[rows[g]] = steers.goal[g]
+                self._v_cmd[rows[~g]] = steers.velocity[~g]
+                continue
             if steers is None:
                 steers = [
                     self.strategies[i].command(

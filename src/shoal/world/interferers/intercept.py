@@ -25,7 +25,13 @@ from pydantic import Field
 
 from shoal.jit import jit
 from shoal.world.interferers.base import Array, SwarmView
-from shoal.world.interferers.pursuit import Chase, ChaseConfig, nearest_row, nearest_rows
+from shoal.world.interferers.pursuit import (
+    Chase,
+    ChaseConfig,
+    _fleet_table,
+    nearest_row,
+    nearest_rows,
+)
 
 __all__ = ["Intercept", "InterceptInterferer", "intercept_point", "intercept_points"]
 
@@ -137,7 +143,7 @@ class Intercept(Chase):
     @classmethod
     def aims(cls, strategies, positions, swarm, velocities, lo, hi):  # type: ignore[no-untyped-def]
         """Where each one's nearest agent will be."""
-        speed = np.array([s.max_speed for s in strategies], dtype=float)
+        speed = _fleet_table(tuple(strategies))[3]
         targets = nearest_rows(positions, swarm, lo, hi)
         return intercept_points(positions, swarm, velocities, targets, speed)
 

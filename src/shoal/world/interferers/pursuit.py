@@ -29,6 +29,7 @@ from shoal.jit import jit
 from shoal.world.interferers.base import (
     DEFAULT_SPEED_RATIO,
     Array,
+    FleetSteering,
     GoalCommand,
     OwnState,
     Steering,
@@ -117,8 +118,9 @@ def nearest_rows(positions, swarm, lo, hi):
 
 
 @functools.lru_cache(maxsize=64)
-def _fleet_table(strategies: tuple[Chase, ...]) -> tuple[Array, Array, NDArray, Array]:
-    """Start and stop times (s; no stop: inf), level flags and speeds (m/s) of chasers."""
+def _fleet_table(strategies: tuple[Chase, ...]) -> tuple[Array, Array, NDArray, Array, Array]:
+    """Start and stop times (s; no stop: inf), level flags, speeds (m/s) and start points
+    (K, 3) m of chasers."""
     return (
         np.array([s.config.start_time for s in strategies], dtype=float),
         np.array(
@@ -126,6 +128,7 @@ def _fleet_table(strategies: tuple[Chase, ...]) -> tuple[Array, Array, NDArray, 
         ),
         np.array([getattr(s.config, "level", True) for s in strategies], dtype=np.bool_),
         np.array([s.max_speed for s in strategies], dtype=float),
+        np.array([s.start for s in strategies], dtype=float).reshape(-1, 3),
     )
 
 
@@ -217,25 +220,22 @@ class Chase(Strategy):
     @classmethod
     def fleet_command(cls, strategies: list, time: float, positions: Array, swarm: Array,
                       velocities: Array, lo: NDArray[np.int64],
-                      hi: NDArray[np.int64]) -> list[Steering] | None:  # fmt: skip
+                      hi: NDArray[np.int64]) -> FleetSteering | None:  # fmt: skip
         """:meth:`command` of K chasers of this class at once (positions (K, 3) m; each
         one's swarm is rows ``lo[k]`` to ``hi[k] - 1``), the same steering; None when the
         class has no :meth:`aims`."""
         k = len(strategies)
-        start, stop, level, speed = _fleet_table(tuple(strategies))
+        start, stop, level, speed, points = _fleet_table(tuple(strategies))
         holding = time < start
         chase = np.flatnonzero(~(holding | (time >= stop) | (lo == hi)))
         vel = np.zeros((k, 3))
         if len(chase):
-            sub = [strategies[i] for i in chase]
+            sub = strategies if len(chase) == k else [strategies[i] for i in chase]
             aims = cls.aims(sub, positions[chase], swarm, velocities, lo[chase], hi[chase])
             if aims is None:
                 return None
             vel[chase] = chase_velocities(aims - positions[chase], level[chase], speed[chase])
-        return [
-            GoalCommand(s.start) if holding[i] else VelocityCommand(vel[i])
-            for i, s in enumerate(strategies)
-        ]
+        return FleetSteering(holding, points, vel)
 
     def command(self, time: float, own_state: OwnState, swarm_view: SwarmView) -> Steering:
         """Hold at ``start``, chase, or brake (a zero velocity), by the time (s)."""

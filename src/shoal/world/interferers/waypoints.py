@@ -257,8 +257,10 @@ def _fleet_steps(p, v, a, goal, index, arrived, waypoints, pauses, count, start_
             if arrived[q] == arrived[q] or t < start_time[q]:
                 continue
             i = index[q]
-            o0, o1, o2 = p[q, 0] - waypoints[q, i, 0], p[q, 1] - waypoints[q, i, 1], (
-                p[q, 2] - waypoints[q, i, 2]
+            o0, o1, o2 = (
+                p[q, 0] - waypoints[q, i, 0],
+                p[q, 1] - waypoints[q, i, 1],
+                (p[q, 2] - waypoints[q, i, 2]),
             )
             dist = np.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
             if abs(dist - tol) <= 1e-9:
