@@ -11,7 +11,7 @@ import pytest
 
 from shoal.onboard.params import ParamsError
 from shoal.sim.recording import read_table
-from shoal.sim.replicas import Layout, check_shapes
+from shoal.sim.replicas import Layout, Parts, check_shapes
 from shoal.sim.scenario import builtin_scenarios, load_scenario
 from shoal.sim.simulate import Simulation, run, run_replicas
 
@@ -140,10 +140,11 @@ def test_replicas_may_differ_in_their_onboard_parameters(engine, tmp_path):
         ])
         for k, (k_e, g) in enumerate(gains)
     ]  # fmt: skip
-    if engine == "batch":  # one controller for the first five (their own parameter rows), one
-        # for the last (its escape distance d_E2 is the protocol's: shared within a controller)
-        sim = Simulation(scenarios)
-        assert [len(o.controller._rows) for o in sim.onboard.onboards] == [5, 1]
+    if engine == "batch":  # one controller for the first five (their own parameter rows);
+        # the last's escape distance d_E2 is the protocol's, which one controller shares
+        assert len(Simulation(scenarios[:5]).onboard.controller._rows) == 5
+        assert len(Simulation(scenarios[:4]).onboard.controller._rows) == 4
+        assert isinstance(Simulation(scenarios).onboard, Parts)
     folders = [tmp_path / f"replica-{k}" for k in range(len(scenarios))]
     for k, (sc, res) in enumerate(zip(scenarios, run_replicas(scenarios, folders), strict=True)):
         _assert_same_metrics(run(sc, out_dir=tmp_path / f"single-{k}").metrics, res.metrics)

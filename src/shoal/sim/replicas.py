@@ -53,7 +53,6 @@ from shoal.boundary import (
     Observations,
     ProtocolEvents,
 )
-from shoal.onboard.batch.engine import shared_params
 from shoal.onboard.params import ParamsError
 from shoal.sim.ensemble_kernels import (
     replica_counts,
@@ -82,7 +81,6 @@ __all__ = [
     "ReplicaRadio",
     "ReplicaSearch",
     "ReplicaSensing",
-    "Subset",
     "check_shapes",
     "group_shapes",
     "shape_key",
@@ -133,17 +131,6 @@ def shape_key(scenario: Scenario) -> str:
     """What replicas of one ensemble share: the scenario without the :data:`FREE_FIELDS`
     (the number of interferers and the :func:`world_params` kept), as canonical JSON."""
     return json.dumps(_shape(scenario), sort_keys=True)
-
-
-def params_groups(scenarios: Sequence[Scenario]) -> list[list[int]]:
-    """Replicas grouped by the ``params`` values one batch controller shares
-    (:func:`~shoal.onboard.batch.engine.shared_params`; in order of first appearance): each
-    group decides in one :class:`~shoal.onboard.batch.BatchController`, whose force
-    computation gives each replica its own values (gains, distances)."""
-    groups: dict[str, list[int]] = {}
-    for k, sc in enumerate(scenarios):
-        groups.setdefault(shared_params(sc.params), []).append(k)
-    return list(groups.values())
 
 
 def _first_difference(a: Any, b: Any, path: str = "") -> str:
@@ -771,178 +758,6 @@ class Layout:
                 None if decision.signals is None else decision.signals[s],
             ))  # fmt: skip
         return out
-
-
-class Subset:
-    """Some replicas of a :class:`Layout` (``replicas``, sorted) as a layout of their own: the
-    step's arrays of those replicas, renumbered (:meth:`take`), and back (:meth:`put`)."""
-
-    def __init__(self, layout: Layout, replicas: Sequence[int]) -> None:
-        self.whole = layout
-        self.replicas = np.asarray(replicas, dtype=np.int64)
-        self.layout = Layout(layout.n, layout.m, len(self.replicas))
-        self.rank = np.full(layout.replicas, -1, dtype=np.int64)
-        self.rank[self.replicas] = np.arange(len(self.replicas))
-        n = layout.n
-        r = self.replicas
-        #: the first replica when the subset is a run of consecutive replicas (then its rows
-        #: are one slice of every sorted array), else None
-        run = len(r) > 0 and np.array_equal(r, np.arange(r[0], r[0] + len(r)))
-        self.first = int(r[0]) if run else None
-        self.rows: Any = (
-            slice(self.first * n, (self.first + len(r)) * n)
-            if self.first is not None
-            else (r[:, None] * n + np.arange(n)).ravel()
-        )
-
-    def _ids(self, ids: NDArray, n: int, inside: int, outside: int) -> NDArray:
-        """Ids among ``inside`` replicas of ``n`` rows to ids among ``outside``'s (``rank``
-        maps the replica); ids that name no agent keep naming none."""
-        ids = np.asarray(ids, dtype=np.int64)
-        if self.first is not None:
-            out = ids + (-self.first * n if self._down else self.first * n)
-            if not ids.size or (ids.min() >= 0 and ids.max() < inside * n):
-                return out  # every id names an agent (the common case)
-            out[ids < 0] = ids[ids < 0]
-        else:
-            out = ids.copy()
-            mine = (ids >= 0) & (ids < inside * n)
-            rep = ids[mine] // n
-            out[mine] = self._map(rep) * n + ids[mine] % n
-        far = ids >= inside * n
-        out[far] = ids[far] - (inside - 1) * n + (outside - 1) * n
-        return out
-
-    def _map(self, rep: NDArray) -> NDArray:
-        return self.rank[rep] if self._down else self.replicas[rep]
-
-    def _down_ids(self, ids: NDArray, n: int | None = None) -> NDArray:
-        self._down = True
-        n = self.whole.n if n is None else n
-        return self._ids(ids, n, self.whole.replicas, len(self.replicas))
-
-    def _up_ids(self, ids: NDArray, n: int | None = None) -> NDArray:
-        self._down = False
-        n = self.whole.n if n is None else n
-        return self._ids(ids, n, len(self.replicas), self.whole.replicas)
-
-    def _msgs(self, batch: MessageBatch, rows: NDArray, up: bool) -> MessageBatch:
-        part = batch.take(rows)
-        f = self._up_ids if up else self._down_ids
-        return _replace(part, sender=f(part.sender), origin=f(part.origin))
-
-    def take(self, obs: Observations, inbox: Inbox) -> tuple[Observations, Inbox]:
-        """The observations and the inbox of the subset's agents, renumbered."""
-        m = self.whole.m
-        nb, it, ob = (
-            self._rows_of(getattr(obs, name))
-            for name in ("neighbor_owner", "interferer_owner", "obstacle_owner")
-        )
-
-        def rows(value: Any, k: Any) -> Any:
-            return None if value is None else value[k]
-
-        sub = Observations(
-            time=obs.time, n_agents=len(self.replicas) * self.whole.n,
-            neighbor_owner=self._down_ids(obs.neighbor_owner[nb]),
-            neighbor_id=self._down_ids(obs.neighbor_id[nb]),
-            neighbor_rel=obs.neighbor_rel[nb],
-            interferer_owner=self._down_ids(obs.interferer_owner[it]),
-            interferer_id=self._down_ids(obs.interferer_id[it], m) if m else obs.interferer_id[it],
-            interferer_rel=obs.interferer_rel[it],
-            neighbor_vel=rows(obs.neighbor_vel, nb), neighbor_signal=rows(obs.neighbor_signal, nb),
-            gnss=rows(obs.gnss, self.rows),
-            obstacle_owner=None if ob is None else self._down_ids(obs.obstacle_owner[ob]),
-            obstacle_rel=rows(obs.obstacle_rel, ob),
-        )  # fmt: skip
-        if self.first is not None:
-            a, b = self.rows.start, self.rows.stop
-            start = inbox.start[a : b + 1] - inbox.start[a]
-            rows = slice(int(inbox.start[a]), int(inbox.start[b]))
-            return sub, Inbox(start, self._msgs(inbox.messages, rows, up=False))
-        counts = np.diff(inbox.start)[self.rows]
-        first = inbox.start[self.rows]
-        msg = np.repeat(first - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
-        msg = msg + np.arange(int(counts.sum()))
-        start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        return sub, Inbox(start, self._msgs(inbox.messages, msg, up=False))
-
-    def _rows_of(self, owner: NDArray | None) -> Any:
-        """The rows of ``owner`` (global agent rows) that belong to the subset."""
-        if owner is None:
-            return None
-        n = self.whole.n
-        if self.first is not None and bool(np.all(owner[1:] >= owner[:-1])):
-            a, b = np.searchsorted(owner, [self.rows.start, self.rows.stop]).tolist()
-            return slice(a, b)
-        return np.flatnonzero(self.rank[owner // n] >= 0)
-
-    def put(self, parts: Sequence[Subset], decisions: Sequence[Decision], total: int) -> Decision:
-        """One decision of every agent from the decisions of ``parts`` (disjoint subsets that
-        cover the layout); messages and events in replica order, each replica's in its own."""
-        first = decisions[0]
-        refs = np.empty((total, 3))
-        modes = np.empty(total, dtype=first.modes.dtype)
-        forces = np.empty((total, 3))
-        signals = np.empty(total, dtype=np.int8)
-        msgs, evs = [], []
-        for sub, d in zip(parts, decisions, strict=True):
-            refs[sub.rows], modes[sub.rows], forces[sub.rows] = (
-                d.desired_positions, d.modes, d.forces,
-            )  # fmt: skip
-            signals[sub.rows] = d.displayed_signals()
-            msgs.append(sub._msgs(d.messages, np.arange(len(d.messages)), up=True))
-            e = d.events
-            evs.append(
-                ProtocolEvents(sub._up_ids(e.agent), e.kind, sub._up_ids(e.origin), e.timestamp)
-            )
-        n = self.whole.n
-        sender = np.concatenate([b.sender for b in msgs])
-        order = np.argsort(sender // n, kind="stable")
-        info = None
-        if any(b.info is not None and len(b) for b in msgs):
-            info = np.concatenate(
-                [b.info if b.info is not None else np.full((len(b), 3), np.nan) for b in msgs]
-            )[order]
-        messages = MessageBatch(
-            sender[order], np.concatenate([b.origin for b in msgs])[order],
-            np.concatenate([b.timestamp for b in msgs]).astype(float)[order],
-            np.concatenate([b.present for b in msgs]).astype(bool)[order], info,
-        )  # fmt: skip
-        agent = np.concatenate([e.agent for e in evs])
-        eo = np.argsort(agent // n, kind="stable")
-        events = ProtocolEvents(
-            agent[eo], np.concatenate([e.kind for e in evs]).astype(np.int8)[eo],
-            np.concatenate([e.origin for e in evs])[eo],
-            np.concatenate([e.timestamp for e in evs]).astype(float)[eo],
-        )  # fmt: skip
-        shown = None if all(d.signals is None for d in decisions) else signals
-        return Decision(refs, modes, messages, events, forces, shown)
-
-
-class GroupedOnboard:
-    """The batch engine of replicas whose ``params`` differ: one onboard (an
-    :class:`~shoal.sim.engines.BatchOnboard`) per group of replicas with equal values
-    (:func:`params_groups`), each deciding for its replicas' agents."""
-
-    def __init__(self, onboards: list[Any], groups: list[list[int]], layout: Layout) -> None:
-        self.onboards = onboards
-        self.subsets = [Subset(layout, g) for g in groups]
-        self.layout = layout
-
-    def decide(self, positions: Array, velocities: Array, obs: Observations, inbox: Inbox):
-        decisions = []
-        for onboard, sub in zip(self.onboards, self.subsets, strict=True):
-            o, box = sub.take(obs, inbox)
-            decisions.append(onboard.decide(positions[sub.rows], velocities[sub.rows], o, box))
-        return self.subsets[0].put(self.subsets, decisions, len(positions))
-
-    def protocol_counts(self, rows: slice) -> dict[str, int]:
-        r = rows.start // self.layout.n
-        for onboard, sub in zip(self.onboards, self.subsets, strict=True):
-            if sub.rank[r] >= 0:
-                return onboard.protocol_counts(sub.layout.agents(int(sub.rank[r])))
-        raise IndexError(r)
 
 
 class Parts:

@@ -61,6 +61,7 @@ from shoal import __version__
 from shoal.boundary import Decision, Inbox, Observations
 from shoal.jit import jit
 from shoal.onboard import forces
+from shoal.onboard.batch.engine import shared_params
 from shoal.onboard.params import ParamsError, SwarmParams
 from shoal.sim.engines import BatchOnboard, ControllerFactory, PerAgentOnboard
 from shoal.sim.ensemble_kernels import replica_min_norm
@@ -68,7 +69,6 @@ from shoal.sim.metrics.core import ObstacleContacts
 from shoal.sim.recording import Recorder, StepRecord, write_atomic
 from shoal.sim.replicas import (
     VECTOR_AGENTS,
-    GroupedOnboard,
     Layout,
     Parts,
     ReplicaDraws,
@@ -78,7 +78,6 @@ from shoal.sim.replicas import (
     ReplicaSearch,
     ReplicaSensing,
     check_shapes,
-    params_groups,
     vector_radio,
     vector_sensing,
 )
@@ -497,11 +496,13 @@ class Simulation:
         self.onboard: Any
         vector = reps > 1 and vector_sensing(sc)
         if self.engine == "batch":
-            groups = params_groups(self.scenarios)
-            onboards = [self._batch([self.scenarios[r].params for r in g]) for g in groups]
-            self.onboard = (
-                onboards[0] if len(groups) == 1 else GroupedOnboard(onboards, groups, self.layout)
-            )
+            if len({shared_params(s.params) for s in self.scenarios}) == 1:
+                self.onboard = self._batch([s.params for s in self.scenarios])
+            else:  # the values one controller shares differ: each replica its own
+                self.onboard = self._each([
+                    BatchOnboard(n, s.params, sc.controller, events=self.events)
+                    for s in self.scenarios
+                ])  # fmt: skip
             radio_cls: type[Radio] | type[ArrayRadio] = ArrayRadio
         else:
             self.onboard = self._each([
@@ -532,7 +533,7 @@ class Simulation:
             ])  # fmt: skip
 
     def _batch(self, params: list[SwarmParams]) -> BatchOnboard:
-        """The batch engine of replicas with these ``params`` (one each, equal in
+        """The batch engine of the replicas with these ``params`` (one each, equal in
         :func:`~shoal.onboard.batch.engine.shared_params`): one controller whose force
         computation reads each run of replicas with equal values from its own parameter row."""
         n = self.n
