@@ -11,7 +11,7 @@ import pytest
 
 from shoal.onboard.params import ParamsError
 from shoal.sim.recording import read_table
-from shoal.sim.replicas import Layout, check_shapes
+from shoal.sim.replicas import Layout, Parts, check_shapes
 from shoal.sim.scenario import builtin_scenarios, load_scenario
 from shoal.sim.simulate import Simulation, run, run_replicas
 
@@ -131,14 +131,20 @@ def test_the_layout_keeps_ids_apart_and_in_order():
 @pytest.mark.parametrize("engine", ["batch", "reference"])
 def test_replicas_may_differ_in_their_onboard_parameters(engine, tmp_path):
     """A gain sweep or an optimiser's population: one simulation, each replica its gains."""
-    gains = [(12.0, 2.0), (30.0, 2.0), (12.0, 2.0), (6.0, 4.0)]
+    gains = [(12.0, 2.0), (30.0, 2.0), (12.0, 2.0), (12.0, 2.0), (6.0, 4.0), (6.0, 4.0)]
     scenarios = [
         load_scenario("evasion", [
             "duration=6", f"seed={k}", f"engine={engine}", f"params.escape.k={k_e}",
             f"params.passive.gain={g}", "radio.drop_probability=0.3",
+            f"params.following.d={1.0 + k % 2}", f"params.escape.d_e2={12.0 if k == 5 else 10.0}",
         ])
         for k, (k_e, g) in enumerate(gains)
     ]  # fmt: skip
+    if engine == "batch":  # one controller for the first five (their own parameter rows);
+        # the last's escape distance d_E2 is the protocol's, which one controller shares
+        assert len(Simulation(scenarios[:5]).onboard.controller._rows) == 5
+        assert len(Simulation(scenarios[:4]).onboard.controller._rows) == 4
+        assert isinstance(Simulation(scenarios).onboard, Parts)
     folders = [tmp_path / f"replica-{k}" for k in range(len(scenarios))]
     for k, (sc, res) in enumerate(zip(scenarios, run_replicas(scenarios, folders), strict=True)):
         _assert_same_metrics(run(sc, out_dir=tmp_path / f"single-{k}").metrics, res.metrics)
