@@ -1,0 +1,126 @@
+"""Where a run's memory goes: the simulation's arrays by owner, and the peak resident memory.
+
+Builds one scenario (``open-flock`` as shipped by default, ``--set`` overrides as in
+``shoal run``) with the benchmark's lean recording (states every ``--record-every`` control
+steps, no event log), runs ``--steps`` control steps and prints every numpy array reachable
+from the :class:`~shoal.sim.simulate.Simulation` object, grouped by the attribute path that
+owns it (largest first), with the total, the resident memory before the run, its peak, and
+:meth:`Scenario.memory_estimate <shoal.sim.scenario.Scenario.memory_estimate>`. Arrays a step
+allocates and drops again (neighbour pairs, observations, messages) are not among the held
+arrays; they show as the difference between the peak and the held total plus the runtime.
+
+Usage::
+
+    python benchmarks/memory.py --n 100000 --steps 20
+    python benchmarks/memory.py --n 1000000 --steps 5 --top 30
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * resource.getpagesize() / 2**20
+
+
+def held_arrays(root: object, name: str = "sim", depth: int = 8) -> dict[str, int]:
+    """Bytes of the numpy arrays reachable from ``root`` through attributes, named tuples,
+    lists, tuples and dicts, by the path of their first owner (each array counted once; views
+    count their base's bytes once, under the first path that reaches the base)."""
+    out: dict[str, int] = defaultdict(int)
+    seen: set[int] = set()
+
+    def walk(obj: object, path: str, d: int) -> None:
+        if id(obj) in seen or d < 0:
+            return
+        seen.add(id(obj))
+        if isinstance(obj, np.ndarray):
+            base = obj
+            while isinstance(base.base, np.ndarray):
+                base = base.base
+            if base is not obj:
+                if id(base) in seen:
+                    return
+                seen.add(id(base))
+            out[path] += base.nbytes
+            return
+        if isinstance(obj, (str, bytes, int, float, bool, type(None), type)) or callable(obj):
+            return
+        if isinstance(obj, dict):
+            items = [(f"{path}[{k!r}]", v) for k, v in list(obj.items())[:10_000]]
+        elif isinstance(obj, (list, tuple)):
+            fields = getattr(obj, "_fields", None)
+            if fields:
+                items = [(f"{path}.{f}", v) for f, v in zip(fields, obj, strict=False)]
+            else:
+                items = [(f"{path}[{i}]", v) for i, v in enumerate(obj[:10_000])]
+        else:
+            attrs = getattr(obj, "__dict__", None)
+            slots = getattr(type(obj), "__slots__", ())
+            items = [(f"{path}.{k}", v) for k, v in (attrs or {}).items()]
+            items += [(f"{path}.{s}", getattr(obj, s)) for s in slots if hasattr(obj, s)]
+        for p, v in items:
+            walk(v, p, d - 1)
+
+    walk(root, name, depth)
+    return dict(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("scenario", nargs="?", default="open-flock")
+    ap.add_argument("--n", type=int, default=100_000)
+    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--record-every", type=int, default=10)
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
+    ap.add_argument("--top", type=int, default=25, help="owners listed")
+    ap.add_argument("--group", type=int, default=3, help="path components an owner keeps")
+    args = ap.parse_args()
+
+    from shoal.sim.scenario import load_scenario
+    from shoal.sim.simulate import Simulation
+
+    probe = load_scenario(args.scenario, args.set)
+    sc = load_scenario(args.scenario, [
+        f"swarm.n={args.n}", f"duration={args.steps * probe.timing.control_dt}",
+        f"record.every={args.record_every}", "record.events=false", *args.set,
+    ])  # fmt: skip
+    rss0 = _rss_mb()
+    with tempfile.TemporaryDirectory() as out:
+        sim = Simulation(sc, events=False, out_dir=Path(out))
+        built = _rss_mb()
+        t0 = time.perf_counter()
+        for _ in range(args.steps):
+            sim.step()
+        wall = time.perf_counter() - t0
+        held = held_arrays(sim)
+        sim.recorder.close()
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    grouped: dict[str, int] = defaultdict(int)
+    for path, nbytes in held.items():
+        parts = path.replace("[", ".[").split(".")
+        grouped[".".join(parts[: args.group + 1]).replace(".[", "[")] += nbytes
+    total = sum(held.values())
+    print(f"{args.scenario} N = {args.n}, {args.steps} steps in {wall:.1f} s "
+          f"({args.steps * sc.timing.control_dt / wall:.2f}x real time)")  # fmt: skip
+    print(f"{'owner':60} {'MB':>9}")
+    for path, nbytes in sorted(grouped.items(), key=lambda kv: -kv[1])[: args.top]:
+        print(f"{path[:60]:60} {nbytes / 2**20:>9.1f}")
+    print(f"{'held arrays, total':60} {total / 2**20:>9.1f}")
+    print(f"resident: at start {rss0:.0f} MB, built {built:.0f} MB, now {_rss_mb():.0f} MB, "
+          f"peak {peak:.0f} MB; estimate {sc.memory_estimate() / 2**20:.0f} MB")  # fmt: skip
+    sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main()
