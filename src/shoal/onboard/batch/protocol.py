@@ -496,7 +496,7 @@ class BatchProtocol:
         self.events = events
         self.state = AgentState.zeros(n_agents)
         self.tables = OriginTables(n_agents)
-        self.tombstones = OriginTables(n_agents)
+        self.tombstones = OriginTables(n_agents, records=False)
 
     def load_kernels(self) -> None:
         """Load the kernels a run first needs mid-run now (see OriginTables.load_kernels)."""

@@ -16,9 +16,10 @@ full of deletion markers) before a step whose inserts might not fit.
 
 The same class holds the tombstones of
 :attr:`AlarmProtocol.tombstones <shoal.onboard.protocol.AlarmProtocol.tombstones>` (origin ->
-timestamp of a record that left the records): there only ``keys`` and ``ts`` are written
-(``pres`` stays False, ``recv`` 0) and ``min_recv`` holds the oldest tombstone timestamp of
-the row, s; :meth:`OriginTables.ensure_room` makes room for a known number of inserts.
+timestamp of a record that left the records), built with ``records=False``: an origin and a
+timestamp a slot (12 bytes, where a record takes 21), ``pres`` and ``recv`` of width 0, and
+``min_recv`` the oldest tombstone timestamp of the row, s; :meth:`OriginTables.ensure_room`
+makes room for a known number of inserts.
 
 This module is storage only: which record to write, and which to evict when an agent's
 records and tombstones reach ``max_origins``, is the protocol kernel's business
@@ -72,14 +73,18 @@ def free_slot(keys, a, origin, mask):
 @jit(inline="always")
 def _relay(keys, ts, pres, recv, a, k2, t2, p2, r2, b):
     """The records of row ``a`` inserted, in slot order, into the empty row ``b`` of the
-    ``*2`` tables (any capacity), without deletion markers; returns their number."""
+    ``*2`` tables (any capacity), without deletion markers; returns their number. Tables
+    without ``pres`` and ``recv`` columns (width 0: tombstones) copy keys and timestamps."""
     mask = k2.shape[1] - 1
+    full = pres.shape[1] > 0  # records; tombstones have no pres, recv columns
     m = 0
     for s in range(keys.shape[1]):
         o = keys[a, s]
         if o >= 0:
             h = free_slot(k2, b, o, mask)
-            k2[b, h], t2[b, h], p2[b, h], r2[b, h] = o, ts[a, s], pres[a, s], recv[a, s]
+            k2[b, h], t2[b, h] = o, ts[a, s]
+            if full:
+                p2[b, h], r2[b, h] = pres[a, s], recv[a, s]
             m += 1
     return m
 
@@ -89,10 +94,11 @@ def _rehash(keys, ts, pres, recv, new_cap):
     """The tables re-laid out with capacity ``new_cap``, without deletion markers; returns the
     four new arrays and the new ``used`` (N,)."""
     n = keys.shape[0]
+    wide = new_cap if pres.shape[1] > 0 else 0
     k2 = np.full((n, new_cap), EMPTY, dtype=np.int32)
     t2 = np.zeros((n, new_cap))
-    p2 = np.zeros((n, new_cap), dtype=np.bool_)
-    r2 = np.zeros((n, new_cap))
+    p2 = np.zeros((n, wide), dtype=np.bool_)
+    r2 = np.zeros((n, wide))
     used = np.zeros(n, dtype=np.int64)
     for a in prange(n):
         used[a] = _relay(keys, ts, pres, recv, a, k2, t2, p2, r2, a)
@@ -104,9 +110,9 @@ def _rehash_rows(keys, ts, pres, recv, used, rows):
     """The listed rows re-laid out in place (same capacity), without deletion markers: what
     :func:`_rehash` does for every row, for a few rows (each copied aside, cleared, and its
     records relayed back)."""
-    cap = keys.shape[1]
+    cap, wide = keys.shape[1], pres.shape[1]
     k1 = np.empty((1, cap), dtype=keys.dtype)
-    t1, p1, r1 = np.empty((1, cap)), np.empty((1, cap), dtype=np.bool_), np.empty((1, cap))
+    t1, p1, r1 = np.empty((1, cap)), np.empty((1, wide), dtype=np.bool_), np.empty((1, wide))
     for a in rows:
         k1[0], t1[0], p1[0], r1[0] = keys[a], ts[a], pres[a], recv[a]
         keys[a] = EMPTY
@@ -180,14 +186,17 @@ def _new_origins(keys, mask, start, origin, rows, most):
 
 
 class OriginTables:
-    """The origin records (or the tombstones) of N agents (see the module docstring)."""
+    """The origin records (or, ``records=False``, the tombstones) of N agents (see the module
+    docstring). Tombstones keep only ``keys`` and ``ts``: their ``pres`` and ``recv`` are
+    (N, 0)."""
 
-    def __init__(self, n_agents: int, capacity: int = 8) -> None:
+    def __init__(self, n_agents: int, capacity: int = 8, records: bool = True) -> None:
         n = self.n = n_agents
+        wide = capacity if records else 0
         self.keys = np.full((n, capacity), EMPTY, dtype=np.int32)
         self.ts = np.zeros((n, capacity))
-        self.pres = np.zeros((n, capacity), dtype=bool)
-        self.recv = np.zeros((n, capacity))
+        self.pres = np.zeros((n, wide), dtype=bool)
+        self.recv = np.zeros((n, wide))
         self.used = np.zeros(n, dtype=np.int64)
         self.live = np.zeros(n, dtype=np.int64)
         self.min_recv = np.full(n, np.inf)
@@ -204,6 +213,8 @@ class OriginTables:
 
     def records(self, agent: int) -> dict[int, tuple[float, bool, float]]:
         """Agent ``agent``'s records: origin -> (timestamp s, present, received at s)."""
+        if self.pres.shape[1] != self.capacity:
+            raise ValueError("tombstone tables hold origins and timestamps only: use timestamps()")
         row = self.keys[agent]
         return {
             int(row[s]): (float(self.ts[agent, s]), bool(self.pres[agent, s]),
