@@ -69,3 +69,48 @@ def test_set_threads_auto_and_its_errors():
     for bad in ("many", 0, top + 1, True, 1.5):
         with pytest.raises(ValueError, match=f"must be auto or an integer from 1 to {top}"):
             jit_config.set_threads(bad)
+
+
+def _kernel_module(path, name: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_load_cached_loads_what_an_earlier_run_compiled_and_compiles_nothing(tmp_path):
+    src = tmp_path / "kern.py"
+    src.write_text("from shoal.jit import jit\n\n\n@jit\ndef plus_one(x):\n    return x + 1\n")
+    first = _kernel_module(src, "kern_first")
+    assert jit_config.load_cached(first.plus_one, 1) is False  # nothing cached: nothing done
+    assert first.plus_one.signatures == [] and not first.plus_one.stats.cache_misses
+    assert first.plus_one(1) == 2  # the first call compiles it and writes the cache
+    assert sum(first.plus_one.stats.cache_misses.values()) == 1
+    again = _kernel_module(src, "kern_again")  # a new process would see the same files
+    assert jit_config.load_cached(again.plus_one, 1) is True
+    assert len(again.plus_one.signatures) == 1 and not again.plus_one.stats.cache_misses
+    assert jit_config.load_cached(again.plus_one, 1.5) is False  # another type: not compiled
+    assert again.plus_one(41) == 42 and not again.plus_one.stats.cache_misses
+
+
+_LOAD_PROBE = """
+import json
+from shoal.onboard.batch import tables
+t = tables.OriginTables(600)
+t.load_kernels()
+kernels = [tables._capacity_bound, tables._rehash_rows, tables._new_origins.serial,
+           tables._new_origins.parallel, tables._rehash.serial, tables._rehash.parallel]
+print(json.dumps([len(k.signatures) + sum(k.stats.cache_misses.values()) for k in kernels]))
+"""
+
+
+def test_a_first_run_compiles_no_kernel_at_start_up_that_it_may_never_call(tmp_path):
+    """The protocol's table maintenance (loaded up front on a warm start) is compiled at its
+    first call, not when the tables are made: on an empty cache, making them compiles none."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    out = subprocess.run([sys.executable, "-c", _LOAD_PROBE], env=env, check=True,
+                         capture_output=True, text=True)  # fmt: skip
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == [0] * 6
+    assert "compiling kernels" not in out.stderr

@@ -219,6 +219,25 @@ class _Dual:
         return self.serial(*args)
 
 
+def load_cached(kernel: Any, *args: Any) -> bool:
+    """Load ``kernel``'s machine code for the types of ``args`` from numba's on-disk cache,
+    compiling nothing and running nothing; True when it is loaded (now or before).
+
+    For kernels a run may first need mid-run (a table that fills, the first alarm): a warm
+    start loads them up front (milliseconds) so that the loop does not stall on a load, while
+    a first run compiles only the kernels it calls, when it first calls them. ``kernel`` is a
+    :func:`jit` kernel (of a parallel one, its ``.serial`` or ``.parallel`` variant).
+    """
+    types_ = tuple(kernel.typeof_pyval(a) for a in args)
+    if types_ in kernel.overloads:
+        return True
+    cache = getattr(kernel, "_cache", None)
+    if cache is None or cache.load_overload(types_, kernel.targetctx) is None:
+        return False  # not compiled on this machine yet: its first call compiles it
+    kernel.compile(types_)  # found: numba loads it (the same lookup) and registers it
+    return True
+
+
 def jit(
     fn: Callable[..., Any] | None = None,
     *,

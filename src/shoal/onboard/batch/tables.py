@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.boundary import Inbox
-from shoal.jit import jit, parallel_for, prange
+from shoal.jit import jit, load_cached, parallel_for, prange
 from shoal.onboard.protocol import ORIGIN_ID_LIMIT
 
 __all__ = ["DELETED", "EMPTY", "MAX_LOAD", "OriginTables", "free_slot", "lookup"]
@@ -219,18 +219,19 @@ class OriginTables:
     def load_kernels(self) -> None:
         """Load now the kernels a run first needs mid-run (when the first alarms arrive, when
         a row fills): loading a cached kernel takes milliseconds, a stall a real-time loop
-        should take at start-up. Zero-row calls on the tables' own arrays (the types the run
-        calls them with) change nothing."""
+        should take at start-up. Only what an earlier run compiled is loaded (for the types of
+        the tables' own arrays, as the run calls them): a first run compiles a kernel at its
+        first call, and not at all when it never needs it (``shoal.jit.load_cached``)."""
         none = np.zeros(0, dtype=np.int64)
         start = np.zeros(self.n + 1, dtype=np.int64)
         tables = (self.keys, self.ts, self.pres, self.recv)
         # both variants where a run of this size may call either
         variants = ("serial", "parallel") if parallel_for(self.n) else ("serial",)
-        _capacity_bound(self.used, start, none, 1.0, 1)
-        _rehash_rows(*tables, self.used, none)
+        load_cached(_capacity_bound, self.used, start, none, 1.0, 1)
+        load_cached(_rehash_rows, *tables, self.used, none)
         for v in variants:
-            getattr(_new_origins, v)(self.keys, 7, start, none, none, 1)
-            getattr(_rehash, v)(*(t[:0] for t in tables), 8)
+            load_cached(getattr(_new_origins, v), self.keys, 7, start, none, none, 1)
+            load_cached(getattr(_rehash, v), *(t[:0] for t in tables), 8)
 
     def ensure_capacity(self, inbox: Inbox, most: int) -> None:
         """Grow the tables, or rebuild rows, so that this step's inserts fit every row.
