@@ -22,9 +22,12 @@ ENV = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "SHOAL_DEBUG": ""}
 
 
 def _start(*args: str) -> subprocess.Popen:
+    # Ctrl-C's default disposition in the child, whatever this test run inherited (started as
+    # a background job, a shell leaves SIGINT ignored, and exec keeps it ignored)
     return subprocess.Popen(
         [sys.executable, "-m", "shoal.cli", *args],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
 
 
@@ -88,17 +91,36 @@ def test_kill_minus_nine_of_a_sweep_leaves_no_process(tmp_path):
     assert [k for k in kids if alive(k)] == []
 
 
+@pytest.fixture(scope="module")
+def campaigns(request, tmp_path_factory):
+    """The selected campaigns of scripts/stop_campaign.py, started together at the first one's
+    test (each waits mostly on its signals' random moments: side by side they take about as
+    long as the longest instead of their sum); campaign -> its process."""
+    script = ROOT / "scripts" / "stop_campaign.py"
+    wanted = [item.callspec.params for item in request.session.items
+              if getattr(item, "originalname", "") == "test_the_stop_campaigns"]  # fmt: skip
+    procs = {}
+    for params in wanted:
+        work = tmp_path_factory.mktemp(params["campaign"])
+        procs[params["campaign"]] = subprocess.Popen(
+            [sys.executable, str(script), params["campaign"], "--trials", str(params["trials"]),
+             "--work", str(work)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+        )  # fmt: skip
+    yield procs
+    for proc in procs.values():
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(("campaign", "trials"), [("signals", 10), ("sigkill", 10),
                                                   ("double", 10), ("sweepkill", 5)])  # fmt: skip
-def test_the_stop_campaigns(tmp_path, campaign, trials):
+def test_the_stop_campaigns(campaigns, campaign, trials):
     """The campaigns of scripts/stop_campaign.py, shortened (the full ones: its docstring)."""
-    script = ROOT / "scripts" / "stop_campaign.py"
-    res = subprocess.run(
-        [sys.executable, str(script), campaign, "--trials", str(trials), "--work", str(tmp_path)],
-        capture_output=True, text=True, env=ENV, timeout=3600,
-    )  # fmt: skip
-    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-2000:]
+    out, err = campaigns[campaign].communicate(timeout=3600)
+    assert campaigns[campaign].returncode == 0, out[-3000:] + err[-2000:]
 
 
 def test_a_signal_whose_interrupt_a_library_swallowed_still_stops_the_run(tmp_path, monkeypatch):
