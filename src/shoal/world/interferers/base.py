@@ -6,7 +6,7 @@ true positions and velocities of the swarm. This module holds
 * the physics: each interferer is an acceleration-limited point mass steered towards a
   velocity command, ``a = clamp_norm((v_cmd - v) / dt, a_max)``,
   ``v <- clamp_norm(v + a dt, v_max)``, the position integrating the straight-line velocity
-  of the step (:func:`_point_mass_steps`). A strategy steers either by a velocity command
+  of the step (:func:`point_mass_steps`). A strategy steers either by a velocity command
   (:class:`VelocityCommand`, held until the next control step) or by a goal point
   (:class:`GoalCommand`), which the container flies with a braking profile evaluated at the
   physics rate, ``v_cmd = direction * min(v_max, sqrt(2 a_max d))`` in its discrete-time form
@@ -58,7 +58,9 @@ __all__ = [
     "VelocityCommand",
     "acceleration_bound",
     "config_union",
+    "fresh_state",
     "goal_step",
+    "point_mass_steps",
     "start_outside",
 ]
 
@@ -93,7 +95,7 @@ def _braking_speed(distance: Array, speed: Array, a_max: Array, dt: float) -> Ar
 
 
 @jit
-def _point_mass_steps(p, v, a, v_cmd, a_max, v_max, dt, steps):
+def point_mass_steps(p, v, a, v_cmd, a_max, v_max, dt, steps):
     """``steps`` physics steps of the point masses, in place (module docstring, physics).
 
     ``p``, ``v``, ``a`` (M, 3) m, m/s, m/s^2; ``v_cmd`` (M, 3) m/s held over the steps;
@@ -123,7 +125,7 @@ def goal_step(
     state: VehicleState, goal: Array, max_speed: Array, max_acceleration: Array, dt: float
 ) -> VehicleState:
     """One physics step of K point masses that all steer to goal points: the goal branch of
-    :meth:`Interferers.step` (braking profile, then :func:`_point_mass_steps`), the same
+    :meth:`Interferers.step` (braking profile, then :func:`point_mass_steps`), the same
     arithmetic row by row, for any K (the ensemble engine steps the interferers of many
     replicas with it).
 
@@ -150,16 +152,16 @@ def goal_step(
         u = np.where(dist[:, None] > 0.0, d / dist[:, None], 0.0)
     towards = np.einsum("ij,ij->i", v, u)
     speed = np.minimum(max_speed, _braking_speed(dist, towards, max_acceleration, dt))
-    out = _own_state(state)
-    _point_mass_steps(
+    out = fresh_state(state)
+    point_mass_steps(
         out.position, out.velocity, out.acceleration, u * speed[:, None],
         max_acceleration, max_speed, float(dt), 1,
     )  # fmt: skip
     return out
 
 
-def _own_state(state: VehicleState) -> VehicleState:
-    """Fresh C-contiguous float64 arrays for :func:`_point_mass_steps` to write into."""
+def fresh_state(state: VehicleState) -> VehicleState:
+    """Fresh C-contiguous float64 arrays for :func:`point_mass_steps` to write into."""
     return VehicleState(
         *(own_rows(x) for x in (state.position, state.velocity, state.acceleration))
     )
@@ -757,8 +759,8 @@ class Interferers:
             for _ in range(steps):
                 self.step(dt)
             return
-        self.state = _own_state(self.state)
-        _point_mass_steps(
+        self.state = fresh_state(self.state)
+        point_mass_steps(
             self.state.position, self.state.velocity, self.state.acceleration, self._v_cmd,
             self.max_acceleration, self.max_speed, float(dt), int(steps),
         )  # fmt: skip
@@ -785,8 +787,8 @@ class Interferers:
                 self.max_speed[g], _braking_speed(dist, towards, self.max_acceleration[g], dt)
             )
             v_cmd[g] = u * speed[:, None]
-        self.state = _own_state(self.state)
-        _point_mass_steps(
+        self.state = fresh_state(self.state)
+        point_mass_steps(
             self.state.position, self.state.velocity, self.state.acceleration, v_cmd,
             self.max_acceleration, self.max_speed, float(dt), 1,
         )  # fmt: skip

@@ -28,7 +28,7 @@ from shoal.world.interferers.base import Array, SwarmView
 from shoal.world.interferers.pursuit import (
     Chase,
     ChaseConfig,
-    _fleet_table,
+    fleet_table,
     nearest_row,
     nearest_rows,
 )
@@ -143,7 +143,7 @@ class Intercept(Chase):
     @classmethod
     def aims(cls, strategies, positions, swarm, velocities, lo, hi):  # type: ignore[no-untyped-def]
         """Where each one's nearest agent will be."""
-        speed = _fleet_table(tuple(strategies))[3]
+        speed = fleet_table(tuple(strategies))[3]
         targets = nearest_rows(positions, swarm, lo, hi)
         return intercept_points(positions, swarm, velocities, targets, speed)
 

@@ -49,6 +49,7 @@ __all__ = [
     "PursuitInterferer",
     "chase_velocities",
     "direct_pursuit",
+    "fleet_table",
     "level_pursuit",
     "nearest_row",
     "nearest_rows",
@@ -118,7 +119,7 @@ def nearest_rows(positions, swarm, lo, hi):
 
 
 @functools.lru_cache(maxsize=64)
-def _fleet_table(strategies: tuple[Chase, ...]) -> tuple[Array, Array, NDArray, Array, Array]:
+def fleet_table(strategies: tuple[Chase, ...]) -> tuple[Array, Array, NDArray, Array, Array]:
     """Start and stop times (s; no stop: inf), level flags, speeds (m/s) and start points
     (K, 3) m of chasers."""
     return (
@@ -225,7 +226,7 @@ class Chase(Strategy):
         one's swarm is rows ``lo[k]`` to ``hi[k] - 1``), the same steering; None when the
         class has no :meth:`aims`."""
         k = len(strategies)
-        start, stop, level, speed, points = _fleet_table(tuple(strategies))
+        start, stop, level, speed, points = fleet_table(tuple(strategies))
         holding = time < start
         chase = np.flatnonzero(~(holding | (time >= stop) | (lo == hi)))
         vel = np.zeros((k, 3))

@@ -30,9 +30,9 @@ from shoal.world.interferers.base import (
     StrategyConfig,
     SwarmView,
     Vec3,
-    _own_state,
-    _point_mass_steps,
     acceleration_bound,
+    fresh_state,
+    point_mass_steps,
 )
 from shoal.world.vehicles.base import VehicleState
 
@@ -195,7 +195,7 @@ class WaypointsFleet:
         that one is decided by ``numpy.linalg.norm`` as :meth:`Waypoints.after_step` decides it.
         """
         t, done = float(time), 0
-        self.state = _own_state(self.state)
+        self.state = fresh_state(self.state)
         s = self.state
         unsure = np.zeros(len(self.goal), dtype=np.bool_)
         while done < steps:
@@ -250,7 +250,7 @@ def _fleet_steps(p, v, a, goal, index, arrived, waypoints, pauses, count, start_
             brake = a_max[q] * (np.sqrt(dt * dt + 2.0 * left / a_max[q]) - dt)
             speed = v_max[q] if v_max[q] <= brake or v_max[q] != v_max[q] else brake
             v_cmd[q, 0], v_cmd[q, 1], v_cmd[q, 2] = d0 * speed, d1 * speed, d2 * speed
-        _point_mass_steps(p, v, a, v_cmd, a_max, v_max, dt, 1)
+        point_mass_steps(p, v, a, v_cmd, a_max, v_max, dt, 1)
         t += dt
         stop = False
         for q in range(k):  # after_step
