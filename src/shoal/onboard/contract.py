@@ -125,8 +125,21 @@ def check_step_arguments(odometry: Any, perception: Any, inbox: Any) -> None:
             raise ValueError(f"inbox[{k}]: a {type(m).__name__}, not a Message")
 
 
+@jit
+def _finite_rows_of(arr):  # pragma: no cover - compiled
+    out = np.ones(arr.shape[0], np.bool_)
+    for i in range(arr.shape[0]):
+        for j in range(arr.shape[1]):
+            if not np.isfinite(arr[i, j]):
+                out[i] = False
+                break
+    return out
+
+
 def _finite_rows(arr: NDArray[Any]) -> NDArray[np.bool_]:
-    return np.isfinite(arr).all(axis=1) if arr.size else np.ones(len(arr), bool)
+    """Whether each row of the 2-D ``arr`` is finite throughout (``np.isfinite(arr).all(axis=1)``
+    in one compiled pass: numpy's reduction along a short axis is slow on many rows)."""
+    return _finite_rows_of(np.asarray(arr, dtype=np.float64))
 
 
 def clean_perception(
@@ -237,7 +250,7 @@ def check_observations(positions: Any, velocities: Any, obs: Any) -> None:
         if arr.shape != (n, 3):
             raise ValueError(f"{name}: shape {arr.shape}, not ({n}, 3)")
         if not np.isfinite(arr).all():
-            bad = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
+            bad = int(np.flatnonzero(~_finite_rows(arr))[0])
             raise ValueError(f"{name}: agent {bad}'s row is not finite")
     if isinstance(obs.time, bool) or not isinstance(obs.time, Real) or not math.isfinite(obs.time):
         raise ValueError(f"obs.time: {obs.time!r} is not a finite time")
@@ -277,9 +290,9 @@ def clean_observations(obs: Observations) -> tuple[Observations, int]:
     owner, ids = obs.neighbor_owner, obs.neighbor_id
     keep = None
     if len(ids):
-        ok = np.isfinite(obs.neighbor_rel).all(axis=1)
+        ok = _finite_rows(obs.neighbor_rel)
         if obs.neighbor_vel is not None:
-            ok &= np.isfinite(obs.neighbor_vel).all(axis=1)
+            ok &= _finite_rows(obs.neighbor_vel)
         ok &= (ids >= 0) & (ids < n) & (ids != owner)
         if obs.neighbor_signal is not None:
             sig = obs.neighbor_signal
@@ -297,7 +310,7 @@ def clean_observations(obs: Observations) -> tuple[Observations, int]:
             neighbor_signal=None if obs.neighbor_signal is None else obs.neighbor_signal[keep],
         )  # fmt: skip
     if len(obs.interferer_rel):
-        ok = np.isfinite(obs.interferer_rel).all(axis=1)
+        ok = _finite_rows(obs.interferer_rel)
         if not ok.all():
             dropped += int(len(ok) - ok.sum())
             changes.update(
@@ -305,12 +318,12 @@ def clean_observations(obs: Observations) -> tuple[Observations, int]:
                 interferer_rel=obs.interferer_rel[ok],
             )  # fmt: skip
     if obs.obstacle_rel is not None and len(obs.obstacle_rel):
-        ok = np.isfinite(obs.obstacle_rel).all(axis=1)
+        ok = _finite_rows(obs.obstacle_rel)
         if not ok.all():
             dropped += int(len(ok) - ok.sum())
             changes.update(obstacle_owner=obs.obstacle_owner[ok], obstacle_rel=obs.obstacle_rel[ok])
     if obs.gnss is not None:
-        ok = np.isfinite(obs.gnss).all(axis=1)
+        ok = _finite_rows(obs.gnss)
         if not ok.all():
             # an agent without a finite fix shares no position (as with no fix)
             dropped += int(len(ok) - ok.sum())
