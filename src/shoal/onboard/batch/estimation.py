@@ -26,10 +26,10 @@ __all__ = ["MERGE_SCALE", "FilterBank"]
 
 # A track's row in the bank, a flat float64 array of WIDTH values a row: relative position
 # (3, m), relative velocity (3, m/s), covariance (P_rr, P_rv, P_vv, shared by the axes), time
-# last seen (s). Ids are a separate int64 array. The merge loops index the flat arrays (the
-# bank, the observations and the estimates, 3 a row) with unsigned integers, so numba drops
-# its negative-index handling on every access (uint64 plus an int literal is float64 in
-# numba: hence the uint64 constants).
+# last seen (s). Ids are a separate int32 array (agent ids are below 2**31). The merge loops
+# index the flat arrays (the bank, the observations and the estimates, 3 a row) with unsigned
+# integers, so numba drops its negative-index handling on every access (uint64 plus an int
+# literal is float64 in numba: hence the uint64 constants).
 _COLS, _SEEN_COL = 10, 9  # int: for int64 row numbers
 _POS, _VEL, _COV, _SEEN, _WIDTH = (np.uint64(c) for c in (0, 3, 6, _SEEN_COL, _COLS))
 _U0, _U1, _U2, _U3 = np.uint64(0), np.uint64(1), np.uint64(2), np.uint64(3)
@@ -55,7 +55,7 @@ def _bank_sizes(time, timeout, o_start, o_id, t_start, t_id, t_s):
         Observed neighbour ids, sorted within each agent.
     t_start : int64 (N + 1,)
         Offsets of each agent's tracks in ``t_id``.
-    t_id : int64 (T,)
+    t_id : int32 (T,)
         Tracked neighbour ids, sorted within each agent.
     t_s : float64 (T * WIDTH,)
         The tracks' rows.
@@ -171,11 +171,11 @@ def merge_tracks(time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s
         This step's observations by observer (ids sorted within each).
     z : float64 (P * 3,)
         The observed relative positions, m, flat.
-    t_start, t_id, t_s : int64 (N + 1,), (T,), float64 (T * WIDTH,)
+    t_start, t_id, t_s : int64 (N + 1,), int32 (T,), float64 (T * WIDTH,)
         Last step's bank.
     count : int64 (N + 1,)
         The new bank's row offsets (:func:`_bank_sizes`).
-    n_id, n_s : int64 (>= count[-1],), float64 (>= count[-1] * WIDTH,)
+    n_id, n_s : int32 (>= count[-1],), float64 (>= count[-1] * WIDTH,)
         Written: the new bank.
 
     Returns
@@ -226,13 +226,13 @@ class FilterBank:
         self.params = params
         self._cov0 = np.array([params.measurement_noise**2, 0.0, params.initial_velocity_std**2])
         self.start = np.zeros(n_agents + 1, dtype=np.int64)  # rows of each agent's tracks
-        self.ids = np.zeros(0, dtype=np.int64)
+        self.ids = np.zeros(0, dtype=np.int32)
         self.rows = np.zeros(0)  # WIDTH values a track
-        self._spare: tuple[NDArray[np.int64], NDArray[np.float64]] | None = None
+        self._spare: tuple[NDArray[np.int32], NDArray[np.float64]] | None = None
 
     def tracked_ids(self, agent: int) -> NDArray[np.int64]:
         """The neighbour ids agent ``agent`` tracks, sorted."""
-        return self.ids[self.start[agent] : self.start[agent + 1]].copy()
+        return self.ids[self.start[agent] : self.start[agent + 1]].astype(np.int64)
 
     def update(
         self, time: float, o_start: NDArray[np.int64], ids: NDArray, rel: NDArray[np.float64]
@@ -254,7 +254,7 @@ class FilterBank:
         spare = self._spare
         if spare is None or len(spare[0]) < size:
             cap = max(size + size // 4, 16)
-            spare = (np.empty(cap, dtype=np.int64), np.empty(cap * _COLS))
+            spare = (np.empty(cap, dtype=np.int32), np.empty(cap * _COLS))
         filt = (p.track_timeout, p.process_noise, p.measurement_noise, self._cov0)
         z = np.ascontiguousarray(rel, dtype=np.float64).reshape(-1)  # flat, as the bank
         if parallel:
