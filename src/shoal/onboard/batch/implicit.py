@@ -47,7 +47,7 @@ class ImplicitState(NamedTuple):
     refractory_until: NDArray[np.float64]  #: (N,) alarms are ignored before this time, s
     overflow: NDArray[np.int64]  #: (N,) alarmed neighbours not adopted for want of a slot
     n_parents: NDArray[np.int64]  #: (N,) parents stored
-    parent_id: NDArray[np.int64]  #: (N, K) parent ids, the first n_parents in adoption order
+    parent_id: NDArray[np.int32]  #: (N, K) parent ids, the first n_parents in adoption order
     parent_seen: NDArray[np.float64]  #: (N, K) time each parent was last localised, s
 
     @classmethod
@@ -55,7 +55,7 @@ class ImplicitState(NamedTuple):
         return cls(
             np.zeros(n, dtype=bool), np.zeros(n, dtype=np.int8), np.full(n, -np.inf),
             np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
-            np.full((n, slots), -1, dtype=np.int64), np.zeros((n, slots)),
+            np.full((n, slots), -1, dtype=np.int32), np.zeros((n, slots)),
         )  # fmt: skip
 
 

@@ -41,7 +41,14 @@ from numpy.typing import NDArray
 
 from shoal.boundary import Inbox, MessageBatch, Mode, ProtocolEvents
 from shoal.jit import jit, prange
-from shoal.onboard.batch.tables import DELETED, EMPTY, OriginTables, free_slot, lookup
+from shoal.onboard.batch.tables import (
+    DELETED,
+    EMPTY,
+    OriginTables,
+    expiring,
+    free_slot,
+    lookup,
+)
 from shoal.onboard.equations import norm3
 from shoal.onboard.params import ProtocolParams
 from shoal.onboard.protocol import ORIGIN_ID_LIMIT
@@ -527,8 +534,9 @@ class BatchProtocol:
         self.tables.ensure_capacity(inbox, most_accepted)
         tb, st = self.tombstones, self.state
         robust = pp.rules == "robust"
-        if robust:  # a tombstone per record without alarm (paper: no expiry, no tombstones)
-            tb.ensure_room(self.tables.live - st.n_present)
+        if robust:  # a tombstone per record that may expire (paper: no expiry, no tombstones)
+            t = self.tables
+            tb.ensure_room(expiring(t.keys, t.pres, t.recv, t.min_recv, time - pp.origin_expiry))
         msgs = inbox.messages
         inf = float("inf")
         modes, sent, ev = protocol_step(

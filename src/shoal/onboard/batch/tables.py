@@ -35,7 +35,7 @@ from shoal.boundary import Inbox
 from shoal.jit import jit, load_cached, parallel_for, prange
 from shoal.onboard.protocol import ORIGIN_ID_LIMIT
 
-__all__ = ["DELETED", "EMPTY", "MAX_LOAD", "OriginTables", "free_slot", "lookup"]
+__all__ = ["DELETED", "EMPTY", "MAX_LOAD", "OriginTables", "expiring", "free_slot", "lookup"]
 
 #: Slot markers of ``keys``: never used, and used by a deleted record.
 EMPTY, DELETED = -1, -2
@@ -182,6 +182,26 @@ def _new_origins(keys, mask, start, origin, rows, most):
                 counted[h] = o
                 c += 1
         out[x] = c
+    return out
+
+
+@jit(parallel=True, size_arg=0)
+def expiring(keys, pres, recv, min_recv, limit):
+    """How many records without alarm of each row were received at ``limit`` s or earlier
+    (N,): the most that can leave the records as tombstones in a step whose expiry removes
+    what was received at ``limit`` or before (rule 8; an alarm first stays a record without
+    alarm, and a record refreshed in the step stays). Rows whose oldest ``recv`` (``min_recv``)
+    is after ``limit`` are not scanned."""
+    n = keys.shape[0]
+    out = np.zeros(n, dtype=np.int64)
+    for a in prange(n):
+        if min_recv[a] > limit:
+            continue
+        c = 0
+        for s in range(keys.shape[1]):
+            if keys[a, s] >= 0 and not pres[a, s] and recv[a, s] <= limit:
+                c += 1
+        out[a] = c
     return out
 
 
