@@ -5,7 +5,8 @@ Builds one scenario (``open-flock`` as shipped by default, ``--set`` overrides a
 steps, no event log), runs ``--steps`` control steps and prints every numpy array reachable
 from the :class:`~shoal.sim.simulate.Simulation` object, grouped by the attribute path that
 owns it (largest first), with the total, the resident memory before the run, its peak, and
-:meth:`Scenario.memory_estimate <shoal.sim.scenario.Scenario.memory_estimate>`. Arrays a step
+:meth:`Scenario.memory_estimate <shoal.sim.scenario.Scenario.memory_estimate>` with its
+parts (:meth:`~shoal.sim.scenario.Scenario.memory_parts`). Arrays a step
 allocates and drops again (neighbour pairs, observations, messages) are not among the held
 arrays; they show as the difference between the peak and the held total plus the runtime.
 
@@ -119,6 +120,8 @@ def main() -> None:
     print(f"{'held arrays, total':60} {total / 2**20:>9.1f}")
     print(f"resident: at start {rss0:.0f} MB, built {built:.0f} MB, now {_rss_mb():.0f} MB, "
           f"peak {peak:.0f} MB; estimate {sc.memory_estimate() / 2**20:.0f} MB")  # fmt: skip
+    parts = ", ".join(f"{k} {v / 2**20:.0f}" for k, v in sc.memory_parts().items())
+    print(f"estimate by part, MB: {parts}")
     sys.stdout.flush()
 
 

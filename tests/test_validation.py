@@ -208,6 +208,29 @@ def test_a_hundred_thousand_agents_for_a_minute_still_validate():
     assert sc.memory_estimate() < 4e9
 
 
+def test_the_memory_estimate_is_the_sum_of_its_parts_and_each_grows_with_what_it_counts():
+    base = ["swarm.n=20000", "duration=10", "record.events=false"]
+    sc = load_scenario("open-flock", base)
+    parts = sc.memory_parts()
+    assert sum(parts.values()) == sc.memory_estimate()
+    assert parts["event log"] == 0 and all(v >= 0 for v in parts.values())
+    # twice the agents: twice every per-agent part, the runtime and the metrics alike
+    twice = load_scenario("open-flock", [*base, "swarm.n=40000"]).memory_parts()
+    for name in ("agents", "tracks", "origin tables", "tombstones", "pairs"):
+        assert twice[name] == pytest.approx(2 * parts[name], rel=0.01), name
+    assert twice["runtime"] == parts["runtime"] and twice["metrics"] == parts["metrics"]
+    # a denser start: more neighbours, so more tracks, pairs and wider origin tables
+    dense = load_scenario("open-flock", [*base, "swarm.generator.spacing=2.4"]).memory_parts()
+    assert dense["tracks"] > 1.5 * parts["tracks"] and dense["pairs"] > 1.5 * parts["pairs"]
+    assert dense["origin tables"] == 2 * parts["origin tables"]  # the next power of two
+    assert dense["agents"] == parts["agents"] and dense["tombstones"] == parts["tombstones"]
+    # radio delay and the event log count per pair and per buffered row
+    slow = load_scenario("open-flock", [*base, "radio.latency=0.35"]).memory_parts()
+    assert slow["pairs"] > parts["pairs"] and slow["tracks"] == parts["tracks"]
+    logged = load_scenario("open-flock", [*base, "record.events=true"]).memory_parts()
+    assert logged["event log"] == 400 * sc.record.batch_rows
+
+
 def test_every_configuration_model_is_strict():
     from shoal.world.interferers import STRATEGIES
     from shoal.world.sensors.registry import ERROR_MODELS

@@ -416,8 +416,7 @@ class WorldConfig(_Model):
     )
     forest: ForestConfig | None = Field(
         None,
-        description="a generated field of poles (shoal.world.obstacles.ForestConfig); "
-        "None: none",
+        description="a generated field of poles (shoal.world.obstacles.ForestConfig); None: none",
     )
     safety_area: SafetyAreaConfig | None = Field(
         None,
@@ -617,42 +616,64 @@ class Scenario(_Model):
         return max(p, self.sensing.neighbors.range or p, self.radio.range or p)
 
     def _neighbors(self) -> float:
-        """Expected neighbours of one agent within :meth:`_pair_range`: the larger of the
-        initial density's count and that of a swarm packed at the separation distance."""
+        """Expected neighbours of one agent within :meth:`_pair_range` at the start: from the
+        given positions (a sample of 256 agents), the lattice's spacing or the generator's
+        density (at least the count of a disc or ball at the generator's spacing)."""
         n, r, dims = self.swarm.count, self._pair_range(), self.dimensions
-        ball = math.pi * r**2 if dims == 2 else 4 / 3 * math.pi * r**3
-        pack = max(self.params.separation.d_max, 2 * self.swarm.body_radius)
-        k = ball / pack**dims
         gen = self.swarm.generator
+        k = 0.0
         if self.swarm.positions is not None:
             pos = np.asarray(self.swarm.positions, dtype=float)
             from scipy.spatial import cKDTree
 
             rows = np.random.default_rng(0).choice(len(pos), min(len(pos), 256), replace=False)
             counts = cKDTree(pos).query_ball_point(pos[rows], r, return_length=True)
-            k = max(k, float(np.mean(counts)) - 1)
+            k = float(np.mean(counts)) - 1
         elif gen is not None and gen.kind == "lattice":
-            k = max(k, ball / gen.spacing**dims)
+            # the lattice points within r of one point (not the disc's area: 20 where the
+            # area gives 17 at r = 8 m and 3.4 m spacing)
+            m = int(r / gen.spacing)
+            axis = np.arange(-m, m + 1, dtype=float) * gen.spacing
+            grid = np.meshgrid(*[axis] * dims, indexing="ij")
+            k = float(np.count_nonzero(sum(g**2 for g in grid) <= r * r * (1 + 1e-12)) - 1)
         elif gen is not None:
             gdims = 2 if gen.kind == "disc" else 3
             radius = gen.radius or gen.min_spacing * (2.0 * n) ** (1 / gdims)
-            k = max(k, n * min(1.0, (r / radius) ** gdims))
+            k = n * min(1.0, (r / radius) ** gdims)
         return min(float(n - 1), k)
 
-    def memory_estimate(self) -> int:
-        """An estimate of the peak memory a run of this scenario needs, bytes.
+    def memory_parts(self) -> dict[str, int]:
+        """The parts of :meth:`memory_estimate`, bytes, by what holds them.
 
-        Per agent 2 KB of state; per pair of agents within :meth:`_pair_range` (expected
-        neighbours: :meth:`_neighbors`) 400 B of searches, observations, filter tracks and
-        messages, plus 64 B for each control step of sensor latency and 48 B for each step of
-        radio delay; the recording's row buffer (``record.batch_rows`` plus one step's
-        rows, 128 B each); with the event log, its buffer: a row per message copy (every
-        agent to its neighbours, each step of a part of ``record.chunk_steps`` steps), at most
-        ``record.batch_rows`` rows, 400 B each with their conversion to Arrow; 256 B of metric
-        series per control step; 280 MB for the interpreter, its libraries and the compiled
-        kernels (measured peaks: 261 MB for ``evasion``'s 3 agents, 319 MB for ``open-flock``
-        at N = 100, 444 MB at N = 1,000 with the event log, 329 MB without it and with states
-        every 10th step, 469 MB at N = 10,000 and 2.47 GB at N = 100,000 without it).
+        With k the expected neighbours of an agent (:meth:`_neighbors`, the start's density):
+
+        * ``runtime``: the interpreter, its libraries and the compiled kernels
+          (:data:`RUNTIME_BYTES`);
+        * ``agents``: 800 B an agent: state held from step to step (positions, vehicle,
+          neighbour search grids, protocol state, sensor state) and what a step allocates per
+          agent; with the implicit rules (``controller.channel`` other than ``radio``) 12 B
+          more for each of their ``max_parents`` slots;
+        * ``tracks``: the neighbour filter bank, k tracks an agent, 190 B each (a row of ten
+          float64 and an int32 id, the bank and the next step's, with its spare capacity);
+        * ``origin tables``: the protocol's records of neighbours' heartbeats, 21 B a slot; all
+          agents have the widest row's capacity, a power of two (at least 8) that keeps the row
+          at most 3/4 full, for a widest row of k + 2 records on a lattice (every agent has
+          the same neighbours) and k + 3 sqrt(k) + 1 on a random start;
+        * ``tombstones``: 8 slots of 12 B an agent (they grow only where records expire);
+        * ``pairs``: 75 B per neighbour pair of search caches and sensor state, plus 64 B for
+          each control step of sensor latency and 48 B for each step of radio delay (what a
+          step allocates and drops, searches, observations and messages, is returned before
+          the step's end and is within the other parts' margins);
+        * ``recording``: the row buffer of the agents' table (the rows of the recorded steps,
+          at most ``record.batch_rows``, plus one step's rows, 128 B each);
+        * ``event log``: with events, a row per message copy (every agent to its neighbours,
+          each step of a part of ``record.chunk_steps`` steps), at most ``record.batch_rows``
+          rows, 400 B each with their conversion to Arrow;
+        * ``metrics``: 256 B of series per control step.
+
+        A swarm that contracts well below its start's spacing (a crushed flock) and alarm
+        floods (every agent in a flood keeps a record of every alarmed origin it hears) need
+        more than this.
         """
         n, dt = self.swarm.count, self.timing.control_dt
         k = self._neighbors()
@@ -663,15 +684,33 @@ class Scenario(_Model):
         sense_steps = round(max(sense, self.sensing.interferers.latency) / dt)
         radio_steps = max(1, math.ceil(self.radio.latency / dt - 1e-9))
         steps = round(self.duration / dt) + round(self.swarm.settle / dt)
-        total = (
-            RUNTIME_BYTES
-            + 2048 * n
-            + pairs * (400 + 64 * sense_steps + 48 * radio_steps)
-            + 128 * (log.batch_rows + n * (2 + k))
-            + 400 * event_rows
-            + 256 * steps
+        recorded = n * math.ceil(round(self.duration / dt) / log.every)
+        implicit = (
+            0 if self.controller.channel == "radio" else 12 * self.controller.implicit.max_parents
         )
-        return int(min(total, 2**62))
+        # the widest row: a lattice's agents have the same neighbours, a random start's a
+        # Poisson-like spread about k
+        lattice = self.swarm.generator is not None and self.swarm.generator.kind == "lattice"
+        widest = (k + 2 if lattice else k + 3 * math.sqrt(k) + 1) / 0.75
+        slots = 8 if widest <= 8 else 2 ** math.ceil(math.log2(widest))
+        parts = {
+            "runtime": RUNTIME_BYTES,
+            "agents": (800 + implicit) * n,
+            "tracks": 190 * pairs,
+            "origin tables": 21 * slots * n,
+            "tombstones": 12 * 8 * n,
+            "pairs": pairs * (75 + 64 * sense_steps + 48 * radio_steps),
+            "recording": 128 * (min(log.batch_rows, recorded) + n),
+            "event log": 400 * event_rows,
+            "metrics": 256 * steps,
+        }
+        return {name: int(min(v, 2**60)) for name, v in parts.items()}
+
+    def memory_estimate(self) -> int:
+        """An estimate of the peak memory a run of this scenario needs, bytes: the sum of
+        :meth:`memory_parts` (calibrated against ``benchmarks/memory.py``'s measured peaks of
+        ``open-flock``, docs/performance.md)."""
+        return int(min(sum(self.memory_parts().values()), 2**62))
 
     @classmethod
     def from_dict(

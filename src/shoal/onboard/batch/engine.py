@@ -84,7 +84,12 @@ class BatchController:
         self._static_set = None if static is None else SeparationSet.of(static)
         self.estimator = FilterBank(n, self.config.estimator)
         self.protocol = BatchProtocol(n, self.params.protocol, events)
-        self.implicit = BatchImplicit(n, self.config.implicit, self.config.control_period, events)
+        # the implicit rules' parent slots (max_parents an agent) only where they decide
+        self.implicit = (
+            None
+            if self.config.channel == "radio"
+            else BatchImplicit(n, self.config.implicit, self.config.control_period, events)
+        )
         if self.config.evasion and self.config.channel != "implicit":
             self.protocol.load_kernels()
 
@@ -95,6 +100,7 @@ class BatchController:
             return np.zeros(self.n, dtype=np.int8)
         if self.config.channel == "radio":
             return self.protocol.modes
+        assert self.implicit is not None  # channel implicit or both
         return self.implicit.state.mode.copy()
 
     def step(
@@ -136,7 +142,7 @@ class BatchController:
             )
             if obs.gnss is not None:
                 messages = share_batch(messages, obs.gnss, i_start, irel, inbox)
-        if cfg.evasion and cfg.channel != "radio":
+        if cfg.evasion and self.implicit is not None:  # channel implicit or both
             modes, signalled = self.implicit.step(
                 time, o_start, obs.neighbor_id, obs.neighbor_signal, i_start, irel,
                 p.escape.d_e1, p.escape.d_e2, modes == Mode.PASSIVE,
