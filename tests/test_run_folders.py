@@ -16,7 +16,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from shoal.onboard.controller_template import TemplateController
-from shoal.sim.recording import TABLES, read_table
+from shoal.sim.recording import TABLES, read_table, write_atomic
 from shoal.sim.runs import folder_state, run_status
 from shoal.sim.scenario import load_scenario
 from shoal.sim.simulate import CHECKPOINT, run
@@ -205,3 +205,21 @@ def test_kill_at_a_random_moment(tmp_path, trial, reference_run):
         assert run_status(folder)["status"] == "complete"
         for name in TABLES:
             assert _same(read_table(folder, name), read_table(reference_run, name)), name
+
+
+def test_a_streamed_write_is_whole_or_leaves_the_old_file(tmp_path):
+    # write_atomic with a writer function (how checkpoints are pickled into their file): the
+    # bytes it writes, or, when it raises, the previous file untouched and no temporary left
+    path = tmp_path / "state.bin"
+    write_atomic(path, b"old")
+    write_atomic(path, lambda fh: (fh.write(b"new "), fh.write(b"bytes")))
+    assert path.read_bytes() == b"new bytes"
+
+    def half(fh):
+        fh.write(b"half")
+        raise TypeError("cannot pickle this")
+
+    with pytest.raises(TypeError, match="cannot pickle"):
+        write_atomic(path, half)
+    assert path.read_bytes() == b"new bytes"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["state.bin"]

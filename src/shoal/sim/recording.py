@@ -34,8 +34,9 @@ import json
 import math
 import os
 import re
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 import pyarrow as pa
@@ -132,14 +133,20 @@ def described(schema: pa.Schema) -> pa.Schema:
     return pa.schema(fields, metadata={"shoal_version": __version__})
 
 
-def write_atomic(path: Path, data: bytes) -> None:
+def write_atomic(path: Path, data: bytes | Callable[[BinaryIO], object]) -> None:
     """Write ``data`` to ``path`` whole or not at all: into a temporary file beside it, flushed
-    to disk, then renamed over ``path`` (a rename within a folder is atomic)."""
+    to disk, then renamed over ``path`` (a rename within a folder is atomic). ``data`` is the
+    bytes, or a function that writes them into the open file (so that large contents, such
+    as a checkpoint's pickle, are streamed and not first built whole in memory); whatever it
+    raises leaves ``path`` as it was and is raised again."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     try:
         with open(tmp, "wb") as fh:
-            fh.write(data)
+            if callable(data):
+                data(fh)
+            else:
+                fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)

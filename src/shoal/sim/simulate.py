@@ -844,14 +844,13 @@ def _write_json(path: Path, doc: dict[str, Any]) -> None:
 def _checkpoint(out: Path, sim: Simulation) -> str | None:
     """Save ``sim`` (the whole simulation, recorder included) to resume from; the reason when
     it cannot be saved (e.g. a user controller that pickle cannot store), else None."""
+    doc = {"shoal_version": __version__, "scenario": sim.scenario.to_yaml(), "sim": sim}
     try:
-        data = pickle.dumps(
-            {"shoal_version": __version__, "scenario": sim.scenario.to_yaml(), "sim": sim},
-            protocol=pickle.HIGHEST_PROTOCOL,
-        )
+        # streamed into the file: the arrays' bytes are not copied into one buffer first
+        # (that copy was as large as the whole simulation's state)
+        write_atomic(out / CHECKPOINT, lambda fh: pickle.dump(doc, fh, pickle.HIGHEST_PROTOCOL))
     except (pickle.PicklingError, TypeError, AttributeError) as err:
         return f"{type(err).__name__}: {err}"
-    write_atomic(out / CHECKPOINT, data)
     return None
 
 
