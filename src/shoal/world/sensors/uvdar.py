@@ -70,6 +70,11 @@ REFERENCE_RANGE = 12.0
 #: which three of the four arm markers are in view, else two, rad (20 to 70 degrees).
 THREE_MARKER_BAND = (0.349, 1.222)
 _EPS = 1e-9
+# the kernels' "none" arguments (empty arrays of the types they take)
+_NO_ROWS = np.zeros(0)
+_NO_ROWS_1 = np.zeros((0, 1))
+_NO_ROWS_3 = np.zeros((0, 3))
+_NO_FLAGS = np.zeros(0, dtype=bool)
 
 
 class UvdarErrorConfig(BaseErrorConfig):
@@ -469,29 +474,44 @@ class UvdarSensor:
         measured : ndarray, shape (P, 3)
             Measured relative positions, m (meaningful where ``keep``).
         """
-        cfg = self.config
+        cfg, err = self.config, self.error.config
         self._step += 1
         p = len(owner)
+        # every draw first, in the documented order (their number depends on P only)
         u_det = rng.random(p)
         u_mark = rng.random((p, 3))
-        dist, in_view, cosang = kernels.geometry(
-            owner, target, np.ascontiguousarray(relative, dtype=np.float64),
-            np.cos(observer_heading), np.sin(observer_heading),
-            np.cos(target_heading), np.sin(target_heading),
-            self._axes, self._cos_half, _EPS,
+        if err.enabled and p:
+            n_r, lateral = rng.standard_normal((p, 1)), rng.standard_normal((p, 3))
+        else:
+            n_r, lateral = _NO_ROWS_1, _NO_ROWS_3
+        u_drop = rng.random(p) if self.dropout > 0 else _NO_ROWS
+        rel = np.ascontiguousarray(relative, dtype=np.float64)
+        cos_o, sin_o = np.cos(observer_heading), np.sin(observer_heading)
+        if target_heading is observer_heading:
+            cos_t, sin_t = cos_o, sin_o
+        else:
+            cos_t, sin_t = np.cos(target_heading), np.sin(target_heading)
+        dist, in_view, cosang, band, band_arg = kernels.geometry(
+            owner, target, rel, cos_o, sin_o, cos_t, sin_t, self._axes, self._cos_half, _EPS,
+            self.full_range, self.max_range,
         )  # fmt: skip
-        seen, three = kernels.visibility(
-            detection_probability(dist, self.full_range, self.max_range), in_view, u_det,
-            u_mark, np.arccos(cosang), cfg.marker_dropout, *THREE_MARKER_BAND,
-        )  # fmt: skip
+        occluded = _NO_FLAGS
         if cfg.occlusion and occluders is not None and p:
-            seen &= ~self._occluded(owner, target, relative, dist, occluders, same_kind)
-        measured = self.error.apply_markers(relative, three, rng)
-        self.three = three
-        keep = self._identified(owner, target, seen, n_targets)
-        if self.dropout > 0:
-            keep &= rng.random(p) >= self.dropout
-        return keep, measured
+            occluded = self._occluded(owner, target, relative, dist, occluders, same_kind)
+        # per-pair tracks: a pair is reported once seen for ``decode_steps`` steps since its
+        # track began; a track ends after more than ``max_gap`` steps unseen
+        if self._targets != n_targets:  # a new set of targets: no track carries over
+            self._keys = np.zeros(0, dtype=np.int64)
+            self._start = self._last = self._keys
+            self._targets = n_targets
+        keep, measured, self.three, self._keys, self._start, self._last = kernels.report(
+            dist, self.max_range, band, np.cos(band_arg), in_view, u_det, u_mark,
+            np.arccos(cosang), occluded, cfg.marker_dropout, *THREE_MARKER_BAND,
+            rel, n_r, lateral, err.range_fraction, err.range_fraction_two, err.bearing_std,
+            self.planar, owner, target, n_targets, self._step, self.decode_steps, self.max_gap,
+            self._keys, self._start, self._last, u_drop, self.dropout,
+        )  # fmt: skip
+        return keep, (measured if len(n_r) else relative)
 
     def _occluded(self, owner, target, relative, dist, occluders, same_kind):
         c_owner, c_agent, c_rel = occluders
@@ -515,19 +535,6 @@ class UvdarSensor:
         if same_kind:
             hit &= c_agent[q] != target[rep]
         return np.bincount(rep[hit], minlength=p) > 0
-
-    def _identified(self, owner, target, seen, n_targets) -> NDArray[np.bool_]:
-        """Per-pair tracks: a pair is reported once seen for ``decode_steps`` steps since its
-        track began; a track ends after more than ``max_gap`` steps unseen."""
-        if self._targets != n_targets:  # a new set of targets: no track carries over
-            self._keys = np.zeros(0, dtype=np.int64)
-            self._start = self._last = self._keys
-            self._targets = n_targets
-        keep, self._keys, self._start, self._last = kernels.identify(
-            owner, target, seen, n_targets, self._step, self.decode_steps, self.max_gap,
-            self._keys, self._start, self._last,
-        )  # fmt: skip
-        return keep
 
 
 class UvdarTracks:

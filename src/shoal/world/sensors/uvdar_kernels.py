@@ -22,12 +22,15 @@ import numpy as np
 
 from shoal.jit import jit
 
-__all__ = ["geometry", "identify", "marker_error", "track_step", "visibility"]
+__all__ = ["geometry", "identify", "marker_error", "report", "track_step", "visibility"]
 
 
 @jit
-def geometry(owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps):
-    """Distance, field of view and the target's aspect of every pair.
+def geometry(
+    owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range, max_range
+):
+    """Distance, field of view and the target's aspect of every pair, and the pairs in the
+    fall-off band of the detection probability.
 
     Parameters
     ----------
@@ -45,22 +48,35 @@ def geometry(owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half
         Cosines of the cameras' half-angles.
     eps : float
         Slack of the cone test.
+    full_range, max_range : float
+        The detection probability's band, m
+        (:func:`~shoal.world.sensors.uvdar.detection_probability`).
 
     Returns
     -------
     dist : (P,) m; in_view : bool (P,) (inside some camera cone, or at distance 0);
     cosang : (P,) the cosine of the angle between the target's heading and the line of sight
-    (1 at distance 0), clipped to [-1, 1].
+    (1 at distance 0), clipped to [-1, 1]; band : int (B,) the pairs with
+    ``full_range < dist < max_range``, in order; band_arg : (B,) their
+    ``pi (dist - full_range) / (max_range - full_range)`` (the caller takes the cosine).
     """
     p = owner.size
     n_cam = cos_half.size
     dist = np.empty(p)
     in_view = np.empty(p, dtype=np.bool_)
     cosang = np.empty(p)
+    band = np.empty(p, dtype=np.int64)
+    band_arg = np.empty(p)
+    width = max_range - full_range
+    b = 0
     for k in range(p):
         x, y, z = relative[k, 0], relative[k, 1], relative[k, 2]
         d = math.sqrt(x * x + y * y + z * z)
         dist[k] = d
+        if d > full_range and d < max_range:
+            band[b] = k
+            band_arg[b] = np.pi * ((d - full_range) / width)
+            b += 1
         o = owner[k]
         ch, sh = cos_o[o], sin_o[o]
         b0 = x * ch + y * sh
@@ -74,7 +90,7 @@ def geometry(owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half
         t = target[k]
         ca = (x * cos_t[t] + y * sin_t[t]) / d if d > 0 else 1.0
         cosang[k] = min(max(ca, -1.0), 1.0)
-    return dist, in_view, cosang
+    return dist, in_view, cosang, band[:b].copy(), band_arg[:b].copy()
 
 
 @jit
@@ -205,6 +221,45 @@ def identify(owner, target, seen, n_targets, step, decode_steps, max_gap, keys, 
             w += 1
         i += 1
     return keep, out_keys[:w].copy(), out_start[:w].copy(), out_last[:w].copy()
+
+
+@jit
+def report(
+    dist, max_range, band, band_cos, in_view, u_det, u_mark, angle, occluded, marker_dropout,
+    band_lo, band_hi, relative, n_r, lateral, frac3, frac2, bearing_std, planar,
+    owner, target, n_targets, step, decode_steps, max_gap, keys, start, last, u_drop, dropout,
+):  # fmt: skip
+    """The rest of a sensor step after :func:`geometry`, in one call: the detection
+    probability (1 before ``max_range``, ``(1 + band_cos) / 2`` in the band), :func:`visibility`,
+    the occlusion (``occluded`` (P,) bool, or empty: none), :func:`marker_error` (when ``n_r``
+    has rows), :func:`identify`, the plain dropout (``u_drop >= dropout`` when ``dropout > 0``).
+
+    Returns ``keep`` (P,), the measured relative positions (P, 3) (empty without ``n_r``: the
+    caller keeps ``relative``), ``three`` (P,) and the new tracks ``keys, start, last``.
+    """
+    p = dist.size
+    p_det = np.empty(p)
+    for k in range(p):
+        p_det[k] = 1.0 if dist[k] < max_range else 0.0
+    for q in range(band.size):
+        p_det[band[q]] = 0.5 * (1.0 + band_cos[q])
+    seen, three = visibility(
+        p_det, in_view, u_det, u_mark, angle, marker_dropout, band_lo, band_hi
+    )
+    if occluded.size:
+        for k in range(p):
+            seen[k] = seen[k] and not occluded[k]
+    if n_r.shape[0]:
+        measured = marker_error(relative, three, n_r, lateral, frac3, frac2, bearing_std, planar)
+    else:
+        measured = np.empty((0, 3))
+    keep, keys, start, last = identify(
+        owner, target, seen, n_targets, step, decode_steps, max_gap, keys, start, last
+    )
+    if dropout > 0:
+        for k in range(p):
+            keep[k] = keep[k] and u_drop[k] >= dropout
+    return keep, measured, three, keys, start, last
 
 
 @jit
