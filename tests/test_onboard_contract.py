@@ -4,6 +4,7 @@ same in the batch engine; the ROS wire drops what it cannot use. With a Hypothes
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from types import SimpleNamespace
 
@@ -191,6 +192,33 @@ def test_the_batch_engine_drops_the_same_rows_bit_for_bit():
     np.testing.assert_array_equal(a.modes, b.modes)
     assert np.isfinite(a.desired_positions).all()
     assert batch.controller.dropped == sum(c.dropped for c in ref.controllers) == 5
+
+
+def test_the_batch_rules_drop_bad_velocities_signals_and_ids_row_by_row():
+    from shoal.onboard.contract import clean_observations
+
+    nan, inf = math.nan, math.inf
+    owner = np.array([0, 0, 0, 0, 1, 1, 1, 2, 2], dtype=np.intp)
+    ident = np.array([1, 2, 3, -1, 0, 2, 2, 0, 1], dtype=np.intp)  # 3, -1: no such agent
+    rel = np.arange(27, dtype=float).reshape(9, 3) + 1.0
+    vel = np.zeros((9, 3))
+    vel[1, 2] = inf  # row 1: a velocity that is not finite
+    signal = np.array([0, 1, 1, 1, 1, 2, 2, 9, 1], dtype=np.int8)  # row 7: no such signal
+    obs = Observations(
+        time=0.0, n_agents=3, neighbor_owner=owner, neighbor_id=ident, neighbor_rel=rel,
+        interferer_owner=np.zeros(0, np.intp), interferer_id=np.zeros(0, np.intp),
+        interferer_rel=np.zeros((0, 3)), neighbor_vel=vel, neighbor_signal=signal,
+    )  # fmt: skip
+    clean, dropped = clean_observations(obs)
+    kept = [0, 4, 8]  # rows 5 and 6: agent 1 sees agent 2 twice, both go
+    assert dropped == 6
+    np.testing.assert_array_equal(clean.neighbor_id, ident[kept])
+    np.testing.assert_array_equal(clean.neighbor_rel, rel[kept])
+    np.testing.assert_array_equal(clean.neighbor_signal, signal[kept])
+    rel[0, 0] = nan
+    assert clean_observations(dataclasses.replace(obs, neighbor_rel=rel))[1] == 7
+    with pytest.raises(ValueError, match="neighbor_signal: not as long"):
+        clean_observations(dataclasses.replace(obs, neighbor_signal=signal[:4]))
 
 
 def test_the_batch_engine_refuses_misuse_naming_the_argument():

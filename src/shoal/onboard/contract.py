@@ -54,6 +54,7 @@ __all__ = [
 #: Agent ids are integers in ``[0, ID_LIMIT)`` (the protocol's origin bound).
 ID_LIMIT = 2**31
 _SIGNALS = np.array([int(s) for s in Signal])
+_SIG_LO, _SIG_HI = float(_SIGNALS.min()), float(_SIGNALS.max())
 
 
 def _real_array(value: Any, name: str) -> NDArray[Any]:
@@ -270,6 +271,34 @@ def _repeated(owner, ids, keep, n):  # pragma: no cover - compiled
     return out
 
 
+@jit
+def _neighbor_rows_ok(owner, ids, rel, vel, sig, n, sig_lo, sig_hi):  # pragma: no cover
+    """Which neighbour rows to keep, in one pass: finite ``rel`` (and ``vel`` when it has
+    rows), an id in ``[0, n)`` other than the owner, a signal in ``[sig_lo, sig_hi]`` (when
+    ``sig`` has rows; NaN is not), no (owner, id) that another kept row repeats."""
+    p = owner.size
+    ok = np.empty(p, np.bool_)
+    check_vel, check_sig = vel.shape[0] > 0, sig.size > 0
+    for r in range(p):
+        good = (
+            np.isfinite(rel[r, 0]) and np.isfinite(rel[r, 1]) and np.isfinite(rel[r, 2])
+            and ids[r] >= 0 and ids[r] < n and ids[r] != owner[r]
+        )  # fmt: skip
+        if good and check_vel:
+            good = np.isfinite(vel[r, 0]) and np.isfinite(vel[r, 1]) and np.isfinite(vel[r, 2])
+        if good and check_sig:
+            good = sig[r] >= sig_lo and sig[r] <= sig_hi
+        ok[r] = good
+    repeated = _repeated(owner, ids, ok, n)
+    for r in range(p):
+        ok[r] = ok[r] and not repeated[r]
+    return ok
+
+
+_NO_VEL = np.zeros((0, 3))
+_NO_SIG = np.zeros(0)
+
+
 def clean_observations(obs: Observations) -> tuple[Observations, int]:
     """``obs`` without its bad readings (the rules of :func:`clean_perception`, row by row for
     every observer), and how many rows were dropped; the same object when none was."""
@@ -277,14 +306,15 @@ def clean_observations(obs: Observations) -> tuple[Observations, int]:
     owner, ids = obs.neighbor_owner, obs.neighbor_id
     keep = None
     if len(ids):
-        ok = np.isfinite(obs.neighbor_rel).all(axis=1)
-        if obs.neighbor_vel is not None:
-            ok &= np.isfinite(obs.neighbor_vel).all(axis=1)
-        ok &= (ids >= 0) & (ids < n) & (ids != owner)
-        if obs.neighbor_signal is not None:
-            sig = obs.neighbor_signal
-            ok &= (sig >= _SIGNALS.min()) & (sig <= _SIGNALS.max())
-        ok &= ~_repeated(np.asarray(owner, np.int64), np.asarray(ids, np.int64), ok, n)
+        vel, sig = obs.neighbor_vel, obs.neighbor_signal
+        if sig is not None and len(sig) != len(ids):
+            raise ValueError("obs.neighbor_signal: not as long as obs.neighbor_owner")
+        ok = _neighbor_rows_ok(
+            np.asarray(owner, np.int64), np.asarray(ids, np.int64),
+            np.ascontiguousarray(obs.neighbor_rel, np.float64).reshape(-1, 3),
+            _NO_VEL if vel is None else np.ascontiguousarray(vel, np.float64).reshape(-1, 3),
+            _NO_SIG if sig is None else np.asarray(sig, np.float64), n, _SIG_LO, _SIG_HI,
+        )  # fmt: skip
         keep = None if ok.all() else ok
     changes: dict[str, Any] = {}
     dropped = 0
