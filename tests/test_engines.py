@@ -56,6 +56,21 @@ def test_a_controller_returning_nonsense_is_named():
         run(load_scenario("evasion", ["duration=1"]), controller=Broken)
 
 
+def test_the_timeseries_parts_hold_every_step_once_with_the_plug_in_series(tmp_path):
+    from shoal.sim.recording import read_table
+
+    sc = load_scenario(
+        "evasion", ["duration=5", "record.metrics=[message_load]", "record.chunk_steps=7"]
+    )
+    result = run(sc, out_dir=tmp_path)
+    parts = sorted((tmp_path / "timeseries.parquet").glob("part-*.parquet"))
+    assert len(parts) == 8  # 50 steps in parts of 7
+    table = read_table(tmp_path, "timeseries")
+    assert table.column("step").to_pylist() == list(range(50))
+    for name, values in result.timeseries.items():
+        np.testing.assert_array_equal(table.column(name).to_numpy(), values, err_msg=name)
+
+
 def test_plug_in_metric_message_load(tmp_path):
     sc = load_scenario(
         "evasion", ["duration=20", "record.metrics=[message_load]", "protocol.rules=robust"]

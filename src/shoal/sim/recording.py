@@ -498,12 +498,13 @@ class Recorder:
             present=np.concatenate([g[5] for g in groups]).astype(bool),
         )
 
-    def timeseries(self) -> dict[str, NDArray[Any]]:
-        """Every per-step series: the built-in ones, then each plug-in metric's."""
-        out = self.metrics.timeseries()
+    def timeseries(self, start: int = 0) -> dict[str, NDArray[Any]]:
+        """Every per-step series (from recorded step ``start`` on): the built-in ones, then
+        each plug-in metric's."""
+        out = self.metrics.timeseries(start)
         for metric, rows in zip(self.plugins, self._plugin_rows, strict=True):
             for k, (name, dtype) in enumerate(metric.series.items()):
-                out[name] = np.array([r[k] for r in rows], dtype=dtype)
+                out[name] = np.array([r[k] for r in rows[start:]], dtype=dtype)
         return out
 
     def summary(self) -> dict[str, Any]:
@@ -529,9 +530,8 @@ class Recorder:
         ``progress.json`` (the tables now hold every step before ``steps_complete``)."""
         if not self.writers or self._steps_seen == self.steps_complete:
             return
-        ts = self.timeseries()
-        start = self.steps_complete
-        self.writers["timeseries"].append(**{k: v[start:] for k, v in ts.items()})
+        ts = self.timeseries(self.steps_complete)  # the steps since the last part only
+        self.writers["timeseries"].append(**ts)
         for w in self.writers.values():
             w.flush()
         self.steps_complete = self._steps_seen

@@ -246,9 +246,9 @@ class _Rows:
     def __len__(self) -> int:
         return self._n
 
-    def columns(self) -> dict[str, NDArray[Any]]:
-        """Each series as its own array of its dtype (copies)."""
-        view = self._data[: self._n]
+    def columns(self, start: int = 0) -> dict[str, NDArray[Any]]:
+        """Each series from row ``start`` on as its own array of its dtype (copies)."""
+        view = self._data[start : self._n]
         return {name: view[:, k].astype(dtype) for k, (name, dtype) in enumerate(SERIES.items())}
 
 
@@ -633,15 +633,16 @@ class MetricsAccumulator:
         """Number of updates so far."""
         return len(self._rows)
 
-    def timeseries(self) -> dict[str, NDArray[Any]]:
-        """Per-step series, one value per update (names, units: module docstring).
+    def timeseries(self, start: int = 0) -> dict[str, NDArray[Any]]:
+        """Per-step series, one value per update (names, units: module docstring), from
+        update ``start`` on.
 
         Returns
         -------
         dict of str to ndarray
-            Copies, keyed as :data:`SERIES`, each of length :attr:`n_steps`.
+            Copies, keyed as :data:`SERIES`, each of length :attr:`n_steps` - ``start``.
         """
-        return self._rows.columns()
+        return self._rows.columns(start)
 
     def summary(self) -> dict[str, float | int | None]:
         """Run summary (definitions: module docstring); plain Python values, JSON-safe.
