@@ -148,6 +148,14 @@ def write_atomic(path: Path, data: bytes) -> None:
         raise
 
 
+def _dictionary_columns(schema: pa.Schema) -> list[str]:
+    """The columns worth Parquet's dictionary encoding: those of few distinct values in a part
+    (the time, integers, flags, names), not the measured floats (positions, velocities,
+    distances: nearly all distinct, a dictionary makes a part larger and its write about three
+    times slower)."""
+    return [f.name for f in schema if f.name == "time" or not pa.types.is_floating(f.type)]
+
+
 class PartWriter:
     """One table as a folder of Parquet part files: rows are buffered by :meth:`append` and
     written as one whole part by :meth:`flush` (temporary name, then renamed into place)."""
@@ -179,7 +187,10 @@ class PartWriter:
             arrays.append(pa.array(col, type=field.type))
         path = self.folder / f"part-{self.parts:06d}.parquet"
         tmp = path.with_name(f".{path.name}.tmp")
-        pq.write_table(pa.Table.from_arrays(arrays, schema=self.schema), tmp)
+        pq.write_table(
+            pa.Table.from_arrays(arrays, schema=self.schema), tmp,
+            use_dictionary=_dictionary_columns(self.schema),
+        )  # fmt: skip
         os.replace(tmp, path)
         self.parts += 1
         self.part_rows.append(self.rows_buffered)
