@@ -386,6 +386,12 @@ def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw):
         k_ref, m_ref = ref.sense(*args, np.random.default_rng(seed), occluders=(i, j, rel))
         np.testing.assert_array_equal(k_new, k_ref)
         assert m_new.tobytes() == m_ref.tobytes()
+        # what it hands on: compacted by the kernel, by numpy indexing in the numpy sensor
+        for a, b in zip(
+            new.publish(i, j, m_new, k_new, pos, n), ref.publish(i, j, m_ref, k_ref, pos, n),
+            strict=True,
+        ):  # fmt: skip
+            assert a.dtype == b.dtype and a.tobytes() == b.tobytes()
         reported += int(k_new.sum())
     assert reported > 100  # the comparison saw reported pairs, not only empty steps
 

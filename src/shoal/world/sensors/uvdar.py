@@ -409,6 +409,8 @@ class UvdarSensor:
         self._last = np.zeros(0, dtype=np.int64)
         self._targets = -1
         self.three = np.zeros(0, dtype=bool)
+        #: the last :meth:`sense`'s ``keep`` and its kept owner, target, measured, three
+        self._kept: tuple[NDArray, ...] | None = None
         self.tracks = (
             None
             if config.filter is None
@@ -426,12 +428,17 @@ class UvdarSensor:
     ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
         """What the sensor hands on after :meth:`sense`: the kept raw readings (no filter), or
         the filter's published estimates (``observer`` (N, 3): the observers' odometry
-        positions, m)."""
+        positions, m). With the ``keep`` array :meth:`sense` returned (not modified since),
+        the kept rows are those that call compacted already."""
+        last = getattr(self, "_kept", None)  # None: restored from an older checkpoint
+        if last is not None and last[0] is keep:  # the arrays of sense, compacted there
+            owner, target, measured, three = last[1:]
+        else:
+            owner, target, measured = owner[keep], target[keep], measured[keep]
+            three = self.three[keep] if self.tracks is not None else None
         if self.tracks is None:
-            return owner[keep], target[keep], measured[keep]
-        return self.tracks.step(
-            owner[keep], target[keep], measured[keep], self.three[keep], observer, n_targets
-        )
+            return owner, target, measured
+        return self.tracks.step(owner, target, measured, three, observer, n_targets)
 
     def sense(
         self,
@@ -504,13 +511,14 @@ class UvdarSensor:
             self._keys = np.zeros(0, dtype=np.int64)
             self._start = self._last = self._keys
             self._targets = n_targets
-        keep, measured, self.three, self._keys, self._start, self._last = kernels.report(
+        keep, measured, self.three, self._keys, self._start, self._last, kept = kernels.report(
             dist, self.max_range, band, np.cos(band_arg), in_view, u_det, u_mark,
             np.arccos(cosang), occluded, cfg.marker_dropout, *THREE_MARKER_BAND,
             rel, n_r, lateral, err.range_fraction, err.range_fraction_two, err.bearing_std,
             self.planar, owner, target, n_targets, self._step, self.decode_steps, self.max_gap,
             self._keys, self._start, self._last, u_drop, self.dropout,
         )  # fmt: skip
+        self._kept = (keep, *kept)
         return keep, (measured if len(n_r) else relative)
 
     def _occluded(self, owner, target, relative, dist, occluders, same_kind):

@@ -235,7 +235,8 @@ def report(
     has rows), :func:`identify`, the plain dropout (``u_drop >= dropout`` when ``dropout > 0``).
 
     Returns ``keep`` (P,), the measured relative positions (P, 3) (empty without ``n_r``: the
-    caller keeps ``relative``), ``three`` (P,) and the new tracks ``keys, start, last``.
+    caller keeps ``relative``), ``three`` (P,), the new tracks ``keys, start, last``, and the
+    kept pairs' ``owner``, ``target``, measured relative position and ``three``.
     """
     p = dist.size
     p_det = np.empty(p)
@@ -259,7 +260,24 @@ def report(
     if dropout > 0:
         for k in range(p):
             keep[k] = keep[k] and u_drop[k] >= dropout
-    return keep, measured, three, keys, start, last
+    source = measured if n_r.shape[0] else relative
+    m = 0
+    for k in range(p):
+        if keep[k]:
+            m += 1
+    k_owner = np.empty(m, dtype=np.int64)
+    k_target = np.empty(m, dtype=np.int64)
+    k_measured = np.empty((m, 3))
+    k_three = np.empty(m, dtype=np.bool_)
+    m = 0
+    for k in range(p):
+        if keep[k]:
+            k_owner[m], k_target[m], k_three[m] = owner[k], target[k], three[k]
+            for c in range(3):
+                k_measured[m, c] = source[k, c]
+            m += 1
+    kept = (k_owner, k_target, k_measured, k_three)
+    return keep, measured, three, keys, start, last, kept
 
 
 @jit
