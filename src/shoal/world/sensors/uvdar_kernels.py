@@ -150,6 +150,16 @@ def marker_error(relative, three, n_r, lateral, frac3, frac2, bearing_std, plana
 
 
 @jit
+def _count(flags):
+    """How many of ``flags`` are true."""
+    m = 0
+    for k in range(flags.size):
+        if flags[k]:
+            m += 1
+    return m
+
+
+@jit
 def _sorted_order(keys, owner, rows):
     """The order that sorts ``keys`` (unique): where the owners of ``rows`` do not decrease
     (pairs sorted by observer), an insertion sort within each owner's run; else a full sort."""
@@ -180,10 +190,7 @@ def identify(owner, target, seen, n_targets, step, decode_steps, max_gap, keys, 
     """
     p = owner.size
     width = max(n_targets, 1)
-    m = 0
-    for k in range(p):
-        if seen[k]:
-            m += 1
+    m = _count(seen)
     new_keys = np.empty(m, dtype=np.int64)
     rows = np.empty(m, dtype=np.int64)
     m = 0
@@ -261,10 +268,7 @@ def report(
         for k in range(p):
             keep[k] = keep[k] and u_drop[k] >= dropout
     source = measured if n_r.shape[0] else relative
-    m = 0
-    for k in range(p):
-        if keep[k]:
-            m += 1
+    m = _count(keep)
     k_owner = np.empty(m, dtype=np.int64)
     k_target = np.empty(m, dtype=np.int64)
     k_measured = np.empty((m, 3))
