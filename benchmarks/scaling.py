@@ -11,12 +11,16 @@ run records: agent and interferer states every ``--record-every`` control steps 
 (streamed), the metrics every step; the event log only with ``--events`` (it has one row per
 message copy, millions per step at N = 100,000).
 
-Printed per run: agent-steps per second, real-time factor (simulated / wall time), peak
-resident memory, start-up (interpreter start to the end of the first control step: imports,
-loading or compiling the kernels, building the swarm), the share of the stepping time per phase
-(sense, communicate, decide, act, record), and the mean number of neighbours per agent at the
-end. With ``--reference-max`` the per-agent reference engine runs too, for N up to that, with
-``--reference-steps`` steps, and the table gives batch / reference speed at the same N.
+Printed per run: wall and CPU time per control step (``cpu ms``: the process's CPU time, all
+its threads; on a shared machine the fairer measure of one thread's work, as wall time
+includes the waits for a core), agent-steps per second, real-time factor (simulated / wall
+time), peak resident memory, start-up (interpreter start to the end of the first control
+step: imports, loading or compiling the kernels, building the swarm), the share of the
+stepping time per phase (sense, communicate, decide, act, record), and the mean number of
+neighbours per agent at the end. ``--steps 600`` times the whole 60 s of ``open-flock`` (the
+interferer's arrival and the alarms included). With ``--reference-max`` the per-agent
+reference engine runs too, for N up to that, with ``--reference-steps`` steps, and the table
+gives batch / reference speed at the same N.
 
 ``--busy K`` starts K competing busy processes (``while True: pass``) for the whole
 measurement and stops them afterwards: the machine a user shares with other work.
@@ -81,11 +85,11 @@ def _child(job: dict) -> dict:
         startup = time.perf_counter() - _START
         for key in sim.phase_seconds:
             sim.phase_seconds[key] = 0.0
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(steps - 1):
             sim.step()
         sim.recorder.close()
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     timed = steps - 1
     phases = dict(sim.phase_seconds)
     total = sum(phases.values())
@@ -100,6 +104,7 @@ def _child(job: dict) -> dict:
         "steps": timed,
         "wall_s": wall,
         "step_ms": wall / timed * 1e3,
+        "cpu_ms": cpu / timed * 1e3,
         "agent_steps_per_s": n * timed / wall,
         "real_time_factor": timed * sc.timing.control_dt / wall,
         "peak_rss_mb": peak_kb / 1024,
@@ -146,7 +151,8 @@ def _repeated(
 
 def _table(rows: list[dict]) -> str:
     head = (
-        f"{'scenario':14} {'engine':9} {'N':>7} {'steps':>5} {'ms/step':>9} {'agent-steps/s':>13} "
+        f"{'scenario':14} {'engine':9} {'N':>7} {'steps':>5} {'ms/step':>9} {'cpu ms':>7} "
+        f"{'agent-steps/s':>13} "
         f"{'x real time':>11} {'peak MB':>8} {'start s':>7} {'nbrs':>5} "
         f"{'sense':>5} {'comm':>5} {'decide':>6} {'act':>5} {'record':>6}"
     )
@@ -155,7 +161,7 @@ def _table(rows: list[dict]) -> str:
         sh = r["phase_share"]
         lines.append(
             f"{r['scenario'][:14]:14} {r['engine']:9} {r['n']:>7} {r['steps']:>5} "
-            f"{r['step_ms']:>9.2f} "
+            f"{r['step_ms']:>9.2f} {r['cpu_ms']:>7.2f} "
             f"{r['agent_steps_per_s']:>13,.0f} {r['real_time_factor']:>11.2f} "
             f"{r['peak_rss_mb']:>8.0f} {r['startup_s']:>7.2f} {r['neighbours']:>5.1f} "
             f"{sh['sense']:>5.0%} {sh['communicate']:>5.0%} {sh['decide']:>6.0%} "
