@@ -345,6 +345,7 @@ def _multiset(table):
         (True, {}),
         (False, {}),
         (True, {"occlusion": True, "marker_dropout": 0.2, "decode_time": 0.2}),
+        (True, {"marker_dropout": 0.2, "filter": {"validation_updates": 2}}),
         (
             False,
             {

@@ -71,6 +71,7 @@ class NumpyUvdarSensor(UvdarSensor):
         pair = alive[:, 0] & alive[:, 1]
         seen &= pair | ((alive[:, 0] | alive[:, 1]) & third)  # two markers or more
         measured = _NumpyError.apply_markers(self.error, relative, pair & third, rng)
+        self.three = pair & third  # what the filter stage weighs the readings by
         keep = self._identified(owner, target, seen, n_targets)
         if self.dropout > 0:
             keep &= rng.random(p) >= self.dropout
