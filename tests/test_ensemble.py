@@ -265,7 +265,16 @@ def test_replica_draws_are_each_generators_own_stream():
     want_u = np.concatenate([own[0].random((2, 3)), own[2].random((3, 3))])
     want_g = np.concatenate([own[0].standard_normal(2), own[2].standard_normal(3)])
     assert u.tobytes() == want_u.tobytes() and g.tobytes() == want_g.tobytes()
-    assert own[1].random() == draws.generators[1].random()  # replica 1 drew nothing
+    draws.split(np.array([0, 2, 0]))  # replica 1 drew nothing so far: its stream's start
+    assert draws.standard_normal(2).tobytes() == own[1].standard_normal(2).tobytes()
+    draws.split(np.array([4000, 1, 1000]))  # more than the words drawn ahead
+    got = draws.random((5001, 2))
+    want = np.concatenate([g.random((c, 2)) for g, c in zip(own, [4000, 1, 1000], strict=True)])
+    assert got.tobytes() == want.tobytes()
+    draws.split(np.array([3000, 0, 20000]))
+    got = draws.standard_normal(23000)
+    want = np.concatenate([own[0].standard_normal(3000), own[2].standard_normal(20000)])
+    assert got.tobytes() == want.tobytes()  # 23,000 normals reach the ziggurat's tail too
     with pytest.raises(RuntimeError, match="rows per replica"):
         draws.random(4)
 
@@ -361,3 +370,24 @@ def test_replicas_may_differ_in_their_interferers_settings():
 
     with pytest.raises(ParamsError, match="the number of interferers"):
         Ensemble([waypoints[0], Scenario.from_dict(data)])
+
+
+def test_replica_search_of_large_swarms_is_each_replicas_cell_list():
+    """Above VECTOR_AGENTS one cell list over the shifted replicas: each replica's pairs,
+    order and relative vectors are its own cell list's, none across replicas."""
+    rng = np.random.default_rng(3)
+    n, reps = 90, 4
+    pos = rng.uniform(-12.0, 12.0, size=(n * reps, 3))  # the replicas overlap in space
+    pos[n : 2 * n, 2] = 0.0  # one flat swarm
+    search = ReplicaSearch(n)
+    for step in range(3):
+        pos += rng.normal(0.0, 0.4 * step, size=pos.shape)  # a Verlet list, then a new search
+        for radius in (5.0, 3.0):
+            i, j, rel = search.pairs_relative(pos, radius)
+            assert np.all(i // n == j // n)
+            for r in range(reps):
+                mine = i // n == r
+                ci, cj, crel = CellListSearch().pairs_relative(pos[r * n : (r + 1) * n], radius)
+                np.testing.assert_array_equal(i[mine] - r * n, ci)
+                np.testing.assert_array_equal(j[mine] - r * n, cj)
+                assert rel[mine].tobytes() == crel.tobytes()

@@ -6,7 +6,13 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.world.sensors.uvdar import _EPS, THREE_MARKER_BAND, UvdarSensor, detection_probability
+from shoal.world.sensors.uvdar import (
+    _EPS,
+    THREE_MARKER_BAND,
+    UvdarSensor,
+    bearing_sightings,
+    detection_probability,
+)
 
 
 class _NumpyError:
@@ -72,6 +78,12 @@ class NumpyUvdarSensor(UvdarSensor):
         seen &= pair | ((alive[:, 0] | alive[:, 1]) & third)  # two markers or more
         measured = _NumpyError.apply_markers(self.error, relative, pair & third, rng)
         self.three = pair & third  # what the filter stage weighs the readings by
+        if cfg.bearing_only:
+            self.bearing = bearing_sightings(
+                dist, self._in_view(owner, relative, dist, observer_heading), u_mark,
+                self._aspect(target, relative, dist, target_heading), seen, cfg.marker_dropout,
+                self.max_range,
+            )  # fmt: skip
         keep = self._identified(owner, target, seen, n_targets)
         if self.dropout > 0:
             keep &= rng.random(p) >= self.dropout
@@ -90,7 +102,8 @@ class NumpyUvdarSensor(UvdarSensor):
         inside = body @ self._axes >= self._cos_half * dist[:, None] - _EPS
         return inside.any(axis=1) | (dist == 0)
 
-    def _three_in_view(self, target, relative, dist, heading) -> NDArray[np.bool_]:
+    def _aspect(self, target, relative, dist, heading) -> NDArray[np.float64]:
+        """The angle between each target's heading and the line of sight, rad."""
         h = heading[target]
         cosang = np.divide(
             relative[:, 0] * np.cos(h) + relative[:, 1] * np.sin(h),
@@ -98,7 +111,10 @@ class NumpyUvdarSensor(UvdarSensor):
             out=np.ones_like(dist),
             where=dist > 0,
         )
-        rem = np.fmod(np.arccos(np.clip(cosang, -1.0, 1.0)), np.pi / 2)
+        return np.arccos(np.clip(cosang, -1.0, 1.0))
+
+    def _three_in_view(self, target, relative, dist, heading) -> NDArray[np.bool_]:
+        rem = np.fmod(self._aspect(target, relative, dist, heading), np.pi / 2)
         return (rem > THREE_MARKER_BAND[0]) & (rem < THREE_MARKER_BAND[1])
 
     def _identified(self, owner, target, seen, n_targets) -> NDArray[np.bool_]:

@@ -16,9 +16,10 @@ full of deletion markers) before a step whose inserts might not fit.
 
 The same class holds the tombstones of
 :attr:`AlarmProtocol.tombstones <shoal.onboard.protocol.AlarmProtocol.tombstones>` (origin ->
-timestamp of a record that left the records): there only ``keys`` and ``ts`` are written
-(``pres`` stays False, ``recv`` 0) and ``min_recv`` holds the oldest tombstone timestamp of
-the row, s; :meth:`OriginTables.ensure_room` makes room for a known number of inserts.
+timestamp of a record that left the records), built with ``records=False``: an origin and a
+timestamp a slot (12 bytes, where a record takes 21), ``pres`` and ``recv`` of width 0, and
+``min_recv`` the oldest tombstone timestamp of the row, s; :meth:`OriginTables.ensure_room`
+makes room for a known number of inserts.
 
 This module is storage only: which record to write, and which to evict when an agent's
 records and tombstones reach ``max_origins``, is the protocol kernel's business
@@ -31,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.boundary import Inbox
-from shoal.jit import jit, parallel_for, prange
+from shoal.jit import jit, load_cached, parallel_for, prange
 from shoal.onboard.protocol import ORIGIN_ID_LIMIT
 
 __all__ = ["DELETED", "EMPTY", "MAX_LOAD", "OriginTables", "free_slot", "lookup"]
@@ -72,14 +73,18 @@ def free_slot(keys, a, origin, mask):
 @jit(inline="always")
 def _relay(keys, ts, pres, recv, a, k2, t2, p2, r2, b):
     """The records of row ``a`` inserted, in slot order, into the empty row ``b`` of the
-    ``*2`` tables (any capacity), without deletion markers; returns their number."""
+    ``*2`` tables (any capacity), without deletion markers; returns their number. Tables
+    without ``pres`` and ``recv`` columns (width 0: tombstones) copy keys and timestamps."""
     mask = k2.shape[1] - 1
+    full = pres.shape[1] > 0  # records; tombstones have no pres, recv columns
     m = 0
     for s in range(keys.shape[1]):
         o = keys[a, s]
         if o >= 0:
             h = free_slot(k2, b, o, mask)
-            k2[b, h], t2[b, h], p2[b, h], r2[b, h] = o, ts[a, s], pres[a, s], recv[a, s]
+            k2[b, h], t2[b, h] = o, ts[a, s]
+            if full:
+                p2[b, h], r2[b, h] = pres[a, s], recv[a, s]
             m += 1
     return m
 
@@ -89,10 +94,11 @@ def _rehash(keys, ts, pres, recv, new_cap):
     """The tables re-laid out with capacity ``new_cap``, without deletion markers; returns the
     four new arrays and the new ``used`` (N,)."""
     n = keys.shape[0]
+    wide = new_cap if pres.shape[1] > 0 else 0
     k2 = np.full((n, new_cap), EMPTY, dtype=np.int32)
     t2 = np.zeros((n, new_cap))
-    p2 = np.zeros((n, new_cap), dtype=np.bool_)
-    r2 = np.zeros((n, new_cap))
+    p2 = np.zeros((n, wide), dtype=np.bool_)
+    r2 = np.zeros((n, wide))
     used = np.zeros(n, dtype=np.int64)
     for a in prange(n):
         used[a] = _relay(keys, ts, pres, recv, a, k2, t2, p2, r2, a)
@@ -104,9 +110,9 @@ def _rehash_rows(keys, ts, pres, recv, used, rows):
     """The listed rows re-laid out in place (same capacity), without deletion markers: what
     :func:`_rehash` does for every row, for a few rows (each copied aside, cleared, and its
     records relayed back)."""
-    cap = keys.shape[1]
+    cap, wide = keys.shape[1], pres.shape[1]
     k1 = np.empty((1, cap), dtype=keys.dtype)
-    t1, p1, r1 = np.empty((1, cap)), np.empty((1, cap), dtype=np.bool_), np.empty((1, cap))
+    t1, p1, r1 = np.empty((1, cap)), np.empty((1, wide), dtype=np.bool_), np.empty((1, wide))
     for a in rows:
         k1[0], t1[0], p1[0], r1[0] = keys[a], ts[a], pres[a], recv[a]
         keys[a] = EMPTY
@@ -180,14 +186,17 @@ def _new_origins(keys, mask, start, origin, rows, most):
 
 
 class OriginTables:
-    """The origin records (or the tombstones) of N agents (see the module docstring)."""
+    """The origin records (or, ``records=False``, the tombstones) of N agents (see the module
+    docstring). Tombstones keep only ``keys`` and ``ts``: their ``pres`` and ``recv`` are
+    (N, 0)."""
 
-    def __init__(self, n_agents: int, capacity: int = 8) -> None:
+    def __init__(self, n_agents: int, capacity: int = 8, records: bool = True) -> None:
         n = self.n = n_agents
+        wide = capacity if records else 0
         self.keys = np.full((n, capacity), EMPTY, dtype=np.int32)
         self.ts = np.zeros((n, capacity))
-        self.pres = np.zeros((n, capacity), dtype=bool)
-        self.recv = np.zeros((n, capacity))
+        self.pres = np.zeros((n, wide), dtype=bool)
+        self.recv = np.zeros((n, wide))
         self.used = np.zeros(n, dtype=np.int64)
         self.live = np.zeros(n, dtype=np.int64)
         self.min_recv = np.full(n, np.inf)
@@ -204,6 +213,8 @@ class OriginTables:
 
     def records(self, agent: int) -> dict[int, tuple[float, bool, float]]:
         """Agent ``agent``'s records: origin -> (timestamp s, present, received at s)."""
+        if self.pres.shape[1] != self.capacity:
+            raise ValueError("tombstone tables hold origins and timestamps only: use timestamps()")
         row = self.keys[agent]
         return {
             int(row[s]): (float(self.ts[agent, s]), bool(self.pres[agent, s]),
@@ -219,18 +230,19 @@ class OriginTables:
     def load_kernels(self) -> None:
         """Load now the kernels a run first needs mid-run (when the first alarms arrive, when
         a row fills): loading a cached kernel takes milliseconds, a stall a real-time loop
-        should take at start-up. Zero-row calls on the tables' own arrays (the types the run
-        calls them with) change nothing."""
+        should take at start-up. Only what an earlier run compiled is loaded (for the types of
+        the tables' own arrays, as the run calls them): a first run compiles a kernel at its
+        first call, and not at all when it never needs it (``shoal.jit.load_cached``)."""
         none = np.zeros(0, dtype=np.int64)
         start = np.zeros(self.n + 1, dtype=np.int64)
         tables = (self.keys, self.ts, self.pres, self.recv)
         # both variants where a run of this size may call either
         variants = ("serial", "parallel") if parallel_for(self.n) else ("serial",)
-        _capacity_bound(self.used, start, none, 1.0, 1)
-        _rehash_rows(*tables, self.used, none)
+        load_cached(_capacity_bound, self.used, start, none, 1.0, 1)
+        load_cached(_rehash_rows, *tables, self.used, none)
         for v in variants:
-            getattr(_new_origins, v)(self.keys, 7, start, none, none, 1)
-            getattr(_rehash, v)(*(t[:0] for t in tables), 8)
+            load_cached(getattr(_new_origins, v), self.keys, 7, start, none, none, 1)
+            load_cached(getattr(_rehash, v), *(t[:0] for t in tables), 8)
 
     def ensure_capacity(self, inbox: Inbox, most: int) -> None:
         """Grow the tables, or rebuild rows, so that this step's inserts fit every row.

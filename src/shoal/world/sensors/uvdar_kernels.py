@@ -235,15 +235,19 @@ def report(
     dist, max_range, band, band_cos, in_view, u_det, u_mark, angle, occluded, marker_dropout,
     band_lo, band_hi, relative, n_r, lateral, frac3, frac2, bearing_std, planar,
     owner, target, n_targets, step, decode_steps, max_gap, keys, start, last, u_drop, dropout,
+    bearing_only,
 ):  # fmt: skip
     """The rest of a sensor step after :func:`geometry`, in one call: the detection
     probability (1 before ``max_range``, ``(1 + band_cos) / 2`` in the band), :func:`visibility`,
     the occlusion (``occluded`` (P,) bool, or empty: none), :func:`marker_error` (when ``n_r``
-    has rows), :func:`identify`, the plain dropout (``u_drop >= dropout`` when ``dropout > 0``).
+    has rows), :func:`identify`, the plain dropout (``u_drop >= dropout`` when ``dropout > 0``),
+    and with ``bearing_only`` the bearing-only sightings
+    (:func:`~shoal.world.sensors.uvdar.bearing_sightings`).
 
     Returns ``keep`` (P,), the measured relative positions (P, 3) (empty without ``n_r``: the
-    caller keeps ``relative``), ``three`` (P,), the new tracks ``keys, start, last``, and the
-    kept pairs' ``owner``, ``target``, measured relative position and ``three``.
+    caller keeps ``relative``), ``three`` (P,), the new tracks ``keys, start, last``, the
+    kept pairs' ``owner``, ``target``, measured relative position and ``three``, and the
+    bearing-only pairs (bool (P,); empty without ``bearing_only``).
     """
     p = dist.size
     p_det = np.empty(p)
@@ -257,6 +261,15 @@ def report(
     if occluded.size:
         for k in range(p):
             seen[k] = seen[k] and not occluded[k]
+    bearing = np.zeros(p if bearing_only else 0, dtype=np.bool_)
+    if bearing_only:  # in view and range, a marker left, no full estimate
+        quarter = np.pi / 2
+        for k in range(p):
+            if seen[k] or not in_view[k] or not dist[k] < max_range:
+                continue
+            rem = angle[k] % quarter
+            third = u_mark[k, 2] >= marker_dropout and rem > band_lo and rem < band_hi
+            bearing[k] = u_mark[k, 0] >= marker_dropout or u_mark[k, 1] >= marker_dropout or third
     if n_r.shape[0]:
         measured = marker_error(relative, three, n_r, lateral, frac3, frac2, bearing_std, planar)
     else:
@@ -281,7 +294,7 @@ def report(
                 k_measured[m, c] = source[k, c]
             m += 1
     kept = (k_owner, k_target, k_measured, k_three)
-    return keep, measured, three, keys, start, last, kept
+    return keep, measured, three, keys, start, last, kept, bearing
 
 
 @jit
