@@ -388,6 +388,8 @@ def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw):
             i, j = np.concatenate([i[sel], [0, 0]]), np.concatenate([j[sel], [9, 5]])
         else:
             i, j = i[sel], j[sel]
+        if step < 2 or 10 <= step < 14:  # no pair in range: at the start, and long enough for
+            i, j = i[:0], j[:0]  # the tracks to expire (then the kernels are not called)
         rel = pos[j] - pos[i]
         heading = draws.uniform(-4.0, 4.0, n)
         seed = int(draws.integers(1 << 30))

@@ -75,6 +75,7 @@ _NO_ROWS = np.zeros(0)
 _NO_ROWS_1 = np.zeros((0, 1))
 _NO_ROWS_3 = np.zeros((0, 3))
 _NO_FLAGS = np.zeros(0, dtype=bool)
+_NO_IDS = np.zeros(0, dtype=np.int64)
 
 
 class UvdarErrorConfig(BaseErrorConfig):
@@ -545,6 +546,14 @@ class UvdarSensor:
         cfg, err = self.config, self.error.config
         self._step += 1
         p = len(owner)
+        # per-pair tracks: a pair is reported once seen for ``decode_steps`` steps since its
+        # track began; a track ends after more than ``max_gap`` steps unseen
+        if self._targets != n_targets:  # a new set of targets: no track carries over
+            self._keys = np.zeros(0, dtype=np.int64)
+            self._start = self._last = self._keys
+            self._targets = n_targets
+        if p == 0 and len(self._keys) == 0:  # no pair and no track to expire: what the
+            return self._none_seen(relative)  # kernels give, without calling them
         # every draw first, in the documented order (their number depends on P only)
         u_det = rng.random(p)
         u_mark = rng.random((p, 3))
@@ -566,12 +575,6 @@ class UvdarSensor:
         occluded = _NO_FLAGS
         if cfg.occlusion and occluders is not None and p:
             occluded = self._occluded(owner, target, relative, dist, occluders, same_kind)
-        # per-pair tracks: a pair is reported once seen for ``decode_steps`` steps since its
-        # track began; a track ends after more than ``max_gap`` steps unseen
-        if self._targets != n_targets:  # a new set of targets: no track carries over
-            self._keys = np.zeros(0, dtype=np.int64)
-            self._start = self._last = self._keys
-            self._targets = n_targets
         keep, measured, self.three, self._keys, self._start, self._last, kept, bearing = (
             kernels.report(
                 dist, self.max_range, band, np.cos(band_arg), in_view, u_det, u_mark,
@@ -586,6 +589,15 @@ class UvdarSensor:
         if cfg.bearing_only:
             self.bearing = bearing
         return keep, (measured if len(n_r) else relative)
+
+    def _none_seen(self, relative: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+        """A step without pairs: nothing kept, nothing seen (draws nothing)."""
+        keep = np.zeros(0, dtype=bool)
+        self.three = keep
+        self._kept = (keep, _NO_IDS, _NO_IDS, _NO_ROWS_3, keep)
+        if self.config.bearing_only:
+            self.bearing = keep
+        return keep, relative
 
     def _occluded(self, owner, target, relative, dist, occluders, same_kind):
         c_owner, c_agent, c_rel = occluders
