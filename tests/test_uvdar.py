@@ -345,6 +345,16 @@ def _multiset(table):
         (True, {}),
         (False, {}),
         (True, {"occlusion": True, "marker_dropout": 0.2, "decode_time": 0.2}),
+        (True, {"marker_dropout": 0.2, "filter": {"validation_updates": 2}}),
+        (
+            False,
+            {
+                "marker_dropout": 0.3,
+                "occlusion": True,
+                "filter": {"validation_updates": 2},
+                "bearing_only": True,
+            },
+        ),
         (
             False,
             {
@@ -365,7 +375,7 @@ def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw):
     ref = NumpyUvdarSensor(cfg, 12.0, 15.0, DT, planar, 0.3, 0.05)
     draws = np.random.default_rng(7)
     n = 30
-    reported = 0
+    reported = bearings = 0
     for step in range(20):
         pos = draws.uniform(-8.0, 8.0, (n, 3))
         if planar:
@@ -378,6 +388,8 @@ def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw):
             i, j = np.concatenate([i[sel], [0, 0]]), np.concatenate([j[sel], [9, 5]])
         else:
             i, j = i[sel], j[sel]
+        if step < 2 or 10 <= step < 14:  # no pair in range: at the start, and long enough for
+            i, j = i[:0], j[:0]  # the tracks to expire (then the kernels are not called)
         rel = pos[j] - pos[i]
         heading = draws.uniform(-4.0, 4.0, n)
         seed = int(draws.integers(1 << 30))
@@ -386,8 +398,17 @@ def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw):
         k_ref, m_ref = ref.sense(*args, np.random.default_rng(seed), occluders=(i, j, rel))
         np.testing.assert_array_equal(k_new, k_ref)
         assert m_new.tobytes() == m_ref.tobytes()
+        np.testing.assert_array_equal(new.bearing, ref.bearing)
+        bearings += int(new.bearing.sum())
+        # what it hands on: compacted by the kernel, by numpy indexing in the numpy sensor
+        for a, b in zip(
+            new.publish(i, j, m_new, k_new, pos, n), ref.publish(i, j, m_ref, k_ref, pos, n),
+            strict=True,
+        ):  # fmt: skip
+            assert a.dtype == b.dtype and a.tobytes() == b.tobytes()
         reported += int(k_new.sum())
     assert reported > 100  # the comparison saw reported pairs, not only empty steps
+    assert bearings > 10 or not cfg.bearing_only  # and bearing-only sightings where they are on
 
 
 # -- UVDAR's filtered estimates ------------------------------------------------------------------

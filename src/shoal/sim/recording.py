@@ -155,6 +155,14 @@ def write_atomic(path: Path, data: bytes | Callable[[BinaryIO], object]) -> None
         raise
 
 
+def _dictionary_columns(schema: pa.Schema) -> list[str]:
+    """The columns worth Parquet's dictionary encoding: those of few distinct values in a part
+    (the time, integers, flags, names), not the measured floats (positions, velocities,
+    distances: nearly all distinct, a dictionary makes a part larger and its write about three
+    times slower)."""
+    return [f.name for f in schema if f.name == "time" or not pa.types.is_floating(f.type)]
+
+
 class PartWriter:
     """One table as a folder of Parquet part files: rows are buffered by :meth:`append` and
     written as one whole part by :meth:`flush` (temporary name, then renamed into place)."""
@@ -186,7 +194,10 @@ class PartWriter:
             arrays.append(pa.array(col, type=field.type))
         path = self.folder / f"part-{self.parts:06d}.parquet"
         tmp = path.with_name(f".{path.name}.tmp")
-        pq.write_table(pa.Table.from_arrays(arrays, schema=self.schema), tmp)
+        pq.write_table(
+            pa.Table.from_arrays(arrays, schema=self.schema), tmp,
+            use_dictionary=_dictionary_columns(self.schema),
+        )  # fmt: skip
         os.replace(tmp, path)
         self.parts += 1
         self.part_rows.append(self.rows_buffered)
@@ -505,12 +516,13 @@ class Recorder:
             present=np.concatenate([g[5] for g in groups]).astype(bool),
         )
 
-    def timeseries(self) -> dict[str, NDArray[Any]]:
-        """Every per-step series: the built-in ones, then each plug-in metric's."""
-        out = self.metrics.timeseries()
+    def timeseries(self, start: int = 0) -> dict[str, NDArray[Any]]:
+        """Every per-step series (from recorded step ``start`` on): the built-in ones, then
+        each plug-in metric's."""
+        out = self.metrics.timeseries(start)
         for metric, rows in zip(self.plugins, self._plugin_rows, strict=True):
             for k, (name, dtype) in enumerate(metric.series.items()):
-                out[name] = np.array([r[k] for r in rows], dtype=dtype)
+                out[name] = np.array([r[k] for r in rows[start:]], dtype=dtype)
         return out
 
     def summary(self) -> dict[str, Any]:
@@ -536,9 +548,8 @@ class Recorder:
         ``progress.json`` (the tables now hold every step before ``steps_complete``)."""
         if not self.writers or self._steps_seen == self.steps_complete:
             return
-        ts = self.timeseries()
-        start = self.steps_complete
-        self.writers["timeseries"].append(**{k: v[start:] for k, v in ts.items()})
+        ts = self.timeseries(self.steps_complete)  # the steps since the last part only
+        self.writers["timeseries"].append(**ts)
         for w in self.writers.values():
             w.flush()
         self.steps_complete = self._steps_seen
