@@ -150,6 +150,31 @@ def test_a_target_exactly_behind_another_is_hidden_one_beside_is_not():
     assert (0, 2) in _pairs(_observe(s, pos))
 
 
+def test_a_hidden_target_gives_no_bearing_only_sighting_either():
+    # 0 looks along +x at 1 (2 m) and 2 (4 m, exactly behind 1); 3 is beside, at 4 m, with
+    # one marker lost (every draw of its second and third markers fails): a bearing only
+    cfg = UvdarConfig(filter={}, bearing_only=True, occlusion=True, marker_dropout=0.5,
+                      decode_time=0.0, errors=NO_ERR)  # fmt: skip
+    sensor = UvdarSensor(cfg, 12.0, 15.0, DT, True, 0.3)
+    pos = np.array([[0.0, 0.0, 3.0], [2.0, 0.0, 3.0], [4.0, 0.0, 3.0], [4.0, 1.5, 3.0]])
+    i, j = np.array([0, 0, 0]), np.array([1, 2, 3])
+    rel = pos[j] - pos[i]
+    heading = np.zeros(4)
+
+    class Draws:  # detection always, the marker draws per pair: all kept, all kept, one kept
+        def random(self, size=None):
+            if size == (3, 3):
+                return np.array([[0.9, 0.9, 0.9], [0.9, 0.9, 0.9], [0.9, 0.1, 0.1]])
+            return np.zeros(size)
+
+        def standard_normal(self, size=None):
+            return np.zeros(size)
+
+    keep, _ = sensor.sense(i, j, rel, heading, heading, 4, Draws(), occluders=(i, j, rel))
+    assert keep.tolist() == [True, False, False]  # 2 is hidden, 3 has one marker left
+    assert sensor.bearing.tolist() == [False, False, True]  # the hidden 2 is no bearing
+
+
 def test_an_agent_hides_the_interferer_behind_it():
     uv = _uv(occlusion=True)
     cfg = SensingConfig(interferers=DetectionConfig(uvdar=uv))

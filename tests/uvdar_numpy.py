@@ -70,8 +70,10 @@ class NumpyUvdarSensor(UvdarSensor):
         dist = np.linalg.norm(relative, axis=1)
         seen = u_det < detection_probability(dist, self.full_range, self.max_range)
         seen &= self._in_view(owner, relative, dist, observer_heading)
+        hidden = np.zeros(p, dtype=bool)
         if cfg.occlusion and occluders is not None and p:
-            seen &= ~self._occluded(owner, target, relative, dist, occluders, same_kind)
+            hidden = self._occluded(owner, target, relative, dist, occluders, same_kind)
+            seen &= ~hidden
         alive = u_mark >= cfg.marker_dropout
         third = alive[:, 2] & self._three_in_view(target, relative, dist, target_heading)
         pair = alive[:, 0] & alive[:, 1]
@@ -83,7 +85,7 @@ class NumpyUvdarSensor(UvdarSensor):
                 dist, self._in_view(owner, relative, dist, observer_heading), u_mark,
                 self._aspect(target, relative, dist, target_heading), seen, cfg.marker_dropout,
                 self.max_range,
-            )  # fmt: skip
+            ) & ~hidden  # fmt: skip
         keep = self._identified(owner, target, seen, n_targets)
         if self.dropout > 0:
             keep &= rng.random(p) >= self.dropout

@@ -383,7 +383,8 @@ def bearing_sightings(
     one marker left after the dropout (the same draws ``u_mark`` (P, 3) and aspect ``angle``
     (P,) rad as the full estimate), but no full estimate (``seen`` false: one marker left, or
     the detection draw failed between full and maximum range, where the real system sees a
-    single marker). Draws nothing."""
+    single marker). A pair hidden by occlusion has its markers hidden too: the sensor leaves
+    those out of what this gives. Draws nothing."""
     left = u_mark >= dropout
     lo, hi = THREE_MARKER_BAND
     rem = angle % (np.pi / 2)

@@ -255,17 +255,17 @@ def report(
         p_det[k] = 1.0 if dist[k] < max_range else 0.0
     for q in range(band.size):
         p_det[band[q]] = 0.5 * (1.0 + band_cos[q])
-    seen, three = visibility(
-        p_det, in_view, u_det, u_mark, angle, marker_dropout, band_lo, band_hi
-    )
+    seen, three = visibility(p_det, in_view, u_det, u_mark, angle, marker_dropout, band_lo, band_hi)
     if occluded.size:
         for k in range(p):
             seen[k] = seen[k] and not occluded[k]
     bearing = np.zeros(p if bearing_only else 0, dtype=np.bool_)
-    if bearing_only:  # in view and range, a marker left, no full estimate
+    if bearing_only:  # in view and range, not occluded, a marker left, no full estimate
         quarter = np.pi / 2
         for k in range(p):
             if seen[k] or not in_view[k] or not dist[k] < max_range:
+                continue
+            if occluded.size and occluded[k]:  # its markers are hidden too
                 continue
             rem = angle[k] % quarter
             third = u_mark[k, 2] >= marker_dropout and rem > band_lo and rem < band_hi
