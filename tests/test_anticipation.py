@@ -151,11 +151,12 @@ ANTICIPATION = ["controller.anticipation=1.5", "controller.anticipation_deadband
 SMALL = ["swarm.n=40", "duration=25", "interferers.0.outside=5"]
 
 
-def test_both_engines_run_anticipation_bit_for_bit():
+def engines_agree_on(options: list[str]) -> None:
+    """A short chase of ``open-flock`` with ``options``: both engines give the same bits,
+    and the options change the run (the shared check of the onboard options' parity)."""
     out = {}
     for engine in ("reference", "batch"):
-        out[engine] = run(load_scenario("open-flock", [*SMALL, f"engine={engine}",
-                                                       *ANTICIPATION]))  # fmt: skip
+        out[engine] = run(load_scenario("open-flock", [*SMALL, f"engine={engine}", *options]))
     ref, bat = out["reference"], out["batch"]
     assert ref.metrics["t_e"] is not None  # the chase reached the swarm: every mode acted
     np.testing.assert_array_equal(bat.final_positions, ref.final_positions)
@@ -163,6 +164,17 @@ def test_both_engines_run_anticipation_bit_for_bit():
         np.testing.assert_array_equal(bat.timeseries[key], column, err_msg=key)
     shipped = run(load_scenario("open-flock", SMALL))
     assert not np.array_equal(shipped.final_positions, bat.final_positions)  # it acts
+
+
+def test_both_engines_run_anticipation_bit_for_bit():
+    engines_agree_on(ANTICIPATION)
+
+
+def one_line_error(override: str, field: str) -> None:
+    """A bad option value: one line naming the field."""
+    with pytest.raises(ParamsError) as err:
+        load_scenario("open-flock", [override])
+    assert field in str(err.value) and "\n" not in str(err.value).strip()
 
 
 @pytest.mark.parametrize(
@@ -176,6 +188,4 @@ def test_both_engines_run_anticipation_bit_for_bit():
     ],
 )
 def test_bad_anticipation_values_are_one_line_naming_the_field(override, field):
-    with pytest.raises(ParamsError) as err:
-        load_scenario("open-flock", [override])
-    assert field in str(err.value) and "\n" not in str(err.value).strip()
+    one_line_error(override, field)

@@ -92,6 +92,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "separation_braking_reaction": 0.0,
         "separation_braking_deadband_kind": "subtract",
         "anticipation": None,
+        "rejoin": None,
     },
     "scale": {
         "separation_aggregation": "mean",
@@ -102,6 +103,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "separation_braking_reaction": 0.0,
         "separation_braking_deadband_kind": "subtract",
         "anticipation": None,
+        "rejoin": None,
     },
 }
 
@@ -257,6 +259,25 @@ class ControllerConfig(ConfigModel):
         "neighbour velocity estimates): subtracted from the approach along the pair",
     )  # fmt: skip
 
+    rejoin: float | None = Field(
+        None, gt=0, le=1000.0,
+        description="rejoining: the pull [m/s^2] of an agent that localises fewer than "
+        "rejoin_neighbors neighbours inside r_B towards where it expects the neighbours it "
+        "last saw (their centroid then, extrapolated with their mean estimated velocity for "
+        "at most rejoin_horizon s; shoal.onboard.forces.rejoin_step), added to F_T after the "
+        "acceleration budget and anticipation; None: off (a lost agent drifts)",
+    )  # fmt: skip
+    rejoin_neighbors: int = Field(
+        3, ge=1, le=1000,
+        description="the neighbours inside r_B below which rejoin counts an agent lost; with "
+        "at least as many it remembers them [-]",
+    )  # fmt: skip
+    rejoin_horizon: float = Field(
+        10.0, ge=0, le=1000.0,
+        description="how long rejoin extrapolates the remembered neighbours with their mean "
+        "velocity [s]; after it, the point stays where it got to",
+    )  # fmt: skip
+
     @model_validator(mode="before")
     @classmethod
     def _apply_preset(cls, data: Any) -> Any:
@@ -383,6 +404,13 @@ def mode_forces(
     return terms
 
 
+def rejoin_args(cfg: ControllerConfig) -> tuple[float, int, float] | None:
+    """``(gain, n_min, horizon)`` of the rejoin option, None when it is off."""
+    if cfg.rejoin is None:
+        return None
+    return cfg.rejoin, cfg.rejoin_neighbors, cfg.rejoin_horizon
+
+
 def anticipation_args(cfg: ControllerConfig) -> tuple[float, ...] | None:
     """``(gain, horizon, radius, min_time, deadband)`` of the anticipation option, None when
     it is off (the engines' argument)."""
@@ -487,6 +515,7 @@ class SwarmController(Controller):
         self.n_agents = n_agents
         self.dropped = 0  #: readings and messages dropped so far (shoal.onboard.contract)
         self.faults = 0  #: steps skipped for a bad own state so far
+        self._rejoin = forces.rejoin_memory()  # the rejoin option's remembered neighbours
         self._safe: Vec | None = None  # the last reference computed from a good state
         self._last_time: float | None = None
 
@@ -596,6 +625,18 @@ class SwarmController(Controller):
             # adds it): the budget never cuts it
             terms["anticipation"] = -forces.anticipation_sum(rel, vel - own_vel, *ttc)
             total = total + terms["anticipation"]
+        rejoin = rejoin_args(cfg)
+        if rejoin is not None:
+            # after the budget and anticipation (as the batch engine adds it)
+            gain, n_min, horizon = rejoin
+            acted, pull = forces.rejoin_step(
+                own_pos[0], own_pos[1], own_pos[2], np.ascontiguousarray(rel),
+                np.ascontiguousarray(vel), n_min, self._rejoin, float(perception.time), gain,
+                horizon,
+            )  # fmt: skip
+            if acted:
+                terms["rejoin"] = pull
+                total = total + pull
         if static is not None and len(static):
             # the static-obstacle term comes last, after the acceleration budget (as the batch
             # engine adds it after the mode's forces); ``slide`` turns that F_T

@@ -18,6 +18,8 @@ function                          paper                                        r
 :func:`radial_term`               one row ``mag * r / ||r||`` of a radial mean   (3 floats)
 :func:`slide_row`                 one obstacle row of the ``slide`` obstacle term (3 floats)
 :func:`ttc_row`                   one neighbour row of the anticipatory term     (3 floats)
+:func:`rejoin_pull`               the pull of a lost agent to its remembered      (3 floats)
+                                  neighbours
 :func:`desired_axis`              eq. desiredPosition, one axis                m
 ================================  ===========================================  ==============
 
@@ -55,6 +57,7 @@ __all__ = [
     "norm3",
     "radial_scaled",
     "radial_term",
+    "rejoin_pull",
     "rsqrt",
     "separation_inner",
     "separation_kappa",
@@ -287,3 +290,22 @@ def ttc_row(ax, ay, az, rx, ry, rz, wx, wy, wz, radius, gain, horizon, min_time,
     t = tau if tau > min_time else min_time
     g = (gain / (t * t)) * np.exp(-t / horizon) / cn
     return ax + g * cx, ay + g * cy, az + g * cz
+
+
+@jit(inline="always")
+def rejoin_pull(px, py, pz, mx, my, mz, ux, uy, uz, age, horizon, gain):
+    """The rejoining pull of an agent that has lost its neighbours (the option
+    ``controller.rejoin``), 3 floats: ``gain`` (m/s^2) along the direction from the agent's
+    own position ``p`` (m, odometry) to where it expects them, ``m + u min(age, horizon)``:
+    ``m`` the centroid of the neighbours it last localised (m, own frame of odometry), ``u``
+    their mean estimated velocity then (m/s), ``age`` the time since (s), extrapolated for at
+    most ``horizon`` s. Zero at the expected point itself. Scalar IEEE operations in a fixed
+    order: the reference (:func:`shoal.onboard.forces.rejoin_step`) and the batch kernel call
+    this one function."""
+    t = age if age < horizon else horizon
+    dx, dy, dz = (mx + ux * t) - px, (my + uy * t) - py, (mz + uz * t) - pz
+    dn = np.sqrt(dx * dx + dy * dy + dz * dz)
+    if dn == 0.0:
+        return 0.0, 0.0, 0.0
+    g = gain / dn
+    return g * dx, g * dy, g * dz

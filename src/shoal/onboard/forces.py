@@ -38,6 +38,7 @@ from shoal.onboard.equations import (
     following_zeta,
     norm3,
     radial_term,
+    rejoin_pull,
     separation_kappa,
     ttc_row,
 )
@@ -60,6 +61,9 @@ __all__ = [
     "following_magnitude",
     "radial_mean",
     "radial_sum",
+    "rejoin_memory",
+    "rejoin_step",
+    "rejoin_sums",
     "separation_first",
     "separation_force",
     "separation_magnitude",
@@ -398,6 +402,54 @@ def anticipation_sum(
     return _ttc_rows(
         rel, w, float(radius), float(gain), float(horizon), float(min_time), float(deadband)
     )
+
+
+def rejoin_memory() -> Array:
+    """A fresh memory of the rejoin option (:func:`rejoin_step`), (7,): the remembered
+    centroid m (3, m), the neighbours' mean velocity u (3, m/s) and the time (s, NaN: none
+    yet)."""
+    return np.full(7, np.nan)
+
+
+@jit(inline="always")
+def rejoin_sums(n, sx, sy, sz, ux, uy, uz, px, py, pz, n_min, memory, time, gain, horizon):
+    """The rejoin option from one agent's sums over its ``n`` neighbour rows inside r_B (of
+    the relative positions ``s`` m and the estimated absolute velocities ``u`` m/s, in row
+    order): ``(acted, gx, gy, gz)``. With ``n >= n_min`` it remembers, in ``memory``
+    (:func:`rejoin_memory`, in place), their centroid ``p + s / n`` (``p`` its own position,
+    odometry), their mean velocity ``u / n`` and ``time`` (s), and nothing acts. With fewer
+    it is lost: the pull :func:`shoal.onboard.equations.rejoin_pull` of ``gain`` (m/s^2)
+    towards where it expects them (the memory extrapolated for at most ``horizon`` s), if
+    it remembers any. Both engines call this one function."""
+    if n >= n_min:
+        memory[0], memory[1], memory[2] = px + sx / n, py + sy / n, pz + sz / n
+        memory[3], memory[4], memory[5] = ux / n, uy / n, uz / n
+        memory[6] = time
+        return False, 0.0, 0.0, 0.0
+    if not memory[6] == memory[6]:  # nothing remembered yet
+        return False, 0.0, 0.0, 0.0
+    gx, gy, gz = rejoin_pull(
+        px, py, pz, memory[0], memory[1], memory[2], memory[3], memory[4], memory[5],
+        time - memory[6], horizon, gain,
+    )  # fmt: skip
+    return True, gx, gy, gz
+
+
+@jit
+def rejoin_step(px, py, pz, rel, vel, n_min, memory, time, gain, horizon):
+    """One agent's step of the rejoin option (``controller.rejoin``): ``(acted, force)``,
+    :func:`rejoin_sums` of its rows. ``rel`` (P, 3) m the neighbours it localises inside
+    r_B, ``vel`` (P, 3) m/s their estimated (absolute) velocities, ``p`` its own position
+    (odometry, m), ``memory`` (:func:`rejoin_memory`) updated in place."""
+    sx = sy = sz = 0.0
+    ux = uy = uz = 0.0
+    for k in range(rel.shape[0]):
+        sx, sy, sz = sx + rel[k, 0], sy + rel[k, 1], sz + rel[k, 2]
+        ux, uy, uz = ux + vel[k, 0], uy + vel[k, 1], uz + vel[k, 2]
+    acted, gx, gy, gz = rejoin_sums(
+        rel.shape[0], sx, sy, sz, ux, uy, uz, px, py, pz, n_min, memory, time, gain, horizon
+    )
+    return acted, np.array([gx, gy, gz])
 
 
 @jit

@@ -36,12 +36,13 @@ from shoal.onboard.batch.forces import (
     SeparationSet,
     force_params,
     mode_forces,
+    rejoin_forces,
     static_obstacle_forces,
 )
 from shoal.onboard.batch.implicit import BatchImplicit
 from shoal.onboard.batch.protocol import BatchProtocol
 from shoal.onboard.contract import check_observations, clean_observations
-from shoal.onboard.controller import ControllerConfig, anticipation_args
+from shoal.onboard.controller import ControllerConfig, anticipation_args, rejoin_args
 from shoal.onboard.params import SwarmParams
 from shoal.onboard.sharing import share_batch
 
@@ -72,6 +73,7 @@ class BatchController:
         static = self.config.static_obstacles
         self._static_set = None if static is None else SeparationSet.of(static)
         self.estimator = FilterBank(n, self.config.estimator)
+        self.rejoin_memory = np.full((n, 7), np.nan)  #: the rejoin option's, per agent
         self.protocol = BatchProtocol(n, self.params.protocol, events)
         self.implicit = BatchImplicit(n, self.config.implicit, self.config.control_period, events)
         if self.config.evasion and self.config.channel != "implicit":
@@ -143,6 +145,14 @@ class BatchController:
             cfg.separation_braking_deadband_kind == "quadrature",
             *(anticipation_args(cfg) or (0.0, 1.0, 1.0, 0.1, 0.0)),
         )  # fmt: skip
+        rejoin = rejoin_args(cfg)
+        if rejoin is not None:  # after the budget and anticipation, as the reference
+            gain, n_min, horizon = rejoin
+            rejoin_forces(
+                np.ascontiguousarray(positions, dtype=np.float64), vel, o_start, rel, nvel,
+                relative, total, desired, self.rejoin_memory, time, p.neighbor_radius,
+                n_min, gain, horizon, *self._desired_k,
+            )  # fmt: skip
         if self._static_set is not None and obs.obstacle_rel is not None and len(obs.obstacle_rel):
             assert obs.obstacle_owner is not None
             srel = np.ascontiguousarray(obs.obstacle_rel, dtype=np.float64).reshape(-1, 3)
