@@ -261,11 +261,17 @@ class ControllerConfig(ConfigModel):
 
     rejoin: float | None = Field(
         None, gt=0, le=1000.0,
-        description="rejoining: the pull [m/s^2] of an agent that localises fewer than "
-        "rejoin_neighbors neighbours inside r_B towards where it expects the neighbours it "
-        "last saw (their centroid then, extrapolated with their mean estimated velocity for "
-        "at most rejoin_horizon s; shoal.onboard.forces.rejoin_step), added to F_T after the "
-        "acceleration budget and anticipation; None: off (a lost agent drifts)",
+        description="rejoining: the largest pull [m/s^2] of an agent that is not Active and "
+        "localises fewer than rejoin_neighbors neighbours inside r_B, a damped approach to "
+        "where it expects the neighbours it last saw (their centroid then, carried on with "
+        "their mean estimated velocity for at most rejoin_horizon s; "
+        "shoal.onboard.equations.rejoin_pull), added to F_T after the acceleration budget "
+        "and anticipation; None: off (a lost agent drifts)",
+    )  # fmt: skip
+    rejoin_speed: float = Field(
+        1.0, gt=0, le=100.0,
+        description="the speed at which rejoin approaches the expected point, beside the "
+        "remembered neighbours' velocity [m/s]",
     )  # fmt: skip
     rejoin_neighbors: int = Field(
         3, ge=1, le=1000,
@@ -404,11 +410,11 @@ def mode_forces(
     return terms
 
 
-def rejoin_args(cfg: ControllerConfig) -> tuple[float, int, float] | None:
-    """``(gain, n_min, horizon)`` of the rejoin option, None when it is off."""
+def rejoin_args(cfg: ControllerConfig) -> tuple[float, int, float, float] | None:
+    """``(gain, n_min, horizon, speed)`` of the rejoin option, None when it is off."""
     if cfg.rejoin is None:
         return None
-    return cfg.rejoin, cfg.rejoin_neighbors, cfg.rejoin_horizon
+    return cfg.rejoin, cfg.rejoin_neighbors, cfg.rejoin_horizon, cfg.rejoin_speed
 
 
 def anticipation_args(cfg: ControllerConfig) -> tuple[float, ...] | None:
@@ -628,11 +634,11 @@ class SwarmController(Controller):
         rejoin = rejoin_args(cfg)
         if rejoin is not None:
             # after the budget and anticipation (as the batch engine adds it)
-            gain, n_min, horizon = rejoin
+            gain, n_min, horizon, speed = rejoin
             acted, pull = forces.rejoin_step(
-                own_pos[0], own_pos[1], own_pos[2], np.ascontiguousarray(rel),
-                np.ascontiguousarray(vel), n_min, self._rejoin, float(perception.time), gain,
-                horizon,
+                own_pos, own_vel, np.ascontiguousarray(rel), np.ascontiguousarray(vel),
+                mode != Mode.ACTIVE, n_min, self._rejoin, float(perception.time), gain,
+                horizon, speed,
             )  # fmt: skip
             if acted:
                 terms["rejoin"] = pull

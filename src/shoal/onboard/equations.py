@@ -44,6 +44,7 @@ from shoal.jit import jit
 __all__ = [
     "HEAD_ON",
     "MASS",
+    "REJOIN_TIME",
     "clamped_gap_scalar",
     "cohesion_eps",
     "cohesion_far",
@@ -69,6 +70,9 @@ __all__ = [
 
 #: The paper's unit virtual mass, kg-free: a = F / m.
 MASS = 1.0
+
+#: The time constant of the rejoin option's approach (:func:`rejoin_pull`), s.
+REJOIN_TIME = 1.0
 
 
 @jit(inline="always")
@@ -293,19 +297,31 @@ def ttc_row(ax, ay, az, rx, ry, rz, wx, wy, wz, radius, gain, horizon, min_time,
 
 
 @jit(inline="always")
-def rejoin_pull(px, py, pz, mx, my, mz, ux, uy, uz, age, horizon, gain):
+def rejoin_pull(px, py, pz, vx, vy, vz, mx, my, mz, ux, uy, uz, age, horizon, gain, speed):
     """The rejoining pull of an agent that has lost its neighbours (the option
-    ``controller.rejoin``), 3 floats: ``gain`` (m/s^2) along the direction from the agent's
-    own position ``p`` (m, odometry) to where it expects them, ``m + u min(age, horizon)``:
-    ``m`` the centroid of the neighbours it last localised (m, own frame of odometry), ``u``
-    their mean estimated velocity then (m/s), ``age`` the time since (s), extrapolated for at
-    most ``horizon`` s. Zero at the expected point itself. Scalar IEEE operations in a fixed
-    order: the reference (:func:`shoal.onboard.forces.rejoin_step`) and the batch kernel call
-    this one function."""
-    t = age if age < horizon else horizon
+    ``controller.rejoin``), 3 floats: a damped approach to where it expects them, ``e = m + u
+    min(age, horizon)``, from its own position ``p`` (m) and velocity ``v`` (m/s, odometry).
+    ``m`` is the centroid of the neighbours it last localised (m), ``u`` their mean estimated
+    velocity then (m/s), ``age`` the time since (s). The agent aims at the velocity ``v* =
+    min(speed, ||d|| / T) d / ||d|| (+ u while age < horizon)``, ``d = e - p``, ``T`` =
+    :data:`REJOIN_TIME` s, and the pull is ``(v* - v) / T``, cut to the norm ``gain`` (m/s^2):
+    it arrives instead of swinging through the point. Scalar IEEE operations in a fixed
+    order: the reference (:func:`shoal.onboard.forces.rejoin_step`) and the batch kernel
+    call this one function."""
+    carry = age < horizon
+    t = age if carry else horizon
     dx, dy, dz = (mx + ux * t) - px, (my + uy * t) - py, (mz + uz * t) - pz
     dn = np.sqrt(dx * dx + dy * dy + dz * dz)
-    if dn == 0.0:
-        return 0.0, 0.0, 0.0
-    g = gain / dn
-    return g * dx, g * dy, g * dz
+    wx = wy = wz = 0.0
+    if dn > 0.0:
+        s = dn / REJOIN_TIME
+        s = (s if s < speed else speed) / dn
+        wx, wy, wz = s * dx, s * dy, s * dz
+    if carry:
+        wx, wy, wz = wx + ux, wy + uy, wz + uz
+    fx, fy, fz = (wx - vx) / REJOIN_TIME, (wy - vy) / REJOIN_TIME, (wz - vz) / REJOIN_TIME
+    fn = np.sqrt(fx * fx + fy * fy + fz * fz)
+    if fn > gain:
+        c = gain / fn
+        return c * fx, c * fy, c * fz
+    return fx, fy, fz

@@ -147,11 +147,11 @@ class BatchController:
         )  # fmt: skip
         rejoin = rejoin_args(cfg)
         if rejoin is not None:  # after the budget and anticipation, as the reference
-            gain, n_min, horizon = rejoin
+            gain, n_min, horizon, speed = rejoin
             rejoin_forces(
-                np.ascontiguousarray(positions, dtype=np.float64), vel, o_start, rel, nvel,
-                relative, total, desired, self.rejoin_memory, time, p.neighbor_radius,
-                n_min, gain, horizon, *self._desired_k,
+                np.ascontiguousarray(positions, dtype=np.float64), vel, modes, o_start, rel,
+                nvel, relative, total, desired, self.rejoin_memory, time, p.neighbor_radius,
+                n_min, gain, horizon, speed, *self._desired_k,
             )  # fmt: skip
         if self._static_set is not None and obs.obstacle_rel is not None and len(obs.obstacle_rel):
             assert obs.obstacle_owner is not None

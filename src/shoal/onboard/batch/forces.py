@@ -432,18 +432,19 @@ def mode_forces(
 
 @jit(parallel=True, size_arg=0)
 def rejoin_forces(
-    pos, vel, o_start, rel, nvel, relative, total, desired, memory, time, r_b, n_min, gain,
-    horizon, dt, c, dt2,
+    pos, vel, modes, o_start, rel, nvel, relative, total, desired, memory, time, r_b, n_min,
+    gain, horizon, speed, dt, c, dt2,
 ):  # fmt: skip
     """The rejoin option (``controller.rejoin``): each agent's
     :func:`shoal.onboard.forces.rejoin_sums` over its neighbour rows inside r_B, in row
     order; a lost agent's pull is added to F_T and its desired position redone. In place.
 
-    ``pos, vel`` (N, 3) own odometry (m, m/s); ``o_start``, ``rel``, ``nvel``, ``relative``
-    the neighbour rows as :func:`mode_forces` takes them; ``total, desired`` (N, 3) its
-    output, updated; ``memory`` (N, 7) each agent's :func:`shoal.onboard.forces.rejoin_memory`,
-    updated; ``time`` s; ``r_b`` m; ``n_min``, ``gain`` m/s^2, ``horizon`` s the option's
-    values; ``dt, c, dt2`` :func:`shoal.onboard.forces.desired_coefficients`.
+    ``pos, vel`` (N, 3) own odometry (m, m/s); ``modes`` (N,) int8; ``o_start``, ``rel``,
+    ``nvel``, ``relative`` the neighbour rows as :func:`mode_forces` takes them; ``total,
+    desired`` (N, 3) its output, updated; ``memory`` (N, 7) each agent's
+    :func:`shoal.onboard.forces.rejoin_memory`, updated; ``time`` s; ``r_b`` m; ``n_min``,
+    ``gain`` m/s^2, ``horizon`` s, ``speed`` m/s the option's values; ``dt, c, dt2``
+    :func:`shoal.onboard.forces.desired_coefficients`.
     """
     n = pos.shape[0]
     for a in prange(n):
@@ -462,8 +463,8 @@ def rejoin_forces(
                     vx, vy, vz = nvel[k, 0], nvel[k, 1], nvel[k, 2]
                 ux, uy, uz = ux + vx, uy + vy, uz + vz
         acted, gx, gy, gz = rejoin_sums(
-            cnt, sx, sy, sz, ux, uy, uz, pos[a, 0], pos[a, 1], pos[a, 2], n_min, memory[a],
-            time, gain, horizon,
+            cnt, sx, sy, sz, ux, uy, uz, pos[a, 0], pos[a, 1], pos[a, 2], bx, by, bz,
+            modes[a] != _ACTIVE, n_min, memory[a], time, gain, horizon, speed,
         )  # fmt: skip
         if acted:
             tx, ty, tz = total[a, 0] + gx, total[a, 1] + gy, total[a, 2] + gz
