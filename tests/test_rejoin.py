@@ -1,9 +1,9 @@
 """The rejoin option (``controller.rejoin``): a lost agent flies back to its neighbours.
 
-An agent that localises fewer than ``rejoin_neighbors`` neighbours inside r_B is lost: it is
-pulled towards where it expects the neighbours it last saw (their centroid then, carried on
-with their mean estimated velocity for at most ``rejoin_horizon`` s), from its own memory and
-odometry only. With enough neighbours it only remembers them. Both engines compute it bit for
+An agent that localises fewer than ``rejoin_neighbors`` neighbours inside r_B is lost: it flies
+back the way its neighbours were when it last saw enough of them (the direction to their
+centroid), from its own memory and odometry only. With enough neighbours it only remembers
+that direction. An Active agent keeps its escape. Both engines compute it bit for
 bit alike.
 """
 
@@ -19,69 +19,56 @@ from shoal.onboard.params import SwarmParams
 from test_anticipation import engines_agree_on, one_line_error
 
 
-def step(pos, rel, vel, memory, time, n_min=3, gain=10.0, horizon=10.0, speed=1.0,
-         own_vel=(0.0, 0.0, 0.0), active=False):  # fmt: skip
+def step(rel, memory, time, n_min=3, gain=10.0, speed=1.0, own_vel=(0.0, 0.0, 0.0),
+         active=False):  # fmt: skip
     rel = np.asarray(rel, dtype=float).reshape(-1, 3)
-    vel = np.asarray(vel, dtype=float).reshape(-1, 3)
     return forces.rejoin_step(
-        np.asarray(pos, dtype=float), np.asarray(own_vel, dtype=float), rel, vel, not active,
-        n_min, memory, time, gain, horizon, speed,
-    )  # fmt: skip
+        np.asarray(own_vel, dtype=float), rel, not active, n_min, memory, time, gain, speed
+    )
 
 
-def test_with_enough_neighbours_it_remembers_their_centroid_and_velocity():
+def test_with_enough_neighbours_it_remembers_the_direction_to_them():
     memory = forces.rejoin_memory()
-    rel = [[2.0, 0.0, 0.0], [0.0, 4.0, 0.0], [-2.0, 2.0, 0.0]]
-    vel = [[1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 3.0, 0.0]]
-    acted, pull = step((10.0, 0.0, 3.0), rel, vel, memory, 5.0)
+    rel = [[2.0, 0.0, 0.0], [0.0, 4.0, 0.0], [1.0, 2.0, 0.0]]  # centroid (1, 2, 0)
+    acted, pull = step(rel, memory, 5.0)
     assert not acted and not pull.any()
-    np.testing.assert_allclose(memory, [10.0, 2.0, 3.0, 1.0, 1.0, 0.0, 5.0])
+    np.testing.assert_allclose(memory, [1 / np.sqrt(5), 2 / np.sqrt(5), 0.0, 5.0])
+    step([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0]], memory, 6.0)
+    np.testing.assert_array_equal(memory, [0.0, 0.0, 0.0, 6.0])  # surrounded evenly
 
 
-def remembered(vel=(0.0, 1.0, 0.0)):
-    """An agent at the origin that saw three neighbours at (3, 0, 0) moving at ``vel``."""
+def remembered():
+    """An agent that saw three neighbours at (3, 0, 0)."""
     memory = forces.rejoin_memory()
-    step((0.0, 0.0, 0.0), [[3.0, 0.0, 0.0]] * 3, [vel] * 3, memory, 0.0)
+    step([[3.0, 0.0, 0.0]] * 3, memory, 0.0)
     return memory
 
 
-def test_a_lost_agent_aims_at_the_carried_on_memory_with_their_velocity():
+def test_a_lost_agent_flies_back_the_way_its_neighbours_were():
     memory = remembered()
-    # 2 s later, one neighbour left: the remembered centroid (3, 0, 0) moved on to (3, 2, 0);
-    # the agent at rest aims at 1 m/s towards it plus the neighbours' 1 m/s along y
-    acted, pull = step((0.0, 0.0, 0.0), [[6.0, 0.0, 0.0]], [[0.0, 0.0, 0.0]], memory, 2.0)
+    # one neighbour left, somewhere else: at rest, it aims at 1 m/s towards +x
+    acted, pull = step([[0.0, 6.0, 0.0]], memory, 2.0, speed=1.0)
     assert acted
-    want = np.array([3.0, 2.0, 0.0]) / np.sqrt(13.0) + [0.0, 1.0, 0.0]
-    np.testing.assert_allclose(pull, want / REJOIN_TIME)
-    assert memory[6] == 0.0  # a lost agent keeps its memory
-    # past the horizon (2 s, 30 s later) the point stays where it got to, and the aim has no
-    # carried velocity; already flying that way at 1 m/s, nothing is left to pull
-    direction = np.array([3.0, 2.0, 0.0]) / np.sqrt(13.0)
-    acted, pull = step((0.0, 0.0, 0.0), [], [], memory, 30.0, horizon=2.0, own_vel=direction)
-    assert acted
-    np.testing.assert_allclose(pull, 0.0, atol=1e-15)
+    np.testing.assert_allclose(pull, [1.0 / REJOIN_TIME, 0.0, 0.0])
+    assert memory[3] == 0.0  # a lost agent keeps its memory
+    # already flying that way at that speed: nothing is left to pull, at any later time
+    acted, pull = step([], memory, 60.0, own_vel=(1.0, 0.0, 0.0))
+    assert acted and not pull.any()
 
 
-def test_the_pull_slows_the_approach_near_the_point_and_is_capped():
-    memory = remembered(vel=(0.0, 0.0, 0.0))
-    # 0.5 m short of the point, at rest: aim at 0.5 m/s (d / T with T = 1 s), pull 0.5
-    acted, pull = step((2.5, 0.0, 0.0), [], [], memory, 1.0)
-    assert acted
-    np.testing.assert_allclose(pull, [0.5 / REJOIN_TIME**2, 0.0, 0.0])
+def test_the_pull_is_capped_at_the_gain():
+    memory = remembered()
     # flying away at 3 m/s: the pull (4 m/s^2 wanted) is cut to the gain
-    _, pull = step((0.0, 0.0, 0.0), [], [], memory, 1.0, gain=1.5, own_vel=(-3.0, 0, 0))
+    _, pull = step([], memory, 1.0, gain=1.5, own_vel=(-3.0, 0.0, 0.0))
     np.testing.assert_allclose(pull, [1.5, 0.0, 0.0])
 
 
-def test_no_memory_active_or_at_rest_at_the_point_adds_nothing():
+def test_no_memory_or_active_adds_nothing():
     memory = forces.rejoin_memory()
-    acted, pull = step((1.0, 2.0, 3.0), [[3.0, 0.0, 0.0]], [[0.0, 0.0, 0.0]], memory, 1.0)
+    acted, pull = step([[3.0, 0.0, 0.0]], memory, 1.0)
     assert not acted and not pull.any()  # never saw enough neighbours
-    memory = remembered(vel=(0.0, 0.0, 0.0))
-    acted, pull = step((0.0, 0.0, 0.0), [], [], memory, 1.0, active=True)
+    acted, pull = step([], remembered(), 1.0, active=True)
     assert not acted and not pull.any()  # the chased agent keeps its escape
-    acted, pull = step((3.0, 0.0, 0.0), [], [], memory, 20.0)
-    assert acted and not pull.any()
 
 
 def test_the_controller_adds_the_pull_last_beside_the_budget():
@@ -101,12 +88,11 @@ def test_the_controller_adds_the_pull_last_beside_the_budget():
     assert "rejoin" not in out.terms
     out = ctrl.step(odo, perceive(0.1, np.zeros((0, 3))), [])  # every neighbour gone
     pull = out.terms["rejoin"]
-    np.testing.assert_allclose(pull, [np.sqrt(0.5), np.sqrt(0.5), 0.0])  # 1 m/s^2, the cap
+    np.testing.assert_allclose(pull, [np.sqrt(0.5), np.sqrt(0.5), 0.0])  # 1 m/s towards them
     np.testing.assert_array_equal(out.force, pull)  # nothing else acts on a lone agent
 
 
-REJOIN = ["controller.rejoin=1.0", "controller.rejoin_neighbors=8",
-          "controller.rejoin_horizon=3"]  # fmt: skip
+REJOIN = ["controller.rejoin=1.0", "controller.rejoin_neighbors=8"]
 
 
 def test_both_engines_run_rejoin_bit_for_bit():
@@ -118,8 +104,7 @@ def test_both_engines_run_rejoin_bit_for_bit():
     [
         ("controller.rejoin=0", "rejoin"),
         ("controller.rejoin_neighbors=0", "rejoin_neighbors"),
-        ("controller.rejoin_horizon=-1", "rejoin_horizon"),
-        ("controller.rejoin_horizon=abc", "rejoin_horizon"),
+        ("controller.rejoin_neighbors=abc", "rejoin_neighbors"),
         ("controller.rejoin_speed=0", "rejoin_speed"),
     ],
 )

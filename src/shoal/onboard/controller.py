@@ -262,26 +262,19 @@ class ControllerConfig(ConfigModel):
     rejoin: float | None = Field(
         None, gt=0, le=1000.0,
         description="rejoining: the largest pull [m/s^2] of an agent that is not Active and "
-        "localises fewer than rejoin_neighbors neighbours inside r_B, a damped approach to "
-        "where it expects the neighbours it last saw (their centroid then, carried on with "
-        "their mean estimated velocity for at most rejoin_horizon s; "
-        "shoal.onboard.equations.rejoin_pull), added to F_T after the acceleration budget "
-        "and anticipation; None: off (a lost agent drifts)",
+        "localises fewer than rejoin_neighbors neighbours inside r_B: it flies at "
+        "rejoin_speed back the way its neighbours were when it last saw enough of them (the "
+        "direction to their centroid; shoal.onboard.equations.rejoin_pull), added to F_T "
+        "after the acceleration budget and anticipation; None: off (a lost agent drifts)",
     )  # fmt: skip
     rejoin_speed: float = Field(
         1.0, gt=0, le=100.0,
-        description="the speed at which rejoin approaches the expected point, beside the "
-        "remembered neighbours' velocity [m/s]",
+        description="the speed at which a lost agent flies back under rejoin [m/s]",
     )  # fmt: skip
     rejoin_neighbors: int = Field(
         3, ge=1, le=1000,
         description="the neighbours inside r_B below which rejoin counts an agent lost; with "
-        "at least as many it remembers them [-]",
-    )  # fmt: skip
-    rejoin_horizon: float = Field(
-        10.0, ge=0, le=1000.0,
-        description="how long rejoin extrapolates the remembered neighbours with their mean "
-        "velocity [s]; after it, the point stays where it got to",
+        "at least as many it remembers the direction to them [-]",
     )  # fmt: skip
 
     @model_validator(mode="before")
@@ -410,11 +403,11 @@ def mode_forces(
     return terms
 
 
-def rejoin_args(cfg: ControllerConfig) -> tuple[float, int, float, float] | None:
-    """``(gain, n_min, horizon, speed)`` of the rejoin option, None when it is off."""
+def rejoin_args(cfg: ControllerConfig) -> tuple[float, int, float] | None:
+    """``(gain, n_min, speed)`` of the rejoin option, None when it is off."""
     if cfg.rejoin is None:
         return None
-    return cfg.rejoin, cfg.rejoin_neighbors, cfg.rejoin_horizon, cfg.rejoin_speed
+    return cfg.rejoin, cfg.rejoin_neighbors, cfg.rejoin_speed
 
 
 def anticipation_args(cfg: ControllerConfig) -> tuple[float, ...] | None:
@@ -634,11 +627,10 @@ class SwarmController(Controller):
         rejoin = rejoin_args(cfg)
         if rejoin is not None:
             # after the budget and anticipation (as the batch engine adds it)
-            gain, n_min, horizon, speed = rejoin
+            gain, n_min, speed = rejoin
             acted, pull = forces.rejoin_step(
-                own_pos, own_vel, np.ascontiguousarray(rel), np.ascontiguousarray(vel),
-                mode != Mode.ACTIVE, n_min, self._rejoin, float(perception.time), gain,
-                horizon, speed,
+                own_vel, np.ascontiguousarray(rel), mode != Mode.ACTIVE, n_min, self._rejoin,
+                float(perception.time), gain, speed,
             )  # fmt: skip
             if acted:
                 terms["rejoin"] = pull

@@ -297,29 +297,18 @@ def ttc_row(ax, ay, az, rx, ry, rz, wx, wy, wz, radius, gain, horizon, min_time,
 
 
 @jit(inline="always")
-def rejoin_pull(px, py, pz, vx, vy, vz, mx, my, mz, ux, uy, uz, age, horizon, gain, speed):
+def rejoin_pull(vx, vy, vz, hx, hy, hz, gain, speed):
     """The rejoining pull of an agent that has lost its neighbours (the option
-    ``controller.rejoin``), 3 floats: a damped approach to where it expects them, ``e = m + u
-    min(age, horizon)``, from its own position ``p`` (m) and velocity ``v`` (m/s, odometry).
-    ``m`` is the centroid of the neighbours it last localised (m), ``u`` their mean estimated
-    velocity then (m/s), ``age`` the time since (s). The agent aims at the velocity ``v* =
-    min(speed, ||d|| / T) d / ||d|| (+ u while age < horizon)``, ``d = e - p``, ``T`` =
-    :data:`REJOIN_TIME` s, and the pull is ``(v* - v) / T``, cut to the norm ``gain`` (m/s^2):
-    it arrives instead of swinging through the point. Scalar IEEE operations in a fixed
-    order: the reference (:func:`shoal.onboard.forces.rejoin_step`) and the batch kernel
-    call this one function."""
-    carry = age < horizon
-    t = age if carry else horizon
-    dx, dy, dz = (mx + ux * t) - px, (my + uy * t) - py, (mz + uz * t) - pz
-    dn = np.sqrt(dx * dx + dy * dy + dz * dz)
-    wx = wy = wz = 0.0
-    if dn > 0.0:
-        s = dn / REJOIN_TIME
-        s = (s if s < speed else speed) / dn
-        wx, wy, wz = s * dx, s * dy, s * dz
-    if carry:
-        wx, wy, wz = wx + ux, wy + uy, wz + uz
-    fx, fy, fz = (wx - vx) / REJOIN_TIME, (wy - vy) / REJOIN_TIME, (wz - vz) / REJOIN_TIME
+    ``controller.rejoin``), 3 floats: it flies back the way its neighbours were. ``h`` is
+    the unit direction to the centroid of the neighbours it last localised (the own frame of
+    odometry; zero if they surrounded it evenly), ``v`` its own velocity (m/s, odometry).
+    The agent aims at the velocity ``v* = speed h`` and the pull is ``(v* - v) / T``,
+    ``T`` = :data:`REJOIN_TIME` s, cut to the norm ``gain`` (m/s^2). Scalar IEEE operations
+    in a fixed order: the reference (:func:`shoal.onboard.forces.rejoin_step`) and the batch
+    kernel call this one function."""
+    fx = (speed * hx - vx) / REJOIN_TIME
+    fy = (speed * hy - vy) / REJOIN_TIME
+    fz = (speed * hz - vz) / REJOIN_TIME
     fn = np.sqrt(fx * fx + fy * fy + fz * fz)
     if fn > gain:
         c = gain / fn

@@ -405,54 +405,46 @@ def anticipation_sum(
 
 
 def rejoin_memory() -> Array:
-    """A fresh memory of the rejoin option (:func:`rejoin_step`), (7,): the remembered
-    centroid m (3, m), the neighbours' mean velocity u (3, m/s) and the time (s, NaN: none
-    yet)."""
-    return np.full(7, np.nan)
+    """A fresh memory of the rejoin option (:func:`rejoin_step`), (4,): the unit direction
+    to the neighbours last seen (3) and the time (s, NaN: none yet)."""
+    return np.full(4, np.nan)
 
 
 @jit(inline="always")
-def rejoin_sums(
-    n, sx, sy, sz, ux, uy, uz, px, py, pz, vx, vy, vz, lost_ok, n_min, memory, time, gain,
-    horizon, speed,
-):  # fmt: skip
-    """The rejoin option from one agent's sums over its ``n`` neighbour rows inside r_B (of
-    the relative positions ``s`` m and the estimated absolute velocities ``u`` m/s, in row
-    order): ``(acted, gx, gy, gz)``. With ``n >= n_min`` it remembers, in ``memory``
-    (:func:`rejoin_memory`, in place), their centroid ``p + s / n`` (``p`` m and ``v`` m/s
-    its own odometry), their mean velocity ``u / n`` and ``time`` (s), and nothing acts.
-    With fewer it is lost: if it remembers any and ``lost_ok`` (not Active: the chased agent
-    keeps its escape), the pull :func:`shoal.onboard.equations.rejoin_pull` (at most ``gain``
-    m/s^2, ``speed`` m/s) towards where it expects them (the memory carried on for at most
-    ``horizon`` s). Both engines call this one function."""
+def rejoin_sums(n, sx, sy, sz, vx, vy, vz, lost_ok, n_min, memory, time, gain, speed):
+    """The rejoin option from one agent's sum ``s`` (m) of its ``n`` neighbour rows inside
+    r_B (relative positions, in row order): ``(acted, gx, gy, gz)``. With ``n >= n_min`` it
+    remembers, in ``memory`` (:func:`rejoin_memory`, in place), the unit direction of ``s /
+    n`` (to their centroid; zero when that is the agent itself) and ``time`` (s), and
+    nothing acts. With fewer it is lost: if it remembers any and ``lost_ok`` (not Active:
+    the chased agent keeps its escape), the pull :func:`shoal.onboard.equations.rejoin_pull`
+    (at most ``gain`` m/s^2) to fly at ``speed`` m/s that way, ``v`` (m/s) its own velocity.
+    Both engines call this one function."""
     if n >= n_min:
-        memory[0], memory[1], memory[2] = px + sx / n, py + sy / n, pz + sz / n
-        memory[3], memory[4], memory[5] = ux / n, uy / n, uz / n
-        memory[6] = time
+        cx, cy, cz = sx / n, sy / n, sz / n
+        cn = np.sqrt(cx * cx + cy * cy + cz * cz)
+        if cn > 0.0:
+            cx, cy, cz = cx / cn, cy / cn, cz / cn
+        memory[0], memory[1], memory[2], memory[3] = cx, cy, cz, time
         return False, 0.0, 0.0, 0.0
-    if not lost_ok or not memory[6] == memory[6]:  # Active, or nothing remembered yet
+    if not lost_ok or not memory[3] == memory[3]:  # Active, or nothing remembered yet
         return False, 0.0, 0.0, 0.0
-    gx, gy, gz = rejoin_pull(
-        px, py, pz, vx, vy, vz, memory[0], memory[1], memory[2], memory[3], memory[4],
-        memory[5], time - memory[6], horizon, gain, speed,
-    )  # fmt: skip
+    gx, gy, gz = rejoin_pull(vx, vy, vz, memory[0], memory[1], memory[2], gain, speed)
     return True, gx, gy, gz
 
 
 @jit
-def rejoin_step(pos, own_vel, rel, vel, lost_ok, n_min, memory, time, gain, horizon, speed):
+def rejoin_step(own_vel, rel, lost_ok, n_min, memory, time, gain, speed):
     """One agent's step of the rejoin option (``controller.rejoin``): ``(acted, force)``,
-    :func:`rejoin_sums` of its rows. ``pos``, ``own_vel`` (3,) its odometry (m, m/s),
-    ``rel`` (P, 3) m the neighbours it localises inside r_B, ``vel`` (P, 3) m/s their
-    estimated (absolute) velocities, ``memory`` (:func:`rejoin_memory`) updated in place."""
+    :func:`rejoin_sums` of its rows. ``own_vel`` (3,) its odometry velocity (m/s), ``rel``
+    (P, 3) m the neighbours it localises inside r_B, ``memory`` (:func:`rejoin_memory`)
+    updated in place."""
     sx = sy = sz = 0.0
-    ux = uy = uz = 0.0
     for k in range(rel.shape[0]):
         sx, sy, sz = sx + rel[k, 0], sy + rel[k, 1], sz + rel[k, 2]
-        ux, uy, uz = ux + vel[k, 0], uy + vel[k, 1], uz + vel[k, 2]
     acted, gx, gy, gz = rejoin_sums(
-        rel.shape[0], sx, sy, sz, ux, uy, uz, pos[0], pos[1], pos[2], own_vel[0], own_vel[1],
-        own_vel[2], lost_ok, n_min, memory, time, gain, horizon, speed,
+        rel.shape[0], sx, sy, sz, own_vel[0], own_vel[1], own_vel[2], lost_ok, n_min, memory,
+        time, gain, speed,
     )  # fmt: skip
     return acted, np.array([gx, gy, gz])
 

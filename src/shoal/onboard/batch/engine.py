@@ -73,7 +73,7 @@ class BatchController:
         static = self.config.static_obstacles
         self._static_set = None if static is None else SeparationSet.of(static)
         self.estimator = FilterBank(n, self.config.estimator)
-        self.rejoin_memory = np.full((n, 7), np.nan)  #: the rejoin option's, per agent
+        self.rejoin_memory = np.full((n, 4), np.nan)  #: the rejoin option's, per agent
         self.protocol = BatchProtocol(n, self.params.protocol, events)
         self.implicit = BatchImplicit(n, self.config.implicit, self.config.control_period, events)
         if self.config.evasion and self.config.channel != "implicit":
@@ -147,11 +147,11 @@ class BatchController:
         )  # fmt: skip
         rejoin = rejoin_args(cfg)
         if rejoin is not None:  # after the budget and anticipation, as the reference
-            gain, n_min, horizon, speed = rejoin
+            gain, n_min, speed = rejoin
             rejoin_forces(
                 np.ascontiguousarray(positions, dtype=np.float64), vel, modes, o_start, rel,
-                nvel, relative, total, desired, self.rejoin_memory, time, p.neighbor_radius,
-                n_min, gain, horizon, speed, *self._desired_k,
+                total, desired, self.rejoin_memory, time, p.neighbor_radius, n_min, gain,
+                speed, *self._desired_k,
             )  # fmt: skip
         if self._static_set is not None and obs.obstacle_rel is not None and len(obs.obstacle_rel):
             assert obs.obstacle_owner is not None

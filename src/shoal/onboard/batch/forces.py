@@ -432,39 +432,32 @@ def mode_forces(
 
 @jit(parallel=True, size_arg=0)
 def rejoin_forces(
-    pos, vel, modes, o_start, rel, nvel, relative, total, desired, memory, time, r_b, n_min,
-    gain, horizon, speed, dt, c, dt2,
+    pos, vel, modes, o_start, rel, total, desired, memory, time, r_b, n_min, gain, speed, dt,
+    c, dt2,
 ):  # fmt: skip
     """The rejoin option (``controller.rejoin``): each agent's
     :func:`shoal.onboard.forces.rejoin_sums` over its neighbour rows inside r_B, in row
     order; a lost agent's pull is added to F_T and its desired position redone. In place.
 
-    ``pos, vel`` (N, 3) own odometry (m, m/s); ``modes`` (N,) int8; ``o_start``, ``rel``,
-    ``nvel``, ``relative`` the neighbour rows as :func:`mode_forces` takes them; ``total,
-    desired`` (N, 3) its output, updated; ``memory`` (N, 7) each agent's
+    ``pos, vel`` (N, 3) own odometry (m, m/s); ``modes`` (N,) int8; ``o_start``, ``rel``
+    the neighbour rows as :func:`mode_forces` takes them; ``total, desired`` (N, 3) its
+    output, updated; ``memory`` (N, 4) each agent's
     :func:`shoal.onboard.forces.rejoin_memory`, updated; ``time`` s; ``r_b`` m; ``n_min``,
-    ``gain`` m/s^2, ``horizon`` s, ``speed`` m/s the option's values; ``dt, c, dt2``
+    ``gain`` m/s^2, ``speed`` m/s the option's values; ``dt, c, dt2``
     :func:`shoal.onboard.forces.desired_coefficients`.
     """
     n = pos.shape[0]
     for a in prange(n):
-        bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
         cnt = 0
         sx = sy = sz = 0.0
-        ux = uy = uz = 0.0
         for k in range(o_start[a], o_start[a + 1]):
             rx, ry, rz = rel[k, 0], rel[k, 1], rel[k, 2]
             if norm3(rx, ry, rz) <= r_b:
                 cnt += 1
                 sx, sy, sz = sx + rx, sy + ry, sz + rz
-                if relative:
-                    vx, vy, vz = bx + nvel[k, 0], by + nvel[k, 1], bz + nvel[k, 2]
-                else:
-                    vx, vy, vz = nvel[k, 0], nvel[k, 1], nvel[k, 2]
-                ux, uy, uz = ux + vx, uy + vy, uz + vz
         acted, gx, gy, gz = rejoin_sums(
-            cnt, sx, sy, sz, ux, uy, uz, pos[a, 0], pos[a, 1], pos[a, 2], bx, by, bz,
-            modes[a] != _ACTIVE, n_min, memory[a], time, gain, horizon, speed,
+            cnt, sx, sy, sz, vel[a, 0], vel[a, 1], vel[a, 2], modes[a] != _ACTIVE, n_min,
+            memory[a], time, gain, speed,
         )  # fmt: skip
         if acted:
             tx, ty, tz = total[a, 0] + gx, total[a, 1] + gy, total[a, 2] + gz
