@@ -93,6 +93,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "separation_braking_deadband_kind": "subtract",
         "anticipation": None,
         "rejoin": None,
+        "priority_guard": None,
     },
     "scale": {
         "separation_aggregation": "mean",
@@ -104,6 +105,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "separation_braking_deadband_kind": "subtract",
         "anticipation": None,
         "rejoin": None,
+        "priority_guard": None,
     },
 }
 
@@ -196,6 +198,15 @@ class ControllerConfig(ConfigModel):
         description="which force separation_priority keeps whole first: 'separation' "
         "(then escape), 'escape' (then separation) or 'larger' (the longer of the two, at "
         "each step and agent: forces.escape_is_larger); the rest is always cut first [-]",
+    )
+    priority_guard: float | None = Field(
+        None,
+        gt=0,
+        le=100.0,
+        description="with priority_first: escape, the distance [m] of the nearest neighbour "
+        "inside r_B below which the budget keeps separation whole first instead, at that "
+        "step (forces.nearest_distance): an escaping agent does not fly into a neighbour; "
+        "None: escape first at any distance",
     )
     separation_braking: float | None = Field(
         None,
@@ -613,7 +624,9 @@ class SwarmController(Controller):
         if cfg.separation_priority is not None:
             s, e = terms["separation"], terms.get("escape", np.zeros(3))
             budget = cfg.separation_priority / p.k_pa
-            if cfg.priority_first == "escape" or (
+            guard = cfg.priority_guard
+            guarded = guard is not None and len(rel) and forces.nearest_distance(rel) < guard
+            if (cfg.priority_first == "escape" and not guarded) or (
                 cfg.priority_first == "larger" and forces.escape_is_larger(*s, *e)
             ):
                 s, e = e, s

@@ -59,6 +59,7 @@ __all__ = [
     "escape_magnitude",
     "following_force",
     "following_magnitude",
+    "nearest_distance",
     "radial_mean",
     "radial_sum",
     "rejoin_memory",
@@ -402,6 +403,19 @@ def anticipation_sum(
     return _ttc_rows(
         rel, w, float(radius), float(gain), float(horizon), float(min_time), float(deadband)
     )
+
+
+@jit
+def nearest_distance(rel):
+    """The distance (m) of the nearest of the rows ``rel`` (P, 3), ``inf`` for none: the
+    ``priority_guard`` option's test, each row's :func:`shoal.onboard.equations.norm3` as
+    the batch kernel's."""
+    d = np.inf
+    for k in range(rel.shape[0]):
+        dk = norm3(rel[k, 0], rel[k, 1], rel[k, 2])
+        if dk < d:
+            d = dk
+    return d
 
 
 def rejoin_memory() -> Array:

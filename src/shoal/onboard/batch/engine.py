@@ -144,6 +144,7 @@ class BatchController:
             cfg.priority_first == "larger",
             cfg.separation_braking_deadband_kind == "quadrature",
             *(anticipation_args(cfg) or (0.0, 1.0, 1.0, 0.1, 0.0)),
+            cfg.priority_guard or 0.0,
         )  # fmt: skip
         rejoin = rejoin_args(cfg)
         if rejoin is not None:  # after the budget and anticipation, as the reference

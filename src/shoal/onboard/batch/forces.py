@@ -168,7 +168,7 @@ def mode_forces(
     coh, pcoh, sep, psep, obst, pobst, obstacles, dt, c, dt2, parts,
     sep_sum=False, budget=0.0, brake=0.0, deadband=0.0, escape_first=False, reaction=0.0,
     larger_first=False, quadrature=False, ttc_gain=0.0, ttc_horizon=1.0, ttc_radius=1.0,
-    ttc_min=0.1, ttc_deadband=0.0,
+    ttc_min=0.1, ttc_deadband=0.0, guard=0.0,
 ):  # fmt: skip
     """Total force F_T of every agent and its desired position (eq. desiredPosition).
 
@@ -226,6 +226,9 @@ def mode_forces(
         ``controller.anticipation`` (0: off) and its horizon s, contact radius m, tau clamp
         s and deadband m/s: :func:`_ttc_sum`, each agent's time-to-collision term, is
         subtracted from F_T after the budget.
+    guard : float
+        ``controller.priority_guard`` (m), 0: off; otherwise with ``escape_first`` an agent
+        whose nearest neighbour row inside r_B is nearer keeps separation whole first.
 
     Returns
     -------
@@ -353,10 +356,13 @@ def mode_forces(
                 nb = 0
                 bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
                 e0, e1 = np.uint64(o_start[a]), np.uint64(o_start[a + 1])
+                near = np.inf  # the nearest row inside r_B (the priority_guard option)
                 for k in range(e0, e1):
                     cx, cy, cz = cx + tc0[k - u0], cy + tc1[k - u0], cz + tc2[k - u0]
                     inc = finc[k - u0]
                     nb += inc
+                    if inc and wd[k - u0] < near:
+                        near = wd[k - u0]
                     if relative:  # estimated relative velocity + own odometry velocity
                         vx, vy, vz = bx + nvel[k, 0], by + nvel[k, 1], bz + nvel[k, 2]
                     else:
@@ -411,7 +417,8 @@ def mode_forces(
                 if budget > 0.0:  # the separation_priority option
                     act = md == _ACTIVE  # the escape term, zero (+0) where not Active
                     ux, uy, uz = (-ex, -ey, -ez) if act else (0.0, 0.0, 0.0)
-                    if escape_first or (
+                    guarded = guard > 0.0 and near < guard
+                    if (escape_first and not guarded) or (
                         larger_first and escape_is_larger(-sx, -sy, -sz, ux, uy, uz)
                     ):
                         tx, ty, tz = separation_first(tx, ty, tz, ux, uy, uz, -sx, -sy, -sz, budget)
