@@ -52,6 +52,12 @@ VARIANTS: dict[str, list[str]] = {
     "paper-preset": ["controller.preset=paper"],
     # no interferer: the reference for "agents away from the main group"
     "baseline": ["interferers=[]"],
+    # with --as-shipped: the scale preset with and without the rejoin option and the
+    # priority guard (controller.rejoin, controller.priority_guard)
+    "scale-best3": ["controller.rejoin=null", "controller.priority_guard=null"],
+    "scale-rejoin": ["controller.rejoin=1.0", "controller.priority_guard=null"],
+    "scale-rejoin-guard15": ["controller.rejoin=1.0", "controller.priority_guard=1.5"],
+    "scale-rejoin-guard2": ["controller.rejoin=1.0", "controller.priority_guard=2.0"],
     # the paper's model, pinned
     "paper": [
         "controller.separation_aggregation=mean",
