@@ -14,20 +14,20 @@ run. A single run is R = 1. This module holds the replica-aware parts the simula
   (:class:`ReplicaDraws`), and the results are concatenated;
 * geometry: :class:`ReplicaSearch` returns the pairs within a radius of every replica at
   once, with the inclusion test and the order of :class:`~shoal.world.neighbors.CellListSearch`
-  (brute force within a replica, for N <= :data:`VECTOR_AGENTS`); no pair links two
-  replicas;
+  (brute force within a replica for N <= :data:`VECTOR_AGENTS`, else one cell list over
+  the replicas each shifted apart); no pair links two replicas;
 * sensing and radio: :class:`ReplicaSensing` and :class:`ReplicaRadio` are
   :class:`~shoal.world.sensors.Sensing` and :class:`~shoal.world.radio.ArrayRadio` over the R * N
   rows with that search and split draws;
 * the parts a replica keeps to itself (:class:`Parts`): where a world part is not
-  vectorised (larger swarms, other error models, a bandwidth-limited or signed radio,
+  vectorised (other error models, a bandwidth-limited or signed radio,
   hostile transmitters, GNSS-like fixes, faults, static obstacles, the per-agent engine,
   the recorder of a run folder), each replica has its own object and the part splits the
   step's arrays by replica (:class:`Layout`) and joins the answers;
 * decide: one :class:`~shoal.onboard.batch.BatchController` over the R * N agents, every agent
-  with its replica's parameter values; agent ids in messages are global
-  (:meth:`Layout.to_global`), which the protocol only compares within a replica; the
-  protocol's bounds that depend on the swarm size are those of N;
+  with its replica's parameter values (per-agent parameter rows of the force computation);
+  agent ids in messages are global (:meth:`Layout.to_global`), which the protocol only
+  compares within a replica; the protocol's bounds that depend on the swarm size are N's;
 * record: :class:`ReplicaMetrics` measures every replica's step in one compiled call when no
   replica writes a run folder or a plug-in metric; otherwise one
   :class:`~shoal.sim.recording.Recorder` per replica.
@@ -57,6 +57,7 @@ from shoal.onboard.params import ParamsError
 from shoal.sim.ensemble_kernels import (
     replica_counts,
     replica_cross_pairs,
+    replica_draw,
     replica_filter,
     replica_pairs,
 )
@@ -65,7 +66,7 @@ from shoal.sim.metrics.core import replica_measure
 from shoal.sim.scenario import Scenario
 from shoal.world.interferers import Interferers
 from shoal.world.interferers.waypoints import Waypoints, WaypointsFleet
-from shoal.world.neighbors import NeighborSearch, relative_vectors
+from shoal.world.neighbors import CellListSearch, NeighborSearch, relative_vectors
 from shoal.world.radio import ArrayRadio
 from shoal.world.sensors import Sensing
 from shoal.world.vehicles import VehicleState
@@ -80,7 +81,6 @@ __all__ = [
     "ReplicaRadio",
     "ReplicaSearch",
     "ReplicaSensing",
-    "Subset",
     "check_shapes",
     "group_shapes",
     "shape_key",
@@ -88,9 +88,10 @@ __all__ = [
 
 Array = NDArray[np.float64]
 
-#: Largest swarm per replica whose sensing, radio and metrics run vectorised over the
-#: replicas (their pair search is brute force within a replica); larger swarms keep one
-#: sensor, radio and recorder per replica (each with its cell list).
+#: Largest swarm per replica whose pair search is brute force within a replica and whose
+#: metrics are measured together (:class:`ReplicaMetrics`); larger swarms search in one cell
+#: list keyed by replica (:class:`ReplicaSearch`) and keep one recorder per replica. Also
+#: the most interferers per replica that are sensed together.
 VECTOR_AGENTS = 64
 #: Scenario fields that may differ between the replicas of one ensemble: the seed, the
 #: interferers' settings (as long as every replica has as many: each builds its own) and the
@@ -130,15 +131,6 @@ def shape_key(scenario: Scenario) -> str:
     """What replicas of one ensemble share: the scenario without the :data:`FREE_FIELDS`
     (the number of interferers and the :func:`world_params` kept), as canonical JSON."""
     return json.dumps(_shape(scenario), sort_keys=True)
-
-
-def params_groups(scenarios: Sequence[Scenario]) -> list[list[int]]:
-    """Replicas grouped by their ``params`` values (in order of first appearance): each
-    group decides in one :class:`~shoal.onboard.batch.BatchController`."""
-    groups: dict[str, list[int]] = {}
-    for k, sc in enumerate(scenarios):
-        groups.setdefault(sc.params.model_dump_json(), []).append(k)
-    return list(groups.values())
 
 
 def _first_difference(a: Any, b: Any, path: str = "") -> str:
@@ -185,8 +177,9 @@ def check_shapes(scenarios: Sequence[Scenario]) -> None:
 
 
 def vector_sensing(sc: Scenario) -> bool:
-    """Whether the replicas of ``sc``'s shape sense in one :class:`ReplicaSensing`."""
-    if sc.swarm.count > VECTOR_AGENTS or len(sc.interferers) > VECTOR_AGENTS:
+    """Whether the replicas of ``sc``'s shape sense in one :class:`ReplicaSensing` (any swarm
+    size: :class:`ReplicaSearch`; at most :data:`VECTOR_AGENTS` interferers per replica)."""
+    if len(sc.interferers) > VECTOR_AGENTS:
         return False
     for name in ("neighbors", "interferers"):
         sensor = getattr(sc.sensing, name)
@@ -199,7 +192,6 @@ def vector_radio(sc: Scenario, engine: str) -> bool:
     """Whether the replicas of ``sc``'s shape share one :class:`ReplicaRadio`."""
     return (
         engine == "batch"
-        and sc.swarm.count <= VECTOR_AGENTS
         and sc.radio.bandwidth_bps is None
         and sc.radio.signing_key is None
         and not sc.hostile
@@ -219,35 +211,76 @@ class ReplicaDraws:
     sees exactly the calls of its single run (a replica with no rows draws nothing, as a
     draw of size 0 takes nothing from a generator).
 
+    The draws are made in one compiled call for all replicas
+    (:func:`~shoal.sim.ensemble_kernels.replica_draw`, numpy's own arithmetic on the raw words
+    of each replica's PCG64 stream, drawn :data:`WORDS` ahead), so the generators themselves run
+    ahead of the draws: nothing else may draw from them.
+
     Parameters
     ----------
     generators : list of numpy.random.Generator
-        One per replica, in replica order.
+        One per replica (PCG64, as ``numpy.random.default_rng`` makes), in replica order.
     """
+
+    #: raw 64-bit words each replica keeps drawn ahead (more where one draw needs more)
+    WORDS = 1024
 
     def __init__(self, generators: list[np.random.Generator]) -> None:
         self.generators = list(generators)
+        for g in self.generators:
+            if type(g.bit_generator) is not np.random.PCG64:
+                raise TypeError("ReplicaDraws: the replicas' generators must be PCG64")
         self.counts: NDArray[np.int64] | None = None
-        self._methods = {
-            "random": [g.random for g in self.generators],
-            "standard_normal": [g.standard_normal for g in self.generators],
-        }
+        reps = len(self.generators)
+        # each replica's stream, drawn ahead: raw[r, head[r]:tail[r]] are its next words
+        self.raw = np.zeros((reps, self.WORDS), dtype=np.uint64)
+        self.head = np.zeros(reps, dtype=np.int64)
+        self.tail = np.zeros(reps, dtype=np.int64)
 
     def split(self, counts: NDArray[np.int64]) -> None:
         """Rows per replica of the next draws, (R,)."""
         self.counts = counts
 
+    def _refill(self, r: int, need: int) -> None:
+        """Replica ``r``'s unused words moved to the front, the rest of its row (at least
+        ``need`` words in all) drawn from its generator."""
+        h, t = int(self.head[r]), int(self.tail[r])
+        width = self.raw.shape[1]
+        if need > width:
+            width = max(need, 2 * width)
+            self.raw = np.concatenate(
+                [self.raw, np.zeros((len(self.raw), width - self.raw.shape[1]), np.uint64)],
+                axis=1,
+            )
+        row = self.raw[r]
+        row[: t - h] = row[h:t].copy()
+        row[t - h :] = self.generators[r].bit_generator.random_raw(width - (t - h))
+        self.head[r], self.tail[r] = 0, width
+
     def _draw(self, method: str, shape: int | tuple[int, ...]) -> Array:
+        """The draws of every replica, each as its own ``Generator.<method>`` makes them
+        (from words drawn ahead of its stream: :func:`~shoal.sim.ensemble_kernels.replica_draw`)."""
         dims = (shape,) if isinstance(shape, int | np.integer) else tuple(shape)
         counts = self.counts
         if counts is None or int(counts.sum()) != dims[0]:
             raise RuntimeError(f"ReplicaDraws.{method}{dims}: rows per replica not set to match")
         rest = dims[1:]
-        draw = self._methods[method]
-        parts = [draw[r]((c, *rest)) for r, c in enumerate(counts.tolist()) if c]
-        if not parts:
-            return np.empty((0, *rest))
-        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+        width = int(np.prod(rest)) if rest else 1
+        values = np.ascontiguousarray(counts, dtype=np.int64) * width
+        out = np.empty(int(values.sum()))
+        normal = method == "standard_normal"
+        # words a draw needs: one per uniform, about 1.01 per normal
+        need = values + (np.where(values > 0, values // 16 + 4, 0) if normal else 0)
+        for r in np.flatnonzero(self.tail - self.head < need).tolist():
+            self._refill(r, int(need[r]))
+        first, at = 0, 0
+        while True:
+            first, at = replica_draw(
+                self.raw, self.head, self.tail, values, normal, out, first, at
+            )
+            if first < 0:
+                return out.reshape(dims)
+            self._refill(first, 2 * int(self.tail[first] - self.head[first]) + 64)
 
     def random(self, shape: int | tuple[int, ...]) -> Array:
         """Uniform [0, 1) draws, replica by replica (see the class docstring)."""
@@ -270,6 +303,14 @@ class ReplicaSearch(NeighborSearch):
     (:func:`~shoal.sim.ensemble_kernels.replica_filter`). The same pairs in the same order either
     way.
 
+    Above :data:`VECTOR_AGENTS` agents per replica the search is one
+    :class:`~shoal.world.neighbors.CellListSearch` (its own Verlet list) over every replica's
+    agents, each replica moved along x by its own offset (``r`` times a span wider than the
+    whole swarm's extent plus twice the radius, so no cell and no pair joins two replicas);
+    its pairs at the radius plus :data:`SHIFT_MARGIN` are then filtered with the exact test on
+    the true positions (:func:`~shoal.sim.ensemble_kernels.replica_filter`): the same pairs in
+    the same order.
+
     Parameters
     ----------
     n : int
@@ -278,12 +319,31 @@ class ReplicaSearch(NeighborSearch):
         Verlet skin, m (0: search at every query).
     """
 
+    #: what the shifted coordinates' rounding may add to a distance, m (coordinates below 1e6 m)
+    SHIFT_MARGIN = 1e-6
+
     def __init__(self, n: int, skin: float = 3.0) -> None:
         self.n = int(n)
         self.skin = float(skin)
         self._key: tuple[Array, float] | None = None
         self._value: tuple[NDArray[np.intp], NDArray[np.intp], Array] | None = None
         self._wide: dict[float, tuple[Array, NDArray[np.intp], NDArray[np.intp]]] = {}
+        self._cells = CellListSearch(self.skin) if self.n > VECTOR_AGENTS else None
+        self._span = 0.0  # the offset between two replicas' shifted positions, m
+
+    def _cell_pairs(self, pos: Array, radius: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """The pairs of the replicas' shifted positions within ``radius + SHIFT_MARGIN``."""
+        assert self._cells is not None
+        x = pos[:, 0]
+        extent = float(x.max() - x.min()) if len(x) else 0.0
+        need = extent + 2.0 * (radius + self.skin) + 1.0
+        if not need <= self._span:  # grows only (a fixed shift keeps the cell list's Verlet list)
+            if not np.isfinite(need):
+                raise ValueError("ReplicaSearch: agent positions are not finite")
+            self._span = 2.0 * need
+        shifted = pos.copy()
+        shifted[:, 0] += np.repeat(np.arange(len(pos) // self.n) * self._span, self.n)
+        return self._cells.pairs(shifted, radius + self.SHIFT_MARGIN)
 
     def pairs_relative(
         self, positions: Array, radius: float
@@ -294,7 +354,10 @@ class ReplicaSearch(NeighborSearch):
         if key is not None and key[1] == radius and np.array_equal(key[0], pos):
             assert self._value is not None
             return self._value
-        if self.skin <= 0:
+        if self._cells is not None:
+            wi, wj = self._cell_pairs(pos, radius)
+            self._value = replica_filter(pos, wi, wj, radius)
+        elif self.skin <= 0:
             self._value = replica_pairs(pos, self.n, radius)
         else:
             wide = self._wide.get(radius)
@@ -695,178 +758,6 @@ class Layout:
                 None if decision.signals is None else decision.signals[s],
             ))  # fmt: skip
         return out
-
-
-class Subset:
-    """Some replicas of a :class:`Layout` (``replicas``, sorted) as a layout of their own: the
-    step's arrays of those replicas, renumbered (:meth:`take`), and back (:meth:`put`)."""
-
-    def __init__(self, layout: Layout, replicas: Sequence[int]) -> None:
-        self.whole = layout
-        self.replicas = np.asarray(replicas, dtype=np.int64)
-        self.layout = Layout(layout.n, layout.m, len(self.replicas))
-        self.rank = np.full(layout.replicas, -1, dtype=np.int64)
-        self.rank[self.replicas] = np.arange(len(self.replicas))
-        n = layout.n
-        r = self.replicas
-        #: the first replica when the subset is a run of consecutive replicas (then its rows
-        #: are one slice of every sorted array), else None
-        run = len(r) > 0 and np.array_equal(r, np.arange(r[0], r[0] + len(r)))
-        self.first = int(r[0]) if run else None
-        self.rows: Any = (
-            slice(self.first * n, (self.first + len(r)) * n)
-            if self.first is not None
-            else (r[:, None] * n + np.arange(n)).ravel()
-        )
-
-    def _ids(self, ids: NDArray, n: int, inside: int, outside: int) -> NDArray:
-        """Ids among ``inside`` replicas of ``n`` rows to ids among ``outside``'s (``rank``
-        maps the replica); ids that name no agent keep naming none."""
-        ids = np.asarray(ids, dtype=np.int64)
-        if self.first is not None:
-            out = ids + (-self.first * n if self._down else self.first * n)
-            if not ids.size or (ids.min() >= 0 and ids.max() < inside * n):
-                return out  # every id names an agent (the common case)
-            out[ids < 0] = ids[ids < 0]
-        else:
-            out = ids.copy()
-            mine = (ids >= 0) & (ids < inside * n)
-            rep = ids[mine] // n
-            out[mine] = self._map(rep) * n + ids[mine] % n
-        far = ids >= inside * n
-        out[far] = ids[far] - (inside - 1) * n + (outside - 1) * n
-        return out
-
-    def _map(self, rep: NDArray) -> NDArray:
-        return self.rank[rep] if self._down else self.replicas[rep]
-
-    def _down_ids(self, ids: NDArray, n: int | None = None) -> NDArray:
-        self._down = True
-        n = self.whole.n if n is None else n
-        return self._ids(ids, n, self.whole.replicas, len(self.replicas))
-
-    def _up_ids(self, ids: NDArray, n: int | None = None) -> NDArray:
-        self._down = False
-        n = self.whole.n if n is None else n
-        return self._ids(ids, n, len(self.replicas), self.whole.replicas)
-
-    def _msgs(self, batch: MessageBatch, rows: NDArray, up: bool) -> MessageBatch:
-        part = batch.take(rows)
-        f = self._up_ids if up else self._down_ids
-        return _replace(part, sender=f(part.sender), origin=f(part.origin))
-
-    def take(self, obs: Observations, inbox: Inbox) -> tuple[Observations, Inbox]:
-        """The observations and the inbox of the subset's agents, renumbered."""
-        m = self.whole.m
-        nb, it, ob = (
-            self._rows_of(getattr(obs, name))
-            for name in ("neighbor_owner", "interferer_owner", "obstacle_owner")
-        )
-
-        def rows(value: Any, k: Any) -> Any:
-            return None if value is None else value[k]
-
-        sub = Observations(
-            time=obs.time, n_agents=len(self.replicas) * self.whole.n,
-            neighbor_owner=self._down_ids(obs.neighbor_owner[nb]),
-            neighbor_id=self._down_ids(obs.neighbor_id[nb]),
-            neighbor_rel=obs.neighbor_rel[nb],
-            interferer_owner=self._down_ids(obs.interferer_owner[it]),
-            interferer_id=self._down_ids(obs.interferer_id[it], m) if m else obs.interferer_id[it],
-            interferer_rel=obs.interferer_rel[it],
-            neighbor_vel=rows(obs.neighbor_vel, nb), neighbor_signal=rows(obs.neighbor_signal, nb),
-            gnss=rows(obs.gnss, self.rows),
-            obstacle_owner=None if ob is None else self._down_ids(obs.obstacle_owner[ob]),
-            obstacle_rel=rows(obs.obstacle_rel, ob),
-        )  # fmt: skip
-        if self.first is not None:
-            a, b = self.rows.start, self.rows.stop
-            start = inbox.start[a : b + 1] - inbox.start[a]
-            rows = slice(int(inbox.start[a]), int(inbox.start[b]))
-            return sub, Inbox(start, self._msgs(inbox.messages, rows, up=False))
-        counts = np.diff(inbox.start)[self.rows]
-        first = inbox.start[self.rows]
-        msg = np.repeat(first - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
-        msg = msg + np.arange(int(counts.sum()))
-        start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        return sub, Inbox(start, self._msgs(inbox.messages, msg, up=False))
-
-    def _rows_of(self, owner: NDArray | None) -> Any:
-        """The rows of ``owner`` (global agent rows) that belong to the subset."""
-        if owner is None:
-            return None
-        n = self.whole.n
-        if self.first is not None and bool(np.all(owner[1:] >= owner[:-1])):
-            a, b = np.searchsorted(owner, [self.rows.start, self.rows.stop]).tolist()
-            return slice(a, b)
-        return np.flatnonzero(self.rank[owner // n] >= 0)
-
-    def put(self, parts: Sequence[Subset], decisions: Sequence[Decision], total: int) -> Decision:
-        """One decision of every agent from the decisions of ``parts`` (disjoint subsets that
-        cover the layout); messages and events in replica order, each replica's in its own."""
-        first = decisions[0]
-        refs = np.empty((total, 3))
-        modes = np.empty(total, dtype=first.modes.dtype)
-        forces = np.empty((total, 3))
-        signals = np.empty(total, dtype=np.int8)
-        msgs, evs = [], []
-        for sub, d in zip(parts, decisions, strict=True):
-            refs[sub.rows], modes[sub.rows], forces[sub.rows] = (
-                d.desired_positions, d.modes, d.forces,
-            )  # fmt: skip
-            signals[sub.rows] = d.displayed_signals()
-            msgs.append(sub._msgs(d.messages, np.arange(len(d.messages)), up=True))
-            e = d.events
-            evs.append(
-                ProtocolEvents(sub._up_ids(e.agent), e.kind, sub._up_ids(e.origin), e.timestamp)
-            )
-        n = self.whole.n
-        sender = np.concatenate([b.sender for b in msgs])
-        order = np.argsort(sender // n, kind="stable")
-        info = None
-        if any(b.info is not None and len(b) for b in msgs):
-            info = np.concatenate(
-                [b.info if b.info is not None else np.full((len(b), 3), np.nan) for b in msgs]
-            )[order]
-        messages = MessageBatch(
-            sender[order], np.concatenate([b.origin for b in msgs])[order],
-            np.concatenate([b.timestamp for b in msgs]).astype(float)[order],
-            np.concatenate([b.present for b in msgs]).astype(bool)[order], info,
-        )  # fmt: skip
-        agent = np.concatenate([e.agent for e in evs])
-        eo = np.argsort(agent // n, kind="stable")
-        events = ProtocolEvents(
-            agent[eo], np.concatenate([e.kind for e in evs]).astype(np.int8)[eo],
-            np.concatenate([e.origin for e in evs])[eo],
-            np.concatenate([e.timestamp for e in evs]).astype(float)[eo],
-        )  # fmt: skip
-        shown = None if all(d.signals is None for d in decisions) else signals
-        return Decision(refs, modes, messages, events, forces, shown)
-
-
-class GroupedOnboard:
-    """The batch engine of replicas whose ``params`` differ: one onboard (an
-    :class:`~shoal.sim.engines.BatchOnboard`) per group of replicas with equal values
-    (:func:`params_groups`), each deciding for its replicas' agents."""
-
-    def __init__(self, onboards: list[Any], groups: list[list[int]], layout: Layout) -> None:
-        self.onboards = onboards
-        self.subsets = [Subset(layout, g) for g in groups]
-        self.layout = layout
-
-    def decide(self, positions: Array, velocities: Array, obs: Observations, inbox: Inbox):
-        decisions = []
-        for onboard, sub in zip(self.onboards, self.subsets, strict=True):
-            o, box = sub.take(obs, inbox)
-            decisions.append(onboard.decide(positions[sub.rows], velocities[sub.rows], o, box))
-        return self.subsets[0].put(self.subsets, decisions, len(positions))
-
-    def protocol_counts(self, rows: slice) -> dict[str, int]:
-        r = rows.start // self.layout.n
-        for onboard, sub in zip(self.onboards, self.subsets, strict=True):
-            if sub.rank[r] >= 0:
-                return onboard.protocol_counts(sub.layout.agents(int(sub.rank[r])))
-        raise IndexError(r)
 
 
 class Parts:
