@@ -16,7 +16,9 @@ from shoal.onboard import controller, forces
 from shoal.onboard.controller import ControllerConfig
 from shoal.onboard.equations import REJOIN_TIME
 from shoal.onboard.params import SwarmParams
-from test_anticipation import engines_agree_on, one_line_error
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import Simulation, run, run_replicas
+from test_anticipation import SMALL, engines_agree_on, one_line_error
 
 
 def step(rel, memory, time, n_min=3, gain=10.0, speed=1.0, own_vel=(0.0, 0.0, 0.0),
@@ -110,3 +112,25 @@ def test_both_engines_run_rejoin_bit_for_bit():
 )
 def test_bad_rejoin_values_are_one_line_naming_the_field(override, field):
     one_line_error(override, field)
+
+
+def test_replicas_with_their_own_gains_rejoin_as_their_single_runs():
+    """One batch controller over replicas that differ in their force parameters (its runs
+    of agents, one parameter row each): rejoin and the priority guard act per run of agents,
+    each replica as in its single run, bit for bit."""
+    options = [*REJOIN, "controller.priority_guard=2.0", "engine=batch"]
+    scenarios = [
+        load_scenario("open-flock", [*SMALL, *options, f"seed={k}", f"params.escape.k={k_e}"])
+        for k, k_e in enumerate((12.0, 30.0, 6.0))
+    ]
+    assert len(Simulation(scenarios).onboard.controller._rows) == 3
+    results = run_replicas(scenarios)
+    for sc, res in zip(scenarios, results, strict=True):
+        single = run(sc)
+        np.testing.assert_array_equal(res.final_positions, single.final_positions)
+        assert {k: v for k, v in res.metrics.items() if k != "wall_time_s"} == {
+            k: v for k, v in single.metrics.items() if k != "wall_time_s"
+        }
+    plain = run(load_scenario("open-flock", [*SMALL, "engine=batch", "seed=1",
+                                             "params.escape.k=30.0"]))  # fmt: skip
+    assert not np.array_equal(plain.final_positions, results[1].final_positions)  # it acts
