@@ -92,6 +92,8 @@ PRESETS: dict[str, dict[str, object]] = {
         "separation_braking_reaction": 0.0,
         "separation_braking_deadband_kind": "subtract",
         "anticipation": None,
+        "rejoin": None,
+        "priority_guard": None,
     },
     "scale": {
         "separation_aggregation": "mean",
@@ -102,6 +104,8 @@ PRESETS: dict[str, dict[str, object]] = {
         "separation_braking_reaction": 0.0,
         "separation_braking_deadband_kind": "subtract",
         "anticipation": None,
+        "rejoin": None,
+        "priority_guard": None,
     },
 }
 
@@ -195,6 +199,15 @@ class ControllerConfig(ConfigModel):
         "(then escape), 'escape' (then separation) or 'larger' (the longer of the two, at "
         "each step and agent: forces.escape_is_larger); the rest is always cut first [-]",
     )
+    priority_guard: float | None = Field(
+        None,
+        gt=0,
+        le=100.0,
+        description="with priority_first: escape, the distance [m] of the nearest neighbour "
+        "inside r_B below which the budget keeps separation whole first instead, at that "
+        "step (forces.nearest_distance): an escaping agent does not fly into a neighbour; "
+        "None: escape first at any distance",
+    )
     separation_braking: float | None = Field(
         None,
         gt=0,
@@ -255,6 +268,24 @@ class ControllerConfig(ConfigModel):
         0.0, ge=0, le=100.0,
         description="closing speed that anticipation ignores [m/s] (the noise of the "
         "neighbour velocity estimates): subtracted from the approach along the pair",
+    )  # fmt: skip
+
+    rejoin: float | None = Field(
+        None, gt=0, le=1000.0,
+        description="rejoining: the largest pull [m/s^2] of an agent that is not Active and "
+        "localises fewer than rejoin_neighbors neighbours inside r_B: it flies at "
+        "rejoin_speed back the way its neighbours were when it last saw enough of them (the "
+        "direction to their centroid; shoal.onboard.equations.rejoin_pull), added to F_T "
+        "after the acceleration budget and anticipation; None: off (a lost agent drifts)",
+    )  # fmt: skip
+    rejoin_speed: float = Field(
+        1.0, gt=0, le=100.0,
+        description="the speed at which a lost agent flies back under rejoin [m/s]",
+    )  # fmt: skip
+    rejoin_neighbors: int = Field(
+        3, ge=1, le=1000,
+        description="the neighbours inside r_B below which rejoin counts an agent lost; with "
+        "at least as many it remembers the direction to them [-]",
     )  # fmt: skip
 
     @model_validator(mode="before")
@@ -383,6 +414,13 @@ def mode_forces(
     return terms
 
 
+def rejoin_args(cfg: ControllerConfig) -> tuple[float, int, float] | None:
+    """``(gain, n_min, speed)`` of the rejoin option, None when it is off."""
+    if cfg.rejoin is None:
+        return None
+    return cfg.rejoin, cfg.rejoin_neighbors, cfg.rejoin_speed
+
+
 def anticipation_args(cfg: ControllerConfig) -> tuple[float, ...] | None:
     """``(gain, horizon, radius, min_time, deadband)`` of the anticipation option, None when
     it is off (the engines' argument)."""
@@ -487,6 +525,7 @@ class SwarmController(Controller):
         self.n_agents = n_agents
         self.dropped = 0  #: readings and messages dropped so far (shoal.onboard.contract)
         self.faults = 0  #: steps skipped for a bad own state so far
+        self._rejoin = forces.rejoin_memory()  # the rejoin option's remembered neighbours
         self._safe: Vec | None = None  # the last reference computed from a good state
         self._last_time: float | None = None
 
@@ -585,7 +624,9 @@ class SwarmController(Controller):
         if cfg.separation_priority is not None:
             s, e = terms["separation"], terms.get("escape", np.zeros(3))
             budget = cfg.separation_priority / p.k_pa
-            if cfg.priority_first == "escape" or (
+            guard = cfg.priority_guard
+            guarded = guard is not None and len(rel) and forces.nearest_distance(rel) < guard
+            if (cfg.priority_first == "escape" and not guarded) or (
                 cfg.priority_first == "larger" and forces.escape_is_larger(*s, *e)
             ):
                 s, e = e, s
@@ -596,6 +637,17 @@ class SwarmController(Controller):
             # adds it): the budget never cuts it
             terms["anticipation"] = -forces.anticipation_sum(rel, vel - own_vel, *ttc)
             total = total + terms["anticipation"]
+        rejoin = rejoin_args(cfg)
+        if rejoin is not None:
+            # after the budget and anticipation (as the batch engine adds it)
+            gain, n_min, speed = rejoin
+            acted, pull = forces.rejoin_step(
+                own_vel, np.ascontiguousarray(rel), mode != Mode.ACTIVE, n_min, self._rejoin,
+                float(perception.time), gain, speed,
+            )  # fmt: skip
+            if acted:
+                terms["rejoin"] = pull
+                total = total + pull
         if static is not None and len(static):
             # the static-obstacle term comes last, after the acceleration budget (as the batch
             # engine adds it after the mode's forces); ``slide`` turns that F_T

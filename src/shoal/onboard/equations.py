@@ -18,6 +18,8 @@ function                          paper                                        r
 :func:`radial_term`               one row ``mag * r / ||r||`` of a radial mean   (3 floats)
 :func:`slide_row`                 one obstacle row of the ``slide`` obstacle term (3 floats)
 :func:`ttc_row`                   one neighbour row of the anticipatory term     (3 floats)
+:func:`rejoin_pull`               the pull of a lost agent to its remembered      (3 floats)
+                                  neighbours
 :func:`desired_axis`              eq. desiredPosition, one axis                m
 ================================  ===========================================  ==============
 
@@ -42,6 +44,7 @@ from shoal.jit import jit
 __all__ = [
     "HEAD_ON",
     "MASS",
+    "REJOIN_TIME",
     "clamped_gap_scalar",
     "cohesion_eps",
     "cohesion_far",
@@ -55,6 +58,7 @@ __all__ = [
     "norm3",
     "radial_scaled",
     "radial_term",
+    "rejoin_pull",
     "rsqrt",
     "separation_inner",
     "separation_kappa",
@@ -66,6 +70,9 @@ __all__ = [
 
 #: The paper's unit virtual mass, kg-free: a = F / m.
 MASS = 1.0
+
+#: The time constant of the rejoin option's approach (:func:`rejoin_pull`), s.
+REJOIN_TIME = 1.0
 
 
 @jit(inline="always")
@@ -287,3 +294,23 @@ def ttc_row(ax, ay, az, rx, ry, rz, wx, wy, wz, radius, gain, horizon, min_time,
     t = tau if tau > min_time else min_time
     g = (gain / (t * t)) * np.exp(-t / horizon) / cn
     return ax + g * cx, ay + g * cy, az + g * cz
+
+
+@jit(inline="always")
+def rejoin_pull(vx, vy, vz, hx, hy, hz, gain, speed):
+    """The rejoining pull of an agent that has lost its neighbours (the option
+    ``controller.rejoin``), 3 floats: it flies back the way its neighbours were. ``h`` is
+    the unit direction to the centroid of the neighbours it last localised (the own frame of
+    odometry; zero if they surrounded it evenly), ``v`` its own velocity (m/s, odometry).
+    The agent aims at the velocity ``v* = speed h`` and the pull is ``(v* - v) / T``,
+    ``T`` = :data:`REJOIN_TIME` s, cut to the norm ``gain`` (m/s^2). Scalar IEEE operations
+    in a fixed order: the reference (:func:`shoal.onboard.forces.rejoin_step`) and the batch
+    kernel call this one function."""
+    fx = (speed * hx - vx) / REJOIN_TIME
+    fy = (speed * hy - vy) / REJOIN_TIME
+    fz = (speed * hz - vz) / REJOIN_TIME
+    fn = np.sqrt(fx * fx + fy * fy + fz * fz)
+    if fn > gain:
+        c = gain / fn
+        return c * fx, c * fy, c * fz
+    return fx, fy, fz

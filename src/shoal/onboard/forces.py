@@ -38,6 +38,7 @@ from shoal.onboard.equations import (
     following_zeta,
     norm3,
     radial_term,
+    rejoin_pull,
     separation_kappa,
     ttc_row,
 )
@@ -58,8 +59,12 @@ __all__ = [
     "escape_magnitude",
     "following_force",
     "following_magnitude",
+    "nearest_distance",
     "radial_mean",
     "radial_sum",
+    "rejoin_memory",
+    "rejoin_step",
+    "rejoin_sums",
     "separation_first",
     "separation_force",
     "separation_magnitude",
@@ -398,6 +403,64 @@ def anticipation_sum(
     return _ttc_rows(
         rel, w, float(radius), float(gain), float(horizon), float(min_time), float(deadband)
     )
+
+
+@jit
+def nearest_distance(rel):
+    """The distance (m) of the nearest of the rows ``rel`` (P, 3), ``inf`` for none: the
+    ``priority_guard`` option's test, each row's :func:`shoal.onboard.equations.norm3` as
+    the batch kernel's."""
+    d = np.inf
+    for k in range(rel.shape[0]):
+        dk = norm3(rel[k, 0], rel[k, 1], rel[k, 2])
+        if dk < d:
+            d = dk
+    return d
+
+
+def rejoin_memory() -> Array:
+    """A fresh memory of the rejoin option (:func:`rejoin_step`), (4,): the unit direction
+    to the neighbours last seen (3) and the time (s, NaN: none yet)."""
+    return np.full(4, np.nan)
+
+
+@jit(inline="always")
+def rejoin_sums(n, sx, sy, sz, vx, vy, vz, lost_ok, n_min, memory, time, gain, speed):
+    """The rejoin option from one agent's sum ``s`` (m) of its ``n`` neighbour rows inside
+    r_B (relative positions, in row order): ``(acted, gx, gy, gz)``. With ``n >= n_min`` it
+    remembers, in ``memory`` (:func:`rejoin_memory`, in place), the unit direction of ``s /
+    n`` (to their centroid; zero when that is the agent itself) and ``time`` (s), and
+    nothing acts. With fewer it is lost: if it remembers any and ``lost_ok`` (not Active:
+    the chased agent keeps its escape), the pull :func:`shoal.onboard.equations.rejoin_pull`
+    (at most ``gain`` m/s^2) to fly at ``speed`` m/s that way, ``v`` (m/s) its own velocity.
+    Both engines call this one function."""
+    if n >= n_min:
+        cx, cy, cz = sx / n, sy / n, sz / n
+        cn = np.sqrt(cx * cx + cy * cy + cz * cz)
+        if cn > 0.0:
+            cx, cy, cz = cx / cn, cy / cn, cz / cn
+        memory[0], memory[1], memory[2], memory[3] = cx, cy, cz, time
+        return False, 0.0, 0.0, 0.0
+    if not lost_ok or not memory[3] == memory[3]:  # Active, or nothing remembered yet
+        return False, 0.0, 0.0, 0.0
+    gx, gy, gz = rejoin_pull(vx, vy, vz, memory[0], memory[1], memory[2], gain, speed)
+    return True, gx, gy, gz
+
+
+@jit
+def rejoin_step(own_vel, rel, lost_ok, n_min, memory, time, gain, speed):
+    """One agent's step of the rejoin option (``controller.rejoin``): ``(acted, force)``,
+    :func:`rejoin_sums` of its rows. ``own_vel`` (3,) its odometry velocity (m/s), ``rel``
+    (P, 3) m the neighbours it localises inside r_B, ``memory`` (:func:`rejoin_memory`)
+    updated in place."""
+    sx = sy = sz = 0.0
+    for k in range(rel.shape[0]):
+        sx, sy, sz = sx + rel[k, 0], sy + rel[k, 1], sz + rel[k, 2]
+    acted, gx, gy, gz = rejoin_sums(
+        rel.shape[0], sx, sy, sz, own_vel[0], own_vel[1], own_vel[2], lost_ok, n_min, memory,
+        time, gain, speed,
+    )  # fmt: skip
+    return acted, np.array([gx, gy, gz])
 
 
 @jit

@@ -41,12 +41,13 @@ from shoal.onboard.batch.forces import (
     SeparationSet,
     force_params,
     mode_forces,
+    rejoin_forces,
     static_obstacle_forces,
 )
 from shoal.onboard.batch.implicit import BatchImplicit
 from shoal.onboard.batch.protocol import BatchProtocol
 from shoal.onboard.contract import check_observations, clean_observations
-from shoal.onboard.controller import ControllerConfig, anticipation_args
+from shoal.onboard.controller import ControllerConfig, anticipation_args, rejoin_args
 from shoal.onboard.params import SwarmParams
 from shoal.onboard.sharing import share_batch
 
@@ -83,6 +84,7 @@ class BatchController:
         static = self.config.static_obstacles
         self._static_set = None if static is None else SeparationSet.of(static)
         self.estimator = FilterBank(n, self.config.estimator)
+        self.rejoin_memory = np.full((n, 4), np.nan)  #: the rejoin option's, per agent
         self.protocol = BatchProtocol(n, self.params.protocol, events)
         # the implicit rules' parent slots (max_parents an agent) only where they decide
         self.implicit = (
@@ -156,6 +158,7 @@ class BatchController:
             srel = np.ascontiguousarray(obs.obstacle_rel, dtype=np.float64).reshape(-1, 3)
         else:
             static = False
+        rejoin = rejoin_args(cfg)
         parts = []
         for a, b, prm, sets, desired_k, k_pa in self._rows:
             whole = a == 0 and b == n
@@ -171,7 +174,15 @@ class BatchController:
                 cfg.priority_first == "larger",
                 cfg.separation_braking_deadband_kind == "quadrature",
                 *(anticipation_args(cfg) or (0.0, 1.0, 1.0, 0.1, 0.0)),
+                cfg.priority_guard or 0.0,
             )  # fmt: skip
+            if rejoin is not None:  # after the budget and anticipation, as the reference
+                gain, n_min, speed = rejoin
+                rejoin_forces(
+                    pos[a:b], vel[a:b], modes[a:b], o - o[0], rel[ro], total, desired,
+                    self.rejoin_memory[a:b], time, prm.neighbor_radius, n_min, gain, speed,
+                    *desired_k,
+                )  # fmt: skip
             if static:
                 s = s_start if whole else s_start[a : b + 1]
                 static_obstacle_forces(

@@ -46,7 +46,12 @@ from shoal.onboard.equations import (
     slide_row,
     ttc_row,
 )
-from shoal.onboard.forces import braking_distance, escape_is_larger, separation_first
+from shoal.onboard.forces import (
+    braking_distance,
+    escape_is_larger,
+    rejoin_sums,
+    separation_first,
+)
 from shoal.onboard.params import CohesionParams, SeparationParams, SwarmParams
 
 __all__ = [
@@ -56,6 +61,7 @@ __all__ = [
     "SeparationSet",
     "force_params",
     "mode_forces",
+    "rejoin_forces",
     "static_obstacle_forces",
 ]
 
@@ -162,7 +168,7 @@ def mode_forces(
     coh, pcoh, sep, psep, obst, pobst, obstacles, dt, c, dt2, parts,
     sep_sum=False, budget=0.0, brake=0.0, deadband=0.0, escape_first=False, reaction=0.0,
     larger_first=False, quadrature=False, ttc_gain=0.0, ttc_horizon=1.0, ttc_radius=1.0,
-    ttc_min=0.1, ttc_deadband=0.0,
+    ttc_min=0.1, ttc_deadband=0.0, guard=0.0,
 ):  # fmt: skip
     """Total force F_T of every agent and its desired position (eq. desiredPosition).
 
@@ -220,6 +226,9 @@ def mode_forces(
         ``controller.anticipation`` (0: off) and its horizon s, contact radius m, tau clamp
         s and deadband m/s: :func:`_ttc_sum`, each agent's time-to-collision term, is
         subtracted from F_T after the budget.
+    guard : float
+        ``controller.priority_guard`` (m), 0: off; otherwise with ``escape_first`` an agent
+        whose nearest neighbour row inside r_B is nearer keeps separation whole first.
 
     Returns
     -------
@@ -347,10 +356,13 @@ def mode_forces(
                 nb = 0
                 bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
                 e0, e1 = np.uint64(o_start[a]), np.uint64(o_start[a + 1])
+                near = np.inf  # the nearest row inside r_B (the priority_guard option)
                 for k in range(e0, e1):
                     cx, cy, cz = cx + tc0[k - u0], cy + tc1[k - u0], cz + tc2[k - u0]
                     inc = finc[k - u0]
                     nb += inc
+                    if inc and wd[k - u0] < near:
+                        near = wd[k - u0]
                     if relative:  # estimated relative velocity + own odometry velocity
                         vx, vy, vz = bx + nvel[k, 0], by + nvel[k, 1], bz + nvel[k, 2]
                     else:
@@ -405,7 +417,8 @@ def mode_forces(
                 if budget > 0.0:  # the separation_priority option
                     act = md == _ACTIVE  # the escape term, zero (+0) where not Active
                     ux, uy, uz = (-ex, -ey, -ez) if act else (0.0, 0.0, 0.0)
-                    if escape_first or (
+                    guarded = guard > 0.0 and near < guard
+                    if (escape_first and not guarded) or (
                         larger_first and escape_is_larger(-sx, -sy, -sz, ux, uy, uz)
                     ):
                         tx, ty, tz = separation_first(tx, ty, tz, ux, uy, uz, -sx, -sy, -sz, budget)
@@ -422,6 +435,43 @@ def mode_forces(
                 desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
                 desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
     return total, desired
+
+
+@jit(parallel=True, size_arg=0)
+def rejoin_forces(
+    pos, vel, modes, o_start, rel, total, desired, memory, time, r_b, n_min, gain, speed, dt,
+    c, dt2,
+):  # fmt: skip
+    """The rejoin option (``controller.rejoin``): each agent's
+    :func:`shoal.onboard.forces.rejoin_sums` over its neighbour rows inside r_B, in row
+    order; a lost agent's pull is added to F_T and its desired position redone. In place.
+
+    ``pos, vel`` (N, 3) own odometry (m, m/s); ``modes`` (N,) int8; ``o_start``, ``rel``
+    the neighbour rows as :func:`mode_forces` takes them; ``total, desired`` (N, 3) its
+    output, updated; ``memory`` (N, 4) each agent's
+    :func:`shoal.onboard.forces.rejoin_memory`, updated; ``time`` s; ``r_b`` m; ``n_min``,
+    ``gain`` m/s^2, ``speed`` m/s the option's values; ``dt, c, dt2``
+    :func:`shoal.onboard.forces.desired_coefficients`.
+    """
+    n = pos.shape[0]
+    for a in prange(n):
+        cnt = 0
+        sx = sy = sz = 0.0
+        for k in range(o_start[a], o_start[a + 1]):
+            rx, ry, rz = rel[k, 0], rel[k, 1], rel[k, 2]
+            if norm3(rx, ry, rz) <= r_b:
+                cnt += 1
+                sx, sy, sz = sx + rx, sy + ry, sz + rz
+        acted, gx, gy, gz = rejoin_sums(
+            cnt, sx, sy, sz, vel[a, 0], vel[a, 1], vel[a, 2], modes[a] != _ACTIVE, n_min,
+            memory[a], time, gain, speed,
+        )  # fmt: skip
+        if acted:
+            tx, ty, tz = total[a, 0] + gx, total[a, 1] + gy, total[a, 2] + gz
+            total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
+            desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
+            desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
+            desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
 
 
 @jit(parallel=True, size_arg=2)
