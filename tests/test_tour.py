@@ -212,7 +212,10 @@ def export(tmp, line):
 
 
 def small_events(tmp, line):
-    res = shoal(tmp, line, "--duration", "2", "--out", str(tmp / "e"))  # shortened
+    # shortened: 300 agents for 2 s (the kinds the log keeps do not depend on the flock's size;
+    # 5,000 agents would compile the parallel kernels for this one check)
+    res = shoal(tmp, line, "--set", "swarm.n=300", "--duration", "2", "--out", str(tmp / "e"))
+    assert "(300 agents," in res.output  # the later --set is the one that counts
     assert res.exit_code == 0
     kinds = set(pq.read_table(tmp / "e" / "events.parquet", columns=["kind"]).column("kind")
                 .to_pylist())  # fmt: skip

@@ -18,6 +18,7 @@ from typer.testing import CliRunner
 from shoal.cli import app
 from shoal.config import ConfigModel
 from shoal.inputs import MAX_FILE_BYTES, folder_name, load_yaml
+from shoal.jit import COMPILE_NOTICE
 from shoal.onboard.params import ParamsError, SwarmParams
 from shoal.sim.scenario import Scenario, load_scenario
 
@@ -27,9 +28,11 @@ TWO = "swarm:\n  positions: [[0, 0, 0], [3, 0, 0]]\n"
 
 
 def cli(*args: str, env: dict[str, str] | None = None):
-    """Run the CLI in-process; return (exit code, stdout, stderr lines)."""
+    """Run the CLI in-process; return (exit code, stdout, stderr lines). The first kernel
+    compile of a process prints :data:`COMPILE_NOTICE` (an empty numba cache, as in a fresh
+    environment): it is no part of the failure's line and is left out."""
     res = runner.invoke(app, list(args), env={"SHOAL_DEBUG": "", **(env or {})})
-    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip() and ln != COMPILE_NOTICE]
     return res.exit_code, res.stdout, lines, res
 
 
