@@ -28,11 +28,9 @@ TWO = "swarm:\n  positions: [[0, 0, 0], [3, 0, 0]]\n"
 
 
 def cli(*args: str, env: dict[str, str] | None = None):
-    """Run the CLI in-process; return (exit code, stdout, stderr lines).
-
-    The first-run compile notice (printed when this process finds the kernel cache empty,
-    which depends on which tests ran before in it) is not one of the lines.
-    """
+    """Run the CLI in-process; return (exit code, stdout, stderr lines). The first kernel
+    compile of a process prints :data:`COMPILE_NOTICE` (an empty numba cache, as in a fresh
+    environment): it is no part of the failure's line and is left out."""
     res = runner.invoke(app, list(args), env={"SHOAL_DEBUG": "", **(env or {})})
     lines = [ln for ln in res.stderr.splitlines() if ln.strip() and ln != COMPILE_NOTICE]
     return res.exit_code, res.stdout, lines, res
