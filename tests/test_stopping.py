@@ -202,3 +202,28 @@ def test_a_signal_while_the_interpreter_tears_down_keeps_the_exit_code(tmp_path,
     )  # fmt: skip
     assert (res.returncode, res.stderr) == (0, ""), res
     assert "evasion" in res.stdout
+
+
+def test_a_destructor_error_after_the_interrupt_is_not_printed(monkeypatch, capsys):
+    # a signal inside a kernel's compilation leaves llvmlite's output half-built: its __del__
+    # raises at teardown, which must not print a traceback after the one 'interrupted' line
+    import gc
+
+    from shoal.sim import stopping
+
+    class HalfBuilt:
+        def __del__(self):
+            raise AttributeError("'OutputString' object has no attribute '_owned'")
+
+    monkeypatch.setattr(sys, "unraisablehook", sys.__unraisablehook__)
+    monkeypatch.setattr(stopping, "requested", None)
+    HalfBuilt()
+    gc.collect()
+    assert "_owned" in capsys.readouterr().err  # before an interrupt: Python's own report
+    monkeypatch.setattr(stopping, "install", lambda handler: None)
+    with pytest.raises(KeyboardInterrupt):
+        stopping.interrupt_once(signal.SIGTERM, None)
+    assert sys.unraisablehook is stopping.quiet_after_interrupt
+    HalfBuilt()
+    gc.collect()
+    assert capsys.readouterr().err == ""

@@ -36,6 +36,7 @@ __all__ = [
     "install",
     "interrupt_once",
     "is_command",
+    "quiet_after_interrupt",
     "quit_now",
     "take_signals",
 ]
@@ -67,7 +68,17 @@ def interrupt_once(signum: int, frame: Any) -> None:
     global requested
     requested = signal.Signals(signum).name
     install(quit_now)
+    sys.unraisablehook = quiet_after_interrupt
     raise KeyboardInterrupt(requested)
+
+
+def quiet_after_interrupt(unraisable: Any) -> None:
+    """``sys.unraisablehook`` once a command was interrupted: an error that a destructor
+    raises then belongs to an object the interrupt left half-built (llvmlite's compiler
+    output when the signal lands inside a kernel's compilation) and is not printed, so the
+    command ends in its one ``interrupted`` line; before an interrupt, Python's own hook."""
+    if requested is None:
+        sys.__unraisablehook__(unraisable)
 
 
 def forget_handled_interrupt() -> None:
