@@ -114,7 +114,7 @@ _ENLARGED_EARLY = (
 )
 _NO_EVASION_TDS = (
     "UVDAR's range error lets the interferer enter the separation range in some readings "
-    "before it truly does (ideal sensor: 2.6 s); the published value lies within the spread of "
+    "before it truly does (ideal sensor: 2.5 s); the published value lies within the spread of "
     "single runs only for a few seeds"
 )
 _FLICKER_CHASE = (
@@ -494,7 +494,7 @@ SENSING: dict[str, Sensing] = {
             ),
             ("no-evasion", "t_ds"): (
                 "the filtered interferer estimate still enters the separation range before the "
-                "interferer in some seeds (2.40 +- 0.51 s over seeds 0-9, ideal sensor 2.6 s): "
+                "interferer in some seeds (2.40 +- 0.51 s over seeds 0-9, ideal sensor 2.5 s): "
                 "the paper's 2.916 s lies within the spread of single runs"
             ),
             ("no-evasion", "escaped"): (
@@ -537,7 +537,7 @@ SENSING: dict[str, Sensing] = {
             ("evasion", "min_interferer_distance"): (
                 "the reaction comes at the true crossing (t_ds 0.07 s; raw readings -1.4 s), so "
                 "the interferer comes closer than with the raw readings: 5.61 +- 0.48 m over "
-                "seeds 0-9, 4.96 m in seed 5, the only one below 5 m (ideal sensor: 5.71 m). A "
+                "seeds 0-9, 4.96 m in seed 5, the only one below 5 m (ideal sensor: 5.58 m). A "
                 "stronger escape keeps every seed above 5 m from k_E = 17 (worst 5.06 m) but "
                 "takes the chased real-flight swarm past d_E2, whose evasive share then falls "
                 "below 0.95 in some seed (0.939 at 17, 0.900 at 20): no single escape gain "
