@@ -88,6 +88,10 @@ NOISY = {
         "sensing.neighbors.uvdar.filter={}", "sensing.interferers.uvdar.filter={}",
         "sensing.neighbors.dropout=0.2",
     ],
+    "uvdar's filtered estimates with the match level": [
+        "sensing.neighbors.uvdar.filter={match_level: true}",
+        "sensing.interferers.uvdar.filter={match_level: true}",
+    ],
     "robust rules, lossy radio": ["params.protocol.rules=robust", "radio.drop_probability=0.2"],
 }  # fmt: skip
 

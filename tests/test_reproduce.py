@@ -195,7 +195,18 @@ def test_the_calibrated_variant_recalibrates_only_the_enlarged_baselines_own_set
         if sc.sensing.neighbors.uvdar is not None:
             assert sc.sensing.neighbors.uvdar.bearing_only
             assert sc.sensing.interferers.uvdar.bearing_only
+            assert sc.sensing.neighbors.uvdar.filter.match_level
+            assert sc.sensing.interferers.uvdar.filter.match_level
     shipped = load_scenario("enlarged-detection").controller.obstacle_separation.k1
     assert shipped == 0.0005 and k1["enlarged-detection"] == 0.0002
     assert all(v is None for k, v in k1.items() if k != "enlarged-detection")
-    assert set(SENSING["calibrated"].experiment_overrides) == {"enlarged-detection"}
+    overrides = SENSING["calibrated"].experiment_overrides
+    assert set(overrides) == {"enlarged-detection", "real-flight"}
+    # the real flight's own override is the chase's end (the paper's 176 s from the first
+    # detection), not a swarm parameter
+    assert [o.split("=")[0] for o in overrides["real-flight"]] == ["interferers.0.stop_time"]
+    flight = next(e for e in EXPERIMENTS if e.key == "real-flight")
+    got = load_scenario(flight.scenario, with_sensing(flight, "calibrated").overrides)
+    shipped = load_scenario(flight.scenario, flight.overrides)
+    assert got.params == shipped.params and got.swarm == shipped.swarm
+    assert got.interferers[0].stop_time == pytest.approx(shipped.interferers[0].stop_time + 1.0)

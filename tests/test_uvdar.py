@@ -528,6 +528,16 @@ def test_both_engines_see_the_same_filtered_estimates(tmp_path):
     _engines_agree(tmp_path, sets)
 
 
+def test_both_engines_see_the_same_match_level_estimates(tmp_path):
+    sets = [
+        "sensing.neighbors.uvdar.filter={match_level: true}",
+        "sensing.interferers.uvdar.filter={match_level: true, model: constant_velocity}",
+        "duration=25",
+        "seed=2",
+    ]
+    _engines_agree(tmp_path, sets)
+
+
 def _engines_agree(tmp_path, sets):
     """Both engines write the same tables for ``evasion`` with the overrides ``sets``."""
     tables = {}
@@ -562,6 +572,59 @@ def test_a_larger_reported_covariance_makes_the_filter_trail_further():
     assert lags[0] > 0.02 and lags[1] > 1.5 * lags[0]
     scen = load_scenario("evasion", ["sensing.interferers.uvdar.filter={}"])
     assert "covariance" not in scen.to_yaml()
+
+
+def test_the_match_level_correction_is_uvdars_formula():
+    """One correction with ``match_level``, against UVDAR's ``correctWithMeasurement`` written
+    out: the reading's covariance divided by its overlap exp(-m^2 / 2) with the predicted
+    track, then the track's covariance widened by its smallest eigenvalue times the overlap."""
+    tracks = _tracks(validation_updates=0, match_level=True)
+    observer = np.zeros((1, 3))
+    z0, z1 = np.array([[8.0, 1.0, 0.0]]), np.array([[7.2, 1.3, 0.0]])
+    _feed(tracks, [True], z0, observer)
+    _, _, est = _feed(tracks, [True], z1, observer)
+
+    def reading_cov(z):
+        d = np.linalg.norm(z)
+        u = z / d
+        v_r, v_b = (0.1 * d) ** 2, (0.012 * d) ** 2  # UvdarErrorConfig(), three markers
+        return (v_r - v_b) * np.outer(u, u) + v_b * np.eye(3)
+
+    p = reading_cov(z0[0]) + DT * np.diag(tracks.q_pos)  # started at z0, predicted one step
+    r = reading_cov(z1[0])
+    innov = z1[0] - z0[0]
+    match = math.exp(-0.5 * innov @ np.linalg.inv(p + r) @ innov)
+    gain = p @ np.linalg.inv(p + r / match)
+    want_x = z0[0] + gain @ innov
+    want_p = (np.eye(3) - gain) @ p
+    want_p = 0.5 * (want_p + want_p.T)
+    want_p += np.eye(3) * np.linalg.eigvalsh(want_p)[0] * match
+    assert 0.05 < match < 0.9  # the formula's both branches matter for this reading
+    np.testing.assert_allclose(est[0], want_x, rtol=1e-12)
+    np.testing.assert_allclose(tracks.covariance[0, :3, :3], want_p, rtol=1e-10, atol=1e-14)
+
+
+def test_the_match_level_shrugs_off_an_outlier_and_follows_consistent_readings():
+    observer = np.zeros((1, 3))
+    moved = {}
+    for on in (False, True):
+        tracks = _tracks(validation_updates=0, match_level=on)
+        for _ in range(20):
+            _feed(tracks, [True], np.array([[8.0, 0.0, 0.0]]), observer)
+        _, _, est = _feed(tracks, [True], np.array([[5.0, 0.0, 0.0]]), observer)  # 3 m short
+        moved[on] = 8.0 - est[0, 0]
+    assert moved[False] > 1.0  # a plain Kalman correction follows the outlier by more than 1 m
+    assert moved[True] < 0.1 * moved[False]
+    # readings that agree with the track: the same correction as a plain filter, nearly
+    tracks = _tracks(validation_updates=0, match_level=True)
+    for _ in range(20):
+        _, _, est = _feed(tracks, [True], np.array([[8.0, 0.0, 0.0]]), observer)
+    np.testing.assert_allclose(est[0], [8.0, 0.0, 0.0], atol=1e-9)
+    plain = load_scenario("evasion", ["sensing.interferers.uvdar.filter={}"])
+    assert "match_level" not in plain.to_yaml()
+    assert "match_level: true" in load_scenario(
+        "evasion", ["sensing.interferers.uvdar.filter={match_level: true}"]
+    ).to_yaml()
 
 
 def test_bearing_sightings_are_the_seen_pairs_without_a_full_estimate():

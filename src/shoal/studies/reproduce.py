@@ -450,6 +450,12 @@ _SIMULATOR_ERRORS = "{range_fraction: 0.0447, range_fraction_two: 0.0894, bearin
 #: (7.81 m) (docs/calibration.md).
 _UVDAR_OBSTACLE_K1 = 0.0002
 
+#: The real flight's chase under ``calibrated``: the interferer stops 176 s (the paper's chase)
+#: after the first detection, as the shipped scenario's stop time (186.7 s) does for its raw
+#: readings (t_d 10.7 s); under the calibrated sensing the first detection comes at the true
+#: crossing, t_d 11.73 +- 0.26 s over seeds 0-9, so the stop is 187.7 s (docs/calibration.md).
+_CALIBRATED_CHASE_STOP = 187.7
+
 #: The experiments whose shipped scenarios localise with UVDAR.
 UVDAR_EXPERIMENTS = ("no-evasion", "enlarged-detection", "evasion", "real-flight")
 
@@ -514,10 +520,11 @@ SENSING: dict[str, Sensing] = {
     "calibrated": Sensing(
         "UVDAR model with UVDAR's filtered estimates on both sensors, the readings' errors at "
         "the standard deviation of the public UVDAR simulator's draws (semi-axes / sqrt(5): "
-        "range 4.47 % / 8.94 % of the distance with three / two markers, bearing 5.4 mrad)",
+        "range 4.47 % / 8.94 % of the distance with three / two markers, bearing 5.4 mrad), "
+        "UVDAR's match-level weighting of each reading",
         [
-            "sensing.neighbors.uvdar.filter={}",
-            "sensing.interferers.uvdar.filter={}",
+            "sensing.neighbors.uvdar.filter={match_level: true}",
+            "sensing.interferers.uvdar.filter={match_level: true}",
             f"sensing.neighbors.uvdar.errors={_SIMULATOR_ERRORS}",
             f"sensing.interferers.uvdar.errors={_SIMULATOR_ERRORS}",
             "sensing.neighbors.uvdar.bearing_only=true",
@@ -525,45 +532,46 @@ SENSING: dict[str, Sensing] = {
         ],
         {
             ("evasion", "t_ds"): (
-                "measured (docs/uvdar.md, 'Detection latency'): the filter's lag explains "
-                "0.14-0.32 s of the paper's 0.9 s; t_ds is 0.1-0.4 s in 8 of seeds 0-9, and "
-                "-0.3 and -0.8 s in the two where an early low estimate falls inside d_E1 first; "
-                "weighing the readings with the covariance the public simulator reports (its "
-                "semi-axes) makes the filter trail further, 0.29 s and positive in every seed, "
-                "but then the interferer comes within 4.1 m (docs/calibration.md); the rest of "
-                "the paper's delay (image processing, transport) is given by no source and not "
-                "added, and the tracker's lag (0.09 s) does not enter t_d"
+                "measured (docs/uvdar.md, 'Detection latency'): UVDAR's own stages explain "
+                "about a quarter of the paper's 0.9 s: the filter's lag (0.04-0.12 s with "
+                "noise-free readings) and its match level, which keeps an early noisy reading "
+                "from pulling the estimate inside d_E1 (without it 0.07 +- 0.35 s, negative in "
+                "2 of seeds 0-9; with it 0.0-0.6 s, never negative); the two unsynchronised "
+                "10 Hz stages (filter output, controller) add 0.1 s on average on hardware, but "
+                "a whole control step of delay on every observation lets the interferer within "
+                "4.2 m and splits the swarm in 7 of 10 seeds, so it is not added; image "
+                "processing and the transport between the nodes are given by no source, and the "
+                "tracker's lag does not enter t_d"
             ),
             ("evasion", "min_interferer_distance"): (
-                "the reaction comes at the true crossing (t_ds 0.07 s; raw readings -1.4 s), so "
-                "the interferer comes closer than with the raw readings: 5.61 +- 0.48 m over "
-                "seeds 0-9, 4.96 m in seed 5, the only one below 5 m (ideal sensor: 5.58 m). A "
-                "stronger escape keeps every seed above 5 m from k_E = 17 (worst 5.06 m) but "
-                "takes the chased real-flight swarm past d_E2, whose evasive share then falls "
-                "below 0.95 in some seed (0.939 at 17, 0.900 at 20): no single escape gain "
-                "serves both, shoal keeps 16 (docs/calibration.md)"
+                "the reaction comes at the true crossing or after it (t_ds 0.24 s; raw readings "
+                "-1.4 s), so the interferer comes closer than with the raw readings: 5.31 +- "
+                "0.23 m over seeds 0-9 (worst 5.06 m; without the match level 4.96 m in one "
+                "seed; ideal sensor 5.58 m)"
             ),
             ("no-evasion", "min_agent_distance"): (
-                "2.74 +- 0.14 m (2.48-2.94 m per seed): each UAV averages its separation over its "
+                "2.66 +- 0.14 m (2.46-2.98 m per seed): each UAV averages its separation over its "
                 "neighbours and the interferer, and the steep branch of the calibrated "
                 "separation (below 2.5 m) keeps the UAVs apart with UVDAR's errors as without "
-                "them (ideal: 2.57 m); shoal's tracker lags a commanded acceleration by 0.09 s "
-                "and does not overshoot (scripts/tracker_lag.py), and the MPC tracker's 'slow' "
-                "limit a_max = 1 m/s^2 leaves it at 2.77 m (seeds 0-2): the paper's 1 m needs a "
-                "UAV to overshoot its reference, which neither does"
+                "them (ideal: 2.57 m). The tracker's overshoot is not the cause: an underdamped "
+                "tracker (K_p 4 1/s^2, K_v 1.2 1/s, K_a 30 1/s: damping ratio 0.3) leaves it at "
+                "2.32-2.73 m (seeds 0-4), and without the tracker's damping the swarm flies "
+                "apart; the MPC tracker's 'slow' limit a_max = 1 m/s^2 leaves it at 2.77 m "
+                "(seeds 0-2); shoal's tracker lags a commanded acceleration by 0.09 s "
+                "(scripts/tracker_lag.py)"
             ),
             ("no-evasion", "settled_mean"): (
-                "the swarm stays one group around the interferer and settles 4.92 +- 0.48 m "
-                "from it (mean over the three UAVs), as with the ideal sensor (4.3 m, its "
-                "closest UAV 3.5 m): the calibrated pair equilibrium (l + d_min = 3.5 m) holds "
-                "the interferer, a neighbour in the separation sum, about 3.5 m or more away "
-                "(with the simulator's reported covariance in the filters 4.48 m, with "
-                "a_max = 1 m/s^2 5.6 m); 3 m would need a softer separation that breaks the "
-                "50-agent spacing"
+                "the swarm stays around the interferer and settles 4.79 +- 0.47 m from it (mean "
+                "over the three UAVs), as with the ideal sensor (4.3 m, its closest UAV 3.5 m): "
+                "the calibrated pair equilibrium (l + d_min = 3.5 m) holds the interferer, a "
+                "neighbour in the separation sum, about 3.5 m or more away (with the "
+                "simulator's reported covariance in the filters 4.48 m, with a_max = 1 m/s^2 "
+                "5.6 m, with an underdamped tracker 4.66-5.33 m); 3 m would need a softer "
+                "separation that breaks the 50-agent spacing"
             ),
             ("enlarged-detection", "escaped"): (
                 "with the obstacle tail recalibrated under UVDAR (k_1S 0.0002) the divided swarm "
-                "settles 6.23 +- 0.61 m away over seeds 0-9; with the shipped 0.0005 "
+                "settles 6.10 +- 0.45 m away over seeds 0-9; with the shipped 0.0005 "
                 "(calibrated with raw readings) it is pushed beyond d_E1 = 8 m in 5 of them"
             ),
         },
@@ -571,6 +579,8 @@ SENSING: dict[str, Sensing] = {
             # the baseline's strengthened obstacle set recalibrated under UVDAR: a weaker tail
             # (docs/calibration.md, "Under UVDAR's filtered estimates")
             "enlarged-detection": [f"controller.obstacle_separation.k1={_UVDAR_OBSTACLE_K1}"],
+            # the chase of 176 s counted from the first detection, which comes later here
+            "real-flight": [f"interferers.0.stop_time={_CALIBRATED_CHASE_STOP}"],
         },
     ),
     "ideal": Sensing(

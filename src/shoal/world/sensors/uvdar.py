@@ -240,6 +240,13 @@ class UvdarFilterConfig(ConfigModel):
     tentative_timeout: float = Field(
         1.0, ge=0, le=600.0, description="a tentative track unseen longer ends [s] (UVDAR: 1)"
     )
+    match_level: bool = Field(
+        False,
+        description="UVDAR's match-level weighting (filter.cpp correctWithMeasurement): a "
+        "reading's covariance divided by its overlap exp(-m^2 / 2) with the track (m its "
+        "Mahalanobis distance), the track's covariance widened by its smallest eigenvalue "
+        "times the overlap after each correction; off: a plain Kalman correction [-]",
+    )
     covariance: UvdarErrorConfig | None = Field(
         None,
         description="the covariance the pose calculator reports with each reading, as "
@@ -247,12 +254,14 @@ class UvdarFilterConfig(ConfigModel):
         "readings' own error model (the sensor's errors) [-]",
     )
 
-    # without a reported covariance the section dumps as before
+    # without a reported covariance or the match level the section dumps as before
     @model_serializer(mode="wrap")
     def _drop_absent_covariance(self, handler):  # type: ignore[no-untyped-def]
         out = handler(self)
         if isinstance(out, dict) and out.get("covariance", ...) is None:
             del out["covariance"]
+        if isinstance(out, dict) and out.get("match_level", ...) is False:
+            del out["match_level"]
         return out
 
 
@@ -702,6 +711,7 @@ class UvdarTracks:
             self.dt, cfg.model == "constant_velocity", self.q_pos, cfg.acceleration_noise,
             cfg.initial_speed**2, err.range_fraction, err.range_fraction_two, err.bearing_std,
             self.MIN_VARIANCE, self.gap, self.gap_new, cfg.validation_updates,
+            cfg.match_level,
         )  # fmt: skip
         return p_owner.astype(np.intp), p_target.astype(np.intp), p_rel
 

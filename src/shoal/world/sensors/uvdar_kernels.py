@@ -322,15 +322,40 @@ def _predict(x, P, cv, dt, q_pos, q_acc):
         P[3 + a, 3 + a] += q_acc * dt
 
 
+#: UVDAR's stand-in measurement variance when a reading's overlap with its track underflows
+#: to zero (filter.cpp: a correction with a bad covariance is redone with 10^4 I), m^2
+_NO_MATCH_VARIANCE = 10000.0
+
+
 @jit
-def _correct(x, P, z, R, cv):
-    """The Kalman correction with a position measurement ``z`` (3,) of covariance ``R``."""
+def _correct(x, P, z, R, cv, match_level):
+    """The Kalman correction with a position measurement ``z`` (3,) of covariance ``R``.
+
+    With ``match_level`` (UVDAR's ``correctWithMeasurement``) the reading's overlap with the
+    predicted track, ``exp(-m^2 / 2)`` with ``m`` the Mahalanobis distance of the innovation
+    under ``P + R`` (``gaussJointMaxVal``), divides ``R`` before the correction, and after it
+    the track's position covariance is widened by its smallest eigenvalue times the overlap.
+    """
     n = 6 if cv else 3
     S = np.empty((3, 3))
     for r in range(3):
         for c in range(3):
             S[r, c] = P[r, c] + R[r, c]
     Si = np.linalg.inv(S)
+    match = 1.0
+    if match_level:
+        m2 = 0.0
+        for r in range(3):
+            for c in range(3):
+                m2 += (z[r] - x[r]) * Si[r, c] * (z[c] - x[c])
+        match = math.exp(-0.5 * m2)
+        for r in range(3):
+            for c in range(3):
+                if match > 0.0:
+                    S[r, c] = P[r, c] + R[r, c] / match
+                else:
+                    S[r, c] = P[r, c] + (_NO_MATCH_VARIANCE if r == c else 0.0)
+        Si = np.linalg.inv(S)
     K = np.zeros((6, 3))
     for r in range(n):
         for c in range(3):
@@ -355,12 +380,17 @@ def _correct(x, P, z, R, cv):
     for r in range(n):
         for c in range(n):
             P[r, c] = 0.5 * (top[r, c] + top[c, r])
+    if match_level:
+        smallest = np.linalg.eigvalsh(P[:3, :3].copy())[0]
+        for a in range(3):
+            P[a, a] += smallest * match
 
 
 @jit
 def track_step(
     keys, x, P, count, last, owner, target, rel, three, observer, n_targets, step, dt,
     cv, q_pos, q_acc, speed_var, frac3, frac2, bearing_std, min_var, gap, gap_new, validate,
+    match_level,
 ):  # fmt: skip
     """One step of the per-identity filters (:class:`~shoal.world.sensors.uvdar.UvdarTracks`).
 
@@ -370,7 +400,9 @@ def track_step(
     step's identified measurements (``rel`` (M, 3) of the pairs ``owner``, ``target``, with
     ``three`` markers or two; ``observer`` (N, 3) the observers' odometry positions), started
     for new identities and dropped when unseen for more than ``gap`` steps (``gap_new`` while
-    they have at most ``validate`` updates). Returns the new tracks and the published rows
+    they have at most ``validate`` updates); ``match_level`` weighs each correction by the
+    reading's overlap with the track, as UVDAR does (:func:`_correct`). Returns the new tracks
+    and the published rows
     (``count >= validate``): owner, target, relative position now (target estimate minus the
     observer's position).
     """
@@ -431,7 +463,7 @@ def track_step(
             o_x[w] = x[i]
             o_P[w] = P[i]
             _predict(o_x[w], o_P[w], cv, dt, q_pos, q_acc)
-            _correct(o_x[w], o_P[w], z, R, cv)
+            _correct(o_x[w], o_P[w], z, R, cv, match_level)
             o_count[w] = count[i] + 1
         else:  # a new identity (or one whose track ended): initialised from the measurement
             o_x[w] = 0.0
