@@ -980,8 +980,8 @@ def reproduce_cmd(
         str,
         typer.Option(
             help="sensing of the UVDAR experiments: uvdar (raw readings, as shipped), "
-            "filtered (UVDAR's filtered estimates), calibrated (filtered, the simulator's "
-            "error spread) or ideal"
+            "filtered (UVDAR's filtered estimates), calibrated (filtered with UVDAR's match "
+            "level, the simulator's error spread) or ideal"
         ),
     ] = "uvdar",
 ) -> None:
