@@ -472,7 +472,7 @@ SENSING: dict[str, Sensing] = {
         {
             ("evasion", "t_ds"): (
                 "measured (docs/uvdar.md, 'Detection latency'): UVDAR's constant-position "
-                "filter lags a target closing at 1.8 m/s by 0.14 s (three markers) to 0.32 s "
+                "filter lags a target closing at 1.8 m/s by 0.13 s (three markers) to 0.31 s "
                 "(two), while its estimate at 8 m keeps a standard deviation of 0.43-0.76 m, so "
                 "the first estimate inside d_E1 among three observers comes about as early as "
                 "the lag is late; the rest of the paper's 0.9 s (image processing, transport, "
