@@ -100,6 +100,26 @@ def test_ids_outside_the_swarm_are_malformed(radio_cls):
     assert radio.malformed == 4 * 3 and radio.injected == 4
 
 
+def test_both_radios_keep_the_same_well_formed_copies_of_a_mixed_batch():
+    """Well-formed and malformed messages in one batch: each receiver keeps the same copies,
+    in the same order, on both channels (a sender's own copy is malformed)."""
+    pos = np.zeros((3, 3))
+    batch = MessageBatch(
+        np.array([1, 0, 2, 1, 5]), np.array([1, 0, 2, 2, 0]),
+        np.array([0.5, np.nan, 1.5, 2.5, 0.0]), np.array([True, False, True, False, True]),
+    )  # fmt: skip
+    got = []
+    for cls in (Radio, ArrayRadio):
+        radio = cls(RadioConfig(), 3, 8.0, 0.1, np.random.default_rng(0))
+        radio.inject(0, np.zeros(3), pos, batch)
+        got.append((radio.deliver(1).as_dict(), radio.malformed, radio.delivered))
+    assert got[0] == got[1]
+    inbox, malformed, delivered = got[1]
+    assert delivered == 6 and malformed == 3 * 5 - 6
+    assert [m.timestamp for m in inbox[0]] == [0.5, 1.5, 2.5]
+    assert [m.timestamp for m in inbox[1]] == [1.5]
+
+
 @pytest.mark.parametrize("radio_cls", [Radio, ArrayRadio])
 def test_replayed_frames_are_rejected_by_age_and_order(radio_cls):
     pos = np.array([[0.0, 0, 0], [3.0, 0, 0]])

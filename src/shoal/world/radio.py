@@ -411,6 +411,25 @@ def _group_by_receiver(recv, n_agents, idx, sender, origin, timestamp, present):
     return start, (s2, o2, t2, p2)
 
 
+@jit
+def _well_formed(start, sender, origin, timestamp, n_agents):
+    """Which delivered copies (grouped by receiver: receiver ``r`` has rows ``start[r]`` to
+    ``start[r + 1]``) are well-formed (:meth:`_Channel._accept`'s test without signing), and
+    how many are not."""
+    ok = np.empty(sender.size, dtype=np.bool_)
+    bad = 0
+    for r in range(n_agents):
+        for k in range(start[r], start[r + 1]):
+            s, o = sender[k], origin[k]
+            good = (
+                s >= 0 and s < n_agents and o >= 0 and o < n_agents
+                and np.isfinite(timestamp[k]) and s != r
+            )  # fmt: skip
+            ok[k] = good
+            bad += not good
+    return ok, bad
+
+
 class ArrayRadio(_Channel):
     """:class:`Radio`'s channel for the batch engine: same rules, same random draws, arrays.
 
@@ -519,11 +538,17 @@ class ArrayRadio(_Channel):
         if info is not None:  # the grouping is a stable sort by receiver
             info = info[np.argsort(recv, kind="stable")]
         batch = MessageBatch(*fields, info)
-        receivers = np.repeat(np.arange(self.n_agents), np.diff(start))
-        if self.key is not None:  # the grouping is a stable sort by receiver
+        if self.key is None:  # _accept's test, in one pass
+            keep, bad = _well_formed(start, *fields[:3], self.n_agents)
+            self.malformed += bad
+        else:
+            receivers = np.repeat(np.arange(self.n_agents), np.diff(start))
+            # the grouping is a stable sort by receiver
             copy_stamps = copy_stamps[np.argsort(recv, kind="stable")]
-        keep = self._accept(step, receivers, batch, copy_stamps)
-        if not keep.all():
+            keep = self._accept(step, receivers, batch, copy_stamps)
+            bad = int(np.count_nonzero(~keep))
+        if bad:
+            receivers = np.repeat(np.arange(self.n_agents), np.diff(start))
             batch = batch.take(keep)
             start = np.concatenate(
                 [[0], np.cumsum(np.bincount(receivers[keep], minlength=self.n_agents))]
