@@ -221,6 +221,45 @@ def test_the_batch_rules_drop_bad_velocities_signals_and_ids_row_by_row():
         clean_observations(dataclasses.replace(obs, neighbor_signal=signal[:4]))
 
 
+def test_the_batch_engines_fast_check_passes_only_what_both_checks_pass():
+    """``observations_valid`` (the batch engine skips the two checks when it is True) is True
+    for a clean perception in the simulator's arrays and False for every kind of bad row,
+    misuse or input of other kinds, so the checks still drop or refuse those."""
+    from shoal.onboard.contract import observations_valid
+
+    pos, vel = np.zeros((3, 3)), np.zeros((3, 3))
+    obs = Observations(
+        time=0.5, n_agents=3, neighbor_owner=np.array([0, 0, 1, 2], dtype=np.intp),
+        neighbor_id=np.array([1, 2, 0, 1], dtype=np.intp), neighbor_rel=np.ones((4, 3)),
+        interferer_owner=np.array([1], dtype=np.intp), interferer_id=np.array([0], np.intp),
+        interferer_rel=np.ones((1, 3)), neighbor_signal=np.array([0, 1, 1, 0], dtype=np.int8),
+    )  # fmt: skip
+    assert observations_valid(pos, vel, obs)
+    assert observations_valid(pos, vel, dataclasses.replace(obs, neighbor_signal=None))
+    nan_rel, nan_irel, nan_pos = np.ones((4, 3)), np.ones((1, 3)), np.zeros((3, 3))
+    nan_rel[2, 1] = nan_irel[0, 2] = nan_pos[1, 0] = math.nan
+    bad = {
+        "a relative position": {"neighbor_rel": nan_rel},
+        "an id outside the swarm": {"neighbor_id": np.array([1, 3, 0, 1], dtype=np.intp)},
+        "the agent's own id": {"neighbor_id": np.array([1, 2, 1, 1], dtype=np.intp)},
+        "an id twice": {"neighbor_id": np.array([1, 1, 0, 1], dtype=np.intp)},
+        "a signal": {"neighbor_signal": np.array([0, 7, 1, 0], dtype=np.int8)},
+        "an interferer": {"interferer_rel": nan_irel},
+        "float ids": {"neighbor_id": np.array([1.0, 2.0, 0.0, 1.0])},
+        "a short row set": {"neighbor_rel": np.ones((3, 3))},
+        "a time": {"time": math.inf},
+    }
+    for what, change in bad.items():
+        assert not observations_valid(pos, vel, dataclasses.replace(obs, **change)), what
+    assert not observations_valid(nan_pos, vel, obs)
+    assert not observations_valid(pos, nan_pos, obs)
+    assert not observations_valid(np.zeros((2, 3)), vel, obs)
+    assert not observations_valid(pos.tolist(), vel, obs)
+    batch = BatchOnboard(3, P, ControllerConfig())
+    batch.decide(pos, vel, dataclasses.replace(obs, neighbor_rel=nan_rel), Inbox.empty(3))
+    assert batch.controller.dropped == 1
+
+
 def test_the_batch_engine_refuses_misuse_naming_the_argument():
     batch = BatchOnboard(3, P, ControllerConfig())
     with pytest.raises(ValueError, match=r"^positions:"):

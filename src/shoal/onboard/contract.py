@@ -48,6 +48,7 @@ __all__ = [
     "clean_inbox",
     "clean_observations",
     "clean_perception",
+    "observations_valid",
     "own_state_fault",
 ]
 
@@ -310,6 +311,67 @@ def _neighbor_rows_ok(owner, ids, rel, vel, sig, n, sig_lo, sig_hi):  # pragma: 
 
 _NO_VEL = np.zeros((0, 3))
 _NO_SIG = np.zeros(0)
+_NO_SIG8 = np.zeros(0, dtype=np.int8)
+
+
+@jit
+def _all_good(pos, vel, owner, ids, rel, nvel, sig, irel, n, sig_lo, sig_hi):  # pragma: no cover
+    """Whether a batch step's input passes every check of :func:`check_observations` and
+    :func:`clean_observations` on its values (finite own states, every neighbour row kept,
+    every interferer row finite), in one pass."""
+    for a in range(pos.shape[0]):
+        for c in range(3):
+            if not (np.isfinite(pos[a, c]) and np.isfinite(vel[a, c])):
+                return False
+    ok = _neighbor_rows_ok(owner, ids, rel, nvel, sig, n, sig_lo, sig_hi)
+    for r in range(ok.size):
+        if not ok[r]:
+            return False
+    for k in range(irel.shape[0]):
+        if not (np.isfinite(irel[k, 0]) and np.isfinite(irel[k, 1]) and np.isfinite(irel[k, 2])):
+            return False
+    return True
+
+
+def _plain(arr: Any, dtype: Any, ndim: int, rows: int | None = None) -> bool:
+    """``arr`` is an ndarray of ``dtype`` with ``ndim`` dimensions (and ``rows`` rows, and 3
+    columns when 2-D), C-contiguous."""
+    return (
+        type(arr) is np.ndarray and arr.dtype == dtype and arr.ndim == ndim
+        and (rows is None or arr.shape[0] == rows) and (ndim == 1 or arr.shape[1] == 3)
+        and arr.flags.c_contiguous
+    )  # fmt: skip
+
+
+def observations_valid(positions: Any, velocities: Any, obs: Any) -> bool:
+    """True when the batch engine's arguments are of the simulator's own kinds (arrays of
+    its dtypes and shapes) and :func:`check_observations` would pass and
+    :func:`clean_observations` drop nothing: the batch engine then uses them as they are.
+    False is no verdict: the two checks decide (and raise or drop)."""
+    if type(obs) is not Observations or obs.obstacle_rel is not None or obs.gnss is not None:
+        return False
+    n, t = obs.n_agents, obs.time
+    if not isinstance(t, float) or not math.isfinite(t) or type(n) is not int:
+        return False
+    owner, ids = obs.neighbor_owner, obs.neighbor_id
+    if not (_plain(owner, np.int64, 1) and _plain(ids, np.int64, 1, len(owner))):
+        return False
+    p = len(owner)
+    nvel, sig = obs.neighbor_vel, obs.neighbor_signal
+    if not (
+        _plain(positions, np.float64, 2, n) and _plain(velocities, np.float64, 2, n)
+        and _plain(obs.neighbor_rel, np.float64, 2, p)
+        and (nvel is None or _plain(nvel, np.float64, 2, p))
+        and (sig is None or _plain(sig, np.int8, 1, p))
+        and _plain(obs.interferer_owner, np.int64, 1) and _plain(obs.interferer_id, np.int64, 1)
+        and _plain(obs.interferer_rel, np.float64, 2, len(obs.interferer_owner))
+    ):  # fmt: skip
+        return False
+    return bool(_all_good(
+        positions, velocities, owner, ids, obs.neighbor_rel,
+        _NO_VEL if nvel is None else nvel, _NO_SIG8 if sig is None else sig,
+        obs.interferer_rel, n, _SIG_LO, _SIG_HI,
+    ))  # fmt: skip
 
 
 def clean_observations(obs: Observations) -> tuple[Observations, int]:

@@ -46,7 +46,7 @@ from shoal.onboard.batch.forces import (
 )
 from shoal.onboard.batch.implicit import BatchImplicit
 from shoal.onboard.batch.protocol import BatchProtocol
-from shoal.onboard.contract import check_observations, clean_observations
+from shoal.onboard.contract import check_observations, clean_observations, observations_valid
 from shoal.onboard.controller import ControllerConfig, anticipation_args, rejoin_args
 from shoal.onboard.params import SwarmParams
 from shoal.onboard.sharing import share_batch
@@ -116,9 +116,10 @@ class BatchController:
         (N, 3) m and m/s, one row per agent), perceptions ``obs``, ``inbox``; under the input
         contract of :mod:`shoal.onboard.contract` (a wrong argument raises one ``ValueError``
         naming it, bad readings are dropped and counted in :attr:`dropped`)."""
-        check_observations(positions, velocities, obs)
-        obs, dropped = clean_observations(obs)
-        self.dropped += dropped
+        if not observations_valid(positions, velocities, obs):  # else: all of it passes
+            check_observations(positions, velocities, obs)
+            obs, dropped = clean_observations(obs)
+            self.dropped += dropped
         n = self.n
         cfg = self.config
         p = self.params
@@ -136,14 +137,15 @@ class BatchController:
             nvel = np.ascontiguousarray(obs.neighbor_vel, dtype=np.float64).reshape(-1, 3)
             relative = False
 
-        modes = np.zeros(n, dtype=np.int8)
-        messages, events = MessageBatch.empty(), ProtocolEvents.empty()
         if cfg.evasion and cfg.channel != "implicit":
             modes, messages, events = self.protocol.step(
                 time, i_start, irel, inbox, p.escape.d_e1, p.escape.d_e2
             )
             if obs.gnss is not None:
                 messages = share_batch(messages, obs.gnss, i_start, irel, inbox)
+        else:
+            modes = np.zeros(n, dtype=np.int8)
+            messages, events = MessageBatch.empty(), ProtocolEvents.empty()
         if cfg.evasion and self.implicit is not None:  # channel implicit or both
             modes, signalled = self.implicit.step(
                 time, o_start, obs.neighbor_id, obs.neighbor_signal, i_start, irel,
