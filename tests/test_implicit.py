@@ -3,6 +3,7 @@ rules I1-I4 (onboard, both engines); ``docs/implicit.md``."""
 
 from __future__ import annotations
 
+import dataclasses
 from types import SimpleNamespace
 from typing import ClassVar
 
@@ -10,7 +11,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from shoal.boundary import Mode, Signal, row_starts
+from shoal.boundary import Mode, Observations, Signal, row_starts
 from shoal.onboard.batch.implicit import BatchImplicit
 from shoal.onboard.implicit import ImplicitConfig, ImplicitRules
 from shoal.onboard.params import ParamsError
@@ -60,6 +61,27 @@ def test_a_blip_shorter_than_the_symbol_time_is_never_recognised():
         rec.show(step, shown.copy())
         assert stable[0] == 0
         assert stable[1] == (1 if step >= 150 + S else 0)
+
+
+def test_the_compiled_recognition_gives_what_the_array_rules_give():
+    """``show`` and ``attach`` on the simulator's arrays (int8 signals, int64 ids: one compiled
+    pass each) against the same calls on other dtypes (numpy's path), on random signals."""
+    rng = np.random.default_rng(5)
+    fast, slow = SignalRecognition(6, 3), SignalRecognition(6, 3)
+    ids = np.array([1, 0, 5, 5, 2, 4, 3], dtype=np.int64)
+    obs = Observations.empty(0.0, 6)
+    values = set()
+    for step in range(300):
+        shown = (rng.random(6) < (0.9 if step % 40 < 20 else 0.1)).astype(np.int8)
+        fast.show(step, shown)
+        slow.show(step, shown.astype(np.int16))
+        a = fast.attach(step, dataclasses.replace(obs, neighbor_id=ids)).neighbor_signal
+        b = slow.attach(step, dataclasses.replace(obs, neighbor_id=ids.astype(np.int32)))
+        np.testing.assert_array_equal(a, b.neighbor_signal)
+        assert a.dtype == b.neighbor_signal.dtype == np.int8
+        values.add(tuple(a))
+    np.testing.assert_array_equal(fast.since, slow.since)
+    assert len(values) > 5  # the recognised signals changed, not only at the start
 
 
 def _chain(n=5, spacing=4.0, gaps=(), pause=12.0, duration=30.0, **extra):

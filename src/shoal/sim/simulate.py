@@ -279,6 +279,11 @@ class SignalRecognition:
 
     def show(self, step: int, signals: NDArray[np.int8]) -> None:
         """The signals ``(N,)`` the agents display from control step ``step`` on."""
+        if type(signals) is np.ndarray and signals.dtype == np.int8 and signals.shape == (
+            len(self.displayed),
+        ):
+            _show_signals(self.displayed, self.since, signals, step)
+            return
         changed = signals != self.displayed
         self.displayed[changed] = signals[changed]
         self.since[changed] = step
@@ -291,8 +296,36 @@ class SignalRecognition:
 
     def attach(self, step: int, obs: Observations) -> Observations:
         """``obs`` with ``neighbor_signal``: the stable signal of each observed agent."""
-        stable = self.recognise(step)
-        return dataclasses.replace(obs, neighbor_signal=stable[obs.neighbor_id])
+        ids = obs.neighbor_id
+        if type(ids) is np.ndarray and ids.dtype == np.int64 and ids.ndim == 1:
+            seen = _recognised(
+                self.displayed, self.since, self.stable, step, self.symbol_steps, ids
+            )  # fmt: skip
+        else:
+            seen = self.recognise(step)[ids]
+        return dataclasses.replace(obs, neighbor_signal=seen)
+
+
+@jit
+def _show_signals(displayed, since, signals, step):  # pragma: no cover - compiled
+    """:meth:`SignalRecognition.show` in one pass."""
+    for a in range(displayed.size):
+        if signals[a] != displayed[a]:
+            displayed[a] = signals[a]
+            since[a] = step
+
+
+@jit
+def _recognised(displayed, since, stable, step, symbol_steps, ids):  # pragma: no cover
+    """:meth:`SignalRecognition.recognise` at ``step``, then the stable signal of each agent
+    in ``ids`` (all inside the swarm), in one pass."""
+    for a in range(stable.size):
+        if displayed[a] != stable[a] and step - since[a] >= symbol_steps:
+            stable[a] = displayed[a]
+    out = np.empty(ids.size, dtype=np.int8)
+    for k in range(ids.size):
+        out[k] = stable[ids[k]]
+    return out
 
 
 def seed_streams(seed: int) -> list[np.random.SeedSequence]:
