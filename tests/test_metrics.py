@@ -549,3 +549,34 @@ def test_the_capture_radius_defaults_to_the_safety_distance():
     assert caught["captures"] >= 1 and caught["t_capture"] is not None
     wide = run(load_scenario("evasion", [*close, "record.capture_radius=0.01"])).metrics
     assert wide["captures"] <= caught["captures"]
+
+
+def test_the_one_pass_row_is_the_row_of_the_separate_measurements():
+    """Up to 64 interferers an update is measured in one compiled pass; its rows are those of
+    the separate measurements (``_measure`` and the mode counts, the path of more than 64
+    interferers) bit for bit: contacts and their onsets, captures, groups, lonely agents."""
+    from shoal.sim.metrics.core import _mode_counts
+
+    rng = np.random.default_rng(3)
+    cfg = MetricsConfig(
+        d_e1=8.0, body_radius=0.25, group_radius=8.0, control_period=DT, capture_radius=1.0
+    )
+    acc, twin = MetricsAccumulator(cfg, 12), MetricsAccumulator(cfg, 12)
+    base = rng.uniform(-1.5, 1.5, (12, 3))
+    base[11] = (100.0, 0.0, 0.0)  # no neighbour within the pairs' radius
+    for step in range(40):
+        pos = base + rng.normal(0.0, 0.3, base.shape)
+        vel = rng.normal(0.0, 1.0, pos.shape)
+        modes = rng.integers(0, 3, 12).astype(np.int8)
+        intr = pos[[2, 5]] + rng.normal(0.0, 0.5, (2, 3))  # captures come and go
+        acc.update(step, step * DT, pos, vel, modes, intr, step % 3 == 0, check=False)
+        row = twin._measure(pos, vel, intr)
+        counts = _mode_counts(modes)
+        row.update(time=step * DT, step=step, reacting=step % 3 == 0, n_normal=int(counts[0]),
+                   n_active=int(counts[1]), n_passive=int(counts[2]))  # fmt: skip
+        twin._rows.append(tuple(row[name] for name in SERIES))
+    got, want = acc.timeseries(), twin.timeseries()
+    for name in SERIES:
+        np.testing.assert_array_equal(got[name], want[name], err_msg=name)
+    assert got["contact_onsets"].sum() > 0 and got["capture_onsets"].sum() > 0
+    assert np.isfinite(got["max_nn_distance"]).all() and got["max_nn_distance"].min() > 50

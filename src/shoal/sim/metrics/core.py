@@ -228,9 +228,17 @@ class _Rows:
         self._n = 0
 
     def append(self, row: tuple[Any, ...]) -> None:
+        self.next_row()[:] = row
+        self._n += 1
+
+    def next_row(self) -> NDArray[np.float64]:
+        """The next row, to be written in place (:meth:`commit` appends it)."""
         if self._n == len(self._data):
             self._data = np.concatenate([self._data, np.empty_like(self._data)])
-        self._data[self._n] = row
+        return self._data[self._n]
+
+    def commit(self) -> None:
+        """Append the row :meth:`next_row` gave, written since."""
         self._n += 1
 
     def extend(self, rows: NDArray[np.float64]) -> None:
@@ -517,6 +525,9 @@ class MetricsAccumulator:
         else:
             pos, vel, mode_arr = positions, velocities, modes
             intr = np.asarray(interferer_positions, dtype=np.float64).reshape(-1, 3)
+        if intr.shape[0] <= 64:  # the common case: every measurement in one compiled pass
+            self._measure_row(step, time, pos, vel, mode_arr, intr, reacting)
+            return
         counts = _mode_counts(mode_arr)
         row = self._measure(pos, vel, intr)
         row["time"] = time
@@ -553,6 +564,38 @@ class MetricsAccumulator:
             raise ValueError("interferer_positions contains non-finite values")
         return pos, vel, mode_arr.astype(np.int64, copy=False), intr
 
+    def _measure_row(self, step, time, pos, vel, modes, intr, reacting) -> None:  # type: ignore[no-untyped-def]
+        """One update's row, measured by :func:`_measure_into` into the series' next row (at
+        most 64 interferers)."""
+        cfg = self.config
+        i, j = self.search.pairs(pos, max(cfg.group_radius, 2.0 * cfg.body_radius))
+        out = self._rows.next_row()
+        nn, keys, caught, some_inf = _measure_into(
+            self.n_agents, i, j, np.ascontiguousarray(pos), vel, np.ascontiguousarray(intr),
+            modes, cfg.group_radius * _STRICT, 2.0 * cfg.body_radius * _STRICT,
+            cfg.capture_radius * _STRICT, _MIN_SPEED, self._prev_contacts,
+            self._prev_captures, out,
+        )  # fmt: skip
+        if some_inf:
+            self._fill_lonely(pos, nn)
+            out[_C_MIN], out[_C_MEAN], out[_C_MAX], _ = _stats(nn)
+        out[_C_TIME], out[_C_STEP], out[_C_REACTING] = time, int(step), bool(reacting)
+        self._rows.commit()
+        self._prev_contacts, self._prev_captures = keys, caught
+        self._last_step = int(step)
+        self._last_time = time
+
+    def _fill_lonely(self, pos: NDArray[np.float64], nn: NDArray[np.float64]) -> None:
+        """The nearest-neighbour distances ``nn`` of the agents with no neighbour within the
+        search radius (inf) searched farther, in place."""
+        lonely = np.flatnonzero(np.isinf(nn))
+        finder = getattr(self.search, "nearest_distance", None)
+        if finder is not None:
+            nn[lonely] = finder(pos, lonely)
+        else:
+            far, _ = cKDTree(pos).query(pos[lonely], k=2)
+            nn[lonely] = far[:, 1]
+
     def _measure(
         self, pos: NDArray[np.float64], vel: NDArray[np.float64], intr: NDArray[np.float64]
     ) -> dict[str, Any]:
@@ -568,15 +611,8 @@ class MetricsAccumulator:
         )  # fmt: skip
         if n >= 2:
             lo, mean, hi, some_inf = _stats(nn)
-            if some_inf:
-                # no neighbour within the search radius: search farther for those
-                lonely = np.flatnonzero(np.isinf(nn))
-                finder = getattr(self.search, "nearest_distance", None)
-                if finder is not None:
-                    nn[lonely] = finder(pos, lonely)
-                else:
-                    far, _ = cKDTree(pos).query(pos[lonely], k=2)
-                    nn[lonely] = far[:, 1]
+            if some_inf:  # no neighbour within the search radius: search farther for those
+                self._fill_lonely(pos, nn)
                 lo, mean, hi, _ = _stats(nn)
             row["min_agent_distance"] = float(lo)
             row["mean_nn_distance"] = float(mean)
@@ -736,6 +772,38 @@ _C_GROUPS, _C_ORDER = _COL["groups"], _COL["order"]
 _C_CONTACTS, _C_ONSETS = _COL["contacts"], _COL["contact_onsets"]
 _C_CAPTURES, _C_CAPTURE_ONSETS = _COL["captures"], _COL["capture_onsets"]
 _C_MODES = (_COL["n_normal"], _COL["n_active"], _COL["n_passive"])
+_C_TIME, _C_STEP, _C_REACTING = _COL["time"], _COL["step"], _COL["reacting"]
+
+
+@jit
+def _measure_into(
+    n, i, j, pos, vel, intr, modes, group_r, contact_r, reach, min_speed, prev_c, prev_k, out
+):  # fmt: skip
+    """:meth:`MetricsAccumulator._measure` and the mode counts of one update in one pass,
+    written into ``out`` (len(SERIES),) (all but time, step and reacting), with the same
+    kernels and so the same bits. Returns the nearest-neighbour distances (N,), the contact
+    and capture keys, and whether some agent has no neighbour within the pairs' radius (its
+    distance and the three statistics of them are then the caller's to fill)."""
+    nn, groups, keys, onsets = _pair_pass(n, i, j, pos, group_r, contact_r, prev_c)
+    some_inf = False
+    if n >= 2:
+        lo, mean, hi, some_inf = _stats(nn)
+        out[_C_MIN], out[_C_MEAN], out[_C_MAX] = lo, mean, hi
+    else:
+        out[_C_MIN] = out[_C_MEAN] = out[_C_MAX] = np.nan
+    d_min, d_mean, order = _agent_pass(pos, vel, intr, min_speed)
+    out[_C_IMIN], out[_C_IMEAN] = d_min, d_mean
+    if reach > 0 and intr.shape[0] and d_min <= reach:
+        caught, onsets_c = _capture_pass(pos, intr, reach, prev_k)
+    else:
+        caught, onsets_c = np.empty(0, dtype=np.int64), 0
+    out[_C_CAPTURES], out[_C_CAPTURE_ONSETS] = caught.size, onsets_c
+    out[_C_GROUPS], out[_C_ORDER] = groups, order
+    out[_C_CONTACTS], out[_C_ONSETS] = keys.size, onsets
+    counts = _mode_counts(modes)
+    for k in range(3):
+        out[_C_MODES[k]] = counts[k]
+    return nn, keys, caught, some_inf
 
 
 @jit
