@@ -257,17 +257,14 @@ class Sensing:
     def _deliver(self, time: float, n: int) -> Observations:
         """What the controllers receive now: the measurements queued ``latency`` steps ago
         (nothing during the first steps of a latency)."""
-        empty = Observations.empty(time, n)
-        nb = (
-            self._nb_queue.popleft()
-            if len(self._nb_queue) > self._nb_delay
-            else (empty.neighbor_owner, empty.neighbor_id, empty.neighbor_rel, None)
-        )
-        it = (
-            self._it_queue.popleft()
-            if len(self._it_queue) > self._it_delay
-            else (empty.interferer_owner, empty.interferer_id, empty.interferer_rel)
-        )
+        nb = self._nb_queue.popleft() if len(self._nb_queue) > self._nb_delay else None
+        it = self._it_queue.popleft() if len(self._it_queue) > self._it_delay else None
+        if nb is None or it is None:
+            empty = Observations.empty(time, n)
+            if nb is None:
+                nb = (empty.neighbor_owner, empty.neighbor_id, empty.neighbor_rel, None)
+            if it is None:
+                it = (empty.interferer_owner, empty.interferer_id, empty.interferer_rel)
         return Observations(time, n, nb[0], nb[1], nb[2], it[0], it[1], it[2], nb[3])
 
     def _uvdar_interferers(self, a, r, positions, velocities, ipos):  # type: ignore[no-untyped-def]
