@@ -323,10 +323,22 @@ def _all_good(pos, vel, owner, ids, rel, nvel, sig, irel, n, sig_lo, sig_hi):  #
         for c in range(3):
             if not (np.isfinite(pos[a, c]) and np.isfinite(vel[a, c])):
                 return False
-    ok = _neighbor_rows_ok(owner, ids, rel, nvel, sig, n, sig_lo, sig_hi)
-    for r in range(ok.size):
-        if not ok[r]:
+    check_vel, check_sig = nvel.shape[0] > 0, sig.size > 0
+    seen = np.full(n, -1, np.int64)  # the last owner that saw each id (rows sorted by owner)
+    for r in range(owner.size):
+        i = ids[r]
+        if not (
+            np.isfinite(rel[r, 0]) and np.isfinite(rel[r, 1]) and np.isfinite(rel[r, 2])
+            and i >= 0 and i < n and i != owner[r] and seen[i] != owner[r]
+        ):  # fmt: skip
             return False
+        if check_vel and not (
+            np.isfinite(nvel[r, 0]) and np.isfinite(nvel[r, 1]) and np.isfinite(nvel[r, 2])
+        ):
+            return False
+        if check_sig and not (sig[r] >= sig_lo and sig[r] <= sig_hi):
+            return False
+        seen[i] = owner[r]
     for k in range(irel.shape[0]):
         if not (np.isfinite(irel[k, 0]) and np.isfinite(irel[k, 1]) and np.isfinite(irel[k, 2])):
             return False
