@@ -278,3 +278,80 @@ def test_configs_are_frozen_and_dicts_are_accepted():
         cfg.speed_ratio = 0.5
     it = make(dict(WAYPOINTS))
     assert isinstance(it.configs[0], WaypointsInterferer)
+
+
+# -- the compiled steps and the pooled fleets ---------------------------------------------------
+
+
+def test_compiled_steps_are_the_numpy_steps():
+    """advance() (one compiled call) gives the bits of step() called once per physics step,
+    for goal and velocity commands mixed."""
+    rng = np.random.default_rng(3)
+    configs = [
+        {"strategy": "pursue_nearest", "start": list(rng.uniform(-20, 20, 3)), "speed_ratio": 0.9}
+        for _ in range(12)
+    ]
+    a, b = make(*configs), make(*configs)
+    for k in range(40):
+        use_goal = rng.random(12) < 0.5
+        goal = rng.uniform(-30, 30, (12, 3))
+        v_cmd = rng.normal(0, 2, (12, 3))
+        for x in (a, b):
+            x._use_goal, x._goal, x._v_cmd = use_goal.copy(), goal.copy(), v_cmd.copy()
+        a.advance(DT, 10)
+        for _ in range(10):
+            b.step(DT)
+        for f in ("position", "velocity", "acceleration"):
+            np.testing.assert_array_equal(getattr(a.state, f), getattr(b.state, f), f"{k} {f}")
+        assert a.time == b.time
+
+
+FLEETS = [
+    {"strategy": "approach", "start": [25.0, 3.0, 2.0], "speed": 2.0, "hold": 1.5,
+     "stop_distance": 5.0, "leave_distance": 12.0},
+    {"strategy": "approach", "start": [-4.0, 22.0, 0.0], "speed": 1.5, "hold": 0.0,
+     "start_time": 2.0, "stop_distance": 6.0, "leave_distance": 9.0},
+    {"strategy": "pincer", "start": [-20.0, 0.0, 3.0], "index": 0, "count": 2, "standoff": 4.0},
+    {"strategy": "pincer", "start": [20.0, 1.0, 3.0], "index": 1, "count": 2, "standoff": 4.0,
+     "bearing": 0.3, "close_time": 6.0, "level": False, "stop_time": 14.0},
+    {"strategy": "pursue_centroid", "start": [0.0, -25.0, 1.0], "level": False},
+    {"strategy": "pursue_nearest", "start": [10.0, -25.0, 1.0], "start_time": 1.0},
+    {"strategy": "intercept", "start": [-15.0, -15.0, 1.0], "speed_ratio": 0.95},
+]  # fmt: skip
+
+
+def test_pooled_fleets_command_as_their_own_containers():
+    """Interferers.pooled over replicas of every swarm-reading strategy (each class
+    commanded at once): every state, phase and phase time bit for bit its own container's,
+    with swarms of other sizes that move, one of them empty for a while."""
+    rng = np.random.default_rng(5)
+    sizes = [6, 1, 9, 4]
+    swarms = [rng.normal(0.0, 2.0, (n, 3)) for n in sizes]
+    own = [make(*FLEETS, centroid=s.mean(axis=0)) for s in swarms]
+    pool = Interferers.pooled([make(*FLEETS, centroid=s.mean(axis=0)) for s in swarms])
+    m = len(FLEETS)
+    owner = np.repeat(np.arange(len(sizes)), m)
+    for k in range(200):
+        t = k * T
+        vel = [rng.normal(0.0, 0.5, s.shape) for s in swarms]
+        views = [s if not (r == 1 and 40 <= k < 60) else s[:0] for r, s in enumerate(swarms)]
+        bounds = np.cumsum([0] + [len(v) for v in views])
+        for c, v, w in zip(own, views, vel, strict=True):
+            c.command(t, v, w[: len(v)])
+            c.advance(DT, 10)
+        seen = np.concatenate([w[: len(v)] for v, w in zip(views, vel, strict=True)])
+        pool.command_views(t, np.concatenate(views), seen, bounds[owner], bounds[owner + 1])
+        pool.advance(DT, 10)
+        for f in ("position", "velocity"):
+            np.testing.assert_array_equal(
+                getattr(pool.state, f), np.concatenate([getattr(c.state, f) for c in own])
+            )
+        swarms = [s + 0.05 * w for s, w in zip(swarms, vel, strict=True)]
+    mine = [s for c in own for s in c.strategies]
+    for a, b in zip(pool.strategies, mine, strict=True):
+        assert getattr(a, "phase", None) == getattr(b, "phase", None)
+        assert getattr(a, "phases", None) == getattr(b, "phases", None)
+        assert getattr(a, "closed_at", None) == getattr(b, "closed_at", None)
+    phases = {tuple(s.phases) for s in mine if hasattr(s, "phases")}
+    assert ("approach", "hold", "leave", "done") in phases  # every phase was flown
+    assert all(s.phase == "close" for s in mine if hasattr(s, "closed_at"))

@@ -23,15 +23,19 @@ side: the strategy may read them); the time of each switch is kept in :attr:`App
 
 from __future__ import annotations
 
+import functools
 from typing import Literal, Self
 
 import numpy as np
+from numpy.typing import NDArray
 from pydantic import Field, model_validator
 
 from shoal.config import MAX_ACCELERATION, MAX_DISTANCE, MAX_DURATION, MAX_SPEED
+from shoal.jit import jit
 from shoal.world.interferers.base import (
     DEFAULT_SPEED_RATIO,
     Array,
+    FleetSteering,
     GoalCommand,
     OwnState,
     Steering,
@@ -42,12 +46,89 @@ from shoal.world.interferers.base import (
     VelocityCommand,
     acceleration_bound,
 )
-from shoal.world.interferers.pursuit import nearest_row
+from shoal.world.interferers.pursuit import centroid_of, nearest_row
 
-__all__ = ["STOP_TOLERANCE", "Approach", "ApproachInterferer"]
+__all__ = ["STOP_TOLERANCE", "Approach", "ApproachInterferer", "approach_steering"]
 
 #: How close to ``stop_distance`` (m) the nearest agent must be for the hold to start.
 STOP_TOLERANCE = 0.05
+
+#: The phases, in the order they are flown (their codes in :func:`approach_steering`).
+PHASES = ("wait", "approach", "hold", "leave", "done")
+
+
+@jit
+def approach_steering(time, positions, swarm, lo, hi, phase, hold_start, hover, table, start,
+                      use_goal, goal, velocity):  # fmt: skip
+    """:meth:`Approach.command` of K interferers at once, the same arithmetic: interferer k
+    at ``positions[k]`` (m) sees the swarm rows ``lo[k]`` to ``hi[k] - 1`` of ``swarm`` (m).
+
+    ``phase`` (K,) codes of :data:`PHASES`, ``hold_start`` (K,) s and ``hover`` (K, 3) m are
+    its state, advanced in place (a phase entered now begins at ``time``); ``table`` (K, 5)
+    holds ``start_time``, ``stop_distance``, ``hold``, ``leave_distance`` and the speed bound
+    of each, ``start`` (K, 3) m its start. Writes the steering into ``use_goal`` (K,),
+    ``goal`` and ``velocity`` (K, 3).
+    """
+    for k in range(positions.shape[0]):
+        p0, p1, p2 = positions[k, 0], positions[k, 1], positions[k, 2]
+        n = hi[k] - lo[k]
+        use_goal[k] = True
+        if phase[k] == 0:
+            if time < table[k, 0] or n == 0:
+                goal[k] = start[k]
+                continue
+            phase[k] = 1
+        if n == 0:
+            use_goal[k] = False
+            velocity[k] = 0.0
+            continue
+        q = swarm[lo[k] + nearest_row(swarm[lo[k] : hi[k]], p0, p1, p2)]
+        e0, e1, e2 = q[0] - p0, q[1] - p1, q[2] - p2
+        nearest = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        c0, c1, c2 = centroid_of(swarm, lo[k], hi[k])
+        if phase[k] == 1:
+            gap = nearest - table[k, 1]
+            if gap > STOP_TOLERANCE:
+                t0, t1, t2 = c0 - p0, c1 - p1, c2 - p2
+                length = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+                if length > 0.0:
+                    m = length if length < gap else gap
+                    goal[k, 0] = p0 + t0 / length * m
+                    goal[k, 1] = p1 + t1 / length * m
+                    goal[k, 2] = p2 + t2 / length * m
+                    continue
+            phase[k], hold_start[k] = 2, time
+            hover[k] = positions[k]
+        if phase[k] == 2:
+            if time < hold_start[k] + table[k, 2]:
+                goal[k] = hover[k]
+                continue
+            phase[k] = 3
+        if phase[k] == 3:
+            if nearest < table[k, 3]:
+                a0, a1, a2 = p0 - c0, p1 - c1, p2 - c2
+                length = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+                if length > 0.0:
+                    a0, a1, a2 = a0 / length, a1 / length, a2 / length
+                else:
+                    a0, a1, a2 = 1.0, 0.0, 0.0
+                use_goal[k] = False
+                s = table[k, 4]
+                velocity[k, 0], velocity[k, 1], velocity[k, 2] = a0 * s, a1 * s, a2 * s
+                continue
+            phase[k] = 4
+            hover[k] = positions[k]
+        goal[k] = hover[k]
+
+
+@functools.lru_cache(maxsize=64)
+def _table(strategies: tuple[Approach, ...]) -> tuple[Array, Array]:
+    c = [s.config for s in strategies]
+    table = np.array([
+        (x.start_time, x.stop_distance, x.hold, x.leave_distance, s.max_speed)
+        for x, s in zip(c, strategies, strict=True)
+    ], dtype=float).reshape(-1, 5)  # fmt: skip
+    return table, np.array([s.start for s in strategies], dtype=float).reshape(-1, 3)
 
 
 class ApproachInterferer(StrategyConfig):
@@ -150,6 +231,36 @@ class Approach(Strategy):
             min(c.speed, limit, swarm_max_speed),
             acceleration_bound(c.max_acceleration, swarm_max_acceleration),
         )
+
+    @classmethod
+    def fleet_command(cls, strategies: list, time: float, positions: Array, swarm: Array,
+                      velocities: Array, lo: NDArray[np.int64],
+                      hi: NDArray[np.int64]) -> FleetSteering:  # fmt: skip
+        """:meth:`command` of K interferers of this class at once (positions (K, 3) m; each
+        one's swarm is rows ``lo[k]`` to ``hi[k] - 1`` of ``swarm``), the same steering and
+        the same phases (:func:`approach_steering`)."""
+        k = len(strategies)
+        code = {name: i for i, name in enumerate(PHASES)}
+        phase = np.array([code[s.phase] for s in strategies], dtype=np.int64)
+        hold_start = np.array([s.phases.get("hold", np.nan) for s in strategies])
+        hover = np.zeros((k, 3))
+        for i, s in enumerate(strategies):
+            if s._hover is not None:
+                hover[i] = s._hover
+        before = phase.copy()
+        use_goal, goal, velocity = np.empty(k, dtype=np.bool_), np.zeros((k, 3)), np.zeros((k, 3))
+        table, start = _table(tuple(strategies))
+        approach_steering(
+            float(time), np.ascontiguousarray(positions, dtype=float), swarm, lo, hi, phase,
+            hold_start, hover, table, start, use_goal, goal, velocity,
+        )  # fmt: skip
+        for i in np.flatnonzero(phase != before).tolist():
+            s = strategies[i]
+            for entered in PHASES[before[i] + 1 : phase[i] + 1]:
+                s._enter(entered, float(time))
+                if entered in ("hold", "done"):
+                    s._hover = hover[i].copy()
+        return FleetSteering(use_goal, goal, velocity)
 
     def _enter(self, phase: str, time: float) -> None:
         self.phase = phase

@@ -57,6 +57,8 @@ __all__ = [
     "Vec3",
     "VelocityCommand",
     "acceleration_bound",
+    "braking_command",
+    "command_steps",
     "config_union",
     "fresh_state",
     "goal_step",
@@ -119,6 +121,43 @@ def point_mass_steps(p, v, a, v_cmd, a_max, v_max, dt, steps):
                 (w2 - v[i, 2]) / dt,
             )
             v[i, 0], v[i, 1], v[i, 2] = w0, w1, w2
+
+
+@jit(inline="always")
+def _max(a, b):
+    """``numpy.maximum`` of two floats (NaN wins)."""
+    return a if a >= b or a != a else b
+
+
+@jit(inline="always")
+def braking_command(p, v, goal, a_max, v_max, dt, dt2, q, cmd):
+    """The goal branch of :meth:`Interferers.step` for row ``q``: the velocity command
+    towards ``goal[q]`` with the braking profile (:func:`_braking_speed`, ``dt2`` its
+    ``dt**2``), written into ``cmd[q]``; the same arithmetic as the numpy code."""
+    d0, d1, d2 = goal[q, 0] - p[q, 0], goal[q, 1] - p[q, 1], goal[q, 2] - p[q, 2]
+    dist = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    if dist > 0.0:
+        d0, d1, d2 = d0 / dist, d1 / dist, d2 / dist
+    else:
+        d0 = d1 = d2 = 0.0
+    towards = v[q, 0] * d0 + v[q, 1] * d1 + v[q, 2] * d2
+    left = _max(dist - 0.5 * _max(towards, 0.0) * dt, 0.0)
+    brake = a_max[q] * (np.sqrt(dt2 + 2.0 * left / a_max[q]) - dt)
+    speed = v_max[q] if v_max[q] <= brake or v_max[q] != v_max[q] else brake
+    cmd[q, 0], cmd[q, 1], cmd[q, 2] = d0 * speed, d1 * speed, d2 * speed
+
+
+@jit
+def command_steps(p, v, a, use_goal, goal, v_cmd, a_max, v_max, dt, dt2, steps):
+    """``steps`` calls of :meth:`Interferers.step` without hooks, in place: each step the
+    rows ``use_goal`` steer to ``goal`` (:func:`braking_command`), the others by ``v_cmd``
+    (not modified), then :func:`point_mass_steps`."""
+    cmd = v_cmd.copy()
+    for _ in range(steps):
+        for q in range(p.shape[0]):
+            if use_goal[q]:
+                braking_command(p, v, goal, a_max, v_max, dt, dt2, q, cmd)
+        point_mass_steps(p, v, a, cmd, a_max, v_max, dt, 1)
 
 
 def goal_step(
@@ -752,17 +791,19 @@ class Interferers:
     def advance(self, dt: float, steps: int) -> None:
         """``steps`` calls of :meth:`step` (updates :attr:`state`; the same results).
 
-        While every interferer flies a velocity command and none has physics-rate hooks, the
-        steps run in one compiled call; otherwise one :meth:`step` at a time.
+        Without physics-rate hooks the steps run in one compiled call
+        (:func:`command_steps`); otherwise one :meth:`step` at a time.
         """
-        if self._hooked or self._use_goal.any():
+        if self._hooked:
             for _ in range(steps):
                 self.step(dt)
             return
         self.state = fresh_state(self.state)
-        point_mass_steps(
-            self.state.position, self.state.velocity, self.state.acceleration, self._v_cmd,
-            self.max_acceleration, self.max_speed, float(dt), int(steps),
+        dt = float(dt)
+        command_steps(
+            self.state.position, self.state.velocity, self.state.acceleration, self._use_goal,
+            self._goal, self._v_cmd, self.max_acceleration, self.max_speed, dt, dt**2,
+            int(steps),
         )  # fmt: skip
         for _ in range(steps):
             self.time += dt  # summed step by step, as step() does

@@ -31,27 +31,102 @@ bounded on its own.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Literal, Self
 
 import numpy as np
+from numpy.typing import NDArray
 from pydantic import Field, model_validator
 
 from shoal.config import MAX_DISTANCE, MAX_DURATION
+from shoal.jit import jit
 from shoal.world.interferers.base import (
     Array,
+    FleetSteering,
     GoalCommand,
     OwnState,
     Steering,
     SwarmView,
     VelocityCommand,
 )
-from shoal.world.interferers.pursuit import Chase, ChaseConfig, direct_pursuit, level_pursuit
+from shoal.world.interferers.pursuit import (
+    Chase,
+    ChaseConfig,
+    centroid_of,
+    direct_pursuit,
+    fleet_table,
+    level_pursuit,
+)
 
-__all__ = ["STATION_TOLERANCE", "Pincer", "PincerInterferer", "station"]
+__all__ = ["STATION_TOLERANCE", "Pincer", "PincerInterferer", "pincer_steering", "station"]
 
 #: How close to its station (m) an interferer must come for its close-in to start.
 STATION_TOLERANCE = 0.5
+
+
+@jit
+def pincer_steering(time, positions, swarm, lo, hi, closing, table, side, start, level, speed,
+                    use_goal, goal, velocity):  # fmt: skip
+    """:meth:`Pincer.command` of K interferers at once, the same arithmetic: interferer k at
+    ``positions[k]`` (m) sees the swarm rows ``lo[k]`` to ``hi[k] - 1`` of ``swarm`` (m).
+
+    ``closing`` (K,) whether each closes in already (set in place when it begins now);
+    ``table`` (K, 4) its ``start_time``, ``stop_time`` (none: inf), ``close_time`` (none:
+    NaN) and ``standoff``; ``side`` (K, 3) the unit direction of its station
+    (``cos theta_k``, ``sin theta_k``, 0); ``start`` (K, 3) m, ``level`` (K,) and ``speed``
+    (K,) m/s as the chase's. Writes the steering into ``use_goal``, ``goal``, ``velocity``.
+    """
+    for k in range(positions.shape[0]):
+        p0, p1, p2 = positions[k, 0], positions[k, 1], positions[k, 2]
+        use_goal[k] = True
+        if time < table[k, 0]:
+            goal[k] = start[k]
+            continue
+        use_goal[k] = False
+        if time >= table[k, 1] or hi[k] == lo[k]:
+            velocity[k] = 0.0
+            continue
+        c0, c1, c2 = centroid_of(swarm, lo[k], hi[k])
+        if not closing[k]:
+            r = -np.inf
+            for i in range(lo[k], hi[k]):
+                h = np.hypot(swarm[i, 0] - c0, swarm[i, 1] - c1)
+                if h > r or h != h:
+                    r = h
+                if r != r:
+                    break
+            out = r + table[k, 3]
+            g0, g1, g2 = c0 + out * side[k, 0], c1 + out * side[k, 1], c2 + out * side[k, 2]
+            close = table[k, 2]
+            if close == close:
+                due = time >= close
+            else:
+                e0, e1, e2 = g0 - p0, g1 - p1, g2 - p2
+                due = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) <= STATION_TOLERANCE
+            if not due:
+                use_goal[k] = True
+                goal[k, 0], goal[k, 1], goal[k, 2] = g0, g1, g2
+                continue
+            closing[k] = True
+        d0, d1, d2 = c0 - p0, c1 - p1, c2 - p2
+        if level[k]:
+            velocity[k] = level_pursuit(d0, d1, speed[k])
+        else:
+            velocity[k] = direct_pursuit(d0, d1, d2, speed[k])
+
+
+@functools.lru_cache(maxsize=64)
+def _table(strategies: tuple[Pincer, ...]) -> tuple[Array, Array]:
+    c = [s.config for s in strategies]
+    table = np.array([
+        (x.start_time, np.inf if x.stop_time is None else x.stop_time,
+         np.nan if x.close_time is None else x.close_time, x.standoff)
+        for x in c
+    ], dtype=float).reshape(-1, 4)  # fmt: skip
+    theta = [x.bearing + 2.0 * math.pi * x.index / x.count for x in c]
+    side = np.array([(math.cos(t), math.sin(t), 0.0) for t in theta], dtype=float)
+    return table, side.reshape(-1, 3)
 
 
 def station(swarm: Array, index: int, count: int, bearing: float, standoff: float) -> Array:
@@ -127,6 +202,31 @@ class Pincer(Chase):
         super().__init__(config, swarm_centroid, swarm_max_speed, swarm_max_acceleration)
         self.phase = "wait"
         self.closed_at: float | None = None
+
+    @classmethod
+    def fleet_command(cls, strategies: list, time: float, positions: Array, swarm: Array,
+                      velocities: Array, lo: NDArray[np.int64],
+                      hi: NDArray[np.int64]) -> FleetSteering:  # fmt: skip
+        """:meth:`command` of K interferers of this class at once (positions (K, 3) m; each
+        one's swarm is rows ``lo[k]`` to ``hi[k] - 1`` of ``swarm``), the same steering and
+        phases (:func:`pincer_steering`)."""
+        k = len(strategies)
+        closing = np.array([s.phase == "close" for s in strategies], dtype=np.bool_)
+        before = closing.copy()
+        table, side = _table(tuple(strategies))
+        _, _, level, speed, start = fleet_table(tuple(strategies))
+        use_goal, goal, velocity = np.empty(k, dtype=np.bool_), np.zeros((k, 3)), np.zeros((k, 3))
+        time = float(time)
+        pincer_steering(
+            time, np.ascontiguousarray(positions, dtype=float), swarm, lo, hi, closing, table,
+            side, start, level, speed, use_goal, goal, velocity,
+        )  # fmt: skip
+        for i, s in enumerate(strategies):
+            if closing[i] and not before[i]:
+                s.phase, s.closed_at = "close", time
+            elif not closing[i] and time >= table[i, 0] and time < table[i, 1] and lo[i] < hi[i]:
+                s.phase = "station"
+        return FleetSteering(use_goal, goal, velocity)
 
     def aim(self, position: Array, swarm_view: SwarmView) -> Array:
         """The swarm centroid now (m)."""

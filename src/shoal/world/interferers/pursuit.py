@@ -47,6 +47,8 @@ __all__ = [
     "ChaseConfig",
     "Pursuit",
     "PursuitInterferer",
+    "centroid_of",
+    "centroids",
     "chase_velocities",
     "direct_pursuit",
     "fleet_table",
@@ -118,6 +120,29 @@ def nearest_rows(positions, swarm, lo, hi):
     return out
 
 
+@jit
+def centroid_of(swarm, lo, hi):
+    """The mean of rows ``lo`` to ``hi - 1`` (hi > lo) of ``swarm`` (m), as
+    ``swarm[lo:hi].mean(axis=0)`` computes it (the rows summed in order from 0, then divided
+    by their count): a tuple of 3 floats."""
+    s0 = s1 = s2 = 0.0
+    for i in range(lo, hi):
+        s0 += swarm[i, 0]
+        s1 += swarm[i, 1]
+        s2 += swarm[i, 2]
+    n = hi - lo
+    return s0 / n, s1 / n, s2 / n
+
+
+@jit
+def centroids(swarm, lo, hi):
+    """:func:`centroid_of` for K row ranges ``lo[k]`` to ``hi[k] - 1``, (K, 3) m."""
+    out = np.empty((lo.shape[0], 3))
+    for k in range(lo.shape[0]):
+        out[k, 0], out[k, 1], out[k, 2] = centroid_of(swarm, lo[k], hi[k])
+    return out
+
+
 @functools.lru_cache(maxsize=64)
 def fleet_table(strategies: tuple[Chase, ...]) -> tuple[Array, Array, NDArray, Array, Array]:
     """Start and stop times (s; no stop: inf), level flags, speeds (m/s) and start points
@@ -134,8 +159,8 @@ def fleet_table(strategies: tuple[Chase, ...]) -> tuple[Array, Array, NDArray, A
 
 
 @functools.lru_cache(maxsize=64)
-def _all_nearest(strategies: tuple[Pursuit, ...]) -> bool:
-    return all(s.config.strategy == "pursue_nearest" for s in strategies)
+def _nearest(strategies: tuple[Pursuit, ...]) -> NDArray[np.bool_]:
+    return np.array([s.config.strategy == "pursue_nearest" for s in strategies], dtype=np.bool_)
 
 
 class ChaseConfig(StrategyConfig):
@@ -273,10 +298,14 @@ class Pursuit(Chase):
 
     @classmethod
     def aims(cls, strategies, positions, swarm, velocities, lo, hi):  # type: ignore[no-untyped-def]
-        """The nearest agents (the centroid one at a time)."""
-        if not _all_nearest(tuple(strategies)):
-            return None
-        return swarm[nearest_rows(positions, swarm, lo, hi)]
+        """The nearest agents, or the swarm centroids."""
+        near = _nearest(tuple(strategies))
+        if near.all():
+            return swarm[nearest_rows(positions, swarm, lo, hi)]
+        out = centroids(swarm, lo, hi)
+        if near.any():
+            out[near] = swarm[nearest_rows(positions[near], swarm, lo[near], hi[near])]
+        return out
 
     def aim(self, position: Array, swarm_view: SwarmView) -> Array:
         """The nearest agent, or the swarm centroid, now (m)."""

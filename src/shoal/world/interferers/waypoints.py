@@ -31,6 +31,7 @@ from shoal.world.interferers.base import (
     SwarmView,
     Vec3,
     acceleration_bound,
+    braking_command,
     fresh_state,
     point_mass_steps,
 )
@@ -212,12 +213,6 @@ class WaypointsFleet:
             unsure[:] = False
 
 
-@jit(inline="always")
-def _max(a, b):
-    """``numpy.maximum`` of two floats (NaN wins)."""
-    return a if a >= b or a != a else b
-
-
 @jit
 def _fleet_steps(p, v, a, goal, index, arrived, waypoints, pauses, count, start_time, v_max,
                  a_max, t, dt, steps, tol, unsure):  # fmt: skip
@@ -239,17 +234,7 @@ def _fleet_steps(p, v, a, goal, index, arrived, waypoints, pauses, count, start_
                     arrived[q] = np.nan
                 goal[q] = waypoints[q, index[q]]
         for q in range(k):  # the goal's braking profile
-            d0, d1, d2 = goal[q, 0] - p[q, 0], goal[q, 1] - p[q, 1], goal[q, 2] - p[q, 2]
-            dist = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-            if dist > 0.0:
-                d0, d1, d2 = d0 / dist, d1 / dist, d2 / dist
-            else:
-                d0 = d1 = d2 = 0.0
-            towards = v[q, 0] * d0 + v[q, 1] * d1 + v[q, 2] * d2
-            left = _max(dist - 0.5 * _max(towards, 0.0) * dt, 0.0)
-            brake = a_max[q] * (np.sqrt(dt * dt + 2.0 * left / a_max[q]) - dt)
-            speed = v_max[q] if v_max[q] <= brake or v_max[q] != v_max[q] else brake
-            v_cmd[q, 0], v_cmd[q, 1], v_cmd[q, 2] = d0 * speed, d1 * speed, d2 * speed
+            braking_command(p, v, goal, a_max, v_max, dt, dt * dt, q, v_cmd)
         point_mass_steps(p, v, a, v_cmd, a_max, v_max, dt, 1)
         t += dt
         stop = False
