@@ -275,6 +275,8 @@ def test_replica_draws_are_each_generators_own_stream():
     got = draws.standard_normal(23000)
     want = np.concatenate([own[0].standard_normal(3000), own[2].standard_normal(20000)])
     assert got.tobytes() == want.tobytes()  # 23,000 normals reach the ziggurat's tail too
+    # each generator is where its own draws left it: nothing drawn ahead
+    assert [g.random() for g in draws.generators] == [g.random() for g in own]
     with pytest.raises(RuntimeError, match="rows per replica"):
         draws.random(4)
 

@@ -14,6 +14,9 @@ from __future__ import annotations
 import importlib
 
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 from shoal.jit import jit
 from shoal.onboard.equations import norm3
@@ -216,75 +219,69 @@ _NOR_R, _NOR_INV_R = float(_zig.ziggurat_nor_r), float(_zig.ziggurat_nor_inv_r)
 _TO_DOUBLE = 1.0 / 9007199254740992.0  # 2^-53: numpy's next_double from 64 raw bits
 
 
+@intrinsic
+def _next_word(typingctx, fn, state):
+    """The next raw 64-bit word of a numpy bit generator: its C ``next_uint64`` (address
+    ``fn``) called on its state (address ``state``), as numpy's own draws call it."""
+    if not (isinstance(fn, types.Integer) and isinstance(state, types.Integer)):
+        return None
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        ptr = ir.IntType(8).as_pointer()
+        call = ir.FunctionType(ir.IntType(64), [ptr]).as_pointer()
+        return builder.call(builder.inttoptr(args[0], call), [builder.inttoptr(args[1], ptr)])
+
+    return types.uint64(fn, state), codegen
+
+
 @jit(inline="always")
 def _double(x):
-    return np.float64(x >> np.uint64(11)) * _TO_DOUBLE
+    # below 2^53: exact through int64, whose conversion is one instruction
+    return np.float64(np.int64(x >> np.uint64(11))) * _TO_DOUBLE
 
 
-@jit
-def _normal(raw, h, t):
-    """numpy's ``random_standard_normal`` on the raw words ``raw[h:t]``: (value, next h), or
-    (0, -1) when they run out before the value is drawn."""
+@jit(inline="always")
+def _normal(fn, st):
+    """numpy's ``random_standard_normal`` (the ziggurat) on the words of one stream."""
     while True:
-        if h >= t:
-            return 0.0, -1
-        r = raw[h]
-        h += 1
+        r = _next_word(fn, st)
         idx = np.intp(r & np.uint64(0xFF))
         r = r >> np.uint64(8)
         sign = r & np.uint64(1)
         rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
-        x = np.float64(rabs) * _WI[idx]
+        x = np.float64(np.int64(rabs)) * _WI[idx]  # rabs < 2^52: exact
         if sign == np.uint64(1):
             x = -x
         if rabs < _KI[idx]:
-            return x, h
+            return x
         if idx == 0:
             while True:
-                if h + 2 > t:
-                    return 0.0, -1
-                xx = -_NOR_INV_R * np.log1p(-_double(raw[h]))
-                yy = -np.log1p(-_double(raw[h + 1]))
-                h += 2
+                xx = -_NOR_INV_R * np.log1p(-_double(_next_word(fn, st)))
+                yy = -np.log1p(-_double(_next_word(fn, st)))
                 if yy + yy > xx * xx:
                     if (rabs >> np.uint64(8)) & np.uint64(1):
-                        return -(_NOR_R + xx), h
-                    return _NOR_R + xx, h
-        else:
-            if h >= t:
-                return 0.0, -1
-            u = _double(raw[h])
-            h += 1
-            if (_FI[idx - 1] - _FI[idx]) * u + _FI[idx] < np.exp(-0.5 * x * x):
-                return x, h
+                        return -(_NOR_R + xx)
+                    return _NOR_R + xx
+        elif (_FI[idx - 1] - _FI[idx]) * _double(_next_word(fn, st)) + _FI[idx] < np.exp(
+            -0.5 * x * x
+        ):
+            return x
 
 
 @jit
-def replica_draw(raw, head, tail, counts, normal, out, first, at):
-    """Replica after replica from ``first``, ``counts[r]`` draws of replica r from its raw
-    64-bit words ``raw[r, head[r]:tail[r]]`` into ``out[at:]``: uniforms as
-    ``Generator.random`` makes them (``normal`` False) or normals as
-    ``Generator.standard_normal`` does, bit for bit; ``head`` advances past what was used.
-
-    Returns ``(r, at)``: ``r = -1`` when every replica drew, else the first replica whose
-    words ran out (its ``head`` untouched; refill it and call again from ``r`` and ``at``).
-    """
-    for r in range(first, counts.size):
-        c = counts[r]
-        h, t = head[r], tail[r]
-        row = raw[r]
-        if not normal:
-            if t - h < c:
-                return r, at
-            for k in range(c):
-                out[at + k] = _double(row[h + k])
-            h += c
+def replica_draw(fns, states, counts, normal, out):
+    """Replica after replica, ``counts[r]`` draws of replica r into ``out`` (in order):
+    uniforms as ``Generator.random`` makes them (``normal`` False) or normals as
+    ``Generator.standard_normal`` does, bit for bit, each from its own bit generator (C
+    ``next_uint64`` at address ``fns[r]``, state at ``states[r]``: its stream advances as
+    numpy's draw would advance it)."""
+    at = 0
+    for r in range(counts.size):
+        fn, st = fns[r], states[r]
+        if normal:
+            for k in range(counts[r]):
+                out[at + k] = _normal(fn, st)
         else:
-            for k in range(c):
-                x, h = _normal(row, h, t)
-                if h < 0:
-                    return r, at
-                out[at + k] = x
-        head[r] = h
-        at += c
-    return -1, at
+            for k in range(counts[r]):
+                out[at + k] = _double(_next_word(fn, st))
+        at += counts[r]

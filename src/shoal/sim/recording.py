@@ -399,16 +399,30 @@ class Recorder:
         self.steps_complete = 0  #: control steps every table holds on disk
         self._steps_seen = 0
 
+    @property
+    def metrics_only(self) -> bool:
+        """Whether it records nothing but the built-in metrics (no table, no plug-in metric):
+        then :meth:`add_metrics` records a step as :meth:`add` would."""
+        return not self.writers and not self.plugins
+
+    def add_metrics(self, step: int, time: float, positions: Any, velocities: Any, modes: Any,
+                    interferer_positions: Any, reacting: bool) -> None:  # fmt: skip
+        """Record one step's built-in metrics (what :meth:`add` records of a
+        :class:`StepRecord` with these fields)."""
+        self.metrics.update(
+            step, time, positions, velocities, modes, interferer_positions, reacting,
+            check=False,  # the simulator's own arrays
+        )  # fmt: skip
+        self._steps_seen = step + 1
+
     def add(self, rec: StepRecord) -> None:
         """Record one step."""
-        self.metrics.update(
+        self.add_metrics(
             rec.step, rec.time, rec.positions, rec.velocities, rec.modes,
             rec.interferer_positions, rec.reacting,
-            check=False,  # the simulator's own arrays
         )  # fmt: skip
         for metric, rows in zip(self.plugins, self._plugin_rows, strict=True):
             rows.append(metric.update(rec))
-        self._steps_seen = rec.step + 1
         if not self.writers:
             return
         if rec.step % self.every == 0:

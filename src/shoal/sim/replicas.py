@@ -38,6 +38,7 @@ scenarios this way (grouped by shape, :func:`group_shapes`).
 
 from __future__ import annotations
 
+import ctypes
 import itertools
 import json
 from collections.abc import Sequence
@@ -66,7 +67,12 @@ from shoal.sim.metrics.core import replica_measure
 from shoal.sim.scenario import Scenario
 from shoal.world.interferers import Interferers
 from shoal.world.interferers.waypoints import Waypoints, WaypointsFleet
-from shoal.world.neighbors import CellListSearch, NeighborSearch, relative_vectors
+from shoal.world.neighbors import (
+    CellListSearch,
+    NeighborSearch,
+    filter_pairs,
+    relative_vectors,
+)
 from shoal.world.radio import ArrayRadio
 from shoal.world.sensors import Sensing
 from shoal.world.vehicles import VehicleState
@@ -81,6 +87,7 @@ __all__ = [
     "ReplicaRadio",
     "ReplicaSearch",
     "ReplicaSensing",
+    "ReplicaView",
     "check_shapes",
     "group_shapes",
     "shape_key",
@@ -212,9 +219,9 @@ class ReplicaDraws:
     draw of size 0 takes nothing from a generator).
 
     The draws are made in one compiled call for all replicas
-    (:func:`~shoal.sim.ensemble_kernels.replica_draw`, numpy's own arithmetic on the raw words
-    of each replica's PCG64 stream, drawn :data:`WORDS` ahead), so the generators themselves run
-    ahead of the draws: nothing else may draw from them.
+    (:func:`~shoal.sim.ensemble_kernels.replica_draw`: numpy's own arithmetic on the words of
+    each replica's PCG64 stream, drawn from the generator itself as numpy draws them), so
+    each generator stays where its single run's would be.
 
     Parameters
     ----------
@@ -222,44 +229,35 @@ class ReplicaDraws:
         One per replica (PCG64, as ``numpy.random.default_rng`` makes), in replica order.
     """
 
-    #: raw 64-bit words each replica keeps drawn ahead (more where one draw needs more)
-    WORDS = 1024
-
     def __init__(self, generators: list[np.random.Generator]) -> None:
         self.generators = list(generators)
         for g in self.generators:
             if type(g.bit_generator) is not np.random.PCG64:
                 raise TypeError("ReplicaDraws: the replicas' generators must be PCG64")
         self.counts: NDArray[np.int64] | None = None
-        reps = len(self.generators)
-        # each replica's stream, drawn ahead: raw[r, head[r]:tail[r]] are its next words
-        self.raw = np.zeros((reps, self.WORDS), dtype=np.uint64)
-        self.head = np.zeros(reps, dtype=np.int64)
-        self.tail = np.zeros(reps, dtype=np.int64)
+        self._streams: tuple[NDArray[np.intp], NDArray[np.intp]] | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {**self.__dict__, "_streams": None}  # addresses: this process's only
 
     def split(self, counts: NDArray[np.int64]) -> None:
         """Rows per replica of the next draws, (R,)."""
         self.counts = counts
 
-    def _refill(self, r: int, need: int) -> None:
-        """Replica ``r``'s unused words moved to the front, the rest of its row (at least
-        ``need`` words in all) drawn from its generator."""
-        h, t = int(self.head[r]), int(self.tail[r])
-        width = self.raw.shape[1]
-        if need > width:
-            width = max(need, 2 * width)
-            self.raw = np.concatenate(
-                [self.raw, np.zeros((len(self.raw), width - self.raw.shape[1]), np.uint64)],
-                axis=1,
+    def _addresses(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """Each generator's C ``next_uint64`` and state addresses (they live as it does)."""
+        if self._streams is None:
+            c = [g.bit_generator.ctypes for g in self.generators]
+            fns = [ctypes.cast(x.next_uint64, ctypes.c_void_p).value for x in c]
+            self._streams = (
+                np.array(fns, dtype=np.intp),
+                np.array([x.state_address for x in c], dtype=np.intp),
             )
-        row = self.raw[r]
-        row[: t - h] = row[h:t].copy()
-        row[t - h :] = self.generators[r].bit_generator.random_raw(width - (t - h))
-        self.head[r], self.tail[r] = 0, width
+        return self._streams
 
     def _draw(self, method: str, shape: int | tuple[int, ...]) -> Array:
         """The draws of every replica, each as its own ``Generator.<method>`` makes them
-        (from words drawn ahead of its stream: :func:`~shoal.sim.ensemble_kernels.replica_draw`)."""
+        (:func:`~shoal.sim.ensemble_kernels.replica_draw`)."""
         dims = (shape,) if isinstance(shape, int | np.integer) else tuple(shape)
         counts = self.counts
         if counts is None or int(counts.sum()) != dims[0]:
@@ -268,19 +266,9 @@ class ReplicaDraws:
         width = int(np.prod(rest)) if rest else 1
         values = np.ascontiguousarray(counts, dtype=np.int64) * width
         out = np.empty(int(values.sum()))
-        normal = method == "standard_normal"
-        # words a draw needs: one per uniform, about 1.01 per normal
-        need = values + (np.where(values > 0, values // 16 + 4, 0) if normal else 0)
-        for r in np.flatnonzero(self.tail - self.head < need).tolist():
-            self._refill(r, int(need[r]))
-        first, at = 0, 0
-        while True:
-            first, at = replica_draw(
-                self.raw, self.head, self.tail, values, normal, out, first, at
-            )
-            if first < 0:
-                return out.reshape(dims)
-            self._refill(first, 2 * int(self.tail[first] - self.head[first]) + 64)
+        fns, states = self._addresses()
+        replica_draw(fns, states, values, method == "standard_normal", out)
+        return out.reshape(dims)
 
     def random(self, shape: int | tuple[int, ...]) -> Array:
         """Uniform [0, 1) draws, replica by replica (see the class docstring)."""
@@ -371,11 +359,55 @@ class ReplicaSearch(NeighborSearch):
                 wide = self._wide[radius] = (pos.copy(), wi, wj)
             self._value = replica_filter(pos, wide[1], wide[2], radius)  # type: ignore[index]
         self._key = (pos.copy(), radius)
+        self._starts = None
         return self._value
 
     def pairs(self, positions: Array, radius: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
         i, j, _ = self.pairs_relative(positions, radius)
         return i, j
+
+    def replica_pairs(
+        self, r: int, positions: Array, radius: float
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp]] | None:
+        """Replica ``r``'s pairs within ``radius`` among its own ``positions`` (N, 3) m,
+        numbered 0..N-1, from the last answer, if that was for these rows and a radius at
+        least this one (filtered with the exact test where it is smaller); else None."""
+        key, value, n = self._key, self._value, self.n
+        a = r * n
+        if key is None or value is None or not radius <= key[1] or len(key[0]) < a + n:
+            return None
+        if not np.array_equal(key[0][a : a + n], positions):
+            return None
+        i, j, _ = value
+        if getattr(self, "_starts", None) is None:
+            self._starts = np.searchsorted(i, np.arange(len(key[0]) // n + 1) * n)
+        lo, hi = self._starts[r], self._starts[r + 1]
+        ri, rj = i[lo:hi] - a, j[lo:hi] - a
+        if radius == key[1]:
+            return ri, rj
+        return filter_pairs(positions, ri, rj, radius)
+
+
+class ReplicaView(NeighborSearch):
+    """Replica ``r``'s neighbour search in an ensemble whose sensing searches every replica
+    at once: its pairs from that :class:`ReplicaSearch`'s answer for the same positions
+    (:meth:`ReplicaSearch.replica_pairs`), else from a
+    :class:`~shoal.world.neighbors.CellListSearch` of its own; the same pairs in the same
+    order either way, as the single run's search gives them. A replica's recorder searches
+    with it."""
+
+    def __init__(self, parent: ReplicaSearch, r: int) -> None:
+        self.parent, self.r = parent, int(r)
+        self.own = CellListSearch()
+
+    def pairs(self, positions: Array, radius: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        pos = np.ascontiguousarray(positions, dtype=np.float64)
+        got = self.parent.replica_pairs(self.r, pos, float(radius))
+        return self.own.pairs(pos, radius) if got is None else got
+
+    def nearest_distance(self, positions: Array, rows: NDArray[np.intp]) -> Array:
+        """:meth:`~shoal.world.neighbors.CellListSearch.nearest_distance` (its own search)."""
+        return self.own.nearest_distance(positions, rows)
 
 
 class ReplicaSensing(Sensing):
@@ -641,8 +673,7 @@ class Layout:
     def split_messages(self, batch: MessageBatch) -> list[MessageBatch]:
         """Messages sent by honest agents, by the sender's replica (each in send order)."""
         return [
-            self.local_messages(batch, rows, r)
-            for r, rows in enumerate(self.groups(batch.sender))
+            self.local_messages(batch, rows, r) for r, rows in enumerate(self.groups(batch.sender))
         ]
 
     # -- inboxes
@@ -882,7 +913,6 @@ class Parts:
 
     def protocol_counts(self, r: int) -> dict[str, int]:
         return self.parts[r].protocol_counts()
-
 
 
 class ReplicaInterferers:

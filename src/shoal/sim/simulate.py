@@ -77,6 +77,7 @@ from shoal.sim.replicas import (
     ReplicaRadio,
     ReplicaSearch,
     ReplicaSensing,
+    ReplicaView,
     check_shapes,
     vector_radio,
     vector_sensing,
@@ -438,9 +439,12 @@ class Simulation:
             steps = round(sc.duration / self.dt)
             self.replica_metrics = ReplicaMetrics(sc, self.n, lay.m, reps, steps)
         else:
+            searches: list[NeighborSearch] = list(self._searches)
+            if reps > 1 and vector_sensing(sc):  # the sensing's search has this step's pairs
+                searches = [ReplicaView(self.search, r) for r in range(reps)]
             self.recorders = [
                 Recorder(s, self.n, self.dt, search, d, self.events)
-                for s, search, d in zip(scenarios, self._searches, out_dirs, strict=True)
+                for s, search, d in zip(scenarios, searches, out_dirs, strict=True)
             ]
 
     @property
@@ -720,6 +724,15 @@ class Simulation:
             )
             return []
         lay = self.layout
+        if self.replicas > 1 and all(rec.metrics_only for rec in self.recorders):
+            # nothing reads the onboard parts: the replicas' metrics alone, as replica_metrics
+            for r, recorder in enumerate(self.recorders):
+                a, q = lay.agents(r), lay.interferers(r)
+                recorder.add_metrics(
+                    self.step_index, self.time, pos[a], vel[a], decision.modes[a], ipos[q],
+                    bool(reacting[r]),
+                )  # fmt: skip
+            return []
         if self.replicas == 1:
             parts = [(obs, inbox, decision)]
         else:

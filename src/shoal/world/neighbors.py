@@ -48,6 +48,7 @@ __all__ = [
     "KDTreeSearch",
     "NeighborSearch",
     "cross_pairs",
+    "filter_pairs",
     "pair_distances",
     "relative_vectors",
 ]
@@ -305,6 +306,16 @@ def _flat(positions):
     return True
 
 
+def filter_pairs(positions: NDArray[np.float64], i: NDArray[np.intp], j: NDArray[np.intp],
+                 radius: float) -> Pairs:  # fmt: skip
+    """The pairs (``i`` sorted, ``j`` sorted within each ``i``) among ``positions`` (N, 3) m
+    within ``radius`` m, in their order: the exact test every search applies."""
+    offsets = row_starts(i, len(positions))
+    return _filtered_rows(
+        positions, offsets, j, radius, parallel_for(len(positions), FILTER_SCALE)
+    )[:2]
+
+
 @jit(parallel=True, size_arg=0, scale=FILTER_SCALE)
 def _filtered_rows(positions, offsets, j, radius, chunked):
     """The pairs of rows (``offsets``, ``j``) within radius, as (i, j) in their order, and
@@ -545,9 +556,7 @@ class CellListSearch(NeighborSearch):
             i, j = self._cached
             if radius == self._cached_radius:
                 return i, j
-            offsets = row_starts(i, len(pos))
-            chunked = parallel_for(len(pos), FILTER_SCALE)
-            return _filtered_rows(pos, offsets, j, radius, chunked)[:2]
+            return filter_pairs(pos, i, j, radius)
         *result, self._cached_rel = self._fresh(pos, radius)
         self._cached_pos = pos.copy()
         self._cached_radius = radius
