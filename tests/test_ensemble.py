@@ -20,7 +20,7 @@ from shoal.sim.ensemble_kernels import (
 )
 from shoal.sim.metrics import SERIES, MetricsAccumulator, MetricsConfig
 from shoal.sim.metrics.core import replica_measure
-from shoal.sim.replicas import ReplicaDraws, ReplicaSearch
+from shoal.sim.replicas import ReplicaDraws, ReplicaSearch, ReplicaView
 from shoal.sim.scenario import builtin_scenarios, load_scenario
 from shoal.sim.simulate import run
 from shoal.world.interferers import Interferers
@@ -393,3 +393,26 @@ def test_replica_search_of_large_swarms_is_each_replicas_cell_list():
                 np.testing.assert_array_equal(i[mine] - r * n, ci)
                 np.testing.assert_array_equal(j[mine] - r * n, cj)
                 assert rel[mine].tobytes() == crel.tobytes()
+
+
+@pytest.mark.parametrize("n", [9, 90])
+def test_a_replica_view_gives_the_replicas_own_cell_list_pairs(n):
+    """A replica's recorder search (ReplicaView): its block of the ensemble search's answer,
+    filtered at a smaller radius, or its own search for other positions or a larger radius;
+    each time the pairs and order of the replica's own cell list."""
+    rng = np.random.default_rng(4)
+    reps = 3
+    pos = rng.uniform(-10.0, 10.0, size=(n * reps, 3))
+    search = ReplicaSearch(n)
+    views = [ReplicaView(search, r) for r in range(reps)]
+    for _ in range(3):
+        pos = pos + rng.normal(0.0, 0.3, size=pos.shape)
+        search.pairs(pos, 6.0)
+        for r, view in enumerate(views):
+            own = pos[r * n : (r + 1) * n].copy()
+            assert search.replica_pairs(r, own, 6.5) is None  # wider than the answer
+            for radius, p in ((6.0, own), (4.0, own), (6.5, own), (6.0, own + 0.01)):
+                got = view.pairs(p, radius)
+                want = CellListSearch().pairs(p, radius)
+                for a, b in zip(got, want, strict=True):
+                    assert a.tobytes() == np.asarray(b, dtype=np.intp).tobytes(), (r, radius)
