@@ -252,6 +252,8 @@ def test_replica_cross_pairs_and_minimum_norms_are_per_replica():
     np.testing.assert_array_equal(replica_counts(a, n, reps), np.bincount(a // n, minlength=reps))
     with pytest.raises(ValueError, match="sorted"):
         replica_counts(a[::-1].copy(), n, reps)
+    with pytest.raises(ValueError, match="beyond"):
+        replica_counts(np.array([0, reps * n], dtype=np.intp), n, reps)
 
 
 def test_replica_draws_are_each_generators_own_stream():

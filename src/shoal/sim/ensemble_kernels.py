@@ -111,14 +111,13 @@ def replica_filter(positions, wi, wj, radius):
     oj = np.empty(wi.shape[0], dtype=np.intp)
     rel = np.empty((wi.shape[0], 3))
     w = 0
-    for k in range(wi.shape[0]):
+    for k in range(wi.shape[0]):  # branch-free: each pair written, kept where it is in
         a, b = wi[k], wj[k]
         dx, dy, dz = _delta(positions, a, b)
-        if dx * dx + dy * dy + dz * dz <= r2:
-            oi[w], oj[w] = a, b
-            rel[w, 0], rel[w, 1], rel[w, 2] = dx, dy, dz
-            w += 1
-    return oi[:w].copy(), oj[:w].copy(), rel[:w].copy()
+        oi[w], oj[w] = a, b
+        rel[w, 0], rel[w, 1], rel[w, 2] = dx, dy, dz
+        w += dx * dx + dy * dy + dz * dz <= r2
+    return oi[:w], oj[:w], rel[:w]
 
 
 @jit(inline="always")
@@ -199,12 +198,15 @@ def replica_counts(rows, n, reps):
     ``reps`` replicas of ``n`` agents, (R,) int64; raises if they are not sorted (the random
     draws of a step are split replica by replica in that order)."""
     out = np.zeros(reps, dtype=np.int64)
-    last = -1
+    r, lo, hi = 0, 0, n  # the replica of the last row and its rows lo..hi - 1
     for k in range(rows.shape[0]):
-        r = rows[k] // n
-        if r < last:
+        x = rows[k]
+        if x < lo:
             raise ValueError("rows are not sorted by replica")
-        last = r
+        while x >= hi:
+            r, lo, hi = r + 1, hi, hi + n
+        if r >= reps:
+            raise ValueError("rows beyond the last replica")
         out[r] += 1
     return out
 
