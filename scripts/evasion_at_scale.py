@@ -58,6 +58,19 @@ VARIANTS: dict[str, list[str]] = {
     "scale-rejoin": ["controller.rejoin=1.0", "controller.priority_guard=null"],
     "scale-rejoin-guard15": ["controller.rejoin=1.0", "controller.priority_guard=1.5"],
     "scale-rejoin-guard2": ["controller.rejoin=1.0", "controller.priority_guard=2.0"],
+    # rejoin whose pull never points at the interferer, for the chased (Active) agents too
+    "scale-rejoin-escape": [
+        "controller.rejoin=1.0",
+        "controller.rejoin_escape=true",
+        "controller.priority_guard=null",
+    ],
+    # ... and its pull only within what the acceleration budget leaves (rejoin_budget)
+    "scale-rejoin-escape-budget": [
+        "controller.rejoin=1.0",
+        "controller.rejoin_escape=true",
+        "controller.rejoin_budget=true",
+        "controller.priority_guard=null",
+    ],
     # the paper's model, pinned
     "paper": [
         "controller.separation_aggregation=mean",

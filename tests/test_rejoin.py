@@ -12,9 +12,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from shoal.boundary import Mode
 from shoal.onboard import controller, forces
 from shoal.onboard.controller import ControllerConfig
-from shoal.onboard.equations import REJOIN_TIME
+from shoal.onboard.equations import REJOIN_TIME, rejoin_aside
 from shoal.onboard.params import SwarmParams
 from shoal.sim.scenario import load_scenario
 from shoal.sim.simulate import Simulation, run, run_replicas
@@ -94,11 +95,81 @@ def test_the_controller_adds_the_pull_last_beside_the_budget():
     np.testing.assert_array_equal(out.force, pull)  # nothing else acts on a lone agent
 
 
+def test_the_escape_form_removes_only_the_part_towards_the_interferer():
+    q = (4.0, 0.0, 0.0)  # the nearest interferer, 4 m along +x
+    # towards it and aside: the part along +x goes, the aside part stays as it is
+    assert rejoin_aside(0.6, 0.8, 0.0, *q) == (0.0, 0.8, 0.0)
+    # away from it, or across it: unchanged
+    assert rejoin_aside(-0.6, 0.8, 0.0, *q) == (-0.6, 0.8, 0.0)
+    assert rejoin_aside(0.0, 1.0, 0.0, *q) == (0.0, 1.0, 0.0)
+    # no interferer detected: unchanged
+    assert rejoin_aside(0.6, 0.8, 0.0, 0.0, 0.0, 0.0) == (0.6, 0.8, 0.0)
+    gx, gy, gz = rejoin_aside(1.0, 1.0, 0.5, 1.0, 2.0, -2.0)  # oblique: orthogonal after
+    assert abs(gx * 1.0 + gy * 2.0 - gz * 2.0) < 1e-15
+
+
+def test_the_budget_form_takes_only_what_the_budget_leaves():
+    budget = 2.0
+    # room left: the whole pull
+    assert forces.rejoin_within(1.0, 0.0, 0.0, 0.0, 0.5, 0.0, budget) == (0.0, 0.5, 0.0)
+    # F_T already at the budget: nothing
+    assert forces.rejoin_within(0.0, 2.0, 0.0, 1.0, 0.0, 0.0, budget) == (0.0, 0.0, 0.0)
+    # in between: cut so that F_T + pull is at the budget exactly
+    gx, gy, gz = forces.rejoin_within(1.5, 0.0, 0.0, 0.0, 1.5, 0.0, budget)
+    assert gx == 0.0 and gz == 0.0 and 0.0 < gy < 1.5
+    assert np.hypot(1.5, gy) == pytest.approx(budget, rel=1e-12)
+
+
+def test_nearest_row_is_the_nearest_interferer():
+    rows = np.array([[5.0, 0.0, 0.0], [0.0, -3.0, 0.0], [0.0, 0.0, 4.0]])
+    assert forces.nearest_row(rows, 0, 3) == (0.0, -3.0, 0.0)
+    assert forces.nearest_row(rows, 2, 3) == (0.0, 0.0, 4.0)
+    assert forces.nearest_row(rows, 1, 1) == (0.0, 0.0, 0.0)  # no row: none detected
+
+
+def escaping_controller(escape):
+    """A scale-preset controller with rejoin that remembers neighbours towards +x, then is
+    lost (no neighbour) with an interferer 5 m away along +x (between it and them)."""
+    cfg = ControllerConfig(preset="scale", rejoin=1.0, rejoin_escape=escape)
+    ctrl = controller.SwarmController(0, SwarmParams(), cfg)
+    odo = controller.Odometry(np.zeros(3), np.array([-1.0, 0.0, 0.0]))
+    rel = np.array([[3.5, 0, 0], [3.5, 0.5, 0], [3.5, -0.5, 0]])
+    ctrl.step(odo, controller.Perception(
+        time=0.0, neighbor_ids=np.arange(1, 4), neighbor_positions=rel,
+        neighbor_velocities=np.zeros_like(rel), interferer_positions=np.zeros((0, 3)),
+    ), [])  # fmt: skip
+    out = ctrl.step(odo, controller.Perception(
+        time=0.1, neighbor_ids=np.zeros(0, dtype=np.int64), neighbor_positions=np.zeros((0, 3)),
+        interferer_positions=np.array([[5.0, 1.0, 0.0]]),
+    ), [])  # fmt: skip
+    return out
+
+
+def test_with_rejoin_escape_a_lost_active_agent_turns_aside_not_back():
+    plain = escaping_controller(False)
+    assert plain.mode == Mode.ACTIVE and "rejoin" not in plain.terms  # keeps its escape
+    out = escaping_controller(True)
+    assert out.mode == Mode.ACTIVE
+    pull = out.terms["rejoin"]
+    q = np.array([5.0, 1.0, 0.0])
+    # the remembered way back (+x, through the interferer) is cut to its part across it
+    assert abs(pull @ q) < 1e-12 and np.linalg.norm(pull) > 0.1
+    np.testing.assert_allclose(out.force, plain.force + pull)
+
+
 REJOIN = ["controller.rejoin=1.0", "controller.rejoin_neighbors=8"]
 
 
 def test_both_engines_run_rejoin_bit_for_bit():
     engines_agree_on(REJOIN)
+
+
+def test_both_engines_run_rejoin_escape_bit_for_bit():
+    engines_agree_on([*REJOIN, "controller.rejoin_escape=true"])
+
+
+def test_both_engines_run_rejoin_within_the_budget_bit_for_bit():
+    engines_agree_on([*REJOIN, "controller.rejoin_escape=true", "controller.rejoin_budget=true"])
 
 
 @pytest.mark.parametrize(
@@ -108,6 +179,8 @@ def test_both_engines_run_rejoin_bit_for_bit():
         ("controller.rejoin_neighbors=0", "rejoin_neighbors"),
         ("controller.rejoin_neighbors=abc", "rejoin_neighbors"),
         ("controller.rejoin_speed=0", "rejoin_speed"),
+        ("controller.rejoin_escape=maybe", "rejoin_escape"),
+        ("controller.rejoin_budget=maybe", "rejoin_budget"),
     ],
 )
 def test_bad_rejoin_values_are_one_line_naming_the_field(override, field):

@@ -93,6 +93,8 @@ PRESETS: dict[str, dict[str, object]] = {
         "separation_braking_deadband_kind": "subtract",
         "anticipation": None,
         "rejoin": None,
+        "rejoin_escape": False,
+        "rejoin_budget": False,
         "priority_guard": None,
     },
     "scale": {
@@ -105,6 +107,8 @@ PRESETS: dict[str, dict[str, object]] = {
         "separation_braking_deadband_kind": "subtract",
         "anticipation": None,
         "rejoin": None,
+        "rejoin_escape": False,
+        "rejoin_budget": False,
         "priority_guard": None,
     },
 }
@@ -288,6 +292,21 @@ class ControllerConfig(ConfigModel):
         "at least as many it remembers the direction to them [-]",
     )  # fmt: skip
 
+    rejoin_escape: bool = Field(
+        False,
+        description="with rejoin: a lost Active agent rejoins too, and in every mode the pull "
+        "loses its part towards the nearest detected interferer (shoal.onboard.equations."
+        "rejoin_aside), so it turns the agent aside without slowing its escape; false: an "
+        "Active agent keeps its escape alone",
+    )  # fmt: skip
+
+    rejoin_budget: bool = Field(
+        False,
+        description="with rejoin and separation_priority: the pull takes only what the "
+        "acceleration budget leaves after F_T (shoal.onboard.forces.rejoin_within), never "
+        "acceleration from separation or escape; false: added beyond the budget",
+    )  # fmt: skip
+
     @model_validator(mode="before")
     @classmethod
     def _apply_preset(cls, data: Any) -> Any:
@@ -414,11 +433,15 @@ def mode_forces(
     return terms
 
 
-def rejoin_args(cfg: ControllerConfig) -> tuple[float, int, float] | None:
-    """``(gain, n_min, speed)`` of the rejoin option, None when it is off."""
+def rejoin_args(cfg: ControllerConfig, k_pa: float) -> tuple[float, int, float, bool, float] | None:
+    """``(gain, n_min, speed, escape, budget)`` of the rejoin option, None when it is off;
+    ``budget`` the force budget of ``rejoin_budget`` (``a_B / k_pa``), 0 without one."""
     if cfg.rejoin is None:
         return None
-    return cfg.rejoin, cfg.rejoin_neighbors, cfg.rejoin_speed
+    budget = 0.0
+    if cfg.rejoin_budget and cfg.separation_priority is not None:
+        budget = cfg.separation_priority / k_pa
+    return cfg.rejoin, cfg.rejoin_neighbors, cfg.rejoin_speed, cfg.rejoin_escape, budget
 
 
 def anticipation_args(cfg: ControllerConfig) -> tuple[float, ...] | None:
@@ -637,14 +660,18 @@ class SwarmController(Controller):
             # adds it): the budget never cuts it
             terms["anticipation"] = -forces.anticipation_sum(rel, vel - own_vel, *ttc)
             total = total + terms["anticipation"]
-        rejoin = rejoin_args(cfg)
+        rejoin = rejoin_args(cfg, p.k_pa)
         if rejoin is not None:
             # after the budget and anticipation (as the batch engine adds it)
-            gain, n_min, speed = rejoin
+            gain, n_min, speed, escape, within = rejoin
             acted, pull = forces.rejoin_step(
-                own_vel, np.ascontiguousarray(rel), mode != Mode.ACTIVE, n_min, self._rejoin,
-                float(perception.time), gain, speed,
+                own_vel, np.ascontiguousarray(rel), escape or mode != Mode.ACTIVE, n_min,
+                self._rejoin, float(perception.time), gain, speed,
             )  # fmt: skip
+            if acted and escape:
+                pull = forces.rejoin_away(pull, np.ascontiguousarray(intr))
+            if acted and within > 0.0:
+                pull = np.array(forces.rejoin_within(*total, *pull, within))
             if acted:
                 terms["rejoin"] = pull
                 total = total + pull

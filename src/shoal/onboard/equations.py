@@ -20,6 +20,7 @@ function                          paper                                        r
 :func:`ttc_row`                   one neighbour row of the anticipatory term     (3 floats)
 :func:`rejoin_pull`               the pull of a lost agent to its remembered      (3 floats)
                                   neighbours
+:func:`rejoin_aside`              that pull less its part towards an interferer   (3 floats)
 :func:`desired_axis`              eq. desiredPosition, one axis                m
 ================================  ===========================================  ==============
 
@@ -58,6 +59,7 @@ __all__ = [
     "norm3",
     "radial_scaled",
     "radial_term",
+    "rejoin_aside",
     "rejoin_pull",
     "rsqrt",
     "separation_inner",
@@ -314,3 +316,21 @@ def rejoin_pull(vx, vy, vz, hx, hy, hz, gain, speed):
         c = gain / fn
         return c * fx, c * fy, c * fz
     return fx, fy, fz
+
+
+@jit(inline="always")
+def rejoin_aside(gx, gy, gz, qx, qy, qz):
+    """The rejoining pull ``g`` (:func:`rejoin_pull`) less its part towards an interferer
+    (the option ``controller.rejoin_escape``), 3 floats: ``q`` is the relative position
+    (m) of the nearest interferer the agent detects (zero: none). Where ``g . q > 0`` the
+    component ``(g . q / |q|^2) q`` is removed, so the pull turns the agent aside and never
+    slows its flight from the interferer; otherwise ``g`` is returned as it is. Scalar IEEE
+    operations in a fixed order, called by both engines."""
+    qq = qx * qx + qy * qy + qz * qz
+    if qq == 0.0:
+        return gx, gy, gz
+    t = gx * qx + gy * qy + gz * qz
+    if t <= 0.0:
+        return gx, gy, gz
+    c = t / qq
+    return gx - c * qx, gy - c * qy, gz - c * qz

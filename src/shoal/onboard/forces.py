@@ -38,6 +38,7 @@ from shoal.onboard.equations import (
     following_zeta,
     norm3,
     radial_term,
+    rejoin_aside,
     rejoin_pull,
     separation_kappa,
     ttc_row,
@@ -60,11 +61,14 @@ __all__ = [
     "following_force",
     "following_magnitude",
     "nearest_distance",
+    "nearest_row",
     "radial_mean",
     "radial_sum",
+    "rejoin_away",
     "rejoin_memory",
     "rejoin_step",
     "rejoin_sums",
+    "rejoin_within",
     "separation_first",
     "separation_force",
     "separation_magnitude",
@@ -418,6 +422,29 @@ def nearest_distance(rel):
     return d
 
 
+@jit
+def nearest_row(rel, k0, k1):
+    """The row of ``rel`` (P, 3) among ``k0 .. k1 - 1`` with the smallest norm (the first of
+    equal ones; :func:`shoal.onboard.equations.norm3`), as 3 floats; zeros when there is none.
+    The ``rejoin_escape`` option's nearest detected interferer, on both engines."""
+    best, qx, qy, qz = np.inf, 0.0, 0.0, 0.0
+    for k in range(k0, k1):
+        dk = norm3(rel[k, 0], rel[k, 1], rel[k, 2])
+        if dk < best:
+            best, qx, qy, qz = dk, rel[k, 0], rel[k, 1], rel[k, 2]
+    return qx, qy, qz
+
+
+@jit
+def rejoin_away(pull, interferer_rel):
+    """One agent's rejoining ``pull`` (3,) less its part towards the nearest of its detected
+    interferers ``interferer_rel`` (M, 3) m (:func:`shoal.onboard.equations.rejoin_aside`;
+    the option ``controller.rejoin_escape``), (3,)."""
+    qx, qy, qz = nearest_row(interferer_rel, 0, interferer_rel.shape[0])
+    gx, gy, gz = rejoin_aside(pull[0], pull[1], pull[2], qx, qy, qz)
+    return np.array([gx, gy, gz])
+
+
 def rejoin_memory() -> Array:
     """A fresh memory of the rejoin option (:func:`rejoin_step`), (4,): the unit direction
     to the neighbours last seen (3) and the time (s, NaN: none yet)."""
@@ -470,6 +497,21 @@ def _reach(ax, ay, az, rx, ry, rz, budget):
     ar = ax * rx + ay * ry + az * rz
     aa = ax * ax + ay * ay + az * az
     return (-ar + np.sqrt(ar * ar - rr * (aa - budget * budget))) / rr
+
+
+@jit
+def rejoin_within(tx, ty, tz, gx, gy, gz, budget):
+    """The rejoining pull ``g`` cut to what the acceleration budget leaves after the agent's
+    F_T ``t`` (the option ``controller.rejoin_budget``; ``budget = a_B / k_pa`` as
+    :func:`separation_first` takes it), 3 floats: ``g`` when ``|t + g| <= budget``, nothing
+    when ``|t| >= budget``, else ``lambda g`` with ``|t + lambda g| = budget``. The pull never
+    takes acceleration from separation or escape. Both engines call this one function."""
+    if norm3(tx, ty, tz) >= budget:
+        return 0.0, 0.0, 0.0
+    if norm3(tx + gx, ty + gy, tz + gz) <= budget:
+        return gx, gy, gz
+    lam = _reach(tx, ty, tz, gx, gy, gz, budget)
+    return lam * gx, lam * gy, lam * gz
 
 
 @jit

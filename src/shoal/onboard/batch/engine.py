@@ -158,7 +158,6 @@ class BatchController:
             srel = np.ascontiguousarray(obs.obstacle_rel, dtype=np.float64).reshape(-1, 3)
         else:
             static = False
-        rejoin = rejoin_args(cfg)
         parts = []
         for a, b, prm, sets, desired_k, k_pa in self._rows:
             whole = a == 0 and b == n
@@ -176,12 +175,13 @@ class BatchController:
                 *(anticipation_args(cfg) or (0.0, 1.0, 1.0, 0.1, 0.0)),
                 cfg.priority_guard or 0.0,
             )  # fmt: skip
+            rejoin = rejoin_args(cfg, k_pa)
             if rejoin is not None:  # after the budget and anticipation, as the reference
-                gain, n_min, speed = rejoin
+                gain, n_min, speed, escape, within = rejoin
                 rejoin_forces(
                     pos[a:b], vel[a:b], modes[a:b], o - o[0], rel[ro], total, desired,
                     self.rejoin_memory[a:b], time, prm.neighbor_radius, n_min, gain, speed,
-                    *desired_k,
+                    *desired_k, escape, i - i[0], irel[ri], within,
                 )  # fmt: skip
             if static:
                 s = s_start if whole else s_start[a : b + 1]

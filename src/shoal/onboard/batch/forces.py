@@ -38,6 +38,7 @@ from shoal.onboard.equations import (
     norm3,
     radial_scaled,
     radial_term,
+    rejoin_aside,
     rsqrt,
     separation_inner,
     separation_kappa,
@@ -49,7 +50,9 @@ from shoal.onboard.equations import (
 from shoal.onboard.forces import (
     braking_distance,
     escape_is_larger,
+    nearest_row,
     rejoin_sums,
+    rejoin_within,
     separation_first,
 )
 from shoal.onboard.params import CohesionParams, SeparationParams, SwarmParams
@@ -440,7 +443,7 @@ def mode_forces(
 @jit(parallel=True, size_arg=0)
 def rejoin_forces(
     pos, vel, modes, o_start, rel, total, desired, memory, time, r_b, n_min, gain, speed, dt,
-    c, dt2,
+    c, dt2, escape, i_start, irel, within,
 ):  # fmt: skip
     """The rejoin option (``controller.rejoin``): each agent's
     :func:`shoal.onboard.forces.rejoin_sums` over its neighbour rows inside r_B, in row
@@ -451,7 +454,11 @@ def rejoin_forces(
     output, updated; ``memory`` (N, 4) each agent's
     :func:`shoal.onboard.forces.rejoin_memory`, updated; ``time`` s; ``r_b`` m; ``n_min``,
     ``gain`` m/s^2, ``speed`` m/s the option's values; ``dt, c, dt2``
-    :func:`shoal.onboard.forces.desired_coefficients`.
+    :func:`shoal.onboard.forces.desired_coefficients`; ``escape`` the option
+    ``rejoin_escape`` (Active agents rejoin too, the pull less its part towards the nearest
+    interferer row of ``i_start``, ``irel``, as :func:`mode_forces` takes them:
+    :func:`shoal.onboard.equations.rejoin_aside`); ``within`` the force budget of
+    ``rejoin_budget`` (:func:`shoal.onboard.forces.rejoin_within`), 0: none.
     """
     n = pos.shape[0]
     for a in prange(n):
@@ -463,9 +470,14 @@ def rejoin_forces(
                 cnt += 1
                 sx, sy, sz = sx + rx, sy + ry, sz + rz
         acted, gx, gy, gz = rejoin_sums(
-            cnt, sx, sy, sz, vel[a, 0], vel[a, 1], vel[a, 2], modes[a] != _ACTIVE, n_min,
-            memory[a], time, gain, speed,
+            cnt, sx, sy, sz, vel[a, 0], vel[a, 1], vel[a, 2], escape or modes[a] != _ACTIVE,
+            n_min, memory[a], time, gain, speed,
         )  # fmt: skip
+        if acted and escape:
+            qx, qy, qz = nearest_row(irel, i_start[a], i_start[a + 1])
+            gx, gy, gz = rejoin_aside(gx, gy, gz, qx, qy, qz)
+        if acted and within > 0.0:
+            gx, gy, gz = rejoin_within(total[a, 0], total[a, 1], total[a, 2], gx, gy, gz, within)
         if acted:
             tx, ty, tz = total[a, 0] + gx, total[a, 1] + gy, total[a, 2] + gz
             total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
