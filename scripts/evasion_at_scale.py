@@ -27,6 +27,8 @@ from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from shoal.boundary import Mode, row_starts
@@ -64,7 +66,15 @@ VARIANTS: dict[str, list[str]] = {
         "controller.rejoin_escape=true",
         "controller.priority_guard=null",
     ],
-    # ... and its pull only within what the acceleration budget leaves (rejoin_budget)
+    # rejoin (not Active) with its pull only within what the acceleration budget leaves
+    "scale-rejoin-budget": [
+        "controller.rejoin=1.0",
+        "controller.rejoin_budget=true",
+        "controller.priority_guard=null",
+    ],
+    # the Passive cohesion twice as stiff as the scale preset's (four times the Normal gains)
+    "scale-passive-cohesion4": ["params.passive.cohesion.k1=0.8", "params.passive.cohesion.k2=1.6"],
+    # ... and rejoin_escape with its pull only within what the budget leaves (rejoin_budget)
     "scale-rejoin-escape-budget": [
         "controller.rejoin=1.0",
         "controller.rejoin_escape=true",
@@ -467,6 +477,72 @@ class PairTrace(Metric):
         return {"trace_rows": self.rows}
 
 
+class Away(Metric):
+    """Who ends away from the main group, and how (``--away``).
+
+    Every 0.5 s, for each agent outside the largest group (the graph of pairs closer than
+    the group radius r_B, true positions, as the ``scale`` metric's): its mode, the agents
+    within r_B of it, its distance to the nearest agent of the main group and to the nearest
+    interferer, its speed. The summary ``away_final`` lists the agents away at the last of
+    those times, each with that state at the end and at ``left``, the first time of the
+    stretch of samples, running to the end, in which it was away. Summary key
+    ``away_final``, and ``away_modes``: the swarm's count of Normal, Active and Passive
+    agents at the end.
+    """
+
+    name = "away"
+    series: ClassVar[dict] = {"away_agents": np.int64}
+    radius = 8.0
+
+    def __init__(self, n_agents, config):
+        super().__init__(n_agents, config)
+        self.samples = []
+
+    def update(self, record):
+        t = float(record.time)
+        if abs(2 * t - round(2 * t)) > 1e-6:
+            return (0,)
+        pos = np.asarray(record.positions, dtype=float)
+        n = len(pos)
+        tree = cKDTree(pos)
+        pairs = tree.query_pairs(self.radius * (1 - 1e-12), output_type="ndarray")
+        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        _, label = connected_components(graph, directed=False)
+        main = np.bincount(label).argmax()
+        away = np.flatnonzero(label != main)
+        intr = np.asarray(record.interferer_positions, dtype=float).reshape(-1, 3)
+        main_tree = cKDTree(pos[label == main])
+        state = {}
+        for a in away:
+            d_main, _ = main_tree.query(pos[a])
+            d_int = float(np.min(np.linalg.norm(intr - pos[a], axis=1))) if len(intr) else None
+            state[int(a)] = dict(
+                mode=Mode(int(record.modes[a])).name.lower(),
+                neighbours=len(tree.query_ball_point(pos[a], self.radius)) - 1,
+                d_main=round(float(d_main), 1),
+                d_interferer=None if d_int is None else round(d_int, 1),
+                speed=round(float(np.linalg.norm(record.velocities[a])), 2),
+            )
+        modes = np.bincount(np.asarray(record.modes, dtype=int), minlength=3)
+        self.samples.append((t, [int(m) for m in modes], state))
+        return (len(away),)
+
+    def summary(self, series):
+        if not self.samples:
+            return {"away_final": [], "away_modes": None}
+        t_end, modes, last = self.samples[-1]
+        out = []
+        for a, end in last.items():
+            left = (t_end, end)
+            for t, _, state in reversed(self.samples):
+                if a not in state:
+                    break
+                left = (t, state[a])
+            out.append({"agent": a, "end": end, "left": left[0], "at_left": left[1]})
+        return {"away_final": out, "away_modes": dict(zip(("normal", "active", "passive"),
+                                                          modes, strict=True))}  # fmt: skip
+
+
 def trace_metric(params, radius, pair=None):
     """Register :class:`PairTrace` bound to a run's parameters, a radius (m), a pair or None."""
     PairTrace.params = params
@@ -538,6 +614,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--figure", type=Path, default=None, help="bar chart of the table")
     ap.add_argument("--crowding", action="store_true", help="the per-step decomposition")
     ap.add_argument(
+        "--away", action="store_true",
+        help="who ends away from the main group and how (the Away metric, away_* keys)",
+    )  # fmt: skip
+    ap.add_argument(
         "--trace", type=float, default=None, metavar="R",
         help="trace every pair closer than R m at each step (PairTrace) into --trace-json",
     )  # fmt: skip
@@ -600,6 +680,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.trace is not None:
             trace_metric(base.params, args.trace, args.trace_pair)
             plugins.append("pairtrace")
+        if args.away:
+            METRICS[Away.name] = Away
+            plugins.append("away")
         if len(plugins) > 1:
             extra = [*extra, f"record.metrics=[{','.join(plugins)}]"]
         sc = scenario_for(n, seed, args.duration, args.outside, extra, **where)
@@ -612,7 +695,7 @@ def main(argv: list[str] | None = None) -> int:
         for k in ("closest_p05", "closest_p50", "interferer_p01", "regroup_time",
                   "near_contacts", "final_groups", "t_e", "t_d"):  # fmt: skip
             row[k] = m.get(k)
-        row.update({k: v for k, v in m.items() if k.startswith("crowd_")})
+        row.update({k: v for k, v in m.items() if k.startswith(("crowd_", "away_"))})
         if args.trace is not None:
             traced = {"n": n, "variant": name, "seed": seed, "rows": m["trace_rows"]}
             tj = args.trace_json
