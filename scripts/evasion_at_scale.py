@@ -72,6 +72,8 @@ VARIANTS: dict[str, list[str]] = {
         "controller.rejoin_budget=true",
         "controller.priority_guard=null",
     ],
+    # the escape turned level at and below 1 m altitude (controller.escape_floor; 3-D)
+    "scale-escape-floor1": ["controller.escape_floor=1.0"],
     # the Passive cohesion twice as stiff as the scale preset's (four times the Normal gains)
     "scale-passive-cohesion4": ["params.passive.cohesion.k1=0.8", "params.passive.cohesion.k2=1.6"],
     # ... and rejoin_escape with its pull only within what the budget leaves (rejoin_budget)
@@ -543,6 +545,48 @@ class Away(Metric):
                                                           modes, strict=True))}  # fmt: skip
 
 
+class Capture(Metric):
+    """Every step at which an agent is closer than :attr:`radius` (m) to an interferer
+    (``--capture R``): time s, agent, distance m, the agent's and the interferer's altitude
+    z m, the agent's mode, speed and vertical speed (m/s), the agents within l + d_max =
+    3.5 m of it, and the interferer's speed. True states. Summary key ``capture_rows``.
+    """
+
+    name = "capture"
+    series: ClassVar[dict] = {"capture_steps": np.int64}
+    radius = 2.0
+
+    def __init__(self, n_agents, config):
+        super().__init__(n_agents, config)
+        self.rows = []
+
+    def update(self, record):
+        pos = np.asarray(record.positions, dtype=float)
+        ip = np.asarray(record.interferer_positions, dtype=float).reshape(-1, 3)
+        iv = np.asarray(record.interferer_velocities, dtype=float).reshape(-1, 3)
+        if len(ip) == 0:
+            return (0,)
+        tree = cKDTree(pos)
+        hits = 0
+        for q, point in enumerate(ip):
+            for a in tree.query_ball_point(point, self.radius):
+                v = record.velocities[a]
+                self.rows.append(dict(
+                    t=float(record.time), agent=int(a),
+                    d=round(float(np.linalg.norm(pos[a] - point)), 3),
+                    z=round(float(pos[a, 2]), 2), z_interferer=round(float(point[2]), 2),
+                    mode=Mode(int(record.modes[a])).name.lower(),
+                    speed=round(float(np.linalg.norm(v)), 2), vz=round(float(v[2]), 2),
+                    near=len(tree.query_ball_point(pos[a], 3.5)) - 1,
+                    interferer_speed=round(float(np.linalg.norm(iv[q])), 2),
+                ))  # fmt: skip
+                hits += 1
+        return (hits,)
+
+    def summary(self, series):
+        return {"capture_rows": self.rows}
+
+
 def trace_metric(params, radius, pair=None):
     """Register :class:`PairTrace` bound to a run's parameters, a radius (m), a pair or None."""
     PairTrace.params = params
@@ -614,6 +658,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--figure", type=Path, default=None, help="bar chart of the table")
     ap.add_argument("--crowding", action="store_true", help="the per-step decomposition")
     ap.add_argument(
+        "--capture", type=float, default=None, metavar="R",
+        help="every step an agent is closer than R m to an interferer (capture_rows)",
+    )  # fmt: skip
+    ap.add_argument(
         "--away", action="store_true",
         help="who ends away from the main group and how (the Away metric, away_* keys)",
     )  # fmt: skip
@@ -683,6 +731,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.away:
             METRICS[Away.name] = Away
             plugins.append("away")
+        if args.capture is not None:
+            Capture.radius = args.capture
+            METRICS[Capture.name] = Capture
+            plugins.append("capture")
         if len(plugins) > 1:
             extra = [*extra, f"record.metrics=[{','.join(plugins)}]"]
         sc = scenario_for(n, seed, args.duration, args.outside, extra, **where)
@@ -695,7 +747,7 @@ def main(argv: list[str] | None = None) -> int:
         for k in ("closest_p05", "closest_p50", "interferer_p01", "regroup_time",
                   "near_contacts", "final_groups", "t_e", "t_d"):  # fmt: skip
             row[k] = m.get(k)
-        row.update({k: v for k, v in m.items() if k.startswith(("crowd_", "away_"))})
+        row.update({k: v for k, v in m.items() if k.startswith(("crowd_", "away_", "capture_"))})
         if args.trace is not None:
             traced = {"n": n, "variant": name, "seed": seed, "rows": m["trace_rows"]}
             tj = args.trace_json

@@ -47,7 +47,7 @@ from shoal.onboard.contract import (
     clean_perception,
     own_state_fault,
 )
-from shoal.onboard.equations import slide_row
+from shoal.onboard.equations import escape_level, slide_row
 from shoal.onboard.estimation import EstimatorParams, NeighborVelocityEstimator
 from shoal.onboard.implicit import ImplicitConfig, ImplicitRules
 from shoal.onboard.params import SeparationParams, SwarmParams
@@ -95,6 +95,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "rejoin": None,
         "rejoin_escape": False,
         "rejoin_budget": False,
+        "escape_floor": None,
         "priority_guard": None,
     },
     "scale": {
@@ -109,6 +110,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "rejoin": None,
         "rejoin_escape": False,
         "rejoin_budget": False,
+        "escape_floor": None,
         "priority_guard": None,
     },
 }
@@ -305,6 +307,15 @@ class ControllerConfig(ConfigModel):
         description="with rejoin and separation_priority: the pull takes only what the "
         "acceleration budget leaves after F_T (shoal.onboard.forces.rejoin_within), never "
         "acceleration from separation or escape; false: added beyond the budget",
+    )  # fmt: skip
+
+    escape_floor: float | None = Field(
+        None, ge=-1e6, le=1e6,
+        description="the altitude [m] (own odometry z) at or below which an Active agent's "
+        "escape, where it points downwards, is turned level at the same norm "
+        "(shoal.onboard.equations.escape_level): near the ground the world stops the "
+        "downward part, so a pursuer diving from above would leave the agent a slow "
+        "escape; None: off",
     )  # fmt: skip
 
     @model_validator(mode="before")
@@ -643,6 +654,9 @@ class SwarmController(Controller):
             cfg.separation_braking_deadband, braking_reaction=cfg.separation_braking_reaction,
             braking_quadrature=cfg.separation_braking_deadband_kind == "quadrature",
         )  # fmt: skip
+        floor = cfg.escape_floor
+        if "escape" in terms and floor is not None and own_pos[2] <= floor:
+            terms["escape"] = np.array(escape_level(*terms["escape"]))
         total = np.sum(list(terms.values()), axis=0)
         if cfg.separation_priority is not None:
             s, e = terms["separation"], terms.get("escape", np.zeros(3))

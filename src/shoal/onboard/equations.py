@@ -21,6 +21,7 @@ function                          paper                                        r
 :func:`rejoin_pull`               the pull of a lost agent to its remembered      (3 floats)
                                   neighbours
 :func:`rejoin_aside`              that pull less its part towards an interferer   (3 floats)
+:func:`escape_level`              the escape turned level above the ground        (3 floats)
 :func:`desired_axis`              eq. desiredPosition, one axis                m
 ================================  ===========================================  ==============
 
@@ -53,6 +54,7 @@ __all__ = [
     "cohesion_log_arg",
     "cohesion_near",
     "desired_axis",
+    "escape_level",
     "escape_sigma",
     "following_zeta",
     "min_row_norm",
@@ -334,3 +336,20 @@ def rejoin_aside(gx, gy, gz, qx, qy, qz):
         return gx, gy, gz
     c = t / qq
     return gx - c * qx, gy - c * qy, gz - c * qz
+
+
+@jit(inline="always")
+def escape_level(ex, ey, ez):
+    """The escape force ``E`` of an agent near the ground (the option
+    ``controller.escape_floor``), 3 floats: where it points downwards (``ez < 0``), into a
+    ground that would stop that part of it, it is turned level at the same norm, along its
+    horizontal part; otherwise (or with no horizontal part: an interferer straight above)
+    ``E`` is returned as it is. Scalar IEEE operations in a fixed order, called by both
+    engines."""
+    if not ez < 0.0:
+        return ex, ey, ez
+    h = np.sqrt(ex * ex + ey * ey)
+    if h == 0.0:
+        return ex, ey, ez
+    g = norm3(ex, ey, ez) / h
+    return ex * g, ey * g, 0.0

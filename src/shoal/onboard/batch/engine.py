@@ -173,7 +173,8 @@ class BatchController:
                 cfg.priority_first == "larger",
                 cfg.separation_braking_deadband_kind == "quadrature",
                 *(anticipation_args(cfg) or (0.0, 1.0, 1.0, 0.1, 0.0)),
-                cfg.priority_guard or 0.0,
+                cfg.priority_guard or 0.0, cfg.escape_floor is not None,
+                0.0 if cfg.escape_floor is None else cfg.escape_floor,
             )  # fmt: skip
             rejoin = rejoin_args(cfg, k_pa)
             if rejoin is not None:  # after the budget and anticipation, as the reference

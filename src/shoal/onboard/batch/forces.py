@@ -33,6 +33,7 @@ from shoal.onboard.equations import (
     cohesion_log_arg,
     cohesion_near,
     desired_axis,
+    escape_level,
     escape_sigma,
     following_zeta,
     norm3,
@@ -171,7 +172,7 @@ def mode_forces(
     coh, pcoh, sep, psep, obst, pobst, obstacles, dt, c, dt2, parts,
     sep_sum=False, budget=0.0, brake=0.0, deadband=0.0, escape_first=False, reaction=0.0,
     larger_first=False, quadrature=False, ttc_gain=0.0, ttc_horizon=1.0, ttc_radius=1.0,
-    ttc_min=0.1, ttc_deadband=0.0, guard=0.0,
+    ttc_min=0.1, ttc_deadband=0.0, guard=0.0, floor_on=False, floor=0.0,
 ):  # fmt: skip
     """Total force F_T of every agent and its desired position (eq. desiredPosition).
 
@@ -232,6 +233,10 @@ def mode_forces(
     guard : float
         ``controller.priority_guard`` (m), 0: off; otherwise with ``escape_first`` an agent
         whose nearest neighbour row inside r_B is nearer keeps separation whole first.
+    floor_on, floor : bool, float
+        ``controller.escape_floor`` (on, its altitude m): an Active agent at or below it
+        has its escape turned level where it points down
+        (:func:`shoal.onboard.equations.escape_level`).
 
     Returns
     -------
@@ -406,6 +411,9 @@ def mode_forces(
                         ex, ey, ez = ex + ux, ey + uy, ez + uz
                     if m > 0:
                         ex, ey, ez = ex / m, ey / m, ez / m
+                    if floor_on and pos[a, 2] <= floor:  # the escape_floor option
+                        ux, uy, uz = escape_level(-ex, -ey, -ez)
+                        ex, ey, ez = -ux, -uy, -uz
                 if nb > 0:
                     cx, cy, cz = cx / nb, cy / nb, cz / nb
                     ax, ay, az = k_a * (ax / nb), k_a * (ay / nb), k_a * (az / nb)
