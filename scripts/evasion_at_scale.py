@@ -402,7 +402,15 @@ class Crowding(Metric):
         return out
 
 
-class PairTrace(Metric):
+class _Rows(Metric):
+    """A metric that collects rows (``self.rows``) over the run."""
+
+    def __init__(self, n_agents, config):
+        super().__init__(n_agents, config)
+        self.rows = []
+
+
+class PairTrace(_Rows):
     """Every step of every pair closer than :attr:`radius` (m): the per-pair trace.
 
     One row per (step, pair i < j): time s, ``i``, ``j``, true distance ``d`` m, the modes,
@@ -421,10 +429,6 @@ class PairTrace(Metric):
     params = None
     radius = 1.0
     pair = None
-
-    def __init__(self, n_agents, config):
-        super().__init__(n_agents, config)
-        self.rows = []
 
     def update(self, record):
         pos, modes, obs = record.positions, record.modes, record.observations
@@ -479,7 +483,7 @@ class PairTrace(Metric):
         return {"trace_rows": self.rows}
 
 
-class Away(Metric):
+class Away(_Rows):
     """Who ends away from the main group, and how (``--away``).
 
     Every 0.5 s, for each agent outside the largest group (the graph of pairs closer than
@@ -495,10 +499,6 @@ class Away(Metric):
     name = "away"
     series: ClassVar[dict] = {"away_agents": np.int64}
     radius = 8.0
-
-    def __init__(self, n_agents, config):
-        super().__init__(n_agents, config)
-        self.samples = []
 
     def update(self, record):
         t = float(record.time)
@@ -526,17 +526,17 @@ class Away(Metric):
                 speed=round(float(np.linalg.norm(record.velocities[a])), 2),
             )
         modes = np.bincount(np.asarray(record.modes, dtype=int), minlength=3)
-        self.samples.append((t, [int(m) for m in modes], state))
+        self.rows.append((t, [int(m) for m in modes], state))
         return (len(away),)
 
     def summary(self, series):
-        if not self.samples:
+        if not self.rows:
             return {"away_final": [], "away_modes": None}
-        t_end, modes, last = self.samples[-1]
+        t_end, modes, last = self.rows[-1]
         out = []
         for a, end in last.items():
             left = (t_end, end)
-            for t, _, state in reversed(self.samples):
+            for t, _, state in reversed(self.rows):
                 if a not in state:
                     break
                 left = (t, state[a])
@@ -545,7 +545,7 @@ class Away(Metric):
                                                           modes, strict=True))}  # fmt: skip
 
 
-class Capture(Metric):
+class Capture(_Rows):
     """Every step at which an agent is closer than :attr:`radius` (m) to an interferer
     (``--capture R``): time s, agent, distance m, the agent's and the interferer's altitude
     z m, the agent's mode, speed and vertical speed (m/s), the agents within l + d_max =
@@ -555,10 +555,6 @@ class Capture(Metric):
     name = "capture"
     series: ClassVar[dict] = {"capture_steps": np.int64}
     radius = 2.0
-
-    def __init__(self, n_agents, config):
-        super().__init__(n_agents, config)
-        self.rows = []
 
     def update(self, record):
         pos = np.asarray(record.positions, dtype=float)

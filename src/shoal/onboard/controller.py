@@ -110,7 +110,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "rejoin": None,
         "rejoin_escape": False,
         "rejoin_budget": False,
-        "escape_floor": None,
+        "escape_floor": 1.0,
         "priority_guard": None,
     },
 }
@@ -134,7 +134,8 @@ class ControllerConfig(ConfigModel):
         description="named model preset: 'paper', the paper's model (the defaults); 'scale', "
         "the option set measured best at keeping large swarms out of contact (speed-dependent "
         "spacing b = 3 m/s^2 with a 1 m/s deadband, an acceleration budget of 2 m/s^2 with "
-        "escape kept whole first; docs/evasion-at-scale.md). It sets the model-option fields "
+        "escape kept whole first, the escape turned level at and below 1 m altitude; "
+        "docs/evasion-at-scale.md). It sets the model-option fields "
         "it lists (shoal.onboard.controller.PRESETS); a field given beside it wins [-]",
     )
     control_period: float = Field(
