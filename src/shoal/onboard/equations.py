@@ -20,6 +20,8 @@ function                          paper                                        r
 :func:`ttc_row`                   one neighbour row of the anticipatory term     (3 floats)
 :func:`rejoin_pull`               the pull of a lost agent to its remembered      (3 floats)
                                   neighbours
+:func:`rejoin_aside`              that pull less its part towards an interferer   (3 floats)
+:func:`escape_level`              the escape turned level above the ground        (3 floats)
 :func:`desired_axis`              eq. desiredPosition, one axis                m
 ================================  ===========================================  ==============
 
@@ -52,12 +54,14 @@ __all__ = [
     "cohesion_log_arg",
     "cohesion_near",
     "desired_axis",
+    "escape_level",
     "escape_sigma",
     "following_zeta",
     "min_row_norm",
     "norm3",
     "radial_scaled",
     "radial_term",
+    "rejoin_aside",
     "rejoin_pull",
     "rsqrt",
     "separation_inner",
@@ -314,3 +318,38 @@ def rejoin_pull(vx, vy, vz, hx, hy, hz, gain, speed):
         c = gain / fn
         return c * fx, c * fy, c * fz
     return fx, fy, fz
+
+
+@jit(inline="always")
+def rejoin_aside(gx, gy, gz, qx, qy, qz):
+    """The rejoining pull ``g`` (:func:`rejoin_pull`) less its part towards an interferer
+    (the option ``controller.rejoin_escape``), 3 floats: ``q`` is the relative position
+    (m) of the nearest interferer the agent detects (zero: none). Where ``g . q > 0`` the
+    component ``(g . q / |q|^2) q`` is removed, so the pull turns the agent aside and never
+    slows its flight from the interferer; otherwise ``g`` is returned as it is. Scalar IEEE
+    operations in a fixed order, called by both engines."""
+    qq = qx * qx + qy * qy + qz * qz
+    if qq == 0.0:
+        return gx, gy, gz
+    t = gx * qx + gy * qy + gz * qz
+    if t <= 0.0:
+        return gx, gy, gz
+    c = t / qq
+    return gx - c * qx, gy - c * qy, gz - c * qz
+
+
+@jit(inline="always")
+def escape_level(ex, ey, ez):
+    """The escape force ``E`` of an agent near the ground (the option
+    ``controller.escape_floor``), 3 floats: where it points downwards (``ez < 0``), into a
+    ground that would stop that part of it, it is turned level at the same norm, along its
+    horizontal part; otherwise (or with no horizontal part: an interferer straight above)
+    ``E`` is returned as it is. Scalar IEEE operations in a fixed order, called by both
+    engines."""
+    if not ez < 0.0:
+        return ex, ey, ez
+    h = np.sqrt(ex * ex + ey * ey)
+    if h == 0.0:
+        return ex, ey, ez
+    g = norm3(ex, ey, ez) / h
+    return ex * g, ey * g, 0.0

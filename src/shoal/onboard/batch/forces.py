@@ -33,11 +33,13 @@ from shoal.onboard.equations import (
     cohesion_log_arg,
     cohesion_near,
     desired_axis,
+    escape_level,
     escape_sigma,
     following_zeta,
     norm3,
     radial_scaled,
     radial_term,
+    rejoin_aside,
     rsqrt,
     separation_inner,
     separation_kappa,
@@ -49,7 +51,9 @@ from shoal.onboard.equations import (
 from shoal.onboard.forces import (
     braking_distance,
     escape_is_larger,
+    nearest_row,
     rejoin_sums,
+    rejoin_within,
     separation_first,
 )
 from shoal.onboard.params import CohesionParams, SeparationParams, SwarmParams
@@ -168,7 +172,7 @@ def mode_forces(
     coh, pcoh, sep, psep, obst, pobst, obstacles, dt, c, dt2, parts,
     sep_sum=False, budget=0.0, brake=0.0, deadband=0.0, escape_first=False, reaction=0.0,
     larger_first=False, quadrature=False, ttc_gain=0.0, ttc_horizon=1.0, ttc_radius=1.0,
-    ttc_min=0.1, ttc_deadband=0.0, guard=0.0,
+    ttc_min=0.1, ttc_deadband=0.0, guard=0.0, floor_on=False, floor=0.0,
 ):  # fmt: skip
     """Total force F_T of every agent and its desired position (eq. desiredPosition).
 
@@ -229,6 +233,10 @@ def mode_forces(
     guard : float
         ``controller.priority_guard`` (m), 0: off; otherwise with ``escape_first`` an agent
         whose nearest neighbour row inside r_B is nearer keeps separation whole first.
+    floor_on, floor : bool, float
+        ``controller.escape_floor`` (on, its altitude m): an Active agent at or below it
+        has its escape turned level where it points down
+        (:func:`shoal.onboard.equations.escape_level`).
 
     Returns
     -------
@@ -403,6 +411,9 @@ def mode_forces(
                         ex, ey, ez = ex + ux, ey + uy, ez + uz
                     if m > 0:
                         ex, ey, ez = ex / m, ey / m, ez / m
+                    if floor_on and pos[a, 2] <= floor:  # the escape_floor option
+                        ux, uy, uz = escape_level(-ex, -ey, -ez)
+                        ex, ey, ez = -ux, -uy, -uz
                 if nb > 0:
                     cx, cy, cz = cx / nb, cy / nb, cz / nb
                     ax, ay, az = k_a * (ax / nb), k_a * (ay / nb), k_a * (az / nb)
@@ -440,7 +451,7 @@ def mode_forces(
 @jit(parallel=True, size_arg=0)
 def rejoin_forces(
     pos, vel, modes, o_start, rel, total, desired, memory, time, r_b, n_min, gain, speed, dt,
-    c, dt2,
+    c, dt2, escape, i_start, irel, within,
 ):  # fmt: skip
     """The rejoin option (``controller.rejoin``): each agent's
     :func:`shoal.onboard.forces.rejoin_sums` over its neighbour rows inside r_B, in row
@@ -451,7 +462,11 @@ def rejoin_forces(
     output, updated; ``memory`` (N, 4) each agent's
     :func:`shoal.onboard.forces.rejoin_memory`, updated; ``time`` s; ``r_b`` m; ``n_min``,
     ``gain`` m/s^2, ``speed`` m/s the option's values; ``dt, c, dt2``
-    :func:`shoal.onboard.forces.desired_coefficients`.
+    :func:`shoal.onboard.forces.desired_coefficients`; ``escape`` the option
+    ``rejoin_escape`` (Active agents rejoin too, the pull less its part towards the nearest
+    interferer row of ``i_start``, ``irel``, as :func:`mode_forces` takes them:
+    :func:`shoal.onboard.equations.rejoin_aside`); ``within`` the force budget of
+    ``rejoin_budget`` (:func:`shoal.onboard.forces.rejoin_within`), 0: none.
     """
     n = pos.shape[0]
     for a in prange(n):
@@ -463,9 +478,14 @@ def rejoin_forces(
                 cnt += 1
                 sx, sy, sz = sx + rx, sy + ry, sz + rz
         acted, gx, gy, gz = rejoin_sums(
-            cnt, sx, sy, sz, vel[a, 0], vel[a, 1], vel[a, 2], modes[a] != _ACTIVE, n_min,
-            memory[a], time, gain, speed,
+            cnt, sx, sy, sz, vel[a, 0], vel[a, 1], vel[a, 2], escape or modes[a] != _ACTIVE,
+            n_min, memory[a], time, gain, speed,
         )  # fmt: skip
+        if acted and escape:
+            qx, qy, qz = nearest_row(irel, i_start[a], i_start[a + 1])
+            gx, gy, gz = rejoin_aside(gx, gy, gz, qx, qy, qz)
+        if acted and within > 0.0:
+            gx, gy, gz = rejoin_within(total[a, 0], total[a, 1], total[a, 2], gx, gy, gz, within)
         if acted:
             tx, ty, tz = total[a, 0] + gx, total[a, 1] + gy, total[a, 2] + gz
             total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
