@@ -370,6 +370,7 @@ def _multiset(table):
         (True, {}),
         (False, {}),
         (True, {"occlusion": True, "marker_dropout": 0.2, "decode_time": 0.2}),
+        (False, {"errors": {"range_fraction": 0, "range_fraction_two": 0, "bearing_std": 0}}),
         (True, {"marker_dropout": 0.2, "filter": {"validation_updates": 2}}),
         (
             False,
@@ -392,7 +393,10 @@ def _multiset(table):
         ),
     ],
 )
-def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw):
+@pytest.mark.parametrize("bits", [np.random.PCG64, np.random.MT19937])
+def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw, bits):
+    """On PCG64 (the simulation's generator) the kernel makes the draws from its state; on
+    another generator (as an ensemble's per-replica draws) the sensor draws them with numpy."""
     from uvdar_numpy import NumpyUvdarSensor
 
     cfg = UvdarConfig(**kw)
@@ -419,8 +423,11 @@ def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw):
         heading = draws.uniform(-4.0, 4.0, n)
         seed = int(draws.integers(1 << 30))
         args = (i, j, rel, heading, heading, n)
-        k_new, m_new = new.sense(*args, np.random.default_rng(seed), occluders=(i, j, rel))
-        k_ref, m_ref = ref.sense(*args, np.random.default_rng(seed), occluders=(i, j, rel))
+        g_new, g_ref = np.random.Generator(bits(seed)), np.random.Generator(bits(seed))
+        k_new, m_new = new.sense(*args, g_new, occluders=(i, j, rel))
+        k_ref, m_ref = ref.sense(*args, g_ref, occluders=(i, j, rel))
+        # the kernel's own draws (pcg64) leave the generator where numpy's calls leave it
+        np.testing.assert_equal(g_new.bit_generator.state, g_ref.bit_generator.state)
         np.testing.assert_array_equal(k_new, k_ref)
         assert m_new.tobytes() == m_ref.tobytes()
         np.testing.assert_array_equal(new.bearing, ref.bearing)

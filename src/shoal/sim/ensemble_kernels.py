@@ -11,12 +11,11 @@ N <= 64 agents per replica.
 
 from __future__ import annotations
 
-import importlib
-
 import numpy as np
 
 from shoal.jit import jit
 from shoal.onboard.equations import norm3
+from shoal.world.pcg64 import FI, KI, NOR_INV_R, NOR_R, TO_DOUBLE, WI
 
 __all__ = [
     "replica_counts",
@@ -208,17 +207,12 @@ def replica_counts(rows, n, reps):
 
 # -- random draws of R replicas from their own streams ---------------------------------------
 
-#: numpy's ziggurat tables of ``Generator.standard_normal`` (numba carries numpy's copy; imported
-#: after :mod:`shoal.jit` has configured numba)
-_zig = importlib.import_module("numba.np.random._constants")
-_WI, _KI, _FI = (np.asarray(t) for t in (_zig.wi_double, _zig.ki_double, _zig.fi_double))
-_NOR_R, _NOR_INV_R = float(_zig.ziggurat_nor_r), float(_zig.ziggurat_nor_inv_r)
-_TO_DOUBLE = 1.0 / 9007199254740992.0  # 2^-53: numpy's next_double from 64 raw bits
+# numpy's ziggurat tables of ``Generator.standard_normal`` and its next_double: shoal.world.pcg64's
 
 
 @jit(inline="always")
 def _double(x):
-    return np.float64(x >> np.uint64(11)) * _TO_DOUBLE
+    return np.float64(x >> np.uint64(11)) * TO_DOUBLE
 
 
 @jit
@@ -234,28 +228,28 @@ def _normal(raw, h, t):
         r = r >> np.uint64(8)
         sign = r & np.uint64(1)
         rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
-        x = np.float64(rabs) * _WI[idx]
+        x = np.float64(rabs) * WI[idx]
         if sign == np.uint64(1):
             x = -x
-        if rabs < _KI[idx]:
+        if rabs < KI[idx]:
             return x, h
         if idx == 0:
             while True:
                 if h + 2 > t:
                     return 0.0, -1
-                xx = -_NOR_INV_R * np.log1p(-_double(raw[h]))
+                xx = -NOR_INV_R * np.log1p(-_double(raw[h]))
                 yy = -np.log1p(-_double(raw[h + 1]))
                 h += 2
                 if yy + yy > xx * xx:
                     if (rabs >> np.uint64(8)) & np.uint64(1):
-                        return -(_NOR_R + xx), h
-                    return _NOR_R + xx, h
+                        return -(NOR_R + xx), h
+                    return NOR_R + xx, h
         else:
             if h >= t:
                 return 0.0, -1
             u = _double(raw[h])
             h += 1
-            if (_FI[idx - 1] - _FI[idx]) * u + _FI[idx] < np.exp(-0.5 * x * x):
+            if (FI[idx - 1] - FI[idx]) * u + FI[idx] < np.exp(-0.5 * x * x):
                 return x, h
 
 

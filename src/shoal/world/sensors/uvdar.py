@@ -27,7 +27,11 @@ bits of the numpy code they replaced.
 Draws, per sensor per call with P pairs in range (P only decides their number), from the
 sensing generator in this order: detection ``u_d`` (P,), markers ``u_m`` (P, 3), distance
 error ``n_r`` (P, 1) and bearing error ``n_b`` (P, 3) (both skipped when every error setting is
-0), the plain per-observation ``dropout`` ``u_o`` (P,) (skipped when it is 0).
+0), the plain per-observation ``dropout`` ``u_o`` (P,) (skipped when it is 0). From a numpy
+Generator on PCG64 (the simulation's) the kernel makes these draws itself from the generator's
+state (:mod:`shoal.world.pcg64`): the same values, the generator left at the same position, and
+the values that cannot change the result (a detection draw where the probability is 0 or 1)
+skipped rather than computed.
 
 Not modelled: the bearing-only sightings past the full-estimate range (not reported: shoal's
 controller needs positions), ghost detections, reflections, the markers' own view angle,
@@ -44,6 +48,7 @@ from numpy.typing import NDArray
 from pydantic import Field, model_serializer, model_validator
 
 from shoal.config import MAX_DISTANCE, MAX_SPEED, ConfigModel
+from shoal.world import pcg64
 from shoal.world.sensors import uvdar_kernels as kernels
 from shoal.world.sensors.errors import BaseErrorConfig, ErrorModel
 
@@ -76,6 +81,21 @@ _NO_ROWS_1 = np.zeros((0, 1))
 _NO_ROWS_3 = np.zeros((0, 3))
 _NO_FLAGS = np.zeros(0, dtype=bool)
 _NO_IDS = np.zeros(0, dtype=np.int64)
+_NO_STATE = np.zeros((0, 2), dtype=np.uint64)
+_NO_INC = np.zeros(2, dtype=np.uint64)
+#: the cosines of the three-marker band's edges for an aspect angle in [0, pi] (the band and
+#: the band shifted by 90 degrees; the kernel's ``geometry`` decides on the cosine) and the
+#: margin within which numpy's ``arccos`` decides instead (numba's is not numpy's everywhere;
+#: both are within a few 1e-16 of the true angle, the edges' slopes at most 3 rad per unit)
+_ASPECT_EDGES = np.array(
+    [
+        math.cos(THREE_MARKER_BAND[0]),
+        math.cos(THREE_MARKER_BAND[1]),
+        math.cos(THREE_MARKER_BAND[0] + np.pi / 2),
+        math.cos(THREE_MARKER_BAND[1] + np.pi / 2),
+    ]
+)
+_ASPECT_MARGIN = 1e-9
 
 
 class UvdarErrorConfig(BaseErrorConfig):
@@ -457,7 +477,7 @@ class UvdarSensor:
         az, el = cams[:, 0], cams[:, 1]
         #: camera axes in the body frame (3, C) and the cosines of their half-angles (C,)
         self._axes = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-        self._cos_half = cams[:, 2]
+        self._cos_half = np.ascontiguousarray(cams[:, 2])
         self._step = -1
         self._keys = np.zeros(0, dtype=np.int64)
         self._start = np.zeros(0, dtype=np.int64)
@@ -555,41 +575,53 @@ class UvdarSensor:
             self._targets = n_targets
         if p == 0 and len(self._keys) == 0:  # no pair and no track to expire: what the
             return self._none_seen(relative)  # kernels give, without calling them
-        # every draw first, in the documented order (their number depends on P only)
-        u_det = rng.random(p)
-        u_mark = rng.random((p, 3))
-        if err.enabled and p:
-            n_r, lateral = rng.standard_normal((p, 1)), rng.standard_normal((p, 3))
+        # the draws in the documented order (their number depends on P only): made inside the
+        # kernel from a PCG64 generator's state, else drawn here first
+        errors_on = err.enabled and p > 0
+        state = pcg64.cursors(rng, 1)
+        if state is not None:
+            cur, inc = state
+            u_det = u_drop = _NO_ROWS
+            u_mark, n_r, lateral = _NO_ROWS_3, _NO_ROWS_1, _NO_ROWS_3
         else:
-            n_r, lateral = _NO_ROWS_1, _NO_ROWS_3
-        u_drop = rng.random(p) if self.dropout > 0 else _NO_ROWS
+            cur, inc = _NO_STATE, _NO_INC
+            u_det, u_mark = rng.random(p), rng.random((p, 3))
+            if errors_on:
+                n_r, lateral = rng.standard_normal((p, 1)), rng.standard_normal((p, 3))
+            else:
+                n_r, lateral = _NO_ROWS_1, _NO_ROWS_3
+            u_drop = rng.random(p) if self.dropout > 0 else _NO_ROWS
         rel = np.ascontiguousarray(relative, dtype=np.float64)
         cos_o, sin_o = np.cos(observer_heading), np.sin(observer_heading)
         if target_heading is observer_heading:
             cos_t, sin_t = cos_o, sin_o
         else:
             cos_t, sin_t = np.cos(target_heading), np.sin(target_heading)
-        dist, in_view, cosang, band, band_arg = kernels.geometry(
+        dist, in_view, aspect, band, band_arg, unsure, unsure_cos = kernels.geometry(
             owner, target, rel, cos_o, sin_o, cos_t, sin_t, self._axes, self._cos_half, _EPS,
-            self.full_range, self.max_range,
+            self.full_range, self.max_range, _ASPECT_EDGES, _ASPECT_MARGIN,
         )  # fmt: skip
+        if len(unsure):  # within 1e-9 of a band edge: numpy's arccos decides, as before
+            rem = np.fmod(np.arccos(unsure_cos), np.pi / 2)
+            aspect[unsure] = (rem > THREE_MARKER_BAND[0]) & (rem < THREE_MARKER_BAND[1])
         occluded = _NO_FLAGS
         if cfg.occlusion and occluders is not None and p:
             occluded = self._occluded(owner, target, relative, dist, occluders, same_kind)
         keep, measured, self.three, self._keys, self._start, self._last, kept, bearing = (
             kernels.report(
-                dist, self.max_range, band, np.cos(band_arg), in_view, u_det, u_mark,
-                np.arccos(cosang), occluded, cfg.marker_dropout, *THREE_MARKER_BAND,
-                rel, n_r, lateral, err.range_fraction, err.range_fraction_two, err.bearing_std,
-                self.planar, owner, target, n_targets, self._step, self.decode_steps,
-                self.max_gap, self._keys, self._start, self._last, u_drop, self.dropout,
-                cfg.bearing_only,
+                dist, self.max_range, band, np.cos(band_arg), in_view, aspect, occluded,
+                cfg.marker_dropout, rel, errors_on, err.range_fraction, err.range_fraction_two,
+                err.bearing_std, self.planar, owner, target, n_targets, self._step,
+                self.decode_steps, self.max_gap, self._keys, self._start, self._last,
+                self.dropout, cfg.bearing_only, u_det, u_mark, n_r, lateral, u_drop, cur, inc,
             )
         )  # fmt: skip
+        if state is not None:
+            pcg64.store(rng, cur, 0)
         self._kept = (keep, *kept)
         if cfg.bearing_only:
             self.bearing = bearing
-        return keep, (measured if len(n_r) else relative)
+        return keep, (measured if errors_on else relative)
 
     def _none_seen(self, relative: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
         """A step without pairs: nothing kept, nothing seen (draws nothing)."""

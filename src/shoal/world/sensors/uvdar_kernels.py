@@ -6,12 +6,19 @@ distances as ``sqrt((x x + y y) + z z)`` (``np.linalg.norm`` over three componen
 products as ``np.einsum`` sums three terms, ``(x0 + x2) + x1``. The camera cone test
 sums its dot product left to right where numpy's matrix product calls BLAS; the two can differ
 in the last bit, which changes a result only within about 1e-16 m of a cone's edge (the test
-has a 1e-9 slack). The transcendental functions stay in numpy, on the caller's
-side (the cosines and sines of the headings per body, ``arccos`` per pair, the detection
-fall-off in its band): numba's ``acos`` is not numpy's on every machine.
+has a 1e-9 slack). The transcendental functions stay numpy's where their value matters: the
+cosines and sines of the headings per body and the detection fall-off in its band are taken on
+the caller's side (numba's ``cos`` and ``acos`` are not numpy's on every machine). The target's
+aspect (the angle between its heading and the line of sight, whose ``arccos`` decides whether
+three markers are in view) is decided on its cosine against the cosines of the band's edges;
+the few pairs within 1e-9 of an edge are left to the caller, which decides them with numpy's
+``arccos`` as before.
 
-The random draws are not made here: the sensor draws them (in its documented order) and hands
-them in, so the number and order of draws are unchanged.
+The random draws are numpy's, in the sensor's documented order: drawn by the sensor and handed
+in, or, for a numpy Generator on PCG64, made here from the generator's state
+(:mod:`shoal.world.pcg64`: numpy's own arithmetic, the generator left where numpy's calls leave
+it). Drawn here, a value that cannot change the result is not computed: the detection draw of
+a pair with detection probability 0 or 1 is skipped (its stream position jumped over).
 """
 
 from __future__ import annotations
@@ -21,14 +28,16 @@ import math
 import numpy as np
 
 from shoal.jit import jit
+from shoal.world import pcg64
 
-__all__ = ["geometry", "identify", "marker_error", "report", "track_step", "visibility"]
+__all__ = ["geometry", "identify", "marker_error", "report", "track_step"]
 
 
 @jit
 def geometry(
-    owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range, max_range
-):
+    owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
+    max_range, edges, margin,
+):  # fmt: skip
     """Distance, field of view and the target's aspect of every pair, and the pairs in the
     fall-off band of the detection probability.
 
@@ -51,24 +60,35 @@ def geometry(
     full_range, max_range : float
         The detection probability's band, m
         (:func:`~shoal.world.sensors.uvdar.detection_probability`).
+    edges : float array (4,)
+        The cosines of the three-marker band's edges ``(lo, hi, lo + pi/2, hi + pi/2)`` of the
+        aspect angle in [0, pi]: the aspect is in the band where its cosine ``c`` has
+        ``edges[1] < c < edges[0]`` or ``edges[3] < c < edges[2]``.
+    margin : float
+        A cosine within this of an edge is not decided here.
 
     Returns
     -------
     dist : (P,) m; in_view : bool (P,) (inside some camera cone, or at distance 0);
-    cosang : (P,) the cosine of the angle between the target's heading and the line of sight
-    (1 at distance 0), clipped to [-1, 1]; band : int (B,) the pairs with
-    ``full_range < dist < max_range``, in order; band_arg : (B,) their
-    ``pi (dist - full_range) / (max_range - full_range)`` (the caller takes the cosine).
+    aspect : bool (P,) the aspect in the three-marker band (where decided); band : int (B,) the
+    pairs with ``full_range < dist < max_range``, in order; band_arg : (B,) their
+    ``pi (dist - full_range) / (max_range - full_range)`` (the caller takes the cosine);
+    unsure : int (U,) the pairs whose aspect is left to the caller, and unsure_cos : (U,) their
+    cosines (clipped to [-1, 1], 1 at distance 0).
     """
     p = owner.size
     n_cam = cos_half.size
     dist = np.empty(p)
     in_view = np.empty(p, dtype=np.bool_)
-    cosang = np.empty(p)
+    aspect = np.empty(p, dtype=np.bool_)
     band = np.empty(p, dtype=np.int64)
     band_arg = np.empty(p)
+    unsure = np.empty(p, dtype=np.int64)
+    unsure_cos = np.empty(p)
+    e0, e1, e2, e3 = edges[0], edges[1], edges[2], edges[3]
     width = max_range - full_range
     b = 0
+    u = 0
     for k in range(p):
         x, y, z = relative[k, 0], relative[k, 1], relative[k, 2]
         d = math.sqrt(x * x + y * y + z * z)
@@ -89,63 +109,52 @@ def geometry(
         in_view[k] = inside
         t = target[k]
         ca = (x * cos_t[t] + y * sin_t[t]) / d if d > 0 else 1.0
-        cosang[k] = min(max(ca, -1.0), 1.0)
-    return dist, in_view, cosang, band[:b].copy(), band_arg[:b].copy()
+        ca = min(max(ca, -1.0), 1.0)
+        aspect[k] = (e1 < ca and ca < e0) or (e3 < ca and ca < e2)
+        near = min(min(abs(ca - e0), abs(ca - e1)), min(abs(ca - e2), abs(ca - e3)))
+        if near <= margin:
+            unsure[u] = k
+            unsure_cos[u] = ca
+            u += 1
+    return (
+        dist, in_view, aspect, band[:b].copy(), band_arg[:b].copy(), unsure[:u].copy(),
+        unsure_cos[:u].copy(),
+    )  # fmt: skip
 
 
-@jit
-def visibility(p_det, in_view, u_det, u_mark, angle, dropout, band_lo, band_hi):
-    """Which pairs give a full estimate (two markers or more), and with three markers.
-
-    ``angle`` (P,) is ``arccos(cosang)``; the target shows three markers when it is, modulo
-    90 degrees, inside ``(band_lo, band_hi)``. Returns ``seen`` and ``three`` (bool (P,)):
-    detected, in view and at least two markers left; three of them left.
-    """
-    p = p_det.size
-    seen = np.empty(p, dtype=np.bool_)
-    three = np.empty(p, dtype=np.bool_)
-    quarter = np.pi / 2
-    for k in range(p):
-        a0 = u_mark[k, 0] >= dropout
-        a1 = u_mark[k, 1] >= dropout
-        a2 = u_mark[k, 2] >= dropout
-        rem = angle[k] % quarter  # angle >= 0: the same as numpy.fmod
-        third = a2 and rem > band_lo and rem < band_hi
-        pair = a0 and a1
-        seen[k] = (u_det[k] < p_det[k]) and in_view[k] and (pair or ((a0 or a1) and third))
-        three[k] = pair and third
-    return seen, three
+@jit(inline="always")
+def _marker_row(out, k, x, y, z, d, frac, n_r, l0, l1, l2, bearing_std, planar):
+    """``out[k]`` = the relative position ``(x, y, z)`` at distance ``d`` plus the UVDAR error
+    of distance fraction ``frac``, from the standard normal draws ``n_r`` and ``(l0, l1, l2)``."""
+    if d > 0:
+        u0, u1, u2 = x / d, y / d, z / d
+    else:
+        u0 = u1 = u2 = 0.0
+    s = (frac * d) * n_r
+    if planar:
+        l2 = 0.0
+    # numpy.einsum's order for three terms: (x0 + x2) + x1
+    dot = (l0 * u0 + l2 * u2) + l1 * u1
+    b = bearing_std * d
+    out[k, 0] = x + (u0 * s + (l0 - u0 * dot) * b)
+    out[k, 1] = y + (u1 * s + (l1 - u1 * dot) * b)
+    out[k, 2] = z + (0.0 if planar else u2 * s + (l2 - u2 * dot) * b)
 
 
 @jit
 def marker_error(relative, three, n_r, lateral, frac3, frac2, bearing_std, planar):
     """``relative`` plus the UVDAR error
     (:meth:`~shoal.world.sensors.uvdar.UvdarError.apply_markers`), from the standard normal draws
-    ``n_r`` (P, 1) and ``lateral`` (P, 3); ``lateral`` is used as scratch."""
+    ``n_r`` (P, 1) and ``lateral`` (P, 3)."""
     p = relative.shape[0]
     out = np.empty_like(relative)
-    los = np.zeros(3)
-    err = np.empty(3)
     for k in range(p):
         x, y, z = relative[k, 0], relative[k, 1], relative[k, 2]
         d = math.sqrt(x * x + y * y + z * z)
-        if d > 0:
-            los[0], los[1], los[2] = x / d, y / d, z / d
-        else:
-            los[0] = los[1] = los[2] = 0.0
-        s = ((frac3 if three[k] else frac2) * d) * n_r[k, 0]
-        if planar:
-            lateral[k, 2] = 0.0
-        # numpy.einsum's order for three terms: (x0 + x2) + x1
-        dot = (lateral[k, 0] * los[0] + lateral[k, 2] * los[2]) + lateral[k, 1] * los[1]
-        b = bearing_std * d
-        for c in range(3):
-            err[c] = los[c] * s + (lateral[k, c] - los[c] * dot) * b
-        if planar:
-            err[2] = 0.0
-        out[k, 0] = x + err[0]
-        out[k, 1] = y + err[1]
-        out[k, 2] = z + err[2]
+        _marker_row(
+            out, k, x, y, z, d, frac3 if three[k] else frac2, n_r[k, 0], lateral[k, 0],
+            lateral[k, 1], lateral[k, 2], bearing_std, planar,
+        )  # fmt: skip
     return out
 
 
@@ -179,39 +188,28 @@ def _sorted_order(keys, owner, rows):
 
 
 @jit
-def identify(owner, target, seen, n_targets, step, decode_steps, max_gap, keys, start, last):
-    """One step of the per-pair identification tracks.
-
-    ``keys`` (sorted, unique ``owner * T + target``), ``start`` and ``last`` (the step each
-    track began and was last seen) are the tracks before the step. A seen pair continues its
-    track when it was seen at most ``max_gap`` steps ago, else starts one now; it is reported
-    once its track is ``decode_steps`` old. Returns ``keep`` (P,) and the new tracks (the
-    seen ones and the old ones not yet expired), sorted by key.
-    """
-    p = owner.size
-    width = max(n_targets, 1)
-    m = _count(seen)
-    new_keys = np.empty(m, dtype=np.int64)
-    rows = np.empty(m, dtype=np.int64)
-    m = 0
-    for k in range(p):
-        if seen[k]:
-            new_keys[m] = np.int64(owner[k]) * width + target[k]
-            rows[m] = k
-            m += 1
-    order = _sorted_order(new_keys, owner, rows)
+def _merge(
+    keys, start, last, owner, target, seen, width, ordered, pair_keys, pair_rows, step,
+    decode_steps, max_gap, write, out_keys, out_start, out_last, keep,
+):  # fmt: skip
+    """The tracks after the step, merged from the old ones and the seen pairs' keys (in pair
+    order when ``ordered``, else ``pair_keys`` sorted with their rows ``pair_rows``); written
+    to ``out_*`` and ``keep`` only with ``write``. Returns their number."""
     n_old = keys.size
-    out_keys = np.empty(n_old + m, dtype=np.int64)
-    out_start = np.empty(n_old + m, dtype=np.int64)
-    out_last = np.empty(n_old + m, dtype=np.int64)
-    keep = np.zeros(p, dtype=np.bool_)
+    m = owner.size if ordered else pair_keys.size
     i = 0
     w = 0
     for q in range(m):
-        kk = new_keys[order[q]]
+        if ordered:
+            if not seen[q]:
+                continue
+            kk, row = np.int64(owner[q]) * width + target[q], q
+        else:
+            kk, row = pair_keys[q], pair_rows[q]
         while i < n_old and keys[i] < kk:  # old tracks not seen now: kept while alive
             if step - last[i] <= max_gap:
-                out_keys[w], out_start[w], out_last[w] = keys[i], start[i], last[i]
+                if write:
+                    out_keys[w], out_start[w], out_last[w] = keys[i], start[i], last[i]
                 w += 1
             i += 1
         s = step
@@ -219,68 +217,190 @@ def identify(owner, target, seen, n_targets, step, decode_steps, max_gap, keys, 
             if step - last[i] <= max_gap:
                 s = start[i]
             i += 1
-        out_keys[w], out_start[w], out_last[w] = kk, s, step
+        if write:
+            out_keys[w], out_start[w], out_last[w] = kk, s, step
+            keep[row] = step - s >= decode_steps
         w += 1
-        keep[rows[order[q]]] = step - s >= decode_steps
     while i < n_old:
         if step - last[i] <= max_gap:
-            out_keys[w], out_start[w], out_last[w] = keys[i], start[i], last[i]
+            if write:
+                out_keys[w], out_start[w], out_last[w] = keys[i], start[i], last[i]
             w += 1
         i += 1
-    return keep, out_keys[:w].copy(), out_start[:w].copy(), out_last[:w].copy()
+    return w
+
+
+@jit
+def identify(owner, target, seen, n_targets, step, decode_steps, max_gap, keys, start, last):
+    """One step of the per-pair identification tracks.
+
+    ``keys`` (sorted, unique ``owner * T + target``), ``start`` and ``last`` (the step each
+    track began and was last seen) are the tracks before the step. A seen pair continues its
+    track when it was seen at most ``max_gap`` steps ago, else starts one now; it is reported
+    once its track is ``decode_steps`` old. Returns ``keep`` (P,) and the new tracks (the
+    seen ones and the old ones not yet expired), sorted by key: counted first, then written
+    into arrays of their size.
+    """
+    p = owner.size
+    width = max(n_targets, 1)
+    m = 0
+    ordered = True  # the seen pairs' keys increase in pair order (pairs sorted by observer)
+    prev = np.int64(-1)
+    for k in range(p):
+        if seen[k]:
+            kk = np.int64(owner[k]) * width + target[k]
+            ordered = ordered and kk > prev
+            prev = kk
+            m += 1
+    pair_keys = np.empty(0 if ordered else m, dtype=np.int64)
+    pair_rows = np.empty(0 if ordered else m, dtype=np.int64)
+    if not ordered:
+        rows = np.empty(m, dtype=np.int64)
+        m = 0
+        for k in range(p):
+            if seen[k]:
+                pair_keys[m] = np.int64(owner[k]) * width + target[k]
+                rows[m] = k
+                m += 1
+        order = _sorted_order(pair_keys, owner, rows)
+        pair_keys = pair_keys[order]
+        pair_rows = rows[order]
+    none = np.empty(0, dtype=np.int64)
+    keep = np.zeros(p, dtype=np.bool_)
+    w = _merge(
+        keys, start, last, owner, target, seen, width, ordered, pair_keys, pair_rows, step,
+        decode_steps, max_gap, False, none, none, none, keep,
+    )  # fmt: skip
+    out_keys = np.empty(w, dtype=np.int64)
+    out_start = np.empty(w, dtype=np.int64)
+    out_last = np.empty(w, dtype=np.int64)
+    _merge(
+        keys, start, last, owner, target, seen, width, ordered, pair_keys, pair_rows, step,
+        decode_steps, max_gap, True, out_keys, out_start, out_last, keep,
+    )  # fmt: skip
+    return keep, out_keys, out_start, out_last
 
 
 @jit
 def report(
-    dist, max_range, band, band_cos, in_view, u_det, u_mark, angle, occluded, marker_dropout,
-    band_lo, band_hi, relative, n_r, lateral, frac3, frac2, bearing_std, planar,
-    owner, target, n_targets, step, decode_steps, max_gap, keys, start, last, u_drop, dropout,
-    bearing_only,
+    dist, max_range, band, band_cos, in_view, aspect, occluded, marker_dropout,
+    relative, errors, frac3, frac2, bearing_std, planar,
+    owner, target, n_targets, step, decode_steps, max_gap, keys, start, last, dropout,
+    bearing_only, u_det, u_mark, n_r, lateral, u_drop, cur, inc,
 ):  # fmt: skip
     """The rest of a sensor step after :func:`geometry`, in one call: the detection
-    probability (1 before ``max_range``, ``(1 + band_cos) / 2`` in the band), :func:`visibility`,
-    the occlusion (``occluded`` (P,) bool, or empty: none), :func:`marker_error` (when ``n_r``
-    has rows), :func:`identify`, the plain dropout (``u_drop >= dropout`` when ``dropout > 0``),
-    and with ``bearing_only`` the bearing-only sightings
+    probability (1 before ``max_range``, ``(1 + band_cos) / 2`` in the band), the markers left
+    after the dropout (two or more: a full estimate; three where the ``aspect`` allows), the
+    occlusion (``occluded`` (P,) bool, or empty: none), the UVDAR error (with ``errors``), the
+    identification tracks (:func:`identify`), the plain dropout (``dropout > 0``), and with
+    ``bearing_only`` the bearing-only sightings
     (:func:`~shoal.world.sensors.uvdar.bearing_sightings`).
 
-    Returns ``keep`` (P,), the measured relative positions (P, 3) (empty without ``n_r``: the
-    caller keeps ``relative``), ``three`` (P,), the new tracks ``keys, start, last``, the
+    The draws, in the sensor's documented order (``u_det`` (P,), ``u_mark`` (P, 3), with
+    ``errors`` ``n_r`` (P, 1) and ``lateral`` (P, 3), with ``dropout`` ``u_drop`` (P,)): handed
+    in as those arrays when ``cur`` is empty; else made here from the PCG64 state ``cur[0]``
+    (:mod:`shoal.world.pcg64`; the arrays are then empty), which is left at the stream's
+    position after them.
+
+    Returns ``keep`` (P,), the measured relative positions (P, 3) (empty without ``errors``:
+    the caller keeps ``relative``), ``three`` (P,), the new tracks ``keys, start, last``, the
     kept pairs' ``owner``, ``target``, measured relative position and ``three``, and the
     bearing-only pairs (bool (P,); empty without ``bearing_only``).
     """
     p = dist.size
-    p_det = np.empty(p)
-    for k in range(p):
-        p_det[k] = 1.0 if dist[k] < max_range else 0.0
-    for q in range(band.size):
-        p_det[band[q]] = 0.5 * (1.0 + band_cos[q])
-    seen, three = visibility(p_det, in_view, u_det, u_mark, angle, marker_dropout, band_lo, band_hi)
-    if occluded.size:
-        for k in range(p):
-            seen[k] = seen[k] and not occluded[k]
+    drawn = cur.shape[0] == 0
+    # the stream's positions: the detection draws (word 0), the markers' (word P), the normals
+    # and then the plain dropout's (word 4 P)
+    a_hi = a_lo = b_hi = b_lo = c_hi = c_lo = np.uint64(0)
+    a_at = 0
+    if not drawn:
+        a_hi, a_lo = cur[0, 0], cur[0, 1]
+        b_hi, b_lo = pcg64.skip(a_hi, a_lo, inc, p)
+        c_hi, c_lo = pcg64.skip(a_hi, a_lo, inc, 4 * p)
+    dist_err = np.empty(p if errors else 0)
+    if errors:  # the distance errors' normals come before all the lateral ones
+        if drawn:
+            for k in range(p):
+                dist_err[k] = n_r[k, 0]
+        else:
+            for k in range(p):  # each normal spelled out (pcg64.ziggurat: faster than a call)
+                w, c_hi, c_lo = pcg64.word(c_hi, c_lo, inc)
+                x, done, idx, rabs = pcg64.ziggurat(w)
+                if not done:
+                    x, c_hi, c_lo = pcg64.normal_rest(c_hi, c_lo, inc, idx, rabs, x)
+                dist_err[k] = x
+    measured = np.empty((p if errors else 0, 3))
+    seen = np.empty(p, dtype=np.bool_)
+    three = np.empty(p, dtype=np.bool_)
     bearing = np.zeros(p if bearing_only else 0, dtype=np.bool_)
-    if bearing_only:  # in view and range, not occluded, a marker left, no full estimate
-        quarter = np.pi / 2
-        for k in range(p):
-            if seen[k] or not in_view[k] or not dist[k] < max_range:
-                continue
-            if occluded.size and occluded[k]:  # its markers are hidden too
-                continue
-            rem = angle[k] % quarter
-            third = u_mark[k, 2] >= marker_dropout and rem > band_lo and rem < band_hi
-            bearing[k] = u_mark[k, 0] >= marker_dropout or u_mark[k, 1] >= marker_dropout or third
-    if n_r.shape[0]:
-        measured = marker_error(relative, three, n_r, lateral, frac3, frac2, bearing_std, planar)
-    else:
-        measured = np.empty((0, 3))
+    has_occ = occluded.size > 0
+    lat = np.empty(3)
+    q = 0
+    for k in range(p):
+        d = dist[k]
+        p_det = 1.0 if d < max_range else 0.0
+        if q < band.size and band[q] == k:
+            p_det = 0.5 * (1.0 + band_cos[q])
+            q += 1
+        if drawn:
+            detected = u_det[k] < p_det
+            m0, m1, m2 = u_mark[k, 0], u_mark[k, 1], u_mark[k, 2]
+        else:
+            if p_det == 1.0 or p_det == 0.0:  # u in [0, 1): the draw cannot change it
+                detected = p_det == 1.0
+            else:
+                if k - a_at > 16:
+                    a_hi, a_lo = pcg64.skip(a_hi, a_lo, inc, k - a_at)
+                else:
+                    for _ in range(k - a_at):
+                        _w, a_hi, a_lo = pcg64.word(a_hi, a_lo, inc)
+                u, a_hi, a_lo = pcg64.uniform(a_hi, a_lo, inc)
+                a_at = k + 1
+                detected = u < p_det
+            m0, b_hi, b_lo = pcg64.uniform(b_hi, b_lo, inc)
+            m1, b_hi, b_lo = pcg64.uniform(b_hi, b_lo, inc)
+            m2, b_hi, b_lo = pcg64.uniform(b_hi, b_lo, inc)
+        left0, left1 = m0 >= marker_dropout, m1 >= marker_dropout
+        third = m2 >= marker_dropout and aspect[k]
+        pair = left0 and left1
+        hidden = has_occ and occluded[k]
+        sn = detected and in_view[k] and (pair or ((left0 or left1) and third)) and not hidden
+        seen[k] = sn
+        three[k] = pair and third
+        if bearing_only:  # in view and range, not occluded, a marker left, no full estimate
+            bearing[k] = (
+                not sn and in_view[k] and d < max_range and not hidden
+                and (left0 or left1 or third)
+            )  # fmt: skip
+        if errors:
+            if drawn:
+                for c in range(3):
+                    lat[c] = lateral[k, c]
+            else:
+                for c in range(3):
+                    w, c_hi, c_lo = pcg64.word(c_hi, c_lo, inc)
+                    x, done, idx, rabs = pcg64.ziggurat(w)
+                    if not done:
+                        x, c_hi, c_lo = pcg64.normal_rest(c_hi, c_lo, inc, idx, rabs, x)
+                    lat[c] = x
+            _marker_row(
+                measured, k, relative[k, 0], relative[k, 1], relative[k, 2], d,
+                frac3 if pair and third else frac2, dist_err[k], lat[0], lat[1], lat[2],
+                bearing_std, planar,
+            )  # fmt: skip
     keep, keys, start, last = identify(
         owner, target, seen, n_targets, step, decode_steps, max_gap, keys, start, last
     )
     if dropout > 0:
         for k in range(p):
-            keep[k] = keep[k] and u_drop[k] >= dropout
-    source = measured if n_r.shape[0] else relative
+            if drawn:
+                u = u_drop[k]
+            else:
+                u, c_hi, c_lo = pcg64.uniform(c_hi, c_lo, inc)
+            keep[k] = keep[k] and u >= dropout
+    if not drawn:
+        cur[0, 0], cur[0, 1] = c_hi, c_lo
+    source = measured if errors else relative
     m = _count(keep)
     k_owner = np.empty(m, dtype=np.int64)
     k_target = np.empty(m, dtype=np.int64)
