@@ -443,6 +443,40 @@ def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw, bits):
     assert bearings > 10 or not cfg.bearing_only  # and bearing-only sightings where they are on
 
 
+def test_an_aspect_at_a_band_edge_is_decided_by_numpys_arccos():
+    """Targets whose aspect lies within a few 1e-16 rad of an edge of the three-marker band:
+    the kernel leaves them to numpy's arccos, so they are counted as the numpy code counts
+    them (three markers or two: the distance error's fraction)."""
+    from shoal.world.sensors import uvdar, uvdar_kernels
+    from uvdar_numpy import NumpyUvdarSensor
+
+    lo, hi = uvdar.THREE_MARKER_BAND
+    edges = np.array([lo, hi, lo + np.pi / 2, hi + np.pi / 2])
+    nudge = np.arange(-4, 5) * 1e-16
+    heading = np.concatenate([[0.0], (edges[:, None] + nudge).ravel()])  # observer 0, targets
+    n = len(heading)
+    i = np.zeros(n - 1, dtype=np.intp)
+    j = np.arange(1, n, dtype=np.intp)
+    rel = np.zeros((n - 1, 3))
+    rel[:, 0] = 5.0  # every target 5 m ahead along +x: its aspect is its heading
+    cfg = UvdarConfig(marker_dropout=0.0, decode_time=0.0)
+    new = UvdarSensor(cfg, 12.0, 15.0, DT, True)
+    ref = NumpyUvdarSensor(cfg, 12.0, 15.0, DT, True)
+    out = uvdar_kernels.geometry(
+        i, j, rel, np.cos(heading), np.sin(heading), np.cos(heading), np.sin(heading),
+        new._axes, new._cos_half, uvdar._EPS, 12.0, 15.0, uvdar._ASPECT_EDGES,
+        uvdar._ASPECT_MARGIN,
+    )  # fmt: skip
+    assert len(out[5]) == n - 1  # every one of them left to numpy
+    g_new, g_ref = np.random.default_rng(3), np.random.default_rng(3)
+    k_new, m_new = new.sense(i, j, rel, heading, heading, n, g_new)
+    k_ref, m_ref = ref.sense(i, j, rel, heading, heading, n, g_ref)
+    np.testing.assert_array_equal(k_new, k_ref)
+    assert m_new.tobytes() == m_ref.tobytes()
+    np.testing.assert_array_equal(new.three, ref.three)
+    assert 0 < new.three.sum() < n - 1  # both sides of the edges occur
+
+
 # -- UVDAR's filtered estimates ------------------------------------------------------------------
 
 

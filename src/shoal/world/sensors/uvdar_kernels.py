@@ -33,6 +33,37 @@ from shoal.world import pcg64
 __all__ = ["geometry", "identify", "marker_error", "report", "track_step"]
 
 
+@jit(inline="always")
+def _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps):
+    """Pair ``k``'s distance, whether it is in some camera's cone (or at distance 0), and the
+    cosine of the target's aspect (clipped to [-1, 1], 1 at distance 0)
+    (:func:`geometry`)."""
+    x, y, z = relative[k, 0], relative[k, 1], relative[k, 2]
+    d = math.sqrt(x * x + y * y + z * z)
+    o = owner[k]
+    ch, sh = cos_o[o], sin_o[o]
+    b0 = x * ch + y * sh
+    b1 = y * ch - x * sh
+    inside = d == 0
+    for c in range(cos_half.size):  # every camera, without a branch: its outcome is random
+        inside |= b0 * axes[0, c] + b1 * axes[1, c] + z * axes[2, c] >= cos_half[c] * d - eps
+    t = target[k]
+    ca = (x * cos_t[t] + y * sin_t[t]) / d if d > 0 else 1.0
+    return d, inside, min(max(ca, -1.0), 1.0)
+
+
+@jit(inline="always")
+def _in_band(ca, e0, e1, e2, e3):
+    """Whether the aspect with cosine ``ca`` is in the three-marker band (:func:`geometry`)."""
+    return ((e1 < ca) & (ca < e0)) | ((e3 < ca) & (ca < e2))
+
+
+@jit(inline="always")
+def _near_edge(ca, e0, e1, e2, e3, margin):
+    """Whether the aspect's cosine ``ca`` is within ``margin`` of an edge of the band."""
+    return min(min(abs(ca - e0), abs(ca - e1)), min(abs(ca - e2), abs(ca - e3))) <= margin
+
+
 @jit
 def geometry(
     owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
@@ -77,7 +108,6 @@ def geometry(
     cosines (clipped to [-1, 1], 1 at distance 0).
     """
     p = owner.size
-    n_cam = cos_half.size
     dist = np.empty(p)
     in_view = np.empty(p, dtype=np.bool_)
     aspect = np.empty(p, dtype=np.bool_)
@@ -90,29 +120,16 @@ def geometry(
     b = 0
     u = 0
     for k in range(p):
-        x, y, z = relative[k, 0], relative[k, 1], relative[k, 2]
-        d = math.sqrt(x * x + y * y + z * z)
+        d, inside, ca = _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes,
+                              cos_half, eps)  # fmt: skip
         dist[k] = d
         if d > full_range and d < max_range:
             band[b] = k
             band_arg[b] = np.pi * ((d - full_range) / width)
             b += 1
-        o = owner[k]
-        ch, sh = cos_o[o], sin_o[o]
-        b0 = x * ch + y * sh
-        b1 = y * ch - x * sh
-        inside = d == 0
-        for c in range(n_cam):
-            if b0 * axes[0, c] + b1 * axes[1, c] + z * axes[2, c] >= cos_half[c] * d - eps:
-                inside = True
-                break
         in_view[k] = inside
-        t = target[k]
-        ca = (x * cos_t[t] + y * sin_t[t]) / d if d > 0 else 1.0
-        ca = min(max(ca, -1.0), 1.0)
-        aspect[k] = (e1 < ca and ca < e0) or (e3 < ca and ca < e2)
-        near = min(min(abs(ca - e0), abs(ca - e1)), min(abs(ca - e2), abs(ca - e3)))
-        if near <= margin:
+        aspect[k] = _in_band(ca, e0, e1, e2, e3)
+        if _near_edge(ca, e0, e1, e2, e3, margin):
             unsure[u] = k
             unsure_cos[u] = ca
             u += 1
@@ -163,8 +180,7 @@ def _count(flags):
     """How many of ``flags`` are true."""
     m = 0
     for k in range(flags.size):
-        if flags[k]:
-            m += 1
+        m += flags[k]  # no branch: flags are random
     return m
 
 
@@ -246,12 +262,12 @@ def identify(owner, target, seen, n_targets, step, decode_steps, max_gap, keys, 
     m = 0
     ordered = True  # the seen pairs' keys increase in pair order (pairs sorted by observer)
     prev = np.int64(-1)
-    for k in range(p):
-        if seen[k]:
-            kk = np.int64(owner[k]) * width + target[k]
-            ordered = ordered and kk > prev
-            prev = kk
-            m += 1
+    for k in range(p):  # without branches: which pairs are seen is random
+        kk = np.int64(owner[k]) * width + target[k]
+        sk = seen[k]
+        ordered &= (not sk) | (kk > prev)
+        prev = kk if sk else prev
+        m += sk
     pair_keys = np.empty(0 if ordered else m, dtype=np.int64)
     pair_rows = np.empty(0 if ordered else m, dtype=np.int64)
     if not ordered:
@@ -360,18 +376,17 @@ def report(
             m0, b_hi, b_lo = pcg64.uniform(b_hi, b_lo, inc)
             m1, b_hi, b_lo = pcg64.uniform(b_hi, b_lo, inc)
             m2, b_hi, b_lo = pcg64.uniform(b_hi, b_lo, inc)
+        # bitwise, not short-circuit: the outcomes are random, branches would mispredict
         left0, left1 = m0 >= marker_dropout, m1 >= marker_dropout
-        third = m2 >= marker_dropout and aspect[k]
-        pair = left0 and left1
-        hidden = has_occ and occluded[k]
-        sn = detected and in_view[k] and (pair or ((left0 or left1) and third)) and not hidden
+        third = (m2 >= marker_dropout) & aspect[k]
+        pair = left0 & left1
+        inside = in_view[k]
+        shown = not (has_occ and occluded[k])
+        sn = detected & inside & (pair | ((left0 | left1) & third)) & shown
         seen[k] = sn
-        three[k] = pair and third
+        three[k] = pair & third
         if bearing_only:  # in view and range, not occluded, a marker left, no full estimate
-            bearing[k] = (
-                not sn and in_view[k] and d < max_range and not hidden
-                and (left0 or left1 or third)
-            )  # fmt: skip
+            bearing[k] = (not sn) & inside & (d < max_range) & shown & (left0 | left1 | third)
         if errors:
             if drawn:
                 for c in range(3):
@@ -385,7 +400,7 @@ def report(
                     lat[c] = x
             _marker_row(
                 measured, k, relative[k, 0], relative[k, 1], relative[k, 2], d,
-                frac3 if pair and third else frac2, dist_err[k], lat[0], lat[1], lat[2],
+                frac3 if pair & third else frac2, dist_err[k], lat[0], lat[1], lat[2],
                 bearing_std, planar,
             )  # fmt: skip
     keep, keys, start, last = identify(
@@ -402,18 +417,19 @@ def report(
         cur[0, 0], cur[0, 1] = c_hi, c_lo
     source = measured if errors else relative
     m = _count(keep)
-    k_owner = np.empty(m, dtype=np.int64)
-    k_target = np.empty(m, dtype=np.int64)
-    k_measured = np.empty((m, 3))
-    k_three = np.empty(m, dtype=np.bool_)
-    m = 0
+    # compacted without a branch (which pairs are kept is random): every pair written at the
+    # next free row, which advances only past the kept ones; one spare row for the last write
+    k_owner = np.empty(m + 1, dtype=np.int64)
+    k_target = np.empty(m + 1, dtype=np.int64)
+    k_measured = np.empty((m + 1, 3))
+    k_three = np.empty(m + 1, dtype=np.bool_)
+    r = 0
     for k in range(p):
-        if keep[k]:
-            k_owner[m], k_target[m], k_three[m] = owner[k], target[k], three[k]
-            for c in range(3):
-                k_measured[m, c] = source[k, c]
-            m += 1
-    kept = (k_owner, k_target, k_measured, k_three)
+        k_owner[r], k_target[r], k_three[r] = owner[k], target[k], three[k]
+        for c in range(3):
+            k_measured[r, c] = source[k, c]
+        r += keep[k]
+    kept = (k_owner[:m], k_target[:m], k_measured[:m], k_three[:m])
     return keep, measured, three, keys, start, last, kept, bearing
 
 
