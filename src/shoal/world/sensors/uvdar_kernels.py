@@ -210,16 +210,21 @@ def _merge(
 ):  # fmt: skip
     """The tracks after the step, merged from the old ones and the seen pairs' keys (in pair
     order when ``ordered``, else ``pair_keys`` sorted with their rows ``pair_rows``); written
-    to ``out_*`` and ``keep`` only with ``write``. Returns their number."""
+    to ``out_*`` and ``keep`` only with ``write``. Returns their number, or -1 when
+    ``ordered`` and the seen pairs' keys do not increase."""
     n_old = keys.size
     m = owner.size if ordered else pair_keys.size
     i = 0
     w = 0
+    prev = np.int64(-1)
     for q in range(m):
         if ordered:
             if not seen[q]:
                 continue
             kk, row = np.int64(owner[q]) * width + target[q], q
+            if kk <= prev:
+                return -1
+            prev = kk
         else:
             kk, row = pair_keys[q], pair_rows[q]
         while i < n_old and keys[i] < kk:  # old tracks not seen now: kept while alive
@@ -259,18 +264,20 @@ def identify(owner, target, seen, n_targets, step, decode_steps, max_gap, keys, 
     """
     p = owner.size
     width = max(n_targets, 1)
-    m = 0
-    ordered = True  # the seen pairs' keys increase in pair order (pairs sorted by observer)
-    prev = np.int64(-1)
-    for k in range(p):  # without branches: which pairs are seen is random
-        kk = np.int64(owner[k]) * width + target[k]
-        sk = seen[k]
-        ordered &= (not sk) | (kk > prev)
-        prev = kk if sk else prev
-        m += sk
-    pair_keys = np.empty(0 if ordered else m, dtype=np.int64)
-    pair_rows = np.empty(0 if ordered else m, dtype=np.int64)
-    if not ordered:
+    none = np.empty(0, dtype=np.int64)
+    keep = np.zeros(p, dtype=np.bool_)
+    pair_keys = pair_rows = none
+    # counted on the pairs in their order (sorted by observer: the seen pairs' keys increase),
+    # else on the seen pairs sorted by key
+    ordered = True
+    w = _merge(
+        keys, start, last, owner, target, seen, width, True, none, none, step, decode_steps,
+        max_gap, False, none, none, none, keep,
+    )  # fmt: skip
+    if w < 0:
+        ordered = False
+        m = _count(seen)
+        pair_keys = np.empty(m, dtype=np.int64)
         rows = np.empty(m, dtype=np.int64)
         m = 0
         for k in range(p):
@@ -281,12 +288,10 @@ def identify(owner, target, seen, n_targets, step, decode_steps, max_gap, keys, 
         order = _sorted_order(pair_keys, owner, rows)
         pair_keys = pair_keys[order]
         pair_rows = rows[order]
-    none = np.empty(0, dtype=np.int64)
-    keep = np.zeros(p, dtype=np.bool_)
-    w = _merge(
-        keys, start, last, owner, target, seen, width, ordered, pair_keys, pair_rows, step,
-        decode_steps, max_gap, False, none, none, none, keep,
-    )  # fmt: skip
+        w = _merge(
+            keys, start, last, owner, target, seen, width, False, pair_keys, pair_rows, step,
+            decode_steps, max_gap, False, none, none, none, keep,
+        )  # fmt: skip
     out_keys = np.empty(w, dtype=np.int64)
     out_start = np.empty(w, dtype=np.int64)
     out_last = np.empty(w, dtype=np.int64)
