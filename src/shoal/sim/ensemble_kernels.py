@@ -11,8 +11,6 @@ N <= 64 agents per replica.
 
 from __future__ import annotations
 
-import importlib
-
 import numpy as np
 from llvmlite import ir
 from numba import types
@@ -20,6 +18,7 @@ from numba.extending import intrinsic
 
 from shoal.jit import jit
 from shoal.onboard.equations import norm3
+from shoal.world.pcg64 import FI, NOR_INV_R, NOR_R, TO_DOUBLE, ziggurat
 
 __all__ = [
     "replica_counts",
@@ -213,12 +212,8 @@ def replica_counts(rows, n, reps):
 
 # -- random draws of R replicas from their own streams ---------------------------------------
 
-#: numpy's ziggurat tables of ``Generator.standard_normal`` (numba carries numpy's copy; imported
-#: after :mod:`shoal.jit` has configured numba)
-_zig = importlib.import_module("numba.np.random._constants")
-_WI, _KI, _FI = (np.asarray(t) for t in (_zig.wi_double, _zig.ki_double, _zig.fi_double))
-_NOR_R, _NOR_INV_R = float(_zig.ziggurat_nor_r), float(_zig.ziggurat_nor_inv_r)
-_TO_DOUBLE = 1.0 / 9007199254740992.0  # 2^-53: numpy's next_double from 64 raw bits
+# numpy's ziggurat (its tables, its first try) and next_double: shoal.world.pcg64's; here the
+# words come from each replica's own bit generator through its C next_uint64
 
 
 @intrinsic
@@ -239,32 +234,26 @@ def _next_word(typingctx, fn, state):
 @jit(inline="always")
 def _double(x):
     # below 2^53: exact through int64, whose conversion is one instruction
-    return np.float64(np.int64(x >> np.uint64(11))) * _TO_DOUBLE
+    return np.float64(np.int64(x >> np.uint64(11))) * TO_DOUBLE
 
 
 @jit(inline="always")
 def _normal(fn, st):
-    """numpy's ``random_standard_normal`` (the ziggurat) on the words of one stream."""
+    """numpy's ``random_standard_normal`` (the ziggurat) on the words of one stream: the
+    first try is :func:`shoal.world.pcg64.ziggurat`, then the tail or the wedge test."""
     while True:
-        r = _next_word(fn, st)
-        idx = np.intp(r & np.uint64(0xFF))
-        r = r >> np.uint64(8)
-        sign = r & np.uint64(1)
-        rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
-        x = np.float64(np.int64(rabs)) * _WI[idx]  # rabs < 2^52: exact
-        if sign == np.uint64(1):
-            x = -x
-        if rabs < _KI[idx]:
+        x, done, idx, rabs = ziggurat(_next_word(fn, st))
+        if done:
             return x
         if idx == 0:
             while True:
-                xx = -_NOR_INV_R * np.log1p(-_double(_next_word(fn, st)))
+                xx = -NOR_INV_R * np.log1p(-_double(_next_word(fn, st)))
                 yy = -np.log1p(-_double(_next_word(fn, st)))
                 if yy + yy > xx * xx:
                     if (rabs >> np.uint64(8)) & np.uint64(1):
-                        return -(_NOR_R + xx)
-                    return _NOR_R + xx
-        elif (_FI[idx - 1] - _FI[idx]) * _double(_next_word(fn, st)) + _FI[idx] < np.exp(
+                        return -(NOR_R + xx)
+                    return NOR_R + xx
+        elif (FI[idx - 1] - FI[idx]) * _double(_next_word(fn, st)) + FI[idx] < np.exp(
             -0.5 * x * x
         ):
             return x
