@@ -231,14 +231,19 @@ def test_the_parallel_kernels_give_the_serial_run(monkeypatch):
     assert serial.metrics["messages_delivered"] > 0
 
 
+@pytest.mark.parametrize("release", [False, True])
 @pytest.mark.parametrize("parallel", [False, True])
-def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel):
+def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel, release):
     # The merged filter bank against one NeighborVelocityEstimator per agent, on random
     # observation streams: neighbours gained and lost, unseen past the track timeout and seen
-    # again, agents (or whole steps) without observations.
+    # again, agents (or whole steps) without observations. ``release``: every bank counts as
+    # large, so each step's buffers are allocated anew at their size and last step's dropped.
     import shoal.jit
+    from shoal.onboard.batch import estimation
     from shoal.onboard.estimation import NeighborVelocityEstimator
 
+    if release:
+        monkeypatch.setattr(estimation, "SPARE_BYTES", 0)
     n = 30
     if parallel:  # the sizing pass and the parallel merge, from MERGE_SCALE * PARALLEL_MIN
         monkeypatch.setattr(shoal.jit, "PARALLEL_MIN", 1)
@@ -274,3 +279,4 @@ def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel):
             assert np.array_equal(est[lo:hi], want), (step, a)
             tracked = batch.estimator.tracked_ids(a)
             assert np.array_equal(tracked, np.sort(refs[a].tracked_ids)), (step, a)
+        assert (batch.estimator._spare is None) == (release and step > 0), step

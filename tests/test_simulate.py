@@ -167,3 +167,14 @@ def test_controllers_only_get_their_own_inputs():
 
     sig = inspect.signature(SwarmController.step)
     assert list(sig.parameters) == ["self", "odometry", "perception", "inbox"]
+
+
+def test_freed_memory_is_returned_unless_the_user_chose_the_allocator_thresholds():
+    import platform
+
+    from shoal.sim.simulate import return_freed_memory
+
+    for chosen in ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_"):
+        assert return_freed_memory({chosen: "65536"}) is False, chosen
+    # glibc's mallopt accepts both thresholds; another C library has none to set
+    assert return_freed_memory({}) is (platform.libc_ver()[0] == "glibc")

@@ -39,6 +39,7 @@ interferers with ``world.interferers_avoid``, and their contacts are counted aft
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import json
 import math
@@ -104,11 +105,40 @@ __all__ = [
     "initial_positions",
     "load_checkpoint",
     "run",
+    "return_freed_memory",
     "run_replicas",
 ]
 
 #: The phases of a control step, as timed in :attr:`Simulation.phase_seconds`.
 PHASES = ("sense", "communicate", "decide", "act", "record")
+
+#: Blocks of at least this many bytes get their own mapping from glibc's malloc, returned to
+#: the system when freed; free memory above it at the top of the heap is returned too.
+MALLOC_THRESHOLD = 2**20
+# glibc's mallopt parameters (malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+def return_freed_memory(environ: dict[str, str] | None = None) -> bool:
+    """Fix glibc malloc's mmap and trim thresholds at :data:`MALLOC_THRESHOLD`; return
+    whether they were set. By default glibc raises its mmap threshold (up to 32 MiB) each
+    time a mapped block is freed, and then serves the next blocks of that size from the heap,
+    which keeps what is freed there: a large swarm's per-step arrays (neighbour pairs,
+    observations, messages) then stay held between steps, a few hundred MB at N = 10^5.
+    Nothing is set where the C library has no ``mallopt`` (not glibc) or where the user chose
+    a threshold (``MALLOC_MMAP_THRESHOLD_`` or ``MALLOC_TRIM_THRESHOLD_``). No result
+    depends on it."""
+    env = os.environ if environ is None else environ
+    if "MALLOC_MMAP_THRESHOLD_" in env or "MALLOC_TRIM_THRESHOLD_" in env:
+        return False
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # not glibc
+        return False
+    mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
+    return bool(mallopt(_M_MMAP_THRESHOLD, MALLOC_THRESHOLD)) and bool(
+        mallopt(_M_TRIM_THRESHOLD, MALLOC_THRESHOLD)
+    )
 
 Array = NDArray[np.float64]
 _T = TypeVar("_T")
@@ -381,6 +411,7 @@ class Simulation:
     ) -> None:
         scenarios = [scenario] if isinstance(scenario, Scenario) else list(scenario)
         check_shapes(scenarios)
+        return_freed_memory()
         self.scenarios = scenarios
         self.scenario = sc = scenarios[0]
         self.replicas = reps = len(scenarios)

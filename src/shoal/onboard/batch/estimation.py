@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from shoal.jit import jit, parallel_for, prange
 from shoal.onboard.estimation import EstimatorParams, kf_track
 
-__all__ = ["MERGE_SCALE", "FilterBank"]
+__all__ = ["MERGE_SCALE", "SPARE_BYTES", "FilterBank"]
 
 # A track's row in the bank, a flat float64 array of WIDTH values a row: relative position
 # (3, m), relative velocity (3, m/s), covariance (P_rr, P_rv, P_vv, shared by the axes), time
@@ -214,11 +214,19 @@ def merge_tracks_serial(
     return est.reshape((o_id.size, 3)), count
 
 
+#: A bank whose rows take at most this many bytes keeps last step's buffers for the next
+#: step's merge; a larger one allocates the next step's anew (it would hold two banks from one
+#: step to the next, the largest part of a large swarm's memory).
+SPARE_BYTES = 32 * 2**20
+
+
 class FilterBank:
     """The neighbour velocity filters of N agents (see the module docstring).
 
-    Two sets of buffers are used in turn: this step's bank is written while last step's is
-    read, and neither is allocated (and page-faulted in) anew each step.
+    This step's bank is written while last step's is read. A small bank (at most
+    :data:`SPARE_BYTES`) uses two sets of buffers in turn, so that neither is allocated (and
+    page-faulted in) anew each step; a larger one drops last step's after the merge, so that
+    one bank, not two, is held between steps.
     """
 
     def __init__(self, n_agents: int, params: EstimatorParams) -> None:
@@ -253,7 +261,9 @@ class FilterBank:
             size = int(self.start[-1]) + len(ids)
         spare = self._spare
         if spare is None or len(spare[0]) < size:
-            cap = max(size + size // 4, 16)
+            # room to grow for buffers kept for reuse; a large bank's, allocated each step,
+            # its size
+            cap = max(size if size * _COLS * 8 > SPARE_BYTES else size + size // 4, 16)
             spare = (np.empty(cap, dtype=np.int32), np.empty(cap * _COLS))
         filt = (p.track_timeout, p.process_noise, p.measurement_noise, self._cov0)
         z = np.ascontiguousarray(rel, dtype=np.float64).reshape(-1)  # flat, as the bank
@@ -261,7 +271,10 @@ class FilterBank:
             nvel = merge_tracks(time, *filt, o_start, ids, z, *old, count, *spare)
         else:
             nvel, count = merge_tracks_serial(time, *filt, o_start, ids, z, *old, *spare)
-        self._spare = (self.ids, self.rows)
+        # a small bank keeps last step's buffers for the next step; a large one lets them go,
+        # so that between steps (through the next sense phase) one bank is held, not two
+        small = self.rows.nbytes <= SPARE_BYTES
+        self._spare = (self.ids, self.rows) if small else None
         self.start = count
         self.ids, self.rows = spare
         return nvel

@@ -519,6 +519,8 @@ class UvdarSensor:
         positions, m). With the ``keep`` array :meth:`sense` returned (not modified since),
         the kept rows are those that call compacted already."""
         last = getattr(self, "_kept", None)  # None: restored from an older checkpoint
+        # the compacted arrays are handed on once: not held on until the next step's sense
+        self._kept = None
         if last is not None and last[0] is keep:  # the arrays of sense, compacted there
             k_owner, k_target, k_measured, three = last[1:]
         else:
