@@ -654,7 +654,8 @@ class Scenario(_Model):
           agent; with the implicit rules (``controller.channel`` other than ``radio``) 12 B
           more for each of their ``max_parents`` slots;
         * ``tracks``: the neighbour filter bank, k tracks an agent, 190 B each (a row of ten
-          float64 and an int32 id, the bank and the next step's, with its spare capacity);
+          float64 and an int32 id, last step's bank and the one the step's merge writes, and
+          the estimates it returns);
         * ``origin tables``: the protocol's records of neighbours' heartbeats, 21 B a slot; all
           agents have the widest row's capacity, a power of two (at least 8) that keeps the row
           at most 3/4 full, for a widest row of k + 2 records on a lattice (every agent has
