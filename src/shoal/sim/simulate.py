@@ -104,8 +104,8 @@ __all__ = [
     "hold_in_world",
     "initial_positions",
     "load_checkpoint",
-    "run",
     "return_freed_memory",
+    "run",
     "run_replicas",
 ]
 
