@@ -536,3 +536,35 @@ def test_validate_refuses_a_forest_whose_poles_do_not_fit():
     assert "Traceback" not in res.output
     ok = runner.invoke(app, ["validate", "forest", "-q"])
     assert ok.exit_code == 0 and "ok" in ok.output
+
+
+def test_replica_obstacles_answer_each_replica_with_its_own_world():
+    """Three replicas' worlds (their own forests, a box and a wall, the ground): every
+    replica's rows get, bit for bit, what their own world's closest points and clearance
+    are, with the obstacle ids of that world, and no pair joins two replicas."""
+    from shoal.world.obstacles import ReplicaObstacles
+
+    fixed = [
+        {"kind": "box", "center": [2.0, 1.0, 1.0], "size": [1.0, 2.0, 2.0], "yaw": 0.4},
+        {"kind": "wall", "start": [-3.0, -2.0], "end": [-3.0, 2.0], "height": 3.0},
+    ]
+    forest = {"region": [-6.0, -6.0, 6.0, 6.0], "count": 12, "min_gap": 0.5}
+    worlds = [_world(fixed, ground=0.0, forest=forest, seed=s) for s in (0, 1, 2)]
+    n = 40
+    points = np.random.default_rng(5).uniform([-7, -7, -1], [7, 7, 4], (3 * n, 3))
+    joined = ReplicaObstacles(worlds, n)
+    for inside in ("zero", "out"):
+        owner, obstacle, rel = joined.closest(points, 2.5, inside)
+        assert np.all(np.diff(owner) >= 0)
+        for r, w in enumerate(worlds):
+            o, ob, re_ = w.closest(points[r * n : (r + 1) * n], 2.5, inside)
+            mine = (owner >= r * n) & (owner < (r + 1) * n)
+            np.testing.assert_array_equal(owner[mine] - r * n, o)
+            np.testing.assert_array_equal(obstacle[mine], ob)
+            np.testing.assert_array_equal(rel[mine], re_)
+            assert len(o) > 0
+    near = joined.clearance(points, 2.5)[0]
+    for r, w in enumerate(worlds):
+        np.testing.assert_array_equal(
+            near[r * n : (r + 1) * n], w.clearance(points[r * n : (r + 1) * n], 2.5)[0]
+        )

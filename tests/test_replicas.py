@@ -210,3 +210,30 @@ def test_a_recorded_sweep_writes_each_run_folder_from_its_ensemble(tmp_path, mon
         folder = store.folder / "runs" / f"{r.index:07d}"
         run(scenario_of(base, spec.set, r), out_dir=tmp_path / f"single-{r.index}")
         _assert_same_folders(tmp_path / f"single-{r.index}", folder)
+
+
+def test_forest_replicas_sense_touch_and_avoid_their_own_obstacles(tmp_path):
+    """Each replica's forest (its own poles), a wall and a box, noisy obstacle sensing, bodies
+    large enough to touch: every replica's metrics, contacts and run folder are its single
+    run's, in one simulation whose obstacle parts are vectorised over the replicas."""
+    over = [
+        "duration=8", "swarm.body_radius=1.2", "world.forest.min_gap=1.0",
+        "world.forest.count=200", 'sensing.obstacles.noise={"sigma": 0.05}',
+        'world.obstacles=[{"kind": "wall", "start": [-8, -3], "end": [-8, 3]},'
+        ' {"kind": "box", "center": [8, 0, 3], "size": [1, 2, 6], "yaw": 0.3}]',
+    ]  # fmt: skip
+    scenarios = [load_scenario("forest", [f"seed={k}", *over]) for k in range(3)]
+    sim = Simulation(scenarios)
+    assert type(sim.obstacle_sensing).__name__ == "ReplicaObstacleSensing"
+    assert sim.interferers.pool is not None and sim.interferers.pool.avoid_obstacles
+    folders = [tmp_path / f"replica-{k}" for k in range(3)]
+    results = run_replicas(scenarios, folders)
+    collisions = []
+    for k, (sc, res) in enumerate(zip(scenarios, results, strict=True)):
+        single = run(sc, out_dir=tmp_path / f"single-{k}")
+        _assert_same_folders(tmp_path / f"single-{k}", folders[k])
+        _assert_same_metrics(single.metrics, res.metrics)
+        collisions.append(single.metrics["obstacle_collisions"])
+    for sc, res in zip(scenarios, run_replicas(scenarios), strict=True):
+        _assert_same_metrics(res.metrics, run(sc).metrics)
+    assert max(collisions) > 0 and min(collisions) == 0  # the counts are each replica's

@@ -63,7 +63,7 @@ from shoal.sim.ensemble_kernels import (
     replica_pairs,
 )
 from shoal.sim.metrics import SERIES, MetricsAccumulator, MetricsConfig
-from shoal.sim.metrics.core import replica_measure
+from shoal.sim.metrics.core import ObstacleContacts, replica_measure
 from shoal.sim.scenario import Scenario
 from shoal.world.interferers import Interferers
 from shoal.world.interferers.waypoints import Waypoints, WaypointsFleet
@@ -73,17 +73,22 @@ from shoal.world.neighbors import (
     filter_pairs,
     relative_vectors,
 )
+from shoal.world.obstacles import ReplicaObstacles
 from shoal.world.radio import ArrayRadio
 from shoal.world.sensors import Sensing
+from shoal.world.sensors.gaussian import GaussianError
+from shoal.world.sensors.obstacles import ObstacleSensing
 from shoal.world.vehicles import VehicleState
 
 __all__ = [
     "VECTOR_AGENTS",
     "Layout",
     "Parts",
+    "ReplicaContacts",
     "ReplicaDraws",
     "ReplicaInterferers",
     "ReplicaMetrics",
+    "ReplicaObstacleSensing",
     "ReplicaRadio",
     "ReplicaSearch",
     "ReplicaSensing",
@@ -915,13 +920,90 @@ class Parts:
         return self.parts[r].protocol_counts()
 
 
+class ReplicaObstacleSensing:
+    """The obstacle sensors of every replica
+    (:class:`~shoal.world.sensors.obstacles.ObstacleSensing` each) as one: every replica's
+    closest points in one call
+    (:class:`~shoal.world.obstacles.ReplicaObstacles`, each agent seeing its own replica's
+    obstacles); the error model, where it adds any error, applied per replica with the
+    replica's own generator to its rows.
+
+    Parameters
+    ----------
+    sensors : list of ObstacleSensing
+        One per replica, in replica order (one configuration).
+    layout : Layout
+    """
+
+    def __init__(self, sensors: list[ObstacleSensing], layout: Layout) -> None:
+        self.sensors = sensors
+        self.layout = layout
+        self.world = ReplicaObstacles([s.world for s in sensors], layout.n)
+        error = sensors[0]._error
+        self._exact = isinstance(error, GaussianError) and not error.config.enabled
+
+    def __getitem__(self, r: int) -> ObstacleSensing:
+        return self.sensors[r]
+
+    def observe(self, positions: Array) -> tuple[NDArray[np.intp], Array]:
+        """:meth:`ObstacleSensing.observe` of every replica: the observer of each row (its row
+        over all replicas, sorted) and the measured closest points relative to it (m)."""
+        cfg = self.sensors[0].config
+        owner, _, rel = self.world.closest(positions, cfg.range, cfg.inside)
+        if self._exact:
+            return owner, rel
+        rows = self.layout.groups(owner)
+        return owner, np.concatenate([
+            s._error.apply(rel[g], s.rng) for s, g in zip(self.sensors, rows, strict=True)
+        ])  # fmt: skip
+
+
+class ReplicaContacts(ObstacleContacts):
+    """The obstacle contacts of every replica as one
+    :class:`~shoal.sim.metrics.core.ObstacleContacts` over the R * N agents (each agent with
+    its own replica's obstacles, :class:`~shoal.world.obstacles.ReplicaObstacles`), its
+    contact onsets counted per replica; ``contacts[r]`` is replica r's, with its summary.
+
+    Parameters
+    ----------
+    contacts : list of ObstacleContacts
+        One per replica, in replica order (their counters are the replicas' from here on).
+    layout : Layout
+    """
+
+    def __init__(self, contacts: list[ObstacleContacts], layout: Layout) -> None:
+        first = contacts[0]
+        world = ReplicaObstacles([c.world for c in contacts], layout.n)
+        super().__init__(layout.n * layout.replicas, first.body_radius, world, first.reach)
+        self.contacts = contacts
+        self.layout = layout
+        for r, c in enumerate(contacts):  # the replica's counters are views of the joined ones
+            rows = layout.agents(r)
+            c.touched, c.clearance = self.touched[rows], self.clearance[rows]
+
+    def __getitem__(self, r: int) -> ObstacleContacts:
+        return self.contacts[r]
+
+    def update(self, positions: Array) -> None:
+        """:meth:`ObstacleContacts.update` of every replica's rows."""
+        near, owner, obstacle, dist = self.world.clearance(positions, self.reach)
+        np.minimum(self.clearance, near - self.body_radius, out=self.clearance)
+        hit = dist < self.body_radius
+        keys = np.unique(owner[hit].astype(np.int64) * self._m + obstacle[hit])
+        onsets = keys[~np.isin(keys, self._touching)] // self._m // self.layout.n
+        for r in np.unique(onsets).tolist():
+            self.contacts[r].collisions += int(np.count_nonzero(onsets == r))
+        self.touched[owner[hit]] = True
+        self._touching = keys
+
+
 class ReplicaInterferers:
     """The interferers of every replica (rows ``r * M`` to ``r * M + M - 1``): one
     :class:`WaypointsFleet` when every strategy is ``waypoints``, else one pooled
     :class:`~shoal.world.interferers.Interferers`
     (:meth:`~shoal.world.interferers.Interferers.pooled`: each strategy class commanded at once
-    where it can be, every replica's interferers seeing their own swarm) or, where they steer around
-    each replica's own obstacles, each replica's own container."""
+    where it can be, every replica's interferers seeing their own swarm and, where they steer
+    around obstacles, their own replica's obstacles, :class:`ReplicaObstacles`)."""
 
     def __init__(self, containers: list[Interferers], layout: Layout) -> None:
         self.layout = layout
@@ -932,7 +1014,10 @@ class ReplicaInterferers:
         if layout.m and all(type(s) is Waypoints for s in strategies):
             start = np.concatenate([c.state.position for c in containers])
             self.fleet = WaypointsFleet(strategies, start)  # type: ignore[arg-type]
-        elif not any(c.avoid_obstacles and c.obstacles is not None for c in containers):
+        elif any(c.avoid_obstacles and c.obstacles is not None for c in containers):
+            obstacles = ReplicaObstacles([c.obstacles for c in containers], layout.m)
+            self.pool = Interferers.pooled(containers, obstacles)
+        else:
             self.pool = Interferers.pooled(containers)
         self.owner = np.repeat(np.arange(layout.replicas), layout.m)
 

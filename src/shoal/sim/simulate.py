@@ -71,9 +71,11 @@ from shoal.sim.replicas import (
     VECTOR_AGENTS,
     Layout,
     Parts,
+    ReplicaContacts,
     ReplicaDraws,
     ReplicaInterferers,
     ReplicaMetrics,
+    ReplicaObstacleSensing,
     ReplicaRadio,
     ReplicaSearch,
     ReplicaSensing,
@@ -498,7 +500,7 @@ class Simulation:
 
     def _part(self, part: Any, r: int) -> Any:
         """Replica ``r``'s object of a world part built with :meth:`_each` (or None)."""
-        return part[r] if isinstance(part, Parts) else part
+        return part[r] if isinstance(part, (Parts, ReplicaContacts)) else part
 
     def _radio_of(self, r: int) -> Any:
         return self._part(self.radio, r)
@@ -525,8 +527,11 @@ class Simulation:
                 sc.sensing.obstacles or ObstacleSensingConfig(), sensed, g[7], self.planar,
             ))  # fmt: skip
             contacts.append(ObstacleContacts(self.n, sc.swarm.body_radius, world))
-        self.obstacle_sensing = self._each(sensors)
-        self.obstacle_contacts = self._each(contacts)
+        if self.replicas == 1:
+            self.obstacle_sensing, self.obstacle_contacts = sensors[0], contacts[0]
+        else:
+            self.obstacle_sensing = ReplicaObstacleSensing(sensors, self.layout)
+            self.obstacle_contacts = ReplicaContacts(contacts, self.layout)
 
     def _reset_onboard(self) -> None:
         sc, n, reps = self.scenario, self.n, self.replicas

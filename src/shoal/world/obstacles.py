@@ -44,6 +44,7 @@ __all__ = [
     "ForestConfig",
     "ObstacleConfig",
     "ObstacleWorld",
+    "ReplicaObstacles",
     "WallConfig",
     "forest_poles",
 ]
@@ -327,28 +328,40 @@ class ObstacleWorld:
             Closest point of the obstacle minus the point, m (for a point inside it, as
             ``inside`` says).
         """
-        if inside not in ("zero", "out"):
-            raise ValueError(f"inside = {inside!r}: give 'zero' or 'out'")
-        out = inside == "out"
+        out = _way_out(inside)
         pos = np.ascontiguousarray(positions, dtype=float).reshape(-1, 3)
-        owners, ids, rels = [], [], []
+        kinds = ((self._cyl_tree, self._cyl_reach), (self._box_tree, self._box_reach))
+        pairs = [
+            _candidates(pos, tree, radius + reach) if tree is not None and len(pos) else None
+            for tree, reach in kinds
+        ]
+        (ci, cj, crel), (bi, bj, brel), (gi, grel) = self.closest_of(pos, pairs, radius, out)
         c = len(self.cylinders)
-        for tree, reach, fn, offset in (
-            (self._cyl_tree, self._cyl_reach, self._cylinder_points, 0),
-            (self._box_tree, self._box_reach, self._box_points, c),
+        ground = np.full(len(gi), c + len(self.boxes), dtype=np.intp)
+        return _sorted([ci, bi, gi], [cj, bj + c, ground], [crel, brel, grel])
+
+    def closest_of(
+        self, pos: Array, pairs: list, radius: float, out: bool
+    ) -> tuple[tuple, tuple, tuple]:
+        """The closest points of candidate pairs: ``pairs`` holds the (point, cylinder) and
+        the (point, box) candidates (each a pair of index arrays, or None for none). Returns
+        the kept (point, cylinder, rel), (point, box, rel) and (point, rel) of the ground, as
+        :meth:`closest` computes them (``out``: its ``inside == "out"``)."""
+        found = []
+        for cand, fn, ways in (
+            (pairs[0], self._cylinder_points, self._cylinder_ways),
+            (pairs[1], self._box_points, self._box_ways),
         ):
-            if tree is None or len(pos) == 0:
+            if cand is None:
+                found.append((np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros((0, 3))))
                 continue
-            i, j = _candidates(pos, tree, radius + reach)
+            i, j = cand
             rel = fn(pos[i], j) - pos[i]
             keep = np.einsum("ij,ij->i", rel, rel) <= radius * radius
             if out:  # kept however deep the point is
-                ways = self._cylinder_ways if offset == 0 else self._box_ways
                 deep = ~np.any(rel, axis=1)  # inside (or on the surface)
                 rel[deep] = ways(pos[i[deep]], j[deep])
-            owners.append(i[keep])
-            ids.append(j[keep] + offset)
-            rels.append(rel[keep])
+            found.append((i[keep], j[keep], rel[keep]))
         if self.ground is not None and len(pos):
             below = self.ground - pos[:, 2]
             i = np.flatnonzero(np.abs(below) <= radius)
@@ -356,15 +369,10 @@ class ObstacleWorld:
             rel[:, 2] = below[i]
             if out:  # under the ground: the way out is up
                 rel[:, 2] = np.where(below[i] > 0.0, -below[i], below[i])
-            owners.append(i)
-            ids.append(np.full(len(i), c + len(self.boxes), dtype=np.intp))
-            rels.append(rel)
-        if not owners:
-            return np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros((0, 3))
-        owner = np.concatenate(owners).astype(np.intp)
-        obstacle = np.concatenate(ids).astype(np.intp)
-        order = np.lexsort((obstacle, owner))
-        return owner[order], obstacle[order], np.concatenate(rels)[order]
+            found.append((i, rel))
+        else:
+            found.append((np.zeros(0, np.intp), np.zeros((0, 3))))
+        return found[0], found[1], found[2]
 
     def clearance(
         self, positions: Array, radius: float
@@ -437,6 +445,129 @@ class ObstacleWorld:
         out[:, 1] = bx[:, 1] + (sin * lx + cos * ly)
         out[:, 2] = np.clip(p[:, 2], bx[:, 5], bx[:, 6])
         return out
+
+
+class ReplicaObstacles:
+    """The static obstacles of R replicas (one :class:`ObstacleWorld` each), answering for the
+    points of every replica at once, each point seeing only its own replica's obstacles.
+
+    The points are R groups of ``group`` rows (replica r owns rows ``r * group`` to
+    ``r * group + group - 1``). :meth:`closest` gives each replica's rows what its own world's
+    :meth:`ObstacleWorld.closest` gives them, bit for bit: the candidate pairs of all replicas
+    come from one k-d tree, each replica's obstacle centres and points shifted apart along x
+    (no candidate joins two replicas), kept with the horizontal test the world's own tree
+    applies (``dx * dx + dy * dy <= reach * reach`` on the true coordinates), and the closest
+    points are computed by :meth:`ObstacleWorld.closest_of` on the true coordinates.
+
+    Parameters
+    ----------
+    worlds : list of ObstacleWorld
+        One per replica, in replica order (all with the ground or all without).
+    group : int
+        Rows per replica of the points asked about.
+    """
+
+    def __init__(self, worlds: list[ObstacleWorld], group: int) -> None:
+        self.worlds = worlds
+        self.group = int(group)
+        self.replicas = len(worlds)
+        self.ground = worlds[0].ground
+        #: all replicas' obstacles in one world (ids replica by replica)
+        self.all = ObstacleWorld(
+            np.concatenate([w.cylinders for w in worlds]),
+            np.concatenate([w.boxes for w in worlds]), self.ground,
+        )  # fmt: skip
+        self._first = [
+            np.cumsum([0] + [len(getattr(w, kind)) for w in worlds])
+            for kind in ("cylinders", "boxes")
+        ]
+        #: each replica's reach of a cylinder and of a box (their largest horizontal extent)
+        self._reaches = [
+            np.array([w._cyl_reach for w in worlds]), np.array([w._box_reach for w in worlds])
+        ]
+        self._trees: dict[tuple[int, float], tuple] = {}
+        #: the most obstacles of a replica (the ground included)
+        self.count = max(w.count for w in worlds)
+
+    def __getitem__(self, r: int) -> ObstacleWorld:
+        return self.worlds[r]
+
+    def _tree(self, kind: int, reach: float) -> tuple | None:
+        """The k-d tree of kind ``kind``'s centres, replica r shifted by ``r * span`` along x,
+        for candidates within ``reach`` m: (tree, span, x_min, x_max, replica of each)."""
+        key = (kind, reach)
+        if key not in self._trees:
+            first = self._first[kind]
+            rows = self.all.cylinders if kind == 0 else self.all.boxes
+            if not len(rows):
+                self._trees[key] = None
+                return None
+            x0, x1 = float(rows[:, 0].min()), float(rows[:, 0].max())
+            span = (x1 - x0) + 2.0 * reach + 2.0
+            owner = np.repeat(np.arange(self.replicas), np.diff(first))
+            centres = rows[:, :2].copy()
+            centres[:, 0] += owner * span
+            self._trees[key] = (cKDTree(centres), span, x0, x1, owner)
+        return self._trees[key]
+
+    def _candidates(self, pos: Array, kind: int, radius: float) -> tuple | None:
+        reaches = radius + self._reaches[kind]  # each replica's own, as its tree's search
+        reach = float(reaches.max())
+        got = self._tree(kind, reach)
+        if got is None or not len(pos):
+            return None
+        tree, span, x0, x1, owner = got
+        rows = self.all.cylinders if kind == 0 else self.all.boxes
+        near = np.flatnonzero((pos[:, 0] >= x0 - reach - 1.0) & (pos[:, 0] <= x1 + reach + 1.0))
+        shifted = pos[near, :2].copy()
+        shifted[:, 0] += (near // self.group) * span
+        i, j = _candidates(shifted, tree, reach + 1e-6)
+        i = near[i]
+        dx, dy = pos[i, 0] - rows[j, 0], pos[i, 1] - rows[j, 1]
+        own = reaches[owner[j]]
+        keep = (dx * dx + dy * dy <= own * own) & (i // self.group == owner[j])
+        return i[keep], j[keep]
+
+    def closest(
+        self, positions: Array, radius: float, inside: str = "zero"
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp], Array]:
+        """:meth:`ObstacleWorld.closest` of every replica's rows with its own obstacles:
+        owner (the row over all replicas, sorted), obstacle (its id in its replica's world)
+        and rel (m)."""
+        out = _way_out(inside)
+        pos = np.ascontiguousarray(positions, dtype=float).reshape(-1, 3)
+        pairs = [self._candidates(pos, kind, radius) for kind in (0, 1)]
+        (ci, cj, crel), (bi, bj, brel), (gi, grel) = self.all.closest_of(pos, pairs, radius, out)
+        (cf, bf), g = self._first, self.group
+        rc, rb, rg = ci // g, bi // g, gi // g
+        boxes_at = np.diff(cf)  # a replica's boxes follow its cylinders
+        ground = boxes_at[rg] + np.diff(bf)[rg]
+        return _sorted(
+            [ci, bi, gi], [cj - cf[rc], bj - bf[rb] + boxes_at[rb], ground], [crel, brel, grel]
+        )
+
+    def clearance(
+        self, positions: Array, radius: float
+    ) -> tuple[Array, NDArray[np.intp], NDArray[np.intp], Array]:
+        """:meth:`ObstacleWorld.clearance` of every replica's rows with its own obstacles."""
+        return ObstacleWorld.clearance(self, positions, radius)  # type: ignore[arg-type]
+
+
+def _way_out(inside: str) -> bool:
+    """Whether ``inside`` asks for the way out (``"out"``), else the zero vector (``"zero"``)."""
+    if inside not in ("zero", "out"):
+        raise ValueError(f"inside = {inside!r}: give 'zero' or 'out'")
+    return inside == "out"
+
+
+def _sorted(
+    owners: list, ids: list, rels: list
+) -> tuple[NDArray[np.intp], NDArray[np.intp], Array]:
+    """The pairs joined and sorted by owner, then obstacle id."""
+    owner = np.concatenate(owners).astype(np.intp)
+    obstacle = np.concatenate(ids).astype(np.intp)
+    order = np.lexsort((obstacle, owner))
+    return owner[order], obstacle[order], np.concatenate(rels)[order]
 
 
 def _candidates(

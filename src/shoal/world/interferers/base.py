@@ -684,13 +684,20 @@ class Interferers:
             )
 
     @classmethod
-    def pooled(cls, containers: Sequence[Interferers]) -> Interferers:
+    def pooled(cls, containers: Sequence[Interferers], obstacles: Any = None) -> Interferers:
         """One container of the interferers of several (the replicas of a simulation, rows
         in order) that flies each one as its own container would, row by row the same
-        arithmetic; command it with :meth:`command_views`. None of them may steer around
-        obstacles (each replica has its own)."""
-        if any(c.avoid_obstacles and c.obstacles is not None for c in containers):
-            raise ValueError("Interferers.pooled: containers that avoid obstacles fly apart")
+        arithmetic; command it with :meth:`command_views`. Containers that steer around
+        their obstacles (all or none of them) need ``obstacles``: every container's obstacles
+        answering for the pool's rows, each row seeing only its own container's
+        (:class:`shoal.world.obstacles.ReplicaObstacles` with a group of each container's
+        interferers)."""
+        avoid = [c.avoid_obstacles and c.obstacles is not None for c in containers]
+        if any(avoid) and (obstacles is None or not all(avoid)):
+            raise ValueError(
+                "Interferers.pooled: containers that steer around obstacles need `obstacles` "
+                "and must all steer around them"
+            )
         pool = cls.__new__(cls)
         pool.configs = tuple(c for x in containers for c in x.configs)
         pool.strategies = tuple(s for x in containers for s in x.strategies)
@@ -704,7 +711,7 @@ class Interferers:
         pool._hooked = [int(i + o) for x, o in zip(containers, offsets, strict=False)
                         for i in x._hooked]  # fmt: skip
         pool.time = containers[0].time
-        pool.obstacles, pool.avoid_obstacles = None, False
+        pool.obstacles, pool.avoid_obstacles = (obstacles, True) if any(avoid) else (None, False)
         return pool
 
     def command_views(
@@ -712,7 +719,8 @@ class Interferers:
     ) -> None:
         """:meth:`command`, interferer k seeing the swarm rows ``lo[k]`` to ``hi[k] - 1`` of
         ``swarm`` / ``velocities`` (m, m/s); the interferers of a strategy class with a
-        ``fleet_command`` are commanded together (the same steering)."""
+        ``fleet_command`` are commanded together (the same steering); then :meth:`avoid`, as
+        :meth:`command`."""
         self.time = float(time)
         fleets = getattr(self, "_fleets", None)
         if fleets is None:  # the strategies by class, once
@@ -745,6 +753,8 @@ class Interferers:
                 ]  # fmt: skip
             for i, steer in zip(idx, steers, strict=True):
                 self._steer(i, steer)
+        if self.obstacles is not None and self.avoid_obstacles and self.m:
+            self.avoid()
 
     def avoid(self) -> None:
         """Deflect every interferer's command around the obstacles (:attr:`obstacles`).
