@@ -162,6 +162,10 @@ class ForestConfig(ConfigModel):
         return round(self.density * (x1 - x0) * (y1 - y0))  # type: ignore[operator]
 
 
+#: Forest candidates drawn at once (:func:`forest_poles`).
+_FOREST_CHUNK = 64
+
+
 def forest_poles(cfg: ForestConfig, rng: np.random.Generator) -> Array:
     """The poles of a forest, (K, 3): centre x, y m and radius m, in placement order.
 
@@ -177,17 +181,35 @@ def forest_poles(cfg: ForestConfig, rng: np.random.Generator) -> Array:
     poles = np.empty((want, 3))
     k = tries = 0
     while k < want and tries < cfg.max_tries:
-        u = rng.random(3)
-        tries += 1
-        x, y, r = x0 + (x1 - x0) * u[0], y0 + (y1 - y0) * u[1], r0 + (r1 - r0) * u[2]
-        if len(clear) and np.any(np.hypot(clear[:, 0] - x, clear[:, 1] - y) < clear[:, 2] + r):
-            continue
-        kept = poles[:k]
-        gaps = np.hypot(kept[:, 0] - x, kept[:, 1] - y) - kept[:, 2] - r
-        if k and gaps.min() < cfg.min_gap:
-            continue
-        poles[k] = x, y, r
-        k += 1
+        # the next candidates in one draw (the stream's values in the order of one draw of
+        # three per candidate), each tested as if alone against the poles kept before it
+        u = rng.random((min(_FOREST_CHUNK, cfg.max_tries - tries), 3))
+        tries += len(u)
+        x, y, r = x0 + (x1 - x0) * u[:, 0], y0 + (y1 - y0) * u[:, 1], r0 + (r1 - r0) * u[:, 2]
+        free = np.ones(len(u), dtype=bool)
+        if len(clear):
+            free = ~np.any(
+                np.hypot(clear[None, :, 0] - x[:, None], clear[None, :, 1] - y[:, None])
+                < clear[None, :, 2] + r[:, None],
+                axis=1,
+            )
+        c = 0  # the first candidate not yet decided
+        while k < want:
+            cand = c + np.flatnonzero(free[c:])
+            if k and len(cand):
+                kept = poles[:k]
+                gaps = (
+                    np.hypot(kept[None, :, 0] - x[cand, None], kept[None, :, 1] - y[cand, None])
+                    - kept[None, :, 2]
+                    - r[cand, None]
+                )
+                cand = cand[~np.any(gaps < cfg.min_gap, axis=1)]
+            if not len(cand):
+                break
+            c = int(cand[0])
+            poles[k] = x[c], y[c], r[c]
+            k += 1
+            c += 1
     if k < want:
         raise ParamsError(
             f"world.forest: only {k} of {want} poles fit in {cfg.max_tries} tries with "
