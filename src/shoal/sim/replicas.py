@@ -21,9 +21,12 @@ run. A single run is R = 1. This module holds the replica-aware parts the simula
   rows with that search and split draws;
 * the parts a replica keeps to itself (:class:`Parts`): where a world part is not
   vectorised (other error models, a bandwidth-limited or signed radio,
-  hostile transmitters, GNSS-like fixes, faults, static obstacles, the per-agent engine,
+  hostile transmitters, GNSS-like fixes, faults, the per-agent engine,
   the recorder of a run folder), each replica has its own object and the part splits the
   step's arrays by replica (:class:`Layout`) and joins the answers;
+* static obstacles: each replica draws its own; :class:`ReplicaObstacleSensing`,
+  :class:`ReplicaContacts` and the pooled interferers' steering answer for every replica at
+  once (:class:`~shoal.world.obstacles.ReplicaObstacles`);
 * decide: one :class:`~shoal.onboard.batch.BatchController` over the R * N agents, every agent
   with its replica's parameter values (per-agent parameter rows of the force computation);
   agent ids in messages are global (:meth:`Layout.to_global`), which the protocol only
