@@ -102,3 +102,29 @@ def test_store_keeps_the_buffered_half_word():
     assert out.tobytes() == ref.random(10).tobytes()
     assert mine.bit_generator.state == ref.bit_generator.state
     assert mine.integers(0, 2**32, dtype=np.uint32) == ref.integers(0, 2**32, dtype=np.uint32)
+
+
+@pytest.mark.parametrize("layout_found", [True, False])
+def test_cursors_and_store_read_and_set_what_the_state_dictionary_says(monkeypatch, layout_found):
+    """Through the state's view in memory, or (a layout that does not check out) through
+    ``bit_generator.state``: the same position, and a state set by numpy is read back."""
+    if not layout_found:  # state and increment swapped: never what numpy reports
+        monkeypatch.setattr(pcg64, "_LAYOUTS", ((np.array([3, 2]), np.array([1, 0])),))
+        monkeypatch.setattr(pcg64, "_WORDS", {})
+    mine, ref = _twins(17)
+    words = pcg64._words(mine.bit_generator)[0]
+    assert (words is not None) == layout_found
+    for n in (0, 5, 1000):
+        mine.random(n)
+        ref.random(n)
+        cur, inc = pcg64.cursors(mine, 2)
+        st = ref.bit_generator.state["state"]
+        assert (int(cur[1, 0]) << 64) | int(cur[1, 1]) == st["state"]
+        assert (int(inc[0]) << 64) | int(inc[1]) == st["inc"]
+        cur[1] = [np.uint64(n + 7), np.uint64(2**63 + n)]  # a position numpy never reached
+        pcg64.store(mine, cur, 1)
+        assert mine.bit_generator.state["state"]["state"] == ((n + 7) << 64) | (2**63 + n)
+        assert mine.bit_generator.state["state"]["inc"] == st["inc"]
+        mine.bit_generator.state = ref.bit_generator.state  # numpy sets it: read back
+        assert pcg64.cursors(mine, 1)[0].tolist() == [cur[0].tolist()]
+    assert mine.random(3).tobytes() == ref.random(3).tobytes()

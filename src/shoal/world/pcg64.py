@@ -22,6 +22,7 @@ gets ``None`` from :func:`cursors`, and its caller draws through numpy.
 
 from __future__ import annotations
 
+import ctypes
 import importlib
 
 import numpy as np
@@ -153,15 +154,56 @@ def skip(hi, lo, inc, delta):
     return _muladd(acc_h, acc_l, hi, lo, pls_h, pls_l)
 
 
+#: per bit generator (by id, the generator held so the id stays its own): a uint64 view of its
+#: 128-bit state and increment in memory and the positions of (state hi, lo) and (inc hi, lo)
+#: in it, or None where the layout read back is not the one ``bg.state`` reports
+_WORDS: dict[int, tuple[np.random.PCG64, np.ndarray | None, np.ndarray, np.ndarray]] = {}
+#: the generators remembered at most (the oldest half forgotten past it)
+_WORDS_MAX = 64
+#: the two layouts of numpy's ``pcg128_t``: a native 128-bit integer (little-endian: low word
+#: first) or its emulation ``{high, low}``
+_LAYOUTS = ((np.array([1, 0]), np.array([3, 2])), (np.array([0, 1]), np.array([2, 3])))
+
+
+def _words(bg: np.random.PCG64) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+    """The in-memory view of ``bg``'s state (numpy's ``pcg64_state`` through
+    ``bg.ctypes.state_address``): reading and writing it is reading and setting ``bg.state``'s
+    state, without building its dictionary. The layout is checked once against ``bg.state``."""
+    entry = _WORDS.get(id(bg))
+    if entry is not None and entry[0] is bg:
+        return entry[1], entry[2], entry[3]
+    st = bg.state["state"]
+    want = [int(st["state"]) >> 64, int(st["state"]) & _MASK, int(st["inc"]) >> 64]
+    want.append(int(st["inc"]) & _MASK)
+    pointer = ctypes.c_void_p.from_address(bg.ctypes.state_address).value
+    view: np.ndarray | None = None
+    s_at, i_at = _LAYOUTS[0]
+    if pointer:
+        words = np.ctypeslib.as_array((ctypes.c_uint64 * 4).from_address(pointer))
+        for s_at, i_at in _LAYOUTS:
+            if [int(words[k]) for k in (*s_at, *i_at)] == want:
+                view = words
+                break
+    if len(_WORDS) >= _WORDS_MAX:
+        for key in list(_WORDS)[: _WORDS_MAX // 2]:
+            del _WORDS[key]
+    _WORDS[id(bg)] = (bg, view, s_at, i_at)
+    return view, s_at, i_at
+
+
 def cursors(rng: object, count: int) -> tuple[np.ndarray, np.ndarray] | None:
     """``count`` cursors at ``rng``'s current position and the stream's increment, or None
     when ``rng`` is not a numpy Generator on PCG64."""
     bg = getattr(rng, "bit_generator", None)
     if not isinstance(rng, np.random.Generator) or type(bg) is not np.random.PCG64:
         return None
+    words, s_at, i_at = _words(bg)
+    cur = np.empty((count, 2), dtype=np.uint64)
+    if words is not None:
+        cur[:] = words[s_at]
+        return cur, words[i_at]
     st = bg.state["state"]
     s, inc = int(st["state"]), int(st["inc"])
-    cur = np.empty((count, 2), dtype=np.uint64)
     cur[:, 0], cur[:, 1] = s >> 64, s & _MASK
     return cur, np.array([inc >> 64, inc & _MASK], dtype=np.uint64)
 
@@ -169,6 +211,10 @@ def cursors(rng: object, count: int) -> tuple[np.ndarray, np.ndarray] | None:
 def store(rng: np.random.Generator, cur: np.ndarray, c: int) -> None:
     """``rng``'s state set to cursor ``c`` (its buffered 32-bit half-word kept)."""
     bg = rng.bit_generator
+    words, s_at, _ = _words(bg)
+    if words is not None:
+        words[s_at] = cur[c]
+        return
     state = bg.state
     state["state"]["state"] = (int(cur[c, 0]) << 64) | int(cur[c, 1])
     bg.state = state
