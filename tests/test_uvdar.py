@@ -723,3 +723,36 @@ def test_both_engines_see_the_same_bearing_only_corrections(tmp_path):
         "seed=1",
     ]
     _engines_agree(tmp_path, sets)
+
+
+def _both_sensors(nb_speed=0.1, it_speed=0.1, seed=4):
+    cfg = SensingConfig(
+        neighbors=LocalizationConfig(range=20.0, uvdar=UvdarConfig(heading_speed=nb_speed)),
+        interferers=DetectionConfig(range=24.0, uvdar=UvdarConfig(heading_speed=it_speed)),
+    )
+    return Sensing(cfg, 8.0, DT, np.random.default_rng(seed), True, body_radius=0.3)
+
+
+def test_both_uvdar_sensors_share_the_observers_headings_and_see_what_separate_ones_see():
+    import copy
+
+    shared = _both_sensors()
+    assert shared._it_uvdar.observer_heading is shared._nb_uvdar.observer_heading
+    apart = _both_sensors()
+    apart._it_uvdar.observer_heading = copy.deepcopy(apart._nb_uvdar.observer_heading)
+    other = _both_sensors(it_speed=0.5)  # other headings: each sensor its own
+    assert other._it_uvdar.observer_heading is not other._nb_uvdar.observer_heading
+    g = np.random.default_rng(8)
+    pos = g.uniform(-15, 15, (30, 3))
+    ipos = np.array([[20.0, 0.0, 3.0], [-5.0, 18.0, 3.0]])
+    seen = 0
+    for k in range(40):
+        vel = g.normal(0, 1.0, (30, 3)) * (k % 7 != 3)  # some steps below the heading speed
+        pos, ipos = pos + vel * DT, ipos + np.array([-0.4, 0.1, 0.0])
+        a = shared.observe(k * DT, pos, vel, ipos)
+        b = apart.observe(k * DT, pos, vel, ipos)
+        for field in ("neighbor_owner", "neighbor_id", "neighbor_rel", "interferer_owner",
+                      "interferer_id", "interferer_rel"):  # fmt: skip
+            assert getattr(a, field).tobytes() == getattr(b, field).tobytes()
+        seen += len(a.interferer_owner)
+    assert seen > 0 and shared.rng.random() == apart.rng.random()

@@ -211,6 +211,12 @@ class Sensing:
                 control_period, planar, body_radius, config.interferers.dropout,
             )
         )  # fmt: skip
+        if (
+            self._nb_uvdar is not None
+            and self._it_uvdar is not None
+            and self._it_uvdar.observer_heading.speed == self._nb_uvdar.observer_heading.speed
+        ):  # the same headings of the same agents: one update a step for both sensors
+            self._it_uvdar.observer_heading = self._nb_uvdar.observer_heading
         self._last_ipos: NDArray[np.float64] | None = None
 
     def observe(
@@ -230,8 +236,9 @@ class Sensing:
             uv = self._nb_uvdar
             heading = uv.observer_heading.update(velocities)
             keep, rel = uv.sense(
-                i, j, true_rel, heading, heading, n, self.rng, occluders=(i, j, true_rel)
-            )
+                i, j, true_rel, heading, heading, n, self.rng, occluders=(i, j, true_rel),
+                observer_trig=uv.observer_heading.trig(),
+            )  # fmt: skip
             i, j, rel = uv.publish(i, j, rel, keep, positions, n)
         else:
             if cfg.neighbors.dropout > 0:
@@ -279,7 +286,10 @@ class Sensing:
             else (ipos - last) / self.control_period
         )
         self._last_ipos = ipos.copy()
-        heading = uv.observer_heading.update(velocities)
+        if self._nb_uvdar is not None and uv.observer_heading is self._nb_uvdar.observer_heading:
+            heading = uv.observer_heading.value  # updated this step by the neighbour sensor
+        else:
+            heading = uv.observer_heading.update(velocities)
         target_heading = uv.target_heading.update(ivel)
         true_rel = relative_vectors(positions, a, ipos, r)
         occluders = None
@@ -287,7 +297,8 @@ class Sensing:
             occluders = self.search.pairs_relative(positions, self.config.interferers.range)
         keep, irel = uv.sense(
             a, r, true_rel, heading, target_heading, len(ipos), self.rng,
-            occluders=occluders, same_kind=False,
+            occluders=occluders, same_kind=False, observer_trig=uv.observer_heading.trig(),
+            target_trig=uv.target_heading.trig(),
         )  # fmt: skip
         return uv.publish(a, r, irel, keep, positions, len(ipos))
 

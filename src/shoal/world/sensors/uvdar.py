@@ -437,7 +437,15 @@ class _Headings:
         vx, vy = velocities[:, 0], velocities[:, 1]
         moving = np.hypot(vx, vy) > self.speed
         self.value[moving] = np.arctan2(vy[moving], vx[moving])
+        self._trig: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         return self.value
+
+    def trig(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Cosine and sine of the headings of the last :meth:`update` (computed once for it)."""
+        trig = getattr(self, "_trig", None)
+        if trig is None:
+            trig = self._trig = (np.cos(self.value), np.sin(self.value))
+        return trig
 
 
 class UvdarSensor:
@@ -543,6 +551,8 @@ class UvdarSensor:
         rng: np.random.Generator,
         occluders: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]] | None = None,
         same_kind: bool = True,
+        observer_trig: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+        target_trig: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
     ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
         """One control step of the sensor, for the P pairs in range.
 
@@ -565,6 +575,9 @@ class UvdarSensor:
             must be among them), when occlusion is on.
         same_kind : bool
             Whether targets are agents (an agent does not occlude itself).
+        observer_trig, target_trig : (cos (N,), sin (N,)) and (cos (T,), sin (T,)), or None
+            ``np.cos`` and ``np.sin`` of ``observer_heading`` and ``target_heading`` when the
+            caller has them (:meth:`_Headings.trig`); None: computed here.
 
         Returns
         -------
@@ -601,9 +614,13 @@ class UvdarSensor:
                 n_r, lateral = _NO_ROWS_1, _NO_ROWS_3
             u_drop = rng.random(p) if self.dropout > 0 else _NO_ROWS
         rel = np.ascontiguousarray(relative, dtype=np.float64)
-        cos_o, sin_o = np.cos(observer_heading), np.sin(observer_heading)
+        if observer_trig is None:
+            observer_trig = np.cos(observer_heading), np.sin(observer_heading)
+        cos_o, sin_o = observer_trig
         if target_heading is observer_heading:
             cos_t, sin_t = cos_o, sin_o
+        elif target_trig is not None:
+            cos_t, sin_t = target_trig
         else:
             cos_t, sin_t = np.cos(target_heading), np.sin(target_heading)
         dist, in_view, aspect, band, band_arg, unsure, unsure_cos = kernels.geometry(
