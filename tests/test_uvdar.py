@@ -756,3 +756,22 @@ def test_both_uvdar_sensors_share_the_observers_headings_and_see_what_separate_o
             assert getattr(a, field).tobytes() == getattr(b, field).tobytes()
         seen += len(a.interferer_owner)
     assert seen > 0 and shared.rng.random() == apart.rng.random()
+
+
+def test_a_pickled_sensor_leaves_its_scratch_buffers_behind_and_senses_the_same():
+    import pickle
+
+    g = np.random.default_rng(12)
+    n = 40
+    pos = g.uniform(-9.0, 9.0, (n, 3))
+    i, j = np.nonzero(~np.eye(n, dtype=bool))
+    rel, heading = pos[j] - pos[i], g.uniform(-3.0, 3.0, n)
+    sensor = UvdarSensor(UvdarConfig(), 12.0, 15.0, DT, True)
+    sensor.sense(i[:50], j[:50], rel[:50], heading, heading, n, np.random.default_rng(1))
+    assert sensor._geo[0].shape[1] >= 50  # the geometry kernel's buffers, kept
+    copy = pickle.loads(pickle.dumps(sensor))
+    assert getattr(copy, "_geo", None) is None
+    for s in (sensor, copy):  # more pairs than the buffers hold: they grow
+        k, m = s.sense(i, j, rel, heading, heading, n, np.random.default_rng(2))
+        s.result = (k.tobytes(), m.tobytes())
+    assert sensor.result == copy.result and sensor._geo[0].shape[1] >= len(i)

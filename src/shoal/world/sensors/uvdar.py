@@ -623,10 +623,13 @@ class UvdarSensor:
             cos_t, sin_t = target_trig
         else:
             cos_t, sin_t = np.cos(target_heading), np.sin(target_heading)
-        dist, in_view, aspect, band, band_arg, unsure, unsure_cos = kernels.geometry(
+        floats, ints, flags = self._buffers(p)
+        b, u = kernels.geometry_into(
             owner, target, rel, cos_o, sin_o, cos_t, sin_t, self._axes, self._cos_half, _EPS,
-            self.full_range, self.max_range, _ASPECT_EDGES, _ASPECT_MARGIN,
+            self.full_range, self.max_range, _ASPECT_EDGES, _ASPECT_MARGIN, floats, ints, flags,
         )  # fmt: skip
+        dist, band_arg, unsure_cos = floats[0, :p], floats[1, :b], floats[2, :u]
+        band, unsure, in_view, aspect = ints[0, :b], ints[1, :u], flags[0, :p], flags[1, :p]
         if len(unsure):  # within 1e-9 of a band edge: numpy's arccos decides, as before
             rem = np.fmod(np.arccos(unsure_cos), np.pi / 2)
             aspect[unsure] = (rem > THREE_MARKER_BAND[0]) & (rem < THREE_MARKER_BAND[1])
@@ -648,6 +651,23 @@ class UvdarSensor:
         if cfg.bearing_only:
             self.bearing = bearing
         return keep, (measured if errors_on else relative)
+
+    def _buffers(self, p: int) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray]:
+        """The geometry kernel's output buffers, at least ``p`` columns (kept between steps,
+        grown by half again when too small; not part of the sensor's pickled state)."""
+        bufs = getattr(self, "_geo", None)
+        if bufs is None or bufs[0].shape[1] < p:
+            cap = max(p, 64, 0 if bufs is None else bufs[0].shape[1] * 3 // 2)
+            bufs = self._geo = (
+                np.empty((3, cap)), np.empty((2, cap), dtype=np.int64),
+                np.empty((2, cap), dtype=np.bool_),
+            )  # fmt: skip
+        return bufs
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_geo", None)  # scratch of one call: rebuilt on the next
+        return state
 
     def _none_seen(self, relative: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
         """A step without pairs: nothing kept, nothing seen (draws nothing)."""

@@ -64,7 +64,6 @@ def _near_edge(ca, e0, e1, e2, e3, margin):
     return min(min(abs(ca - e0), abs(ca - e1)), min(abs(ca - e2), abs(ca - e3))) <= margin
 
 
-@jit
 def geometry(
     owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
     max_range, edges, margin,
@@ -108,13 +107,28 @@ def geometry(
     cosines (clipped to [-1, 1], 1 at distance 0).
     """
     p = owner.size
-    dist = np.empty(p)
-    in_view = np.empty(p, dtype=np.bool_)
-    aspect = np.empty(p, dtype=np.bool_)
-    band = np.empty(p, dtype=np.int64)
-    band_arg = np.empty(p)
-    unsure = np.empty(p, dtype=np.int64)
-    unsure_cos = np.empty(p)
+    floats, ints = np.empty((3, p)), np.empty((2, p), dtype=np.int64)
+    flags = np.empty((2, p), dtype=np.bool_)
+    b, u = geometry_into(
+        owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
+        max_range, edges, margin, floats, ints, flags,
+    )  # fmt: skip
+    return floats[0], flags[0], flags[1], ints[0, :b], floats[1, :b], ints[1, :u], floats[2, :u]
+
+
+@jit
+def geometry_into(
+    owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
+    max_range, edges, margin, floats, ints, flags,
+):  # fmt: skip
+    """:func:`geometry` written into the caller's buffers of at least P columns: ``floats``
+    (3, .) dist, band_arg, unsure_cos; ``ints`` (2, .) band, unsure; ``flags`` (2, .) in_view,
+    aspect. Returns ``(B, U)``, the numbers of band and unsure pairs (numba boxes each array a
+    kernel returns, about 1.5 us each: the buffers avoid it)."""
+    p = owner.size
+    dist, band_arg, unsure_cos = floats[0], floats[1], floats[2]
+    band, unsure = ints[0], ints[1]
+    in_view, aspect = flags[0], flags[1]
     e0, e1, e2, e3 = edges[0], edges[1], edges[2], edges[3]
     width = max_range - full_range
     b = 0
@@ -133,10 +147,7 @@ def geometry(
             unsure[u] = k
             unsure_cos[u] = ca
             u += 1
-    return (
-        dist, in_view, aspect, band[:b].copy(), band_arg[:b].copy(), unsure[:u].copy(),
-        unsure_cos[:u].copy(),
-    )  # fmt: skip
+    return b, u
 
 
 @jit(inline="always")
