@@ -15,7 +15,10 @@ local variables (:func:`word`, :func:`uniform`, :func:`normal` and :func:`skip` 
 state after them); ``inc`` (2,) is the stream's increment (high, low). Several positions of one
 stream at once are positions of consecutive blocks of draws (one drawing the first block while
 another is skipped past it). Between Python and a kernel the state travels as a row
-``(hi, lo)`` of a uint64 array (:func:`cursors`, :func:`store`). Only
+``(hi, lo)`` of a uint64 array (:func:`cursors`, :func:`store`), read from and written to
+the generator's state in memory (numpy's ``bit_generator.ctypes.state_address``; its layout
+checked once per generator against ``bit_generator.state``, whose dictionary is the fallback
+where it does not match). Only
 :class:`numpy.random.PCG64` (``numpy.random.default_rng``'s) qualifies: any other generator
 gets ``None`` from :func:`cursors`, and its caller draws through numpy.
 """
