@@ -723,3 +723,55 @@ def test_both_engines_see_the_same_bearing_only_corrections(tmp_path):
         "seed=1",
     ]
     _engines_agree(tmp_path, sets)
+
+
+def _both_sensors(nb_speed=0.1, it_speed=0.1, seed=4):
+    cfg = SensingConfig(
+        neighbors=LocalizationConfig(range=20.0, uvdar=UvdarConfig(heading_speed=nb_speed)),
+        interferers=DetectionConfig(range=24.0, uvdar=UvdarConfig(heading_speed=it_speed)),
+    )
+    return Sensing(cfg, 8.0, DT, np.random.default_rng(seed), True, body_radius=0.3)
+
+
+def test_both_uvdar_sensors_share_the_observers_headings_and_see_what_separate_ones_see():
+    import copy
+
+    shared = _both_sensors()
+    assert shared._it_uvdar.observer_heading is shared._nb_uvdar.observer_heading
+    apart = _both_sensors()
+    apart._it_uvdar.observer_heading = copy.deepcopy(apart._nb_uvdar.observer_heading)
+    other = _both_sensors(it_speed=0.5)  # other headings: each sensor its own
+    assert other._it_uvdar.observer_heading is not other._nb_uvdar.observer_heading
+    g = np.random.default_rng(8)
+    pos = g.uniform(-15, 15, (30, 3))
+    ipos = np.array([[20.0, 0.0, 3.0], [-5.0, 18.0, 3.0]])
+    seen = 0
+    for k in range(40):
+        vel = g.normal(0, 1.0, (30, 3)) * (k % 7 != 3)  # some steps below the heading speed
+        pos, ipos = pos + vel * DT, ipos + np.array([-0.4, 0.1, 0.0])
+        a = shared.observe(k * DT, pos, vel, ipos)
+        b = apart.observe(k * DT, pos, vel, ipos)
+        for field in ("neighbor_owner", "neighbor_id", "neighbor_rel", "interferer_owner",
+                      "interferer_id", "interferer_rel"):  # fmt: skip
+            assert getattr(a, field).tobytes() == getattr(b, field).tobytes()
+        seen += len(a.interferer_owner)
+    assert seen > 0 and shared.rng.random() == apart.rng.random()
+
+
+def test_a_pickled_sensor_leaves_its_scratch_buffers_behind_and_senses_the_same():
+    import pickle
+
+    g = np.random.default_rng(12)
+    n = 40
+    pos = g.uniform(-9.0, 9.0, (n, 3))
+    i, j = np.nonzero(~np.eye(n, dtype=bool))
+    rel, heading = pos[j] - pos[i], g.uniform(-3.0, 3.0, n)
+    sensor = UvdarSensor(UvdarConfig(), 12.0, 15.0, DT, True)
+    sensor.sense(i[:50], j[:50], rel[:50], heading, heading, n, np.random.default_rng(1))
+    assert sensor._geo[0].shape[1] >= 50  # the geometry kernel's buffers, kept
+    copy = pickle.loads(pickle.dumps(sensor))
+    assert getattr(copy, "_geo", None) is None
+    for s in (sensor, copy):  # more pairs than the buffers hold: they grow
+        k, m = s.sense(i, j, rel, heading, heading, n, np.random.default_rng(2))
+        s.result = (k.tobytes(), m.tobytes())
+    assert sensor.result == copy.result and sensor._geo[0].shape[1] >= len(i)
