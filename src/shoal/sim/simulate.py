@@ -117,6 +117,12 @@ PHASES = ("sense", "communicate", "decide", "act", "record")
 #: Blocks of at least this many bytes get their own mapping from glibc's malloc, returned to
 #: the system when freed; free memory above it at the top of the heap is returned too.
 MALLOC_THRESHOLD = 2**20
+#: A simulation of at least this many agents (all replicas together) sets
+#: :func:`return_freed_memory` for its process: there the per-step arrays are tens of MB and
+#: what glibc keeps of them is hundreds of MB; below it the setting costs time (each array
+#: above the threshold mapped and its pages faulted in afresh every step: an ensemble of 64
+#: replicas of 50 agents took 1.7x as long) and saves little.
+FREED_MEMORY_AGENTS = 50_000
 # glibc's mallopt parameters (malloc.h)
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
 
@@ -413,7 +419,6 @@ class Simulation:
     ) -> None:
         scenarios = [scenario] if isinstance(scenario, Scenario) else list(scenario)
         check_shapes(scenarios)
-        return_freed_memory()
         self.scenarios = scenarios
         self.scenario = sc = scenarios[0]
         self.replicas = reps = len(scenarios)
@@ -438,6 +443,8 @@ class Simulation:
             ]
         )
         self.n = len(positions) // reps
+        if len(positions) >= FREED_MEMORY_AGENTS:
+            return_freed_memory()
         self.layout = Layout(self.n, len(sc.interferers), reps)
         self._build_obstacles(gens)
         velocities = (
