@@ -23,6 +23,7 @@ from shoal.sim.metrics.core import replica_measure
 from shoal.sim.replicas import ReplicaDraws, ReplicaSearch, ReplicaView
 from shoal.sim.scenario import builtin_scenarios, load_scenario
 from shoal.sim.simulate import run
+from shoal.world import pcg64
 from shoal.world.interferers import Interferers
 from shoal.world.interferers.waypoints import WaypointsFleet
 from shoal.world.neighbors import CellListSearch, cross_pairs
@@ -260,7 +261,12 @@ def test_replica_cross_pairs_and_minimum_norms_are_per_replica():
         replica_counts(np.array([0, reps * n], dtype=np.intp), n, reps)
 
 
-def test_replica_draws_are_each_generators_own_stream():
+@pytest.mark.parametrize("inline", [True, False])
+def test_replica_draws_are_each_generators_own_stream(monkeypatch, inline):
+    """Stepped inline on each generator's state, or (a state whose layout in memory is not
+    one known) through numpy's own calls: the same values either way."""
+    if not inline:
+        monkeypatch.setattr(pcg64, "addresses", lambda rng: None)
     seeds = [5, 6, 7]
     draws = ReplicaDraws([np.random.default_rng(s) for s in seeds])
     own = [np.random.default_rng(s) for s in seeds]

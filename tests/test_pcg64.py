@@ -3,6 +3,8 @@ values of numpy's own calls, and the generator left where those calls leave it."
 
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
 import pytest
 
@@ -89,6 +91,21 @@ def test_only_a_numpy_generator_on_pcg64_gives_cursors():
     cur, inc = pcg64.cursors(np.random.default_rng(2), 3)
     assert cur.shape == (3, 2) and cur.dtype == np.uint64 and (cur == cur[0]).all()
     assert inc.shape == (2,) and inc[1] & np.uint64(1)  # PCG's increment is odd
+
+
+def test_addresses_are_the_words_of_the_state_and_the_increment(monkeypatch):
+    assert pcg64.addresses(np.random.Generator(np.random.MT19937(1))) is None
+    assert pcg64.addresses(object()) is None
+    rng = np.random.default_rng(4)
+    rng.random(3)
+    at = pcg64.addresses(rng)
+    assert at.shape == (4,) and at.dtype == np.intp
+    got = [int(np.ctypeslib.as_array((ctypes.c_uint64 * 1).from_address(int(a)))[0]) for a in at]
+    st = rng.bit_generator.state["state"]
+    assert (got[0] << 64) | got[1] == st["state"] and (got[2] << 64) | got[3] == st["inc"]
+    monkeypatch.setattr(pcg64, "_LAYOUTS", ((np.array([3, 2]), np.array([1, 0])),))
+    monkeypatch.setattr(pcg64, "_WORDS", {})
+    assert pcg64.addresses(np.random.default_rng(4)) is None  # a layout that does not check out
 
 
 def test_store_keeps_the_buffered_half_word():

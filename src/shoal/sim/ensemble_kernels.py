@@ -18,7 +18,7 @@ from numba.extending import intrinsic
 
 from shoal.jit import jit
 from shoal.onboard.equations import norm3
-from shoal.world.pcg64 import FI, NOR_INV_R, NOR_R, TO_DOUBLE, ziggurat
+from shoal.world.pcg64 import normal_rest, uniform, word, ziggurat
 
 __all__ = [
     "replica_counts",
@@ -212,67 +212,59 @@ def replica_counts(rows, n, reps):
 
 # -- random draws of R replicas from their own streams ---------------------------------------
 
-# numpy's ziggurat (its tables, its first try) and next_double: shoal.world.pcg64's; here the
-# words come from each replica's own bit generator through its C next_uint64
+# numpy's PCG64 and its draws, inline (shoal.world.pcg64): each replica's 128-bit state is read
+# from its bit generator's memory, stepped here and written back
 
 
 @intrinsic
-def _next_word(typingctx, fn, state):
-    """The next raw 64-bit word of a numpy bit generator: its C ``next_uint64`` (address
-    ``fn``) called on its state (address ``state``), as numpy's own draws call it."""
-    if not (isinstance(fn, types.Integer) and isinstance(state, types.Integer)):
+def _load_word(typingctx, address):
+    """The uint64 at ``address`` (an integer)."""
+    if not isinstance(address, types.Integer):
         return None
 
     def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        ptr = ir.IntType(8).as_pointer()
-        call = ir.FunctionType(ir.IntType(64), [ptr]).as_pointer()
-        return builder.call(builder.inttoptr(args[0], call), [builder.inttoptr(args[1], ptr)])
+        ptr = builder.inttoptr(args[0], ir.IntType(64).as_pointer())
+        return builder.load(ptr)
 
-    return types.uint64(fn, state), codegen
-
-
-@jit(inline="always")
-def _double(x):
-    # below 2^53: exact through int64, whose conversion is one instruction
-    return np.float64(np.int64(x >> np.uint64(11))) * TO_DOUBLE
+    return types.uint64(address), codegen
 
 
-@jit(inline="always")
-def _normal(fn, st):
-    """numpy's ``random_standard_normal`` (the ziggurat) on the words of one stream: the
-    first try is :func:`shoal.world.pcg64.ziggurat`, then the tail or the wedge test."""
-    while True:
-        x, done, idx, rabs = ziggurat(_next_word(fn, st))
-        if done:
-            return x
-        if idx == 0:
-            while True:
-                xx = -NOR_INV_R * np.log1p(-_double(_next_word(fn, st)))
-                yy = -np.log1p(-_double(_next_word(fn, st)))
-                if yy + yy > xx * xx:
-                    if (rabs >> np.uint64(8)) & np.uint64(1):
-                        return -(NOR_R + xx)
-                    return NOR_R + xx
-        elif (FI[idx - 1] - FI[idx]) * _double(_next_word(fn, st)) + FI[idx] < np.exp(
-            -0.5 * x * x
-        ):
-            return x
+@intrinsic
+def _store_word(typingctx, address, value):
+    """Write the uint64 ``value`` at ``address`` (an integer)."""
+    if not (isinstance(address, types.Integer) and isinstance(value, types.Integer)):
+        return None
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        ptr = builder.inttoptr(args[0], ir.IntType(64).as_pointer())
+        builder.store(args[1], ptr)
+        return context.get_dummy_value()
+
+    return types.none(address, value), codegen
 
 
 @jit
-def replica_draw(fns, states, counts, normal, out):
+def replica_draw(words, counts, normal, out):
     """Replica after replica, ``counts[r]`` draws of replica r into ``out`` (in order):
     uniforms as ``Generator.random`` makes them (``normal`` False) or normals as
-    ``Generator.standard_normal`` does, bit for bit, each from its own bit generator (C
-    ``next_uint64`` at address ``fns[r]``, state at ``states[r]``: its stream advances as
-    numpy's draw would advance it)."""
+    ``Generator.standard_normal`` does, bit for bit, each from its own PCG64 stream, whose
+    state is the four uint64 at the addresses ``words[r]`` (state high, low, increment high,
+    low: :func:`shoal.world.pcg64.cursors`' words in the generator's memory); each state is
+    left where numpy's draw would leave it."""
     at = 0
     for r in range(counts.size):
-        fn, st = fns[r], states[r]
+        hi, lo = _load_word(words[r, 0]), _load_word(words[r, 1])
+        inc = (_load_word(words[r, 2]), _load_word(words[r, 3]))
         if normal:
             for k in range(counts[r]):
-                out[at + k] = _normal(fn, st)
+                w, hi, lo = word(hi, lo, inc)
+                x, done, idx, rabs = ziggurat(w)
+                if not done:
+                    x, hi, lo = normal_rest(hi, lo, inc, idx, rabs, x)
+                out[at + k] = x
         else:
             for k in range(counts[r]):
-                out[at + k] = _double(_next_word(fn, st))
+                out[at + k], hi, lo = uniform(hi, lo, inc)
+        _store_word(words[r, 0], hi)
+        _store_word(words[r, 1], lo)
         at += counts[r]

@@ -41,7 +41,6 @@ scenarios this way (grouped by shape, :func:`group_shapes`).
 
 from __future__ import annotations
 
-import ctypes
 import itertools
 import json
 from collections.abc import Sequence
@@ -68,6 +67,7 @@ from shoal.sim.ensemble_kernels import (
 from shoal.sim.metrics import SERIES, MetricsAccumulator, MetricsConfig
 from shoal.sim.metrics.core import ObstacleContacts, replica_measure
 from shoal.sim.scenario import Scenario
+from shoal.world import pcg64
 from shoal.world.interferers import Interferers
 from shoal.world.interferers.waypoints import Waypoints, WaypointsFleet
 from shoal.world.neighbors import (
@@ -228,8 +228,8 @@ class ReplicaDraws:
 
     The draws are made in one compiled call for all replicas
     (:func:`~shoal.sim.ensemble_kernels.replica_draw`: numpy's own arithmetic on the words of
-    each replica's PCG64 stream, drawn from the generator itself as numpy draws them), so
-    each generator stays where its single run's would be.
+    each replica's PCG64 stream, the stream stepped inline on the generator's state in memory,
+    :mod:`shoal.world.pcg64`), so each generator stays where its single run's would be.
 
     Parameters
     ----------
@@ -252,20 +252,20 @@ class ReplicaDraws:
         """Rows per replica of the next draws, (R,)."""
         self.counts = counts
 
-    def _addresses(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        """Each generator's C ``next_uint64`` and state addresses (they live as it does)."""
+    def _addresses(self) -> NDArray[np.intp] | None:
+        """Each generator's state and increment words in memory, (R, 4)
+        (:func:`shoal.world.pcg64.addresses`; they live as it does), or None where some
+        generator's layout is not one known."""
         if self._streams is None:
-            c = [g.bit_generator.ctypes for g in self.generators]
-            fns = [ctypes.cast(x.next_uint64, ctypes.c_void_p).value for x in c]
-            self._streams = (
-                np.array(fns, dtype=np.intp),
-                np.array([x.state_address for x in c], dtype=np.intp),
-            )
+            words = [pcg64.addresses(g) for g in self.generators]
+            if any(w is None for w in words):
+                return None
+            self._streams = np.array(words, dtype=np.intp).reshape(-1, 4)
         return self._streams
 
     def _draw(self, method: str, shape: int | tuple[int, ...]) -> Array:
         """The draws of every replica, each as its own ``Generator.<method>`` makes them
-        (:func:`~shoal.sim.ensemble_kernels.replica_draw`)."""
+        (:func:`~shoal.sim.ensemble_kernels.replica_draw`, or numpy's own calls)."""
         dims = (shape,) if isinstance(shape, int | np.integer) else tuple(shape)
         counts = self.counts
         if counts is None or int(counts.sum()) != dims[0]:
@@ -273,9 +273,13 @@ class ReplicaDraws:
         rest = dims[1:]
         width = int(np.prod(rest)) if rest else 1
         values = np.ascontiguousarray(counts, dtype=np.int64) * width
+        words = self._addresses()
+        if words is None:
+            return np.concatenate([
+                getattr(g, method)(int(c)) for g, c in zip(self.generators, values, strict=True)
+            ]).reshape(dims)  # fmt: skip
         out = np.empty(int(values.sum()))
-        fns, states = self._addresses()
-        replica_draw(fns, states, values, method == "standard_normal", out)
+        replica_draw(words, values, method == "standard_normal", out)
         return out.reshape(dims)
 
     def random(self, shape: int | tuple[int, ...]) -> Array:

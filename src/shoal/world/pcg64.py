@@ -35,7 +35,17 @@ from numba.extending import intrinsic
 
 from shoal.jit import jit
 
-__all__ = ["cursors", "normal", "normal_rest", "skip", "store", "uniform", "word", "ziggurat"]
+__all__ = [
+    "addresses",
+    "cursors",
+    "normal",
+    "normal_rest",
+    "skip",
+    "store",
+    "uniform",
+    "word",
+    "ziggurat",
+]
 
 _MASK = (1 << 64) - 1
 #: PCG64's LCG multiplier (PCG_DEFAULT_MULTIPLIER_128), high and low words
@@ -209,6 +219,19 @@ def cursors(rng: object, count: int) -> tuple[np.ndarray, np.ndarray] | None:
     s, inc = int(st["state"]), int(st["inc"])
     cur[:, 0], cur[:, 1] = s >> 64, s & _MASK
     return cur, np.array([inc >> 64, inc & _MASK], dtype=np.uint64)
+
+
+def addresses(rng: np.random.Generator) -> np.ndarray | None:
+    """The memory addresses of ``rng``'s state words (high, low) and increment words (high,
+    low), (4,) intp, valid while ``rng`` lives: a kernel that reads and writes them steps the
+    generator itself. None when ``rng`` is not on PCG64 or its layout is not one known."""
+    bg = getattr(rng, "bit_generator", None)
+    if not isinstance(rng, np.random.Generator) or type(bg) is not np.random.PCG64:
+        return None
+    words, s_at, i_at = _words(bg)
+    if words is None:
+        return None
+    return words.ctypes.data + 8 * np.concatenate([s_at, i_at]).astype(np.intp)
 
 
 def store(rng: np.random.Generator, cur: np.ndarray, c: int) -> None:
