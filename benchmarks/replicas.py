@@ -4,7 +4,9 @@ Each study runs its scenarios as ensembles (``shoal.sim.simulate.run_replicas`` 
 or ``shoal.sim.ensemble.run_ensemble`` over ``--jobs`` processes), then the first ``--sample``
 of them one after the other with ``shoal.sim.simulate.run`` (each checked equal to its replica,
 key by key, wall time aside); the loop's time is extrapolated to every run. One compute
-thread per process. Prints one JSON line per study.
+thread per process. Prints one JSON line per study: wall times and their ratio and, in one
+process (``--jobs 1``), the ratio of the CPU times (``cpu_ratio``), which moves less with
+what else runs on the machine.
 
     python benchmarks/replicas.py [evasion] [intercept] [shock50] [openflock] [forest]
                                   [--jobs 2] [--sample 3]
@@ -71,22 +73,26 @@ def measure(name: str, jobs: int, sample: int) -> dict:
     warm = scenarios[0].model_copy(update={"duration": 0.3})
     run(warm)  # load the kernels: a first compile is no one's cost
     run_replicas([warm, warm.model_copy(update={"seed": 1})])
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     if jobs > 1:
         got = run_ensemble(scenarios, jobs=jobs)
     else:
         got = [r.metrics for r in run_replicas(scenarios)]
-    ensemble = time.perf_counter() - start
-    start = time.perf_counter()
+    ensemble, ensemble_cpu = time.perf_counter() - start, time.process_time() - cpu
+    start, cpu = time.perf_counter(), time.process_time()
     for k in range(sample):
         if not _same(run(scenarios[k]).metrics, got[k]):
             raise SystemExit(f"{name}: run {k} differs from its replica")
     single = (time.perf_counter() - start) / sample
-    return {
+    single_cpu = (time.process_time() - cpu) / sample
+    out = {
         "study": name, "runs": len(scenarios), "jobs": jobs, "ensemble_s": round(ensemble, 2),
         "single_s_per_run": round(single, 3), "loop_s": round(single * len(scenarios), 1),
         "ratio": round(single * len(scenarios) / ensemble, 1),
     }  # fmt: skip
+    if jobs == 1:  # the CPU time of this process (the other sessions' load aside)
+        out["cpu_ratio"] = round(single_cpu * len(scenarios) / ensemble_cpu, 1)
+    return out
 
 
 def main() -> None:
