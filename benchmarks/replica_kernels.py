@@ -24,16 +24,59 @@ from __future__ import annotations
 import argparse
 import collections
 import math
+import sys
 import time
+from typing import Any
 
-from step_parts import clock_kernels
+
+class _Clocked:
+    """A compiled kernel with a CPU clock around each call from Python, adding to
+    ``spent[label]`` and ``calls[label]``; every other attribute is the kernel's (a kernel
+    loaded later reads its typing)."""
+
+    def __init__(self, kernel: Any, label: str, spent: dict, calls: collections.Counter):
+        self.kernel, self.label, self.spent, self.calls = kernel, label, spent, calls
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.kernel, name)
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        start = time.process_time_ns()
+        try:
+            return self.kernel(*args, **kwargs)
+        finally:
+            self.spent[self.label] += time.process_time_ns() - start
+            self.calls[self.label] += 1
+
+
+def clock_kernels(spent: dict, calls: collections.Counter) -> None:
+    """Every compiled kernel of a loaded shoal module that no kernel calls (those count in
+    their caller; one compiled later would resolve its callee as the clock and fail to type),
+    clocked by its name into ``spent`` (ns of CPU) and ``calls``, for the rest of the process."""
+    from numba.core.registry import CPUDispatcher
+
+    import shoal.jit
+
+    found = [
+        (module, attr, value)
+        for name, module in list(sys.modules.items()) if name.startswith("shoal")
+        for attr, value in list(vars(module).items())
+        if isinstance(value, CPUDispatcher | shoal.jit._Dual)
+    ]  # fmt: skip
+    called = {name for *_, value in found for name in value.py_func.__code__.co_names}
+    clocks: dict[int, _Clocked] = {}
+    for module, attr, value in found:
+        if attr not in called:
+            label = getattr(value, "__name__", attr)
+            clock = clocks.setdefault(id(value), _Clocked(value, label, spent, calls))
+            setattr(module, attr, clock)
 
 
 def _measure(
     scenarios: list, together: bool, spent: dict, calls: collections.Counter
 ) -> tuple[int, dict, collections.Counter, int]:
     """CPU ns of the whole runs, each kernel's CPU ns and calls (from the clocks of
-    :func:`step_parts.clock_kernels`, writing to ``spent`` and ``calls``), and the simulation steps
+    :func:`clock_kernels`, writing to ``spent`` and ``calls``), and the simulation steps
     (control steps times simulations)."""
     from shoal.sim.simulate import Simulation
 

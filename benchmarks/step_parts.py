@@ -65,45 +65,6 @@ def _clocked(fn: Any, label: str, spent: dict, calls: collections.Counter) -> An
     return timed
 
 
-class _Clocked:
-    """A compiled kernel with a CPU clock around each call from Python, adding to
-    ``spent[label]`` and ``calls[label]``; every other attribute is the kernel's (a kernel
-    loaded later reads its typing)."""
-
-    def __init__(self, kernel: Any, label: str, spent: dict, calls: collections.Counter):
-        self.kernel, self.label, self.spent, self.calls = kernel, label, spent, calls
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.kernel, name)
-
-    def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        start = time.process_time_ns()
-        try:
-            return self.kernel(*args, **kwargs)
-        finally:
-            self.spent[self.label] += time.process_time_ns() - start
-            self.calls[self.label] += 1
-
-
-def clock_kernels(spent: dict, calls: collections.Counter) -> None:
-    """Every compiled kernel a loaded shoal module calls from Python, clocked (by its name)
-    into ``spent`` (ns of CPU) and ``calls``, for the rest of the process."""
-    from numba.core.registry import CPUDispatcher
-
-    import shoal.jit
-
-    clocks: dict[int, _Clocked] = {}
-    for name, module in list(sys.modules.items()):
-        if not name.startswith("shoal"):
-            continue
-        for attr, value in list(vars(module).items()):
-            if isinstance(value, CPUDispatcher | shoal.jit._Dual):
-                if id(value) not in clocks:
-                    label = getattr(value, "__name__", attr)
-                    clocks[id(value)] = _Clocked(value, label, spent, calls)
-                setattr(module, attr, clocks[id(value)])
-
-
 def _print(title: str, spent: dict, calls: collections.Counter, steps: int, total: float) -> None:
     """One line per entry of ``spent``, in its order."""
     print(title)
@@ -123,6 +84,9 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
     args = ap.parse_args()
 
+    from numba.core.registry import CPUDispatcher
+
+    import shoal.jit
     from shoal.sim.scenario import load_scenario
     from shoal.sim.simulate import Simulation
 
@@ -155,7 +119,16 @@ def main() -> None:
     # every kernel a shoal module calls from Python, clocked (after the warm-up: compiled)
     kspent: dict[str, float] = collections.defaultdict(float)
     kcalls: collections.Counter = collections.Counter()
-    clock_kernels(kspent, kcalls)
+    clocks: dict[int, Any] = {}
+    for name, module in list(sys.modules.items()):
+        if not name.startswith("shoal"):
+            continue
+        for attr, value in list(vars(module).items()):
+            if isinstance(value, CPUDispatcher | shoal.jit._Dual):
+                if id(value) not in clocks:
+                    label = getattr(value, "__name__", attr)
+                    clocks[id(value)] = _clocked(value, label, kspent, kcalls)
+                setattr(module, attr, clocks[id(value)])
     step = 0
     for _ in range(args.steps):
         start = time.process_time_ns()
