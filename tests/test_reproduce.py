@@ -186,20 +186,28 @@ def test_the_cli_refuses_an_unknown_sensing_in_one_line(tmp_path):
 def test_the_calibrated_variant_recalibrates_only_the_enlarged_baselines_own_set():
     from shoal.studies.reproduce import SENSING, with_sensing
 
-    k1 = {}
+    sets = {}
     for exp in EXPERIMENTS:
         got = with_sensing(exp, "calibrated")
         sc = load_scenario(got.scenario, got.overrides)
-        obstacle = sc.controller.obstacle_separation
-        k1[exp.key] = None if obstacle is None else obstacle.k1
+        sets[exp.key] = sc.controller.obstacle_separation
         if sc.sensing.neighbors.uvdar is not None:
             assert sc.sensing.neighbors.uvdar.bearing_only
             assert sc.sensing.interferers.uvdar.bearing_only
             assert sc.sensing.neighbors.uvdar.filter.match_level
             assert sc.sensing.interferers.uvdar.filter.match_level
-    shipped = load_scenario("enlarged-detection").controller.obstacle_separation.k1
-    assert shipped == 0.0005 and k1["enlarged-detection"] == 0.0002
-    assert all(v is None for k, v in k1.items() if k != "enlarged-detection")
+    shipped = load_scenario("enlarged-detection").controller.obstacle_separation
+    assert (shipped.d_max, shipped.k1) == (23.0, 0.0005)  # the shipped scenario keeps its set
+    # under calibrated the set reaches l + d_max = 4.7 m, the interferer's distance when the
+    # paper's swarm first reacted (8 m - 1.77 m/s x 1.872 s), with the agents' own shape
+    got = sets["enlarged-detection"]
+    params = load_scenario("enlarged-detection").params
+    agents = params.separation
+    assert got.d_max + params.safety_distance == pytest.approx(8.0 - 1.77 * 1.872, abs=0.05)
+    assert got.d_s / got.d_max == pytest.approx(agents.d_s / agents.d_max, abs=0.01)
+    assert got.k1 == agents.k1
+    assert got.k2 == pytest.approx(4 * got.k1 * (got.d_max - got.d_s) * got.d_s**1.5, rel=1e-3)
+    assert all(v is None for k, v in sets.items() if k != "enlarged-detection")
     overrides = SENSING["calibrated"].experiment_overrides
     assert set(overrides) == {"enlarged-detection", "real-flight"}
     # the real flight's own override is the chase's end (the paper's 176 s from the first
@@ -210,3 +218,24 @@ def test_the_calibrated_variant_recalibrates_only_the_enlarged_baselines_own_set
     shipped = load_scenario(flight.scenario, flight.overrides)
     assert got.params == shipped.params and got.swarm == shipped.swarm
     assert got.interferers[0].stop_time == pytest.approx(shipped.interferers[0].stop_time + 1.0)
+
+
+def test_the_calibrated_enlarged_baseline_first_reacts_where_its_obstacle_set_begins(tmp_path):
+    """Under ``calibrated`` the enlarged baseline reacts when the interferer enters its
+    obstacle set's reach (4.7 m), long after the 24 m detection: t_d follows t_s by about the
+    paper's 1.872 s, where the shipped set's 24 m reach makes t_d precede t_s."""
+    from shoal.studies.reproduce import with_sensing
+
+    exp = with_sensing(next(e for e in EXPERIMENTS if e.key == "enlarged-detection"), "calibrated")
+    sc = load_scenario(exp.scenario, [*exp.overrides, "seed=0", "duration=24"])
+    metrics = run(sc, tmp_path / "run").metrics
+    data = load_run(tmp_path / "run")
+    t, pos, ipos = data["times"], data["positions"], data["interferers"]
+    nearest = np.linalg.norm(pos - ipos[:, :1], axis=2).min(axis=1)
+    at_d = nearest[np.argmin(abs(t - metrics["t_d"]))]
+    reach = sc.params.safety_distance + sc.controller.obstacle_separation.d_max
+    assert sc.sensing.interferers.range == 24.0  # still detected at twice the range
+    # the filtered estimate trails the approaching interferer: the true distance is a little
+    # inside the reach when the estimate enters it
+    assert reach - 0.6 < at_d < reach + 0.2
+    assert 1.372 < metrics["t_ds"] < 2.372

@@ -132,25 +132,34 @@ _NO_EVASION_MIN = (
 
 _SHOCK_STEPS = {
     3: (
-        "the count is the radio-graph eccentricity of the detector: a settled ball of 50 at "
-        "2.8 m spacing is 3 hops of 5 m across; the paper's group shape and size are not given "
-        "beyond 'similar to a sphere', and its 5 would need a group about 20 m across. Settled "
-        "under UVDAR's errors instead of ideal sensing (seeds 0-1, measured): 3 hops with the "
-        "filter and the simulator's spread (mean NN 2.82-2.84 m), 4 hops only with the raw "
-        "errors, whose ball is too loose (mean NN 3.37-3.41 m against 2.89)"
+        "the count is the radio-graph eccentricity of the detector, and 3 is the most a ball of "
+        "50 at the paper's spacing allows: every agent within 3 hops of 5 m is within 15 m of "
+        "the detector, and the settled ball is 11.5-12.5 m across with its farthest agent "
+        "8.5-11.0 m from the detector (seeds 0-9; at the paper's 2.89 m instead of 2.78 m "
+        "spacing 4 % wider), so a 4th hop needs an agent more than 15 m away. The paper's 5 "
+        "steps fit its ball only counting the detection step (4 here, matched); 4 hops come "
+        "with 200 agents (100: 3), whose spacing then misses (2.43 m). Settled under UVDAR's "
+        "errors instead of ideal sensing (seeds 0-1): 3 hops with the filter and the "
+        "simulator's spread, 4 only with the raw errors, whose ball is too loose (mean NN "
+        "3.37-3.41 m)"
     ),
     2: (
-        "in a disc of 50 at 3 m spacing the far side is 7 hops of 5 m away: the planar "
-        "variant is not the paper's sphere"
+        "a disc of 50 at 3 m spacing puts its farthest agent 19.3-23.7 m from the detector "
+        "(seeds 0-9), and with 5.3 neighbours within 5 m (15 in the ball) a hop advances 2.8 m "
+        "on average, so the far side is 6-8 hops away: the planar variant is not the paper's "
+        "sphere"
     ),
 }
 _SPACING_3D = (
-    "a ball packs tighter than a disc (more neighbours inside the cohesion range); the swarm "
-    "parameters are calibrated on the 3-UAV experiments and not bent to this figure "
-    "(docs/calibration.md). Settled under UVDAR's errors (seeds 0-1, measured) the ball "
-    "loosens: largest NN 3.06-3.10 m with the filter and the simulator's spread, 3.15-3.28 m "
-    "without the filter, 3.9-4.1 m with the raw errors (whose mean, 3.4 m, then misses): the "
-    "paper's kinematic simulation is not said to use UVDAR, so shoal settles it ideally"
+    "the settled ball is uniform: every agent has 38 neighbours within the 8 m cohesion range, "
+    "so the largest nearest-neighbour distance (2.94-2.98 m over seeds 0-9, an agent on the "
+    "surface) is only 0.2 m above the mean, where the paper's is 0.6 m above; freezing "
+    "earlier does not widen it (2.94 m after 20 s of settling, 2.96 m after 30 s, seed 0), "
+    "nor do more agents (2.88 m with 100); the disc, 14.7 neighbours within 8 m, gets 3.25-3.46 "
+    "m. Settled under UVDAR's errors (seeds 0-1) the ball loosens: 3.06-3.10 m with the filter "
+    "and the simulator's spread, 3.15-3.28 m without the filter, 3.9-4.1 m with the raw errors "
+    "(whose mean, 3.4 m, then misses): the paper's kinematic simulation is not said to use "
+    "UVDAR, so shoal settles it ideally"
 )
 
 
@@ -444,11 +453,14 @@ class Sensing:
 #: (docs/uvdar.md).
 _SIMULATOR_ERRORS = "{range_fraction: 0.0447, range_fraction_two: 0.0894, bearing_std: 0.0054}"
 
-#: The tail gain k_1S of the enlarged-detection baseline's obstacle set under UVDAR's filtered
-#: estimates (shipped: 0.0005, calibrated with raw readings): with 0.0005 the swarm escapes in
-#: 5 of seeds 0-9, with 0.0003 in none (largest settled distance 7.96 m), with 0.0002 in none
-#: (7.81 m) (docs/calibration.md).
-_UVDAR_OBSTACLE_K1 = 0.0002
+#: The enlarged-detection baseline's obstacle set under ``calibrated``: the reach the paper's own
+#: t_ds implies. Its swarm first reacted 1.872 s after the interferer came within d_E1 = 8 m;
+#: closing at the 1.77 m/s measured between t_s and t_d, the interferer was then 8 - 1.77 x
+#: 1.872 = 4.7 m away, so its enlarged set acted from 4.7 m (its plain set from 8 - 1.77 x
+#: 2.916 = 2.8 m), not from the 24 m detection range the shipped set reaches. l + d_max = 4.7
+#: m; d_S = 0.6 d_max and k_1S = 15 as in the agents' own set, k_2S by the smooth join
+#: 4 k_1S (d_max - d_S) d_S^1.5 (docs/calibration.md, "The enlarged baseline's reach").
+_UVDAR_OBSTACLE = {"d_max": 3.7, "d_s": 2.2, "k1": 15.0, "k2": 293.7}
 
 #: The real flight's chase under ``calibrated``: the interferer stops 176 s (the paper's chase)
 #: after the first detection, as the shipped scenario's stop time (186.7 s) does for its raw
@@ -550,35 +562,42 @@ SENSING: dict[str, Sensing] = {
                 "seed; ideal sensor 5.58 m)"
             ),
             ("no-evasion", "min_agent_distance"): (
-                "2.66 +- 0.14 m (2.46-2.98 m per seed): each UAV averages its separation over its "
-                "neighbours and the interferer, and the steep branch of the calibrated "
-                "separation (below 2.5 m) keeps the UAVs apart with UVDAR's errors as without "
-                "them (ideal: 2.57 m). The tracker's overshoot is not the cause: an underdamped "
-                "tracker (K_p 4 1/s^2, K_v 1.2 1/s, K_a 30 1/s: damping ratio 0.3) leaves it at "
-                "2.32-2.73 m (seeds 0-4), and without the tracker's damping the swarm flies "
-                "apart; the MPC tracker's 'slow' limit a_max = 1 m/s^2 leaves it at 2.77 m "
-                "(seeds 0-2); shoal's tracker lags a commanded acceleration by 0.09 s "
-                "(scripts/tracker_lag.py)"
+                "2.66 +- 0.14 m (2.46-2.98 m per seed), in every seed at t = 22.3-22.5 s as "
+                "the interferer passes between two UAVs: it is then 2.47-2.91 m from the nearer "
+                "of the pair, about as far as the pair is apart, because each UAV averages one "
+                "separation law over its neighbour and the interferer, so a pushed UAV stops "
+                "midway; the pair comes to 1 m only if the interferer comes within about 1 m "
+                "of a UAV, and it comes no closer than 1.95-2.39 m. Softer separation does not "
+                "bring the pair closer (gains x 0.25: 2.74 m; x 0.05: 3.0 m; the derived set "
+                "d_max 2 m: 2.53 m; seed 0), nor does an underdamped tracker (damping ratio "
+                "0.3: 2.32-2.73 m, seeds 0-4) or the MPC's a_max = 1 m/s^2 (2.77 m)"
             ),
             ("no-evasion", "settled_mean"): (
-                "the swarm stays around the interferer and settles 4.79 +- 0.47 m from it (mean "
-                "over the three UAVs), as with the ideal sensor (4.3 m, its closest UAV 3.5 m): "
-                "the calibrated pair equilibrium (l + d_min = 3.5 m) holds the interferer, a "
-                "neighbour in the separation sum, about 3.5 m or more away (with the "
-                "simulator's reported covariance in the filters 4.48 m, with a_max = 1 m/s^2 "
-                "5.6 m, with an underdamped tracker 4.66-5.33 m); 3 m would need a softer "
-                "separation that breaks the 50-agent spacing"
+                "the closest UAV settles where the interferer leaves its separation range "
+                "(l + d_max = 3.5 m): 3.86 m over the last 10 s (3.42-5.07 m per seed), and the "
+                "two behind it lift the mean over the three UAVs to 4.79 +- 0.47 m. The paper's "
+                "own t_ds puts its plain separation's reach nearer 2.8 m (its first reaction "
+                "2.916 s after t_s at the measured closing speed of 1.77 m/s: 8 - 1.77 x 2.916), "
+                "shoal's 3.5 m comes from the 50-agent spacing (docs/calibration.md); with the "
+                "derived, shorter set (d_max 2 m) the swarm splits and settles 5.5 m away "
+                "(seed 0)"
+            ),
+            ("enlarged-detection", "t_ds"): (
+                "the obstacle set's reach is the one the paper's own t_ds implies (4.7 m: "
+                "docs/calibration.md, 'The enlarged baseline's reach'); 1.94 +- 0.11 s over "
+                "seeds 0-9 (1.8-2.2 s)"
             ),
             ("enlarged-detection", "escaped"): (
-                "with the obstacle tail recalibrated under UVDAR (k_1S 0.0002) the divided swarm "
-                "settles 6.10 +- 0.45 m away over seeds 0-9; with the shipped 0.0005 "
-                "(calibrated with raw readings) it is pushed beyond d_E1 = 8 m in 5 of them"
+                "with the obstacle set reaching 4.7 m (the reach the paper's t_ds implies) the "
+                "divided swarm settles 6.79 +- 0.24 m away (6.46-7.29 m) over seeds 0-9"
             ),
         },
         {
-            # the baseline's strengthened obstacle set recalibrated under UVDAR: a weaker tail
-            # (docs/calibration.md, "Under UVDAR's filtered estimates")
-            "enlarged-detection": [f"controller.obstacle_separation.k1={_UVDAR_OBSTACLE_K1}"],
+            # the baseline's strengthened obstacle set with the reach the paper's t_ds implies
+            # (docs/calibration.md, "The enlarged baseline's reach")
+            "enlarged-detection": [
+                f"controller.obstacle_separation.{k}={v}" for k, v in _UVDAR_OBSTACLE.items()
+            ],
             # the chase of 176 s counted from the first detection, which comes later here
             "real-flight": [f"interferers.0.stop_time={_CALIBRATED_CHASE_STOP}"],
         },
