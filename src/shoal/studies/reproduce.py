@@ -580,7 +580,8 @@ SENSING: dict[str, Sensing] = {
                 "2.916 s after t_s at the measured closing speed of 1.77 m/s: 8 - 1.77 x 2.916), "
                 "shoal's 3.5 m comes from the 50-agent spacing (docs/calibration.md); with the "
                 "derived, shorter set (d_max 2 m) the swarm splits and settles 5.5 m away "
-                "(seed 0)"
+                "(seed 0), with the 2.8 m reach (d_max 1.8 m, the agents' shape) 6.3-6.6 m "
+                "(seeds 0-1): the interferer then comes within 1.6 m and kicks the UAVs off"
             ),
             ("enlarged-detection", "t_ds"): (
                 "the obstacle set's reach is the one the paper's own t_ds implies (4.7 m: "
