@@ -132,19 +132,19 @@ _NO_EVASION_MIN = (
 
 _SHOCK_STEPS = {
     3: (
-        "the count is the radio-graph eccentricity of the detector, and 3 is the most a ball of "
-        "50 at the paper's spacing allows: every agent within 3 hops of 5 m is within 15 m of "
-        "the detector, and the settled ball is 11.5-12.5 m across with its farthest agent "
-        "8.5-11.0 m from the detector (seeds 0-9; at the paper's 2.89 m instead of 2.78 m "
-        "spacing 4 % wider), so a 4th hop needs an agent more than 15 m away. The paper's 5 "
-        "steps fit its ball only counting the detection step (4 here, matched); 4 hops come "
-        "with 200 agents (100: 3), whose spacing then misses (2.43 m). Settled under UVDAR's "
-        "errors instead of ideal sensing (seeds 0-1): 3 hops with the filter and the "
-        "simulator's spread, 4 only with the raw errors, whose ball is too loose (mean NN "
-        "3.37-3.41 m)"
+        "the count is the radio-graph eccentricity of the detector: the settled ball is dense "
+        "(15 neighbours within 5 m), so the shortest paths run nearly straight, agents 3 hops "
+        "away lie 7.6-12.1 m from the detector and a 4th hop begins about 12.6 m out (a ball "
+        "of 200, seed 0). The ball of 50 is 11.5-12.5 m across and none of its agents is "
+        "farther than 9.6-12.1 m from the detector (seeds 0-9; at the paper's 2.89 m instead "
+        "of 2.78 m spacing 4 % farther), so it is 3 hops deep; 100 agents are still 3 hops, "
+        "200 are 4 with a spacing that then misses (2.43 m). The paper's 5 steps fit its ball "
+        "counting the detection step (4 here, matched). Settled under UVDAR's errors instead "
+        "of ideal sensing (seeds 0-1): 3 hops with the filter and the simulator's spread, 4 "
+        "only with the raw errors, whose ball is too loose (mean NN 3.37-3.41 m)"
     ),
     2: (
-        "a disc of 50 at 3 m spacing puts its farthest agent 19.3-23.7 m from the detector "
+        "a disc of 50 at 3 m spacing puts its farthest agent 20.1-23.7 m from the detector "
         "(seeds 0-9), and with 5.3 neighbours within 5 m (15 in the ball) a hop advances 2.8 m "
         "on average, so the far side is 6-8 hops away: the planar variant is not the paper's "
         "sphere"
