@@ -107,10 +107,11 @@ _NO_EVASION_ESCAPE = (
     "distance at the end exceeds d_E1 = 8 m; with the ideal sensor it settles at 4.3 m"
 )
 _ENLARGED_EARLY = (
-    "the reaction starts where the enlarged detection does (24 m), long before the interferer "
-    "is within d_E1 of a member, so t_d precedes t_s; the paper's positive 1.872 s cannot follow "
-    "from a reaction at twice the range in this geometry unless its far detections were "
-    "intermittent"
+    "the shipped set reacts from the 24 m detection range, long before the interferer is within "
+    "d_E1 of a member, so t_d precedes t_s (the interferer closes at 1.77 m/s: 8.6 s before t_s "
+    "it is about 23 m away); the paper's positive 1.872 s puts its own first reaction 8 - 1.77 "
+    "x 1.872 = 4.7 m from the interferer: its enlarged set acted from 4.7 m, the reach that "
+    "--sensing calibrated gives the set (docs/calibration.md, 'The enlarged baseline's reach')"
 )
 _NO_EVASION_TDS = (
     "UVDAR's range error lets the interferer enter the separation range in some readings "
@@ -124,10 +125,12 @@ _FLICKER_CHASE = (
 )
 
 _NO_EVASION_MIN = (
-    "each UAV averages its separation over its neighbours and the interferer, and the steep "
-    "branch of the calibrated separation (below 2.5 m) keeps the UAVs apart, with UVDAR's "
-    "errors as without them (ideal: 2.57 m); the paper's 1 m needs dynamics that let a UAV "
-    "overshoot its reference, which shoal's tracker does not (docs/calibration.md)"
+    "the closest pair comes as the interferer passes between two UAVs; each UAV averages one "
+    "separation law over its neighbours and the interferer, so a UAV pushed towards its "
+    "neighbour stops about midway and the pair stays about as far apart as the interferer is "
+    "from the nearer UAV, which it never comes within 1 m of (ideal sensor: pair 2.57 m); "
+    "softer separation softens the interferer's push as well, and an underdamped tracker does "
+    "not bring the pair below 2.3 m (docs/calibration.md, 'What is not matched')"
 )
 
 _SHOCK_STEPS = {
