@@ -462,12 +462,13 @@ def test_an_aspect_at_a_band_edge_is_decided_by_numpys_arccos():
     cfg = UvdarConfig(marker_dropout=0.0, decode_time=0.0)
     new = UvdarSensor(cfg, 12.0, 15.0, DT, True)
     ref = NumpyUvdarSensor(cfg, 12.0, 15.0, DT, True)
-    out = uvdar_kernels.geometry(
+    out = uvdar_kernels.edge_cases(
         i, j, rel, np.cos(heading), np.sin(heading), np.cos(heading), np.sin(heading),
         new._axes, new._cos_half, uvdar._EPS, 12.0, 15.0, uvdar._ASPECT_EDGES,
         uvdar._ASPECT_MARGIN,
     )  # fmt: skip
-    assert len(out[5]) == n - 1  # every one of them left to numpy
+    assert out[2].tolist() == list(range(n - 1))  # every one of them left to numpy
+    assert len(out[0]) == 0  # 5 m: none in the detection's fall-off band
     g_new, g_ref = np.random.default_rng(3), np.random.default_rng(3)
     k_new, m_new = new.sense(i, j, rel, heading, heading, n, g_new)
     k_ref, m_ref = ref.sense(i, j, rel, heading, heading, n, g_ref)
@@ -758,7 +759,7 @@ def test_both_uvdar_sensors_share_the_observers_headings_and_see_what_separate_o
     assert seen > 0 and shared.rng.random() == apart.rng.random()
 
 
-def test_a_pickled_sensor_leaves_its_scratch_buffers_behind_and_senses_the_same():
+def test_a_pickled_sensor_senses_the_same():
     import pickle
 
     g = np.random.default_rng(12)
@@ -768,10 +769,9 @@ def test_a_pickled_sensor_leaves_its_scratch_buffers_behind_and_senses_the_same(
     rel, heading = pos[j] - pos[i], g.uniform(-3.0, 3.0, n)
     sensor = UvdarSensor(UvdarConfig(), 12.0, 15.0, DT, True)
     sensor.sense(i[:50], j[:50], rel[:50], heading, heading, n, np.random.default_rng(1))
-    assert sensor._geo[0].shape[1] >= 50  # the geometry kernel's buffers, kept
     copy = pickle.loads(pickle.dumps(sensor))
-    assert getattr(copy, "_geo", None) is None
-    for s in (sensor, copy):  # more pairs than the buffers hold: they grow
+    for s in (sensor, copy):
         k, m = s.sense(i, j, rel, heading, heading, n, np.random.default_rng(2))
-        s.result = (k.tobytes(), m.tobytes())
-    assert sensor.result == copy.result and sensor._geo[0].shape[1] >= len(i)
+        s.result = (k.tobytes(), m.tobytes(), s._start.tobytes(), s._last.tobytes())
+    assert sensor.result == copy.result
+    assert sensor._start.dtype == sensor._last.dtype == np.int32  # steps: 4 bytes a track

@@ -84,7 +84,7 @@ _NO_IDS = np.zeros(0, dtype=np.int64)
 _NO_STATE = np.zeros((0, 2), dtype=np.uint64)
 _NO_INC = np.zeros(2, dtype=np.uint64)
 #: the cosines of the three-marker band's edges for an aspect angle in [0, pi] (the band and
-#: the band shifted by 90 degrees; the kernel's ``geometry`` decides on the cosine) and the
+#: the band shifted by 90 degrees; the kernel ``report`` decides on the cosine) and the
 #: margin within which numpy's ``arccos`` decides instead (numba's is not numpy's everywhere;
 #: both are within a few 1e-16 of the true angle, the edges' slopes at most 3 rad per unit)
 _ASPECT_EDGES = np.array(
@@ -625,22 +625,21 @@ class UvdarSensor:
             cos_t, sin_t = target_trig
         else:
             cos_t, sin_t = np.cos(target_heading), np.sin(target_heading)
-        floats, ints, flags = self._buffers(p)
-        b, u = kernels.geometry_into(
+        band, band_arg, unsure, unsure_cos = kernels.edge_cases(
             owner, target, rel, cos_o, sin_o, cos_t, sin_t, self._axes, self._cos_half, _EPS,
-            self.full_range, self.max_range, _ASPECT_EDGES, _ASPECT_MARGIN, floats, ints, flags,
+            self.full_range, self.max_range, _ASPECT_EDGES, _ASPECT_MARGIN,
         )  # fmt: skip
-        dist, band_arg, unsure_cos = floats[0, :p], floats[1, :b], floats[2, :u]
-        band, unsure, in_view, aspect = ints[0, :b], ints[1, :u], flags[0, :p], flags[1, :p]
+        unsure_aspect = _NO_FLAGS
         if len(unsure):  # within 1e-9 of a band edge: numpy's arccos decides, as before
             rem = np.fmod(np.arccos(unsure_cos), np.pi / 2)
-            aspect[unsure] = (rem > THREE_MARKER_BAND[0]) & (rem < THREE_MARKER_BAND[1])
+            unsure_aspect = (rem > THREE_MARKER_BAND[0]) & (rem < THREE_MARKER_BAND[1])
         occluded = _NO_FLAGS
         if cfg.occlusion and occluders is not None and p:
-            occluded = self._occluded(owner, target, relative, dist, occluders, same_kind)
+            occluded = self._occluded(owner, target, relative, occluders, same_kind)
         keep, measured, self.three, self._keys, self._start, self._last, kept, bearing = (
             kernels.report(
-                dist, self.max_range, band, np.cos(band_arg), in_view, aspect, occluded,
+                cos_o, sin_o, cos_t, sin_t, self._axes, self._cos_half, _EPS, _ASPECT_EDGES,
+                unsure, unsure_aspect, self.max_range, band, np.cos(band_arg), occluded,
                 cfg.marker_dropout, rel, errors_on, err.range_fraction, err.range_fraction_two,
                 err.bearing_std, self.planar, owner, target, n_targets, self._step,
                 self.decode_steps, self.max_gap, self._keys, self._start, self._last,
@@ -654,23 +653,6 @@ class UvdarSensor:
             self.bearing = bearing
         return keep, (measured if errors_on else relative)
 
-    def _buffers(self, p: int) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray]:
-        """The geometry kernel's output buffers, at least ``p`` columns (kept between steps,
-        grown by half again when too small; not part of the sensor's pickled state)."""
-        bufs = getattr(self, "_geo", None)
-        if bufs is None or bufs[0].shape[1] < p:
-            cap = max(p, 64, 0 if bufs is None else bufs[0].shape[1] * 3 // 2)
-            bufs = self._geo = (
-                np.empty((3, cap)), np.empty((2, cap), dtype=np.int64),
-                np.empty((2, cap), dtype=np.bool_),
-            )  # fmt: skip
-        return bufs
-
-    def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        state.pop("_geo", None)  # scratch of one call: rebuilt on the next
-        return state
-
     def _none_seen(self, relative: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
         """A step without pairs: nothing kept, nothing seen (draws nothing)."""
         keep = np.zeros(0, dtype=bool)
@@ -680,8 +662,9 @@ class UvdarSensor:
             self.bearing = keep
         return keep, relative
 
-    def _occluded(self, owner, target, relative, dist, occluders, same_kind):
+    def _occluded(self, owner, target, relative, occluders, same_kind):
         c_owner, c_agent, c_rel = occluders
+        dist = np.linalg.norm(relative, axis=1)
         p = len(owner)
         n = int(max(owner.max(), c_owner.max() if len(c_owner) else 0)) + 1
         starts = np.searchsorted(c_owner, np.arange(n + 1))

@@ -30,14 +30,14 @@ import numpy as np
 from shoal.jit import jit
 from shoal.world import pcg64
 
-__all__ = ["geometry", "identify", "marker_error", "report", "track_step"]
+__all__ = ["edge_cases", "identify", "marker_error", "report", "track_step"]
 
 
 @jit(inline="always")
 def _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps):
     """Pair ``k``'s distance, whether it is in some camera's cone (or at distance 0), and the
-    cosine of the target's aspect (clipped to [-1, 1], 1 at distance 0)
-    (:func:`geometry`)."""
+    cosine of the target's aspect (clipped to [-1, 1], 1 at distance 0) (:func:`report`,
+    :func:`edge_cases`)."""
     x, y, z = relative[k, 0], relative[k, 1], relative[k, 2]
     d = math.sqrt(x * x + y * y + z * z)
     o = owner[k]
@@ -54,7 +54,7 @@ def _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half
 
 @jit(inline="always")
 def _in_band(ca, e0, e1, e2, e3):
-    """Whether the aspect with cosine ``ca`` is in the three-marker band (:func:`geometry`)."""
+    """Whether the aspect with cosine ``ca`` is in the three-marker band (:func:`report`)."""
     return ((e1 < ca) & (ca < e0)) | ((e3 < ca) & (ca < e2))
 
 
@@ -64,12 +64,17 @@ def _near_edge(ca, e0, e1, e2, e3, margin):
     return min(min(abs(ca - e0), abs(ca - e1)), min(abs(ca - e2), abs(ca - e3))) <= margin
 
 
-def geometry(
+@jit
+def edge_cases(
     owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
     max_range, edges, margin,
 ):  # fmt: skip
-    """Distance, field of view and the target's aspect of every pair, and the pairs in the
-    fall-off band of the detection probability.
+    """The pairs whose geometry :func:`report` leaves to the caller: those in the fall-off
+    band of the detection probability, and those whose aspect is too close to an edge of the
+    three-marker band to decide here. (:func:`report` works out every pair's distance, field
+    of view and aspect itself, with the same operations: no per-pair array is kept between
+    the two.) One pass counts them, a second writes them only where there are some (the
+    neighbour sensor, whose pairs end at r_B < ``full_range``, has none).
 
     Parameters
     ----------
@@ -99,55 +104,37 @@ def geometry(
 
     Returns
     -------
-    dist : (P,) m; in_view : bool (P,) (inside some camera cone, or at distance 0);
-    aspect : bool (P,) the aspect in the three-marker band (where decided); band : int (B,) the
-    pairs with ``full_range < dist < max_range``, in order; band_arg : (B,) their
-    ``pi (dist - full_range) / (max_range - full_range)`` (the caller takes the cosine);
-    unsure : int (U,) the pairs whose aspect is left to the caller, and unsure_cos : (U,) their
-    cosines (clipped to [-1, 1], 1 at distance 0).
+    band : int (B,) the pairs with ``full_range < dist < max_range``, in order; band_arg : (B,)
+    their ``pi (dist - full_range) / (max_range - full_range)`` (the caller takes the cosine);
+    unsure : int (U,) the pairs whose aspect is left to the caller, in order, and unsure_cos :
+    (U,) their cosines (clipped to [-1, 1], 1 at distance 0).
     """
     p = owner.size
-    floats, ints = np.empty((3, p)), np.empty((2, p), dtype=np.int64)
-    flags = np.empty((2, p), dtype=np.bool_)
-    b, u = geometry_into(
-        owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
-        max_range, edges, margin, floats, ints, flags,
-    )  # fmt: skip
-    return floats[0], flags[0], flags[1], ints[0, :b], floats[1, :b], ints[1, :u], floats[2, :u]
-
-
-@jit
-def geometry_into(
-    owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
-    max_range, edges, margin, floats, ints, flags,
-):  # fmt: skip
-    """:func:`geometry` written into the caller's buffers of at least P columns: ``floats``
-    (3, .) dist, band_arg, unsure_cos; ``ints`` (2, .) band, unsure; ``flags`` (2, .) in_view,
-    aspect. Returns ``(B, U)``, the numbers of band and unsure pairs (numba boxes each array a
-    kernel returns, about 1.5 us each: the buffers avoid it)."""
-    p = owner.size
-    dist, band_arg, unsure_cos = floats[0], floats[1], floats[2]
-    band, unsure = ints[0], ints[1]
-    in_view, aspect = flags[0], flags[1]
     e0, e1, e2, e3 = edges[0], edges[1], edges[2], edges[3]
-    width = max_range - full_range
-    b = 0
-    u = 0
+    b = u = 0
     for k in range(p):
-        d, inside, ca = _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes,
-                              cos_half, eps)  # fmt: skip
-        dist[k] = d
+        d, _inside, ca = _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes,
+                               cos_half, eps)  # fmt: skip
+        b += (d > full_range) & (d < max_range)
+        u += _near_edge(ca, e0, e1, e2, e3, margin)
+    band, band_arg = np.empty(b, dtype=np.int64), np.empty(b)
+    unsure, unsure_cos = np.empty(u, dtype=np.int64), np.empty(u)
+    if b + u == 0:
+        return band, band_arg, unsure, unsure_cos
+    width = max_range - full_range
+    b = u = 0
+    for k in range(p):
+        d, _inside, ca = _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes,
+                               cos_half, eps)  # fmt: skip
         if d > full_range and d < max_range:
             band[b] = k
             band_arg[b] = np.pi * ((d - full_range) / width)
             b += 1
-        in_view[k] = inside
-        aspect[k] = _in_band(ca, e0, e1, e2, e3)
         if _near_edge(ca, e0, e1, e2, e3, margin):
             unsure[u] = k
             unsure_cos[u] = ca
             u += 1
-    return b, u
+    return band, band_arg, unsure, unsure_cos
 
 
 @jit(inline="always")
@@ -304,8 +291,9 @@ def identify(owner, target, seen, n_targets, step, decode_steps, max_gap, keys, 
             decode_steps, max_gap, False, none, none, none, keep,
         )  # fmt: skip
     out_keys = np.empty(w, dtype=np.int64)
-    out_start = np.empty(w, dtype=np.int64)
-    out_last = np.empty(w, dtype=np.int64)
+    # steps fit 32 bits (2^31 control steps: years of flight): 8 bytes a track fewer
+    out_start = np.empty(w, dtype=np.int32)
+    out_last = np.empty(w, dtype=np.int32)
     _merge(
         keys, start, last, owner, target, seen, width, ordered, pair_keys, pair_rows, step,
         decode_steps, max_gap, True, out_keys, out_start, out_last, keep,
@@ -315,14 +303,18 @@ def identify(owner, target, seen, n_targets, step, decode_steps, max_gap, keys, 
 
 @jit
 def report(
-    dist, max_range, band, band_cos, in_view, aspect, occluded, marker_dropout,
+    cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, edges, unsure, unsure_aspect,
+    max_range, band, band_cos, occluded, marker_dropout,
     relative, errors, frac3, frac2, bearing_std, planar,
     owner, target, n_targets, step, decode_steps, max_gap, keys, start, last, dropout,
     bearing_only, u_det, u_mark, n_r, lateral, u_drop, cur, inc,
 ):  # fmt: skip
-    """The rest of a sensor step after :func:`geometry`, in one call: the detection
+    """A sensor step after :func:`edge_cases`, in one call: every pair's distance, field of
+    view (some camera's cone, or distance 0) and the target's aspect (``cos_o`` .. ``margin``
+    as in :func:`edge_cases`; the aspect of the ``unsure`` pairs is ``unsure_aspect``, decided
+    by the caller), the detection
     probability (1 before ``max_range``, ``(1 + band_cos) / 2`` in the band), the markers left
-    after the dropout (two or more: a full estimate; three where the ``aspect`` allows), the
+    after the dropout (two or more: a full estimate; three where the aspect allows), the
     occlusion (``occluded`` (P,) bool, or empty: none), the UVDAR error (with ``errors``), the
     identification tracks (:func:`identify`), the plain dropout (``dropout > 0``), and with
     ``bearing_only`` the bearing-only sightings
@@ -339,7 +331,7 @@ def report(
     kept pairs' ``owner``, ``target``, measured relative position and ``three``, and the
     bearing-only pairs (bool (P,); empty without ``bearing_only``).
     """
-    p = dist.size
+    p = owner.size
     drawn = cur.shape[0] == 0
     # the stream's positions: the detection draws (word 0), the markers' (word P), the normals
     # and then the plain dropout's (word 4 P)
@@ -367,9 +359,15 @@ def report(
     bearing = np.zeros(p if bearing_only else 0, dtype=np.bool_)
     has_occ = occluded.size > 0
     lat = np.empty(3)
-    q = 0
+    e0, e1, e2, e3 = edges[0], edges[1], edges[2], edges[3]
+    q = qu = 0
     for k in range(p):
-        d = dist[k]
+        d, inside, ca = _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes,
+                              cos_half, eps)  # fmt: skip
+        in_band = _in_band(ca, e0, e1, e2, e3)
+        if qu < unsure.size and unsure[qu] == k:
+            in_band = unsure_aspect[qu]
+            qu += 1
         p_det = 1.0 if d < max_range else 0.0
         if q < band.size and band[q] == k:
             p_det = 0.5 * (1.0 + band_cos[q])
@@ -394,9 +392,8 @@ def report(
             m2, b_hi, b_lo = pcg64.uniform(b_hi, b_lo, inc)
         # bitwise, not short-circuit: the outcomes are random, branches would mispredict
         left0, left1 = m0 >= marker_dropout, m1 >= marker_dropout
-        third = (m2 >= marker_dropout) & aspect[k]
+        third = (m2 >= marker_dropout) & in_band
         pair = left0 & left1
-        inside = in_view[k]
         shown = not (has_occ and occluded[k])
         sn = detected & inside & (pair | ((left0 | left1) & third)) & shown
         seen[k] = sn
