@@ -14,6 +14,13 @@ Usage::
 
     python benchmarks/memory.py --n 100000 --steps 20
     python benchmarks/memory.py --n 1000000 --steps 5 --top 30
+    python benchmarks/memory.py --n 1000000 --steps 5 --phases   # the peak of each phase
+
+``--phases`` (Linux) resets the process's peak resident memory before each phase of a step
+(``Simulation.timed``: sense, communicate, decide, record, act; ``/proc/self/clear_refs``) and
+reads it after (``VmHWM``), and prints the highest per phase (the resets lower ``ru_maxrss``
+too: the peak printed is then the highest phase's, the building of the simulation not
+included).
 """
 
 from __future__ import annotations
@@ -32,6 +39,32 @@ import numpy as np
 def _rss_mb() -> float:
     with open("/proc/self/statm") as fh:
         return int(fh.read().split()[1]) * resource.getpagesize() / 2**20
+
+
+def _hwm_mb() -> float:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    raise RuntimeError("no VmHWM in /proc/self/status")
+
+
+def watch_phases(simulation_class: type) -> dict[str, float]:
+    """Per phase, the highest resident memory (MB) of any call of ``Simulation.timed`` from
+    now on: the peak counter reset before each call, read after it."""
+    peaks: dict[str, float] = defaultdict(float)
+    timed = simulation_class.timed
+
+    def watched(self, phase, fn, *args):  # type: ignore[no-untyped-def]
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")  # resets VmHWM to the current resident size
+        try:
+            return timed(self, phase, fn, *args)
+        finally:
+            peaks[phase] = max(peaks[phase], _hwm_mb())
+
+    simulation_class.timed = watched  # type: ignore[method-assign]
+    return peaks
 
 
 def held_arrays(root: object, name: str = "sim", depth: int = 8) -> dict[str, int]:
@@ -86,6 +119,7 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
     ap.add_argument("--top", type=int, default=25, help="owners listed")
     ap.add_argument("--group", type=int, default=3, help="path components an owner keeps")
+    ap.add_argument("--phases", action="store_true", help="the peak of each phase (Linux)")
     args = ap.parse_args()
 
     from shoal.sim.scenario import load_scenario
@@ -97,6 +131,7 @@ def main() -> None:
         f"record.every={args.record_every}", "record.events=false", *args.set,
     ])  # fmt: skip
     rss0 = _rss_mb()
+    phase_peaks = watch_phases(Simulation) if args.phases else None
     with tempfile.TemporaryDirectory() as out:
         sim = Simulation(sc, events=False, out_dir=Path(out))
         built = _rss_mb()
@@ -107,6 +142,8 @@ def main() -> None:
         held = held_arrays(sim)
         sim.recorder.close()
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    if phase_peaks:  # each reset also lowered ru_maxrss: the peak is the highest phase's
+        peak = max(peak, *phase_peaks.values())
     grouped: dict[str, int] = defaultdict(int)
     for path, nbytes in held.items():
         parts = path.replace("[", ".[").split(".")
@@ -122,6 +159,8 @@ def main() -> None:
           f"peak {peak:.0f} MB; estimate {sc.memory_estimate() / 2**20:.0f} MB")  # fmt: skip
     parts = ", ".join(f"{k} {v / 2**20:.0f}" for k, v in sc.memory_parts().items())
     print(f"estimate by part, MB: {parts}")
+    if phase_peaks is not None:
+        print("peak by phase, MB: " + ", ".join(f"{k} {v:.0f}" for k, v in phase_peaks.items()))
     sys.stdout.flush()
 
 

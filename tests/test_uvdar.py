@@ -467,8 +467,8 @@ def test_an_aspect_at_a_band_edge_is_decided_by_numpys_arccos():
         new._axes, new._cos_half, uvdar._EPS, 12.0, 15.0, uvdar._ASPECT_EDGES,
         uvdar._ASPECT_MARGIN,
     )  # fmt: skip
-    assert out[2].tolist() == list(range(n - 1))  # every one of them left to numpy
-    assert len(out[0]) == 0  # 5 m: none in the detection's fall-off band
+    assert out[0] == 0  # 5 m: none in the detection's fall-off band
+    assert out[1].tolist() == list(range(n - 1))  # every aspect left to numpy
     g_new, g_ref = np.random.default_rng(3), np.random.default_rng(3)
     k_new, m_new = new.sense(i, j, rel, heading, heading, n, g_new)
     k_ref, m_ref = ref.sense(i, j, rel, heading, heading, n, g_ref)

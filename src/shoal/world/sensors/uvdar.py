@@ -625,10 +625,11 @@ class UvdarSensor:
             cos_t, sin_t = target_trig
         else:
             cos_t, sin_t = np.cos(target_heading), np.sin(target_heading)
-        band, band_arg, unsure, unsure_cos = kernels.edge_cases(
+        b, rows, values = kernels.edge_cases(
             owner, target, rel, cos_o, sin_o, cos_t, sin_t, self._axes, self._cos_half, _EPS,
             self.full_range, self.max_range, _ASPECT_EDGES, _ASPECT_MARGIN,
         )  # fmt: skip
+        band, band_arg, unsure, unsure_cos = rows[:b], values[:b], rows[b:], values[b:]
         unsure_aspect = _NO_FLAGS
         if len(unsure):  # within 1e-9 of a band edge: numpy's arccos decides, as before
             rem = np.fmod(np.arccos(unsure_cos), np.pi / 2)

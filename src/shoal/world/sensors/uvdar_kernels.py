@@ -104,10 +104,11 @@ def edge_cases(
 
     Returns
     -------
-    band : int (B,) the pairs with ``full_range < dist < max_range``, in order; band_arg : (B,)
-    their ``pi (dist - full_range) / (max_range - full_range)`` (the caller takes the cosine);
-    unsure : int (U,) the pairs whose aspect is left to the caller, in order, and unsure_cos :
-    (U,) their cosines (clipped to [-1, 1], 1 at distance 0).
+    B, rows (B + U,), values (B + U,): ``rows[:B]`` the pairs with ``full_range < dist <
+    max_range``, in order, ``values[:B]`` their ``pi (dist - full_range) / (max_range -
+    full_range)`` (the caller takes the cosine); ``rows[B:]`` the pairs whose aspect is left
+    to the caller, in order, ``values[B:]`` their cosines (clipped to [-1, 1], 1 at distance
+    0). (Two arrays, not four: numba boxes each array a kernel returns, about 1.5 us each.)
     """
     p = owner.size
     e0, e1, e2, e3 = edges[0], edges[1], edges[2], edges[3]
@@ -117,24 +118,24 @@ def edge_cases(
                                cos_half, eps)  # fmt: skip
         b += (d > full_range) & (d < max_range)
         u += _near_edge(ca, e0, e1, e2, e3, margin)
-    band, band_arg = np.empty(b, dtype=np.int64), np.empty(b)
-    unsure, unsure_cos = np.empty(u, dtype=np.int64), np.empty(u)
+    rows, values = np.empty(b + u, dtype=np.int64), np.empty(b + u)
     if b + u == 0:
-        return band, band_arg, unsure, unsure_cos
+        return b, rows, values
     width = max_range - full_range
+    nb = b
     b = u = 0
     for k in range(p):
         d, _inside, ca = _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes,
                                cos_half, eps)  # fmt: skip
         if d > full_range and d < max_range:
-            band[b] = k
-            band_arg[b] = np.pi * ((d - full_range) / width)
+            rows[b] = k
+            values[b] = np.pi * ((d - full_range) / width)
             b += 1
         if _near_edge(ca, e0, e1, e2, e3, margin):
-            unsure[u] = k
-            unsure_cos[u] = ca
+            rows[nb + u] = k
+            values[nb + u] = ca
             u += 1
-    return band, band_arg, unsure, unsure_cos
+    return nb, rows, values
 
 
 @jit(inline="always")
