@@ -462,13 +462,14 @@ def test_an_aspect_at_a_band_edge_is_decided_by_numpys_arccos():
     cfg = UvdarConfig(marker_dropout=0.0, decode_time=0.0)
     new = UvdarSensor(cfg, 12.0, 15.0, DT, True)
     ref = NumpyUvdarSensor(cfg, 12.0, 15.0, DT, True)
-    out = uvdar_kernels.edge_cases(
+    rows, values = np.zeros(n, dtype=np.int64), np.zeros(n)
+    b, u = uvdar_kernels.edge_cases(
         i, j, rel, np.cos(heading), np.sin(heading), np.cos(heading), np.sin(heading),
         new._axes, new._cos_half, uvdar._EPS, 12.0, 15.0, uvdar._ASPECT_EDGES,
-        uvdar._ASPECT_MARGIN,
+        uvdar._ASPECT_MARGIN, rows, values,
     )  # fmt: skip
-    assert out[0] == 0  # 5 m: none in the detection's fall-off band
-    assert out[1].tolist() == list(range(n - 1))  # every aspect left to numpy
+    assert b == 0  # 5 m: none in the detection's fall-off band
+    assert rows[:u].tolist() == list(range(n - 1))  # every aspect left to numpy
     g_new, g_ref = np.random.default_rng(3), np.random.default_rng(3)
     k_new, m_new = new.sense(i, j, rel, heading, heading, n, g_new)
     k_ref, m_ref = ref.sense(i, j, rel, heading, heading, n, g_ref)
@@ -759,7 +760,7 @@ def test_both_uvdar_sensors_share_the_observers_headings_and_see_what_separate_o
     assert seen > 0 and shared.rng.random() == apart.rng.random()
 
 
-def test_a_pickled_sensor_senses_the_same():
+def test_a_pickled_sensor_leaves_its_scratch_behind_and_senses_the_same():
     import pickle
 
     g = np.random.default_rng(12)
@@ -769,7 +770,9 @@ def test_a_pickled_sensor_senses_the_same():
     rel, heading = pos[j] - pos[i], g.uniform(-3.0, 3.0, n)
     sensor = UvdarSensor(UvdarConfig(), 12.0, 15.0, DT, True)
     sensor.sense(i[:50], j[:50], rel[:50], heading, heading, n, np.random.default_rng(1))
+    assert len(sensor._edges[0]) > 0  # the band pairs' list, kept for the next step
     copy = pickle.loads(pickle.dumps(sensor))
+    assert getattr(copy, "_edges", None) is None  # scratch: not pickled
     for s in (sensor, copy):
         k, m = s.sense(i, j, rel, heading, heading, n, np.random.default_rng(2))
         s.result = (k.tobytes(), m.tobytes(), s._start.tobytes(), s._last.tobytes())

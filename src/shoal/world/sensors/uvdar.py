@@ -625,11 +625,15 @@ class UvdarSensor:
             cos_t, sin_t = target_trig
         else:
             cos_t, sin_t = np.cos(target_heading), np.sin(target_heading)
-        b, rows, values = kernels.edge_cases(
-            owner, target, rel, cos_o, sin_o, cos_t, sin_t, self._axes, self._cos_half, _EPS,
-            self.full_range, self.max_range, _ASPECT_EDGES, _ASPECT_MARGIN,
-        )  # fmt: skip
-        band, band_arg, unsure, unsure_cos = rows[:b], values[:b], rows[b:], values[b:]
+        rows, values = getattr(self, "_edges", None) or (_NO_IDS, _NO_ROWS)
+        geometry = (owner, target, rel, cos_o, sin_o, cos_t, sin_t, self._axes, self._cos_half)
+        limits = (_EPS, self.full_range, self.max_range, _ASPECT_EDGES, _ASPECT_MARGIN)
+        b, u = kernels.edge_cases(*geometry, *limits, rows, values)
+        if b + u > len(rows):  # the lists' buffers, kept between steps, grown to fit
+            rows, values = self._edges = np.empty(b + u, dtype=np.int64), np.empty(b + u)
+            kernels.edge_cases(*geometry, *limits, rows, values)
+        band, band_arg = rows[:b], values[:b]
+        unsure, unsure_cos = rows[b : b + u], values[b : b + u]
         unsure_aspect = _NO_FLAGS
         if len(unsure):  # within 1e-9 of a band edge: numpy's arccos decides, as before
             rem = np.fmod(np.arccos(unsure_cos), np.pi / 2)
@@ -653,6 +657,11 @@ class UvdarSensor:
         if cfg.bearing_only:
             self.bearing = bearing
         return keep, (measured if errors_on else relative)
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_edges", None)  # scratch of one call: rebuilt on the next
+        return state
 
     def _none_seen(self, relative: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
         """A step without pairs: nothing kept, nothing seen (draws nothing)."""

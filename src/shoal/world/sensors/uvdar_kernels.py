@@ -67,7 +67,7 @@ def _near_edge(ca, e0, e1, e2, e3, margin):
 @jit
 def edge_cases(
     owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
-    max_range, edges, margin,
+    max_range, edges, margin, rows, values,
 ):  # fmt: skip
     """The pairs whose geometry :func:`report` leaves to the caller: those in the fall-off
     band of the detection probability, and those whose aspect is too close to an edge of the
@@ -102,13 +102,17 @@ def edge_cases(
     margin : float
         A cosine within this of an edge is not decided here.
 
+    rows : int64 array, values : float array
+        The caller's buffers (kept between calls: numba boxes each array a kernel returns,
+        about 1.5 us each), written only when they have B + U rows or more.
+
     Returns
     -------
-    B, rows (B + U,), values (B + U,): ``rows[:B]`` the pairs with ``full_range < dist <
-    max_range``, in order, ``values[:B]`` their ``pi (dist - full_range) / (max_range -
-    full_range)`` (the caller takes the cosine); ``rows[B:]`` the pairs whose aspect is left
-    to the caller, in order, ``values[B:]`` their cosines (clipped to [-1, 1], 1 at distance
-    0). (Two arrays, not four: numba boxes each array a kernel returns, about 1.5 us each.)
+    B, U; and when ``rows`` has at least B + U rows (else call again with larger buffers),
+    ``rows[:B]`` the pairs with ``full_range < dist < max_range``, in order, ``values[:B]``
+    their ``pi (dist - full_range) / (max_range - full_range)`` (the caller takes the cosine),
+    ``rows[B:B + U]`` the pairs whose aspect is left to the caller, in order, and
+    ``values[B:B + U]`` their cosines (clipped to [-1, 1], 1 at distance 0).
     """
     p = owner.size
     e0, e1, e2, e3 = edges[0], edges[1], edges[2], edges[3]
@@ -118,9 +122,8 @@ def edge_cases(
                                cos_half, eps)  # fmt: skip
         b += (d > full_range) & (d < max_range)
         u += _near_edge(ca, e0, e1, e2, e3, margin)
-    rows, values = np.empty(b + u, dtype=np.int64), np.empty(b + u)
-    if b + u == 0:
-        return b, rows, values
+    if b + u == 0 or b + u > rows.size:
+        return b, u
     width = max_range - full_range
     nb = b
     b = u = 0
@@ -135,7 +138,7 @@ def edge_cases(
             rows[nb + u] = k
             values[nb + u] = ca
             u += 1
-    return nb, rows, values
+    return b, u
 
 
 @jit(inline="always")
