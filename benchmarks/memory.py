@@ -121,6 +121,8 @@ def main() -> None:
     ap.add_argument("--group", type=int, default=3, help="path components an owner keeps")
     ap.add_argument("--phases", action="store_true", help="the peak of each phase (Linux)")
     args = ap.parse_args()
+    if args.phases and not Path("/proc/self/clear_refs").exists():
+        ap.error("--phases needs Linux's /proc/self/clear_refs")
 
     from shoal.sim.scenario import load_scenario
     from shoal.sim.simulate import Simulation
