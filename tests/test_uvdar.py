@@ -462,14 +462,15 @@ def test_an_aspect_at_a_band_edge_is_decided_by_numpys_arccos():
     cfg = UvdarConfig(marker_dropout=0.0, decode_time=0.0)
     new = UvdarSensor(cfg, 12.0, 15.0, DT, True)
     ref = NumpyUvdarSensor(cfg, 12.0, 15.0, DT, True)
-    rows, values = np.zeros(n, dtype=np.int64), np.zeros(n)
-    b, u = uvdar_kernels.edge_cases(
+    unsure = np.zeros(n, dtype=np.int64)
+    b, u = uvdar_kernels.geometry(
         i, j, rel, np.cos(heading), np.sin(heading), np.cos(heading), np.sin(heading),
         new._axes, new._cos_half, uvdar._EPS, 12.0, 15.0, uvdar._ASPECT_EDGES,
-        uvdar._ASPECT_MARGIN, rows, values,
+        uvdar._ASPECT_MARGIN, np.empty(n - 1), np.empty(n - 1, dtype=np.uint8),
+        np.zeros(0, dtype=np.int64), np.zeros(0), unsure, np.zeros(n),
     )  # fmt: skip
     assert b == 0  # 5 m: none in the detection's fall-off band
-    assert rows[:u].tolist() == list(range(n - 1))  # every aspect left to numpy
+    assert unsure[:u].tolist() == list(range(n - 1))  # every aspect left to numpy
     g_new, g_ref = np.random.default_rng(3), np.random.default_rng(3)
     k_new, m_new = new.sense(i, j, rel, heading, heading, n, g_new)
     k_ref, m_ref = ref.sense(i, j, rel, heading, heading, n, g_ref)

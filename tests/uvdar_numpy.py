@@ -72,7 +72,7 @@ class NumpyUvdarSensor(UvdarSensor):
         seen &= self._in_view(owner, relative, dist, observer_heading)
         hidden = np.zeros(p, dtype=bool)
         if cfg.occlusion and occluders is not None and p:
-            hidden = self._occluded(owner, target, relative, occluders, same_kind)
+            hidden = self._occluded(owner, target, relative, dist, occluders, same_kind)
             seen &= ~hidden
         alive = u_mark >= cfg.marker_dropout
         third = alive[:, 2] & self._three_in_view(target, relative, dist, target_heading)

@@ -84,7 +84,7 @@ _NO_IDS = np.zeros(0, dtype=np.int64)
 _NO_STATE = np.zeros((0, 2), dtype=np.uint64)
 _NO_INC = np.zeros(2, dtype=np.uint64)
 #: the cosines of the three-marker band's edges for an aspect angle in [0, pi] (the band and
-#: the band shifted by 90 degrees; the kernel ``report`` decides on the cosine) and the
+#: the band shifted by 90 degrees; the kernel ``geometry`` decides on the cosine) and the
 #: margin within which numpy's ``arccos`` decides instead (numba's is not numpy's everywhere;
 #: both are within a few 1e-16 of the true angle, the edges' slopes at most 3 rad per unit)
 _ASPECT_EDGES = np.array(
@@ -625,26 +625,31 @@ class UvdarSensor:
             cos_t, sin_t = target_trig
         else:
             cos_t, sin_t = np.cos(target_heading), np.sin(target_heading)
-        rows, values = getattr(self, "_edges", None) or (_NO_IDS, _NO_ROWS)
+        # the distances and flags of this call only (not kept: 9 bytes a pair), the edge
+        # cases' lists in buffers kept between calls (almost always empty)
+        dist, flags = np.empty(p), np.empty(p, dtype=np.uint8)
+        lists = getattr(self, "_edges", None) or (_NO_IDS, _NO_ROWS, _NO_IDS, _NO_ROWS)
         geometry = (owner, target, rel, cos_o, sin_o, cos_t, sin_t, self._axes, self._cos_half)
         limits = (_EPS, self.full_range, self.max_range, _ASPECT_EDGES, _ASPECT_MARGIN)
-        b, u = kernels.edge_cases(*geometry, *limits, rows, values)
-        if b + u > len(rows):  # the lists' buffers, kept between steps, grown to fit
-            rows, values = self._edges = np.empty(b + u, dtype=np.int64), np.empty(b + u)
-            kernels.edge_cases(*geometry, *limits, rows, values)
-        band, band_arg = rows[:b], values[:b]
-        unsure, unsure_cos = rows[b : b + u], values[b : b + u]
-        unsure_aspect = _NO_FLAGS
-        if len(unsure):  # within 1e-9 of a band edge: numpy's arccos decides, as before
+        b, u = kernels.geometry(*geometry, *limits, dist, flags, *lists)
+        if b > len(lists[0]) or u > len(lists[2]):  # grown to fit, and the pass redone
+            room = (max(b, len(lists[0])), max(u, len(lists[2])))
+            lists = self._edges = tuple(
+                np.empty(room[c // 2], dtype=np.int64 if c % 2 == 0 else np.float64)
+                for c in range(4)
+            )
+            kernels.geometry(*geometry, *limits, dist, flags, *lists)
+        band, band_arg, unsure, unsure_cos = lists[0][:b], lists[1][:b], lists[2][:u], lists[3][:u]
+        if u:  # within 1e-9 of a band edge: numpy's arccos decides, as before
             rem = np.fmod(np.arccos(unsure_cos), np.pi / 2)
-            unsure_aspect = (rem > THREE_MARKER_BAND[0]) & (rem < THREE_MARKER_BAND[1])
+            three = (rem > THREE_MARKER_BAND[0]) & (rem < THREE_MARKER_BAND[1])
+            flags[unsure] = (flags[unsure] & 1) | (three.astype(np.uint8) << 1)
         occluded = _NO_FLAGS
         if cfg.occlusion and occluders is not None and p:
-            occluded = self._occluded(owner, target, relative, occluders, same_kind)
+            occluded = self._occluded(owner, target, relative, dist, occluders, same_kind)
         keep, measured, self.three, self._keys, self._start, self._last, kept, bearing = (
             kernels.report(
-                cos_o, sin_o, cos_t, sin_t, self._axes, self._cos_half, _EPS, _ASPECT_EDGES,
-                unsure, unsure_aspect, self.max_range, band, np.cos(band_arg), occluded,
+                dist, flags, self.max_range, band, np.cos(band_arg), occluded,
                 cfg.marker_dropout, rel, errors_on, err.range_fraction, err.range_fraction_two,
                 err.bearing_std, self.planar, owner, target, n_targets, self._step,
                 self.decode_steps, self.max_gap, self._keys, self._start, self._last,
@@ -672,9 +677,8 @@ class UvdarSensor:
             self.bearing = keep
         return keep, relative
 
-    def _occluded(self, owner, target, relative, occluders, same_kind):
+    def _occluded(self, owner, target, relative, dist, occluders, same_kind):
         c_owner, c_agent, c_rel = occluders
-        dist = np.linalg.norm(relative, axis=1)
         p = len(owner)
         n = int(max(owner.max(), c_owner.max() if len(c_owner) else 0)) + 1
         starts = np.searchsorted(c_owner, np.arange(n + 1))

@@ -30,14 +30,14 @@ import numpy as np
 from shoal.jit import jit
 from shoal.world import pcg64
 
-__all__ = ["edge_cases", "identify", "marker_error", "report", "track_step"]
+__all__ = ["geometry", "identify", "marker_error", "report", "track_step"]
 
 
 @jit(inline="always")
 def _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps):
     """Pair ``k``'s distance, whether it is in some camera's cone (or at distance 0), and the
-    cosine of the target's aspect (clipped to [-1, 1], 1 at distance 0) (:func:`report`,
-    :func:`edge_cases`)."""
+    cosine of the target's aspect (clipped to [-1, 1], 1 at distance 0)
+    (:func:`geometry`)."""
     x, y, z = relative[k, 0], relative[k, 1], relative[k, 2]
     d = math.sqrt(x * x + y * y + z * z)
     o = owner[k]
@@ -54,7 +54,7 @@ def _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half
 
 @jit(inline="always")
 def _in_band(ca, e0, e1, e2, e3):
-    """Whether the aspect with cosine ``ca`` is in the three-marker band (:func:`report`)."""
+    """Whether the aspect with cosine ``ca`` is in the three-marker band (:func:`geometry`)."""
     return ((e1 < ca) & (ca < e0)) | ((e3 < ca) & (ca < e2))
 
 
@@ -65,16 +65,12 @@ def _near_edge(ca, e0, e1, e2, e3, margin):
 
 
 @jit
-def edge_cases(
+def geometry(
     owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
-    max_range, edges, margin, rows, values,
+    max_range, edges, margin, dist, flags, band, band_arg, unsure, unsure_cos,
 ):  # fmt: skip
-    """The pairs whose geometry :func:`report` leaves to the caller: those in the fall-off
-    band of the detection probability, and those whose aspect is too close to an edge of the
-    three-marker band to decide here. (:func:`report` works out every pair's distance, field
-    of view and aspect itself, with the same operations: no per-pair array is kept between
-    the two.) One pass counts them, a second writes them only where there are some (the
-    neighbour sensor, whose pairs end at r_B < ``full_range``, has none).
+    """Distance, field of view and the target's aspect of every pair, and the pairs in the
+    fall-off band of the detection probability, written into the caller's arrays.
 
     Parameters
     ----------
@@ -101,42 +97,39 @@ def edge_cases(
         ``edges[1] < c < edges[0]`` or ``edges[3] < c < edges[2]``.
     margin : float
         A cosine within this of an edge is not decided here.
-
-    rows : int64 array, values : float array
-        The caller's buffers (kept between calls: numba boxes each array a kernel returns,
-        about 1.5 us each), written only when they have B + U rows or more.
+    dist : float array (P,), flags : uint8 array (P,)
+        Written: the distance, m; bit 0 of ``flags`` the pair inside some camera's cone (or at
+        distance 0), bit 1 the aspect in the three-marker band (where decided here).
+    band, band_arg, unsure, unsure_cos : int64, float, int64, float arrays
+        Written as far as they reach (the caller keeps them between calls: they are almost
+        always empty, and numba boxes each array a kernel returns, about 1.5 us each): the
+        pairs with ``full_range < dist < max_range`` in order, their ``pi (dist - full_range)
+        / (max_range - full_range)`` (the caller takes the cosine); the pairs whose aspect is
+        left to the caller, in order, and their cosines (clipped to [-1, 1], 1 at distance 0).
 
     Returns
     -------
-    B, U; and when ``rows`` has at least B + U rows (else call again with larger buffers),
-    ``rows[:B]`` the pairs with ``full_range < dist < max_range``, in order, ``values[:B]``
-    their ``pi (dist - full_range) / (max_range - full_range)`` (the caller takes the cosine),
-    ``rows[B:B + U]`` the pairs whose aspect is left to the caller, in order, and
-    ``values[B:B + U]`` their cosines (clipped to [-1, 1], 1 at distance 0).
+    B, U : the numbers of band and unsure pairs (where one exceeds its arrays, call again with
+    larger ones).
     """
     p = owner.size
     e0, e1, e2, e3 = edges[0], edges[1], edges[2], edges[3]
-    b = u = 0
-    for k in range(p):
-        d, _inside, ca = _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes,
-                               cos_half, eps)  # fmt: skip
-        b += (d > full_range) & (d < max_range)
-        u += _near_edge(ca, e0, e1, e2, e3, margin)
-    if b + u == 0 or b + u > rows.size:
-        return b, u
     width = max_range - full_range
-    nb = b
     b = u = 0
     for k in range(p):
-        d, _inside, ca = _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes,
-                               cos_half, eps)  # fmt: skip
+        d, inside, ca = _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes,
+                              cos_half, eps)  # fmt: skip
+        dist[k] = d
+        flags[k] = np.uint8(inside) | (np.uint8(_in_band(ca, e0, e1, e2, e3)) << np.uint8(1))
         if d > full_range and d < max_range:
-            rows[b] = k
-            values[b] = np.pi * ((d - full_range) / width)
+            if b < band.size:
+                band[b] = k
+                band_arg[b] = np.pi * ((d - full_range) / width)
             b += 1
         if _near_edge(ca, e0, e1, e2, e3, margin):
-            rows[nb + u] = k
-            values[nb + u] = ca
+            if u < unsure.size:
+                unsure[u] = k
+                unsure_cos[u] = ca
             u += 1
     return b, u
 
@@ -307,16 +300,13 @@ def identify(owner, target, seen, n_targets, step, decode_steps, max_gap, keys, 
 
 @jit
 def report(
-    cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, edges, unsure, unsure_aspect,
-    max_range, band, band_cos, occluded, marker_dropout,
+    dist, flags, max_range, band, band_cos, occluded, marker_dropout,
     relative, errors, frac3, frac2, bearing_std, planar,
     owner, target, n_targets, step, decode_steps, max_gap, keys, start, last, dropout,
     bearing_only, u_det, u_mark, n_r, lateral, u_drop, cur, inc,
 ):  # fmt: skip
-    """A sensor step after :func:`edge_cases`, in one call: every pair's distance, field of
-    view (some camera's cone, or distance 0) and the target's aspect (``cos_o`` .. ``margin``
-    as in :func:`edge_cases`; the aspect of the ``unsure`` pairs is ``unsure_aspect``, decided
-    by the caller), the detection
+    """The rest of a sensor step after :func:`geometry` (``dist``, ``flags``: bit 0 in view,
+    bit 1 the aspect in the three-marker band), in one call: the detection
     probability (1 before ``max_range``, ``(1 + band_cos) / 2`` in the band), the markers left
     after the dropout (two or more: a full estimate; three where the aspect allows), the
     occlusion (``occluded`` (P,) bool, or empty: none), the UVDAR error (with ``errors``), the
@@ -335,7 +325,7 @@ def report(
     kept pairs' ``owner``, ``target``, measured relative position and ``three``, and the
     bearing-only pairs (bool (P,); empty without ``bearing_only``).
     """
-    p = owner.size
+    p = dist.size
     drawn = cur.shape[0] == 0
     # the stream's positions: the detection draws (word 0), the markers' (word P), the normals
     # and then the plain dropout's (word 4 P)
@@ -363,15 +353,11 @@ def report(
     bearing = np.zeros(p if bearing_only else 0, dtype=np.bool_)
     has_occ = occluded.size > 0
     lat = np.empty(3)
-    e0, e1, e2, e3 = edges[0], edges[1], edges[2], edges[3]
-    q = qu = 0
+    q = 0
     for k in range(p):
-        d, inside, ca = _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes,
-                              cos_half, eps)  # fmt: skip
-        in_band = _in_band(ca, e0, e1, e2, e3)
-        if qu < unsure.size and unsure[qu] == k:
-            in_band = unsure_aspect[qu]
-            qu += 1
+        d = dist[k]
+        inside = (flags[k] & np.uint8(1)) != 0
+        in_band = (flags[k] & np.uint8(2)) != 0
         p_det = 1.0 if d < max_range else 0.0
         if q < band.size and band[q] == k:
             p_det = 0.5 * (1.0 + band_cos[q])
