@@ -64,12 +64,13 @@ def _near_edge(ca, e0, e1, e2, e3, margin):
     return min(min(abs(ca - e0), abs(ca - e1)), min(abs(ca - e2), abs(ca - e3))) <= margin
 
 
+@jit
 def geometry(
     owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
-    max_range, edges, margin,
+    max_range, edges, margin, dist, flags, band, band_arg, unsure, unsure_cos,
 ):  # fmt: skip
     """Distance, field of view and the target's aspect of every pair, and the pairs in the
-    fall-off band of the detection probability.
+    fall-off band of the detection probability, written into the caller's arrays.
 
     Parameters
     ----------
@@ -96,56 +97,39 @@ def geometry(
         ``edges[1] < c < edges[0]`` or ``edges[3] < c < edges[2]``.
     margin : float
         A cosine within this of an edge is not decided here.
+    dist : float array (P,), flags : uint8 array (P,)
+        Written: the distance, m; bit 0 of ``flags`` the pair inside some camera's cone (or at
+        distance 0), bit 1 the aspect in the three-marker band (where decided here).
+    band, band_arg, unsure, unsure_cos : int64, float, int64, float arrays
+        Written as far as they reach (the caller keeps them between calls: they are almost
+        always empty, and numba boxes each array a kernel returns, about 1.5 us each): the
+        pairs with ``full_range < dist < max_range`` in order, their ``pi (dist - full_range)
+        / (max_range - full_range)`` (the caller takes the cosine); the pairs whose aspect is
+        left to the caller, in order, and their cosines (clipped to [-1, 1], 1 at distance 0).
 
     Returns
     -------
-    dist : (P,) m; in_view : bool (P,) (inside some camera cone, or at distance 0);
-    aspect : bool (P,) the aspect in the three-marker band (where decided); band : int (B,) the
-    pairs with ``full_range < dist < max_range``, in order; band_arg : (B,) their
-    ``pi (dist - full_range) / (max_range - full_range)`` (the caller takes the cosine);
-    unsure : int (U,) the pairs whose aspect is left to the caller, and unsure_cos : (U,) their
-    cosines (clipped to [-1, 1], 1 at distance 0).
+    B, U : the numbers of band and unsure pairs (where one exceeds its arrays, call again with
+    larger ones).
     """
     p = owner.size
-    floats, ints = np.empty((3, p)), np.empty((2, p), dtype=np.int64)
-    flags = np.empty((2, p), dtype=np.bool_)
-    b, u = geometry_into(
-        owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
-        max_range, edges, margin, floats, ints, flags,
-    )  # fmt: skip
-    return floats[0], flags[0], flags[1], ints[0, :b], floats[1, :b], ints[1, :u], floats[2, :u]
-
-
-@jit
-def geometry_into(
-    owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
-    max_range, edges, margin, floats, ints, flags,
-):  # fmt: skip
-    """:func:`geometry` written into the caller's buffers of at least P columns: ``floats``
-    (3, .) dist, band_arg, unsure_cos; ``ints`` (2, .) band, unsure; ``flags`` (2, .) in_view,
-    aspect. Returns ``(B, U)``, the numbers of band and unsure pairs (numba boxes each array a
-    kernel returns, about 1.5 us each: the buffers avoid it)."""
-    p = owner.size
-    dist, band_arg, unsure_cos = floats[0], floats[1], floats[2]
-    band, unsure = ints[0], ints[1]
-    in_view, aspect = flags[0], flags[1]
     e0, e1, e2, e3 = edges[0], edges[1], edges[2], edges[3]
     width = max_range - full_range
-    b = 0
-    u = 0
+    b = u = 0
     for k in range(p):
         d, inside, ca = _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes,
                               cos_half, eps)  # fmt: skip
         dist[k] = d
+        flags[k] = np.uint8(inside) | (np.uint8(_in_band(ca, e0, e1, e2, e3)) << np.uint8(1))
         if d > full_range and d < max_range:
-            band[b] = k
-            band_arg[b] = np.pi * ((d - full_range) / width)
+            if b < band.size:
+                band[b] = k
+                band_arg[b] = np.pi * ((d - full_range) / width)
             b += 1
-        in_view[k] = inside
-        aspect[k] = _in_band(ca, e0, e1, e2, e3)
         if _near_edge(ca, e0, e1, e2, e3, margin):
-            unsure[u] = k
-            unsure_cos[u] = ca
+            if u < unsure.size:
+                unsure[u] = k
+                unsure_cos[u] = ca
             u += 1
     return b, u
 
@@ -304,8 +288,9 @@ def identify(owner, target, seen, n_targets, step, decode_steps, max_gap, keys, 
             decode_steps, max_gap, False, none, none, none, keep,
         )  # fmt: skip
     out_keys = np.empty(w, dtype=np.int64)
-    out_start = np.empty(w, dtype=np.int64)
-    out_last = np.empty(w, dtype=np.int64)
+    # steps fit 32 bits (2^31 control steps: years of flight): 8 bytes a track fewer
+    out_start = np.empty(w, dtype=np.int32)
+    out_last = np.empty(w, dtype=np.int32)
     _merge(
         keys, start, last, owner, target, seen, width, ordered, pair_keys, pair_rows, step,
         decode_steps, max_gap, True, out_keys, out_start, out_last, keep,
@@ -315,14 +300,15 @@ def identify(owner, target, seen, n_targets, step, decode_steps, max_gap, keys, 
 
 @jit
 def report(
-    dist, max_range, band, band_cos, in_view, aspect, occluded, marker_dropout,
+    dist, flags, max_range, band, band_cos, occluded, marker_dropout,
     relative, errors, frac3, frac2, bearing_std, planar,
     owner, target, n_targets, step, decode_steps, max_gap, keys, start, last, dropout,
     bearing_only, u_det, u_mark, n_r, lateral, u_drop, cur, inc,
 ):  # fmt: skip
-    """The rest of a sensor step after :func:`geometry`, in one call: the detection
+    """The rest of a sensor step after :func:`geometry` (``dist``, ``flags``: bit 0 in view,
+    bit 1 the aspect in the three-marker band), in one call: the detection
     probability (1 before ``max_range``, ``(1 + band_cos) / 2`` in the band), the markers left
-    after the dropout (two or more: a full estimate; three where the ``aspect`` allows), the
+    after the dropout (two or more: a full estimate; three where the aspect allows), the
     occlusion (``occluded`` (P,) bool, or empty: none), the UVDAR error (with ``errors``), the
     identification tracks (:func:`identify`), the plain dropout (``dropout > 0``), and with
     ``bearing_only`` the bearing-only sightings
@@ -370,6 +356,8 @@ def report(
     q = 0
     for k in range(p):
         d = dist[k]
+        inside = (flags[k] & np.uint8(1)) != 0
+        in_band = (flags[k] & np.uint8(2)) != 0
         p_det = 1.0 if d < max_range else 0.0
         if q < band.size and band[q] == k:
             p_det = 0.5 * (1.0 + band_cos[q])
@@ -394,9 +382,8 @@ def report(
             m2, b_hi, b_lo = pcg64.uniform(b_hi, b_lo, inc)
         # bitwise, not short-circuit: the outcomes are random, branches would mispredict
         left0, left1 = m0 >= marker_dropout, m1 >= marker_dropout
-        third = (m2 >= marker_dropout) & aspect[k]
+        third = (m2 >= marker_dropout) & in_band
         pair = left0 & left1
-        inside = in_view[k]
         shown = not (has_occ and occluded[k])
         sn = detected & inside & (pair | ((left0 | left1) & third)) & shown
         seen[k] = sn
