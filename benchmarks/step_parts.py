@@ -120,15 +120,22 @@ def main() -> None:
     kspent: dict[str, float] = collections.defaultdict(float)
     kcalls: collections.Counter = collections.Counter()
     clocks: dict[int, Any] = {}
-    for name, module in list(sys.modules.items()):
-        if not name.startswith("shoal"):
+    kernels = {
+        (module, attr): value
+        for name, module in list(sys.modules.items()) if name.startswith("shoal")
+        for attr, value in list(vars(module).items())
+        if isinstance(value, CPUDispatcher | shoal.jit._Dual)
+    }  # fmt: skip
+    # A kernel that another kernel calls stays unwrapped (it counts in its caller): one
+    # compiled later would resolve it as the Python wrapper and fail to type.
+    called = {name for value in kernels.values() for name in value.py_func.__code__.co_names}
+    for (module, attr), value in kernels.items():
+        if attr in called:
             continue
-        for attr, value in list(vars(module).items()):
-            if isinstance(value, CPUDispatcher | shoal.jit._Dual):
-                if id(value) not in clocks:
-                    label = getattr(value, "__name__", attr)
-                    clocks[id(value)] = _clocked(value, label, kspent, kcalls)
-                setattr(module, attr, clocks[id(value)])
+        if id(value) not in clocks:
+            label = getattr(value, "__name__", attr)
+            clocks[id(value)] = _clocked(value, label, kspent, kcalls)
+        setattr(module, attr, clocks[id(value)])
     step = 0
     for _ in range(args.steps):
         start = time.process_time_ns()
