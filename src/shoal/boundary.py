@@ -66,6 +66,11 @@ class Mode(IntEnum):
     PASSIVE = 2
 
 
+# as plain ints for comparisons with arrays (numpy compares an IntEnum member several times
+# slower than an int)
+_NORMAL = int(Mode.NORMAL)
+
+
 class Signal(IntEnum):
     """What an agent displays on the implicit channel (the UVDAR markers' blink frequency):
     ``ALARM`` while Active or Passive, ``NORMAL`` otherwise (for the paper's controller)."""
@@ -408,4 +413,4 @@ class Decision:
         the modes when None."""
         if self.signals is not None:
             return self.signals
-        return (np.asarray(self.modes) != Mode.NORMAL).astype(np.int8)
+        return (np.asarray(self.modes) != _NORMAL).astype(np.int8)

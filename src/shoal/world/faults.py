@@ -58,6 +58,7 @@ __all__ = [
 ]
 
 _MAX_ID = 10**7
+_ACTIVE, _PASSIVE = int(Mode.ACTIVE), int(Mode.PASSIVE)  # plain ints: faster against arrays
 
 
 class _Fault(ConfigModel):
@@ -384,10 +385,10 @@ class Faults:
     # -- metrics ----------------------------------------------------------------------------
     def record(self, modes: NDArray[np.int8], dt: float) -> None:
         """Count the stuck alarm after a step's ``modes`` (N,) held for ``dt`` s."""
-        if np.any((modes == Mode.ACTIVE) & ~self.lost):
+        if np.any((modes == _ACTIVE) & ~self.lost):
             self.passive_since_active[:] = 0.0
         else:
-            self.passive_since_active += np.where(modes == Mode.PASSIVE, dt, 0.0)
+            self.passive_since_active += np.where(modes == _PASSIVE, dt, 0.0)
 
     def summary(self) -> dict[str, float | int]:
         """``agents_lost``; ``stuck_alarm_s``: the longest time an agent stayed Passive
