@@ -37,6 +37,7 @@ __all__ = [
     "kernel_inputs",
     "own_rows",
     "tracker_arc",
+    "tracker_arc_into",
     "tracker_steps",
     "tracker_target",
 ]
@@ -159,12 +160,20 @@ def tracker_arc(p, v, ref, period, damping):
     ``a_k = 2 (p_ref - p_k - v_k T) / T^2 - c v_k`` (N, 3) m/s^2."""
     n = p.shape[0]
     p0, v0, ak = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    tracker_arc_into(p, v, ref, period, damping, p0, v0, ak)
+    return p0, v0, ak
+
+
+@jit
+def tracker_arc_into(p, v, ref, period, damping, p0, v0, ak):
+    """:func:`tracker_arc` into ``p0``, ``v0``, ``ak`` (N, 3), buffers kept from one
+    control step to the next (none of them ``p``, ``v`` or ``ref``)."""
+    n = p.shape[0]
     t2 = period**2
     for i in range(n):
         for c in range(3):
             p0[i, c], v0[i, c] = p[i, c], v[i, c]
             ak[i, c] = 2.0 * (ref[i, c] - p[i, c] - v[i, c] * period) / t2 - damping * v[i, c]
-    return p0, v0, ak
 
 
 #: Agents per block of :func:`tracker_steps`: one block's state, axis by axis, stays in L1.

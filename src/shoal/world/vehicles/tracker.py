@@ -170,9 +170,15 @@ class TrackerVehicle(Vehicle):
         """
         t = float(control_period)
         ref = np.asarray(reference, dtype=float).reshape(state.position.shape)
-        self._p0, self._v0, self._a = kernels.tracker_arc(
-            state.position, state.velocity, ref, t, float(self.config.damping)
-        )
+        damping = float(self.config.damping)
+        if self._p0 is None or self._p0.shape != ref.shape:
+            self._p0, self._v0, self._a = kernels.tracker_arc(
+                state.position, state.velocity, ref, t, damping
+            )
+        else:  # the arc's buffers are the tracker's own: written in place, step after step
+            kernels.tracker_arc_into(
+                state.position, state.velocity, ref, t, damping, self._p0, self._v0, self._a
+            )  # fmt: skip
         self._elapsed = 0.0
         self._period = t
 
