@@ -53,6 +53,7 @@ __all__ = [
     "ProtocolEvents",
     "Signal",
     "row_starts",
+    "row_starts_into",
 ]
 
 Vec = NDArray[np.float64]
@@ -87,12 +88,21 @@ EVENT_KINDS = ("stored", "refreshed", "cleared", "discarded", "expired", "resent
 def row_starts(owner, n):
     """Offsets ``(n + 1,)`` of each owner's rows in ``owner`` ((P,) ints in [0, n), sorted):
     owner ``a`` has rows ``starts[a]:starts[a + 1]``."""
-    starts = np.zeros(n + 1, dtype=np.int64)
+    starts = np.empty(n + 1, dtype=np.int64)
+    row_starts_into(owner, starts)
+    return starts
+
+
+@jit
+def row_starts_into(owner, starts):
+    """:func:`row_starts` into ``starts`` ``(n + 1,)`` int64 (a buffer kept from one step to
+    the next)."""
+    n = starts.size - 1
+    starts[:] = 0
     for k in range(owner.shape[0]):
         starts[owner[k] + 1] += 1
     for a in range(n):
         starts[a + 1] += starts[a]
-    return starts
 
 
 # -- sensing -------------------------------------------------------------------------------------

@@ -31,6 +31,7 @@ from shoal.boundary import (
     Observations,
     ProtocolEvents,
     row_starts,
+    row_starts_into,
 )
 from shoal.jit import threads
 from shoal.onboard import forces
@@ -81,10 +82,15 @@ class BatchController:
         self.events = events
         self.dropped = 0  #: readings the input contract dropped so far (shoal.onboard.contract)
         self._rows = force_rows(n, self.params, self.config, rows)
+        self._force_args = [_force_options(self.config, k_pa) for *_, k_pa in self._rows]
+        self._rejoin = [rejoin_args(self.config, k_pa) for *_, k_pa in self._rows]
         static = self.config.static_obstacles
         self._static_set = None if static is None else SeparationSet.of(static)
         self.estimator = FilterBank(n, self.config.estimator)
         self.rejoin_memory = np.full((n, 4), np.nan)  #: the rejoin option's, per agent
+        # the row offsets of a step's perceptions, rewritten each step (no step keeps them)
+        self._o_start = np.empty(n + 1, dtype=np.int64)
+        self._i_start = np.empty(n + 1, dtype=np.int64)
         self.protocol = BatchProtocol(n, self.params.protocol, events)
         # the implicit rules' parent slots (max_parents an agent) only where they decide
         self.implicit = (
@@ -124,8 +130,9 @@ class BatchController:
         cfg = self.config
         p = self.params
         time = float(obs.time)
-        o_start = row_starts(obs.neighbor_owner, n)
-        i_start = row_starts(obs.interferer_owner, n)
+        o_start, i_start = self._o_start, self._i_start
+        row_starts_into(obs.neighbor_owner, o_start)
+        row_starts_into(obs.interferer_owner, i_start)
         rel = np.ascontiguousarray(obs.neighbor_rel, dtype=np.float64).reshape(-1, 3)
         irel = np.ascontiguousarray(obs.interferer_rel, dtype=np.float64).reshape(-1, 3)
         vel = np.ascontiguousarray(velocities, dtype=np.float64)
@@ -161,24 +168,17 @@ class BatchController:
         else:
             static = False
         parts = []
-        for a, b, prm, sets, desired_k, k_pa in self._rows:
+        for (a, b, prm, sets, desired_k, _), options, rejoin in zip(
+            self._rows, self._force_args, self._rejoin, strict=True
+        ):
             whole = a == 0 and b == n
             o, i = (o_start, i_start) if whole else (o_start[a : b + 1], i_start[a : b + 1])
             ro, ri = slice(int(o[0]), int(o[-1])), slice(int(i[0]), int(i[-1]))
             total, desired = mode_forces(
                 pos[a:b], vel[a:b], modes[a:b], o - o[0], rel[ro], nvel[ro], relative,
                 i - i[0], irel[ri], prm, *sets, cfg.interferer_as_obstacle, *desired_k,
-                threads(), cfg.separation_aggregation == "sum",
-                0.0 if cfg.separation_priority is None else cfg.separation_priority / k_pa,
-                cfg.separation_braking or 0.0, cfg.separation_braking_deadband,
-                cfg.priority_first == "escape", cfg.separation_braking_reaction,
-                cfg.priority_first == "larger",
-                cfg.separation_braking_deadband_kind == "quadrature",
-                *(anticipation_args(cfg) or (0.0, 1.0, 1.0, 0.1, 0.0)),
-                cfg.priority_guard or 0.0, cfg.escape_floor is not None,
-                0.0 if cfg.escape_floor is None else cfg.escape_floor,
+                threads(), *options,
             )  # fmt: skip
-            rejoin = rejoin_args(cfg, k_pa)
             if rejoin is not None:  # after the budget and anticipation, as the reference
                 gain, n_min, speed, escape, within = rejoin
                 rejoin_forces(
@@ -239,6 +239,22 @@ def force_rows(
         out.append((a, b, prm, sets, forces.desired_coefficients(config.control_period, p),
                     p.k_pa))  # fmt: skip
     return out
+
+
+def _force_options(cfg: ControllerConfig, k_pa: float) -> tuple[float | bool, ...]:
+    """The arguments of :func:`~shoal.onboard.batch.forces.mode_forces` after ``parts``: the
+    controller's force options (built once: the configuration is frozen)."""
+    return (
+        cfg.separation_aggregation == "sum",
+        0.0 if cfg.separation_priority is None else cfg.separation_priority / k_pa,
+        cfg.separation_braking or 0.0, cfg.separation_braking_deadband,
+        cfg.priority_first == "escape", cfg.separation_braking_reaction,
+        cfg.priority_first == "larger",
+        cfg.separation_braking_deadband_kind == "quadrature",
+        *(anticipation_args(cfg) or (0.0, 1.0, 1.0, 0.1, 0.0)),
+        cfg.priority_guard or 0.0, cfg.escape_floor is not None,
+        0.0 if cfg.escape_floor is None else cfg.escape_floor,
+    )  # fmt: skip
 
 
 def _merge_events(first: ProtocolEvents, then: ProtocolEvents) -> ProtocolEvents:
