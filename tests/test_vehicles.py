@@ -394,6 +394,29 @@ def test_tracker_steps_rows_do_not_depend_on_their_block(planar):
             np.testing.assert_array_equal(x[0], y[i])
 
 
+def test_tracker_writes_each_arc_into_its_own_buffers():
+    # from the second reference on, the arc goes into the buffers of the first: the same bits
+    # as a fresh arc, the same buffers, never the state's or the reference's arrays
+    from shoal.world.vehicles import kernels
+
+    rng = np.random.default_rng(5)
+    n, cfg = 50, TrackerConfig()
+    tracker = TrackerVehicle(cfg, n)
+    state = VehicleState(rng.normal(0, 10, (n, 3)), rng.normal(0, 1, (n, 3)), np.zeros((n, 3)))
+    tracker.set_reference(state, state.position + 1.0, T)
+    kept = (tracker._p0, tracker._v0, tracker._a)
+    for _ in range(3):
+        state = tracker.advance(state, DT, SUB)
+        ref = state.position + rng.normal(0, 1, (n, 3))
+        tracker.set_reference(state, ref, T)
+        fresh = kernels.tracker_arc(state.position, state.velocity, ref, T, cfg.damping)
+        arc = (tracker._p0, tracker._v0, tracker._a)
+        for mine, want, buffer in zip(arc, fresh, kept, strict=True):
+            assert mine is buffer
+            np.testing.assert_array_equal(mine, want)
+        assert not any(np.shares_memory(b, x) for b in kept for x in (state.position, ref))
+
+
 # -- the plug-in point: a model registered from outside the package ---------------------------
 
 
