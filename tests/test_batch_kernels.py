@@ -117,3 +117,21 @@ def test_a_passive_agent_repels_the_interferer_with_its_passive_set():
             sep = params.passive_separation
             kappa = forces.separation_magnitude(np.linalg.norm(irel[0]), params, sep)
             assert np.allclose(total[0], -kappa * irel[0] / np.linalg.norm(irel[0]))
+
+
+@pytest.mark.parametrize("sort", [True, False])
+def test_row_starts_count_each_owners_rows(sort):
+    # counted run by run: the offsets of a count row by row, sorted owners or not, into a
+    # buffer whatever it held before
+    from shoal.boundary import row_starts, row_starts_into
+
+    rng = np.random.default_rng(3)
+    for n, p in ((1, 0), (1, 5), (7, 0), (50, 300), (400, 6_000)):
+        owner = rng.integers(0, n, p)
+        owner[: p // 3] = owner[0] if p else 0  # a long run
+        owner = np.sort(owner) if sort else owner
+        want = np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=n))])
+        np.testing.assert_array_equal(row_starts(owner, n), want)
+        out = np.full(n + 1, -9, dtype=np.int64)
+        row_starts_into(owner, out)
+        np.testing.assert_array_equal(out, want)

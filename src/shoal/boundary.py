@@ -99,8 +99,19 @@ def row_starts_into(owner, starts):
     the next)."""
     n = starts.size - 1
     starts[:] = 0
+    # counted run by run (a run: consecutive rows of one owner, all of an owner's rows when
+    # sorted), not row by row: one add a run, not a chain of adds to one counter
+    last, run = -1, 0
     for k in range(owner.shape[0]):
-        starts[owner[k] + 1] += 1
+        a = owner[k]
+        if a == last:
+            run += 1
+        else:
+            if run:
+                starts[last + 1] += run
+            last, run = a, 1
+    if run:
+        starts[last + 1] += run
     for a in range(n):
         starts[a + 1] += starts[a]
 
