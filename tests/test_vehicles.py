@@ -395,8 +395,8 @@ def test_tracker_steps_rows_do_not_depend_on_their_block(planar):
 
 
 def test_tracker_writes_each_arc_into_its_own_buffers():
-    # from the second reference on, the arc goes into the buffers of the first: the same bits
-    # as a fresh arc, the same buffers, never the state's or the reference's arrays
+    # every reference's arc goes into the buffers of the first: the same bits as a fresh arc,
+    # the same buffers, never the state's or the reference's arrays
     from shoal.world.vehicles import kernels
 
     rng = np.random.default_rng(5)
@@ -405,6 +405,11 @@ def test_tracker_writes_each_arc_into_its_own_buffers():
     state = VehicleState(rng.normal(0, 10, (n, 3)), rng.normal(0, 1, (n, 3)), np.zeros((n, 3)))
     tracker.set_reference(state, state.position + 1.0, T)
     kept = (tracker._p0, tracker._v0, tracker._a)
+    first = kernels.tracker_arc(
+        state.position, state.velocity, state.position + 1.0, T, cfg.damping
+    )
+    for mine, want in zip(kept, first, strict=True):
+        np.testing.assert_array_equal(mine, want)
     for _ in range(3):
         state = tracker.advance(state, DT, SUB)
         ref = state.position + rng.normal(0, 1, (n, 3))

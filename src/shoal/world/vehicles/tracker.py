@@ -170,15 +170,13 @@ class TrackerVehicle(Vehicle):
         """
         t = float(control_period)
         ref = np.asarray(reference, dtype=float).reshape(state.position.shape)
-        damping = float(self.config.damping)
         if self._p0 is None or self._p0.shape != ref.shape:
-            self._p0, self._v0, self._a = kernels.tracker_arc(
-                state.position, state.velocity, ref, t, damping
-            )
-        else:  # the arc's buffers are the tracker's own: written in place, step after step
-            kernels.tracker_arc_into(
-                state.position, state.velocity, ref, t, damping, self._p0, self._v0, self._a
-            )  # fmt: skip
+            # the arc's buffers, the tracker's own: written in place, step after step
+            self._p0, self._v0, self._a = (np.empty(ref.shape) for _ in range(3))
+        kernels.tracker_arc_into(
+            state.position, state.velocity, ref, t, float(self.config.damping), self._p0,
+            self._v0, self._a,
+        )  # fmt: skip
         self._elapsed = 0.0
         self._period = t
 
