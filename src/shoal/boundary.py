@@ -53,6 +53,7 @@ __all__ = [
     "ProtocolEvents",
     "Signal",
     "row_starts",
+    "row_starts_into",
 ]
 
 Vec = NDArray[np.float64]
@@ -64,6 +65,11 @@ class Mode(IntEnum):
     NORMAL = 0
     ACTIVE = 1
     PASSIVE = 2
+
+
+# as plain ints for comparisons with arrays (numpy compares an IntEnum member several times
+# slower than an int)
+_NORMAL = int(Mode.NORMAL)
 
 
 class Signal(IntEnum):
@@ -82,12 +88,32 @@ EVENT_KINDS = ("stored", "refreshed", "cleared", "discarded", "expired", "resent
 def row_starts(owner, n):
     """Offsets ``(n + 1,)`` of each owner's rows in ``owner`` ((P,) ints in [0, n), sorted):
     owner ``a`` has rows ``starts[a]:starts[a + 1]``."""
-    starts = np.zeros(n + 1, dtype=np.int64)
+    starts = np.empty(n + 1, dtype=np.int64)
+    row_starts_into(owner, starts)
+    return starts
+
+
+@jit
+def row_starts_into(owner, starts):
+    """:func:`row_starts` into ``starts`` ``(n + 1,)`` int64 (a buffer kept from one step to
+    the next)."""
+    n = starts.size - 1
+    starts[:] = 0
+    # counted run by run (a run: consecutive rows of one owner, all of an owner's rows when
+    # sorted), not row by row: one add a run, not a chain of adds to one counter
+    last, run = -1, 0
     for k in range(owner.shape[0]):
-        starts[owner[k] + 1] += 1
+        a = owner[k]
+        if a == last:
+            run += 1
+        else:
+            if run:
+                starts[last + 1] += run
+            last, run = a, 1
+    if run:
+        starts[last + 1] += run
     for a in range(n):
         starts[a + 1] += starts[a]
-    return starts
 
 
 # -- sensing -------------------------------------------------------------------------------------
@@ -408,4 +434,4 @@ class Decision:
         the modes when None."""
         if self.signals is not None:
             return self.signals
-        return (np.asarray(self.modes) != Mode.NORMAL).astype(np.int8)
+        return (np.asarray(self.modes) != _NORMAL).astype(np.int8)
