@@ -2,7 +2,7 @@
 
 Builds one scenario (``open-flock`` as shipped by default: UVDAR on both sensors; ``--set``
 overrides as in ``shoal run``) at ``--n`` agents with the benchmark's lean recording (states
-every 10 control steps, no event log), runs ``--warmup`` control steps untimed, then
+every 10 control steps, no event log), runs ``--warm`` control steps untimed, then
 ``--steps`` steps with every :meth:`UvdarSensor.sense <shoal.world.sensors.uvdar.UvdarSensor.sense>`
 and :meth:`~shoal.world.sensors.uvdar.UvdarSensor.publish` call timed (both sensors,
 neighbours and interferer: the sensor's random draws happen inside ``sense``), and prints
@@ -29,7 +29,7 @@ def main() -> None:
     ap.add_argument("scenario", nargs="?", default="open-flock")
     ap.add_argument("--n", type=int, default=10_000)
     ap.add_argument("--steps", type=int, default=10, help="timed control steps")
-    ap.add_argument("--warmup", type=int, default=3, help="untimed control steps first")
+    ap.add_argument("--warm", type=int, default=3, help="untimed control steps first")
     ap.add_argument("--threads", default="1", help="auto or a number (default 1)")
     ap.add_argument(
         "--set", action="append", metavar="FIELD=VALUE", help="a scenario override (repeatable)"
@@ -67,7 +67,7 @@ def main() -> None:
     UvdarSensor.publish = timed(UvdarSensor.publish)  # type: ignore[method-assign]
     with tempfile.TemporaryDirectory() as out:
         sim = Simulation(sc, events=False, out_dir=Path(out))
-        for _ in range(args.warmup):
+        for _ in range(args.warm):
             sim.step()
         timing[0] = True
         w, c = time.perf_counter(), time.process_time()
@@ -77,7 +77,7 @@ def main() -> None:
         sim.recorder.close()
     k = args.steps
     print(
-        f"{args.scenario} N = {args.n}, {k} steps after {args.warmup}, threads {args.threads}: "
+        f"{args.scenario} N = {args.n}, {k} steps after {args.warm}, threads {args.threads}: "
         f"step {wall / k * 1e3:.2f} ms wall, {cpu / k * 1e3:.2f} ms CPU; "
         f"UVDAR {spent['wall'] / k * 1e3:.2f} ms wall, {spent['cpu'] / k * 1e3:.2f} ms CPU; "
         f"share {spent['wall'] / wall:.2f} wall, {spent['cpu'] / cpu:.2f} CPU; "
