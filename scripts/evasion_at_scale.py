@@ -83,6 +83,13 @@ VARIANTS: dict[str, list[str]] = {
         "controller.rejoin_budget=true",
         "controller.priority_guard=null",
     ],
+    # the tether of the sparse Passive agents (controller.tether), on the scale preset
+    "scale-tether": ["controller.tether=1.0"],
+    # rejoin after the alarm only (controller.rejoin_normal): the stopped pieces fly back
+    "scale-rejoin-normal": ["controller.rejoin=1.0", "controller.rejoin_normal=true"],
+    # the escape less its part towards a neighbour nearer than 2 m that it closes in on
+    # (controller.escape_aside)
+    "scale-aside2": ["controller.escape_aside=2.0"],
     # the paper's model, pinned
     "paper": [
         "controller.separation_aggregation=mean",

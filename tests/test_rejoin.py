@@ -207,3 +207,37 @@ def test_replicas_with_their_own_gains_rejoin_as_their_single_runs():
     plain = run(load_scenario("open-flock", [*SMALL, "engine=batch", "seed=1",
                                              "params.escape.k=30.0"]))  # fmt: skip
     assert not np.array_equal(plain.final_positions, results[1].final_positions)  # it acts
+
+
+def lost_controller(normal, inbox):
+    """A scale-preset controller with rejoin that saw three neighbours towards +x, then none,
+    with ``inbox`` at the second step (an alarm there makes it Passive)."""
+    cfg = ControllerConfig(preset="scale", rejoin=1.0, rejoin_normal=normal)
+    ctrl = controller.SwarmController(0, SwarmParams(), cfg)
+    odo = controller.Odometry(np.zeros(3), np.zeros(3))
+    rel = np.array([[3.5, 0, 0], [3.5, 0.5, 0], [3.5, -0.5, 0]])
+    ctrl.step(odo, controller.Perception(
+        time=0.0, neighbor_ids=np.arange(1, 4), neighbor_positions=rel,
+        neighbor_velocities=np.zeros_like(rel), interferer_positions=np.zeros((0, 3)),
+    ), [])  # fmt: skip
+    return ctrl.step(odo, controller.Perception(
+        time=0.1, neighbor_ids=np.zeros(0, dtype=np.int64), neighbor_positions=np.zeros((0, 3)),
+        interferer_positions=np.zeros((0, 3)),
+    ), inbox)  # fmt: skip
+
+
+def test_with_rejoin_normal_only_a_normal_agent_rejoins():
+    from shoal.boundary import Message
+
+    alarm = [Message(1, 4, 0.1, True)]
+    assert lost_controller(False, alarm).mode == Mode.PASSIVE
+    assert "rejoin" in lost_controller(False, alarm).terms  # Passive rejoins by default
+    out = lost_controller(True, alarm)
+    assert out.mode == Mode.PASSIVE and "rejoin" not in out.terms  # not during the chase
+    out = lost_controller(True, [])
+    assert out.mode == Mode.NORMAL
+    np.testing.assert_allclose(out.terms["rejoin"], [1.0, 0.0, 0.0])  # back towards +x
+
+
+def test_both_engines_run_rejoin_normal_bit_for_bit():
+    engines_agree_on([*REJOIN, "controller.rejoin_normal=true"])

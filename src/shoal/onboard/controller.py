@@ -47,7 +47,7 @@ from shoal.onboard.contract import (
     clean_perception,
     own_state_fault,
 )
-from shoal.onboard.equations import escape_level, slide_row
+from shoal.onboard.equations import escape_level, rejoin_aside, slide_row
 from shoal.onboard.estimation import EstimatorParams, NeighborVelocityEstimator
 from shoal.onboard.implicit import ImplicitConfig, ImplicitRules
 from shoal.onboard.params import SeparationParams, SwarmParams
@@ -95,8 +95,11 @@ PRESETS: dict[str, dict[str, object]] = {
         "rejoin": None,
         "rejoin_escape": False,
         "rejoin_budget": False,
+        "rejoin_normal": False,
         "escape_floor": None,
         "priority_guard": None,
+        "tether": None,
+        "escape_aside": None,
     },
     "scale": {
         "separation_aggregation": "mean",
@@ -110,8 +113,11 @@ PRESETS: dict[str, dict[str, object]] = {
         "rejoin": None,
         "rejoin_escape": False,
         "rejoin_budget": False,
+        "rejoin_normal": False,
         "escape_floor": 1.0,
         "priority_guard": None,
+        "tether": None,
+        "escape_aside": None,
     },
 }
 
@@ -310,6 +316,13 @@ class ControllerConfig(ConfigModel):
         "acceleration from separation or escape; false: added beyond the budget",
     )  # fmt: skip
 
+    rejoin_normal: bool = Field(
+        False,
+        description="with rejoin: only a Normal agent rejoins (its alarm expired: a piece "
+        "cut off from the swarm that has stopped), never a Passive or Active one during the "
+        "chase; false: every agent that is not Active (rejoin_escape: every agent)",
+    )  # fmt: skip
+
     escape_floor: float | None = Field(
         None, ge=-1e6, le=1e6,
         description="the altitude [m] (own odometry z) at or below which an Active agent's "
@@ -317,6 +330,31 @@ class ControllerConfig(ConfigModel):
         "(shoal.onboard.equations.escape_level): near the ground the world stops the "
         "downward part, so a pursuer diving from above would leave the agent a slow "
         "escape; None: off",
+    )  # fmt: skip
+
+    escape_aside: float | None = Field(
+        None, gt=0, le=1000.0,
+        description="the distance [m] of the nearest neighbour inside r_B below which an "
+        "Active agent closing in on it (its velocity estimate: shoal.onboard.forces.closing) "
+        "has its escape lose its part towards that neighbour (shoal.onboard."
+        "equations.rejoin_aside with the neighbour's relative position), before the "
+        "acceleration budget: a chased agent does not flee into the agent ahead of it; "
+        "None: off",
+    )  # fmt: skip
+
+    tether: float | None = Field(
+        None, gt=0, le=1000.0,
+        description="the tether: the largest pull [m/s^2] of a Passive agent that localises "
+        "at least one and fewer than tether_neighbors neighbours inside r_B (an edge or a "
+        "tongue of the fleeing swarm) back towards their centroid where it recedes, (u / 1 s) "
+        "along it, u the centroid's receding speed from the neighbours' relative positions "
+        "and velocity estimates (shoal.onboard.equations.tether_pull); added to F_T after "
+        "the acceleration budget, anticipation and rejoin; None: off",
+    )  # fmt: skip
+    tether_neighbors: int = Field(
+        6, ge=2, le=1000,
+        description="the neighbours inside r_B below which the tether acts on a Passive "
+        "agent [-]",
     )  # fmt: skip
 
     @model_validator(mode="before")
@@ -445,15 +483,21 @@ def mode_forces(
     return terms
 
 
-def rejoin_args(cfg: ControllerConfig, k_pa: float) -> tuple[float, int, float, bool, float] | None:
-    """``(gain, n_min, speed, escape, budget)`` of the rejoin option, None when it is off;
-    ``budget`` the force budget of ``rejoin_budget`` (``a_B / k_pa``), 0 without one."""
+def rejoin_args(
+    cfg: ControllerConfig, k_pa: float
+) -> tuple[float, int, float, bool, float, bool] | None:
+    """``(gain, n_min, speed, escape, budget, normal)`` of the rejoin option, None when it is
+    off; ``budget`` the force budget of ``rejoin_budget`` (``a_B / k_pa``), 0 without one;
+    ``normal`` the option ``rejoin_normal``."""
     if cfg.rejoin is None:
         return None
     budget = 0.0
     if cfg.rejoin_budget and cfg.separation_priority is not None:
         budget = cfg.separation_priority / k_pa
-    return cfg.rejoin, cfg.rejoin_neighbors, cfg.rejoin_speed, cfg.rejoin_escape, budget
+    return (
+        cfg.rejoin, cfg.rejoin_neighbors, cfg.rejoin_speed, cfg.rejoin_escape, budget,
+        cfg.rejoin_normal,
+    )  # fmt: skip
 
 
 def anticipation_args(cfg: ControllerConfig) -> tuple[float, ...] | None:
@@ -658,6 +702,13 @@ class SwarmController(Controller):
         floor = cfg.escape_floor
         if "escape" in terms and floor is not None and own_pos[2] <= floor:
             terms["escape"] = np.array(escape_level(*terms["escape"]))
+        aside = cfg.escape_aside
+        if "escape" in terms and aside is not None and len(rel):
+            k = forces.nearest_index(np.ascontiguousarray(rel))
+            q, w = rel[k], vel[k] - own_vel
+            if forces.nearest_distance(rel[k : k + 1]) < aside and forces.closing(*q, *w):
+                # turned aside from the nearest neighbour, which it closes in on
+                terms["escape"] = np.array(rejoin_aside(*terms["escape"], *q))
         total = np.sum(list(terms.values()), axis=0)
         if cfg.separation_priority is not None:
             s, e = terms["separation"], terms.get("escape", np.zeros(3))
@@ -678,9 +729,10 @@ class SwarmController(Controller):
         rejoin = rejoin_args(cfg, p.k_pa)
         if rejoin is not None:
             # after the budget and anticipation (as the batch engine adds it)
-            gain, n_min, speed, escape, within = rejoin
+            gain, n_min, speed, escape, within, normal = rejoin
+            lost_ok = mode == Mode.NORMAL if normal else escape or mode != Mode.ACTIVE
             acted, pull = forces.rejoin_step(
-                own_vel, np.ascontiguousarray(rel), escape or mode != Mode.ACTIVE, n_min,
+                own_vel, np.ascontiguousarray(rel), lost_ok, n_min,
                 self._rejoin, float(perception.time), gain, speed,
             )  # fmt: skip
             if acted and escape:
@@ -689,6 +741,15 @@ class SwarmController(Controller):
                 pull = np.array(forces.rejoin_within(*total, *pull, within))
             if acted:
                 terms["rejoin"] = pull
+                total = total + pull
+        if cfg.tether is not None:
+            # after the budget, anticipation and rejoin (as the batch engine adds it)
+            acted, pull = forces.tether_step(
+                own_vel, np.ascontiguousarray(rel), np.ascontiguousarray(vel),
+                mode == Mode.PASSIVE, cfg.tether_neighbors, cfg.tether,
+            )  # fmt: skip
+            if acted:
+                terms["tether"] = pull
                 total = total + pull
         if static is not None and len(static):
             # the static-obstacle term comes last, after the acceleration budget (as the batch

@@ -22,6 +22,8 @@ function                          paper                                        r
                                   neighbours
 :func:`rejoin_aside`              that pull less its part towards an interferer   (3 floats)
 :func:`escape_level`              the escape turned level above the ground        (3 floats)
+:func:`tether_pull`               the pull of a sparse Passive agent back towards (3 floats)
+                                  neighbours that recede from it
 :func:`desired_axis`              eq. desiredPosition, one axis                m
 ================================  ===========================================  ==============
 
@@ -47,6 +49,7 @@ __all__ = [
     "HEAD_ON",
     "MASS",
     "REJOIN_TIME",
+    "TETHER_TIME",
     "clamped_gap_scalar",
     "cohesion_eps",
     "cohesion_far",
@@ -69,6 +72,7 @@ __all__ = [
     "separation_outer",
     "separation_pow",
     "slide_row",
+    "tether_pull",
     "ttc_row",
 ]
 
@@ -77,6 +81,9 @@ MASS = 1.0
 
 #: The time constant of the rejoin option's approach (:func:`rejoin_pull`), s.
 REJOIN_TIME = 1.0
+
+#: The time constant of the tether option's damping (:func:`tether_pull`), s.
+TETHER_TIME = 1.0
 
 
 @jit(inline="always")
@@ -353,3 +360,27 @@ def escape_level(ex, ey, ez):
         return ex, ey, ez
     g = norm3(ex, ey, ez) / h
     return ex * g, ey * g, 0.0
+
+
+@jit(inline="always")
+def tether_pull(n, sx, sy, sz, wx, wy, wz, gain):
+    """The tether of a Passive agent with few neighbours (the option ``controller.tether``),
+    3 floats. ``s`` (m) is the sum of its ``n`` neighbour rows inside r_B (relative
+    positions), ``w`` (m/s) the sum of their estimated velocities relative to its own, both
+    in row order. The centroid ``c = s / n`` recedes at ``u = c . (w / n) / |c|``; where
+    ``u > 0`` the pull ``(u / T) c / |c|``, ``T`` = :data:`TETHER_TIME` s, cut to the norm
+    ``gain`` (m/s^2), damps that stretch of its links; otherwise (or with ``c = 0``) zero.
+    Scalar IEEE operations in a fixed order: the reference
+    (:func:`shoal.onboard.forces.tether_step`) and the batch kernel call this one function."""
+    cx, cy, cz = sx / n, sy / n, sz / n
+    cn = np.sqrt(cx * cx + cy * cy + cz * cz)
+    if cn == 0.0:
+        return 0.0, 0.0, 0.0
+    hx, hy, hz = cx / cn, cy / cn, cz / cn
+    u = (hx * wx + hy * wy + hz * wz) / n
+    if not u > 0.0:
+        return 0.0, 0.0, 0.0
+    f = u / TETHER_TIME
+    if f > gain:
+        f = gain
+    return f * hx, f * hy, f * hz

@@ -41,6 +41,7 @@ from shoal.onboard.equations import (
     rejoin_aside,
     rejoin_pull,
     separation_kappa,
+    tether_pull,
     ttc_row,
 )
 from shoal.onboard.params import CohesionParams, SeparationParams, SwarmParams
@@ -52,6 +53,7 @@ __all__ = [
     "braked_separation_magnitude",
     "braking_distance",
     "clamped_gap",
+    "closing",
     "cohesion_force",
     "cohesion_magnitude",
     "desired_coefficients",
@@ -61,6 +63,7 @@ __all__ = [
     "following_force",
     "following_magnitude",
     "nearest_distance",
+    "nearest_index",
     "nearest_row",
     "radial_mean",
     "radial_sum",
@@ -73,6 +76,8 @@ __all__ = [
     "separation_force",
     "separation_magnitude",
     "separation_sum_force",
+    "tether_step",
+    "tether_sums",
 ]
 
 Array = NDArray[np.float64]
@@ -436,6 +441,26 @@ def nearest_row(rel, k0, k1):
 
 
 @jit
+def nearest_index(rel):
+    """The index of the row of ``rel`` (P, 3) with the smallest norm (the first of equal
+    ones; :func:`shoal.onboard.equations.norm3`, as the batch kernel's), -1 for none: the
+    ``escape_aside`` option's nearest neighbour."""
+    best, at = np.inf, -1
+    for k in range(rel.shape[0]):
+        dk = norm3(rel[k, 0], rel[k, 1], rel[k, 2])
+        if dk < best:
+            best, at = dk, k
+    return at
+
+
+@jit(inline="always")
+def closing(qx, qy, qz, wx, wy, wz):
+    """Whether a neighbour at ``q`` (m) with the velocity ``w`` relative to the agent (m/s)
+    comes nearer (``q . w < 0``): the ``escape_aside`` option's test, on both engines."""
+    return qx * wx + qy * wy + qz * wz < 0.0
+
+
+@jit
 def rejoin_away(pull, interferer_rel):
     """One agent's rejoining ``pull`` (3,) less its part towards the nearest of its detected
     interferers ``interferer_rel`` (M, 3) m (:func:`shoal.onboard.equations.rejoin_aside`;
@@ -486,6 +511,39 @@ def rejoin_step(own_vel, rel, lost_ok, n_min, memory, time, gain, speed):
     acted, gx, gy, gz = rejoin_sums(
         rel.shape[0], sx, sy, sz, own_vel[0], own_vel[1], own_vel[2], lost_ok, n_min, memory,
         time, gain, speed,
+    )  # fmt: skip
+    return acted, np.array([gx, gy, gz])
+
+
+@jit(inline="always")
+def tether_sums(n, sx, sy, sz, wx, wy, wz, passive, n_max, gain):
+    """The tether option from one Passive agent's sums of its ``n`` neighbour rows inside
+    r_B (``s`` relative positions, m; ``w`` estimated velocities relative to its own, m/s; in
+    row order): ``(acted, gx, gy, gz)``. It acts on a ``passive`` agent with at least one and
+    fewer than ``n_max`` neighbours (an edge or a tongue of the fleeing swarm), with the pull
+    :func:`shoal.onboard.equations.tether_pull` (at most ``gain`` m/s^2). Both engines call
+    this one function."""
+    if not passive or n < 1 or n >= n_max:
+        return False, 0.0, 0.0, 0.0
+    gx, gy, gz = tether_pull(n, sx, sy, sz, wx, wy, wz, gain)
+    return True, gx, gy, gz
+
+
+@jit
+def tether_step(own_vel, rel, vel, passive, n_max, gain):
+    """One agent's step of the tether option (``controller.tether``): ``(acted, force)``,
+    :func:`tether_sums` of its rows. ``own_vel`` (3,) its odometry velocity (m/s), ``rel``
+    (P, 3) m the neighbours it localises inside r_B, ``vel`` (P, 3) m/s their estimated
+    (absolute) velocities; each row's relative velocity is ``vel - own_vel``."""
+    sx = sy = sz = 0.0
+    wx = wy = wz = 0.0
+    for k in range(rel.shape[0]):
+        sx, sy, sz = sx + rel[k, 0], sy + rel[k, 1], sz + rel[k, 2]
+        wx = wx + (vel[k, 0] - own_vel[0])
+        wy = wy + (vel[k, 1] - own_vel[1])
+        wz = wz + (vel[k, 2] - own_vel[2])
+    acted, gx, gy, gz = tether_sums(
+        rel.shape[0], sx, sy, sz, wx, wy, wz, passive, n_max, gain
     )  # fmt: skip
     return acted, np.array([gx, gy, gz])
 

@@ -43,6 +43,7 @@ from shoal.onboard.batch.forces import (
     mode_forces,
     rejoin_forces,
     static_obstacle_forces,
+    tether_forces,
 )
 from shoal.onboard.batch.implicit import BatchImplicit
 from shoal.onboard.batch.protocol import BatchProtocol
@@ -176,15 +177,21 @@ class BatchController:
                 cfg.separation_braking_deadband_kind == "quadrature",
                 *(anticipation_args(cfg) or (0.0, 1.0, 1.0, 0.1, 0.0)),
                 cfg.priority_guard or 0.0, cfg.escape_floor is not None,
-                0.0 if cfg.escape_floor is None else cfg.escape_floor,
+                0.0 if cfg.escape_floor is None else cfg.escape_floor, cfg.escape_aside or 0.0,
             )  # fmt: skip
             rejoin = rejoin_args(cfg, k_pa)
             if rejoin is not None:  # after the budget and anticipation, as the reference
-                gain, n_min, speed, escape, within = rejoin
+                gain, n_min, speed, escape, within, normal = rejoin
                 rejoin_forces(
                     pos[a:b], vel[a:b], modes[a:b], o - o[0], rel[ro], total, desired,
                     self.rejoin_memory[a:b], time, prm.neighbor_radius, n_min, gain, speed,
-                    *desired_k, escape, i - i[0], irel[ri], within,
+                    *desired_k, escape, i - i[0], irel[ri], within, normal,
+                )  # fmt: skip
+            if cfg.tether is not None:  # after rejoin, as the reference
+                tether_forces(
+                    pos[a:b], vel[a:b], modes[a:b], o - o[0], rel[ro], nvel[ro], relative,
+                    total, desired, prm.neighbor_radius, cfg.tether_neighbors, cfg.tether,
+                    *desired_k,
                 )  # fmt: skip
             if static:
                 s = s_start if whole else s_start[a : b + 1]

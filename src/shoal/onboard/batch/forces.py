@@ -50,11 +50,13 @@ from shoal.onboard.equations import (
 )
 from shoal.onboard.forces import (
     braking_distance,
+    closing,
     escape_is_larger,
     nearest_row,
     rejoin_sums,
     rejoin_within,
     separation_first,
+    tether_sums,
 )
 from shoal.onboard.params import CohesionParams, SeparationParams, SwarmParams
 
@@ -67,9 +69,10 @@ __all__ = [
     "mode_forces",
     "rejoin_forces",
     "static_obstacle_forces",
+    "tether_forces",
 ]
 
-_ACTIVE, _PASSIVE = int(Mode.ACTIVE), int(Mode.PASSIVE)
+_NORMAL, _ACTIVE, _PASSIVE = int(Mode.NORMAL), int(Mode.ACTIVE), int(Mode.PASSIVE)
 
 
 class CohesionSet(NamedTuple):
@@ -172,7 +175,7 @@ def mode_forces(
     coh, pcoh, sep, psep, obst, pobst, obstacles, dt, c, dt2, parts,
     sep_sum=False, budget=0.0, brake=0.0, deadband=0.0, escape_first=False, reaction=0.0,
     larger_first=False, quadrature=False, ttc_gain=0.0, ttc_horizon=1.0, ttc_radius=1.0,
-    ttc_min=0.1, ttc_deadband=0.0, guard=0.0, floor_on=False, floor=0.0,
+    ttc_min=0.1, ttc_deadband=0.0, guard=0.0, floor_on=False, floor=0.0, aside=0.0,
 ):  # fmt: skip
     """Total force F_T of every agent and its desired position (eq. desiredPosition).
 
@@ -237,6 +240,12 @@ def mode_forces(
         ``controller.escape_floor`` (on, its altitude m): an Active agent at or below it
         has its escape turned level where it points down
         (:func:`shoal.onboard.equations.escape_level`).
+    aside : float
+        ``controller.escape_aside`` (m), 0: off; otherwise an Active agent whose nearest
+        neighbour row inside r_B is nearer, and closing in on it
+        (:func:`shoal.onboard.forces.closing`), has its escape lose its part towards that
+        row (:func:`shoal.onboard.equations.rejoin_aside`), after ``floor``, before the
+        budget.
 
     Returns
     -------
@@ -364,13 +373,14 @@ def mode_forces(
                 nb = 0
                 bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
                 e0, e1 = np.uint64(o_start[a]), np.uint64(o_start[a + 1])
-                near = np.inf  # the nearest row inside r_B (the priority_guard option)
+                near = np.inf  # the nearest row inside r_B (priority_guard, escape_aside)
+                kq = e0
                 for k in range(e0, e1):
                     cx, cy, cz = cx + tc0[k - u0], cy + tc1[k - u0], cz + tc2[k - u0]
                     inc = finc[k - u0]
                     nb += inc
                     if inc and wd[k - u0] < near:
-                        near = wd[k - u0]
+                        near, kq = wd[k - u0], k
                     if relative:  # estimated relative velocity + own odometry velocity
                         vx, vy, vz = bx + nvel[k, 0], by + nvel[k, 1], bz + nvel[k, 2]
                     else:
@@ -414,6 +424,13 @@ def mode_forces(
                     if floor_on and pos[a, 2] <= floor:  # the escape_floor option
                         ux, uy, uz = escape_level(-ex, -ey, -ez)
                         ex, ey, ez = -ux, -uy, -uz
+                    if aside > 0.0 and near < aside:  # the escape_aside option
+                        qx, qy = relf[three * kq], relf[three * kq + one]
+                        qz = relf[three * kq + two]
+                        wx, wy, wz = _relative_velocity(nvel, kq, relative, bx, by, bz)
+                        if closing(qx, qy, qz, wx, wy, wz):
+                            ux, uy, uz = rejoin_aside(-ex, -ey, -ez, qx, qy, qz)
+                            ex, ey, ez = -ux, -uy, -uz
                 if nb > 0:
                     cx, cy, cz = cx / nb, cy / nb, cz / nb
                     ax, ay, az = k_a * (ax / nb), k_a * (ay / nb), k_a * (az / nb)
@@ -448,10 +465,22 @@ def mode_forces(
     return total, desired
 
 
+@jit(inline="always")
+def _add_pull(a, pos, vel, total, desired, gx, gy, gz, dt, c, dt2):
+    """Add the pull ``g`` to agent ``a``'s F_T in ``total`` and redo its ``desired``
+    position (:func:`shoal.onboard.equations.desired_axis`), in place: the post-budget
+    options' last step (rejoin, tether)."""
+    tx, ty, tz = total[a, 0] + gx, total[a, 1] + gy, total[a, 2] + gz
+    total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
+    desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
+    desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
+    desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
+
+
 @jit(parallel=True, size_arg=0)
 def rejoin_forces(
     pos, vel, modes, o_start, rel, total, desired, memory, time, r_b, n_min, gain, speed, dt,
-    c, dt2, escape, i_start, irel, within,
+    c, dt2, escape, i_start, irel, within, normal=False,
 ):  # fmt: skip
     """The rejoin option (``controller.rejoin``): each agent's
     :func:`shoal.onboard.forces.rejoin_sums` over its neighbour rows inside r_B, in row
@@ -466,7 +495,8 @@ def rejoin_forces(
     ``rejoin_escape`` (Active agents rejoin too, the pull less its part towards the nearest
     interferer row of ``i_start``, ``irel``, as :func:`mode_forces` takes them:
     :func:`shoal.onboard.equations.rejoin_aside`); ``within`` the force budget of
-    ``rejoin_budget`` (:func:`shoal.onboard.forces.rejoin_within`), 0: none.
+    ``rejoin_budget`` (:func:`shoal.onboard.forces.rejoin_within`), 0: none; ``normal`` the
+    option ``rejoin_normal`` (only Normal agents rejoin).
     """
     n = pos.shape[0]
     for a in prange(n):
@@ -478,7 +508,8 @@ def rejoin_forces(
                 cnt += 1
                 sx, sy, sz = sx + rx, sy + ry, sz + rz
         acted, gx, gy, gz = rejoin_sums(
-            cnt, sx, sy, sz, vel[a, 0], vel[a, 1], vel[a, 2], escape or modes[a] != _ACTIVE,
+            cnt, sx, sy, sz, vel[a, 0], vel[a, 1], vel[a, 2],
+            modes[a] == _NORMAL if normal else escape or modes[a] != _ACTIVE,
             n_min, memory[a], time, gain, speed,
         )  # fmt: skip
         if acted and escape:
@@ -487,11 +518,43 @@ def rejoin_forces(
         if acted and within > 0.0:
             gx, gy, gz = rejoin_within(total[a, 0], total[a, 1], total[a, 2], gx, gy, gz, within)
         if acted:
-            tx, ty, tz = total[a, 0] + gx, total[a, 1] + gy, total[a, 2] + gz
-            total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
-            desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
-            desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
-            desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
+            _add_pull(a, pos, vel, total, desired, gx, gy, gz, dt, c, dt2)
+
+
+@jit(parallel=True, size_arg=0)
+def tether_forces(
+    pos, vel, modes, o_start, rel, nvel, relative, total, desired, r_b, n_max, gain, dt, c,
+    dt2,
+):  # fmt: skip
+    """The tether option (``controller.tether``): each agent's
+    :func:`shoal.onboard.forces.tether_sums` over its neighbour rows inside r_B, in row
+    order, each row's velocity relative to the agent's own formed as the reference forms it
+    (absolute, then less the own velocity); a Passive agent's pull is added to F_T and its
+    desired position redone. In place.
+
+    ``pos, vel`` (N, 3) own odometry (m, m/s); ``modes`` (N,) int8; ``o_start``, ``rel``,
+    ``nvel``, ``relative`` the neighbour rows as :func:`mode_forces` takes them; ``total,
+    desired`` (N, 3) its output, updated; ``r_b`` m; ``n_max``, ``gain`` m/s^2 the option's
+    values; ``dt, c, dt2`` :func:`shoal.onboard.forces.desired_coefficients`.
+    """
+    n = pos.shape[0]
+    for a in prange(n):
+        if modes[a] != _PASSIVE:
+            continue
+        bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
+        cnt = 0
+        sx = sy = sz = 0.0
+        wx = wy = wz = 0.0
+        for k in range(o_start[a], o_start[a + 1]):
+            rx, ry, rz = rel[k, 0], rel[k, 1], rel[k, 2]
+            if norm3(rx, ry, rz) <= r_b:
+                cnt += 1
+                sx, sy, sz = sx + rx, sy + ry, sz + rz
+                ux, uy, uz = _relative_velocity(nvel, k, relative, bx, by, bz)
+                wx, wy, wz = wx + ux, wy + uy, wz + uz
+        acted, gx, gy, gz = tether_sums(cnt, sx, sy, sz, wx, wy, wz, True, n_max, gain)
+        if acted:
+            _add_pull(a, pos, vel, total, desired, gx, gy, gz, dt, c, dt2)
 
 
 @jit(parallel=True, size_arg=2)
@@ -555,6 +618,16 @@ def static_obstacle_forces(
 
 
 @jit(inline="always")
+def _relative_velocity(nvel, k, relative, bx, by, bz):
+    """Row ``k``'s velocity relative to its owner's own ``(bx, by, bz)`` (m/s), formed as
+    the reference forms it: with ``relative`` rows the absolute velocity first, then less
+    the own velocity; 3 floats."""
+    if relative:
+        return (bx + nvel[k, 0]) - bx, (by + nvel[k, 1]) - by, (bz + nvel[k, 2]) - bz
+    return nvel[k, 0] - bx, nvel[k, 1] - by, nvel[k, 2] - bz
+
+
+@jit(inline="always")
 def _ttc_sum(
     relf, nvel, relative, finc, u0, e0, e1, bx, by, bz, radius, gain, horizon, min_time,
     deadband,
@@ -568,12 +641,7 @@ def _ttc_sum(
     gx = gy = gz = 0.0
     for k in range(e0, e1):
         if finc[k - u0]:
-            if relative:
-                wx = (bx + nvel[k, 0]) - bx
-                wy = (by + nvel[k, 1]) - by
-                wz = (bz + nvel[k, 2]) - bz
-            else:
-                wx, wy, wz = nvel[k, 0] - bx, nvel[k, 1] - by, nvel[k, 2] - bz
+            wx, wy, wz = _relative_velocity(nvel, k, relative, bx, by, bz)
             gx, gy, gz = ttc_row(
                 gx, gy, gz, relf[three * k], relf[three * k + one], relf[three * k + two],
                 wx, wy, wz, radius, gain, horizon, min_time, deadband,
