@@ -90,6 +90,10 @@ VARIANTS: dict[str, list[str]] = {
     # the escape less its part towards a neighbour nearer than 2 m that it closes in on
     # (controller.escape_aside)
     "scale-aside2": ["controller.escape_aside=2.0"],
+    # ... together with rejoining after the alarm
+    "scale-aside2-rejoin-normal": [
+        "controller.escape_aside=2.0", "controller.rejoin=1.0", "controller.rejoin_normal=true",
+    ],
     # the paper's model, pinned
     "paper": [
         "controller.separation_aggregation=mean",
