@@ -44,6 +44,7 @@ from shoal.onboard.batch.forces import (
     mode_forces,
     rejoin_forces,
     static_obstacle_forces,
+    tether_forces,
 )
 from shoal.onboard.batch.implicit import BatchImplicit
 from shoal.onboard.batch.protocol import BatchProtocol
@@ -180,11 +181,17 @@ class BatchController:
                 threads(), *options,
             )  # fmt: skip
             if rejoin is not None:  # after the budget and anticipation, as the reference
-                gain, n_min, speed, escape, within = rejoin
+                gain, n_min, speed, escape, within, normal = rejoin
                 rejoin_forces(
                     pos[a:b], vel[a:b], modes[a:b], o - o[0], rel[ro], total, desired,
                     self.rejoin_memory[a:b], time, prm.neighbor_radius, n_min, gain, speed,
-                    *desired_k, escape, i - i[0], irel[ri], within,
+                    *desired_k, escape, i - i[0], irel[ri], within, normal,
+                )  # fmt: skip
+            if cfg.tether is not None:  # after rejoin, as the reference
+                tether_forces(
+                    pos[a:b], vel[a:b], modes[a:b], o - o[0], rel[ro], nvel[ro], relative,
+                    total, desired, prm.neighbor_radius, cfg.tether_neighbors, cfg.tether,
+                    *desired_k,
                 )  # fmt: skip
             if static:
                 s = s_start if whole else s_start[a : b + 1]
@@ -253,7 +260,7 @@ def _force_options(cfg: ControllerConfig, k_pa: float) -> tuple[float | bool, ..
         cfg.separation_braking_deadband_kind == "quadrature",
         *(anticipation_args(cfg) or (0.0, 1.0, 1.0, 0.1, 0.0)),
         cfg.priority_guard or 0.0, cfg.escape_floor is not None,
-        0.0 if cfg.escape_floor is None else cfg.escape_floor,
+        0.0 if cfg.escape_floor is None else cfg.escape_floor, cfg.escape_aside or 0.0,
     )  # fmt: skip
 
 
