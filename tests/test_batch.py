@@ -9,6 +9,7 @@ same list in the same order) and protocol events (the same multiset).
 
 from __future__ import annotations
 
+import itertools
 from collections import Counter
 
 import numpy as np
@@ -231,19 +232,37 @@ def test_the_parallel_kernels_give_the_serial_run(monkeypatch):
     assert serial.metrics["messages_delivered"] > 0
 
 
+def test_the_in_place_filter_bank_gives_the_same_run(monkeypatch):
+    # A large filter bank is merged in place in blocks of agents: forced on for a small swarm
+    # (every bank large, blocks of 4 agents), the run must be the same bit for bit.
+    from shoal.onboard.batch import estimation
+
+    sc = _scenario(13, 60, True, 50)
+    sc = Scenario.from_dict({**sc.model_dump(mode="json"), "engine": "batch"})
+    fresh = run(sc)
+    monkeypatch.setattr(estimation, "SPARE_BYTES", 0)
+    monkeypatch.setattr(estimation, "MERGE_BLOCK_AGENTS", 4)
+    merged = run(sc)
+    assert np.array_equal(merged.final_positions, fresh.final_positions)
+    assert np.array_equal(merged.final_modes, fresh.final_modes)
+    assert merged.metrics == {**fresh.metrics, "wall_time_s": merged.metrics["wall_time_s"]}
+
+
 @pytest.mark.parametrize("release", [False, True])
 @pytest.mark.parametrize("parallel", [False, True])
 def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel, release):
     # The merged filter bank against one NeighborVelocityEstimator per agent, on random
     # observation streams: neighbours gained and lost, unseen past the track timeout and seen
     # again, agents (or whole steps) without observations. ``release``: every bank counts as
-    # large, so each step's buffers are allocated anew at their size and last step's dropped.
+    # large, so it is merged in place in blocks of agents (new buffers where it grew past
+    # their slack), from either end of its buffers.
     import shoal.jit
     from shoal.onboard.batch import estimation
     from shoal.onboard.estimation import NeighborVelocityEstimator
 
     if release:
         monkeypatch.setattr(estimation, "SPARE_BYTES", 0)
+        monkeypatch.setattr(estimation, "MERGE_BLOCK_AGENTS", 4)
     n = 30
     if parallel:  # the sizing pass and the parallel merge, from MERGE_SCALE * PARALLEL_MIN
         monkeypatch.setattr(shoal.jit, "PARALLEL_MIN", 1)
@@ -253,6 +272,7 @@ def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel, release
     refs = [NeighborVelocityEstimator(batch.config.estimator) for _ in range(n)]
     pools = [set(rng.choice(n, 5, replace=False).tolist()) for _ in range(n)]
     time = 0.0
+    places = []  # (buffers, first row) of a large bank after each step
     for step in range(120):
         time += 0.1 * (int(rng.integers(25, 40)) if rng.random() < 0.05 else 1)
         owners, ids = [], []
@@ -280,3 +300,10 @@ def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel, release
             tracked = batch.estimator.tracked_ids(a)
             assert np.array_equal(tracked, np.sort(refs[a].tracked_ids)), (step, a)
         assert (batch.estimator._spare is None) == (release and step > 0), step
+        if release and step > 0:
+            bank = batch.estimator
+            places.append((id(bank._buf[0]), bank._base))
+            assert np.shares_memory(bank.ids, bank._buf[0]), step
+    if release:  # merged in place, into the back and into the front of the same buffers
+        kept = [base for (a, _), (b, base) in itertools.pairwise(places) if a == b]
+        assert {base > 0 for base in kept} == {True, False}

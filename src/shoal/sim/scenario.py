@@ -653,9 +653,9 @@ class Scenario(_Model):
           neighbour search grids, protocol state, sensor state) and what a step allocates per
           agent; with the implicit rules (``controller.channel`` other than ``radio``) 12 B
           more for each of their ``max_parents`` slots;
-        * ``tracks``: the neighbour filter bank, k tracks an agent, 190 B each (a row of ten
-          float64 and an int32 id, last step's bank and the one the step's merge writes, and
-          the estimates it returns);
+        * ``tracks``: the neighbour filter bank, k tracks an agent, 120 B each (a row of ten
+          float64 and an int32 id in buffers 1/8 larger than the bank, which the step's merge
+          writes in place, and the estimates it returns);
         * ``origin tables``: the protocol's records of neighbours' heartbeats, 21 B a slot; all
           agents have the widest row's capacity, a power of two (at least 8) that keeps the row
           at most 3/4 full, for a widest row of k + 2 records on a lattice (every agent has
@@ -697,7 +697,7 @@ class Scenario(_Model):
         parts = {
             "runtime": RUNTIME_BYTES,
             "agents": (800 + implicit) * n,
-            "tracks": 190 * pairs,
+            "tracks": 120 * pairs,
             "origin tables": 21 * slots * n,
             "tombstones": 12 * 8 * n,
             "pairs": pairs * (75 + 64 * sense_steps + 48 * radio_steps),

@@ -22,7 +22,14 @@ from numpy.typing import NDArray
 from shoal.jit import jit, parallel_for, prange
 from shoal.onboard.estimation import EstimatorParams, kf_track
 
-__all__ = ["MERGE_SCALE", "SPARE_BYTES", "FilterBank"]
+__all__ = [
+    "GROWTH",
+    "MERGE_BLOCKS",
+    "MERGE_BLOCK_AGENTS",
+    "MERGE_SCALE",
+    "SPARE_BYTES",
+    "FilterBank",
+]
 
 # A track's row in the bank, a flat float64 array of WIDTH values a row: relative position
 # (3, m), relative velocity (3, m/s), covariance (P_rr, P_rv, P_vv, shared by the axes), time
@@ -151,9 +158,15 @@ def _merge_row(
     return w
 
 
-@jit(parallel=True, size_arg=6, scale=MERGE_SCALE)
-def merge_tracks(time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, count, n_id, n_s):
-    """One step of every agent's filters, written to rows ``count[a]:count[a + 1]``.
+@jit(parallel=True, size_arg=5, scale=MERGE_SCALE)
+def merge_tracks(
+    time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, count, n_id, n_s, est
+):  # fmt: skip
+    """One step of the filters of agents ``0 .. len(o_start) - 2``, written to rows
+    ``count[a]:count[a + 1]``.
+
+    ``o_start``, ``t_start`` and ``count`` may be slices (a block of agents) of the whole
+    swarm's offsets: the offsets they hold index the whole arrays.
 
     Parameters
     ----------
@@ -167,30 +180,25 @@ def merge_tracks(time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s
         Measurement noise standard deviation, m.
     cov0 : float64 (3,)
         A new track's covariance (P_rr m^2, P_rv m^2/s, P_vv m^2/s^2).
-    o_start, o_id : int64 (N + 1,), (P,)
+    o_start, o_id : int64 (B + 1,), (P,)
         This step's observations by observer (ids sorted within each).
     z : float64 (P * 3,)
         The observed relative positions, m, flat.
-    t_start, t_id, t_s : int64 (N + 1,), int32 (T,), float64 (T * WIDTH,)
+    t_start, t_id, t_s : int64 (B + 1,), int32 (T,), float64 (T * WIDTH,)
         Last step's bank.
-    count : int64 (N + 1,)
+    count : int64 (B + 1,)
         The new bank's row offsets (:func:`_bank_sizes`).
     n_id, n_s : int32 (>= count[-1],), float64 (>= count[-1] * WIDTH,)
-        Written: the new bank.
-
-    Returns
-    -------
-    float64 (P, 3)
-        The estimated relative velocity of each observation, m/s.
+        Written: the new bank. They may be other parts of the buffers that hold last step's
+        bank, as long as no agent's new rows overlap any of the agents' old rows.
+    est : float64 (P * 3,)
+        Written: the estimated relative velocity of each of these agents' observations, m/s.
     """
-    n = o_start.size - 1
-    est = np.empty(o_id.size * 3)
-    for a in prange(n):
+    for a in prange(o_start.size - 1):
         _merge_row(
             a, np.uint64(count[a]), time, timeout, q, r, cov0, o_start, o_id, z, t_start,
             t_id, t_s, n_id, n_s, est,
         )  # fmt: skip
-    return est.reshape((o_id.size, 3))
 
 
 @jit
@@ -215,9 +223,17 @@ def merge_tracks_serial(
 
 
 #: A bank whose rows take at most this many bytes keeps last step's buffers for the next
-#: step's merge; a larger one allocates the next step's anew (it would hold two banks from one
-#: step to the next, the largest part of a large swarm's memory).
+#: step's merge; a larger one is merged in place (:class:`FilterBank`), so that one bank and a
+#: few blocks' slack are held, not two banks.
 SPARE_BYTES = 32 * 2**20
+
+#: A large bank is merged in at most this many blocks of agents, one after the other ...
+MERGE_BLOCKS = 64
+#: ... each of at least this many agents. A block's merge runs in parallel where the whole
+#: swarm's would.
+MERGE_BLOCK_AGENTS = 256
+#: The slack a large bank's buffers are allocated with when they grow, a fraction of the bank.
+GROWTH = 0.125
 
 
 class FilterBank:
@@ -225,8 +241,15 @@ class FilterBank:
 
     This step's bank is written while last step's is read. A small bank (at most
     :data:`SPARE_BYTES`) uses two sets of buffers in turn, so that neither is allocated (and
-    page-faulted in) anew each step; a larger one drops last step's after the merge, so that
-    one bank, not two, is held between steps.
+    page-faulted in) anew each step.
+
+    A larger bank is merged in place: it lies at one end of buffers a little larger than
+    itself, and the merge writes this step's bank from the other end, block of agents after
+    block (:data:`MERGE_BLOCKS`): from the last block down when last step's bank is at the
+    front, from the first up when it is at the back, so that no block's new rows overwrite a
+    row not yet read. Where the buffers' slack is too small for that (the bank grew), the new
+    bank is written into new buffers, :data:`GROWTH` larger than it, and the old ones are
+    dropped. Every row's values are those of a merge into separate buffers.
     """
 
     def __init__(self, n_agents: int, params: EstimatorParams) -> None:
@@ -237,6 +260,15 @@ class FilterBank:
         self.ids = np.zeros(0, dtype=np.int32)
         self.rows = np.zeros(0)  # WIDTH values a track
         self._spare: tuple[NDArray[np.int32], NDArray[np.float64]] | None = None
+        # a large bank's buffers (ids, rows) and the bank's first row in them
+        self._buf: tuple[NDArray[np.int32], NDArray[np.float64]] | None = None
+        self._base = 0
+
+    def __getstate__(self) -> dict:
+        # a checkpoint or a copy holds the bank, not the slack of its buffers
+        state = self.__dict__.copy()
+        state["_buf"], state["_base"] = None, 0
+        return state
 
     def tracked_ids(self, agent: int) -> NDArray[np.int64]:
         """The neighbour ids agent ``agent`` tracks, sorted."""
@@ -253,7 +285,12 @@ class FilterBank:
         p = self.params
         ids = np.ascontiguousarray(ids, dtype=np.int64)
         old = (self.start, self.ids, self.rows)
+        filt = (p.track_timeout, p.process_noise, p.measurement_noise, self._cov0)
+        z = np.ascontiguousarray(rel, dtype=np.float64).reshape(-1)  # flat, as the bank
         parallel = parallel_for(self.n, MERGE_SCALE)
+        if self.rows.nbytes > SPARE_BYTES:
+            return self._update_in_place(time, o_start, ids, z, filt, parallel)
+        self._base = 0
         if parallel:  # exact sizes first, so that each agent's rows are known to its thread
             count = _bank_sizes(time, p.track_timeout, o_start, ids, *old)
             size = int(count[-1])
@@ -261,20 +298,63 @@ class FilterBank:
             size = int(self.start[-1]) + len(ids)
         spare = self._spare
         if spare is None or len(spare[0]) < size:
-            # room to grow for buffers kept for reuse; a large bank's, allocated each step,
-            # its size
-            cap = max(size if size * _COLS * 8 > SPARE_BYTES else size + size // 4, 16)
+            # room to grow for buffers kept for reuse; a large bank's, the slack of the
+            # buffers it will be merged in place in from the next step on
+            large = size * _COLS * 8 > SPARE_BYTES
+            cap = size + int(size * GROWTH) + 16 if large else max(size + size // 4, 16)
             spare = (np.empty(cap, dtype=np.int32), np.empty(cap * _COLS))
-        filt = (p.track_timeout, p.process_noise, p.measurement_noise, self._cov0)
-        z = np.ascontiguousarray(rel, dtype=np.float64).reshape(-1)  # flat, as the bank
         if parallel:
-            nvel = merge_tracks(time, *filt, o_start, ids, z, *old, count, *spare)
+            est = np.empty(len(ids) * 3)
+            merge_tracks(time, *filt, o_start, ids, z, *old, count, *spare, est)
+            nvel = est.reshape((len(ids), 3))
         else:
             nvel, count = merge_tracks_serial(time, *filt, o_start, ids, z, *old, *spare)
-        # a small bank keeps last step's buffers for the next step; a large one lets them go,
-        # so that between steps (through the next sense phase) one bank is held, not two
-        small = self.rows.nbytes <= SPARE_BYTES
-        self._spare = (self.ids, self.rows) if small else None
+        # last step's buffers for the next step; this step's bank at the front of its own
+        self._spare = (self.ids, self.rows) if self._buf is None else self._buf
+        self._buf = spare
         self.start = count
-        self.ids, self.rows = spare
+        self.ids, self.rows = (spare[0][: int(count[-1])], spare[1][: int(count[-1]) * _COLS])
         return nvel
+
+    def _update_in_place(self, time, o_start, ids, z, filt, parallel) -> NDArray[np.float64]:
+        """:meth:`update` of a large bank, merged in place (see the class docstring)."""
+        self._spare = None
+        t_start = self.start
+        count = _bank_sizes(time, filt[0], o_start, ids, t_start, self.ids, self.rows)
+        size = int(count[-1])
+        buf, base = self._buf, self._base
+        if buf is None:  # the bank fills its buffers
+            buf, base = (self.ids, self.rows), 0
+        cap = len(buf[0])
+        block = max(-(-self.n // MERGE_BLOCKS), MERGE_BLOCK_AGENTS, 1)
+        edges = np.append(np.arange(0, self.n, block), self.n)
+        lo, hi = edges[:-1], edges[1:]
+        if base == 0:  # last step's bank at the front: this step's at the back, last block first
+            new = cap - size
+            fits = bool(np.all(new + count[lo] >= t_start[hi]))
+            order = range(len(lo) - 1, -1, -1)
+        else:  # at the back: this step's at the front, first block first
+            new = 0
+            fits = bool(np.all(count[hi] <= base + t_start[lo]))
+            order = range(len(lo))
+        if not fits:  # new buffers with room to grow; the old ones dropped after the merge
+            cap = size + int(size * GROWTH) + 16
+            nbuf = (np.empty(cap, dtype=np.int32), np.empty(cap * _COLS))
+            new, order = 0, range(len(lo))
+        else:
+            nbuf = buf
+        src = (buf[0][base:], buf[1][base * _COLS :])
+        dst = (nbuf[0][new:], nbuf[1][new * _COLS :])
+        est = np.empty(len(ids) * 3)
+        merge = merge_tracks.parallel if parallel else merge_tracks.serial  # whatever the block
+        for b in order:
+            a0, a1 = int(lo[b]), int(hi[b]) + 1
+            merge(
+                time, *filt, o_start[a0:a1], ids, z, t_start[a0:a1], *src, count[a0:a1], *dst,
+                est,
+            )  # fmt: skip
+        self._buf, self._base = nbuf, new
+        self.start = count
+        self.ids = nbuf[0][new : new + size]
+        self.rows = nbuf[1][new * _COLS : (new + size) * _COLS]
+        return est.reshape((len(ids), 3))
