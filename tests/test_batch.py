@@ -307,3 +307,38 @@ def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel, release
     if release:  # merged in place, into the back and into the front of the same buffers
         kept = [base for (a, _), (b, base) in itertools.pairwise(places) if a == b]
         assert {base > 0 for base in kept} == {True, False}
+
+
+def test_a_copied_filter_bank_merged_in_place_goes_on_as_the_original(monkeypatch):
+    # A checkpoint (a pickle) of a bank merged in place holds the bank, not its buffers'
+    # slack, and the restored bank's next merges give the original's values.
+    import pickle
+
+    from shoal.onboard.batch import estimation
+
+    monkeypatch.setattr(estimation, "SPARE_BYTES", 0)
+    monkeypatch.setattr(estimation, "MERGE_BLOCK_AGENTS", 2)
+    n, rng = 12, np.random.default_rng(3)
+    bank = BatchController(n, events=False).estimator
+
+    def step(b, time, seed):
+        r = np.random.default_rng(seed)
+        owner = np.sort(r.integers(n, size=40))
+        ids = np.concatenate(
+            [np.sort(r.choice(n, np.sum(owner == a), replace=False)) for a in range(n)]
+        )
+        o_start = np.searchsorted(owner, np.arange(n + 1)).astype(np.int64)
+        return b.update(time, o_start, ids, r.normal(size=(40, 3)))
+
+    for k in range(6):
+        step(bank, 0.1 * k, int(rng.integers(1 << 30)))
+    assert bank._buf is not None and len(bank._buf[0]) > len(bank.ids)
+    data = pickle.dumps(bank)
+    assert len(data) < bank._buf[0].nbytes + bank._buf[1].nbytes
+    copy = pickle.loads(data)
+    assert copy._buf is None and np.array_equal(copy.ids, bank.ids)
+    assert np.array_equal(copy.rows, bank.rows)
+    for k in range(6, 12):
+        seed = int(rng.integers(1 << 30))
+        assert np.array_equal(step(copy, 0.1 * k, seed), step(bank, 0.1 * k, seed)), k
+        assert np.array_equal(copy.ids, bank.ids) and np.array_equal(copy.rows, bank.rows)
