@@ -13,7 +13,7 @@ import shoal.jit
 
 @pytest.fixture(autouse=True)
 def _threads_come_back():
-    before = shoal.jit.threads()
+    before, setting = shoal.jit.threads(), shoal.jit.thread_setting()
     yield
-    if shoal.jit.threads() != before:
-        shoal.jit.set_threads(before)
+    if shoal.jit.threads() != before or shoal.jit.thread_setting() != setting:
+        shoal.jit.set_threads(setting)

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numba
+import numpy as np
 import pytest
 
 import shoal.jit as jit_config
@@ -114,3 +115,65 @@ def test_a_first_run_compiles_no_kernel_at_start_up_that_it_may_never_call(tmp_p
                          capture_output=True, text=True)  # fmt: skip
     assert json.loads(out.stdout.strip().splitlines()[-1]) == [0] * 6
     assert "compiling kernels" not in out.stderr
+
+
+def test_the_thread_tuner_probes_both_counts_and_keeps_the_faster(monkeypatch):
+    monkeypatch.setattr(jit_config, "_use", lambda n: setattr(jit_config, "_THREADS", n))
+    monkeypatch.setattr(jit_config, "_THREADS", 2)
+    tuner = jit_config.ThreadTuner(2, period=10, probe=2, warm=3)
+    seen = []
+    for k in range(33):
+        tuner.before()
+        seen.append(jit_config.threads())
+        one_faster = k < 20  # one thread is faster for the first two periods, then slower
+        tuner.after(0.01 if (jit_config.threads() == 1) == one_faster else 0.02)
+        assert jit_config.threads() == 2  # between steps, "auto" is every thread
+    # warm steps on every thread, probes of 2 + 2 every 10 steps, the rest on the choice
+    assert seen[:3] == [2, 2, 2]
+    assert seen[3:13] == [1, 1, 2, 2, 1, 1, 1, 1, 1, 1]
+    assert seen[13:23] == [1, 1, 2, 2, 1, 1, 1, 1, 1, 1]
+    assert seen[23:33] == [1, 1, 2, 2, 2, 2, 2, 2, 2, 2]
+    assert tuner.choices == [1, 1, 2]
+    with pytest.raises(ValueError, match="need top > 1"):
+        jit_config.ThreadTuner(1)
+    with pytest.raises(ValueError, match="period >= 2 probe"):
+        jit_config.ThreadTuner(2, period=3, probe=2)
+
+
+def test_a_thread_tuner_only_for_auto_and_a_parallel_sized_run(monkeypatch):
+    monkeypatch.setattr(jit_config, "auto_threads", lambda: 2)
+    monkeypatch.setattr(jit_config, "_AUTO", True)
+    tuner = jit_config.ThreadTuner.for_run(jit_config.PARALLEL_MIN)
+    assert isinstance(tuner, jit_config.ThreadTuner)
+    assert jit_config.ThreadTuner.for_run(jit_config.PARALLEL_MIN - 1) is None
+    monkeypatch.setattr(jit_config, "_AUTO", False)  # the user set a number
+    assert jit_config.ThreadTuner.for_run(10**6) is None
+    monkeypatch.setattr(jit_config, "_AUTO", True)
+    monkeypatch.setattr(jit_config, "auto_threads", lambda: 1)
+    assert jit_config.ThreadTuner.for_run(10**6) is None
+
+
+def test_a_run_whose_tuner_switches_threads_gives_the_one_thread_run():
+    from shoal.sim.scenario import load_scenario
+    from shoal.sim.simulate import Simulation
+
+    if jit_config.auto_threads() < 2:
+        pytest.skip("one thread is all numba has here")
+    sc = load_scenario("open-flock", ["swarm.n=600", "duration=3", "interferers.0.outside=2"])
+
+    def final(tuned: bool):
+        jit_config.set_threads("auto" if tuned else 1)
+        sim = Simulation(sc, events=False)
+        if tuned:
+            assert sim.thread_tuner is not None
+            top = jit_config.auto_threads()
+            sim.thread_tuner = jit_config.ThreadTuner(top, period=4, probe=1, warm=1)
+        else:
+            assert sim.thread_tuner is None
+        for _ in range(20):
+            sim.step()
+        return sim.state.position.copy(), sim.state.velocity.copy(), sim.modes.copy()
+
+    tuned, serial = final(True), final(False)
+    for a, b in zip(tuned, serial, strict=True):
+        np.testing.assert_array_equal(a, b)

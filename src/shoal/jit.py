@@ -26,7 +26,10 @@ else ``omp``); and ``threads = "auto"`` (the default, ``shoal run --threads auto
 core (or ``NUMBA_NUM_THREADS``) on a layer whose idle threads sleep, one thread on numba's
 ``workqueue`` layer (its threads spin-wait; measured slower than one thread under load). A
 user's own ``NUMBA_THREADING_LAYER``, ``OMP_WAIT_POLICY``, ``GOMP_SPINCOUNT`` or
-``NUMBA_NUM_THREADS`` is kept as it is. When several simulations run at once (a sweep, one
+``NUMBA_NUM_THREADS`` is kept as it is. Under ``"auto"`` a simulation large enough for the
+parallel kernels measures the choice as it runs (:class:`ThreadTuner`: every 50 control
+steps, two steps on one thread against two on every thread, the faster for the rest), so
+beside a busy process it goes on one thread and on a quiet machine on every core. When several simulations run at once (a sweep, one
 process per core), give each one thread: ``shoal run --threads 1``, :func:`set_threads` or
 ``NUMBA_NUM_THREADS=1`` (the sweep and ensemble workers do). The measurements behind these
 choices are in ``docs/performance.md``.
@@ -75,12 +78,14 @@ from numba.core import event as _event  # noqa: E402
 
 __all__ = [
     "PARALLEL_MIN",
+    "ThreadTuner",
     "auto_threads",
     "configure_threading",
     "jit",
     "parallel_for",
     "prange",
     "set_threads",
+    "thread_setting",
     "threads",
 ]
 
@@ -117,12 +122,18 @@ def auto_threads() -> int:
     return 1
 
 
-_THREADS = auto_threads()  # what set_threads last set
+_THREADS = auto_threads()  # what set_threads (or a ThreadTuner) last set
+_AUTO = True  # whether the user's choice is "auto" (set_threads)
 
 
 def threads() -> int:
     """How many threads shoal's parallel kernels use."""
     return _THREADS
+
+
+def thread_setting() -> int | str:
+    """What :func:`set_threads` was last given: ``"auto"`` (the default) or a number."""
+    return "auto" if _AUTO else _THREADS
 
 
 def set_threads(n: int | str) -> None:
@@ -132,14 +143,83 @@ def set_threads(n: int | str) -> None:
     Raises ``ValueError`` naming the allowed values (``auto`` or 1 to ``NUMBA_NUM_THREADS``,
     by default the number of cores) for anything else.
     """
-    global _THREADS
+    global _AUTO
     top = int(numba.config.NUMBA_NUM_THREADS)
-    if n == "auto":
+    auto = n == "auto"
+    if auto:
         n = auto_threads()
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= top:
         raise ValueError(f"threads = {n!r}: must be auto or an integer from 1 to {top} (the cores)")
+    _use(n)
+    _AUTO = auto
+
+
+def _use(n: int) -> None:
+    global _THREADS
     numba.set_num_threads(n)
     _THREADS = n
+
+
+class ThreadTuner:
+    """``"auto"`` threads chosen by measuring the run itself, for a simulation large enough to
+    run parallel kernels (:data:`PARALLEL_MIN` rows). After ``warm`` control steps, every
+    ``period`` steps it times ``probe`` steps on one thread and ``probe`` steps on every
+    thread :func:`auto_threads` allows, and runs the rest of the period on whichever was
+    faster. A quiet machine keeps every core; beside a busy process, where a parallel kernel
+    waits for a thread the other process holds off its core, the run goes on one thread. No
+    result depends on the choice (each parallel iteration writes only its own outputs).
+
+    :meth:`for_run` gives ``None`` where there is nothing to choose (the user set a number,
+    one thread is all there is, or the problem stays below the parallel size)."""
+
+    def __init__(self, top: int, period: int = 50, probe: int = 2, warm: int = 5) -> None:
+        if not (top > 1 and probe >= 1 and period >= 2 * probe and warm >= 0):
+            raise ValueError(
+                f"ThreadTuner: top {top}, period {period}, probe {probe}, warm {warm}: need "
+                "top > 1, probe >= 1, period >= 2 probe, warm >= 0"
+            )
+        self.top, self.period, self.probe, self.warm = top, period, probe, warm
+        self.chosen = top  # the count the unprobed steps use
+        self.step = 0
+        self._seconds = [0.0, 0.0]  # this period's probe time: one thread, every thread
+        self.choices: list[int] = []  # the count chosen after each probe (for reports)
+
+    @classmethod
+    def for_run(cls, rows: int) -> ThreadTuner | None:
+        top = auto_threads()
+        if not _AUTO or top <= 1 or rows < PARALLEL_MIN:
+            return None
+        return cls(top)
+
+    def _phase(self) -> int:
+        """-1 outside the probes, 0 on a one-thread probe step, 1 on an every-thread one."""
+        k = self.step - self.warm
+        if k < 0:
+            return -1
+        p = k % self.period
+        return 0 if p < self.probe else 1 if p < 2 * self.probe else -1
+
+    def before(self) -> None:
+        """Set the thread count for the coming control step (:meth:`after` sets it back)."""
+        phase = self._phase()
+        n = self.chosen if phase < 0 else 1 if phase == 0 else self.top
+        if n != _THREADS:
+            _use(n)
+
+    def after(self, seconds: float) -> None:
+        """The step just run took ``seconds`` of wall time."""
+        phase = self._phase()
+        if phase >= 0:
+            self._seconds[phase] += seconds
+            last = (self.step - self.warm) % self.period == 2 * self.probe - 1
+            if last:
+                one, every = self._seconds
+                self.chosen = 1 if one < every else self.top
+                self.choices.append(self.chosen)
+                self._seconds = [0.0, 0.0]
+        self.step += 1
+        if _THREADS != self.top:  # outside a step, "auto" means every thread
+            _use(self.top)
 
 
 def parallel_for(rows: int, scale: int = 1) -> bool:

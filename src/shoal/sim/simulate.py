@@ -60,7 +60,7 @@ from numpy.typing import NDArray
 
 from shoal import __version__
 from shoal.boundary import Decision, Inbox, Observations
-from shoal.jit import jit
+from shoal.jit import ThreadTuner, jit
 from shoal.onboard import forces
 from shoal.onboard.batch.engine import shared_params
 from shoal.onboard.params import ParamsError, SwarmParams
@@ -445,6 +445,7 @@ class Simulation:
         self.n = len(positions) // reps
         if len(positions) >= FREED_MEMORY_AGENTS:
             return_freed_memory()
+        self.thread_tuner = ThreadTuner.for_run(len(positions))  # "auto" threads, measured
         self.layout = Layout(self.n, len(sc.interferers), reps)
         self._build_obstacles(gens)
         velocities = (
@@ -762,7 +763,14 @@ class Simulation:
     def step(self) -> StepRecord | list[StepRecord]:
         """Advance one control step through every phase; return the step's record (R = 1),
         or each replica's (none when the replicas are measured together)."""
-        return self.finish_step(*self.begin_step())
+        tuner = self.thread_tuner
+        if tuner is None:
+            return self.finish_step(*self.begin_step())
+        tuner.before()
+        start = _time.perf_counter()
+        record = self.finish_step(*self.begin_step())
+        tuner.after(_time.perf_counter() - start)
+        return record
 
     def begin_step(self) -> tuple[Observations, NDArray[np.bool_], Inbox]:
         """The sense and communicate phases of a step: what every agent perceives, whether a
