@@ -29,10 +29,10 @@ user's own ``NUMBA_THREADING_LAYER``, ``OMP_WAIT_POLICY``, ``GOMP_SPINCOUNT`` or
 ``NUMBA_NUM_THREADS`` is kept as it is. Under ``"auto"`` a simulation large enough for the
 parallel kernels measures the choice as it runs (:class:`ThreadTuner`: every 50 control
 steps, two steps on one thread against two on every thread, the faster for the rest), so
-beside a busy process it goes on one thread and on a quiet machine on every core. When several simulations run at once (a sweep, one
-process per core), give each one thread: ``shoal run --threads 1``, :func:`set_threads` or
-``NUMBA_NUM_THREADS=1`` (the sweep and ensemble workers do). The measurements behind these
-choices are in ``docs/performance.md``.
+beside a busy process it goes on one thread and on a quiet machine on every core. When
+several simulations run at once (a sweep, one process per core), give each one thread:
+``shoal run --threads 1``, :func:`set_threads` or ``NUMBA_NUM_THREADS=1`` (the sweep and
+ensemble workers do). The measurements behind these choices are in ``docs/performance.md``.
 
 The first run on a machine (or after an upgrade) compiles the kernels it calls, which takes a
 while:
