@@ -278,9 +278,9 @@ def run_cmd(
     threads: Annotated[
         str,
         typer.Option(
-            help="threads for the compiled kernels: auto (every core, idle threads sleeping "
-            "so a busy machine costs no more than one thread) or a number (1 when several "
-            "runs share the machine)"
+            help="threads for the compiled kernels: auto (every core, idle threads sleeping; "
+            "a run of 500 agents or more times one thread against every core as it goes and "
+            "keeps the faster) or a number (1 when several runs share the machine)"
         ),
     ] = "auto",
     controller: Annotated[
