@@ -50,7 +50,7 @@ import socket
 import threading
 import time as _time
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager, nullcontext
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -983,14 +983,23 @@ def _write_json(path: Path, doc: dict[str, Any]) -> None:
     write_atomic(path, (json.dumps(doc, indent=2) + "\n").encode())
 
 
-def _checkpoint(out: Path, sim: Simulation) -> str | None:
-    """Save ``sim`` (the whole simulation, recorder included) to resume from; the reason when
-    it cannot be saved (e.g. a user controller that pickle cannot store), else None."""
-    doc = {"shoal_version": __version__, "scenario": sim.scenario.to_yaml(), "sim": sim}
+def _checkpoint(out: Path, sim: Simulation, name: str = "") -> str | None:
+    """Save ``sim`` (the whole simulation, recorders included) to resume from: a single run's
+    into ``out / CHECKPOINT``, an ensemble's (``name`` :data:`ENSEMBLE_CHECKPOINT`) into its
+    first replica folder, with every replica's scenario and folder; the reason when it cannot
+    be saved (e.g. a user controller that pickle cannot store), else None."""
+    doc: dict[str, Any] = {"shoal_version": __version__, "sim": sim}
+    if sim.replicas == 1:
+        doc["scenario"] = sim.scenario.to_yaml()
+    else:
+        doc["scenarios"] = [s.to_yaml() for s in sim.scenarios]
+        doc["folders"] = [None if r.out_dir is None else str(r.out_dir) for r in sim.recorders]
     try:
         # streamed into the file: the arrays' bytes are not copied into one buffer first
         # (that copy was as large as the whole simulation's state)
-        write_atomic(out / CHECKPOINT, lambda fh: pickle.dump(doc, fh, pickle.HIGHEST_PROTOCOL))
+        write_atomic(
+            out / (name or CHECKPOINT), lambda fh: pickle.dump(doc, fh, pickle.HIGHEST_PROTOCOL)
+        )
     except (pickle.PicklingError, TypeError, AttributeError) as err:
         return f"{type(err).__name__}: {err}"
     return None
@@ -998,24 +1007,14 @@ def _checkpoint(out: Path, sim: Simulation) -> str | None:
 
 #: Largest checkpoint read, bytes.
 MAX_CHECKPOINT_BYTES = 8 * 2**30
+#: An ensemble's checkpoint, in its first replica folder (``shoal run --resume`` of that folder
+#: alone does not read it: it starts that run over).
+ENSEMBLE_CHECKPOINT = "ensemble-checkpoint.pkl"
 
 
-def load_checkpoint(out_dir: str | Path, scenario: Scenario) -> Simulation:
-    """The simulation saved in run folder ``out_dir``, ready to go on, its recorder writing
-    into ``out_dir`` again from the checkpoint's step (what was written after it is dropped,
-    and the parts before it are checked whole:
-    :meth:`~shoal.sim.recording.Recorder.truncate_to_disk`).
-
-    Raises ``ParamsError`` when there is no checkpoint, one that is not a regular file, too
-    large, damaged, of another scenario or version, or when a part it needs is damaged.
-    The checkpoint is a pickle: load only run folders you wrote yourself.
-    """
+def _read_checkpoint(path: Path) -> dict[str, Any]:
     from shoal.inputs import read_bytes_file
 
-    out = Path(out_dir)
-    path = out / CHECKPOINT
-    if not path.exists() and not path.is_symlink():
-        raise ParamsError(f"{out}: no checkpoint to resume from; run again with --force")
     data = read_bytes_file(path, "checkpoint", limit=MAX_CHECKPOINT_BYTES)
     try:
         doc = pickle.loads(data)
@@ -1028,11 +1027,50 @@ def load_checkpoint(out_dir: str | Path, scenario: Scenario) -> Simulation:
             f"{path}: written by shoal {doc.get('shoal_version')}, this is {__version__}; "
             "run again with --force"
         )
+    return doc
+
+
+def load_checkpoint(out_dir: str | Path, scenario: Scenario) -> Simulation:
+    """The simulation saved in run folder ``out_dir``, ready to go on, its recorder writing
+    into ``out_dir`` again from the checkpoint's step (what was written after it is dropped,
+    and the parts before it are checked whole:
+    :meth:`~shoal.sim.recording.Recorder.truncate_to_disk`).
+
+    Raises ``ParamsError`` when there is no checkpoint, one that is not a regular file, too
+    large, damaged, of another scenario or version, or when a part it needs is damaged.
+    The checkpoint is a pickle: load only run folders you wrote yourself.
+    """
+    out = Path(out_dir)
+    path = out / CHECKPOINT
+    if not path.exists() and not path.is_symlink():
+        raise ParamsError(f"{out}: no checkpoint to resume from; run again with --force")
+    doc = _read_checkpoint(path)
     if doc.get("scenario") != scenario.to_yaml():
         raise ParamsError(f"{path}: the checkpoint is of another scenario; run again with --force")
     sim: Simulation = doc["sim"]
     sim.recorder.relocate(out)
     sim.recorder.truncate_to_disk()
+    return sim
+
+
+def _load_ensemble(
+    host: Path, scenarios: list[Scenario], outs: list[Path | None]
+) -> Simulation | None:
+    """The ensemble saved in ``host`` (its first replica folder) when it is one of exactly
+    these replicas in these folders, its recorders truncated to the checkpoint's step; else
+    None (the replicas start over)."""
+    path = host / ENSEMBLE_CHECKPOINT
+    if not path.is_file():
+        return None
+    doc = _read_checkpoint(path)
+    folders = [None if o is None else str(o) for o in outs]
+    if doc.get("scenarios") != [s.to_yaml() for s in scenarios] or doc.get("folders") != folders:
+        return None
+    sim: Simulation = doc["sim"]
+    for recorder, out in zip(sim.recorders, outs, strict=True):
+        if out is not None:
+            recorder.relocate(out)
+            recorder.truncate_to_disk()
     return sim
 
 
@@ -1063,57 +1101,123 @@ def run(
     named in ``"error"``, re-raised). A killed run leaves ``running`` and whole tables up to
     its last chunk (see :mod:`shoal.sim.recording`).
     """
+    out = None if out_dir is None else Path(out_dir)
+    return _drive([scenario], [out], progress, controller, resume)[0]
+
+
+def run_replicas(
+    scenarios: Sequence[Scenario],
+    out_dirs: Sequence[str | Path | None] | None = None,
+    controller: ControllerFactory | None = None,
+    phase_seconds: dict[str, float] | None = None,
+    resume: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[RunResult]:
+    """Run R replicas of one scenario shape as one :class:`Simulation`; each replica's
+    result (and run folder, where ``out_dirs`` names one) is its single run's, bit for bit
+    (``wall_time_s``: the simulation's wall time per replica).
+
+    ``out_dirs``: one run folder (or None) per replica; None: metrics only. Each folder goes
+    through the single run's life (:func:`run`): its writer lock held, ``metrics.json``
+    saying ``running`` from the start and then how the run ended, for every replica
+    (``interrupted`` and ``failed`` re-raise, as :func:`run`). The ensemble's checkpoint
+    (:data:`ENSEMBLE_CHECKPOINT`, in the first replica folder) is written as a single run's;
+    ``resume``: go on from it when it is one of exactly these scenarios in these folders,
+    else start every replica over (its folder emptied; a folder of another scenario is
+    refused).
+    ``phase_seconds``: updated with the simulation's wall time per phase.
+    """
+    scenarios = list(scenarios)
+    outs = [None if d is None else Path(d) for d in (out_dirs or [None] * len(scenarios))]
+    if len(outs) != len(scenarios):
+        raise ParamsError(f"run_replicas: {len(scenarios)} scenarios, {len(outs)} run folders")
+    named = [o.resolve() for o in outs if o is not None]
+    if len(set(named)) != len(named):
+        raise ParamsError("run_replicas: two replicas name the same run folder")
+    return _drive(scenarios, outs, progress, controller, resume, phase_seconds)
+
+
+def _drive(
+    scenarios: list[Scenario],
+    outs: list[Path | None],
+    progress: Callable[[int, int], None] | None,
+    controller: ControllerFactory | None,
+    resume: bool,
+    phase_seconds: dict[str, float] | None = None,
+) -> list[RunResult]:
+    """The one run loop of :func:`run` (R = 1) and :func:`run_replicas`: the folders' locks,
+    status, checkpoints, signals and final writes around the steps of one simulation."""
     start = _time.perf_counter()
-    out = Path(out_dir) if out_dir is not None else None
+    reps = len(scenarios)
+    scenario = scenarios[0]
     steps = round(scenario.duration / scenario.timing.control_dt)
+    folders = [(r, o) for r, o in enumerate(outs) if o is not None]
+    host = folders[0][1] if folders else None  # where the checkpoint goes
+    name = CHECKPOINT if reps == 1 else ENSEMBLE_CHECKPOINT
     sim: Simulation | None = None
     status, error, resumed_at = "complete", None, None
     checkpoint_error: str | None = None
     stop = _Stop()
     prepared = False  # metrics.json says running: the end must say how it ended
-    lock = nullcontext() if out is None else _hold_folder(out)
-    with lock, _sigterm_interrupts():
+    with ExitStack() as locks, _sigterm_interrupts():
+        for _, out in folders:
+            locks.enter_context(_hold_folder(out))
         try:
-            with stop:  # the folder is prepared whole or not at all
-                if out is not None and resume and not _restart(out, scenario):
-                    sim = load_checkpoint(out, scenario)
-                    resumed_at = sim.step_index
-                elif out is not None:
-                    resumed_at = 0 if resume else None
-                    out.mkdir(parents=True, exist_ok=True)
-                    write_atomic(
-                        out / "scenario.yaml",
-                        (f"# resolved by shoal {__version__}\n" + scenario.to_yaml()).encode(),
-                    )
-                if out is not None:
-                    _write_json(out / "metrics.json", {
+            with stop:  # the folders are prepared whole or not at all
+                if resume and host is not None:
+                    if reps == 1:
+                        if not _restart(host, scenario):
+                            sim = load_checkpoint(host, scenario)
+                    else:
+                        for r, out in folders:
+                            _resumable(out, scenarios[r])
+                        sim = _load_ensemble(host, scenarios, outs)
+                        if sim is None:  # none, or of other replicas: every one starts over
+                            for _, out in folders:
+                                _clear(out)
+                    resumed_at = 0 if sim is None else sim.step_index
+                for r, out in folders:
+                    if sim is None:
+                        out.mkdir(parents=True, exist_ok=True)
+                        write_atomic(
+                            out / "scenario.yaml",
+                            (f"# resolved by shoal {__version__}\n"
+                             + scenarios[r].to_yaml()).encode(),
+                        )  # fmt: skip
+                    doc = {
                         "status": "running", "shoal_version": __version__,
-                        "scenario": scenario.name, "seed": scenario.seed, "steps_total": steps,
-                        "pid": os.getpid(), "host": socket.gethostname(),
-                        "resumed_at_step": resumed_at,
-                    })  # fmt: skip
-                    prepared = True
+                        "scenario": scenarios[r].name, "seed": scenarios[r].seed,
+                        "steps_total": steps, "pid": os.getpid(),
+                        "host": socket.gethostname(), "resumed_at_step": resumed_at,
+                    }  # fmt: skip
+                    if reps > 1:
+                        doc["replica"] = {"index": r, "of": reps}
+                    _write_json(out / "metrics.json", doc)
+                prepared = True
             stop.check()
             if sim is None:  # signals act at once here: a settle phase may take a while
-                events = out is not None and bool(scenario.record.events)
-                sim = Simulation(scenario, events=events, out_dir=out, controller=controller)
-                if out is not None and sim.obstacle_world is not None:
-                    # the world's obstacles as drawn (the forest's poles), for the figures
-                    _write_json(out / OBSTACLES, sim.obstacle_world.to_doc())
-            recorder = sim.recorder
+                events = any(bool(scenarios[r].record.events) for r, _ in folders)
+                sim = Simulation(
+                    scenario if reps == 1 else scenarios, events=events,
+                    out_dir=outs[0] if reps == 1 else outs, controller=controller,
+                )  # fmt: skip
+                for r, out in folders:  # the world's obstacles as drawn, for the figures
+                    world = sim.obstacle_worlds[r]
+                    if world is not None:
+                        _write_json(out / OBSTACLES, world.to_doc())
+            recorder = sim.recorders[folders[0][0]] if folders else None
             saved = -math.inf  # the first chunk's checkpoint: a kill after it can resume
             with stop:
                 for k in range(sim.step_index, steps):
-                    chunks = recorder.steps_complete
-                    sim.step()  # the recorder writes a chunk of the tables when one is due
-                    if recorder.steps_complete != chunks:
+                    chunks = 0 if recorder is None else recorder.steps_complete
+                    sim.step()  # the recorders write a chunk of the tables when one is due
+                    if recorder is not None and recorder.steps_complete != chunks:
                         wall = _time.perf_counter()
                         if (
-                            out is not None
-                            and checkpoint_error is None
-                            and (wall - saved >= scenario.record.checkpoint_seconds)
+                            checkpoint_error is None
+                            and wall - saved >= scenario.record.checkpoint_seconds
                         ):
-                            checkpoint_error = _checkpoint(out, sim)
+                            checkpoint_error = _checkpoint(host, sim, name)
                             saved = wall
                     if progress is not None:
                         progress(k + 1, steps)
@@ -1126,58 +1230,21 @@ def run(
             raise
         finally:
             with _Stop():  # a second signal waits for the final write
-                done = out if prepared else None  # a refused start leaves the folder alone
-                result = _finish(scenario, sim, done, status, error, start, controller)
-                if done is not None and sim is not None:
+                wall = None if reps == 1 else (_time.perf_counter() - start) / reps
+                results = [
+                    _finish(sc, sim, out if prepared else None, status, error, start,
+                            controller, r, wall)
+                    for r, (sc, out) in enumerate(zip(scenarios, outs, strict=True))
+                ]  # fmt: skip  (a refused start leaves the folders alone)
+                if prepared and host is not None and sim is not None:
                     if status == "interrupted" and checkpoint_error is None:
-                        _checkpoint(out, sim)  # between two steps: resume exactly here
+                        _checkpoint(host, sim, name)  # between two steps: resume exactly here
                     elif status == "complete":
-                        (out / CHECKPOINT).unlink(missing_ok=True)
-    return result
-
-
-def run_replicas(
-    scenarios: Sequence[Scenario],
-    out_dirs: Sequence[str | Path | None] | None = None,
-    controller: ControllerFactory | None = None,
-    phase_seconds: dict[str, float] | None = None,
-) -> list[RunResult]:
-    """Run R replicas of one scenario shape as one :class:`Simulation`; each replica's
-    result (and run folder, where ``out_dirs`` names one) is its single run's, bit for bit
-    (``wall_time_s``: the simulation's wall time per replica).
-
-    ``out_dirs``: one run folder (or None) per replica; None: metrics only.
-    ``phase_seconds``: updated with the simulation's wall time per phase.
-    """
-    start = _time.perf_counter()
-    scenarios = list(scenarios)
-    outs = [None if d is None else Path(d) for d in (out_dirs or [None] * len(scenarios))]
-    if len(outs) != len(scenarios):
-        raise ParamsError(f"run_replicas: {len(scenarios)} scenarios, {len(outs)} run folders")
-    for sc, out in zip(scenarios, outs, strict=True):
-        if out is not None:
-            out.mkdir(parents=True, exist_ok=True)
-            write_atomic(
-                out / "scenario.yaml",
-                (f"# resolved by shoal {__version__}\n" + sc.to_yaml()).encode(),
-            )
-    events = any(
-        o is not None and bool(s.record.events) for s, o in zip(scenarios, outs, strict=True)
-    )
-    sim = Simulation(scenarios, events=events, out_dir=outs, controller=controller)
-    for out, world in zip(outs, sim.obstacle_worlds, strict=True):
-        if out is not None and world is not None:
-            _write_json(out / OBSTACLES, world.to_doc())
-    for _ in range(round(sim.scenario.duration / sim.dt)):
-        sim.step()
-    wall = (_time.perf_counter() - start) / len(scenarios)
-    if phase_seconds is not None:
-        for k, v in sim.phase_seconds.items():
-            phase_seconds[k] = phase_seconds.get(k, 0.0) + v
-    return [
-        _finish(sc, sim, out, "complete", None, start, controller, r, wall)
-        for r, (sc, out) in enumerate(zip(scenarios, outs, strict=True))
-    ]
+                        (host / name).unlink(missing_ok=True)
+            if phase_seconds is not None and sim is not None:
+                for key, v in sim.phase_seconds.items():
+                    phase_seconds[key] = phase_seconds.get(key, 0.0) + v
+    return results
 
 
 def _hold_folder(out: Path):
@@ -1186,16 +1253,32 @@ def _hold_folder(out: Path):
     return hold_folder(out)
 
 
-def _restart(out: Path, scenario: Scenario) -> bool:
-    """Whether a resume of ``out`` starts over: no checkpoint there (the run stopped before
-    its first one). The folder must hold this scenario; its tables are emptied."""
-    from shoal.sim.runs import clear_folder, scenario_body
+def _clear(out: Path) -> None:
+    from shoal.sim.runs import clear_folder
 
-    if (out / CHECKPOINT).exists() or (out / CHECKPOINT).is_symlink():
+    clear_folder(out)
+
+
+def _resumable(out: Path, scenario: Scenario) -> bool:
+    """Whether ``out`` holds a run of ``scenario`` (False: nothing yet); a folder of anything
+    else is refused."""
+    from shoal.sim.runs import LOCK, scenario_body
+
+    if not out.exists() or not any(e.name != LOCK for e in out.iterdir()):
         return False
     if scenario_body(out) != scenario.to_yaml():
         raise ParamsError(f"{out}: holds no run of this scenario to resume")
-    clear_folder(out)
+    return True
+
+
+def _restart(out: Path, scenario: Scenario) -> bool:
+    """Whether a single run's resume of ``out`` starts over: the folder is empty, or holds
+    no checkpoint of its own (the run stopped before its first one, or ran in an ensemble);
+    its tables are then emptied. The folder must hold this scenario or nothing."""
+    if (out / CHECKPOINT).exists() or (out / CHECKPOINT).is_symlink():
+        return False
+    if _resumable(out, scenario):
+        _clear(out)
     return True
 
 

@@ -90,7 +90,9 @@ def run_chunk(
     memory only). ``ensemble``: step the runs that share a shape as one simulation
     (:func:`shoal.sim.simulate.run_replicas`: each run's metrics and run folder are those of its
     single run, bit for bit; its ``wall_time_s`` is its share of the simulation's). One
-    compute thread: the parallelism of a sweep is across runs.
+    compute thread: the parallelism of a sweep is across runs. A run folder left by a
+    stopped sweep resumes from its checkpoint (an ensemble's when this chunk is that
+    ensemble again) or starts over.
     """
     from shoal.jit import set_threads
 
@@ -119,8 +121,9 @@ def _run_ensembles(base, fixed, runs: list[RunSpec], record: str | None) -> list
         members = [ok[k] for k in group]
         try:
             results = run_replicas(
-                [scenarios[k] for k in group], [_folder(record, r) for r in members]
-            )
+                [scenarios[k] for k in group], [_folder(record, r) for r in members],
+                resume=True,
+            )  # fmt: skip
         except Exception:  # find which run fails, one by one
             for row in _run_singly(base, fixed, members, record):
                 rows[row["run"]] = row
@@ -138,7 +141,7 @@ def _run_singly(base, fixed, runs: list[RunSpec], record: str | None) -> list[di
         start = time.perf_counter()
         try:
             sc = scenario_of(base, fixed, r)
-            metrics = run(sc, _folder(record, r)).metrics
+            metrics = run(sc, _folder(record, r), resume=True).metrics
             status, error = "complete", None
         except Exception as err:  # a run that fails is a row, not the end of the sweep
             metrics, status, error = {}, "failed", f"{type(err).__name__}: {err}"[:2000]

@@ -1,0 +1,169 @@
+"""An ensemble's run folders live the single run's life: locks, status, checkpoints, resume
+(``run_replicas``); a sweep stopped in the middle of an ensemble goes on from its checkpoint."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import shoal.sim.simulate as simulate
+from shoal.onboard.params import ParamsError
+from shoal.sim.recording import TABLES, read_table
+from shoal.sim.runs import FolderBusy, folder_state, run_status
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import CHECKPOINT, ENSEMBLE_CHECKPOINT, run, run_replicas
+from test_run_folders import SMALL, _Crash, _interrupt_at, _same
+
+
+def _scenarios(k: int = 3):
+    return [load_scenario("evasion", [*SMALL, f"seed={s}"]) for s in range(k)]
+
+
+@pytest.fixture(scope="module")
+def singles(tmp_path_factory):
+    """Each replica's single run, in its own folder."""
+    root = tmp_path_factory.mktemp("singles")
+    out = []
+    for r, sc in enumerate(_scenarios()):
+        res = run(sc, root / f"s{r}")
+        out.append((root / f"s{r}", res))
+    return out
+
+
+def _spy_loads(monkeypatch) -> list:
+    """The step each ensemble resume went on from (None: it started over)."""
+    seen: list = []
+    real = simulate._load_ensemble
+
+    def spy(*args):
+        sim = real(*args)
+        seen.append(None if sim is None else sim.step_index)
+        return sim
+
+    monkeypatch.setattr(simulate, "_load_ensemble", spy)
+    return seen
+
+
+def _metrics(res) -> dict:
+    return {k: v for k, v in res.metrics.items() if k != "wall_time_s"}
+
+
+def _check_equal(folders, singles) -> None:
+    for folder, (single, _) in zip(folders, singles, strict=True):
+        assert run_status(folder)["status"] == "complete"
+        for name in TABLES:
+            assert _same(read_table(folder, name), read_table(single, name)), (folder, name)
+        done = json.loads((folder / "metrics.json").read_text())
+        want = json.loads((single / "metrics.json").read_text())
+        assert done["metrics"] == want["metrics"]
+
+
+def test_an_interrupted_ensemble_says_so_in_every_folder_and_resumes(
+    tmp_path, singles, monkeypatch
+):
+    folders = [tmp_path / f"r{r}" for r in range(3)]
+    with pytest.raises(KeyboardInterrupt):
+        run_replicas(_scenarios(), folders, progress=_interrupt_at(33))
+    for r, folder in enumerate(folders):
+        doc = run_status(folder)
+        assert doc["status"] == "interrupted" and doc["steps_run"] == 33
+        assert folder_state(folder, _scenarios()[r]) == "partial"
+        last = read_table(folder, "timeseries").column("step").to_numpy().max()
+        assert last == 32  # every table written up to the stop, readable
+        assert not (folder / CHECKPOINT).exists()
+    assert (folders[0] / ENSEMBLE_CHECKPOINT).is_file()  # one checkpoint, in the first folder
+    assert not (folders[1] / ENSEMBLE_CHECKPOINT).exists()
+    seen = _spy_loads(monkeypatch)
+    results = run_replicas(_scenarios(), folders, resume=True)
+    assert seen == [33]  # went on from the stop, not from step 0
+    assert not (folders[0] / ENSEMBLE_CHECKPOINT).exists()
+    _check_equal(folders, singles)
+    for res, (_, single) in zip(results, singles, strict=True):
+        assert _metrics(res) == _metrics(single)
+        assert np.array_equal(res.final_positions, single.final_positions)
+
+
+def test_a_resume_of_other_replicas_or_of_one_folder_starts_over(
+    tmp_path, singles, monkeypatch
+):
+    folders = [tmp_path / f"r{r}" for r in range(3)]
+    with pytest.raises(KeyboardInterrupt):
+        run_replicas(_scenarios(), folders, progress=_interrupt_at(20))
+    # two of the three: not the ensemble that was saved, so both start over
+    seen = _spy_loads(monkeypatch)
+    run_replicas(_scenarios(2), folders[:2], resume=True)
+    assert seen == [None]
+    _check_equal(folders[:2], singles[:2])
+    # the third alone, as a single run: its folder has no checkpoint of its own
+    res = run(_scenarios()[2], folders[2], resume=True)
+    assert res.status == "complete"
+    _check_equal(folders[2:], singles[2:])
+
+
+def test_a_failed_ensemble_marks_every_folder_failed(tmp_path):
+    folders = [tmp_path / f"r{r}" for r in range(2)]
+    with pytest.raises(RuntimeError, match="motor 3 on fire"):
+        run_replicas(_scenarios(2), folders, controller=_Crash)
+    for folder in folders:
+        doc = run_status(folder)
+        assert doc["status"] == "failed" and "motor 3 on fire" in doc["error"]
+        assert doc["steps_run"] == 20
+
+
+def test_run_replicas_refuses_bad_folders(tmp_path):
+    with pytest.raises(ParamsError, match="the same run folder"):
+        run_replicas(_scenarios(2), [tmp_path / "a", tmp_path / "b" / ".." / "a"])
+    run(load_scenario("evasion", [*SMALL, "seed=9"]), tmp_path / "other")
+    with pytest.raises(ParamsError, match="holds no run of this scenario to resume"):
+        run_replicas(_scenarios(2), [tmp_path / "a", tmp_path / "other"], resume=True)
+    assert run_status(tmp_path / "other")["status"] == "complete"  # left as it was
+    held = tmp_path / "held"
+    code = (
+        "import sys, time; from shoal.sim.runs import hold_folder\n"
+        "with hold_folder(sys.argv[1]):\n    print('held', flush=True); time.sleep(60)"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code, str(held)], stdout=subprocess.PIPE)
+    try:
+        assert proc.stdout.readline().strip() == b"held"
+        with pytest.raises(FolderBusy):  # another process writes it: nothing runs
+            run_replicas(_scenarios(2), [tmp_path / "c", held])
+    finally:
+        proc.kill()
+        proc.wait()
+    assert not (tmp_path / "c" / "metrics.json").exists()
+
+
+def test_a_sweep_stopped_inside_an_ensemble_goes_on_from_its_checkpoint(tmp_path, monkeypatch):
+    from shoal.studies.sweeps import SweepSpec, sweep
+
+    spec = SweepSpec.model_validate({
+        "name": "cut", "scenario": "evasion", "set": SMALL, "record": True, "seeds": 3, "chunk": 3,
+    })  # fmt: skip
+    real_step = simulate.Simulation.step
+
+    def cut(self):
+        if self.replicas == 3 and self.step_index == 40:
+            raise KeyboardInterrupt
+        real_step(self)
+
+    monkeypatch.setattr(simulate.Simulation, "step", cut)
+    with pytest.raises(KeyboardInterrupt):
+        sweep(spec, tmp_path / "sw", jobs=1)
+    runs = sorted((tmp_path / "sw" / "runs").iterdir())
+    assert [run_status(f)["status"] for f in runs] == ["interrupted"] * 3
+    monkeypatch.setattr(simulate.Simulation, "step", real_step)
+    seen = _spy_loads(monkeypatch)
+    store = sweep(spec, tmp_path / "sw", jobs=1)
+    assert seen == [40]  # the ensemble went on from where it stopped
+    from shoal.studies.sweeps.store import read_runs
+
+    assert store.done() == {0, 1, 2}
+    assert read_runs(tmp_path / "sw").column("status").to_pylist() == ["complete"] * 3
+    for seed, folder in enumerate(runs):
+        single = run(load_scenario("evasion", [*SMALL, f"seed={seed}"]), tmp_path / f"s{seed}")
+        assert single.status == "complete"
+        _check_equal([folder], [(tmp_path / f"s{seed}", single)])
