@@ -9,7 +9,11 @@ process (``--jobs 1``), the ratio of the CPU times (``cpu_ratio``), which moves 
 what else runs on the machine.
 
     python benchmarks/replicas.py [evasion] [intercept] [shock50] [openflock] [forest]
-                                  [--jobs 2] [--sample 3]
+                                  [--jobs 2] [--sample 3] [--record]
+
+``--record`` (one process): every run writes its run folder (a temporary one), the ensemble's
+from the one simulation, as a sweep with ``record: true`` does; ``--runs K`` keeps the first K
+runs of the study.
 
 * ``evasion``: the shipped scenario (waypoints), 1,000 seeds x 60 s;
 * ``intercept``: ``evasion`` chased by ``intercept`` from random directions with 30 % radio
@@ -65,11 +69,21 @@ def _same(a: dict, b: dict) -> bool:
     return all(eq(a[k], b[k]) for k in a if k != "wall_time_s")
 
 
-def measure(name: str, jobs: int, sample: int) -> dict:
+def measure(name: str, jobs: int, sample: int, record: bool = False, runs: int = 0) -> dict:
+    import tempfile
+    from pathlib import Path
+
     from shoal.sim.ensemble import run_ensemble
     from shoal.sim.simulate import run, run_replicas
 
-    scenarios = _study(name)
+    scenarios = _study(name)[: runs or None]
+    if record and jobs != 1:
+        raise SystemExit("--record measures one process: --jobs 1")
+    tmp = Path(tempfile.mkdtemp(prefix="shoal-replicas-")) if record else None
+
+    def folder(kind: str, k: int) -> Path | None:
+        return None if tmp is None else tmp / f"{kind}-{k}"
+
     warm = scenarios[0].model_copy(update={"duration": 0.3})
     run(warm)  # load the kernels: a first compile is no one's cost
     run_replicas([warm, warm.model_copy(update={"seed": 1})])
@@ -77,16 +91,22 @@ def measure(name: str, jobs: int, sample: int) -> dict:
     if jobs > 1:
         got = run_ensemble(scenarios, jobs=jobs)
     else:
-        got = [r.metrics for r in run_replicas(scenarios)]
+        outs = [folder("replica", k) for k in range(len(scenarios))]
+        got = [r.metrics for r in run_replicas(scenarios, outs)]
     ensemble, ensemble_cpu = time.perf_counter() - start, time.process_time() - cpu
     start, cpu = time.perf_counter(), time.process_time()
     for k in range(sample):
-        if not _same(run(scenarios[k]).metrics, got[k]):
+        if not _same(run(scenarios[k], folder("single", k)).metrics, got[k]):
             raise SystemExit(f"{name}: run {k} differs from its replica")
     single = (time.perf_counter() - start) / sample
     single_cpu = (time.process_time() - cpu) / sample
+    if tmp is not None:
+        import shutil
+
+        shutil.rmtree(tmp, ignore_errors=True)
     out = {
-        "study": name, "runs": len(scenarios), "jobs": jobs, "ensemble_s": round(ensemble, 2),
+        "study": name, "runs": len(scenarios), "jobs": jobs, "record": record,
+        "ensemble_s": round(ensemble, 2),
         "single_s_per_run": round(single, 3), "loop_s": round(single * len(scenarios), 1),
         "ratio": round(single * len(scenarios) / ensemble, 1),
     }  # fmt: skip
@@ -100,12 +120,14 @@ def main() -> None:
     parser.add_argument("studies", nargs="*", default=["evasion", "intercept"])
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--sample", type=int, default=3)
+    parser.add_argument("--record", action="store_true", help="every run writes its run folder")
+    parser.add_argument("--runs", type=int, default=0, help="the first K runs of each study")
     args = parser.parse_args()
     from shoal.jit import set_threads
 
     set_threads(1)
     for name in args.studies:
-        print(json.dumps(measure(name, args.jobs, args.sample)), flush=True)
+        print(json.dumps(measure(name, args.jobs, args.sample, args.record, args.runs)), flush=True)
 
 
 if __name__ == "__main__":

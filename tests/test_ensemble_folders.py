@@ -167,3 +167,26 @@ def test_a_sweep_stopped_inside_an_ensemble_goes_on_from_its_checkpoint(tmp_path
         single = run(load_scenario("evasion", [*SMALL, f"seed={seed}"]), tmp_path / f"s{seed}")
         assert single.status == "complete"
         _check_equal([folder], [(tmp_path / f"s{seed}", single)])
+
+
+@pytest.mark.parametrize(
+    "name, over",
+    [
+        ("evasion", ["duration=25"]),  # detections, alarms, all-clears
+        ("evasion", ["duration=25", "record.events=[detect,mode,deliver]", "record.every=3"]),
+        ("hostile-neighbour", ["duration=15"]),
+    ],
+)
+def test_replicas_recorded_together_write_their_single_runs_tables(name, over, tmp_path):
+    scenarios = [load_scenario(name, [*over, f"seed={s}"]) for s in range(3)]
+    folders = [tmp_path / f"r{r}" for r in range(3)]
+    run_replicas(scenarios, folders)
+    kinds = set()
+    for r, sc in enumerate(scenarios):
+        single = tmp_path / f"s{r}"
+        run(sc, single)
+        _check_equal([folders[r]], [(single, None)])
+        assert (folders[r] / "progress.json").read_text() == (single / "progress.json").read_text()
+        kinds |= set(read_table(single, "events").column("kind").to_pylist())
+    want = {"detect", "mode", "deliver"} if "evasion" in name else {"deliver", "send"}
+    assert want <= kinds  # the runs hold the events they are meant to check

@@ -439,36 +439,15 @@ class Recorder:
             rows.append(metric.update(rec))
         if not self.writers:
             return
+        n, m = len(rec.positions), len(rec.interferer_positions)
         if rec.step % self.every == 0:
-            self._states(
-                "agents", "agent", rec.time, rec.step, rec.positions, rec.velocities,
-                mode=rec.modes,
-            )  # fmt: skip
-            self._states(
-                "interferers", "interferer", rec.time, rec.step, rec.interferer_positions,
-                rec.interferer_velocities,
-            )  # fmt: skip
+            _state_rows([self], n, m, rec)
         if "events" in self.writers:
-            self._events(rec)
+            _event_rows([self], n, m, rec)
         if "shared" in self.writers:
             self._shared(rec)
         if self.due():  # here, not in the caller: whoever steps a simulation keeps memory flat
             self.flush()
-
-    def _states(self, table: str, id_col: str, t: float, k: int, pos, vel, **extra) -> None:
-        n = len(pos)
-        self.writers[table].append(
-            time=np.full(n, t),
-            step=np.full(n, k),
-            **{id_col: np.arange(n)},
-            x=pos[:, 0],
-            y=pos[:, 1],
-            z=pos[:, 2],
-            vx=vel[:, 0],
-            vy=vel[:, 1],
-            vz=vel[:, 2],
-            **extra,
-        )
 
     def _shared(self, rec: StepRecord) -> None:
         sent = rec.decision.messages
@@ -483,66 +462,11 @@ class Recorder:
                 x=sent.info[rows, 0], y=sent.info[rows, 1], z=sent.info[rows, 2],
             )  # fmt: skip
 
-    def _events(self, rec: StepRecord) -> None:
-        groups: list[tuple[str | NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]] = []
-
-        kinds = self.kinds
-
-        def add(kind, agent, other, origin, ts, present) -> None:
-            if kinds is not None:
-                if isinstance(kind, str):
-                    if kind not in kinds:
-                        return
-                else:  # the protocol's events: one kind per row
-                    keep = np.isin(kind, list(kinds))
-                    kind, agent, other = kind[keep], agent[keep], other[keep]
-                    origin, ts, present = origin[keep], ts[keep], present[keep]
-            if len(agent):
-                groups.append((kind, agent, other, origin, ts, present))
-
-        def full(value: float | int | bool, like: NDArray, dtype: Any = None) -> NDArray:
-            return np.full(len(like), value, dtype=dtype)
-
-        modes, old = rec.modes, rec.old_modes
-        changed = np.flatnonzero(modes != old)
-        add("mode", changed, modes[changed], old[changed], full(math.nan, changed),
-            full(False, changed))  # fmt: skip
-        obs = rec.observations
-        now = np.zeros_like(self.detected)
-        if len(obs.interferer_rel):
-            close = np.linalg.norm(obs.interferer_rel, axis=1) < self.d_e1
-            now[obs.interferer_owner[close], obs.interferer_id[close]] = True
-        a, r = np.nonzero(now & ~self.detected)
-        add("detect", a, r, full(-1, a), full(math.nan, a), full(True, a))
-        a, r = np.nonzero(~now & self.detected)
-        add("lose", a, r, full(-1, a), full(math.nan, a), full(False, a))
-        self.detected = now
-
-        sent = rec.decision.messages
-        add("send", sent.sender, full(-1, sent.sender), sent.origin, sent.timestamp, sent.present)
-        pe = rec.decision.events
-        none = full(-1, pe.agent)
-        add(pe.kinds(), pe.agent, none, pe.origin, pe.timestamp, full(False, pe.agent))
-        if kinds is None or "deliver" in kinds:  # the largest group at large N
-            got = rec.inbox.messages
-            add("deliver", rec.inbox.receivers(), got.sender, got.origin, got.timestamp,
-                got.present)  # fmt: skip
-        if not groups:
-            return
-        kind = np.concatenate(
-            [g[0] if isinstance(g[0], np.ndarray) else full(g[0], g[1], object) for g in groups]
-        )
-        n = len(kind)
-        self.writers["events"].append(
-            time=np.full(n, rec.time),
-            step=np.full(n, rec.step),
-            kind=kind,
-            agent=np.concatenate([g[1] for g in groups]),
-            other=np.concatenate([g[2] for g in groups]),
-            origin=np.concatenate([g[3] for g in groups]),
-            timestamp=np.concatenate([g[4] for g in groups]).astype(float),
-            present=np.concatenate([g[5] for g in groups]).astype(bool),
-        )
+    @property
+    def tables_batchable(self) -> bool:
+        """Whether :func:`record_replicas` records a step of this replica as :meth:`add`
+        would: no plug-in metric and no ``shared`` table (those read the whole record)."""
+        return not self.plugins and "shared" not in self.writers
 
     def timeseries(self, start: int = 0) -> dict[str, NDArray[Any]]:
         """Every per-step series (from recorded step ``start`` on): the built-in ones, then
@@ -633,3 +557,145 @@ class Recorder:
             raise ParamsError(
                 f"{problem}: the checkpoint cannot restore it; run again with --force"
             )
+
+
+def _local_ids(ids: NDArray, rep: NDArray, n: int, replicas: int) -> NDArray:
+    """Global agent ids (negative: none; ``>= replicas * n``: a hostile transmitter's) as
+    each row's replica ``rep`` numbers them (``shoal.sim.replicas.Layout.to_local`` row by
+    row)."""
+    ids = np.asarray(ids, dtype=np.int64)
+    out = ids - rep * n
+    neg, far = ids < 0, ids >= replicas * n
+    out[neg] = ids[neg]
+    out[far] = ids[far] - (replicas - 1) * n
+    return out
+
+
+def record_replicas(recorders: list[Recorder], n: int, m: int, rec: StepRecord) -> None:
+    """Record one step of R replicas from the ensemble's arrays (``rec`` holds every
+    replica's rows: replica r owns agents ``r * n`` to ``r * n + n - 1`` and interferers
+    ``r * m`` to ``r * m + m - 1``), each replica's recorder getting exactly what
+    :meth:`Recorder.add` of its own single run's record would: its metrics, its table rows
+    in the same order, its chunks at the same steps. Every recorder must be
+    :attr:`~Recorder.tables_batchable`. The tables' rows are cut from the whole arrays in one
+    pass per kind instead of a record per replica."""
+    for r, recorder in enumerate(recorders):
+        a, q = slice(r * n, (r + 1) * n), slice(r * m, (r + 1) * m)
+        recorder.add_metrics(
+            rec.step, rec.time, rec.positions[a], rec.velocities[a], rec.modes[a],
+            rec.interferer_positions[q], bool(rec.reacting[r]),
+        )  # fmt: skip
+    writing = [rc for rc in recorders if rc.writers]
+    if writing:
+        first = writing[0]
+        if rec.step % first.every == 0:
+            _state_rows(recorders, n, m, rec)
+        if "events" in first.writers:
+            _event_rows(recorders, n, m, rec)
+    for recorder in writing:
+        if recorder.due():
+            recorder.flush()
+
+
+def _state_rows(recorders: list[Recorder], n: int, m: int, rec: StepRecord) -> None:
+    """One step's rows of ``agents`` and ``interferers`` for each recorder (as
+    :func:`_event_rows`)."""
+    pos, vel, ipos, ivel = rec.positions, rec.velocities, rec.interferer_positions, (
+        rec.interferer_velocities
+    )
+    for table, id_col, size, p, v in (
+        ("agents", "agent", n, pos, vel), ("interferers", "interferer", m, ipos, ivel),
+    ):  # fmt: skip
+        if size == 0:
+            continue
+        every_time = np.full(len(p), rec.time)
+        every_step = np.full(len(p), rec.step)
+        ids = np.arange(size)
+        for r, recorder in enumerate(recorders):
+            if not recorder.writers:
+                continue
+            s = slice(r * size, (r + 1) * size)
+            extra = {"mode": rec.modes[s]} if table == "agents" else {}
+            recorder.writers[table].append(
+                time=every_time[s], step=every_step[s], **{id_col: ids},
+                x=p[s, 0], y=p[s, 1], z=p[s, 2], vx=v[s, 0], vy=v[s, 1], vz=v[s, 2], **extra,
+            )  # fmt: skip
+
+
+def _event_rows(recorders: list[Recorder], n: int, m: int, rec: StepRecord) -> None:
+    """One step's rows of ``events`` for each recorder (replica r: agents ``r * n`` on, as
+    :func:`record_replicas`; a single run is R = 1): each kind's rows over every replica
+    (replica by replica, in each replica's own order), then cut by replica keeping the
+    kinds' order (mode changes, detections, losses, sends, the protocol's events,
+    deliveries)."""
+    reps = len(recorders)
+    kinds = recorders[0].kinds
+    groups: list[tuple[Any, ...]] = []  # (kind, replica, agent, other, origin, ts, present)
+
+    def add(kind, rep, agent, other, origin, ts, present) -> None:
+        if kinds is not None:
+            if isinstance(kind, str):
+                if kind not in kinds:
+                    return
+            else:
+                keep = np.isin(kind, list(kinds))
+                kind, rep, agent, other = kind[keep], rep[keep], agent[keep], other[keep]
+                origin, ts, present = origin[keep], ts[keep], present[keep]
+        if len(agent):
+            if isinstance(kind, str):
+                kind = np.full(len(agent), kind, dtype=object)
+            groups.append((kind, rep, agent, other, origin, ts, present))
+
+    def full(value: float | int | bool, like: NDArray, dtype: Any = None) -> NDArray:
+        return np.full(len(like), value, dtype=dtype)
+
+    modes, old = rec.modes, rec.old_modes
+    changed = np.flatnonzero(modes != old)
+    rep = changed // n
+    add("mode", rep, changed - rep * n, modes[changed], old[changed], full(math.nan, changed),
+        full(False, changed))  # fmt: skip
+    obs = rec.observations
+    detected = np.concatenate([rc.detected for rc in recorders])
+    now = np.zeros_like(detected)
+    if len(obs.interferer_rel):
+        close = np.linalg.norm(obs.interferer_rel, axis=1) < recorders[0].d_e1
+        owner = obs.interferer_owner[close]
+        now[owner, obs.interferer_id[close] - (owner // n) * m] = True
+    for kind, new in (("detect", now & ~detected), ("lose", ~now & detected)):
+        a, i = np.nonzero(new)
+        rep = a // n
+        add(kind, rep, a - rep * n, i, full(-1, a), full(math.nan, a), full(kind == "detect", a))
+    for r, recorder in enumerate(recorders):
+        recorder.detected = now[r * n : (r + 1) * n]
+
+    sent = rec.decision.messages
+    rep = sent.sender // n
+    add("send", rep, sent.sender - rep * n, full(-1, sent.sender),
+        _local_ids(sent.origin, rep, n, reps), sent.timestamp, sent.present)  # fmt: skip
+    pe = rec.decision.events
+    rep = pe.agent // n
+    add(pe.kinds(), rep, pe.agent - rep * n, full(-1, pe.agent),
+        _local_ids(pe.origin, rep, n, reps), pe.timestamp, full(False, pe.agent))  # fmt: skip
+    if kinds is None or "deliver" in kinds:
+        got = rec.inbox.messages
+        receiver = rec.inbox.receivers()
+        rep = receiver // n
+        add("deliver", rep, receiver - rep * n, _local_ids(got.sender, rep, n, reps),
+            _local_ids(got.origin, rep, n, reps), got.timestamp, got.present)  # fmt: skip
+    if not groups:
+        return
+    cols = [np.concatenate([g[k] for g in groups]) for k in range(7)]
+    kind, rep, agent, other, origin, ts, present = cols
+    order = np.argsort(rep, kind="stable")
+    cuts = np.searchsorted(rep[order], np.arange(reps + 1))
+    ts, present = ts.astype(float), present.astype(bool)
+    for r, recorder in enumerate(recorders):
+        rows = order[cuts[r] : cuts[r + 1]]
+        if not len(rows) or not recorder.writers:
+            continue
+        k = len(rows)
+        recorder.writers["events"].append(
+            time=np.full(k, rec.time), step=np.full(k, rec.step), kind=kind[rows],
+            agent=agent[rows], other=other[rows], origin=origin[rows], timestamp=ts[rows],
+            present=present[rows],
+        )  # fmt: skip

@@ -67,7 +67,7 @@ from shoal.onboard.params import ParamsError, SwarmParams
 from shoal.sim.engines import BatchOnboard, ControllerFactory, PerAgentOnboard
 from shoal.sim.ensemble_kernels import replica_min_norm
 from shoal.sim.metrics.core import ObstacleContacts
-from shoal.sim.recording import Recorder, StepRecord, write_atomic
+from shoal.sim.recording import Recorder, StepRecord, record_replicas, write_atomic
 from shoal.sim.replicas import (
     VECTOR_AGENTS,
     Layout,
@@ -801,7 +801,7 @@ class Simulation:
 
     def step(self) -> StepRecord | list[StepRecord]:
         """Advance one control step through every phase; return the step's record (R = 1),
-        or each replica's (none when the replicas are measured together)."""
+        or each replica's (none when the replicas are measured or recorded together)."""
         tuner = self.thread_tuner
         if tuner is None:
             return self.finish_step(*self.begin_step())
@@ -865,6 +865,16 @@ class Simulation:
             )  # fmt: skip
             self.recorders[0].add(record)
             return record
+        if all(rec.tables_batchable for rec in self.recorders):
+            # every replica's tables cut from the whole arrays (as each record would give)
+            whole = StepRecord(
+                time=self.time, step=self.step_index, positions=pos, velocities=vel,
+                modes=decision.modes, old_modes=self.modes, interferer_positions=ipos,
+                interferer_velocities=ivel, reacting=reacting, observations=obs,
+                inbox=inbox, decision=decision,
+            )  # fmt: skip
+            record_replicas(self.recorders, lay.n, lay.m, whole)
+            return []
         parts = list(zip(
             lay.split_observations(obs), lay.split_inbox(inbox), lay.split_decision(decision),
             strict=True,
@@ -983,23 +993,22 @@ def _write_json(path: Path, doc: dict[str, Any]) -> None:
     write_atomic(path, (json.dumps(doc, indent=2) + "\n").encode())
 
 
-def _checkpoint(out: Path, sim: Simulation, name: str = "") -> str | None:
+def _checkpoint(out: Path, sim: Simulation, yamls: list[str]) -> str | None:
     """Save ``sim`` (the whole simulation, recorders included) to resume from: a single run's
-    into ``out / CHECKPOINT``, an ensemble's (``name`` :data:`ENSEMBLE_CHECKPOINT`) into its
-    first replica folder, with every replica's scenario and folder; the reason when it cannot
-    be saved (e.g. a user controller that pickle cannot store), else None."""
+    into ``out / CHECKPOINT``, an ensemble's into ``out /`` :data:`ENSEMBLE_CHECKPOINT` (its
+    first replica folder), with every replica's scenario (``yamls``, as ``to_yaml`` gives
+    them) and folder; the reason when it cannot be saved (e.g. a user controller that pickle
+    cannot store), else None."""
     doc: dict[str, Any] = {"shoal_version": __version__, "sim": sim}
     if sim.replicas == 1:
-        doc["scenario"] = sim.scenario.to_yaml()
+        doc["scenario"], name = yamls[0], CHECKPOINT
     else:
-        doc["scenarios"] = [s.to_yaml() for s in sim.scenarios]
+        doc["scenarios"], name = yamls, ENSEMBLE_CHECKPOINT
         doc["folders"] = [None if r.out_dir is None else str(r.out_dir) for r in sim.recorders]
     try:
         # streamed into the file: the arrays' bytes are not copied into one buffer first
         # (that copy was as large as the whole simulation's state)
-        write_atomic(
-            out / (name or CHECKPOINT), lambda fh: pickle.dump(doc, fh, pickle.HIGHEST_PROTOCOL)
-        )
+        write_atomic(out / name, lambda fh: pickle.dump(doc, fh, pickle.HIGHEST_PROTOCOL))
     except (pickle.PicklingError, TypeError, AttributeError) as err:
         return f"{type(err).__name__}: {err}"
     return None
@@ -1053,18 +1062,17 @@ def load_checkpoint(out_dir: str | Path, scenario: Scenario) -> Simulation:
     return sim
 
 
-def _load_ensemble(
-    host: Path, scenarios: list[Scenario], outs: list[Path | None]
-) -> Simulation | None:
+def _load_ensemble(host: Path, yamls: list[str], outs: list[Path | None]) -> Simulation | None:
     """The ensemble saved in ``host`` (its first replica folder) when it is one of exactly
-    these replicas in these folders, its recorders truncated to the checkpoint's step; else
+    these replicas (``yamls``: their scenarios' ``to_yaml``) in these folders, its recorders
+    truncated to the checkpoint's step; else
     None (the replicas start over)."""
     path = host / ENSEMBLE_CHECKPOINT
     if not path.is_file():
         return None
     doc = _read_checkpoint(path)
     folders = [None if o is None else str(o) for o in outs]
-    if doc.get("scenarios") != [s.to_yaml() for s in scenarios] or doc.get("folders") != folders:
+    if doc.get("scenarios") != yamls or doc.get("folders") != folders:
         return None
     sim: Simulation = doc["sim"]
     for recorder, out in zip(sim.recorders, outs, strict=True):
@@ -1154,6 +1162,7 @@ def _drive(
     folders = [(r, o) for r, o in enumerate(outs) if o is not None]
     host = folders[0][1] if folders else None  # where the checkpoint goes
     name = CHECKPOINT if reps == 1 else ENSEMBLE_CHECKPOINT
+    yamls = [sc.to_yaml() for sc in scenarios] if folders else []  # once: it takes a while
     sim: Simulation | None = None
     status, error, resumed_at = "complete", None, None
     checkpoint_error: str | None = None
@@ -1170,8 +1179,8 @@ def _drive(
                             sim = load_checkpoint(host, scenario)
                     else:
                         for r, out in folders:
-                            _resumable(out, scenarios[r])
-                        sim = _load_ensemble(host, scenarios, outs)
+                            _resumable(out, yamls[r])
+                        sim = _load_ensemble(host, yamls, outs)
                         if sim is None:  # none, or of other replicas: every one starts over
                             for _, out in folders:
                                 _clear(out)
@@ -1181,8 +1190,7 @@ def _drive(
                         out.mkdir(parents=True, exist_ok=True)
                         write_atomic(
                             out / "scenario.yaml",
-                            (f"# resolved by shoal {__version__}\n"
-                             + scenarios[r].to_yaml()).encode(),
+                            f"# resolved by shoal {__version__}\n{yamls[r]}".encode(),
                         )  # fmt: skip
                     doc = {
                         "status": "running", "shoal_version": __version__,
@@ -1217,7 +1225,7 @@ def _drive(
                             checkpoint_error is None
                             and wall - saved >= scenario.record.checkpoint_seconds
                         ):
-                            checkpoint_error = _checkpoint(host, sim, name)
+                            checkpoint_error = _checkpoint(host, sim, yamls)
                             saved = wall
                     if progress is not None:
                         progress(k + 1, steps)
@@ -1238,7 +1246,7 @@ def _drive(
                 ]  # fmt: skip  (a refused start leaves the folders alone)
                 if prepared and host is not None and sim is not None:
                     if status == "interrupted" and checkpoint_error is None:
-                        _checkpoint(host, sim, name)  # between two steps: resume exactly here
+                        _checkpoint(host, sim, yamls)  # between two steps: resume exactly here
                     elif status == "complete":
                         (host / name).unlink(missing_ok=True)
             if phase_seconds is not None and sim is not None:
@@ -1259,14 +1267,14 @@ def _clear(out: Path) -> None:
     clear_folder(out)
 
 
-def _resumable(out: Path, scenario: Scenario) -> bool:
-    """Whether ``out`` holds a run of ``scenario`` (False: nothing yet); a folder of anything
-    else is refused."""
+def _resumable(out: Path, yaml: str) -> bool:
+    """Whether ``out`` holds a run of the scenario whose ``to_yaml`` is ``yaml`` (False:
+    nothing yet); a folder of anything else is refused."""
     from shoal.sim.runs import LOCK, scenario_body
 
     if not out.exists() or not any(e.name != LOCK for e in out.iterdir()):
         return False
-    if scenario_body(out) != scenario.to_yaml():
+    if scenario_body(out) != yaml:
         raise ParamsError(f"{out}: holds no run of this scenario to resume")
     return True
 
@@ -1277,7 +1285,7 @@ def _restart(out: Path, scenario: Scenario) -> bool:
     its tables are then emptied. The folder must hold this scenario or nothing."""
     if (out / CHECKPOINT).exists() or (out / CHECKPOINT).is_symlink():
         return False
-    if _resumable(out, scenario):
+    if _resumable(out, scenario.to_yaml()):
         _clear(out)
     return True
 
