@@ -190,3 +190,19 @@ def test_replicas_recorded_together_write_their_single_runs_tables(name, over, t
         kinds |= set(read_table(single, "events").column("kind").to_pylist())
     want = {"detect", "mode", "deliver"} if "evasion" in name else {"deliver", "send"}
     assert want <= kinds  # the runs hold the events they are meant to check
+
+
+def test_many_folders_raise_the_open_file_limit_or_are_refused_first(tmp_path, monkeypatch):
+    import resource
+
+    calls = []
+    monkeypatch.setattr(resource, "getrlimit", lambda what: (100, 10_000))
+    monkeypatch.setattr(resource, "setrlimit", lambda what, lim: calls.append(lim))
+    simulate._room_for_files(3)
+    assert calls == [(3 + 256, 10_000)]  # the soft limit raised towards the hard one
+    monkeypatch.setattr(resource, "getrlimit", lambda what: (100, 100))
+    scenarios = [load_scenario("evasion", [*SMALL, f"seed={s}"]) for s in range(40)]
+    folders = [tmp_path / f"r{r}" for r in range(40)]
+    with pytest.raises(ParamsError, match=r"40 run folders need as many open files.*at most 100"):
+        run_replicas(scenarios, folders)
+    assert not any(f.exists() for f in folders)  # refused before any folder was touched

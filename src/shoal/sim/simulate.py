@@ -1169,6 +1169,7 @@ def _drive(
     stop = _Stop()
     prepared = False  # metrics.json says running: the end must say how it ended
     with ExitStack() as locks, _sigterm_interrupts():
+        _room_for_files(len(folders))
         for _, out in folders:
             locks.enter_context(_hold_folder(out))
         try:
@@ -1253,6 +1254,28 @@ def _drive(
                 for key, v in sim.phase_seconds.items():
                     phase_seconds[key] = phase_seconds.get(key, 0.0) + v
     return results
+
+
+def _room_for_files(locks: int) -> None:
+    """Raise this process's soft limit of open files (up to its hard limit) so that
+    ``locks`` folder locks, one open file each for the whole run, leave room for the rest
+    (a soft limit of 1,024 is common). Raises ``ParamsError`` before any folder is touched
+    where the hard limit leaves too little room."""
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not on POSIX
+        return
+    want = locks + 256
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft == resource.RLIM_INFINITY or soft >= want:
+        return
+    top = want if hard == resource.RLIM_INFINITY else min(want, hard)
+    if top < locks + 64:
+        raise ParamsError(
+            f"{locks} run folders need as many open files, and this process may open at most "
+            f"{hard} (ulimit -n): run fewer replicas with folders at once"
+        )
+    resource.setrlimit(resource.RLIMIT_NOFILE, (top, hard))
 
 
 def _hold_folder(out: Path):
