@@ -206,3 +206,51 @@ def test_many_folders_raise_the_open_file_limit_or_are_refused_first(tmp_path, m
     with pytest.raises(ParamsError, match=r"40 run folders need as many open files.*at most 100"):
         run_replicas(scenarios, folders)
     assert not any(f.exists() for f in folders)  # refused before any folder was touched
+
+
+def test_a_stop_while_the_folders_were_prepared_leaves_them_resumable(tmp_path, singles):
+    folders = [tmp_path / f"r{r}" for r in range(3)]
+    folders[1].mkdir()
+    (folders[1] / ".scenario.yaml.tmp").write_text("cut short")  # a kill inside write_atomic
+    run_replicas(_scenarios(), folders, resume=True)
+    _check_equal(folders, singles)
+
+
+def test_a_folder_that_cannot_be_prepared_fails_the_ones_before_it(tmp_path):
+    folders = [tmp_path / x for x in "abc"]
+    (folders[1] / "metrics.json").mkdir(parents=True)  # b's status cannot be written
+    with pytest.raises(OSError):
+        run_replicas(_scenarios(), folders)
+    doc = run_status(folders[0])
+    assert doc["status"] == "failed" and doc["steps_run"] == 0
+    assert not folders[2].exists() or not (folders[2] / "metrics.json").exists()
+
+
+def test_a_full_disk_at_one_replicas_close_still_ends_the_others(tmp_path, monkeypatch):
+    from shoal.sim import recording
+
+    real_close, calls = recording.Recorder.close, []
+
+    def close(self):
+        calls.append(1)
+        if len(calls) == 1:
+            raise OSError(28, "No space left on device")
+        return real_close(self)
+
+    monkeypatch.setattr(recording.Recorder, "close", close)
+    folders = [tmp_path / x for x in "abc"]
+    with pytest.raises(OSError, match="No space left"):
+        run_replicas(_scenarios(), folders)
+    statuses = [run_status(f)["status"] for f in folders]
+    assert statuses == ["failed", "complete", "complete"]
+
+
+def test_a_damaged_ensemble_checkpoint_starts_the_replicas_over(tmp_path, singles, monkeypatch):
+    folders = [tmp_path / f"r{r}" for r in range(3)]
+    with pytest.raises(KeyboardInterrupt):
+        run_replicas(_scenarios(), folders, progress=_interrupt_at(30))
+    (folders[0] / ENSEMBLE_CHECKPOINT).write_bytes(b"not a pickle")
+    seen = _spy_loads(monkeypatch)
+    run_replicas(_scenarios(), folders, resume=True)
+    assert seen == [None]
+    _check_equal(folders, singles)

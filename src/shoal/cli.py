@@ -299,7 +299,7 @@ def run_cmd(
     other results is refused unless --force (which empties it first).
     """
     from shoal.sim.scenario import load_scenario
-    from shoal.sim.simulate import run
+    from shoal.sim.simulate import CHECKPOINT, run
 
     _set_threads(threads)
     factory = _load_controller(controller) if controller is not None else None
@@ -368,10 +368,11 @@ def run_cmd(
             if "steps_run" in doc
             else ""
         )
-        _fail(
-            f"--out {folder}: holds {what}{done}; add --resume to go on from its checkpoint, "
-            "or --force to start over"
-        )
+        if (folder / CHECKPOINT).is_file():
+            how = "add --resume to go on from its checkpoint, or --force to start over"
+        else:  # stopped before its first checkpoint, or a replica of an ensemble
+            how = "it holds no checkpoint of its own: add --resume or --force to start over"
+        _fail(f"--out {folder}: holds {what}{done}; {how}")
     if state == "other" and not force:
         _fail(
             f"--out {folder}: holds the results of another scenario or seed; choose another "

@@ -1063,22 +1063,29 @@ def load_checkpoint(out_dir: str | Path, scenario: Scenario) -> Simulation:
 
 
 def _load_ensemble(host: Path, yamls: list[str], outs: list[Path | None]) -> Simulation | None:
-    """The ensemble saved in ``host`` (its first replica folder) when it is one of exactly
-    these replicas (``yamls``: their scenarios' ``to_yaml``) in these folders, its recorders
-    truncated to the checkpoint's step; else
-    None (the replicas start over)."""
+    """The ensemble saved in ``host`` (its first replica folder) when it is a readable
+    checkpoint of this shoal, of exactly these replicas (``yamls``: their scenarios'
+    ``to_yaml``) in these folders, and every part before its step is whole; its recorders
+    truncated to that step. Else None: the replicas start over (their folders are emptied),
+    which gives the same folders."""
     path = host / ENSEMBLE_CHECKPOINT
     if not path.is_file():
         return None
-    doc = _read_checkpoint(path)
+    try:
+        doc = _read_checkpoint(path)
+    except ParamsError:  # damaged, or of another shoal: the replicas start over
+        return None
     folders = [None if o is None else str(o) for o in outs]
     if doc.get("scenarios") != yamls or doc.get("folders") != folders:
         return None
     sim: Simulation = doc["sim"]
-    for recorder, out in zip(sim.recorders, outs, strict=True):
-        if out is not None:
-            recorder.relocate(out)
-            recorder.truncate_to_disk()
+    try:
+        for recorder, out in zip(sim.recorders, outs, strict=True):
+            if out is not None:
+                recorder.relocate(out)
+                recorder.truncate_to_disk()
+    except ParamsError:  # a folder changed since: a part missing or damaged
+        return None
     return sim
 
 
@@ -1167,13 +1174,13 @@ def _drive(
     status, error, resumed_at = "complete", None, None
     checkpoint_error: str | None = None
     stop = _Stop()
-    prepared = False  # metrics.json says running: the end must say how it ended
+    ready: set[int] = set()  # folders whose metrics.json says running: the end says how
     with ExitStack() as locks, _sigterm_interrupts():
         _room_for_files(len(folders))
         for _, out in folders:
             locks.enter_context(_hold_folder(out))
         try:
-            with stop:  # the folders are prepared whole or not at all
+            with stop:  # a signal waits while the folders are prepared
                 if resume and host is not None:
                     if reps == 1:
                         if not _restart(host, scenario):
@@ -1202,7 +1209,7 @@ def _drive(
                     if reps > 1:
                         doc["replica"] = {"index": r, "of": reps}
                     _write_json(out / "metrics.json", doc)
-                prepared = True
+                    ready.add(r)
             stop.check()
             if sim is None:  # signals act at once here: a settle phase may take a while
                 events = any(bool(scenarios[r].record.events) for r, _ in folders)
@@ -1240,12 +1247,18 @@ def _drive(
         finally:
             with _Stop():  # a second signal waits for the final write
                 wall = None if reps == 1 else (_time.perf_counter() - start) / reps
-                results = [
-                    _finish(sc, sim, out if prepared else None, status, error, start,
-                            controller, r, wall)
-                    for r, (sc, out) in enumerate(zip(scenarios, outs, strict=True))
-                ]  # fmt: skip  (a refused start leaves the folders alone)
-                if prepared and host is not None and sim is not None:
+                results, lost = [], None
+                for r, (sc, out) in enumerate(zip(scenarios, outs, strict=True)):
+                    try:  # a folder not prepared (a refused start) is left alone
+                        results.append(_finish(
+                            sc, sim, out if r in ready else None, status, error, start,
+                            controller, r, wall,
+                        ))  # fmt: skip
+                    except OSError as err:  # a full disk: the other replicas still end
+                        lost = lost or err
+                if lost is not None and status == "complete":
+                    raise lost
+                if host is not None and folders[0][0] in ready and sim is not None:
                     if status == "interrupted" and checkpoint_error is None:
                         _checkpoint(host, sim, yamls)  # between two steps: resume exactly here
                     elif status == "complete":
@@ -1295,7 +1308,10 @@ def _resumable(out: Path, yaml: str) -> bool:
     nothing yet); a folder of anything else is refused."""
     from shoal.sim.runs import LOCK, scenario_body
 
-    if not out.exists() or not any(e.name != LOCK for e in out.iterdir()):
+    def kept(name: str) -> bool:  # the lock, and a write a kill cut short, are no run
+        return name != LOCK and not (name.startswith(".") and name.endswith(".tmp"))
+
+    if not out.exists() or not any(kept(e.name) for e in out.iterdir()):
         return False
     if scenario_body(out) != yaml:
         raise ParamsError(f"{out}: holds no run of this scenario to resume")
