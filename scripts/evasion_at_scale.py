@@ -46,6 +46,23 @@ UVDAR = [
     "controller.estimator.process_noise=0.5",
 ]
 
+#: The options of best3 (the scale preset's model) in the study's case.
+BEST3 = [
+    "controller.separation_braking=3.0",
+    "controller.separation_braking_deadband=1.0",
+    "controller.separation_priority=2.0",
+    "controller.priority_first=escape",
+]
+
+#: The barrier filter's settings measured (variants scale-NAME and best3-NAME).
+BARRIER = {
+    "cbf1": ["controller.barrier=1.0"],
+    "cbf1-g4": ["controller.barrier=1.0", "controller.barrier_deadband=1.0",
+                "controller.barrier_gate=4.0"],
+    "cbf1-g4-d15": ["controller.barrier=1.0", "controller.barrier_deadband=1.0",
+                    "controller.barrier_gate=4.0", "controller.barrier_distance=1.5"],
+}
+
 #: Named variants: overrides on top of the common case.
 VARIANTS: dict[str, list[str]] = {
     # --as-shipped: the scenario as it is shipped (its default model preset and sensing) ...
@@ -94,6 +111,14 @@ VARIANTS: dict[str, list[str]] = {
     "scale-aside2-rejoin-normal": [
         "controller.escape_aside=2.0", "controller.rejoin=1.0", "controller.rejoin_normal=true",
     ],
+    # the control-barrier safety filter on the final command (controller.barrier: gamma;
+    # barrier_deadband and barrier_gate against the estimates' noise, barrier_distance D_s),
+    # on the scale preset (with --as-shipped) and on best3 (the study's case)
+    **{
+        f"{base}-{name}": [*opts, *cbf]
+        for base, opts in (("scale", []), ("best3", BEST3))
+        for name, cbf in BARRIER.items()
+    },
     # the paper's model, pinned
     "paper": [
         "controller.separation_aggregation=mean",

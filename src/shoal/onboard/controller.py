@@ -47,7 +47,7 @@ from shoal.onboard.contract import (
     clean_perception,
     own_state_fault,
 )
-from shoal.onboard.equations import escape_level, rejoin_aside, slide_row
+from shoal.onboard.equations import barrier_filter, escape_level, rejoin_aside, slide_row
 from shoal.onboard.estimation import EstimatorParams, NeighborVelocityEstimator
 from shoal.onboard.implicit import ImplicitConfig, ImplicitRules
 from shoal.onboard.params import SeparationParams, SwarmParams
@@ -100,6 +100,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "priority_guard": None,
         "tether": None,
         "escape_aside": None,
+        "barrier": None,
     },
     "scale": {
         "separation_aggregation": "mean",
@@ -118,6 +119,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "priority_guard": None,
         "tether": None,
         "escape_aside": None,
+        "barrier": None,
     },
 }
 
@@ -357,6 +359,51 @@ class ControllerConfig(ConfigModel):
         "agent [-]",
     )  # fmt: skip
 
+    barrier: float | None = Field(
+        None, gt=0, le=1e6,
+        description="the control-barrier safety filter: its gain gamma [s m^-2], the last "
+        "stage of the command (after the acceleration budget and every other term): for each "
+        "neighbour inside r_B, from its relative position and estimated relative velocity, "
+        "the double-integrator barrier h = sqrt(4 a_b (d - D_s)) + (closing rate) of Wang, "
+        "Ames and Egerstedt (2017) must keep dh/dt >= -gamma h^3, each agent taking half; the "
+        "command is changed only where a pair would break it, as little as possible "
+        "(shoal.onboard.equations.barrier_filter); None: off",
+    )  # fmt: skip
+    barrier_distance: float | None = Field(
+        None, gt=0, le=100.0,
+        description="D_s of barrier [m], centre to centre: the distance the filter keeps "
+        "pairs apart; None: the safety distance l",
+    )  # fmt: skip
+    barrier_acceleration: float = Field(
+        2.0, gt=0, le=100.0,
+        description="the largest acceleration the barrier filter commands [m/s^2] (the "
+        "vehicle's bound: 2 m/s^2 for the tracker's defaults), and the braking a_b each "
+        "agent of a pair counts on unless barrier_braking is given",
+    )  # fmt: skip
+    barrier_braking: float | None = Field(
+        None, gt=0, le=100.0,
+        description="the braking a_b [m/s^2] each agent of a pair counts on in the barrier "
+        "h (less than barrier_acceleration: the filter acts earlier); None: "
+        "barrier_acceleration",
+    )  # fmt: skip
+    barrier_deadband: float = Field(
+        0.0, ge=0, le=100.0,
+        description="closing speed that the barrier filter ignores [m/s] (the noise of the "
+        "neighbour velocity estimates): the closing rate in h counts less it, and as none "
+        "up to it; 0: the barrier as published",
+    )  # fmt: skip
+    barrier_gate: float | None = Field(
+        None, gt=0, le=1000.0,
+        description="relative speed [m/s] above which the barrier filter does not trust a "
+        "neighbour's velocity estimate and leaves its row out (more than two vehicles can "
+        "close at: an outlier of the filter); None: every row",
+    )  # fmt: skip
+    barrier_sweeps: int = Field(
+        50, ge=1, le=10_000,
+        description="the cyclic projection sweeps of the barrier filter where more than one "
+        "constraint binds (shoal.onboard.equations.barrier_project) [-]",
+    )  # fmt: skip
+
     @model_validator(mode="before")
     @classmethod
     def _apply_preset(cls, data: Any) -> Any:
@@ -507,6 +554,22 @@ def anticipation_args(cfg: ControllerConfig) -> tuple[float, ...] | None:
         return None
     return (cfg.anticipation, cfg.anticipation_horizon, cfg.anticipation_radius,
             cfg.anticipation_min_time, cfg.anticipation_deadband)  # fmt: skip
+
+
+def barrier_args(
+    cfg: ControllerConfig, safety: float, k_pa: float
+) -> tuple[float, float, float, float, float, int, float, float] | None:
+    """``(k_pa, distance, braking, gamma, bound, sweeps, deadband, gate)`` of the barrier
+    filter, None when it is off (the engines' argument to
+    :func:`shoal.onboard.equations.barrier_filter`; ``gate`` inf for None); ``safety`` the
+    parameters' l, the distance unless ``barrier_distance`` is given."""
+    if cfg.barrier is None:
+        return None
+    distance = safety if cfg.barrier_distance is None else cfg.barrier_distance
+    braking = cfg.barrier_acceleration if cfg.barrier_braking is None else cfg.barrier_braking
+    return (k_pa, distance, braking, cfg.barrier, cfg.barrier_acceleration,
+            cfg.barrier_sweeps, cfg.barrier_deadband,
+            math.inf if cfg.barrier_gate is None else cfg.barrier_gate)  # fmt: skip
 
 
 def static_obstacle_term(
@@ -760,5 +823,16 @@ class SwarmController(Controller):
                 cfg.static_obstacles_braking,
             )  # fmt: skip
             total = total + terms["static_obstacles"]
+        barrier = barrier_args(cfg, p.safety_distance, p.k_pa)
+        if barrier is not None and len(rel):
+            # the safety filter comes last (as the batch engine applies it), on the command
+            k_pa, *rest = barrier
+            filtered = np.array(barrier_filter(
+                *total, np.ascontiguousarray(rel), np.ascontiguousarray(vel - own_vel), 0,
+                len(rel), p.neighbor_radius, k_pa, *rest,
+            ))  # fmt: skip
+            if not np.array_equal(filtered, total):
+                terms["barrier"] = filtered - total
+                total = filtered
         desired = forces.desired_position(own_pos, own_vel, total, self.config.control_period, p)
         return ControllerOutput(desired, mode, tuple(messages), total, terms, tuple(events))

@@ -24,6 +24,9 @@ function                          paper                                        r
 :func:`escape_level`              the escape turned level above the ground        (3 floats)
 :func:`tether_pull`               the pull of a sparse Passive agent back towards (3 floats)
                                   neighbours that recede from it
+:func:`barrier_row`               one neighbour's barrier constraint n . a <= c   (4 floats)
+:func:`barrier_project`           the command projected onto the constraints      (3 floats)
+:func:`barrier_filter`            the safety filter of one agent's command        (3 floats)
 :func:`desired_axis`              eq. desiredPosition, one axis                m
 ================================  ===========================================  ==============
 
@@ -50,6 +53,9 @@ __all__ = [
     "MASS",
     "REJOIN_TIME",
     "TETHER_TIME",
+    "barrier_filter",
+    "barrier_project",
+    "barrier_row",
     "clamped_gap_scalar",
     "cohesion_eps",
     "cohesion_far",
@@ -214,6 +220,16 @@ def min_row_norm(rel):
     return out
 
 
+@jit(inline="always")
+def _ball(x, y, z, bound):
+    """``(x, y, z)`` moved onto the ball of radius ``bound`` (unchanged inside it)."""
+    n = np.sqrt(x * x + y * y + z * z)
+    if n > bound:
+        s = bound / n
+        return x * s, y * s, z * s
+    return x, y, z
+
+
 #: Below this squared length (m^2 s^-4) the intended motion's part across an obstacle's
 #: direction counts as none: a head-on approach, turned to the left (about z).
 HEAD_ON = 1e-18
@@ -320,11 +336,7 @@ def rejoin_pull(vx, vy, vz, hx, hy, hz, gain, speed):
     fx = (speed * hx - vx) / REJOIN_TIME
     fy = (speed * hy - vy) / REJOIN_TIME
     fz = (speed * hz - vz) / REJOIN_TIME
-    fn = np.sqrt(fx * fx + fy * fy + fz * fz)
-    if fn > gain:
-        c = gain / fn
-        return c * fx, c * fy, c * fz
-    return fx, fy, fz
+    return _ball(fx, fy, fz, gain)
 
 
 @jit(inline="always")
@@ -384,3 +396,185 @@ def tether_pull(n, sx, sy, sz, wx, wy, wz, gain):
     if f > gain:
         f = gain
     return f * hx, f * hy, f * hz
+
+
+@jit(inline="always")
+def barrier_row(
+    rx, ry, rz, wx, wy, wz, distance, braking, gamma, bound, deadband=0.0, gate=np.inf
+):  # fmt: skip
+    """One neighbour's safety-barrier constraint on the agent's acceleration (the option
+    ``controller.barrier``): ``(nx, ny, nz, c)``, the constraint ``n . a <= c`` with ``n`` the
+    unit vector to the neighbour (m/s^2 for c).
+
+    The row: the neighbour's position relative to the agent ``r`` (m, p_ji, at the distance
+    ``d = ||r||``) and its velocity relative to the agent ``w`` (m/s, the onboard velocity
+    filter's estimate). The pair's barrier is that of the double integrator with bounded
+    acceleration of Wang, Ames and Egerstedt (IEEE T-RO 33(3), 2017),
+    ``h = sqrt(4 braking (d - distance)) + r . w / d`` (m/s): h >= 0 while the two, each
+    braking at ``braking`` m/s^2, can still stop before they are ``distance`` m apart. The
+    condition ``dh/dt >= -gamma h^3`` is linear in the two accelerations; each agent takes
+    half of it (their reciprocal split), which gives ``n . a <= c`` with::
+
+        c = braking v / s + (|w|^2 - v^2) / (2 d) + gamma h^3 / 2,  v = r . w / d,
+        s = sqrt(4 braking (d - distance))
+
+    (``gamma`` in s m^-2). Two guards against the estimates' noise: with a ``deadband``
+    u_0 (m/s) the closing rate v < 0 counts less u_0 in h and in ``braking v / s``, and
+    as none up to it; a row whose estimated relative speed ``|w|`` exceeds ``gate`` (m/s,
+    more than two vehicles can close at) gives no constraint (its estimate is an outlier).
+    ``deadband = 0``, ``gate = inf``: the barrier as published. ``c`` is kept at or above
+    ``-bound`` (m/s^2, the largest acceleration: at worst a full push away from the
+    neighbour), and is ``-bound`` when the pair is at ``distance`` or nearer, whatever the
+    velocity. A zero row (no direction) gives ``c = inf``, no constraint. Scalar IEEE
+    operations in a fixed order."""
+    rr = rx * rx + ry * ry + rz * rz
+    d = np.sqrt(rr)
+    if d == 0.0:
+        return 0.0, 0.0, 0.0, np.inf
+    nx, ny, nz = rx / d, ry / d, rz / d
+    gap = d - distance
+    if not gap > 0.0:
+        return nx, ny, nz, -bound
+    ww = wx * wx + wy * wy + wz * wz
+    if ww > gate * gate:
+        return nx, ny, nz, np.inf
+    v = (rx * wx + ry * wy + rz * wz) / d
+    u = v  # the rate in the barrier: closing speeds up to the deadband count as none
+    if v < 0.0:
+        u = v + deadband if v < -deadband else 0.0
+    s = np.sqrt(4.0 * braking * gap)
+    h = s + u
+    c = braking * u / s + (ww - v * v) / (2.0 * d)
+    c = c + 0.5 * gamma * (h * h * h)
+    return nx, ny, nz, max(c, -bound)
+
+
+@jit(inline="always")
+def _one_constraint(ax, ay, az, nx, ny, nz, c, bound):
+    """The point of ``{x : n . x <= c, |x| <= bound}`` nearest ``a`` (n a unit vector,
+    ``-bound <= c``), in closed form: onto the plane, or the ball, or their circle."""
+    t = nx * ax + ny * ay + nz * az
+    if t > c:
+        yx, yy, yz = ax - (t - c) * nx, ay - (t - c) * ny, az - (t - c) * nz
+    else:
+        yx, yy, yz = ax, ay, az
+    if yx * yx + yy * yy + yz * yz <= bound * bound:
+        return yx, yy, yz
+    if not t > c:  # inside the half-space, outside the ball: onto the ball if that is inside
+        px, py, pz = _ball(ax, ay, az, bound)
+        if nx * px + ny * py + nz * pz <= c:
+            return px, py, pz
+    # on the circle where the plane meets the sphere, nearest a
+    rho = np.sqrt(max(bound * bound - c * c, 0.0))
+    qx, qy, qz = ax - t * nx, ay - t * ny, az - t * nz
+    qn = np.sqrt(qx * qx + qy * qy + qz * qz)
+    if qn == 0.0:
+        return c * nx, c * ny, c * nz
+    g = rho / qn
+    return c * nx + g * qx, c * ny + g * qy, c * nz + g * qz
+
+
+@jit
+def barrier_project(ax, ay, az, cons, k, bound, sweeps):
+    """The command ``a`` (m/s^2) projected onto the ball ``|x| <= bound`` and the first ``k``
+    constraints ``cons[i, :3] . x <= cons[i, 3]`` (rows of :func:`barrier_row`): the QP
+    ``min |x - a|^2`` under them, 3 floats.
+
+    One constraint: in closed form (onto its plane, the ball, or the circle where they
+    meet). More: the closed form of the first one that the command, or the command taken
+    onto the ball, breaks, if that point keeps
+    all of them (then it is the QP's answer); otherwise ``sweeps`` cyclic sweeps of
+    Dykstra's alternating projections (the constraints in row order, then the ball), which
+    converge to the QP's answer where the set is not empty and end at a fixed, deterministic
+    point in any case. Scalar IEEE operations in a fixed order."""
+    first = -1
+    bx, by, bz = _ball(ax, ay, az, bound)
+    for i in range(k):
+        nx, ny, nz, c = cons[i, 0], cons[i, 1], cons[i, 2], cons[i, 3]
+        if nx * ax + ny * ay + nz * az > c or nx * bx + ny * by + nz * bz > c:
+            first = i
+            break
+    if first < 0:
+        first = 0
+    xx, xy, xz = _one_constraint(
+        ax, ay, az, cons[first, 0], cons[first, 1], cons[first, 2], cons[first, 3], bound
+    )
+    ok = True
+    for i in range(k):
+        if cons[i, 0] * xx + cons[i, 1] * xy + cons[i, 2] * xz > cons[i, 3]:
+            ok = False
+            break
+    if ok or k == 1:
+        return xx, xy, xz
+    lam = np.zeros(k)  # Dykstra's increments: each half-space's along its normal
+    ex = ey = ez = 0.0  # ... and the ball's
+    xx, xy, xz = ax, ay, az
+    for _ in range(sweeps):
+        for i in range(k):
+            nx, ny, nz = cons[i, 0], cons[i, 1], cons[i, 2]
+            yx, yy, yz = xx + lam[i] * nx, xy + lam[i] * ny, xz + lam[i] * nz
+            over = nx * yx + ny * yy + nz * yz - cons[i, 3]
+            lam[i] = over if over > 0.0 else 0.0
+            xx, xy, xz = yx - lam[i] * nx, yy - lam[i] * ny, yz - lam[i] * nz
+        yx, yy, yz = xx + ex, xy + ey, xz + ez
+        xx, xy, xz = _ball(yx, yy, yz, bound)
+        ex, ey, ez = yx - xx, yy - xy, yz - xz
+    return xx, xy, xz
+
+
+@jit(inline="always")
+def _barrier_scan(sx, sy, sz, rel, w, k0, k1, r_b, opts, cons):
+    """The rows ``k0 .. k1 - 1`` within ``r_b`` whose :func:`barrier_row` (``opts``: its
+    arguments after ``w``) can bind (``c < bound``): ``(k, broken)``, their count and
+    whether ``s`` breaks one; each written to ``cons`` (k, 4) in row order where it has room
+    (none: only counted)."""
+    distance, braking, gamma, bound, deadband, gate = opts
+    k = 0
+    broken = False
+    for j in range(k0, k1):
+        rx, ry, rz = rel[j, 0], rel[j, 1], rel[j, 2]
+        if not norm3(rx, ry, rz) <= r_b:
+            continue
+        nx, ny, nz, c = barrier_row(
+            rx, ry, rz, w[j, 0], w[j, 1], w[j, 2], distance, braking, gamma, bound, deadband,
+            gate,
+        )  # fmt: skip
+        if c < bound:
+            if k < cons.shape[0]:
+                cons[k, 0], cons[k, 1], cons[k, 2], cons[k, 3] = nx, ny, nz, c
+            k += 1
+            if nx * sx + ny * sy + nz * sz > c:
+                broken = True
+    return k, broken
+
+
+@jit
+def barrier_filter(
+    fx, fy, fz, rel, w, k0, k1, r_b, k_pa, distance, braking, gamma, bound, sweeps, deadband,
+    gate,
+):  # fmt: skip
+    """The control-barrier safety filter of one agent (the option ``controller.barrier``):
+    its final force ``F`` (3 floats, dimensionless; the commanded acceleration is
+    ``a = k_pa F`` m/s^2) changed as little as possible so that every neighbour's
+    :func:`barrier_row` constraint holds, 3 floats.
+
+    ``rel`` (P, 3) m the neighbour rows p_ji and ``w`` (P, 3) m/s their velocities relative
+    to the agent (the filter's estimates), rows ``k0 .. k1 - 1`` of them, those within
+    ``r_b`` m (:func:`norm3`) counted; ``distance`` m, ``braking`` m/s^2, ``gamma`` s m^-2,
+    ``bound`` m/s^2, ``deadband`` and ``gate`` m/s as :func:`barrier_row` takes them;
+    ``sweeps`` for :func:`barrier_project`. A constraint that the whole ball ``|a| <= bound`` keeps
+    (``c >= bound``) cannot bind and is left out. When the command, taken onto that ball
+    (what the vehicle's acceleration bound makes of it), breaks none of the rest, ``F`` is
+    returned as it is (the same floats): the filter acts only where a pair would otherwise
+    break its barrier. Otherwise the answer of :func:`barrier_project` for ``a``, divided
+    by ``k_pa``. Both engines call this one function."""
+    ax, ay, az = k_pa * fx, k_pa * fy, k_pa * fz
+    sx, sy, sz = _ball(ax, ay, az, bound)
+    opts = (distance, braking, gamma, bound, deadband, gate)
+    k, broken = _barrier_scan(sx, sy, sz, rel, w, k0, k1, r_b, opts, np.empty((0, 4)))
+    if not broken:
+        return fx, fy, fz
+    cons = np.empty((k, 4))
+    _barrier_scan(sx, sy, sz, rel, w, k0, k1, r_b, opts, cons)
+    xx, xy, xz = barrier_project(ax, ay, az, cons, k, bound, sweeps)
+    return xx / k_pa, xy / k_pa, xz / k_pa

@@ -40,6 +40,7 @@ from shoal.onboard.batch.forces import (
     ForceParams,
     ForceSets,
     SeparationSet,
+    barrier_forces,
     force_params,
     mode_forces,
     rejoin_forces,
@@ -49,7 +50,12 @@ from shoal.onboard.batch.forces import (
 from shoal.onboard.batch.implicit import BatchImplicit
 from shoal.onboard.batch.protocol import BatchProtocol
 from shoal.onboard.contract import check_observations, clean_observations, observations_valid
-from shoal.onboard.controller import ControllerConfig, anticipation_args, rejoin_args
+from shoal.onboard.controller import (
+    ControllerConfig,
+    anticipation_args,
+    barrier_args,
+    rejoin_args,
+)
 from shoal.onboard.params import SwarmParams
 from shoal.onboard.sharing import share_batch
 
@@ -85,6 +91,9 @@ class BatchController:
         self._rows = force_rows(n, self.params, self.config, rows)
         self._force_args = [_force_options(self.config, k_pa) for *_, k_pa in self._rows]
         self._rejoin = [rejoin_args(self.config, k_pa) for *_, k_pa in self._rows]
+        self._barrier = [
+            barrier_args(self.config, prm.safety, k_pa) for _, _, prm, _, _, k_pa in self._rows
+        ]
         static = self.config.static_obstacles
         self._static_set = None if static is None else SeparationSet.of(static)
         self.estimator = FilterBank(n, self.config.estimator)
@@ -169,8 +178,8 @@ class BatchController:
         else:
             static = False
         parts = []
-        for (a, b, prm, sets, desired_k, _), options, rejoin in zip(
-            self._rows, self._force_args, self._rejoin, strict=True
+        for (a, b, prm, sets, desired_k, _), options, rejoin, barrier in zip(
+            self._rows, self._force_args, self._rejoin, self._barrier, strict=True
         ):
             whole = a == 0 and b == n
             if whole:  # the offsets start at 0 and end at the rows' count: no copy, no slice
@@ -204,6 +213,11 @@ class BatchController:
                     pos[a:b], vel[a:b], total, desired, s - s[0],
                     srel[int(s[0]) : int(s[-1])], prm, self._static_set, *desired_k,
                     cfg.static_obstacles_mode == "slide", cfg.static_obstacles_braking or 0.0,
+                )  # fmt: skip
+            if barrier is not None:  # the last stage, as the reference
+                barrier_forces(
+                    pos[a:b], vel[a:b], oo, rel[ro], nvel[ro], relative, total, desired,
+                    prm.neighbor_radius, *barrier, *desired_k,
                 )  # fmt: skip
             parts.append((total, desired))
         if len(parts) > 1:

@@ -27,6 +27,7 @@ from shoal.boundary import Mode
 from shoal.jit import jit, prange
 from shoal.onboard.controller import ControllerConfig
 from shoal.onboard.equations import (
+    barrier_filter,
     clamped_gap_scalar,
     cohesion_far,
     cohesion_log,
@@ -65,6 +66,7 @@ __all__ = [
     "ForceParams",
     "ForceSets",
     "SeparationSet",
+    "barrier_forces",
     "force_params",
     "mode_forces",
     "rejoin_forces",
@@ -558,6 +560,41 @@ def tether_forces(
         acted, gx, gy, gz = tether_sums(cnt, sx, sy, sz, wx, wy, wz, True, n_max, gain)
         if acted:
             _add_pull(a, pos, vel, total, desired, gx, gy, gz, dt, c, dt2)
+
+
+@jit(parallel=True, size_arg=0)
+def barrier_forces(
+    pos, vel, o_start, rel, nvel, relative, total, desired, r_b, k_pa, distance, braking,
+    gamma, bound, sweeps, deadband, gate, dt, c, dt2,
+):  # fmt: skip
+    """The barrier filter (``controller.barrier``), the last stage of every agent's command:
+    :func:`shoal.onboard.equations.barrier_filter` of its F_T over its neighbour rows inside
+    r_B, each row's velocity relative to the agent's own formed as the reference forms it
+    (absolute, then less the own velocity); where it changes F_T, the new F_T and its
+    desired position are written. In place.
+
+    ``pos, vel`` (N, 3) own odometry (m, m/s); ``o_start``, ``rel``, ``nvel``, ``relative``
+    the neighbour rows as :func:`mode_forces` takes them; ``total, desired`` (N, 3) the
+    command so far, updated; ``r_b`` m; ``k_pa, distance, braking, gamma, bound, sweeps, deadband,
+    gate`` :func:`shoal.onboard.controller.barrier_args`; ``dt, c, dt2``
+    :func:`shoal.onboard.forces.desired_coefficients`.
+    """
+    n = pos.shape[0]
+    w = np.empty_like(rel)  # each agent writes its own rows only
+    for a in prange(n):
+        bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
+        for k in range(o_start[a], o_start[a + 1]):
+            w[k, 0], w[k, 1], w[k, 2] = _relative_velocity(nvel, k, relative, bx, by, bz)
+        tx, ty, tz = total[a, 0], total[a, 1], total[a, 2]
+        fx, fy, fz = barrier_filter(
+            tx, ty, tz, rel, w, o_start[a], o_start[a + 1], r_b, k_pa, distance, braking,
+            gamma, bound, sweeps, deadband, gate,
+        )  # fmt: skip
+        if fx != tx or fy != ty or fz != tz:
+            total[a, 0], total[a, 1], total[a, 2] = fx, fy, fz
+            desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], fx, dt, c, dt2)
+            desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], fy, dt, c, dt2)
+            desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], fz, dt, c, dt2)
 
 
 @jit(parallel=True, size_arg=2)

@@ -1,0 +1,212 @@
+"""The control-barrier safety filter (``controller.barrier``), the last stage of the command.
+
+Each neighbour inside r_B gives one linear constraint on the agent's acceleration, its half
+of the pair's double-integrator barrier (:func:`shoal.onboard.equations.barrier_row`); the
+filter moves the command as little as possible onto those constraints and the acceleration
+ball (:func:`shoal.onboard.equations.barrier_project`), and only where the command would
+break one (:func:`shoal.onboard.equations.barrier_filter`). Both engines call that one
+function, bit for bit alike: the batch pass against the reference's call on random swarms,
+and whole runs of both engines.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from shoal.onboard import controller
+from shoal.onboard.batch.forces import barrier_forces
+from shoal.onboard.controller import PRESETS, ControllerConfig, barrier_args
+from shoal.onboard.equations import barrier_filter, barrier_project, barrier_row
+from shoal.onboard.params import SwarmParams
+from test_anticipation import engines_agree_on, one_line_error
+from test_batch_kernels import _world
+
+DIST, BRAKE, GAMMA, BOUND = 1.0, 2.0, 1.0, 2.0
+
+
+def row(r, w, distance=DIST, braking=BRAKE, gamma=GAMMA, bound=BOUND):
+    return barrier_row(*r, *w, distance, braking, gamma, bound)
+
+
+def filtered(f, rel, w, sweeps=50, r_b=8.0, k_pa=1.0, deadband=0.0):
+    rel = np.ascontiguousarray(rel, dtype=float).reshape(-1, 3)
+    w = np.ascontiguousarray(w, dtype=float).reshape(-1, 3)
+    return np.array(barrier_filter(
+        *f, rel, w, 0, len(rel), r_b, k_pa, DIST, BRAKE, GAMMA, BOUND, sweeps, deadband, math.inf
+    ))  # fmt: skip
+
+
+def test_a_head_on_row_is_the_half_of_the_double_integrator_barrier():
+    d, v = 1.8, -2.0  # the neighbour 1.8 m ahead, closing at 2 m/s
+    nx, ny, nz, c = row((d, 0.0, 0.0), (v, 0.0, 0.0))
+    s = math.sqrt(4 * BRAKE * (d - DIST))
+    h = s + v  # > 0: the pair can still stop before D_s braking at a_b each
+    assert h > 0.0
+    assert (nx, ny, nz) == (1.0, 0.0, 0.0)
+    assert c == pytest.approx(BRAKE * v / s + 0.5 * GAMMA * h**3, rel=1e-12)
+    assert c < 0.0  # the agent must brake (accelerate away from it)
+    # a sideways relative velocity loosens it by (|w|^2 - v^2) / (2 d)
+    c_side = row((d, 0.0, 0.0), (v, 1.0, 0.0))[3]
+    assert c_side == pytest.approx(c + 1.0 / (2 * d), rel=1e-12)
+
+
+def test_far_parting_inside_and_zero_rows():
+    assert row((3.4, 0.0, 0.0), (-0.5, 0.0, 0.0))[3] > BOUND  # far and slow: cannot bind
+    assert row((1.5, 0.0, 0.0), (1.0, 0.0, 0.0))[3] > BOUND  # parting
+    assert row((0.9, 0.0, 0.0), (1.0, 0.0, 0.0))[3] == -BOUND  # inside D_s: full push away
+    assert row((0.0, 0.0, 0.0), (-1.0, 0.0, 0.0))[3] == math.inf  # no direction
+
+
+def test_nothing_changes_when_no_constraint_is_broken():
+    # a neighbour at the lattice spacing: the command, even beyond the bound, is kept
+    for f in ((0.3, -0.2, 0.1), (14.0, 3.0, 0.0), (0.0, 0.0, 0.0)):
+        out = barrier_filter(
+            *f, np.array([[3.4, 0.0, 0.0]]), np.array([[-0.5, 0.0, 0.0]]), 0, 1, 8.0, 1.0,
+            DIST, BRAKE, GAMMA, BOUND, 50, 0.0, math.inf,
+        )  # fmt: skip
+        assert out == f
+    # a close, fast neighbour that the command keeps clear of (pushing away from it)
+    f = (-1.9, 0.0, 0.0)
+    assert tuple(filtered(f, [[1.8, 0.0, 0.0]], [[-2.0, 0.0, 0.0]])) == f
+    # no neighbour
+    assert tuple(filtered((1.0, 2.0, 3.0), np.zeros((0, 3)), np.zeros((0, 3)))) == (1, 2, 3)
+
+
+def test_a_head_on_pairs_closing_acceleration_is_cut_along_the_pair_only():
+    r, w = [[1.8, 0.0, 0.0]], [[-2.0, 0.0, 0.0]]
+    c = row(r[0], w[0])[3]
+    out = filtered((1.0, 0.5, 0.0), r, w)  # towards it at 1 m/s^2, a little aside
+    np.testing.assert_allclose(out, [c, 0.5, 0.0], rtol=0, atol=1e-15)  # along the pair
+    assert out[1] == 0.5 and out[2] == 0.0
+    # a command along the side: the ball bound takes the rest (the circle of plane and ball)
+    out = filtered((0.0, 2.0, 0.0), r, w)
+    np.testing.assert_allclose(out, [c, math.sqrt(BOUND**2 - c**2), 0.0], rtol=1e-12)
+    # k_pa: the constraint is on k_pa F, the answer in force units
+    out = filtered((1.0, 0.5, 0.0), r, w, k_pa=2.0)
+    np.testing.assert_allclose(out, [c / 2.0, 0.5, 0.0], rtol=1e-15)
+
+
+def qp(a, cons, bound):
+    """The QP min |x - a|^2 s.t. cons[:, :3] x <= cons[:, 3], |x| <= bound, by SLSQP."""
+    constraints = [{"type": "ineq", "fun": lambda x, c=c: c[3] - c[:3] @ x} for c in cons]
+    constraints.append({"type": "ineq", "fun": lambda x: bound**2 - x @ x})
+    res = minimize(lambda x: (x - a) @ (x - a), np.zeros(3), constraints=constraints,
+                   method="SLSQP", options={"ftol": 1e-14, "maxiter": 500})  # fmt: skip
+    return res.x
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_projection_is_the_qp_answer_and_keeps_every_constraint(seed):
+    """Random feasible sets of 1-4 constraints (each keeps a point inside the ball that
+    is drawn first): the answer keeps them all and the ball, and is the QP's optimum."""
+    rng = np.random.default_rng(seed)
+    for _ in range(20):
+        k = int(rng.integers(1, 5))
+        inner = rng.normal(size=3)
+        inner *= rng.uniform(0.0, 0.9 * BOUND) / np.linalg.norm(inner)
+        n = rng.normal(size=(k, 3))
+        n /= np.linalg.norm(n, axis=1)[:, None]
+        n[rng.random(k) < 0.3, 2] = 0.0
+        n /= np.linalg.norm(n, axis=1)[:, None]
+        cons = np.column_stack([n, n @ inner + rng.uniform(0.0, 0.5, size=k)])
+        a = rng.normal(scale=2.0, size=3)
+        x = np.array(barrier_project(*a, cons, k, BOUND, 2000))
+        assert np.all(cons[:, :3] @ x <= cons[:, 3] + 1e-9)
+        assert x @ x <= BOUND**2 + 1e-9
+        np.testing.assert_allclose(x, qp(a, cons, BOUND), atol=1e-5)
+
+
+def test_the_controller_applies_the_filter_last():
+    """A chased agent (the ``scale`` preset: escape kept whole first) flying at 1 m/s along
+    +x, the interferer 3 m behind it, towards a neighbour ahead that closes at 2 m/s: the
+    filter's output is the force, its change the ``barrier`` term; a neighbour at the lattice
+    spacing gives none."""
+
+    def step(rel, nvel, barrier):
+        cfg = ControllerConfig(preset="scale", barrier=barrier)
+        ctrl = controller.SwarmController(0, SwarmParams(), cfg)
+        rel = np.asarray(rel, dtype=float).reshape(-1, 3)
+        odo = controller.Odometry(np.zeros(3), np.array([1.0, 0.0, 0.0]))
+        return ctrl.step(odo, controller.Perception(
+            time=0.0, neighbor_ids=np.arange(1, len(rel) + 1), neighbor_positions=rel,
+            neighbor_velocities=np.asarray(nvel, dtype=float).reshape(-1, 3),
+            interferer_positions=np.array([[-3.0, 0.0, 0.0]]),
+        ), [])  # fmt: skip
+
+    rel, nvel = [[2.6, 0.0, 0.0], [0.0, 5.0, 0.0]], [[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]
+    off, on = step(rel, nvel, None), step(rel, nvel, GAMMA)
+    w = np.array(nvel) - [1.0, 0.0, 0.0]
+    cons = [row(r, v) for r, v in zip(rel, w, strict=True)]
+    assert cons[0][3] < BOUND <= cons[1][3]  # the first can bind, the second cannot
+    assert off.force[0] > cons[0][3]  # the plain command (the escape) breaks the barrier
+    want = filtered(off.force, rel, w)
+    np.testing.assert_allclose(want[0], cons[0][3], rtol=1e-12)  # cut to the constraint
+    np.testing.assert_array_equal(on.force, want)
+    np.testing.assert_array_equal(on.terms["barrier"], want - off.force)
+    far = [[3.4, 0.0, 0.0]], [[1.0, 0.0, 0.0]]
+    plain, kept = step(*far, None), step(*far, GAMMA)
+    np.testing.assert_array_equal(kept.force, plain.force)
+    assert "barrier" not in kept.terms
+
+
+@pytest.mark.parametrize("relative", [True, False])
+@pytest.mark.parametrize("seed", [1, 2])
+def test_the_batch_pass_equals_the_reference_call_agent_by_agent(relative, seed):
+    params = SwarmParams()
+    cfg = ControllerConfig(barrier=GAMMA, barrier_distance=1.2, barrier_braking=1.5)
+    args = barrier_args(cfg, params.safety_distance, params.k_pa)
+    pos, vel, _, o_start, rel, nvel, _, _ = _world(seed, 300, spread=4.0)
+    rng = np.random.default_rng(seed)
+    total = rng.normal(scale=1.5, size=(len(pos), 3))
+    desired = rng.normal(size=(len(pos), 3))
+    k = (0.1, 0.5, 0.01)
+    want_total, want_desired = total.copy(), desired.copy()
+    acted = 0
+    for a in range(len(pos)):
+        r = rel[o_start[a] : o_start[a + 1]]
+        v = nvel[o_start[a] : o_start[a + 1]]
+        inside = np.linalg.norm(r, axis=1) <= params.neighbor_radius
+        absolute = vel[a] + v[inside] if relative else v[inside]  # as the reference forms it
+        f = np.array(barrier_filter(
+            *total[a], np.ascontiguousarray(r[inside]), np.ascontiguousarray(absolute - vel[a]),
+            0, int(inside.sum()), params.neighbor_radius, *args,
+        ))  # fmt: skip
+        if not np.array_equal(f, total[a]):
+            acted += 1
+            want_total[a] = f
+            want_desired[a] = pos[a] + vel[a] * k[0] + k[1] * f * k[2]
+    assert acted > 10  # the filter acts on these swarms
+    for variant in (barrier_forces.serial, barrier_forces.parallel):
+        t, d = total.copy(), desired.copy()
+        variant(pos, vel, o_start, rel, nvel, relative, t, d, params.neighbor_radius, *args, *k)
+        np.testing.assert_array_equal(t, want_total)
+        np.testing.assert_array_equal(d, want_desired)
+
+
+def test_both_engines_run_the_barrier_bit_for_bit():
+    engines_agree_on(["controller.barrier=1.0", "controller.barrier_distance=1.5"])
+
+
+def test_both_presets_leave_it_off():
+    assert PRESETS["paper"]["barrier"] is None and PRESETS["scale"]["barrier"] is None
+    assert ControllerConfig(preset="scale").barrier is None
+
+
+@pytest.mark.parametrize(
+    ("override", "field"),
+    [
+        ("controller.barrier=0", "barrier"),
+        ("controller.barrier=-1", "barrier"),
+        ("controller.barrier_distance=0", "barrier_distance"),
+        ("controller.barrier_acceleration=abc", "barrier_acceleration"),
+        ("controller.barrier_braking=-2", "barrier_braking"),
+        ("controller.barrier_sweeps=0", "barrier_sweeps"),
+        ("controller.barrier_sweeps=1.5", "barrier_sweeps"),
+    ],
+)
+def test_bad_barrier_values_are_one_line_naming_the_field(override, field):
+    one_line_error(override, field)
