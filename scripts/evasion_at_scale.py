@@ -619,6 +619,40 @@ class Capture(_Rows):
         return {"capture_rows": self.rows}
 
 
+class FilterCount:
+    """``--filtered``: how many agents' commands the barrier filter (``controller.barrier``)
+    changes at each control step, counted by wrapping the batch engine's pass
+    (``shoal.onboard.batch.forces.barrier_forces``) to compare its input and output."""
+
+    counts: ClassVar[list[int]] = []
+
+    @classmethod
+    def install(cls) -> None:
+        from shoal.onboard.batch import engine
+
+        inner = engine.barrier_forces
+        if getattr(inner, "counted", False):
+            return
+
+        def counted(pos, vel, o_start, rel, nvel, relative, total, desired, *rest):
+            before = total.copy()
+            inner(pos, vel, o_start, rel, nvel, relative, total, desired, *rest)
+            cls.counts.append(int(np.any(before != total, axis=1).sum()))
+
+        counted.counted = True  # type: ignore[attr-defined]
+        engine.barrier_forces = counted
+
+    @classmethod
+    def summary(cls) -> dict:
+        """The counts of the last run: mean per step, mean over its first 100 steps, max."""
+        c = np.array(cls.counts, dtype=float)
+        cls.counts.clear()
+        if not len(c):
+            return {"filtered_mean": None, "filtered_first100": None, "filtered_max": None}
+        return {"filtered_mean": float(c.mean()), "filtered_first100": float(c[:100].mean()),
+                "filtered_max": int(c.max())}  # fmt: skip
+
+
 def trace_metric(params, radius, pair=None):
     """Register :class:`PairTrace` bound to a run's parameters, a radius (m), a pair or None."""
     PairTrace.params = params
@@ -702,6 +736,11 @@ def main(argv: list[str] | None = None) -> int:
         help="trace every pair closer than R m at each step (PairTrace) into --trace-json",
     )  # fmt: skip
     ap.add_argument("--trace-json", type=Path, default=Path("pair-trace.json"))
+    ap.add_argument(
+        "--filtered", action="store_true",
+        help="count the agents whose command the barrier filter changes each step "
+        "(FilterCount, filtered_* keys)",
+    )  # fmt: skip
     ap.add_argument("--trace-pair", type=int, nargs=2, default=None, metavar=("I", "J"))
     ap.add_argument(
         "--as-shipped", action="store_true",
@@ -770,6 +809,8 @@ def main(argv: list[str] | None = None) -> int:
         if len(plugins) > 1:
             extra = [*extra, f"record.metrics=[{','.join(plugins)}]"]
         sc = scenario_for(n, seed, args.duration, args.outside, extra, **where)
+        if args.filtered:
+            FilterCount.install()
         t0 = time.time()
         m = run(sc).metrics
         row = {"n": n, "variant": label, "seed": seed, "duration": args.duration,
@@ -780,6 +821,8 @@ def main(argv: list[str] | None = None) -> int:
                   "near_contacts", "final_groups", "t_e", "t_d"):  # fmt: skip
             row[k] = m.get(k)
         row.update({k: v for k, v in m.items() if k.startswith(("crowd_", "away_", "capture_"))})
+        if args.filtered:
+            row.update(FilterCount.summary())
         if args.trace is not None:
             traced = {"n": n, "variant": name, "seed": seed, "rows": m["trace_rows"]}
             tj = args.trace_json
