@@ -46,6 +46,23 @@ UVDAR = [
     "controller.estimator.process_noise=0.5",
 ]
 
+#: The options of best3 (the scale preset's model) in the study's case.
+BEST3 = [
+    "controller.separation_braking=3.0",
+    "controller.separation_braking_deadband=1.0",
+    "controller.separation_priority=2.0",
+    "controller.priority_first=escape",
+]
+
+#: The barrier filter's settings measured (variants scale-NAME and best3-NAME).
+BARRIER = {
+    "cbf1": ["controller.barrier=1.0"],
+    "cbf1-g4": ["controller.barrier=1.0", "controller.barrier_deadband=1.0",
+                "controller.barrier_gate=4.0"],
+    "cbf1-g4-d15": ["controller.barrier=1.0", "controller.barrier_deadband=1.0",
+                    "controller.barrier_gate=4.0", "controller.barrier_distance=1.5"],
+}
+
 #: Named variants: overrides on top of the common case.
 VARIANTS: dict[str, list[str]] = {
     # --as-shipped: the scenario as it is shipped (its default model preset and sensing) ...
@@ -94,6 +111,14 @@ VARIANTS: dict[str, list[str]] = {
     "scale-aside2-rejoin-normal": [
         "controller.escape_aside=2.0", "controller.rejoin=1.0", "controller.rejoin_normal=true",
     ],
+    # the control-barrier safety filter on the final command (controller.barrier: gamma;
+    # barrier_deadband and barrier_gate against the estimates' noise, barrier_distance D_s),
+    # on the scale preset (with --as-shipped) and on best3 (the study's case)
+    **{
+        f"{base}-{name}": [*opts, *cbf]
+        for base, opts in (("scale", []), ("best3", BEST3))
+        for name, cbf in BARRIER.items()
+    },
     # the paper's model, pinned
     "paper": [
         "controller.separation_aggregation=mean",
@@ -594,6 +619,40 @@ class Capture(_Rows):
         return {"capture_rows": self.rows}
 
 
+class FilterCount:
+    """``--filtered``: how many agents' commands the barrier filter (``controller.barrier``)
+    changes at each control step, counted by wrapping the batch engine's pass
+    (``shoal.onboard.batch.forces.barrier_forces``) to compare its input and output."""
+
+    counts: ClassVar[list[int]] = []
+
+    @classmethod
+    def install(cls) -> None:
+        from shoal.onboard.batch import engine
+
+        inner = engine.barrier_forces
+        if getattr(inner, "counted", False):
+            return
+
+        def counted(pos, vel, o_start, rel, nvel, relative, total, desired, *rest):
+            before = total.copy()
+            inner(pos, vel, o_start, rel, nvel, relative, total, desired, *rest)
+            cls.counts.append(int(np.any(before != total, axis=1).sum()))
+
+        counted.counted = True  # type: ignore[attr-defined]
+        engine.barrier_forces = counted
+
+    @classmethod
+    def summary(cls) -> dict:
+        """The counts of the last run: mean per step, mean over its first 100 steps, max."""
+        c = np.array(cls.counts, dtype=float)
+        cls.counts.clear()
+        if not len(c):
+            return {"filtered_mean": None, "filtered_first100": None, "filtered_max": None}
+        return {"filtered_mean": float(c.mean()), "filtered_first100": float(c[:100].mean()),
+                "filtered_max": int(c.max())}  # fmt: skip
+
+
 def trace_metric(params, radius, pair=None):
     """Register :class:`PairTrace` bound to a run's parameters, a radius (m), a pair or None."""
     PairTrace.params = params
@@ -677,6 +736,11 @@ def main(argv: list[str] | None = None) -> int:
         help="trace every pair closer than R m at each step (PairTrace) into --trace-json",
     )  # fmt: skip
     ap.add_argument("--trace-json", type=Path, default=Path("pair-trace.json"))
+    ap.add_argument(
+        "--filtered", action="store_true",
+        help="count the agents whose command the barrier filter changes each step "
+        "(FilterCount, filtered_* keys)",
+    )  # fmt: skip
     ap.add_argument("--trace-pair", type=int, nargs=2, default=None, metavar=("I", "J"))
     ap.add_argument(
         "--as-shipped", action="store_true",
@@ -745,6 +809,8 @@ def main(argv: list[str] | None = None) -> int:
         if len(plugins) > 1:
             extra = [*extra, f"record.metrics=[{','.join(plugins)}]"]
         sc = scenario_for(n, seed, args.duration, args.outside, extra, **where)
+        if args.filtered:
+            FilterCount.install()
         t0 = time.time()
         m = run(sc).metrics
         row = {"n": n, "variant": label, "seed": seed, "duration": args.duration,
@@ -755,6 +821,8 @@ def main(argv: list[str] | None = None) -> int:
                   "near_contacts", "final_groups", "t_e", "t_d"):  # fmt: skip
             row[k] = m.get(k)
         row.update({k: v for k, v in m.items() if k.startswith(("crowd_", "away_", "capture_"))})
+        if args.filtered:
+            row.update(FilterCount.summary())
         if args.trace is not None:
             traced = {"n": n, "variant": name, "seed": seed, "rows": m["trace_rows"]}
             tj = args.trace_json
