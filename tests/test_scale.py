@@ -447,6 +447,12 @@ def test_the_paper_preset_is_the_default_model_and_scale_is_best3():
     assert set(PRESETS["paper"]) == set(PRESETS["scale"])  # each preset sets the same fields
     for key, value in PRESETS["scale"].items():
         assert getattr(scale, key) == value, key
+    both = ControllerConfig(preset="scale-barrier")
+    assert set(PRESETS["scale-barrier"]) == set(PRESETS["paper"])
+    for key, value in PRESETS["scale"].items():  # scale, and the barrier filter on top
+        if not key.startswith("barrier"):
+            assert getattr(both, key) == value, key
+    assert (both.barrier, both.barrier_deadband, both.barrier_gate) == (1.0, 1.0, 4.0)
 
 
 def test_a_field_given_beside_a_preset_wins():
@@ -462,7 +468,7 @@ def test_a_bad_preset_is_one_line_naming_the_field_and_the_presets():
     with pytest.raises(ParamsError) as err:
         load_scenario("open-flock", ["controller.preset=fast"])
     text = str(err.value)
-    assert "controller.preset" in text and "'paper' or 'scale'" in text
+    assert "controller.preset" in text and "'paper', 'scale' or 'scale-barrier'" in text
     assert "\n" not in text.strip()
 
 
@@ -477,7 +483,9 @@ def test_paper_scenarios_pin_the_paper_preset(name):
 @pytest.mark.parametrize("name", SAFE_SCENARIOS)
 def test_the_other_scenarios_ship_the_scale_preset_and_uvdar(name):
     sc = load_scenario(name)
-    assert sc.controller.preset == "scale"
+    # open-flock: scale and the barrier filter (docs/evasion-at-scale.md, "A safety filter")
+    assert sc.controller.preset == ("scale-barrier" if name == "open-flock" else "scale")
+    assert (sc.controller.barrier is not None) == (name == "open-flock")
     assert sc.controller.separation_braking == 3.0
     assert sc.sensing.neighbors.uvdar is not None and sc.sensing.interferers.uvdar is not None
 

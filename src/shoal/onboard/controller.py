@@ -101,6 +101,8 @@ PRESETS: dict[str, dict[str, object]] = {
         "tether": None,
         "escape_aside": None,
         "barrier": None,
+        "barrier_deadband": 0.0,
+        "barrier_gate": None,
     },
     "scale": {
         "separation_aggregation": "mean",
@@ -120,7 +122,15 @@ PRESETS: dict[str, dict[str, object]] = {
         "tether": None,
         "escape_aside": None,
         "barrier": None,
+        "barrier_deadband": 0.0,
+        "barrier_gate": None,
     },
+}
+#: ``scale-barrier``: ``scale`` and the barrier safety filter on the final command with its
+#: two guards against the UVDAR-like velocity estimates (gamma = 1 s m^-2, a 1 m/s deadband on
+#: the closing rate, rows above 4 m/s left out; docs/evasion-at-scale.md, "A safety filter").
+PRESETS["scale-barrier"] = {
+    **PRESETS["scale"], "barrier": 1.0, "barrier_deadband": 1.0, "barrier_gate": 4.0,
 }
 
 
@@ -137,13 +147,14 @@ class ControllerConfig(ConfigModel):
     sent); ``both``, the two side by side, Passive when either says so.
     """
 
-    preset: Literal["paper", "scale"] = Field(
+    preset: Literal["paper", "scale", "scale-barrier"] = Field(
         "paper",
         description="named model preset: 'paper', the paper's model (the defaults); 'scale', "
         "the option set measured best at keeping large swarms out of contact (speed-dependent "
         "spacing b = 3 m/s^2 with a 1 m/s deadband, an acceleration budget of 2 m/s^2 with "
         "escape kept whole first, the escape turned level at and below 1 m altitude; "
-        "docs/evasion-at-scale.md). It sets the model-option fields "
+        "docs/evasion-at-scale.md); 'scale-barrier', 'scale' and the barrier safety filter "
+        "(barrier 1, barrier_deadband 1 m/s, barrier_gate 4 m/s). It sets the model-option fields "
         "it lists (shoal.onboard.controller.PRESETS); a field given beside it wins [-]",
     )
     control_period: float = Field(

@@ -6,9 +6,9 @@ description: >
   The flock starts settled: hovering on a square lattice at 3.4 m, next to the pair equilibrium
   l + d_min = 3.5 m, so without an interferer it stays one group at N = 1,000 to 10,000
   (docs/evasion-at-scale.md; the random disc start of earlier versions: generator.kind=disc).
-  Safe at scale by default: the `scale` model preset (speed-dependent spacing and an
-  acceleration budget that keeps escape first) and UVDAR-like sensing; the paper's model:
-  --set controller.preset=paper.
+  Safe at scale by default: the `scale-barrier` model preset (speed-dependent spacing, an
+  acceleration budget that keeps escape first, and the barrier safety filter) and UVDAR-like
+  sensing; the paper's model: --set controller.preset=paper.
 seed: 0
 duration: 60.0
 dimensions: 2
@@ -25,7 +25,10 @@ swarm:
 controller:
   # the model measured best at keeping large swarms out of contact (docs/evasion-at-scale.md); the
   # paper's model: preset: paper
-  preset: scale
+  # (`scale`) and the barrier safety filter on the final command, with its two guards against
+  # the UVDAR-like velocity estimates: no collision on any must-show seed at N = 1,000 to
+  # 10,000 (docs/evasion-at-scale.md, "A safety filter"); without the filter: preset: scale
+  preset: scale-barrier
   # neighbour velocity filter tuned for UVDAR's range errors (docs/calibration.md)
   estimator:
     process_noise: 0.5
