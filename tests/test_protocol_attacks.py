@@ -9,7 +9,9 @@ decisions step by step.
 
 from __future__ import annotations
 
+import copy
 import math
+import pickle
 from collections import defaultdict
 
 import numpy as np
@@ -20,6 +22,7 @@ from hypothesis import strategies as st
 from kernel_protocol import KernelProtocol
 from shoal.boundary import Inbox, MessageBatch
 from shoal.onboard.batch.protocol import BatchProtocol
+from shoal.onboard.batch.tables import OriginTables, Tombstones
 from shoal.onboard.params import ProtocolParams
 from shoal.onboard.protocol import AlarmProtocol, Message, Mode
 
@@ -344,6 +347,52 @@ def test_batch_tables_bounded_under_a_flood_of_every_agent():
         assert np.bincount(sent.sender, minlength=40).max() <= 32 + 1
     assert batch.tables.capacity <= 256 and batch.tombstones.capacity <= 256
     assert batch.state.evicted.min() > 0 and batch.state.rejected.min() > 0
+
+
+def test_tombstone_rows_held_only_where_records_expire():
+    # 300 agents; agents 0..9 hear one clear of origin 290 + a at t = 0, the others nothing.
+    # Their records expire after origin_expiry and leave tombstones: only those ten agents
+    # hold tombstone rows, and give them back once the tombstones are older than
+    # ``tombstone``; the other agents never hold one.
+    n = 300
+    params = ProtocolParams(origin_expiry=2.0, tombstone=5.0)
+    batch = BatchProtocol(n, params)
+    none = np.zeros(n + 1, dtype=np.int64)
+    heard = np.zeros(n + 1, dtype=np.int64)
+    heard[1:11] = np.arange(1, 11)
+    heard[11:] = 10
+    first = MessageBatch(np.zeros(10, dtype=np.int64), 290 + np.arange(10),
+                         np.zeros(10), np.zeros(10, dtype=bool))  # fmt: skip
+    silent = MessageBatch(*(np.zeros(0, dtype=d) for d in (np.int64, np.int64, float, bool)))
+    held = {}
+    restored = None
+    for k in range(80):
+        t = round(k * DT, 10)
+        inbox = Inbox(heard, first) if k == 0 else Inbox(none, silent)
+        out = batch.step(t, none, np.zeros((0, 3)), inbox, D_E1, D_E2)
+        held[k] = (batch.tombstones.rows_held, [batch.tombstones.timestamps(a) for a in range(n)])
+        if restored is not None:  # the checkpoint of older tables goes on deciding alike
+            again = restored.step(t, none, np.zeros((0, 3)), inbox, D_E1, D_E2)
+            assert [restored.tombstones.timestamps(a) for a in range(n)] == held[k][1]
+            assert again[0].tolist() == out[0].tolist()
+            assert [[c.tolist() for c in vars(x).values() if c is not None] for x in again[1:]] == [
+                [c.tolist() for c in vars(x).values() if c is not None] for x in out[1:]
+            ]
+        if k == 40:  # a checkpoint whose tombstones are tables of a row an agent
+            tb = batch.tombstones
+            old = OriginTables(n, tb.capacity)
+            old.keys[tb.agent], old.ts[tb.agent] = tb.keys, tb.ts
+            old.live, old.min_recv = tb.live, tb.min_recv
+            checkpoint = copy.copy(batch)
+            checkpoint.tombstones = old
+            restored = pickle.loads(pickle.dumps(checkpoint))
+            assert isinstance(restored.tombstones, Tombstones)
+    assert batch.tables.records(3) == {} and held[10][0] == 0
+    rows, tombs = held[40]  # expired at 2 s (3 s: its expiry step after the one as a clear)
+    assert rows == 10 and len(batch.tombstones.agent) < n
+    assert tombs[:10] == [{290 + a: 0.0} for a in range(10)] and not any(tombs[10:])
+    assert held[79] == (0, [{}] * n)  # older than 5 s: dropped, and the rows given back
+    assert (batch.tombstones.row == -1).all()
 
 
 def test_flooded_swarm_parallel_kernel_gives_the_serial_one(monkeypatch):

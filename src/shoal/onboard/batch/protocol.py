@@ -17,15 +17,16 @@ reference (:mod:`shoal.onboard.protocol`)      here
 the heartbeat in ``step``              :func:`_heartbeat` (rule 7)
 ``AlarmProtocol.mode``                 :func:`_mode`
 ``AlarmProtocol.records``              :class:`~shoal.onboard.batch.tables.OriginTables`
-``AlarmProtocol.tombstones``           a second :class:`~shoal.onboard.batch.tables.OriginTables`
+``AlarmProtocol.tombstones``           :class:`~shoal.onboard.batch.tables.Tombstones`
 =====================================  =================================================
 
 The rule set (``ProtocolParams.rules``) enters :func:`protocol_step` as its argument
 ``robust`` (False: ``paper``), read where the reference reads ``params.rules``: in rule 2
 (:func:`_receive`), around rules 7 and 8, and for the age limit.
 
-The per-agent state is :class:`AgentState`, the records and the tombstones two
-:class:`~shoal.onboard.batch.tables.OriginTables`. Eviction takes the same entry as the reference's
+The per-agent state is :class:`AgentState`, the records an
+:class:`~shoal.onboard.batch.tables.OriginTables`, the tombstones a
+:class:`~shoal.onboard.batch.tables.Tombstones`. Eviction takes the same entry as the reference's
 (the minimum of the same key, by a scan of the row), so both engines decide alike also when
 an agent's records and tombstones reach ``max_origins``.
 Each agent writes its messages and events into slots of its own (at most one message per inbox
@@ -45,6 +46,7 @@ from shoal.onboard.batch.tables import (
     DELETED,
     EMPTY,
     OriginTables,
+    Tombstones,
     expiring,
     free_slot,
     lookup,
@@ -85,9 +87,11 @@ class AgentState(NamedTuple):
 # The kernels take every array as an argument of its own: numba's parallel loops lose writes
 # to arrays reached through a tuple, so no tuple of arrays enters a prange body. Names:
 # ``active .. evicted`` are the AgentState fields, ``keys .. min_recv`` the
-# OriginTables.arrays of the records, ``tkeys, tts, tused, tlive, tmin`` those of the
-# tombstones (keys, ts, used, live, min_recv), ``oo, ot, op`` the message slots (origin,
-# timestamp, present) and ``ek, eo, et`` the event slots (kind, origin, timestamp).
+# OriginTables.arrays of the records, ``tkeys, tts, tused`` the agent's row of the
+# tombstones' keys, ts and used (a view of one row, (1, C) and (1,), or of none, (0, C) and
+# (0,), where the agent has no row: index 0), ``tlive, tmin`` the tombstones' live and
+# min_recv (N,), ``oo, ot, op`` the message slots (origin, timestamp, present) and
+# ``ek, eo, et`` the event slots (kind, origin, timestamp).
 
 
 @jit(inline="always")
@@ -158,9 +162,9 @@ def _receive(
         # rule 5: per origin the greater timestamp wins; a duplicate or older one is discarded
         return w, _log(ek, eo, et, e, want, _DISCARDED, o, t), budget
     g = -1  # the origin's tombstone slot
-    if s < 0:
-        g = lookup(tkeys, a, o, tkeys.shape[1] - 1)
-        if g >= 0 and t <= tts[a, g]:
+    if s < 0 and tkeys.shape[0] > 0:
+        g = lookup(tkeys, 0, o, tkeys.shape[1] - 1)
+        if g >= 0 and t <= tts[0, g]:
             # rule 5, against the tombstone of a forgotten record
             return w, _log(ek, eo, et, e, want, _DISCARDED, o, t), budget
     if budget <= 0:
@@ -169,7 +173,7 @@ def _receive(
     budget -= 1
     if s < 0:
         if g >= 0:
-            tkeys[a, g] = DELETED
+            tkeys[0, g] = DELETED
             tlive[a] -= 1
         elif live[a] + tlive[a] >= most:
             _evict(a, keys, ts, pres, recv, live, n_present, tkeys, tts, tlive, evicted)
@@ -209,21 +213,22 @@ def _receive(
 def _evict(a, keys, ts, pres, recv, live, n_present, tkeys, tts, tlive, evicted):
     """Make room for one origin in agent ``a``'s rows (AlarmProtocol._evict): drop the
     tombstone with the oldest timestamp, else the record least recently received, records
-    without alarm first (ties: the smaller origin id)."""
+    without alarm first (ties: the smaller origin id). ``tkeys``, ``tts``: the agent's
+    tombstone row (index 0), which it has where ``tlive[a] > 0``."""
     evicted[a] += 1
     best = -1
     if tlive[a] > 0:
         for g in range(tkeys.shape[1]):
-            k = tkeys[a, g]
+            k = tkeys[0, g]
             if k < 0:
                 continue
             if (
                 best < 0
-                or tts[a, g] < tts[a, best]
-                or (tts[a, g] == tts[a, best] and k < tkeys[a, best])
+                or tts[0, g] < tts[0, best]
+                or (tts[0, g] == tts[0, best] and k < tkeys[0, best])
             ):
                 best = g
-        tkeys[a, best] = DELETED
+        tkeys[0, best] = DELETED
         tlive[a] -= 1
         return
     for s in range(keys.shape[1]):
@@ -275,7 +280,10 @@ def _expire(a, time, expiry, oldest, n_present, keys, ts, pres, recv, live, min_
     """Rule 8 (robust only): agent ``a``'s records not refreshed for ``expiry`` s
     (AlarmProtocol._expire);
     a record that leaves becomes a tombstone unless its timestamp is older than ``oldest`` s,
-    and such tombstones are dropped. Returns the next event slot."""
+    and such tombstones are dropped. ``tkeys``, ``tts``, ``tused``: the agent's tombstone row
+    (index 0), which it has where a record may expire (:meth:`Tombstones.ensure_room
+    <shoal.onboard.batch.tables.Tombstones.ensure_room>`) or it holds tombstones. Returns the
+    next event slot."""
     limit = time - expiry
     if min_recv[a] <= limit:  # some record may be old enough
         low = np.inf
@@ -299,11 +307,11 @@ def _expire(a, time, expiry, oldest, n_present, keys, ts, pres, recv, live, min_
                 live[a] -= 1
                 # its timestamp stays as a tombstone, so late copies are not re-accepted
                 if not ts[a, s] < oldest:
-                    g = free_slot(tkeys, a, o, tmask)
-                    if tkeys[a, g] == EMPTY:
-                        tused[a] += 1
-                    tkeys[a, g] = o
-                    tts[a, g] = ts[a, s]
+                    g = free_slot(tkeys, 0, o, tmask)
+                    if tkeys[0, g] == EMPTY:
+                        tused[0] += 1
+                    tkeys[0, g] = o
+                    tts[0, g] = ts[a, s]
                     tlive[a] += 1
                     tmin[a] = min(tmin[a], ts[a, s])
         min_recv[a] = low
@@ -311,13 +319,13 @@ def _expire(a, time, expiry, oldest, n_present, keys, ts, pres, recv, live, min_
         # tombstones older than any delivery: messages that old are dropped anyway
         low = np.inf
         for g in range(tkeys.shape[1]):
-            if tkeys[a, g] < 0:
+            if tkeys[0, g] < 0:
                 continue
-            if tts[a, g] < oldest:
-                tkeys[a, g] = DELETED
+            if tts[0, g] < oldest:
+                tkeys[0, g] = DELETED
                 tlive[a] -= 1
             else:
-                low = min(low, tts[a, g])
+                low = min(low, tts[0, g])
         tmin[a] = low
     return e
 
@@ -374,7 +382,8 @@ def protocol_step(
     time, d_e1, d_e2, heartbeat, expiry, keep, horizon, most, most_accepted, robust,
     i_start, irel, in_start, in_origin, in_ts, in_present,
     active, last_sent, last_alarm, answered, n_present, rejected, evicted,
-    keys, ts, pres, recv, used, live, min_recv, tkeys, tts, tused, tlive, tmin, want_events,
+    keys, ts, pres, recv, used, live, min_recv, trow, tkeys, tts, tused, tlive, tmin,
+    want_events,
 ):  # fmt: skip
     """One :meth:`AlarmProtocol.step <shoal.onboard.protocol.AlarmProtocol.step>` of every agent.
 
@@ -409,10 +418,11 @@ def protocol_step(
         :attr:`OriginTables.arrays <shoal.onboard.batch.tables.OriginTables.arrays>` of the records,
         updated in place; every row must have room for this step's inserts
         (:meth:`~shoal.onboard.batch.tables.OriginTables.ensure_capacity`).
-    tkeys, tts, tused, tlive, tmin
-        ``keys, ts, used, live, min_recv`` of the tombstones' tables, updated in place; every
-        row must have room for one tombstone per record without alarm
-        (:meth:`~shoal.onboard.batch.tables.OriginTables.ensure_room`).
+    trow, tkeys, tts, tused, tlive, tmin
+        ``row, keys, ts, used, live, min_recv`` of the
+        :class:`~shoal.onboard.batch.tables.Tombstones`, updated in place; every agent with a
+        record that may expire must have a row with room for a tombstone per such record
+        (:meth:`~shoal.onboard.batch.tables.Tombstones.ensure_room`).
     want_events : bool
         Whether to report events (the decisions are the same without).
 
@@ -447,6 +457,9 @@ def protocol_step(
         w0 = w = out_start[a]
         e0 = e = ev_start[a]
         budget = most_accepted
+        ta = trow[a]  # the agent's tombstone row, or none
+        lo, hi = (ta, ta + 1) if ta >= 0 else (0, 0)
+        tk, tt, tu = tkeys[lo:hi], tts[lo:hi], tused[lo:hi]
         for k in range(in_start[a], in_start[a + 1]):
             o, t, pr = in_origin[k], in_ts[k], in_present[k]
             if not _believable(a, time, o, t, horizon, oldest):
@@ -459,7 +472,7 @@ def protocol_step(
             else:
                 w, e, budget = _receive(
                     a, time, o, t, pr, most, budget, n_present, rejected, evicted,
-                    keys, ts, pres, recv, used, live, min_recv, tkeys, tts, tlive,
+                    keys, ts, pres, recv, used, live, min_recv, tk, tt, tlive,
                     oo, ot, op, w, ek, eo, et, e, want_events, robust,
                 )  # fmt: skip
 
@@ -479,7 +492,7 @@ def protocol_step(
         # rule 8: expiry, then rule 7: heartbeat (robust only; paper has neither)
         if robust:
             e = _expire(a, time, expiry, oldest, n_present, keys, ts, pres, recv, live,
-                        min_recv, tkeys, tts, tused, tlive, tmin, ek, eo, et, e,
+                        min_recv, tk, tt, tu, tlive, tmin, ek, eo, et, e,
                         want_events)  # fmt: skip
         w = _heartbeat(a, time, heartbeat, robust, active, last_sent, last_alarm, oo, ot, op,
                        w0, w)  # fmt: skip
@@ -503,7 +516,13 @@ class BatchProtocol:
         self.events = events
         self.state = AgentState.zeros(n_agents)
         self.tables = OriginTables(n_agents)
-        self.tombstones = OriginTables(n_agents, records=False)
+        self.tombstones = Tombstones(n_agents)
+
+    def __setstate__(self, state: dict) -> None:
+        old = state.get("tombstones")
+        if isinstance(old, OriginTables):  # a checkpoint's tombstones as a row for every agent
+            state["tombstones"] = Tombstones.of_rows(old.keys, old.ts, old.live, old.min_recv)
+        self.__dict__.update(state)
 
     def load_kernels(self) -> None:
         """Load the kernels a run first needs mid-run now (see OriginTables.load_kernels)."""
@@ -547,7 +566,7 @@ class BatchProtocol:
             inbox.start, np.ascontiguousarray(msgs.origin, dtype=np.int64),
             np.ascontiguousarray(msgs.timestamp, dtype=np.float64),
             np.ascontiguousarray(msgs.present, dtype=np.bool_),
-            *st, *self.tables.arrays, tb.keys, tb.ts, tb.used, tb.live, tb.min_recv,
+            *st, *self.tables.arrays, tb.row, tb.keys, tb.ts, tb.used, tb.live, tb.min_recv,
             self.events,
         )  # fmt: skip
         return modes, MessageBatch(*sent), ProtocolEvents(*ev)

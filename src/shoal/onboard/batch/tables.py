@@ -14,12 +14,13 @@ with per row ``used`` (slots not EMPTY), ``live`` (records) and ``min_recv`` (th
 C is a power of two; :meth:`OriginTables.ensure_capacity` grows the tables (or rebuilds rows
 full of deletion markers) before a step whose inserts might not fit.
 
-The same class holds the tombstones of
+:class:`Tombstones` holds the tombstones of
 :attr:`AlarmProtocol.tombstones <shoal.onboard.protocol.AlarmProtocol.tombstones>` (origin ->
-timestamp of a record that left the records), built with ``records=False``: an origin and a
-timestamp a slot (12 bytes, where a record takes 21), ``pres`` and ``recv`` of width 0, and
-``min_recv`` the oldest tombstone timestamp of the row, s; :meth:`OriginTables.ensure_room`
-makes room for a known number of inserts.
+timestamp of a record that left the records): the same hash tables, an origin and a timestamp a
+slot (12 bytes, where a record takes 21), in rows only for the agents that hold tombstones or
+may bury one this step (a record of theirs may expire), taken from a pool of rows and given
+back when the agent's last tombstone goes; :meth:`Tombstones.ensure_room` makes room for a
+known number of inserts.
 
 This module is storage only: which record to write, and which to evict when an agent's
 records and tombstones reach ``max_origins``, is the protocol kernel's business
@@ -35,7 +36,10 @@ from shoal.boundary import Inbox
 from shoal.jit import jit, load_cached, parallel_for, prange
 from shoal.onboard.protocol import ORIGIN_ID_LIMIT
 
-__all__ = ["DELETED", "EMPTY", "MAX_LOAD", "OriginTables", "expiring", "free_slot", "lookup"]
+__all__ = [
+    "DELETED", "EMPTY", "MAX_LOAD", "OriginTables", "Tombstones", "expiring", "free_slot",
+    "lookup",
+]  # fmt: skip
 
 #: Slot markers of ``keys``: never used, and used by a deleted record.
 EMPTY, DELETED = -1, -2
@@ -206,17 +210,14 @@ def expiring(keys, pres, recv, min_recv, limit):
 
 
 class OriginTables:
-    """The origin records (or, ``records=False``, the tombstones) of N agents (see the module
-    docstring). Tombstones keep only ``keys`` and ``ts``: their ``pres`` and ``recv`` are
-    (N, 0)."""
+    """The origin records of N agents (see the module docstring)."""
 
-    def __init__(self, n_agents: int, capacity: int = 8, records: bool = True) -> None:
+    def __init__(self, n_agents: int, capacity: int = 8) -> None:
         n = self.n = n_agents
-        wide = capacity if records else 0
         self.keys = np.full((n, capacity), EMPTY, dtype=np.int32)
         self.ts = np.zeros((n, capacity))
-        self.pres = np.zeros((n, wide), dtype=bool)
-        self.recv = np.zeros((n, wide))
+        self.pres = np.zeros((n, capacity), dtype=bool)
+        self.recv = np.zeros((n, capacity))
         self.used = np.zeros(n, dtype=np.int64)
         self.live = np.zeros(n, dtype=np.int64)
         self.min_recv = np.full(n, np.inf)
@@ -233,19 +234,12 @@ class OriginTables:
 
     def records(self, agent: int) -> dict[int, tuple[float, bool, float]]:
         """Agent ``agent``'s records: origin -> (timestamp s, present, received at s)."""
-        if self.pres.shape[1] != self.capacity:
-            raise ValueError("tombstone tables hold origins and timestamps only: use timestamps()")
         row = self.keys[agent]
         return {
             int(row[s]): (float(self.ts[agent, s]), bool(self.pres[agent, s]),
                           float(self.recv[agent, s]))
             for s in np.flatnonzero(row >= 0)
         }  # fmt: skip
-
-    def timestamps(self, agent: int) -> dict[int, float]:
-        """Agent ``agent``'s entries as origin -> timestamp, s (the view of tombstones)."""
-        row = self.keys[agent]
-        return {int(row[s]): float(self.ts[agent, s]) for s in np.flatnonzero(row >= 0)}
 
     def load_kernels(self) -> None:
         """Load now the kernels a run first needs mid-run (when the first alarms arrive, when
@@ -304,3 +298,111 @@ class OriginTables:
             )
         else:
             _rehash_rows(self.keys, self.ts, self.pres, self.recv, self.used, over)
+
+
+class Tombstones:
+    """The tombstones of N agents (see the module docstring): hash-table rows of ``keys``
+    (int32 origins, :data:`EMPTY` or :data:`DELETED`) and ``ts`` (float64 timestamps, s), (R, C)
+    each, for the agents that hold a row.
+
+    ``row`` (N,) int32 is each agent's row, -1 where it has none; ``agent`` (R,) each row's
+    agent, -1 for a free row; ``used`` (R,) the slots of a row not EMPTY. ``live`` (N,) counts
+    each agent's tombstones and ``min_recv`` (N,) holds the oldest tombstone timestamp of
+    each, s (inf without one). The protocol kernel reaches an agent's tombstones through its
+    row: an agent without a row has no tombstone (``live`` 0, ``min_recv`` inf) and buries
+    none before :meth:`ensure_room` has given it one.
+    """
+
+    def __init__(self, n_agents: int, capacity: int = 8) -> None:
+        self.n = n_agents
+        self.row = np.full(n_agents, -1, dtype=np.int32)
+        self.agent = np.zeros(0, dtype=np.int32)
+        self.keys = np.full((0, capacity), EMPTY, dtype=np.int32)
+        self.ts = np.zeros((0, capacity))
+        self.used = np.zeros(0, dtype=np.int64)
+        self.live = np.zeros(n_agents, dtype=np.int64)
+        self.min_recv = np.full(n_agents, np.inf)
+
+    @classmethod
+    def of_rows(cls, keys: NDArray, ts: NDArray, live: NDArray, min_recv: NDArray) -> Tombstones:
+        """The tombstones of tables with a row ``keys``, ``ts`` (N, C) for every agent and
+        their ``live`` and ``min_recv`` (N,): rows kept for the agents that hold tombstones."""
+        n, cap = keys.shape
+        out = cls(n, cap)
+        held = np.flatnonzero(live > 0)
+        out.keys, out.ts = keys[held].copy(), ts[held].copy()
+        out.agent = held.astype(np.int32)
+        out.row[held] = np.arange(held.size, dtype=np.int32)
+        out.used = np.count_nonzero(out.keys != EMPTY, axis=1).astype(np.int64)
+        out.live, out.min_recv = live.astype(np.int64), min_recv.astype(np.float64)
+        return out
+
+    @property
+    def capacity(self) -> int:
+        """Slots per row (grows with the widest row's tombstones)."""
+        return self.keys.shape[1]
+
+    @property
+    def rows_held(self) -> int:
+        """Rows in use (agents with a row)."""
+        return int(np.count_nonzero(self.agent >= 0))
+
+    def timestamps(self, agent: int) -> dict[int, float]:
+        """Agent ``agent``'s tombstones as origin -> timestamp, s."""
+        r = int(self.row[agent])
+        if r < 0:
+            return {}
+        row = self.keys[r]
+        return {int(row[s]): float(self.ts[r, s]) for s in np.flatnonzero(row >= 0)}
+
+    def ensure_room(self, bound: NDArray[np.int64]) -> None:
+        """Give a row to every agent that may bury tombstones (``bound[a] > 0``, (N,): at most
+        that many this step) and has none, after taking back the rows of the other agents
+        whose tombstones are all gone; then grow the rows, or rebuild them, so that
+        ``bound[a]`` more inserts fit every agent's row."""
+        held = np.flatnonzero(self.agent >= 0)
+        owner = self.agent[held]
+        gone = held[(self.live[owner] == 0) & (bound[owner] == 0)]
+        if gone.size:
+            self.row[self.agent[gone]] = -1
+            self.agent[gone] = -1
+            self.keys[gone] = EMPTY
+            self.used[gone] = 0
+        new = np.flatnonzero((bound > 0) & (self.row < 0))
+        in_use = held.size - gone.size
+        size = len(self.agent)
+        if in_use + new.size > size:  # grown: room for as many again
+            self._resize(max(2 * size, in_use + new.size))
+        elif size > 64 and 4 * (in_use + new.size) < size:  # mostly free: compacted
+            self._resize(2 * (in_use + new.size))
+        if new.size:
+            take = np.flatnonzero(self.agent < 0)[: new.size]
+            self.agent[take] = new
+            self.row[new] = take
+        while True:
+            agent = self.agent
+            rb = np.where(agent >= 0, bound[np.maximum(agent, 0)], 0)
+            over = np.flatnonzero(self.used + rb > MAX_LOAD * self.capacity)
+            if over.size == 0:
+                return
+            cap = self.capacity
+            none = np.zeros((len(agent), 0), dtype=bool), np.zeros((len(agent), 0))
+            if bool(np.any(self.live[agent[over]] + rb[over] > 0.5 * cap)):
+                self.keys, self.ts, _, _, self.used = _rehash(self.keys, self.ts, *none, cap * 2)
+            else:
+                _rehash_rows(self.keys, self.ts, *none, self.used, over)
+
+    def _resize(self, rows: int) -> None:
+        """The pool with room for ``rows`` rows at least: the rows in use kept (first, in
+        their order), the rest free."""
+        held = np.flatnonzero(self.agent >= 0)
+        size = max(rows, held.size)
+        cap = self.capacity
+        keys = np.full((size, cap), EMPTY, dtype=np.int32)
+        ts = np.zeros((size, cap))
+        agent = np.full(size, -1, dtype=np.int32)
+        used = np.zeros(size, dtype=np.int64)
+        keys[: held.size], ts[: held.size] = self.keys[held], self.ts[held]
+        agent[: held.size], used[: held.size] = self.agent[held], self.used[held]
+        self.row[agent[: held.size]] = np.arange(held.size, dtype=np.int32)
+        self.keys, self.ts, self.agent, self.used = keys, ts, agent, used
