@@ -23,6 +23,7 @@ from shoal.world.sensors import (
     UvdarSensor,
     detection_probability,
     make_error_model,
+    uvdar,
 )
 
 DT = 0.1
@@ -403,10 +404,18 @@ def _multiset(table):
     ],
 )
 @pytest.mark.parametrize("bits", [np.random.PCG64, np.random.MT19937])
-def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw, bits):
+@pytest.mark.parametrize("in_place", [False, True])
+def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw, bits, in_place,
+                                                              monkeypatch):  # fmt: skip
     """On PCG64 (the simulation's generator) the kernel makes the draws from its state; on
-    another generator (as an ensemble's per-replica draws) the sensor draws them with numpy."""
+    another generator (as an ensemble's per-replica draws) the sensor draws them with numpy.
+    ``in_place``: every step's identification tracks merged in place (as those of a large
+    swarm are), in the buffers of the last step's where they fit."""
     from uvdar_numpy import NumpyUvdarSensor
+
+    if in_place:
+        monkeypatch.setattr(uvdar, "IN_PLACE_TRACKS", 0)
+    reused = fresh = 0
 
     cfg = UvdarConfig(**kw)
     new = UvdarSensor(cfg, 12.0, 15.0, DT, planar, 0.3, 0.05)
@@ -433,8 +442,16 @@ def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw, bits):
         seed = int(draws.integers(1 << 30))
         args = (i, j, rel, heading, heading, n)
         g_new, g_ref = np.random.Generator(bits(seed)), np.random.Generator(bits(seed))
+        before = new._buffers[0].ctypes.data if new._buffers is not None else None
         k_new, m_new = new.sense(*args, g_new, occluders=(i, j, rel))
         k_ref, m_ref = ref.sense(*args, g_ref, occluders=(i, j, rel))
+        if new._buffers is not None and len(i):
+            assert new._keys.ctypes.data == new._buffers[0].ctypes.data  # at their front
+            reused += new._buffers[0].ctypes.data == before
+            fresh += new._buffers[0].ctypes.data != before
+        assert new._keys.tolist() == ref._keys.tolist()
+        assert new._start.tolist() == ref._start.tolist()
+        assert new._last.tolist() == ref._last.tolist()
         # the kernel's own draws (pcg64) leave the generator where numpy's calls leave it
         np.testing.assert_equal(g_new.bit_generator.state, g_ref.bit_generator.state)
         np.testing.assert_array_equal(k_new, k_ref)
@@ -450,6 +467,8 @@ def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw, bits):
         reported += int(k_new.sum())
     assert reported > 100  # the comparison saw reported pairs, not only empty steps
     assert bearings > 10 or not cfg.bearing_only  # and bearing-only sightings where they are on
+    # in place: merged in the last step's buffers, and into new ones where they did not fit
+    assert (reused > 3 and fresh > 1) if in_place else reused == fresh == 0
 
 
 def test_an_aspect_at_a_band_edge_is_decided_by_numpys_arccos():

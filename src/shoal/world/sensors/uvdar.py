@@ -53,6 +53,7 @@ from shoal.world.sensors import uvdar_kernels as kernels
 from shoal.world.sensors.errors import BaseErrorConfig, ErrorModel
 
 __all__ = [
+    "IN_PLACE_TRACKS",
     "REFERENCE_RANGE",
     "CameraConfig",
     "UvdarConfig",
@@ -75,6 +76,10 @@ REFERENCE_RANGE = 12.0
 #: which three of the four arm markers are in view, else two, rad (20 to 70 degrees).
 THREE_MARKER_BAND = (0.349, 1.222)
 _EPS = 1e-9
+#: More identification tracks than this are merged in place, in buffers at most an eighth
+#: larger than the tracks (16 B a track; :func:`shoal.world.sensors.uvdar_kernels.identify`
+#: with buffers), fewer into new arrays each step.
+IN_PLACE_TRACKS = 2**21
 # the kernels' "none" arguments (empty arrays of the types they take)
 _NO_ROWS = np.zeros(0)
 _NO_ROWS_1 = np.zeros((0, 1))
@@ -83,6 +88,7 @@ _NO_FLAGS = np.zeros(0, dtype=bool)
 _NO_IDS = np.zeros(0, dtype=np.int64)
 _NO_STATE = np.zeros((0, 2), dtype=np.uint64)
 _NO_INC = np.zeros(2, dtype=np.uint64)
+_NO_BUFFERS = (_NO_IDS, np.zeros(0, dtype=np.int32), np.zeros(0, dtype=np.int32))
 #: the cosines of the three-marker band's edges for an aspect angle in [0, pi] (the band and
 #: the band shifted by 90 degrees; the kernel ``geometry`` decides on the cosine) and the
 #: margin within which numpy's ``arccos`` decides instead (numba's is not numpy's everywhere;
@@ -499,6 +505,8 @@ class UvdarSensor:
         self._keys = np.zeros(0, dtype=np.int64)
         self._start = np.zeros(0, dtype=np.int64)
         self._last = np.zeros(0, dtype=np.int64)
+        #: the buffers the tracks lie at the front of when merged in place, else None
+        self._buffers: tuple[NDArray, ...] | None = None
         self._targets = -1
         self.three = np.zeros(0, dtype=bool)
         #: the last :meth:`sense`'s ``keep`` and its kept owner, target, measured, three
@@ -601,6 +609,7 @@ class UvdarSensor:
         if self._targets != n_targets:  # a new set of targets: no track carries over
             self._keys = np.zeros(0, dtype=np.int64)
             self._start = self._last = self._keys
+            self._buffers = None
             self._targets = n_targets
         if p == 0 and len(self._keys) == 0:  # no pair and no track to expire: what the
             return self._none_seen(relative)  # kernels give, without calling them
@@ -654,15 +663,17 @@ class UvdarSensor:
         if occlusion:
             occluded = self._occluded(owner, target, relative, dist, occluders, same_kind)
         del dist
-        keep, self.three, self._keys, self._start, self._last, kept, bearing, b_measured = (
+        tracks, buffers = self._tracks_to_merge()
+        keep, self.three, self._keys, self._start, self._last, kept, bearing, b_measured, bufs = (
             kernels.report(
                 flags, self.max_range, band, np.cos(band_arg), occluded,
                 cfg.marker_dropout, rel, errors_on, err.range_fraction, err.range_fraction_two,
                 err.bearing_std, self.planar, owner, target, n_targets, self._step,
-                self.decode_steps, self.max_gap, self._keys, self._start, self._last,
-                self.dropout, cfg.bearing_only, u_det, u_mark, n_r, lateral, u_drop, cur, inc,
+                self.decode_steps, self.max_gap, *tracks, self.dropout, cfg.bearing_only, u_det,
+                u_mark, n_r, lateral, u_drop, cur, inc, *buffers,
             )
         )  # fmt: skip
+        self._buffers = bufs if len(bufs[0]) else None
         if state is not None:
             pcg64.store(rng, cur, 0)
         self._kept = (keep, *kept)
@@ -673,7 +684,24 @@ class UvdarSensor:
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state.pop("_edges", None)  # scratch of one call: rebuilt on the next
+        state.pop("_buffers", None)  # the tracks are pickled, not their buffers' slack
         return state
+
+    def _tracks_to_merge(self) -> tuple[tuple[NDArray, ...], tuple[NDArray, ...]]:
+        """The identification tracks (keys, start, last) to merge this step, and the buffers
+        to merge them in place in (empty: into new arrays): more than
+        :data:`IN_PLACE_TRACKS` tracks are merged in place, moved first from the front of
+        their buffers, where the last merge wrote them, to the back."""
+        tracks = (self._keys, self._start, self._last)
+        n = len(self._keys)
+        if n <= IN_PLACE_TRACKS or self._start.dtype != np.int32:
+            return tracks, _NO_BUFFERS
+        buffers = getattr(self, "_buffers", None)
+        if buffers is None:  # the tracks fill their arrays
+            return tracks, tracks
+        kernels.to_back(*buffers, n)
+        cap = len(buffers[0])
+        return tuple(b[cap - n :] for b in buffers), buffers
 
     def _none_seen(self, relative: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
         """A step without pairs: nothing kept, nothing seen (draws nothing)."""

@@ -30,7 +30,7 @@ import numpy as np
 from shoal.jit import jit
 from shoal.world import pcg64
 
-__all__ = ["geometry", "identify", "marker_error", "report", "track_step"]
+__all__ = ["geometry", "identify", "marker_error", "report", "to_back", "track_step"]
 
 
 #: the cameras a pair's cone tests are spelled out for, one after the other (more: a loop)
@@ -268,12 +268,16 @@ def _merge(
     order when ``ordered``, else ``pair_keys`` sorted with their rows ``pair_rows``), and
     ``keep`` of the seen pairs: the first ``out_keys.size`` tracks written to ``out_*`` (the
     rest only counted). Returns their number, or -1 when ``ordered`` and the seen pairs'
-    keys do not increase."""
+    keys do not increase, and the lead: the least number of rows the old tracks may lie
+    after the first row of ``out_*``, in the same arrays, without a write overtaking an old
+    track not yet read (the writes and reads go up together; a new track is written before
+    the next old one is read, every other track after its old row is read)."""
     room = out_keys.size
     n_old = keys.size
     m = owner.size if ordered else pair_keys.size
     i = 0
     w = 0
+    lead = 0
     prev = np.int64(-1)
     for q in range(m):
         if ordered:
@@ -281,12 +285,13 @@ def _merge(
                 continue
             kk, row = np.int64(owner[q]) * width + target[q], q
             if kk <= prev:
-                return -1
+                return -1, lead
             prev = kk
         else:
             kk, row = pair_keys[q], pair_rows[q]
         while i < n_old and keys[i] < kk:  # old tracks not seen now: kept while alive
             if step - last[i] <= max_gap:
+                lead = max(lead, w - i)
                 if w < room:
                     out_keys[w], out_start[w], out_last[w] = keys[i], start[i], last[i]
                 w += 1
@@ -295,50 +300,77 @@ def _merge(
         if i < n_old and keys[i] == kk:
             if step - last[i] <= max_gap:
                 s = start[i]
+            lead = max(lead, w - i)
             i += 1
+        else:
+            lead = max(lead, w - i + 1)
         if w < room:
             out_keys[w], out_start[w], out_last[w] = kk, s, step
         keep[row] = step - s >= decode_steps
         w += 1
     while i < n_old:
         if step - last[i] <= max_gap:
+            lead = max(lead, w - i)
             if w < room:
                 out_keys[w], out_start[w], out_last[w] = keys[i], start[i], last[i]
             w += 1
         i += 1
-    return w
+    return w, lead
 
 
 @jit
-def identify(owner, target, seen, n_targets, step, decode_steps, max_gap, keys, start, last):
+def to_back(buf_keys, buf_start, buf_last, n):
+    """The first ``n`` rows of the three buffers moved to their last ``n`` rows (last row
+    first: no row is overwritten before it is moved)."""
+    off = buf_keys.size - n
+    for r in range(n - 1, -1, -1):
+        buf_keys[off + r], buf_start[off + r], buf_last[off + r] = (
+            buf_keys[r], buf_start[r], buf_last[r]
+        )  # fmt: skip
+
+
+@jit
+def identify(
+    owner, target, seen, n_targets, step, decode_steps, max_gap, keys, start, last,
+    buf_keys, buf_start, buf_last,
+):  # fmt: skip
     """One step of the per-pair identification tracks.
 
     ``keys`` (sorted, unique ``owner * T + target``), ``start`` and ``last`` (the step each
     track began and was last seen) are the tracks before the step. A seen pair continues its
     track when it was seen at most ``max_gap`` steps ago, else starts one now; it is reported
-    once its track is ``decode_steps`` old. Returns ``keep`` (P,) and the new tracks (the
-    seen ones and the old ones not yet expired), sorted by key.
+    once its track is ``decode_steps`` old. Returns ``keep`` (P,), the new tracks (the seen
+    ones and the old ones not yet expired), sorted by key, and the buffers that hold them.
 
-    The new tracks are merged in one pass into arrays with room for the old ones and a
-    sixteenth more (the tracks change little from step to step) and handed back as views of
-    their first rows: held at most an eighth (and 64 tracks) beyond their number, else
-    copied to their size; where they outgrow that room, the merge goes on counting and is
-    done again into arrays of their size.
+    Without buffers (``buf_*`` empty) the new tracks are merged in one pass into arrays with
+    room for the old ones and a sixteenth more (the tracks change little from step to step)
+    and handed back as views of their first rows: held at most an eighth (and 64 tracks)
+    beyond their number, else copied to their size; where they outgrow that room, the merge
+    goes on counting and is done again into arrays of their size. The buffers returned are
+    then empty.
+
+    With buffers (the tracks held in place: ``keys``, ``start``, ``last`` are their last
+    rows), the merge counts first and then writes the new tracks from the buffers' first row,
+    where they fit and no write overtakes an old track not yet read, else into new buffers
+    a sixteenth (and 64 tracks) larger than the new tracks; buffers more than an eighth (and
+    64 tracks) larger than the tracks are replaced by such new ones.
     """
     p = owner.size
     width = max(n_targets, 1)
     none = np.empty(0, dtype=np.int64)
     keep = np.zeros(p, dtype=np.bool_)
     pair_keys = pair_rows = none
-    room = keys.size + keys.size // 16 + 64
-    out_keys = np.empty(room, dtype=np.int64)
-    # steps fit 32 bits (2^31 control steps: years of flight): 8 bytes a track fewer
-    out_start = np.empty(room, dtype=np.int32)
-    out_last = np.empty(room, dtype=np.int32)
+    in_place = buf_keys.size > 0
+    if in_place:
+        room = 0  # counted first
+        out_keys, out_start, out_last = buf_keys[:0], buf_start[:0], buf_last[:0]
+    else:
+        room = keys.size + keys.size // 16 + 64
+        out_keys, out_start, out_last = _track_arrays(room)
     # merged on the pairs in their order (sorted by observer: the seen pairs' keys increase),
     # else on the seen pairs sorted by key
     ordered = True
-    w = _merge(
+    w, lead = _merge(
         keys, start, last, owner, target, seen, width, True, none, none, step, decode_steps,
         max_gap, out_keys, out_start, out_last, keep,
     )  # fmt: skip
@@ -356,21 +388,39 @@ def identify(owner, target, seen, n_targets, step, decode_steps, max_gap, keys, 
         order = _sorted_order(pair_keys, owner, rows)
         pair_keys = pair_keys[order]
         pair_rows = rows[order]
-        w = _merge(
+        w, lead = _merge(
             keys, start, last, owner, target, seen, width, False, pair_keys, pair_rows, step,
             decode_steps, max_gap, out_keys, out_start, out_last, keep,
         )  # fmt: skip
-    if w > room:
-        out_keys = np.empty(w, dtype=np.int64)
-        out_start = np.empty(w, dtype=np.int32)
-        out_last = np.empty(w, dtype=np.int32)
+    if in_place:  # counted: written where they fit, else into new buffers with room
+        cap = buf_keys.size
+        if w <= cap and lead <= cap - keys.size and cap - w <= w // 8 + 64:
+            out_keys, out_start, out_last = buf_keys, buf_start, buf_last
+        else:
+            out_keys, out_start, out_last = _track_arrays(w + w // 16 + 64)
+        buf_keys, buf_start, buf_last = out_keys, out_start, out_last
+    elif w > room:  # outgrew the room: written again into arrays of their size
+        out_keys, out_start, out_last = _track_arrays(w)
+    elif room - w > w // 8 + 64:  # the tracks shrank: not held in arrays of the old room
+        out_keys, out_start, out_last = (
+            out_keys[:w].copy(), out_start[:w].copy(), out_last[:w].copy()
+        )  # fmt: skip
+    if in_place or w > room:
         _merge(
             keys, start, last, owner, target, seen, width, ordered, pair_keys, pair_rows, step,
             decode_steps, max_gap, out_keys, out_start, out_last, keep,
         )  # fmt: skip
-    elif room - w > w // 8 + 64:  # the tracks shrank: not held in arrays of the old room
-        return keep, out_keys[:w].copy(), out_start[:w].copy(), out_last[:w].copy()
-    return keep, out_keys[:w], out_start[:w], out_last[:w]
+    return keep, out_keys[:w], out_start[:w], out_last[:w], buf_keys, buf_start, buf_last
+
+
+@jit
+def _track_arrays(size):
+    """Arrays for ``size`` identification tracks: keys (int64), start and last (int32: 2^31
+    control steps are years of flight)."""
+    return (
+        np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int32),
+        np.empty(size, dtype=np.int32),
+    )  # fmt: skip
 
 
 @jit
@@ -378,7 +428,7 @@ def report(
     flags, max_range, band, band_cos, occluded, marker_dropout,
     relative, errors, frac3, frac2, bearing_std, planar,
     owner, target, n_targets, step, decode_steps, max_gap, keys, start, last, dropout,
-    bearing_only, u_det, u_mark, n_r, lateral, u_drop, cur, inc,
+    bearing_only, u_det, u_mark, n_r, lateral, u_drop, cur, inc, buf_keys, buf_start, buf_last,
 ):  # fmt: skip
     """The rest of a sensor step after :func:`geometry` (``flags``: bit 0 in view, bit 1 the
     aspect in the three-marker band, bit 2 closer than ``max_range``), in one call: the detection
@@ -395,12 +445,15 @@ def report(
     (:mod:`shoal.world.pcg64`; the arrays are then empty), which is left at the stream's
     position after them.
 
+    ``buf_keys``, ``buf_start``, ``buf_last``: the buffers that hold the tracks, or empty
+    (:func:`identify`).
+
     Returns ``keep`` (P,), ``three`` (P,), the new tracks ``keys, start, last``, the kept
     pairs' ``owner``, ``target``, measured relative position (``relative`` without
     ``errors``) and ``three``, the bearing-only pairs (bool (P,); empty without
-    ``bearing_only``) and their measured relative positions (B, 3). The errors are computed
-    only for the pairs seen or seen as a bearing only (their draws are made for every pair),
-    so no (P, 3) array is made.
+    ``bearing_only``), their measured relative positions (B, 3) and the tracks' buffers. The
+    errors are computed only for the pairs seen or seen as a bearing only (their draws are made
+    for every pair), so no (P, 3) array is made.
     """
     p = flags.size
     drawn = cur.shape[0] == 0
@@ -503,9 +556,10 @@ def report(
                 for c in range(3):
                     wanted[r, c] = relative[k, c]
                 r += 1
-    keep, keys, start, last = identify(
-        owner, target, seen, n_targets, step, decode_steps, max_gap, keys, start, last
-    )
+    keep, keys, start, last, buf_keys, buf_start, buf_last = identify(
+        owner, target, seen, n_targets, step, decode_steps, max_gap, keys, start, last,
+        buf_keys, buf_start, buf_last,
+    )  # fmt: skip
     if dropout > 0:
         for k in range(p):
             if drawn:
@@ -541,7 +595,8 @@ def report(
     # held until the sensor's output is handed on: not the rows of pairs seen but not kept
     k_measured = wanted[:m] if s - m <= s // 8 + 64 else wanted[:m].copy()
     kept = (k_owner[:m], k_target[:m], k_measured, k_three[:m])
-    return keep, three, keys, start, last, kept, bearing, b_measured
+    bufs = (buf_keys, buf_start, buf_last)
+    return keep, three, keys, start, last, kept, bearing, b_measured, bufs
 
 
 @jit
