@@ -232,6 +232,13 @@ def test_the_memory_estimate_is_the_sum_of_its_parts_and_each_grows_with_what_it
     assert slow["pairs"] > parts["pairs"] and slow["tracks"] == parts["tracks"]
     logged = load_scenario("open-flock", [*base, "record.events=true"]).memory_parts()
     assert logged["event log"] == 400 * sc.record.batch_rows
+    # UVDAR's identification tracks of a large swarm merged in place: 16 B a pair fewer
+    large = ["swarm.n=200000", "duration=10", "record.events=false"]
+    merged = load_scenario("open-flock", large).memory_parts()
+    plain = load_scenario("open-flock", [*large, "sensing.neighbors.uvdar=null"]).memory_parts()
+    assert plain["pairs"] == pytest.approx(10 * parts["pairs"], rel=1e-6)  # 10 times the pairs
+    pairs = 200000 * sc._neighbors()  # the same neighbours an agent as at 20,000
+    assert plain["pairs"] - merged["pairs"] == pytest.approx(16 * pairs, rel=1e-6)
 
 
 def test_every_configuration_model_is_strict():

@@ -49,6 +49,7 @@ from shoal.world.interferers import InterfererConfig
 from shoal.world.obstacles import ForestConfig, ObstacleConfig
 from shoal.world.radio import RadioConfig
 from shoal.world.sensors import SensingConfig
+from shoal.world.sensors.uvdar import IN_PLACE_TRACKS
 from shoal.world.vehicles import TrackerConfig, VehicleConfig
 
 __all__ = [
@@ -660,13 +661,18 @@ class Scenario(_Model):
           agents have the widest row's capacity, a power of two (at least 8) that keeps the row
           at most 3/4 full, for a widest row of k + 2 records on a lattice (every agent has
           the same neighbours) and k + 3 sqrt(k) + 1 on a random start;
-        * ``tombstones``: 8 slots of 12 B an agent (they grow only where records expire);
+        * ``tombstones``: 20 B an agent (each agent's tombstone row number, count and oldest
+          timestamp; the rows themselves are held only by agents whose records expire, none
+          at the start);
         * ``pairs``: 46 B per neighbour pair, plus 64 B for each control step of sensor
           latency and 48 B for each step of radio delay: what is held from step to step (the
           search's last pairs, 16 B, and its Verlet list's 32-bit indices; the UVDAR
           identification tracks, 16 B) and, with the other parts' margins, what the sense
           phase allocates and drops (the pairs' relative vectors, 24 B, and the sensor's
-          per-pair arrays, about 59 B at their highest, which sets a large run's peak);
+          per-pair arrays, about 59 B at their highest, which sets a large run's peak); 16 B
+          less where the neighbour sensor is UVDAR and its identification tracks, a track a
+          pair, are more than :data:`~shoal.world.sensors.uvdar.IN_PLACE_TRACKS` (merged in
+          place, not written beside the old ones);
         * ``recording``: the row buffer of the agents' table (the rows of the recorded steps,
           at most ``record.batch_rows``, plus one step's rows, 128 B each);
         * ``event log``: with events, a row per message copy (every agent to its neighbours,
@@ -696,13 +702,15 @@ class Scenario(_Model):
         lattice = self.swarm.generator is not None and self.swarm.generator.kind == "lattice"
         widest = (k + 2 if lattice else k + 3 * math.sqrt(k) + 1) / 0.75
         slots = 8 if widest <= 8 else 2 ** math.ceil(math.log2(widest))
+        in_place = self.sensing.neighbors.uvdar is not None and pairs > IN_PLACE_TRACKS
+        per_pair = (30 if in_place else 46) + 64 * sense_steps + 48 * radio_steps
         parts = {
             "runtime": RUNTIME_BYTES,
             "agents": (800 + implicit) * n,
             "tracks": 120 * pairs,
             "origin tables": 21 * slots * n,
-            "tombstones": 12 * 8 * n,
-            "pairs": pairs * (46 + 64 * sense_steps + 48 * radio_steps),
+            "tombstones": 20 * n,
+            "pairs": pairs * per_pair,
             "recording": 128 * (min(log.batch_rows, recorded) + n),
             "event log": 400 * event_rows,
             "metrics": 256 * steps,
