@@ -368,15 +368,16 @@ def _bandwidth_arrivals(busy, sender, now, duration, period, earliest):
 @jit
 def _copies(sender, i, j, n_agents):
     """One copy per (message, neighbour of its sender): receiver and message index of each,
-    from the pairs (i, j) sorted by i."""
+    from the pairs (i, j) sorted by i (int32: agents and a step's messages are fewer than
+    2^31; 8 bytes a copy in flight, where int64 took 16)."""
     starts = row_starts(i, n_agents)
     m = sender.size
     offs = np.zeros(m + 1, dtype=np.int64)
     for k in range(m):
         s = sender[k]
         offs[k + 1] = offs[k] + starts[s + 1] - starts[s]
-    recv = np.empty(offs[m], dtype=np.int64)
-    msg = np.empty(offs[m], dtype=np.int64)
+    recv = np.empty(offs[m], dtype=np.int32)
+    msg = np.empty(offs[m], dtype=np.int32)
     for k in range(m):
         s = sender[k]
         w = offs[k]
@@ -443,9 +444,11 @@ class ArrayRadio(_Channel):
     def _init_queue(self) -> None:
         # chunks in send order: (arrive per message, messages, receiver per copy, msg per copy)
         self._chunks: list[tuple[NDArray[np.int64], MessageBatch, NDArray, NDArray, NDArray]] = []
-        # load the delivery kernel now, not at the first delivery mid-run (zero copies)
-        none = np.zeros(0, dtype=np.int64)
-        _group_by_receiver(none, self.n_agents, none, none, none, np.zeros(0), np.zeros(0, bool))
+        # load the delivery kernel now, not at the first delivery mid-run (zero copies; the
+        # copies' receivers and message indices are int32)
+        none, copies = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int32)
+        _group_by_receiver(copies, self.n_agents, copies, none, none, np.zeros(0),
+                           np.zeros(0, bool))  # fmt: skip
 
     def send(
         self, step: int, positions: np.ndarray, messages: MessageBatch | Sequence[Message]
@@ -480,8 +483,8 @@ class ArrayRadio(_Channel):
 
     def _enqueue_injected(self, step, messages, stamps, receivers) -> None:
         m = len(messages)
-        recv = np.tile(receivers, m)
-        msg = np.repeat(np.arange(m, dtype=np.int64), len(receivers))
+        recv = np.tile(np.asarray(receivers, dtype=np.int32), m)
+        msg = np.repeat(np.arange(m, dtype=np.int32), len(receivers))
         self._enqueue(np.full(m, step + self.delay, dtype=np.int64), messages, recv, msg, stamps)
 
     def _enqueue(self, arrive, messages, recv, msg, stamps) -> None:
@@ -533,7 +536,7 @@ class ArrayRadio(_Channel):
                     p[2].info[p[3]] if p[2].info is not None else np.full((len(p[3]), 3), np.nan)
                     for p in parts
                 ])[by_time]  # fmt: skip
-            idx = np.arange(len(recv))
+            idx = np.arange(len(recv), dtype=np.int32)
         start, fields = _group_by_receiver(recv, self.n_agents, idx, *fields)
         if info is not None:  # the grouping is a stable sort by receiver
             info = info[np.argsort(recv, kind="stable")]
