@@ -70,8 +70,10 @@ def watch_phases(simulation_class: type) -> dict[str, float]:
 def held_arrays(root: object, name: str = "sim", depth: int = 8) -> dict[str, int]:
     """Bytes of the numpy arrays reachable from ``root`` through attributes, named tuples,
     lists, tuples and dicts, by the path of their first owner (each array counted once; views
-    count their base's bytes once, under the first path that reaches the base)."""
-    out: dict[str, int] = defaultdict(int)
+    count their base's bytes once, under the first path that reaches the base; an array whose
+    memory lies within a larger one's, as a view a compiled kernel returned without its base,
+    is not counted again)."""
+    found: list[tuple[str, int, int]] = []  # path, address, bytes
     seen: set[int] = set()
 
     def walk(obj: object, path: str, d: int) -> None:
@@ -86,7 +88,7 @@ def held_arrays(root: object, name: str = "sim", depth: int = 8) -> dict[str, in
                 if id(base) in seen:
                     return
                 seen.add(id(base))
-            out[path] += base.nbytes
+            found.append((path, base.__array_interface__["data"][0], base.nbytes))
             return
         if isinstance(obj, (str, bytes, int, float, bool, type(None), type)) or callable(obj):
             return
@@ -107,6 +109,13 @@ def held_arrays(root: object, name: str = "sim", depth: int = 8) -> dict[str, in
             walk(v, p, d - 1)
 
     walk(root, name, depth)
+    out: dict[str, int] = defaultdict(int)
+    counted: list[tuple[int, int]] = []  # the larger arrays first: the views within them after
+    for path, at, nbytes in sorted(found, key=lambda f: -f[2]):
+        if nbytes and any(lo <= at and at + nbytes <= hi for lo, hi in counted):
+            continue
+        counted.append((at, at + nbytes))
+        out[path] += nbytes
     return dict(out)
 
 
