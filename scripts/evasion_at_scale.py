@@ -64,7 +64,7 @@ BARRIER = {
 }
 
 #: Named variants: overrides on top of the common case.
-VARIANTS: dict[str, list[str]] = {
+_VARIANTS: dict[str, list[str]] = {
     # --as-shipped: the scenario as it is shipped (its default model preset and sensing) ...
     "shipped": [],
     # ... and the paper's model on the same runs (the only change: the preset)
@@ -296,6 +296,16 @@ VARIANTS: dict[str, list[str]] = {
         "sensing.neighbors.velocity=ground_truth",
     ],
 }
+
+#: The ``scale-*`` variants are options on the ``scale`` preset (with --as-shipped): on
+#: ``open-flock``, which ships ``scale-barrier``, the preset is set back to ``scale`` first
+#: (a no-op where ``scale`` ships). ``scale`` alone is ``open-flock``'s model before it shipped
+#: the barrier filter.
+VARIANTS: dict[str, list[str]] = {
+    name: (["controller.preset=scale", *opts] if name.startswith("scale-") else opts)
+    for name, opts in _VARIANTS.items()
+}
+VARIANTS["scale"] = ["controller.preset=scale"]
 
 #: The must-show campaign (docs/evasion-at-scale.md): (scenario, N, seeds), in the order run,
 #: the small sizes first, each seed's variants one after the other (so that a campaign cut
@@ -869,7 +879,7 @@ def must_table(rows: list[dict], safety: float = 1.0, interferer: float = 3.0) -
         groups.setdefault((scenario, r["n"]), {}).setdefault(name, {})[r["seed"]] = r
     for (scenario, n), by in groups.items():
         base = by.get("baseline", {})
-        for name, label in (("shipped", "as shipped (scale)"), ("paper-preset", "paper")):
+        for name, label in (("shipped", "as shipped"), ("paper-preset", "paper")):
             runs = by.get(name, {})
             if not runs:
                 continue
