@@ -75,16 +75,21 @@ def test_ids_of_another_type_are_misuse(ids):
         {"rel": ((math.nan, 0, 0), (0, 3.0, 0))},
         {"rel": ((math.inf, 0, 0), (0, 3.0, 0))},
         {"neighbor_velocities": np.array([[math.nan, 0, 0], [0, 0, 0]])},
+        # finite but beyond any sensor (its square overflows the separation budget's sums)
+        {"neighbor_velocities": np.array([[50.0, 1e300, -54.0], [0, 0, 0]])},
+        {"rel": ((2e6, 0, 0), (0, 3.0, 0))},
         {"ids": (0, 2)},  # the agent's own id
         {"ids": (7, 2)},  # outside the swarm of 5
         {"ids": (-1, 2)},
     ],
 )
-def test_a_bad_neighbour_row_is_dropped_counted_and_not_propagated(bad):
-    ctrl = SwarmController(0, n_agents=5)
+@pytest.mark.parametrize("preset", ["paper", "scale-barrier"])
+def test_a_bad_neighbour_row_is_dropped_counted_and_not_propagated(bad, preset):
+    ctrl = SwarmController(0, n_agents=5, config=ControllerConfig(preset=preset))
     out = ctrl.step(_odo(), _perception(**bad), [])
-    ref = SwarmController(0, n_agents=5).step(_odo(), _perception(ids=(2,), rel=((0, 3.0, 0),)),
-                                              [])  # fmt: skip
+    ref = SwarmController(0, n_agents=5, config=ControllerConfig(preset=preset)).step(
+        _odo(), _perception(ids=(2,), rel=((0, 3.0, 0),)), []
+    )
     assert np.isfinite(out.desired_position).all()
     assert out.dropped == 1 and ctrl.dropped == 1 and out.fault is None
     np.testing.assert_array_equal(out.desired_position, ref.desired_position)
@@ -203,6 +208,7 @@ def test_the_batch_rules_drop_bad_velocities_signals_and_ids_row_by_row():
     rel = np.arange(27, dtype=float).reshape(9, 3) + 1.0
     vel = np.zeros((9, 3))
     vel[1, 2] = inf  # row 1: a velocity that is not finite
+    vel[4, 0] = 1e300  # row 4: finite, but no sensor reads it
     signal = np.array([0, 1, 1, 1, 1, 2, 2, 9, 1], dtype=np.int8)  # row 7: no such signal
     obs = Observations(
         time=0.0, n_agents=3, neighbor_owner=owner, neighbor_id=ident, neighbor_rel=rel,
@@ -210,13 +216,13 @@ def test_the_batch_rules_drop_bad_velocities_signals_and_ids_row_by_row():
         interferer_rel=np.zeros((0, 3)), neighbor_vel=vel, neighbor_signal=signal,
     )  # fmt: skip
     clean, dropped = clean_observations(obs)
-    kept = [0, 4, 8]  # rows 5 and 6: agent 1 sees agent 2 twice, both go
-    assert dropped == 6
+    kept = [0, 8]  # rows 5 and 6: agent 1 sees agent 2 twice, both go
+    assert dropped == 7
     np.testing.assert_array_equal(clean.neighbor_id, ident[kept])
     np.testing.assert_array_equal(clean.neighbor_rel, rel[kept])
     np.testing.assert_array_equal(clean.neighbor_signal, signal[kept])
     rel[0, 0] = nan
-    assert clean_observations(dataclasses.replace(obs, neighbor_rel=rel))[1] == 7
+    assert clean_observations(dataclasses.replace(obs, neighbor_rel=rel))[1] == 8
     with pytest.raises(ValueError, match="neighbor_signal: not as long"):
         clean_observations(dataclasses.replace(obs, neighbor_signal=signal[:4]))
 
@@ -245,6 +251,8 @@ def test_the_batch_engines_fast_check_passes_only_what_both_checks_pass():
         "an id twice": {"neighbor_id": np.array([1, 1, 0, 1], dtype=np.intp)},
         "a signal": {"neighbor_signal": np.array([0, 7, 1, 0], dtype=np.int8)},
         "an interferer": {"interferer_rel": nan_irel},
+        "a relative position beyond any sensor": {"neighbor_rel": np.full((4, 3), 1e7)},
+        "an interferer beyond any sensor": {"interferer_rel": np.full((1, 3), -1e7)},
         "float ids": {"neighbor_id": np.array([1.0, 2.0, 0.0, 1.0])},
         "a short row set": {"neighbor_rel": np.ones((3, 3))},
         "a time": {"time": math.inf},

@@ -12,13 +12,15 @@ controller); docs/onboard.md states them:
   :class:`~shoal.boundary.Message` s.
 * **A bad reading** (a measurement or a neighbour's message that cannot be true): dropped and
   counted, never propagated (:func:`clean_perception`, :func:`clean_inbox`,
-  :func:`clean_observations`). A neighbour row goes when its relative position or velocity
-  is not finite, its id is negative, not inside the swarm (``n_agents``, when known), the
-  agent's own, or given twice (every row of that id goes: which one is true is unknown), or
-  its signal is not a :class:`~shoal.boundary.Signal`; an interferer or obstacle row when it
-  is not finite; a GNSS fix when it is not finite; a message when its sender or origin is not
-  an integer agent id, its timestamp not a finite number, ``present`` not a boolean, or its
-  shared position not three finite numbers.
+  :func:`clean_observations`). A reading's coordinate must be finite and at most
+  :data:`READING_LIMIT` (10^6 m or m/s) in magnitude ("plausible"). A neighbour row goes
+  when its relative position or velocity is not plausible, its id is negative, not inside
+  the swarm (``n_agents``, when known), the agent's own, or given twice (every row of that
+  id goes: which one is true is unknown), or its signal is not a
+  :class:`~shoal.boundary.Signal`; an interferer or obstacle row when it is not plausible;
+  a GNSS fix when it is not plausible; a message when its sender or origin is not an
+  integer agent id, its timestamp not a finite number, ``present`` not a boolean, or its
+  shared position not three plausible numbers.
 * **A bad own state** (odometry not finite, the clock not finite or running backwards): the
   reference controller skips the step, holds its last safe reference and reports the fault
   (:func:`own_state_fault`).
@@ -43,6 +45,7 @@ from shoal.jit import jit
 
 __all__ = [
     "ID_LIMIT",
+    "READING_LIMIT",
     "check_observations",
     "check_step_arguments",
     "clean_inbox",
@@ -54,6 +57,10 @@ __all__ = [
 
 #: Agent ids are integers in ``[0, ID_LIMIT)`` (the protocol's origin bound).
 ID_LIMIT = 2**31
+#: The largest magnitude a reading's coordinate may have (m for positions, m/s for
+#: velocities): a relative position beyond 1,000 km or a speed beyond 1,000 km/s is no
+#: measurement, and its square would overflow the controller's sums.
+READING_LIMIT = 1e6
 _SIGNALS = np.array([int(s) for s in Signal])
 _SIG_LO, _SIG_HI = float(_SIGNALS.min()), float(_SIGNALS.max())
 
@@ -144,6 +151,23 @@ def _finite_rows(arr: NDArray[Any]) -> NDArray[np.bool_]:
     return _finite_rows_of(np.asarray(arr, dtype=np.float64))
 
 
+@jit
+def _plausible_rows_of(arr, limit):  # pragma: no cover - compiled
+    out = np.ones(arr.shape[0], np.bool_)
+    for i in range(arr.shape[0]):
+        for j in range(arr.shape[1]):
+            if not abs(arr[i, j]) <= limit:  # NaN and inf fail too
+                out[i] = False
+                break
+    return out
+
+
+def _plausible_rows(arr: NDArray[Any]) -> NDArray[np.bool_]:
+    """Whether each row of the 2-D reading ``arr`` could be a measurement: every coordinate
+    finite and at most :data:`READING_LIMIT` in magnitude."""
+    return _plausible_rows_of(np.asarray(arr, dtype=np.float64), READING_LIMIT)
+
+
 def clean_perception(
     agent_id: int, n_agents: int | None, perception: Perception
 ) -> tuple[Perception, int]:
@@ -152,11 +176,11 @@ def clean_perception(
     p = perception
     ids = np.asarray(p.neighbor_ids)
     rel = np.asarray(p.neighbor_positions, dtype=float).reshape(-1, 3)
-    keep = _finite_rows(rel)
+    keep = _plausible_rows(rel)
     vel = None
     if p.neighbor_velocities is not None:
         vel = np.asarray(p.neighbor_velocities, dtype=float).reshape(-1, 3)
-        keep &= _finite_rows(vel)
+        keep &= _plausible_rows(vel)
     if len(ids):
         limit = ID_LIMIT if n_agents is None else n_agents
         keep &= (ids >= 0) & (ids < limit) & (ids != agent_id)
@@ -182,11 +206,13 @@ def clean_perception(
         if value is None:
             continue
         arr = np.asarray(value, dtype=float).reshape(-1, 3)
-        ok = _finite_rows(arr)
+        ok = _plausible_rows(arr)
         if not ok.all():
             dropped += int(len(ok) - ok.sum())
             changes[name] = arr[ok]
-    if p.gnss_position is not None and not np.isfinite(np.asarray(p.gnss_position)).all():
+    if p.gnss_position is not None and not _plausible_rows(
+        np.asarray(p.gnss_position, dtype=float).reshape(1, 3)
+    )[0]:
         dropped += 1
         changes["gnss_position"] = None
     return (replace(p, **changes) if changes else p), dropped
@@ -208,7 +234,7 @@ def _message_ok(m: Message, n_agents: int | None) -> bool:
         if not isinstance(info, tuple | list | np.ndarray) or len(info) != 3:
             return False
         for x in info:
-            if isinstance(x, bool) or not isinstance(x, Real) or not math.isfinite(x):
+            if isinstance(x, bool) or not isinstance(x, Real) or not abs(x) <= READING_LIMIT:
                 return False
     return _agent_id(m.sender, n_agents) and _agent_id(m.origin, n_agents)
 
@@ -294,12 +320,9 @@ def _neighbor_rows_ok(owner, ids, rel, vel, sig, n, sig_lo, sig_hi):  # pragma: 
     ok = np.empty(p, np.bool_)
     check_vel, check_sig = vel.shape[0] > 0, sig.size > 0
     for r in range(p):
-        good = (
-            np.isfinite(rel[r, 0]) and np.isfinite(rel[r, 1]) and np.isfinite(rel[r, 2])
-            and ids[r] >= 0 and ids[r] < n and ids[r] != owner[r]
-        )  # fmt: skip
+        good = _plausible(rel, r) and ids[r] >= 0 and ids[r] < n and ids[r] != owner[r]
         if good and check_vel:
-            good = np.isfinite(vel[r, 0]) and np.isfinite(vel[r, 1]) and np.isfinite(vel[r, 2])
+            good = _plausible(vel, r)
         if good and check_sig:
             good = sig[r] >= sig_lo and sig[r] <= sig_hi
         ok[r] = good
@@ -307,6 +330,14 @@ def _neighbor_rows_ok(owner, ids, rel, vel, sig, n, sig_lo, sig_hi):  # pragma: 
     for r in range(p):
         ok[r] = ok[r] and not repeated[r]
     return ok
+
+
+@jit
+def _plausible(arr, r):  # pragma: no cover - compiled
+    """Row ``r`` of the reading ``arr`` (K, 3): finite, every coordinate at most
+    :data:`READING_LIMIT` in magnitude."""
+    lim = READING_LIMIT
+    return abs(arr[r, 0]) <= lim and abs(arr[r, 1]) <= lim and abs(arr[r, 2]) <= lim
 
 
 _NO_VEL = np.zeros((0, 3))
@@ -327,20 +358,15 @@ def _all_good(pos, vel, owner, ids, rel, nvel, sig, irel, n, sig_lo, sig_hi):  #
     seen = np.full(n, -1, np.int64)  # the last owner that saw each id (rows sorted by owner)
     for r in range(owner.size):
         i = ids[r]
-        if not (
-            np.isfinite(rel[r, 0]) and np.isfinite(rel[r, 1]) and np.isfinite(rel[r, 2])
-            and i >= 0 and i < n and i != owner[r] and seen[i] != owner[r]
-        ):  # fmt: skip
+        if not (_plausible(rel, r) and i >= 0 and i < n and i != owner[r] and seen[i] != owner[r]):
             return False
-        if check_vel and not (
-            np.isfinite(nvel[r, 0]) and np.isfinite(nvel[r, 1]) and np.isfinite(nvel[r, 2])
-        ):
+        if check_vel and not _plausible(nvel, r):
             return False
         if check_sig and not (sig[r] >= sig_lo and sig[r] <= sig_hi):
             return False
         seen[i] = owner[r]
     for k in range(irel.shape[0]):
-        if not (np.isfinite(irel[k, 0]) and np.isfinite(irel[k, 1]) and np.isfinite(irel[k, 2])):
+        if not _plausible(irel, k):
             return False
     return True
 
@@ -414,7 +440,7 @@ def clean_observations(obs: Observations) -> tuple[Observations, int]:
             neighbor_signal=None if obs.neighbor_signal is None else obs.neighbor_signal[keep],
         )  # fmt: skip
     if len(obs.interferer_rel):
-        ok = _finite_rows(obs.interferer_rel)
+        ok = _plausible_rows(obs.interferer_rel)
         if not ok.all():
             dropped += int(len(ok) - ok.sum())
             changes.update(
@@ -422,12 +448,12 @@ def clean_observations(obs: Observations) -> tuple[Observations, int]:
                 interferer_rel=obs.interferer_rel[ok],
             )  # fmt: skip
     if obs.obstacle_rel is not None and len(obs.obstacle_rel):
-        ok = _finite_rows(obs.obstacle_rel)
+        ok = _plausible_rows(obs.obstacle_rel)
         if not ok.all():
             dropped += int(len(ok) - ok.sum())
             changes.update(obstacle_owner=obs.obstacle_owner[ok], obstacle_rel=obs.obstacle_rel[ok])
     if obs.gnss is not None:
-        ok = _finite_rows(obs.gnss)
+        ok = _plausible_rows(obs.gnss)
         if not ok.all():
             # an agent without a finite fix shares no position (as with no fix)
             dropped += int(len(ok) - ok.sum())
