@@ -148,7 +148,9 @@ def test_the_budget_never_cuts_the_anticipatory_term():
 
 
 ANTICIPATION = ["controller.anticipation=1.5", "controller.anticipation_deadband=0.3"]
-SMALL = ["swarm.n=40", "duration=25", "interferers.0.outside=5"]
+#: the options are measured on `scale`, the preset they were built on (open-flock ships
+#: `scale-barrier`: the barrier filter on top)
+SMALL = ["swarm.n=40", "duration=25", "interferers.0.outside=5", "controller.preset=scale"]
 
 
 def engines_agree_on(options: list[str]) -> None:

@@ -56,6 +56,9 @@ def test_a_farther_a_rear_or_an_equally_fast_neighbour_leaves_the_escape_as_it_i
     np.testing.assert_array_equal(chased([[-1.0, 1.0, 0.0]], 2.5).terms["escape"], rear)
 
 
+# a whole run of both engines for an option off in every preset: with the long campaigns
+# (its rows' parity between the engines is checked above, quickly)
+@pytest.mark.slow
 def test_both_engines_run_escape_aside_bit_for_bit():
     engines_agree_on(["controller.escape_aside=2.5"])
 

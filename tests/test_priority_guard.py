@@ -48,6 +48,9 @@ def test_a_near_neighbour_keeps_separation_first():
     np.testing.assert_array_equal(chased(1.5, 2.5).force, chased(None, 2.5).force)
 
 
+# a whole run of both engines for an option off in every preset: with the long campaigns
+# (its rows' parity between the engines is checked above, quickly)
+@pytest.mark.slow
 def test_both_engines_run_the_guard_bit_for_bit():
     engines_agree_on(["controller.priority_guard=3.0"])
 

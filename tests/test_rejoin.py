@@ -164,10 +164,16 @@ def test_both_engines_run_rejoin_bit_for_bit():
     engines_agree_on(REJOIN)
 
 
+# a whole run of both engines for an option off in every preset: with the long campaigns
+# (its rows' parity between the engines is checked above, quickly)
+@pytest.mark.slow
 def test_both_engines_run_rejoin_escape_bit_for_bit():
     engines_agree_on([*REJOIN, "controller.rejoin_escape=true"])
 
 
+# a whole run of both engines for an option off in every preset: with the long campaigns
+# (its rows' parity between the engines is checked above, quickly)
+@pytest.mark.slow
 def test_both_engines_run_rejoin_within_the_budget_bit_for_bit():
     engines_agree_on([*REJOIN, "controller.rejoin_escape=true", "controller.rejoin_budget=true"])
 
@@ -239,5 +245,8 @@ def test_with_rejoin_normal_only_a_normal_agent_rejoins():
     np.testing.assert_allclose(out.terms["rejoin"], [1.0, 0.0, 0.0])  # back towards +x
 
 
+# a whole run of both engines for an option off in every preset: with the long campaigns
+# (its rows' parity between the engines is checked above, quickly)
+@pytest.mark.slow
 def test_both_engines_run_rejoin_normal_bit_for_bit():
     engines_agree_on([*REJOIN, "controller.rejoin_normal=true"])

@@ -182,9 +182,9 @@ def reference_run(tmp_path_factory):
     return folder
 
 
-# four trials (both signals) by default, the other sixteen with the slow tests
+# two trials (both signals) by default, the other eighteen with the slow tests
 @pytest.mark.parametrize(
-    "trial", [t if t < 4 else pytest.param(t, marks=pytest.mark.slow) for t in range(20)]
+    "trial", [t if t < 2 else pytest.param(t, marks=pytest.mark.slow) for t in range(20)]
 )
 def test_kill_at_a_random_moment(tmp_path, trial, reference_run):
     rng = np.random.default_rng(trial)

@@ -96,6 +96,9 @@ def test_the_controller_adds_the_pull_to_a_passive_agent_only():
 TETHER = ["controller.tether=1.0", "controller.tether_neighbors=12"]
 
 
+# a whole run of both engines for an option off in every preset: with the long campaigns
+# (its rows' parity between the engines is checked above, quickly)
+@pytest.mark.slow
 def test_both_engines_run_the_tether_bit_for_bit():
     engines_agree_on(TETHER)
 
