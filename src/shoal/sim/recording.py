@@ -686,14 +686,17 @@ def _event_rows(recorders: list[Recorder], n: int, m: int, rec: StepRecord) -> N
         return
     cols = [np.concatenate([g[k] for g in groups]) for k in range(7)]
     kind, rep, agent, other, origin, ts, present = cols
-    order = np.argsort(rep, kind="stable")
-    cuts = np.searchsorted(rep[order], np.arange(reps + 1))
     ts, present = ts.astype(float), present.astype(bool)
-    for r, recorder in enumerate(recorders):
-        rows = order[cuts[r] : cuts[r + 1]]
-        if not len(rows) or not recorder.writers:
+    if reps == 1:  # a single run: every row is its own, in order (no sort, no copies)
+        parts: list[Any] = [slice(None)]
+    else:
+        order = np.argsort(rep, kind="stable")
+        cuts = np.searchsorted(rep[order], np.arange(reps + 1))
+        parts = [order[cuts[r] : cuts[r + 1]] for r in range(reps)]
+    for recorder, rows in zip(recorders, parts, strict=True):
+        k = len(kind) if reps == 1 else len(rows)
+        if not k or not recorder.writers:
             continue
-        k = len(rows)
         recorder.writers["events"].append(
             time=np.full(k, rec.time), step=np.full(k, rec.step), kind=kind[rows],
             agent=agent[rows], other=other[rows], origin=origin[rows], timestamp=ts[rows],
