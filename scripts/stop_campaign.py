@@ -4,6 +4,7 @@
     python scripts/stop_campaign.py sigkill --trials 20      # kill -9 mid-run, then --resume
     python scripts/stop_campaign.py double --trials 20       # two runs started on one folder
     python scripts/stop_campaign.py sweepkill --trials 10    # kill -9 of a sweep
+    python scripts/stop_campaign.py sweepstop --trials 10    # SIGINT/SIGTERM of a sweep
     python scripts/stop_campaign.py cost                     # what a checkpoint costs
 
 Each trial runs the command line (``python -m shoal.cli``, from this checkout's ``src``) in a
@@ -23,6 +24,13 @@ subprocess of a fresh folder under ``--work`` (a temporary folder by default) an
   and whole.
 * ``sweepkill``: a sweep of two workers is killed with SIGKILL once its workers run; wanted:
   none of its processes (the workers, the resource tracker) alive 5 s later.
+* ``sweepstop``: a recorded sweep of two workers (chunks of several runs each, run one after
+  the other) gets SIGINT or SIGTERM, sent to its process or to its whole process group (as a
+  terminal's Ctrl-C or a batch scheduler's stop does), at a random moment once a run of a
+  chunk in flight has finished; wanted: exit 130, no traceback, at most two lines on stderr,
+  ``status.json`` ``interrupted``, a row for every run whose folder said ``complete`` before
+  the signal, every run folder truthful, no process left; then the same command finishes and
+  its rows equal those of the sweep run without a stop (all but ``wall_time_s``).
 
 Prints one line per trial and the counts; exits 1 when a trial fails. Scenarios are small
 (``evasion``, 3 agents) so that the campaigns fit a shared machine.
@@ -63,6 +71,18 @@ def shoal(*args: str, **kw) -> subprocess.Popen:
         [sys.executable, "-m", "shoal.cli", *args], preexec_fn=_default_signals,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, **kw,
     )  # fmt: skip
+
+
+def badly_stopped(rc: int, out: str, err: str) -> str | None:
+    """What is wrong with how a signalled command ended (exit 130, no traceback, at most two
+    lines on stderr), or None."""
+    if rc != 130:
+        return f"rc {rc}"
+    if "Traceback" in err or "Traceback" in out:
+        return "traceback"
+    if len(err.strip().splitlines()) > 2:
+        return f"{len(err.strip().splitlines())} lines on stderr: {err.strip()[-300:]}"
+    return None
 
 
 def truthful(folder: Path) -> str | None:
@@ -131,13 +151,8 @@ def signals(args) -> Counter:
                 # point where Python runs signal handlers
                 verdict = "ended before the signal"
             else:
-                if proc.returncode != 130:
-                    problem = f"rc {proc.returncode}"
-                elif "Traceback" in err or "Traceback" in out:
-                    problem = "traceback"
-                elif len(err.strip().splitlines()) > 2:
-                    problem = f"{len(err.strip().splitlines())} lines on stderr"
-                elif kind == "run":
+                problem = badly_stopped(proc.returncode, out, err)
+                if problem is None and kind == "run":
                     problem = truthful(folder)
                 verdict = "ok" if problem is None else f"FAIL {problem}"
         if proc.poll() is None:
@@ -280,6 +295,83 @@ def sweepkill(args) -> Counter:
     return counts
 
 
+def _chunked_spec(work: Path) -> Path:
+    spec = work / "chunked.yaml"
+    spec.write_text(
+        "name: c\nscenario: evasion\nset: [duration=4]\nseeds: 24\nchunk: 6\n"
+        "ensemble: false\nrecord: true\n"
+    )
+    return spec
+
+
+def _complete_runs(folder: Path) -> set[int]:
+    done = set()
+    for doc in (folder / "runs").glob("*/metrics.json"):
+        try:
+            if json.loads(doc.read_text()).get("status") == "complete":
+                done.add(int(doc.parent.name))
+        except (OSError, ValueError):  # being written
+            continue
+    return done
+
+
+def sweepstop(args) -> Counter:
+    from shoal.studies.sweeps import read_runs
+
+    rng = random.Random(args.seed)
+    spec = _chunked_spec(args.work)
+    cmd = ("sweep", str(spec), "--jobs", "2", "--no-report")
+    ref = args.work / "sweep-ref"
+    proc = shoal(*cmd, "--out", str(ref))
+    proc.communicate()
+    wanted = read_runs(ref).drop_columns(["wall_time_s"])
+    counts: Counter = Counter()
+    for k in range(args.trials):
+        sig = rng.choice([signal.SIGINT, signal.SIGTERM])
+        group = rng.random() < 0.5
+        folder = args.work / f"sweepstop-{k}"
+        proc = shoal(*cmd, "--out", str(folder), start_new_session=True)
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and not _complete_runs(folder):
+            time.sleep(0.01)
+        time.sleep(rng.uniform(0, 1.5))
+        finished = _complete_runs(folder)
+        kids = descendants(proc.pid)
+        if group:
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
+        out, err = proc.communicate(timeout=300)
+        time.sleep(1)
+        problem = None
+        if proc.returncode == 0:
+            problem = "ended before the signal" if len(finished) == 24 else "exit 0"
+        elif problem := badly_stopped(proc.returncode, out, err):
+            pass
+        elif json.loads((folder / "status.json").read_text())["state"] != "interrupted":
+            problem = "status.json not interrupted"
+        elif missing := finished - set(read_runs(folder).column("run").to_pylist()):
+            problem = f"finished runs without a row: {sorted(missing)}"
+        elif left := [p for p in kids if alive(p)]:
+            problem = f"processes left: {left}"
+        else:
+            for run in sorted((folder / "runs").iterdir()):
+                problem = problem or truthful(run)
+        if problem is None:
+            again = shoal(*cmd, "--out", str(folder))
+            again.communicate()
+            got = read_runs(folder).drop_columns(["wall_time_s"])
+            if again.returncode != 0 or not got.equals(wanted):
+                problem = f"the rerun: rc {again.returncode}, rows equal {got.equals(wanted)}"
+        how = f"{sig.name} to the {'group' if group else 'process'}"
+        kept = len(finished)
+        verdict = f"ok ({kept} finished runs kept)" if problem is None else f"FAIL {problem}"
+        counts["ok" if problem is None else "FAIL"] += 1
+        print(f"sweep stop {k}, {how}: {verdict}", flush=True)
+        shutil.rmtree(folder, ignore_errors=True)
+    return counts
+
+
 # -- the cost of checkpoints --------------------------------------------------------------------
 
 
@@ -320,7 +412,8 @@ def cost(args) -> Counter:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("campaign", choices=["signals", "sigkill", "double", "sweepkill", "cost"])
+    campaigns = ["signals", "sigkill", "double", "sweepkill", "sweepstop", "cost"]
+    ap.add_argument("campaign", choices=campaigns)
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--work", type=Path, default=None)

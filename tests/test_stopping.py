@@ -116,7 +116,8 @@ def campaigns(request, tmp_path_factory):
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("campaign", "trials"), [("signals", 10), ("sigkill", 10),
-                                                  ("double", 10), ("sweepkill", 5)])  # fmt: skip
+                                                  ("double", 10), ("sweepkill", 5),
+                                                  ("sweepstop", 4)])  # fmt: skip
 def test_the_stop_campaigns(campaigns, campaign, trials):
     """The campaigns of scripts/stop_campaign.py, shortened (the full ones: its docstring)."""
     out, err = campaigns[campaign].communicate(timeout=3600)

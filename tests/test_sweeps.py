@@ -265,6 +265,43 @@ def test_runs_folders_on_request(tmp_path):
     assert json.loads((runs[1] / "metrics.json").read_text())["status"] == "complete"
 
 
+def test_a_signal_mid_chunk_keeps_the_runs_that_finished_and_the_rerun_completes(
+    tmp_path, monkeypatch
+):
+    import pickle
+
+    import shoal.sim.simulate as simulate
+    from shoal.sim import stopping
+    from shoal.studies.sweeps.execute import ChunkStopped
+
+    s = spec(seeds=3, record=True, ensemble=False, chunk=3, set=["duration=0.5"])
+    real = simulate.run
+    calls = []
+
+    def signal_in_second_run(*args, **kw):  # a SIGTERM lands as the second run starts
+        calls.append(args[1])
+        if len(calls) == 2:
+            monkeypatch.setattr(stopping, "requested", "SIGTERM")
+        return real(*args, **kw)
+
+    monkeypatch.setattr(simulate, "run", signal_in_second_run)
+    with pytest.raises(KeyboardInterrupt):
+        sweep(s, tmp_path / "sw", jobs=1)
+    runs = tmp_path / "sw" / "runs"
+    assert read_runs(tmp_path / "sw").column("run").to_pylist() == [0]  # kept, not lost
+    assert json.loads((tmp_path / "sw" / "status.json").read_text())["state"] == "interrupted"
+    assert json.loads((runs / "0000001" / "metrics.json").read_text())["status"] == "interrupted"
+    assert not (runs / "0000002").exists() and len(calls) == 2  # the chunk stopped there
+    monkeypatch.setattr(stopping, "requested", None)
+    monkeypatch.setattr(simulate, "run", real)
+    sweep(s, tmp_path / "sw", jobs=1)
+    fresh = sweep(s, tmp_path / "fresh", jobs=1)
+    got = read_runs(tmp_path / "sw").drop_columns(["wall_time_s"])
+    assert got.num_rows == 3 and got.equals(read_runs(fresh.folder).drop_columns(["wall_time_s"]))
+    stop = pickle.loads(pickle.dumps(ChunkStopped([{"run": 4}], "SIGTERM")))  # crosses processes
+    assert stop.rows == [{"run": 4}] and str(stop) == "SIGTERM: 1 runs of the chunk finished"
+
+
 @pytest.mark.slow
 def test_kill_minus_nine_loses_no_finished_run_and_the_rerun_completes(tmp_path):
     f = tmp_path / "s.yaml"

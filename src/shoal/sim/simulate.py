@@ -86,6 +86,7 @@ from shoal.sim.replicas import (
     vector_sensing,
 )
 from shoal.sim.scenario import GeneratorConfig, Scenario, SwarmConfig
+from shoal.sim.stopping import DeferSignals
 from shoal.world.faults import Faults
 from shoal.world.hostile import Hostile
 from shoal.world.interferers import Interferers
@@ -931,46 +932,6 @@ CHECKPOINT = "checkpoint.pkl"
 OBSTACLES = "obstacles.json"
 
 
-class _Stop:
-    """SIGINT and SIGTERM, while a run steps, ask it to stop at the end of the current step
-    (they set :attr:`requested`; the loop raises ``KeyboardInterrupt`` between steps), so a
-    step, a chunk of the tables or the final write is never cut in half, and a second signal
-    during the final write waits for it. A flag, not a blocked signal: a signal may land on
-    any thread of the process (numba's and pyarrow's workers), the handler always runs in the
-    main thread. Outside the main thread (a worker of a pool) nothing is installed."""
-
-    def __init__(self) -> None:
-        self.requested: str | None = None
-        self._old: dict[int, Any] = {}
-
-    def _handler(self, signum: int, frame: Any) -> None:
-        if self.requested is None:
-            self.requested = signal.Signals(signum).name
-
-    def __enter__(self) -> _Stop:
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                if signal.getsignal(sig) is not signal.SIG_IGN:  # ignored (nohup) stays so
-                    self._old[sig] = signal.signal(sig, self._handler)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-        self._old.clear()
-
-    def check(self) -> None:
-        """Raise ``KeyboardInterrupt`` if a stop was asked for (also one the command's own
-        handler got earlier, whose exception a library may have swallowed:
-        :data:`shoal.sim.stopping.requested`)."""
-        if self.requested is None:
-            from shoal.sim import stopping
-
-            self.requested = stopping.requested
-        if self.requested is not None:
-            raise KeyboardInterrupt(self.requested)
-
-
 def _interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
@@ -1173,7 +1134,7 @@ def _drive(
     sim: Simulation | None = None
     status, error, resumed_at = "complete", None, None
     checkpoint_error: str | None = None
-    stop = _Stop()
+    stop = DeferSignals()
     ready: set[int] = set()  # folders whose metrics.json says running: the end says how
     with ExitStack() as locks, _sigterm_interrupts():
         _room_for_files(len(folders))
@@ -1245,7 +1206,7 @@ def _drive(
             status, error = "failed", f"{type(err).__name__}: {err}"[:2000]
             raise
         finally:
-            with _Stop():  # a second signal waits for the final write
+            with DeferSignals():  # a second signal waits for the final write
                 wall = None if reps == 1 else (_time.perf_counter() - start) / reps
                 results, lost = [], None
                 for r, (sc, out) in enumerate(zip(scenarios, outs, strict=True)):

@@ -13,8 +13,8 @@ pydantic, numpy, numba: a second or two), in three phases:
   step under way and writes a checkpoint).
 
 Only the process that runs the ``shoal`` command installs them (not a library user's
-program). This module imports nothing but the standard library's ``os``, ``signal`` and
-``sys``.
+program). This module imports nothing but the standard library's ``os``, ``signal``,
+``sys`` and ``threading``.
 """
 
 from __future__ import annotations
@@ -22,10 +22,12 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import threading
 from typing import Any
 
 __all__ = [
     "EXIT_INTERRUPTED",
+    "DeferSignals",
     "alive",
     "catches",
     "descendants",
@@ -36,6 +38,7 @@ __all__ = [
     "install",
     "interrupt_once",
     "is_command",
+    "leave_quietly",
     "quiet_after_interrupt",
     "quit_now",
     "take_signals",
@@ -157,9 +160,55 @@ def is_command() -> bool:
 
 def take_signals() -> None:
     """The starting phase of the ``shoal`` command (:func:`quit_now`); in a worker it
-    spawned, also :func:`guard_worker`."""
-    install(quit_now)
+    spawned, :func:`leave_quietly` and :func:`guard_worker` (the command says what happened,
+    once)."""
+    install(leave_quietly if "__mp_main__" in sys.modules else quit_now)
     guard_worker()
+
+
+def leave_quietly(signum: int, frame: Any) -> None:
+    """Exit 130 at once without a word: a sweep's worker stopped while it starts (its
+    command prints the one ``interrupted`` line)."""
+    os._exit(EXIT_INTERRUPTED)
+
+
+class DeferSignals:
+    """SIGINT and SIGTERM, inside the block, ask it to stop at its next :meth:`check` (they set
+    :attr:`requested`): while a run steps, the loop raises ``KeyboardInterrupt`` between steps,
+    so a step, a chunk of the tables or the final write is never cut in half, and a second
+    signal during the final write waits for it; a sweep's part of rows is written whole. A
+    flag, not a blocked signal: a signal may land on any thread of the process (numba's and
+    pyarrow's workers), the handler always runs in the main thread. Outside the main thread
+    (a thread of a pool) nothing is installed."""
+
+    def __init__(self) -> None:
+        self.requested: str | None = None
+        self._old: dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.requested is None:
+            self.requested = signal.Signals(signum).name
+
+    def __enter__(self) -> DeferSignals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                if signal.getsignal(sig) is not signal.SIG_IGN:  # ignored (nohup) stays so
+                    self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+    def check(self) -> None:
+        """Raise ``KeyboardInterrupt`` if a stop was asked for (also one the command's own
+        handler got earlier, whose exception a library may have swallowed:
+        :data:`requested`)."""
+        if self.requested is None:
+            self.requested = requested
+        if self.requested is not None:
+            raise KeyboardInterrupt(self.requested)
 
 
 # -- what the campaigns and tests look at (Linux /proc) ----------------------------------------

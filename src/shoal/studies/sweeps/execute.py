@@ -6,7 +6,8 @@ one simulation, :func:`shoal.sim.simulate.run_replicas`) and returns their rows
 (:mod:`shoal.studies.sweeps.store`). A run that fails gives a row with ``status: failed`` and the
 error; the others go on. :func:`sweep` expands the spec, skips the runs the folder already
 holds, sends the remaining chunks to the executor and writes each chunk's rows as they come
-back, so a stop at any moment loses at most the chunks in flight:
+back, so a stop at any moment loses at most the chunks in flight, and a stop by signal
+(Ctrl-C, SIGTERM) none of the runs that finished:
 
 * ``local`` (default): a pool of ``jobs`` worker processes (spawned, one compute thread each;
   ``jobs = 1`` runs in this process);
@@ -16,6 +17,12 @@ back, so a stop at any moment loses at most the chunks in flight:
   retries), and since every run is deterministic the redone rows equal the lost ones.
 
 Both executors give the same rows (every column but ``wall_time_s``).
+
+A stop of the local pool (the sweep's process interrupted, or a worker sent SIGTERM): the
+sweep's process asks each worker to stop (SIGTERM); a worker ends the run under way at the end
+of its step, as a single run ends on a signal (its run folder ``interrupted``, with a
+checkpoint to resume from), and hands back the rows of the runs of its chunk that finished
+(:class:`ChunkStopped`); those are written, then the sweep ends ``interrupted``.
 """
 
 from __future__ import annotations
@@ -34,12 +41,24 @@ from shoal.onboard.params import ParamsError
 from shoal.studies.sweeps.spec import RunSpec, SweepSpec
 from shoal.studies.sweeps.store import SweepStore
 
-__all__ = ["EXECUTORS", "base_scenario", "chunks", "run_chunk", "sweep"]
+__all__ = ["EXECUTORS", "ChunkStopped", "base_scenario", "chunks", "run_chunk", "sweep"]
 
 EXECUTORS = ("local", "dask")
 
 #: Metric values that are not numbers and stay out of the rows (they name, not measure).
 _NOT_METRICS = {"scenario", "shoal_version", "status", "seed", "error", "controller"}
+
+
+class ChunkStopped(KeyboardInterrupt):
+    """A chunk stopped by a signal before its last run: ``rows``, the rows of the runs that
+    finished (the run under way and those after it are not among them)."""
+
+    def __init__(self, rows: list[dict[str, Any]], reason: str = "stopped") -> None:
+        super().__init__(rows, reason)
+        self.rows, self.reason = rows, reason
+
+    def __str__(self) -> str:
+        return f"{self.reason}: {len(self.rows)} runs of the chunk finished"
 
 
 def base_scenario(spec: SweepSpec) -> dict[str, Any]:
@@ -93,24 +112,42 @@ def run_chunk(
     compute thread: the parallelism of a sweep is across runs. A run folder left by a
     stopped sweep resumes from its checkpoint (an ensemble's when this chunk is that
     ensemble again) or starts over.
+
+    Raises :class:`ChunkStopped` (with the rows of the runs that finished) when a signal
+    (SIGINT, SIGTERM) stops it; a chunk given after such a signal stops before its first run.
     """
     from shoal.jit import set_threads
 
-    set_threads(1)
-    if ensemble and len(runs) > 1:
-        return _run_ensembles(base, fixed, runs, record)
-    return _run_singly(base, fixed, runs, record)
+    rows: dict[int, dict[str, Any]] = {}
+    try:
+        if _stopped() is not None:
+            raise KeyboardInterrupt(_stopped())
+        set_threads(1)
+        if ensemble and len(runs) > 1:
+            _run_ensembles(base, fixed, runs, record, rows)
+        else:
+            _run_singly(base, fixed, runs, record, rows)
+    except ChunkStopped:
+        raise
+    except KeyboardInterrupt as stop:
+        global _worker_stop
+        if _in_worker and _worker_stop is None:  # a worker's later chunks stop at once too
+            _worker_stop = str(stop) or "interrupted"
+        done = [rows[r.index] for r in runs if r.index in rows]
+        raise ChunkStopped(done, str(stop) or "interrupted") from None
+    return [rows[r.index] for r in runs]
 
 
 def _folder(record: str | None, r: RunSpec) -> Path | None:
     return None if record is None else Path(record) / f"{r.index:07d}"
 
 
-def _run_ensembles(base, fixed, runs: list[RunSpec], record: str | None) -> list[dict[str, Any]]:
+def _run_ensembles(base, fixed, runs: list[RunSpec], record: str | None, rows: dict) -> None:
+    """Into ``rows`` (by run index), as each shape's simulation ends."""
     from shoal.sim.ensemble import group_shapes
     from shoal.sim.simulate import run_replicas
 
-    scenarios, ok, rows = [], [], {}
+    scenarios, ok = [], []
     for r in runs:
         try:
             scenarios.append(scenario_of(base, fixed, r))
@@ -125,19 +162,19 @@ def _run_ensembles(base, fixed, runs: list[RunSpec], record: str | None) -> list
                 resume=True,
             )  # fmt: skip
         except Exception:  # find which run fails, one by one
-            for row in _run_singly(base, fixed, members, record):
-                rows[row["run"]] = row
+            _run_singly(base, fixed, members, record, rows)
             continue
         for r, res in zip(members, results, strict=True):
             rows[r.index] = _row(r, "complete", None, res.wall_time, res.metrics)
-    return [rows[r.index] for r in runs]
 
 
-def _run_singly(base, fixed, runs: list[RunSpec], record: str | None) -> list[dict[str, Any]]:
+def _run_singly(base, fixed, runs: list[RunSpec], record: str | None, rows: dict) -> None:
+    """Into ``rows`` (by run index), as each run ends."""
     from shoal.sim.simulate import run
 
-    rows = []
     for r in runs:
+        if _stopped() is not None:  # a signal between two runs
+            raise KeyboardInterrupt(_stopped())
         start = time.perf_counter()
         try:
             sc = scenario_of(base, fixed, r)
@@ -145,8 +182,7 @@ def _run_singly(base, fixed, runs: list[RunSpec], record: str | None) -> list[di
             status, error = "complete", None
         except Exception as err:  # a run that fails is a row, not the end of the sweep
             metrics, status, error = {}, "failed", f"{type(err).__name__}: {err}"[:2000]
-        rows.append(_row(r, status, error, time.perf_counter() - start, metrics))
-    return rows
+        rows[r.index] = _row(r, status, error, time.perf_counter() - start, metrics)
 
 
 def chunks(runs: list[RunSpec], size: int) -> list[list[RunSpec]]:
@@ -163,14 +199,33 @@ def _chunk_size(spec: SweepSpec, todo: int, workers: int) -> int:
     return max(1, min(200, math.ceil(todo / max(1, 8 * workers))))
 
 
+#: In a pool worker: whether this process is one, and the signal that stopped it (its later
+#: chunks stop before their first run).
+_in_worker = False
+_worker_stop: str | None = None
+
+
+def _stopped() -> str | None:
+    """The stop asked of this process: a pool worker's signal, or the command's (a signal whose
+    interrupt a library swallowed, :data:`shoal.sim.stopping.requested`)."""
+    from shoal.sim import stopping
+
+    return _worker_stop if _worker_stop is not None else stopping.requested
+
+
 def _local(base, fixed, tasks, jobs, record, ensemble) -> Iterator[list[dict[str, Any]]]:
     if jobs == 1:
         for task in tasks:
-            yield run_chunk(base, fixed, task, record, ensemble)
+            try:
+                rows = run_chunk(base, fixed, task, record, ensemble)
+            except ChunkStopped as stop:
+                yield stop.rows
+                raise KeyboardInterrupt(stop.reason) from None
+            yield rows
         return
     ctx = get_context("spawn")
     pool = ProcessPoolExecutor(
-        max_workers=jobs, mp_context=ctx, initializer=_worker_start, initargs=(os.getpid(),)
+        max_workers=jobs, mp_context=ctx, initializer=start_worker, initargs=(os.getpid(),)
     )
     with pool:
         pending = {pool.submit(run_chunk, base, fixed, task, record, ensemble) for task in tasks}
@@ -178,21 +233,78 @@ def _local(base, fixed, tasks, jobs, record, ensemble) -> Iterator[list[dict[str
             while pending:
                 finished, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in finished:
-                    yield fut.result()
+                    yield fut.result()  # a worker's ChunkStopped: the stop below
+        except KeyboardInterrupt as stop:  # this process or a worker stopped: stop them all
+            rows = stop.rows if isinstance(stop, ChunkStopped) else []
+            for more in stop_workers(pool, pending):
+                rows.extend(more)
+            yield rows
+            raise KeyboardInterrupt(str(stop) or "interrupted") from None
+        except GeneratorExit:  # the rows can no longer be written (an error in the writer)
+            for _ in stop_workers(pool, pending):
+                pass
+            raise
         finally:
             for fut in pending:
                 fut.cancel()
 
 
-def _worker_start(parent: int) -> None:
+def stop_workers(pool: ProcessPoolExecutor, pending=()) -> Iterator[list[dict[str, Any]]]:
+    """Stop the workers of ``pool`` (started with :func:`start_worker`): the chunks of
+    ``pending`` not started are cancelled, each worker is sent SIGTERM and the finished rows
+    of each chunk under way are yielded as it ends (a chunk a worker takes after the signal
+    stops before its first run; a second interrupt of this process kills the workers at once
+    and drops them). The pool itself is left to its own shutdown."""
+    import signal
+
+    workers = list(getattr(pool, "_processes", None) or {})
+    running = {fut for fut in pending if not fut.cancel()}
+    _signal_all(workers, signal.SIGTERM)
+    try:
+        while running:
+            finished, running = wait(running, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                err = None if fut.cancelled() else fut.exception()
+                if err is None and not fut.cancelled():
+                    yield fut.result()
+                elif isinstance(err, ChunkStopped):
+                    yield err.rows
+    except KeyboardInterrupt:
+        _signal_all(workers, signal.SIGKILL)
+        raise
+
+
+def _signal_all(pids: list[int], sig: int) -> None:
+    for pid in pids:
+        try:
+            os.kill(pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
+def start_worker(parent: int) -> None:
     """A pool worker: it dies with the sweep's process (also a ``kill -9`` of it, so no
-    orphan keeps computing or holds its output open) and leaves Ctrl-C to it."""
+    orphan keeps computing or holds its output open), leaves Ctrl-C to it and takes SIGTERM
+    as the request to stop (:func:`_worker_signal`)."""
     import signal
 
     from shoal.sim.stopping import die_with_parent
 
+    global _in_worker
+    _in_worker = True
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _worker_signal)
     die_with_parent(parent)
+
+
+def _worker_signal(signum: int, frame: Any) -> None:
+    """SIGTERM in a pool worker outside a run (a run takes it itself, at the end of its step):
+    the first raises ``KeyboardInterrupt`` where the worker is; every chunk from then on stops
+    before its first run."""
+    global _worker_stop
+    if _worker_stop is None:
+        _worker_stop = "SIGTERM"
+        raise KeyboardInterrupt("SIGTERM")
 
 
 def _need_distributed() -> None:
@@ -288,24 +400,35 @@ def _execute(store, spec, base, runs, executor, jobs, scheduler, force, progress
     if progress is not None:
         progress(finished, total, failed)
     state = "interrupted"
+    source = (
+        _local(base, spec.set, tasks, jobs, record, spec.ensemble)
+        if executor == "local"
+        else _dask(base, spec.set, tasks, jobs, record, spec.ensemble, scheduler)
+    )  # a generator: nothing starts before its first row is asked for
     try:
-        source = (
-            _local(base, spec.set, tasks, jobs, record, spec.ensemble)
-            if executor == "local"
-            else _dask(base, spec.set, tasks, jobs, record, spec.ensemble, scheduler)
-        )
-        from shoal.sim import stopping
+        from shoal.sim.stopping import DeferSignals
 
-        for rows in source:
-            store.write(rows)
-            if stopping.requested is not None:  # a signal whose interrupt a library swallowed
-                raise KeyboardInterrupt(stopping.requested)
-            finished += len(rows)
-            failed += sum(r["status"] == "failed" for r in rows)
-            if progress is not None:
-                progress(finished, total, failed)
+        stop: KeyboardInterrupt | None = None
+        while True:
+            try:  # a stop is handed to the executor, which stops its workers and hands back
+                rows = next(source) if stop is None else source.throw(stop)  # their rows
+            except StopIteration:
+                break
+            stop = None
+            held = DeferSignals()
+            with held:  # a signal during the write waits for its end: the part is whole
+                store.write(rows)
+                finished += len(rows)
+                failed += sum(r["status"] == "failed" for r in rows)
+                if progress is not None:
+                    progress(finished, total, failed)
+            try:
+                held.check()  # that signal, or one whose interrupt a library swallowed
+            except KeyboardInterrupt as signalled:
+                stop = signalled
         state = "complete"
     finally:
+        source.close()  # an error while writing: its workers stop, nothing runs on
         try:
             store.status(state, total)
         except OSError:  # pragma: no cover - the runs are written; the status is a summary

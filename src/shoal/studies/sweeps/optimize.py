@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -385,8 +386,19 @@ def worker_pool(jobs: int) -> Iterator[Any]:
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
 
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-        yield pool
+    from shoal.studies.sweeps.execute import start_worker, stop_workers
+
+    pool = ProcessPoolExecutor(
+        max_workers=jobs, mp_context=get_context("spawn"), initializer=start_worker,
+        initargs=(os.getpid(),),
+    )  # fmt: skip
+    with pool:
+        try:
+            yield pool
+        except KeyboardInterrupt:  # the workers end their runs at the step (no orphan computes)
+            for _ in stop_workers(pool):
+                pass
+            raise
 
 
 def run_rows(
