@@ -119,6 +119,22 @@ _VARIANTS: dict[str, list[str]] = {
         for base, opts in (("scale", []), ("best3", BEST3))
         for name, cbf in BARRIER.items()
     },
+    # with --as-shipped: the scale-barrier preset (open-flock's model; in place of scale where
+    # a scenario ships scale), and candidates on top of it: rejoining after the alarm
+    # (controller.rejoin_normal), the barrier's distance kept at 1.2 m (a margin against the
+    # pairs it stopped short of l), and the two together
+    "barrier": ["controller.preset=scale-barrier"],
+    "barrier-rejoin-normal": [
+        "controller.preset=scale-barrier", "controller.rejoin=1.0",
+        "controller.rejoin_normal=true",
+    ],
+    "barrier-ds12": ["controller.preset=scale-barrier", "controller.barrier_distance=1.2"],
+    "barrier-ds12-rejoin-normal": [
+        "controller.preset=scale-barrier", "controller.barrier_distance=1.2",
+        "controller.rejoin=1.0", "controller.rejoin_normal=true",
+    ],
+    # ... and the barrier's deadband halved (0.5 m/s: it brakes a head-on pair earlier)
+    "barrier-db05": ["controller.preset=scale-barrier", "controller.barrier_deadband=0.5"],
     # the paper's model, pinned
     "paper": [
         "controller.separation_aggregation=mean",
@@ -310,7 +326,8 @@ VARIANTS["scale"] = ["controller.preset=scale"]
 #: The must-show campaign (docs/evasion-at-scale.md): (scenario, N, seeds), in the order run,
 #: the small sizes first, each seed's variants one after the other (so that a campaign cut
 #: short still compares the models on the seeds it reached). The seeds were fixed before
-#: any tuning of the ``scale`` preset and are used for nothing else (tuning: seeds 0-9).
+#: any tuning of the ``scale`` preset and are used for nothing else (tuning: seeds 0-9; the
+#: candidates on top of ``scale-barrier``: seeds 17, 5 and 1010-1019).
 MUST_SHOW = [
     ("open-flock", 1000, range(1000, 1005)),
     ("forest", 200, range(1200, 1210)),
