@@ -135,6 +135,9 @@ _VARIANTS: dict[str, list[str]] = {
     ],
     # ... and the barrier's deadband halved (0.5 m/s: it brakes a head-on pair earlier)
     "barrier-db05": ["controller.preset=scale-barrier", "controller.barrier_deadband=0.5"],
+    # ... and the QP loosened by the least uniform slack where its rows contradict each
+    # other (controller.barrier_relax)
+    "barrier-relax": ["controller.preset=scale-barrier", "controller.barrier_relax=true"],
     # the paper's model, pinned
     "paper": [
         "controller.separation_aggregation=mean",
@@ -649,35 +652,60 @@ class Capture(_Rows):
 class FilterCount:
     """``--filtered``: how many agents' commands the barrier filter (``controller.barrier``)
     changes at each control step, counted by wrapping the batch engine's pass
-    (``shoal.onboard.batch.forces.barrier_forces``) to compare its input and output."""
+    (``shoal.onboard.batch.forces.barrier_forces``) to compare its input and output; and of
+    those, how many still break one of their own rows (``barrier_row`` of the agent's rows
+    inside r_B, recomputed, by more than 10^-6 m/s^2: the filter's known limit where the
+    rows contradict each other), with the largest such excess (m/s^2)."""
 
     counts: ClassVar[list[int]] = []
+    broken: ClassVar[list[float]] = []
 
     @classmethod
     def install(cls) -> None:
         from shoal.onboard.batch import engine
+        from shoal.onboard.equations import barrier_row
 
         inner = engine.barrier_forces
         if getattr(inner, "counted", False):
             return
 
-        def counted(pos, vel, o_start, rel, nvel, relative, total, desired, *rest):
+        def counted(pos, vel, o_start, rel, nvel, relative, total, desired, r_b, k_pa,
+                    *rest):  # fmt: skip
             before = total.copy()
-            inner(pos, vel, o_start, rel, nvel, relative, total, desired, *rest)
-            cls.counts.append(int(np.any(before != total, axis=1).sum()))
+            inner(pos, vel, o_start, rel, nvel, relative, total, desired, r_b, k_pa, *rest)
+            changed = np.flatnonzero(np.any(before != total, axis=1))
+            cls.counts.append(len(changed))
+            distance, braking, gamma, bound, _, deadband, gate = rest[:7]
+            for a in changed:
+                acc = k_pa * total[a]
+                worst = 0.0
+                for k in range(o_start[a], o_start[a + 1]):
+                    if not np.linalg.norm(rel[k]) <= r_b:
+                        continue
+                    w = (vel[a] + nvel[k]) - vel[a] if relative else nvel[k] - vel[a]
+                    row = barrier_row(*rel[k], *w, distance, braking, gamma, bound, deadband,
+                                      gate)  # fmt: skip
+                    worst = max(worst, float(np.dot(row[:3], acc) - row[3]))
+                if worst > 1e-6:
+                    cls.broken.append(worst)
 
         counted.counted = True  # type: ignore[attr-defined]
         engine.barrier_forces = counted
 
     @classmethod
     def summary(cls) -> dict:
-        """The counts of the last run: mean per step, mean over its first 100 steps, max."""
+        """The counts of the last run: mean per step, mean over its first 100 steps, max;
+        the changed commands that still break a row, and the largest excess."""
         c = np.array(cls.counts, dtype=float)
+        b = list(cls.broken)
         cls.counts.clear()
+        cls.broken.clear()
         if not len(c):
-            return {"filtered_mean": None, "filtered_first100": None, "filtered_max": None}
+            return {"filtered_mean": None, "filtered_first100": None, "filtered_max": None,
+                    "filtered_total": 0, "filtered_broken": 0, "filtered_broken_max": None}
         return {"filtered_mean": float(c.mean()), "filtered_first100": float(c[:100].mean()),
-                "filtered_max": int(c.max())}  # fmt: skip
+                "filtered_max": int(c.max()), "filtered_total": int(c.sum()),
+                "filtered_broken": len(b), "filtered_broken_max": max(b, default=None)}  # fmt: skip
 
 
 def trace_metric(params, radius, pair=None):

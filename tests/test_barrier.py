@@ -20,9 +20,16 @@ from scipy.optimize import minimize
 from shoal.onboard import controller
 from shoal.onboard.batch.forces import barrier_forces
 from shoal.onboard.controller import PRESETS, ControllerConfig, barrier_args
-from shoal.onboard.equations import barrier_filter, barrier_project, barrier_row
+from shoal.onboard.equations import (
+    RELAX_TOLERANCE,
+    barrier_filter,
+    barrier_project,
+    barrier_row,
+)
 from shoal.onboard.params import SwarmParams
-from test_anticipation import engines_agree_on, one_line_error
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
+from test_anticipation import SMALL, engines_agree_on, one_line_error
 from test_batch_kernels import _world
 
 DIST, BRAKE, GAMMA, BOUND = 1.0, 2.0, 1.0, 2.0
@@ -99,6 +106,19 @@ def qp(a, cons, bound):
     return res.x
 
 
+def feasible_rows(rng, k, planar=0.0):
+    """``k`` random unit normals (a share ``planar`` of them in the plane) and rows that keep
+    a point drawn first inside the ball: ``(normals, rows)``."""
+    inner = rng.normal(size=3)
+    inner *= rng.uniform(0.0, 0.9 * BOUND) / np.linalg.norm(inner)
+    n = rng.normal(size=(k, 3))
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    if planar:
+        n[rng.random(k) < planar, 2] = 0.0
+        n /= np.linalg.norm(n, axis=1)[:, None]
+    return n, np.column_stack([n, n @ inner + rng.uniform(0.0, 0.5, size=k)])
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_the_projection_is_the_qp_answer_and_keeps_every_constraint(seed):
     """Random feasible sets of 1-4 constraints (each keeps a point inside the ball that
@@ -106,18 +126,64 @@ def test_the_projection_is_the_qp_answer_and_keeps_every_constraint(seed):
     rng = np.random.default_rng(seed)
     for _ in range(20):
         k = int(rng.integers(1, 5))
-        inner = rng.normal(size=3)
-        inner *= rng.uniform(0.0, 0.9 * BOUND) / np.linalg.norm(inner)
-        n = rng.normal(size=(k, 3))
-        n /= np.linalg.norm(n, axis=1)[:, None]
-        n[rng.random(k) < 0.3, 2] = 0.0
-        n /= np.linalg.norm(n, axis=1)[:, None]
-        cons = np.column_stack([n, n @ inner + rng.uniform(0.0, 0.5, size=k)])
+        _, cons = feasible_rows(rng, k, planar=0.3)
         a = rng.normal(scale=2.0, size=3)
         x = np.array(barrier_project(*a, cons, k, BOUND, 2000))
         assert np.all(cons[:, :3] @ x <= cons[:, 3] + 1e-9)
         assert x @ x <= BOUND**2 + 1e-9
         np.testing.assert_allclose(x, qp(a, cons, BOUND), atol=1e-5)
+
+
+def most_kept(cons, bound):
+    """The least t with some |x| <= bound keeping cons[:, :3] x <= cons[:, 3] + t (SLSQP)."""
+    constraints = [{"type": "ineq", "fun": lambda z, c=c: c[3] + z[3] - c[:3] @ z[:3]}
+                   for c in cons]  # fmt: skip
+    constraints.append({"type": "ineq", "fun": lambda z: bound**2 - z[:3] @ z[:3]})
+    res = minimize(lambda z: z[3], np.array([0.0, 0.0, 0.0, 10.0]), constraints=constraints,
+                   method="SLSQP", options={"ftol": 1e-14, "maxiter": 500})  # fmt: skip
+    return res.x[3]
+
+
+def test_relax_loosens_contradicting_rows_by_the_least_uniform_slack():
+    """A neighbour inside D_s straight ahead (c = -bound: only a full push away keeps it)
+    and a second binding row: no command keeps both. The plain sweeps end on the last
+    row's side; ``relax`` breaks neither by more than the least slack that some command in
+    the ball needs, and both by that slack (the rows are not kept one at the other's cost)."""
+    cons = np.array([[1.0, 0.0, 0.0, -BOUND], [-0.6, 0.8, 0.0, -0.5]])
+    plain = np.array(barrier_project(1.0, 0.5, 0.0, cons, 2, BOUND, 50))
+    relaxed = np.array(barrier_project(1.0, 0.5, 0.0, cons, 2, BOUND, 50, True))
+    t = most_kept(cons, BOUND)
+    assert t > 0.3  # the rows contradict each other inside the ball
+    broken = cons[:, :3] @ relaxed - cons[:, 3]
+    np.testing.assert_allclose(broken, [t, t], atol=2e-4)
+    assert np.max(cons[:, :3] @ plain - cons[:, 3]) > t + 0.1
+    assert relaxed @ relaxed <= BOUND**2 + 1e-12
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_relax_leaves_every_answer_that_keeps_its_rows_as_it_is(seed):
+    """On feasible sets (those of the QP test above) ``relax`` changes nothing, bit for
+    bit; on random sets, feasible or not, its answer stays in the ball and breaks no row by
+    more than the plain one's (the sweeps approach the least slack slowly, where the loosened
+    set is a single point: 50 sweeps leave it larger, the two-row case above aside)."""
+    rng = np.random.default_rng(seed)
+    improved = 0
+    for _ in range(20):
+        k = int(rng.integers(2, 6))
+        n, feasible = feasible_rows(rng, k)
+        a = rng.normal(scale=2.0, size=3)
+        plain = barrier_project(*a, feasible, k, BOUND, 2000)
+        assert barrier_project(*a, feasible, k, BOUND, 2000, True) == plain
+        cons = np.column_stack([n, rng.uniform(-BOUND, 0.5, size=k)])
+        plain = np.array(barrier_project(*a, cons, k, BOUND, 50))
+        relaxed = np.array(barrier_project(*a, cons, k, BOUND, 50, True))
+        assert relaxed @ relaxed <= BOUND**2 + 1e-9
+        worst = np.max(cons[:, :3] @ relaxed - cons[:, 3])
+        # by construction: the plain answer, or one that keeps the rows loosened by less
+        assert worst <= np.max(cons[:, :3] @ plain - cons[:, 3]) + RELAX_TOLERANCE
+        if worst < np.max(cons[:, :3] @ plain - cons[:, 3]) - 1e-3:
+            improved += 1
+    assert improved >= 5  # it loosens the contradicting sets
 
 
 def test_the_controller_applies_the_filter_last():
@@ -153,11 +219,14 @@ def test_the_controller_applies_the_filter_last():
     assert "barrier" not in kept.terms
 
 
+@pytest.mark.parametrize("relax", [False, True])
 @pytest.mark.parametrize("relative", [True, False])
 @pytest.mark.parametrize("seed", [1, 2])
-def test_the_batch_pass_equals_the_reference_call_agent_by_agent(relative, seed):
+def test_the_batch_pass_equals_the_reference_call_agent_by_agent(relative, seed, relax):
     params = SwarmParams()
-    cfg = ControllerConfig(barrier=GAMMA, barrier_distance=1.2, barrier_braking=1.5)
+    cfg = ControllerConfig(
+        barrier=GAMMA, barrier_distance=1.2, barrier_braking=1.5, barrier_relax=relax
+    )
     args = barrier_args(cfg, params.safety_distance, params.k_pa)
     pos, vel, _, o_start, rel, nvel, _, _ = _world(seed, 300, spread=4.0)
     rng = np.random.default_rng(seed)
@@ -189,6 +258,14 @@ def test_the_batch_pass_equals_the_reference_call_agent_by_agent(relative, seed)
 
 def test_both_engines_run_the_barrier_bit_for_bit():
     engines_agree_on(["controller.barrier=1.0", "controller.barrier_distance=1.5"])
+
+
+def test_both_engines_run_the_relaxed_barrier_bit_for_bit():
+    options = ["controller.barrier=1.0", "controller.barrier_distance=1.5"]
+    engines_agree_on([*options, "controller.barrier_relax=true"])
+    plain = run(load_scenario("open-flock", [*SMALL, *options]))
+    relaxed = run(load_scenario("open-flock", [*SMALL, *options, "controller.barrier_relax=true"]))
+    assert not np.array_equal(plain.final_positions, relaxed.final_positions)  # it acts
 
 
 def test_both_presets_leave_it_off():

@@ -414,6 +414,13 @@ class ControllerConfig(ConfigModel):
         description="the cyclic projection sweeps of the barrier filter where more than one "
         "constraint binds (shoal.onboard.equations.barrier_project) [-]",
     )  # fmt: skip
+    barrier_relax: bool = Field(
+        False,
+        description="where the barrier filter's sweeps end on a command that still breaks a "
+        "constraint (the rows contradict each other within the acceleration ball), the QP with "
+        "every row loosened by the least uniform slack instead (shoal.onboard.equations."
+        "barrier_project); false: the sweeps' last point [-]",
+    )
 
     @model_validator(mode="before")
     @classmethod
@@ -569,8 +576,8 @@ def anticipation_args(cfg: ControllerConfig) -> tuple[float, ...] | None:
 
 def barrier_args(
     cfg: ControllerConfig, safety: float, k_pa: float
-) -> tuple[float, float, float, float, float, int, float, float] | None:
-    """``(k_pa, distance, braking, gamma, bound, sweeps, deadband, gate)`` of the barrier
+) -> tuple[float, float, float, float, float, int, float, float, bool] | None:
+    """``(k_pa, distance, braking, gamma, bound, sweeps, deadband, gate, relax)`` of the barrier
     filter, None when it is off (the engines' argument to
     :func:`shoal.onboard.equations.barrier_filter`; ``gate`` inf for None); ``safety`` the
     parameters' l, the distance unless ``barrier_distance`` is given."""
@@ -580,7 +587,8 @@ def barrier_args(
     braking = cfg.barrier_acceleration if cfg.barrier_braking is None else cfg.barrier_braking
     return (k_pa, distance, braking, cfg.barrier, cfg.barrier_acceleration,
             cfg.barrier_sweeps, cfg.barrier_deadband,
-            math.inf if cfg.barrier_gate is None else cfg.barrier_gate)  # fmt: skip
+            math.inf if cfg.barrier_gate is None else cfg.barrier_gate,
+            cfg.barrier_relax)  # fmt: skip
 
 
 def static_obstacle_term(

@@ -474,8 +474,45 @@ def _one_constraint(ax, ay, az, nx, ny, nz, c, bound):
     return c * nx + g * qx, c * ny + g * qy, c * nz + g * qz
 
 
+@jit(inline="always")
+def _dykstra(ax, ay, az, cons, k, bound, sweeps, shift):
+    """``sweeps`` cyclic sweeps of Dykstra's alternating projections of ``a`` onto the
+    first ``k`` half-spaces ``cons[i, :3] . x <= cons[i, 3] + shift`` (in row order), then
+    the ball ``|x| <= bound``; 3 floats."""
+    lam = np.zeros(k)  # Dykstra's increments: each half-space's along its normal
+    ex = ey = ez = 0.0  # ... and the ball's
+    xx, xy, xz = ax, ay, az
+    for _ in range(sweeps):
+        for i in range(k):
+            nx, ny, nz = cons[i, 0], cons[i, 1], cons[i, 2]
+            yx, yy, yz = xx + lam[i] * nx, xy + lam[i] * ny, xz + lam[i] * nz
+            over = nx * yx + ny * yy + nz * yz - (cons[i, 3] + shift)
+            lam[i] = over if over > 0.0 else 0.0
+            xx, xy, xz = yx - lam[i] * nx, yy - lam[i] * ny, yz - lam[i] * nz
+        yx, yy, yz = xx + ex, xy + ey, xz + ez
+        xx, xy, xz = _ball(yx, yy, yz, bound)
+        ex, ey, ez = yx - xx, yy - xy, yz - xz
+    return xx, xy, xz
+
+
+@jit(inline="always")
+def _violation(xx, xy, xz, cons, k):
+    """The largest ``cons[i, :3] . x - cons[i, 3]`` over the first ``k`` rows (m/s^2)."""
+    worst = -np.inf
+    for i in range(k):
+        v = cons[i, 0] * xx + cons[i, 1] * xy + cons[i, 2] * xz - cons[i, 3]
+        worst = max(worst, v)
+    return worst
+
+
+#: ``barrier_relax``: the halvings of the uniform slack's bisection, and the violation
+#: (m/s^2) of the shifted rows that counts as keeping them.
+RELAX_STEPS = 30
+RELAX_TOLERANCE = 1e-4
+
+
 @jit
-def barrier_project(ax, ay, az, cons, k, bound, sweeps):
+def barrier_project(ax, ay, az, cons, k, bound, sweeps, relax=False):
     """The command ``a`` (m/s^2) projected onto the ball ``|x| <= bound`` and the first ``k``
     constraints ``cons[i, :3] . x <= cons[i, 3]`` (rows of :func:`barrier_row`): the QP
     ``min |x - a|^2`` under them, 3 floats.
@@ -486,7 +523,15 @@ def barrier_project(ax, ay, az, cons, k, bound, sweeps):
     all of them (then it is the QP's answer); otherwise ``sweeps`` cyclic sweeps of
     Dykstra's alternating projections (the constraints in row order, then the ball), which
     converge to the QP's answer where the set is not empty and end at a fixed, deterministic
-    point in any case. Scalar IEEE operations in a fixed order."""
+    point in any case.
+
+    ``relax`` (the option ``controller.barrier_relax``): where that point still breaks a
+    row by more than ``RELAX_TOLERANCE`` (the rows contradict each other within the ball, or
+    the sweeps have not converged), the QP with every row loosened by the least uniform slack
+    ``t`` that the sweeps can keep instead: ``t`` by ``RELAX_STEPS`` halvings of
+    ``[0, the point's violation]``, the answer that of the smallest ``t`` kept (so no row is
+    broken by more than ``t`` plus the tolerance, where the plain sweeps may point the command
+    into a neighbour). Scalar IEEE operations in a fixed order."""
     first = -1
     bx, by, bz = _ball(ax, ay, az, bound)
     for i in range(k):
@@ -506,19 +551,21 @@ def barrier_project(ax, ay, az, cons, k, bound, sweeps):
             break
     if ok or k == 1:
         return xx, xy, xz
-    lam = np.zeros(k)  # Dykstra's increments: each half-space's along its normal
-    ex = ey = ez = 0.0  # ... and the ball's
-    xx, xy, xz = ax, ay, az
-    for _ in range(sweeps):
-        for i in range(k):
-            nx, ny, nz = cons[i, 0], cons[i, 1], cons[i, 2]
-            yx, yy, yz = xx + lam[i] * nx, xy + lam[i] * ny, xz + lam[i] * nz
-            over = nx * yx + ny * yy + nz * yz - cons[i, 3]
-            lam[i] = over if over > 0.0 else 0.0
-            xx, xy, xz = yx - lam[i] * nx, yy - lam[i] * ny, yz - lam[i] * nz
-        yx, yy, yz = xx + ex, xy + ey, xz + ez
-        xx, xy, xz = _ball(yx, yy, yz, bound)
-        ex, ey, ez = yx - xx, yy - xy, yz - xz
+    xx, xy, xz = _dykstra(ax, ay, az, cons, k, bound, sweeps, 0.0)
+    if not relax:
+        return xx, xy, xz
+    hi = _violation(xx, xy, xz, cons, k)
+    if not hi > RELAX_TOLERANCE:
+        return xx, xy, xz
+    lo = 0.0
+    for _ in range(RELAX_STEPS):
+        mid = 0.5 * (lo + hi)
+        yx, yy, yz = _dykstra(ax, ay, az, cons, k, bound, sweeps, mid)
+        if _violation(yx, yy, yz, cons, k) - mid <= RELAX_TOLERANCE:
+            hi = mid
+            xx, xy, xz = yx, yy, yz
+        else:
+            lo = mid
     return xx, xy, xz
 
 
@@ -551,7 +598,7 @@ def _barrier_scan(sx, sy, sz, rel, w, k0, k1, r_b, opts, cons):
 @jit
 def barrier_filter(
     fx, fy, fz, rel, w, k0, k1, r_b, k_pa, distance, braking, gamma, bound, sweeps, deadband,
-    gate,
+    gate, relax=False,
 ):  # fmt: skip
     """The control-barrier safety filter of one agent (the option ``controller.barrier``):
     its final force ``F`` (3 floats, dimensionless; the commanded acceleration is
@@ -562,12 +609,12 @@ def barrier_filter(
     to the agent (the filter's estimates), rows ``k0 .. k1 - 1`` of them, those within
     ``r_b`` m (:func:`norm3`) counted; ``distance`` m, ``braking`` m/s^2, ``gamma`` s m^-2,
     ``bound`` m/s^2, ``deadband`` and ``gate`` m/s as :func:`barrier_row` takes them;
-    ``sweeps`` for :func:`barrier_project`. A constraint that the whole ball ``|a| <= bound`` keeps
-    (``c >= bound``) cannot bind and is left out. When the command, taken onto that ball
-    (what the vehicle's acceleration bound makes of it), breaks none of the rest, ``F`` is
-    returned as it is (the same floats): the filter acts only where a pair would otherwise
-    break its barrier. Otherwise the answer of :func:`barrier_project` for ``a``, divided
-    by ``k_pa``. Both engines call this one function."""
+    ``sweeps`` and ``relax`` for :func:`barrier_project`. A constraint that the whole ball
+    ``|a| <= bound`` keeps (``c >= bound``) cannot bind and is left out. When the command,
+    taken onto that ball (what the vehicle's acceleration bound makes of it), breaks none of
+    the rest, ``F`` is returned as it is (the same floats): the filter acts only where a
+    pair would otherwise break its barrier. Otherwise the answer of :func:`barrier_project`
+    for ``a``, divided by ``k_pa``. Both engines call this one function."""
     ax, ay, az = k_pa * fx, k_pa * fy, k_pa * fz
     sx, sy, sz = _ball(ax, ay, az, bound)
     opts = (distance, braking, gamma, bound, deadband, gate)
@@ -576,5 +623,5 @@ def barrier_filter(
         return fx, fy, fz
     cons = np.empty((k, 4))
     _barrier_scan(sx, sy, sz, rel, w, k0, k1, r_b, opts, cons)
-    xx, xy, xz = barrier_project(ax, ay, az, cons, k, bound, sweeps)
+    xx, xy, xz = barrier_project(ax, ay, az, cons, k, bound, sweeps, relax)
     return xx / k_pa, xy / k_pa, xz / k_pa

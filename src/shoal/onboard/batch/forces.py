@@ -565,7 +565,7 @@ def tether_forces(
 @jit(parallel=True, size_arg=0)
 def barrier_forces(
     pos, vel, o_start, rel, nvel, relative, total, desired, r_b, k_pa, distance, braking,
-    gamma, bound, sweeps, deadband, gate, dt, c, dt2,
+    gamma, bound, sweeps, deadband, gate, relax, dt, c, dt2,
 ):  # fmt: skip
     """The barrier filter (``controller.barrier``), the last stage of every agent's command:
     :func:`shoal.onboard.equations.barrier_filter` of its F_T over its neighbour rows inside
@@ -576,7 +576,7 @@ def barrier_forces(
     ``pos, vel`` (N, 3) own odometry (m, m/s); ``o_start``, ``rel``, ``nvel``, ``relative``
     the neighbour rows as :func:`mode_forces` takes them; ``total, desired`` (N, 3) the
     command so far, updated; ``r_b`` m; ``k_pa, distance, braking, gamma, bound, sweeps, deadband,
-    gate`` :func:`shoal.onboard.controller.barrier_args`; ``dt, c, dt2``
+    gate, relax`` :func:`shoal.onboard.controller.barrier_args`; ``dt, c, dt2``
     :func:`shoal.onboard.forces.desired_coefficients`.
     """
     n = pos.shape[0]
@@ -588,7 +588,7 @@ def barrier_forces(
         tx, ty, tz = total[a, 0], total[a, 1], total[a, 2]
         fx, fy, fz = barrier_filter(
             tx, ty, tz, rel, w, o_start[a], o_start[a + 1], r_b, k_pa, distance, braking,
-            gamma, bound, sweeps, deadband, gate,
+            gamma, bound, sweeps, deadband, gate, relax,
         )  # fmt: skip
         if fx != tx or fy != ty or fz != tz:
             total[a, 0], total[a, 1], total[a, 2] = fx, fy, fz
