@@ -118,7 +118,9 @@ def run_chunk(
     """
     from shoal.jit import set_threads
 
+    global _in_chunk, _worker_stop
     rows: dict[int, dict[str, Any]] = {}
+    _in_chunk = True
     try:
         if _stopped() is not None:
             raise KeyboardInterrupt(_stopped())
@@ -127,15 +129,16 @@ def run_chunk(
             _run_ensembles(base, fixed, runs, record, rows)
         else:
             _run_singly(base, fixed, runs, record, rows)
+        return [rows[r.index] for r in runs]
     except ChunkStopped:
         raise
     except KeyboardInterrupt as stop:
-        global _worker_stop
         if _in_worker and _worker_stop is None:  # a worker's later chunks stop at once too
             _worker_stop = str(stop) or "interrupted"
         done = [rows[r.index] for r in runs if r.index in rows]
         raise ChunkStopped(done, str(stop) or "interrupted") from None
-    return [rows[r.index] for r in runs]
+    finally:
+        _in_chunk = False  # a signal from here on waits for the next chunk (its rows go back)
 
 
 def _folder(record: str | None, r: RunSpec) -> Path | None:
@@ -199,9 +202,10 @@ def _chunk_size(spec: SweepSpec, todo: int, workers: int) -> int:
     return max(1, min(200, math.ceil(todo / max(1, 8 * workers))))
 
 
-#: In a pool worker: whether this process is one, and the signal that stopped it (its later
-#: chunks stop before their first run).
+#: In a pool worker: whether this process is one, whether it is running a chunk, and the
+#: signal that stopped it (its later chunks stop before their first run).
 _in_worker = False
+_in_chunk = False
 _worker_stop: str | None = None
 
 
@@ -299,12 +303,14 @@ def start_worker(parent: int) -> None:
 
 def _worker_signal(signum: int, frame: Any) -> None:
     """SIGTERM in a pool worker outside a run (a run takes it itself, at the end of its step):
-    the first raises ``KeyboardInterrupt`` where the worker is; every chunk from then on stops
-    before its first run."""
+    every chunk from then on stops before its first run; the first, inside a chunk, raises
+    ``KeyboardInterrupt`` where the chunk is (between chunks, while a chunk's rows are sent
+    back or the next one is awaited, it only marks the stop)."""
     global _worker_stop
     if _worker_stop is None:
         _worker_stop = "SIGTERM"
-        raise KeyboardInterrupt("SIGTERM")
+        if _in_chunk:
+            raise KeyboardInterrupt("SIGTERM")
 
 
 def _need_distributed() -> None:
