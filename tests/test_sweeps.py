@@ -302,6 +302,63 @@ def test_a_signal_mid_chunk_keeps_the_runs_that_finished_and_the_rerun_completes
     assert stop.rows == [{"run": 4}] and str(stop) == "SIGTERM: 1 runs of the chunk finished"
 
 
+@pytest.mark.parametrize("ensemble", [False, True])
+def test_a_signal_during_a_runs_final_write_stops_the_sweep_after_it(
+    tmp_path, monkeypatch, ensemble
+):
+    import shoal.sim.simulate as simulate
+
+    real = simulate._finish
+    sent = []
+
+    def finish(sc, sim, out, status, *args, **kw):  # Ctrl-C as the first run writes its end
+        if status == "complete" and not sent:
+            sent.append(1)
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(sc, sim, out, status, *args, **kw)
+
+    monkeypatch.setattr(simulate, "_finish", finish)
+    vary = [{"path": "escape.k", "values": [12, 16]}] if ensemble else []
+    s = spec(seeds=2, record=True, ensemble=ensemble, chunk=4, vary=vary, set=["duration=0.5"])
+    with pytest.raises(KeyboardInterrupt):
+        sweep(s, tmp_path / "sw", jobs=1)
+    kept = read_runs(tmp_path / "sw").column("run").to_pylist()
+    # the run (or the ensemble) whose end was being written is complete and kept; no later run
+    # started
+    assert kept == ([0, 1, 2, 3] if ensemble else [0])
+    assert json.loads((tmp_path / "sw" / "status.json").read_text())["state"] == "interrupted"
+    assert sorted(p.name for p in (tmp_path / "sw" / "runs").iterdir()) == [
+        f"{k:07d}" for k in kept
+    ]
+
+
+@pytest.mark.slow
+def test_a_signal_while_a_part_is_written_keeps_every_chunk_that_finished_meanwhile(
+    tmp_path, monkeypatch
+):
+    from shoal.studies.sweeps import store as store_mod
+
+    real = store_mod.SweepStore.write
+    calls = []
+
+    def write(self, rows):
+        calls.append([r["run"] for r in rows])
+        if len(calls) == 1:
+            time.sleep(6)  # a slow disk: meanwhile both workers finish more chunks
+        if len(calls) == 2:
+            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C while the part is written
+        return real(self, rows)
+
+    monkeypatch.setattr(store_mod.SweepStore, "write", write)
+    s = spec(seeds=8, chunk=1, record=True, ensemble=False, set=["duration=4"])
+    with pytest.raises(KeyboardInterrupt):
+        sweep(s, tmp_path / "sw", jobs=2)
+    runs = tmp_path / "sw" / "runs"
+    complete = {int(d.parent.name) for d in runs.glob("*/metrics.json")
+                if json.loads(d.read_text())["status"] == "complete"}  # fmt: skip
+    assert len(calls) >= 2 and complete <= set(read_runs(tmp_path / "sw").column("run").to_pylist())
+
+
 @pytest.mark.slow
 def test_kill_minus_nine_loses_no_finished_run_and_the_rerun_completes(tmp_path):
     f = tmp_path / "s.yaml"

@@ -86,7 +86,7 @@ from shoal.sim.replicas import (
     vector_sensing,
 )
 from shoal.sim.scenario import GeneratorConfig, Scenario, SwarmConfig
-from shoal.sim.stopping import DeferSignals
+from shoal.sim.stopping import DeferSignals, keep_late_stop
 from shoal.world.faults import Faults
 from shoal.world.hostile import Hostile
 from shoal.world.interferers import Interferers
@@ -1206,7 +1206,8 @@ def _drive(
             status, error = "failed", f"{type(err).__name__}: {err}"[:2000]
             raise
         finally:
-            with DeferSignals():  # a second signal waits for the final write
+            final = DeferSignals()
+            with final:  # a signal waits for the final write
                 wall = None if reps == 1 else (_time.perf_counter() - start) / reps
                 results, lost = [], None
                 for r, (sc, out) in enumerate(zip(scenarios, outs, strict=True)):
@@ -1224,6 +1225,8 @@ def _drive(
                         _checkpoint(host, sim, yamls)  # between two steps: resume exactly here
                     elif status == "complete":
                         (host / name).unlink(missing_ok=True)
+            if status == "complete":  # a stop asked during the final write: the caller's
+                keep_late_stop(final.requested)
             if phase_seconds is not None and sim is not None:
                 for key, v in sim.phase_seconds.items():
                     phase_seconds[key] = phase_seconds.get(key, 0.0) + v

@@ -36,11 +36,14 @@ __all__ = [
     "guard_worker",
     "hold_at_exit",
     "install",
+    "interrupt_again",
     "interrupt_once",
     "is_command",
+    "keep_late_stop",
     "leave_quietly",
     "quiet_after_interrupt",
     "quit_now",
+    "take_late_stop",
     "take_signals",
 ]
 
@@ -65,6 +68,25 @@ def quit_now(signum: int, frame: Any) -> None:
 requested: str | None = None
 
 
+#: A signal that came while a run wrote its end (the run complete and kept whole, the signal
+#: deferred there): a caller that would run more (a sweep's chunk) stops once it has stored
+#: that run (:func:`take_late_stop`).
+_late: str | None = None
+
+
+def keep_late_stop(name: str | None) -> None:
+    """Remember ``name`` (a signal's) as the late stop (None: forget any)."""
+    global _late
+    _late = name
+
+
+def take_late_stop() -> str | None:
+    """The late stop, once (then forgotten), or None."""
+    global _late
+    name, _late = _late, None
+    return name
+
+
 def interrupt_once(signum: int, frame: Any) -> None:
     """Raise ``KeyboardInterrupt`` (naming the signal) and remember it in :data:`requested`;
     later signals exit at once."""
@@ -73,6 +95,14 @@ def interrupt_once(signum: int, frame: Any) -> None:
     install(quit_now)
     sys.unraisablehook = quiet_after_interrupt
     raise KeyboardInterrupt(requested)
+
+
+def interrupt_again(signum: int, frame: Any) -> None:
+    """A second signal while a command winds down work it asked to stop (a sweep waiting for
+    its workers' last rows): raise ``KeyboardInterrupt`` again, so the command still ends as it
+    says (its workers killed, its status written); a third exits at once."""
+    install(quit_now)
+    raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
 def quiet_after_interrupt(unraisable: Any) -> None:

@@ -169,6 +169,7 @@ def _run_ensembles(base, fixed, runs: list[RunSpec], record: str | None, rows: d
             continue
         for r, res in zip(members, results, strict=True):
             rows[r.index] = _row(r, "complete", None, res.wall_time, res.metrics)
+        _stop_if_late()
 
 
 def _run_singly(base, fixed, runs: list[RunSpec], record: str | None, rows: dict) -> None:
@@ -186,6 +187,17 @@ def _run_singly(base, fixed, runs: list[RunSpec], record: str | None, rows: dict
         except Exception as err:  # a run that fails is a row, not the end of the sweep
             metrics, status, error = {}, "failed", f"{type(err).__name__}: {err}"[:2000]
         rows[r.index] = _row(r, status, error, time.perf_counter() - start, metrics)
+        _stop_if_late()
+
+
+def _stop_if_late() -> None:
+    """Stop the chunk (its rows so far kept) when a signal came while the last run wrote its
+    end (:func:`shoal.sim.stopping.take_late_stop`)."""
+    from shoal.sim.stopping import take_late_stop
+
+    late = take_late_stop()
+    if late is not None:
+        raise KeyboardInterrupt(late)
 
 
 def chunks(runs: list[RunSpec], size: int) -> list[list[RunSpec]]:
@@ -227,18 +239,36 @@ def _local(base, fixed, tasks, jobs, record, ensemble) -> Iterator[list[dict[str
                 raise KeyboardInterrupt(stop.reason) from None
             yield rows
         return
+    import signal
+
     ctx = get_context("spawn")
     pool = ProcessPoolExecutor(
         max_workers=jobs, mp_context=ctx, initializer=start_worker, initargs=(os.getpid(),)
     )
     with pool:
-        pending = {pool.submit(run_chunk, base, fixed, task, record, ensemble) for task in tasks}
+        # the workers start here, with Ctrl-C blocked (they leave it to this process, and an
+        # interpreter that gets it while it starts dies with a page of errors); one that comes
+        # meanwhile reaches this process when it is unblocked
+        mask = getattr(signal, "pthread_sigmask", None)  # POSIX
+        old = mask(signal.SIG_BLOCK, {signal.SIGINT}) if mask else None
+        try:
+            pending = {
+                pool.submit(run_chunk, base, fixed, task, record, ensemble) for task in tasks
+            }
+        finally:
+            if mask:
+                mask(signal.SIG_SETMASK, old)
         try:
             while pending:
-                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:  # each out of pending once handed on: a stop hands on
+                    pending.discard(fut)  # the rest
                     yield fut.result()  # a worker's ChunkStopped: the stop below
         except KeyboardInterrupt as stop:  # this process or a worker stopped: stop them all
+            from shoal.sim import stopping
+
+            if stopping.requested is not None:  # the command's: a second signal ends the
+                stopping.install(stopping.interrupt_again)  # wait (the workers killed)
             rows = stop.rows if isinstance(stop, ChunkStopped) else []
             for more in stop_workers(pool, pending):
                 rows.extend(more)
@@ -415,23 +445,26 @@ def _execute(store, spec, base, runs, executor, jobs, scheduler, force, progress
         from shoal.sim.stopping import DeferSignals
 
         stop: KeyboardInterrupt | None = None
+        rows: list[dict[str, Any]] | None = None
         while True:
-            try:  # a stop is handed to the executor, which stops its workers and hands back
-                rows = next(source) if stop is None else source.throw(stop)  # their rows
-            except StopIteration:
-                break
-            stop = None
-            held = DeferSignals()
-            with held:  # a signal during the write waits for its end: the part is whole
-                store.write(rows)
-                finished += len(rows)
-                failed += sum(r["status"] == "failed" for r in rows)
-                if progress is not None:
-                    progress(finished, total, failed)
-            try:
+            if rows is None:  # a stop is handed to the executor, which stops its workers and
+                try:  # hands back their rows (then ends by raising it)
+                    rows = next(source) if stop is None else source.throw(stop)
+                except StopIteration:
+                    break
+                stop = None
+            try:  # a signal in this loop: the rows in hand are written, then the stop handed on
+                held = DeferSignals()
+                with held:  # a signal during the write waits for its end: the part is whole
+                    store.write(rows)
+                    finished += len(rows)
+                    failed += sum(r["status"] == "failed" for r in rows)
+                    if progress is not None:
+                        progress(finished, total, failed)
+                rows = None
                 held.check()  # that signal, or one whose interrupt a library swallowed
             except KeyboardInterrupt as signalled:
-                stop = signalled
+                stop = stop or signalled
         state = "complete"
     finally:
         source.close()  # an error while writing: its workers stop, nothing runs on
