@@ -395,6 +395,47 @@ def test_tombstone_rows_held_only_where_records_expire():
     assert (batch.tombstones.row == -1).all()
 
 
+def _tombstone_arrays(tb: Tombstones) -> list:
+    return [a.copy() for a in (tb.row, tb.agent, tb.keys, tb.ts, tb.used, tb.live, tb.min_recv)]
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_tombstone_room_check_skips_exactly_the_steps_that_change_nothing(seed):
+    # Tombstones.ensure_room skips its numpy passes where its one-pass check says they
+    # change nothing: on random pools (rows held or free, live or not, nearly full, more
+    # than 64 rows mostly free) the full passes leave every array as it was exactly where
+    # the check says so, and change something (a row given or taken back, a pool resized,
+    # a row rebuilt or the table grown) everywhere else.
+    from shoal.onboard.batch.tables import MAX_LOAD, _tombstones_settled
+
+    rng = np.random.default_rng(seed)
+    n, cap = int(rng.integers(1, 120)), 8
+    rows = int(rng.integers(0, 2 * n + 2))
+    tb = Tombstones(n, cap)
+    if rows:
+        tb._resize(rows)
+    holders = rng.permutation(n)[: int(rng.integers(0, min(n, rows) + 1))]
+    for r, a in enumerate(holders):
+        tb.agent[r], tb.row[a] = a, r
+        tb.used[r] = int(rng.integers(1, cap))
+        tb.live[a] = int(rng.integers(1, tb.used[r] + 1)) if rng.random() < 0.97 else 0
+    # bounds only where a row is held, or also elsewhere (a row to give)
+    where = (tb.row >= 0) | (rng.random(n) < 0.02 * int(rng.integers(0, 2)))
+    bound = np.where(where & (rng.random(n) < 0.5), rng.integers(0, 4, n), 0).astype(np.int64)
+    before = _tombstone_arrays(tb)
+    settled = _tombstones_settled(tb.agent, tb.row, tb.live, bound, tb.used, MAX_LOAD * cap)
+    full = copy.deepcopy(tb)
+    full._make_rows(bound)
+    after = _tombstone_arrays(full)
+    same = all(
+        x.shape == y.shape and np.array_equal(x, y) for x, y in zip(before, after, strict=True)
+    )
+    assert settled == same
+    tb.ensure_room(bound)
+    assert all(np.array_equal(x, y) for x, y in zip(_tombstone_arrays(tb), after, strict=True))
+
+
 def test_flooded_swarm_parallel_kernel_gives_the_serial_one(monkeypatch):
     import shoal.jit
 

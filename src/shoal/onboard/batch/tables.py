@@ -209,6 +209,30 @@ def expiring(keys, pres, recv, min_recv, limit):
     return out
 
 
+@jit
+def _tombstones_settled(agent, row, live, bound, used, limit):
+    """Whether :meth:`Tombstones.ensure_room` has nothing to do for ``bound`` (N,): no row
+    to take back (every held row's agent has tombstones or may bury one), no agent that may
+    bury one without a row, no pool to compact (at most 64 rows, or at least a quarter held)
+    and no row whose ``used`` slots plus its agent's bound (0 for a free row) pass
+    ``limit``. One pass over the arrays instead of the method's numpy operations, in the
+    steps that change nothing."""
+    held = 0
+    for r in range(agent.size):
+        a = agent[r]
+        if a < 0:
+            if used[r] > limit:
+                return False
+            continue
+        held += 1
+        if (live[a] == 0 and bound[a] == 0) or used[r] + bound[a] > limit:
+            return False
+    for a in range(bound.size):
+        if bound[a] > 0 and row[a] < 0:
+            return False
+    return not (agent.size > 64 and 4 * held < agent.size)
+
+
 class OriginTables:
     """The origin records of N agents (see the module docstring)."""
 
@@ -360,6 +384,12 @@ class Tombstones:
         that many this step) and has none, after taking back the rows of the other agents
         whose tombstones are all gone; then grow the rows, or rebuild them, so that
         ``bound[a]`` more inserts fit every agent's row."""
+        limit = MAX_LOAD * self.capacity
+        if not _tombstones_settled(self.agent, self.row, self.live, bound, self.used, limit):
+            self._make_rows(bound)
+
+    def _make_rows(self, bound: NDArray[np.int64]) -> None:
+        """:meth:`ensure_room` where its one-pass check found something to do."""
         held = np.flatnonzero(self.agent >= 0)
         owner = self.agent[held]
         gone = held[(self.live[owner] == 0) & (bound[owner] == 0)]
