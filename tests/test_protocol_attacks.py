@@ -19,6 +19,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import shoal.jit as shoal_jit
 from kernel_protocol import KernelProtocol
 from shoal.boundary import Inbox, MessageBatch
 from shoal.onboard.batch.protocol import BatchProtocol
@@ -434,6 +435,24 @@ def test_tombstone_room_check_skips_exactly_the_steps_that_change_nothing(seed):
     assert settled == same
     tb.ensure_room(bound)
     assert all(np.array_equal(x, y) for x, y in zip(_tombstone_arrays(tb), after, strict=True))
+
+
+def test_expiring_parallel_variant_counts_as_the_serial_one():
+    # expiring runs parallel only from EXPIRY_SCALE * PARALLEL_MIN rows (no flood test here
+    # reaches it): both variants count the same on rows skipped, scanned and mixed.
+    from shoal.onboard.batch.tables import EXPIRY_SCALE, expiring
+
+    assert EXPIRY_SCALE * shoal_jit.PARALLEL_MIN >= 10_000
+    rng = np.random.default_rng(7)
+    n, cap = 3000, 16
+    keys = np.where(rng.random((n, cap)) < 0.6, rng.integers(0, n, (n, cap)), -1).astype(np.int32)
+    pres = rng.random((n, cap)) < 0.2
+    recv = rng.random((n, cap)) * 10.0
+    min_recv = np.where(rng.random(n) < 0.5, recv.min(axis=1), np.inf)
+    serial = expiring.serial(keys, pres, recv, min_recv, 5.0)
+    assert serial.sum() > 0 and (serial == 0).sum() > n // 2
+    assert np.array_equal(expiring.parallel(keys, pres, recv, min_recv, 5.0), serial)
+    assert np.array_equal(expiring(keys, pres, recv, min_recv, 5.0), serial)
 
 
 def test_flooded_swarm_parallel_kernel_gives_the_serial_one(monkeypatch):

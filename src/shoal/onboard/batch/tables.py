@@ -189,7 +189,14 @@ def _new_origins(keys, mask, start, origin, rows, most):
     return out
 
 
-@jit(parallel=True, size_arg=0)
+#: :func:`expiring` runs on all cores from this many times PARALLEL_MIN agents (20,000 by
+#: default): a row whose oldest record is too young is skipped unread, and below that size a
+#: step's few microseconds of such rows cost less than sharing them out (at N = 1,000 about 3
+#: us serial against 16 us parallel, on two cores).
+EXPIRY_SCALE = 40
+
+
+@jit(parallel=True, size_arg=0, scale=EXPIRY_SCALE)
 def expiring(keys, pres, recv, min_recv, limit):
     """How many records without alarm of each row were received at ``limit`` s or earlier
     (N,): the most that can leave the records as tombstones in a step whose expiry removes
