@@ -9,6 +9,7 @@ decisions step by step.
 
 from __future__ import annotations
 
+import collections
 import copy
 import math
 import pickle
@@ -427,7 +428,7 @@ def test_tombstone_room_check_skips_exactly_the_steps_that_change_nothing(seed):
     before = _tombstone_arrays(tb)
     settled = _tombstones_settled(tb.agent, tb.row, tb.live, bound, tb.used, MAX_LOAD * cap)
     full = copy.deepcopy(tb)
-    full._make_rows(bound)
+    full.make_rows(bound)
     after = _tombstone_arrays(full)
     same = all(
         x.shape == y.shape and np.array_equal(x, y) for x, y in zip(before, after, strict=True)
@@ -435,6 +436,76 @@ def test_tombstone_room_check_skips_exactly_the_steps_that_change_nothing(seed):
     assert settled == same
     tb.ensure_room(bound)
     assert all(np.array_equal(x, y) for x, y in zip(_tombstone_arrays(tb), after, strict=True))
+
+
+def _mixed_traffic(n, steps, params):
+    """A BatchProtocol of ``n`` agents under traffic that needs every kind of room: a few
+    agents flooded with fake origins (the origin tables grow), clears that expire into
+    tombstones (rows given and taken back), quiet steps; yields each step's output."""
+    batch = BatchProtocol(n, params)
+    rng = np.random.default_rng(11)
+    none = np.zeros(n + 1, dtype=np.int64)
+    for k in range(steps):
+        t = round(k * DT, 10)
+        per = np.zeros(n, dtype=np.int64)
+        if k % 7 < 3:  # some agents hear some messages
+            heard = rng.choice(n, size=n // 4, replace=False)
+            per[heard] = rng.integers(1, 6 if k < 20 else 60, size=heard.size)
+        start = np.concatenate([[0], np.cumsum(per)])
+        m = int(start[-1])
+        msgs = MessageBatch(
+            np.zeros(m, dtype=np.int64), rng.integers(n, n + 400, size=m),
+            t - rng.random(m), rng.random(m) < 0.3,
+        )  # fmt: skip
+        yield batch, batch.step(t, none, np.zeros((0, 3)), Inbox(start, msgs), D_E1, D_E2)
+
+
+def test_room_checks_in_one_call_decide_as_the_separate_ones(monkeypatch):
+    # A small swarm checks the room of a step in one call (room_settled) and makes room only
+    # where it finds it needed: every step's modes, messages and events, and the tables and
+    # tombstones, are those of the separate checks (ensure_capacity, expiring, ensure_room);
+    # the run takes each way: nothing to do, tombstone rows only, the full passes.
+    import shoal.onboard.batch.protocol as protocol_module
+
+    params = ProtocolParams(max_origins=48, max_accepted=24, origin_expiry=1.5, tombstone=4.0)
+
+    def run():
+        out = []
+        for last, (modes, sent, ev) in _mixed_traffic(60, 120, params):
+            out.append((modes.tolist(), [c.tolist() for c in vars(sent).values() if c is not None],
+                        [c.tolist() for c in vars(ev).values()]))  # fmt: skip
+            batch = last
+        tables = [batch.tables.records(a) for a in range(60)]
+        tombs = [batch.tombstones.timestamps(a) for a in range(60)]
+        return out, tables, tombs, [c.tolist() for c in batch.state], batch.tables.capacity
+
+    ways = collections.Counter()
+    real_settled, real_rows = protocol_module.room_settled, Tombstones.make_rows
+    real_capacity = OriginTables.ensure_capacity
+
+    def settled(*args):
+        ok, bound = real_settled(*args)
+        ways["settled" if ok else "checked"] += 1
+        return ok, bound
+
+    def rows(self, bound):
+        ways["rows"] += 1
+        return real_rows(self, bound)
+
+    def capacity(self, inbox, most):
+        ways["full"] += 1
+        return real_capacity(self, inbox, most)
+
+    monkeypatch.setattr(protocol_module, "room_settled", settled)
+    monkeypatch.setattr(Tombstones, "make_rows", rows)
+    monkeypatch.setattr(OriginTables, "ensure_capacity", capacity)
+    one_call = run()
+    assert ways["settled"] > 0 and ways["full"] > 0 and ways["rows"] > ways["full"]
+    monkeypatch.setattr(protocol_module, "parallel_for", lambda rows, scale=1: True)
+    ways.clear()
+    assert run() == one_call
+    assert ways["settled"] == ways["checked"] == 0 and ways["full"] == 120
+    assert one_call[4] > 8  # the origin tables grew
 
 
 def test_expiring_parallel_variant_counts_as_the_serial_one():

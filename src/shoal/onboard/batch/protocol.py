@@ -41,15 +41,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.boundary import Inbox, MessageBatch, Mode, ProtocolEvents
-from shoal.jit import jit, prange
+from shoal.jit import jit, parallel_for, prange
 from shoal.onboard.batch.tables import (
     DELETED,
     EMPTY,
+    EXPIRY_SCALE,
+    MAX_LOAD,
     OriginTables,
     Tombstones,
     expiring,
     free_slot,
     lookup,
+    room_settled,
 )
 from shoal.onboard.equations import norm3
 from shoal.onboard.params import ProtocolParams
@@ -550,12 +553,24 @@ class BatchProtocol:
         Returns the modes (N,), the messages to broadcast and what happened."""
         pp = self.params
         most_accepted = pp.accept_bound(self.n)
-        self.tables.ensure_capacity(inbox, most_accepted)
-        tb, st = self.tombstones, self.state
+        tb, st, t = self.tombstones, self.state, self.tables
         robust = pp.rules == "robust"
-        if robust:  # a tombstone per record that may expire (paper: no expiry, no tombstones)
-            t = self.tables
-            tb.ensure_room(expiring(t.keys, t.pres, t.recv, t.min_recv, time - pp.origin_expiry))
+        expiry_limit = time - pp.origin_expiry
+        settled, bound = False, None
+        if robust and not parallel_for(self.n, EXPIRY_SCALE):  # a small swarm's checks at once
+            settled, bound = room_settled(
+                t.used, inbox.start, inbox.messages.origin, MAX_LOAD * t.capacity,
+                most_accepted, t.keys, t.pres, t.recv, t.min_recv, expiry_limit, tb.agent,
+                tb.row, tb.live, tb.used, MAX_LOAD * tb.capacity,
+            )  # fmt: skip
+        if settled:  # the origin tables fit the inbox, the tombstones have their rows
+            pass
+        elif bound is not None and len(bound) == self.n:  # the origin tables fit the inbox
+            tb.make_rows(bound)
+        else:
+            t.ensure_capacity(inbox, most_accepted)
+            if robust:  # a tombstone per record that may expire (paper: none)
+                tb.ensure_room(expiring(t.keys, t.pres, t.recv, t.min_recv, expiry_limit))
         msgs = inbox.messages
         inf = float("inf")
         modes, sent, ev = protocol_step(

@@ -37,8 +37,8 @@ from shoal.jit import jit, load_cached, parallel_for, prange
 from shoal.onboard.protocol import ORIGIN_ID_LIMIT
 
 __all__ = [
-    "DELETED", "EMPTY", "MAX_LOAD", "OriginTables", "Tombstones", "expiring", "free_slot",
-    "lookup",
+    "DELETED", "EMPTY", "EXPIRY_SCALE", "MAX_LOAD", "OriginTables", "Tombstones", "expiring",
+    "free_slot", "lookup", "room_settled",
 ]  # fmt: skip
 
 #: Slot markers of ``keys``: never used, and used by a deleted record.
@@ -240,6 +240,28 @@ def _tombstones_settled(agent, row, live, bound, used, limit):
     return not (agent.size > 64 and 4 * held < agent.size)
 
 
+_expiring_serial = expiring.serial
+
+
+@jit
+def room_settled(used, start, origin, limit, most, keys, pres, recv, min_recv, expiry_limit,
+                 agent, row, tlive, tused, tlimit):  # fmt: skip
+    """Whether a step of the robust rules needs no room made: the inbox ``start``, ``origin``
+    fits every row of the origin tables (``used``, at most ``limit`` slots a row, ``most``
+    acceptances an agent: :meth:`OriginTables.ensure_capacity` returns at its first check)
+    and the tombstones (``agent``, ``row``, ``tlive``, ``tused``, at most ``tlimit`` slots a
+    row) have room for every record of ``keys``, ``pres``, ``recv``, ``min_recv`` that may
+    expire at ``expiry_limit`` s (:func:`expiring`; :meth:`Tombstones.ensure_room` changes
+    nothing). Returns that and the tombstones' bound (:func:`expiring`, (N,)). Reads only:
+    the three checks of a step in one call, serial (small swarms: :data:`EXPIRY_SCALE`)."""
+    if origin.size > 0:
+        over = _capacity_bound(used, start, origin, limit, most)[1]
+        if over.size > 0:
+            return False, np.zeros(0, dtype=np.int64)
+    bound = _expiring_serial(keys, pres, recv, min_recv, expiry_limit)
+    return _tombstones_settled(agent, row, tlive, bound, tused, tlimit), bound
+
+
 class OriginTables:
     """The origin records of N agents (see the module docstring)."""
 
@@ -393,10 +415,11 @@ class Tombstones:
         ``bound[a]`` more inserts fit every agent's row."""
         limit = MAX_LOAD * self.capacity
         if not _tombstones_settled(self.agent, self.row, self.live, bound, self.used, limit):
-            self._make_rows(bound)
+            self.make_rows(bound)
 
-    def _make_rows(self, bound: NDArray[np.int64]) -> None:
-        """:meth:`ensure_room` where its one-pass check found something to do."""
+    def make_rows(self, bound: NDArray[np.int64]) -> None:
+        """:meth:`ensure_room` without its one-pass check (where that, or
+        :func:`room_settled`, found something to do)."""
         held = np.flatnonzero(self.agent >= 0)
         owner = self.agent[held]
         gone = held[(self.live[owner] == 0) & (bound[owner] == 0)]
