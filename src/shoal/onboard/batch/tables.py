@@ -190,9 +190,11 @@ def _new_origins(keys, mask, start, origin, rows, most):
 
 
 #: :func:`expiring` runs on all cores from this many times PARALLEL_MIN agents (20,000 by
-#: default): a row whose oldest record is too young is skipped unread, and below that size a
-#: step's few microseconds of such rows cost less than sharing them out (at N = 1,000 about 3
-#: us serial against 16 us parallel, on two cores).
+#: default, as the Verlet filter and the filter bank): a row whose oldest record is too young
+#: is skipped unread, and below that size a step's few microseconds of such rows cost less
+#: than sharing them out (at N = 1,000 about 3 us serial against 16 us parallel, on two
+#: cores). Small swarms check it with the tables' other checks in one call
+#: (:func:`room_settled`).
 EXPIRY_SCALE = 40
 
 
