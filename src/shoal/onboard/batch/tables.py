@@ -37,8 +37,8 @@ from shoal.jit import jit, load_cached, parallel_for, prange
 from shoal.onboard.protocol import ORIGIN_ID_LIMIT
 
 __all__ = [
-    "DELETED", "EMPTY", "MAX_LOAD", "OriginTables", "Tombstones", "expiring", "free_slot",
-    "lookup",
+    "DELETED", "EMPTY", "EXPIRY_SCALE", "MAX_LOAD", "OriginTables", "Tombstones", "expiring",
+    "free_slot", "lookup", "room_settled",
 ]  # fmt: skip
 
 #: Slot markers of ``keys``: never used, and used by a deleted record.
@@ -189,7 +189,16 @@ def _new_origins(keys, mask, start, origin, rows, most):
     return out
 
 
-@jit(parallel=True, size_arg=0)
+#: :func:`expiring` runs on all cores from this many times PARALLEL_MIN agents (20,000 by
+#: default, as the Verlet filter and the filter bank): a row whose oldest record is too young
+#: is skipped unread, and below that size a step's few microseconds of such rows cost less
+#: than sharing them out (at N = 1,000 about 3 us serial against 16 us parallel, on two
+#: cores). Small swarms check it with the tables' other checks in one call
+#: (:func:`room_settled`).
+EXPIRY_SCALE = 40
+
+
+@jit(parallel=True, size_arg=0, scale=EXPIRY_SCALE)
 def expiring(keys, pres, recv, min_recv, limit):
     """How many records without alarm of each row were received at ``limit`` s or earlier
     (N,): the most that can leave the records as tombstones in a step whose expiry removes
@@ -207,6 +216,52 @@ def expiring(keys, pres, recv, min_recv, limit):
                 c += 1
         out[a] = c
     return out
+
+
+@jit
+def _tombstones_settled(agent, row, live, bound, used, limit):
+    """Whether :meth:`Tombstones.ensure_room` has nothing to do for ``bound`` (N,): no row
+    to take back (every held row's agent has tombstones or may bury one), no agent that may
+    bury one without a row, no pool to compact (at most 64 rows, or at least a quarter held)
+    and no row whose ``used`` slots plus its agent's bound (0 for a free row) pass
+    ``limit``. One pass over the arrays instead of the method's numpy operations, in the
+    steps that change nothing."""
+    held = 0
+    for r in range(agent.size):
+        a = agent[r]
+        if a < 0:
+            if used[r] > limit:
+                return False
+            continue
+        held += 1
+        if (live[a] == 0 and bound[a] == 0) or used[r] + bound[a] > limit:
+            return False
+    for a in range(bound.size):
+        if bound[a] > 0 and row[a] < 0:
+            return False
+    return not (agent.size > 64 and 4 * held < agent.size)
+
+
+_expiring_serial = expiring.serial
+
+
+@jit
+def room_settled(used, start, origin, limit, most, keys, pres, recv, min_recv, expiry_limit,
+                 agent, row, tlive, tused, tlimit):  # fmt: skip
+    """Whether a step of the robust rules needs no room made: the inbox ``start``, ``origin``
+    fits every row of the origin tables (``used``, at most ``limit`` slots a row, ``most``
+    acceptances an agent: :meth:`OriginTables.ensure_capacity` returns at its first check)
+    and the tombstones (``agent``, ``row``, ``tlive``, ``tused``, at most ``tlimit`` slots a
+    row) have room for every record of ``keys``, ``pres``, ``recv``, ``min_recv`` that may
+    expire at ``expiry_limit`` s (:func:`expiring`; :meth:`Tombstones.ensure_room` changes
+    nothing). Returns that and the tombstones' bound (:func:`expiring`, (N,)). Reads only:
+    the three checks of a step in one call, serial (small swarms: :data:`EXPIRY_SCALE`)."""
+    if origin.size > 0:
+        over = _capacity_bound(used, start, origin, limit, most)[1]
+        if over.size > 0:
+            return False, np.zeros(0, dtype=np.int64)
+    bound = _expiring_serial(keys, pres, recv, min_recv, expiry_limit)
+    return _tombstones_settled(agent, row, tlive, bound, tused, tlimit), bound
 
 
 class OriginTables:
@@ -360,6 +415,13 @@ class Tombstones:
         that many this step) and has none, after taking back the rows of the other agents
         whose tombstones are all gone; then grow the rows, or rebuild them, so that
         ``bound[a]`` more inserts fit every agent's row."""
+        limit = MAX_LOAD * self.capacity
+        if not _tombstones_settled(self.agent, self.row, self.live, bound, self.used, limit):
+            self.make_rows(bound)
+
+    def make_rows(self, bound: NDArray[np.int64]) -> None:
+        """:meth:`ensure_room` without its one-pass check (where that, or
+        :func:`room_settled`, found something to do)."""
         held = np.flatnonzero(self.agent >= 0)
         owner = self.agent[held]
         gone = held[(self.live[owner] == 0) & (bound[owner] == 0)]
