@@ -246,11 +246,12 @@ def _local(base, fixed, tasks, jobs, record, ensemble) -> Iterator[list[dict[str
         max_workers=jobs, mp_context=ctx, initializer=start_worker, initargs=(os.getpid(),)
     )
     with pool:
-        # the workers start here, with Ctrl-C blocked (they leave it to this process, and an
-        # interpreter that gets it while it starts dies with a page of errors); one that comes
-        # meanwhile reaches this process when it is unblocked
+        # the workers start here, with Ctrl-C and SIGTERM blocked (a worker leaves Ctrl-C to
+        # this process and takes SIGTERM once it can stop in order, :func:`start_worker`; an
+        # interpreter that gets a signal while it starts dies, with a page of errors and a
+        # broken pool); one that comes meanwhile reaches this process when it is unblocked
         mask = getattr(signal, "pthread_sigmask", None)  # POSIX
-        old = mask(signal.SIG_BLOCK, {signal.SIGINT}) if mask else None
+        old = mask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM}) if mask else None
         try:
             pending = {
                 pool.submit(run_chunk, base, fixed, task, record, ensemble) for task in tasks
@@ -284,16 +285,16 @@ def _local(base, fixed, tasks, jobs, record, ensemble) -> Iterator[list[dict[str
 
 
 def stop_workers(pool: ProcessPoolExecutor, pending=()) -> Iterator[list[dict[str, Any]]]:
-    """Stop the workers of ``pool`` (started with :func:`start_worker`): the chunks of
-    ``pending`` not started are cancelled, each worker is sent SIGTERM and the finished rows
-    of each chunk under way are yielded as it ends (a chunk a worker takes after the signal
-    stops before its first run; a second interrupt of this process kills the workers at once
-    and drops them). The pool itself is left to its own shutdown."""
+    """Stop the workers of ``pool`` (started with :func:`start_worker`): each worker is sent
+    SIGTERM and the finished rows of each chunk of ``pending`` are yielded as it ends (a chunk
+    a worker takes after the signal stops before its first run; a second interrupt of this
+    process kills the workers at once and drops them). The pool itself is left to its own
+    shutdown."""
     import signal
 
     workers = list(getattr(pool, "_processes", None) or {})
-    running = {fut for fut in pending if not fut.cancel()}
-    _signal_all(workers, signal.SIGTERM)
+    running = set(pending)  # not cancelled: a worker stops a chunk at once, and a cancelled
+    _signal_all(workers, signal.SIGTERM)  # one breaks the pool's own bookkeeping if a worker dies
     try:
         while running:
             finished, running = wait(running, return_when=FIRST_COMPLETED)
@@ -328,6 +329,8 @@ def start_worker(parent: int) -> None:
     _in_worker = True
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _worker_signal)
+    if hasattr(signal, "pthread_sigmask"):  # started with it blocked (:func:`_local`): a stop
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})  # sent meanwhile lands now
     die_with_parent(parent)
 
 
