@@ -565,8 +565,8 @@ class BatchProtocol:
             )  # fmt: skip
         if settled:  # the origin tables fit the inbox, the tombstones have their rows
             pass
-        elif bound is not None and len(bound) == self.n:  # the origin tables fit the inbox
-            tb.make_rows(bound)
+        elif bound is not None and len(bound) == self.n:  # the origin tables fit the inbox,
+            tb.make_rows(bound)  # the tombstones need rows (room_settled's bound: (N,))
         else:
             t.ensure_capacity(inbox, most_accepted)
             if robust:  # a tombstone per record that may expire (paper: none)

@@ -298,9 +298,11 @@ def stop_workers(pool: ProcessPoolExecutor, pending=()) -> Iterator[list[dict[st
     try:
         while running:
             finished, running = wait(running, return_when=FIRST_COMPLETED)
-            for fut in finished:
-                err = None if fut.cancelled() else fut.exception()
-                if err is None and not fut.cancelled():
+            for fut in finished:  # a chunk's rows, or its finished ones (a broken pool: none)
+                if fut.cancelled():
+                    continue
+                err = fut.exception()
+                if err is None:
                     yield fut.result()
                 elif isinstance(err, ChunkStopped):
                     yield err.rows
