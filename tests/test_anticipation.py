@@ -101,7 +101,7 @@ def test_tuned_kernel_equals_its_plain_twin_with_anticipation(case, relative, se
         for parts in (1, 2, 7):
             total, desired = variant(
                 *args, prm, *sets, config.interferer_as_obstacle, *k, parts,
-                False, 0.0, 0.0, 0.0, False, 0.0, False, False, *ttc,
+                False, 0.0, 0.0, 0.0, False, 0.0, False, False, *ttc, 0.0, False, 0.0, 0.0,
             )  # fmt: skip
             assert np.array_equal(total, want_total), (variant, parts)
             assert np.array_equal(desired, want_desired), (variant, parts)

@@ -12,7 +12,7 @@ import pytest
 import naive
 from shoal.boundary import Mode
 from shoal.onboard import controller, forces
-from shoal.onboard.batch.forces import force_params, mode_forces
+from shoal.onboard.batch.forces import force_options, force_params, mode_forces
 from shoal.onboard.controller import ControllerConfig
 from shoal.onboard.params import SeparationParams, SwarmParams
 
@@ -64,9 +64,12 @@ def test_tuned_kernel_equals_its_plain_twin(case, relative, seed):
     want_total, want_desired = naive.mode_forces(
         *args, prm, sets, config.interferer_as_obstacle, *k
     )
+    options = force_options(config, params.k_pa)
     for variant in (mode_forces.serial, mode_forces.parallel):
         for parts in (1, 2, 3, 7):
-            total, desired = variant(*args, prm, *sets, config.interferer_as_obstacle, *k, parts)
+            total, desired = variant(
+                *args, prm, *sets, config.interferer_as_obstacle, *k, parts, *options
+            )
             assert np.array_equal(total, want_total), (variant, parts)
             assert np.array_equal(desired, want_desired), (variant, parts)
 
@@ -107,7 +110,7 @@ def test_a_passive_agent_repels_the_interferer_with_its_passive_set():
         total, _ = mode_forces(
             one, one, np.array([int(mode)], dtype=np.int8), starts[0], np.zeros((0, 3)),
             np.zeros((0, 3)), False, starts[1], irel, prm, *sets, True,
-            *forces.desired_coefficients(0.1, params), 1,
+            *forces.desired_coefficients(0.1, params), 1, *force_options(config, params.k_pa),
         )  # fmt: skip
         terms = controller.mode_forces(
             mode, params, np.zeros((0, 3)), np.zeros((0, 3)), irel, irel, None
@@ -135,3 +138,26 @@ def test_row_starts_count_each_owners_rows(sort):
         out = np.full(n + 1, -9, dtype=np.int64)
         row_starts_into(owner, out)
         np.testing.assert_array_equal(out, want)
+
+
+def test_every_caller_gives_the_force_kernel_one_signature():
+    """The force kernel takes no default: numba types an omitted argument as a constant of
+    its own, and a caller leaving one out compiles the largest kernel again. The options
+    after ``parts`` come from ``force_options``, a bool or a float each, whatever the
+    configuration (so a run with every option and one with none share the machine code)."""
+    import inspect
+
+    names = list(inspect.signature(mode_forces.serial.py_func).parameters.values())
+    assert all(p.default is inspect.Parameter.empty for p in names)
+    after = [p.name for p in names][[p.name for p in names].index("parts") + 1 :]
+    every = ControllerConfig(
+        separation_aggregation="sum", separation_priority=2, separation_braking=1,
+        separation_braking_deadband=1, priority_first="larger", separation_braking_reaction=1,
+        anticipation=1, priority_guard=2, escape_floor=1, escape_aside=1,
+    )  # fmt: skip
+    for config in (ControllerConfig(), every):
+        options = force_options(config, SwarmParams().k_pa)
+        assert len(options) == len(after)
+        kinds = [type(o) for o in options]
+        assert kinds == [type(o) for o in force_options(ControllerConfig(), 1.0)]
+        assert set(kinds) <= {bool, float}

@@ -620,7 +620,7 @@ def test_batch_kernel_exact_at_break_points(passive):
     """The batch force kernel (block form: its magnitudes from the pieces of
     ``cohesion_eps``/``separation_kappa``, the log and ``p^-1/2`` branches apart) gives
     bit for bit the scalar functions' forces, at and around every break point."""
-    from shoal.onboard.batch.forces import force_params, mode_forces
+    from shoal.onboard.batch.forces import force_options, force_params, mode_forces
     from shoal.onboard.controller import ControllerConfig
     from shoal.onboard.equations import norm3
 
@@ -647,9 +647,10 @@ def test_batch_kernel_exact_at_break_points(passive):
         zeros, zeros, modes, o_start, rel, np.zeros((n, 3)), False,
         np.zeros(n + 1, dtype=np.int64), none, prm, *sets, False, 0.1, 0.5, 0.01,
     )  # fmt: skip
-    total, _ = mode_forces.serial(*args, 1)
+    options = force_options(ControllerConfig(), params.k_pa)
+    total, _ = mode_forces.serial(*args, 1, *options)
     for parts in (2, 3, 1000):  # runs of blocks (one a thread): the same bits however split
-        assert np.array_equal(mode_forces.serial(*args, parts)[0], total)
+        assert np.array_equal(mode_forces.serial(*args, parts, *options)[0], total)
     norm = np.array([norm3(*r) for r in rel])
     eps = forces.cohesion_magnitude(norm, params, coh)
     kap = forces.separation_magnitude(norm, params, sep)

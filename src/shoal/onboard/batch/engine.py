@@ -41,6 +41,7 @@ from shoal.onboard.batch.forces import (
     ForceSets,
     SeparationSet,
     barrier_forces,
+    force_options,
     force_params,
     mode_forces,
     rejoin_forces,
@@ -52,7 +53,6 @@ from shoal.onboard.batch.protocol import BatchProtocol
 from shoal.onboard.contract import check_observations, clean_observations, observations_valid
 from shoal.onboard.controller import (
     ControllerConfig,
-    anticipation_args,
     barrier_args,
     rejoin_args,
 )
@@ -89,7 +89,7 @@ class BatchController:
         self.events = events
         self.dropped = 0  #: readings the input contract dropped so far (shoal.onboard.contract)
         self._rows = force_rows(n, self.params, self.config, rows)
-        self._force_args = [_force_options(self.config, k_pa) for *_, k_pa in self._rows]
+        self._force_args = [force_options(self.config, k_pa) for *_, k_pa in self._rows]
         self._rejoin = [rejoin_args(self.config, k_pa) for *_, k_pa in self._rows]
         self._barrier = [
             barrier_args(self.config, prm.safety, k_pa) for _, _, prm, _, _, k_pa in self._rows
@@ -265,22 +265,6 @@ def force_rows(
         out.append((a, b, prm, sets, forces.desired_coefficients(config.control_period, p),
                     p.k_pa))  # fmt: skip
     return out
-
-
-def _force_options(cfg: ControllerConfig, k_pa: float) -> tuple[float | bool, ...]:
-    """The arguments of :func:`~shoal.onboard.batch.forces.mode_forces` after ``parts``: the
-    controller's force options (built once: the configuration is frozen)."""
-    return (
-        cfg.separation_aggregation == "sum",
-        0.0 if cfg.separation_priority is None else cfg.separation_priority / k_pa,
-        cfg.separation_braking or 0.0, cfg.separation_braking_deadband,
-        cfg.priority_first == "escape", cfg.separation_braking_reaction,
-        cfg.priority_first == "larger",
-        cfg.separation_braking_deadband_kind == "quadrature",
-        *(anticipation_args(cfg) or (0.0, 1.0, 1.0, 0.1, 0.0)),
-        cfg.priority_guard or 0.0, cfg.escape_floor is not None,
-        0.0 if cfg.escape_floor is None else cfg.escape_floor, cfg.escape_aside or 0.0,
-    )  # fmt: skip
 
 
 def _merge_events(first: ProtocolEvents, then: ProtocolEvents) -> ProtocolEvents:

@@ -25,7 +25,7 @@ import numpy as np
 
 from shoal.boundary import Mode
 from shoal.jit import jit, prange
-from shoal.onboard.controller import ControllerConfig
+from shoal.onboard.controller import ControllerConfig, anticipation_args
 from shoal.onboard.equations import (
     barrier_filter,
     clamped_gap_scalar,
@@ -149,6 +149,25 @@ def force_params(params: SwarmParams, config: ControllerConfig) -> tuple[ForcePa
     return scalars, sets
 
 
+def force_options(cfg: ControllerConfig, k_pa: float) -> tuple[float | bool, ...]:
+    """The arguments of :func:`mode_forces` after ``parts``: the controller's force options,
+    in the types every caller passes (built once: the configuration is frozen).
+
+    ``k_pa`` is the run's k_pa (the budget is ``controller.separation_priority / k_pa``)."""
+    return (
+        cfg.separation_aggregation == "sum",
+        0.0 if cfg.separation_priority is None else cfg.separation_priority / k_pa,
+        float(cfg.separation_braking or 0.0), float(cfg.separation_braking_deadband),
+        cfg.priority_first == "escape", float(cfg.separation_braking_reaction),
+        cfg.priority_first == "larger",
+        cfg.separation_braking_deadband_kind == "quadrature",
+        *(anticipation_args(cfg) or (0.0, 1.0, 1.0, 0.1, 0.0)),
+        float(cfg.priority_guard or 0.0), cfg.escape_floor is not None,
+        0.0 if cfg.escape_floor is None else float(cfg.escape_floor),
+        float(cfg.escape_aside or 0.0),
+    )  # fmt: skip
+
+
 @jit(inline="always")
 def _total(mode, c, a, s, e, f):
     """F_T on one axis from the means of the terms (``s`` and ``e`` unsigned), in the order
@@ -175,11 +194,15 @@ _FROWS = 14
 def mode_forces(
     pos, vel, modes, o_start, rel, nvel, relative, i_start, irel, prm,
     coh, pcoh, sep, psep, obst, pobst, obstacles, dt, c, dt2, parts,
-    sep_sum=False, budget=0.0, brake=0.0, deadband=0.0, escape_first=False, reaction=0.0,
-    larger_first=False, quadrature=False, ttc_gain=0.0, ttc_horizon=1.0, ttc_radius=1.0,
-    ttc_min=0.1, ttc_deadband=0.0, guard=0.0, floor_on=False, floor=0.0, aside=0.0,
+    sep_sum, budget, brake, deadband, escape_first, reaction, larger_first, quadrature,
+    ttc_gain, ttc_horizon, ttc_radius, ttc_min, ttc_deadband, guard, floor_on, floor, aside,
 ):  # fmt: skip
     """Total force F_T of every agent and its desired position (eq. desiredPosition).
+
+    Every argument is required and :func:`force_options` builds the ones after ``parts``
+    from the configuration: numba compiles one machine code per signature, and an argument
+    left to its default would type as a constant of its own, a second compilation of the
+    largest kernel (tens of seconds, the parallel variant several times more).
 
     Parameters
     ----------
