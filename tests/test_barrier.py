@@ -43,7 +43,8 @@ def filtered(f, rel, w, sweeps=50, r_b=8.0, k_pa=1.0, deadband=0.0):
     rel = np.ascontiguousarray(rel, dtype=float).reshape(-1, 3)
     w = np.ascontiguousarray(w, dtype=float).reshape(-1, 3)
     return np.array(barrier_filter(
-        *f, rel, w, 0, len(rel), r_b, k_pa, DIST, BRAKE, GAMMA, BOUND, sweeps, deadband, math.inf
+        *f, rel, w, 0, len(rel), r_b, k_pa, DIST, BRAKE, GAMMA, BOUND, sweeps, deadband, math.inf,
+        False,
     ))  # fmt: skip
 
 
@@ -73,7 +74,7 @@ def test_nothing_changes_when_no_constraint_is_broken():
     for f in ((0.3, -0.2, 0.1), (14.0, 3.0, 0.0), (0.0, 0.0, 0.0)):
         out = barrier_filter(
             *f, np.array([[3.4, 0.0, 0.0]]), np.array([[-0.5, 0.0, 0.0]]), 0, 1, 8.0, 1.0,
-            DIST, BRAKE, GAMMA, BOUND, 50, 0.0, math.inf,
+            DIST, BRAKE, GAMMA, BOUND, 50, 0.0, math.inf, False,
         )  # fmt: skip
         assert out == f
     # a close, fast neighbour that the command keeps clear of (pushing away from it)
@@ -128,7 +129,7 @@ def test_the_projection_is_the_qp_answer_and_keeps_every_constraint(seed):
         k = int(rng.integers(1, 5))
         _, cons = feasible_rows(rng, k, planar=0.3)
         a = rng.normal(scale=2.0, size=3)
-        x = np.array(barrier_project(*a, cons, k, BOUND, 2000))
+        x = np.array(barrier_project(*a, cons, k, BOUND, 2000, False))
         assert np.all(cons[:, :3] @ x <= cons[:, 3] + 1e-9)
         assert x @ x <= BOUND**2 + 1e-9
         np.testing.assert_allclose(x, qp(a, cons, BOUND), atol=1e-5)
@@ -150,7 +151,7 @@ def test_relax_loosens_contradicting_rows_by_the_least_uniform_slack():
     row's side; ``relax`` breaks neither by more than the least slack that some command in
     the ball needs, and both by that slack (the rows are not kept one at the other's cost)."""
     cons = np.array([[1.0, 0.0, 0.0, -BOUND], [-0.6, 0.8, 0.0, -0.5]])
-    plain = np.array(barrier_project(1.0, 0.5, 0.0, cons, 2, BOUND, 50))
+    plain = np.array(barrier_project(1.0, 0.5, 0.0, cons, 2, BOUND, 50, False))
     relaxed = np.array(barrier_project(1.0, 0.5, 0.0, cons, 2, BOUND, 50, True))
     t = most_kept(cons, BOUND)
     assert t > 0.3  # the rows contradict each other inside the ball
@@ -172,10 +173,10 @@ def test_relax_leaves_every_answer_that_keeps_its_rows_as_it_is(seed):
         k = int(rng.integers(2, 6))
         n, feasible = feasible_rows(rng, k)
         a = rng.normal(scale=2.0, size=3)
-        plain = barrier_project(*a, feasible, k, BOUND, 2000)
+        plain = barrier_project(*a, feasible, k, BOUND, 2000, False)
         assert barrier_project(*a, feasible, k, BOUND, 2000, True) == plain
         cons = np.column_stack([n, rng.uniform(-BOUND, 0.5, size=k)])
-        plain = np.array(barrier_project(*a, cons, k, BOUND, 50))
+        plain = np.array(barrier_project(*a, cons, k, BOUND, 50, False))
         relaxed = np.array(barrier_project(*a, cons, k, BOUND, 50, True))
         assert relaxed @ relaxed <= BOUND**2 + 1e-9
         worst = np.max(cons[:, :3] @ relaxed - cons[:, 3])

@@ -512,7 +512,7 @@ RELAX_TOLERANCE = 1e-4
 
 
 @jit
-def barrier_project(ax, ay, az, cons, k, bound, sweeps, relax=False):
+def barrier_project(ax, ay, az, cons, k, bound, sweeps, relax):
     """The command ``a`` (m/s^2) projected onto the ball ``|x| <= bound`` and the first ``k``
     constraints ``cons[i, :3] . x <= cons[i, 3]`` (rows of :func:`barrier_row`): the QP
     ``min |x - a|^2`` under them, 3 floats.
@@ -598,7 +598,7 @@ def _barrier_scan(sx, sy, sz, rel, w, k0, k1, r_b, opts, cons):
 @jit
 def barrier_filter(
     fx, fy, fz, rel, w, k0, k1, r_b, k_pa, distance, braking, gamma, bound, sweeps, deadband,
-    gate, relax=False,
+    gate, relax,
 ):  # fmt: skip
     """The control-barrier safety filter of one agent (the option ``controller.barrier``):
     its final force ``F`` (3 floats, dimensionless; the commanded acceleration is

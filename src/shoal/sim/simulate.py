@@ -208,7 +208,9 @@ def _dart_throw(
             # Greedy in candidate order: a candidate is taken unless an earlier taken one lies
             # within the spacing.
             close = cKDTree(cand).query_pairs(spacing - 1e-12, output_type="ndarray")
-            taken = _greedy_take(len(cand), close[:, 0], close[:, 1], need)
+            # contiguous columns: one signature of the kernel whatever the pairs' count
+            a, b = np.ascontiguousarray(close[:, 0]), np.ascontiguousarray(close[:, 1])
+            taken = _greedy_take(len(cand), a, b, need)
             pts = np.vstack([pts, cand[taken]])
     if len(pts) < n:
         raise ParamsError(

@@ -503,8 +503,10 @@ class UvdarSensor:
         self._cos_half = np.ascontiguousarray(cams[:, 2])
         self._step = -1
         self._keys = np.zeros(0, dtype=np.int64)
-        self._start = np.zeros(0, dtype=np.int64)
-        self._last = np.zeros(0, dtype=np.int64)
+        # the tracks' steps are 32-bit as every merge returns them (one signature of the
+        # kernels from the first step on)
+        self._start = np.zeros(0, dtype=np.int32)
+        self._last = np.zeros(0, dtype=np.int32)
         #: the buffers the tracks lie at the front of when merged in place, else None
         self._buffers: tuple[NDArray, ...] | None = None
         self._targets = -1
@@ -603,12 +605,15 @@ class UvdarSensor:
         """
         cfg, err = self.config, self.error.config
         self._step += 1
+        # a column of a pair table is strided: the kernels' one signature takes C arrays (no
+        # copy when they are already)
+        owner, target = np.ascontiguousarray(owner), np.ascontiguousarray(target)
         p = len(owner)
         # per-pair tracks: a pair is reported once seen for ``decode_steps`` steps since its
         # track began; a track ends after more than ``max_gap`` steps unseen
         if self._targets != n_targets:  # a new set of targets: no track carries over
             self._keys = np.zeros(0, dtype=np.int64)
-            self._start = self._last = self._keys
+            self._start = self._last = np.zeros(0, dtype=np.int32)
             self._buffers = None
             self._targets = n_targets
         if p == 0 and len(self._keys) == 0:  # no pair and no track to expire: what the
