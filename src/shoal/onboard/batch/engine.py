@@ -90,6 +90,8 @@ class BatchController:
         self.dropped = 0  #: readings the input contract dropped so far (shoal.onboard.contract)
         self._rows = force_rows(n, self.params, self.config, rows)
         self._force_args = [_force_options(self.config, k_pa) for *_, k_pa in self._rows]
+        # the force kernel's parameters as plain tuples: numba types those fast at each call
+        self._force_sets = [(tuple(prm), *map(tuple, sets)) for _, _, prm, sets, _, _ in self._rows]
         self._rejoin = [rejoin_args(self.config, k_pa) for *_, k_pa in self._rows]
         self._barrier = [
             barrier_args(self.config, prm.safety, k_pa) for _, _, prm, _, _, k_pa in self._rows
@@ -110,6 +112,11 @@ class BatchController:
         )
         if self.config.evasion and self.config.channel != "implicit":
             self.protocol.load_kernels()
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if "_force_sets" not in state:  # a checkpoint of an older shoal
+            self._force_sets = [(tuple(p), *map(tuple, s)) for _, _, p, s, _, _ in self._rows]
 
     @property
     def modes(self) -> NDArray[np.int8]:
@@ -178,9 +185,10 @@ class BatchController:
         else:
             static = False
         parts = []
-        for (a, b, prm, sets, desired_k, _), options, rejoin, barrier in zip(
-            self._rows, self._force_args, self._rejoin, self._barrier, strict=True
-        ):
+        for (a, b, prm, _, desired_k, _), plain, options, rejoin, barrier in zip(
+            self._rows, self._force_sets, self._force_args, self._rejoin, self._barrier,
+            strict=True,
+        ):  # fmt: skip
             whole = a == 0 and b == n
             if whole:  # the offsets start at 0 and end at the rows' count: no copy, no slice
                 o, i, oo, ii = o_start, i_start, o_start, i_start
@@ -191,7 +199,7 @@ class BatchController:
                 ro, ri = slice(int(o[0]), int(o[-1])), slice(int(i[0]), int(i[-1]))
             total, desired = mode_forces(
                 pos[a:b], vel[a:b], modes[a:b], oo, rel[ro], nvel[ro], relative,
-                ii, irel[ri], prm, *sets, cfg.interferer_as_obstacle, *desired_k,
+                ii, irel[ri], *plain, cfg.interferer_as_obstacle, *desired_k,
                 threads(), *options,
             )  # fmt: skip
             if rejoin is not None:  # after the budget and anticipation, as the reference

@@ -173,8 +173,8 @@ _FROWS = 14
 
 @jit(parallel=True, size_arg=3)
 def mode_forces(
-    pos, vel, modes, o_start, rel, nvel, relative, i_start, irel, prm,
-    coh, pcoh, sep, psep, obst, pobst, obstacles, dt, c, dt2, parts,
+    pos, vel, modes, o_start, rel, nvel, relative, i_start, irel, prm_t,
+    coh_t, pcoh_t, sep_t, psep_t, obst_t, pobst_t, obstacles, dt, c, dt2, parts,
     sep_sum=False, budget=0.0, brake=0.0, deadband=0.0, escape_first=False, reaction=0.0,
     larger_first=False, quadrature=False, ttc_gain=0.0, ttc_horizon=1.0, ttc_radius=1.0,
     ttc_min=0.1, ttc_deadband=0.0, guard=0.0, floor_on=False, floor=0.0, aside=0.0,
@@ -200,10 +200,13 @@ def mode_forces(
         Offsets of each agent's interferer rows.
     irel : float64 (Q, 3)
         Perceived relative positions of interferers, m.
-    prm : ForceParams
-    coh, pcoh, sep, psep, obst, pobst : CohesionSet or SeparationSet
+    prm_t : ForceParams, or its values as a plain tuple
+    coh_t, pcoh_t, sep_t, psep_t, obst_t, pobst_t : CohesionSet or SeparationSet, or plain tuples
         The :class:`ForceSets`, each an argument of its own (numba's parallel loops read
-        tuples only when they are arguments).
+        tuples only when they are arguments). The batch engine passes plain tuples of their
+        values (``tuple(prm)``, ``tuple(coh)``, ...): numba types a plain tuple of floats at a
+        call in a fraction of the time a ``NamedTuple`` takes (about 2 us each); the kernel
+        makes the named ones again inside its parallel loop.
     obstacles : bool
         The interferer-as-obstacle baseline: interferers join the separation mean.
     dt, c, dt2 : float
@@ -278,8 +281,9 @@ def mode_forces(
     n = modes.size
     total = np.zeros((n, 3))
     desired = np.empty((n, 3))
-    safety, lmin, r_b, k_a = prm.safety, prm.min_gap, prm.neighbor_radius, prm.k_alignment
-    sep_r, psep_r = rsqrt(sep.d_max), rsqrt(psep.d_max)
+    top = ForceParams(*prm_t)
+    safety, lmin, r_b, k_a = top.safety, top.min_gap, top.neighbor_radius, top.k_alignment
+    sep_r, psep_r = rsqrt(SeparationSet(*sep_t).d_max), rsqrt(SeparationSet(*psep_t).d_max)
     relf = rel.reshape(-1)
     blocks = (n + BLOCK - 1) // BLOCK
     most = 0
@@ -296,6 +300,9 @@ def mode_forces(
     nvelf = nvel.reshape(-1)
     nearest = guard > 0.0 or aside > 0.0  # the options that read the nearest row
     for part in prange(parts):
+        prm, coh, pcoh = ForceParams(*prm_t), CohesionSet(*coh_t), CohesionSet(*pcoh_t)
+        sep, psep = SeparationSet(*sep_t), SeparationSet(*psep_t)
+        obst, pobst = SeparationSet(*obst_t), SeparationSet(*pobst_t)
         w, fl, ix = scratch_w[part], scratch_fl[part], scratch_ix[part]
         for blk in range(part * per, min(blocks, (part + 1) * per)):
             a0 = blk * BLOCK
