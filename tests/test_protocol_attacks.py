@@ -438,11 +438,11 @@ def test_tombstone_room_check_skips_exactly_the_steps_that_change_nothing(seed):
     assert all(np.array_equal(x, y) for x, y in zip(_tombstone_arrays(tb), after, strict=True))
 
 
-def _mixed_traffic(n, steps, params):
+def _mixed_traffic(n, steps, params, events=True):
     """A BatchProtocol of ``n`` agents under traffic that needs every kind of room: a few
     agents flooded with fake origins (the origin tables grow), clears that expire into
     tombstones (rows given and taken back), quiet steps; yields each step's output."""
-    batch = BatchProtocol(n, params)
+    batch = BatchProtocol(n, params, events)
     rng = np.random.default_rng(11)
     none = np.zeros(n + 1, dtype=np.int64)
     for k in range(steps):
@@ -506,6 +506,46 @@ def test_room_checks_in_one_call_decide_as_the_separate_ones(monkeypatch):
     assert run() == one_call
     assert ways["settled"] == ways["checked"] == 0 and ways["full"] == 120
     assert one_call[4] > 8  # the origin tables grew
+
+
+def _traffic_outputs(params, events=True, steps=80):
+    """Every step's modes and messages of :func:`_mixed_traffic` (60 agents), then the origin
+    tables, tombstones and agent state after it, and the number of events reported."""
+    out, logged = [], 0
+    for last, (modes, sent, ev) in _mixed_traffic(60, steps, params, events):
+        out.append((modes.tolist(), [c.tolist() for c in vars(sent).values() if c is not None]))
+        logged += len(ev)
+        batch = last
+        tb = batch.tombstones
+        rowless = tb.row < 0  # an agent without a tombstone row holds none
+        assert not tb.live[rowless].any() and np.isinf(tb.min_recv[rowless]).all()
+    tables = [batch.tables.records(a) for a in range(60)]
+    tombs = [batch.tombstones.timestamps(a) for a in range(60)]
+    return out, tables, tombs, [c.tolist() for c in batch.state], logged
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_without_events_the_protocol_decides_as_with_them(monkeypatch, parallel):
+    # Without events the protocol's kernel hands back only the modes and the messages (its
+    # serial or its parallel variant): every step's modes, messages, tables and state are
+    # those of the same protocol with events, and its events are empty.
+    if parallel:
+        monkeypatch.setattr(shoal_jit, "PARALLEL_MIN", 1)
+    params = ProtocolParams(max_origins=48, max_accepted=24, origin_expiry=1.5, tombstone=4.0)
+    *with_events, logged = _traffic_outputs(params, True)
+    *without, none = _traffic_outputs(params, False)
+    assert without == with_events
+    assert logged > 0 and none == 0
+
+
+def test_the_protocol_kernels_parallel_variant_decides_as_the_serial_one(monkeypatch):
+    # The same traffic through the protocol's parallel variant: the same outputs, tables and
+    # tombstones. An agent whose tombstone row is taken back keeps no oldest tombstone (its
+    # expiry would scan the pool's first row, another agent's, through its empty row).
+    params = ProtocolParams(max_origins=48, max_accepted=24, origin_expiry=1.5, tombstone=4.0)
+    serial = _traffic_outputs(params, steps=120)
+    monkeypatch.setattr(shoal_jit, "PARALLEL_MIN", 1)
+    assert _traffic_outputs(params, steps=120) == serial
 
 
 def test_expiring_parallel_variant_counts_as_the_serial_one():

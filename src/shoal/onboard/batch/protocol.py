@@ -507,6 +507,29 @@ def protocol_step(
     return modes, (sender, origin, sent_ts, present), (ev_agent, kind, ev_o, ev_t)
 
 
+_protocol_serial, _protocol_parallel = protocol_step.serial, protocol_step.parallel
+
+
+@jit
+def _quiet_serial(*args):  # pragma: no cover - compiled
+    """:func:`protocol_step` without its events (``want_events`` false: four empty arrays),
+    which are then not handed to Python (numba boxes every array a kernel returns, about
+    1.5 us each)."""
+    modes, sent, _ = _protocol_serial(*args)
+    return modes, sent
+
+
+@jit
+def _quiet_parallel(*args):  # pragma: no cover - compiled
+    """:func:`_quiet_serial` of the parallel variant."""
+    modes, sent, _ = _protocol_parallel(*args)
+    return modes, sent
+
+
+#: The events of a step without events (the protocol reports none without ``events``)
+_NO_EVENTS = ProtocolEvents.empty()
+
+
 class BatchProtocol:
     """The alarm protocol of N agents (the batch form of N AlarmProtocol s).
 
@@ -573,7 +596,7 @@ class BatchProtocol:
                 tb.ensure_room(expiring(t.keys, t.pres, t.recv, t.min_recv, expiry_limit))
         msgs = inbox.messages
         inf = float("inf")
-        modes, sent, ev = protocol_step(
+        args = (
             time, d_e1, d_e2, pp.heartbeat_period, pp.origin_expiry,
             inf if pp.tombstone is None else pp.tombstone,
             inf if pp.timestamp_horizon is None else pp.timestamp_horizon,
@@ -584,4 +607,9 @@ class BatchProtocol:
             *st, *self.tables.arrays, tb.row, tb.keys, tb.ts, tb.used, tb.live, tb.min_recv,
             self.events,
         )  # fmt: skip
-        return modes, MessageBatch(*sent), ProtocolEvents(*ev)
+        if self.events:
+            modes, sent, ev = protocol_step(*args)
+            return modes, MessageBatch(*sent), ProtocolEvents(*ev)
+        quiet = _quiet_parallel if parallel_for(len(i_start)) else _quiet_serial  # as _Dual
+        modes, sent = quiet(*args)
+        return modes, MessageBatch(*sent), _NO_EVENTS

@@ -425,8 +425,9 @@ class Tombstones:
         held = np.flatnonzero(self.agent >= 0)
         owner = self.agent[held]
         gone = held[(self.live[owner] == 0) & (bound[owner] == 0)]
-        if gone.size:
+        if gone.size:  # an agent without a row holds no tombstone: live 0, min_recv inf
             self.row[self.agent[gone]] = -1
+            self.min_recv[self.agent[gone]] = np.inf
             self.agent[gone] = -1
             self.keys[gone] = EMPTY
             self.used[gone] = 0
