@@ -664,21 +664,25 @@ class UvdarSensor:
             occluded = self._occluded(owner, target, relative, dist, occluders, same_kind)
         del dist
         tracks, buffers = self._tracks_to_merge()
-        keep, self.three, self._keys, self._start, self._last, kept, bearing, b_measured, bufs = (
-            kernels.report(
-                flags, self.max_range, band, np.cos(band_arg), occluded,
-                cfg.marker_dropout, rel, errors_on, err.range_fraction, err.range_fraction_two,
-                err.bearing_std, self.planar, owner, target, n_targets, self._step,
-                self.decode_steps, self.max_gap, *tracks, self.dropout, cfg.bearing_only, u_det,
-                u_mark, n_r, lateral, u_drop, cur, inc, *buffers,
-            )
+        args = (
+            flags, self.max_range, band, np.cos(band_arg), occluded,
+            cfg.marker_dropout, rel, errors_on, err.range_fraction, err.range_fraction_two,
+            err.bearing_std, self.planar, owner, target, n_targets, self._step,
+            self.decode_steps, self.max_gap, *tracks, self.dropout, cfg.bearing_only, u_det,
+            u_mark, n_r, lateral, u_drop, cur, inc, *buffers,
         )  # fmt: skip
-        self._buffers = bufs if len(bufs[0]) else None
+        if cfg.bearing_only or len(buffers[0]):
+            *out, bearing, b_measured, bufs = kernels.report(*args)
+            self._buffers = bufs if len(bufs[0]) else None
+            if cfg.bearing_only:
+                self.bearing, self._bearing_measured = bearing, b_measured
+        else:  # the buffers and the bearing-only pairs are empty: not handed back
+            out = kernels.report_plain(*args)
+            self._buffers = None
+        keep, self.three, self._keys, self._start, self._last, kept = out
         if state is not None:
             pcg64.store(rng, cur, 0)
         self._kept = (keep, *kept)
-        if cfg.bearing_only:
-            self.bearing, self._bearing_measured = bearing, b_measured
         return keep, kept[2]
 
     def __getstate__(self) -> dict:

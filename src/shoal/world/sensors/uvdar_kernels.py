@@ -30,7 +30,15 @@ import numpy as np
 from shoal.jit import jit
 from shoal.world import pcg64
 
-__all__ = ["geometry", "identify", "marker_error", "report", "to_back", "track_step"]
+__all__ = [
+    "geometry",
+    "identify",
+    "marker_error",
+    "report",
+    "report_plain",
+    "to_back",
+    "track_step",
+]
 
 
 #: the cameras a pair's cone tests are spelled out for, one after the other (more: a loop)
@@ -597,6 +605,16 @@ def report(
     kept = (k_owner[:m], k_target[:m], k_measured, k_three[:m])
     bufs = (buf_keys, buf_start, buf_last)
     return keep, three, keys, start, last, kept, bearing, b_measured, bufs
+
+
+@jit
+def report_plain(*args):  # pragma: no cover - compiled
+    """:func:`report` for a sensor without ``bearing_only`` whose tracks are not merged in
+    place (the buffers empty): its first six results, without the bearing-only pairs and the
+    buffers (all empty then), which are then not handed to Python (numba boxes every array a
+    kernel returns, about 1.5 us each)."""
+    keep, three, keys, start, last, kept, _, _, _ = report(*args)
+    return keep, three, keys, start, last, kept
 
 
 @jit
