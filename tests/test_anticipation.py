@@ -16,7 +16,7 @@ import pytest
 
 import naive
 from shoal.onboard import controller, forces
-from shoal.onboard.batch.forces import force_params, mode_forces
+from shoal.onboard.batch.forces import force_params, mode_forces, plain_sets
 from shoal.onboard.controller import ControllerConfig, anticipation_args
 from shoal.onboard.equations import ttc_row
 from shoal.onboard.params import ParamsError, SwarmParams
@@ -100,7 +100,7 @@ def test_tuned_kernel_equals_its_plain_twin_with_anticipation(case, relative, se
     for variant in (mode_forces.serial, mode_forces.parallel):
         for parts in (1, 2, 7):
             total, desired = variant(
-                *args, prm, *sets, config.interferer_as_obstacle, *k, parts,
+                *args, *plain_sets(prm, sets), config.interferer_as_obstacle, *k, parts,
                 False, 0.0, 0.0, 0.0, False, 0.0, False, False, *ttc, 0.0, False, 0.0, 0.0,
             )  # fmt: skip
             assert np.array_equal(total, want_total), (variant, parts)

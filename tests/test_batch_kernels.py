@@ -12,7 +12,7 @@ import pytest
 import naive
 from shoal.boundary import Mode
 from shoal.onboard import controller, forces
-from shoal.onboard.batch.forces import force_options, force_params, mode_forces
+from shoal.onboard.batch.forces import force_options, force_params, mode_forces, plain_sets
 from shoal.onboard.controller import ControllerConfig
 from shoal.onboard.params import SeparationParams, SwarmParams
 
@@ -68,7 +68,7 @@ def test_tuned_kernel_equals_its_plain_twin(case, relative, seed):
     for variant in (mode_forces.serial, mode_forces.parallel):
         for parts in (1, 2, 3, 7):
             total, desired = variant(
-                *args, prm, *sets, config.interferer_as_obstacle, *k, parts, *options
+                *args, *plain_sets(prm, sets), config.interferer_as_obstacle, *k, parts, *options
             )
             assert np.array_equal(total, want_total), (variant, parts)
             assert np.array_equal(desired, want_desired), (variant, parts)
@@ -109,7 +109,7 @@ def test_a_passive_agent_repels_the_interferer_with_its_passive_set():
     for mode in (Mode.NORMAL, Mode.PASSIVE):
         total, _ = mode_forces(
             one, one, np.array([int(mode)], dtype=np.int8), starts[0], np.zeros((0, 3)),
-            np.zeros((0, 3)), False, starts[1], irel, prm, *sets, True,
+            np.zeros((0, 3)), False, starts[1], irel, *plain_sets(prm, sets), True,
             *forces.desired_coefficients(0.1, params), 1, *force_options(config, params.k_pa),
         )  # fmt: skip
         terms = controller.mode_forces(
@@ -144,7 +144,8 @@ def test_every_caller_gives_the_force_kernel_one_signature():
     """The force kernel takes no default: numba types an omitted argument as a constant of
     its own, and a caller leaving one out compiles the largest kernel again. The options
     after ``parts`` come from ``force_options``, a bool or a float each, whatever the
-    configuration (so a run with every option and one with none share the machine code)."""
+    configuration (so a run with every option and one with none share the machine code),
+    and the parameter sets from ``plain_sets``."""
     import inspect
 
     names = list(inspect.signature(mode_forces.serial.py_func).parameters.values())
@@ -161,3 +162,6 @@ def test_every_caller_gives_the_force_kernel_one_signature():
         kinds = [type(o) for o in options]
         assert kinds == [type(o) for o in force_options(ControllerConfig(), 1.0)]
         assert set(kinds) <= {bool, float}
+        # the parameter sets as plain tuples of floats (a NamedTuple types as another signature)
+        for part in plain_sets(*force_params(SwarmParams(), config)):
+            assert type(part) is tuple and {type(x) for x in part} == {float}

@@ -149,6 +149,12 @@ def force_params(params: SwarmParams, config: ControllerConfig) -> tuple[ForcePa
     return scalars, sets
 
 
+def plain_sets(prm: ForceParams, sets: ForceSets) -> tuple[tuple[float, ...], ...]:
+    """The arguments ``prm_t`` to ``pobst_t`` of :func:`mode_forces`: the values of ``prm``
+    and of each set of ``sets`` as plain tuples (what every caller passes: one signature)."""
+    return (tuple(prm), *map(tuple, sets))
+
+
 def force_options(cfg: ControllerConfig, k_pa: float) -> tuple[float | bool, ...]:
     """The arguments of :func:`mode_forces` after ``parts``: the controller's force options,
     in the types every caller passes (built once: the configuration is frozen).
@@ -192,17 +198,18 @@ _FROWS = 14
 
 @jit(parallel=True, size_arg=3)
 def mode_forces(
-    pos, vel, modes, o_start, rel, nvel, relative, i_start, irel, prm,
-    coh, pcoh, sep, psep, obst, pobst, obstacles, dt, c, dt2, parts,
+    pos, vel, modes, o_start, rel, nvel, relative, i_start, irel, prm_t,
+    coh_t, pcoh_t, sep_t, psep_t, obst_t, pobst_t, obstacles, dt, c, dt2, parts,
     sep_sum, budget, brake, deadband, escape_first, reaction, larger_first, quadrature,
     ttc_gain, ttc_horizon, ttc_radius, ttc_min, ttc_deadband, guard, floor_on, floor, aside,
 ):  # fmt: skip
     """Total force F_T of every agent and its desired position (eq. desiredPosition).
 
-    Every argument is required and :func:`force_options` builds the ones after ``parts``
-    from the configuration: numba compiles one machine code per signature, and an argument
-    left to its default would type as a constant of its own, a second compilation of the
-    largest kernel (tens of seconds, the parallel variant several times more).
+    Every argument is required, :func:`plain_sets` makes the parameter sets and
+    :func:`force_options` the options after ``parts``: numba compiles one machine code per
+    signature, and an argument left to its default (a constant type of its own) or passed as
+    a ``NamedTuple`` would compile the largest kernel again (tens of seconds, the parallel
+    variant several times more).
 
     Parameters
     ----------
@@ -223,10 +230,12 @@ def mode_forces(
         Offsets of each agent's interferer rows.
     irel : float64 (Q, 3)
         Perceived relative positions of interferers, m.
-    prm : ForceParams
-    coh, pcoh, sep, psep, obst, pobst : CohesionSet or SeparationSet
-        The :class:`ForceSets`, each an argument of its own (numba's parallel loops read
-        tuples only when they are arguments).
+    prm_t, coh_t, pcoh_t, sep_t, psep_t, obst_t, pobst_t : tuples of floats
+        The values of the :class:`ForceParams` and of each of the :class:`ForceSets`, each
+        an argument of its own (numba's parallel loops read tuples only when they are
+        arguments), as :func:`plain_sets` makes them: numba types a plain tuple of floats at
+        a call in a fraction of the time a ``NamedTuple`` takes (about 2 us each); the kernel
+        makes the named ones again inside its parallel loop.
     obstacles : bool
         The interferer-as-obstacle baseline: interferers join the separation mean.
     dt, c, dt2 : float
@@ -301,8 +310,9 @@ def mode_forces(
     n = modes.size
     total = np.zeros((n, 3))
     desired = np.empty((n, 3))
-    safety, lmin, r_b, k_a = prm.safety, prm.min_gap, prm.neighbor_radius, prm.k_alignment
-    sep_r, psep_r = rsqrt(sep.d_max), rsqrt(psep.d_max)
+    top = ForceParams(*prm_t)
+    safety, lmin, r_b, k_a = top.safety, top.min_gap, top.neighbor_radius, top.k_alignment
+    sep_r, psep_r = rsqrt(SeparationSet(*sep_t).d_max), rsqrt(SeparationSet(*psep_t).d_max)
     relf = rel.reshape(-1)
     blocks = (n + BLOCK - 1) // BLOCK
     most = 0
@@ -319,6 +329,9 @@ def mode_forces(
     nvelf = nvel.reshape(-1)
     nearest = guard > 0.0 or aside > 0.0  # the options that read the nearest row
     for part in prange(parts):
+        prm, coh, pcoh = ForceParams(*prm_t), CohesionSet(*coh_t), CohesionSet(*pcoh_t)
+        sep, psep = SeparationSet(*sep_t), SeparationSet(*psep_t)
+        obst, pobst = SeparationSet(*obst_t), SeparationSet(*pobst_t)
         w, fl, ix = scratch_w[part], scratch_fl[part], scratch_ix[part]
         for blk in range(part * per, min(blocks, (part + 1) * per)):
             a0 = blk * BLOCK
