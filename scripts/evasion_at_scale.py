@@ -63,6 +63,13 @@ BARRIER = {
                     "controller.barrier_gate=4.0", "controller.barrier_distance=1.5"],
 }
 
+#: The rally of the forest at N = 200: 1 m/s^2, at 1 m/s, back to the clearing's centre from
+#: beyond its 30 m radius (the world frame: the agents localise in it).
+FOREST_RALLY = [
+    "controller.rally=1.0", "controller.rally_point=[0.0, 0.0, 3.0]",
+    "controller.rally_radius=30.0",
+]
+
 #: Named variants: overrides on top of the common case.
 _VARIANTS: dict[str, list[str]] = {
     # --as-shipped: the scenario as it is shipped (its default model preset and sensing) ...
@@ -102,6 +109,16 @@ _VARIANTS: dict[str, list[str]] = {
     ],
     # the tether of the sparse Passive agents (controller.tether), on the scale preset
     "scale-tether": ["controller.tether=1.0"],
+    # the forest at N = 200 (docs/evasion-at-scale.md, "The forest's pieces: a rally"): the
+    # alarm rules that let an alarm expire (robust), and the rally to the clearing (its centre
+    # and 30 m radius, SIZE_OVERRIDES) of Normal agents under them, or of Normal and Passive
+    # agents under the shipped paper rules
+    "forest-robust": ["params.protocol.rules=robust"],
+    "forest-rally": ["params.protocol.rules=robust", *FOREST_RALLY],
+    "forest-rally-passive": [*FOREST_RALLY, "controller.rally_passive=true"],
+    "forest-rally-escape": [
+        "params.protocol.rules=robust", *FOREST_RALLY, "controller.rally_escape=true",
+    ],
     # rejoin after the alarm only (controller.rejoin_normal): the stopped pieces fly back
     "scale-rejoin-normal": ["controller.rejoin=1.0", "controller.rejoin_normal=true"],
     # the escape less its part towards a neighbour nearer than 2 m that it closes in on

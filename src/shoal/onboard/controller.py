@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from pydantic import Field, model_validator
 
 from shoal.boundary import Message, Mode, Odometry, Perception, ProtocolEvent
-from shoal.config import ConfigModel
+from shoal.config import ConfigModel, Position
 from shoal.onboard import forces
 from shoal.onboard.contract import (
     check_step_arguments,
@@ -99,6 +99,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "escape_floor": None,
         "priority_guard": None,
         "tether": None,
+        "rally": None,
         "escape_aside": None,
         "barrier": None,
         "barrier_deadband": 0.0,
@@ -120,6 +121,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "escape_floor": 1.0,
         "priority_guard": None,
         "tether": None,
+        "rally": None,
         "escape_aside": None,
         "barrier": None,
         "barrier_deadband": 0.0,
@@ -369,6 +371,43 @@ class ControllerConfig(ConfigModel):
         description="the neighbours inside r_B below which the tether acts on a Passive "
         "agent [-]",
     )  # fmt: skip
+
+    rally: float | None = Field(
+        None, gt=0, le=1000.0,
+        description="the rally: the largest pull [m/s^2] of a Normal agent (rally_passive: "
+        "or Passive) farther than rally_radius from rally_point by its own odometry: it flies "
+        "at rally_speed straight back towards the point (shoal.onboard.forces.rally_sums), "
+        "added to F_T after the acceleration budget, anticipation, rejoin and the tether, "
+        "before the static-obstacle term (which turns it round the poles); a piece cut off "
+        "from the swarm returns to the mission's area; None: off",
+    )  # fmt: skip
+    rally_point: Position = Field(
+        (0.0, 0.0, 0.0),
+        description="the rally point of rally [m]: a mission constant every agent is given, "
+        "in the frame of its odometry (the world frame where it localises in it)",
+    )
+    rally_radius: float = Field(
+        30.0, ge=0, le=1e6,
+        description="the distance from rally_point [m] beyond which rally pulls an agent back "
+        "(the mission area's radius: inside it the swarm flocks freely)",
+    )
+    rally_speed: float = Field(
+        1.0, gt=0, le=100.0,
+        description="the speed at which rally flies an agent back towards rally_point [m/s]",
+    )
+    rally_passive: bool = Field(
+        False,
+        description="with rally: a Passive agent rallies too (under the paper's alarm rules "
+        "an alarm whose clear never reaches a cut-off piece leaves it Passive to the end); "
+        "false: only a Normal agent, its alarm over",
+    )
+    rally_escape: bool = Field(
+        False,
+        description="with rally: an Active agent rallies too, and in every mode the pull loses "
+        "its part towards the nearest detected interferer (shoal.onboard.equations."
+        "rejoin_aside), so a chased agent turns aside towards the area, never back into the "
+        "interferer; false: an Active agent keeps its escape alone",
+    )
 
     barrier: float | None = Field(
         None, gt=0, le=1e6,
@@ -832,6 +871,20 @@ class SwarmController(Controller):
             )  # fmt: skip
             if acted:
                 terms["tether"] = pull
+                total = total + pull
+        if cfg.rally is not None:
+            # after the budget, anticipation, rejoin and the tether (as the batch engine adds
+            # it), before the static-obstacle term, which turns it round the poles
+            ok = (mode == Mode.NORMAL or (cfg.rally_passive and mode == Mode.PASSIVE)
+                  or (cfg.rally_escape and mode == Mode.ACTIVE))  # fmt: skip
+            acted, pull = forces.rally_step(
+                own_pos, own_vel, ok, np.asarray(cfg.rally_point, dtype=float),
+                cfg.rally_radius, cfg.rally, cfg.rally_speed,
+            )  # fmt: skip
+            if acted and cfg.rally_escape:
+                pull = forces.rejoin_away(pull, np.ascontiguousarray(intr))
+            if acted:
+                terms["rally"] = pull
                 total = total + pull
         if static is not None and len(static):
             # the static-obstacle term comes last, after the acceleration budget (as the batch

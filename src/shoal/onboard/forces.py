@@ -67,6 +67,8 @@ __all__ = [
     "nearest_row",
     "radial_mean",
     "radial_sum",
+    "rally_step",
+    "rally_sums",
     "rejoin_away",
     "rejoin_memory",
     "rejoin_step",
@@ -523,6 +525,35 @@ def tether_sums(n, sx, sy, sz, wx, wy, wz, passive, n_max, gain):
         return False, 0.0, 0.0, 0.0
     gx, gy, gz = tether_pull(n, sx, sy, sz, wx, wy, wz, gain)
     return True, gx, gy, gz
+
+
+@jit(inline="always")
+def rally_sums(px, py, pz, vx, vy, vz, ok, cx, cy, cz, radius, gain, speed):
+    """The rally option (``controller.rally``) of one agent: ``(acted, gx, gy, gz)``. ``p``
+    its own position and ``v`` its velocity (odometry, m and m/s), ``c`` the rally point (m,
+    the same frame: a mission constant every agent is given), ``ok`` whether its mode may
+    rally. An agent that may, farther than ``radius`` (m) from the point, flies back at
+    ``speed`` (m/s) straight towards it: the pull :func:`shoal.onboard.equations.rejoin_pull`
+    along the unit direction to the point, at most ``gain`` (m/s^2). Inside the radius, or
+    where it may not, nothing acts. Both engines call this one function."""
+    dx, dy, dz = cx - px, cy - py, cz - pz
+    d = np.sqrt(dx * dx + dy * dy + dz * dz)
+    if not ok or not d > radius:
+        return False, 0.0, 0.0, 0.0
+    gx, gy, gz = rejoin_pull(vx, vy, vz, dx / d, dy / d, dz / d, gain, speed)
+    return True, gx, gy, gz
+
+
+@jit
+def rally_step(own_pos, own_vel, ok, point, radius, gain, speed):
+    """One agent's step of the rally option (``controller.rally``): ``(acted, force)``,
+    :func:`rally_sums` of its odometry ``own_pos``, ``own_vel`` (3,) and the rally ``point``
+    (3,) m."""
+    acted, gx, gy, gz = rally_sums(
+        own_pos[0], own_pos[1], own_pos[2], own_vel[0], own_vel[1], own_vel[2], ok,
+        point[0], point[1], point[2], radius, gain, speed,
+    )  # fmt: skip
+    return acted, np.array([gx, gy, gz])
 
 
 @jit

@@ -43,6 +43,7 @@ from shoal.onboard.batch.forces import (
     barrier_forces,
     force_params,
     mode_forces,
+    rally_forces,
     rejoin_forces,
     static_obstacle_forces,
     tether_forces,
@@ -206,6 +207,12 @@ class BatchController:
                     pos[a:b], vel[a:b], modes[a:b], oo, rel[ro], nvel[ro], relative,
                     total, desired, prm.neighbor_radius, cfg.tether_neighbors, cfg.tether,
                     *desired_k,
+                )  # fmt: skip
+            if cfg.rally is not None:  # after the tether, before the poles, as the reference
+                rally_forces(
+                    pos[a:b], vel[a:b], modes[a:b], total, desired, cfg.rally_passive,
+                    cfg.rally_escape, ii, irel[ri], *cfg.rally_point, cfg.rally_radius,
+                    cfg.rally, cfg.rally_speed, *desired_k,
                 )  # fmt: skip
             if static:
                 s = s_start if whole else s_start[a : b + 1]

@@ -54,6 +54,7 @@ from shoal.onboard.forces import (
     closing,
     escape_is_larger,
     nearest_row,
+    rally_sums,
     rejoin_sums,
     rejoin_within,
     separation_first,
@@ -69,6 +70,7 @@ __all__ = [
     "barrier_forces",
     "force_params",
     "mode_forces",
+    "rally_forces",
     "rejoin_forces",
     "static_obstacle_forces",
     "tether_forces",
@@ -558,6 +560,37 @@ def tether_forces(
                 ux, uy, uz = _relative_velocity(nvel, k, relative, bx, by, bz)
                 wx, wy, wz = wx + ux, wy + uy, wz + uz
         acted, gx, gy, gz = tether_sums(cnt, sx, sy, sz, wx, wy, wz, True, n_max, gain)
+        if acted:
+            _add_pull(a, pos, vel, total, desired, gx, gy, gz, dt, c, dt2)
+
+
+@jit(parallel=True, size_arg=0)
+def rally_forces(
+    pos, vel, modes, total, desired, passive, escape, i_start, irel, cx, cy, cz, radius, gain,
+    speed, dt, c, dt2,
+):  # fmt: skip
+    """The rally option (``controller.rally``): each agent's
+    :func:`shoal.onboard.forces.rally_sums` of its own odometry and the rally point ``c``
+    (m); a Normal agent's (``passive``: or a Passive one's; ``escape``: or an Active one's,
+    and the pull less its part towards the nearest interferer row of ``i_start``, ``irel``,
+    as :func:`mode_forces` takes them: :func:`shoal.onboard.equations.rejoin_aside`) pull is
+    added to F_T and its desired position redone. In place.
+
+    ``pos, vel`` (N, 3) own odometry (m, m/s); ``modes`` (N,) int8; ``total, desired`` (N, 3)
+    the forces' output, updated; ``radius`` m, ``gain`` m/s^2, ``speed`` m/s the option's
+    values; ``dt, c, dt2`` :func:`shoal.onboard.forces.desired_coefficients`.
+    """
+    n = pos.shape[0]
+    for a in prange(n):
+        m = modes[a]
+        ok = m == _NORMAL or (passive and m == _PASSIVE) or (escape and m == _ACTIVE)
+        acted, gx, gy, gz = rally_sums(
+            pos[a, 0], pos[a, 1], pos[a, 2], vel[a, 0], vel[a, 1], vel[a, 2], ok, cx, cy, cz,
+            radius, gain, speed,
+        )  # fmt: skip
+        if acted and escape:
+            qx, qy, qz = nearest_row(irel, i_start[a], i_start[a + 1])
+            gx, gy, gz = rejoin_aside(gx, gy, gz, qx, qy, qz)
         if acted:
             _add_pull(a, pos, vel, total, desired, gx, gy, gz, dt, c, dt2)
 
