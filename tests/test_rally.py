@@ -17,6 +17,8 @@ from shoal.onboard import controller, forces
 from shoal.onboard.controller import ControllerConfig
 from shoal.onboard.equations import REJOIN_TIME
 from shoal.onboard.params import SwarmParams
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
 from test_anticipation import engines_agree_on, one_line_error
 
 
@@ -110,6 +112,23 @@ def test_both_engines_run_rally_passive_bit_for_bit():
 
 def test_both_engines_run_rally_escape_bit_for_bit():
     engines_agree_on([*RALLY, "controller.rally_escape=true"])
+
+
+def test_both_engines_rally_round_the_poles_bit_for_bit():
+    """In the forest the rally comes before the static-obstacle term, which turns it round
+    the poles: both engines in the same order, bit for bit."""
+    options = ["duration=30", "params.protocol.rules=robust", *RALLY,
+               "controller.rally_radius=2.0", "controller.rally_escape=true"]  # fmt: skip
+    out = {}
+    for engine in ("reference", "batch"):
+        out[engine] = run(load_scenario("forest", [f"engine={engine}", *options]))
+    ref, bat = out["reference"], out["batch"]
+    np.testing.assert_array_equal(bat.final_positions, ref.final_positions)
+    for key, column in ref.timeseries.items():
+        np.testing.assert_array_equal(bat.timeseries[key], column, err_msg=key)
+    plain = run(load_scenario("forest", ["duration=30", "params.protocol.rules=robust"]))
+    assert not np.array_equal(plain.final_positions, bat.final_positions)  # it acts
+    assert ref.metrics["obstacle_collisions"] == 0
 
 
 @pytest.mark.parametrize(

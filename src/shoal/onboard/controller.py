@@ -375,7 +375,8 @@ class ControllerConfig(ConfigModel):
     rally: float | None = Field(
         None, gt=0, le=1000.0,
         description="the rally: the largest pull [m/s^2] of a Normal agent (rally_passive: "
-        "or Passive) farther than rally_radius from rally_point by its own odometry: it flies "
+        "or Passive; rally_escape: or Active) farther than rally_radius from rally_point by "
+        "its own odometry: it flies "
         "at rally_speed straight back towards the point (shoal.onboard.forces.rally_sums), "
         "added to F_T after the acceleration budget, anticipation, rejoin and the tether, "
         "before the static-obstacle term (which turns it round the poles); a piece cut off "
