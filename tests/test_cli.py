@@ -100,7 +100,7 @@ def test_rerun_skips_a_complete_run_and_protects_other_results(tmp_path):
     assert res.exit_code == 0 and "already holds this complete run" in res.output
     assert (out / "metrics.json").stat().st_mtime_ns == stamp
     res = runner.invoke(app, ["run", "--duration", "1", "--seed", "3", "--out", str(out)])
-    assert res.exit_code == 2 and "another scenario or seed" in res.output
+    assert res.exit_code == 2 and "another scenario, seed or version of shoal" in res.output
     res = runner.invoke(
         app, ["run", "--duration", "1", "--seed", "3", "--out", str(out), "--force"]
     )

@@ -48,7 +48,7 @@ def test_resume_says_what_the_folder_holds_and_a_complete_run_exits_0(tmp_path):
     assert "already holds this complete run" in resumed.output
     other = runner.invoke(app, ["run", *SMALL, "--seed", "9", "--out", str(folder), "--resume"])
     assert other.exit_code == 2
-    assert "(it holds the results of another scenario or seed)" in other.output
+    assert "(it holds the results of another scenario, seed or version of shoal)" in other.output
 
 
 # -- --set and spelling ----------------------------------------------------------------------

@@ -345,7 +345,7 @@ def run_cmd(
         what = (
             "it holds no run"
             if state == "empty"
-            else "it holds the results of another scenario or seed"
+            else "it holds the results of another scenario, seed or version of shoal"
         )
         _fail(f"--out {folder}: nothing to resume there ({what})")
     if state == "same" and not force:  # also with --resume: the run is complete
@@ -375,8 +375,8 @@ def run_cmd(
         _fail(f"--out {folder}: holds {what}{done}; {how}")
     if state == "other" and not force:
         _fail(
-            f"--out {folder}: holds the results of another scenario or seed; choose another "
-            "folder or add --force to empty it first"
+            f"--out {folder}: holds the results of another scenario, seed or version of "
+            "shoal; choose another folder or add --force to empty it first"
         )
     if force:
         clear_folder(folder)

@@ -114,11 +114,6 @@ class BatchController:
         if self.config.evasion and self.config.channel != "implicit":
             self.protocol.load_kernels()
 
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        if "_force_sets" not in state:  # a checkpoint of an older shoal
-            self._force_sets = [plain_sets(p, s) for _, _, p, s, _, _ in self._rows]
-
     @property
     def modes(self) -> NDArray[np.int8]:
         """Every agent's Mode, (N,) int8 (all Normal without evasion)."""
