@@ -295,9 +295,12 @@ def test_partial_passive_override_inherits_the_normal_set():
 
 
 def test_docs_parameters_lists_every_field():
+    import re
     from pathlib import Path
 
     from pydantic import BaseModel
+
+    from shoal.onboard.controller import ControllerConfig
 
     doc = (Path(__file__).parents[1] / "docs" / "parameters.md").read_text()
 
@@ -311,3 +314,14 @@ def test_docs_parameters_lists_every_field():
 
     missing = [p for p in paths(SwarmParams()) if f"`{p}`" not in doc]
     assert not missing, f"docs/parameters.md lacks {missing}"
+    # and its tables name no field the models lack: the fields of SwarmParams, then the
+    # controller options (ControllerConfig)
+    fields, options = doc.split("## Controller options", 1)
+    options = options.split("| field | default |", 1)[1].split("\n## ", 1)[0]
+
+    def rows(table):
+        return re.findall(r"^\| `([\w.]+)` \|", table, re.M)
+
+    assert set(rows(fields)) == set(paths(SwarmParams()))
+    assert len(rows(options)) > 30
+    assert set(rows(options)) - set(ControllerConfig.model_fields) == set()
