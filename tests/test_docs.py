@@ -11,6 +11,7 @@ is ``tests/test_tour.py``; the tables of docs/parameters.md, ``tests/test_params
 
 from __future__ import annotations
 
+import functools
 import importlib
 import json
 import re
@@ -137,6 +138,9 @@ def test_every_repository_path_and_test_named_exists():
             name = m.group(1)
             if name != "tests/test_x.py" and not (ROOT / name).exists() and text[m.end()] != "<":
                 missing.append(f"{_where(path, text, m.start())} {name}")
+        for m in re.finditer(r"(?<![\w/.-])(shoal/[\w/]+\.py)", text):  # a file of the package
+            if not (ROOT / "src" / m.group(1)).exists():
+                missing.append(f"{_where(path, text, m.start())} {m.group(1)}")
         for m in re.finditer(r"(test_\w+\.py)::(\w+)", text):
             test = ROOT / "tests" / m.group(1)
             if not test.exists() or f"def {m.group(2)}(" not in test.read_text():
@@ -174,11 +178,16 @@ def test_every_shoal_name_in_the_docs_imports():
 # -- commands -----------------------------------------------------------------------------------
 
 
-def _parse_shoal(argv: list[str]):
-    """The click context of the command ``argv`` (``shoal`` dropped), parsed, not run."""
+@functools.cache
+def _shoal_command():
     from shoal.cli import app
 
-    cmd, name, parent, args = typer.main.get_command(app), "shoal", None, argv
+    return typer.main.get_command(app)
+
+
+def _parse_shoal(argv: list[str]):
+    """The click context of the command ``argv`` (``shoal`` dropped), parsed, not run."""
+    cmd, name, parent, args = _shoal_command(), "shoal", None, argv
     while True:
         ctx = cmd.make_context(name, list(args), parent=parent)
         if not hasattr(cmd, "resolve_command"):
