@@ -4,7 +4,8 @@ Every relative link resolves; every repository path and test named is there; eve
 ``shoal.x.y`` name imports; every ``shoal ...`` command of a code block parses with the
 current flags, its scenario and ``--set`` fields validate and its shipped study names load;
 every ``python scripts/...`` / ``python benchmarks/...`` command names a script whose argument
-parser takes its arguments (and, for ``evasion_at_scale.py``, variants it has); docs/metrics.md
+parser takes its arguments (and, for ``evasion_at_scale.py``, variants it has); every Python
+block imports names that exist and writes overrides its scenario takes; docs/metrics.md
 names every metric the code has, and only those. The README's tour itself, with its effects,
 is ``tests/test_tour.py``; the tables of docs/parameters.md, ``tests/test_params.py``.
 """
@@ -246,6 +247,52 @@ def test_the_command_check_catches_a_stale_command():
     )
     assert "nope" in _check_shoal(["shoal", "sweep", "nope"])
     assert _check_shoal(["shoal", "run", "forest", "--set", "world.forest.count=0"]) is None
+
+
+def python_blocks() -> list[tuple[str, str]]:
+    """The docs' Python: ``python`` blocks and the bodies of ``python - <<EOF`` heredocs."""
+    out = []
+    for path in DOCS:
+        text = path.read_text()
+        for m in FENCE.finditer(text):
+            if m.group(1) == "python":
+                out.append((_where(path, text, m.start()), m.group(2)))
+            for h in re.finditer(r"python - <<'?(\w+)'?\n(.*?)^\1$", m.group(2), re.S | re.M):
+                out.append((_where(path, text, m.start()), h.group(2)))
+    return out
+
+
+def _check_python(code: str) -> list[str]:
+    """What a Python block names that is not there: ``from shoal... import`` names, and the
+    ``--set``-style overrides it writes as string constants, on the scenario it loads."""
+    import ast
+
+    from shoal.sim.scenario import load_scenario
+
+    tree, bad = ast.parse(code), []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module.split(".")[0] == "shoal":
+            module = importlib.import_module(node.module)
+            bad += [f"{node.module}.{a.name}" for a in node.names if not hasattr(module, a.name)]
+    loads = [n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call) and n.args
+             and isinstance(n.args[0], ast.Constant) and isinstance(n.args[0].value, str)
+             and getattr(n.func, "id", getattr(n.func, "attr", "")).endswith(
+                 ("load_scenario", "Env"))]  # fmt: skip
+    for node in ast.walk(tree):
+        value = node.value if isinstance(node, ast.Constant) else None
+        if isinstance(value, str) and re.fullmatch(r"[a-z_]+(\.\w+)+=\S+", value):
+            try:
+                load_scenario(loads[0] if loads else "evasion", [value])
+            except Exception as err:
+                bad.append(str(err))
+    return bad
+
+
+def test_every_python_block_in_the_docs_names_what_exists():
+    blocks = python_blocks()
+    assert len(blocks) > 10
+    assert [f"{w}: {e}" for w, code in blocks for e in _check_python(code)] == []
+    assert _check_python('load_scenario("shock50", ["interferers.0.pauses=[1.0]"])') != []
 
 
 #: Run in one subprocess (the scripts' imports stay out of the test process): for each
