@@ -1,7 +1,7 @@
 name: open-flock-300
 description: >
-  The worst pair of interferers for open-flock at N = 300 (as shipped: the scale preset and
-  UVDAR-like sensing):
+  The worst pair of interferers for open-flock at N = 300 (as shipped: the scale-barrier
+  preset and UVDAR-like sensing):
   pursue_nearest, intercept or a pincer from any two directions at up to 90 % of the swarm's
   top speed, 30 s runs; the search drives down the mean closest approach minus l over 2 seeds
   and the worst is flown on 4 held-out seeds beside pursue_nearest and intercept.
