@@ -15,6 +15,7 @@ from __future__ import annotations
 import functools
 import importlib
 import json
+import os
 import re
 import shlex
 import subprocess
@@ -342,7 +343,7 @@ def test_every_script_command_in_the_docs_parses():
     res = subprocess.run(
         [sys.executable, "-c", _PARSE_SCRIPTS], input=json.dumps(todo), capture_output=True,
         text=True, cwd=ROOT, timeout=300,
-        env={"PYTHONPATH": f"{ROOT / 'src'}:{ROOT / 'benchmarks'}", "PATH": "/usr/bin:/bin"},
+        env={**os.environ, "PYTHONPATH": f"{ROOT / 'src'}:{ROOT / 'benchmarks'}"},
     )  # fmt: skip
     assert res.returncode == 0, res.stderr[-2000:]
     verdicts = json.loads(res.stdout.strip().splitlines()[-1])
