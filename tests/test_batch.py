@@ -342,3 +342,26 @@ def test_a_copied_filter_bank_merged_in_place_goes_on_as_the_original(monkeypatc
         seed = int(rng.integers(1 << 30))
         assert np.array_equal(step(copy, 0.1 * k, seed), step(bank, 0.1 * k, seed)), k
         assert np.array_equal(copy.ids, bank.ids) and np.array_equal(copy.rows, bank.rows)
+
+
+def test_both_engines_log_a_steps_expiries_in_the_order_of_their_origins(tmp_path):
+    """Records of one agent expiring in one step: the reference's come in the order its
+    records were stored, the batch engine's in its hash table's slot order, unless both are
+    logged by origin; the two event logs are then equal row for row (hostile-neighbour,
+    from step 47)."""
+    from shoal.sim.recording import read_table
+
+    over = ["duration=6", "seed=7202", "interferers.0.start=[-0.6196,-0.7849,0.0]"]
+    rows = {}
+    for engine in ("reference", "batch"):
+        run(load_scenario("hostile-neighbour", [*over, f"engine={engine}"]), tmp_path / engine)
+        rows[engine] = read_table(tmp_path / engine, "events").to_pylist()
+    pick = ("step", "kind", "agent", "other", "origin", "present")
+    assert [tuple(r[k] for k in pick) for r in rows["batch"]] == [
+        tuple(r[k] for k in pick) for r in rows["reference"]
+    ]
+    expired = [
+        (r["step"], r["agent"], r["origin"]) for r in rows["batch"] if r["kind"] == "expired"
+    ]
+    assert len(expired) > len(set((s, a) for s, a, _ in expired))  # some expire together
+    assert expired == sorted(expired)

@@ -254,3 +254,21 @@ def test_a_damaged_ensemble_checkpoint_starts_the_replicas_over(tmp_path, single
     run_replicas(_scenarios(), folders, resume=True)
     assert seen == [None]
     _check_equal(folders, singles)
+
+
+def test_a_resumed_forest_ensemble_keeps_counting_each_replicas_clearance(tmp_path):
+    """Each replica's obstacle counters (closest clearance, agents that touched) are views of
+    the ensemble's joined ones; a checkpoint's pickle stores them as copies, so a resumed
+    ensemble must share them again or its replicas' clearances stop at the checkpoint."""
+    over = [*SMALL, "duration=4"]
+    scenarios = [load_scenario("forest", [*over, f"seed={s}"]) for s in (7401, 7402)]
+    folders = [tmp_path / f"r{r}" for r in range(2)]
+    with pytest.raises(KeyboardInterrupt):
+        run_replicas(scenarios, folders, progress=_interrupt_at(12))
+    run_replicas(scenarios, folders, resume=True)
+    for sc, folder in zip(scenarios, folders, strict=True):
+        single = run(sc, tmp_path / f"single-{sc.seed}")
+        done = json.loads((folder / "metrics.json").read_text())["metrics"]
+        key = "obstacle_clearance_per_agent"
+        assert done[key] == single.metrics[key]
+        assert done == {k: v for k, v in single.metrics.items() if k in done}

@@ -237,3 +237,21 @@ def test_forest_replicas_sense_touch_and_avoid_their_own_obstacles(tmp_path):
     for sc, res in zip(scenarios, run_replicas(scenarios), strict=True):
         _assert_same_metrics(res.metrics, run(sc).metrics)
     assert max(collisions) > 0 and min(collisions) == 0  # the counts are each replica's
+
+
+def test_a_replica_logs_its_expiries_in_its_single_runs_order(tmp_path):
+    """One agent's records expiring in one step are logged in the order of their origins in
+    every replica: the replica's hash table holds the origins under their ids in the
+    simulation (and at the capacity every replica shares), so its slot order is not the
+    single run's (here replica 1 of a hostile-neighbour ensemble, step 51)."""
+    a = load_scenario("hostile-neighbour", ["duration=6", "seed=7038"])
+    b = load_scenario(
+        "hostile-neighbour", ["duration=6", "seed=7039", "interferers.0.start=[0.9902,-0.1395,0.0]"]
+    )
+    run(b, out_dir=tmp_path / "single")
+    run_replicas([a, b], [tmp_path / "r0", tmp_path / "r1"])
+    _assert_same_folders(tmp_path / "single", tmp_path / "r1")
+    events = read_table(tmp_path / "r1", "events").to_pylist()
+    expired = [(e["step"], e["agent"], e["origin"]) for e in events if e["kind"] == "expired"]
+    assert len(expired) > len(set((s, g) for s, g, _ in expired))  # some expire together
+    assert expired == sorted(expired)

@@ -325,18 +325,21 @@ class AlarmProtocol:
         limit = time - self.params.origin_expiry
         keep = self.params.tombstone
         old = -math.inf if keep is None else time - keep
+        expired = []
         for origin, rec in list(self.records.items()):
             if rec.received_at > limit:
                 continue
             if rec.present:
                 # the alarm stays one more period as a record without alarm
                 self._write(origin, OriginRecord(rec.timestamp, False, time))
-                events.append(ProtocolEvent("expired", origin, rec.timestamp))
+                expired.append(ProtocolEvent("expired", origin, rec.timestamp))
             else:
                 del self.records[origin]
                 # its timestamp stays as a tombstone, so late copies are not re-accepted
                 if not rec.timestamp < old:
                     self._bury(origin, rec.timestamp)
+        # one step's expiries in the order of their origins
+        events.extend(sorted(expired, key=lambda ev: ev.origin))
         # tombstones older than any delivery: messages that old are dropped anyway
         heap = self._tomb_heap
         while heap and heap[0][0] < old:

@@ -984,9 +984,20 @@ class ReplicaContacts(ObstacleContacts):
         super().__init__(layout.n * layout.replicas, first.body_radius, world, first.reach)
         self.contacts = contacts
         self.layout = layout
-        for r, c in enumerate(contacts):  # the replica's counters are views of the joined ones
-            rows = layout.agents(r)
+        self._share()
+
+    def _share(self) -> None:
+        """Make each replica's counters views of the joined ones."""
+        for r, c in enumerate(self.contacts):
+            rows = self.layout.agents(r)
             c.touched, c.clearance = self.touched[rows], self.clearance[rows]
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # a pickle (the ensemble's checkpoint) stores views as copies of their own: shared
+        # again, so that a resumed ensemble's replicas go on counting (their values are the
+        # joined arrays' rows, pickled with them)
+        self.__dict__.update(state)
+        self._share()
 
     def __getitem__(self, r: int) -> ObstacleContacts:
         return self.contacts[r]

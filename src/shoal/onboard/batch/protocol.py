@@ -114,6 +114,20 @@ def _log(ek, eo, et, e, want, kind, origin, timestamp):
 
 
 @jit(inline="always")
+def _by_origin(ek, eo, et, first, end):
+    """Event slots ``first`` to ``end - 1`` sorted by origin (an insertion sort: one step's
+    expiries of one agent are few), so that their order is the origins', not the order of
+    the hash table's slots, which depends on the table's capacity and its ids."""
+    for x in range(first + 1, end):
+        k, o, t = ek[x], eo[x], et[x]
+        y = x - 1
+        while y >= first and eo[y] > o:
+            ek[y + 1], eo[y + 1], et[y + 1] = ek[y], eo[y], et[y]
+            y -= 1
+        ek[y + 1], eo[y + 1], et[y + 1] = k, o, t
+
+
+@jit(inline="always")
 def _believable(a, time, o, t, horizon, oldest):
     """Whether agent ``a`` may take message ``(origin o, timestamp t)`` at ``time``
     (AlarmProtocol._believable): a finite timestamp, an origin id in range and, for another
@@ -291,6 +305,7 @@ def _expire(a, time, expiry, oldest, n_present, keys, ts, pres, recv, live, min_
     if min_recv[a] <= limit:  # some record may be old enough
         low = np.inf
         tmask = tkeys.shape[1] - 1
+        e_first = e
         for s in range(keys.shape[1]):
             if keys[a, s] < 0:
                 continue
@@ -318,6 +333,7 @@ def _expire(a, time, expiry, oldest, n_present, keys, ts, pres, recv, live, min_
                     tlive[a] += 1
                     tmin[a] = min(tmin[a], ts[a, s])
         min_recv[a] = low
+        _by_origin(ek, eo, et, e_first, e)
     if tmin[a] < oldest:
         # tombstones older than any delivery: messages that old are dropped anyway
         low = np.inf
