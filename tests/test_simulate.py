@@ -151,6 +151,30 @@ def test_generators_respect_spacing():
     assert len(np.unique(pts, axis=0)) == 10
 
 
+@pytest.mark.parametrize(("name", "seed"), [("forest", 7005), ("shock50-planar", 7370)])
+def test_a_jammed_dart_throw_starts_over(name, seed):
+    """These seeds' first throws take points that leave no room for the last agents: the
+    generator starts over from where the stream is and places every agent; a throw that
+    fits at once (seed 0) draws what it always did."""
+    from shoal.sim.simulate import seed_streams
+
+    sc = load_scenario(name)
+    gen = sc.swarm.generator
+    n = sc.swarm.count
+    radius = gen.radius or gen.min_spacing * (2.0 * n) ** 0.5
+    pts = initial_positions(sc.swarm, 2, np.random.default_rng(seed_streams(seed)[0]))
+    rel = pts - np.asarray(gen.center)
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=2) + np.eye(n) * 1e9
+    assert len(pts) == n and d.min() >= gen.min_spacing
+    assert np.linalg.norm(rel, axis=1).max() <= radius
+    first = initial_positions(sc.swarm, 2, np.random.default_rng(seed_streams(0)[0]))
+    rng = np.random.default_rng(seed_streams(0)[0])
+    want = rng.uniform(-radius, radius, size=(max(4 * n, 64), 3))
+    want[:, 2] = 0.0
+    want = want[np.linalg.norm(want, axis=1) <= radius]
+    assert np.array_equal(first[0] - np.asarray(gen.center), want[0])  # the first dart
+
+
 def test_impossible_generator_is_a_clear_error():
     sc = load_scenario(
         "open-flock", ["swarm.n=50", "swarm.generator.kind=disc", "swarm.generator.radius=3"]

@@ -185,33 +185,45 @@ def _greedy_take(m, a, b, need):
     return taken
 
 
+#: How many times a jammed dart throw starts over before the generator gives up.
+DART_ATTEMPTS = 20
+
+
 def _dart_throw(
     n: int, radius: float, spacing: float, dims: int, rng: np.random.Generator
 ) -> Array:
-    """Uniform points in a disc/ball with pairwise distance >= spacing (batched dart throwing)."""
+    """Uniform points in a disc/ball with pairwise distance >= spacing (batched dart throwing).
+
+    The points taken first can leave no room for the rest (a jammed packing, about one seed
+    in a hundred of the ``forest`` scenario's ten agents): the throw then starts over, up to
+    :data:`DART_ATTEMPTS` times, drawing on from ``rng`` (a throw that needs no new start
+    draws what it always did)."""
     from scipy.spatial import cKDTree
 
-    pts = np.zeros((0, 3))
-    for _ in range(200):
-        need = n - len(pts)
-        if need <= 0:
+    for _ in range(DART_ATTEMPTS):
+        pts = np.zeros((0, 3))
+        for _ in range(200):
+            need = n - len(pts)
+            if need <= 0:
+                break
+            m = max(4 * need, 64)
+            cand = rng.uniform(-radius, radius, size=(m, 3))
+            if dims == 2:
+                cand[:, 2] = 0.0
+            cand = cand[np.linalg.norm(cand, axis=1) <= radius]
+            if len(pts):
+                d, _ = cKDTree(pts).query(cand, k=1)
+                cand = cand[d >= spacing]
+            if len(cand):
+                # Greedy in candidate order: a candidate is taken unless an earlier taken one
+                # lies within the spacing.
+                close = cKDTree(cand).query_pairs(spacing - 1e-12, output_type="ndarray")
+                # contiguous columns: one signature of the kernel whatever the pairs' count
+                a, b = np.ascontiguousarray(close[:, 0]), np.ascontiguousarray(close[:, 1])
+                taken = _greedy_take(len(cand), a, b, need)
+                pts = np.vstack([pts, cand[taken]])
+        if len(pts) >= n:
             break
-        m = max(4 * need, 64)
-        cand = rng.uniform(-radius, radius, size=(m, 3))
-        if dims == 2:
-            cand[:, 2] = 0.0
-        cand = cand[np.linalg.norm(cand, axis=1) <= radius]
-        if len(pts):
-            d, _ = cKDTree(pts).query(cand, k=1)
-            cand = cand[d >= spacing]
-        if len(cand):
-            # Greedy in candidate order: a candidate is taken unless an earlier taken one lies
-            # within the spacing.
-            close = cKDTree(cand).query_pairs(spacing - 1e-12, output_type="ndarray")
-            # contiguous columns: one signature of the kernel whatever the pairs' count
-            a, b = np.ascontiguousarray(close[:, 0]), np.ascontiguousarray(close[:, 1])
-            taken = _greedy_take(len(cand), a, b, need)
-            pts = np.vstack([pts, cand[taken]])
     if len(pts) < n:
         raise ParamsError(
             f"swarm.generator: cannot place n = {n} agents with min_spacing = {spacing} m in "
