@@ -457,6 +457,7 @@ def test_the_radio_channel_ignores_the_implicit_settings(tmp_path):
         ("controller.channel=optical", "controller.channel = 'optical': Input should be 'radio'"),
         ("controller.implicit.bandwidth_bps=0", "controller.implicit.bandwidth_bps = 0"),
         ("controller.implicit.bandwidth_bps=5000", "less than or equal to 1000"),
+        ("controller.implicit.bandwidth_bps=1e-300", "greater than or equal to 0.001"),
         ("controller.implicit.track_timeout=-1", "controller.implicit.track_timeout = -1"),
         ("controller.implicit.refractory=-0.5", "controller.implicit.refractory = -0.5"),
         ("controller.implicit.max_parents=0", "controller.implicit.max_parents = 0"),

@@ -92,6 +92,9 @@ def test_random_draws_are_reproducible_and_per_run_draws_differ():
         ([{"path": "a", "values": [1]}, {"path": "a", "values": [2]}], "twice"),
         ([{"path": "a", "uniform": {"low": [0, 1], "high": 2}}], "same shape"),
         ([{"path": "a", "values": [1], "colour": "red"}], "colour"),
+        ([{"path": "a", "grid": {"low": -1e308, "high": 1e308, "num": 3}}], "overflows"),
+        ([{"path": "a", "uniform": {"low": -1e308, "high": 1e308}}], "overflows"),
+        ([{"path": "a", "uniform": {"low": [0, -1e308], "high": [1, 1e308]}}], "overflows"),
     ],
 )
 def test_bad_specs_are_refused(vary, match):
@@ -476,6 +479,16 @@ def test_cli_dry_run_and_sweep_report(tmp_path):
     )  # fmt: skip
     assert dry.returncode == 0 and "= 3 runs" in dry.stdout and "s per run" in dry.stdout
     assert not (tmp_path / "sw").exists()
+    # a point that a real sweep refuses is refused by the dry run too, naming it
+    vary = [{"path": "escape.k", "values": [12, -1]}]
+    f.write_text(yaml.safe_dump({"name": "c", "scenario": "evasion", "set": TINY, "vary": vary}))
+    dry = subprocess.run(
+        [sys.executable, "-m", "shoal.cli", "sweep", str(f), "--dry-run", "--out",
+         str(tmp_path / "sw")], capture_output=True, text=True, env=env,
+    )  # fmt: skip
+    lines = dry.stderr.strip().splitlines()
+    assert dry.returncode == 2 and len(lines) == 1, dry.stderr
+    assert lines[0].startswith("error: sweep point 1") and "escape.k = -1" in lines[0]
     bad = subprocess.run(
         [sys.executable, "-m", "shoal.cli", "sweep-report", str(tmp_path)],
         capture_output=True, text=True, env=env,

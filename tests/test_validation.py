@@ -87,6 +87,25 @@ def test_absurd_magnitudes_are_refused_with_their_bound(override, bound):
     rejected("validate", "evasion", "--set", override, match=bound)
 
 
+@pytest.mark.parametrize(
+    ("override", "match"),
+    [
+        ("sensing.neighbors.uvdar.full_range=20",
+         "sensing.neighbors = {'uvdar': {'full_range': 20}}: uvdar: max_range (15 m, its "
+         "default) must exceed full_range (20 m)"),
+        ("sensing.interferers.uvdar.max_range=5",
+         "uvdar: max_range (5 m) must exceed full_range (12 m, its default)"),
+        ("sensing.interferers.range=4",  # the interferer sensor's defaults scale with range
+         "uvdar: max_range (5 m, its default) must exceed full_range (12 m)"),
+    ],
+)  # fmt: skip
+def test_a_uvdar_range_against_the_others_default_is_refused_before_the_run(override, match):
+    sets = ["--set", override]
+    if override.startswith("sensing.interferers.range"):
+        sets += ["--set", "sensing.interferers.uvdar.full_range=12"]
+    rejected("validate", "evasion", *sets, match=match)
+
+
 def test_too_many_control_steps_are_refused():
     rejected(
         "validate",

@@ -1151,11 +1151,12 @@ def sweep_cmd(
 def _sweep_dry_run(spec, folder: Path, jobs: int | None) -> None:
     import time as _t
 
-    from shoal.studies.sweeps.execute import base_scenario, scenario_of
+    from shoal.studies.sweeps.execute import base_scenario, check_points, scenario_of
     from shoal.studies.sweeps.store import SweepStore
 
     runs = spec.runs()
     base = base_scenario(spec)
+    check_points(base, spec.set, runs)  # every point, as a real run checks them
     sc = scenario_of(base, spec.set, runs[0])
     done = 0
     if (folder / "spec.yaml").exists():

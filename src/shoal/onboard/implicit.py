@@ -74,11 +74,11 @@ class ImplicitConfig(ConfigModel):
 
     bandwidth_bps: float = Field(
         0.5,
-        gt=0,
+        ge=1e-3,
         le=1000.0,
         description="rate of the implicit channel [bit/s] (paper: 0.5): a change of a "
         "displayed signal is recognised once it has held one symbol time 1 / bandwidth_bps "
-        "[s], rounded up to whole control periods; at most 1000",
+        "[s], rounded up to whole control periods; 1e-3 (one bit per 17 min) to 1000",
     )
     track_timeout: float = Field(
         3.0,

@@ -96,6 +96,19 @@ def _row(r: RunSpec, status: str, error: str | None, wall: float, metrics: dict)
     return row
 
 
+def check_points(base: dict[str, Any], fixed: list[str], runs: list[RunSpec]) -> None:
+    """Raise a ParamsError naming the point when the first run of a point (of the first
+    10,000 points) does not validate."""
+    checked: set[int] = set()
+    for r in runs:
+        if r.point not in checked and len(checked) < 10_000:
+            checked.add(r.point)
+            try:
+                scenario_of(base, fixed, r)
+            except ParamsError as err:
+                raise ParamsError(f"sweep point {r.point} ({r.values}): {err}") from None
+
+
 def run_chunk(
     base: dict[str, Any],
     fixed: list[str],
@@ -415,14 +428,7 @@ def sweep(
     store = SweepStore(folder, spec)
     base = base_scenario(spec)
     runs = spec.runs()
-    checked: set[int] = set()
-    for r in runs:  # fail before running anything if a point's scenario is invalid
-        if r.point not in checked and len(checked) < 10_000:
-            checked.add(r.point)
-            try:
-                scenario_of(base, spec.set, r)
-            except ParamsError as err:
-                raise ParamsError(f"sweep point {r.point} ({r.values}): {err}") from None
+    check_points(base, spec.set, runs)  # fail before running anything
     from shoal.sim.runs import hold_folder
 
     with hold_folder(folder, "sweep"):  # one writer per sweep folder, for the whole sweep

@@ -64,10 +64,24 @@ class _Model(ConfigModel):
     """Unknown keys, non-finite numbers and booleans for numbers are rejected (ConfigModel)."""
 
 
+def _check_span(low: Any, high: Any) -> None:
+    """Refuse bounds whose difference overflows (each is finite, ``high - low`` is not):
+    the values between them would not be numbers."""
+    with np.errstate(over="ignore"):
+        span = np.atleast_1d(np.asarray(high, dtype=float) - np.asarray(low, dtype=float))
+    if not np.isfinite(span).all():
+        raise ValueError(f"high - low = {high!r} - {low!r} overflows: choose closer bounds")
+
+
 class GridRange(_Model):
     low: float = Field(description="first value")
     high: float = Field(description="last value")
     num: int = Field(ge=1, le=100_000, description="number of values, at most 100,000")
+
+    @model_validator(mode="after")
+    def _span(self) -> Self:
+        _check_span(self.low, self.high)
+        return self
 
 
 class UniformRange(_Model):
@@ -83,6 +97,7 @@ class UniformRange(_Model):
             raise ValueError("a vector bound has 1 to 16 components")
         if np.any(lo > hi):
             raise ValueError(f"low {self.low!r} must not exceed high {self.high!r}")
+        _check_span(self.low, self.high)
         return self
 
     @property

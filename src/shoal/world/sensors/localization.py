@@ -80,6 +80,17 @@ class _SensorModel(_Model):
             )
         return self
 
+    @model_validator(mode="after")
+    def _uvdar_ranges_ordered(self):  # type: ignore[no-untyped-def]
+        uvdar = getattr(self, "uvdar", None)
+        if uvdar is not None:  # an unset range is its default, scaled as the sensor scales it
+            uvdar.ranges(self.uvdar_scale())
+        return self
+
+    def uvdar_scale(self) -> float:
+        """The factor of the UVDAR model's default ranges for this sensor."""
+        return 1.0
+
     # A sensor without uvdar dumps as before, and one with it without the (unused) noise, so
     # resolved scenarios read back unchanged.
     @model_serializer(mode="wrap")
@@ -134,6 +145,10 @@ class DetectionConfig(_SensorModel):
         0.0, ge=0, le=MAX_LATENCY, description="measurement age when delivered [s]; at most 60 s"
     )
     uvdar: UvdarConfig | None = Field(None, description=_UVDAR_DESCRIPTION)
+
+    def uvdar_scale(self) -> float:
+        """The UVDAR model's default ranges scale with the detection range."""
+        return self.range / REFERENCE_RANGE
 
 
 class SensingConfig(_Model):
@@ -199,15 +214,15 @@ class Sensing:
             None
             if nb_uv is None
             else UvdarSensor(
-                nb_uv, *nb_uv.ranges(), control_period, planar, body_radius,
-                config.neighbors.dropout,
+                nb_uv, *nb_uv.ranges(config.neighbors.uvdar_scale()), control_period, planar,
+                body_radius, config.neighbors.dropout,
             )
         )  # fmt: skip
         self._it_uvdar = (
             None
             if it_uv is None
             else UvdarSensor(
-                it_uv, *it_uv.ranges(config.interferers.range / REFERENCE_RANGE),
+                it_uv, *it_uv.ranges(config.interferers.uvdar_scale()),
                 control_period, planar, body_radius, config.interferers.dropout,
             )
         )  # fmt: skip

@@ -382,7 +382,12 @@ class UvdarConfig(ConfigModel):
         full = self.full_range if self.full_range is not None else FULL_RANGE * scale
         far = self.max_range if self.max_range is not None else MAX_RANGE * scale
         if far <= full:
-            raise ValueError(f"uvdar: max_range ({far:g} m) must exceed full_range ({full:g} m)")
+            far_is = "" if self.max_range is not None else ", its default"
+            full_is = "" if self.full_range is not None else ", its default"
+            raise ValueError(
+                f"uvdar: max_range ({far:g} m{far_is}) must exceed full_range "
+                f"({full:g} m{full_is})"
+            )
         return full, far
 
 
