@@ -337,3 +337,44 @@ def test_sweep_report_refuses_a_spec_of_the_wrong_type(tmp_path, content):
     (tmp_path / "sw" / "spec.yaml").write_bytes(content)
     code, out = _cli("sweep-report", str(tmp_path / "sw"))
     _one_line_refusal(code, out, "spec.yaml")
+
+
+TEMPLATE = "shoal.onboard.controller_template:TemplateController"
+
+
+def test_a_run_of_another_controller_is_neither_reused_nor_resumed(complete, tmp_path):
+    from shoal.onboard.controller_template import TemplateController
+
+    # the built-in controller's complete run is no run of a user's controller factory
+    before = (complete / "metrics.json").read_bytes()
+    code, out = _cli("run", "evasion", *ARGS, "--out", str(complete), "--controller", TEMPLATE)
+    _one_line_refusal(
+        code, out, "holds a run of the built-in controller, not of the controller "
+        "TemplateController; choose another folder or add --force",
+    )  # fmt: skip
+    assert (complete / "metrics.json").read_bytes() == before
+    # a user controller's run names it from its start (a killed run too) ...
+    sc = load_scenario("evasion", SMALL)
+    folder = tmp_path / "user"
+    named = []
+
+    def stop(k, n):
+        named.append(run_status(folder).get("controller"))
+        if k == 10:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(sc, folder, progress=stop, controller=TemplateController)
+    assert set(named) == {"TemplateController"}
+    # ... and is resumed with that factory only
+    code, out = _cli("run", "evasion", *ARGS, "--out", str(folder), "--resume")
+    _one_line_refusal(
+        code, out, "nothing to resume there (it holds a run of the controller "
+        "TemplateController, not of the built-in controller)",
+    )  # fmt: skip
+    with pytest.raises(ParamsError, match="not of the built-in controller: nothing to resume"):
+        run(sc, folder, resume=True)
+    assert run_status(folder)["status"] == "interrupted"
+    assert run(sc, folder, resume=True, controller=TemplateController).status == "complete"
+    assert folder_state(folder, sc, TemplateController) == "same"
+    assert folder_state(folder, sc) == "other"

@@ -323,6 +323,7 @@ def run_cmd(
     from shoal.sim.runs import (
         clear_folder,
         completed_run,
+        controller_problem,
         folder_problem,
         folder_state,
         hold_folder,
@@ -333,7 +334,7 @@ def run_cmd(
         _fail("--force and --resume exclude each other: start over, or go on")
     # one writer: the folder's lock, held until the command ends (a second process is refused)
     ctx.with_resource(hold_folder(folder))
-    state = folder_state(folder, sc)
+    state = folder_state(folder, sc, factory)
     if state == "running":
         _fail(f"--out {folder}: another shoal process is writing this run now")
     if state == "damaged" and not force:
@@ -341,18 +342,17 @@ def run_cmd(
             f"--out {folder}: says it holds this complete run, but "
             f"{folder_problem(folder)}; add --force to run it again"
         )
+    other = "the results of another scenario, seed or version of shoal"
+    if state == "other":  # the same scenario, but a run of another controller factory
+        other = controller_problem(folder, factory) or other
     if resume and state in ("empty", "other"):
-        what = (
-            "it holds no run"
-            if state == "empty"
-            else "it holds the results of another scenario, seed or version of shoal"
-        )
+        what = "it holds no run" if state == "empty" else f"it holds {other}"
         _fail(f"--out {folder}: nothing to resume there ({what})")
     if state == "same" and not force:  # also with --resume: the run is complete
         console.print(
             f"{folder} already holds this complete run (use --force to run again)", markup=False
         )
-        done = completed_run(folder, sc) or {}
+        done = completed_run(folder, sc, factory) or {}
         _print_summary(done)
         _print_unsafe(done, sc.params.safety_distance, folder)
         return
@@ -374,10 +374,8 @@ def run_cmd(
             how = "it holds no checkpoint of its own: add --resume or --force to start over"
         _fail(f"--out {folder}: holds {what}{done}; {how}")
     if state == "other" and not force:
-        _fail(
-            f"--out {folder}: holds the results of another scenario, seed or version of "
-            "shoal; choose another folder or add --force to empty it first"
-        )
+        _fail(f"--out {folder}: holds {other}; choose another folder or add --force to empty "
+              "it first")  # fmt: skip
     if force:
         clear_folder(folder)
     console.print(

@@ -36,6 +36,8 @@ __all__ = [
     "FolderBusy",
     "clear_folder",
     "completed_run",
+    "controller_name",
+    "controller_problem",
     "folder_problem",
     "folder_state",
     "hold_folder",
@@ -169,23 +171,48 @@ def _alive(doc: dict[str, Any]) -> bool:
     return True
 
 
+def controller_name(controller: Any) -> str | None:
+    """The name ``metrics.json`` gives a user's controller factory (None: the built-in
+    controller)."""
+    if controller is None:
+        return None
+    return getattr(controller, "__qualname__", type(controller).__name__)
+
+
+def controller_problem(run_dir: str | Path, controller: Any) -> str | None:
+    """Why the run in ``run_dir`` is not one of ``controller`` (``a run of ..., not of ...``),
+    or None: its ``metrics.json`` names another controller factory, or none where one is
+    given."""
+    doc = run_status(run_dir)
+    if doc["status"] == "unknown":
+        return None
+    held, want = doc.get("controller"), controller_name(controller)
+    if held == want:
+        return None
+    named = [
+        "the built-in controller" if name is None else f"the controller {flat(str(name), 80)}"
+        for name in (held, want)
+    ]
+    return f"a run of {named[0]}, not of {named[1]}"
+
+
 def _entries(run_dir: Path) -> list[Path]:
     return [e for e in run_dir.iterdir() if e.name != LOCK]
 
 
-def folder_state(run_dir: str | Path, scenario: Scenario) -> str:
+def folder_state(run_dir: str | Path, scenario: Scenario, controller: Any = None) -> str:
     """``"empty"``, ``"same"`` (a complete run of exactly this scenario, its tables checked),
     ``"running"`` (a live process is writing it), ``"partial"`` (an interrupted, failed or
     killed run of it), ``"damaged"`` (it claims to be complete, but its tables or metrics say
     otherwise: :func:`folder_problem` says what) or ``"other"`` (results of something
-    else)."""
+    else: another scenario, or another ``controller`` factory, :func:`controller_problem`)."""
     run_dir = Path(run_dir)
     if not run_dir.exists() or not _entries(run_dir):
         return "empty"
     body = scenario_body(run_dir)
     if body is None:
         return "other"
-    if body != scenario.to_yaml():
+    if body != scenario.to_yaml() or controller_problem(run_dir, controller):
         return "other"
     status = run_status(run_dir)["status"]
     if status == "complete":
@@ -224,9 +251,12 @@ def clear_folder(run_dir: str | Path) -> None:
             entry.unlink()
 
 
-def completed_run(run_dir: str | Path, scenario: Scenario) -> dict[str, Any] | None:
-    """The metrics of a complete run of exactly ``scenario`` in ``run_dir``, else None."""
-    if folder_state(run_dir, scenario) != "same":
+def completed_run(
+    run_dir: str | Path, scenario: Scenario, controller: Any = None
+) -> dict[str, Any] | None:
+    """The metrics of a complete run of exactly ``scenario`` (and ``controller``) in
+    ``run_dir``, else None."""
+    if folder_state(run_dir, scenario, controller) != "same":
         return None
     meta = run_status(run_dir)
     return {**meta["metrics"], **{k: v for k, v in meta.items() if k != "metrics"}}

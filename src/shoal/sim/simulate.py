@@ -1145,6 +1145,7 @@ def _drive(
         try:
             with stop:  # a signal waits while the folders are prepared
                 if resume and host is not None:
+                    _same_controller([out for _, out in folders], controller)
                     if reps == 1:
                         if not _restart(host, scenario):
                             sim = load_checkpoint(host, scenario)
@@ -1171,6 +1172,8 @@ def _drive(
                     }  # fmt: skip
                     if reps > 1:
                         doc["replica"] = {"index": r, "of": reps}
+                    if controller is not None:  # a killed run names it too
+                        doc["controller"] = _controller_name(controller)
                     _write_json(out / "metrics.json", doc)
                     ready.add(r)
             stop.check()
@@ -1269,6 +1272,23 @@ def _clear(out: Path) -> None:
     clear_folder(out)
 
 
+def _controller_name(controller: ControllerFactory | None) -> str | None:
+    from shoal.sim.runs import controller_name
+
+    return controller_name(controller)
+
+
+def _same_controller(outs: list[Path], controller: ControllerFactory | None) -> None:
+    """Refuse to resume a run of another controller factory (the checkpoint holds that
+    one's controllers)."""
+    from shoal.sim.runs import controller_problem
+
+    for out in outs:
+        problem = controller_problem(out, controller)
+        if problem is not None:
+            raise ParamsError(f"{out}: holds {problem}: nothing to resume with it")
+
+
 def _resumable(out: Path, yaml: str) -> bool:
     """Whether ``out`` holds a run of the scenario whose ``to_yaml`` is ``yaml`` (False:
     nothing yet); a folder of anything else is refused."""
@@ -1334,7 +1354,7 @@ def _finish(
     if error is not None:
         meta["error"] = error
     if controller is not None:
-        meta["controller"] = getattr(controller, "__qualname__", type(controller).__name__)
+        meta["controller"] = _controller_name(controller)
     if out is not None and out.is_dir():
         doc = {**meta, "metrics": {k: _json_safe(v) for k, v in summary.items()}}
         _write_json(out / "metrics.json", doc)
