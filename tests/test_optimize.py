@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -61,11 +62,44 @@ def test_objective_statistics_and_penalties():
         ({"parameters": []}, "parameters"),
         ({"seeds": 1}, "seeds"),
         ({"objective": {"metric": "d", "statistic": "p200"}}, "statistic"),
+        ({"parameters": [{"path": "escape.k", "low": -1e308, "high": 1e308}]}, "overflows"),
     ],
 )
 def test_bad_specs(change, match):
     with pytest.raises(Exception, match=match):
         spec(**change)
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"parameters": [{"path": "escape.nope", "low": 4.0, "high": 40.0}]},
+         "the parameters at escape.nope=4: sweep run: params.escape.nope: unknown field"),
+        ({"parameters": [{"path": "escape.k", "low": 4.0, "high": 1e7}]},
+         "the parameters at escape.k=1e+07: sweep run: params.escape.k = 10000000.0: Input "
+         "should be less than or equal to 1000000"),
+    ],
+)  # fmt: skip
+def test_a_parameter_that_cannot_be_set_is_refused_before_any_run(tmp_path, change, match):
+    with pytest.raises(ParamsError, match=re.escape(match)):
+        optimize(spec(**change), tmp_path / "o", log=lambda line: None)
+    assert not (tmp_path / "o" / "evaluations.parquet").exists()
+
+
+@pytest.mark.parametrize(
+    "goal",
+    [{"metric": "min_interferer_distanse"},
+     {"metric": "collisions", "penalties": [{"metric": "colisions", "weight": 1.0}]}],
+)  # fmt: skip
+def test_a_metric_no_run_has_is_refused_after_the_baseline(tmp_path, goal):
+    lines = []
+    short = {"set": ["duration=1", PURSUIT], "seeds": 2, "objective": goal}
+    with pytest.raises(ParamsError, match="no run has it; the runs' metrics: t_s, ") as err:
+        optimize(spec(**short), tmp_path / "o", log=lines.append)
+    name = goal.get("penalties", [goal])[0]["metric"]
+    assert str(err.value).startswith(f"metric '{name}'")
+    assert "min_interferer_distance" in str(err.value) and "escape.k" not in str(err.value)
+    assert lines == []  # the baseline's runs only: no evaluation was scored
 
 
 def test_optimize_improves_resumes_and_writes_usable_params(tmp_path):

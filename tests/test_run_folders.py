@@ -74,7 +74,8 @@ def test_a_failed_run_is_recorded_as_failed(tmp_path):
     assert doc["status"] == "failed"
     assert "RuntimeError: motor 3 on fire" in doc["error"]
     assert doc["steps_run"] == 20
-    assert folder_state(tmp_path, sc) == "partial"
+    assert folder_state(tmp_path, sc, _Crash) == "partial"
+    assert folder_state(tmp_path, sc) == "other"  # a run of another controller
     last = _last_steps(tmp_path)
     assert last["agents"] == last["timeseries"] == 19  # every step before the failure
     for name in TABLES:  # every part whole
@@ -82,14 +83,24 @@ def test_a_failed_run_is_recorded_as_failed(tmp_path):
             pq.read_table(part)
 
 
-def test_the_cli_refuses_a_partial_folder_and_offers_resume_or_force(tmp_path):
+def test_the_cli_refuses_a_partial_folder_and_offers_resume_or_force(tmp_path, monkeypatch):
     from typer.testing import CliRunner
 
     from shoal.cli import app
+    from shoal.sim.simulate import Simulation
 
     sc = load_scenario("evasion", SMALL)
-    with pytest.raises(RuntimeError):
-        run(sc, tmp_path, controller=_Crash)
+    act = Simulation.act
+
+    def crash(self, *args, **kwargs):  # the built-in controller's run fails at step 20
+        if self.step_index >= 20:
+            raise RuntimeError("motor 3 on fire")
+        return act(self, *args, **kwargs)
+
+    with monkeypatch.context() as patched, pytest.raises(RuntimeError):
+        patched.setattr(Simulation, "act", crash)
+        run(sc, tmp_path)
+    assert run_status(tmp_path)["status"] == "failed"
     (tmp_path / "stale.png").write_text("x")
     args = ["run", "evasion", "--out", str(tmp_path)] + [f"--set={o}" for o in SMALL]
     res = CliRunner().invoke(app, args)

@@ -56,7 +56,7 @@ from shoal.config import ConfigModel
 from shoal.inputs import load_yaml_file, short_repr
 from shoal.onboard.params import ParamsError, format_validation_error
 from shoal.studies.sweeps.execute import base_scenario, run_chunk, scenario_of
-from shoal.studies.sweeps.spec import RunSpec, SweepSpec
+from shoal.studies.sweeps.spec import RunSpec, SweepSpec, check_span
 from shoal.studies.sweeps.store import write_part
 
 __all__ = [
@@ -85,6 +85,7 @@ class Parameter(_Model):
     def _order(self) -> Self:
         if not self.low < self.high:
             raise ValueError(f"{self.path}: low {self.low} must be below high {self.high}")
+        check_span(self.low, self.high)
         return self
 
 
@@ -226,6 +227,27 @@ def objective(spec: Objective, rows: list[dict[str, Any]]) -> float:
     return value - cost if spec.goal == "maximize" else -(value + cost)
 
 
+def _scores(
+    objectives: list[Objective], rows: list[dict[str, Any]], names: list[str]
+) -> tuple[float, ...]:
+    """Each objective's score of an evaluation's rows; a ParamsError naming an objective's or
+    penalty's metric that no finished run has (a run's row holds each of its metrics, None
+    where it has no value: a metric absent from every row is none of shoal's)."""
+    done = [r for r in rows if r.get("status") == "complete"]
+    for name in [m for o in objectives for m in (o.metric, *(p.metric for p in o.penalties))]:
+        if done and not any(name in r for r in done):
+            known = [k for k in done[0] if k not in _ROW_KEYS and k not in names]
+            raise ParamsError(
+                f"metric {short_repr(name, 100)}: no run has it; the runs' metrics: "
+                f"{', '.join(known)}"
+            )
+    return tuple(objective(o, rows) for o in objectives)
+
+
+#: A row's keys that are no metric.
+_ROW_KEYS = {"run", "point", "seed", "status", "error", "wall_time_s", "evaluation"}
+
+
 def _bootstrap_sd(spec: Objective, rows: list[dict[str, Any]], seed: int, draws: int = 400):
     rng = np.random.default_rng([seed, 7])
     k = len(rows)
@@ -283,8 +305,14 @@ def optimize(
         high=np.array([p.high for p in spec.parameters]),
         start={n: defaults[n] for n in names if n in defaults},
         overrides=lambda values: dict(values or {}),
-        scores=lambda rows: tuple(objective(o, rows) for o in objectives),
+        scores=lambda rows: _scores(objectives, rows, names),
     )
+    for u in (0.0, 1.0):  # every parameter at its low, then high bound: checked before any run
+        values = problem.values(np.full(len(names), u))
+        try:
+            scenario_of(base, spec.set, RunSpec(0, 0, 0, problem.overrides(values)))
+        except ParamsError as err:
+            raise ParamsError(f"the parameters at {_describe(values)}: {err}") from None
     with worker_pool(jobs) as pool:
         evals = search(problem, folder, spec.searcher, spec.budget, spec.seed, log, pool, jobs,
                        popsize=spec.popsize, sigma0=spec.sigma0)  # fmt: skip

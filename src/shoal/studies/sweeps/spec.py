@@ -64,7 +64,7 @@ class _Model(ConfigModel):
     """Unknown keys, non-finite numbers and booleans for numbers are rejected (ConfigModel)."""
 
 
-def _check_span(low: Any, high: Any) -> None:
+def check_span(low: Any, high: Any) -> None:
     """Refuse bounds whose difference overflows (each is finite, ``high - low`` is not):
     the values between them would not be numbers."""
     with np.errstate(over="ignore"):
@@ -80,7 +80,7 @@ class GridRange(_Model):
 
     @model_validator(mode="after")
     def _span(self) -> Self:
-        _check_span(self.low, self.high)
+        check_span(self.low, self.high)
         return self
 
 
@@ -97,7 +97,7 @@ class UniformRange(_Model):
             raise ValueError("a vector bound has 1 to 16 components")
         if np.any(lo > hi):
             raise ValueError(f"low {self.low!r} must not exceed high {self.high!r}")
-        _check_span(self.low, self.high)
+        check_span(self.low, self.high)
         return self
 
     @property
