@@ -106,6 +106,18 @@ def test_a_uvdar_range_against_the_others_default_is_refused_before_the_run(over
     rejected("validate", "evasion", *sets, match=match)
 
 
+def test_a_generator_radius_too_small_for_its_agents_is_refused_in_one_line(tmp_path):
+    # the memory estimate's density at 1e-300 m once overflowed (an OverflowError, exit 1)
+    radius = "swarm.generator.radius=1e-300"
+    sc = load_scenario("hostile-neighbour", [radius])
+    assert sc.memory_estimate() > 0
+    rejected(
+        "run", "hostile-neighbour", "--duration", "1", "--out", str(tmp_path / "o"), "--set",
+        radius, match="swarm.generator: cannot place n = 12 agents with min_spacing = 2.5 m in "
+        "radius = 1e-300 m",
+    )  # fmt: skip
+
+
 def test_too_many_control_steps_are_refused():
     rejected(
         "validate",

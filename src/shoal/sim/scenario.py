@@ -640,7 +640,7 @@ class Scenario(_Model):
         elif gen is not None:
             gdims = 2 if gen.kind == "disc" else 3
             radius = gen.radius or gen.min_spacing * (2.0 * n) ** (1 / gdims)
-            k = n * min(1.0, (r / radius) ** gdims)
+            k = n * min(1.0, r / radius) ** gdims  # (r / radius) ** gdims may overflow
         return min(float(n - 1), k)
 
     def memory_parts(self) -> dict[str, int]:
