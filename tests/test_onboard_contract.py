@@ -142,6 +142,9 @@ def test_a_malformed_message_is_dropped_never_forwarded(msg):
     [
         (_odo(pos=(math.nan, 0, 0)), 0.2, "own position"),
         (_odo(vel=(0, math.inf, 0)), 0.2, "own velocity"),
+        # finite, but its reference would not be (inf once the velocity is 1.7e308 m/s)
+        (_odo(vel=(1.7e308, -1.7e308, 0)), 0.2, "own velocity not plausible"),
+        (_odo(vel=(0, 0, -1.000001e6)), 0.2, "beyond 1e+06 m/s"),
         (_odo(), math.nan, "clock not finite"),
         (_odo(), math.inf, "clock not finite"),
         (_odo(), 0.05, "backwards"),

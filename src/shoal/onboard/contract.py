@@ -21,8 +21,9 @@ controller); docs/onboard.md states them:
   a GNSS fix when it is not plausible; a message when its sender or origin is not an
   integer agent id, its timestamp not a finite number, ``present`` not a boolean, or its
   shared position not three plausible numbers.
-* **A bad own state** (odometry not finite, the clock not finite or running backwards): the
-  reference controller skips the step, holds its last safe reference and reports the fault
+* **A bad own state** (odometry not finite, an own velocity component beyond
+  :data:`READING_LIMIT` m/s, the clock not finite or running backwards): the reference
+  controller skips the step, holds its last safe reference and reports the fault
   (:func:`own_state_fault`).
 
 The checks are vectorised; on valid input they return their input objects unchanged, so a
@@ -251,11 +252,15 @@ def clean_inbox(inbox: list[Message] | tuple[Message, ...], n_agents: int | None
 
 def own_state_fault(odometry: Any, time: float, last_time: float | None) -> str | None:
     """Why the agent's own state cannot be used this step, or None: a position or velocity
-    that is not finite, a clock that is not finite or runs backwards."""
+    that is not finite, a velocity component beyond :data:`READING_LIMIT` m/s, a clock that
+    is not finite or runs backwards."""
     if not np.isfinite(np.asarray(odometry.position, dtype=float)).all():
         return "own position not finite"
-    if not np.isfinite(np.asarray(odometry.velocity, dtype=float)).all():
+    velocity = np.asarray(odometry.velocity, dtype=float)
+    if not np.isfinite(velocity).all():
         return "own velocity not finite"
+    if (np.abs(velocity) > READING_LIMIT).any():  # its products would overflow the reference
+        return f"own velocity not plausible (a component beyond {READING_LIMIT:g} m/s)"
     if not math.isfinite(time):
         return "clock not finite"
     if last_time is not None and time < last_time:
