@@ -378,3 +378,23 @@ def test_a_run_of_another_controller_is_neither_reused_nor_resumed(complete, tmp
     assert run(sc, folder, resume=True, controller=TemplateController).status == "complete"
     assert folder_state(folder, sc, TemplateController) == "same"
     assert folder_state(folder, sc) == "other"
+
+
+def test_a_foreign_table_among_a_sweeps_runs_is_refused_naming_it(complete, tmp_path):
+    import shutil
+
+    spec = tmp_path / "s.yaml"
+    spec.write_text("name: s\nscenario: evasion\nset: [duration=1]\nseeds: 2\n")
+    sweep = ["sweep", str(spec), "--out", str(tmp_path / "sw"), "--no-report", "--jobs", "1"]
+    code, out = _cli(*sweep)
+    assert code == 0, out
+    part = sorted((tmp_path / "sw" / "runs.parquet").glob("part-*.parquet"))[-1]
+    # a run folder's table copied over a part: once counted as rows of runs without an index
+    shutil.copy(sorted((complete / "timeseries.parquet").glob("part-*.parquet"))[0], part)
+    for argv in (sweep, ["sweep-report", str(tmp_path / "sw")]):
+        code, out = _cli(*argv)
+        _one_line_refusal(
+            code, out, f"{part.name}': not a part of a sweep's runs (no column run, point, "
+            "seed, status)",
+        )  # fmt: skip
+    assert not (tmp_path / "sw" / "report").exists()

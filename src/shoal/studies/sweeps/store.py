@@ -115,13 +115,32 @@ def _parts(folder: Path, every: bool = False) -> list[Path]:
     return [p for p in parts if _part_number(p) >= first]
 
 
+#: The columns every part of ``runs.parquet`` has (module docstring).
+ROW_COLUMNS = ("run", "point", "seed", "status")
+
+
+def _read_part(path: Path, columns: list[str] | None = None) -> pa.Table:
+    """One part of ``runs.parquet``; a ParamsError naming it when it lacks a sweep row's
+    columns (a table of something else, e.g. copied in from a run folder) or a run index."""
+    names = pq.read_schema(path).names
+    missing = [c for c in ROW_COLUMNS if c not in names]
+    table = None if missing else pq.read_table(path, columns=columns)
+    if table is None or table.column("run").null_count:
+        what = f"no column {', '.join(missing)}" if missing else "a row without a run index"
+        raise ParamsError(
+            f"{short_repr(str(path), 160)}: not a part of a sweep's runs ({what}); remove it, "
+            "or --force to start over"
+        )
+    return table
+
+
 def read_runs(folder: str | Path) -> pa.Table:
     """Every finished run of a sweep folder, one row per run, sorted by ``run`` (a run that
     appears in two parts, e.g. redone by a retried task, counts once)."""
     parts = _parts(Path(folder))
     if not parts:
         return pa.table({"run": pa.array([], pa.int64())})
-    table = pa.concat_tables([pq.read_table(p) for p in parts], promote_options="permissive")
+    table = pa.concat_tables([_read_part(p) for p in parts], promote_options="permissive")
     table = table.sort_by("run")
     runs = table.column("run").to_numpy()
     keep = [0] + [k for k in range(1, len(runs)) if runs[k] != runs[k - 1]] if len(runs) else []
@@ -259,7 +278,7 @@ class SweepStore:
         parts = _parts(self.folder)
         out: set[int] = set()
         for p in parts:
-            out.update(int(x) for x in pq.read_table(p, columns=["run"]).column("run").to_pylist())
+            out.update(int(x) for x in _read_part(p, ["run"]).column("run").to_pylist())
         return out
 
     def write(self, rows: list[dict[str, Any]]) -> None:
