@@ -337,3 +337,64 @@ def test_sweep_report_refuses_a_spec_of_the_wrong_type(tmp_path, content):
     (tmp_path / "sw" / "spec.yaml").write_bytes(content)
     code, out = _cli("sweep-report", str(tmp_path / "sw"))
     _one_line_refusal(code, out, "spec.yaml")
+
+
+TEMPLATE = "shoal.onboard.controller_template:TemplateController"
+
+
+def test_a_run_of_another_controller_is_neither_reused_nor_resumed(complete, tmp_path):
+    from shoal.onboard.controller_template import TemplateController
+
+    # the built-in controller's complete run is no run of a user's controller factory
+    before = (complete / "metrics.json").read_bytes()
+    code, out = _cli("run", "evasion", *ARGS, "--out", str(complete), "--controller", TEMPLATE)
+    _one_line_refusal(
+        code, out, "holds a run of the built-in controller, not of the controller "
+        "TemplateController; choose another folder or add --force",
+    )  # fmt: skip
+    assert (complete / "metrics.json").read_bytes() == before
+    # a user controller's run names it from its start (a killed run too) ...
+    sc = load_scenario("evasion", SMALL)
+    folder = tmp_path / "user"
+    named = []
+
+    def stop(k, n):
+        named.append(run_status(folder).get("controller"))
+        if k == 10:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(sc, folder, progress=stop, controller=TemplateController)
+    assert set(named) == {"TemplateController"}
+    # ... and is resumed with that factory only
+    code, out = _cli("run", "evasion", *ARGS, "--out", str(folder), "--resume")
+    _one_line_refusal(
+        code, out, "nothing to resume there (it holds a run of the controller "
+        "TemplateController, not of the built-in controller)",
+    )  # fmt: skip
+    with pytest.raises(ParamsError, match="not of the built-in controller: nothing to resume"):
+        run(sc, folder, resume=True)
+    assert run_status(folder)["status"] == "interrupted"
+    assert run(sc, folder, resume=True, controller=TemplateController).status == "complete"
+    assert folder_state(folder, sc, TemplateController) == "same"
+    assert folder_state(folder, sc) == "other"
+
+
+def test_a_foreign_table_among_a_sweeps_runs_is_refused_naming_it(complete, tmp_path):
+    import shutil
+
+    spec = tmp_path / "s.yaml"
+    spec.write_text("name: s\nscenario: evasion\nset: [duration=1]\nseeds: 2\n")
+    sweep = ["sweep", str(spec), "--out", str(tmp_path / "sw"), "--no-report", "--jobs", "1"]
+    code, out = _cli(*sweep)
+    assert code == 0, out
+    part = sorted((tmp_path / "sw" / "runs.parquet").glob("part-*.parquet"))[-1]
+    # a run folder's table copied over a part: once counted as rows of runs without an index
+    shutil.copy(sorted((complete / "timeseries.parquet").glob("part-*.parquet"))[0], part)
+    for argv in (sweep, ["sweep-report", str(tmp_path / "sw")]):
+        code, out = _cli(*argv)
+        _one_line_refusal(
+            code, out, f"{part.name}': not a part of a sweep's runs (no column run, point, "
+            "seed, status)",
+        )  # fmt: skip
+    assert not (tmp_path / "sw" / "report").exists()
