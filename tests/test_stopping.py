@@ -137,6 +137,37 @@ def test_a_signal_whose_interrupt_a_library_swallowed_still_stops_the_run(tmp_pa
     assert doc["status"] == "interrupted" and doc["steps_run"] == 0  # at its first check
 
 
+def test_a_sigterm_a_destructor_swallowed_while_the_run_is_built_still_stops_it(
+    tmp_path, monkeypatch
+):
+    """SIGTERM landing while a destructor runs (its ``KeyboardInterrupt`` ignored by Python)
+    during the simulation's build: the run still stops at its first check, its folder
+    ``interrupted``, instead of running to the end."""
+    from shoal.onboard.controller import SwarmController
+    from shoal.sim.runs import run_status
+    from shoal.sim.scenario import load_scenario
+    from shoal.sim.simulate import run
+
+    swallowed = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: swallowed.append(u.exc_type))
+
+    class Freed:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGTERM)  # the handler runs in here
+
+    def factory(k, params, config):
+        if k == 0:
+            Freed()  # freed at once: the signal's interrupt is raised in its destructor
+        return SwarmController(k, params, config)
+
+    with pytest.raises(KeyboardInterrupt):
+        run(load_scenario("evasion", ["duration=3"]), tmp_path / "r", controller=factory)
+    assert swallowed == [KeyboardInterrupt]  # the destructor's error was ignored, as Python does
+    doc = run_status(tmp_path / "r")
+    assert doc["status"] == "interrupted" and doc["steps_run"] == 0
+    assert signal.getsignal(signal.SIGTERM) is not None  # the run gave its handler back
+
+
 
 def _scenarios_show(tmp_path: Path, body: str) -> subprocess.CompletedProcess:
     """``python -m shoal.cli scenarios --show evasion`` with ``builtin_scenarios`` replaced

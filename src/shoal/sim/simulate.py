@@ -86,7 +86,7 @@ from shoal.sim.replicas import (
     vector_sensing,
 )
 from shoal.sim.scenario import GeneratorConfig, Scenario, SwarmConfig
-from shoal.sim.stopping import DeferSignals, keep_late_stop
+from shoal.sim.stopping import DeferSignals, interrupt_once, keep_late_stop
 from shoal.world.faults import Faults
 from shoal.world.hostile import Hostile
 from shoal.world.interferers import Interferers
@@ -946,18 +946,29 @@ CHECKPOINT = "checkpoint.pkl"
 OBSTACLES = "obstacles.json"
 
 
-def _interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt(signal.Signals(signum).name)
-
-
 @contextmanager
-def _sigterm_interrupts() -> Iterator[None]:
+def _sigterm_interrupts(stop: DeferSignals) -> Iterator[None]:
     """SIGTERM (schedulers, ``timeout``, container stops) stops a run as Ctrl-C does, also
-    while it is being built (a settle phase may take a while)."""
-    if threading.current_thread() is not threading.main_thread():
+    while it is being built (a settle phase may take a while). The signal is kept in ``stop``
+    as well, whose next check raises it again: Python ignores an exception raised inside a
+    destructor (one that runs when the signal lands, e.g. a compiler's output being freed),
+    and the run must stop all the same. The ``shoal`` command's own handler
+    (:func:`shoal.sim.stopping.interrupt_once`, which keeps the signal for those checks too)
+    is left in place."""
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGTERM) is interrupt_once
+    ):
         yield
         return
-    old = signal.signal(signal.SIGTERM, _interrupt)
+
+    def interrupt(signum: int, frame: Any) -> None:
+        name = signal.Signals(signum).name
+        if stop.requested is None:
+            stop.requested = name
+        raise KeyboardInterrupt(name)
+
+    old = signal.signal(signal.SIGTERM, interrupt)
     try:
         yield
     finally:
@@ -1150,7 +1161,7 @@ def _drive(
     checkpoint_error: str | None = None
     stop = DeferSignals()
     ready: set[int] = set()  # folders whose metrics.json says running: the end says how
-    with ExitStack() as locks, _sigterm_interrupts():
+    with ExitStack() as locks, _sigterm_interrupts(stop):
         _room_for_files(len(folders))
         for _, out in folders:
             locks.enter_context(_hold_folder(out))
@@ -1199,6 +1210,7 @@ def _drive(
                     world = sim.obstacle_worlds[r]
                     if world is not None:
                         _write_json(out / OBSTACLES, world.to_doc())
+            stop.check()  # a signal whose interrupt a destructor swallowed during the build
             recorder = sim.recorders[folders[0][0]] if folders else None
             saved = -math.inf  # the first chunk's checkpoint: a kill after it can resume
             with stop:
