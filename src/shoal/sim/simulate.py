@@ -85,6 +85,7 @@ from shoal.sim.replicas import (
     vector_radio,
     vector_sensing,
 )
+from shoal.sim.runs import controller_name, controller_problem
 from shoal.sim.scenario import GeneratorConfig, Scenario, SwarmConfig
 from shoal.sim.stopping import DeferSignals, interrupt_once, keep_late_stop
 from shoal.world.faults import Faults
@@ -189,6 +190,36 @@ def _greedy_take(m, a, b, need):
 DART_ATTEMPTS = 20
 
 
+def _throw_once(
+    n: int, radius: float, spacing: float, dims: int, rng: np.random.Generator
+) -> Array:
+    """One dart throw: up to ``n`` points, fewer where the packing jams."""
+    from scipy.spatial import cKDTree
+
+    pts = np.zeros((0, 3))
+    for _ in range(200):
+        need = n - len(pts)
+        if need <= 0:
+            break
+        m = max(4 * need, 64)
+        cand = rng.uniform(-radius, radius, size=(m, 3))
+        if dims == 2:
+            cand[:, 2] = 0.0
+        cand = cand[np.linalg.norm(cand, axis=1) <= radius]
+        if len(pts):
+            d, _ = cKDTree(pts).query(cand, k=1)
+            cand = cand[d >= spacing]
+        if len(cand):
+            # Greedy in candidate order: a candidate is taken unless an earlier taken one lies
+            # within the spacing.
+            close = cKDTree(cand).query_pairs(spacing - 1e-12, output_type="ndarray")
+            # contiguous columns: one signature of the kernel whatever the pairs' count
+            a, b = np.ascontiguousarray(close[:, 0]), np.ascontiguousarray(close[:, 1])
+            taken = _greedy_take(len(cand), a, b, need)
+            pts = np.vstack([pts, cand[taken]])
+    return pts
+
+
 def _dart_throw(
     n: int, radius: float, spacing: float, dims: int, rng: np.random.Generator
 ) -> Array:
@@ -198,30 +229,8 @@ def _dart_throw(
     in a hundred of the ``forest`` scenario's ten agents): the throw then starts over, up to
     :data:`DART_ATTEMPTS` times, drawing on from ``rng`` (a throw that needs no new start
     draws what it always did)."""
-    from scipy.spatial import cKDTree
-
     for _ in range(DART_ATTEMPTS):
-        pts = np.zeros((0, 3))
-        for _ in range(200):
-            need = n - len(pts)
-            if need <= 0:
-                break
-            m = max(4 * need, 64)
-            cand = rng.uniform(-radius, radius, size=(m, 3))
-            if dims == 2:
-                cand[:, 2] = 0.0
-            cand = cand[np.linalg.norm(cand, axis=1) <= radius]
-            if len(pts):
-                d, _ = cKDTree(pts).query(cand, k=1)
-                cand = cand[d >= spacing]
-            if len(cand):
-                # Greedy in candidate order: a candidate is taken unless an earlier taken one
-                # lies within the spacing.
-                close = cKDTree(cand).query_pairs(spacing - 1e-12, output_type="ndarray")
-                # contiguous columns: one signature of the kernel whatever the pairs' count
-                a, b = np.ascontiguousarray(close[:, 0]), np.ascontiguousarray(close[:, 1])
-                taken = _greedy_take(len(cand), a, b, need)
-                pts = np.vstack([pts, cand[taken]])
+        pts = _throw_once(n, radius, spacing, dims, rng)
         if len(pts) >= n:
             break
     if len(pts) < n:
@@ -1196,7 +1205,7 @@ def _drive(
                     if reps > 1:
                         doc["replica"] = {"index": r, "of": reps}
                     if controller is not None:  # a killed run names it too
-                        doc["controller"] = _controller_name(controller)
+                        doc["controller"] = controller_name(controller)
                     _write_json(out / "metrics.json", doc)
                     ready.add(r)
             stop.check()
@@ -1296,17 +1305,9 @@ def _clear(out: Path) -> None:
     clear_folder(out)
 
 
-def _controller_name(controller: ControllerFactory | None) -> str | None:
-    from shoal.sim.runs import controller_name
-
-    return controller_name(controller)
-
-
 def _same_controller(outs: list[Path], controller: ControllerFactory | None) -> None:
     """Refuse to resume a run of another controller factory (the checkpoint holds that
     one's controllers)."""
-    from shoal.sim.runs import controller_problem
-
     for out in outs:
         problem = controller_problem(out, controller)
         if problem is not None:
@@ -1378,7 +1379,7 @@ def _finish(
     if error is not None:
         meta["error"] = error
     if controller is not None:
-        meta["controller"] = _controller_name(controller)
+        meta["controller"] = controller_name(controller)
     if out is not None and out.is_dir():
         doc = {**meta, "metrics": {k: _json_safe(v) for k, v in summary.items()}}
         _write_json(out / "metrics.json", doc)
