@@ -312,8 +312,6 @@ def mode_forces(
     n = modes.size
     total = np.zeros((n, 3))
     desired = np.empty((n, 3))
-    top = ForceParams(*prm_t)
-    safety, lmin, r_b, k_a = top.safety, top.min_gap, top.neighbor_radius, top.k_alignment
     sep_r, psep_r = rsqrt(SeparationSet(*sep_t).d_max), rsqrt(SeparationSet(*psep_t).d_max)
     relf = rel.reshape(-1)
     blocks = (n + BLOCK - 1) // BLOCK
@@ -325,187 +323,212 @@ def mode_forces(
     scratch_w = np.empty((parts, _FROWS, most))
     scratch_fl = np.empty((parts, 4, most), dtype=np.bool_)  # passive, included, log, sep.
     scratch_ix = np.empty((parts, 2, most), dtype=np.uint64)  # the log rows, the sep. rows
+    nvelf = nvel.reshape(-1)
+    for part in prange(parts):  # one call a run: numba compiles the body once, in _force_part
+        _force_part(
+            part, per, blocks, pos, vel, modes, o_start, relf, nvel, nvelf, relative, i_start,
+            irel, prm_t, coh_t, pcoh_t, sep_t, psep_t, obst_t, pobst_t, sep_r, psep_r,
+            obstacles, dt, c, dt2, sep_sum, budget, brake, deadband, escape_first, reaction,
+            larger_first, quadrature, ttc_gain, ttc_horizon, ttc_radius, ttc_min, ttc_deadband,
+            guard, floor_on, floor, aside, scratch_w, scratch_fl, scratch_ix, total, desired,
+        )  # fmt: skip
+    return total, desired
+
+
+@jit()
+def _force_part(
+    part, per, blocks, pos, vel, modes, o_start, relf, nvel, nvelf, relative, i_start, irel,
+    prm_t, coh_t, pcoh_t, sep_t, psep_t, obst_t, pobst_t, sep_r, psep_r, obstacles, dt, c, dt2,
+    sep_sum, budget, brake, deadband, escape_first, reaction, larger_first, quadrature,
+    ttc_gain, ttc_horizon, ttc_radius, ttc_min, ttc_deadband, guard, floor_on, floor, aside,
+    scratch_w, scratch_fl, scratch_ix, total, desired,
+):  # fmt: skip
+    """One run of :func:`mode_forces`' blocks (run ``part``, ``per`` blocks a run, of
+    ``blocks``): its agents' rows of ``total`` and ``desired``, written in place, with the
+    run's scratch. A function of its own, so that the kernel's parallel loop holds one call
+    and numba compiles this body once for both variants (its parallel lowering of the whole
+    body took several times the serial compilation)."""
+    n = modes.size
+    top = ForceParams(*prm_t)
+    safety, lmin, r_b, k_a = top.safety, top.min_gap, top.neighbor_radius, top.k_alignment
     # unsigned indices: no negative-index handling, so the row loops vectorize
     one, two, three = np.uint64(1), np.uint64(2), np.uint64(3)
     brk = brake > 0.0
-    nvelf = nvel.reshape(-1)
     nearest = guard > 0.0 or aside > 0.0  # the options that read the nearest row
-    for part in prange(parts):
-        prm, coh, pcoh = ForceParams(*prm_t), CohesionSet(*coh_t), CohesionSet(*pcoh_t)
-        sep, psep = SeparationSet(*sep_t), SeparationSet(*psep_t)
-        obst, pobst = SeparationSet(*obst_t), SeparationSet(*pobst_t)
-        w, fl, ix = scratch_w[part], scratch_fl[part], scratch_ix[part]
-        for blk in range(part * per, min(blocks, (part + 1) * per)):
-            a0 = blk * BLOCK
-            a1 = min(n, a0 + BLOCK)
-            u0, u1 = np.uint64(o_start[a0]), np.uint64(o_start[a1])
-            # the scratch: one column a row of the block (row k at column k - u0)
-            wd, wcm, wla, wq = w[_FD], w[_FCM], w[_FLA], w[_FQ]
-            tc0, tc1, tc2 = w[_FTC], w[_FTC + 1], w[_FTC + 2]
-            ts0, ts1, ts2 = w[_FTS], w[_FTS + 1], w[_FTS + 2]
-            ta0, ta1, ta2 = w[_FTA], w[_FTA + 1], w[_FTA + 2]
-            fpas, finc, flog, fsep = fl[0], fl[1], fl[2], fl[3]
-            ilog, isep = ix[0], ix[1]
-            wb = w[_FB]
+    prm, coh, pcoh = ForceParams(*prm_t), CohesionSet(*coh_t), CohesionSet(*pcoh_t)
+    sep, psep = SeparationSet(*sep_t), SeparationSet(*psep_t)
+    obst, pobst = SeparationSet(*obst_t), SeparationSet(*pobst_t)
+    w, fl, ix = scratch_w[part], scratch_fl[part], scratch_ix[part]
+    for blk in range(part * per, min(blocks, (part + 1) * per)):
+        a0 = blk * BLOCK
+        a1 = min(n, a0 + BLOCK)
+        u0, u1 = np.uint64(o_start[a0]), np.uint64(o_start[a1])
+        # the scratch: one column a row of the block (row k at column k - u0)
+        wd, wcm, wla, wq = w[_FD], w[_FCM], w[_FLA], w[_FQ]
+        tc0, tc1, tc2 = w[_FTC], w[_FTC + 1], w[_FTC + 2]
+        ts0, ts1, ts2 = w[_FTS], w[_FTS + 1], w[_FTS + 2]
+        ta0, ta1, ta2 = w[_FTA], w[_FTA + 1], w[_FTA + 2]
+        fpas, finc, flog, fsep = fl[0], fl[1], fl[2], fl[3]
+        ilog, isep = ix[0], ix[1]
+        wb = w[_FB]
+        for a in range(a0, a1):
+            ps = modes[a] == _PASSIVE
+            for k in range(np.uint64(o_start[a]), np.uint64(o_start[a + 1])):
+                fpas[k - u0] = ps
+        if brk:  # the closing speeds need each row's owner's velocity
             for a in range(a0, a1):
-                ps = modes[a] == _PASSIVE
-                for k in range(np.uint64(o_start[a]), np.uint64(o_start[a + 1])):
-                    fpas[k - u0] = ps
-            if brk:  # the closing speeds need each row's owner's velocity
-                for a in range(a0, a1):
-                    _braked_rows(
-                        relf, nvelf, wb, np.uint64(o_start[a]), np.uint64(o_start[a + 1]), u0,
-                        vel[a, 0], vel[a, 1], vel[a, 2], relative, brake, deadband, reaction,
-                        quadrature,
-                    )  # fmt: skip
-            for k in range(u0, u1):  # the branch-free pieces of every row
-                rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
-                d = norm3(rx, ry, rz)
-                ps = fpas[k - u0]
-                p = d - safety
-                dmin, dc = (pcoh.d_min, pcoh.d_c) if ps else (coh.d_min, coh.d_c)
-                q = clamped_gap_scalar(wb[k - u0] if brk else d, safety, lmin)
-                inc = d <= r_b
-                wd[k - u0] = d
-                wcm[k - u0] = cohesion_near(p, dmin, pcoh.k1 if ps else coh.k1)
-                wla[k - u0] = cohesion_log_arg(p, dc, pcoh.k3 if ps else coh.k3)
-                wq[k - u0] = q
-                finc[k - u0] = inc
-                flog[k - u0] = inc & cohesion_far(p, dmin, dc)
-                # not kappa's zero branch
-                fsep[k - u0] = inc & (not q >= (psep.d_max if ps else sep.d_max))
-            nl = ns = u0
-            for k in range(u0, u1):
-                ilog[nl - u0] = k
-                nl += np.uint64(flog[k - u0])
-                isep[ns - u0] = k
-                ns += np.uint64(fsep[k - u0])
-            for t in range(u0, nl):  # cohesion's log branch
-                k = ilog[t - u0]
-                cs = pcoh if fpas[k - u0] else coh
-                wcm[k - u0] = cohesion_log(wla[k - u0], cs.k2, cs.delta)
-            for t in range(u0, ns):  # the separation terms
-                k = isep[t - u0]
-                q = wq[k - u0]
-                ss, sr = (psep, psep_r) if fpas[k - u0] else (sep, sep_r)
-                if separation_inner(q, ss.d_max, ss.d_s):
-                    mag = separation_pow(q, sr, ss.k2, ss.delta)
-                else:
-                    mag = separation_outer(q, ss.d_max, ss.k1)
-                rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
-                ts0[t - u0], ts1[t - u0], ts2[t - u0] = radial_scaled(rx, ry, rz, wd[k - u0], mag)
-            for k in range(u0, u1):  # the cohesion terms
-                rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
+                _braked_rows(
+                    relf, nvelf, wb, np.uint64(o_start[a]), np.uint64(o_start[a + 1]), u0,
+                    vel[a, 0], vel[a, 1], vel[a, 2], relative, brake, deadband, reaction,
+                    quadrature,
+                )  # fmt: skip
+        for k in range(u0, u1):  # the branch-free pieces of every row
+            rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
+            d = norm3(rx, ry, rz)
+            ps = fpas[k - u0]
+            p = d - safety
+            dmin, dc = (pcoh.d_min, pcoh.d_c) if ps else (coh.d_min, coh.d_c)
+            q = clamped_gap_scalar(wb[k - u0] if brk else d, safety, lmin)
+            inc = d <= r_b
+            wd[k - u0] = d
+            wcm[k - u0] = cohesion_near(p, dmin, pcoh.k1 if ps else coh.k1)
+            wla[k - u0] = cohesion_log_arg(p, dc, pcoh.k3 if ps else coh.k3)
+            wq[k - u0] = q
+            finc[k - u0] = inc
+            flog[k - u0] = inc & cohesion_far(p, dmin, dc)
+            # not kappa's zero branch
+            fsep[k - u0] = inc & (not q >= (psep.d_max if ps else sep.d_max))
+        nl = ns = u0
+        for k in range(u0, u1):
+            ilog[nl - u0] = k
+            nl += np.uint64(flog[k - u0])
+            isep[ns - u0] = k
+            ns += np.uint64(fsep[k - u0])
+        for t in range(u0, nl):  # cohesion's log branch
+            k = ilog[t - u0]
+            cs = pcoh if fpas[k - u0] else coh
+            wcm[k - u0] = cohesion_log(wla[k - u0], cs.k2, cs.delta)
+        for t in range(u0, ns):  # the separation terms
+            k = isep[t - u0]
+            q = wq[k - u0]
+            ss, sr = (psep, psep_r) if fpas[k - u0] else (sep, sep_r)
+            if separation_inner(q, ss.d_max, ss.d_s):
+                mag = separation_pow(q, sr, ss.k2, ss.delta)
+            else:
+                mag = separation_outer(q, ss.d_max, ss.k1)
+            rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
+            ts0[t - u0], ts1[t - u0], ts2[t - u0] = radial_scaled(rx, ry, rz, wd[k - u0], mag)
+        for k in range(u0, u1):  # the cohesion terms
+            rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
+            inc = finc[k - u0]
+            tx, ty, tz = radial_scaled(rx, ry, rz, wd[k - u0], wcm[k - u0])
+            tc0[k - u0] = tx if inc else 0.0
+            tc1[k - u0] = ty if inc else 0.0
+            tc2[k - u0] = tz if inc else 0.0
+        for a in range(a0, a1):  # the alignment terms: each row's absolute velocity
+            bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
+            for k in range(np.uint64(o_start[a]), np.uint64(o_start[a + 1])):
+                vx, vy, vz = nvelf[three * k], nvelf[three * k + one], nvelf[three * k + two]
+                if relative:  # estimated relative velocity + own odometry velocity
+                    vx, vy, vz = bx + vx, by + vy, bz + vz
                 inc = finc[k - u0]
-                tx, ty, tz = radial_scaled(rx, ry, rz, wd[k - u0], wcm[k - u0])
-                tc0[k - u0] = tx if inc else 0.0
-                tc1[k - u0] = ty if inc else 0.0
-                tc2[k - u0] = tz if inc else 0.0
-            for a in range(a0, a1):  # the alignment terms: each row's absolute velocity
-                bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
-                for k in range(np.uint64(o_start[a]), np.uint64(o_start[a + 1])):
-                    vx, vy, vz = nvelf[three * k], nvelf[three * k + one], nvelf[three * k + two]
-                    if relative:  # estimated relative velocity + own odometry velocity
-                        vx, vy, vz = bx + vx, by + vy, bz + vz
-                    inc = finc[k - u0]
-                    ta0[k - u0] = vx if inc else 0.0
-                    ta1[k - u0] = vy if inc else 0.0
-                    ta2[k - u0] = vz if inc else 0.0
-            sp = u0  # next separation row
-            for a in range(a0, a1):  # each agent's sums
-                passive = modes[a] == _PASSIVE
-                cx = cy = cz = 0.0  # cohesion
-                sx = sy = sz = 0.0  # separation
-                ax = ay = az = 0.0  # alignment
-                ex = ey = ez = 0.0  # escape
-                fx = fy = fz = 0.0  # following
-                nb = 0
-                bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
-                e0, e1 = np.uint64(o_start[a]), np.uint64(o_start[a + 1])
-                for k in range(e0 - u0, e1 - u0):  # cohesion and alignment, in row order
-                    cx, cy, cz = cx + tc0[k], cy + tc1[k], cz + tc2[k]
-                    ax, ay, az = ax + ta0[k], ay + ta1[k], az + ta2[k]
-                for k in range(e0 - u0, e1 - u0):
-                    nb += finc[k]
-                near = np.inf  # the nearest row inside r_B (priority_guard, escape_aside)
-                kq = e0
-                if nearest:
-                    for k in range(e0, e1):
-                        if finc[k - u0] and wd[k - u0] < near:
-                            near, kq = wd[k - u0], k
-                while sp < ns and isep[sp - u0] < e1:
-                    sx, sy, sz = sx + ts0[sp - u0], sy + ts1[sp - u0], sz + ts2[sp - u0]
-                    sp += one
-                if passive:  # F_F acts only then
-                    for k in range(e0, e1):
-                        if finc[k - u0]:
-                            vx, vy, vz = ta0[k - u0], ta1[k - u0], ta2[k - u0]
-                            speed = norm3(vx, vy, vz)
-                            mag = following_zeta(
-                                speed, prm.following_k, prm.following_k_v, prm.following_d
-                            )
-                            tx, ty, tz = radial_scaled(vx, vy, vz, speed, mag)
-                            fx, fy, fz = fx + tx, fy + ty, fz + tz
-                ns_a = nb
-                m = i_start[a + 1] - i_start[a]
-                if obstacles and m > 0:  # the interferer as an obstacle (baseline)
-                    so = pobst if passive else obst
-                    sx, sy, sz = _kappa_sum(
-                        irel, i_start[a], i_start[a + 1], sx, sy, sz, safety, lmin, so
-                    )
-                    ns_a += m
-                if modes[a] == _ACTIVE:  # E acts only then
-                    for k in range(i_start[a], i_start[a + 1]):
-                        rx, ry, rz = irel[k, 0], irel[k, 1], irel[k, 2]
-                        mag = escape_sigma(
-                            norm3(rx, ry, rz), safety, lmin, prm.escape_d_e2, prm.escape_k
+                ta0[k - u0] = vx if inc else 0.0
+                ta1[k - u0] = vy if inc else 0.0
+                ta2[k - u0] = vz if inc else 0.0
+        sp = u0  # next separation row
+        for a in range(a0, a1):  # each agent's sums
+            passive = modes[a] == _PASSIVE
+            cx = cy = cz = 0.0  # cohesion
+            sx = sy = sz = 0.0  # separation
+            ax = ay = az = 0.0  # alignment
+            ex = ey = ez = 0.0  # escape
+            fx = fy = fz = 0.0  # following
+            nb = 0
+            bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
+            e0, e1 = np.uint64(o_start[a]), np.uint64(o_start[a + 1])
+            for k in range(e0 - u0, e1 - u0):  # cohesion and alignment, in row order
+                cx, cy, cz = cx + tc0[k], cy + tc1[k], cz + tc2[k]
+                ax, ay, az = ax + ta0[k], ay + ta1[k], az + ta2[k]
+            for k in range(e0 - u0, e1 - u0):
+                nb += finc[k]
+            near = np.inf  # the nearest row inside r_B (priority_guard, escape_aside)
+            kq = e0
+            if nearest:
+                for k in range(e0, e1):
+                    if finc[k - u0] and wd[k - u0] < near:
+                        near, kq = wd[k - u0], k
+            while sp < ns and isep[sp - u0] < e1:
+                sx, sy, sz = sx + ts0[sp - u0], sy + ts1[sp - u0], sz + ts2[sp - u0]
+                sp += one
+            if passive:  # F_F acts only then
+                for k in range(e0, e1):
+                    if finc[k - u0]:
+                        vx, vy, vz = ta0[k - u0], ta1[k - u0], ta2[k - u0]
+                        speed = norm3(vx, vy, vz)
+                        mag = following_zeta(
+                            speed, prm.following_k, prm.following_k_v, prm.following_d
                         )
-                        ux, uy, uz = radial_term(rx, ry, rz, mag)
-                        ex, ey, ez = ex + ux, ey + uy, ez + uz
-                    if m > 0:
-                        ex, ey, ez = ex / m, ey / m, ez / m
-                    if floor_on and pos[a, 2] <= floor:  # the escape_floor option
-                        ux, uy, uz = escape_level(-ex, -ey, -ez)
+                        tx, ty, tz = radial_scaled(vx, vy, vz, speed, mag)
+                        fx, fy, fz = fx + tx, fy + ty, fz + tz
+            ns_a = nb
+            m = i_start[a + 1] - i_start[a]
+            if obstacles and m > 0:  # the interferer as an obstacle (baseline)
+                so = pobst if passive else obst
+                sx, sy, sz = _kappa_sum(
+                    irel, i_start[a], i_start[a + 1], sx, sy, sz, safety, lmin, so
+                )
+                ns_a += m
+            if modes[a] == _ACTIVE:  # E acts only then
+                for k in range(i_start[a], i_start[a + 1]):
+                    rx, ry, rz = irel[k, 0], irel[k, 1], irel[k, 2]
+                    mag = escape_sigma(
+                        norm3(rx, ry, rz), safety, lmin, prm.escape_d_e2, prm.escape_k
+                    )
+                    ux, uy, uz = radial_term(rx, ry, rz, mag)
+                    ex, ey, ez = ex + ux, ey + uy, ez + uz
+                if m > 0:
+                    ex, ey, ez = ex / m, ey / m, ez / m
+                if floor_on and pos[a, 2] <= floor:  # the escape_floor option
+                    ux, uy, uz = escape_level(-ex, -ey, -ez)
+                    ex, ey, ez = -ux, -uy, -uz
+                if aside > 0.0 and near < aside:  # the escape_aside option
+                    qx, qy = relf[three * kq], relf[three * kq + one]
+                    qz = relf[three * kq + two]
+                    wx, wy, wz = _relative_velocity(nvel, kq, relative, bx, by, bz)
+                    if closing(qx, qy, qz, wx, wy, wz):
+                        ux, uy, uz = rejoin_aside(-ex, -ey, -ez, qx, qy, qz)
                         ex, ey, ez = -ux, -uy, -uz
-                    if aside > 0.0 and near < aside:  # the escape_aside option
-                        qx, qy = relf[three * kq], relf[three * kq + one]
-                        qz = relf[three * kq + two]
-                        wx, wy, wz = _relative_velocity(nvel, kq, relative, bx, by, bz)
-                        if closing(qx, qy, qz, wx, wy, wz):
-                            ux, uy, uz = rejoin_aside(-ex, -ey, -ez, qx, qy, qz)
-                            ex, ey, ez = -ux, -uy, -uz
-                if nb > 0:
-                    cx, cy, cz = cx / nb, cy / nb, cz / nb
-                    ax, ay, az = k_a * (ax / nb), k_a * (ay / nb), k_a * (az / nb)
-                    if passive:
-                        fx, fy, fz = fx / nb, fy / nb, fz / nb
-                if ns_a > 0 and not sep_sum:
-                    sx, sy, sz = sx / ns_a, sy / ns_a, sz / ns_a
-                md = modes[a]
-                tx = _total(md, cx, ax, sx, ex, fx)
-                ty = _total(md, cy, ay, sy, ey, fy)
-                tz = _total(md, cz, az, sz, ez, fz)
-                if budget > 0.0:  # the separation_priority option
-                    act = md == _ACTIVE  # the escape term, zero (+0) where not Active
-                    ux, uy, uz = (-ex, -ey, -ez) if act else (0.0, 0.0, 0.0)
-                    guarded = guard > 0.0 and near < guard
-                    if (escape_first and not guarded) or (
-                        larger_first and escape_is_larger(-sx, -sy, -sz, ux, uy, uz)
-                    ):
-                        tx, ty, tz = separation_first(tx, ty, tz, ux, uy, uz, -sx, -sy, -sz, budget)
-                    else:
-                        tx, ty, tz = separation_first(tx, ty, tz, -sx, -sy, -sz, ux, uy, uz, budget)
-                if ttc_gain > 0.0 and nb > 0:  # the anticipation option, after the budget
-                    gx, gy, gz = _ttc_sum(
-                        relf, nvel, relative, finc, u0, e0, e1, bx, by, bz, ttc_radius,
-                        ttc_gain, ttc_horizon, ttc_min, ttc_deadband,
-                    )  # fmt: skip
-                    tx, ty, tz = tx + -gx, ty + -gy, tz + -gz
-                total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
-                desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
-                desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
-                desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
-    return total, desired
+            if nb > 0:
+                cx, cy, cz = cx / nb, cy / nb, cz / nb
+                ax, ay, az = k_a * (ax / nb), k_a * (ay / nb), k_a * (az / nb)
+                if passive:
+                    fx, fy, fz = fx / nb, fy / nb, fz / nb
+            if ns_a > 0 and not sep_sum:
+                sx, sy, sz = sx / ns_a, sy / ns_a, sz / ns_a
+            md = modes[a]
+            tx = _total(md, cx, ax, sx, ex, fx)
+            ty = _total(md, cy, ay, sy, ey, fy)
+            tz = _total(md, cz, az, sz, ez, fz)
+            if budget > 0.0:  # the separation_priority option
+                act = md == _ACTIVE  # the escape term, zero (+0) where not Active
+                ux, uy, uz = (-ex, -ey, -ez) if act else (0.0, 0.0, 0.0)
+                guarded = guard > 0.0 and near < guard
+                if (escape_first and not guarded) or (
+                    larger_first and escape_is_larger(-sx, -sy, -sz, ux, uy, uz)
+                ):
+                    tx, ty, tz = separation_first(tx, ty, tz, ux, uy, uz, -sx, -sy, -sz, budget)
+                else:
+                    tx, ty, tz = separation_first(tx, ty, tz, -sx, -sy, -sz, ux, uy, uz, budget)
+            if ttc_gain > 0.0 and nb > 0:  # the anticipation option, after the budget
+                gx, gy, gz = _ttc_sum(
+                    relf, nvel, relative, finc, u0, e0, e1, bx, by, bz, ttc_radius,
+                    ttc_gain, ttc_horizon, ttc_min, ttc_deadband,
+                )  # fmt: skip
+                tx, ty, tz = tx + -gx, ty + -gy, tz + -gz
+            total[a, 0], total[a, 1], total[a, 2] = tx, ty, tz
+            desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], tx, dt, c, dt2)
+            desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], ty, dt, c, dt2)
+            desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], tz, dt, c, dt2)
 
 
 @jit(inline="always")
