@@ -128,3 +128,49 @@ def mode_forces(
             total[a, d] = t
             desired[a, d] = desired_axis(pos[a, d], vel[a, d], t, dt, c, dt2)
     return total, desired
+
+
+def barrier_row(rx, ry, rz, wx, wy, wz, distance, braking, gamma, bound, deadband, gate):
+    """One row's barrier constraint ``(nx, ny, nz, c)``, branch by branch as the
+    published barrier reads (:func:`shoal.onboard.equations.barrier_row`)."""
+    d = np.sqrt(rx * rx + ry * ry + rz * rz)
+    if d == 0.0:
+        return 0.0, 0.0, 0.0, np.inf
+    nx, ny, nz = rx / d, ry / d, rz / d
+    gap = d - distance
+    if not gap > 0.0:
+        return nx, ny, nz, -bound
+    ww = wx * wx + wy * wy + wz * wz
+    if ww > gate * gate:
+        return nx, ny, nz, np.inf
+    v = (rx * wx + ry * wy + rz * wz) / d
+    u = v
+    if v < 0.0:
+        u = v + deadband if v < -deadband else 0.0
+    s = np.sqrt(4.0 * braking * gap)
+    h = s + u
+    c = braking * u / s + (ww - v * v) / (2.0 * d)
+    c = c + 0.5 * gamma * (h * h * h)
+    return nx, ny, nz, max(c, -bound)
+
+
+def barrier_constraints(ax, ay, az, rel, w, r_b, distance, braking, gamma, bound, deadband, gate):
+    """The rows of ``rel`` (K, 3) within ``r_b`` whose :func:`barrier_row` can bind (``c <
+    bound``), (k, 4) in row order, and whether the command ``a`` taken onto the ball of
+    radius ``bound`` breaks one of them (the scan of
+    :func:`shoal.onboard.equations.barrier_filter`)."""
+    n = np.sqrt(ax * ax + ay * ay + az * az)
+    sx, sy, sz = ax, ay, az
+    if n > bound:
+        sx, sy, sz = ax * (bound / n), ay * (bound / n), az * (bound / n)
+    rows, broken = [], False
+    for j in range(len(rel)):
+        if not norm3(*rel[j]) <= r_b:
+            continue
+        nx, ny, nz, c = barrier_row(
+            *rel[j], *w[j], distance, braking, gamma, bound, deadband, gate
+        )  # fmt: skip
+        if c < bound:
+            rows.append((nx, ny, nz, c))
+            broken |= nx * sx + ny * sy + nz * sz > c
+    return np.array(rows, dtype=float).reshape(-1, 4), broken

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+import naive
 from shoal.onboard import controller
 from shoal.onboard.batch.forces import barrier_forces
 from shoal.onboard.controller import PRESETS, ControllerConfig, barrier_args
@@ -218,6 +219,47 @@ def test_the_controller_applies_the_filter_last():
     plain, kept = step(*far, None), step(*far, GAMMA)
     np.testing.assert_array_equal(kept.force, plain.force)
     assert "barrier" not in kept.terms
+
+
+def _every_kind_of_row(rng, m):
+    """``m`` rows (r, w) of every kind the barrier tells apart: zero rows, rows at or inside
+    ``DIST``, rows beyond r_B = 8 m or exactly at it, rows whose |w| exceeds a gate of 3 m/s,
+    rows closing faster than a deadband of 0.5 m/s, slower, and parting."""
+    unit = rng.normal(size=(m, 3))
+    unit /= np.linalg.norm(unit, axis=1, keepdims=True)
+    d = rng.choice([0.0, 0.5, DIST, 1.5, 3.0, 6.0, 8.0, 9.0], size=m)
+    d = np.where(rng.random(m) < 0.5, d, rng.uniform(0.0, 9.0, size=m))
+    rel = unit * d[:, None]
+    rel[d == 8.0] = (8.0, 0.0, 0.0)  # exactly at r_B
+    closing = rng.choice([-4.0, -2.0, -0.6, -0.5, -0.2, 0.0, 0.3, 2.0], size=m)
+    w = -unit * closing[:, None] + rng.normal(scale=0.4, size=(m, 3))
+    return rel, w
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_rows_and_the_filter_equal_their_plain_twins(seed):
+    rng = np.random.default_rng(seed)
+    rel, w = _every_kind_of_row(rng, 400)
+    deadband, gate, r_b, k_pa, sweeps = 0.5, 3.0, 8.0, 1.5, 50
+    opts = (DIST, BRAKE, GAMMA, BOUND, deadband, gate)
+    for j in range(len(rel)):
+        got = barrier_row(*rel[j], *w[j], *opts)
+        assert np.array_equal(got, naive.barrier_row(*rel[j], *w[j], *opts)), j
+    kinds = [naive.barrier_row(*rel[j], *w[j], *opts)[3] for j in range(len(rel))]
+    assert {-BOUND, math.inf} <= set(kinds) and any(abs(c) < BOUND for c in kinds)
+    acted = 0
+    for a in range(40):  # agents of 10 rows each, each with its own command
+        r, v = rel[10 * a : 10 * a + 10], w[10 * a : 10 * a + 10]
+        f = rng.normal(scale=2.0, size=3)
+        got = barrier_filter(*f, r, v, 0, 10, r_b, k_pa, *opts[:4], sweeps, deadband, gate, False)
+        cons, broken = naive.barrier_constraints(*(k_pa * f), r, v, r_b, *opts)
+        want = tuple(f)
+        if broken:
+            acted += 1
+            x = barrier_project(*(k_pa * f), cons, len(cons), BOUND, sweeps, False)
+            want = (x[0] / k_pa, x[1] / k_pa, x[2] / k_pa)
+        assert np.array_equal(got, want), a
+    assert 5 < acted < 40
 
 
 @pytest.mark.parametrize("relax", [False, True])

@@ -426,27 +426,33 @@ def barrier_row(
     ``-bound`` (m/s^2, the largest acceleration: at worst a full push away from the
     neighbour), and is ``-bound`` when the pair is at ``distance`` or nearer, whatever the
     velocity. A zero row (no direction) gives ``c = inf``, no constraint. Scalar IEEE
-    operations in a fixed order."""
-    rr = rx * rx + ry * ry + rz * rz
-    d = np.sqrt(rr)
+    operations in a fixed order (:func:`_barrier_bound` for ``c``)."""
+    d = norm3(rx, ry, rz)
     if d == 0.0:
         return 0.0, 0.0, 0.0, np.inf
-    nx, ny, nz = rx / d, ry / d, rz / d
+    c = _barrier_bound(rx, ry, rz, d, wx, wy, wz, distance, braking, gamma, bound, deadband, gate)
+    return rx / d, ry / d, rz / d, c
+
+
+@jit(inline="always")
+def _barrier_bound(rx, ry, rz, d, wx, wy, wz, distance, braking, gamma, bound, deadband, gate):
+    """The ``c`` of :func:`barrier_row` for a row at the distance ``d = ||r|| > 0`` (m, from
+    :func:`norm3`), without its unit vector: ``-bound`` at ``distance`` or nearer, ``inf``
+    beyond the ``gate``, else the barrier's bound kept at or above ``-bound`` (m/s^2). The
+    filter's scan (:func:`_barrier_scan`) divides out the unit vector only for the rows that
+    can bind. Every piece is computed and the answer then chosen, without a branch on the
+    row (whether it is closing, gated or too near is random from row to row)."""
     gap = d - distance
-    if not gap > 0.0:
-        return nx, ny, nz, -bound
     ww = wx * wx + wy * wy + wz * wz
-    if ww > gate * gate:
-        return nx, ny, nz, np.inf
     v = (rx * wx + ry * wy + rz * wz) / d
-    u = v  # the rate in the barrier: closing speeds up to the deadband count as none
-    if v < 0.0:
-        u = v + deadband if v < -deadband else 0.0
+    # the rate in the barrier: closing speeds up to the deadband count as none
+    u = (v + deadband if v < -deadband else 0.0) if v < 0.0 else v
     s = np.sqrt(4.0 * braking * gap)
     h = s + u
     c = braking * u / s + (ww - v * v) / (2.0 * d)
-    c = c + 0.5 * gamma * (h * h * h)
-    return nx, ny, nz, max(c, -bound)
+    c = max(c + 0.5 * gamma * (h * h * h), -bound)
+    c = np.inf if ww > gate * gate else c
+    return c if gap > 0.0 else -bound
 
 
 @jit(inline="always")
@@ -574,20 +580,22 @@ def _barrier_scan(sx, sy, sz, rel, w, k0, k1, r_b, opts, cons):
     """The rows ``k0 .. k1 - 1`` within ``r_b`` whose :func:`barrier_row` (``opts``: its
     arguments after ``w``) can bind (``c < bound``): ``(k, broken)``, their count and
     whether ``s`` breaks one; each written to ``cons`` (k, 4) in row order where it has room
-    (none: only counted)."""
+    (``cons`` None: only counted)."""
     distance, braking, gamma, bound, deadband, gate = opts
     k = 0
     broken = False
     for j in range(k0, k1):
         rx, ry, rz = rel[j, 0], rel[j, 1], rel[j, 2]
-        if not norm3(rx, ry, rz) <= r_b:
-            continue
-        nx, ny, nz, c = barrier_row(
-            rx, ry, rz, w[j, 0], w[j, 1], w[j, 2], distance, braking, gamma, bound, deadband,
-            gate,
+        d = norm3(rx, ry, rz)  # barrier_row's distance
+        c = _barrier_bound(
+            rx, ry, rz, d, w[j, 0], w[j, 1], w[j, 2], distance, braking, gamma, bound,
+            deadband, gate,
         )  # fmt: skip
-        if c < bound:
-            if k < cons.shape[0]:
+        # within r_b, with a direction (a zero row's c is inf) and able to bind: one branch,
+        # rarely taken; barrier_row's unit vector only then
+        if (d <= r_b) & (d != 0.0) & (c < bound):
+            nx, ny, nz = rx / d, ry / d, rz / d
+            if cons is not None and k < cons.shape[0]:
                 cons[k, 0], cons[k, 1], cons[k, 2], cons[k, 3] = nx, ny, nz, c
             k += 1
             if nx * sx + ny * sy + nz * sz > c:
@@ -618,7 +626,7 @@ def barrier_filter(
     ax, ay, az = k_pa * fx, k_pa * fy, k_pa * fz
     sx, sy, sz = _ball(ax, ay, az, bound)
     opts = (distance, braking, gamma, bound, deadband, gate)
-    k, broken = _barrier_scan(sx, sy, sz, rel, w, k0, k1, r_b, opts, np.empty((0, 4)))
+    k, broken = _barrier_scan(sx, sy, sz, rel, w, k0, k1, r_b, opts, None)
     if not broken:
         return fx, fy, fz
     cons = np.empty((k, 4))

@@ -640,7 +640,9 @@ def barrier_forces(
     :func:`shoal.onboard.equations.barrier_filter` of its F_T over its neighbour rows inside
     r_B, each row's velocity relative to the agent's own formed as the reference forms it
     (absolute, then less the own velocity); where it changes F_T, the new F_T and its
-    desired position are written. In place.
+    desired position are written. In place. Each row's distance is taken once and its bound
+    without a branch on the row; only the rows that can bind (about 1 % of them in a flock)
+    branch, and only their unit vectors are divided out.
 
     ``pos, vel`` (N, 3) own odometry (m, m/s); ``o_start``, ``rel``, ``nvel``, ``relative``
     the neighbour rows as :func:`mode_forces` takes them; ``total, desired`` (N, 3) the
