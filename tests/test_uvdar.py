@@ -425,8 +425,8 @@ def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw, bits, 
     reported = bearings = 0
     for step in range(20):
         pos = draws.uniform(-8.0, 8.0, (n, 3))
-        if planar:
-            pos[:, 2] = 3.0
+        if planar:  # level, and on some steps at heights a planar sensor leaves out
+            pos[:, 2] = 3.0 + (draws.uniform(-1.0, 1.0, n) if step % 4 == 1 else 0.0)
         pos[3] = pos[4]  # a pair at distance 0
         i, j = np.nonzero(~np.eye(n, dtype=bool))
         sel = draws.random(len(i)) < 0.7  # pairs come and go: tracks start, continue, expire

@@ -208,7 +208,9 @@ def _marker_row(out, k, x, y, z, d, frac, n_r, l0, l1, l2, bearing_std, planar):
     """``out[k]`` = the relative position ``(x, y, z)`` at distance ``d`` plus the UVDAR error
     of distance fraction ``frac``, from the standard normal draws ``n_r`` and ``(l0, l1, l2)``."""
     if d > 0:
-        u0, u1, u2 = x / d, y / d, z / d
+        # planar: u2 enters only as 0 u2, which is 0 z (u2 = z / d has z's sign and is
+        # finite): the division is not made
+        u0, u1, u2 = x / d, y / d, z if planar else z / d
     else:
         u0 = u1 = u2 = 0.0
     s = (frac * d) * n_r
