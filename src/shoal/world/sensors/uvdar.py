@@ -650,9 +650,11 @@ class UvdarSensor:
         else:
             cos_t, sin_t = np.cos(target_heading), np.sin(target_heading)
         # the flags of this call only (a byte a pair; the distances, 8 bytes, only for the
-        # occlusion), the edge cases' lists in buffers kept between calls (almost always empty)
+        # occlusion and the error), the edge cases' lists in buffers kept between calls
+        # (almost always empty)
         occlusion = cfg.occlusion and occluders is not None and p > 0
-        dist, flags = np.empty(p if occlusion else 0), np.empty(p, dtype=np.uint8)
+        dist = np.empty(p if occlusion or errors_on else 0)
+        flags = np.empty(p, dtype=np.uint8)
         lists = getattr(self, "_edges", None) or (_NO_IDS, _NO_ROWS, _NO_IDS, _NO_ROWS)
         geometry = (owner, target, rel, cos_o, sin_o, cos_t, sin_t, self._axes, self._cos_half)
         limits = (_EPS, self.full_range, self.max_range, _ASPECT_EDGES, _ASPECT_MARGIN)
@@ -672,11 +674,10 @@ class UvdarSensor:
         occluded = _NO_FLAGS
         if occlusion:
             occluded = self._occluded(owner, target, relative, dist, occluders, same_kind)
-        del dist
         tracks, buffers = self._tracks_to_merge()
         args = (
             flags, self.max_range, band, np.cos(band_arg), occluded,
-            cfg.marker_dropout, rel, errors_on, err.range_fraction, err.range_fraction_two,
+            cfg.marker_dropout, rel, dist, errors_on, err.range_fraction, err.range_fraction_two,
             err.bearing_std, self.planar, owner, target, n_targets, self._step,
             self.decode_steps, self.max_gap, *tracks, self.dropout, cfg.bearing_only, u_det,
             u_mark, n_r, lateral, u_drop, cur, inc, *buffers,

@@ -436,7 +436,7 @@ def _track_arrays(size):
 @jit
 def report(
     flags, max_range, band, band_cos, occluded, marker_dropout,
-    relative, errors, frac3, frac2, bearing_std, planar,
+    relative, dist, errors, frac3, frac2, bearing_std, planar,
     owner, target, n_targets, step, decode_steps, max_gap, keys, start, last, dropout,
     bearing_only, u_det, u_mark, n_r, lateral, u_drop, cur, inc, buf_keys, buf_start, buf_last,
 ):  # fmt: skip
@@ -444,7 +444,8 @@ def report(
     aspect in the three-marker band, bit 2 closer than ``max_range``), in one call: the detection
     probability (1 before ``max_range``, ``(1 + band_cos) / 2`` in the band), the markers left
     after the dropout (two or more: a full estimate; three where the aspect allows), the
-    occlusion (``occluded`` (P,) bool, or empty: none), the UVDAR error (with ``errors``), the
+    occlusion (``occluded`` (P,) bool, or empty: none), the UVDAR error (with ``errors``; of
+    ``relative`` at the distances ``dist`` (P,) of :func:`geometry`, empty without), the
     identification tracks (:func:`identify`), the plain dropout (``dropout > 0``), and with
     ``bearing_only`` the bearing-only sightings
     (:func:`~shoal.world.sensors.uvdar.bearing_sightings`).
@@ -553,10 +554,9 @@ def report(
                     lat[c] = x
             if seen[k] or (bearing_only and bearing[k]):
                 x, y, z = relative[k, 0], relative[k, 1], relative[k, 2]
-                d = math.sqrt(x * x + y * y + z * z)  # as geometry's (_pair) distance
                 _marker_row(
-                    wanted, r, x, y, z, d, frac3 if three[k] else frac2, dist_err[r], lat[0],
-                    lat[1], lat[2], bearing_std, planar,
+                    wanted, r, x, y, z, dist[k], frac3 if three[k] else frac2, dist_err[r],
+                    lat[0], lat[1], lat[2], bearing_std, planar,
                 )  # fmt: skip
                 r += 1
     else:
