@@ -15,17 +15,10 @@ from shoal.world import pcg64
 @jit
 def _draw(cur, inc, n, kind, out):
     """``n`` draws of one kind from the state ``cur[0]``: 0 raw words, 1 uniforms, 2 normals
-    through :func:`pcg64.normal`, 3 normals spelled out as a hot loop does, 4 uniforms three
-    at a time (:func:`pcg64.uniforms3`; the last ``n % 3`` one by one)."""
+    through :func:`pcg64.normal`, 3 normals spelled out as a hot loop does."""
     hi, lo = cur[0, 0], cur[0, 1]
-    jumps = pcg64.strides(inc[0], inc[1])
     for k in range(n):
-        if kind == 4:
-            if k % 3 == 0 and k + 3 <= n:
-                out[k], out[k + 1], out[k + 2], hi, lo = pcg64.uniforms3(hi, lo, inc, jumps)
-            elif k >= n - n % 3:  # the last n % 3
-                out[k], hi, lo = pcg64.uniform(hi, lo, inc)
-        elif kind == 0:
+        if kind == 0:
             w, hi, lo = pcg64.word(hi, lo, inc)
             out[k] = np.float64(w >> np.uint64(11))
         elif kind == 1:
@@ -50,7 +43,7 @@ def _twins(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     return np.random.default_rng(seed), np.random.default_rng(seed)
 
 
-@pytest.mark.parametrize("kind", [0, 1, 2, 3, 4])
+@pytest.mark.parametrize("kind", [0, 1, 2, 3])
 def test_kernel_draws_are_numpys_values_and_leave_the_generator_where_numpy_does(kind):
     mine, ref = _twins(41 + kind)
     ref.random(3)  # a generator part-way along its stream
@@ -64,7 +57,7 @@ def test_kernel_draws_are_numpys_values_and_leave_the_generator_where_numpy_does
         pcg64.store(mine, cur, 0)
         if kind == 0:
             want = (ref.bit_generator.random_raw(n) >> np.uint64(11)).astype(np.float64)
-        elif kind in (1, 4):
+        elif kind == 1:
             want = ref.random(n)
         else:
             want = ref.standard_normal(n)

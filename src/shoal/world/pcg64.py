@@ -40,12 +40,9 @@ __all__ = [
     "cursors",
     "normal",
     "normal_rest",
-    "output",
     "skip",
     "store",
-    "strides",
     "uniform",
-    "uniforms3",
     "word",
     "ziggurat",
 ]
@@ -87,44 +84,9 @@ def word(hi, lo, inc):
     """``(w, hi, lo)``: the next 64-bit output ``w`` of the stream at state ``(hi, lo)``
     (``PCG64.random_raw``) and the state after it."""
     hi, lo = _muladd(hi, lo, _MULT_HI, _MULT_LO, inc[0], inc[1])
-    return output(hi, lo), hi, lo
-
-
-@jit(inline="always")
-def output(hi, lo):
-    """The 64-bit output of the state ``(hi, lo)`` (PCG64's XSL-RR): :func:`word`'s ``w`` is
-    the output of the state after its step."""
     x = hi ^ lo
     rot = hi >> np.uint64(58)
-    return (x >> rot) | (x << ((np.uint64(64) - rot) & np.uint64(63)))
-
-
-@jit(inline="always")
-def strides(inc_hi, inc_lo):
-    """The jumps of two and three words of the stream with increment ``(inc_hi, inc_lo)``,
-    as multipliers and increments ``(a2_hi, a2_lo, c2_hi, c2_lo, a3_hi, a3_lo, c3_hi,
-    c3_lo)``: the state ``k`` words on is ``a_k s + c_k`` (mod 2^128)."""
-    a2_hi, a2_lo = _muladd(_MULT_HI, _MULT_LO, _MULT_HI, _MULT_LO, _ZERO, _ZERO)
-    c2_hi, c2_lo = _muladd(_MULT_HI, _MULT_LO, inc_hi, inc_lo, inc_hi, inc_lo)
-    a3_hi, a3_lo = _muladd(a2_hi, a2_lo, _MULT_HI, _MULT_LO, _ZERO, _ZERO)
-    c3_hi, c3_lo = _muladd(c2_hi, c2_lo, _MULT_HI, _MULT_LO, inc_hi, inc_lo)
-    return a2_hi, a2_lo, c2_hi, c2_lo, a3_hi, a3_lo, c3_hi, c3_lo
-
-
-@jit(inline="always")
-def uniforms3(hi, lo, inc, jumps):
-    """``(u0, u1, u2, hi, lo)``: the next three ``Generator.random`` values, as three calls of
-    :func:`uniform` give them, and the state after them (``jumps`` from :func:`strides`). The
-    three states come from the first one at once (one multiplication of the serial chain of
-    states instead of three; the processor makes the other two alongside)."""
-    a2_hi, a2_lo, c2_hi, c2_lo, a3_hi, a3_lo, c3_hi, c3_lo = jumps
-    h1, l1 = _muladd(hi, lo, _MULT_HI, _MULT_LO, inc[0], inc[1])
-    h2, l2 = _muladd(hi, lo, a2_hi, a2_lo, c2_hi, c2_lo)
-    h3, l3 = _muladd(hi, lo, a3_hi, a3_lo, c3_hi, c3_lo)
-    u0 = np.float64(output(h1, l1) >> np.uint64(11)) * TO_DOUBLE
-    u1 = np.float64(output(h2, l2) >> np.uint64(11)) * TO_DOUBLE
-    u2 = np.float64(output(h3, l3) >> np.uint64(11)) * TO_DOUBLE
-    return u0, u1, u2, h3, l3
+    return (x >> rot) | (x << ((np.uint64(64) - rot) & np.uint64(63))), hi, lo
 
 
 @jit(inline="always")

@@ -472,13 +472,10 @@ def report(
     # and then the plain dropout's (word 4 P)
     a_hi = a_lo = b_hi = b_lo = c_hi = c_lo = np.uint64(0)
     a_at = 0
-    i_hi = i_lo = np.uint64(0)
     if not drawn:
-        i_hi, i_lo = inc[0], inc[1]
         a_hi, a_lo = cur[0, 0], cur[0, 1]
         b_hi, b_lo = pcg64.skip(a_hi, a_lo, inc, p)
         c_hi, c_lo = pcg64.skip(a_hi, a_lo, inc, 4 * p)
-    jumps = pcg64.strides(i_hi, i_lo)
     # first what is seen (the detection and marker draws), then the errors only for the pairs
     # whose measurement is handed on (seen: kept ones among them; bearing-only sightings):
     # no per-pair float array beyond the caller's
@@ -509,7 +506,9 @@ def report(
                 u, a_hi, a_lo = pcg64.uniform(a_hi, a_lo, inc)
                 a_at = k + 1
                 detected = u < p_det
-            m0, m1, m2, b_hi, b_lo = pcg64.uniforms3(b_hi, b_lo, inc, jumps)
+            m0, b_hi, b_lo = pcg64.uniform(b_hi, b_lo, inc)
+            m1, b_hi, b_lo = pcg64.uniform(b_hi, b_lo, inc)
+            m2, b_hi, b_lo = pcg64.uniform(b_hi, b_lo, inc)
         # bitwise, not short-circuit: the outcomes are random, branches would mispredict
         left0, left1 = m0 >= marker_dropout, m1 >= marker_dropout
         third = (m2 >= marker_dropout) & in_band
