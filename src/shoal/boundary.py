@@ -31,8 +31,10 @@ This module holds data only: no physics, no protocol logic.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from enum import IntEnum
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,11 +54,40 @@ __all__ = [
     "ProtocolEvent",
     "ProtocolEvents",
     "Signal",
+    "direct_init",
     "row_starts",
     "row_starts_into",
 ]
 
 Vec = NDArray[np.float64]
+_C = TypeVar("_C", bound=type)
+
+
+def direct_init(cls: _C) -> _C:
+    """Give a frozen dataclass an ``__init__`` that writes its fields straight into the
+    instance's ``__dict__``: the same signature, defaults and result as the generated one,
+    without its ``object.__setattr__`` per field (about 0.5 us a field; the simulator builds
+    several of these records every control step). For a class with no ``__slots__``, no
+    ``__post_init__``, no ``default_factory`` and no init-only field; it stays frozen."""
+    fields = dataclasses.fields(cls)
+    if (
+        "__slots__" in cls.__dict__ or hasattr(cls, "__post_init__")
+        or any(f.default_factory is not dataclasses.MISSING or not f.init for f in fields)
+        or len(fields) != len(getattr(cls, "__dataclass_fields__", ()))
+    ):  # fmt: skip
+        raise TypeError(f"direct_init: {cls.__name__} is not a plain frozen dataclass")
+    names = [f.name for f in fields]
+    defaults = {f"_d_{f.name}": f.default for f in fields if f.default is not dataclasses.MISSING}
+    params = ", ".join(n if f"_d_{n}" not in defaults else f"{n}=_d_{n}" for n in names)
+    body = "".join(f"    d[{n!r}] = {n}\n" for n in names)
+    namespace: dict[str, Any] = dict(defaults)
+    exec(f"def __init__(self, {params}):\n    d = self.__dict__\n{body}", namespace)  # noqa: S102
+    init = namespace["__init__"]
+    init.__qualname__ = f"{cls.__qualname__}.__init__"
+    init.__module__ = cls.__module__
+    init.__doc__ = cls.__init__.__doc__
+    cls.__init__ = init  # type: ignore[misc]
+    return cls
 
 
 class Mode(IntEnum):
@@ -157,6 +188,7 @@ def _empty_i() -> NDArray[np.intp]:
     return np.zeros(0, dtype=np.intp)
 
 
+@direct_init
 @dataclass(frozen=True)
 class Observations:
     """What every agent senses at one control step, as flat arrays sorted by observer.
@@ -248,6 +280,7 @@ class Message:
     info: tuple[float, float, float] | None = None
 
 
+@direct_init
 @dataclass(frozen=True)
 class MessageBatch:
     """Messages as columns: the array form of a list of :class:`Message`.
@@ -310,6 +343,7 @@ class MessageBatch:
         ]
 
 
+@direct_init
 @dataclass(frozen=True)
 class Inbox:
     """Messages delivered at one step, grouped by receiver: receiver ``r`` got rows
@@ -372,6 +406,7 @@ class ProtocolEvent:
     timestamp: float
 
 
+@direct_init
 @dataclass(frozen=True)
 class ProtocolEvents:
     """Protocol events of one step as columns: ``agent`` (the deciding agent), ``kind`` (index
@@ -409,6 +444,7 @@ class ProtocolEvents:
         return np.asarray(EVENT_KINDS, dtype=object)[self.kind]
 
 
+@direct_init
 @dataclass(frozen=True)
 class Decision:
     """What every agent's onboard controller decided at one step.

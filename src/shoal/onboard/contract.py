@@ -376,13 +376,24 @@ def _all_good(pos, vel, owner, ids, rel, nvel, sig, irel, n, sig_lo, sig_hi):  #
     return True
 
 
-def _plain(arr: Any, dtype: Any, ndim: int, rows: int | None = None) -> bool:
-    """``arr`` is an ndarray of ``dtype`` with ``ndim`` dimensions (and ``rows`` rows, and 3
-    columns when 2-D), C-contiguous."""
+_I64, _F64, _I8 = np.dtype(np.int64), np.dtype(np.float64), np.dtype(np.int8)
+
+
+def _plain(arr: Any, dtype: np.dtype, ndim: int, rows: int | None = None) -> bool:
+    """``arr`` is an ndarray of ``dtype`` (a dtype instance: compared without conversion)
+    with ``ndim`` dimensions (and ``rows`` rows, and 3 columns when 2-D), C-contiguous."""
     return (
         type(arr) is np.ndarray and arr.dtype == dtype and arr.ndim == ndim
         and (rows is None or arr.shape[0] == rows) and (ndim == 1 or arr.shape[1] == 3)
         and arr.flags.c_contiguous
+    )  # fmt: skip
+
+
+def _plain_rows(arr: Any, rows: int) -> bool:
+    """``_plain(arr, float64, 2, rows)``, the most frequent check, in one call."""
+    return (
+        type(arr) is np.ndarray and arr.dtype == _F64 and arr.ndim == 2
+        and arr.shape[0] == rows and arr.shape[1] == 3 and arr.flags.c_contiguous
     )  # fmt: skip
 
 
@@ -397,17 +408,16 @@ def observations_valid(positions: Any, velocities: Any, obs: Any) -> bool:
     if not isinstance(t, float) or not math.isfinite(t) or type(n) is not int:
         return False
     owner, ids = obs.neighbor_owner, obs.neighbor_id
-    if not (_plain(owner, np.int64, 1) and _plain(ids, np.int64, 1, len(owner))):
+    if not (_plain(owner, _I64, 1) and _plain(ids, _I64, 1, len(owner))):
         return False
     p = len(owner)
-    nvel, sig = obs.neighbor_vel, obs.neighbor_signal
+    nvel, sig, i_owner = obs.neighbor_vel, obs.neighbor_signal, obs.interferer_owner
     if not (
-        _plain(positions, np.float64, 2, n) and _plain(velocities, np.float64, 2, n)
-        and _plain(obs.neighbor_rel, np.float64, 2, p)
-        and (nvel is None or _plain(nvel, np.float64, 2, p))
-        and (sig is None or _plain(sig, np.int8, 1, p))
-        and _plain(obs.interferer_owner, np.int64, 1) and _plain(obs.interferer_id, np.int64, 1)
-        and _plain(obs.interferer_rel, np.float64, 2, len(obs.interferer_owner))
+        _plain_rows(positions, n) and _plain_rows(velocities, n)
+        and _plain_rows(obs.neighbor_rel, p) and (nvel is None or _plain_rows(nvel, p))
+        and (sig is None or _plain(sig, _I8, 1, p))
+        and _plain(i_owner, _I64, 1) and _plain(obs.interferer_id, _I64, 1)
+        and _plain_rows(obs.interferer_rel, len(i_owner))
     ):  # fmt: skip
         return False
     return bool(_all_good(

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.boundary import Decision, Inbox, Observations
+from shoal.boundary import Decision, Inbox, Observations, direct_init
 
 if TYPE_CHECKING:
     from shoal.sim.metrics.core import MetricsConfig
@@ -26,6 +26,7 @@ if TYPE_CHECKING:
 __all__ = ["Metric", "StepRecord"]
 
 
+@direct_init
 @dataclass(frozen=True)
 class StepRecord:
     """What happened at one control step: the world at the step's start, what the agents

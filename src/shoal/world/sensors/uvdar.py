@@ -48,6 +48,7 @@ from numpy.typing import NDArray
 from pydantic import Field, model_serializer, model_validator
 
 from shoal.config import MAX_DISTANCE, MAX_SPEED, ConfigModel
+from shoal.jit import jit
 from shoal.world import pcg64
 from shoal.world.sensors import uvdar_kernels as kernels
 from shoal.world.sensors.errors import BaseErrorConfig, ErrorModel
@@ -433,30 +434,51 @@ def bearing_sightings(
     return in_view & (dist < max_range) & any_left & ~seen
 
 
+@jit
+def _headings_into(velocities, speed, value, cos, sin):
+    """Body headings in place: row k of ``value`` (N,) rad becomes the direction of
+    ``velocities[k]``'s horizontal part (N, 3) m/s where its norm is above ``speed`` m/s and
+    stays as it is elsewhere; ``cos`` and ``sin`` (N,) get its cosine and sine (the libm
+    functions numpy's ``hypot``, ``arctan2``, ``cos`` and ``sin`` call, so the same bits)."""
+    for k in range(value.size):
+        vx, vy = velocities[k, 0], velocities[k, 1]
+        if math.hypot(vx, vy) > speed:
+            value[k] = math.atan2(vy, vx)
+        h = value[k]
+        cos[k] = math.cos(h)
+        sin[k] = math.sin(h)
+
+
 class _Headings:
     """Body headings (rad) of a set of bodies: the horizontal velocity's direction above a
-    speed, else the last one (0, the +x axis, at first)."""
+    speed, else the last one (0, the +x axis, at first), with their cosines and sines."""
 
     def __init__(self, speed: float) -> None:
-        self.speed = speed
+        self.speed = float(speed)
         self.value = np.zeros(0)
+        self._cos, self._sin = np.ones(0), np.zeros(0)
 
     def update(self, velocities: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The headings for ``velocities`` (N, 3) m/s, (N,) rad: :attr:`value`, updated in
+        place, as are the arrays :meth:`trig` returns (until the next update)."""
         n = len(velocities)
         if len(self.value) != n:
             self.value = np.zeros(n)
-        vx, vy = velocities[:, 0], velocities[:, 1]
-        moving = np.hypot(vx, vy) > self.speed
-        self.value[moving] = np.arctan2(vy[moving], vx[moving])
-        self._trig: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        if len(self._cos) != n:
+            self._cos, self._sin = np.empty(n), np.empty(n)
+        vel = np.ascontiguousarray(velocities, dtype=np.float64).reshape(n, -1)
+        _headings_into(vel, self.speed, self.value, self._cos, self._sin)
         return self.value
 
     def trig(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Cosine and sine of the headings of the last :meth:`update` (computed once for it)."""
-        trig = getattr(self, "_trig", None)
-        if trig is None:
-            trig = self._trig = (np.cos(self.value), np.sin(self.value))
-        return trig
+        """Cosine and sine of the headings of the last :meth:`update`, (N,) each."""
+        return self._cos, self._sin
+
+    def __setstate__(self, state: dict) -> None:
+        state.pop("_trig", None)  # a checkpoint of an older shoal: cosines made on demand
+        self.__dict__.update(state)
+        if "_cos" not in state:
+            self._cos, self._sin = np.cos(self.value), np.sin(self.value)
 
 
 class UvdarSensor:

@@ -42,6 +42,8 @@ __all__ = [
     "tracker_target",
 ]
 
+_F64 = np.dtype(np.float64)
+
 #: The ``altitude`` argument of a kernel when ``planar`` is False.
 NO_ALTITUDE = np.zeros(0)
 
@@ -63,6 +65,8 @@ def own_rows(x: np.ndarray) -> np.ndarray:
     ndarray, shape (N, 3)
         A fresh copy (never a view of ``x``), same unit.
     """
+    if type(x) is np.ndarray and x.dtype == _F64 and x.ndim == 2 and x.shape[1] == 3:
+        return x.copy()  # (a C-contiguous copy whatever the layout of x)
     return np.array(x, dtype=np.float64, order="C", copy=True).reshape(-1, 3)
 
 
