@@ -81,7 +81,7 @@ def direct_init(cls: _C) -> _C:
     params = ", ".join(n if f"_d_{n}" not in defaults else f"{n}=_d_{n}" for n in names)
     body = "".join(f"    d[{n!r}] = {n}\n" for n in names)
     namespace: dict[str, Any] = dict(defaults)
-    exec(f"def __init__(self, {params}):\n    d = self.__dict__\n{body}", namespace)  # noqa: S102
+    exec(f"def __init__(self, {params}):\n    d = self.__dict__\n{body}", namespace)
     init = namespace["__init__"]
     init.__qualname__ = f"{cls.__qualname__}.__init__"
     init.__module__ = cls.__module__

@@ -48,6 +48,7 @@ This module is not a place for kernels; it only holds the decorator.
 from __future__ import annotations
 
 import importlib
+import inspect
 import os
 import sys
 import types
@@ -292,11 +293,22 @@ class _Dual:
         self.scale = scale
         self.__doc__ = fn.__doc__
         self.__name__ = fn.__name__
+        self._twin = False  # whether the serial twin of a parallel call is loaded
 
     def __call__(self, *args: Any) -> Any:
         if _THREADS > 1 and len(args[self.size_arg]) >= self.scale * PARALLEL_MIN:
+            if not self._twin:
+                self._load_twin(args)
             return self.parallel(*args)  # parallel_for, inlined: this runs on every call
         return self.serial(*args)
+
+    def _load_twin(self, args: tuple) -> None:
+        """At the first parallel call: load the serial variant for the same types where it is
+        cached, when a :class:`ThreadTuner` may run (``"auto"`` threads): its one-thread
+        probe steps call it mid-run."""
+        self._twin = True
+        if _AUTO:
+            load_cached(self.serial, *args)
 
 
 def load_cached(kernel: Any, *args: Any) -> bool:
@@ -309,6 +321,8 @@ def load_cached(kernel: Any, *args: Any) -> bool:
     :func:`jit` kernel (of a parallel one, its ``.serial`` or ``.parallel`` variant).
     """
     types_ = tuple(kernel.typeof_pyval(a) for a in args)
+    if kernel.py_func.__code__.co_flags & inspect.CO_VARARGS:  # f(*args): typed as a tuple
+        types_ = (numba.types.Tuple(types_),)
     if types_ in kernel.overloads:
         return True
     cache = getattr(kernel, "_cache", None)

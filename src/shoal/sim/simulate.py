@@ -60,7 +60,7 @@ from numpy.typing import NDArray
 
 from shoal import __version__
 from shoal.boundary import Decision, Inbox, Mode, Observations, Signal
-from shoal.jit import ThreadTuner, jit
+from shoal.jit import ThreadTuner, jit, load_cached
 from shoal.onboard import forces
 from shoal.onboard.batch.engine import shared_params
 from shoal.onboard.params import ParamsError, SwarmParams
@@ -554,6 +554,9 @@ class Simulation:
                 c.obstacles = world
             containers.append(c)
         self.interferers = containers[0] if reps == 1 else ReplicaInterferers(containers, lay)
+        # the reacting test's kernel, first called when an interferer is first perceived
+        # (mid-run): loaded now where cached
+        load_cached(replica_min_norm, np.zeros((0, 3)), np.zeros(0, dtype=np.int64), self.n, reps)
         self.hostile = self._each([
             Hostile(
                 list(s.hostile), self.n, self.dt, self.state.position[lay.agents(r)].mean(axis=0),

@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from shoal.boundary import row_starts
-from shoal.jit import jit, parallel_for, prange
+from shoal.jit import jit, load_cached, parallel_for, prange, threads
 
 __all__ = [
     "BruteForceSearch",
@@ -691,7 +691,14 @@ class CellListSearch(NeighborSearch):
         *grid, lo = _grid(pos, radius)
         self._grid, self._grid_pos, self._grid_cell = tuple(grid), pos.copy(), radius
         if not self._loaded:  # load nearest_distance's kernel now, not at its first use
-            _nearest_on_grid(pos, np.zeros(0, dtype=np.int64), radius, 0.0, *self._grid)
+            none = np.zeros(0, dtype=np.int64)
+            _nearest_on_grid(pos, none, radius, 0.0, *self._grid)
+            # and, where cached, the kernels of later queries: the Verlet filter's shift,
+            # nearest_distance's listed pairs, a repeated query's relative vectors
+            load_cached(_max_shift, pos, pos)
+            load_cached(_nearest_listed, pos, none, none, none, np.zeros(0, dtype=np.int32))
+            for v in ("serial", "parallel") if threads() > 1 else ("serial",):
+                load_cached(getattr(relative_vectors, v), pos, none, pos, none)
             self._loaded = True
         # bounds of cells and spheres are widened by this much against rounding
         margin = 1e-9 * (radius + max(abs(float(v)) for v in (*low, *high)))

@@ -57,7 +57,7 @@ from pydantic import Field
 
 from shoal.boundary import Inbox, Message, MessageBatch, row_starts
 from shoal.config import MAX_DISTANCE, MAX_LATENCY, ConfigModel
-from shoal.jit import jit
+from shoal.jit import jit, load_cached
 from shoal.world.neighbors import KDTreeSearch, NeighborSearch, cross_pairs
 
 __all__ = ["ArrayRadio", "Radio", "RadioConfig"]
@@ -449,6 +449,9 @@ class ArrayRadio(_Channel):
         none, copies = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int32)
         _group_by_receiver(copies, self.n_agents, copies, none, none, np.zeros(0),
                            np.zeros(0, bool))  # fmt: skip
+        # and the acceptance test of the first delivered copies (cached only)
+        load_cached(_well_formed, np.zeros(self.n_agents + 1, dtype=np.int64), none, none,
+                    np.zeros(0), self.n_agents)  # fmt: skip
 
     def send(
         self, step: int, positions: np.ndarray, messages: MessageBatch | Sequence[Message]

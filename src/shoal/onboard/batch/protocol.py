@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.boundary import Inbox, MessageBatch, Mode, ProtocolEvents
-from shoal.jit import jit, parallel_for, prange
+from shoal.jit import jit, load_cached, parallel_for, prange, thread_setting
 from shoal.onboard.batch.tables import (
     DELETED,
     EMPTY,
@@ -559,16 +559,23 @@ class BatchProtocol:
         self.state = AgentState.zeros(n_agents)
         self.tables = OriginTables(n_agents)
         self.tombstones = Tombstones(n_agents)
+        self._twin = False  # whether _quiet_serial is loaded beside _quiet_parallel
 
     def __setstate__(self, state: dict) -> None:
         old = state.get("tombstones")
         if isinstance(old, OriginTables):  # a checkpoint's tombstones as a row for every agent
             state["tombstones"] = Tombstones.of_rows(old.keys, old.ts, old.live, old.min_recv)
+        state.setdefault("_twin", False)
         self.__dict__.update(state)
 
     def load_kernels(self) -> None:
-        """Load the kernels a run first needs mid-run now (see OriginTables.load_kernels)."""
-        self.tables.load_kernels()
+        """Load the kernels a run first needs mid-run now (see OriginTables.load_kernels):
+        the tables' and the tombstones', and the expiry bound of the room checks."""
+        t = self.tables
+        t.load_kernels()
+        self.tombstones.load_kernels()
+        for v in ("serial", "parallel") if parallel_for(self.n, EXPIRY_SCALE) else ("serial",):
+            load_cached(getattr(expiring, v), t.keys, t.pres, t.recv, t.min_recv, 0.0)
 
     @property
     def modes(self) -> NDArray[np.int8]:
@@ -626,6 +633,12 @@ class BatchProtocol:
         if self.events:
             modes, sent, ev = protocol_step(*args)
             return modes, MessageBatch(*sent), ProtocolEvents(*ev)
-        quiet = _quiet_parallel if parallel_for(len(i_start)) else _quiet_serial  # as _Dual
-        modes, sent = quiet(*args)
+        if parallel_for(len(i_start)):  # as _Dual, and its serial twin loaded as _Dual's
+            if not self._twin:  # (ThreadTuner's probe steps call the serial one mid-run)
+                self._twin = True
+                if thread_setting() == "auto":
+                    load_cached(_quiet_serial, *args)
+            modes, sent = _quiet_parallel(*args)
+        else:
+            modes, sent = _quiet_serial(*args)
         return modes, MessageBatch(*sent), _NO_EVENTS

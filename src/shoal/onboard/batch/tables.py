@@ -410,6 +410,12 @@ class Tombstones:
         row = self.keys[r]
         return {int(row[s]): float(self.ts[r, s]) for s in np.flatnonzero(row >= 0)}
 
+    def load_kernels(self) -> None:
+        """Load now the room check the first records that may expire need (mid-run; cached
+        only, as :meth:`OriginTables.load_kernels`)."""
+        bound = np.zeros(len(self.row), dtype=np.int64)
+        load_cached(_tombstones_settled, self.agent, self.row, self.live, bound, self.used, 1.0)
+
     def ensure_room(self, bound: NDArray[np.int64]) -> None:
         """Give a row to every agent that may bury tombstones (``bound[a] > 0``, (N,): at most
         that many this step) and has none, after taking back the rows of the other agents

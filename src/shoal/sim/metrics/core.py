@@ -137,7 +137,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from shoal.jit import jit
+from shoal.jit import jit, load_cached
 from shoal.onboard.params import ParamsError
 from shoal.onboard.protocol import Mode
 from shoal.world.neighbors import CellListSearch, NeighborSearch
@@ -449,6 +449,7 @@ class MetricsAccumulator:
         self._prev_captures = np.empty(0, dtype=np.int64)
         self._last_step: int | None = None
         self._last_time: float | None = None
+        load_cached(_stats, np.zeros(0))  # first needed mid-run (an agent alone: _fill_lonely)
 
     # ------------------------------------------------------------------ input checks
 
