@@ -96,6 +96,56 @@ def test_load_cached_loads_what_an_earlier_run_compiled_and_compiles_nothing(tmp
     assert again.plus_one(41) == 42 and not again.plus_one.stats.cache_misses
 
 
+def test_load_cached_loads_a_star_argument_kernel_as_its_calls_type_it(tmp_path):
+    """numba types ``f(*args)`` as one tuple argument: load_cached finds such a kernel's cached
+    machine code (the protocol's quiet kernels are of this kind)."""
+    src = tmp_path / "kern_star.py"
+    src.write_text(
+        "from shoal.jit import jit\n\n\n@jit\ndef total(*args):\n    return args[0] + args[1]\n"
+    )
+    first = _kernel_module(src, "kern_star_first")
+    assert first.total(1.0, 2) == 3.0
+    again = _kernel_module(src, "kern_star_again")
+    assert jit_config.load_cached(again.total, 1.0, 2) is True
+    assert len(again.total.signatures) == 1 and not again.total.stats.cache_misses
+    assert again.total(3.0, 4) == 7.0 and not again.total.stats.cache_misses
+    assert jit_config.load_cached(again.total, 1.0, 2.0) is False  # other types: not cached
+
+
+_TWIN = """from shoal.jit import jit, prange
+
+
+@jit(parallel=True)
+def doubled(x):
+    out = x.copy()
+    for k in prange(x.size):
+        out[k] = 2.0 * x[k]
+    return out
+"""
+
+
+def test_a_parallel_call_loads_the_serial_twin_for_the_thread_tuners_probe_steps(
+    tmp_path, monkeypatch
+):
+    src = tmp_path / "kern_twin.py"
+    src.write_text(_TWIN)
+    x = np.arange(float(jit_config.PARALLEL_MIN))
+    first = _kernel_module(src, "kern_twin_first")
+    assert first.doubled.serial(x)[3] == 6.0  # the serial variant compiled and cached
+    monkeypatch.setattr(jit_config, "_THREADS", 2)
+    monkeypatch.setattr(jit_config, "_AUTO", False)  # a fixed thread count: no probe steps
+    fixed = _kernel_module(src, "kern_twin_fixed")
+    assert fixed.doubled(x)[3] == 6.0 and len(fixed.doubled.parallel.signatures) == 1
+    assert fixed.doubled.serial.signatures == []  # not loaded: never called
+    monkeypatch.setattr(jit_config, "_AUTO", True)
+    tuned = _kernel_module(src, "kern_twin_tuned")
+    assert tuned.doubled(x)[3] == 6.0
+    assert len(tuned.doubled.serial.signatures) == 1  # loaded at the first parallel call
+    assert not tuned.doubled.serial.stats.cache_misses  # from the cache, compiling nothing
+    monkeypatch.setattr(jit_config, "_THREADS", 1)
+    assert tuned.doubled(x)[3] == 6.0 and not tuned.doubled.serial.stats.cache_misses
+
+
 _LOAD_PROBE = """
 import json
 from shoal.onboard.batch import tables

@@ -390,3 +390,39 @@ def test_finite_inputs_give_a_finite_reference_in_reach_and_bad_readings_are_dro
     out2 = ctrl2.step(_odo(own, own_v), p2, [])
     assert out2.dropped == len(broken) == ctrl2.dropped
     assert np.isfinite(out2.desired_position).all()
+
+
+def test_the_boundary_records_built_directly_keep_the_dataclass_signature_and_stay_frozen():
+    import inspect
+    import pickle
+
+    from shoal.boundary import Decision, MessageBatch, direct_init
+    from shoal.sim.metrics.base import StepRecord
+
+    for cls in (Observations, MessageBatch, Inbox, Decision, StepRecord):
+        names = [f.name for f in dataclasses.fields(cls)]
+        assert list(inspect.signature(cls).parameters) == names
+    z, i = np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
+    obs = Observations(1.5, 4, i, i, z, i, i, z, neighbor_signal=i.astype(np.int8))
+    assert (obs.time, obs.n_agents, obs.gnss, obs.neighbor_vel) == (1.5, 4, None, None)
+    assert obs.neighbor_signal.dtype == np.int8 and obs.interferer_rel is z
+    assert dataclasses.replace(obs, time=2.0).time == 2.0
+    assert pickle.loads(pickle.dumps(obs)).n_agents == 4
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        obs.time = 3.0  # type: ignore[misc]
+    with pytest.raises(TypeError, match="missing 1 required positional argument: 'present'"):
+        MessageBatch(i, i, z[:, 0])  # type: ignore[call-arg]
+    with pytest.raises(TypeError, match="unexpected keyword argument 'nope'"):
+        Inbox(i, MessageBatch.empty(), nope=1)  # type: ignore[call-arg]
+
+    @dataclasses.dataclass(frozen=True)
+    class WithFactory:
+        x: list = dataclasses.field(default_factory=list)
+
+    @dataclasses.dataclass(frozen=True, slots=True)
+    class Slotted:
+        x: int
+
+    for bad in (WithFactory, Slotted):
+        with pytest.raises(TypeError, match="is not a plain frozen dataclass"):
+            direct_init(bad)

@@ -807,3 +807,35 @@ def test_a_pickled_sensor_leaves_its_scratch_behind_and_senses_the_same():
         s.result = (k.tobytes(), m.tobytes(), s._start.tobytes(), s._last.tobytes())
     assert sensor.result == copy.result
     assert sensor._start.dtype == sensor._last.dtype == np.int32  # steps: 4 bytes a track
+
+
+def test_headings_follow_the_horizontal_velocity_as_numpy_computes_them_bit_for_bit():
+    """The compiled headings update gives numpy's ``arctan2`` above the heading speed, keeps
+    the last heading below it (and for a NaN velocity), and hands out numpy's ``cos`` and
+    ``sin`` of the headings."""
+    import pickle
+
+    from shoal.world.sensors.uvdar import _Headings
+
+    g = np.random.default_rng(11)
+    h = _Headings(0.3)
+    expected = np.zeros(50)
+    for k in range(12):
+        vel = g.normal(0.0, 0.5, (50, 3)) * g.choice([1e-3, 1.0, 40.0], (50, 1))
+        vel[k] = np.nan
+        moving = np.hypot(vel[:, 0], vel[:, 1]) > 0.3
+        expected[moving] = np.arctan2(vel[moving, 1], vel[moving, 0])
+        got = h.update(vel)
+        assert got is h.value and got.tobytes() == expected.tobytes()
+        cos, sin = h.trig()
+        assert cos.tobytes() == np.cos(expected).tobytes()
+        assert sin.tobytes() == np.sin(expected).tobytes()
+        assert 0 < moving.sum() < 50
+    h.update(vel[:7])  # another number of bodies: headings from 0 again
+    assert len(h.value) == len(h.trig()[0]) == 7
+    old = pickle.loads(pickle.dumps(h))
+    del old._cos, old._sin
+    old.__dict__["_trig"] = None  # as pickled by an older shoal: cosines made on demand
+    restored = pickle.loads(pickle.dumps(old))
+    assert restored.trig()[1].tobytes() == np.sin(h.value).tobytes()
+    assert restored.update(vel[:7]).tobytes() == h.update(vel[:7]).tobytes()
