@@ -831,6 +831,7 @@ def test_headings_follow_the_horizontal_velocity_as_numpy_computes_them_bit_for_
         assert cos.tobytes() == np.cos(expected).tobytes()
         assert sin.tobytes() == np.sin(expected).tobytes()
         assert 0 < moving.sum() < 50
+    assert len(_Headings(0.3).update(np.zeros((0, 3)))) == 0  # no bodies (no interferer)
     h.update(vel[:7])  # another number of bodies: headings from 0 again
     assert len(h.value) == len(h.trig()[0]) == 7
     old = pickle.loads(pickle.dumps(h))

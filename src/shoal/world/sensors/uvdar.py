@@ -466,8 +466,9 @@ class _Headings:
             self.value = np.zeros(n)
         if len(self._cos) != n:
             self._cos, self._sin = np.empty(n), np.empty(n)
-        vel = np.ascontiguousarray(velocities, dtype=np.float64).reshape(n, -1)
-        _headings_into(vel, self.speed, self.value, self._cos, self._sin)
+        if n:
+            vel = np.ascontiguousarray(velocities, dtype=np.float64)
+            _headings_into(vel, self.speed, self.value, self._cos, self._sin)
         return self.value
 
     def trig(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
