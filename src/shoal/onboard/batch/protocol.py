@@ -472,7 +472,39 @@ def protocol_step(
     modes = np.empty(n, dtype=np.int8)
     # older timestamps are dropped (protections); under paper no age limit, as no expiry
     oldest = time - keep if robust else -np.inf
-    for a in prange(n):
+    chunks = (n + _AGENTS - 1) // _AGENTS
+    for c in prange(chunks):  # one call a chunk of agents: see _agents_step
+        a0, a1 = c * _AGENTS, min(n, c * _AGENTS + _AGENTS)
+        _agents_step(
+            a0, a1, time, d_e1, d_e2, heartbeat, expiry, horizon, oldest, most,
+            most_accepted, robust, i_start, irel, in_start, in_origin, in_ts,
+            in_present, active, last_sent, last_alarm, answered, n_present, rejected,
+            evicted, keys, ts, pres, recv, used, live, min_recv, trow, tkeys, tts,
+            tused, tlive, tmin, want_events, out_start, ev_start, oo, ot, op, ek, eo,
+            et, out_count, ev_count, modes,
+        )  # fmt: skip
+    sender, origin, sent_ts, present = _compact(out_start, out_count, oo, ot, op)
+    ev_agent, kind, ev_o, ev_t = _compact(ev_start, ev_count, ek, eo, et)
+    return modes, (sender, origin, sent_ts, present), (ev_agent, kind, ev_o, ev_t)
+
+
+#: Agents per call of :func:`_agents_step` in :func:`protocol_step`.
+_AGENTS = 64
+
+
+@jit()
+def _agents_step(
+    a0, a1, time, d_e1, d_e2, heartbeat, expiry, horizon, oldest, most, most_accepted, robust,
+    i_start, irel, in_start, in_origin, in_ts, in_present, active, last_sent, last_alarm,
+    answered, n_present, rejected, evicted, keys, ts, pres, recv, used, live, min_recv, trow,
+    tkeys, tts, tused, tlive, tmin, want_events, out_start, ev_start, oo, ot, op, ek, eo, et,
+    out_count, ev_count, modes,
+):  # fmt: skip
+    """Agents ``a0`` to ``a1`` (excluded) of :func:`protocol_step`, whose arguments these are
+    (``oldest`` the oldest timestamp believed; ``out_start`` to ``modes`` its outputs, written
+    in place). A function of its own, so that the kernel's parallel loop holds one call and
+    numba compiles this body once for both variants."""
+    for a in range(a0, a1):
         w0 = w = out_start[a]
         e0 = e = ev_start[a]
         budget = most_accepted
@@ -518,9 +550,6 @@ def protocol_step(
         out_count[a] = w - w0
         ev_count[a] = e - e0
         modes[a] = _mode(a, active, n_present)
-    sender, origin, sent_ts, present = _compact(out_start, out_count, oo, ot, op)
-    ev_agent, kind, ev_o, ev_t = _compact(ev_start, ev_count, ek, eo, et)
-    return modes, (sender, origin, sent_ts, present), (ev_agent, kind, ev_o, ev_t)
 
 
 _protocol_serial, _protocol_parallel = protocol_step.serial, protocol_step.parallel

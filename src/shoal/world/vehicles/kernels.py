@@ -307,120 +307,136 @@ def tracker_steps(
         elapsed += dt
     # blocks of agents: the steps of one agent form a long dependency chain, so a block's
     # agents are interleaved (and vectorized) to keep the core busy; blocks go to the cores
-    for blk in prange((n + _BLOCK - 1) // _BLOCK):
-        i0 = blk * _BLOCK
-        m = min(n, i0 + _BLOCK) - i0
-        s = np.empty((_ROWS, _BLOCK))
-        for j in range(m):
-            r = i0 + j
-            s[_P, j], s[_P + 1, j], s[_P + 2, j] = p[r, 0], p[r, 1], p[r, 2]
-            s[_V, j], s[_V + 1, j], s[_V + 2, j] = v[r, 0], v[r, 1], v[r, 2]
-            s[_A, j], s[_A + 1, j], s[_A + 2, j] = a[r, 0], a[r, 1], a[r, 2]
-            s[_P0, j], s[_P0 + 1, j], s[_P0 + 2, j] = p0[r, 0], p0[r, 1], p0[r, 2]
-            s[_V0, j], s[_V0 + 1, j], s[_V0 + 2, j] = v0[r, 0], v0[r, 1], v0[r, 2]
-            s[_AK, j], s[_AK + 1, j], s[_AK + 2, j] = ak[r, 0], ak[r, 1], ak[r, 2]
-            s[_ALT, j] = altitude[r] if planar else 0.0
-        for c in range(_D):  # the last block's padding: zeros, harmless in every formula
-            for j in range(m, _BLOCK):
-                s[c, j] = 0.0
-        for c in range(3):
-            for j in range(_BLOCK):
-                s[_HAK + c, j] = 0.5 * s[_AK + c, j]
-        for k in range(steps):
-            tau, tau2 = taus[k], tau2s[k]
-            arc_moving = has_ref and movings[k]
-            out = 0  # agents of the block outside the inner ball of the next limit
-            for j in range(_BLOCK):
-                x0 = _law_axis(
-                    s[_P0, j], s[_V0, j], s[_AK, j], s[_HAK, j], s[_P, j], s[_V, j], tau, tau2,
-                    has_ref, arc_moving, kp, kv,
-                )  # fmt: skip
-                x1 = _law_axis(
-                    s[_P0 + 1, j], s[_V0 + 1, j], s[_AK + 1, j], s[_HAK + 1, j], s[_P + 1, j],
-                    s[_V + 1, j], tau, tau2, has_ref, arc_moving, kp, kv,
-                )  # fmt: skip
-                x2 = _law_axis(
-                    s[_P0 + 2, j], s[_V0 + 2, j], s[_AK + 2, j], s[_HAK + 2, j], s[_P + 2, j],
-                    s[_V + 2, j], tau, tau2, has_ref, arc_moving, kp, kv,
-                )  # fmt: skip
-                s[_D, j], s[_D + 1, j], s[_D + 2, j] = x0, x1, x2
-                out += _outside(x0, x1, x2, ain)
-            # a_des on the acceleration ball, jerk in its per-axis box: a + da
-            full, out = out > 0, 0
-            for j in range(_BLOCK if full else 0):
-                a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
-                x0, x1, x2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
-                c0, c1, c2 = _jerk(a0, a1, a2, x0, x1, x2, amax, ain, ka, jmax, dt, True)
-                s[_D, j], s[_D + 1, j], s[_D + 2, j] = c0, c1, c2
-                out += _outside(c0, c1, c2, ain)
-            for j in range(0 if full else _BLOCK):
-                a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
-                x0, x1, x2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
-                c0, c1, c2 = _jerk(a0, a1, a2, x0, x1, x2, amax, ain, ka, jmax, dt, False)
-                s[_D, j], s[_D + 1, j], s[_D + 2, j] = c0, c1, c2
-                out += _outside(c0, c1, c2, ain)
-            # keep |a1| <= amax with the jerk still in its box: slide along the ball
-            # (projection), re-clip the change per axis, shorten it if that left the ball
-            full, out = out > 0, 0
-            for j in range(_BLOCK if full else 0):
-                a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
-                c0, c1, c2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
-                d0, d1, d2 = _slide(a0, a1, a2, c0, c1, c2, amax, ain, lo, hi, True)
-                s[_D, j], s[_D + 1, j], s[_D + 2, j] = d0, d1, d2
-                keep, _ = _keep(a0, a1, a2, d0, d1, d2, r2, tol, rin)
-                out += 0 if keep | (not dot3(d0, d1, d2, d0, d1, d2) > 0.0) else 1
-            for j in range(0 if full else _BLOCK):
-                a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
-                c0, c1, c2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
-                d0, d1, d2 = _slide(a0, a1, a2, c0, c1, c2, amax, ain, lo, hi, False)
-                s[_D, j], s[_D + 1, j], s[_D + 2, j] = d0, d1, d2
-                keep, _ = _keep(a0, a1, a2, d0, d1, d2, r2, tol, rin)
-                out += 0 if keep | (not dot3(d0, d1, d2, d0, d1, d2) > 0.0) else 1
-            for j in range(_BLOCK if out > 0 else 0):
-                a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
-                d0, d1, d2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
-                f = _shorten(a0, a1, a2, d0, d1, d2, r2, tol, rin)
-                s[_D, j], s[_D + 1, j], s[_D + 2, j] = d0 * f, d1 * f, d2 * f
-            # constant-jerk integration (jerk da / dt); past the speed ball, the
-            # straight-line velocity
-            out = 0
-            for j in range(_BLOCK):
-                vf0 = s[_V, j] + s[_A, j] * dt + s[_D, j] * hdt
-                vf1 = s[_V + 1, j] + s[_A + 1, j] * dt + s[_D + 1, j] * hdt
-                vf2 = s[_V + 2, j] + s[_A + 2, j] * dt + s[_D + 2, j] * hdt
-                s[_VF, j], s[_VF + 1, j], s[_VF + 2, j] = vf0, vf1, vf2
-                out += _outside(vf0, vf1, vf2, vin)
-            full = out > 0
-            for j in range(_BLOCK):
-                pa0, pa1, pa2 = s[_P, j], s[_P + 1, j], s[_P + 2, j]
-                va0, va1, va2 = s[_V, j], s[_V + 1, j], s[_V + 2, j]
-                a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
-                d0, d1, d2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
-                vf0, vf1, vf2 = s[_VF, j], s[_VF + 1, j], s[_VF + 2, j]
-                if full:
-                    w0, w1, w2, longer = _speed(vf0, vf1, vf2, vmax, vin, True)
-                else:
-                    w0, w1, w2, longer = _speed(vf0, vf1, vf2, vmax, vin, False)
-                if longer:
-                    q0 = pa0 + 0.5 * (va0 + w0) * dt
-                    q1 = pa1 + 0.5 * (va1 + w1) * dt
-                    q2 = pa2 + 0.5 * (va2 + w2) * dt
-                else:
-                    q0 = pa0 + va0 * dt + a0 * hdt2 + d0 * dt2_6
-                    q1 = pa1 + va1 * dt + a1 * hdt2 + d1 * dt2_6
-                    q2 = pa2 + va2 * dt + a2 * hdt2 + d2 * dt2_6
-                s[_P, j], s[_P + 1, j] = q0, q1
-                s[_V, j], s[_V + 1, j] = w0, w1
-                s[_A, j], s[_A + 1, j] = a0 + d0, a1 + d1
-                s[_P + 2, j] = s[_ALT, j] if planar else q2
-                s[_V + 2, j] = 0.0 if planar else w2
-                s[_A + 2, j] = 0.0 if planar else a2 + d2
-        for j in range(m):
-            r = i0 + j
-            p[r, 0], p[r, 1], p[r, 2] = s[_P, j], s[_P + 1, j], s[_P + 2, j]
-            v[r, 0], v[r, 1], v[r, 2] = s[_V, j], s[_V + 1, j], s[_V + 2, j]
-            a[r, 0], a[r, 1], a[r, 2] = s[_A, j], s[_A + 1, j], s[_A + 2, j]
+    for blk in prange((n + _BLOCK - 1) // _BLOCK):  # one call a block: see _tracker_block
+        _tracker_block(
+            blk, n, p, v, a, p0, v0, ak, has_ref, steps, taus, tau2s, movings, dt, kp,
+            kv, ka, amax, jmax, vmax, planar, altitude, r2, tol, hdt, hdt2, dt2_6, lo,
+            hi, ain, vin, rin,
+        )  # fmt: skip
     return elapsed
+
+
+@jit()
+def _tracker_block(
+    blk, n, p, v, a, p0, v0, ak, has_ref, steps, taus, tau2s, movings, dt, kp, kv, ka, amax,
+    jmax, vmax, planar, altitude, r2, tol, hdt, hdt2, dt2_6, lo, hi, ain, vin, rin,
+):  # fmt: skip
+    """Block ``blk`` of :func:`tracker_steps`: its agents' ``steps`` physics steps, ``p``,
+    ``v``, ``a`` updated in place (the other arguments are the kernel's, and the constants
+    it derives from them). A function of its own, so that the kernel's parallel loop holds
+    one call and numba compiles this body once for both variants."""
+    i0 = blk * _BLOCK
+    m = min(n, i0 + _BLOCK) - i0
+    s = np.empty((_ROWS, _BLOCK))
+    for j in range(m):
+        r = i0 + j
+        s[_P, j], s[_P + 1, j], s[_P + 2, j] = p[r, 0], p[r, 1], p[r, 2]
+        s[_V, j], s[_V + 1, j], s[_V + 2, j] = v[r, 0], v[r, 1], v[r, 2]
+        s[_A, j], s[_A + 1, j], s[_A + 2, j] = a[r, 0], a[r, 1], a[r, 2]
+        s[_P0, j], s[_P0 + 1, j], s[_P0 + 2, j] = p0[r, 0], p0[r, 1], p0[r, 2]
+        s[_V0, j], s[_V0 + 1, j], s[_V0 + 2, j] = v0[r, 0], v0[r, 1], v0[r, 2]
+        s[_AK, j], s[_AK + 1, j], s[_AK + 2, j] = ak[r, 0], ak[r, 1], ak[r, 2]
+        s[_ALT, j] = altitude[r] if planar else 0.0
+    for c in range(_D):  # the last block's padding: zeros, harmless in every formula
+        for j in range(m, _BLOCK):
+            s[c, j] = 0.0
+    for c in range(3):
+        for j in range(_BLOCK):
+            s[_HAK + c, j] = 0.5 * s[_AK + c, j]
+    for k in range(steps):
+        tau, tau2 = taus[k], tau2s[k]
+        arc_moving = has_ref and movings[k]
+        out = 0  # agents of the block outside the inner ball of the next limit
+        for j in range(_BLOCK):
+            x0 = _law_axis(
+                s[_P0, j], s[_V0, j], s[_AK, j], s[_HAK, j], s[_P, j], s[_V, j], tau, tau2,
+                has_ref, arc_moving, kp, kv,
+            )  # fmt: skip
+            x1 = _law_axis(
+                s[_P0 + 1, j], s[_V0 + 1, j], s[_AK + 1, j], s[_HAK + 1, j], s[_P + 1, j],
+                s[_V + 1, j], tau, tau2, has_ref, arc_moving, kp, kv,
+            )  # fmt: skip
+            x2 = _law_axis(
+                s[_P0 + 2, j], s[_V0 + 2, j], s[_AK + 2, j], s[_HAK + 2, j], s[_P + 2, j],
+                s[_V + 2, j], tau, tau2, has_ref, arc_moving, kp, kv,
+            )  # fmt: skip
+            s[_D, j], s[_D + 1, j], s[_D + 2, j] = x0, x1, x2
+            out += _outside(x0, x1, x2, ain)
+        # a_des on the acceleration ball, jerk in its per-axis box: a + da
+        full, out = out > 0, 0
+        for j in range(_BLOCK if full else 0):
+            a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
+            x0, x1, x2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
+            c0, c1, c2 = _jerk(a0, a1, a2, x0, x1, x2, amax, ain, ka, jmax, dt, True)
+            s[_D, j], s[_D + 1, j], s[_D + 2, j] = c0, c1, c2
+            out += _outside(c0, c1, c2, ain)
+        for j in range(0 if full else _BLOCK):
+            a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
+            x0, x1, x2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
+            c0, c1, c2 = _jerk(a0, a1, a2, x0, x1, x2, amax, ain, ka, jmax, dt, False)
+            s[_D, j], s[_D + 1, j], s[_D + 2, j] = c0, c1, c2
+            out += _outside(c0, c1, c2, ain)
+        # keep |a1| <= amax with the jerk still in its box: slide along the ball
+        # (projection), re-clip the change per axis, shorten it if that left the ball
+        full, out = out > 0, 0
+        for j in range(_BLOCK if full else 0):
+            a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
+            c0, c1, c2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
+            d0, d1, d2 = _slide(a0, a1, a2, c0, c1, c2, amax, ain, lo, hi, True)
+            s[_D, j], s[_D + 1, j], s[_D + 2, j] = d0, d1, d2
+            keep, _ = _keep(a0, a1, a2, d0, d1, d2, r2, tol, rin)
+            out += 0 if keep | (not dot3(d0, d1, d2, d0, d1, d2) > 0.0) else 1
+        for j in range(0 if full else _BLOCK):
+            a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
+            c0, c1, c2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
+            d0, d1, d2 = _slide(a0, a1, a2, c0, c1, c2, amax, ain, lo, hi, False)
+            s[_D, j], s[_D + 1, j], s[_D + 2, j] = d0, d1, d2
+            keep, _ = _keep(a0, a1, a2, d0, d1, d2, r2, tol, rin)
+            out += 0 if keep | (not dot3(d0, d1, d2, d0, d1, d2) > 0.0) else 1
+        for j in range(_BLOCK if out > 0 else 0):
+            a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
+            d0, d1, d2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
+            f = _shorten(a0, a1, a2, d0, d1, d2, r2, tol, rin)
+            s[_D, j], s[_D + 1, j], s[_D + 2, j] = d0 * f, d1 * f, d2 * f
+        # constant-jerk integration (jerk da / dt); past the speed ball, the
+        # straight-line velocity
+        out = 0
+        for j in range(_BLOCK):
+            vf0 = s[_V, j] + s[_A, j] * dt + s[_D, j] * hdt
+            vf1 = s[_V + 1, j] + s[_A + 1, j] * dt + s[_D + 1, j] * hdt
+            vf2 = s[_V + 2, j] + s[_A + 2, j] * dt + s[_D + 2, j] * hdt
+            s[_VF, j], s[_VF + 1, j], s[_VF + 2, j] = vf0, vf1, vf2
+            out += _outside(vf0, vf1, vf2, vin)
+        full = out > 0
+        for j in range(_BLOCK):
+            pa0, pa1, pa2 = s[_P, j], s[_P + 1, j], s[_P + 2, j]
+            va0, va1, va2 = s[_V, j], s[_V + 1, j], s[_V + 2, j]
+            a0, a1, a2 = s[_A, j], s[_A + 1, j], s[_A + 2, j]
+            d0, d1, d2 = s[_D, j], s[_D + 1, j], s[_D + 2, j]
+            vf0, vf1, vf2 = s[_VF, j], s[_VF + 1, j], s[_VF + 2, j]
+            if full:
+                w0, w1, w2, longer = _speed(vf0, vf1, vf2, vmax, vin, True)
+            else:
+                w0, w1, w2, longer = _speed(vf0, vf1, vf2, vmax, vin, False)
+            if longer:
+                q0 = pa0 + 0.5 * (va0 + w0) * dt
+                q1 = pa1 + 0.5 * (va1 + w1) * dt
+                q2 = pa2 + 0.5 * (va2 + w2) * dt
+            else:
+                q0 = pa0 + va0 * dt + a0 * hdt2 + d0 * dt2_6
+                q1 = pa1 + va1 * dt + a1 * hdt2 + d1 * dt2_6
+                q2 = pa2 + va2 * dt + a2 * hdt2 + d2 * dt2_6
+            s[_P, j], s[_P + 1, j] = q0, q1
+            s[_V, j], s[_V + 1, j] = w0, w1
+            s[_A, j], s[_A + 1, j] = a0 + d0, a1 + d1
+            s[_P + 2, j] = s[_ALT, j] if planar else q2
+            s[_V + 2, j] = 0.0 if planar else w2
+            s[_A + 2, j] = 0.0 if planar else a2 + d2
+    for j in range(m):
+        r = i0 + j
+        p[r, 0], p[r, 1], p[r, 2] = s[_P, j], s[_P + 1, j], s[_P + 2, j]
+        v[r, 0], v[r, 1], v[r, 2] = s[_V, j], s[_V + 1, j], s[_V + 2, j]
+        a[r, 0], a[r, 1], a[r, 2] = s[_A, j], s[_A + 1, j], s[_A + 2, j]
 
 
 @jit
