@@ -142,6 +142,67 @@ def test_vector_env_steps_any_scenario_as_replicas(engine):
     assert ipos.shape == (3, 2, 3) and np.array_equal(ipos, loop._episodes.rep.interferer_positions)
 
 
+@pytest.mark.parametrize(
+    ("action", "match"),
+    [
+        (np.array([np.nan, 0.0], np.float32), r"action: \[nan, 0\.0\] is not finite"),
+        (np.array([np.inf, 0.0]), "is not finite"),
+        (np.zeros(3, np.float32), r"action: shape \(3,\), not \(2,\)"),
+        ("ab", "action: str, not an array of numbers"),
+    ],
+)
+def test_interferer_env_refuses_a_bad_action_and_its_episode_goes_on(action, match):
+    env = InterfererEnv("evasion", SHORT)
+    env.reset(seed=5)
+    good = np.array([1.0, 0.0], np.float32)
+    env.step(good)
+    with pytest.raises(ValueError, match=match):
+        env.step(action)
+    # nothing moved: the next good step is the one an undisturbed episode takes
+    obs, reward, *_, info = env.step(good)
+    ref = InterfererEnv("evasion", SHORT)
+    ref.reset(seed=5)
+    ref.step(good)
+    obs2, reward2, *_, info2 = ref.step(good)
+    assert np.isfinite(obs).all() and np.array_equal(obs, obs2) and reward == reward2
+    assert info == info2
+
+
+def test_vector_env_refuses_a_bad_action_of_any_replica():
+    env = InterfererVectorEnv(2, "evasion", SHORT, backend="loop")
+    env.reset(seed=1)
+    acts = np.zeros((2, 2), np.float32)
+    acts[1, 0] = np.nan
+    with pytest.raises(ValueError, match="is not finite"):
+        env.step(acts)
+    with pytest.raises(ValueError, match=r"action: shape \(2,\), not \(2, 2\)"):
+        env.step(np.zeros(2, np.float32))
+    obs, reward, *_ = env.step(np.zeros((2, 2), np.float32))
+    assert np.isfinite(obs).all() and np.isfinite(reward).all()
+
+
+@pytest.mark.parametrize(
+    ("actions", "match"),
+    [
+        ({"uav_0": np.array([np.nan, 0.0])}, r"actions\['uav_0'\]: \[nan, 0\.0\] is not finite"),
+        ({"uav_0": np.array([0.5])}, r"actions\['uav_0'\]: shape \(1,\), not \(2,\)"),
+        ({"uav_1": np.zeros(3)}, r"actions\['uav_1'\]: shape \(3,\), not \(2,\)"),
+        ({"uav_7": np.zeros(2)}, "actions: 'uav_7' is not one of the agents"),
+        ([np.zeros(2)], "actions: a list, not a dict"),
+    ],
+)
+def test_swarm_env_refuses_a_bad_action_naming_the_agent(actions, match):
+    env = SwarmParallelEnv("evasion", SHORT)
+    env.reset(seed=2)
+    t0 = env.sim.time
+    with pytest.raises(ValueError, match=match):
+        env.step(actions)
+    assert env.sim.time == t0  # refused before the step: the episode is where it was
+    obs, rewards, *_ = env.step({a: np.zeros(2) for a in env.agents})
+    assert set(rewards) == {"uav_0", "uav_1", "uav_2"}
+    assert all(np.isfinite(o["odometry"]).all() for o in obs.values())
+
+
 def test_interferer_env_needs_an_interferer():
     with pytest.raises(ParamsError, match="interferer"):
         InterfererEnv("evasion", [*SHORT, "interferers=[]"])

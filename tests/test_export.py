@@ -157,6 +157,31 @@ def test_a_run_without_event_log_exports_no_events(tmp_path):
     assert info.messages["/events"] == 0 and info.messages["/swarm"] == 30
 
 
+def _stopped_before_its_first_part(folder):
+    """A run folder as a run killed before it wrote its first part leaves it: the tables'
+    folders empty, no progress file."""
+    run(load_scenario("evasion", ["duration=1"]), folder)
+    for name in ("agents", "interferers", "events", "timeseries"):
+        for part in (folder / f"{name}.parquet").iterdir():
+            part.unlink()
+    (folder / "progress.json").unlink()
+    assert read_table(folder, "agents").num_rows == 0
+    return folder
+
+
+@pytest.mark.parametrize("fmt", ["mcap", "rosbag1", "rosbag2"])
+def test_a_run_that_recorded_no_step_is_refused_in_one_line(tmp_path, fmt):
+    if fmt != "mcap":
+        pytest.importorskip("rosbags")
+    folder = _stopped_before_its_first_part(tmp_path / "early")
+    res = runner.invoke(app, ["export", str(folder), "--to", fmt])
+    assert res.exit_code == 2, res.output
+    assert res.output.strip().splitlines() == [
+        f"error: {folder}: agents.parquet holds no recorded step (nothing to export)"
+    ]
+    assert not [p for p in folder.iterdir() if p.name.startswith(("run.", "run_", ".run"))]
+
+
 # -- every topic, the world's obstacles (issue 26) -------------------------------------------
 
 

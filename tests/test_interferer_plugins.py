@@ -279,3 +279,23 @@ def test_the_template_is_not_registered_but_flies_when_passed():
     np.testing.assert_array_equal(it.state.position[0], [0.0, 0.0, 2.0])  # held
     fly(it, 1.0, 4.0, np.zeros((2, 3)))
     np.testing.assert_allclose(it.state.velocity[0], [1.0, 0.5, 0.0], atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "steer",
+    [
+        VelocityCommand(np.array([np.nan, 0.0, 0.0])),
+        VelocityCommand(np.array([1.0, 0.0])),
+        GoalCommand(np.array([0.0, np.inf, 0.0])),
+        GoalCommand(np.array(["a", "b", "c"])),
+    ],
+)
+def test_a_command_that_is_not_three_finite_numbers_is_reported(steer):
+    class Broken(Above):
+        def command(self, time, own_state, swarm_view):
+            return steer
+
+    it = Interferers([ABOVE], SWARM_VMAX, SWARM_AMAX, np.zeros(3), strategies=(Broken,))
+    with pytest.raises(ValueError, match=r"Broken\.command returned .*must be 3 finite numbers"):
+        it.command(0.0, np.zeros((1, 3)))
+    assert np.isfinite(it.state.position).all()

@@ -120,6 +120,52 @@ def test_clouds_cross_the_wire_bit_for_bit_and_bad_ones_are_refused():
     assert st.ns == 5 and st.value == (2, {"dropped": 4}, events)
 
 
+def _fake_ros():
+    """Just enough of rospy's message classes for wire.cloud_msg and wire.odometry_msg,
+    where ROS is absent."""
+    from types import SimpleNamespace as NS
+
+    def odometry():
+        def vec():
+            return NS(x=0.0, y=0.0, z=0.0)
+
+        return NS(header=NS(), pose=NS(pose=NS(position=vec(), orientation=NS(w=0.0))),
+                  twist=NS(twist=NS(linear=vec())))  # fmt: skip
+
+    return NS(
+        PointCloud2=lambda: NS(header=NS()),
+        PointField=lambda name, offset, datatype, count: NS(
+            name=name, offset=offset, datatype=datatype, count=count
+        ),
+        Odometry=odometry,
+        rospy=NS(Time=lambda secs, nsecs: NS(secs=secs, nsecs=nsecs)),
+    )
+
+
+@pytest.mark.parametrize("signal", [257.0, -255.0, 1.7, 1e12])
+def test_a_node_drops_a_neighbour_whose_signal_is_no_signal_and_never_wraps_it(signal):
+    from shoal.boundary import Mode
+    from shoal.ros.node import NodeConfig, OnboardNode
+
+    config = NodeConfig.model_validate({"n_agents": 3, "controller": {"channel": "implicit"}})
+    fake = _fake_ros()
+
+    def node_seeing(sig):
+        node = OnboardNode(0, config, fake)
+        node.on_odometry(wire.odometry_msg(fake, 0, "world", "uav0", [0, 0, 3], [0, 0, 0]))
+        cols = {"x": [3.0, -3.0], "y": [0.0, 0.0], "z": [0.0, 0.0], "id": [1.0, 2.0],
+                "signal": [sig, 0.0]}  # fmt: skip
+        node.on_neighbors(wire.cloud_msg(fake, 0, "uav0", cols))
+        return node, node.step(0, 0.0)
+
+    node, out = node_seeing(1.0)  # neighbour 1 signals an alarm: the agent is Passive
+    assert out.mode == Mode.PASSIVE and out.dropped == 0
+    node, out = node_seeing(signal)  # 257 would wrap onto 1, 1.7 truncate to it
+    assert out.mode == Mode.NORMAL and out.dropped == 1 == node.controller.dropped
+    assert node.counters["dropped"] == 0  # the cloud itself was good: its row is dropped
+    assert np.isfinite(out.desired_position).all()
+
+
 # -- a node fed malformed and out-of-range messages -------------------------------------------
 
 

@@ -233,7 +233,7 @@ class OnboardNode:
             velocities = np.stack([nbv["vx"], nbv["vy"], nbv["vz"]], axis=1)
         signals = None
         if nbv and "signal" in nbv:
-            signals = nbv["signal"].astype(np.int8)
+            signals = _signals(nbv["signal"])
         perception = Perception(
             time=time,
             neighbor_ids=nbv["id"].astype(np.int64) if nbv else np.zeros(0, np.int64),
@@ -274,6 +274,15 @@ class OnboardNode:
         p.x, p.y, p.z = (float(c) for c in out.desired_position)
         ref.pose.orientation.w = 1.0
         pubs["reference"].publish(ref)
+
+
+def _signals(column: np.ndarray) -> np.ndarray:
+    """The ``signal`` field of a neighbour cloud as integers: a value that is not an integer
+    (``1.7``) or lies outside the int8 range of a :class:`~shoal.boundary.Signal` (``257``,
+    which a cast would wrap onto 1) becomes -1, which is no signal, so the controller's input
+    contract drops that row and counts it (``readings_dropped``)."""
+    ok = (column == np.round(column)) & (np.abs(column) <= 127)
+    return np.where(ok, column, -1.0).astype(np.int64)
 
 
 def _sleep_until(rospy, ns: int) -> None:

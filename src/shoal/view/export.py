@@ -237,7 +237,7 @@ def export_mcap(
         raise ValueError(f"--out {path}: the file must end in .mcap")
     say = log or (lambda _s: None)
     name, body_radius, _ = scenario_facts(run_dir)
-    agents = read_table(run_dir, "agents")
+    agents = _recorded_agents(run_dir)
     inter = read_table(run_dir, "interferers")
     series = read_table(run_dir, "timeseries")
     has_events = (run_dir / "events.parquet").exists()
@@ -437,6 +437,17 @@ _ROS_LEVELS = {
 }
 
 
+def _recorded_agents(run_dir: Path):
+    """The agents table of ``run_dir``; a ``ValueError`` when it holds no recorded step (a run
+    stopped before its first part was written): there is nothing to export."""
+    from shoal.sim.recording import read_table
+
+    agents = read_table(run_dir, "agents")
+    if agents.num_rows == 0:
+        raise ValueError(f"{run_dir}: agents.parquet holds no recorded step (nothing to export)")
+    return agents
+
+
 def _columns(table, names: Sequence[str]) -> dict[str, np.ndarray]:
     return {c: table.column(c).to_numpy(zero_copy_only=False) for c in names}
 
@@ -475,7 +486,7 @@ def export_rosbag(
     say = log or (lambda _s: None)
     store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     T = store.types
-    agents = read_table(run_dir, "agents")
+    agents = _recorded_agents(run_dir)
     inter = read_table(run_dir, "interferers")
     ev = read_table(run_dir, "events") if (run_dir / "events.parquet").exists() else None
     a = _columns(agents, ("time", "step", "agent", "x", "y", "z", "vx", "vy", "vz", "mode"))

@@ -294,8 +294,17 @@ class _Episodes:
         return np.einsum("rpk,rpk->rp", d, d).min(axis=1) < self.contact**2
 
     def velocities(self, actions: Any) -> Array:
-        act = np.clip(np.asarray(actions, dtype=float).reshape(self.rep.replicas, self.dims),
-                      -1.0, 1.0)  # fmt: skip
+        r, d = self.rep.replicas, self.dims
+        try:
+            act = np.asarray(actions, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"action: {type(actions).__name__}, not an array of numbers") from None
+        if act.size != r * d:
+            want = (d,) if r == 1 else (r, d)
+            raise ValueError(f"action: shape {act.shape}, not {want}")
+        if not np.isfinite(act).all():
+            raise ValueError(f"action: {act.tolist()} is not finite")
+        act = np.clip(act.reshape(r, d), -1.0, 1.0)
         v = np.zeros((self.rep.replicas, 3))
         v[:, : self.dims] = act * self.rep.max_speed[:, None]
         speed = np.linalg.norm(v, axis=1)

@@ -212,6 +212,28 @@ class SwarmParallelEnv(ParallelEnv):
         obs = self._begin()
         return obs, {a: {"seed": run_seed} for a in self.agents}
 
+    def _actions(self, actions: dict[str, Any]) -> dict[str, NDArray[np.float64]]:
+        """``actions`` as (D,) float arrays; a ``ValueError`` naming the agent for a key that
+        is no live agent, or an action that is not D finite numbers."""
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions: a {type(actions).__name__}, not a dict of agent: action")
+        out = {}
+        for a, value in actions.items():
+            if a not in self.agents:
+                raise ValueError(f"actions: {a!r} is not one of the agents ({self.agents[0]}, ...)")
+            try:
+                act = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"actions[{a!r}]: {type(value).__name__}, not an array of numbers"
+                ) from None
+            if act.size != self.dims:
+                raise ValueError(f"actions[{a!r}]: shape {act.shape}, not ({self.dims},)")
+            if not np.isfinite(act).all():
+                raise ValueError(f"actions[{a!r}]: {act.tolist()} is not finite")
+            out[a] = act.reshape(self.dims)
+        return out
+
     def _begin(self) -> dict[str, dict[str, NDArray[Any]]]:
         sim = self.sim
         self._pending = sim.begin_step()
@@ -228,12 +250,11 @@ class SwarmParallelEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("SwarmParallelEnv.step: the episode has ended; call reset()")
         sim = self.sim
+        acts = self._actions(actions)  # every action checked before any is applied
         for j, a in enumerate(self.possible_agents):
             c = np.zeros(3)
-            if a in actions:
-                act = np.clip(np.asarray(actions[a], dtype=float).reshape(-1), -self.limit,
-                              self.limit)  # fmt: skip
-                c[: self.dims] = act[: self.dims]
+            if a in acts:
+                c[: self.dims] = np.clip(acts[a], -self.limit, self.limit)
             sim.onboard.controllers[j].correction = c
         sim.finish_step(*self._pending)
         pos = sim.state.position

@@ -671,17 +671,24 @@ class Interferers:
             self.avoid()
 
     def _steer(self, i: int, steer: Steering) -> None:
-        if isinstance(steer, GoalCommand):
-            self._use_goal[i] = True
-            self._goal[i] = steer.goal
-        elif isinstance(steer, VelocityCommand):
-            self._use_goal[i] = False
-            self._v_cmd[i] = steer.velocity
-        else:
+        if not isinstance(steer, GoalCommand | VelocityCommand):
             raise TypeError(
                 f"{type(self.strategies[i]).__name__}.command returned {steer!r}: it must "
                 "return a VelocityCommand or a GoalCommand"
             )
+        value = np.asarray(steer[0])
+        if value.shape != (3,) or value.dtype.kind not in "fiu" or not np.isfinite(value).all():
+            # a NaN command would make the interferer's state NaN, silently
+            raise ValueError(
+                f"{type(self.strategies[i]).__name__}.command returned {steer!r}: its "
+                f"{type(steer)._fields[0]} must be 3 finite numbers (m/s or m)"
+            )
+        if isinstance(steer, GoalCommand):
+            self._use_goal[i] = True
+            self._goal[i] = steer.goal
+        else:
+            self._use_goal[i] = False
+            self._v_cmd[i] = steer.velocity
 
     @classmethod
     def pooled(cls, containers: Sequence[Interferers], obstacles: Any = None) -> Interferers:
