@@ -203,6 +203,47 @@ def test_swarm_env_refuses_a_bad_action_naming_the_agent(actions, match):
     assert all(np.isfinite(o["odometry"]).all() for o in obs.values())
 
 
+@pytest.mark.parametrize(
+    ("seed", "match"),
+    [
+        (-5, r"scenario_seed'\] = -5: a scenario seed is in \[0, 2\*\*63 - 1\]"),
+        (2**70, "a scenario seed is in"),
+        (1.5, r"scenario_seed'\] = 1\.5: not an integer seed"),
+        (True, "not an integer seed"),
+        ("abc", "not an integer seed"),
+    ],
+)
+def test_a_replayed_episode_needs_a_scenario_seed(seed, match):
+    env = InterfererEnv("evasion", SHORT)
+    with pytest.raises(ParamsError, match=match):
+        env.reset(options={"scenario_seed": seed})
+    _, info = env.reset(options={"scenario_seed": np.int64(7)})
+    assert info["seed"] == 7
+
+
+@pytest.mark.parametrize("mask", [[True], [True, False, True], [1, 0], "ab"])
+def test_vector_env_reset_mask_is_one_boolean_per_replica(mask):
+    env = InterfererVectorEnv(2, "evasion", SHORT, backend="loop")
+    env.reset(seed=0)
+    with pytest.raises(ParamsError, match=r"reset_mask'\]: .* not \(2,\) booleans"):
+        env.reset(options={"reset_mask": mask})
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"limit": float("inf")}, "limit = inf: must be a finite number > 0 m"),
+        ({"limit": float("nan")}, "limit = nan: must be a finite number > 0 m"),
+        ({"inbox_size": 0}, "inbox_size = 0: must be an integer from 1 to 65,536"),
+        ({"inbox_size": 1.5}, "inbox_size = 1.5: must be an integer"),
+        ({"inbox_size": 10**9}, "inbox_size = 1000000000: must be an integer"),
+    ],
+)
+def test_swarm_env_arguments_are_checked_with_one_clear_error(kwargs, match):
+    with pytest.raises(ParamsError, match=match):
+        SwarmParallelEnv("evasion", SHORT, **kwargs)
+
+
 def test_interferer_env_needs_an_interferer():
     with pytest.raises(ParamsError, match="interferer"):
         InterfererEnv("evasion", [*SHORT, "interferers=[]"])

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from numbers import Integral
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -55,6 +56,21 @@ __all__ = [
 Array = NDArray[np.float64]
 #: Episode seeds are drawn from [0, EPISODE_SEEDS).
 EPISODE_SEEDS = 2**31 - 1
+#: The largest scenario seed (``Scenario.seed``).
+MAX_SCENARIO_SEED = 2**63 - 1
+
+
+def scenario_seed(value: Any) -> int:
+    """``options["scenario_seed"]`` of a reset as the scenario seed it names; a
+    ``ParamsError`` unless it is an integer in ``[0, MAX_SCENARIO_SEED]`` (a scenario's
+    seeds: ``1.5`` or ``True`` is no seed)."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, Integral):
+        raise ParamsError(f"options['scenario_seed'] = {value!r}: not an integer seed")
+    if not 0 <= value <= MAX_SCENARIO_SEED:
+        raise ParamsError(
+            f"options['scenario_seed'] = {value}: a scenario seed is in [0, 2**63 - 1]"
+        )
+    return int(value)
 
 
 class Commanded(Strategy):
@@ -368,7 +384,7 @@ class InterfererEnv(gym.Env):
         super().reset(seed=seed)
         run_seed = int(self.np_random.integers(0, EPISODE_SEEDS))
         if options and options.get("scenario_seed") is not None:  # replay a given episode
-            run_seed = int(options["scenario_seed"])
+            run_seed = scenario_seed(options["scenario_seed"])
         self._episodes.rep.reset([run_seed])
         self._episodes.start()
         self._done = False
@@ -426,8 +442,8 @@ class InterfererVectorEnv(VectorEnv):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
             self._np_random, self._np_random_seed = gym.utils.seeding.np_random(seed)
-        mask = None if not options or "reset_mask" not in options else np.asarray(
-            options["reset_mask"], dtype=bool)  # fmt: skip
+        mask = None if not options or "reset_mask" not in options else self._mask(
+            options["reset_mask"])  # fmt: skip
         seeds = self.np_random.integers(0, EPISODE_SEEDS, self.num_envs)
         ep = self._episodes
         if mask is None:
@@ -442,6 +458,16 @@ class InterfererVectorEnv(VectorEnv):
             ep.start_closest = np.where(mask, ep.start_closest, old_start)
             self._ended &= ~mask
         return ep.observe(), {"seed": seeds, "closest": ep.best.copy()}
+
+    def _mask(self, value: Any) -> NDArray[np.bool_]:
+        """``options["reset_mask"]``: (num_envs,) booleans, else a ``ParamsError``."""
+        mask = np.asarray(value)
+        if mask.dtype != bool or mask.shape != (self.num_envs,):
+            raise ParamsError(
+                f"options['reset_mask']: {mask.dtype} of shape {mask.shape}, not "
+                f"({self.num_envs},) booleans"
+            )
+        return mask
 
     def step(self, actions: Any):
         reward, term, trunc, closest = self._episodes.advance(actions)

@@ -27,7 +27,9 @@ so it runs in ``shoal run --controller MODULE:NAME`` as any user controller does
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Sequence
+from numbers import Integral, Real
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -51,6 +53,9 @@ __all__ = [
     "policy_controller",
 ]
 
+#: The most inbox rows an observation may hold (``inbox_size``): an agent's inbox has one
+#: row per message delivered at the step.
+MAX_INBOX_ROWS = 65_536
 #: Columns of an inbox row: sender, origin, timestamp (s), present (0/1), info x, y, z (m;
 #: 0 without), has info (0/1).
 INBOX_COLUMNS = ("sender", "origin", "timestamp", "present", "info_x", "info_y", "info_z",
@@ -173,8 +178,14 @@ class SwarmParallelEnv(ParallelEnv):
         inbox_size: int = 16,
     ) -> None:
         self.scenario = sc = as_scenario(scenario, overrides)
-        if not limit > 0:
-            raise ParamsError(f"limit = {limit}: must be > 0 m")
+        if not (isinstance(limit, Real) and 0 < limit < math.inf) or isinstance(limit, bool):
+            raise ParamsError(f"limit = {limit!r}: must be a finite number > 0 m")
+        if isinstance(inbox_size, bool) or not isinstance(inbox_size, Integral) or (
+            not 1 <= inbox_size <= MAX_INBOX_ROWS
+        ):
+            raise ParamsError(
+                f"inbox_size = {inbox_size!r}: must be an integer from 1 to {MAX_INBOX_ROWS:,}"
+            )
         self.action = action
         self.limit = float(limit)
         self.n = sc.swarm.count
