@@ -244,6 +244,17 @@ def test_swarm_env_arguments_are_checked_with_one_clear_error(kwargs, match):
         SwarmParallelEnv("evasion", SHORT, **kwargs)
 
 
+@pytest.mark.parametrize("value", [0, 1.5, True, 10**9])
+@pytest.mark.parametrize("name", ["k_nearest", "num_envs"])
+def test_interferer_env_counts_are_integers_in_range(name, value):
+    match = rf"{name} = {value!r}: must be an integer from 1 to 65,536"
+    with pytest.raises(ParamsError, match=match):
+        if name == "num_envs":
+            InterfererVectorEnv(value, "evasion", SHORT, backend="loop")
+        else:
+            InterfererEnv("evasion", SHORT, k_nearest=value)
+
+
 def test_interferer_env_needs_an_interferer():
     with pytest.raises(ParamsError, match="interferer"):
         InterfererEnv("evasion", [*SHORT, "interferers=[]"])

@@ -60,6 +60,21 @@ EPISODE_SEEDS = 2**31 - 1
 MAX_SCENARIO_SEED = 2**63 - 1
 
 
+#: The most rows one observation may hold (``k_nearest``, ``inbox_size``) and the most
+#: replicas of a vector environment.
+MAX_ROWS = 65_536
+
+
+def count(name: str, value: Any, limit: int = MAX_ROWS) -> int:
+    """The argument ``name`` as a count from 1 to ``limit``; a ``ParamsError`` otherwise
+    (``1.5`` or ``True`` is no count)."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, Integral) or not (
+        1 <= value <= limit
+    ):
+        raise ParamsError(f"{name} = {value!r}: must be an integer from 1 to {limit:,}")
+    return int(value)
+
+
 def scenario_seed(value: Any) -> int:
     """``options["scenario_seed"]`` of a reset as the scenario seed it names; a
     ``ParamsError`` unless it is an integer in ``[0, MAX_SCENARIO_SEED]`` (a scenario's
@@ -368,8 +383,7 @@ class InterfererEnv(gym.Env):
         k_nearest: int = 4,
         learner: int = 0,
     ) -> None:
-        if k_nearest < 1:
-            raise ParamsError(f"k_nearest = {k_nearest}: must be at least 1")
+        k_nearest = count("k_nearest", k_nearest)
         self._episodes = _Episodes(LoopReplicas(as_scenario(scenario, overrides), 1, learner),
                                    k_nearest)  # fmt: skip
         self.observation_space = self._episodes.observation_space
@@ -425,8 +439,8 @@ class InterfererVectorEnv(VectorEnv):
         learner: int = 0,
         backend: str = "ensemble",
     ) -> None:
-        if num_envs < 1:
-            raise ParamsError(f"num_envs = {num_envs}: must be at least 1")
+        num_envs = count("num_envs", num_envs)
+        k_nearest = count("k_nearest", k_nearest)
         kinds = {"ensemble": EnsembleReplicas, "loop": LoopReplicas}
         if backend not in kinds:
             raise ParamsError(f"backend {backend!r}: expected one of {', '.join(kinds)}")

@@ -29,7 +29,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Sequence
-from numbers import Integral, Real
+from numbers import Real
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -42,7 +42,7 @@ from shoal.boundary import Message, Odometry, Perception
 from shoal.onboard.controller import ControllerConfig, SwarmController
 from shoal.onboard.params import ParamsError, SwarmParams
 from shoal.sim.scenario import Scenario
-from shoal.studies.envs.interferer import EPISODE_SEEDS, as_scenario
+from shoal.studies.envs.interferer import EPISODE_SEEDS, as_scenario, count
 
 __all__ = [
     "CorrectedController",
@@ -53,9 +53,6 @@ __all__ = [
     "policy_controller",
 ]
 
-#: The most inbox rows an observation may hold (``inbox_size``): an agent's inbox has one
-#: row per message delivered at the step.
-MAX_INBOX_ROWS = 65_536
 #: Columns of an inbox row: sender, origin, timestamp (s), present (0/1), info x, y, z (m;
 #: 0 without), has info (0/1).
 INBOX_COLUMNS = ("sender", "origin", "timestamp", "present", "info_x", "info_y", "info_z",
@@ -180,12 +177,7 @@ class SwarmParallelEnv(ParallelEnv):
         self.scenario = sc = as_scenario(scenario, overrides)
         if not (isinstance(limit, Real) and 0 < limit < math.inf) or isinstance(limit, bool):
             raise ParamsError(f"limit = {limit!r}: must be a finite number > 0 m")
-        if isinstance(inbox_size, bool) or not isinstance(inbox_size, Integral) or (
-            not 1 <= inbox_size <= MAX_INBOX_ROWS
-        ):
-            raise ParamsError(
-                f"inbox_size = {inbox_size!r}: must be an integer from 1 to {MAX_INBOX_ROWS:,}"
-            )
+        inbox_size = count("inbox_size", inbox_size)
         self.action = action
         self.limit = float(limit)
         self.n = sc.swarm.count
