@@ -332,3 +332,33 @@ def test_shoal_run_takes_a_policy_controller(tmp_path):
                        (f"{tmp_path / 'pol.py'}:missing", "not a controller factory")]:  # fmt: skip
         res = CliRunner().invoke(app, ["run", "--duration", "1", "--controller", bad])
         assert res.exit_code == 2 and match in res.output
+
+
+@pytest.mark.parametrize(
+    ("action", "correction", "refused"),
+    [
+        ([1e6, -1e6], [2.0, -2.0, 0.0], 0),  # bounded by limit, as in training
+        ([0.5, 0.25, -0.5], [0.5, 0.25, -0.5], 0),
+        ([np.nan, 0.0], [0.0, 0.0, 0.0], 1),  # refused: the paper's reference
+        ([np.inf, 0.0, 0.0], [0.0, 0.0, 0.0], 1),
+        ([1.0], [0.0, 0.0, 0.0], 1),
+        ([1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 1),
+        ("ab", [0.0, 0.0, 0.0], 1),
+    ],
+)
+def test_a_deployed_policy_is_bounded_and_a_bad_action_keeps_the_papers_reference(
+    action, correction, refused
+):
+    from shoal.boundary import Odometry, Perception
+    from shoal.onboard.controller import ControllerConfig, SwarmController
+    from shoal.onboard.params import SwarmParams
+
+    ctrl = policy_controller(lambda _obs: action)(0, SwarmParams(), ControllerConfig())
+    paper = SwarmController(0, SwarmParams(), ControllerConfig())
+    odo = Odometry(np.array([1.0, 2.0, 3.0]), np.array([0.5, 0.0, 0.0]))
+    seen = Perception(time=0.0, neighbor_ids=np.array([1]),
+                      neighbor_positions=np.array([[3.0, 0.0, 0.0]]),
+                      interferer_positions=np.array([[7.0, 0.0, 0.0]]))  # fmt: skip
+    out, ref = ctrl.step(odo, seen, []), paper.step(odo, seen, [])
+    np.testing.assert_array_equal(out.desired_position, ref.desired_position + correction)
+    assert ctrl.refused == refused and out.mode == ref.mode

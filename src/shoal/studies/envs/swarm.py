@@ -125,6 +125,14 @@ def perception_arrays(
     }  # fmt: skip
 
 
+def action_limit(value: Any) -> float:
+    """``limit``, the action's bound per axis in m: a finite number > 0, else a
+    ``ParamsError``."""
+    if isinstance(value, bool | np.bool_) or not (isinstance(value, Real) and 0 < value < math.inf):
+        raise ParamsError(f"limit = {value!r}: must be a finite number > 0 m")
+    return float(value)
+
+
 class CorrectedController:
     """The paper's controller plus an action (module docstring): ``correction`` (3,) m is
     added to its desired position (``action="correction"``), or replaces it as an offset
@@ -175,11 +183,9 @@ class SwarmParallelEnv(ParallelEnv):
         inbox_size: int = 16,
     ) -> None:
         self.scenario = sc = as_scenario(scenario, overrides)
-        if not (isinstance(limit, Real) and 0 < limit < math.inf) or isinstance(limit, bool):
-            raise ParamsError(f"limit = {limit!r}: must be a finite number > 0 m")
         inbox_size = count("inbox_size", inbox_size)
         self.action = action
-        self.limit = float(limit)
+        self.limit = action_limit(limit)
         self.n = sc.swarm.count
         self.m = max(1, len(sc.interferers))
         self.inbox_size = int(inbox_size)
@@ -334,19 +340,33 @@ def policy_controller(
     neighbors: int = 2,
     interferers: int = 1,
     inbox_size: int = 16,
+    limit: float = 2.0,
 ) -> Callable[[int, SwarmParams, ControllerConfig], Any]:
     """An onboard controller factory (``factory(agent_id, params, config)``) whose controller
     is the paper's plus ``policy(observation)`` as its action (:class:`CorrectedController`),
-    the observation built from the controller's own inputs with these pads (those of the
-    :class:`SwarmParallelEnv` it was trained in: ``neighbors = N - 1``)."""
+    the observation built from the controller's own inputs with these pads and the action
+    bounded by ``limit`` m per axis (those of the :class:`SwarmParallelEnv` it was trained in:
+    ``neighbors = N - 1``). An action that is not 2 or 3 finite numbers is refused: that step
+    the correction is zero (the paper's reference; under ``action="desired"`` the own
+    position), and the controller's ``refused`` counts such steps."""
+    limit = action_limit(limit)
 
     class PolicyController(CorrectedController):
+        refused = 0  #: steps whose action was refused
+
         def step(self, odometry: Odometry, perception: Perception, inbox: list[Message]) -> Any:
             obs = perception_arrays(odometry, perception, inbox, neighbors, interferers,
                                     inbox_size)  # fmt: skip
-            act = np.asarray(policy(obs), dtype=float).reshape(-1)
+            value = policy(obs)
+            try:
+                act = np.asarray(value, dtype=float).reshape(-1)
+            except (TypeError, ValueError):
+                act = np.zeros(0)
             self.correction = np.zeros(3)
-            self.correction[: act.size] = act[:3]
+            if act.size in (2, 3) and np.isfinite(act).all():
+                self.correction[: act.size] = np.clip(act, -limit, limit)
+            else:
+                self.refused += 1
             return super().step(odometry, perception, inbox)
 
     def factory(agent_id: int, params: SwarmParams, config: ControllerConfig) -> Any:
