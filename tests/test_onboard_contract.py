@@ -125,6 +125,8 @@ def test_non_finite_interferers_obstacles_and_gnss_are_dropped():
         Message(True, 1, 0.0, True),
         Message(3, 10**12, 0.0, True),
         Message(3, 9, 0.0, True),  # outside the swarm of 5
+        Message(3, 1, 10**400, True),  # a real number no float holds (isfinite would raise)
+        Message(3, 1, -(10**400), True),
     ],
 )
 def test_a_malformed_message_is_dropped_never_forwarded(msg):
@@ -147,6 +149,8 @@ def test_a_malformed_message_is_dropped_never_forwarded(msg):
         (_odo(vel=(0, 0, -1.000001e6)), 0.2, "beyond 1e+06 m/s"),
         (_odo(), math.nan, "clock not finite"),
         (_odo(), math.inf, "clock not finite"),
+        # beyond the float range: a fault, no OverflowError
+        pytest.param(_odo(), 10**400, "clock not finite", id="clock-beyond-float"),
         (_odo(), 0.05, "backwards"),
     ],
 )
@@ -279,6 +283,10 @@ def test_the_batch_engine_refuses_misuse_naming_the_argument():
         vel = np.zeros((3, 3))
         vel[1, 0] = math.nan
         batch.decide(np.zeros((3, 3)), vel, _observations(), Inbox.empty(3))
+    for t in (math.nan, 10**400):
+        with pytest.raises(ValueError, match=r"^obs\.time: .* is not a finite time"):
+            obs = dataclasses.replace(_observations(), time=t)
+            batch.decide(np.zeros((3, 3)), np.zeros((3, 3)), obs, Inbox.empty(3))
 
 
 # -- the ROS wire -------------------------------------------------------------------------------

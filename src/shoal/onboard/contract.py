@@ -52,8 +52,10 @@ __all__ = [
     "clean_inbox",
     "clean_observations",
     "clean_perception",
+    "finite_number",
     "observations_valid",
     "own_state_fault",
+    "seconds",
 ]
 
 #: Agent ids are integers in ``[0, ID_LIMIT)`` (the protocol's origin bound).
@@ -64,6 +66,26 @@ ID_LIMIT = 2**31
 READING_LIMIT = 1e6
 _SIGNALS = np.array([int(s) for s in Signal])
 _SIG_LO, _SIG_HI = float(_SIGNALS.min()), float(_SIGNALS.max())
+
+
+def finite_number(value: Any) -> bool:
+    """Whether ``value`` is a real number (not a boolean) that a float holds as a finite
+    number: ``10**400`` is not (``math.isfinite`` would raise on it)."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, Real):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
+def seconds(value: Real) -> float:
+    """The real number ``value`` as a float: beyond the float range, infinite (a clock
+    that is not finite, a fault), never an ``OverflowError``."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
 
 
 def _real_array(value: Any, name: str) -> NDArray[Any]:
@@ -227,7 +249,7 @@ def _agent_id(value: Any, n_agents: int | None) -> bool:
 
 def _message_ok(m: Message, n_agents: int | None) -> bool:
     t, present, info = m.timestamp, m.present, m.info
-    if isinstance(t, bool) or not isinstance(t, Real) or not math.isfinite(t):
+    if not finite_number(t):
         return False
     if not isinstance(present, bool | np.bool_):
         return False
@@ -285,7 +307,7 @@ def check_observations(positions: Any, velocities: Any, obs: Any) -> None:
         if not np.isfinite(arr).all():
             bad = int(np.flatnonzero(~_finite_rows(arr))[0])
             raise ValueError(f"{name}: agent {bad}'s row is not finite")
-    if isinstance(obs.time, bool) or not isinstance(obs.time, Real) or not math.isfinite(obs.time):
+    if not finite_number(obs.time):
         raise ValueError(f"obs.time: {obs.time!r} is not a finite time")
     p = len(_ids(obs.neighbor_owner, "obs.neighbor_owner"))
     if len(_ids(obs.neighbor_id, "obs.neighbor_id")) != p:

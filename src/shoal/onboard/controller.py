@@ -46,6 +46,7 @@ from shoal.onboard.contract import (
     clean_inbox,
     clean_perception,
     own_state_fault,
+    seconds,
 )
 from shoal.onboard.equations import barrier_filter, escape_level, rejoin_aside, slide_row
 from shoal.onboard.estimation import EstimatorParams, NeighborVelocityEstimator
@@ -752,7 +753,7 @@ class SwarmController(Controller):
         inbox, bad = clean_inbox(inbox, self.n_agents)
         dropped += bad
         self.dropped += dropped
-        fault = own_state_fault(odometry, float(perception.time), self._last_time)
+        fault = own_state_fault(odometry, seconds(perception.time), self._last_time)
         if fault is not None:
             return self._hold(odometry, fault, dropped)
         out = self._step(odometry, perception, inbox)
