@@ -82,6 +82,12 @@ def test_robustness_of_each_requirement():
         ({"space": {"strategies": ["pincer"]}}, "pincer needs"),
         ({"space": {"strategies": ["approach"]}}, "strategies"),
         ({"requirement": "speed"}, "requirement"),
+        # points that no scenario could hold: refused with the spec, not at an evaluation
+        ({"space": {"distance": {"low": 1e300, "high": 1e301}}}, r"distance .*beyond 1e\+06 m"),
+        ({"space": {"waypoint_radius": {"low": 0.0, "high": 2e6}}}, "waypoint_radius 0..2e"),
+        ({"space": {"height": -2e6}}, r"height .*beyond 1e\+06 m"),
+        ({"space": {"start_time": {"low": 0.0, "high": 1e9}}}, "start_time .*beyond 86400 s"),
+        ({"space": {"stop_time": 1e12}}, "stop_time"),
     ],
 )
 def test_bad_specs(change, match):

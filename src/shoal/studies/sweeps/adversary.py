@@ -53,7 +53,7 @@ from typing import Any, Literal, Self
 import numpy as np
 from pydantic import Field, ValidationError, model_validator
 
-from shoal.config import ConfigModel
+from shoal.config import MAX_COORDINATE, MAX_DURATION, ConfigModel
 from shoal.inputs import load_yaml_file, short_repr
 from shoal.onboard.params import ParamsError, format_validation_error
 from shoal.studies.sweeps.execute import base_scenario, scenario_of
@@ -118,7 +118,9 @@ class Space(_Model):
     height: Bound = Field(0.0, description="start height above the swarm centroid [m]")
     speed_ratio: Bound = Field(0.9, description="speed / the swarm's max speed, at most 1 [-]")
     start_time: Bound = Field(0.0, description="hold at the start until then [s]")
-    stop_time: float | None = Field(None, ge=0, description="brake and hold from then [s]")
+    stop_time: float | None = Field(
+        None, ge=0, le=MAX_DURATION, description="brake and hold from then [s]"
+    )
     waypoints: int = Field(2, ge=1, le=8, description="waypoints of the waypoints strategy [-]")
     waypoint_radius: Bound = Field(
         Range(low=0.0, high=20.0), description="waypoint distance from the swarm centroid [m]"
@@ -134,6 +136,15 @@ class Space(_Model):
         for name in ("distance", "start_time", "waypoint_radius", "standoff", "close_time"):
             if _bounds(getattr(self, name))[0] < 0:
                 raise ValueError(f"{name}: must not be negative")
+        # the points become interferer entries: bounded as a scenario's positions and times
+        for name in ("distance", "height", "waypoint_radius", "standoff"):
+            lo, hi = _bounds(getattr(self, name))
+            if max(abs(lo), abs(hi)) > MAX_COORDINATE:
+                raise ValueError(f"{name} {lo:g}..{hi:g}: beyond {MAX_COORDINATE:g} m")
+        for name in ("start_time", "close_time"):
+            lo, hi = _bounds(getattr(self, name))
+            if hi > MAX_DURATION:
+                raise ValueError(f"{name} {lo:g}..{hi:g}: beyond {MAX_DURATION:g} s")
         if len(set(self.strategies)) != len(self.strategies):
             raise ValueError(f"strategies lists one twice: {self.strategies}")
         return self
