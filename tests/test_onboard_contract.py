@@ -58,6 +58,24 @@ def test_misuse_is_one_value_error_naming_the_argument(odometry, perception, inb
         SwarmController(0).step(odometry, perception, inbox)
 
 
+@pytest.mark.parametrize(
+    ("agent_id", "n_agents", "match"),
+    [
+        (3, 3, r"^agent_id: 3 is not an agent of a swarm of 3 \(an integer in \[0, 3\)\)"),
+        (-1, None, r"^agent_id: -1 is not an agent of a swarm"),
+        (2**31, None, r"^agent_id: 2147483648 is not an agent"),
+        (1.0, 3, r"^agent_id: 1\.0 is not an agent"),
+        (True, 3, r"^agent_id: True is not an agent"),
+        (0, 0, r"^n_agents: 0 is not a swarm size"),
+        (0, 2.0, r"^n_agents: 2\.0 is not a swarm size"),
+    ],
+)
+def test_a_controller_outside_its_swarm_is_misuse(agent_id, n_agents, match):
+    with pytest.raises(ValueError, match=match):
+        SwarmController(agent_id, n_agents=n_agents)
+    assert SwarmController(np.int64(2), n_agents=3).agent_id == 2
+
+
 @pytest.mark.parametrize("ids", [np.array([1.0, 2.0]), np.array([True, False]),
                                  np.array([1 + 0j, 2 + 0j])])  # fmt: skip
 def test_ids_of_another_type_are_misuse(ids):

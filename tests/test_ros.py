@@ -256,6 +256,27 @@ def test_node_parameter_errors_are_one_line(tmp_path):
     assert res.returncode == 2 and "input_timeout" in res.stderr, res.stderr
 
 
+@pytest.mark.parametrize(
+    ("agent", "doc", "line"),
+    [
+        ("3", {"n_agents": 3},
+         "error: --id 3 is not an agent of a swarm of 3 (an integer in [0, 3))"),
+        ("2147483648", {}, "error: --id 2147483648 is not an agent of a swarm (an integer in "
+                           "[0, 2147483648))"),
+    ],
+)  # fmt: skip
+def test_a_node_outside_the_swarm_is_refused_in_one_line(tmp_path, agent, doc, line):
+    params = tmp_path / "node.yaml"
+    params.write_text(yaml.safe_dump(doc))
+    res = subprocess.run(
+        [sys.executable, "-m", "shoal.cli", "ros", "node", "--id", agent, "--params", str(params)],
+        env=_env(ROS_MASTER_URI="http://127.0.0.1:9"), capture_output=True, text=True,
+        timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.strip().splitlines() == [line]
+
+
 def test_node_parameter_errors_from_the_parameter_server_are_one_line(master, tmp_path):
     ros = _ros()
     ros.rospy.init_node("shoal_test", anonymous=True, disable_signals=True)

@@ -875,9 +875,14 @@ def ros_node_cmd(
     """Run UAV ID's onboard controller as a ROS node until ROS shuts down. Parameters: the
     file, then the node's private namespace on the parameter server; ROS remapping
     arguments (name:=value, __ns:=...) pass through."""
+    from shoal.onboard.contract import check_agent_id
     from shoal.ros.node import load_node_config, run_node
 
-    load_node_config(str(params) if params is not None else None)  # bad input: one line
+    config = load_node_config(str(params) if params is not None else None)  # one line
+    try:
+        check_agent_id(id_, config.n_agents)
+    except ValueError as err:
+        _fail(f"--id {str(err).removeprefix('agent_id: ')}")
     _ros_imports()
     run_node(id_, str(params) if params is not None else None, argv=["shoal", *ctx.args])
 

@@ -47,6 +47,7 @@ from shoal.jit import jit
 __all__ = [
     "ID_LIMIT",
     "READING_LIMIT",
+    "check_agent_id",
     "check_observations",
     "check_step_arguments",
     "clean_inbox",
@@ -118,6 +119,23 @@ def _ids(value: Any, name: str) -> NDArray[Any]:
     if arr.dtype.kind not in "iu" or arr.ndim != 1:
         raise ValueError(f"{name}: {arr.dtype} of shape {arr.shape}, not a 1-D array of integers")
     return arr
+
+
+def check_agent_id(agent_id: Any, n_agents: Any) -> None:
+    """Raise one ``ValueError`` naming the argument unless ``n_agents`` is None or a count
+    of at least 1 and ``agent_id`` an agent of that swarm (an integer in ``[0, n_agents)``,
+    else in ``[0, ID_LIMIT)``): the controller's own id is no reading to drop."""
+    if n_agents is not None and (
+        isinstance(n_agents, bool | np.bool_) or not isinstance(n_agents, Integral)
+        or not 1 <= n_agents <= ID_LIMIT
+    ):  # fmt: skip
+        raise ValueError(f"n_agents: {n_agents!r} is not a swarm size (an integer >= 1)")
+    if not _agent_id(agent_id, n_agents):
+        swarm = f"a swarm of {n_agents}" if n_agents is not None else "a swarm"
+        limit = ID_LIMIT if n_agents is None else n_agents
+        raise ValueError(
+            f"agent_id: {agent_id!r} is not an agent of {swarm} (an integer in [0, {limit}))"
+        )
 
 
 def check_step_arguments(odometry: Any, perception: Any, inbox: Any) -> None:

@@ -42,6 +42,7 @@ from shoal.boundary import Message, Mode, Odometry, Perception, ProtocolEvent
 from shoal.config import ConfigModel, Position
 from shoal.onboard import forces
 from shoal.onboard.contract import (
+    check_agent_id,
     check_step_arguments,
     clean_inbox,
     clean_perception,
@@ -720,6 +721,7 @@ class SwarmController(Controller):
         config: ControllerConfig | None = None,
         n_agents: int | None = None,
     ) -> None:
+        check_agent_id(agent_id, n_agents)
         self.agent_id = int(agent_id)
         self.params = params or SwarmParams()
         self.config = config or ControllerConfig()

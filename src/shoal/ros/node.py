@@ -45,6 +45,7 @@ from pydantic import Field
 from shoal.boundary import Message, Mode, Odometry, Perception
 from shoal.config import ConfigModel
 from shoal.inputs import load_yaml_file
+from shoal.onboard.contract import check_agent_id
 from shoal.onboard.controller import ControllerConfig, SwarmController
 from shoal.onboard.params import SwarmParams
 from shoal.ros import wire
@@ -309,11 +310,13 @@ def run_node(agent_id: int, params_file: str | None = None, argv: list[str] | No
     ros = wire.import_ros()
     rospy = ros.rospy
     file_config = load_node_config(params_file)  # fail before contacting the master
+    check_agent_id(agent_id, file_config.n_agents)
     rospy.init_node("shoal_controller", argv=argv, anonymous=False, disable_signals=False)
     private = rospy.get_param("~", {})
     private = {k: v for k, v in private.items() if k in NodeConfig.model_fields}
     try:
         config = load_node_config(params_file, private) if private else file_config
+        check_agent_id(agent_id, config.n_agents)
     except Exception as err:
         rospy.signal_shutdown(f"bad parameters: {err}")
         raise
