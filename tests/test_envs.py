@@ -264,6 +264,14 @@ def test_swarm_env_passes_the_pettingzoo_api_test():
     parallel_api_test(SwarmParallelEnv("evasion", ["duration=3"]), num_cycles=40)
 
 
+def test_swarm_env_of_a_lone_agent_passes_the_pettingzoo_api_test():
+    env = SwarmParallelEnv("evasion", ["swarm.positions=[[0.0, 0.0, 3.0]]", "duration=2"])
+    parallel_api_test(env, num_cycles=5)
+    obs, _ = env.reset(seed=0)
+    assert obs["uav_0"]["neighbor_mask"].tolist() == [0]  # one padded row, no neighbour
+    assert obs["uav_0"]["neighbor_ids"].tolist() == [-1]
+
+
 def test_swarm_env_observes_the_controller_inputs_and_zero_actions_are_the_paper():
     env = SwarmParallelEnv("evasion", SHORT)
     obs, info = env.reset(seed=4)

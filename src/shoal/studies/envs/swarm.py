@@ -188,6 +188,7 @@ class SwarmParallelEnv(ParallelEnv):
         self.limit = action_limit(limit)
         self.n = sc.swarm.count
         self.m = max(1, len(sc.interferers))
+        self.k = max(1, self.n - 1)  # neighbour rows (a lone agent's: one, masked)
         self.inbox_size = int(inbox_size)
         self.dims = 2 if sc.dimensions == 2 else 3
         self.possible_agents = [f"uav_{k}" for k in range(self.n)]
@@ -195,7 +196,7 @@ class SwarmParallelEnv(ParallelEnv):
         self.capture = (sc.params.safety_distance if sc.record.capture_radius is None
                         else sc.record.capture_radius)  # fmt: skip
         self.contact = 2.0 * sc.swarm.body_radius
-        self._obs_space = observation_space(self.n - 1, self.m, self.inbox_size, self.n)
+        self._obs_space = observation_space(self.k, self.m, self.inbox_size, self.n)
         self._act_space = spaces.Box(-self.limit, self.limit, (self.dims,), np.float32)
         self._rng = np.random.default_rng()
         CorrectedController(0, sc.params, sc.controller, action)  # a bad action fails here
@@ -250,7 +251,7 @@ class SwarmParallelEnv(ParallelEnv):
         boxes = inbox.as_dict()
         pos, vel = sim.state.position, sim.state.velocity
         return {
-            a: perception_arrays(Odometry(pos[j], vel[j]), p, boxes.get(j, []), self.n - 1,
+            a: perception_arrays(Odometry(pos[j], vel[j]), p, boxes.get(j, []), self.k,
                                  self.m, self.inbox_size)
             for j, (a, p) in enumerate(zip(self.possible_agents, obs.perceptions(), strict=True))
         }  # fmt: skip
