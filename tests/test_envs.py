@@ -142,6 +142,119 @@ def test_vector_env_steps_any_scenario_as_replicas(engine):
     assert ipos.shape == (3, 2, 3) and np.array_equal(ipos, loop._episodes.rep.interferer_positions)
 
 
+@pytest.mark.parametrize(
+    ("action", "match"),
+    [
+        (np.array([np.nan, 0.0], np.float32), r"action: \[nan, 0\.0\] is not finite"),
+        (np.array([np.inf, 0.0]), "is not finite"),
+        (np.zeros(3, np.float32), r"action: shape \(3,\), not \(2,\)"),
+        ("ab", "action: str, not an array of numbers"),
+    ],
+)
+def test_interferer_env_refuses_a_bad_action_and_its_episode_goes_on(action, match):
+    env = InterfererEnv("evasion", SHORT)
+    env.reset(seed=5)
+    good = np.array([1.0, 0.0], np.float32)
+    env.step(good)
+    with pytest.raises(ValueError, match=match):
+        env.step(action)
+    # nothing moved: the next good step is the one an undisturbed episode takes
+    obs, reward, *_, info = env.step(good)
+    ref = InterfererEnv("evasion", SHORT)
+    ref.reset(seed=5)
+    ref.step(good)
+    obs2, reward2, *_, info2 = ref.step(good)
+    assert np.isfinite(obs).all() and np.array_equal(obs, obs2) and reward == reward2
+    assert info == info2
+
+
+def test_vector_env_refuses_a_bad_action_of_any_replica():
+    env = InterfererVectorEnv(2, "evasion", SHORT, backend="loop")
+    env.reset(seed=1)
+    acts = np.zeros((2, 2), np.float32)
+    acts[1, 0] = np.nan
+    with pytest.raises(ValueError, match="is not finite"):
+        env.step(acts)
+    with pytest.raises(ValueError, match=r"action: shape \(2,\), not \(2, 2\)"):
+        env.step(np.zeros(2, np.float32))
+    obs, reward, *_ = env.step(np.zeros((2, 2), np.float32))
+    assert np.isfinite(obs).all() and np.isfinite(reward).all()
+
+
+@pytest.mark.parametrize(
+    ("actions", "match"),
+    [
+        ({"uav_0": np.array([np.nan, 0.0])}, r"actions\['uav_0'\]: \[nan, 0\.0\] is not finite"),
+        ({"uav_0": np.array([0.5])}, r"actions\['uav_0'\]: shape \(1,\), not \(2,\)"),
+        ({"uav_1": np.zeros(3)}, r"actions\['uav_1'\]: shape \(3,\), not \(2,\)"),
+        ({"uav_7": np.zeros(2)}, "actions: 'uav_7' is not one of the agents"),
+        ([np.zeros(2)], "actions: a list, not a dict"),
+    ],
+)
+def test_swarm_env_refuses_a_bad_action_naming_the_agent(actions, match):
+    env = SwarmParallelEnv("evasion", SHORT)
+    env.reset(seed=2)
+    t0 = env.sim.time
+    with pytest.raises(ValueError, match=match):
+        env.step(actions)
+    assert env.sim.time == t0  # refused before the step: the episode is where it was
+    obs, rewards, *_ = env.step({a: np.zeros(2) for a in env.agents})
+    assert set(rewards) == {"uav_0", "uav_1", "uav_2"}
+    assert all(np.isfinite(o["odometry"]).all() for o in obs.values())
+
+
+@pytest.mark.parametrize(
+    ("seed", "match"),
+    [
+        (-5, r"scenario_seed'\] = -5: a scenario seed is in \[0, 2\*\*63 - 1\]"),
+        (2**70, "a scenario seed is in"),
+        (1.5, r"scenario_seed'\] = 1\.5: not an integer seed"),
+        (True, "not an integer seed"),
+        ("abc", "not an integer seed"),
+    ],
+)
+def test_a_replayed_episode_needs_a_scenario_seed(seed, match):
+    env = InterfererEnv("evasion", SHORT)
+    with pytest.raises(ParamsError, match=match):
+        env.reset(options={"scenario_seed": seed})
+    _, info = env.reset(options={"scenario_seed": np.int64(7)})
+    assert info["seed"] == 7
+
+
+@pytest.mark.parametrize("mask", [[True], [True, False, True], [1, 0], "ab"])
+def test_vector_env_reset_mask_is_one_boolean_per_replica(mask):
+    env = InterfererVectorEnv(2, "evasion", SHORT, backend="loop")
+    env.reset(seed=0)
+    with pytest.raises(ParamsError, match=r"reset_mask'\]: .* not \(2,\) booleans"):
+        env.reset(options={"reset_mask": mask})
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"limit": float("inf")}, "limit = inf: must be a finite number > 0 m"),
+        ({"limit": float("nan")}, "limit = nan: must be a finite number > 0 m"),
+        ({"inbox_size": 0}, "inbox_size = 0: must be an integer from 1 to 65,536"),
+        ({"inbox_size": 1.5}, "inbox_size = 1.5: must be an integer"),
+        ({"inbox_size": 10**9}, "inbox_size = 1000000000: must be an integer"),
+    ],
+)
+def test_swarm_env_arguments_are_checked_with_one_clear_error(kwargs, match):
+    with pytest.raises(ParamsError, match=match):
+        SwarmParallelEnv("evasion", SHORT, **kwargs)
+
+
+@pytest.mark.parametrize("value", [0, 1.5, True, 10**9])
+@pytest.mark.parametrize("name", ["k_nearest", "num_envs"])
+def test_interferer_env_counts_are_integers_in_range(name, value):
+    match = rf"{name} = {value!r}: must be an integer from 1 to 65,536"
+    with pytest.raises(ParamsError, match=match):
+        if name == "num_envs":
+            InterfererVectorEnv(value, "evasion", SHORT, backend="loop")
+        else:
+            InterfererEnv("evasion", SHORT, k_nearest=value)
+
+
 def test_interferer_env_needs_an_interferer():
     with pytest.raises(ParamsError, match="interferer"):
         InterfererEnv("evasion", [*SHORT, "interferers=[]"])
@@ -149,6 +262,14 @@ def test_interferer_env_needs_an_interferer():
 
 def test_swarm_env_passes_the_pettingzoo_api_test():
     parallel_api_test(SwarmParallelEnv("evasion", ["duration=3"]), num_cycles=40)
+
+
+def test_swarm_env_of_a_lone_agent_passes_the_pettingzoo_api_test():
+    env = SwarmParallelEnv("evasion", ["swarm.positions=[[0.0, 0.0, 3.0]]", "duration=2"])
+    parallel_api_test(env, num_cycles=5)
+    obs, _ = env.reset(seed=0)
+    assert obs["uav_0"]["neighbor_mask"].tolist() == [0]  # one padded row, no neighbour
+    assert obs["uav_0"]["neighbor_ids"].tolist() == [-1]
 
 
 def test_swarm_env_observes_the_controller_inputs_and_zero_actions_are_the_paper():
@@ -219,3 +340,33 @@ def test_shoal_run_takes_a_policy_controller(tmp_path):
                        (f"{tmp_path / 'pol.py'}:missing", "not a controller factory")]:  # fmt: skip
         res = CliRunner().invoke(app, ["run", "--duration", "1", "--controller", bad])
         assert res.exit_code == 2 and match in res.output
+
+
+@pytest.mark.parametrize(
+    ("action", "correction", "refused"),
+    [
+        ([1e6, -1e6], [2.0, -2.0, 0.0], 0),  # bounded by limit, as in training
+        ([0.5, 0.25, -0.5], [0.5, 0.25, -0.5], 0),
+        ([np.nan, 0.0], [0.0, 0.0, 0.0], 1),  # refused: the paper's reference
+        ([np.inf, 0.0, 0.0], [0.0, 0.0, 0.0], 1),
+        ([1.0], [0.0, 0.0, 0.0], 1),
+        ([1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 1),
+        ("ab", [0.0, 0.0, 0.0], 1),
+    ],
+)
+def test_a_deployed_policy_is_bounded_and_a_bad_action_keeps_the_papers_reference(
+    action, correction, refused
+):
+    from shoal.boundary import Odometry, Perception
+    from shoal.onboard.controller import ControllerConfig, SwarmController
+    from shoal.onboard.params import SwarmParams
+
+    ctrl = policy_controller(lambda _obs: action)(0, SwarmParams(), ControllerConfig())
+    paper = SwarmController(0, SwarmParams(), ControllerConfig())
+    odo = Odometry(np.array([1.0, 2.0, 3.0]), np.array([0.5, 0.0, 0.0]))
+    seen = Perception(time=0.0, neighbor_ids=np.array([1]),
+                      neighbor_positions=np.array([[3.0, 0.0, 0.0]]),
+                      interferer_positions=np.array([[7.0, 0.0, 0.0]]))  # fmt: skip
+    out, ref = ctrl.step(odo, seen, []), paper.step(odo, seen, [])
+    np.testing.assert_array_equal(out.desired_position, ref.desired_position + correction)
+    assert ctrl.refused == refused and out.mode == ref.mode

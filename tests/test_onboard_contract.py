@@ -58,6 +58,24 @@ def test_misuse_is_one_value_error_naming_the_argument(odometry, perception, inb
         SwarmController(0).step(odometry, perception, inbox)
 
 
+@pytest.mark.parametrize(
+    ("agent_id", "n_agents", "match"),
+    [
+        (3, 3, r"^agent_id: 3 is not an agent of a swarm of 3 \(an integer in \[0, 3\)\)"),
+        (-1, None, r"^agent_id: -1 is not an agent of a swarm"),
+        (2**31, None, r"^agent_id: 2147483648 is not an agent"),
+        (1.0, 3, r"^agent_id: 1\.0 is not an agent"),
+        (True, 3, r"^agent_id: True is not an agent"),
+        (0, 0, r"^n_agents: 0 is not a swarm size"),
+        (0, 2.0, r"^n_agents: 2\.0 is not a swarm size"),
+    ],
+)
+def test_a_controller_outside_its_swarm_is_misuse(agent_id, n_agents, match):
+    with pytest.raises(ValueError, match=match):
+        SwarmController(agent_id, n_agents=n_agents)
+    assert SwarmController(np.int64(2), n_agents=3).agent_id == 2
+
+
 @pytest.mark.parametrize("ids", [np.array([1.0, 2.0]), np.array([True, False]),
                                  np.array([1 + 0j, 2 + 0j])])  # fmt: skip
 def test_ids_of_another_type_are_misuse(ids):
@@ -125,6 +143,8 @@ def test_non_finite_interferers_obstacles_and_gnss_are_dropped():
         Message(True, 1, 0.0, True),
         Message(3, 10**12, 0.0, True),
         Message(3, 9, 0.0, True),  # outside the swarm of 5
+        Message(3, 1, 10**400, True),  # a real number no float holds (isfinite would raise)
+        Message(3, 1, -(10**400), True),
     ],
 )
 def test_a_malformed_message_is_dropped_never_forwarded(msg):
@@ -147,6 +167,8 @@ def test_a_malformed_message_is_dropped_never_forwarded(msg):
         (_odo(vel=(0, 0, -1.000001e6)), 0.2, "beyond 1e+06 m/s"),
         (_odo(), math.nan, "clock not finite"),
         (_odo(), math.inf, "clock not finite"),
+        # beyond the float range: a fault, no OverflowError
+        pytest.param(_odo(), 10**400, "clock not finite", id="clock-beyond-float"),
         (_odo(), 0.05, "backwards"),
     ],
 )
@@ -279,6 +301,10 @@ def test_the_batch_engine_refuses_misuse_naming_the_argument():
         vel = np.zeros((3, 3))
         vel[1, 0] = math.nan
         batch.decide(np.zeros((3, 3)), vel, _observations(), Inbox.empty(3))
+    for t in (math.nan, 10**400):
+        with pytest.raises(ValueError, match=r"^obs\.time: .* is not a finite time"):
+            obs = dataclasses.replace(_observations(), time=t)
+            batch.decide(np.zeros((3, 3)), np.zeros((3, 3)), obs, Inbox.empty(3))
 
 
 # -- the ROS wire -------------------------------------------------------------------------------

@@ -47,13 +47,16 @@ from shoal.jit import jit
 __all__ = [
     "ID_LIMIT",
     "READING_LIMIT",
+    "check_agent_id",
     "check_observations",
     "check_step_arguments",
     "clean_inbox",
     "clean_observations",
     "clean_perception",
+    "finite_number",
     "observations_valid",
     "own_state_fault",
+    "seconds",
 ]
 
 #: Agent ids are integers in ``[0, ID_LIMIT)`` (the protocol's origin bound).
@@ -64,6 +67,26 @@ ID_LIMIT = 2**31
 READING_LIMIT = 1e6
 _SIGNALS = np.array([int(s) for s in Signal])
 _SIG_LO, _SIG_HI = float(_SIGNALS.min()), float(_SIGNALS.max())
+
+
+def finite_number(value: Any) -> bool:
+    """Whether ``value`` is a real number (not a boolean) that a float holds as a finite
+    number: ``10**400`` is not (``math.isfinite`` would raise on it)."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, Real):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
+def seconds(value: Real) -> float:
+    """The real number ``value`` as a float: beyond the float range, infinite (a clock
+    that is not finite, a fault), never an ``OverflowError``."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
 
 
 def _real_array(value: Any, name: str) -> NDArray[Any]:
@@ -96,6 +119,23 @@ def _ids(value: Any, name: str) -> NDArray[Any]:
     if arr.dtype.kind not in "iu" or arr.ndim != 1:
         raise ValueError(f"{name}: {arr.dtype} of shape {arr.shape}, not a 1-D array of integers")
     return arr
+
+
+def check_agent_id(agent_id: Any, n_agents: Any) -> None:
+    """Raise one ``ValueError`` naming the argument unless ``n_agents`` is None or a count
+    of at least 1 and ``agent_id`` an agent of that swarm (an integer in ``[0, n_agents)``,
+    else in ``[0, ID_LIMIT)``): the controller's own id is no reading to drop."""
+    if n_agents is not None and (
+        isinstance(n_agents, bool | np.bool_) or not isinstance(n_agents, Integral)
+        or not 1 <= n_agents <= ID_LIMIT
+    ):  # fmt: skip
+        raise ValueError(f"n_agents: {n_agents!r} is not a swarm size (an integer >= 1)")
+    if not _agent_id(agent_id, n_agents):
+        swarm = f"a swarm of {n_agents}" if n_agents is not None else "a swarm"
+        limit = ID_LIMIT if n_agents is None else n_agents
+        raise ValueError(
+            f"agent_id: {agent_id!r} is not an agent of {swarm} (an integer in [0, {limit}))"
+        )
 
 
 def check_step_arguments(odometry: Any, perception: Any, inbox: Any) -> None:
@@ -227,7 +267,7 @@ def _agent_id(value: Any, n_agents: int | None) -> bool:
 
 def _message_ok(m: Message, n_agents: int | None) -> bool:
     t, present, info = m.timestamp, m.present, m.info
-    if isinstance(t, bool) or not isinstance(t, Real) or not math.isfinite(t):
+    if not finite_number(t):
         return False
     if not isinstance(present, bool | np.bool_):
         return False
@@ -285,7 +325,7 @@ def check_observations(positions: Any, velocities: Any, obs: Any) -> None:
         if not np.isfinite(arr).all():
             bad = int(np.flatnonzero(~_finite_rows(arr))[0])
             raise ValueError(f"{name}: agent {bad}'s row is not finite")
-    if isinstance(obs.time, bool) or not isinstance(obs.time, Real) or not math.isfinite(obs.time):
+    if not finite_number(obs.time):
         raise ValueError(f"obs.time: {obs.time!r} is not a finite time")
     p = len(_ids(obs.neighbor_owner, "obs.neighbor_owner"))
     if len(_ids(obs.neighbor_id, "obs.neighbor_id")) != p:

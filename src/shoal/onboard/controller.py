@@ -42,10 +42,12 @@ from shoal.boundary import Message, Mode, Odometry, Perception, ProtocolEvent
 from shoal.config import ConfigModel, Position
 from shoal.onboard import forces
 from shoal.onboard.contract import (
+    check_agent_id,
     check_step_arguments,
     clean_inbox,
     clean_perception,
     own_state_fault,
+    seconds,
 )
 from shoal.onboard.equations import barrier_filter, escape_level, rejoin_aside, slide_row
 from shoal.onboard.estimation import EstimatorParams, NeighborVelocityEstimator
@@ -719,6 +721,7 @@ class SwarmController(Controller):
         config: ControllerConfig | None = None,
         n_agents: int | None = None,
     ) -> None:
+        check_agent_id(agent_id, n_agents)
         self.agent_id = int(agent_id)
         self.params = params or SwarmParams()
         self.config = config or ControllerConfig()
@@ -752,7 +755,7 @@ class SwarmController(Controller):
         inbox, bad = clean_inbox(inbox, self.n_agents)
         dropped += bad
         self.dropped += dropped
-        fault = own_state_fault(odometry, float(perception.time), self._last_time)
+        fault = own_state_fault(odometry, seconds(perception.time), self._last_time)
         if fault is not None:
             return self._hold(odometry, fault, dropped)
         out = self._step(odometry, perception, inbox)

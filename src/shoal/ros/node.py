@@ -45,6 +45,7 @@ from pydantic import Field
 from shoal.boundary import Message, Mode, Odometry, Perception
 from shoal.config import ConfigModel
 from shoal.inputs import load_yaml_file
+from shoal.onboard.contract import check_agent_id
 from shoal.onboard.controller import ControllerConfig, SwarmController
 from shoal.onboard.params import SwarmParams
 from shoal.ros import wire
@@ -233,7 +234,7 @@ class OnboardNode:
             velocities = np.stack([nbv["vx"], nbv["vy"], nbv["vz"]], axis=1)
         signals = None
         if nbv and "signal" in nbv:
-            signals = nbv["signal"].astype(np.int8)
+            signals = _signals(nbv["signal"])
         perception = Perception(
             time=time,
             neighbor_ids=nbv["id"].astype(np.int64) if nbv else np.zeros(0, np.int64),
@@ -276,6 +277,15 @@ class OnboardNode:
         pubs["reference"].publish(ref)
 
 
+def _signals(column: np.ndarray) -> np.ndarray:
+    """The ``signal`` field of a neighbour cloud as integers: a value that is not an integer
+    (``1.7``) or lies outside the int8 range of a :class:`~shoal.boundary.Signal` (``257``,
+    which a cast would wrap onto 1) becomes -1, which is no signal, so the controller's input
+    contract drops that row and counts it (``readings_dropped``)."""
+    ok = (column == np.round(column)) & (np.abs(column) <= 127)
+    return np.where(ok, column, -1.0).astype(np.int64)
+
+
 def _sleep_until(rospy, ns: int) -> None:
     """Wait until ROS time reaches ``ns`` (simulated or wall). Not ``rospy.sleep``: at
     simulated time 0 it first waits for the clock to move, then sleeps the whole duration
@@ -300,11 +310,13 @@ def run_node(agent_id: int, params_file: str | None = None, argv: list[str] | No
     ros = wire.import_ros()
     rospy = ros.rospy
     file_config = load_node_config(params_file)  # fail before contacting the master
+    check_agent_id(agent_id, file_config.n_agents)
     rospy.init_node("shoal_controller", argv=argv, anonymous=False, disable_signals=False)
     private = rospy.get_param("~", {})
     private = {k: v for k, v in private.items() if k in NodeConfig.model_fields}
     try:
         config = load_node_config(params_file, private) if private else file_config
+        check_agent_id(agent_id, config.n_agents)
     except Exception as err:
         rospy.signal_shutdown(f"bad parameters: {err}")
         raise

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from numbers import Integral
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -55,6 +56,36 @@ __all__ = [
 Array = NDArray[np.float64]
 #: Episode seeds are drawn from [0, EPISODE_SEEDS).
 EPISODE_SEEDS = 2**31 - 1
+#: The largest scenario seed (``Scenario.seed``).
+MAX_SCENARIO_SEED = 2**63 - 1
+
+
+#: The most rows one observation may hold (``k_nearest``, ``inbox_size``) and the most
+#: replicas of a vector environment.
+MAX_ROWS = 65_536
+
+
+def count(name: str, value: Any, limit: int = MAX_ROWS) -> int:
+    """The argument ``name`` as a count from 1 to ``limit``; a ``ParamsError`` otherwise
+    (``1.5`` or ``True`` is no count)."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, Integral) or not (
+        1 <= value <= limit
+    ):
+        raise ParamsError(f"{name} = {value!r}: must be an integer from 1 to {limit:,}")
+    return int(value)
+
+
+def scenario_seed(value: Any) -> int:
+    """``options["scenario_seed"]`` of a reset as the scenario seed it names; a
+    ``ParamsError`` unless it is an integer in ``[0, MAX_SCENARIO_SEED]`` (a scenario's
+    seeds: ``1.5`` or ``True`` is no seed)."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, Integral):
+        raise ParamsError(f"options['scenario_seed'] = {value!r}: not an integer seed")
+    if not 0 <= value <= MAX_SCENARIO_SEED:
+        raise ParamsError(
+            f"options['scenario_seed'] = {value}: a scenario seed is in [0, 2**63 - 1]"
+        )
+    return int(value)
 
 
 class Commanded(Strategy):
@@ -294,8 +325,17 @@ class _Episodes:
         return np.einsum("rpk,rpk->rp", d, d).min(axis=1) < self.contact**2
 
     def velocities(self, actions: Any) -> Array:
-        act = np.clip(np.asarray(actions, dtype=float).reshape(self.rep.replicas, self.dims),
-                      -1.0, 1.0)  # fmt: skip
+        r, d = self.rep.replicas, self.dims
+        try:
+            act = np.asarray(actions, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"action: {type(actions).__name__}, not an array of numbers") from None
+        if act.size != r * d:
+            want = (d,) if r == 1 else (r, d)
+            raise ValueError(f"action: shape {act.shape}, not {want}")
+        if not np.isfinite(act).all():
+            raise ValueError(f"action: {act.tolist()} is not finite")
+        act = np.clip(act.reshape(r, d), -1.0, 1.0)
         v = np.zeros((self.rep.replicas, 3))
         v[:, : self.dims] = act * self.rep.max_speed[:, None]
         speed = np.linalg.norm(v, axis=1)
@@ -343,8 +383,7 @@ class InterfererEnv(gym.Env):
         k_nearest: int = 4,
         learner: int = 0,
     ) -> None:
-        if k_nearest < 1:
-            raise ParamsError(f"k_nearest = {k_nearest}: must be at least 1")
+        k_nearest = count("k_nearest", k_nearest)
         self._episodes = _Episodes(LoopReplicas(as_scenario(scenario, overrides), 1, learner),
                                    k_nearest)  # fmt: skip
         self.observation_space = self._episodes.observation_space
@@ -359,7 +398,7 @@ class InterfererEnv(gym.Env):
         super().reset(seed=seed)
         run_seed = int(self.np_random.integers(0, EPISODE_SEEDS))
         if options and options.get("scenario_seed") is not None:  # replay a given episode
-            run_seed = int(options["scenario_seed"])
+            run_seed = scenario_seed(options["scenario_seed"])
         self._episodes.rep.reset([run_seed])
         self._episodes.start()
         self._done = False
@@ -400,8 +439,8 @@ class InterfererVectorEnv(VectorEnv):
         learner: int = 0,
         backend: str = "ensemble",
     ) -> None:
-        if num_envs < 1:
-            raise ParamsError(f"num_envs = {num_envs}: must be at least 1")
+        num_envs = count("num_envs", num_envs)
+        k_nearest = count("k_nearest", k_nearest)
         kinds = {"ensemble": EnsembleReplicas, "loop": LoopReplicas}
         if backend not in kinds:
             raise ParamsError(f"backend {backend!r}: expected one of {', '.join(kinds)}")
@@ -417,8 +456,8 @@ class InterfererVectorEnv(VectorEnv):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
             self._np_random, self._np_random_seed = gym.utils.seeding.np_random(seed)
-        mask = None if not options or "reset_mask" not in options else np.asarray(
-            options["reset_mask"], dtype=bool)  # fmt: skip
+        mask = None if not options or "reset_mask" not in options else self._mask(
+            options["reset_mask"])  # fmt: skip
         seeds = self.np_random.integers(0, EPISODE_SEEDS, self.num_envs)
         ep = self._episodes
         if mask is None:
@@ -433,6 +472,16 @@ class InterfererVectorEnv(VectorEnv):
             ep.start_closest = np.where(mask, ep.start_closest, old_start)
             self._ended &= ~mask
         return ep.observe(), {"seed": seeds, "closest": ep.best.copy()}
+
+    def _mask(self, value: Any) -> NDArray[np.bool_]:
+        """``options["reset_mask"]``: (num_envs,) booleans, else a ``ParamsError``."""
+        mask = np.asarray(value)
+        if mask.dtype != bool or mask.shape != (self.num_envs,):
+            raise ParamsError(
+                f"options['reset_mask']: {mask.dtype} of shape {mask.shape}, not "
+                f"({self.num_envs},) booleans"
+            )
+        return mask
 
     def step(self, actions: Any):
         reward, term, trunc, closest = self._episodes.advance(actions)

@@ -27,7 +27,9 @@ so it runs in ``shoal run --controller MODULE:NAME`` as any user controller does
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Sequence
+from numbers import Real
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -40,7 +42,7 @@ from shoal.boundary import Message, Odometry, Perception
 from shoal.onboard.controller import ControllerConfig, SwarmController
 from shoal.onboard.params import ParamsError, SwarmParams
 from shoal.sim.scenario import Scenario
-from shoal.studies.envs.interferer import EPISODE_SEEDS, as_scenario
+from shoal.studies.envs.interferer import EPISODE_SEEDS, as_scenario, count
 
 __all__ = [
     "CorrectedController",
@@ -123,6 +125,14 @@ def perception_arrays(
     }  # fmt: skip
 
 
+def action_limit(value: Any) -> float:
+    """``limit``, the action's bound per axis in m: a finite number > 0, else a
+    ``ParamsError``."""
+    if isinstance(value, bool | np.bool_) or not (isinstance(value, Real) and 0 < value < math.inf):
+        raise ParamsError(f"limit = {value!r}: must be a finite number > 0 m")
+    return float(value)
+
+
 class CorrectedController:
     """The paper's controller plus an action (module docstring): ``correction`` (3,) m is
     added to its desired position (``action="correction"``), or replaces it as an offset
@@ -173,12 +183,12 @@ class SwarmParallelEnv(ParallelEnv):
         inbox_size: int = 16,
     ) -> None:
         self.scenario = sc = as_scenario(scenario, overrides)
-        if not limit > 0:
-            raise ParamsError(f"limit = {limit}: must be > 0 m")
+        inbox_size = count("inbox_size", inbox_size)
         self.action = action
-        self.limit = float(limit)
+        self.limit = action_limit(limit)
         self.n = sc.swarm.count
         self.m = max(1, len(sc.interferers))
+        self.k = max(1, self.n - 1)  # neighbour rows (a lone agent's: one, masked)
         self.inbox_size = int(inbox_size)
         self.dims = 2 if sc.dimensions == 2 else 3
         self.possible_agents = [f"uav_{k}" for k in range(self.n)]
@@ -186,7 +196,7 @@ class SwarmParallelEnv(ParallelEnv):
         self.capture = (sc.params.safety_distance if sc.record.capture_radius is None
                         else sc.record.capture_radius)  # fmt: skip
         self.contact = 2.0 * sc.swarm.body_radius
-        self._obs_space = observation_space(self.n - 1, self.m, self.inbox_size, self.n)
+        self._obs_space = observation_space(self.k, self.m, self.inbox_size, self.n)
         self._act_space = spaces.Box(-self.limit, self.limit, (self.dims,), np.float32)
         self._rng = np.random.default_rng()
         CorrectedController(0, sc.params, sc.controller, action)  # a bad action fails here
@@ -212,6 +222,28 @@ class SwarmParallelEnv(ParallelEnv):
         obs = self._begin()
         return obs, {a: {"seed": run_seed} for a in self.agents}
 
+    def _actions(self, actions: dict[str, Any]) -> dict[str, NDArray[np.float64]]:
+        """``actions`` as (D,) float arrays; a ``ValueError`` naming the agent for a key that
+        is no live agent, or an action that is not D finite numbers."""
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions: a {type(actions).__name__}, not a dict of agent: action")
+        out = {}
+        for a, value in actions.items():
+            if a not in self.agents:
+                raise ValueError(f"actions: {a!r} is not one of the agents ({self.agents[0]}, ...)")
+            try:
+                act = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"actions[{a!r}]: {type(value).__name__}, not an array of numbers"
+                ) from None
+            if act.size != self.dims:
+                raise ValueError(f"actions[{a!r}]: shape {act.shape}, not ({self.dims},)")
+            if not np.isfinite(act).all():
+                raise ValueError(f"actions[{a!r}]: {act.tolist()} is not finite")
+            out[a] = act.reshape(self.dims)
+        return out
+
     def _begin(self) -> dict[str, dict[str, NDArray[Any]]]:
         sim = self.sim
         self._pending = sim.begin_step()
@@ -219,7 +251,7 @@ class SwarmParallelEnv(ParallelEnv):
         boxes = inbox.as_dict()
         pos, vel = sim.state.position, sim.state.velocity
         return {
-            a: perception_arrays(Odometry(pos[j], vel[j]), p, boxes.get(j, []), self.n - 1,
+            a: perception_arrays(Odometry(pos[j], vel[j]), p, boxes.get(j, []), self.k,
                                  self.m, self.inbox_size)
             for j, (a, p) in enumerate(zip(self.possible_agents, obs.perceptions(), strict=True))
         }  # fmt: skip
@@ -228,12 +260,11 @@ class SwarmParallelEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("SwarmParallelEnv.step: the episode has ended; call reset()")
         sim = self.sim
+        acts = self._actions(actions)  # every action checked before any is applied
         for j, a in enumerate(self.possible_agents):
             c = np.zeros(3)
-            if a in actions:
-                act = np.clip(np.asarray(actions[a], dtype=float).reshape(-1), -self.limit,
-                              self.limit)  # fmt: skip
-                c[: self.dims] = act[: self.dims]
+            if a in acts:
+                c[: self.dims] = np.clip(acts[a], -self.limit, self.limit)
             sim.onboard.controllers[j].correction = c
         sim.finish_step(*self._pending)
         pos = sim.state.position
@@ -310,19 +341,33 @@ def policy_controller(
     neighbors: int = 2,
     interferers: int = 1,
     inbox_size: int = 16,
+    limit: float = 2.0,
 ) -> Callable[[int, SwarmParams, ControllerConfig], Any]:
     """An onboard controller factory (``factory(agent_id, params, config)``) whose controller
     is the paper's plus ``policy(observation)`` as its action (:class:`CorrectedController`),
-    the observation built from the controller's own inputs with these pads (those of the
-    :class:`SwarmParallelEnv` it was trained in: ``neighbors = N - 1``)."""
+    the observation built from the controller's own inputs with these pads and the action
+    bounded by ``limit`` m per axis (those of the :class:`SwarmParallelEnv` it was trained in:
+    ``neighbors = N - 1``). An action that is not 2 or 3 finite numbers is refused: that step
+    the correction is zero (the paper's reference; under ``action="desired"`` the own
+    position), and the controller's ``refused`` counts such steps."""
+    limit = action_limit(limit)
 
     class PolicyController(CorrectedController):
+        refused = 0  #: steps whose action was refused
+
         def step(self, odometry: Odometry, perception: Perception, inbox: list[Message]) -> Any:
             obs = perception_arrays(odometry, perception, inbox, neighbors, interferers,
                                     inbox_size)  # fmt: skip
-            act = np.asarray(policy(obs), dtype=float).reshape(-1)
+            value = policy(obs)
+            try:
+                act = np.asarray(value, dtype=float).reshape(-1)
+            except (TypeError, ValueError):
+                act = np.zeros(0)
             self.correction = np.zeros(3)
-            self.correction[: act.size] = act[:3]
+            if act.size in (2, 3) and np.isfinite(act).all():
+                self.correction[: act.size] = np.clip(act, -limit, limit)
+            else:
+                self.refused += 1
             return super().step(odometry, perception, inbox)
 
     def factory(agent_id: int, params: SwarmParams, config: ControllerConfig) -> Any:
