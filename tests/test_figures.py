@@ -35,6 +35,7 @@ def _png_size(path):
         return im.size
 
 
+@pytest.mark.slow  # over 10 s on a quiet machine
 def test_plot_writes_pdf_svg_and_png_at_the_dpi_and_width_asked(small_run, tmp_path):
     res = runner.invoke(app, ["plot", str(small_run), "--out", str(tmp_path / "pdf"),
                               "--format", "pdf"])  # fmt: skip

@@ -106,6 +106,7 @@ def test_both_engines_run_rally_bit_for_bit():
     engines_agree_on(RALLY)
 
 
+@pytest.mark.slow  # over 10 s on a quiet machine
 def test_both_engines_run_rally_passive_bit_for_bit():
     engines_agree_on([*RALLY, "controller.rally_passive=true"])
 

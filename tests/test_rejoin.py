@@ -160,6 +160,7 @@ def test_with_rejoin_escape_a_lost_active_agent_turns_aside_not_back():
 REJOIN = ["controller.rejoin=1.0", "controller.rejoin_neighbors=8"]
 
 
+@pytest.mark.slow  # over 10 s on a quiet machine
 def test_both_engines_run_rejoin_bit_for_bit():
     engines_agree_on(REJOIN)
 

@@ -305,6 +305,7 @@ def test_scenarios_ros_cannot_carry_are_refused_in_one_line(tmp_path):
     assert "sensing.gnss" in res.stderr and len(res.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow  # over 10 s on a quiet machine
 def test_world_runs_against_nodes_started_by_hand(master, tmp_path):
     """``shoal ros world`` with three ``shoal ros node`` processes started as docs/ros.md
     says (namespace /uav<j>, the lock-step parameters): the in-process run's tables."""
@@ -366,6 +367,7 @@ def test_world_runs_against_nodes_started_by_hand(master, tmp_path):
 # -- software in the loop -----------------------------------------------------------------------
 
 
+@pytest.mark.slow  # over 10 s on a quiet machine
 def test_sitl_launch_decides_as_the_in_process_run(tmp_path):
     """3 nodes + the world over a roscore of the launcher's own: the run folder's tables
     equal the in-process run's; the roscore it started is gone afterwards."""
@@ -404,6 +406,7 @@ def test_sitl_launch_decides_as_the_in_process_run(tmp_path):
     assert (read_table(sitl, "agents").column("mode").to_numpy() > 0).any()
 
 
+@pytest.mark.slow  # over 10 s on a quiet machine
 def test_launch_stops_what_it_started_on_ctrl_c(tmp_path):
     """SIGINT mid-run: exit 130, the run folder says interrupted, and the roscore and the
     node processes the launcher started are gone."""

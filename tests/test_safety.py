@@ -4,6 +4,7 @@ to read more; a safe run prints no such line."""
 
 from __future__ import annotations
 
+import pytest
 from typer.testing import CliRunner
 
 from shoal.cli import app
@@ -82,6 +83,7 @@ def _sets(over: list[str]) -> list[str]:
 CHASE = ["swarm.n=300", "interferers.0.outside=5", "duration=40"]
 
 
+@pytest.mark.slow  # over 10 s on a quiet machine
 def test_the_scale_preset_keeps_a_chased_flock_out_of_contact(tmp_path):
     res = {}
     for preset in ("scale", "paper"):
