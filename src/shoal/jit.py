@@ -303,12 +303,17 @@ class _Dual:
         return self.serial(*args)
 
     def _load_twin(self, args: tuple) -> None:
-        """At the first parallel call: load the serial variant for the same types where it is
-        cached, when a :class:`ThreadTuner` may run (``"auto"`` threads): its one-thread
-        probe steps call it mid-run."""
+        """At the first parallel call: :func:`load_twin` of the serial variant."""
         self._twin = True
-        if _AUTO:
-            load_cached(self.serial, *args)
+        load_twin(self.serial, *args)
+
+
+def load_twin(serial: Any, *args: Any) -> None:
+    """Beside a parallel kernel's first call with ``args``: load its serial twin for the same
+    types where it is cached, when a :class:`ThreadTuner` may run (``"auto"`` threads): the
+    tuner's one-thread probe steps call it mid-run."""
+    if _AUTO:
+        load_cached(serial, *args)
 
 
 def load_cached(kernel: Any, *args: Any) -> bool:

@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.boundary import Inbox, MessageBatch, Mode, ProtocolEvents
-from shoal.jit import jit, load_cached, parallel_for, prange, thread_setting
+from shoal.jit import jit, load_cached, load_twin, parallel_for, prange
 from shoal.onboard.batch.tables import (
     DELETED,
     EMPTY,
@@ -665,8 +665,7 @@ class BatchProtocol:
         if parallel_for(len(i_start)):  # as _Dual, and its serial twin loaded as _Dual's
             if not self._twin:  # (ThreadTuner's probe steps call the serial one mid-run)
                 self._twin = True
-                if thread_setting() == "auto":
-                    load_cached(_quiet_serial, *args)
+                load_twin(_quiet_serial, *args)
             modes, sent = _quiet_parallel(*args)
         else:
             modes, sent = _quiet_serial(*args)

@@ -25,6 +25,7 @@ replicas reset together).
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from numbers import Integral
@@ -63,6 +64,20 @@ MAX_SCENARIO_SEED = 2**63 - 1
 #: The most rows one observation may hold (``k_nearest``, ``inbox_size``) and the most
 #: replicas of a vector environment.
 MAX_ROWS = 65_536
+
+
+def finite_action(name: str, value: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
+    """``value`` as an array of ``shape``'s size of finite floats (as given: the caller
+    reshapes it); a ``ValueError`` naming ``name`` otherwise, before anything moves."""
+    try:
+        act = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: {type(value).__name__}, not an array of numbers") from None
+    if act.size != math.prod(shape):
+        raise ValueError(f"{name}: shape {act.shape}, not {shape}")
+    if not np.isfinite(act).all():
+        raise ValueError(f"{name}: {act.tolist()} is not finite")
+    return act
 
 
 def count(name: str, value: Any, limit: int = MAX_ROWS) -> int:
@@ -326,15 +341,7 @@ class _Episodes:
 
     def velocities(self, actions: Any) -> Array:
         r, d = self.rep.replicas, self.dims
-        try:
-            act = np.asarray(actions, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"action: {type(actions).__name__}, not an array of numbers") from None
-        if act.size != r * d:
-            want = (d,) if r == 1 else (r, d)
-            raise ValueError(f"action: shape {act.shape}, not {want}")
-        if not np.isfinite(act).all():
-            raise ValueError(f"action: {act.tolist()} is not finite")
+        act = finite_action("action", actions, (d,) if r == 1 else (r, d))
         act = np.clip(act.reshape(r, d), -1.0, 1.0)
         v = np.zeros((self.rep.replicas, 3))
         v[:, : self.dims] = act * self.rep.max_speed[:, None]

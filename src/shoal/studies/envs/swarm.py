@@ -42,7 +42,7 @@ from shoal.boundary import Message, Odometry, Perception
 from shoal.onboard.controller import ControllerConfig, SwarmController
 from shoal.onboard.params import ParamsError, SwarmParams
 from shoal.sim.scenario import Scenario
-from shoal.studies.envs.interferer import EPISODE_SEEDS, as_scenario, count
+from shoal.studies.envs.interferer import EPISODE_SEEDS, as_scenario, count, finite_action
 
 __all__ = [
     "CorrectedController",
@@ -231,17 +231,7 @@ class SwarmParallelEnv(ParallelEnv):
         for a, value in actions.items():
             if a not in self.agents:
                 raise ValueError(f"actions: {a!r} is not one of the agents ({self.agents[0]}, ...)")
-            try:
-                act = np.asarray(value, dtype=float)
-            except (TypeError, ValueError):
-                raise ValueError(
-                    f"actions[{a!r}]: {type(value).__name__}, not an array of numbers"
-                ) from None
-            if act.size != self.dims:
-                raise ValueError(f"actions[{a!r}]: shape {act.shape}, not ({self.dims},)")
-            if not np.isfinite(act).all():
-                raise ValueError(f"actions[{a!r}]: {act.tolist()} is not finite")
-            out[a] = act.reshape(self.dims)
+            out[a] = finite_action(f"actions[{a!r}]", value, (self.dims,)).reshape(self.dims)
         return out
 
     def _begin(self) -> dict[str, dict[str, NDArray[Any]]]:
