@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from pydantic import ValidationError
 
 from shoal.boundary import Inbox, Message, Mode, Observations, Odometry, Perception
 from shoal.onboard import forces
@@ -452,3 +453,61 @@ def test_the_boundary_records_built_directly_keep_the_dataclass_signature_and_st
     for bad in (WithFactory, Slotted):
         with pytest.raises(TypeError, match="is not a plain frozen dataclass"):
             direct_init(bad)
+
+
+# -- the clock: a bounded jump ahead, re-synchronisation -------------------------------------
+
+
+def test_one_far_future_time_is_refused_and_the_clock_goes_on():
+    ctrl = SwarmController(0)
+    first = ctrl.step(_odo(), _perception(t=12.0), [])
+    out = ctrl.step(_odo(), _perception(t=1e9), [])
+    assert out.fault.startswith("clock jumped ahead") and "clock_jump 60.0 s" in out.fault
+    assert ctrl.faults == 1 and out.messages == ()
+    np.testing.assert_array_equal(out.desired_position, first.desired_position)
+    for k in range(1, 20):  # every later correct time is taken
+        assert ctrl.step(_odo(), _perception(t=12.0 + 0.1 * k), []).fault is None
+    assert ctrl.faults == 1 and ctrl.resyncs == 0
+    # a jump of at most clock_jump is no fault
+    assert ctrl.step(_odo(), _perception(t=70.0), []).fault is None
+    assert ctrl.step(_odo(), _perception(t=130.0), []).fault is None
+
+
+def test_a_clock_that_stays_behind_resynchronises_after_clock_resync_steps():
+    ctrl = SwarmController(0, config=ControllerConfig(clock_resync=5))
+    ctrl.step(_odo(), _perception(t=1e9, intr=[[6.0, 0, 0]]), [])  # the first time: taken
+    assert ctrl.mode == Mode.ACTIVE
+    faults = [ctrl.step(_odo(), _perception(t=12.0 + 0.1 * k), []).fault for k in range(6)]
+    assert all(f.startswith("clock ran backwards") for f in faults[:4])
+    assert faults[4] is None and faults[5] is None  # the fifth in a row: the new clock
+    assert ctrl.faults == 4 and ctrl.resyncs == 1
+    # the clock-keyed state restarted: the alarm of the old clock is gone, the filters
+    # track from the new clock on (finite estimates, no negative time step)
+    assert ctrl.mode == Mode.NORMAL and ctrl.protocol.records == {}
+    assert (ctrl.estimator._seen <= 12.5).all()
+
+
+def test_inconsistent_refused_times_never_resynchronise():
+    ctrl = SwarmController(0, config=ControllerConfig(clock_resync=3))
+    ctrl.step(_odo(), _perception(t=100.0), [])
+    for k in range(10):  # behind, but each earlier than the one before: no clock
+        assert ctrl.step(_odo(), _perception(t=50.0 - k), []).fault is not None
+    for k in range(10):  # ahead, each a jump from the one before
+        assert ctrl.step(_odo(), _perception(t=1e4 * (k + 1)), []).fault is not None
+    assert ctrl.resyncs == 0 and ctrl.faults == 20
+    assert ctrl.step(_odo(), _perception(t=100.1), []).fault is None
+
+
+@pytest.mark.parametrize(
+    ("fields", "match"),
+    [
+        ({"clock_jump": 0.05}, "shorter than control_period"),
+        ({"clock_jump": math.nan}, "clock_jump"),
+        ({"clock_jump": 0.0}, "clock_jump"),
+        ({"clock_resync": 0}, "clock_resync"),
+        ({"clock_resync": True}, "clock_resync"),
+    ],
+)
+def test_the_clock_options_are_validated(fields, match):
+    with pytest.raises(ValidationError, match=match):
+        ControllerConfig(**fields)

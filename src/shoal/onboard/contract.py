@@ -22,9 +22,11 @@ controller); docs/onboard.md states them:
   integer agent id, its timestamp not a finite number, ``present`` not a boolean, or its
   shared position not three plausible numbers.
 * **A bad own state** (odometry not finite, an own velocity component beyond
-  :data:`READING_LIMIT` m/s, the clock not finite or running backwards): the reference
-  controller skips the step, holds its last safe reference and reports the fault
-  (:func:`own_state_fault`).
+  :data:`READING_LIMIT` m/s, the clock not finite, running backwards or jumping more than
+  ``clock_jump`` s ahead): the reference controller skips the step, holds its last safe
+  reference and reports the fault (:func:`own_state_fault`); a clock refused for
+  ``clock_resync`` steps in a row, consistently, is taken as the new clock
+  (:class:`ClockGuard`).
 
 The checks are vectorised; on valid input they return their input objects unchanged, so a
 valid run is bit for bit what it was without them. Onboard side: this module imports only
@@ -45,14 +47,17 @@ from shoal.boundary import Message, Observations, Perception, Signal
 from shoal.jit import jit
 
 __all__ = [
+    "CLOCK_FAULTS",
     "ID_LIMIT",
     "READING_LIMIT",
+    "ClockGuard",
     "check_agent_id",
     "check_observations",
     "check_step_arguments",
     "clean_inbox",
     "clean_observations",
     "clean_perception",
+    "clock_fault",
     "finite_number",
     "observations_valid",
     "own_state_fault",
@@ -290,10 +295,13 @@ def clean_inbox(inbox: list[Message] | tuple[Message, ...], n_agents: int | None
     return [m for k, m in enumerate(inbox) if k not in drop], len(bad)
 
 
-def own_state_fault(odometry: Any, time: float, last_time: float | None) -> str | None:
+def own_state_fault(
+    odometry: Any, time: float, last_time: float | None, jump: float = math.inf
+) -> str | None:
     """Why the agent's own state cannot be used this step, or None: a position or velocity
     that is not finite, a velocity component beyond :data:`READING_LIMIT` m/s, a clock that
-    is not finite or runs backwards."""
+    is not finite, runs backwards or jumps more than ``jump`` s ahead of ``last_time``
+    (:func:`clock_fault`)."""
     if not np.isfinite(np.asarray(odometry.position, dtype=float)).all():
         return "own position not finite"
     velocity = np.asarray(odometry.velocity, dtype=float)
@@ -303,9 +311,59 @@ def own_state_fault(odometry: Any, time: float, last_time: float | None) -> str 
         return f"own velocity not plausible (a component beyond {READING_LIMIT:g} m/s)"
     if not math.isfinite(time):
         return "clock not finite"
-    if last_time is not None and time < last_time:
+    return clock_fault(time, last_time, jump)
+
+
+#: The start of :func:`clock_fault`'s answers: a clock refused as the clock guard counts it.
+CLOCK_FAULTS = ("clock ran backwards", "clock jumped ahead")
+
+
+def clock_fault(time: float, last_time: float | None, jump: float) -> str | None:
+    """Why the finite ``time`` (s) cannot follow the last accepted ``last_time`` (s; None:
+    none yet), or None: it is earlier (the clock ran backwards), or more than ``jump`` s
+    later (the clock jumped ahead). The same time twice is no fault."""
+    if last_time is None:
+        return None
+    if time < last_time:
         return f"clock ran backwards ({time!r} s after {last_time!r} s)"
+    if time - last_time > jump:
+        return f"clock jumped ahead ({time!r} s after {last_time!r} s; clock_jump {jump!r} s)"
     return None
+
+
+class ClockGuard:
+    """The controller's clock: the last accepted step's time, and the re-synchronisation of a
+    clock that the controller keeps refusing.
+
+    A step whose time :func:`clock_fault` refuses is skipped. When ``resync`` such steps in a
+    row carry times consistent with one another (each at or after the one before, by at most
+    ``jump`` s), the clock the controller had is the wrong one: :meth:`refused` answers True,
+    and the caller restarts its clock-keyed state and accepts that step (:attr:`resyncs`
+    counts them)."""
+
+    def __init__(self, jump: float, resync: int) -> None:
+        self.jump, self.resync = float(jump), int(resync)
+        self.last: float | None = None  #: the last accepted step's time, s
+        self.resyncs = 0  #: re-synchronisations so far
+        self._streak = 0  # refused steps in a row, consistent with one another
+        self._prev: float | None = None  # the last refused time of the streak
+
+    def accept(self, time: float) -> None:
+        """``time`` (s) is the last accepted step's; any streak of refusals ends."""
+        self.last, self._streak, self._prev = time, 0, None
+
+    def refused(self, time: float) -> bool:
+        """Note a step refused for its clock at ``time`` s; True when it completes a streak
+        of ``resync`` consistent ones: then the clock is re-synchronised to it."""
+        prev = self._prev
+        consistent = prev is not None and clock_fault(time, prev, self.jump) is None
+        self._streak = self._streak + 1 if consistent else 1
+        self._prev = time
+        if self._streak < self.resync:
+            return False
+        self.resyncs += 1
+        self.accept(time)
+        return True
 
 
 # -- the batch engine's entry -------------------------------------------------------------------

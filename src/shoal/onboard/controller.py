@@ -39,9 +39,11 @@ from numpy.typing import NDArray
 from pydantic import Field, model_validator
 
 from shoal.boundary import Message, Mode, Odometry, Perception, ProtocolEvent
-from shoal.config import ConfigModel, Position
+from shoal.config import MAX_DURATION, ConfigModel, Position
 from shoal.onboard import forces
 from shoal.onboard.contract import (
+    CLOCK_FAULTS,
+    ClockGuard,
     check_agent_id,
     check_step_arguments,
     clean_inbox,
@@ -171,6 +173,26 @@ class ControllerConfig(ConfigModel):
         le=10.0,
         description="t_{c+1} - t_c of the desired-position law [s]; at most 10 s (the "
         "bound of timing.control_dt, which it equals in a scenario)",
+    )
+    clock_jump: float = Field(
+        60.0,
+        gt=0,
+        le=MAX_DURATION,
+        description="the largest step forward of the controller's clock [s]: a step stamped "
+        "more than this after the last accepted one is refused (a fault: the last safe "
+        "reference is held, shoal.onboard.contract.clock_fault); at least control_period; at "
+        "most 24 h",
+    )
+    clock_resync: int = Field(
+        10,
+        ge=1,
+        le=100_000,
+        description="the steps in a row refused for their clock (earlier than the last "
+        "accepted one, or more than clock_jump after it), each at or after the one before by "
+        "at most clock_jump, after which the controller takes their clock as the new one: it "
+        "restarts its clock-keyed state (neighbour filters, alarm protocol, implicit rules, "
+        "rejoin memory), runs that step and counts a re-synchronisation "
+        "(SwarmController.resyncs) [-]",
     )
     evasion: bool = Field(True, description="run the Normal/Active/Passive modes and protocol")
     interferer_as_obstacle: bool = Field(
@@ -468,6 +490,15 @@ class ControllerConfig(ConfigModel):
         "barrier_project); false: the sweeps' last point [-]",
     )
 
+    @model_validator(mode="after")
+    def _clock_bound(self) -> ControllerConfig:
+        if self.clock_jump < self.control_period:
+            raise ValueError(
+                f"clock_jump = {self.clock_jump} s is shorter than control_period = "
+                f"{self.control_period} s: every step would be refused"
+            )
+        return self
+
     @model_validator(mode="before")
     @classmethod
     def _apply_preset(cls, data: Any) -> Any:
@@ -725,17 +756,27 @@ class SwarmController(Controller):
         self.agent_id = int(agent_id)
         self.params = params or SwarmParams()
         self.config = config or ControllerConfig()
+        self.n_agents = n_agents
+        self._restart_clocked()
+        self.dropped = 0  #: readings and messages dropped so far (shoal.onboard.contract)
+        self.faults = 0  #: steps skipped for a bad own state so far
+        self._safe: Vec | None = None  # the last reference computed from a good state
+        self._clock = ClockGuard(self.config.clock_jump, self.config.clock_resync)
+
+    def _restart_clocked(self) -> None:
+        """A fresh state of everything keyed by the controller's clock: the neighbour
+        filters, the alarm protocol, the implicit rules, the rejoin memory."""
         self.estimator = NeighborVelocityEstimator(self.config.estimator)
-        self.protocol = AlarmProtocol(self.agent_id, self.params.protocol, n_agents=n_agents)
+        self.protocol = AlarmProtocol(self.agent_id, self.params.protocol, n_agents=self.n_agents)
         self.implicit = ImplicitRules(
             self.agent_id, self.config.implicit, self.config.control_period
         )
-        self.n_agents = n_agents
-        self.dropped = 0  #: readings and messages dropped so far (shoal.onboard.contract)
-        self.faults = 0  #: steps skipped for a bad own state so far
         self._rejoin = forces.rejoin_memory()  # the rejoin option's remembered neighbours
-        self._safe: Vec | None = None  # the last reference computed from a good state
-        self._last_time: float | None = None
+
+    @property
+    def resyncs(self) -> int:
+        """Re-synchronisations of the clock so far (``ControllerConfig.clock_resync``)."""
+        return self._clock.resyncs
 
     @property
     def mode(self) -> Mode:
@@ -755,11 +796,16 @@ class SwarmController(Controller):
         inbox, bad = clean_inbox(inbox, self.n_agents)
         dropped += bad
         self.dropped += dropped
-        fault = own_state_fault(odometry, seconds(perception.time), self._last_time)
+        clock = self._clock
+        time = seconds(perception.time)
+        fault = own_state_fault(odometry, time, clock.last, clock.jump)
         if fault is not None:
-            return self._hold(odometry, fault, dropped)
+            if not (fault.startswith(CLOCK_FAULTS) and clock.refused(time)):
+                return self._hold(odometry, fault, dropped)
+            self._restart_clocked()  # a new clock: nothing keyed by the old one holds
         out = self._step(odometry, perception, inbox)
-        self._safe, self._last_time = out.desired_position, float(perception.time)
+        self._safe = out.desired_position
+        clock.accept(float(perception.time))
         return dataclasses.replace(out, dropped=dropped) if dropped else out
 
     def _hold(self, odometry: Odometry, fault: str, dropped: int) -> ControllerOutput:
