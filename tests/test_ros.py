@@ -14,6 +14,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -121,8 +122,8 @@ def test_clouds_cross_the_wire_bit_for_bit_and_bad_ones_are_refused():
 
 
 def _fake_ros():
-    """Just enough of rospy's message classes for wire.cloud_msg and wire.odometry_msg,
-    where ROS is absent."""
+    """Just enough of rospy's message classes for the wire's encoders and a node's
+    publish, where ROS is absent."""
     from types import SimpleNamespace as NS
 
     def odometry():
@@ -133,12 +134,19 @@ def _fake_ros():
                   twist=NS(twist=NS(linear=vec())))  # fmt: skip
 
     return NS(
+        Float64MultiArray=lambda: NS(layout=NS(dim=[]), data=[]),
+        MultiArrayDimension=lambda label, size, stride: NS(label=label, size=size, stride=stride),
+        KeyValue=lambda key, value: NS(key=key, value=value),
+        DiagnosticArray=lambda: NS(header=NS()),
+        DiagnosticStatus=NS,
+        UInt8=int,
+        PoseStamped=lambda: NS(header=NS(), pose=NS(position=NS(), orientation=NS())),
         PointCloud2=lambda: NS(header=NS()),
         PointField=lambda name, offset, datatype, count: NS(
             name=name, offset=offset, datatype=datatype, count=count
         ),
         Odometry=odometry,
-        rospy=NS(Time=lambda secs, nsecs: NS(secs=secs, nsecs=nsecs)),
+        rospy=NS(Time=lambda secs, nsecs: NS(secs=secs, nsecs=nsecs), is_shutdown=lambda: False),
     )
 
 
@@ -164,6 +172,82 @@ def test_a_node_drops_a_neighbour_whose_signal_is_no_signal_and_never_wraps_it(s
     assert out.mode == Mode.NORMAL and out.dropped == 1 == node.controller.dropped
     assert node.counters["dropped"] == 0  # the cloud itself was good: its row is dropped
     assert np.isfinite(out.desired_position).all()
+
+
+def _fed_node(lockstep=False, **fields):
+    """A node of agent 1 of 3 on the fake ROS, fed one odometry at t = 1 s."""
+    from shoal.ros.node import NodeConfig, OnboardNode
+
+    config = NodeConfig.model_validate({"n_agents": 3, "lockstep": lockstep, **fields})
+    fake = _fake_ros()
+    node = OnboardNode(1, config, fake)
+    node.on_odometry(wire.odometry_msg(fake, 10**9, "world", "uav1", [0, 0, 3], [0, 0, 0]))
+    return node, fake
+
+
+@pytest.mark.parametrize("given", [("vx",), ("vx", "vz"), ("vy", "vz")])
+def test_a_cloud_with_only_some_velocity_fields_is_dropped_and_counted(given):
+    node, fake = _fed_node()
+    cols = {"x": [3.0], "y": [0.0], "z": [0.0], "id": [2.0], **{v: [5.0] for v in given}}
+    with pytest.raises(wire.Malformed, match="velocities come as all of vx, vy, vz or none"):
+        wire.read_cloud(wire.cloud_msg(fake, 0, "f", cols), ("x", "y", "z", "id"), 50.0)
+    node.on_neighbors(wire.cloud_msg(fake, 10**9, "uav1", cols))
+    assert node.counters["dropped"] == 1 and node.neighbors is None
+    whole = dict(cols, vx=[5.0], vy=[0.0], vz=[0.0])
+    node.on_neighbors(wire.cloud_msg(fake, 10**9, "uav1", whole))  # all three: used
+    out = node.step(10**9, 1.0)
+    assert node.counters["dropped"] == 1 and out.dropped == 0
+    assert out.terms["alignment"][0] > 0  # the neighbour's 5 m/s along x reached alignment
+
+
+def test_a_node_counts_alarms_that_spoof_its_id_and_drops_its_own_echoes():
+    node, fake = _fed_node()
+    out = node.step(10**9, 1.0)
+    assert out.messages  # its heartbeat: a clear of its own
+    node.publish({k: SimpleNamespace(publish=lambda _m: None)
+                  for k in ("alarm_out", "status", "mode", "reference")}, 10**9, out)  # fmt: skip
+    node.on_alarms(wire.alarms_msg(fake, list(out.messages)))  # its echo
+    assert node.counters["spoofed"] == 0 and node.inbox == [("alarms", [])]
+    forged = Message(1, 1, 0.5, True)  # its id as sender, never sent by it
+    node.on_alarms(wire.alarms_msg(fake, [forged, Message(0, 0, 0.9, True)]))
+    assert node.counters["spoofed"] == 1
+    assert node.inbox[-1] == ("alarms", [Message(0, 0, 0.9, True)])  # the others stay
+
+
+def test_a_lock_step_node_drops_batches_labelled_beyond_its_horizon():
+    node, fake = _fed_node(lockstep=True, inbox_horizon=10, input_timeout=0.01)
+    step = 10**8  # the control period, 0.1 s
+
+    def batch(k):
+        return wire.alarms_msg(fake, [Message(0, 0, 1.0, True)], f"alarms@{10**9 + k * step}")
+
+    node.on_alarms(batch(10))  # ten steps after the odometry: kept
+    node.on_alarms(batch(11))  # beyond the horizon
+    node.on_alarms(wire.alarms_msg(fake, [], f"alarms@{10**30}"))
+    assert node.counters["inbox_dropped"] == 2 and len(node.inbox) == 1
+    node.take_inputs(10**9 + 5 * step)  # a tick (its inputs not there: timed out) moves it on
+    assert node.counters["input_timeouts"] == 1
+    node.on_alarms(batch(15))
+    assert node.counters["inbox_dropped"] == 2 and len(node.inbox) == 2
+    for k in range(6, 15):  # at most inbox_horizon batches wait
+        node.on_alarms(batch(k))
+    assert len(node.inbox) == 10 and node.counters["inbox_dropped"] == 1 + 2
+
+
+def test_the_world_drops_outbox_messages_whose_sender_is_not_the_node():
+    import threading
+
+    from shoal.ros.world import RosWorld, _Answers
+
+    world = RosWorld.__new__(RosWorld)  # its callbacks only: no ROS graph
+    world.n, world.cv, world._clock_ns, world.log = 3, threading.Condition(), None, lambda _s: 0
+    world.answers = [_Answers() for _ in range(3)]
+    world.counters = {"dropped": 0, "wrong_sender": 0}
+    fake = _fake_ros()
+    sent = [Message(2, 0, 1.0, True), Message(0, 0, 1.0, True), Message(2, 2, 1.0, False)]
+    world._on_outbox(wire.alarms_msg(fake, sent, "alarms@100"), 2)
+    assert world.counters == {"dropped": 0, "wrong_sender": 1}
+    assert world.answers[2].outbox[100] == [sent[0], sent[2]]
 
 
 # -- a node fed malformed and out-of-range messages -------------------------------------------

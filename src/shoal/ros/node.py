@@ -34,6 +34,7 @@ module imports nothing of the world.
 
 from __future__ import annotations
 
+import math
 import threading
 import time as _wall
 from collections.abc import Callable
@@ -50,7 +51,9 @@ from shoal.onboard.controller import ControllerConfig, SwarmController
 from shoal.onboard.params import SwarmParams
 from shoal.ros import wire
 
-__all__ = ["NodeConfig", "OnboardNode", "TopicsConfig", "load_node_config", "run_node"]
+__all__ = [
+    "SENT_MEMORY", "NodeConfig", "OnboardNode", "TopicsConfig", "load_node_config", "run_node",
+]
 
 
 class TopicsConfig(ConfigModel):
@@ -87,6 +90,12 @@ class NodeConfig(ConfigModel):
         "range and dropped [m]",
     )  # fmt: skip
     frame_id: str = Field("", description="the reference's frame; empty: the odometry's frame")
+    inbox_horizon: int = Field(
+        100, ge=1, le=1_000_000,
+        description="lock-step: an alarm batch labelled more than this many control periods "
+        "after the node's latest tick (before the first tick: its latest odometry), or one "
+        "arriving while this many batches wait, is dropped and counted (inbox_dropped) [-]",
+    )  # fmt: skip
 
 
 def load_node_config(path: str | None, overrides: dict[str, Any] | None = None) -> NodeConfig:
@@ -128,7 +137,13 @@ class OnboardNode:
         self.controller = SwarmController(
             self.id, config.params, config.controller, n_agents=config.n_agents
         )
-        self.counters = {"ticks": 0, "dropped": 0, "input_timeouts": 0}
+        self.counters = {
+            "ticks": 0, "dropped": 0, "input_timeouts": 0, "inbox_dropped": 0, "spoofed": 0,
+        }  # fmt: skip
+        self.tick_ns: int | None = None  #: the latest tick's ROS time, ns
+        # the rows of the alarms this node sent lately (SENT_MEMORY): an alarm with the
+        # node's own id as sender is its echo when it is one of them, else a spoof
+        self._sent: dict[tuple, None] = {}
         self.cv = threading.Condition()
         self.odometry: wire.Stamped | None = None
         self.neighbors: wire.Stamped | None = None
@@ -172,10 +187,41 @@ class OnboardNode:
         except (wire.Malformed, ValueError, TypeError, AttributeError) as err:
             self._drop("alarm", err)
             return
-        messages = [m for m in messages if m.sender != self.id]  # own echo on a shared topic
         with self.cv:
-            self.inbox.append((label, messages))
-            self.cv.notify_all()
+            own = [m for m in messages if m.sender == self.id]
+            if own:  # own echoes on a shared topic are dropped; a spoof of the id is counted
+                spoofed = sum(_row_key(m) not in self._sent for m in own)
+                self.counters["spoofed"] += spoofed
+                messages = [m for m in messages if m.sender != self.id]
+            else:
+                spoofed = 0
+            ahead = self._beyond_horizon(label)
+            if ahead:
+                self.counters["inbox_dropped"] += 1
+            else:
+                self.inbox.append((label, messages))
+                self.cv.notify_all()
+        if spoofed:
+            self.log(f"uav{self.id}: dropped {spoofed} alarm(s) that give this node's id as "
+                     "sender and are none it sent")  # fmt: skip
+        if ahead:
+            self.log(f"uav{self.id}: dropped an alarm batch {ahead}")
+
+    def _beyond_horizon(self, label: str) -> str:
+        """Lock-step: why the batch ``label`` is not kept (``inbox_horizon``), or ''. Called
+        holding ``cv``."""
+        if not self.config.lockstep or not label.startswith("alarms@"):
+            return ""
+        horizon = self.config.inbox_horizon
+        if len(self.inbox) >= horizon:
+            return f"while {len(self.inbox)} batches wait (inbox_horizon {horizon})"
+        now = self.tick_ns
+        if now is None and self.odometry is not None:
+            now = self.odometry.ns
+        period_ns = self.config.controller.control_period * 1e9
+        if now is not None and int(label[7:]) > now + horizon * period_ns:
+            return f"labelled {label[:40]}, more than {horizon} steps after {now} ns"
+        return ""
 
     # -- one tick -----------------------------------------------------------------------------
     def _ready(self, ns: int) -> bool:
@@ -190,6 +236,7 @@ class OnboardNode:
         """The inputs of the tick at ``ns``: lock-step, wait for those stamped ``ns`` (up to
         ``input_timeout``); otherwise the latest. None before the first odometry."""
         with self.cv:
+            self.tick_ns = ns
             if self.config.lockstep:
                 deadline = _wall.monotonic() + self.config.input_timeout
                 while not self._ready(ns):
@@ -250,6 +297,11 @@ class OnboardNode:
     def publish(self, pubs: dict[str, Any], ns: int, out) -> None:
         """Alarms, status (with the events), mode (when it changed), then the reference."""
         ros = self.ros
+        with self.cv:  # before they are sent: their echoes may come back at once
+            for m in out.messages:
+                self._sent[_row_key(m)] = None
+            while len(self._sent) > SENT_MEMORY:
+                del self._sent[next(iter(self._sent))]
         if self.config.lockstep:
             pubs["alarm_out"].publish(wire.alarms_msg(ros, out.messages, f"alarms@{ns}"))
         else:
@@ -262,6 +314,7 @@ class OnboardNode:
         # (shoal.onboard.contract)
         counters["readings_dropped"] = self.controller.dropped
         counters["faults"] = self.controller.faults
+        counters["clock_resyncs"] = self.controller.resyncs
         pubs["status"].publish(
             wire.status_msg(ros, ns, f"uav{self.id}", mode, counters, out.events)
         )
@@ -275,6 +328,15 @@ class OnboardNode:
         p.x, p.y, p.z = (float(c) for c in out.desired_position)
         ref.pose.orientation.w = 1.0
         pubs["reference"].publish(ref)
+
+
+#: How many of its latest alarms a node remembers to tell its echoes from spoofs of its id.
+SENT_MEMORY = 4096
+
+
+def _row_key(m: Message) -> tuple:
+    """``m`` as the wire carries it, comparable (NaN, no position, as None)."""
+    return tuple(None if math.isnan(v) else v for v in wire.alarm_row(m))
 
 
 def _signals(column: np.ndarray) -> np.ndarray:

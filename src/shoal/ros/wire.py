@@ -12,8 +12,9 @@ neighbours of a        ``sensor_msgs/PointCloud2``          one point per locali
                                                             ``y``, ``z`` (the relative position
                                                             ``p_i - p_j`` m), ``id``; optional
                                                             ``vx``, ``vy``, ``vz`` (absolute
-                                                            velocity m/s) and ``signal`` (the
-                                                            recognised :class:`Signal`)
+                                                            velocity m/s, all three or none)
+                                                            and ``signal`` (the recognised
+                                                            :class:`Signal`)
 interferers            ``sensor_msgs/PointCloud2``          FLOAT64 ``x``, ``y``, ``z``, ``id``
 :class:`Message` s     ``std_msgs/Float64MultiArray``       ``k`` rows of 7: ``sender``,
                                                             ``origin``, ``timestamp`` s,
@@ -52,9 +53,11 @@ from shoal.onboard.contract import ID_LIMIT
 __all__ = [
     "ALARM_COLUMNS",
     "DEBIAN_DIST_PACKAGES",
+    "VELOCITY_FIELDS",
     "Malformed",
     "RosUnavailable",
     "Stamped",
+    "alarm_row",
     "alarms_msg",
     "cloud_msg",
     "import_ros",
@@ -68,6 +71,8 @@ __all__ = [
     "time_of",
 ]
 
+#: a point cloud's optional velocity fields: all three or none
+VELOCITY_FIELDS = ("vx", "vy", "vz")
 #: the columns of one alarm row
 ALARM_COLUMNS = ("sender", "origin", "timestamp", "present", "x", "y", "z")
 #: where Debian's ROS 1 Python packages (python3-rospy, ...) live
@@ -195,8 +200,9 @@ def cloud_msg(ros, ns: int, frame: str, columns: dict[str, np.ndarray]):
 
 def read_cloud(msg, required: tuple[str, ...], max_range: float) -> Stamped:
     """(ns, {field: (P,) float64}) of a cloud of FLOAT64 fields; checks the layout, that
-    every value is finite, ``id`` a non-negative integer and ``|(x, y, z)| <= max_range``
-    m. Raises :class:`Malformed`."""
+    the velocity fields (:data:`VELOCITY_FIELDS`) are all given or none, that every value is
+    finite, ``id`` a non-negative integer and ``|(x, y, z)| <= max_range`` m. Raises
+    :class:`Malformed`."""
     names = [f.name for f in msg.fields]
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
@@ -204,6 +210,13 @@ def read_cloud(msg, required: tuple[str, ...], max_range: float) -> Stamped:
     missing = [r for r in required if r not in names]
     if missing:
         raise Malformed(f"point cloud without the field(s) {', '.join(missing)}")
+    given = [v for v in VELOCITY_FIELDS if v in names]
+    if given and len(given) < len(VELOCITY_FIELDS):
+        lacking = [v for v in VELOCITY_FIELDS if v not in names]
+        raise Malformed(
+            f"point cloud gives {', '.join(given)} but not {', '.join(lacking)}: velocities "
+            "come as all of vx, vy, vz or none"
+        )
     for f in msg.fields:
         if f.datatype != _FLOAT64 or f.count != 1:
             raise Malformed(f"point cloud field {f.name!r} is not one FLOAT64")
@@ -247,11 +260,16 @@ def alarms_msg(ros, messages, label: str = "alarms"):
     ]
     data: list[float] = []
     for m in messages:
-        x, y, z = m.info if m.info is not None else (math.nan,) * 3
-        data += [float(m.sender), float(m.origin), float(m.timestamp), float(m.present)]
-        data += [float(x), float(y), float(z)]
+        data += alarm_row(m)
     msg.data = data
     return msg
+
+
+def alarm_row(m: Message) -> list[float]:
+    """The row of :data:`ALARM_COLUMNS` that carries ``m`` (NaN x, y, z: no position)."""
+    x, y, z = m.info if m.info is not None else (math.nan,) * 3
+    return [float(m.sender), float(m.origin), float(m.timestamp), float(m.present),
+            float(x), float(y), float(z)]  # fmt: skip
 
 
 def read_alarms(msg, n_agents: int | None) -> tuple[str, list[Message]]:

@@ -120,7 +120,9 @@ class RosWorld:
         rospy.set_param("/use_sim_time", True)
         self.cv = threading.Condition()
         self.answers = [_Answers() for _ in range(n)]
-        self.counters = {"steps": 0, "reference_timeouts": 0, "late": 0, "dropped": 0}
+        self.counters = {
+            "steps": 0, "reference_timeouts": 0, "late": 0, "dropped": 0, "wrong_sender": 0,
+        }  # fmt: skip
         self.clock_pub = rospy.Publisher("/clock", ros.Clock, queue_size=10)
         self.pubs: list[dict[str, Any]] = []
         self.subs: list[Any] = []
@@ -181,6 +183,14 @@ class RosWorld:
         except (wire.Malformed, ValueError) as err:
             self._drop(j, "alarm batch", err)
             return
+        forged = [m for m in messages if m.sender != j]
+        if forged:  # a node sends as itself (it forwards others' alarms with itself as sender)
+            with self.cv:
+                self.counters["wrong_sender"] += len(forged)
+            senders = sorted({m.sender for m in forged})
+            self.log(f"world: dropped {len(forged)} message(s) from uav{j}'s outbox that give "
+                     f"another sender ({', '.join(map(str, senders[:5]))})")  # fmt: skip
+            messages = [m for m in messages if m.sender == j]
         self._put(j, "outbox", ns, messages)
 
     def _on_status(self, msg, j: int) -> None:
