@@ -145,3 +145,69 @@ def test_kf_predict_update_matches_matrix_form():
             x = f @ np.array([pos[k, axis], vel[k, axis]])
             x = x + gain[:, 0] * (z[k, axis] - x[0])
             np.testing.assert_allclose([pos_n[k, axis], vel_n[k, axis]], x)
+
+
+# -- the outlier gate (gate, min_dt) -----------------------------------------------------------
+
+
+def _settled(params: EstimatorParams, steps: int = 40) -> tuple[NeighborVelocityEstimator, float]:
+    """A filter of neighbour 1 at rest 3 m away, measured with noise, for ``steps`` steps."""
+    est = NeighborVelocityEstimator(params)
+    rng = np.random.default_rng(3)
+    t = 0.0
+    for _ in range(steps):
+        est.update(t, np.array([1]), np.array([[3.0, 0, 0]]) + rng.normal(0, 0.05, (1, 3)))
+        t = round(t + 0.1, 9)
+    return est, t
+
+
+@pytest.mark.parametrize(
+    ("reading", "dt", "passes"),
+    [
+        ((1e5, 0.0, 0.0), 0.1, False),  # plausible (below the reading limit), not true
+        ((3.0 + 2.0, 0.0, 0.0), 0.1, False),  # 2 m off in 0.1 s: 20 m/s
+        ((3.05, 0.02, 0.0), 0.1, True),  # the measurement noise
+        ((3.0, 0.0, 0.0), 1e-10, False),  # below min_dt
+    ],
+)
+def test_the_gate_drops_an_outlier_and_leaves_its_track(reading, dt, passes):
+    params = EstimatorParams(gate=16.27, min_dt=0.01)
+    est, t = _settled(params)
+    before = (est._pos.copy(), est._vel.copy(), est._cov.copy(), est._seen.copy())
+    vel, ok = est.filter(t - 0.1 + dt, np.array([1, 2]), np.array([reading, (0, 3.0, 0)]))
+    assert ok.tolist() == [passes, True]  # neighbour 2 is new: never gated
+    assert est.gated == (0 if passes else 1)
+    if not passes:
+        for a, b in zip(before, (est._pos, est._vel, est._cov, est._seen), strict=True):
+            np.testing.assert_array_equal(a[:1], b[:1])  # its track as it was
+        assert (vel[0] == 0).all()
+        assert np.abs(est._vel[0]).max() < 0.5  # the estimate kept, not 1e5 m/0.1 s
+
+
+def test_a_track_gated_throughout_times_out_and_starts_again():
+    params = EstimatorParams(gate=16.27, track_timeout=1.0)
+    est, t = _settled(params, steps=10)
+    for k in range(12):  # the neighbour is now measured 20 m away: a track swap
+        _, ok = est.filter(t + 0.1 * k, np.array([1]), np.array([[23.0, 0, 0]]))
+        if not ok[0]:
+            continue
+        break
+    assert ok[0] and est.gated == 10  # after the timeout, a new track at the new reading
+    np.testing.assert_array_equal(est._pos[0], [23.0, 0, 0])
+
+
+def test_the_gate_off_is_the_filter_as_it_was():
+    plain, _ = _settled(EstimatorParams())
+    wide, _ = _settled(EstimatorParams(gate=1e6))  # on, but passing everything
+    for a, b in ((plain._pos, wide._pos), (plain._vel, wide._vel), (plain._cov, wide._cov)):
+        np.testing.assert_array_equal(a, b)
+    assert plain.gated == wide.gated == 0
+
+
+@pytest.mark.parametrize("field", [{"gate": 0.0}, {"gate": -1.0}, {"min_dt": -0.1},
+                                   {"gate": float("nan")}, {"min_dt": True}])
+def test_the_gate_options_are_validated(field):
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError, match=next(iter(field))):
+        EstimatorParams(**field)

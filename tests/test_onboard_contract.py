@@ -511,3 +511,65 @@ def test_inconsistent_refused_times_never_resynchronise():
 def test_the_clock_options_are_validated(fields, match):
     with pytest.raises(ValidationError, match=match):
         ControllerConfig(**fields)
+
+
+# -- the neighbour filter's outlier gate ---------------------------------------------------------
+
+_FOUR = np.array([[3.0, 0, 0], [0, 3.0, 0], [-3.0, 0, 0], [0, -3.0, 0]])
+
+
+def _largest_change(config: ControllerConfig, wrong: np.ndarray) -> tuple[float, int]:
+    """The largest change of the reference over 20 steps after one wrong reading of neighbour 1
+    (``wrong``, m), against the same run without it; and the readings dropped."""
+    rng = np.random.default_rng(1)
+    noise = rng.normal(0, 0.05, (60, 4, 3))
+    refs, dropped = [], 0
+    for bad in (False, True):
+        ctrl = SwarmController(0, config=config)
+        out = []
+        for k in range(60):
+            rel = _FOUR + noise[k]
+            if bad and k == 40:
+                rel[0] = wrong
+            out.append(ctrl.step(_odo(), _perception(round(0.1 * k, 9), (1, 2, 3, 4), rel), [])
+                       .desired_position)  # fmt: skip
+        refs.append(np.array(out))
+        dropped = ctrl.dropped
+    return float(np.linalg.norm(refs[1] - refs[0], axis=1).max()), dropped
+
+
+def test_a_plausible_outlier_moves_the_reference_only_without_the_gate():
+    wrong = np.array([1e5, 0.0, 0.0])  # plausible (within the reading limit), not true
+    moved, dropped = _largest_change(ControllerConfig(), wrong)
+    assert moved > 10.0 and dropped == 0  # the filter's estimate of neighbour 1 runs away
+    gated = ControllerConfig(estimator={"gate": 16.27, "min_dt": 0.01})
+    moved, dropped = _largest_change(gated, wrong)
+    assert moved < 0.05 and dropped == 1  # the one neighbour missing for a step
+
+
+def test_a_reading_the_gate_drops_leaves_every_part_of_the_step():
+    ctrl = SwarmController(0, config=ControllerConfig(estimator={"gate": 16.27}))
+    sig = np.array([0, 0], dtype=np.int64)
+    ctrl.step(_odo(), _perception(0.0, neighbor_signals=sig), [])
+    ctrl.step(_odo(), _perception(0.1, neighbor_signals=sig), [])
+    out = ctrl.step(_odo(), _perception(0.2, rel=((3.0, 0, 0), (0, 6.0, 0)),
+                                        neighbor_signals=sig), [])  # fmt: skip
+    assert out.dropped == 1 == ctrl.dropped == ctrl.estimator.gated
+    only = SwarmController(0).step(_odo(), _perception(0.2, ids=(1,), rel=((3.0, 0, 0),)), [])
+    # neighbour 2 (3 m off in 0.1 s) is not in the forces: cohesion of neighbour 1 alone
+    np.testing.assert_array_equal(out.terms["cohesion"], only.terms["cohesion"])
+
+
+def test_the_batch_engine_refuses_the_gate_in_one_line():
+    from shoal.onboard.batch import BatchController
+    from shoal.onboard.params import ParamsError
+    from shoal.sim.scenario import load_scenario
+
+    config = ControllerConfig(estimator={"min_dt": 0.01})
+    with pytest.raises(ValueError, match=r"^controller\.estimator\.gate and min_dt: the batch"):
+        BatchController(3, config=config)
+    with pytest.raises(ParamsError, match="engine: reference") as err:
+        load_scenario("evasion", overrides=["controller.estimator.gate=16.27"])
+    assert "\n" not in str(err.value)
+    sc = load_scenario("evasion", overrides=["controller.estimator.gate=16.27", "engine=reference"])
+    assert sc.controller.estimator.gate == 16.27

@@ -803,7 +803,11 @@ class SwarmController(Controller):
             if not (fault.startswith(CLOCK_FAULTS) and clock.refused(time)):
                 return self._hold(odometry, fault, dropped)
             self._restart_clocked()  # a new clock: nothing keyed by the old one holds
-        out = self._step(odometry, perception, inbox)
+        perception, estimates, gated = self._estimates(perception)
+        if gated:
+            dropped += gated
+            self.dropped += gated
+        out = self._step(odometry, perception, inbox, estimates)
         self._safe = out.desired_position
         clock.accept(float(perception.time))
         return dataclasses.replace(out, dropped=dropped) if dropped else out
@@ -823,8 +827,27 @@ class SwarmController(Controller):
         zero = np.zeros(3)
         return ControllerOutput(held.copy(), self.mode, (), zero, {}, (), fault, dropped)
 
+    def _estimates(self, perception: Perception) -> tuple[Perception, Vec | None, int]:
+        """The neighbour filters' relative velocities (n, 3) m/s from every tracked
+        observation (None when the perception gives velocities), the perception without the
+        readings their outlier gate dropped, and how many it dropped."""
+        if perception.neighbor_velocities is not None:
+            return perception, None, 0
+        ids = np.asarray(perception.neighbor_ids, dtype=np.int64)
+        rel = np.asarray(perception.neighbor_positions, dtype=float).reshape(-1, 3)
+        est, passed = self.estimator.filter(perception.time, ids, rel)
+        if passed.all():
+            return perception, est, 0
+        signals = perception.neighbor_signals
+        kept = dataclasses.replace(
+            perception, neighbor_ids=ids[passed], neighbor_positions=rel[passed],
+            neighbor_signals=None if signals is None else np.asarray(signals)[passed],
+        )  # fmt: skip
+        return kept, est[passed], int(len(passed) - passed.sum())
+
     def _step(
-        self, odometry: Odometry, perception: Perception, inbox: list[Message]
+        self, odometry: Odometry, perception: Perception, inbox: list[Message],
+        estimates: Vec | None,
     ) -> ControllerOutput:
         p = self.params
         own_pos = np.asarray(odometry.position, dtype=float)
@@ -833,10 +856,10 @@ class SwarmController(Controller):
         rel = np.asarray(perception.neighbor_positions, dtype=float).reshape(-1, 3)
         intr = np.asarray(perception.interferer_positions, dtype=float).reshape(-1, 3)
 
-        # Velocities are estimated from every tracked observation, then the swarm rules see
-        # only neighbours inside r_B.
-        if perception.neighbor_velocities is None:
-            vel = own_vel + self.estimator.update(perception.time, ids, rel)
+        # Velocities are estimated from every tracked observation (``estimates``), then the
+        # swarm rules see only neighbours inside r_B.
+        if estimates is not None:
+            vel = own_vel + estimates
         else:
             vel = np.asarray(perception.neighbor_velocities, dtype=float).reshape(-1, 3)
         inside = np.linalg.norm(rel, axis=1) <= p.neighbor_radius

@@ -13,6 +13,12 @@ A neighbour's absolute velocity, which alignment and following use (open point 3
 agent's own odometry velocity plus the estimated relative velocity. A track unseen for longer
 than ``track_timeout`` (UVDAR: about 3 s) is dropped.
 
+The outlier gate (``gate``, ``min_dt``; off by default) drops a reading of a tracked neighbour
+whose normalised innovation squared ``|z - H x_pred|^2 / (P_rr,pred + sigma^2)`` (chi-square
+with 3 degrees of freedom) exceeds ``gate``, or that comes less than ``min_dt`` s after the
+track's last update; the track is left as it was. Only the reference filter has it: the batch
+engine refuses the option.
+
 Relative positions are taken in a world-aligned frame (the paper's UAVs fly at one altitude and
 share a heading reference), so the relative velocity is ``v_i - v_j``.
 
@@ -36,8 +42,10 @@ from shoal.jit import jit
 __all__ = [
     "EstimatorParams",
     "NeighborVelocityEstimator",
+    "gate_refusal",
     "kf_gain",
     "kf_predict_update",
+    "kf_predicted",
     "kf_state",
     "kf_track",
 ]
@@ -74,6 +82,45 @@ class EstimatorParams(ConfigModel):
         le=MAX_DURATION,
         description="a track unseen this long is dropped [s] (UVDAR: about 3 s); at most 24 h",
     )
+    gate: float | None = Field(
+        None,
+        gt=0,
+        le=1e6,
+        description="the outlier gate: a reading of a tracked neighbour whose normalised "
+        "innovation squared |z - r_pred|^2 / (P_rr,pred + sigma^2) exceeds this chi-square "
+        "threshold (3 degrees of freedom: 16.27 is the 99.9 % quantile) is dropped and "
+        "counted, its track left as it was (it times out after track_timeout when every "
+        "reading is gated, and the next one starts a new track); None: off [-]. The reference "
+        "controller's (engine: reference, the ROS node); the batch engine refuses it",
+    )
+    min_dt: float = Field(
+        0.0,
+        ge=0,
+        le=MAX_DURATION,
+        description="the shortest time between two updates of one track [s]: a reading of a "
+        "tracked neighbour less than this after the track's last update is dropped and "
+        "counted, the track left as it was; 0: off. The reference controller's, as gate",
+    )
+
+
+def gate_refusal(params: EstimatorParams) -> str | None:
+    """Why the batch engine cannot run the filters of ``params`` (it has no outlier gate),
+    or None."""
+    if params.gate is None and params.min_dt == 0:
+        return None
+    return (
+        "controller.estimator.gate and min_dt: the batch engine has no outlier gate (the "
+        "reference controller has: engine: reference)"
+    )
+
+
+@jit(inline="always")
+def kf_predicted(prr, prv, pvv, d, q):
+    """The covariance ``(P_rr, P_rv, P_vv)`` predicted over ``d`` s (the module docstring)."""
+    prr_p = prr + 2 * d * prv + d * d * pvv + q * d**3 / 3
+    prv_p = prv + d * pvv + q * d**2 / 2
+    pvv_p = pvv + q * d
+    return prr_p, prv_p, pvv_p
 
 
 @jit(inline="always")
@@ -81,9 +128,7 @@ def kf_gain(prr, prv, pvv, d, q, r):
     """The covariance half of :func:`kf_track`: predict over ``d`` s and update; returns the
     gains and the new covariance ``(k_r, k_v, prr, prv, pvv)``. It depends on the covariance,
     ``d``, ``q`` and ``r`` only, so tracks that share them share its result."""
-    prr_p = prr + 2 * d * prv + d * d * pvv + q * d**3 / 3
-    prv_p = prv + d * pvv + q * d**2 / 2
-    pvv_p = pvv + q * d
+    prr_p, prv_p, pvv_p = kf_predicted(prr, prv, pvv, d, q)
     # update with H = [1, 0]
     s = prr_p + r * r
     k_r, k_v = prr_p / s, prv_p / s
@@ -129,6 +174,26 @@ def _kf_many(pos, vel, cov, dt, z, q, r):
     return pos_n, vel_n, cov_n
 
 
+@jit
+def _gate_many(pos, vel, cov, dt, z, q, r, gate, min_dt):
+    """Which of K track updates pass the outlier gate: ``dt[k] >= min_dt`` and the normalised
+    innovation squared at most ``gate`` (inf: no gate). Arguments as :func:`kf_predict_update`."""
+    k_n = pos.shape[0]
+    ok = np.empty(k_n, np.bool_)
+    for k in range(k_n):
+        d = dt[k]
+        if not d >= min_dt:
+            ok[k] = False
+            continue
+        prr_p = kf_predicted(cov[k, 0], cov[k, 1], cov[k, 2], d, q)[0]
+        nis = 0.0
+        for a in range(3):
+            innovation = z[k, a] - (pos[k, a] + vel[k, a] * d)
+            nis += innovation * innovation
+        ok[k] = nis / (prr_p + r * r) <= gate
+    return ok
+
+
 def kf_predict_update(
     pos: NDArray[np.float64],
     vel: NDArray[np.float64],
@@ -165,6 +230,7 @@ class NeighborVelocityEstimator:
     _vel: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
     _cov: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
     _seen: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    gated: int = 0  #: readings the outlier gate (``gate``, ``min_dt``) dropped so far
 
     @property
     def tracked_ids(self) -> NDArray[np.int64]:
@@ -176,8 +242,17 @@ class NeighborVelocityEstimator:
         """Feed the observations of one step; return relative velocities (m/s), (n, 3).
 
         ``ids`` (n,) of the observed neighbours, ``rel_positions`` (n, 3) in m. A neighbour seen
-        for the first time gets relative velocity 0 (the prior mean).
+        for the first time gets relative velocity 0 (the prior mean). A reading the outlier
+        gate drops (:meth:`filter`) gets 0 too.
         """
+        return self.filter(time, ids, rel_positions)[0]
+
+    def filter(
+        self, time: float, ids: NDArray[np.int64], rel_positions: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """:meth:`update`, and which readings passed the outlier gate ((n,) bool: all of them
+        without ``gate`` and ``min_dt``); a dropped one leaves its track as it was and is
+        counted in :attr:`gated`."""
         p = self.params
         ids = np.asarray(ids, dtype=np.int64)
         z = np.asarray(rel_positions, dtype=float).reshape(-1, 3)
@@ -189,6 +264,20 @@ class NeighborVelocityEstimator:
         index = {int(i): k for k, i in enumerate(self._ids)}
         rows = np.fromiter((index.get(int(i), -1) for i in ids), dtype=np.intp, count=len(ids))
         known = rows >= 0
+        new = ~known
+        passed = np.ones(len(ids), dtype=bool)
+        if (p.gate is not None or p.min_dt > 0) and known.any():
+            track = rows[known]
+            ok = _gate_many(
+                self._pos[track], self._vel[track], self._cov[track],
+                np.ascontiguousarray(time - self._seen[track]), np.ascontiguousarray(z[known]),
+                p.process_noise, p.measurement_noise,
+                np.inf if p.gate is None else p.gate, p.min_dt,
+            )  # fmt: skip
+            if not ok.all():
+                passed[np.flatnonzero(known)[~ok]] = False
+                self.gated += int(len(ok) - ok.sum())
+                known = known & passed
         track = rows[known]
 
         out = np.zeros((len(ids), 3))
@@ -205,7 +294,6 @@ class NeighborVelocityEstimator:
             self._pos[track], self._vel[track], self._cov[track] = pos, vel, cov
             self._seen[track] = time
             out[known] = vel
-        new = ~known
         if new.any():
             n_new = int(new.sum())
             cov0 = np.tile([p.measurement_noise**2, 0.0, p.initial_velocity_std**2], (n_new, 1))
@@ -214,4 +302,4 @@ class NeighborVelocityEstimator:
             self._vel = np.vstack([self._vel, np.zeros((n_new, 3))])
             self._cov = np.vstack([self._cov, cov0])
             self._seen = np.concatenate([self._seen, np.full(n_new, time)])
-        return out
+        return out, passed

@@ -12,7 +12,7 @@ topic (config field)        type                                what
 ``odometry`` in             ``nav_msgs/Odometry``               own position, velocity
 ``uvdar/neighbors`` in      ``sensor_msgs/PointCloud2``         relative positions + ids
 ``uvdar/interferers`` in    ``sensor_msgs/PointCloud2``         relative positions + ids
-``/swarm/alarm`` in / out   ``std_msgs/Float64MultiArray``      alarms / clears (own ignored)
+``/swarm/alarm`` in / out   ``std_msgs/Float64MultiArray``      alarms / clears (own id: below)
 ``reference`` out           ``geometry_msgs/PoseStamped``       the desired position
 ``mode`` out (latched)      ``std_msgs/UInt8``                  0 Normal, 1 Active, 2 Passive
 ``shoal/status`` out        ``diagnostic_msgs/DiagnosticArray`` mode, counters, events
@@ -23,7 +23,11 @@ range is logged (``rospy.logwarn``), counted (``dropped`` in the status) and dro
 node keeps running. In ``lockstep`` mode (software in the loop against ``shoal ros world``)
 a tick waits, up to ``input_timeout`` wall seconds, for the inputs stamped with the tick's
 time and for the world's inbox batch of that step, and sends its alarms as one batch per
-tick; a tick that waits in vain uses the latest inputs and is counted (``input_timeouts``).
+tick; a tick that waits in vain uses the latest inputs and is counted (``input_timeouts``);
+a batch labelled more than ``inbox_horizon`` steps ahead, or one beyond ``inbox_horizon``
+waiting batches, is dropped and counted (``inbox_dropped``). A received alarm with the node's
+own id as sender is dropped: silently when it is the echo of one the node sent lately
+(:data:`SENT_MEMORY`), else counted as a spoof (``spoofed``).
 
 The parameters come from ``--params FILE`` (YAML) and the node's private namespace on the
 parameter server (``~params``, ``~controller``, ..., which override the file), validated by

@@ -15,7 +15,8 @@ after ``reference_timeout`` wall seconds; a UAV whose node did not answer holds 
 reference and mode and sends nothing, and the step is counted (``reference_timeouts``). With
 no timeout the SITL run decides exactly as the in-process run (the same inputs reach the
 same controller code, floats carried bit for bit), so their tables are equal; each timeout
-is one UAV's step decided differently (docs/ros.md, "Tolerance").
+is one UAV's step decided differently (docs/ros.md, "Tolerance"). A message in a node's
+outbox whose sender is not that node is dropped and counted (``wrong_sender``).
 
 ==================================  ==================================  ==================
 topic                               type                                direction (world)

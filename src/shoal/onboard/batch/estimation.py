@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.jit import jit, parallel_for, prange
-from shoal.onboard.estimation import EstimatorParams, kf_gain, kf_state
+from shoal.onboard.estimation import EstimatorParams, gate_refusal, kf_gain, kf_state
 
 __all__ = [
     "GROWTH",
@@ -259,6 +259,9 @@ class FilterBank:
     """
 
     def __init__(self, n_agents: int, params: EstimatorParams) -> None:
+        refusal = gate_refusal(params)
+        if refusal is not None:
+            raise ValueError(refusal)
         self.n = n_agents
         self.params = params
         self._cov0 = np.array([params.measurement_noise**2, 0.0, params.initial_velocity_std**2])
