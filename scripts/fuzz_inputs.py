@@ -994,7 +994,7 @@ def _onboard_input(rng: random.Random):
         expect = "fault"
         what, change = rng.choice([
             ("own position nan", "pos"), ("own velocity inf", "vel"), ("time nan", "tnan"),
-            ("time inf", "tinf"), ("time backwards", "tback"),
+            ("time inf", "tinf"), ("time backwards", "tback"), ("time far ahead", "tahead"),
         ])  # fmt: skip
         if change == "pos":
             pos = np.array([NAN, 0.0, 0.0])
@@ -1004,6 +1004,8 @@ def _onboard_input(rng: random.Random):
             fields["time"] = NAN
         elif change == "tinf":
             fields["time"] = INF
+        elif change == "tahead":  # beyond clock_jump (60 s) after the first step's 0.9 s
+            fields["time"] = rng.choice([1e9, 61.0, 1e300])
         else:
             fields["time"] = 0.5
 
@@ -1087,7 +1089,7 @@ def _wire_messages(rng: random.Random):
     if rng.random() < 0.4:
         bad += 1
         kind = rng.choice(["nan", "huge id", "frac id", "neg id", "twice", "int8", "bigendian",
-                           "cut", "missing", "far"])  # fmt: skip
+                           "cut", "missing", "far", "some velocities"])  # fmt: skip
         if kind == "nan":
             rows[0][rng.randrange(4)] = rng.choice(BAD_FLOATS)
         elif kind in ("huge id", "frac id", "neg id"):
@@ -1102,6 +1104,9 @@ def _wire_messages(rng: random.Random):
             kw["cut"] = rng.randint(1, 15)
         elif kind == "missing":
             names, rows = names[:3], [r[:3] for r in rows]
+        elif kind == "some velocities":  # vx, vy, vz come all three or none
+            given = rng.choice([["vx"], ["vy", "vz"], ["vx", "vz"]])
+            names, rows = [*names, *given], [[*r, *([1.0] * len(given))] for r in rows]
         else:
             rows[0][0] = 5e6
     nan3 = [NAN, NAN, NAN]
