@@ -116,6 +116,9 @@ def _side_by_side(sc: Scenario, steps: int) -> dict[str, int]:
         seen["in_flight"] = max(seen["in_flight"], aradio.in_flight)
         seen.update(ref.events.kinds().tolist())
         assert sim.radio.sent == aradio.sent and sim.radio.dropped == aradio.dropped
+    seen["gated"] = batch.controller.estimator.gated
+    assert seen["gated"] == sum(c.estimator.gated for c in sim.onboard.controllers)
+    assert batch.controller.dropped == sum(c.dropped for c in sim.onboard.controllers)
     return seen
 
 
@@ -216,6 +219,14 @@ def test_message_batch_round_trip():
     assert len(batch) == 0 and batch.to_messages() == []
 
 
+def test_batch_gates_the_neighbour_filter_as_the_reference():
+    # the outlier gate at the filter's default noise (0.05 m) under 10 % range errors: many
+    # readings dropped, the same ones, on both engines
+    gate = {"controller": {"estimator": {"gate": 16.27, "min_dt": 0.01}}}
+    seen = _side_by_side(_scenario(9, 40, True, 100, **gate), 100)
+    assert seen["gated"] > 100 and seen[1] > 0 and seen[2] > 0
+
+
 def test_the_parallel_kernels_give_the_serial_run(monkeypatch):
     # From PARALLEL_MIN agents every kernel runs its multi-core variant (and the filter bank
     # its two-pass merge): forced on for a small swarm, the run must be the same bit for bit.
@@ -248,16 +259,19 @@ def test_the_in_place_filter_bank_gives_the_same_run(monkeypatch):
     assert merged.metrics == {**fresh.metrics, "wall_time_s": merged.metrics["wall_time_s"]}
 
 
+@pytest.mark.parametrize("gate", [False, True])
 @pytest.mark.parametrize("release", [False, True])
 @pytest.mark.parametrize("parallel", [False, True])
-def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel, release):
+def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel, release, gate):
     # The merged filter bank against one NeighborVelocityEstimator per agent, on random
     # observation streams: neighbours gained and lost, unseen past the track timeout and seen
     # again, agents (or whole steps) without observations. ``release``: every bank counts as
     # large, so it is merged in place in blocks of agents (new buffers where it grew past
-    # their slack), from either end of its buffers.
+    # their slack), from either end of its buffers. ``gate``: with the outlier gate, which
+    # drops some of the readings (the same ones) on both.
     import shoal.jit
     from shoal.onboard.batch import estimation
+    from shoal.onboard.controller import ControllerConfig
     from shoal.onboard.estimation import NeighborVelocityEstimator
 
     if release:
@@ -268,13 +282,20 @@ def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel, release
         monkeypatch.setattr(shoal.jit, "PARALLEL_MIN", 1)
         n = MERGE_SCALE + 10
     rng = np.random.default_rng(7)
-    batch = BatchController(n, events=False)
+    # a measurement noise of 4 m: the random readings (4 m apart) pass the gate or not
+    filt = {"gate": 3.0, "min_dt": 0.05, "measurement_noise": 4.0} if gate else {}
+    soon = np.random.default_rng(8)  # with the gate: some steps 0.01 s after the last
+    batch = BatchController(n, config=ControllerConfig(estimator=filt), events=False)
     refs = [NeighborVelocityEstimator(batch.config.estimator) for _ in range(n)]
+    gated = 0
     pools = [set(rng.choice(n, 5, replace=False).tolist()) for _ in range(n)]
     time = 0.0
     places = []  # (buffers, first row) of a large bank after each step
+    readings = 0
     for step in range(120):
         time += 0.1 * (int(rng.integers(25, 40)) if rng.random() < 0.05 else 1)
+        if gate and soon.random() < 0.1:
+            time -= 0.09  # below min_dt
         owners, ids = [], []
         quiet = rng.random() < 0.05
         for a in range(n):
@@ -293,10 +314,15 @@ def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel, release
         rel = rng.normal(size=(len(ids), 3)) * 4
         est = batch.estimator.update(time, o_start, ids, rel)
         assert est.shape == (len(ids), 3) and est.dtype == np.float64
+        passed = batch.estimator.passed
+        assert (passed is None) == (not gate)
+        readings += len(ids)
         for a in range(n):
             lo, hi = o_start[a], o_start[a + 1]
-            want = refs[a].update(time, ids[lo:hi], rel[lo:hi])
+            want, ok = refs[a].filter(time, ids[lo:hi], rel[lo:hi])
             assert np.array_equal(est[lo:hi], want), (step, a)
+            assert ok.all() if passed is None else np.array_equal(passed[lo:hi], ok), (step, a)
+            gated += int(len(ok) - ok.sum())
             tracked = batch.estimator.tracked_ids(a)
             assert np.array_equal(tracked, np.sort(refs[a].tracked_ids)), (step, a)
         assert (batch.estimator._spare is None) == (release and step > 0), step
@@ -307,6 +333,9 @@ def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel, release
     if release:  # merged in place, into the back and into the front of the same buffers
         kept = [base for (a, _), (b, base) in itertools.pairwise(places) if a == b]
         assert {base > 0 for base in kept} == {True, False}
+    assert gated == batch.estimator.gated == sum(r.gated for r in refs)
+    if gate:  # some readings dropped, most kept
+        assert 0.05 * readings < gated < 0.5 * readings
 
 
 def test_a_copied_filter_bank_merged_in_place_goes_on_as_the_original(monkeypatch):

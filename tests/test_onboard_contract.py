@@ -560,16 +560,22 @@ def test_a_reading_the_gate_drops_leaves_every_part_of_the_step():
     np.testing.assert_array_equal(out.terms["cohesion"], only.terms["cohesion"])
 
 
-def test_the_batch_engine_refuses_the_gate_in_one_line():
+def test_the_batch_engine_drops_what_the_gate_drops_and_counts_it():
     from shoal.onboard.batch import BatchController
-    from shoal.onboard.params import ParamsError
-    from shoal.sim.scenario import load_scenario
 
-    config = ControllerConfig(estimator={"min_dt": 0.01})
-    with pytest.raises(ValueError, match=r"^controller\.estimator\.gate and min_dt: the batch"):
-        BatchController(3, config=config)
-    with pytest.raises(ParamsError, match="engine: reference") as err:
-        load_scenario("evasion", overrides=["controller.estimator.gate=16.27"])
-    assert "\n" not in str(err.value)
-    sc = load_scenario("evasion", overrides=["controller.estimator.gate=16.27", "engine=reference"])
-    assert sc.controller.estimator.gate == 16.27
+    config = ControllerConfig(estimator={"gate": 16.27, "min_dt": 0.01})
+    batch = BatchController(2, config=config, events=False)
+    ref = SwarmController(0, config=config, n_agents=2)
+    pos, vel = np.zeros((2, 3)), np.zeros((2, 3))
+    for k, x in enumerate([3.0, 3.0, 3.0, 1e5, 3.0]):  # one plausible outlier at step 3
+        rel = np.array([[x, 0.0, 0.0], [-3.0, 0.0, 0.0]])
+        obs = Observations(
+            time=0.1 * k, n_agents=2, neighbor_owner=np.array([0, 1]),
+            neighbor_id=np.array([1, 0]), neighbor_rel=rel,
+            interferer_owner=np.zeros(0, np.intp), interferer_id=np.zeros(0, np.intp),
+            interferer_rel=np.zeros((0, 3)),
+        )  # fmt: skip
+        got = batch.step(pos, vel, obs, Inbox.empty(2))
+        want = ref.step(_odo(), _perception(0.1 * k, (1,), rel[:1]), [])
+        np.testing.assert_array_equal(got.desired_positions[0], want.desired_position)
+    assert batch.dropped == ref.dropped == batch.estimator.gated == 1

@@ -16,8 +16,8 @@ than ``track_timeout`` (UVDAR: about 3 s) is dropped.
 The outlier gate (``gate``, ``min_dt``; off by default) drops a reading of a tracked neighbour
 whose normalised innovation squared ``|z - H x_pred|^2 / (P_rr,pred + sigma^2)`` (chi-square
 with 3 degrees of freedom) exceeds ``gate``, or that comes less than ``min_dt`` s after the
-track's last update; the track is left as it was. Only the reference filter has it: the batch
-engine refuses the option.
+track's last update; the track is left as it was. The batch engine's filter bank applies the
+same test (:func:`kf_passes`) to the same numbers.
 
 Relative positions are taken in a world-aligned frame (the paper's UAVs fly at one altitude and
 share a heading reference), so the relative velocity is ``v_i - v_j``.
@@ -42,8 +42,9 @@ from shoal.jit import jit
 __all__ = [
     "EstimatorParams",
     "NeighborVelocityEstimator",
-    "gate_refusal",
+    "gate_bounds",
     "kf_gain",
+    "kf_passes",
     "kf_predict_update",
     "kf_predicted",
     "kf_state",
@@ -90,8 +91,8 @@ class EstimatorParams(ConfigModel):
         "innovation squared |z - r_pred|^2 / (P_rr,pred + sigma^2) exceeds this chi-square "
         "threshold (3 degrees of freedom: 16.27 is the 99.9 % quantile) is dropped and "
         "counted, its track left as it was (it times out after track_timeout when every "
-        "reading is gated, and the next one starts a new track); None: off [-]. The reference "
-        "controller's (engine: reference, the ROS node); the batch engine refuses it",
+        "reading is gated, and the next one starts a new track); None: off [-]. Both engines "
+        "and the ROS node, the same readings",
     )
     min_dt: float = Field(
         0.0,
@@ -99,19 +100,15 @@ class EstimatorParams(ConfigModel):
         le=MAX_DURATION,
         description="the shortest time between two updates of one track [s]: a reading of a "
         "tracked neighbour less than this after the track's last update is dropped and "
-        "counted, the track left as it was; 0: off. The reference controller's, as gate",
+        "counted, the track left as it was; 0: off",
     )
 
 
-def gate_refusal(params: EstimatorParams) -> str | None:
-    """Why the batch engine cannot run the filters of ``params`` (it has no outlier gate),
-    or None."""
+def gate_bounds(params: EstimatorParams) -> tuple[float, float] | None:
+    """``(gate, min_dt)`` of the outlier gate (``gate`` inf for None), None when it is off."""
     if params.gate is None and params.min_dt == 0:
         return None
-    return (
-        "controller.estimator.gate and min_dt: the batch engine has no outlier gate (the "
-        "reference controller has: engine: reference)"
-    )
+    return (np.inf if params.gate is None else params.gate), params.min_dt
 
 
 @jit(inline="always")
@@ -174,23 +171,30 @@ def _kf_many(pos, vel, cov, dt, z, q, r):
     return pos_n, vel_n, cov_n
 
 
+@jit(inline="always")
+def kf_passes(px, py, pz, vx, vy, vz, prr, prv, pvv, d, zx, zy, zz, q, r, gate, min_dt):
+    """Whether one track's update over ``d`` s with measurement z passes the outlier gate:
+    ``d >= min_dt`` and the normalised innovation squared at most ``gate`` (inf: no gate).
+    Arguments as :func:`kf_track`."""
+    if not d >= min_dt:
+        return False
+    prr_p = kf_predicted(prr, prv, pvv, d, q)[0]
+    ix, iy, iz = zx - (px + vx * d), zy - (py + vy * d), zz - (pz + vz * d)
+    return (ix * ix + iy * iy + iz * iz) / (prr_p + r * r) <= gate
+
+
 @jit
 def _gate_many(pos, vel, cov, dt, z, q, r, gate, min_dt):
-    """Which of K track updates pass the outlier gate: ``dt[k] >= min_dt`` and the normalised
-    innovation squared at most ``gate`` (inf: no gate). Arguments as :func:`kf_predict_update`."""
+    """Which of K track updates pass the outlier gate (:func:`kf_passes`). Arguments as
+    :func:`kf_predict_update`."""
     k_n = pos.shape[0]
     ok = np.empty(k_n, np.bool_)
     for k in range(k_n):
-        d = dt[k]
-        if not d >= min_dt:
-            ok[k] = False
-            continue
-        prr_p = kf_predicted(cov[k, 0], cov[k, 1], cov[k, 2], d, q)[0]
-        nis = 0.0
-        for a in range(3):
-            innovation = z[k, a] - (pos[k, a] + vel[k, a] * d)
-            nis += innovation * innovation
-        ok[k] = nis / (prr_p + r * r) <= gate
+        ok[k] = kf_passes(
+            pos[k, 0], pos[k, 1], pos[k, 2], vel[k, 0], vel[k, 1], vel[k, 2],
+            cov[k, 0], cov[k, 1], cov[k, 2], dt[k], z[k, 0], z[k, 1], z[k, 2], q, r, gate,
+            min_dt,
+        )  # fmt: skip
     return ok
 
 
@@ -266,13 +270,13 @@ class NeighborVelocityEstimator:
         known = rows >= 0
         new = ~known
         passed = np.ones(len(ids), dtype=bool)
-        if (p.gate is not None or p.min_dt > 0) and known.any():
+        bounds = gate_bounds(p)
+        if bounds is not None and known.any():
             track = rows[known]
             ok = _gate_many(
                 self._pos[track], self._vel[track], self._cov[track],
                 np.ascontiguousarray(time - self._seen[track]), np.ascontiguousarray(z[known]),
-                p.process_noise, p.measurement_noise,
-                np.inf if p.gate is None else p.gate, p.min_dt,
+                p.process_noise, p.measurement_noise, *bounds,
             )  # fmt: skip
             if not ok.all():
                 passed[np.flatnonzero(known)[~ok]] = False

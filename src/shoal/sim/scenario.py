@@ -42,7 +42,6 @@ from shoal.config import (
 )
 from shoal.inputs import flat, load_yaml, load_yaml_file, packaged_files, short_repr
 from shoal.onboard.controller import ControllerConfig
-from shoal.onboard.estimation import gate_refusal
 from shoal.onboard.params import ParamsError, SwarmParams, format_validation_error
 from shoal.world.faults import FaultConfig
 from shoal.world.hostile import HostileConfig
@@ -533,9 +532,6 @@ class Scenario(_Model):
                 f"most {MAX_PHYSICS_STEPS:,} physics steps in all (increase timing.physics_dt "
                 "or shorten the run)"
             )
-        refusal = gate_refusal(self.controller.estimator)
-        if self.engine == "batch" and refusal is not None:
-            raise ValueError(refusal)
         self._check_interferer_starts()
         self._check_fault_agents()
         self._check_world()

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -153,6 +154,17 @@ class BatchController:
         if obs.neighbor_vel is None:  # relative velocities from the filters
             nvel = self.estimator.update(time, o_start, obs.neighbor_id, rel)
             relative = True
+            passed = self.estimator.passed
+            if passed is not None and not passed.all():  # the gate's drops leave the step
+                self.dropped += int(len(passed) - np.count_nonzero(passed))
+                sig = obs.neighbor_signal
+                obs = replace(
+                    obs, neighbor_owner=obs.neighbor_owner[passed],
+                    neighbor_id=obs.neighbor_id[passed], neighbor_rel=obs.neighbor_rel[passed],
+                    neighbor_signal=None if sig is None else sig[passed],
+                )  # fmt: skip
+                rel, nvel = rel[passed], nvel[passed]
+                row_starts_into(obs.neighbor_owner, o_start)
         else:
             nvel = np.ascontiguousarray(obs.neighbor_vel, dtype=np.float64).reshape(-1, 3)
             relative = False

@@ -8,7 +8,9 @@ same way) are merged into it:
 * seen and tracked, not stale -> predict + update (:func:`shoal.onboard.estimation.kf_track`, the
   one implementation of the filter, as its two halves), the estimate is the new relative velocity;
 * seen and not tracked (or stale) -> a new track at the prior (relative velocity 0);
-* tracked, not seen -> kept unchanged unless unseen for more than ``track_timeout``.
+* tracked, not seen -> kept unchanged unless unseen for more than ``track_timeout``;
+* seen and tracked, and dropped by the outlier gate (``gate``, ``min_dt``; off by default) ->
+  kept unchanged, the observation marked (:attr:`FilterBank.passed`).
 
 This module knows nothing of forces or of the protocol.
 """
@@ -19,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.jit import jit, parallel_for, prange
-from shoal.onboard.estimation import EstimatorParams, gate_refusal, kf_gain, kf_state
+from shoal.onboard.estimation import EstimatorParams, gate_bounds, kf_gain, kf_passes, kf_state
 
 __all__ = [
     "GROWTH",
@@ -106,11 +108,14 @@ def _keep(w, t, t_id, t_s, n_id, n_s):
 
 @jit(inline="always")
 def _merge_row(
-    a, w, time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, n_id, n_s, est
-):
+    a, w, time, timeout, q, r, cov0, gate, min_dt, o_start, o_id, z, t_start, t_id, t_s, n_id,
+    n_s, est, passed,
+):  # fmt: skip
     """Agent ``a``'s tracks merged with its observations, written from row ``w`` (uint64) of
-    ``n_id``, ``n_s``, each estimate into ``est`` (zero for a new track); returns the row
-    after its last. Arguments as :func:`merge_tracks`."""
+    ``n_id``, ``n_s``, each estimate into ``est`` (zero for a new track and for an observation
+    the outlier gate drops: ``passed`` False, its track kept as it was); returns the row after
+    its last. Arguments as :func:`merge_tracks`."""
+    gating = gate < np.inf or min_dt > 0.0
     t, t_end = np.uint64(t_start[a]), np.uint64(t_start[a + 1])
     # kf_gain of the last updated track, kept for the next: its inputs (none yet: nan equals
     # nothing) and its result. Equal inputs give the same bits (the covariance and the age are
@@ -125,14 +130,23 @@ def _merge_row(
                 w += _U1
             t += _U1
         wb, kb = w * _WIDTH, k * _U3
-        fresh = False
+        fresh = gated = False
         if t < t_end and t_id[t] == i:
             tb = t * _WIDTH
             fresh = time - t_s[tb + _SEEN] <= timeout
-            if fresh:  # predict + update
-                p, v, c = tb + _POS, tb + _VEL, tb + _COV
-                age = time - t_s[tb + _SEEN]
-                prr, prv, pvv = t_s[c], t_s[c + _U1], t_s[c + _U2]
+            p, v, c = tb + _POS, tb + _VEL, tb + _COV
+            age = time - t_s[tb + _SEEN]
+            prr, prv, pvv = t_s[c], t_s[c + _U1], t_s[c + _U2]
+            if fresh and gating:
+                gated = not kf_passes(
+                    t_s[p], t_s[p + _U1], t_s[p + _U2], t_s[v], t_s[v + _U1], t_s[v + _U2],
+                    prr, prv, pvv, age, z[kb], z[kb + _U1], z[kb + _U2], q, r, gate, min_dt,
+                )  # fmt: skip
+            if gated:  # dropped: the track as it was
+                _keep(w, t, t_id, t_s, n_id, n_s)
+                est[kb], est[kb + _U1], est[kb + _U2] = 0.0, 0.0, 0.0
+                passed[k] = False
+            elif fresh:  # predict + update
                 if not (prr == g_prr and prv == g_prv and pvv == g_pvv and age == g_age):
                     # the gains of another covariance or age than the last track's
                     g_prr, g_prv, g_pvv, g_age = prr, prv, pvv, age
@@ -153,8 +167,9 @@ def _merge_row(
                 n_s[wb + _VEL + u] = 0.0
                 n_s[wb + _COV + u] = cov0[d]
                 est[kb + u] = 0.0
-        n_s[wb + _SEEN] = time
-        n_id[w] = i
+        if not gated:
+            n_s[wb + _SEEN] = time
+            n_id[w] = i
         w += _U1
     while t < t_end:
         if time - t_s[t * _WIDTH + _SEEN] <= timeout:
@@ -164,9 +179,10 @@ def _merge_row(
     return w
 
 
-@jit(parallel=True, size_arg=5, scale=MERGE_SCALE)
+@jit(parallel=True, size_arg=7, scale=MERGE_SCALE)
 def merge_tracks(
-    time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, count, n_id, n_s, est
+    time, timeout, q, r, cov0, gate, min_dt, o_start, o_id, z, t_start, t_id, t_s, count, n_id,
+    n_s, est, passed,
 ):  # fmt: skip
     """One step of the filters of agents ``0 .. len(o_start) - 2``, written to rows
     ``count[a]:count[a + 1]``.
@@ -186,6 +202,9 @@ def merge_tracks(
         Measurement noise standard deviation, m.
     cov0 : float64 (3,)
         A new track's covariance (P_rr m^2, P_rv m^2/s, P_vv m^2/s^2).
+    gate, min_dt : float
+        The outlier gate (:func:`shoal.onboard.estimation.kf_passes`): the chi-square
+        threshold (inf: none) and the shortest time between a track's updates, s (0: none).
     o_start, o_id : int64 (B + 1,), (P,)
         This step's observations by observer (ids sorted within each).
     z : float64 (P * 3,)
@@ -199,17 +218,20 @@ def merge_tracks(
         bank, as long as no agent's new rows overlap any of the agents' old rows.
     est : float64 (P * 3,)
         Written: the estimated relative velocity of each of these agents' observations, m/s.
+    passed : bool (P,)
+        Written False where the outlier gate drops an observation (left as it is elsewhere).
     """
     for a in prange(o_start.size - 1):
         _merge_row(
-            a, np.uint64(count[a]), time, timeout, q, r, cov0, o_start, o_id, z, t_start,
-            t_id, t_s, n_id, n_s, est,
+            a, np.uint64(count[a]), time, timeout, q, r, cov0, gate, min_dt, o_start, o_id, z,
+            t_start, t_id, t_s, n_id, n_s, est, passed,
         )  # fmt: skip
 
 
 @jit
 def merge_tracks_serial(
-    time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, n_id, n_s
+    time, timeout, q, r, cov0, gate, min_dt, o_start, o_id, z, t_start, t_id, t_s, n_id, n_s,
+    passed,
 ):  # fmt: skip
     """:func:`merge_tracks` in one pass, agent after agent, into ``n_id``, ``n_s`` of at
     least ``t_start[-1] + len(o_id)`` rows; returns the estimates (P, 3) m/s and the new row
@@ -221,8 +243,8 @@ def merge_tracks_serial(
     for a in range(n):
         count[a] = w
         w = _merge_row(
-            a, w, time, timeout, q, r, cov0, o_start, o_id, z, t_start, t_id, t_s, n_id, n_s,
-            est,
+            a, w, time, timeout, q, r, cov0, gate, min_dt, o_start, o_id, z, t_start, t_id,
+            t_s, n_id, n_s, est, passed,
         )  # fmt: skip
     count[n] = w
     return est.reshape((o_id.size, 3)), count
@@ -242,6 +264,10 @@ MERGE_BLOCK_AGENTS = 256
 GROWTH = 0.125
 
 
+_NO_GATE = (np.inf, 0.0)  # the outlier gate's (gate, min_dt) when it is off
+_NO_PASSED = np.ones(0, dtype=np.bool_)  # the merge's ``passed`` then: never written
+
+
 class FilterBank:
     """The neighbour velocity filters of N agents (see the module docstring).
 
@@ -259,12 +285,14 @@ class FilterBank:
     """
 
     def __init__(self, n_agents: int, params: EstimatorParams) -> None:
-        refusal = gate_refusal(params)
-        if refusal is not None:
-            raise ValueError(refusal)
         self.n = n_agents
         self.params = params
         self._cov0 = np.array([params.measurement_noise**2, 0.0, params.initial_velocity_std**2])
+        bounds = gate_bounds(params)
+        self._gate = _NO_GATE if bounds is None else bounds  # (gate, min_dt)
+        #: which of the last update's observations passed the outlier gate (None: no gate)
+        self.passed: NDArray[np.bool_] | None = None
+        self.gated = 0  #: observations the outlier gate dropped so far
         self.start = np.zeros(n_agents + 1, dtype=np.int64)  # rows of each agent's tracks
         self.ids = np.zeros(0, dtype=np.int32)
         self.rows = np.zeros(0)  # WIDTH values a track
@@ -294,11 +322,16 @@ class FilterBank:
         p = self.params
         ids = np.ascontiguousarray(ids, dtype=np.int64)
         old = (self.start, self.ids, self.rows)
-        filt = (p.track_timeout, p.process_noise, p.measurement_noise, self._cov0)
+        filt = (p.track_timeout, p.process_noise, p.measurement_noise, self._cov0, *self._gate)
         z = np.ascontiguousarray(rel, dtype=np.float64).reshape(-1)  # flat, as the bank
         parallel = parallel_for(self.n, MERGE_SCALE)
+        gating = self._gate != _NO_GATE
+        passed = np.ones(len(ids), dtype=np.bool_) if gating else _NO_PASSED  # none written
+        self.passed = passed if gating else None
         if self.rows.nbytes > SPARE_BYTES:
-            return self._update_in_place(time, o_start, ids, z, filt, parallel)
+            nvel = self._update_in_place(time, o_start, ids, z, filt, parallel, passed)
+            self._count_gated(passed)
+            return nvel
         self._base = 0
         if parallel:  # exact sizes first, so that each agent's rows are known to its thread
             count = _bank_sizes(time, p.track_timeout, o_start, ids, *old)
@@ -314,10 +347,11 @@ class FilterBank:
             spare = (np.empty(cap, dtype=np.int32), np.empty(cap * _COLS))
         if parallel:
             est = np.empty(len(ids) * 3)
-            merge_tracks(time, *filt, o_start, ids, z, *old, count, *spare, est)
+            merge_tracks(time, *filt, o_start, ids, z, *old, count, *spare, est, passed)
             nvel = est.reshape((len(ids), 3))
         else:
-            nvel, count = merge_tracks_serial(time, *filt, o_start, ids, z, *old, *spare)
+            nvel, count = merge_tracks_serial(time, *filt, o_start, ids, z, *old, *spare, passed)
+        self._count_gated(passed)
         # last step's buffers for the next step; this step's bank at the front of its own
         self._spare = (self.ids, self.rows) if self._buf is None else self._buf
         self._buf = spare
@@ -325,7 +359,13 @@ class FilterBank:
         self.ids, self.rows = (spare[0][: int(count[-1])], spare[1][: int(count[-1]) * _COLS])
         return nvel
 
-    def _update_in_place(self, time, o_start, ids, z, filt, parallel) -> NDArray[np.float64]:
+    def _count_gated(self, passed: NDArray[np.bool_]) -> None:
+        if self.passed is not None:
+            self.gated += int(len(passed) - np.count_nonzero(passed))
+
+    def _update_in_place(
+        self, time, o_start, ids, z, filt, parallel, passed
+    ) -> NDArray[np.float64]:
         """:meth:`update` of a large bank, merged in place (see the class docstring)."""
         self._spare = None
         t_start = self.start
@@ -360,7 +400,7 @@ class FilterBank:
             a0, a1 = int(lo[b]), int(hi[b]) + 1
             merge(
                 time, *filt, o_start[a0:a1], ids, z, t_start[a0:a1], *src, count[a0:a1], *dst,
-                est,
+                est, passed,
             )  # fmt: skip
         self._buf, self._base = nbuf, new
         self.start = count
