@@ -2,8 +2,9 @@
 
 A pytest plugin and its report. The plugin listens to numba's ``numba:compile`` events and
 writes, per pytest process (each pytest-xdist worker its own file), one row per compilation:
-the kernel, its signature, the seconds spent compiling it (exclusive of the kernels it
-compiled inside, and inclusive), and the test that triggered it. The report sums the rows by
+the kernel, its signature, the CPU seconds spent compiling it (the compiling thread's, so a
+busy machine does not inflate them; exclusive of the kernels it compiled inside, and
+inclusive), and the test that triggered it. The report sums the rows by
 kernel and by test file and lists the kernels compiled more than once, by signature, which is
 where a fresh suite's time goes (one kernel typed two ways compiles twice)::
 
@@ -33,11 +34,11 @@ def _listen() -> None:
 
     class _Compiles(event.Listener):
         def on_start(self, ev) -> None:
-            _stack.append([time.perf_counter(), 0.0])
+            _stack.append([time.thread_time(), 0.0])
 
         def on_end(self, ev) -> None:
             start, inner = _stack.pop()
-            took = time.perf_counter() - start
+            took = time.thread_time() - start
             if _stack:
                 _stack[-1][1] += took
             fn = getattr(ev.data["dispatcher"], "py_func", None)
@@ -75,7 +76,7 @@ def report(folder: Path, top: int) -> None:
     if not rows:
         raise SystemExit(f"no compilation recorded in {folder} (was the kernel cache empty?)")
     total = sum(r[4] for r in rows)
-    print(f"{len(rows)} compilations, {total:.1f} s compiling (exclusive, all processes)")
+    print(f"{len(rows)} compilations, {total:.1f} CPU s compiling (exclusive, all processes)")
     kernels: dict = collections.defaultdict(lambda: [0.0, 0, set()])
     files: dict = collections.defaultdict(float)
     same: dict = collections.defaultdict(list)

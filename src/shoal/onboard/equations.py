@@ -631,5 +631,6 @@ def barrier_filter(
         return fx, fy, fz
     cons = np.empty((k, 4))
     _barrier_scan(sx, sy, sz, rel, w, k0, k1, r_b, opts, cons)
-    xx, xy, xz = barrier_project(ax, ay, az, cons, k, bound, sweeps, relax)
+    # k as int64: typed from its first value it is also Literal[int](0), a second signature
+    xx, xy, xz = barrier_project(ax, ay, az, cons, np.int64(k), bound, sweeps, relax)
     return xx / k_pa, xy / k_pa, xz / k_pa

@@ -313,8 +313,11 @@ def filter_pairs(positions: NDArray[np.float64], i: NDArray[np.intp], j: NDArray
     """The pairs (``i`` sorted, ``j`` sorted within each ``i``) among ``positions`` (N, 3) m
     within ``radius`` m, in their order: the exact test every search applies."""
     offsets = row_starts(i, len(positions))
+    # j as the searches' rows hold it (int32, indices of fewer than 2**31 agents): one
+    # signature of the kernel, not a second for 64-bit j
+    rows = np.asarray(j, dtype=np.int32)
     return _filtered_rows(
-        positions, offsets, j, radius, parallel_for(len(positions), FILTER_SCALE)
+        positions, offsets, rows, radius, parallel_for(len(positions), FILTER_SCALE)
     )[:2]
 
 

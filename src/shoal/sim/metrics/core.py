@@ -563,7 +563,7 @@ class MetricsAccumulator:
             raise ValueError(f"interferer_positions has shape {intr.shape}: expected (M, 3)")
         if not np.all(np.isfinite(intr)):
             raise ValueError("interferer_positions contains non-finite values")
-        return pos, vel, mode_arr.astype(np.int64, copy=False), intr
+        return pos, vel, mode_arr.astype(np.int8, copy=False), intr  # the simulator's dtype
 
     def _measure_row(self, step, time, pos, vel, modes, intr, reacting) -> None:  # type: ignore[no-untyped-def]
         """One update's row, measured by :func:`_measure_into` into the series' next row (at
