@@ -463,7 +463,8 @@ def rejoin_away(pull, interferer_rel):
     """One agent's rejoining ``pull`` (3,) less its part towards the nearest of its detected
     interferers ``interferer_rel`` (M, 3) m (:func:`shoal.onboard.equations.rejoin_aside`;
     the option ``controller.rejoin_escape``), (3,)."""
-    qx, qy, qz = nearest_row(interferer_rel, 0, interferer_rel.shape[0])
+    # a literal 0 would type as Literal[int](0): a second signature of nearest_row
+    qx, qy, qz = nearest_row(interferer_rel, np.int64(0), interferer_rel.shape[0])
     gx, gy, gz = rejoin_aside(pull[0], pull[1], pull[2], qx, qy, qz)
     return np.array([gx, gy, gz])
 

@@ -180,7 +180,7 @@ def _receive(
         return w, _log(ek, eo, et, e, want, _DISCARDED, o, t), budget
     g = -1  # the origin's tombstone slot
     if s < 0 and tkeys.shape[0] > 0:
-        g = lookup(tkeys, 0, o, tkeys.shape[1] - 1)
+        g = lookup(tkeys, np.int64(0), o, tkeys.shape[1] - 1)  # row 0 as int64: one signature
         if g >= 0 and t <= tts[0, g]:
             # rule 5, against the tombstone of a forgotten record
             return w, _log(ek, eo, et, e, want, _DISCARDED, o, t), budget
@@ -325,7 +325,8 @@ def _expire(a, time, expiry, oldest, n_present, keys, ts, pres, recv, live, min_
                 live[a] -= 1
                 # its timestamp stays as a tombstone, so late copies are not re-accepted
                 if not ts[a, s] < oldest:
-                    g = free_slot(tkeys, 0, o, tmask)
+                    # row 0 and the key as int64, as every other call: one signature
+                    g = free_slot(tkeys, np.int64(0), np.int64(o), tmask)
                     if tkeys[0, g] == EMPTY:
                         tused[0] += 1
                     tkeys[0, g] = o

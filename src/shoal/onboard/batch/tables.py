@@ -85,7 +85,7 @@ def _relay(keys, ts, pres, recv, a, k2, t2, p2, r2, b):
     for s in range(keys.shape[1]):
         o = keys[a, s]
         if o >= 0:
-            h = free_slot(k2, b, o, mask)
+            h = free_slot(k2, b, np.int64(o), mask)  # the key as the protocol's: int64
             k2[b, h], t2[b, h] = o, ts[a, s]
             if full:
                 p2[b, h], r2[b, h] = pres[a, s], recv[a, s]

@@ -111,7 +111,6 @@ def _near_edge(ca, e0, e1, e2, e3, margin):
     return min(min(abs(ca - e0), abs(ca - e1)), min(abs(ca - e2), abs(ca - e3))) <= margin
 
 
-@jit
 def geometry(
     owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
     max_range, edges, margin, dist, flags, band, band_arg, unsure, unsure_cos,
@@ -159,6 +158,9 @@ def geometry(
     -------
     B, U : the numbers of band and unsure pairs (where one exceeds its arrays, call again with
     larger ones).
+
+    The choice between the two forms of :func:`_geometry` is made here, in Python, so that a
+    run compiles only the form its cameras take (a kernel making it would compile both).
     """
     args = (
         owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
@@ -379,13 +381,14 @@ def identify(
         out_keys, out_start, out_last = _track_arrays(room)
     # merged on the pairs in their order (sorted by observer: the seen pairs' keys increase),
     # else on the seen pairs sorted by key
-    ordered = True
+    # ordered as np.bool_, never a literal True or False: each literal is a signature of _merge
+    ordered = np.bool_(True)
     w, lead = _merge(
-        keys, start, last, owner, target, seen, width, True, none, none, step, decode_steps,
+        keys, start, last, owner, target, seen, width, ordered, none, none, step, decode_steps,
         max_gap, out_keys, out_start, out_last, keep,
     )  # fmt: skip
     if w < 0:
-        ordered = False
+        ordered = np.bool_(False)
         m = _count(seen)
         pair_keys = np.empty(m, dtype=np.int64)
         rows = np.empty(m, dtype=np.int64)
@@ -399,7 +402,7 @@ def identify(
         pair_keys = pair_keys[order]
         pair_rows = rows[order]
         w, lead = _merge(
-            keys, start, last, owner, target, seen, width, False, pair_keys, pair_rows, step,
+            keys, start, last, owner, target, seen, width, ordered, pair_keys, pair_rows, step,
             decode_steps, max_gap, out_keys, out_start, out_last, keep,
         )  # fmt: skip
     if in_place:  # counted: written where they fit, else into new buffers with room
