@@ -324,10 +324,12 @@ def mode_forces(
     scratch_fl = np.empty((parts, 4, most), dtype=np.bool_)  # passive, included, log, sep.
     scratch_ix = np.empty((parts, 2, most), dtype=np.uint64)  # the log rows, the sep. rows
     nvelf = nvel.reshape(-1)
-    for part in prange(parts):  # one call a run: numba compiles the body once, in _force_part
+    # one call a run: numba compiles the body once, in _force_part (the run's index as int64,
+    # as the serial loop's: the parallel loop's index is unsigned, another signature)
+    for part in prange(parts):
         _force_part(
-            part, per, blocks, pos, vel, modes, o_start, relf, nvel, nvelf, relative, i_start,
-            irel, prm_t, coh_t, pcoh_t, sep_t, psep_t, obst_t, pobst_t, sep_r, psep_r,
+            np.int64(part), per, blocks, pos, vel, modes, o_start, relf, nvel, nvelf, relative,
+            i_start, irel, prm_t, coh_t, pcoh_t, sep_t, psep_t, obst_t, pobst_t, sep_r, psep_r,
             obstacles, dt, c, dt2, sep_sum, budget, brake, deadband, escape_first, reaction,
             larger_first, quadrature, ttc_gain, ttc_horizon, ttc_radius, ttc_min, ttc_deadband,
             guard, floor_on, floor, aside, scratch_w, scratch_fl, scratch_ix, total, desired,

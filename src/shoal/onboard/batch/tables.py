@@ -104,8 +104,8 @@ def _rehash(keys, ts, pres, recv, new_cap):
     p2 = np.zeros((n, wide), dtype=np.bool_)
     r2 = np.zeros((n, wide))
     used = np.zeros(n, dtype=np.int64)
-    for a in prange(n):
-        used[a] = _relay(keys, ts, pres, recv, a, k2, t2, p2, r2, a)
+    for a in prange(n):  # the row to write as int64 (the parallel loop's index is unsigned)
+        used[a] = _relay(keys, ts, pres, recv, a, k2, t2, p2, r2, np.int64(a))
     return k2, t2, p2, r2, used
 
 

@@ -307,9 +307,11 @@ def tracker_steps(
         elapsed += dt
     # blocks of agents: the steps of one agent form a long dependency chain, so a block's
     # agents are interleaved (and vectorized) to keep the core busy; blocks go to the cores
-    for blk in prange((n + _BLOCK - 1) // _BLOCK):  # one call a block: see _tracker_block
+    # one call a block: see _tracker_block (the block's index as int64, as the serial loop's:
+    # the parallel loop's index is unsigned, another signature of the body)
+    for blk in prange((n + _BLOCK - 1) // _BLOCK):
         _tracker_block(
-            blk, n, p, v, a, p0, v0, ak, has_ref, steps, taus, tau2s, movings, dt, kp,
+            np.int64(blk), n, p, v, a, p0, v0, ak, has_ref, steps, taus, tau2s, movings, dt, kp,
             kv, ka, amax, jmax, vmax, planar, altitude, r2, tol, hdt, hdt2, dt2_6, lo,
             hi, ain, vin, rin,
         )  # fmt: skip
