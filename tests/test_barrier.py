@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 import pytest
 from scipy.optimize import minimize
@@ -292,6 +293,8 @@ def test_the_batch_pass_equals_the_reference_call_agent_by_agent(relative, seed,
             want_total[a] = f
             want_desired[a] = pos[a] + vel[a] * k[0] + k[1] * f * k[2]
     assert acted > 10  # the filter acts on these swarms
+    # it hands the projection its row count as int64 (never a Literal[int](0) as well)
+    assert {sig[4] for sig in barrier_project.signatures} == {numba.types.int64}
     for variant in (barrier_forces.serial, barrier_forces.parallel):
         t, d = total.copy(), desired.copy()
         variant(pos, vel, o_start, rel, nvel, relative, t, d, params.neighbor_radius, *args, *k)

@@ -230,6 +230,19 @@ def test_the_parallel_kernels_give_the_serial_run(monkeypatch):
     assert np.array_equal(parallel.final_modes, serial.final_modes)
     assert parallel.metrics == {**serial.metrics, "wall_time_s": parallel.metrics["wall_time_s"]}
     assert serial.metrics["messages_delivered"] > 0
+    # the bodies the parallel loops call take their index, and the tables' slot search its row
+    # and key, as int64 from both variants: the parallel loop's unsigned index, a literal row
+    # 0 or a 32-bit key would each compile another signature of the same code
+    from numba import types
+
+    from shoal.onboard.batch import forces, protocol, tables
+    from shoal.world.vehicles import kernels
+
+    for kernel in (forces._force_part, kernels._tracker_block, protocol._agents_step):
+        assert kernel.signatures and {sig[0] for sig in kernel.signatures} == {types.int64}
+    for kernel in (tables.free_slot, tables.lookup):
+        assert kernel.signatures
+        assert {sig[1:3] for sig in kernel.signatures} == {(types.int64, types.int64)}
 
 
 def test_the_in_place_filter_bank_gives_the_same_run(monkeypatch):

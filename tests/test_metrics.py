@@ -580,3 +580,19 @@ def test_the_one_pass_row_is_the_row_of_the_separate_measurements():
         np.testing.assert_array_equal(got[name], want[name], err_msg=name)
     assert got["contact_onsets"].sum() > 0 and got["capture_onsets"].sum() > 0
     assert np.isfinite(got["max_nn_distance"]).all() and got["max_nn_distance"].min() > 50
+
+
+def test_checked_and_simulator_modes_share_one_compiled_pass():
+    # The simulator hands its int8 modes unchecked; checked input of any integer dtype is
+    # converted to the same int8: one signature of the measuring kernel, not one per caller.
+    from shoal.sim.metrics import core
+
+    pos = line([0.0, 2.0, 5.0])
+    for modes, check in ((np.array([N, A, P], dtype=np.int64), True), ([N, N, A], True),
+                         (np.array([N, P, N], dtype=np.int8), False)):  # fmt: skip
+        acc = MetricsAccumulator(CFG, 3)
+        acc.update(0, 0.0, pos, np.zeros((3, 3)), modes, NO_INTERFERER, False, check=check)
+        counts = [acc.timeseries()[k][0] for k in ("n_normal", "n_active", "n_passive")]
+        assert counts == [int(np.sum(np.asarray(modes) == m)) for m in (N, A, P)]
+    (signature,) = core._measure_into.signatures
+    assert signature[6].dtype.name == "int8"  # the modes

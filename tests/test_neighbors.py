@@ -77,6 +77,26 @@ def test_cell_list_cache_reuses_and_filters():
     assert np.array_equal(fresh[0], ref[0]) and np.array_equal(fresh[1], ref[1])
 
 
+def test_the_fresh_and_the_cached_filter_share_one_compiled_kernel():
+    # The Verlet filter reads the search's 32-bit rows; a smaller radius of a cached answer
+    # (and filter_pairs given 64-bit indices) passes its j as the same int32: one signature.
+    from shoal.world.neighbors import _filtered_rows, filter_pairs
+
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(-20, 20, size=(300, 3))
+    search = CellListSearch()
+    search.pairs(pts, 8.0)  # fresh: the Verlet list filtered
+    small = search.pairs(pts, 5.0)  # filtered from the cached answer's (64-bit) pairs
+    ref = BruteForceSearch().pairs(pts, 3.0)
+    i, j = BruteForceSearch().pairs(pts, 8.0)
+    direct = filter_pairs(pts, i.astype(np.intp), j.astype(np.int64), 3.0)
+    assert np.array_equal(small[0], BruteForceSearch().pairs(pts, 5.0)[0])
+    assert np.array_equal(direct[0], ref[0]) and np.array_equal(direct[1], ref[1])
+    assert direct[1].dtype == np.intp
+    (signature,) = _filtered_rows.serial.signatures
+    assert signature[2].dtype.name == "int32"
+
+
 def test_cell_list_falls_back_for_a_scattered_swarm():
     pts = np.array([[0.0, 0, 0], [1.0, 0, 0], [1e7, 0, 0], [1e7, 1e7, 0]])
     i, j = CellListSearch().pairs(pts, 2.0)

@@ -506,6 +506,9 @@ def test_an_aspect_at_a_band_edge_is_decided_by_numpys_arccos():
     assert m_new.tobytes() == m_ref.tobytes()
     np.testing.assert_array_equal(new.three, ref.three)
     assert 0 < new.three.sum() < n - 1  # both sides of the edges occur
+    # the identification's merge takes ``ordered`` as a bool, never as a literal True or False
+    # (each literal compiles the merge again)
+    assert {str(sig[7]) for sig in uvdar_kernels._merge.signatures} == {"bool"}
 
 
 # -- UVDAR's filtered estimates ------------------------------------------------------------------

@@ -42,6 +42,16 @@ the first compilation of a shoal kernel in a process prints one notice on stderr
 without it on every start, and one message says so with the fix: set ``NUMBA_CACHE_DIR``
 to a writable folder.
 
+A kernel is compiled once for each signature it is called with, and numba types some values
+apart that a caller may not think of as different: a constant argument in a kernel's call
+(``f(a, 0)``, ``f(a, True)``: ``Literal[int](0)``, ``Literal[bool](True)``, each a signature of
+its own besides ``int64`` and ``bool``), a ``prange`` loop's index (unsigned: a body that the
+parallel variant's loop calls would compile again for ``uint64``), an ``int32`` where other
+callers pass ``int64``. So the calls between kernels pass such values as ``np.int64(...)`` or
+``np.bool_(...)``, and the bodies of parallel loops take ``np.int64(index)``;
+``benchmarks/compile_profile.py`` lists the kernels a test run compiled for several
+signatures.
+
 This module is not a place for kernels; it only holds the decorator.
 """
 
