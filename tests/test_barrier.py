@@ -293,13 +293,27 @@ def test_the_batch_pass_equals_the_reference_call_agent_by_agent(relative, seed,
             want_total[a] = f
             want_desired[a] = pos[a] + vel[a] * k[0] + k[1] * f * k[2]
     assert acted > 10  # the filter acts on these swarms
-    # it hands the projection its row count as int64 (never a Literal[int](0) as well)
-    assert {sig[4] for sig in barrier_project.signatures} == {numba.types.int64}
     for variant in (barrier_forces.serial, barrier_forces.parallel):
         t, d = total.copy(), desired.copy()
         variant(pos, vel, o_start, rel, nvel, relative, t, d, params.neighbor_radius, *args, *k)
         np.testing.assert_array_equal(t, want_total)
         np.testing.assert_array_equal(d, want_desired)
+
+
+def test_the_filter_hands_the_projection_one_signature():
+    # barrier_filter passes its row count as int64: typed from its first value it would also
+    # be a Literal[int](0), and the projection would compile twice. The filter is compiled
+    # anew, without the cache (a kernel loaded from the cache does not type its calls).
+    fresh = numba.njit(nogil=True, error_model="numpy", cache=False)(barrier_filter.py_func)
+    args = barrier_args(
+        ControllerConfig(barrier=GAMMA, barrier_distance=1.2, barrier_braking=1.5),
+        SwarmParams().safety_distance, SwarmParams().k_pa,
+    )  # fmt: skip
+    rel = np.array([[1.0, 0.0, 0.0], [0.0, 1.2, 0.0]])
+    w = np.array([[-2.0, 0.0, 0.0], [0.0, -2.0, 0.0]])  # both closing fast
+    f = fresh(1.0, 1.0, 0.0, rel, w, 0, 2, 10.0, *args)
+    assert f == barrier_filter(1.0, 1.0, 0.0, rel, w, 0, 2, 10.0, *args) != (1.0, 1.0, 0.0)
+    assert {sig[4] for sig in barrier_project.signatures} == {numba.types.int64}
 
 
 def test_both_engines_run_the_barrier_bit_for_bit():

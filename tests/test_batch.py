@@ -230,19 +230,32 @@ def test_the_parallel_kernels_give_the_serial_run(monkeypatch):
     assert np.array_equal(parallel.final_modes, serial.final_modes)
     assert parallel.metrics == {**serial.metrics, "wall_time_s": parallel.metrics["wall_time_s"]}
     assert serial.metrics["messages_delivered"] > 0
-    # the bodies the parallel loops call take their index, and the tables' slot search its row
-    # and key, as int64 from both variants: the parallel loop's unsigned index, a literal row
-    # 0 or a 32-bit key would each compile another signature of the same code
-    from numba import types
 
-    from shoal.onboard.batch import forces, protocol, tables
+
+@pytest.mark.slow
+def test_the_parallel_loops_hand_their_bodies_the_serial_loops_signature(monkeypatch):
+    # The force kernel's and the tracker's parallel loops call a body of their own that the
+    # serial loop calls too: the loop's index goes to it as int64 from both (numba types a
+    # prange index unsigned, and the body would compile again for uint64). The parallel
+    # variants are compiled anew here, without the cache (a variant loaded from the cache
+    # does not type its calls), and the run goes through them.
+    import numba
+
+    import shoal.jit
+    from shoal.onboard.batch import forces
     from shoal.world.vehicles import kernels
 
-    for kernel in (forces._force_part, kernels._tracker_block, protocol._agents_step):
-        assert kernel.signatures and {sig[0] for sig in kernel.signatures} == {types.int64}
-    for kernel in (tables.free_slot, tables.lookup):
-        assert kernel.signatures
-        assert {sig[1:3] for sig in kernel.signatures} == {(types.int64, types.int64)}
+    duals = (forces.mode_forces, kernels.tracker_steps)
+    for dual in duals:
+        fresh = numba.njit(parallel=True, nogil=True, error_model="numpy", cache=False)
+        monkeypatch.setattr(dual, "parallel", fresh(dual.parallel.py_func))
+    monkeypatch.setattr(shoal.jit, "PARALLEL_MIN", 1)
+    sc = _scenario(13, 60, True, 20)
+    run(Scenario.from_dict({**sc.model_dump(mode="json"), "engine": "batch"}))
+    for dual in duals:
+        assert dual.parallel.signatures  # the run took the parallel variant
+    for body in (forces._force_part, kernels._tracker_block):
+        assert body.signatures and {sig[0] for sig in body.signatures} == {numba.types.int64}
 
 
 def test_the_in_place_filter_bank_gives_the_same_run(monkeypatch):

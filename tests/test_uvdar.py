@@ -506,8 +506,27 @@ def test_an_aspect_at_a_band_edge_is_decided_by_numpys_arccos():
     assert m_new.tobytes() == m_ref.tobytes()
     np.testing.assert_array_equal(new.three, ref.three)
     assert 0 < new.three.sum() < n - 1  # both sides of the edges occur
-    # the identification's merge takes ``ordered`` as a bool, never as a literal True or False
-    # (each literal compiles the merge again)
+
+
+def test_the_identification_merges_with_one_signature():
+    # identify merges the seen pairs in their order, else sorted (owners out of order): both
+    # calls pass ``ordered`` as a bool, never as a literal True or False (each literal
+    # compiles the merge again). identify is compiled anew, without the cache (a kernel loaded
+    # from the cache does not type its calls).
+    import numba
+
+    from shoal.world.sensors import uvdar_kernels
+
+    fresh = numba.njit(nogil=True, error_model="numpy", cache=False)(uvdar_kernels.identify.py_func)
+    none32 = np.zeros(0, dtype=np.int32)
+    for owner in ([0, 0, 1, 2], [2, 0, 1, 0]):  # in order, then not
+        owner = np.array(owner, dtype=np.int64)
+        target = np.array([1, 2, 0, 1], dtype=np.int64)
+        keep, keys = fresh(
+            owner, target, np.ones(4, dtype=np.bool_), 3, 5, 0, 2, np.zeros(0, dtype=np.int64),
+            none32, none32, np.zeros(0, dtype=np.int64), none32, none32,
+        )[:2]  # fmt: skip
+        assert keep.all() and keys.tolist() == sorted((owner * 3 + target).tolist())
     assert {str(sig[7]) for sig in uvdar_kernels._merge.signatures} == {"bool"}
 
 
