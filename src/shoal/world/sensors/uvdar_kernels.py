@@ -111,6 +111,7 @@ def _near_edge(ca, e0, e1, e2, e3, margin):
     return min(min(abs(ca - e0), abs(ca - e1)), min(abs(ca - e2), abs(ca - e3))) <= margin
 
 
+@jit
 def geometry(
     owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
     max_range, edges, margin, dist, flags, band, band_arg, unsure, unsure_cos,
@@ -158,9 +159,6 @@ def geometry(
     -------
     B, U : the numbers of band and unsure pairs (where one exceeds its arrays, call again with
     larger ones).
-
-    The choice between the two forms of :func:`_geometry` is made here, in Python, so that a
-    run compiles only the form its cameras take (a kernel making it would compile both).
     """
     args = (
         owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
