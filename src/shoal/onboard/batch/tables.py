@@ -85,7 +85,7 @@ def _relay(keys, ts, pres, recv, a, k2, t2, p2, r2, b):
     for s in range(keys.shape[1]):
         o = keys[a, s]
         if o >= 0:
-            h = free_slot(k2, b, o, mask)
+            h = free_slot(k2, b, np.int64(o), mask)  # the key as the protocol's: int64
             k2[b, h], t2[b, h] = o, ts[a, s]
             if full:
                 p2[b, h], r2[b, h] = pres[a, s], recv[a, s]
@@ -104,8 +104,8 @@ def _rehash(keys, ts, pres, recv, new_cap):
     p2 = np.zeros((n, wide), dtype=np.bool_)
     r2 = np.zeros((n, wide))
     used = np.zeros(n, dtype=np.int64)
-    for a in prange(n):
-        used[a] = _relay(keys, ts, pres, recv, a, k2, t2, p2, r2, a)
+    for a in prange(n):  # the row to write as int64 (the parallel loop's index is unsigned)
+        used[a] = _relay(keys, ts, pres, recv, a, k2, t2, p2, r2, np.int64(a))
     return k2, t2, p2, r2, used
 
 

@@ -379,13 +379,14 @@ def identify(
         out_keys, out_start, out_last = _track_arrays(room)
     # merged on the pairs in their order (sorted by observer: the seen pairs' keys increase),
     # else on the seen pairs sorted by key
-    ordered = True
+    # ordered as np.bool_, never a literal True or False: each literal is a signature of _merge
+    ordered = np.bool_(True)
     w, lead = _merge(
-        keys, start, last, owner, target, seen, width, True, none, none, step, decode_steps,
+        keys, start, last, owner, target, seen, width, ordered, none, none, step, decode_steps,
         max_gap, out_keys, out_start, out_last, keep,
     )  # fmt: skip
     if w < 0:
-        ordered = False
+        ordered = np.bool_(False)
         m = _count(seen)
         pair_keys = np.empty(m, dtype=np.int64)
         rows = np.empty(m, dtype=np.int64)
@@ -399,7 +400,7 @@ def identify(
         pair_keys = pair_keys[order]
         pair_rows = rows[order]
         w, lead = _merge(
-            keys, start, last, owner, target, seen, width, False, pair_keys, pair_rows, step,
+            keys, start, last, owner, target, seen, width, ordered, pair_keys, pair_rows, step,
             decode_steps, max_gap, out_keys, out_start, out_last, keep,
         )  # fmt: skip
     if in_place:  # counted: written where they fit, else into new buffers with room
