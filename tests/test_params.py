@@ -324,4 +324,13 @@ def test_docs_parameters_lists_every_field():
 
     assert set(rows(fields)) == set(paths(SwarmParams()))
     assert len(rows(options)) > 30
-    assert set(rows(options)) - set(ControllerConfig.model_fields) == set()
+    def known(row):  # a field of ControllerConfig, or of one of its sections (`estimator.gate`)
+        model = ControllerConfig()
+        for part in row.split("."):
+            if not isinstance(model, BaseModel) or part not in type(model).model_fields:
+                return False
+            model = getattr(model, part)
+        return True
+
+    assert [row for row in rows(options) if not known(row)] == []
+    assert "estimator.gate" in rows(options)
