@@ -63,6 +63,51 @@ def test_a_bad_set_names_the_flag_not_the_file():
 
 
 @pytest.mark.parametrize(
+    ("scenario", "override", "expected"),
+    [
+        # inside a discriminated union: the interferer's strategies, the obstacles, the
+        # hostile transmitters; the choice's tag is no key of the data
+        ("evasion", "interferers.0.start=[nan,0,0]", "interferers.0.start.0 = 'nan'"),
+        ("evasion", "interferers.0.waypoints.0.1=nan", "interferers.0.waypoints.0.1 = 'nan'"),
+        ("evasion", "interferers.0.speed=-1", "interferers.0.speed = -1"),
+        ("open-flock", "interferers.0.start.2=nan", "interferers.0.start.2 = 'nan'"),
+        ("open-flock", "interferers.0.speed_ratio=-1", "interferers.0.speed_ratio = -1"),
+        ("hostile-neighbour", "hostile.0.period=-1", "hostile.0.period = -1"),
+        ("faults", "faults.0.start=nan", "faults.0.start = 'nan'"),
+        (
+            "evasion",
+            "world.obstacles=[{kind: cylinder, center: [0, 30], radius: -1}]",
+            "world.obstacles.0.radius = -1",
+        ),
+        ("evasion", "interferers.0.sped=1", "interferers.0.sped: unknown field (did you mean"),
+        # a union of a boolean and a list: the choices' type names are no keys either
+        ("evasion", "record.events=3", "record.events = 3: Input should be a valid boolean"),
+    ],
+)
+def test_a_bad_set_inside_a_union_names_the_flag_and_the_path(scenario, override, expected):
+    res = runner.invoke(app, ["validate", scenario, "--set", override])
+    assert res.exit_code == 2
+    line = _one_line(res.output)
+    head = f"error: --set {override!r}: "
+    assert line.startswith(head) and ".yaml" not in line, line
+    problems = line.removeprefix(head)
+    assert expected in problems, line
+    for tag in ("waypoints.start", "pursue_nearest", "cylinder", ".bool", "list["):
+        assert tag not in problems, line
+
+
+def test_a_bad_file_inside_a_union_names_the_path_of_the_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(
+        "swarm:\n  positions: [[0, 0, 0], [3, 0, 0]]\ninterferers:\n"
+        "  - strategy: waypoints\n    start: [0, 9, 0]\n    speed: 1.0\n"
+        "    waypoints: [[1, 2, .nan]]\n"
+    )
+    line = _one_line(runner.invoke(app, ["validate", str(bad)]).output)
+    assert "bad.yaml: interferers.0.waypoints.0.2 = nan: Input should be a finite number" in line
+
+
+@pytest.mark.parametrize(
     ("override", "expected"),
     [
         ("escpe.k=1", "escpe: unknown field (did you mean 'escape'?)"),

@@ -20,7 +20,7 @@ import functools
 import types
 import typing
 from collections.abc import Sequence
-from typing import Annotated, Any, Union
+from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 from pydantic_core import PydanticCustomError
@@ -39,6 +39,7 @@ __all__ = [
     "ParamsError",
     "Position",
     "Velocity",
+    "user_loc",
 ]
 
 
@@ -195,6 +196,67 @@ def _models_in(tp: Any) -> list[type[BaseModel]]:
     for arg in typing.get_args(tp):
         out.extend(_models_in(arg))
     return out
+
+
+def _member(choices: Sequence[Any], label: str) -> Any:
+    """The choice of a union that pydantic's error location labels ``label``: the model whose
+    tag (a ``Literal`` field) is ``label``, the model of that name, or the type whose name
+    starts the label (``list[...]``); None when none is."""
+    for tp in choices:
+        if isinstance(tp, type) and issubclass(tp, BaseModel):
+            tags = (
+                typing.get_args(_strip(f.annotation))
+                for f in tp.model_fields.values()
+                if typing.get_origin(_strip(f.annotation)) is Literal
+            )
+            if tp.__name__ == label or any(label in t for t in tags):
+                return tp
+    head = label.split("[", 1)[0]
+    for tp in choices:
+        name = getattr(typing.get_origin(tp) or tp, "__name__", "")
+        if name and name == head:
+            return tp
+    return None
+
+
+def _field_type(tp: Any, part: str) -> Any:
+    """The type at ``part`` (a field name, list index or mapping key) inside type ``tp``, or
+    None when unknown."""
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        field = tp.model_fields.get(part)
+        return field.annotation if field is not None else None
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin in (list, set, frozenset, Sequence) and args:
+        return args[0]
+    if origin is tuple and args:
+        if args[-1] is Ellipsis:
+            return args[0]
+        return args[int(part)] if part.isdigit() and int(part) < len(args) else None
+    if origin is dict and len(args) == 2:
+        return args[1]
+    return None
+
+
+def user_loc(model: type[BaseModel], loc: Sequence[Any]) -> tuple[str, ...]:
+    """The path of the field a validation error of ``model`` names, as the user writes it:
+    pydantic's error location ``loc`` without the labels it puts in at each union of several
+    choices (the tag of a discriminated union such as an interferer's ``waypoints``, or a
+    choice's type name such as ``list[...]``), which are no keys of the data."""
+    out: list[str] = []
+    tp: Any = _strip(model)
+    for raw in loc:
+        part = str(raw)
+        while typing.get_origin(tp) in (Union, types.UnionType):
+            choices = [_strip(a) for a in typing.get_args(tp) if a is not type(None)]
+            if len(choices) > 1:
+                break
+            tp = choices[0]  # X | None: no label
+        if typing.get_origin(tp) in (Union, types.UnionType):
+            tp = _strip(_member(choices, part))
+            continue  # a choice's label, not a key of the data
+        out.append(part)
+        tp = _strip(_field_type(tp, part)) if tp is not None else None
+    return tuple(out)
 
 
 def close_field(model: type[BaseModel], loc: Sequence[Any], extra: Sequence[str] = ()) -> str:

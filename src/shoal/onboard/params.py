@@ -28,6 +28,7 @@ from shoal.config import (
     ConfigModel,
     ParamsError,
     close_field,
+    user_loc,
 )
 from shoal.inputs import flat, load_yaml_file, short_repr
 
@@ -389,13 +390,15 @@ def format_validation_error(
 
     Values are echoed by :func:`shoal.inputs.short_repr` (at most 200 characters), at most
     five problems are listed, and a message of several problems starts with their count.
-    With the ``model`` validated, an unknown field names the closest known one ("did you
-    mean"; ``extra``: more names valid at the top level).
+    With the ``model`` validated, a field is named by its path in the data (:func:`user_loc`:
+    without the labels of union choices) and an unknown field names the closest known one
+    ("did you mean"; ``extra``: more names valid at the top level).
     """
     problems = []
     errors = err.errors(include_url=False)
     for e in errors[:_MAX_LISTED]:
-        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        where = user_loc(model, e["loc"]) if model is not None else e["loc"]
+        loc = ".".join(str(p) for p in where) or "(top level)"
         loc = flat(loc, 120)
         msg = flat(e["msg"].removeprefix("Value error, "), 400)
         if not e["loc"] and e["type"] == "value_error":  # a check of the whole document
@@ -403,7 +406,7 @@ def format_validation_error(
         elif e["type"] == BOOL_FOR_NUMBER:  # names the field itself
             problems.append(f"{loc + '.' if e['loc'] else ''}{msg}")
         elif e["type"] == "extra_forbidden":
-            close = close_field(model, e["loc"], extra) if model is not None else ""
+            close = close_field(model, where, extra) if model is not None else ""
             hint = f"did you mean {close!r}?" if close else "check the spelling"
             problems.append(f"{loc}: unknown field ({hint})")
         elif e["type"] == "missing":

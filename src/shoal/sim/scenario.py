@@ -39,6 +39,7 @@ from shoal.config import (
     Coordinate,
     Position,
     Velocity,
+    user_loc,
 )
 from shoal.inputs import flat, load_yaml, load_yaml_file, packaged_files, short_repr
 from shoal.onboard.controller import ControllerConfig
@@ -788,7 +789,7 @@ _PARAM_SECTIONS = set(SwarmParams.model_fields) - set(Scenario.model_fields)
 def _flags_of(err: ValidationError, overrides: list[str]) -> tuple[list[str], bool]:
     """The ``--set`` overrides whose path is at, above or below a field ``err`` names, and
     whether they account for every problem of ``err``."""
-    locs = [tuple(str(p) for p in e["loc"]) for e in err.errors(include_url=False)]
+    locs = [user_loc(Scenario, e["loc"]) for e in err.errors(include_url=False)]
     paths = {}
     for text in overrides:
         try:
