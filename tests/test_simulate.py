@@ -7,7 +7,7 @@ import pytest
 from shoal.onboard.protocol import Mode
 from shoal.sim.recording import AGENT_SCHEMA, EVENT_SCHEMA
 from shoal.sim.scenario import Scenario, load_scenario
-from shoal.sim.simulate import Simulation, initial_positions, run
+from shoal.sim.simulate import initial_positions, run
 
 
 def _chain_scenario(n=6, spacing=4.0, **extra):
@@ -176,11 +176,14 @@ def test_a_jammed_dart_throw_starts_over(name, seed):
 
 
 def test_impossible_generator_is_a_clear_error():
-    sc = load_scenario(
-        "open-flock", ["swarm.n=50", "swarm.generator.kind=disc", "swarm.generator.radius=3"]
-    )
-    with pytest.raises(ValueError, match="cannot place n = 50 agents"):
-        Simulation(sc)
+    sets = ["swarm.n=50", "swarm.generator.kind=disc", "swarm.generator.radius=3"]
+    with pytest.raises(ValueError, match=r"generator\.radius = 3 m holds at most 7 agents"):
+        load_scenario("open-flock", sets)
+    # a throw that jams every time (a radius the scenario check lets through) says so too
+    from shoal.sim.simulate import _dart_throw
+
+    with pytest.raises(ValueError, match=r"cannot place n = 7 agents with min_spacing = 2\.5 m"):
+        _dart_throw(7, 3.0, 2.5, 2, np.random.default_rng(0))
 
 
 def test_controllers_only_get_their_own_inputs():

@@ -12,6 +12,7 @@ import os
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -107,15 +108,58 @@ def test_a_uvdar_range_against_the_others_default_is_refused_before_the_run(over
 
 
 def test_a_generator_radius_too_small_for_its_agents_is_refused_in_one_line(tmp_path):
-    # the memory estimate's density at 1e-300 m once overflowed (an OverflowError, exit 1)
-    radius = "swarm.generator.radius=1e-300"
-    sc = load_scenario("hostile-neighbour", [radius])
-    assert sc.memory_estimate() > 0
-    rejected(
+    # the memory estimate's density at 1e-300 m once overflowed (an OverflowError, exit 1);
+    # the radius is now refused before any estimate, and before the run draws a position
+    line = rejected(
         "run", "hostile-neighbour", "--duration", "1", "--out", str(tmp_path / "o"), "--set",
-        radius, match="swarm.generator: cannot place n = 12 agents with min_spacing = 2.5 m in "
-        "radius = 1e-300 m",
+        "swarm.generator.radius=1e-300",
+        match="generator.radius = 1e-300 m holds at most 1 agent 2.5 m apart (a random "
+        "placement jams beyond that), not n = 12: give a radius well above 4.36 m (left out, "
+        "it is sized to the spacing: 12.2 m) or swarm.n <= 1",
     )  # fmt: skip
+    assert line.startswith("error: --set 'swarm.generator.radius=1e-300': swarm = ")
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    ("scenario", "sets", "match"),
+    [
+        # forest's 5 m disc holds 14 agents 2.5 m apart (10 ship): 100 would jam every throw
+        ("forest", ["swarm.n=100"], "generator.radius = 5 m holds at most 14 agents 2.5 m "
+         "apart (a random placement jams beyond that), not n = 100: give a radius well above "
+         "15.6 m (left out, it is sized to the spacing: 35.4 m) or swarm.n <= 14"),
+        ("forest", ["swarm.n=15"], "not n = 15: give a radius well above 5.07 m"),
+        # a ball of 3 m at 2.5 m spacing: 16 agents, not shock50's 50
+        ("shock50", ["swarm.generator.radius=3"], "generator.radius = 3 m holds at most 16 "
+         "agents 2.5 m apart (a random placement jams beyond that), not n = 50"),
+        # a million agents in a 50 m disc: once a dart throw of 4 million candidates that
+        # paired each with its ~10,000 neighbours (memory without bound)
+        ("faults", ["swarm.n=1000000", "swarm.generator.radius=50"],
+         "holds at most 920 agents 2.5 m apart"),
+        ("forest", ["swarm.generator.kind=ball"],
+         "swarm.generator.kind = 'ball' needs dimensions: 3 (use 'disc')"),
+    ],
+)  # fmt: skip
+def test_a_generator_that_cannot_place_its_swarm_is_refused_by_validate(scenario, sets, match):
+    argv = [a for s in sets for a in ("--set", s)]
+    rejected("validate", scenario, *argv, match=match)
+
+
+@pytest.mark.parametrize(("kind", "radius"), [("disc", 5.0), ("disc", 12.0), ("ball", 3.0),
+                                              ("ball", 6.0)])  # fmt: skip
+def test_a_generator_is_refused_only_beyond_what_its_dart_throw_places(kind, radius):
+    """The capacity is an upper bound of the dart throw: asked for twice as many agents, a
+    throw places no more than it, so no swarm the generator could place is refused."""
+    from shoal.sim.scenario import GeneratorConfig
+    from shoal.sim.simulate import _throw_once
+
+    gen = GeneratorConfig(kind=kind, radius=radius, min_spacing=2.5)
+    fit = gen.capacity(radius)
+    dims = 2 if kind == "disc" else 3
+    for seed in range(3):
+        placed = len(_throw_once(2 * fit, radius, 2.5, dims, np.random.default_rng(seed)))
+        assert fit / 3 < placed <= fit, (placed, fit)  # a bound, and not a loose one
+    load_scenario("forest", ["swarm.n=14"])  # forest's disc holds 14: 14 validates
 
 
 def test_too_many_control_steps_are_refused():

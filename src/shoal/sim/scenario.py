@@ -151,6 +151,43 @@ class GeneratorConfig(_Model):
         (0.0, 0.0, 0.0), description="centre [m]; z is the altitude in 2-D; within +-1e6 m"
     )
 
+    def placement_radius(self, n: int) -> float:
+        """The radius n agents are drawn in (disc and ball), m: ``radius``, or without it
+        :meth:`sized_radius`."""
+        return self.radius or self.sized_radius(n)
+
+    def sized_radius(self, n: int) -> float:
+        """The radius of a disc or ball of n agents sized to the spacing, m: twice the area
+        / volume a packing at ``min_spacing`` needs."""
+        dims = 2 if self.kind == "disc" else 3
+        return self.min_spacing * (2.0 * n) ** (1 / dims)
+
+    def capacity(self, radius: float) -> int:
+        """The most agents a random placement at ``min_spacing`` holds in a disc or ball of
+        ``radius`` m (disc and ball kinds): the jamming coverage of random sequential
+        placement (:data:`JAMMING`) of the disc / ball grown by half the spacing, covered by
+        discs / balls of half the spacing, plus one."""
+        dims = 2 if self.kind == "disc" else 3
+        room = ((2 * radius + self.min_spacing) / self.min_spacing) ** dims
+        return int(min(JAMMING[dims] * room, MAX_AGENTS)) + 1
+
+    def radius_for(self, n: int) -> float:
+        """The smallest radius whose :meth:`capacity` is at least ``n`` agents, m."""
+        dims = 2 if self.kind == "disc" else 3
+        s = self.min_spacing
+        return max(0.0, s / 2 * (((n - 1) / JAMMING[dims]) ** (1 / dims) - 1))
+
+
+def _metres(x: float) -> str:
+    """A length for a message: three significant digits, whole metres from 1 km."""
+    return f"{x:,.0f}" if x >= 1000 else f"{x:.3g}"
+
+
+#: The coverage at which random sequential placement of equal discs (2) or balls (3) jams,
+#: leaving no room for one more: 0.547 in the plane, 0.385 in space (random sequential
+#: adsorption; the generator's dart throw places no more, docs/inputs.md).
+JAMMING = {2: 0.547, 3: 0.385}
+
 
 class SwarmConfig(_Model):
     n: int | None = Field(
@@ -217,6 +254,17 @@ class SwarmConfig(_Model):
                     f"generator.{name} = {spacing} m is less than the body diameter "
                     f"2 * body_radius = {diameter:g} m: the agents would start inside each other"
                 )
+            if gen.kind != "lattice" and gen.radius is not None:
+                fit = gen.capacity(gen.radius)
+                if self.count > fit:
+                    raise ValueError(
+                        f"generator.radius = {gen.radius:g} m holds at most {fit:,} agent"
+                        f"{'' if fit == 1 else 's'} "
+                        f"{gen.min_spacing:g} m apart (a random placement jams beyond that), "
+                        f"not n = {self.count:,}: give a radius well above "
+                        f"{_metres(gen.radius_for(self.count))} m (left out, it is sized to the "
+                        f"spacing: {_metres(gen.sized_radius(self.count))} m) or swarm.n <= {fit:,}"
+                    )
         if self.positions is not None and len(self.positions) > 1:
             close = _closest_pair(np.asarray(self.positions, dtype=float), diameter)
             if close is not None:
@@ -533,6 +581,9 @@ class Scenario(_Model):
                 f"most {MAX_PHYSICS_STEPS:,} physics steps in all (increase timing.physics_dt "
                 "or shorten the run)"
             )
+        gen = self.swarm.generator
+        if gen is not None and gen.kind == "ball" and self.dimensions == 2:
+            raise ValueError("swarm.generator.kind = 'ball' needs dimensions: 3 (use 'disc')")
         self._check_interferer_starts()
         self._check_fault_agents()
         self._check_world()
@@ -640,7 +691,7 @@ class Scenario(_Model):
             k = float(np.count_nonzero(sum(g**2 for g in grid) <= r * r * (1 + 1e-12)) - 1)
         elif gen is not None:
             gdims = 2 if gen.kind == "disc" else 3
-            radius = gen.radius or gen.min_spacing * (2.0 * n) ** (1 / gdims)
+            radius = gen.placement_radius(n)
             k = n * min(1.0, r / radius) ** gdims  # (r / radius) ** gdims may overflow
         return min(float(n - 1), k)
 

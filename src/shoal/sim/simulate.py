@@ -263,8 +263,7 @@ def initial_positions(swarm: SwarmConfig, dims: int, rng: np.random.Generator) -
         gdims = 2 if gen.kind == "disc" else 3
         if gdims != dims and gen.kind == "ball" and dims == 2:
             raise ParamsError("swarm.generator.kind = 'ball' needs dimensions: 3 (use 'disc')")
-        # default radius: twice the area/volume a min-spacing packing needs
-        radius = gen.radius or gen.min_spacing * (2.0 * n) ** (1 / gdims)
+        radius = gen.placement_radius(n)
         pts = _dart_throw(n, radius, gen.min_spacing, gdims, rng)
     return pts + np.asarray(gen.center, dtype=float)
 
