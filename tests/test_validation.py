@@ -9,6 +9,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import re
 import time
 from pathlib import Path
 
@@ -582,3 +583,84 @@ def test_folder_name(name, folder):
 def test_loader_refuses(text, message):
     with pytest.raises(ParamsError, match=message.replace("[", r"\[")):
         load_yaml(text, "doc")
+
+
+# -- counts of a study ----------------------------------------------------------------------
+
+
+def test_reproduce_seeds_beyond_the_bound_are_refused_before_anything_is_written(tmp_path):
+    out = tmp_path / "r"
+    rejected("reproduce", "--seeds", "1001", "--out", str(out),
+             match="--seeds = 1,001: must be from 1 to 1,000")  # fmt: skip
+    rejected("reproduce", "--seeds", str(10**20), "--out", str(out), match="must be from 1 to")
+    rejected("reproduce", "--only", "bogus", "--out", str(out),
+             match="unknown experiment(s) ['bogus']")  # fmt: skip
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"seeds": 2.5}, "--seeds = 2.5: expected a whole number of seeds"),
+        ({"seeds": True}, "--seeds = True: expected a whole number of seeds"),
+        ({"seeds": 5000}, "--seeds = 5,000: must be from 1 to 1,000"),
+        ({"experiments": []}, "--only: an empty list of experiments; known: ['shock50'"),
+        ({"experiments": "evasion"}, "experiments = 'evasion': expected a list"),
+        ({"duration_scale": float("nan")}, "--duration-scale = nan: must be in (0, 1]"),
+        ({"duration_scale": 0}, "--duration-scale = 0: must be in (0, 1]"),
+    ],
+)
+def test_reproduce_refuses_bad_arguments_from_python_without_a_folder(tmp_path, kwargs, match):
+    from shoal.studies.reproduce import reproduce
+
+    with pytest.raises(ValueError, match=re.escape(match)):
+        reproduce(tmp_path / "r", **kwargs)
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_sweep_or_a_search_of_more_than_a_million_runs_is_refused(tmp_path):
+    from shoal.studies.sweeps import SweepSpec
+    from shoal.studies.sweeps.adversary import AdversarySpec
+    from shoal.studies.sweeps.optimize import OptimizeSpec
+
+    spec = write(tmp_path, "scenario: evasion\nseeds: 1000001\n", "big.yaml")
+    rejected("sweep", spec, "--dry-run", "--out", str(tmp_path / "sw"),
+             match="seeds = 1000001: Input should be less than or equal to 1000000")  # fmt: skip
+    with pytest.raises(ValueError, match="expands to 1,000,100 runs: at most 1,000,000"):
+        SweepSpec(scenario="evasion", seeds=10001,
+                  vary=[{"path": "escape.k", "values": list(range(1, 101))}])  # fmt: skip
+    search = {"scenario": "evasion", "budget": 1001, "seeds": 1000}
+    with pytest.raises(ValueError, match="budget = 1,001 evaluations x seeds = 1,000 is "
+                       "1,001,000 runs: at most 1,000,000"):  # fmt: skip
+        OptimizeSpec(**search, parameters=[{"path": "escape.k", "low": 1, "high": 9}],
+                     objective={"metric": "min_interferer_distance"})  # fmt: skip
+    with pytest.raises(ValueError, match="1,001,000 runs: at most 1,000,000"):
+        AdversarySpec(**search, held_out={"first": 10**6})
+    OptimizeSpec(scenario="evasion", budget=1000, seeds=1000,
+                 parameters=[{"path": "escape.k", "low": 1, "high": 9}],
+                 objective={"metric": "min_interferer_distance"})  # fmt: skip
+
+
+def test_more_workers_than_the_memory_holds_or_no_whole_number_are_refused(tmp_path):
+    from shoal.sim.scenario import RUNTIME_BYTES, machine_memory
+    from shoal.studies.sweeps import SweepSpec, sweep
+    from shoal.studies.sweeps.execute import check_jobs
+
+    most = int(machine_memory() // RUNTIME_BYTES)
+    assert check_jobs(most) == most and check_jobs(1) == 1
+    with pytest.raises(ParamsError, match=f"at most {most:,}$"):
+        check_jobs(most + 1)
+    assert check_jobs(10**6, cluster=False) == 10**6  # a scheduler's own workers
+    for bad, match in [(0, "--jobs 0: must be at least 1"), (True, "--jobs True: expected"),
+                       (2.0, "--jobs 2.0: expected a whole number")]:  # fmt: skip
+        with pytest.raises(ParamsError, match=re.escape(match)):
+            check_jobs(bad)
+    rejected("sweep", "speed-ratio", "--dry-run", "--jobs", "100000", "--out",
+             str(tmp_path / "sw"), match="--jobs 100,000: 100,000 worker processes need about "
+             "28,000 GB (280 MB each")  # fmt: skip
+    rejected("optimize", "evasion-gains", "--jobs", "100000", "--out", str(tmp_path / "o"),
+             match="--jobs 100,000: 100,000 worker processes")  # fmt: skip
+    assert not (tmp_path / "o").exists()
+    with pytest.raises(ParamsError, match="--jobs 0: must be at least 1"):  # once: every core
+        sweep(SweepSpec(scenario="evasion"), tmp_path / "s0", jobs=0)
+    assert not (tmp_path / "s0").exists()

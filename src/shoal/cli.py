@@ -972,7 +972,9 @@ REPRODUCE_KEYS = "shock50, shock50-planar, no-evasion, enlarged-detection, evasi
 @app.command("reproduce")
 def reproduce_cmd(
     out: Annotated[Path, typer.Option(help="report folder")] = Path("runs/reproduce"),
-    seeds: Annotated[int, typer.Option(help="seeds per experiment (mean and spread)")] = 3,
+    seeds: Annotated[
+        int, typer.Option(help="seeds per experiment (mean and spread), 1 to 1,000")
+    ] = 3,
     only: Annotated[
         list[str] | None,
         typer.Option("--only", help=f"run only these experiments: {REPRODUCE_KEYS}, repeatable"),
@@ -1118,8 +1120,10 @@ def sweep_cmd(
         _fail(f"--executor {executor!r}: one of {', '.join(EXECUTORS)}")
     if executor == "dask":  # before anything is read, run or marked
         _need("sweep --executor dask", "cluster", ("distributed",))
-    if jobs is not None and jobs < 1:
-        _fail(f"--jobs {jobs}: must be at least 1")
+    if jobs is not None:
+        from shoal.studies.sweeps.execute import check_jobs
+
+        check_jobs(jobs, scheduler is None)  # a ParamsError: one line, exit 2
     if scheduler is not None and not re.fullmatch(_ADDRESS, scheduler):
         _fail(f"--scheduler {flat(scheduler, 80)!r}: not a scheduler address (tcp://host:8786)")
     spec = load_sweep_spec(spec_file)

@@ -43,7 +43,15 @@ from shoal.studies.claims import (
 )
 from shoal.view.plots import load_run, plot_run, shock_snapshots
 
-__all__ = ["EXPERIMENTS", "SENSING", "Experiment", "Sensing", "derived_quantities", "reproduce"]
+__all__ = [
+    "EXPERIMENTS",
+    "MAX_SEEDS",
+    "SENSING",
+    "Experiment",
+    "Sensing",
+    "derived_quantities",
+    "reproduce",
+]
 
 
 @dataclass(frozen=True)
@@ -844,6 +852,11 @@ def chase_quantities(
     }
 
 
+#: Most seeds per experiment of a reproduction: 1,000 seeds are 6,000 runs, the paper's
+#: 176 s real flight among them, and a spread over 1,000 seeds is as tight as the claims need.
+MAX_SEEDS = 1000
+
+
 def reproduce(
     out_dir: str | Path,
     seeds: int = 3,
@@ -854,26 +867,39 @@ def reproduce(
 ) -> Path:
     """Run the experiments and write the report folder; returns the path of report.md.
 
-    ``duration_scale`` < 1 shortens every run (for smoke tests); ``experiments`` picks a
-    subset by key. A re-run reuses the run folders that finished (``metrics.json`` with
-    ``status: complete`` for the same resolved scenario), so an interrupted reproduction
-    resumes where it stopped. ``sensing`` picks the sensing variant of the experiments that
-    localise with UVDAR (:data:`SENSING`).
+    ``seeds``: per experiment, 1 to :data:`MAX_SEEDS`. ``duration_scale`` < 1 shortens every run
+    (for smoke tests); ``experiments`` picks a subset by key (a list, not empty). A re-run
+    reuses the run folders that finished (``metrics.json`` with ``status: complete`` for the
+    same resolved scenario), so an interrupted reproduction resumes where it stopped.
+    ``sensing`` picks the sensing variant of the experiments that localise with UVDAR
+    (:data:`SENSING`).
     """
     if sensing not in SENSING:
         raise ValueError(f"unknown sensing {sensing!r}; known: {sorted(SENSING)}")
-    if seeds < 1:
-        raise ValueError(f"--seeds = {seeds}: must be >= 1")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    chosen = [
-        with_sensing(e, sensing) for e in EXPERIMENTS if experiments is None or e.key in experiments
-    ]
+    if isinstance(seeds, bool) or not isinstance(seeds, int):
+        raise ValueError(f"--seeds = {seeds!r}: expected a whole number of seeds")
+    if not 1 <= seeds <= MAX_SEEDS:
+        raise ValueError(f"--seeds = {seeds:,}: must be from 1 to {MAX_SEEDS:,}")
+    if isinstance(duration_scale, bool) or not (
+        isinstance(duration_scale, int | float) and 0 < duration_scale <= 1
+    ):
+        raise ValueError(f"--duration-scale = {duration_scale!r}: must be in (0, 1]")
+    if isinstance(experiments, str):
+        raise ValueError(f"experiments = {experiments!r}: expected a list of experiment keys")
+    if experiments is not None and not experiments:
+        raise ValueError(
+            f"--only: an empty list of experiments; known: {[e.key for e in EXPERIMENTS]}"
+        )
     unknown = set(experiments or []) - {e.key for e in EXPERIMENTS}
     if unknown:
         raise ValueError(
             f"unknown experiment(s) {sorted(unknown)}; known: {[e.key for e in EXPERIMENTS]}"
         )
+    chosen = [
+        with_sensing(e, sensing) for e in EXPERIMENTS if experiments is None or e.key in experiments
+    ]
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     results: dict[str, list[dict[str, Any]]] = {}
     figures: dict[str, list[Path]] = {}
     for exp in chosen:

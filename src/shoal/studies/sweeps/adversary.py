@@ -56,7 +56,7 @@ from pydantic import Field, ValidationError, model_validator
 from shoal.config import MAX_COORDINATE, MAX_DURATION, ConfigModel
 from shoal.inputs import load_yaml_file, short_repr
 from shoal.onboard.params import ParamsError, format_validation_error
-from shoal.studies.sweeps.execute import base_scenario, scenario_of
+from shoal.studies.sweeps.execute import base_scenario, check_jobs, scenario_of
 from shoal.studies.sweeps.optimize import (
     Problem,
     check_folder,
@@ -65,7 +65,7 @@ from shoal.studies.sweeps.optimize import (
     statistic,
     worker_pool,
 )
-from shoal.studies.sweeps.spec import RunSpec, SweepSpec
+from shoal.studies.sweeps.spec import RunSpec, SweepSpec, check_runs
 from shoal.studies.sweeps.store import write_part
 
 __all__ = [
@@ -194,6 +194,7 @@ class AdversarySpec(_Model):
             )
         if self.interferers < 2 and "pincer" in self.space.strategies:
             raise ValueError("space.strategies: pincer needs interferers: 2 or more")
+        check_runs(self.budget, self.seeds)
         return self
 
     def fingerprint(self) -> str:
@@ -329,6 +330,7 @@ def adversary(
 ) -> dict[str, Any]:
     """Run (or resume) the adversary search, the held-out check and the report; return the
     result document (also ``result.json``)."""
+    check_jobs(jobs)
     folder = Path(folder)
     sweep = SweepSpec(name=spec.name, scenario=spec.scenario, set=spec.set, seeds=spec.seeds)
     base = base_scenario(sweep)

@@ -55,8 +55,8 @@ from pydantic import Field, ValidationError, model_validator
 from shoal.config import ConfigModel
 from shoal.inputs import load_yaml_file, short_repr
 from shoal.onboard.params import ParamsError, format_validation_error
-from shoal.studies.sweeps.execute import base_scenario, run_chunk, scenario_of
-from shoal.studies.sweeps.spec import RunSpec, SweepSpec, check_span
+from shoal.studies.sweeps.execute import base_scenario, check_jobs, run_chunk, scenario_of
+from shoal.studies.sweeps.spec import RunSpec, SweepSpec, check_runs, check_span
 from shoal.studies.sweeps.store import write_part
 
 __all__ = [
@@ -145,6 +145,7 @@ class OptimizeSpec(_Model):
             raise ValueError(
                 "several objectives need a multi-objective searcher: searcher: tpe or nsga2"
             )
+        check_runs(self.budget, self.seeds)
         return self
 
     @model_validator(mode="after")
@@ -290,6 +291,7 @@ def optimize(
     written as ``pareto.csv``, ``pareto.md``, ``pareto.png`` (the plot extra) and one
     scenario file per front point (``front/point-NN.yaml``).
     """
+    check_jobs(jobs)
     folder = Path(folder)
     base = base_scenario(spec.as_sweep())
     check_folder(folder, spec, force)
@@ -406,8 +408,7 @@ SEARCHERS = ("cma", "tpe", "nsga2")
 @contextmanager
 def worker_pool(jobs: int) -> Iterator[Any]:
     """A spawned process pool of ``jobs`` workers (None for ``jobs = 1``: this process)."""
-    if jobs < 1:
-        raise ParamsError(f"--jobs {jobs}: must be at least 1")
+    check_jobs(jobs)
     if jobs == 1:
         yield None
         return

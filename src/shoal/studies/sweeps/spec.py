@@ -54,8 +54,21 @@ GROWABLE = ("seeds", "seed", "samples", "vary")
 #: Fields that change no result (left out of the fingerprint).
 NO_RESULT = ("record", "chunk", "description", "ensemble")
 
-#: Most runs one sweep may expand to.
-MAX_RUNS = 10_000_000
+#: Most runs one sweep (or one search, its evaluations times its seeds) may expand to: a
+#: million runs of the smallest shipped scenario are about 14 hours of one core, and the
+#: expanded list alone holds about 280 MB.
+MAX_RUNS = 1_000_000
+
+
+def check_runs(budget: int, seeds: int) -> None:
+    """A search's runs, ``budget`` evaluations of ``seeds`` runs each, are at most
+    :data:`MAX_RUNS` (a sweep's bound); raises ValueError (in a spec's validator) otherwise."""
+    if budget * seeds > MAX_RUNS:
+        raise ValueError(
+            f"budget = {budget:,} evaluations x seeds = {seeds:,} is {budget * seeds:,} runs: "
+            f"at most {MAX_RUNS:,}"
+        )
+
 
 _PATH = r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z0-9_]+){0,15}$"
 
