@@ -664,3 +664,25 @@ def test_more_workers_than_the_memory_holds_or_no_whole_number_are_refused(tmp_p
     with pytest.raises(ParamsError, match="--jobs 0: must be at least 1"):  # once: every core
         sweep(SweepSpec(scenario="evasion"), tmp_path / "s0", jobs=0)
     assert not (tmp_path / "s0").exists()
+
+
+def test_the_replica_api_refuses_what_is_no_list_of_scenarios_and_bad_job_counts():
+    from shoal.sim.ensemble import run_ensemble
+    from shoal.sim.simulate import run_replicas
+
+    sc = load_scenario("evasion", ["duration=0.1"])
+    for bad, match in [
+        ([], "replicas: no scenarios given (expected at least one)"),  # once an IndexError
+        (sc, "replicas: expected a list of scenarios, got one Scenario (use [it])"),
+        ([sc, {"swarm": {}}], "replicas: scenario 1 is a dict, not a Scenario"),
+    ]:
+        with pytest.raises(ParamsError, match=re.escape(match)):
+            run_replicas(bad)
+    # a float was a TypeError, True one process, a million a million processes started
+    for jobs, match in [
+        (2.5, "--jobs 2.5: expected a whole number"),
+        (True, "--jobs True: expected a whole number"),
+        (10**6, "--jobs 1,000,000: 1,000,000 worker processes need about"),
+    ]:
+        with pytest.raises(ParamsError, match=re.escape(match)):
+            run_ensemble([sc, sc], jobs=jobs)

@@ -15,9 +15,9 @@ from typing import Any
 
 from shoal.onboard.params import ParamsError
 from shoal.sim.replicas import check_shapes, group_shapes, shape_key
-from shoal.sim.scenario import Scenario
+from shoal.sim.scenario import RUNTIME_BYTES, Scenario, machine_memory
 
-__all__ = ["Ensemble", "group_shapes", "run_ensemble", "shape_key"]
+__all__ = ["Ensemble", "check_jobs", "group_shapes", "run_ensemble", "shape_key"]
 
 
 class Ensemble:
@@ -70,6 +70,33 @@ def _run_chunk(scenarios: list[Scenario]) -> list[dict[str, Any]]:
     return Ensemble(scenarios).run()
 
 
+def check_jobs(jobs: Any, cluster: bool = True) -> int:
+    """``jobs``, the worker processes started here, checked: a whole number of at least 1
+    and, where they are started on this machine (``cluster``: False where a scheduler's own
+    workers run the tasks), no more than its memory holds, each holding the interpreter and
+    the compiled kernels (:data:`shoal.sim.scenario.RUNTIME_BYTES`).
+
+    Raises
+    ------
+    ParamsError
+        One line naming ``--jobs`` and what is allowed.
+    """
+    if isinstance(jobs, bool) or not isinstance(jobs, int):
+        raise ParamsError(f"--jobs {jobs!r}: expected a whole number of worker processes")
+    if jobs < 1:
+        raise ParamsError(f"--jobs {jobs}: must be at least 1")
+    if cluster:
+        most = max(1, int(machine_memory() // RUNTIME_BYTES))
+        if jobs > most:
+            raise ParamsError(
+                f"--jobs {jobs:,}: {jobs:,} worker processes need about "
+                f"{jobs * RUNTIME_BYTES / 1e9:,.0f} GB ({RUNTIME_BYTES / 1e6:.0f} MB each, the "
+                f"interpreter and the compiled kernels), more than this machine's "
+                f"{machine_memory() / 1e9:,.1f} GB: at most {most:,}"
+            )
+    return jobs
+
+
 def run_ensemble(scenarios: Sequence[Scenario], jobs: int = 1) -> list[dict[str, Any]]:
     """Metrics of every scenario (any mix of shapes), in order: each shape group as an
     :class:`Ensemble`, split into ``jobs`` equal chunks run in that many processes.
@@ -87,8 +114,7 @@ def run_ensemble(scenarios: Sequence[Scenario], jobs: int = 1) -> list[dict[str,
         One metrics dict per scenario, as :meth:`Ensemble.run`.
     """
     scenarios = list(scenarios)
-    if jobs < 1:
-        raise ParamsError(f"jobs = {jobs}: must be an integer >= 1")
+    check_jobs(jobs)
     chunks: list[list[int]] = []
     for group in group_shapes(scenarios):
         parts = min(jobs, len(group))
@@ -98,7 +124,7 @@ def run_ensemble(scenarios: Sequence[Scenario], jobs: int = 1) -> list[dict[str,
     if jobs == 1:
         done = [Ensemble([scenarios[k] for k in c]).run() for c in chunks]
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        with ProcessPoolExecutor(max_workers=max(1, min(jobs, len(chunks)))) as pool:
             done = list(pool.map(_run_chunk, [[scenarios[k] for k in c] for c in chunks]))
     for chunk, metrics in zip(chunks, done, strict=True):
         for k, m in zip(chunk, metrics, strict=True):

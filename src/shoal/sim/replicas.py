@@ -170,11 +170,25 @@ def group_shapes(scenarios: Sequence[Scenario]) -> list[list[int]]:
     return list(groups.values())
 
 
+def check_scenarios(scenarios: Sequence[Scenario]) -> None:
+    """Raise :class:`~shoal.onboard.params.ParamsError` unless ``scenarios`` is a non-empty
+    list (or other sequence) of :class:`~shoal.sim.scenario.Scenario` s."""
+    if isinstance(scenarios, Scenario):
+        raise ParamsError("replicas: expected a list of scenarios, got one Scenario (use [it])")
+    if not scenarios:
+        raise ParamsError("replicas: no scenarios given (expected at least one)")
+    for k, sc in enumerate(scenarios):
+        if not isinstance(sc, Scenario):
+            raise ParamsError(
+                f"replicas: scenario {k} is a {type(sc).__name__}, not a Scenario (build one "
+                "with load_scenario or Scenario.from_dict)"
+            )
+
+
 def check_shapes(scenarios: Sequence[Scenario]) -> None:
     """Raise :class:`~shoal.onboard.params.ParamsError` when ``scenarios`` is empty or two differ in
     shape (the message names the first field that differs)."""
-    if not scenarios:
-        raise ParamsError("replicas: no scenarios given (expected at least one)")
+    check_scenarios(scenarios)
     first = scenarios[0]
     key = shape_key(first)
     for k, sc in enumerate(scenarios[1:], start=1):

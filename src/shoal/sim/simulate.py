@@ -81,6 +81,7 @@ from shoal.sim.replicas import (
     ReplicaSearch,
     ReplicaSensing,
     ReplicaView,
+    check_scenarios,
     check_shapes,
     vector_radio,
     vector_sensing,
@@ -1139,6 +1140,7 @@ def run_replicas(
     refused).
     ``phase_seconds``: updated with the simulation's wall time per phase.
     """
+    check_scenarios(scenarios)
     scenarios = list(scenarios)
     outs = [None if d is None else Path(d) for d in (out_dirs or [None] * len(scenarios))]
     if len(outs) != len(scenarios):

@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from shoal.onboard.params import ParamsError
+from shoal.sim.ensemble import check_jobs
 from shoal.studies.sweeps.spec import RunSpec, SweepSpec
 from shoal.studies.sweeps.store import SweepStore
 
@@ -394,35 +395,6 @@ def _dask(base, fixed, tasks, jobs, record, ensemble, scheduler) -> Iterator[lis
         client.close()
         if cluster is not None:
             cluster.close()
-
-
-def check_jobs(jobs: Any, cluster: bool = True) -> int:
-    """``jobs``, the worker processes started here, checked: a whole number of at least 1
-    and, where they are started on this machine (``cluster``: False where a scheduler's own
-    workers run the tasks), no more than its memory holds, each holding the interpreter and
-    the compiled kernels (:data:`shoal.sim.scenario.RUNTIME_BYTES`).
-
-    Raises
-    ------
-    ParamsError
-        One line naming ``--jobs`` and what is allowed.
-    """
-    if isinstance(jobs, bool) or not isinstance(jobs, int):
-        raise ParamsError(f"--jobs {jobs!r}: expected a whole number of worker processes")
-    if jobs < 1:
-        raise ParamsError(f"--jobs {jobs}: must be at least 1")
-    if cluster:
-        from shoal.sim.scenario import RUNTIME_BYTES, machine_memory
-
-        most = max(1, int(machine_memory() // RUNTIME_BYTES))
-        if jobs > most:
-            raise ParamsError(
-                f"--jobs {jobs:,}: {jobs:,} worker processes need about "
-                f"{jobs * RUNTIME_BYTES / 1e9:,.0f} GB ({RUNTIME_BYTES / 1e6:.0f} MB each, the "
-                f"interpreter and the compiled kernels), more than this machine's "
-                f"{machine_memory() / 1e9:,.1f} GB: at most {most:,}"
-            )
-    return jobs
 
 
 def sweep(
