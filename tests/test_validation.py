@@ -668,16 +668,23 @@ def test_more_workers_than_the_memory_holds_or_no_whole_number_are_refused(tmp_p
 
 def test_the_replica_api_refuses_what_is_no_list_of_scenarios_and_bad_job_counts():
     from shoal.sim.ensemble import run_ensemble
-    from shoal.sim.simulate import run_replicas
+    from shoal.sim.simulate import run, run_replicas
 
     sc = load_scenario("evasion", ["duration=0.1"])
     for bad, match in [
         ([], "replicas: no scenarios given (expected at least one)"),  # once an IndexError
         (sc, "replicas: expected a list of scenarios, got one Scenario (use [it])"),
         ([sc, {"swarm": {}}], "replicas: scenario 1 is a dict, not a Scenario"),
+        ((s for s in []), "replicas: no scenarios given"),  # a generator: once an IndexError
+        ("evasion", "replicas: expected a list of scenarios, got a str"),
     ]:
         with pytest.raises(ParamsError, match=re.escape(match)):
             run_replicas(bad)
+    assert len(run_replicas(s for s in [sc])) == 1  # any iterable of scenarios
+    for bad in ([sc], {"swarm": {}}, "evasion"):  # once an AttributeError
+        kind = type(bad).__name__
+        with pytest.raises(ParamsError, match=f"run: expected a Scenario, got a {kind}"):
+            run(bad)
     # a float was a TypeError, True one process, a million a million processes started
     for jobs, match in [
         (2.5, "--jobs 2.5: expected a whole number"),

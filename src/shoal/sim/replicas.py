@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import itertools
 import json
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -170,11 +170,16 @@ def group_shapes(scenarios: Sequence[Scenario]) -> list[list[int]]:
     return list(groups.values())
 
 
-def check_scenarios(scenarios: Sequence[Scenario]) -> None:
-    """Raise :class:`~shoal.onboard.params.ParamsError` unless ``scenarios`` is a non-empty
-    list (or other sequence) of :class:`~shoal.sim.scenario.Scenario` s."""
+def check_scenarios(scenarios: Iterable[Scenario]) -> list[Scenario]:
+    """``scenarios`` as a list; raise :class:`~shoal.onboard.params.ParamsError` unless it
+    is a non-empty list (or other iterable) of :class:`~shoal.sim.scenario.Scenario` s."""
     if isinstance(scenarios, Scenario):
         raise ParamsError("replicas: expected a list of scenarios, got one Scenario (use [it])")
+    if isinstance(scenarios, str | bytes | dict) or not isinstance(scenarios, Iterable):
+        raise ParamsError(
+            f"replicas: expected a list of scenarios, got a {type(scenarios).__name__}"
+        )
+    scenarios = list(scenarios)
     if not scenarios:
         raise ParamsError("replicas: no scenarios given (expected at least one)")
     for k, sc in enumerate(scenarios):
@@ -183,12 +188,13 @@ def check_scenarios(scenarios: Sequence[Scenario]) -> None:
                 f"replicas: scenario {k} is a {type(sc).__name__}, not a Scenario (build one "
                 "with load_scenario or Scenario.from_dict)"
             )
+    return scenarios
 
 
 def check_shapes(scenarios: Sequence[Scenario]) -> None:
     """Raise :class:`~shoal.onboard.params.ParamsError` when ``scenarios`` is empty or two differ in
     shape (the message names the first field that differs)."""
-    check_scenarios(scenarios)
+    scenarios = check_scenarios(scenarios)
     first = scenarios[0]
     key = shape_key(first)
     for k, sc in enumerate(scenarios[1:], start=1):

@@ -1114,6 +1114,11 @@ def run(
     named in ``"error"``, re-raised). A killed run leaves ``running`` and whole tables up to
     its last chunk (see :mod:`shoal.sim.recording`).
     """
+    if not isinstance(scenario, Scenario):
+        raise ParamsError(
+            f"run: expected a Scenario, got a {type(scenario).__name__} (build one with "
+            "load_scenario or Scenario.from_dict; several: run_replicas)"
+        )
     out = None if out_dir is None else Path(out_dir)
     return _drive([scenario], [out], progress, controller, resume)[0]
 
@@ -1140,8 +1145,7 @@ def run_replicas(
     refused).
     ``phase_seconds``: updated with the simulation's wall time per phase.
     """
-    check_scenarios(scenarios)
-    scenarios = list(scenarios)
+    scenarios = check_scenarios(scenarios)
     outs = [None if d is None else Path(d) for d in (out_dirs or [None] * len(scenarios))]
     if len(outs) != len(scenarios):
         raise ParamsError(f"run_replicas: {len(scenarios)} scenarios, {len(outs)} run folders")
