@@ -9,9 +9,11 @@ from __future__ import annotations
 import errno
 import json
 import os
+import re
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -107,15 +109,58 @@ def test_a_uvdar_range_against_the_others_default_is_refused_before_the_run(over
 
 
 def test_a_generator_radius_too_small_for_its_agents_is_refused_in_one_line(tmp_path):
-    # the memory estimate's density at 1e-300 m once overflowed (an OverflowError, exit 1)
-    radius = "swarm.generator.radius=1e-300"
-    sc = load_scenario("hostile-neighbour", [radius])
-    assert sc.memory_estimate() > 0
-    rejected(
+    # the memory estimate's density at 1e-300 m once overflowed (an OverflowError, exit 1);
+    # the radius is now refused before any estimate, and before the run draws a position
+    line = rejected(
         "run", "hostile-neighbour", "--duration", "1", "--out", str(tmp_path / "o"), "--set",
-        radius, match="swarm.generator: cannot place n = 12 agents with min_spacing = 2.5 m in "
-        "radius = 1e-300 m",
+        "swarm.generator.radius=1e-300",
+        match="generator.radius = 1e-300 m holds at most 1 agent 2.5 m apart (a random "
+        "placement jams beyond that), not n = 12: give a radius well above 4.36 m (left out, "
+        "it is sized to the spacing: 12.2 m) or swarm.n <= 1",
     )  # fmt: skip
+    assert line.startswith("error: --set 'swarm.generator.radius=1e-300': swarm = ")
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    ("scenario", "sets", "match"),
+    [
+        # forest's 5 m disc holds 14 agents 2.5 m apart (10 ship): 100 would jam every throw
+        ("forest", ["swarm.n=100"], "generator.radius = 5 m holds at most 14 agents 2.5 m "
+         "apart (a random placement jams beyond that), not n = 100: give a radius well above "
+         "15.6 m (left out, it is sized to the spacing: 35.4 m) or swarm.n <= 14"),
+        ("forest", ["swarm.n=15"], "not n = 15: give a radius well above 5.07 m"),
+        # a ball of 3 m at 2.5 m spacing: 16 agents, not shock50's 50
+        ("shock50", ["swarm.generator.radius=3"], "generator.radius = 3 m holds at most 16 "
+         "agents 2.5 m apart (a random placement jams beyond that), not n = 50"),
+        # a million agents in a 50 m disc: once a dart throw of 4 million candidates that
+        # paired each with its ~10,000 neighbours (memory without bound)
+        ("faults", ["swarm.n=1000000", "swarm.generator.radius=50"],
+         "holds at most 920 agents 2.5 m apart"),
+        ("forest", ["swarm.generator.kind=ball"],
+         "swarm.generator.kind = 'ball' needs dimensions: 3 (use 'disc')"),
+    ],
+)  # fmt: skip
+def test_a_generator_that_cannot_place_its_swarm_is_refused_by_validate(scenario, sets, match):
+    argv = [a for s in sets for a in ("--set", s)]
+    rejected("validate", scenario, *argv, match=match)
+
+
+@pytest.mark.parametrize(("kind", "radius"), [("disc", 5.0), ("disc", 12.0), ("ball", 3.0),
+                                              ("ball", 6.0)])  # fmt: skip
+def test_a_generator_is_refused_only_beyond_what_its_dart_throw_places(kind, radius):
+    """The capacity is an upper bound of the dart throw: asked for twice as many agents, a
+    throw places no more than it, so no swarm the generator could place is refused."""
+    from shoal.sim.scenario import GeneratorConfig
+    from shoal.sim.simulate import _throw_once
+
+    gen = GeneratorConfig(kind=kind, radius=radius, min_spacing=2.5)
+    fit = gen.capacity(radius)
+    dims = 2 if kind == "disc" else 3
+    for seed in range(3):
+        placed = len(_throw_once(2 * fit, radius, 2.5, dims, np.random.default_rng(seed)))
+        assert fit / 3 < placed <= fit, (placed, fit)  # a bound, and not a loose one
+    load_scenario("forest", ["swarm.n=14"])  # forest's disc holds 14: 14 validates
 
 
 def test_too_many_control_steps_are_refused():
@@ -538,3 +583,113 @@ def test_folder_name(name, folder):
 def test_loader_refuses(text, message):
     with pytest.raises(ParamsError, match=message.replace("[", r"\[")):
         load_yaml(text, "doc")
+
+
+# -- counts of a study ----------------------------------------------------------------------
+
+
+def test_reproduce_seeds_beyond_the_bound_are_refused_before_anything_is_written(tmp_path):
+    out = tmp_path / "r"
+    rejected("reproduce", "--seeds", "1001", "--out", str(out),
+             match="--seeds = 1,001: must be from 1 to 1,000")  # fmt: skip
+    rejected("reproduce", "--seeds", str(10**20), "--out", str(out), match="must be from 1 to")
+    rejected("reproduce", "--only", "bogus", "--out", str(out),
+             match="unknown experiment(s) ['bogus']")  # fmt: skip
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"seeds": 2.5}, "--seeds = 2.5: expected a whole number of seeds"),
+        ({"seeds": True}, "--seeds = True: expected a whole number of seeds"),
+        ({"seeds": 5000}, "--seeds = 5,000: must be from 1 to 1,000"),
+        ({"experiments": []}, "--only: an empty list of experiments; known: ['shock50'"),
+        ({"experiments": "evasion"}, "experiments = 'evasion': expected a list"),
+        ({"duration_scale": float("nan")}, "--duration-scale = nan: must be in (0, 1]"),
+        ({"duration_scale": 0}, "--duration-scale = 0: must be in (0, 1]"),
+    ],
+)
+def test_reproduce_refuses_bad_arguments_from_python_without_a_folder(tmp_path, kwargs, match):
+    from shoal.studies.reproduce import reproduce
+
+    with pytest.raises(ValueError, match=re.escape(match)):
+        reproduce(tmp_path / "r", **kwargs)
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_sweep_or_a_search_of_more_than_a_million_runs_is_refused(tmp_path):
+    from shoal.studies.sweeps import SweepSpec
+    from shoal.studies.sweeps.adversary import AdversarySpec
+    from shoal.studies.sweeps.optimize import OptimizeSpec
+
+    spec = write(tmp_path, "scenario: evasion\nseeds: 1000001\n", "big.yaml")
+    rejected("sweep", spec, "--dry-run", "--out", str(tmp_path / "sw"),
+             match="seeds = 1000001: Input should be less than or equal to 1000000")  # fmt: skip
+    with pytest.raises(ValueError, match="expands to 1,000,100 runs: at most 1,000,000"):
+        SweepSpec(scenario="evasion", seeds=10001,
+                  vary=[{"path": "escape.k", "values": list(range(1, 101))}])  # fmt: skip
+    search = {"scenario": "evasion", "budget": 1001, "seeds": 1000}
+    with pytest.raises(ValueError, match="budget = 1,001 evaluations x seeds = 1,000 is "
+                       "1,001,000 runs: at most 1,000,000"):  # fmt: skip
+        OptimizeSpec(**search, parameters=[{"path": "escape.k", "low": 1, "high": 9}],
+                     objective={"metric": "min_interferer_distance"})  # fmt: skip
+    with pytest.raises(ValueError, match="1,001,000 runs: at most 1,000,000"):
+        AdversarySpec(**search, held_out={"first": 10**6})
+    OptimizeSpec(scenario="evasion", budget=1000, seeds=1000,
+                 parameters=[{"path": "escape.k", "low": 1, "high": 9}],
+                 objective={"metric": "min_interferer_distance"})  # fmt: skip
+
+
+def test_more_workers_than_the_memory_holds_or_no_whole_number_are_refused(tmp_path):
+    from shoal.sim.scenario import RUNTIME_BYTES, machine_memory
+    from shoal.studies.sweeps import SweepSpec, sweep
+    from shoal.studies.sweeps.execute import check_jobs
+
+    most = int(machine_memory() // RUNTIME_BYTES)
+    assert check_jobs(most) == most and check_jobs(1) == 1
+    with pytest.raises(ParamsError, match=f"at most {most:,}$"):
+        check_jobs(most + 1)
+    assert check_jobs(10**6, cluster=False) == 10**6  # a scheduler's own workers
+    for bad, match in [(0, "--jobs 0: must be at least 1"), (True, "--jobs True: expected"),
+                       (2.0, "--jobs 2.0: expected a whole number")]:  # fmt: skip
+        with pytest.raises(ParamsError, match=re.escape(match)):
+            check_jobs(bad)
+    rejected("sweep", "speed-ratio", "--dry-run", "--jobs", "100000", "--out",
+             str(tmp_path / "sw"), match="--jobs 100,000: 100,000 worker processes need about "
+             "28,000 GB (280 MB each")  # fmt: skip
+    rejected("optimize", "evasion-gains", "--jobs", "100000", "--out", str(tmp_path / "o"),
+             match="--jobs 100,000: 100,000 worker processes")  # fmt: skip
+    assert not (tmp_path / "o").exists()
+    with pytest.raises(ParamsError, match="--jobs 0: must be at least 1"):  # once: every core
+        sweep(SweepSpec(scenario="evasion"), tmp_path / "s0", jobs=0)
+    assert not (tmp_path / "s0").exists()
+
+
+def test_the_replica_api_refuses_what_is_no_list_of_scenarios_and_bad_job_counts():
+    from shoal.sim.ensemble import run_ensemble
+    from shoal.sim.simulate import run, run_replicas
+
+    sc = load_scenario("evasion", ["duration=0.1"])
+    for bad, match in [
+        ([], "replicas: no scenarios given (expected at least one)"),  # once an IndexError
+        (sc, "replicas: expected a list of scenarios, got one Scenario (use [it])"),
+        ([sc, {"swarm": {}}], "replicas: scenario 1 is a dict, not a Scenario"),
+        ((s for s in []), "replicas: no scenarios given"),  # a generator: once an IndexError
+        ("evasion", "replicas: expected a list of scenarios, got a str"),
+    ]:
+        with pytest.raises(ParamsError, match=re.escape(match)):
+            run_replicas(bad)
+    assert len(run_replicas(s for s in [sc])) == 1  # any iterable of scenarios
+    for bad in ([sc], {"swarm": {}}, "evasion"):  # once an AttributeError
+        kind = type(bad).__name__
+        with pytest.raises(ParamsError, match=f"run: expected a Scenario, got a {kind}"):
+            run(bad)
+    # a float was a TypeError, True one process, a million a million processes started
+    for jobs, match in [
+        (2.5, "--jobs 2.5: expected a whole number"),
+        (True, "--jobs True: expected a whole number"),
+        (10**6, "--jobs 1,000,000: 1,000,000 worker processes need about"),
+    ]:
+        with pytest.raises(ParamsError, match=re.escape(match)):
+            run_ensemble([sc, sc], jobs=jobs)

@@ -81,6 +81,7 @@ from shoal.sim.replicas import (
     ReplicaSearch,
     ReplicaSensing,
     ReplicaView,
+    check_scenarios,
     check_shapes,
     vector_radio,
     vector_sensing,
@@ -263,8 +264,7 @@ def initial_positions(swarm: SwarmConfig, dims: int, rng: np.random.Generator) -
         gdims = 2 if gen.kind == "disc" else 3
         if gdims != dims and gen.kind == "ball" and dims == 2:
             raise ParamsError("swarm.generator.kind = 'ball' needs dimensions: 3 (use 'disc')")
-        # default radius: twice the area/volume a min-spacing packing needs
-        radius = gen.radius or gen.min_spacing * (2.0 * n) ** (1 / gdims)
+        radius = gen.placement_radius(n)
         pts = _dart_throw(n, radius, gen.min_spacing, gdims, rng)
     return pts + np.asarray(gen.center, dtype=float)
 
@@ -1114,6 +1114,11 @@ def run(
     named in ``"error"``, re-raised). A killed run leaves ``running`` and whole tables up to
     its last chunk (see :mod:`shoal.sim.recording`).
     """
+    if not isinstance(scenario, Scenario):
+        raise ParamsError(
+            f"run: expected a Scenario, got a {type(scenario).__name__} (build one with "
+            "load_scenario or Scenario.from_dict; several: run_replicas)"
+        )
     out = None if out_dir is None else Path(out_dir)
     return _drive([scenario], [out], progress, controller, resume)[0]
 
@@ -1140,7 +1145,7 @@ def run_replicas(
     refused).
     ``phase_seconds``: updated with the simulation's wall time per phase.
     """
-    scenarios = list(scenarios)
+    scenarios = check_scenarios(scenarios)
     outs = [None if d is None else Path(d) for d in (out_dirs or [None] * len(scenarios))]
     if len(outs) != len(scenarios):
         raise ParamsError(f"run_replicas: {len(scenarios)} scenarios, {len(outs)} run folders")

@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from shoal.onboard.params import ParamsError
+from shoal.sim.ensemble import check_jobs
 from shoal.studies.sweeps.spec import RunSpec, SweepSpec
 from shoal.studies.sweeps.store import SweepStore
 
@@ -420,9 +421,7 @@ def sweep(
         raise ParamsError(f"--executor {executor!r}: one of {', '.join(EXECUTORS)}")
     if scheduler is not None and executor != "dask":
         raise ParamsError("--scheduler needs --executor dask")
-    jobs = jobs or os.cpu_count() or 1
-    if jobs < 1:
-        raise ParamsError(f"--jobs {jobs}: must be at least 1")
+    jobs = check_jobs((os.cpu_count() or 1) if jobs is None else jobs, scheduler is None)
     if executor == "dask":
         _need_distributed()  # before anything runs or the folder is marked
     store = SweepStore(folder, spec)
