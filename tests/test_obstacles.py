@@ -332,7 +332,7 @@ def test_the_forest_interferer_avoids_the_poles():
     [
         (
             {"obstacles": [{"kind": "cylinder", "center": [0, 0], "radius": -1}]},
-            "world.obstacles.0.cylinder.radius",
+            "bad.yaml: world.obstacles.0.radius = -1: Input should be greater than 0",
         ),
         (
             {"obstacles": [{"kind": "wall", "start": [1, 1], "end": [1, 1]}]},
@@ -340,7 +340,7 @@ def test_the_forest_interferer_avoids_the_poles():
         ),
         (
             {"obstacles": [{"kind": "box", "center": [0, 0, 0], "size": [1, 0, 1]}]},
-            "world.obstacles.0.box.size.1",
+            "bad.yaml: world.obstacles.0.size.1 = 0: Input should be greater than 0",
         ),
         ({"obstacles": [{"kind": "tree", "center": [0, 0]}]}, "world.obstacles.0"),
         ({"forest": {**FOREST, "region": [5, 0, 1, 1]}}, "world.forest"),

@@ -651,6 +651,7 @@ def test_more_workers_than_the_memory_holds_or_no_whole_number_are_refused(tmp_p
     with pytest.raises(ParamsError, match=f"at most {most:,}$"):
         check_jobs(most + 1)
     assert check_jobs(10**6, cluster=False) == 10**6  # a scheduler's own workers
+    assert type(check_jobs(np.int64(1))) is int  # a numpy whole number is one
     for bad, match in [(0, "--jobs 0: must be at least 1"), (True, "--jobs True: expected"),
                        (2.0, "--jobs 2.0: expected a whole number")]:  # fmt: skip
         with pytest.raises(ParamsError, match=re.escape(match)):

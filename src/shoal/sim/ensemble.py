@@ -9,9 +9,12 @@ for bit those of its single run; the replica-aware parts of the world live in
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
+
+import numpy as np
 
 from shoal.onboard.params import ParamsError
 from shoal.sim.replicas import check_shapes, group_shapes, shape_key
@@ -81,8 +84,9 @@ def check_jobs(jobs: Any, cluster: bool = True) -> int:
     ParamsError
         One line naming ``--jobs`` and what is allowed.
     """
-    if isinstance(jobs, bool) or not isinstance(jobs, int):
+    if isinstance(jobs, (bool, np.bool_)) or not isinstance(jobs, numbers.Integral):
         raise ParamsError(f"--jobs {jobs!r}: expected a whole number of worker processes")
+    jobs = int(jobs)
     if jobs < 1:
         raise ParamsError(f"--jobs {jobs}: must be at least 1")
     if cluster:
