@@ -96,6 +96,37 @@ def test_a_bad_set_inside_a_union_names_the_flag_and_the_path(scenario, override
         assert tag not in problems, line
 
 
+@pytest.mark.parametrize(
+    ("scenario", "override", "expected"),
+    [
+        # a field of the other strategy: the hint names a field of this one, not itself
+        ("evasion", "interferers.0.speed_ratio=0.5",
+         "interferers.0.speed_ratio: unknown field (did you mean 'speed'?)"),
+        # an index into a list the scenario does not set, or an empty one
+        ("evasion", "faults.0.kind=x",
+         "'0' is no index of faults, which this scenario does not set: set the whole list, "
+         "e.g. --set 'faults=[...]'"),
+        ("no-evasion", "interferers.3.speed=1",
+         "'3' is no index of interferers, a list of 1 entries (0 to 0)"),
+    ],
+)  # fmt: skip
+def test_a_set_that_names_no_field_of_its_entry_says_what_would(scenario, override, expected):
+    res = runner.invoke(app, ["validate", scenario, "--set", override])
+    assert res.exit_code == 2
+    line = _one_line(res.output)
+    assert line == f"error: --set {override!r}: {expected}", line
+
+
+def test_an_index_into_an_emptied_list_says_to_set_the_list():
+    res = runner.invoke(app, ["validate", "evasion", "--set", "interferers=[]",
+                              "--set", "interferers.0.speed=1"])  # fmt: skip
+    assert res.exit_code == 2
+    assert _one_line(res.output) == (
+        "error: --set 'interferers.0.speed=1': '0' is no index of interferers, a list of 0 "
+        "entries (set the whole list instead)"
+    )
+
+
 def test_a_bad_file_inside_a_union_names_the_path_of_the_file(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text(

@@ -278,5 +278,6 @@ def close_field(model: type[BaseModel], loc: Sequence[Any], extra: Sequence[str]
     names = {n for m in models for n in m.model_fields}
     if len(loc) == 1:
         names |= set(extra)
+    names.discard(str(loc[-1]))  # a field of another choice of a union is not this one's
     found = difflib.get_close_matches(str(loc[-1]), sorted(names), n=1, cutoff=0.6)
     return found[0] if found else ""

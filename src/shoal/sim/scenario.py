@@ -874,10 +874,10 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
             last = depth == len(parts) - 1
             if isinstance(node, list):
                 if not (k.isascii() and k.isdigit() and int(k) < len(node)):
+                    held = f"0 to {len(node) - 1}" if node else "set the whole list instead"
                     raise ParamsError(
                         f"--set {short_repr(text)}: {short_repr(k)} is no index of "
-                        f"{'.'.join(parts[:depth])}, a list of {len(node)} entries (0 to "
-                        f"{len(node) - 1})"
+                        f"{'.'.join(parts[:depth])}, a list of {len(node)} entries ({held})"
                     )
                 if last:
                     node[int(k)] = value
@@ -894,6 +894,12 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
                 break
             child = node.get(k)
             if child is None:
+                if parts[depth + 1].isascii() and parts[depth + 1].isdigit():
+                    raise ParamsError(
+                        f"--set {short_repr(text)}: {short_repr(parts[depth + 1])} is no index "
+                        f"of {'.'.join(parts[: depth + 1])}, which this scenario does not set: "
+                        f"set the whole list, e.g. --set '{'.'.join(parts[: depth + 1])}=[...]'"
+                    )
                 child = node[k] = {}
             node = child
     return data
