@@ -219,6 +219,7 @@ def test_message_batch_round_trip():
     assert len(batch) == 0 and batch.to_messages() == []
 
 
+@pytest.mark.slow
 def test_batch_gates_the_neighbour_filter_as_the_reference():
     # the outlier gate at the filter's default noise (0.05 m) under 10 % range errors: many
     # readings dropped, the same ones, on both engines
@@ -285,9 +286,17 @@ def test_the_in_place_filter_bank_gives_the_same_run(monkeypatch):
     assert merged.metrics == {**fresh.metrics, "wall_time_s": merged.metrics["wall_time_s"]}
 
 
-@pytest.mark.parametrize("gate", [False, True])
-@pytest.mark.parametrize("release", [False, True])
-@pytest.mark.parametrize("parallel", [False, True])
+@pytest.mark.parametrize(
+    ("parallel", "release", "gate"),
+    [
+        (parallel, release, gate)
+        if not (gate and parallel)
+        else pytest.param(parallel, release, gate, marks=pytest.mark.slow)  # a compilation
+        for gate in (False, True)
+        for release in (False, True)
+        for parallel in (False, True)
+    ],
+)
 def test_filter_bank_follows_per_agent_estimators(monkeypatch, parallel, release, gate):
     # The merged filter bank against one NeighborVelocityEstimator per agent, on random
     # observation streams: neighbours gained and lost, unseen past the track timeout and seen
