@@ -192,13 +192,12 @@ class OnboardNode:
             self._drop("alarm", err)
             return
         with self.cv:
+            # own echoes on a shared topic are dropped; a spoof of the id is counted
             own = [m for m in messages if m.sender == self.id]
-            if own:  # own echoes on a shared topic are dropped; a spoof of the id is counted
-                spoofed = sum(_row_key(m) not in self._sent for m in own)
-                self.counters["spoofed"] += spoofed
+            spoofed = sum(_row_key(m) not in self._sent for m in own)
+            self.counters["spoofed"] += spoofed
+            if own:
                 messages = [m for m in messages if m.sender != self.id]
-            else:
-                spoofed = 0
             ahead = self._beyond_horizon(label)
             if ahead:
                 self.counters["inbox_dropped"] += 1

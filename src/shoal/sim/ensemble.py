@@ -14,8 +14,6 @@ from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
-import numpy as np
-
 from shoal.onboard.params import ParamsError
 from shoal.sim.replicas import check_shapes, group_shapes, shape_key
 from shoal.sim.scenario import RUNTIME_BYTES, Scenario, machine_memory
@@ -84,7 +82,7 @@ def check_jobs(jobs: Any, cluster: bool = True) -> int:
     ParamsError
         One line naming ``--jobs`` and what is allowed.
     """
-    if isinstance(jobs, (bool, np.bool_)) or not isinstance(jobs, numbers.Integral):
+    if isinstance(jobs, bool) or not isinstance(jobs, numbers.Integral):  # np.bool_ is none
         raise ParamsError(f"--jobs {jobs!r}: expected a whole number of worker processes")
     jobs = int(jobs)
     if jobs < 1:
