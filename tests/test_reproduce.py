@@ -266,3 +266,30 @@ def test_the_calibrated_enlarged_baseline_first_reacts_where_its_obstacle_set_be
     # inside the reach when the estimate enters it
     assert reach - 0.6 < at_d < reach + 0.2
     assert 1.372 < metrics["t_ds"] < 2.372
+
+
+def test_reproduce_judges_the_calibrated_variant_unless_told_otherwise(tmp_path, monkeypatch):
+    import inspect
+
+    from typer.testing import CliRunner
+
+    import shoal.studies.reproduce as rep
+    from shoal.cli import app
+
+    assert inspect.signature(rep.reproduce).parameters["sensing"].default == "calibrated"
+    got = []
+    monkeypatch.setattr(rep, "reproduce", lambda out, **kw: got.append(kw["sensing"]))
+    for flags, variant in (([], "calibrated"), (["--sensing", "uvdar"], "uvdar")):
+        result = CliRunner().invoke(app, ["reproduce", "--out", str(tmp_path), *flags])
+        assert result.exit_code == 0, result.output
+        assert got.pop() == variant
+    # uvdar is the raw readings of the shipped scenario files: no filter stage added
+    for exp in EXPERIMENTS:
+        raw = rep.with_sensing(exp, "uvdar")
+        assert raw == exp
+        if exp.key in rep.UVDAR_EXPERIMENTS:
+            sc = load_scenario(raw.scenario, raw.overrides)
+            assert sc.sensing.interferers.uvdar.filter is None
+            calibrated = rep.with_sensing(exp, "calibrated")
+            sc = load_scenario(calibrated.scenario, calibrated.overrides)
+            assert sc.sensing.interferers.uvdar.filter.match_level

@@ -278,8 +278,8 @@ CHECKS: dict[str, Callable] = {
     "shoal reproduce --out runs/reproduce --seeds 5": covered_by(
         "test_reproduce.py::test_reproduce_end_to_end_small"
     ),
-    "shoal reproduce --out runs/filtered --sensing filtered": covered_by(
-        "test_reproduce.py::test_a_sensing_variant_adds_its_overrides_to_the_uvdar_experiments_only"
+    "shoal reproduce --out runs/raw --sensing uvdar": covered_by(
+        "test_reproduce.py::test_reproduce_judges_the_calibrated_variant_unless_told_otherwise"
     ),
     "shoal sweep speed-ratio --dry-run": dry_run,
     "shoal sweep speed-ratio --jobs 2": covered_by(

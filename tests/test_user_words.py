@@ -270,3 +270,15 @@ def test_validate_says_what_the_run_needs_apart_from_the_runtime():
     assert found, res.output
     run_mb, total_mb = (float(x.replace(",", "")) for x in found.groups())
     assert run_mb < 100 < total_mb  # 3 agents: not "about 226 MB" for the run itself
+
+
+def test_a_check_of_a_section_names_its_fields_without_echoing_the_whole_section():
+    res = runner.invoke(
+        app,
+        ["validate", "open-flock", "--set", "swarm.generator.kind=disc",
+         "--set", "swarm.generator.radius=1"],
+    )  # fmt: skip
+    assert res.exit_code == 2, res.output
+    line = _one_line(res.output)
+    assert "swarm: generator.radius = 1 m holds at most" in line
+    assert "{" not in line and "'vehicle'" not in line  # not the section's mapping

@@ -604,6 +604,9 @@ def test_reproduce_seeds_beyond_the_bound_are_refused_before_anything_is_written
         ({"seeds": 2.5}, "--seeds = 2.5: expected a whole number of seeds"),
         ({"seeds": True}, "--seeds = True: expected a whole number of seeds"),
         ({"seeds": 5000}, "--seeds = 5,000: must be from 1 to 1,000"),
+        ({"seeds": np.int64(5000)}, "--seeds = 5,000: must be from 1 to 1,000"),  # numpy's int
+        ({"seeds": np.bool_(True)}, "--seeds = np.True_: expected a whole number of seeds"),
+        ({"duration_scale": np.float64(2.0)}, "--duration-scale = np.float64(2.0): must be in"),
         ({"experiments": []}, "--only: an empty list of experiments; known: ['shock50'"),
         ({"experiments": "evasion"}, "experiments = 'evasion': expected a list"),
         ({"duration_scale": float("nan")}, "--duration-scale = nan: must be in (0, 1]"),

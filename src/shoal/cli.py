@@ -985,11 +985,12 @@ def reproduce_cmd(
     sensing: Annotated[
         str,
         typer.Option(
-            help="sensing of the UVDAR experiments: uvdar (raw readings, as shipped), "
-            "filtered (UVDAR's filtered estimates), calibrated (filtered with UVDAR's match "
-            "level, the simulator's error spread) or ideal"
+            help="sensing of the UVDAR experiments: calibrated (UVDAR's filtered estimates "
+            "with its match level, the readings' errors at the UVDAR simulator's spread), "
+            "filtered (the filtered estimates, the shipped errors), uvdar (the raw readings of "
+            "the shipped scenarios) or ideal"
         ),
-    ] = "uvdar",
+    ] = "calibrated",
 ) -> None:
     """Run every experiment of the paper's section 5 and write report.md / report.html."""
     _need("reproduce", "plot")

@@ -403,6 +403,8 @@ def format_validation_error(
         msg = flat(e["msg"].removeprefix("Value error, "), 400)
         if not e["loc"] and e["type"] == "value_error":  # a check of the whole document
             problems.append(msg)
+        elif e["type"] == "value_error" and isinstance(e.get("input"), dict):
+            problems.append(f"{loc}: {msg}")  # a check of a section: its message names fields
         elif e["type"] == BOOL_FOR_NUMBER:  # names the field itself
             problems.append(f"{loc + '.' if e['loc'] else ''}{msg}")
         elif e["type"] == "extra_forbidden":

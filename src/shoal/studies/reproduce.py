@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -863,7 +864,7 @@ def reproduce(
     duration_scale: float = 1.0,
     experiments: list[str] | None = None,
     log: Callable[[str], None] = print,
-    sensing: str = "uvdar",
+    sensing: str = "calibrated",
 ) -> Path:
     """Run the experiments and write the report folder; returns the path of report.md.
 
@@ -876,12 +877,13 @@ def reproduce(
     """
     if sensing not in SENSING:
         raise ValueError(f"unknown sensing {sensing!r}; known: {sorted(SENSING)}")
-    if isinstance(seeds, bool) or not isinstance(seeds, int):
+    if isinstance(seeds, bool) or not isinstance(seeds, numbers.Integral):  # np.bool_ is none
         raise ValueError(f"--seeds = {seeds!r}: expected a whole number of seeds")
+    seeds = int(seeds)
     if not 1 <= seeds <= MAX_SEEDS:
         raise ValueError(f"--seeds = {seeds:,}: must be from 1 to {MAX_SEEDS:,}")
     if isinstance(duration_scale, bool) or not (
-        isinstance(duration_scale, int | float) and 0 < duration_scale <= 1
+        isinstance(duration_scale, numbers.Real) and 0 < duration_scale <= 1
     ):
         raise ValueError(f"--duration-scale = {duration_scale!r}: must be in (0, 1]")
     if isinstance(experiments, str):
