@@ -5,9 +5,10 @@
 
 ``compare`` reads every Parquet file of every run folder of OLD and the same file in NEW and
 requires equal tables (schema, row order and every value, NaN equal to NaN), and equal
-``metrics.json`` apart from the wall time. It prints one line per run folder and exits 1 on
-the first difference it reports. Use it to show that a change of code leaves every run's
-output as it was.
+``metrics.json`` apart from the wall time (a summary quantity that only NEW has is named as
+new, not as a difference: OLD's code did not compute it). It prints one line per run folder
+and exits 1 on the first difference it reports. Use it to show that a change of code leaves
+every run's output as it was.
 """
 
 from __future__ import annotations
@@ -80,10 +81,16 @@ def compare(old: Path, new: Path) -> int:
             diff = _table_difference(a, b)
             if diff:
                 problems.append(f"{f.name}: {diff}")
-        if _metrics(folder / "metrics.json") != _metrics(twin / "metrics.json"):
+        was, now = _metrics(folder / "metrics.json"), _metrics(twin / "metrics.json")
+        added = sorted(set(now.get("metrics", {})) - set(was.get("metrics", {})))
+        for key in added:
+            del now["metrics"][key]
+        if was != now:
             problems.append("metrics.json differs")
         tables = len(list(folder.glob("*.parquet")))
-        same = f"identical ({tables} tables + metrics.json)"
+        same = f"identical ({tables} tables + metrics.json)" + (
+            f"; new in metrics.json: {', '.join(added)}" if added else ""
+        )
         print(f"{folder.name}: " + ("; ".join(problems) if problems else same))
         bad += bool(problems)
     return 1 if bad else 0

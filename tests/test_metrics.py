@@ -207,6 +207,23 @@ def test_clear_started_but_not_finished():
     assert summary["clear_seconds"] is None
 
 
+def test_passive_without_active_is_the_longest_stretch_of_an_alarm_without_a_detector():
+    modes = [
+        [N, N, N],
+        *([A, P, N], [N, P, P], [N, P, P]),  # 2 steps Passive without Active
+        *([A, P, P], [N, N, P], [N, N, P], [N, N, P], [N, N, N]),  # 3 steps
+        [N, N, N],
+    ]
+    summary = run([{"modes": m} for m in modes], 3).summary()
+    assert summary["passive_without_active_s"] == pytest.approx(3 * DT)
+    assert run([{"modes": [N, A]}, {"modes": [P, A]}], 2).summary()[
+        "passive_without_active_s"
+    ] == 0.0  # Passive beside an Active agent is the alarm working
+    assert run([{"modes": [P, P]}] * 4, 2).summary()["passive_without_active_s"] == (
+        pytest.approx(4 * DT)
+    )  # to the end of the run
+
+
 def test_no_alarm_gives_none():
     summary = run([{"modes": [P, N]}, {"modes": [N, N]}], 2).summary()
     for key in ("alarm_start_step", "alarm_steps", "alarm_seconds", "clear_start_step"):
@@ -225,6 +242,7 @@ def test_two_far_clusters_are_two_groups_then_one():
     summary = acc.summary()
     assert summary["max_groups"] == 2
     assert summary["final_groups"] == 1
+    assert summary["initial_groups"] == 2
 
 
 def test_group_link_is_strict():

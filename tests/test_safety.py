@@ -8,7 +8,13 @@ import pytest
 from typer.testing import CliRunner
 
 from shoal.cli import app
-from shoal.sim.metrics.safety import run_warning, sweep_warning, unsafe
+from shoal.sim.metrics.safety import (
+    health_warnings,
+    run_warning,
+    stuck_after,
+    sweep_warning,
+    unsafe,
+)
 from shoal.studies.sweeps.analysis import write_report
 from shoal.studies.sweeps.execute import sweep
 from shoal.studies.sweeps.spec import SweepSpec
@@ -72,6 +78,31 @@ def test_the_sweep_report_says_which_runs_were_unsafe(tmp_path):
     lines = [x for x in text.splitlines() if "UNSAFE" in x]
     assert len(lines) == 1
     assert "UNSAFE: 2 of 4 runs; 0 collisions in all; closest pair 0.70 m in run" in lines[0]
+
+
+def test_a_stuck_alarm_and_a_split_each_have_a_line():
+    calm = {"passive_without_active_s": 6.0, "initial_groups": 1, "final_groups": 1}
+    assert stuck_after(3.0) == 6.0 and health_warnings(calm, 6.0, 8.0) == []
+    bad = {"passive_without_active_s": 21.3, "initial_groups": 1, "final_groups": 3}
+    stuck, split = health_warnings(bad, 6.0, 8.0, "runs/x")
+    assert stuck.startswith("ALARM STUCK: agents stayed Passive for 21.3 s with no agent Active")
+    assert "(an alarm clears within 6 s)" in stuck and "runs/x/timeseries.parquet" in stuck
+    assert split.startswith("SPLIT: the swarm ended in 3 connected groups (1 at the start;")
+    # a summary written before these quantities existed has no line for them
+    assert health_warnings({"collisions": 0}, 6.0, 8.0) == []
+
+
+def test_a_lost_clear_under_the_papers_rules_ends_with_the_stuck_line(tmp_path):
+    # the paper's rules send each clear once and have no expiry: on a lossy radio some agents
+    # stay Passive after the last detector ended its alarm; the robust rules clear them
+    lossy = ["radio.drop_probability=0.6", "protocol.rules=paper", "duration=40"]
+    res = runner.invoke(app, ["run", "evasion", "--out", str(tmp_path / "p"), *_sets(lossy)])
+    assert res.exit_code == 0, res.output
+    stuck = [x for x in res.output.splitlines() if x.startswith("ALARM STUCK")]
+    assert len(stuck) == 1 and "with no agent Active (an alarm clears within 6 s)" in stuck[0]
+    robust = [*lossy[:1], "protocol.rules=robust", "duration=40"]
+    res = runner.invoke(app, ["run", "evasion", "--out", str(tmp_path / "r"), *_sets(robust)])
+    assert res.exit_code == 0 and "ALARM STUCK" not in res.output
 
 
 def _sets(over: list[str]) -> list[str]:

@@ -354,7 +354,7 @@ def run_cmd(
         )
         done = completed_run(folder, sc, factory) or {}
         _print_summary(done)
-        _print_unsafe(done, sc.params.safety_distance, folder)
+        _print_unsafe(done, sc, folder)
         return
     if state == "partial" and not (force or resume):
         doc = run_status(folder)
@@ -400,7 +400,7 @@ def run_cmd(
     console.print(
         f"run folder: [bold]{escape(str(folder))}[/]  (wall time {result.wall_time:.1f} s)"
     )
-    _print_unsafe(result.metrics, sc.params.safety_distance, folder, result.timeseries)
+    _print_unsafe(result.metrics, sc, folder, result.timeseries)
 
 
 def _load_controller(spec: str):
@@ -490,11 +490,15 @@ def _print_summary(metrics: dict) -> None:
     console.print(table)
 
 
-def _print_unsafe(metrics: dict, safety: float, folder: Path, timeseries=None) -> None:
-    """The last line of a run's output when it was unsafe (shoal.sim.metrics.safety)."""
-    from shoal.sim.metrics.safety import run_warning
+def _print_unsafe(metrics: dict, sc, folder: Path, timeseries=None) -> None:
+    """The lines of a run's output that say it went wrong (shoal.sim.metrics.safety): a stuck
+    alarm and a split, then, last, the line of an unsafe run."""
+    from shoal.sim.metrics.safety import health_warnings, run_warning, stuck_after
 
-    line = run_warning(metrics, safety, folder, timeseries)
+    stuck = stuck_after(sc.params.protocol.origin_expiry)
+    for line in health_warnings(metrics, stuck, sc.params.neighbor_radius, folder):
+        console.print(Text(line, style="bold yellow"), highlight=False, soft_wrap=True)
+    line = run_warning(metrics, sc.params.safety_distance, folder, timeseries)
     if line is not None:
         console.print(Text(line, style="bold red"), highlight=False, soft_wrap=True)
 

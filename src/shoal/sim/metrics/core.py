@@ -86,6 +86,14 @@ t_capture : float or None, s
     Time of the first update with a capture (None: never captured).
 max_groups, final_groups : int or None
     Maximum of the ``groups`` series, and its value at the last update.
+initial_groups : int or None
+    The ``groups`` series at the first update (a run that ends in more groups than it
+    started with split).
+passive_without_active_s : float, s
+    The longest stretch of updates in which some agent was Passive while no agent was Active
+    (updates times ``control_period``; 0 when there was none). A Passive agent follows an
+    alarm that some Active agent raised: without one, the alarm is stale (a lost clear, a
+    detector that left, a forged alarm) and the protocol's expiry should end it.
 min_interferer_distance : float or None, m
     Minimum over updates of ``min_interferer_distance`` (None when M = 0 throughout).
 mean_interferer_distance : float or None, m
@@ -401,6 +409,14 @@ def _order(vel, min_speed):
         return np.nan
     hx, hy, hz = hx / m, hy / m, hz / m
     return np.sqrt(hx * hx + hy * hy + hz * hz)
+
+
+def _longest_run(mask: NDArray[np.bool_]) -> int:
+    """Length of the longest stretch of consecutive true entries of ``mask``."""
+    if not mask.any():
+        return 0
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], mask.view(np.int8), [0]))))
+    return int((edges[1::2] - edges[::2]).max())
 
 
 def _first(mask: NDArray[np.bool_], start: int = 0) -> int | None:
@@ -742,6 +758,9 @@ class MetricsAccumulator:
             "t_capture": time_at(_first(s["captures"] > 0)),
             "max_groups": int(groups.max()) if groups.size else None,
             "final_groups": int(groups[-1]) if groups.size else None,
+            "initial_groups": int(groups[0]) if groups.size else None,
+            "passive_without_active_s": _longest_run((s["n_active"] == 0) & (s["n_passive"] > 0))
+            * self.config.control_period,
             "min_interferer_distance": reduce("min_interferer_distance", np.min),
             "mean_interferer_distance": reduce("mean_interferer_distance", np.mean),
             "mean_order": reduce("order", np.mean),

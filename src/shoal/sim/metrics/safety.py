@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["closest_pair", "run_warning", "sweep_warning", "unsafe"]
+__all__ = ["closest_pair", "health_warnings", "run_warning", "stuck_after", "sweep_warning",
+           "unsafe"]  # fmt: skip
 
 #: The metrics documentation, where every quantity of the line is defined.
 DOC = "docs/metrics.md"
@@ -119,6 +120,43 @@ def run_warning(
         else f"see {DOC}"
     )
     return f"{head}; {more}"
+
+
+def stuck_after(origin_expiry: float) -> float:
+    """Seconds of Passive agents without any Active one after which a run's alarm counts as
+    stuck: twice ``protocol.origin_expiry``. The protocol's expiry releases a Passive agent at
+    most ``origin_expiry`` after the last alarm it heard (docs/protocol.md, rule 8), so a
+    swarm that stays Passive twice as long with no detector left has an alarm that did not
+    clear (a lost clear under the paper's rules, which have no expiry; forged alarms)."""
+    return 2.0 * origin_expiry
+
+
+def health_warnings(
+    metrics: dict[str, Any], stuck: float, group_radius: float, folder: str | Path | None = None
+) -> list[str]:
+    """The lines that say a run went wrong without a contact (:func:`run_warning` says
+    that): an alarm that did not clear (``passive_without_active_s`` above ``stuck`` s) and
+    a swarm that ended in more connected groups than it started with (agents linked within
+    ``group_radius``, r_B). Each line names its quantity and where its per-step series is;
+    an empty list when neither happened."""
+    where = (
+        f"{Path(folder) / 'timeseries.parquet'} ({DOC})" if folder is not None else f"see {DOC}"
+    )
+    lines = []
+    passive = metrics.get("passive_without_active_s") or 0.0
+    if passive > stuck:
+        lines.append(
+            f"ALARM STUCK: agents stayed Passive for {passive:.1f} s with no agent Active "
+            f"(an alarm clears within {stuck:g} s); the per-step series n_active, n_passive: "
+            f"{where}"
+        )
+    start, end = metrics.get("initial_groups"), metrics.get("final_groups")
+    if start is not None and end is not None and end > start:
+        lines.append(
+            f"SPLIT: the swarm ended in {end:,} connected groups ({start:,} at the start; "
+            f"agents linked within {group_radius:g} m); the per-step series groups: {where}"
+        )
+    return lines
 
 
 def sweep_warning(rows: list[dict[str, Any]], safety_distance: float) -> str | None:
