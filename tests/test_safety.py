@@ -12,6 +12,7 @@ from shoal.sim.metrics.safety import (
     health_warnings,
     run_warning,
     stuck_after,
+    sweep_health,
     sweep_warning,
     unsafe,
 )
@@ -103,6 +104,35 @@ def test_a_lost_clear_under_the_papers_rules_ends_with_the_stuck_line(tmp_path):
     robust = [*lossy[:1], "protocol.rules=robust", "duration=40"]
     res = runner.invoke(app, ["run", "evasion", "--out", str(tmp_path / "r"), *_sets(robust)])
     assert res.exit_code == 0 and "ALARM STUCK" not in res.output
+
+
+def test_the_sweep_report_and_output_say_which_runs_kept_a_stuck_alarm(tmp_path):
+    from shoal.studies.sweeps.analysis import warning_lines
+
+    rows = [
+        {"run": 0, "seed": 0, "passive_without_active_s": 1.0, "initial_groups": 1,
+         "final_groups": 1},
+        {"run": 1, "seed": 1, "passive_without_active_s": 21.3, "initial_groups": 1,
+         "final_groups": 3},
+        {"run": 2, "seed": 0, "passive_without_active_s": 8.0, "initial_groups": 1,
+         "final_groups": 2},
+    ]  # fmt: skip
+    stuck, split = sweep_health(rows, 6.0)
+    assert stuck.startswith("ALARM STUCK: 2 of 3 runs kept agents Passive with no agent Active")
+    assert "longest 21.3 s in run 1 (seed 1)" in stuck
+    assert split.startswith("SPLIT: 2 of 3 runs ended in more connected groups") and (
+        "most 3 (from 1) in run 1 (seed 1)" in split
+    )
+    spec = SweepSpec.model_validate(
+        {"name": "s", "scenario": "evasion", "seeds": 1,
+         "set": ["radio.drop_probability=0.6", "duration=40"],
+         "vary": [{"path": "protocol.rules", "values": ["paper", "robust"]}]}
+    )  # fmt: skip
+    store = sweep(spec, tmp_path / "sw", jobs=1)
+    text = write_report(store.folder).read_text()
+    lines = [x for x in text.splitlines() if "ALARM STUCK" in x]
+    assert len(lines) == 1 and "ALARM STUCK: 1 of 2 runs kept agents Passive" in lines[0]
+    assert "ALARM STUCK: 1 of 2 runs" in warning_lines(store.folder)[0]
 
 
 def _sets(over: list[str]) -> list[str]:

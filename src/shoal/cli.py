@@ -1214,11 +1214,11 @@ def _sweep_report(folder: Path, required: bool = True) -> None:
 
     path = write_report(folder)
     console.print(f"report: {path}", markup=False)
-    from shoal.studies.sweeps.analysis import unsafe_line
+    from shoal.studies.sweeps.analysis import warning_lines
 
-    line = unsafe_line(folder)
-    if line is not None:
-        console.print(Text(line, style="bold red"), highlight=False, soft_wrap=True)
+    for line in warning_lines(folder):  # the unsafe line, if any, last
+        style = "bold red" if line.startswith("UNSAFE") else "bold yellow"
+        console.print(Text(line, style=style), highlight=False, soft_wrap=True)
 
 
 @app.command("sweep-report")

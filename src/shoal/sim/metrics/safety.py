@@ -15,8 +15,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["closest_pair", "health_warnings", "run_warning", "stuck_after", "sweep_warning",
-           "unsafe"]  # fmt: skip
+__all__ = [
+    "closest_pair",
+    "health_warnings",
+    "run_warning",
+    "stuck_after",
+    "sweep_health",
+    "sweep_warning",
+    "unsafe",
+]
 
 #: The metrics documentation, where every quantity of the line is defined.
 DOC = "docs/metrics.md"
@@ -155,6 +162,38 @@ def health_warnings(
         lines.append(
             f"SPLIT: the swarm ended in {end:,} connected groups ({start:,} at the start; "
             f"agents linked within {group_radius:g} m); the per-step series groups: {where}"
+        )
+    return lines
+
+
+def sweep_health(rows: list[dict[str, Any]], stuck: float) -> list[str]:
+    """The lines of :func:`health_warnings` over the complete runs ``rows`` of a sweep (each
+    with ``run``, ``seed`` and the run summary's metrics): how many runs had an alarm that
+    did not clear (``passive_without_active_s`` above ``stuck`` s) and how many ended in more
+    connected groups than they started with, each with its worst run."""
+    lines = []
+    stuck_runs = [r for r in rows if (r.get("passive_without_active_s") or 0.0) > stuck]
+    if stuck_runs:
+        worst = max(stuck_runs, key=lambda r: r["passive_without_active_s"])
+        longest = worst["passive_without_active_s"]
+        lines.append(
+            f"ALARM STUCK: {len(stuck_runs)} of {len(rows)} runs kept agents Passive with no "
+            f"agent Active for more than {stuck:g} s; longest {longest:.1f} s in run "
+            f"{worst.get('run')} (seed {worst.get('seed')}); each run's metrics: runs.parquet "
+            f"({DOC})"
+        )
+    split = [
+        r for r in rows
+        if r.get("initial_groups") is not None and r.get("final_groups") is not None
+        and r["final_groups"] > r["initial_groups"]
+    ]  # fmt: skip
+    if split:
+        worst = max(split, key=lambda r: r["final_groups"] - r["initial_groups"])
+        lines.append(
+            f"SPLIT: {len(split)} of {len(rows)} runs ended in more connected groups than they "
+            f"started with; most {worst['final_groups']:,} (from {worst['initial_groups']:,}) in "
+            f"run {worst.get('run')} (seed {worst.get('seed')}); each run's metrics: "
+            f"runs.parquet ({DOC})"
         )
     return lines
 

@@ -363,6 +363,8 @@ def write_report(folder: str | Path) -> Path:
         f"{len(rows)} runs finished: {len(ok)} complete, {len(failed)} failed.",
         "",
     ]
+    for line in _health(ok, spec):  # a stuck alarm, a split (shoal.sim.metrics.safety)
+        md += [f"**{line}**", ""]
     warning = _unsafe(ok, spec)
     if warning is not None:  # collisions, pairs inside l, captures (shoal.sim.metrics.safety)
         md += [f"**{warning}**", ""]
@@ -379,26 +381,43 @@ def write_report(folder: str | Path) -> Path:
     return report
 
 
-def _unsafe(ok: list[dict], spec: dict) -> str | None:
-    """The sweep's unsafe line (:func:`shoal.sim.metrics.safety.sweep_warning`) at the base
-    scenario's safety distance l."""
+def _base_params(spec: dict) -> Any:
+    """The swarm parameters of the sweep's base scenario (the defaults where it no longer
+    loads)."""
     from shoal.onboard.params import ParamsError, SwarmParams
-    from shoal.sim.metrics.safety import sweep_warning
     from shoal.sim.scenario import load_scenario
 
     try:
-        safety = load_scenario(spec["scenario"], list(spec.get("set", []))).params.safety_distance
+        return load_scenario(spec["scenario"], list(spec.get("set", []))).params
     except (ParamsError, KeyError, OSError):  # a base scenario that no longer loads
-        safety = SwarmParams().safety_distance
-    return sweep_warning(ok, safety)
+        return SwarmParams()
 
 
-def unsafe_line(folder: str | Path) -> str | None:
-    """The unsafe line of a sweep folder's complete runs, or None when every run was safe."""
+def _unsafe(ok: list[dict], spec: dict) -> str | None:
+    """The sweep's unsafe line (:func:`shoal.sim.metrics.safety.sweep_warning`) at the base
+    scenario's safety distance l."""
+    from shoal.sim.metrics.safety import sweep_warning
+
+    return sweep_warning(ok, _base_params(spec).safety_distance)
+
+
+def _health(ok: list[dict], spec: dict) -> list[str]:
+    """The sweep's stuck-alarm and split lines (:func:`shoal.sim.metrics.safety.sweep_health`)
+    at the base scenario's ``protocol.origin_expiry``."""
+    from shoal.sim.metrics.safety import stuck_after, sweep_health
+
+    return sweep_health(ok, stuck_after(_base_params(spec).protocol.origin_expiry))
+
+
+def warning_lines(folder: str | Path) -> list[str]:
+    """The lines that say a sweep folder's complete runs went wrong: the stuck-alarm and
+    split lines, then the unsafe line; empty when none did."""
     folder = Path(folder)
     spec = read_spec_file(folder).get("spec", {})
     rows = [r for r in read_runs(folder).to_pylist() if r.get("status") == "complete"]
-    return _unsafe(rows, spec)
+    unsafe = _unsafe(rows, spec)
+    return [*_health(rows, spec), *([unsafe] if unsafe is not None else [])]
+
 
 
 def _html(report: Path, figures: list[tuple[str, Path]], text: str) -> None:
