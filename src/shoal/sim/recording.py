@@ -168,6 +168,13 @@ def write_atomic(
         raise
 
 
+def _owned(values: Any) -> Any:
+    """``values`` as an array of its own (a copy of a view, which would keep its base)."""
+    if isinstance(values, np.ndarray) and values.base is not None:
+        return values.copy()
+    return values
+
+
 def _dictionary_columns(schema: pa.Schema) -> list[str]:
     """The columns worth Parquet's dictionary encoding: those of few distinct values in a part
     (the time, integers, flags, names), not the measured floats (positions, velocities,
@@ -178,27 +185,54 @@ def _dictionary_columns(schema: pa.Schema) -> list[str]:
 
 class PartWriter:
     """One table as a folder of Parquet part files: rows are buffered by :meth:`append` and
-    written as one whole part by :meth:`flush` (temporary name, then renamed into place)."""
+    written as one whole part by :meth:`flush` (temporary name, then renamed into place).
 
-    def __init__(self, folder: Path, schema: pa.Schema) -> None:
+    ``max_rows``: the most rows a part holds and the buffer keeps. An :meth:`append` that
+    fills the buffer to it writes that part at once, in the middle of the rows it was handed
+    if need be, and buffers the rest (copied, so that no larger array stays referenced); the
+    rows are the same, in the same order, as one part of them all would hold. None: a part
+    is whatever was buffered when :meth:`flush` came."""
+
+    def __init__(self, folder: Path, schema: pa.Schema, max_rows: int | None = None) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.schema = described(schema)
+        self.max_rows = max_rows
         self.parts = 0  #: parts written
         self.part_rows: list[int] = []  #: rows of each part written
         self.rows_written = 0
         self._chunks: list[dict[str, np.ndarray]] = []
         self.rows_buffered = 0
+        self.rows_pending = 0  #: rows appended since the last :meth:`flush`, written or not
 
     def append(self, **columns: np.ndarray) -> None:
         n = len(next(iter(columns.values())))
         if n == 0:
             return
-        self._chunks.append(columns)
-        self.rows_buffered += n
+        self.rows_pending = getattr(self, "rows_pending", self.rows_buffered) + n
+        cap = getattr(self, "max_rows", None)  # None: a checkpoint of an older shoal
+        if cap is None:
+            self._chunks.append(columns)
+            self.rows_buffered += n
+            return
+        start = 0
+        while start < n:
+            take = min(n - start, cap - self.rows_buffered)
+            piece = {k: v[start : start + take] for k, v in columns.items()}
+            start += take
+            if self.rows_buffered + take < cap:  # rows that stay: no view of a larger array
+                piece = {k: _owned(v) for k, v in piece.items()}
+            self._chunks.append(piece)
+            self.rows_buffered += take
+            if self.rows_buffered >= cap:
+                self._write_part()
 
     def flush(self) -> None:
         """Write the buffered rows as the next part (nothing when none are buffered)."""
+        self._write_part()
+        self.rows_pending = 0
+
+    def _write_part(self) -> None:
         if not self._chunks:
             return
         arrays = []
@@ -405,7 +439,8 @@ class Recorder:
                 [(name, pa.from_numpy_dtype(np.dtype(dt))) for name, dt in series.items()]
             )
             for name, schema in tables.items():
-                self.writers[name] = PartWriter(out_dir / f"{name}.parquet", schema)
+                cap = self.batch_rows if name == "events" else None  # a flood's steps
+                self.writers[name] = PartWriter(out_dir / f"{name}.parquet", schema, cap)
         self.detected = np.zeros((n_agents, len(sc.interferers)), dtype=bool)
         #: the event kinds written (None: every kind; ``record.events: [...]``)
         self.kinds = None if isinstance(sc.record.events, bool) else frozenset(sc.record.events)
@@ -493,7 +528,10 @@ class Recorder:
             return False
         if self._steps_seen - self.steps_complete >= self.chunk_steps:
             return True
-        return any(w.rows_buffered >= self.batch_rows for w in self.writers.values())
+        return any(
+            getattr(w, "rows_pending", w.rows_buffered) >= self.batch_rows
+            for w in self.writers.values()
+        )
 
     def flush(self) -> None:
         """Write one part of every table with the steps recorded since the last one, then
@@ -624,36 +662,40 @@ def _state_rows(recorders: list[Recorder], n: int, m: int, rec: StepRecord) -> N
 
 def _event_rows(recorders: list[Recorder], n: int, m: int, rec: StepRecord) -> None:
     """One step's rows of ``events`` for each recorder (replica r: agents ``r * n`` on, as
-    :func:`record_replicas`; a single run is R = 1): each kind's rows over every replica
-    (replica by replica, in each replica's own order), then cut by replica keeping the
-    kinds' order (mode changes, detections, losses, sends, the protocol's events,
-    deliveries)."""
+    :func:`record_replicas`; a single run is R = 1), in the kinds' order (mode changes,
+    detections, losses, sends, the protocol's events, deliveries), each replica's in its own
+    order. A single run's rows are made and handed to the writer in slices of at most
+    ``record.batch_rows`` rows (the writer writes a part whenever its buffer fills), so a
+    step of an alarm flood, millions of deliveries, is never held whole as rows; R replicas'
+    rows are made whole, each kind over every replica, and cut by replica."""
     reps = len(recorders)
     kinds = recorders[0].kinds
-    groups: list[tuple[Any, ...]] = []  # (kind, replica, agent, other, origin, ts, present)
+    #: (rows, kind name or None, the slice's columns: kind, agent, other, origin, ts,
+    #: present, each an array or one value; replica numbers of the rows or None)
+    groups: list[tuple[int, str | None, Callable[[slice], tuple[Any, ...]]]] = []
 
-    def add(kind, rep, agent, other, origin, ts, present) -> None:
-        if kinds is not None:
-            if isinstance(kind, str):
-                if kind not in kinds:
-                    return
-            else:
-                keep = np.isin(kind, list(kinds))
-                kind, rep, agent, other = kind[keep], rep[keep], agent[keep], other[keep]
-                origin, ts, present = origin[keep], ts[keep], present[keep]
-        if len(agent):
-            if isinstance(kind, str):
-                kind = np.full(len(agent), kind, dtype=object)
-            groups.append((kind, rep, agent, other, origin, ts, present))
+    def split(ids: NDArray) -> tuple[NDArray | None, NDArray]:
+        """The replica of each global agent id and its id there (None, ids: one run)."""
+        if reps == 1:
+            return None, ids
+        rep = ids // n
+        return rep, ids - rep * n
 
-    def full(value: float | int | bool, like: NDArray, dtype: Any = None) -> NDArray:
-        return np.full(len(like), value, dtype=dtype)
+    def local(ids: NDArray, rep: NDArray | None) -> NDArray:
+        return ids if rep is None else _local_ids(ids, rep, n, reps)
+
+    def group(rows: int, kind: str | None, make: Callable[[slice], tuple[Any, ...]]) -> None:
+        if rows and (kind is None or kinds is None or kind in kinds):
+            groups.append((rows, kind, make))
 
     modes, old = rec.modes, rec.old_modes
     changed = np.flatnonzero(modes != old)
-    rep = changed // n
-    add("mode", rep, changed - rep * n, modes[changed], old[changed], full(math.nan, changed),
-        full(False, changed))  # fmt: skip
+
+    def mode_rows(s: slice) -> tuple[Any, ...]:
+        rep, agent = split(changed[s])
+        return "mode", agent, modes[changed[s]], old[changed[s]], math.nan, False, rep
+
+    group(len(changed), "mode", mode_rows)
     obs = rec.observations
     detected = np.concatenate([rc.detected for rc in recorders])
     now = np.zeros_like(detected)
@@ -663,38 +705,71 @@ def _event_rows(recorders: list[Recorder], n: int, m: int, rec: StepRecord) -> N
         now[owner, obs.interferer_id[close] - (owner // n) * m] = True
     for kind, new in (("detect", now & ~detected), ("lose", ~now & detected)):
         a, i = np.nonzero(new)
-        rep = a // n
-        add(kind, rep, a - rep * n, i, full(-1, a), full(math.nan, a), full(kind == "detect", a))
+
+        def sensed(s: slice, kind: str = kind, a: NDArray = a, i: NDArray = i) -> tuple:
+            rep, agent = split(a[s])
+            return kind, agent, i[s], -1, math.nan, kind == "detect", rep
+
+        group(len(a), kind, sensed)
     for r, recorder in enumerate(recorders):
         recorder.detected = now[r * n : (r + 1) * n]
 
     sent = rec.decision.messages
-    rep = sent.sender // n
-    add("send", rep, sent.sender - rep * n, full(-1, sent.sender),
-        _local_ids(sent.origin, rep, n, reps), sent.timestamp, sent.present)  # fmt: skip
+
+    def send_rows(s: slice) -> tuple[Any, ...]:
+        rep, agent = split(sent.sender[s])
+        origin = local(sent.origin[s], rep)
+        return "send", agent, -1, origin, sent.timestamp[s], sent.present[s], rep
+
+    group(len(sent.sender), "send", send_rows)
     pe = rec.decision.events
-    rep = pe.agent // n
-    add(pe.kinds(), rep, pe.agent - rep * n, full(-1, pe.agent),
-        _local_ids(pe.origin, rep, n, reps), pe.timestamp, full(False, pe.agent))  # fmt: skip
+    names = pe.kinds()
+
+    def protocol_rows(s: slice) -> tuple[Any, ...]:
+        rep, agent = split(pe.agent[s])
+        return names[s], agent, -1, local(pe.origin[s], rep), pe.timestamp[s], False, rep
+
+    group(len(pe.agent), None, protocol_rows)
     if kinds is None or "deliver" in kinds:
         got = rec.inbox.messages
         receiver = rec.inbox.receivers()
-        rep = receiver // n
-        add("deliver", rep, receiver - rep * n, _local_ids(got.sender, rep, n, reps),
-            _local_ids(got.origin, rep, n, reps), got.timestamp, got.present)  # fmt: skip
-    if not groups:
+
+        def deliver_rows(s: slice) -> tuple[Any, ...]:
+            rep, agent = split(receiver[s])
+            other, origin = local(got.sender[s], rep), local(got.origin[s], rep)
+            return "deliver", agent, other, origin, got.timestamp[s], got.present[s], rep
+
+        group(len(receiver), "deliver", deliver_rows)
+    if reps == 1:
+        writer = recorders[0].writers.get("events")
+        if writer is None:
+            return
+        size = recorders[0].batch_rows
+        for rows, _, make in groups:
+            for start in range(0, rows, size):
+                cols = _kept(make(slice(start, start + size)), kinds)
+                k = len(cols[1])
+                if k:
+                    writer.append(
+                        time=np.full(k, rec.time), step=np.full(k, rec.step), kind=cols[0],
+                        agent=cols[1], other=cols[2], origin=cols[3],
+                        timestamp=np.asarray(cols[4]).astype(float),
+                        present=np.asarray(cols[5]).astype(bool),
+                    )  # fmt: skip
         return
-    cols = [np.concatenate([g[k] for g in groups]) for k in range(7)]
-    kind, rep, agent, other, origin, ts, present = cols
+    made = [_kept(make(slice(None)), kinds) for _, _, make in groups]
+    made = [c for c in made if len(c[1])]
+    if not made:
+        return
+    kind, agent, other, origin, ts, present, rep = (
+        np.concatenate([c[j] for c in made]) for j in range(7)
+    )
     ts, present = ts.astype(float), present.astype(bool)
-    if reps == 1:  # a single run: every row is its own, in order (no sort, no copies)
-        parts: list[Any] = [slice(None)]
-    else:
-        order = np.argsort(rep, kind="stable")
-        cuts = np.searchsorted(rep[order], np.arange(reps + 1))
-        parts = [order[cuts[r] : cuts[r + 1]] for r in range(reps)]
-    for recorder, rows in zip(recorders, parts, strict=True):
-        k = len(kind) if reps == 1 else len(rows)
+    order = np.argsort(rep, kind="stable")
+    cuts = np.searchsorted(rep[order], np.arange(reps + 1))
+    for r, recorder in enumerate(recorders):
+        rows = order[cuts[r] : cuts[r + 1]]
+        k = len(rows)
         if not k or not recorder.writers:
             continue
         recorder.writers["events"].append(
@@ -702,3 +777,20 @@ def _event_rows(recorders: list[Recorder], n: int, m: int, rec: StepRecord) -> N
             agent=agent[rows], other=other[rows], origin=origin[rows], timestamp=ts[rows],
             present=present[rows],
         )  # fmt: skip
+
+
+def _kept(cols: tuple[Any, ...], kinds: frozenset[str] | None) -> tuple[Any, ...]:
+    """One slice's event columns (kind, agent, other, origin, ts, present, replica) as
+    arrays of its rows' length (a kind name and the one values repeated), without the rows
+    whose kind is not among ``kinds`` (None: every kind)."""
+    kind, agent = cols[0], cols[1]
+    k = len(agent)
+    out = [
+        np.full(k, v, dtype=object if j == 0 else None) if np.ndim(v) == 0 else v
+        for j, v in enumerate(cols[:6])
+    ]
+    out.append(cols[6])
+    if kinds is not None and not isinstance(kind, str):
+        keep = np.isin(out[0], list(kinds))
+        out = [v if v is None else v[keep] for v in out]
+    return tuple(out)
