@@ -307,7 +307,7 @@ def test_the_memory_estimate_is_the_sum_of_its_parts_and_each_grows_with_what_it
     slow = load_scenario("open-flock", [*base, "radio.latency=0.35"]).memory_parts()
     assert slow["pairs"] > parts["pairs"] and slow["tracks"] == parts["tracks"]
     logged = load_scenario("open-flock", [*base, "record.events=true"]).memory_parts()
-    assert logged["event log"] == 400 * sc.record.batch_rows
+    assert logged["event log"] == 300 * sc.record.batch_rows
     # UVDAR's identification tracks of a large swarm merged in place: 16 B a pair fewer
     large = ["swarm.n=200000", "duration=10", "record.events=false"]
     merged = load_scenario("open-flock", large).memory_parts()

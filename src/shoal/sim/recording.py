@@ -20,7 +20,13 @@ Parquet reader opens as one dataset. The simulator hands the :class:`Recorder` o
 :class:`StepRecord` per control step; the recorder buffers rows and, every
 ``record.chunk_steps`` steps or when a buffer reaches ``record.batch_rows`` rows, writes one
 part of *every* table, each under a temporary name renamed into place once whole, and then
-``progress.json`` (also renamed into place). So whatever stops the process (a signal, a kill,
+``progress.json`` (also renamed into place). The event log's parts hold at most
+``record.batch_rows`` rows: a step with more (an alarm flood's deliveries and the protocol's
+verdicts on them, over a million rows a step at N = 10,000) is made and written in slices, a
+part whenever the buffer fills, so memory stays bounded by ``record.batch_rows`` rows however
+many a step has; ``progress.json`` still comes only after a step, so those parts hold rows of
+steps it does not yet count, which :func:`read_table` leaves out and a resumed run rewrites.
+So whatever stops the process (a signal, a kill,
 a full disk), every part on disk is whole, and the tables cut at ``progress.json``'s step are
 consistent with each other: :func:`read_table` reads them so. ``progress.json`` is synced to
 disk (``fsync``) at most every :data:`SYNC_SECONDS` of wall time and when the recorder closes,

@@ -729,7 +729,11 @@ class Scenario(_Model):
           at most ``record.batch_rows``, plus one step's rows, 128 B each);
         * ``event log``: with events, a row per message copy (every agent to its neighbours,
           each step of a part of ``record.chunk_steps`` steps), at most ``record.batch_rows``
-          rows, 400 B each with their conversion to Arrow;
+          rows, 300 B each: the buffer (57 B a row), its concatenation into columns, their
+          Arrow arrays and the Parquet writer's pages at the flush. The recorder makes and
+          writes a step's rows in slices of ``record.batch_rows`` and writes a part whenever
+          its buffer fills, so an alarm flood's steps (over a million rows a step at
+          N = 10,000) hold no more;
         * ``metrics``: 256 B of series per control step.
 
         A swarm that contracts well below its start's spacing (a crushed flock) and alarm
@@ -764,7 +768,7 @@ class Scenario(_Model):
             "tombstones": 20 * n,
             "pairs": pairs * per_pair,
             "recording": 128 * (min(log.batch_rows, recorded) + n),
-            "event log": 400 * event_rows,
+            "event log": 300 * event_rows,
             "metrics": 256 * steps,
         }
         return {name: int(min(v, 2**60)) for name, v in parts.items()}
