@@ -22,7 +22,7 @@ from shoal.config import ConfigModel
 from shoal.inputs import MAX_FILE_BYTES, folder_name, load_yaml
 from shoal.jit import COMPILE_NOTICE
 from shoal.onboard.params import ParamsError, SwarmParams
-from shoal.sim.scenario import Scenario, load_scenario
+from shoal.sim.scenario import FLOOD_PAIR_BYTES, Scenario, load_scenario
 
 runner = CliRunner()
 
@@ -308,6 +308,16 @@ def test_the_memory_estimate_is_the_sum_of_its_parts_and_each_grows_with_what_it
     assert slow["pairs"] > parts["pairs"] and slow["tracks"] == parts["tracks"]
     logged = load_scenario("open-flock", [*base, "record.events=true"]).memory_parts()
     assert logged["event log"] == 300 * sc.record.batch_rows
+    # an alarm flood: only where the interferer can be detected before the run ends (it
+    # starts 60 m outside at 0.9 x 2 m/s and is seen from 12 m: after 26.7 s)
+    assert parts["alarm flood"] == 0
+    long = load_scenario("open-flock", [*base, "duration=27"]).memory_parts()
+    assert long["alarm flood"] == FLOOD_PAIR_BYTES * 20000 * sc._neighbors()
+    assert load_scenario("open-flock", [*base, "duration=26.6"]).memory_parts()["alarm flood"] == 0
+    late = [*base, "duration=27", "interferers.0.start_time=1"]
+    assert load_scenario("open-flock", late).memory_parts()["alarm flood"] == 0
+    alone = load_scenario("open-flock", [*base, "duration=27", "interferers=[]"]).memory_parts()
+    assert alone["alarm flood"] == 0 and alone["pairs"] == long["pairs"]
     # UVDAR's identification tracks of a large swarm merged in place: 16 B a pair fewer
     large = ["swarm.n=200000", "duration=10", "record.events=false"]
     merged = load_scenario("open-flock", large).memory_parts()

@@ -695,6 +695,21 @@ class Scenario(_Model):
             k = n * min(1.0, r / radius) ** gdims  # (r / radius) ** gdims may overflow
         return min(float(n - 1), k)
 
+    def _first_detection(self) -> float:
+        """The earliest time an interferer can come within the interferer sensor's range of an
+        agent, s (inf: no interferer): a chaser started ``outside`` m beyond the swarm, at
+        ``speed_ratio`` times the swarm's top speed after its ``start_time``; 0 for any other
+        interferer (its path is not worked out here)."""
+        reach, top = self.sensing.interferers.range, self.swarm.vehicle.max_speed
+        earliest = math.inf
+        for cfg in self.interferers:
+            gap, ratio = getattr(cfg, "outside", None), getattr(cfg, "speed_ratio", None)
+            if gap is None or ratio is None:
+                return 0.0
+            start = float(getattr(cfg, "start_time", 0.0))
+            earliest = min(earliest, start + max(0.0, gap - reach) / (ratio * top))
+        return earliest
+
     def memory_parts(self) -> dict[str, int]:
         """The parts of :meth:`memory_estimate`, bytes, by what holds them.
 
@@ -734,11 +749,17 @@ class Scenario(_Model):
           writes a step's rows in slices of ``record.batch_rows`` and writes a part whenever
           its buffer fills, so an alarm flood's steps (over a million rows a step at
           N = 10,000) hold no more;
-        * ``metrics``: 256 B of series per control step.
+        * ``metrics``: 256 B of series per control step;
+        * ``alarm flood``: where an interferer can be detected before the run ends
+          (:meth:`_first_detection`), FLOOD_PAIR_BYTES per neighbour pair: in a flood every
+          agent relays the alarms of several origins each step (about 2.75 copies per
+          neighbour pair a step in ``open-flock``) and keeps a record of every alarmed origin
+          it hears, so the step's copies (in flight, delivered, the protocol's message slots),
+          the origin tables (twice as wide), the tombstones (a row for every agent) and the
+          evading flock's closer pairs all grow.
 
-        A swarm that contracts well below its start's spacing (a crushed flock) and alarm
-        floods (every agent in a flood keeps a record of every alarmed origin it hears) need
-        more than this.
+        A swarm that contracts well below its start's spacing (a crushed flock) needs more
+        than this.
         """
         n, dt = self.swarm.count, self.timing.control_dt
         k = self._neighbors()
@@ -770,6 +791,7 @@ class Scenario(_Model):
             "recording": 128 * (min(log.batch_rows, recorded) + n),
             "event log": 300 * event_rows,
             "metrics": 256 * steps,
+            "alarm flood": FLOOD_PAIR_BYTES * pairs * (self._first_detection() < self.duration),
         }
         return {name: int(min(v, 2**60)) for name, v in parts.items()}
 
@@ -814,6 +836,9 @@ class Scenario(_Model):
 
 #: The memory of the interpreter and the compiled kernels, part of every run's estimate [B].
 RUNTIME_BYTES = 280e6
+#: What an alarm flood adds to a run's peak, bytes per neighbour pair (``Scenario.memory_parts``;
+#: measured: ``open-flock`` at N = 10,000 over 60 s, docs/performance.md "Memory").
+FLOOD_PAIR_BYTES = 380
 
 
 def builtin_scenarios() -> dict[str, Path]:
