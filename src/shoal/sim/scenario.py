@@ -751,12 +751,13 @@ class Scenario(_Model):
           N = 10,000) hold no more;
         * ``metrics``: 256 B of series per control step;
         * ``alarm flood``: where an interferer can be detected before the run ends
-          (:meth:`_first_detection`), FLOOD_PAIR_BYTES per neighbour pair: in a flood every
-          agent relays the alarms of several origins each step (about 2.75 copies per
+          (:meth:`_first_detection`), :data:`FLOOD_PAIR_BYTES` per neighbour pair: in a flood
+          every agent relays the alarms of several origins each step (about 2.75 copies per
           neighbour pair a step in ``open-flock``) and keeps a record of every alarmed origin
-          it hears, so the step's copies (in flight, delivered, the protocol's message slots),
-          the origin tables (twice as wide), the tombstones (a row for every agent) and the
-          evading flock's closer pairs all grow.
+          it hears, and the evading flock's agents track more neighbours: the filter bank
+          (about three times the start's tracks), the protocol's tables (the origin tables
+          twice as wide, a tombstone row for every agent) and each step's copies (in flight,
+          delivered, the protocol's message slots) grow.
 
         A swarm that contracts well below its start's spacing (a crushed flock) needs more
         than this.
