@@ -695,6 +695,21 @@ class Scenario(_Model):
             k = n * min(1.0, r / radius) ** gdims  # (r / radius) ** gdims may overflow
         return min(float(n - 1), k)
 
+    def _first_detection(self) -> float:
+        """The earliest time an interferer can come within the interferer sensor's range of an
+        agent, s (inf: no interferer): a chaser started ``outside`` m beyond the swarm, at
+        ``speed_ratio`` times the swarm's top speed after its ``start_time``; 0 for any other
+        interferer (its path is not worked out here)."""
+        reach, top = self.sensing.interferers.range, self.swarm.vehicle.max_speed
+        earliest = math.inf
+        for cfg in self.interferers:
+            gap, ratio = getattr(cfg, "outside", None), getattr(cfg, "speed_ratio", None)
+            if gap is None or ratio is None:
+                return 0.0
+            start = float(getattr(cfg, "start_time", 0.0))
+            earliest = min(earliest, start + max(0.0, gap - reach) / (ratio * top))
+        return earliest
+
     def memory_parts(self) -> dict[str, int]:
         """The parts of :meth:`memory_estimate`, bytes, by what holds them.
 
@@ -729,12 +744,23 @@ class Scenario(_Model):
           at most ``record.batch_rows``, plus one step's rows, 128 B each);
         * ``event log``: with events, a row per message copy (every agent to its neighbours,
           each step of a part of ``record.chunk_steps`` steps), at most ``record.batch_rows``
-          rows, 400 B each with their conversion to Arrow;
-        * ``metrics``: 256 B of series per control step.
+          rows, 300 B each: the buffer (57 B a row), its concatenation into columns, their
+          Arrow arrays and the Parquet writer's pages at the flush. The recorder makes and
+          writes a step's rows in slices of ``record.batch_rows`` and writes a part whenever
+          its buffer fills, so an alarm flood's steps (over a million rows a step at
+          N = 10,000) hold no more;
+        * ``metrics``: 256 B of series per control step;
+        * ``alarm flood``: where an interferer can be detected before the run ends
+          (:meth:`_first_detection`), :data:`FLOOD_PAIR_BYTES` per neighbour pair: in a flood
+          every agent relays the alarms of several origins each step (about 2.75 copies per
+          neighbour pair a step in ``open-flock``) and keeps a record of every alarmed origin
+          it hears, and the evading flock's agents track more neighbours: the filter bank
+          (about three times the start's tracks), the protocol's tables (the origin tables
+          twice as wide, a tombstone row for every agent) and each step's copies (in flight,
+          delivered, the protocol's message slots) grow.
 
-        A swarm that contracts well below its start's spacing (a crushed flock) and alarm
-        floods (every agent in a flood keeps a record of every alarmed origin it hears) need
-        more than this.
+        A swarm that contracts well below its start's spacing (a crushed flock) needs more
+        than this.
         """
         n, dt = self.swarm.count, self.timing.control_dt
         k = self._neighbors()
@@ -764,8 +790,9 @@ class Scenario(_Model):
             "tombstones": 20 * n,
             "pairs": pairs * per_pair,
             "recording": 128 * (min(log.batch_rows, recorded) + n),
-            "event log": 400 * event_rows,
+            "event log": 300 * event_rows,
             "metrics": 256 * steps,
+            "alarm flood": FLOOD_PAIR_BYTES * pairs * (self._first_detection() < self.duration),
         }
         return {name: int(min(v, 2**60)) for name, v in parts.items()}
 
@@ -810,6 +837,9 @@ class Scenario(_Model):
 
 #: The memory of the interpreter and the compiled kernels, part of every run's estimate [B].
 RUNTIME_BYTES = 280e6
+#: What an alarm flood adds to a run's peak, bytes per neighbour pair (``Scenario.memory_parts``;
+#: measured: ``open-flock`` at N = 10,000 over 60 s, docs/performance.md "Memory").
+FLOOD_PAIR_BYTES = 380
 
 
 def builtin_scenarios() -> dict[str, Path]:
