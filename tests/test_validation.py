@@ -93,8 +93,8 @@ def test_absurd_magnitudes_are_refused_with_their_bound(override, bound):
     ("override", "match"),
     [
         ("sensing.neighbors.uvdar.full_range=20",
-         "sensing.neighbors = {'uvdar': {'full_range': 20}}: uvdar: max_range (15 m, its "
-         "default) must exceed full_range (20 m)"),
+         "'sensing.neighbors.uvdar.full_range=20': sensing.neighbors: uvdar: max_range (15 m, "
+         "its default) must exceed full_range (20 m)"),
         ("sensing.interferers.uvdar.max_range=5",
          "uvdar: max_range (5 m) must exceed full_range (12 m, its default)"),
         ("sensing.interferers.range=4",  # the interferer sensor's defaults scale with range
@@ -118,7 +118,7 @@ def test_a_generator_radius_too_small_for_its_agents_is_refused_in_one_line(tmp_
         "placement jams beyond that), not n = 12: give a radius well above 4.36 m (left out, "
         "it is sized to the spacing: 12.2 m) or swarm.n <= 1",
     )  # fmt: skip
-    assert line.startswith("error: --set 'swarm.generator.radius=1e-300': swarm = ")
+    assert line.startswith("error: --set 'swarm.generator.radius=1e-300': swarm: generator.")
     assert not (tmp_path / "o").exists()
 
 

@@ -479,7 +479,8 @@ def test_a_registered_model_is_validated_from_a_scenario_and_flown(drift_registe
     start = np.array([[0.0, 0.0, 3.0], [4.0, 0.0, 3.0]])
     moved = np.array([0.3, -0.1, 0.0]) * sc.duration
     np.testing.assert_allclose(result.final_positions, start + moved)
-    with pytest.raises(ParamsError, match=r"swarm\.vehicle = .*faster than max_speed"):
+    faster = r"swarm\.vehicle: drift \(3\.0, 0\.0, 0\.0\) is faster than max_speed"
+    with pytest.raises(ParamsError, match=faster):
         _drift_scenario({"model": "test-drift", "drift": [3.0, 0.0, 0.0]})
     with pytest.raises(ParamsError, match=r"swarm\.vehicle\.damping = .*a setting of: tracker"):
         _drift_scenario({"model": "test-drift", "damping": 0.5})
