@@ -137,6 +137,35 @@ def test_study_writes_the_worst_case_and_resumes(tmp_path):
     again: list[str] = []
     assert adversary(s, out, log=again.append) == result
     assert not [m for m in again if m.startswith(("evaluation", "held out"))]
+    # the worst run stopped while the report was written: the re-run finishes it
+    from shoal.sim.runs import clear_folder, run_status
+    from shoal.sim.simulate import run
+
+    worst_run = out / "report" / "worst-run"
+    whole = {p.relative_to(worst_run): p.read_bytes() for p in worst_run.rglob("part-*.parquet")}
+    clear_folder(worst_run)
+
+    def stop_at_step_30(k: int, n: int) -> None:
+        if k == 30:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(sc, worst_run, progress=stop_at_step_30)
+    assert run_status(worst_run)["status"] == "interrupted"
+    again = []
+    assert adversary(s, out, log=again.append) == result
+    assert run_status(worst_run)["status"] == "complete"  # not the stopped run's figures
+    assert "resuming the worst run ..." in again
+    done = {p.relative_to(worst_run): p.read_bytes() for p in worst_run.rglob("part-*.parquet")}
+    import pyarrow as pa
+
+    def rows(parts: dict) -> dict:
+        tables = {}
+        for path, data in sorted(parts.items()):
+            tables.setdefault(path.parent, []).append(pq.read_table(pa.BufferReader(data)))
+        return {k: pa.concat_tables(v).to_pylist() for k, v in tables.items()}
+
+    assert repr(rows(done)) == repr(rows(whole))  # repr: NaN equal to NaN
     with pytest.raises(ParamsError, match="changed: seeds"):
         adversary(spec(seeds=3), out, log=lambda m: None)
 

@@ -266,3 +266,48 @@ def test_the_calibrated_enlarged_baseline_first_reacts_where_its_obstacle_set_be
     # inside the reach when the estimate enters it
     assert reach - 0.6 < at_d < reach + 0.2
     assert 1.372 < metrics["t_ds"] < 2.372
+
+
+def _cut_at(monkeypatch, step: int) -> None:
+    """Interrupt the next run after the step ``step`` (as a Ctrl-C between two steps)."""
+    from shoal.sim.simulate import Simulation
+
+    original = Simulation.step
+
+    def step_then_stop(self, *args, **kwargs):
+        out = original(self, *args, **kwargs)
+        if self.step_index == step:
+            raise KeyboardInterrupt
+        return out
+
+    monkeypatch.setattr(Simulation, "step", step_then_stop)
+
+
+def test_an_interrupted_reproduction_resumes_and_refuses_other_settings(tmp_path, monkeypatch):
+    """Re-run after a stop: the run under way goes on from its checkpoint, and the report is
+    an uninterrupted reproduction's; other settings into the folder are refused, not mixed."""
+    small = {"seeds": 1, "duration_scale": 0.05, "experiments": ["no-evasion"]}
+    whole = reproduce(tmp_path / "whole", log=lambda s: None, **small)
+    with monkeypatch.context() as patched, pytest.raises(KeyboardInterrupt):
+        _cut_at(patched, 20)
+        reproduce(tmp_path / "cut", log=lambda s: None, **small)
+    seed0 = tmp_path / "cut" / "no-evasion" / "seed-0"
+    assert (seed0 / "checkpoint.pkl").exists() and not (tmp_path / "cut" / "report.md").exists()
+    said: list[str] = []
+    cut = reproduce(tmp_path / "cut", log=said.append, **small)
+    assert "resuming no-evasion seed 0 ..." in said
+    assert cut.read_text() == whole.read_text()
+    from shoal.sim.recording import TABLES, read_table
+
+    for name in TABLES:
+        a, b = read_table(seed0, name), read_table(tmp_path / "whole" / seed0.relative_to(
+            tmp_path / "cut"), name)  # fmt: skip
+        assert a.schema == b.schema and a.num_rows == b.num_rows, name
+        for col in a.column_names:
+            x, y = a.column(col).to_numpy(), b.column(col).to_numpy()
+            assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), (name, col)
+    # another --duration-scale into the same folder: refused, nothing rewritten
+    before = {p: p.read_bytes() for p in (tmp_path / "cut").rglob("*") if p.is_file()}
+    with pytest.raises(ValueError, match="another --duration-scale or --sensing"):
+        reproduce(tmp_path / "cut", log=lambda s: None, **{**small, "duration_scale": 0.04})
+    assert {p: p.read_bytes() for p in (tmp_path / "cut").rglob("*") if p.is_file()} == before

@@ -148,6 +148,78 @@ def test_resume_refuses_another_scenario(tmp_path):
         run(load_scenario("evasion", [*SMALL, "seed=4"]), tmp_path, resume=True)
 
 
+def test_a_run_from_step_0_refuses_a_folder_of_another_scenario(tmp_path):
+    """``run`` without ``resume`` into a folder of another scenario: refused, the folder as it
+    was; never the new run's parts beside the old run's (any Parquet reader would read both)."""
+    from shoal.onboard.params import ParamsError
+
+    sc = load_scenario("evasion", SMALL)
+    run(sc, tmp_path)  # 60 steps: 9 parts of each table
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    short = load_scenario("evasion", [*SMALL, "duration=2"])  # 20 steps: 3 parts
+    with pytest.raises(ParamsError, match="holds the results of another scenario"):
+        run(short, tmp_path)
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+    (tmp_path / "obstacles.json").write_text("{}")  # anything without a scenario.yaml
+    for name in ("scenario.yaml", "metrics.json"):
+        (tmp_path / name).unlink()
+    with pytest.raises(ParamsError, match="holds the results of another scenario"):
+        run(short, tmp_path)
+    # a folder of another controller factory's run of this scenario
+    with pytest.raises(RuntimeError, match="motor 3 on fire"):
+        run(sc, tmp_path / "crash", controller=_Crash)
+    with pytest.raises(ParamsError, match=r"a run of the controller .*_Crash, not of the built-in"):
+        run(sc, tmp_path / "crash")
+    assert run_status(tmp_path / "crash")["status"] == "failed"
+
+
+def test_a_run_from_step_0_empties_an_earlier_run_of_its_scenario(tmp_path):
+    """``run`` without ``resume`` over an interrupted run of the same scenario starts over:
+    its checkpoint goes, and the folder is an uninterrupted run's (read by any reader)."""
+    sc = load_scenario("evasion", SMALL)
+    whole = tmp_path / "whole"
+    run(sc, whole)
+    cut = tmp_path / "cut"
+    with pytest.raises(KeyboardInterrupt):
+        run(sc, cut, progress=_interrupt_at(33))
+    (cut / "agents.parquet" / "part-000042.parquet").write_bytes(b"stale")
+    assert run(sc, cut).status == "complete"
+    assert not (cut / CHECKPOINT).exists()
+    for name in TABLES:
+        assert sorted(p.name for p in (cut / f"{name}.parquet").iterdir()) == sorted(
+            p.name for p in (whole / f"{name}.parquet").iterdir()
+        ), name
+        assert _same(
+            pq.read_table(cut / f"{name}.parquet"), pq.read_table(whole / f"{name}.parquet")
+        ), name
+
+
+def test_finish_run_reads_resumes_or_runs_and_refuses_another_scenario(tmp_path):
+    from shoal.onboard.params import ParamsError
+    from shoal.sim.simulate import finish_run
+
+    sc = load_scenario("evasion", SMALL)
+    whole = run(sc, tmp_path / "whole")
+    with pytest.raises(KeyboardInterrupt):
+        run(sc, tmp_path / "cut", progress=_interrupt_at(33))
+    said: list[str] = []
+    metrics = finish_run(sc, tmp_path / "cut", "the cut run", said.append)
+    assert said == ["resuming the cut run ..."]
+    assert not (tmp_path / "cut" / CHECKPOINT).exists()
+    keep = {k: v for k, v in whole.metrics.items() if k != "wall_time_s"}
+    assert {k: metrics[k] for k in keep} == keep
+    for name, table in _tables(tmp_path / "whole").items():
+        assert _same(table, read_table(tmp_path / "cut", name)), name
+    said.clear()  # complete: read, not run again
+    again = finish_run(sc, tmp_path / "cut", "the cut run", said.append)
+    assert said == [] and {k: again[k] for k in keep} == keep
+    assert finish_run(sc, tmp_path / "new", "the new run", said.append)["steps_run"] == 60
+    assert said == ["running the new run ..."]
+    with pytest.raises(ParamsError, match="another scenario than the one expected"):
+        finish_run(load_scenario("evasion", [*SMALL, "seed=4"]), tmp_path / "cut", "x",
+                   other="the one expected")  # fmt: skip
+
+
 # -- real signals to real processes ----------------------------------------------------------
 
 SLOW = [

@@ -86,7 +86,7 @@ from shoal.sim.replicas import (
     vector_radio,
     vector_sensing,
 )
-from shoal.sim.runs import controller_name, controller_problem
+from shoal.sim.runs import completed_run, controller_name, controller_problem, folder_state
 from shoal.sim.scenario import GeneratorConfig, Scenario, SwarmConfig
 from shoal.sim.stopping import DeferSignals, interrupt_once, keep_late_stop
 from shoal.world.faults import Faults
@@ -106,6 +106,7 @@ __all__ = [
     "RunResult",
     "SignalRecognition",
     "Simulation",
+    "finish_run",
     "hold_in_world",
     "initial_positions",
     "load_checkpoint",
@@ -1123,6 +1124,41 @@ def run(
     return _drive([scenario], [out], progress, controller, resume)[0]
 
 
+def finish_run(
+    scenario: Scenario,
+    run_dir: str | Path,
+    label: str,
+    log: Callable[[str], None] = print,
+    other: str = "this one",
+) -> dict[str, Any]:
+    """The metrics of the complete run of ``scenario`` in ``run_dir``: read
+    (:func:`shoal.sim.runs.completed_run`) when the folder holds it; an interrupted, failed
+    or killed run of it goes on from its checkpoint (it starts over where it has none, or
+    one that cannot be resumed); an empty folder is run. ``log`` says which (``label``: the
+    run). A folder of another scenario is refused (``other`` names the scenario expected),
+    never mixed into."""
+    run_dir = Path(run_dir)
+    state = folder_state(run_dir, scenario)
+    if state == "other":
+        raise ParamsError(
+            f"{run_dir}: holds a run of another scenario than {other}; use another folder, "
+            "or delete that one"
+        )
+    if state == "partial":
+        log(f"resuming {label} ...")
+        try:
+            return run(scenario, run_dir, resume=True).metrics
+        except ParamsError as err:  # a refused resume leaves the folder as it was
+            log(f"{label}: {err}; running it again")
+    elif state == "same":
+        done = completed_run(run_dir, scenario)
+        if done is not None:  # else damaged since: run again
+            return done
+    else:
+        log(f"running {label} ...")
+    return run(scenario, run_dir).metrics
+
+
 def run_replicas(
     scenarios: Sequence[Scenario],
     out_dirs: Sequence[str | Path | None] | None = None,
@@ -1197,6 +1233,9 @@ def _drive(
                             for _, out in folders:
                                 _clear(out)
                     resumed_at = 0 if sim is None else sim.step_index
+                else:  # from step 0: nothing of an earlier run stays beside the new parts
+                    for r, out in folders:
+                        _start_over(out, yamls[r], controller)
                 for r, out in folders:
                     if sim is None:
                         out.mkdir(parents=True, exist_ok=True)
@@ -1322,19 +1361,50 @@ def _same_controller(outs: list[Path], controller: ControllerFactory | None) -> 
             raise ParamsError(f"{out}: holds {problem}: nothing to resume with it")
 
 
+def _holds_files(out: Path) -> bool:
+    """Whether ``out`` holds anything but the writer's lock and the temporary files of
+    writes a kill cut short (which are no run)."""
+    from shoal.sim.runs import LOCK
+
+    def kept(name: str) -> bool:
+        return name != LOCK and not (name.startswith(".") and name.endswith(".tmp"))
+
+    return out.exists() and any(kept(e.name) for e in out.iterdir())
+
+
 def _resumable(out: Path, yaml: str) -> bool:
     """Whether ``out`` holds a run of the scenario whose ``to_yaml`` is ``yaml`` (False:
     nothing yet); a folder of anything else is refused."""
-    from shoal.sim.runs import LOCK, scenario_body
+    from shoal.sim.runs import scenario_body
 
-    def kept(name: str) -> bool:  # the lock, and a write a kill cut short, are no run
-        return name != LOCK and not (name.startswith(".") and name.endswith(".tmp"))
-
-    if not out.exists() or not any(kept(e.name) for e in out.iterdir()):
+    if not _holds_files(out):
         return False
     if scenario_body(out) != yaml:
         raise ParamsError(f"{out}: holds no run of this scenario to resume")
     return True
+
+
+def _start_over(out: Path, yaml: str, controller: ControllerFactory | None) -> None:
+    """Prepare ``out`` for a run from step 0 of the scenario whose ``to_yaml`` is ``yaml``:
+    an earlier run of it (and of ``controller``), complete or not, is emptied out, so that
+    no part, checkpoint or metric of it stays beside the new run's; a folder of anything
+    else is refused and left as it is."""
+    from shoal.sim.runs import scenario_body
+
+    if not out.exists():
+        return
+    if _holds_files(out):
+        problem = (
+            "the results of another scenario, seed or version of shoal"
+            if scenario_body(out) != yaml
+            else controller_problem(out, controller)
+        )
+        if problem is not None:
+            raise ParamsError(
+                f"{out}: holds {problem}; a run starts in an empty folder or one of its own "
+                "scenario: choose another folder or empty it first"
+            )
+    _clear(out)
 
 
 def _restart(out: Path, scenario: Scenario) -> bool:

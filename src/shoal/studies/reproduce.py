@@ -26,9 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from shoal.sim.runs import completed_run
 from shoal.sim.scenario import load_scenario
-from shoal.sim.simulate import run
+from shoal.sim.simulate import finish_run
 from shoal.studies.claims import (
     Above,
     Below,
@@ -870,7 +869,10 @@ def reproduce(
     ``seeds``: per experiment, 1 to :data:`MAX_SEEDS`. ``duration_scale`` < 1 shortens every run
     (for smoke tests); ``experiments`` picks a subset by key (a list, not empty). A re-run
     reuses the run folders that finished (``metrics.json`` with ``status: complete`` for the
-    same resolved scenario), so an interrupted reproduction resumes where it stopped.
+    same resolved scenario) and resumes a stopped one from its checkpoint
+    (:func:`shoal.sim.simulate.finish_run`), so an interrupted reproduction resumes where it
+    stopped; a run folder of another resolved scenario (another ``duration_scale`` or
+    ``sensing``) is refused.
     ``sensing`` picks the sensing variant of the experiments that localise with UVDAR
     (:data:`SENSING`).
     """
@@ -913,10 +915,10 @@ def reproduce(
                     over.append(f"swarm.settle={base.swarm.settle * duration_scale:g}")
             sc = load_scenario(exp.scenario, over)
             run_dir = out / exp.key / f"seed-{seed}"
-            metrics = completed_run(run_dir, sc)
-            if metrics is None:
-                log(f"running {exp.key} seed {seed} ...")
-                metrics = run(sc, run_dir).metrics
+            metrics = finish_run(
+                sc, run_dir, f"{exp.key} seed {seed}", log,
+                other="this reproduction's (another --duration-scale or --sensing?)",
+            )  # fmt: skip
             results[exp.key].append(
                 derived_quantities(
                     run_dir, metrics, sc.params.escape.d_e1, sc.params.neighbor_radius

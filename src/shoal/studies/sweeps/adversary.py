@@ -524,18 +524,14 @@ def _held_out(spec, folder: Path, base, entries, pool, jobs, log) -> dict[str, l
 
 def _report(spec, folder: Path, worst_sc, evals, held, rho, result, log) -> None:
     """report/report.md with figures and the worst run's animation (where the extras are)."""
-    from shoal.sim.simulate import run
+    from shoal.sim.simulate import finish_run
 
     rep = folder / "report"
     rep.mkdir(exist_ok=True)
     notes: list[str] = []
     figures: list[str] = []
     run_dir = rep / "worst-run"
-    if (
-        not (run_dir / "metrics.json").exists()
-        or '"running"' in (run_dir / "metrics.json").read_text()
-    ):
-        run(worst_sc, out_dir=run_dir)
+    finish_run(worst_sc, run_dir, "the worst run", log, other="the worst interferer's")
     try:
         import matplotlib
 
