@@ -4,6 +4,7 @@ not of a lull; tight margins; the sweep report's lines and tables."""
 
 from __future__ import annotations
 
+import json
 import re
 
 import numpy as np
@@ -252,3 +253,42 @@ def test_the_gallery_shows_every_figure_kind_at_3_50_and_1000_agents():
     assert all(f.is_file() for f in files)
     assert sum(f.stat().st_size for f in files) < 3e6  # small enough for the repository
     assert "scripts/gallery.py" in text
+
+
+def test_the_figures_of_a_stopped_run_say_how_far_it_went(tmp_path, monkeypatch):
+    """A run stopped early is drawn as what it recorded, and says so: a line from shoal plot
+    and every figure's title; a complete run's say nothing of the kind."""
+
+    def stop_at_33(k: int, n: int) -> None:
+        if k == 33:
+            raise KeyboardInterrupt
+
+    small = ["duration=6", "record.chunk_steps=7"]
+    with pytest.raises(KeyboardInterrupt):
+        run(load_scenario("evasion", small), tmp_path / "cut", progress=stop_at_33)
+    run(load_scenario("evasion", small), tmp_path / "whole")
+    titles: list[str | None] = []
+    original = plots._set_title
+
+    def keep(ax, title, text):
+        titles.append(title)
+        return original(ax, title, text)
+
+    monkeypatch.setattr(plots, "_set_title", keep)
+    res = runner.invoke(app, ["plot", str(tmp_path / "cut")])
+    assert res.exit_code == 0, res.output
+    note = "interrupted, 33 of 60 steps"
+    assert f"not a complete run ({note}); the figures show what it recorded" in res.output
+    assert titles and all(t == f"evasion ({note})" for t in titles), titles
+    titles.clear()
+    res = runner.invoke(app, ["plot", str(tmp_path / "whole")])
+    assert res.exit_code == 0 and "not a complete run" not in res.output, res.output
+    assert titles and set(titles) == {"evasion"}
+    # a killed run (metrics.json says running, its process gone)
+    meta = tmp_path / "cut" / "metrics.json"
+    doc = json.loads(meta.read_text())
+    meta.write_text(json.dumps({**doc, "status": "running", "pid": 2**31 - 1}))
+    from shoal.sim.runs import stop_note
+
+    assert stop_note(tmp_path / "cut") == "killed, 33 of 60 steps"
+    assert stop_note(tmp_path / "whole") is None

@@ -663,6 +663,7 @@ def plot_cmd(
     if not run_dir.is_dir():
         _fail(f"{flat(str(run_dir), 160)}: not a folder")
     _check_run_folder(run_dir)
+    _say_stopped(run_dir, "the figures show")
     try:
         paths = plot_run(run_dir, out, log=_say, style=look)
     except FileNotFoundError as err:
@@ -699,6 +700,16 @@ def _check_run_folder(run_dir: Path) -> None:
 
 def _say(line: str) -> None:
     console.print(line, markup=False, highlight=False)
+
+
+def _say_stopped(run_dir: Path, what: str) -> None:
+    """A line saying that ``run_dir`` holds a run that did not complete (what ``what`` shows
+    is what it recorded)."""
+    from shoal.sim.runs import stop_note
+
+    note = stop_note(run_dir)
+    if note is not None:
+        _say(f"{flat(str(run_dir), 160)}: not a complete run ({note}); {what} what it recorded")
 
 
 @app.command("animate")
@@ -750,6 +761,7 @@ def animate_cmd(
         _fail(f"--speed = {speed:g}: must be a number > 0 and at most 1e6 (simulated seconds "
               "per second of video)")  # fmt: skip
     _check_run_folder(run_dir)
+    _say_stopped(run_dir, "the video shows")
     from shoal.view.animate import animate_run
 
     try:
@@ -803,6 +815,7 @@ def export_cmd(
     if not run_dir.is_dir():
         _fail(f"{flat(str(run_dir), 160)}: not a folder")
     _check_run_folder(run_dir)
+    _say_stopped(run_dir, "the export holds")
     if out is not None and not out.parent.is_dir():
         _fail(f"--out {flat(str(out), 160)}: the folder {flat(str(out.parent), 160)} does not "
               "exist")  # fmt: skip

@@ -43,6 +43,7 @@ __all__ = [
     "hold_folder",
     "run_status",
     "scenario_body",
+    "stop_note",
 ]
 
 #: The lock file of a run or sweep folder (its content: the writer's process id).
@@ -156,6 +157,33 @@ def run_status(run_dir: str | Path) -> dict[str, Any]:
     if doc.get("status") == "running" and not _alive(doc):
         doc = {**doc, "status": "killed"}
     return doc
+
+
+#: How :func:`stop_note` names a run by its status.
+_STOPPED = {
+    "interrupted": "interrupted", "failed": "failed", "killed": "killed",
+    "running": "still running", "unknown": "no status",
+}  # fmt: skip
+
+
+def stop_note(run_dir: str | Path) -> str | None:
+    """None when ``run_dir`` holds a complete run; else a short note of how far the run went,
+    for what is drawn or exported of it (``interrupted, 76 of 600 steps``: the steps every
+    table holds, of the run's)."""
+    from shoal.sim.recording import PROGRESS, read_progress
+
+    run_dir = Path(run_dir)
+    doc = run_status(run_dir)
+    if doc["status"] == "complete":
+        return None
+    note = _STOPPED.get(doc["status"], flat(str(doc["status"]), 40))
+    progress = run_dir / PROGRESS
+    total = doc.get("steps_total")
+    if progress.exists() or progress.is_symlink():
+        done = read_progress(progress)["steps_complete"]
+        of = f" of {total:,}" if type(total) is int else ""
+        note += f", {done:,}{of} steps"
+    return note
 
 
 def _alive(doc: dict[str, Any]) -> bool:

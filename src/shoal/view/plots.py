@@ -621,7 +621,10 @@ def plot_run(
 ) -> list[Path]:
     """Draw every figure of ``run_dir`` into ``out_dir`` (default: the run folder itself)
     in ``style`` (default: PNG at 120 dpi); ``log`` gets a line when a large run is read.
-    Returns the files written."""
+    The titles of a run that did not complete say how far it went
+    (:func:`shoal.sim.runs.stop_note`). Returns the files written."""
+    from shoal.sim.runs import stop_note
+
     style = style or FigureStyle()
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir
@@ -629,7 +632,8 @@ def plot_run(
     plt = _mpl()
     run = load_run(run_dir, log=log)
     th = _scenario_thresholds(run_dir)
-    title = None if style.paper else th["name"]
+    note = stop_note(run_dir)  # a stopped run's figures say so
+    title = None if style.paper else th["name"] + ("" if note is None else f" ({note})")
     ext = f".{style.fmt}"
     written = []
     with plt.rc_context(style.rc()):
