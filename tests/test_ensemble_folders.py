@@ -216,9 +216,21 @@ def test_a_stop_while_the_folders_were_prepared_leaves_them_resumable(tmp_path, 
     _check_equal(folders, singles)
 
 
-def test_a_folder_that_cannot_be_prepared_fails_the_ones_before_it(tmp_path):
+def test_a_folder_that_cannot_be_prepared_fails_the_ones_before_it(tmp_path, monkeypatch):
     folders = [tmp_path / x for x in "abc"]
-    (folders[1] / "metrics.json").mkdir(parents=True)  # b's status cannot be written
+    (folders[1] / "metrics.json").mkdir(parents=True)  # b holds what is no run of this scenario
+    with pytest.raises(ParamsError, match="holds the results of another scenario"):
+        run_replicas(_scenarios(), folders)
+    assert not (folders[0] / "metrics.json").exists()  # refused before any folder was touched
+    (folders[1] / "metrics.json").rmdir()
+    write_json = simulate._write_json
+
+    def full_at_b(path, doc):  # b's status cannot be written
+        if path.parent == folders[1] and doc["status"] == "running":
+            raise OSError(28, "No space left on device")
+        write_json(path, doc)
+
+    monkeypatch.setattr(simulate, "_write_json", full_at_b)
     with pytest.raises(OSError):
         run_replicas(_scenarios(), folders)
     doc = run_status(folders[0])

@@ -288,6 +288,51 @@ def test_a_sweep_into_a_run_folder_is_refused(complete, tmp_path):
     assert not (folder / "spec.yaml").exists()
 
 
+def _tree(folder: Path) -> dict:
+    """Every file's bytes but the writer's lock (``.lock``: who takes it leaves it)."""
+    return {p: p.read_bytes() for p in folder.rglob("*") if p.is_file() and p.name != ".lock"}
+
+
+def test_no_command_writes_into_another_commands_results(complete, tmp_path):
+    """A run folder, a sweep's, a study's and a reproduction's: each command refuses the
+    others' (``--force`` too), changing nothing, so that their files never mix."""
+    from shoal.sim.runs import folder_kind
+    from shoal.studies.reproduce import reproduce
+    from shoal.studies.sweeps import SweepSpec, sweep
+    from shoal.studies.sweeps.adversary import adversary, load_adversary_spec
+    from shoal.studies.sweeps.optimize import load_optimize_spec, optimize
+
+    run_dir = _copy(complete, tmp_path / "run")
+    sweep_dir, study_dir, rep_dir = tmp_path / "sweep", tmp_path / "study", tmp_path / "rep"
+    (sweep_dir / "runs.parquet").mkdir(parents=True)
+    (sweep_dir / "spec.yaml").write_text("fingerprint: x\nspec: {}\n")
+    (study_dir / "evaluations.parquet").mkdir(parents=True)
+    (study_dir / "spec.yaml").write_text("fingerprint: x\nspec: {}\n")
+    _copy(complete, rep_dir / "no-evasion" / "seed-0")
+    kinds = {run_dir: "run", sweep_dir: "sweep", study_dir: "study", rep_dir: "reproduction"}
+    assert {f: folder_kind(f) for f in kinds} == kinds
+    assert folder_kind(tmp_path / "none") is None and folder_kind(tmp_path) is None
+    before = {f: _tree(f) for f in kinds}
+    tiny = SweepSpec.model_validate({"name": "t", "scenario": "evasion", "set": ["duration=1"]})
+    commands = {
+        "sweep": lambda f, force: sweep(tiny, f, jobs=1, force=force),
+        "study": lambda f, force: optimize(load_optimize_spec("evasion-gains"), f, force=force),
+        "reproduction": lambda f, force: reproduce(f, seeds=1, duration_scale=0.01),
+    }
+    adversary_spec = load_adversary_spec("evasion-worst")
+    for mine, command in commands.items():
+        for folder, kind in kinds.items():
+            if kind == mine:
+                continue
+            for force in (False, True):
+                with pytest.raises(ParamsError, match=f"holds an? .*{kind[:4]}.*, not a"):
+                    command(folder, force)
+                if mine == "study":
+                    with pytest.raises(ParamsError, match="not a study"):
+                        adversary(adversary_spec, folder, force=force)
+    assert {f: _tree(f) for f in kinds} == before
+
+
 def test_agents_outside_the_altitude_limits_are_refused():
     with pytest.raises(ParamsError, match=r"swarm\.positions\[0\] starts at z = 3 m, outside"):
         load_scenario("evasion", ["world.ground=10"])

@@ -38,6 +38,7 @@ __all__ = [
     "completed_run",
     "controller_name",
     "controller_problem",
+    "folder_kind",
     "folder_problem",
     "folder_state",
     "hold_folder",
@@ -222,6 +223,36 @@ def controller_problem(run_dir: str | Path, controller: Any) -> str | None:
         for name in (held, want)
     ]
     return f"a run of {named[0]}, not of {named[1]}"
+
+
+#: What :func:`folder_kind` names, as the refusals say it.
+FOLDER_KINDS = {
+    "run": "a run folder (scenario.yaml, metrics.json)",
+    "sweep": "a sweep folder (spec.yaml, runs.parquet)",
+    "study": "an optimisation or adversary study (spec.yaml, evaluations.parquet)",
+    "reproduction": "a reproduction's report folder (report.md, EXPERIMENT/seed-N)",
+}
+
+
+def folder_kind(folder: str | Path) -> str | None:
+    """Which command's results ``folder`` holds, by the files each writes: ``"run"``,
+    ``"sweep"``, ``"study"`` (``shoal optimize`` or ``adversary``), ``"reproduction"``, or
+    None (nothing of these: missing, empty or anything else). A command refuses a folder of
+    another kind (:data:`FOLDER_KINDS` says it), so that its files never mix with another's."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return None
+    if (folder / "spec.yaml").exists() or (folder / "spec.yaml").is_symlink():
+        if (folder / "evaluations.parquet").exists():
+            return "study"
+        if (folder / "runs.parquet").exists() or (folder / "status.json").exists():
+            return "sweep"
+        return None  # a study's spec before its first result: the fingerprint decides
+    if any((folder / name).exists() for name in ("scenario.yaml", "metrics.json")):
+        return "run"
+    if (folder / "report.md").exists() or any(folder.glob("*/seed-*/scenario.yaml")):
+        return "reproduction"
+    return None
 
 
 def _entries(run_dir: Path) -> list[Path]:

@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from shoal.onboard.params import ParamsError
+from shoal.sim.runs import FOLDER_KINDS, folder_kind
 from shoal.sim.scenario import load_scenario
 from shoal.sim.simulate import finish_run
 from shoal.studies.claims import (
@@ -901,6 +903,11 @@ def reproduce(
         with_sensing(e, sensing) for e in EXPERIMENTS if experiments is None or e.key in experiments
     ]
     out = Path(out_dir)
+    kind = folder_kind(out)
+    if kind not in (None, "reproduction"):
+        raise ParamsError(
+            f"--out {out}: holds {FOLDER_KINDS[kind]}, not a reproduction; choose another folder"
+        )
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, list[dict[str, Any]]] = {}
     figures: dict[str, list[Path]] = {}

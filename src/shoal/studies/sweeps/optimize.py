@@ -55,6 +55,7 @@ from pydantic import Field, ValidationError, model_validator
 from shoal.config import ConfigModel
 from shoal.inputs import load_yaml_file, short_repr
 from shoal.onboard.params import ParamsError, format_validation_error
+from shoal.sim.recording import write_atomic
 from shoal.studies.sweeps.execute import base_scenario, check_jobs, run_chunk, scenario_of
 from shoal.studies.sweeps.spec import RunSpec, SweepSpec, check_runs, check_span
 from shoal.studies.sweeps.store import write_part
@@ -776,10 +777,16 @@ def _defaults(base: dict[str, Any], spec: OptimizeSpec) -> dict[str, float]:
 def check_folder(folder: Path, spec: Any, force: bool) -> None:
     """Prepare a study folder for ``spec`` (any spec with ``fingerprint``): emptied with
     ``force``; one that holds another spec is refused, naming the fields that changed."""
-    from shoal.sim.runs import clear_folder
+    from shoal.sim.runs import FOLDER_KINDS, clear_folder, folder_kind
 
     if folder.exists() and not folder.is_dir():
         raise ParamsError(f"{short_repr(str(folder), 160)}: exists and is no folder")
+    kind = folder_kind(folder)
+    if kind not in (None, "study"):  # --force or not: another command's results
+        raise ParamsError(
+            f"{short_repr(str(folder), 160)}: holds {FOLDER_KINDS[kind]}, not a study; choose "
+            "another folder"
+        )
     if force:
         clear_folder(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -799,7 +806,7 @@ def check_folder(folder: Path, spec: Any, force: bool) -> None:
             )
     else:
         doc = {"fingerprint": spec.fingerprint(), "spec": spec.model_dump(mode="json")}
-        spec_file.write_text(yaml.safe_dump(doc, sort_keys=False))
+        write_atomic(spec_file, yaml.safe_dump(doc, sort_keys=False).encode())  # whole or none
 
 
 def _stored(folder: Path) -> dict[int, list[dict[str, Any]]]:

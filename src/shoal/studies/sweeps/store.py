@@ -43,7 +43,7 @@ import yaml
 from shoal.inputs import load_yaml_file, short_repr
 from shoal.onboard.params import ParamsError
 from shoal.sim.recording import write_atomic
-from shoal.sim.runs import clear_folder
+from shoal.sim.runs import FOLDER_KINDS, clear_folder, folder_kind
 from shoal.studies.sweeps.spec import SweepSpec
 
 __all__ = ["SweepStore", "read_runs", "write_part"]
@@ -167,12 +167,11 @@ class SweepStore:
         if f.exists() and not f.is_dir():
             raise ParamsError(f"sweep folder {short_repr(str(f), 160)}: exists and is no folder")
         name = short_repr(str(f), 160)
-        if f.is_dir() and not (f / SPEC).exists() and (
-            (f / "metrics.json").exists() or (f / "scenario.yaml").exists()
-        ):
+        kind = folder_kind(f)
+        if kind not in (None, "sweep"):  # --force or not: another command's results
             raise ParamsError(
-                f"sweep folder {name}: holds a run folder (metrics.json, scenario.yaml), not a "
-                "sweep; choose another folder"
+                f"sweep folder {name}: holds {FOLDER_KINDS[kind]}, not a sweep; choose another "
+                "folder"
             )
         if force:
             clear_folder(f)
