@@ -411,20 +411,27 @@ def test_read_only_file_system(tmp_path, monkeypatch):
     )  # fmt: skip
 
 
-def test_full_file_system_is_a_failed_run(tmp_path, monkeypatch):
+@pytest.mark.parametrize(
+    "code, text",
+    [(errno.ENOSPC, "No space left on device"), (errno.EFBIG, "File too large")],  # ulimit -f
+)
+def test_full_file_system_is_a_failed_run(tmp_path, monkeypatch, code, text):
     import shoal.sim.recording
+    from shoal.cli import _ROOM_HINT
     from shoal.sim.runs import run_status
 
     def full(*args, **kwargs):
-        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "r"))
+        raise OSError(code, text)
 
     monkeypatch.setattr(shoal.sim.recording.PartWriter, "flush", full)
     rejected(
         "run", "--duration", "0.5", "--out", str(tmp_path / "r"),
-        match="the run failed writing its output", code=1,
+        match=f"the run failed writing its output: {text}", code=1,
     )  # fmt: skip
+    _, _, lines, _ = cli("run", "--duration", "0.5", "--out", str(tmp_path / "r2"))
+    assert lines[1:] == [f"hint: {_ROOM_HINT}"]
     doc = run_status(tmp_path / "r")  # metrics.json itself could still be written
-    assert doc["status"] == "failed" and "No space left" in doc["error"]
+    assert doc["status"] == "failed" and text in doc["error"]
 
 
 def test_reproduce_out_is_an_existing_file(tmp_path):

@@ -48,7 +48,13 @@ EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
 #: OSError codes that mean the run itself failed, not that the user named a bad place.
-_RUN_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.ENOMEM}
+_RUN_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO, errno.ENOMEM}
+#: Of those, a lack of room: a full disk, a quota, a file-size limit (``ulimit -f``)
+_ROOM_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG}
+_ROOM_HINT = (
+    "what was written is kept: make room (or raise the limit), then run the same command "
+    "again (shoal run: with --resume)"
+)
 _DEBUG_HINT = "run with --debug (or SHOAL_DEBUG=1) for the traceback"
 
 
@@ -68,7 +74,8 @@ def _classify(err: BaseException) -> tuple[int, str, str | None]:
         where = f"{flat(str(err.filename), 160)}: " if err.filename else ""
         reason = err.strerror or str(err)
         if err.errno in _RUN_ERRNOS:
-            return EXIT_FAILED, f"the run failed writing its output: {where}{reason}", None
+            hint = _ROOM_HINT if err.errno in _ROOM_ERRNOS else None
+            return EXIT_FAILED, f"the run failed writing its output: {where}{reason}", hint
         return EXIT_USAGE, f"cannot use {where}{reason}", None
     if isinstance(err, json.JSONDecodeError):
         return EXIT_USAGE, f"a JSON file cannot be read ({err.msg} at line {err.lineno})", None
