@@ -119,16 +119,45 @@ def test_a_checkpoint_of_the_wrong_type_is_refused(complete, tmp_path):
 # -- 2: one writer per folder -------------------------------------------------------------------
 
 
-def test_a_second_writer_is_refused_naming_the_holders_pid(tmp_path):
-    folder = tmp_path / "r"
+def _hold_elsewhere(folder: Path) -> subprocess.Popen:
+    """Another process, holding ``folder``'s writer lock until it is killed."""
     code = (
         "import sys, time; from shoal.sim.runs import hold_folder\n"
         f"with hold_folder({str(folder)!r}):\n"
         "    print('held', flush=True); time.sleep(60)\n"
     )
     holder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "held"
+    return holder
+
+
+def test_a_second_study_or_reproduction_is_refused_naming_the_holders_pid(tmp_path):
+    """shoal optimize, adversary and reproduce hold their folder's lock, as a sweep does: a
+    second process (a second spec, or --force) cannot write beside the first."""
+    from shoal.studies.reproduce import reproduce
+    from shoal.studies.sweeps.adversary import adversary, load_adversary_spec
+    from shoal.studies.sweeps.optimize import load_optimize_spec, optimize
+
+    folder = tmp_path / "study"
+    holder = _hold_elsewhere(folder)
     try:
-        assert holder.stdout.readline().strip() == "held"
+        for force in (False, True):
+            with pytest.raises(FolderBusy, match=f"pid {holder.pid}.*this study now"):
+                optimize(load_optimize_spec("evasion-gains"), folder, force=force)
+            with pytest.raises(FolderBusy, match=f"pid {holder.pid}.*this study now"):
+                adversary(load_adversary_spec("evasion-worst"), folder, force=force)
+        with pytest.raises(FolderBusy, match=f"pid {holder.pid}.*this reproduction now"):
+            reproduce(folder, seeds=1, duration_scale=0.01)
+        assert sorted(p.name for p in folder.iterdir()) == [".lock"]  # nothing written
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_a_second_writer_is_refused_naming_the_holders_pid(tmp_path):
+    folder = tmp_path / "r"
+    holder = _hold_elsewhere(folder)
+    try:
         with pytest.raises(FolderBusy, match=f"pid {holder.pid}"):
             with hold_folder(folder):
                 pass

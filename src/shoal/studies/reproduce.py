@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from shoal.onboard.params import ParamsError
-from shoal.sim.runs import FOLDER_KINDS, folder_kind
+from shoal.sim.runs import FOLDER_KINDS, folder_kind, hold_folder
 from shoal.sim.scenario import load_scenario
 from shoal.sim.simulate import finish_run
 from shoal.studies.claims import (
@@ -908,7 +908,15 @@ def reproduce(
         raise ParamsError(
             f"--out {out}: holds {FOLDER_KINDS[kind]}, not a reproduction; choose another folder"
         )
-    out.mkdir(parents=True, exist_ok=True)
+    with hold_folder(out, "reproduction"):  # one writer per report folder
+        return _reproduce(out, chosen, seeds, duration_scale, log, sensing)
+
+
+def _reproduce(
+    out: Path, chosen: list[Experiment], seeds: int, duration_scale: float,
+    log: Callable[[str], None], sensing: str,
+) -> Path:  # fmt: skip
+    """:func:`reproduce` in its report folder, whose lock it holds."""
     results: dict[str, list[dict[str, Any]]] = {}
     figures: dict[str, list[Path]] = {}
     for exp in chosen:

@@ -56,6 +56,7 @@ from pydantic import Field, ValidationError, model_validator
 from shoal.config import MAX_COORDINATE, MAX_DURATION, ConfigModel
 from shoal.inputs import load_yaml_file, short_repr
 from shoal.onboard.params import ParamsError, format_validation_error
+from shoal.sim.runs import hold_folder
 from shoal.studies.sweeps.execute import base_scenario, check_jobs, scenario_of
 from shoal.studies.sweeps.optimize import (
     Problem,
@@ -340,9 +341,15 @@ def adversary(
         if sc0.record.capture_radius is None
         else sc0.record.capture_radius
     )
+    with hold_folder(folder, "study"):  # one writer per study folder, for the whole study
+        check_folder(folder, spec, force)
+        return _adversary(spec, folder, base, sc0, capture, log, jobs)
+
+
+def _adversary(spec, folder: Path, base, sc0, capture: float, log, jobs: int) -> dict[str, Any]:
+    """:func:`adversary` in its prepared folder, whose lock it holds."""
     body = sc0.swarm.body_radius
     vmax = sc0.swarm.vehicle.max_speed
-    check_folder(folder, spec, force)
     params = [(n, lo, hi) for n, lo, hi in _parameters(spec) if hi > lo]
     if not params:
         raise ParamsError(f"{spec.name}: the space has no range to search (every field fixed)")

@@ -292,10 +292,18 @@ def optimize(
     written as ``pareto.csv``, ``pareto.md``, ``pareto.png`` (the plot extra) and one
     scenario file per front point (``front/point-NN.yaml``).
     """
+    from shoal.sim.runs import hold_folder
+
     check_jobs(jobs)
     folder = Path(folder)
     base = base_scenario(spec.as_sweep())
-    check_folder(folder, spec, force)
+    with hold_folder(folder, "study"):  # one writer per study folder, for the whole study
+        check_folder(folder, spec, force)
+        return _optimize(spec, folder, base, log, jobs)
+
+
+def _optimize(spec: OptimizeSpec, folder: Path, base, log, jobs: int) -> dict[str, Any]:
+    """:func:`optimize` in its prepared folder, whose lock it holds."""
     names = [p.path for p in spec.parameters]
     defaults = _defaults(base, spec)
     objectives = spec.goals()
