@@ -116,6 +116,20 @@ def test_a_checkpoint_of_the_wrong_type_is_refused(complete, tmp_path):
         load_checkpoint(folder, load_scenario("evasion", SMALL))
 
 
+def test_a_checkpoint_cut_short_is_refused_naming_the_way_out(tmp_path):
+    """A checkpoint cut short (a full disk, a copy stopped): one line that says what to do."""
+    folder = tmp_path / "r"
+    _interrupt(load_scenario("evasion", SMALL), folder, 30)
+    data = (folder / CHECKPOINT).read_bytes()
+    (folder / CHECKPOINT).write_bytes(data[: len(data) // 2])
+    before = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+    code, out = _cli("run", "evasion", "--out", str(folder), "--resume", *ARGS)
+    errors = [line for line in out.splitlines() if line.startswith("error:")]
+    assert code == 2 and len(errors) == 1 and "Traceback" not in out, out
+    assert "checkpoint.pkl: cannot read the checkpoint" in errors[0] and "--force" in errors[0]
+    assert {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()} == before
+
+
 # -- 2: one writer per folder -------------------------------------------------------------------
 
 

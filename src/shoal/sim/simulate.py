@@ -1027,7 +1027,10 @@ def _read_checkpoint(path: Path) -> dict[str, Any]:
     try:
         doc = pickle.loads(data)
     except Exception as err:  # a damaged file: say so, whatever pickle raised
-        raise ParamsError(f"{path}: cannot read the checkpoint ({type(err).__name__})") from None
+        raise ParamsError(
+            f"{path}: cannot read the checkpoint ({type(err).__name__}: damaged or cut short); "
+            "run again with --force"
+        ) from None
     if not isinstance(doc, dict) or not isinstance(doc.get("sim"), Simulation):
         raise ParamsError(f"{path}: not a shoal checkpoint; run again with --force")
     if doc.get("shoal_version") != __version__:
