@@ -469,6 +469,29 @@ def test_the_report_has_every_figure_and_is_self_contained(tmp_path):
     assert "| 12 | controller.evasion=false | 2 |" in text
 
 
+def test_the_report_of_a_stopped_sweep_says_it_is_partial(tmp_path, monkeypatch):
+    import shoal.sim.simulate as simulate
+
+    real, sent = simulate._finish, []
+
+    def finish(sc, sim, out, status, *args, **kw):  # Ctrl-C as the first run writes its end
+        if status == "complete" and not sent:
+            sent.append(1)
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(sc, sim, out, status, *args, **kw)
+
+    s = spec(vary=[{"path": "escape.k", "values": [12, 16]}], chunk=1, ensemble=False)
+    with monkeypatch.context() as patched, pytest.raises(KeyboardInterrupt):
+        patched.setattr(simulate, "_finish", finish)
+        sweep(s, tmp_path / "sw", jobs=1)
+    text = write_report(tmp_path / "sw").read_text()
+    assert "1 runs finished: 1 complete, 0 failed." in text
+    assert "**Partial: 1 of 4 runs (the sweep: interrupted); the figures and tables" in text
+    sweep(s, tmp_path / "sw", jobs=1)  # the same command runs the rest
+    text = write_report(tmp_path / "sw").read_text()
+    assert "4 runs finished: 4 complete" in text and "Partial" not in text
+
+
 def test_cli_dry_run_and_sweep_report(tmp_path):
     f = tmp_path / "s.yaml"
     f.write_text(yaml.safe_dump({"name": "c", "scenario": "evasion", "set": TINY, "seeds": 3}))

@@ -1229,7 +1229,11 @@ def _sweep_report(folder: Path, required: bool = True) -> None:
 
     path = write_report(folder)
     console.print(f"report: {path}", markup=False)
-    from shoal.studies.sweeps.analysis import unsafe_line
+    from shoal.studies.sweeps.analysis import partial_line, unsafe_line
+
+    partial = partial_line(folder)
+    if partial is not None:
+        console.print(partial, markup=False, highlight=False, soft_wrap=True)
 
     line = unsafe_line(folder)
     if line is not None:

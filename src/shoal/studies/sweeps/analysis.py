@@ -34,7 +34,10 @@ import numpy as np
 
 from shoal.studies.sweeps.store import SPEC, read_runs, read_spec_file
 
-__all__ = ["METRICS", "RATES", "binomial_interval", "decimals", "mean_interval", "write_report"]
+__all__ = [
+    "METRICS", "RATES", "binomial_interval", "decimals", "mean_interval", "partial_line",
+    "write_report",
+]  # fmt: skip
 
 #: The metrics drawn against each field, when the rows have them (metric, unit).
 METRICS = [
@@ -363,6 +366,9 @@ def write_report(folder: str | Path) -> Path:
         f"{len(rows)} runs finished: {len(ok)} complete, {len(failed)} failed.",
         "",
     ]
+    partial = partial_line(folder, len(rows))
+    if partial is not None:  # what is missing says so, at the top
+        md += [f"**{partial}**", ""]
     warning = _unsafe(ok, spec)
     if warning is not None:  # collisions, pairs inside l, captures (shoal.sim.metrics.safety)
         md += [f"**{warning}**", ""]
@@ -391,6 +397,32 @@ def _unsafe(ok: list[dict], spec: dict) -> str | None:
     except (ParamsError, KeyError, OSError):  # a base scenario that no longer loads
         safety = SwarmParams().safety_distance
     return sweep_warning(ok, safety)
+
+
+def partial_line(folder: str | Path, done: int | None = None) -> str | None:
+    """The line of a sweep folder whose sweep has not run every run (``status.json``: its
+    state and runs in all; ``done``: the rows, default those of ``runs.parquet``), or None
+    when it has, or ``status.json`` cannot say."""
+    from shoal.inputs import load_json_file
+    from shoal.onboard.params import ParamsError
+    from shoal.studies.sweeps.store import STATUS
+
+    folder = Path(folder)
+    try:
+        doc = load_json_file(folder / STATUS, "sweep's status")
+    except (OSError, ParamsError):
+        return None
+    total, state = doc.get("runs_total"), doc.get("state")
+    if type(total) is not int or not isinstance(state, str):
+        return None
+    done = read_runs(folder).num_rows if done is None else done
+    if state == "complete" and done >= total:
+        return None
+    how = {"interrupted": "interrupted", "running": "running, or stopped without a word"}
+    return (
+        f"Partial: {done:,} of {total:,} runs (the sweep: {how.get(state, state[:40])}); the "
+        "figures and tables show those, and the same shoal sweep command runs the rest."
+    )
 
 
 def unsafe_line(folder: str | Path) -> str | None:
