@@ -311,3 +311,33 @@ def test_an_interrupted_reproduction_resumes_and_refuses_other_settings(tmp_path
     with pytest.raises(ValueError, match="another --duration-scale or --sensing"):
         reproduce(tmp_path / "cut", log=lambda s: None, **{**small, "duration_scale": 0.04})
     assert {p: p.read_bytes() for p in (tmp_path / "cut").rglob("*") if p.is_file()} == before
+
+
+def test_a_signal_while_a_run_writes_its_end_stops_the_reproduction_after_it(
+    tmp_path, monkeypatch
+):
+    """Ctrl-C while a run writes its end: that run is kept complete, and the reproduction
+    stops there (the signal is not lost with the run's deferred write)."""
+    import os
+    import signal
+
+    import shoal.sim.simulate as simulate
+    from shoal.sim.runs import run_status
+
+    real, sent = simulate._finish, []
+
+    def finish(sc, sim, out, status, *args, **kw):
+        if status == "complete" and not sent:
+            sent.append(1)
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(sc, sim, out, status, *args, **kw)
+
+    small = {"seeds": 2, "duration_scale": 0.05, "experiments": ["no-evasion"]}
+    with monkeypatch.context() as patched, pytest.raises(KeyboardInterrupt):
+        patched.setattr(simulate, "_finish", finish)
+        reproduce(tmp_path, log=lambda s: None, **small)
+    assert run_status(tmp_path / "no-evasion" / "seed-0")["status"] == "complete"
+    assert not (tmp_path / "no-evasion" / "seed-1").exists()
+    said: list[str] = []
+    reproduce(tmp_path, log=said.append, **small)  # the same command goes on
+    assert [s for s in said if s.startswith("running")] == ["running no-evasion seed 1 ..."]

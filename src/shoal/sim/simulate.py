@@ -88,7 +88,7 @@ from shoal.sim.replicas import (
 )
 from shoal.sim.runs import completed_run, controller_name, controller_problem, folder_state
 from shoal.sim.scenario import GeneratorConfig, Scenario, SwarmConfig
-from shoal.sim.stopping import DeferSignals, interrupt_once, keep_late_stop
+from shoal.sim.stopping import DeferSignals, interrupt_once, keep_late_stop, take_late_stop
 from shoal.world.faults import Faults
 from shoal.world.hostile import Hostile
 from shoal.world.interferers import Interferers
@@ -1139,8 +1139,20 @@ def finish_run(
     or killed run of it goes on from its checkpoint (it starts over where it has none, or
     one that cannot be resumed); an empty folder is run. ``log`` says which (``label``: the
     run). A folder of another scenario is refused (``other`` names the scenario expected),
-    never mixed into."""
+    never mixed into. A signal that came while the run wrote its end (the run complete and
+    kept) raises ``KeyboardInterrupt`` once it has: the caller stops as asked."""
     run_dir = Path(run_dir)
+    metrics = _finish_run(scenario, run_dir, label, log, other)
+    late = take_late_stop()
+    if late is not None:
+        raise KeyboardInterrupt(late)
+    return metrics
+
+
+def _finish_run(
+    scenario: Scenario, run_dir: Path, label: str, log: Callable[[str], None], other: str
+) -> dict[str, Any]:
+    """:func:`finish_run` but the late stop."""
     state = folder_state(run_dir, scenario)
     if state == "other":
         raise ParamsError(
