@@ -363,6 +363,13 @@ def test_no_command_writes_into_another_commands_results(complete, tmp_path):
         "reproduction": lambda f, force: reproduce(f, seeds=1, duration_scale=0.01),
     }
     adversary_spec = load_adversary_spec("evasion-worst")
+
+    def shoal_run(folder: Path, force: bool) -> None:  # the CLI: --force empties run folders only
+        code, out = _cli("run", "evasion", "--out", str(folder), *ARGS, *(["--force"] * force))
+        _one_line_refusal(code, out, "not a run; choose another folder")
+        raise ParamsError(out.strip())
+
+    commands["run"] = shoal_run
     for mine, command in commands.items():
         for folder, kind in kinds.items():
             if kind == mine:

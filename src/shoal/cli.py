@@ -274,7 +274,11 @@ def run_cmd(
     ] = None,
     force: Annotated[
         bool,
-        typer.Option("--force", help="empty the run folder first, whatever it holds"),
+        typer.Option(
+            "--force",
+            help="empty the run folder first, whatever run it holds (a sweep's, study's or "
+            "reproduction's folder is refused)",
+        ),
     ] = False,
     resume: Annotated[
         bool,
@@ -328,9 +332,11 @@ def run_cmd(
     if folder.exists() and not folder.is_dir():
         _fail(f"--out {folder}: exists and is not a folder")
     from shoal.sim.runs import (
+        FOLDER_KINDS,
         clear_folder,
         completed_run,
         controller_problem,
+        folder_kind,
         folder_problem,
         folder_state,
         hold_folder,
@@ -339,6 +345,9 @@ def run_cmd(
 
     if force and resume:
         _fail("--force and --resume exclude each other: start over, or go on")
+    kind = folder_kind(folder)
+    if kind not in (None, "run"):  # another command's results: --force does not empty them
+        _fail(f"--out {folder}: holds {FOLDER_KINDS[kind]}, not a run; choose another folder")
     # one writer: the folder's lock, held until the command ends (a second process is refused)
     ctx.with_resource(hold_folder(folder))
     state = folder_state(folder, sc, factory)
