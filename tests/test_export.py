@@ -263,3 +263,19 @@ def test_the_forest_poles_are_a_marker_array_in_the_rosbags(forest, tmp_path, fm
     assert m.type == 3 and m.ns == "obstacles" and m.header.frame_id == "world"  # CYLINDER
     x, y, r = doc["cylinders"][0][:3]
     assert (m.pose.position.x, m.pose.position.y, m.scale.x) == pytest.approx((x, y, 2 * r))
+
+
+def test_an_unwritable_place_is_named_in_one_line(exported, monkeypatch):
+    """The SDK's own error names no file: the refusal names the one it could not write."""
+    import foxglove
+
+    def refuse(path, **kwargs):
+        raise PermissionError("Operation not permitted (os error 1)")
+
+    folder = exported[0]
+    monkeypatch.setattr(foxglove, "open_mcap", refuse)
+    res = CliRunner().invoke(app, ["export", str(folder), "--out", str(folder / "x.mcap")])
+    lines = [line for line in res.output.splitlines() if line.strip()]
+    assert res.exit_code == 2 and len(lines) == 1, res.output
+    tmp = folder / ".x.mcap.tmp"
+    assert lines[0] == f"error: cannot use {tmp}: Operation not permitted (os error 1)", lines

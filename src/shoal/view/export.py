@@ -250,7 +250,10 @@ def export_mcap(
     z_agents = agents.column("z").to_numpy()
     solids = obstacle_solids(run_dir, float(z_agents.max(initial=0.0)) + OPEN_TOP_MARGIN)
     ctx = foxglove.Context()
-    writer = foxglove.open_mcap(tmp, context=ctx)
+    try:
+        writer = foxglove.open_mcap(tmp, context=ctx)
+    except OSError as err:  # the SDK's errors name no file: name it
+        raise type(err)(err.errno, err.strerror or str(err), str(tmp)) from None
     try:
         scene = SceneUpdateChannel("/swarm", context=ctx)
         events_ch = LogChannel("/events", context=ctx)
