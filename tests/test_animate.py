@@ -3,6 +3,8 @@ the videos have the frames asked for."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -157,3 +159,12 @@ def test_cli_animate_writes_the_file_and_refuses_bad_input(evasion_run, tmp_path
     assert res.exit_code == 2 and "not a folder" in res.output
     res = runner.invoke(app, ["animate", str(evasion_run), "--from", "100"])
     assert res.exit_code == 2 and "outside the run" in res.output
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="Linux: /proc takes no new file")
+def test_a_video_that_cannot_be_written_is_named_in_one_line(evasion_run):
+    """An unwritable place is named before any frame is drawn (not ffmpeg's broken pipe)."""
+    res = runner.invoke(app, ["animate", str(evasion_run), "--out", "/proc/e.mp4", "--to", "1"])
+    lines = [line for line in res.output.splitlines() if line.strip()]
+    assert res.exit_code == 2 and "FFMPEG" not in res.output, res.output
+    assert lines[-1].startswith("error: ") and "/proc/.e.tmp.mp4" in lines[-1], lines

@@ -590,6 +590,8 @@ def animate_run(
                 say(f"  frame {i}/{total}")
             yield renderer.frame(int(k), float(t))
 
+    with open(tmp, "wb"):  # an unwritable place is named here, not in ffmpeg's broken pipe
+        pass
     try:
         if fmt == "mp4":
             _write_mp4(tmp, frames(), renderer.width, renderer.height, fps)
