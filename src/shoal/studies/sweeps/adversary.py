@@ -56,6 +56,7 @@ from pydantic import Field, ValidationError, model_validator
 from shoal.config import MAX_COORDINATE, MAX_DURATION, ConfigModel
 from shoal.inputs import load_yaml_file, short_repr
 from shoal.onboard.params import ParamsError, format_validation_error
+from shoal.sim.recording import write_atomic
 from shoal.sim.runs import hold_folder
 from shoal.studies.sweeps.execute import base_scenario, check_jobs, scenario_of
 from shoal.studies.sweeps.optimize import (
@@ -428,12 +429,12 @@ def _adversary(spec, folder: Path, base, sc0, capture: float, log, jobs: int) ->
     r = rho(worst_rows)
     worst_seed = int(worst_rows[int(np.nanargmin(r))]["seed"])
     sc = scenario_of(base, spec.set, RunSpec(0, 0, worst_seed, {"interferers": worst_ifs}))
-    (folder / "worst.yaml").write_text(
+    write_atomic(folder / "worst.yaml", (  # whole or none: a file to run, never cut short
         f"# shoal adversary {spec.name}: the worst interferer found (evaluation "
         f"{worst.index}), at its worst held-out seed {worst_seed}; held-out robustness "
         f"({spec.requirement}) mean {table['worst found']['mean']:.4g}, "
         f"min {table['worst found']['min']:.4g}\n" + sc.to_yaml()
-    )
+    ).encode())  # fmt: skip
     result = {
         "requirement": spec.requirement,
         "capture_radius": capture,
@@ -453,7 +454,9 @@ def _adversary(spec, folder: Path, base, sc0, capture: float, log, jobs: int) ->
             "entries": table,
         },
     }
-    (folder / "result.json").write_text(json.dumps(result, indent=2, default=_nan_none) + "\n")
+    write_atomic(
+        folder / "result.json", (json.dumps(result, indent=2, default=_nan_none) + "\n").encode()
+    )
     _report(spec, folder, sc, evals, held, rho, result, log)
     return result
 

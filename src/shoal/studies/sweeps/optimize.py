@@ -350,12 +350,12 @@ def _optimize(spec: OptimizeSpec, folder: Path, base, log, jobs: int) -> dict[st
         "significant": bool(values is not None and gain > 2 * sd),
         "evaluations": len(evals),
     }
-    (folder / "result.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_atomic(folder / "result.json", (json.dumps(result, indent=2) + "\n").encode())
     doc = _params_doc(spec, values or {n: defaults.get(n) for n in names})
-    (folder / "best.yaml").write_text(
+    write_atomic(folder / "best.yaml", (  # whole or none: a file to run, never cut short
         f"# shoal optimize {spec.name}: objective {sign * value:.6g} "
         f"(baseline {sign * base_value:.6g})\n" + yaml.safe_dump(doc, sort_keys=False)
-    )
+    ).encode())  # fmt: skip
     return result
 
 
@@ -668,11 +668,11 @@ def _pareto_result(spec, folder: Path, base, evals, defaults, marks) -> dict[str
     points = []
     for rank, i in enumerate(order):
         sc = scenario_of(base, spec.set, RunSpec(0, 0, 0, dict(values[i])))
-        (folder / "front" / f"point-{rank:02d}.yaml").write_text(
+        write_atomic(folder / "front" / f"point-{rank:02d}.yaml", (
             f"# shoal optimize {spec.name}: Pareto point {rank} (evaluation {i}): "
             + ", ".join(f"{lab} = {shown[i, k]:.6g}" for k, lab in enumerate(labels))
             + "\n" + sc.to_yaml()
-        )
+        ).encode())  # fmt: skip
         objs = dict(zip(labels, shown[i].tolist(), strict=True))
         points.append({"evaluation": i, "values": values[i], "baseline": i == 0,
                        "objectives": objs})  # fmt: skip
@@ -717,7 +717,9 @@ def _pareto_result(spec, folder: Path, base, evals, defaults, marks) -> dict[str
             for m, e, (_, v) in zip(spec.marks, marks, marked, strict=True)
         ],
     }
-    (folder / "result.json").write_text(json.dumps(result, indent=2, default=_none) + "\n")
+    write_atomic(
+        folder / "result.json", (json.dumps(result, indent=2, default=_none) + "\n").encode()
+    )
     return result
 
 
