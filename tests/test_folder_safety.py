@@ -107,6 +107,33 @@ def test_a_damaged_sweep_spec_is_refused_in_one_line(tmp_path, content, match):
         sweep(s, tmp_path / "sw", jobs=1)
 
 
+def test_a_damaged_part_of_a_studys_rows_is_named_with_the_way_on(tmp_path):
+    """A part of a sweep's (or a study's) rows cut short: refused naming it; deleted, the
+    same command computes its rows again."""
+    from shoal.studies.sweeps import SweepSpec, read_runs, sweep
+    from shoal.studies.sweeps.optimize import _stored
+
+    s = SweepSpec.model_validate(
+        {"name": "t", "scenario": "evasion", "set": ["duration=1"], "seeds": 4, "chunk": 2}
+    )
+    whole = read_runs(sweep(s, tmp_path / "whole", jobs=1).folder).drop_columns(["wall_time_s"])
+    folder = _copy(tmp_path / "whole", tmp_path / "cut")
+    part = sorted((folder / "runs.parquet").glob("part-*.parquet"))[0]
+    part.write_bytes(part.read_bytes()[:100])
+    for read in (lambda: sweep(s, folder, jobs=1), lambda: read_runs(folder)):
+        with pytest.raises(ParamsError, match=f"{part.name}': a damaged part .*delete it and run"):
+            read()
+    part.unlink()
+    sweep(s, folder, jobs=1)
+    assert repr(read_runs(folder).drop_columns(["wall_time_s"]).to_pylist()) == repr(
+        whole.to_pylist()
+    )
+    (tmp_path / "study" / "evaluations.parquet").mkdir(parents=True)
+    (tmp_path / "study" / "evaluations.parquet" / "part-000000.parquet").write_bytes(b"PAR1")
+    with pytest.raises(ParamsError, match=r"part-000000\.parquet': a damaged part"):
+        _stored(tmp_path / "study")
+
+
 def test_a_checkpoint_of_the_wrong_type_is_refused(complete, tmp_path):
     import pickle
 

@@ -58,7 +58,7 @@ from shoal.onboard.params import ParamsError, format_validation_error
 from shoal.sim.recording import write_atomic
 from shoal.studies.sweeps.execute import base_scenario, check_jobs, run_chunk, scenario_of
 from shoal.studies.sweeps.spec import RunSpec, SweepSpec, check_runs, check_span
-from shoal.studies.sweeps.store import write_part
+from shoal.studies.sweeps.store import damaged_part, write_part
 
 __all__ = [
     "SEARCHERS",
@@ -821,11 +821,15 @@ def check_folder(folder: Path, spec: Any, force: bool) -> None:
 
 def _stored(folder: Path) -> dict[int, list[dict[str, Any]]]:
     """The stored evaluations: index -> its runs' rows."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     out: dict[int, list[dict[str, Any]]] = {}
     for part in sorted((folder / "evaluations.parquet").glob("part-*.parquet")):
-        rows = pq.read_table(part).to_pylist()
+        try:
+            rows = pq.read_table(part).to_pylist()
+        except (OSError, pa.ArrowException) as err:  # cut short, or no Parquet at all
+            raise damaged_part(part, err) from None
         if rows:
             out[int(rows[0]["evaluation"])] = rows
     return out

@@ -119,12 +119,24 @@ def _parts(folder: Path, every: bool = False) -> list[Path]:
 ROW_COLUMNS = ("run", "point", "seed", "status")
 
 
+def damaged_part(path: Path, err: BaseException) -> ParamsError:
+    """The refusal of a part of a study's rows that cannot be read: naming it, and the way on
+    (a part is a chunk's rows: without it, the same command computes them again)."""
+    return ParamsError(
+        f"{short_repr(str(path), 160)}: a damaged part ({short_repr(str(err), 120)}); delete it "
+        "and run the same command again (its rows are computed again), or --force to start over"
+    )
+
+
 def _read_part(path: Path, columns: list[str] | None = None) -> pa.Table:
     """One part of ``runs.parquet``; a ParamsError naming it when it lacks a sweep row's
     columns (a table of something else, e.g. copied in from a run folder) or a run index."""
-    names = pq.read_schema(path).names
-    missing = [c for c in ROW_COLUMNS if c not in names]
-    table = None if missing else pq.read_table(path, columns=columns)
+    try:
+        names = pq.read_schema(path).names
+        missing = [c for c in ROW_COLUMNS if c not in names]
+        table = None if missing else pq.read_table(path, columns=columns)
+    except (OSError, pa.ArrowException) as err:  # cut short, or no Parquet at all
+        raise damaged_part(path, err) from None
     if table is None or table.column("run").null_count:
         what = f"no column {', '.join(missing)}" if missing else "a row without a run index"
         raise ParamsError(
