@@ -107,6 +107,33 @@ def test_a_damaged_sweep_spec_is_refused_in_one_line(tmp_path, content, match):
         sweep(s, tmp_path / "sw", jobs=1)
 
 
+def test_a_damaged_part_of_a_studys_rows_is_named_with_the_way_on(tmp_path):
+    """A part of a sweep's (or a study's) rows cut short: refused naming it; deleted, the
+    same command computes its rows again."""
+    from shoal.studies.sweeps import SweepSpec, read_runs, sweep
+    from shoal.studies.sweeps.optimize import _stored
+
+    s = SweepSpec.model_validate(
+        {"name": "t", "scenario": "evasion", "set": ["duration=1"], "seeds": 4, "chunk": 2}
+    )
+    whole = read_runs(sweep(s, tmp_path / "whole", jobs=1).folder).drop_columns(["wall_time_s"])
+    folder = _copy(tmp_path / "whole", tmp_path / "cut")
+    part = sorted((folder / "runs.parquet").glob("part-*.parquet"))[0]
+    part.write_bytes(part.read_bytes()[:100])
+    for read in (lambda: sweep(s, folder, jobs=1), lambda: read_runs(folder)):
+        with pytest.raises(ParamsError, match=f"{part.name}': a damaged part .*delete it and run"):
+            read()
+    part.unlink()
+    sweep(s, folder, jobs=1)
+    assert repr(read_runs(folder).drop_columns(["wall_time_s"]).to_pylist()) == repr(
+        whole.to_pylist()
+    )
+    (tmp_path / "study" / "evaluations.parquet").mkdir(parents=True)
+    (tmp_path / "study" / "evaluations.parquet" / "part-000000.parquet").write_bytes(b"PAR1")
+    with pytest.raises(ParamsError, match=r"part-000000\.parquet': a damaged part"):
+        _stored(tmp_path / "study")
+
+
 def test_a_checkpoint_of_the_wrong_type_is_refused(complete, tmp_path):
     import pickle
 
@@ -116,19 +143,62 @@ def test_a_checkpoint_of_the_wrong_type_is_refused(complete, tmp_path):
         load_checkpoint(folder, load_scenario("evasion", SMALL))
 
 
+def test_a_checkpoint_cut_short_is_refused_naming_the_way_out(tmp_path):
+    """A checkpoint cut short (a full disk, a copy stopped): one line that says what to do."""
+    folder = tmp_path / "r"
+    _interrupt(load_scenario("evasion", SMALL), folder, 30)
+    data = (folder / CHECKPOINT).read_bytes()
+    (folder / CHECKPOINT).write_bytes(data[: len(data) // 2])
+    before = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+    code, out = _cli("run", "evasion", "--out", str(folder), "--resume", *ARGS)
+    errors = [line for line in out.splitlines() if line.startswith("error:")]
+    assert code == 2 and len(errors) == 1 and "Traceback" not in out, out
+    assert "checkpoint.pkl: cannot read the checkpoint" in errors[0] and "--force" in errors[0]
+    assert {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()} == before
+
+
 # -- 2: one writer per folder -------------------------------------------------------------------
 
 
-def test_a_second_writer_is_refused_naming_the_holders_pid(tmp_path):
-    folder = tmp_path / "r"
+def _hold_elsewhere(folder: Path) -> subprocess.Popen:
+    """Another process, holding ``folder``'s writer lock until it is killed."""
     code = (
         "import sys, time; from shoal.sim.runs import hold_folder\n"
         f"with hold_folder({str(folder)!r}):\n"
         "    print('held', flush=True); time.sleep(60)\n"
     )
     holder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "held"
+    return holder
+
+
+def test_a_second_study_or_reproduction_is_refused_naming_the_holders_pid(tmp_path):
+    """shoal optimize, adversary and reproduce hold their folder's lock, as a sweep does: a
+    second process (a second spec, or --force) cannot write beside the first."""
+    from shoal.studies.reproduce import reproduce
+    from shoal.studies.sweeps.adversary import adversary, load_adversary_spec
+    from shoal.studies.sweeps.optimize import load_optimize_spec, optimize
+
+    folder = tmp_path / "study"
+    holder = _hold_elsewhere(folder)
     try:
-        assert holder.stdout.readline().strip() == "held"
+        for force in (False, True):
+            with pytest.raises(FolderBusy, match=f"pid {holder.pid}.*this study now"):
+                optimize(load_optimize_spec("evasion-gains"), folder, force=force)
+            with pytest.raises(FolderBusy, match=f"pid {holder.pid}.*this study now"):
+                adversary(load_adversary_spec("evasion-worst"), folder, force=force)
+        with pytest.raises(FolderBusy, match=f"pid {holder.pid}.*this reproduction now"):
+            reproduce(folder, seeds=1, duration_scale=0.01)
+        assert sorted(p.name for p in folder.iterdir()) == [".lock"]  # nothing written
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_a_second_writer_is_refused_naming_the_holders_pid(tmp_path):
+    folder = tmp_path / "r"
+    holder = _hold_elsewhere(folder)
+    try:
         with pytest.raises(FolderBusy, match=f"pid {holder.pid}"):
             with hold_folder(folder):
                 pass
@@ -286,6 +356,58 @@ def test_a_sweep_into_a_run_folder_is_refused(complete, tmp_path):
     with pytest.raises(ParamsError, match="holds a run folder"):
         sweep(s, folder, jobs=1)
     assert not (folder / "spec.yaml").exists()
+
+
+def _tree(folder: Path) -> dict:
+    """Every file's bytes but the writer's lock (``.lock``: who takes it leaves it)."""
+    return {p: p.read_bytes() for p in folder.rglob("*") if p.is_file() and p.name != ".lock"}
+
+
+def test_no_command_writes_into_another_commands_results(complete, tmp_path):
+    """A run folder, a sweep's, a study's and a reproduction's: each command refuses the
+    others' (``--force`` too), changing nothing, so that their files never mix."""
+    from shoal.sim.runs import folder_kind
+    from shoal.studies.reproduce import reproduce
+    from shoal.studies.sweeps import SweepSpec, sweep
+    from shoal.studies.sweeps.adversary import adversary, load_adversary_spec
+    from shoal.studies.sweeps.optimize import load_optimize_spec, optimize
+
+    run_dir = _copy(complete, tmp_path / "run")
+    sweep_dir, study_dir, rep_dir = tmp_path / "sweep", tmp_path / "study", tmp_path / "rep"
+    (sweep_dir / "runs.parquet").mkdir(parents=True)
+    (sweep_dir / "spec.yaml").write_text("fingerprint: x\nspec: {}\n")
+    (study_dir / "evaluations.parquet").mkdir(parents=True)
+    (study_dir / "spec.yaml").write_text("fingerprint: x\nspec: {}\n")
+    _copy(complete, rep_dir / "no-evasion" / "seed-0")
+    kinds = {run_dir: "run", sweep_dir: "sweep", study_dir: "study", rep_dir: "reproduction"}
+    assert {f: folder_kind(f) for f in kinds} == kinds
+    assert folder_kind(tmp_path / "none") is None and folder_kind(tmp_path) is None
+    before = {f: _tree(f) for f in kinds}
+    tiny = SweepSpec.model_validate({"name": "t", "scenario": "evasion", "set": ["duration=1"]})
+    commands = {
+        "sweep": lambda f, force: sweep(tiny, f, jobs=1, force=force),
+        "study": lambda f, force: optimize(load_optimize_spec("evasion-gains"), f, force=force),
+        "reproduction": lambda f, force: reproduce(f, seeds=1, duration_scale=0.01),
+    }
+    adversary_spec = load_adversary_spec("evasion-worst")
+
+    def shoal_run(folder: Path, force: bool) -> None:  # the CLI: --force empties run folders only
+        code, out = _cli("run", "evasion", "--out", str(folder), *ARGS, *(["--force"] * force))
+        _one_line_refusal(code, out, "not a run; choose another folder")
+        raise ParamsError(out.strip())
+
+    commands["run"] = shoal_run
+    for mine, command in commands.items():
+        for folder, kind in kinds.items():
+            if kind == mine:
+                continue
+            for force in (False, True):
+                with pytest.raises(ParamsError, match=f"holds an? .*{kind[:4]}.*, not a"):
+                    command(folder, force)
+                if mine == "study":
+                    with pytest.raises(ParamsError, match="not a study"):
+                        adversary(adversary_spec, folder, force=force)
+    assert {f: _tree(f) for f in kinds} == before
 
 
 def test_agents_outside_the_altitude_limits_are_refused():

@@ -48,7 +48,13 @@ EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
 #: OSError codes that mean the run itself failed, not that the user named a bad place.
-_RUN_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.ENOMEM}
+_RUN_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO, errno.ENOMEM}
+#: Of those, a lack of room: a full disk, a quota, a file-size limit (``ulimit -f``)
+_ROOM_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG}
+_ROOM_HINT = (
+    "what was written is kept: make room (or raise the limit), then run the same command "
+    "again (shoal run: with --resume)"
+)
 _DEBUG_HINT = "run with --debug (or SHOAL_DEBUG=1) for the traceback"
 
 
@@ -68,7 +74,8 @@ def _classify(err: BaseException) -> tuple[int, str, str | None]:
         where = f"{flat(str(err.filename), 160)}: " if err.filename else ""
         reason = err.strerror or str(err)
         if err.errno in _RUN_ERRNOS:
-            return EXIT_FAILED, f"the run failed writing its output: {where}{reason}", None
+            hint = _ROOM_HINT if err.errno in _ROOM_ERRNOS else None
+            return EXIT_FAILED, f"the run failed writing its output: {where}{reason}", hint
         return EXIT_USAGE, f"cannot use {where}{reason}", None
     if isinstance(err, json.JSONDecodeError):
         return EXIT_USAGE, f"a JSON file cannot be read ({err.msg} at line {err.lineno})", None
@@ -267,7 +274,11 @@ def run_cmd(
     ] = None,
     force: Annotated[
         bool,
-        typer.Option("--force", help="empty the run folder first, whatever it holds"),
+        typer.Option(
+            "--force",
+            help="empty the run folder first, whatever run it holds (a sweep's, study's or "
+            "reproduction's folder is refused)",
+        ),
     ] = False,
     resume: Annotated[
         bool,
@@ -321,9 +332,11 @@ def run_cmd(
     if folder.exists() and not folder.is_dir():
         _fail(f"--out {folder}: exists and is not a folder")
     from shoal.sim.runs import (
+        FOLDER_KINDS,
         clear_folder,
         completed_run,
         controller_problem,
+        folder_kind,
         folder_problem,
         folder_state,
         hold_folder,
@@ -332,6 +345,9 @@ def run_cmd(
 
     if force and resume:
         _fail("--force and --resume exclude each other: start over, or go on")
+    kind = folder_kind(folder)
+    if kind not in (None, "run"):  # another command's results: --force does not empty them
+        _fail(f"--out {folder}: holds {FOLDER_KINDS[kind]}, not a run; choose another folder")
     # one writer: the folder's lock, held until the command ends (a second process is refused)
     ctx.with_resource(hold_folder(folder))
     state = folder_state(folder, sc, factory)
@@ -667,6 +683,7 @@ def plot_cmd(
     if not run_dir.is_dir():
         _fail(f"{flat(str(run_dir), 160)}: not a folder")
     _check_run_folder(run_dir)
+    _say_stopped(run_dir, "the figures show")
     try:
         paths = plot_run(run_dir, out, log=_say, style=look)
     except FileNotFoundError as err:
@@ -703,6 +720,16 @@ def _check_run_folder(run_dir: Path) -> None:
 
 def _say(line: str) -> None:
     console.print(line, markup=False, highlight=False)
+
+
+def _say_stopped(run_dir: Path, what: str) -> None:
+    """A line saying that ``run_dir`` holds a run that did not complete (what ``what`` shows
+    is what it recorded)."""
+    from shoal.sim.runs import stop_note
+
+    note = stop_note(run_dir)
+    if note is not None:
+        _say(f"{flat(str(run_dir), 160)}: not a complete run ({note}); {what} what it recorded")
 
 
 @app.command("animate")
@@ -754,6 +781,7 @@ def animate_cmd(
         _fail(f"--speed = {speed:g}: must be a number > 0 and at most 1e6 (simulated seconds "
               "per second of video)")  # fmt: skip
     _check_run_folder(run_dir)
+    _say_stopped(run_dir, "the video shows")
     from shoal.view.animate import animate_run
 
     try:
@@ -807,6 +835,7 @@ def export_cmd(
     if not run_dir.is_dir():
         _fail(f"{flat(str(run_dir), 160)}: not a folder")
     _check_run_folder(run_dir)
+    _say_stopped(run_dir, "the export holds")
     if out is not None and not out.parent.is_dir():
         _fail(f"--out {flat(str(out), 160)}: the folder {flat(str(out.parent), 160)} does not "
               "exist")  # fmt: skip
@@ -1214,7 +1243,11 @@ def _sweep_report(folder: Path, required: bool = True) -> None:
 
     path = write_report(folder)
     console.print(f"report: {path}", markup=False)
-    from shoal.studies.sweeps.analysis import warning_lines
+    from shoal.studies.sweeps.analysis import partial_line, warning_lines
+
+    partial = partial_line(folder)
+    if partial is not None:
+        console.print(partial, markup=False, highlight=False, soft_wrap=True)
 
     for line in warning_lines(folder):  # the unsafe line, if any, last
         style = "bold red" if line.startswith("UNSAFE") else "bold yellow"

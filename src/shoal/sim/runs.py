@@ -38,11 +38,13 @@ __all__ = [
     "completed_run",
     "controller_name",
     "controller_problem",
+    "folder_kind",
     "folder_problem",
     "folder_state",
     "hold_folder",
     "run_status",
     "scenario_body",
+    "stop_note",
 ]
 
 #: The lock file of a run or sweep folder (its content: the writer's process id).
@@ -158,6 +160,33 @@ def run_status(run_dir: str | Path) -> dict[str, Any]:
     return doc
 
 
+#: How :func:`stop_note` names a run by its status.
+_STOPPED = {
+    "interrupted": "interrupted", "failed": "failed", "killed": "killed",
+    "running": "still running", "unknown": "no status",
+}  # fmt: skip
+
+
+def stop_note(run_dir: str | Path) -> str | None:
+    """None when ``run_dir`` holds a complete run; else a short note of how far the run went,
+    for what is drawn or exported of it (``interrupted, 76 of 600 steps``: the steps every
+    table holds, of the run's)."""
+    from shoal.sim.recording import PROGRESS, read_progress
+
+    run_dir = Path(run_dir)
+    doc = run_status(run_dir)
+    if doc["status"] == "complete":
+        return None
+    note = _STOPPED.get(doc["status"], flat(str(doc["status"]), 40))
+    progress = run_dir / PROGRESS
+    total = doc.get("steps_total")
+    if progress.exists() or progress.is_symlink():
+        done = read_progress(progress)["steps_complete"]
+        of = f" of {total:,}" if type(total) is int else ""
+        note += f", {done:,}{of} steps"
+    return note
+
+
 def _alive(doc: dict[str, Any]) -> bool:
     pid = doc.get("pid")
     if doc.get("host") != socket.gethostname() or not isinstance(pid, int) or pid <= 0:
@@ -194,6 +223,36 @@ def controller_problem(run_dir: str | Path, controller: Any) -> str | None:
         for name in (held, want)
     ]
     return f"a run of {named[0]}, not of {named[1]}"
+
+
+#: What :func:`folder_kind` names, as the refusals say it.
+FOLDER_KINDS = {
+    "run": "a run folder (scenario.yaml, metrics.json)",
+    "sweep": "a sweep folder (spec.yaml, runs.parquet)",
+    "study": "an optimisation or adversary study (spec.yaml, evaluations.parquet)",
+    "reproduction": "a reproduction's report folder (report.md, EXPERIMENT/seed-N)",
+}
+
+
+def folder_kind(folder: str | Path) -> str | None:
+    """Which command's results ``folder`` holds, by the files each writes: ``"run"``,
+    ``"sweep"``, ``"study"`` (``shoal optimize`` or ``adversary``), ``"reproduction"``, or
+    None (nothing of these: missing, empty or anything else). A command refuses a folder of
+    another kind (:data:`FOLDER_KINDS` says it), so that its files never mix with another's."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return None
+    if (folder / "spec.yaml").exists() or (folder / "spec.yaml").is_symlink():
+        if (folder / "evaluations.parquet").exists():
+            return "study"
+        if (folder / "runs.parquet").exists() or (folder / "status.json").exists():
+            return "sweep"
+        return None  # a study's spec before its first result: the fingerprint decides
+    if any((folder / name).exists() for name in ("scenario.yaml", "metrics.json")):
+        return "run"
+    if (folder / "report.md").exists() or any(folder.glob("*/seed-*/scenario.yaml")):
+        return "reproduction"
+    return None
 
 
 def _entries(run_dir: Path) -> list[Path]:

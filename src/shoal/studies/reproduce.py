@@ -27,9 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from shoal.sim.runs import completed_run
+from shoal.onboard.params import ParamsError
+from shoal.sim.runs import FOLDER_KINDS, folder_kind, hold_folder
 from shoal.sim.scenario import load_scenario
-from shoal.sim.simulate import run
+from shoal.sim.simulate import finish_run
 from shoal.studies.claims import (
     Above,
     Below,
@@ -871,7 +872,10 @@ def reproduce(
     ``seeds``: per experiment, 1 to :data:`MAX_SEEDS`. ``duration_scale`` < 1 shortens every run
     (for smoke tests); ``experiments`` picks a subset by key (a list, not empty). A re-run
     reuses the run folders that finished (``metrics.json`` with ``status: complete`` for the
-    same resolved scenario), so an interrupted reproduction resumes where it stopped.
+    same resolved scenario) and resumes a stopped one from its checkpoint
+    (:func:`shoal.sim.simulate.finish_run`), so an interrupted reproduction resumes where it
+    stopped; a run folder of another resolved scenario (another ``duration_scale`` or
+    ``sensing``) is refused.
     ``sensing`` picks the sensing variant of the experiments that localise with UVDAR
     (:data:`SENSING`).
     """
@@ -901,7 +905,20 @@ def reproduce(
         with_sensing(e, sensing) for e in EXPERIMENTS if experiments is None or e.key in experiments
     ]
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    kind = folder_kind(out)
+    if kind not in (None, "reproduction"):
+        raise ParamsError(
+            f"--out {out}: holds {FOLDER_KINDS[kind]}, not a reproduction; choose another folder"
+        )
+    with hold_folder(out, "reproduction"):  # one writer per report folder
+        return _reproduce(out, chosen, seeds, duration_scale, log, sensing)
+
+
+def _reproduce(
+    out: Path, chosen: list[Experiment], seeds: int, duration_scale: float,
+    log: Callable[[str], None], sensing: str,
+) -> Path:  # fmt: skip
+    """:func:`reproduce` in its report folder, whose lock it holds."""
     results: dict[str, list[dict[str, Any]]] = {}
     figures: dict[str, list[Path]] = {}
     for exp in chosen:
@@ -915,10 +932,10 @@ def reproduce(
                     over.append(f"swarm.settle={base.swarm.settle * duration_scale:g}")
             sc = load_scenario(exp.scenario, over)
             run_dir = out / exp.key / f"seed-{seed}"
-            metrics = completed_run(run_dir, sc)
-            if metrics is None:
-                log(f"running {exp.key} seed {seed} ...")
-                metrics = run(sc, run_dir).metrics
+            metrics = finish_run(
+                sc, run_dir, f"{exp.key} seed {seed}", log,
+                other="this reproduction's (another --duration-scale or --sensing?)",
+            )  # fmt: skip
             results[exp.key].append(
                 derived_quantities(
                     run_dir, metrics, sc.params.escape.d_e1, sc.params.neighbor_radius

@@ -56,6 +56,8 @@ from pydantic import Field, ValidationError, model_validator
 from shoal.config import MAX_COORDINATE, MAX_DURATION, ConfigModel
 from shoal.inputs import load_yaml_file, short_repr
 from shoal.onboard.params import ParamsError, format_validation_error
+from shoal.sim.recording import write_atomic
+from shoal.sim.runs import hold_folder
 from shoal.studies.sweeps.execute import base_scenario, check_jobs, scenario_of
 from shoal.studies.sweeps.optimize import (
     Problem,
@@ -340,9 +342,15 @@ def adversary(
         if sc0.record.capture_radius is None
         else sc0.record.capture_radius
     )
+    with hold_folder(folder, "study"):  # one writer per study folder, for the whole study
+        check_folder(folder, spec, force)
+        return _adversary(spec, folder, base, sc0, capture, log, jobs)
+
+
+def _adversary(spec, folder: Path, base, sc0, capture: float, log, jobs: int) -> dict[str, Any]:
+    """:func:`adversary` in its prepared folder, whose lock it holds."""
     body = sc0.swarm.body_radius
     vmax = sc0.swarm.vehicle.max_speed
-    check_folder(folder, spec, force)
     params = [(n, lo, hi) for n, lo, hi in _parameters(spec) if hi > lo]
     if not params:
         raise ParamsError(f"{spec.name}: the space has no range to search (every field fixed)")
@@ -421,12 +429,12 @@ def adversary(
     r = rho(worst_rows)
     worst_seed = int(worst_rows[int(np.nanargmin(r))]["seed"])
     sc = scenario_of(base, spec.set, RunSpec(0, 0, worst_seed, {"interferers": worst_ifs}))
-    (folder / "worst.yaml").write_text(
+    write_atomic(folder / "worst.yaml", (  # whole or none: a file to run, never cut short
         f"# shoal adversary {spec.name}: the worst interferer found (evaluation "
         f"{worst.index}), at its worst held-out seed {worst_seed}; held-out robustness "
         f"({spec.requirement}) mean {table['worst found']['mean']:.4g}, "
         f"min {table['worst found']['min']:.4g}\n" + sc.to_yaml()
-    )
+    ).encode())  # fmt: skip
     result = {
         "requirement": spec.requirement,
         "capture_radius": capture,
@@ -446,7 +454,9 @@ def adversary(
             "entries": table,
         },
     }
-    (folder / "result.json").write_text(json.dumps(result, indent=2, default=_nan_none) + "\n")
+    write_atomic(
+        folder / "result.json", (json.dumps(result, indent=2, default=_nan_none) + "\n").encode()
+    )
     _report(spec, folder, sc, evals, held, rho, result, log)
     return result
 
@@ -524,18 +534,14 @@ def _held_out(spec, folder: Path, base, entries, pool, jobs, log) -> dict[str, l
 
 def _report(spec, folder: Path, worst_sc, evals, held, rho, result, log) -> None:
     """report/report.md with figures and the worst run's animation (where the extras are)."""
-    from shoal.sim.simulate import run
+    from shoal.sim.simulate import finish_run
 
     rep = folder / "report"
     rep.mkdir(exist_ok=True)
     notes: list[str] = []
     figures: list[str] = []
     run_dir = rep / "worst-run"
-    if (
-        not (run_dir / "metrics.json").exists()
-        or '"running"' in (run_dir / "metrics.json").read_text()
-    ):
-        run(worst_sc, out_dir=run_dir)
+    finish_run(worst_sc, run_dir, "the worst run", log, other="the worst interferer's")
     try:
         import matplotlib
 

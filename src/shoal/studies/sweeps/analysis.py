@@ -34,7 +34,10 @@ import numpy as np
 
 from shoal.studies.sweeps.store import SPEC, read_runs, read_spec_file
 
-__all__ = ["METRICS", "RATES", "binomial_interval", "decimals", "mean_interval", "write_report"]
+__all__ = [
+    "METRICS", "RATES", "binomial_interval", "decimals", "mean_interval", "partial_line",
+    "write_report",
+]  # fmt: skip
 
 #: The metrics drawn against each field, when the rows have them (metric, unit).
 METRICS = [
@@ -363,6 +366,9 @@ def write_report(folder: str | Path) -> Path:
         f"{len(rows)} runs finished: {len(ok)} complete, {len(failed)} failed.",
         "",
     ]
+    partial = partial_line(folder, len(rows))
+    if partial is not None:  # what is missing says so, at the top
+        md += [f"**{partial}**", ""]
     for line in _health(ok, spec):  # a stuck alarm, a split (shoal.sim.metrics.safety)
         md += [f"**{line}**", ""]
     warning = _unsafe(ok, spec)
@@ -393,6 +399,32 @@ def _base_params(spec: dict) -> Any:
         return SwarmParams()
 
 
+def partial_line(folder: str | Path, done: int | None = None) -> str | None:
+    """The line of a sweep folder whose sweep has not run every run (``status.json``: its
+    state and runs in all; ``done``: the rows, default those of ``runs.parquet``), or None
+    when it has, or ``status.json`` cannot say."""
+    from shoal.inputs import load_json_file
+    from shoal.onboard.params import ParamsError
+    from shoal.studies.sweeps.store import STATUS
+
+    folder = Path(folder)
+    try:
+        doc = load_json_file(folder / STATUS, "sweep's status")
+    except (OSError, ParamsError):
+        return None
+    total, state = doc.get("runs_total"), doc.get("state")
+    if type(total) is not int or not isinstance(state, str):
+        return None
+    done = read_runs(folder).num_rows if done is None else done
+    if state == "complete" and done >= total:
+        return None
+    how = {"interrupted": "interrupted", "running": "running, or stopped without a word"}
+    return (
+        f"Partial: {done:,} of {total:,} runs (the sweep: {how.get(state, state[:40])}); the "
+        "figures and tables show those, and the same shoal sweep command runs the rest."
+    )
+
+
 def _unsafe(ok: list[dict], spec: dict) -> str | None:
     """The sweep's unsafe line (:func:`shoal.sim.metrics.safety.sweep_warning`) at the base
     scenario's safety distance l."""
@@ -417,7 +449,6 @@ def warning_lines(folder: str | Path) -> list[str]:
     rows = [r for r in read_runs(folder).to_pylist() if r.get("status") == "complete"]
     unsafe = _unsafe(rows, spec)
     return [*_health(rows, spec), *([unsafe] if unsafe is not None else [])]
-
 
 
 def _html(report: Path, figures: list[tuple[str, Path]], text: str) -> None:

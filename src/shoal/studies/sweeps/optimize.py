@@ -55,9 +55,10 @@ from pydantic import Field, ValidationError, model_validator
 from shoal.config import ConfigModel
 from shoal.inputs import load_yaml_file, short_repr
 from shoal.onboard.params import ParamsError, format_validation_error
+from shoal.sim.recording import write_atomic
 from shoal.studies.sweeps.execute import base_scenario, check_jobs, run_chunk, scenario_of
 from shoal.studies.sweeps.spec import RunSpec, SweepSpec, check_runs, check_span
-from shoal.studies.sweeps.store import write_part
+from shoal.studies.sweeps.store import damaged_part, write_part
 
 __all__ = [
     "SEARCHERS",
@@ -291,10 +292,18 @@ def optimize(
     written as ``pareto.csv``, ``pareto.md``, ``pareto.png`` (the plot extra) and one
     scenario file per front point (``front/point-NN.yaml``).
     """
+    from shoal.sim.runs import hold_folder
+
     check_jobs(jobs)
     folder = Path(folder)
     base = base_scenario(spec.as_sweep())
-    check_folder(folder, spec, force)
+    with hold_folder(folder, "study"):  # one writer per study folder, for the whole study
+        check_folder(folder, spec, force)
+        return _optimize(spec, folder, base, log, jobs)
+
+
+def _optimize(spec: OptimizeSpec, folder: Path, base, log, jobs: int) -> dict[str, Any]:
+    """:func:`optimize` in its prepared folder, whose lock it holds."""
     names = [p.path for p in spec.parameters]
     defaults = _defaults(base, spec)
     objectives = spec.goals()
@@ -341,12 +350,12 @@ def optimize(
         "significant": bool(values is not None and gain > 2 * sd),
         "evaluations": len(evals),
     }
-    (folder / "result.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_atomic(folder / "result.json", (json.dumps(result, indent=2) + "\n").encode())
     doc = _params_doc(spec, values or {n: defaults.get(n) for n in names})
-    (folder / "best.yaml").write_text(
+    write_atomic(folder / "best.yaml", (  # whole or none: a file to run, never cut short
         f"# shoal optimize {spec.name}: objective {sign * value:.6g} "
         f"(baseline {sign * base_value:.6g})\n" + yaml.safe_dump(doc, sort_keys=False)
-    )
+    ).encode())  # fmt: skip
     return result
 
 
@@ -659,11 +668,11 @@ def _pareto_result(spec, folder: Path, base, evals, defaults, marks) -> dict[str
     points = []
     for rank, i in enumerate(order):
         sc = scenario_of(base, spec.set, RunSpec(0, 0, 0, dict(values[i])))
-        (folder / "front" / f"point-{rank:02d}.yaml").write_text(
+        write_atomic(folder / "front" / f"point-{rank:02d}.yaml", (
             f"# shoal optimize {spec.name}: Pareto point {rank} (evaluation {i}): "
             + ", ".join(f"{lab} = {shown[i, k]:.6g}" for k, lab in enumerate(labels))
             + "\n" + sc.to_yaml()
-        )
+        ).encode())  # fmt: skip
         objs = dict(zip(labels, shown[i].tolist(), strict=True))
         points.append({"evaluation": i, "values": values[i], "baseline": i == 0,
                        "objectives": objs})  # fmt: skip
@@ -708,7 +717,9 @@ def _pareto_result(spec, folder: Path, base, evals, defaults, marks) -> dict[str
             for m, e, (_, v) in zip(spec.marks, marks, marked, strict=True)
         ],
     }
-    (folder / "result.json").write_text(json.dumps(result, indent=2, default=_none) + "\n")
+    write_atomic(
+        folder / "result.json", (json.dumps(result, indent=2, default=_none) + "\n").encode()
+    )
     return result
 
 
@@ -776,10 +787,16 @@ def _defaults(base: dict[str, Any], spec: OptimizeSpec) -> dict[str, float]:
 def check_folder(folder: Path, spec: Any, force: bool) -> None:
     """Prepare a study folder for ``spec`` (any spec with ``fingerprint``): emptied with
     ``force``; one that holds another spec is refused, naming the fields that changed."""
-    from shoal.sim.runs import clear_folder
+    from shoal.sim.runs import FOLDER_KINDS, clear_folder, folder_kind
 
     if folder.exists() and not folder.is_dir():
         raise ParamsError(f"{short_repr(str(folder), 160)}: exists and is no folder")
+    kind = folder_kind(folder)
+    if kind not in (None, "study"):  # --force or not: another command's results
+        raise ParamsError(
+            f"{short_repr(str(folder), 160)}: holds {FOLDER_KINDS[kind]}, not a study; choose "
+            "another folder"
+        )
     if force:
         clear_folder(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -799,16 +816,20 @@ def check_folder(folder: Path, spec: Any, force: bool) -> None:
             )
     else:
         doc = {"fingerprint": spec.fingerprint(), "spec": spec.model_dump(mode="json")}
-        spec_file.write_text(yaml.safe_dump(doc, sort_keys=False))
+        write_atomic(spec_file, yaml.safe_dump(doc, sort_keys=False).encode())  # whole or none
 
 
 def _stored(folder: Path) -> dict[int, list[dict[str, Any]]]:
     """The stored evaluations: index -> its runs' rows."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     out: dict[int, list[dict[str, Any]]] = {}
     for part in sorted((folder / "evaluations.parquet").glob("part-*.parquet")):
-        rows = pq.read_table(part).to_pylist()
+        try:
+            rows = pq.read_table(part).to_pylist()
+        except (OSError, pa.ArrowException) as err:  # cut short, or no Parquet at all
+            raise damaged_part(part, err) from None
         if rows:
             out[int(rows[0]["evaluation"])] = rows
     return out

@@ -43,7 +43,7 @@ import yaml
 from shoal.inputs import load_yaml_file, short_repr
 from shoal.onboard.params import ParamsError
 from shoal.sim.recording import write_atomic
-from shoal.sim.runs import clear_folder
+from shoal.sim.runs import FOLDER_KINDS, clear_folder, folder_kind
 from shoal.studies.sweeps.spec import SweepSpec
 
 __all__ = ["SweepStore", "read_runs", "write_part"]
@@ -119,12 +119,24 @@ def _parts(folder: Path, every: bool = False) -> list[Path]:
 ROW_COLUMNS = ("run", "point", "seed", "status")
 
 
+def damaged_part(path: Path, err: BaseException) -> ParamsError:
+    """The refusal of a part of a study's rows that cannot be read: naming it, and the way on
+    (a part is a chunk's rows: without it, the same command computes them again)."""
+    return ParamsError(
+        f"{short_repr(str(path), 160)}: a damaged part ({short_repr(str(err), 120)}); delete it "
+        "and run the same command again (its rows are computed again), or --force to start over"
+    )
+
+
 def _read_part(path: Path, columns: list[str] | None = None) -> pa.Table:
     """One part of ``runs.parquet``; a ParamsError naming it when it lacks a sweep row's
     columns (a table of something else, e.g. copied in from a run folder) or a run index."""
-    names = pq.read_schema(path).names
-    missing = [c for c in ROW_COLUMNS if c not in names]
-    table = None if missing else pq.read_table(path, columns=columns)
+    try:
+        names = pq.read_schema(path).names
+        missing = [c for c in ROW_COLUMNS if c not in names]
+        table = None if missing else pq.read_table(path, columns=columns)
+    except (OSError, pa.ArrowException) as err:  # cut short, or no Parquet at all
+        raise damaged_part(path, err) from None
     if table is None or table.column("run").null_count:
         what = f"no column {', '.join(missing)}" if missing else "a row without a run index"
         raise ParamsError(
@@ -167,12 +179,11 @@ class SweepStore:
         if f.exists() and not f.is_dir():
             raise ParamsError(f"sweep folder {short_repr(str(f), 160)}: exists and is no folder")
         name = short_repr(str(f), 160)
-        if f.is_dir() and not (f / SPEC).exists() and (
-            (f / "metrics.json").exists() or (f / "scenario.yaml").exists()
-        ):
+        kind = folder_kind(f)
+        if kind not in (None, "sweep"):  # --force or not: another command's results
             raise ParamsError(
-                f"sweep folder {name}: holds a run folder (metrics.json, scenario.yaml), not a "
-                "sweep; choose another folder"
+                f"sweep folder {name}: holds {FOLDER_KINDS[kind]}, not a sweep; choose another "
+                "folder"
             )
         if force:
             clear_folder(f)
