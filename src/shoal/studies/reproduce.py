@@ -1001,7 +1001,7 @@ def _paper(value: float | str | None) -> str:
     return str(value)
 
 
-def _report(chosen, results, figures, out: Path, seeds: int, sensing: str = "uvdar") -> str:
+def _report(chosen, results, figures, out: Path, seeds: int, sensing: str = "calibrated") -> str:
     from shoal import __version__
 
     judged = verdicts(chosen, results)
