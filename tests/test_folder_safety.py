@@ -151,9 +151,9 @@ def test_a_checkpoint_cut_short_is_refused_naming_the_way_out(tmp_path):
     (folder / CHECKPOINT).write_bytes(data[: len(data) // 2])
     before = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
     code, out = _cli("run", "evasion", "--out", str(folder), "--resume", *ARGS)
-    errors = [line for line in out.splitlines() if line.startswith("error:")]
-    assert code == 2 and len(errors) == 1 and "Traceback" not in out, out
-    assert "checkpoint.pkl: cannot read the checkpoint" in errors[0] and "--force" in errors[0]
+    # the refusal is the only line: no "shoal: resuming ..." header before it
+    _one_line_refusal(code, out, "checkpoint.pkl: cannot read the checkpoint", "--force")
+    assert out.startswith("error:"), out
     assert {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()} == before
 
 

@@ -333,3 +333,34 @@ def test_progress_is_synced_at_most_every_sync_seconds_and_at_the_close(tmp_path
     run(sc, tmp_path / "b")
     assert len(progress()) == parts["agents"] + 1  # every part, then the close
     assert _same(read_table(tmp_path / "a", "agents"), read_table(tmp_path / "b", "agents"))
+
+
+def test_a_signal_while_the_run_writes_its_end_is_said_and_exits_130(tmp_path, monkeypatch):
+    """Ctrl-C while ``shoal run`` writes the run's end: the run is kept complete, and the
+    command says it was interrupted and exits 130 (the signal is not lost)."""
+    from typer.testing import CliRunner
+
+    import shoal.sim.simulate as simulate
+    from shoal.cli import app
+
+    real, sent = simulate._finish, []
+
+    def finish(sc, sim, out, status, *args, **kw):
+        if status == "complete" and not sent:
+            sent.append(1)
+            os.kill(os.getpid(), signal.SIGINT)  # deferred to the end of the final write
+        return real(sc, sim, out, status, *args, **kw)
+
+    monkeypatch.setattr(simulate, "_finish", finish)
+    args = ["run", "evasion", "--out", str(tmp_path)] + [f"--set={o}" for o in SMALL]
+    res = CliRunner().invoke(app, args)
+    assert sent and res.exit_code == 130, res.output
+    assert f"interrupted (SIGINT) as the run ended: the complete run is in {tmp_path}" in (
+        res.output
+    )
+    assert "run folder:" in res.output  # the complete run's summary came first
+    assert run_status(tmp_path)["status"] == "complete"
+    assert folder_state(tmp_path, load_scenario("evasion", SMALL)) == "same"
+    res = CliRunner().invoke(app, [*args, "--resume"])  # nothing left to do: said, exit 0
+    assert res.exit_code == 0, res.output
+    assert "already holds this complete run" in res.output and "interrupted" not in res.output

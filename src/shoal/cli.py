@@ -394,14 +394,17 @@ def run_cmd(
               "it first")  # fmt: skip
     if force:
         clear_folder(folder)
-    console.print(
-        f"shoal: {'resuming' if resume else 'running'} [bold]{escape(sc.name)}[/] "
-        f"({sc.swarm.count} agents, {len(sc.interferers)} interferer(s), {sc.duration:g} s, "
-        f"seed {sc.seed})"
-    )
+    from shoal.sim.stopping import take_late_stop
+
+    def header(resumed_at: int | None) -> None:  # once the folder is ready: after any refusal
+        console.print(
+            f"shoal: {'resuming' if resume else 'running'} [bold]{escape(sc.name)}[/] "
+            f"({sc.swarm.count} agents, {len(sc.interferers)} interferer(s), {sc.duration:g} s, "
+            f"seed {sc.seed})"
+        )
+
     try:
-        if factory is not None:
-            run = functools.partial(run, controller=factory)
+        run = functools.partial(run, controller=factory, started=header)
         result = _run_with_progress(run, sc, folder, resume)
     except KeyboardInterrupt:
         err_console.print(
@@ -417,6 +420,14 @@ def run_cmd(
         f"run folder: [bold]{escape(str(folder))}[/]  (wall time {result.wall_time:.1f} s)"
     )
     _print_unsafe(result.metrics, sc, folder, result.timeseries)
+    late = take_late_stop()  # a signal while the run wrote its end: the run is complete
+    if late is not None:
+        err_console.print(
+            f"interrupted ({late}) as the run ended: the complete run is in {folder}",
+            highlight=False,
+            markup=False,
+        )
+        raise typer.Exit(EXIT_INTERRUPTED)
 
 
 def _load_controller(spec: str):

@@ -1097,6 +1097,7 @@ def run(
     progress: Callable[[int, int], None] | None = None,
     controller: ControllerFactory | None = None,
     resume: bool = False,
+    started: Callable[[int | None], None] | None = None,
 ) -> RunResult:
     """Run ``scenario`` for its duration; write the run folder if ``out_dir`` is given.
 
@@ -1104,7 +1105,9 @@ def run(
     ``resume``: go on from the checkpoint in ``out_dir`` (:func:`load_checkpoint`); a folder
     of this scenario without a checkpoint (stopped before its first one) starts over from
     step 0 (``resumed_at_step`` 0), which gives the same folder. A refused resume leaves the
-    folder as it was.
+    folder as it was. ``started``: called once the folder is ready and the run goes on (after
+    any refusal), with the step a resume goes on from (None: not a resume), e.g. to say what
+    runs.
 
     The folder's writer lock (:func:`shoal.sim.runs.hold_folder`) is held for the whole run: a
     second process writing the same folder is refused. A checkpoint is written at the first
@@ -1124,7 +1127,7 @@ def run(
             "load_scenario or Scenario.from_dict; several: run_replicas)"
         )
     out = None if out_dir is None else Path(out_dir)
-    return _drive([scenario], [out], progress, controller, resume)[0]
+    return _drive([scenario], [out], progress, controller, resume, started=started)[0]
 
 
 def finish_run(
@@ -1213,6 +1216,7 @@ def _drive(
     controller: ControllerFactory | None,
     resume: bool,
     phase_seconds: dict[str, float] | None = None,
+    started: Callable[[int | None], None] | None = None,
 ) -> list[RunResult]:
     """The one run loop of :func:`run` (R = 1) and :func:`run_replicas`: the folders' locks,
     status, checkpoints, signals and final writes around the steps of one simulation."""
@@ -1271,6 +1275,8 @@ def _drive(
                     _write_json(out / "metrics.json", doc)
                     ready.add(r)
             stop.check()
+            if started is not None:
+                started(resumed_at)
             if sim is None:  # signals act at once here: a settle phase may take a while
                 events = any(bool(scenarios[r].record.events) for r, _ in folders)
                 sim = Simulation(
