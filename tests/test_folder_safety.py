@@ -363,15 +363,8 @@ def _tree(folder: Path) -> dict:
     return {p: p.read_bytes() for p in folder.rglob("*") if p.is_file() and p.name != ".lock"}
 
 
-def test_no_command_writes_into_another_commands_results(complete, tmp_path):
-    """A run folder, a sweep's, a study's and a reproduction's: each command refuses the
-    others' (``--force`` too), changing nothing, so that their files never mix."""
-    from shoal.sim.runs import folder_kind
-    from shoal.studies.reproduce import reproduce
-    from shoal.studies.sweeps import SweepSpec, sweep
-    from shoal.studies.sweeps.adversary import adversary, load_adversary_spec
-    from shoal.studies.sweeps.optimize import load_optimize_spec, optimize
-
+def _results_folders(complete: Path, tmp_path: Path) -> dict[Path, str]:
+    """A run folder, a sweep's, a study's and a reproduction's in ``tmp_path``, and their kinds."""
     run_dir = _copy(complete, tmp_path / "run")
     sweep_dir, study_dir, rep_dir = tmp_path / "sweep", tmp_path / "study", tmp_path / "rep"
     (sweep_dir / "runs.parquet").mkdir(parents=True)
@@ -379,16 +372,71 @@ def test_no_command_writes_into_another_commands_results(complete, tmp_path):
     (study_dir / "evaluations.parquet").mkdir(parents=True)
     (study_dir / "spec.yaml").write_text("fingerprint: x\nspec: {}\n")
     _copy(complete, rep_dir / "no-evasion" / "seed-0")
-    kinds = {run_dir: "run", sweep_dir: "sweep", study_dir: "study", rep_dir: "reproduction"}
-    assert {f: folder_kind(f) for f in kinds} == kinds
-    assert folder_kind(tmp_path / "none") is None and folder_kind(tmp_path) is None
-    before = {f: _tree(f) for f in kinds}
+    return {run_dir: "run", sweep_dir: "sweep", study_dir: "study", rep_dir: "reproduction"}
+
+
+def _container_commands() -> dict:
+    """``sweep``, ``optimize`` and ``reproduce`` into a folder (``--force`` or not)."""
+    from shoal.studies.reproduce import reproduce
+    from shoal.studies.sweeps import SweepSpec, sweep
+    from shoal.studies.sweeps.optimize import load_optimize_spec, optimize
+
     tiny = SweepSpec.model_validate({"name": "t", "scenario": "evasion", "set": ["duration=1"]})
-    commands = {
+    return {
         "sweep": lambda f, force: sweep(tiny, f, jobs=1, force=force),
         "study": lambda f, force: optimize(load_optimize_spec("evasion-gains"), f, force=force),
         "reproduction": lambda f, force: reproduce(f, seeds=1, duration_scale=0.01),
     }
+
+
+def test_no_container_command_writes_inside_another_commands_results(complete, tmp_path):
+    """A folder inside a sweep (its ``runs/``, its ``report/``), a study, a reproduction (an
+    experiment's folder) or a run is refused by ``sweep``, ``optimize``, ``adversary`` and
+    ``reproduce`` alike, naming the folder it lies in, and nothing is written."""
+    from shoal.sim.runs import enclosing_results
+
+    kinds = _results_folders(complete, tmp_path)
+    (tmp_path / "sweep" / "report").mkdir()
+    (tmp_path / "sweep" / "report" / "report.md").write_text("# a sweep's report\n")
+    inside = {
+        tmp_path / "sweep" / "runs": "sweep", tmp_path / "sweep" / "report": "sweep",
+        tmp_path / "study" / "worst": "study", tmp_path / "rep" / "no-evasion": "reproduction",
+        tmp_path / "rep" / "evasion" / "seed-0": "reproduction",
+        tmp_path / "run" / "agents.parquet": "run",
+    }  # fmt: skip
+    for folder in (tmp_path / "free", *kinds):  # beside them, or one of them: not inside
+        assert enclosing_results(folder) is None, folder
+    before = {f: _tree(f) for f in kinds}
+    from shoal.studies.sweeps.adversary import adversary, load_adversary_spec
+
+    commands = _container_commands()
+    spec = load_adversary_spec("evasion-worst")
+    commands["adversary"] = lambda f, force: adversary(spec, f, force=force)
+    for mine, command in commands.items():
+        for folder, kind in inside.items():
+            for force in (False, True):
+                with pytest.raises(ParamsError, match=f"lies inside an? .*{kind[:4]}") as err:
+                    command(folder, force)
+                assert str(folder.parent if kind != "reproduction" else tmp_path / "rep") in (
+                    str(err.value)
+                ), (mine, folder)
+                assert "choose another folder" in str(err.value)
+    assert {f: _tree(f) for f in kinds} == before
+    assert not (tmp_path / "study" / "worst").exists()
+    assert not (tmp_path / "rep" / "evasion").exists()
+
+
+def test_no_command_writes_into_another_commands_results(complete, tmp_path):
+    """A run folder, a sweep's, a study's and a reproduction's: each command refuses the
+    others' (``--force`` too), changing nothing, so that their files never mix."""
+    from shoal.sim.runs import folder_kind
+    from shoal.studies.sweeps.adversary import adversary, load_adversary_spec
+
+    kinds = _results_folders(complete, tmp_path)
+    assert {f: folder_kind(f) for f in kinds} == kinds
+    assert folder_kind(tmp_path / "none") is None and folder_kind(tmp_path) is None
+    before = {f: _tree(f) for f in kinds}
+    commands = _container_commands()
     adversary_spec = load_adversary_spec("evasion-worst")
 
     def shoal_run(folder: Path, force: bool) -> None:  # the CLI: --force empties run folders only

@@ -38,10 +38,12 @@ __all__ = [
     "completed_run",
     "controller_name",
     "controller_problem",
+    "enclosing_results",
     "folder_kind",
     "folder_problem",
     "folder_state",
     "hold_folder",
+    "refuse_inside",
     "run_status",
     "scenario_body",
     "stop_note",
@@ -253,6 +255,44 @@ def folder_kind(folder: str | Path) -> str | None:
     if (folder / "report.md").exists() or any(folder.glob("*/seed-*/scenario.yaml")):
         return "reproduction"
     return None
+
+
+def _holds_results(folder: Path, depth: int) -> str | None:
+    """The kind of results ``folder`` holds, ``depth`` levels above a folder, by the marks
+    that only the commands leave: a sweep's or study's ``spec.yaml`` with its rows, a run's
+    ``scenario.yaml`` with its ``metrics.json`` and ``progress.json``, a reproduction's
+    ``EXPERIMENT/seed-N`` run folders (at most two levels up: that layout's depth)."""
+    kind = folder_kind(folder)
+    if kind in ("sweep", "study"):
+        return kind
+    if all((folder / name).exists() for name in ("scenario.yaml", "metrics.json", "progress.json")):
+        return "run"
+    if depth <= 2 and any(folder.glob("*/seed-*/scenario.yaml")):
+        return "reproduction"
+    return None
+
+
+def enclosing_results(folder: str | Path) -> str | None:
+    """Where ``folder`` lies inside another command's results (``lies inside a sweep folder
+    (spec.yaml, runs.parquet) sweeps/speed``: the nearest folder above it that holds a
+    sweep, a study, a run or a reproduction), or None. A sweep, a study or a reproduction
+    refuses such a folder (its files would mix with that folder's own: a sweep's ``runs/``,
+    a reproduction's experiment folders)."""
+    here = Path(os.path.realpath(folder))
+    for depth, above in enumerate(here.parents, start=1):
+        kind = _holds_results(above, depth) if above.is_dir() else None
+        if kind is not None:
+            return f"lies inside {FOLDER_KINDS[kind]}, {flat(str(above), 160)}"
+    return None
+
+
+def refuse_inside(folder: str | Path, label: str) -> None:
+    """Raise :class:`~shoal.onboard.params.ParamsError` (``label``: how the refusal names the
+    folder) when ``folder`` lies inside another command's results (:func:`enclosing_results`);
+    called before the folder is made or locked, so that nothing is written there."""
+    inside = enclosing_results(folder)
+    if inside is not None:
+        raise ParamsError(f"{label}: {inside}; choose another folder")
 
 
 def _entries(run_dir: Path) -> list[Path]:

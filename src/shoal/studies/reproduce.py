@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from shoal.onboard.params import ParamsError
-from shoal.sim.runs import FOLDER_KINDS, folder_kind, hold_folder
+from shoal.sim.runs import FOLDER_KINDS, folder_kind, hold_folder, refuse_inside
 from shoal.sim.scenario import load_scenario
 from shoal.sim.simulate import finish_run
 from shoal.studies.claims import (
@@ -905,6 +905,7 @@ def reproduce(
         with_sensing(e, sensing) for e in EXPERIMENTS if experiments is None or e.key in experiments
     ]
     out = Path(out_dir)
+    refuse_inside(out, f"--out {out}")
     kind = folder_kind(out)
     if kind not in (None, "reproduction"):
         raise ParamsError(

@@ -428,8 +428,10 @@ def sweep(
     base = base_scenario(spec)
     runs = spec.runs()
     check_points(base, spec.set, runs)  # fail before running anything
-    from shoal.sim.runs import hold_folder
+    from shoal.inputs import short_repr
+    from shoal.sim.runs import hold_folder, refuse_inside
 
+    refuse_inside(folder, f"sweep folder {short_repr(str(folder), 160)}")
     with hold_folder(folder, "sweep"):  # one writer per sweep folder, for the whole sweep
         return _execute(store, spec, base, runs, executor, jobs, scheduler, force, progress)
 
