@@ -168,3 +168,29 @@ def test_a_video_that_cannot_be_written_is_named_in_one_line(evasion_run):
     lines = [line for line in res.output.splitlines() if line.strip()]
     assert res.exit_code == 2 and "FFMPEG" not in res.output, res.output
     assert lines[-1].startswith("error: ") and "/proc/.e.tmp.mp4" in lines[-1], lines
+
+
+def test_two_animations_of_one_file_at_once_never_mix(evasion_run, tmp_path, monkeypatch):
+    """A second animation of the same file that starts and ends while the first writes:
+    each writes under a name of its own, so both succeed and the video left is whole."""
+    import imageio.v2 as iio
+
+    import shoal.view.animate as animate
+
+    path, real, inner = tmp_path / "a.mp4", animate._write_mp4, []
+
+    def write_mp4(tmp, frames, *args):
+        def first_then_inner():
+            for i, f in enumerate(frames):
+                yield f
+                if i == 0 and not inner:  # the first writer's ffmpeg is writing its file
+                    inner.append(None)
+                    inner[0] = animate_run(evasion_run, path, fps=10, t_from=15.0, t_to=16.0)
+
+        return real(tmp, first_then_inner(), *args)
+
+    monkeypatch.setattr(animate, "_write_mp4", write_mp4)
+    outer = animate_run(evasion_run, path, fps=10, t_from=15.0, t_to=17.0)
+    assert inner[0] is not None and inner[0].frames == 11 and outer.frames == 21
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]
+    assert len([f for f in iio.get_reader(path)]) == 21  # the last to finish: the first one

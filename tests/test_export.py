@@ -279,3 +279,26 @@ def test_an_unwritable_place_is_named_in_one_line(exported, monkeypatch):
     assert res.exit_code == 2 and len(lines) == 1, res.output
     tmp = folder / ".x.mcap.tmp"
     assert lines[0] == f"error: cannot use {tmp}: Operation not permitted (os error 1)", lines
+
+
+def test_two_exports_of_one_file_at_once_never_mix(exported, tmp_path, monkeypatch):
+    """A second export of the same MCAP file that starts and ends while the first writes:
+    each writes under a name of its own, so both succeed and the file left is whole."""
+    import shoal.view.export as export
+
+    folder, _ = exported
+    path = tmp_path / "run.mcap"
+    real, inner = export._ns, []
+
+    def ns(t):  # each message's time: the first export's file is open
+        if not inner:
+            inner.append(None)
+            inner[0] = export_mcap(folder, path)
+        return real(t)
+
+    monkeypatch.setattr(export, "_ns", ns)
+    outer = export_mcap(folder, path)
+    assert inner[0] is not None and outer.messages == inner[0].messages
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]
+    assert len(_read(path, "/metrics")) == outer.messages["/metrics"]
+    assert len(_read(path, "/swarm")) == outer.messages["/swarm"]

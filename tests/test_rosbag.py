@@ -123,3 +123,27 @@ def test_a_run_without_event_log_exports_no_events_topic(tmp_path):
     got = _messages(info.path, "rosbag2")
     assert "/events" not in got and len(got["/uav0/odometry"]) == 20
     assert [d.data for *_, d in got["/uav0/mode"]] == [0]  # Normal throughout: one message
+
+
+@pytest.mark.parametrize("fmt", ["rosbag1", "rosbag2"])
+def test_two_exports_of_one_bag_at_once_never_mix(folder, tmp_path, monkeypatch, fmt):
+    """A second export of the same bag that starts and ends while the first writes: each
+    writes under a name of its own, so both succeed and the bag left is whole (the last to
+    finish), with no staging file beside it."""
+    import shoal.view.export as export
+
+    path = tmp_path / ("run.bag" if fmt == "rosbag1" else "run_rosbag2")
+    real, inner = export._ns, []
+
+    def ns(t):  # each message's time: the first export's writer is open
+        if not inner:
+            inner.append(None)
+            inner[0] = export_rosbag(folder, fmt, path)
+        return real(t)
+
+    monkeypatch.setattr(export, "_ns", ns)
+    outer = export_rosbag(folder, fmt, path)
+    assert inner[0] is not None and outer.messages == inner[0].messages
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]
+    got = _messages(path, fmt)
+    assert {t: len(m) for t, m in got.items()} == outer.messages

@@ -40,12 +40,14 @@ software's); nothing here feeds back into the simulation.
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
 import re
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -68,6 +70,7 @@ __all__ = [
     "Recorder",
     "StepRecord",
     "read_table",
+    "staged_output",
     "verify_tables",
     "write_atomic",
 ]
@@ -172,6 +175,40 @@ def write_atomic(
     except BaseException:  # a full disk, a signal: no half-written file stays behind
         tmp.unlink(missing_ok=True)
         raise
+
+
+@contextmanager
+def staged_output(path: str | Path) -> Iterator[Path]:
+    """A private place to write ``path`` (a file or a folder, e.g. a ROS 2 bag) whole: yields
+    ``STAGE/NAME``, ``STAGE`` a new folder beside ``path`` of a name no other writer gets
+    (``.NAME.XXXXXXXX.tmp``); when the block ends without an error, what it wrote there is
+    renamed into place (an earlier ``path`` is moved aside and removed, so a reader sees the
+    old output or the new one, never a mix); ``STAGE`` is removed whatever happened. Two
+    processes writing the same output at once never touch each other's files: the last to
+    finish leaves its whole output."""
+    import shutil
+    import tempfile
+
+    path = Path(path)
+    stage = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    try:
+        made = stage / path.name
+        yield made
+        for aside in range(8):  # another writer may place its output between two tries
+            try:
+                os.replace(made, path)
+                break
+            except OSError as err:  # a folder over a folder, or file and folder crossed
+                if err.errno not in (errno.ENOTEMPTY, errno.EEXIST, errno.EISDIR, errno.ENOTDIR):
+                    raise
+                try:
+                    os.replace(path, stage / f".old-{aside}")
+                except FileNotFoundError:
+                    pass
+        else:
+            os.replace(made, path)  # the last try: its error is the one raised
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
 
 
 def _owned(values: Any) -> Any:

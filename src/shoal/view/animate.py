@@ -554,6 +554,7 @@ def animate_run(
     span; ``style`` and ``trail`` as in :func:`render_frames`. ``log`` gets a line now and
     then (reading, progress). Returns what was written.
     """
+    from shoal.sim.recording import staged_output
     from shoal.view.plots import load_run
 
     run_dir = Path(run_dir)
@@ -576,7 +577,6 @@ def animate_run(
         trail=trail, title=name, body_radius=body, focus=2 * d_e1,
     )  # fmt: skip
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     total = len(frame_times)
     say = log or (lambda _s: None)
     say(
@@ -590,17 +590,15 @@ def animate_run(
                 say(f"  frame {i}/{total}")
             yield renderer.frame(int(k), float(t))
 
-    with open(tmp, "wb"):  # an unwritable place is named here, not in ffmpeg's broken pipe
-        pass
-    try:
+    # under a name of this process's own, renamed into place when whole: two animations of
+    # one file at once never write into each other's
+    with staged_output(path) as tmp:
+        with open(tmp, "wb"):  # an unwritable place is named here, not in ffmpeg's broken pipe
+            pass
         if fmt == "mp4":
             _write_mp4(tmp, frames(), renderer.width, renderer.height, fps)
         else:
             _write_gif(tmp, frames(), fps)
-        tmp.replace(path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return AnimationInfo(
         path, total, renderer.width, renderer.height, fps, float(frame_times[0]),
         float(frame_times[-1]), renderer.style,

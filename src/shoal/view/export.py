@@ -228,7 +228,7 @@ def export_mcap(
         Vector3,
     )
 
-    from shoal.sim.recording import read_table
+    from shoal.sim.recording import read_table, staged_output
     from shoal.view.animate import scenario_facts
 
     run_dir = Path(run_dir)
@@ -243,161 +243,166 @@ def export_mcap(
     has_events = (run_dir / "events.parquet").exists()
     ev = read_table(run_dir, "events") if has_events else None
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    if tmp.exists():
-        tmp.unlink()
-    counts = {"/swarm": 0, "/events": 0, "/metrics": 0}
-    z_agents = agents.column("z").to_numpy()
-    solids = obstacle_solids(run_dir, float(z_agents.max(initial=0.0)) + OPEN_TOP_MARGIN)
-    ctx = foxglove.Context()
-    try:
-        writer = foxglove.open_mcap(tmp, context=ctx)
-    except OSError as err:  # the SDK's errors name no file: name it
-        raise type(err)(err.errno, err.strerror or str(err), str(tmp)) from None
-    try:
-        scene = SceneUpdateChannel("/swarm", context=ctx)
-        events_ch = LogChannel("/events", context=ctx)
-        cols = series.column_names
-        metrics_ch = foxglove.Channel(
-            "/metrics",
-            schema={
-                "title": "shoal.Metrics",
-                "type": "object",
-                "properties": {
-                    c: {"type": "boolean"}
-                    if series.schema.field(c).type == "bool"
-                    else {"type": ["number", "null"]}
-                    for c in cols
+    # under a name of this process's own, renamed into place when whole: two exports of one
+    # file at once never write into each other's
+    with staged_output(path) as tmp:
+        counts = {"/swarm": 0, "/events": 0, "/metrics": 0}
+        z_agents = agents.column("z").to_numpy()
+        solids = obstacle_solids(run_dir, float(z_agents.max(initial=0.0)) + OPEN_TOP_MARGIN)
+        ctx = foxglove.Context()
+        try:
+            writer = foxglove.open_mcap(tmp, context=ctx)
+        except OSError as err:  # the SDK's errors name no file: name it
+            raise type(err)(err.errno, err.strerror or str(err), str(tmp)) from None
+        try:
+            scene = SceneUpdateChannel("/swarm", context=ctx)
+            events_ch = LogChannel("/events", context=ctx)
+            cols = series.column_names
+            metrics_ch = foxglove.Channel(
+                "/metrics",
+                schema={
+                    "title": "shoal.Metrics",
+                    "type": "object",
+                    "properties": {
+                        c: {"type": "boolean"}
+                        if series.schema.field(c).type == "bool"
+                        else {"type": ["number", "null"]}
+                        for c in cols
+                    },
                 },
-            },
-            context=ctx,
-            metadata={"scenario": name},
-        )
-        # --- the scene: one update per recorded step ------------------------------------
-        a = {c: agents.column(c).to_numpy() for c in ("time", "step", "x", "y", "z", "mode")}
-        steps, starts = np.unique(a["step"], return_index=True)
-        n = agents.num_rows // max(len(steps), 1)
-        i = {c: inter.column(c).to_numpy() for c in ("x", "y", "z")}
-        m = inter.num_rows // max(len(steps), 1) if inter.num_rows else 0
-        d = 2.0 * body_radius
-        size, isize = Vector3(x=d, y=d, z=d), Vector3(x=2 * d, y=2 * d, z=2 * d)
-        colors = [Color(r=c[0], g=c[1], b=c[2], a=c[3]) for c in MODE_RGBA]
-        icolor = Color(r=INTERFERER_RGBA[0], g=INTERFERER_RGBA[1], b=INTERFERER_RGBA[2], a=1.0)
-        upright = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
-        mode_tags = [[KeyValuePair(key="mode", value=name)] for name in MODE_NAMES]
+                context=ctx,
+                metadata={"scenario": name},
+            )
+            # --- the scene: one update per recorded step ------------------------------------
+            a = {c: agents.column(c).to_numpy() for c in ("time", "step", "x", "y", "z", "mode")}
+            steps, starts = np.unique(a["step"], return_index=True)
+            n = agents.num_rows // max(len(steps), 1)
+            i = {c: inter.column(c).to_numpy() for c in ("x", "y", "z")}
+            m = inter.num_rows // max(len(steps), 1) if inter.num_rows else 0
+            d = 2.0 * body_radius
+            size, isize = Vector3(x=d, y=d, z=d), Vector3(x=2 * d, y=2 * d, z=2 * d)
+            colors = [Color(r=c[0], g=c[1], b=c[2], a=c[3]) for c in MODE_RGBA]
+            icolor = Color(r=INTERFERER_RGBA[0], g=INTERFERER_RGBA[1], b=INTERFERER_RGBA[2], a=1.0)
+            upright = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+            mode_tags = [[KeyValuePair(key="mode", value=name)] for name in MODE_NAMES]
 
-        def sphere(x: float, y: float, z: float, scale: Vector3, color: Color) -> SpherePrimitive:
-            where = Pose(position=Vector3(x=x, y=y, z=z), orientation=upright)
-            return SpherePrimitive(pose=where, size=scale, color=color)
+            def sphere(
+                x: float, y: float, z: float, scale: Vector3, color: Color
+            ) -> SpherePrimitive:
+                where = Pose(position=Vector3(x=x, y=y, z=z), orientation=upright)
+                return SpherePrimitive(pose=where, size=scale, color=color)
 
-        if solids:  # --- the static world: one entity that stays ----------------------
-            grey = Color(r=OBSTACLE_RGBA[0], g=OBSTACLE_RGBA[1], b=OBSTACLE_RGBA[2],
-                         a=OBSTACLE_RGBA[3])  # fmt: skip
-            cylinders, cubes = [], []
-            for kind, x, y, zc, dx, dy, h, yaw in solids:
-                qx, qy, qz, qw = _yaw_quaternion(yaw)
-                where = Pose(position=Vector3(x=x, y=y, z=zc),
-                             orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))  # fmt: skip
-                prim = {"pose": where, "size": Vector3(x=dx, y=dy, z=h), "color": grey}
-                if kind == "cylinder":
-                    cylinders.append(CylinderPrimitive(bottom_scale=1.0, top_scale=1.0, **prim))
-                else:
-                    cubes.append(CubePrimitive(**prim))
-            world_ch = SceneUpdateChannel("/world", context=ctx)
-            world_ch.log(
-                SceneUpdate(entities=[SceneEntity(
-                    timestamp=_stamp(Timestamp, 0.0), frame_id=FRAME, id="obstacles",
-                    lifetime=Duration(sec=0, nsec=0), frame_locked=True,
-                    cylinders=cylinders, cubes=cubes,
-                    metadata=[KeyValuePair(key="obstacles", value=str(len(solids)))],
-                )]),
-                log_time=0,
-            )  # fmt: skip
-            counts["/world"] = 1
-        say(f"exporting {len(steps)} steps of {n} agents and {m} interferer(s) to {path}")
-        for s, row0 in enumerate(starts):
-            t = float(a["time"][row0])
-            stamp = _stamp(Timestamp, t)
-            xs, ys, zs = (a[c][row0 : row0 + n].tolist() for c in ("x", "y", "z"))
-            ms = a["mode"][row0 : row0 + n].tolist()
-            ents = [
-                SceneEntity(
-                    timestamp=stamp,
-                    frame_id=FRAME,
-                    id=f"agent/{j}",
-                    metadata=mode_tags[ms[j]],
-                    spheres=[sphere(xs[j], ys[j], zs[j], size, colors[ms[j]])],
-                )
-                for j in range(n)
-            ]
-            for r in range(m):
-                q = s * m + r
-                ents.append(
+            if solids:  # --- the static world: one entity that stays ----------------------
+                grey = Color(r=OBSTACLE_RGBA[0], g=OBSTACLE_RGBA[1], b=OBSTACLE_RGBA[2],
+                             a=OBSTACLE_RGBA[3])  # fmt: skip
+                cylinders, cubes = [], []
+                for kind, x, y, zc, dx, dy, h, yaw in solids:
+                    qx, qy, qz, qw = _yaw_quaternion(yaw)
+                    where = Pose(position=Vector3(x=x, y=y, z=zc),
+                                 orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))  # fmt: skip
+                    prim = {"pose": where, "size": Vector3(x=dx, y=dy, z=h), "color": grey}
+                    if kind == "cylinder":
+                        cylinders.append(CylinderPrimitive(bottom_scale=1.0, top_scale=1.0, **prim))
+                    else:
+                        cubes.append(CubePrimitive(**prim))
+                world_ch = SceneUpdateChannel("/world", context=ctx)
+                world_ch.log(
+                    SceneUpdate(entities=[SceneEntity(
+                        timestamp=_stamp(Timestamp, 0.0), frame_id=FRAME, id="obstacles",
+                        lifetime=Duration(sec=0, nsec=0), frame_locked=True,
+                        cylinders=cylinders, cubes=cubes,
+                        metadata=[KeyValuePair(key="obstacles", value=str(len(solids)))],
+                    )]),
+                    log_time=0,
+                )  # fmt: skip
+                counts["/world"] = 1
+            say(f"exporting {len(steps)} steps of {n} agents and {m} interferer(s) to {path}")
+            for s, row0 in enumerate(starts):
+                t = float(a["time"][row0])
+                stamp = _stamp(Timestamp, t)
+                xs, ys, zs = (a[c][row0 : row0 + n].tolist() for c in ("x", "y", "z"))
+                ms = a["mode"][row0 : row0 + n].tolist()
+                ents = [
                     SceneEntity(
                         timestamp=stamp,
                         frame_id=FRAME,
-                        id=f"interferer/{r}",
-                        spheres=[
-                            sphere(
-                                float(i["x"][q]), float(i["y"][q]), float(i["z"][q]), isize, icolor
-                            )
-                        ],
+                        id=f"agent/{j}",
+                        metadata=mode_tags[ms[j]],
+                        spheres=[sphere(xs[j], ys[j], zs[j], size, colors[ms[j]])],
                     )
-                )
-            scene.log(SceneUpdate(entities=ents), log_time=_ns(t))
-            counts["/swarm"] += 1
-            if s and s % 200 == 0:
-                say(f"  step {s}/{len(steps)}")
-        # --- the events -----------------------------------------------------------------
-        if ev is not None and ev.num_rows:
-            kinds = ev.column("kind").to_numpy(zero_copy_only=False)
-            keep = np.ones(len(kinds), dtype=bool)
-            if events is not None:
-                keep = np.isin(kinds, list(events))
-            e = {
-                c: ev.column(c).to_numpy(zero_copy_only=False)[keep]
-                for c in ("time", "step", "agent", "other", "origin", "timestamp", "present")
-            }
-            kinds = kinds[keep]
-            level_of = {k: getattr(LogLevel, v) for k, v in EVENT_LEVELS.items()}
-            say(f"exporting {len(kinds):,} events")
-            for r in range(len(kinds)):
-                t = float(e["time"][r])
-                kind = str(kinds[r])
-                text = _event_text(
-                    kind, int(e["agent"][r]), int(e["other"][r]), int(e["origin"][r]),
-                    float(e["timestamp"][r]), bool(e["present"][r]),
-                )  # fmt: skip
-                events_ch.log(
-                    Log(
-                        timestamp=_stamp(Timestamp, t),
-                        level=level_of.get(kind, LogLevel.Info),
-                        message=text,
-                        name=kind,
-                        file="",
-                        line=int(e["step"][r]),
-                    ),
-                    log_time=_ns(t),
-                )
-                counts["/events"] += 1
-        # --- the metric series ----------------------------------------------------------
-        data = {c: series.column(c).to_numpy(zero_copy_only=False) for c in cols}
-        for r in range(series.num_rows):
-            row = {}
-            for c in cols:
-                v = data[c][r]
-                if isinstance(v, np.bool_ | bool):
-                    row[c] = bool(v)
-                else:
-                    fv = float(v)
-                    row[c] = fv if math.isfinite(fv) else None
-                    if np.issubdtype(type(v), np.integer):
-                        row[c] = int(v)
-            metrics_ch.log(row, log_time=_ns(data["time"][r]))
-            counts["/metrics"] += 1
-    finally:
-        writer.close()
-    tmp.replace(path)
+                    for j in range(n)
+                ]
+                for r in range(m):
+                    q = s * m + r
+                    ents.append(
+                        SceneEntity(
+                            timestamp=stamp,
+                            frame_id=FRAME,
+                            id=f"interferer/{r}",
+                            spheres=[
+                                sphere(
+                                    float(i["x"][q]),
+                                    float(i["y"][q]),
+                                    float(i["z"][q]),
+                                    isize,
+                                    icolor,
+                                )
+                            ],
+                        )
+                    )
+                scene.log(SceneUpdate(entities=ents), log_time=_ns(t))
+                counts["/swarm"] += 1
+                if s and s % 200 == 0:
+                    say(f"  step {s}/{len(steps)}")
+            # --- the events -----------------------------------------------------------------
+            if ev is not None and ev.num_rows:
+                kinds = ev.column("kind").to_numpy(zero_copy_only=False)
+                keep = np.ones(len(kinds), dtype=bool)
+                if events is not None:
+                    keep = np.isin(kinds, list(events))
+                e = {
+                    c: ev.column(c).to_numpy(zero_copy_only=False)[keep]
+                    for c in ("time", "step", "agent", "other", "origin", "timestamp", "present")
+                }
+                kinds = kinds[keep]
+                level_of = {k: getattr(LogLevel, v) for k, v in EVENT_LEVELS.items()}
+                say(f"exporting {len(kinds):,} events")
+                for r in range(len(kinds)):
+                    t = float(e["time"][r])
+                    kind = str(kinds[r])
+                    text = _event_text(
+                        kind, int(e["agent"][r]), int(e["other"][r]), int(e["origin"][r]),
+                        float(e["timestamp"][r]), bool(e["present"][r]),
+                    )  # fmt: skip
+                    events_ch.log(
+                        Log(
+                            timestamp=_stamp(Timestamp, t),
+                            level=level_of.get(kind, LogLevel.Info),
+                            message=text,
+                            name=kind,
+                            file="",
+                            line=int(e["step"][r]),
+                        ),
+                        log_time=_ns(t),
+                    )
+                    counts["/events"] += 1
+            # --- the metric series ----------------------------------------------------------
+            data = {c: series.column(c).to_numpy(zero_copy_only=False) for c in cols}
+            for r in range(series.num_rows):
+                row = {}
+                for c in cols:
+                    v = data[c][r]
+                    if isinstance(v, np.bool_ | bool):
+                        row[c] = bool(v)
+                    else:
+                        fv = float(v)
+                        row[c] = fv if math.isfinite(fv) else None
+                        if np.issubdtype(type(v), np.integer):
+                            row[c] = int(v)
+                metrics_ch.log(row, log_time=_ns(data["time"][r]))
+                counts["/metrics"] += 1
+        finally:
+            writer.close()
     return ExportInfo(path, counts)
 
 
@@ -470,11 +475,9 @@ def export_rosbag(
     every recorded one). An existing bag is replaced (the new one is written beside it, then
     renamed). Returns the path and the message count per topic.
     """
-    import shutil
-
     from rosbags.typesys import Stores, get_typestore
 
-    from shoal.sim.recording import read_table
+    from shoal.sim.recording import read_table, staged_output
 
     if fmt not in ROSBAG_FORMATS:
         raise ValueError(f"--to {fmt}: the rosbag formats are {', '.join(ROSBAG_FORMATS)}")
@@ -495,17 +498,6 @@ def export_rosbag(
     a = _columns(agents, ("time", "step", "agent", "x", "y", "z", "vx", "vy", "vz", "mode"))
     i = _columns(inter, ("time", "interferer", "x", "y", "z", "vx", "vy", "vz"))
     path.parent.mkdir(parents=True, exist_ok=True)
-    # a ROS 2 bag names its database after its folder: stage it under its final name
-    stage = path.with_name(f".{path.name}.tmp")
-    if stage.is_dir():
-        shutil.rmtree(stage)
-    elif stage.exists():
-        stage.unlink()
-    if ros1:
-        tmp = stage
-    else:
-        stage.mkdir()
-        tmp = stage / path.name
 
     Time = T["builtin_interfaces/msg/Time"]
     Header = T["std_msgs/msg/Header"]
@@ -541,81 +533,78 @@ def export_rosbag(
             ),
         )
 
-    counts: dict[str, int] = {}
-    if ros1:
-        from rosbags.rosbag1 import Writer as Writer1
+    # under a name of this process's own (a ROS 2 bag names its database after its folder:
+    # the final name, in a staging folder), renamed into place when whole
+    with staged_output(path) as tmp:
+        counts: dict[str, int] = {}
+        if ros1:
+            from rosbags.rosbag1 import Writer as Writer1
 
-        writer = Writer1(tmp)
-    else:
-        from rosbags.rosbag2 import Writer as Writer2
+            writer = Writer1(tmp)
+        else:
+            from rosbags.rosbag2 import Writer as Writer2
 
-        writer = Writer2(tmp, version=8)
-    conns: dict[str, object] = {}
+            writer = Writer2(tmp, version=8)
+        conns: dict[str, object] = {}
 
-    def conn(topic: str, msgtype: str, latched: bool = False):
-        if topic not in conns:
-            extra = {"latching": 1} if (ros1 and latched) else {}
-            conns[topic] = writer.add_connection(topic, msgtype, typestore=store, **extra)
-            counts[topic] = 0
-        return conns[topic]
+        def conn(topic: str, msgtype: str, latched: bool = False):
+            if topic not in conns:
+                extra = {"latching": 1} if (ros1 and latched) else {}
+                conns[topic] = writer.add_connection(topic, msgtype, typestore=store, **extra)
+                counts[topic] = 0
+            return conns[topic]
 
-    def write(topic: str, msgtype: str, t: float, msg, latched: bool = False) -> None:
-        writer.write(conn(topic, msgtype, latched), _ns(t), serialize(msg, msgtype))
-        counts[topic] += 1
+        def write(topic: str, msgtype: str, t: float, msg, latched: bool = False) -> None:
+            writer.write(conn(topic, msgtype, latched), _ns(t), serialize(msg, msgtype))
+            counts[topic] += 1
 
-    writer.open()
-    try:
-        solids = obstacle_solids(run_dir, float(a["z"].max(initial=0.0)) + OPEN_TOP_MARGIN)
-        if solids:
-            write("/world/obstacles", "visualization_msgs/msg/MarkerArray", 0.0,
-                  _marker_array(T, solids, header(0.0, FRAME), ros1), latched=True)  # fmt: skip
-        n_steps = len(np.unique(a["step"]))
-        say(f"exporting {n_steps} steps of {agents.num_rows // max(n_steps, 1)} agents to {path}")
-        last_mode: dict[int, int] = {}
-        for r in range(agents.num_rows):
-            t, j = float(a["time"][r]), int(a["agent"][r])
-            write(f"/uav{j}/odometry", "nav_msgs/msg/Odometry", t,
-                  odometry(t, f"uav{j}/base_link", a, r))  # fmt: skip
-            mode = int(a["mode"][r])
-            if last_mode.get(j) != mode:
-                write(f"/uav{j}/mode", "std_msgs/msg/UInt8", t, UInt8(data=mode), latched=True)
-                last_mode[j] = mode
-        for r in range(inter.num_rows):
-            t, k = float(i["time"][r]), int(i["interferer"][r])
-            write(f"/interferer{k}/odometry", "nav_msgs/msg/Odometry", t,
-                  odometry(t, f"interferer{k}/base_link", i, r))  # fmt: skip
-        if ev is not None and ev.num_rows:
-            e = _columns(ev, ("time", "step", "kind", "agent", "other", "origin", "timestamp",
-                              "present"))  # fmt: skip
-            levels = _ROS_LEVELS[fmt]
-            kept = 0
-            for r in range(ev.num_rows):
-                kind = str(e["kind"][r])
-                if events is not None and kind not in events:
-                    continue
-                t = float(e["time"][r])
-                text = _event_text(
-                    kind, int(e["agent"][r]), int(e["other"][r]), int(e["origin"][r]),
-                    float(e["timestamp"][r]), bool(e["present"][r]),
-                )  # fmt: skip
-                fields = {
-                    "level": levels[EVENT_LEVELS.get(kind, "Info")], "name": kind,
-                    "msg": text, "file": "", "function": "", "line": int(e["step"][r]),
-                }  # fmt: skip
-                if ros1:
-                    msg = Log(header=header(t, FRAME), topics=[], **fields)
-                else:
-                    msg = Log(stamp=stamp(t), **fields)
-                write("/events", log_type, t, msg)
-                kept += 1
-            say(f"exported {kept:,} events")
-    finally:
-        writer.close()
-    if path.is_dir():
-        shutil.rmtree(path)
-    elif path.exists():
-        path.unlink()
-    tmp.replace(path)
-    if not ros1:
-        stage.rmdir()
+        writer.open()
+        try:
+            solids = obstacle_solids(run_dir, float(a["z"].max(initial=0.0)) + OPEN_TOP_MARGIN)
+            if solids:
+                write("/world/obstacles", "visualization_msgs/msg/MarkerArray", 0.0,
+                      _marker_array(T, solids, header(0.0, FRAME), ros1), latched=True)  # fmt: skip
+            n_steps = len(np.unique(a["step"]))
+            per_step = agents.num_rows // max(n_steps, 1)
+            say(f"exporting {n_steps} steps of {per_step} agents to {path}")
+            last_mode: dict[int, int] = {}
+            for r in range(agents.num_rows):
+                t, j = float(a["time"][r]), int(a["agent"][r])
+                write(f"/uav{j}/odometry", "nav_msgs/msg/Odometry", t,
+                      odometry(t, f"uav{j}/base_link", a, r))  # fmt: skip
+                mode = int(a["mode"][r])
+                if last_mode.get(j) != mode:
+                    write(f"/uav{j}/mode", "std_msgs/msg/UInt8", t, UInt8(data=mode), latched=True)
+                    last_mode[j] = mode
+            for r in range(inter.num_rows):
+                t, k = float(i["time"][r]), int(i["interferer"][r])
+                write(f"/interferer{k}/odometry", "nav_msgs/msg/Odometry", t,
+                      odometry(t, f"interferer{k}/base_link", i, r))  # fmt: skip
+            if ev is not None and ev.num_rows:
+                e = _columns(ev, ("time", "step", "kind", "agent", "other", "origin", "timestamp",
+                                  "present"))  # fmt: skip
+                levels = _ROS_LEVELS[fmt]
+                kept = 0
+                for r in range(ev.num_rows):
+                    kind = str(e["kind"][r])
+                    if events is not None and kind not in events:
+                        continue
+                    t = float(e["time"][r])
+                    text = _event_text(
+                        kind, int(e["agent"][r]), int(e["other"][r]), int(e["origin"][r]),
+                        float(e["timestamp"][r]), bool(e["present"][r]),
+                    )  # fmt: skip
+                    fields = {
+                        "level": levels[EVENT_LEVELS.get(kind, "Info")], "name": kind,
+                        "msg": text, "file": "", "function": "", "line": int(e["step"][r]),
+                    }  # fmt: skip
+                    if ros1:
+                        msg = Log(header=header(t, FRAME), topics=[], **fields)
+                    else:
+                        msg = Log(stamp=stamp(t), **fields)
+                    write("/events", log_type, t, msg)
+                    kept += 1
+                say(f"exported {kept:,} events")
+        finally:
+            writer.close()
     return ExportInfo(path, counts)
