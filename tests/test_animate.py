@@ -3,6 +3,7 @@ the videos have the frames asked for."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -167,7 +168,7 @@ def test_a_video_that_cannot_be_written_is_named_in_one_line(evasion_run):
     res = runner.invoke(app, ["animate", str(evasion_run), "--out", "/proc/e.mp4", "--to", "1"])
     lines = [line for line in res.output.splitlines() if line.strip()]
     assert res.exit_code == 2 and "FFMPEG" not in res.output, res.output
-    assert lines[-1].startswith("error: ") and "/proc/.e.tmp.mp4" in lines[-1], lines
+    assert lines[-1].startswith("error: ") and re.search(r"/proc/\.e\.mp4\.\w+\.tmp", lines[-1])
 
 
 def test_two_animations_of_one_file_at_once_never_mix(evasion_run, tmp_path, monkeypatch):

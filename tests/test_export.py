@@ -4,6 +4,7 @@ documented schemas, what the Parquet tables hold."""
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -277,8 +278,11 @@ def test_an_unwritable_place_is_named_in_one_line(exported, monkeypatch):
     res = CliRunner().invoke(app, ["export", str(folder), "--out", str(folder / "x.mcap")])
     lines = [line for line in res.output.splitlines() if line.strip()]
     assert res.exit_code == 2 and len(lines) == 1, res.output
-    tmp = folder / ".x.mcap.tmp"
-    assert lines[0] == f"error: cannot use {tmp}: Operation not permitted (os error 1)", lines
+    stage = re.escape(str(folder / ".x.mcap.")) + r"\w+\.tmp/x\.mcap"  # its staging name
+    assert re.fullmatch(
+        f"error: cannot use {stage}: Operation not permitted \\(os error 1\\)", lines[0]
+    ), lines
+    assert not list(folder.glob(".x.mcap*"))  # the staging folder went with the error
 
 
 def test_two_exports_of_one_file_at_once_never_mix(exported, tmp_path, monkeypatch):

@@ -492,6 +492,37 @@ def test_the_report_of_a_stopped_sweep_says_it_is_partial(tmp_path, monkeypatch)
     assert "4 runs finished: 4 complete" in text and "Partial" not in text
 
 
+def test_a_grown_sweep_stopped_leaves_no_report_of_the_old_rows(tmp_path, monkeypatch):
+    """The report of a complete sweep is removed once a grown spec starts running its new
+    runs: after a stop the folder holds no report that looks current, and ``sweep-report``
+    writes the partial one; the same spec again (nothing to run) keeps its report."""
+    import shoal.sim.simulate as simulate
+
+    fast = ["duration=0.5"]
+    small = spec(seeds=2, set=fast, chunk=1, ensemble=False)
+    sweep(small, tmp_path / "sw", jobs=1)
+    report = write_report(tmp_path / "sw")
+    assert "Partial" not in report.read_text()
+    sweep(small, tmp_path / "sw", jobs=1)  # nothing to run: the report still holds
+    assert report.read_text() == write_report(tmp_path / "sw").read_text()
+    real, sent = simulate._finish, []
+
+    def finish(sc, sim, out, status, *args, **kw):  # Ctrl-C as the first new run ends
+        if status == "complete" and not sent:
+            sent.append(1)
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(sc, sim, out, status, *args, **kw)
+
+    grown = spec(seeds=4, set=fast, chunk=1, ensemble=False)
+    with monkeypatch.context() as patched, pytest.raises(KeyboardInterrupt):
+        patched.setattr(simulate, "_finish", finish)
+        sweep(grown, tmp_path / "sw", jobs=1)
+    assert not (tmp_path / "sw" / "report").exists()
+    assert read_runs(tmp_path / "sw").num_rows == 3
+    text = write_report(tmp_path / "sw").read_text()
+    assert "**Partial: 3 of 4 runs (the sweep: interrupted)" in text
+
+
 def test_cli_dry_run_and_sweep_report(tmp_path):
     f = tmp_path / "s.yaml"
     f.write_text(yaml.safe_dump({"name": "c", "scenario": "evasion", "set": TINY, "seeds": 3}))

@@ -441,6 +441,8 @@ def _execute(store, spec, base, runs, executor, jobs, scheduler, force, progress
     store.open(force=force)
     done = store.done()
     todo = [r for r in runs if r.index not in done]
+    if todo:  # the rows change: a report of the old ones would look current
+        store.drop_report()
     record = str(store.folder / "runs") if spec.record else None
     tasks = chunks(todo, _chunk_size(spec, len(todo), jobs))
     total, finished = len(runs), len(done)

@@ -51,6 +51,8 @@ __all__ = ["SweepStore", "read_runs", "write_part"]
 SPEC = "spec.yaml"
 RUNS = "runs.parquet"
 STATUS = "status.json"
+#: The report folder (``shoal sweep-report``: :func:`shoal.studies.sweeps.analysis.write_report`).
+REPORT = "report"
 
 
 def _json(value: Any) -> Any:
@@ -291,6 +293,18 @@ class SweepStore:
         for p in parts:
             out.update(int(x) for x in _read_part(p, ["run"]).column("run").to_pylist())
         return out
+
+    def drop_report(self) -> None:
+        """Remove ``report/``: the rows are about to change (runs to run, a grown spec's), and
+        a report of the old rows must not stand beside them as if it were current (the sweep
+        command writes it again at its end, ``shoal sweep-report`` after a stop)."""
+        import shutil
+
+        report = self.folder / REPORT
+        if report.is_dir() and not report.is_symlink():
+            shutil.rmtree(report)
+        elif report.exists() or report.is_symlink():
+            report.unlink()
 
     def write(self, rows: list[dict[str, Any]]) -> None:
         """Write one part with ``rows`` (whole or not at all)."""
