@@ -361,6 +361,12 @@ def test_a_signal_while_the_run_writes_its_end_is_said_and_exits_130(tmp_path, m
     assert "run folder:" in res.output  # the complete run's summary came first
     assert run_status(tmp_path)["status"] == "complete"
     assert folder_state(tmp_path, load_scenario("evasion", SMALL)) == "same"
+    first = res.output
     res = CliRunner().invoke(app, [*args, "--resume"])  # nothing left to do: said, exit 0
     assert res.exit_code == 0, res.output
     assert "already holds this complete run" in res.output and "interrupted" not in res.output
+
+    def table(out: str) -> list[str]:  # the summary's rows
+        return [line for line in out.splitlines() if "min_agent_distance" in line]
+
+    assert table(res.output) and table(res.output) == table(first)  # the complete run's summary
