@@ -396,6 +396,8 @@ def test_no_container_command_writes_inside_another_commands_results(complete, t
     from shoal.sim.runs import enclosing_results
 
     kinds = _results_folders(complete, tmp_path)
+    (tmp_path / "rep" / ".lock").write_text("")  # a reproduction holds its folder's lock
+    _copy(complete, tmp_path / "mine" / "runs" / "seed-3")  # run folders named seed-N
     (tmp_path / "sweep" / "report").mkdir()
     (tmp_path / "sweep" / "report" / "report.md").write_text("# a sweep's report\n")
     inside = {
@@ -404,7 +406,7 @@ def test_no_container_command_writes_inside_another_commands_results(complete, t
         tmp_path / "rep" / "evasion" / "seed-0": "reproduction",
         tmp_path / "run" / "agents.parquet": "run",
     }  # fmt: skip
-    for folder in (tmp_path / "free", *kinds):  # beside them, or one of them: not inside
+    for folder in (tmp_path / "free", tmp_path / "mine" / "sweep", *kinds):  # not inside
         assert enclosing_results(folder) is None, folder
     before = {f: _tree(f) for f in kinds}
     from shoal.studies.sweeps.adversary import adversary, load_adversary_spec

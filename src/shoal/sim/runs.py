@@ -261,13 +261,18 @@ def _holds_results(folder: Path, depth: int) -> str | None:
     """The kind of results ``folder`` holds, ``depth`` levels above a folder, by the marks
     that only the commands leave: a sweep's or study's ``spec.yaml`` with its rows, a run's
     ``scenario.yaml`` with its ``metrics.json`` and ``progress.json``, a reproduction's
-    ``EXPERIMENT/seed-N`` run folders (at most two levels up: that layout's depth)."""
+    ``EXPERIMENT/seed-N`` run folders beside its writer's lock or its ``report.md`` (at most
+    two levels up: that layout's depth; a folder of run folders named ``seed-N`` is none)."""
     kind = folder_kind(folder)
     if kind in ("sweep", "study"):
         return kind
     if all((folder / name).exists() for name in ("scenario.yaml", "metrics.json", "progress.json")):
         return "run"
-    if depth <= 2 and any(folder.glob("*/seed-*/scenario.yaml")):
+    if (
+        depth <= 2
+        and ((folder / LOCK).exists() or (folder / "report.md").exists())
+        and any(folder.glob("*/seed-*/scenario.yaml"))
+    ):
         return "reproduction"
     return None
 
