@@ -428,8 +428,10 @@ def sweep(
     base = base_scenario(spec)
     runs = spec.runs()
     check_points(base, spec.set, runs)  # fail before running anything
-    from shoal.sim.runs import hold_folder
+    from shoal.inputs import short_repr
+    from shoal.sim.runs import hold_folder, refuse_inside
 
+    refuse_inside(folder, f"sweep folder {short_repr(str(folder), 160)}")
     with hold_folder(folder, "sweep"):  # one writer per sweep folder, for the whole sweep
         return _execute(store, spec, base, runs, executor, jobs, scheduler, force, progress)
 
@@ -439,6 +441,8 @@ def _execute(store, spec, base, runs, executor, jobs, scheduler, force, progress
     store.open(force=force)
     done = store.done()
     todo = [r for r in runs if r.index not in done]
+    if todo:  # the rows change: a report of the old ones would look current
+        store.drop_report()
     record = str(store.folder / "runs") if spec.record else None
     tasks = chunks(todo, _chunk_size(spec, len(todo), jobs))
     total, finished = len(runs), len(done)
