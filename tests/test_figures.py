@@ -255,6 +255,7 @@ def test_the_gallery_shows_every_figure_kind_at_3_50_and_1000_agents():
     assert "scripts/gallery.py" in text
 
 
+@pytest.mark.slow  # a whole run and its figures
 def test_the_figures_of_a_stopped_run_say_how_far_it_went(tmp_path, monkeypatch):
     """A run stopped early is drawn as what it recorded, and says so: a line from shoal plot
     and every figure's title; a complete run's say nothing of the kind."""

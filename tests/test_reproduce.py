@@ -308,6 +308,7 @@ def _cut_at(monkeypatch, step: int) -> None:
     monkeypatch.setattr(Simulation, "step", step_then_stop)
 
 
+@pytest.mark.slow  # several runs, each a reproduction experiment
 def test_an_interrupted_reproduction_resumes_and_refuses_other_settings(tmp_path, monkeypatch):
     """Re-run after a stop: the run under way goes on from its checkpoint, and the report is
     an uninterrupted reproduction's; other settings into the folder are refused, not mixed."""
@@ -338,6 +339,7 @@ def test_an_interrupted_reproduction_resumes_and_refuses_other_settings(tmp_path
     assert {p: p.read_bytes() for p in (tmp_path / "cut").rglob("*") if p.is_file()} == before
 
 
+@pytest.mark.slow  # several runs, each a reproduction experiment
 def test_a_signal_while_a_run_writes_its_end_stops_the_reproduction_after_it(
     tmp_path, monkeypatch
 ):

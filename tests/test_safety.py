@@ -106,9 +106,7 @@ def test_a_lost_clear_under_the_papers_rules_ends_with_the_stuck_line(tmp_path):
     assert res.exit_code == 0 and "ALARM STUCK" not in res.output
 
 
-def test_the_sweep_report_and_output_say_which_runs_kept_a_stuck_alarm(tmp_path):
-    from shoal.studies.sweeps.analysis import warning_lines
-
+def test_the_sweep_lines_count_the_runs_with_a_stuck_alarm_or_a_split():
     rows = [
         {"run": 0, "seed": 0, "passive_without_active_s": 1.0, "initial_groups": 1,
          "final_groups": 1},
@@ -123,6 +121,12 @@ def test_the_sweep_report_and_output_say_which_runs_kept_a_stuck_alarm(tmp_path)
     assert split.startswith("SPLIT: 2 of 3 runs ended in more connected groups") and (
         "most 3 (from 1) in run 1 (seed 1)" in split
     )
+
+
+@pytest.mark.slow  # a sweep of two 40 s runs and its report
+def test_a_sweep_of_a_lost_clear_reports_the_stuck_alarm_of_its_paper_rule_run(tmp_path):
+    from shoal.studies.sweeps.analysis import warning_lines
+
     spec = SweepSpec.model_validate(
         {"name": "s", "scenario": "evasion", "seeds": 1,
          "set": ["radio.drop_probability=0.6", "duration=40"],
