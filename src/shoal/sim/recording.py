@@ -181,11 +181,11 @@ def write_atomic(
 def staged_output(path: str | Path) -> Iterator[Path]:
     """A private place to write ``path`` (a file or a folder, e.g. a ROS 2 bag) whole: yields
     ``STAGE/NAME``, ``STAGE`` a new folder beside ``path`` of a name no other writer gets
-    (``.NAME.XXXXXXXX.tmp``); when the block ends without an error, what it wrote there is
-    renamed into place (an earlier ``path`` is moved aside and removed, so a reader sees the
-    old output or the new one, never a mix); ``STAGE`` is removed whatever happened. Two
-    processes writing the same output at once never touch each other's files: the last to
-    finish leaves its whole output."""
+    (``.NAME.<random letters>.tmp``, :func:`tempfile.mkdtemp`); when the block ends without
+    an error, what it wrote there is renamed into place (an earlier ``path`` is moved aside
+    and removed, so a reader sees the old output or the new one, never a mix); ``STAGE`` is
+    removed whatever happened. Two processes writing the same output at once never touch
+    each other's files: the last to finish leaves its whole output."""
     import shutil
     import tempfile
 

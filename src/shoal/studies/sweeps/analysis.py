@@ -369,9 +369,10 @@ def write_report(folder: str | Path) -> Path:
     partial = partial_line(folder, len(rows))
     if partial is not None:  # what is missing says so, at the top
         md += [f"**{partial}**", ""]
-    for line in _health(ok, spec):  # a stuck alarm, a split (shoal.sim.metrics.safety)
+    params = _base_params(spec)
+    for line in _health(ok, params):  # a stuck alarm, a split (shoal.sim.metrics.safety)
         md += [f"**{line}**", ""]
-    warning = _unsafe(ok, spec)
+    warning = _unsafe(ok, params)
     if warning is not None:  # collisions, pairs inside l, captures (shoal.sim.metrics.safety)
         md += [f"**{warning}**", ""]
     if failed:
@@ -425,20 +426,20 @@ def partial_line(folder: str | Path, done: int | None = None) -> str | None:
     )
 
 
-def _unsafe(ok: list[dict], spec: dict) -> str | None:
+def _unsafe(ok: list[dict], params: Any) -> str | None:
     """The sweep's unsafe line (:func:`shoal.sim.metrics.safety.sweep_warning`) at the base
-    scenario's safety distance l."""
+    scenario's safety distance l (``params``: :func:`_base_params`)."""
     from shoal.sim.metrics.safety import sweep_warning
 
-    return sweep_warning(ok, _base_params(spec).safety_distance)
+    return sweep_warning(ok, params.safety_distance)
 
 
-def _health(ok: list[dict], spec: dict) -> list[str]:
+def _health(ok: list[dict], params: Any) -> list[str]:
     """The sweep's stuck-alarm and split lines (:func:`shoal.sim.metrics.safety.sweep_health`)
-    at the base scenario's ``protocol.origin_expiry``."""
+    at the base scenario's ``protocol.origin_expiry`` (``params``: :func:`_base_params`)."""
     from shoal.sim.metrics.safety import stuck_after, sweep_health
 
-    return sweep_health(ok, stuck_after(_base_params(spec).protocol.origin_expiry))
+    return sweep_health(ok, stuck_after(params.protocol.origin_expiry))
 
 
 def warning_lines(folder: str | Path) -> list[str]:
@@ -447,8 +448,9 @@ def warning_lines(folder: str | Path) -> list[str]:
     folder = Path(folder)
     spec = read_spec_file(folder).get("spec", {})
     rows = [r for r in read_runs(folder).to_pylist() if r.get("status") == "complete"]
-    unsafe = _unsafe(rows, spec)
-    return [*_health(rows, spec), *([unsafe] if unsafe is not None else [])]
+    params = _base_params(spec)
+    unsafe = _unsafe(rows, params)
+    return [*_health(rows, params), *([unsafe] if unsafe is not None else [])]
 
 
 def _html(report: Path, figures: list[tuple[str, Path]], text: str) -> None:
