@@ -432,6 +432,58 @@ def verify_tables(
     return None
 
 
+class _StateRows:
+    """One state table's rows (``agents`` with ``mode``, or ``interferers``) since its last
+    part, written step by step into columns kept from part to part (grown by doubling): a
+    recorded step is a few slice assignments instead of a chunk of column arrays. The columns
+    hold the values :func:`_state_rows` would append, in the same order."""
+
+    def __init__(self, size: int, mode: bool, most: int) -> None:
+        self.size = size  #: rows a step (agents or interferers)
+        self.most = most  #: rows the columns grow to by doubling (more only when needed)
+        self.rows = 0  #: rows held
+        self._state = np.empty((7, 0))  # time, x, y, z, vx, vy, vz (a row each)
+        self._step = np.empty(0, dtype=np.int64)
+        self._mode = np.empty(0, dtype=np.int8) if mode else None
+
+    def add(self, time: float, step: int, p: NDArray, v: NDArray, modes: NDArray | None) -> None:
+        """Hold one step's rows: positions ``p`` (size, 3) m, velocities ``v`` m/s, modes."""
+        r0, r1 = self.rows, self.rows + self.size
+        if r1 > self._state.shape[1]:
+            cap = max(r1, min(max(2 * self._state.shape[1], 8 * self.size), self.most))
+            state, steps = np.empty((7, cap)), np.empty(cap, dtype=np.int64)
+            state[:, :r0], steps[:r0] = self._state[:, :r0], self._step[:r0]
+            self._state, self._step = state, steps
+            if self._mode is not None:
+                modes_ = np.empty(cap, dtype=np.int8)
+                modes_[:r0] = self._mode[:r0]
+                self._mode = modes_
+        block = self._state
+        block[0, r0:r1] = time
+        block[1:4, r0:r1] = p.T
+        block[4:7, r0:r1] = v.T
+        self._step[r0:r1] = step
+        if self._mode is not None:
+            self._mode[r0:r1] = modes
+        self.rows = r1
+
+    def hand_to(self, writer: PartWriter, id_col: str) -> None:
+        """Append the rows held to ``writer`` (views of the columns: the writer is flushed
+        before the next :meth:`add`) and hold none."""
+        r = self.rows
+        if not r:
+            return
+        block = self._state
+        extra = {} if self._mode is None else {"mode": self._mode[:r]}
+        writer.append(
+            time=block[0, :r], step=self._step[:r],
+            **{id_col: np.tile(np.arange(self.size), r // self.size)},
+            x=block[1, :r], y=block[2, :r], z=block[3, :r], vx=block[4, :r], vy=block[5, :r],
+            vz=block[6, :r], **extra,
+        )  # fmt: skip
+        self.rows = 0
+
+
 class Recorder:
     """The record phase: metrics every step and, with ``out_dir``, the run folder's tables.
 
@@ -484,6 +536,11 @@ class Recorder:
             for name, schema in tables.items():
                 cap = self.batch_rows if name == "events" else None  # a flood's steps
                 self.writers[name] = PartWriter(out_dir / f"{name}.parquet", schema, cap)
+        #: a single run's state rows since the last part, by table (:class:`_StateRows`)
+        m = len(sc.interferers)
+        self.states = {"agents": _StateRows(n_agents, True, self.batch_rows + n_agents)}
+        if m:
+            self.states["interferers"] = _StateRows(m, False, self.batch_rows + m)
         self.detected = np.zeros((n_agents, len(sc.interferers)), dtype=bool)
         #: the event kinds written (None: every kind; ``record.events: [...]``)
         self.kinds = None if isinstance(sc.record.events, bool) else frozenset(sc.record.events)
@@ -519,7 +576,17 @@ class Recorder:
             return
         n, m = len(rec.positions), len(rec.interferer_positions)
         if rec.step % self.every == 0:
-            _state_rows([self], n, m, rec)
+            states = getattr(self, "states", None)  # None: a checkpoint of an older shoal
+            if states is None:
+                _state_rows([self], n, m, rec)
+            else:
+                states["agents"].add(rec.time, rec.step, rec.positions, rec.velocities,
+                                     rec.modes)  # fmt: skip
+                if m:
+                    states["interferers"].add(
+                        rec.time, rec.step, rec.interferer_positions, rec.interferer_velocities,
+                        None,
+                    )  # fmt: skip
         if "events" in self.writers:
             _event_rows([self], n, m, rec)
         if "shared" in self.writers:
@@ -571,10 +638,12 @@ class Recorder:
             return False
         if self._steps_seen - self.steps_complete >= self.chunk_steps:
             return True
-        return any(
-            getattr(w, "rows_pending", w.rows_buffered) >= self.batch_rows
-            for w in self.writers.values()
-        )
+        states = getattr(self, "states", {})
+        for name, w in self.writers.items():
+            held = states[name].rows if name in states else 0
+            if getattr(w, "rows_pending", w.rows_buffered) + held >= self.batch_rows:
+                return True
+        return False
 
     def flush(self) -> None:
         """Write one part of every table with the steps recorded since the last one, then
@@ -583,6 +652,8 @@ class Recorder:
             return
         ts = self.timeseries(self.steps_complete)  # the steps since the last part only
         self.writers["timeseries"].append(**ts)
+        for name, held in getattr(self, "states", {}).items():
+            held.hand_to(self.writers[name], "agent" if name == "agents" else "interferer")
         for w in self.writers.values():
             w.flush()
         self.steps_complete = self._steps_seen

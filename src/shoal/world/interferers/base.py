@@ -676,7 +676,9 @@ class Interferers:
                 f"{type(self.strategies[i]).__name__}.command returned {steer!r}: it must "
                 "return a VelocityCommand or a GoalCommand"
             )
-        value = np.asarray(steer[0])
+        value = steer[0]
+        if type(value) is not np.ndarray:
+            value = np.asarray(value)
         if value.shape != (3,) or value.dtype.kind not in "fiu" or not np.isfinite(value).all():
             # a NaN command would make the interferer's state NaN, silently
             raise ValueError(
@@ -815,15 +817,16 @@ class Interferers:
             for _ in range(steps):
                 self.step(dt)
             return
-        self.state = fresh_state(self.state)
+        self.state = state = fresh_state(self.state)
         dt = float(dt)
         command_steps(
-            self.state.position, self.state.velocity, self.state.acceleration, self._use_goal,
-            self._goal, self._v_cmd, self.max_acceleration, self.max_speed, dt, dt**2,
-            int(steps),
+            state.position, state.velocity, state.acceleration, self._use_goal, self._goal,
+            self._v_cmd, self.max_acceleration, self.max_speed, dt, dt**2, int(steps),
         )  # fmt: skip
+        t = self.time
         for _ in range(steps):
-            self.time += dt  # summed step by step, as step() does
+            t += dt  # summed step by step, as step() does
+        self.time = t
 
     def step(self, dt: float) -> None:
         """Advance the interferers by one physics step of ``dt`` s (updates :attr:`state`)."""

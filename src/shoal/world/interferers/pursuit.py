@@ -53,6 +53,7 @@ __all__ = [
     "direct_pursuit",
     "fleet_table",
     "level_pursuit",
+    "nearest_pursuit",
     "nearest_row",
     "nearest_rows",
 ]
@@ -93,6 +94,19 @@ def direct_pursuit(dx, dy, dz, speed):
     if dist > 0.0:
         out[0], out[1], out[2] = dx / dist * speed, dy / dist * speed, dz / dist * speed
     return out
+
+
+@jit
+def nearest_pursuit(swarm, p, level, speed):
+    """Velocity command (3,) m/s of a chaser at ``p`` (3,) m towards the nearest row of
+    ``swarm`` (N >= 1, 3) m at ``speed`` m/s: :func:`level_pursuit` when ``level``, else
+    :func:`direct_pursuit` (:meth:`Pursuit.command` of ``pursue_nearest`` in one call, the
+    same arithmetic)."""
+    k = nearest_row(swarm, p[0], p[1], p[2])
+    d0, d1, d2 = swarm[k, 0] - p[0], swarm[k, 1] - p[1], swarm[k, 2] - p[2]
+    if level:
+        return level_pursuit(d0, d1, speed)
+    return direct_pursuit(d0, d1, d2, speed)
 
 
 @jit
@@ -306,6 +320,20 @@ class Pursuit(Chase):
         if near.any():
             out[near] = swarm[nearest_rows(positions[near], swarm, lo[near], hi[near])]
         return out
+
+    def command(self, time: float, own_state: OwnState, swarm_view: SwarmView) -> Steering:
+        """:meth:`Chase.command`; while ``pursue_nearest`` chases, in one compiled call
+        (:func:`nearest_pursuit`)."""
+        c = self.config
+        if (
+            c.strategy != "pursue_nearest" or time < c.start_time
+            or (c.stop_time is not None and time >= c.stop_time)
+            or len(swarm_view.positions) == 0
+        ):  # fmt: skip
+            return super().command(time, own_state, swarm_view)
+        return VelocityCommand(
+            nearest_pursuit(swarm_view.positions, own_state.position, c.level, self.max_speed)
+        )
 
     def aim(self, position: Array, swarm_view: SwarmView) -> Array:
         """The nearest agent, or the swarm centroid, now (m)."""
