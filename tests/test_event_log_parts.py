@@ -115,3 +115,46 @@ def test_a_run_cut_in_steps_of_many_event_rows_resumes_to_the_same_event_log(tmp
     assert resumed.status == whole.status == "complete"
     for name in ("events", "agents", "timeseries"):
         _same_events(read_table(tmp_path / "cut", name), read_table(tmp_path / "whole", name))
+
+
+def test_a_step_hands_its_event_rows_in_one_append(tmp_path, monkeypatch):
+    """Below ``record.batch_rows`` a step's rows of every kind go to the writer together
+    (the capped run of the test above shows them the same rows as the kinds' own slices)."""
+    seen = _spy_on_event_appends(monkeypatch)
+    run(load_scenario("shock50", ["duration=3"]), tmp_path / "r")  # sends, deliveries, verdicts
+    events = read_table(tmp_path / "r", "events")
+    steps, rows = np.unique(events.column("step").to_numpy(), return_counts=True)
+    kinds = {(s, k) for s, k in zip(events.column("step").to_numpy(),
+                                    events.column("kind").to_pylist(), strict=True)}  # fmt: skip
+    assert len(kinds) > len(steps)  # steps with rows of several kinds
+    assert [k for k, _ in seen] == rows.tolist()
+
+
+def _without_held_states(monkeypatch) -> None:
+    """Recorders that append each recorded step's state rows as they come (as one restored
+    from a checkpoint of a shoal that held no columns)."""
+    init = recording.Recorder.__init__
+
+    def plain(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        del self.states
+
+    monkeypatch.setattr(recording.Recorder, "__init__", plain)
+
+
+@pytest.mark.parametrize("sets", [["record.batch_rows=1000"], ["record.every=3"]])
+def test_state_rows_held_in_columns_write_the_parts_of_per_step_rows(tmp_path, monkeypatch, sets):
+    sc = load_scenario("open-flock", [*FLOCK, "record.chunk_steps=7", *sets])
+    run(sc, tmp_path / "held")
+    _without_held_states(monkeypatch)
+    run(sc, tmp_path / "plain")
+    a, b = (json.loads((tmp_path / d / recording.PROGRESS).read_text()) for d in ("held", "plain"))
+    assert a == b and a["parts"]["agents"] > 3
+    for name in recording.TABLES:
+        parts = sorted((tmp_path / "held" / f"{name}.parquet").glob("part-*.parquet"))
+        assert len(parts) == a["parts"][name]
+        for part in parts:  # the same bytes
+            assert part.read_bytes() == (tmp_path / "plain" / part.relative_to(tmp_path / "held")
+                                         ).read_bytes()  # fmt: skip
+    agents = read_table(tmp_path / "held", "agents")
+    assert agents.num_rows == 100 * len(np.unique(agents.column("step").to_numpy()))

@@ -159,6 +159,32 @@ def test_pursue_nearest_with_many_agents_matches_brute_force():
     np.testing.assert_allclose(d / np.linalg.norm(d), expected, atol=1e-3)
 
 
+@pytest.mark.parametrize("level", [True, False])
+def test_pursue_nearest_in_one_call_is_the_chase_command_bit_for_bit(level):
+    from shoal.world.interferers.base import OwnState, SwarmView, VelocityCommand
+    from shoal.world.interferers.pursuit import Chase
+
+    rng = np.random.default_rng(11)
+    it = make(dict(strategy="pursue_nearest", start=(3.0, -2.0, 1.0), level=level,
+                   stop_time=5.0))  # fmt: skip
+    strategy = it.strategies[0]
+    for t in (0.0, 1.3, 4.9):
+        swarm = rng.normal(0.0, 20.0, (int(rng.integers(1, 300)), 3))
+        own = OwnState(rng.normal(0.0, 20.0, 3), rng.normal(0.0, 1.0, 3))
+        view = SwarmView(swarm, np.zeros_like(swarm))
+        fused, plain = strategy.command(t, own, view), Chase.command(strategy, t, own, view)
+        assert isinstance(fused, VelocityCommand)
+        assert fused.velocity.tobytes() == plain.velocity.tobytes()
+        assert np.linalg.norm(fused.velocity) == pytest.approx(strategy.max_speed)
+        if level:
+            assert fused.velocity[2] == 0.0
+    # past the stop time and with no swarm: the chase's own answers
+    stopped = strategy.command(5.0, own, view)
+    assert isinstance(stopped, VelocityCommand) and not stopped.velocity.any()
+    empty = SwarmView(np.zeros((0, 3)), np.zeros((0, 3)))
+    assert not strategy.command(1.0, own, empty).velocity.any()
+
+
 def test_pursue_centroid_heads_to_the_centroid_at_constant_altitude():
     swarm = np.array([[10.0, 0.0, 5.0], [10.0, 10.0, 5.0], [0.0, 10.0, 5.0], [0.0, 0.0, 5.0]])
     it = make(dict(strategy="pursue_centroid", start=(-5.0, -5.0, 2.0)))

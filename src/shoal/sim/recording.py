@@ -811,7 +811,9 @@ def _event_rows(recorders: list[Recorder], n: int, m: int, rec: StepRecord) -> N
 
     group(len(changed), "mode", mode_rows)
     obs = rec.observations
-    detected = np.concatenate([rc.detected for rc in recorders])
+    detected = recorders[0].detected if reps == 1 else np.concatenate(
+        [rc.detected for rc in recorders]
+    )  # fmt: skip
     now = np.zeros_like(detected)
     if len(obs.interferer_rel):
         close = np.linalg.norm(obs.interferer_rel, axis=1) < recorders[0].d_e1
@@ -859,6 +861,9 @@ def _event_rows(recorders: list[Recorder], n: int, m: int, rec: StepRecord) -> N
         if writer is None:
             return
         size = recorders[0].batch_rows
+        total = sum(rows for rows, _, _ in groups)
+        if 1 < len(groups) and total <= size:  # the step's rows in one append
+            groups = [(total, None, _joined([make for _, _, make in groups], kinds))]
         for rows, _, make in groups:
             for start in range(0, rows, size):
                 cols = _kept(make(slice(start, start + size)), kinds)
@@ -891,6 +896,22 @@ def _event_rows(recorders: list[Recorder], n: int, m: int, rec: StepRecord) -> N
             agent=agent[rows], other=other[rows], origin=origin[rows], timestamp=ts[rows],
             present=present[rows],
         )  # fmt: skip
+
+
+def _joined(
+    makes: list[Callable[[slice], tuple[Any, ...]]], kinds: frozenset[str] | None
+) -> Callable[[slice], tuple[Any, ...]]:
+    """The rows of several groups of :func:`_event_rows`, whole and in their order, as one
+    group's (columns as :func:`_kept` makes them, the replica None)."""
+
+    def make(s: slice) -> tuple[Any, ...]:
+        made = [_kept(m(slice(None)), kinds) for m in makes]
+        cols = [np.concatenate([c[j] for c in made]) for j in range(4)]
+        ts = np.concatenate([np.asarray(c[4]).astype(float) for c in made])
+        present = np.concatenate([np.asarray(c[5]).astype(bool) for c in made])
+        return (*cols, ts, present, None)
+
+    return make
 
 
 def _kept(cols: tuple[Any, ...], kinds: frozenset[str] | None) -> tuple[Any, ...]:
