@@ -338,6 +338,60 @@ def test_advance_is_repeated_step_bit_for_bit(model, planar):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
 
 
+@pytest.mark.parametrize("model", ["ideal", "tracker", "template"])
+@pytest.mark.parametrize("planar", [False, True])
+def test_follow_is_set_reference_then_advance_bit_for_bit(model, planar):
+    # follow (the simulator's one call a control period; the tracker's one compiled call)
+    # against set_reference and advance, over periods of calm and saturating references
+    rng = np.random.default_rng(7)
+    n, cfg = 70, config(model, max_speed=1.5, max_acceleration=1.2)
+    start = VehicleState(
+        rng.uniform(-5, 5, (n, 3)), rng.normal(0, 1.5, (n, 3)), rng.normal(0, 1.2, (n, 3))
+    )
+    alt = start.position[:, 2].copy() if planar else None
+    one, two = make_vehicle(cfg, n), make_vehicle(cfg, n)
+    a, b = start.copy(), start.copy()
+    for k in range(9):
+        target = a.position + rng.normal(0, [0.01, 0.3, 3.0][k % 3], (n, 3))
+        if planar:
+            target[:, 2] = alt
+        steps = 13 if k == 4 else SUB
+        one.set_reference(a, target, T)
+        a = one.advance(a, DT, steps, alt)
+        before = b.copy()
+        b = two.follow(b, target, T, DT, steps, alt)
+        for name in ("position", "velocity", "acceleration"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+            assert getattr(b, name) is not getattr(before, name)
+    # and the vehicles go on alike (the same arc, the same clock)
+    a, b = one.advance(a, DT, 4, alt), two.advance(b, DT, 4, alt)
+    np.testing.assert_array_equal(a.position, b.position)
+
+
+def test_tracker_follow_does_not_depend_on_the_thread_count():
+    from shoal.jit import PARALLEL_MIN
+    from shoal.world.vehicles import kernels
+
+    rng = np.random.default_rng(6)
+    n, cfg = PARALLEL_MIN, TrackerConfig()
+    state = VehicleState.at_rest(rng.uniform(-50, 50, (n, 3)))
+    ref = state.position + rng.normal(0, 2.0, (n, 3))
+    out = []
+    for kernel in (kernels.tracker_follow.serial, kernels.tracker_follow.parallel):
+        p, v, a = (
+            kernels.own_rows(x) for x in (state.position, state.velocity, state.acceleration)
+        )
+        arc = [np.empty((n, 3)) for _ in range(3)]
+        elapsed = kernel(
+            p, v, a, ref, cfg.damping, *arc, T, DT, SUB, 1e-12, cfg.position_gain,
+            cfg.velocity_gain, cfg.acceleration_gain, cfg.max_acceleration, cfg.max_jerk,
+            cfg.max_speed, False, kernels.NO_ALTITUDE,
+        )  # fmt: skip
+        out.append((p, v, a, *arc, np.array([elapsed])))
+    for x, y in zip(*out, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
 def test_tracker_steps_do_not_depend_on_the_thread_count():
     # the kernel runs on all cores from PARALLEL_MIN rows; each row is its own chain
     from shoal.jit import PARALLEL_MIN

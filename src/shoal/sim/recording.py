@@ -819,7 +819,12 @@ def _event_rows(recorders: list[Recorder], n: int, m: int, rec: StepRecord) -> N
         close = np.linalg.norm(obs.interferer_rel, axis=1) < recorders[0].d_e1
         owner = obs.interferer_owner[close]
         now[owner, obs.interferer_id[close] - (owner // n) * m] = True
-    for kind, new in (("detect", now & ~detected), ("lose", ~now & detected)):
+    changes = (
+        (("detect", now & ~detected), ("lose", ~now & detected))
+        if len(obs.interferer_rel) or detected.any()
+        else ()
+    )  # none: nothing perceived now nor before
+    for kind, new in changes:
         a, i = np.nonzero(new)
 
         def sensed(s: slice, kind: str = kind, a: NDArray = a, i: NDArray = i) -> tuple:
@@ -839,15 +844,15 @@ def _event_rows(recorders: list[Recorder], n: int, m: int, rec: StepRecord) -> N
 
     group(len(sent.sender), "send", send_rows)
     pe = rec.decision.events
-    names = pe.kinds()
+    names = pe.kinds() if len(pe.agent) else np.empty(0, dtype=object)
 
     def protocol_rows(s: slice) -> tuple[Any, ...]:
         rep, agent = split(pe.agent[s])
         return names[s], agent, -1, local(pe.origin[s], rep), pe.timestamp[s], False, rep
 
     group(len(pe.agent), None, protocol_rows)
-    if kinds is None or "deliver" in kinds:
-        got = rec.inbox.messages
+    got = rec.inbox.messages
+    if (kinds is None or "deliver" in kinds) and len(got.sender):
         receiver = rec.inbox.receivers()
 
         def deliver_rows(s: slice) -> tuple[Any, ...]:

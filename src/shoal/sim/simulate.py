@@ -779,9 +779,8 @@ class Simulation:
                 refs[:, 2] = self.altitude
             if sc.world.safety_area is not None:  # the geofence (SafetyAreaConfig)
                 refs = sc.world.safety_area.clip(refs)
-            self.vehicle.set_reference(self.state, refs, self.dt)
-            self.state = self.vehicle.advance(
-                self.state, sc.timing.physics_dt, self.substeps,
+            self.state = self.vehicle.follow(
+                self.state, refs, self.dt, sc.timing.physics_dt, self.substeps,
                 self.altitude if self.planar else None,
             )  # fmt: skip
         if self.interferers is not None:

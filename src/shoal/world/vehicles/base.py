@@ -6,8 +6,10 @@ Interface (the template every vehicle model follows)::
     vehicle.set_reference(state, reference, control_period)   # once per control step
     for _ in range(steps_per_control_period):
         state = vehicle.step(state, dt)                       # once per physics step
-    # or all of them in one call (what the simulator does; the same results):
+    # or all of them in one call (the same results):
     state = vehicle.advance(state, dt, steps_per_control_period)
+    # or the reference and the steps in one call (what the simulator does):
+    state = vehicle.follow(state, reference, control_period, dt, steps_per_control_period)
 
 * ``config``: the model's configuration, a subclass of :class:`VehicleLimits` tagged by its
   ``model`` field (:class:`Vehicle.config_class`).
@@ -200,3 +202,15 @@ class Vehicle(ABC):
                 state.velocity[:, 2] = 0.0
                 state.acceleration[:, 2] = 0.0
         return state
+
+    def follow(
+        self, state: VehicleState, reference: ArrayLike, control_period: float, dt: float,
+        steps: int, altitude: Array | None = None,
+    ) -> VehicleState:  # fmt: skip
+        """One control period: :meth:`set_reference` of ``reference`` (N, 3) m for
+        ``control_period`` s, then :meth:`advance` by ``steps`` physics steps of ``dt`` s
+        (``altitude`` as there); what the simulator calls once per control step. A model
+        may do both in one compiled call (the tracker does), with the same results.
+        ``state`` is not modified."""
+        self.set_reference(state, reference, control_period)
+        return self.advance(state, dt, steps, altitude)

@@ -38,6 +38,7 @@ __all__ = [
     "own_rows",
     "tracker_arc",
     "tracker_arc_into",
+    "tracker_follow",
     "tracker_steps",
     "tracker_target",
 ]
@@ -271,6 +272,22 @@ def _speed(vf0, vf1, vf2, vmax, vin, full):
 
 
 @jit(parallel=True, size_arg=0)
+def tracker_follow(
+    p, v, a, ref, damping, p0, v0, ak, period, dt, steps, eps, kp, kv, ka, amax, jmax, vmax,
+    planar, altitude,
+):  # fmt: skip
+    """A new reference ``ref`` (N, 3) m and the ``steps`` physics steps after it in one call:
+    :func:`tracker_arc_into` (``damping`` 1/s) into ``p0``, ``v0``, ``ak``, then
+    :func:`tracker_steps` from the start of the arc (the same arithmetic, so the same bits).
+    Returns the elapsed time after the steps, s."""
+    tracker_arc_into(p, v, ref, period, damping, p0, v0, ak)
+    return _steps(
+        p, v, a, p0, v0, ak, True, 0.0, period, dt, steps, eps, kp, kv, ka, amax, jmax, vmax,
+        planar, altitude,
+    )  # fmt: skip
+
+
+@jit(parallel=True, size_arg=0)
 def tracker_steps(
     p, v, a, p0, v0, ak, has_ref, elapsed, period, dt, steps, eps,
     kp, kv, ka, amax, jmax, vmax, planar, altitude,
@@ -290,6 +307,19 @@ def tracker_steps(
     bits as the row-by-row form: packed IEEE operations round as the scalar ones do, and
     nothing is reordered or fused.
     """
+    return _steps(
+        p, v, a, p0, v0, ak, has_ref, elapsed, period, dt, steps, eps, kp, kv, ka, amax, jmax,
+        vmax, planar, altitude,
+    )  # fmt: skip
+
+
+@jit(inline="always")
+def _steps(
+    p, v, a, p0, v0, ak, has_ref, elapsed, period, dt, steps, eps,
+    kp, kv, ka, amax, jmax, vmax, planar, altitude,
+):  # fmt: skip
+    """The body of :func:`tracker_steps` and :func:`tracker_follow`, inlined into each (its
+    loop over the blocks is theirs: parallel in their parallel variants)."""
     n = p.shape[0]
     r2 = amax**2
     tol = 1e-9 * r2  # a start on the acceleration sphere up to rounding counts as inside

@@ -197,6 +197,26 @@ class TrackerVehicle(Vehicle):
         """One physics step of ``dt`` s (see :meth:`Vehicle.step`)."""
         return self.advance(state, dt, 1)
 
+    def follow(
+        self, state: VehicleState, reference: ArrayLike, control_period: float, dt: float,
+        steps: int, altitude: Array | None = None,
+    ) -> VehicleState:  # fmt: skip
+        """:meth:`set_reference` and :meth:`advance` in one compiled call
+        (:func:`~shoal.world.vehicles.kernels.tracker_follow`; see :meth:`Vehicle.follow`)."""
+        t = float(control_period)
+        ref = np.asarray(reference, dtype=float).reshape(state.position.shape)
+        if self._p0 is None or self._p0.shape != ref.shape:
+            self._p0, self._v0, self._a = (np.empty(ref.shape) for _ in range(3))
+        cfg = self.config
+        p, v, a, planar, alt = kernels.kernel_inputs(state, altitude)
+        self._elapsed = kernels.tracker_follow(
+            p, v, a, ref, float(cfg.damping), self._p0, self._v0, self._a, t, float(dt),
+            int(steps), _TIME_EPS, cfg.position_gain, cfg.velocity_gain, cfg.acceleration_gain,
+            cfg.max_acceleration, cfg.max_jerk, cfg.max_speed, planar, alt,
+        )  # fmt: skip
+        self._period = t
+        return VehicleState(position=p, velocity=v, acceleration=a)
+
     def advance(
         self, state: VehicleState, dt: float, steps: int, altitude: Array | None = None
     ) -> VehicleState:
