@@ -310,19 +310,25 @@ def test_agents_do_not_interact(model):
 # -- one call for a control period ----------------------------------------------------------
 
 
+def _twins(rng, model, n, planar):
+    """Two vehicles of ``model`` (tight limits) and two copies of a random moving state of
+    ``n`` agents, and their altitude (None unless ``planar``)."""
+    cfg = config(model, max_speed=1.5, max_acceleration=1.2)
+    start = VehicleState(
+        rng.uniform(-5, 5, (n, 3)), rng.normal(0, 1.5, (n, 3)), rng.normal(0, 1.2, (n, 3))
+    )
+    alt = start.position[:, 2].copy() if planar else None
+    return make_vehicle(cfg, n), make_vehicle(cfg, n), start.copy(), start.copy(), alt
+
+
 @pytest.mark.parametrize("model", ["ideal", "tracker", "template"])
 @pytest.mark.parametrize("planar", [False, True])
 def test_advance_is_repeated_step_bit_for_bit(model, planar):
     # advance (what the simulator calls once per control period) against single steps,
     # with the end of a period overrun (13 steps of a 10-step period) and z pinned or not
     rng = np.random.default_rng(3)
-    n, cfg = 64, config(model, max_speed=1.5, max_acceleration=1.2)
-    start = VehicleState(
-        rng.uniform(-5, 5, (n, 3)), rng.normal(0, 1.5, (n, 3)), rng.normal(0, 1.2, (n, 3))
-    )
-    alt = start.position[:, 2].copy() if planar else None
-    one, many = make_vehicle(cfg, n), make_vehicle(cfg, n)
-    a, b = start.copy(), start.copy()
+    n = 64
+    one, many, a, b, alt = _twins(rng, model, n, planar)
     for k in range(8):
         if k:  # the first period runs before any reference
             target = a.position + rng.normal(0, [0.01, 0.3, 3.0][k % 3], (n, 3))
@@ -344,13 +350,8 @@ def test_follow_is_set_reference_then_advance_bit_for_bit(model, planar):
     # follow (the simulator's one call a control period; the tracker's one compiled call)
     # against set_reference and advance, over periods of calm and saturating references
     rng = np.random.default_rng(7)
-    n, cfg = 70, config(model, max_speed=1.5, max_acceleration=1.2)
-    start = VehicleState(
-        rng.uniform(-5, 5, (n, 3)), rng.normal(0, 1.5, (n, 3)), rng.normal(0, 1.2, (n, 3))
-    )
-    alt = start.position[:, 2].copy() if planar else None
-    one, two = make_vehicle(cfg, n), make_vehicle(cfg, n)
-    a, b = start.copy(), start.copy()
+    n = 70
+    one, two, a, b, alt = _twins(rng, model, n, planar)
     for k in range(9):
         target = a.position + rng.normal(0, [0.01, 0.3, 3.0][k % 3], (n, 3))
         if planar:
