@@ -45,9 +45,12 @@ It returns nothing; the model keeps what it needs until the next call.
 :meth:`~TemplateVehicle.step` ``(state, dt)``, once per physics step ``dt`` s: returns the
 new :class:`~shoal.world.vehicles.base.VehicleState` at ``t + dt`` (new arrays, ``state`` not
 modified). :meth:`~shoal.world.vehicles.base.Vehicle.advance` ``(state, dt, steps, altitude)``
-(what the simulator calls, once per control period) runs ``steps`` of them and pins z to
-``altitude`` (N,) m in 2-D scenarios; override it only for speed, with the same results
-(the shipped models run it compiled, :mod:`shoal.world.vehicles.kernels`).
+runs ``steps`` of them and pins z to ``altitude`` (N,) m in 2-D scenarios, and
+:meth:`~shoal.world.vehicles.base.Vehicle.follow` ``(state, reference, control_period, dt,
+steps, altitude)`` (what the simulator calls, once per control period) is ``set_reference``
+then ``advance``; override them only for speed, with the same results (the shipped models
+run ``advance`` compiled, the tracker ``follow`` in one call,
+:mod:`shoal.world.vehicles.kernels`).
 
 The template's model
 --------------------
