@@ -158,3 +158,31 @@ def test_state_rows_held_in_columns_write_the_parts_of_per_step_rows(tmp_path, m
                                          ).read_bytes()  # fmt: skip
     agents = read_table(tmp_path / "held", "agents")
     assert agents.num_rows == 100 * len(np.unique(agents.column("step").to_numpy()))
+
+
+def test_held_state_rows_pickle_without_their_room_and_go_on_alike(tmp_path):
+    import pickle
+
+    rng = np.random.default_rng(4)
+    held = recording._StateRows(5, True, 10_000)
+
+    def step(k, rows):
+        p, v = rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
+        for r in rows:
+            r.add(0.1 * k, k, p, v, np.arange(5, dtype=np.int8) % 3)
+
+    for k in range(3):
+        step(k, [held])
+    copy = pickle.loads(pickle.dumps(held))
+    assert copy.rows == held.rows == 15 and copy._state.shape == (7, 15) < held._state.shape
+    for k in range(3, 30):  # both grow past their room
+        step(k, [held, copy])
+    writers = [PartWriter(tmp_path / name, recording.AGENT_SCHEMA) for name in ("a", "b")]
+    for rows, writer in zip((held, copy), writers, strict=True):
+        rows.hand_to(writer, "agent")
+        writer.flush()
+        assert rows.rows == 0
+    a, b = (pq.read_table(w.folder / "part-000000.parquet") for w in writers)
+    assert a.equals(b) and a.num_rows == 150
+    assert a.column("agent").to_pylist() == list(range(5)) * 30
+    assert a.column("step").to_pylist() == [k for k in range(30) for _ in range(5)]

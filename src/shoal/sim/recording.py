@@ -446,6 +446,15 @@ class _StateRows:
         self._step = np.empty(0, dtype=np.int64)
         self._mode = np.empty(0, dtype=np.int8) if mode else None
 
+    def __getstate__(self) -> dict[str, Any]:
+        """The rows held, without the room beyond them (a checkpoint keeps no empty rows)."""
+        state = dict(self.__dict__)
+        r = self.rows
+        state["_state"], state["_step"] = self._state[:, :r].copy(), self._step[:r].copy()
+        if self._mode is not None:
+            state["_mode"] = self._mode[:r].copy()
+        return state
+
     def add(self, time: float, step: int, p: NDArray, v: NDArray, modes: NDArray | None) -> None:
         """Hold one step's rows: positions ``p`` (size, 3) m, velocities ``v`` m/s, modes."""
         r0, r1 = self.rows, self.rows + self.size
