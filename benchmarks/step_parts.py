@@ -1,6 +1,8 @@
 """Where a control step's CPU time goes: by part of the loop, and inside the compiled kernels.
 
-Builds one scenario (``open-flock`` as shipped by default, lean recording), steps it
+Builds one scenario (``open-flock`` as shipped by default, lean recording: states every 10th
+step, no event log; the event log and the batch engine's protocol events with
+``--set record.events=true``), steps it
 ``--warm`` control steps untimed, then ``--steps`` steps twice: once with a CPU clock
 (``time.process_time_ns``) around the Python entry of each part of the loop (the phases, the
 sensors, the batch engine's stages, the recorder), once with the same clock around every
@@ -19,6 +21,8 @@ Usage::
     python benchmarks/step_parts.py --n 1000 --warm 5 --steps 200
     python benchmarks/step_parts.py --n 100 --set controller.preset=paper
     python benchmarks/step_parts.py --n 100 --steps 300 --calls        # and the calls per step
+    python benchmarks/step_parts.py --n 100 --set record.every=1 --set record.events=true
+                                                        # what a default `shoal run` records
 
 Numbers depend on the machine and on what else runs on it: see docs/performance.md.
 """
@@ -171,7 +175,7 @@ def main() -> None:
         "record.events=false", *args.set,
     ])  # fmt: skip
     out = tempfile.TemporaryDirectory()
-    sim = Simulation(sc, events=False, out_dir=Path(out.name))
+    sim = Simulation(sc, events=bool(sc.record.events), out_dir=Path(out.name))
     for _ in range(args.warm):
         sim.step()
 
