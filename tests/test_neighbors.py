@@ -8,7 +8,9 @@ from shoal.world.neighbors import (
     CellListSearch,
     KDTreeSearch,
     cross_pairs,
+    cross_pairs_relative,
     pair_distances,
+    relative_vectors,
 )
 
 
@@ -41,6 +43,21 @@ def test_cross_pairs_match_brute_force():
     ei, er = np.nonzero(d <= 6.0)
     assert np.array_equal(i, ei) and np.array_equal(r, er)
     assert cross_pairs(a, np.zeros((0, 3)), 6.0)[0].size == 0
+
+
+@pytest.mark.parametrize("targets", [0, 1, 4, 70])  # 70: the k-d tree's side
+def test_cross_pairs_relative_are_cross_pairs_and_their_relative_vectors(targets):
+    rng = np.random.default_rng(5)
+    a = rng.uniform(-10, 10, size=(60, 3))
+    b = rng.uniform(-10, 10, size=(targets, 3))
+    i, r = cross_pairs(a, b, 6.0)
+    ci, cr, rel = cross_pairs_relative(a, b, 6.0)
+    assert ci.dtype == i.dtype and cr.dtype == r.dtype
+    assert np.array_equal(ci, i) and np.array_equal(cr, r)
+    assert rel.shape == (len(i), 3)
+    assert rel.tobytes() == relative_vectors(a, i, b, r).tobytes()
+    assert len(i) > 0 or targets == 0
+    assert cross_pairs_relative(np.zeros((0, 3)), b, 6.0)[2].shape == (0, 3)
 
 
 @settings(max_examples=60, deadline=None)

@@ -471,6 +471,62 @@ def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw, bits, 
     assert (reused > 3 and fresh > 1) if in_place else reused == fresh == 0
 
 
+def test_the_one_call_sensor_step_gives_the_bits_of_its_numpy_code(monkeypatch):
+    """On PCG64 without occlusion, a step whose geometry leaves nothing to numpy (no pair in
+    the detection's fall-off band, no aspect at a band edge) is one kernel call (geometry and
+    report); a step with band pairs goes on from that call's geometry as before. Both give the
+    numpy code's bits, draws and tracks."""
+    from shoal.world.sensors import uvdar_kernels
+    from uvdar_numpy import NumpyUvdarSensor
+
+    calls = Counter()
+    for name in ("sense_plain", "geometry", "report_plain"):
+        kernel = getattr(uvdar_kernels, name)
+
+        def counted(*args, _kernel=kernel, _name=name):
+            out = _kernel(*args)
+            one_call = _name == "sense_plain" and out[0] == out[1] == 0
+            calls[_name, "plain" if one_call else "b"] += 1
+            return out
+
+        monkeypatch.setattr(uvdar_kernels, name, counted)
+    cfg = UvdarConfig(marker_dropout=0.2, decode_time=0.2, track_timeout=0.3)
+    new = UvdarSensor(cfg, 12.0, 15.0, DT, True, 0.3, 0.05)
+    ref = NumpyUvdarSensor(cfg, 12.0, 15.0, DT, True, 0.3, 0.05)
+    draws = np.random.default_rng(21)
+    n = 25
+    for step in range(16):
+        half = 4.0 if step % 5 < 3 else 7.0  # in a box of 8 m no pair is 12 m apart
+        pos = draws.uniform(-half, half, (n, 3))
+        pos[:, 2] = 3.0
+        i, j = np.nonzero(~np.eye(n, dtype=bool))
+        sel = draws.random(len(i)) < 0.8
+        i, j = i[sel], j[sel]
+        rel = pos[j] - pos[i]
+        heading = draws.uniform(-4.0, 4.0, n)
+        seed = int(draws.integers(1 << 30))
+        g_new, g_ref = np.random.default_rng(seed), np.random.default_rng(seed)
+        k_new, m_new = new.sense(i, j, rel, heading, heading, n, g_new)
+        k_ref, m_ref = ref.sense(i, j, rel, heading, heading, n, g_ref)
+        np.testing.assert_equal(g_new.bit_generator.state, g_ref.bit_generator.state)
+        np.testing.assert_array_equal(k_new, k_ref)
+        assert m_new.tobytes() == m_ref.tobytes()
+        np.testing.assert_array_equal(new.three, ref.three)
+        assert new._keys.tolist() == ref._keys.tolist()
+        assert new._start.tolist() == ref._start.tolist()
+        assert new._last.tolist() == ref._last.tolist()
+        for a, b in zip(
+            new.publish(i, j, m_new, k_new, pos, n), ref.publish(i, j, m_ref, k_ref, pos, n),
+            strict=True,
+        ):  # fmt: skip
+            assert a.dtype == b.dtype and a.tobytes() == b.tobytes()
+    # one call on the steps in the box, the call and report_plain on the others; geometry
+    # alone only where the band's lists grew (the pass redone in the larger lists)
+    assert calls["sense_plain", "plain"] > 5 and calls["sense_plain", "b"] > 3
+    assert calls["report_plain", "b"] == calls["sense_plain", "b"]
+    assert 0 < calls["geometry", "b"] < calls["sense_plain", "b"]
+
+
 def test_an_aspect_at_a_band_edge_is_decided_by_numpys_arccos():
     """Targets whose aspect lies within a few 1e-16 rad of an edge of the three-marker band:
     the kernel leaves them to numpy's arccos, so they are counted as the numpy code counts
@@ -853,7 +909,20 @@ def test_headings_follow_the_horizontal_velocity_as_numpy_computes_them_bit_for_
         assert cos.tobytes() == np.cos(expected).tobytes()
         assert sin.tobytes() == np.sin(expected).tobytes()
         assert 0 < moving.sum() < 50
+        # from the displacement over a period: (pos - last) / period, numpy's bits
+        last, period = g.normal(0.0, 3.0, (50, 3)), 0.1
+        pos = last + vel * period
+        moved = _Headings(0.3)
+        moved.value, moved._cos, moved._sin = h.value.copy(), np.empty(50), np.empty(50)
+        plain = _Headings(0.3)
+        plain.value = h.value.copy()
+        assert moved.update_moved(pos, last, period).tobytes() == (
+            plain.update((pos - last) / period).tobytes()
+        )  # fmt: skip
+        assert moved.trig()[0].tobytes() == plain.trig()[0].tobytes()
+        assert moved.trig()[1].tobytes() == plain.trig()[1].tobytes()
     assert len(_Headings(0.3).update(np.zeros((0, 3)))) == 0  # no bodies (no interferer)
+    assert len(_Headings(0.3).update_moved(np.zeros((2, 3)), np.zeros((2, 3)), 0.1)) == 2
     h.update(vel[:7])  # another number of bodies: headings from 0 again
     assert len(h.value) == len(h.trig()[0]) == 7
     old = pickle.loads(pickle.dumps(h))

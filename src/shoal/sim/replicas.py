@@ -499,7 +499,8 @@ class ReplicaSensing(Sensing):
             a = r = np.zeros(0, dtype=np.intp)
         self._split(a)
         if self._it_uvdar is not None:
-            a, r, irel = self._uvdar_interferers(a, r, positions, velocities, ipos)
+            true_rel = relative_vectors(positions, a, ipos, r)
+            a, r, irel = self._uvdar_interferers(a, r, true_rel, positions, velocities, ipos)
         else:
             if cfg.interferers.dropout > 0:
                 keep = self._survivors(len(a), cfg.interferers.dropout)

@@ -48,6 +48,7 @@ __all__ = [
     "KDTreeSearch",
     "NeighborSearch",
     "cross_pairs",
+    "cross_pairs_relative",
     "filter_pairs",
     "pair_distances",
     "relative_vectors",
@@ -733,6 +734,47 @@ def _cross_brute(a, b, radius):
                 orr[w] = r
                 w += 1
     return oi, orr
+
+
+@jit
+def _cross_brute_relative(a, b, radius):
+    """:func:`_cross_brute`'s pairs and their relative vectors ``b[r] - a[i]`` (P, 3), the
+    bits of :func:`relative_vectors` (the same subtractions, made once)."""
+    r2 = radius * radius
+    n, m = a.shape[0], b.shape[0]
+    cnt = 0
+    for k in range(n):
+        for r in range(m):
+            dx = b[r, 0] - a[k, 0]
+            dy = b[r, 1] - a[k, 1]
+            dz = b[r, 2] - a[k, 2]
+            cnt += dx * dx + dy * dy + dz * dz <= r2
+    oi = np.empty(cnt, dtype=np.intp)
+    orr = np.empty(cnt, dtype=np.intp)
+    rel = np.empty((cnt, 3))
+    w = 0
+    for k in range(n):
+        for r in range(m):
+            dx = b[r, 0] - a[k, 0]
+            dy = b[r, 1] - a[k, 1]
+            dz = b[r, 2] - a[k, 2]
+            if dx * dx + dy * dy + dz * dz <= r2:
+                oi[w], orr[w] = k, r
+                rel[w, 0], rel[w, 1], rel[w, 2] = dx, dy, dz
+                w += 1
+    return oi, orr, rel
+
+
+def cross_pairs_relative(
+    a: NDArray[np.float64], b: NDArray[np.float64], radius: float
+) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
+    """:func:`cross_pairs` and the relative vectors ``b[r] - a[i]`` (P, 3) m of its pairs
+    (``a`` and ``b`` C-contiguous float64 (N, 3) and (M, 3)); for M <= 64 in one compiled
+    pass."""
+    if len(a) and 0 < len(b) <= 64:
+        return _cross_brute_relative(a, b, float(radius))
+    i, r = cross_pairs(a, b, radius)
+    return i, r, relative_vectors(a, i, b, r)
 
 
 def cross_pairs(a: NDArray[np.float64], b: NDArray[np.float64], radius: float) -> Pairs:

@@ -42,7 +42,13 @@ from pydantic import Field, model_serializer, model_validator
 
 from shoal.boundary import Observations
 from shoal.config import MAX_DISTANCE, MAX_LATENCY, ConfigModel
-from shoal.world.neighbors import KDTreeSearch, NeighborSearch, cross_pairs, relative_vectors
+from shoal.world.neighbors import (
+    KDTreeSearch,
+    NeighborSearch,
+    cross_pairs,
+    cross_pairs_relative,
+    relative_vectors,
+)
 from shoal.world.sensors.gaussian import NoiseConfig
 from shoal.world.sensors.gnss import GnssConfig
 from shoal.world.sensors.obstacles import ObstacleSensingConfig
@@ -264,10 +270,11 @@ class Sensing:
         self._nb_queue.append((i, j, rel, vel))
         # interferers
         ipos = np.ascontiguousarray(interferer_positions, dtype=np.float64).reshape(-1, 3)
-        a, r = cross_pairs(positions, ipos, cfg.interferers.range)
         if self._it_uvdar is not None:
-            a, r, irel = self._uvdar_interferers(a, r, positions, velocities, ipos)
+            a, r, true_rel = cross_pairs_relative(positions, ipos, cfg.interferers.range)
+            a, r, irel = self._uvdar_interferers(a, r, true_rel, positions, velocities, ipos)
         else:
+            a, r = cross_pairs(positions, ipos, cfg.interferers.range)
             if cfg.interferers.dropout > 0:
                 keep = self._survivors(len(a), cfg.interferers.dropout)
                 a, r = a[keep], r[keep]
@@ -289,24 +296,22 @@ class Sensing:
                 it = (empty.interferer_owner, empty.interferer_id, empty.interferer_rel)
         return Observations(time, n, nb[0], nb[1], nb[2], it[0], it[1], it[2], nb[3])
 
-    def _uvdar_interferers(self, a, r, positions, velocities, ipos):  # type: ignore[no-untyped-def]
-        """The UVDAR interferer sensor: interferer headings from their displacement since the
-        last call; occluders from a search at the detection range (only when occlusion is on)."""
+    def _uvdar_interferers(self, a, r, true_rel, positions, velocities, ipos):  # type: ignore[no-untyped-def]
+        """The UVDAR interferer sensor on the pairs ``a``, ``r`` in range and their true
+        relative positions: interferer headings from their displacement since the last call;
+        occluders from a search at the detection range (only when occlusion is on)."""
         uv = self._it_uvdar
         assert uv is not None
         last = self._last_ipos
-        ivel = (
-            np.zeros_like(ipos)
-            if last is None or last.shape != ipos.shape
-            else (ipos - last) / self.control_period
-        )
+        if last is None or last.shape != ipos.shape:
+            target_heading = uv.target_heading.update(np.zeros_like(ipos))
+        else:  # the velocities (ipos - last) / control period, in the headings' pass
+            target_heading = uv.target_heading.update_moved(ipos, last, self.control_period)
         self._last_ipos = ipos.copy()
         if self._nb_uvdar is not None and uv.observer_heading is self._nb_uvdar.observer_heading:
             heading = uv.observer_heading.value  # updated this step by the neighbour sensor
         else:
             heading = uv.observer_heading.update(velocities)
-        target_heading = uv.target_heading.update(ivel)
-        true_rel = relative_vectors(positions, a, ipos, r)
         occluders = None
         if uv.config.occlusion and len(a):
             occluders = self.search.pairs_relative(positions, self.config.interferers.range)

@@ -449,6 +449,21 @@ def _headings_into(velocities, speed, value, cos, sin):
         sin[k] = math.sin(h)
 
 
+@jit
+def _moved_headings_into(positions, last, period, speed, value, cos, sin):
+    """:func:`_headings_into` of the velocities ``(positions - last) / period`` (N, 3) m,
+    (N, 3) m, s: numpy's subtraction and division of those arrays, element by element, without
+    making them."""
+    for k in range(value.size):
+        vx = (positions[k, 0] - last[k, 0]) / period
+        vy = (positions[k, 1] - last[k, 1]) / period
+        if math.hypot(vx, vy) > speed:
+            value[k] = math.atan2(vy, vx)
+        h = value[k]
+        cos[k] = math.cos(h)
+        sin[k] = math.sin(h)
+
+
 class _Headings:
     """Body headings (rad) of a set of bodies: the horizontal velocity's direction above a
     speed, else the last one (0, the +x axis, at first), with their cosines and sines."""
@@ -469,6 +484,22 @@ class _Headings:
         if n:
             vel = np.ascontiguousarray(velocities, dtype=np.float64)
             _headings_into(vel, self.speed, self.value, self._cos, self._sin)
+        return self.value
+
+    def update_moved(
+        self, positions: NDArray[np.float64], last: NDArray[np.float64], period: float
+    ) -> NDArray[np.float64]:
+        """:meth:`update` with the velocities ``(positions - last) / period``: ``positions``
+        and ``last`` (N, 3) m C-contiguous float64, ``period`` s."""
+        n = len(positions)
+        if len(self.value) != n:
+            self.value = np.zeros(n)
+        if len(self._cos) != n:
+            self._cos, self._sin = np.empty(n), np.empty(n)
+        if n:
+            _moved_headings_into(
+                positions, last, float(period), self.speed, self.value, self._cos, self._sin
+            )  # fmt: skip
         return self.value
 
     def trig(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -681,7 +712,26 @@ class UvdarSensor:
         lists = getattr(self, "_edges", None) or (_NO_IDS, _NO_ROWS, _NO_IDS, _NO_ROWS)
         geometry = (owner, target, rel, cos_o, sin_o, cos_t, sin_t, self._axes, self._cos_half)
         limits = (_EPS, self.full_range, self.max_range, _ASPECT_EDGES, _ASPECT_MARGIN)
-        b, u = kernels.geometry(*geometry, *limits, dist, flags, *lists)
+        if (
+            state is not None and not occlusion and not cfg.bearing_only
+            and len(self._keys) <= IN_PLACE_TRACKS and self._start.dtype == np.int32
+        ):  # fmt: skip
+            # the geometry and the report in one call, where the geometry leaves nothing to
+            # numpy (the usual case); else on from the geometry's outputs, as below
+            b, u, *out = kernels.sense_plain(
+                *geometry, *limits, dist, flags, *lists, cfg.marker_dropout, errors_on,
+                err.range_fraction, err.range_fraction_two, err.bearing_std, self.planar,
+                n_targets, self._step, self.decode_steps, self.max_gap, self._keys,
+                self._start, self._last, self.dropout, cur, inc,
+            )  # fmt: skip
+            if b == 0 and u == 0:
+                keep, self.three, self._keys, self._start, self._last, kept = out
+                self._buffers = None
+                pcg64.store(rng, cur, 0)
+                self._kept = (keep, *kept)
+                return keep, kept[2]
+        else:
+            b, u = kernels.geometry(*geometry, *limits, dist, flags, *lists)
         if b > len(lists[0]) or u > len(lists[2]):  # grown to fit, and the pass redone
             room = (max(b, len(lists[0])), max(u, len(lists[2])))
             lists = self._edges = tuple(

@@ -36,6 +36,7 @@ __all__ = [
     "marker_error",
     "report",
     "report_plain",
+    "sense_plain",
     "to_back",
     "track_step",
 ]
@@ -618,6 +619,43 @@ def report_plain(*args):  # pragma: no cover - compiled
     kernel returns, about 1.5 us each)."""
     keep, three, keys, start, last, kept, _, _, _ = report(*args)
     return keep, three, keys, start, last, kept
+
+
+@jit
+def sense_plain(
+    owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
+    max_range, edges, margin, dist, flags, band, band_arg, unsure, unsure_cos, marker_dropout,
+    errors, frac3, frac2, bearing_std, planar, n_targets, step, decode_steps, max_gap, keys,
+    start, last, dropout, cur, inc,
+):  # fmt: skip
+    """A sensor step without occlusion, ``bearing_only`` and tracks merged in place, its draws
+    from the PCG64 state ``cur``, in one call: :func:`geometry` (the first 20 arguments) and,
+    where it leaves nothing to the caller (no pair in the detection probability's fall-off
+    band, no aspect near a band edge: ``B = U = 0``), :func:`report` on its flags (the other
+    arguments are :func:`report`'s of the same names), one dispatch where the two took two.
+
+    Returns ``B, U`` and :func:`report_plain`'s results; where ``B`` or ``U`` is not 0 those
+    are empty and nothing is drawn: the caller goes on from :func:`geometry`'s outputs.
+    """
+    b, u = geometry(
+        owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half, eps, full_range,
+        max_range, edges, margin, dist, flags, band, band_arg, unsure, unsure_cos,
+    )  # fmt: skip
+    no_ids = np.empty(0, dtype=np.int64)
+    no_steps = np.empty(0, dtype=np.int32)
+    no_flags = np.empty(0, dtype=np.bool_)
+    no_rows = np.empty(0)
+    if b == 0 and u == 0:
+        no_rows_3 = np.empty((0, 3))
+        keep, three, keys, start, last, kept, _, _, _ = report(
+            flags, max_range, no_ids, no_rows, no_flags, marker_dropout, relative, dist, errors,
+            frac3, frac2, bearing_std, planar, owner, target, n_targets, step, decode_steps,
+            max_gap, keys, start, last, dropout, no_flags.size > 0, no_rows, no_rows_3,
+            np.empty((0, 1)), no_rows_3, no_rows, cur, inc, no_ids, no_steps, no_steps,
+        )  # fmt: skip
+        return b, u, keep, three, keys, start, last, kept
+    kept = (no_ids, no_ids, np.empty((0, 3)), no_flags)
+    return b, u, no_flags, no_flags, no_ids, no_steps, no_steps, kept
 
 
 @jit
