@@ -710,36 +710,10 @@ class CellListSearch(NeighborSearch):
 
 
 @jit
-def _cross_brute(a, b, radius):
-    r2 = radius * radius
-    n, m = a.shape[0], b.shape[0]
-    cnt = 0
-    for k in range(n):
-        for r in range(m):
-            dx = b[r, 0] - a[k, 0]
-            dy = b[r, 1] - a[k, 1]
-            dz = b[r, 2] - a[k, 2]
-            if dx * dx + dy * dy + dz * dz <= r2:
-                cnt += 1
-    oi = np.empty(cnt, dtype=np.intp)
-    orr = np.empty(cnt, dtype=np.intp)
-    w = 0
-    for k in range(n):
-        for r in range(m):
-            dx = b[r, 0] - a[k, 0]
-            dy = b[r, 1] - a[k, 1]
-            dz = b[r, 2] - a[k, 2]
-            if dx * dx + dy * dy + dz * dz <= r2:
-                oi[w] = k
-                orr[w] = r
-                w += 1
-    return oi, orr
-
-
-@jit
 def _cross_brute_relative(a, b, radius):
-    """:func:`_cross_brute`'s pairs and their relative vectors ``b[r] - a[i]`` (P, 3), the
-    bits of :func:`relative_vectors` (the same subtractions, made once)."""
+    """The pairs (i, r) with ``||b_r - a_i|| <= radius`` in (i, r) order, every agent against
+    every target, and their relative vectors ``b[r] - a[i]`` (P, 3), the bits of
+    :func:`relative_vectors` (the same subtractions, made once)."""
     r2 = radius * radius
     n, m = a.shape[0], b.shape[0]
     cnt = 0
@@ -786,11 +760,12 @@ def cross_pairs(a: NDArray[np.float64], b: NDArray[np.float64], radius: float) -
     if len(a) == 0 or len(b) == 0:
         return _empty()
     if len(b) <= 64:
-        return _cross_brute(
+        i, r, _ = _cross_brute_relative(
             np.ascontiguousarray(a, dtype=np.float64),
             np.ascontiguousarray(b, dtype=np.float64),
             float(radius),
         )
+        return i, r
     tree = cKDTree(b)
     hits = tree.query_ball_point(a, radius)
     counts = np.fromiter((len(h) for h in hits), dtype=np.intp, count=len(a))

@@ -434,6 +434,16 @@ def bearing_sightings(
     return in_view & (dist < max_range) & any_left & ~seen
 
 
+@jit(inline="always")
+def _heading_row(k, vx, vy, speed, value, cos, sin):
+    """Row ``k`` of :func:`_headings_into` for the horizontal velocity ``(vx, vy)`` m/s."""
+    if math.hypot(vx, vy) > speed:
+        value[k] = math.atan2(vy, vx)
+    h = value[k]
+    cos[k] = math.cos(h)
+    sin[k] = math.sin(h)
+
+
 @jit
 def _headings_into(velocities, speed, value, cos, sin):
     """Body headings in place: row k of ``value`` (N,) rad becomes the direction of
@@ -441,12 +451,7 @@ def _headings_into(velocities, speed, value, cos, sin):
     stays as it is elsewhere; ``cos`` and ``sin`` (N,) get its cosine and sine (the libm
     functions numpy's ``hypot``, ``arctan2``, ``cos`` and ``sin`` call, so the same bits)."""
     for k in range(value.size):
-        vx, vy = velocities[k, 0], velocities[k, 1]
-        if math.hypot(vx, vy) > speed:
-            value[k] = math.atan2(vy, vx)
-        h = value[k]
-        cos[k] = math.cos(h)
-        sin[k] = math.sin(h)
+        _heading_row(k, velocities[k, 0], velocities[k, 1], speed, value, cos, sin)
 
 
 @jit
@@ -457,11 +462,7 @@ def _moved_headings_into(positions, last, period, speed, value, cos, sin):
     for k in range(value.size):
         vx = (positions[k, 0] - last[k, 0]) / period
         vy = (positions[k, 1] - last[k, 1]) / period
-        if math.hypot(vx, vy) > speed:
-            value[k] = math.atan2(vy, vx)
-        h = value[k]
-        cos[k] = math.cos(h)
-        sin[k] = math.sin(h)
+        _heading_row(k, vx, vy, speed, value, cos, sin)
 
 
 class _Headings:
