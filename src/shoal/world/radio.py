@@ -57,7 +57,7 @@ from pydantic import Field
 
 from shoal.boundary import Inbox, Message, MessageBatch, row_starts
 from shoal.config import MAX_DISTANCE, MAX_LATENCY, ConfigModel
-from shoal.jit import jit, load_cached
+from shoal.jit import jit
 from shoal.world.neighbors import KDTreeSearch, NeighborSearch, cross_pairs
 
 __all__ = ["ArrayRadio", "Radio", "RadioConfig"]
@@ -431,6 +431,18 @@ def _well_formed(start, sender, origin, timestamp, n_agents):
     return ok, bad
 
 
+@jit
+def _group_well_formed(recv, n_agents, idx, sender, origin, timestamp, present):
+    """:func:`_group_by_receiver` and then :func:`_well_formed` of its copies, in one call."""
+    start, fields = _group_by_receiver(recv, n_agents, idx, sender, origin, timestamp, present)
+    ok, bad = _well_formed(start, fields[0], fields[1], fields[2], n_agents)
+    return start, fields, ok, bad
+
+
+#: the messages of an inbox without any (zero rows: nothing in them to change)
+_NO_MESSAGES = MessageBatch.empty()
+
+
 class ArrayRadio(_Channel):
     """:class:`Radio`'s channel for the batch engine: same rules, same random draws, arrays.
 
@@ -447,11 +459,12 @@ class ArrayRadio(_Channel):
         # load the delivery kernel now, not at the first delivery mid-run (zero copies; the
         # copies' receivers and message indices are int32)
         none, copies = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int32)
+        if self.key is None:  # with the acceptance test, in one call
+            _group_well_formed(copies, self.n_agents, copies, none, none, np.zeros(0),
+                               np.zeros(0, bool))  # fmt: skip
+            return
         _group_by_receiver(copies, self.n_agents, copies, none, none, np.zeros(0),
                            np.zeros(0, bool))  # fmt: skip
-        # and the acceptance test of the first delivered copies (cached only)
-        load_cached(_well_formed, np.zeros(self.n_agents + 1, dtype=np.int64), none, none,
-                    np.zeros(0), self.n_agents)  # fmt: skip
 
     def send(
         self, step: int, positions: np.ndarray, messages: MessageBatch | Sequence[Message]
@@ -514,7 +527,7 @@ class ArrayRadio(_Channel):
                 kept.append((arrive, msgs, recv[~due], msg[~due], stamps))
         self._chunks = kept
         if not parts:
-            return Inbox.empty(self.n_agents)
+            return Inbox(np.zeros(self.n_agents + 1, dtype=np.int64), _NO_MESSAGES)
         names = ("sender", "origin", "timestamp", "present")
         shared = any(p[2].info is not None for p in parts)
         if len(parts) == 1 and self.config.bandwidth_bps is None:
@@ -540,14 +553,15 @@ class ArrayRadio(_Channel):
                     for p in parts
                 ])[by_time]  # fmt: skip
             idx = np.arange(len(recv), dtype=np.int32)
-        start, fields = _group_by_receiver(recv, self.n_agents, idx, *fields)
+        if self.key is None:  # the grouping and _accept's test, in one call
+            start, fields, keep, bad = _group_well_formed(recv, self.n_agents, idx, *fields)
+            self.malformed += bad
+        else:
+            start, fields = _group_by_receiver(recv, self.n_agents, idx, *fields)
         if info is not None:  # the grouping is a stable sort by receiver
             info = info[np.argsort(recv, kind="stable")]
         batch = MessageBatch(*fields, info)
-        if self.key is None:  # _accept's test, in one pass
-            keep, bad = _well_formed(start, *fields[:3], self.n_agents)
-            self.malformed += bad
-        else:
+        if self.key is not None:
             receivers = np.repeat(np.arange(self.n_agents), np.diff(start))
             # the grouping is a stable sort by receiver
             copy_stamps = copy_stamps[np.argsort(recv, kind="stable")]
@@ -558,9 +572,9 @@ class ArrayRadio(_Channel):
             batch = batch.take(keep)
             start = np.concatenate(
                 [[0], np.cumsum(np.bincount(receivers[keep], minlength=self.n_agents))]
-            )
+            ).astype(np.int64)
         self.delivered += len(batch)
-        return Inbox(start.astype(np.int64), batch)
+        return Inbox(start, batch)  # int64: the grouping's, or the counts' after a drop
 
     @property
     def in_flight(self) -> int:
