@@ -112,6 +112,75 @@ def test_load_cached_loads_a_star_argument_kernel_as_its_calls_type_it(tmp_path)
     assert jit_config.load_cached(again.total, 1.0, 2.0) is False  # other types: not cached
 
 
+_SIMPLIFY = """from shoal.jit import jit
+
+
+@jit(inline="always")
+def _put(out, w, v):
+    out[w] = v
+    return w + 1
+
+
+@jit(inline="always")
+def _step(k, x, y, out, seen, w):
+    if x[k] > 0.9:
+        return w, -1.0
+    seen[0] += 1
+    for j in range(3):
+        if y[(k + j) % y.size] > 0.5:
+            w = _put(out, w, x[k])
+    return w, y[k]
+
+
+@jit
+def plain(x, y, out, seen):
+    total, w = 0.0, 0
+    for k in range(x.size):
+        w, v = _step(k, x, y, out, seen, w)
+        total += v
+    return total, w
+
+
+@jit(simplify=True)
+def simplified(x, y, out, seen):
+    total, w = 0.0, 0
+    for k in range(x.size):
+        w, v = _step(k, x, y, out, seen, w)
+        total += v
+    return total, w
+"""
+
+
+def test_a_simplified_kernel_gives_the_same_bits_with_fewer_reference_counts(tmp_path):
+    """``jit(simplify=True)``: the same results as the plain kernel, bit for bit, its inlined
+    helper's array arguments without the reference-count calls the plain kernel keeps, and no
+    warning that nothing in it runs in parallel (numba's setting restored afterwards)."""
+    import warnings
+
+    src = tmp_path / "kern_simplify.py"
+    src.write_text(_SIMPLIFY)
+    mod = _kernel_module(src, "kern_simplify")
+    rng = np.random.default_rng(5)
+    x, y = rng.random(1000), rng.random(1000)
+    before = numba.config.DISABLE_PERFORMANCE_WARNINGS
+    results = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for kernel in (mod.plain, mod.simplified):
+            out, seen = np.zeros(3000), np.zeros(1, dtype=np.int64)
+            results.append((kernel(x, y, out, seen), out, seen))
+    assert not [w for w in caught if issubclass(w.category, numba.NumbaPerformanceWarning)]
+    assert numba.config.DISABLE_PERFORMANCE_WARNINGS == before
+    (t0, out0, seen0), (t1, out1, seen1) = results
+    assert t0 == t1 and out0.tobytes() == out1.tobytes() and seen0[0] == seen1[0] > 0
+    assert t0[1] > 0  # the nested helper wrote
+    counts = [
+        next(iter(k.inspect_llvm().values())).count("@NRT_incref(")
+        for k in (mod.plain, mod.simplified)
+    ]
+    assert counts[0] > 0 and counts[1] == 0
+
+
 _TWIN = """from shoal.jit import jit, prange
 
 

@@ -275,7 +275,7 @@ class _CompileNotice(_event.Listener):
 _event.register("numba:compile", _CompileNotice())
 
 
-def _njit(fn: Callable[..., Any], parallel: bool, **options: Any) -> Any:
+def _njit(fn: Callable[..., Any], parallel: bool | dict[str, bool], **options: Any) -> Any:
     settings = dict(nogil=True, error_model="numpy", parallel=parallel, **options)
     try:
         return numba.njit(cache=True, **settings)(fn)
@@ -354,15 +354,72 @@ def jit(
     size_arg: int = 0,
     scale: int = 1,
     inline: str = "never",
+    simplify: bool = False,
 ) -> Any:
     """``numba.njit`` with shoal's settings (see the module docstring).
 
     With ``parallel=True`` the result is called from Python only (not from other kernels),
     ``args[size_arg]`` sizes the problem and the parallel variant runs from ``scale *``
     :data:`PARALLEL_MIN` rows (:func:`parallel_for`).
-    """
+
+    ``simplify=True`` (a serial kernel, without ``prange``): compiled through numba's
+    parallel pipeline with every conversion to parallel code off (:func:`_simplify_only`:
+    nothing becomes a parallel region), for the pipeline's simplification of the typed code
+    (copy propagation, dead-code removal) before it is lowered. Each array argument of a helper
+    that numba inlines (``inline="always"``) is a copy of the caller's variable, and each
+    copy adds an increment and a decrement of the array's reference count (two atomic
+    operations) at every call of the helper, which LLVM's reference-count pruning leaves
+    where the helper branches; the simplification removes the copies. For a kernel whose
+    loop calls such helpers with many arrays (the protocol's agents,
+    :mod:`shoal.onboard.batch.protocol`) those operations were most of its time. The
+    arithmetic is the same, bit for bit; numba's warning that such a kernel has nothing to
+    run in parallel is turned off while it compiles (:class:`_QuietSimplified`)."""
 
     def deco(f: Callable[..., Any]) -> Any:
-        return _Dual(f, size_arg, scale) if parallel else _njit(f, parallel=False, inline=inline)
+        if parallel:
+            return _Dual(f, size_arg, scale)
+        if not simplify:
+            return _njit(f, parallel=False, inline=inline)
+        _SIMPLIFIED.add(f)
+        return _njit(f, parallel=_simplify_only(), inline=inline)
 
     return deco if fn is None else deco(fn)
+
+
+def _simplify_only() -> dict[str, bool]:
+    """numba's ``parallel`` options with every conversion to parallel code off (no loop,
+    array expression, reduction or assignment becomes a parallel region): the pipeline's
+    simplification of the typed code only. A new dict each time (numba empties it)."""
+    keys = ("comprehension", "reduction", "inplace_binop", "setitem", "numpy", "stencil",
+            "fusion", "prange")  # fmt: skip
+    return dict.fromkeys(keys, False)
+
+
+#: The ``simplify`` kernels' Python functions (:func:`jit`).
+_SIMPLIFIED: set[Callable[..., Any]] = set()
+
+
+class _QuietSimplified(_event.Listener):
+    """Turns numba's performance warnings off while a ``simplify`` kernel compiles (and back
+    after): numba's parallel pipeline warns that it found nothing to run in parallel, which
+    such a kernel has by design. numba compiles one kernel at a time (its compiler lock), a
+    kernel called by another inside the caller's compilation, hence the stack."""
+
+    def __init__(self) -> None:
+        self._saved: list[int] = []
+
+    def _ours(self, event: Any) -> bool:
+        dispatcher = (event.data or {}).get("dispatcher")
+        return getattr(dispatcher, "py_func", None) in _SIMPLIFIED
+
+    def on_start(self, event: Any) -> None:
+        if self._ours(event):
+            self._saved.append(numba.config.DISABLE_PERFORMANCE_WARNINGS)
+            numba.config.DISABLE_PERFORMANCE_WARNINGS = 1
+
+    def on_end(self, event: Any) -> None:
+        if self._ours(event) and self._saved:
+            numba.config.DISABLE_PERFORMANCE_WARNINGS = self._saved.pop()
+
+
+_event.register("numba:compile", _QuietSimplified())

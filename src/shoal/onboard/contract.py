@@ -448,7 +448,7 @@ _NO_SIG = np.zeros(0)
 _NO_SIG8 = np.zeros(0, dtype=np.int8)
 
 
-@jit
+@jit(simplify=True)  # _plausible's array argument: shoal.jit
 def _all_good(pos, vel, owner, ids, rel, nvel, sig, irel, n, sig_lo, sig_hi):  # pragma: no cover
     """Whether a batch step's input passes every check of :func:`check_observations` and
     :func:`clean_observations` on its values (finite own states, every neighbour row kept,

@@ -493,7 +493,7 @@ def protocol_step(
 _AGENTS = 64
 
 
-@jit()
+@jit(simplify=True)  # its helpers' array arguments without reference counting: shoal.jit
 def _agents_step(
     a0, a1, time, d_e1, d_e2, heartbeat, expiry, horizon, oldest, most, most_accepted, robust,
     i_start, irel, in_start, in_origin, in_ts, in_present, active, last_sent, last_alarm,
@@ -504,7 +504,10 @@ def _agents_step(
     """Agents ``a0`` to ``a1`` (excluded) of :func:`protocol_step`, whose arguments these are
     (``oldest`` the oldest timestamp believed; ``out_start`` to ``modes`` its outputs, written
     in place). A function of its own, so that the kernel's parallel loop holds one call and
-    numba compiles this body once for both variants."""
+    numba compiles this body once for both variants; compiled with ``simplify`` (see
+    :func:`shoal.jit.jit`), without which the reference counts of the arrays handed to the
+    inlined rule helpers took most of its time (about 300 ns a message and 250 ns an agent
+    at N = 100)."""
     for a in range(a0, a1):
         w0 = w = out_start[a]
         e0 = e = ev_start[a]
