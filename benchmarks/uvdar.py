@@ -11,12 +11,15 @@ per step the whole step, the sensor, its share, and the pairs it saw. Wall and C
 ``shoal run`` (default 1: one core's work).
 
 With ``--kernels`` it times the kernels alone instead: it records the arguments of every call
-of :func:`~shoal.world.sensors.uvdar_kernels.geometry` and
-:func:`~shoal.world.sensors.uvdar_kernels.report` in the step after the ``--warm`` ones (both
-sensors; a sensor without a pair in range calls neither), calls each recorded kernel
-``--repeat`` times on copies of its arguments (``report`` steps the generator state it is
-handed: each call gets the recorded one) and prints, per call, the pairs, the CPU time (the
-minimum and the lower quartile) and whether every repeat gave the simulation's own bits.
+of :func:`~shoal.world.sensors.uvdar_kernels.sense_plain` (the usual one call of a sensor's
+step), :func:`~shoal.world.sensors.uvdar_kernels.geometry`,
+:func:`~shoal.world.sensors.uvdar_kernels.report` and
+:func:`~shoal.world.sensors.uvdar_kernels.report_plain` made from Python in the step after the
+``--warm`` ones (both sensors; a sensor without a pair in range calls none), calls each
+recorded kernel ``--repeat`` times on copies of its arguments (``sense_plain`` and ``report``
+step the generator state they are handed: each call gets the recorded one) and prints, per
+call, the pairs, the CPU time (the minimum and the lower quartile) and whether every repeat
+gave the simulation's own bits.
 
 Usage::
 
@@ -46,13 +49,14 @@ def _same(a: object, b: object) -> bool:
 
 
 def _kernels_alone(sc, args) -> None:  # type: ignore[no-untyped-def]
-    """``--kernels``: the two kernels timed alone on the arguments of one step (docstring)."""
+    """``--kernels``: the kernels timed alone on the arguments of one step (docstring)."""
     from shoal.sim.simulate import Simulation
     from shoal.world.sensors import uvdar_kernels as kernels
 
     recorded: list[tuple[str, tuple, object]] = []
     recording = [False]
-    originals = {name: getattr(kernels, name) for name in ("geometry", "report")}
+    names = ("sense_plain", "geometry", "report", "report_plain")
+    originals = {name: getattr(kernels, name) for name in names}
 
     def recorder(name: str):  # type: ignore[no-untyped-def]
         fn = originals[name]
@@ -91,7 +95,7 @@ def _kernels_alone(sc, args) -> None:  # type: ignore[no-untyped-def]
         ms = np.array(spent) * 1e3
         pairs = len(before[0])
         print(
-            f"  {name:8s} {pairs:>9,} pairs: min {ms.min():.3f} ms, lower quartile "
+            f"  {name:12s} {pairs:>9,} pairs: min {ms.min():.3f} ms, lower quartile "
             f"{np.percentile(ms, 25):.3f} ms ({np.percentile(ms, 25) / max(pairs, 1) * 1e6:.1f} "
             f"ns a pair); the simulation's bits: {'yes' if same else 'NO'}"
         )
@@ -107,7 +111,7 @@ def main() -> None:
     ap.add_argument(
         "--set", action="append", metavar="FIELD=VALUE", help="a scenario override (repeatable)"
     )
-    ap.add_argument("--kernels", action="store_true", help="time the two kernels alone")
+    ap.add_argument("--kernels", action="store_true", help="time the kernels alone")
     ap.add_argument("--repeat", type=int, default=30, help="timed calls a kernel (--kernels)")
     args = ap.parse_args()
 
