@@ -257,7 +257,7 @@ def test_the_parallel_loops_hand_their_bodies_the_serial_loops_signature(monkeyp
     from shoal.onboard.batch import forces
     from shoal.world.vehicles import kernels
 
-    duals = (forces.mode_forces, kernels.tracker_steps)
+    duals = (forces.mode_forces, kernels.tracker_follow)  # the kernels a run's step calls
     for dual in duals:
         fresh = numba.njit(parallel=True, nogil=True, error_model="numpy", cache=False)
         monkeypatch.setattr(dual, "parallel", fresh(dual.parallel.py_func))
