@@ -2,9 +2,20 @@
 test. A run inside a test may set it (a sweep's run function and an ensemble chunk take one
 thread, the way their worker processes do); left so, every later test in the process would
 run the parallel kernels' serial variants, and a test of the parallel ones would compare the
-serial run with itself. And the import of a script of ``scripts/`` (``load_script``)."""
+serial run with itself. And the import of a script of ``scripts/`` (``load_script``).
+
+Ctrl-C reaches the tests: a shell starts a background job (``pytest ... &``) with SIGINT
+ignored, and shoal leaves an ignored signal ignored (a command under ``nohup`` or in the
+background keeps running), so the tests that send SIGINT to their own process would see it
+go nowhere. The suite's processes take SIGINT as Python does by default, set before shoal is
+imported (:mod:`shoal.sim.stopping` notes at import which signals were ignored)."""
 
 from __future__ import annotations
+
+import signal
+
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 import importlib.util
 import sys
