@@ -474,14 +474,19 @@ class _Headings:
         self.value = np.zeros(0)
         self._cos, self._sin = np.ones(0), np.zeros(0)
 
-    def update(self, velocities: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The headings for ``velocities`` (N, 3) m/s, (N,) rad: :attr:`value`, updated in
-        place, as are the arrays :meth:`trig` returns (until the next update)."""
-        n = len(velocities)
+    def _sized(self, n: int) -> int:
+        """``n``, the headings' arrays made (N,) for ``n`` agents where they are not (new
+        headings zero)."""
         if len(self.value) != n:
             self.value = np.zeros(n)
         if len(self._cos) != n:
             self._cos, self._sin = np.empty(n), np.empty(n)
+        return n
+
+    def update(self, velocities: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The headings for ``velocities`` (N, 3) m/s, (N,) rad: :attr:`value`, updated in
+        place, as are the arrays :meth:`trig` returns (until the next update)."""
+        n = self._sized(len(velocities))
         if n:
             vel = np.ascontiguousarray(velocities, dtype=np.float64)
             _headings_into(vel, self.speed, self.value, self._cos, self._sin)
@@ -492,11 +497,7 @@ class _Headings:
     ) -> NDArray[np.float64]:
         """:meth:`update` with the velocities ``(positions - last) / period``: ``positions``
         and ``last`` (N, 3) m C-contiguous float64, ``period`` s."""
-        n = len(positions)
-        if len(self.value) != n:
-            self.value = np.zeros(n)
-        if len(self._cos) != n:
-            self._cos, self._sin = np.empty(n), np.empty(n)
+        n = self._sized(len(positions))
         if n:
             _moved_headings_into(
                 positions, last, float(period), self.speed, self.value, self._cos, self._sin
