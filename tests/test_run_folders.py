@@ -308,6 +308,22 @@ def test_a_streamed_write_is_whole_or_leaves_the_old_file(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["state.bin"]
 
 
+def test_two_writers_of_one_file_never_share_a_temporary(tmp_path):
+    # a writer that is still streaming its file while a second one writes the same path
+    # whole: each has its own temporary, so the first still writes its own bytes whole
+    path = tmp_path / "state.bin"
+
+    def slow(fh):
+        fh.write(b"first ")
+        write_atomic(path, b"second")  # another writer, meanwhile
+        assert path.read_bytes() == b"second"
+        fh.write(b"whole")
+
+    write_atomic(path, slow)
+    assert path.read_bytes() == b"first whole"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["state.bin"]
+
+
 def test_progress_is_synced_at_most_every_sync_seconds_and_at_the_close(tmp_path, monkeypatch):
     # every part renames progress.json into place; the fsync (tens of ms on a shared disk) is
     # paid at the first part, then at most every SYNC_SECONDS, and when the recorder closes
@@ -322,7 +338,10 @@ def test_progress_is_synced_at_most_every_sync_seconds_and_at_the_close(tmp_path
 
     monkeypatch.setattr(recording.os, "fsync", fsync)
     sc = load_scenario("evasion", ["duration=6", "record.chunk_steps=7"])
-    progress = lambda: [p for p in synced if p.endswith(".progress.json.tmp")]  # noqa: E731
+    progress = lambda: [  # noqa: E731  (write_atomic's temporary names: .progress.json.*.tmp)
+        p for p in synced
+        if os.path.basename(p).startswith(".progress.json.") and p.endswith(".tmp")
+    ]
     run(sc, tmp_path / "a")
     parts = json.loads((tmp_path / "a" / "progress.json").read_text())["parts"]
     assert parts["agents"] >= 8  # 60 steps in parts of 7

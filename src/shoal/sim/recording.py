@@ -152,7 +152,8 @@ def described(schema: pa.Schema) -> pa.Schema:
 def write_atomic(
     path: Path, data: bytes | Callable[[BinaryIO], object], sync: bool = True
 ) -> None:
-    """Write ``data`` to ``path`` whole or not at all: into a temporary file beside it, flushed
+    """Write ``data`` to ``path`` whole or not at all: into a temporary file beside it (a name
+    no other writer gets, ``.NAME.<random letters>.tmp``), flushed
     to disk (``sync``: ``fsync``, which on a shared or network disk can take tens of
     milliseconds), then renamed over ``path`` (a rename within a folder is atomic). ``data``
     is the bytes, or a function that writes them into the open file (so that large contents,
@@ -160,10 +161,13 @@ def write_atomic(
     whatever it raises leaves ``path`` as it was and is raised again. Without ``sync`` the
     file is as whole after any stop of the process (the rename happens after the last write),
     but not guaranteed after a crash of the machine."""
+    import tempfile
+
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = Path(name)
     try:
-        with open(tmp, "wb") as fh:
+        with open(fd, "wb") as fh:
             if callable(data):
                 data(fh)
             else:

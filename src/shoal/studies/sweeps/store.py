@@ -76,11 +76,7 @@ def write_part(path: Path, rows: list[dict[str, Any]]) -> None:
 
 
 def _write_table(path: Path, table: pa.Table) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    pq.write_table(table, tmp)
-    with open(tmp, "rb+") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    write_atomic(path, lambda fh: pq.write_table(table, fh))
 
 
 def read_spec_file(folder: Path) -> dict[str, Any]:
