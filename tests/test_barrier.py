@@ -293,9 +293,12 @@ def test_the_batch_pass_equals_the_reference_call_agent_by_agent(relative, seed,
             want_total[a] = f
             want_desired[a] = pos[a] + vel[a] * k[0] + k[1] * f * k[2]
     assert acted > 10  # the filter acts on these swarms
-    for variant in (barrier_forces.serial, barrier_forces.parallel):
+    runs = ((barrier_forces.serial, 1), (barrier_forces.parallel, 1), (barrier_forces.parallel, 3))
+    for variant, parts in runs:
         t, d = total.copy(), desired.copy()
-        variant(pos, vel, o_start, rel, nvel, relative, t, d, params.neighbor_radius, *args, *k)
+        variant(
+            pos, vel, o_start, rel, nvel, relative, t, d, params.neighbor_radius, *args, *k, parts
+        )
         np.testing.assert_array_equal(t, want_total)
         np.testing.assert_array_equal(d, want_desired)
 

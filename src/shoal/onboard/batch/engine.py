@@ -239,7 +239,7 @@ class BatchController:
             if barrier is not None:  # the last stage, as the reference
                 barrier_forces(
                     pos[a:b], vel[a:b], oo, rel[ro], nvel[ro], relative, total, desired,
-                    prm.neighbor_radius, *barrier, *desired_k,
+                    prm.neighbor_radius, *barrier, *desired_k, threads(),
                 )  # fmt: skip
             parts.append((total, desired))
         if len(parts) > 1:

@@ -27,7 +27,9 @@ from shoal.boundary import Mode
 from shoal.jit import jit, prange
 from shoal.onboard.controller import ControllerConfig, anticipation_args
 from shoal.onboard.equations import (
-    barrier_filter,
+    _ball,
+    _barrier_bound,
+    barrier_project,
     clamped_gap_scalar,
     cohesion_far,
     cohesion_log,
@@ -198,6 +200,20 @@ _FB = 10  # the braking distance of the separation_braking option
 _FROWS = 14
 
 
+@jit(inline="always")
+def _block_runs(o_start, n, parts):
+    """How a kernel in blocks of :data:`BLOCK` agents shares ``n`` agents out: ``(blocks,
+    most, parts, per)``, the blocks, the most rows of ``o_start`` (the offsets) a block
+    holds (the scratch's size), the runs of blocks (``parts`` at most, one a thread) and the
+    blocks a run."""
+    blocks = (n + BLOCK - 1) // BLOCK
+    most = 0
+    for blk in range(blocks):
+        most = max(most, o_start[min(n, blk * BLOCK + BLOCK)] - o_start[blk * BLOCK])
+    parts = max(1, min(parts, blocks))
+    return blocks, most, parts, (blocks + parts - 1) // parts
+
+
 @jit(parallel=True, size_arg=3)
 def mode_forces(
     pos, vel, modes, o_start, rel, nvel, relative, i_start, irel, prm_t,
@@ -314,12 +330,7 @@ def mode_forces(
     desired = np.empty((n, 3))
     sep_r, psep_r = rsqrt(SeparationSet(*sep_t).d_max), rsqrt(SeparationSet(*psep_t).d_max)
     relf = rel.reshape(-1)
-    blocks = (n + BLOCK - 1) // BLOCK
-    most = 0
-    for blk in range(blocks):
-        most = max(most, o_start[min(n, blk * BLOCK + BLOCK)] - o_start[blk * BLOCK])
-    parts = max(1, min(parts, blocks))
-    per = (blocks + parts - 1) // parts
+    blocks, most, parts, per = _block_runs(o_start, n, parts)
     scratch_w = np.empty((parts, _FROWS, most))
     scratch_fl = np.empty((parts, 4, most), dtype=np.bool_)  # passive, included, log, sep.
     scratch_ix = np.empty((parts, 2, most), dtype=np.uint64)  # the log rows, the sep. rows
@@ -659,38 +670,132 @@ def rally_forces(
 @jit(parallel=True, size_arg=0)
 def barrier_forces(
     pos, vel, o_start, rel, nvel, relative, total, desired, r_b, k_pa, distance, braking,
-    gamma, bound, sweeps, deadband, gate, relax, dt, c, dt2,
+    gamma, bound, sweeps, deadband, gate, relax, dt, c, dt2, parts,
 ):  # fmt: skip
     """The barrier filter (``controller.barrier``), the last stage of every agent's command:
     :func:`shoal.onboard.equations.barrier_filter` of its F_T over its neighbour rows inside
     r_B, each row's velocity relative to the agent's own formed as the reference forms it
     (absolute, then less the own velocity); where it changes F_T, the new F_T and its
-    desired position are written. In place. Each row's distance is taken once and its bound
-    without a branch on the row; only the rows that can bind (about 1 % of them in a flock)
-    branch, and only their unit vectors are divided out.
+    desired position are written. In place.
+
+    Agents in blocks of :data:`BLOCK`, as :func:`mode_forces` takes them (``parts`` runs of
+    blocks, one a thread, each with its scratch): for a block's rows one branch-free,
+    vectorized pass of each row's distance and bound (``_barrier_bound``: every piece
+    computed and the answer then selected); an index list of the rows that can bind (within
+    r_B, with a direction, ``c < bound``: about 1 % of them in a flock); then each agent with
+    such rows, its unit vectors divided out and tested against the command taken onto the
+    ball, and only where one is broken the projection
+    (:func:`shoal.onboard.equations.barrier_project`). Agents without a row that can bind are
+    left as they are (the filter returns their F_T as it is). Packed IEEE operations round as
+    scalar ones do, so the bits are those of ``barrier_filter`` row by row.
 
     ``pos, vel`` (N, 3) own odometry (m, m/s); ``o_start``, ``rel``, ``nvel``, ``relative``
     the neighbour rows as :func:`mode_forces` takes them; ``total, desired`` (N, 3) the
     command so far, updated; ``r_b`` m; ``k_pa, distance, braking, gamma, bound, sweeps, deadband,
     gate, relax`` :func:`shoal.onboard.controller.barrier_args`; ``dt, c, dt2``
-    :func:`shoal.onboard.forces.desired_coefficients`.
+    :func:`shoal.onboard.forces.desired_coefficients`; ``parts`` the runs of blocks (the
+    threads).
     """
     n = pos.shape[0]
-    w = np.empty_like(rel)  # each agent writes its own rows only
-    for a in prange(n):
-        bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
-        for k in range(o_start[a], o_start[a + 1]):
-            w[k, 0], w[k, 1], w[k, 2] = _relative_velocity(nvel, k, relative, bx, by, bz)
-        tx, ty, tz = total[a, 0], total[a, 1], total[a, 2]
-        fx, fy, fz = barrier_filter(
-            tx, ty, tz, rel, w, o_start[a], o_start[a + 1], r_b, k_pa, distance, braking,
-            gamma, bound, sweeps, deadband, gate, relax,
+    blocks, most, parts, per = _block_runs(o_start, n, parts)
+    scratch_w = np.empty((parts, 5, most))  # the rows' relative velocity, distance, bound
+    scratch_ix = np.empty((parts, most), dtype=np.uint64)  # the rows that can bind
+    relf, nvelf = rel.reshape(-1), nvel.reshape(-1)
+    opts = (r_b, k_pa, distance, braking, gamma, bound, sweeps, deadband, gate, relax)
+    for part in prange(parts):  # one call a run, as mode_forces' _force_part
+        _barrier_part(
+            np.int64(part), per, blocks, pos, vel, o_start, relf, nvelf, relative, total,
+            desired, opts, dt, c, dt2, scratch_w, scratch_ix,
         )  # fmt: skip
-        if fx != tx or fy != ty or fz != tz:
-            total[a, 0], total[a, 1], total[a, 2] = fx, fy, fz
-            desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], fx, dt, c, dt2)
-            desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], fy, dt, c, dt2)
-            desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], fz, dt, c, dt2)
+
+
+@jit()
+def _barrier_part(
+    part, per, blocks, pos, vel, o_start, relf, nvelf, relative, total, desired, opts, dt, c,
+    dt2, scratch_w, scratch_ix,
+):  # fmt: skip
+    """One run of :func:`barrier_forces`' blocks (run ``part``, ``per`` blocks a run, of
+    ``blocks``) with the run's scratch; ``opts`` its arguments ``r_b .. relax``."""
+    r_b, k_pa, distance, braking, gamma, bound, sweeps, deadband, gate, relax = opts
+    n = pos.shape[0]
+    one, two, three = np.uint64(1), np.uint64(2), np.uint64(3)
+    w0, w1, w2, wd, wc = (
+        scratch_w[part, 0], scratch_w[part, 1], scratch_w[part, 2], scratch_w[part, 3],
+        scratch_w[part, 4],
+    )  # fmt: skip
+    ix = scratch_ix[part]
+    for blk in range(part * per, min(blocks, (part + 1) * per)):
+        a0 = blk * BLOCK
+        a1 = min(n, a0 + BLOCK)
+        u0, u1 = np.uint64(o_start[a0]), np.uint64(o_start[a1])
+        for a in range(a0, a1):  # each row's velocity relative to its owner's
+            bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
+            e0, e1 = np.uint64(o_start[a]), np.uint64(o_start[a + 1])
+            if relative:
+                for k in range(e0, e1):
+                    w0[k - u0] = (bx + nvelf[three * k]) - bx
+                    w1[k - u0] = (by + nvelf[three * k + one]) - by
+                    w2[k - u0] = (bz + nvelf[three * k + two]) - bz
+            else:
+                for k in range(e0, e1):
+                    w0[k - u0] = nvelf[three * k] - bx
+                    w1[k - u0] = nvelf[three * k + one] - by
+                    w2[k - u0] = nvelf[three * k + two] - bz
+        for k in range(u0, u1):  # the branch-free pieces of every row
+            rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
+            d = norm3(rx, ry, rz)  # barrier_row's distance
+            wd[k - u0] = d
+            wc[k - u0] = _barrier_bound(
+                rx, ry, rz, d, w0[k - u0], w1[k - u0], w2[k - u0], distance, braking, gamma,
+                bound, deadband, gate,
+            )  # fmt: skip
+        nb = u0
+        for k in range(u0, u1):  # within r_b, with a direction (a zero row's c is inf), binding
+            ix[nb - u0] = k
+            d = wd[k - u0]
+            nb += np.uint64((d <= r_b) & (d != 0.0) & (wc[k - u0] < bound))
+        t = u0
+        for a in range(a0, a1):
+            e1 = np.uint64(o_start[a + 1])
+            t0 = t
+            while t < nb and ix[t - u0] < e1:
+                t += one
+            if t == t0:
+                continue  # no row can bind: the filter returns F_T as it is
+            fx, fy, fz = total[a, 0], total[a, 1], total[a, 2]
+            ax, ay, az = k_pa * fx, k_pa * fy, k_pa * fz
+            sx, sy, sz = _ball(ax, ay, az, bound)
+            broken = False
+            for s in range(t0, t):
+                k = ix[s - u0]
+                nx, ny, nz = _unit(relf, k, wd[k - u0])
+                if nx * sx + ny * sy + nz * sz > wc[k - u0]:
+                    broken = True
+                    break
+            if not broken:
+                continue
+            m = int(t - t0)
+            cons = np.empty((m, 4))
+            for s in range(t0, t):
+                k = ix[s - u0]
+                i = s - t0
+                cons[i, 0], cons[i, 1], cons[i, 2] = _unit(relf, k, wd[k - u0])
+                cons[i, 3] = wc[k - u0]
+            xx, xy, xz = barrier_project(ax, ay, az, cons, np.int64(m), bound, sweeps, relax)
+            gx, gy, gz = xx / k_pa, xy / k_pa, xz / k_pa
+            if gx != fx or gy != fy or gz != fz:
+                total[a, 0], total[a, 1], total[a, 2] = gx, gy, gz
+                desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], gx, dt, c, dt2)
+                desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], gy, dt, c, dt2)
+                desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], gz, dt, c, dt2)
+
+
+@jit(inline="always")
+def _unit(relf, k, d):
+    """Row ``k`` of the flat rows ``relf`` divided by its distance ``d``: its unit vector
+    as :func:`shoal.onboard.equations.barrier_row` forms it, 3 floats."""
+    one, two, three = np.uint64(1), np.uint64(2), np.uint64(3)
+    return relf[three * k] / d, relf[three * k + one] / d, relf[three * k + two] / d
 
 
 @jit(parallel=True, size_arg=2)
