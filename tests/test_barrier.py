@@ -4,9 +4,9 @@ Each neighbour inside r_B gives one linear constraint on the agent's acceleratio
 of the pair's double-integrator barrier (:func:`shoal.onboard.equations.barrier_row`); the
 filter moves the command as little as possible onto those constraints and the acceleration
 ball (:func:`shoal.onboard.equations.barrier_project`), and only where the command would
-break one (:func:`shoal.onboard.equations.barrier_filter`). Both engines call that one
-function, bit for bit alike: the batch pass against the reference's call on random swarms,
-and whole runs of both engines.
+break one (:func:`shoal.onboard.equations.barrier_filter`, the reference engine's call).
+The batch engine's pass over blocks of agents gives its bits: against the reference's call
+on random swarms, and whole runs of both engines.
 """
 
 from __future__ import annotations
@@ -350,3 +350,25 @@ def test_both_presets_leave_it_off():
 )
 def test_bad_barrier_values_are_one_line_naming_the_field(override, field):
     one_line_error(override, field)
+
+
+@pytest.mark.slow
+def test_the_parallel_pass_hands_its_body_the_serial_loops_signature(monkeypatch):
+    # The batch pass's parallel loop calls the body that the serial loop calls, its run's
+    # index as int64 from both (a prange index is unsigned: the body would compile again).
+    # The parallel variant is compiled anew, without the cache (a variant loaded from the
+    # cache does not type its calls).
+    from shoal.onboard.batch import forces
+
+    fresh = numba.njit(parallel=True, nogil=True, error_model="numpy", cache=False)
+    monkeypatch.setattr(barrier_forces, "parallel", fresh(barrier_forces.parallel.py_func))
+    params = SwarmParams()
+    args = barrier_args(ControllerConfig(barrier=GAMMA), params.safety_distance, params.k_pa)
+    pos, vel, _, o_start, rel, nvel, _, _ = _world(3, 300, spread=4.0)
+    total, desired = np.ones((len(pos), 3)), np.zeros((len(pos), 3))
+    for variant in (barrier_forces.serial, barrier_forces.parallel):
+        variant(
+            pos, vel, o_start, rel, nvel, True, total, desired, params.neighbor_radius, *args,
+            0.1, 0.5, 0.01, 2,
+        )  # fmt: skip
+    assert {sig[0] for sig in forces._barrier_part.signatures} == {numba.types.int64}

@@ -622,7 +622,10 @@ def barrier_filter(
     taken onto that ball (what the vehicle's acceleration bound makes of it), breaks none of
     the rest, ``F`` is returned as it is (the same floats): the filter acts only where a
     pair would otherwise break its barrier. Otherwise the answer of :func:`barrier_project`
-    for ``a``, divided by ``k_pa``. Both engines call this one function."""
+    for ``a``, divided by ``k_pa``. The reference engine calls this function; the batch
+    engine's pass (:func:`shoal.onboard.batch.forces.barrier_forces`) makes the same
+    operations on a block of agents at once, with the same pieces (``_barrier_bound``,
+    :func:`_ball`, :func:`barrier_project`)."""
     ax, ay, az = k_pa * fx, k_pa * fy, k_pa * fz
     sx, sy, sz = _ball(ax, ay, az, bound)
     opts = (distance, braking, gamma, bound, deadband, gate)
