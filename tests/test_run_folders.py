@@ -322,6 +322,9 @@ def test_two_writers_of_one_file_never_share_a_temporary(tmp_path):
     write_atomic(path, slow)
     assert path.read_bytes() == b"first whole"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["state.bin"]
+    umask = os.umask(0o022)
+    os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask  # as open() makes a file
 
 
 def test_progress_is_synced_at_most_every_sync_seconds_and_at_the_close(tmp_path, monkeypatch):

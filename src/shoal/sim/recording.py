@@ -41,6 +41,7 @@ software's); nothing here feeds back into the simulation.
 from __future__ import annotations
 
 import errno
+import itertools
 import json
 import math
 import os
@@ -149,11 +150,14 @@ def described(schema: pa.Schema) -> pa.Schema:
     return pa.schema(fields, metadata={"shoal_version": __version__})
 
 
+_TEMPORARIES = itertools.count()  # write_atomic's temporary names within a process
+
+
 def write_atomic(
     path: Path, data: bytes | Callable[[BinaryIO], object], sync: bool = True
 ) -> None:
     """Write ``data`` to ``path`` whole or not at all: into a temporary file beside it (a name
-    no other writer gets, ``.NAME.<random letters>.tmp``), flushed
+    no other writer gets, ``.NAME.<pid>-<count>.tmp``), flushed
     to disk (``sync``: ``fsync``, which on a shared or network disk can take tens of
     milliseconds), then renamed over ``path`` (a rename within a folder is atomic). ``data``
     is the bytes, or a function that writes them into the open file (so that large contents,
@@ -161,11 +165,14 @@ def write_atomic(
     whatever it raises leaves ``path`` as it was and is raised again. Without ``sync`` the
     file is as whole after any stop of the process (the rename happens after the last write),
     but not guaranteed after a crash of the machine."""
-    import tempfile
-
     path = Path(path)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    tmp = Path(name)
+    while True:  # the permissions open() gives (the umask's), unlike mkstemp's 0600
+        tmp = path.with_name(f".{path.name}.{os.getpid()}-{next(_TEMPORARIES)}.tmp")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            break
+        except FileExistsError:  # left by a killed process of the same pid: take the next
+            continue
     try:
         with open(fd, "wb") as fh:
             if callable(data):
