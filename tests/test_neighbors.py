@@ -82,16 +82,45 @@ def test_cell_list_cache_reuses_and_filters():
     pts = rng.uniform(-20, 20, size=(300, 3))
     search = CellListSearch()
     big = search.pairs(pts, 8.0)
+    fresh_queries = []
+    answer = search._fresh
+    search._fresh = lambda *a: fresh_queries.append(a) or answer(*a)  # type: ignore[method-assign]
     again = search.pairs(pts.copy(), 8.0)
-    assert again[0] is big[0]  # same positions by value: the cached answer
+    assert fresh_queries == []  # same positions by value: the cached answer
+    assert again[0].dtype == again[1].dtype == np.intp
+    assert np.array_equal(again[0], big[0]) and np.array_equal(again[1], big[1])
+    # the cache holds the pairs as rows, 12 B a pair (int64 offsets, int32 j)
+    offsets, rows = search._cached_rows
+    assert rows.dtype == np.int32 and np.array_equal(rows, big[1])
+    assert np.array_equal(np.diff(offsets), np.bincount(big[0], minlength=len(pts)))
     small = search.pairs(pts, 5.0)  # a smaller radius: filtered from the cache
     ref = BruteForceSearch().pairs(pts, 5.0)
     assert np.array_equal(small[0], ref[0]) and np.array_equal(small[1], ref[1])
     moved = pts.copy()
     moved[0, 0] += 1.0
     fresh = search.pairs(moved, 8.0)
+    assert len(fresh_queries) == 1
     ref = BruteForceSearch().pairs(moved, 8.0)
     assert np.array_equal(fresh[0], ref[0]) and np.array_equal(fresh[1], ref[1])
+
+
+def test_a_search_restored_with_an_older_cached_answer_drops_it():
+    # an older checkpoint's search kept its last answer as (i, j): restored, it asks anew
+    import pickle
+
+    pts = np.random.default_rng(6).uniform(-20, 20, size=(200, 3))
+    search = CellListSearch()
+    search.pairs(pts, 8.0)
+    state = search.__dict__.copy()
+    del state["_cached_rows"]
+    state["_cached"] = (np.zeros(3, dtype=np.intp), np.zeros(3, dtype=np.intp))  # not its pairs
+    old = CellListSearch.__new__(CellListSearch)
+    old.__setstate__(state)
+    restored = pickle.loads(pickle.dumps(old))
+    ref = BruteForceSearch().pairs(pts, 8.0)
+    got = restored.pairs(pts, 8.0)
+    assert not hasattr(restored, "_cached")
+    assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
 
 
 def test_the_fresh_and_the_cached_filter_share_one_compiled_kernel():
@@ -103,7 +132,7 @@ def test_the_fresh_and_the_cached_filter_share_one_compiled_kernel():
     pts = rng.uniform(-20, 20, size=(300, 3))
     search = CellListSearch()
     search.pairs(pts, 8.0)  # fresh: the Verlet list filtered
-    small = search.pairs(pts, 5.0)  # filtered from the cached answer's (64-bit) pairs
+    small = search.pairs(pts, 5.0)  # filtered from the cached answer's 32-bit rows
     ref = BruteForceSearch().pairs(pts, 3.0)
     i, j = BruteForceSearch().pairs(pts, 8.0)
     direct = filter_pairs(pts, i.astype(np.intp), j.astype(np.int64), 3.0)

@@ -85,6 +85,10 @@ def _empty() -> Pairs:
     return e, e
 
 
+def _no_rows() -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+    return np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int32)
+
+
 def _ordered(i: NDArray[np.intp], j: NDArray[np.intp]) -> Pairs:
     a = np.concatenate([i, j])
     b = np.concatenate([j, i])
@@ -552,7 +556,9 @@ class CellListSearch(NeighborSearch):
         self._fallback = KDTreeSearch()
         self._cached_pos: NDArray[np.float64] | None = None
         self._cached_radius = -1.0
-        self._cached: Pairs = _empty()
+        # the last answer's pairs as rows: offsets (N + 1) and the sorted j, 32-bit (a large
+        # swarm's answer is held from one step to the next: 12 B a pair, not 16)
+        self._cached_rows: tuple[NDArray[np.int64], NDArray[np.int32]] = _no_rows()
         # the last grid search: positions, radius asked, and its pairs at radius + skin as
         # rows: offsets (N + 1) into the sorted j
         self._verlet: tuple[NDArray[np.float64], float, NDArray, NDArray] | None = None
@@ -582,7 +588,8 @@ class CellListSearch(NeighborSearch):
         """The pairs, and their relative vectors where a fresh filter made them (else None).
 
         The last answer's pairs are kept (for the same positions and the same or a smaller
-        radius), not its relative vectors: those go to the caller, the only one to hold them
+        radius) as rows, offsets and 32-bit ``j`` (a repeated query returns new arrays of
+        them), not its relative vectors: those go to the caller, the only one to hold them
         (a large swarm's are the largest of the answer's arrays); a repeated query computes
         them anew, the same bits. The last answer is let go before a new one is made, so the
         two are never held at once."""
@@ -595,16 +602,23 @@ class CellListSearch(NeighborSearch):
             and cached.shape == pos.shape
             and _same(cached, pos)
         ):
-            i, j = self._cached
+            offsets, rows = self._cached_rows
             if radius == self._cached_radius:
-                return i, j, None
-            return (*filter_pairs(pos, i, j, radius), None)
-        self._cached_pos, self._cached = None, _empty()
+                return _owners(offsets), rows.astype(np.intp), None
+            chunked = parallel_for(len(pos), FILTER_SCALE)
+            return (*_filtered_rows(pos, offsets, rows, radius, chunked)[:2], None)
+        self._cached_pos, self._cached_rows = None, _no_rows()
         i, j, rel = self._fresh(pos, radius)
         self._cached_pos = pos.copy()
         self._cached_radius = radius
-        self._cached = (i, j)
+        self._cached_rows = (row_starts(i, len(pos)), j.astype(np.int32))
         return i, j, rel
+
+    def __setstate__(self, state: dict) -> None:
+        if "_cached" in state:  # an older checkpoint's last answer, as (i, j): dropped
+            del state["_cached"]
+            state["_cached_pos"], state["_cached_rows"] = None, _no_rows()
+        self.__dict__.update(state)
 
     def nearest_distance(
         self, positions: NDArray[np.float64], rows: NDArray[np.intp]
