@@ -251,3 +251,12 @@ def test_with_rejoin_normal_only_a_normal_agent_rejoins():
 @pytest.mark.slow
 def test_both_engines_run_rejoin_normal_bit_for_bit():
     engines_agree_on([*REJOIN, "controller.rejoin_normal=true"])
+
+
+def test_the_batch_controller_holds_rejoin_memory_only_with_the_option():
+    from shoal.onboard.batch.engine import BatchController
+
+    off = BatchController(5, SwarmParams(), ControllerConfig())
+    on = BatchController(5, SwarmParams(), ControllerConfig(rejoin=1.0))
+    assert off.rejoin_memory.shape == (0, 4)
+    assert on.rejoin_memory.shape == (5, 4) and np.isnan(on.rejoin_memory).all()

@@ -101,7 +101,8 @@ class BatchController:
         static = self.config.static_obstacles
         self._static_set = None if static is None else SeparationSet.of(static)
         self.estimator = FilterBank(n, self.config.estimator)
-        self.rejoin_memory = np.full((n, 4), np.nan)  #: the rejoin option's, per agent
+        #: the rejoin option's, per agent (no rows where the option is off: never read)
+        self.rejoin_memory = np.full((n if self.config.rejoin is not None else 0, 4), np.nan)
         # the row offsets of a step's perceptions, rewritten each step (no step keeps them)
         self._o_start = np.empty(n + 1, dtype=np.int64)
         self._i_start = np.empty(n + 1, dtype=np.int64)
