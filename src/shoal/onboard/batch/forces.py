@@ -190,6 +190,11 @@ def _total(mode, c, a, s, e, f):
 
 #: Agents per block of the force kernel.
 BLOCK = 64
+
+#: :func:`barrier_forces` works through the agents in this many chunks (in parallel where it
+#: runs on all cores), each with a scratch array of its own rows' relative velocities.
+BARRIER_CHUNKS = 256
+
 # scratch rows of the force kernel, one column a neighbour row: norm, cohesion magnitude, log
 # argument, clamped gap, cohesion term (3); then the separation terms (3) of the rows that have
 # one, compacted in row order; the alignment term (3, the row's velocity, zero beyond r_B)
@@ -555,7 +560,9 @@ def rejoin_forces(
     order; a lost agent's pull is added to F_T and its desired position redone. In place.
 
     ``pos, vel`` (N, 3) own odometry (m, m/s); ``modes`` (N,) int8; ``o_start``, ``rel``
-    the neighbour rows as :func:`mode_forces` takes them; ``total, desired`` (N, 3) its
+    the neighbour rows as :func:`mode_forces` takes them (the rows' relative velocities are
+    formed in a scratch array for each of :data:`BARRIER_CHUNKS` chunks of agents, not in
+    one array of every row, 24 B a pair); ``total, desired`` (N, 3) its
     output, updated; ``memory`` (N, 4) each agent's
     :func:`shoal.onboard.forces.rejoin_memory`, updated; ``time`` s; ``r_b`` m; ``n_min``,
     ``gain`` m/s^2, ``speed`` m/s the option's values; ``dt, c, dt2``
@@ -670,27 +677,36 @@ def barrier_forces(
     branch, and only their unit vectors are divided out.
 
     ``pos, vel`` (N, 3) own odometry (m, m/s); ``o_start``, ``rel``, ``nvel``, ``relative``
-    the neighbour rows as :func:`mode_forces` takes them; ``total, desired`` (N, 3) the
+    the neighbour rows as :func:`mode_forces` takes them (the rows' relative velocities are
+    formed in a scratch array for each of :data:`BARRIER_CHUNKS` chunks of agents, not in
+    one array of every row, 24 B a pair); ``total, desired`` (N, 3) the
     command so far, updated; ``r_b`` m; ``k_pa, distance, braking, gamma, bound, sweeps, deadband,
     gate, relax`` :func:`shoal.onboard.controller.barrier_args`; ``dt, c, dt2``
     :func:`shoal.onboard.forces.desired_coefficients`.
     """
     n = pos.shape[0]
-    w = np.empty_like(rel)  # each agent writes its own rows only
-    for a in prange(n):
-        bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
-        for k in range(o_start[a], o_start[a + 1]):
-            w[k, 0], w[k, 1], w[k, 2] = _relative_velocity(nvel, k, relative, bx, by, bz)
-        tx, ty, tz = total[a, 0], total[a, 1], total[a, 2]
-        fx, fy, fz = barrier_filter(
-            tx, ty, tz, rel, w, o_start[a], o_start[a + 1], r_b, k_pa, distance, braking,
-            gamma, bound, sweeps, deadband, gate, relax,
-        )  # fmt: skip
-        if fx != tx or fy != ty or fz != tz:
-            total[a, 0], total[a, 1], total[a, 2] = fx, fy, fz
-            desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], fx, dt, c, dt2)
-            desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], fy, dt, c, dt2)
-            desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], fz, dt, c, dt2)
+    chunks = min(n, BARRIER_CHUNKS)
+    size = (n + chunks - 1) // chunks if chunks else 0
+    for q in prange(chunks):
+        a0, a1 = min(n, q * size), min(n, (q + 1) * size)
+        r0 = o_start[a0]
+        rows = rel[r0 : o_start[a1]]  # the chunk's rows, and their velocities in its scratch
+        w = np.empty_like(rows)
+        for a in range(a0, a1):
+            bx, by, bz = vel[a, 0], vel[a, 1], vel[a, 2]
+            for k in range(o_start[a], o_start[a + 1]):
+                wx, wy, wz = _relative_velocity(nvel, k, relative, bx, by, bz)
+                w[k - r0, 0], w[k - r0, 1], w[k - r0, 2] = wx, wy, wz
+            tx, ty, tz = total[a, 0], total[a, 1], total[a, 2]
+            fx, fy, fz = barrier_filter(
+                tx, ty, tz, rows, w, o_start[a] - r0, o_start[a + 1] - r0, r_b, k_pa,
+                distance, braking, gamma, bound, sweeps, deadband, gate, relax,
+            )  # fmt: skip
+            if fx != tx or fy != ty or fz != tz:
+                total[a, 0], total[a, 1], total[a, 2] = fx, fy, fz
+                desired[a, 0] = desired_axis(pos[a, 0], vel[a, 0], fx, dt, c, dt2)
+                desired[a, 1] = desired_axis(pos[a, 1], vel[a, 1], fy, dt, c, dt2)
+                desired[a, 2] = desired_axis(pos[a, 2], vel[a, 2], fz, dt, c, dt2)
 
 
 @jit(parallel=True, size_arg=2)
