@@ -731,9 +731,9 @@ class Scenario(_Model):
         * ``tombstones``: 20 B an agent (each agent's tombstone row number, count and oldest
           timestamp; the rows themselves are held only by agents whose records expire, none
           at the start);
-        * ``pairs``: 46 B per neighbour pair, plus 64 B for each control step of sensor
+        * ``pairs``: 42 B per neighbour pair, plus 64 B for each control step of sensor
           latency and 48 B for each step of radio delay: what is held from step to step (the
-          search's last pairs, 16 B, and its Verlet list's 32-bit indices; the UVDAR
+          search's last pairs as rows, 12 B, and its Verlet list's 32-bit indices; the UVDAR
           identification tracks, 16 B) and, with the other parts' margins, what the sense
           phase allocates and drops (the pairs' relative vectors, 24 B, and the sensor's
           per-pair arrays, about 59 B at their highest, which sets a large run's peak); 16 B
@@ -781,7 +781,7 @@ class Scenario(_Model):
         widest = (k + 2 if lattice else k + 3 * math.sqrt(k) + 1) / 0.75
         slots = 8 if widest <= 8 else 2 ** math.ceil(math.log2(widest))
         in_place = self.sensing.neighbors.uvdar is not None and pairs > IN_PLACE_TRACKS
-        per_pair = (30 if in_place else 46) + 64 * sense_steps + 48 * radio_steps
+        per_pair = (26 if in_place else 42) + 64 * sense_steps + 48 * radio_steps
         parts = {
             "runtime": RUNTIME_BYTES,
             "agents": (800 + implicit) * n,
