@@ -3,6 +3,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from shoal.world import neighbors
 from shoal.world.neighbors import (
     BruteForceSearch,
     CellListSearch,
@@ -77,7 +78,11 @@ def test_cell_list_pairs_equal_brute_force(n, radius, planar, seed):
     assert np.array_equal(a[1], b[1])
 
 
-def test_cell_list_cache_reuses_and_filters():
+@pytest.mark.parametrize("as_rows", [False, True])
+def test_cell_list_cache_reuses_and_filters(as_rows, monkeypatch):
+    # a small last answer is kept as its pairs, a large one as rows (ROWS_PAIRS: lowered here)
+    if as_rows:
+        monkeypatch.setattr(neighbors, "ROWS_PAIRS", 10)
     rng = np.random.default_rng(4)
     pts = rng.uniform(-20, 20, size=(300, 3))
     search = CellListSearch()
@@ -89,10 +94,13 @@ def test_cell_list_cache_reuses_and_filters():
     assert fresh_queries == []  # same positions by value: the cached answer
     assert again[0].dtype == again[1].dtype == np.intp
     assert np.array_equal(again[0], big[0]) and np.array_equal(again[1], big[1])
-    # the cache holds the pairs as rows, 12 B a pair (int64 offsets, int32 j)
-    offsets, rows = search._cached_rows
-    assert rows.dtype == np.int32 and np.array_equal(rows, big[1])
-    assert np.array_equal(np.diff(offsets), np.bincount(big[0], minlength=len(pts)))
+    assert search._cached_as_rows is as_rows
+    if as_rows:  # held as rows, 12 B a pair (int64 offsets, int32 j)
+        offsets, rows = search._cached
+        assert rows.dtype == np.int32 and np.array_equal(rows, big[1])
+        assert np.array_equal(np.diff(offsets), np.bincount(big[0], minlength=len(pts)))
+    else:
+        assert again[0] is big[0]
     small = search.pairs(pts, 5.0)  # a smaller radius: filtered from the cache
     ref = BruteForceSearch().pairs(pts, 5.0)
     assert np.array_equal(small[0], ref[0]) and np.array_equal(small[1], ref[1])
@@ -104,23 +112,24 @@ def test_cell_list_cache_reuses_and_filters():
     assert np.array_equal(fresh[0], ref[0]) and np.array_equal(fresh[1], ref[1])
 
 
-def test_a_search_restored_with_an_older_cached_answer_drops_it():
-    # an older checkpoint's search kept its last answer as (i, j): restored, it asks anew
+def test_a_search_restored_from_an_older_checkpoint_answers_from_its_pairs():
+    # an older checkpoint's search kept its last answer as (i, j), without the flag
     import pickle
 
     pts = np.random.default_rng(6).uniform(-20, 20, size=(200, 3))
     search = CellListSearch()
-    search.pairs(pts, 8.0)
+    want = search.pairs(pts, 8.0)
     state = search.__dict__.copy()
-    del state["_cached_rows"]
-    state["_cached"] = (np.zeros(3, dtype=np.intp), np.zeros(3, dtype=np.intp))  # not its pairs
+    del state["_cached_as_rows"]
     old = CellListSearch.__new__(CellListSearch)
     old.__setstate__(state)
     restored = pickle.loads(pickle.dumps(old))
-    ref = BruteForceSearch().pairs(pts, 8.0)
+    restored._fresh = None  # type: ignore[assignment]  # the cached answer, not a new search
     got = restored.pairs(pts, 8.0)
-    assert not hasattr(restored, "_cached")
-    assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    small = restored.pairs(pts, 5.0)
+    ref = BruteForceSearch().pairs(pts, 5.0)
+    assert np.array_equal(small[0], ref[0]) and np.array_equal(small[1], ref[1])
 
 
 def test_the_fresh_and_the_cached_filter_share_one_compiled_kernel():

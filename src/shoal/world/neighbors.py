@@ -60,6 +60,11 @@ Pairs = tuple[NDArray[np.intp], NDArray[np.intp]]
 #: many per agent (a swarm scattered over a large volume).
 _MAX_CELLS_PER_AGENT = 8
 
+#: The cell list keeps a last answer of more pairs than this as rows, int64 offsets and int32
+#: j (12 B a pair), not as its pairs (16 B): a repeated query then gets new arrays of them.
+#: Below, the conversions' calls would cost more time than the memory is worth.
+ROWS_PAIRS = 2**18
+
 #: The Verlet filter runs on all cores from this many times PARALLEL_MIN agents (20,000 by
 #: default): below, its few tens of microseconds are less than sharing them out costs.
 FILTER_SCALE = 40
@@ -83,10 +88,6 @@ class NeighborSearch(ABC):
 def _empty() -> Pairs:
     e = np.zeros(0, dtype=np.intp)
     return e, e
-
-
-def _no_rows() -> tuple[NDArray[np.int64], NDArray[np.int32]]:
-    return np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int32)
 
 
 def _ordered(i: NDArray[np.intp], j: NDArray[np.intp]) -> Pairs:
@@ -556,9 +557,10 @@ class CellListSearch(NeighborSearch):
         self._fallback = KDTreeSearch()
         self._cached_pos: NDArray[np.float64] | None = None
         self._cached_radius = -1.0
-        # the last answer's pairs as rows: offsets (N + 1) and the sorted j, 32-bit (a large
-        # swarm's answer is held from one step to the next: 12 B a pair, not 16)
-        self._cached_rows: tuple[NDArray[np.int64], NDArray[np.int32]] = _no_rows()
+        # the last answer: its pairs (i, j), or, of more than ROWS_PAIRS pairs, its rows:
+        # offsets (N + 1) and the sorted j, 32-bit (12 B a pair, not 16)
+        self._cached: tuple[NDArray, NDArray] = _empty()
+        self._cached_as_rows = False
         # the last grid search: positions, radius asked, and its pairs at radius + skin as
         # rows: offsets (N + 1) into the sorted j
         self._verlet: tuple[NDArray[np.float64], float, NDArray, NDArray] | None = None
@@ -588,10 +590,10 @@ class CellListSearch(NeighborSearch):
         """The pairs, and their relative vectors where a fresh filter made them (else None).
 
         The last answer's pairs are kept (for the same positions and the same or a smaller
-        radius) as rows, offsets and 32-bit ``j`` (a repeated query returns new arrays of
-        them), not its relative vectors: those go to the caller, the only one to hold them
-        (a large swarm's are the largest of the answer's arrays); a repeated query computes
-        them anew, the same bits. The last answer is let go before a new one is made, so the
+        radius), a large answer as rows (:data:`ROWS_PAIRS`), not its relative vectors:
+        those go to the caller, the only one to hold them (a large swarm's are the largest of
+        the answer's arrays); a repeated query computes them anew, the same bits. The last
+        answer is let go before a new one is made, so the
         two are never held at once."""
         pos = np.ascontiguousarray(positions, dtype=np.float64)
         radius = float(radius)
@@ -602,22 +604,27 @@ class CellListSearch(NeighborSearch):
             and cached.shape == pos.shape
             and _same(cached, pos)
         ):
-            offsets, rows = self._cached_rows
+            if not self._cached_as_rows:
+                i, j = self._cached
+                if radius == self._cached_radius:
+                    return i, j, None
+                return (*filter_pairs(pos, i, j, radius), None)
+            offsets, rows = self._cached
             if radius == self._cached_radius:
                 return _owners(offsets), rows.astype(np.intp), None
             chunked = parallel_for(len(pos), FILTER_SCALE)
             return (*_filtered_rows(pos, offsets, rows, radius, chunked)[:2], None)
-        self._cached_pos, self._cached_rows = None, _no_rows()
+        self._cached_pos, self._cached, self._cached_as_rows = None, _empty(), False
         i, j, rel = self._fresh(pos, radius)
         self._cached_pos = pos.copy()
         self._cached_radius = radius
-        self._cached_rows = (row_starts(i, len(pos)), j.astype(np.int32))
+        self._cached_as_rows = len(i) > ROWS_PAIRS
+        large = self._cached_as_rows
+        self._cached = (row_starts(i, len(pos)), j.astype(np.int32)) if large else (i, j)
         return i, j, rel
 
     def __setstate__(self, state: dict) -> None:
-        if "_cached" in state:  # an older checkpoint's last answer, as (i, j): dropped
-            del state["_cached"]
-            state["_cached_pos"], state["_cached_rows"] = None, _no_rows()
+        state.setdefault("_cached_as_rows", False)  # an older checkpoint's: its pairs
         self.__dict__.update(state)
 
     def nearest_distance(
