@@ -90,17 +90,19 @@ def test_cell_list_cache_reuses_and_filters(as_rows, monkeypatch):
     fresh_queries = []
     answer = search._fresh
     search._fresh = lambda *a: fresh_queries.append(a) or answer(*a)  # type: ignore[method-assign]
+    assert search._cached_as_rows is False  # the answer as its pairs until asked again
     again = search.pairs(pts.copy(), 8.0)
-    assert fresh_queries == []  # same positions by value: the cached answer
-    assert again[0].dtype == again[1].dtype == np.intp
-    assert np.array_equal(again[0], big[0]) and np.array_equal(again[1], big[1])
+    assert fresh_queries == []  # same positions by value: the cached answer, itself
+    assert again[0] is big[0] and again[1] is big[1]
     assert search._cached_as_rows is as_rows
-    if as_rows:  # held as rows, 12 B a pair (int64 offsets, int32 j)
+    if as_rows:  # held as rows from now on, 12 B a pair (int64 offsets, int32 j)
         offsets, rows = search._cached
         assert rows.dtype == np.int32 and np.array_equal(rows, big[1])
         assert np.array_equal(np.diff(offsets), np.bincount(big[0], minlength=len(pts)))
-    else:
-        assert again[0] is big[0]
+    third = search.pairs(pts, 8.0)  # new arrays of the rows, or the pairs again
+    assert fresh_queries == [] and (third[0] is big[0]) is not as_rows
+    assert third[0].dtype == third[1].dtype == np.intp
+    assert np.array_equal(third[0], big[0]) and np.array_equal(third[1], big[1])
     small = search.pairs(pts, 5.0)  # a smaller radius: filtered from the cache
     ref = BruteForceSearch().pairs(pts, 5.0)
     assert np.array_equal(small[0], ref[0]) and np.array_equal(small[1], ref[1])
@@ -110,6 +112,22 @@ def test_cell_list_cache_reuses_and_filters(as_rows, monkeypatch):
     assert len(fresh_queries) == 1
     ref = BruteForceSearch().pairs(moved, 8.0)
     assert np.array_equal(fresh[0], ref[0]) and np.array_equal(fresh[1], ref[1])
+
+
+def test_a_large_answers_first_repeated_query_at_a_smaller_radius_filters_its_rows(
+    monkeypatch,
+):
+    monkeypatch.setattr(neighbors, "ROWS_PAIRS", 10)
+    pts = np.random.default_rng(7).uniform(-20, 20, size=(300, 3))
+    search = CellListSearch()
+    search.pairs(pts, 8.0)
+    small = search.pairs(pts, 5.0)
+    assert search._cached_as_rows
+    ref = BruteForceSearch().pairs(pts, 5.0)
+    assert np.array_equal(small[0], ref[0]) and np.array_equal(small[1], ref[1])
+    again = search.pairs(pts, 8.0)
+    ref = BruteForceSearch().pairs(pts, 8.0)
+    assert np.array_equal(again[0], ref[0]) and np.array_equal(again[1], ref[1])
 
 
 def test_a_search_restored_from_an_older_checkpoint_answers_from_its_pairs():

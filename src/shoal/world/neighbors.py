@@ -61,8 +61,10 @@ Pairs = tuple[NDArray[np.intp], NDArray[np.intp]]
 _MAX_CELLS_PER_AGENT = 8
 
 #: The cell list keeps a last answer of more pairs than this as rows, int64 offsets and int32
-#: j (12 B a pair), not as its pairs (16 B): a repeated query then gets new arrays of them.
-#: Below, the conversions' calls would cost more time than the memory is worth.
+#: j (12 B a pair), not as its pairs (16 B), from its first repeated query on (which gets the
+#: pairs themselves, while the sensing that asked first has let them go; the next get new
+#: arrays of the rows). Below, the conversions' calls would cost more time than the memory
+#: is worth.
 ROWS_PAIRS = 2**18
 
 #: The Verlet filter runs on all cores from this many times PARALLEL_MIN agents (20,000 by
@@ -557,8 +559,9 @@ class CellListSearch(NeighborSearch):
         self._fallback = KDTreeSearch()
         self._cached_pos: NDArray[np.float64] | None = None
         self._cached_radius = -1.0
-        # the last answer: its pairs (i, j), or, of more than ROWS_PAIRS pairs, its rows:
-        # offsets (N + 1) and the sorted j, 32-bit (12 B a pair, not 16)
+        # the last answer: its pairs (i, j), or, of more than ROWS_PAIRS pairs once a repeated
+        # query has had them, its rows: offsets (N + 1) and the sorted j, 32-bit (12 B a pair,
+        # not 16)
         self._cached: tuple[NDArray, NDArray] = _empty()
         self._cached_as_rows = False
         # the last grid search: positions, radius asked, and its pairs at radius + skin as
@@ -590,11 +593,11 @@ class CellListSearch(NeighborSearch):
         """The pairs, and their relative vectors where a fresh filter made them (else None).
 
         The last answer's pairs are kept (for the same positions and the same or a smaller
-        radius), a large answer as rows (:data:`ROWS_PAIRS`), not its relative vectors:
-        those go to the caller, the only one to hold them (a large swarm's are the largest of
-        the answer's arrays); a repeated query computes them anew, the same bits. The last
-        answer is let go before a new one is made, so the
-        two are never held at once."""
+        radius), a large one as rows from its first repeated query on (:data:`ROWS_PAIRS`),
+        not its relative vectors: those go to the caller, the only one to hold them (a large
+        swarm's are the largest of the answer's arrays); a repeated query computes them anew,
+        the same bits. The last answer is let go before a new one is made, so the two are
+        never held at once."""
         pos = np.ascontiguousarray(positions, dtype=np.float64)
         radius = float(radius)
         cached = self._cached_pos
@@ -606,9 +609,13 @@ class CellListSearch(NeighborSearch):
         ):
             if not self._cached_as_rows:
                 i, j = self._cached
+                if len(i) > ROWS_PAIRS:  # a large answer's first repeated query: kept as rows
+                    self._cached = (row_starts(i, len(pos)), j.astype(np.int32))
+                    self._cached_as_rows = True
                 if radius == self._cached_radius:
-                    return i, j, None
-                return (*filter_pairs(pos, i, j, radius), None)
+                    return i, j, None  # the answer itself, handed out again
+                if not self._cached_as_rows:
+                    return (*filter_pairs(pos, i, j, radius), None)
             offsets, rows = self._cached
             if radius == self._cached_radius:
                 return _owners(offsets), rows.astype(np.intp), None
@@ -618,9 +625,7 @@ class CellListSearch(NeighborSearch):
         i, j, rel = self._fresh(pos, radius)
         self._cached_pos = pos.copy()
         self._cached_radius = radius
-        self._cached_as_rows = len(i) > ROWS_PAIRS
-        large = self._cached_as_rows
-        self._cached = (row_starts(i, len(pos)), j.astype(np.int32)) if large else (i, j)
+        self._cached = (i, j)
         return i, j, rel
 
     def __setstate__(self, state: dict) -> None:
