@@ -733,13 +733,14 @@ class Scenario(_Model):
           at the start);
         * ``pairs``: 42 B per neighbour pair, plus 64 B for each control step of sensor
           latency and 48 B for each step of radio delay: what is held from step to step (the
-          search's last pairs as rows, 12 B, and its Verlet list's 32-bit indices; the UVDAR
-          identification tracks, 16 B) and, with the other parts' margins, what the sense
-          phase allocates and drops (the pairs' relative vectors, 24 B, and the sensor's
-          per-pair arrays, about 59 B at their highest, which sets a large run's peak); 16 B
-          less where the neighbour sensor is UVDAR and its identification tracks, a track a
-          pair, are more than :data:`~shoal.world.sensors.uvdar.IN_PLACE_TRACKS` (merged in
-          place, not written beside the old ones);
+          search's last pairs, as rows once the metrics have asked for them again, 12 B, and
+          its Verlet list's 32-bit indices; the UVDAR identification tracks, 16 B) and, with
+          the other parts' margins, what the sense phase allocates and drops (the pairs'
+          relative vectors, 24 B, and the sensor's per-pair arrays, about 59 B at their
+          highest, which sets a large run's peak); 16 B less where the neighbour sensor is
+          UVDAR and its identification tracks, a track a pair, are more than
+          :data:`~shoal.world.sensors.uvdar.IN_PLACE_TRACKS` (merged in place, not written
+          beside the old ones);
         * ``recording``: the row buffer of the agents' table (the rows of the recorded steps,
           at most ``record.batch_rows``, plus one step's rows, 128 B each);
         * ``event log``: with events, a row per message copy (every agent to its neighbours,
