@@ -3,6 +3,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from shoal.world import neighbors
 from shoal.world.neighbors import (
     BruteForceSearch,
     CellListSearch,
@@ -77,21 +78,76 @@ def test_cell_list_pairs_equal_brute_force(n, radius, planar, seed):
     assert np.array_equal(a[1], b[1])
 
 
-def test_cell_list_cache_reuses_and_filters():
+@pytest.mark.parametrize("as_rows", [False, True])
+def test_cell_list_cache_reuses_and_filters(as_rows, monkeypatch):
+    # a small last answer is kept as its pairs, a large one as rows (ROWS_PAIRS: lowered here)
+    if as_rows:
+        monkeypatch.setattr(neighbors, "ROWS_PAIRS", 10)
     rng = np.random.default_rng(4)
     pts = rng.uniform(-20, 20, size=(300, 3))
     search = CellListSearch()
     big = search.pairs(pts, 8.0)
+    fresh_queries = []
+    answer = search._fresh
+    search._fresh = lambda *a: fresh_queries.append(a) or answer(*a)  # type: ignore[method-assign]
+    assert search._cached_as_rows is False  # the answer as its pairs until asked again
     again = search.pairs(pts.copy(), 8.0)
-    assert again[0] is big[0]  # same positions by value: the cached answer
+    assert fresh_queries == []  # same positions by value: the cached answer, itself
+    assert again[0] is big[0] and again[1] is big[1]
+    assert search._cached_as_rows is as_rows
+    if as_rows:  # held as rows from now on, 12 B a pair (int64 offsets, int32 j)
+        offsets, rows = search._cached
+        assert rows.dtype == np.int32 and np.array_equal(rows, big[1])
+        assert np.array_equal(np.diff(offsets), np.bincount(big[0], minlength=len(pts)))
+    third = search.pairs(pts, 8.0)  # new arrays of the rows, or the pairs again
+    assert fresh_queries == [] and (third[0] is big[0]) is not as_rows
+    assert third[0].dtype == third[1].dtype == np.intp
+    assert np.array_equal(third[0], big[0]) and np.array_equal(third[1], big[1])
     small = search.pairs(pts, 5.0)  # a smaller radius: filtered from the cache
     ref = BruteForceSearch().pairs(pts, 5.0)
     assert np.array_equal(small[0], ref[0]) and np.array_equal(small[1], ref[1])
     moved = pts.copy()
     moved[0, 0] += 1.0
     fresh = search.pairs(moved, 8.0)
+    assert len(fresh_queries) == 1
     ref = BruteForceSearch().pairs(moved, 8.0)
     assert np.array_equal(fresh[0], ref[0]) and np.array_equal(fresh[1], ref[1])
+
+
+def test_a_large_answers_first_repeated_query_at_a_smaller_radius_filters_its_rows(
+    monkeypatch,
+):
+    monkeypatch.setattr(neighbors, "ROWS_PAIRS", 10)
+    pts = np.random.default_rng(7).uniform(-20, 20, size=(300, 3))
+    search = CellListSearch()
+    search.pairs(pts, 8.0)
+    small = search.pairs(pts, 5.0)
+    assert search._cached_as_rows
+    ref = BruteForceSearch().pairs(pts, 5.0)
+    assert np.array_equal(small[0], ref[0]) and np.array_equal(small[1], ref[1])
+    again = search.pairs(pts, 8.0)
+    ref = BruteForceSearch().pairs(pts, 8.0)
+    assert np.array_equal(again[0], ref[0]) and np.array_equal(again[1], ref[1])
+
+
+def test_a_search_restored_from_an_older_checkpoint_answers_from_its_pairs():
+    # an older checkpoint's search kept its last answer as (i, j), without the flag
+    import pickle
+
+    pts = np.random.default_rng(6).uniform(-20, 20, size=(200, 3))
+    search = CellListSearch()
+    want = search.pairs(pts, 8.0)
+    state = search.__dict__.copy()
+    del state["_cached_as_rows"]
+    old = CellListSearch.__new__(CellListSearch)
+    old.__setstate__(state)
+    restored = pickle.loads(pickle.dumps(old))
+    restored._fresh = None  # type: ignore[assignment]  # the cached answer, not a new search
+    got = restored.pairs(pts, 8.0)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    small = restored.pairs(pts, 5.0)
+    ref = BruteForceSearch().pairs(pts, 5.0)
+    assert np.array_equal(small[0], ref[0]) and np.array_equal(small[1], ref[1])
 
 
 def test_the_fresh_and_the_cached_filter_share_one_compiled_kernel():
@@ -103,7 +159,7 @@ def test_the_fresh_and_the_cached_filter_share_one_compiled_kernel():
     pts = rng.uniform(-20, 20, size=(300, 3))
     search = CellListSearch()
     search.pairs(pts, 8.0)  # fresh: the Verlet list filtered
-    small = search.pairs(pts, 5.0)  # filtered from the cached answer's (64-bit) pairs
+    small = search.pairs(pts, 5.0)  # filtered from the cached answer's 32-bit rows
     ref = BruteForceSearch().pairs(pts, 3.0)
     i, j = BruteForceSearch().pairs(pts, 8.0)
     direct = filter_pairs(pts, i.astype(np.intp), j.astype(np.int64), 3.0)

@@ -60,6 +60,13 @@ Pairs = tuple[NDArray[np.intp], NDArray[np.intp]]
 #: many per agent (a swarm scattered over a large volume).
 _MAX_CELLS_PER_AGENT = 8
 
+#: The cell list keeps a last answer of more pairs than this as rows, int64 offsets and int32
+#: j (12 B a pair), not as its pairs (16 B), from its first repeated query on (which gets the
+#: pairs themselves, while the sensing that asked first has let them go; the next get new
+#: arrays of the rows). Below, the conversions' calls would cost more time than the memory
+#: is worth.
+ROWS_PAIRS = 2**18
+
 #: The Verlet filter runs on all cores from this many times PARALLEL_MIN agents (20,000 by
 #: default): below, its few tens of microseconds are less than sharing them out costs.
 FILTER_SCALE = 40
@@ -552,7 +559,11 @@ class CellListSearch(NeighborSearch):
         self._fallback = KDTreeSearch()
         self._cached_pos: NDArray[np.float64] | None = None
         self._cached_radius = -1.0
-        self._cached: Pairs = _empty()
+        # the last answer: its pairs (i, j), or, of more than ROWS_PAIRS pairs once a repeated
+        # query has had them, its rows: offsets (N + 1) and the sorted j, 32-bit (12 B a pair,
+        # not 16)
+        self._cached: tuple[NDArray, NDArray] = _empty()
+        self._cached_as_rows = False
         # the last grid search: positions, radius asked, and its pairs at radius + skin as
         # rows: offsets (N + 1) into the sorted j
         self._verlet: tuple[NDArray[np.float64], float, NDArray, NDArray] | None = None
@@ -582,10 +593,11 @@ class CellListSearch(NeighborSearch):
         """The pairs, and their relative vectors where a fresh filter made them (else None).
 
         The last answer's pairs are kept (for the same positions and the same or a smaller
-        radius), not its relative vectors: those go to the caller, the only one to hold them
-        (a large swarm's are the largest of the answer's arrays); a repeated query computes
-        them anew, the same bits. The last answer is let go before a new one is made, so the
-        two are never held at once."""
+        radius), a large one as rows from its first repeated query on (:data:`ROWS_PAIRS`),
+        not its relative vectors: those go to the caller, the only one to hold them (a large
+        swarm's are the largest of the answer's arrays); a repeated query computes them anew,
+        the same bits. The last answer is let go before a new one is made, so the two are
+        never held at once."""
         pos = np.ascontiguousarray(positions, dtype=np.float64)
         radius = float(radius)
         cached = self._cached_pos
@@ -595,16 +607,30 @@ class CellListSearch(NeighborSearch):
             and cached.shape == pos.shape
             and _same(cached, pos)
         ):
-            i, j = self._cached
+            if not self._cached_as_rows:
+                i, j = self._cached
+                if len(i) > ROWS_PAIRS:  # a large answer's first repeated query: kept as rows
+                    self._cached = (row_starts(i, len(pos)), j.astype(np.int32))
+                    self._cached_as_rows = True
+                if radius == self._cached_radius:
+                    return i, j, None  # the answer itself, handed out again
+                if not self._cached_as_rows:
+                    return (*filter_pairs(pos, i, j, radius), None)
+            offsets, rows = self._cached
             if radius == self._cached_radius:
-                return i, j, None
-            return (*filter_pairs(pos, i, j, radius), None)
-        self._cached_pos, self._cached = None, _empty()
+                return _owners(offsets), rows.astype(np.intp), None
+            chunked = parallel_for(len(pos), FILTER_SCALE)
+            return (*_filtered_rows(pos, offsets, rows, radius, chunked)[:2], None)
+        self._cached_pos, self._cached, self._cached_as_rows = None, _empty(), False
         i, j, rel = self._fresh(pos, radius)
         self._cached_pos = pos.copy()
         self._cached_radius = radius
         self._cached = (i, j)
         return i, j, rel
+
+    def __setstate__(self, state: dict) -> None:
+        state.setdefault("_cached_as_rows", False)  # an older checkpoint's: its pairs
+        self.__dict__.update(state)
 
     def nearest_distance(
         self, positions: NDArray[np.float64], rows: NDArray[np.intp]
