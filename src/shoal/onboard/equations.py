@@ -53,6 +53,7 @@ __all__ = [
     "MASS",
     "REJOIN_TIME",
     "TETHER_TIME",
+    "barrier_bound",
     "barrier_filter",
     "barrier_project",
     "barrier_row",
@@ -68,6 +69,7 @@ __all__ = [
     "following_zeta",
     "min_row_norm",
     "norm3",
+    "onto_ball",
     "radial_scaled",
     "radial_term",
     "rejoin_aside",
@@ -221,7 +223,7 @@ def min_row_norm(rel):
 
 
 @jit(inline="always")
-def _ball(x, y, z, bound):
+def onto_ball(x, y, z, bound):
     """``(x, y, z)`` moved onto the ball of radius ``bound`` (unchanged inside it)."""
     n = np.sqrt(x * x + y * y + z * z)
     if n > bound:
@@ -336,7 +338,7 @@ def rejoin_pull(vx, vy, vz, hx, hy, hz, gain, speed):
     fx = (speed * hx - vx) / REJOIN_TIME
     fy = (speed * hy - vy) / REJOIN_TIME
     fz = (speed * hz - vz) / REJOIN_TIME
-    return _ball(fx, fy, fz, gain)
+    return onto_ball(fx, fy, fz, gain)
 
 
 @jit(inline="always")
@@ -426,16 +428,16 @@ def barrier_row(
     ``-bound`` (m/s^2, the largest acceleration: at worst a full push away from the
     neighbour), and is ``-bound`` when the pair is at ``distance`` or nearer, whatever the
     velocity. A zero row (no direction) gives ``c = inf``, no constraint. Scalar IEEE
-    operations in a fixed order (:func:`_barrier_bound` for ``c``)."""
+    operations in a fixed order (:func:`barrier_bound` for ``c``)."""
     d = norm3(rx, ry, rz)
     if d == 0.0:
         return 0.0, 0.0, 0.0, np.inf
-    c = _barrier_bound(rx, ry, rz, d, wx, wy, wz, distance, braking, gamma, bound, deadband, gate)
+    c = barrier_bound(rx, ry, rz, d, wx, wy, wz, distance, braking, gamma, bound, deadband, gate)
     return rx / d, ry / d, rz / d, c
 
 
 @jit(inline="always")
-def _barrier_bound(rx, ry, rz, d, wx, wy, wz, distance, braking, gamma, bound, deadband, gate):
+def barrier_bound(rx, ry, rz, d, wx, wy, wz, distance, braking, gamma, bound, deadband, gate):
     """The ``c`` of :func:`barrier_row` for a row at the distance ``d = ||r|| > 0`` (m, from
     :func:`norm3`), without its unit vector: ``-bound`` at ``distance`` or nearer, ``inf``
     beyond the ``gate``, else the barrier's bound kept at or above ``-bound`` (m/s^2). The
@@ -467,7 +469,7 @@ def _one_constraint(ax, ay, az, nx, ny, nz, c, bound):
     if yx * yx + yy * yy + yz * yz <= bound * bound:
         return yx, yy, yz
     if not t > c:  # inside the half-space, outside the ball: onto the ball if that is inside
-        px, py, pz = _ball(ax, ay, az, bound)
+        px, py, pz = onto_ball(ax, ay, az, bound)
         if nx * px + ny * py + nz * pz <= c:
             return px, py, pz
     # on the circle where the plane meets the sphere, nearest a
@@ -496,7 +498,7 @@ def _dykstra(ax, ay, az, cons, k, bound, sweeps, shift):
             lam[i] = over if over > 0.0 else 0.0
             xx, xy, xz = yx - lam[i] * nx, yy - lam[i] * ny, yz - lam[i] * nz
         yx, yy, yz = xx + ex, xy + ey, xz + ez
-        xx, xy, xz = _ball(yx, yy, yz, bound)
+        xx, xy, xz = onto_ball(yx, yy, yz, bound)
         ex, ey, ez = yx - xx, yy - xy, yz - xz
     return xx, xy, xz
 
@@ -539,7 +541,7 @@ def barrier_project(ax, ay, az, cons, k, bound, sweeps, relax):
     broken by more than ``t`` plus the tolerance, where the plain sweeps may point the command
     into a neighbour). Scalar IEEE operations in a fixed order."""
     first = -1
-    bx, by, bz = _ball(ax, ay, az, bound)
+    bx, by, bz = onto_ball(ax, ay, az, bound)
     for i in range(k):
         nx, ny, nz, c = cons[i, 0], cons[i, 1], cons[i, 2], cons[i, 3]
         if nx * ax + ny * ay + nz * az > c or nx * bx + ny * by + nz * bz > c:
@@ -587,7 +589,7 @@ def _barrier_scan(sx, sy, sz, rel, w, k0, k1, r_b, opts, cons):
     for j in range(k0, k1):
         rx, ry, rz = rel[j, 0], rel[j, 1], rel[j, 2]
         d = norm3(rx, ry, rz)  # barrier_row's distance
-        c = _barrier_bound(
+        c = barrier_bound(
             rx, ry, rz, d, w[j, 0], w[j, 1], w[j, 2], distance, braking, gamma, bound,
             deadband, gate,
         )  # fmt: skip
@@ -624,10 +626,10 @@ def barrier_filter(
     pair would otherwise break its barrier. Otherwise the answer of :func:`barrier_project`
     for ``a``, divided by ``k_pa``. The reference engine calls this function; the batch
     engine's pass (:func:`shoal.onboard.batch.forces.barrier_forces`) makes the same
-    operations on a block of agents at once, with the same pieces (``_barrier_bound``,
-    :func:`_ball`, :func:`barrier_project`)."""
+    operations on a block of agents at once, with the same pieces (``barrier_bound``,
+    :func:`onto_ball`, :func:`barrier_project`)."""
     ax, ay, az = k_pa * fx, k_pa * fy, k_pa * fz
-    sx, sy, sz = _ball(ax, ay, az, bound)
+    sx, sy, sz = onto_ball(ax, ay, az, bound)
     opts = (distance, braking, gamma, bound, deadband, gate)
     k, broken = _barrier_scan(sx, sy, sz, rel, w, k0, k1, r_b, opts, None)
     if not broken:

@@ -27,8 +27,7 @@ from shoal.boundary import Mode
 from shoal.jit import jit, prange
 from shoal.onboard.controller import ControllerConfig, anticipation_args
 from shoal.onboard.equations import (
-    _ball,
-    _barrier_bound,
+    barrier_bound,
     barrier_project,
     clamped_gap_scalar,
     cohesion_far,
@@ -40,6 +39,7 @@ from shoal.onboard.equations import (
     escape_sigma,
     following_zeta,
     norm3,
+    onto_ball,
     radial_scaled,
     radial_term,
     rejoin_aside,
@@ -680,7 +680,7 @@ def barrier_forces(
 
     Agents in blocks of :data:`BLOCK`, as :func:`mode_forces` takes them (``parts`` runs of
     blocks, one a thread, each with its scratch): for a block's rows one branch-free,
-    vectorized pass of each row's distance and bound (``_barrier_bound``: every piece
+    vectorized pass of each row's distance and bound (``barrier_bound``: every piece
     computed and the answer then selected); an index list of the rows that can bind (within
     r_B, with a direction, ``c < bound``: about 1 % of them in a flock); then each agent with
     such rows, its unit vectors divided out and tested against the command taken onto the
@@ -745,7 +745,7 @@ def _barrier_part(
             rx, ry, rz = relf[three * k], relf[three * k + one], relf[three * k + two]
             d = norm3(rx, ry, rz)  # barrier_row's distance
             wd[k - u0] = d
-            wc[k - u0] = _barrier_bound(
+            wc[k - u0] = barrier_bound(
                 rx, ry, rz, d, w0[k - u0], w1[k - u0], w2[k - u0], distance, braking, gamma,
                 bound, deadband, gate,
             )  # fmt: skip
@@ -764,7 +764,7 @@ def _barrier_part(
                 continue  # no row can bind: the filter returns F_T as it is
             fx, fy, fz = total[a, 0], total[a, 1], total[a, 2]
             ax, ay, az = k_pa * fx, k_pa * fy, k_pa * fz
-            sx, sy, sz = _ball(ax, ay, az, bound)
+            sx, sy, sz = onto_ball(ax, ay, az, bound)
             broken = False
             for s in range(t0, t):
                 k = ix[s - u0]
