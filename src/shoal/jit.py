@@ -86,6 +86,7 @@ configure_threading()
 
 import numba  # noqa: E402  (after the configuration above)
 from numba.core import event as _event  # noqa: E402
+from numba.core.compiler_lock import global_compiler_lock as _compiler_lock  # noqa: E402
 
 __all__ = [
     "PARALLEL_MIN",
@@ -341,10 +342,26 @@ def load_cached(kernel: Any, *args: Any) -> bool:
     if types_ in kernel.overloads:
         return True
     cache = getattr(kernel, "_cache", None)
-    if cache is None or cache.load_overload(types_, kernel.targetctx) is None:
+    if cache is None:
+        return False
+    cres = cache.load_overload(types_, kernel.targetctx)
+    if cres is None:
         return False  # not compiled on this machine yet: its first call compiles it
-    kernel.compile(types_)  # found: numba loads it (the same lookup) and registers it
+    _register(kernel, types_, cres)
     return True
+
+
+def _register(kernel: Any, types_: tuple, cres: Any) -> None:
+    """Add the machine code ``cres`` that ``kernel``'s cache gave for ``types_`` to the kernel,
+    as numba's ``Dispatcher.compile`` does with what it loads from the cache: loaded once, not
+    loaded again by a ``compile`` call (reading a kernel from the cache costs milliseconds)."""
+    with _compiler_lock:
+        if types_ in kernel.overloads:
+            return
+        kernel._cache_hits[types_] += 1
+        if not cres.objectmode:
+            kernel.targetctx.insert_user_function(cres.entry_point, cres.fndesc, [cres.library])
+        kernel.add_overload(cres)
 
 
 def jit(

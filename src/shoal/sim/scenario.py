@@ -363,27 +363,41 @@ class RecordConfig(_Model):
         return names
 
 
+#: Up to this many points, :func:`_closest_pair` takes every pair's distance.
+_FEW_POINTS = 64
+
+
 def _closest_pair(points: np.ndarray, below: float) -> tuple[int, int, float] | None:
     """A pair (i < j, distance m) of ``points`` closer than ``below`` m, or None.
 
     O(N log N) time and O(N) memory, however many points coincide: coinciding points are
     found by sorting (a k-d tree cannot split them), the others by each point's nearest
-    neighbour.
+    neighbour (a k-d tree's; every pair's distance for a few points: scipy.spatial, a slow
+    import, is then not imported for a small scenario's check).
     """
-    from scipy.spatial import cKDTree
-
     order = np.lexsort(points.T[::-1])
     same = np.flatnonzero(np.all(points[order[1:]] == points[order[:-1]], axis=1))
     if len(same):
         a, b = sorted((int(order[same[0]]), int(order[same[0] + 1])))
         return a, b, 0.0
-    dist, idx = cKDTree(points).query(points, k=2)
-    close = np.flatnonzero(dist[:, 1] < below)
-    if len(close) == 0:
-        return None
-    a = int(close[0])
-    # the second neighbour of a is a itself when points coincide: take the other one
-    b = int(idx[a, 1]) if int(idx[a, 1]) != a else int(idx[a, 0])
+    if len(points) <= _FEW_POINTS:
+        pair = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=2)
+        np.fill_diagonal(pair, np.inf)
+        close = np.flatnonzero(pair.min(axis=1) < below)
+        if len(close) == 0:
+            return None
+        a = int(close[0])
+        b = int(np.argmin(pair[a]))
+    else:
+        from scipy.spatial import cKDTree
+
+        dist, idx = cKDTree(points).query(points, k=2)
+        close = np.flatnonzero(dist[:, 1] < below)
+        if len(close) == 0:
+            return None
+        a = int(close[0])
+        # the second neighbour of a is a itself when points coincide: take the other one
+        b = int(idx[a, 1]) if int(idx[a, 1]) != a else int(idx[a, 0])
     i, j = min(a, b), max(a, b)
     return i, j, float(np.linalg.norm(points[i] - points[j]))
 

@@ -37,7 +37,6 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from shoal.boundary import row_starts
 from shoal.jit import jit, load_cached, parallel_for, prange, threads
@@ -98,6 +97,8 @@ class KDTreeSearch(NeighborSearch):
     def pairs(self, positions: NDArray[np.float64], radius: float) -> Pairs:
         if len(positions) < 2:
             return _empty()
+        from scipy.spatial import cKDTree  # at the first search (a slow import)
+
         tree = cKDTree(positions)
         found = tree.query_pairs(radius, output_type="ndarray")
         return _ordered(found[:, 0], found[:, 1])
@@ -649,6 +650,8 @@ class CellListSearch(NeighborSearch):
                 return _nearest_on_grid(pos, rows, radius, 1.001 * slack, *self._grid)
         extent = pos.max(axis=0) - pos.min(axis=0)
         if np.prod(np.floor(extent / radius) + 1) > _MAX_CELLS_PER_AGENT * len(pos) + 1024:
+            from scipy.spatial import cKDTree
+
             far, _ = cKDTree(pos).query(pos[rows], k=2)
             return far[:, 1]
         grid = _grid(pos, radius)[:5]
@@ -766,6 +769,8 @@ def cross_pairs(a: NDArray[np.float64], b: NDArray[np.float64], radius: float) -
             float(radius),
         )
         return i, r
+    from scipy.spatial import cKDTree
+
     tree = cKDTree(b)
     hits = tree.query_ball_point(a, radius)
     counts = np.fromiter((len(h) for h in hits), dtype=np.intp, count=len(a))

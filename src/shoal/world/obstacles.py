@@ -27,15 +27,17 @@ separation set of :class:`shoal.onboard.controller.ControllerConfig`.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal, Self
+from typing import TYPE_CHECKING, Annotated, Literal, Self
 
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field, model_validator
-from scipy.spatial import cKDTree
 
 from shoal.config import MAX_DISTANCE, ConfigModel, Coordinate
 from shoal.onboard.params import ParamsError
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 __all__ = [
     "BoxConfig",
@@ -238,8 +240,8 @@ class ObstacleWorld:
         self.cylinders = np.ascontiguousarray(cylinders, dtype=float).reshape(-1, 5)
         self.boxes = np.ascontiguousarray(boxes, dtype=float).reshape(-1, 7)
         self.ground = None if ground is None else float(ground)
-        self._cyl_tree = cKDTree(self.cylinders[:, :2]) if len(self.cylinders) else None
-        self._box_tree = cKDTree(self.boxes[:, :2]) if len(self.boxes) else None
+        self._cyl_tree = _tree(self.cylinders[:, :2])
+        self._box_tree = _tree(self.boxes[:, :2])
         self._cyl_reach = float(self.cylinders[:, 2].max(initial=0.0))
         self._box_reach = float(np.hypot(self.boxes[:, 3], self.boxes[:, 4]).max(initial=0.0))
 
@@ -529,7 +531,7 @@ class ReplicaObstacles:
             owner = np.repeat(np.arange(self.replicas), np.diff(first))
             centres = rows[:, :2].copy()
             centres[:, 0] += owner * span
-            self._trees[key] = (cKDTree(centres), span, x0, x1, owner)
+            self._trees[key] = (_tree(centres), span, x0, x1, owner)
         return self._trees[key]
 
     def _candidates(self, pos: Array, kind: int, radius: float) -> tuple | None:
@@ -592,10 +594,23 @@ def _sorted(
     return owner[order], obstacle[order], np.concatenate(rels)[order]
 
 
+def _tree(centres: Array) -> cKDTree | None:
+    """A k-d tree of ``centres`` (M, 2), None for none. scipy.spatial is imported here, at the
+    first tree, not with this module: it takes a noticeable part of a small run's start-up, and
+    a run without obstacles builds no tree."""
+    if not len(centres):
+        return None
+    from scipy.spatial import cKDTree
+
+    return cKDTree(centres)
+
+
 def _candidates(
     pos: Array, tree: cKDTree, radius: float
 ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """Pairs (point, obstacle) whose horizontal centre distance is at most ``radius`` m."""
+    from scipy.spatial import cKDTree
+
     found = cKDTree(pos[:, :2]).sparse_distance_matrix(tree, radius, output_type="ndarray")
     i = np.asarray(found["i"], dtype=np.intp)
     j = np.asarray(found["j"], dtype=np.intp)

@@ -143,7 +143,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from shoal.jit import jit, load_cached
 from shoal.onboard.params import ParamsError
@@ -610,6 +609,8 @@ class MetricsAccumulator:
         if finder is not None:
             nn[lonely] = finder(pos, lonely)
         else:
+            from scipy.spatial import cKDTree  # where it is used (a slow import)
+
             far, _ = cKDTree(pos).query(pos[lonely], k=2)
             nn[lonely] = far[:, 1]
 
@@ -638,6 +639,8 @@ class MetricsAccumulator:
             row["min_agent_distance"] = row["mean_nn_distance"] = row["max_nn_distance"] = math.nan
 
         if intr.shape[0] > 64:
+            from scipy.spatial import cKDTree
+
             d_int, _ = cKDTree(intr).query(pos, k=1)
             d_min, d_mean, _ = _stats(d_int)
             order = _order(vel, _MIN_SPEED)

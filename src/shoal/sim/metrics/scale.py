@@ -57,13 +57,12 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 from shoal.sim.metrics.base import Metric
 
 if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
+
     from shoal.sim.metrics.base import StepRecord
     from shoal.sim.metrics.core import MetricsConfig
 
@@ -91,6 +90,9 @@ def largest_group(tree: cKDTree, radius: float) -> int:
     pairs = tree.query_pairs(radius * _STRICT, output_type="ndarray")
     if len(pairs) == 0:
         return 1
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, labels = connected_components(graph, directed=False)
     return int(np.bincount(labels).max())
@@ -129,6 +131,8 @@ class Scale(Metric):
         self._times.append(float(record.time))
         if n == 0:
             return 0, 0, 0, 0
+        from scipy.spatial import cKDTree  # here, not at import (a slow import)
+
         tree = cKDTree(pos)
         near = near_pairs(tree, self.safety_distance)
         onsets = int(np.count_nonzero(~np.isin(near, self._near, assume_unique=True)))
