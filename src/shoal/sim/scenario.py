@@ -691,10 +691,14 @@ class Scenario(_Model):
         k = 0.0
         if self.swarm.positions is not None:
             pos = np.asarray(self.swarm.positions, dtype=float)
-            from scipy.spatial import cKDTree
-
             rows = np.random.default_rng(0).choice(len(pos), min(len(pos), 256), replace=False)
-            counts = cKDTree(pos).query_ball_point(pos[rows], r, return_length=True)
+            if len(pos) <= _FEW_POINTS:  # every pair (without the slow import of scipy.spatial)
+                gap = pos[rows][:, None, :] - pos[None, :, :]
+                counts = np.count_nonzero(np.sum(gap * gap, axis=2) <= r * r, axis=1)
+            else:
+                from scipy.spatial import cKDTree
+
+                counts = cKDTree(pos).query_ball_point(pos[rows], r, return_length=True)
             k = float(np.mean(counts)) - 1
         elif gen is not None and gen.kind == "lattice":
             # the lattice points within r of one point (not the disc's area: 20 where the

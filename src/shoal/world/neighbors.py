@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.boundary import row_starts
-from shoal.jit import jit, load_cached, parallel_for, prange, threads
+from shoal.jit import jit, load_cached, parallel_for, prange
 
 __all__ = [
     "BruteForceSearch",
@@ -704,7 +704,9 @@ class CellListSearch(NeighborSearch):
             # nearest_distance's listed pairs, a repeated query's relative vectors
             load_cached(_max_shift, pos, pos)
             load_cached(_nearest_listed, pos, none, none, none, np.zeros(0, dtype=np.int32))
-            for v in ("serial", "parallel") if threads() > 1 else ("serial",):
+            # (its parallel variant where the pairs of n agents can reach the parallel size)
+            n = len(pos)
+            for v in ("serial", "parallel") if parallel_for(n * (n - 1)) else ("serial",):
                 load_cached(getattr(relative_vectors, v), pos, none, pos, none)
             self._loaded = True
         # bounds of cells and spheres are widened by this much against rounding
