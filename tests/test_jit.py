@@ -96,6 +96,22 @@ def test_load_cached_loads_what_an_earlier_run_compiled_and_compiles_nothing(tmp
     assert again.plus_one(41) == 42 and not again.plus_one.stats.cache_misses
 
 
+def test_load_cached_reads_a_cached_kernel_once(tmp_path, monkeypatch):
+    """A load is one read of numba's cache (milliseconds each), registered as numba's own
+    load registers it (a cache hit); a kernel already loaded is not read again."""
+    src = tmp_path / "kern_once.py"
+    src.write_text("from shoal.jit import jit\n\n\n@jit\ndef twice(x):\n    return 2 * x\n")
+    assert _kernel_module(src, "kern_once_first").twice(2) == 4  # compiled and cached
+    again = _kernel_module(src, "kern_once_again")
+    cache, reads = again.twice._cache, []
+    read = cache.load_overload
+    monkeypatch.setattr(cache, "load_overload", lambda *a: reads.append(a) or read(*a))
+    assert jit_config.load_cached(again.twice, 3) is True
+    assert len(reads) == 1 and sum(again.twice.stats.cache_hits.values()) == 1
+    assert jit_config.load_cached(again.twice, 4) is True and len(reads) == 1
+    assert again.twice(21) == 42 and len(reads) == 1 and not again.twice.stats.cache_misses
+
+
 def test_load_cached_loads_a_star_argument_kernel_as_its_calls_type_it(tmp_path):
     """numba types ``f(*args)`` as one tuple argument: load_cached finds such a kernel's cached
     machine code (the protocol's quiet kernels are of this kind)."""

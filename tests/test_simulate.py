@@ -205,3 +205,33 @@ def test_freed_memory_is_returned_unless_the_user_chose_the_allocator_thresholds
         assert return_freed_memory({chosen: "65536"}) is False, chosen
     # glibc's mallopt accepts both thresholds; another C library has none to set
     assert return_freed_memory({}) is (platform.libc_ver()[0] == "glibc")
+
+
+
+_IMPORTS_PROBE = """
+import json, sys
+import numpy as np
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import Simulation
+from shoal.world.obstacles import ObstacleWorld
+sim = Simulation(load_scenario("evasion", ["duration=0.3"]), events=False)
+for _ in range(3):
+    sim.step()
+seen = [sorted(m for m in ("scipy.spatial", "scipy.sparse") if m in sys.modules)]
+ObstacleWorld(np.zeros((0, 5)), np.zeros((0, 7)))
+seen.append("scipy.spatial" in sys.modules)
+pole = ObstacleWorld(np.array([[5.0, 0.0, 0.5, -np.inf, np.inf]]), np.zeros((0, 7)))
+seen.append("scipy.spatial" in sys.modules)
+print(json.dumps(seen))
+"""
+
+
+def test_a_small_run_without_obstacles_does_not_import_scipy_spatial():
+    """scipy.spatial (about a tenth of a small run's start-up) is imported where a k-d tree
+    is built (the first obstacle), not for the three agents of ``evasion``."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _IMPORTS_PROBE], check=True,
+                         capture_output=True, text=True).stdout  # fmt: skip
+    assert json.loads(out.strip().splitlines()[-1]) == [[], False, True]

@@ -239,6 +239,39 @@ def test_agents_closer_than_the_body_diameter_are_refused(tmp_path):
     rejected("validate", stacked, match="agents 0 and 1 are 0 m apart")
 
 
+def test_a_few_agents_check_and_count_every_pair_as_a_k_d_tree_would(monkeypatch):
+    """Up to ``_FEW_POINTS`` positions the start's closest pair and the neighbour count of the
+    memory estimate take every pair's distance (scipy.spatial not imported): the same pair,
+    distance and count as the k-d tree of a larger swarm, in 2-D and 3-D."""
+    from scipy.spatial import cKDTree
+
+    from shoal.sim import scenario as scenario_module
+
+    rng = np.random.default_rng(11)
+    for k in range(300):
+        n = int(rng.integers(2, scenario_module._FEW_POINTS + 1))
+        pts = rng.random((n, 3)) * rng.uniform(1.0, 20.0)
+        if k % 2:
+            pts[:, 2] = 0.0
+        below = float(rng.uniform(0.05, 2.0))
+        few = scenario_module._closest_pair(pts, below)
+        with monkeypatch.context() as m:
+            m.setattr(scenario_module, "_FEW_POINTS", 0)
+            assert scenario_module._closest_pair(pts, below) == few
+    found = 0
+    for k in range(20):
+        n = int(rng.integers(2, 40))
+        pos = (rng.random((n, 3)) * [12.0, 12.0, 3.0 * (k % 2)]).round(1).tolist()
+        sc = load_scenario(None, [f"swarm.positions={json.dumps(pos)}", "swarm.body_radius=0.01"])
+        rows = np.random.default_rng(0).choice(n, n, replace=False)
+        counts = cKDTree(np.asarray(pos)).query_ball_point(
+            np.asarray(pos)[rows], sc._pair_range(), return_length=True
+        )
+        assert sc._neighbors() == min(float(n - 1), float(np.mean(counts)) - 1)
+        found += sc._neighbors() > 0
+    assert found > 10
+
+
 def test_interferer_start_inside_an_agent_is_refused(tmp_path):
     text = TWO + "interferers:\n  - {strategy: pursue_nearest, start: [3.1, 0, 0]}\n"
     rejected(
