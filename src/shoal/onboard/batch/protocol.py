@@ -603,9 +603,12 @@ class BatchProtocol:
 
     def load_kernels(self) -> None:
         """Load the kernels a run first needs mid-run now (see OriginTables.load_kernels):
-        the tables' and the tombstones', and the expiry bound of the room checks."""
+        the tables', and under the robust rules (the only ones with expiry) the tombstones'
+        and the expiry bound of the room checks."""
         t = self.tables
         t.load_kernels()
+        if self.params.rules != "robust":
+            return
         self.tombstones.load_kernels()
         for v in ("serial", "parallel") if parallel_for(self.n, EXPIRY_SCALE) else ("serial",):
             load_cached(getattr(expiring, v), t.keys, t.pres, t.recv, t.min_recv, 0.0)
