@@ -312,3 +312,22 @@ def test_a_run_whose_tuner_switches_threads_gives_the_one_thread_run():
     tuned, serial = final(True), final(False)
     for a, b in zip(tuned, serial, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_the_protocol_loads_the_expiry_kernels_only_under_the_rules_that_expire(monkeypatch):
+    """The tombstones' room check and the expiry bound run only under the robust rules: a
+    run of the paper's rules (``evasion``) does not load them at start-up; the tables' own
+    maintenance, which both rule sets call, it loads under both."""
+    from shoal.onboard.batch import protocol, tables
+    from shoal.onboard.params import ProtocolParams
+
+    asked: list[str] = []
+    record = lambda kernel, *args: asked.append(kernel.py_func.__name__) or False  # noqa: E731
+    monkeypatch.setattr(protocol, "load_cached", record)
+    monkeypatch.setattr(tables, "load_cached", record)
+    upkeep = ["_capacity_bound", "_rehash_rows", "_new_origins", "_rehash"]
+    protocol.BatchProtocol(5, ProtocolParams(rules="paper")).load_kernels()
+    assert asked == upkeep
+    asked.clear()
+    protocol.BatchProtocol(5, ProtocolParams(rules="robust")).load_kernels()
+    assert asked == [*upkeep, "_tombstones_settled", "expiring"]
