@@ -10,11 +10,6 @@ subclasses :class:`ConfigModel`, which makes three rules hold for all of them:
   wherever the field's type asks for an ``int`` or ``float`` (inside tuples and lists too),
   unless the field also accepts ``bool``.
 
-A model's validator is built at its first use (``defer_build=True``), not when its class is
-defined: a run validates its scenario, whose validator covers every section, and the ~60
-models' own validators that no run uses are not built at import (a tenth of a second of
-each ``shoal`` process's start-up).
-
 The module also holds the physical bounds shared by several fields (each documented where it
 is defined) and :class:`ParamsError`, the error of every bad input.
 """
@@ -164,7 +159,7 @@ class ConfigModel(BaseModel):
     """Base of every configuration model (see the module docstring): unknown keys, non-finite
     numbers and booleans given for numbers are rejected; instances are frozen."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, defer_build=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     @model_validator(mode="before")
     @classmethod
