@@ -22,6 +22,7 @@ if __name__ in ("__main__", "__mp_main__") or stopping.is_command():
 
 import errno
 import functools
+import gc
 import json
 import math
 import os
@@ -1399,6 +1400,10 @@ def main() -> None:
     finally:  # ending: a signal now has nothing left to stop
         stopping.install(stopping.quit_now)
         stopping.forget_handled_interrupt()  # exit 130, not a SIGINT death (its docstring)
+        # The interpreter's teardown would run the garbage collector over every object still
+        # alive (numba's and pydantic's tables: hundreds of thousands), a few tenths of a
+        # second of CPU after the command's work; frozen, they are left to the process's end.
+        gc.freeze()
 
 
 if __name__ == "__main__":
