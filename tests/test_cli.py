@@ -132,3 +132,26 @@ def test_one_thread_runs_every_kernel_serial(tmp_path):
     finally:
         jit_config.set_threads(before)
     assert jit_config.parallel_for(10**6) == (before > 1)
+
+
+_FREEZE_PROBE = """
+import gc, sys
+from shoal.cli import main
+sys.argv = ["shoal", "scenarios"]
+try:
+    main()
+except SystemExit as stop:
+    print("exit", stop.code, "frozen", gc.get_freeze_count() > 1000)
+"""
+
+
+def test_the_command_freezes_the_garbage_collector_as_it_ends():
+    """What the interpreter's teardown would collect (numba's and pydantic's objects) is
+    frozen when the command ends: its exit code stands, and the objects are left to the end
+    of the process instead of a last pass of the collector over all of them."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _FREEZE_PROBE], check=True,
+                         capture_output=True, text=True).stdout  # fmt: skip
+    assert out.strip().splitlines()[-1] == "exit 0 frozen True"
