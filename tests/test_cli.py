@@ -134,24 +134,31 @@ def test_one_thread_runs_every_kernel_serial(tmp_path):
     assert jit_config.parallel_for(10**6) == (before > 1)
 
 
-_FREEZE_PROBE = """
+_GC_PROBE = """
 import gc, sys
+sys.argv = ["shoal", "scenarios"]  # the command (shoal.sim.stopping.is_command)
 from shoal.cli import main
-sys.argv = ["shoal", "scenarios"]
+every = gc.get_threshold()[0]
 try:
     main()
 except SystemExit as stop:
-    print("exit", stop.code, "frozen", gc.get_freeze_count() > 1000)
+    print("exit", stop.code, "every", every, "frozen", gc.get_freeze_count() > 1000)
 """
 
 
-def test_the_command_freezes_the_garbage_collector_as_it_ends():
-    """What the interpreter's teardown would collect (numba's and pydantic's objects) is
-    frozen when the command ends: its exit code stands, and the objects are left to the end
-    of the process instead of a last pass of the collector over all of them."""
+def test_the_command_collects_garbage_seldom_and_freezes_the_collector_as_it_ends():
+    """The command's start-up makes many objects and little garbage: the collector runs
+    every 20,000 new objects (not Python's 700) from the command's first import on, and what
+    the interpreter's teardown would collect (numba's and pydantic's objects) is frozen when
+    the command ends; its exit code stands. Imported as a library, shoal leaves the collector
+    as it is."""
     import subprocess
     import sys
 
-    out = subprocess.run([sys.executable, "-c", _FREEZE_PROBE], check=True,
+    out = subprocess.run([sys.executable, "-c", _GC_PROBE], check=True,
                          capture_output=True, text=True).stdout  # fmt: skip
-    assert out.strip().splitlines()[-1] == "exit 0 frozen True"
+    assert out.strip().splitlines()[-1] == "exit 0 every 20000 frozen True"
+    probe = "import gc; t = gc.get_threshold(); import shoal.cli; print(gc.get_threshold() == t)"
+    library = subprocess.run([sys.executable, "-c", probe], check=True, capture_output=True,
+                             text=True).stdout  # fmt: skip
+    assert library.strip().splitlines()[-1] == "True"

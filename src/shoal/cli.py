@@ -15,14 +15,20 @@ sets ``SHOAL_DEBUG=1``. One handler (:class:`ShoalGroup`) does this for every co
 
 from __future__ import annotations
 
+import gc
+
 from shoal.sim import stopping
 
 if __name__ in ("__main__", "__mp_main__") or stopping.is_command():
     stopping.take_signals()  # before the heavy imports below (a sweep's worker: dies with it)
+    # The garbage collector every 20,000 new objects, not Python's 700: the start-up (imports,
+    # the configuration models, numba's registries) makes hundreds of thousands of objects and
+    # almost no garbage, and at 700 the collector ran about 330 times over them, two of those
+    # passes over every object (about 0.2 s of a small run's CPU).
+    gc.set_threshold(20_000, *gc.get_threshold()[1:])
 
 import errno
 import functools
-import gc
 import json
 import math
 import os
