@@ -96,6 +96,22 @@ def test_load_cached_loads_what_an_earlier_run_compiled_and_compiles_nothing(tmp
     assert again.plus_one(41) == 42 and not again.plus_one.stats.cache_misses
 
 
+def test_load_cached_reads_a_cached_kernel_once(tmp_path, monkeypatch):
+    """A load is one read of numba's cache (milliseconds each), registered as numba's own
+    load registers it (a cache hit); a kernel already loaded is not read again."""
+    src = tmp_path / "kern_once.py"
+    src.write_text("from shoal.jit import jit\n\n\n@jit\ndef twice(x):\n    return 2 * x\n")
+    assert _kernel_module(src, "kern_once_first").twice(2) == 4  # compiled and cached
+    again = _kernel_module(src, "kern_once_again")
+    cache, reads = again.twice._cache, []
+    read = cache.load_overload
+    monkeypatch.setattr(cache, "load_overload", lambda *a: reads.append(a) or read(*a))
+    assert jit_config.load_cached(again.twice, 3) is True
+    assert len(reads) == 1 and sum(again.twice.stats.cache_hits.values()) == 1
+    assert jit_config.load_cached(again.twice, 4) is True and len(reads) == 1
+    assert again.twice(21) == 42 and len(reads) == 1 and not again.twice.stats.cache_misses
+
+
 def test_load_cached_loads_a_star_argument_kernel_as_its_calls_type_it(tmp_path):
     """numba types ``f(*args)`` as one tuple argument: load_cached finds such a kernel's cached
     machine code (the protocol's quiet kernels are of this kind)."""
@@ -296,3 +312,22 @@ def test_a_run_whose_tuner_switches_threads_gives_the_one_thread_run():
     tuned, serial = final(True), final(False)
     for a, b in zip(tuned, serial, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_the_protocol_loads_the_expiry_kernels_only_under_the_rules_that_expire(monkeypatch):
+    """The tombstones' room check and the expiry bound run only under the robust rules: a
+    run of the paper's rules (``evasion``) does not load them at start-up; the tables' own
+    maintenance, which both rule sets call, it loads under both."""
+    from shoal.onboard.batch import protocol, tables
+    from shoal.onboard.params import ProtocolParams
+
+    asked: list[str] = []
+    record = lambda kernel, *args: asked.append(kernel.py_func.__name__) or False  # noqa: E731
+    monkeypatch.setattr(protocol, "load_cached", record)
+    monkeypatch.setattr(tables, "load_cached", record)
+    upkeep = ["_capacity_bound", "_rehash_rows", "_new_origins", "_rehash"]
+    protocol.BatchProtocol(5, ProtocolParams(rules="paper")).load_kernels()
+    assert asked == upkeep
+    asked.clear()
+    protocol.BatchProtocol(5, ProtocolParams(rules="robust")).load_kernels()
+    assert asked == [*upkeep, "_tombstones_settled", "expiring"]
