@@ -162,3 +162,19 @@ def test_the_command_collects_garbage_seldom_and_freezes_the_collector_as_it_end
     library = subprocess.run([sys.executable, "-c", probe], check=True, capture_output=True,
                              text=True).stdout  # fmt: skip
     assert library.strip().splitlines()[-1] == "True"
+
+
+def test_python_dash_m_shoal_is_the_command():
+    # `python -m shoal` runs the console script's entry point: its usage, its one-line errors
+    # and their exit code
+    import subprocess
+    import sys
+
+    shown = subprocess.run([sys.executable, "-m", "shoal", "--help"], capture_output=True,
+                           text=True, timeout=120)  # fmt: skip
+    assert shown.returncode == 0 and shown.stdout.startswith("Usage: python -m shoal [OPTIONS]")
+    bad = subprocess.run([sys.executable, "-m", "shoal", "run", "nosuch"], capture_output=True,
+                         text=True, timeout=120)  # fmt: skip
+    lines = bad.stderr.strip().splitlines()
+    assert bad.returncode != 0
+    assert len(lines) == 1 and lines[0].startswith("error: scenario 'nosuch': no such built-in")
