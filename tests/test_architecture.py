@@ -9,7 +9,7 @@ From the bottom up::
     shoal.sim          the step loop, the record, the metrics, the scenarios
     shoal.view         figures, animations, exports
     shoal.studies      sweeps, optimisation, the paper report
-    shoal.cli          the command line
+    shoal.cli          the command line (and shoal.__main__, python -m shoal)
 
 ``shoal.ros.node`` and ``shoal.ros.wire`` are onboard glue (the base and ``shoal.onboard``
 only); ``shoal.ros.world`` is the simulator as a ROS world (``shoal.sim`` and below).
@@ -50,6 +50,8 @@ def _room(name: str) -> str | None:
         return "shoal.ros.node"
     if name == "shoal.ros.world":
         return "shoal.ros.world"
+    if name == "shoal.__main__":  # python -m shoal: the command line
+        return "shoal.cli"
     top = ".".join(name.split(".")[:2])
     return top if top in ALLOWED else "unclassed:" + top
 
@@ -76,7 +78,7 @@ def test_every_module_is_in_a_room():
 def test_the_rooms_are_folders():
     tops = {p.name for p in SRC.iterdir() if p.is_dir() and p.name != "__pycache__"}
     assert {"onboard", "world", "sim", "view", "studies", "ros"} <= tops
-    loose = {p.stem for p in SRC.glob("*.py")} - {"__init__", "cli"}
+    loose = {p.stem for p in SRC.glob("*.py")} - {"__init__", "__main__", "cli"}
     assert {f"shoal.{m}" for m in loose} <= set(BASE), loose
 
 
