@@ -178,3 +178,23 @@ def test_python_dash_m_shoal_is_the_command():
     lines = bad.stderr.strip().splitlines()
     assert bad.returncode != 0
     assert len(lines) == 1 and lines[0].startswith("error: scenario 'nosuch': no such built-in")
+
+
+def test_python_dash_m_shoal_starts_as_the_command():
+    # run as `python -m shoal` (the module shoal.__main__), shoal.cli takes the command's
+    # start-up: its signal handling while it imports, and the collector's threshold
+    import subprocess
+    import sys
+
+    code = (
+        "import gc, runpy, sys\n"
+        "sys.argv = ['/somewhere/__main__.py', 'scenarios']\n"
+        "try:\n"
+        "    runpy.run_module('shoal', run_name='__main__', alter_sys=True)\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "print('threshold', gc.get_threshold()[0])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)  # fmt: skip
+    assert out.stdout.strip().splitlines()[-1] == "threshold 20000", out.stderr[-2000:]

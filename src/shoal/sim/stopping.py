@@ -176,14 +176,14 @@ def die_with_parent(parent: int) -> None:
 
 
 def is_command() -> bool:
-    """Whether this process runs the ``shoal`` command (the console script, or ``python -m
-    shoal.cli``), or is a worker multiprocessing spawned from it (it imports the command's
-    module as its ``__mp_main__``)."""
+    """Whether this process runs the ``shoal`` command (the console script, ``python -m
+    shoal`` or ``python -m shoal.cli``), or is a worker multiprocessing spawned from it (it
+    imports the command's module as its ``__mp_main__``)."""
     main = sys.modules.get("__main__")
     spec = getattr(main, "__spec__", None)
     return (
         os.path.basename(sys.argv[0] if sys.argv else "") == "shoal"
-        or (spec is not None and spec.name == "shoal.cli")
+        or (spec is not None and spec.name in ("shoal.cli", "shoal.__main__"))
         or "__mp_main__" in sys.modules
     )
 
