@@ -337,12 +337,17 @@ def start_worker(parent: int) -> None:
     """A pool worker: it dies with the sweep's process (also a ``kill -9`` of it, so no
     orphan keeps computing or holds its output open), leaves Ctrl-C to it and takes SIGTERM
     as the request to stop (:func:`_worker_signal`)."""
+    import atexit
+    import gc
     import signal
 
     from shoal.sim.stopping import die_with_parent
 
     global _in_worker
     _in_worker = True
+    # at its end the collector is frozen, as the command freezes its own: the interpreter's
+    # teardown would otherwise collect over every object numba and pydantic hold
+    atexit.register(gc.freeze)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _worker_signal)
     if hasattr(signal, "pthread_sigmask"):  # started with it blocked (:func:`_local`): a stop
