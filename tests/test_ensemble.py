@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from shoal.onboard.controller import ControllerOutput
 from shoal.onboard.controller_template import TemplateController
 from shoal.onboard.equations import min_row_norm
 from shoal.onboard.params import ParamsError
@@ -162,6 +163,30 @@ def test_a_user_controller_runs_per_agent_in_every_replica():
     got = Ensemble(scenarios, controller=TemplateController).run()
     for sc, metrics in zip(scenarios, got, strict=True):
         assert not _differences(run(sc, controller=TemplateController).metrics, metrics)
+
+
+def test_a_bad_controller_output_names_its_replica():
+    built = []
+
+    class Broken(TemplateController):
+        def step(self, odometry, perception, inbox):
+            out = super().step(odometry, perception, inbox)
+            if self.broken:
+                out = ControllerOutput(np.full(3, np.nan), out.mode, (), out.force, out.terms)
+            return out
+
+    def factory(agent_id, params, config):  # built replica by replica, agent by agent
+        ctrl = Broken(agent_id, params, config)
+        ctrl.broken = len(built) == 4  # replica 1's agent 1
+        built.append(ctrl)
+        return ctrl
+
+    scenarios = [load_scenario("evasion", ["duration=1", f"seed={s}"]) for s in (0, 7, 1)]
+    with pytest.raises(ParamsError) as err:
+        Ensemble(scenarios, controller=factory).run()
+    assert str(err.value).startswith(
+        "replica 1 (seed 7): the controller of agent 1 returned desired_position"
+    )
 
 
 # -- shapes --------------------------------------------------------------------------------

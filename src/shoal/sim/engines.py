@@ -106,7 +106,8 @@ class BatchOnboard(Onboard):
 
 class PerAgentOnboard(Onboard):
     """One controller per agent, stepped in agent order; ``factory`` builds them (default:
-    :class:`~shoal.onboard.controller.SwarmController`)."""
+    :class:`~shoal.onboard.controller.SwarmController`). ``where`` (``"replica 2 (seed 7)"``)
+    opens the error a bad output raises, naming the simulation the agents belong to."""
 
     def __init__(
         self,
@@ -114,9 +115,11 @@ class PerAgentOnboard(Onboard):
         params: SwarmParams,
         config: ControllerConfig,
         factory: ControllerFactory | None = None,
+        where: str = "",
     ) -> None:
         self.n = n
         self.factory = factory
+        self.where = f"{where}: " if where else ""
         if factory is None:  # the specification, told the swarm size as the batch engine is
             self.controllers: list[AgentController] = [
                 SwarmController(k, params, config, n_agents=n) for k in range(n)
@@ -146,8 +149,8 @@ class PerAgentOnboard(Onboard):
             zip(self.controllers, obs.perceptions(), strict=True)
         ):
             out = ctrl.step(Odometry(positions[j], velocities[j]), perception, boxes.get(j, []))
-            refs[j] = _desired(out, j)
-            modes[j] = _mode(out, j)
+            refs[j] = _desired(out, j, self.where)
+            modes[j] = _mode(out, j, self.where)
             force = getattr(out, "force", None)
             if force is not None:
                 total[j] = force
@@ -159,38 +162,38 @@ class PerAgentOnboard(Onboard):
             shown = (modes != Mode.NORMAL).astype(np.int8)
             for j, s in enumerate(signals):
                 if s is not None:
-                    shown[j] = _signal(s, j)
+                    shown[j] = _signal(s, j, self.where)
         return Decision(
             refs, modes, MessageBatch.from_messages(outgoing), ProtocolEvents.from_events(events),
             total, shown,
         )  # fmt: skip
 
 
-def _desired(out: Any, agent: int) -> Array:
+def _desired(out: Any, agent: int, where: str = "") -> Array:
     ref = np.asarray(out.desired_position, dtype=float)
     if ref.shape != (3,) or not np.all(np.isfinite(ref)):
         raise ParamsError(
-            f"the controller of agent {agent} returned desired_position {ref!r}: expected 3 "
+            f"{where}the controller of agent {agent} returned desired_position {ref!r}: expected 3 "
             "finite numbers (m)"
         )
     return ref
 
 
-def _signal(value: Any, agent: int) -> int:
+def _signal(value: Any, agent: int, where: str = "") -> int:
     try:
         return int(Signal(int(value)))
     except (ValueError, TypeError):
         raise ParamsError(
-            f"the controller of agent {agent} returned signal {value!r}: expected a Signal "
+            f"{where}the controller of agent {agent} returned signal {value!r}: expected a Signal "
             "(0 normal, 1 alarm)"
         ) from None
 
 
-def _mode(out: Any, agent: int) -> int:
+def _mode(out: Any, agent: int, where: str = "") -> int:
     try:
         return int(Mode(out.mode))
     except (ValueError, TypeError):
         raise ParamsError(
-            f"the controller of agent {agent} returned mode {out.mode!r}: expected a Mode "
+            f"{where}the controller of agent {agent} returned mode {out.mode!r}: expected a Mode "
             "(0 Normal, 1 Active, 2 Passive)"
         ) from None

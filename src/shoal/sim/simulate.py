@@ -654,8 +654,11 @@ class Simulation:
             radio_cls: type[Radio] | type[ArrayRadio] = ArrayRadio
         else:
             self.onboard = self._each([
-                PerAgentOnboard(n, s.params, sc.controller, self.controller_factory)
-                for s in self.scenarios
+                PerAgentOnboard(
+                    n, s.params, sc.controller, self.controller_factory,
+                    where=f"replica {r} (seed {s.seed})" if reps > 1 else "",
+                )
+                for r, s in enumerate(self.scenarios)
             ])  # fmt: skip
             radio_cls = Radio
         self.signals = SignalRecognition(
