@@ -551,6 +551,31 @@ def test_cli_dry_run_and_sweep_report(tmp_path):
     assert "Traceback" not in bad.stderr
 
 
+def test_a_sweep_stopped_while_writing_its_report_says_its_runs_are_complete(
+    tmp_path, monkeypatch
+):
+    from typer.testing import CliRunner
+
+    import shoal.studies.sweeps.analysis as analysis
+    from shoal.cli import app
+
+    def stopped(folder):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(analysis, "write_report", stopped)
+    f = tmp_path / "s.yaml"
+    f.write_text(yaml.safe_dump({"name": "c", "scenario": "evasion", "set": TINY, "seeds": 2}))
+    folder = tmp_path / "sw"
+    res = CliRunner().invoke(app, ["sweep", str(f), "--jobs", "1", "--out", str(folder)])
+    assert res.exit_code == 130
+    assert "sweep c: 2/2 runs, 0 failed" in res.stdout
+    assert res.stderr.strip().splitlines()[-1] == (
+        f"interrupted while writing the report: the runs are kept in {folder}; "
+        f"shoal sweep-report {folder} writes it"
+    )
+    assert json.loads((folder / "status.json").read_text())["state"] == "complete"
+
+
 def test_shipped_example_specs_expand(tmp_path):
     from shoal.studies.sweeps.spec import builtin_sweeps
 

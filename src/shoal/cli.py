@@ -1204,7 +1204,15 @@ def sweep_cmd(
         markup=False,
     )
     if report:
-        _sweep_report(store.folder, required=False)
+        try:
+            _sweep_report(store.folder, required=False)
+        except KeyboardInterrupt:  # the runs are all written: only the report is unfinished
+            err_console.print(
+                f"interrupted while writing the report: the runs are kept in {store.folder}; "
+                f"shoal sweep-report {store.folder} writes it",
+                markup=False, highlight=False,
+            )  # fmt: skip
+            raise typer.Exit(EXIT_INTERRUPTED) from None
 
 
 def _sweep_dry_run(spec, folder: Path, jobs: int | None) -> None:
