@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -54,6 +55,35 @@ def test_a_controller_returning_nonsense_is_named():
 
     with pytest.raises(ParamsError, match="controller of agent 1 returned desired_position"):
         run(load_scenario("evasion", ["duration=1"]), controller=Broken)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "said"),
+    [
+        (None, 5, "5: expected an output with desired_position, mode and messages"),
+        ("desired_position", "abc", "desired_position 'abc': expected 3 finite numbers"),
+        ("messages", None, "messages None: expected a sequence of Message"),
+        ("messages", [5], "messages [5]: expected a sequence of Message"),
+        ("events", [1, 2], "events [1, 2]: expected a sequence of ProtocolEvent"),
+        ("force", [1.0, 2.0], "force [1.0, 2.0]: expected 3 numbers"),
+        ("mode", None, "mode None: expected a Mode"),
+    ],
+)
+def test_a_controller_output_of_the_wrong_kind_is_named(field, value, said):
+    class Broken(TemplateController):
+        def step(self, odometry, perception, inbox):
+            out = super().step(odometry, perception, inbox)
+            if self.agent_id != 2:
+                return out
+            if field is None:
+                return value
+            fields = {"desired_position": out.desired_position, "mode": out.mode,
+                      "messages": out.messages, "force": out.force}  # fmt: skip
+            return SimpleNamespace(**{**fields, field: value})
+
+    with pytest.raises(ParamsError) as err:
+        run(load_scenario("evasion", ["duration=0.5"]), controller=Broken)
+    assert str(err.value).startswith(f"the controller of agent 2 returned {said}")
 
 
 def test_the_timeseries_parts_hold_every_step_once_with_the_plug_in_series(tmp_path):

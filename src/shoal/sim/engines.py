@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.boundary import (
+    EVENT_KINDS,
     Decision,
     Inbox,
     Message,
@@ -33,9 +34,11 @@ from shoal.boundary import (
     Observations,
     Odometry,
     Perception,
+    ProtocolEvent,
     ProtocolEvents,
     Signal,
 )
+from shoal.inputs import flat
 from shoal.onboard.batch import BatchController
 from shoal.onboard.controller import ControllerConfig, SwarmController
 from shoal.onboard.params import ParamsError, SwarmParams
@@ -153,9 +156,9 @@ class PerAgentOnboard(Onboard):
             modes[j] = _mode(out, j, self.where)
             force = getattr(out, "force", None)
             if force is not None:
-                total[j] = force
-            outgoing.extend(out.messages)
-            events.extend((j, e) for e in getattr(out, "events", ()))
+                total[j] = _force(force, j, self.where)
+            outgoing.extend(_items(out, "messages", Message, j, self.where))
+            events.extend((j, e) for e in _items(out, "events", ProtocolEvent, j, self.where))
             signals.append(getattr(out, "signal", None))
         shown = None
         if any(s is not None for s in signals):  # a controller that signals its own way
@@ -169,31 +172,69 @@ class PerAgentOnboard(Onboard):
         )  # fmt: skip
 
 
+def _bad(where: str, agent: int, what: str) -> ParamsError:
+    """The error of a controller output that the simulator cannot use, naming the agent."""
+    return ParamsError(f"{where}the controller of agent {agent} returned {what}")
+
+
 def _desired(out: Any, agent: int, where: str = "") -> Array:
-    ref = np.asarray(out.desired_position, dtype=float)
-    if ref.shape != (3,) or not np.all(np.isfinite(ref)):
-        raise ParamsError(
-            f"{where}the controller of agent {agent} returned desired_position {ref!r}: expected 3 "
-            "finite numbers (m)"
-        )
+    if not hasattr(out, "desired_position"):
+        raise _bad(
+            where, agent, f"{flat(repr(out), 80)}: expected an output with desired_position, "
+            "mode and messages",
+        )  # fmt: skip
+    value = out.desired_position
+    try:
+        ref = np.asarray(value, dtype=float)
+    except (ValueError, TypeError):
+        ref = None
+    if ref is None or ref.shape != (3,) or not np.all(np.isfinite(ref)):
+        shown = repr(ref) if ref is not None else flat(repr(value), 80)
+        raise _bad(where, agent, f"desired_position {shown}: expected 3 finite numbers (m)")
     return ref
+
+
+def _force(value: Any, agent: int, where: str) -> Array:
+    try:
+        force = np.asarray(value, dtype=float)
+    except (ValueError, TypeError):
+        force = None
+    if force is None or force.shape != (3,):
+        raise _bad(where, agent, f"force {flat(repr(value), 80)}: expected 3 numbers (m/s^2)")
+    return force
+
+
+def _items(out: Any, name: str, kind: type, agent: int, where: str) -> list:
+    """``out.messages`` (``Message`` s, required) or ``out.events`` (``ProtocolEvent`` s of
+    the known kinds, optional) as a list."""
+    value = getattr(out, name, None if name == "messages" else ())
+    try:
+        items = list(value)
+    except TypeError:
+        items = None
+    bad = items is None or any(
+        not isinstance(x, kind) or (kind is ProtocolEvent and x.kind not in EVENT_KINDS)
+        for x in items
+    )
+    if bad:
+        raise _bad(
+            where, agent, f"{name} {flat(repr(value), 80)}: expected a sequence of {kind.__name__}"
+        )
+    return items
 
 
 def _signal(value: Any, agent: int, where: str = "") -> int:
     try:
         return int(Signal(int(value)))
     except (ValueError, TypeError):
-        raise ParamsError(
-            f"{where}the controller of agent {agent} returned signal {value!r}: expected a Signal "
-            "(0 normal, 1 alarm)"
-        ) from None
+        what = f"signal {flat(repr(value), 80)}: expected a Signal (0 normal, 1 alarm)"
+        raise _bad(where, agent, what) from None
 
 
 def _mode(out: Any, agent: int, where: str = "") -> int:
+    mode = getattr(out, "mode", None)
     try:
-        return int(Mode(out.mode))
+        return int(Mode(mode))
     except (ValueError, TypeError):
-        raise ParamsError(
-            f"{where}the controller of agent {agent} returned mode {out.mode!r}: expected a Mode "
-            "(0 Normal, 1 Active, 2 Passive)"
-        ) from None
+        what = f"mode {flat(repr(mode), 80)}: expected a Mode (0 Normal, 1 Active, 2 Passive)"
+        raise _bad(where, agent, what) from None
