@@ -198,3 +198,18 @@ def test_python_dash_m_shoal_starts_as_the_command():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120)  # fmt: skip
     assert out.stdout.strip().splitlines()[-1] == "threshold 20000", out.stderr[-2000:]
+
+
+def test_a_controller_module_that_fails_as_it_is_imported_is_one_line(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for name, body, why in [
+        ("exits.py", "import sys\nsys.exit(3)\n", "SystemExit: 3"),
+        ("raises.py", "raise RuntimeError('at import')\n", "RuntimeError: at import"),
+        ("broken.py", "def f(:\n", "SyntaxError"),
+    ]:
+        (tmp_path / name).write_text(body)
+        spec = f"{name}:factory"
+        res = runner.invoke(app, ["run", "--duration", "1", "--controller", spec])
+        lines = res.stderr.strip().splitlines()
+        assert res.exit_code == 2 and len(lines) == 1, res.output
+        assert lines[0].startswith(f"error: --controller {spec}: cannot import it ({why}")

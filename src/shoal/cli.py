@@ -445,18 +445,19 @@ def _load_controller(spec: str):
     where, _, name = spec.rpartition(":")
     if not where or not name.isidentifier():
         _fail(f"--controller {flat(spec, 120)}: expected MODULE:NAME or FILE.py:NAME")
+    path = Path(where)
+    if where.endswith(".py") and not path.is_file():
+        _fail(f"--controller {flat(spec, 120)}: no such file {flat(where, 120)}")
     try:
         if where.endswith(".py"):
-            path = Path(where)
-            if not path.is_file():
-                _fail(f"--controller {flat(spec, 120)}: no such file {flat(where, 120)}")
             mod_spec = importlib.util.spec_from_file_location(path.stem, path)
             module = importlib.util.module_from_spec(mod_spec)  # type: ignore[arg-type]
             mod_spec.loader.exec_module(module)  # type: ignore[union-attr]
         else:
             module = importlib.import_module(where)
-    except (ImportError, SyntaxError) as err:
-        _fail(f"--controller {flat(spec, 120)}: cannot import it ({type(err).__name__}: {err})")
+    except (Exception, SystemExit) as err:  # the user's module failed as it was imported
+        why = flat(f"{type(err).__name__}: {err}", 200)
+        _fail(f"--controller {flat(spec, 120)}: cannot import it ({why})")
     factory = getattr(module, name, None)
     if not callable(factory):
         _fail(f"--controller {flat(spec, 120)}: {name} is not a controller factory in it")
