@@ -460,6 +460,33 @@ def test_no_command_writes_into_another_commands_results(complete, tmp_path):
     assert {f: _tree(f) for f in kinds} == before
 
 
+def test_force_never_empties_a_folder_of_other_files(tmp_path, monkeypatch):
+    """A working directory (or any folder of files no shoal command wrote) given as the
+    output of ``run``, ``sweep`` or ``optimize`` with ``--force`` is refused in one line and
+    left as it is: ``--force`` empties only a folder of shoal's results."""
+    from shoal.sim.runs import clear_folder
+
+    home = tmp_path / "home"
+    (home / "src").mkdir(parents=True)
+    (home / "notes.txt").write_text("mine")
+    (home / "src" / "code.py").write_text("x = 1\n")
+    before = _tree(home)
+    monkeypatch.chdir(home)
+    for out in (str(home), ".", ""):
+        code, text = _cli("run", "evasion", "--out", out, *ARGS, "--force")
+        _one_line_refusal(code, text, "holds files of no shoal command (notes.txt, src)")
+    commands = _container_commands()
+    for name in ("sweep", "study"):
+        with pytest.raises(ParamsError, match="--force empties only a folder of shoal's results"):
+            commands[name](home, True)
+    with pytest.raises(ParamsError, match="holds files of no shoal command"):
+        clear_folder(home)
+    assert _tree(home) == before
+    code, text = _cli("run", "evasion", "--out", str(home / "src"), *ARGS)  # without --force
+    _one_line_refusal(code, text, "holds files of no shoal command (code.py), not a run")
+    assert _tree(home) == before
+
+
 def test_agents_outside_the_altitude_limits_are_refused():
     with pytest.raises(ParamsError, match=r"swarm\.positions\[0\] starts at z = 3 m, outside"):
         load_scenario("evasion", ["world.ground=10"])

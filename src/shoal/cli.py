@@ -346,6 +346,7 @@ def run_cmd(
         folder_kind,
         folder_problem,
         folder_state,
+        foreign_files,
         hold_folder,
         run_status,
     )
@@ -355,6 +356,9 @@ def run_cmd(
     kind = folder_kind(folder)
     if kind not in (None, "run"):  # another command's results: --force does not empty them
         _fail(f"--out {folder}: holds {FOLDER_KINDS[kind]}, not a run; choose another folder")
+    foreign = foreign_files(folder)
+    if foreign is not None:  # --force does not empty it either
+        _fail(f"--out {folder}: holds {foreign}, not a run; choose another folder")
     # one writer: the folder's lock, held until the command ends (a second process is refused)
     ctx.with_resource(hold_folder(folder))
     state = folder_state(folder, sc, factory)

@@ -42,6 +42,7 @@ __all__ = [
     "folder_kind",
     "folder_problem",
     "folder_state",
+    "foreign_files",
     "hold_folder",
     "refuse_inside",
     "run_status",
@@ -342,12 +343,40 @@ def folder_problem(run_dir: str | Path) -> str | None:
     return problem
 
 
+#: What a sweep or a study holds before it is recognisable as one (:func:`folder_kind`):
+#: its spec, written first, and its rows' folder.
+_STARTED = {"spec.yaml", "status.json", "runs.parquet", "evaluations.parquet"}
+
+
+def foreign_files(folder: str | Path) -> str | None:
+    """``files of no shoal command (notes.txt, src, ...)`` when ``folder`` holds files but
+    none of a command's results (:func:`folder_kind`: None, and more than a sweep's or a
+    study's first files), else None: a folder that ``--force`` must not empty (a working or
+    home directory)."""
+    folder = Path(folder)
+    if not folder.is_dir() or folder_kind(folder) is not None:
+        return None
+    names = sorted(e.name for e in _entries(folder))
+    if set(names) <= _STARTED:
+        return None
+    shown = ", ".join(flat(n, 40) for n in names[:3]) + (", ..." if len(names) > 3 else "")
+    return f"files of no shoal command ({shown})"
+
+
 def clear_folder(run_dir: str | Path) -> None:
-    """Empty a run folder (``--force``): nothing of a previous run stays beside a new one (the
-    writer's lock file stays: the process emptying the folder holds it)."""
+    """Empty a folder of a command's results (``--force``): nothing of a previous run stays
+    beside a new one (the writer's lock file stays: the process emptying the folder holds
+    it). A folder of anything else (:func:`foreign_files`) is refused
+    (:class:`~shoal.onboard.params.ParamsError`) and left as it is."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         return
+    foreign = foreign_files(run_dir)
+    if foreign is not None:
+        raise ParamsError(
+            f"{flat(str(run_dir), 160)}: holds {foreign}; --force empties only a folder of "
+            "shoal's results: choose another folder"
+        )
     for entry in _entries(run_dir):
         if entry.is_dir() and not entry.is_symlink():
             shutil.rmtree(entry)
