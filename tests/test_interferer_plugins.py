@@ -170,8 +170,27 @@ def test_a_command_of_the_wrong_type_is_reported():
             return np.zeros(3)
 
     it = Interferers([ABOVE], SWARM_VMAX, SWARM_AMAX, np.zeros(3), strategies=(Broken,))
-    with pytest.raises(TypeError, match=r"Broken\.command"):
+    with pytest.raises(TypeError, match=r"^interferer 0: Broken\.command"):
         it.command(0.0, np.zeros((1, 3)))
+
+
+def test_a_bad_command_in_a_pool_of_replicas_names_the_replica_and_interferer():
+    class Broken(Above):
+        def command(self, time, own_state, swarm_view):
+            if self.config.height == 9.0:
+                return VelocityCommand(np.array([np.nan, 0.0, 0.0]))
+            return super().command(time, own_state, swarm_view)
+
+    bad = {**ABOVE, "height": 9.0}
+    containers = [
+        Interferers(configs, SWARM_VMAX, SWARM_AMAX, np.zeros(3), strategies=(Broken,))
+        for configs in ([ABOVE, ABOVE], [ABOVE, bad])
+    ]
+    pool = Interferers.pooled(containers)
+    swarm = np.zeros((2, 3))
+    lo, hi = np.array([0, 0, 1, 1]), np.array([1, 1, 2, 2])
+    with pytest.raises(ValueError, match=r"^replica 1's interferer 1: Broken\.command returned"):
+        pool.command_views(0.0, swarm, swarm, lo, hi)
 
 
 def test_advance_equals_step_by_step_with_and_without_hooks():

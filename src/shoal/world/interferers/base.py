@@ -670,11 +670,17 @@ class Interferers:
         if self.obstacles is not None and self.avoid_obstacles and self.m:
             self.avoid()
 
+    def _name(self, i: int) -> str:
+        """How an error names interferer ``i``: ``interferer 1`` (``replica 2's interferer
+        1`` in a pool of the replicas' containers, :meth:`pooled`)."""
+        names = getattr(self, "_names", None)
+        return names[i] if names is not None else f"interferer {i}"
+
     def _steer(self, i: int, steer: Steering) -> None:
         if not isinstance(steer, GoalCommand | VelocityCommand):
             raise TypeError(
-                f"{type(self.strategies[i]).__name__}.command returned {steer!r}: it must "
-                "return a VelocityCommand or a GoalCommand"
+                f"{self._name(i)}: {type(self.strategies[i]).__name__}.command returned "
+                f"{steer!r}: it must return a VelocityCommand or a GoalCommand"
             )
         value = steer[0]
         if type(value) is not np.ndarray:
@@ -682,8 +688,8 @@ class Interferers:
         if value.shape != (3,) or value.dtype.kind not in "fiu" or not np.isfinite(value).all():
             # a NaN command would make the interferer's state NaN, silently
             raise ValueError(
-                f"{type(self.strategies[i]).__name__}.command returned {steer!r}: its "
-                f"{type(steer)._fields[0]} must be 3 finite numbers (m/s or m)"
+                f"{self._name(i)}: {type(self.strategies[i]).__name__}.command returned "
+                f"{steer!r}: its {type(steer)._fields[0]} must be 3 finite numbers (m/s or m)"
             )
         if isinstance(steer, GoalCommand):
             self._use_goal[i] = True
@@ -710,6 +716,9 @@ class Interferers:
         pool = cls.__new__(cls)
         pool.configs = tuple(c for x in containers for c in x.configs)
         pool.strategies = tuple(s for x in containers for s in x.strategies)
+        pool._names = [
+            f"replica {r}'s interferer {k}" for r, x in enumerate(containers) for k in range(x.m)
+        ]
         for name in ("max_speed", "max_acceleration", "_goal", "_use_goal", "_v_cmd"):
             setattr(pool, name, np.concatenate([getattr(x, name) for x in containers]))
         pool.state = VehicleState(*(
