@@ -368,3 +368,15 @@ def test_a_signal_while_a_run_writes_its_end_stops_the_reproduction_after_it(
     said: list[str] = []
     reproduce(tmp_path, log=said.append, **small)  # the same command goes on
     assert [s for s in said if s.startswith("running")] == ["running no-evasion seed 1 ..."]
+
+
+def test_a_report_of_shortened_runs_says_so_before_its_verdicts(tmp_path):
+    import shoal.studies.reproduce as rep
+
+    chosen = [e for e in EXPERIMENTS if e.key == "no-evasion"]
+    empty = {"no-evasion": []}
+    full = rep._report(chosen, empty, empty, tmp_path, 1)
+    cut = rep._report(chosen, empty, empty, tmp_path, 1, duration_scale=0.05)
+    assert "Shortened runs" not in full
+    line = "**Shortened runs: each run lasts 0.05 of its experiment's duration and settle phase"
+    assert cut.index(line) < cut.index("judged claims matched")

@@ -947,7 +947,7 @@ def _reproduce(
         if movie is not None:
             figures[exp.key].append(movie)
     path = out / "report.md"
-    path.write_text(_report(chosen, results, figures, out, seeds, sensing))
+    path.write_text(_report(chosen, results, figures, out, seeds, sensing, duration_scale))
     _html(path)
     log(f"report: {path}")
     return path
@@ -1002,12 +1002,23 @@ def _paper(value: float | str | None) -> str:
     return str(value)
 
 
-def _report(chosen, results, figures, out: Path, seeds: int, sensing: str = "calibrated") -> str:
+def _report(
+    chosen, results, figures, out: Path, seeds: int, sensing: str = "calibrated",
+    duration_scale: float = 1.0,
+) -> str:  # fmt: skip
     from shoal import __version__
 
     judged = verdicts(chosen, results)
     flat = [v for rows in judged.values() for _, _, v in rows if v.matched is not None]
     matched = sum(v.matched for v in flat)
+    shortened = []
+    if duration_scale != 1.0:  # a smoke test's runs: the verdicts are not the paper's check
+        shortened = [
+            f"**Shortened runs: each run lasts {duration_scale:g} of its experiment's duration "
+            f"and settle phase (`--duration-scale {duration_scale:g}`); the claims are judged on "
+            "these runs, and the verdicts' reasons are those of the full-length runs.**",
+            "",
+        ]
     lines = [
         "# shoal reproduction of Novák et al. (2021), section 5",
         "",
@@ -1019,6 +1030,7 @@ def _report(chosen, results, figures, out: Path, seeds: int, sensing: str = "cal
         f"Sensing of the Gazebo-like cases and the real flight: {SENSING[sensing].description} "
         f"(`--sensing {sensing}`).",
         "",
+        *shortened,
         f"**{matched} of {len(flat)} judged claims matched.**",
         "",
         "## Every claim",
