@@ -213,3 +213,12 @@ def test_a_controller_module_that_fails_as_it_is_imported_is_one_line(tmp_path, 
         lines = res.stderr.strip().splitlines()
         assert res.exit_code == 2 and len(lines) == 1, res.output
         assert lines[0].startswith(f"error: --controller {spec}: cannot import it ({why}")
+
+
+def test_version_prints_the_installed_version_in_one_line():
+    import shoal
+
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0
+    assert result.output == f"shoal {shoal.__version__}\n"
+    assert shoal.__version__[0].isdigit()

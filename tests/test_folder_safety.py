@@ -479,6 +479,7 @@ def test_force_never_empties_a_folder_of_other_files(tmp_path, monkeypatch):
     for name in ("sweep", "study"):
         with pytest.raises(ParamsError, match="--force empties only a folder of shoal's results"):
             commands[name](home, True)
+    assert not (home / ".lock").exists()  # refused before the lock: nothing written there
     with pytest.raises(ParamsError, match="holds files of no shoal command"):
         clear_folder(home)
     assert _tree(home) == before

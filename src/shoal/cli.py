@@ -165,6 +165,14 @@ console = Console(soft_wrap=True)
 err_console = Console(stderr=True, soft_wrap=True)
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        import shoal
+
+        console.print(f"shoal {shoal.__version__}", markup=False, highlight=False)
+        raise typer.Exit()
+
+
 @app.callback()
 def _options(
     debug: Annotated[
@@ -172,6 +180,15 @@ def _options(
         typer.Option(
             "--debug",
             help="show the traceback of a failure (also: environment SHOAL_DEBUG=1)",
+        ),
+    ] = False,
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version",
+            help="print shoal's version and exit",
+            callback=_print_version,
+            is_eager=True,
         ),
     ] = False,
 ) -> None:

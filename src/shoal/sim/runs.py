@@ -44,6 +44,7 @@ __all__ = [
     "folder_state",
     "foreign_files",
     "hold_folder",
+    "refuse_foreign",
     "refuse_inside",
     "run_status",
     "scenario_body",
@@ -363,6 +364,19 @@ def foreign_files(folder: str | Path) -> str | None:
     return f"files of no shoal command ({shown})"
 
 
+def refuse_foreign(folder: str | Path, label: str) -> None:
+    """Raise :class:`~shoal.onboard.params.ParamsError` (``label``: how the refusal names the
+    folder) when ``folder`` holds files of no shoal command (:func:`foreign_files`), which
+    ``--force`` must not empty; called by a command given ``--force`` before the folder is
+    locked, so that nothing is written there (not even the lock file)."""
+    foreign = foreign_files(folder)
+    if foreign is not None:
+        raise ParamsError(
+            f"{label}: holds {foreign}; --force empties only a folder of shoal's results: "
+            "choose another folder"
+        )
+
+
 def clear_folder(run_dir: str | Path) -> None:
     """Empty a folder of a command's results (``--force``): nothing of a previous run stays
     beside a new one (the writer's lock file stays: the process emptying the folder holds
@@ -371,12 +385,7 @@ def clear_folder(run_dir: str | Path) -> None:
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         return
-    foreign = foreign_files(run_dir)
-    if foreign is not None:
-        raise ParamsError(
-            f"{flat(str(run_dir), 160)}: holds {foreign}; --force empties only a folder of "
-            "shoal's results: choose another folder"
-        )
+    refuse_foreign(run_dir, flat(str(run_dir), 160))
     for entry in _entries(run_dir):
         if entry.is_dir() and not entry.is_symlink():
             shutil.rmtree(entry)

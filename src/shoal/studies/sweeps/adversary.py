@@ -57,7 +57,7 @@ from shoal.config import MAX_COORDINATE, MAX_DURATION, ConfigModel
 from shoal.inputs import load_yaml_file, short_repr
 from shoal.onboard.params import ParamsError, format_validation_error
 from shoal.sim.recording import write_atomic
-from shoal.sim.runs import hold_folder, refuse_inside
+from shoal.sim.runs import hold_folder, refuse_foreign, refuse_inside
 from shoal.studies.sweeps.execute import base_scenario, check_jobs, scenario_of
 from shoal.studies.sweeps.optimize import (
     Problem,
@@ -343,6 +343,8 @@ def adversary(
         else sc0.record.capture_radius
     )
     refuse_inside(folder, short_repr(str(folder), 160))
+    if force:  # checked before the lock: a refused folder keeps no lock file
+        refuse_foreign(folder, short_repr(str(folder), 160))
     with hold_folder(folder, "study"):  # one writer per study folder, for the whole study
         check_folder(folder, spec, force)
         return _adversary(spec, folder, base, sc0, capture, log, jobs)

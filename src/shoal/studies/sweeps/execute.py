@@ -434,9 +434,11 @@ def sweep(
     runs = spec.runs()
     check_points(base, spec.set, runs)  # fail before running anything
     from shoal.inputs import short_repr
-    from shoal.sim.runs import hold_folder, refuse_inside
+    from shoal.sim.runs import hold_folder, refuse_foreign, refuse_inside
 
     refuse_inside(folder, f"sweep folder {short_repr(str(folder), 160)}")
+    if force:  # checked before the lock: a refused folder keeps no lock file
+        refuse_foreign(folder, f"sweep folder {short_repr(str(folder), 160)}")
     with hold_folder(folder, "sweep"):  # one writer per sweep folder, for the whole sweep
         return _execute(store, spec, base, runs, executor, jobs, scheduler, force, progress)
 

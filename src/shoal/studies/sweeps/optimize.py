@@ -292,12 +292,14 @@ def optimize(
     written as ``pareto.csv``, ``pareto.md``, ``pareto.png`` (the plot extra) and one
     scenario file per front point (``front/point-NN.yaml``).
     """
-    from shoal.sim.runs import hold_folder, refuse_inside
+    from shoal.sim.runs import hold_folder, refuse_foreign, refuse_inside
 
     check_jobs(jobs)
     folder = Path(folder)
     base = base_scenario(spec.as_sweep())
     refuse_inside(folder, short_repr(str(folder), 160))
+    if force:  # checked before the lock: a refused folder keeps no lock file
+        refuse_foreign(folder, short_repr(str(folder), 160))
     with hold_folder(folder, "study"):  # one writer per study folder, for the whole study
         check_folder(folder, spec, force)
         return _optimize(spec, folder, base, log, jobs)
