@@ -388,55 +388,57 @@ def _copies(sender, i, j, n_agents):
     return recv, msg
 
 
-@jit
-def _group_by_receiver(recv, n_agents, idx, sender, origin, timestamp, present):
-    """Stable counting sort of copies by receiver: start (N+1) and the sorted fields of each
-    copy's message (copy k carries message ``idx[k]`` of the field arrays)."""
+@jit(inline="always")
+def _grouped(recv, n_agents, idx, sender, origin, timestamp, present, check):
+    """Stable counting sort of copies by receiver: start (N+1), the sorted fields of each
+    copy's message (copy k carries message ``idx[k]`` of the field arrays) and, if ``check``,
+    which sorted copies are well-formed (:meth:`_Channel._accept`'s test without signing) and
+    how many are not. Each copy goes straight to its place (its receiver's next free row) in
+    one pass over the copies, its fields and test with it."""
+    m = recv.size
     start = np.zeros(n_agents + 1, dtype=np.int64)
-    for k in range(recv.size):
+    for k in range(m):
         start[recv[k] + 1] += 1
     for r in range(n_agents):
         start[r + 1] += start[r]
     fill = start[:-1].copy()
-    order = np.empty(recv.size, dtype=np.int64)
-    for k in range(recv.size):
-        order[fill[recv[k]]] = k
-        fill[recv[k]] += 1
-    s2 = np.empty(recv.size, dtype=np.int64)
-    o2 = np.empty(recv.size, dtype=np.int64)
-    t2 = np.empty(recv.size)
-    p2 = np.empty(recv.size, dtype=np.bool_)
-    for k in range(recv.size):
-        q = idx[order[k]]
-        s2[k], o2[k], t2[k], p2[k] = sender[q], origin[q], timestamp[q], present[q]
-    return start, (s2, o2, t2, p2)
+    s2 = np.empty(m, dtype=np.int64)
+    o2 = np.empty(m, dtype=np.int64)
+    t2 = np.empty(m)
+    p2 = np.empty(m, dtype=np.bool_)
+    ok = np.empty(m if check else 0, dtype=np.bool_)
+    bad = 0
+    for k in range(m):
+        r = recv[k]
+        w = fill[r]
+        fill[r] = w + 1
+        q = idx[k]
+        s, o, t = sender[q], origin[q], timestamp[q]
+        s2[w], o2[w], t2[w], p2[w] = s, o, t, present[q]
+        if check:
+            good = (
+                s >= 0 and s < n_agents and o >= 0 and o < n_agents
+                and np.isfinite(t) and s != r
+            )  # fmt: skip
+            ok[w] = good
+            bad += not good
+    return start, (s2, o2, t2, p2), ok, bad
 
 
 @jit
-def _well_formed(start, sender, origin, timestamp, n_agents):
-    """Which delivered copies (grouped by receiver: receiver ``r`` has rows ``start[r]`` to
-    ``start[r + 1]``) are well-formed (:meth:`_Channel._accept`'s test without signing), and
-    how many are not."""
-    ok = np.empty(sender.size, dtype=np.bool_)
-    bad = 0
-    for r in range(n_agents):
-        for k in range(start[r], start[r + 1]):
-            s, o = sender[k], origin[k]
-            good = (
-                s >= 0 and s < n_agents and o >= 0 and o < n_agents
-                and np.isfinite(timestamp[k]) and s != r
-            )  # fmt: skip
-            ok[k] = good
-            bad += not good
-    return ok, bad
+def _group_by_receiver(recv, n_agents, idx, sender, origin, timestamp, present):
+    """Stable counting sort of copies by receiver: start (N+1) and the sorted fields of each
+    copy's message (copy k carries message ``idx[k]`` of the field arrays)."""
+    start, fields, _, _ = _grouped(recv, n_agents, idx, sender, origin, timestamp, present, False)
+    return start, fields
 
 
 @jit
 def _group_well_formed(recv, n_agents, idx, sender, origin, timestamp, present):
-    """:func:`_group_by_receiver` and then :func:`_well_formed` of its copies, in one call."""
-    start, fields = _group_by_receiver(recv, n_agents, idx, sender, origin, timestamp, present)
-    ok, bad = _well_formed(start, fields[0], fields[1], fields[2], n_agents)
-    return start, fields, ok, bad
+    """:func:`_group_by_receiver` of the copies and which of them are well-formed
+    (:meth:`_Channel._accept`'s test without signing: ``ok`` in the grouped order) and how
+    many are not, in one call and one pass over the copies."""
+    return _grouped(recv, n_agents, idx, sender, origin, timestamp, present, True)
 
 
 #: the messages of an inbox without any (zero rows: nothing in them to change)
