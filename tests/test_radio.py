@@ -1,7 +1,9 @@
 import numpy as np
+import pytest
 
+from shoal.boundary import MessageBatch
 from shoal.onboard.protocol import AlarmProtocol, Message
-from shoal.world.radio import Radio, RadioConfig
+from shoal.world.radio import ArrayRadio, Radio, RadioConfig
 
 
 def _chain(n, spacing=3.0):
@@ -83,3 +85,30 @@ def test_message_bits_grow_with_log2_n():
     cfg = RadioConfig(sender_implicit=False)
     assert cfg.bits_per_message(50) == 6 * 2 + 16 + 1
     assert RadioConfig().bits_per_message(50) == 6 + 16 + 1
+
+
+def test_array_radio_groups_copies_by_receiver_in_send_order_and_rejects_a_sender_not_an_agent():
+    """ArrayRadio's delivery: every copy of a message for each neighbour of its sender, grouped
+    by receiver, each receiver's copies in send order; a message whose sender is not an agent
+    id (negative, or N and above) is refused by the send with a ValueError."""
+    pos = np.array([[0.0, 0, 0], [3.0, 0, 0], [9.0, 0, 0], [50.0, 0, 0]])  # 0-1, 1-2 in range
+    radio = ArrayRadio(RadioConfig(), 4, 8.0, 0.1, np.random.default_rng(0))
+    batch = MessageBatch(
+        np.array([1, 0, 2, 1]), np.array([1, 0, 2, 3]), np.array([0.5, 1.0, 1.5, 2.0]),
+        np.array([True, False, True, False]),
+    )  # fmt: skip
+    radio.send(0, pos, batch)
+    inbox = radio.deliver(1)
+    assert inbox.start.tolist() == [0, 2, 4, 6, 6]
+    got = {r: [(m.sender, m.timestamp) for m in ms] for r, ms in inbox.as_dict().items()}
+    assert got == {
+        0: [(1, 0.5), (1, 2.0)], 1: [(0, 1.0), (2, 1.5)], 2: [(1, 0.5), (1, 2.0)],
+    }  # fmt: skip
+    reference = Radio(RadioConfig(), 4, 8.0, 0.1, np.random.default_rng(0))
+    reference.send(0, pos, batch)
+    assert reference.deliver(1).as_dict() == inbox.as_dict()
+    for sender in (-1, 4, 7):
+        bad = MessageBatch(np.array([0, sender]), np.array([0, 0]), np.array([0.5, 0.5]),
+                           np.array([True, True]))  # fmt: skip
+        with pytest.raises(ValueError, match="sender is not an agent id"):
+            radio.send(1, pos, bad)

@@ -369,36 +369,44 @@ def _bandwidth_arrivals(busy, sender, now, duration, period, earliest):
 def _copies(sender, i, j, n_agents):
     """One copy per (message, neighbour of its sender): receiver and message index of each,
     from the pairs (i, j) sorted by i (int32: agents and a step's messages are fewer than
-    2^31; 8 bytes a copy in flight, where int64 took 16)."""
+    2^31; 8 bytes a copy in flight, where int64 took 16). The indices are taken unsigned (no
+    negative-index handling in the loops); a sender that is not an agent raises
+    ``ValueError``."""
+    one = np.uint64(1)
     starts = row_starts(i, n_agents)
     m = sender.size
     offs = np.zeros(m + 1, dtype=np.int64)
     for k in range(m):
-        s = sender[k]
-        offs[k + 1] = offs[k] + starts[s + 1] - starts[s]
+        s = np.uint64(sender[k])
+        if s >= n_agents:  # a negative sender too, taken unsigned
+            raise ValueError("ArrayRadio.send: a message's sender is not an agent id")
+        offs[k + 1] = offs[k] + starts[s + one] - starts[s]
     recv = np.empty(offs[m], dtype=np.int32)
     msg = np.empty(offs[m], dtype=np.int32)
     for k in range(m):
-        s = sender[k]
-        w = offs[k]
-        for e in range(starts[s], starts[s + 1]):
+        s = np.uint64(sender[k])
+        w = np.uint64(offs[k])
+        for e in range(np.uint64(starts[s]), np.uint64(starts[s + one])):
             recv[w] = j[e]
             msg[w] = k
-            w += 1
+            w += one
     return recv, msg
 
 
-@jit(inline="always")
-def _grouped(recv, n_agents, idx, sender, origin, timestamp, present, check):
-    """Stable counting sort of copies by receiver: start (N+1), the sorted fields of each
-    copy's message (copy k carries message ``idx[k]`` of the field arrays) and, if ``check``,
-    which sorted copies are well-formed (:meth:`_Channel._accept`'s test without signing) and
-    how many are not. Each copy goes straight to its place (its receiver's next free row) in
-    one pass over the copies, its fields and test with it."""
+@jit
+def _group_by_receiver(recv, n_agents, idx, sender, origin, timestamp, present):
+    """Stable counting sort of copies by receiver: start (N+1) and the sorted fields of each
+    copy's message (copy k carries message ``idx[k]`` of the field arrays).
+
+    Each copy goes straight to its place (its receiver's next free row) with its fields, in
+    one pass over the copies. The indices are taken unsigned (no negative-index handling in
+    the loops): ``recv`` holds agents ``0 .. n_agents - 1`` and ``idx`` rows of the field
+    arrays, as the radio makes them."""
+    one = np.uint64(1)
     m = recv.size
     start = np.zeros(n_agents + 1, dtype=np.int64)
     for k in range(m):
-        start[recv[k] + 1] += 1
+        start[np.uint64(recv[k]) + one] += 1
     for r in range(n_agents):
         start[r + 1] += start[r]
     fill = start[:-1].copy()
@@ -406,39 +414,40 @@ def _grouped(recv, n_agents, idx, sender, origin, timestamp, present, check):
     o2 = np.empty(m, dtype=np.int64)
     t2 = np.empty(m)
     p2 = np.empty(m, dtype=np.bool_)
-    ok = np.empty(m if check else 0, dtype=np.bool_)
-    bad = 0
     for k in range(m):
-        r = recv[k]
-        w = fill[r]
-        fill[r] = w + 1
-        q = idx[k]
-        s, o, t = sender[q], origin[q], timestamp[q]
-        s2[w], o2[w], t2[w], p2[w] = s, o, t, present[q]
-        if check:
-            good = (
-                s >= 0 and s < n_agents and o >= 0 and o < n_agents
-                and np.isfinite(t) and s != r
-            )  # fmt: skip
-            ok[w] = good
-            bad += not good
-    return start, (s2, o2, t2, p2), ok, bad
+        r = np.uint64(recv[k])
+        w = np.uint64(fill[r])
+        fill[r] = w + one
+        q = np.uint64(idx[k])
+        s2[w], o2[w], t2[w], p2[w] = sender[q], origin[q], timestamp[q], present[q]
+    return start, (s2, o2, t2, p2)
 
 
 @jit
-def _group_by_receiver(recv, n_agents, idx, sender, origin, timestamp, present):
-    """Stable counting sort of copies by receiver: start (N+1) and the sorted fields of each
-    copy's message (copy k carries message ``idx[k]`` of the field arrays)."""
-    start, fields, _, _ = _grouped(recv, n_agents, idx, sender, origin, timestamp, present, False)
-    return start, fields
+def _well_formed(start, sender, origin, timestamp, n_agents):
+    """Which delivered copies (grouped by receiver: receiver ``r`` has rows ``start[r]`` to
+    ``start[r + 1]``) are well-formed (:meth:`_Channel._accept`'s test without signing), and
+    how many are not: each row's test without a branch, in row order."""
+    ok = np.empty(sender.size, dtype=np.bool_)
+    bad = 0
+    for r in range(n_agents):
+        for k in range(np.uint64(start[r]), np.uint64(start[r + 1])):
+            s, o = sender[k], origin[k]
+            good = (
+                (s >= 0) & (s < n_agents) & (o >= 0) & (o < n_agents)
+                & np.isfinite(timestamp[k]) & (s != r)
+            )  # fmt: skip
+            ok[k] = good
+            bad += not good
+    return ok, bad
 
 
 @jit
 def _group_well_formed(recv, n_agents, idx, sender, origin, timestamp, present):
-    """:func:`_group_by_receiver` of the copies and which of them are well-formed
-    (:meth:`_Channel._accept`'s test without signing: ``ok`` in the grouped order) and how
-    many are not, in one call and one pass over the copies."""
-    return _grouped(recv, n_agents, idx, sender, origin, timestamp, present, True)
+    """:func:`_group_by_receiver` and then :func:`_well_formed` of its copies, in one call."""
+    start, fields = _group_by_receiver(recv, n_agents, idx, sender, origin, timestamp, present)
+    ok, bad = _well_formed(start, fields[0], fields[1], fields[2], n_agents)
+    return start, fields, ok, bad
 
 
 #: the messages of an inbox without any (zero rows: nothing in them to change)
