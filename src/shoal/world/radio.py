@@ -369,27 +369,25 @@ def _bandwidth_arrivals(busy, sender, now, duration, period, earliest):
 def _copies(sender, i, j, n_agents):
     """One copy per (message, neighbour of its sender): receiver and message index of each,
     from the pairs (i, j) sorted by i (int32: agents and a step's messages are fewer than
-    2^31; 8 bytes a copy in flight, where int64 took 16). The indices are taken unsigned (no
-    negative-index handling in the loops); a sender that is not an agent raises
-    ``ValueError``."""
-    one = np.uint64(1)
+    2^31; 8 bytes a copy in flight, where int64 took 16). A sender that is not an agent id
+    raises ``ValueError``."""
     starts = row_starts(i, n_agents)
     m = sender.size
     offs = np.zeros(m + 1, dtype=np.int64)
     for k in range(m):
-        s = np.uint64(sender[k])
-        if s >= n_agents:  # a negative sender too, taken unsigned
+        s = sender[k]
+        if s < 0 or s >= n_agents:
             raise ValueError("ArrayRadio.send: a message's sender is not an agent id")
-        offs[k + 1] = offs[k] + starts[s + one] - starts[s]
+        offs[k + 1] = offs[k] + starts[s + 1] - starts[s]
     recv = np.empty(offs[m], dtype=np.int32)
     msg = np.empty(offs[m], dtype=np.int32)
     for k in range(m):
-        s = np.uint64(sender[k])
-        w = np.uint64(offs[k])
-        for e in range(np.uint64(starts[s]), np.uint64(starts[s + one])):
+        s = sender[k]
+        w = offs[k]
+        for e in range(starts[s], starts[s + 1]):
             recv[w] = j[e]
             msg[w] = k
-            w += one
+            w += 1
     return recv, msg
 
 
