@@ -369,12 +369,15 @@ def _bandwidth_arrivals(busy, sender, now, duration, period, earliest):
 def _copies(sender, i, j, n_agents):
     """One copy per (message, neighbour of its sender): receiver and message index of each,
     from the pairs (i, j) sorted by i (int32: agents and a step's messages are fewer than
-    2^31; 8 bytes a copy in flight, where int64 took 16)."""
+    2^31; 8 bytes a copy in flight, where int64 took 16). A sender that is not an agent id
+    raises ``ValueError``."""
     starts = row_starts(i, n_agents)
     m = sender.size
     offs = np.zeros(m + 1, dtype=np.int64)
     for k in range(m):
         s = sender[k]
+        if s < 0 or s >= n_agents:
+            raise ValueError("ArrayRadio.send: a message's sender is not an agent id")
         offs[k + 1] = offs[k] + starts[s + 1] - starts[s]
     recv = np.empty(offs[m], dtype=np.int32)
     msg = np.empty(offs[m], dtype=np.int32)
@@ -391,24 +394,30 @@ def _copies(sender, i, j, n_agents):
 @jit
 def _group_by_receiver(recv, n_agents, idx, sender, origin, timestamp, present):
     """Stable counting sort of copies by receiver: start (N+1) and the sorted fields of each
-    copy's message (copy k carries message ``idx[k]`` of the field arrays)."""
+    copy's message (copy k carries message ``idx[k]`` of the field arrays).
+
+    Each copy goes straight to its place (its receiver's next free row) with its fields, in
+    one pass over the copies. The indices are taken unsigned (no negative-index handling in
+    the loops): ``recv`` holds agents ``0 .. n_agents - 1`` and ``idx`` rows of the field
+    arrays, as the radio makes them."""
+    one = np.uint64(1)
+    m = recv.size
     start = np.zeros(n_agents + 1, dtype=np.int64)
-    for k in range(recv.size):
-        start[recv[k] + 1] += 1
+    for k in range(m):
+        start[np.uint64(recv[k]) + one] += 1
     for r in range(n_agents):
         start[r + 1] += start[r]
     fill = start[:-1].copy()
-    order = np.empty(recv.size, dtype=np.int64)
-    for k in range(recv.size):
-        order[fill[recv[k]]] = k
-        fill[recv[k]] += 1
-    s2 = np.empty(recv.size, dtype=np.int64)
-    o2 = np.empty(recv.size, dtype=np.int64)
-    t2 = np.empty(recv.size)
-    p2 = np.empty(recv.size, dtype=np.bool_)
-    for k in range(recv.size):
-        q = idx[order[k]]
-        s2[k], o2[k], t2[k], p2[k] = sender[q], origin[q], timestamp[q], present[q]
+    s2 = np.empty(m, dtype=np.int64)
+    o2 = np.empty(m, dtype=np.int64)
+    t2 = np.empty(m)
+    p2 = np.empty(m, dtype=np.bool_)
+    for k in range(m):
+        r = np.uint64(recv[k])
+        w = np.uint64(fill[r])
+        fill[r] = w + one
+        q = np.uint64(idx[k])
+        s2[w], o2[w], t2[w], p2[w] = sender[q], origin[q], timestamp[q], present[q]
     return start, (s2, o2, t2, p2)
 
 
@@ -416,15 +425,15 @@ def _group_by_receiver(recv, n_agents, idx, sender, origin, timestamp, present):
 def _well_formed(start, sender, origin, timestamp, n_agents):
     """Which delivered copies (grouped by receiver: receiver ``r`` has rows ``start[r]`` to
     ``start[r + 1]``) are well-formed (:meth:`_Channel._accept`'s test without signing), and
-    how many are not."""
+    how many are not: each row's test without a branch, in row order."""
     ok = np.empty(sender.size, dtype=np.bool_)
     bad = 0
     for r in range(n_agents):
-        for k in range(start[r], start[r + 1]):
+        for k in range(np.uint64(start[r]), np.uint64(start[r + 1])):
             s, o = sender[k], origin[k]
             good = (
-                s >= 0 and s < n_agents and o >= 0 and o < n_agents
-                and np.isfinite(timestamp[k]) and s != r
+                (s >= 0) & (s < n_agents) & (o >= 0) & (o < n_agents)
+                & np.isfinite(timestamp[k]) & (s != r)
             )  # fmt: skip
             ok[k] = good
             bad += not good
