@@ -195,3 +195,19 @@ def test_two_animations_of_one_file_at_once_never_mix(evasion_run, tmp_path, mon
     assert inner[0] is not None and inner[0].frames == 11 and outer.frames == 21
     assert [p.name for p in tmp_path.iterdir()] == [path.name]
     assert len([f for f in iio.get_reader(path)]) == 21  # the last to finish: the first one
+
+
+def test_a_run_folder_without_its_metrics_still_loads_and_plots(evasion_run, tmp_path):
+    """The figures read the recorded tables; a folder whose metrics.json went missing gives
+    the same arrays, an empty metrics document, and ``shoal plot`` draws it."""
+    import shutil
+
+    folder = tmp_path / "no-metrics"
+    shutil.copytree(evasion_run, folder)
+    (folder / "metrics.json").unlink()
+    whole, bare = load_run(evasion_run), load_run(folder)
+    assert bare["meta"] == {} and whole["meta"]
+    assert np.array_equal(bare["positions"], whole["positions"])
+    result = runner.invoke(app, ["plot", str(folder), "--out", str(tmp_path / "fig")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "fig" / "positions.png").stat().st_size > 0

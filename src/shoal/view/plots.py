@@ -133,8 +133,9 @@ def load_run(run_dir: str | Path, log: Callable[[str], None] | None = None) -> d
 
     Returns a dict with ``times`` (K,) s, ``steps`` (K,), ``positions`` (K, N, 3) m,
     ``velocities`` (K, N, 3) m/s, ``modes`` (K, N) int8, ``interferers`` (K, M, 3) m,
-    ``meta`` (the metrics document), ``scenario_text`` and ``obstacles`` (the static
-    obstacles of ``obstacles.json`` as a :class:`shoal.world.obstacles.ObstacleWorld`, or None).
+    ``meta`` (the metrics document; empty when the folder has none), ``scenario_text`` and
+    ``obstacles`` (the static obstacles of ``obstacles.json`` as a
+    :class:`shoal.world.obstacles.ObstacleWorld`, or None).
     Columns are read as numpy arrays (no Python objects per row); ``log``, when given, gets
     a line saying what is read, for runs large enough to take a while.
     """
@@ -159,7 +160,8 @@ def load_run(run_dir: str | Path, log: Callable[[str], None] | None = None) -> d
     it = read_table(run_dir, "interferers")
     m = it.num_rows // k if it.num_rows else 0
     ipos = _grid(it, ("x", "y", "z"), k, m) if m else np.zeros((k, 0, 3))
-    meta = json.loads((run_dir / "metrics.json").read_text())
+    metrics = run_dir / "metrics.json"  # a folder whose metrics went missing still plots
+    meta = json.loads(metrics.read_text()) if metrics.is_file() else {}
     scen = (run_dir / "scenario.yaml").read_text() if (run_dir / "scenario.yaml").exists() else ""
     obstacles = None
     if (run_dir / "obstacles.json").is_file():
