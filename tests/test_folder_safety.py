@@ -486,6 +486,14 @@ def test_force_never_empties_a_folder_of_other_files(tmp_path, monkeypatch):
     code, text = _cli("run", "evasion", "--out", str(home / "src"), *ARGS)  # without --force
     _one_line_refusal(code, text, "holds files of no shoal command (code.py), not a run")
     assert _tree(home) == before
+    # a working directory with the user's own scenario file (no run's header) is no run
+    (home / "scenario.yaml").write_text("name: mine\n")
+    before = _tree(home)
+    code, text = _cli("run", "evasion", "--out", str(home), *ARGS, "--force")
+    _one_line_refusal(code, text, "holds files of no shoal command (notes.txt, scenario.yaml")
+    with pytest.raises(ParamsError, match="holds files of no shoal command"):
+        clear_folder(home)
+    assert _tree(home) == before
 
 
 def test_agents_outside_the_altitude_limits_are_refused():

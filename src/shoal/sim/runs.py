@@ -355,13 +355,34 @@ def foreign_files(folder: str | Path) -> str | None:
     study's first files), else None: a folder that ``--force`` must not empty (a working or
     home directory)."""
     folder = Path(folder)
-    if not folder.is_dir() or folder_kind(folder) is not None:
+    if not folder.is_dir():
+        return None
+    kind = folder_kind(folder)
+    if kind is not None and (kind != "run" or _written_by_a_run(folder)):
         return None
     names = sorted(e.name for e in _entries(folder))
     if set(names) <= _STARTED:
         return None
     shown = ", ".join(flat(n, 40) for n in names[:3]) + (", ..." if len(names) > 3 else "")
     return f"files of no shoal command ({shown})"
+
+
+def _written_by_a_run(folder: Path) -> bool:
+    """Whether a folder with a run's file names (:func:`folder_kind` ``"run"``) was written by
+    ``shoal run``: its metrics or progress, or a scenario file with the run's header (a user's
+    own ``scenario.yaml`` in a working directory has none)."""
+    if any((folder / name).exists() for name in ("metrics.json", "progress.json")):
+        return True
+    try:
+        with open(folder / "scenario.yaml", "rb") as fh:
+            return fh.read(len(_RUN_HEADER)) == _RUN_HEADER
+    except OSError:
+        return False
+
+
+#: The first bytes of the ``scenario.yaml`` that ``shoal run`` writes ("# resolved by shoal
+#: <version>").
+_RUN_HEADER = b"# resolved by shoal"
 
 
 def refuse_foreign(folder: str | Path, label: str) -> None:
