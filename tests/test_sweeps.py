@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -529,9 +530,12 @@ def test_cli_dry_run_and_sweep_report(tmp_path):
     env = {**os.environ}
     dry = subprocess.run(
         [sys.executable, "-m", "shoal.cli", "sweep", str(f), "--dry-run", "--out",
-         str(tmp_path / "sw")], capture_output=True, text=True, env=env,
+         str(tmp_path / "sw"), "--jobs", "2"], capture_output=True, text=True, env=env,
     )  # fmt: skip
     assert dry.returncode == 0 and "= 3 runs" in dry.stdout and "s per run" in dry.stdout
+    # the estimate counts the pool's start: one worker started and timed (seconds, not 0)
+    start = re.search(r"of it about ([0-9.e+-]+) s for the workers to start", dry.stdout)
+    assert start is not None and float(start.group(1)) > 0, dry.stdout
     assert not (tmp_path / "sw").exists()
     # a point that a real sweep refuses is refused by the dry run too, naming it
     vary = [{"path": "escape.k", "values": [12, -1]}]

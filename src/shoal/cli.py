@@ -1265,11 +1265,19 @@ def _sweep_dry_run(spec, folder: Path, jobs: int | None) -> None:
     how = f"an ensemble of {len(probes)} runs" if len(probes) > 1 else "1 run"
     workers = jobs or os.cpu_count() or 1
     left = len(runs) - done
+    total = left * per_run / workers
+    starts = ""
+    if workers > 1 and left > 1:  # the pool's workers start side by side, each as this one
+        from shoal.studies.sweeps.execute import worker_start_seconds
+
+        start_s = worker_start_seconds(warm[0])
+        total += start_s
+        starts = f", of it about {start_s:.2g} s for the workers to start (one measured)"
     console.print(
         f"sweep {spec.name}: {spec.n_points} point(s) x {spec.seeds} seed(s) = {len(runs)} "
         f"runs ({done} already done); about {per_run:.2g} s per run (measured on {how} of "
-        f"{probe:g} s of the first point), so about {left * per_run / workers:.3g} s on "
-        f"{workers} worker(s); folder {folder}",
+        f"{probe:g} s of the first point), so about {total:.3g} s on {workers} worker(s)"
+        f"{starts}; folder {folder}",
         markup=False,
     )
 

@@ -27,6 +27,7 @@ checkpoint to resume from), and hands back the rows of the runs of its chunk tha
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
@@ -253,26 +254,12 @@ def _local(base, fixed, tasks, jobs, record, ensemble) -> Iterator[list[dict[str
                 raise KeyboardInterrupt(stop.reason) from None
             yield rows
         return
-    import signal
 
-    ctx = get_context("spawn")
-    pool = ProcessPoolExecutor(
-        max_workers=jobs, mp_context=ctx, initializer=start_worker, initargs=(os.getpid(),)
-    )
-    with pool:
-        # the workers start here, with Ctrl-C and SIGTERM blocked (a worker leaves Ctrl-C to
-        # this process and takes SIGTERM once it can stop in order, :func:`start_worker`; an
-        # interpreter that gets a signal while it starts dies, with a page of errors and a
-        # broken pool); one that comes meanwhile reaches this process when it is unblocked
-        mask = getattr(signal, "pthread_sigmask", None)  # POSIX
-        old = mask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM}) if mask else None
-        try:
+    with _pool(jobs) as pool:
+        with _signals_blocked():  # the workers start here
             pending = {
                 pool.submit(run_chunk, base, fixed, task, record, ensemble) for task in tasks
             }
-        finally:
-            if mask:
-                mask(signal.SIG_SETMASK, old)
         try:
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -331,6 +318,49 @@ def _signal_all(pids: list[int], sig: int) -> None:
             os.kill(pid, sig)
         except (ProcessLookupError, PermissionError):
             pass
+
+
+def _pool(jobs: int) -> ProcessPoolExecutor:
+    """A sweep's pool of ``jobs`` worker processes (spawned: :func:`start_worker`)."""
+    return ProcessPoolExecutor(
+        max_workers=jobs, mp_context=get_context("spawn"), initializer=start_worker,
+        initargs=(os.getpid(),),
+    )  # fmt: skip
+
+
+@contextlib.contextmanager
+def _signals_blocked() -> Iterator[None]:
+    """Ctrl-C and SIGTERM blocked while the pool's workers start (a worker leaves Ctrl-C to
+    this process and takes SIGTERM once it can stop in order, :func:`start_worker`; an
+    interpreter that gets a signal while it starts dies, with a page of errors and a broken
+    pool); one that comes meanwhile reaches this process when they are unblocked."""
+    import signal
+
+    mask = getattr(signal, "pthread_sigmask", None)  # POSIX
+    old = mask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM}) if mask else None
+    try:
+        yield
+    finally:
+        if mask:
+            mask(signal.SIG_SETMASK, old)
+
+
+def worker_start_seconds(probe: Any) -> float:
+    """Wall seconds for one pool worker to start and run ``probe`` (a scenario of one control
+    step): the interpreter, the imports and the kernels' loading that each worker of a sweep
+    pays before its first run."""
+    start = time.perf_counter()
+    with _pool(1) as pool:
+        with _signals_blocked():
+            future = pool.submit(_run_probe, probe)
+        future.result()
+    return time.perf_counter() - start
+
+
+def _run_probe(probe: Any) -> None:
+    from shoal.sim.ensemble import Ensemble
+
+    Ensemble([probe]).run()
 
 
 def start_worker(parent: int) -> None:
