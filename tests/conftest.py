@@ -8,13 +8,7 @@ Ctrl-C reaches the tests: a shell starts a background job (``pytest ... &``) wit
 ignored, and shoal leaves an ignored signal ignored (a command under ``nohup`` or in the
 background keeps running), so the tests that send SIGINT to their own process would see it
 go nowhere. The suite's processes take SIGINT as Python does by default, set before shoal is
-imported (:mod:`shoal.sim.stopping` notes at import which signals were ignored).
-
-The order of the files (``pytest_collection_modifyitems``): pytest-xdist hands the files to its
-workers in collection order (``--dist loadfile --no-loadscope-reorder``), and a run cannot end
-before the file that started last has ended. The files of a selected test marked ``early`` (a
-campaign that holds its worker for minutes) go first, the others by their number of selected
-tests, most first (xdist's own order); a file's own tests keep their order."""
+imported (:mod:`shoal.sim.stopping` notes at import which signals were ignored)."""
 
 from __future__ import annotations
 
@@ -25,7 +19,6 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 
 import importlib.util
 import sys
-from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -59,10 +52,3 @@ def load_script():
     yield load
     for name in loaded:
         sys.modules.pop(name, None)
-
-
-@pytest.hookimpl(trylast=True)  # after ``-m`` has deselected
-def pytest_collection_modifyitems(items):
-    early = {item.path for item in items if item.get_closest_marker("early")}
-    tests = Counter(item.path for item in items)
-    items.sort(key=lambda item: (item.path not in early, -tests[item.path]))

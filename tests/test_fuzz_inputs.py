@@ -65,7 +65,6 @@ def test_damaged_folders_and_viewer_flags_are_refused_cleanly(fuzz):
 
 
 @pytest.mark.slow
-@pytest.mark.early
 def test_a_long_campaign_over_every_family(fuzz):
     """1,000 in-process inputs of the onboard API and the ROS wire, and 100 of every family
     through the command line (scripts/fuzz_inputs.py --families all)."""

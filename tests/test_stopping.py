@@ -115,7 +115,6 @@ def campaigns(request, tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.early  # the sigkill campaign: about twenty shoal processes one after another
 @pytest.mark.parametrize(("campaign", "trials"), [("signals", 10), ("sigkill", 10),
                                                   ("double", 10), ("sweepkill", 5),
                                                   ("sweepstop", 4)])  # fmt: skip
