@@ -513,7 +513,12 @@ def test_launch_stops_what_it_started_on_ctrl_c(tmp_path):
             lines.append(line)
             if "running" in line:
                 break
-        time.sleep(1.0)  # some steps into the run
+        # some steps into the run: a step recorded (progress.json comes after one), then a
+        # second more; a fixed second alone can pass before the first step on a loaded machine
+        deadline = time.monotonic() + 60
+        while not (tmp_path / "sitl" / "progress.json").exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(1.0)
         proc.send_signal(signal.SIGINT)
         rest = proc.communicate(timeout=60)[0]
     finally:
