@@ -360,11 +360,17 @@ def foreign_files(folder: str | Path) -> str | None:
     kind = folder_kind(folder)
     if kind is not None and (kind != "run" or _written_by_a_run(folder)):
         return None
-    names = sorted(e.name for e in _entries(folder))
+    # a write cut short (:func:`shoal.sim.recording.write_atomic`'s hidden ``.NAME...tmp``) is
+    # shoal's own
+    names = sorted(e.name for e in _entries(folder) if not _cut_write(e.name))
     if set(names) <= _STARTED:
         return None
     shown = ", ".join(flat(n, 40) for n in names[:3]) + (", ..." if len(names) > 3 else "")
     return f"files of no shoal command ({shown})"
+
+
+def _cut_write(name: str) -> bool:
+    return name.startswith(".") and name.endswith(".tmp")
 
 
 def _written_by_a_run(folder: Path) -> bool:
