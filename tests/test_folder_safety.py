@@ -494,6 +494,12 @@ def test_force_never_empties_a_folder_of_other_files(tmp_path, monkeypatch):
     with pytest.raises(ParamsError, match="holds files of no shoal command"):
         clear_folder(home)
     assert _tree(home) == before
+    # nor with another tool's metrics.json beside it (no shoal version in it)
+    (home / "metrics.json").write_text('{"status": "done", "accuracy": 0.9}')
+    before = _tree(home)
+    code, text = _cli("run", "evasion", "--out", str(home), *ARGS, "--force")
+    _one_line_refusal(code, text, "holds files of no shoal command (metrics.json, notes.txt")
+    assert _tree(home) == before
 
 
 def test_agents_outside_the_altitude_limits_are_refused():

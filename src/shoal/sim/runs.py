@@ -375,20 +375,27 @@ def _cut_write(name: str) -> bool:
 
 def _written_by_a_run(folder: Path) -> bool:
     """Whether a folder with a run's file names (:func:`folder_kind` ``"run"``) was written by
-    ``shoal run``: its metrics or progress, or a scenario file with the run's header (a user's
-    own ``scenario.yaml`` in a working directory has none)."""
-    if any((folder / name).exists() for name in ("metrics.json", "progress.json")):
-        return True
-    try:
-        with open(folder / "scenario.yaml", "rb") as fh:
-            return fh.read(len(_RUN_HEADER)) == _RUN_HEADER
-    except OSError:
-        return False
+    ``shoal run``: a scenario file with the run's header, metrics naming shoal's version or
+    its progress record (:data:`_RUN_MARKS`); a user's own ``scenario.yaml`` or another tool's
+    ``metrics.json`` in a working directory has none."""
+    for name, mark, at_start in _RUN_MARKS:
+        try:
+            with open(folder / name, "rb") as fh:
+                head = fh.read(1 << 16)  # bounded: the marks are near the start
+        except OSError:
+            continue
+        if head.startswith(mark) if at_start else mark in head:
+            return True
+    return False
 
 
-#: The first bytes of the ``scenario.yaml`` that ``shoal run`` writes ("# resolved by shoal
-#: <version>").
-_RUN_HEADER = b"# resolved by shoal"
+#: What marks each file a run writes as shoal's: the ``scenario.yaml`` header ("# resolved
+#: by shoal <version>"), the version key of ``metrics.json``, the count of ``progress.json``.
+_RUN_MARKS = (
+    ("scenario.yaml", b"# resolved by shoal", True),
+    ("metrics.json", b'"shoal_version"', False),
+    ("progress.json", b'"steps_complete"', False),
+)
 
 
 def refuse_foreign(folder: str | Path, label: str) -> None:
