@@ -157,8 +157,10 @@ class PerAgentOnboard(Onboard):
             force = getattr(out, "force", None)
             if force is not None:
                 total[j] = _force(force, j, self.where)
-            outgoing.extend(_items(out, "messages", Message, j, self.where))
-            events.extend((j, e) for e in _items(out, "events", ProtocolEvent, j, self.where))
+            messages = getattr(out, "messages", None)  # required
+            outgoing.extend(_items(messages, "messages", _MESSAGES, j, self.where))
+            found = getattr(out, "events", ())  # optional
+            events.extend((j, e) for e in _items(found, "events", _EVENTS, j, self.where))
             signals.append(getattr(out, "signal", None))
         shown = None
         if any(s is not None for s in signals):  # a controller that signals its own way
@@ -177,6 +179,14 @@ def _bad(where: str, agent: int, what: str) -> ParamsError:
     return ParamsError(f"{where}the controller of agent {agent} returned {what}")
 
 
+def _floats(value: Any) -> Array | None:
+    """``value`` as a float array, or None where it is not numbers."""
+    try:
+        return np.asarray(value, dtype=float)
+    except (ValueError, TypeError):
+        return None
+
+
 def _desired(out: Any, agent: int, where: str = "") -> Array:
     if not hasattr(out, "desired_position"):
         raise _bad(
@@ -184,10 +194,7 @@ def _desired(out: Any, agent: int, where: str = "") -> Array:
             "mode and messages",
         )  # fmt: skip
     value = out.desired_position
-    try:
-        ref = np.asarray(value, dtype=float)
-    except (ValueError, TypeError):
-        ref = None
+    ref = _floats(value)
     if ref is None or ref.shape != (3,) or not np.all(np.isfinite(ref)):
         shown = repr(ref) if ref is not None else flat(repr(value), 80)
         raise _bad(where, agent, f"desired_position {shown}: expected 3 finite numbers (m)")
@@ -195,31 +202,33 @@ def _desired(out: Any, agent: int, where: str = "") -> Array:
 
 
 def _force(value: Any, agent: int, where: str) -> Array:
-    try:
-        force = np.asarray(value, dtype=float)
-    except (ValueError, TypeError):
-        force = None
+    force = _floats(value)
     if force is None or force.shape != (3,):
         raise _bad(where, agent, f"force {flat(repr(value), 80)}: expected 3 numbers (m/s^2)")
     return force
 
 
-def _items(out: Any, name: str, kind: type, agent: int, where: str) -> list:
-    """``out.messages`` (``Message`` s, required) or ``out.events`` (``ProtocolEvent`` s of
-    the known kinds, optional) as a list."""
-    value = getattr(out, name, None if name == "messages" else ())
+#: What each item of a controller output's ``messages`` and ``events`` must be: the test and
+#: the name the refusal gives.
+_MESSAGES: tuple[Callable[[Any], bool], str] = (lambda x: isinstance(x, Message), "Message")
+_EVENTS: tuple[Callable[[Any], bool], str] = (
+    lambda x: isinstance(x, ProtocolEvent) and x.kind in EVENT_KINDS,
+    "ProtocolEvent",
+)
+
+
+def _items(
+    value: Any, name: str, expected: tuple[Callable[[Any], bool], str], agent: int, where: str
+) -> list:
+    """A controller output's ``messages`` or ``events`` (``value``) as a list, each item
+    passing the test of ``expected`` (a ``Message``; a ``ProtocolEvent`` of a known kind)."""
+    ok, kind = expected
     try:
         items = list(value)
     except TypeError:
         items = None
-    bad = items is None or any(
-        not isinstance(x, kind) or (kind is ProtocolEvent and x.kind not in EVENT_KINDS)
-        for x in items
-    )
-    if bad:
-        raise _bad(
-            where, agent, f"{name} {flat(repr(value), 80)}: expected a sequence of {kind.__name__}"
-        )
+    if items is None or not all(ok(x) for x in items):
+        raise _bad(where, agent, f"{name} {flat(repr(value), 80)}: expected a sequence of {kind}")
     return items
 
 

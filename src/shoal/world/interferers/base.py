@@ -555,6 +555,10 @@ class Interferers:
         Time of the state, s (set by :meth:`command`, advanced by :meth:`step`).
     """
 
+    #: How errors name each interferer in a pool of replicas' containers (:meth:`pooled`);
+    #: None: ``interferer i``.
+    _names: list[str] | None = None
+
     def __init__(
         self,
         configs: list[Any],
@@ -673,8 +677,7 @@ class Interferers:
     def _name(self, i: int) -> str:
         """How an error names interferer ``i``: ``interferer 1`` (``replica 2's interferer
         1`` in a pool of the replicas' containers, :meth:`pooled`)."""
-        names = getattr(self, "_names", None)
-        return names[i] if names is not None else f"interferer {i}"
+        return self._names[i] if self._names is not None else f"interferer {i}"
 
     def _steer(self, i: int, steer: Steering) -> None:
         if not isinstance(steer, GoalCommand | VelocityCommand):
