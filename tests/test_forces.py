@@ -24,7 +24,7 @@ from shoal.onboard.params import (
     SwarmParams,
 )
 
-# The starting values of shared/paper/NOTES.md: hand-computed values below use them.
+# The paper's starting values (docs/parameters.md): hand-computed values below use them.
 P = SwarmParams.from_dict(
     {
         "cohesion": {"d_min": 2.0, "d_c": 3.0, "k1": 0.05, "k2": 0.10, "k3": 1.0},

@@ -13,7 +13,7 @@ from shoal.onboard.params import (
     SwarmParams,
 )
 
-# The defaults: the "Starting parameter values" table of shared/paper/NOTES.md, with cohesion
+# The defaults: the paper's starting parameter values (docs/parameters.md), with cohesion
 # and separation as recalibrated in docs/calibration.md: (attribute path, value).
 DEFAULTS_TABLE = [
     ("safety_distance", 1.0),  # l
