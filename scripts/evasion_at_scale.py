@@ -119,6 +119,14 @@ _VARIANTS: dict[str, list[str]] = {
     "forest-rally-escape": [
         "params.protocol.rules=robust", *FOREST_RALLY, "controller.rally_escape=true",
     ],
+    # the stale-alarm timeout (controller.passive_timeout): under the shipped paper rules a
+    # Passive agent that has accepted no new alarm for 10 s flies as Normal; alone, and with
+    # the rally of Normal agents
+    "forest-timeout": ["controller.passive_timeout=10.0"],
+    "forest-timeout-rally": [*FOREST_RALLY, "controller.passive_timeout=10.0"],
+    "forest-timeout-rally-escape": [
+        *FOREST_RALLY, "controller.passive_timeout=10.0", "controller.rally_escape=true",
+    ],
     # rejoin after the alarm only (controller.rejoin_normal): the stopped pieces fly back
     "scale-rejoin-normal": ["controller.rejoin=1.0", "controller.rejoin_normal=true"],
     # the escape less its part towards a neighbour nearer than 2 m that it closes in on

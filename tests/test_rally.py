@@ -115,21 +115,29 @@ def test_both_engines_run_rally_escape_bit_for_bit():
     engines_agree_on([*RALLY, "controller.rally_escape=true"])
 
 
-def test_both_engines_rally_round_the_poles_bit_for_bit():
-    """In the forest the rally comes before the static-obstacle term, which turns it round
-    the poles: both engines in the same order, bit for bit."""
-    options = ["duration=30", "params.protocol.rules=robust", *RALLY,
-               "controller.rally_radius=2.0", "controller.rally_escape=true"]  # fmt: skip
+def forest_engines_agree_on(options: list[str], without: list[str]) -> None:
+    """A 30 s run of ``forest`` with ``options``: both engines give the same bits, no pole is
+    hit, and the run differs from the one with ``without`` (the options act)."""
     out = {}
     for engine in ("reference", "batch"):
-        out[engine] = run(load_scenario("forest", [f"engine={engine}", *options]))
+        out[engine] = run(load_scenario("forest", ["duration=30", f"engine={engine}", *options]))
     ref, bat = out["reference"], out["batch"]
     np.testing.assert_array_equal(bat.final_positions, ref.final_positions)
     for key, column in ref.timeseries.items():
         np.testing.assert_array_equal(bat.timeseries[key], column, err_msg=key)
-    plain = run(load_scenario("forest", ["duration=30", "params.protocol.rules=robust"]))
+    plain = run(load_scenario("forest", ["duration=30", *without]))
     assert not np.array_equal(plain.final_positions, bat.final_positions)  # it acts
     assert ref.metrics["obstacle_collisions"] == 0
+
+
+def test_both_engines_rally_round_the_poles_bit_for_bit():
+    """In the forest the rally comes before the static-obstacle term, which turns it round
+    the poles: both engines in the same order, bit for bit."""
+    forest_engines_agree_on(
+        ["params.protocol.rules=robust", *RALLY, "controller.rally_radius=2.0",
+         "controller.rally_escape=true"],
+        ["params.protocol.rules=robust"],
+    )  # fmt: skip
 
 
 @pytest.mark.parametrize(

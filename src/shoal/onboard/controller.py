@@ -55,7 +55,7 @@ from shoal.onboard.equations import barrier_filter, escape_level, rejoin_aside, 
 from shoal.onboard.estimation import EstimatorParams, NeighborVelocityEstimator
 from shoal.onboard.implicit import ImplicitConfig, ImplicitRules
 from shoal.onboard.params import SeparationParams, SwarmParams
-from shoal.onboard.protocol import AlarmProtocol
+from shoal.onboard.protocol import AlarmProtocol, stale_alarm
 from shoal.onboard.sharing import share
 
 __all__ = [
@@ -106,6 +106,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "rally": None,
         "rally_passive": False,
         "rally_escape": False,
+        "passive_timeout": None,
         "escape_aside": None,
         "barrier": None,
         "barrier_deadband": 0.0,
@@ -130,6 +131,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "rally": None,
         "rally_passive": False,
         "rally_escape": False,
+        "passive_timeout": None,
         "escape_aside": None,
         "barrier": None,
         "barrier_deadband": 0.0,
@@ -436,6 +438,14 @@ class ControllerConfig(ConfigModel):
         "its part towards the nearest detected interferer (shoal.onboard.equations."
         "rejoin_aside), so a chased agent turns aside towards the area, never back into the "
         "interferer; false: an Active agent keeps its escape alone",
+    )
+    passive_timeout: float | None = Field(
+        None, gt=0, le=1e6,
+        description="the stale-alarm timeout [s]: a Passive agent whose newest stored alarm "
+        "was accepted (stored or refreshed) more than this long ago by its own clock flies "
+        "as Normal (C + S + A, no Following; Normal for rally) until a newer alarm comes or "
+        "it detects an interferer itself; its alarm records stay as they are (the radio "
+        "protocol's mode only; the implicit rules see the mode it flies in); None: off",
     )
 
     barrier: float | None = Field(
@@ -772,6 +782,7 @@ class SwarmController(Controller):
             self.agent_id, self.config.implicit, self.config.control_period
         )
         self._rejoin = forces.rejoin_memory()  # the rejoin option's remembered neighbours
+        self._stale = False  # passive_timeout: the newest stored alarm was too old last step
 
     @property
     def resyncs(self) -> int:
@@ -782,7 +793,10 @@ class SwarmController(Controller):
     def mode(self) -> Mode:
         if not self.config.evasion:
             return Mode.NORMAL
-        return self.protocol.mode if self.config.channel == "radio" else self.implicit.mode
+        if self.config.channel != "radio":
+            return self.implicit.mode
+        mode = self.protocol.mode
+        return Mode.NORMAL if self._stale and mode == Mode.PASSIVE else mode
 
     def step(
         self, odometry: Odometry, perception: Perception, inbox: list[Message]
@@ -875,6 +889,14 @@ class SwarmController(Controller):
                 mode, messages, events = self.protocol.step(
                     perception.time, distances, list(inbox), p.escape.d_e1, p.escape.d_e2
                 )
+                timeout = self.config.passive_timeout
+                if timeout is not None:
+                    self._stale = stale_alarm(
+                        mode == Mode.PASSIVE, float(perception.time),
+                        self.protocol.newest_alarm(), timeout,
+                    )  # fmt: skip
+                    if self._stale:
+                        mode = Mode.NORMAL
                 if perception.gnss_position is not None and messages:
                     messages = share(self.agent_id, messages, perception.gnss_position, intr,
                                      list(inbox))  # fmt: skip

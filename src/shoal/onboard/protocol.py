@@ -72,10 +72,20 @@ from dataclasses import dataclass, field
 from shoal.boundary import Message, Mode, ProtocolEvent
 from shoal.onboard.params import ProtocolParams
 
-__all__ = ["ORIGIN_ID_LIMIT", "AlarmProtocol", "Message", "Mode", "OriginRecord", "ProtocolEvent"]
+__all__ = ["ORIGIN_ID_LIMIT", "AlarmProtocol", "Message", "Mode", "OriginRecord", "ProtocolEvent",
+           "stale_alarm"]
 
 #: Origin ids are integers in ``[0, ORIGIN_ID_LIMIT)``; a message naming another is dropped.
 ORIGIN_ID_LIMIT = 2**31
+
+
+def stale_alarm(passive: bool, time: float, newest: float, timeout: float) -> bool:
+    """``controller.passive_timeout``: whether a ``passive`` agent flies as Normal at ``time``
+    (s, its clock), its newest stored alarm accepted at ``newest`` (s,
+    :meth:`AlarmProtocol.newest_alarm`) more than ``timeout`` s before. The batch engine
+    applies the same comparison to every agent at once
+    (:meth:`shoal.onboard.batch.protocol.BatchProtocol.stale`)."""
+    return passive and time - newest > timeout
 
 
 @dataclass(slots=True)
@@ -120,6 +130,12 @@ class AlarmProtocol:
     def alarmed_origins(self) -> list[int]:
         """Origins (other than this agent) whose alarm is stored, sorted."""
         return sorted(o for o, r in self.records.items() if r.present)
+
+    def newest_alarm(self) -> float:
+        """The receiver's time (s) at which the newest of its stored alarms was accepted
+        (stored or refreshed), -inf when it stores none."""
+        return max((r.received_at for r in self.records.values() if r.present),
+                   default=-math.inf)  # fmt: skip
 
     @property
     def mode(self) -> Mode:

@@ -107,6 +107,8 @@ class BatchController:
         self._o_start = np.empty(n + 1, dtype=np.int64)
         self._i_start = np.empty(n + 1, dtype=np.int64)
         self.protocol = BatchProtocol(n, self.params.protocol, events)
+        #: passive_timeout: the agents whose newest stored alarm was too old at the last step
+        self._stale = np.zeros(n, dtype=bool)
         # the implicit rules' parent slots (max_parents an agent) only where they decide
         self.implicit = (
             None
@@ -122,7 +124,8 @@ class BatchController:
         if not self.config.evasion:
             return np.zeros(self.n, dtype=np.int8)
         if self.config.channel == "radio":
-            return self.protocol.modes
+            modes = self.protocol.modes
+            return np.where(self._stale, np.int8(Mode.NORMAL), modes).astype(np.int8)
         assert self.implicit is not None  # channel implicit or both
         return self.implicit.state.mode.copy()
 
@@ -174,6 +177,9 @@ class BatchController:
             modes, messages, events = self.protocol.step(
                 time, i_start, irel, inbox, p.escape.d_e1, p.escape.d_e2
             )
+            if cfg.passive_timeout is not None:  # as the reference, before the implicit rules
+                self._stale = self.protocol.stale(modes, time, cfg.passive_timeout)
+                modes = np.where(self._stale, np.int8(Mode.NORMAL), modes).astype(np.int8)
             if obs.gnss is not None:
                 messages = share_batch(messages, obs.gnss, i_start, irel, inbox)
         else:

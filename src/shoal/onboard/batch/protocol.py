@@ -613,6 +613,14 @@ class BatchProtocol:
         for v in ("serial", "parallel") if parallel_for(self.n, EXPIRY_SCALE) else ("serial",):
             load_cached(getattr(expiring, v), t.keys, t.pres, t.recv, t.min_recv, 0.0)
 
+    def stale(self, modes: NDArray[np.int8], time: float, timeout: float) -> NDArray[np.bool_]:
+        """``controller.passive_timeout``: which agents (N,) are Passive in ``modes`` with
+        their newest stored alarm accepted more than ``timeout`` s before ``time`` (s), the
+        comparison of :func:`shoal.onboard.protocol.stale_alarm` on every agent."""
+        t = self.tables
+        newest = np.where((t.keys >= 0) & t.pres, t.recv, -np.inf).max(axis=1, initial=-np.inf)
+        return (modes == _PASSIVE) & (time - newest > timeout)
+
     @property
     def modes(self) -> NDArray[np.int8]:
         """Every agent's Mode, (N,) int8."""
