@@ -15,7 +15,9 @@ from shoal.onboard.controller import ControllerConfig
 from shoal.onboard.params import SwarmParams
 from shoal.onboard.protocol import AlarmProtocol, stale_alarm
 from shoal.sim.engines import BatchOnboard, PerAgentOnboard
-from test_anticipation import engines_agree_on, one_line_error
+from shoal.sim.scenario import load_scenario
+from shoal.sim.simulate import run
+from test_anticipation import SMALL, engines_agree_on, one_line_error
 from test_rally import forest_engines_agree_on
 
 TIMEOUT = 2.0
@@ -111,6 +113,7 @@ def test_the_records_stay_and_both_engines_decide_alike():
     assert both["batch"].controller.modes[0] == Mode.NORMAL
 
 
+@pytest.mark.slow  # over 10 s on a loaded machine
 def test_both_engines_run_the_timeout_bit_for_bit():
     engines_agree_on(["controller.passive_timeout=1.0"])
 
@@ -127,3 +130,13 @@ def test_both_engines_run_the_timeout_in_the_forest_bit_for_bit():
                                       "controller.passive_timeout=abc"])  # fmt: skip
 def test_bad_timeouts_are_one_line_naming_the_field(override):
     one_line_error(override, "passive_timeout")
+
+
+def test_under_the_robust_rules_a_timeout_of_the_expiry_never_acts():
+    """An alarm not refreshed for origin_expiry expires before it can be stale."""
+    expiry = SwarmParams().protocol.origin_expiry
+    plain = run(load_scenario("open-flock", SMALL))
+    timed = run(load_scenario("open-flock", [*SMALL, f"controller.passive_timeout={expiry}"]))
+    assert plain.metrics["t_e"] is not None and timed.metrics["t_e"] is not None
+    np.testing.assert_array_equal(timed.final_positions, plain.final_positions)
+    np.testing.assert_array_equal(timed.timeseries["n_passive"], plain.timeseries["n_passive"])
