@@ -380,3 +380,28 @@ def test_a_report_of_shortened_runs_says_so_before_its_verdicts(tmp_path):
     assert "Shortened runs" not in full
     line = "**Shortened runs: each run lasts 0.05 of its experiment's duration and settle phase"
     assert cut.index(line) < cut.index("judged claims matched")
+
+
+def test_a_shortened_runs_unexplained_miss_names_the_shortening():
+    """A claim missed on shortened runs with no known reason at full length (the real flight's
+    176 s chase, halved) says that the shortening may be the cause; a full-length miss says
+    no known cause, and a miss with a known reason keeps it."""
+    import shoal.studies.reproduce as rep
+
+    chosen = [e for e in EXPERIMENTS if e.key == "real-flight"]
+    rows = {"real-flight": [{"chase_seconds": 98.0}, {"chase_seconds": 98.1}]}
+    verdict = {
+        scale: next(v for c, _, v in rep.verdicts(chosen, rows, scale)["real-flight"]
+                    if c.key == "chase_seconds")
+        for scale in (1.0, 0.5)
+    }  # fmt: skip
+    assert verdict[1.0].text == "not matched (mean within 1 of 176): no known cause"
+    assert verdict[0.5].matched is False and verdict[0.5].text == (
+        "not matched (mean within 1 of 176): no known cause at full length; these runs last "
+        "0.5 of the experiment's (`--duration-scale 0.5`), which may be the cause"
+    )
+    known = [e for e in EXPERIMENTS if e.key == "no-evasion"]
+    why = next(c for c in known[0].claims if c.why)
+    (kept,) = [v for c, _, v in rep.verdicts(known, {"no-evasion": [{}]}, 0.5)["no-evasion"]
+               if c is why]  # fmt: skip
+    assert kept.matched is False and kept.text.endswith(f"): {why.why}")

@@ -4,6 +4,8 @@ to read more; a safe run prints no such line."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
 from typer.testing import CliRunner
 
@@ -160,3 +162,55 @@ def test_the_scale_preset_keeps_a_chased_flock_out_of_contact(tmp_path):
     assert "UNSAFE" not in res["scale"].output  # as shipped: no contact, nobody inside l
     last = res["paper"].output.strip().splitlines()[-1]
     assert last.startswith("UNSAFE: ") and "collision" in last and "inside l = 1 m" in last
+
+
+def test_a_run_too_short_for_the_interferer_to_arrive_says_so(tmp_path):
+    # evasion's interferer starts 40 m away at 1.8 m/s: in 10 s it comes nowhere near d_E1
+    out = tmp_path / "r"
+    res = runner.invoke(app, ["run", "evasion", "--seed", "7002", "--duration", "10",
+                              "--out", str(out)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads((out / "metrics.json").read_text())["metrics"]
+    assert doc["t_s"] is None and doc["min_interferer_distance"] > 8.0
+    line = res.output.strip().splitlines()[-1]
+    assert line.startswith(
+        f"NO ENCOUNTER: the interferer never came within d_E1 = 8 m of an agent (closest "
+        f"{doc['min_interferer_distance']:.2f} m), so t_s is undefined"
+    )
+    assert f"{out / 'timeseries.parquet'}" in line and "--duration" in line
+    # the whole flight: it arrives, and no such line
+    full = runner.invoke(app, ["run", "evasion", "--seed", "7002", "--out", str(tmp_path / "f")])
+    assert full.exit_code == 0 and "NO ENCOUNTER" not in full.output
+
+
+def test_the_encounter_line_needs_an_interferer_and_counts_the_sweeps_runs():
+    far = {"t_s": None, "min_interferer_distance": 22.4}
+    assert health_warnings(far, 6.0, 8.0, None, 8.0)[0].startswith(
+        "NO ENCOUNTER: the interferer never came within d_E1 = 8 m of an agent (closest 22.40 m)"
+    )
+    assert health_warnings({"t_s": None, "min_interferer_distance": None}, 6.0, 8.0) == []
+    assert health_warnings({"t_s": 17.8, "min_interferer_distance": 6.4}, 6.0, 8.0) == []
+    rows = [
+        {"run": 0, "seed": 0, "t_s": 17.8, "min_interferer_distance": 6.4},
+        {"run": 1, "seed": 1, "t_s": None, "min_interferer_distance": 22.4},
+        {"run": 2, "seed": 0, "t_s": None, "min_interferer_distance": 30.1},
+    ]
+    (line,) = sweep_health(rows, 6.0)
+    assert line.startswith("NO ENCOUNTER: in 2 of 3 runs the interferer never came within d_E1")
+    assert "the farthest came to 30.10 m, in run 2 (seed 0)" in line
+
+
+def test_a_capture_names_when_it_began_and_how_close_the_interferer_came(tmp_path):
+    # a capture radius of 7 m: evasion's interferer (closest about 5-6.5 m) catches an agent
+    out = tmp_path / "c"
+    res = runner.invoke(app, ["run", "evasion", "--seed", "7007", "--out", str(out),
+                              "--set", "record.capture_radius=7"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads((out / "metrics.json").read_text())["metrics"]
+    assert doc["captures"] >= 1 and doc["min_interferer_distance"] < 7.0
+    line = res.output.strip().splitlines()[-1]
+    many = "" if doc["captures"] == 1 else "s"
+    assert line.startswith(
+        f"UNSAFE: no collision, {doc['captures']} capture{many} by the interferer (first at "
+        f"{doc['t_capture']:.1f} s, closest approach {doc['min_interferer_distance']:.2f} m); "
+    )

@@ -552,7 +552,10 @@ def _print_unsafe(metrics: dict, sc, folder: Path, timeseries=None) -> None:
     from shoal.sim.metrics.safety import health_warnings, run_warning, stuck_after
 
     stuck = stuck_after(sc.params.protocol.origin_expiry)
-    for line in health_warnings(metrics, stuck, sc.params.neighbor_radius, folder):
+    lines = health_warnings(
+        metrics, stuck, sc.params.neighbor_radius, folder, sc.params.escape.d_e1
+    )
+    for line in lines:
         console.print(Text(line, style="bold yellow"), highlight=False, soft_wrap=True)
     line = run_warning(metrics, sc.params.safety_distance, folder, timeseries)
     if line is not None:

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "NO_CAUSE",
     "Above",
     "Below",
     "Between",
@@ -216,6 +217,10 @@ class Claim:
     why: str = ""
 
 
+#: The reason of a claim that is not matched and has no known one.
+NO_CAUSE = "no known cause"
+
+
 def judge(
     claim: Claim, values: Sequence[Any], others: Mapping[str, Sequence[Mapping]] | None = None
 ) -> Verdict:
@@ -228,5 +233,5 @@ def judge(
     if claim.check.holds(values, others or {}):
         return Verdict(True, f"matched ({claim.check.describe()})")
     return Verdict(
-        False, f"not matched ({claim.check.describe()}): {claim.why or 'no known cause'}"
+        False, f"not matched ({claim.check.describe()}): {claim.why or NO_CAUSE}"
     )

@@ -32,6 +32,7 @@ from shoal.sim.runs import FOLDER_KINDS, folder_kind, hold_folder, refuse_inside
 from shoal.sim.scenario import load_scenario
 from shoal.sim.simulate import finish_run
 from shoal.studies.claims import (
+    NO_CAUSE,
     Above,
     Below,
     Claim,
@@ -962,9 +963,13 @@ def _verdict_text(v: Verdict) -> str:
 
 
 def verdicts(
-    chosen: list[Experiment], results: dict[str, list[dict[str, Any]]]
+    chosen: list[Experiment], results: dict[str, list[dict[str, Any]]],
+    duration_scale: float = 1.0,
 ) -> dict[str, list[tuple[Claim, str, Verdict]]]:
-    """Every claim of every experiment run: (claim, shoal's summary over the seeds, verdict)."""
+    """Every claim of every experiment run: (claim, shoal's summary over the seeds, verdict).
+
+    ``duration_scale`` < 1: the runs were shortened, so a claim that is not matched and has
+    no known reason at full length names the shortening as a possible cause."""
     out = {}
     for exp in chosen:
         rows = results[exp.key]
@@ -972,11 +977,24 @@ def verdicts(
             (
                 c,
                 summary([r.get(c.key) for r in rows]),
-                judge(c, [r.get(c.key) for r in rows], results),
+                _shortened(judge(c, [r.get(c.key) for r in rows], results), c, duration_scale),
             )
             for c in exp.claims
         ]
     return out
+
+
+def _shortened(verdict: Verdict, claim: Claim, duration_scale: float) -> Verdict:
+    """``verdict``, its missing reason replaced on shortened runs (``duration_scale`` < 1):
+    no known cause at full length, and these runs are shorter than the experiment."""
+    if duration_scale == 1.0 or verdict.matched is not False or claim.why:
+        return verdict
+    head = verdict.text.removesuffix(f": {NO_CAUSE}")
+    return Verdict(
+        False,
+        f"{head}: no known cause at full length; these runs last {duration_scale:g} of the "
+        f"experiment's (`--duration-scale {duration_scale:g}`), which may be the cause",
+    )
 
 
 def claims_table(chosen: list[Experiment], judged) -> list[str]:
@@ -1008,7 +1026,7 @@ def _report(
 ) -> str:  # fmt: skip
     from shoal import __version__
 
-    judged = verdicts(chosen, results)
+    judged = verdicts(chosen, results, duration_scale)
     flat = [v for rows in judged.values() for _, _, v in rows if v.matched is not None]
     matched = sum(v.matched for v in flat)
     shortened = []

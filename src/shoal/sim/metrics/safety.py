@@ -6,6 +6,8 @@ interferer caught an agent (``captures`` > 0). :func:`run_warning` turns a run's
 one line (how many, the closest pair and when, where to read more) or None when the run was
 safe; :func:`sweep_warning` does the same over the runs of a sweep. ``shoal run`` prints the
 line after its metrics table and a sweep's report carries it (docs/metrics.md).
+:func:`health_warnings` and :func:`sweep_health` give the lines of runs that went wrong
+without a contact: an interferer that never came near, an alarm that did not clear, a split.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import numpy as np
 __all__ = [
     "closest_pair",
     "health_warnings",
+    "never_near",
     "run_warning",
     "stuck_after",
     "sweep_health",
@@ -86,6 +89,15 @@ def _count(n: int, what: str) -> str:
     return f"{n:,} {what}{'' if n == 1 else 's'}"
 
 
+def _capture_detail(metrics: dict[str, Any]) -> str:
+    """`` (first at 19.4 s, closest approach 0.62 m)``: when the interferer first caught an
+    agent and how close it came, from the run summary; empty when neither is known."""
+    first, closest = metrics.get("t_capture"), metrics.get("min_interferer_distance")
+    what = [f"first at {first:.1f} s"] if first is not None else []
+    what += [f"closest approach {closest:.2f} m"] if closest is not None else []
+    return f" ({', '.join(what)})" if what else ""
+
+
 def run_warning(
     metrics: dict[str, Any],
     safety_distance: float,
@@ -111,7 +123,7 @@ def run_warning(
         parts.append(f"{_count(int(near), 'pair')} inside l = {safety_distance:g} m")
     captures = int(metrics.get("captures") or 0)
     if captures:
-        parts.append(f"{_count(captures, 'capture')} by the interferer")
+        parts.append(f"{_count(captures, 'capture')} by the interferer{_capture_detail(metrics)}")
     head = "UNSAFE: " + ", ".join(parts)
     closest = metrics.get("min_agent_distance")
     if closest is not None:
@@ -138,18 +150,38 @@ def stuck_after(origin_expiry: float) -> float:
     return 2.0 * origin_expiry
 
 
+def never_near(metrics: dict[str, Any]) -> bool:
+    """Whether the run summary ``metrics`` is of a run with an interferer that never came
+    within d_E1 of an agent (``t_s`` undefined, ``min_interferer_distance`` defined): its
+    evasion metrics measure nothing."""
+    return metrics.get("min_interferer_distance") is not None and metrics.get("t_s") is None
+
+
 def health_warnings(
-    metrics: dict[str, Any], stuck: float, group_radius: float, folder: str | Path | None = None
+    metrics: dict[str, Any],
+    stuck: float,
+    group_radius: float,
+    folder: str | Path | None = None,
+    d_e1: float | None = None,
 ) -> list[str]:
     """The lines that say a run went wrong without a contact (:func:`run_warning` says
-    that): an alarm that did not clear (``passive_without_active_s`` above ``stuck`` s) and
-    a swarm that ended in more connected groups than it started with (agents linked within
-    ``group_radius``, r_B). Each line names its quantity and where its per-step series is;
-    an empty list when neither happened."""
+    that): an interferer that never came within d_E1 (``d_e1``, m) of an agent
+    (:func:`never_near`), an alarm that did not clear (``passive_without_active_s`` above
+    ``stuck`` s) and a swarm that ended in more connected groups than it started with
+    (agents linked within ``group_radius``, r_B). Each line names its quantity and where its
+    per-step series is; an empty list when none happened."""
     where = (
         f"{Path(folder) / 'timeseries.parquet'} ({DOC})" if folder is not None else f"see {DOC}"
     )
     lines = []
+    if never_near(metrics):
+        radius = f" = {d_e1:g} m" if d_e1 is not None else ""
+        lines.append(
+            f"NO ENCOUNTER: the interferer never came within d_E1{radius} of an agent (closest "
+            f"{metrics['min_interferer_distance']:.2f} m), so t_s is undefined and the evasion "
+            f"was not tested (a run too short for it to arrive? --duration); the per-step "
+            f"series min_interferer_distance: {where}"
+        )
     passive = metrics.get("passive_without_active_s") or 0.0
     if passive > stuck:
         lines.append(
@@ -168,10 +200,21 @@ def health_warnings(
 
 def sweep_health(rows: list[dict[str, Any]], stuck: float) -> list[str]:
     """The lines of :func:`health_warnings` over the complete runs ``rows`` of a sweep (each
-    with ``run``, ``seed`` and the run summary's metrics): how many runs had an alarm that
-    did not clear (``passive_without_active_s`` above ``stuck`` s) and how many ended in more
+    with ``run``, ``seed`` and the run summary's metrics): in how many runs the interferer
+    never came within d_E1 of an agent (:func:`never_near`), how many had an alarm that did
+    not clear (``passive_without_active_s`` above ``stuck`` s) and how many ended in more
     connected groups than they started with, each with its worst run."""
     lines = []
+    far = [r for r in rows if never_near(r)]
+    if far:
+        worst = max(far, key=lambda r: r["min_interferer_distance"])
+        lines.append(
+            f"NO ENCOUNTER: in {len(far)} of {len(rows)} runs the interferer never came within "
+            f"d_E1 of an agent; the farthest came to {worst['min_interferer_distance']:.2f} m, "
+            f"in run {worst.get('run')} (seed {worst.get('seed')}); each run's metrics: "
+            f"runs.parquet "
+            f"({DOC})"
+        )
     stuck_runs = [r for r in rows if (r.get("passive_without_active_s") or 0.0) > stuck]
     if stuck_runs:
         worst = max(stuck_runs, key=lambda r: r["passive_without_active_s"])
