@@ -401,7 +401,7 @@ def test_a_shortened_runs_unexplained_miss_names_the_shortening():
         "0.5 of the experiment's (`--duration-scale 0.5`), which may be the cause"
     )
     known = [e for e in EXPERIMENTS if e.key == "no-evasion"]
-    why = next(c for c in known[0].claims if c.why)
+    why = next(c for c in known[0].claims if c.why and c.check is not None)
     (kept,) = [v for c, _, v in rep.verdicts(known, {"no-evasion": [{}]}, 0.5)["no-evasion"]
                if c is why]  # fmt: skip
     assert kept.matched is False and kept.text.endswith(f"): {why.why}")
