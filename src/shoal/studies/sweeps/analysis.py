@@ -435,8 +435,9 @@ def _unsafe(ok: list[dict], params: Any) -> str | None:
 
 
 def _health(ok: list[dict], params: Any) -> list[str]:
-    """The sweep's stuck-alarm and split lines (:func:`shoal.sim.metrics.safety.sweep_health`)
-    at the base scenario's ``protocol.origin_expiry`` (``params``: :func:`_base_params`)."""
+    """The sweep's encounter, stuck-alarm and split lines
+    (:func:`shoal.sim.metrics.safety.sweep_health`) at the base scenario's
+    ``protocol.origin_expiry`` (``params``: :func:`_base_params`)."""
     from shoal.sim.metrics.safety import stuck_after, sweep_health
 
     return sweep_health(ok, stuck_after(params.protocol.origin_expiry))
