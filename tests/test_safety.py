@@ -214,3 +214,17 @@ def test_a_capture_names_when_it_began_and_how_close_the_interferer_came(tmp_pat
         f"UNSAFE: no collision, {doc['captures']} capture{many} by the interferer (first at "
         f"{doc['t_capture']:.1f} s, closest approach {doc['min_interferer_distance']:.2f} m); "
     )
+
+
+def test_the_sweep_lines_name_the_runs_they_are_about():
+    rows = [{"run": k, "seed": 7001 + k % 2, "collisions": 0, "captures": int(k in (3, 8)),
+             "min_agent_distance": 2.5, "passive_without_active_s": 27.5 if k == 8 else 0.2,
+             "initial_groups": 1, "final_groups": 1, "t_s": 18.0,
+             "min_interferer_distance": 4.2} for k in range(12)]  # fmt: skip
+    line = sweep_warning(rows, 1.0)
+    assert line.startswith("UNSAFE: 2 of 12 runs; 0 collisions in all, 2 captures;")
+    assert "; l = 1 m; runs 3 and 8; each run's metrics: runs.parquet" in line
+    (stuck,) = sweep_health(rows, 6.0)
+    assert "longest 27.5 s in run 8 (seed 7001); run 8; each run's metrics" in stuck
+    crushed = [{**r, "collisions": 1} for r in rows]
+    assert "; runs 0, 1, 2, 3, 4, 5, 6, 7, 8, 9 and 2 more; " in sweep_warning(crushed, 1.0)

@@ -198,12 +198,31 @@ def health_warnings(
     return lines
 
 
+#: Most runs a sweep's line names one by one.
+NAMED_RUNS = 10
+
+
+def _which(rows: list[dict[str, Any]]) -> str:
+    """``runs 2, 5 and 9``: the runs of ``rows`` a sweep's line is about, the first
+    :data:`NAMED_RUNS` named and the rest counted."""
+    runs = sorted(r.get("run") for r in rows if r.get("run") is not None)
+    if not runs:
+        return ""
+    named = [str(k) for k in runs[:NAMED_RUNS]]
+    rest = len(runs) - len(named)
+    if rest:
+        return f"; runs {', '.join(named)} and {rest:,} more"
+    head = f"{', '.join(named[:-1])} and {named[-1]}" if len(named) > 1 else named[0]
+    return f"; run{'s' if len(named) > 1 else ''} {head}"
+
+
 def sweep_health(rows: list[dict[str, Any]], stuck: float) -> list[str]:
     """The lines of :func:`health_warnings` over the complete runs ``rows`` of a sweep (each
     with ``run``, ``seed`` and the run summary's metrics): in how many runs the interferer
     never came within d_E1 of an agent (:func:`never_near`), how many had an alarm that did
     not clear (``passive_without_active_s`` above ``stuck`` s) and how many ended in more
-    connected groups than they started with, each with its worst run."""
+    connected groups than they started with, each with its worst run and the runs it is
+    about."""
     lines = []
     far = [r for r in rows if never_near(r)]
     if far:
@@ -211,9 +230,8 @@ def sweep_health(rows: list[dict[str, Any]], stuck: float) -> list[str]:
         lines.append(
             f"NO ENCOUNTER: in {len(far)} of {len(rows)} runs the interferer never came within "
             f"d_E1 of an agent; the farthest came to {worst['min_interferer_distance']:.2f} m, "
-            f"in run {worst.get('run')} (seed {worst.get('seed')}); each run's metrics: "
-            f"runs.parquet "
-            f"({DOC})"
+            f"in run {worst.get('run')} (seed {worst.get('seed')}){_which(far)}; each run's "
+            f"metrics: runs.parquet ({DOC})"
         )
     stuck_runs = [r for r in rows if (r.get("passive_without_active_s") or 0.0) > stuck]
     if stuck_runs:
@@ -222,8 +240,8 @@ def sweep_health(rows: list[dict[str, Any]], stuck: float) -> list[str]:
         lines.append(
             f"ALARM STUCK: {len(stuck_runs)} of {len(rows)} runs kept agents Passive with no "
             f"agent Active for more than {stuck:g} s; longest {longest:.1f} s in run "
-            f"{worst.get('run')} (seed {worst.get('seed')}); each run's metrics: runs.parquet "
-            f"({DOC})"
+            f"{worst.get('run')} (seed {worst.get('seed')}){_which(stuck_runs)}; each run's "
+            f"metrics: runs.parquet ({DOC})"
         )
     split = [
         r for r in rows
@@ -235,8 +253,8 @@ def sweep_health(rows: list[dict[str, Any]], stuck: float) -> list[str]:
         lines.append(
             f"SPLIT: {len(split)} of {len(rows)} runs ended in more connected groups than they "
             f"started with; most {worst['final_groups']:,} (from {worst['initial_groups']:,}) in "
-            f"run {worst.get('run')} (seed {worst.get('seed')}); each run's metrics: "
-            f"runs.parquet ({DOC})"
+            f"run {worst.get('run')} (seed {worst.get('seed')}){_which(split)}; each run's "
+            f"metrics: runs.parquet ({DOC})"
         )
     return lines
 
@@ -244,7 +262,8 @@ def sweep_health(rows: list[dict[str, Any]], stuck: float) -> list[str]:
 def sweep_warning(rows: list[dict[str, Any]], safety_distance: float) -> str | None:
     """One line over the complete runs ``rows`` of a sweep (each with ``run``, ``seed`` and
     the run summary's metrics): how many were unsafe (:func:`unsafe`), their collisions, the
-    closest pair over all runs and in which run; None when every run was safe."""
+    closest pair over all runs and in which run, and which runs were unsafe; None when every
+    run was safe."""
     bad = [r for r in rows if unsafe(r, safety_distance)]
     if not bad:
         return None
@@ -260,4 +279,7 @@ def sweep_warning(rows: list[dict[str, Any]], safety_distance: float) -> str | N
             f"; closest pair {worst['min_agent_distance']:.2f} m in run {worst.get('run')} "
             f"(seed {worst.get('seed')})"
         )
-    return f"{line}; l = {safety_distance:g} m; each run's metrics: runs.parquet ({DOC})"
+    return (
+        f"{line}; l = {safety_distance:g} m{_which(bad)}; each run's metrics: runs.parquet "
+        f"({DOC})"
+    )
