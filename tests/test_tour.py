@@ -156,6 +156,7 @@ def faults(tmp, line):
     m = metrics(tmp / "f")
     assert res.exit_code == 0 and m["agents_lost"] == 1
     assert m["stuck_alarm_s"] <= 3.0  # the lost detector's alarm expires (origin_expiry)
+    assert m["messages_blacked_out"] > 0  # the blackout kept copies from their receivers
 
 
 def flock_3d(tmp, line):
