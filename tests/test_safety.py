@@ -197,7 +197,7 @@ def test_the_encounter_line_needs_an_interferer_and_counts_the_sweeps_runs():
     ]
     (line,) = sweep_health(rows, 6.0)
     assert line.startswith("NO ENCOUNTER: in 2 of 3 runs the interferer never came within d_E1")
-    assert "the farthest came to 30.10 m, in run 2 (seed 0)" in line
+    assert "it stayed farthest, no closer than 30.10 m, in run 2 (seed 0); runs 1 and 2;" in line
 
 
 def test_a_capture_names_when_it_began_and_how_close_the_interferer_came(tmp_path):

@@ -229,8 +229,9 @@ def sweep_health(rows: list[dict[str, Any]], stuck: float) -> list[str]:
         worst = max(far, key=lambda r: r["min_interferer_distance"])
         lines.append(
             f"NO ENCOUNTER: in {len(far)} of {len(rows)} runs the interferer never came within "
-            f"d_E1 of an agent; the farthest came to {worst['min_interferer_distance']:.2f} m, "
-            f"in run {worst.get('run')} (seed {worst.get('seed')}){_which(far)}; each run's "
+            f"d_E1 of an agent; it stayed farthest, no closer than "
+            f"{worst['min_interferer_distance']:.2f} m, in run {worst.get('run')} "
+            f"(seed {worst.get('seed')}){_which(far)}; each run's "
             f"metrics: runs.parquet ({DOC})"
         )
     stuck_runs = [r for r in rows if (r.get("passive_without_active_s") or 0.0) > stuck]
