@@ -103,6 +103,7 @@ def test_a_lost_clear_under_the_papers_rules_ends_with_the_stuck_line(tmp_path):
     assert res.exit_code == 0, res.output
     stuck = [x for x in res.output.splitlines() if x.startswith("ALARM STUCK")]
     assert len(stuck) == 1 and "with no agent Active (an alarm clears within 6 s)" in stuck[0]
+    assert "under the paper's protocol rules, which never expire an alarm" in stuck[0]
     robust = [*lossy[:1], "protocol.rules=robust", "duration=40"]
     res = runner.invoke(app, ["run", "evasion", "--out", str(tmp_path / "r"), *_sets(robust)])
     assert res.exit_code == 0 and "ALARM STUCK" not in res.output
@@ -228,3 +229,15 @@ def test_the_sweep_lines_name_the_runs_they_are_about():
     assert "longest 27.5 s in run 8 (seed 7001); run 8; each run's metrics" in stuck
     crushed = [{**r, "collisions": 1} for r in rows]
     assert "; runs 0, 1, 2, 3, 4, 5, 6, 7, 8, 9 and 2 more; " in sweep_warning(crushed, 1.0)
+
+
+def test_the_stuck_line_names_the_papers_rules_as_having_no_expiry():
+    bad = {"passive_without_active_s": 27.5}
+    (paper,) = health_warnings(bad, 6.0, 8.0, None, 8.0, "paper")
+    assert paper.startswith(
+        "ALARM STUCK: agents stayed Passive for 27.5 s with no agent Active (an alarm clears "
+        "within 6 s), under the paper's protocol rules, which never expire an alarm "
+        "(--set protocol.rules=robust adds the expiry); the per-step series"
+    )
+    (robust,) = health_warnings(bad, 6.0, 8.0, None, 8.0, "robust")
+    assert "never expire" not in robust and "(an alarm clears within 6 s); the" in robust

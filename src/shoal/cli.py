@@ -553,7 +553,8 @@ def _print_unsafe(metrics: dict, sc, folder: Path, timeseries=None) -> None:
 
     stuck = stuck_after(sc.params.protocol.origin_expiry)
     lines = health_warnings(
-        metrics, stuck, sc.params.neighbor_radius, folder, sc.params.escape.d_e1
+        metrics, stuck, sc.params.neighbor_radius, folder, sc.params.escape.d_e1,
+        sc.params.protocol.rules,
     )
     for line in lines:
         console.print(Text(line, style="bold yellow"), highlight=False, soft_wrap=True)

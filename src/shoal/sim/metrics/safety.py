@@ -157,18 +157,30 @@ def never_near(metrics: dict[str, Any]) -> bool:
     return metrics.get("min_interferer_distance") is not None and metrics.get("t_s") is None
 
 
+def _no_expiry(rules: str | None) -> str:
+    """What a stuck alarm's line adds under the ``paper`` protocol rules: they have no expiry."""
+    if rules != "paper":
+        return ""
+    return (
+        ", under the paper's protocol rules, which never expire an alarm "
+        "(--set protocol.rules=robust adds the expiry)"
+    )
+
+
 def health_warnings(
     metrics: dict[str, Any],
     stuck: float,
     group_radius: float,
     folder: str | Path | None = None,
     d_e1: float | None = None,
+    rules: str | None = None,
 ) -> list[str]:
     """The lines that say a run went wrong without a contact (:func:`run_warning` says
     that): an interferer that never came within d_E1 (``d_e1``, m) of an agent
     (:func:`never_near`), an alarm that did not clear (``passive_without_active_s`` above
     ``stuck`` s) and a swarm that ended in more connected groups than it started with
-    (agents linked within ``group_radius``, r_B). Each line names its quantity and where its
+    (agents linked within ``group_radius``, r_B; under the ``paper`` protocol ``rules``, the
+    line says that they never expire an alarm). Each line names its quantity and where its
     per-step series is; an empty list when none happened."""
     where = (
         f"{Path(folder) / 'timeseries.parquet'} ({DOC})" if folder is not None else f"see {DOC}"
@@ -186,8 +198,8 @@ def health_warnings(
     if passive > stuck:
         lines.append(
             f"ALARM STUCK: agents stayed Passive for {passive:.1f} s with no agent Active "
-            f"(an alarm clears within {stuck:g} s); the per-step series n_active, n_passive: "
-            f"{where}"
+            f"(an alarm clears within {stuck:g} s){_no_expiry(rules)}; the per-step series "
+            f"n_active, n_passive: {where}"
         )
     start, end = metrics.get("initial_groups"), metrics.get("final_groups")
     if start is not None and end is not None and end > start:
