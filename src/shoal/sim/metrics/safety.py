@@ -178,9 +178,9 @@ def health_warnings(
     """The lines that say a run went wrong without a contact (:func:`run_warning` says
     that): an interferer that never came within d_E1 (``d_e1``, m) of an agent
     (:func:`never_near`), an alarm that did not clear (``passive_without_active_s`` above
-    ``stuck`` s) and a swarm that ended in more connected groups than it started with
-    (agents linked within ``group_radius``, r_B; under the ``paper`` protocol ``rules``, the
-    line says that they never expire an alarm). Each line names its quantity and where its
+    ``stuck`` s; under the ``paper`` protocol ``rules`` the line says that they never expire
+    an alarm) and a swarm that ended in more connected groups than it started with (agents
+    linked within ``group_radius``, r_B). Each line names its quantity and where its
     per-step series is; an empty list when none happened."""
     where = (
         f"{Path(folder) / 'timeseries.parquet'} ({DOC})" if folder is not None else f"see {DOC}"
