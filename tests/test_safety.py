@@ -4,6 +4,8 @@ to read more; a safe run prints no such line."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
 from typer.testing import CliRunner
 
@@ -101,6 +103,7 @@ def test_a_lost_clear_under_the_papers_rules_ends_with_the_stuck_line(tmp_path):
     assert res.exit_code == 0, res.output
     stuck = [x for x in res.output.splitlines() if x.startswith("ALARM STUCK")]
     assert len(stuck) == 1 and "with no agent Active (an alarm clears within 6 s)" in stuck[0]
+    assert "under the paper's protocol rules, which never expire an alarm" in stuck[0]
     robust = [*lossy[:1], "protocol.rules=robust", "duration=40"]
     res = runner.invoke(app, ["run", "evasion", "--out", str(tmp_path / "r"), *_sets(robust)])
     assert res.exit_code == 0 and "ALARM STUCK" not in res.output
@@ -160,3 +163,81 @@ def test_the_scale_preset_keeps_a_chased_flock_out_of_contact(tmp_path):
     assert "UNSAFE" not in res["scale"].output  # as shipped: no contact, nobody inside l
     last = res["paper"].output.strip().splitlines()[-1]
     assert last.startswith("UNSAFE: ") and "collision" in last and "inside l = 1 m" in last
+
+
+def test_a_run_too_short_for_the_interferer_to_arrive_says_so(tmp_path):
+    # evasion's interferer starts 40 m away at 1.8 m/s: in 10 s it comes nowhere near d_E1
+    out = tmp_path / "r"
+    res = runner.invoke(app, ["run", "evasion", "--seed", "7002", "--duration", "10",
+                              "--out", str(out)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads((out / "metrics.json").read_text())["metrics"]
+    assert doc["t_s"] is None and doc["min_interferer_distance"] > 8.0
+    line = res.output.strip().splitlines()[-1]
+    assert line.startswith(
+        f"NO ENCOUNTER: the interferer never came within d_E1 = 8 m of an agent (closest "
+        f"{doc['min_interferer_distance']:.2f} m), so t_s is undefined"
+    )
+    assert f"{out / 'timeseries.parquet'}" in line and "--duration" in line
+    # the whole flight: it arrives, and no such line
+    full = runner.invoke(app, ["run", "evasion", "--seed", "7002", "--out", str(tmp_path / "f")])
+    assert full.exit_code == 0 and "NO ENCOUNTER" not in full.output
+
+
+def test_the_encounter_line_needs_an_interferer_and_counts_the_sweeps_runs():
+    far = {"t_s": None, "min_interferer_distance": 22.4}
+    assert health_warnings(far, 6.0, 8.0, None, 8.0)[0].startswith(
+        "NO ENCOUNTER: the interferer never came within d_E1 = 8 m of an agent (closest 22.40 m)"
+    )
+    assert health_warnings({"t_s": None, "min_interferer_distance": None}, 6.0, 8.0) == []
+    assert health_warnings({"t_s": 17.8, "min_interferer_distance": 6.4}, 6.0, 8.0) == []
+    rows = [
+        {"run": 0, "seed": 0, "t_s": 17.8, "min_interferer_distance": 6.4},
+        {"run": 1, "seed": 1, "t_s": None, "min_interferer_distance": 22.4},
+        {"run": 2, "seed": 0, "t_s": None, "min_interferer_distance": 30.1},
+    ]
+    (line,) = sweep_health(rows, 6.0)
+    assert line.startswith("NO ENCOUNTER: in 2 of 3 runs the interferer never came within d_E1")
+    assert "it stayed farthest, no closer than 30.10 m, in run 2 (seed 0); runs 1 and 2;" in line
+
+
+def test_a_capture_names_when_it_began_and_how_close_the_interferer_came(tmp_path):
+    # a capture radius of 7 m: evasion's interferer (closest about 5-6.5 m) catches an agent
+    out = tmp_path / "c"
+    res = runner.invoke(app, ["run", "evasion", "--seed", "7007", "--out", str(out),
+                              "--set", "record.capture_radius=7"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads((out / "metrics.json").read_text())["metrics"]
+    assert doc["captures"] >= 1 and doc["min_interferer_distance"] < 7.0
+    line = res.output.strip().splitlines()[-1]
+    many = "" if doc["captures"] == 1 else "s"
+    assert line.startswith(
+        f"UNSAFE: no collision, {doc['captures']} capture{many} by the interferer (first at "
+        f"{doc['t_capture']:.1f} s, closest approach {doc['min_interferer_distance']:.2f} m); "
+    )
+
+
+def test_the_sweep_lines_name_the_runs_they_are_about():
+    rows = [{"run": k, "seed": 7001 + k % 2, "collisions": 0, "captures": int(k in (3, 8)),
+             "min_agent_distance": 2.5, "passive_without_active_s": 27.5 if k == 8 else 0.2,
+             "initial_groups": 1, "final_groups": 1, "t_s": 18.0,
+             "min_interferer_distance": 4.2} for k in range(12)]  # fmt: skip
+    line = sweep_warning(rows, 1.0)
+    assert line.startswith("UNSAFE: 2 of 12 runs; 0 collisions in all, 2 captures;")
+    assert "; l = 1 m; runs 3 and 8; each run's metrics: runs.parquet" in line
+    (stuck,) = sweep_health(rows, 6.0)
+    assert "longest 27.5 s in run 8 (seed 7001); run 8; each run's metrics" in stuck
+    crushed = [{**r, "collisions": 1} for r in rows]
+    assert "; runs 0, 1, 2, 3, 4, 5, 6, 7, 8, 9 and 2 more; " in sweep_warning(crushed, 1.0)
+
+
+def test_the_stuck_line_names_the_papers_rules_as_having_no_expiry():
+    bad = {"passive_without_active_s": 27.5}
+    (paper,) = health_warnings(bad, 6.0, 8.0, None, 8.0, "paper")
+    assert paper.startswith(
+        "ALARM STUCK: agents stayed Passive for 27.5 s with no agent Active (an alarm clears "
+        "within 6 s), under the paper's protocol rules, which never expire an alarm "
+        "(--set protocol.rules=robust adds the expiry); the per-step series"
+    )
+    (robust,) = health_warnings(bad, 6.0, 8.0, None, 8.0, "robust")
+    assert "never expire" not in robust and "(an alarm clears within 6 s); the" in robust

@@ -6,6 +6,8 @@ interferer caught an agent (``captures`` > 0). :func:`run_warning` turns a run's
 one line (how many, the closest pair and when, where to read more) or None when the run was
 safe; :func:`sweep_warning` does the same over the runs of a sweep. ``shoal run`` prints the
 line after its metrics table and a sweep's report carries it (docs/metrics.md).
+:func:`health_warnings` and :func:`sweep_health` give the lines of runs that went wrong
+without a contact: an interferer that never came near, an alarm that did not clear, a split.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import numpy as np
 __all__ = [
     "closest_pair",
     "health_warnings",
+    "never_near",
     "run_warning",
     "stuck_after",
     "sweep_health",
@@ -86,6 +89,15 @@ def _count(n: int, what: str) -> str:
     return f"{n:,} {what}{'' if n == 1 else 's'}"
 
 
+def _capture_detail(metrics: dict[str, Any]) -> str:
+    """`` (first at 19.4 s, closest approach 0.62 m)``: when the interferer first caught an
+    agent and how close it came, from the run summary; empty when neither is known."""
+    first, closest = metrics.get("t_capture"), metrics.get("min_interferer_distance")
+    what = [f"first at {first:.1f} s"] if first is not None else []
+    what += [f"closest approach {closest:.2f} m"] if closest is not None else []
+    return f" ({', '.join(what)})" if what else ""
+
+
 def run_warning(
     metrics: dict[str, Any],
     safety_distance: float,
@@ -111,7 +123,7 @@ def run_warning(
         parts.append(f"{_count(int(near), 'pair')} inside l = {safety_distance:g} m")
     captures = int(metrics.get("captures") or 0)
     if captures:
-        parts.append(f"{_count(captures, 'capture')} by the interferer")
+        parts.append(f"{_count(captures, 'capture')} by the interferer{_capture_detail(metrics)}")
     head = "UNSAFE: " + ", ".join(parts)
     closest = metrics.get("min_agent_distance")
     if closest is not None:
@@ -138,24 +150,56 @@ def stuck_after(origin_expiry: float) -> float:
     return 2.0 * origin_expiry
 
 
+def never_near(metrics: dict[str, Any]) -> bool:
+    """Whether the run summary ``metrics`` is of a run with an interferer that never came
+    within d_E1 of an agent (``t_s`` undefined, ``min_interferer_distance`` defined): its
+    evasion metrics measure nothing."""
+    return metrics.get("min_interferer_distance") is not None and metrics.get("t_s") is None
+
+
+def _no_expiry(rules: str | None) -> str:
+    """What a stuck alarm's line adds under the ``paper`` protocol rules: they have no expiry."""
+    if rules != "paper":
+        return ""
+    return (
+        ", under the paper's protocol rules, which never expire an alarm "
+        "(--set protocol.rules=robust adds the expiry)"
+    )
+
+
 def health_warnings(
-    metrics: dict[str, Any], stuck: float, group_radius: float, folder: str | Path | None = None
+    metrics: dict[str, Any],
+    stuck: float,
+    group_radius: float,
+    folder: str | Path | None = None,
+    d_e1: float | None = None,
+    rules: str | None = None,
 ) -> list[str]:
     """The lines that say a run went wrong without a contact (:func:`run_warning` says
-    that): an alarm that did not clear (``passive_without_active_s`` above ``stuck`` s) and
-    a swarm that ended in more connected groups than it started with (agents linked within
-    ``group_radius``, r_B). Each line names its quantity and where its per-step series is;
-    an empty list when neither happened."""
+    that): an interferer that never came within d_E1 (``d_e1``, m) of an agent
+    (:func:`never_near`), an alarm that did not clear (``passive_without_active_s`` above
+    ``stuck`` s; under the ``paper`` protocol ``rules`` the line says that they never expire
+    an alarm) and a swarm that ended in more connected groups than it started with (agents
+    linked within ``group_radius``, r_B). Each line names its quantity and where its
+    per-step series is; an empty list when none happened."""
     where = (
         f"{Path(folder) / 'timeseries.parquet'} ({DOC})" if folder is not None else f"see {DOC}"
     )
     lines = []
+    if never_near(metrics):
+        radius = f" = {d_e1:g} m" if d_e1 is not None else ""
+        lines.append(
+            f"NO ENCOUNTER: the interferer never came within d_E1{radius} of an agent (closest "
+            f"{metrics['min_interferer_distance']:.2f} m), so t_s is undefined and the evasion "
+            f"was not tested (a run too short for it to arrive? --duration); the per-step "
+            f"series min_interferer_distance: {where}"
+        )
     passive = metrics.get("passive_without_active_s") or 0.0
     if passive > stuck:
         lines.append(
             f"ALARM STUCK: agents stayed Passive for {passive:.1f} s with no agent Active "
-            f"(an alarm clears within {stuck:g} s); the per-step series n_active, n_passive: "
-            f"{where}"
+            f"(an alarm clears within {stuck:g} s){_no_expiry(rules)}; the per-step series "
+            f"n_active, n_passive: {where}"
         )
     start, end = metrics.get("initial_groups"), metrics.get("final_groups")
     if start is not None and end is not None and end > start:
@@ -166,12 +210,42 @@ def health_warnings(
     return lines
 
 
+#: Most runs a sweep's line names one by one.
+NAMED_RUNS = 10
+
+
+def _which(rows: list[dict[str, Any]]) -> str:
+    """``runs 2, 5 and 9``: the runs of ``rows`` a sweep's line is about, the first
+    :data:`NAMED_RUNS` named and the rest counted."""
+    runs = sorted(r.get("run") for r in rows if r.get("run") is not None)
+    if not runs:
+        return ""
+    named = [str(k) for k in runs[:NAMED_RUNS]]
+    rest = len(runs) - len(named)
+    if rest:
+        return f"; runs {', '.join(named)} and {rest:,} more"
+    head = f"{', '.join(named[:-1])} and {named[-1]}" if len(named) > 1 else named[0]
+    return f"; run{'s' if len(named) > 1 else ''} {head}"
+
+
 def sweep_health(rows: list[dict[str, Any]], stuck: float) -> list[str]:
     """The lines of :func:`health_warnings` over the complete runs ``rows`` of a sweep (each
-    with ``run``, ``seed`` and the run summary's metrics): how many runs had an alarm that
-    did not clear (``passive_without_active_s`` above ``stuck`` s) and how many ended in more
-    connected groups than they started with, each with its worst run."""
+    with ``run``, ``seed`` and the run summary's metrics): in how many runs the interferer
+    never came within d_E1 of an agent (:func:`never_near`), how many had an alarm that did
+    not clear (``passive_without_active_s`` above ``stuck`` s) and how many ended in more
+    connected groups than they started with, each with its worst run and the runs it is
+    about."""
     lines = []
+    far = [r for r in rows if never_near(r)]
+    if far:
+        worst = max(far, key=lambda r: r["min_interferer_distance"])
+        lines.append(
+            f"NO ENCOUNTER: in {len(far)} of {len(rows)} runs the interferer never came within "
+            f"d_E1 of an agent; it stayed farthest, no closer than "
+            f"{worst['min_interferer_distance']:.2f} m, in run {worst.get('run')} "
+            f"(seed {worst.get('seed')}){_which(far)}; each run's "
+            f"metrics: runs.parquet ({DOC})"
+        )
     stuck_runs = [r for r in rows if (r.get("passive_without_active_s") or 0.0) > stuck]
     if stuck_runs:
         worst = max(stuck_runs, key=lambda r: r["passive_without_active_s"])
@@ -179,8 +253,8 @@ def sweep_health(rows: list[dict[str, Any]], stuck: float) -> list[str]:
         lines.append(
             f"ALARM STUCK: {len(stuck_runs)} of {len(rows)} runs kept agents Passive with no "
             f"agent Active for more than {stuck:g} s; longest {longest:.1f} s in run "
-            f"{worst.get('run')} (seed {worst.get('seed')}); each run's metrics: runs.parquet "
-            f"({DOC})"
+            f"{worst.get('run')} (seed {worst.get('seed')}){_which(stuck_runs)}; each run's "
+            f"metrics: runs.parquet ({DOC})"
         )
     split = [
         r for r in rows
@@ -192,8 +266,8 @@ def sweep_health(rows: list[dict[str, Any]], stuck: float) -> list[str]:
         lines.append(
             f"SPLIT: {len(split)} of {len(rows)} runs ended in more connected groups than they "
             f"started with; most {worst['final_groups']:,} (from {worst['initial_groups']:,}) in "
-            f"run {worst.get('run')} (seed {worst.get('seed')}); each run's metrics: "
-            f"runs.parquet ({DOC})"
+            f"run {worst.get('run')} (seed {worst.get('seed')}){_which(split)}; each run's "
+            f"metrics: runs.parquet ({DOC})"
         )
     return lines
 
@@ -201,7 +275,8 @@ def sweep_health(rows: list[dict[str, Any]], stuck: float) -> list[str]:
 def sweep_warning(rows: list[dict[str, Any]], safety_distance: float) -> str | None:
     """One line over the complete runs ``rows`` of a sweep (each with ``run``, ``seed`` and
     the run summary's metrics): how many were unsafe (:func:`unsafe`), their collisions, the
-    closest pair over all runs and in which run; None when every run was safe."""
+    closest pair over all runs and in which run, and which runs were unsafe; None when every
+    run was safe."""
     bad = [r for r in rows if unsafe(r, safety_distance)]
     if not bad:
         return None
@@ -217,4 +292,7 @@ def sweep_warning(rows: list[dict[str, Any]], safety_distance: float) -> str | N
             f"; closest pair {worst['min_agent_distance']:.2f} m in run {worst.get('run')} "
             f"(seed {worst.get('seed')})"
         )
-    return f"{line}; l = {safety_distance:g} m; each run's metrics: runs.parquet ({DOC})"
+    return (
+        f"{line}; l = {safety_distance:g} m{_which(bad)}; each run's metrics: runs.parquet "
+        f"({DOC})"
+    )
