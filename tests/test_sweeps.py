@@ -606,3 +606,22 @@ def test_the_ensemble_path_gives_the_rows_of_single_runs(tmp_path):
     a = read_runs(fast.folder).drop_columns(["wall_time_s"])
     b = read_runs(slow.folder).drop_columns(["wall_time_s"])
     assert a.num_rows == 6 and a.equals(b)
+
+
+def test_parts_whose_metric_is_undefined_in_every_run_keep_one_schema(tmp_path):
+    """A metric null in every run of one part and a number in another, an error null in one
+    part and text in the next: every part has the same types, so a plain reader of the folder
+    (pyarrow's, taking the first part's schema) reads the rows as read_runs does."""
+    from shoal.studies.sweeps.store import write_part
+
+    runs = tmp_path / "s" / "runs.parquet"
+    runs.mkdir(parents=True)
+    first = {"run": 0, "point": 0, "seed": 1, "status": "complete", "error": None, "t_s": None}
+    second = {"run": 1, "point": 0, "seed": 2, "status": "failed", "error": "boom", "t_s": 3.5}
+    write_part(runs / "part-000000.parquet", [first])
+    write_part(runs / "part-000001.parquet", [second])
+    schema = pq.read_schema(runs / "part-000000.parquet")
+    assert str(schema.field("t_s").type) == "double"
+    assert str(schema.field("error").type) == "string"
+    plain = pq.read_table(runs).sort_by("run").to_pylist()
+    assert plain == read_runs(tmp_path / "s").to_pylist() == [first, second]

@@ -62,6 +62,21 @@ def _json(value: Any) -> Any:
     return value
 
 
+#: The columns of a study's rows that hold text where they are not null (the rest that can be
+#: null in every row of a part are numbers: a metric undefined in each of the part's runs).
+TEXT_COLUMNS = frozenset({"error"})
+
+
+def _column(key: str, values: list[Any]) -> pa.Array:
+    """One column of a part. A column null in every row is typed as it is where it is not
+    (text for :data:`TEXT_COLUMNS`, else float64), so that every part of a folder has one
+    schema and a reader that takes the first part's for all (``pyarrow.parquet.read_table``
+    or a dataset over the folder) reads them together."""
+    if all(v is None for v in values):
+        return pa.array(values, pa.string() if key in TEXT_COLUMNS else pa.float64())
+    return pa.array(values)
+
+
 def write_part(path: Path, rows: list[dict[str, Any]]) -> None:
     """Write ``rows`` (dicts; a key missing from a row is null there) as one Parquet file at
     ``path``, whole or not at all: to a temporary name, flushed, then renamed."""
@@ -72,7 +87,7 @@ def write_part(path: Path, rows: list[dict[str, Any]]) -> None:
         for col in cols.values():
             if len(col) < k + 1:
                 col.append(None)
-    _write_table(path, pa.table(cols))
+    _write_table(path, pa.table({key: _column(key, col) for key, col in cols.items()}))
 
 
 def _write_table(path: Path, table: pa.Table) -> None:
