@@ -268,6 +268,12 @@ def test_the_batch_engines_fast_check_passes_only_what_both_checks_pass():
     )  # fmt: skip
     assert observations_valid(pos, vel, obs)
     assert observations_valid(pos, vel, dataclasses.replace(obs, neighbor_signal=None))
+    # the UVDAR sensor's 32-bit ids pass as they are, other integer types do not
+    i32 = {"neighbor_owner": obs.neighbor_owner.astype(np.int32)}
+    i32["neighbor_id"] = obs.neighbor_id.astype(np.int32)
+    assert observations_valid(pos, vel, dataclasses.replace(obs, **i32))
+    i16 = {k: v.astype(np.int16) for k, v in i32.items()}
+    assert not observations_valid(pos, vel, dataclasses.replace(obs, **i16))
     nan_rel, nan_irel, nan_pos = np.ones((4, 3)), np.ones((1, 3)), np.zeros((3, 3))
     nan_rel[2, 1] = nan_irel[0, 2] = nan_pos[1, 0] = math.nan
     bad = {
@@ -275,6 +281,8 @@ def test_the_batch_engines_fast_check_passes_only_what_both_checks_pass():
         "an id outside the swarm": {"neighbor_id": np.array([1, 3, 0, 1], dtype=np.intp)},
         "the agent's own id": {"neighbor_id": np.array([1, 2, 1, 1], dtype=np.intp)},
         "an id twice": {"neighbor_id": np.array([1, 1, 0, 1], dtype=np.intp)},
+        "a 32-bit id twice": {"neighbor_id": np.array([1, 1, 0, 1], dtype=np.int32)},
+        "a 32-bit id outside": {"neighbor_id": np.array([1, 3, 0, 1], dtype=np.int32)},
         "a signal": {"neighbor_signal": np.array([0, 7, 1, 0], dtype=np.int8)},
         "an interferer": {"interferer_rel": nan_irel},
         "a relative position beyond any sensor": {"neighbor_rel": np.full((4, 3), 1e7)},
@@ -292,6 +300,38 @@ def test_the_batch_engines_fast_check_passes_only_what_both_checks_pass():
     batch = BatchOnboard(3, P, ControllerConfig())
     batch.decide(pos, vel, dataclasses.replace(obs, neighbor_rel=nan_rel), Inbox.empty(3))
     assert batch.controller.dropped == 1
+
+
+def test_the_batch_engine_decides_on_32_bit_ids_as_on_64_bit_ones():
+    """The UVDAR sensor's int32 ids (taken as they are, not copied) give the decisions and the
+    filter bank of the same ids as int64, step after step."""
+    rng = np.random.default_rng(5)
+    n = 40
+    pos = rng.uniform(-10.0, 10.0, (n, 3))
+    pos[:, 2] = 2.0
+    vel = rng.normal(0.0, 1.0, (n, 3))
+    vel[:, 2] = 0.0
+    engines = [BatchOnboard(n, P, ControllerConfig()) for _ in range(2)]
+    for step in range(4):
+        d = pos[None, :, :] - pos[:, None, :]
+        near = (np.linalg.norm(d, axis=2) < 8.0) & ~np.eye(n, dtype=bool)
+        owner, ident = np.nonzero(near)
+        decisions = []
+        for dtype, batch in zip((np.int64, np.int32), engines, strict=True):
+            obs = Observations(
+                time=0.1 * step, n_agents=n, neighbor_owner=owner.astype(dtype),
+                neighbor_id=ident.astype(dtype), neighbor_rel=d[owner, ident],
+                interferer_owner=np.zeros(0, np.intp), interferer_id=np.zeros(0, np.intp),
+                interferer_rel=np.zeros((0, 3)),
+            )  # fmt: skip
+            decisions.append(batch.decide(pos, vel, obs, Inbox.empty(n)))
+        a, b = decisions
+        assert np.array_equal(a.desired_positions, b.desired_positions)
+        assert np.array_equal(a.forces, b.forces) and np.array_equal(a.modes, b.modes)
+        est = [e.controller.estimator for e in engines]
+        assert np.array_equal(est[0].rows, est[1].rows) and np.array_equal(est[0].ids, est[1].ids)
+        pos = pos + 0.1 * vel
+    assert len(est[0].ids) > 0
 
 
 def test_the_batch_engine_refuses_misuse_naming_the_argument():

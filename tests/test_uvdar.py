@@ -82,6 +82,23 @@ def test_measured_detection_rate_matches_p(distance):
     assert keep.mean() == pytest.approx(expected, abs=0.015)
 
 
+def test_the_kept_pairs_ids_are_32_bit_and_too_many_targets_are_refused():
+    sensor = UvdarSensor(_uv(), 12.0, 15.0, DT, planar=True)
+    owner = np.array([0, 0, 1, 2], dtype=np.int64)
+    target = np.array([1, 2, 0, 1], dtype=np.int64)
+    rel = np.tile([5.0, 0.0, 0.0], (4, 1))
+    heading = np.zeros(3)
+    rng = np.random.default_rng(3)
+    for _ in range(sensor.decode_steps + 1):  # the tracks decoded: pairs reported
+        keep, measured = sensor.sense(owner, target, rel, heading, heading, 3, rng)
+    k_owner, k_target, k_rel = sensor.publish(owner, target, measured, keep, np.zeros((3, 3)), 3)
+    assert keep.any() and k_owner.dtype == k_target.dtype == np.int32
+    assert k_owner.tolist() == owner[keep].tolist() and k_target.tolist() == target[keep].tolist()
+    assert len(k_rel) == int(keep.sum())
+    with pytest.raises(ValueError, match=r"2147483648 targets; at most 2147483647 of each"):
+        sensor.sense(owner, target, rel, heading, heading, 2**31, rng)
+
+
 def test_interferer_ranges_scale_with_the_detection_range():
     cfg = SensingConfig(interferers=DetectionConfig(range=24.0, uvdar=UvdarConfig()))
     s = Sensing(cfg, 8.0, DT, np.random.default_rng(0))

@@ -43,6 +43,7 @@ from shoal.jit import jit
 
 __all__ = [
     "EVENT_KINDS",
+    "ID_DTYPES",
     "Decision",
     "Inbox",
     "Message",
@@ -55,6 +56,7 @@ __all__ = [
     "ProtocolEvents",
     "Signal",
     "direct_init",
+    "id_array",
     "row_starts",
     "row_starts_into",
 ]
@@ -147,6 +149,20 @@ def row_starts_into(owner, starts):
         starts[a + 1] += starts[a]
 
 
+#: The integer types of the observations' ids the compiled kernels take as they are (int32
+#: from the UVDAR sensor, int64 from the others).
+ID_DTYPES = (np.dtype(np.int32), np.dtype(np.int64))
+
+
+def id_array(ids: Any) -> NDArray[np.int32] | NDArray[np.int64]:
+    """``ids`` (P,) as the compiled kernels take them: a C-contiguous int32 or int64 array as
+    it is (no copy: the observations' ids of the UVDAR sensor are int32), anything else as
+    int64."""
+    if type(ids) is np.ndarray and ids.dtype in ID_DTYPES and ids.flags.c_contiguous:
+        return ids
+    return np.ascontiguousarray(ids, dtype=np.int64)
+
+
 # -- sensing -------------------------------------------------------------------------------------
 
 
@@ -194,8 +210,9 @@ class Observations:
     """What every agent senses at one control step, as flat arrays sorted by observer.
 
     Neighbour rows: ``neighbor_owner`` (P,) the observer, ``neighbor_id`` (P,) the observed
-    agent, ``neighbor_rel`` (P, 3) m the measured relative position, ``neighbor_vel`` (P, 3)
-    m/s absolute velocities or None (estimated onboard), ``neighbor_signal`` (P,) int8 the
+    agent (integers: int32 from the UVDAR sensor, int64 from the others), ``neighbor_rel``
+    (P, 3) m the measured relative position, ``neighbor_vel`` (P, 3) m/s absolute
+    velocities or None (estimated onboard), ``neighbor_signal`` (P,) int8 the
     :class:`Signal` the observer recognises the observed agent to display, or None (all
     normal). Interferer rows:
     ``interferer_owner`` (Q,), ``interferer_id`` (Q,), ``interferer_rel`` (Q, 3) m. Row ``k``

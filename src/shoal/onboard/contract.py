@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.boundary import Message, Observations, Perception, Signal
+from shoal.boundary import ID_DTYPES, Message, Observations, Perception, Signal
 from shoal.jit import jit
 
 __all__ = [
@@ -487,6 +487,11 @@ def _plain(arr: Any, dtype: np.dtype, ndim: int, rows: int | None = None) -> boo
     )  # fmt: skip
 
 
+def _plain_ids(arr: Any, rows: int | None = None) -> bool:
+    """``_plain(arr, dtype, 1, rows)`` for either of the ids' types (:data:`ID_DTYPES`)."""
+    return type(arr) is np.ndarray and arr.dtype in ID_DTYPES and _plain(arr, arr.dtype, 1, rows)
+
+
 def _plain_rows(arr: Any, rows: int) -> bool:
     """``_plain(arr, float64, 2, rows)``, the most frequent check, in one call."""
     return (
@@ -506,7 +511,7 @@ def observations_valid(positions: Any, velocities: Any, obs: Any) -> bool:
     if not isinstance(t, float) or not math.isfinite(t) or type(n) is not int:
         return False
     owner, ids = obs.neighbor_owner, obs.neighbor_id
-    if not (_plain(owner, _I64, 1) and _plain(ids, _I64, 1, len(owner))):
+    if not (_plain_ids(owner) and _plain_ids(ids, len(owner))):
         return False
     p = len(owner)
     nvel, sig, i_owner = obs.neighbor_vel, obs.neighbor_signal, obs.interferer_owner

@@ -59,7 +59,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal import __version__
-from shoal.boundary import Decision, Inbox, Mode, Observations, Signal
+from shoal.boundary import ID_DTYPES, Decision, Inbox, Mode, Observations, Signal
 from shoal.jit import ThreadTuner, jit, load_cached
 from shoal.onboard import forces
 from shoal.onboard.batch.engine import shared_params
@@ -372,7 +372,7 @@ class SignalRecognition:
     def attach(self, step: int, obs: Observations) -> Observations:
         """``obs`` with ``neighbor_signal``: the stable signal of each observed agent."""
         ids = obs.neighbor_id
-        if type(ids) is np.ndarray and ids.dtype == np.int64 and ids.ndim == 1:
+        if type(ids) is np.ndarray and ids.dtype in ID_DTYPES and ids.ndim == 1:
             seen = _recognised(
                 self.displayed, self.since, self.stable, step, self.symbol_steps, ids
             )  # fmt: skip

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.boundary import id_array
 from shoal.jit import jit, parallel_for, prange
 from shoal.onboard.estimation import EstimatorParams, gate_bounds, kf_gain, kf_passes, kf_state
 
@@ -320,7 +321,7 @@ class FilterBank:
         ids, sorted within each agent; ``rel`` (P, 3) measured relative positions, m.
         """
         p = self.params
-        ids = np.ascontiguousarray(ids, dtype=np.int64)
+        ids = id_array(ids)  # int32 or int64, not copied
         old = (self.start, self.ids, self.rows)
         filt = (p.track_timeout, p.process_noise, p.measurement_noise, self._cov0, *self._gate)
         z = np.ascontiguousarray(rel, dtype=np.float64).reshape(-1)  # flat, as the bank

@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.boundary import EVENT_KINDS, Mode, ProtocolEvents
+from shoal.boundary import EVENT_KINDS, Mode, ProtocolEvents, id_array
 from shoal.jit import jit, prange
 from shoal.onboard.equations import norm3
 from shoal.onboard.implicit import TIME_EPS, ImplicitConfig
@@ -246,7 +246,7 @@ class BatchImplicit:
         perceived interferers (``i_start`` (N + 1,), ``irel`` (Q, 3) m), whether the message
         protocol says Passive (``passive_elsewhere`` (N,)). Returns the modes (N,) and the
         events."""
-        ids = np.ascontiguousarray(neighbor_id, dtype=np.int64)
+        ids = id_array(neighbor_id)  # int32 or int64, not copied
         sig = (
             np.zeros(len(ids), dtype=np.int8)
             if neighbor_signal is None

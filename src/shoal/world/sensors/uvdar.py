@@ -87,6 +87,10 @@ _NO_ROWS_1 = np.zeros((0, 1))
 _NO_ROWS_3 = np.zeros((0, 3))
 _NO_FLAGS = np.zeros(0, dtype=bool)
 _NO_IDS = np.zeros(0, dtype=np.int64)
+_NO_KEPT = np.zeros(0, dtype=np.int32)  # the kept pairs' ids: int32
+#: Most agents or targets a sensor step takes: the kept pairs' observer and target ids are
+#: int32.
+MAX_IDS = 2**31 - 1
 _NO_STATE = np.zeros((0, 2), dtype=np.uint64)
 _NO_INC = np.zeros(2, dtype=np.uint64)
 _NO_BUFFERS = (_NO_IDS, np.zeros(0, dtype=np.int32), np.zeros(0, dtype=np.int32))
@@ -607,7 +611,8 @@ class UvdarSensor:
         if last is not None and last[0] is keep:  # the arrays of sense, compacted there
             k_owner, k_target, k_measured, three = last[1:]
         else:
-            k_owner, k_target, k_measured = owner[keep], target[keep], measured
+            k_owner = owner[keep].astype(np.int32)  # as sense compacts them: int32
+            k_target, k_measured = target[keep].astype(np.int32), measured
             three = self.three[keep] if self.tracks is not None else None
         if self.tracks is None:
             return k_owner, k_target, k_measured
@@ -670,6 +675,11 @@ class UvdarSensor:
         # copy when they are already)
         owner, target = np.ascontiguousarray(owner), np.ascontiguousarray(target)
         p = len(owner)
+        if max(len(observer_heading), n_targets) > MAX_IDS:
+            raise ValueError(
+                f"UVDAR sensor: {len(observer_heading)} observers and {n_targets} targets; at "
+                f"most {MAX_IDS} of each (the kept pairs' ids are 32-bit)"
+            )
         # per-pair tracks: a pair is reported once seen for ``decode_steps`` steps since its
         # track began; a track ends after more than ``max_gap`` steps unseen
         if self._targets != n_targets:  # a new set of targets: no track carries over
@@ -797,7 +807,7 @@ class UvdarSensor:
         """A step without pairs: nothing kept, nothing seen (draws nothing)."""
         keep = np.zeros(0, dtype=bool)
         self.three = keep
-        self._kept = (keep, _NO_IDS, _NO_IDS, _NO_ROWS_3, keep)
+        self._kept = (keep, _NO_KEPT, _NO_KEPT, _NO_ROWS_3, keep)
         if self.config.bearing_only:
             self.bearing, self._bearing_measured = keep, _NO_ROWS_3
         return keep, _NO_ROWS_3

@@ -588,8 +588,8 @@ def report(
     # spare row for the last write); their readings within ``wanted``, where a measured
     # pair's row ``v`` is at or after the row ``r`` it moves to (the bearing-only sightings'
     # rows, none of them kept, copied out as they are passed)
-    k_owner = np.empty(m + 1, dtype=np.int64)
-    k_target = np.empty(m + 1, dtype=np.int64)
+    k_owner = np.empty(m + 1, dtype=np.int32)  # agents and targets: fewer than 2^31
+    k_target = np.empty(m + 1, dtype=np.int32)
     k_three = np.empty(m + 1, dtype=np.bool_)
     r = v = w = 0
     for k in range(p):
@@ -654,7 +654,7 @@ def sense_plain(
             np.empty((0, 1)), no_rows_3, no_rows, cur, inc, no_ids, no_steps, no_steps,
         )  # fmt: skip
         return b, u, keep, three, keys, start, last, kept
-    kept = (no_ids, no_ids, np.empty((0, 3)), no_flags)
+    kept = (no_steps, no_steps, np.empty((0, 3)), no_flags)  # the kept ids: int32
     return b, u, no_flags, no_flags, no_ids, no_steps, no_steps, kept
 
 
