@@ -528,7 +528,8 @@ def report(
     # pair, in the documented order: the distance errors' before all the lateral ones)
     wanted = np.empty((s, 3))
     if errors:
-        dist_err = np.empty(s)
+        # each measured pair's distance error's normal held in its row's first column until
+        # the row is written (read as the row's argument, before the write): no array of them
         r = 0
         for k in range(p):
             if drawn:
@@ -539,7 +540,7 @@ def report(
                 if not done:
                     x, c_hi, c_lo = pcg64.normal_rest(c_hi, c_lo, inc, idx, rabs, x)
             if seen[k] or (bearing_only and bearing[k]):
-                dist_err[r] = x
+                wanted[r, 0] = x
                 r += 1
         lat = np.empty(3)
         r = 0
@@ -557,7 +558,7 @@ def report(
             if seen[k] or (bearing_only and bearing[k]):
                 x, y, z = relative[k, 0], relative[k, 1], relative[k, 2]
                 _marker_row(
-                    wanted, r, x, y, z, dist[k], frac3 if three[k] else frac2, dist_err[r],
+                    wanted, r, x, y, z, dist[k], frac3 if three[k] else frac2, wanted[r, 0],
                     lat[0], lat[1], lat[2], bearing_std, planar,
                 )  # fmt: skip
                 r += 1
