@@ -271,6 +271,8 @@ def test_the_batch_engines_fast_check_passes_only_what_both_checks_pass():
     # the UVDAR sensor's 32-bit ids pass as they are, other integer types do not
     i32 = {"neighbor_owner": obs.neighbor_owner.astype(np.int32)}
     i32["neighbor_id"] = obs.neighbor_id.astype(np.int32)
+    i32["interferer_owner"] = obs.interferer_owner.astype(np.int32)
+    i32["interferer_id"] = obs.interferer_id.astype(np.int32)
     assert observations_valid(pos, vel, dataclasses.replace(obs, **i32))
     i16 = {k: v.astype(np.int16) for k, v in i32.items()}
     assert not observations_valid(pos, vel, dataclasses.replace(obs, **i16))

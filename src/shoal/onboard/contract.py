@@ -474,7 +474,7 @@ def _all_good(pos, vel, owner, ids, rel, nvel, sig, irel, n, sig_lo, sig_hi):  #
     return True
 
 
-_I64, _F64, _I8 = np.dtype(np.int64), np.dtype(np.float64), np.dtype(np.int8)
+_F64, _I8 = np.dtype(np.float64), np.dtype(np.int8)
 
 
 def _plain(arr: Any, dtype: np.dtype, ndim: int, rows: int | None = None) -> bool:
@@ -519,7 +519,7 @@ def observations_valid(positions: Any, velocities: Any, obs: Any) -> bool:
         _plain_rows(positions, n) and _plain_rows(velocities, n)
         and _plain_rows(obs.neighbor_rel, p) and (nvel is None or _plain_rows(nvel, p))
         and (sig is None or _plain(sig, _I8, 1, p))
-        and _plain(i_owner, _I64, 1) and _plain(obs.interferer_id, _I64, 1)
+        and _plain_ids(i_owner) and _plain_ids(obs.interferer_id)
         and _plain_rows(obs.interferer_rel, len(i_owner))
     ):  # fmt: skip
         return False
