@@ -452,4 +452,5 @@ def test_a_replica_view_gives_the_replicas_own_cell_list_pairs(n):
                 got = view.pairs(p, radius)
                 want = CellListSearch().pairs(p, radius)
                 for a, b in zip(got, want, strict=True):
-                    assert a.tobytes() == np.asarray(b, dtype=np.intp).tobytes(), (r, radius)
+                    assert a.dtype == b.dtype == np.int32, (r, radius)
+                    assert a.tobytes() == b.tobytes(), (r, radius)

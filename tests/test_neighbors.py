@@ -101,7 +101,7 @@ def test_cell_list_cache_reuses_and_filters(as_rows, monkeypatch):
         assert np.array_equal(np.diff(offsets), np.bincount(big[0], minlength=len(pts)))
     third = search.pairs(pts, 8.0)  # new arrays of the rows, or the pairs again
     assert fresh_queries == [] and (third[0] is big[0]) is not as_rows
-    assert third[0].dtype == third[1].dtype == np.intp
+    assert third[0].dtype == third[1].dtype == np.int32
     assert np.array_equal(third[0], big[0]) and np.array_equal(third[1], big[1])
     small = search.pairs(pts, 5.0)  # a smaller radius: filtered from the cache
     ref = BruteForceSearch().pairs(pts, 5.0)
@@ -165,7 +165,7 @@ def test_the_fresh_and_the_cached_filter_share_one_compiled_kernel():
     direct = filter_pairs(pts, i.astype(np.intp), j.astype(np.int64), 3.0)
     assert np.array_equal(small[0], BruteForceSearch().pairs(pts, 5.0)[0])
     assert np.array_equal(direct[0], ref[0]) and np.array_equal(direct[1], ref[1])
-    assert direct[1].dtype == np.intp
+    assert direct[1].dtype == np.int32
     (signature,) = _filtered_rows.serial.signatures
     assert signature[2].dtype.name == "int32"
 
@@ -250,7 +250,7 @@ def test_cell_list_keeps_pairs_exactly_at_the_radius_across_rebuilds():
                 a = search.pairs(pts, r)
                 want = _same_test_pairs(pts, r)
                 assert np.array_equal(a[0], want[0]) and np.array_equal(a[1], want[1]), step
-                assert a[0].dtype == np.intp and a[1].dtype == np.intp
+                assert a[0].dtype == np.int32 and a[1].dtype == np.int32
 
 
 def test_cell_list_on_a_larger_clustered_swarm():
@@ -314,7 +314,7 @@ def test_the_chunked_verlet_filter_gives_the_one_pass_answer(planar):
     ref_i, ref_j = BruteForceSearch().pairs(pts, 6.0)
     for got in (chunked, alone, serial):
         i, j, rel = got
-        assert i.dtype == np.intp and j.dtype == np.intp
+        assert i.dtype == np.int32 and j.dtype == np.int32
         assert np.array_equal(i, ref_i) and np.array_equal(j, ref_j)
         assert np.array_equal(rel, pts[j] - pts[i])
     assert np.array_equal(chunked[2], alone[2])
@@ -333,3 +333,12 @@ def test_a_repeated_query_gives_the_first_answers_bits_with_signed_zero_heights(
     again = search.pairs_relative(pts, 3.0)
     assert np.array_equal(np.signbit(rel), np.signbit(relative_vectors(pts, i, pts, j)))
     assert np.array_equal(np.signbit(rel), np.signbit(again[2]))
+
+
+def test_the_cell_list_refuses_more_agents_than_its_int32_pairs_index(monkeypatch):
+    monkeypatch.setattr(neighbors, "MAX_AGENTS", 3)
+    search = CellListSearch()
+    assert search.pairs(np.zeros((3, 3)), 1.0)[0].tolist() == [0, 0, 1, 1, 2, 2]
+    with pytest.raises(ValueError, match=r"^CellListSearch: 4 agents, more than 3 \(its pairs"):
+        search.pairs(np.zeros((4, 3)), 1.0)
+

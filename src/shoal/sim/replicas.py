@@ -414,7 +414,8 @@ class ReplicaSearch(NeighborSearch):
         if getattr(self, "_starts", None) is None:
             self._starts = np.searchsorted(i, np.arange(len(key[0]) // n + 1) * n)
         lo, hi = self._starts[r], self._starts[r + 1]
-        ri, rj = i[lo:hi] - a, j[lo:hi] - a
+        # int32, as the replica's own cell list gives them
+        ri, rj = (i[lo:hi] - a).astype(np.int32), (j[lo:hi] - a).astype(np.int32)
         if radius == key[1]:
             return ri, rj
         return filter_pairs(positions, ri, rj, radius)

@@ -59,12 +59,14 @@ Pairs = tuple[NDArray[np.intp], NDArray[np.intp]]
 #: many per agent (a swarm scattered over a large volume).
 _MAX_CELLS_PER_AGENT = 8
 
-#: The cell list keeps a last answer of more pairs than this as rows, int64 offsets and int32
-#: j (12 B a pair), not as its pairs (16 B), from its first repeated query on (which gets the
-#: pairs themselves, while the sensing that asked first has let them go; the next get new
-#: arrays of the rows). Below, the conversions' calls would cost more time than the memory
-#: is worth.
+#: The cell list keeps a last answer of more pairs than this as rows, int64 offsets (8 B an
+#: agent) and int32 j (4 B a pair), not as its pairs (int32 i and j, 8 B a pair), from its
+#: first repeated query on (which gets the pairs themselves, while the sensing that asked
+#: first has let them go; the next get new arrays of the rows). Below, the conversions' calls
+#: would cost more time than the memory is worth.
 ROWS_PAIRS = 2**18
+#: Most agents the cell list searches: its pairs' indices are int32.
+MAX_AGENTS = 2**31 - 1
 
 #: The Verlet filter runs on all cores from this many times PARALLEL_MIN agents (20,000 by
 #: default): below, its few tens of microseconds are less than sharing them out costs.
@@ -295,7 +297,7 @@ def _cell_pairs(positions, radius, margin, lo, cell, ix, start, order, sorted_po
 def _owners(offsets):
     """The row of each entry of rows given by ``offsets``: the i of (i, j) pairs."""
     n = offsets.shape[0] - 1
-    owner = np.empty(offsets[n], dtype=np.intp)
+    owner = np.empty(offsets[n], dtype=np.int32)
     for i in range(n):
         for q in range(np.uint64(offsets[i]), np.uint64(offsets[i + 1])):
             owner[q] = i
@@ -385,15 +387,15 @@ def _filtered_rows(positions, offsets, j, radius, chunked):
     flat = _flat(positions)
     if not chunked:
         p = j.shape[0]
-        oi = np.empty(p, dtype=np.intp)
-        oj = np.empty(p, dtype=np.intp)
+        oi = np.empty(p, dtype=np.int32)
+        oj = np.empty(p, dtype=np.int32)
         orel = np.empty((p, 3))
         w = _filter_rows(positions, offsets, j, r2, flat, 0, n, 0, oi, oj, orel, 1)
         return oi[:w], oj[:w], orel[:w]
     chunks = 64
     size = (n + chunks - 1) // chunks
     count = np.zeros(chunks + 1, dtype=np.int64)
-    none_i = np.empty(0, dtype=np.intp)
+    none_i = np.empty(0, dtype=np.int32)
     none_rel = np.empty((0, 3))
     for c in prange(chunks):
         a0, a1 = min(n, c * size), min(n, (c + 1) * size)
@@ -402,8 +404,8 @@ def _filtered_rows(positions, offsets, j, radius, chunked):
         )
     for c in range(chunks):
         count[c + 1] += count[c]
-    ri = np.empty(count[chunks], dtype=np.intp)
-    rj = np.empty(count[chunks], dtype=np.intp)
+    ri = np.empty(count[chunks], dtype=np.int32)
+    rj = np.empty(count[chunks], dtype=np.int32)
     rrel = np.empty((count[chunks], 3))
     for c in prange(chunks):
         a0, a1 = min(n, c * size), min(n, (c + 1) * size)
@@ -553,6 +555,9 @@ class CellListSearch(NeighborSearch):
     a metre per control step). The answer is the same pairs in the same order either way.
     The skin only trades searches against filter work: in open-flock at N = 1,000 (0.2 m per
     step at most) 3 m beat 1, 1.5, 2 and 2.5 m; 4 m was within a few per cent of it.
+
+    Its pairs are int32 (8 B a pair where ``np.intp`` took 16): it refuses more than
+    :data:`MAX_AGENTS` agents with a ``ValueError``.
     """
 
     def __init__(self, skin: float = 3.0) -> None:
@@ -600,6 +605,10 @@ class CellListSearch(NeighborSearch):
         the same bits. The last answer is let go before a new one is made, so the two are
         never held at once."""
         pos = np.ascontiguousarray(positions, dtype=np.float64)
+        if len(pos) > MAX_AGENTS:
+            raise ValueError(
+                f"CellListSearch: {len(pos)} agents, more than {MAX_AGENTS} (its pairs are int32)"
+            )
         radius = float(radius)
         cached = self._cached_pos
         if (
@@ -611,7 +620,7 @@ class CellListSearch(NeighborSearch):
             if not self._cached_as_rows:
                 i, j = self._cached
                 if len(i) > ROWS_PAIRS:  # a large answer's first repeated query: kept as rows
-                    self._cached = (row_starts(i, len(pos)), j.astype(np.int32))
+                    self._cached = (row_starts(i, len(pos)), np.asarray(j, dtype=np.int32))
                     self._cached_as_rows = True
                 if radius == self._cached_radius:
                     return i, j, None  # the answer itself, handed out again
@@ -619,7 +628,7 @@ class CellListSearch(NeighborSearch):
                     return (*filter_pairs(pos, i, j, radius), None)
             offsets, rows = self._cached
             if radius == self._cached_radius:
-                return _owners(offsets), rows.astype(np.intp), None
+                return _owners(offsets), rows.copy(), None
             chunked = parallel_for(len(pos), FILTER_SCALE)
             return (*_filtered_rows(pos, offsets, rows, radius, chunked)[:2], None)
         self._cached_pos, self._cached, self._cached_as_rows = None, _empty(), False
@@ -698,7 +707,7 @@ class CellListSearch(NeighborSearch):
             return _filtered_rows(pos, v[2], v[3], radius, parallel_for(len(pos), FILTER_SCALE))
         if self.skin <= 0:
             offsets, j = self._search(pos, radius)
-            return _owners(offsets), j.astype(np.intp), None
+            return _owners(offsets), j, None
         before = self._grid_pos
         offsets, wide_j = self._search(pos, radius + self.skin)
         # the grid's copy of the positions if this search made one (they are never written)
