@@ -754,9 +754,10 @@ class Scenario(_Model):
           search's last pairs, as rows once the metrics have asked for them again, 12 B, and
           its Verlet list's 32-bit indices; the UVDAR identification tracks, 16 B) and, with
           the other parts' margins, what the sense phase allocates and drops (the pairs'
-          relative vectors, 24 B, and the sensor's per-pair arrays, about 59 B at their
-          highest, which sets a large run's peak); 16 B less where the neighbour sensor is
-          UVDAR and its identification tracks, a track a pair, are more than
+          relative vectors, 24 B, and the sensor's per-pair arrays, about 51 B at their
+          highest with the kept pairs' 32-bit ids, which sets a large run's peak); 16 B less
+          where the neighbour sensor is UVDAR and its identification tracks, a track a pair,
+          are more than
           :data:`~shoal.world.sensors.uvdar.IN_PLACE_TRACKS` (merged in place, not written
           beside the old ones);
         * ``recording``: the row buffer of the agents' table (the rows of the recorded steps,
