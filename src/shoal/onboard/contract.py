@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.boundary import Message, Observations, Perception, Signal
+from shoal.boundary import ID_DTYPES, Message, Observations, Perception, Signal
 from shoal.jit import jit
 
 __all__ = [
@@ -474,7 +474,7 @@ def _all_good(pos, vel, owner, ids, rel, nvel, sig, irel, n, sig_lo, sig_hi):  #
     return True
 
 
-_I64, _F64, _I8 = np.dtype(np.int64), np.dtype(np.float64), np.dtype(np.int8)
+_F64, _I8 = np.dtype(np.float64), np.dtype(np.int8)
 
 
 def _plain(arr: Any, dtype: np.dtype, ndim: int, rows: int | None = None) -> bool:
@@ -485,6 +485,11 @@ def _plain(arr: Any, dtype: np.dtype, ndim: int, rows: int | None = None) -> boo
         and (rows is None or arr.shape[0] == rows) and (ndim == 1 or arr.shape[1] == 3)
         and arr.flags.c_contiguous
     )  # fmt: skip
+
+
+def _plain_ids(arr: Any, rows: int | None = None) -> bool:
+    """``_plain(arr, dtype, 1, rows)`` for either of the ids' types (:data:`ID_DTYPES`)."""
+    return type(arr) is np.ndarray and arr.dtype in ID_DTYPES and _plain(arr, arr.dtype, 1, rows)
 
 
 def _plain_rows(arr: Any, rows: int) -> bool:
@@ -506,7 +511,7 @@ def observations_valid(positions: Any, velocities: Any, obs: Any) -> bool:
     if not isinstance(t, float) or not math.isfinite(t) or type(n) is not int:
         return False
     owner, ids = obs.neighbor_owner, obs.neighbor_id
-    if not (_plain(owner, _I64, 1) and _plain(ids, _I64, 1, len(owner))):
+    if not (_plain_ids(owner) and _plain_ids(ids, len(owner))):
         return False
     p = len(owner)
     nvel, sig, i_owner = obs.neighbor_vel, obs.neighbor_signal, obs.interferer_owner
@@ -514,7 +519,7 @@ def observations_valid(positions: Any, velocities: Any, obs: Any) -> bool:
         _plain_rows(positions, n) and _plain_rows(velocities, n)
         and _plain_rows(obs.neighbor_rel, p) and (nvel is None or _plain_rows(nvel, p))
         and (sig is None or _plain(sig, _I8, 1, p))
-        and _plain(i_owner, _I64, 1) and _plain(obs.interferer_id, _I64, 1)
+        and _plain_ids(i_owner) and _plain_ids(obs.interferer_id)
         and _plain_rows(obs.interferer_rel, len(i_owner))
     ):  # fmt: skip
         return False
