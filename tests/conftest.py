@@ -2,7 +2,9 @@
 test. A run inside a test may set it (a sweep's run function and an ensemble chunk take one
 thread, the way their worker processes do); left so, every later test in the process would
 run the parallel kernels' serial variants, and a test of the parallel ones would compare the
-serial run with itself. And the import of a script of ``scripts/`` (``load_script``).
+serial run with itself. The import of a script of ``scripts/`` (``load_script``), and a
+SIGTERM that a library turns into its own error while a simulation is built
+(``signal_in_build``).
 
 Ctrl-C reaches the tests: a shell starts a background job (``pytest ... &``) with SIGINT
 ignored, and shoal leaves an ignored signal ignored (a command under ``nohup`` or in the
@@ -52,3 +54,38 @@ def load_script():
     yield load
     for name in loaded:
         sys.modules.pop(name, None)
+
+
+@pytest.fixture
+def signal_in_build(monkeypatch):
+    """``signal_in_build(nth)``: the ``nth`` simulation built from then on (1: the next) meets
+    a SIGTERM while it is built (signals act at once there) that a library turns into its own
+    error, as pydantic-core does when it builds a schema (it catches the
+    ``KeyboardInterrupt`` and raises a ``SchemaError``); ``signal_in_build(None)`` puts the
+    build back."""
+    import os
+    import time
+
+    from shoal.sim.simulate import Simulation
+
+    real = Simulation.__init__
+
+    def arm(nth: int | None) -> None:
+        if nth is None:
+            monkeypatch.setattr(Simulation, "__init__", real)
+            return
+        built = []
+
+        def build(self, *args, **kw):
+            built.append(1)
+            if len(built) == nth:
+                try:
+                    os.kill(os.getpid(), signal.SIGTERM)
+                    time.sleep(30)
+                except KeyboardInterrupt:
+                    raise RuntimeError("a schema that could not be built") from None
+            real(self, *args, **kw)
+
+        monkeypatch.setattr(Simulation, "__init__", build)
+
+    return arm

@@ -392,3 +392,22 @@ def test_a_signal_while_the_run_writes_its_end_is_said_and_exits_130(tmp_path, m
         return [line for line in out.splitlines() if "min_agent_distance" in line]
 
     assert table(res.output) and table(res.output) == table(first)  # the complete run's summary
+
+
+def test_a_sigterm_a_library_turned_into_its_own_error_during_the_build_interrupts_the_run(
+    tmp_path, signal_in_build
+):
+    """SIGTERM while the simulation is built (signals act at once there) and a library
+    catches the ``KeyboardInterrupt`` to raise its own error: the run is ``interrupted`` (not
+    ``failed``), raises ``KeyboardInterrupt``, and its resume gives the uninterrupted run."""
+    sc = load_scenario("evasion", ["duration=1"])
+    whole = run(sc, tmp_path / "whole")
+    signal_in_build(1)
+    with pytest.raises(KeyboardInterrupt):
+        run(sc, tmp_path / "cut")
+    signal_in_build(None)
+    doc = run_status(tmp_path / "cut")
+    assert (doc["status"], doc["steps_run"], "error" in doc) == ("interrupted", 0, False)
+    resumed = run(sc, tmp_path / "cut", resume=True)
+    keep = {k: v for k, v in whole.metrics.items() if k != "wall_time_s"}
+    assert {k: resumed.metrics[k] for k in keep} == keep

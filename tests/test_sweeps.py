@@ -306,6 +306,58 @@ def test_a_signal_mid_chunk_keeps_the_runs_that_finished_and_the_rerun_completes
     assert stop.rows == [{"run": 4}] and str(stop) == "SIGTERM: 1 runs of the chunk finished"
 
 
+def _error_of_a_stop(monkeypatch, signal_in_build, where: str):
+    """Make the second run of a sweep meet a stop that a library turned into its own error:
+    ``build``, SIGTERM while the run's simulation is built (``signal_in_build``);
+    ``validate``, the command's Ctrl-C (its handler ran) while the run's scenario is
+    validated, before the run starts. Returns what puts things back."""
+    import shoal.studies.sweeps.execute as execute
+    from shoal.sim import stopping
+
+    if where == "build":
+        signal_in_build(2)
+        return lambda: signal_in_build(None)
+    real_of, calls = execute.scenario_of, []
+
+    def validate(base, fixed, r):
+        calls.append(r.index)
+        if calls.count(1) == 1 and r.index == 1:
+            monkeypatch.setattr(stopping, "requested", "SIGINT")
+            raise RuntimeError("a schema that could not be built")
+        return real_of(base, fixed, r)
+
+    monkeypatch.setattr(execute, "scenario_of", validate)
+
+    def undo():
+        monkeypatch.setattr(execute, "scenario_of", real_of)
+        monkeypatch.setattr(stopping, "requested", None)
+
+    return undo
+
+
+@pytest.mark.parametrize("where", ["build", "validate"])
+def test_a_stop_a_library_turned_into_its_own_error_is_no_failed_run_and_the_rerun_completes(
+    tmp_path, monkeypatch, signal_in_build, where
+):
+    """The run that the stop cut is not written as a failed row (the rerun would keep it and
+    never run it): the sweep ends interrupted with the rows of the runs before it, and the
+    rerun gives the rows of a sweep without a stop."""
+    s = spec(seeds=3, record=True, ensemble=False, chunk=3, set=["duration=0.5"])
+    undo = _error_of_a_stop(monkeypatch, signal_in_build, where)
+    with pytest.raises(KeyboardInterrupt):
+        sweep(s, tmp_path / "sw", jobs=1)
+    undo()
+    assert read_runs(tmp_path / "sw").column("run").to_pylist() == [0]
+    assert json.loads((tmp_path / "sw" / "status.json").read_text())["state"] == "interrupted"
+    cut = tmp_path / "sw" / "runs" / "0000001" / "metrics.json"
+    assert not cut.exists() or json.loads(cut.read_text())["status"] == "interrupted"
+    sweep(s, tmp_path / "sw", jobs=1)
+    fresh = sweep(s, tmp_path / "fresh", jobs=1)
+    got = read_runs(tmp_path / "sw").drop_columns(["wall_time_s"])
+    assert got.column("status").to_pylist() == ["complete"] * 3
+    assert got.equals(read_runs(fresh.folder).drop_columns(["wall_time_s"]))
+
+
 @pytest.mark.parametrize("ensemble", [False, True])
 def test_a_signal_during_a_runs_final_write_stops_the_sweep_after_it(
     tmp_path, monkeypatch, ensemble

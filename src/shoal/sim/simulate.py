@@ -981,6 +981,7 @@ def _sigterm_interrupts(stop: DeferSignals) -> Iterator[None]:
         name = signal.Signals(signum).name
         if stop.requested is None:
             stop.requested = name
+        stop.raised = stop.raised or name
         raise KeyboardInterrupt(name)
 
     old = signal.signal(signal.SIGTERM, interrupt)
@@ -1311,6 +1312,14 @@ def _drive(
             status = "interrupted"
             raise
         except BaseException as err:
+            # a signal's KeyboardInterrupt raised at once (while the folders are prepared
+            # or the simulation is built, never inside a step) that a library made its own
+            # error of: the run was stopped, it did not fail (a sweep would keep it as a
+            # failed run and never run it again)
+            signalled = stop.interrupted()
+            if signalled is not None and isinstance(err, Exception):
+                status = "interrupted"
+                raise KeyboardInterrupt(signalled) from err
             status, error = "failed", f"{type(err).__name__}: {err}"[:2000]
             raise
         finally:

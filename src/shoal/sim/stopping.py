@@ -213,6 +213,9 @@ class DeferSignals:
 
     def __init__(self) -> None:
         self.requested: str | None = None
+        #: a signal that a handler outside the block turned into a ``KeyboardInterrupt`` at
+        #: once (:func:`shoal.sim.simulate.run` while it builds the simulation), or None
+        self.raised: str | None = None
         self._old: dict[int, Any] = {}
 
     def _handler(self, signum: int, frame: Any) -> None:
@@ -230,6 +233,14 @@ class DeferSignals:
         for sig, old in self._old.items():
             signal.signal(sig, old)
         self._old.clear()
+
+    def interrupted(self) -> str | None:
+        """The signal whose ``KeyboardInterrupt`` was raised at once, outside the block: by a
+        handler that marked :attr:`raised`, or by the command's own handler
+        (:data:`requested`); None if none was. An error raised after it is the interrupt's,
+        made into its own error by a library (pydantic-core building a schema catches the
+        ``KeyboardInterrupt`` and raises a ``SchemaError``), not a failure of the work."""
+        return self.raised if self.raised is not None else requested
 
     def check(self) -> None:
         """Raise ``KeyboardInterrupt`` if a stop was asked for (also one the command's own

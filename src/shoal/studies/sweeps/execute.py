@@ -171,6 +171,7 @@ def _run_ensembles(base, fixed, runs: list[RunSpec], record: str | None, rows: d
             scenarios.append(scenario_of(base, fixed, r))
             ok.append(r)
         except Exception as err:  # an invalid run is a failed row
+            _raise_if_stopped(err)
             rows[r.index] = _row(r, "failed", f"{type(err).__name__}: {err}"[:2000], 0.0, {})
     for group in group_shapes(scenarios):
         members = [ok[k] for k in group]
@@ -200,9 +201,22 @@ def _run_singly(base, fixed, runs: list[RunSpec], record: str | None, rows: dict
             metrics = run(sc, _folder(record, r), resume=True).metrics
             status, error = "complete", None
         except Exception as err:  # a run that fails is a row, not the end of the sweep
+            _raise_if_stopped(err)
             metrics, status, error = {}, "failed", f"{type(err).__name__}: {err}"[:2000]
         rows[r.index] = _row(r, status, error, time.perf_counter() - start, metrics)
         _stop_if_late()
+
+
+def _raise_if_stopped(err: Exception) -> None:
+    """Raise ``KeyboardInterrupt`` instead of recording ``err`` as a failed run when this
+    process was asked to stop (:func:`_stopped`): the error is then the interrupt's, made
+    into its own error by a library (pydantic-core building a schema catches the
+    ``KeyboardInterrupt`` and raises a ``SchemaError``). A failed row is kept by the rerun
+    and never run again; a run without a row is run again (a run that really failed fails
+    the same way then)."""
+    stopped = _stopped()
+    if stopped is not None:
+        raise KeyboardInterrupt(stopped) from err
 
 
 def _stop_if_late() -> None:
