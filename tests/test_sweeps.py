@@ -358,6 +358,48 @@ def test_a_stop_a_library_turned_into_its_own_error_is_no_failed_run_and_the_rer
     assert got.equals(read_runs(fresh.folder).drop_columns(["wall_time_s"]))
 
 
+@pytest.mark.parametrize("damage", ["garbage", "version"])
+def test_a_stopped_run_whose_checkpoint_cannot_be_resumed_starts_over_in_the_rerun(
+    tmp_path, monkeypatch, damage
+):
+    """A run folder that a stopped sweep left with a checkpoint the rerun cannot resume (cut
+    short or damaged on disk, or written by another version of shoal) is run again from step
+    0, as a stopped ensemble's is: not kept as a failed row, so that the rerun gives the rows
+    of a sweep without a stop."""
+    import pickle
+
+    import shoal.sim.simulate as simulate
+
+    s = spec(seeds=3, record=True, ensemble=False, chunk=3, set=["duration=0.5"])
+    real = simulate.run
+
+    def stop_second_run(*args, **kw):  # Ctrl-C in the third step of the second run
+        def progress(k, n):
+            if k == 3:
+                raise KeyboardInterrupt("SIGINT")
+
+        return real(*args, progress=progress, **kw) if args[1].name == "0000001" else real(
+            *args, **kw
+        )
+
+    monkeypatch.setattr(simulate, "run", stop_second_run)
+    with pytest.raises(KeyboardInterrupt):
+        sweep(s, tmp_path / "sw", jobs=1)
+    monkeypatch.setattr(simulate, "run", real)
+    checkpoint = tmp_path / "sw" / "runs" / "0000001" / simulate.CHECKPOINT
+    if damage == "garbage":
+        checkpoint.write_bytes(b"not a pickle")
+    else:
+        doc = pickle.loads(checkpoint.read_bytes())
+        checkpoint.write_bytes(pickle.dumps({**doc, "shoal_version": "0.0.0+other"}))
+    sweep(s, tmp_path / "sw", jobs=1)
+    fresh = sweep(s, tmp_path / "fresh", jobs=1)
+    got = read_runs(tmp_path / "sw").drop_columns(["wall_time_s"])
+    assert got.column("status").to_pylist() == ["complete"] * 3
+    assert got.equals(read_runs(fresh.folder).drop_columns(["wall_time_s"]))
+    assert not checkpoint.exists()
+
+
 @pytest.mark.parametrize("ensemble", [False, True])
 def test_a_signal_during_a_runs_final_write_stops_the_sweep_after_it(
     tmp_path, monkeypatch, ensemble

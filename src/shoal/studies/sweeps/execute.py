@@ -190,21 +190,35 @@ def _run_ensembles(base, fixed, runs: list[RunSpec], record: str | None, rows: d
 
 def _run_singly(base, fixed, runs: list[RunSpec], record: str | None, rows: dict) -> None:
     """Into ``rows`` (by run index), as each run ends."""
-    from shoal.sim.simulate import run
-
     for r in runs:
         if _stopped() is not None:  # a signal between two runs
             raise KeyboardInterrupt(_stopped())
         start = time.perf_counter()
         try:
-            sc = scenario_of(base, fixed, r)
-            metrics = run(sc, _folder(record, r), resume=True).metrics
+            metrics = _run_one(scenario_of(base, fixed, r), _folder(record, r))
             status, error = "complete", None
         except Exception as err:  # a run that fails is a row, not the end of the sweep
             _raise_if_stopped(err)
             metrics, status, error = {}, "failed", f"{type(err).__name__}: {err}"[:2000]
         rows[r.index] = _row(r, status, error, time.perf_counter() - start, metrics)
         _stop_if_late()
+
+
+def _run_one(sc: Any, folder: Path | None) -> dict[str, Any]:
+    """The metrics of one run, resumed from what a stopped sweep left in ``folder``: its
+    checkpoint, or from step 0 where it has none or one that cannot be resumed (cut short or
+    damaged, written by another version of shoal, a part before it damaged), as a stopped
+    ensemble's replicas start over; the run is the same either way. A folder of another
+    scenario is refused (a failed run)."""
+    from shoal.sim.simulate import run
+
+    began: list[int | None] = []
+    try:
+        return run(sc, folder, resume=True, started=began.append).metrics
+    except ParamsError:
+        if folder is None or began:  # not a refused resume: the run itself failed
+            raise
+    return run(sc, folder).metrics
 
 
 def _raise_if_stopped(err: Exception) -> None:
