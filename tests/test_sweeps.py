@@ -310,13 +310,44 @@ def _error_of_a_stop(monkeypatch, signal_in_build, where: str):
     """Make the second run of a sweep meet a stop that a library turned into its own error:
     ``build``, SIGTERM while the run's simulation is built (``signal_in_build``);
     ``validate``, the command's Ctrl-C (its handler ran) while the run's scenario is
-    validated, before the run starts. Returns what puts things back."""
+    validated, before the run starts; ``serialize``, a pool worker's SIGTERM (its handler,
+    :func:`~shoal.studies.sweeps.execute._worker_signal`) inside a pydantic serializer as the
+    run writes its scenario out, which pydantic-core raises as a
+    ``PydanticSerializationError``. Returns what puts things back."""
+    import pydantic
+
     import shoal.studies.sweeps.execute as execute
     from shoal.sim import stopping
+    from shoal.sim.scenario import Scenario
 
     if where == "build":
         signal_in_build(2)
         return lambda: signal_in_build(None)
+    if where == "serialize":
+        real_yaml, dumped = Scenario.to_yaml, []
+
+        class Signalled(pydantic.BaseModel):
+            x: int = 0
+
+            @pydantic.field_serializer("x")
+            def _x(self, x: int) -> int:
+                execute._worker_signal(signal.SIGTERM, None)  # raises KeyboardInterrupt
+                return x
+
+        def to_yaml(self):
+            dumped.append(self.seed)
+            if self.seed == 1 and dumped.count(1) == 1:
+                Signalled().model_dump()
+            return real_yaml(self)
+
+        monkeypatch.setattr(execute, "_worker_stop", None)
+        monkeypatch.setattr(Scenario, "to_yaml", to_yaml)
+
+        def undo_serialize():
+            monkeypatch.setattr(Scenario, "to_yaml", real_yaml)
+            monkeypatch.setattr(execute, "_worker_stop", None)
+
+        return undo_serialize
     real_of, calls = execute.scenario_of, []
 
     def validate(base, fixed, r):
@@ -335,7 +366,7 @@ def _error_of_a_stop(monkeypatch, signal_in_build, where: str):
     return undo
 
 
-@pytest.mark.parametrize("where", ["build", "validate"])
+@pytest.mark.parametrize("where", ["build", "validate", "serialize"])
 def test_a_stop_a_library_turned_into_its_own_error_is_no_failed_run_and_the_rerun_completes(
     tmp_path, monkeypatch, signal_in_build, where
 ):
