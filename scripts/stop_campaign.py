@@ -315,6 +315,24 @@ def _complete_runs(folder: Path) -> set[int]:
     return done
 
 
+def _row_differences(got, wanted) -> str:
+    """What differs between a rerun's rows and the uninterrupted sweep's: the runs missing or
+    extra, the runs whose rows differ with their columns, each failed run's error."""
+    g = {r["run"]: r for r in got.to_pylist()}
+    w = {r["run"]: r for r in wanted.to_pylist()}
+    out = [f"missing runs {sorted(w.keys() - g.keys())}"] if w.keys() - g.keys() else []
+    out += [f"extra runs {sorted(g.keys() - w.keys())}"] if g.keys() - w.keys() else []
+    for run in sorted(g.keys() & w.keys()):
+        cols = [c for c in w[run] if g[run].get(c) != w[run][c]]
+        if cols:
+            out.append(f"run {run} differs in {', '.join(cols[:6])}")
+        if g[run].get("status") == "failed":
+            out.append(f"run {run} failed: {str(g[run].get('error'))[:200]}")
+    if not out and got.schema != wanted.schema:
+        out.append("the same values, other column types or order")
+    return "; ".join(out) or "rows equal"
+
+
 def sweepstop(args) -> Counter:
     from shoal.studies.sweeps import read_runs
 
@@ -362,7 +380,7 @@ def sweepstop(args) -> Counter:
             again.communicate()
             got = read_runs(folder).drop_columns(["wall_time_s"])
             if again.returncode != 0 or not got.equals(wanted):
-                problem = f"the rerun: rc {again.returncode}, rows equal {got.equals(wanted)}"
+                problem = f"the rerun: rc {again.returncode}, {_row_differences(got, wanted)}"
         how = f"{sig.name} to the {'group' if group else 'process'}"
         kept = len(finished)
         verdict = f"ok ({kept} finished runs kept)" if problem is None else f"FAIL {problem}"
