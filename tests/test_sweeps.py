@@ -488,6 +488,41 @@ def test_a_signal_while_a_part_is_written_keeps_every_chunk_that_finished_meanwh
     assert len(calls) >= 2 and complete <= set(read_runs(tmp_path / "sw").column("run").to_pylist())
 
 
+def test_a_signal_as_a_finished_chunk_is_handed_over_keeps_its_rows(tmp_path, monkeypatch):
+    """Ctrl-C landing in the sweep's process while it takes a finished chunk's rows from its
+    worker (inside ``Future.result``): those rows are written with the others, not lost (the
+    chunk's runs are complete in their folders). The pool's worker is a thread here (one: the
+    chunks run one after the other), so that the moment can be chosen."""
+    import threading
+    from concurrent.futures import Future, ThreadPoolExecutor
+
+    import shoal.studies.sweeps.execute as execute
+
+    real = Future.result
+    taken = []
+
+    def result(self, timeout=None):
+        if threading.current_thread() is threading.main_thread() and not taken:
+            taken.append(real(self, timeout))  # the chunk is finished; the signal lands now
+            raise KeyboardInterrupt("SIGINT")
+        return real(self, timeout)
+
+    monkeypatch.setattr(execute, "_pool", lambda jobs: ThreadPoolExecutor(1))
+    monkeypatch.setattr(Future, "result", result)
+    s = spec(seeds=4, record=True, ensemble=False, chunk=1, set=["duration=0.5"])
+    with pytest.raises(KeyboardInterrupt):
+        sweep(s, tmp_path / "sw", jobs=2)
+    monkeypatch.setattr(Future, "result", real)
+    kept = set(read_runs(tmp_path / "sw").column("run").to_pylist())
+    assert taken and {row["run"] for row in taken[0]} <= kept
+    assert set(read_runs(tmp_path / "sw").column("status").to_pylist()) == {"complete"}
+    runs = tmp_path / "sw" / "runs"
+    complete = {int(d.parent.name) for d in runs.glob("*/metrics.json")
+                if json.loads(d.read_text())["status"] == "complete"}  # fmt: skip
+    assert complete <= kept
+    assert json.loads((tmp_path / "sw" / "status.json").read_text())["state"] == "interrupted"
+
+
 @pytest.mark.slow
 def test_kill_minus_nine_loses_no_finished_run_and_the_rerun_completes(tmp_path):
     f = tmp_path / "s.yaml"

@@ -288,18 +288,25 @@ def _local(base, fixed, tasks, jobs, record, ensemble) -> Iterator[list[dict[str
             pending = {
                 pool.submit(run_chunk, base, fixed, task, record, ensemble) for task in tasks
             }
+        handing = None  # a finished chunk out of pending whose rows are not yet handed on
         try:
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in finished:  # each out of pending once handed on: a stop hands on
-                    pending.discard(fut)  # the rest
-                    yield fut.result()  # a worker's ChunkStopped: the stop below
+                    handing = fut  # the rest
+                    pending.discard(fut)
+                    rows = fut.result()  # a worker's ChunkStopped: the stop below
+                    handing = None
+                    yield rows
         except KeyboardInterrupt as stop:  # this process or a worker stopped: stop them all
             from shoal.sim import stopping
 
             if stopping.requested is not None:  # the command's: a second signal ends the
                 stopping.install(stopping.interrupt_again)  # wait (the workers killed)
-            rows = stop.rows if isinstance(stop, ChunkStopped) else []
+            # the chunk being handed on when the stop came (its worker's ChunkStopped, or a
+            # signal inside the hand-over): its rows go with the others
+            rows = [] if handing is None else _chunk_rows(handing)
+            pending.discard(handing)
             for more in stop_workers(pool, pending):
                 rows.extend(more)
             yield rows
@@ -328,16 +335,21 @@ def stop_workers(pool: ProcessPoolExecutor, pending=()) -> Iterator[list[dict[st
         while running:
             finished, running = wait(running, return_when=FIRST_COMPLETED)
             for fut in finished:  # a chunk's rows, or its finished ones (a broken pool: none)
-                if fut.cancelled():
-                    continue
-                err = fut.exception()
-                if err is None:
-                    yield fut.result()
-                elif isinstance(err, ChunkStopped):
-                    yield err.rows
+                yield _chunk_rows(fut)
     except KeyboardInterrupt:
         _signal_all(workers, signal.SIGKILL)
         raise
+
+
+def _chunk_rows(fut: Any) -> list[dict[str, Any]]:
+    """The rows of a chunk's finished future: all of them, those of the runs that finished
+    before it stopped (:class:`ChunkStopped`), or none (cancelled, or its worker lost)."""
+    if fut.cancelled():
+        return []
+    err = fut.exception()
+    if err is None:
+        return fut.result()
+    return list(err.rows) if isinstance(err, ChunkStopped) else []
 
 
 def _signal_all(pids: list[int], sig: int) -> None:
