@@ -306,6 +306,131 @@ def test_a_signal_mid_chunk_keeps_the_runs_that_finished_and_the_rerun_completes
     assert stop.rows == [{"run": 4}] and str(stop) == "SIGTERM: 1 runs of the chunk finished"
 
 
+def _error_of_a_stop(monkeypatch, signal_in_build, where: str):
+    """Make the second run of a sweep meet a stop that a library turned into its own error:
+    ``build``, SIGTERM while the run's simulation is built (``signal_in_build``);
+    ``validate``, the command's Ctrl-C (its handler ran) while the run's scenario is
+    validated, before the run starts; ``serialize``, a pool worker's SIGTERM (its handler,
+    :func:`~shoal.studies.sweeps.execute._worker_signal`) inside a pydantic serializer as the
+    run writes its scenario out, which pydantic-core raises as a
+    ``PydanticSerializationError``. Returns what puts things back."""
+    import pydantic
+
+    import shoal.studies.sweeps.execute as execute
+    from shoal.sim import stopping
+    from shoal.sim.scenario import Scenario
+
+    if where == "build":
+        signal_in_build(2)
+        return lambda: signal_in_build(None)
+    if where == "serialize":
+        real_yaml, dumped = Scenario.to_yaml, []
+
+        class Signalled(pydantic.BaseModel):
+            x: int = 0
+
+            @pydantic.field_serializer("x")
+            def _x(self, x: int) -> int:
+                execute._worker_signal(signal.SIGTERM, None)  # raises KeyboardInterrupt
+                return x
+
+        def to_yaml(self):
+            dumped.append(self.seed)
+            if self.seed == 1 and dumped.count(1) == 1:
+                Signalled().model_dump()
+            return real_yaml(self)
+
+        monkeypatch.setattr(execute, "_worker_stop", None)
+        monkeypatch.setattr(Scenario, "to_yaml", to_yaml)
+
+        def undo_serialize():
+            monkeypatch.setattr(Scenario, "to_yaml", real_yaml)
+            monkeypatch.setattr(execute, "_worker_stop", None)
+
+        return undo_serialize
+    real_of, calls = execute.scenario_of, []
+
+    def validate(base, fixed, r):
+        calls.append(r.index)
+        if calls.count(1) == 1 and r.index == 1:
+            monkeypatch.setattr(stopping, "requested", "SIGINT")
+            raise RuntimeError("a schema that could not be built")
+        return real_of(base, fixed, r)
+
+    monkeypatch.setattr(execute, "scenario_of", validate)
+
+    def undo():
+        monkeypatch.setattr(execute, "scenario_of", real_of)
+        monkeypatch.setattr(stopping, "requested", None)
+
+    return undo
+
+
+@pytest.mark.parametrize("where", ["build", "validate", "serialize"])
+def test_a_stop_a_library_turned_into_its_own_error_is_no_failed_run_and_the_rerun_completes(
+    tmp_path, monkeypatch, signal_in_build, where
+):
+    """The run that the stop cut is not written as a failed row (the rerun would keep it and
+    never run it): the sweep ends interrupted with the rows of the runs before it, and the
+    rerun gives the rows of a sweep without a stop."""
+    s = spec(seeds=3, record=True, ensemble=False, chunk=3, set=["duration=0.5"])
+    undo = _error_of_a_stop(monkeypatch, signal_in_build, where)
+    with pytest.raises(KeyboardInterrupt):
+        sweep(s, tmp_path / "sw", jobs=1)
+    undo()
+    assert read_runs(tmp_path / "sw").column("run").to_pylist() == [0]
+    assert json.loads((tmp_path / "sw" / "status.json").read_text())["state"] == "interrupted"
+    cut = tmp_path / "sw" / "runs" / "0000001" / "metrics.json"
+    assert not cut.exists() or json.loads(cut.read_text())["status"] == "interrupted"
+    sweep(s, tmp_path / "sw", jobs=1)
+    fresh = sweep(s, tmp_path / "fresh", jobs=1)
+    got = read_runs(tmp_path / "sw").drop_columns(["wall_time_s"])
+    assert got.column("status").to_pylist() == ["complete"] * 3
+    assert got.equals(read_runs(fresh.folder).drop_columns(["wall_time_s"]))
+
+
+@pytest.mark.parametrize("damage", ["garbage", "version"])
+def test_a_stopped_run_whose_checkpoint_cannot_be_resumed_starts_over_in_the_rerun(
+    tmp_path, monkeypatch, damage
+):
+    """A run folder that a stopped sweep left with a checkpoint the rerun cannot resume (cut
+    short or damaged on disk, or written by another version of shoal) is run again from step
+    0, as a stopped ensemble's is: not kept as a failed row, so that the rerun gives the rows
+    of a sweep without a stop."""
+    import pickle
+
+    import shoal.sim.simulate as simulate
+
+    s = spec(seeds=3, record=True, ensemble=False, chunk=3, set=["duration=0.5"])
+    real = simulate.run
+
+    def stop_second_run(*args, **kw):  # Ctrl-C in the third step of the second run
+        def progress(k, n):
+            if k == 3:
+                raise KeyboardInterrupt("SIGINT")
+
+        return real(*args, progress=progress, **kw) if args[1].name == "0000001" else real(
+            *args, **kw
+        )
+
+    monkeypatch.setattr(simulate, "run", stop_second_run)
+    with pytest.raises(KeyboardInterrupt):
+        sweep(s, tmp_path / "sw", jobs=1)
+    monkeypatch.setattr(simulate, "run", real)
+    checkpoint = tmp_path / "sw" / "runs" / "0000001" / simulate.CHECKPOINT
+    if damage == "garbage":
+        checkpoint.write_bytes(b"not a pickle")
+    else:
+        doc = pickle.loads(checkpoint.read_bytes())
+        checkpoint.write_bytes(pickle.dumps({**doc, "shoal_version": "0.0.0+other"}))
+    sweep(s, tmp_path / "sw", jobs=1)
+    fresh = sweep(s, tmp_path / "fresh", jobs=1)
+    got = read_runs(tmp_path / "sw").drop_columns(["wall_time_s"])
+    assert got.column("status").to_pylist() == ["complete"] * 3
+    assert got.equals(read_runs(fresh.folder).drop_columns(["wall_time_s"]))
+    assert not checkpoint.exists()
+
+
 @pytest.mark.parametrize("ensemble", [False, True])
 def test_a_signal_during_a_runs_final_write_stops_the_sweep_after_it(
     tmp_path, monkeypatch, ensemble
@@ -361,6 +486,41 @@ def test_a_signal_while_a_part_is_written_keeps_every_chunk_that_finished_meanwh
     complete = {int(d.parent.name) for d in runs.glob("*/metrics.json")
                 if json.loads(d.read_text())["status"] == "complete"}  # fmt: skip
     assert len(calls) >= 2 and complete <= set(read_runs(tmp_path / "sw").column("run").to_pylist())
+
+
+def test_a_signal_as_a_finished_chunk_is_handed_over_keeps_its_rows(tmp_path, monkeypatch):
+    """Ctrl-C landing in the sweep's process while it takes a finished chunk's rows from its
+    worker (inside ``Future.result``): those rows are written with the others, not lost (the
+    chunk's runs are complete in their folders). The pool's worker is a thread here (one: the
+    chunks run one after the other), so that the moment can be chosen."""
+    import threading
+    from concurrent.futures import Future, ThreadPoolExecutor
+
+    import shoal.studies.sweeps.execute as execute
+
+    real = Future.result
+    taken = []
+
+    def result(self, timeout=None):
+        if threading.current_thread() is threading.main_thread() and not taken:
+            taken.append(real(self, timeout))  # the chunk is finished; the signal lands now
+            raise KeyboardInterrupt("SIGINT")
+        return real(self, timeout)
+
+    monkeypatch.setattr(execute, "_pool", lambda jobs: ThreadPoolExecutor(1))
+    monkeypatch.setattr(Future, "result", result)
+    s = spec(seeds=4, record=True, ensemble=False, chunk=1, set=["duration=0.5"])
+    with pytest.raises(KeyboardInterrupt):
+        sweep(s, tmp_path / "sw", jobs=2)
+    monkeypatch.setattr(Future, "result", real)
+    kept = set(read_runs(tmp_path / "sw").column("run").to_pylist())
+    assert taken and {row["run"] for row in taken[0]} <= kept
+    assert set(read_runs(tmp_path / "sw").column("status").to_pylist()) == {"complete"}
+    runs = tmp_path / "sw" / "runs"
+    complete = {int(d.parent.name) for d in runs.glob("*/metrics.json")
+                if json.loads(d.read_text())["status"] == "complete"}  # fmt: skip
+    assert complete <= kept
+    assert json.loads((tmp_path / "sw" / "status.json").read_text())["state"] == "interrupted"
 
 
 @pytest.mark.slow

@@ -171,6 +171,7 @@ def _run_ensembles(base, fixed, runs: list[RunSpec], record: str | None, rows: d
             scenarios.append(scenario_of(base, fixed, r))
             ok.append(r)
         except Exception as err:  # an invalid run is a failed row
+            _raise_if_stopped(err)
             rows[r.index] = _row(r, "failed", f"{type(err).__name__}: {err}"[:2000], 0.0, {})
     for group in group_shapes(scenarios):
         members = [ok[k] for k in group]
@@ -189,20 +190,47 @@ def _run_ensembles(base, fixed, runs: list[RunSpec], record: str | None, rows: d
 
 def _run_singly(base, fixed, runs: list[RunSpec], record: str | None, rows: dict) -> None:
     """Into ``rows`` (by run index), as each run ends."""
-    from shoal.sim.simulate import run
-
     for r in runs:
         if _stopped() is not None:  # a signal between two runs
             raise KeyboardInterrupt(_stopped())
         start = time.perf_counter()
         try:
-            sc = scenario_of(base, fixed, r)
-            metrics = run(sc, _folder(record, r), resume=True).metrics
+            metrics = _run_one(scenario_of(base, fixed, r), _folder(record, r))
             status, error = "complete", None
         except Exception as err:  # a run that fails is a row, not the end of the sweep
+            _raise_if_stopped(err)
             metrics, status, error = {}, "failed", f"{type(err).__name__}: {err}"[:2000]
         rows[r.index] = _row(r, status, error, time.perf_counter() - start, metrics)
         _stop_if_late()
+
+
+def _run_one(sc: Any, folder: Path | None) -> dict[str, Any]:
+    """The metrics of one run, resumed from what a stopped sweep left in ``folder``: its
+    checkpoint, or from step 0 where it has none or one that cannot be resumed (cut short or
+    damaged, written by another version of shoal, a part before it damaged), as a stopped
+    ensemble's replicas start over; the run is the same either way. A folder of another
+    scenario is refused (a failed run)."""
+    from shoal.sim.simulate import run
+
+    began: list[int | None] = []
+    try:
+        return run(sc, folder, resume=True, started=began.append).metrics
+    except ParamsError:
+        if folder is None or began:  # not a refused resume: the run itself failed
+            raise
+    return run(sc, folder).metrics
+
+
+def _raise_if_stopped(err: Exception) -> None:
+    """Raise ``KeyboardInterrupt`` instead of recording ``err`` as a failed run when this
+    process was asked to stop (:func:`_stopped`): the error is then the interrupt's, made
+    into its own error by a library (pydantic-core building a schema catches the
+    ``KeyboardInterrupt`` and raises a ``SchemaError``). A failed row is kept by the rerun
+    and never run again; a run without a row is run again (a run that really failed fails
+    the same way then)."""
+    stopped = _stopped()
+    if stopped is not None:
+        raise KeyboardInterrupt(stopped) from err
 
 
 def _stop_if_late() -> None:
@@ -260,18 +288,25 @@ def _local(base, fixed, tasks, jobs, record, ensemble) -> Iterator[list[dict[str
             pending = {
                 pool.submit(run_chunk, base, fixed, task, record, ensemble) for task in tasks
             }
+        handing = None  # a finished chunk out of pending whose rows are not yet handed on
         try:
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in finished:  # each out of pending once handed on: a stop hands on
-                    pending.discard(fut)  # the rest
-                    yield fut.result()  # a worker's ChunkStopped: the stop below
+                    handing = fut  # the rest
+                    pending.discard(fut)
+                    rows = fut.result()  # a worker's ChunkStopped: the stop below
+                    handing = None
+                    yield rows
         except KeyboardInterrupt as stop:  # this process or a worker stopped: stop them all
             from shoal.sim import stopping
 
             if stopping.requested is not None:  # the command's: a second signal ends the
                 stopping.install(stopping.interrupt_again)  # wait (the workers killed)
-            rows = stop.rows if isinstance(stop, ChunkStopped) else []
+            # the chunk being handed on when the stop came (its worker's ChunkStopped, or a
+            # signal inside the hand-over): its rows go with the others
+            rows = [] if handing is None else _chunk_rows(handing)
+            pending.discard(handing)
             for more in stop_workers(pool, pending):
                 rows.extend(more)
             yield rows
@@ -300,16 +335,21 @@ def stop_workers(pool: ProcessPoolExecutor, pending=()) -> Iterator[list[dict[st
         while running:
             finished, running = wait(running, return_when=FIRST_COMPLETED)
             for fut in finished:  # a chunk's rows, or its finished ones (a broken pool: none)
-                if fut.cancelled():
-                    continue
-                err = fut.exception()
-                if err is None:
-                    yield fut.result()
-                elif isinstance(err, ChunkStopped):
-                    yield err.rows
+                yield _chunk_rows(fut)
     except KeyboardInterrupt:
         _signal_all(workers, signal.SIGKILL)
         raise
+
+
+def _chunk_rows(fut: Any) -> list[dict[str, Any]]:
+    """The rows of a chunk's finished future: all of them, those of the runs that finished
+    before it stopped (:class:`ChunkStopped`), or none (cancelled, or its worker lost)."""
+    if fut.cancelled():
+        return []
+    err = fut.exception()
+    if err is None:
+        return fut.result()
+    return list(err.rows) if isinstance(err, ChunkStopped) else []
 
 
 def _signal_all(pids: list[int], sig: int) -> None:
