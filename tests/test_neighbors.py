@@ -308,9 +308,9 @@ def test_the_chunked_verlet_filter_gives_the_one_pass_answer(planar):
     offsets, wide = CellListSearch()._search(pts, 9.0)
     assert wide.dtype == np.int32  # the kept list's indices are 32-bit
     # the parallel build directly: the dispatcher takes it only from 20,000 rows
-    chunked = _filtered_rows.parallel(pts, offsets, wide, 6.0, True)
-    alone = _filtered_rows.parallel(pts, offsets, wide, 6.0, False)
-    serial = _filtered_rows.serial(pts, offsets, wide, 6.0, True)
+    chunked = _filtered_rows.parallel(pts, offsets, wide, 6.0, True, True)
+    alone = _filtered_rows.parallel(pts, offsets, wide, 6.0, False, True)
+    serial = _filtered_rows.serial(pts, offsets, wide, 6.0, True, True)
     ref_i, ref_j = BruteForceSearch().pairs(pts, 6.0)
     for got in (chunked, alone, serial):
         i, j, rel = got
@@ -318,6 +318,10 @@ def test_the_chunked_verlet_filter_gives_the_one_pass_answer(planar):
         assert np.array_equal(i, ref_i) and np.array_equal(j, ref_j)
         assert np.array_equal(rel, pts[j] - pts[i])
     assert np.array_equal(chunked[2], alone[2])
+    # without the relative vectors: the same pairs, and no (P, 3) array
+    for chunk in (True, False):
+        i, j, rel = _filtered_rows.parallel(pts, offsets, wide, 6.0, chunk, False)
+        assert np.array_equal(i, ref_i) and np.array_equal(j, ref_j) and rel.shape == (0, 3)
     assert len(_filtered_rows.parallel.overloads) >= 1
 
 

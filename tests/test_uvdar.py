@@ -382,6 +382,21 @@ def _multiset(table):
 # -- the compiled sensor against its numpy code ------------------------------------------------
 
 
+def _senses_as(via, sensor, keep, measured, args, bits, pos, after, **kw):  # type: ignore
+    """``via`` given the positions ``pos`` (its ``relative`` None in ``args``), on a generator
+    of ``bits``, senses what ``sensor`` sensed from the pairs' vectors: the same pairs kept,
+    the same bits and tracks, its generator left at ``after`` (the sensor's)."""
+    g = np.random.Generator(bits)
+    k, m = via.sense(*args, g, positions=(pos, pos), **kw)
+    np.testing.assert_equal(g.bit_generator.state, after)
+    np.testing.assert_array_equal(k, keep)
+    assert m.tobytes() == measured.tobytes()
+    np.testing.assert_array_equal(via.three, sensor.three)
+    np.testing.assert_array_equal(via.bearing, sensor.bearing)
+    assert via._keys.tolist() == sensor._keys.tolist()
+    assert via._last.tolist() == sensor._last.tolist()
+
+
 @pytest.mark.parametrize(
     "planar, kw",
     [
@@ -437,6 +452,8 @@ def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw, bits, 
     cfg = UvdarConfig(**kw)
     new = UvdarSensor(cfg, 12.0, 15.0, DT, planar, 0.3, 0.05)
     ref = NumpyUvdarSensor(cfg, 12.0, 15.0, DT, planar, 0.3, 0.05)
+    # the same sensor given the positions, not the pairs' relative vectors
+    via = UvdarSensor(cfg, 12.0, 15.0, DT, planar, 0.3, 0.05)
     draws = np.random.default_rng(7)
     n = 30
     reported = bearings = 0
@@ -462,6 +479,8 @@ def test_the_compiled_sensor_gives_the_bits_of_its_numpy_code(planar, kw, bits, 
         before = new._buffers[0].ctypes.data if new._buffers is not None else None
         k_new, m_new = new.sense(*args, g_new, occluders=(i, j, rel))
         k_ref, m_ref = ref.sense(*args, g_ref, occluders=(i, j, rel))
+        _senses_as(via, new, k_new, m_new, (i, j, None, *args[3:]), bits(seed), pos,
+                   g_new.bit_generator.state, occluders=(i, j, rel))  # fmt: skip
         if new._buffers is not None and len(i):
             assert new._keys.ctypes.data == new._buffers[0].ctypes.data  # at their front
             reused += new._buffers[0].ctypes.data == before
@@ -510,6 +529,7 @@ def test_the_one_call_sensor_step_gives_the_bits_of_its_numpy_code(monkeypatch):
     cfg = UvdarConfig(marker_dropout=0.2, decode_time=0.2, track_timeout=0.3)
     new = UvdarSensor(cfg, 12.0, 15.0, DT, True, 0.3, 0.05)
     ref = NumpyUvdarSensor(cfg, 12.0, 15.0, DT, True, 0.3, 0.05)
+    via = UvdarSensor(cfg, 12.0, 15.0, DT, True, 0.3, 0.05)  # given the positions
     draws = np.random.default_rng(21)
     n = 25
     for step in range(16):
@@ -525,6 +545,10 @@ def test_the_one_call_sensor_step_gives_the_bits_of_its_numpy_code(monkeypatch):
         g_new, g_ref = np.random.default_rng(seed), np.random.default_rng(seed)
         k_new, m_new = new.sense(i, j, rel, heading, heading, n, g_new)
         k_ref, m_ref = ref.sense(i, j, rel, heading, heading, n, g_ref)
+        calls_before = calls.copy()
+        _senses_as(via, new, k_new, m_new, (i, j, None, heading, heading, n),
+                   np.random.PCG64(seed), pos, g_new.bit_generator.state)  # fmt: skip
+        calls = calls_before  # the counts are of the sensor given the vectors
         np.testing.assert_equal(g_new.bit_generator.state, g_ref.bit_generator.state)
         np.testing.assert_array_equal(k_new, k_ref)
         assert m_new.tobytes() == m_ref.tobytes()

@@ -328,7 +328,7 @@ def filter_pairs(positions: NDArray[np.float64], i: NDArray[np.intp], j: NDArray
     # signature of the kernel, not a second for 64-bit j
     rows = np.asarray(j, dtype=np.int32)
     return _filtered_rows(
-        positions, offsets, rows, radius, parallel_for(len(positions), FILTER_SCALE)
+        positions, offsets, rows, radius, parallel_for(len(positions), FILTER_SCALE), False
     )[:2]
 
 
@@ -337,7 +337,8 @@ def _put(oi, oj, orel, w, a, b, dx, dy, dz):
     u = np.uint64(w)
     oi[u] = a
     oj[u] = b
-    orel[u, 0], orel[u, 1], orel[u, 2] = dx, dy, dz
+    if orel.shape[0] > 0:  # the relative vectors wanted (the same for every pair)
+        orel[u, 0], orel[u, 1], orel[u, 2] = dx, dy, dz
 
 
 @jit(inline="always")
@@ -369,10 +370,11 @@ def _filter_rows(positions, offsets, j, r2, flat, a0, a1, w, oi, oj, orel, mode)
 
 
 @jit(parallel=True, size_arg=0, scale=FILTER_SCALE)
-def _filtered_rows(positions, offsets, j, radius, chunked):
-    """The pairs of rows (``offsets``, ``j``) within radius, as (i, j) in their order, and
-    their relative vectors ``positions[j] - positions[i]`` (P, 3), the bits of
-    :func:`relative_vectors` (z: ``z_j - z_i`` is exactly +0.0 when all agents share it).
+def _filtered_rows(positions, offsets, j, radius, chunked, relative):
+    """The pairs of rows (``offsets``, ``j``) within radius, as (i, j) in their order, and,
+    with ``relative``, their relative vectors ``positions[j] - positions[i]`` (P, 3), the
+    bits of :func:`relative_vectors` (z: ``z_j - z_i`` is exactly +0.0 when all agents share
+    it); without, an empty (0, 3) array in their place.
 
     Alone (one core), one branch-free pass (:func:`_filter_rows`, mode 1) into arrays as long
     as the rows, the answer their start (only its pages are touched). With ``chunked`` (the caller's
@@ -389,9 +391,9 @@ def _filtered_rows(positions, offsets, j, radius, chunked):
         p = j.shape[0]
         oi = np.empty(p, dtype=np.int32)
         oj = np.empty(p, dtype=np.int32)
-        orel = np.empty((p, 3))
+        orel = np.empty((p if relative else 0, 3))
         w = _filter_rows(positions, offsets, j, r2, flat, 0, n, 0, oi, oj, orel, 1)
-        return oi[:w], oj[:w], orel[:w]
+        return oi[:w], oj[:w], orel[: w if relative else 0]
     chunks = 64
     size = (n + chunks - 1) // chunks
     count = np.zeros(chunks + 1, dtype=np.int64)
@@ -406,7 +408,7 @@ def _filtered_rows(positions, offsets, j, radius, chunked):
         count[c + 1] += count[c]
     ri = np.empty(count[chunks], dtype=np.int32)
     rj = np.empty(count[chunks], dtype=np.int32)
-    rrel = np.empty((count[chunks], 3))
+    rrel = np.empty((count[chunks] if relative else 0, 3))
     for c in prange(chunks):
         a0, a1 = min(n, c * size), min(n, (c + 1) * size)
         _filter_rows(positions, offsets, j, r2, flat, a0, a1, count[c], ri, rj, rrel, 2)
@@ -579,7 +581,7 @@ class CellListSearch(NeighborSearch):
         self._loaded = False  # whether the outward search's kernel has been loaded
 
     def pairs(self, positions: NDArray[np.float64], radius: float) -> Pairs:
-        i, j, _ = self._answer(positions, radius)
+        i, j, _ = self._answer(positions, radius, relative=False)
         return i, j
 
     def pairs_relative(
@@ -594,9 +596,10 @@ class CellListSearch(NeighborSearch):
         return i, j, rel
 
     def _answer(
-        self, positions: NDArray[np.float64], radius: float
+        self, positions: NDArray[np.float64], radius: float, relative: bool = True
     ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64] | None]:
-        """The pairs, and their relative vectors where a fresh filter made them (else None).
+        """The pairs, and, with ``relative``, their relative vectors where a fresh filter
+        made them (else None; without ``relative`` the filter makes none).
 
         The last answer's pairs are kept (for the same positions and the same or a smaller
         radius), a large one as rows from its first repeated query on (:data:`ROWS_PAIRS`),
@@ -630,9 +633,9 @@ class CellListSearch(NeighborSearch):
             if radius == self._cached_radius:
                 return _owners(offsets), rows.copy(), None
             chunked = parallel_for(len(pos), FILTER_SCALE)
-            return (*_filtered_rows(pos, offsets, rows, radius, chunked)[:2], None)
+            return (*_filtered_rows(pos, offsets, rows, radius, chunked, False)[:2], None)
         self._cached_pos, self._cached, self._cached_as_rows = None, _empty(), False
-        i, j, rel = self._fresh(pos, radius)
+        i, j, rel = self._fresh(pos, radius, relative)
         self._cached_pos = pos.copy()
         self._cached_radius = radius
         self._cached = (i, j)
@@ -693,8 +696,9 @@ class CellListSearch(NeighborSearch):
         self._grid, self._grid_pos, self._grid_cell = grid, pos.copy(), radius
         return _nearest_on_grid(pos, rows, radius, 0.0, *grid)
 
-    def _fresh(self, pos: NDArray[np.float64], radius: float) -> tuple:
-        """(i, j, relative vectors or None) of a query the cache cannot answer."""
+    def _fresh(self, pos: NDArray[np.float64], radius: float, relative: bool) -> tuple:
+        """(i, j, relative vectors or None) of a query the cache cannot answer (None also
+        without ``relative``: the filter makes them only where asked)."""
         v = self._verlet
         if (
             self.skin > 0
@@ -704,7 +708,7 @@ class CellListSearch(NeighborSearch):
             and np.isfinite(shift := _max_shift(pos, v[0]))
             and 2.0 * shift < 0.999 * self.skin
         ):
-            return _filtered_rows(pos, v[2], v[3], radius, parallel_for(len(pos), FILTER_SCALE))
+            return self._filter(pos, v[2], v[3], radius, relative)
         if self.skin <= 0:
             offsets, j = self._search(pos, radius)
             return _owners(offsets), j, None
@@ -713,7 +717,14 @@ class CellListSearch(NeighborSearch):
         # the grid's copy of the positions if this search made one (they are never written)
         kept = self._grid_pos if self._grid_pos is not before else pos.copy()
         self._verlet = (kept, radius, offsets, wide_j)
-        return _filtered_rows(pos, offsets, wide_j, radius, parallel_for(len(pos), FILTER_SCALE))
+        return self._filter(pos, offsets, wide_j, radius, relative)
+
+    @staticmethod
+    def _filter(pos, offsets, rows, radius, relative):  # type: ignore[no-untyped-def]
+        """The Verlet list's rows filtered at ``radius``: (i, j, relative vectors or None)."""
+        chunked = parallel_for(len(pos), FILTER_SCALE)
+        i, j, rel = _filtered_rows(pos, offsets, rows, radius, chunked, relative)
+        return i, j, rel if relative else None
 
     def _search(self, pos: NDArray[np.float64], radius: float) -> tuple[NDArray, NDArray]:
         """Pairs within ``radius`` as rows: ``offsets`` (N + 1) and the sorted ``j`` (int32:

@@ -252,16 +252,24 @@ class Sensing:
         n = len(positions)
         # neighbours
         positions = np.ascontiguousarray(positions, dtype=np.float64)
-        i, j, true_rel = self.search.pairs_relative(positions, self.neighbor_range)
-        if self._nb_uvdar is not None:
-            uv = self._nb_uvdar
+        uv = self._nb_uvdar
+        if uv is not None:
+            true_rel = occluders = at = None
+            if uv.config.occlusion:  # the occlusion test reads the pairs' vectors
+                i, j, true_rel = self.search.pairs_relative(positions, self.neighbor_range)
+                occluders = (i, j, true_rel)
+            else:  # the sensor takes each pair's relative position from the positions (the
+                # search's subtraction): the pairs' (P, 3) vectors are not held
+                i, j = self.search.pairs(positions, self.neighbor_range)
+                at = (positions, positions)
             heading = uv.observer_heading.update(velocities)
             keep, rel = uv.sense(
-                i, j, true_rel, heading, heading, n, self.rng, occluders=(i, j, true_rel),
-                observer_trig=uv.observer_heading.trig(),
+                i, j, true_rel, heading, heading, n, self.rng, occluders=occluders,
+                observer_trig=uv.observer_heading.trig(), positions=at,
             )  # fmt: skip
             i, j, rel = uv.publish(i, j, rel, keep, positions, n)
         else:
+            i, j, true_rel = self.search.pairs_relative(positions, self.neighbor_range)
             if cfg.neighbors.dropout > 0:
                 keep = self._survivors(len(i), cfg.neighbors.dropout)
                 i, j, true_rel = i[keep], j[keep], true_rel[keep]

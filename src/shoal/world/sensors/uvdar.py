@@ -50,6 +50,7 @@ from pydantic import Field, model_serializer, model_validator
 from shoal.config import MAX_DISTANCE, MAX_SPEED, ConfigModel
 from shoal.jit import jit
 from shoal.world import pcg64
+from shoal.world.neighbors import relative_vectors
 from shoal.world.sensors import uvdar_kernels as kernels
 from shoal.world.sensors.errors import BaseErrorConfig, ErrorModel
 
@@ -627,7 +628,7 @@ class UvdarSensor:
         self,
         owner: NDArray[np.intp],
         target: NDArray[np.intp],
-        relative: NDArray[np.float64],
+        relative: NDArray[np.float64] | None,
         observer_heading: NDArray[np.float64],
         target_heading: NDArray[np.float64],
         n_targets: int,
@@ -636,6 +637,7 @@ class UvdarSensor:
         same_kind: bool = True,
         observer_trig: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
         target_trig: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+        positions: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
     ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
         """One control step of the sensor, for the P pairs in range.
 
@@ -643,8 +645,9 @@ class UvdarSensor:
         ----------
         owner, target : ndarray of int, shape (P,)
             Observer and target of each pair, sorted by observer.
-        relative : ndarray, shape (P, 3)
-            True relative positions (target - observer), m.
+        relative : ndarray, shape (P, 3), or None
+            True relative positions (target - observer), m; None: taken pair by pair from
+            ``positions``.
         observer_heading : ndarray, shape (N,)
             Body heading of every agent, rad.
         target_heading : ndarray, shape (T,)
@@ -661,6 +664,11 @@ class UvdarSensor:
         observer_trig, target_trig : (cos (N,), sin (N,)) and (cos (T,), sin (T,)), or None
             ``np.cos`` and ``np.sin`` of ``observer_heading`` and ``target_heading`` when the
             caller has them (:meth:`_Headings.trig`); None: computed here.
+        positions : (observers (N, 3), targets (T, 3)) or None
+            Where ``relative`` is None, the true positions, m: pair ``k``'s relative position
+            is ``targets[target[k]] - observers[owner[k]]``, the same subtraction in float64
+            (:func:`~shoal.world.neighbors.relative_vectors`), made where the kernels read it,
+            so no (P, 3) array is held (made only for the occlusion test, where it is on).
 
         Returns
         -------
@@ -688,7 +696,7 @@ class UvdarSensor:
             self._buffers = None
             self._targets = n_targets
         if p == 0 and len(self._keys) == 0:  # no pair and no track to expire: what the
-            return self._none_seen(relative)  # kernels give, without calling them
+            return self._none_seen()  # kernels give, without calling them
         # the draws in the documented order (their number depends on P only): made inside the
         # kernel from a PCG64 generator's state, else drawn here first
         errors_on = err.enabled and p > 0
@@ -705,7 +713,12 @@ class UvdarSensor:
             else:
                 n_r, lateral = _NO_ROWS_1, _NO_ROWS_3
             u_drop = rng.random(p) if self.dropout > 0 else _NO_ROWS
-        rel = np.ascontiguousarray(relative, dtype=np.float64)
+        if relative is not None:
+            rel = np.ascontiguousarray(relative, dtype=np.float64)
+        elif positions is None:
+            raise ValueError("UVDAR sensor: neither the relative positions nor the positions")
+        else:
+            rel = tuple(np.ascontiguousarray(x, dtype=np.float64) for x in positions)
         if observer_trig is None:
             observer_trig = np.cos(observer_heading), np.sin(observer_heading)
         cos_o, sin_o = observer_trig
@@ -758,6 +771,8 @@ class UvdarSensor:
             flags[unsure] = (flags[unsure] & 5) | (three.astype(np.uint8) << 1)
         occluded = _NO_FLAGS
         if occlusion:
+            if relative is None:
+                relative = relative_vectors(rel[0], owner, rel[1], target)
             occluded = self._occluded(owner, target, relative, dist, occluders, same_kind)
         tracks, buffers = self._tracks_to_merge()
         args = (
@@ -803,7 +818,7 @@ class UvdarSensor:
         cap = len(buffers[0])
         return tuple(b[cap - n :] for b in buffers), buffers
 
-    def _none_seen(self, relative: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+    def _none_seen(self) -> tuple[NDArray, NDArray]:
         """A step without pairs: nothing kept, nothing seen (draws nothing)."""
         keep = np.zeros(0, dtype=bool)
         self.three = keep

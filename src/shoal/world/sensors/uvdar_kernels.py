@@ -26,6 +26,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba.core import types
+from numba.extending import overload
 
 from shoal.jit import jit
 from shoal.world import pcg64
@@ -44,6 +46,36 @@ __all__ = [
 
 #: the cameras a pair's cone tests are spelled out for, one after the other (more: a loop)
 _FEW_CAMERAS = 4
+
+
+def relative_row(relative, owner, target, k):  # pragma: no cover - compiled only
+    """Pair ``k``'s relative position (target minus observer), m, as ``(x, y, z)``:
+    ``relative[k]`` where ``relative`` is the pairs' (P, 3) array, or, where it is the
+    positions ``(observers (N, 3), targets (T, 3))``, ``targets[target[k]] -
+    observers[owner[k]]`` component by component (the bits of
+    :func:`~shoal.world.neighbors.relative_vectors`), so no (P, 3) array is made."""
+    raise NotImplementedError("compiled only")
+
+
+@overload(relative_row, inline="always")
+def _relative_row(relative, owner, target, k):  # type: ignore[no-untyped-def]
+    if isinstance(relative, types.BaseTuple):
+
+        def from_positions(relative, owner, target, k):  # type: ignore[no-untyped-def]
+            observers, targets = relative
+            o, t = owner[k], target[k]
+            return (
+                targets[t, 0] - observers[o, 0],
+                targets[t, 1] - observers[o, 1],
+                targets[t, 2] - observers[o, 2],
+            )
+
+        return from_positions
+
+    def from_rows(relative, owner, target, k):  # type: ignore[no-untyped-def]
+        return relative[k, 0], relative[k, 1], relative[k, 2]
+
+    return from_rows
 
 
 @jit(inline="always")
@@ -79,7 +111,7 @@ def _pair(k, owner, target, relative, cos_o, sin_o, cos_t, sin_t, axes, cos_half
     (:func:`geometry`). With at most four cameras their tests are spelled out on ``cams``
     (:func:`_cameras`: constants the compiler keeps out of the pairs' loop), else (``cams``
     None) looped: a loop in the pairs' loop costs it about an eighth of its time."""
-    x, y, z = relative[k, 0], relative[k, 1], relative[k, 2]
+    x, y, z = relative_row(relative, owner, target, k)
     d = math.sqrt(x * x + y * y + z * z)
     o = owner[k]
     ch, sh = cos_o[o], sin_o[o]
@@ -124,8 +156,9 @@ def geometry(
     ----------
     owner, target : int arrays (P,)
         Observer and target of each pair.
-    relative : float array (P, 3)
-        Target minus observer, m.
+    relative : float array (P, 3), or (observers (N, 3), targets (T, 3)) float arrays
+        Target minus observer, m, of each pair, or the positions it is taken from
+        (:func:`relative_row`).
     cos_o, sin_o : float arrays (N,)
         Cosine and sine of every observer's heading.
     cos_t, sin_t : float arrays (T,)
@@ -447,9 +480,9 @@ def report(
     probability (1 before ``max_range``, ``(1 + band_cos) / 2`` in the band), the markers left
     after the dropout (two or more: a full estimate; three where the aspect allows), the
     occlusion (``occluded`` (P,) bool, or empty: none), the UVDAR error (with ``errors``; of
-    ``relative`` at the distances ``dist`` (P,) of :func:`geometry`, empty without), the
-    identification tracks (:func:`identify`), the plain dropout (``dropout > 0``), and with
-    ``bearing_only`` the bearing-only sightings
+    ``relative`` (as :func:`geometry` takes it) at the distances ``dist`` (P,) of
+    :func:`geometry`, empty without), the identification tracks (:func:`identify`), the plain
+    dropout (``dropout > 0``), and with ``bearing_only`` the bearing-only sightings
     (:func:`~shoal.world.sensors.uvdar.bearing_sightings`).
 
     The draws, in the sensor's documented order (``u_det`` (P,), ``u_mark`` (P, 3), with
@@ -556,7 +589,7 @@ def report(
                         x, c_hi, c_lo = pcg64.normal_rest(c_hi, c_lo, inc, idx, rabs, x)
                     lat[c] = x
             if seen[k] or (bearing_only and bearing[k]):
-                x, y, z = relative[k, 0], relative[k, 1], relative[k, 2]
+                x, y, z = relative_row(relative, owner, target, k)
                 _marker_row(
                     wanted, r, x, y, z, dist[k], frac3 if three[k] else frac2, wanted[r, 0],
                     lat[0], lat[1], lat[2], bearing_std, planar,
@@ -566,8 +599,7 @@ def report(
         r = 0
         for k in range(p):
             if seen[k] or (bearing_only and bearing[k]):
-                for c in range(3):
-                    wanted[r, c] = relative[k, c]
+                wanted[r, 0], wanted[r, 1], wanted[r, 2] = relative_row(relative, owner, target, k)
                 r += 1
     keep, keys, start, last, buf_keys, buf_start, buf_last = identify(
         owner, target, seen, n_targets, step, decode_steps, max_gap, keys, start, last,
