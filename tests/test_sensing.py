@@ -278,3 +278,28 @@ def test_a_registered_error_model_steers_a_run(bias_registered, engine):
     unbiased = run(_pair([0.0, 0.0, 0.0], engine)).final_positions
     assert np.all(biased[:, 0] > 0.005)
     np.testing.assert_array_equal(unbiased[:, 0], 0.0)
+
+
+def test_the_uvdar_sensor_given_the_positions_senses_what_it_senses_from_the_vectors(
+    monkeypatch,
+):
+    # a large swarm's UVDAR sensor takes each pair's relative position from the positions
+    # (no (P, 3) vectors from the search): the same run, bit for bit, at any size
+    from shoal.world.sensors import localization, uvdar
+
+    sc = load_scenario("open-flock", ["swarm.n=200", "duration=1.5"])
+    given = []
+    sense = uvdar.UvdarSensor.sense
+
+    def spied(self, owner, target, relative, *args, **kw):  # type: ignore[no-untyped-def]
+        given.append(relative is None)
+        return sense(self, owner, target, relative, *args, **kw)
+
+    monkeypatch.setattr(uvdar.UvdarSensor, "sense", spied)
+    vectors = run(sc).final_positions
+    assert given and not any(given)  # below POSITIONS_AGENTS: the search's vectors
+    given.clear()
+    monkeypatch.setattr(localization, "POSITIONS_AGENTS", 0)
+    positions = run(sc).final_positions
+    assert any(given)  # the neighbour sensor given the positions (not the interferer's)
+    assert positions.tobytes() == vectors.tobytes()

@@ -65,6 +65,14 @@ __all__ = [
 ]
 
 
+#: From this many agents the UVDAR neighbour sensor without occlusion takes each pair's
+#: relative position from the positions where its kernels read it (the search's subtraction,
+#: the same bits), and the search makes no (P, 3) vectors: 24 B a pair not held through the
+#: sense phase (480 MB at 10^6 agents). Below, reading the search's vectors is faster than
+#: gathering the two positions (the sensor's kernels about a tenth slower at N = 1,000).
+POSITIONS_AGENTS = 50_000
+
+
 class _Model(ConfigModel):
     """Unknown keys, non-finite numbers and booleans for numbers are rejected (ConfigModel)."""
 
@@ -255,7 +263,7 @@ class Sensing:
         uv = self._nb_uvdar
         if uv is not None:
             true_rel = occluders = at = None
-            if uv.config.occlusion:  # the occlusion test reads the pairs' vectors
+            if uv.config.occlusion or n < POSITIONS_AGENTS:  # the occlusion reads them
                 i, j, true_rel = self.search.pairs_relative(positions, self.neighbor_range)
                 occluders = (i, j, true_rel)
             else:  # the sensor takes each pair's relative position from the positions (the
