@@ -97,6 +97,8 @@ def test_the_kept_pairs_ids_are_32_bit_and_too_many_targets_are_refused():
     assert len(k_rel) == int(keep.sum())
     with pytest.raises(ValueError, match=r"2147483648 targets; at most 2147483647 of each"):
         sensor.sense(owner, target, rel, heading, heading, 2**31, rng)
+    with pytest.raises(ValueError, match=r"neither the relative positions nor the positions"):
+        sensor.sense(owner, target, None, heading, heading, 3, rng)
 
 
 def test_interferer_ranges_scale_with_the_detection_range():

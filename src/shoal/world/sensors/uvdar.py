@@ -678,6 +678,8 @@ class UvdarSensor:
             Measured relative positions of the M kept pairs, in pair order, m.
         """
         cfg, err = self.config, self.error.config
+        if relative is None and positions is None:
+            raise ValueError("UVDAR sensor: neither the relative positions nor the positions")
         self._step += 1
         # a column of a pair table is strided: the kernels' one signature takes C arrays (no
         # copy when they are already)
@@ -715,9 +717,8 @@ class UvdarSensor:
             u_drop = rng.random(p) if self.dropout > 0 else _NO_ROWS
         if relative is not None:
             rel = np.ascontiguousarray(relative, dtype=np.float64)
-        elif positions is None:
-            raise ValueError("UVDAR sensor: neither the relative positions nor the positions")
         else:
+            assert positions is not None  # refused above
             rel = tuple(np.ascontiguousarray(x, dtype=np.float64) for x in positions)
         if observer_trig is None:
             observer_trig = np.cos(observer_heading), np.sin(observer_heading)
