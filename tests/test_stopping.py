@@ -259,3 +259,50 @@ def test_a_destructor_error_after_the_interrupt_is_not_printed(monkeypatch, caps
     HalfBuilt()
     gc.collect()
     assert capsys.readouterr().err == ""
+
+
+_DESTRUCTOR_SIGTERM = """
+import os, signal
+from shoal.sim.simulate import _sigterm_interrupts
+from shoal.sim.stopping import DeferSignals
+
+class Freed:  # an object whose destructor runs when the signal lands (llvmlite's output)
+    def __del__(self):
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(100000):  # the handler runs in here, inside the destructor
+            pass
+
+stop = DeferSignals()
+with _sigterm_interrupts(stop):
+    obj = Freed()
+    del obj
+    print("kept", stop.requested, stop.raised)
+"""
+
+
+def test_a_sigterm_inside_a_destructor_is_kept_and_prints_no_traceback():
+    """A run's SIGTERM raises KeyboardInterrupt where the run is; landing in a destructor,
+    Python swallows it and would print it with a traceback: the stop is kept for the next
+    check and nothing is printed (the command ends in its one ``interrupted`` line)."""
+    proc = subprocess.run([sys.executable, "-c", _DESTRUCTOR_SIGTERM], capture_output=True,
+                          text=True, env=ENV, timeout=120)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "kept SIGTERM SIGTERM"
+    assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr
+
+
+def test_the_quiet_hook_passes_on_what_is_no_interrupt(monkeypatch):
+    """quiet_interrupts drops only a KeyboardInterrupt; another error a destructor raises is
+    Python's to print (before any command's interrupt)."""
+    from types import SimpleNamespace
+
+    from shoal.sim import stopping
+
+    seen = []
+    monkeypatch.setattr(stopping, "requested", None)
+    monkeypatch.setattr(sys, "__unraisablehook__", seen.append)
+    stopping.quiet_interrupts(SimpleNamespace(exc_value=KeyboardInterrupt("SIGTERM")))
+    assert seen == []
+    other = SimpleNamespace(exc_value=ValueError("x"))
+    stopping.quiet_interrupts(other)
+    assert seen == [other]

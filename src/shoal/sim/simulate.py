@@ -88,7 +88,13 @@ from shoal.sim.replicas import (
 )
 from shoal.sim.runs import completed_run, controller_name, controller_problem, folder_state
 from shoal.sim.scenario import GeneratorConfig, Scenario, SwarmConfig
-from shoal.sim.stopping import DeferSignals, interrupt_once, keep_late_stop, take_late_stop
+from shoal.sim.stopping import (
+    DeferSignals,
+    interrupt_once,
+    keep_late_stop,
+    quiet_destructors,
+    take_late_stop,
+)
 from shoal.world.faults import Faults
 from shoal.world.hostile import Hostile
 from shoal.world.interferers import Interferers
@@ -982,6 +988,7 @@ def _sigterm_interrupts(stop: DeferSignals) -> Iterator[None]:
         if stop.requested is None:
             stop.requested = name
         stop.raised = stop.raised or name
+        quiet_destructors()
         raise KeyboardInterrupt(name)
 
     old = signal.signal(signal.SIGTERM, interrupt)

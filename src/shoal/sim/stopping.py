@@ -114,6 +114,24 @@ def quiet_after_interrupt(unraisable: Any) -> None:
         sys.__unraisablehook__(unraisable)
 
 
+def quiet_interrupts(unraisable: Any) -> None:
+    """``sys.unraisablehook`` where a signal handler raises ``KeyboardInterrupt`` and keeps the
+    stop for the next check (a run's SIGTERM, a pool worker's): an interrupt raised while a
+    destructor ran (llvmlite's compiler output freed when the signal lands) is swallowed by
+    Python and printed with its traceback, though the stop goes on from the kept signal; it is
+    not printed. Anything else as :func:`quiet_after_interrupt`."""
+    if isinstance(unraisable.exc_value, KeyboardInterrupt):
+        return
+    quiet_after_interrupt(unraisable)
+
+
+def quiet_destructors() -> None:
+    """Make :func:`quiet_interrupts` the process's ``sys.unraisablehook``, where it is
+    Python's own (a hook the user or a test set is left as it is)."""
+    if sys.unraisablehook is sys.__unraisablehook__:
+        sys.unraisablehook = quiet_interrupts
+
+
 def forget_handled_interrupt() -> None:
     """Keep the exit code the command chose (130 after ``interrupted``) once it handled a
     ``KeyboardInterrupt``: CPython marks its "unhandled KeyboardInterrupt" whenever one leaves

@@ -434,6 +434,9 @@ def _worker_signal(signum: int, frame: Any) -> None:
     if _worker_stop is None:
         _worker_stop = "SIGTERM"
         if _in_chunk:
+            from shoal.sim.stopping import quiet_destructors
+
+            quiet_destructors()
             raise KeyboardInterrupt("SIGTERM")
 
 
