@@ -292,8 +292,8 @@ def test_a_sigterm_inside_a_destructor_is_kept_and_prints_no_traceback():
 
 
 def test_the_quiet_hook_passes_on_what_is_no_interrupt(monkeypatch):
-    """quiet_interrupts drops only a KeyboardInterrupt; another error a destructor raises is
-    Python's to print (before any command's interrupt)."""
+    """quiet_after_interrupt drops only a KeyboardInterrupt before the command's interrupt;
+    another error a destructor raises is Python's to print."""
     from types import SimpleNamespace
 
     from shoal.sim import stopping
@@ -301,8 +301,8 @@ def test_the_quiet_hook_passes_on_what_is_no_interrupt(monkeypatch):
     seen = []
     monkeypatch.setattr(stopping, "requested", None)
     monkeypatch.setattr(sys, "__unraisablehook__", seen.append)
-    stopping.quiet_interrupts(SimpleNamespace(exc_value=KeyboardInterrupt("SIGTERM")))
+    stopping.quiet_after_interrupt(SimpleNamespace(exc_value=KeyboardInterrupt("SIGTERM")))
     assert seen == []
     other = SimpleNamespace(exc_value=ValueError("x"))
-    stopping.quiet_interrupts(other)
+    stopping.quiet_after_interrupt(other)
     assert seen == [other]

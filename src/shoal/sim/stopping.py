@@ -106,30 +106,22 @@ def interrupt_again(signum: int, frame: Any) -> None:
 
 
 def quiet_after_interrupt(unraisable: Any) -> None:
-    """``sys.unraisablehook`` once a command was interrupted: an error that a destructor
-    raises then belongs to an object the interrupt left half-built (llvmlite's compiler
-    output when the signal lands inside a kernel's compilation) and is not printed, so the
-    command ends in its one ``interrupted`` line; before an interrupt, Python's own hook."""
-    if requested is None:
+    """``sys.unraisablehook`` once a signal handler raised ``KeyboardInterrupt``: an interrupt
+    raised while a destructor ran (llvmlite's compiler output freed when the signal lands) is
+    swallowed by Python, which would print it with its traceback, though the stop goes on from
+    the kept signal (a run's SIGTERM, a pool worker's, the command's); and once the command
+    was interrupted, any error a destructor raises belongs to an object the interrupt left
+    half-built. Neither is printed, so the command ends in its one ``interrupted`` line;
+    anything else goes to Python's own hook."""
+    if requested is None and not isinstance(unraisable.exc_value, KeyboardInterrupt):
         sys.__unraisablehook__(unraisable)
 
 
-def quiet_interrupts(unraisable: Any) -> None:
-    """``sys.unraisablehook`` where a signal handler raises ``KeyboardInterrupt`` and keeps the
-    stop for the next check (a run's SIGTERM, a pool worker's): an interrupt raised while a
-    destructor ran (llvmlite's compiler output freed when the signal lands) is swallowed by
-    Python and printed with its traceback, though the stop goes on from the kept signal; it is
-    not printed. Anything else as :func:`quiet_after_interrupt`."""
-    if isinstance(unraisable.exc_value, KeyboardInterrupt):
-        return
-    quiet_after_interrupt(unraisable)
-
-
 def quiet_destructors() -> None:
-    """Make :func:`quiet_interrupts` the process's ``sys.unraisablehook``, where it is
+    """Make :func:`quiet_after_interrupt` the process's ``sys.unraisablehook``, where it is
     Python's own (a hook the user or a test set is left as it is)."""
     if sys.unraisablehook is sys.__unraisablehook__:
-        sys.unraisablehook = quiet_interrupts
+        sys.unraisablehook = quiet_after_interrupt
 
 
 def forget_handled_interrupt() -> None:

@@ -48,34 +48,35 @@ __all__ = [
 _FEW_CAMERAS = 4
 
 
-def relative_row(relative, owner, target, k):  # pragma: no cover - compiled only
+def _from_positions(relative, owner, target, k):  # type: ignore[no-untyped-def]
+    observers, targets = relative
+    o, t = owner[k], target[k]
+    return (
+        targets[t, 0] - observers[o, 0],
+        targets[t, 1] - observers[o, 1],
+        targets[t, 2] - observers[o, 2],
+    )
+
+
+def _from_rows(relative, owner, target, k):  # type: ignore[no-untyped-def]
+    return relative[k, 0], relative[k, 1], relative[k, 2]
+
+
+def relative_row(relative, owner, target, k):  # type: ignore[no-untyped-def]
     """Pair ``k``'s relative position (target minus observer), m, as ``(x, y, z)``:
     ``relative[k]`` where ``relative`` is the pairs' (P, 3) array, or, where it is the
     positions ``(observers (N, 3), targets (T, 3))``, ``targets[target[k]] -
     observers[owner[k]]`` component by component (the bits of
     :func:`~shoal.world.neighbors.relative_vectors`), so no (P, 3) array is made."""
-    raise NotImplementedError("compiled only")
+    return (_from_positions if isinstance(relative, tuple) else _from_rows)(
+        relative, owner, target, k
+    )
 
 
 @overload(relative_row, inline="always")
 def _relative_row(relative, owner, target, k):  # type: ignore[no-untyped-def]
-    if isinstance(relative, types.BaseTuple):
-
-        def from_positions(relative, owner, target, k):  # type: ignore[no-untyped-def]
-            observers, targets = relative
-            o, t = owner[k], target[k]
-            return (
-                targets[t, 0] - observers[o, 0],
-                targets[t, 1] - observers[o, 1],
-                targets[t, 2] - observers[o, 2],
-            )
-
-        return from_positions
-
-    def from_rows(relative, owner, target, k):  # type: ignore[no-untyped-def]
-        return relative[k, 0], relative[k, 1], relative[k, 2]
-
-    return from_rows
+    """In a kernel: the same two forms, chosen by the argument's type when it compiles."""
+    return _from_positions if isinstance(relative, types.BaseTuple) else _from_rows
 
 
 @jit(inline="always")
